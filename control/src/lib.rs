@@ -1,0 +1,1 @@
+//! Robot model, kinematics, interpolation and the control loop.

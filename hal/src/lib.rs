@@ -1,0 +1,30 @@
+//! The hardware abstraction layer of slp: the vocabulary every other crate speaks (fixed-size joint
+//! vectors, planar and spatial poses, nanosecond timestamps, units in names), the hardware traits
+//! ([`Arm`], [`Camera`], [`Clock`]), their shared error vocabulary ([`ErrorKind`]) and safety
+//! wrappers that implement the same traits ([`Limited`]).
+//!
+//! This crate depends on no other crate of slp. It holds no algorithm and no backend: the rapier
+//! simulator lives in `slp-sim`, the kinematics in `slp-control`. The Schunk LWA3 CAN driver will
+//! live here, in its own module, when the LWA3 issue lands.
+//!
+//! # Frames
+//! The world frame is the robot base frame: z up, the table top is the plane z = 0 (REP 103).
+//! Transforms read right to left: `t_world_tool * p_tool` is a world point.
+
+mod arm;
+mod camera;
+mod clock;
+mod error;
+mod limited;
+mod types;
+
+pub use arm::{
+    Arm, ArmCommand, ArmInfo, ArmState, CommandMode, CommandModes, JointLimits, Lifecycle,
+};
+pub use camera::{Camera, CameraInfo, GrayFrame};
+pub use clock::{Clock, MonotonicClock, SimClock};
+pub use error::{Error, ErrorKind};
+pub use limited::{Limited, LimitedError};
+pub use types::{
+    Backend, CartesianWaypoint, JointVec, N_JOINTS, PlanarPose, SpatialPose, TimestampNs, Vec3,
+};

@@ -1,0 +1,1 @@
+//! The rapier simulator backend.

@@ -1,0 +1,2 @@
+//! The slp application: the CLI's commands as library functions, so the integration tests in
+//! `tests/` drive exactly what the binary runs.

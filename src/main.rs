@@ -1,0 +1,2 @@
+//! `slp`: the command-line entry point.
+fn main() {}
