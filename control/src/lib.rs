@@ -1,1 +1,10 @@
-//! Robot model, kinematics, interpolation and the control loop.
+//! Control for slp: the robot model loaded from URDF ([`model`]), forward and inverse kinematics,
+//! the Cartesian interpolator, the PD joint loop as a pure allocation-free `step`, and the
+//! fixed-rate runner that owns the control thread.
+//!
+//! This crate knows nothing of rapier or iceoryx2: it drives any [`slp_hal::Arm`] through the hal
+//! traits, with time from an injected [`slp_hal::Clock`].
+
+pub mod model;
+
+pub use model::{ModelError, RobotModel};
