@@ -5,6 +5,12 @@
 //! This crate knows nothing of rapier or iceoryx2: it drives any [`slp_hal::Arm`] through the hal
 //! traits, with time from an injected [`slp_hal::Clock`].
 
+pub mod interpolator;
 pub mod model;
+pub mod pd;
 
+pub use interpolator::{
+    CartesianReference, Interpolator, MAX_WAYPOINTS, Trajectory, TrajectoryError,
+};
 pub use model::{ModelError, RobotModel};
+pub use pd::{PdGains, PdLoop};
