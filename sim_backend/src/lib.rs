@@ -1,1 +1,2 @@
 //! The rapier simulator backend.
+pub mod scenario;
