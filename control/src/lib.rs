@@ -6,11 +6,13 @@
 //! traits, with time from an injected [`slp_hal::Clock`].
 
 pub mod interpolator;
+pub mod kinematics;
 pub mod model;
 pub mod pd;
 
 pub use interpolator::{
     CartesianReference, Interpolator, MAX_WAYPOINTS, Trajectory, TrajectoryError,
 };
+pub use kinematics::{ChainFrames, Kinematics};
 pub use model::{ModelError, RobotModel};
 pub use pd::{PdGains, PdLoop};
