@@ -9,6 +9,7 @@ pub mod interpolator;
 pub mod kinematics;
 pub mod model;
 pub mod pd;
+pub mod rt;
 
 pub use interpolator::{
     CartesianReference, Interpolator, MAX_WAYPOINTS, Trajectory, TrajectoryError,
