@@ -5,6 +5,7 @@
 //! This crate knows nothing of rapier or iceoryx2: it drives any [`slp_hal::Arm`] through the hal
 //! traits, with time from an injected [`slp_hal::Clock`].
 
+pub mod ik;
 pub mod interpolator;
 pub mod kinematics;
 pub mod model;
@@ -14,6 +15,7 @@ pub mod rt;
 pub use interpolator::{
     CartesianReference, Interpolator, MAX_WAYPOINTS, Trajectory, TrajectoryError,
 };
+pub use ik::{IkConfig, IkError, IkSolution, IkSolver, IkTarget};
 pub use kinematics::{ChainFrames, Kinematics};
 pub use model::{ModelError, RobotModel};
 pub use pd::{PdGains, PdLoop};
