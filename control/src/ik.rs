@@ -12,7 +12,7 @@
 
 use core::f64::consts::PI;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
 use slp_hal::{JointVec, N_JOINTS};
 
 use crate::kinematics::{Chain, Kinematics, Matrix3x7, lowest_of, tilt_of};
@@ -82,8 +82,14 @@ pub struct IkConfig {
     pub global_null_gain: f64,
     /// Largest null-space step per iteration in [`IkSolver::solve_global`], rad.
     pub global_null_step_rad: f64,
-    /// Weight of the tilt cost `1 - cos(tilt)`.
+    /// Weight of the tilt cost `1 - cos(tilt)` in the null-space gradient.
     pub tilt_weight: f64,
+    /// Fraction of the tool axis' horizontal part the prioritised tilt task removes per
+    /// iteration (0 disables the task and leaves tilt to the gradient alone).
+    pub tilt_task_gain: f64,
+    /// Damping of the tilt task's pseudo-inverse (dimensionless): where the position leaves no
+    /// freedom to tilt, the task fades instead of blowing up.
+    pub tilt_task_damping: f64,
     /// Weight of the joint-limit cost `sum (margin - distance to limit)^2` inside the margin.
     pub limit_weight: f64,
     /// Joints closer than this to a limit are pushed away, rad.
@@ -116,6 +122,8 @@ impl Default for IkConfig {
             global_null_gain: 0.5,
             global_null_step_rad: 0.1,
             tilt_weight: 1.0,
+            tilt_task_gain: 0.5,
+            tilt_task_damping: 0.05,
             limit_weight: 2.0,
             limit_margin_rad: 0.2,
             table_weight: 50.0,
@@ -480,16 +488,16 @@ impl IkSolver {
             }
         }
         let err = (target.position_m - c.pusher).norm();
-        if !(err <= self.cfg.tolerance_m) {
+        if err > self.cfg.tolerance_m {
             return Some(("position error", err, self.cfg.tolerance_m));
         }
         let tilt = tilt_of(&c.tool_z);
-        if !(tilt <= self.cfg.tilt_cone_rad) {
+        if tilt > self.cfg.tilt_cone_rad {
             return Some((TILT, tilt, self.cfg.tilt_cone_rad));
         }
         let low = lowest_of(c);
         let floor = self.cfg.table_z_m + self.cfg.link_clearance_m;
-        if !(low >= floor) {
+        if low < floor {
             return Some((LINK_BELOW_TABLE, low, floor));
         }
         let sphere_floor = self.cfg.table_z_m + self.kin.pusher_radius_m();
@@ -700,13 +708,28 @@ impl IkSolver {
                 task *= self.cfg.max_step_rad / n;
             }
             let z = -gains.gain * grad.component_mul(&free);
-            let mut null = z - j_pinv * (j * z);
+            let n1 = SMatrix::<f64, N_JOINTS, N_JOINTS>::identity() - j_pinv * j;
+            let mut null = n1 * z;
+            let mut cancel = JointVec::zeros();
+            if gains.max_step_rad > 0.0
+                && self.cfg.tilt_task_gain > 0.0
+                && let Some((m_pinv, j2, e2)) = self.tilt_task(c, &free, &n1)
+            {
+                // The drift (gradient and tilt correction) is rate-limited; cancelling the
+                // rotation the position step would cause is not, since it scales with that step.
+                null += m_pinv * (e2 - j2 * null);
+                cancel = -(m_pinv * (j2 * task));
+                let cn = cancel.norm();
+                if cn > self.cfg.max_step_rad {
+                    cancel *= self.cfg.max_step_rad / cn;
+                }
+            }
             let nn = null.norm();
             if nn > gains.max_step_rad {
                 null *= gains.max_step_rad / nn;
             }
             null_norm = null.norm();
-            dq = task + null;
+            dq = task + cancel + null;
             let mut locked_any = false;
             for i in 0..N_JOINTS {
                 let next = q[i] + dq[i];
@@ -726,6 +749,47 @@ impl IkSolver {
         } else {
             (*q, 0.0)
         }
+    }
+
+    /// The second-priority task: turn the tool z axis towards world -z inside the null space of
+    /// the position task (task-priority resolution, Nakamura 1987: `dq2 = (J2 N1)# (e2 - J2
+    /// dq1)`). A gradient in the null space alone is too weak for this: the minimum-norm position
+    /// step rotates the tool as the target moves, and the term `- J2 dq1` cancels exactly that.
+    /// `J2` holds the horizontal components of `axis_i x z_tool`, `e2` a fraction of the tool
+    /// axis' horizontal part. Returns `((J2 N1)#, J2, e2)`.
+    #[allow(clippy::type_complexity)]
+    fn tilt_task(
+        &self,
+        c: &Chain,
+        free: &JointVec,
+        n1: &SMatrix<f64, N_JOINTS, N_JOINTS>,
+    ) -> Option<(
+        SMatrix<f64, N_JOINTS, 2>,
+        SMatrix<f64, 2, N_JOINTS>,
+        Vector2<f64>,
+    )> {
+        let t = c.tool_z;
+        let horiz = t.xy();
+        let h = horiz.norm();
+        // Pointing up (or sideways) the horizontal part no longer measures tilt: push it towards
+        // horizontal at unit rate; straight up is a singular point left to the gradient.
+        let e2 = if t.z < 0.0 {
+            -self.cfg.tilt_task_gain * horiz
+        } else if h > 1e-6 {
+            -horiz / h
+        } else {
+            return None;
+        };
+        let mut j2 = SMatrix::<f64, 2, N_JOINTS>::zeros();
+        for i in 0..N_JOINTS {
+            let d = c.axis[i].cross(&t) * free[i];
+            j2[(0, i)] = d.x;
+            j2[(1, i)] = d.y;
+        }
+        let m = j2 * n1;
+        let mmt = m * m.transpose() + Matrix2::identity() * self.cfg.tilt_task_damping.powi(2);
+        let inv = mmt.try_inverse()?;
+        Some((m.transpose() * inv, j2, e2))
     }
 
     /// Gradient of the secondary cost at `q`. Analytic: a world direction `d` carried by the

@@ -33,9 +33,13 @@ fn dh_pusher(q: &JointVec) -> Isometry3<f64> {
 }
 
 fn limits_q() -> impl Strategy<Value = JointVec> {
-    let lim = [3.1415, 1.97, 3.1415, 1.97, 3.1415, 1.97, 3.1415];
-    lim.map(|l| -l..l)
-        .prop_map(|a| JointVec::from_column_slice(&a))
+    // Uniform over the model's limits (the ones in lwa3-hardware.md).
+    prop::array::uniform7(0.0f64..1.0).prop_map(|u| {
+        let lim = RobotModel::lwa3().unwrap().limits;
+        JointVec::from_fn(|i, _| {
+            lim.pos_min_rad[i] + u[i] * (lim.pos_max_rad[i] - lim.pos_min_rad[i])
+        })
+    })
 }
 
 #[test]
@@ -221,8 +225,13 @@ fn local_tracking_converges_within_three_iterations_per_tick() {
             q = sol.q;
             assert!(s.kinematics().limits().contains(&q));
         }
+        // The tracker keeps the tool as low as a cold solve at the end point would.
         let tilt = s.kinematics().tool_tilt_rad(&q);
-        assert!(tilt <= s.config().tilt_cone_rad, "{a} -> {b}: tilt {tilt}");
+        let best = s.solve_global(&IkTarget::at(b), None).unwrap().tilt_rad;
+        assert!(
+            tilt <= best + 0.02,
+            "{a} -> {b}: tilt {tilt}, cold solve {best}"
+        );
         println!("{a} -> {b}: {ticks} ticks, at most {worst} iterations, final tilt {tilt:.3}");
     }
 }
