@@ -1,2 +1,19 @@
-//! The rapier simulator backend.
+//! The simulator backend of slp: a rapier3d world holding the Schunk LWA3 as a multibody built
+//! from the same URDF model the controller uses ([`slp_control::RobotModel`]), the table, the
+//! scenario's boxes with Coulomb friction and the hinges between them ([`Sim`]); the arm behind
+//! the hal [`slp_hal::Arm`] trait ([`SimArm`], stepped in lockstep: one `write` is one physics
+//! step); and scenario files ([`scenario`]).
+//!
+//! It is not a controller, a planner or a perception stack: nothing here decides motion. The
+//! truth accessors ([`Sim::box_pose`], [`Sim::pusher_position_world`], ...) exist for tests,
+//! reports and the camera renderer; the robot's side of the stack must not read them. This is the
+//! only crate of slp that touches rapier; its public API speaks nalgebra and hal types.
+
+mod arm;
+mod error;
 pub mod scenario;
+mod world;
+
+pub use arm::SimArm;
+pub use error::SimError;
+pub use world::{SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};

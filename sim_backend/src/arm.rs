@@ -1,0 +1,161 @@
+//! [`SimArm`]: the simulated LWA3 behind the hal [`Arm`] trait.
+
+use slp_control::RobotModel;
+use slp_hal::{Arm, ArmCommand, ArmInfo, ArmState, CommandMode, JointVec, Lifecycle};
+
+use crate::scenario::Scenario;
+use crate::{Sim, SimConfig, SimError};
+
+/// The simulated arm: owns the [`Sim`] and steps it in lockstep, one physics step per `write`.
+///
+/// Lifecycle, modelled on the LWA3 modules:
+/// - `Unconfigured` → `configure` → `Inactive` (`read` works, `write` does not).
+/// - `Inactive` → `activate` → `Active` (`write` accepted). `deactivate` returns to `Inactive`.
+/// - `halt` from anywhere → `Halted`: motion refused (`write`, `activate` fail with
+///   [`SimError::Halted`]) until `configure` again, like the modules after HALT until RESET.
+///
+/// Outside `Active` the world only advances if the owner steps it through [`SimArm::sim_mut`];
+/// on `deactivate` and `halt` the joints' set-points are frozen, so such steps hold the arm where
+/// it stopped (zero velocity) instead of letting it fall.
+#[derive(Debug)]
+pub struct SimArm {
+    sim: Sim,
+    lifecycle: Lifecycle,
+}
+
+impl SimArm {
+    /// Wraps a built world. The arm starts `Unconfigured`.
+    #[must_use]
+    pub fn new(sim: Sim) -> Self {
+        Self {
+            sim,
+            lifecycle: Lifecycle::Unconfigured,
+        }
+    }
+
+    /// Builds the world (see [`Sim::new`]) and wraps it.
+    ///
+    /// # Errors
+    /// As [`Sim::new`].
+    pub fn build(
+        model: &RobotModel,
+        scenario: &Scenario,
+        cfg: &SimConfig,
+        q_initial: &JointVec,
+    ) -> Result<Self, SimError> {
+        Ok(Self::new(Sim::new(model, scenario, cfg, q_initial)?))
+    }
+
+    /// The world (truth accessors, the clock).
+    #[must_use]
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// The world, mutably (tests, scenario set-up, stepping while not active).
+    pub fn sim_mut(&mut self) -> &mut Sim {
+        &mut self.sim
+    }
+
+    /// Gives the world back.
+    #[must_use]
+    pub fn into_sim(self) -> Sim {
+        self.sim
+    }
+
+    /// Holds every joint where it is: one physics step with zero velocity command (the servo
+    /// set-points stay put).
+    fn hold(&mut self) {
+        self.sim.step(&JointVec::zeros());
+    }
+}
+
+impl Arm for SimArm {
+    type Error = SimError;
+
+    fn info(&self) -> &ArmInfo {
+        self.sim.info()
+    }
+
+    fn lifecycle(&self) -> Lifecycle {
+        self.lifecycle
+    }
+
+    fn configure(&mut self) -> Result<(), SimError> {
+        match self.lifecycle {
+            Lifecycle::Active => Err(SimError::InvalidState {
+                operation: "configure",
+                state: self.lifecycle,
+            }),
+            Lifecycle::Unconfigured | Lifecycle::Inactive | Lifecycle::Halted => {
+                self.lifecycle = Lifecycle::Inactive;
+                Ok(())
+            }
+        }
+    }
+
+    fn activate(&mut self) -> Result<(), SimError> {
+        match self.lifecycle {
+            Lifecycle::Inactive | Lifecycle::Active => {
+                self.lifecycle = Lifecycle::Active;
+                Ok(())
+            }
+            Lifecycle::Halted => Err(SimError::Halted {
+                operation: "activate",
+            }),
+            Lifecycle::Unconfigured => Err(SimError::InvalidState {
+                operation: "activate",
+                state: self.lifecycle,
+            }),
+        }
+    }
+
+    fn deactivate(&mut self) -> Result<(), SimError> {
+        if self.lifecycle == Lifecycle::Active {
+            // One step at zero velocity: the joints stop at their set-points.
+            self.hold();
+            self.lifecycle = Lifecycle::Inactive;
+        }
+        Ok(())
+    }
+
+    fn halt(&mut self) -> Result<(), SimError> {
+        if self.lifecycle == Lifecycle::Active {
+            self.hold();
+        }
+        self.lifecycle = Lifecycle::Halted;
+        Ok(())
+    }
+
+    fn read(&mut self, state: &mut ArmState) -> Result<(), SimError> {
+        if self.lifecycle == Lifecycle::Unconfigured {
+            return Err(SimError::InvalidState {
+                operation: "read",
+                state: self.lifecycle,
+            });
+        }
+        self.sim.joint_state(state);
+        Ok(())
+    }
+
+    fn write(&mut self, command: &ArmCommand) -> Result<(), SimError> {
+        match self.lifecycle {
+            Lifecycle::Active => {}
+            Lifecycle::Halted => return Err(SimError::Halted { operation: "write" }),
+            state => {
+                return Err(SimError::InvalidState {
+                    operation: "write",
+                    state,
+                });
+            }
+        }
+        if command.mode != CommandMode::Velocity {
+            return Err(SimError::UnsupportedMode { mode: command.mode });
+        }
+        if let Some(joint) = command.first_non_finite_joint() {
+            return Err(SimError::NotANumber { joint });
+        }
+        self.sim.step(&command.qd_rad_s);
+        Ok(())
+    }
+}

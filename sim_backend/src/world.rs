@@ -1,0 +1,916 @@
+//! The rapier3d world: the table, the LWA3 as a multibody built from the [`RobotModel`], the
+//! scenario's boxes and hinges.
+//!
+//! # Numbers
+//! rapier3d is built here in its default single precision (`f32`); its public math is glam (via
+//! parry). slp's math stays in nalgebra `f64`: this module converts at its boundary and nowhere
+//! else. Joint angles read back are therefore `f32` values widened to `f64` (resolution about
+//! 2.4e-7 rad at pi).
+//!
+//! # Contact layout of a box
+//! Each box is one dynamic body carrying three kinds of collider, separated by collision groups:
+//! - **support points**: an `n x n` grid ([`SimConfig::support_grid`], default 4) of 2 mm
+//!   spheres whose lowest points lie on the box's bottom face, at the centres of `n x n` equal
+//!   cells of the footprint. They are the only part of a box that touches the table. Equal cells
+//!   give equal weights, so the grid is the midpoint-rule quadrature of a uniform pressure
+//!   distribution: the Coulomb model the planner uses with the same points
+//!   ([`Sim::support_points_body`]) sees the same friction force and moment. 4 x 4 is chosen
+//!   because the frictional moment of a uniform square patch (the mean of |r|) is within about
+//!   2 % of the continuous value (3 x 3: about 5 %; 5 x 5: about 1 %), while 16 contacts a box
+//!   keeps three boxes at 48 table contacts; support never collapses to the four corners.
+//! - **side cuboid for boxes**: the box raised by 1 mm (so it never touches the table), colliding
+//!   only with other boxes' side cuboids.
+//! - **side cuboid for the pusher**: the same cuboid again, colliding only with the pusher
+//!   sphere and stem. A second collider lets box-box and pusher-box friction differ.
+//!
+//! # Friction
+//! rapier combines two colliders' coefficients with the higher-priority rule of the two
+//! (`Average < Min < Multiply < Max`). The table and the pusher-side cuboids use [`TABLE_FRICTION`]
+//! (a high coefficient) with `Min`; support spheres carry the box's scenario `friction`, the pusher
+//! sphere and stem [`SimConfig::pusher_box_friction`], the box-box cuboids
+//! [`SimConfig::box_box_friction`]. Hence effective box-table = `min(friction, 10)` = `friction`,
+//! pusher-box = `pusher_box_friction`, box-box = `Average(bb, bb)` = `box_box_friction`. Rapier's
+//! `FrictionModel::Coulomb` (one friction cone per contact point) is used. Restitution is 0.
+//!
+//! # Arm
+//! Base fixed at the world origin; link `i` is a dynamic body at the model's link frame, with the
+//! URDF mass and inertia (link 7 also carries the pusher link's). Joints are revolute multibody
+//! joints with the URDF limits. Each joint is driven like an LWA3 module in velocity mode: the
+//! module integrates the velocity command into a set-point `q_ref` and servoes to it (rapier
+//! motor: target velocity = command, target position = `q_ref`, acceleration-based gains
+//! `omega^2` and `2 omega` with `omega = 2 pi servo_bandwidth_hz`, torque saturated at the URDF
+//! effort limit). `q_ref` is kept within [`SimConfig::max_following_error_rad`] of the measured
+//! angle (anti-windup, like the module's following-error window) and within the joint limits.
+//! Only the pusher link has colliders (sphere, radius from the scenario, and the URDF stem); the
+//! arm's other links collide with nothing.
+
+use nalgebra::{DMatrix, Isometry3, Matrix3, SMatrix, UnitQuaternion, Vector3};
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::prelude::{
+    CoefficientCombineRule, ColliderBuilder, ColliderHandle, FrictionModel, GenericJointBuilder,
+    Group, InteractionGroups, InteractionTestMode, JointAxesMask, JointAxis, MassProperties,
+    MotorModel, MultibodyIndex, PhysicsWorld, RevoluteJointBuilder, RigidBodyBuilder,
+    RigidBodyHandle,
+};
+use slp_control::RobotModel;
+use slp_hal::{
+    ArmInfo, ArmState, Clock, CommandModes, JointLimits, JointVec, N_JOINTS, PlanarPose, SimClock,
+    TimestampNs,
+};
+
+use crate::SimError;
+use crate::scenario::Scenario;
+
+/// Friction coefficient of the table and of the pusher-side box cuboids; combined with `Min`, it
+/// lets the other collider's coefficient through unchanged (any scenario friction is <= 2).
+pub const TABLE_FRICTION: f64 = 10.0;
+
+/// Height by which a box's side cuboids are raised above its bottom face, so only the support
+/// spheres touch the table, metres.
+pub const SIDE_LIFT_M: f64 = 0.001;
+
+/// Largest radius of a support sphere, metres.
+pub const SUPPORT_SPHERE_RADIUS_M: f64 = 0.002;
+
+const G_TABLE: Group = Group::GROUP_1;
+const G_SUPPORT: Group = Group::GROUP_2;
+const G_BOX_SIDE: Group = Group::GROUP_3;
+const G_BOX_PUSH: Group = Group::GROUP_4;
+const G_PUSHER: Group = Group::GROUP_5;
+const G_STEM: Group = Group::GROUP_6;
+
+fn groups(member: Group, filter: Group) -> InteractionGroups {
+    InteractionGroups::new(member, filter, InteractionTestMode::And)
+}
+
+/// Simulator settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// Physics and control rate, Hz. One control tick is one physics step. Default 1000.
+    pub rate_hz: f64,
+    /// Effective Coulomb coefficient between the pusher (sphere and stem) and a box. Default 0.2:
+    /// a smooth steel or plastic ball on cardboard or wood is about 0.2 to 0.3; the planner's
+    /// push model assumes this is known and small.
+    pub pusher_box_friction: f64,
+    /// Effective Coulomb coefficient between two boxes. Default 0.3.
+    pub box_box_friction: f64,
+    /// Support points along each side of a box's bottom face (`n x n` in all). Default 4; see
+    /// the module docs for why.
+    pub support_grid: usize,
+    /// rapier solver iterations (substeps) per step. Default 4.
+    pub solver_iterations: usize,
+    /// Bandwidth of each joint's servo, Hz: rapier acceleration-based gains `omega^2`, `2 omega`
+    /// per joint. Default 200: the joints are coupled through the arm's mass matrix, so the
+    /// slowest closed-loop mode is well below this (measured: a 0.3 rad/s step settles within
+    /// 1 % in about 30 ms; at 50 Hz it rings at about 25 Hz for 100 ms).
+    pub servo_bandwidth_hz: f64,
+    /// Largest lead of a joint's integrated set-point over its measured angle, rad (anti-windup
+    /// when a joint is blocked or saturated). Default 0.05.
+    pub max_following_error_rad: f64,
+    /// rapier's length unit, metres: scales its contact slop (0.5 % of it) and prediction
+    /// distance (2 %). Default 0.1, so boxes sink at most about 0.5 mm into the table.
+    pub length_unit_m: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            pusher_box_friction: 0.2,
+            box_box_friction: 0.3,
+            support_grid: 4,
+            solver_iterations: 4,
+            servo_bandwidth_hz: 200.0,
+            max_following_error_rad: 0.05,
+            length_unit_m: 0.1,
+        }
+    }
+}
+
+impl SimConfig {
+    fn validate(&self) -> Result<(), SimError> {
+        let bad = |field, value, expected| SimError::BadConfig {
+            field,
+            value,
+            expected,
+        };
+        if !(self.rate_hz.is_finite() && self.rate_hz >= 10.0 && self.rate_hz <= 100_000.0) {
+            return Err(bad("rate_hz", self.rate_hz, "in [10, 100000] Hz"));
+        }
+        for (field, v) in [
+            ("pusher_box_friction", self.pusher_box_friction),
+            ("box_box_friction", self.box_box_friction),
+        ] {
+            if !(v.is_finite() && (0.0..=2.0).contains(&v)) {
+                return Err(bad(field, v, "in [0, 2]"));
+            }
+        }
+        if !(1..=16).contains(&self.support_grid) {
+            return Err(bad("support_grid", self.support_grid as f64, "in 1..=16"));
+        }
+        if !(1..=64).contains(&self.solver_iterations) {
+            return Err(bad(
+                "solver_iterations",
+                self.solver_iterations as f64,
+                "in 1..=64",
+            ));
+        }
+        if !(self.servo_bandwidth_hz.is_finite() && self.servo_bandwidth_hz > 0.0) {
+            return Err(bad(
+                "servo_bandwidth_hz",
+                self.servo_bandwidth_hz,
+                "positive",
+            ));
+        }
+        if !(self.max_following_error_rad.is_finite() && self.max_following_error_rad > 0.0) {
+            return Err(bad(
+                "max_following_error_rad",
+                self.max_following_error_rad,
+                "positive",
+            ));
+        }
+        if !(self.length_unit_m.is_finite() && self.length_unit_m > 0.0) {
+            return Err(bad("length_unit_m", self.length_unit_m, "positive"));
+        }
+        Ok(())
+    }
+}
+
+/// One simulated box.
+#[derive(Debug, Clone)]
+struct SimBox {
+    body: RigidBodyHandle,
+    support_body: Vec<[f64; 2]>,
+}
+
+fn v3(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+fn rot(q: &UnitQuaternion<f64>) -> Rotation {
+    Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize()
+}
+
+fn pose(t: &Isometry3<f64>) -> Pose {
+    Pose::from_parts(v3(&t.translation.vector), rot(&t.rotation))
+}
+
+fn mat3(m: &Matrix3<f64>) -> rapier3d::math::Matrix {
+    rapier3d::math::Matrix::from_cols(
+        Vector::new(m[(0, 0)] as f32, m[(1, 0)] as f32, m[(2, 0)] as f32),
+        Vector::new(m[(0, 1)] as f32, m[(1, 1)] as f32, m[(2, 1)] as f32),
+        Vector::new(m[(0, 2)] as f32, m[(1, 2)] as f32, m[(2, 2)] as f32),
+    )
+}
+
+/// Mass, com (in the body frame) and inertia about the com in body axes.
+struct Inertial {
+    mass: f64,
+    com: Vector3<f64>,
+    inertia: Matrix3<f64>,
+}
+
+impl Inertial {
+    fn from_link(t_body_com: &Isometry3<f64>, mass: f64, inertia_com: &Matrix3<f64>) -> Self {
+        let r = t_body_com.rotation.to_rotation_matrix();
+        Self {
+            mass,
+            com: t_body_com.translation.vector,
+            inertia: r.matrix() * inertia_com * r.matrix().transpose(),
+        }
+    }
+
+    /// The sum of two rigidly joined bodies (parallel axis theorem).
+    fn combine(&self, other: &Self) -> Self {
+        let mass = self.mass + other.mass;
+        if mass <= 0.0 {
+            return Self {
+                mass: 0.0,
+                com: Vector3::zeros(),
+                inertia: Matrix3::zeros(),
+            };
+        }
+        let com = (self.com * self.mass + other.com * other.mass) / mass;
+        let shifted = |p: &Self| {
+            let d = p.com - com;
+            p.inertia + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * p.mass
+        };
+        Self {
+            mass,
+            com,
+            inertia: shifted(self) + shifted(other),
+        }
+    }
+
+    fn mass_properties(&self) -> MassProperties {
+        // rapier needs a non-zero mass for a dynamic multibody link.
+        let mass = self.mass.max(1e-3);
+        let inertia = if self.inertia.trace() > 0.0 {
+            self.inertia
+        } else {
+            Matrix3::identity() * 1e-6
+        };
+        MassProperties::with_inertia_matrix(v3(&self.com), mass as f32, mat3(&inertia))
+    }
+}
+
+fn axis_rotation(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
+    // The rotation taking rapier's joint axis (local X) to the URDF axis.
+    UnitQuaternion::rotation_between(&Vector3::x(), axis).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), core::f64::consts::PI)
+    })
+}
+
+/// The simulated world: table, arm and boxes, stepped in lockstep with the control loop.
+///
+/// # Real-time
+/// [`Sim::step`], [`Sim::joint_state`] and the truth accessors that return fixed-size values do
+/// not allocate in slp's code. rapier itself allocates inside its pipeline every step (it
+/// re-creates the multibody's LU factorisation and solver workspaces): this is the simulator,
+/// not the controller, and the cost is inside the measured step time.
+///
+/// # Determinism
+/// Bodies, colliders and joints are inserted in a fixed order, rapier's hash maps use a fixed
+/// hasher, rapier is built without its `parallel` feature, and no wall-clock time is read:
+/// identical inputs give bit-identical states on the same build and machine.
+pub struct Sim {
+    world: PhysicsWorld,
+    clock: SimClock,
+    period_ns: TimestampNs,
+    dt_s: f64,
+    info: ArmInfo,
+    multibody: MultibodyIndex,
+    /// Multibody link id of joint `i`'s child link.
+    link_ids: [usize; N_JOINTS],
+    /// Generalized-coordinate index (dof) of joint `i`.
+    dofs: [usize; N_JOINTS],
+    link_bodies: [RigidBodyHandle; N_JOINTS],
+    pusher_collider: ColliderHandle,
+    pusher_in_flange: Vector,
+    boxes: Vec<SimBox>,
+    q_ref: [f64; N_JOINTS],
+    stiffness: f32,
+    damping: f32,
+    max_following_error_rad: f64,
+    /// Generalized velocities before the last step, indexed by dof.
+    qd_before: [f32; N_JOINTS],
+    /// Joint angles before the last step, by joint.
+    q_before: [f64; N_JOINTS],
+    /// Measured joint rates of the last step, by joint.
+    qd_meas: [f64; N_JOINTS],
+    effort_nm: [f64; N_JOINTS],
+    scratch_minv: DMatrix<f32>,
+}
+
+impl core::fmt::Debug for Sim {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Sim")
+            .field("time_ns", &self.time_ns())
+            .field("period_ns", &self.period_ns)
+            .field("num_boxes", &self.boxes.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Sim {
+    /// Builds the world for `scenario` with the arm at `q_initial` (zero velocity).
+    ///
+    /// # Errors
+    /// [`SimError::BadConfig`] for an out-of-range `cfg`, [`SimError::BadInitialJoint`] for a
+    /// `q_initial` outside the limits, [`SimError::BadBox`] / [`SimError::BadHinge`] for a
+    /// scenario the simulator cannot build, [`SimError::Multibody`] if rapier refuses a joint.
+    pub fn new(
+        model: &RobotModel,
+        scenario: &Scenario,
+        cfg: &SimConfig,
+        q_initial: &JointVec,
+    ) -> Result<Self, SimError> {
+        cfg.validate()?;
+        for i in 0..N_JOINTS {
+            let q = q_initial[i];
+            if !(q.is_finite()
+                && q >= model.limits.pos_min_rad[i]
+                && q <= model.limits.pos_max_rad[i])
+            {
+                return Err(SimError::BadInitialJoint { joint: i, value: q });
+            }
+        }
+        let dt_s = 1.0 / cfg.rate_hz;
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        let ip = &mut world.integration_parameters;
+        ip.dt = dt_s as f32;
+        ip.num_solver_iterations = cfg.solver_iterations;
+        ip.length_unit = cfg.length_unit_m as f32;
+        ip.friction_model = FrictionModel::Coulomb;
+
+        // --- The arm. Link frames at q_initial by the model's own chain.
+        let omega = 2.0 * core::f64::consts::PI * cfg.servo_bandwidth_hz;
+        let stiffness = (omega * omega) as f32;
+        let damping = (2.0 * omega) as f32;
+        let base = world.insert_body(RigidBodyBuilder::fixed());
+        let mut t_world_link = Isometry3::identity();
+        let mut parent = base;
+        let mut link_bodies = [base; N_JOINTS];
+        for i in 0..N_JOINTS {
+            let j = &model.joints[i];
+            t_world_link = t_world_link
+                * j.t_parent_joint
+                * UnitQuaternion::from_axis_angle(&j.axis, q_initial[i]);
+            let link = &model.links[i + 1];
+            let mut inertial =
+                Inertial::from_link(&link.t_link_com, link.mass_kg, &link.inertia_kg_m2);
+            if i == N_JOINTS - 1 {
+                let p = &model.pusher.inertia;
+                let t_flange_com = model.pusher.t_flange_pusher * p.t_link_com;
+                inertial = inertial.combine(&Inertial::from_link(
+                    &t_flange_com,
+                    p.mass_kg,
+                    &p.inertia_kg_m2,
+                ));
+            }
+            let body = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(pose(&t_world_link))
+                    .additional_mass_properties(inertial.mass_properties())
+                    .can_sleep(false),
+            );
+            link_bodies[i] = body;
+            let r_a = axis_rotation(j.axis.as_ref());
+            let frame1 = Isometry3::from_parts(
+                j.t_parent_joint.translation,
+                j.t_parent_joint.rotation * r_a,
+            );
+            let frame2 = Isometry3::from_parts(nalgebra::Translation3::identity(), r_a);
+            let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .local_frame1(pose(&frame1))
+                .local_frame2(pose(&frame2))
+                .limits(
+                    JointAxis::AngX,
+                    [
+                        model.limits.pos_min_rad[i] as f32,
+                        model.limits.pos_max_rad[i] as f32,
+                    ],
+                )
+                .motor_model(JointAxis::AngX, MotorModel::AccelerationBased)
+                .set_motor(
+                    JointAxis::AngX,
+                    q_initial[i] as f32,
+                    0.0,
+                    stiffness,
+                    damping,
+                )
+                .motor_max_force(JointAxis::AngX, model.limits.effort_max_nm[i] as f32)
+                .contacts_enabled(false)
+                .build();
+            world
+                .insert_multibody_joint(parent, body, joint)
+                .ok_or(SimError::Multibody { joint: i })?;
+            parent = body;
+        }
+        let last = link_bodies[N_JOINTS - 1];
+        let t_flange_pusher = model.pusher.t_flange_pusher;
+        let pusher_in_flange = v3(&t_flange_pusher.translation.vector);
+        let pusher_friction = cfg.pusher_box_friction as f32;
+        let pusher_collider = world.insert_collider(
+            ColliderBuilder::ball(scenario.pusher.radius_m as f32)
+                .position(pose(&t_flange_pusher))
+                .density(0.0)
+                .friction(pusher_friction)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .collision_groups(groups(G_PUSHER, G_TABLE | G_BOX_PUSH)),
+            Some(last),
+        );
+        if let Some(stem) = &model.pusher.stem {
+            // parry's cylinder axis is local y; the URDF's is local z.
+            let y_to_z =
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), core::f64::consts::FRAC_PI_2);
+            let t = t_flange_pusher * stem.t_pusher_stem * y_to_z;
+            world.insert_collider(
+                ColliderBuilder::cylinder((0.5 * stem.length_m) as f32, stem.radius_m as f32)
+                    .position(pose(&t))
+                    .density(0.0)
+                    .friction(pusher_friction)
+                    .friction_combine_rule(CoefficientCombineRule::Min)
+                    .collision_groups(groups(G_STEM, G_BOX_PUSH)),
+                Some(last),
+            );
+        }
+
+        // Multibody bookkeeping, then teleport to q_initial in joint coordinates.
+        let link_id = world
+            .multibody_joints
+            .rigid_body_link(last)
+            .copied()
+            .ok_or(SimError::Multibody {
+                joint: N_JOINTS - 1,
+            })?;
+        let multibody = link_id.multibody;
+        let mut link_ids = [0; N_JOINTS];
+        for (i, b) in link_bodies.iter().enumerate() {
+            link_ids[i] = world
+                .multibody_joints
+                .rigid_body_link(*b)
+                .map(|l| l.id)
+                .ok_or(SimError::Multibody { joint: i })?;
+        }
+        let mut dofs = [0; N_JOINTS];
+        {
+            let mb = world
+                .multibody_joints
+                .get_multibody_mut(multibody)
+                .ok_or(SimError::Multibody { joint: 0 })?;
+            // Collapses the fixed root's free joint so the multibody has exactly 7 dofs.
+            mb.forward_kinematics(&world.bodies, true);
+            if mb.ndofs() != N_JOINTS {
+                return Err(SimError::Multibody { joint: 0 });
+            }
+            let mut disp = [0.0f32; N_JOINTS];
+            for i in 0..N_JOINTS {
+                let l = mb
+                    .link(link_ids[i])
+                    .ok_or(SimError::Multibody { joint: i })?;
+                dofs[i] = l.assembly_id();
+                if dofs[i] >= N_JOINTS {
+                    return Err(SimError::Multibody { joint: i });
+                }
+                disp[dofs[i]] = q_initial[i] as f32;
+            }
+            mb.apply_displacements(&disp);
+            mb.generalized_velocity_mut().fill(0.0);
+            // No passive joint damping: the servo is the only joint torque.
+            mb.damping_mut().fill(0.0);
+            mb.forward_kinematics(&world.bodies, false);
+            mb.update_rigid_bodies(&mut world.bodies, false);
+        }
+
+        // --- The table: a large fixed slab whose top is z = 0.
+        let table =
+            world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)));
+        world.insert_collider(
+            ColliderBuilder::cuboid(5.0, 5.0, 0.05)
+                .friction(TABLE_FRICTION as f32)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .collision_groups(groups(G_TABLE, G_SUPPORT | G_PUSHER)),
+            Some(table),
+        );
+
+        // --- Boxes.
+        let n = cfg.support_grid;
+        let mut boxes = Vec::with_capacity(scenario.boxes.len());
+        for (bi, b) in scenario.boxes.iter().enumerate() {
+            let bad = |field, expected| SimError::BadBox {
+                box_index: bi,
+                field,
+                expected,
+            };
+            let [l, w, h] = b.size_m;
+            let usable = l.is_finite()
+                && w.is_finite()
+                && h.is_finite()
+                && l > 0.0
+                && w > 0.0
+                && h > SIDE_LIFT_M + 1e-4;
+            if !usable {
+                return Err(bad("size", "finite, positive, height above 1.1 mm"));
+            }
+            if !(b.mass_kg.is_finite() && b.mass_kg > 0.0) {
+                return Err(bad("mass", "finite and positive"));
+            }
+            if !(b.friction.is_finite() && b.friction > 0.0 && b.friction <= TABLE_FRICTION) {
+                return Err(bad("friction", "in (0, 10]"));
+            }
+            if !b.start.is_finite() {
+                return Err(bad("start", "finite"));
+            }
+            let m = b.mass_kg;
+            let inertia = Vector::new(
+                (m * (w * w + h * h) / 12.0) as f32,
+                (m * (l * l + h * h) / 12.0) as f32,
+                (m * (l * l + w * w) / 12.0) as f32,
+            );
+            let body = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(Pose::from_parts(
+                        Vector::new(b.start.x_m as f32, b.start.y_m as f32, (0.5 * h) as f32),
+                        Rotation::from_rotation_z(b.start.theta_rad as f32),
+                    ))
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::ZERO,
+                        m as f32,
+                        inertia,
+                    ))
+                    .can_sleep(false),
+            );
+            let r_s = SUPPORT_SPHERE_RADIUS_M.min(0.5 * l.min(w) / n as f64);
+            let mut support_body = Vec::with_capacity(n * n);
+            for ix in 0..n {
+                for iy in 0..n {
+                    let x = ((ix as f64 + 0.5) / n as f64 - 0.5) * l;
+                    let y = ((iy as f64 + 0.5) / n as f64 - 0.5) * w;
+                    support_body.push([x, y]);
+                    world.insert_collider(
+                        ColliderBuilder::ball(r_s as f32)
+                            .translation(Vector::new(x as f32, y as f32, (-0.5 * h + r_s) as f32))
+                            .density(0.0)
+                            .friction(b.friction as f32)
+                            .friction_combine_rule(CoefficientCombineRule::Average)
+                            .collision_groups(groups(G_SUPPORT, G_TABLE)),
+                        Some(body),
+                    );
+                }
+            }
+            let side_half = Vector::new(
+                (0.5 * l) as f32,
+                (0.5 * w) as f32,
+                (0.5 * (h - SIDE_LIFT_M)) as f32,
+            );
+            let side_z = (0.5 * SIDE_LIFT_M) as f32;
+            world.insert_collider(
+                ColliderBuilder::cuboid(side_half.x, side_half.y, side_half.z)
+                    .translation(Vector::new(0.0, 0.0, side_z))
+                    .density(0.0)
+                    .friction(cfg.box_box_friction as f32)
+                    .friction_combine_rule(CoefficientCombineRule::Average)
+                    .collision_groups(groups(G_BOX_SIDE, G_BOX_SIDE)),
+                Some(body),
+            );
+            world.insert_collider(
+                ColliderBuilder::cuboid(side_half.x, side_half.y, side_half.z)
+                    .translation(Vector::new(0.0, 0.0, side_z))
+                    .density(0.0)
+                    .friction(TABLE_FRICTION as f32)
+                    .friction_combine_rule(CoefficientCombineRule::Min)
+                    .collision_groups(groups(G_BOX_PUSH, G_PUSHER | G_STEM)),
+                Some(body),
+            );
+            boxes.push(SimBox { body, support_body });
+        }
+
+        // --- Hinges: revolute impulse joints about world z at the anchor, at the height of the
+        // lower box's centre; anchors expressed in each box's frame from the start poses.
+        for (hi, hinge) in scenario.hinges.iter().enumerate() {
+            let nb = scenario.boxes.len();
+            let [a, b] = hinge.boxes;
+            for idx in [a, b] {
+                if idx >= nb {
+                    return Err(SimError::BadHinge {
+                        hinge: hi,
+                        box_index: idx,
+                        num_boxes: nb,
+                    });
+                }
+            }
+            if a == b {
+                return Err(SimError::BadHinge {
+                    hinge: hi,
+                    box_index: b,
+                    num_boxes: nb,
+                });
+            }
+            let (sa, sb) = (&scenario.boxes[a], &scenario.boxes[b]);
+            let z_world = 0.5 * sa.size_m[2].min(sb.size_m[2]);
+            let pa = sa.start.inverse_transform_point(hinge.anchor_m);
+            let pb = sb.start.inverse_transform_point(hinge.anchor_m);
+            let joint = RevoluteJointBuilder::new(Vector::Z)
+                .local_anchor1(Vector::new(
+                    pa[0] as f32,
+                    pa[1] as f32,
+                    (z_world - 0.5 * sa.size_m[2]) as f32,
+                ))
+                .local_anchor2(Vector::new(
+                    pb[0] as f32,
+                    pb[1] as f32,
+                    (z_world - 0.5 * sb.size_m[2]) as f32,
+                ))
+                .contacts_enabled(true);
+            world.insert_impulse_joint(boxes[a].body, boxes[b].body, joint);
+        }
+
+        let info = ArmInfo {
+            joint_names: model.joint_names(),
+            limits: JointLimits { ..model.limits },
+            command_modes: CommandModes {
+                velocity: true,
+                position: false,
+            },
+            control_rate_hz: cfg.rate_hz,
+        };
+        let period_ns = info.period_ns();
+        let mut q_ref = [0.0; N_JOINTS];
+        for (i, r) in q_ref.iter_mut().enumerate() {
+            *r = q_initial[i];
+        }
+        Ok(Self {
+            world,
+            clock: SimClock::new(),
+            period_ns,
+            dt_s,
+            info,
+            multibody,
+            link_ids,
+            dofs,
+            link_bodies,
+            pusher_collider,
+            pusher_in_flange,
+            boxes,
+            q_ref,
+            stiffness,
+            damping,
+            max_following_error_rad: cfg.max_following_error_rad,
+            qd_before: [0.0; N_JOINTS],
+            q_before: q_ref,
+            qd_meas: [0.0; N_JOINTS],
+            effort_nm: [0.0; N_JOINTS],
+            scratch_minv: DMatrix::zeros(N_JOINTS, N_JOINTS),
+        })
+    }
+
+    /// The arm's static facts (joint names, limits from the model, velocity mode only, the rate).
+    #[must_use]
+    pub fn info(&self) -> &ArmInfo {
+        &self.info
+    }
+
+    /// The simulated clock; clones share the time, which advances by one period per step.
+    #[must_use]
+    pub fn clock(&self) -> SimClock {
+        self.clock.clone()
+    }
+
+    /// Simulated time, nanoseconds since construction.
+    #[must_use]
+    pub fn time_ns(&self) -> TimestampNs {
+        self.clock.now_ns()
+    }
+
+    /// The step period, nanoseconds (1e9 / rate, rounded).
+    #[must_use]
+    pub fn period_ns(&self) -> TimestampNs {
+        self.period_ns
+    }
+
+    /// Commands the joints' velocities and advances physics by one period.
+    ///
+    /// Each command is clamped to the joint's velocity limit; a non-finite entry is treated as
+    /// zero (the hal wrapper rejects such commands before they get here).
+    ///
+    /// # Real-time
+    /// No allocation in slp's code; rapier allocates inside its pipeline (see [`Sim`]).
+    pub fn step(&mut self, qd_cmd_rad_s: &JointVec) {
+        let dt = self.dt_s;
+        let vmax = self.info.limits.vel_max_rad_s;
+        let lo = self.info.limits.pos_min_rad;
+        let hi = self.info.limits.pos_max_rad;
+        let w = self.max_following_error_rad;
+        let (stiffness, damping) = (self.stiffness, self.damping);
+        let Some(mb) = self
+            .world
+            .multibody_joints
+            .get_multibody_mut(self.multibody)
+        else {
+            return;
+        };
+        for i in 0..N_JOINTS {
+            let c = qd_cmd_rad_s[i];
+            let v = if c.is_finite() {
+                c.clamp(-vmax[i], vmax[i])
+            } else {
+                0.0
+            };
+            let Some(link) = mb.link_mut(self.link_ids[i]) else {
+                continue;
+            };
+            let q = f64::from(link.joint.coords()[3]);
+            self.q_before[i] = q;
+            self.q_ref[i] = (self.q_ref[i] + v * dt)
+                .clamp(q - w, q + w)
+                .clamp(lo[i], hi[i]);
+            link.joint.data.set_motor(
+                JointAxis::AngX,
+                self.q_ref[i] as f32,
+                v as f32,
+                stiffness,
+                damping,
+            );
+        }
+        let qd = mb.generalized_velocity();
+        for d in 0..N_JOINTS {
+            self.qd_before[d] = qd[d];
+        }
+
+        self.world.step();
+        self.clock.advance_ns(self.period_ns);
+        if let Some(mb) = self.world.multibody_joints.get_multibody(self.multibody) {
+            for i in 0..N_JOINTS {
+                if let Some(link) = mb.link(self.link_ids[i]) {
+                    let q = f64::from(link.joint().coords()[3]);
+                    self.qd_meas[i] = (q - self.q_before[i]) / dt;
+                }
+            }
+        }
+        self.update_effort();
+    }
+
+    /// Joint torques of the last step from the multibody's equations of motion:
+    /// `tau = M(q) (qd_after - qd_before - a_free dt) / dt`, where `a_free` is rapier's
+    /// unconstrained generalized acceleration (gravity, Coriolis) and `M` its joint-space mass
+    /// matrix. This is the total torque the joint constraints applied: the servo motor's, plus a
+    /// joint-limit stop's when one is active, plus the pusher's contact forces mapped to the
+    /// joints (J^T f) while it touches something. rapier does not report the multibody motor
+    /// impulses themselves (its solver skips their write-back), so with the pusher in contact
+    /// this differs from the motor torque by J^T f. `M` and `a_free` are those of the step's
+    /// last substep (an O(dt) approximation with several substeps).
+    fn update_effort(&mut self) {
+        let dt = self.dt_s;
+        let Some(mb) = self.world.multibody_joints.get_multibody(self.multibody) else {
+            return;
+        };
+        if mb.ndofs() != N_JOINTS
+            || !mb
+                .inv_augmented_mass()
+                .try_inverse_to(&mut self.scratch_minv)
+        {
+            self.effort_nm = [f64::NAN; N_JOINTS];
+            return;
+        }
+        let mut minv = SMatrix::<f64, N_JOINTS, N_JOINTS>::zeros();
+        for r in 0..N_JOINTS {
+            for c in 0..N_JOINTS {
+                minv[(r, c)] = f64::from(self.scratch_minv[(r, c)]);
+            }
+        }
+        if !minv.try_inverse_mut() {
+            self.effort_nm = [f64::NAN; N_JOINTS];
+            return;
+        }
+        let qd = mb.generalized_velocity();
+        let acc = mb.generalized_acceleration();
+        // Indexed by dof.
+        let mut dv = SMatrix::<f64, N_JOINTS, 1>::zeros();
+        for d in 0..N_JOINTS {
+            dv[d] = (f64::from(qd[d]) - f64::from(self.qd_before[d]) - f64::from(acc[d]) * dt) / dt;
+        }
+        let tau = minv * dv;
+        for i in 0..N_JOINTS {
+            self.effort_nm[i] = tau[self.dofs[i]];
+        }
+    }
+
+    /// Fills `out` with the joints' positions (rapier's multibody joint coordinates), velocities,
+    /// efforts (both below) and the sim time.
+    ///
+    /// Velocity: the joint's rate over the last step, `(q+ - q-) / dt`, like an encoder-difference
+    /// estimate on the modules. rapier's own generalized velocity after a step is the one left by
+    /// its final stabilization pass, which under a stiff servo differs from the rate at which the
+    /// joint actually moved by up to a few percent; the difference is what moved. Its resolution
+    /// is the f32 angle resolution over dt (about 2.4e-4 rad/s near pi at 1 kHz). Zero before the
+    /// first step (the arm starts at rest).
+    ///
+    /// Effort: the joint torque the joint constraints applied during the last step, computed
+    /// from the multibody's equations of motion as `M(q) (qd+ - qd- - a_free dt) / dt`. It is the
+    /// servo's torque (including holding the arm against gravity) plus a limit stop's when one
+    /// is engaged, plus J^T f of the pusher's contacts: rapier does not expose the motor
+    /// impulses of multibody joints. Zero before the first step.
+    ///
+    /// # Real-time
+    /// No allocation.
+    pub fn joint_state(&self, out: &mut ArmState) {
+        out.stamp_ns = self.time_ns();
+        let Some(mb) = self.world.multibody_joints.get_multibody(self.multibody) else {
+            return;
+        };
+        for i in 0..N_JOINTS {
+            if let Some(link) = mb.link(self.link_ids[i]) {
+                out.q_rad[i] = f64::from(link.joint().coords()[3]);
+            }
+            out.qd_rad_s[i] = self.qd_meas[i];
+            out.effort_nm[i] = self.effort_nm[i];
+        }
+    }
+
+    /// Number of boxes.
+    #[must_use]
+    pub fn num_boxes(&self) -> usize {
+        self.boxes.len()
+    }
+
+    /// Box `i`'s true planar pose (its centre's x, y and its yaw).
+    ///
+    /// # Panics
+    /// When `i >= num_boxes()`, like slice indexing.
+    #[must_use]
+    pub fn box_pose(&self, i: usize) -> PlanarPose {
+        let body = &self.world.bodies[self.boxes[i].body];
+        let p = body.position();
+        let q = p.rotation;
+        let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+        PlanarPose::new(
+            f64::from(p.translation.x),
+            f64::from(p.translation.y),
+            f64::from(yaw),
+        )
+    }
+
+    /// Every box's true pose, in scenario order. Allocates.
+    #[must_use]
+    pub fn box_poses(&self) -> Vec<PlanarPose> {
+        (0..self.boxes.len()).map(|i| self.box_pose(i)).collect()
+    }
+
+    /// Box `i`'s centre height above the table, metres (truth; about half its height).
+    ///
+    /// # Panics
+    /// When `i >= num_boxes()`.
+    #[must_use]
+    pub fn box_height_m(&self, i: usize) -> f64 {
+        f64::from(
+            self.world.bodies[self.boxes[i].body]
+                .position()
+                .translation
+                .z,
+        )
+    }
+
+    /// Sets box `i`'s planar velocity (world frame; m/s and rad/s), e.g. to start a slide in a
+    /// test or a scenario set-up. Out-of-range indices are ignored.
+    pub fn set_box_velocity(&mut self, i: usize, v_m_s: [f64; 2], omega_rad_s: f64) {
+        let Some(b) = self.boxes.get(i) else {
+            return;
+        };
+        if let Some(body) = self.world.bodies.get_mut(b.body) {
+            body.set_linvel(Vector::new(v_m_s[0] as f32, v_m_s[1] as f32, 0.0), true);
+            body.set_angvel(Vector::new(0.0, 0.0, omega_rad_s as f32), true);
+        }
+    }
+
+    /// The support points of box `i` in its body frame (x along its length, y along its
+    /// breadth), metres: the centres of `n x n` equal cells of the bottom face, each carrying an
+    /// equal share of the weight. Empty for an out-of-range index. Allocates.
+    #[must_use]
+    pub fn support_points_body(&self, box_index: usize) -> Vec<[f64; 2]> {
+        self.boxes
+            .get(box_index)
+            .map(|b| b.support_body.clone())
+            .unwrap_or_default()
+    }
+
+    /// The pusher sphere's centre in the world frame, from rapier's own pose of the last link
+    /// (a cross-check for slp's forward kinematics).
+    #[must_use]
+    pub fn pusher_position_world(&self) -> Vector3<f64> {
+        let body = &self.world.bodies[self.link_bodies[N_JOINTS - 1]];
+        let p = body.position() * self.pusher_in_flange;
+        Vector3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z))
+    }
+
+    /// The pusher sphere's radius as simulated, metres.
+    #[must_use]
+    pub fn pusher_radius_m(&self) -> f64 {
+        self.world
+            .colliders
+            .get(self.pusher_collider)
+            .and_then(|c| c.shape().as_ball().map(|b| f64::from(b.radius)))
+            .unwrap_or(0.0)
+    }
+}

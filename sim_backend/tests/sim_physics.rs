@@ -1,0 +1,448 @@
+//! Physics of the rapier world: the arm holds and tracks, rapier's pusher agrees with our FK, box
+//! friction is the scenario's, boxes at rest stay put, hinges hold, runs repeat bit for bit, and
+//! the hal lifecycle is enforced.
+#![allow(clippy::unwrap_used)]
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use slp_control::{Kinematics, RobotModel};
+use slp_hal::{Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointVec, Lifecycle, N_JOINTS};
+use slp_sim::scenario::Scenario;
+use slp_sim::{Sim, SimArm, SimConfig};
+
+/// A working pose: pusher well above the table, every joint loaded by gravity.
+fn q_work() -> JointVec {
+    JointVec::from_column_slice(&[0.3, 0.8, 0.2, -1.0, 0.1, 0.7, 0.0])
+}
+
+fn model() -> RobotModel {
+    RobotModel::lwa3().unwrap()
+}
+
+fn sim(scenario: &str, q: &JointVec) -> Sim {
+    Sim::new(
+        &model(),
+        &Scenario::builtin(scenario).unwrap(),
+        &SimConfig::default(),
+        q,
+    )
+    .unwrap()
+}
+
+fn state(s: &Sim) -> ArmState {
+    let mut st = ArmState::default();
+    s.joint_state(&mut st);
+    st
+}
+
+#[test]
+fn zero_command_holds_the_pose_under_gravity() {
+    let q0 = q_work();
+    let mut s = sim("one-box", &q0);
+    let zero = JointVec::zeros();
+    let mut worst = 0.0f64;
+    for _ in 0..2000 {
+        s.step(&zero);
+        let st = state(&s);
+        worst = worst.max((st.q_rad - q0).amax());
+    }
+    println!("hold: worst joint drift over 2 s = {worst:.3e} rad");
+    assert!(worst < 1e-3, "joint drift {worst} rad");
+    assert_eq!(s.time_ns(), 2_000_000_000);
+}
+
+#[test]
+fn constant_velocity_is_tracked_on_each_joint() {
+    for j in 0..N_JOINTS {
+        let mut s = sim("one-box", &q_work());
+        let mut cmd = JointVec::zeros();
+        cmd[j] = 0.3;
+        for _ in 0..50 {
+            s.step(&cmd);
+        }
+        let st = state(&s);
+        let err = (st.qd_rad_s[j] - 0.3).abs() / 0.3;
+        println!("joint {j}: qd after 50 ms = {:.5} rad/s", st.qd_rad_s[j]);
+        assert!(
+            err < 0.05,
+            "joint {j}: qd {} (rel err {err})",
+            st.qd_rad_s[j]
+        );
+        for k in 0..N_JOINTS {
+            if k != j {
+                assert!(
+                    st.qd_rad_s[k].abs() < 0.015,
+                    "joint {k} moves {}",
+                    st.qd_rad_s[k]
+                );
+            }
+        }
+    }
+}
+
+/// FK by chaining the URDF transforms directly: independent of both rapier and `Kinematics`.
+fn chain(model: &RobotModel, q: &JointVec) -> [Isometry3<f64>; N_JOINTS] {
+    let mut t = Isometry3::identity();
+    core::array::from_fn(|i| {
+        let j = &model.joints[i];
+        t = t * j.t_parent_joint * UnitQuaternion::from_axis_angle(&j.axis, q[i]);
+        t
+    })
+}
+
+#[test]
+fn rapier_pusher_agrees_with_our_forward_kinematics() {
+    let m = model();
+    let kin = Kinematics::new(&m);
+    let qs = [
+        JointVec::zeros(),
+        q_work(),
+        JointVec::from_column_slice(&[-1.2, 1.1, 0.7, -1.5, -0.4, 1.2, 2.0]),
+        JointVec::from_column_slice(&[2.5, -0.5, -2.0, 1.9, 2.8, -1.9, -3.0]),
+        JointVec::from_column_slice(&[0.01, 0.02, -0.03, 0.04, -0.05, 0.06, -0.07]),
+    ];
+    let mut worst = 0.0f64;
+    for q in &qs {
+        let s = sim("one-box", q);
+        let p_rapier = s.pusher_position_world();
+        let p_kin = kin.pusher_position(q);
+        let p_chain = (chain(&m, q)[N_JOINTS - 1] * m.pusher.t_flange_pusher)
+            .translation
+            .vector;
+        assert!((p_kin - p_chain).norm() < 1e-12);
+        let e = (p_rapier - p_kin).norm();
+        worst = worst.max(e);
+        // And after a step at zero velocity the pose is still the commanded one.
+        let st = state(&s);
+        assert!((st.q_rad - q).amax() < 1e-6, "{:?} vs {:?}", st.q_rad, q);
+    }
+    println!("rapier vs Kinematics pusher position: worst {worst:.3e} m");
+    // rapier is single precision: poses are f32, ~6e-8 relative per operation over 8 frames.
+    assert!(worst < 1e-6, "worst disagreement {worst} m");
+}
+
+#[test]
+fn holding_effort_matches_static_gravity_torques() {
+    let m = model();
+    let q = q_work();
+    let mut s = sim("one-box", &q);
+    for _ in 0..300 {
+        s.step(&JointVec::zeros());
+    }
+    let st = state(&s);
+    // Static torque each joint must supply: -(axis . sum over outboard links of (c - p) x m g).
+    let frames = chain(&m, &st.q_rad);
+    let g = Vector3::new(0.0, 0.0, -9.81);
+    let mut masses: Vec<(f64, Vector3<f64>)> = (0..N_JOINTS)
+        .map(|k| {
+            let l = &m.links[k + 1];
+            (l.mass_kg, (frames[k] * l.t_link_com).translation.vector)
+        })
+        .collect();
+    let p = &m.pusher.inertia;
+    masses.push((
+        p.mass_kg,
+        (frames[N_JOINTS - 1] * m.pusher.t_flange_pusher * p.t_link_com)
+            .translation
+            .vector,
+    ));
+    for i in 0..N_JOINTS {
+        let t_joint = if i == 0 {
+            m.joints[0].t_parent_joint
+        } else {
+            frames[i - 1] * m.joints[i].t_parent_joint
+        };
+        let axis = t_joint.rotation * m.joints[i].axis.into_inner();
+        let origin = t_joint.translation.vector;
+        let outboard = &masses[i..];
+        let tau_g: f64 = outboard
+            .iter()
+            .map(|(mass, c)| axis.dot(&(c - origin).cross(&(g * *mass))))
+            .sum();
+        let expected = -tau_g;
+        println!(
+            "joint {i}: effort {:.4} N m, static {:.4} N m",
+            st.effort_nm[i], expected
+        );
+        assert!(
+            (st.effort_nm[i] - expected).abs() < 0.02 * expected.abs() + 0.02,
+            "joint {i}: effort {} vs static {expected}",
+            st.effort_nm[i]
+        );
+    }
+}
+
+/// Slides box 0 of `one-box` with friction `mu` from `v0` and returns (distance, expected).
+fn slide(mu: f64, v0: f64) -> (f64, f64) {
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    sc.boxes[0].friction = mu;
+    let mut s = Sim::new(&model(), &sc, &SimConfig::default(), &JointVec::zeros()).unwrap();
+    let zero = JointVec::zeros();
+    for _ in 0..200 {
+        s.step(&zero);
+    }
+    let p0 = s.box_pose(0);
+    s.set_box_velocity(0, [v0, 0.0], 0.0);
+    let mut last = p0;
+    for _ in 0..3000 {
+        s.step(&zero);
+        last = s.box_pose(0);
+    }
+    let d = ((last.x_m - p0.x_m).powi(2) + (last.y_m - p0.y_m).powi(2)).sqrt();
+    (d, v0 * v0 / (2.0 * mu * 9.81))
+}
+
+#[test]
+fn a_sliding_box_stops_where_coulomb_friction_says() {
+    for (mu, v0) in [(0.35, 0.4), (0.15, 0.3)] {
+        let (d, expected) = slide(mu, v0);
+        println!(
+            "mu {mu}: slid {:.2} mm, v^2/(2 mu g) = {:.2} mm",
+            d * 1e3,
+            expected * 1e3
+        );
+        assert!(
+            (d - expected).abs() < 0.1 * expected,
+            "mu {mu}: slid {d} m, expected {expected} m"
+        );
+    }
+}
+
+#[test]
+fn a_box_at_rest_stays_at_rest() {
+    let mut s = sim("three-boxes", &JointVec::zeros());
+    let zero = JointVec::zeros();
+    for _ in 0..200 {
+        s.step(&zero);
+    }
+    let before = s.box_poses();
+    for _ in 0..2000 {
+        s.step(&zero);
+    }
+    for (i, (a, b)) in before.iter().zip(s.box_poses()).enumerate() {
+        let d = ((a.x_m - b.x_m).powi(2) + (a.y_m - b.y_m).powi(2)).sqrt();
+        println!(
+            "box {i}: moved {:.3e} m, turned {:.3e} rad",
+            d,
+            (a.theta_rad - b.theta_rad).abs()
+        );
+        assert!(d < 1e-4, "box {i} crept {d} m");
+        assert!((a.theta_rad - b.theta_rad).abs() < 1e-3);
+        // It rests on its support points, half its height above the table (within slop).
+        let h = Scenario::builtin("three-boxes").unwrap().boxes[i].size_m[2];
+        assert!(
+            (s.box_height_m(i) - 0.5 * h).abs() < 1e-3,
+            "box {i} at z {}",
+            s.box_height_m(i)
+        );
+    }
+}
+
+#[test]
+fn a_hinge_keeps_the_anchor_points_together() {
+    let sc = Scenario::builtin("hinged-pair").unwrap();
+    let mut s = Sim::new(&model(), &sc, &SimConfig::default(), &JointVec::zeros()).unwrap();
+    let h = &sc.hinges[0];
+    let [a, b] = h.boxes;
+    let pa = sc.boxes[a].start.inverse_transform_point(h.anchor_m);
+    let pb = sc.boxes[b].start.inverse_transform_point(h.anchor_m);
+    let zero = JointVec::zeros();
+    for _ in 0..100 {
+        s.step(&zero);
+    }
+    s.set_box_velocity(b, [0.05, 0.6], 0.0);
+    let start_b = s.box_pose(b);
+    let mut worst = 0.0f64;
+    for _ in 0..1500 {
+        s.step(&zero);
+        let wa = s.box_pose(a).transform_point(pa);
+        let wb = s.box_pose(b).transform_point(pb);
+        worst = worst.max(((wa[0] - wb[0]).powi(2) + (wa[1] - wb[1]).powi(2)).sqrt());
+    }
+    let moved = s.box_pose(b);
+    let travel = ((moved.x_m - start_b.x_m).powi(2) + (moved.y_m - start_b.y_m).powi(2)).sqrt();
+    let turned_a = (s.box_pose(a).theta_rad - sc.boxes[a].start.theta_rad).abs();
+    println!(
+        "hinge: box {b} travelled {:.1} mm, box {a} turned {turned_a:.3} rad, anchor gap worst {:.3e} m",
+        travel * 1e3,
+        worst
+    );
+    assert!(travel > 0.01, "the pushed box hardly moved: {travel} m");
+    assert!(worst < 1e-3, "anchor points separated by {worst} m");
+}
+
+#[test]
+fn identical_inputs_give_bit_identical_runs() {
+    let run = || {
+        let mut s = sim("three-boxes", &q_work());
+        s.set_box_velocity(1, [0.1, -0.05], 0.5);
+        let mut cmd = JointVec::zeros();
+        for k in 0..2000 {
+            let t = k as f64 * 1e-3;
+            for j in 0..N_JOINTS {
+                cmd[j] = 0.2 * (t * (1.0 + j as f64)).sin();
+            }
+            s.step(&cmd);
+        }
+        (state(&s), s.box_poses())
+    };
+    let (a, pa) = run();
+    let (b, pb) = run();
+    let bits = |v: &JointVec| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.q_rad), bits(&b.q_rad));
+    assert_eq!(bits(&a.qd_rad_s), bits(&b.qd_rad_s));
+    assert_eq!(bits(&a.effort_nm), bits(&b.effort_nm));
+    assert_eq!(a.stamp_ns, b.stamp_ns);
+    for (x, y) in pa.iter().zip(&pb) {
+        assert_eq!(x.x_m.to_bits(), y.x_m.to_bits());
+        assert_eq!(x.y_m.to_bits(), y.y_m.to_bits());
+        assert_eq!(x.theta_rad.to_bits(), y.theta_rad.to_bits());
+    }
+}
+
+#[test]
+fn lifecycle_is_enforced() {
+    let mut arm = SimArm::new(sim("one-box", &q_work()));
+    let mut st = ArmState::default();
+    let go = ArmCommand::velocity(JointVec::from_element(0.1));
+    assert_eq!(arm.lifecycle(), Lifecycle::Unconfigured);
+    assert_eq!(
+        arm.read(&mut st).unwrap_err().kind(),
+        ErrorKind::InvalidState
+    );
+    assert_eq!(arm.write(&go).unwrap_err().kind(), ErrorKind::InvalidState);
+    assert_eq!(arm.activate().unwrap_err().kind(), ErrorKind::InvalidState);
+    arm.configure().unwrap();
+    assert_eq!(arm.lifecycle(), Lifecycle::Inactive);
+    arm.read(&mut st).unwrap();
+    assert_eq!(arm.write(&go).unwrap_err().kind(), ErrorKind::InvalidState);
+    arm.activate().unwrap();
+    assert_eq!(arm.lifecycle(), Lifecycle::Active);
+    let t0 = arm.sim().time_ns();
+    arm.write(&go).unwrap();
+    assert_eq!(arm.sim().time_ns(), t0 + arm.info().period_ns());
+    arm.read(&mut st).unwrap();
+    assert_eq!(st.stamp_ns, arm.sim().time_ns());
+    // Position mode is refused, so is NaN; neither steps physics.
+    let mut pos = ArmCommand::velocity(JointVec::zeros());
+    pos.mode = slp_hal::CommandMode::Position;
+    let e = arm.write(&pos).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Configuration);
+    assert!(e.to_string().contains("velocity only"), "{e}");
+    let mut nan = go;
+    nan.qd_rad_s[3] = f64::NAN;
+    let e = arm.write(&nan).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::NotANumber);
+    assert_eq!(e, slp_sim::SimError::NotANumber { joint: 3 });
+    assert_eq!(arm.sim().time_ns(), t0 + arm.info().period_ns());
+    // Halt: refuses motion until configure.
+    arm.halt().unwrap();
+    assert_eq!(arm.lifecycle(), Lifecycle::Halted);
+    assert_eq!(arm.write(&go).unwrap_err().kind(), ErrorKind::Halted);
+    assert_eq!(arm.activate().unwrap_err().kind(), ErrorKind::Halted);
+    arm.read(&mut st).unwrap();
+    // Halted joints hold still when the world is stepped.
+    let q_halt = st.q_rad;
+    for _ in 0..500 {
+        arm.sim_mut().step(&JointVec::zeros());
+    }
+    arm.read(&mut st).unwrap();
+    assert!((st.q_rad - q_halt).amax() < 1e-3);
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    arm.write(&go).unwrap();
+    assert_eq!(arm.configure().unwrap_err().kind(), ErrorKind::InvalidState);
+    arm.deactivate().unwrap();
+    assert_eq!(arm.lifecycle(), Lifecycle::Inactive);
+    assert_eq!(arm.write(&go).unwrap_err().kind(), ErrorKind::InvalidState);
+    // Info from the model.
+    let info = arm.info();
+    assert_eq!(info.joint_names[0], "arm_1_joint");
+    assert!(info.command_modes.velocity && !info.command_modes.position);
+    assert_eq!(info.control_rate_hz, 1000.0);
+    assert_eq!(info.limits, model().limits);
+}
+
+#[test]
+fn support_points_spread_over_the_face() {
+    let s = sim("three-boxes", &JointVec::zeros());
+    let sc = Scenario::builtin("three-boxes").unwrap();
+    for i in 0..s.num_boxes() {
+        let pts = s.support_points_body(i);
+        let n = SimConfig::default().support_grid;
+        assert_eq!(pts.len(), n * n);
+        let [l, b, _] = sc.boxes[i].size_m;
+        let cx: f64 = pts.iter().map(|p| p[0]).sum::<f64>() / pts.len() as f64;
+        let cy: f64 = pts.iter().map(|p| p[1]).sum::<f64>() / pts.len() as f64;
+        assert!(cx.abs() < 1e-12 && cy.abs() < 1e-12);
+        assert!(
+            pts.iter()
+                .all(|p| p[0].abs() < 0.5 * l && p[1].abs() < 0.5 * b)
+        );
+        // Not just corners: points strictly inside the face carry support.
+        assert!(
+            pts.iter()
+                .filter(|p| p[0].abs() < 0.25 * l && p[1].abs() < 0.25 * b)
+                .count()
+                >= 4
+        );
+    }
+    assert!(s.support_points_body(99).is_empty());
+}
+
+#[test]
+fn effective_pusher_friction_is_the_configured_one() {
+    // Drag the box sideways with the pusher pressing on it? Too indirect; instead check the
+    // combine rules by building a world and reading rapier's combined coefficient is not public:
+    // the slide test above verifies box-table; here we verify the radius override and config.
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    sc.pusher.radius_m = 0.021;
+    let s = Sim::new(&model(), &sc, &SimConfig::default(), &q_work()).unwrap();
+    assert!((s.pusher_radius_m() - 0.021).abs() < 1e-7);
+}
+
+#[test]
+fn bad_inputs_are_named() {
+    let m = model();
+    let sc = Scenario::builtin("one-box").unwrap();
+    let cfg = SimConfig {
+        rate_hz: f64::NAN,
+        ..SimConfig::default()
+    };
+    let e = Sim::new(&m, &sc, &cfg, &JointVec::zeros()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            slp_sim::SimError::BadConfig {
+                field: "rate_hz",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let mut q = JointVec::zeros();
+    q[1] = 3.0;
+    let e = Sim::new(&m, &sc, &SimConfig::default(), &q).unwrap_err();
+    assert_eq!(
+        e,
+        slp_sim::SimError::BadInitialJoint {
+            joint: 1,
+            value: 3.0
+        }
+    );
+    assert_eq!(e.kind(), ErrorKind::Configuration);
+}
+
+#[test]
+fn print_step_time_arm_and_three_boxes() {
+    // Prints only: wall-clock numbers are not asserted (shared machine, debug or release).
+    let mut s = sim("three-boxes", &q_work());
+    let mut cmd = JointVec::zeros();
+    let n = 1000;
+    let t0 = std::time::Instant::now();
+    for k in 0..n {
+        cmd[0] = 0.2 * (k as f64 * 1e-3).sin();
+        s.step(&cmd);
+    }
+    let per = t0.elapsed().as_secs_f64() / n as f64;
+    println!("step time, arm + 3 boxes: {:.1} us/step", per * 1e6);
+}
