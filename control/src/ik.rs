@@ -142,7 +142,7 @@ pub struct IkSolution {
     pub position_error_m: f64,
     /// Tool tilt from straight down, rad.
     pub tilt_rad: f64,
-    /// Iterations taken (the last start's, for a global solve).
+    /// Iterations taken (for a global solve: by the start that won).
     pub iterations: usize,
     /// `position_error_m <= tolerance_m`.
     pub converged: bool,
