@@ -14,9 +14,11 @@ use crate::{Sim, SimConfig, SimError};
 /// - `halt` from anywhere → `Halted`: motion refused (`write`, `activate` fail with
 ///   [`SimError::Halted`]) until `configure` again, like the modules after HALT until RESET.
 ///
-/// Outside `Active` the world only advances if the owner steps it through [`SimArm::sim_mut`];
-/// on `deactivate` and `halt` the joints' set-points are frozen, so such steps hold the arm where
-/// it stopped (zero velocity) instead of letting it fall.
+/// Outside `Active` physics does not run unless the owner steps the world through
+/// [`SimArm::sim_mut`]; `deactivate` and `halt` themselves do not step (simulated time advances
+/// only with physics). To let time pass while not active, call [`SimArm::step_idle`]: a step at
+/// zero velocity, in which the servos hold the joints' set-points, so the arm stays where it
+/// stopped instead of falling.
 #[derive(Debug)]
 pub struct SimArm {
     sim: Sim,
@@ -57,16 +59,19 @@ impl SimArm {
         &mut self.sim
     }
 
+    /// Advances physics one period with every joint commanded to zero velocity (the servos hold
+    /// their set-points), in any lifecycle state: the boxes keep moving, the arm holds still.
+    ///
+    /// # Real-time
+    /// As [`Sim::step`].
+    pub fn step_idle(&mut self) {
+        self.sim.step(&JointVec::zeros());
+    }
+
     /// Gives the world back.
     #[must_use]
     pub fn into_sim(self) -> Sim {
         self.sim
-    }
-
-    /// Holds every joint where it is: one physics step with zero velocity command (the servo
-    /// set-points stay put).
-    fn hold(&mut self) {
-        self.sim.step(&JointVec::zeros());
     }
 }
 
@@ -112,17 +117,12 @@ impl Arm for SimArm {
 
     fn deactivate(&mut self) -> Result<(), SimError> {
         if self.lifecycle == Lifecycle::Active {
-            // One step at zero velocity: the joints stop at their set-points.
-            self.hold();
             self.lifecycle = Lifecycle::Inactive;
         }
         Ok(())
     }
 
     fn halt(&mut self) -> Result<(), SimError> {
-        if self.lifecycle == Lifecycle::Active {
-            self.hold();
-        }
         self.lifecycle = Lifecycle::Halted;
         Ok(())
     }

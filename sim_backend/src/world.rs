@@ -914,3 +914,92 @@ impl Sim {
             .unwrap_or(0.0)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    type Coeff = (f32, CoefficientCombineRule, InteractionGroups);
+
+    fn find(sim: &Sim, member: Group, parent: Option<RigidBodyHandle>) -> Coeff {
+        sim.world
+            .colliders
+            .iter()
+            .map(|(_, c)| c)
+            .find(|c| {
+                c.collision_groups().memberships == member
+                    && (parent.is_none() || c.parent() == parent)
+            })
+            .map(|c| {
+                (
+                    c.friction(),
+                    c.friction_combine_rule(),
+                    c.collision_groups(),
+                )
+            })
+            .unwrap()
+    }
+
+    /// rapier's own combination of two colliders' coefficients, and whether they interact.
+    fn combine(a: Coeff, b: Coeff) -> Option<f32> {
+        a.2.test(b.2)
+            .then(|| CoefficientCombineRule::combine(a.0, b.0, a.1, b.1))
+    }
+
+    #[test]
+    fn effective_friction_coefficients_are_the_configured_ones() {
+        let sc = Scenario::builtin("three-boxes").unwrap();
+        let cfg = SimConfig {
+            pusher_box_friction: 0.23,
+            box_box_friction: 0.31,
+            ..SimConfig::default()
+        };
+        let sim = Sim::new(&RobotModel::lwa3().unwrap(), &sc, &cfg, &JointVec::zeros()).unwrap();
+        let table = find(&sim, G_TABLE, None);
+        let pusher = find(&sim, G_PUSHER, None);
+        let stem = find(&sim, G_STEM, None);
+        assert_eq!(combine(pusher, table), Some(0.23));
+        assert_eq!(
+            combine(stem, table),
+            None,
+            "the stem must not touch the table"
+        );
+        for (i, spec) in sc.boxes.iter().enumerate() {
+            let body = Some(sim.boxes[i].body);
+            let support = find(&sim, G_SUPPORT, body);
+            let side = find(&sim, G_BOX_SIDE, body);
+            let push = find(&sim, G_BOX_PUSH, body);
+            assert_eq!(
+                combine(support, table),
+                Some(spec.friction as f32),
+                "box {i}"
+            );
+            assert_eq!(combine(pusher, push), Some(0.23));
+            assert_eq!(combine(stem, push), Some(0.23));
+            assert_eq!(combine(side, table), None);
+            assert_eq!(combine(push, table), None);
+            assert_eq!(combine(support, pusher), None);
+            assert_eq!(combine(side, pusher), None);
+            for j in 0..sc.boxes.len() {
+                let other = Some(sim.boxes[j].body);
+                if j != i {
+                    let side_j = find(&sim, G_BOX_SIDE, other);
+                    assert_eq!(combine(side, side_j), Some(0.31));
+                    assert_eq!(combine(support, find(&sim, G_SUPPORT, other)), None);
+                    assert_eq!(combine(push, find(&sim, G_BOX_PUSH, other)), None);
+                }
+            }
+        }
+        // Arm links other than the last carry no collider at all.
+        for b in &sim.link_bodies[..N_JOINTS - 1] {
+            assert!(sim.world.bodies[*b].colliders().is_empty());
+        }
+        assert_eq!(
+            sim.world.bodies[sim.link_bodies[N_JOINTS - 1]]
+                .colliders()
+                .len(),
+            2
+        );
+    }
+}

@@ -342,9 +342,11 @@ fn lifecycle_is_enforced() {
     arm.read(&mut st).unwrap();
     // Halted joints hold still when the world is stepped.
     let q_halt = st.q_rad;
+    let t_halt = arm.sim().time_ns();
     for _ in 0..500 {
-        arm.sim_mut().step(&JointVec::zeros());
+        arm.step_idle();
     }
+    assert_eq!(arm.sim().time_ns(), t_halt + 500 * arm.info().period_ns());
     arm.read(&mut st).unwrap();
     assert!((st.q_rad - q_halt).amax() < 1e-3);
     arm.configure().unwrap();
