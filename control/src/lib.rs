@@ -5,17 +5,20 @@
 //! This crate knows nothing of rapier or iceoryx2: it drives any [`slp_hal::Arm`] through the hal
 //! traits, with time from an injected [`slp_hal::Clock`].
 
+pub mod controller;
 pub mod ik;
 pub mod interpolator;
 pub mod kinematics;
 pub mod model;
 pub mod pd;
 pub mod rt;
+pub mod runner;
 
+pub use controller::{CheckedTrajectory, Controller, ControllerConfig, check_trajectory};
+pub use ik::{IkConfig, IkError, IkSolution, IkSolver, IkTarget};
 pub use interpolator::{
     CartesianReference, Interpolator, MAX_WAYPOINTS, Trajectory, TrajectoryError,
 };
-pub use ik::{IkConfig, IkError, IkSolution, IkSolver, IkTarget};
 pub use kinematics::{ChainFrames, Kinematics};
 pub use model::{ModelError, RobotModel};
 pub use pd::{PdGains, PdLoop};

@@ -19,13 +19,21 @@ impl RtRequest {
     #[must_use]
     pub fn full() -> Self {
         let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-        Self { fifo_priority: Some(80), lock_memory: true, cpu: Some(cpus - 1) }
+        Self {
+            fifo_priority: Some(80),
+            lock_memory: true,
+            cpu: Some(cpus - 1),
+        }
     }
 
     /// Nothing: an ordinary thread (lockstep simulation, tests).
     #[must_use]
     pub fn none() -> Self {
-        Self { fifo_priority: None, lock_memory: false, cpu: None }
+        Self {
+            fifo_priority: None,
+            lock_memory: false,
+            cpu: None,
+        }
     }
 }
 
@@ -86,10 +94,16 @@ pub fn configure_current_thread(req: &RtRequest) -> RtReport {
         report.pinned_cpu = Some(if rc == 0 { Ok(cpu) } else { Err(os_error()) });
     }
     if let Some(priority) = req.fifo_priority {
-        let param = libc::sched_param { sched_priority: priority };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
         // SAFETY: `param` is a valid sched_param; 0 means the calling thread.
         let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &raw const param) };
-        report.fifo = Some(if rc == 0 { Ok(priority) } else { Err(os_error()) });
+        report.fifo = Some(if rc == 0 {
+            Ok(priority)
+        } else {
+            Err(os_error())
+        });
     }
     // SAFETY: PR_SET_TIMERSLACK takes an integer argument.
     report.timer_slack_1ns = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64) } == 0;
@@ -111,7 +125,12 @@ pub fn sleep_until_ns(deadline_ns: u64, spin_ns: u64) {
         // SAFETY: `ts` is a valid timespec; the remaining-time pointer may be null with
         // TIMER_ABSTIME.
         let rc = unsafe {
-            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &raw const ts, core::ptr::null_mut())
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &raw const ts,
+                core::ptr::null_mut(),
+            )
         };
         if rc != libc::EINTR {
             break;

@@ -342,9 +342,9 @@ mod tests {
             let mut st = ArmState::default();
             arm.read(&mut st).unwrap();
             let (out, _) = arm.limit(&ArmCommand::velocity(JointVec::from_column_slice(&qd))).unwrap();
-            for i in 0..N_JOINTS {
+            for (i, qi) in q.iter().enumerate() {
                 proptest::prop_assert!(out.qd_rad_s[i].abs() <= 2.0);
-                let next = q[i] + out.qd_rad_s[i] * 0.01;
+                let next = qi + out.qd_rad_s[i] * 0.01;
                 proptest::prop_assert!((-1.0 - 1e-12..=1.0 + 1e-12).contains(&next));
             }
         }

@@ -1,0 +1,284 @@
+//! `slp track`: one scripted push with the real stack, end to end. From a safe height, approach
+//! the first box, descend to push height (pusher centre one radius plus 5 mm above the table),
+//! push through the centre of one edge for 5 cm past the point of contact, retreat. The edge is
+//! the first of the four (in a fixed order) whose whole trajectory passes the controller's check.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use slp_control::controller::{CheckedTrajectory, ControllerConfig, check_trajectory};
+use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+use slp_control::kinematics::Kinematics;
+use slp_control::rt::RtRequest;
+use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig};
+use slp_control::{Controller, RobotModel, Trajectory};
+use slp_hal::{Arm, CartesianWaypoint, JointVec, Limited, PlanarPose};
+use slp_sim::scenario::Scenario;
+use slp_sim::{Sim, SimArm, SimConfig};
+
+/// Speeds of the scripted push.
+const TRANSIT_SPEED_M_S: f64 = 0.10;
+const DESCEND_SPEED_M_S: f64 = 0.05;
+const PUSH_SPEED_M_S: f64 = 0.03;
+/// How far before the contact the pusher comes down, m.
+const APPROACH_GAP_M: f64 = 0.03;
+/// How far past the contact it pushes, m.
+const PUSH_PAST_CONTACT_M: f64 = 0.05;
+/// Clearance of the pusher's underside over the box top in transit, m.
+const SAFE_CLEARANCE_M: f64 = 0.08;
+/// Pusher centre height during the push above one radius, m.
+const PUSH_HEIGHT_ABOVE_RADIUS_M: f64 = 0.005;
+
+/// Options of `slp track`.
+#[derive(Debug, Clone)]
+pub struct TrackOptions {
+    /// Wall-clock pacing instead of lockstep.
+    pub realtime: bool,
+    /// Overrides the scenario's seed.
+    pub seed: Option<u64>,
+}
+
+/// What `slp track --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Lockstep or realtime.
+    pub pacing: &'static str,
+    /// Which edge of box 0 was pushed (body axis direction of the push: "+x", "-x", "+y", "-y").
+    pub pushed_edge: &'static str,
+    /// Largest distance between the interpolated pusher position and the one from the measured
+    /// joints over the whole trajectory, m.
+    pub max_tracking_error_m: f64,
+    /// Lowest pusher centre height from the measured joints, m.
+    pub min_pusher_height_m: f64,
+    /// How far box 0 moved (simulator truth), m.
+    pub box_displacement_m: f64,
+    /// How far box 0 turned (simulator truth), rad.
+    pub box_rotation_rad: f64,
+    /// Control ticks per second of the injected clock.
+    pub loop_rate_hz: f64,
+    /// Deadline overruns (realtime only).
+    pub overruns: u64,
+    /// 99th percentile of |period - nominal|, us (wall clock in realtime, simulated clock in
+    /// lockstep).
+    pub p99_period_error_us: f64,
+    /// Max of the same, us.
+    pub max_period_error_us: f64,
+    /// Factor the trajectory check slowed the timeline by for the joint velocity limits.
+    pub time_scale: f64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall-clock time of the control run, s.
+    pub wall_time_s: f64,
+    /// What the OS granted the control thread.
+    pub rt: String,
+}
+
+fn waypoint(p: [f64; 3], yaw: f64, t: f64) -> CartesianWaypoint {
+    CartesianWaypoint {
+        x_m: p[0],
+        y_m: p[1],
+        z_m: p[2],
+        yaw_rad: yaw,
+        t_s: t,
+    }
+}
+
+/// The scripted push of one box edge, as waypoints from the pusher's current position `from`.
+/// `edge_dir_body` is the push direction in the box's body axes (a unit axis).
+#[must_use]
+pub fn push_waypoints(
+    from: [f64; 3],
+    yaw: f64,
+    pose: &PlanarPose,
+    size_m: [f64; 3],
+    radius_m: f64,
+    edge_dir_body: [f64; 2],
+) -> Vec<CartesianWaypoint> {
+    let half = if edge_dir_body[0] != 0.0 {
+        size_m[0] / 2.0
+    } else {
+        size_m[1] / 2.0
+    };
+    let (s, c) = pose.theta_rad.sin_cos();
+    let dir = [
+        c * edge_dir_body[0] - s * edge_dir_body[1],
+        s * edge_dir_body[0] + c * edge_dir_body[1],
+    ];
+    // Pusher centre touching the edge's midpoint.
+    let contact_body = [
+        -edge_dir_body[0] * (half + radius_m),
+        -edge_dir_body[1] * (half + radius_m),
+    ];
+    let contact = pose.transform_point(contact_body);
+    let along = |d: f64| [contact[0] + d * dir[0], contact[1] + d * dir[1]];
+    let pre = along(-APPROACH_GAP_M);
+    let end = along(PUSH_PAST_CONTACT_M);
+    let z_push = radius_m + PUSH_HEIGHT_ABOVE_RADIUS_M;
+    let z_safe = size_m[2] + SAFE_CLEARANCE_M + radius_m;
+    let mut t = 0.0;
+    let mut out = vec![waypoint(from, yaw, 0.0)];
+    let mut go = |p: [f64; 3], speed: f64, out: &mut Vec<CartesianWaypoint>| {
+        let last = out[out.len() - 1];
+        let d = ((p[0] - last.x_m).powi(2) + (p[1] - last.y_m).powi(2) + (p[2] - last.z_m).powi(2))
+            .sqrt();
+        // PCHIP starts and stops each straight segment at rest: 1.5x the constant-speed time.
+        t += (1.5 * d / speed).max(0.2);
+        out.push(waypoint(p, yaw, t));
+    };
+    go([pre[0], pre[1], z_safe], TRANSIT_SPEED_M_S, &mut out);
+    go([pre[0], pre[1], z_push], DESCEND_SPEED_M_S, &mut out);
+    go([end[0], end[1], z_push], PUSH_SPEED_M_S, &mut out);
+    go([end[0], end[1], z_safe], DESCEND_SPEED_M_S, &mut out);
+    out
+}
+
+/// The four push directions in body axes, in the order they are tried.
+const EDGES: [(&str, [f64; 2]); 4] = [
+    ("+x", [1.0, 0.0]),
+    ("-x", [-1.0, 0.0]),
+    ("+y", [0.0, 1.0]),
+    ("-y", [0.0, -1.0]),
+];
+
+/// A start configuration: the pusher at a safe height over the segment from the base to the box,
+/// tool pointing down.
+fn home_configuration(ik: &IkSolver, box_pose: &PlanarPose, z_m: f64) -> Result<JointVec> {
+    let r = box_pose.x_m.hypot(box_pose.y_m).max(1e-6);
+    let k = (0.40 / r).min(1.0);
+    let target = IkTarget {
+        position_m: nalgebra::Vector3::new(box_pose.x_m * k, box_pose.y_m * k, z_m),
+        yaw_rad: None,
+    };
+    Ok(ik
+        .solve_global(&target, None)
+        .context("no start configuration for the arm above the table")?
+        .q)
+}
+
+/// Runs the scripted push on `scenario` in the simulator.
+///
+/// # Errors
+/// When the scenario cannot be simulated, no edge of box 0 can be pushed, or the control
+/// thread fails to start.
+pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, RunSummary)> {
+    let Some(box0) = scenario.boxes.first() else {
+        bail!("scenario {} has no box to push", scenario.name);
+    };
+    let model = RobotModel::lwa3()?.with_pusher_radius(scenario.pusher.radius_m)?;
+    let kin = Kinematics::new(&model);
+    let seed = opts.seed.unwrap_or(scenario.seed);
+    let ik = IkSolver::new(
+        kin.clone(),
+        IkConfig {
+            seed,
+            ..IkConfig::default()
+        },
+    );
+    let z_safe = box0.size_m[2] + SAFE_CLEARANCE_M + scenario.pusher.radius_m;
+    let q_home = home_configuration(&ik, &box0.start, z_safe)?;
+
+    let cfg = ControllerConfig::default();
+    let from = kin.pusher_position(&q_home);
+    let yaw = kin.tool_yaw_rad(&q_home);
+    let mut checked: Option<(&'static str, CheckedTrajectory)> = None;
+    let mut refusals = Vec::new();
+    for (name, dir) in EDGES {
+        let wps = push_waypoints(
+            [from.x, from.y, from.z],
+            yaw,
+            &box0.start,
+            box0.size_m,
+            scenario.pusher.radius_m,
+            dir,
+        );
+        let traj = Trajectory::new(1, &wps)?;
+        match check_trajectory(&ik, &cfg, traj, &q_home) {
+            Ok(c) => {
+                checked = Some((name, c));
+                break;
+            }
+            Err(e) => refusals.push(format!("edge {name}: {e}")),
+        }
+    }
+    let Some((pushed_edge, checked)) = checked else {
+        bail!(
+            "no edge of box 0 can be pushed:\n  {}",
+            refusals.join("\n  ")
+        );
+    };
+
+    // The simulator itself draws no random numbers; the seed feeds the IK restarts (and, later,
+    // camera noise).
+    let sim_cfg = SimConfig::default();
+    let sim = Sim::new(&model, scenario, &sim_cfg, &q_home)?;
+    let clock = sim.clock();
+    let start_pose = sim.box_pose(0);
+    let mut arm = Limited::new(SimArm::new(sim));
+    arm.configure()?;
+    arm.activate()?;
+    let period_ns = arm.info().period_ns();
+    let pacing = if opts.realtime {
+        Pacing::Realtime {
+            spin_ns: 200_000,
+            rt: RtRequest::full(),
+        }
+    } else {
+        Pacing::Lockstep
+    };
+    let controller = Controller::new(ik, cfg, &q_home);
+    let runner_cfg = RunnerConfig {
+        pacing,
+        period_ns,
+        status_every: 100,
+        // A generous safety net: three times the trajectory plus a minute.
+        max_ticks: ((checked.report.duration_s * 3.0 + 60.0) * 1e9 / period_ns as f64) as u64,
+        settle_ticks: 500,
+    };
+    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(8);
+    let (status_tx, status_rx) = crossbeam_channel::bounded(4096);
+    cmd_tx
+        .try_send(RunnerCommand::Trajectory(checked))
+        .context("queueing the trajectory")?;
+    cmd_tx
+        .try_send(RunnerCommand::StopWhenIdle)
+        .context("queueing the stop")?;
+    let wall = Instant::now();
+    let handle = Runner::new(arm, clock, controller, runner_cfg).spawn(cmd_rx, status_tx)?;
+    while !handle.is_finished() {
+        // Drain statuses so the control thread never finds the queue full.
+        while status_rx.try_recv().is_ok() {}
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let (arm, summary) = match handle.join() {
+        Ok(r) => r?,
+        Err(_) => bail!("the control thread panicked"),
+    };
+    let wall_time_s = wall.elapsed().as_secs_f64();
+    let sim = arm.into_inner().into_sim();
+    let end_pose = sim.box_pose(0);
+    let report = TrackReport {
+        scenario: scenario.name.clone(),
+        pacing: if opts.realtime {
+            "realtime"
+        } else {
+            "lockstep"
+        },
+        pushed_edge,
+        max_tracking_error_m: summary.max_tracking_error_m,
+        min_pusher_height_m: summary.min_pusher_height_m,
+        box_displacement_m: (end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m),
+        box_rotation_rad: end_pose.theta_rad - start_pose.theta_rad,
+        loop_rate_hz: summary.loop_rate_hz,
+        overruns: summary.overruns,
+        p99_period_error_us: summary.period_error.p99_us,
+        max_period_error_us: summary.period_error.max_us,
+        time_scale: checked.report.time_scale,
+        sim_time_s: sim.time_ns() as f64 * 1e-9,
+        wall_time_s,
+        rt: summary.rt.summary(),
+    };
+    Ok((report, summary))
+}

@@ -1,0 +1,99 @@
+//! The command line: bad input gets a clear message and exit status 2; good input works.
+#![allow(clippy::unwrap_used)]
+
+use std::process::{Command, Output};
+
+fn slp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("slp-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn scenarios_lists_the_builtins() {
+    let o = slp(&["scenarios"]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    for name in ["three-boxes", "one-box"] {
+        assert!(out.contains(name), "{out}");
+    }
+}
+
+#[test]
+fn check_accepts_a_valid_file() {
+    let p = temp_file(
+        "ok.toml",
+        "[table]\ncenter = [0.45, 0.0]\nsize = [0.5, 0.7]\n[[box]]\nsize = [0.1, 0.06, 0.05]\n\
+         mass = 0.4\nfriction = 0.35\nstart = [0.45, 0.0, 0.0]\ngoal = [0.55, 0.05, 0.3]\n",
+    );
+    let o = slp(&["check", p.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn check_names_field_and_line_of_a_bad_value() {
+    let p = temp_file(
+        "bad.toml",
+        "[table]\ncenter = [0.45, 0.0]\nsize = [0.5, 0.7]\n[[box]]\nsize = [0.1, 0.06, 0.05]\n\
+         mass = -0.4\nfriction = 0.35\nstart = [0.45, 0.0, 0.0]\ngoal = [0.55, 0.05, 0.3]\n",
+    );
+    let o = slp(&["check", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("box[0].mass"), "{e}");
+    assert!(e.contains("line 6"), "{e}");
+}
+
+#[test]
+fn check_rejects_garbage_and_missing_files() {
+    let p = temp_file("garbage.toml", "\u{0}\u{1}not toml at all [[[");
+    let o = slp(&["check", p.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("line 1"), "{}", stderr(&o));
+    let o = slp(&["check", "/nonexistent/slp/scenario.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("/nonexistent/slp/scenario.toml"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn unknown_scenario_name_is_bad_input() {
+    let o = slp(&["track", "--scenario", "no-such-scenario", "--json"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("no-such-scenario") && e.contains("three-boxes"),
+        "{e}"
+    );
+    assert!(o.stdout.is_empty(), "nothing on stdout on bad input");
+}
+
+#[test]
+fn bad_flags_are_bad_input() {
+    for args in [
+        &["track", "--seed", "minus-one"][..],
+        &["track", "--no-such-flag"][..],
+        &["fly"][..],
+        &["check"][..],
+    ] {
+        let o = slp(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(!stderr(&o).is_empty(), "{args:?}: no message");
+    }
+}
