@@ -3,11 +3,51 @@
 //! the hal lifecycle is enforced.
 #![allow(clippy::unwrap_used)]
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use slp_control::{Kinematics, RobotModel};
 use slp_hal::{Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointVec, Lifecycle, N_JOINTS};
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimArm, SimConfig};
+
+/// Counts heap allocations per thread, so parallel tests do not disturb each other.
+struct CountingAllocator;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+// SAFETY: forwards to the system allocator; the counter is a const-initialised thread-local
+// without a destructor, so touching it never allocates.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count_one();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count_one();
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// A working pose: pusher well above the table, every joint loaded by gravity.
 fn q_work() -> JointVec {
@@ -447,4 +487,122 @@ fn print_step_time_arm_and_three_boxes() {
     }
     let per = t0.elapsed().as_secs_f64() / n as f64;
     println!("step time, arm + 3 boxes: {:.1} us/step", per * 1e6);
+}
+
+/// A pose with the pusher at (about 0.45, 0, `z`) pointing down, by a coarse search over the
+/// arm's vertical plane (joints 2, 4, 6).
+fn pusher_down_at(kin: &Kinematics, x: f64, z: f64) -> JointVec {
+    let mut best = (f64::INFINITY, JointVec::zeros());
+    let steps = 80;
+    for ia in 0..=steps {
+        for ib in 0..=steps {
+            for ic in 0..=steps {
+                let f = |i: usize| -1.9 + 3.8 * i as f64 / steps as f64;
+                let q = JointVec::from_column_slice(&[0.0, f(ia), 0.0, f(ib), 0.0, f(ic), 0.0]);
+                let t = kin.pusher_pose(&q);
+                let down = (t.rotation * Vector3::z()).z;
+                if down > -0.9 {
+                    continue;
+                }
+                let p = t.translation.vector;
+                let e = (p.x - x).abs() + (p.z - z).abs();
+                if e < best.0 {
+                    best = (e, q);
+                }
+            }
+        }
+    }
+    assert!(best.0 < 0.03, "no pose found: {}", best.0);
+    best.1
+}
+
+#[test]
+fn the_arm_pushes_a_box_with_its_pusher() {
+    let m = model();
+    let kin = Kinematics::new(&m);
+    let q0 = pusher_down_at(&kin, 0.45, 0.025);
+    let p0 = kin.pusher_position(&q0);
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    let r = sc.pusher.radius_m;
+    let half_b = 0.5 * sc.boxes[0].size_m[1];
+    // The box just ahead of the pusher (5 mm gap) in +y, the direction joint 1 sweeps it.
+    sc.boxes[0].start = slp_hal::PlanarPose::new(p0.x, p0.y + r + half_b + 0.005, 0.0);
+    let mut s = Sim::new(&m, &sc, &SimConfig::default(), &q0).unwrap();
+    let start = s.box_pose(0);
+    let mut cmd = JointVec::zeros();
+    cmd[0] = 0.3;
+    let mut worst_pen = 0.0f64;
+    for _ in 0..600 {
+        s.step(&cmd);
+        let b = s.box_pose(0);
+        let p = s.pusher_position_world();
+        // Pusher centre to the box's near face, in the box's axes.
+        let local = b.inverse_transform_point([p.x, p.y]);
+        if local[0].abs() < 0.5 * sc.boxes[0].size_m[0] {
+            worst_pen = worst_pen.max(r - (-local[1] - half_b));
+        }
+    }
+    let end = s.box_pose(0);
+    let st = state(&s);
+    println!(
+        "pushed: box from ({:.3}, {:.3}) to ({:.3}, {:.3}, {:.3} rad); worst penetration {:.2} mm; joint 1 effort {:.2} N m",
+        start.x_m,
+        start.y_m,
+        end.x_m,
+        end.y_m,
+        end.theta_rad,
+        worst_pen * 1e3,
+        st.effort_nm[0]
+    );
+    assert!(
+        end.y_m - start.y_m > 0.04,
+        "the box was not pushed: {:?} -> {:?}",
+        start,
+        end
+    );
+    assert!(
+        worst_pen < 0.002,
+        "the pusher sank {worst_pen} m into the box"
+    );
+    assert!(
+        (st.qd_rad_s[0] - 0.3).abs() < 0.015,
+        "joint 1 slowed to {}",
+        st.qd_rad_s[0]
+    );
+}
+
+#[test]
+fn reading_does_not_allocate_and_stepping_allocates_only_inside_rapier() {
+    let mut arm = SimArm::new(sim("three-boxes", &q_work()));
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    let mut st = ArmState::default();
+    let cmd = ArmCommand::velocity(JointVec::from_element(0.05));
+    for _ in 0..10 {
+        arm.write(&cmd).unwrap();
+    }
+    let before = allocations();
+    for _ in 0..100 {
+        arm.read(&mut st).unwrap();
+        let _ = arm.sim().box_pose(2);
+        let _ = arm.sim().pusher_position_world();
+    }
+    assert_eq!(allocations() - before, 0, "read path allocated");
+    let before = allocations();
+    for _ in 0..100 {
+        arm.write(&cmd).unwrap();
+    }
+    // rapier's pipeline allocates inside every step (LU of the multibody mass matrix, solver
+    // workspaces); reported, not asserted. slp's own code in step allocates nothing.
+    println!(
+        "allocations per physics step (all inside rapier): {:.1}",
+        (allocations() - before) as f64 / 100.0
+    );
+    let e = arm.write(&ArmCommand {
+        mode: slp_hal::CommandMode::Position,
+        ..cmd
+    });
+    let before = allocations();
+    let _ = e.unwrap_err().kind();
+    assert_eq!(allocations() - before, 0);
 }
