@@ -54,8 +54,7 @@ use rapier3d::prelude::{
 };
 use slp_control::RobotModel;
 use slp_hal::{
-    ArmInfo, ArmState, Clock, CommandModes, JointLimits, JointVec, N_JOINTS, PlanarPose, SimClock,
-    TimestampNs,
+    ArmInfo, ArmState, Clock, CommandModes, JointVec, N_JOINTS, PlanarPose, SimClock, TimestampNs,
 };
 
 use crate::SimError;
@@ -629,7 +628,7 @@ impl Sim {
 
         let info = ArmInfo {
             joint_names: model.joint_names(),
-            limits: JointLimits { ..model.limits },
+            limits: model.limits,
             command_modes: CommandModes {
                 velocity: true,
                 position: false,

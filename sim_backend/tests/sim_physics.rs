@@ -606,3 +606,31 @@ fn reading_does_not_allocate_and_stepping_allocates_only_inside_rapier() {
     let _ = e.unwrap_err().kind();
     assert_eq!(allocations() - before, 0);
 }
+
+#[test]
+fn joint_limits_from_the_urdf_stop_the_arm() {
+    let m = model();
+    let mut s = sim("one-box", &q_work());
+    let mut cmd = JointVec::zeros();
+    cmd[3] = -1.0; // joint 4 from -1.0 rad towards its lower limit
+    for _ in 0..2000 {
+        s.step(&cmd);
+    }
+    let st = state(&s);
+    let lo = m.limits.pos_min_rad[3];
+    println!("joint 4 at {:.5} rad, limit {lo}", st.q_rad[3]);
+    assert!(
+        st.q_rad[3] >= lo - 2e-3 && st.q_rad[3] < lo + 1e-2,
+        "q4 = {}",
+        st.q_rad[3]
+    );
+    assert!(st.qd_rad_s[3].abs() < 1e-2);
+    // Commands beyond the velocity limit are clamped to it.
+    let mut s = sim("one-box", &q_work());
+    let mut cmd = JointVec::zeros();
+    cmd[0] = 10.0;
+    for _ in 0..100 {
+        s.step(&cmd);
+    }
+    assert!((state(&s).qd_rad_s[0] - m.limits.vel_max_rad_s[0]).abs() < 0.02);
+}
