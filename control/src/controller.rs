@@ -195,6 +195,7 @@ pub fn check_trajectory(
     let mut peak_ratio = 0.0f64;
     let mut max_tilt = 0.0f64;
     let mut min_link_z = f64::INFINITY;
+    let mut t_prev = 0.0;
     for k in 0..=steps {
         let t_s = (k as f64 * cfg.check_step_s).min(duration);
         let r = interp.sample(t_s);
@@ -217,11 +218,20 @@ pub fn check_trajectory(
                 reason: ik_reason(&e),
             });
         }
-        q = sol.q;
-        let qd = ik.joint_velocity(&q, &r.velocity_m_s);
+        // The joints must follow both the feed-forward (J+ v) and the path the IK chain actually
+        // takes, which also carries the null-space motion (tilt, limits): take the larger.
+        let qd_ff = ik.joint_velocity(&sol.q, &r.velocity_m_s);
+        let dt = t_s - t_prev;
         for i in 0..N_JOINTS {
-            peak_ratio = peak_ratio.max(qd[i].abs() / limits.vel_max_rad_s[i]);
+            let path = if dt > 0.0 {
+                (sol.q[i] - q[i]).abs() / dt
+            } else {
+                0.0
+            };
+            peak_ratio = peak_ratio.max(qd_ff[i].abs().max(path) / limits.vel_max_rad_s[i]);
         }
+        q = sol.q;
+        t_prev = t_s;
         max_tilt = max_tilt.max(sol.tilt_rad);
         min_link_z = min_link_z.min(kin.lowest_point_m(&q));
     }

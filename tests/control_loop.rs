@@ -1,0 +1,300 @@
+//! The control loop against the simulator: trajectories that break a limit are refused before
+//! they start, too-fast ones are slowed down, a refused or finished trajectory leaves the arm
+//! holding, a hardware fault halts the arm, and the realtime pacing runs and reports.
+#![allow(clippy::unwrap_used)]
+
+use nalgebra::Vector3;
+use slp_control::controller::{ControllerConfig, RejectReason, check_trajectory};
+use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+use slp_control::kinematics::Kinematics;
+use slp_control::rt::RtRequest;
+use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig};
+use slp_control::{Controller, RobotModel, Trajectory};
+use slp_hal::{
+    Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, ErrorKind, JointVec, Lifecycle, Limited,
+};
+use slp_sim::scenario::Scenario;
+use slp_sim::{SimArm, SimConfig};
+
+struct Rig {
+    model: RobotModel,
+    ik: IkSolver,
+    q0: JointVec,
+    p0: Vector3<f64>,
+    yaw: f64,
+}
+
+fn rig() -> Rig {
+    let model = RobotModel::lwa3().unwrap();
+    let ik = IkSolver::new(Kinematics::new(&model), IkConfig::default());
+    let q0 = ik
+        .solve_global(&IkTarget::at(Vector3::new(0.40, 0.0, 0.20)), None)
+        .unwrap()
+        .q;
+    let p0 = ik.kinematics().pusher_position(&q0);
+    let yaw = ik.kinematics().tool_yaw_rad(&q0);
+    Rig {
+        model,
+        ik,
+        q0,
+        p0,
+        yaw,
+    }
+}
+
+impl Rig {
+    fn traj(&self, seq: u64, points: &[([f64; 3], f64)]) -> Trajectory {
+        let mut w = vec![CartesianWaypoint {
+            x_m: self.p0.x,
+            y_m: self.p0.y,
+            z_m: self.p0.z,
+            yaw_rad: self.yaw,
+            t_s: 0.0,
+        }];
+        for (p, t) in points {
+            w.push(CartesianWaypoint {
+                x_m: p[0],
+                y_m: p[1],
+                z_m: p[2],
+                yaw_rad: self.yaw,
+                t_s: *t,
+            });
+        }
+        Trajectory::new(seq, &w).unwrap()
+    }
+
+    fn arm(&self) -> Limited<SimArm> {
+        // An empty corner of the table: no box in the way of these motions.
+        let scenario = Scenario::builtin("one-box").unwrap();
+        let mut arm = Limited::new(
+            SimArm::build(&self.model, &scenario, &SimConfig::default(), &self.q0).unwrap(),
+        );
+        arm.configure().unwrap();
+        arm.activate().unwrap();
+        arm
+    }
+
+    fn run<A: Arm + 'static>(
+        &self,
+        arm: A,
+        clock: slp_hal::SimClock,
+        cmds: &[RunnerCommand],
+        max_ticks: u64,
+    ) -> (A, RunSummary) {
+        let controller = Controller::new(self.ik.clone(), ControllerConfig::default(), &self.q0);
+        let rc = RunnerConfig {
+            pacing: Pacing::Lockstep,
+            period_ns: 1_000_000,
+            status_every: 1000,
+            max_ticks,
+            settle_ticks: 300,
+        };
+        let (tx, rx) = crossbeam_channel::bounded(8);
+        let (stx, _srx) = crossbeam_channel::bounded(10_000);
+        for c in cmds {
+            tx.try_send(*c).unwrap();
+        }
+        Runner::new(arm, clock, controller, rc)
+            .run(&rx, &stx)
+            .unwrap()
+    }
+}
+
+#[test]
+fn a_trajectory_through_the_table_is_refused_before_it_starts() {
+    let r = rig();
+    let t = r.traj(1, &[([0.45, 0.0, 0.05], 2.0), ([0.45, 0.0, 0.005], 3.0)]);
+    let e = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap_err();
+    assert!(matches!(e, RejectReason::BelowTable { .. }), "{e}");
+    assert!(e.to_string().contains("below the minimum"), "{e}");
+}
+
+#[test]
+fn an_unreachable_trajectory_is_refused_before_it_starts() {
+    let r = rig();
+    let t = r.traj(1, &[([1.3, 0.0, 0.20], 5.0)]);
+    let e = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap_err();
+    assert!(matches!(e, RejectReason::Unreachable { .. }), "{e}");
+}
+
+#[test]
+fn a_trajectory_that_does_not_start_at_the_pusher_is_refused() {
+    let r = rig();
+    let mut w = r.traj(1, &[([0.45, 0.05, 0.20], 2.0)]).waypoints().to_vec();
+    w[0].x_m += 0.02;
+    let t = Trajectory::new(1, &w).unwrap();
+    let e = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap_err();
+    assert!(matches!(e, RejectReason::StartTooFar { .. }), "{e}");
+}
+
+#[test]
+fn a_too_fast_trajectory_is_slowed_down_to_the_joint_velocity_limits() {
+    let r = rig();
+    // 40 cm in 0.1 s (a 6 m/s peak): far beyond what 2 rad/s joints allow.
+    let t = r.traj(1, &[([0.35, 0.30, 0.20], 0.1)]);
+    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
+    assert!(c.report.time_scale > 1.5, "{:?}", c.report);
+    assert!(c.report.peak_velocity_ratio > 1.0);
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    let (arm, s) = r.run(
+        arm,
+        clock,
+        &[RunnerCommand::Trajectory(c), RunnerCommand::StopWhenIdle],
+        60_000,
+    );
+    assert_eq!(s.trajectories_done, 1, "{s:?}");
+    assert!(s.max_tracking_error_m < 0.005, "{}", s.max_tracking_error_m);
+    let end = r.ik.kinematics().pusher_position(&s.final_state.q_rad);
+    assert!(
+        (end - Vector3::new(0.35, 0.30, 0.20)).norm() < 1e-3,
+        "ended at {end:?}"
+    );
+    drop(arm);
+}
+
+/// Regression: a trajectory refused at its start (here: it begins 3 cm away, e.g. stale, planned
+/// from an old pose) must leave the arm holding where it is, not jumping toward the trajectory.
+#[test]
+fn regression_refused_trajectory_leaves_the_arm_holding() {
+    let r = rig();
+    let good = r.traj(1, &[([0.45, 0.05, 0.20], 1.5)]);
+    let checked = check_trajectory(&r.ik, &ControllerConfig::default(), good, &r.q0).unwrap();
+    // A second controller whose arm is elsewhere: start the run from another configuration.
+    let q_other =
+        r.ik.solve_global(&IkTarget::at(Vector3::new(0.40, -0.03, 0.20)), Some(&r.q0))
+            .unwrap()
+            .q;
+    let scenario = Scenario::builtin("one-box").unwrap();
+    let mut arm =
+        Limited::new(SimArm::build(&r.model, &scenario, &SimConfig::default(), &q_other).unwrap());
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    let clock = arm.inner().sim().clock();
+    let (_arm, s) = r.run(
+        arm,
+        clock,
+        &[
+            RunnerCommand::Trajectory(checked),
+            RunnerCommand::StopWhenIdle,
+        ],
+        5_000,
+    );
+    assert_eq!(s.trajectories_started, 0);
+    assert_eq!(s.trajectories_rejected, 1);
+    assert!(
+        s.last_rejection.as_deref().unwrap_or("").contains("starts"),
+        "{:?}",
+        s.last_rejection
+    );
+    let drift = (s.final_state.q_rad - q_other).amax();
+    assert!(drift < 1e-3, "the arm moved {drift} rad instead of holding");
+}
+
+/// Wraps an arm and fails its `write` from the n-th cycle on, as a bus or module fault would.
+struct FailingArm<A: Arm> {
+    inner: A,
+    writes_left: u64,
+    halted: bool,
+}
+
+impl<A: Arm> Arm for FailingArm<A> {
+    type Error = ErrorKind;
+    fn info(&self) -> &ArmInfo {
+        self.inner.info()
+    }
+    fn lifecycle(&self) -> Lifecycle {
+        self.inner.lifecycle()
+    }
+    fn configure(&mut self) -> Result<(), ErrorKind> {
+        self.inner.configure().map_err(|e| slp_hal::Error::kind(&e))
+    }
+    fn activate(&mut self) -> Result<(), ErrorKind> {
+        self.inner.activate().map_err(|e| slp_hal::Error::kind(&e))
+    }
+    fn deactivate(&mut self) -> Result<(), ErrorKind> {
+        self.inner
+            .deactivate()
+            .map_err(|e| slp_hal::Error::kind(&e))
+    }
+    fn halt(&mut self) -> Result<(), ErrorKind> {
+        self.halted = true;
+        self.inner.halt().map_err(|e| slp_hal::Error::kind(&e))
+    }
+    fn read(&mut self, state: &mut ArmState) -> Result<(), ErrorKind> {
+        self.inner.read(state).map_err(|e| slp_hal::Error::kind(&e))
+    }
+    fn write(&mut self, command: &ArmCommand) -> Result<(), ErrorKind> {
+        if self.writes_left == 0 {
+            return Err(ErrorKind::Timeout);
+        }
+        self.writes_left -= 1;
+        self.inner
+            .write(command)
+            .map_err(|e| slp_hal::Error::kind(&e))
+    }
+}
+
+#[test]
+fn a_fault_mid_motion_halts_the_arm_and_is_reported() {
+    let r = rig();
+    let t = r.traj(1, &[([0.45, 0.10, 0.20], 3.0)]);
+    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    let failing = FailingArm {
+        inner: arm,
+        writes_left: 800,
+        halted: false,
+    };
+    let (arm, s) = r.run(
+        failing,
+        clock,
+        &[RunnerCommand::Trajectory(c), RunnerCommand::StopWhenIdle],
+        10_000,
+    );
+    assert_eq!(s.ticks, 800, "the loop stops at the failing cycle");
+    assert!(arm.halted, "the arm must be halted");
+    assert_eq!(arm.lifecycle(), Lifecycle::Halted);
+    let f = s.fault.unwrap();
+    assert!(f.contains("timeout") && f.contains("halted"), "{f}");
+}
+
+#[test]
+fn realtime_pacing_runs_and_reports_period_statistics() {
+    let r = rig();
+    let t = r.traj(1, &[([0.42, 0.02, 0.20], 0.3)]);
+    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    let controller = Controller::new(r.ik.clone(), ControllerConfig::default(), &r.q0);
+    // No SCHED_FIFO here: the test machine is shared. Figures are printed, never asserted.
+    let rc = RunnerConfig {
+        pacing: Pacing::Realtime {
+            spin_ns: 200_000,
+            rt: RtRequest::none(),
+        },
+        period_ns: 1_000_000,
+        status_every: 100,
+        max_ticks: 2_000,
+        settle_ticks: 100,
+    };
+    let (tx, rx) = crossbeam_channel::bounded(4);
+    let (stx, _srx) = crossbeam_channel::bounded(100);
+    tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
+    tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
+    let (_arm, s) = Runner::new(arm, clock, controller, rc)
+        .run(&rx, &stx)
+        .unwrap();
+    assert_eq!(s.trajectories_done, 1, "{s:?}");
+    assert!(s.ticks > 300);
+    assert!(
+        s.period_error.max_us >= s.period_error.p99_us
+            && s.period_error.p99_us >= s.period_error.p50_us
+    );
+    assert!(s.compute.p50_us > 0.0);
+    println!(
+        "realtime: period error {:?}, compute {:?}, overruns {}",
+        s.period_error, s.compute, s.overruns
+    );
+}
