@@ -116,7 +116,11 @@ fn controller_step_allocates_nothing() {
     // The counter works: one allocation and one free are seen.
     let probe = count();
     drop(std::hint::black_box(Vec::<u8>::with_capacity(8)));
-    assert_eq!(count() - probe, 2, "the counting allocator must see this thread's allocations");
+    assert_eq!(
+        count() - probe,
+        2,
+        "the counting allocator must see this thread's allocations"
+    );
     let before = count();
     ctl.start(&checked, 0, &input.state).unwrap();
     for k in 0..6000u64 {
