@@ -29,11 +29,29 @@ fn bench_step(c: &mut Criterion) {
         yaw_rad: 0.0,
         t_s: t,
     };
-    // A long, slow push so every benchmarked tick is mid-trajectory.
-    let traj =
-        Trajectory::new(1, &[w(p0.x, p0.y, p0.z, 0.0), w(0.60, 0.10, 0.03, 1000.0)]).unwrap();
+    // A closed loop at push height, ~5 cm/s, so the reference moves ~50 um per tick (more than
+    // the IK tolerance: every tick iterates) and time can wrap without a jump.
+    let pts = [
+        (p0.x, p0.y, p0.z),
+        (0.50, 0.05, 0.03),
+        (0.50, 0.20, 0.03),
+        (0.40, 0.20, 0.03),
+        (p0.x, p0.y, p0.z),
+    ];
+    let mut wps = Vec::new();
+    let mut t = 0.0;
+    for (i, p) in pts.iter().enumerate() {
+        if i > 0 {
+            let q = pts[i - 1];
+            t += ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2) + (p.2 - q.2).powi(2)).sqrt() * 1.5
+                / 0.05;
+        }
+        wps.push(w(p.0, p.1, p.2, t));
+    }
+    let traj = Trajectory::new(1, &wps).unwrap();
     let cfg = ControllerConfig::default();
     let checked = check_trajectory(&ik, &cfg, traj, &q0).unwrap();
+    let period_ticks = (checked.report.duration_s * 1e3) as u64 - 1;
     let mut ctl = Controller::new(ik, cfg, &q0);
     let mut input = StepInput::default();
     input.state.q_rad = q0;
@@ -42,7 +60,7 @@ fn bench_step(c: &mut Criterion) {
     let mut k = 0u64;
     c.bench_function("controller_step_tracking", |b| {
         b.iter(|| {
-            k += 1;
+            k = (k + 1) % period_ticks;
             input.now_ns = k * 1_000_000;
             ctl.step(black_box(&input), &mut out);
             input.state.q_rad += out.command.qd_rad_s * 1e-3;
