@@ -49,6 +49,12 @@ struct TrackArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// With --realtime: do not ask for SCHED_FIFO, mlockall and core pinning.
+    #[arg(long)]
+    no_rt: bool,
+    /// With --realtime: sleep until this many microseconds before each deadline, then spin.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    spin_us: u64,
 }
 
 const EXIT_NOT_REACHED: u8 = 1;
@@ -72,6 +78,8 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
     let opts = TrackOptions {
         realtime: args.realtime,
         seed: args.seed,
+        request_rt: !args.no_rt,
+        spin_us: args.spin_us,
     };
     match track(&scenario, &opts) {
         Ok((report, summary)) => {
@@ -110,8 +118,11 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
                     report.p99_period_error_us, report.max_period_error_us
                 );
                 println!(
-                    "compute per tick    p50 {:.1} us, p99 {:.1} us",
-                    summary.compute.p50_us, summary.compute.p99_us
+                    "compute per tick    p50 {:.1} us, p99 {:.1} us, max {:.1} us (tick {})",
+                    summary.compute.p50_us,
+                    summary.compute.p99_us,
+                    summary.compute.max_us,
+                    summary.compute_max_tick
                 );
                 println!("time scale          {:.3}", report.time_scale);
                 println!("sim time            {:.3} s", report.sim_time_s);

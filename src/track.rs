@@ -37,6 +37,21 @@ pub struct TrackOptions {
     pub realtime: bool,
     /// Overrides the scenario's seed.
     pub seed: Option<u64>,
+    /// Realtime pacing: ask for SCHED_FIFO, mlockall and a pinned core.
+    pub request_rt: bool,
+    /// Realtime pacing: sleep until this long before each deadline, then spin, us.
+    pub spin_us: u64,
+}
+
+impl Default for TrackOptions {
+    fn default() -> Self {
+        Self {
+            realtime: false,
+            seed: None,
+            request_rt: true,
+            spin_us: 200,
+        }
+    }
 }
 
 /// What `slp track --json` prints.
@@ -222,8 +237,12 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
     let period_ns = arm.info().period_ns();
     let pacing = if opts.realtime {
         Pacing::Realtime {
-            spin_ns: 200_000,
-            rt: RtRequest::full(),
+            spin_ns: opts.spin_us * 1_000,
+            rt: if opts.request_rt {
+                RtRequest::full()
+            } else {
+                RtRequest::none()
+            },
         }
     } else {
         Pacing::Lockstep

@@ -202,6 +202,8 @@ pub struct RunSummary {
     pub period_error: Percentiles,
     /// Wall-clock time of read + step + write per tick, us.
     pub compute: Percentiles,
+    /// The tick with the longest compute time (0-based), to correlate spikes with events.
+    pub compute_max_tick: u64,
     /// What the OS granted the thread.
     pub rt: RtReport,
     /// Largest distance between the Cartesian reference and the pusher from the measured joints
@@ -319,6 +321,7 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             overruns: 0,
             period_error: Percentiles::default(),
             compute: Percentiles::default(),
+            compute_max_tick: 0,
             rt,
             max_tracking_error_m: 0.0,
             min_pusher_height_m: f64::INFINITY,
@@ -419,8 +422,12 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
                 fault = Some(e.kind());
                 break;
             }
+            let compute_ns = MonotonicClock::read_ns().saturating_sub(wall_start);
+            if compute_ns > compute_hist.max_ns {
+                summary.compute_max_tick = summary.ticks;
+            }
+            compute_hist.record(compute_ns);
             summary.ticks += 1;
-            compute_hist.record(MonotonicClock::read_ns().saturating_sub(wall_start));
 
             if event.is_some() || summary.ticks.is_multiple_of(self.cfg.status_every.max(1)) {
                 let s = RunnerStatus {
