@@ -11,14 +11,7 @@ use slp_sim::scenario::Scenario;
 fn scripted_push_tracks_within_2mm_stays_above_the_table_and_moves_the_box_4_to_6_cm() {
     for name in ["three-boxes", "one-box"] {
         let scenario = Scenario::builtin(name).unwrap();
-        let (report, summary) = track(
-            &scenario,
-            &TrackOptions {
-                realtime: false,
-                seed: None,
-            },
-        )
-        .unwrap();
+        let (report, summary) = track(&scenario, &TrackOptions::default()).unwrap();
         assert!(summary.fault.is_none(), "{name}: {:?}", summary.fault);
         assert_eq!(summary.trajectories_done, 1, "{name}: {summary:?}");
         assert!(
