@@ -1,0 +1,4 @@
+//! Test code shared by the integration tests.
+#![allow(dead_code)]
+
+pub mod conformance;
