@@ -133,23 +133,23 @@ macro_rules! conformance {
             use super::*;
             #[test]
             fn info_is_sane() {
-                crate::common::conformance::info_is_sane(&$make);
+                $crate::common::conformance::info_is_sane(&$make);
             }
             #[test]
             fn lifecycle_is_enforced() {
-                crate::common::conformance::lifecycle_is_enforced($make);
+                $crate::common::conformance::lifecycle_is_enforced($make);
             }
             #[test]
             fn holds_still_and_stamps_advance() {
-                crate::common::conformance::holds_still_and_stamps_advance($make);
+                $crate::common::conformance::holds_still_and_stamps_advance($make);
             }
             #[test]
             fn tracks_velocity_commands() {
-                crate::common::conformance::tracks_velocity_commands($make);
+                $crate::common::conformance::tracks_velocity_commands($make);
             }
             #[test]
             fn refuses_position_mode_unless_declared() {
-                crate::common::conformance::refuses_position_mode_unless_declared($make);
+                $crate::common::conformance::refuses_position_mode_unless_declared($make);
             }
         }
     };
