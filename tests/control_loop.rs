@@ -89,13 +89,13 @@ impl Rig {
             max_ticks,
             settle_ticks: 300,
         };
-        let (tx, rx) = crossbeam_channel::bounded(8);
-        let (stx, _srx) = crossbeam_channel::bounded(10_000);
+        let (tx, mut rx) = crossbeam_channel::bounded(8);
+        let (mut stx, _srx) = crossbeam_channel::bounded(10_000);
         for c in cmds {
             tx.try_send(*c).unwrap();
         }
         Runner::new(arm, clock, controller, rc)
-            .run(&rx, &stx)
+            .run(&mut rx, &mut stx)
             .unwrap()
     }
 }
@@ -279,12 +279,12 @@ fn realtime_pacing_runs_and_reports_period_statistics() {
         max_ticks: 2_000,
         settle_ticks: 100,
     };
-    let (tx, rx) = crossbeam_channel::bounded(4);
-    let (stx, _srx) = crossbeam_channel::bounded(100);
+    let (tx, mut rx) = crossbeam_channel::bounded(4);
+    let (mut stx, _srx) = crossbeam_channel::bounded(100);
     tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
     tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
     let (_arm, s) = Runner::new(arm, clock, controller, rc)
-        .run(&rx, &stx)
+        .run(&mut rx, &mut stx)
         .unwrap();
     assert_eq!(s.trajectories_done, 1, "{s:?}");
     assert!(s.ticks > 300);

@@ -53,6 +53,39 @@ pub struct RunnerConfig {
     pub settle_ticks: u64,
 }
 
+/// Where the control thread takes its commands from: polled once per tick, never waited on.
+///
+/// # Real-time
+/// `poll` must not block, allocate or lock. Implemented for a crossbeam [`Receiver`] here and for
+/// iceoryx2 subscribers in the application.
+pub trait CommandSource: Send {
+    /// The next pending command, if any.
+    fn poll(&mut self) -> Option<RunnerCommand>;
+}
+
+/// Where the control thread publishes its status: never waits for a consumer.
+///
+/// # Real-time
+/// `publish` must not block, allocate or lock.
+pub trait StatusSink: Send {
+    /// Offers one status; returns false when it was dropped (no room, or nobody listening with
+    /// room to spare).
+    fn publish(&mut self, status: &RunnerStatus) -> bool;
+}
+
+impl CommandSource for Receiver<RunnerCommand> {
+    fn poll(&mut self) -> Option<RunnerCommand> {
+        self.try_recv().ok()
+    }
+}
+
+impl StatusSink for Sender<RunnerStatus> {
+    fn publish(&mut self, status: &RunnerStatus) -> bool {
+        // A disconnected consumer is not a drop worth counting: nobody is listening.
+        !matches!(self.try_send(*status), Err(TrySendError::Full(_)))
+    }
+}
+
 /// A command to the control thread.
 // A trajectory is carried by value on purpose: boxing it would make the control thread free heap
 // memory when it drops the command.
@@ -280,14 +313,14 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
     ///
     /// # Errors
     /// When the thread cannot be spawned.
-    pub fn spawn(
+    pub fn spawn<C: CommandSource + 'static, S: StatusSink + 'static>(
         self,
-        commands: Receiver<RunnerCommand>,
-        status: Sender<RunnerStatus>,
+        mut commands: C,
+        mut status: S,
     ) -> Result<std::thread::JoinHandle<RunResult<A>>, RunError> {
         std::thread::Builder::new()
             .name("slp-control".into())
-            .spawn(move || self.run(&commands, &status))
+            .spawn(move || self.run(&mut commands, &mut status))
             .map_err(|e| RunError::Thread {
                 message: e.to_string(),
             })
@@ -300,8 +333,8 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
     /// reported in [`RunSummary::fault`].
     pub fn run(
         mut self,
-        commands: &Receiver<RunnerCommand>,
-        status: &Sender<RunnerStatus>,
+        commands: &mut impl CommandSource,
+        status: &mut impl StatusSink,
     ) -> Result<(A, RunSummary), RunError> {
         if self.arm.lifecycle() != Lifecycle::Active {
             return Err(RunError::NotActive {
@@ -374,7 +407,7 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             }
             let mut event = None;
             let mut stop = false;
-            while let Ok(cmd) = commands.try_recv() {
+            while let Some(cmd) = commands.poll() {
                 match cmd {
                     RunnerCommand::Trajectory(t) => match self.controller.start(&t, now, &state) {
                         Ok(()) => {
@@ -437,7 +470,7 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
                     overruns: summary.overruns,
                     event,
                 };
-                if let Err(TrySendError::Full(_)) = status.try_send(s) {
+                if !status.publish(&s) {
                     summary.statuses_dropped += 1;
                 }
             }
@@ -467,7 +500,7 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             // Stop the arm first, then report.
             let _ = self.arm.halt();
             summary.fault = Some(format!("arm fault: {kind}; the arm was halted"));
-            let _ = status.try_send(RunnerStatus {
+            let _ = status.publish(&RunnerStatus {
                 tick: summary.ticks,
                 state,
                 output: out,

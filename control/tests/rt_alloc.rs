@@ -231,14 +231,14 @@ fn a_whole_runner_iteration_allocates_nothing() {
         max_ticks: 15_000,
         settle_ticks: 200,
     };
-    let (tx, rx) = crossbeam_channel::bounded(4);
-    let (stx, srx) = crossbeam_channel::bounded(64);
+    let (tx, mut rx) = crossbeam_channel::bounded(4);
+    let (mut stx, srx) = crossbeam_channel::bounded(64);
     tx.try_send(RunnerCommand::Trajectory(checked)).unwrap();
     tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
     // Run on this thread: the status queue fills up and statuses are dropped, which must not
     // allocate either.
     let (arm_back, summary) = Runner::new(arm_, clock, controller, rc)
-        .run(&rx, &stx)
+        .run(&mut rx, &mut stx)
         .unwrap();
     arm(false);
     drop(srx);
