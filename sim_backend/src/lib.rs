@@ -10,10 +10,12 @@
 //! only crate of slp that touches rapier; its public API speaks nalgebra and hal types.
 
 mod arm;
+pub mod camera;
 mod error;
 pub mod scenario;
 mod world;
 
 pub use arm::SimArm;
+pub use camera::{Scene, SimCamera};
 pub use error::SimError;
 pub use world::{SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};
