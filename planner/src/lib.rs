@@ -1,6 +1,19 @@
-//! Planning for slp: motion models of pushed boxes (Coulomb reference, viscous quasi-static), the
-//! online learner of their parameters, push primitives, the RRT over the 3N configuration space and
-//! the executor state machine (paper sections III and IV).
+//! Planning for slp: motion models of pushed boxes (the Coulomb reference and the viscous
+//! quasi-static model of paper section III), the online learner of their parameters, and the
+//! push primitives they predict. The RRT over the 3N configuration space and the executor state
+//! machine (section IV) come with the planning issue.
 //!
-//! Nothing is implemented yet: this crate is reserved by the architecture and is filled in by the
-//! motion-model and planning issues. It is a pure library: no threads, no IPC, no simulator.
+//! It is a pure library: no threads, no IPC, no simulator, no camera.
+
+pub mod coulomb;
+pub mod error;
+pub mod push;
+pub mod viscous;
+
+pub use coulomb::{CoulombPatch, SupportPoint};
+pub use error::PlannerError;
+pub use push::{
+    BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,
+    QuasiStatic, Twist, Wrench, advance, simulate,
+};
+pub use viscous::{NormalPush, Viscous};

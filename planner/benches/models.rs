@@ -1,0 +1,2 @@
+//! Criterion benches of the motion models (filled in with the learner).
+fn main() {}
