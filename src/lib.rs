@@ -1,4 +1,5 @@
 //! The slp application: the CLI's commands as library functions, so the integration tests in
 //! `tests/` drive exactly what the binary runs.
 
+pub mod ipc;
 pub mod track;

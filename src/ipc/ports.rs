@@ -1,0 +1,218 @@
+//! The control thread's ports: [`IpcCommands`] (a [`CommandSource`]) and [`IpcStatus`] (a
+//! [`StatusSink`]), plus the checker's acknowledgement message.
+//!
+//! Trajectories do not reach the control thread straight from shared memory: a
+//! [`TrajectoryMsg`](super::messages::TrajectoryMsg) must first pass `check_trajectory`, which
+//! solves IK along the whole path and takes milliseconds. The control node's checker thread does
+//! that and hands the [`CheckedTrajectory`](slp_control::controller::CheckedTrajectory) over a
+//! bounded lock-free channel that [`IpcCommands`] drains together with the iceoryx2 command
+//! subscriber.
+
+use crossbeam_channel::Receiver;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use slp_control::kinematics::Kinematics;
+use slp_control::runner::{CommandSource, RunnerCommand, RunnerStatus, StatusSink};
+
+use super::messages::{
+    ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg, JointStateMsg,
+    ToolPoseMsg,
+};
+use super::{IpcError, Names, Shutdown, Svc, TopicKind, open_topic};
+
+/// The checker's answer to a trajectory: accepted (and queued for the control thread) or refused
+/// before it reached the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("slp::TrajectoryAckMsg")]
+pub struct TrajectoryAckMsg {
+    /// The trajectory's sequence number.
+    pub seq: u64,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    /// Why it was refused: [`super::messages::reject_code`], or 100 for a malformed message.
+    pub reject_code: u32,
+    /// Factor the check stretched the timeline by (accepted only).
+    pub time_scale: f64,
+    /// Duration after scaling, s (accepted only).
+    pub duration_s: f64,
+}
+
+/// Wire code of a malformed trajectory message in [`TrajectoryAckMsg::reject_code`].
+pub const REJECT_MALFORMED: u32 = 100;
+
+/// The control thread's command source: checked trajectories from the control node's checker
+/// and [`ControlCommandMsg`]s from any process; a requested shutdown reads as
+/// [`RunnerCommand::Stop`].
+///
+/// # Real-time
+/// `poll` allocates nothing and never waits: two atomic loads, a lock-free `try_recv`, and an
+/// iceoryx2 `receive` (lock-free queue in shared memory, behind the uncontended port mutex).
+pub struct IpcCommands {
+    checked: Receiver<RunnerCommand>,
+    commands: Subscriber<Svc, ControlCommandMsg, ()>,
+    shutdown: Shutdown,
+    stop_sent: bool,
+    /// Receive errors seen (the loop carries on without the command).
+    pub receive_errors: u64,
+}
+
+impl IpcCommands {
+    /// Subscribes to the command topic of `names`.
+    ///
+    /// # Errors
+    /// [`IpcError`] when the service or the subscriber cannot be created.
+    pub fn new(
+        node: &iceoryx2::node::Node<Svc>,
+        names: &Names,
+        checked: Receiver<RunnerCommand>,
+        shutdown: Shutdown,
+    ) -> Result<Self, IpcError> {
+        let topic = TopicKind::ControlCommand;
+        let service = open_topic::<ControlCommandMsg>(node, names, topic)?;
+        let commands = service
+            .subscriber_builder()
+            .buffer_size(topic.qos().buffer)
+            .create()
+            .map_err(|e| IpcError::Port {
+                port: "subscriber",
+                service: names.path(topic),
+                message: e.to_string(),
+            })?;
+        Ok(Self {
+            checked,
+            commands,
+            shutdown,
+            stop_sent: false,
+            receive_errors: 0,
+        })
+    }
+}
+
+impl CommandSource for IpcCommands {
+    fn poll(&mut self) -> Option<RunnerCommand> {
+        if !self.stop_sent && self.shutdown.is_requested() {
+            self.stop_sent = true;
+            return Some(RunnerCommand::Stop);
+        }
+        if let Ok(c) = self.checked.try_recv() {
+            return Some(c);
+        }
+        loop {
+            match self.commands.receive() {
+                Ok(Some(sample)) => match sample.payload().command_kind() {
+                    Some(ControlCommandKind::Stop) => return Some(RunnerCommand::Stop),
+                    Some(ControlCommandKind::StopWhenIdle) => {
+                        return Some(RunnerCommand::StopWhenIdle);
+                    }
+                    // An unknown command from a newer peer: skip it.
+                    None => {}
+                },
+                Ok(None) => return None,
+                Err(_) => {
+                    self.receive_errors += 1;
+                    return None;
+                }
+            }
+        }
+    }
+}
+
+/// The control thread's status sink: every status becomes a [`JointStateMsg`], a
+/// [`ToolPoseMsg`] (forward kinematics of the measured joints) and a [`ControlStatusMsg`].
+///
+/// # Real-time
+/// `publish` allocates nothing and never waits: the services overwrite a slow subscriber's
+/// oldest sample (safe overflow) instead of blocking, and samples come from a preallocated pool.
+pub struct IpcStatus {
+    joint: Publisher<Svc, JointStateMsg, ()>,
+    tool: Publisher<Svc, ToolPoseMsg, ()>,
+    status: Publisher<Svc, ControlStatusMsg, ()>,
+    kin: Kinematics,
+    last: ControlStatusMsg,
+    /// Send errors seen.
+    pub send_errors: u64,
+}
+
+fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    node: &iceoryx2::node::Node<Svc>,
+    names: &Names,
+    topic: TopicKind,
+) -> Result<Publisher<Svc, T, ()>, IpcError> {
+    open_topic::<T>(node, names, topic)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| IpcError::Port {
+            port: "publisher",
+            service: names.path(topic),
+            message: e.to_string(),
+        })
+}
+
+/// Sends `value` without waiting; false on failure.
+///
+/// # Real-time
+/// No allocation: the sample is loaned from the publisher's preallocated pool.
+pub fn send_now<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
+    p: &Publisher<Svc, T, ()>,
+    value: T,
+) -> bool {
+    match p.loan_uninit() {
+        Ok(sample) => sample.write_payload(value).send().is_ok(),
+        Err(_) => false,
+    }
+}
+
+impl IpcStatus {
+    /// Creates the three publishers of `names`; `kin` computes the tool pose.
+    ///
+    /// # Errors
+    /// [`IpcError`] when a service or publisher cannot be created.
+    pub fn new(
+        node: &iceoryx2::node::Node<Svc>,
+        names: &Names,
+        kin: Kinematics,
+    ) -> Result<Self, IpcError> {
+        Ok(Self {
+            joint: publisher(node, names, TopicKind::JointState)?,
+            tool: publisher(node, names, TopicKind::ToolPose)?,
+            status: publisher(node, names, TopicKind::ControlStatus)?,
+            kin,
+            last: ControlStatusMsg::default(),
+            send_errors: 0,
+        })
+    }
+
+    /// The last status published.
+    #[must_use]
+    pub fn last(&self) -> &ControlStatusMsg {
+        &self.last
+    }
+
+    /// Publishes the final status: the loop has ended in `mode` (stopped or faulted).
+    pub fn finish(&mut self, mode: ControlMode) -> bool {
+        self.last.mode = mode as u32;
+        self.last.event = super::messages::EventCode::None as u32;
+        self.last.active_seq = 0;
+        send_now(&self.status, self.last)
+    }
+}
+
+impl StatusSink for IpcStatus {
+    fn publish(&mut self, s: &RunnerStatus) -> bool {
+        self.last.update(s);
+        let mut tool =
+            ToolPoseMsg::from_pose(s.state.stamp_ns, &self.kin.pusher_pose(&s.state.q_rad));
+        let r = s.output.reference_m;
+        tool.reference_m = [r.x, r.y, r.z];
+        tool.tracking_error_m = s.output.tracking_error_m;
+        let ok = send_now(&self.joint, JointStateMsg::from_state(&s.state, s.tick))
+            & send_now(&self.tool, tool)
+            & send_now(&self.status, self.last);
+        if !ok {
+            self.send_errors += 1;
+        }
+        ok
+    }
+}
