@@ -1,6 +1,93 @@
-//! Perception for slp: calibration of the overhead camera against the arm (paper eq. 1, and a
-//! homography), identification of boxes in a grey image (threshold, Canny, contours, rotated
-//! rectangles) and tracking them between frames (optimal assignment).
+//! Perception for slp (paper section II): calibration of the overhead camera against the arm
+//! ([`calib`]: the paper's affine map, eq. 1, a homography, and a full projective camera),
+//! identification of boxes in a grey image ([`identify`]: threshold, Canny, contours, rotated
+//! rectangles, the paper's filters), boxes fitted in 3D ([`model3d`]) and tracking them between
+//! frames ([`track`]: optimal assignment).
 //!
-//! Nothing is implemented yet: this crate is reserved by the architecture and is filled in by the
-//! perception issue. It depends only on `slp-hal` (the `Camera` trait and the image types).
+//! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
+//! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
+//! with the truth from the outside.
+
+pub mod calib;
+mod error;
+pub mod identify;
+pub mod model3d;
+pub mod track;
+
+use std::path::Path;
+
+use serde::Serialize;
+
+pub use calib::{Calibration, Correspondence, MapKind};
+pub use error::PerceptionError;
+pub use identify::{
+    Detection, Identification, IdentifyConfig, ImageRect, identify, identify_image,
+};
+pub use model3d::{Box3, FitConfig, fit_box};
+pub use track::{Observation, Tracker, TrackerConfig};
+
+/// A box in the world from a plane map: the top face mapped to the calibration plane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlaneBox {
+    /// Centre x, metres.
+    pub x_m: f64,
+    /// Centre y, metres.
+    pub y_m: f64,
+    /// Orientation of the length axis, radians, in `(-pi/2, pi/2]`.
+    pub theta_rad: f64,
+    /// Length, metres.
+    pub length_m: f64,
+    /// Breadth, metres.
+    pub breadth_m: f64,
+}
+
+/// Maps an image rectangle through `map` (image -> world plane) corner by corner.
+#[must_use]
+pub fn rect_to_plane(rect: &ImageRect, map: impl Fn([f64; 2]) -> [f64; 2]) -> PlaneBox {
+    let w = rect.corners().map(map);
+    let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    let v = [
+        w[0][0] - w[1][0] + w[3][0] - w[2][0],
+        w[0][1] - w[1][1] + w[3][1] - w[2][1],
+    ];
+    let mut l = (d(w[0], w[1]) + d(w[3], w[2])) / 2.0;
+    let mut b = (d(w[0], w[3]) + d(w[1], w[2])) / 2.0;
+    let mut th = v[1].atan2(v[0]);
+    if b > l {
+        std::mem::swap(&mut l, &mut b);
+        th += std::f64::consts::FRAC_PI_2;
+    }
+    PlaneBox {
+        x_m: w.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+        y_m: w.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+        theta_rad: identify::wrap_half_pi(th),
+        length_m: l,
+        breadth_m: b,
+    }
+}
+
+/// Decodes an image file's bytes (PNG) to grey.
+///
+/// # Errors
+/// [`PerceptionError::Decode`] for bytes that are not a complete image of a supported format.
+pub fn decode_image(bytes: &[u8], source_name: &str) -> Result<image::GrayImage, PerceptionError> {
+    image::load_from_memory(bytes)
+        .map(|i| i.to_luma8())
+        .map_err(|e| PerceptionError::Decode {
+            source_name: source_name.to_owned(),
+            message: e.to_string(),
+        })
+}
+
+/// Reads and decodes an image file to grey.
+///
+/// # Errors
+/// [`PerceptionError::Decode`] when the file cannot be read or decoded.
+pub fn load_image(path: &Path) -> Result<image::GrayImage, PerceptionError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| PerceptionError::Decode {
+        source_name: name.clone(),
+        message: e.to_string(),
+    })?;
+    decode_image(&bytes, &name)
+}

@@ -1,0 +1,818 @@
+//! Box identification in a grey image, the paper's pipeline (section II.B): threshold, Canny,
+//! contours, the contour filters (point count, length and breadth minimums), the minimum-area
+//! rotated rectangle and the contour-area / rectangle-area ratio filter.
+//!
+//! Beyond the paper, and after its filters: a candidate that holds two or more separate blobs of
+//! the threshold mask (edge linking merged neighbours) is split into one candidate per blob;
+//! candidates touching the image border or the arm's marker are rejected with the reason; and
+//! each kept rectangle's four sides are located to a fraction of a pixel on the grey image
+//! (mid-level crossings along the side normals), which also measures the side faces that
+//! perspective shows beyond each top edge (for [`crate::model3d`]).
+//!
+//! imageproc provides the threshold, Canny, the contour tracer (Suzuki-Abe), the convex hull,
+//! the contour area and the connected components. The rotating-calipers rectangle is our own:
+//! imageproc 0.27's `min_area_rect` rounds the corners to whole pixels.
+//!
+//! # Frames
+//! Image coordinates: continuous pixels, pixel `(i, j)` centred at `(i + 0.5, j + 0.5)`, `u`
+//! right, `v` down; `theta_rad` of an [`ImageRect`] is the angle of its length axis from `+u`
+//! towards `+v`.
+
+use image::GrayImage;
+use imageproc::contours::BorderType;
+use imageproc::point::Point;
+use imageproc::region_labelling::{Connectivity, connected_components};
+use serde::Serialize;
+
+use crate::PerceptionError;
+use crate::calib::{MarkerConfig, find_marker};
+
+/// Whether objects are brighter than the table or darker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Polarity {
+    /// Bright boxes on a darker table (the simulator's look).
+    BrightOnDark,
+    /// Dark boxes on a brighter table: the image is inverted first.
+    DarkOnBright,
+}
+
+/// How the threshold of step 1 is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ThresholdMode {
+    /// A fixed grey level: pixels above it are objects.
+    Fixed(u8),
+    /// Otsu's level of the image.
+    Otsu,
+}
+
+/// The pipeline's knobs. The defaults suit the simulated camera (top faces near 215, side faces
+/// 125-165, table 70) at 640 x 480.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdentifyConfig {
+    /// Object polarity.
+    pub polarity: Polarity,
+    /// Step 1: threshold. Default fixed 180, between the top and the side faces.
+    pub threshold: ThresholdMode,
+    /// Step 2: Canny's low and high thresholds (gradient magnitude). Default 50, 100.
+    pub canny_low: f32,
+    /// See [`IdentifyConfig::canny_low`].
+    pub canny_high: f32,
+    /// Step 4: a contour needs more than this many points. Default 20.
+    pub min_points: usize,
+    /// Step 4: minimum rectangle length, pixels. Default 12.
+    pub min_length_px: f64,
+    /// Step 4: minimum rectangle breadth, pixels. Default 8.
+    pub min_breadth_px: f64,
+    /// Step 5: minimum contour-area / rectangle-area ratio. Default 0.85.
+    pub min_area_ratio: f64,
+    /// A rectangle with a corner closer than this to the image border is rejected. Default 2.
+    pub border_margin_px: f64,
+    /// A rectangle this close to the arm's marker is rejected (the arm occludes it). Default 8.
+    pub arm_margin_px: f64,
+    /// Look for the arm's marker (and reject boxes next to it). Default on.
+    pub marker: Option<MarkerConfig>,
+    /// Locate the sides to a fraction of a pixel and measure the side faces. Default on.
+    pub refine: bool,
+    /// How far beyond a top edge to look for the side face's outer edge, pixels. Default 25.
+    pub side_search_px: f64,
+    /// Minimum grey difference between a side face and the table for the side to count as seen.
+    /// Default 25.
+    pub side_min_contrast: f64,
+}
+
+impl Default for IdentifyConfig {
+    fn default() -> Self {
+        Self {
+            polarity: Polarity::BrightOnDark,
+            threshold: ThresholdMode::Fixed(180),
+            canny_low: 50.0,
+            canny_high: 100.0,
+            min_points: 20,
+            min_length_px: 12.0,
+            min_breadth_px: 8.0,
+            min_area_ratio: 0.85,
+            border_margin_px: 2.0,
+            arm_margin_px: 8.0,
+            marker: Some(MarkerConfig::default()),
+            refine: true,
+            side_search_px: 25.0,
+            side_min_contrast: 25.0,
+        }
+    }
+}
+
+impl IdentifyConfig {
+    /// Checks the ranges.
+    ///
+    /// # Errors
+    /// [`PerceptionError::BadConfig`] naming the first bad field.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        let bad = |field, value: f64, why| Err(PerceptionError::BadConfig { field, value, why });
+        if !(self.canny_low.is_finite()
+            && self.canny_low >= 0.0
+            && self.canny_high >= self.canny_low)
+        {
+            return bad(
+                "canny_low",
+                f64::from(self.canny_low),
+                "0 <= canny_low <= canny_high",
+            );
+        }
+        if !(self.min_area_ratio.is_finite() && (0.0..=1.0).contains(&self.min_area_ratio)) {
+            return bad("min_area_ratio", self.min_area_ratio, "in [0, 1]");
+        }
+        for (field, v) in [
+            ("min_length_px", self.min_length_px),
+            ("min_breadth_px", self.min_breadth_px),
+            ("border_margin_px", self.border_margin_px),
+            ("arm_margin_px", self.arm_margin_px),
+            ("side_search_px", self.side_search_px),
+            ("side_min_contrast", self.side_min_contrast),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, v, "finite and not negative");
+            }
+        }
+        if self.side_search_px > 500.0 {
+            return bad("side_search_px", self.side_search_px, "at most 500");
+        }
+        Ok(())
+    }
+}
+
+/// A rotated rectangle in the image.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ImageRect {
+    /// Centre, pixels.
+    pub center_px: [f64; 2],
+    /// Angle of the length axis from `+u` towards `+v`, in `(-pi/2, pi/2]`.
+    pub theta_rad: f64,
+    /// Length (the longer side), pixels.
+    pub length_px: f64,
+    /// Breadth, pixels.
+    pub breadth_px: f64,
+}
+
+impl ImageRect {
+    /// Unit length axis and breadth axis.
+    #[must_use]
+    pub fn axes(&self) -> ([f64; 2], [f64; 2]) {
+        let (s, c) = self.theta_rad.sin_cos();
+        ([c, s], [-s, c])
+    }
+
+    /// Corners: `c + a e1 + b e2`, `c - a e1 + b e2`, `c - a e1 - b e2`, `c + a e1 - b e2`.
+    #[must_use]
+    pub fn corners(&self) -> [[f64; 2]; 4] {
+        let (e1, e2) = self.axes();
+        let (a, b) = (self.length_px / 2.0, self.breadth_px / 2.0);
+        let c = self.center_px;
+        let p = |sa: f64, sb: f64| {
+            [
+                c[0] + sa * a * e1[0] + sb * b * e2[0],
+                c[1] + sa * a * e1[1] + sb * b * e2[1],
+            ]
+        };
+        [p(1.0, 1.0), p(-1.0, 1.0), p(-1.0, -1.0), p(1.0, -1.0)]
+    }
+
+    /// Whether `p` lies inside the rectangle grown by `margin` on every side.
+    #[must_use]
+    pub fn contains(&self, p: [f64; 2], margin: f64) -> bool {
+        let (e1, e2) = self.axes();
+        let d = [p[0] - self.center_px[0], p[1] - self.center_px[1]];
+        (d[0] * e1[0] + d[1] * e1[1]).abs() <= self.length_px / 2.0 + margin
+            && (d[0] * e2[0] + d[1] * e2[1]).abs() <= self.breadth_px / 2.0 + margin
+    }
+
+    fn from_frame(center: [f64; 2], dir: [f64; 2], ext1: f64, ext2: f64) -> Self {
+        let (mut theta, mut l, mut b) = (dir[1].atan2(dir[0]), ext1, ext2);
+        if b > l {
+            std::mem::swap(&mut l, &mut b);
+            theta += std::f64::consts::FRAC_PI_2;
+        }
+        Self {
+            center_px: center,
+            theta_rad: wrap_half_pi(theta),
+            length_px: l,
+            breadth_px: b,
+        }
+    }
+}
+
+/// Wraps an angle into `(-pi/2, pi/2]` (a rectangle's symmetry).
+#[must_use]
+pub fn wrap_half_pi(a: f64) -> f64 {
+    let pi = std::f64::consts::PI;
+    let mut t = a.rem_euclid(pi);
+    if t > pi / 2.0 {
+        t -= pi;
+    }
+    t
+}
+
+/// The minimum-area rectangle around points (rotating calipers over the convex hull), without
+/// rounding. `None` for fewer than 3 distinct points.
+#[must_use]
+pub fn min_area_rect(points: &[[f64; 2]]) -> Option<ImageRect> {
+    let hull = convex_hull(points);
+    if hull.len() < 3 {
+        return None;
+    }
+    let mut best: Option<(f64, ImageRect)> = None;
+    for i in 0..hull.len() {
+        let a = hull[i];
+        let b = hull[(i + 1) % hull.len()];
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let n = dx.hypot(dy);
+        if n < 1e-12 {
+            continue;
+        }
+        let e1 = [dx / n, dy / n];
+        let e2 = [-e1[1], e1[0]];
+        let (mut lo1, mut hi1, mut lo2, mut hi2) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in &hull {
+            let s = p[0] * e1[0] + p[1] * e1[1];
+            let t = p[0] * e2[0] + p[1] * e2[1];
+            lo1 = lo1.min(s);
+            hi1 = hi1.max(s);
+            lo2 = lo2.min(t);
+            hi2 = hi2.max(t);
+        }
+        let area = (hi1 - lo1) * (hi2 - lo2);
+        if best.as_ref().is_none_or(|(ba, _)| area < *ba) {
+            let (ms, mt) = ((lo1 + hi1) / 2.0, (lo2 + hi2) / 2.0);
+            let c = [ms * e1[0] + mt * e2[0], ms * e1[1] + mt * e2[1]];
+            best = Some((area, ImageRect::from_frame(c, e1, hi1 - lo1, hi2 - lo2)));
+        }
+    }
+    best.map(|(_, r)| r)
+}
+
+/// Andrew's monotone chain; counter-clockwise, no collinear points.
+fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut p: Vec<[f64; 2]> = points
+        .iter()
+        .copied()
+        .filter(|q| q[0].is_finite() && q[1].is_finite())
+        .collect();
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut h: Vec<[f64; 2]> = Vec::with_capacity(2 * p.len());
+    for &q in &p {
+        while h.len() >= 2 && cross(h[h.len() - 2], h[h.len() - 1], q) <= 0.0 {
+            h.pop();
+        }
+        h.push(q);
+    }
+    let lower = h.len() + 1;
+    for &q in p.iter().rev().skip(1) {
+        while h.len() >= lower && cross(h[h.len() - 2], h[h.len() - 1], q) <= 0.0 {
+            h.pop();
+        }
+        h.push(q);
+    }
+    h.pop();
+    h
+}
+
+/// What was measured along one side of a rectangle: points on the top edge and, when a side face
+/// shows beyond it, on that face's outer (bottom) edge.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct SideEdges {
+    /// Outward unit normal of the side in the image.
+    pub normal: [f64; 2],
+    /// Points of the top face's edge, pixels.
+    pub top_px: Vec<[f64; 2]>,
+    /// Points of the side face's outer edge, pixels (empty when no side face is seen).
+    pub bottom_px: Vec<[f64; 2]>,
+}
+
+/// One identified box in the image.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Detection {
+    /// The rectangle (refined to sub-pixel when [`IdentifyConfig::refine`]).
+    pub rect: ImageRect,
+    /// The rectangle of step 5, before refinement.
+    pub coarse: ImageRect,
+    /// Contour points (step 4).
+    pub contour_points: usize,
+    /// Contour area / rectangle area (step 5).
+    pub area_ratio: f64,
+    /// True when the candidate came from splitting a merged contour.
+    pub split: bool,
+    /// Per side of the coarse rectangle (`+e1, +e2, -e1, -e2` of its axes): the measured edges,
+    /// each with its outward normal.
+    pub sides: [SideEdges; 4],
+}
+
+/// Why a candidate was not kept.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum RejectReason {
+    /// Step 4: too few contour points.
+    TooFewPoints {
+        /// Points of the contour.
+        points: usize,
+    },
+    /// Step 4: rectangle shorter or narrower than the minimums.
+    TooSmall {
+        /// Length, pixels.
+        length_px: f64,
+        /// Breadth, pixels.
+        breadth_px: f64,
+    },
+    /// Step 5: contour area / rectangle area at or below the minimum (not a rectangle).
+    NotRectangular {
+        /// The ratio.
+        area_ratio: f64,
+    },
+    /// The rectangle reaches the image border: the box may be cut off.
+    TouchesBorder,
+    /// The arm's marker is on or next to the rectangle: the arm may occlude the box.
+    ArmInView,
+    /// The contour held several blobs (boxes touching through their edges); it was split and its
+    /// parts were examined on their own.
+    Merged {
+        /// Number of blobs.
+        blobs: usize,
+    },
+}
+
+/// A candidate that was not kept, and why.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Rejection {
+    /// Where, pixels (the candidate rectangle's centre).
+    pub center_px: [f64; 2],
+    /// Why.
+    #[serde(flatten)]
+    pub reason: RejectReason,
+}
+
+/// The result of [`identify`].
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Identification {
+    /// Boxes kept, left to right by centre.
+    pub detections: Vec<Detection>,
+    /// Candidates dropped, with reasons.
+    pub rejections: Vec<Rejection>,
+    /// The arm's marker, when found.
+    pub marker_px: Option<[f64; 2]>,
+    /// The threshold level used in step 1.
+    pub threshold: u8,
+}
+
+/// Wraps a frame as an image, checking its size.
+///
+/// # Errors
+/// [`PerceptionError::BadFrame`] when the buffer does not hold `width * height` bytes or a side is
+/// zero.
+pub fn frame_to_image(frame: &slp_hal::GrayFrame) -> Result<GrayImage, PerceptionError> {
+    let expected = frame.width_px as usize * frame.height_px as usize;
+    let bad = || PerceptionError::BadFrame {
+        width_px: frame.width_px,
+        height_px: frame.height_px,
+        len: frame.pixels.len(),
+        expected: expected.max(1),
+    };
+    if expected == 0 || frame.pixels.len() != expected {
+        return Err(bad());
+    }
+    GrayImage::from_raw(frame.width_px, frame.height_px, frame.pixels.clone()).ok_or_else(bad)
+}
+
+/// Runs the pipeline on `frame`.
+///
+/// # Errors
+/// [`PerceptionError::BadFrame`] for a malformed frame, [`PerceptionError::BadConfig`] for a bad
+/// `cfg`. A frame with nothing in it gives an empty [`Identification`], not an error.
+pub fn identify(
+    frame: &slp_hal::GrayFrame,
+    cfg: &IdentifyConfig,
+) -> Result<Identification, PerceptionError> {
+    let img = frame_to_image(frame)?;
+    identify_image(&img, cfg)
+}
+
+/// [`identify`] on an image.
+///
+/// # Errors
+/// As [`identify`].
+pub fn identify_image(
+    img: &GrayImage,
+    cfg: &IdentifyConfig,
+) -> Result<Identification, PerceptionError> {
+    cfg.validate()?;
+    let (w, h) = img.dimensions();
+    if w == 0 || h == 0 {
+        return Err(PerceptionError::BadFrame {
+            width_px: w,
+            height_px: h,
+            len: 0,
+            expected: 1,
+        });
+    }
+    let inverted;
+    let img = match cfg.polarity {
+        Polarity::BrightOnDark => img,
+        Polarity::DarkOnBright => {
+            let mut i = img.clone();
+            image::imageops::invert(&mut i);
+            inverted = i;
+            &inverted
+        }
+    };
+    let marker_px = cfg.marker.as_ref().and_then(|m| find_marker(img, m).ok());
+    // Step 1: threshold.
+    let level = match cfg.threshold {
+        ThresholdMode::Fixed(t) => t,
+        ThresholdMode::Otsu => imageproc::contrast::otsu_level(img),
+    };
+    let mask =
+        imageproc::contrast::threshold(img, level, imageproc::contrast::ThresholdType::Binary);
+    // Step 2: Canny.
+    let edges = imageproc::edges::canny(&mask, cfg.canny_low, cfg.canny_high);
+    // Step 3: contours (outer borders of the edge curves).
+    let contours = imageproc::contours::find_contours::<i32>(&edges);
+    let labels = connected_components(&mask, Connectivity::Eight, image::Luma([0u8]));
+
+    let mut out = Identification {
+        marker_px,
+        threshold: level,
+        ..Identification::default()
+    };
+    let mut candidates: Vec<(ImageRect, usize, f64, bool)> = Vec::new();
+    for c in contours
+        .iter()
+        .filter(|c| c.border_type == BorderType::Outer)
+    {
+        let pts: Vec<[f64; 2]> = c
+            .points
+            .iter()
+            .map(|p| [f64::from(p.x) + 0.5, f64::from(p.y) + 0.5])
+            .collect();
+        let Some(rect) = min_area_rect(&pts) else {
+            continue;
+        };
+        // Step 4 and 5.
+        let area = imageproc::geometry::contour_area(&c.points);
+        match paper_filters(cfg, c.points.len(), &rect, area) {
+            Err(reason) => {
+                out.rejections.push(Rejection {
+                    center_px: rect.center_px,
+                    reason,
+                });
+                continue;
+            }
+            Ok(ratio) => {
+                // Edge linking can join neighbours: count the threshold blobs under the rectangle.
+                let blobs = blobs_in(&labels, &rect);
+                if blobs.len() >= 2 {
+                    out.rejections.push(Rejection {
+                        center_px: rect.center_px,
+                        reason: RejectReason::Merged { blobs: blobs.len() },
+                    });
+                    for label in blobs {
+                        let boundary = blob_boundary(&labels, label, &rect);
+                        let Some(r) = min_area_rect(&boundary) else {
+                            continue;
+                        };
+                        let pts: Vec<Point<i32>> = boundary_chain(&boundary);
+                        let a = imageproc::geometry::contour_area(&pts);
+                        match paper_filters(cfg, boundary.len(), &r, a) {
+                            Ok(ratio) => candidates.push((r, boundary.len(), ratio, true)),
+                            Err(reason) => out.rejections.push(Rejection {
+                                center_px: r.center_px,
+                                reason,
+                            }),
+                        }
+                    }
+                } else {
+                    candidates.push((rect, c.points.len(), ratio, false));
+                }
+            }
+        }
+    }
+    for (rect, contour_points, area_ratio, split) in candidates {
+        let margin = cfg.border_margin_px;
+        if rect.corners().iter().any(|p| {
+            p[0] < margin
+                || p[1] < margin
+                || p[0] > f64::from(w) - margin
+                || p[1] > f64::from(h) - margin
+        }) {
+            out.rejections.push(Rejection {
+                center_px: rect.center_px,
+                reason: RejectReason::TouchesBorder,
+            });
+            continue;
+        }
+        if let Some(m) = marker_px
+            && rect.contains(m, cfg.arm_margin_px)
+        {
+            out.rejections.push(Rejection {
+                center_px: rect.center_px,
+                reason: RejectReason::ArmInView,
+            });
+            continue;
+        }
+        let (refined, sides) = if cfg.refine {
+            refine(img, &rect, f64::from(level), cfg)
+        } else {
+            (rect, Default::default())
+        };
+        out.detections.push(Detection {
+            rect: refined,
+            coarse: rect,
+            contour_points,
+            area_ratio,
+            split,
+            sides,
+        });
+    }
+    out.detections
+        .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
+    Ok(out)
+}
+
+/// Steps 4 and 5; the area ratio when the candidate passes.
+fn paper_filters(
+    cfg: &IdentifyConfig,
+    points: usize,
+    rect: &ImageRect,
+    contour_area: f64,
+) -> Result<f64, RejectReason> {
+    if points <= cfg.min_points {
+        return Err(RejectReason::TooFewPoints { points });
+    }
+    if rect.length_px < cfg.min_length_px || rect.breadth_px < cfg.min_breadth_px {
+        return Err(RejectReason::TooSmall {
+            length_px: rect.length_px,
+            breadth_px: rect.breadth_px,
+        });
+    }
+    let area_ratio = contour_area / (rect.length_px * rect.breadth_px).max(1e-9);
+    if area_ratio <= cfg.min_area_ratio {
+        return Err(RejectReason::NotRectangular { area_ratio });
+    }
+    Ok(area_ratio)
+}
+
+fn rect_pixels(rect: &ImageRect, w: u32, h: u32) -> impl Iterator<Item = (u32, u32)> + '_ {
+    let c = rect.corners();
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for p in c {
+        x0 = x0.min(p[0]);
+        y0 = y0.min(p[1]);
+        x1 = x1.max(p[0]);
+        y1 = y1.max(p[1]);
+    }
+    let cx = |v: f64| v.clamp(0.0, f64::from(w)) as u32;
+    let cy = |v: f64| v.clamp(0.0, f64::from(h)) as u32;
+    let (x0, x1, y0, y1) = (cx(x0.floor()), cx(x1.ceil()), cy(y0.floor()), cy(y1.ceil()));
+    (y0..y1)
+        .flat_map(move |y| (x0..x1).map(move |x| (x, y)))
+        .filter(move |&(x, y)| rect.contains([f64::from(x) + 0.5, f64::from(y) + 0.5], 1.0))
+}
+
+/// Labels of threshold blobs that fill a significant part of the rectangle.
+fn blobs_in(labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>, rect: &ImageRect) -> Vec<u32> {
+    let (w, h) = labels.dimensions();
+    let mut count: Vec<(u32, usize)> = Vec::new();
+    for (x, y) in rect_pixels(rect, w, h) {
+        let l = labels.get_pixel(x, y)[0];
+        if l == 0 {
+            continue;
+        }
+        match count.iter_mut().find(|(k, _)| *k == l) {
+            Some(e) => e.1 += 1,
+            None => count.push((l, 1)),
+        }
+    }
+    let area = rect.length_px * rect.breadth_px;
+    let min = (0.05 * area).max(20.0) as usize;
+    let mut out: Vec<u32> = count
+        .into_iter()
+        .filter(|(_, n)| *n >= min)
+        .map(|(l, _)| l)
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+/// Boundary pixels (centres) of blob `label` inside `rect`: pixels of the blob with a
+/// 4-neighbour outside it.
+fn blob_boundary(
+    labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>,
+    label: u32,
+    rect: &ImageRect,
+) -> Vec<[f64; 2]> {
+    let (w, h) = labels.dimensions();
+    let is = |x: i64, y: i64| {
+        x >= 0
+            && y >= 0
+            && x < i64::from(w)
+            && y < i64::from(h)
+            && labels.get_pixel(x as u32, y as u32)[0] == label
+    };
+    rect_pixels(rect, w, h)
+        .filter(|&(x, y)| {
+            let (x, y) = (i64::from(x), i64::from(y));
+            is(x, y) && !(is(x - 1, y) && is(x + 1, y) && is(x, y - 1) && is(x, y + 1))
+        })
+        .map(|(x, y)| [f64::from(x) + 0.5, f64::from(y) + 0.5])
+        .collect()
+}
+
+/// The boundary's convex hull as an integer polygon, for its area (a blob of a convex box is its
+/// hull up to pixel steps).
+fn boundary_chain(boundary: &[[f64; 2]]) -> Vec<Point<i32>> {
+    convex_hull(boundary)
+        .into_iter()
+        .map(|p| Point::new(p[0].floor() as i32, p[1].floor() as i32))
+        .collect()
+}
+
+/// Bilinear grey level at a continuous image point (clamped to the image).
+fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
+    let (w, h) = img.dimensions();
+    let x = (p[0] - 0.5).clamp(0.0, f64::from(w - 1));
+    let y = (p[1] - 0.5).clamp(0.0, f64::from(h - 1));
+    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
+    let g = |x, y| f64::from(img.get_pixel(x, y)[0]);
+    (g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx) * (1.0 - fy)
+        + (g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx) * fy
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// First downward crossing of `level` in `prof` (samples at `d0 + i * step`) from index `from`,
+/// linearly interpolated.
+fn crossing(prof: &[f64], d0: f64, step: f64, level: f64, from: usize) -> Option<f64> {
+    (from.max(1)..prof.len()).find_map(|i| {
+        let (a, b) = (prof[i - 1], prof[i]);
+        (a >= level && b < level)
+            .then(|| d0 + step * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9)))
+    })
+}
+
+/// Total-least-squares line through points: (point on it, unit direction).
+fn fit_line(pts: &[[f64; 2]]) -> Option<([f64; 2], [f64; 2])> {
+    if pts.len() < 2 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = pts
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p[0] / n, a.1 + p[1] / n));
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in pts {
+        let (dx, dy) = (p[0] - mx, p[1] - my);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    Some(([mx, my], [theta.cos(), theta.sin()]))
+}
+
+fn intersect(a: ([f64; 2], [f64; 2]), b: ([f64; 2], [f64; 2])) -> Option<[f64; 2]> {
+    let (p, d) = a;
+    let (q, e) = b;
+    let den = d[0] * e[1] - d[1] * e[0];
+    if den.abs() < 1e-6 {
+        return None;
+    }
+    let t = ((q[0] - p[0]) * e[1] - (q[1] - p[1]) * e[0]) / den;
+    Some([p[0] + t * d[0], p[1] + t * d[1]])
+}
+
+/// Sub-pixel sides: along each side's outward normal, the crossing of the level halfway between
+/// the top face and what lies just beyond it; then, if a side face shows, the crossing halfway
+/// between the side face and the table.
+fn refine(
+    img: &GrayImage,
+    rect: &ImageRect,
+    threshold: f64,
+    cfg: &IdentifyConfig,
+) -> (ImageRect, [SideEdges; 4]) {
+    let (e1, e2) = rect.axes();
+    let c = rect.center_px;
+    let (a, b) = (rect.length_px / 2.0, rect.breadth_px / 2.0);
+    let mut inner: Vec<f64> = Vec::new();
+    for i in -4..=4 {
+        for j in -4..=4 {
+            let (s, t) = (f64::from(i) / 8.0 * a, f64::from(j) / 8.0 * b);
+            inner.push(sample(
+                img,
+                [c[0] + s * e1[0] + t * e2[0], c[1] + s * e1[1] + t * e2[1]],
+            ));
+        }
+    }
+    let i_in = median(&mut inner);
+    let mut sides: [SideEdges; 4] = Default::default();
+    let mut lines = [None; 4];
+    let step = 0.25;
+    let d0 = -3.0;
+    let nsamp = ((cfg.side_search_px - d0) / step) as usize + 1;
+    let mut prof = vec![0.0; nsamp];
+    for (k, side) in sides.iter_mut().enumerate() {
+        let sgn = if k < 2 { 1.0 } else { -1.0 };
+        let (n, t, half_n, half_t) = if k % 2 == 0 {
+            ([sgn * e1[0], sgn * e1[1]], e2, a, b)
+        } else {
+            ([sgn * e2[0], sgn * e2[1]], e1, b, a)
+        };
+        side.normal = n;
+        let m = ((2.0 * half_t / 1.5) as usize).clamp(5, 200);
+        for j in 0..m {
+            let o = (-0.7 + 1.4 * j as f64 / (m - 1) as f64) * half_t;
+            let base = [
+                c[0] + half_n * n[0] + o * t[0],
+                c[1] + half_n * n[1] + o * t[1],
+            ];
+            for (i, v) in prof.iter_mut().enumerate() {
+                let d = d0 + step * i as f64;
+                *v = sample(img, [base[0] + d * n[0], base[1] + d * n[1]]);
+            }
+            let Some(d1) = crossing(&prof, d0, step, threshold.min(i_in - 1.0), 0) else {
+                continue;
+            };
+            let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
+            let mut adj: Vec<f64> = prof[idx(d1 + 1.5)..=idx(d1 + 2.5)].to_vec();
+            let i_adj = median(&mut adj);
+            let level = (i_in + i_adj) / 2.0;
+            let Some(d) = crossing(&prof, d0, step, level, idx(d1 - 2.0)) else {
+                continue;
+            };
+            side.top_px.push([base[0] + d * n[0], base[1] + d * n[1]]);
+            // The table, well beyond any side face.
+            let mut far: Vec<f64> = prof[idx(cfg.side_search_px - 4.0)..].to_vec();
+            let i_far = median(&mut far);
+            if i_adj - i_far > cfg.side_min_contrast {
+                let l2 = (i_adj + i_far) / 2.0;
+                if let Some(db) = crossing(&prof, d0, step, l2, idx(d + 0.5)) {
+                    side.bottom_px
+                        .push([base[0] + db * n[0], base[1] + db * n[1]]);
+                }
+            }
+        }
+        // A side face needs most of the side to show it.
+        if side.bottom_px.len() * 2 < side.top_px.len() {
+            side.bottom_px.clear();
+        }
+        if side.top_px.len() >= 3 {
+            lines[k] = fit_line(&side.top_px);
+        }
+    }
+    let mut corners = [[0.0; 2]; 4];
+    for (k, corner) in corners.iter_mut().enumerate() {
+        // Corner k lies between sides (k, k+1) in the order +e1, +e2, -e1, -e2.
+        match (lines[k], lines[(k + 1) % 4]) {
+            (Some(l0), Some(l1)) => match intersect(l0, l1) {
+                Some(p) => *corner = p,
+                None => return (*rect, sides),
+            },
+            _ => return (*rect, sides),
+        }
+    }
+    // corners: (+e1,+e2), (+e2,-e1), (-e1,-e2), (-e2,+e1)
+    let center = [
+        corners.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+        corners.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+    ];
+    let dist = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    // Sides along e1: corner 1 -> corner 0 and corner 2 -> corner 3.
+    let l = (dist(corners[0], corners[1]) + dist(corners[3], corners[2])) / 2.0;
+    let br = (dist(corners[0], corners[3]) + dist(corners[1], corners[2])) / 2.0;
+    let v = [
+        corners[0][0] - corners[1][0] + corners[3][0] - corners[2][0],
+        corners[0][1] - corners[1][1] + corners[3][1] - corners[2][1],
+    ];
+    let refined = ImageRect::from_frame(center, v, l, br);
+    if !(refined.length_px.is_finite()
+        && (refined.center_px[0] - rect.center_px[0])
+            .hypot(refined.center_px[1] - rect.center_px[1])
+            < 3.0
+        && (refined.length_px - rect.length_px).abs() < 4.0
+        && (refined.breadth_px - rect.breadth_px).abs() < 4.0)
+    {
+        return (*rect, sides);
+    }
+    (refined, sides)
+}
