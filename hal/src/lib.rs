@@ -16,6 +16,7 @@ mod camera;
 mod clock;
 mod error;
 mod limited;
+pub mod lwa3;
 mod types;
 
 pub use arm::{

@@ -1,0 +1,949 @@
+//! `Lwa3<B: Bus>`: the Schunk LWA3 as a [`crate::Arm`] over any [`Bus`].
+//!
+//! - `configure` probes each module (version, serial, limits, state, config) and refuses a
+//!   module in ERROR or whose limits disagree with the expected ones (from the URDF, passed in),
+//!   naming the module;
+//! - `activate` resets every module, homes those that need it, releases the brakes (a zero
+//!   velocity motion) and checks that no module is halted, in error or braked;
+//! - each `write` is one streaming cycle: MoveStepExt for modules configured to use it, else
+//!   MoveVelExt, each ack awaited within its timeout; a WATCHDOG broadcast when due; the
+//!   STARTMOVE broadcast last;
+//! - `read` returns the positions of the last cycle's acks and velocities from consecutive
+//!   acks, or polls ACT_FPOSSTATEDIO / ACT_FVEL when no cycle ran since the last read;
+//! - any missing ack, ERROR bit, malformed or unexpected reply, or bus error halts every module
+//!   within the same call and returns an error naming the module and the cause.
+//!
+//! Unverified spec items (see `../shared/docs/lwa3-hardware.md`) are fields of [`Lwa3Config`],
+//! never constants.
+
+use super::bus::{Bus, BusError};
+use super::codec::{
+    BroadcastCommand, Command, DecodeError, M5Frame, ModuleId, Motion, ParamId, ParamValue,
+    Reply, ShortState, StateWord, decode, encode,
+};
+use super::consts::{STEP_TIME_CAP_MS, cmd, config, id, state};
+use crate::{
+    Arm, ArmCommand, ArmInfo, ArmState, CommandMode, CommandModes, ErrorKind, JointLimits,
+    JointVec, Lifecycle, N_JOINTS, TimestampNs,
+};
+
+/// Driver settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lwa3Config {
+    /// Module ids, base to tip.
+    pub module_ids: [u8; N_JOINTS],
+    /// Joint names, base to tip (from the robot description).
+    pub joint_names: [String; N_JOINTS],
+    /// The limits the modules must report (from the robot description).
+    pub expected_limits: JointLimits,
+    /// How far a module's limit may differ from the expected one (rad, rad/s): the modules
+    /// report f32.
+    pub limit_tolerance: f64,
+    /// The streaming rate, Hz (the bus rate; e.g. 250).
+    pub control_rate_hz: f64,
+    /// How long to wait for each reply, ns (unverified: module reply latency).
+    pub ack_timeout_ns: u64,
+    /// Which modules take MoveStepExt (the PRL modules) rather than MoveVelExt (unverified: the
+    /// spec gives no way to probe it).
+    pub step_modules: [bool; N_JOINTS],
+    /// MoveStepExt horizon added to the cycle time, ns (step time = dt + horizon, capped at
+    /// 50 ms).
+    pub step_horizon_ns: u64,
+    /// WATCHDOG broadcast interval, ns (unverified: the module timeout; one driver refreshes
+    /// every 40 ms).
+    pub watchdog_refresh_ns: u64,
+    /// Whether RESET / HOME / HALT are acknowledged by an echo (unverified); when false the
+    /// driver confirms them by the state word only.
+    pub simple_commands_acked: bool,
+    /// Longest homing, ns.
+    pub homing_timeout_ns: u64,
+    /// Interval of state polls while waiting (homing, stopping), ns.
+    pub poll_interval_ns: u64,
+    /// Longest orderly stop in `deactivate`, ns.
+    pub stop_timeout_ns: u64,
+}
+
+impl Lwa3Config {
+    /// Defaults for the LWA3 (module ids 1..=7, 250 Hz, MoveVelExt everywhere, 5 ms ack timeout,
+    /// 10 ms step horizon, watchdog refreshed every 40 ms).
+    #[must_use]
+    pub fn new(joint_names: [String; N_JOINTS], expected_limits: JointLimits) -> Self {
+        Self {
+            module_ids: super::consts::LWA3_MODULE_IDS,
+            joint_names,
+            expected_limits,
+            limit_tolerance: 1e-3,
+            control_rate_hz: 250.0,
+            ack_timeout_ns: 5_000_000,
+            step_modules: [false; N_JOINTS],
+            step_horizon_ns: 10_000_000,
+            watchdog_refresh_ns: 40_000_000,
+            simple_commands_acked: true,
+            homing_timeout_ns: 60_000_000_000,
+            poll_interval_ns: 10_000_000,
+            stop_timeout_ns: 2_000_000_000,
+        }
+    }
+}
+
+/// Which limit disagreed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LimitName {
+    /// ACT_FMINPOS.
+    MinPosition,
+    /// ACT_FMAXPOS.
+    MaxPosition,
+    /// ACT_FMAXVEL.
+    MaxVelocity,
+}
+
+/// Errors of the LWA3 driver. `Copy`, no `String`: they are raised on the real-time path.
+/// `module` is the M5 module id (0 for the broadcast).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Lwa3Error {
+    /// The call is not allowed in this lifecycle state.
+    #[error("not allowed while the arm is {lifecycle:?}")]
+    InvalidState {
+        /// The state.
+        lifecycle: Lifecycle,
+    },
+    /// The arm is halted: configure and activate again.
+    #[error("the arm is halted; configure and activate it again")]
+    Halted,
+    /// Only velocity commands are accepted.
+    #[error("the LWA3 driver accepts velocity commands only, not {mode:?}")]
+    UnsupportedMode {
+        /// The mode.
+        mode: CommandMode,
+    },
+    /// A command was not finite; the arm was halted.
+    #[error("command for joint {joint} is not finite; the arm was halted")]
+    NotANumber {
+        /// Joint index (0-based).
+        joint: usize,
+    },
+    /// The bus failed; the arm was halted as far as the bus allowed.
+    #[error("module {module}: bus error: {error}; the arm was halted")]
+    Bus {
+        /// The module being addressed (0: broadcast).
+        module: u8,
+        /// The bus error.
+        error: BusError,
+    },
+    /// No reply within the timeout; the arm was halted.
+    #[error(
+        "module {module}: no reply to command {command:#04x}/{param:#04x} within {timeout_us} us; the arm was halted"
+    )]
+    NoReply {
+        /// The module.
+        module: u8,
+        /// Byte 0 of the request.
+        command: u8,
+        /// Byte 1 of the request (0 if none).
+        param: u8,
+        /// The timeout, us.
+        timeout_us: u64,
+    },
+    /// A frame that is not M5 arrived while waiting for `module`; the arm was halted.
+    #[error("module {module}: malformed reply: {error}; the arm was halted")]
+    Malformed {
+        /// The module awaited.
+        module: u8,
+        /// What was wrong.
+        error: DecodeError,
+    },
+    /// A reply that matches no request arrived; the arm was halted.
+    #[error(
+        "module {module}: unexpected reply {command:#04x}/{param:#04x} from module {from}; the arm was halted"
+    )]
+    UnexpectedReply {
+        /// The module awaited.
+        module: u8,
+        /// The module that answered.
+        from: u8,
+        /// Its byte 0.
+        command: u8,
+        /// Its byte 1 (0 if none).
+        param: u8,
+    },
+    /// A module reported an error while running; the arm was halted. `state` is its state word
+    /// read after the halt (just ERROR if it could not be read).
+    #[error("module {module}: fault {state}; the arm was halted")]
+    ModuleFault {
+        /// The module.
+        module: u8,
+        /// Its state word.
+        state: StateWord,
+    },
+    /// `configure` found a module in ERROR.
+    #[error("module {module} is in error ({state}); acknowledge the fault first")]
+    ModuleInError {
+        /// The module.
+        module: u8,
+        /// Its state word.
+        state: StateWord,
+    },
+    /// `configure` found a limit that disagrees with the robot description.
+    #[error(
+        "module {module}: {limit:?} is {module_value} but the robot description says {expected}"
+    )]
+    LimitMismatch {
+        /// The module.
+        module: u8,
+        /// Which limit.
+        limit: LimitName,
+        /// What the module reports.
+        module_value: f64,
+        /// What the description says.
+        expected: f64,
+    },
+    /// A reply had a value of the wrong type.
+    #[error("module {module}: parameter {param:#04x} has the wrong type")]
+    ParamType {
+        /// The module.
+        module: u8,
+        /// The parameter.
+        param: u8,
+    },
+    /// Homing did not finish in time.
+    #[error("module {module}: homing did not finish within the timeout; the arm was halted")]
+    HomingTimeout {
+        /// The module.
+        module: u8,
+    },
+    /// After activation a module was still braked, halted or in error.
+    #[error("module {module}: not released after activation ({state}); the arm was halted")]
+    NotReleased {
+        /// The module.
+        module: u8,
+        /// Its state word.
+        state: StateWord,
+    },
+    /// The orderly stop of `deactivate` did not settle; the arm was halted.
+    #[error("module {module} did not stop within the timeout; the arm was halted")]
+    StopTimeout {
+        /// The module.
+        module: u8,
+    },
+    /// A module id in the configuration is outside 1..=31.
+    #[error("module id {module} is outside 1..=31")]
+    BadModuleId {
+        /// The id.
+        module: u8,
+    },
+}
+
+impl crate::Error for Lwa3Error {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::InvalidState { .. } => ErrorKind::InvalidState,
+            Self::Halted => ErrorKind::Halted,
+            Self::UnsupportedMode { .. } | Self::BadModuleId { .. } => ErrorKind::Configuration,
+            Self::NotANumber { .. } => ErrorKind::NotANumber,
+            Self::Bus { .. }
+            | Self::Malformed { .. }
+            | Self::UnexpectedReply { .. }
+            | Self::ParamType { .. } => ErrorKind::Communication,
+            Self::NoReply { .. } | Self::HomingTimeout { .. } | Self::StopTimeout { .. } => {
+                ErrorKind::Timeout
+            }
+            Self::ModuleFault { .. } | Self::ModuleInError { .. } | Self::NotReleased { .. } => {
+                ErrorKind::DeviceFault
+            }
+            Self::LimitMismatch { .. } => ErrorKind::Configuration,
+        }
+    }
+}
+
+/// What `configure` learned about one module.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ModuleProbe {
+    /// Module id.
+    pub id: u8,
+    /// DEF_VERSION.
+    pub version: u16,
+    /// DEF_SERIALNO.
+    pub serial: u32,
+    /// ACT_FMINPOS, rad.
+    pub min_pos_rad: f32,
+    /// ACT_FMAXPOS, rad.
+    pub max_pos_rad: f32,
+    /// ACT_FMAXVEL, rad/s.
+    pub max_vel_rad_s: f32,
+    /// ACT_FMAXACC, rad/s^2.
+    pub max_acc_rad_s2: f32,
+    /// ACT_STATE at the probe.
+    pub state: StateWord,
+    /// ACT_CONFIG.
+    pub config: u32,
+}
+
+/// The LWA3 over a CAN bus.
+///
+/// # Real-time
+/// `read` and `write` allocate nothing; `write` blocks for the cycle's bus traffic: seven
+/// command/ack pairs and one or two broadcasts, each ack at most [`Lwa3Config::ack_timeout_ns`].
+pub struct Lwa3<B: Bus> {
+    bus: B,
+    cfg: Lwa3Config,
+    info: ArmInfo,
+    lifecycle: Lifecycle,
+    ids: [ModuleId; N_JOINTS],
+    probes: [ModuleProbe; N_JOINTS],
+    q: [f64; N_JOINTS],
+    qd: [f64; N_JOINTS],
+    t_ns: [TimestampNs; N_JOINTS],
+    fresh: bool,
+    last_cycle_ns: Option<TimestampNs>,
+    last_watchdog_ns: Option<TimestampNs>,
+    ack_latency_ns: [u64; N_JOINTS],
+    cycles: u64,
+}
+
+/// What a transaction waits for: (byte 0, byte 1 or None).
+type Expect = (u8, Option<u8>);
+
+impl<B: Bus> Lwa3<B> {
+    /// A driver over `bus`; nothing is sent until `configure`.
+    ///
+    /// # Errors
+    /// [`Lwa3Error::BadModuleId`] for a module id outside 1..=31.
+    pub fn new(bus: B, cfg: Lwa3Config) -> Result<Self, Lwa3Error> {
+        let mut ids = [ModuleId::new(1).ok_or(Lwa3Error::BadModuleId { module: 1 })?; N_JOINTS];
+        for (slot, &raw) in ids.iter_mut().zip(cfg.module_ids.iter()) {
+            *slot = ModuleId::new(raw).ok_or(Lwa3Error::BadModuleId { module: raw })?;
+        }
+        let info = ArmInfo {
+            joint_names: cfg.joint_names.clone(),
+            limits: cfg.expected_limits,
+            command_modes: CommandModes {
+                velocity: true,
+                position: false,
+            },
+            control_rate_hz: cfg.control_rate_hz,
+        };
+        Ok(Self {
+            bus,
+            cfg,
+            info,
+            lifecycle: Lifecycle::Unconfigured,
+            ids,
+            probes: [ModuleProbe::default(); N_JOINTS],
+            q: [0.0; N_JOINTS],
+            qd: [0.0; N_JOINTS],
+            t_ns: [0; N_JOINTS],
+            fresh: false,
+            last_cycle_ns: None,
+            last_watchdog_ns: None,
+            ack_latency_ns: [0; N_JOINTS],
+            cycles: 0,
+        })
+    }
+
+    /// The bus.
+    pub fn bus(&self) -> &B {
+        &self.bus
+    }
+
+    /// The bus, e.g. to inject emulator faults in tests.
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
+    }
+
+    /// What `configure` found, per module.
+    #[must_use]
+    pub fn probes(&self) -> &[ModuleProbe; N_JOINTS] {
+        &self.probes
+    }
+
+    /// Command-to-ack time of each module in the last cycle, ns (bus clock).
+    #[must_use]
+    pub fn ack_latencies_ns(&self) -> &[u64; N_JOINTS] {
+        &self.ack_latency_ns
+    }
+
+    /// Streaming cycles run since construction.
+    #[must_use]
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    /// Sends RESET to every module to acknowledge faults (an operator action, not done
+    /// automatically), then leaves the arm unconfigured.
+    ///
+    /// # Errors
+    /// When a module does not answer or the bus fails.
+    pub fn acknowledge_faults(&mut self) -> Result<(), Lwa3Error> {
+        self.drain();
+        for i in 0..N_JOINTS {
+            self.simple(i, Command::Reset, cmd::RESET)?;
+        }
+        self.lifecycle = Lifecycle::Unconfigured;
+        Ok(())
+    }
+
+    fn module_raw(&self, i: usize) -> u8 {
+        self.ids[i].get()
+    }
+
+    fn send(&mut self, module: u8, m: &M5Frame) -> Result<(), Lwa3Error> {
+        let f = encode(m).map_err(|_| Lwa3Error::ParamType { module, param: 0 })?;
+        self.bus
+            .send(&f)
+            .map_err(|error| Lwa3Error::Bus { module, error })
+    }
+
+    fn broadcast(&mut self, command: BroadcastCommand) -> Result<(), Lwa3Error> {
+        self.send(0, &M5Frame::Broadcast { command, param: 0 })
+    }
+
+    /// Discards whatever is queued (stale replies of a failed cycle).
+    fn drain(&mut self) {
+        for _ in 0..1024 {
+            match self.bus.receive(0) {
+                Ok(Some(_)) => {}
+                _ => break,
+            }
+        }
+    }
+
+    /// Lets `dt_ns` pass on the bus clock, discarding frames that arrive meanwhile.
+    fn wait_on_bus(&mut self, dt_ns: u64) -> Result<(), Lwa3Error> {
+        let end = self.bus.now_ns().saturating_add(dt_ns);
+        loop {
+            let now = self.bus.now_ns();
+            if now >= end {
+                return Ok(());
+            }
+            self.bus
+                .receive(end - now)
+                .map_err(|error| Lwa3Error::Bus { module: 0, error })?;
+        }
+    }
+
+    /// Waits for the reply of module `i` matching `expect`.
+    fn await_reply(&mut self, i: usize, expect: Expect) -> Result<Reply, Lwa3Error> {
+        let module = self.module_raw(i);
+        let timeout = self.cfg.ack_timeout_ns;
+        let deadline = self.bus.now_ns().saturating_add(timeout);
+        let no_reply = Lwa3Error::NoReply {
+            module,
+            command: expect.0,
+            param: expect.1.unwrap_or(0),
+            timeout_us: timeout / 1000,
+        };
+        loop {
+            let now = self.bus.now_ns();
+            if now >= deadline {
+                return Err(no_reply);
+            }
+            let Some(f) = self
+                .bus
+                .receive(deadline - now)
+                .map_err(|error| Lwa3Error::Bus { module, error })?
+            else {
+                return Err(no_reply);
+            };
+            if (id::STATE..=id::STATE + 31).contains(&f.raw_id()) {
+                // State messages: when and what they carry is unverified; not used.
+                continue;
+            }
+            let msg = decode(&f).map_err(|error| Lwa3Error::Malformed { module, error })?;
+            let M5Frame::Reply {
+                module: from,
+                reply,
+            } = msg
+            else {
+                // Another host's request on the bus: not ours to answer.
+                continue;
+            };
+            let (c, p) = match reply {
+                Reply::Ack { command } => (command, None),
+                Reply::SetParamAck { param } => (cmd::SETPARAM, Some(param.raw())),
+                Reply::Param { param, .. } => (cmd::GETPARAM, Some(param.raw())),
+                Reply::Motion { motion_id, .. } => (cmd::SETMOVE, Some(motion_id)),
+            };
+            let matches =
+                from == self.ids[i] && c == expect.0 && (expect.1.is_none() || p == expect.1);
+            if !matches {
+                return Err(Lwa3Error::UnexpectedReply {
+                    module,
+                    from: from.get(),
+                    command: c,
+                    param: p.unwrap_or(0),
+                });
+            }
+            return Ok(reply);
+        }
+    }
+
+    fn get_param(&mut self, i: usize, param: ParamId) -> Result<ParamValue, Lwa3Error> {
+        let module = self.ids[i];
+        self.send(module.get(), &M5Frame::Get { module, param })?;
+        match self.await_reply(i, (cmd::GETPARAM, Some(param.raw())))? {
+            Reply::Param { value, .. } if value.value_type() == param.value_type() => Ok(value),
+            _ => Err(Lwa3Error::ParamType {
+                module: module.get(),
+                param: param.raw(),
+            }),
+        }
+    }
+
+    fn get_f32(&mut self, i: usize, param: ParamId) -> Result<f32, Lwa3Error> {
+        let v = self.get_param(i, param)?;
+        v.as_f32().ok_or(Lwa3Error::ParamType {
+            module: self.module_raw(i),
+            param: param.raw(),
+        })
+    }
+
+    fn get_u32(&mut self, i: usize, param: ParamId) -> Result<u32, Lwa3Error> {
+        let v = self.get_param(i, param)?;
+        v.as_u32().ok_or(Lwa3Error::ParamType {
+            module: self.module_raw(i),
+            param: param.raw(),
+        })
+    }
+
+    fn state_word(&mut self, i: usize) -> Result<StateWord, Lwa3Error> {
+        self.get_u32(i, ParamId::ActState).map(StateWord)
+    }
+
+    fn simple(&mut self, i: usize, c: Command, byte: u8) -> Result<(), Lwa3Error> {
+        let module = self.ids[i];
+        self.send(module.get(), &M5Frame::Command { module, command: c })?;
+        if self.cfg.simple_commands_acked {
+            self.await_reply(i, (byte, None))?;
+        }
+        Ok(())
+    }
+
+    /// One acknowledged motion; returns (position before, short state).
+    fn motion(&mut self, i: usize, m: Motion) -> Result<(f32, ShortState), Lwa3Error> {
+        let module = self.ids[i];
+        self.send(
+            module.get(),
+            &M5Frame::Command {
+                module,
+                command: Command::Move {
+                    motion: m,
+                    acked: true,
+                },
+            },
+        )?;
+        let ext = m.plain_id() + super::consts::motion::EXT_OFFSET;
+        match self.await_reply(i, (cmd::SETMOVE, Some(ext)))? {
+            Reply::Motion { pos_rad, state, .. } => Ok((pos_rad, state)),
+            _ => Err(Lwa3Error::UnexpectedReply {
+                module: module.get(),
+                from: module.get(),
+                command: cmd::SETMOVE,
+                param: ext,
+            }),
+        }
+    }
+
+    /// HALT to every module (all sent first, then the echoes collected). Best effort: returns
+    /// the first failure after trying them all.
+    fn halt_all(&mut self) -> Result<(), Lwa3Error> {
+        let mut first = None;
+        let mut sent = [false; N_JOINTS];
+        for (i, s) in sent.iter_mut().enumerate() {
+            let module = self.ids[i];
+            match self.send(
+                module.get(),
+                &M5Frame::Command {
+                    module,
+                    command: Command::Halt,
+                },
+            ) {
+                Ok(()) => *s = true,
+                Err(e) => {
+                    first.get_or_insert(e);
+                }
+            }
+        }
+        self.lifecycle = Lifecycle::Halted;
+        self.fresh = false;
+        self.last_cycle_ns = None;
+        if self.cfg.simple_commands_acked {
+            let mut acked = [false; N_JOINTS];
+            let deadline = self.bus.now_ns().saturating_add(self.cfg.ack_timeout_ns);
+            while !(0..N_JOINTS).all(|i| acked[i] || !sent[i]) {
+                let now = self.bus.now_ns();
+                if now >= deadline {
+                    break;
+                }
+                match self.bus.receive(deadline - now) {
+                    Ok(Some(f)) => {
+                        if let Ok(M5Frame::Reply {
+                            module,
+                            reply: Reply::Ack { command: cmd::HALT },
+                        }) = decode(&f)
+                        {
+                            if let Some(i) = self.ids.iter().position(|&m| m == module) {
+                                acked[i] = true;
+                            }
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(error) => {
+                        first.get_or_insert(Lwa3Error::Bus { module: 0, error });
+                        break;
+                    }
+                }
+            }
+            if let Some(i) = (0..N_JOINTS).find(|&i| sent[i] && !acked[i]) {
+                first.get_or_insert(Lwa3Error::NoReply {
+                    module: self.module_raw(i),
+                    command: cmd::HALT,
+                    param: 0,
+                    timeout_us: self.cfg.ack_timeout_ns / 1000,
+                });
+            }
+        }
+        first.map_or(Ok(()), Err)
+    }
+
+    /// Halts everything and returns `e`; for a module fault, reads the module's state word
+    /// afterwards to name the cause.
+    fn fail(&mut self, e: Lwa3Error) -> Lwa3Error {
+        let _ = self.halt_all();
+        if let Lwa3Error::ModuleFault { module, state } = e {
+            if let Some(i) = self.ids.iter().position(|m| m.get() == module) {
+                self.drain();
+                if let Ok(w) = self.state_word(i) {
+                    return Lwa3Error::ModuleFault { module, state: w };
+                }
+            }
+            return Lwa3Error::ModuleFault { module, state };
+        }
+        e
+    }
+
+    fn record(&mut self, i: usize, pos_rad: f32, t: TimestampNs) {
+        let q = f64::from(pos_rad);
+        if self.t_ns[i] > 0 && t > self.t_ns[i] {
+            self.qd[i] = (q - self.q[i]) / ((t - self.t_ns[i]) as f64 * 1e-9);
+        }
+        self.q[i] = q;
+        self.t_ns[i] = t;
+    }
+
+    /// Polls every module's position, short state and velocity.
+    fn poll(&mut self) -> Result<(), Lwa3Error> {
+        for i in 0..N_JOINTS {
+            let module = self.module_raw(i);
+            let v = self.get_param(i, ParamId::ActFPosStateDio)?;
+            let ParamValue::PosStateDio { pos_rad, state, .. } = v else {
+                return Err(Lwa3Error::ParamType {
+                    module,
+                    param: ParamId::ActFPosStateDio.raw(),
+                });
+            };
+            if state.error() {
+                return Err(Lwa3Error::ModuleFault {
+                    module,
+                    state: StateWord(super::consts::state::ERROR),
+                });
+            }
+            let vel = self.get_f32(i, ParamId::ActFVel)?;
+            self.q[i] = f64::from(pos_rad);
+            self.qd[i] = f64::from(vel);
+            self.t_ns[i] = self.bus.now_ns();
+        }
+        Ok(())
+    }
+
+    fn probe(&mut self, i: usize) -> Result<ModuleProbe, Lwa3Error> {
+        let module = self.module_raw(i);
+        let version = match self.get_param(i, ParamId::DefVersion)? {
+            ParamValue::U16(v) => v,
+            _ => {
+                return Err(Lwa3Error::ParamType {
+                    module,
+                    param: ParamId::DefVersion.raw(),
+                });
+            }
+        };
+        let p = ModuleProbe {
+            id: module,
+            version,
+            serial: self.get_u32(i, ParamId::DefSerialNo)?,
+            min_pos_rad: self.get_f32(i, ParamId::ActFMinPos)?,
+            max_pos_rad: self.get_f32(i, ParamId::ActFMaxPos)?,
+            max_vel_rad_s: self.get_f32(i, ParamId::ActFMaxVel)?,
+            max_acc_rad_s2: self.get_f32(i, ParamId::ActFMaxAcc)?,
+            state: self.state_word(i)?,
+            config: self.get_u32(i, ParamId::ActConfig)?,
+        };
+        if p.state.has(state::ERROR) {
+            return Err(Lwa3Error::ModuleInError {
+                module,
+                state: p.state,
+            });
+        }
+        let lim = &self.cfg.expected_limits;
+        let checks = [
+            (LimitName::MinPosition, p.min_pos_rad, lim.pos_min_rad[i]),
+            (LimitName::MaxPosition, p.max_pos_rad, lim.pos_max_rad[i]),
+            (
+                LimitName::MaxVelocity,
+                p.max_vel_rad_s,
+                lim.vel_max_rad_s[i],
+            ),
+        ];
+        for (limit, got, expected) in checks {
+            let got = f64::from(got);
+            if !got.is_finite() || (got - expected).abs() > self.cfg.limit_tolerance {
+                return Err(Lwa3Error::LimitMismatch {
+                    module,
+                    limit,
+                    module_value: got,
+                    expected,
+                });
+            }
+        }
+        Ok(p)
+    }
+
+    fn do_activate(&mut self) -> Result<(), Lwa3Error> {
+        for i in 0..N_JOINTS {
+            self.simple(i, Command::Reset, cmd::RESET)?;
+        }
+        for i in 0..N_JOINTS {
+            let w = self.state_word(i)?;
+            if w.has(state::ERROR) {
+                return Err(Lwa3Error::ModuleInError {
+                    module: self.module_raw(i),
+                    state: w,
+                });
+            }
+            if !w.has(state::HOME_OK) {
+                self.simple(i, Command::Home, cmd::HOME)?;
+                let start = self.bus.now_ns();
+                loop {
+                    self.wait_on_bus(self.cfg.poll_interval_ns)?;
+                    let w = self.state_word(i)?;
+                    if w.has(state::ERROR) {
+                        return Err(Lwa3Error::ModuleFault {
+                            module: self.module_raw(i),
+                            state: w,
+                        });
+                    }
+                    if w.has(state::HOME_OK) && !w.has(state::INPROGRESS) {
+                        break;
+                    }
+                    if self.bus.now_ns().saturating_sub(start) > self.cfg.homing_timeout_ns {
+                        return Err(Lwa3Error::HomingTimeout {
+                            module: self.module_raw(i),
+                        });
+                    }
+                }
+            }
+        }
+        // Release the brakes: a zero-velocity motion, started by STARTMOVE; arm the watchdog.
+        for i in 0..N_JOINTS {
+            let (_, st) = self.motion(i, Motion::FVel { vel_rad_s: 0.0 })?;
+            if st.error() {
+                return Err(Lwa3Error::ModuleFault {
+                    module: self.module_raw(i),
+                    state: StateWord(state::ERROR),
+                });
+            }
+        }
+        self.broadcast(BroadcastCommand::Watchdog)?;
+        self.last_watchdog_ns = Some(self.bus.now_ns());
+        self.broadcast(BroadcastCommand::StartMove)?;
+        for i in 0..N_JOINTS {
+            let w = self.state_word(i)?;
+            let braked =
+                w.has(state::BRAKEACTIVE) && self.probes[i].config & config::BRAKE_PRESENT != 0;
+            if w.has(state::ERROR) || w.has(state::HALTED) || braked {
+                return Err(Lwa3Error::NotReleased {
+                    module: self.module_raw(i),
+                    state: w,
+                });
+            }
+        }
+        self.poll()?;
+        self.qd = [0.0; N_JOINTS];
+        self.fresh = true;
+        self.last_cycle_ns = None;
+        Ok(())
+    }
+
+    /// One streaming cycle with velocities `qd`.
+    fn cycle(&mut self, qd: &JointVec) -> Result<(), Lwa3Error> {
+        let now = self.bus.now_ns();
+        let period_ns = self.info.period_ns();
+        let dt_ns = self
+            .last_cycle_ns
+            .map_or(period_ns, |t| now.saturating_sub(t))
+            .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000);
+        let lim = self.cfg.expected_limits;
+        for i in 0..N_JOINTS {
+            let v = qd[i].clamp(-lim.vel_max_rad_s[i], lim.vel_max_rad_s[i]);
+            let m = if self.cfg.step_modules[i] {
+                let horizon_ns = (dt_ns + self.cfg.step_horizon_ns)
+                    .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000)
+                    .max(1_000_000);
+                // Where the joint is now: the last ack plus the measured velocity since.
+                let since = now.saturating_sub(self.t_ns[i]) as f64 * 1e-9;
+                let q_now = self.q[i] + self.qd[i] * since.min(0.05);
+                let target = (q_now + v * horizon_ns as f64 * 1e-9)
+                    .clamp(lim.pos_min_rad[i], lim.pos_max_rad[i]);
+                Motion::FStep {
+                    pos_rad: target as f32,
+                    time_ms: (horizon_ns / 1_000_000) as u16,
+                }
+            } else {
+                Motion::FVel {
+                    vel_rad_s: v as f32,
+                }
+            };
+            let t_send = self.bus.now_ns();
+            let (pos, st) = self.motion(i, m)?;
+            let t_ack = self.bus.now_ns();
+            self.ack_latency_ns[i] = t_ack.saturating_sub(t_send);
+            if st.error() {
+                return Err(Lwa3Error::ModuleFault {
+                    module: self.module_raw(i),
+                    state: StateWord(state::ERROR),
+                });
+            }
+            self.record(i, pos, t_ack);
+        }
+        let due = self
+            .last_watchdog_ns
+            .is_none_or(|t| now.saturating_sub(t) >= self.cfg.watchdog_refresh_ns);
+        if due {
+            self.broadcast(BroadcastCommand::Watchdog)?;
+            self.last_watchdog_ns = Some(now);
+        }
+        self.broadcast(BroadcastCommand::StartMove)?;
+        self.last_cycle_ns = Some(now);
+        self.fresh = true;
+        self.cycles += 1;
+        Ok(())
+    }
+
+    fn do_deactivate(&mut self) -> Result<(), Lwa3Error> {
+        let start = self.bus.now_ns();
+        let period = self.info.period_ns();
+        loop {
+            self.cycle(&JointVec::zeros())?;
+            let still = (0..N_JOINTS).find(|&i| self.qd[i].abs() > 1e-4);
+            let Some(moving) = still else { break };
+            if self.bus.now_ns().saturating_sub(start) > self.cfg.stop_timeout_ns {
+                return Err(Lwa3Error::StopTimeout {
+                    module: self.module_raw(moving),
+                });
+            }
+            self.wait_on_bus(period)?;
+        }
+        self.halt_all()
+    }
+}
+
+impl<B: Bus> Arm for Lwa3<B> {
+    type Error = Lwa3Error;
+
+    fn info(&self) -> &ArmInfo {
+        &self.info
+    }
+
+    fn lifecycle(&self) -> Lifecycle {
+        self.lifecycle
+    }
+
+    fn configure(&mut self) -> Result<(), Lwa3Error> {
+        if self.lifecycle == Lifecycle::Active {
+            return Err(Lwa3Error::InvalidState {
+                lifecycle: self.lifecycle,
+            });
+        }
+        self.drain();
+        self.lifecycle = Lifecycle::Unconfigured;
+        for i in 0..N_JOINTS {
+            self.probes[i] = self.probe(i)?;
+        }
+        self.fresh = false;
+        self.last_cycle_ns = None;
+        self.t_ns = [0; N_JOINTS];
+        self.lifecycle = Lifecycle::Inactive;
+        Ok(())
+    }
+
+    fn activate(&mut self) -> Result<(), Lwa3Error> {
+        if self.lifecycle != Lifecycle::Inactive {
+            return Err(Lwa3Error::InvalidState {
+                lifecycle: self.lifecycle,
+            });
+        }
+        match self.do_activate() {
+            Ok(()) => {
+                self.lifecycle = Lifecycle::Active;
+                Ok(())
+            }
+            Err(e) => Err(self.fail(e)),
+        }
+    }
+
+    fn deactivate(&mut self) -> Result<(), Lwa3Error> {
+        match self.lifecycle {
+            Lifecycle::Active => match self.do_deactivate() {
+                Ok(()) => {
+                    self.lifecycle = Lifecycle::Inactive;
+                    Ok(())
+                }
+                Err(e) => Err(self.fail(e)),
+            },
+            Lifecycle::Inactive => Ok(()),
+            l => Err(Lwa3Error::InvalidState { lifecycle: l }),
+        }
+    }
+
+    fn halt(&mut self) -> Result<(), Lwa3Error> {
+        self.halt_all()
+    }
+
+    fn read(&mut self, out: &mut ArmState) -> Result<(), Lwa3Error> {
+        if self.lifecycle == Lifecycle::Unconfigured {
+            return Err(Lwa3Error::InvalidState {
+                lifecycle: self.lifecycle,
+            });
+        }
+        if !self.fresh {
+            if let Err(e) = self.poll() {
+                return Err(self.fail(e));
+            }
+        }
+        self.fresh = false;
+        out.stamp_ns = self.t_ns.iter().copied().max().unwrap_or(0);
+        out.q_rad = JointVec::from_column_slice(&self.q);
+        out.qd_rad_s = JointVec::from_column_slice(&self.qd);
+        // Not measured by the streaming cycle (ACT_FCUR would double the bus load).
+        out.effort_nm = JointVec::zeros();
+        Ok(())
+    }
+
+    fn write(&mut self, command: &ArmCommand) -> Result<(), Lwa3Error> {
+        match self.lifecycle {
+            Lifecycle::Active => {}
+            Lifecycle::Halted => return Err(Lwa3Error::Halted),
+            l => return Err(Lwa3Error::InvalidState { lifecycle: l }),
+        }
+        if command.mode != CommandMode::Velocity {
+            return Err(Lwa3Error::UnsupportedMode { mode: command.mode });
+        }
+        if let Some(joint) = command.first_non_finite_joint() {
+            return Err(self.fail(Lwa3Error::NotANumber { joint }));
+        }
+        match self.cycle(&command.qd_rad_s) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.fail(e)),
+        }
+    }
+}
