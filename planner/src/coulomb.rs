@@ -234,6 +234,53 @@ impl CoulombPatch {
         self.mean_radius_m()
     }
 
+    /// The `c` of the viscous model that predicts a frictionless normal push at `offset_m` on
+    /// `edge` exactly: `c^2 = u v / w` from this patch's quasi-static solve (the notes'
+    /// position-controlled form solved for `c`). A Coulomb box has no single `c`: for a uniform
+    /// square it runs from about 0.76 (offset -> 0) to 1.07 (offset at the corner) times
+    /// [`CoulombPatch::equivalent_c_m`]. An offset below 1e-3 of the half edge is evaluated at
+    /// that value (the `u -> 0` limit).
+    ///
+    /// # Errors
+    /// An offset beyond the edge, non-finite inputs, a failed solve.
+    pub fn equivalent_c_at(
+        &self,
+        size: crate::push::BoxSize,
+        edge: crate::push::Edge,
+        offset_m: f64,
+    ) -> Result<f64, PlannerError> {
+        size.check()?;
+        finite(offset_m, "offset")?;
+        let (_, half_edge_m) = edge.half_extents(size);
+        if offset_m.abs() > half_edge_m {
+            return Err(PlannerError::OffsetBeyondEdge {
+                offset_m,
+                half_edge_m,
+            });
+        }
+        let u = if offset_m.abs() < 1e-3 * half_edge_m {
+            1e-3 * half_edge_m
+        } else {
+            offset_m
+        };
+        let n = edge.inward_normal();
+        let sol = self.solve_contact(&Contact {
+            point_m: edge.contact_point(size, u),
+            normal: n,
+            pusher_velocity_m_s: n,
+            mu_pusher: 0.0,
+        })?;
+        let v = sol.twist.vx_m_s * n[0] + sol.twist.vy_m_s * n[1];
+        let c2 = u * v / sol.twist.w_rad_s;
+        if c2 > 0.0 && c2.is_finite() {
+            Ok(c2.sqrt())
+        } else {
+            Err(PlannerError::NoSolution {
+                what: "equivalent c (no rotation)",
+            })
+        }
+    }
+
     /// The friction load on the box for a body twist: force and moment about the body origin,
     /// body axes. A twist of zero gives a zero load (static friction is set-valued; zero is the
     /// least-norm member). Homogeneous of degree 0 in the twist.

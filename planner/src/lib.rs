@@ -7,11 +7,18 @@
 
 pub mod coulomb;
 pub mod error;
+pub mod learner;
+pub mod model;
 pub mod push;
 pub mod viscous;
 
 pub use coulomb::{CoulombPatch, SupportPoint};
 pub use error::PlannerError;
+pub use learner::{Estimate, LogEkf, Noise, Observation, PaperLaw};
+pub use model::{
+    CoulombModel, EstimatorKind, Layout, LearnedViscous, MotionModel, Prediction, StepReport,
+    learn_step,
+};
 pub use push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,
     QuasiStatic, Twist, Wrench, advance, simulate,

@@ -1,0 +1,431 @@
+//! Online learning of the viscous model's parameters from observed pushes (paper section III-B).
+//!
+//! Two estimators:
+//! - [`PaperLaw`]: the paper's update law, eqs. (9)-(11) as restated in the notes. One push, one
+//!   step; it divides by `cos th_T - cos theta0` (eq. (10)), so it refuses pushes where that
+//!   vanishes, and keeps no uncertainty.
+//! - [`LogEkf`]: an iterated extended Kalman filter (recursive Gauss-Newton) on
+//!   `(ln alpha1, ln alpha2)` over all pushes so far. Its measurement is the whole final pose
+//!   (x AND y, so the chord length, and theta) and, when there is one, the mean pusher force.
+//!   Without a force the kinematics fix only `ln c^2 = ln alpha2 - ln alpha1`; the filter then
+//!   learns c alone and its covariance keeps the unobserved direction at the prior, so the
+//!   uncertainty of c stays honest. Log parameters keep both dampings positive.
+
+use serde::{Deserialize, Serialize};
+use slp_hal::PlanarPose;
+
+use crate::error::{PlannerError, finite};
+use crate::push::{Push, PusherMotion, simulate};
+use crate::viscous::Viscous;
+
+/// An observed outcome of a push: the box's pose after it (from the camera) and, when the
+/// robot can estimate it (joint efforts through the Jacobian, `J^T F = tau`), the mean pusher
+/// force magnitude.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// The box's pose after the push.
+    pub pose: PlanarPose,
+    /// Mean pusher force magnitude over the push, N; `None` without a force estimate.
+    pub mean_force_n: Option<f64>,
+}
+
+/// Measurement noise of the observations, one standard deviation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Noise {
+    /// Of each position coordinate of the displacement over a push, metres (a camera's noise
+    /// on the start and the end pose: sqrt 2 times the per-image noise).
+    pub position_m: f64,
+    /// Of the rotation over a push, radians.
+    pub angle_rad: f64,
+    /// Of the mean force, as a fraction of the force.
+    pub force_rel: f64,
+    /// Process noise added to each log-parameter per push: lets the estimate follow a model
+    /// error that depends on the push (the viscous model is not the truth).
+    pub drift_log: f64,
+}
+
+impl Default for Noise {
+    /// A camera with 1 mm and 0.5 degree per image, a 10 % force estimate, 2 % drift.
+    fn default() -> Self {
+        Self {
+            position_m: 1e-3 * std::f64::consts::SQRT_2,
+            angle_rad: 0.5_f64.to_radians() * std::f64::consts::SQRT_2,
+            force_rel: 0.1,
+            drift_log: 0.02,
+        }
+    }
+}
+
+/// A parameter estimate with its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// `alpha1`, N s/m; `None` until a force has been observed (the kinematics do not fix it).
+    pub alpha1: Option<f64>,
+    /// `alpha2`, N m s/rad; `None` until a force has been observed.
+    pub alpha2: Option<f64>,
+    /// `c = sqrt(alpha2 / alpha1)`, metres.
+    pub c_m: f64,
+    /// One standard deviation of `c`, metres (first order in the log-covariance); `None` for an
+    /// estimator without uncertainty.
+    pub c_std_m: Option<f64>,
+    /// Pushes used so far.
+    pub pushes: usize,
+}
+
+/// The paper's update law, eqs. (9)-(11).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PaperLaw {
+    /// The current guesses `a1`, `a2`.
+    pub model: Viscous,
+    /// Updates applied.
+    pub pushes: usize,
+    /// Whether a force has ever been observed (else the alphas are only known in ratio).
+    pub force_seen: bool,
+}
+
+impl PaperLaw {
+    /// Starts from guesses.
+    #[must_use]
+    pub const fn new(model: Viscous) -> Self {
+        Self {
+            model,
+            pushes: 0,
+            force_seen: false,
+        }
+    }
+
+    /// One step of eqs. (9)-(11) for a [`PusherMotion::BodyNormal`] push.
+    ///
+    /// Without a force estimate `|F|` is the force the current model implies for the push's
+    /// speed ([`Viscous::normal_push_force_n`]); then only `c` is meaningful. At `u = 0` there is
+    /// no rotation information: only `a1` is updated, from the straight-line speed.
+    ///
+    /// # Errors
+    /// [`PlannerError::IllConditioned`] for a push that is not a normal push, a vanishing
+    /// `cos th_T - cos theta0` (eq. (10)) or an update that would make a damping non-positive
+    /// (the parameters are then unchanged); input errors of [`Push::check`].
+    pub fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        push.check()?;
+        check_observation(observed)?;
+        let PusherMotion::BodyNormal { speed_m_s } = push.motion else {
+            return Err(PlannerError::IllConditioned {
+                what: "the paper's law needs a normal push (force fixed in body axes)",
+            });
+        };
+        let (a1, a2) = (self.model.alpha1, self.model.alpha2);
+        let u = push.offset_m;
+        let t = push.duration_s;
+        let f = observed
+            .mean_force_n
+            .unwrap_or_else(|| self.model.normal_push_force_n(u, speed_m_s));
+        // The edge's frame turned so the force is along +y, as eqs. (6)-(8) are written.
+        let n = push.edge.inward_normal();
+        let beta = (-n[0]).atan2(n[1]);
+        let th0 = push.start.theta_rad + beta;
+        let th_t = observed.pose.theta_rad + beta;
+        let pred = self
+            .model
+            .force_controlled(push.start, push.edge, u, f, t)?;
+        let th_hat = pred.theta_rad + beta;
+        let (na1, na2) = if u.abs() < 1e-9 {
+            let dist =
+                (observed.pose.x_m - push.start.x_m).hypot(observed.pose.y_m - push.start.y_m);
+            let k1 = dist / t;
+            (f / k1, a2)
+        } else {
+            let m3 = u * f;
+            let k2 = (th_t - th_hat) / t + m3 / a2; // eq. (9)
+            let den = th_t.cos() - th0.cos();
+            if den.abs() < 1e-6 {
+                return Err(PlannerError::IllConditioned {
+                    what: "eq. (10): cos th_T - cos theta0 vanishes",
+                });
+            }
+            let k1 = (observed.pose.x_m - pred.x_m + a2 / (a1 * u) * (th_hat.cos() - th0.cos()))
+                * k2
+                / den; // eq. (10)
+            (f / k1, f * u / k2) // eq. (11)
+        };
+        let model = Viscous::new(na1, na2).map_err(|_| PlannerError::IllConditioned {
+            what: "eq. (11) gives a non-positive damping",
+        })?;
+        self.model = model;
+        self.pushes += 1;
+        self.force_seen |= observed.mean_force_n.is_some();
+        Ok(())
+    }
+
+    /// The current estimate (no uncertainty).
+    #[must_use]
+    pub fn estimate(&self) -> Estimate {
+        Estimate {
+            alpha1: self.force_seen.then_some(self.model.alpha1),
+            alpha2: self.force_seen.then_some(self.model.alpha2),
+            c_m: self.model.c_m(),
+            c_std_m: None,
+            pushes: self.pushes,
+        }
+    }
+}
+
+/// An iterated EKF on `x = (ln alpha1, ln alpha2)` with covariance `P`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LogEkf {
+    /// `(ln alpha1, ln alpha2)`.
+    pub x: [f64; 2],
+    /// Covariance of `x`.
+    pub p: [[f64; 2]; 2],
+    /// Observation noise.
+    pub noise: Noise,
+    /// Updates applied.
+    pub pushes: usize,
+    /// Whether a force has ever been observed.
+    pub force_seen: bool,
+}
+
+/// Gauss-Newton iterations per update.
+const IEKF_ITERATIONS: usize = 6;
+
+impl LogEkf {
+    /// Starts from a guess with a log-normal prior of standard deviation `prior_log_std` on each
+    /// damping (e.g. 1.5: a factor of 4.5).
+    ///
+    /// # Errors
+    /// A non-finite or non-positive prior std or noise.
+    pub fn new(guess: Viscous, prior_log_std: f64, noise: Noise) -> Result<Self, PlannerError> {
+        for (name, v) in [
+            ("prior_log_std", prior_log_std),
+            ("noise.position_m", noise.position_m),
+            ("noise.angle_rad", noise.angle_rad),
+            ("noise.force_rel", noise.force_rel),
+        ] {
+            finite(v, name)?;
+            if v <= 0.0 {
+                return Err(PlannerError::BadParameter {
+                    name,
+                    value: v,
+                    expected: "> 0",
+                });
+            }
+        }
+        finite(noise.drift_log, "noise.drift_log")?;
+        let v = prior_log_std * prior_log_std;
+        Ok(Self {
+            x: [guess.alpha1.ln(), guess.alpha2.ln()],
+            p: [[v, 0.0], [0.0, v]],
+            noise,
+            pushes: 0,
+            force_seen: false,
+        })
+    }
+
+    /// The viscous model at the current estimate.
+    #[must_use]
+    pub fn model(&self) -> Viscous {
+        model_at(self.x)
+    }
+
+    /// The current estimate with the standard deviation of `c`.
+    #[must_use]
+    pub fn estimate(&self) -> Estimate {
+        let m = self.model();
+        // ln c = (x2 - x1) / 2.
+        let var_ln_c = 0.25 * (self.p[0][0] + self.p[1][1] - 2.0 * self.p[0][1]);
+        Estimate {
+            alpha1: self.force_seen.then_some(m.alpha1),
+            alpha2: self.force_seen.then_some(m.alpha2),
+            c_m: m.c_m(),
+            c_std_m: Some(m.c_m() * var_ln_c.max(0.0).sqrt()),
+            pushes: self.pushes,
+        }
+    }
+
+    /// The residuals `z - h(x)` and their standard deviations for one push (3 or 4 rows).
+    fn residuals(
+        x: [f64; 2],
+        push: &Push,
+        observed: &Observation,
+        noise: &Noise,
+    ) -> Result<([f64; 4], [f64; 4], usize), PlannerError> {
+        let out = simulate(&model_at(x), push)?;
+        let mut r = [
+            observed.pose.x_m - out.pose.x_m,
+            observed.pose.y_m - out.pose.y_m,
+            wrap(observed.pose.theta_rad - out.pose.theta_rad),
+            0.0,
+        ];
+        let mut s = [noise.position_m, noise.position_m, noise.angle_rad, 1.0];
+        let mut rows = 3;
+        if let Some(f) = observed.mean_force_n {
+            // Log force: relative noise, and no scale problem between newtons and metres.
+            r[3] = f.max(1e-12).ln() - out.mean_force_n.max(1e-12).ln();
+            s[3] = noise.force_rel;
+            rows = 4;
+        }
+        Ok((r, s, rows))
+    }
+
+    /// Predicted pose std for a push from the parameter covariance (first order).
+    ///
+    /// # Errors
+    /// As [`simulate`].
+    pub fn prediction_std(&self, push: &Push) -> Result<[f64; 3], PlannerError> {
+        let h = jacobian(self.x, push)?;
+        let mut out = [0.0; 3];
+        for (i, o) in out.iter_mut().enumerate() {
+            let hi = h[i];
+            let var = hi[0] * (self.p[0][0] * hi[0] + self.p[0][1] * hi[1])
+                + hi[1] * (self.p[1][0] * hi[0] + self.p[1][1] * hi[1]);
+            *o = var.max(0.0).sqrt();
+        }
+        Ok(out)
+    }
+
+    /// One update with an observed push: Gauss-Newton on the MAP cost of the prior (the
+    /// previous posterior) and this push, then the posterior covariance
+    /// `(P^-1 + H^T R^-1 H)^-1`.
+    ///
+    /// # Errors
+    /// Input errors; [`PlannerError::NoSolution`] when the model cannot predict the push.
+    pub fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        push.check()?;
+        check_observation(observed)?;
+        // Process noise first: the model error depends on the push.
+        let q = self.noise.drift_log * self.noise.drift_log;
+        let p0 = [
+            [self.p[0][0] + q, self.p[0][1]],
+            [self.p[1][0], self.p[1][1] + q],
+        ];
+        let pinv = inv2(p0).ok_or(PlannerError::IllConditioned {
+            what: "singular prior covariance",
+        })?;
+        let x0 = self.x;
+        let mut x = x0;
+        let mut info = pinv;
+        for _ in 0..IEKF_ITERATIONS {
+            let (r, s, rows) = Self::residuals(x, push, observed, &self.noise)?;
+            let h = jacobian_rows(x, push, observed.mean_force_n.is_some())?;
+            // Normal equations of the MAP cost linearised at x.
+            let mut a = pinv;
+            let dx0 = [x[0] - x0[0], x[1] - x0[1]];
+            let mut g = [
+                -(pinv[0][0] * dx0[0] + pinv[0][1] * dx0[1]),
+                -(pinv[1][0] * dx0[0] + pinv[1][1] * dx0[1]),
+            ];
+            for k in 0..rows {
+                let w = 1.0 / (s[k] * s[k]);
+                for i in 0..2 {
+                    g[i] += h[k][i] * w * r[k];
+                    for j in 0..2 {
+                        a[i][j] += h[k][i] * w * h[k][j];
+                    }
+                }
+            }
+            let ainv = inv2(a).ok_or(PlannerError::IllConditioned {
+                what: "singular information matrix",
+            })?;
+            let step = [
+                ainv[0][0] * g[0] + ainv[0][1] * g[1],
+                ainv[1][0] * g[0] + ainv[1][1] * g[1],
+            ];
+            // Damped: a log step beyond 2 (a factor of 7) per iteration is the linearisation
+            // talking, not the data.
+            let len = step[0].hypot(step[1]);
+            let k = if len > 2.0 { 2.0 / len } else { 1.0 };
+            x = [x[0] + k * step[0], x[1] + k * step[1]];
+            info = a;
+            if len < 1e-10 {
+                break;
+            }
+        }
+        let p = inv2(info).ok_or(PlannerError::IllConditioned {
+            what: "singular posterior",
+        })?;
+        if !(x[0].is_finite() && x[1].is_finite()) {
+            return Err(PlannerError::NoSolution {
+                what: "estimator diverged",
+            });
+        }
+        self.x = x;
+        self.p = p;
+        self.pushes += 1;
+        self.force_seen |= observed.mean_force_n.is_some();
+        Ok(())
+    }
+}
+
+fn model_at(x: [f64; 2]) -> Viscous {
+    Viscous {
+        alpha1: x[0].exp(),
+        alpha2: x[1].exp(),
+    }
+}
+
+/// Jacobian of (x, y, theta, ln F) of the predicted outcome with respect to the log-parameters,
+/// by central differences (the prediction is smooth in them).
+fn jacobian_rows(
+    x: [f64; 2],
+    push: &Push,
+    with_force: bool,
+) -> Result<[[f64; 2]; 4], PlannerError> {
+    let eps = 1e-6;
+    let mut h = [[0.0; 2]; 4];
+    for j in 0..2 {
+        let mut xp = x;
+        let mut xm = x;
+        xp[j] += eps;
+        xm[j] -= eps;
+        let op = simulate(&model_at(xp), push)?;
+        let om = simulate(&model_at(xm), push)?;
+        h[0][j] = (op.pose.x_m - om.pose.x_m) / (2.0 * eps);
+        h[1][j] = (op.pose.y_m - om.pose.y_m) / (2.0 * eps);
+        h[2][j] = wrap(op.pose.theta_rad - om.pose.theta_rad) / (2.0 * eps);
+        if with_force {
+            h[3][j] =
+                (op.mean_force_n.max(1e-12).ln() - om.mean_force_n.max(1e-12).ln()) / (2.0 * eps);
+        }
+    }
+    Ok(h)
+}
+
+fn jacobian(x: [f64; 2], push: &Push) -> Result<[[f64; 2]; 3], PlannerError> {
+    let h = jacobian_rows(x, push, false)?;
+    Ok([h[0], h[1], h[2]])
+}
+
+fn inv2(a: [[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
+    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+    if !(det.is_finite() && det.abs() > 1e-300) {
+        return None;
+    }
+    Some([
+        [a[1][1] / det, -a[0][1] / det],
+        [-a[1][0] / det, a[0][0] / det],
+    ])
+}
+
+/// An angle wrapped to `(-pi, pi]`.
+pub(crate) fn wrap(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    let r = a.rem_euclid(tau);
+    if r > std::f64::consts::PI { r - tau } else { r }
+}
+
+fn check_observation(o: &Observation) -> Result<(), PlannerError> {
+    if !o.pose.is_finite() {
+        return Err(PlannerError::NotFinite {
+            what: "observed pose",
+        });
+    }
+    if let Some(f) = o.mean_force_n {
+        finite(f, "observed force")?;
+        if f <= 0.0 {
+            return Err(PlannerError::BadParameter {
+                name: "observed force",
+                value: f,
+                expected: "> 0",
+            });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,238 @@
+//! The [`MotionModel`] trait the planner plans with, its two implementations (the learned
+//! viscous model and the Coulomb reference) and [`learn_step`], the generic
+//! predict-observe-update step a CLI or the executor runs once per push.
+
+use serde::{Deserialize, Serialize};
+
+use crate::coulomb::CoulombPatch;
+use crate::error::{PlannerError, finite};
+use crate::learner::{Estimate, LogEkf, Noise, Observation, PaperLaw, wrap};
+use crate::push::{Push, PushOutcome, simulate};
+use crate::viscous::Viscous;
+
+/// A model's prediction of a push.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Prediction {
+    /// The predicted outcome (final pose, mean force, contact time).
+    pub outcome: PushOutcome,
+    /// One standard deviation of the final pose's `(x, y, theta)` from the model's parameter
+    /// uncertainty; `None` when the model keeps none.
+    pub pose_std: Option<[f64; 3]>,
+}
+
+/// A motion model of a pushed box: predicts a push primitive, learns from observed outcomes.
+pub trait MotionModel {
+    /// Predicts the outcome of `push`.
+    ///
+    /// # Errors
+    /// Degenerate inputs ([`Push::check`]) and failed solves; never a NaN pose.
+    fn predict(&self, push: &Push) -> Result<Prediction, PlannerError>;
+
+    /// Learns from the observed outcome of `push`. On error the model is unchanged.
+    ///
+    /// # Errors
+    /// Degenerate inputs, and observations the estimator cannot use.
+    fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError>;
+}
+
+/// Which estimator a [`LearnedViscous`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EstimatorKind {
+    /// The paper's law, eqs. (9)-(11).
+    Paper,
+    /// The iterated EKF on log-parameters over all pushes.
+    Rls,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+enum State {
+    Paper(PaperLaw),
+    Rls(LogEkf),
+}
+
+/// The viscous quasi-static model with its online learner.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LearnedViscous {
+    state: State,
+}
+
+impl LearnedViscous {
+    /// A learner from a guess. `prior_log_std` and `noise` are used by [`EstimatorKind::Rls`].
+    ///
+    /// # Errors
+    /// As [`LogEkf::new`].
+    pub fn new(
+        kind: EstimatorKind,
+        guess: Viscous,
+        prior_log_std: f64,
+        noise: Noise,
+    ) -> Result<Self, PlannerError> {
+        let state = match kind {
+            EstimatorKind::Paper => State::Paper(PaperLaw::new(guess)),
+            EstimatorKind::Rls => State::Rls(LogEkf::new(guess, prior_log_std, noise)?),
+        };
+        Ok(Self { state })
+    }
+
+    /// A learner for a box whose friction is unknown: `c` guessed from the footprint (the mean
+    /// distance from the centre of a uniform rectangle, the Coulomb-equivalent `c`), `alpha1`
+    /// from a guessed `mu m g / v` with `mu = 0.5` at 1 cm/s; wide prior (log std 1.5) and the
+    /// default camera noise.
+    ///
+    /// # Errors
+    /// A degenerate size or a non-positive mass.
+    pub fn for_box(
+        kind: EstimatorKind,
+        length_m: f64,
+        width_m: f64,
+        mass_kg: f64,
+    ) -> Result<Self, PlannerError> {
+        let c = CoulombPatch::uniform(length_m, width_m, 0.5, 1.0)?.equivalent_c_m();
+        finite(mass_kg, "mass")?;
+        if mass_kg <= 0.0 {
+            return Err(PlannerError::BadParameter {
+                name: "mass_kg",
+                value: mass_kg,
+                expected: "> 0",
+            });
+        }
+        let alpha1 = 0.5 * mass_kg * 9.81 / 0.01;
+        Self::new(
+            kind,
+            Viscous::new(alpha1, alpha1 * c * c)?,
+            1.5,
+            Noise::default(),
+        )
+    }
+
+    /// The current viscous model.
+    #[must_use]
+    pub fn model(&self) -> Viscous {
+        match &self.state {
+            State::Paper(p) => p.model,
+            State::Rls(e) => e.model(),
+        }
+    }
+
+    /// The current estimate and its uncertainty.
+    #[must_use]
+    pub fn estimate(&self) -> Estimate {
+        match &self.state {
+            State::Paper(p) => p.estimate(),
+            State::Rls(e) => e.estimate(),
+        }
+    }
+}
+
+impl MotionModel for LearnedViscous {
+    fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
+        let outcome = simulate(&self.model(), push)?;
+        let pose_std = match &self.state {
+            State::Paper(_) => None,
+            State::Rls(e) => Some(e.prediction_std(push)?),
+        };
+        Ok(Prediction { outcome, pose_std })
+    }
+
+    fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        match &mut self.state {
+            State::Paper(p) => p.update(push, observed),
+            State::Rls(e) => e.update(push, observed),
+        }
+    }
+}
+
+/// How a [`CoulombModel`] spreads a box's weight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Layout {
+    /// Uniform pressure over the footprint (closed form).
+    Uniform,
+    /// The simulator's `n x n` grid of equal support points.
+    Grid(usize),
+}
+
+/// The Coulomb reference model: box-table friction `mu`, weight `mass_kg * g`, a pressure
+/// layout. Its kinematics do not depend on `mu` or the mass (quasi-static Coulomb friction is
+/// homogeneous), only its forces; it does not learn.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CoulombModel {
+    /// Box-table friction coefficient.
+    pub mu: f64,
+    /// Box mass, kg.
+    pub mass_kg: f64,
+    /// Pressure layout.
+    pub layout: Layout,
+}
+
+/// Standard gravity, m/s^2.
+pub const G_M_S2: f64 = 9.81;
+
+impl CoulombModel {
+    /// The friction patch of a box of this model.
+    ///
+    /// # Errors
+    /// As [`CoulombPatch::uniform`] and [`CoulombPatch::grid`].
+    pub fn patch(&self, length_m: f64, width_m: f64) -> Result<CoulombPatch, PlannerError> {
+        let load = self.mass_kg * G_M_S2;
+        match self.layout {
+            Layout::Uniform => CoulombPatch::uniform(length_m, width_m, self.mu, load),
+            Layout::Grid(n) => CoulombPatch::grid(length_m, width_m, n, self.mu, load),
+        }
+    }
+}
+
+impl MotionModel for CoulombModel {
+    fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
+        push.check()?;
+        let patch = self.patch(push.size.length_m, push.size.width_m)?;
+        Ok(Prediction {
+            outcome: simulate(&patch, push)?,
+            pose_std: Some([0.0; 3]),
+        })
+    }
+
+    /// The reference does not learn: checks the inputs and returns.
+    fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        push.check()?;
+        if observed.pose.is_finite() {
+            Ok(())
+        } else {
+            Err(PlannerError::NotFinite {
+                what: "observed pose",
+            })
+        }
+    }
+}
+
+/// The record of one predict-observe-update step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepReport {
+    /// What the model predicted before it saw the outcome.
+    pub prediction: Prediction,
+    /// Distance between the predicted and the observed final position, metres.
+    pub prediction_error_m: f64,
+    /// Absolute difference of predicted and observed final heading, radians (wrapped).
+    pub prediction_error_rad: f64,
+}
+
+/// One push of the learning loop, generic over the model: predict (with what was learned from
+/// the earlier pushes only), compare with the observation, then update.
+///
+/// # Errors
+/// The model's prediction or update errors. When the update fails, the report is lost but the
+/// model is unchanged; call [`MotionModel::predict`] first yourself to keep it.
+pub fn learn_step<M: MotionModel + ?Sized>(
+    model: &mut M,
+    push: &Push,
+    observed: &Observation,
+) -> Result<StepReport, PlannerError> {
+    let prediction = model.predict(push)?;
+    let p = prediction.outcome.pose;
+    let report = StepReport {
+        prediction,
+        prediction_error_m: (p.x_m - observed.pose.x_m).hypot(p.y_m - observed.pose.y_m),
+        prediction_error_rad: wrap(p.theta_rad - observed.pose.theta_rad).abs(),
+    };
+    model.update(push, observed)?;
+    Ok(report)
+}
