@@ -7,8 +7,17 @@
 //! that and hands the [`CheckedTrajectory`](slp_control::controller::CheckedTrajectory) over a
 //! bounded lock-free channel that [`IpcCommands`] drains together with the iceoryx2 command
 //! subscriber.
+//!
+//! Statuses do not leave the control thread straight into shared memory either: in iceoryx2 0.10
+//! every `Publisher::loan_uninit` heap-allocates a small shared-state block for the sample (see
+//! `ChunkMutSharedState::new`), and the control thread allocates nothing. So the control thread's
+//! sink is [`RelayedStatus`] (a lock-free `try_send` of the plain status into a bounded channel)
+//! and a relay thread publishes through [`IpcStatus`]. Receiving does not allocate, so commands
+//! come straight from an iceoryx2 subscriber. `tests/ipc_rt_alloc.rs` holds both facts.
 
-use crossbeam_channel::Receiver;
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
@@ -119,12 +128,13 @@ impl CommandSource for IpcCommands {
     }
 }
 
-/// The control thread's status sink: every status becomes a [`JointStateMsg`], a
-/// [`ToolPoseMsg`] (forward kinematics of the measured joints) and a [`ControlStatusMsg`].
+/// Publishes control statuses: every status becomes a [`JointStateMsg`], a [`ToolPoseMsg`]
+/// (forward kinematics of the measured joints) and a [`ControlStatusMsg`].
 ///
 /// # Real-time
-/// `publish` allocates nothing and never waits: the services overwrite a slow subscriber's
-/// oldest sample (safe overflow) instead of blocking, and samples come from a preallocated pool.
+/// `publish` never waits (the services overwrite a slow subscriber's oldest sample instead of
+/// blocking) but allocates one small block per sample inside iceoryx2 0.10: run it on the relay
+/// thread ([`StatusRelay`]), not on the control thread.
 pub struct IpcStatus {
     joint: Publisher<Svc, JointStateMsg, ()>,
     tool: Publisher<Svc, ToolPoseMsg, ()>,
@@ -214,5 +224,62 @@ impl StatusSink for IpcStatus {
             self.send_errors += 1;
         }
         ok
+    }
+}
+
+/// The control thread's status sink: hands each status to the [`StatusRelay`] thread.
+///
+/// # Real-time
+/// `publish` is a `try_send` on a bounded array channel whose receiver never blocks (it polls),
+/// so no waker is ever taken: no allocation, no lock, no system call. A full channel drops the
+/// status (the runner counts it).
+pub struct RelayedStatus {
+    tx: Sender<RunnerStatus>,
+}
+
+impl StatusSink for RelayedStatus {
+    fn publish(&mut self, status: &RunnerStatus) -> bool {
+        !matches!(self.tx.try_send(*status), Err(TrySendError::Full(_)))
+    }
+}
+
+/// The relay thread's half: drains the channel into an [`IpcStatus`].
+pub struct StatusRelay {
+    rx: Receiver<RunnerStatus>,
+    out: IpcStatus,
+}
+
+/// A relay pair: the control thread's sink and the relay's end, with room for `capacity`
+/// statuses.
+#[must_use]
+pub fn status_relay(out: IpcStatus, capacity: usize) -> (RelayedStatus, StatusRelay) {
+    let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+    (RelayedStatus { tx }, StatusRelay { rx, out })
+}
+
+impl StatusRelay {
+    /// Publishes everything pending; returns false once the control thread's sink is gone and
+    /// the channel is empty.
+    pub fn drain(&mut self) -> bool {
+        loop {
+            match self.rx.try_recv() {
+                Ok(s) => {
+                    let _ = self.out.publish(&s);
+                }
+                Err(TryRecvError::Empty) => return true,
+                Err(TryRecvError::Disconnected) => return false,
+            }
+        }
+    }
+
+    /// Drains every `poll` until the sink is dropped, then returns the publisher for the final
+    /// status. Polls rather than blocks so the control thread's `try_send` never has a waiter to
+    /// wake.
+    #[must_use]
+    pub fn run(mut self, poll: Duration) -> IpcStatus {
+        while self.drain() {
+            std::thread::sleep(poll);
+        }
+        self.out
     }
 }

@@ -1,0 +1,160 @@
+//! Real-time discipline of the iceoryx2 ports: the control thread's `CommandSource::poll` and
+//! `StatusSink::publish` over iceoryx2 allocate nothing once connected. A counting global
+//! allocator counts the allocations made by the calling thread while armed.
+#![allow(clippy::unwrap_used)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use slp::ipc::messages::{ControlCommandKind, ControlCommandMsg, ControlStatusMsg, JointStateMsg};
+use slp::ipc::ports::{IpcCommands, IpcStatus, status_relay};
+use slp::ipc::{Names, Shutdown, TopicKind, create_node, open_topic};
+use slp_control::RobotModel;
+use slp_control::controller::StepOutput;
+use slp_control::kinematics::Kinematics;
+use slp_control::runner::{CommandSource, RunnerCommand, RunnerEvent, RunnerStatus, StatusSink};
+use slp_hal::{ArmState, JointVec};
+
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note() {
+    let _ = ARMED.try_with(|armed| {
+        if armed.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        note();
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn armed<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    COUNT.with(|c| c.set(0));
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (r, COUNT.with(Cell::get))
+}
+
+#[test]
+fn control_ports_allocate_nothing() {
+    let names = Names::new(&format!("t{}-rtalloc", std::process::id())).unwrap();
+    let node = create_node(&names, "control").unwrap();
+    let kin = Kinematics::new(&RobotModel::lwa3().unwrap());
+    let (tx, rx) = crossbeam_channel::bounded(8);
+    let mut commands = IpcCommands::new(&node, &names, rx, Shutdown::new()).unwrap();
+    let (mut sink, mut relay) = status_relay(IpcStatus::new(&node, &names, kin).unwrap(), 4096);
+
+    // Peers on every topic, so the ports really deliver.
+    let peer = create_node(&names, "peer").unwrap();
+    let cmd_pub = open_topic::<ControlCommandMsg>(&peer, &names, TopicKind::ControlCommand)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let js_sub = open_topic::<JointStateMsg>(&peer, &names, TopicKind::JointState)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let st_sub = open_topic::<ControlStatusMsg>(&peer, &names, TopicKind::ControlStatus)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+
+    let mut status = RunnerStatus {
+        tick: 0,
+        state: ArmState {
+            q_rad: JointVec::from_fn(|i, _| 0.2 * i as f64),
+            ..ArmState::default()
+        },
+        output: StepOutput::default(),
+        overruns: 0,
+        event: None,
+    };
+    // Warm up: the first sends and receives set up the connections.
+    for _ in 0..10 {
+        assert!(sink.publish(&status));
+        let _ = commands.poll();
+    }
+    assert!(relay.drain());
+    cmd_pub
+        .send_copy(ControlCommandMsg::new(1, ControlCommandKind::StopWhenIdle))
+        .unwrap();
+    tx.send(RunnerCommand::StopWhenIdle).unwrap();
+
+    let ((published, polled), allocations) = armed(|| {
+        let mut published = 0;
+        let mut polled = 0;
+        for tick in 1..=2_000u64 {
+            status.tick = tick;
+            status.event = (tick % 500 == 0).then_some(RunnerEvent::Done { seq: tick });
+            published += u64::from(sink.publish(&status));
+            while commands.poll().is_some() {
+                polled += 1;
+            }
+        }
+        (published, polled)
+    });
+    assert_eq!(allocations, 0, "the control ports allocated");
+    assert_eq!(published, 2_000);
+    assert_eq!(polled, 2, "the channel's and the subscriber's command");
+    assert!(relay.drain());
+    assert!(js_sub.receive().unwrap().is_some());
+    let mut last = None;
+    while let Some(s) = st_sub.receive().unwrap() {
+        last = Some(*s.payload());
+    }
+    assert_eq!(last.unwrap().last_done_seq, 2_000);
+}
+
+/// A canary: iceoryx2 0.10 allocates per loaned sample, which is why the control thread's
+/// statuses go through a relay. If this fails, a newer iceoryx2 stopped allocating and the relay
+/// can go.
+#[test]
+fn iceoryx2_publish_allocates_so_statuses_are_relayed() {
+    let names = Names::new(&format!("t{}-canary", std::process::id())).unwrap();
+    let node = create_node(&names, "canary").unwrap();
+    let svc = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState).unwrap();
+    let p = svc.publisher_builder().create().unwrap();
+    let s = svc.subscriber_builder().create().unwrap();
+    for _ in 0..10 {
+        assert!(slp::ipc::ports::send_now(&p, JointStateMsg::default()));
+        while s.receive().unwrap().is_some() {}
+    }
+    let (_, sent) = armed(|| slp::ipc::ports::send_now(&p, JointStateMsg::default()));
+    let (_, received) = armed(|| s.receive().unwrap().map(|x| x.payload().tick));
+    assert_eq!(
+        received, 0,
+        "receiving allocates: commands would need a relay too"
+    );
+    assert!(
+        sent > 0,
+        "iceoryx2 no longer allocates per sample: publish from the control thread"
+    );
+}
