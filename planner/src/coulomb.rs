@@ -306,7 +306,7 @@ impl CoulombPatch {
                 let scale = tw.vx_m_s.abs() + tw.vy_m_s.abs() + tw.w_rad_s.abs() * self.half_diag_m;
                 for p in pts {
                     let v = tw.point_velocity([p.x_m, p.y_m]);
-                    let s = v[0].hypot(v[1]);
+                    let s = (v[0] * v[0] + v[1] * v[1]).sqrt();
                     // A point at the centre of rotation does not slide: its friction is
                     // indeterminate within the cone, and zero is the least-norm choice.
                     if s <= 1e-14 * scale || s == 0.0 {
@@ -559,7 +559,7 @@ fn gauss_legendre(a: f64, b: f64, mu_n: f64, tw: &Twist) -> Wrench {
         for (yj, wj) in GL6_X.iter().zip(GL6_W) {
             let y = b * yj;
             let v = tw.point_velocity([x, y]);
-            let s = v[0].hypot(v[1]);
+            let s = (v[0] * v[0] + v[1] * v[1]).sqrt();
             // Weights sum to 4 over [-1,1]^2: the pressure share is w_i w_j / 4.
             let k = -mu_n * 0.25 * wi * wj / s;
             let (fx, fy) = (k * v[0], k * v[1]);
@@ -662,7 +662,7 @@ mod tests {
                 let x = a * (2.0 * (i as f64 + 0.5) / n as f64 - 1.0);
                 let y = b * (2.0 * (j as f64 + 0.5) / n as f64 - 1.0);
                 let v = tw.point_velocity([x, y]);
-                let s = v[0].hypot(v[1]);
+                let s = (v[0] * v[0] + v[1] * v[1]).sqrt();
                 if s == 0.0 {
                     continue;
                 }
