@@ -126,7 +126,7 @@ impl AffineMap {
         let yyt = &y * y.transpose();
         let sv = yyt.singular_values();
         let (smax, smin) = (sv.max(), sv.min());
-        if !(smin > 1e-9 * smax) {
+        if smin.is_nan() || smin <= 1e-9 * smax {
             return Err(PerceptionError::Degenerate {
                 map: "affine",
                 why: "image points are collinear",

@@ -461,6 +461,15 @@ pub fn identify_image(
         let Some(rect) = min_area_rect(&pts) else {
             continue;
         };
+        // A box cut by the border has an open edge curve: say so rather than "not rectangular".
+        if touches_border(&rect, cfg.border_margin_px, w, h) && rect.length_px >= cfg.min_length_px
+        {
+            out.rejections.push(Rejection {
+                center_px: rect.center_px,
+                reason: RejectReason::TouchesBorder,
+            });
+            continue;
+        }
         // Step 4 and 5.
         let area = imageproc::geometry::contour_area(&c.points);
         match paper_filters(cfg, c.points.len(), &rect, area) {
@@ -501,13 +510,7 @@ pub fn identify_image(
         }
     }
     for (rect, contour_points, area_ratio, split) in candidates {
-        let margin = cfg.border_margin_px;
-        if rect.corners().iter().any(|p| {
-            p[0] < margin
-                || p[1] < margin
-                || p[0] > f64::from(w) - margin
-                || p[1] > f64::from(h) - margin
-        }) {
+        if touches_border(&rect, cfg.border_margin_px, w, h) {
             out.rejections.push(Rejection {
                 center_px: rect.center_px,
                 reason: RejectReason::TouchesBorder,
@@ -540,6 +543,15 @@ pub fn identify_image(
     out.detections
         .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
     Ok(out)
+}
+
+fn touches_border(rect: &ImageRect, margin: f64, w: u32, h: u32) -> bool {
+    rect.corners().iter().any(|p| {
+        p[0] < margin
+            || p[1] < margin
+            || p[0] > f64::from(w) - margin
+            || p[1] > f64::from(h) - margin
+    })
 }
 
 /// Steps 4 and 5; the area ratio when the candidate passes.
@@ -733,7 +745,7 @@ fn refine(
     let mut prof = vec![0.0; nsamp];
     for (k, side) in sides.iter_mut().enumerate() {
         let sgn = if k < 2 { 1.0 } else { -1.0 };
-        let (n, t, half_n, half_t) = if k % 2 == 0 {
+        let (n, t, half_n, half_t) = if k.is_multiple_of(2) {
             ([sgn * e1[0], sgn * e1[1]], e2, a, b)
         } else {
             ([sgn * e2[0], sgn * e2[1]], e1, b, a)

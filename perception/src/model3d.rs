@@ -61,7 +61,7 @@ fn face_edge(p: &[f64; 6], k: usize, top: bool) -> [[f64; 3]; 2] {
     let [x, y, th, l, b, h] = *p;
     let a = th + k as f64 * std::f64::consts::FRAC_PI_2;
     let (n, t) = ([a.cos(), a.sin()], [-a.sin(), a.cos()]);
-    let (hn, ht) = if k % 2 == 0 {
+    let (hn, ht) = if k.is_multiple_of(2) {
         (l / 2.0, b / 2.0)
     } else {
         (b / 2.0, l / 2.0)

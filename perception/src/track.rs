@@ -424,7 +424,7 @@ mod tests {
         assert_eq!(ids, vec![0, 1]);
         // The rectangle's angle wraps to -1.6; the square's by pi/2.
         let (ids, _) = t.update(&[
-            o(0.51, 0.1, 0.2 - 1.5708, 0.08, 0.08),
+            o(0.51, 0.1, 0.2 - std::f64::consts::FRAC_PI_2, 0.08, 0.08),
             o(0.41, 0.0, -1.60, 0.1, 0.06),
         ]);
         assert_eq!(ids, vec![1, 0]);

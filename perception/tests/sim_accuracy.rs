@@ -157,3 +157,228 @@ fn builtin_scenarios_meet_the_accuracy_targets() {
         }
     }
 }
+
+fn render(s: &Scenario, boxes: &[SceneBox], pusher: Option<[f64; 3]>, frame: &mut GrayFrame) {
+    let scene = Scene {
+        boxes: boxes.to_vec(),
+        pusher: pusher.map(|p| ScenePusher {
+            center_m: Vector3::from(p),
+            radius_m: 0.015,
+        }),
+        stamp_ns: 0,
+    };
+    Renderer::new(&s.camera, &s.table, s.seed)
+        .unwrap()
+        .render(&scene, frame);
+}
+
+#[test]
+fn tilted_camera_shows_the_affine_error() {
+    let mut s = Scenario::builtin("three-boxes").unwrap();
+    s.camera.tilt_deg = 8.0;
+    let cal = calibrate(&s);
+    let corner = cal.affine_corner_error_m.unwrap();
+    let h = cal.homography_residual_m.unwrap();
+    println!(
+        "tilt 8 deg: affine {:.4} m, homography {h:.5} m, affine at corners {corner:.4} m",
+        cal.affine_residual_m
+    );
+    assert_eq!(cal.map, slp_perception::MapKind::Homography);
+    assert!(h < 0.0005 && cal.affine_residual_m > 4.0 * h && corner > 0.005);
+    // The 3D fit still meets the targets through the tilted camera.
+    let b = s.boxes[0];
+    let mut frame = GrayFrame::default();
+    render(
+        &s,
+        &[SceneBox {
+            pose: b.start,
+            size_m: b.size_m,
+            base_z_m: 0.0,
+        }],
+        None,
+        &mut frame,
+    );
+    let id = identify(&frame, &IdentifyConfig::default()).unwrap();
+    let b3 = fit_box(
+        &id.detections[0],
+        &cal.projective.unwrap(),
+        &FitConfig::default(),
+    )
+    .unwrap();
+    assert!((b3.x_m - b.start.x_m).hypot(b3.y_m - b.start.y_m) < 0.002);
+}
+
+#[test]
+fn straight_down_the_plane_map_is_affine() {
+    // A camera looking straight down at a horizontal plane is an exact affine map of it: the
+    // paper's 0.5 cm comes from the tilt of a real camera and from the objects' heights.
+    let s = Scenario::builtin("one-box").unwrap();
+    let cal = calibrate(&s);
+    assert!(cal.affine_residual_m < 0.0005 && cal.affine_corner_error_m.unwrap() < 0.001);
+}
+
+#[test]
+fn arm_over_a_box_and_border_boxes_are_rejected_with_reasons() {
+    use slp_perception::identify::RejectReason;
+    let s = Scenario::builtin("one-box").unwrap();
+    let b = s.boxes[0];
+    let mut frame = GrayFrame::default();
+    render(
+        &s,
+        &[SceneBox {
+            pose: b.start,
+            size_m: b.size_m,
+            base_z_m: 0.0,
+        }],
+        Some([0.47, 0.01, 0.07]),
+        &mut frame,
+    );
+    let id = identify(&frame, &IdentifyConfig::default()).unwrap();
+    assert!(id.detections.is_empty());
+    assert!(
+        id.rejections
+            .iter()
+            .any(|r| r.reason == RejectReason::ArmInView),
+        "{:?}",
+        id.rejections
+    );
+    // Half out of the view (image right edge is world y = -0.69 at the table).
+    let edge = SceneBox {
+        pose: PlanarPose::new(0.45, -0.66, 0.2),
+        size_m: b.size_m,
+        base_z_m: 0.0,
+    };
+    render(&s, &[edge], None, &mut frame);
+    let id = identify(&frame, &IdentifyConfig::default()).unwrap();
+    assert!(id.detections.is_empty());
+    assert!(
+        id.rejections
+            .iter()
+            .any(|r| r.reason == RejectReason::TouchesBorder),
+        "{:?}",
+        id.rejections
+    );
+}
+
+#[test]
+fn boxes_one_pixel_apart_are_split_not_merged() {
+    let s = Scenario::builtin("hinged-pair").unwrap();
+    // 1.5 mm apart (under a pixel): the threshold keeps them apart, Canny's blurred edge curves
+    // join across the gap into one contour around both.
+    let size = [0.08, 0.05, 0.04];
+    let boxes = [
+        SceneBox {
+            pose: PlanarPose::new(0.45, 0.043, 0.0),
+            size_m: size,
+            base_z_m: 0.0,
+        },
+        SceneBox {
+            pose: PlanarPose::new(0.45, -0.0085, 0.0),
+            size_m: size,
+            base_z_m: 0.0,
+        },
+    ];
+    let mut frame = GrayFrame::default();
+    render(&s, &boxes, None, &mut frame);
+    let id = identify(&frame, &IdentifyConfig::default()).unwrap();
+    assert!(
+        id.rejections
+            .iter()
+            .any(|r| r.reason == slp_perception::identify::RejectReason::Merged { blobs: 2 }),
+        "{:?}",
+        id.rejections
+    );
+    assert!(id.detections.iter().all(|d| d.split));
+    assert_eq!(id.detections.len(), 2, "{:?}", id.rejections);
+    for d in &id.detections {
+        assert!((d.rect.length_px - d.rect.breadth_px).abs() > 5.0);
+    }
+}
+
+#[test]
+fn tracking_keeps_ids_through_swaps_and_reentry() {
+    use slp_perception::{Observation, Tracker, TrackerConfig};
+    let s = Scenario::builtin("three-boxes").unwrap();
+    let cal = calibrate(&s);
+    let cam = cal.projective.unwrap();
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    let mut frame = GrayFrame::default();
+    // Truth id -> track id, fixed at the first frame.
+    let mut id_of: Vec<Option<usize>> = vec![None; 3];
+    let eq = [0.08, 0.05, 0.05];
+    let long = [0.12, 0.05, 0.05];
+    for k in 0..=30 {
+        let t = f64::from(k) / 30.0;
+        // Boxes 0 and 1 (equal) swap places along x, passing 3 cm apart in y; box 2 slides out
+        // of the view (y beyond -0.7) from frame 10 to 20 and comes back.
+        let p0 = PlanarPose::new(
+            0.38 + 0.16 * t,
+            0.1 + 0.03 * (t * std::f64::consts::PI).sin(),
+            0.2 * t,
+        );
+        let p1 = PlanarPose::new(
+            0.54 - 0.16 * t,
+            0.03 - 0.03 * (t * std::f64::consts::PI).sin(),
+            -0.3 * t,
+        );
+        let y2 = if (10..20).contains(&k) {
+            -0.95
+        } else {
+            -0.25 + 0.002 * f64::from(k)
+        };
+        let p2 = PlanarPose::new(0.45, y2, 0.5);
+        let boxes = [
+            SceneBox {
+                pose: p0,
+                size_m: eq,
+                base_z_m: 0.0,
+            },
+            SceneBox {
+                pose: p1,
+                size_m: eq,
+                base_z_m: 0.0,
+            },
+            SceneBox {
+                pose: p2,
+                size_m: long,
+                base_z_m: 0.0,
+            },
+        ];
+        render(&s, &boxes, Some([0.15, 0.35, 0.10]), &mut frame);
+        let id = identify(&frame, &IdentifyConfig::default()).unwrap();
+        let fitted: Vec<_> = id
+            .detections
+            .iter()
+            .filter_map(|d| fit_box(d, &cam, &FitConfig::default()))
+            .collect();
+        let obs: Vec<Observation> = fitted
+            .iter()
+            .map(|b| Observation {
+                x_m: b.x_m,
+                y_m: b.y_m,
+                theta_rad: b.theta_rad,
+                length_m: b.length_m,
+                breadth_m: b.breadth_m,
+            })
+            .collect();
+        let (ids, _events) = tracker.update(&obs);
+        let expect = if (10..20).contains(&k) { 2 } else { 3 };
+        assert_eq!(obs.len(), expect, "frame {k}");
+        for (o, tid) in obs.iter().zip(&ids) {
+            let truth = boxes
+                .iter()
+                .enumerate()
+                .min_by(|a, b| {
+                    (a.1.pose.x_m - o.x_m)
+                        .hypot(a.1.pose.y_m - o.y_m)
+                        .total_cmp(&(b.1.pose.x_m - o.x_m).hypot(b.1.pose.y_m - o.y_m))
+                })
+                .unwrap()
+                .0;
+            match id_of[truth] {
+                None => id_of[truth] = Some(*tid),
+                Some(want) => assert_eq!(want, *tid, "frame {k}: truth box {truth}"),
+            }
+        }
+    }
+}

@@ -485,31 +485,31 @@ impl Renderer {
         }
 
         // The pusher: a sphere (drawn as its projected disc) with a flat marker at its centre.
-        if let Some(p) = &scene.pusher {
-            if p.center_m.iter().all(|v| v.is_finite()) && p.radius_m > 0.0 {
-                let pc = self.model.to_camera(&p.center_m);
-                if let Some(c) = self.model.project(&p.center_m) {
-                    let r_px = self.model.focal_px * p.radius_m / pc.z;
-                    poly.clear();
-                    for k in 0..32 {
-                        let a = std::f64::consts::TAU * f64::from(k) / 32.0;
-                        poly.push([c[0] + r_px * a.cos(), c[1] + r_px * a.sin()]);
-                    }
-                    self.begin(&poly);
-                    self.add_polygon(&poly, PUSHER_GREY);
-                    self.composite();
-                    let mut disc = Vec::with_capacity(32);
-                    let rm = p.radius_m * MARKER_RADIUS_FRACTION;
-                    for k in 0..32 {
-                        let a = std::f64::consts::TAU * f64::from(k) / 32.0;
-                        disc.push(p.center_m + Vector3::new(rm * a.cos(), rm * a.sin(), 0.0));
-                    }
-                    if self.project_all(&disc, &mut poly) {
-                        self.begin(&poly);
-                        self.add_polygon(&poly, MARKER_GREY);
-                        self.composite();
-                    }
-                }
+        if let Some(p) = &scene.pusher
+            && p.center_m.iter().all(|v| v.is_finite())
+            && p.radius_m > 0.0
+            && let Some(c) = self.model.project(&p.center_m)
+        {
+            let pc = self.model.to_camera(&p.center_m);
+            let r_px = self.model.focal_px * p.radius_m / pc.z;
+            poly.clear();
+            for k in 0..32 {
+                let a = std::f64::consts::TAU * f64::from(k) / 32.0;
+                poly.push([c[0] + r_px * a.cos(), c[1] + r_px * a.sin()]);
+            }
+            self.begin(&poly);
+            self.add_polygon(&poly, PUSHER_GREY);
+            self.composite();
+            let mut disc = Vec::with_capacity(32);
+            let rm = p.radius_m * MARKER_RADIUS_FRACTION;
+            for k in 0..32 {
+                let a = std::f64::consts::TAU * f64::from(k) / 32.0;
+                disc.push(p.center_m + Vector3::new(rm * a.cos(), rm * a.sin(), 0.0));
+            }
+            if self.project_all(&disc, &mut poly) {
+                self.begin(&poly);
+                self.add_polygon(&poly, MARKER_GREY);
+                self.composite();
             }
         }
 
