@@ -18,8 +18,8 @@
 
 use super::bus::{Bus, BusError};
 use super::codec::{
-    BroadcastCommand, Command, DecodeError, M5Frame, ModuleId, Motion, ParamId, ParamValue,
-    Reply, ShortState, StateWord, decode, encode,
+    BroadcastCommand, Command, DecodeError, M5Frame, ModuleId, Motion, ParamId, ParamValue, Reply,
+    ShortState, StateWord, decode, encode,
 };
 use super::consts::{STEP_TIME_CAP_MS, cmd, config, id, state};
 use crate::{
@@ -297,9 +297,13 @@ pub struct Lwa3<B: Bus> {
     fresh: bool,
     last_cycle_ns: Option<TimestampNs>,
     last_watchdog_ns: Option<TimestampNs>,
+    last_cycle_bus_ns: u64,
     ack_latency_ns: [u64; N_JOINTS],
     cycles: u64,
 }
+
+/// Wire time of a MoveStepExt frame (8 bytes, typical stuffing) at 1 Mbit/s, ns.
+const STEP_FRAME_WIRE_NS: u64 = 115_000;
 
 /// What a transaction waits for: (byte 0, byte 1 or None).
 type Expect = (u8, Option<u8>);
@@ -336,6 +340,7 @@ impl<B: Bus> Lwa3<B> {
             fresh: false,
             last_cycle_ns: None,
             last_watchdog_ns: None,
+            last_cycle_bus_ns: 0,
             ack_latency_ns: [0; N_JOINTS],
             cycles: 0,
         })
@@ -648,10 +653,12 @@ impl<B: Bus> Lwa3<B> {
                     state: StateWord(super::consts::state::ERROR),
                 });
             }
+            // Stamped when the position arrives, not after the velocity request.
+            let t = self.bus.now_ns();
             let vel = self.get_f32(i, ParamId::ActFVel)?;
             self.q[i] = f64::from(pos_rad);
             self.qd[i] = f64::from(vel);
-            self.t_ns[i] = self.bus.now_ns();
+            self.t_ns[i] = t;
         }
         Ok(())
     }
@@ -789,8 +796,16 @@ impl<B: Bus> Lwa3<B> {
                 let horizon_ns = (dt_ns + self.cfg.step_horizon_ns)
                     .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000)
                     .max(1_000_000);
-                // Where the joint is now: the last ack plus the measured velocity since.
-                let since = now.saturating_sub(self.t_ns[i]) as f64 * 1e-9;
+                // Where the joint will be when this step starts: the last ack plus the measured
+                // velocity since. A step starts at the frame's arrival, or with SYNC_MOTION at
+                // the STARTMOVE broadcast (estimated from the last cycle's length); a stale base
+                // would slow the joint by the fraction of the step time it misses.
+                let start = if self.probes[i].config & config::SYNC_MOTION != 0 {
+                    now + self.last_cycle_bus_ns
+                } else {
+                    self.bus.now_ns() + STEP_FRAME_WIRE_NS
+                };
+                let since = start.saturating_sub(self.t_ns[i]) as f64 * 1e-9;
                 let q_now = self.q[i] + self.qd[i] * since.min(0.05);
                 let target = (q_now + v * horizon_ns as f64 * 1e-9)
                     .clamp(lim.pos_min_rad[i], lim.pos_max_rad[i]);
@@ -822,6 +837,7 @@ impl<B: Bus> Lwa3<B> {
             self.broadcast(BroadcastCommand::Watchdog)?;
             self.last_watchdog_ns = Some(now);
         }
+        self.last_cycle_bus_ns = self.bus.now_ns().saturating_sub(now);
         self.broadcast(BroadcastCommand::StartMove)?;
         self.last_cycle_ns = Some(now);
         self.fresh = true;

@@ -648,9 +648,10 @@ impl Module {
 pub enum EmulatedPacing {
     /// Time passes only by frames and latencies: cycles run as fast as the bus allows.
     FreeRunning,
-    /// The host sleeps to its next deadline after each STARTMOVE: the first frame of the next
-    /// cycle leaves no earlier than `period_ns` after the first frame of the previous one. On a
-    /// simulated clock this makes lockstep runs take the real period per cycle.
+    /// The host sleeps to its next deadline after each STARTMOVE: the STARTMOVE send returns
+    /// `period_ns` after the first frame of its cycle, as the runner's sleep at the end of its
+    /// loop would. On a simulated clock this makes lockstep runs take the real period per
+    /// cycle.
     Lockstep {
         /// The cycle period, ns.
         period_ns: u64,
@@ -667,7 +668,6 @@ pub struct EmulatedBus<C: BusClock> {
     clock: C,
     pacing: EmulatedPacing,
     cycle_start_ns: Option<TimestampNs>,
-    next_cycle_ns: Option<TimestampNs>,
     bus_off: bool,
     sent: u64,
 }
@@ -685,7 +685,6 @@ impl<C: BusClock> EmulatedBus<C> {
             clock,
             pacing,
             cycle_start_ns: None,
-            next_cycle_ns: None,
             bus_off: false,
             sent: 0,
         }
@@ -742,9 +741,6 @@ impl<C: BusClock + Send> Bus for EmulatedBus<C> {
         if self.bus_off {
             return Err(BusError::BusOff);
         }
-        if let Some(t) = self.next_cycle_ns.take() {
-            self.clock.wait_until_ns(t);
-        }
         if self.cycle_start_ns.is_none() {
             self.cycle_start_ns = Some(self.clock.now_ns());
         }
@@ -770,7 +766,8 @@ impl<C: BusClock + Send> Bus for EmulatedBus<C> {
             if let (EmulatedPacing::Lockstep { period_ns }, Some(s)) =
                 (self.pacing, self.cycle_start_ns.take())
             {
-                self.next_cycle_ns = Some(s + period_ns);
+                self.clock.wait_until_ns(s + period_ns);
+                self.emulator.advance_to(self.clock.now_ns());
             }
         }
         Ok(())
