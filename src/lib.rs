@@ -2,4 +2,5 @@
 //! `tests/` drive exactly what the binary runs.
 
 pub mod ipc;
+pub mod nodes;
 pub mod track;

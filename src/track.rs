@@ -160,7 +160,10 @@ const EDGES: [(&str, [f64; 2]); 4] = [
 
 /// A start configuration: the pusher at a safe height over the segment from the base to the box,
 /// tool pointing down.
-fn home_configuration(ik: &IkSolver, box_pose: &PlanarPose, z_m: f64) -> Result<JointVec> {
+///
+/// # Errors
+/// When IK finds no such configuration.
+pub fn home_configuration(ik: &IkSolver, box_pose: &PlanarPose, z_m: f64) -> Result<JointVec> {
     let r = box_pose.x_m.hypot(box_pose.y_m).max(1e-6);
     let k = (0.40 / r).min(1.0);
     let target = IkTarget {
@@ -171,6 +174,69 @@ fn home_configuration(ik: &IkSolver, box_pose: &PlanarPose, z_m: f64) -> Result<
         .solve_global(&target, None)
         .context("no start configuration for the arm above the table")?
         .q)
+}
+
+/// Pusher centre height in transit over a box of `size_m`, m.
+#[must_use]
+pub fn safe_height_m(size_m: [f64; 3], radius_m: f64) -> f64 {
+    size_m[2] + SAFE_CLEARANCE_M + radius_m
+}
+
+/// A planned scripted push.
+#[derive(Debug, Clone, Copy)]
+pub struct ScriptedPush {
+    /// The edge pushed ("+x", "-x", "+y", "-y": body-axis direction of the push).
+    pub edge: &'static str,
+    /// The trajectory as planned (what a planner sends).
+    pub trajectory: Trajectory,
+    /// The same after the controller's check.
+    pub checked: CheckedTrajectory,
+}
+
+/// The scripted push from the arm at `q_start`: the first edge of the box (in a fixed order)
+/// whose whole trajectory passes the controller's check, with that trajectory (sequence number
+/// `seq`).
+///
+/// # Errors
+/// When no edge can be pushed (each edge's refusal is listed).
+pub fn plan_scripted_push(
+    ik: &IkSolver,
+    cfg: &ControllerConfig,
+    q_start: &JointVec,
+    box_pose: &PlanarPose,
+    size_m: [f64; 3],
+    radius_m: f64,
+    seq: u64,
+) -> Result<ScriptedPush> {
+    let kin = ik.kinematics();
+    let from = kin.pusher_position(q_start);
+    let yaw = kin.tool_yaw_rad(q_start);
+    let mut refusals = Vec::new();
+    for (name, dir) in EDGES {
+        let wps = push_waypoints(
+            [from.x, from.y, from.z],
+            yaw,
+            box_pose,
+            size_m,
+            radius_m,
+            dir,
+        );
+        let traj = Trajectory::new(seq, &wps)?;
+        match check_trajectory(ik, cfg, traj, q_start) {
+            Ok(checked) => {
+                return Ok(ScriptedPush {
+                    edge: name,
+                    trajectory: traj,
+                    checked,
+                });
+            }
+            Err(e) => refusals.push(format!("edge {name}: {e}")),
+        }
+    }
+    bail!(
+        "no edge of box 0 can be pushed:\n  {}",
+        refusals.join("\n  ")
+    )
 }
 
 /// Runs the scripted push on `scenario` in the simulator.
@@ -192,38 +258,26 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
             ..IkConfig::default()
         },
     );
-    let z_safe = box0.size_m[2] + SAFE_CLEARANCE_M + scenario.pusher.radius_m;
-    let q_home = home_configuration(&ik, &box0.start, z_safe)?;
+    let q_home = home_configuration(
+        &ik,
+        &box0.start,
+        safe_height_m(box0.size_m, scenario.pusher.radius_m),
+    )?;
 
     let cfg = ControllerConfig::default();
-    let from = kin.pusher_position(&q_home);
-    let yaw = kin.tool_yaw_rad(&q_home);
-    let mut checked: Option<(&'static str, CheckedTrajectory)> = None;
-    let mut refusals = Vec::new();
-    for (name, dir) in EDGES {
-        let wps = push_waypoints(
-            [from.x, from.y, from.z],
-            yaw,
-            &box0.start,
-            box0.size_m,
-            scenario.pusher.radius_m,
-            dir,
-        );
-        let traj = Trajectory::new(1, &wps)?;
-        match check_trajectory(&ik, &cfg, traj, &q_home) {
-            Ok(c) => {
-                checked = Some((name, c));
-                break;
-            }
-            Err(e) => refusals.push(format!("edge {name}: {e}")),
-        }
-    }
-    let Some((pushed_edge, checked)) = checked else {
-        bail!(
-            "no edge of box 0 can be pushed:\n  {}",
-            refusals.join("\n  ")
-        );
-    };
+    let ScriptedPush {
+        edge: pushed_edge,
+        checked,
+        ..
+    } = plan_scripted_push(
+        &ik,
+        &cfg,
+        &q_home,
+        &box0.start,
+        box0.size_m,
+        scenario.pusher.radius_m,
+        1,
+    )?;
 
     // The simulator itself draws no random numbers; the seed feeds the IK restarts (and, later,
     // camera noise).

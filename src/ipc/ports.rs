@@ -261,15 +261,32 @@ impl StatusRelay {
     /// Publishes everything pending; returns false once the control thread's sink is gone and
     /// the channel is empty.
     pub fn drain(&mut self) -> bool {
+        self.drain_with(|_| {})
+    }
+
+    /// As [`StatusRelay::drain`], showing each status to `seen` after publishing it.
+    pub fn drain_with(&mut self, mut seen: impl FnMut(&RunnerStatus)) -> bool {
         loop {
             match self.rx.try_recv() {
                 Ok(s) => {
                     let _ = self.out.publish(&s);
+                    seen(&s);
                 }
                 Err(TryRecvError::Empty) => return true,
                 Err(TryRecvError::Disconnected) => return false,
             }
         }
+    }
+
+    /// Publishes `status` directly (for the state before the loop starts).
+    pub fn publish_now(&mut self, status: &RunnerStatus) -> bool {
+        self.out.publish(status)
+    }
+
+    /// The publisher, for the final status.
+    #[must_use]
+    pub fn into_publisher(self) -> IpcStatus {
+        self.out
     }
 
     /// Drains every `poll` until the sink is dropped, then returns the publisher for the final

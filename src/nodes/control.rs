@@ -1,0 +1,364 @@
+//! The control node: owns the fixed-rate [`Runner`] over any [`Arm`] and the control services.
+//!
+//! Three threads:
+//! - `slp-control`: the runner. Commands come from [`IpcCommands`] (checked trajectories from
+//!   the io thread, control commands straight from iceoryx2, a requested shutdown as `Stop`);
+//!   statuses leave through [`RelayedStatus`]. It never waits on another node.
+//! - `slp-control-io`: publishes the relayed statuses (joint state, tool pose, control status),
+//!   receives trajectories, checks them (`check_trajectory`, milliseconds of IK, so never on the
+//!   loop) from the newest measured joints, acknowledges them, and notices a planner that has
+//!   gone (dead nodes are cleaned and the publisher count drops). It polls every millisecond:
+//!   with two cores nothing here spins.
+//! - the caller's thread, which waits for the runner.
+
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::Sender;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::PortFactory;
+use slp_control::Controller;
+use slp_control::controller::{ControllerConfig, StepOutput, check_trajectory};
+use slp_control::ik::IkSolver;
+use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, RunnerStatus};
+use slp_hal::{Arm, ArmState, Clock};
+
+use super::{NodeError, log};
+use crate::ipc::messages::{AfterTrajectory, ControlMode, TrajectoryMsg, reject_code};
+use crate::ipc::ports::{
+    IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, TrajectoryAckMsg, send_now, status_relay,
+};
+use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
+
+/// How often the io thread wakes.
+const IO_POLL: Duration = Duration::from_millis(1);
+/// How often it looks for dead peers.
+const PEER_CHECK: Duration = Duration::from_millis(250);
+/// Room for statuses between the control thread and the io thread (seconds at 1 kHz; the io
+/// thread may be busy checking a trajectory for tens of milliseconds).
+const RELAY_CAPACITY: usize = 8192;
+
+/// What the control node needs besides the arm.
+pub struct ControlSetup<K: Clock> {
+    /// The loop's clock (the simulator's in lockstep).
+    pub clock: K,
+    /// IK for the controller and the trajectory check (the check uses a clone).
+    pub ik: IkSolver,
+    /// Controller settings.
+    pub cfg: ControllerConfig,
+    /// Runner settings.
+    pub runner: RunnerConfig,
+    /// Lockstep only: how long to wait for the first trajectory before the loop starts (a
+    /// lockstep loop waiting would only burn simulated time).
+    pub first_trajectory_timeout: Duration,
+}
+
+/// What the control node did.
+pub struct ControlOutcome<A> {
+    /// The arm, deactivated (or halted after a fault).
+    pub arm: A,
+    /// The runner's summary.
+    pub summary: RunSummary,
+    /// Wall-clock time of the loop, s.
+    pub wall_time_s: f64,
+    /// Time scale of the first accepted trajectory (1 = as sent).
+    pub time_scale: Option<f64>,
+    /// Trajectories accepted by the check.
+    pub accepted: u64,
+    /// Trajectories refused by the check (or malformed).
+    pub refused: u64,
+}
+
+/// The io thread's ports and state.
+struct Io {
+    relay: StatusRelay,
+    trajectories: Subscriber<Svc, TrajectoryMsg, ()>,
+    trajectory_publishers: Box<dyn Fn() -> usize + Send>,
+    ack: Publisher<Svc, TrajectoryAckMsg, ()>,
+    to_loop: Sender<RunnerCommand>,
+    ik: IkSolver,
+    cfg: ControllerConfig,
+    latest: ArmState,
+    node: iceoryx2::node::Node<Svc>,
+    names: Names,
+    time_scale: Option<f64>,
+    accepted: u64,
+    refused: u64,
+}
+
+impl Io {
+    fn handle_trajectories(&mut self) {
+        loop {
+            let msg = match self.trajectories.receive() {
+                Ok(Some(s)) => *s.payload(),
+                Ok(None) => return,
+                Err(e) => {
+                    log("control", &format!("receiving a trajectory failed: {e:?}"));
+                    return;
+                }
+            };
+            self.check_and_forward(&msg);
+        }
+    }
+
+    fn refuse(&mut self, seq: u64, code: u32, why: &str) {
+        self.refused += 1;
+        log("control", &format!("trajectory {seq} refused: {why}"));
+        let _ = send_now(
+            &self.ack,
+            TrajectoryAckMsg {
+                seq,
+                accepted: 0,
+                reject_code: code,
+                time_scale: 0.0,
+                duration_s: 0.0,
+            },
+        );
+    }
+
+    fn check_and_forward(&mut self, msg: &TrajectoryMsg) {
+        let (traj, after) = match (msg.to_trajectory(), msg.after()) {
+            (Ok(t), Ok(a)) => (t, a),
+            (Err(e), _) | (_, Err(e)) => {
+                return self.refuse(msg.seq, REJECT_MALFORMED, &e.to_string());
+            }
+        };
+        match check_trajectory(&self.ik, &self.cfg, traj, &self.latest.q_rad) {
+            Ok(checked) => {
+                let report = checked.report;
+                let mut ok = self
+                    .to_loop
+                    .try_send(RunnerCommand::Trajectory(checked))
+                    .is_ok();
+                if ok && after == AfterTrajectory::StopWhenIdle {
+                    ok = self.to_loop.try_send(RunnerCommand::StopWhenIdle).is_ok();
+                }
+                if !ok {
+                    return self.refuse(msg.seq, REJECT_MALFORMED, "the control loop has ended");
+                }
+                self.accepted += 1;
+                self.time_scale.get_or_insert(report.time_scale);
+                log(
+                    "control",
+                    &format!(
+                        "trajectory {} accepted: {:.2} s (time scale {:.3}){}",
+                        msg.seq,
+                        report.duration_s,
+                        report.time_scale,
+                        if after == AfterTrajectory::StopWhenIdle {
+                            ", then stop"
+                        } else {
+                            ""
+                        }
+                    ),
+                );
+                let _ = send_now(
+                    &self.ack,
+                    TrajectoryAckMsg {
+                        seq: msg.seq,
+                        accepted: 1,
+                        reject_code: 0,
+                        time_scale: report.time_scale,
+                        duration_s: report.duration_s,
+                    },
+                );
+            }
+            Err(reason) => self.refuse(msg.seq, reject_code(&reason), &reason.to_string()),
+        }
+    }
+
+    /// Runs until the control thread's sink is dropped; returns the publisher for the final
+    /// status.
+    fn run(mut self) -> (IpcStatus, IoTotals) {
+        let mut last_peer_check = Instant::now();
+        let mut planner_seen = false;
+        loop {
+            let alive = self.relay.drain_with(|s| self.latest = s.state);
+            self.handle_trajectories();
+            if last_peer_check.elapsed() >= PEER_CHECK {
+                last_peer_check = Instant::now();
+                let _ = self.node.try_cleanup_dead_nodes();
+                let publishers = (self.trajectory_publishers)();
+                if publishers > 0 && !planner_seen {
+                    planner_seen = true;
+                } else if publishers == 0 && planner_seen {
+                    planner_seen = false;
+                    log(
+                        "control",
+                        &format!(
+                            "the planner left (no publisher on {}); the loop keeps running and holds at the end of the last trajectory",
+                            self.names.path(TopicKind::Trajectory)
+                        ),
+                    );
+                }
+            }
+            if !alive {
+                break;
+            }
+            std::thread::sleep(IO_POLL);
+        }
+        let rest = IoTotals {
+            time_scale: self.time_scale,
+            accepted: self.accepted,
+            refused: self.refused,
+        };
+        (self.relay.into_publisher(), rest)
+    }
+}
+
+/// What the io thread hands back besides the publisher.
+struct IoTotals {
+    time_scale: Option<f64>,
+    accepted: u64,
+    refused: u64,
+}
+
+/// Runs the control node over `arm` (configured and active) until the loop stops: by a
+/// `StopWhenIdle` after the last trajectory, a `Stop` command, a shutdown (signal or
+/// `shutdown.request()`), the tick budget, or an arm fault (the arm is halted).
+///
+/// # Errors
+/// [`NodeError`] when the services cannot be set up, no trajectory arrives in time (lockstep),
+/// or the control thread fails.
+pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
+    mut arm: A,
+    setup: ControlSetup<K>,
+    names: &Names,
+    shutdown: &Shutdown,
+) -> Result<ControlOutcome<A>, NodeError> {
+    let node = create_node(names, "control")?;
+    let (to_loop, from_io) = crossbeam_channel::bounded(16);
+    let pending = from_io.clone();
+    let commands = IpcCommands::new(&node, names, from_io, shutdown.clone())?;
+    let publisher = IpcStatus::new(&node, names, setup.ik.kinematics().clone())?;
+    let (sink, relay) = status_relay(publisher, RELAY_CAPACITY);
+    let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
+    let trajectories = traj_service
+        .subscriber_builder()
+        .buffer_size(TopicKind::Trajectory.qos().buffer)
+        .create()
+        .map_err(|e| NodeError::port("subscriber", names, TopicKind::Trajectory, &e))?;
+    let ack = open_topic::<TrajectoryAckMsg>(&node, names, TopicKind::TrajectoryAck)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| NodeError::port("publisher", names, TopicKind::TrajectoryAck, &e))?;
+
+    // The state the peers see before the first tick, and the check's start.
+    let mut initial = ArmState::default();
+    arm.read(&mut initial).map_err(|e| NodeError::Arm {
+        message: format!("first read of the arm failed: {e}"),
+    })?;
+    let mut relay = relay;
+    relay.publish_now(&RunnerStatus {
+        tick: 0,
+        state: initial,
+        output: StepOutput::default(),
+        overruns: 0,
+        event: None,
+    });
+    let traj_service_for_count = traj_service;
+    let io = Io {
+        relay,
+        trajectories,
+        trajectory_publishers: Box::new(move || {
+            traj_service_for_count
+                .dynamic_config()
+                .number_of_publishers()
+        }),
+        ack,
+        to_loop,
+        ik: setup.ik.clone(),
+        cfg: setup.cfg,
+        latest: initial,
+        node,
+        names: names.clone(),
+        time_scale: None,
+        accepted: 0,
+        refused: 0,
+    };
+    log(
+        "control",
+        &format!(
+            "up on slp/{}: publishing joint_state, tool_pose, control/status; waiting for trajectories",
+            names.instance()
+        ),
+    );
+    let io_thread = std::thread::Builder::new()
+        .name("slp-control-io".into())
+        .spawn(move || io.run())
+        .map_err(|e| NodeError::Thread {
+            message: e.to_string(),
+        })?;
+
+    if setup.runner.pacing == Pacing::Lockstep {
+        let waited = wait_until(
+            names,
+            &format!(
+                "a trajectory on {} (the planner node)",
+                names.path(TopicKind::Trajectory)
+            ),
+            setup.first_trajectory_timeout,
+            shutdown,
+            || !pending.is_empty() || io_thread.is_finished(),
+        );
+        if let Err(e) = waited {
+            // Let the io thread end: dropping the sink disconnects the relay.
+            drop(sink);
+            drop(commands);
+            let _ = arm.deactivate();
+            let _ = io_thread.join();
+            return Err(e.into());
+        }
+    }
+    let controller = Controller::new(setup.ik, setup.cfg, &initial.q_rad);
+    let wall = Instant::now();
+    let handle = Runner::new(arm, setup.clock, controller, setup.runner)
+        .spawn(commands, sink)
+        .map_err(|e| NodeError::Thread {
+            message: e.to_string(),
+        })?;
+    let joined = handle.join();
+    let wall_time_s = wall.elapsed().as_secs_f64();
+    let (mut publisher, rest) = io_thread.join().map_err(|_| NodeError::Thread {
+        message: "the control io thread panicked".into(),
+    })?;
+    let (arm, summary) = match joined {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            publisher.finish(ControlMode::Faulted);
+            return Err(NodeError::Arm {
+                message: e.to_string(),
+            });
+        }
+        Err(_) => {
+            publisher.finish(ControlMode::Faulted);
+            return Err(NodeError::Thread {
+                message: "the control thread panicked".into(),
+            });
+        }
+    };
+    publisher.finish(if summary.fault.is_some() {
+        ControlMode::Faulted
+    } else {
+        ControlMode::Stopped
+    });
+    log(
+        "control",
+        &format!(
+            "loop ended after {} ticks{}",
+            summary.ticks,
+            match &summary.fault {
+                Some(f) => format!(": {f}"),
+                None => "; the arm is deactivated".into(),
+            }
+        ),
+    );
+    Ok(ControlOutcome {
+        arm,
+        summary,
+        wall_time_s,
+        time_scale: rest.time_scale,
+        accepted: rest.accepted,
+        refused: rest.refused,
+    })
+}

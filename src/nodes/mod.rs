@@ -1,0 +1,585 @@
+//! The slp nodes over iceoryx2: `control` (the runner over a `hal::Arm`, today the simulator),
+//! `planner` (today the scripted push of `slp track`) and `perception` (ports only until its
+//! pipeline lands). [`run_threads`] runs all three as threads of one process (what `slp run`
+//! does); [`run_node`] runs one of them per process (`slp node ...`) on the same services.
+//!
+//! Peers find each other by instance name (`slp/<instance>/...`); each waits for the others with
+//! a timeout and says what it waited for. SIGINT / SIGTERM stop every node: the control loop
+//! stops its arm (deactivate, or halt after a fault) and the services go with the nodes; a node
+//! killed outright (SIGKILL) leaves shared memory that the next node's start-up removes.
+
+pub mod control;
+pub mod perception;
+pub mod planner;
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use slp_control::RobotModel;
+use slp_control::controller::ControllerConfig;
+use slp_control::ik::{IkConfig, IkSolver};
+use slp_control::kinematics::Kinematics;
+use slp_control::rt::RtRequest;
+use slp_control::runner::{Pacing, RunSummary, RunnerConfig};
+use slp_hal::{Arm, Limited, PlanarPose};
+use slp_sim::scenario::Scenario;
+use slp_sim::{Sim, SimArm, SimConfig};
+
+use crate::ipc::messages::AfterTrajectory;
+use crate::ipc::{IpcError, Names, Shutdown, TopicKind};
+use crate::track::{TrackOptions, TrackReport, home_configuration, safe_height_m};
+use control::{ControlOutcome, ControlSetup, run_control};
+use perception::{PerceptionOutcome, run_perception};
+use planner::{PlannerOptions, PlannerOutcome, run_planner};
+
+/// Why a node failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum NodeError {
+    /// A service, port or peer wait failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The backend could not be set up.
+    #[error("setting up the simulator: {message}")]
+    Setup {
+        /// What failed.
+        message: String,
+    },
+    /// The arm failed outside the loop.
+    #[error("arm: {message}")]
+    Arm {
+        /// What failed.
+        message: String,
+    },
+    /// A thread failed.
+    #[error("thread: {message}")]
+    Thread {
+        /// What failed.
+        message: String,
+    },
+    /// The planner could not plan.
+    #[error("planner: {message}")]
+    Plan {
+        /// Why.
+        message: String,
+    },
+    /// The control node refused or aborted the trajectory.
+    #[error("the control node refused trajectory {seq} (reason code {code}; its log says why)")]
+    Refused {
+        /// The trajectory.
+        seq: u64,
+        /// The wire code of the reason.
+        code: u32,
+    },
+}
+
+impl NodeError {
+    fn port(port: &'static str, names: &Names, topic: TopicKind, e: &dyn std::fmt::Debug) -> Self {
+        Self::Ipc(IpcError::Port {
+            port,
+            service: names.path(topic),
+            message: format!("{e:?}"),
+        })
+    }
+}
+
+/// One log line on stderr, prefixed with the node's name. Never called on the control thread.
+pub(crate) fn log(node: &str, line: &str) {
+    eprintln!("slp {node}: {line}");
+}
+
+/// Default wait for peers.
+pub const DEFAULT_PEER_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Options shared by every way of running the nodes.
+#[derive(Debug, Clone)]
+pub struct NodeOptions {
+    /// Pacing and real-time requests (as `slp track`).
+    pub track: TrackOptions,
+    /// Instance name: the services live under `slp/<instance>/`.
+    pub instance: String,
+    /// How long a node waits for its peers.
+    pub peer_timeout: Duration,
+    /// What the control node does after the planner's push.
+    pub after: AfterTrajectory,
+    /// Stops the nodes of this stack (besides SIGINT / SIGTERM).
+    pub shutdown: Shutdown,
+}
+
+impl Default for NodeOptions {
+    fn default() -> Self {
+        Self {
+            track: TrackOptions::default(),
+            instance: Names::DEFAULT_INSTANCE.to_owned(),
+            peer_timeout: DEFAULT_PEER_TIMEOUT,
+            after: AfterTrajectory::StopWhenIdle,
+            shutdown: Shutdown::new(),
+        }
+    }
+}
+
+/// What the control node reports on its own: `slp track`'s report without the pushed edge
+/// (the planner's), plus the trajectory counts.
+#[derive(Debug, Clone, Serialize)]
+pub struct ControlReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Lockstep or realtime.
+    pub pacing: &'static str,
+    /// See [`TrackReport`].
+    pub max_tracking_error_m: f64,
+    /// See [`TrackReport`].
+    pub min_pusher_height_m: f64,
+    /// See [`TrackReport`].
+    pub box_displacement_m: f64,
+    /// See [`TrackReport`].
+    pub box_rotation_rad: f64,
+    /// See [`TrackReport`].
+    pub loop_rate_hz: f64,
+    /// See [`TrackReport`].
+    pub overruns: u64,
+    /// See [`TrackReport`].
+    pub p99_period_error_us: f64,
+    /// See [`TrackReport`].
+    pub max_period_error_us: f64,
+    /// See [`TrackReport`] (1 when no trajectory was accepted).
+    pub time_scale: f64,
+    /// See [`TrackReport`].
+    pub sim_time_s: f64,
+    /// See [`TrackReport`].
+    pub wall_time_s: f64,
+    /// See [`TrackReport`].
+    pub rt: String,
+    /// Trajectories the check accepted.
+    pub trajectories_accepted: u64,
+    /// Trajectories the check refused.
+    pub trajectories_refused: u64,
+    /// Trajectories the loop finished.
+    pub trajectories_done: u64,
+    /// A fault that stopped the loop.
+    pub fault: Option<String>,
+}
+
+impl ControlReport {
+    /// `slp track`'s report, with the planner's edge.
+    #[must_use]
+    pub fn with_edge(&self, pushed_edge: &'static str) -> TrackReport {
+        TrackReport {
+            scenario: self.scenario.clone(),
+            pacing: self.pacing,
+            pushed_edge,
+            max_tracking_error_m: self.max_tracking_error_m,
+            min_pusher_height_m: self.min_pusher_height_m,
+            box_displacement_m: self.box_displacement_m,
+            box_rotation_rad: self.box_rotation_rad,
+            loop_rate_hz: self.loop_rate_hz,
+            overruns: self.overruns,
+            p99_period_error_us: self.p99_period_error_us,
+            max_period_error_us: self.max_period_error_us,
+            time_scale: self.time_scale,
+            sim_time_s: self.sim_time_s,
+            wall_time_s: self.wall_time_s,
+            rt: self.rt.clone(),
+        }
+    }
+}
+
+/// Runs the control node over the simulator of `scenario`, the arm starting where `slp track`
+/// starts it (the pusher at a safe height towards box 0).
+///
+/// # Errors
+/// [`NodeError`].
+pub fn run_sim_control(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+) -> Result<(ControlReport, RunSummary), NodeError> {
+    let names = Names::new(&opts.instance)?;
+    let setup_err = |e: &dyn std::fmt::Display| NodeError::Setup {
+        message: e.to_string(),
+    };
+    let Some(box0) = scenario.boxes.first() else {
+        return Err(NodeError::Setup {
+            message: format!("scenario {} has no box", scenario.name),
+        });
+    };
+    let model = RobotModel::lwa3()
+        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
+        .map_err(|e| setup_err(&e))?;
+    let ik = IkSolver::new(
+        Kinematics::new(&model),
+        IkConfig {
+            seed: opts.track.seed.unwrap_or(scenario.seed),
+            ..IkConfig::default()
+        },
+    );
+    let q_home = home_configuration(
+        &ik,
+        &box0.start,
+        safe_height_m(box0.size_m, scenario.pusher.radius_m),
+    )
+    .map_err(|e| setup_err(&format!("{e:#}")))?;
+    let sim =
+        Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
+    let clock = sim.clock();
+    let start_pose = sim.box_pose(0);
+    let mut arm = Limited::new(SimArm::new(sim));
+    arm.configure().map_err(|e| setup_err(&e))?;
+    arm.activate().map_err(|e| setup_err(&e))?;
+    let period_ns = arm.info().period_ns();
+    let t = &opts.track;
+    let pacing = if t.realtime {
+        Pacing::Realtime {
+            spin_ns: t.spin_us * 1_000,
+            rt: if t.request_rt {
+                RtRequest::full()
+            } else {
+                RtRequest::none()
+            },
+        }
+    } else {
+        Pacing::Lockstep
+    };
+    let setup = ControlSetup {
+        clock,
+        ik,
+        cfg: ControllerConfig::default(),
+        runner: RunnerConfig {
+            pacing,
+            period_ns,
+            status_every: 1,
+            // A safety net: an hour of loop time.
+            max_ticks: 3_600_000_000_000 / period_ns.max(1),
+            settle_ticks: 500,
+        },
+        first_trajectory_timeout: opts.peer_timeout,
+    };
+    let ControlOutcome {
+        arm,
+        summary,
+        wall_time_s,
+        time_scale,
+        accepted,
+        refused,
+    } = run_control(arm, setup, &names, &opts.shutdown)?;
+    let sim = arm.into_inner().into_sim();
+    let end_pose: PlanarPose = sim.box_pose(0);
+    let report = ControlReport {
+        scenario: scenario.name.clone(),
+        pacing: if t.realtime { "realtime" } else { "lockstep" },
+        max_tracking_error_m: summary.max_tracking_error_m,
+        min_pusher_height_m: summary.min_pusher_height_m,
+        box_displacement_m: (end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m),
+        box_rotation_rad: end_pose.theta_rad - start_pose.theta_rad,
+        loop_rate_hz: summary.loop_rate_hz,
+        overruns: summary.overruns,
+        p99_period_error_us: summary.period_error.p99_us,
+        max_period_error_us: summary.period_error.max_us,
+        time_scale: time_scale.unwrap_or(1.0),
+        sim_time_s: sim.time_ns() as f64 * 1e-9,
+        wall_time_s,
+        rt: summary.rt.summary(),
+        trajectories_accepted: accepted,
+        trajectories_refused: refused,
+        trajectories_done: summary.trajectories_done,
+        fault: summary.fault.clone(),
+    };
+    Ok((report, summary))
+}
+
+/// Runs the planner node (today the scripted push) for `scenario`.
+///
+/// # Errors
+/// [`NodeError`].
+pub fn run_planner_node(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+) -> Result<PlannerOutcome, NodeError> {
+    let names = Names::new(&opts.instance)?;
+    run_planner(
+        scenario,
+        &names,
+        &opts.shutdown,
+        &PlannerOptions {
+            after: opts.after,
+            peer_timeout: opts.peer_timeout,
+            seq: 1,
+            seed: opts.track.seed,
+        },
+    )
+}
+
+/// Runs the perception node until a shutdown.
+///
+/// # Errors
+/// [`NodeError`].
+pub fn run_perception_node(opts: &NodeOptions) -> Result<PerceptionOutcome, NodeError> {
+    run_perception(&Names::new(&opts.instance)?, &opts.shutdown)
+}
+
+/// `slp run`: control, planner and perception as threads of this process, linked by iceoryx2
+/// under `slp/<instance>/`. Gives the same report as `slp track`.
+///
+/// # Errors
+/// [`NodeError`] from whichever node failed first (the control node's error wins).
+pub fn run_threads(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+) -> Result<(TrackReport, RunSummary), NodeError> {
+    let _ = crate::ipc::shutdown::install_signal_handlers();
+    let started = Instant::now();
+    // The stack's own stop, so ending this run stops only its threads.
+    let stack = NodeOptions {
+        shutdown: Shutdown::new(),
+        ..opts.clone()
+    };
+    let outer = opts.shutdown.clone();
+    let inner = stack.shutdown.clone();
+    let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
+    let perception = {
+        let o = stack.clone();
+        spawn("slp-perception")
+            .spawn(move || run_perception_node(&o))
+            .map_err(|e| NodeError::Thread {
+                message: e.to_string(),
+            })?
+    };
+    let planner = {
+        let o = stack.clone();
+        let s = scenario.clone();
+        spawn("slp-planner")
+            .spawn(move || run_planner_node(&s, &o))
+            .map_err(|e| NodeError::Thread {
+                message: e.to_string(),
+            })?
+    };
+    // Forward the caller's stop into the stack's.
+    let forward = {
+        let inner = inner.clone();
+        spawn("slp-stop")
+            .spawn(move || {
+                while !inner.is_requested() {
+                    if outer.is_requested() {
+                        inner.request();
+                    }
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            })
+            .map_err(|e| NodeError::Thread {
+                message: e.to_string(),
+            })?
+    };
+    let control = run_sim_control(scenario, &stack);
+    // The control loop has ended: stop the others (the planner ends by itself when the push is
+    // done or the loop has ended).
+    if control.is_err() {
+        inner.request();
+    }
+    let planned = planner.join();
+    inner.request();
+    let _ = perception.join();
+    let _ = forward.join();
+    let (report, summary) = control?;
+    let planned = planned.map_err(|_| NodeError::Thread {
+        message: "the planner thread panicked".into(),
+    })??;
+    let _ = started;
+    Ok((report.with_edge(planned.pushed_edge), summary))
+}
+
+/// Which node `slp node` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The rapier simulator of the scenario.
+    Sim,
+}
+
+/// Arguments every node takes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct CommonArgs {
+    /// Instance name: the services live under slp/<instance>/ (two stacks on one host need two
+    /// names).
+    #[arg(long, default_value = Names::DEFAULT_INSTANCE)]
+    pub instance: String,
+    /// A scenario file, or the name of a built-in scenario.
+    #[arg(long, default_value = "three-boxes")]
+    pub scenario: String,
+    /// How long to wait for the other nodes, seconds.
+    #[arg(long, default_value_t = 30.0)]
+    pub peer_timeout_s: f64,
+    /// Print one JSON object on stdout when done.
+    #[arg(long)]
+    pub json: bool,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// What the control node does after the planner's push.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Then {
+    /// Stop the control loop once the push is done and the arm has settled.
+    Stop,
+    /// Keep the loop running, holding position, for the next trajectory.
+    Hold,
+}
+
+/// `slp node <which>`.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum NodeCommand {
+    /// The control loop over a hal::Arm and its services.
+    Control {
+        /// The arm.
+        #[arg(long, value_enum, default_value = "sim")]
+        backend: Backend,
+        /// Common arguments.
+        #[command(flatten)]
+        common: CommonArgs,
+        /// Pace the control loop by the wall clock (default: lockstep with the simulator).
+        #[arg(long)]
+        realtime: bool,
+        /// With --realtime: do not ask for SCHED_FIFO, mlockall and core pinning.
+        #[arg(long)]
+        no_rt: bool,
+        /// With --realtime: sleep until this many microseconds before each deadline, then spin.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
+        spin_us: u64,
+    },
+    /// The planner (today: the scripted push of `slp track`).
+    Planner {
+        /// Common arguments.
+        #[command(flatten)]
+        common: CommonArgs,
+        /// After the push: stop the control loop, or keep it holding.
+        #[arg(long, value_enum, default_value = "stop")]
+        then: Then,
+    },
+    /// The perception node (today: its ports only).
+    Perception {
+        /// Common arguments.
+        #[command(flatten)]
+        common: CommonArgs,
+    },
+}
+
+/// What one node reports.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "node", rename_all = "snake_case")]
+pub enum NodeReport {
+    /// The control node.
+    Control(ControlReport),
+    /// The planner.
+    Planner(PlannerOutcome),
+    /// Perception.
+    Perception(PerceptionOutcome),
+}
+
+const EXIT_NOT_REACHED: u8 = 1;
+const EXIT_BAD_INPUT: u8 = 2;
+const EXIT_FAULT: u8 = 3;
+
+fn options(common: &CommonArgs) -> Result<NodeOptions, String> {
+    if !(common.peer_timeout_s.is_finite() && common.peer_timeout_s >= 0.0) {
+        return Err(format!(
+            "--peer-timeout-s must be >= 0, not {}",
+            common.peer_timeout_s
+        ));
+    }
+    Names::new(&common.instance).map_err(|e| e.to_string())?;
+    Ok(NodeOptions {
+        track: TrackOptions {
+            seed: common.seed,
+            ..TrackOptions::default()
+        },
+        instance: common.instance.clone(),
+        peer_timeout: Duration::from_secs_f64(common.peer_timeout_s),
+        ..NodeOptions::default()
+    })
+}
+
+/// Runs one node in this process until it is done or stopped by SIGINT / SIGTERM.
+///
+/// # Errors
+/// A message for bad input (`Err(Ok(message))`) or the node's failure (`Err(Err(error))`).
+pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeError>> {
+    let _ = crate::ipc::shutdown::install_signal_handlers();
+    let common = match cmd {
+        NodeCommand::Control { common, .. }
+        | NodeCommand::Planner { common, .. }
+        | NodeCommand::Perception { common } => common,
+    };
+    let mut opts = options(common).map_err(Ok)?;
+    let scenario = || Scenario::resolve(&common.scenario).map_err(|e| Ok(e.to_string()));
+    match cmd {
+        NodeCommand::Control {
+            backend: Backend::Sim,
+            realtime,
+            no_rt,
+            spin_us,
+            ..
+        } => {
+            opts.track.realtime = *realtime;
+            opts.track.request_rt = !no_rt;
+            opts.track.spin_us = *spin_us;
+            let s = scenario()?;
+            run_sim_control(&s, &opts)
+                .map(|(r, _)| NodeReport::Control(r))
+                .map_err(Err)
+        }
+        NodeCommand::Planner { then, .. } => {
+            opts.after = match then {
+                Then::Stop => AfterTrajectory::StopWhenIdle,
+                Then::Hold => AfterTrajectory::Hold,
+            };
+            let s = scenario()?;
+            run_planner_node(&s, &opts)
+                .map(NodeReport::Planner)
+                .map_err(Err)
+        }
+        NodeCommand::Perception { .. } => run_perception_node(&opts)
+            .map(NodeReport::Perception)
+            .map_err(Err),
+    }
+}
+
+/// `slp node ...` as the CLI runs it: prints the report (JSON with `--json`) and maps the
+/// outcome to the exit status (0 done, 1 goal not reached, 2 bad input, 3 fault).
+#[must_use]
+pub fn node_main(cmd: &NodeCommand) -> ExitCode {
+    let json = match cmd {
+        NodeCommand::Control { common, .. }
+        | NodeCommand::Planner { common, .. }
+        | NodeCommand::Perception { common } => common.json,
+    };
+    match run_node(cmd) {
+        Ok(report) => {
+            if json {
+                match serde_json::to_string_pretty(&report) {
+                    Ok(s) => println!("{s}"),
+                    Err(e) => {
+                        eprintln!("slp: cannot encode the report: {e}");
+                        return ExitCode::from(EXIT_FAULT);
+                    }
+                }
+            } else {
+                println!("{report:#?}");
+            }
+            match &report {
+                NodeReport::Control(r) if r.fault.is_some() => ExitCode::from(EXIT_FAULT),
+                NodeReport::Control(r) if r.trajectories_done == 0 => {
+                    ExitCode::from(EXIT_NOT_REACHED)
+                }
+                NodeReport::Planner(p) if !p.done => ExitCode::from(EXIT_NOT_REACHED),
+                _ => ExitCode::SUCCESS,
+            }
+        }
+        Err(Ok(bad)) => {
+            eprintln!("slp: {bad}");
+            ExitCode::from(EXIT_BAD_INPUT)
+        }
+        Err(Err(e)) => {
+            eprintln!("slp: {e}");
+            ExitCode::from(EXIT_FAULT)
+        }
+    }
+}

@@ -1,0 +1,271 @@
+//! The planner node. Until the planning issue lands it runs the scripted push of `slp track`:
+//! from the arm's measured joints (the control node's joint state) it plans the push of box 0,
+//! checks it the way the control node will, publishes it as a trajectory and follows the control
+//! status until it is done. Box 0's pose comes from the scenario, as in `slp track`; perception
+//! does not answer yet. Nothing else is faked.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::PortFactory;
+use slp_control::RobotModel;
+use slp_control::controller::ControllerConfig;
+use slp_control::ik::{IkConfig, IkSolver};
+use slp_control::kinematics::Kinematics;
+use slp_sim::scenario::Scenario;
+
+use super::{NodeError, log};
+use crate::ipc::messages::{
+    AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, TrajectoryMsg,
+};
+use crate::ipc::ports::{TrajectoryAckMsg, send_now};
+use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
+use crate::track::{ScriptedPush, plan_scripted_push};
+
+/// How often the planner looks at the control status.
+const STATUS_POLL: Duration = Duration::from_millis(2);
+
+/// Planner settings.
+#[derive(Debug, Clone, Copy)]
+pub struct PlannerOptions {
+    /// What the control node does after the push: stop (the mission is one push) or hold.
+    pub after: AfterTrajectory,
+    /// How long to wait for the control node, and for its status to move.
+    pub peer_timeout: Duration,
+    /// Sequence number of the trajectory.
+    pub seq: u64,
+    /// Overrides the scenario's seed (IK restarts).
+    pub seed: Option<u64>,
+}
+
+impl Default for PlannerOptions {
+    fn default() -> Self {
+        Self {
+            after: AfterTrajectory::StopWhenIdle,
+            peer_timeout: Duration::from_secs(30),
+            seq: 1,
+            seed: None,
+        }
+    }
+}
+
+/// What the planner did.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct PlannerOutcome {
+    /// The edge of box 0 pushed.
+    pub pushed_edge: &'static str,
+    /// The trajectory's sequence number.
+    pub seq: u64,
+    /// The control node's time scale for it.
+    pub time_scale: f64,
+    /// Its duration after scaling, s.
+    pub duration_s: f64,
+    /// Whether the control node reported it done.
+    pub done: bool,
+}
+
+/// Runs the scripted planner against the control node of `names`.
+///
+/// # Errors
+/// [`NodeError`] when the control node does not appear, no edge can be pushed, the control node
+/// refuses the trajectory or stops answering.
+pub fn run_planner(
+    scenario: &Scenario,
+    names: &Names,
+    shutdown: &Shutdown,
+    opts: &PlannerOptions,
+) -> Result<PlannerOutcome, NodeError> {
+    let Some(box0) = scenario.boxes.first() else {
+        return Err(NodeError::Plan {
+            message: format!("scenario {} has no box to push", scenario.name),
+        });
+    };
+    let node = create_node(names, "planner")?;
+    let joints = open_topic::<JointStateMsg>(&node, names, TopicKind::JointState)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
+    let status = open_topic::<ControlStatusMsg>(&node, names, TopicKind::ControlStatus)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| NodeError::port("subscriber", names, TopicKind::ControlStatus, &e))?;
+    let acks = open_topic::<TrajectoryAckMsg>(&node, names, TopicKind::TrajectoryAck)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| NodeError::port("subscriber", names, TopicKind::TrajectoryAck, &e))?;
+    let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
+    let trajectories = traj_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| NodeError::port("publisher", names, TopicKind::Trajectory, &e))?;
+
+    log(
+        "planner",
+        &format!(
+            "waiting for the control node on {}",
+            names.path(TopicKind::JointState)
+        ),
+    );
+    let mut latest: Option<JointStateMsg> = None;
+    wait_until(
+        names,
+        &format!(
+            "the control node's joint state on {}",
+            names.path(TopicKind::JointState)
+        ),
+        opts.peer_timeout,
+        shutdown,
+        || {
+            while let Ok(Some(s)) = joints.receive() {
+                latest = Some(*s.payload());
+            }
+            latest.is_some()
+        },
+    )?;
+    wait_until(
+        names,
+        &format!(
+            "the control node's trajectory subscriber on {}",
+            names.path(TopicKind::Trajectory)
+        ),
+        opts.peer_timeout,
+        shutdown,
+        || traj_service.dynamic_config().number_of_subscribers() > 0,
+    )?;
+    let Some(js) = latest else {
+        return Err(NodeError::Plan {
+            message: "no joint state".into(),
+        });
+    };
+    let state = js.to_state();
+
+    let model = RobotModel::lwa3()
+        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
+        .map_err(|e| NodeError::Plan {
+            message: e.to_string(),
+        })?;
+    let ik = IkSolver::new(
+        Kinematics::new(&model),
+        IkConfig {
+            seed: opts.seed.unwrap_or(scenario.seed),
+            ..IkConfig::default()
+        },
+    );
+    let ScriptedPush {
+        edge, trajectory, ..
+    } = plan_scripted_push(
+        &ik,
+        &ControllerConfig::default(),
+        &state.q_rad,
+        &box0.start,
+        box0.size_m,
+        scenario.pusher.radius_m,
+        opts.seq,
+    )
+    .map_err(|e| NodeError::Plan {
+        message: format!("{e:#}"),
+    })?;
+    log(
+        "planner",
+        &format!(
+            "scripted push of box 0 of {} (edge {edge}; box pose from the scenario: perception does not answer yet); publishing trajectory {}",
+            scenario.name, opts.seq
+        ),
+    );
+    if !send_now(
+        &trajectories,
+        TrajectoryMsg::from_trajectory(&trajectory, opts.after),
+    ) {
+        return Err(NodeError::Ipc(crate::ipc::IpcError::Send {
+            service: names.path(TopicKind::Trajectory),
+            message: "loan or send failed".into(),
+        }));
+    }
+
+    let mut ack: Option<TrajectoryAckMsg> = None;
+    wait_until(
+        names,
+        &format!(
+            "the control node's answer on {}",
+            names.path(TopicKind::TrajectoryAck)
+        ),
+        opts.peer_timeout,
+        shutdown,
+        || {
+            while let Ok(Some(s)) = acks.receive() {
+                if s.payload().seq == opts.seq {
+                    ack = Some(*s.payload());
+                }
+            }
+            ack.is_some()
+        },
+    )?;
+    let Some(ack) = ack else {
+        return Err(NodeError::Plan {
+            message: "no answer".into(),
+        });
+    };
+    if ack.accepted == 0 {
+        return Err(NodeError::Refused {
+            seq: opts.seq,
+            code: ack.reject_code,
+        });
+    }
+
+    // Follow the status until done, refused, or the loop ends.
+    let mut last_heard = Instant::now();
+    let mut newest = ControlStatusMsg::default();
+    loop {
+        let mut heard = false;
+        while let Ok(Some(s)) = status.receive() {
+            newest = *s.payload();
+            heard = true;
+        }
+        if heard {
+            last_heard = Instant::now();
+        }
+        let mode = newest.control_mode();
+        let outcome = PlannerOutcome {
+            pushed_edge: edge,
+            seq: opts.seq,
+            time_scale: ack.time_scale,
+            duration_s: ack.duration_s,
+            done: newest.is_done(opts.seq),
+        };
+        if outcome.done {
+            log("planner", &format!("trajectory {} done", opts.seq));
+            return Ok(outcome);
+        }
+        if newest.last_rejected_seq == opts.seq {
+            return Err(NodeError::Refused {
+                seq: opts.seq,
+                code: newest.reject_code,
+            });
+        }
+        if matches!(mode, ControlMode::Stopped | ControlMode::Faulted) && heard {
+            log(
+                "planner",
+                &format!(
+                    "the control loop ended ({mode:?}) before trajectory {} was done",
+                    opts.seq
+                ),
+            );
+            return Ok(outcome);
+        }
+        if shutdown.is_requested() {
+            return Err(NodeError::Ipc(crate::ipc::IpcError::ShutDown {
+                what: format!("trajectory {} to finish", opts.seq),
+            }));
+        }
+        if last_heard.elapsed() > opts.peer_timeout {
+            return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
+                what: format!(
+                    "a control status on {}",
+                    names.path(TopicKind::ControlStatus)
+                ),
+                instance: names.instance().to_owned(),
+                waited_s: last_heard.elapsed().as_secs_f64(),
+            }));
+        }
+        std::thread::sleep(STATUS_POLL);
+    }
+}
