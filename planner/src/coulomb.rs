@@ -68,6 +68,15 @@ enum Pressure {
     Points(Vec<SupportPoint>),
 }
 
+/// How a box's weight is spread over its footprint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Layout {
+    /// Uniform pressure over the footprint (closed form).
+    Uniform,
+    /// The simulator's `n x n` grid of equal support points.
+    Grid(usize),
+}
+
 /// A box's friction patch on the table: the pressure distribution, the box-table friction
 /// coefficient and the normal load.
 #[derive(Debug, Clone, PartialEq)]
@@ -200,6 +209,23 @@ impl CoulombPatch {
             }
         }
         Self::from_points(&pts, mu, normal_load_n)
+    }
+
+    /// The patch of a `length_m x width_m` box with the given layout.
+    ///
+    /// # Errors
+    /// As [`CoulombPatch::uniform`] and [`CoulombPatch::grid`].
+    pub fn with_layout(
+        length_m: f64,
+        width_m: f64,
+        layout: Layout,
+        mu: f64,
+        normal_load_n: f64,
+    ) -> Result<Self, PlannerError> {
+        match layout {
+            Layout::Uniform => Self::uniform(length_m, width_m, mu, normal_load_n),
+            Layout::Grid(n) => Self::grid(length_m, width_m, n, mu, normal_load_n),
+        }
     }
 
     /// Box-table friction coefficient.

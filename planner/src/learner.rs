@@ -14,6 +14,7 @@
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
+use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite};
 use crate::push::{Push, PusherMotion, simulate};
 use crate::viscous::Viscous;
@@ -168,6 +169,46 @@ impl PaperLaw {
     }
 }
 
+/// How `c` varies with where the box is pushed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CProfile {
+    /// The paper's model: one `c` for every edge and offset.
+    Constant,
+    /// Beyond the paper: `alpha2` scaled per push by `(c_u(edge, u) / c_eq)^2`, the profile of
+    /// a Coulomb box of the same footprint and the given pressure layout ([`CoulombPatch::equivalent_c_at`] over
+    /// [`CoulombPatch::equivalent_c_m`]). A Coulomb box has no single `c` (on a square it runs
+    /// from 0.76 to 1.07 times `c_eq` with the offset; on a 12 x 4 cm box pushed on its long
+    /// face from 0.35 to 1.2): the geometry is known from the camera, so only the scale
+    /// (`alpha2` at `c_eq`) is learned. Reported `c` is the one at `c_eq`'s reference. For a
+    /// [`PusherMotion::WorldStraight`] push the profile is taken at the initial offset.
+    CoulombShape(Layout),
+}
+
+impl CProfile {
+    /// The factor on `alpha2` for `push`.
+    ///
+    /// # Errors
+    /// A degenerate push, a failed Coulomb solve.
+    pub fn gain(self, push: &Push) -> Result<f64, PlannerError> {
+        match self {
+            Self::Constant => Ok(1.0),
+            Self::CoulombShape(layout) => {
+                push.check()?;
+                let patch = CoulombPatch::with_layout(
+                    push.size.length_m,
+                    push.size.width_m,
+                    layout,
+                    1.0,
+                    1.0,
+                )?;
+                let cu = patch.equivalent_c_at(push.size, push.edge, push.offset_m)?;
+                let r = cu / patch.equivalent_c_m();
+                Ok(r * r)
+            }
+        }
+    }
+}
+
 /// An iterated EKF on `x = (ln alpha1, ln alpha2)` with covariance `P`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LogEkf {
@@ -181,6 +222,8 @@ pub struct LogEkf {
     pub pushes: usize,
     /// Whether a force has ever been observed.
     pub force_seen: bool,
+    /// How `c` varies over the pushes ([`CProfile::Constant`] from [`LogEkf::new`]).
+    pub profile: CProfile,
 }
 
 /// Gauss-Newton iterations per update.
@@ -216,13 +259,29 @@ impl LogEkf {
             noise,
             pushes: 0,
             force_seen: false,
+            profile: CProfile::Constant,
         })
     }
 
-    /// The viscous model at the current estimate.
+    /// The same filter with another [`CProfile`].
+    #[must_use]
+    pub const fn with_profile(mut self, profile: CProfile) -> Self {
+        self.profile = profile;
+        self
+    }
+
+    /// The viscous model at the current estimate (at the profile's reference).
     #[must_use]
     pub fn model(&self) -> Viscous {
-        model_at(self.x)
+        model_at(self.x, 1.0)
+    }
+
+    /// The viscous model the estimate gives for `push` (the profile applied).
+    ///
+    /// # Errors
+    /// As [`CProfile::gain`].
+    pub fn model_for(&self, push: &Push) -> Result<Viscous, PlannerError> {
+        Ok(model_at(self.x, self.profile.gain(push)?))
     }
 
     /// The current estimate with the standard deviation of `c`.
@@ -243,11 +302,12 @@ impl LogEkf {
     /// The residuals `z - h(x)` and their standard deviations for one push (3 or 4 rows).
     fn residuals(
         x: [f64; 2],
+        gain: f64,
         push: &Push,
         observed: &Observation,
         noise: &Noise,
     ) -> Result<([f64; 4], [f64; 4], usize), PlannerError> {
-        let out = simulate(&model_at(x), push)?;
+        let out = simulate(&model_at(x, gain), push)?;
         let mut r = [
             observed.pose.x_m - out.pose.x_m,
             observed.pose.y_m - out.pose.y_m,
@@ -270,7 +330,7 @@ impl LogEkf {
     /// # Errors
     /// As [`simulate`].
     pub fn prediction_std(&self, push: &Push) -> Result<[f64; 3], PlannerError> {
-        let h = jacobian(self.x, push)?;
+        let h = jacobian(self.x, self.profile.gain(push)?, push)?;
         let mut out = [0.0; 3];
         for (i, o) in out.iter_mut().enumerate() {
             let hi = h[i];
@@ -299,12 +359,13 @@ impl LogEkf {
         let pinv = inv2(p0).ok_or(PlannerError::IllConditioned {
             what: "singular prior covariance",
         })?;
+        let gain = self.profile.gain(push)?;
         let x0 = self.x;
         let mut x = x0;
         let mut info = pinv;
         for _ in 0..IEKF_ITERATIONS {
-            let (r, s, rows) = Self::residuals(x, push, observed, &self.noise)?;
-            let h = jacobian_rows(x, push, observed.mean_force_n.is_some())?;
+            let (r, s, rows) = Self::residuals(x, gain, push, observed, &self.noise)?;
+            let h = jacobian_rows(x, gain, push, observed.mean_force_n.is_some())?;
             // Normal equations of the MAP cost linearised at x.
             let mut a = pinv;
             let dx0 = [x[0] - x0[0], x[1] - x0[1]];
@@ -354,10 +415,10 @@ impl LogEkf {
     }
 }
 
-fn model_at(x: [f64; 2]) -> Viscous {
+fn model_at(x: [f64; 2], gain: f64) -> Viscous {
     Viscous {
         alpha1: x[0].exp(),
-        alpha2: x[1].exp(),
+        alpha2: x[1].exp() * gain,
     }
 }
 
@@ -365,6 +426,7 @@ fn model_at(x: [f64; 2]) -> Viscous {
 /// by central differences (the prediction is smooth in them).
 fn jacobian_rows(
     x: [f64; 2],
+    gain: f64,
     push: &Push,
     with_force: bool,
 ) -> Result<[[f64; 2]; 4], PlannerError> {
@@ -375,8 +437,8 @@ fn jacobian_rows(
         let mut xm = x;
         xp[j] += eps;
         xm[j] -= eps;
-        let op = simulate(&model_at(xp), push)?;
-        let om = simulate(&model_at(xm), push)?;
+        let op = simulate(&model_at(xp, gain), push)?;
+        let om = simulate(&model_at(xm, gain), push)?;
         h[0][j] = (op.pose.x_m - om.pose.x_m) / (2.0 * eps);
         h[1][j] = (op.pose.y_m - om.pose.y_m) / (2.0 * eps);
         h[2][j] = wrap(op.pose.theta_rad - om.pose.theta_rad) / (2.0 * eps);
@@ -388,8 +450,8 @@ fn jacobian_rows(
     Ok(h)
 }
 
-fn jacobian(x: [f64; 2], push: &Push) -> Result<[[f64; 2]; 3], PlannerError> {
-    let h = jacobian_rows(x, push, false)?;
+fn jacobian(x: [f64; 2], gain: f64, push: &Push) -> Result<[[f64; 2]; 3], PlannerError> {
+    let h = jacobian_rows(x, gain, push, false)?;
     Ok([h[0], h[1], h[2]])
 }
 

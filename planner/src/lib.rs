@@ -12,12 +12,11 @@ pub mod model;
 pub mod push;
 pub mod viscous;
 
-pub use coulomb::{CoulombPatch, SupportPoint};
+pub use coulomb::{CoulombPatch, Layout, SupportPoint};
 pub use error::PlannerError;
-pub use learner::{Estimate, LogEkf, Noise, Observation, PaperLaw};
+pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
 pub use model::{
-    CoulombModel, EstimatorKind, Layout, LearnedViscous, MotionModel, Prediction, StepReport,
-    learn_step,
+    CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, StepReport, learn_step,
 };
 pub use push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,

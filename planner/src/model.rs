@@ -4,9 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::coulomb::CoulombPatch;
+use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite};
-use crate::learner::{Estimate, LogEkf, Noise, Observation, PaperLaw, wrap};
+use crate::learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, wrap};
 use crate::push::{Push, PushOutcome, simulate};
 use crate::viscous::Viscous;
 
@@ -57,7 +57,8 @@ pub struct LearnedViscous {
 }
 
 impl LearnedViscous {
-    /// A learner from a guess. `prior_log_std` and `noise` are used by [`EstimatorKind::Rls`].
+    /// A learner from a guess. `prior_log_std`, `noise` and `profile` are used by
+    /// [`EstimatorKind::Rls`]; the paper's law is always [`CProfile::Constant`].
     ///
     /// # Errors
     /// As [`LogEkf::new`].
@@ -66,18 +67,22 @@ impl LearnedViscous {
         guess: Viscous,
         prior_log_std: f64,
         noise: Noise,
+        profile: CProfile,
     ) -> Result<Self, PlannerError> {
         let state = match kind {
             EstimatorKind::Paper => State::Paper(PaperLaw::new(guess)),
-            EstimatorKind::Rls => State::Rls(LogEkf::new(guess, prior_log_std, noise)?),
+            EstimatorKind::Rls => {
+                State::Rls(LogEkf::new(guess, prior_log_std, noise)?.with_profile(profile))
+            }
         };
         Ok(Self { state })
     }
 
     /// A learner for a box whose friction is unknown: `c` guessed from the footprint (the mean
     /// distance from the centre of a uniform rectangle, the Coulomb-equivalent `c`), `alpha1`
-    /// from a guessed `mu m g / v` with `mu = 0.5` at 1 cm/s; wide prior (log std 1.5) and the
-    /// default camera noise.
+    /// from a guessed `mu m g / v` with `mu = 0.5` at 1 cm/s; wide prior (log std 1.5), the
+    /// default camera noise, and for the RLS estimator the uniform [`CProfile::CoulombShape`]
+    /// profile (see [`LearnedViscous::with_profile`] for another layout).
     ///
     /// # Errors
     /// A degenerate size or a non-positive mass.
@@ -102,15 +107,36 @@ impl LearnedViscous {
             Viscous::new(alpha1, alpha1 * c * c)?,
             1.5,
             Noise::default(),
+            CProfile::CoulombShape(Layout::Uniform),
         )
     }
 
-    /// The current viscous model.
+    /// The same learner with another profile (RLS only; the paper's law ignores it).
+    #[must_use]
+    pub fn with_profile(mut self, profile: CProfile) -> Self {
+        if let State::Rls(e) = &mut self.state {
+            *e = e.with_profile(profile);
+        }
+        self
+    }
+
+    /// The current viscous model (for [`CProfile::CoulombShape`], at its reference).
     #[must_use]
     pub fn model(&self) -> Viscous {
         match &self.state {
             State::Paper(p) => p.model,
             State::Rls(e) => e.model(),
+        }
+    }
+
+    /// The viscous model the learner predicts `push` with (its profile applied).
+    ///
+    /// # Errors
+    /// As [`CProfile::gain`].
+    pub fn model_for(&self, push: &Push) -> Result<Viscous, PlannerError> {
+        match &self.state {
+            State::Paper(p) => Ok(p.model),
+            State::Rls(e) => e.model_for(push),
         }
     }
 
@@ -126,7 +152,7 @@ impl LearnedViscous {
 
 impl MotionModel for LearnedViscous {
     fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
-        let outcome = simulate(&self.model(), push)?;
+        let outcome = simulate(&self.model_for(push)?, push)?;
         let pose_std = match &self.state {
             State::Paper(_) => None,
             State::Rls(e) => Some(e.prediction_std(push)?),
@@ -140,15 +166,6 @@ impl MotionModel for LearnedViscous {
             State::Rls(e) => e.update(push, observed),
         }
     }
-}
-
-/// How a [`CoulombModel`] spreads a box's weight.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Layout {
-    /// Uniform pressure over the footprint (closed form).
-    Uniform,
-    /// The simulator's `n x n` grid of equal support points.
-    Grid(usize),
 }
 
 /// The Coulomb reference model: box-table friction `mu`, weight `mass_kg * g`, a pressure
@@ -173,11 +190,13 @@ impl CoulombModel {
     /// # Errors
     /// As [`CoulombPatch::uniform`] and [`CoulombPatch::grid`].
     pub fn patch(&self, length_m: f64, width_m: f64) -> Result<CoulombPatch, PlannerError> {
-        let load = self.mass_kg * G_M_S2;
-        match self.layout {
-            Layout::Uniform => CoulombPatch::uniform(length_m, width_m, self.mu, load),
-            Layout::Grid(n) => CoulombPatch::grid(length_m, width_m, n, self.mu, load),
-        }
+        CoulombPatch::with_layout(
+            length_m,
+            width_m,
+            self.layout,
+            self.mu,
+            self.mass_kg * G_M_S2,
+        )
     }
 }
 
