@@ -747,6 +747,22 @@ mod tests {
     }
 
     #[test]
+    fn closed_form_matches_scipy_dblquad() {
+        // scipy.integrate.dblquad of the three integrands at epsrel = epsabs = 1e-12 (117 ms
+        // in Python for the three; see the bench notes): an independent adaptive quadrature.
+        let patch = CoulombPatch::uniform(0.1, 0.06, 0.5, 2.0).unwrap();
+        let f = patch.friction(&Twist::new(0.01, 0.02, 0.5)).unwrap();
+        let reference = [
+            -4.150_038_722_463_822e-1,
+            -6.864_145_573_399_097e-1,
+            -1.456_240_304_292_920e-2,
+        ];
+        assert!((f.fx_n - reference[0]).abs() < 1e-12);
+        assert!((f.fy_n - reference[1]).abs() < 1e-12);
+        assert!((f.m_nm - reference[2]).abs() < 1e-13);
+    }
+
+    #[test]
     fn closed_form_and_far_field_agree_at_the_switch() {
         // Around FAR_FIELD_RATIO both methods agree to 1e-12 of mu N (measured: 1e-13; at a
         // ratio of 2 the 6-point rule is off by 1e-8, at 1000 the closed form by 1e-7).
