@@ -42,6 +42,8 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 /// The spec's LWA3 limits (the URDF's; slp-hal cannot load the URDF itself).
+// 3.1415 is the spec's number, not an approximation of pi.
+#[allow(clippy::approx_constant)]
 fn limits() -> JointLimits {
     let p = [3.1415, 1.97, 3.1415, 1.97, 3.1415, 1.97, 3.1415];
     JointLimits {

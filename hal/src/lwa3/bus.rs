@@ -257,11 +257,11 @@ impl<C: BusClock> Bus for Endpoint<C> {
     fn receive(&mut self, timeout_ns: u64) -> Result<Option<Frame>, BusError> {
         let deadline = self.clock.now_ns().saturating_add(timeout_ns);
         loop {
-            if let Some(at) = self.next_arrival_ns()? {
-                if at <= deadline {
-                    self.clock.wait_until_ns(at);
-                    return Ok(self.try_receive_by(at)?.map(|f| f.frame));
-                }
+            if let Some(at) = self.next_arrival_ns()?
+                && at <= deadline
+            {
+                self.clock.wait_until_ns(at);
+                return Ok(self.try_receive_by(at)?.map(|f| f.frame));
             }
             if self.clock.is_simulated() {
                 // Nothing can arrive on a simulated clock unless someone sends: the peer runs

@@ -586,10 +586,9 @@ impl<B: Bus> Lwa3<B> {
                             module,
                             reply: Reply::Ack { command: cmd::HALT },
                         }) = decode(&f)
+                            && let Some(i) = self.ids.iter().position(|&m| m == module)
                         {
-                            if let Some(i) = self.ids.iter().position(|&m| m == module) {
-                                acked[i] = true;
-                            }
+                            acked[i] = true;
                         }
                     }
                     Ok(None) => break,
@@ -931,10 +930,10 @@ impl<B: Bus> Arm for Lwa3<B> {
                 lifecycle: self.lifecycle,
             });
         }
-        if !self.fresh {
-            if let Err(e) = self.poll() {
-                return Err(self.fail(e));
-            }
+        if !self.fresh
+            && let Err(e) = self.poll()
+        {
+            return Err(self.fail(e));
         }
         self.fresh = false;
         out.stamp_ns = self.t_ns.iter().copied().max().unwrap_or(0);

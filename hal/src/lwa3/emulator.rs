@@ -409,10 +409,11 @@ impl Module {
         if self.v.abs() > 1e-9 {
             b |= short::MOTION;
         }
-        if let Mode::Ramp { target } = self.mode {
-            if (self.q - target).abs() < 1e-6 && self.v == 0.0 {
-                b |= short::RAMP_END;
-            }
+        if let Mode::Ramp { target } = self.mode
+            && (self.q - target).abs() < 1e-6
+            && self.v == 0.0
+        {
+            b |= short::RAMP_END;
         }
         if self.homing_until.is_some() {
             b |= short::INPROGRESS;
@@ -506,13 +507,13 @@ impl Module {
                     // Integer modes need the encoder resolution, which the spec does not give.
                     Motion::IRamp { .. } | Motion::IStep { .. } | Motion::IVel { .. } => None,
                 };
-                if let Some(mode) = mode {
-                    if !self.refuses_motion() {
-                        if self.config & config::SYNC_MOTION != 0 {
-                            self.latched = Some(mode);
-                        } else {
-                            self.start(mode, at_ns);
-                        }
+                if let Some(mode) = mode
+                    && !self.refuses_motion()
+                {
+                    if self.config & config::SYNC_MOTION != 0 {
+                        self.latched = Some(mode);
+                    } else {
+                        self.start(mode, at_ns);
                     }
                 }
                 let disable_ack = self.config & config::DISABLE_ACK != 0;
@@ -592,11 +593,11 @@ impl Module {
     }
 
     fn step(&mut self, t_end: TimestampNs, dt: f64, wdg_timeout_ns: u64) {
-        if let Some(until) = self.homing_until {
-            if t_end >= until {
-                self.homing_until = None;
-                self.state |= state::HOME_OK;
-            }
+        if let Some(until) = self.homing_until
+            && t_end >= until
+        {
+            self.homing_until = None;
+            self.state |= state::HOME_OK;
         }
         if let Some(w) = self.watchdog_at {
             let moving = !matches!(self.mode, Mode::Idle) || self.v != 0.0;
@@ -762,13 +763,12 @@ impl<C: BusClock + Send> Bus for EmulatedBus<C> {
         }
         let is_startmove = frame.raw_id() == super::consts::id::BROADCAST
             && frame.payload().first() == Some(&cmd::STARTMOVE);
-        if is_startmove {
-            if let (EmulatedPacing::Lockstep { period_ns }, Some(s)) =
+        if is_startmove
+            && let (EmulatedPacing::Lockstep { period_ns }, Some(s)) =
                 (self.pacing, self.cycle_start_ns.take())
-            {
-                self.clock.wait_until_ns(s + period_ns);
-                self.emulator.advance_to(self.clock.now_ns());
-            }
+        {
+            self.clock.wait_until_ns(s + period_ns);
+            self.emulator.advance_to(self.clock.now_ns());
         }
         Ok(())
     }

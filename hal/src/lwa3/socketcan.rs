@@ -70,11 +70,12 @@ impl Bus for SocketCanBus {
                 .socket
                 .read_frame_timeout(Duration::from_millis(left_ms));
             match got {
-                Ok(CanFrame::Data(d)) => match to_frame(&d) {
-                    Ok(f) => return Ok(Some(f)),
+                Ok(CanFrame::Data(d)) => {
                     // Extended ids are not M5: skip them.
-                    Err(_) => {}
-                },
+                    if let Ok(f) = to_frame(&d) {
+                        return Ok(Some(f));
+                    }
+                }
                 Ok(CanFrame::Remote(_)) => {}
                 Ok(CanFrame::Error(e)) => {
                     let class = e.error_bits();
