@@ -3,4 +3,5 @@
 
 pub mod ipc;
 pub mod nodes;
+pub mod cli_perceive;
 pub mod track;

@@ -1,0 +1,63 @@
+//! `slp perceive` end to end in the simulator: calibration by moving the pusher with the real
+//! control stack, capture, identification, 3D fit; every built-in scenario within the issue's
+//! targets against the simulator's truth; a saved calibration replayed on the saved frame.
+#![allow(missing_docs, clippy::unwrap_used)]
+
+use slp::cli_perceive::{PerceiveArgs, in_simulator};
+use slp_sim::scenario::Scenario;
+
+fn args(dir: &std::path::Path, name: &str) -> PerceiveArgs {
+    PerceiveArgs {
+        scenario: name.to_owned(),
+        json: true,
+        image: Some(dir.join(format!("{name}.png"))),
+        save_calibration: Some(dir.join(format!("{name}.json"))),
+        from_image: None,
+        calibration: None,
+    }
+}
+
+#[test]
+fn builtin_scenarios_within_targets() {
+    let dir = std::env::temp_dir().join(format!("slp-perceive-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in Scenario::builtin_names() {
+        let s = Scenario::builtin(name).unwrap();
+        let a = args(&dir, name);
+        let r = in_simulator(&a, &s).unwrap();
+        println!("{}", serde_json::to_string(&r.calibration).unwrap());
+        for b in &r.boxes {
+            println!(
+                "{name} box {} (truth {:?}): error {:.2} mm, {:.3} deg, size {:.2} mm, height {:.1} mm ({:?}); plane map {:.2} mm",
+                b.id,
+                b.truth_index,
+                b.error_m.unwrap() * 1e3,
+                b.error_rad.unwrap().to_degrees(),
+                b.size_error_m.unwrap() * 1e3,
+                b.height.unwrap() * 1e3,
+                b.height_observed,
+                b.plane_error_m.unwrap() * 1e3
+            );
+        }
+        assert!(
+            r.unreachable_points.is_empty(),
+            "{:?}",
+            r.unreachable_points
+        );
+        assert_eq!(r.boxes.len(), s.boxes.len(), "{name}: {:?}", r.rejections);
+        assert_eq!(r.within_targets, Some(true), "{name}");
+        assert!(r.calibration.affine_corner_error_m.is_some());
+        // The saved frame and calibration give the same boxes through --from-image.
+        let replay = PerceiveArgs {
+            from_image: a.image.clone(),
+            calibration: a.save_calibration.clone(),
+            image: None,
+            save_calibration: None,
+            ..a.clone()
+        };
+        assert_eq!(
+            slp::cli_perceive::run(&replay),
+            std::process::ExitCode::SUCCESS
+        );
+    }
+}
