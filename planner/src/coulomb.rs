@@ -755,7 +755,7 @@ mod tests {
         let reference = [
             -4.150_038_722_463_822e-1,
             -6.864_145_573_399_097e-1,
-            -1.456_240_304_292_920e-2,
+            -1.456_240_304_292_92e-2,
         ];
         assert!((f.fx_n - reference[0]).abs() < 1e-12);
         assert!((f.fy_n - reference[1]).abs() < 1e-12);

@@ -390,8 +390,9 @@ pub const STRAIGHT_STEPS: usize = 200;
 /// [`PusherMotion::BodyNormal`] is one contact solve (frictionless contact, normal speed) and the
 /// exact SE(2) exponential of its constant body twist. [`PusherMotion::WorldStraight`] is
 /// integrated with [`STRAIGHT_STEPS`] midpoint steps; after each step the box is moved along the
-/// face normal so the pusher just touches the face again (the constraint drift of the
-/// integrator, not physics), and contact ends when the pusher slides off the face.
+/// face normal so the pusher just touches the face again (closing the integrator's constraint
+/// drift, penetration or a gap below a tenth of a step's travel), and contact ends when the
+/// pusher slides off the face or falls behind it.
 ///
 /// # Errors
 /// [`Push::check`]'s errors, and the contact law's.
@@ -434,7 +435,9 @@ pub fn simulate<L: QuasiStatic + ?Sized>(
             let mut pose = push.start;
             let mut force_sum = 0.0;
             let mut contact_time = 0.0;
-            let tol = 1e-9 + 1e-6 * h;
+            // A gap below a tenth of a step's travel is integration drift, not separation.
+            let speed = velocity_m_s[0].hypot(velocity_m_s[1]);
+            let tol = 1e-9 + 1e-6 * h + 0.1 * speed * dt;
             // The contact at time t for box pose `p`: None when the pusher is off the face.
             let contact_at = |p: PlanarPose, t: f64| -> Option<(Contact, f64)> {
                 let q = [q0[0] + velocity_m_s[0] * t, q0[1] + velocity_m_s[1] * t];
@@ -474,9 +477,7 @@ pub fn simulate<L: QuasiStatic + ?Sized>(
                 pose = advance(pose, s2.twist, dt);
                 force_sum += s2.force_n[0].hypot(s2.force_n[1]) * dt;
                 contact_time += dt;
-                if let Some((_, depth)) = contact_at(pose, t + dt)
-                    && depth > 0.0
-                {
+                if let Some((_, depth)) = contact_at(pose, t + dt) {
                     let nw = rotate(pose.theta_rad, n);
                     pose.x_m += depth * nw[0];
                     pose.y_m += depth * nw[1];
