@@ -428,3 +428,77 @@ fn both_models_reject_degenerate_pushes() {
     });
     let _ = CoulombPatch::uniform(0.1, 0.1, 0.5, 1.0).unwrap();
 }
+
+/// Scripted straight-line pushes (the simulator's `slp track` push: the pusher centre on a
+/// world line, pusher-box friction 0.2, sticking or sliding) with Coulomb truth and camera
+/// noise: the RLS learner, which integrates the same straight push through its viscous model,
+/// predicts the third push within 3 mm and 2 degrees; with the force estimate it also learns
+/// `alpha1` near the Coulomb value `mu m g / v` of a translation.
+#[test]
+fn rls_learns_from_straight_pushes_with_and_without_force() {
+    let mut rng = Rng(99);
+    for (l, w) in [(0.06, 0.06), (0.1, 0.05)] {
+        for with_force in [false, true] {
+            let size = BoxSize::new(l, w);
+            let truth = CoulombModel {
+                mu: 0.5,
+                mass_kg: 0.2,
+                layout: Layout::Uniform,
+            };
+            let mut m = LearnedViscous::for_box(EstimatorKind::Rls, l, w, 0.2).unwrap();
+            let mut pose = PlanarPose::new(0.3, 0.0, 0.2);
+            let plan = [(Edge::NegY, 0.3), (Edge::NegX, -0.25), (Edge::PosY, 0.2)];
+            for (k, (edge, frac)) in plan.into_iter().enumerate() {
+                let (_, he) = edge.half_extents(size);
+                let n = edge.inward_normal();
+                let nw = [
+                    pose.theta_rad.cos() * n[0] - pose.theta_rad.sin() * n[1],
+                    pose.theta_rad.sin() * n[0] + pose.theta_rad.cos() * n[1],
+                ];
+                let truth_push = Push {
+                    start: pose,
+                    size,
+                    edge,
+                    offset_m: frac * he,
+                    motion: PusherMotion::WorldStraight {
+                        velocity_m_s: [0.01 * nw[0], 0.01 * nw[1]],
+                        mu_pusher: 0.2,
+                    },
+                    duration_s: 5.0,
+                    pusher_radius_m: 0.01,
+                };
+                let out = truth.predict(&truth_push).unwrap().outcome;
+                let push = Push {
+                    start: noisy(&mut rng, pose),
+                    ..truth_push
+                };
+                if k == 2 {
+                    let p = m.predict(&truth_push).unwrap().outcome.pose;
+                    let e_mm = (p.x_m - out.pose.x_m).hypot(p.y_m - out.pose.y_m) * 1e3;
+                    let e_deg = (p.theta_rad - out.pose.theta_rad).abs().to_degrees();
+                    assert!(
+                        e_mm <= 3.0 && e_deg <= 2.0,
+                        "{l}x{w}: {e_mm} mm {e_deg} deg"
+                    );
+                }
+                let obs = Observation {
+                    pose: noisy(&mut rng, out.pose),
+                    // A 10 % force estimate, as from joint efforts.
+                    mean_force_n: with_force
+                        .then(|| out.mean_force_n * (1.0 + 0.1 * rng.normal()).max(0.5)),
+                };
+                learn_step(&mut m, &push, &obs).unwrap();
+                pose = out.pose;
+            }
+            let e = m.estimate();
+            if with_force {
+                // Coulomb translation: F = mu m g at speed v, so alpha1 ~ mu m g / v.
+                let a1 = 0.5 * 0.2 * 9.81 / 0.01;
+                let got = e.alpha1.unwrap();
+                assert!((got / a1 - 1.0).abs() < 0.3, "{got} vs {a1}");
+            } else {
+                assert!(e.alpha1.is_none());
+            }
+        }
+    }
+}
