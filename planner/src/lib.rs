@@ -3,7 +3,62 @@
 //! push primitives they predict. The RRT over the 3N configuration space and the executor state
 //! machine (section IV) come with the planning issue.
 //!
-//! It is a pure library: no threads, no IPC, no simulator, no camera.
+//! It is a pure library: no threads, no IPC, no simulator, no camera. Inputs are checked:
+//! degenerate pushes (zero length, offset beyond the edge, NaN, zero-area box) are
+//! [`PlannerError`]s, never NaN results.
+//!
+//! # Map
+//! - [`push`]: the vocabulary ([`Push`], [`Edge`], [`Twist`], [`Contact`]) and [`simulate`], which
+//!   integrates any [`QuasiStatic`] contact law over a push.
+//! - [`coulomb`]: [`CoulombPatch`], the friction load of a box for a twist (closed form) and its
+//!   quasi-static push solve.
+//! - [`viscous`]: [`Viscous`], eqs. (6)-(8) and the position-controlled form.
+//! - [`learner`]: the paper's law eqs. (9)-(11) ([`PaperLaw`]) and the log-parameter EKF
+//!   ([`LogEkf`]).
+//! - [`model`]: the [`MotionModel`] trait, [`LearnedViscous`], [`CoulombModel`] and
+//!   [`learn_step`].
+//!
+//! # The learning loop (what `slp learn` runs per push)
+//! ```
+//! use slp_hal::PlanarPose;
+//! use slp_planner::{
+//!     BoxSize, CoulombModel, Edge, EstimatorKind, Layout, LearnedViscous, MotionModel,
+//!     Observation, Push, PusherMotion, learn_step,
+//! };
+//!
+//! // The box as the camera sees it (size from the identification), mass from the scenario.
+//! let mut model = LearnedViscous::for_box(EstimatorKind::Rls, 0.08, 0.06, 0.3)?;
+//! // Stand-in for the world: the Coulomb reference.
+//! let world = CoulombModel { mu: 0.4, mass_kg: 0.3, layout: Layout::Grid(4) };
+//! let mut pose = PlanarPose::new(0.45, 0.05, 0.0);
+//! for (k, (edge, offset_m)) in [(Edge::NegY, 0.01), (Edge::PosX, -0.008)].into_iter().enumerate() {
+//!     let push = Push {
+//!         start: pose,
+//!         size: BoxSize::new(0.08, 0.06),
+//!         edge,
+//!         offset_m,
+//!         motion: PusherMotion::BodyNormal { speed_m_s: 0.01 },
+//!         duration_s: 5.0,
+//!         pusher_radius_m: 0.01,
+//!     };
+//!     // Execute the push and observe (the camera's pose after it; force from J^T F = tau).
+//!     let observed = Observation { pose: world.predict(&push)?.outcome.pose, mean_force_n: None };
+//!     // Predict with pushes 1..k only, then learn from this one.
+//!     let report = learn_step(&mut model, &push, &observed)?;
+//!     let est = model.estimate();
+//!     println!(
+//!         "push {}: c = {:.4} m +- {:?}, error {:.1} mm {:.2} rad",
+//!         k + 1,
+//!         est.c_m,
+//!         est.c_std_m,
+//!         report.prediction_error_m * 1e3,
+//!         report.prediction_error_rad
+//!     );
+//!     pose = observed.pose;
+//! }
+//! assert!(model.estimate().c_std_m.is_some() && model.estimate().alpha1.is_none());
+//! # Ok::<(), slp_planner::PlannerError>(())
+//! ```
 
 pub mod coulomb;
 pub mod error;
