@@ -1,0 +1,492 @@
+//! `slp can ...`: the LWA3's CAN tools, and the constructors the backends use.
+//!
+//! - `slp can emulate --can IF`: serve the emulated LWA3 (seven M5 modules) on a CAN interface;
+//! - `slp can probe --can IF|emulated`: list the modules and their state;
+//! - `slp can bench [--emulated | --can IF]`: stream cycles as fast as the bus allows and report
+//!   the achieved cycle rate next to the bus-time limit computed from the frames actually sent
+//!   and received (bit stuffing included), the driver's own CPU time per cycle (the cycle's wall
+//!   time minus the time spent inside bus calls, which on the emulated bus also holds the
+//!   emulator's work), the ack latency distribution and the bus load, as one JSON object.
+//!
+//! Exit status: 0 success, 2 bad input, 3 hardware or runtime fault.
+
+use std::process::ExitCode;
+
+use serde::Serialize;
+use slp_control::RobotModel;
+use slp_hal::lwa3::bus::{Bus, BusError};
+use slp_hal::lwa3::codec::Frame;
+use slp_hal::lwa3::consts::BITRATE_BIT_S;
+use slp_hal::lwa3::{
+    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Lwa3, Lwa3Config, Lwa3Error,
+    emulated_lwa3,
+};
+use slp_hal::{Arm, ArmCommand, JointVec, MonotonicClock, N_JOINTS, SimClock, TimestampNs};
+
+const EXIT_BAD_INPUT: u8 = 2;
+const EXIT_FAULT: u8 = 3;
+
+/// The `slp can` subcommands.
+#[derive(clap::Subcommand, Debug, Clone, PartialEq)]
+pub enum CanCommand {
+    /// Serve the emulated LWA3 (modules 1..7, at the zero configuration) on a CAN interface.
+    Emulate {
+        /// The interface, e.g. vcan0.
+        #[arg(long)]
+        can: String,
+        /// Stop after this many seconds (default: run until killed).
+        #[arg(long)]
+        seconds: Option<f64>,
+    },
+    /// List the modules on a CAN interface (or `emulated`) and their state.
+    Probe {
+        /// The interface, or `emulated` for the in-process emulator.
+        #[arg(long)]
+        can: String,
+        /// Print one JSON array on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stream cycles as fast as the bus allows and report rates, CPU time, latency and bus load.
+    Bench {
+        /// Use the in-process emulator on the wall clock (the default when no --can is given).
+        #[arg(long)]
+        emulated: bool,
+        /// A CAN interface with an LWA3 (or `slp can emulate`) on it.
+        #[arg(long, conflicts_with = "emulated")]
+        can: Option<String>,
+        /// Cycles to run.
+        #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(10..=10_000_000))]
+        cycles: u64,
+    },
+}
+
+/// Runs one `slp can` subcommand.
+pub fn run(cmd: CanCommand) -> ExitCode {
+    match cmd {
+        CanCommand::Emulate { can, seconds } => emulate(&can, seconds),
+        CanCommand::Probe { can, json } => probe(&can, json),
+        CanCommand::Bench {
+            emulated: _,
+            can,
+            cycles,
+        } => bench(can.as_deref(), cycles),
+    }
+}
+
+/// The robot description the driver checks the modules against.
+///
+/// # Errors
+/// When the URDF cannot be loaded.
+pub fn lwa3_model() -> Result<RobotModel, String> {
+    RobotModel::lwa3().map_err(|e| format!("robot description: {e}"))
+}
+
+/// The LWA3 on the in-process emulator at `q0`, in lockstep on a new simulated clock (each
+/// cycle takes one period of it): what `slp track --backend lwa3 --can emulated` runs. Give the
+/// clock to the runner. The arm is returned unconfigured.
+///
+/// # Errors
+/// Never with the default module ids (the driver constructor's `Result`).
+pub fn emulated_arm(
+    model: &RobotModel,
+    q0: &JointVec,
+    rate_hz: f64,
+) -> Result<(Lwa3<EmulatedBus<SimClock>>, SimClock), Lwa3Error> {
+    let clock = SimClock::new();
+    let arm = emulated_lwa3(
+        model.joint_names(),
+        model.limits,
+        q0,
+        clock.clone(),
+        rate_hz,
+    )?;
+    Ok((arm, clock))
+}
+
+/// The LWA3 on a SocketCAN interface, streaming at `rate_hz`; pace it with the wall clock. The
+/// arm is returned unconfigured.
+///
+/// # Errors
+/// When the interface cannot be opened.
+#[cfg(target_os = "linux")]
+pub fn socketcan_arm(
+    model: &RobotModel,
+    ifname: &str,
+    rate_hz: f64,
+) -> Result<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>, String> {
+    let bus = slp_hal::lwa3::socketcan::SocketCanBus::open(ifname)
+        .map_err(|e| format!("CAN interface {ifname}: {e}"))?;
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = rate_hz;
+    Lwa3::new(bus, cfg).map_err(|e| e.to_string())
+}
+
+fn emulate(ifname: &str, seconds: Option<f64>) -> ExitCode {
+    #[cfg(target_os = "linux")]
+    {
+        let model = match lwa3_model() {
+            Ok(m) => m,
+            Err(e) => {
+                eprintln!("slp can emulate: {e}");
+                return ExitCode::from(EXIT_FAULT);
+            }
+        };
+        let mut bus = match slp_hal::lwa3::socketcan::SocketCanBus::open(ifname) {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("slp can emulate: CAN interface {ifname}: {e}");
+                return ExitCode::from(EXIT_BAD_INPUT);
+            }
+        };
+        let cfg = EmulatorConfig::lwa3(&model.limits, &JointVec::zeros());
+        let mut emu = Emulator::new(cfg, MonotonicClock::read_ns());
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        if let Some(s) = seconds {
+            let stop = stop.clone();
+            let d = std::time::Duration::from_secs_f64(s.max(0.0));
+            std::thread::spawn(move || {
+                std::thread::sleep(d);
+                stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            });
+        }
+        eprintln!("slp can emulate: serving LWA3 modules 1..7 on {ifname}");
+        match emu.serve(&mut bus, &stop) {
+            Ok(()) => {
+                eprintln!("slp can emulate: handled {} frames", emu.frames_handled());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("slp can emulate: {e}");
+                ExitCode::from(EXIT_FAULT)
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = (ifname, seconds);
+        eprintln!("slp can emulate: SocketCAN needs Linux");
+        ExitCode::from(EXIT_BAD_INPUT)
+    }
+}
+
+/// One module as `slp can probe` reports it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProbeRow {
+    /// Module id.
+    pub id: u8,
+    /// DEF_VERSION.
+    pub version: u16,
+    /// DEF_SERIALNO.
+    pub serial: u32,
+    /// ACT_FMINPOS, rad.
+    pub min_pos_rad: f32,
+    /// ACT_FMAXPOS, rad.
+    pub max_pos_rad: f32,
+    /// ACT_FMAXVEL, rad/s.
+    pub max_vel_rad_s: f32,
+    /// ACT_FMAXACC, rad/s^2.
+    pub max_acc_rad_s2: f32,
+    /// ACT_STATE, as flag names.
+    pub state: String,
+    /// ACT_CONFIG.
+    pub config: u32,
+}
+
+fn probe_rows<B: Bus>(arm: &mut Lwa3<B>) -> Result<Vec<ProbeRow>, Lwa3Error> {
+    arm.configure()?;
+    Ok(arm
+        .probes()
+        .iter()
+        .map(|p| ProbeRow {
+            id: p.id,
+            version: p.version,
+            serial: p.serial,
+            min_pos_rad: p.min_pos_rad,
+            max_pos_rad: p.max_pos_rad,
+            max_vel_rad_s: p.max_vel_rad_s,
+            max_acc_rad_s2: p.max_acc_rad_s2,
+            state: p.state.to_string(),
+            config: p.config,
+        })
+        .collect())
+}
+
+fn print_probe(rows: &[ProbeRow], json: bool) {
+    if json {
+        println!("{}", serde_json::to_string(rows).unwrap_or_default());
+        return;
+    }
+    for r in rows {
+        println!(
+            "module {}: version {:#06x} serial {} limits [{:.4}, {:.4}] rad, {:.3} rad/s, {:.3} rad/s^2, config {:#010x}, state {}",
+            r.id,
+            r.version,
+            r.serial,
+            r.min_pos_rad,
+            r.max_pos_rad,
+            r.max_vel_rad_s,
+            r.max_acc_rad_s2,
+            r.config,
+            r.state
+        );
+    }
+}
+
+fn probe(ifname: &str, json: bool) -> ExitCode {
+    let model = match lwa3_model() {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("slp can probe: {e}");
+            return ExitCode::from(EXIT_FAULT);
+        }
+    };
+    let rows = if ifname == "emulated" {
+        let (mut arm, _clock) = match emulated_arm(&model, &JointVec::zeros(), 250.0) {
+            Ok(a) => a,
+            Err(e) => {
+                eprintln!("slp can probe: {e}");
+                return ExitCode::from(EXIT_FAULT);
+            }
+        };
+        probe_rows(&mut arm)
+    } else {
+        #[cfg(target_os = "linux")]
+        {
+            let mut arm = match socketcan_arm(&model, ifname, 250.0) {
+                Ok(a) => a,
+                Err(e) => {
+                    eprintln!("slp can probe: {e}");
+                    return ExitCode::from(EXIT_BAD_INPUT);
+                }
+            };
+            probe_rows(&mut arm)
+        }
+        #[cfg(not(target_os = "linux"))]
+        {
+            eprintln!("slp can probe: SocketCAN needs Linux");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    match rows {
+        Ok(r) => {
+            print_probe(&r, json);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("slp can probe: {e}");
+            ExitCode::from(EXIT_FAULT)
+        }
+    }
+}
+
+/// A bus wrapper that counts the bits of every frame sent and received and the wall time spent
+/// inside bus calls.
+pub struct MeteredBus<B: Bus> {
+    inner: B,
+    bits: u64,
+    frames: u64,
+    in_bus_ns: u64,
+}
+
+impl<B: Bus> MeteredBus<B> {
+    /// Wraps `inner`.
+    pub fn new(inner: B) -> Self {
+        Self {
+            inner,
+            bits: 0,
+            frames: 0,
+            in_bus_ns: 0,
+        }
+    }
+}
+
+impl<B: Bus> Bus for MeteredBus<B> {
+    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+        let t0 = MonotonicClock::read_ns();
+        let r = self.inner.send(frame);
+        if r.is_ok() {
+            self.bits += u64::from(frame.wire_bits());
+            self.frames += 1;
+        }
+        self.in_bus_ns += MonotonicClock::read_ns() - t0;
+        r
+    }
+
+    fn receive(&mut self, timeout_ns: u64) -> Result<Option<Frame>, BusError> {
+        let t0 = MonotonicClock::read_ns();
+        let r = self.inner.receive(timeout_ns);
+        if let Ok(Some(f)) = &r {
+            self.bits += u64::from(f.wire_bits());
+            self.frames += 1;
+        }
+        self.in_bus_ns += MonotonicClock::read_ns() - t0;
+        r
+    }
+
+    fn now_ns(&self) -> TimestampNs {
+        self.inner.now_ns()
+    }
+}
+
+/// The result of `slp can bench`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// `emulated` or the interface.
+    pub bus: String,
+    /// Streaming cycles run.
+    pub cycles: u64,
+    /// Cycles per second of wall time.
+    pub cycle_rate_hz: f64,
+    /// The rate the bus alone would allow: 1 / (mean bits per cycle / bit rate).
+    pub bus_limit_hz: f64,
+    /// Mean frames per cycle (commands, acks, broadcasts).
+    pub frames_per_cycle: f64,
+    /// Mean bits per cycle on the wire, stuffing included.
+    pub bits_per_cycle: f64,
+    /// Median per-cycle time of the driver outside bus calls, us.
+    pub driver_cpu_us_p50: f64,
+    /// 99th percentile of the same, us.
+    pub driver_cpu_us_p99: f64,
+    /// Median command-to-ack time, us.
+    pub ack_latency_us_p50: f64,
+    /// 99th percentile command-to-ack time, us.
+    pub ack_latency_us_p99: f64,
+    /// Wire time of the frames / elapsed wall time.
+    pub bus_load: f64,
+}
+
+fn percentile_us(sorted_ns: &[u64], p: f64) -> f64 {
+    if sorted_ns.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted_ns.len() as f64 * p).ceil() as usize).clamp(1, sorted_ns.len()) - 1;
+    sorted_ns[i] as f64 / 1e3
+}
+
+/// Streams `cycles` cycles on an active arm over a metered bus, as fast as it goes.
+///
+/// # Errors
+/// The driver's first error (the arm is halted then).
+pub fn bench_arm<B: Bus>(
+    arm: &mut Lwa3<MeteredBus<B>>,
+    cycles: u64,
+    bus_name: &str,
+) -> Result<BenchReport, Lwa3Error> {
+    let mut st = slp_hal::ArmState::default();
+    let mut cpu_ns = Vec::with_capacity(cycles as usize);
+    let mut ack_ns = Vec::with_capacity(cycles as usize * N_JOINTS);
+    let bits0 = arm.bus().bits;
+    let frames0 = arm.bus().frames;
+    let t_start = MonotonicClock::read_ns();
+    for k in 0..cycles {
+        // A slow sine on every joint, so the modules move.
+        let phase = k as f64 * 0.004;
+        let qd = JointVec::repeat(0.2 * (phase * std::f64::consts::TAU / 2.0).sin());
+        let in_bus0 = arm.bus().in_bus_ns;
+        let t0 = MonotonicClock::read_ns();
+        arm.read(&mut st)?;
+        arm.write(&ArmCommand::velocity(qd))?;
+        let wall = MonotonicClock::read_ns() - t0;
+        let in_bus = arm.bus().in_bus_ns - in_bus0;
+        cpu_ns.push(wall.saturating_sub(in_bus));
+        ack_ns.extend_from_slice(arm.ack_latencies_ns());
+    }
+    let elapsed_s = (MonotonicClock::read_ns() - t_start) as f64 * 1e-9;
+    let bits = (arm.bus().bits - bits0) as f64;
+    let frames = (arm.bus().frames - frames0) as f64;
+    cpu_ns.sort_unstable();
+    ack_ns.sort_unstable();
+    let bits_per_cycle = bits / cycles as f64;
+    let bus_s_per_cycle = bits_per_cycle / f64::from(BITRATE_BIT_S);
+    Ok(BenchReport {
+        bus: bus_name.to_string(),
+        cycles,
+        cycle_rate_hz: cycles as f64 / elapsed_s,
+        bus_limit_hz: 1.0 / bus_s_per_cycle,
+        frames_per_cycle: frames / cycles as f64,
+        bits_per_cycle,
+        driver_cpu_us_p50: percentile_us(&cpu_ns, 0.5),
+        driver_cpu_us_p99: percentile_us(&cpu_ns, 0.99),
+        ack_latency_us_p50: percentile_us(&ack_ns, 0.5),
+        ack_latency_us_p99: percentile_us(&ack_ns, 0.99),
+        bus_load: bits / f64::from(BITRATE_BIT_S) / elapsed_s,
+    })
+}
+
+fn bench_on<B: Bus>(bus: B, model: &RobotModel, cycles: u64, name: &str) -> ExitCode {
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    // As fast as the bus goes: the nominal rate only seeds the first step time.
+    cfg.control_rate_hz = 500.0;
+    let mut arm = match Lwa3::new(MeteredBus::new(bus), cfg) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("slp can bench: {e}");
+            return ExitCode::from(EXIT_FAULT);
+        }
+    };
+    let r = arm
+        .configure()
+        .and_then(|()| arm.activate())
+        .and_then(|()| bench_arm(&mut arm, cycles, name));
+    let _ = arm.deactivate();
+    match r {
+        Ok(rep) => {
+            println!("{}", serde_json::to_string(&rep).unwrap_or_default());
+            eprintln!(
+                "slp can bench ({name}): {:.0} Hz achieved, bus limit {:.0} Hz ({:.1} frames, {:.0} bits per cycle), driver CPU p50 {:.1} us, ack latency p99 {:.1} us, bus load {:.0} %",
+                rep.cycle_rate_hz,
+                rep.bus_limit_hz,
+                rep.frames_per_cycle,
+                rep.bits_per_cycle,
+                rep.driver_cpu_us_p50,
+                rep.ack_latency_us_p99,
+                rep.bus_load * 100.0
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("slp can bench: {e}");
+            ExitCode::from(EXIT_FAULT)
+        }
+    }
+}
+
+fn bench(ifname: Option<&str>, cycles: u64) -> ExitCode {
+    let model = match lwa3_model() {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("slp can bench: {e}");
+            return ExitCode::from(EXIT_FAULT);
+        }
+    };
+    match ifname {
+        None | Some("emulated") => {
+            // The emulator on the wall clock: wire times and the 100 us reply latency are
+            // waited for in real time.
+            let bus = EmulatedBus::new(
+                EmulatorConfig::lwa3(&model.limits, &JointVec::zeros()),
+                MonotonicClock,
+                EmulatedPacing::FreeRunning,
+            );
+            bench_on(bus, &model, cycles, "emulated")
+        }
+        Some(name) => {
+            #[cfg(target_os = "linux")]
+            {
+                match slp_hal::lwa3::socketcan::SocketCanBus::open(name) {
+                    Ok(bus) => bench_on(bus, &model, cycles, name),
+                    Err(e) => {
+                        eprintln!("slp can bench: CAN interface {name}: {e}");
+                        ExitCode::from(EXIT_BAD_INPUT)
+                    }
+                }
+            }
+            #[cfg(not(target_os = "linux"))]
+            {
+                eprintln!("slp can bench: SocketCAN needs Linux ({name})");
+                ExitCode::from(EXIT_BAD_INPUT)
+            }
+        }
+    }
+}

@@ -1,0 +1,61 @@
+//! `slp can` pieces: probe on the emulated bus lists seven modules; the bench's bus figures are
+//! computed from the frames actually on the wire (checked against the protocol's frame count and
+//! the stuffing bounds, not against wall-clock numbers).
+#![allow(clippy::unwrap_used)]
+
+use slp::cli_can::{MeteredBus, bench_arm, emulated_arm, lwa3_model};
+use slp_hal::lwa3::{EmulatedBus, EmulatedPacing, EmulatorConfig, Lwa3, Lwa3Config};
+use slp_hal::{Arm, JointVec, SimClock};
+
+#[test]
+fn probe_of_the_emulated_arm_lists_seven_modules_with_the_urdf_limits() {
+    let model = lwa3_model().unwrap();
+    let (mut arm, _clock) = emulated_arm(&model, &JointVec::zeros(), 250.0).unwrap();
+    arm.configure().unwrap();
+    for (i, p) in arm.probes().iter().enumerate() {
+        assert_eq!(usize::from(p.id), i + 1);
+        assert!((f64::from(p.max_pos_rad) - model.limits.pos_max_rad[i]).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn bench_counts_the_frames_and_bits_actually_sent() {
+    let model = lwa3_model().unwrap();
+    // On the simulated clock: the figures that depend on wire time are exact.
+    let bus = EmulatedBus::new(
+        EmulatorConfig::lwa3(&model.limits, &JointVec::zeros()),
+        SimClock::new(),
+        EmulatedPacing::FreeRunning,
+    );
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = 500.0;
+    let mut arm = Lwa3::new(MeteredBus::new(bus), cfg).unwrap();
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    let r = bench_arm(&mut arm, 200, "emulated").unwrap();
+    // Per cycle: 7 MoveVelExt (6 bytes) + 7 acks (8 bytes) + STARTMOVE (2 bytes), plus a
+    // WATCHDOG broadcast every 40 ms of the bus clock.
+    assert!(
+        r.frames_per_cycle > 15.0 && r.frames_per_cycle < 15.2,
+        "{r:?}"
+    );
+    let (min_bits, max_bits) = (
+        7.0 * (47.0 + 48.0) + 7.0 * (47.0 + 64.0) + 47.0 + 16.0,
+        7.0 * (47.0 + 48.0 + 20.0) + 7.0 * (47.0 + 64.0 + 24.0) + 2.0 * (47.0 + 16.0 + 12.0),
+    );
+    assert!(
+        r.bits_per_cycle >= min_bits && r.bits_per_cycle <= max_bits,
+        "{} bits per cycle",
+        r.bits_per_cycle
+    );
+    assert!((r.bus_limit_hz - 1e6 / r.bits_per_cycle).abs() < 1e-6);
+    // The ack latency on the bus clock: command wire time + 100 us + ack wire time, and for the
+    // first module of a cycle also the queue behind the previous cycle's broadcasts (sends do
+    // not wait for the wire).
+    assert!(r.ack_latency_us_p50 > 100.0 + 95.0 + 111.0 - 1.0, "{r:?}");
+    assert!(
+        r.ack_latency_us_p99 < 100.0 + 115.0 + 135.0 + 2.0 * 75.0 + 1.0,
+        "{r:?}"
+    );
+    assert_eq!(arm.cycles(), 200);
+}
