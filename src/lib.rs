@@ -3,5 +3,6 @@
 
 pub mod ipc;
 pub mod nodes;
+pub mod cli_can;
 pub mod cli_perceive;
 pub mod track;
