@@ -51,10 +51,10 @@ fn child() {
     }
     let _ = slp::ipc::shutdown::install_signal_handlers();
     match which.as_str() {
-        "planner" => {
-            let out = run_planner_node(&scenario(), &o).unwrap();
-            println!("CHILD-PLANNER {} {}", out.pushed_edge, out.done);
-        }
+        "planner" => match run_planner_node(&scenario(), &o) {
+            Ok(out) => println!("CHILD-PLANNER {} {}", out.pushed_edge, out.done),
+            Err(e) => println!("CHILD-PLANNER-ERR {e}"),
+        },
         "control" => {
             let (r, _) = run_sim_control(&scenario(), &o).unwrap();
             println!("CHILD-CONTROL {}", serde_json::to_string(&r).unwrap());
@@ -110,4 +110,245 @@ fn threads_give_the_result_of_track() {
     ));
     assert!(close(ran.time_scale, tracked.time_scale, 1e-9));
     assert!(close(ran.sim_time_s, tracked.sim_time_s, 0.0105));
+}
+
+fn child_output(child: Child) -> (bool, String) {
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+    )
+}
+
+fn control_report(stdout: &str) -> serde_json::Value {
+    let line = stdout
+        .lines()
+        .find_map(|l| l.split_once("CHILD-CONTROL ").map(|(_, r)| r))
+        .unwrap_or_else(|| panic!("no control report in {stdout:?}"));
+    serde_json::from_str(line).unwrap()
+}
+
+#[test]
+fn processes_give_the_result_of_track() {
+    let inst = instance("procs");
+    // The planner first: it waits for the control node.
+    let planner = spawn_child("planner", &inst, "stop");
+    let control = spawn_child("control", &inst, "stop");
+    let (ok_c, out_c) = child_output(control);
+    let (ok_p, out_p) = child_output(planner);
+    assert!(ok_c && ok_p, "control: {out_c}\nplanner: {out_p}");
+    let (tracked, _) = track(&scenario(), &TrackOptions::default()).unwrap();
+    assert!(out_p.contains(&format!("CHILD-PLANNER {} true", tracked.pushed_edge)));
+    let r = control_report(&out_c);
+    assert_eq!(r["trajectories_done"], 1);
+    assert!(r["fault"].is_null());
+    let f = |k: &str| r[k].as_f64().unwrap();
+    assert!((f("box_displacement_m") - tracked.box_displacement_m).abs() <= 1e-6);
+    assert!((f("max_tracking_error_m") - tracked.max_tracking_error_m).abs() <= 1e-6);
+    assert!((f("min_pusher_height_m") - tracked.min_pusher_height_m).abs() <= 1e-6);
+}
+
+/// A subscriber of the control status, as a test's eyes.
+struct Watch {
+    _node: iceoryx2::node::Node<slp::ipc::Svc>,
+    status: iceoryx2::port::subscriber::Subscriber<slp::ipc::Svc, ControlStatusMsg, ()>,
+    joints: iceoryx2::port::subscriber::Subscriber<slp::ipc::Svc, JointStateMsg, ()>,
+    commands: iceoryx2::port::publisher::Publisher<slp::ipc::Svc, ControlCommandMsg, ()>,
+    newest: ControlStatusMsg,
+    newest_joints: JointStateMsg,
+}
+
+impl Watch {
+    fn new(inst: &str) -> Self {
+        let names = Names::new(inst).unwrap();
+        let node = create_node(&names, "watch").unwrap();
+        let status = open_topic::<ControlStatusMsg>(&node, &names, TopicKind::ControlStatus)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let joints = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let commands = open_topic::<ControlCommandMsg>(&node, &names, TopicKind::ControlCommand)
+            .unwrap()
+            .publisher_builder()
+            .create()
+            .unwrap();
+        Self {
+            _node: node,
+            status,
+            joints,
+            commands,
+            newest: ControlStatusMsg::default(),
+            newest_joints: JointStateMsg::default(),
+        }
+    }
+
+    fn update(&mut self) {
+        while let Some(s) = self.status.receive().unwrap() {
+            self.newest = *s.payload();
+        }
+        while let Some(s) = self.joints.receive().unwrap() {
+            self.newest_joints = *s.payload();
+        }
+    }
+
+    fn wait_for(&mut self, what: &str, mut cond: impl FnMut(&ControlStatusMsg) -> bool) {
+        let start = Instant::now();
+        loop {
+            self.update();
+            if cond(&self.newest) {
+                return;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(120),
+                "timed out waiting for {what}; last status {:?}",
+                self.newest
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+fn kill(child: &Child, sig: i32) {
+    let pid = i32::try_from(child.id()).unwrap();
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(pid, sig) }, 0);
+}
+
+/// Regression guard for the safety case: the planner process is killed mid-trajectory
+/// (its subscribers vanish with it); the control loop keeps ticking, finishes the checked
+/// trajectory and holds position until told to stop.
+#[test]
+fn control_keeps_running_and_holds_when_the_planner_is_killed() {
+    let o = NodeOptions {
+        after: AfterTrajectory::Hold,
+        ..opts("killplanner")
+    };
+    let control_opts = o.clone();
+    let control = std::thread::spawn(move || run_sim_control(&scenario(), &control_opts));
+    let mut planner = spawn_child("planner", &o.instance, "hold");
+    let mut watch = Watch::new(&o.instance);
+    watch.wait_for("the push to start", |s| {
+        s.last_started_seq == 1 && s.control_mode() == ControlMode::Tracking
+    });
+    kill(&planner, libc::SIGKILL);
+    let _ = planner.wait();
+    let killed_at = watch.newest.tick;
+    assert!(
+        !watch.newest.is_done(1),
+        "killed after the trajectory ended"
+    );
+    watch.wait_for("the trajectory to finish", |s| s.is_done(1));
+    let done_at = watch.newest.tick;
+    // Keep watching for two seconds of loop time: still ticking, holding, no fault.
+    watch.wait_for("two more seconds of holding", |s| s.tick > done_at + 2_000);
+    assert_eq!(watch.newest.control_mode(), ControlMode::Holding);
+    assert_eq!(watch.newest.fault_kind, 0);
+    let speed = watch
+        .newest_joints
+        .qd_rad_s
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(speed < 1e-3, "the arm moves at {speed} rad/s while holding");
+    assert!(watch.newest.tick > killed_at);
+    assert!(
+        watch
+            .commands
+            .send_copy(ControlCommandMsg::new(1, ControlCommandKind::Stop))
+            .is_ok()
+    );
+    let (report, summary) = control.join().unwrap().unwrap();
+    assert!(summary.fault.is_none());
+    assert_eq!(report.trajectories_done, 1);
+    assert_eq!(summary.trajectories_rejected, 0);
+}
+
+#[test]
+fn a_killed_run_leaves_nothing_that_stops_the_next() {
+    let inst = instance("sigkill");
+    // A whole stack in one child process, killed mid-push.
+    let mut hog = spawn_child("control", &inst, "stop");
+    let mut planner = spawn_child("planner", &inst, "stop");
+    let mut watch = Watch::new(&inst);
+    watch.wait_for("the push to start", |s| s.last_started_seq == 1);
+    kill(&hog, libc::SIGKILL);
+    kill(&planner, libc::SIGKILL);
+    let _ = hog.wait();
+    let _ = planner.wait();
+    drop(watch);
+    let names = Names::new(&inst).unwrap();
+    // The killed nodes' shared memory is there until some node's start-up (this one, or any
+    // other test's, in parallel) removes it.
+    eprintln!(
+        "dead nodes of {inst} after the kill: {}",
+        slp::ipc::dead_nodes(&names).unwrap()
+    );
+    // The next run on the same services starts and finishes cleanly, and its start-up removes
+    // what the killed nodes left.
+    let (report, summary) = run_threads(&scenario(), &opts("sigkill")).unwrap();
+    assert_eq!(summary.trajectories_done, 1);
+    assert!(summary.fault.is_none());
+    assert!(report.box_displacement_m > 0.01);
+    assert_eq!(slp::ipc::dead_nodes(&names).unwrap(), 0);
+}
+
+#[test]
+fn sigterm_stops_the_nodes_and_the_arm() {
+    let inst = instance("sigterm");
+    let control = spawn_child("control", &inst, "hold");
+    let planner = spawn_child("planner", &inst, "hold");
+    let mut watch = Watch::new(&inst);
+    watch.wait_for("the push to start", |s| s.last_started_seq == 1);
+    kill(&control, libc::SIGTERM);
+    kill(&planner, libc::SIGTERM);
+    let (ok_c, out_c) = child_output(control);
+    let (_, out_p) = child_output(planner);
+    assert!(ok_c, "control did not end cleanly: {out_c}");
+    let r = control_report(&out_c);
+    assert!(r["fault"].is_null(), "{r}");
+    watch.wait_for("the final status", |s| {
+        s.control_mode() == ControlMode::Stopped
+    });
+    assert!(
+        out_p.contains("CHILD-PLANNER-ERR shut down while waiting for trajectory 1"),
+        "{out_p}"
+    );
+}
+
+#[test]
+fn missing_peers_are_reported_not_awaited_forever() {
+    let o = NodeOptions {
+        peer_timeout: Duration::from_millis(300),
+        ..opts("nopeer")
+    };
+    match run_planner_node(&scenario(), &o) {
+        Err(NodeError::Ipc(IpcError::PeerTimeout { what, .. })) => {
+            assert!(what.contains("joint_state"), "{what}");
+        }
+        other => panic!("expected a peer timeout, got {other:?}"),
+    }
+    let o = NodeOptions {
+        peer_timeout: Duration::from_millis(300),
+        ..opts("nopeer2")
+    };
+    match run_sim_control(&scenario(), &o) {
+        Err(NodeError::Ipc(IpcError::PeerTimeout { what, .. })) => {
+            assert!(what.contains("trajectory"), "{what}");
+        }
+        other => panic!("expected a peer timeout, got {:?}", other.map(|r| r.0)),
+    }
+    let stop = Shutdown::new();
+    stop.request();
+    let o = NodeOptions {
+        shutdown: stop,
+        ..opts("nopeer3")
+    };
+    assert!(matches!(
+        run_planner_node(&scenario(), &o),
+        Err(NodeError::Ipc(IpcError::ShutDown { .. }))
+    ));
 }

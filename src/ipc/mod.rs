@@ -281,6 +281,33 @@ pub fn create_node(names: &Names, role: &str) -> Result<Node<Svc>, IpcError> {
     Ok(node)
 }
 
+/// Nodes of this instance whose process died without cleaning up (their shared memory is still
+/// there until a node's start-up or [`Node::try_cleanup_dead_nodes`] removes it).
+///
+/// # Errors
+/// [`IpcError::Node`] when the node list cannot be read.
+pub fn dead_nodes(names: &Names) -> Result<usize, IpcError> {
+    use iceoryx2::node::{NodeState, NodeView};
+    let suffix = format!("-{}", names.instance());
+    let mut dead = 0;
+    Node::<Svc>::list(iceoryx2::config::Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state
+            && view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str().ends_with(&suffix))
+        {
+            dead += 1;
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        node: format!("(listing nodes of {})", names.instance()),
+        message: e.to_string(),
+    })?;
+    Ok(dead)
+}
+
 /// Opens (or creates) the publish-subscribe service of `topic` with its [`Qos`].
 ///
 /// # Errors

@@ -141,6 +141,7 @@ pub struct IpcStatus {
     status: Publisher<Svc, ControlStatusMsg, ()>,
     kin: Kinematics,
     last: ControlStatusMsg,
+    last_status: Option<RunnerStatus>,
     /// Send errors seen.
     pub send_errors: u64,
 }
@@ -190,6 +191,7 @@ impl IpcStatus {
             status: publisher(node, names, TopicKind::ControlStatus)?,
             kin,
             last: ControlStatusMsg::default(),
+            last_status: None,
             send_errors: 0,
         })
     }
@@ -198,6 +200,20 @@ impl IpcStatus {
     #[must_use]
     pub fn last(&self) -> &ControlStatusMsg {
         &self.last
+    }
+
+    /// Publishes the last status again, without its event. A late subscriber receives a
+    /// topic's history only when the publisher next updates its connections, which it does when
+    /// it sends: while the loop is not ticking (lockstep, waiting for the first trajectory) a
+    /// periodic heartbeat is what lets a peer that starts later see the arm.
+    pub fn heartbeat(&mut self) -> bool {
+        match self.last_status {
+            Some(mut s) => {
+                s.event = None;
+                self.publish(&s)
+            }
+            None => false,
+        }
     }
 
     /// Publishes the final status: the loop has ended in `mode` (stopped or faulted).
@@ -212,6 +228,7 @@ impl IpcStatus {
 impl StatusSink for IpcStatus {
     fn publish(&mut self, s: &RunnerStatus) -> bool {
         self.last.update(s);
+        self.last_status = Some(*s);
         let mut tool =
             ToolPoseMsg::from_pose(s.state.stamp_ns, &self.kin.pusher_pose(&s.state.q_rad));
         let r = s.output.reference_m;
@@ -276,6 +293,11 @@ impl StatusRelay {
                 Err(TryRecvError::Disconnected) => return false,
             }
         }
+    }
+
+    /// Publishes the last status again, without its event ([`IpcStatus::heartbeat`]).
+    pub fn heartbeat(&mut self) -> bool {
+        self.out.heartbeat()
     }
 
     /// Publishes `status` directly (for the state before the loop starts).

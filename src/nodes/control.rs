@@ -32,6 +32,8 @@ use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_
 
 /// How often the io thread wakes.
 const IO_POLL: Duration = Duration::from_millis(1);
+/// Republish the last status after this long without one (see [`IpcStatus::heartbeat`]).
+const HEARTBEAT: Duration = Duration::from_millis(50);
 /// How often it looks for dead peers.
 const PEER_CHECK: Duration = Duration::from_millis(250);
 /// Room for statuses between the control thread and the io thread (seconds at 1 kHz; the io
@@ -172,8 +174,19 @@ impl Io {
     fn run(mut self) -> (IpcStatus, IoTotals) {
         let mut last_peer_check = Instant::now();
         let mut planner_seen = false;
+        let mut last_publish = Instant::now();
         loop {
-            let alive = self.relay.drain_with(|s| self.latest = s.state);
+            let mut relayed = false;
+            let alive = self.relay.drain_with(|s| {
+                self.latest = s.state;
+                relayed = true;
+            });
+            if relayed {
+                last_publish = Instant::now();
+            } else if last_publish.elapsed() >= HEARTBEAT {
+                let _ = self.relay.heartbeat();
+                last_publish = Instant::now();
+            }
             self.handle_trajectories();
             if last_peer_check.elapsed() >= PEER_CHECK {
                 last_peer_check = Instant::now();
