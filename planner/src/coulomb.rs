@@ -178,6 +178,26 @@ impl CoulombPatch {
         })
     }
 
+    /// Equal weights on the given body points, e.g. `slp_sim::Sim::support_points_body(i)`.
+    ///
+    /// # Errors
+    /// As [`CoulombPatch::from_points`].
+    pub fn equal_points(
+        points_m: &[[f64; 2]],
+        mu: f64,
+        normal_load_n: f64,
+    ) -> Result<Self, PlannerError> {
+        let pts: Vec<SupportPoint> = points_m
+            .iter()
+            .map(|p| SupportPoint {
+                x_m: p[0],
+                y_m: p[1],
+                weight: 1.0,
+            })
+            .collect();
+        Self::from_points(&pts, mu, normal_load_n)
+    }
+
     /// The simulator's layout: the centres of `n x n` equal cells of the footprint, equal weights
     /// (`slp_sim`'s support grid; `n = 4` by default).
     ///
@@ -871,6 +891,24 @@ mod tests {
         let p = [0.1 * (0.5 / 4.0 - 0.5), 0.06 * (0.5 / 4.0 - 0.5)];
         let f = g4.friction(&Twist::new(p[1], -p[0], 1.0)).unwrap();
         assert!(f.m_nm.is_finite() && f.m_nm < 0.0);
+    }
+
+    #[test]
+    fn equal_points_is_the_grid_for_the_sims_layout() {
+        // The simulator's support_points_body for a 0.1 x 0.06 box with the default grid.
+        let mut pts = Vec::new();
+        for i in 0..4 {
+            for j in 0..4 {
+                pts.push([
+                    0.1 * ((i as f64 + 0.5) / 4.0 - 0.5),
+                    0.06 * ((j as f64 + 0.5) / 4.0 - 0.5),
+                ]);
+            }
+        }
+        let a = CoulombPatch::equal_points(&pts, 0.3, 2.0).unwrap();
+        let b = CoulombPatch::grid(0.1, 0.06, 4, 0.3, 2.0).unwrap();
+        let tw = Twist::new(0.003, -0.01, 0.4);
+        assert_eq!(a.friction(&tw).unwrap(), b.friction(&tw).unwrap());
     }
 
     #[test]

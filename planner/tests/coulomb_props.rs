@@ -150,3 +150,42 @@ fn sliding_straight_push_keeps_contact() {
     assert!(qb[0] < 0.02 - 1e-3, "{qb:?}");
     assert!(slide.contact_time_s > 4.99);
 }
+
+proptest! {
+    /// Any push, degenerate or not, gives an error or a finite outcome: never NaN.
+    #[test]
+    fn any_push_is_an_error_or_finite(
+        l in prop_oneof![Just(0.0), Just(f64::NAN), -0.1f64..0.3],
+        w in 0.0f64..0.3,
+        theta in -10.0f64..10.0,
+        edge in 0usize..4,
+        offset in prop_oneof![Just(f64::INFINITY), -0.2f64..0.2],
+        speed in prop_oneof![Just(0.0), -0.01f64..0.05],
+        dur in prop_oneof![Just(0.0), Just(f64::NAN), 0.0f64..20.0],
+        straight in proptest::bool::ANY,
+        vx in -0.05f64..0.05, vy in -0.05f64..0.05, mu_p in 0.0f64..2.0,
+    ) {
+        let push = Push {
+            start: PlanarPose::new(0.1, -0.2, theta),
+            size: BoxSize::new(l, w),
+            edge: Edge::ALL[edge],
+            offset_m: offset,
+            motion: if straight {
+                PusherMotion::WorldStraight { velocity_m_s: [vx, vy], mu_pusher: mu_p }
+            } else {
+                PusherMotion::BodyNormal { speed_m_s: speed }
+            },
+            duration_s: dur,
+            pusher_radius_m: 0.01,
+        };
+        let viscous = slp_planner::Viscous::new(2.0, 2.0 * 0.03f64.powi(2)).unwrap();
+        if let Ok(out) = simulate(&viscous, &push) {
+            prop_assert!(out.pose.is_finite() && out.mean_force_n.is_finite());
+        }
+        if let Ok(patch) = CoulombPatch::uniform(l, w, 0.5, 1.0)
+            && let Ok(out) = simulate(&patch, &push)
+        {
+            prop_assert!(out.pose.is_finite() && out.mean_force_n.is_finite());
+        }
+    }
+}
