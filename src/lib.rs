@@ -1,6 +1,7 @@
 //! The slp application: the CLI's commands as library functions, so the integration tests in
 //! `tests/` drive exactly what the binary runs.
 
+pub mod cli_bench;
 pub mod ipc;
 pub mod nodes;
 pub mod cli_can;

@@ -1,0 +1,881 @@
+//! `slp bench ipc`: round-trip (ping-pong) latency of slp's real message types through iceoryx2
+//! between two threads and between two processes, and through crossbeam-channel between two
+//! threads; busy-polling and event-driven (iceoryx2 WaitSet on a Listener, or a blocking
+//! `recv`) variants; p50, p90, p99, p99.9 and max of N round trips.
+//!
+//! Spinning: the busy variants spin on both sides, but only inside the measured loop of the
+//! benchmark itself. On a two-core machine two spinning threads take both cores, so these
+//! figures are the floor of the transport, not a design to copy: the nodes never spin (the
+//! control thread's deadline wait is the only spin in the stack).
+//!
+//! The second process is `slp bench ipc-peer` (hidden), re-invoked from the running executable.
+
+use std::fmt::Debug;
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::Duration;
+
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{
+    CallbackProgression, NodeBuilder, NodeName, PortFactory, ServiceName, SignalHandlingMode,
+    SynchronousMultiplexing, WaitSetBuilder, ZeroCopySend, ipc, ipc_threadsafe,
+};
+use iceoryx2::service::Service;
+use serde::Serialize;
+use slp_control::Trajectory;
+use slp_hal::{CartesianWaypoint, MonotonicClock};
+
+use crate::ipc::messages::{AfterTrajectory, JointStateMsg, TrajectoryMsg};
+use crate::ipc::{Names, quiet_iceoryx2_logs};
+
+/// `slp bench ...`.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum BenchCommand {
+    /// Round-trip latency of slp's messages through iceoryx2 (threads, processes) and crossbeam.
+    Ipc(IpcArgs),
+    /// The echo side of `slp bench ipc` in another process (started by it).
+    #[command(hide = true)]
+    IpcPeer(PeerArgs),
+}
+
+/// `slp bench ipc`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct IpcArgs {
+    /// Round trips measured per case.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub samples: u64,
+    /// Round trips before measuring, per case.
+    #[arg(long, default_value_t = 1_000)]
+    pub warmup: u64,
+    /// Print one JSON object on stdout and nothing else.
+    #[arg(long)]
+    pub json: bool,
+    /// Run only the cases whose name contains this text.
+    #[arg(long)]
+    pub only: Option<String>,
+}
+
+/// How the echo side waits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Wait {
+    /// Poll in a loop.
+    Busy,
+    /// Sleep on an iceoryx2 WaitSet (or a blocking `recv` for crossbeam).
+    Event,
+}
+
+/// Which message type travels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PayloadKind {
+    /// [`JointStateMsg`].
+    JointState,
+    /// [`TrajectoryMsg`] with 64 waypoints.
+    Trajectory,
+}
+
+/// `slp bench ipc-peer`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PeerArgs {
+    /// The services' root: slp/<instance>/bench/...
+    #[arg(long)]
+    pub instance: String,
+    /// How to wait.
+    #[arg(long, value_enum)]
+    pub wait: Wait,
+    /// The message.
+    #[arg(long, value_enum)]
+    pub payload: PayloadKind,
+}
+
+/// Why a benchmark failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum BenchError {
+    /// iceoryx2 refused something.
+    #[error("iceoryx2: {what}: {message}")]
+    Iceoryx2 {
+        /// What was being done.
+        what: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// The peer (thread or process) failed or did not appear.
+    #[error("peer: {message}")]
+    Peer {
+        /// What happened.
+        message: String,
+    },
+}
+
+fn iox<E: Debug>(what: &str) -> impl FnOnce(E) -> BenchError + '_ {
+    move |e| BenchError::Iceoryx2 {
+        what: what.to_owned(),
+        message: format!("{e:?}"),
+    }
+}
+
+/// A message the benchmark can number.
+trait Numbered: Copy + Debug + ZeroCopySend + Send + 'static {
+    fn make() -> Self;
+    fn seq(&self) -> u64;
+    fn set_seq(&mut self, seq: u64);
+}
+
+impl Numbered for JointStateMsg {
+    fn make() -> Self {
+        let mut m = Self::default();
+        for (i, q) in m.q_rad.iter_mut().enumerate() {
+            *q = 0.1 * i as f64;
+        }
+        m
+    }
+    fn seq(&self) -> u64 {
+        self.tick
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.tick = seq;
+    }
+}
+
+impl Numbered for TrajectoryMsg {
+    fn make() -> Self {
+        let wps: Vec<CartesianWaypoint> = (0..slp_control::interpolator::MAX_WAYPOINTS)
+            .map(|i| CartesianWaypoint {
+                x_m: 0.4,
+                y_m: 0.001 * i as f64,
+                z_m: 0.1,
+                yaw_rad: 0.0,
+                t_s: 0.1 * i as f64,
+            })
+            .collect();
+        match Trajectory::new(0, &wps) {
+            Ok(t) => Self::from_trajectory(&t, AfterTrajectory::Hold),
+            Err(_) => Self::default(),
+        }
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn set_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+}
+
+const STOP: u64 = u64::MAX;
+
+/// One side's iceoryx2 ports.
+struct Ends<S: Service, T: Numbered> {
+    _node: Node<S>,
+    tx: Publisher<S, T, ()>,
+    rx: Subscriber<S, T, ()>,
+    notifier: Notifier<S>,
+    listener: Listener<S>,
+}
+
+fn service_name(instance: &str, tag: &str, dir: &str) -> Result<ServiceName, BenchError> {
+    ServiceName::new(&format!("slp/{instance}/bench/{tag}/{dir}")).map_err(iox("service name"))
+}
+
+/// Opens the ping and pong services; `echo` swaps the directions.
+fn ends<S: Service, T: Numbered>(
+    instance: &str,
+    tag: &str,
+    echo: bool,
+) -> Result<Ends<S, T>, BenchError> {
+    quiet_iceoryx2_logs();
+    let node = NodeBuilder::new()
+        .name(
+            &NodeName::new(if echo {
+                "slp-bench-echo"
+            } else {
+                "slp-bench-ping"
+            })
+            .map_err(iox("node name"))?,
+        )
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<S>()
+        .map_err(iox("node"))?;
+    let open = |dir: &str| -> Result<_, BenchError> {
+        node.service_builder(&service_name(instance, tag, dir)?)
+            .publish_subscribe::<T>()
+            .history_size(0)
+            .subscriber_max_buffer_size(1)
+            .enable_safe_overflow(true)
+            .max_publishers(1)
+            .max_subscribers(1)
+            .open_or_create()
+            .map_err(iox("service"))
+    };
+    let open_event = |dir: &str| -> Result<_, BenchError> {
+        node.service_builder(&service_name(instance, tag, dir)?)
+            .event()
+            .open_or_create()
+            .map_err(iox("event service"))
+    };
+    let (out, inp) = if echo {
+        ("pong", "ping")
+    } else {
+        ("ping", "pong")
+    };
+    let tx = open(out)?
+        .publisher_builder()
+        .create()
+        .map_err(iox("publisher"))?;
+    let rx = open(inp)?
+        .subscriber_builder()
+        .create()
+        .map_err(iox("subscriber"))?;
+    let notifier = open_event(out)?
+        .notifier_builder()
+        .create()
+        .map_err(iox("notifier"))?;
+    let listener = open_event(inp)?
+        .listener_builder()
+        .create()
+        .map_err(iox("listener"))?;
+    Ok(Ends {
+        _node: node,
+        tx,
+        rx,
+        notifier,
+        listener,
+    })
+}
+
+impl<S: Service, T: Numbered> Ends<S, T>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    fn send(&self, m: T, wait: Wait) -> Result<(), BenchError> {
+        let sample = self.tx.loan_uninit().map_err(iox("loan"))?;
+        sample.write_payload(m).send().map_err(iox("send"))?;
+        if wait == Wait::Event {
+            self.notifier.notify().map_err(iox("notify"))?;
+        }
+        Ok(())
+    }
+
+    /// Waits for the next message (busy: polls; event: sleeps on a WaitSet).
+    fn receive(&self, wait: Wait) -> Result<T, BenchError> {
+        match wait {
+            Wait::Busy => loop {
+                if let Some(s) = self.rx.receive().map_err(iox("receive"))? {
+                    return Ok(*s.payload());
+                }
+                std::hint::spin_loop();
+            },
+            Wait::Event => {
+                let ws = WaitSetBuilder::new()
+                    .signal_handling_mode(SignalHandlingMode::Disabled)
+                    .create::<S>()
+                    .map_err(iox("waitset"))?;
+                let _guard = ws
+                    .attach_notification(&self.listener)
+                    .map_err(iox("attach"))?;
+                loop {
+                    if let Some(s) = self.rx.receive().map_err(iox("receive"))? {
+                        let _ = self.listener.try_wait(|_| {});
+                        return Ok(*s.payload());
+                    }
+                    ws.wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Stop,
+                        Duration::from_secs(5),
+                    )
+                    .map_err(iox("wait"))?;
+                    let _ = self.listener.try_wait(|_| {});
+                }
+            }
+        }
+    }
+}
+
+/// The echo loop: answers every ping until the stop message.
+fn echo<S: Service, T: Numbered>(e: &Ends<S, T>, wait: Wait) -> Result<(), BenchError>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    loop {
+        let m = e.receive(wait)?;
+        if m.seq() == STOP {
+            return Ok(());
+        }
+        e.send(m, wait)?;
+    }
+}
+
+/// The ping loop: `warmup + samples` round trips, the last `samples` timed (ns).
+fn ping<S: Service, T: Numbered>(
+    e: &Ends<S, T>,
+    wait: Wait,
+    warmup: u64,
+    samples: u64,
+) -> Result<Vec<u64>, BenchError>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let mut out = Vec::with_capacity(usize::try_from(samples).unwrap_or(0));
+    let mut m = T::make();
+    for i in 0..warmup + samples {
+        m.set_seq(i);
+        let t0 = MonotonicClock::read_ns();
+        e.send(m, wait)?;
+        loop {
+            let back = e.receive(wait)?;
+            if back.seq() == i {
+                break;
+            }
+        }
+        let dt = MonotonicClock::read_ns().saturating_sub(t0);
+        if i >= warmup {
+            out.push(dt);
+        }
+    }
+    m.set_seq(STOP);
+    e.send(m, wait)?;
+    Ok(out)
+}
+
+fn iceoryx2_threads<S: Service, T: Numbered>(
+    instance: &str,
+    tag: &str,
+    wait: Wait,
+    a: &IpcArgs,
+) -> Result<Vec<u64>, BenchError>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), BenchError>>();
+    let inst = instance.to_owned();
+    let tag2 = tag.to_owned();
+    let echo_thread = std::thread::Builder::new()
+        .name("slp-bench-echo".into())
+        .spawn(move || -> Result<(), BenchError> {
+            let e = match ends::<S, T>(&inst, &tag2, true) {
+                Ok(e) => e,
+                Err(err) => {
+                    let _ = ready_tx.send(Err(err.clone()));
+                    return Err(err);
+                }
+            };
+            let _ = ready_tx.send(Ok(()));
+            echo(&e, wait)
+        })
+        .map_err(|e| BenchError::Peer {
+            message: e.to_string(),
+        })?;
+    let peer_err = |m: String| BenchError::Peer { message: m };
+    ready_rx
+        .recv_timeout(Duration::from_secs(10))
+        .map_err(|e| peer_err(e.to_string()))??;
+    let e = ends::<S, T>(instance, tag, false)?;
+    let r = ping(&e, wait, a.warmup, a.samples);
+    let joined = echo_thread
+        .join()
+        .map_err(|_| peer_err("echo thread panicked".into()))?;
+    let r = r?;
+    joined?;
+    Ok(r)
+}
+
+/// How the second process is started.
+#[derive(Debug, Clone)]
+pub struct PeerLauncher {
+    /// The executable.
+    pub program: PathBuf,
+    /// Arguments before the peer's own (`--instance ... --wait ... --payload ...`).
+    pub args: Vec<String>,
+    /// Append the peer's own arguments; without, the peer reads them from the environment
+    /// variable `SLP_BENCH_PEER` ("<instance> <wait> <payload>"), which is always set.
+    pub append_peer_args: bool,
+}
+
+impl PeerLauncher {
+    /// This executable with `bench ipc-peer`.
+    ///
+    /// # Errors
+    /// When the running executable's path is unknown.
+    pub fn this_executable() -> Result<Self, BenchError> {
+        Ok(Self {
+            program: std::env::current_exe().map_err(|e| BenchError::Peer {
+                message: format!("cannot find this executable: {e}"),
+            })?,
+            args: vec!["bench".into(), "ipc-peer".into()],
+            append_peer_args: true,
+        })
+    }
+
+    fn spawn(&self, instance: &str, wait: Wait, payload: PayloadKind) -> Result<Child, BenchError> {
+        let w = match wait {
+            Wait::Busy => "busy",
+            Wait::Event => "event",
+        };
+        let p = match payload {
+            PayloadKind::JointState => "joint-state",
+            PayloadKind::Trajectory => "trajectory",
+        };
+        let mut cmd = Command::new(&self.program);
+        cmd.args(&self.args);
+        if self.append_peer_args {
+            cmd.args(["--instance", instance, "--wait", w, "--payload", p]);
+        }
+        cmd.env("SLP_BENCH_PEER", format!("{instance} {w} {p}"))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| BenchError::Peer {
+                message: format!("cannot start {}: {e}", self.program.display()),
+            })
+    }
+}
+
+/// The peer's arguments from `SLP_BENCH_PEER` ("<instance> <wait> <payload>"), if set.
+#[must_use]
+pub fn peer_args_from_env() -> Option<PeerArgs> {
+    let v = std::env::var("SLP_BENCH_PEER").ok()?;
+    let mut it = v.split_whitespace();
+    let instance = it.next()?.to_owned();
+    let wait = match it.next()? {
+        "busy" => Wait::Busy,
+        "event" => Wait::Event,
+        _ => return None,
+    };
+    let payload = match it.next()? {
+        "joint-state" => PayloadKind::JointState,
+        "trajectory" => PayloadKind::Trajectory,
+        _ => return None,
+    };
+    Some(PeerArgs {
+        instance,
+        wait,
+        payload,
+    })
+}
+
+/// The echo side in this process (what `slp bench ipc-peer` runs).
+///
+/// # Errors
+/// [`BenchError`].
+pub fn run_peer(p: &PeerArgs) -> Result<(), BenchError> {
+    let tag = tag_of(p.payload, p.wait, true);
+    match p.payload {
+        PayloadKind::JointState => echo(
+            &ends::<ipc_threadsafe::Service, JointStateMsg>(&p.instance, &tag, true)?,
+            p.wait,
+        ),
+        PayloadKind::Trajectory => echo(
+            &ends::<ipc_threadsafe::Service, TrajectoryMsg>(&p.instance, &tag, true)?,
+            p.wait,
+        ),
+    }
+}
+
+fn tag_of(payload: PayloadKind, wait: Wait, process: bool) -> String {
+    format!(
+        "{}-{}-{}",
+        if process { "proc" } else { "thread" },
+        match payload {
+            PayloadKind::JointState => "js",
+            PayloadKind::Trajectory => "traj",
+        },
+        match wait {
+            Wait::Busy => "busy",
+            Wait::Event => "event",
+        }
+    )
+}
+
+fn iceoryx2_processes<T: Numbered>(
+    instance: &str,
+    payload: PayloadKind,
+    wait: Wait,
+    a: &IpcArgs,
+    launcher: &PeerLauncher,
+) -> Result<Vec<u64>, BenchError> {
+    let tag = tag_of(payload, wait, true);
+    let e = ends::<ipc_threadsafe::Service, T>(instance, &tag, false)?;
+    let mut child = launcher.spawn(instance, wait, payload)?;
+    // The peer is ready when its subscriber, publisher and listener are there.
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc_threadsafe::Service>()
+        .map_err(iox("node"))?;
+    let ping_svc = node
+        .service_builder(&service_name(instance, &tag, "ping")?)
+        .publish_subscribe::<T>()
+        .open()
+        .map_err(iox("open ping"))?;
+    let ping_ev = node
+        .service_builder(&service_name(instance, &tag, "ping")?)
+        .event()
+        .open()
+        .map_err(iox("open ping event"))?;
+    let start = std::time::Instant::now();
+    while ping_svc.dynamic_config().number_of_subscribers() < 1
+        || ping_ev.dynamic_config().number_of_listeners() < 1
+    {
+        if let Ok(Some(status)) = child.try_wait() {
+            return Err(BenchError::Peer {
+                message: format!("the peer process exited early ({status})"),
+            });
+        }
+        if start.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            return Err(BenchError::Peer {
+                message: "the peer process did not connect within 20 s".into(),
+            });
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // The pong publisher may come a moment after the ping subscriber.
+    std::thread::sleep(Duration::from_millis(20));
+    let r = ping(&e, wait, a.warmup, a.samples);
+    if r.is_err() {
+        let _ = child.kill();
+    }
+    let status = child.wait().map_err(|e| BenchError::Peer {
+        message: e.to_string(),
+    })?;
+    let r = r?;
+    if !status.success() {
+        return Err(BenchError::Peer {
+            message: format!("the peer process failed ({status})"),
+        });
+    }
+    Ok(r)
+}
+
+fn crossbeam_threads<T: Numbered>(wait: Wait, a: &IpcArgs) -> Result<Vec<u64>, BenchError> {
+    let (ping_tx, ping_rx) = crossbeam_channel::bounded::<T>(1);
+    let (pong_tx, pong_rx) = crossbeam_channel::bounded::<T>(1);
+    let recv = move |rx: &crossbeam_channel::Receiver<T>| -> Option<T> {
+        match wait {
+            Wait::Busy => loop {
+                match rx.try_recv() {
+                    Ok(m) => return Some(m),
+                    Err(crossbeam_channel::TryRecvError::Empty) => std::hint::spin_loop(),
+                    Err(crossbeam_channel::TryRecvError::Disconnected) => return None,
+                }
+            },
+            Wait::Event => rx.recv().ok(),
+        }
+    };
+    let echo_thread = std::thread::Builder::new()
+        .name("slp-bench-echo".into())
+        .spawn(move || {
+            while let Some(m) = recv(&ping_rx) {
+                if m.seq() == STOP || pong_tx.send(m).is_err() {
+                    return;
+                }
+            }
+        })
+        .map_err(|e| BenchError::Peer {
+            message: e.to_string(),
+        })?;
+    let mut out = Vec::with_capacity(usize::try_from(a.samples).unwrap_or(0));
+    let mut m = T::make();
+    let lost = || BenchError::Peer {
+        message: "the echo thread ended".into(),
+    };
+    for i in 0..a.warmup + a.samples {
+        m.set_seq(i);
+        let t0 = MonotonicClock::read_ns();
+        ping_tx.send(m).map_err(|_| lost())?;
+        let back = recv(&pong_rx).ok_or_else(lost)?;
+        let dt = MonotonicClock::read_ns().saturating_sub(t0);
+        if back.seq() != i {
+            return Err(lost());
+        }
+        if i >= a.warmup {
+            out.push(dt);
+        }
+    }
+    m.set_seq(STOP);
+    let _ = ping_tx.send(m);
+    echo_thread.join().map_err(|_| lost())?;
+    Ok(out)
+}
+
+/// One case's figures, microseconds.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseReport {
+    /// Case name.
+    pub name: String,
+    /// "iceoryx2" or "crossbeam".
+    pub transport: &'static str,
+    /// iceoryx2 service flavour ("ipc_threadsafe" is what the slp nodes use).
+    pub flavour: &'static str,
+    /// "threads" or "processes".
+    pub between: &'static str,
+    /// Busy-polling or event-driven.
+    pub wait: Wait,
+    /// The message.
+    pub payload: PayloadKind,
+    /// Its size, bytes.
+    pub payload_bytes: usize,
+    /// Round trips measured.
+    pub samples: usize,
+    /// Smallest, us.
+    pub min_us: f64,
+    /// Mean, us.
+    pub mean_us: f64,
+    /// Median, us.
+    pub p50_us: f64,
+    /// 90th percentile, us.
+    pub p90_us: f64,
+    /// 99th percentile, us.
+    pub p99_us: f64,
+    /// 99.9th percentile, us.
+    pub p999_us: f64,
+    /// Largest, us.
+    pub max_us: f64,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, Serialize)]
+pub struct IpcReport {
+    /// Round trips per case.
+    pub samples: u64,
+    /// Warm-up round trips per case.
+    pub warmup: u64,
+    /// CPUs online.
+    pub cpus: usize,
+    /// What spins where.
+    pub note: &'static str,
+    /// The cases.
+    pub cases: Vec<CaseReport>,
+}
+
+fn summarise(
+    name: String,
+    transport: &'static str,
+    flavour: &'static str,
+    between: &'static str,
+    wait: Wait,
+    payload: PayloadKind,
+    mut ns: Vec<u64>,
+) -> CaseReport {
+    ns.sort_unstable();
+    let n = ns.len();
+    let q = |p: f64| -> f64 {
+        if n == 0 {
+            return 0.0;
+        }
+        let i = ((n as f64 * p).ceil() as usize).clamp(1, n) - 1;
+        ns[i] as f64 / 1e3
+    };
+    CaseReport {
+        name,
+        transport,
+        flavour,
+        between,
+        wait,
+        payload,
+        payload_bytes: match payload {
+            PayloadKind::JointState => size_of::<JointStateMsg>(),
+            PayloadKind::Trajectory => size_of::<TrajectoryMsg>(),
+        },
+        samples: n,
+        min_us: ns.first().map_or(0.0, |v| *v as f64 / 1e3),
+        mean_us: if n == 0 {
+            0.0
+        } else {
+            ns.iter().map(|v| *v as f64).sum::<f64>() / n as f64 / 1e3
+        },
+        p50_us: q(0.5),
+        p90_us: q(0.9),
+        p99_us: q(0.99),
+        p999_us: q(0.999),
+        max_us: ns.last().map_or(0.0, |v| *v as f64 / 1e3),
+    }
+}
+
+/// Runs every case (or those matching `--only`), the second process started by `launcher`.
+///
+/// # Errors
+/// [`BenchError`] from the first case that fails.
+pub fn run_ipc(a: &IpcArgs, launcher: &PeerLauncher) -> Result<IpcReport, BenchError> {
+    quiet_iceoryx2_logs();
+    let instance = format!("bench{}", std::process::id());
+    Names::new(&instance).map_err(|e| BenchError::Peer {
+        message: e.to_string(),
+    })?;
+    type Ts = ipc_threadsafe::Service;
+    type St = ipc::Service;
+    use PayloadKind::{JointState as Js, Trajectory as Tr};
+    use Wait::{Busy, Event};
+    type Runner<'a> = Box<dyn Fn() -> Result<Vec<u64>, BenchError> + 'a>;
+    let i = instance.as_str();
+    let cases: Vec<(
+        String,
+        &'static str,
+        &'static str,
+        &'static str,
+        Wait,
+        PayloadKind,
+        Runner<'_>,
+    )> = vec![
+        (
+            "iceoryx2 threads busy joint_state".into(),
+            "iceoryx2",
+            "ipc_threadsafe",
+            "threads",
+            Busy,
+            Js,
+            Box::new(move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-busy", Busy, a)),
+        ),
+        (
+            "iceoryx2 threads busy trajectory".into(),
+            "iceoryx2",
+            "ipc_threadsafe",
+            "threads",
+            Busy,
+            Tr,
+            Box::new(move || iceoryx2_threads::<Ts, TrajectoryMsg>(i, "t-ts-traj-busy", Busy, a)),
+        ),
+        (
+            "iceoryx2(ipc) threads busy joint_state".into(),
+            "iceoryx2",
+            "ipc",
+            "threads",
+            Busy,
+            Js,
+            Box::new(move || iceoryx2_threads::<St, JointStateMsg>(i, "t-st-js-busy", Busy, a)),
+        ),
+        (
+            "iceoryx2 threads event joint_state".into(),
+            "iceoryx2",
+            "ipc_threadsafe",
+            "threads",
+            Event,
+            Js,
+            Box::new(move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-event", Event, a)),
+        ),
+        (
+            "iceoryx2 processes busy joint_state".into(),
+            "iceoryx2",
+            "ipc_threadsafe",
+            "processes",
+            Busy,
+            Js,
+            Box::new(move || iceoryx2_processes::<JointStateMsg>(i, Js, Busy, a, launcher)),
+        ),
+        (
+            "iceoryx2 processes busy trajectory".into(),
+            "iceoryx2",
+            "ipc_threadsafe",
+            "processes",
+            Busy,
+            Tr,
+            Box::new(move || iceoryx2_processes::<TrajectoryMsg>(i, Tr, Busy, a, launcher)),
+        ),
+        (
+            "iceoryx2 processes event joint_state".into(),
+            "iceoryx2",
+            "ipc_threadsafe",
+            "processes",
+            Event,
+            Js,
+            Box::new(move || iceoryx2_processes::<JointStateMsg>(i, Js, Event, a, launcher)),
+        ),
+        (
+            "crossbeam threads busy joint_state".into(),
+            "crossbeam",
+            "-",
+            "threads",
+            Busy,
+            Js,
+            Box::new(move || crossbeam_threads::<JointStateMsg>(Busy, a)),
+        ),
+        (
+            "crossbeam threads event joint_state".into(),
+            "crossbeam",
+            "-",
+            "threads",
+            Event,
+            Js,
+            Box::new(move || crossbeam_threads::<JointStateMsg>(Event, a)),
+        ),
+    ];
+    let mut out = Vec::new();
+    for (name, transport, flavour, between, wait, payload, run) in cases {
+        if a.only.as_deref().is_some_and(|f| !name.contains(f)) {
+            continue;
+        }
+        if !a.json {
+            eprintln!("slp bench ipc: {name} ...");
+        }
+        let ns = run()?;
+        out.push(summarise(
+            name, transport, flavour, between, wait, payload, ns,
+        ));
+    }
+    Ok(IpcReport {
+        samples: a.samples,
+        warmup: a.warmup,
+        cpus: std::thread::available_parallelism().map_or(1, usize::from),
+        note: "busy cases spin on both sides inside the measured loop only; event cases sleep (iceoryx2 WaitSet on a Listener, crossbeam blocking recv); round trips, CLOCK_MONOTONIC",
+        cases: out,
+    })
+}
+
+fn print_table(r: &IpcReport) {
+    println!(
+        "round trip, {} samples per case ({} warm-up), {} CPUs; microseconds",
+        r.samples, r.warmup, r.cpus
+    );
+    println!(
+        "{:<40} {:>6} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9}",
+        "case", "bytes", "p50", "p90", "p99", "p99.9", "max", "mean"
+    );
+    for c in &r.cases {
+        println!(
+            "{:<40} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9.1} {:>9.2}",
+            c.name, c.payload_bytes, c.p50_us, c.p90_us, c.p99_us, c.p999_us, c.max_us, c.mean_us
+        );
+    }
+    println!("{}", r.note);
+}
+
+/// `slp bench ...` as the CLI runs it (exit 0, or 3 when a benchmark fails).
+#[must_use]
+pub fn run(cmd: BenchCommand) -> ExitCode {
+    match cmd {
+        BenchCommand::Ipc(a) => {
+            let result = PeerLauncher::this_executable().and_then(|l| run_ipc(&a, &l));
+            match result {
+                Ok(r) => {
+                    if a.json {
+                        match serde_json::to_string_pretty(&r) {
+                            Ok(s) => println!("{s}"),
+                            Err(e) => {
+                                eprintln!("slp: cannot encode the report: {e}");
+                                return ExitCode::from(3);
+                            }
+                        }
+                    } else {
+                        print_table(&r);
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("slp bench ipc: {e}");
+                    ExitCode::from(3)
+                }
+            }
+        }
+        BenchCommand::IpcPeer(p) => match run_peer(&p) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("slp bench ipc-peer: {e}");
+                ExitCode::from(3)
+            }
+        },
+    }
+}

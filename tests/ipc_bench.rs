@@ -1,0 +1,67 @@
+//! `slp bench ipc` runs every case to completion and reports ordered percentiles. No figure is
+//! asserted (figures belong in benchmark reports); `figures` (ignored) prints the full run.
+//! The second process is this test binary re-invoked on the `peer` test.
+
+use slp::cli_bench::{IpcArgs, PeerLauncher, peer_args_from_env, run_ipc, run_peer};
+
+/// The echo process: runs only when `SLP_BENCH_PEER` is set.
+#[test]
+fn peer() {
+    if let Some(p) = peer_args_from_env() {
+        run_peer(&p).unwrap();
+    }
+}
+
+fn launcher() -> PeerLauncher {
+    PeerLauncher {
+        program: std::env::current_exe().unwrap(),
+        args: ["--exact", "peer", "--nocapture", "--test-threads=1"]
+            .map(String::from)
+            .to_vec(),
+        append_peer_args: false,
+    }
+}
+
+#[test]
+fn every_case_runs_and_reports_ordered_percentiles() {
+    if peer_args_from_env().is_some() {
+        return;
+    }
+    let args = IpcArgs {
+        samples: 300,
+        warmup: 20,
+        json: true,
+        only: None,
+    };
+    let r = run_ipc(&args, &launcher()).unwrap();
+    assert_eq!(r.cases.len(), 9);
+    for c in &r.cases {
+        assert_eq!(c.samples, 300, "{}", c.name);
+        assert!(c.min_us <= c.p50_us, "{}", c.name);
+        assert!(c.p50_us <= c.p90_us && c.p90_us <= c.p99_us, "{}", c.name);
+        assert!(c.p99_us <= c.p999_us && c.p999_us <= c.max_us, "{}", c.name);
+    }
+    serde_json::to_string(&r).unwrap();
+}
+
+/// The full run: `cargo test --release -p slp --test ipc_bench figures -- --ignored --nocapture`
+/// (`SLP_BENCH_SAMPLES` sets the samples).
+#[test]
+#[ignore = "a benchmark, not a test"]
+fn figures() {
+    if peer_args_from_env().is_some() {
+        return;
+    }
+    let samples = std::env::var("SLP_BENCH_SAMPLES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20_000);
+    let args = IpcArgs {
+        samples,
+        warmup: 2_000,
+        json: true,
+        only: std::env::var("SLP_BENCH_ONLY").ok(),
+    };
+    let r = run_ipc(&args, &launcher()).unwrap();
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+}
