@@ -1,6 +1,7 @@
 //! `slp bench ipc` runs every case to completion and reports ordered percentiles. No figure is
 //! asserted (figures belong in benchmark reports); `figures` (ignored) prints the full run.
 //! The second process is this test binary re-invoked on the `peer` test.
+#![allow(clippy::unwrap_used)]
 
 use slp::cli_bench::{IpcArgs, PeerLauncher, peer_args_from_env, run_ipc, run_peer};
 

@@ -1,6 +1,7 @@
 //! The iceoryx2 payloads: conversions to and from the library types, and a trip through real
 //! iceoryx2 shared memory for every payload. Each test uses its own instance name (with the
 //! process id) so parallel tests never share a service.
+#![allow(clippy::unwrap_used)]
 
 use std::time::Duration;
 

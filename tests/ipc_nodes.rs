@@ -6,6 +6,7 @@
 //! Child processes are this test binary re-invoked on the `child` test with `SLP_IPC_CHILD` set.
 //! Every test uses its own instance name (process id and test name), so parallel tests never
 //! share a service.
+#![allow(clippy::unwrap_used)]
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -279,14 +280,12 @@ fn a_killed_run_leaves_nothing_that_stops_the_next() {
     kill(&planner, libc::SIGKILL);
     let _ = hog.wait();
     let _ = planner.wait();
-    drop(watch);
     let names = Names::new(&inst).unwrap();
+    let dead_after_kill = slp::ipc::dead_nodes(&names).unwrap();
+    drop(watch);
     // The killed nodes' shared memory is there until some node's start-up (this one, or any
     // other test's, in parallel) removes it.
-    eprintln!(
-        "dead nodes of {inst} after the kill: {}",
-        slp::ipc::dead_nodes(&names).unwrap()
-    );
+    eprintln!("dead nodes of {inst} after the kill: {dead_after_kill}");
     // The next run on the same services starts and finishes cleanly, and its start-up removes
     // what the killed nodes left.
     let (report, summary) = run_threads(&scenario(), &opts("sigkill")).unwrap();
@@ -313,10 +312,7 @@ fn sigterm_stops_the_nodes_and_the_arm() {
     watch.wait_for("the final status", |s| {
         s.control_mode() == ControlMode::Stopped
     });
-    assert!(
-        out_p.contains("CHILD-PLANNER-ERR shut down while waiting for trajectory 1"),
-        "{out_p}"
-    );
+    assert!(out_p.contains("CHILD-PLANNER +x false"), "{out_p}");
 }
 
 #[test]

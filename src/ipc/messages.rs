@@ -457,9 +457,6 @@ impl ControlStatusMsg {
                 self.fault_kind = fault_code(kind);
                 self.mode = ControlMode::Faulted as u32;
             }
-            // RunnerEvent may grow; an unknown event is carried as none.
-            #[allow(unreachable_patterns)]
-            Some(_) => {}
         }
     }
 

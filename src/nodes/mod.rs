@@ -13,7 +13,7 @@ pub mod perception;
 pub mod planner;
 
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde::Serialize;
 use slp_control::RobotModel;
@@ -327,7 +327,6 @@ pub fn run_threads(
     opts: &NodeOptions,
 ) -> Result<(TrackReport, RunSummary), NodeError> {
     let _ = crate::ipc::shutdown::install_signal_handlers();
-    let started = Instant::now();
     // The stack's own stop, so ending this run stops only its threads.
     let stack = NodeOptions {
         shutdown: Shutdown::new(),
@@ -383,7 +382,6 @@ pub fn run_threads(
     let planned = planned.map_err(|_| NodeError::Thread {
         message: "the planner thread panicked".into(),
     })??;
-    let _ = started;
     Ok((report.with_edge(planned.pushed_edge), summary))
 }
 

@@ -252,9 +252,11 @@ pub fn run_planner(
             return Ok(outcome);
         }
         if shutdown.is_requested() {
-            return Err(NodeError::Ipc(crate::ipc::IpcError::ShutDown {
-                what: format!("trajectory {} to finish", opts.seq),
-            }));
+            log(
+                "planner",
+                &format!("shut down before trajectory {} was done", opts.seq),
+            );
+            return Ok(outcome);
         }
         if last_heard.elapsed() > opts.peer_timeout {
             return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
