@@ -272,7 +272,9 @@ impl<C: BusClock> Bus for Endpoint<C> {
             if self.clock.now_ns() >= deadline {
                 return Ok(None);
             }
-            std::hint::spin_loop();
+            // The peer is another thread: let it run (the in-process bus is for tests and the
+            // emulated bench, not for a real-time loop).
+            std::thread::yield_now();
         }
     }
 
