@@ -348,3 +348,18 @@ fn missing_peers_are_reported_not_awaited_forever() {
         Err(NodeError::Ipc(IpcError::ShutDown { .. }))
     ));
 }
+
+/// The same push paced by the wall clock at 1 kHz (13 s; ignored by default, run with
+/// `-- --ignored`): the io thread checks the trajectory while the loop already holds.
+#[test]
+#[ignore = "13 s of wall-clock pacing"]
+fn realtime_threads_run() {
+    let mut o = opts("realtime");
+    o.track.realtime = true;
+    o.track.request_rt = false;
+    let (r, summary) = run_threads(&scenario(), &o).unwrap();
+    assert_eq!(summary.trajectories_done, 1);
+    assert!(summary.fault.is_none());
+    assert_eq!(r.pacing, "realtime");
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+}
