@@ -1,0 +1,127 @@
+#!/usr/bin/env bash
+# The SocketCAN transport over a real Linux CAN interface: this machine's kernel has no vcan, so
+# boot Debian's kernel under qemu (software emulation, TCG), create vcan0 inside, and run the
+# transport tests (hal/tests/lwa3_transport.rs with SLP_VCAN=vcan0) there, plus
+# `slp can emulate` + `slp can bench --can vcan0` when the binary has the `can` subcommand.
+#
+# Installs only Debian packages (qemu-system-x86, busybox-static, cpio, and the kernel package
+# that linux-image-amd64 depends on, downloaded by that exact name). Skips, with a message and
+# exit 0, only where qemu cannot be installed or run at all. Any test failure inside the VM
+# fails this script.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TERM_COLOR=never
+
+skip() {
+    echo "== vcan tests SKIPPED: $*"
+    exit 0
+}
+
+WORK="${SLP_VCAN_WORK:-target/vcan-vm}"
+mkdir -p "$WORK"
+WORK="$(cd "$WORK" && pwd)"
+
+echo "== vcan: host packages"
+need=()
+command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
+dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
+command -v cpio >/dev/null || need+=(cpio)
+if [ "${#need[@]}" -gt 0 ]; then
+    SUDO=""
+    [ "$(id -u)" -ne 0 ] && SUDO="sudo -n"
+    $SUDO apt-get update -qq >/dev/null 2>&1 || true
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null \
+        || skip "cannot install ${need[*]} with apt-get"
+fi
+qemu-system-x86_64 --version >/dev/null 2>&1 || skip "qemu-system-x86_64 cannot run here"
+BUSYBOX=/bin/busybox
+[ -x "$BUSYBOX" ] || { echo "busybox-static installed no /bin/busybox"; exit 1; }
+
+echo "== vcan: kernel"
+KPKG="$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/{print $2; exit}')"
+[ -n "$KPKG" ] || skip "apt-cache cannot resolve the kernel package of linux-image-amd64"
+KDIR="$WORK/$KPKG"
+if [ ! -d "$KDIR/lib/modules" ]; then
+    (cd "$WORK" && rm -f "${KPKG}"_*.deb && apt-get download "$KPKG" >/dev/null) \
+        || skip "cannot download $KPKG"
+    rm -rf "$KDIR"
+    dpkg-deb -x "$WORK/${KPKG}"_*.deb "$KDIR"
+fi
+VMLINUZ="$(ls "$KDIR"/boot/vmlinuz-* | head -n1)"
+KVER="${VMLINUZ##*/vmlinuz-}"
+MODDIR="$KDIR/lib/modules/$KVER"
+
+echo "== vcan: test binaries"
+TEST_BIN="$(cargo test -p slp-hal --test lwa3_transport --no-run --message-format=json 2>/dev/null \
+    | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
+[ -x "$TEST_BIN" ] || { echo "could not build the transport tests"; exit 1; }
+SLP_BIN=""
+if cargo build -q --bin slp 2>/dev/null && target/debug/slp can --help >/dev/null 2>&1; then
+    SLP_BIN="$(pwd)/target/debug/slp"
+fi
+
+echo "== vcan: initramfs"
+ROOT="$WORK/root"
+rm -rf "$ROOT"
+mkdir -p "$ROOT"/{bin,sbin,proc,sys,dev,tmp,mod,lib,lib64}
+cp "$BUSYBOX" "$ROOT/bin/busybox"
+for a in sh mount insmod echo cat poweroff sleep mkdir kill; do ln -sf busybox "$ROOT/bin/$a"; done
+# iproute2's ip (busybox's cannot create vcan) with its shared libraries, and the binaries'.
+cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
+cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
+[ -n "$SLP_BIN" ] && cp "$SLP_BIN" "$ROOT/bin/slp"
+for b in "$ROOT/sbin/ip" "$ROOT/bin/lwa3_transport" ${SLP_BIN:+"$ROOT/bin/slp"}; do
+    ldd "$b" | awk '$2 == "=>" {print $3; next} $1 ~ /^\// {print $1}' | while read -r lib; do
+        [ -f "$lib" ] || continue
+        mkdir -p "$ROOT$(dirname "$lib")"
+        cp -L "$lib" "$ROOT$lib"
+    done
+done
+for m in can-dev can can-raw vcan; do
+    f="$(find "$MODDIR" -name "$m.ko*" | head -n1)"
+    [ -n "$f" ] || { echo "module $m not in $KPKG"; exit 1; }
+    case "$f" in
+        *.xz) xz -dc "$f" >"$ROOT/mod/$m.ko" ;;
+        *.zst) zstd -qdc "$f" >"$ROOT/mod/$m.ko" ;;
+        *) cp "$f" "$ROOT/mod/$m.ko" ;;
+    esac
+done
+cat >"$ROOT/init" <<'INIT'
+#!/bin/sh
+mount -t proc proc /proc
+mount -t sysfs sys /sys
+mount -t devtmpfs dev /dev 2>/dev/null
+for m in can-dev can can-raw vcan; do insmod /mod/$m.ko || echo "insmod $m failed"; done
+ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "could not create vcan0"
+echo "== in the VM: transport tests over vcan0"
+SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1
+rc=$?
+if [ $rc -eq 0 ] && [ -x /bin/slp ]; then
+    echo "== in the VM: slp can emulate + slp can bench --can vcan0"
+    /bin/slp can emulate --can vcan0 --seconds 60 &
+    sleep 1
+    /bin/slp can bench --can vcan0 --cycles 500
+    rc=$?
+fi
+echo "SLP_VCAN_RESULT=$rc"
+poweroff -f
+INIT
+chmod +x "$ROOT/init"
+(cd "$ROOT" && find . | cpio -o -H newc --quiet | gzip -1 >"$WORK/initrd.gz")
+
+echo "== vcan: booting $KPKG under qemu (tcg)"
+LOG="$WORK/vm.log"
+set +e
+timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 1 -nographic -no-reboot \
+    -kernel "$VMLINUZ" -initrd "$WORK/initrd.gz" \
+    -append "console=ttyS0 quiet panic=-1 rdinit=/init" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
+qrc=${PIPESTATUS[0]}
+set -e
+res="$(sed -n 's/.*SLP_VCAN_RESULT=\([0-9]*\).*/\1/p' "$LOG" | tail -n1)"
+if [ -z "$res" ]; then
+    [ -s "$LOG" ] || skip "qemu exited ($qrc) without booting; see $LOG"
+    echo "== vcan tests: the VM did not report a result (qemu exit $qrc); see $LOG"
+    exit 1
+fi
+[ "$res" = 0 ] || { echo "== vcan tests FAILED inside the VM (exit $res)"; exit 1; }
+echo "== vcan tests passed inside the VM"
