@@ -6,8 +6,8 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use slp_hal::PlanarPose;
 use slp_planner::{
-    BoxSize, Contact, CoulombPatch, Edge, LogEkf, Noise, Observation, PaperLaw, Push, PusherMotion,
-    QuasiStatic, Twist, Viscous, simulate,
+    BoxSize, CProfile, Contact, ContactMode, CoulombPatch, Edge, Layout, LogEkf, Noise,
+    Observation, PaperLaw, Push, PusherMotion, QuasiStatic, Twist, Viscous, simulate,
 };
 use std::hint::black_box;
 
@@ -38,6 +38,18 @@ fn bench_coulomb(c: &mut Criterion) {
         pusher_velocity_m_s: [0.006, 0.01],
         ..stick
     };
+    let stick = Contact {
+        mu_pusher: 1.0,
+        ..stick
+    };
+    assert_eq!(
+        patch.solve_contact(&stick).unwrap().mode,
+        ContactMode::Sticking
+    );
+    assert_eq!(
+        patch.solve_contact(&slide).unwrap().mode,
+        ContactMode::Sliding
+    );
     c.bench_function("coulomb_push_solve_sticking", |b| {
         b.iter(|| patch.solve_contact(black_box(&stick)).unwrap())
     });
@@ -80,6 +92,14 @@ fn bench_viscous_and_learner(c: &mut Criterion) {
     c.bench_function("learner_update_rls", |b| {
         b.iter(|| {
             let mut e = ekf;
+            e.update(black_box(&p), &obs).unwrap();
+            e
+        })
+    });
+    let shaped = ekf.with_profile(CProfile::CoulombShape(Layout::Uniform));
+    c.bench_function("learner_update_rls_coulomb_profile", |b| {
+        b.iter(|| {
+            let mut e = shaped;
             e.update(black_box(&p), &obs).unwrap();
             e
         })
