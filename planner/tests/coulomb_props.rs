@@ -189,3 +189,45 @@ proptest! {
         }
     }
 }
+
+/// Midpoint rule on an `n x n` grid of the uniform patch: independent of the closed form.
+fn brute(a: f64, b: f64, tw: &Twist, n: usize) -> [f64; 3] {
+    let mut out = [0.0; 3];
+    let wgt = 1.0 / (n * n) as f64;
+    for i in 0..n {
+        for j in 0..n {
+            let x = a * (2.0 * (i as f64 + 0.5) / n as f64 - 1.0);
+            let y = b * (2.0 * (j as f64 + 0.5) / n as f64 - 1.0);
+            let v = tw.point_velocity([x, y]);
+            let s = (v[0] * v[0] + v[1] * v[1]).sqrt();
+            if s > 0.0 {
+                let (fx, fy) = (-wgt * v[0] / s, -wgt * v[1] / s);
+                out[0] += fx;
+                out[1] += fy;
+                out[2] += x * fy - y * fx;
+            }
+        }
+    }
+    out
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+    /// The closed form (and its far-field quadrature) against a 400 x 400 midpoint rule, for
+    /// random boxes and twists (centre of rotation anywhere, inside the patch included).
+    #[test]
+    fn closed_form_matches_brute_force_on_random_twists(
+        l in 0.02f64..0.2, w in 0.02f64..0.2,
+        xc in -0.2f64..0.2, yc in -0.2f64..0.2, om in prop_oneof![-2.0f64..-0.01, 0.01f64..2.0],
+    ) {
+        let patch = CoulombPatch::uniform(l, w, 1.0, 1.0).unwrap();
+        // The twist rotating about (xc, yc).
+        let tw = Twist::new(yc * om, -xc * om, om);
+        let f = patch.friction(&tw).unwrap();
+        let g = brute(0.5 * l, 0.5 * w, &tw, 400);
+        // Midpoint error: O(1/n) where the centre of rotation is inside, O(1/n^2) elsewhere.
+        prop_assert!((f.fx_n - g[0]).abs() < 2e-3, "{f:?} {g:?}");
+        prop_assert!((f.fy_n - g[1]).abs() < 2e-3, "{f:?} {g:?}");
+        prop_assert!((f.m_nm - g[2]).abs() < 2e-3 * l.hypot(w), "{f:?} {g:?}");
+    }
+}
