@@ -71,7 +71,8 @@ pub use coulomb::{CoulombPatch, Layout, SupportPoint};
 pub use error::PlannerError;
 pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
 pub use model::{
-    CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, StepReport, learn_step,
+    CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
+    learn_step,
 };
 pub use push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,

@@ -255,3 +255,43 @@ pub fn learn_step<M: MotionModel + ?Sized>(
     model.update(push, observed)?;
     Ok(report)
 }
+
+/// One line of the `slp learn` report, with the JSON field names: `push` (from 1),
+/// `alpha1`, `alpha2` (null without a force estimate), `c`, `c_std` (null for the paper's law),
+/// `prediction_error_m`, `prediction_error_rad`. Push k's prediction used pushes 1..k-1 only
+/// (it comes from [`learn_step`]); the estimate is the one after push k.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PushRecord {
+    /// Push number, from 1.
+    pub push: usize,
+    /// `alpha1` after this push, N s/m.
+    pub alpha1: Option<f64>,
+    /// `alpha2` after this push, N m s/rad.
+    pub alpha2: Option<f64>,
+    /// `c` after this push, metres.
+    #[serde(rename = "c")]
+    pub c_m: f64,
+    /// One standard deviation of `c`, metres.
+    #[serde(rename = "c_std")]
+    pub c_std_m: Option<f64>,
+    /// Position error of the prediction made before this push, metres.
+    pub prediction_error_m: f64,
+    /// Heading error of the prediction made before this push, radians.
+    pub prediction_error_rad: f64,
+}
+
+impl PushRecord {
+    /// The record of push number `push` (from 1) from its step report and the estimate after it.
+    #[must_use]
+    pub fn new(push: usize, report: &StepReport, estimate: &Estimate) -> Self {
+        Self {
+            push,
+            alpha1: estimate.alpha1,
+            alpha2: estimate.alpha2,
+            c_m: estimate.c_m,
+            c_std_m: estimate.c_std_m,
+            prediction_error_m: report.prediction_error_m,
+            prediction_error_rad: report.prediction_error_rad,
+        }
+    }
+}

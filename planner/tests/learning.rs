@@ -502,3 +502,46 @@ fn rls_learns_from_straight_pushes_with_and_without_force() {
         }
     }
 }
+
+/// The `slp learn` JSON line has the field names, nulls where there is no force
+/// estimate.
+#[test]
+fn push_record_serialises_with_the_cli_field_names() {
+    let mut m = LearnedViscous::for_box(EstimatorKind::Rls, 0.08, 0.06, 0.3).unwrap();
+    let push = normal_push(
+        PlanarPose::new(0.0, 0.0, 0.0),
+        BoxSize::new(0.08, 0.06),
+        Edge::NegY,
+        0.01,
+    );
+    let truth = CoulombModel {
+        mu: 0.4,
+        mass_kg: 0.3,
+        layout: Layout::Grid(4),
+    };
+    let obs = Observation {
+        pose: truth.predict(&push).unwrap().outcome.pose,
+        mean_force_n: None,
+    };
+    let report = learn_step(&mut m, &push, &obs).unwrap();
+    let rec = slp_planner::PushRecord::new(1, &report, &m.estimate());
+    let v: serde_json::Value = serde_json::to_value(rec).unwrap();
+    let obj = v.as_object().unwrap();
+    let mut keys: Vec<&str> = obj.keys().map(String::as_str).collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "alpha1",
+            "alpha2",
+            "c",
+            "c_std",
+            "prediction_error_m",
+            "prediction_error_rad",
+            "push"
+        ]
+    );
+    assert!(obj["alpha1"].is_null() && obj["alpha2"].is_null());
+    assert_eq!(obj["push"], 1);
+    assert!(obj["c_std"].as_f64().unwrap() > 0.0);
+}
