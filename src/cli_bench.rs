@@ -9,6 +9,9 @@
 //! control thread's deadline wait is the only spin in the stack).
 //!
 //! The second process is `slp bench ipc-peer` (hidden), re-invoked from the running executable.
+//!
+//! `slp bench loop`: the control thread alone over the simulator at its rate, holding position,
+//! paced by the wall clock, optionally with every other core kept busy (`--stress`).
 
 use std::fmt::Debug;
 use std::path::PathBuf;
@@ -40,6 +43,173 @@ pub enum BenchCommand {
     /// The echo side of `slp bench ipc` in another process (started by it).
     #[command(hide = true)]
     IpcPeer(PeerArgs),
+    /// The control thread alone at its rate over the simulator, holding position: period error,
+    /// compute time, overruns, and what scheduling it got.
+    Loop(LoopArgs),
+}
+
+/// `slp bench loop`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LoopArgs {
+    /// How long to run, seconds of wall clock.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Keep the other cores busy with spinning threads while the loop runs.
+    #[arg(long)]
+    pub stress: bool,
+    /// Do not ask for SCHED_FIFO, mlockall and core pinning.
+    #[arg(long)]
+    pub no_rt: bool,
+    /// Sleep until this many microseconds before each deadline, then spin.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    pub spin_us: u64,
+    /// A scenario file, or the name of a built-in scenario (the arm starts as in `slp track`).
+    #[arg(long, default_value = "three-boxes")]
+    pub scenario: String,
+    /// Print one JSON object on stdout and nothing else.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// What `slp bench loop` measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopReport {
+    /// Seconds asked for.
+    pub seconds: f64,
+    /// Whether the other cores were kept busy.
+    pub stress: bool,
+    /// Spinning threads started for the stress.
+    pub stress_threads: usize,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Loop period, us.
+    pub period_us: f64,
+    /// Deadline overruns.
+    pub overruns: u64,
+    /// |period - nominal| by the wall clock, us.
+    pub period_error: slp_control::runner::Percentiles,
+    /// read + step + write per tick, us.
+    pub compute: slp_control::runner::Percentiles,
+    /// What the OS granted the control thread.
+    pub rt: String,
+}
+
+struct Discard;
+
+impl slp_control::runner::StatusSink for Discard {
+    fn publish(&mut self, _status: &slp_control::runner::RunnerStatus) -> bool {
+        true
+    }
+}
+
+/// Runs the control loop alone, holding position, paced by the wall clock.
+///
+/// # Errors
+/// [`BenchError::Setup`] when the scenario or the simulator cannot be set up.
+pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
+    use slp_control::controller::ControllerConfig;
+    use slp_control::ik::{IkConfig, IkSolver};
+    use slp_control::kinematics::Kinematics;
+    use slp_control::rt::RtRequest;
+    use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
+    use slp_control::{Controller, RobotModel};
+    use slp_hal::{Arm, Limited};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    let setup = |e: &dyn std::fmt::Display| BenchError::Setup {
+        message: e.to_string(),
+    };
+    if !(a.seconds.is_finite() && a.seconds > 0.0) {
+        return Err(setup(&format!("--seconds must be > 0, not {}", a.seconds)));
+    }
+    let scenario = slp_sim::scenario::Scenario::resolve(&a.scenario).map_err(|e| setup(&e))?;
+    let Some(box0) = scenario.boxes.first() else {
+        return Err(setup(&"the scenario has no box"));
+    };
+    let model = RobotModel::lwa3()
+        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
+        .map_err(|e| setup(&e))?;
+    let ik = IkSolver::new(
+        Kinematics::new(&model),
+        IkConfig {
+            seed: scenario.seed,
+            ..IkConfig::default()
+        },
+    );
+    let q_home = crate::track::home_configuration(
+        &ik,
+        &box0.start,
+        crate::track::safe_height_m(box0.size_m, scenario.pusher.radius_m),
+    )
+    .map_err(|e| setup(&format!("{e:#}")))?;
+    let sim = slp_sim::Sim::new(&model, &scenario, &slp_sim::SimConfig::default(), &q_home)
+        .map_err(|e| setup(&e))?;
+    let clock = sim.clock();
+    let mut arm = Limited::new(slp_sim::SimArm::new(sim));
+    arm.configure().map_err(|e| setup(&e))?;
+    arm.activate().map_err(|e| setup(&e))?;
+    let period_ns = arm.info().period_ns();
+    let cfg = RunnerConfig {
+        pacing: Pacing::Realtime {
+            spin_ns: a.spin_us * 1_000,
+            rt: if a.no_rt {
+                RtRequest::none()
+            } else {
+                RtRequest::full()
+            },
+        },
+        period_ns,
+        status_every: 1_000,
+        max_ticks: (a.seconds * 1e9 / period_ns.max(1) as f64) as u64,
+        settle_ticks: 0,
+    };
+    let controller = Controller::new(ik, ControllerConfig::default(), &q_home);
+    let stop = Arc::new(AtomicBool::new(false));
+    let hogs: Vec<_> = if a.stress {
+        let n = std::thread::available_parallelism()
+            .map_or(1, usize::from)
+            .saturating_sub(1)
+            .max(1);
+        (0..n)
+            .filter_map(|_| {
+                let stop = stop.clone();
+                // The stress is a spinning thread by definition.
+                std::thread::Builder::new()
+                    .name("slp-bench-hog".into())
+                    .spawn(move || {
+                        let mut x = 0u64;
+                        while !stop.load(Ordering::Relaxed) {
+                            x = std::hint::black_box(
+                                x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                            );
+                        }
+                    })
+                    .ok()
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let (_keep, commands) = crossbeam_channel::bounded::<RunnerCommand>(1);
+    let result = Runner::new(arm, clock, controller, cfg).run(&mut { commands }, &mut Discard);
+    stop.store(true, Ordering::Relaxed);
+    let stress_threads = hogs.len();
+    for h in hogs {
+        let _ = h.join();
+    }
+    let (_, summary) = result.map_err(|e| setup(&e))?;
+    Ok(LoopReport {
+        seconds: a.seconds,
+        stress: a.stress,
+        stress_threads,
+        ticks: summary.ticks,
+        period_us: period_ns as f64 / 1e3,
+        overruns: summary.overruns,
+        period_error: summary.period_error,
+        compute: summary.compute,
+        rt: summary.rt.summary(),
+    })
 }
 
 /// `slp bench ipc`.
@@ -103,6 +273,12 @@ pub enum BenchError {
         /// What was being done.
         what: String,
         /// iceoryx2's error.
+        message: String,
+    },
+    /// The loop benchmark could not be set up.
+    #[error("setup: {message}")]
+    Setup {
+        /// What failed.
         message: String,
     },
     /// The peer (thread or process) failed or did not appear.
@@ -870,6 +1046,46 @@ pub fn run(cmd: BenchCommand) -> ExitCode {
                 }
             }
         }
+        BenchCommand::Loop(a) => match run_loop(&a) {
+            Ok(r) => {
+                if a.json {
+                    match serde_json::to_string_pretty(&r) {
+                        Ok(s) => println!("{s}"),
+                        Err(e) => {
+                            eprintln!("slp: cannot encode the report: {e}");
+                            return ExitCode::from(3);
+                        }
+                    }
+                } else {
+                    let p = |x: &slp_control::runner::Percentiles| {
+                        format!(
+                            "p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1} us",
+                            x.p50_us, x.p99_us, x.p999_us, x.max_us
+                        )
+                    };
+                    println!(
+                        "control loop alone, {} s at {:.0} Hz{}",
+                        r.seconds,
+                        1e6 / r.period_us,
+                        if r.stress {
+                            format!(", {} spinning threads beside it", r.stress_threads)
+                        } else {
+                            String::new()
+                        }
+                    );
+                    println!("ticks          {}", r.ticks);
+                    println!("overruns       {}", r.overruns);
+                    println!("period error   {}", p(&r.period_error));
+                    println!("compute        {}", p(&r.compute));
+                    println!("scheduling     {}", r.rt);
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("slp bench loop: {e}");
+                ExitCode::from(2)
+            }
+        },
         BenchCommand::IpcPeer(p) => match run_peer(&p) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {

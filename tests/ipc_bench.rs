@@ -66,3 +66,56 @@ fn figures() {
     let r = run_ipc(&args, &launcher()).unwrap();
     println!("{}", serde_json::to_string_pretty(&r).unwrap());
 }
+
+#[test]
+fn loop_bench_runs() {
+    if peer_args_from_env().is_some() {
+        return;
+    }
+    let r = slp::cli_bench::run_loop(&slp::cli_bench::LoopArgs {
+        seconds: 0.2,
+        stress: true,
+        no_rt: true,
+        spin_us: 200,
+        scenario: "three-boxes".into(),
+        json: true,
+    })
+    .unwrap();
+    assert_eq!(r.ticks, 200);
+    assert!(r.stress_threads >= 1);
+    assert!(r.compute.p50_us <= r.compute.max_us);
+    assert!(
+        slp::cli_bench::run_loop(&slp::cli_bench::LoopArgs {
+            seconds: -1.0,
+            stress: false,
+            no_rt: true,
+            spin_us: 0,
+            scenario: "three-boxes".into(),
+            json: true,
+        })
+        .is_err()
+    );
+}
+
+/// `slp bench loop` figures: `SLP_LOOP_SECONDS`, `SLP_LOOP_STRESS=1`.
+#[test]
+#[ignore = "a benchmark, not a test"]
+fn loop_figures() {
+    if peer_args_from_env().is_some() {
+        return;
+    }
+    let seconds = std::env::var("SLP_LOOP_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10.0);
+    let r = slp::cli_bench::run_loop(&slp::cli_bench::LoopArgs {
+        seconds,
+        stress: std::env::var("SLP_LOOP_STRESS").as_deref() == Ok("1"),
+        no_rt: false,
+        spin_us: 200,
+        scenario: "three-boxes".into(),
+        json: true,
+    })
+    .unwrap();
+    println!("{}", serde_json::to_string_pretty(&r).unwrap());
+}
