@@ -912,6 +912,32 @@ mod tests {
     }
 
     #[test]
+    fn equivalent_c_tends_to_the_second_moment_along_the_push_at_zero_offset() {
+        // First order about pure translation along y: M = -mu N (w / v) <y^2>, so
+        // c^2 = u v / w -> <y^2> = h^2 / 3 for a uniform box of half-depth h.
+        for (l, w) in [(0.04, 0.04), (0.12, 0.04), (0.06, 0.1)] {
+            let size = crate::push::BoxSize::new(l, w);
+            let patch = CoulombPatch::uniform(l, w, 0.5, 1.0).unwrap();
+            for edge in crate::push::Edge::ALL {
+                let (h, _) = edge.half_extents(size);
+                let c = patch.equivalent_c_at(size, edge, 0.0).unwrap();
+                let expect = h / 3f64.sqrt();
+                assert!(
+                    (c - expect).abs() < 0.01 * expect,
+                    "{l} {w} {edge:?}: {c} vs {expect}"
+                );
+            }
+        }
+        // And it grows with the offset towards (about) M_max / F_max.
+        let patch = CoulombPatch::uniform(0.08, 0.08, 0.5, 1.0).unwrap();
+        let size = crate::push::BoxSize::new(0.08, 0.08);
+        let near = patch
+            .equivalent_c_at(size, crate::push::Edge::NegY, 0.038)
+            .unwrap();
+        assert!((near / patch.equivalent_c_m() - 1.065).abs() < 0.01);
+    }
+
+    #[test]
     fn degenerate_patches_are_errors() {
         assert!(matches!(
             CoulombPatch::uniform(0.0, 0.1, 0.5, 1.0),
