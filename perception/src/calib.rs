@@ -318,6 +318,15 @@ impl Projective {
         project_with(&self.matrix(), w)
     }
 
+    /// The optical centre, world frame (`None` for a degenerate matrix).
+    #[must_use]
+    pub fn center(&self) -> Option<[f64; 3]> {
+        let p = self.matrix();
+        let m = p.fixed_view::<3, 3>(0, 0).into_owned();
+        let c = -(m.try_inverse()? * p.column(3));
+        Some([c.x, c.y, c.z])
+    }
+
     /// The world point on the plane `z = z_m` that projects to `uv`.
     #[must_use]
     pub fn back_project(&self, uv: [f64; 2], z_m: f64) -> Option<[f64; 2]> {

@@ -714,6 +714,9 @@ fn intersect(a: ([f64; 2], [f64; 2]), b: ([f64; 2], [f64; 2])) -> Option<[f64; 2
     Some([p[0] + t * d[0], p[1] + t * d[1]])
 }
 
+/// Narrowest side face that is measured, pixels.
+const MIN_SIDE_WIDTH_PX: f64 = 1.2;
+
 /// Sub-pixel sides: along each side's outward normal, the crossing of the level halfway between
 /// the top face and what lies just beyond it; then, if a side face shows, the crossing halfway
 /// between the side face and the table.
@@ -751,6 +754,8 @@ fn refine(
             ([sgn * e2[0], sgn * e2[1]], e1, b, a)
         };
         side.normal = n;
+        let mut bare_top: Vec<[f64; 2]> = Vec::new();
+        let mut side_top: Vec<[f64; 2]> = Vec::new();
         let m = ((2.0 * half_t / 1.5) as usize).clamp(5, 200);
         for j in 0..m {
             let o = (-0.7 + 1.4 * j as f64 / (m - 1) as f64) * half_t;
@@ -766,27 +771,38 @@ fn refine(
                 continue;
             };
             let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
-            let mut adj: Vec<f64> = prof[idx(d1 + 1.5)..=idx(d1 + 2.5)].to_vec();
+            let mut adj: Vec<f64> = prof[idx(d1 + 1.0)..=idx(d1 + 1.75)].to_vec();
             let i_adj = median(&mut adj);
-            let level = (i_in + i_adj) / 2.0;
-            let Some(d) = crossing(&prof, d0, step, level, idx(d1 - 2.0)) else {
-                continue;
-            };
-            side.top_px.push([base[0] + d * n[0], base[1] + d * n[1]]);
             // The table, well beyond any side face.
             let mut far: Vec<f64> = prof[idx(cfg.side_search_px - 4.0)..].to_vec();
             let i_far = median(&mut far);
-            if i_adj - i_far > cfg.side_min_contrast {
-                let l2 = (i_adj + i_far) / 2.0;
-                if let Some(db) = crossing(&prof, d0, step, l2, idx(d + 0.5)) {
-                    side.bottom_px
-                        .push([base[0] + db * n[0], base[1] + db * n[1]]);
-                }
+            let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
+            // The top edge as if the table lay beyond it.
+            let bare = crossing(&prof, d0, step, (i_in + i_far) / 2.0, idx(d1 - 2.0));
+            // And as if a side face did, with that face's outer edge.
+            let with_side = (i_adj - i_far > cfg.side_min_contrast)
+                .then(|| {
+                    let d = crossing(&prof, d0, step, (i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
+                    // A side face narrower than this cannot be told from the edge's own blur.
+                    let db = crossing(&prof, d0, step, (i_adj + i_far) / 2.0, idx(d + 0.5))
+                        .filter(|db| db - d >= MIN_SIDE_WIDTH_PX)?;
+                    Some((d, db))
+                })
+                .flatten();
+            if let Some(d) = bare {
+                bare_top.push(at(d));
+            }
+            if let Some((d, db)) = with_side {
+                side_top.push(at(d));
+                side.bottom_px.push(at(db));
             }
         }
         // A side face needs most of the side to show it.
-        if side.bottom_px.len() * 2 < side.top_px.len() {
+        if side.bottom_px.len() * 2 >= bare_top.len().max(1) && side.bottom_px.len() >= 3 {
+            side.top_px = std::mem::take(&mut side_top);
+        } else {
             side.bottom_px.clear();
+            side.top_px = std::mem::take(&mut bare_top);
         }
         if side.top_px.len() >= 3 {
             lines[k] = fit_line(&side.top_px);

@@ -117,7 +117,18 @@ pub fn fit_box(det: &Detection, cam: &Projective, cfg: &FitConfig) -> Option<Box
             })
             .unwrap_or(0);
         obs.extend(side.top_px.iter().map(|&p| (k, true, p)));
-        if !side.bottom_px.is_empty() {
+        // Only a face turned towards the camera can show; anything else is the edge's blur.
+        let faces_camera = cam.center().is_some_and(|c| {
+            let a = init[2] + k as f64 * std::f64::consts::FRAC_PI_2;
+            let half = if k.is_multiple_of(2) {
+                init[3]
+            } else {
+                init[4]
+            } / 2.0;
+            let (fx, fy) = (init[0] + half * a.cos(), init[1] + half * a.sin());
+            (c[0] - fx) * a.cos() + (c[1] - fy) * a.sin() > 0.0
+        });
+        if faces_camera && !side.bottom_px.is_empty() {
             observed = true;
             obs.extend(side.bottom_px.iter().map(|&p| (k, false, p)));
         }
