@@ -55,10 +55,12 @@ echo "== vcan: test binaries"
 TEST_BIN="$(cargo test -p slp-hal --test lwa3_transport --no-run --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
 [ -x "$TEST_BIN" ] || { echo "could not build the transport tests"; exit 1; }
-SLP_BIN=""
-if cargo build -q --bin slp 2>/dev/null && target/debug/slp can --help >/dev/null 2>&1; then
+# SLP_CAN_BIN: any binary with the `can` subcommand (default: the slp binary, once it has it).
+SLP_BIN="${SLP_CAN_BIN:-}"
+if [ -z "$SLP_BIN" ] && cargo build -q --bin slp 2>/dev/null && target/debug/slp can --help >/dev/null 2>&1; then
     SLP_BIN="$(pwd)/target/debug/slp"
 fi
+[ -n "$SLP_BIN" ] || echo "(slp has no 'can' subcommand yet: emulate/bench over vcan not run)"
 
 echo "== vcan: initramfs"
 ROOT="$WORK/root"
@@ -98,9 +100,11 @@ SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1
 rc=$?
 if [ $rc -eq 0 ] && [ -x /bin/slp ]; then
     echo "== in the VM: slp can emulate + slp can bench --can vcan0"
-    /bin/slp can emulate --can vcan0 --seconds 60 &
+    /bin/slp can emulate --can vcan0 --seconds 60 --watchdog-ms 5000 &
     sleep 1
-    /bin/slp can bench --can vcan0 --cycles 500
+    # Emulated vCPUs shared by both processes: replies wait for the scheduler, so the ack and
+    # watchdog timeouts are generous here (a functional check; the figures are not the hardware's).
+    /bin/slp can bench --can vcan0 --cycles 500 --ack-timeout-us 200000
     rc=$?
 fi
 echo "SLP_VCAN_RESULT=$rc"
@@ -112,7 +116,7 @@ chmod +x "$ROOT/init"
 echo "== vcan: booting $KPKG under qemu (tcg)"
 LOG="$WORK/vm.log"
 set +e
-timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 1 -nographic -no-reboot \
+timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 2 -nographic -no-reboot \
     -kernel "$VMLINUZ" -initrd "$WORK/initrd.gz" \
     -append "console=ttyS0 quiet panic=-1 rdinit=/init" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
 qrc=${PIPESTATUS[0]}

@@ -37,6 +37,9 @@ pub enum CanCommand {
         /// Stop after this many seconds (default: run until killed).
         #[arg(long)]
         seconds: Option<f64>,
+        /// The modules' watchdog timeout, ms (unverified on hardware).
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
+        watchdog_ms: u64,
     },
     /// List the modules on a CAN interface (or `emulated`) and their state.
     Probe {
@@ -58,19 +61,28 @@ pub enum CanCommand {
         /// Cycles to run.
         #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(10..=10_000_000))]
         cycles: u64,
+        /// How long to wait for each ack, us (the modules' latency is unverified; a loaded or
+        /// emulated host needs more).
+        #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(100..=10_000_000))]
+        ack_timeout_us: u64,
     },
 }
 
 /// Runs one `slp can` subcommand.
 pub fn run(cmd: CanCommand) -> ExitCode {
     match cmd {
-        CanCommand::Emulate { can, seconds } => emulate(&can, seconds),
+        CanCommand::Emulate {
+            can,
+            seconds,
+            watchdog_ms,
+        } => emulate(&can, seconds, watchdog_ms),
         CanCommand::Probe { can, json } => probe(&can, json),
         CanCommand::Bench {
             emulated: _,
             can,
             cycles,
-        } => bench(can.as_deref(), cycles),
+            ack_timeout_us,
+        } => bench(can.as_deref(), cycles, ack_timeout_us * 1000),
     }
 }
 
@@ -122,7 +134,7 @@ pub fn socketcan_arm(
     Lwa3::new(bus, cfg).map_err(|e| e.to_string())
 }
 
-fn emulate(ifname: &str, seconds: Option<f64>) -> ExitCode {
+fn emulate(ifname: &str, seconds: Option<f64>, watchdog_ms: u64) -> ExitCode {
     #[cfg(target_os = "linux")]
     {
         let model = match lwa3_model() {
@@ -139,7 +151,8 @@ fn emulate(ifname: &str, seconds: Option<f64>) -> ExitCode {
                 return ExitCode::from(EXIT_BAD_INPUT);
             }
         };
-        let cfg = EmulatorConfig::lwa3(&model.limits, &JointVec::zeros());
+        let mut cfg = EmulatorConfig::lwa3(&model.limits, &JointVec::zeros());
+        cfg.watchdog_timeout_ns = watchdog_ms * 1_000_000;
         let mut emu = Emulator::new(cfg, MonotonicClock::read_ns());
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         if let Some(s) = seconds {
@@ -164,7 +177,7 @@ fn emulate(ifname: &str, seconds: Option<f64>) -> ExitCode {
     }
     #[cfg(not(target_os = "linux"))]
     {
-        let _ = (ifname, seconds);
+        let _ = (ifname, seconds, watchdog_ms);
         eprintln!("slp can emulate: SocketCAN needs Linux");
         ExitCode::from(EXIT_BAD_INPUT)
     }
@@ -414,10 +427,17 @@ pub fn bench_arm<B: Bus>(
     })
 }
 
-fn bench_on<B: Bus>(bus: B, model: &RobotModel, cycles: u64, name: &str) -> ExitCode {
+fn bench_on<B: Bus>(
+    bus: B,
+    model: &RobotModel,
+    cycles: u64,
+    ack_timeout_ns: u64,
+    name: &str,
+) -> ExitCode {
     let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
     // As fast as the bus goes: the nominal rate only seeds the first step time.
     cfg.control_rate_hz = 500.0;
+    cfg.ack_timeout_ns = ack_timeout_ns;
     let mut arm = match Lwa3::new(MeteredBus::new(bus), cfg) {
         Ok(a) => a,
         Err(e) => {
@@ -452,7 +472,7 @@ fn bench_on<B: Bus>(bus: B, model: &RobotModel, cycles: u64, name: &str) -> Exit
     }
 }
 
-fn bench(ifname: Option<&str>, cycles: u64) -> ExitCode {
+fn bench(ifname: Option<&str>, cycles: u64, ack_timeout_ns: u64) -> ExitCode {
     let model = match lwa3_model() {
         Ok(m) => m,
         Err(e) => {
@@ -469,13 +489,13 @@ fn bench(ifname: Option<&str>, cycles: u64) -> ExitCode {
                 MonotonicClock,
                 EmulatedPacing::FreeRunning,
             );
-            bench_on(bus, &model, cycles, "emulated")
+            bench_on(bus, &model, cycles, ack_timeout_ns, "emulated")
         }
         Some(name) => {
             #[cfg(target_os = "linux")]
             {
                 match slp_hal::lwa3::socketcan::SocketCanBus::open(name) {
-                    Ok(bus) => bench_on(bus, &model, cycles, name),
+                    Ok(bus) => bench_on(bus, &model, cycles, ack_timeout_ns, name),
                     Err(e) => {
                         eprintln!("slp can bench: CAN interface {name}: {e}");
                         ExitCode::from(EXIT_BAD_INPUT)
