@@ -86,6 +86,8 @@ struct Io {
     time_scale: Option<f64>,
     accepted: u64,
     refused: u64,
+    /// A trajectory came with "stop when idle": the planner leaving is expected.
+    mission_over: bool,
 }
 
 impl Io {
@@ -134,6 +136,7 @@ impl Io {
                     .is_ok();
                 if ok && after == AfterTrajectory::StopWhenIdle {
                     ok = self.to_loop.try_send(RunnerCommand::StopWhenIdle).is_ok();
+                    self.mission_over = true;
                 }
                 if !ok {
                     return self.refuse(msg.seq, REJECT_MALFORMED, "the control loop has ended");
@@ -196,13 +199,15 @@ impl Io {
                     planner_seen = true;
                 } else if publishers == 0 && planner_seen {
                     planner_seen = false;
-                    log(
-                        "control",
-                        &format!(
-                            "the planner left (no publisher on {}); the loop keeps running and holds at the end of the last trajectory",
-                            self.names.path(TopicKind::Trajectory)
-                        ),
-                    );
+                    if !self.mission_over {
+                        log(
+                            "control",
+                            &format!(
+                                "the planner left (no publisher on {}); the loop keeps running and holds at the end of the last trajectory",
+                                self.names.path(TopicKind::Trajectory)
+                            ),
+                        );
+                    }
                 }
             }
             if !alive {
@@ -288,6 +293,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
         time_scale: None,
         accepted: 0,
         refused: 0,
+        mission_over: false,
     };
     log(
         "control",

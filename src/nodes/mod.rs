@@ -119,6 +119,19 @@ impl Default for NodeOptions {
     }
 }
 
+impl NodeOptions {
+    /// Options for `slp run`: all nodes are threads of this process, so the instance is private
+    /// to it (`run-<pid>`) and two runs on one host never meet.
+    #[must_use]
+    pub fn for_run(track: TrackOptions) -> Self {
+        Self {
+            track,
+            instance: format!("run-{}", std::process::id()),
+            ..Self::default()
+        }
+    }
+}
+
 /// What the control node reports on its own: `slp track`'s report without the pushed edge
 /// (the planner's), plus the trajectory counts.
 #[derive(Debug, Clone, Serialize)]
