@@ -467,7 +467,8 @@ impl Calibration {
     /// of `fit` at the lowest height (within 1 mm); the projective camera uses all of them.
     ///
     /// # Errors
-    /// As [`AffineMap::fit`]; [`PerceptionError::TooFewPoints`] when `held_out` is empty. A
+    /// As [`AffineMap::fit`]; [`PerceptionError::TooFewPoints`] when no held-out point lies on
+    /// the calibration plane. A
     /// homography or projective fit that fails is left out, not an error.
     pub fn solve(
         fit: &[Correspondence],
@@ -490,13 +491,17 @@ impl Calibration {
         let on_plane = |p: &&Correspondence| (p.world_m[2] - plane_z_m).abs() < 1e-3;
         let plane: Vec<Correspondence> = fit.iter().filter(on_plane).copied().collect();
         let plane_held: Vec<Correspondence> = held_out.iter().filter(on_plane).copied().collect();
+        if plane_held.is_empty() {
+            return Err(PerceptionError::TooFewPoints {
+                map: "held-out (on the calibration plane)",
+                needed: 1,
+                got: 0,
+            });
+        }
         let affine = AffineMap::fit(&plane)?;
         let homography = Homography::fit(&plane).ok();
         let projective = Projective::fit(fit).ok();
         let rms = |f: &dyn Fn([f64; 2]) -> [f64; 2]| -> f64 {
-            if plane_held.is_empty() {
-                return f64::NAN;
-            }
             let s: f64 = plane_held
                 .iter()
                 .map(|p| {
@@ -520,7 +525,7 @@ impl Calibration {
             (s / held_out.len() as f64).sqrt()
         });
         let map = match homography_residual_m {
-            Some(h) if h < affine_residual_m || affine_residual_m.is_nan() => MapKind::Homography,
+            Some(h) if h < affine_residual_m => MapKind::Homography,
             _ => MapKind::Affine,
         };
         let [w, hgt] = resolution.map(f64::from);
@@ -697,4 +702,105 @@ pub fn find_marker(img: &GrayImage, cfg: &MarkerConfig) -> Result<[f64; 2], Perc
         });
     }
     Ok([su / sw, sv / sw])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pinhole 1.2 m over (0.45, 0), tilted 6 degrees, f = 554 px.
+    fn camera() -> Matrix3x4<f64> {
+        let k = Matrix3::new(554.0, 0.0, 320.0, 0.0, 554.0, 240.0, 0.0, 0.0, 1.0);
+        let down = Matrix3::new(0.0, -1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
+        let (s, c) = 6f64.to_radians().sin_cos();
+        let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c) * down;
+        let t = -(r * Vector3::new(0.45, 0.0, 1.2));
+        let mut rt = Matrix3x4::zeros();
+        rt.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+        rt.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
+        k * rt
+    }
+
+    fn pts(p: &Matrix3x4<f64>, z: &[f64]) -> Vec<Correspondence> {
+        let mut out = Vec::new();
+        for &zz in z {
+            for i in 0..4 {
+                for j in 0..3 {
+                    let w = [
+                        0.25 + 0.13 * f64::from(i),
+                        -0.25 + 0.21 * f64::from(j) + 0.01 * zz,
+                        zz,
+                    ];
+                    let q = project_with(p, w).unwrap();
+                    out.push(Correspondence {
+                        world_m: w,
+                        image_px: q,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn exact_data_is_fitted_exactly() {
+        let p = camera();
+        let plane = pts(&p, &[0.02]);
+        let h = Homography::fit(&plane).unwrap();
+        for c in &plane {
+            let w = h.image_to_world(c.image_px);
+            assert!((w[0] - c.world_m[0]).hypot(w[1] - c.world_m[1]) < 1e-9);
+        }
+        let all = pts(&p, &[0.02, 0.1, 0.25]);
+        let cam = Projective::fit(&all).unwrap();
+        let pn = p / p.norm();
+        let fitted = cam.matrix();
+        let sign = if (fitted - pn).norm() < (fitted + pn).norm() {
+            1.0
+        } else {
+            -1.0
+        };
+        assert!((fitted * sign - pn).norm() < 1e-9, "{fitted} vs {pn}");
+        let c = cam.center().unwrap();
+        assert!((c[0] - 0.45).abs() < 1e-6 && c[1].abs() < 1e-6 && (c[2] - 1.2).abs() < 1e-6);
+        let back = cam
+            .back_project(all[20].image_px, all[20].world_m[2])
+            .unwrap();
+        assert!((back[0] - all[20].world_m[0]).hypot(back[1] - all[20].world_m[1]) < 1e-9);
+    }
+
+    #[test]
+    fn affine_is_exact_for_three_points_and_worse_than_the_homography_when_tilted() {
+        let p = camera();
+        let plane = pts(&p, &[0.02]);
+        let three = [plane[0], plane[5], plane[10]];
+        let a3 = AffineMap::fit(&three).unwrap();
+        for c in &three {
+            let w = a3.image_to_world(c.image_px);
+            assert!((w[0] - c.world_m[0]).hypot(w[1] - c.world_m[1]) < 1e-9);
+        }
+        let cal = Calibration::solve(&plane[..8], &plane[8..], [640, 480]).unwrap();
+        assert_eq!(cal.map, MapKind::Homography);
+        assert!(cal.homography_residual_m.unwrap() < 1e-9);
+        assert!(cal.affine_residual_m > 1e-4);
+        // The last row of A is 0 0 1 (eq. 1 is affine).
+        let r = cal.affine.a[2];
+        assert!(r[0].abs() < 1e-12 && r[1].abs() < 1e-12 && (r[2] - 1.0).abs() < 1e-12);
+        // JSON keeps every number to within an ulp or so.
+        let back = Calibration::from_json(&cal.to_json(), "mem").unwrap();
+        assert_eq!(back.map, cal.map);
+        assert_eq!(back.fit_points.len(), cal.fit_points.len());
+        let uv = [100.0, 400.0];
+        let (a, b) = (back.image_to_plane(uv), cal.image_to_plane(uv));
+        assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn coplanar_points_refuse_the_projective_camera() {
+        let plane = pts(&camera(), &[0.02]);
+        assert!(matches!(
+            Projective::fit(&plane),
+            Err(PerceptionError::Degenerate { .. })
+        ));
+    }
 }
