@@ -631,8 +631,24 @@ pub fn find_marker(img: &GrayImage, cfg: &MarkerConfig) -> Result<[f64; 2], Perc
     if w == 0 || h == 0 {
         return Err(PerceptionError::MarkerNotFound { why: "empty image" });
     }
+    // Label only the bounding box of the bright pixels (usually a few dozen).
+    let (mut bx0, mut by0, mut bx1, mut by1) = (u32::MAX, u32::MAX, 0, 0);
+    for (x, y, p) in img.enumerate_pixels() {
+        if p[0] >= cfg.min_grey {
+            bx0 = bx0.min(x);
+            by0 = by0.min(y);
+            bx1 = bx1.max(x);
+            by1 = by1.max(y);
+        }
+    }
+    if bx0 > bx1 {
+        return Err(PerceptionError::MarkerNotFound {
+            why: "no pixel is bright enough",
+        });
+    }
+    let crop = image::imageops::crop_imm(img, bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1).to_image();
     let seeds = imageproc::contrast::threshold(
-        img,
+        &crop,
         cfg.min_grey.saturating_sub(1),
         imageproc::contrast::ThresholdType::Binary,
     );
@@ -643,6 +659,7 @@ pub fn find_marker(img: &GrayImage, cfg: &MarkerConfig) -> Result<[f64; 2], Perc
         if l[0] == 0 {
             continue;
         }
+        let (x, y) = (x + bx0, y + by0);
         let e = count.entry(l[0]).or_insert((0, [x, y, x, y]));
         e.0 += 1;
         e.1 = [e.1[0].min(x), e.1[1].min(y), e.1[2].max(x), e.1[3].max(y)];

@@ -441,7 +441,6 @@ pub fn identify_image(
     let edges = imageproc::edges::canny(&mask, cfg.canny_low, cfg.canny_high);
     // Step 3: contours (outer borders of the edge curves).
     let contours = imageproc::contours::find_contours::<i32>(&edges);
-    let labels = connected_components(&mask, Connectivity::Eight, image::Luma([0u8]));
 
     let mut out = Identification {
         marker_px,
@@ -482,6 +481,7 @@ pub fn identify_image(
             }
             Ok(ratio) => {
                 // Edge linking can join neighbours: count the threshold blobs under the rectangle.
+                let labels = LocalLabels::new(&mask, &rect);
                 let blobs = blobs_in(&labels, &rect);
                 if blobs.len() >= 2 {
                     out.rejections.push(Rejection {
@@ -594,12 +594,56 @@ fn rect_pixels(rect: &ImageRect, w: u32, h: u32) -> impl Iterator<Item = (u32, u
         .filter(move |&(x, y)| rect.contains([f64::from(x) + 0.5, f64::from(y) + 0.5], 1.0))
 }
 
+/// Connected components of the threshold mask over a rectangle's bounding box (grown by 2 px):
+/// labelling only there costs a fraction of labelling the frame.
+struct LocalLabels {
+    x0: u32,
+    y0: u32,
+    /// Image size, for [`rect_pixels`].
+    size: (u32, u32),
+    labels: image::ImageBuffer<image::Luma<u32>, Vec<u32>>,
+}
+
+impl LocalLabels {
+    fn new(mask: &GrayImage, rect: &ImageRect) -> Self {
+        let (w, h) = mask.dimensions();
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in rect.corners() {
+            x0 = x0.min(p[0]);
+            y0 = y0.min(p[1]);
+            x1 = x1.max(p[0]);
+            y1 = y1.max(p[1]);
+        }
+        let cx = |v: f64| v.clamp(0.0, f64::from(w)) as u32;
+        let cy = |v: f64| v.clamp(0.0, f64::from(h)) as u32;
+        let (x0, x1) = (cx(x0.floor() - 2.0), cx(x1.ceil() + 2.0));
+        let (y0, y1) = (cy(y0.floor() - 2.0), cy(y1.ceil() + 2.0));
+        let crop = image::imageops::crop_imm(mask, x0, y0, x1 - x0, y1 - y0).to_image();
+        Self {
+            x0,
+            y0,
+            size: (w, h),
+            labels: connected_components(&crop, Connectivity::Eight, image::Luma([0u8])),
+        }
+    }
+
+    /// The label at image pixel `(x, y)`; 0 outside the box or on the background.
+    fn get(&self, x: i64, y: i64) -> u32 {
+        let (lx, ly) = (x - i64::from(self.x0), y - i64::from(self.y0));
+        let (w, h) = self.labels.dimensions();
+        if lx < 0 || ly < 0 || lx >= i64::from(w) || ly >= i64::from(h) {
+            return 0;
+        }
+        self.labels.get_pixel(lx as u32, ly as u32)[0]
+    }
+}
+
 /// Labels of threshold blobs that fill a significant part of the rectangle.
-fn blobs_in(labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>, rect: &ImageRect) -> Vec<u32> {
-    let (w, h) = labels.dimensions();
+fn blobs_in(labels: &LocalLabels, rect: &ImageRect) -> Vec<u32> {
+    let (w, h) = labels.size;
     let mut count: Vec<(u32, usize)> = Vec::new();
     for (x, y) in rect_pixels(rect, w, h) {
-        let l = labels.get_pixel(x, y)[0];
+        let l = labels.get(i64::from(x), i64::from(y));
         if l == 0 {
             continue;
         }
@@ -621,19 +665,9 @@ fn blobs_in(labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>, rect: &Imag
 
 /// Boundary pixels (centres) of blob `label` inside `rect`: pixels of the blob with a
 /// 4-neighbour outside it.
-fn blob_boundary(
-    labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>,
-    label: u32,
-    rect: &ImageRect,
-) -> Vec<[f64; 2]> {
-    let (w, h) = labels.dimensions();
-    let is = |x: i64, y: i64| {
-        x >= 0
-            && y >= 0
-            && x < i64::from(w)
-            && y < i64::from(h)
-            && labels.get_pixel(x as u32, y as u32)[0] == label
-    };
+fn blob_boundary(labels: &LocalLabels, label: u32, rect: &ImageRect) -> Vec<[f64; 2]> {
+    let (w, h) = labels.size;
+    let is = |x: i64, y: i64| labels.get(x, y) == label;
     rect_pixels(rect, w, h)
         .filter(|&(x, y)| {
             let (x, y) = (i64::from(x), i64::from(y));
