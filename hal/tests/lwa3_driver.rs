@@ -571,3 +571,116 @@ fn state_word_names_its_flags() {
     let w = StateWord(state::ERROR | state::COMM_ERROR | state::HOME_OK);
     assert_eq!(w.to_string(), "ERROR|HOME_OK|COMM_ERROR");
 }
+
+/// What a fault's error must look like.
+type ErrorCheck = fn(&Lwa3Error) -> bool;
+
+fn active_pipelined() -> Lwa3<EmulatedBus<SimClock>> {
+    let mut a = arm_with(emu_cfg(), |c| c.pipelined = true);
+    a.configure().unwrap();
+    a.activate().unwrap();
+    a
+}
+
+#[test]
+fn pipelined_cycles_track_the_same_and_cost_one_latency_not_seven() {
+    let mut seq = arm_with(emu_cfg(), |_| {});
+    seq.configure().unwrap();
+    seq.activate().unwrap();
+    let mut pip = active_pipelined();
+    let (mut s1, mut s2) = (ArmState::default(), ArmState::default());
+    let qd = moving();
+    run(&mut seq, &qd, 100, &mut s1);
+    run(&mut pip, &qd, 100, &mut s2);
+    assert!((s1.qd_rad_s - s2.qd_rad_s).amax() < 1e-3);
+    assert!(
+        (s1.q_rad - s2.q_rad).amax() < 2e-3,
+        "{:?} vs {:?}",
+        s1.q_rad,
+        s2.q_rad
+    );
+    // One cycle's bus time, free-running on the simulated clock (no lockstep wait).
+    let cycle_ns = |pipelined: bool| {
+        let bus = EmulatedBus::new(emu_cfg(), SimClock::new(), EmulatedPacing::FreeRunning);
+        let mut cfg = Lwa3Config::new(names(), limits());
+        cfg.pipelined = pipelined;
+        let mut a = Lwa3::new(bus, cfg).unwrap();
+        a.configure().unwrap();
+        a.activate().unwrap();
+        a.write(&ArmCommand::velocity(qd)).unwrap();
+        let t0 = slp_hal::Clock::now_ns(a.bus().clock());
+        a.write(&ArmCommand::velocity(qd)).unwrap();
+        // Let the last (broadcast) frames leave the wire.
+        a.bus_mut().idle_ns(0);
+        slp_hal::Clock::now_ns(a.bus().clock()) - t0
+    };
+    let (t_seq, t_pip) = (cycle_ns(false), cycle_ns(true));
+    // Sequential: seven times (command + 100 us + ack); pipelined: the frames back to back plus
+    // about one latency. Both at least the wire time of 7 commands and 7 acks.
+    let wire_min = 7 * (95_000 + 111_000);
+    assert!(t_seq >= wire_min + 7 * 100_000, "{t_seq}");
+    assert!(
+        t_pip >= wire_min && t_pip < wire_min + 2 * 100_000 + 200_000,
+        "{t_pip}"
+    );
+    assert!(
+        t_pip * 10 < t_seq * 8,
+        "pipelined {t_pip} ns vs sequential {t_seq} ns"
+    );
+}
+
+#[test]
+fn pipelined_faults_halt_and_name_the_module() {
+    let cases: [(Fault, ErrorCheck); 4] = [
+        (
+            Fault::DropReplies {
+                module: 3,
+                count: 1,
+            },
+            |e| matches!(e, Lwa3Error::NoReply { module: 3, .. }),
+        ),
+        (
+            Fault::Silent {
+                module: 6,
+                on: true,
+            },
+            |e| matches!(e, Lwa3Error::NoReply { module: 6, .. }),
+        ),
+        (
+            Fault::CorruptReplies {
+                module: 2,
+                count: 1,
+            },
+            |e| matches!(e, Lwa3Error::Malformed { module: 2, .. }),
+        ),
+        (
+            Fault::Raise {
+                module: 4,
+                flags: state::TOW_ERROR,
+                sticky: false,
+            },
+            |e| matches!(e, Lwa3Error::ModuleFault { module: 4, state } if state.has(state::TOW_ERROR)),
+        ),
+    ];
+    for (fault, ok) in cases {
+        let mut a = active_pipelined();
+        let mut st = ArmState::default();
+        run(&mut a, &moving(), 30, &mut st);
+        a.bus_mut().inject(fault);
+        let e = a.write(&ArmCommand::velocity(moving())).unwrap_err();
+        assert!(ok(&e), "{fault:?}: {e}");
+        assert_eq!(a.lifecycle(), Lifecycle::Halted);
+        for id in 1..=7u8 {
+            if matches!(fault, Fault::Silent { module, .. } if module == id) {
+                continue;
+            }
+            let m = a.bus().emulator().module(id).unwrap();
+            assert!(
+                m.state.has(state::HALTED),
+                "{fault:?}: module {id} {}",
+                m.state
+            );
+            assert_eq!(m.qd_rad_s, 0.0);
+        }
+    }
+}

@@ -230,6 +230,14 @@ impl<C: BusClock> Endpoint<C> {
         Ok(self.pending.map(|f| f.at_ns))
     }
 
+    /// When the shared wire is next idle, ns.
+    #[must_use]
+    pub fn wire_free_at_ns(&self) -> TimestampNs {
+        self.wire
+            .free_at_ns
+            .load(std::sync::atomic::Ordering::Acquire)
+    }
+
     /// Statistics of the shared wire.
     #[must_use]
     pub fn stats(&self) -> BusStats {

@@ -52,6 +52,11 @@ pub struct Lwa3Config {
     /// WATCHDOG broadcast interval, ns (unverified: the module timeout; one driver refreshes
     /// every 40 ms).
     pub watchdog_refresh_ns: u64,
+    /// Send all seven motion commands of a cycle before collecting their acks (the cycle then
+    /// costs the bus time plus one reply latency instead of seven). Off by default: the
+    /// deployed drivers wait for each ack before the next command, and whether the modules
+    /// cope with back-to-back commands on a loaded bus is unverified.
+    pub pipelined: bool,
     /// Whether RESET / HOME / HALT are acknowledged by an echo (unverified); when false the
     /// driver confirms them by the state word only.
     pub simple_commands_acked: bool,
@@ -78,6 +83,7 @@ impl Lwa3Config {
             step_modules: [false; N_JOINTS],
             step_horizon_ns: 10_000_000,
             watchdog_refresh_ns: 40_000_000,
+            pipelined: false,
             simple_commands_acked: true,
             homing_timeout_ns: 60_000_000_000,
             poll_interval_ns: 10_000_000,
@@ -780,6 +786,141 @@ impl<B: Bus> Lwa3<B> {
         Ok(())
     }
 
+    /// The motion command of module `i` for velocity `v` in a cycle that started at `now`.
+    fn motion_for(&self, i: usize, v: f64, dt_ns: u64, now: TimestampNs) -> Motion {
+        let lim = &self.cfg.expected_limits;
+        if !self.cfg.step_modules[i] {
+            return Motion::FVel {
+                vel_rad_s: v as f32,
+            };
+        }
+        let horizon_ns = (dt_ns + self.cfg.step_horizon_ns)
+            .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000)
+            .max(1_000_000);
+        // Where the joint will be when this step starts: the last ack plus the measured
+        // velocity since. A step starts at the frame's arrival, or with SYNC_MOTION at the
+        // STARTMOVE broadcast (estimated from the last cycle's length); a stale base would slow
+        // the joint by the fraction of the step time it misses.
+        let start = if self.probes[i].config & config::SYNC_MOTION != 0 {
+            now + self.last_cycle_bus_ns
+        } else {
+            self.bus.now_ns() + STEP_FRAME_WIRE_NS
+        };
+        let since = start.saturating_sub(self.t_ns[i]) as f64 * 1e-9;
+        let q_now = self.q[i] + self.qd[i] * since.min(0.05);
+        let target =
+            (q_now + v * horizon_ns as f64 * 1e-9).clamp(lim.pos_min_rad[i], lim.pos_max_rad[i]);
+        Motion::FStep {
+            pos_rad: target as f32,
+            time_ms: (horizon_ns / 1_000_000) as u16,
+        }
+    }
+
+    /// Handles module `i`'s motion ack received at `t_ack` for a command sent at `t_send`.
+    fn take_ack(
+        &mut self,
+        i: usize,
+        pos: f32,
+        st: ShortState,
+        t_send: TimestampNs,
+        t_ack: TimestampNs,
+    ) -> Result<(), Lwa3Error> {
+        self.ack_latency_ns[i] = t_ack.saturating_sub(t_send);
+        if st.error() {
+            return Err(Lwa3Error::ModuleFault {
+                module: self.module_raw(i),
+                state: StateWord(state::ERROR),
+            });
+        }
+        self.record(i, pos, t_ack);
+        Ok(())
+    }
+
+    /// Pipelined: every command first, then the seven acks in whatever order they come.
+    fn pipelined_acks(
+        &mut self,
+        motions: &[Motion; N_JOINTS],
+        t_send: &[TimestampNs; N_JOINTS],
+    ) -> Result<(), Lwa3Error> {
+        let mut got = [false; N_JOINTS];
+        let timeout = self.cfg.ack_timeout_ns;
+        let deadline = self.bus.now_ns().saturating_add(timeout);
+        while let Some(missing) = (0..N_JOINTS).find(|&i| !got[i]) {
+            let module = self.module_raw(missing);
+            let ext = motions[missing].plain_id() + super::consts::motion::EXT_OFFSET;
+            let no_reply = Lwa3Error::NoReply {
+                module,
+                command: cmd::SETMOVE,
+                param: ext,
+                timeout_us: timeout / 1000,
+            };
+            let now = self.bus.now_ns();
+            if now >= deadline {
+                return Err(no_reply);
+            }
+            let Some(f) = self
+                .bus
+                .receive(deadline - now)
+                .map_err(|error| Lwa3Error::Bus { module, error })?
+            else {
+                return Err(no_reply);
+            };
+            if (id::STATE..=id::STATE + 31).contains(&f.raw_id()) {
+                continue;
+            }
+            let msg = decode(&f).map_err(|error| Lwa3Error::Malformed {
+                // The sender is known from the id even when the payload is garbage.
+                module: f
+                    .raw_id()
+                    .checked_sub(id::REPLY)
+                    .and_then(|m| u8::try_from(m).ok())
+                    .filter(|m| self.ids.iter().any(|x| x.get() == *m))
+                    .unwrap_or(module),
+                error,
+            })?;
+            let M5Frame::Reply {
+                module: from,
+                reply,
+            } = msg
+            else {
+                continue;
+            };
+            let idx = self.ids.iter().position(|&m| m == from);
+            match (idx, reply) {
+                (
+                    Some(k),
+                    Reply::Motion {
+                        motion_id,
+                        pos_rad,
+                        state,
+                        ..
+                    },
+                ) if !got[k]
+                    && motion_id == motions[k].plain_id() + super::consts::motion::EXT_OFFSET =>
+                {
+                    got[k] = true;
+                    let t_ack = self.bus.now_ns();
+                    self.take_ack(k, pos_rad, state, t_send[k], t_ack)?;
+                }
+                (_, r) => {
+                    let (c, p) = match r {
+                        Reply::Ack { command } => (command, 0),
+                        Reply::SetParamAck { param } => (cmd::SETPARAM, param.raw()),
+                        Reply::Param { param, .. } => (cmd::GETPARAM, param.raw()),
+                        Reply::Motion { motion_id, .. } => (cmd::SETMOVE, motion_id),
+                    };
+                    return Err(Lwa3Error::UnexpectedReply {
+                        module,
+                        from: from.get(),
+                        command: c,
+                        param: p,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// One streaming cycle with velocities `qd`.
     fn cycle(&mut self, qd: &JointVec) -> Result<(), Lwa3Error> {
         let now = self.bus.now_ns();
@@ -789,45 +930,32 @@ impl<B: Bus> Lwa3<B> {
             .map_or(period_ns, |t| now.saturating_sub(t))
             .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000);
         let lim = self.cfg.expected_limits;
+        let mut motions = [Motion::FVel { vel_rad_s: 0.0 }; N_JOINTS];
+        let mut t_send = [0; N_JOINTS];
         for i in 0..N_JOINTS {
             let v = qd[i].clamp(-lim.vel_max_rad_s[i], lim.vel_max_rad_s[i]);
-            let m = if self.cfg.step_modules[i] {
-                let horizon_ns = (dt_ns + self.cfg.step_horizon_ns)
-                    .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000)
-                    .max(1_000_000);
-                // Where the joint will be when this step starts: the last ack plus the measured
-                // velocity since. A step starts at the frame's arrival, or with SYNC_MOTION at
-                // the STARTMOVE broadcast (estimated from the last cycle's length); a stale base
-                // would slow the joint by the fraction of the step time it misses.
-                let start = if self.probes[i].config & config::SYNC_MOTION != 0 {
-                    now + self.last_cycle_bus_ns
-                } else {
-                    self.bus.now_ns() + STEP_FRAME_WIRE_NS
-                };
-                let since = start.saturating_sub(self.t_ns[i]) as f64 * 1e-9;
-                let q_now = self.q[i] + self.qd[i] * since.min(0.05);
-                let target = (q_now + v * horizon_ns as f64 * 1e-9)
-                    .clamp(lim.pos_min_rad[i], lim.pos_max_rad[i]);
-                Motion::FStep {
-                    pos_rad: target as f32,
-                    time_ms: (horizon_ns / 1_000_000) as u16,
-                }
+            motions[i] = self.motion_for(i, v, dt_ns, now);
+            t_send[i] = self.bus.now_ns();
+            if self.cfg.pipelined {
+                let module = self.ids[i];
+                self.send(
+                    module.get(),
+                    &M5Frame::Command {
+                        module,
+                        command: Command::Move {
+                            motion: motions[i],
+                            acked: true,
+                        },
+                    },
+                )?;
             } else {
-                Motion::FVel {
-                    vel_rad_s: v as f32,
-                }
-            };
-            let t_send = self.bus.now_ns();
-            let (pos, st) = self.motion(i, m)?;
-            let t_ack = self.bus.now_ns();
-            self.ack_latency_ns[i] = t_ack.saturating_sub(t_send);
-            if st.error() {
-                return Err(Lwa3Error::ModuleFault {
-                    module: self.module_raw(i),
-                    state: StateWord(state::ERROR),
-                });
+                let (pos, st) = self.motion(i, motions[i])?;
+                let t_ack = self.bus.now_ns();
+                self.take_ack(i, pos, st, t_send[i], t_ack)?;
             }
-            self.record(i, pos, t_ack);
+        }
+        if self.cfg.pipelined {
+            self.pipelined_acks(&motions, &t_send)?;
         }
         let due = self
             .last_watchdog_ns

@@ -671,7 +671,15 @@ pub struct EmulatedBus<C: BusClock> {
     cycle_start_ns: Option<TimestampNs>,
     bus_off: bool,
     sent: u64,
+    /// Replies computed but not yet on the wire, by ready time: they take the wire only when it
+    /// falls idle at or after their ready time, competing with the host's frames by arbitration
+    /// (replies have the lower ids, so they win a tie).
+    pending: [(TimestampNs, Frame); PENDING_CAPACITY],
+    n_pending: usize,
 }
+
+/// Replies the emulated bus can hold before they reach the wire.
+const PENDING_CAPACITY: usize = 64;
 
 impl<C: BusClock> EmulatedBus<C> {
     /// An emulated chain powered up now on `clock`.
@@ -688,6 +696,8 @@ impl<C: BusClock> EmulatedBus<C> {
             cycle_start_ns: None,
             bus_off: false,
             sent: 0,
+            pending: [(0, Frame::default()); PENDING_CAPACITY],
+            n_pending: 0,
         }
     }
 
@@ -714,6 +724,8 @@ impl<C: BusClock> EmulatedBus<C> {
 
     /// Lets `dt_ns` pass with no traffic (the host doing something else).
     pub fn idle_ns(&mut self, dt_ns: u64) {
+        // Replies still pending go out meanwhile (a queue error is not the idle host's).
+        let _ = self.flush(true);
         self.clock.wait_until_ns(self.clock.now_ns() + dt_ns);
         self.emulator.advance_to(self.clock.now_ns());
     }
@@ -737,6 +749,41 @@ impl<C: BusClock> EmulatedBus<C> {
     }
 }
 
+impl<C: BusClock> EmulatedBus<C> {
+    /// Puts pending replies on the wire in ready order: all of them (`all`: the host is
+    /// listening), or those ready by the time the wire would take a host frame offered now.
+    fn flush(&mut self, all: bool) -> Result<(), BusError> {
+        while self.n_pending > 0 {
+            let (ready, f) = self.pending[0];
+            if !all {
+                let start = self.clock.now_ns().max(self.host.wire_free_at_ns());
+                if ready > start {
+                    break;
+                }
+            }
+            self.pending.copy_within(1..self.n_pending, 0);
+            self.n_pending -= 1;
+            self.device.send_at(&f, ready)?;
+        }
+        Ok(())
+    }
+
+    fn queue_reply(&mut self, ready: TimestampNs, f: &Frame) -> Result<(), BusError> {
+        if self.n_pending == PENDING_CAPACITY {
+            return Err(BusError::TxFull);
+        }
+        // Insertion by ready time, stable for equal times.
+        let mut k = self.n_pending;
+        while k > 0 && self.pending[k - 1].0 > ready {
+            self.pending[k] = self.pending[k - 1];
+            k -= 1;
+        }
+        self.pending[k] = (ready, *f);
+        self.n_pending += 1;
+        Ok(())
+    }
+}
+
 impl<C: BusClock + Send> Bus for EmulatedBus<C> {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         if self.bus_off {
@@ -745,20 +792,23 @@ impl<C: BusClock + Send> Bus for EmulatedBus<C> {
         if self.cycle_start_ns.is_none() {
             self.cycle_start_ns = Some(self.clock.now_ns());
         }
+        // Replies ready when the wire would take this frame go first (lower ids win).
+        self.flush(false)?;
         let at = self.host.send_at(frame, 0)?;
         self.sent += 1;
         // The modules see it when its last bit is in.
         if let Some(tf) = self.device.try_receive_by(at)? {
-            let device = &mut self.device;
-            let mut err = None;
+            let mut replies = [(0u64, Frame::default()); 2];
+            let mut n = 0usize;
             self.emulator
                 .handle(tf.at_ns, &tf.frame, &mut |earliest, r| {
-                    if let Err(e) = device.send_at(r, earliest) {
-                        err = Some(e);
+                    if n < replies.len() {
+                        replies[n] = (earliest, *r);
+                        n += 1;
                     }
                 });
-            if let Some(e) = err {
-                return Err(e);
+            for (ready, r) in &replies[..n] {
+                self.queue_reply(*ready, r)?;
             }
         }
         let is_startmove = frame.raw_id() == super::consts::id::BROADCAST
@@ -777,6 +827,8 @@ impl<C: BusClock + Send> Bus for EmulatedBus<C> {
         if self.bus_off {
             return Err(BusError::BusOff);
         }
+        // The host listens: nothing of its own competes for the wire.
+        self.flush(true)?;
         let r = self.host.receive(timeout_ns)?;
         self.emulator.advance_to(self.clock.now_ns());
         Ok(r)
