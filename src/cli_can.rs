@@ -65,6 +65,9 @@ pub enum CanCommand {
         /// emulated host needs more).
         #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u64).range(100..=10_000_000))]
         ack_timeout_us: u64,
+        /// Send all seven commands before collecting the acks (unverified on hardware).
+        #[arg(long)]
+        pipelined: bool,
     },
 }
 
@@ -82,7 +85,8 @@ pub fn run(cmd: CanCommand) -> ExitCode {
             can,
             cycles,
             ack_timeout_us,
-        } => bench(can.as_deref(), cycles, ack_timeout_us * 1000),
+            pipelined,
+        } => bench(can.as_deref(), cycles, ack_timeout_us * 1000, pipelined),
     }
 }
 
@@ -347,6 +351,8 @@ impl<B: Bus> Bus for MeteredBus<B> {
 pub struct BenchReport {
     /// `emulated` or the interface.
     pub bus: String,
+    /// Whether the cycles were pipelined.
+    pub pipelined: bool,
     /// Streaming cycles run.
     pub cycles: u64,
     /// Cycles per second of wall time.
@@ -414,6 +420,7 @@ pub fn bench_arm<B: Bus>(
     let bus_s_per_cycle = bits_per_cycle / f64::from(BITRATE_BIT_S);
     Ok(BenchReport {
         bus: bus_name.to_string(),
+        pipelined: arm.config().pipelined,
         cycles,
         cycle_rate_hz: cycles as f64 / elapsed_s,
         bus_limit_hz: 1.0 / bus_s_per_cycle,
@@ -432,12 +439,14 @@ fn bench_on<B: Bus>(
     model: &RobotModel,
     cycles: u64,
     ack_timeout_ns: u64,
+    pipelined: bool,
     name: &str,
 ) -> ExitCode {
     let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
     // As fast as the bus goes: the nominal rate only seeds the first step time.
     cfg.control_rate_hz = 500.0;
     cfg.ack_timeout_ns = ack_timeout_ns;
+    cfg.pipelined = pipelined;
     let mut arm = match Lwa3::new(MeteredBus::new(bus), cfg) {
         Ok(a) => a,
         Err(e) => {
@@ -472,7 +481,7 @@ fn bench_on<B: Bus>(
     }
 }
 
-fn bench(ifname: Option<&str>, cycles: u64, ack_timeout_ns: u64) -> ExitCode {
+fn bench(ifname: Option<&str>, cycles: u64, ack_timeout_ns: u64, pipelined: bool) -> ExitCode {
     let model = match lwa3_model() {
         Ok(m) => m,
         Err(e) => {
@@ -489,13 +498,13 @@ fn bench(ifname: Option<&str>, cycles: u64, ack_timeout_ns: u64) -> ExitCode {
                 MonotonicClock,
                 EmulatedPacing::FreeRunning,
             );
-            bench_on(bus, &model, cycles, ack_timeout_ns, "emulated")
+            bench_on(bus, &model, cycles, ack_timeout_ns, pipelined, "emulated")
         }
         Some(name) => {
             #[cfg(target_os = "linux")]
             {
                 match slp_hal::lwa3::socketcan::SocketCanBus::open(name) {
-                    Ok(bus) => bench_on(bus, &model, cycles, ack_timeout_ns, name),
+                    Ok(bus) => bench_on(bus, &model, cycles, ack_timeout_ns, pipelined, name),
                     Err(e) => {
                         eprintln!("slp can bench: CAN interface {name}: {e}");
                         ExitCode::from(EXIT_BAD_INPUT)

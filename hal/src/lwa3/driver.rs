@@ -362,6 +362,12 @@ impl<B: Bus> Lwa3<B> {
         &mut self.bus
     }
 
+    /// The driver settings.
+    #[must_use]
+    pub fn config(&self) -> &Lwa3Config {
+        &self.cfg
+    }
+
     /// What `configure` found, per module.
     #[must_use]
     pub fn probes(&self) -> &[ModuleProbe; N_JOINTS] {
