@@ -78,7 +78,16 @@ pub struct IdentifyConfig {
     /// Minimum grey difference between a side face and the table for the side to count as seen.
     /// Default 25.
     pub side_min_contrast: f64,
+    /// Run steps 2 and 3 on windows around the threshold's blobs instead of the whole frame.
+    /// The result is the same (a window reaches [`ROI_MARGIN_PX`] beyond its blobs, more than
+    /// Canny's support, and blobs whose windows would overlap share one); only the time differs.
+    /// Default on.
+    pub blob_windows: bool,
 }
+
+/// How far a blob window reaches beyond the blobs in it, pixels: more than Canny's Gaussian
+/// (sigma 1.4, radius 5), Sobel and non-maximum support together.
+pub const ROI_MARGIN_PX: u32 = 10;
 
 impl Default for IdentifyConfig {
     fn default() -> Self {
@@ -97,6 +106,7 @@ impl Default for IdentifyConfig {
             refine: true,
             side_search_px: 25.0,
             side_min_contrast: 25.0,
+            blob_windows: true,
         }
     }
 }
@@ -437,10 +447,13 @@ pub fn identify_image(
     };
     let mask =
         imageproc::contrast::threshold(img, level, imageproc::contrast::ThresholdType::Binary);
-    // Step 2: Canny.
-    let edges = imageproc::edges::canny(&mask, cfg.canny_low, cfg.canny_high);
-    // Step 3: contours (outer borders of the edge curves).
-    let contours = imageproc::contours::find_contours::<i32>(&edges);
+    // Step 2: Canny. Step 3: contours (outer borders of the edge curves).
+    let contours = if cfg.blob_windows {
+        windowed_contours(&mask, cfg)
+    } else {
+        let edges = imageproc::edges::canny(&mask, cfg.canny_low, cfg.canny_high);
+        imageproc::contours::find_contours::<i32>(&edges)
+    };
 
     let mut out = Identification {
         marker_px,
@@ -552,6 +565,95 @@ fn touches_border(rect: &ImageRect, margin: f64, w: u32, h: u32) -> bool {
             || p[0] > f64::from(w) - margin
             || p[1] > f64::from(h) - margin
     })
+}
+
+/// More blobs than this and [`windowed_contours`] runs on the whole frame.
+const MAX_WINDOWS: usize = 64;
+
+/// Steps 2 and 3 on windows around the mask's blobs, in image coordinates. Windows are the blobs'
+/// boxes grown by [`ROI_MARGIN_PX`]; blobs whose windows overlap share one, so no edge curve
+/// crosses a window's side and each window's Canny sees exactly what the whole frame's would.
+fn windowed_contours(
+    mask: &GrayImage,
+    cfg: &IdentifyConfig,
+) -> Vec<imageproc::contours::Contour<i32>> {
+    let (w, h) = mask.dimensions();
+    let labels = connected_components(mask, Connectivity::Eight, image::Luma([0u8]));
+    let mut boxes: Vec<[i64; 4]> = Vec::new();
+    let mut index: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
+    for (x, y, l) in labels.enumerate_pixels() {
+        if l[0] == 0 {
+            continue;
+        }
+        let (x, y) = (i64::from(x), i64::from(y));
+        let k = *index.entry(l[0]).or_insert_with(|| {
+            boxes.push([x, y, x, y]);
+            boxes.len() - 1
+        });
+        let b = &mut boxes[k];
+        *b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+    }
+    if boxes.len() > MAX_WINDOWS {
+        // A cluttered frame: merging windows would cost more than Canny on the whole frame.
+        let edges = imageproc::edges::canny(mask, cfg.canny_low, cfg.canny_high);
+        return imageproc::contours::find_contours::<i32>(&edges);
+    }
+    let m = i64::from(ROI_MARGIN_PX);
+    let mut wins: Vec<[i64; 4]> = boxes
+        .iter()
+        .map(|b| [b[0] - m, b[1] - m, b[2] + m, b[3] + m])
+        .collect();
+    // Merge overlapping windows until none overlap.
+    let overlap =
+        |a: &[i64; 4], b: &[i64; 4]| a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3];
+    loop {
+        let mut merged = false;
+        let mut i = 0;
+        while i < wins.len() {
+            let mut j = i + 1;
+            while j < wins.len() {
+                if overlap(&wins[i], &wins[j]) {
+                    let b = wins.swap_remove(j);
+                    let a = &mut wins[i];
+                    *a = [
+                        a[0].min(b[0]),
+                        a[1].min(b[1]),
+                        a[2].max(b[2]),
+                        a[3].max(b[3]),
+                    ];
+                    merged = true;
+                } else {
+                    j += 1;
+                }
+            }
+            i += 1;
+        }
+        if !merged {
+            break;
+        }
+    }
+    wins.sort_unstable();
+    let mut out = Vec::new();
+    for win in wins {
+        let x0 = win[0].clamp(0, i64::from(w)) as u32;
+        let y0 = win[1].clamp(0, i64::from(h)) as u32;
+        let x1 = (win[2] + 1).clamp(0, i64::from(w)) as u32;
+        let y1 = (win[3] + 1).clamp(0, i64::from(h)) as u32;
+        if x1 <= x0 || y1 <= y0 {
+            continue;
+        }
+        let crop = image::imageops::crop_imm(mask, x0, y0, x1 - x0, y1 - y0).to_image();
+        let edges = imageproc::edges::canny(&crop, cfg.canny_low, cfg.canny_high);
+        for mut c in imageproc::contours::find_contours::<i32>(&edges) {
+            for p in &mut c.points {
+                p.x += x0 as i32;
+                p.y += y0 as i32;
+            }
+            c.parent = None;
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// Steps 4 and 5; the area ratio when the candidate passes.

@@ -382,3 +382,34 @@ fn tracking_keeps_ids_through_swaps_and_reentry() {
         }
     }
 }
+
+#[test]
+fn blob_windows_give_the_whole_frame_result() {
+    for name in Scenario::builtin_names() {
+        let s = Scenario::builtin(name).unwrap();
+        let boxes: Vec<SceneBox> = s
+            .boxes
+            .iter()
+            .map(|b| SceneBox {
+                pose: b.start,
+                size_m: b.size_m,
+                base_z_m: 0.0,
+            })
+            .collect();
+        let mut frame = GrayFrame::default();
+        render(&s, &boxes, Some([0.2, 0.1, 0.1]), &mut frame);
+        let on = IdentifyConfig::default();
+        let off = IdentifyConfig {
+            blob_windows: false,
+            ..on
+        };
+        let a = identify(&frame, &on).unwrap();
+        let b = identify(&frame, &off).unwrap();
+        assert_eq!(a.detections, b.detections, "{name}");
+        let mut ra: Vec<_> = a.rejections.iter().map(|r| format!("{r:?}")).collect();
+        let mut rb: Vec<_> = b.rejections.iter().map(|r| format!("{r:?}")).collect();
+        ra.sort();
+        rb.sort();
+        assert_eq!(ra, rb, "{name}");
+    }
+}
