@@ -1,6 +1,6 @@
 //! The whole identification pipeline (threshold, Canny, contours, rotated rectangles, filters,
-//! sub-pixel sides) on a 640 x 480 frame of the built-in `three-boxes` scenario, and the same
-//! without the sub-pixel refinement (the paper's pipeline alone).
+//! sub-pixel sides) on a 640 x 480 frame of the built-in `three-boxes` scenario; the same with
+//! Canny on the whole frame instead of blob windows; and without the sub-pixel refinement.
 #![allow(missing_docs, clippy::unwrap_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -41,6 +41,13 @@ fn bench(c: &mut Criterion) {
         refine: false,
         ..cfg
     };
+    let whole = IdentifyConfig {
+        blob_windows: false,
+        ..cfg
+    };
+    c.bench_function("identify_640x480_three_boxes_whole_frame", |b| {
+        b.iter(|| identify(&frame, &whole).unwrap());
+    });
     c.bench_function("identify_640x480_three_boxes_no_refine", |b| {
         b.iter(|| identify(&frame, &paper).unwrap());
     });
