@@ -68,6 +68,10 @@ pub enum CanCommand {
         /// Send all seven commands before collecting the acks (unverified on hardware).
         #[arg(long)]
         pipelined: bool,
+        /// With the emulator: its modules' watchdog timeout, ms (a host stalled longer than
+        /// this, e.g. on a loaded machine, trips it, as it would on hardware).
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
+        watchdog_ms: u64,
     },
 }
 
@@ -86,7 +90,14 @@ pub fn run(cmd: CanCommand) -> ExitCode {
             cycles,
             ack_timeout_us,
             pipelined,
-        } => bench(can.as_deref(), cycles, ack_timeout_us * 1000, pipelined),
+            watchdog_ms,
+        } => bench(
+            can.as_deref(),
+            cycles,
+            ack_timeout_us * 1000,
+            pipelined,
+            watchdog_ms * 1_000_000,
+        ),
     }
 }
 
@@ -481,7 +492,13 @@ fn bench_on<B: Bus>(
     }
 }
 
-fn bench(ifname: Option<&str>, cycles: u64, ack_timeout_ns: u64, pipelined: bool) -> ExitCode {
+fn bench(
+    ifname: Option<&str>,
+    cycles: u64,
+    ack_timeout_ns: u64,
+    pipelined: bool,
+    watchdog_ns: u64,
+) -> ExitCode {
     let model = match lwa3_model() {
         Ok(m) => m,
         Err(e) => {
@@ -493,11 +510,9 @@ fn bench(ifname: Option<&str>, cycles: u64, ack_timeout_ns: u64, pipelined: bool
         None | Some("emulated") => {
             // The emulator on the wall clock: wire times and the 100 us reply latency are
             // waited for in real time.
-            let bus = EmulatedBus::new(
-                EmulatorConfig::lwa3(&model.limits, &JointVec::zeros()),
-                MonotonicClock,
-                EmulatedPacing::FreeRunning,
-            );
+            let mut emu = EmulatorConfig::lwa3(&model.limits, &JointVec::zeros());
+            emu.watchdog_timeout_ns = watchdog_ns;
+            let bus = EmulatedBus::new(emu, MonotonicClock, EmulatedPacing::FreeRunning);
             bench_on(bus, &model, cycles, ack_timeout_ns, pipelined, "emulated")
         }
         Some(name) => {
