@@ -21,7 +21,6 @@ use std::time::Duration;
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{
     CallbackProgression, NodeBuilder, NodeName, PortFactory, ServiceName, SignalHandlingMode,
@@ -33,6 +32,7 @@ use slp_control::Trajectory;
 use slp_hal::{CartesianWaypoint, MonotonicClock};
 
 use crate::ipc::messages::{AfterTrajectory, JointStateMsg, TrajectoryMsg};
+use crate::ipc::ports::Preloaned;
 use crate::ipc::{Names, quiet_iceoryx2_logs};
 
 /// `slp bench ...`.
@@ -227,6 +227,36 @@ pub struct IpcArgs {
     /// Run only the cases whose name contains this text.
     #[arg(long)]
     pub only: Option<String>,
+    /// Pin the two threads of the thread cases to CPUs 0 and 1 (as iceoryx2's own benchmark
+    /// does), for comparing with it.
+    #[arg(long)]
+    pub pin: bool,
+}
+
+/// Pins the calling thread to `cpu`; returns the previous mask to restore (None if it failed).
+fn pin_to(cpu: usize) -> Option<libc::cpu_set_t> {
+    // SAFETY: cpu_set_t is plain data; the calls get and set the calling thread's mask.
+    unsafe {
+        let mut old: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &raw mut old) != 0 {
+            return None;
+        }
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        if libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &raw const set) != 0 {
+            return None;
+        }
+        Some(old)
+    }
+}
+
+fn restore_affinity(old: Option<libc::cpu_set_t>) {
+    if let Some(old) = old {
+        // SAFETY: restores a mask read by sched_getaffinity for this thread.
+        unsafe {
+            libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &raw const old);
+        }
+    }
 }
 
 /// How the echo side waits.
@@ -348,7 +378,7 @@ const STOP: u64 = u64::MAX;
 /// One side's iceoryx2 ports.
 struct Ends<S: Service, T: Numbered> {
     _node: Node<S>,
-    tx: Publisher<S, T, ()>,
+    tx: Preloaned<S, T>,
     rx: Subscriber<S, T, ()>,
     notifier: Notifier<S>,
     listener: Listener<S>,
@@ -417,7 +447,7 @@ fn ends<S: Service, T: Numbered>(
         .map_err(iox("listener"))?;
     Ok(Ends {
         _node: node,
-        tx,
+        tx: Preloaned::new(tx),
         rx,
         notifier,
         listener,
@@ -428,9 +458,13 @@ impl<S: Service, T: Numbered> Ends<S, T>
 where
     Listener<S>: SynchronousMultiplexing,
 {
-    fn send(&self, m: T, wait: Wait) -> Result<(), BenchError> {
-        let sample = self.tx.loan_uninit().map_err(iox("loan"))?;
-        sample.write_payload(m).send().map_err(iox("send"))?;
+    fn send(&mut self, m: T, wait: Wait) -> Result<(), BenchError> {
+        if !self.tx.send(m) {
+            return Err(BenchError::Iceoryx2 {
+                what: "send".into(),
+                message: "loan or send failed".into(),
+            });
+        }
         if wait == Wait::Event {
             self.notifier.notify().map_err(iox("notify"))?;
         }
@@ -441,10 +475,11 @@ where
     fn receive(&self, wait: Wait) -> Result<T, BenchError> {
         match wait {
             Wait::Busy => loop {
+                // No pause instruction: iceoryx2's own benchmark polls bare, and a pause costs
+                // tens of nanoseconds on the path being measured.
                 if let Some(s) = self.rx.receive().map_err(iox("receive"))? {
                     return Ok(*s.payload());
                 }
-                std::hint::spin_loop();
             },
             Wait::Event => {
                 let ws = WaitSetBuilder::new()
@@ -472,7 +507,7 @@ where
 }
 
 /// The echo loop: answers every ping until the stop message.
-fn echo<S: Service, T: Numbered>(e: &Ends<S, T>, wait: Wait) -> Result<(), BenchError>
+fn echo<S: Service, T: Numbered>(e: &mut Ends<S, T>, wait: Wait) -> Result<(), BenchError>
 where
     Listener<S>: SynchronousMultiplexing,
 {
@@ -487,7 +522,7 @@ where
 
 /// The ping loop: `warmup + samples` round trips, the last `samples` timed (ns).
 fn ping<S: Service, T: Numbered>(
-    e: &Ends<S, T>,
+    e: &mut Ends<S, T>,
     wait: Wait,
     warmup: u64,
     samples: u64,
@@ -529,10 +564,14 @@ where
     let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), BenchError>>();
     let inst = instance.to_owned();
     let tag2 = tag.to_owned();
+    let pin = a.pin;
     let echo_thread = std::thread::Builder::new()
         .name("slp-bench-echo".into())
         .spawn(move || -> Result<(), BenchError> {
-            let e = match ends::<S, T>(&inst, &tag2, true) {
+            if pin {
+                let _ = pin_to(1);
+            }
+            let mut e = match ends::<S, T>(&inst, &tag2, true) {
                 Ok(e) => e,
                 Err(err) => {
                     let _ = ready_tx.send(Err(err.clone()));
@@ -540,7 +579,7 @@ where
                 }
             };
             let _ = ready_tx.send(Ok(()));
-            echo(&e, wait)
+            echo(&mut e, wait)
         })
         .map_err(|e| BenchError::Peer {
             message: e.to_string(),
@@ -549,8 +588,10 @@ where
     ready_rx
         .recv_timeout(Duration::from_secs(10))
         .map_err(|e| peer_err(e.to_string()))??;
-    let e = ends::<S, T>(instance, tag, false)?;
-    let r = ping(&e, wait, a.warmup, a.samples);
+    let mut e = ends::<S, T>(instance, tag, false)?;
+    let old = if a.pin { pin_to(0) } else { None };
+    let r = ping(&mut e, wait, a.warmup, a.samples);
+    restore_affinity(old);
     let joined = echo_thread
         .join()
         .map_err(|_| peer_err("echo thread panicked".into()))?;
@@ -642,11 +683,11 @@ pub fn run_peer(p: &PeerArgs) -> Result<(), BenchError> {
     let tag = tag_of(p.payload, p.wait, true);
     match p.payload {
         PayloadKind::JointState => echo(
-            &ends::<ipc_threadsafe::Service, JointStateMsg>(&p.instance, &tag, true)?,
+            &mut ends::<ipc_threadsafe::Service, JointStateMsg>(&p.instance, &tag, true)?,
             p.wait,
         ),
         PayloadKind::Trajectory => echo(
-            &ends::<ipc_threadsafe::Service, TrajectoryMsg>(&p.instance, &tag, true)?,
+            &mut ends::<ipc_threadsafe::Service, TrajectoryMsg>(&p.instance, &tag, true)?,
             p.wait,
         ),
     }
@@ -675,7 +716,7 @@ fn iceoryx2_processes<T: Numbered>(
     launcher: &PeerLauncher,
 ) -> Result<Vec<u64>, BenchError> {
     let tag = tag_of(payload, wait, true);
-    let e = ends::<ipc_threadsafe::Service, T>(instance, &tag, false)?;
+    let mut e = ends::<ipc_threadsafe::Service, T>(instance, &tag, false)?;
     let mut child = launcher.spawn(instance, wait, payload)?;
     // The peer is ready when its subscriber, publisher and listener are there.
     let node = NodeBuilder::new()
@@ -711,7 +752,7 @@ fn iceoryx2_processes<T: Numbered>(
     }
     // The pong publisher may come a moment after the ping subscriber.
     std::thread::sleep(Duration::from_millis(20));
-    let r = ping(&e, wait, a.warmup, a.samples);
+    let r = ping(&mut e, wait, a.warmup, a.samples);
     if r.is_err() {
         let _ = child.kill();
     }
@@ -735,7 +776,7 @@ fn crossbeam_threads<T: Numbered>(wait: Wait, a: &IpcArgs) -> Result<Vec<u64>, B
             Wait::Busy => loop {
                 match rx.try_recv() {
                     Ok(m) => return Some(m),
-                    Err(crossbeam_channel::TryRecvError::Empty) => std::hint::spin_loop(),
+                    Err(crossbeam_channel::TryRecvError::Empty) => {}
                     Err(crossbeam_channel::TryRecvError::Disconnected) => return None,
                 }
             },

@@ -33,6 +33,7 @@ fn every_case_runs_and_reports_ordered_percentiles() {
         warmup: 20,
         json: true,
         only: None,
+        pin: false,
     };
     let r = run_ipc(&args, &launcher()).unwrap();
     assert_eq!(r.cases.len(), 9);
@@ -62,6 +63,7 @@ fn figures() {
         warmup: 2_000,
         json: true,
         only: std::env::var("SLP_BENCH_ONLY").ok(),
+        pin: std::env::var("SLP_BENCH_PIN").as_deref() == Ok("1"),
     };
     let r = run_ipc(&args, &launcher()).unwrap();
     println!("{}", serde_json::to_string_pretty(&r).unwrap());

@@ -15,12 +15,14 @@
 //! and a relay thread publishes through [`IpcStatus`]. Receiving does not allocate, so commands
 //! come straight from an iceoryx2 subscriber. `tests/ipc_rt_alloc.rs` holds both facts.
 
+use std::mem::MaybeUninit;
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use slp_control::kinematics::Kinematics;
 use slp_control::runner::{CommandSource, RunnerCommand, RunnerStatus, StatusSink};
 
@@ -136,9 +138,9 @@ impl CommandSource for IpcCommands {
 /// blocking) but allocates one small block per sample inside iceoryx2 0.10: run it on the relay
 /// thread ([`StatusRelay`]), not on the control thread.
 pub struct IpcStatus {
-    joint: Publisher<Svc, JointStateMsg, ()>,
-    tool: Publisher<Svc, ToolPoseMsg, ()>,
-    status: Publisher<Svc, ControlStatusMsg, ()>,
+    joint: Preloaned<Svc, JointStateMsg>,
+    tool: Preloaned<Svc, ToolPoseMsg>,
+    status: Preloaned<Svc, ControlStatusMsg>,
     kin: Kinematics,
     last: ControlStatusMsg,
     last_status: Option<RunnerStatus>,
@@ -175,6 +177,51 @@ pub fn send_now<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     }
 }
 
+/// A publisher that keeps its next sample loaned, so a send is write-and-send and the loan
+/// (a heap allocation and, for `ipc_threadsafe`, the port mutex in iceoryx2 0.10) happens after
+/// the sample has left, off the latency path.
+///
+/// # Real-time
+/// `send` allocates (the next loan): not for the control thread.
+pub struct Preloaned<
+    S: iceoryx2::service::Service,
+    T: std::fmt::Debug + ZeroCopySend + Copy + 'static,
+> {
+    publisher: Publisher<S, T, ()>,
+    next: Option<SampleMutUninit<S, MaybeUninit<T>, ()>>,
+}
+
+impl<S: iceoryx2::service::Service, T: std::fmt::Debug + ZeroCopySend + Copy + 'static>
+    Preloaned<S, T>
+{
+    /// Wraps `publisher` and loans its first sample.
+    #[must_use]
+    pub fn new(publisher: Publisher<S, T, ()>) -> Self {
+        let next = publisher.loan_uninit().ok();
+        Self { publisher, next }
+    }
+
+    /// Sends `value` without waiting; false on failure.
+    pub fn send(&mut self, value: T) -> bool {
+        let sample = match self.next.take() {
+            Some(s) => s,
+            None => match self.publisher.loan_uninit() {
+                Ok(s) => s,
+                Err(_) => return false,
+            },
+        };
+        let ok = sample.write_payload(value).send().is_ok();
+        self.next = self.publisher.loan_uninit().ok();
+        ok
+    }
+
+    /// The publisher.
+    #[must_use]
+    pub fn publisher(&self) -> &Publisher<S, T, ()> {
+        &self.publisher
+    }
+}
+
 impl IpcStatus {
     /// Creates the three publishers of `names`; `kin` computes the tool pose.
     ///
@@ -186,9 +233,9 @@ impl IpcStatus {
         kin: Kinematics,
     ) -> Result<Self, IpcError> {
         Ok(Self {
-            joint: publisher(node, names, TopicKind::JointState)?,
-            tool: publisher(node, names, TopicKind::ToolPose)?,
-            status: publisher(node, names, TopicKind::ControlStatus)?,
+            joint: Preloaned::new(publisher(node, names, TopicKind::JointState)?),
+            tool: Preloaned::new(publisher(node, names, TopicKind::ToolPose)?),
+            status: Preloaned::new(publisher(node, names, TopicKind::ControlStatus)?),
             kin,
             last: ControlStatusMsg::default(),
             last_status: None,
@@ -221,7 +268,7 @@ impl IpcStatus {
         self.last.mode = mode as u32;
         self.last.event = super::messages::EventCode::None as u32;
         self.last.active_seq = 0;
-        send_now(&self.status, self.last)
+        self.status.send(self.last)
     }
 }
 
@@ -234,9 +281,9 @@ impl StatusSink for IpcStatus {
         let r = s.output.reference_m;
         tool.reference_m = [r.x, r.y, r.z];
         tool.tracking_error_m = s.output.tracking_error_m;
-        let ok = send_now(&self.joint, JointStateMsg::from_state(&s.state, s.tick))
-            & send_now(&self.tool, tool)
-            & send_now(&self.status, self.last);
+        let ok = self.joint.send(JointStateMsg::from_state(&s.state, s.tick))
+            & self.tool.send(tool)
+            & self.status.send(self.last);
         if !ok {
             self.send_errors += 1;
         }
