@@ -677,11 +677,12 @@ pub fn find_marker(img: &GrayImage, cfg: &MarkerConfig) -> Result<[f64; 2], Perc
             },
         });
     };
-    // Window: the blob's box grown by 3 px. Background: the darkest decile of the window's ring.
-    let x0 = bb[0].saturating_sub(3);
-    let y0 = bb[1].saturating_sub(3);
-    let x1 = (bb[2] + 3).min(w - 1);
-    let y1 = (bb[3] + 3).min(h - 1);
+    // Window: the blob's box grown by 2 px, so its ring stays on the pusher around the marker.
+    // Background: the ring's median.
+    let x0 = bb[0].saturating_sub(2);
+    let y0 = bb[1].saturating_sub(2);
+    let x1 = (bb[2] + 2).min(w - 1);
+    let y1 = (bb[3] + 2).min(h - 1);
     let mut ring: Vec<u8> = Vec::new();
     let mut peak = 0u8;
     for y in y0..=y1 {
