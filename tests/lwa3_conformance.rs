@@ -1,6 +1,6 @@
 //! The `hal::Arm` conformance suite for the LWA3 driver on the in-process emulated bus, bare and
 //! behind `Limited`, and the real control loop (`Runner` + `Controller`) driving it along a small
-//! Cartesian trajectory.
+//! Cartesian trajectory and along the scripted push of `slp track` (the simulator's 2 mm bound).
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
@@ -111,4 +111,74 @@ fn the_control_loop_tracks_a_cartesian_trajectory_on_the_emulated_lwa3() {
         assert_eq!(m.qd_rad_s, 0.0);
         assert!(m.state.has(slp_hal::lwa3::consts::state::BRAKEACTIVE));
     }
+}
+
+#[test]
+fn the_scripted_push_of_slp_track_tracks_within_the_simulators_bound_on_the_emulated_lwa3() {
+    use slp::track::{home_configuration, plan_scripted_push, safe_height_m};
+    let scenario = slp_sim::scenario::Scenario::builtin("one-box").unwrap();
+    let box0 = &scenario.boxes[0];
+    let model = RobotModel::lwa3()
+        .unwrap()
+        .with_pusher_radius(scenario.pusher.radius_m)
+        .unwrap();
+    let ik = IkSolver::new(Kinematics::new(&model), IkConfig::default());
+    let q_home = home_configuration(
+        &ik,
+        &box0.start,
+        safe_height_m(box0.size_m, scenario.pusher.radius_m),
+    )
+    .unwrap();
+    let cfg = ControllerConfig::default();
+    let push = plan_scripted_push(
+        &ik,
+        &cfg,
+        &q_home,
+        &box0.start,
+        box0.size_m,
+        scenario.pusher.radius_m,
+        1,
+    )
+    .unwrap();
+    // What `slp track --backend lwa3 --can emulated` runs.
+    let (arm, clock) = slp::cli_can::emulated_arm(&model, &q_home, RATE_HZ).unwrap();
+    let mut arm = Limited::new(arm);
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    let period_ns = arm.info().period_ns();
+    let rc = RunnerConfig {
+        pacing: Pacing::Lockstep,
+        period_ns,
+        status_every: 1000,
+        max_ticks: ((push.checked.report.duration_s * 3.0 + 60.0) * 1e9 / period_ns as f64) as u64,
+        settle_ticks: 100,
+    };
+    let (tx, mut rx) = crossbeam_channel::bounded(8);
+    let (mut stx, _srx) = crossbeam_channel::bounded(100_000);
+    tx.try_send(RunnerCommand::Trajectory(push.checked))
+        .unwrap();
+    tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
+    let controller = Controller::new(ik, cfg, &q_home);
+    let (_arm, s) = Runner::new(arm, clock, controller, rc)
+        .run(&mut rx, &mut stx)
+        .unwrap();
+    eprintln!(
+        "scripted push on the emulated lwa3: {} ticks at {:.1} Hz, max tracking error {:.3} mm, lowest pusher {:.1} mm",
+        s.ticks,
+        s.loop_rate_hz,
+        s.max_tracking_error_m * 1e3,
+        s.min_pusher_height_m * 1e3
+    );
+    assert_eq!(s.fault, None, "{s:?}");
+    assert_eq!(s.trajectories_done, 1, "{s:?}");
+    assert!(
+        s.max_tracking_error_m < 0.002,
+        "tracking error {}",
+        s.max_tracking_error_m
+    );
+    assert!(
+        s.min_pusher_height_m > scenario.pusher.radius_m,
+        "{}",
+        s.min_pusher_height_m
+    );
 }
