@@ -721,10 +721,12 @@ fn write_overlay(
             ((m[0] + a * e1[0]) as f32, (m[1] + a * e1[1]) as f32),
             green,
         );
+        // The id at the centre (digits are 3 x 5 cells of 3 px, 4 cells apart).
+        let digits = b.id.to_string().len() as i64;
         draw_number(
             &mut rgb,
             b.id,
-            (m[0] as i64 - 4, m[1] as i64 - 20),
+            (m[0] as i64 - 6 * digits + 2, m[1] as i64 - 7),
             3,
             yellow,
         );

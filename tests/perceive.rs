@@ -59,5 +59,29 @@ fn builtin_scenarios_within_targets() {
             slp::cli_perceive::run(&replay),
             std::process::ExitCode::SUCCESS
         );
+        // A truncated image and an image of another size than the calibration's are bad input
+        // (exit 2).
+        let png = std::fs::read(a.image.as_ref().unwrap()).unwrap();
+        let cut = dir.join(format!("{name}-cut.png"));
+        std::fs::write(&cut, &png[..png.len() / 2]).unwrap();
+        let bad = PerceiveArgs {
+            from_image: Some(cut),
+            ..replay.clone()
+        };
+        assert_eq!(
+            slp::cli_perceive::run(&bad),
+            std::process::ExitCode::from(2)
+        );
+        let small = dir.join(format!("{name}-small.png"));
+        image::GrayImage::new(320, 240).save(&small).unwrap();
+        let bad = PerceiveArgs {
+            from_image: Some(small),
+            ..replay.clone()
+        };
+        assert_eq!(
+            slp::cli_perceive::run(&bad),
+            std::process::ExitCode::from(2)
+        );
     }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -482,6 +482,16 @@ pub fn identify_image(
             });
             continue;
         }
+        // The marker (the pusher) itself, or a box under it: the arm is in the way.
+        if let Some(m) = marker_px
+            && rect.contains(m, cfg.arm_margin_px)
+        {
+            out.rejections.push(Rejection {
+                center_px: rect.center_px,
+                reason: RejectReason::ArmInView,
+            });
+            continue;
+        }
         // Step 4 and 5.
         let area = imageproc::geometry::contour_area(&c.points);
         match paper_filters(cfg, c.points.len(), &rect, area) {
