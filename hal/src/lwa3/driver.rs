@@ -60,6 +60,9 @@ pub struct Lwa3Config {
     /// Whether RESET / HOME / HALT are acknowledged by an echo (unverified); when false the
     /// driver confirms them by the state word only.
     pub simple_commands_acked: bool,
+    /// Byte 1 of the STARTMOVE and WATCHDOG broadcasts (unverified: the spec gives
+    /// `<cmd> <param>` without the value).
+    pub broadcast_param: u8,
     /// Longest homing, ns.
     pub homing_timeout_ns: u64,
     /// Interval of state polls while waiting (homing, stopping), ns.
@@ -84,6 +87,7 @@ impl Lwa3Config {
             step_horizon_ns: 10_000_000,
             watchdog_refresh_ns: 40_000_000,
             pipelined: false,
+            broadcast_param: 0,
             simple_commands_acked: true,
             homing_timeout_ns: 60_000_000_000,
             poll_interval_ns: 10_000_000,
@@ -412,7 +416,8 @@ impl<B: Bus> Lwa3<B> {
     }
 
     fn broadcast(&mut self, command: BroadcastCommand) -> Result<(), Lwa3Error> {
-        self.send(0, &M5Frame::Broadcast { command, param: 0 })
+        let param = self.cfg.broadcast_param;
+        self.send(0, &M5Frame::Broadcast { command, param })
     }
 
     /// Discards whatever is queued (stale replies of a failed cycle).
