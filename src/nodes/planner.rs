@@ -61,6 +61,14 @@ pub struct PlannerOutcome {
     pub duration_s: f64,
     /// Whether the control node reported it done.
     pub done: bool,
+    /// Wall time from publishing the trajectory to receiving the control node's acceptance
+    /// (iceoryx2 both ways, the io thread's poll and the trajectory check), us.
+    pub publish_to_ack_us: f64,
+    /// Wall time from publishing the trajectory to seeing its `Started` status: an upper bound
+    /// of publish-to-first-command (the command is written in the tick that reports `Started`;
+    /// then the status crosses the relay and iceoryx2), us. In lockstep the loop starts only
+    /// once the trajectory is checked, so this includes the loop's start.
+    pub publish_to_started_us: f64,
 }
 
 /// Runs the scripted planner against the control node of `names`.
@@ -171,6 +179,7 @@ pub fn run_planner(
             scenario.name, opts.seq
         ),
     );
+    let published = Instant::now();
     if !send_now(
         &trajectories,
         TrajectoryMsg::from_trajectory(&trajectory, opts.after),
@@ -199,6 +208,7 @@ pub fn run_planner(
             ack.is_some()
         },
     )?;
+    let publish_to_ack_us = published.elapsed().as_secs_f64() * 1e6;
     let Some(ack) = ack else {
         return Err(NodeError::Plan {
             message: "no answer".into(),
@@ -214,6 +224,7 @@ pub fn run_planner(
     // Follow the status until done, refused, or the loop ends.
     let mut last_heard = Instant::now();
     let mut newest = ControlStatusMsg::default();
+    let mut publish_to_started_us = f64::NAN;
     loop {
         let mut heard = false;
         while let Ok(Some(s)) = status.receive() {
@@ -222,6 +233,9 @@ pub fn run_planner(
         }
         if heard {
             last_heard = Instant::now();
+            if publish_to_started_us.is_nan() && newest.last_started_seq == opts.seq {
+                publish_to_started_us = published.elapsed().as_secs_f64() * 1e6;
+            }
         }
         let mode = newest.control_mode();
         let outcome = PlannerOutcome {
@@ -230,9 +244,17 @@ pub fn run_planner(
             time_scale: ack.time_scale,
             duration_s: ack.duration_s,
             done: newest.is_done(opts.seq),
+            publish_to_ack_us,
+            publish_to_started_us,
         };
         if outcome.done {
-            log("planner", &format!("trajectory {} done", opts.seq));
+            log(
+                "planner",
+                &format!(
+                    "trajectory {} done (publish to acceptance {:.0} us, to started {:.0} us)",
+                    opts.seq, publish_to_ack_us, publish_to_started_us
+                ),
+            );
             return Ok(outcome);
         }
         if newest.last_rejected_seq == opts.seq {
