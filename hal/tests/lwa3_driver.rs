@@ -545,25 +545,37 @@ fn non_finite_commands_halt_and_position_mode_is_refused() {
 
 #[test]
 fn read_and_write_allocate_nothing() {
-    let mut a = active();
-    let mut st = ArmState::default();
-    run(&mut a, &moving(), 5, &mut st);
-    ALLOCS.store(0, Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    for k in 0..500 {
-        let qd = if k % 100 < 50 { moving() } else { -moving() };
-        a.read(&mut st).unwrap();
-        a.write(&ArmCommand::velocity(qd)).unwrap();
+    // Sequential and pipelined, MoveVelExt and MoveStepExt.
+    for (pipelined, step) in [(false, false), (true, true)] {
+        let mut a = arm_with(emu_cfg(), |c| {
+            c.pipelined = pipelined;
+            c.step_modules = [step; 7];
+        });
+        a.configure().unwrap();
+        a.activate().unwrap();
+        let mut st = ArmState::default();
+        run(&mut a, &moving(), 5, &mut st);
+        ALLOCS.store(0, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        for k in 0..500 {
+            let qd = if k % 100 < 50 { moving() } else { -moving() };
+            a.read(&mut st).unwrap();
+            a.write(&ArmCommand::velocity(qd)).unwrap();
+        }
+        // A fault path too: errors are Copy, no String.
+        a.bus_mut().inject(Fault::DropReplies {
+            module: 4,
+            count: 1,
+        });
+        let r = a.write(&ArmCommand::velocity(moving()));
+        COUNTING.with(|c| c.set(false));
+        assert!(r.is_err());
+        assert_eq!(
+            ALLOCS.load(Ordering::Relaxed),
+            0,
+            "pipelined {pipelined}, step {step}"
+        );
     }
-    // A fault path too: errors are Copy, no String.
-    a.bus_mut().inject(Fault::DropReplies {
-        module: 4,
-        count: 1,
-    });
-    let r = a.write(&ArmCommand::velocity(moving()));
-    COUNTING.with(|c| c.set(false));
-    assert!(r.is_err());
-    assert_eq!(ALLOCS.load(Ordering::Relaxed), 0);
 }
 
 #[test]
