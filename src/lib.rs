@@ -2,8 +2,8 @@
 //! `tests/` drive exactly what the binary runs.
 
 pub mod cli_bench;
-pub mod ipc;
-pub mod nodes;
 pub mod cli_can;
 pub mod cli_perceive;
+pub mod ipc;
+pub mod nodes;
 pub mod track;
