@@ -448,6 +448,28 @@ fn a_corrupted_reply_halts_as_malformed() {
 }
 
 #[test]
+fn a_reply_to_a_request_never_sent_halts_as_unexpected() {
+    let e = fault_in_motion(
+        Some(Fault::SpuriousReplies {
+            module: 3,
+            count: 1,
+        }),
+        false,
+    );
+    assert_eq!(
+        e,
+        Lwa3Error::UnexpectedReply {
+            module: 3,
+            from: 3,
+            command: 0x0A,
+            param: 0x3C
+        }
+    );
+    assert_eq!(e.kind(), ErrorKind::Communication);
+    assert!(e.to_string().contains("module 3"), "{e}");
+}
+
+#[test]
 fn bus_off_fails_the_cycle_and_marks_the_arm_halted() {
     let e = fault_in_motion(None, true);
     assert!(
@@ -643,7 +665,23 @@ fn pipelined_cycles_track_the_same_and_cost_one_latency_not_seven() {
 
 #[test]
 fn pipelined_faults_halt_and_name_the_module() {
-    let cases: [(Fault, ErrorCheck); 4] = [
+    let cases: [(Fault, ErrorCheck); 5] = [
+        (
+            Fault::SpuriousReplies {
+                module: 5,
+                count: 1,
+            },
+            |e| {
+                matches!(
+                    e,
+                    Lwa3Error::UnexpectedReply {
+                        from: 5,
+                        command: 0x0A,
+                        ..
+                    }
+                )
+            },
+        ),
         (
             Fault::DropReplies {
                 module: 3,

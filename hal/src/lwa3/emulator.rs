@@ -132,6 +132,14 @@ pub enum Fault {
         /// How many.
         count: u32,
     },
+    /// Before each of its next `count` replies the module sends an unsolicited one (an
+    /// ACT_FPOS value nobody asked for): a reply to a request never sent.
+    SpuriousReplies {
+        /// Module id.
+        module: u8,
+        /// How many.
+        count: u32,
+    },
     /// The module stops answering (and stops acting on frames) until cleared.
     Silent {
         /// Module id.
@@ -175,6 +183,7 @@ struct Module {
     sticky: u32,
     drop: u32,
     corrupt: u32,
+    spurious: u32,
     silent: bool,
     latency_ns: u64,
 }
@@ -225,6 +234,7 @@ impl Emulator {
                 sticky: 0,
                 drop: 0,
                 corrupt: 0,
+                spurious: 0,
                 silent: false,
                 latency_ns: spec.reply_latency_ns,
             }
@@ -274,6 +284,7 @@ impl Emulator {
             Fault::Latency { module, .. }
             | Fault::DropReplies { module, .. }
             | Fault::CorruptReplies { module, .. }
+            | Fault::SpuriousReplies { module, .. }
             | Fault::Silent { module, .. }
             | Fault::Raise { module, .. } => module,
         };
@@ -284,6 +295,7 @@ impl Emulator {
             Fault::Latency { ns, .. } => m.latency_ns = ns,
             Fault::DropReplies { count, .. } => m.drop = count,
             Fault::CorruptReplies { count, .. } => m.corrupt = count,
+            Fault::SpuriousReplies { count, .. } => m.spurious = count,
             Fault::Silent { on, .. } => m.silent = on,
             Fault::Raise { flags, sticky, .. } => {
                 m.state |= flags | state::ERROR;
@@ -570,6 +582,19 @@ impl Module {
         if self.drop > 0 {
             self.drop -= 1;
             return;
+        }
+        if self.spurious > 0 {
+            self.spurious -= 1;
+            let extra = Reply::Param {
+                param: ParamId::ActFPos,
+                value: ParamValue::F32(self.q as f32),
+            };
+            if let Ok(f) = encode(&M5Frame::Reply {
+                module,
+                reply: extra,
+            }) {
+                out(at_ns + self.latency_ns, &f);
+            }
         }
         let Ok(mut f) = encode(&M5Frame::Reply { module, reply: *r }) else {
             return;
