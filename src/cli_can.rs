@@ -131,6 +131,28 @@ pub fn emulated_arm(
     Ok((arm, clock))
 }
 
+/// The LWA3 on the in-process emulator at `q0`, on the wall clock (`slp track --realtime
+/// --backend lwa3 --can emulated`): wire times and reply latencies pass in real time and the
+/// runner's realtime pacing sleeps between cycles; give it the returned clock. `watchdog_ms` is
+/// the emulated modules' watchdog timeout (100 in the emulator's default; a host that stalls
+/// longer trips it, as on hardware). The arm is returned unconfigured.
+///
+/// # Errors
+/// Never with the default module ids (the driver constructor's `Result`).
+pub fn emulated_arm_realtime(
+    model: &RobotModel,
+    q0: &JointVec,
+    rate_hz: f64,
+    watchdog_ms: u64,
+) -> Result<(Lwa3<EmulatedBus<MonotonicClock>>, MonotonicClock), Lwa3Error> {
+    let mut emu = EmulatorConfig::lwa3(&model.limits, q0);
+    emu.watchdog_timeout_ns = watchdog_ms * 1_000_000;
+    let bus = EmulatedBus::new(emu, MonotonicClock, EmulatedPacing::FreeRunning);
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = rate_hz;
+    Ok((Lwa3::new(bus, cfg)?, MonotonicClock))
+}
+
 /// The LWA3 on a SocketCAN interface, streaming at `rate_hz`; pace it with the wall clock. The
 /// arm is returned unconfigured.
 ///

@@ -3,7 +3,7 @@
 //! the stuffing bounds, not against wall-clock numbers).
 #![allow(clippy::unwrap_used)]
 
-use slp::cli_can::{MeteredBus, bench_arm, emulated_arm, lwa3_model};
+use slp::cli_can::{MeteredBus, bench_arm, emulated_arm, emulated_arm_realtime, lwa3_model};
 use slp_hal::lwa3::{EmulatedBus, EmulatedPacing, EmulatorConfig, Lwa3, Lwa3Config};
 use slp_hal::{Arm, JointVec, SimClock};
 
@@ -58,4 +58,43 @@ fn bench_counts_the_frames_and_bits_actually_sent() {
         "{r:?}"
     );
     assert_eq!(arm.cycles(), 200);
+}
+
+#[test]
+fn the_realtime_emulated_arm_runs_under_the_realtime_runner() {
+    use slp_control::controller::ControllerConfig;
+    use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+    use slp_control::kinematics::Kinematics;
+    use slp_control::rt::RtRequest;
+    use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
+    let model = lwa3_model().unwrap();
+    let ik = IkSolver::new(Kinematics::new(&model), IkConfig::default());
+    let q0 = ik
+        .solve_global(&IkTarget::at(nalgebra::Vector3::new(0.4, 0.0, 0.2)), None)
+        .unwrap()
+        .q;
+    // A generous watchdog: this shared machine stalls threads for tens of ms at times.
+    let (arm, clock) = emulated_arm_realtime(&model, &q0, 250.0, 2_000).unwrap();
+    let mut arm = slp_hal::Limited::new(arm);
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    let rc = RunnerConfig {
+        pacing: Pacing::Realtime {
+            spin_ns: 200_000,
+            rt: RtRequest::none(),
+        },
+        period_ns: arm.info().period_ns(),
+        status_every: 1000,
+        max_ticks: 50,
+        settle_ticks: 0,
+    };
+    let (_tx, mut rx) = crossbeam_channel::bounded::<RunnerCommand>(1);
+    let (mut stx, _srx) = crossbeam_channel::bounded(1000);
+    let controller = slp_control::Controller::new(ik, ControllerConfig::default(), &q0);
+    let (arm, s) = Runner::new(arm, clock, controller, rc)
+        .run(&mut rx, &mut stx)
+        .unwrap();
+    assert_eq!(s.fault, None, "{s:?}");
+    assert_eq!(s.ticks, 50);
+    assert!(arm.inner().cycles() >= 50);
 }
