@@ -262,13 +262,17 @@ fn probe_rows<B: Bus>(arm: &mut Lwa3<B>) -> Result<Vec<ProbeRow>, Lwa3Error> {
         .collect())
 }
 
+// A closed stdout (`| head`) is not an error worth a panic: writes are best effort.
 fn print_probe(rows: &[ProbeRow], json: bool) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
     if json {
-        println!("{}", serde_json::to_string(rows).unwrap_or_default());
+        let _ = writeln!(out, "{}", serde_json::to_string(rows).unwrap_or_default());
         return;
     }
     for r in rows {
-        println!(
+        let _ = writeln!(
+            out,
             "module {}: version {:#06x} serial {} limits [{:.4}, {:.4}] rad, {:.3} rad/s, {:.3} rad/s^2, config {:#010x}, state {}",
             r.id,
             r.version,
@@ -494,7 +498,14 @@ fn bench_on<B: Bus>(
     let _ = arm.deactivate();
     match r {
         Ok(rep) => {
-            println!("{}", serde_json::to_string(&rep).unwrap_or_default());
+            {
+                use std::io::Write;
+                let _ = writeln!(
+                    std::io::stdout().lock(),
+                    "{}",
+                    serde_json::to_string(&rep).unwrap_or_default()
+                );
+            }
             eprintln!(
                 "slp can bench ({name}): {:.0} Hz achieved, bus limit {:.0} Hz ({:.1} frames, {:.0} bits per cycle), driver CPU p50 {:.1} us, ack latency p99 {:.1} us, bus load {:.0} %",
                 rep.cycle_rate_hz,
