@@ -919,8 +919,10 @@ fn refine(
             let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
             let mut adj: Vec<f64> = prof[idx(d1 + 1.0)..=idx(d1 + 1.75)].to_vec();
             let i_adj = median(&mut adj);
-            // The table, well beyond any side face.
-            let mut far: Vec<f64> = prof[idx(cfg.side_search_px - 4.0)..].to_vec();
+            // The table: the darkest third beyond the edge (a neighbour may lie farther out).
+            let mut far: Vec<f64> = prof[idx(d1 + 1.25)..].to_vec();
+            far.sort_by(f64::total_cmp);
+            far.truncate(far.len().div_ceil(3));
             let i_far = median(&mut far);
             let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
             // The top edge as if the table lay beyond it.
