@@ -33,6 +33,17 @@ enum Command {
         /// The scenario file.
         file: std::path::PathBuf,
     },
+    /// Run one node of the stack (control, planner or perception) in this process; the others
+    /// run in their own, linked by iceoryx2 under slp/<instance>/.
+    Node {
+        #[command(subcommand)]
+        which: slp::nodes::NodeCommand,
+    },
+    /// Latency benchmarks (`slp bench ipc`, `slp bench loop`).
+    Bench {
+        #[command(subcommand)]
+        cmd: slp::cli_bench::BenchCommand,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -71,7 +82,7 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
     };
     if is_run && !args.json {
         eprintln!(
-            "slp run: planning and perception are not implemented yet; running the scripted push of `slp track` on box 0 of {}",
+            "slp run: control, planner and perception nodes over iceoryx2; the planner is still the scripted push of `slp track` (box 0 of {}) and perception publishes nothing yet",
             scenario.name
         );
     }
@@ -81,7 +92,13 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
         request_rt: !args.no_rt,
         spin_us: args.spin_us,
     };
-    match track(&scenario, &opts) {
+    let result = if is_run {
+        slp::nodes::run_threads(&scenario, &slp::nodes::NodeOptions::for_run(opts.clone()))
+            .map_err(anyhow::Error::from)
+    } else {
+        track(&scenario, &opts)
+    };
+    match result {
         Ok((report, summary)) => {
             if args.json {
                 match serde_json::to_string_pretty(&report) {
@@ -177,6 +194,8 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Node { which } => slp::nodes::node_main(&which),
+        Command::Bench { cmd } => slp::cli_bench::run(cmd),
         Command::Check { file } => match Scenario::load(&file) {
             Ok(s) => {
                 println!(
