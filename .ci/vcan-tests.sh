@@ -40,16 +40,27 @@ BUSYBOX=/bin/busybox
 echo "== vcan: kernel"
 KPKG="$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/{print $2; exit}')"
 [ -n "$KPKG" ] || skip "apt-cache cannot resolve the kernel package of linux-image-amd64"
-KDIR="$WORK/$KPKG"
-if [ ! -d "$KDIR/lib/modules" ]; then
+# Cache only what the VM needs (the kernel and four modules), not the whole package.
+KDIR="$WORK/kernel-$KPKG"
+if [ ! -f "$KDIR/vmlinuz" ]; then
     (cd "$WORK" && rm -f "${KPKG}"_*.deb && apt-get download "$KPKG" >/dev/null) \
         || skip "cannot download $KPKG"
-    rm -rf "$KDIR"
-    dpkg-deb -x "$WORK/${KPKG}"_*.deb "$KDIR"
+    rm -rf "$KDIR" "$WORK/extract"
+    dpkg-deb -x "$WORK/${KPKG}"_*.deb "$WORK/extract"
+    mkdir -p "$KDIR"
+    for m in can-dev can can-raw vcan; do
+        f="$(find "$WORK/extract/lib/modules" -name "$m.ko*" | head -n1)"
+        [ -n "$f" ] || { echo "module $m not in $KPKG"; exit 1; }
+        case "$f" in
+            *.xz) xz -dc "$f" >"$KDIR/$m.ko" ;;
+            *.zst) zstd -qdc "$f" >"$KDIR/$m.ko" ;;
+            *) cp "$f" "$KDIR/$m.ko" ;;
+        esac
+    done
+    cp "$(ls "$WORK"/extract/boot/vmlinuz-* | head -n1)" "$KDIR/vmlinuz"
+    rm -rf "$WORK/extract" "$WORK/${KPKG}"_*.deb
 fi
-VMLINUZ="$(ls "$KDIR"/boot/vmlinuz-* | head -n1)"
-KVER="${VMLINUZ##*/vmlinuz-}"
-MODDIR="$KDIR/lib/modules/$KVER"
+VMLINUZ="$KDIR/vmlinuz"
 
 echo "== vcan: test binaries"
 TEST_BIN="$(cargo test -p slp-hal --test lwa3_transport --no-run --message-format=json 2>/dev/null \
@@ -79,15 +90,7 @@ for b in "$ROOT/sbin/ip" "$ROOT/bin/lwa3_transport" ${SLP_BIN:+"$ROOT/bin/slp"};
         cp -L "$lib" "$ROOT$lib"
     done
 done
-for m in can-dev can can-raw vcan; do
-    f="$(find "$MODDIR" -name "$m.ko*" | head -n1)"
-    [ -n "$f" ] || { echo "module $m not in $KPKG"; exit 1; }
-    case "$f" in
-        *.xz) xz -dc "$f" >"$ROOT/mod/$m.ko" ;;
-        *.zst) zstd -qdc "$f" >"$ROOT/mod/$m.ko" ;;
-        *) cp "$f" "$ROOT/mod/$m.ko" ;;
-    esac
-done
+cp "$KDIR"/*.ko "$ROOT/mod/"
 cat >"$ROOT/init" <<'INIT'
 #!/bin/sh
 mount -t proc proc /proc
@@ -96,7 +99,9 @@ mount -t devtmpfs dev /dev 2>/dev/null
 for m in can-dev can can-raw vcan; do insmod /mod/$m.ko || echo "insmod $m failed"; done
 ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "could not create vcan0"
 echo "== in the VM: transport tests over vcan0"
-SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1
+# The socketcan cases run the same generic transport tests as the in-process ones (which the
+# host runs in `cargo test`; under TCG their two polling threads only measure the emulator).
+SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1 socketcan::
 rc=$?
 if [ $rc -eq 0 ] && [ -x /bin/slp ]; then
     echo "== in the VM: slp can emulate + slp can bench --can vcan0"

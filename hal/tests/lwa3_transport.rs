@@ -70,7 +70,7 @@ fn carries_a_driver_session<A: Bus + 'static, B: Bus + 'static>(host: A, mut dev
     });
     let mut cfg = Lwa3Config::new(core::array::from_fn(|i| format!("j{i}")), limits());
     // Thread wake-ups on a loaded machine: generous, this is not a timing test.
-    cfg.ack_timeout_ns = 200_000_000;
+    cfg.ack_timeout_ns = 1_000_000_000;
     let mut arm = Lwa3::new(host, cfg).unwrap();
     arm.configure().unwrap();
     arm.activate().unwrap();
