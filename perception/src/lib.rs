@@ -2,7 +2,8 @@
 //! ([`calib`]: the paper's affine map, eq. 1, a homography, and a full projective camera),
 //! identification of boxes in a grey image ([`identify`]: threshold, Canny, contours, rotated
 //! rectangles, the paper's filters), boxes fitted in 3D ([`model3d`]) and tracking them between
-//! frames ([`track`]: optimal assignment).
+//! frames ([`track`]: optimal assignment); and a camera that replays a folder of images
+//! ([`replay`]).
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
 //! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
@@ -12,6 +13,7 @@ pub mod calib;
 mod error;
 pub mod identify;
 pub mod model3d;
+pub mod replay;
 pub mod track;
 
 use std::path::Path;
