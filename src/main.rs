@@ -39,6 +39,9 @@ enum Command {
         #[command(subcommand)]
         which: slp::nodes::NodeCommand,
     },
+    /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
+    #[command(subcommand)]
+    Can(slp::cli_can::CanCommand),
     /// Latency benchmarks (`slp bench ipc`, `slp bench loop`).
     Bench {
         #[command(subcommand)]
@@ -196,6 +199,7 @@ fn main() -> ExitCode {
         }
         Command::Node { which } => slp::nodes::node_main(&which),
         Command::Bench { cmd } => slp::cli_bench::run(cmd),
+        Command::Can(c) => slp::cli_can::run(c),
         Command::Check { file } => match Scenario::load(&file) {
             Ok(s) => {
                 println!(
