@@ -14,7 +14,7 @@
 //! are anti-aliased: each polygon is filled by scanlines with exact horizontal coverage on
 //! [`SUBSAMPLES`] sub-rows per pixel row, and the faces of one box are accumulated together before
 //! they are composited, so shared edges do not leak the background. Then a linear lighting
-//! falloff, an optional Gaussian blur and Gaussian noise from the scenario seed (deterministic:
+//! falloff, an optional Gaussian blur and near-Gaussian noise from the scenario seed (deterministic:
 //! same seed, same scene, same frame index, same bytes).
 //!
 //! # Frames
@@ -284,18 +284,16 @@ impl CameraModel {
     }
 }
 
-/// Deterministic normal deviates: splitmix64 and Box-Muller.
+/// Deterministic noise: splitmix64.
 #[derive(Debug, Clone)]
 struct Noise {
     state: u64,
-    spare: Option<f64>,
 }
 
 impl Noise {
     fn new(seed: u64) -> Self {
         Self {
             state: seed ^ 0x9E37_79B9_7F4A_7C15,
-            spare: None,
         }
     }
 
@@ -307,19 +305,15 @@ impl Noise {
         z ^ (z >> 31)
     }
 
-    fn uniform(&mut self) -> f64 {
-        // 53 random bits in (0, 1].
-        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-
-    fn normal(&mut self) -> f64 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        let r = (-2.0 * self.uniform().ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * self.uniform()).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+    /// A unit-variance deviate, approximately normal: the sum of four 16-bit uniforms from one
+    /// 64-bit draw (Irwin-Hall, centred and scaled). A tenth of Box-Muller's cost, which matters
+    /// at 300 000 pixels a frame.
+    fn normal(&mut self) -> f32 {
+        let z = self.next_u64();
+        let sum = (z & 0xFFFF) + ((z >> 16) & 0xFFFF) + ((z >> 32) & 0xFFFF) + (z >> 48);
+        // Four uniforms on [0, 1): mean 2, variance 4 / 12.
+        const SCALE: f32 = 1.732_050_8 / 65_536.0; // sqrt(3) per unit of the 16-bit sum
+        (sum as f32 - 2.0 * 65_535.0) * SCALE
     }
 }
 
@@ -681,9 +675,9 @@ impl Renderer {
                     .wrapping_mul(0x2545_F491_4F6C_DD1D)
                     .wrapping_add(self.frame_index),
             );
-            let s = self.spec.noise_std;
+            let s = self.spec.noise_std as f32;
             for px in &mut self.image {
-                *px += (s * noise.normal()) as f32;
+                *px += s * noise.normal();
             }
         }
     }
@@ -852,6 +846,19 @@ mod tests {
         r.render(&scene, &mut a);
         r.render(&scene, &mut b);
         assert_ne!(a, b);
+    }
+
+    #[test]
+    fn noise_has_the_asked_spread() {
+        let mut n = Noise::new(3);
+        let k = 200_000;
+        let v: Vec<f64> = (0..k).map(|_| f64::from(n.normal())).collect();
+        let mean = v.iter().sum::<f64>() / f64::from(k);
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / f64::from(k);
+        assert!(
+            mean.abs() < 0.01 && (var - 1.0).abs() < 0.01,
+            "{mean} {var}"
+        );
     }
 
     #[test]
