@@ -83,6 +83,10 @@ for a in sh mount insmod echo cat poweroff sleep mkdir kill; do ln -sf busybox "
 cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
 cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
 [ -n "$SLP_BIN" ] && cp "$SLP_BIN" "$ROOT/bin/slp"
+# Debug binaries carry hundreds of MB of debug info: the initramfs must fit the VM's memory.
+for b in "$ROOT/bin/lwa3_transport" ${SLP_BIN:+"$ROOT/bin/slp"}; do
+    strip --strip-debug "$b" 2>/dev/null || true
+done
 for b in "$ROOT/sbin/ip" "$ROOT/bin/lwa3_transport" ${SLP_BIN:+"$ROOT/bin/slp"}; do
     ldd "$b" | awk '$2 == "=>" {print $3; next} $1 ~ /^\// {print $1}' | while read -r lib; do
         [ -f "$lib" ] || continue
@@ -121,7 +125,7 @@ chmod +x "$ROOT/init"
 echo "== vcan: booting $KPKG under qemu (tcg)"
 LOG="$WORK/vm.log"
 set +e
-timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 512 -smp 2 -nographic -no-reboot \
+timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -nographic -no-reboot \
     -kernel "$VMLINUZ" -initrd "$WORK/initrd.gz" \
     -append "console=ttyS0 quiet panic=-1 rdinit=/init" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
 qrc=${PIPESTATUS[0]}
