@@ -68,8 +68,22 @@ fn ang_err(a: f64, b: f64, period: f64) -> f64 {
 #[test]
 fn builtin_scenarios_meet_the_accuracy_targets() {
     for name in Scenario::builtin_names() {
-        let s = Scenario::builtin(name).unwrap();
-        let cal = calibrate(&s);
+        check_accuracy(&Scenario::builtin(name).unwrap());
+    }
+}
+
+#[test]
+fn a_blurred_unevenly_lit_camera_still_meets_the_targets() {
+    let mut s = Scenario::builtin("three-boxes").unwrap();
+    s.camera.blur_px = 0.8;
+    s.camera.lighting_gradient = 0.08;
+    check_accuracy(&s);
+}
+
+fn check_accuracy(s: &Scenario) {
+    let name = &s.name;
+    {
+        let cal = calibrate(s);
         let cam = cal.projective.unwrap();
         println!(
             "{name}: map {:?} affine {:.4} m homography {:.4?} m projective {:.3?} px corner {:.4?} m",
