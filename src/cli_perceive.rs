@@ -1,8 +1,8 @@
 //! `slp perceive`: calibrate the simulated overhead camera by moving the pusher with the real
 //! control stack to k points, capture the start configuration, identify the boxes and print each
 //! one in world coordinates beside the simulator's truth, with the errors. `--image` writes the
-//! frame with the detected rectangles and their ids drawn on it; `--save-calibration` keeps the
-//! calibration for `--from-image IN.png --calibration CAL.json`, which runs the same pipeline on
+//! frame with the detected rectangles and their ids drawn on it; `--save-frame` and
+//! `--save-calibration` keep the raw frame and the calibration for `--from-image IN.png --calibration CAL.json`, which runs the same pipeline on
 //! an image file (how a lab user checks a real camera; PNG).
 //!
 //! The robot's side sees only what a real one would: the pusher's position from forward
@@ -56,6 +56,9 @@ pub struct PerceiveArgs {
     /// Write the camera frame with the detected rectangles and ids to this PNG.
     #[arg(long, value_name = "OUT.png")]
     pub image: Option<PathBuf>,
+    /// Write the raw camera frame (grey, what `--from-image` reads) to this PNG.
+    #[arg(long, value_name = "FRAME.png")]
+    pub save_frame: Option<PathBuf>,
     /// Save the calibration as JSON (for `--from-image ... --calibration`).
     #[arg(long, value_name = "CAL.json")]
     pub save_calibration: Option<PathBuf>,
@@ -169,17 +172,19 @@ pub fn run(args: &PerceiveArgs) -> ExitCode {
     };
     match result {
         Ok(report) => {
-            if args.json {
+            let text = if args.json {
                 match serde_json::to_string_pretty(&report) {
-                    Ok(s) => println!("{s}"),
+                    Ok(s) => s + "\n",
                     Err(e) => {
                         eprintln!("slp: cannot encode the report: {e}");
                         return ExitCode::from(EXIT_FAULT);
                     }
                 }
             } else {
-                print_text(&report);
-            }
+                format_text(&report)
+            };
+            // A closed pipe (`| head`) is the reader's choice, not a fault.
+            let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
             if report.within_targets == Some(false) {
                 ExitCode::from(EXIT_NOT_REACHED)
             } else {
@@ -209,32 +214,38 @@ pub fn run(args: &PerceiveArgs) -> ExitCode {
     }
 }
 
-fn print_text(r: &PerceiveReport) {
+fn format_text(r: &PerceiveReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
     let c = &r.calibration;
-    println!("source              {}", r.source);
-    println!(
+    let _ = writeln!(out, "source              {}", r.source);
+    let _ = writeln!(
+        out,
         "calibration         {} points ({} held out), plane z = {:.3} m",
         c.points, c.held_out, c.plane_z_m
     );
-    println!(
+    let _ = writeln!(
+        out,
         "  affine            held-out RMS {:.2} mm, error at the image corners {}",
         c.affine_residual_m * 1e3,
         c.affine_corner_error_m
             .map_or_else(|| "n/a".to_owned(), |e| format!("{:.2} mm", e * 1e3))
     );
     if let Some(h) = c.homography_residual_m {
-        println!("  homography        held-out RMS {:.2} mm", h * 1e3);
+        let _ = writeln!(out, "  homography        held-out RMS {:.2} mm", h * 1e3);
     }
     if let Some(p) = c.projective_residual_px {
-        println!("  projective        held-out RMS {p:.3} px");
+        let _ = writeln!(out, "  projective        held-out RMS {p:.3} px");
     }
-    println!(
+    let _ = writeln!(
+        out,
         "  better plane map  {} ({:.2} mm); boxes placed by {}",
         c.map,
         c.residual_m * 1e3,
         c.box_model
     );
-    println!(
+    let _ = writeln!(
+        out,
         "{:>3} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} | {:>6} {:>7} {:>6} {:>6} | {:>8}",
         "id",
         "x mm",
@@ -253,7 +264,8 @@ fn print_text(r: &PerceiveReport) {
         let f = |v: Option<f64>, k: f64, p: usize| {
             v.map_or_else(|| "-".to_owned(), |v| format!("{:.*}", p, v * k))
         };
-        println!(
+        let _ = writeln!(
+            out,
             "{:>3} {:>8.1} {:>8.1} {:>8.2} {:>7.1} {:>7.1} {:>6} | {:>6} {:>7} {:>6} {:>6} | {:>8}",
             b.id,
             b.x * 1e3,
@@ -270,23 +282,26 @@ fn print_text(r: &PerceiveReport) {
         );
     }
     for rej in &r.rejections {
-        println!(
+        let _ = writeln!(
+            out,
             "rejected at ({:.0}, {:.0}) px: {:?}",
             rej.center_px[0], rej.center_px[1], rej.reason
         );
     }
     if !r.missed.is_empty() {
-        println!("missed true boxes   {:?}", r.missed);
+        let _ = writeln!(out, "missed true boxes   {:?}", r.missed);
     }
     if !r.unreachable_points.is_empty() {
-        println!("unreachable points  {:?}", r.unreachable_points);
+        let _ = writeln!(out, "unreachable points  {:?}", r.unreachable_points);
     }
     if let Some(ok) = r.within_targets {
-        println!(
+        let _ = writeln!(
+            out,
             "within targets      {} (position 2 mm, orientation 1 deg, size 3 mm)",
             if ok { "yes" } else { "NO" }
         );
     }
+    out
 }
 
 /// Calibration points: a 3 x 3 grid on the calibration plane, the same grid's corners higher up
@@ -495,6 +510,10 @@ pub fn in_simulator(args: &PerceiveArgs, scenario: &Scenario) -> Result<Perceive
     let mut frame = GrayFrame::default();
     rig.capture(&mut frame)?;
     let img = frame_to_image(&frame)?;
+    if let Some(path) = &args.save_frame {
+        img.save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     let id = identify_image(&img, &IdentifyConfig::default())?;
     let sim = rig.arm()?.inner().sim();
     let truth: Vec<([f64; 3], [f64; 3])> = (0..sim.num_boxes())

@@ -10,7 +10,8 @@ fn args(dir: &std::path::Path, name: &str) -> PerceiveArgs {
     PerceiveArgs {
         scenario: name.to_owned(),
         json: true,
-        image: Some(dir.join(format!("{name}.png"))),
+        image: Some(dir.join(format!("{name}-overlay.png"))),
+        save_frame: Some(dir.join(format!("{name}.png"))),
         save_calibration: Some(dir.join(format!("{name}.json"))),
         from_image: None,
         calibration: None,
@@ -49,9 +50,10 @@ fn builtin_scenarios_within_targets() {
         assert!(r.calibration.affine_corner_error_m.is_some());
         // The saved frame and calibration give the same boxes through --from-image.
         let replay = PerceiveArgs {
-            from_image: a.image.clone(),
+            from_image: a.save_frame.clone(),
             calibration: a.save_calibration.clone(),
             image: None,
+            save_frame: None,
             save_calibration: None,
             ..a.clone()
         };
@@ -61,7 +63,7 @@ fn builtin_scenarios_within_targets() {
         );
         // A truncated image and an image of another size than the calibration's are bad input
         // (exit 2).
-        let png = std::fs::read(a.image.as_ref().unwrap()).unwrap();
+        let png = std::fs::read(a.save_frame.as_ref().unwrap()).unwrap();
         let cut = dir.join(format!("{name}-cut.png"));
         std::fs::write(&cut, &png[..png.len() / 2]).unwrap();
         let bad = PerceiveArgs {
