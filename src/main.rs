@@ -39,6 +39,9 @@ enum Command {
         #[command(subcommand)]
         which: slp::nodes::NodeCommand,
     },
+    /// Calibrate the overhead camera with the arm, identify the boxes and compare with the
+    /// simulator's truth (or run on an image file with a saved calibration).
+    Perceive(slp::cli_perceive::PerceiveArgs),
     /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
     #[command(subcommand)]
     Can(slp::cli_can::CanCommand),
@@ -69,6 +72,21 @@ struct TrackArgs {
     /// With --realtime: sleep until this many microseconds before each deadline, then spin.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
     spin_us: u64,
+    /// Which arm: the rapier simulator, or the Schunk LWA3 over CAN (see --can).
+    #[arg(long, value_enum, default_value_t = BackendArg::Sim)]
+    backend: BackendArg,
+    /// With --backend lwa3: the CAN interface (e.g. can0), or `emulated` for the in-process
+    /// module emulator.
+    #[arg(long, default_value = "emulated")]
+    can: String,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum BackendArg {
+    /// The rapier simulator.
+    Sim,
+    /// The Schunk LWA3 over CAN.
+    Lwa3,
 }
 
 const EXIT_NOT_REACHED: u8 = 1;
@@ -94,7 +112,20 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
         seed: args.seed,
         request_rt: !args.no_rt,
         spin_us: args.spin_us,
+        backend: match args.backend {
+            BackendArg::Sim => slp::track::TrackBackend::Sim,
+            BackendArg::Lwa3 => slp::track::TrackBackend::Lwa3 {
+                can: args.can.clone(),
+            },
+        },
     };
+    if is_run && args.backend != BackendArg::Sim {
+        eprintln!(
+            "slp run: only --backend sim is wired into the nodes yet; use `slp track --backend lwa3 --can {}` for the scripted push on the LWA3",
+            args.can
+        );
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
     let result = if is_run {
         slp::nodes::run_threads(&scenario, &slp::nodes::NodeOptions::for_run(opts.clone()))
             .map_err(anyhow::Error::from)
@@ -113,6 +144,7 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
                 }
             } else {
                 println!("scenario            {}", report.scenario);
+                println!("backend             {}", report.backend);
                 println!("pacing              {}", report.pacing);
                 println!("pushed edge         {}", report.pushed_edge);
                 println!(
@@ -123,14 +155,10 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
                     "min pusher height   {:.2} mm",
                     report.min_pusher_height_m * 1e3
                 );
-                println!(
-                    "box displacement    {:.1} mm",
-                    report.box_displacement_m * 1e3
-                );
-                println!(
-                    "box rotation        {:.2} deg",
-                    report.box_rotation_rad.to_degrees()
-                );
+                if let (Some(d), Some(r)) = (report.box_displacement_m, report.box_rotation_rad) {
+                    println!("box displacement    {:.1} mm", d * 1e3);
+                    println!("box rotation        {:.2} deg", r.to_degrees());
+                }
                 println!("loop rate           {:.1} Hz", report.loop_rate_hz);
                 println!("overruns            {}", report.overruns);
                 println!(
@@ -200,6 +228,7 @@ fn main() -> ExitCode {
         Command::Node { which } => slp::nodes::node_main(&which),
         Command::Bench { cmd } => slp::cli_bench::run(cmd),
         Command::Can(c) => slp::cli_can::run(c),
+        Command::Perceive(args) => slp::cli_perceive::run(&args),
         Command::Check { file } => match Scenario::load(&file) {
             Ok(s) => {
                 println!(

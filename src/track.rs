@@ -13,7 +13,7 @@ use slp_control::kinematics::Kinematics;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig};
 use slp_control::{Controller, RobotModel, Trajectory};
-use slp_hal::{Arm, CartesianWaypoint, JointVec, Limited, PlanarPose};
+use slp_hal::{Arm, CartesianWaypoint, Clock, JointVec, Limited, MonotonicClock, PlanarPose};
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimArm, SimConfig};
 
@@ -41,6 +41,33 @@ pub struct TrackOptions {
     pub request_rt: bool,
     /// Realtime pacing: sleep until this long before each deadline, then spin, us.
     pub spin_us: u64,
+    /// Which arm.
+    pub backend: TrackBackend,
+}
+
+/// Which arm `slp track` drives.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum TrackBackend {
+    /// The rapier simulator (arm, table and boxes).
+    #[default]
+    Sim,
+    /// The Schunk LWA3 driver on a CAN interface, or `emulated` for the in-process module
+    /// emulator (no boxes: the push moves through empty space).
+    Lwa3 {
+        /// Interface name, or `emulated`.
+        can: String,
+    },
+}
+
+impl TrackBackend {
+    /// The name used on the command line and in reports.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Lwa3 { .. } => "lwa3",
+        }
+    }
 }
 
 impl Default for TrackOptions {
@@ -50,6 +77,7 @@ impl Default for TrackOptions {
             seed: None,
             request_rt: true,
             spin_us: 200,
+            backend: TrackBackend::Sim,
         }
     }
 }
@@ -61,6 +89,8 @@ pub struct TrackReport {
     pub scenario: String,
     /// Lockstep or realtime.
     pub pacing: &'static str,
+    /// `sim`, or `lwa3` (emulated or on a CAN interface).
+    pub backend: &'static str,
     /// Which edge of box 0 was pushed (body axis direction of the push: "+x", "-x", "+y", "-y").
     pub pushed_edge: &'static str,
     /// Largest distance between the interpolated pusher position and the one from the measured
@@ -68,10 +98,10 @@ pub struct TrackReport {
     pub max_tracking_error_m: f64,
     /// Lowest pusher centre height from the measured joints, m.
     pub min_pusher_height_m: f64,
-    /// How far box 0 moved (simulator truth), m.
-    pub box_displacement_m: f64,
-    /// How far box 0 turned (simulator truth), rad.
-    pub box_rotation_rad: f64,
+    /// How far box 0 moved (simulator truth), m; null where nothing can know it (the LWA3).
+    pub box_displacement_m: Option<f64>,
+    /// How far box 0 turned (simulator truth), rad; null on the LWA3.
+    pub box_rotation_rad: Option<f64>,
     /// Control ticks per second of the injected clock.
     pub loop_rate_hz: f64,
     /// Deadline overruns (realtime only).
@@ -83,7 +113,7 @@ pub struct TrackReport {
     pub max_period_error_us: f64,
     /// Factor the trajectory check slowed the timeline by for the joint velocity limits.
     pub time_scale: f64,
-    /// Simulated time, s.
+    /// Time on the control loop's clock, s: simulated in lockstep.
     pub sim_time_s: f64,
     /// Wall-clock time of the control run, s.
     pub wall_time_s: f64,
@@ -279,16 +309,6 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
         1,
     )?;
 
-    // The simulator itself draws no random numbers; the seed feeds the IK restarts (and, later,
-    // camera noise).
-    let sim_cfg = SimConfig::default();
-    let sim = Sim::new(&model, scenario, &sim_cfg, &q_home)?;
-    let clock = sim.clock();
-    let start_pose = sim.box_pose(0);
-    let mut arm = Limited::new(SimArm::new(sim));
-    arm.configure()?;
-    arm.activate()?;
-    let period_ns = arm.info().period_ns();
     let pacing = if opts.realtime {
         Pacing::Realtime {
             spin_ns: opts.spin_us * 1_000,
@@ -302,13 +322,137 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
         Pacing::Lockstep
     };
     let controller = Controller::new(ik, cfg, &q_home);
+    let mut report = TrackReport {
+        scenario: scenario.name.clone(),
+        backend: opts.backend.name(),
+        pacing: if opts.realtime {
+            "realtime"
+        } else {
+            "lockstep"
+        },
+        pushed_edge,
+        max_tracking_error_m: 0.0,
+        min_pusher_height_m: 0.0,
+        box_displacement_m: None,
+        box_rotation_rad: None,
+        loop_rate_hz: 0.0,
+        overruns: 0,
+        p99_period_error_us: 0.0,
+        max_period_error_us: 0.0,
+        time_scale: checked.report.time_scale,
+        sim_time_s: 0.0,
+        wall_time_s: 0.0,
+        rt: String::new(),
+    };
+    let wall = Instant::now();
+    let summary = match &opts.backend {
+        TrackBackend::Sim => {
+            // The simulator itself draws no random numbers; the seed feeds the IK restarts (and,
+            // later, camera noise).
+            let sim = Sim::new(&model, scenario, &SimConfig::default(), &q_home)?;
+            let clock = sim.clock();
+            let start_pose = sim.box_pose(0);
+            let (arm, summary) = drive(
+                Limited::new(SimArm::new(sim)),
+                clock,
+                controller,
+                checked,
+                pacing,
+            )?;
+            let sim = arm.into_inner().into_sim();
+            let end_pose = sim.box_pose(0);
+            report.box_displacement_m =
+                Some((end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m));
+            report.box_rotation_rad = Some(end_pose.theta_rad - start_pose.theta_rad);
+            report.sim_time_s = sim.time_ns() as f64 * 1e-9;
+            summary
+        }
+        TrackBackend::Lwa3 { can } if can == "emulated" => {
+            // The emulated modules start where the simulator's arm would: at q_home.
+            let summary = if opts.realtime {
+                let (arm, clock) =
+                    crate::cli_can::emulated_arm_realtime(&model, &q_home, LWA3_RATE_HZ, 100)?;
+                drive(Limited::new(arm), clock, controller, checked, pacing)?.1
+            } else {
+                let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, LWA3_RATE_HZ)?;
+                drive(Limited::new(arm), clock, controller, checked, pacing)?.1
+            };
+            report.sim_time_s = summary.clock_elapsed_s;
+            summary
+        }
+        TrackBackend::Lwa3 { can } => {
+            // A real arm is where it is: the push is planned from its measured joints.
+            let mut arm = Limited::new(
+                crate::cli_can::socketcan_arm(&model, can, LWA3_RATE_HZ)
+                    .map_err(|e| anyhow::anyhow!(e))?,
+            );
+            arm.configure()?;
+            let mut state = slp_hal::ArmState::default();
+            arm.read(&mut state)?;
+            let push = plan_scripted_push(
+                controller.ik(),
+                controller.config(),
+                &state.q_rad,
+                &box0.start,
+                box0.size_m,
+                scenario.pusher.radius_m,
+                1,
+            )?;
+            report.pushed_edge = push.edge;
+            report.time_scale = push.checked.report.time_scale;
+            let controller =
+                Controller::new(controller.ik().clone(), *controller.config(), &state.q_rad);
+            let pacing = match pacing {
+                Pacing::Lockstep => Pacing::Realtime {
+                    spin_ns: opts.spin_us * 1_000,
+                    rt: RtRequest::full(),
+                },
+                p => p,
+            };
+            let summary = drive(arm, MonotonicClock, controller, push.checked, pacing)?.1;
+            report.sim_time_s = summary.clock_elapsed_s;
+            summary
+        }
+    };
+    report.wall_time_s = wall.elapsed().as_secs_f64();
+    report.max_tracking_error_m = summary.max_tracking_error_m;
+    report.min_pusher_height_m = summary.min_pusher_height_m;
+    report.loop_rate_hz = summary.loop_rate_hz;
+    report.overruns = summary.overruns;
+    report.p99_period_error_us = summary.period_error.p99_us;
+    report.max_period_error_us = summary.period_error.max_us;
+    report.rt = summary.rt.summary();
+    Ok((report, summary))
+}
+
+/// The rate the LWA3 driver streams at: under the bus limit of about 500-600 Hz for seven
+/// modules with acks (see `lwa3-hardware.md`).
+const LWA3_RATE_HZ: f64 = 250.0;
+
+/// Activates `arm` and runs the control loop on its own thread until `checked` is done and the
+/// arm has settled; returns the arm and the run's summary.
+fn drive<A: Arm + 'static, K: Clock + 'static>(
+    mut arm: A,
+    clock: K,
+    controller: Controller,
+    checked: CheckedTrajectory,
+    pacing: Pacing,
+) -> Result<(A, RunSummary)> {
+    if arm.lifecycle() == slp_hal::Lifecycle::Unconfigured {
+        arm.configure()
+            .map_err(|e| anyhow::anyhow!("configuring the arm: {e}"))?;
+    }
+    arm.activate()
+        .map_err(|e| anyhow::anyhow!("activating the arm: {e}"))?;
+    let period_ns = arm.info().period_ns();
     let runner_cfg = RunnerConfig {
         pacing,
         period_ns,
         status_every: 100,
         // A generous safety net: three times the trajectory plus a minute.
         max_ticks: ((checked.report.duration_s * 3.0 + 60.0) * 1e9 / period_ns as f64) as u64,
-        settle_ticks: 500,
+        // Half a second to settle.
+        settle_ticks: (0.5e9 / period_ns as f64) as u64,
     };
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(8);
     let (status_tx, status_rx) = crossbeam_channel::bounded(4096);
@@ -318,40 +462,14 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
     cmd_tx
         .try_send(RunnerCommand::StopWhenIdle)
         .context("queueing the stop")?;
-    let wall = Instant::now();
     let handle = Runner::new(arm, clock, controller, runner_cfg).spawn(cmd_rx, status_tx)?;
     while !handle.is_finished() {
         // Drain statuses so the control thread never finds the queue full.
         while status_rx.try_recv().is_ok() {}
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    let (arm, summary) = match handle.join() {
-        Ok(r) => r?,
+    match handle.join() {
+        Ok(r) => Ok(r?),
         Err(_) => bail!("the control thread panicked"),
-    };
-    let wall_time_s = wall.elapsed().as_secs_f64();
-    let sim = arm.into_inner().into_sim();
-    let end_pose = sim.box_pose(0);
-    let report = TrackReport {
-        scenario: scenario.name.clone(),
-        pacing: if opts.realtime {
-            "realtime"
-        } else {
-            "lockstep"
-        },
-        pushed_edge,
-        max_tracking_error_m: summary.max_tracking_error_m,
-        min_pusher_height_m: summary.min_pusher_height_m,
-        box_displacement_m: (end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m),
-        box_rotation_rad: end_pose.theta_rad - start_pose.theta_rad,
-        loop_rate_hz: summary.loop_rate_hz,
-        overruns: summary.overruns,
-        p99_period_error_us: summary.period_error.p99_us,
-        max_period_error_us: summary.period_error.max_us,
-        time_scale: checked.report.time_scale,
-        sim_time_s: sim.time_ns() as f64 * 1e-9,
-        wall_time_s,
-        rt: summary.rt.summary(),
-    };
-    Ok((report, summary))
+    }
 }

@@ -93,12 +93,17 @@ fn threads_give_the_result_of_track() {
     // The nodes plan and check from the measured joints, which the simulator (f32 inside) gives
     // back 5e-8 rad off the commanded start that `slp track` uses: equal to well under a micron.
     let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
+    let some = |v: Option<f64>| v.expect("the simulator reports the box");
     assert!(close(
-        ran.box_displacement_m,
-        tracked.box_displacement_m,
+        some(ran.box_displacement_m),
+        some(tracked.box_displacement_m),
         1e-6
     ));
-    assert!(close(ran.box_rotation_rad, tracked.box_rotation_rad, 1e-5));
+    assert!(close(
+        some(ran.box_rotation_rad),
+        some(tracked.box_rotation_rad),
+        1e-5
+    ));
     assert!(close(
         ran.max_tracking_error_m,
         tracked.max_tracking_error_m,
@@ -144,7 +149,7 @@ fn processes_give_the_result_of_track() {
     assert_eq!(r["trajectories_done"], 1);
     assert!(r["fault"].is_null());
     let f = |k: &str| r[k].as_f64().unwrap();
-    assert!((f("box_displacement_m") - tracked.box_displacement_m).abs() <= 1e-6);
+    assert!((f("box_displacement_m") - tracked.box_displacement_m.unwrap()).abs() <= 1e-6);
     assert!((f("max_tracking_error_m") - tracked.max_tracking_error_m).abs() <= 1e-6);
     assert!((f("min_pusher_height_m") - tracked.min_pusher_height_m).abs() <= 1e-6);
 }
@@ -291,7 +296,7 @@ fn a_killed_run_leaves_nothing_that_stops_the_next() {
     let (report, summary) = run_threads(&scenario(), &opts("sigkill")).unwrap();
     assert_eq!(summary.trajectories_done, 1);
     assert!(summary.fault.is_none());
-    assert!(report.box_displacement_m > 0.01);
+    assert!(report.box_displacement_m.unwrap() > 0.01);
     assert_eq!(slp::ipc::dead_nodes(&names).unwrap(), 0);
 }
 

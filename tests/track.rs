@@ -25,10 +25,10 @@ fn scripted_push_tracks_within_2mm_stays_above_the_table_and_moves_the_box_4_to_
             "{name}: pusher dipped to {}",
             report.min_pusher_height_m
         );
+        let moved = report.box_displacement_m.unwrap();
         assert!(
-            (0.04..=0.06).contains(&report.box_displacement_m),
-            "{name}: box moved {} m",
-            report.box_displacement_m
+            (0.04..=0.06).contains(&moved),
+            "{name}: box moved {moved} m"
         );
         assert_eq!(report.overruns, 0);
         assert!(
@@ -73,4 +73,36 @@ fn same_seed_same_bytes() {
     ] {
         assert!(a.get(key).is_some(), "missing {key}");
     }
+}
+
+#[test]
+fn scripted_push_on_the_emulated_lwa3_through_slp_track() {
+    let o = Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args([
+            "track",
+            "--json",
+            "--backend",
+            "lwa3",
+            "--can",
+            "emulated",
+            "--scenario",
+            "one-box",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["backend"], "lwa3");
+    assert!(
+        v["box_displacement_m"].is_null(),
+        "the LWA3 cannot know the box: {v}"
+    );
+    let err = v["max_tracking_error_m"].as_f64().unwrap();
+    assert!(err < 0.002, "tracking error {err} m");
+    // The bus rate, give or take the cycles the emulated bus stretches when a reply queues
+    // behind the host's frames (deterministic in lockstep).
+    assert!(
+        (v["loop_rate_hz"].as_f64().unwrap() - 250.0).abs() < 0.5,
+        "{v}"
+    );
 }

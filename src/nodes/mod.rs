@@ -180,12 +180,13 @@ impl ControlReport {
     pub fn with_edge(&self, pushed_edge: &'static str) -> TrackReport {
         TrackReport {
             scenario: self.scenario.clone(),
+            backend: "sim",
             pacing: self.pacing,
             pushed_edge,
             max_tracking_error_m: self.max_tracking_error_m,
             min_pusher_height_m: self.min_pusher_height_m,
-            box_displacement_m: self.box_displacement_m,
-            box_rotation_rad: self.box_rotation_rad,
+            box_displacement_m: Some(self.box_displacement_m),
+            box_rotation_rad: Some(self.box_rotation_rad),
             loop_rate_hz: self.loop_rate_hz,
             overruns: self.overruns,
             p99_period_error_us: self.p99_period_error_us,
