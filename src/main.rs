@@ -119,13 +119,6 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
             },
         },
     };
-    if is_run && args.backend != BackendArg::Sim {
-        eprintln!(
-            "slp run: only --backend sim is wired into the nodes yet; use `slp track --backend lwa3 --can {}` for the scripted push on the LWA3",
-            args.can
-        );
-        return ExitCode::from(EXIT_BAD_INPUT);
-    }
     let result = if is_run {
         slp::nodes::run_threads(&scenario, &slp::nodes::NodeOptions::for_run(opts.clone()))
             .map_err(anyhow::Error::from)

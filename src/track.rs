@@ -427,7 +427,7 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
 
 /// The rate the LWA3 driver streams at: under the bus limit of about 500-600 Hz for seven
 /// modules with acks (see `lwa3-hardware.md`).
-const LWA3_RATE_HZ: f64 = 250.0;
+pub const LWA3_RATE_HZ: f64 = 250.0;
 
 /// Activates `arm` and runs the control loop on its own thread until `checked` is done and the
 /// arm has settled; returns the arm and the run's summary.

@@ -106,3 +106,26 @@ fn scripted_push_on_the_emulated_lwa3_through_slp_track() {
         "{v}"
     );
 }
+
+#[test]
+fn slp_run_over_the_nodes_drives_the_emulated_lwa3() {
+    let o = Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args([
+            "run",
+            "--json",
+            "--backend",
+            "lwa3",
+            "--can",
+            "emulated",
+            "--scenario",
+            "one-box",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["backend"], "lwa3");
+    assert!(v["box_displacement_m"].is_null(), "{v}");
+    let err = v["max_tracking_error_m"].as_f64().unwrap();
+    assert!(err < 0.002, "tracking error {err} m");
+}

@@ -28,7 +28,7 @@ use slp_sim::{Sim, SimArm, SimConfig};
 
 use crate::ipc::messages::AfterTrajectory;
 use crate::ipc::{IpcError, Names, Shutdown, TopicKind};
-use crate::track::{TrackOptions, TrackReport, home_configuration, safe_height_m};
+use crate::track::{TrackBackend, TrackOptions, TrackReport, home_configuration, safe_height_m};
 use control::{ControlOutcome, ControlSetup, run_control};
 use perception::{PerceptionOutcome, run_perception};
 use planner::{PlannerOptions, PlannerOutcome, run_planner};
@@ -145,9 +145,11 @@ pub struct ControlReport {
     /// See [`TrackReport`].
     pub min_pusher_height_m: f64,
     /// See [`TrackReport`].
-    pub box_displacement_m: f64,
+    pub backend: &'static str,
     /// See [`TrackReport`].
-    pub box_rotation_rad: f64,
+    pub box_displacement_m: Option<f64>,
+    /// See [`TrackReport`].
+    pub box_rotation_rad: Option<f64>,
     /// See [`TrackReport`].
     pub loop_rate_hz: f64,
     /// See [`TrackReport`].
@@ -180,13 +182,13 @@ impl ControlReport {
     pub fn with_edge(&self, pushed_edge: &'static str) -> TrackReport {
         TrackReport {
             scenario: self.scenario.clone(),
-            backend: "sim",
+            backend: self.backend,
             pacing: self.pacing,
             pushed_edge,
             max_tracking_error_m: self.max_tracking_error_m,
             min_pusher_height_m: self.min_pusher_height_m,
-            box_displacement_m: Some(self.box_displacement_m),
-            box_rotation_rad: Some(self.box_rotation_rad),
+            box_displacement_m: self.box_displacement_m,
+            box_rotation_rad: self.box_rotation_rad,
             loop_rate_hz: self.loop_rate_hz,
             overruns: self.overruns,
             p99_period_error_us: self.p99_period_error_us,
@@ -208,10 +210,100 @@ pub fn run_sim_control(
     scenario: &Scenario,
     opts: &NodeOptions,
 ) -> Result<(ControlReport, RunSummary), NodeError> {
-    let names = Names::new(&opts.instance)?;
-    let setup_err = |e: &dyn std::fmt::Display| NodeError::Setup {
-        message: e.to_string(),
+    let (model, ik, q_home) = arm_setup(scenario, opts)?;
+    let sim =
+        Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
+    let clock = sim.clock();
+    let start_pose = sim.box_pose(0);
+    let (arm, mut report, summary) = control_over(
+        Limited::new(SimArm::new(sim)),
+        clock,
+        ik,
+        scenario,
+        opts,
+        "sim",
+        false,
+    )?;
+    let sim = arm.into_inner().into_sim();
+    let end_pose: PlanarPose = sim.box_pose(0);
+    report.box_displacement_m =
+        Some((end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m));
+    report.box_rotation_rad = Some(end_pose.theta_rad - start_pose.theta_rad);
+    report.sim_time_s = sim.time_ns() as f64 * 1e-9;
+    Ok((report, summary))
+}
+
+/// Runs the control node over the Schunk LWA3 driver: on the in-process emulated modules
+/// (`can == "emulated"`, starting where the simulator's arm would) or on a CAN interface (the arm
+/// where it is; realtime pacing, whatever was asked). There are no boxes to report.
+///
+/// # Errors
+/// [`NodeError`].
+pub fn run_lwa3_control(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+    can: &str,
+) -> Result<(ControlReport, RunSummary), NodeError> {
+    let (model, ik, q_home) = arm_setup(scenario, opts)?;
+    let rate_hz = crate::track::LWA3_RATE_HZ;
+    let (report, summary) = if can == "emulated" {
+        if opts.track.realtime {
+            let (arm, clock) = crate::cli_can::emulated_arm_realtime(&model, &q_home, rate_hz, 100)
+                .map_err(|e| setup_err(&e))?;
+            let (_, r, s) =
+                control_over(Limited::new(arm), clock, ik, scenario, opts, "lwa3", false)?;
+            (r, s)
+        } else {
+            let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, rate_hz)
+                .map_err(|e| setup_err(&e))?;
+            let (_, r, s) =
+                control_over(Limited::new(arm), clock, ik, scenario, opts, "lwa3", false)?;
+            (r, s)
+        }
+    } else {
+        let arm = crate::cli_can::socketcan_arm(&model, can, rate_hz).map_err(|e| setup_err(&e))?;
+        let (_, r, s) = control_over(
+            Limited::new(arm),
+            slp_hal::MonotonicClock,
+            ik,
+            scenario,
+            opts,
+            "lwa3",
+            true,
+        )?;
+        (r, s)
     };
+    let mut report = report;
+    report.sim_time_s = summary.clock_elapsed_s;
+    Ok((report, summary))
+}
+
+/// Runs the control node over the backend `opts.track.backend` names.
+///
+/// # Errors
+/// [`NodeError`].
+pub fn run_backend_control(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+) -> Result<(ControlReport, RunSummary), NodeError> {
+    match &opts.track.backend {
+        TrackBackend::Sim => run_sim_control(scenario, opts),
+        TrackBackend::Lwa3 { can } => run_lwa3_control(scenario, opts, can),
+    }
+}
+
+fn setup_err(e: &dyn std::fmt::Display) -> NodeError {
+    NodeError::Setup {
+        message: e.to_string(),
+    }
+}
+
+/// The model (pusher radius from the scenario), the IK solver (seeded) and the start
+/// configuration `slp track` uses: the pusher at a safe height towards box 0.
+fn arm_setup(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+) -> Result<(RobotModel, IkSolver, slp_hal::JointVec), NodeError> {
     let Some(box0) = scenario.boxes.first() else {
         return Err(NodeError::Setup {
             message: format!("scenario {} has no box", scenario.name),
@@ -233,16 +325,27 @@ pub fn run_sim_control(
         safe_height_m(box0.size_m, scenario.pusher.radius_m),
     )
     .map_err(|e| setup_err(&format!("{e:#}")))?;
-    let sim =
-        Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
-    let clock = sim.clock();
-    let start_pose = sim.box_pose(0);
-    let mut arm = Limited::new(SimArm::new(sim));
+    Ok((model, ik, q_home))
+}
+
+/// Configures and activates `arm`, runs the control node over it, and reports (box fields empty:
+/// only a simulator knows them; `sim_time_s` for the caller to fill).
+fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
+    mut arm: A,
+    clock: K,
+    ik: IkSolver,
+    scenario: &Scenario,
+    opts: &NodeOptions,
+    backend: &'static str,
+    force_realtime: bool,
+) -> Result<(A, ControlReport, RunSummary), NodeError> {
+    let names = Names::new(&opts.instance)?;
     arm.configure().map_err(|e| setup_err(&e))?;
     arm.activate().map_err(|e| setup_err(&e))?;
     let period_ns = arm.info().period_ns();
     let t = &opts.track;
-    let pacing = if t.realtime {
+    let realtime = t.realtime || force_realtime;
+    let pacing = if realtime {
         Pacing::Realtime {
             spin_ns: t.spin_us * 1_000,
             rt: if t.request_rt {
@@ -264,7 +367,8 @@ pub fn run_sim_control(
             status_every: 1,
             // A safety net: an hour of loop time.
             max_ticks: 3_600_000_000_000 / period_ns.max(1),
-            settle_ticks: 500,
+            // Half a second to settle.
+            settle_ticks: 500_000_000 / period_ns.max(1),
         },
         first_trajectory_timeout: opts.peer_timeout,
     };
@@ -276,21 +380,20 @@ pub fn run_sim_control(
         accepted,
         refused,
     } = run_control(arm, setup, &names, &opts.shutdown)?;
-    let sim = arm.into_inner().into_sim();
-    let end_pose: PlanarPose = sim.box_pose(0);
     let report = ControlReport {
         scenario: scenario.name.clone(),
-        pacing: if t.realtime { "realtime" } else { "lockstep" },
+        backend,
+        pacing: if realtime { "realtime" } else { "lockstep" },
         max_tracking_error_m: summary.max_tracking_error_m,
         min_pusher_height_m: summary.min_pusher_height_m,
-        box_displacement_m: (end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m),
-        box_rotation_rad: end_pose.theta_rad - start_pose.theta_rad,
+        box_displacement_m: None,
+        box_rotation_rad: None,
         loop_rate_hz: summary.loop_rate_hz,
         overruns: summary.overruns,
         p99_period_error_us: summary.period_error.p99_us,
         max_period_error_us: summary.period_error.max_us,
         time_scale: time_scale.unwrap_or(1.0),
-        sim_time_s: sim.time_ns() as f64 * 1e-9,
+        sim_time_s: 0.0,
         wall_time_s,
         rt: summary.rt.summary(),
         trajectories_accepted: accepted,
@@ -298,7 +401,7 @@ pub fn run_sim_control(
         trajectories_done: summary.trajectories_done,
         fault: summary.fault.clone(),
     };
-    Ok((report, summary))
+    Ok((arm, report, summary))
 }
 
 /// Runs the planner node (today the scripted push) for `scenario`.
@@ -382,7 +485,7 @@ pub fn run_threads(
                 message: e.to_string(),
             })?
     };
-    let control = run_sim_control(scenario, &stack);
+    let control = run_backend_control(scenario, &stack);
     // The control loop has ended: stop the others (the planner ends by itself when the push is
     // done or the loop has ended).
     if control.is_err() {
@@ -404,6 +507,8 @@ pub fn run_threads(
 pub enum Backend {
     /// The rapier simulator of the scenario.
     Sim,
+    /// The Schunk LWA3 over CAN (`--can IF`, or `--can emulated` for the in-process emulator).
+    Lwa3,
 }
 
 /// Arguments every node takes.
@@ -444,6 +549,9 @@ pub enum NodeCommand {
         /// The arm.
         #[arg(long, value_enum, default_value = "sim")]
         backend: Backend,
+        /// With --backend lwa3: the CAN interface, or `emulated`.
+        #[arg(long, default_value = "emulated")]
+        can: String,
         /// Common arguments.
         #[command(flatten)]
         common: CommonArgs,
@@ -524,7 +632,8 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
     let scenario = || Scenario::resolve(&common.scenario).map_err(|e| Ok(e.to_string()));
     match cmd {
         NodeCommand::Control {
-            backend: Backend::Sim,
+            backend,
+            can,
             realtime,
             no_rt,
             spin_us,
@@ -533,8 +642,12 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             opts.track.realtime = *realtime;
             opts.track.request_rt = !no_rt;
             opts.track.spin_us = *spin_us;
+            opts.track.backend = match backend {
+                Backend::Sim => TrackBackend::Sim,
+                Backend::Lwa3 => TrackBackend::Lwa3 { can: can.clone() },
+            };
             let s = scenario()?;
-            run_sim_control(&s, &opts)
+            run_backend_control(&s, &opts)
                 .map(|(r, _)| NodeReport::Control(r))
                 .map_err(Err)
         }

@@ -36,7 +36,7 @@ pub fn run_perception(names: &Names, shutdown: &Shutdown) -> Result<PerceptionOu
     log(
         "perception",
         &format!(
-            "up on slp/{}: the perception pipeline is not implemented yet (its issue is open); no object lists or frames are published, requests are logged unanswered",
+            "up on slp/{}: ports only (the camera and the pipeline exist in `slp perceive` but are not wired into this node yet); no object lists or frames are published, requests are logged unanswered",
             names.instance()
         ),
     );
