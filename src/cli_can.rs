@@ -68,9 +68,11 @@ pub enum CanCommand {
         /// Send all seven commands before collecting the acks (unverified on hardware).
         #[arg(long)]
         pipelined: bool,
-        /// With the emulator: its modules' watchdog timeout, ms (a host stalled longer than
-        /// this, e.g. on a loaded machine, trips it, as it would on hardware).
-        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
+        /// With the emulator: its modules' watchdog timeout, ms. A host stalled longer than this
+        /// trips it, as it would on hardware; the default is generous because this benchmark
+        /// measures the driver's cycle, and a VM's host can steal the vCPU for tens of ms (seen
+        /// here: 50 ms gaps in a pure spin loop).
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
         watchdog_ms: u64,
     },
 }
