@@ -889,6 +889,20 @@ pub fn decode(frame: &Frame) -> Result<M5Frame, DecodeError> {
             })
         }
     };
+    // A payload too short to hold even its parameter or motion id: `expected` is the length the
+    // full frame would have.
+    let at_least = |min: u8, expected: u8, command: u8| {
+        if len >= min {
+            Ok(())
+        } else {
+            Err(DecodeError::WrongLength {
+                id: can_id,
+                command,
+                expected,
+                actual: len,
+            })
+        }
+    };
     let module_of = |base: u16| {
         u8::try_from(can_id - base)
             .ok()
@@ -959,14 +973,7 @@ pub fn decode(frame: &Frame) -> Result<M5Frame, DecodeError> {
                 }
             }
             cmd::SETPARAM => {
-                if len < 2 {
-                    return Err(DecodeError::WrongLength {
-                        id: can_id,
-                        command: c,
-                        expected: 2,
-                        actual: len,
-                    });
-                }
+                at_least(2, 2, c)?;
                 let param = param_of(p[1])?;
                 want(2 + value_len(param.value_type()), c)?;
                 Command::SetParam {
@@ -975,14 +982,7 @@ pub fn decode(frame: &Frame) -> Result<M5Frame, DecodeError> {
                 }
             }
             cmd::SETMOVE => {
-                if len < 2 {
-                    return Err(DecodeError::WrongLength {
-                        id: can_id,
-                        command: c,
-                        expected: 2,
-                        actual: len,
-                    });
-                }
+                at_least(2, 2, c)?;
                 let raw = p[1];
                 const PLAIN: [u8; 8] = [
                     motion::FRAMP,
@@ -1055,14 +1055,7 @@ pub fn decode(frame: &Frame) -> Result<M5Frame, DecodeError> {
                 }
             }
             cmd::GETPARAM => {
-                if len < 2 {
-                    return Err(DecodeError::WrongLength {
-                        id: can_id,
-                        command: c,
-                        expected: 2,
-                        actual: len,
-                    });
-                }
+                at_least(2, 2, c)?;
                 let param = param_of(p[1])?;
                 want(2 + value_len(param.value_type()), c)?;
                 Reply::Param {
@@ -1071,14 +1064,7 @@ pub fn decode(frame: &Frame) -> Result<M5Frame, DecodeError> {
                 }
             }
             cmd::SETMOVE => {
-                if len < 2 {
-                    return Err(DecodeError::WrongLength {
-                        id: can_id,
-                        command: c,
-                        expected: 8,
-                        actual: len,
-                    });
-                }
+                at_least(2, 8, c)?;
                 let m = p[1];
                 let ext = [
                     motion::FRAMP_EXT,
