@@ -404,6 +404,33 @@ impl<B: Bus> Lwa3<B> {
         Ok(())
     }
 
+    /// The next frame before `deadline` that is not a module state message (when and what those
+    /// carry is unverified; the driver does not use them). `no_reply` is the error for a
+    /// deadline that passes first.
+    fn next_frame(
+        &mut self,
+        module: u8,
+        deadline: TimestampNs,
+        no_reply: Lwa3Error,
+    ) -> Result<super::codec::Frame, Lwa3Error> {
+        loop {
+            let now = self.bus.now_ns();
+            if now >= deadline {
+                return Err(no_reply);
+            }
+            let Some(f) = self
+                .bus
+                .receive(deadline - now)
+                .map_err(|error| Lwa3Error::Bus { module, error })?
+            else {
+                return Err(no_reply);
+            };
+            if !(id::STATE..=id::STATE + 31).contains(&f.raw_id()) {
+                return Ok(f);
+            }
+        }
+    }
+
     fn module_raw(&self, i: usize) -> u8 {
         self.ids[i].get()
     }
@@ -456,21 +483,7 @@ impl<B: Bus> Lwa3<B> {
             timeout_us: timeout / 1000,
         };
         loop {
-            let now = self.bus.now_ns();
-            if now >= deadline {
-                return Err(no_reply);
-            }
-            let Some(f) = self
-                .bus
-                .receive(deadline - now)
-                .map_err(|error| Lwa3Error::Bus { module, error })?
-            else {
-                return Err(no_reply);
-            };
-            if (id::STATE..=id::STATE + 31).contains(&f.raw_id()) {
-                // State messages: when and what they carry is unverified; not used.
-                continue;
-            }
+            let f = self.next_frame(module, deadline, no_reply)?;
             let msg = decode(&f).map_err(|error| Lwa3Error::Malformed { module, error })?;
             let M5Frame::Reply {
                 module: from,
@@ -865,20 +878,7 @@ impl<B: Bus> Lwa3<B> {
                 param: ext,
                 timeout_us: timeout / 1000,
             };
-            let now = self.bus.now_ns();
-            if now >= deadline {
-                return Err(no_reply);
-            }
-            let Some(f) = self
-                .bus
-                .receive(deadline - now)
-                .map_err(|error| Lwa3Error::Bus { module, error })?
-            else {
-                return Err(no_reply);
-            };
-            if (id::STATE..=id::STATE + 31).contains(&f.raw_id()) {
-                continue;
-            }
+            let f = self.next_frame(module, deadline, no_reply)?;
             let msg = decode(&f).map_err(|error| Lwa3Error::Malformed {
                 // The sender is known from the id even when the payload is garbage.
                 module: f
