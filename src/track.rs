@@ -91,7 +91,9 @@ pub struct TrackReport {
     pub pacing: &'static str,
     /// `sim`, or `lwa3` (emulated or on a CAN interface).
     pub backend: &'static str,
-    /// Which edge of box 0 was pushed (body axis direction of the push: "+x", "-x", "+y", "-y").
+    /// Which edge of box 0 was pushed (body axis direction of the push: "+x", "-x", "+y", "-y");
+    /// empty, and left out of the JSON, in a control node's own report (the planner knows it).
+    #[serde(skip_serializing_if = "str::is_empty")]
     pub pushed_edge: &'static str,
     /// Largest distance between the interpolated pusher position and the one from the measured
     /// joints over the whole trajectory, m.
@@ -119,6 +121,50 @@ pub struct TrackReport {
     pub wall_time_s: f64,
     /// What the OS granted the control thread.
     pub rt: String,
+}
+
+impl TrackReport {
+    /// A report carrying the loop's figures from `summary`. The box fields are empty (only a
+    /// simulator knows them: see [`TrackReport::with_box`]) and `sim_time_s` is the time on the
+    /// loop's clock.
+    #[must_use]
+    pub fn from_summary(
+        scenario: &str,
+        backend: &'static str,
+        pacing: &'static str,
+        pushed_edge: &'static str,
+        time_scale: f64,
+        wall_time_s: f64,
+        summary: &RunSummary,
+    ) -> Self {
+        Self {
+            scenario: scenario.to_owned(),
+            pacing,
+            backend,
+            pushed_edge,
+            max_tracking_error_m: summary.max_tracking_error_m,
+            min_pusher_height_m: summary.min_pusher_height_m,
+            box_displacement_m: None,
+            box_rotation_rad: None,
+            loop_rate_hz: summary.loop_rate_hz,
+            overruns: summary.overruns,
+            p99_period_error_us: summary.period_error.p99_us,
+            max_period_error_us: summary.period_error.max_us,
+            time_scale,
+            sim_time_s: summary.clock_elapsed_s,
+            wall_time_s,
+            rt: summary.rt.summary(),
+        }
+    }
+
+    /// The same with the simulator's truth: box 0 from `start` to `end`, and the simulated time.
+    #[must_use]
+    pub fn with_box(mut self, start: &PlanarPose, end: &PlanarPose, sim_time_s: f64) -> Self {
+        self.box_displacement_m = Some((end.x_m - start.x_m).hypot(end.y_m - start.y_m));
+        self.box_rotation_rad = Some(end.theta_rad - start.theta_rad);
+        self.sim_time_s = sim_time_s;
+        self
+    }
 }
 
 fn waypoint(p: [f64; 3], yaw: f64, t: f64) -> CartesianWaypoint {
@@ -322,106 +368,89 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
         Pacing::Lockstep
     };
     let controller = Controller::new(ik, cfg, &q_home);
-    let mut report = TrackReport {
-        scenario: scenario.name.clone(),
-        backend: opts.backend.name(),
-        pacing: if opts.realtime {
-            "realtime"
-        } else {
-            "lockstep"
-        },
-        pushed_edge,
-        max_tracking_error_m: 0.0,
-        min_pusher_height_m: 0.0,
-        box_displacement_m: None,
-        box_rotation_rad: None,
-        loop_rate_hz: 0.0,
-        overruns: 0,
-        p99_period_error_us: 0.0,
-        max_period_error_us: 0.0,
-        time_scale: checked.report.time_scale,
-        sim_time_s: 0.0,
-        wall_time_s: 0.0,
-        rt: String::new(),
+    let pacing_name = if opts.realtime {
+        "realtime"
+    } else {
+        "lockstep"
     };
     let wall = Instant::now();
-    let summary = match &opts.backend {
-        TrackBackend::Sim => {
-            // The simulator itself draws no random numbers; the seed feeds the IK restarts (and,
-            // later, camera noise).
-            let sim = Sim::new(&model, scenario, &SimConfig::default(), &q_home)?;
-            let clock = sim.clock();
-            let start_pose = sim.box_pose(0);
-            let (arm, summary) = drive(
-                Limited::new(SimArm::new(sim)),
-                clock,
-                controller,
-                checked,
-                pacing,
-            )?;
-            let sim = arm.into_inner().into_sim();
-            let end_pose = sim.box_pose(0);
-            report.box_displacement_m =
-                Some((end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m));
-            report.box_rotation_rad = Some(end_pose.theta_rad - start_pose.theta_rad);
-            report.sim_time_s = sim.time_ns() as f64 * 1e-9;
-            summary
-        }
-        TrackBackend::Lwa3 { can } if can == "emulated" => {
-            // The emulated modules start where the simulator's arm would: at q_home.
-            let summary = if opts.realtime {
-                let (arm, clock) =
-                    crate::cli_can::emulated_arm_realtime(&model, &q_home, LWA3_RATE_HZ, 100)?;
-                drive(Limited::new(arm), clock, controller, checked, pacing)?.1
-            } else {
-                let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, LWA3_RATE_HZ)?;
-                drive(Limited::new(arm), clock, controller, checked, pacing)?.1
-            };
-            report.sim_time_s = summary.clock_elapsed_s;
-            summary
-        }
-        TrackBackend::Lwa3 { can } => {
-            // A real arm is where it is: the push is planned from its measured joints.
-            let mut arm = Limited::new(
-                crate::cli_can::socketcan_arm(&model, can, LWA3_RATE_HZ)
-                    .map_err(|e| anyhow::anyhow!(e))?,
-            );
-            arm.configure()?;
-            let mut state = slp_hal::ArmState::default();
-            arm.read(&mut state)?;
-            let push = plan_scripted_push(
-                controller.ik(),
-                controller.config(),
-                &state.q_rad,
-                &box0.start,
-                box0.size_m,
-                scenario.pusher.radius_m,
-                1,
-            )?;
-            report.pushed_edge = push.edge;
-            report.time_scale = push.checked.report.time_scale;
-            let controller =
-                Controller::new(controller.ik().clone(), *controller.config(), &state.q_rad);
-            let pacing = match pacing {
-                Pacing::Lockstep => Pacing::Realtime {
-                    spin_ns: opts.spin_us * 1_000,
-                    rt: RtRequest::full(),
-                },
-                p => p,
-            };
-            let summary = drive(arm, MonotonicClock, controller, push.checked, pacing)?.1;
-            report.sim_time_s = summary.clock_elapsed_s;
-            summary
-        }
-    };
-    report.wall_time_s = wall.elapsed().as_secs_f64();
-    report.max_tracking_error_m = summary.max_tracking_error_m;
-    report.min_pusher_height_m = summary.min_pusher_height_m;
-    report.loop_rate_hz = summary.loop_rate_hz;
-    report.overruns = summary.overruns;
-    report.p99_period_error_us = summary.period_error.p99_us;
-    report.max_period_error_us = summary.period_error.max_us;
-    report.rt = summary.rt.summary();
+    // Each backend gives the run's summary, the edge and time scale it pushed with, and (the
+    // simulator only) box 0's start and end with the simulated time.
+    type SimTruth = Option<(PlanarPose, PlanarPose, f64)>;
+    let (summary, pushed_edge, time_scale, truth): (RunSummary, &'static str, f64, SimTruth) =
+        match &opts.backend {
+            TrackBackend::Sim => {
+                // The simulator itself draws no random numbers; the seed feeds the IK restarts
+                // (and, later, camera noise).
+                let sim = Sim::new(&model, scenario, &SimConfig::default(), &q_home)?;
+                let clock = sim.clock();
+                let start_pose = sim.box_pose(0);
+                let (arm, summary) = drive(
+                    Limited::new(SimArm::new(sim)),
+                    clock,
+                    controller,
+                    checked,
+                    pacing,
+                )?;
+                let sim = arm.into_inner().into_sim();
+                let truth = Some((start_pose, sim.box_pose(0), sim.time_ns() as f64 * 1e-9));
+                (summary, pushed_edge, checked.report.time_scale, truth)
+            }
+            TrackBackend::Lwa3 { can } if can == "emulated" => {
+                // The emulated modules start where the simulator's arm would: at q_home.
+                let summary = if opts.realtime {
+                    let (arm, clock) =
+                        crate::cli_can::emulated_arm_realtime(&model, &q_home, LWA3_RATE_HZ, 100)?;
+                    drive(Limited::new(arm), clock, controller, checked, pacing)?.1
+                } else {
+                    let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, LWA3_RATE_HZ)?;
+                    drive(Limited::new(arm), clock, controller, checked, pacing)?.1
+                };
+                (summary, pushed_edge, checked.report.time_scale, None)
+            }
+            TrackBackend::Lwa3 { can } => {
+                // A real arm is where it is: the push is planned from its measured joints.
+                let mut arm = Limited::new(
+                    crate::cli_can::socketcan_arm(&model, can, LWA3_RATE_HZ)
+                        .map_err(|e| anyhow::anyhow!(e))?,
+                );
+                arm.configure()?;
+                let mut state = slp_hal::ArmState::default();
+                arm.read(&mut state)?;
+                let push = plan_scripted_push(
+                    controller.ik(),
+                    controller.config(),
+                    &state.q_rad,
+                    &box0.start,
+                    box0.size_m,
+                    scenario.pusher.radius_m,
+                    1,
+                )?;
+                let controller =
+                    Controller::new(controller.ik().clone(), *controller.config(), &state.q_rad);
+                let pacing = match pacing {
+                    Pacing::Lockstep => Pacing::Realtime {
+                        spin_ns: opts.spin_us * 1_000,
+                        rt: RtRequest::full(),
+                    },
+                    p => p,
+                };
+                let summary = drive(arm, MonotonicClock, controller, push.checked, pacing)?.1;
+                (summary, push.edge, push.checked.report.time_scale, None)
+            }
+        };
+    let mut report = TrackReport::from_summary(
+        &scenario.name,
+        opts.backend.name(),
+        pacing_name,
+        pushed_edge,
+        time_scale,
+        wall.elapsed().as_secs_f64(),
+        &summary,
+    );
+    if let Some((start, end, sim_time_s)) = truth {
+        report = report.with_box(&start, &end, sim_time_s);
+    }
     Ok((report, summary))
 }
 

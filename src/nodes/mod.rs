@@ -136,36 +136,9 @@ impl NodeOptions {
 /// (the planner's), plus the trajectory counts.
 #[derive(Debug, Clone, Serialize)]
 pub struct ControlReport {
-    /// Scenario name.
-    pub scenario: String,
-    /// Lockstep or realtime.
-    pub pacing: &'static str,
-    /// See [`TrackReport`].
-    pub max_tracking_error_m: f64,
-    /// See [`TrackReport`].
-    pub min_pusher_height_m: f64,
-    /// See [`TrackReport`].
-    pub backend: &'static str,
-    /// See [`TrackReport`].
-    pub box_displacement_m: Option<f64>,
-    /// See [`TrackReport`].
-    pub box_rotation_rad: Option<f64>,
-    /// See [`TrackReport`].
-    pub loop_rate_hz: f64,
-    /// See [`TrackReport`].
-    pub overruns: u64,
-    /// See [`TrackReport`].
-    pub p99_period_error_us: f64,
-    /// See [`TrackReport`].
-    pub max_period_error_us: f64,
-    /// See [`TrackReport`] (1 when no trajectory was accepted).
-    pub time_scale: f64,
-    /// See [`TrackReport`].
-    pub sim_time_s: f64,
-    /// See [`TrackReport`].
-    pub wall_time_s: f64,
-    /// See [`TrackReport`].
-    pub rt: String,
+    /// `slp track`'s report, `pushed_edge` empty (flattened into the same JSON object).
+    #[serde(flatten)]
+    pub track: TrackReport,
     /// Trajectories the check accepted.
     pub trajectories_accepted: u64,
     /// Trajectories the check refused.
@@ -181,22 +154,8 @@ impl ControlReport {
     #[must_use]
     pub fn with_edge(&self, pushed_edge: &'static str) -> TrackReport {
         TrackReport {
-            scenario: self.scenario.clone(),
-            backend: self.backend,
-            pacing: self.pacing,
             pushed_edge,
-            max_tracking_error_m: self.max_tracking_error_m,
-            min_pusher_height_m: self.min_pusher_height_m,
-            box_displacement_m: self.box_displacement_m,
-            box_rotation_rad: self.box_rotation_rad,
-            loop_rate_hz: self.loop_rate_hz,
-            overruns: self.overruns,
-            p99_period_error_us: self.p99_period_error_us,
-            max_period_error_us: self.max_period_error_us,
-            time_scale: self.time_scale,
-            sim_time_s: self.sim_time_s,
-            wall_time_s: self.wall_time_s,
-            rt: self.rt.clone(),
+            ..self.track.clone()
         }
     }
 }
@@ -215,7 +174,7 @@ pub fn run_sim_control(
         Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
     let clock = sim.clock();
     let start_pose = sim.box_pose(0);
-    let (arm, mut report, summary) = control_over(
+    let (arm, report, summary) = control_over(
         Limited::new(SimArm::new(sim)),
         clock,
         ik,
@@ -226,10 +185,12 @@ pub fn run_sim_control(
     )?;
     let sim = arm.into_inner().into_sim();
     let end_pose: PlanarPose = sim.box_pose(0);
-    report.box_displacement_m =
-        Some((end_pose.x_m - start_pose.x_m).hypot(end_pose.y_m - start_pose.y_m));
-    report.box_rotation_rad = Some(end_pose.theta_rad - start_pose.theta_rad);
-    report.sim_time_s = sim.time_ns() as f64 * 1e-9;
+    let report = ControlReport {
+        track: report
+            .track
+            .with_box(&start_pose, &end_pose, sim.time_ns() as f64 * 1e-9),
+        ..report
+    };
     Ok((report, summary))
 }
 
@@ -273,8 +234,6 @@ pub fn run_lwa3_control(
         )?;
         (r, s)
     };
-    let mut report = report;
-    report.sim_time_s = summary.clock_elapsed_s;
     Ok((report, summary))
 }
 
@@ -381,21 +340,15 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
         refused,
     } = run_control(arm, setup, &names, &opts.shutdown)?;
     let report = ControlReport {
-        scenario: scenario.name.clone(),
-        backend,
-        pacing: if realtime { "realtime" } else { "lockstep" },
-        max_tracking_error_m: summary.max_tracking_error_m,
-        min_pusher_height_m: summary.min_pusher_height_m,
-        box_displacement_m: None,
-        box_rotation_rad: None,
-        loop_rate_hz: summary.loop_rate_hz,
-        overruns: summary.overruns,
-        p99_period_error_us: summary.period_error.p99_us,
-        max_period_error_us: summary.period_error.max_us,
-        time_scale: time_scale.unwrap_or(1.0),
-        sim_time_s: 0.0,
-        wall_time_s,
-        rt: summary.rt.summary(),
+        track: TrackReport::from_summary(
+            &scenario.name,
+            backend,
+            if realtime { "realtime" } else { "lockstep" },
+            "",
+            time_scale.unwrap_or(1.0),
+            wall_time_s,
+            &summary,
+        ),
         trajectories_accepted: accepted,
         trajectories_refused: refused,
         trajectories_done: summary.trajectories_done,
