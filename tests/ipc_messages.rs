@@ -8,7 +8,7 @@ use std::time::Duration;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use slp::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
-    EventCode, FrameHeaderMsg, JointStateMsg, MAX_OBJECTS, ObjectListMsg, PerceptionRequestMsg,
+    EventCode, FrameHeaderMsg, JointStateMsg, MAX_OBJECTS, ObjectListMsg, PerceptionRequestKind, PerceptionRequestMsg,
     ToolPoseMsg, TrackedBox, TrajectoryMsg, TrajectoryMsgError, fault_code, fault_kind,
 };
 use slp::ipc::ports::TrajectoryAckMsg;
@@ -277,7 +277,14 @@ fn every_payload_crosses_shared_memory() {
     let rq = PerceptionRequestMsg {
         seq: 4,
         stamp_ns: 70,
+        kind: PerceptionRequestKind::Marker as u32,
+        held_out: 0,
+        not_before_ns: 65,
+        point_m: [0.4, -0.1, 0.08],
+        expected: 0,
+        reserved: 0,
     };
+    assert_eq!(rq.request_kind(), Some(PerceptionRequestKind::Marker));
     assert_eq!(through_iceoryx2(&n, TopicKind::PerceptionRequest, rq), rq);
 }
 

@@ -64,6 +64,7 @@ pub mod coulomb;
 pub mod error;
 pub mod learner;
 pub mod model;
+pub mod problem;
 pub mod push;
 pub mod viscous;
 
@@ -73,6 +74,10 @@ pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
     learn_step,
+};
+pub use problem::{
+    Annulus, Anywhere, Plan, PlanStats, PlanStep, Problem, Reach, Table, Tolerance, angle_error,
+    pose_error, symmetry_period,
 };
 pub use push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,

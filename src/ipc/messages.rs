@@ -640,8 +640,23 @@ impl ObjectListMsg {
     }
 }
 
-/// "Observe now": answered by an [`ObjectListMsg`] with the same `seq` in `request_seq`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+/// What perception is asked to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum PerceptionRequestKind {
+    /// Capture a frame, identify and track the boxes: answered by an [`ObjectListMsg`] with the
+    /// same `seq` in `request_seq`, then a [`PerceptionAckMsg`].
+    Observe = 1,
+    /// Capture a frame, find the pusher's marker and keep the pair (image point, `point_m`) for
+    /// the calibration: answered by a [`PerceptionAckMsg`] with the marker's image point.
+    Marker = 2,
+    /// Solve the calibration from the pairs kept so far (the last `held_out` of them held out):
+    /// answered by a [`PerceptionAckMsg`] with the held-out residual.
+    Calibrate = 3,
+}
+
+/// A request to perception, answered on [`PerceptionAckMsg`] (and [`ObjectListMsg`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("slp::PerceptionRequestMsg")]
 pub struct PerceptionRequestMsg {
@@ -649,6 +664,107 @@ pub struct PerceptionRequestMsg {
     pub seq: u64,
     /// When it was asked, ns.
     pub stamp_ns: u64,
+    /// A [`PerceptionRequestKind`] code.
+    pub kind: u32,
+    /// [`PerceptionRequestKind::Calibrate`]: how many of the last pairs are held out.
+    pub held_out: u32,
+    /// Use no frame exposed before this time (the arm's clock, ns): the frame must show the
+    /// world after the motion that preceded the request.
+    pub not_before_ns: u64,
+    /// [`PerceptionRequestKind::Marker`]: the pusher centre in the world, from forward
+    /// kinematics of the measured joints, m.
+    pub point_m: [f64; 3],
+    /// [`PerceptionRequestKind::Observe`]: how many boxes are expected (0: any).
+    pub expected: u32,
+    /// Padding, zero.
+    pub reserved: u32,
+}
+
+impl PerceptionRequestMsg {
+    /// The kind, `None` for an unknown code.
+    #[must_use]
+    pub fn request_kind(&self) -> Option<PerceptionRequestKind> {
+        match self.kind {
+            1 => Some(PerceptionRequestKind::Observe),
+            2 => Some(PerceptionRequestKind::Marker),
+            3 => Some(PerceptionRequestKind::Calibrate),
+            _ => None,
+        }
+    }
+}
+
+/// Perception's answer to a [`PerceptionRequestMsg`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("slp::PerceptionAckMsg")]
+pub struct PerceptionAckMsg {
+    /// The request answered.
+    pub seq: u64,
+    /// Stamp of the frame used, ns (0: none).
+    pub frame_stamp_ns: u64,
+    /// 1 when the request succeeded, 0 when it failed (see `code`).
+    pub ok: u32,
+    /// Why it failed: a [`perception_code`] value (0 when it succeeded).
+    pub code: u32,
+    /// [`PerceptionRequestKind::Marker`]: the marker's image point, px.
+    pub image_px: [f64; 2],
+    /// [`PerceptionRequestKind::Calibrate`]: the held-out residual, m;
+    /// [`PerceptionRequestKind::Observe`]: the number of boxes seen.
+    pub value: f64,
+}
+
+/// Failure codes of [`PerceptionAckMsg::code`].
+pub mod perception_code {
+    /// The request's kind is unknown.
+    pub const UNKNOWN_REQUEST: u32 = 1;
+    /// No frame arrived in time.
+    pub const NO_FRAME: u32 = 2;
+    /// The marker was not found.
+    pub const NO_MARKER: u32 = 3;
+    /// The calibration could not be solved (too few or degenerate points).
+    pub const CALIBRATION_FAILED: u32 = 4;
+    /// Observing before calibrating.
+    pub const NOT_CALIBRATED: u32 = 5;
+    /// The frame could not be processed.
+    pub const BAD_FRAME: u32 = 6;
+    /// Fewer boxes seen than expected.
+    pub const BOX_MISSING: u32 = 7;
+
+    /// A sentence for a code.
+    #[must_use]
+    pub fn describe(code: u32) -> &'static str {
+        match code {
+            UNKNOWN_REQUEST => "unknown request kind",
+            NO_FRAME => "no camera frame arrived in time",
+            NO_MARKER => "the pusher's marker was not found in the frame",
+            CALIBRATION_FAILED => "the calibration could not be solved",
+            NOT_CALIBRATED => "observing before the camera was calibrated",
+            BAD_FRAME => "the frame could not be processed",
+            BOX_MISSING => "fewer boxes were seen than expected",
+            _ => "unknown failure",
+        }
+    }
+}
+
+/// Simulator only: what the simulated camera sees (the truth of the world, published by the
+/// control node over the simulator for the simulated camera to render; a real camera needs no
+/// such topic). Never an input of the robot's side beyond the camera.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("slp::SimSceneMsg")]
+pub struct SimSceneMsg {
+    /// Simulated time, ns.
+    pub stamp_ns: u64,
+    /// Boxes used, at most [`MAX_OBJECTS`].
+    pub count: u32,
+    /// 1 when the pusher is drawn.
+    pub has_pusher: u32,
+    /// Box `i`: `[x_m, y_m, theta_rad, base_z_m]` (sizes are the scenario's).
+    pub boxes: [[f64; 4]; MAX_OBJECTS],
+    /// Pusher centre, world, m.
+    pub pusher_m: [f64; 3],
+    /// Pusher radius, m.
+    pub pusher_radius_m: f64,
 }
 
 /// Header of a camera frame; the pixels travel as the sample's slice payload (`[u8]`).

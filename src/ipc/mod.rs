@@ -129,6 +129,10 @@ pub enum TopicKind {
     Objects,
     /// [`messages::PerceptionRequestMsg`], to perception.
     PerceptionRequest,
+    /// [`messages::PerceptionAckMsg`], from perception.
+    PerceptionAck,
+    /// [`messages::SimSceneMsg`], from the control node over the simulator (sim only).
+    SimScene,
     /// Camera frames: [`messages::FrameHeaderMsg`] header and `[u8]` pixels, from perception.
     CameraFrame,
     /// Benchmark ping (bench only).
@@ -150,6 +154,8 @@ impl TopicKind {
             Self::TrajectoryAck => "trajectory/ack",
             Self::Objects => "objects",
             Self::PerceptionRequest => "perception/request",
+            Self::PerceptionAck => "perception/ack",
+            Self::SimScene => "sim/scene",
             Self::CameraFrame => "camera/frame",
             Self::BenchPing => "bench/ping",
             Self::BenchPong => "bench/pong",
@@ -165,7 +171,11 @@ impl TopicKind {
                 history: 1,
                 buffer: 4,
             },
-            Self::TrajectoryAck => Qos {
+            Self::SimScene => Qos {
+                history: 1,
+                buffer: 4,
+            },
+            Self::TrajectoryAck | Self::PerceptionAck => Qos {
                 history: 1,
                 buffer: 8,
             },
