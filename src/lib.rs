@@ -6,4 +6,5 @@ pub mod cli_can;
 pub mod cli_perceive;
 pub mod ipc;
 pub mod nodes;
+pub mod reach;
 pub mod track;
