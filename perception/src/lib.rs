@@ -2,8 +2,9 @@
 //! ([`calib`]: the paper's affine map, eq. 1, a homography, and a full projective camera),
 //! identification of boxes in a grey image ([`identify`]: threshold, Canny, contours, rotated
 //! rectangles, the paper's filters), boxes fitted in 3D ([`model3d`]) and tracking them between
-//! frames ([`track`]: optimal assignment); and a camera that replays a folder of images
-//! ([`replay`]).
+//! frames ([`track`]: optimal assignment); the robot's perception state across frames
+//! ([`pipeline`]: calibration pairs, boxes with the user's stable ids); and a camera that replays
+//! a folder of images ([`replay`]).
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
 //! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
@@ -13,6 +14,7 @@ pub mod calib;
 mod error;
 pub mod identify;
 pub mod model3d;
+pub mod pipeline;
 pub mod replay;
 pub mod track;
 
@@ -26,6 +28,9 @@ pub use identify::{
     Detection, Identification, IdentifyConfig, ImageRect, identify, identify_image,
 };
 pub use model3d::{Box3, FitConfig, fit_box};
+pub use pipeline::{
+    LabelConfig, Labeller, Observed, PerceivedBox, Pipeline, PipelineConfig, Placement,
+};
 pub use track::{Observation, Tracker, TrackerConfig};
 
 /// A box in the world from a plane map: the top face mapped to the calibration plane.
