@@ -298,3 +298,80 @@ fn realtime_pacing_runs_and_reports_period_statistics() {
         s.period_error, s.compute, s.overruns
     );
 }
+
+/// Lockstep with `freeze_when_settled`: once the arm has settled after a trajectory, simulated
+/// time stands still however long the next command takes, and the loop then runs it.
+#[test]
+fn lockstep_freezes_when_settled_until_the_next_command() {
+    use slp_control::runner::{RunnerEvent, RunnerStatus};
+    let r = rig();
+    let cfg = ControllerConfig::default();
+    let t1 = r.traj(1, &[([0.42, 0.02, 0.20], 0.4)]);
+    let c1 = check_trajectory(&r.ik, &cfg, t1, &r.q0).unwrap();
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    let controller = Controller::new(r.ik.clone(), cfg, &r.q0);
+    let rc = RunnerConfig {
+        pacing: Pacing::Lockstep,
+        period_ns: 1_000_000,
+        status_every: 1,
+        max_ticks: 100_000,
+        settle_ticks: 150,
+    };
+    let (tx, rx) = crossbeam_channel::bounded(4);
+    let (stx, srx) = crossbeam_channel::bounded::<RunnerStatus>(100_000);
+    tx.try_send(RunnerCommand::Trajectory(c1)).unwrap();
+    let handle = Runner::new(arm, clock, controller, rc)
+        .freeze_when_settled(true)
+        .spawn(rx, stx)
+        .unwrap();
+    // Wait for the settle after trajectory 1.
+    let settled = loop {
+        let s = srx.recv_timeout(std::time::Duration::from_secs(30)).unwrap();
+        if let Some(RunnerEvent::Settled { seq }) = s.event {
+            break (seq, s.tick, s.state);
+        }
+    };
+    assert_eq!(settled.0, 1, "settled after trajectory 1");
+    // While frozen, nothing ticks, whatever the wall clock does.
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut later = Vec::new();
+    while let Ok(s) = srx.try_recv() {
+        later.push(s.tick);
+    }
+    assert!(
+        later.iter().all(|&t| t <= settled.1),
+        "ticks after the settle while frozen: {later:?}"
+    );
+    // The next command wakes it: a second move from where the arm settled, then the stop.
+    let q = settled.2.q_rad;
+    let p = r.ik.kinematics().pusher_position(&q);
+    let w = |x: f64, t: f64| CartesianWaypoint {
+        x_m: x,
+        y_m: p.y,
+        z_m: p.z,
+        yaw_rad: r.yaw,
+        t_s: t,
+    };
+    let t2 = Trajectory::new(2, &[w(p.x, 0.0), w(p.x + 0.02, 0.4)]).unwrap();
+    let c2 = check_trajectory(&r.ik, &cfg, t2, &q).unwrap();
+    tx.try_send(RunnerCommand::Trajectory(c2)).unwrap();
+    tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
+    let (arm, s) = handle.join().unwrap().unwrap();
+    assert_eq!(s.trajectories_done, 2, "{s:?}");
+    // Simulated time = ticks: the 300 ms of waiting cost none of it.
+    let sim_s = arm.inner().sim().time_ns() as f64 * 1e-9;
+    assert!(
+        (sim_s - s.ticks as f64 * 1e-3).abs() < 2e-3,
+        "sim time {sim_s} s for {} ticks",
+        s.ticks
+    );
+    let mut settles = 0;
+    while let Ok(st) = srx.try_recv() {
+        if let Some(RunnerEvent::Settled { seq }) = st.event {
+            assert_eq!(seq, 2);
+            settles += 1;
+        }
+    }
+    assert_eq!(settles, 1, "one settle after trajectory 2, before the stop");
+}

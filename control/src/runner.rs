@@ -23,6 +23,9 @@ use crate::controller::{
 };
 use crate::rt::{RtReport, RtRequest, configure_current_thread, sleep_until_ns};
 
+/// How often a frozen lockstep loop looks for a command, ns of wall time.
+const FREEZE_POLL_NS: u64 = 200_000;
+
 /// How the loop is paced.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Pacing {
@@ -119,6 +122,13 @@ pub enum RunnerEvent {
         seq: u64,
         /// Why.
         reason: RejectReason,
+    },
+    /// The controller has been idle (holding) for `settle_ticks` ticks since the last
+    /// trajectory ended: the arm has settled, and the world it pushed has had that long to come
+    /// to rest. Reported once per idle spell.
+    Settled {
+        /// The last trajectory done before it (0: none yet).
+        seq: u64,
     },
     /// The arm failed; it was halted and the loop stopped.
     Fault {
@@ -272,6 +282,7 @@ pub struct Runner<A: Arm, K: Clock> {
     clock: K,
     controller: Controller,
     cfg: RunnerConfig,
+    freeze_when_settled: bool,
 }
 
 /// Why a run could not start.
@@ -306,7 +317,18 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             clock,
             controller,
             cfg,
+            freeze_when_settled: false,
         }
+    }
+
+    /// Lockstep only: once [`RunnerEvent::Settled`] is reported, stop ticking (simulated time
+    /// stands still) until the next command arrives, polling for it every 200 us of wall time.
+    /// A planner thinking between pushes then costs no simulated time and the run repeats bit
+    /// for bit whatever the wall clock does. Ignored with realtime pacing, where the arm holds.
+    #[must_use]
+    pub fn freeze_when_settled(mut self, on: bool) -> Self {
+        self.freeze_when_settled = on;
+        self
     }
 
     /// Runs the loop on a new thread named `slp-control`; joins to the arm and the summary.
@@ -380,6 +402,10 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
         let mut out = StepOutput::default();
         let mut stop_when_idle = false;
         let mut idle_ticks = 0u64;
+        let mut settled_reported = false;
+        let mut last_done_seq = 0u64;
+        let mut pending: Option<RunnerCommand> = None;
+        let freeze = self.freeze_when_settled && self.cfg.pacing == Pacing::Lockstep;
         let mut fault: Option<ErrorKind> = None;
         let mut last_rejection: Option<RejectReason> = None;
         let clock_start = self.clock.now_ns();
@@ -407,7 +433,7 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             }
             let mut event = None;
             let mut stop = false;
-            while let Some(cmd) = commands.poll() {
+            while let Some(cmd) = pending.take().or_else(|| commands.poll()) {
                 match cmd {
                     RunnerCommand::Trajectory(t) => match self.controller.start(&t, now, &state) {
                         Ok(()) => {
@@ -436,6 +462,7 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             match out.event {
                 Some(StepEvent::Done { seq }) => {
                     summary.trajectories_done += 1;
+                    last_done_seq = seq;
                     event = Some(RunnerEvent::Done { seq });
                 }
                 Some(StepEvent::Aborted { seq, reason }) => {
@@ -474,13 +501,37 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
                     summary.statuses_dropped += 1;
                 }
             }
-            if stop_when_idle && self.controller.is_idle() {
+            if self.controller.is_idle() {
                 idle_ticks += 1;
-                if idle_ticks > self.cfg.settle_ticks {
+                if stop_when_idle && idle_ticks > self.cfg.settle_ticks {
                     break;
                 }
             } else {
                 idle_ticks = 0;
+                settled_reported = false;
+            }
+            if !settled_reported && idle_ticks >= self.cfg.settle_ticks.max(1) {
+                settled_reported = true;
+                let s = RunnerStatus {
+                    tick: summary.ticks,
+                    state,
+                    output: out,
+                    overruns: summary.overruns,
+                    event: Some(RunnerEvent::Settled { seq: last_done_seq }),
+                };
+                if !status.publish(&s) {
+                    summary.statuses_dropped += 1;
+                }
+                if freeze && !stop_when_idle {
+                    // Simulated time stands still until the next command.
+                    loop {
+                        if let Some(cmd) = commands.poll() {
+                            pending = Some(cmd);
+                            break;
+                        }
+                        sleep_until_ns(MonotonicClock::read_ns() + FREEZE_POLL_NS, 0);
+                    }
+                }
             }
             if let Pacing::Realtime { spin_ns, .. } = self.cfg.pacing {
                 let now_wall = MonotonicClock::read_ns();

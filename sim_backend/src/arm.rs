@@ -4,6 +4,7 @@ use slp_control::RobotModel;
 use slp_hal::{Arm, ArmCommand, ArmInfo, ArmState, CommandMode, JointVec, Lifecycle};
 
 use crate::scenario::Scenario;
+use crate::tap::{SceneTap, TapScene};
 use crate::{Sim, SimConfig, SimError};
 
 /// The simulated arm: owns the [`Sim`] and steps it in lockstep, one physics step per `write`.
@@ -23,6 +24,7 @@ use crate::{Sim, SimConfig, SimError};
 pub struct SimArm {
     sim: Sim,
     lifecycle: Lifecycle,
+    tap: Option<(SceneTap, Vec<f64>)>,
 }
 
 impl SimArm {
@@ -32,6 +34,23 @@ impl SimArm {
         Self {
             sim,
             lifecycle: Lifecycle::Unconfigured,
+            tap: None,
+        }
+    }
+
+    /// Publishes the world's camera view to `tap` now and after every physics step (box heights
+    /// from `scenario`), for a simulated camera in another thread.
+    #[must_use]
+    pub fn with_tap(mut self, mut tap: SceneTap, scenario: &Scenario) -> Self {
+        let heights: Vec<f64> = scenario.boxes.iter().map(|b| b.size_m[2]).collect();
+        tap.write(&TapScene::of(&self.sim, &heights));
+        self.tap = Some((tap, heights));
+        self
+    }
+
+    fn publish_tap(&mut self) {
+        if let Some((tap, heights)) = &mut self.tap {
+            tap.write(&TapScene::of(&self.sim, heights));
         }
     }
 
@@ -66,6 +85,7 @@ impl SimArm {
     /// As [`Sim::step`].
     pub fn step_idle(&mut self) {
         self.sim.step(&JointVec::zeros());
+        self.publish_tap();
     }
 
     /// Gives the world back.
@@ -156,6 +176,7 @@ impl Arm for SimArm {
             return Err(SimError::NotANumber { joint });
         }
         self.sim.step(&command.qd_rad_s);
+        self.publish_tap();
         Ok(())
     }
 }

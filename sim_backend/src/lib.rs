@@ -13,9 +13,11 @@ mod arm;
 pub mod camera;
 mod error;
 pub mod scenario;
+pub mod tap;
 mod world;
 
 pub use arm::SimArm;
 pub use camera::{Scene, SimCamera};
 pub use error::SimError;
+pub use tap::{SceneReader, SceneTap, TapScene, scene_tap};
 pub use world::{SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};

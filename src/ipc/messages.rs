@@ -335,6 +335,8 @@ pub enum EventCode {
     Rejected = 3,
     /// The arm faulted (`fault_kind`).
     Fault = 4,
+    /// The arm settled after trajectory `event_seq` (0: before any).
+    Settled = 5,
 }
 
 /// Code of a [`RejectReason`] on the wire (0 = none).
@@ -417,6 +419,12 @@ pub struct ControlStatusMsg {
     pub overruns: u64,
     /// Distance between reference and measured pusher, m.
     pub tracking_error_m: f64,
+    /// The trajectory after which the arm last settled ([`RunnerEvent::Settled`]); a new
+    /// trajectory's start resets it to 0. In lockstep the loop freezes there: the world holds
+    /// still for perception and the planner.
+    pub last_settled_seq: u64,
+    /// Settle count so far (tells two settles after the same trajectory apart).
+    pub settles: u64,
 }
 
 impl ControlStatusMsg {
@@ -440,6 +448,13 @@ impl ControlStatusMsg {
                 self.event = EventCode::Started as u32;
                 self.event_seq = seq;
                 self.last_started_seq = seq;
+                self.last_settled_seq = 0;
+            }
+            Some(RunnerEvent::Settled { seq }) => {
+                self.event = EventCode::Settled as u32;
+                self.event_seq = seq;
+                self.last_settled_seq = seq;
+                self.settles += 1;
             }
             Some(RunnerEvent::Done { seq }) => {
                 self.event = EventCode::Done as u32;
@@ -765,6 +780,53 @@ pub struct SimSceneMsg {
     pub pusher_m: [f64; 3],
     /// Pusher radius, m.
     pub pusher_radius_m: f64,
+}
+
+impl SimSceneMsg {
+    /// The message of a simulator snapshot.
+    #[must_use]
+    pub fn from_tap(t: &slp_sim::TapScene) -> Self {
+        let mut m = Self {
+            stamp_ns: t.stamp_ns,
+            count: u32::try_from(t.count.min(MAX_OBJECTS)).unwrap_or(0),
+            has_pusher: 1,
+            pusher_m: t.pusher_m,
+            pusher_radius_m: t.pusher_radius_m,
+            ..Self::default()
+        };
+        for (i, b) in m.boxes.iter_mut().enumerate().take(t.count.min(MAX_OBJECTS)) {
+            let p = t.poses[i];
+            *b = [p.x_m, p.y_m, p.theta_rad, t.base_z_m[i]];
+        }
+        m
+    }
+
+    /// The camera's scene: box `i` of the message with the size of the scenario's box `i`
+    /// (boxes beyond the scenario's are left out).
+    #[must_use]
+    pub fn to_scene(&self, scenario: &slp_sim::scenario::Scenario) -> slp_sim::Scene {
+        let n = usize::try_from(self.count)
+            .unwrap_or(0)
+            .min(MAX_OBJECTS)
+            .min(scenario.boxes.len());
+        slp_sim::Scene {
+            boxes: (0..n)
+                .map(|i| {
+                    let b = self.boxes[i];
+                    slp_sim::camera::SceneBox {
+                        pose: PlanarPose::new(b[0], b[1], b[2]),
+                        size_m: scenario.boxes[i].size_m,
+                        base_z_m: b[3],
+                    }
+                })
+                .collect(),
+            pusher: (self.has_pusher != 0).then(|| slp_sim::camera::ScenePusher {
+                center_m: nalgebra::Vector3::new(self.pusher_m[0], self.pusher_m[1], self.pusher_m[2]),
+                radius_m: self.pusher_radius_m,
+            }),
+            stamp_ns: self.stamp_ns,
+        }
+    }
 }
 
 /// Header of a camera frame; the pixels travel as the sample's slice payload (`[u8]`).

@@ -22,9 +22,12 @@ use slp_control::controller::{ControllerConfig, StepOutput, check_trajectory};
 use slp_control::ik::IkSolver;
 use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, RunnerStatus};
 use slp_hal::{Arm, ArmState, Clock};
+use slp_sim::SceneReader;
 
 use super::{NodeError, log};
-use crate::ipc::messages::{AfterTrajectory, ControlMode, TrajectoryMsg, reject_code};
+use crate::ipc::messages::{
+    AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryMsg, reject_code,
+};
 use crate::ipc::ports::{
     IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, TrajectoryAckMsg, send_now, status_relay,
 };
@@ -53,6 +56,12 @@ pub struct ControlSetup<K: Clock> {
     /// Lockstep only: how long to wait for the first trajectory before the loop starts (a
     /// lockstep loop waiting would only burn simulated time).
     pub first_trajectory_timeout: Duration,
+    /// Lockstep only: freeze simulated time once the arm has settled, until the next command
+    /// (see [`Runner::freeze_when_settled`]).
+    pub freeze_when_settled: bool,
+    /// Simulator only: the world's camera view, published on `sim/scene` for the simulated
+    /// camera of the perception node.
+    pub scene: Option<SceneReader>,
 }
 
 /// What the control node did.
@@ -74,6 +83,8 @@ pub struct ControlOutcome<A> {
 /// The io thread's ports and state.
 struct Io {
     relay: StatusRelay,
+    scene: Option<(SceneReader, Publisher<Svc, SimSceneMsg, ()>)>,
+    last_scene_ns: Option<u64>,
     trajectories: Subscriber<Svc, TrajectoryMsg, ()>,
     trajectory_publishers: Box<dyn Fn() -> usize + Send>,
     ack: Publisher<Svc, TrajectoryAckMsg, ()>,
@@ -172,6 +183,22 @@ impl Io {
         }
     }
 
+    /// Publishes the simulator's newest camera view when it has changed.
+    fn publish_scene(&mut self) {
+        let Some((reader, publisher)) = &self.scene else {
+            return;
+        };
+        let Some(tap) = reader.read() else {
+            return;
+        };
+        if self.last_scene_ns == Some(tap.stamp_ns) {
+            return;
+        }
+        if send_now(publisher, SimSceneMsg::from_tap(&tap)) {
+            self.last_scene_ns = Some(tap.stamp_ns);
+        }
+    }
+
     /// Runs until the control thread's sink is dropped; returns the publisher for the final
     /// status.
     fn run(mut self) -> (IpcStatus, IoTotals) {
@@ -191,6 +218,7 @@ impl Io {
                 last_publish = Instant::now();
             }
             self.handle_trajectories();
+            self.publish_scene();
             if last_peer_check.elapsed() >= PEER_CHECK {
                 last_peer_check = Instant::now();
                 let _ = self.node.try_cleanup_dead_nodes();
@@ -275,8 +303,20 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
         event: None,
     });
     let traj_service_for_count = traj_service;
+    let scene = match setup.scene {
+        Some(reader) => Some((
+            reader,
+            open_topic::<SimSceneMsg>(&node, names, TopicKind::SimScene)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| NodeError::port("publisher", names, TopicKind::SimScene, &e))?,
+        )),
+        None => None,
+    };
     let io = Io {
         relay,
+        scene,
+        last_scene_ns: None,
         trajectories,
         trajectory_publishers: Box::new(move || {
             traj_service_for_count
@@ -332,6 +372,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let controller = Controller::new(setup.ik, setup.cfg, &initial.q_rad);
     let wall = Instant::now();
     let handle = Runner::new(arm, setup.clock, controller, setup.runner)
+        .freeze_when_settled(setup.freeze_when_settled)
         .spawn(commands, sink)
         .map_err(|e| NodeError::Thread {
             message: e.to_string(),

@@ -9,6 +9,7 @@
 //! killed outright (SIGKILL) leaves shared memory that the next node's start-up removes.
 
 pub mod control;
+// MISSION pub mod mission;
 pub mod perception;
 pub mod planner;
 
@@ -105,6 +106,9 @@ pub struct NodeOptions {
     pub after: AfterTrajectory,
     /// Stops the nodes of this stack (besides SIGINT / SIGTERM).
     pub shutdown: Shutdown,
+    /// Lockstep: freeze simulated time whenever the arm has settled, until the next trajectory
+    /// (the mission: perception and planning between pushes cost no simulated time).
+    pub freeze_when_settled: bool,
 }
 
 impl Default for NodeOptions {
@@ -115,6 +119,7 @@ impl Default for NodeOptions {
             peer_timeout: DEFAULT_PEER_TIMEOUT,
             after: AfterTrajectory::StopWhenIdle,
             shutdown: Shutdown::new(),
+            freeze_when_settled: false,
         }
     }
 }
@@ -147,6 +152,29 @@ pub struct ControlReport {
     pub trajectories_done: u64,
     /// A fault that stopped the loop.
     pub fault: Option<String>,
+    /// Simulator only: every box's true pose when the loop ended.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth_final_poses: Option<Vec<PlanarPose>>,
+}
+
+/// What backs the control node besides the arm.
+struct Backing {
+    /// Backend name for the report.
+    name: &'static str,
+    /// Pace by the wall clock whatever was asked (a real arm).
+    force_realtime: bool,
+    /// The simulator's camera view.
+    scene: Option<slp_sim::SceneReader>,
+}
+
+impl Backing {
+    fn lwa3(force_realtime: bool) -> Self {
+        Self {
+            name: "lwa3",
+            force_realtime,
+            scene: None,
+        }
+    }
 }
 
 impl ControlReport {
@@ -174,18 +202,23 @@ pub fn run_sim_control(
         Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
     let clock = sim.clock();
     let start_pose = sim.box_pose(0);
+    let (tap, reader) = slp_sim::scene_tap();
     let (arm, report, summary) = control_over(
-        Limited::new(SimArm::new(sim)),
+        Limited::new(SimArm::new(sim).with_tap(tap, scenario)),
         clock,
         ik,
         scenario,
         opts,
-        "sim",
-        false,
+        Backing {
+            name: "sim",
+            force_realtime: false,
+            scene: Some(reader),
+        },
     )?;
     let sim = arm.into_inner().into_sim();
     let end_pose: PlanarPose = sim.box_pose(0);
     let report = ControlReport {
+        truth_final_poses: Some(sim.box_poses()),
         track: report
             .track
             .with_box(&start_pose, &end_pose, sim.time_ns() as f64 * 1e-9),
@@ -212,13 +245,27 @@ pub fn run_lwa3_control(
             let (arm, clock) = crate::cli_can::emulated_arm_realtime(&model, &q_home, rate_hz, 100)
                 .map_err(|e| setup_err(&e))?;
             let (_, r, s) =
-                control_over(Limited::new(arm), clock, ik, scenario, opts, "lwa3", false)?;
+                control_over(
+                    Limited::new(arm),
+                    clock,
+                    ik,
+                    scenario,
+                    opts,
+                    Backing::lwa3(false),
+                )?;
             (r, s)
         } else {
             let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, rate_hz)
                 .map_err(|e| setup_err(&e))?;
             let (_, r, s) =
-                control_over(Limited::new(arm), clock, ik, scenario, opts, "lwa3", false)?;
+                control_over(
+                    Limited::new(arm),
+                    clock,
+                    ik,
+                    scenario,
+                    opts,
+                    Backing::lwa3(false),
+                )?;
             (r, s)
         }
     } else {
@@ -229,8 +276,7 @@ pub fn run_lwa3_control(
             ik,
             scenario,
             opts,
-            "lwa3",
-            true,
+            Backing::lwa3(true),
         )?;
         (r, s)
     };
@@ -295,9 +341,13 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     ik: IkSolver,
     scenario: &Scenario,
     opts: &NodeOptions,
-    backend: &'static str,
-    force_realtime: bool,
+    backing: Backing,
 ) -> Result<(A, ControlReport, RunSummary), NodeError> {
+    let Backing {
+        name: backend,
+        force_realtime,
+        scene,
+    } = backing;
     let names = Names::new(&opts.instance)?;
     arm.configure().map_err(|e| setup_err(&e))?;
     arm.activate().map_err(|e| setup_err(&e))?;
@@ -330,6 +380,8 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
             settle_ticks: 500_000_000 / period_ns.max(1),
         },
         first_trajectory_timeout: opts.peer_timeout,
+        freeze_when_settled: opts.freeze_when_settled,
+        scene,
     };
     let ControlOutcome {
         arm,
@@ -353,6 +405,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
         trajectories_refused: refused,
         trajectories_done: summary.trajectories_done,
         fault: summary.fault.clone(),
+        truth_final_poses: None,
     };
     Ok((arm, report, summary))
 }
