@@ -1,58 +1,766 @@
-//! The perception node: today it only holds its ports. The perception pipeline (calibration,
-//! identification, tracking) is being built in `slp-perception` under its own issue, and the
-//! simulated camera renders from the simulator's world, which the control node owns; so there is
-//! nothing real to publish yet, and this node says so instead of publishing invented boxes.
-//! Requests ("observe now") are received and logged as unanswered.
+//! The perception node: answers [`PerceptionRequestMsg`]s with the [`Pipeline`] of
+//! `slp-perception` over frames from a [`FrameSource`].
+//!
+//! - `Observe`: a frame exposed no earlier than `not_before_ns`, identified, placed in the world
+//!   and tracked; the boxes (ids: the scenario's order, see [`slp_perception::pipeline`]) go out
+//!   as an [`ObjectListMsg`] with `request_seq` = the request's `seq` on `objects`, then an ack
+//!   with `value` = the number of boxes seen. Fewer than a non-zero `expected`: the list still
+//!   goes out, the ack says `BOX_MISSING`.
+//! - `Marker`: a frame, the pusher's marker found in it and kept with `point_m` for the
+//!   calibration; the ack carries the marker's image point.
+//! - `Calibrate`: the calibration solved from the pairs kept so far, the last `held_out` held
+//!   out; the ack's `value` is the held-out residual, metres.
+//!
+//! Every request gets exactly one [`PerceptionAckMsg`] on `perception/ack`; a failure is an ack
+//! with a [`perception_code`] and a log line, never a panic or a silent drop. Codes:
+//! `UNKNOWN_REQUEST` (kind), `NOT_CALIBRATED` (observing first), `NO_FRAME` (nothing new enough
+//! within [`PerceptionSetup::frame_timeout`]), `BAD_FRAME` (the source or the image pipeline
+//! failed), `NO_MARKER`, `CALIBRATION_FAILED` (also a non-finite `point_m`), `BOX_MISSING`.
+//!
+//! Every frame captured is also published on `camera/frame` ([`FrameHeaderMsg`] header, `[u8]`
+//! pixels; `seq` counts the frames, `stamp_ns` is the one of the object list made from it) so
+//! another node can save pictures.
+//!
+//! In the simulator the frames come from [`SimSceneCamera`]: it renders the newest
+//! [`SimSceneMsg`] the control node publishes (the simulator's box poses and pusher; box sizes
+//! from the scenario) with the scenario's simulated camera. Perception itself never sees more
+//! than the rendered image. A lab camera implements the same [`FrameSource`].
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
+
+use iceoryx2::node::Node;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::AllocationStrategy;
+use slp_hal::{Camera, GrayFrame, PlanarPose};
+use slp_perception::identify::frame_to_image;
+use slp_perception::{Calibration, PerceivedBox, PerceptionError, Pipeline, PipelineConfig};
+use slp_sim::SimCamera;
+use slp_sim::camera::{Scene, SceneBox, ScenePusher};
+use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
-use crate::ipc::messages::{ObjectListMsg, PerceptionRequestMsg};
-use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic};
+use crate::ipc::messages::{
+    FrameHeaderMsg, MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind,
+    PerceptionRequestMsg, SimSceneMsg, TrackedBox, perception_code,
+};
+use crate::ipc::ports::send_now;
+use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic};
+
+/// How long the node sleeps when no request is pending.
+const IDLE_POLL: Duration = Duration::from_millis(1);
+/// The longest single wait on the frame source, so a shutdown is seen while waiting.
+const FRAME_SLICE: Duration = Duration::from_millis(50);
+
+/// Why a [`FrameSource`] gave no frame.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FrameSourceError {
+    /// Nothing exposed at or after `not_before_ns` arrived in time.
+    #[error(
+        "no frame exposed at or after {not_before_ns} ns within {waited_ms} ms (newest: {newest_ns:?} ns)"
+    )]
+    Timeout {
+        /// The earliest exposure asked for, ns.
+        not_before_ns: u64,
+        /// How long it waited, ms.
+        waited_ms: u64,
+        /// The newest exposure the source had, ns.
+        newest_ns: Option<u64>,
+    },
+    /// The source failed (a malformed scene, a camera error).
+    #[error("frame source: {message}")]
+    Source {
+        /// What failed.
+        message: String,
+    },
+    /// The node has no camera.
+    #[error("no camera is configured for this perception node")]
+    NoCamera,
+}
+
+/// Where the perception node's frames come from.
+pub trait FrameSource {
+    /// A frame exposed at or after `not_before_ns` (the arm's clock), waiting at most `timeout`.
+    ///
+    /// # Errors
+    /// [`FrameSourceError::Timeout`] when none arrives in time; others when the source fails.
+    fn frame(
+        &mut self,
+        not_before_ns: u64,
+        timeout: Duration,
+    ) -> Result<GrayFrame, FrameSourceError>;
+}
+
+/// No camera: every frame request fails with [`FrameSourceError::NoCamera`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoCamera;
+
+impl FrameSource for NoCamera {
+    fn frame(&mut self, _: u64, _: Duration) -> Result<GrayFrame, FrameSourceError> {
+        Err(FrameSourceError::NoCamera)
+    }
+}
+
+/// The simulated camera over the `sim/scene` topic: renders the newest [`SimSceneMsg`] with the
+/// scenario's [`SimCamera`].
+pub struct SimSceneCamera {
+    // Keeps the subscriber's node alive.
+    _node: Node<Svc>,
+    scenes: Subscriber<Svc, SimSceneMsg, ()>,
+    newest: Option<SimSceneMsg>,
+    camera: SimCamera,
+    scenario: Scenario,
+    received: u64,
+}
+
+impl std::fmt::Debug for SimSceneCamera {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimSceneCamera")
+            .field("scenario", &self.scenario.name)
+            .field("newest_ns", &self.newest.map(|m| m.stamp_ns))
+            .field("received", &self.received)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SimSceneCamera {
+    /// Subscribes to the scenes of `names` (its own iceoryx2 node, `slp-perception-camera-...`)
+    /// and builds the camera of `scenario`.
+    ///
+    /// # Errors
+    /// [`NodeError`] when the service or the camera cannot be set up.
+    pub fn new(names: &Names, scenario: &Scenario) -> Result<Self, NodeError> {
+        let node = create_node(names, "perception-camera")?;
+        let topic = TopicKind::SimScene;
+        let scenes = open_topic::<SimSceneMsg>(&node, names, topic)?
+            .subscriber_builder()
+            .buffer_size(topic.qos().buffer)
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, topic, &e))?;
+        let camera = SimCamera::for_scenario(scenario).map_err(|e| NodeError::Setup {
+            message: format!("the simulated camera of {}: {e}", scenario.name),
+        })?;
+        Ok(Self {
+            _node: node,
+            scenes,
+            newest: None,
+            camera,
+            scenario: scenario.clone(),
+            received: 0,
+        })
+    }
+
+    /// Stamp of the newest scene received, ns.
+    #[must_use]
+    pub fn newest_stamp_ns(&self) -> Option<u64> {
+        self.newest.map(|m| m.stamp_ns)
+    }
+
+    /// Scenes received so far.
+    #[must_use]
+    pub fn scenes_received(&self) -> u64 {
+        self.received
+    }
+
+    fn drain(&mut self) -> Result<(), FrameSourceError> {
+        loop {
+            match self.scenes.receive() {
+                Ok(Some(s)) => {
+                    self.newest = Some(*s.payload());
+                    self.received += 1;
+                }
+                Ok(None) => return Ok(()),
+                Err(e) => {
+                    return Err(FrameSourceError::Source {
+                        message: format!("receiving a scene: {e:?}"),
+                    });
+                }
+            }
+        }
+    }
+}
+
+/// The camera's scene of `m`: box `i` with the size of the scenario's box `i` (boxes past the
+/// scenario's are left out).
+fn scene_of(m: &SimSceneMsg, scenario: &Scenario) -> Result<Scene, FrameSourceError> {
+    let n = usize::try_from(m.count)
+        .unwrap_or(usize::MAX)
+        .min(MAX_OBJECTS)
+        .min(scenario.boxes.len());
+    let bad = |what: String| FrameSourceError::Source {
+        message: format!("scene at {} ns: {what}", m.stamp_ns),
+    };
+    let mut boxes = Vec::with_capacity(n);
+    for (i, (b, spec)) in m.boxes.iter().zip(&scenario.boxes).take(n).enumerate() {
+        if !b.iter().all(|v| v.is_finite()) {
+            return Err(bad(format!("box {i} is not finite: {b:?}")));
+        }
+        boxes.push(SceneBox {
+            pose: PlanarPose::new(b[0], b[1], b[2]),
+            size_m: spec.size_m,
+            base_z_m: b[3],
+        });
+    }
+    let pusher = if m.has_pusher != 0 {
+        if !(m.pusher_m.iter().all(|v| v.is_finite())
+            && m.pusher_radius_m.is_finite()
+            && m.pusher_radius_m > 0.0)
+        {
+            return Err(bad(format!(
+                "the pusher is not usable: {:?}, radius {}",
+                m.pusher_m, m.pusher_radius_m
+            )));
+        }
+        Some(ScenePusher {
+            center_m: nalgebra::Vector3::from(m.pusher_m),
+            radius_m: m.pusher_radius_m,
+        })
+    } else {
+        None
+    };
+    Ok(Scene {
+        boxes,
+        pusher,
+        stamp_ns: m.stamp_ns,
+    })
+}
+
+impl FrameSource for SimSceneCamera {
+    fn frame(
+        &mut self,
+        not_before_ns: u64,
+        timeout: Duration,
+    ) -> Result<GrayFrame, FrameSourceError> {
+        let start = Instant::now();
+        loop {
+            self.drain()?;
+            if let Some(m) = self.newest.filter(|m| m.stamp_ns >= not_before_ns) {
+                let scene = scene_of(&m, &self.scenario)?;
+                self.camera.set_scene(scene);
+                let mut frame = GrayFrame::default();
+                self.camera
+                    .capture(&mut frame)
+                    .map_err(|e| FrameSourceError::Source {
+                        message: e.to_string(),
+                    })?;
+                return Ok(frame);
+            }
+            if start.elapsed() >= timeout {
+                return Err(FrameSourceError::Timeout {
+                    not_before_ns,
+                    waited_ms: u64::try_from(start.elapsed().as_millis()).unwrap_or(u64::MAX),
+                    newest_ns: self.newest_stamp_ns(),
+                });
+            }
+            std::thread::sleep(IDLE_POLL);
+        }
+    }
+}
+
+/// What the perception node runs with.
+#[derive(Debug, Clone)]
+pub struct PerceptionSetup<F> {
+    /// Where frames come from.
+    pub camera: F,
+    /// The rough world `(x, y)` of each box, metres: box `i` is reported with id `i` (in the
+    /// simulator: the scenario's start positions).
+    pub labels: Vec<[f64; 2]>,
+    /// Identification, marker search, 3D fit, tracking and labelling settings.
+    pub pipeline: PipelineConfig,
+    /// A saved calibration to start with (`None`: calibrate with `Marker` and `Calibrate`
+    /// requests first).
+    pub calibration: Option<Calibration>,
+    /// How long a request waits for a frame exposed no earlier than its `not_before_ns` (the
+    /// camera is this node's peer).
+    pub frame_timeout: Duration,
+    /// Publish every captured frame on `camera/frame`.
+    pub publish_frames: bool,
+    /// Height reported for a box placed by a plane map (which measures none), metres.
+    pub unmeasured_height_m: f64,
+}
+
+impl<F> PerceptionSetup<F> {
+    /// A setup with the default pipeline settings, no saved calibration, frames published.
+    #[must_use]
+    pub fn new(camera: F, labels: Vec<[f64; 2]>, frame_timeout: Duration) -> Self {
+        let pipeline = PipelineConfig::default();
+        Self {
+            camera,
+            labels,
+            pipeline,
+            calibration: None,
+            frame_timeout,
+            publish_frames: true,
+            unmeasured_height_m: pipeline.fit.height_prior_m,
+        }
+    }
+}
+
+impl PerceptionSetup<SimSceneCamera> {
+    /// The simulator's setup: the camera of `scenario` over the scenes of `names`, labels at the
+    /// scenario's start positions.
+    ///
+    /// # Errors
+    /// As [`SimSceneCamera::new`].
+    pub fn sim(
+        names: &Names,
+        scenario: &Scenario,
+        frame_timeout: Duration,
+    ) -> Result<Self, NodeError> {
+        let labels = scenario
+            .boxes
+            .iter()
+            .map(|b| [b.start.x_m, b.start.y_m])
+            .collect();
+        Ok(Self::new(
+            SimSceneCamera::new(names, scenario)?,
+            labels,
+            frame_timeout,
+        ))
+    }
+}
 
 /// What the perception node did.
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct PerceptionOutcome {
-    /// Requests received (none answered yet).
+    /// Requests received.
     pub requests: u64,
+    /// `Observe` requests.
+    pub observe: u64,
+    /// `Marker` requests.
+    pub marker: u64,
+    /// `Calibrate` requests.
+    pub calibrate: u64,
+    /// Requests of an unknown kind.
+    pub unknown: u64,
+    /// Requests answered with a failure (any code).
+    pub failures: u64,
+    /// Frames captured (rendered, in the simulator).
+    pub frames: u64,
+    /// Frames published on `camera/frame`.
+    pub frames_published: u64,
+    /// Acks, object lists or frames that could not be sent.
+    pub send_failures: u64,
+    /// The last calibration's held-out residual, metres.
+    pub calibration_residual_m: Option<f64>,
+    /// Calibration point pairs kept.
+    pub calibration_points: usize,
+    /// Mean wall time of an answered `Observe` from receipt to ack (frame wait included), ms.
+    pub mean_observe_ms: Option<f64>,
+    /// The boxes of the last successful `Observe`.
+    pub last_boxes: Vec<PerceivedBox>,
+}
+
+/// The ports of a perception node with a no-camera setup, kept until the caller passes a
+/// [`PerceptionSetup`] to [`run_perception_with`]: every frame request fails with `NO_FRAME`.
+///
+/// # Errors
+/// As [`run_perception_with`].
+pub fn run_perception(names: &Names, shutdown: &Shutdown) -> Result<PerceptionOutcome, NodeError> {
+    run_perception_with(
+        names,
+        shutdown,
+        PerceptionSetup::new(NoCamera, Vec::new(), Duration::ZERO),
+    )
+}
+
+/// The simulator's perception node: [`PerceptionSetup::sim`] then [`run_perception_with`].
+///
+/// # Errors
+/// As both.
+pub fn run_sim_perception(
+    names: &Names,
+    shutdown: &Shutdown,
+    scenario: &Scenario,
+    frame_timeout: Duration,
+) -> Result<PerceptionOutcome, NodeError> {
+    let setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
+    run_perception_with(names, shutdown, setup)
+}
+
+struct Server<F> {
+    camera: F,
+    pipeline: Pipeline,
+    frame_timeout: Duration,
+    unmeasured_height_m: f64,
+    objects: Publisher<Svc, ObjectListMsg, ()>,
+    acks: Publisher<Svc, PerceptionAckMsg, ()>,
+    frames: Option<Publisher<Svc, [u8], FrameHeaderMsg>>,
+    shutdown: Shutdown,
+    outcome: PerceptionOutcome,
+    observe_ms_sum: f64,
+    observe_answered: u64,
+}
+
+/// A failed request: its code and the log line.
+type Failure = (u32, String);
+
+fn frame_publisher(
+    node: &Node<Svc>,
+    names: &Names,
+) -> Result<Publisher<Svc, [u8], FrameHeaderMsg>, String> {
+    let topic = TopicKind::CameraFrame;
+    let qos = topic.qos();
+    let service = names.service(topic).map_err(|e| e.to_string())?;
+    node.service_builder(&service)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeaderMsg>()
+        .history_size(qos.history)
+        .subscriber_max_buffer_size(qos.buffer)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| format!("{e:?}"))?
+        .publisher_builder()
+        .initial_max_slice_len(640 * 480)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .create()
+        .map_err(|e| format!("{e:?}"))
 }
 
 /// Runs the perception node until `shutdown`.
 ///
 /// # Errors
-/// [`NodeError`] when the services cannot be set up.
-pub fn run_perception(names: &Names, shutdown: &Shutdown) -> Result<PerceptionOutcome, NodeError> {
+/// [`NodeError`] when the services cannot be set up. A failed request is an ack, not an error.
+pub fn run_perception_with<F: FrameSource>(
+    names: &Names,
+    shutdown: &Shutdown,
+    setup: PerceptionSetup<F>,
+) -> Result<PerceptionOutcome, NodeError> {
     let node = create_node(names, "perception")?;
-    let requests = open_topic::<PerceptionRequestMsg>(&node, names, TopicKind::PerceptionRequest)?
+    let rq = TopicKind::PerceptionRequest;
+    let requests = open_topic::<PerceptionRequestMsg>(&node, names, rq)?
         .subscriber_builder()
-        .buffer_size(TopicKind::PerceptionRequest.qos().buffer)
+        .buffer_size(rq.qos().buffer)
         .create()
-        .map_err(|e| NodeError::port("subscriber", names, TopicKind::PerceptionRequest, &e))?;
-    // Held so peers find the service and its publisher; nothing is sent on it yet.
-    let _objects = open_topic::<ObjectListMsg>(&node, names, TopicKind::Objects)?
+        .map_err(|e| NodeError::port("subscriber", names, rq, &e))?;
+    let objects = open_topic::<ObjectListMsg>(&node, names, TopicKind::Objects)?
         .publisher_builder()
         .create()
         .map_err(|e| NodeError::port("publisher", names, TopicKind::Objects, &e))?;
+    let acks = open_topic::<PerceptionAckMsg>(&node, names, TopicKind::PerceptionAck)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| NodeError::port("publisher", names, TopicKind::PerceptionAck, &e))?;
+    let frames = if setup.publish_frames {
+        match frame_publisher(&node, names) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                log(
+                    "perception",
+                    &format!(
+                        "frames will not be published on {}: {e}",
+                        names.path(TopicKind::CameraFrame)
+                    ),
+                );
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let mut pipeline = Pipeline::new(setup.labels.clone(), setup.pipeline);
+    let calibrated = setup.calibration.is_some();
+    if let Some(c) = setup.calibration {
+        pipeline.set_calibration(c);
+    }
     log(
         "perception",
         &format!(
-            "up on slp/{}: ports only (the camera and the pipeline exist in `slp perceive` but are not wired into this node yet); no object lists or frames are published, requests are logged unanswered",
-            names.instance()
+            "up on slp/{}: {} labelled boxes, {}",
+            names.instance(),
+            setup.labels.len(),
+            if calibrated {
+                "calibrated from a saved calibration"
+            } else {
+                "waiting for marker and calibrate requests"
+            }
         ),
     );
-    let mut outcome = PerceptionOutcome::default();
+    let mut server = Server {
+        camera: setup.camera,
+        pipeline,
+        frame_timeout: setup.frame_timeout,
+        unmeasured_height_m: setup.unmeasured_height_m,
+        objects,
+        acks,
+        frames,
+        shutdown: shutdown.clone(),
+        outcome: PerceptionOutcome::default(),
+        observe_ms_sum: 0.0,
+        observe_answered: 0,
+    };
+    let mut receive_errors = 0u64;
     while !shutdown.is_requested() {
-        while let Ok(Some(r)) = requests.receive() {
-            outcome.requests += 1;
+        match requests.receive() {
+            Ok(Some(sample)) => {
+                let r = *sample.payload();
+                drop(sample);
+                server.handle(&r);
+            }
+            Ok(None) => std::thread::sleep(IDLE_POLL),
+            Err(e) => {
+                receive_errors += 1;
+                if receive_errors.is_power_of_two() {
+                    log(
+                        "perception",
+                        &format!("receiving a request failed ({receive_errors} so far): {e:?}"),
+                    );
+                }
+                std::thread::sleep(IDLE_POLL);
+            }
+        }
+    }
+    let mut outcome = server.outcome;
+    outcome.calibration_points = server.pipeline.markers().len();
+    outcome.mean_observe_ms = (server.observe_answered > 0)
+        .then(|| server.observe_ms_sum / server.observe_answered as f64);
+    Ok(outcome)
+}
+
+impl<F: FrameSource> Server<F> {
+    fn handle(&mut self, r: &PerceptionRequestMsg) {
+        let start = Instant::now();
+        self.outcome.requests += 1;
+        let mut ack = PerceptionAckMsg {
+            seq: r.seq,
+            ok: 1,
+            ..PerceptionAckMsg::default()
+        };
+        let result = match r.request_kind() {
+            Some(PerceptionRequestKind::Observe) => {
+                self.outcome.observe += 1;
+                self.observe(r, &mut ack)
+            }
+            Some(PerceptionRequestKind::Marker) => {
+                self.outcome.marker += 1;
+                self.marker(r, &mut ack)
+            }
+            Some(PerceptionRequestKind::Calibrate) => {
+                self.outcome.calibrate += 1;
+                self.calibrate(r, &mut ack)
+            }
+            None => {
+                self.outcome.unknown += 1;
+                Err((
+                    perception_code::UNKNOWN_REQUEST,
+                    format!("unknown kind {}", r.kind),
+                ))
+            }
+        };
+        if let Err((code, why)) = result {
+            self.outcome.failures += 1;
+            ack.ok = 0;
+            ack.code = code;
             log(
                 "perception",
                 &format!(
-                    "request {} not answered: no perception pipeline yet",
-                    r.payload().seq
+                    "request {} failed ({}): {why}",
+                    r.seq,
+                    perception_code::describe(code)
                 ),
             );
         }
-        std::thread::sleep(Duration::from_millis(10));
+        if !send_now(&self.acks, ack) {
+            self.outcome.send_failures += 1;
+            log(
+                "perception",
+                &format!("cannot send the ack of request {}", r.seq),
+            );
+        }
+        if r.request_kind() == Some(PerceptionRequestKind::Observe) && ack.frame_stamp_ns != 0 {
+            self.observe_answered += 1;
+            self.observe_ms_sum += start.elapsed().as_secs_f64() * 1e3;
+        }
     }
-    Ok(outcome)
+
+    /// A frame exposed at or after `not_before_ns`, in slices so a shutdown is seen; published
+    /// on `camera/frame` when enabled.
+    fn frame(&mut self, not_before_ns: u64) -> Result<GrayFrame, Failure> {
+        let start = Instant::now();
+        let deadline = start + self.frame_timeout;
+        let frame = loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.camera.frame(not_before_ns, left.min(FRAME_SLICE)) {
+                Ok(f) => break f,
+                Err(FrameSourceError::Timeout { newest_ns, .. }) => {
+                    if left.is_zero() || self.shutdown.is_requested() {
+                        let e = FrameSourceError::Timeout {
+                            not_before_ns,
+                            waited_ms: u64::try_from(start.elapsed().as_millis())
+                                .unwrap_or(u64::MAX),
+                            newest_ns,
+                        };
+                        return Err((perception_code::NO_FRAME, e.to_string()));
+                    }
+                }
+                Err(e @ FrameSourceError::Source { .. }) => {
+                    return Err((perception_code::BAD_FRAME, e.to_string()));
+                }
+                Err(e) => return Err((perception_code::NO_FRAME, e.to_string())),
+            }
+        };
+        self.outcome.frames += 1;
+        if let Some(p) = &self.frames {
+            let header = FrameHeaderMsg::of(&frame, self.outcome.frames);
+            let sent = p
+                .loan_slice_uninit(frame.pixels.len())
+                .map_err(|e| format!("{e:?}"))
+                .and_then(|mut s| {
+                    *s.user_header_mut() = header;
+                    s.write_from_slice(&frame.pixels)
+                        .send()
+                        .map_err(|e| format!("{e:?}"))
+                });
+            match sent {
+                Ok(_) => self.outcome.frames_published += 1,
+                Err(e) => {
+                    self.outcome.send_failures += 1;
+                    log(
+                        "perception",
+                        &format!("cannot publish frame {}: {e}", header.seq),
+                    );
+                }
+            }
+        }
+        Ok(frame)
+    }
+
+    fn observe(
+        &mut self,
+        r: &PerceptionRequestMsg,
+        ack: &mut PerceptionAckMsg,
+    ) -> Result<(), Failure> {
+        if self.pipeline.calibration().is_none() {
+            return Err((
+                perception_code::NOT_CALIBRATED,
+                "no calibration yet: send marker and calibrate requests first".to_owned(),
+            ));
+        }
+        let frame = self.frame(r.not_before_ns)?;
+        ack.frame_stamp_ns = frame.stamp_ns;
+        let image = frame_to_image(&frame).map_err(bad_frame)?;
+        let seen = self
+            .pipeline
+            .observe(&image, frame.stamp_ns)
+            .map_err(bad_frame)?;
+        let mut boxes: Vec<TrackedBox> = seen
+            .boxes
+            .iter()
+            .map(|b| TrackedBox {
+                id: u32::try_from(b.id).unwrap_or(u32::MAX),
+                pose: PlanarPose::new(b.x_m, b.y_m, b.theta_rad),
+                size_m: [
+                    b.length_m,
+                    b.breadth_m,
+                    b.height_m.unwrap_or(self.unmeasured_height_m),
+                ],
+                stamp_ns: frame.stamp_ns,
+            })
+            .collect();
+        if boxes.len() > MAX_OBJECTS {
+            log(
+                "perception",
+                &format!(
+                    "request {}: {} boxes, the list carries the first {MAX_OBJECTS}",
+                    r.seq,
+                    boxes.len()
+                ),
+            );
+            boxes.truncate(MAX_OBJECTS);
+        }
+        if !seen.unlabelled.is_empty() {
+            log(
+                "perception",
+                &format!(
+                    "request {}: {} box(es) fit no label and are left out of the list",
+                    r.seq,
+                    seen.unlabelled.len()
+                ),
+            );
+        }
+        // `boxes` fits by construction; an empty list if it somehow did not.
+        let list = ObjectListMsg::new(frame.stamp_ns, r.seq, &boxes).unwrap_or_default();
+        if !send_now(&self.objects, list) {
+            self.outcome.send_failures += 1;
+            log(
+                "perception",
+                &format!("cannot send the object list of request {}", r.seq),
+            );
+        }
+        ack.value = boxes.len() as f64;
+        self.outcome.last_boxes = seen.boxes;
+        let expected = usize::try_from(r.expected).unwrap_or(usize::MAX);
+        if expected > 0 && boxes.len() < expected {
+            let ids: Vec<u32> = boxes.iter().map(|b| b.id).collect();
+            return Err((
+                perception_code::BOX_MISSING,
+                format!(
+                    "{} of {expected} boxes seen (ids {ids:?}) in the frame at {} ns",
+                    boxes.len(),
+                    frame.stamp_ns
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn marker(
+        &mut self,
+        r: &PerceptionRequestMsg,
+        ack: &mut PerceptionAckMsg,
+    ) -> Result<(), Failure> {
+        let frame = self.frame(r.not_before_ns)?;
+        ack.frame_stamp_ns = frame.stamp_ns;
+        let image = frame_to_image(&frame).map_err(bad_frame)?;
+        match self.pipeline.add_marker(&image, r.point_m) {
+            Ok(px) => {
+                ack.image_px = px;
+                Ok(())
+            }
+            Err(e @ PerceptionError::MarkerNotFound { .. }) => {
+                Err((perception_code::NO_MARKER, e.to_string()))
+            }
+            Err(e @ PerceptionError::NotFinite { .. }) => Err((
+                perception_code::CALIBRATION_FAILED,
+                format!("point {:?}: {e}", r.point_m),
+            )),
+            Err(e) => Err(bad_frame(e)),
+        }
+    }
+
+    fn calibrate(
+        &mut self,
+        r: &PerceptionRequestMsg,
+        ack: &mut PerceptionAckMsg,
+    ) -> Result<(), Failure> {
+        let n = self.pipeline.markers().len();
+        let resolution = self.pipeline.marker_resolution().unwrap_or([0, 0]);
+        let held = usize::try_from(r.held_out).unwrap_or(usize::MAX);
+        let residual = self.pipeline.calibrate(held, resolution).map_err(|e| {
+            (
+                perception_code::CALIBRATION_FAILED,
+                format!("{n} pairs, {held} held out: {e}"),
+            )
+        })?;
+        ack.value = residual;
+        self.outcome.calibration_residual_m = Some(residual);
+        let projective = self
+            .pipeline
+            .calibration()
+            .and_then(|c| c.projective_residual_px);
+        log(
+            "perception",
+            &format!(
+                "calibrated from {n} pairs ({held} held out): held-out residual {:.2} mm{}",
+                residual * 1e3,
+                projective.map_or_else(String::new, |p| format!(", projective camera {p:.3} px"))
+            ),
+        );
+        Ok(())
+    }
+}
+
+fn bad_frame(e: PerceptionError) -> Failure {
+    (perception_code::BAD_FRAME, e.to_string())
 }
