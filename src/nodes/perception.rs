@@ -35,9 +35,8 @@ use iceoryx2::prelude::AllocationStrategy;
 use slp_hal::{Camera, GrayFrame, PlanarPose};
 use slp_perception::identify::frame_to_image;
 use slp_perception::{Calibration, PerceivedBox, PerceptionError, Pipeline, PipelineConfig};
-use slp_sim::SimCamera;
-use slp_sim::camera::{Scene, SceneBox, ScenePusher};
 use slp_sim::scenario::Scenario;
+use slp_sim::{Scene, SimCamera};
 
 use super::{NodeError, log};
 use crate::ipc::messages::{
@@ -181,8 +180,8 @@ impl SimSceneCamera {
     }
 }
 
-/// The camera's scene of `m`: box `i` with the size of the scenario's box `i` (boxes past the
-/// scenario's are left out).
+/// The camera's scene of `m` ([`SimSceneMsg::to_scene`]) after checking that every value it
+/// uses is finite (a renderer fed NaN draws nonsense).
 fn scene_of(m: &SimSceneMsg, scenario: &Scenario) -> Result<Scene, FrameSourceError> {
     let n = usize::try_from(m.count)
         .unwrap_or(usize::MAX)
@@ -191,39 +190,26 @@ fn scene_of(m: &SimSceneMsg, scenario: &Scenario) -> Result<Scene, FrameSourceEr
     let bad = |what: String| FrameSourceError::Source {
         message: format!("scene at {} ns: {what}", m.stamp_ns),
     };
-    let mut boxes = Vec::with_capacity(n);
-    for (i, (b, spec)) in m.boxes.iter().zip(&scenario.boxes).take(n).enumerate() {
-        if !b.iter().all(|v| v.is_finite()) {
-            return Err(bad(format!("box {i} is not finite: {b:?}")));
-        }
-        boxes.push(SceneBox {
-            pose: PlanarPose::new(b[0], b[1], b[2]),
-            size_m: spec.size_m,
-            base_z_m: b[3],
-        });
+    if let Some((i, b)) = m
+        .boxes
+        .iter()
+        .take(n)
+        .enumerate()
+        .find(|(_, b)| !b.iter().all(|v| v.is_finite()))
+    {
+        return Err(bad(format!("box {i} is not finite: {b:?}")));
     }
-    let pusher = if m.has_pusher != 0 {
-        if !(m.pusher_m.iter().all(|v| v.is_finite())
+    if m.has_pusher != 0
+        && !(m.pusher_m.iter().all(|v| v.is_finite())
             && m.pusher_radius_m.is_finite()
             && m.pusher_radius_m > 0.0)
-        {
-            return Err(bad(format!(
-                "the pusher is not usable: {:?}, radius {}",
-                m.pusher_m, m.pusher_radius_m
-            )));
-        }
-        Some(ScenePusher {
-            center_m: nalgebra::Vector3::from(m.pusher_m),
-            radius_m: m.pusher_radius_m,
-        })
-    } else {
-        None
-    };
-    Ok(Scene {
-        boxes,
-        pusher,
-        stamp_ns: m.stamp_ns,
-    })
+    {
+        return Err(bad(format!(
+            "the pusher is not usable: {:?}, radius {}",
+            m.pusher_m, m.pusher_radius_m
+        )));
+    }
+    Ok(m.to_scene(scenario))
 }
 
 impl FrameSource for SimSceneCamera {
