@@ -62,14 +62,17 @@
 
 pub mod coulomb;
 pub mod error;
+pub mod geometry;
 pub mod learner;
 pub mod model;
 pub mod problem;
 pub mod push;
+pub mod rrt;
 pub mod viscous;
 
 pub use coulomb::{CoulombPatch, Layout, SupportPoint};
 pub use error::PlannerError;
+pub use geometry::Footprint;
 pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
@@ -82,5 +85,8 @@ pub use problem::{
 pub use push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,
     QuasiStatic, Twist, Wrench, advance, simulate,
+};
+pub use rrt::{
+    PlanError, PlanningModel, RrtConfig, SplitMix64, check_plan, plan, pusher_path, steer,
 };
 pub use viscous::{NormalPush, Viscous};

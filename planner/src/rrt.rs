@@ -1,0 +1,1058 @@
+//! The RRT push planner over the 3N configuration space (paper section IV-A).
+//!
+//! A node is a whole configuration (x, y, theta of every box). Each expansion moves ONE box with
+//! one push primitive (box, edge, offset along the edge, duration) predicted by that box's
+//! [`MotionModel`] with [`PusherMotion::BodyNormal`]; all other boxes stay put. An expansion is
+//! either a greedy goal step (probability [`RrtConfig::goal_bias`]: from the node closest to the
+//! goal, the box farthest from its goal is steered toward it, then the next farthest...) or a
+//! step toward a random configuration (a random box of the nearest node is steered toward its
+//! pose in the sample).
+//!
+//! What the paper leaves implicit, as built here:
+//! - **Metric**: per box `d = sqrt(dx^2 + dy^2 + (w dtheta)^2)`, `dtheta` modulo the footprint's
+//!   symmetry period ([`symmetry_period`]), `w` = [`RrtConfig::angle_weight_m_per_rad`]; a
+//!   configuration's distance is the root of the sum of squares over boxes.
+//! - **Goal**: every box within [`RrtConfig::goal_fraction`] of [`Problem::tolerance`] (both
+//!   position and angle), so execution has margin.
+//! - **Collisions**: the exact rectangle test of [`crate::geometry`] at the push's sampled
+//!   instants with [`RrtConfig::clearance_m`] between boxes (at most half the goal gap of a
+//!   pair, so goals closer than the clearance stay reachable; pairs already closer than that may
+//!   move but not come closer), boxes at least [`RrtConfig::table_margin_m`] inside the table,
+//!   the pusher's approach disc and swept path (radius plus clearance) clear of every other box,
+//!   and [`Reach::reachable`] on the whole pusher path.
+//! - **Durations** (our deviation from the paper's constant duration): every primitive is tried
+//!   with [`RrtConfig::push_duration_s`] and shorter ones ([`RrtConfig::durations_s`]). With
+//!   only long pushes, landing within a few millimetres of a goal is luck.
+//!
+//! Deterministic: the only randomness is a SplitMix64 stream from [`RrtConfig::seed`], there is
+//! no wall clock, so the same inputs and seed give the same plan on every platform.
+
+use std::cell::Cell;
+
+use serde::{Deserialize, Serialize};
+use slp_hal::PlanarPose;
+
+use crate::error::PlannerError;
+use crate::geometry::{
+    Footprint, axis_gap, disc_overlaps, overlap, path_overlaps, separation, table_excess,
+};
+use crate::learner::Observation;
+use crate::model::{LearnedViscous, MotionModel, Prediction};
+use crate::problem::{Plan, PlanStats, PlanStep, Problem, Reach, angle_error, symmetry_period};
+use crate::push::{BoxSize, Edge, Push, PusherMotion, simulate};
+use crate::viscous::Viscous;
+
+/// Tuning of the planner. Every field is plain data, so a configuration can be stored with a
+/// report and replayed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RrtConfig {
+    /// Seed of the planner's random stream.
+    pub seed: u64,
+    /// Budget of expansion attempts (deterministic; no wall clock).
+    pub max_iterations: u64,
+    /// Probability of a greedy goal step per iteration.
+    pub goal_bias: f64,
+    /// Normal speed of the push point during a push, m/s.
+    pub push_speed_m_s: f64,
+    /// The paper's constant push duration, s.
+    pub push_duration_s: f64,
+    /// `w` of the metric `sqrt(dx^2 + dy^2 + (w dtheta)^2)`, metres per radian.
+    pub angle_weight_m_per_rad: f64,
+    /// Margin between boxes, and around the pusher, m.
+    pub clearance_m: f64,
+    /// Margin between a box and the table's edge, m.
+    pub table_margin_m: f64,
+    /// Each shorter push's duration as a fraction of the previous one (our deviation from the
+    /// paper: see the module doc).
+    pub short_push_fraction: f64,
+    /// How many durations each primitive is tried with: `push_duration_s` times
+    /// `short_push_fraction^k` for `k < duration_levels` (1: the paper's constant duration
+    /// only; at most 4).
+    pub duration_levels: u32,
+    /// Push offsets tried per edge, evenly spaced over `[-max, max]` of the half edge (1: the
+    /// midpoint only).
+    pub offsets_per_edge: u32,
+    /// The largest offset tried, as a fraction of the half edge.
+    pub max_offset_fraction: f64,
+    /// The plan's goal tolerance as a fraction of the problem's (both position and angle).
+    pub goal_fraction: f64,
+    /// Largest spacing of the sampled instants of a push (box poses and pusher path), m of
+    /// pusher travel.
+    pub path_step_m: f64,
+}
+
+impl Default for RrtConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            max_iterations: 20_000,
+            goal_bias: 0.5,
+            push_speed_m_s: 0.02,
+            push_duration_s: 2.0,
+            angle_weight_m_per_rad: 0.1,
+            clearance_m: 0.01,
+            table_margin_m: 0.005,
+            short_push_fraction: 0.25,
+            duration_levels: 3,
+            offsets_per_edge: 5,
+            max_offset_fraction: 0.7,
+            goal_fraction: 0.5,
+            path_step_m: 0.01,
+        }
+    }
+}
+
+impl RrtConfig {
+    /// The durations every primitive is tried with, longest first, and how many there are.
+    #[must_use]
+    pub fn durations_s(&self) -> ([f64; 4], usize) {
+        let f = self.short_push_fraction;
+        let levels = if f > 0.0 && f < 1.0 {
+            (self.duration_levels as usize).clamp(1, 4)
+        } else {
+            1
+        };
+        let mut d = [0.0; 4];
+        let mut t = self.push_duration_s;
+        for v in d.iter_mut().take(levels) {
+            *v = t;
+            t *= f;
+        }
+        (d, levels)
+    }
+
+    /// The offset of primitive `k` (of [`RrtConfig::offsets_per_edge`]) on an edge of half
+    /// length `half_edge_m`.
+    #[must_use]
+    pub fn offset_m(&self, k: u32, half_edge_m: f64) -> f64 {
+        let n = self.offsets_per_edge.max(1);
+        if n == 1 {
+            return 0.0;
+        }
+        let s = 2.0 * f64::from(k) / f64::from(n - 1) - 1.0;
+        half_edge_m * self.max_offset_fraction * s
+    }
+
+    fn check(&self) -> Result<(), PlanError> {
+        let bad = |what: &str| {
+            Err(PlanError::BadConfig {
+                what: what.to_owned(),
+            })
+        };
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if !(self.goal_bias.is_finite() && (0.0..=1.0).contains(&self.goal_bias)) {
+            return bad("goal_bias must be in [0, 1]");
+        }
+        if !pos(self.push_speed_m_s) || !pos(self.push_duration_s) {
+            return bad("push_speed_m_s and push_duration_s must be positive");
+        }
+        if !nonneg(self.angle_weight_m_per_rad)
+            || !nonneg(self.clearance_m)
+            || !nonneg(self.table_margin_m)
+            || !nonneg(self.short_push_fraction)
+        {
+            return bad(
+                "angle weight, clearance, table margin and short push fraction must be >= 0",
+            );
+        }
+        if !(self.max_offset_fraction.is_finite()
+            && (0.0..=1.0).contains(&self.max_offset_fraction))
+        {
+            return bad("max_offset_fraction must be in [0, 1]");
+        }
+        if !(pos(self.goal_fraction) && self.goal_fraction <= 1.0) {
+            return bad("goal_fraction must be in (0, 1]");
+        }
+        if !pos(self.path_step_m) {
+            return bad("path_step_m must be positive");
+        }
+        Ok(())
+    }
+}
+
+/// Why no plan came out.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlanError {
+    /// The problem's vectors (and the models) do not have one entry per box.
+    #[error(
+        "bad problem: {sizes} sizes, {start} start poses, {goal} goal poses and {models} models (one per box each)"
+    )]
+    Lengths {
+        /// Footprints given.
+        sizes: usize,
+        /// Start poses given.
+        start: usize,
+        /// Goal poses given.
+        goal: usize,
+        /// Motion models given.
+        models: usize,
+    },
+    /// A value of the problem is out of range (NaN, a degenerate box, a non-positive
+    /// tolerance...).
+    #[error("bad problem: {what}")]
+    BadProblem {
+        /// What and where.
+        what: String,
+    },
+    /// A planner setting is out of range.
+    #[error("bad planner configuration: {what}")]
+    BadConfig {
+        /// Which setting.
+        what: String,
+    },
+    /// The start configuration is not a valid one (a box off the table, boxes overlapping).
+    #[error("invalid start: {reason}")]
+    StartInvalid {
+        /// The first violation.
+        reason: String,
+    },
+    /// The goal configuration is not a valid one.
+    #[error("invalid goal: {reason}")]
+    GoalInvalid {
+        /// The first violation.
+        reason: String,
+    },
+    /// The budget ran out.
+    #[error(
+        "no plan within {iterations} iterations ({nodes} nodes, {propagations} model calls; the closest configuration is {closest_m:.4} from the goal in the planner's metric)"
+    )]
+    NoPlan {
+        /// Iterations spent.
+        iterations: u64,
+        /// Nodes in the tree.
+        nodes: u64,
+        /// Model calls.
+        propagations: u64,
+        /// Distance of the closest node to the goal (metric of [`RrtConfig`]).
+        closest_m: f64,
+    },
+    /// The motion model of a box failed on every push tried.
+    #[error("the motion model of box {box_id} failed: {source}")]
+    Model {
+        /// Which box.
+        box_id: usize,
+        /// Its first error.
+        source: PlannerError,
+    },
+}
+
+/// A viscous model frozen for one planning run: one [`Viscous`] per (edge, offset) primitive,
+/// so a prediction is one contact solve and an SE(2) exponential (about 70 ns) however the
+/// learner shapes `c` over the offsets. Use [`PlanningModel::snapshot`] of a
+/// [`LearnedViscous`] (its [`crate::CProfile`] evaluated once per primitive instead of once
+/// per prediction) or [`PlanningModel::fixed`] for known parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanningModel {
+    fallback: Viscous,
+    table: Vec<(Edge, f64, Viscous)>,
+}
+
+impl PlanningModel {
+    /// The same viscous model for every push.
+    #[must_use]
+    pub fn fixed(model: Viscous) -> Self {
+        Self {
+            fallback: model,
+            table: Vec::new(),
+        }
+    }
+
+    /// The learner's current model for every primitive the planner tries on a box of `size`
+    /// with `cfg` (pushes at other offsets fall back to the learner's reference model).
+    ///
+    /// # Errors
+    /// As [`LearnedViscous::model_for`].
+    pub fn snapshot(
+        learner: &LearnedViscous,
+        size: BoxSize,
+        cfg: &RrtConfig,
+    ) -> Result<Self, PlannerError> {
+        let mut table = Vec::with_capacity(4 * cfg.offsets_per_edge.max(1) as usize);
+        for edge in Edge::ALL {
+            let (_, half_edge) = edge.half_extents(size);
+            for k in 0..cfg.offsets_per_edge.max(1) {
+                let offset_m = cfg.offset_m(k, half_edge);
+                let push = Push {
+                    start: PlanarPose::new(0.0, 0.0, 0.0),
+                    size,
+                    edge,
+                    offset_m,
+                    motion: PusherMotion::BodyNormal {
+                        speed_m_s: cfg.push_speed_m_s,
+                    },
+                    duration_s: cfg.push_duration_s,
+                    pusher_radius_m: 0.0,
+                };
+                table.push((edge, offset_m, learner.model_for(&push)?));
+            }
+        }
+        Ok(Self {
+            fallback: learner.model(),
+            table,
+        })
+    }
+
+    /// The viscous model used for `push`.
+    #[must_use]
+    pub fn model_for(&self, push: &Push) -> Viscous {
+        self.table
+            .iter()
+            .find(|(e, u, _)| *e == push.edge && *u == push.offset_m)
+            .map_or(self.fallback, |(_, _, v)| *v)
+    }
+}
+
+impl MotionModel for PlanningModel {
+    fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
+        Ok(Prediction {
+            outcome: simulate(&self.model_for(push), push)?,
+            pose_std: None,
+        })
+    }
+
+    /// A frozen model does not learn: checks the inputs and returns.
+    fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        push.check()?;
+        if observed.pose.is_finite() {
+            Ok(())
+        } else {
+            Err(PlannerError::NotFinite {
+                what: "observed pose",
+            })
+        }
+    }
+}
+
+/// SplitMix64: a small, seedable, platform-independent generator (Steele, Lea, Flood 2014).
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A stream from `seed`.
+    #[must_use]
+    pub const fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `[0, 1)`, 53 bits.
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in `0..n` (`n > 0`; 0 for `n == 0`).
+    pub fn below(&mut self, n: usize) -> usize {
+        if n == 0 {
+            return 0;
+        }
+        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
+    }
+}
+
+/// Per-problem constants of the checks: footprints, symmetry periods, clearances per pair.
+struct Ctx<'a> {
+    problem: &'a Problem,
+    cfg: &'a RrtConfig,
+    periods: Vec<f64>,
+    /// Required clearance of pair (i, j), `n * i + j`.
+    clear: Vec<f64>,
+    /// Table margin per box.
+    margin: Vec<f64>,
+    /// The first model error seen (a box whose model fails on every push cannot be planned).
+    first_error: Cell<Option<(usize, PlannerError)>>,
+    /// Whether any prediction succeeded.
+    predicted: Cell<bool>,
+}
+
+impl<'a> Ctx<'a> {
+    fn new(problem: &'a Problem, cfg: &'a RrtConfig) -> Self {
+        let n = problem.sizes.len();
+        let fp = |i: usize| Footprint::new(problem.goal[i], problem.sizes[i]);
+        let mut clear = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    clear[n * i + j] = cfg.clearance_m.min(0.5 * separation(&fp(i), &fp(j)));
+                }
+            }
+        }
+        let margin = (0..n)
+            .map(|i| {
+                cfg.table_margin_m
+                    .min(-0.5 * table_excess(&fp(i), &problem.table))
+                    .max(0.0)
+            })
+            .collect();
+        Self {
+            problem,
+            cfg,
+            periods: problem.sizes.iter().map(|s| symmetry_period(*s)).collect(),
+            clear,
+            margin,
+            first_error: Cell::new(None),
+            predicted: Cell::new(false),
+        }
+    }
+
+    fn n(&self) -> usize {
+        self.problem.sizes.len()
+    }
+
+    /// The metric's squared distance of box `i`'s poses.
+    fn d2(&self, i: usize, a: &PlanarPose, b: &PlanarPose) -> f64 {
+        let dx = a.x_m - b.x_m;
+        let dy = a.y_m - b.y_m;
+        let da = self.cfg.angle_weight_m_per_rad
+            * angle_error(a.theta_rad, b.theta_rad, self.periods[i]);
+        dx * dx + dy * dy + da * da
+    }
+
+    fn config_d2(&self, a: &[PlanarPose], b: &[PlanarPose]) -> f64 {
+        (0..self.n()).map(|i| self.d2(i, &a[i], &b[i])).sum()
+    }
+
+    /// Whether box `i` at `pose` is within the plan's goal tolerance.
+    fn at_goal(&self, i: usize, pose: &PlanarPose) -> bool {
+        let g = &self.problem.goal[i];
+        let f = self.cfg.goal_fraction;
+        let t = &self.problem.tolerance;
+        (pose.x_m - g.x_m).hypot(pose.y_m - g.y_m) <= f * t.position_m
+            && angle_error(pose.theta_rad, g.theta_rad, self.periods[i]) <= f * t.angle_rad
+    }
+
+    /// Whether moving box `i` from `config` along `poses` (its sampled poses during the push,
+    /// the last one final) with the pusher on `path` is valid.
+    fn valid_push(
+        &self,
+        config: &[PlanarPose],
+        i: usize,
+        poses: &[PlanarPose],
+        path: &[[f64; 2]],
+    ) -> bool {
+        let size = self.problem.sizes[i];
+        let table = &self.problem.table;
+        let Some(last) = poses.last() else {
+            return false;
+        };
+        let parent_fp = Footprint::new(config[i], size);
+        let excess = table_excess(&Footprint::new(*last, size), table);
+        if excess > (-self.margin[i]).max(table_excess(&parent_fp, table)) {
+            return false;
+        }
+        let n = self.n();
+        let r = self.problem.pusher_radius_m + self.cfg.clearance_m;
+        for j in (0..n).filter(|&j| j != i) {
+            let other = Footprint::new(config[j], self.problem.sizes[j]);
+            if disc_overlaps(path[0], r, &other) || path_overlaps(path, r, &other) {
+                return false;
+            }
+            let clear = self.clear[n * i + j];
+            let mut parent: Option<f64> = None;
+            for p in poses {
+                let fp = Footprint::new(*p, size);
+                if !overlap(&fp, &other, clear) {
+                    continue;
+                }
+                // Closer than the clearance: allowed only for a pair already that close, and
+                // only if it does not come closer.
+                let before = *parent.get_or_insert_with(|| signed_separation(&parent_fp, &other));
+                let now = signed_separation(&fp, &other);
+                if now < before.min(clear) || (now <= 0.0 && before > 0.0) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+}
+
+/// The distance of two footprints, or minus their overlap depth along the best separating
+/// axis when they overlap.
+fn signed_separation(a: &Footprint, b: &Footprint) -> f64 {
+    let g = axis_gap(a, b);
+    if g < 0.0 { g } else { separation(a, b) }
+}
+
+/// The box poses and the pusher centre's path at `samples` instants of a push (from 0 to its
+/// duration), as `model` predicts them.
+fn push_trace<M: MotionModel + ?Sized>(
+    model: &M,
+    push: &Push,
+    pusher_radius_m: f64,
+    samples: usize,
+    stats: &mut PlanStats,
+) -> Result<(Vec<PlanarPose>, Vec<[f64; 2]>), PlannerError> {
+    if samples < 2 {
+        return Err(PlannerError::BadParameter {
+            name: "samples",
+            value: samples as f64,
+            expected: ">= 2",
+        });
+    }
+    push.check()?;
+    let mut poses = Vec::with_capacity(samples);
+    let mut path = Vec::with_capacity(samples);
+    match push.motion {
+        PusherMotion::BodyNormal { .. } => {
+            let c = push.edge.contact_point(push.size, push.offset_m);
+            let n = push.edge.inward_normal();
+            // Pusher centre: one radius outside the face, behind the push point (body axes).
+            let q = [c[0] - pusher_radius_m * n[0], c[1] - pusher_radius_m * n[1]];
+            for k in 0..samples {
+                let pose = if k == 0 {
+                    push.start
+                } else {
+                    let t = push.duration_s * k as f64 / (samples - 1) as f64;
+                    stats.propagations += 1;
+                    model
+                        .predict(&Push {
+                            duration_s: t,
+                            ..*push
+                        })?
+                        .outcome
+                        .pose
+                };
+                path.push(pose.transform_point(q));
+                poses.push(pose);
+            }
+        }
+        PusherMotion::WorldStraight { velocity_m_s, .. } => {
+            let c0 = push
+                .start
+                .transform_point(push.edge.contact_point(push.size, push.offset_m));
+            let n0 = crate::push::rotate(push.start.theta_rad, push.edge.inward_normal());
+            let q0 = [
+                c0[0] - pusher_radius_m * n0[0],
+                c0[1] - pusher_radius_m * n0[1],
+            ];
+            for k in 0..samples {
+                let t = push.duration_s * k as f64 / (samples - 1) as f64;
+                let pose = if k == 0 {
+                    push.start
+                } else {
+                    stats.propagations += 1;
+                    model
+                        .predict(&Push {
+                            duration_s: t,
+                            ..*push
+                        })?
+                        .outcome
+                        .pose
+                };
+                path.push([q0[0] + velocity_m_s[0] * t, q0[1] + velocity_m_s[1] * t]);
+                poses.push(pose);
+            }
+        }
+    }
+    Ok((poses, path))
+}
+
+/// The pusher centre's world path of a push as `model` predicts it: for
+/// [`PusherMotion::BodyNormal`], the push point of the face offset by the pusher radius along
+/// the face's outward normal, carried by the box's predicted pose at `samples` instants from 0
+/// to the push's duration (a [`PusherMotion::WorldStraight`] push gives its straight line).
+///
+/// # Errors
+/// `samples < 2` ([`PlannerError::BadParameter`]), [`Push::check`]'s errors, the model's.
+pub fn pusher_path<M: MotionModel + ?Sized>(
+    model: &M,
+    push: &Push,
+    pusher_radius_m: f64,
+    samples: usize,
+) -> Result<Vec<[f64; 2]>, PlannerError> {
+    let mut stats = PlanStats::default();
+    push_trace(model, push, pusher_radius_m, samples, &mut stats).map(|(_, p)| p)
+}
+
+/// Samples of a push of `duration_s` for the checks: at most `path_step_m` of travel apart.
+fn samples_for(cfg: &RrtConfig, duration_s: f64) -> usize {
+    let travel = cfg.push_speed_m_s * duration_s;
+    ((travel / cfg.path_step_m).ceil() as usize).clamp(1, 64) + 1
+}
+
+/// A candidate primitive of [`steer_in`].
+struct Candidate {
+    d2: f64,
+    push: Push,
+}
+
+fn steer_in<M: MotionModel>(
+    ctx: &Ctx<'_>,
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    config: &[PlanarPose],
+    box_id: usize,
+    target: &PlanarPose,
+    stats: &mut PlanStats,
+) -> Option<PlanStep> {
+    let cfg = ctx.cfg;
+    let problem = ctx.problem;
+    let size = problem.sizes[box_id];
+    let start = config[box_id];
+    let model = &models[box_id];
+    let d0 = ctx.d2(box_id, &start, target);
+    let (durations, nd) = cfg.durations_s();
+    let mut cands: Vec<Candidate> = Vec::with_capacity(8 * cfg.offsets_per_edge.max(1) as usize);
+    for edge in Edge::ALL {
+        let (_, half_edge) = edge.half_extents(size);
+        for k in 0..cfg.offsets_per_edge.max(1) {
+            let offset_m = cfg.offset_m(k, half_edge);
+            for &duration_s in &durations[..nd] {
+                let push = Push {
+                    start,
+                    size,
+                    edge,
+                    offset_m,
+                    motion: PusherMotion::BodyNormal {
+                        speed_m_s: cfg.push_speed_m_s,
+                    },
+                    duration_s,
+                    pusher_radius_m: problem.pusher_radius_m,
+                };
+                stats.propagations += 1;
+                match model.predict(&push) {
+                    Ok(p) => {
+                        ctx.predicted.set(true);
+                        let d2 = ctx.d2(box_id, &p.outcome.pose, target);
+                        if d2 < d0 * (1.0 - 1e-9) {
+                            cands.push(Candidate { d2, push });
+                        }
+                    }
+                    Err(e) => {
+                        if ctx.first_error.get().is_none() {
+                            ctx.first_error.set(Some((box_id, e)));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    // Stable: ties keep the enumeration order, so the choice is deterministic.
+    cands.sort_by(|a, b| a.d2.total_cmp(&b.d2));
+    for c in cands {
+        let samples = samples_for(cfg, c.push.duration_s);
+        let Ok((poses, path)) = push_trace(model, &c.push, problem.pusher_radius_m, samples, stats)
+        else {
+            continue;
+        };
+        if !ctx.valid_push(config, box_id, &poses, &path) || !reach.reachable(&path) {
+            continue;
+        }
+        let mut next = config.to_vec();
+        if let Some(last) = poses.last() {
+            next[box_id] = *last;
+        }
+        return Some(PlanStep {
+            box_id,
+            push: c.push,
+            pusher_path_m: path,
+            config: next,
+        });
+    }
+    None
+}
+
+/// The best single push of box `box_id` from configuration `config` toward `target` (the
+/// greedy step and the steering function): every primitive (4 edges x
+/// [`RrtConfig::offsets_per_edge`] x the durations of [`RrtConfig::durations_s`]) is predicted
+/// with `models[box_id]`, and the ones that end closer to `target` (in the planner's metric)
+/// are collision- and reach-checked from the closest on; the first valid one wins. `None` if
+/// no candidate is valid or none gets closer, or for a `box_id` or slices that do not fit the
+/// problem.
+#[allow(clippy::too_many_arguments)]
+pub fn steer<M: MotionModel>(
+    problem: &Problem,
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    config: &[PlanarPose],
+    box_id: usize,
+    target: &PlanarPose,
+    cfg: &RrtConfig,
+    stats: &mut PlanStats,
+) -> Option<PlanStep> {
+    let n = problem.sizes.len();
+    if box_id >= n
+        || config.len() != n
+        || models.len() != n
+        || problem.goal.len() != n
+        || !target.is_finite()
+        || config.iter().any(|p| !p.is_finite())
+        || cfg.check().is_err()
+    {
+        return None;
+    }
+    let ctx = Ctx::new(problem, cfg);
+    steer_in(&ctx, models, reach, config, box_id, target, stats)
+}
+
+fn check_problem<M>(problem: &Problem, models: &[M]) -> Result<(), PlanError> {
+    let n = problem.sizes.len();
+    if problem.start.len() != n || problem.goal.len() != n || models.len() != n {
+        return Err(PlanError::Lengths {
+            sizes: n,
+            start: problem.start.len(),
+            goal: problem.goal.len(),
+            models: models.len(),
+        });
+    }
+    let bad = |what: String| Err(PlanError::BadProblem { what });
+    for (i, s) in problem.sizes.iter().enumerate() {
+        if let Err(e) = s.check() {
+            return bad(format!("box {i}: {e}"));
+        }
+    }
+    for (i, (s, g)) in problem.start.iter().zip(&problem.goal).enumerate() {
+        if !s.is_finite() || !g.is_finite() {
+            return bad(format!("box {i}: start or goal pose is not finite"));
+        }
+    }
+    let t = &problem.table;
+    if !(t.center_m.iter().all(|v| v.is_finite())
+        && t.size_m.iter().all(|v| v.is_finite() && *v > 0.0))
+    {
+        return bad("the table must have a finite centre and a positive size".to_owned());
+    }
+    let tol = &problem.tolerance;
+    if !(tol.position_m.is_finite()
+        && tol.position_m > 0.0
+        && tol.angle_rad.is_finite()
+        && tol.angle_rad > 0.0)
+    {
+        return bad("the tolerance must be positive".to_owned());
+    }
+    if !(problem.pusher_radius_m.is_finite() && problem.pusher_radius_m >= 0.0) {
+        return bad("the pusher radius must be finite and >= 0".to_owned());
+    }
+    Ok(())
+}
+
+/// The first reason `config` is not a valid configuration: a box off the table, or two boxes
+/// overlapping by more than `overlap_allowance_m` (along their best separating axis).
+fn config_violation(
+    problem: &Problem,
+    config: &[PlanarPose],
+    center_only: bool,
+    overlap_allowance_m: f64,
+) -> Option<String> {
+    let n = problem.sizes.len();
+    let [x0, x1, y0, y1] = problem.table.bounds();
+    for (i, p) in config.iter().enumerate() {
+        let fp = Footprint::new(*p, problem.sizes[i]);
+        let off = if center_only {
+            !(x0..=x1).contains(&p.x_m) || !(y0..=y1).contains(&p.y_m)
+        } else {
+            table_excess(&fp, &problem.table) > 1e-9
+        };
+        if off {
+            return Some(format!(
+                "box {i} at ({:.4}, {:.4}) is off the table",
+                p.x_m, p.y_m
+            ));
+        }
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            let a = Footprint::new(config[i], problem.sizes[i]);
+            let b = Footprint::new(config[j], problem.sizes[j]);
+            if axis_gap(&a, &b) < -overlap_allowance_m {
+                return Some(format!("boxes {i} and {j} overlap"));
+            }
+        }
+    }
+    None
+}
+
+/// Overlap of the start poses tolerated (camera noise on touching boxes), m.
+const START_OVERLAP_ALLOWANCE_M: f64 = 0.002;
+
+/// How a node was reached: the box, the push, the pusher path.
+type NodeStep = (usize, Push, Vec<[f64; 2]>);
+
+struct Tree {
+    n: usize,
+    configs: Vec<PlanarPose>,
+    parent: Vec<usize>,
+    steps: Vec<Option<NodeStep>>,
+    goal_d2: Vec<f64>,
+    exhausted: Vec<bool>,
+}
+
+impl Tree {
+    fn config(&self, k: usize) -> &[PlanarPose] {
+        &self.configs[k * self.n..(k + 1) * self.n]
+    }
+
+    fn len(&self) -> usize {
+        self.parent.len()
+    }
+
+    fn plan(&self, leaf: usize, stats: PlanStats) -> Plan {
+        let mut chain = Vec::new();
+        let mut k = leaf;
+        while k != 0 {
+            chain.push(k);
+            k = self.parent[k];
+        }
+        chain.reverse();
+        let steps = chain
+            .into_iter()
+            .filter_map(|k| {
+                self.steps[k].as_ref().map(|(box_id, push, path)| PlanStep {
+                    box_id: *box_id,
+                    push: *push,
+                    pusher_path_m: path.clone(),
+                    config: self.config(k).to_vec(),
+                })
+            })
+            .collect();
+        Plan {
+            start: self.config(0).to_vec(),
+            steps,
+            stats,
+        }
+    }
+}
+
+/// Plans pushes from `problem.start` to a configuration within [`RrtConfig::goal_fraction`] of
+/// `problem.tolerance`, with `models[i]` predicting box `i` and `reach` deciding which pusher
+/// paths the arm can follow. Deterministic for a seed.
+///
+/// The start may have boxes partly off the table (their centres on it) or overlapping by up
+/// to 2 mm (camera noise on touching boxes): such boxes may move but never worse. The goal must
+/// be a valid configuration.
+///
+/// # Errors
+/// [`PlanError`]: inconsistent or out-of-range inputs, an invalid start or goal, a model that
+/// fails on every push of a box it had to move, or no plan within
+/// [`RrtConfig::max_iterations`].
+pub fn plan<M: MotionModel>(
+    problem: &Problem,
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    cfg: &RrtConfig,
+) -> Result<Plan, PlanError> {
+    check_problem(problem, models)?;
+    cfg.check()?;
+    if let Some(reason) = config_violation(problem, &problem.start, true, START_OVERLAP_ALLOWANCE_M)
+    {
+        return Err(PlanError::StartInvalid { reason });
+    }
+    if let Some(reason) = config_violation(problem, &problem.goal, false, 0.0) {
+        return Err(PlanError::GoalInvalid { reason });
+    }
+    let ctx = Ctx::new(problem, cfg);
+    let n = ctx.n();
+    let mut stats = PlanStats {
+        nodes: 1,
+        ..PlanStats::default()
+    };
+    if (0..n).all(|i| ctx.at_goal(i, &problem.start[i])) {
+        return Ok(Plan {
+            start: problem.start.clone(),
+            steps: Vec::new(),
+            stats,
+        });
+    }
+    let mut tree = Tree {
+        n,
+        configs: problem.start.clone(),
+        parent: vec![0],
+        steps: vec![None],
+        goal_d2: vec![ctx.config_d2(&problem.start, &problem.goal)],
+        exhausted: vec![false],
+    };
+    let mut rng = SplitMix64::new(cfg.seed);
+    let [x0, x1, y0, y1] = problem.table.bounds();
+    let mut sample = vec![PlanarPose::new(0.0, 0.0, 0.0); n];
+    let mut order: Vec<usize> = Vec::with_capacity(n);
+    while stats.iterations < cfg.max_iterations {
+        stats.iterations += 1;
+        let greedy = rng.next_f64() < cfg.goal_bias;
+        let mut added: Option<(usize, PlanStep)> = None;
+        let greedy_node = if greedy {
+            (0..tree.len())
+                .filter(|&k| !tree.exhausted[k])
+                .min_by(|&a, &b| tree.goal_d2[a].total_cmp(&tree.goal_d2[b]))
+        } else {
+            None
+        };
+        if let Some(node) = greedy_node {
+            let config = tree.config(node).to_vec();
+            order.clear();
+            order.extend((0..n).filter(|&i| !ctx.at_goal(i, &config[i])));
+            order.sort_by(|&a, &b| {
+                ctx.d2(b, &config[b], &problem.goal[b]).total_cmp(&ctx.d2(
+                    a,
+                    &config[a],
+                    &problem.goal[a],
+                ))
+            });
+            for &b in &order {
+                let step = steer_in(
+                    &ctx,
+                    models,
+                    reach,
+                    &config,
+                    b,
+                    &problem.goal[b],
+                    &mut stats,
+                );
+                if let Some(step) = step {
+                    added = Some((node, step));
+                    break;
+                }
+            }
+            if added.is_none() {
+                tree.exhausted[node] = true;
+            }
+        } else {
+            let b = rng.below(n);
+            for (i, s) in sample.iter_mut().enumerate() {
+                *s = PlanarPose::new(
+                    x0 + (x1 - x0) * rng.next_f64(),
+                    y0 + (y1 - y0) * rng.next_f64(),
+                    ctx.periods[i] * rng.next_f64(),
+                );
+            }
+            let node = (0..tree.len())
+                .min_by(|&a, &c| {
+                    ctx.config_d2(tree.config(a), &sample)
+                        .total_cmp(&ctx.config_d2(tree.config(c), &sample))
+                })
+                .unwrap_or(0);
+            let config = tree.config(node).to_vec();
+            if let Some(step) = steer_in(&ctx, models, reach, &config, b, &sample[b], &mut stats) {
+                added = Some((node, step));
+            }
+        }
+        if let Some((parent, step)) = added {
+            let k = tree.len();
+            let done = (0..n).all(|i| ctx.at_goal(i, &step.config[i]));
+            tree.goal_d2
+                .push(ctx.config_d2(&step.config, &problem.goal));
+            tree.configs.extend_from_slice(&step.config);
+            tree.parent.push(parent);
+            tree.exhausted.push(false);
+            tree.steps
+                .push(Some((step.box_id, step.push, step.pusher_path_m)));
+            stats.nodes = tree.len() as u64;
+            if done {
+                return Ok(tree.plan(k, stats));
+            }
+        }
+    }
+    if !ctx.predicted.get()
+        && let Some((box_id, source)) = ctx.first_error.get()
+    {
+        return Err(PlanError::Model { box_id, source });
+    }
+    let closest = tree.goal_d2.iter().copied().fold(f64::INFINITY, f64::min);
+    Err(PlanError::NoPlan {
+        iterations: stats.iterations,
+        nodes: stats.nodes,
+        propagations: stats.propagations,
+        closest_m: closest.sqrt(),
+    })
+}
+
+/// Checks a plan against its problem, independently of the planner's metric and models: the
+/// plan starts at `problem.start`; each step moves exactly one box (the others are bit-for-bit
+/// where they were), its push starts from that box's previous pose with the box's footprint,
+/// its pusher path starts one pusher radius from the pushed box; every configuration after a
+/// step has every box on the table and no two boxes overlapping (pairs that already overlapped
+/// at the start may not overlap more), the pusher path never enters another box; the last
+/// configuration is within `problem.tolerance` of the goal.
+///
+/// # Errors
+/// A sentence naming the first violation.
+pub fn check_plan(problem: &Problem, plan: &Plan) -> Result<(), String> {
+    let n = problem.sizes.len();
+    if problem.start.len() != n || problem.goal.len() != n {
+        return Err("the problem does not have one start and one goal per box".to_owned());
+    }
+    if plan.start != problem.start {
+        return Err("the plan does not start at the problem's start".to_owned());
+    }
+    let fp = |c: &[PlanarPose], i: usize| Footprint::new(c[i], problem.sizes[i]);
+    let start_sep =
+        |i: usize, j: usize| signed_separation(&fp(&plan.start, i), &fp(&plan.start, j));
+    let mut prev: &[PlanarPose] = &plan.start;
+    for (k, step) in plan.steps.iter().enumerate() {
+        let s = k + 1;
+        let b = step.box_id;
+        if b >= n {
+            return Err(format!("step {s} pushes box {b}, but there are {n}"));
+        }
+        if step.config.len() != n {
+            return Err(format!(
+                "step {s} has {} poses for {n} boxes",
+                step.config.len()
+            ));
+        }
+        for i in (0..n).filter(|&i| i != b) {
+            if step.config[i] != prev[i] {
+                return Err(format!("step {s} pushes box {b} but moves box {i} too"));
+            }
+        }
+        if step.push.start != prev[b] {
+            return Err(format!(
+                "step {s}: the push starts from a pose that is not box {b}'s"
+            ));
+        }
+        if step.push.size != problem.sizes[b] {
+            return Err(format!(
+                "step {s}: the push has the wrong footprint for box {b}"
+            ));
+        }
+        if let Err(e) = step.push.check() {
+            return Err(format!("step {s}: bad push: {e}"));
+        }
+        let Some(first) = step.pusher_path_m.first() else {
+            return Err(format!("step {s}: empty pusher path"));
+        };
+        let d = fp(prev, b).distance_to_point(*first);
+        if (d - problem.pusher_radius_m).abs() > 1e-6 {
+            return Err(format!(
+                "step {s}: the pusher starts {d:.4} m from box {b}, not one radius"
+            ));
+        }
+        for i in 0..n {
+            let f = fp(&step.config, i);
+            if table_excess(&f, &problem.table) > 1e-9
+                && table_excess(&f, &problem.table)
+                    > table_excess(&fp(&plan.start, i), &problem.table)
+            {
+                return Err(format!("step {s}: box {i} is off the table"));
+            }
+            if i != b && path_overlaps(&step.pusher_path_m, problem.pusher_radius_m, &fp(prev, i)) {
+                return Err(format!("step {s}: the pusher runs into box {i}"));
+            }
+            for j in i + 1..n {
+                let now = signed_separation(&f, &fp(&step.config, j));
+                if now < 0.0 && now < start_sep(i, j) - 1e-12 {
+                    return Err(format!("step {s}: boxes {i} and {j} overlap"));
+                }
+            }
+        }
+        prev = &step.config;
+    }
+    for (i, p) in prev.iter().enumerate() {
+        if !problem
+            .tolerance
+            .reached(p, &problem.goal[i], problem.sizes[i])
+        {
+            return Err(format!("box {i} ends outside the goal tolerance"));
+        }
+    }
+    Ok(())
+}
