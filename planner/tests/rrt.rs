@@ -215,8 +215,8 @@ fn brute_check(p: &Problem, pl: &slp_planner::Plan) -> Result<(), String> {
             if !brute_on_table(&fi) {
                 return Err(format!("step {k}: box {i} off the table"));
             }
-            for j in i + 1..n {
-                if brute_overlap(&fi, &Footprint::new(c[j], p.sizes[j]), 1e-6) {
+            for (j, (cj, sj)) in c.iter().zip(&p.sizes).enumerate().skip(i + 1) {
+                if brute_overlap(&fi, &Footprint::new(*cj, *sj), 1e-6) {
                     return Err(format!("step {k}: boxes {i} and {j} overlap"));
                 }
             }
@@ -242,7 +242,7 @@ fn brute_check(p: &Problem, pl: &slp_planner::Plan) -> Result<(), String> {
 }
 
 fn random_models(p: &Problem, seed: u64) -> Vec<PlanningModel> {
-    let mut rng = slp_planner::SplitMix64::new(seed ^ 0xC0FF_EE);
+    let mut rng = slp_planner::SplitMix64::new(seed ^ 0x00C0_FFEE);
     p.sizes
         .iter()
         .map(|s| {
@@ -273,7 +273,7 @@ proptest! {
             Ok(pl) => {
                 prop_assert!(check_plan(&p, &pl).is_ok(), "{:?}", check_plan(&p, &pl));
                 prop_assert!(brute_check(&p, &pl).is_ok(), "{:?}", brute_check(&p, &pl));
-                prop_assert_eq!(pl.stats.nodes >= pl.steps.len() as u64 + 1, true);
+                prop_assert!(pl.stats.nodes > pl.steps.len() as u64);
             }
             Err(PlanError::NoPlan { .. }) => {}
             Err(e) => prop_assert!(false, "unexpected error {}", e),
