@@ -3,8 +3,11 @@
 
 pub mod cli_bench;
 pub mod cli_can;
+pub mod cli_gen;
 pub mod cli_perceive;
 pub mod ipc;
 pub mod nodes;
+pub mod plot;
 pub mod reach;
+pub mod report_png;
 pub mod track;

@@ -5,10 +5,11 @@
 //!
 //! A push is reachable when the pusher centre, at push height, can
 //! 1. be placed over the path's first point by a global IK solve,
-//! 2. rise from there to the safe transit height (the approach, run backwards) and
-//! 3. follow the whole path,
+//! 2. rise from there to the safe transit height (the approach, run backwards),
+//! 3. follow the whole path and
+//! 4. rise from its last point to the safe height (the retreat),
 //!
-//! both 2. and 3. as chains of warm-started local solves at most [`MAX_STEP_M`] apart, each
+//! Steps 2 to 4 are chains of warm-started local solves at most [`MAX_STEP_M`] apart, each
 //! validated, exactly as `slp_control::check_trajectory` samples a trajectory.
 //!
 //! Two things keep it cheap: a ring pre-check (a path with a point well outside the measured
@@ -240,13 +241,18 @@ impl IkReach {
                 None => return false,
             }
         }
-        true
+        // The retreat: up from the last point to the safe height.
+        path_m.len() < 2 || {
+            let last = path_m[path_m.len() - 1];
+            self.follow_segment(at(last, self.push_z_m), at(last, self.safe_z_m), q)
+                .is_some()
+        }
     }
 }
 
 impl Reach for IkReach {
     /// Whether the pusher centre can follow `path_m` at push height after an approach from the
-    /// safe height above its first point. An empty path is reachable; a path with a non-finite
+    /// safe height above its first point, and retreat to it above its last point. An empty path is reachable; a path with a non-finite
     /// point is not.
     fn reachable(&self, path_m: &[[f64; 2]]) -> bool {
         if path_m.iter().flatten().any(|v| !v.is_finite()) {

@@ -1,0 +1,588 @@
+//! `slp gen`: random push problems as scenario files (`docs/scenario-format.md`).
+//!
+//! Each scenario puts 1 to 8 boxes (sizes 4-12 cm by 4-12 cm, 4-6 cm high, 0.2-0.6 kg, friction
+//! 0.2-0.8) on the three-boxes table (centre `[0.45, 0.0]`, size `[0.50, 0.70]`) at random
+//! start and goal poses such that
+//! - footprints keep [`CLEARANCE_M`] from each other at the starts, at the goals, and between a
+//!   goal and another box's start (room for the pusher between them), and stay on the table;
+//! - every pose is pushable: the circle the pusher sweeps around the box (half the box plus
+//!   pusher radius plus approach gap) lies inside the arm's [`reach_ring`] with
+//!   [`REACH_MARGIN_M`] to spare, and the scripted centre-of-edge push of `slp track` (from 3 cm
+//!   before contact to 5 cm past it) is [`IkReach`]-reachable from all four edges;
+//! - each goal is at least [`MIN_TRAVEL_M`] from its start.
+//!
+//! Determinism: scenario `k` of seed `S` comes from its own random stream seeded by `(S, k)`,
+//! so the same seed gives the same files, and `--count 10` gives the first ten files of
+//! `--count 50`. Every file is validated with the scenario parser before it is written.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use slp_control::RobotModel;
+use slp_hal::PlanarPose;
+use slp_planner::{Annulus, Reach};
+use slp_sim::scenario::Scenario;
+
+use crate::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
+
+/// Exit status for bad flags (the scenario format's "bad input").
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit status when the files cannot be generated or written.
+pub const EXIT_FAULT: u8 = 3;
+
+/// Most boxes per scenario.
+pub const MAX_BOXES: usize = 8;
+/// Least distance between two footprints (where both are at the same time, or a goal and a
+/// start), m: a pusher of radius 0.015 fits between them.
+pub const CLEARANCE_M: f64 = 0.03;
+/// Least distance between a footprint and the table edge, m.
+pub const TABLE_MARGIN_M: f64 = 0.01;
+/// Least distance between a box's start and goal centres, m.
+pub const MIN_TRAVEL_M: f64 = 0.05;
+/// Slack inside the measured reach ring, m.
+pub const REACH_MARGIN_M: f64 = 0.02;
+/// The table of the three-boxes scenario: centre and size, m.
+pub const TABLE_CENTER_M: [f64; 2] = [0.45, 0.0];
+/// See [`TABLE_CENTER_M`].
+pub const TABLE_SIZE_M: [f64; 2] = [0.50, 0.70];
+/// Pusher radius, m.
+pub const PUSHER_RADIUS_M: f64 = 0.015;
+
+/// How far before the contact `slp track`'s push comes down, m.
+const APPROACH_GAP_M: f64 = 0.03;
+/// How far past the contact it pushes, m.
+const PUSH_PAST_CONTACT_M: f64 = 0.05;
+/// Pose samples per box placement before the attempt starts over.
+const PLACEMENT_TRIES: usize = 400;
+/// Whole-scenario attempts before giving up.
+const SCENARIO_ATTEMPTS: usize = 60;
+
+/// An inclusive range of box counts, `min <= max`, both in `1..=MAX_BOXES`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BoxRange {
+    /// Fewest boxes.
+    pub min: usize,
+    /// Most boxes.
+    pub max: usize,
+}
+
+impl std::fmt::Display for BoxRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.min == self.max {
+            write!(f, "{}", self.min)
+        } else {
+            write!(f, "{}..{}", self.min, self.max)
+        }
+    }
+}
+
+/// Parses `--boxes`: `N` or `A..B` (also `A..=B`), inclusive at both ends, with
+/// `1 <= A <= B <= 8`.
+///
+/// # Errors
+/// A message saying what was expected and what was given.
+pub fn parse_box_range(s: &str) -> Result<BoxRange, String> {
+    let t = s.trim();
+    let bad = |why: &str| {
+        format!(
+            "expected a box count N or a range A..B (inclusive) within 1..{MAX_BOXES}, got `{s}`: {why}"
+        )
+    };
+    let num = |p: &str| {
+        p.trim()
+            .parse::<usize>()
+            .map_err(|_| bad(&format!("`{}` is not a whole number", p.trim())))
+    };
+    let (min, max) = match t.split_once("..") {
+        Some((a, b)) => (num(a)?, num(b.strip_prefix('=').unwrap_or(b))?),
+        None => {
+            let n = num(t)?;
+            (n, n)
+        }
+    };
+    if min == 0 {
+        return Err(bad("at least one box"));
+    }
+    if max > MAX_BOXES {
+        return Err(bad(&format!("at most {MAX_BOXES} boxes")));
+    }
+    if min > max {
+        return Err(bad("the range is empty"));
+    }
+    Ok(BoxRange { min, max })
+}
+
+/// Flags of `slp gen`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct GenArgs {
+    /// How many scenario files to write.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub count: u64,
+    /// Boxes per scenario: `N`, or `A..B` inclusive (each file draws its count uniformly), within
+    /// 1..8.
+    #[arg(long, default_value = "1..4", value_parser = parse_box_range)]
+    pub boxes: BoxRange,
+    /// Seed of the generator: the same seed writes the same files.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory for the files `gen-<seed>-<k>.toml` (created if missing).
+    #[arg(long, default_value = "scenarios/generated")]
+    pub out: PathBuf,
+}
+
+/// What to generate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GenConfig {
+    /// Number of scenarios, at least 1.
+    pub count: usize,
+    /// Boxes per scenario.
+    pub boxes: BoxRange,
+    /// Generator seed.
+    pub seed: u64,
+}
+
+/// Why `slp gen` failed.
+#[non_exhaustive]
+#[derive(Debug, thiserror::Error)]
+pub enum GenError {
+    /// `--count` is 0.
+    #[error("--count must be at least 1, got {count}")]
+    BadCount {
+        /// The count asked for.
+        count: usize,
+    },
+    /// `--boxes` outside `1..=8` or empty.
+    #[error("--boxes must lie within 1..{MAX_BOXES} with min <= max, got {min}..{max}")]
+    BadBoxes {
+        /// Fewest boxes asked for.
+        min: usize,
+        /// Most boxes asked for.
+        max: usize,
+    },
+    /// The arm model could not be built.
+    #[error("robot model: {0}")]
+    Model(#[from] slp_control::ModelError),
+    /// No placement was found within the bounded attempts (too many boxes for the table).
+    #[error(
+        "scenario {name}: could not place {boxes} boxes with {CLEARANCE_M} m clearance in {attempts} attempts"
+    )]
+    NoRoom {
+        /// The scenario's name.
+        name: String,
+        /// Its box count.
+        boxes: usize,
+        /// Attempts made.
+        attempts: usize,
+    },
+    /// A file could not be written.
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        /// The path.
+        path: PathBuf,
+        /// What the OS said.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// SplitMix64 (Steele, Lea, Flood 2014): tiny, seedable, and the same on every platform.
+#[derive(Debug, Clone)]
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+
+    /// Uniform in `lo..=hi`.
+    fn int(&mut self, lo: usize, hi: usize) -> usize {
+        lo + (self.next_u64() % (hi - lo + 1) as u64) as usize
+    }
+}
+
+/// The stream of scenario `k` of `seed`.
+fn stream(seed: u64, k: usize) -> Rng {
+    let mut r = Rng(seed ^ 0x5CE7_A410_0000_0000);
+    let a = r.next_u64();
+    Rng(a ^ (k as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
+}
+
+fn round_to(v: f64, step: f64) -> f64 {
+    (v / step).round() * step
+}
+
+/// One generated box (rounded to what the file says).
+#[derive(Debug, Clone, Copy)]
+struct GenBox {
+    size_m: [f64; 3],
+    mass_kg: f64,
+    friction: f64,
+    start: PlanarPose,
+    goal: PlanarPose,
+}
+
+/// A footprint as centre, half extents and heading.
+#[derive(Debug, Clone, Copy)]
+struct Rect {
+    pose: PlanarPose,
+    half: [f64; 2],
+}
+
+impl Rect {
+    fn corners(&self, grow_m: f64) -> [[f64; 2]; 4] {
+        let (hl, hb) = (self.half[0] + grow_m, self.half[1] + grow_m);
+        [[hl, hb], [-hl, hb], [-hl, -hb], [hl, -hb]].map(|p| self.pose.transform_point(p))
+    }
+}
+
+/// Separating-axis test: true when the convex quads (counter-clockwise) overlap.
+fn quads_overlap(a: &[[f64; 2]; 4], b: &[[f64; 2]; 4]) -> bool {
+    let project = |poly: &[[f64; 2]; 4], axis: [f64; 2]| {
+        poly.iter()
+            .map(|p| p[0] * axis[0] + p[1] * axis[1])
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                (lo.min(d), hi.max(d))
+            })
+    };
+    for poly in [a, b] {
+        for k in 0..2 {
+            let axis = [poly[k][1] - poly[k + 1][1], poly[k + 1][0] - poly[k][0]];
+            let (amin, amax) = project(a, axis);
+            let (bmin, bmax) = project(b, axis);
+            if amax <= bmin || bmax <= amin {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// True when `a` and `b` are at least `clearance_m` apart. Conservative: `a` grown by the
+/// clearance along its own axes contains every point within the clearance of `a`.
+fn clear_of(a: &Rect, b: &Rect, clearance_m: f64) -> bool {
+    !quads_overlap(&a.corners(clearance_m), &b.corners(0.0))
+}
+
+/// The generator's view of the arm.
+struct Arm {
+    reach: IkReach,
+    ring: Annulus,
+}
+
+impl Arm {
+    /// Whether a box of half extents `half` at `pose` can be pushed from each of its edges.
+    fn pushable(&self, pose: &PlanarPose, half: [f64; 2]) -> bool {
+        let d = pose.x_m.hypot(pose.y_m);
+        let sweep = (half[0] + PUSHER_RADIUS_M + APPROACH_GAP_M)
+            .hypot(half[1])
+            .max(half[0].hypot(half[1] + PUSHER_RADIUS_M + APPROACH_GAP_M));
+        if d - sweep < self.ring.inner_m + REACH_MARGIN_M
+            || d + sweep > self.ring.outer_m - REACH_MARGIN_M
+        {
+            return false;
+        }
+        let (s, c) = pose.theta_rad.sin_cos();
+        [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]
+            .iter()
+            .all(|e: &[f64; 2]| {
+                let h = if e[0] != 0.0 { half[0] } else { half[1] };
+                let contact = pose.transform_point([
+                    -e[0] * (h + PUSHER_RADIUS_M),
+                    -e[1] * (h + PUSHER_RADIUS_M),
+                ]);
+                let dir = [c * e[0] - s * e[1], s * e[0] + c * e[1]];
+                let at = |t: f64| [contact[0] + t * dir[0], contact[1] + t * dir[1]];
+                self.reach
+                    .reachable(&[at(-APPROACH_GAP_M), at(PUSH_PAST_CONTACT_M)])
+            })
+    }
+}
+
+fn table_bounds() -> [f64; 4] {
+    [
+        TABLE_CENTER_M[0] - 0.5 * TABLE_SIZE_M[0],
+        TABLE_CENTER_M[0] + 0.5 * TABLE_SIZE_M[0],
+        TABLE_CENTER_M[1] - 0.5 * TABLE_SIZE_M[1],
+        TABLE_CENTER_M[1] + 0.5 * TABLE_SIZE_M[1],
+    ]
+}
+
+fn on_table(r: &Rect) -> bool {
+    let [x0, x1, y0, y1] = table_bounds();
+    r.corners(TABLE_MARGIN_M)
+        .iter()
+        .all(|p| p[0] >= x0 && p[0] <= x1 && p[1] >= y0 && p[1] <= y1)
+}
+
+fn random_pose(rng: &mut Rng) -> PlanarPose {
+    let [x0, x1, y0, y1] = table_bounds();
+    PlanarPose::new(
+        round_to(rng.range(x0, x1), 1e-4),
+        round_to(rng.range(y0, y1), 1e-4),
+        round_to(rng.range(-std::f64::consts::PI, std::f64::consts::PI), 1e-4),
+    )
+}
+
+/// Draws a pose for a box of half extents `half` that passes `fits`, or `None` after
+/// [`PLACEMENT_TRIES`].
+fn place(
+    rng: &mut Rng,
+    arm: &Arm,
+    half: [f64; 2],
+    fits: impl Fn(&Rect) -> bool,
+) -> Option<PlanarPose> {
+    (0..PLACEMENT_TRIES).find_map(|_| {
+        let r = Rect {
+            pose: random_pose(rng),
+            half,
+        };
+        (on_table(&r) && fits(&r) && arm.pushable(&r.pose, half)).then_some(r.pose)
+    })
+}
+
+/// One attempt at the boxes of a scenario with `n` boxes.
+fn try_boxes(rng: &mut Rng, arm: &Arm, n: usize) -> Option<Vec<GenBox>> {
+    let mut boxes: Vec<GenBox> = Vec::with_capacity(n);
+    let rect = |b: &GenBox, pose: PlanarPose| Rect {
+        pose,
+        half: [0.5 * b.size_m[0], 0.5 * b.size_m[1]],
+    };
+    for _ in 0..n {
+        let size_m = [
+            round_to(rng.range(0.04, 0.12), 1e-3),
+            round_to(rng.range(0.04, 0.12), 1e-3),
+            round_to(rng.range(0.04, 0.06), 1e-3),
+        ];
+        let mass_kg = round_to(rng.range(0.2, 0.6), 0.01);
+        let friction = round_to(rng.range(0.2, 0.8), 0.01);
+        let half = [0.5 * size_m[0], 0.5 * size_m[1]];
+        let start = place(rng, arm, half, |r| {
+            boxes.iter().all(|o| {
+                clear_of(r, &rect(o, o.start), CLEARANCE_M)
+                    && clear_of(r, &rect(o, o.goal), CLEARANCE_M)
+            })
+        })?;
+        let goal = place(rng, arm, half, |r| {
+            (r.pose.x_m - start.x_m).hypot(r.pose.y_m - start.y_m) >= MIN_TRAVEL_M
+                && boxes.iter().all(|o| {
+                    clear_of(r, &rect(o, o.goal), CLEARANCE_M)
+                        && clear_of(r, &rect(o, o.start), CLEARANCE_M)
+                })
+        })?;
+        boxes.push(GenBox {
+            size_m,
+            mass_kg,
+            friction,
+            start,
+            goal,
+        });
+    }
+    Some(boxes)
+}
+
+/// Formats a number as the file writes it: shortest round-trip form, always with a decimal
+/// point (TOML needs one for a float).
+fn num(v: f64) -> String {
+    let s = format!("{v}");
+    if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("nan") {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
+fn triple(v: [f64; 3]) -> String {
+    format!("[{}, {}, {}]", num(v[0]), num(v[1]), num(v[2]))
+}
+
+/// The scenario file of `boxes`.
+fn to_toml(cfg: &GenConfig, k: usize, name: &str, ring: &Annulus, boxes: &[GenBox]) -> String {
+    let mut t = String::new();
+    // Writing to a String cannot fail.
+    let _ = writeln!(
+        t,
+        "# Generated by `slp gen --count {} --boxes {} --seed {}`: scenario {k} (0-based) of that run.",
+        cfg.count, cfg.boxes, cfg.seed
+    );
+    let _ = writeln!(
+        t,
+        "# {} random boxes; footprints {CLEARANCE_M} m apart at start, at goal and goal-to-start, \
+         {TABLE_MARGIN_M} m inside the table;",
+        boxes.len()
+    );
+    let _ = writeln!(
+        t,
+        "# every pose inside the arm's reach ring [{:.3}, {:.3}] m (IK at push height) with {REACH_MARGIN_M} m",
+        ring.inner_m, ring.outer_m
+    );
+    let _ = writeln!(
+        t,
+        "# margin and pushable from all four edges by IK; goals at least {MIN_TRAVEL_M} m from starts."
+    );
+    let _ = writeln!(t, "name = \"{name}\"");
+    let mut r = stream(cfg.seed, k);
+    let _ = writeln!(t, "seed = {}", r.next_u64() >> 33);
+    let _ = writeln!(t);
+    let _ = writeln!(t, "[table]");
+    let _ = writeln!(
+        t,
+        "center = [{}, {}]",
+        num(TABLE_CENTER_M[0]),
+        num(TABLE_CENTER_M[1])
+    );
+    let _ = writeln!(
+        t,
+        "size = [{}, {}]",
+        num(TABLE_SIZE_M[0]),
+        num(TABLE_SIZE_M[1])
+    );
+    let _ = writeln!(t);
+    let _ = writeln!(t, "[camera]");
+    let _ = writeln!(t, "height = 1.2");
+    let _ = writeln!(t, "resolution = [640, 480]");
+    let _ = writeln!(t, "fov_deg = 60.0");
+    let _ = writeln!(t, "noise_std = 2.0");
+    let _ = writeln!(t);
+    let _ = writeln!(t, "[pusher]");
+    let _ = writeln!(t, "radius = {}", num(PUSHER_RADIUS_M));
+    for (i, b) in boxes.iter().enumerate() {
+        let _ = writeln!(t);
+        let _ = writeln!(t, "[[box]]                       # box {i}");
+        let _ = writeln!(t, "size = {}", triple(b.size_m));
+        let _ = writeln!(t, "mass = {}", num(b.mass_kg));
+        let _ = writeln!(t, "friction = {}", num(b.friction));
+        let pose = |p: &PlanarPose| triple([p.x_m, p.y_m, p.theta_rad]);
+        let _ = writeln!(t, "start = {}", pose(&b.start));
+        let _ = writeln!(t, "goal = {}", pose(&b.goal));
+    }
+    let _ = writeln!(t);
+    let _ = writeln!(t, "[goal_tolerance]");
+    let _ = writeln!(t, "position = 0.01");
+    let _ = writeln!(t, "angle = 0.087");
+    let _ = writeln!(t);
+    let _ = writeln!(t, "[limits]");
+    let _ = writeln!(t, "max_pushes = {}", 20 * boxes.len());
+    t
+}
+
+/// The file name (without directory and extension) of scenario `k` of `seed`.
+#[must_use]
+pub fn scenario_name(seed: u64, k: usize) -> String {
+    format!("gen-{seed}-{k}")
+}
+
+/// Generates the scenarios of `cfg`: `(name, TOML text)` for `k = 0..count`, each parsed and
+/// validated with [`Scenario::from_toml_str`].
+///
+/// # Errors
+/// [`GenError::BadCount`] or [`GenError::BadBoxes`] for a bad configuration,
+/// [`GenError::Model`] when the arm model cannot be built, [`GenError::NoRoom`] when a
+/// scenario's boxes cannot be placed within the bounded attempts.
+pub fn generate(cfg: &GenConfig) -> Result<Vec<(String, String)>, GenError> {
+    if cfg.count == 0 {
+        return Err(GenError::BadCount { count: cfg.count });
+    }
+    let BoxRange { min, max } = cfg.boxes;
+    if min == 0 || max > MAX_BOXES || min > max {
+        return Err(GenError::BadBoxes { min, max });
+    }
+    let model = RobotModel::lwa3()?.with_pusher_radius(PUSHER_RADIUS_M)?;
+    let reach = IkReach::new(&model, cfg.seed);
+    let ring = reach_ring(&reach, &RING_HEADINGS_RAD);
+    let arm = Arm { reach, ring };
+    let mut out = Vec::with_capacity(cfg.count);
+    for k in 0..cfg.count {
+        let name = scenario_name(cfg.seed, k);
+        let mut rng = stream(cfg.seed, k);
+        // The first draw is the file's `seed` (see `to_toml`); the boxes use the rest.
+        rng.next_u64();
+        let n = rng.int(min, max);
+        let text = (0..SCENARIO_ATTEMPTS).find_map(|_| {
+            let boxes = try_boxes(&mut rng, &arm, n)?;
+            let text = to_toml(cfg, k, &name, &ring, &boxes);
+            Scenario::from_toml_str(&text, &name).ok().map(|_| text)
+        });
+        match text {
+            Some(text) => out.push((name, text)),
+            None => {
+                return Err(GenError::NoRoom {
+                    name,
+                    boxes: n,
+                    attempts: SCENARIO_ATTEMPTS,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Writes the generated scenarios into `dir` (created if missing) as `<name>.toml`; the paths
+/// written.
+///
+/// # Errors
+/// [`GenError::Write`] when the directory or a file cannot be written.
+pub fn write_all(dir: &Path, scenarios: &[(String, String)]) -> Result<Vec<PathBuf>, GenError> {
+    std::fs::create_dir_all(dir).map_err(|source| GenError::Write {
+        path: dir.to_owned(),
+        source,
+    })?;
+    scenarios
+        .iter()
+        .map(|(name, text)| {
+            let path = dir.join(format!("{name}.toml"));
+            std::fs::write(&path, text).map_err(|source| GenError::Write {
+                path: path.clone(),
+                source,
+            })?;
+            Ok(path)
+        })
+        .collect()
+}
+
+/// `slp gen`: generates and writes the files, printing each path on stdout. Exit status 0, 2
+/// for bad flags (naming the flag), 3 when generation or writing fails.
+#[must_use]
+pub fn run(args: &GenArgs) -> ExitCode {
+    let cfg = GenConfig {
+        count: usize::try_from(args.count).unwrap_or(usize::MAX),
+        boxes: args.boxes,
+        seed: args.seed,
+    };
+    let scenarios = match generate(&cfg) {
+        Ok(s) => s,
+        Err(e @ (GenError::BadCount { .. } | GenError::BadBoxes { .. })) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_FAULT);
+        }
+    };
+    match write_all(&args.out, &scenarios) {
+        Ok(paths) => {
+            for p in paths {
+                println!("{}", p.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_FAULT)
+        }
+    }
+}
