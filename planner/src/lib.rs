@@ -62,6 +62,7 @@
 
 pub mod coulomb;
 pub mod error;
+pub mod executor;
 pub mod geometry;
 pub mod learner;
 pub mod model;
@@ -72,6 +73,10 @@ pub mod viscous;
 
 pub use coulomb::{CoulombPatch, Layout, SupportPoint};
 pub use error::PlannerError;
+pub use executor::{
+    BoxOutcome, ExecConfig, ExecReport, ExecutedPush, Progress, PushFeedback, StopReason, World,
+    WorldError, execute,
+};
 pub use geometry::Footprint;
 pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
 pub use model::{

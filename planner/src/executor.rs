@@ -1,0 +1,607 @@
+//! The execution loop of paper section IV-C as a state machine over a [`World`]: observe, plan,
+//! push the box farthest from its next planned pose (the push computed from its OBSERVED pose),
+//! observe, learn, replan when the world drifts from the plan.
+//!
+//! The loop, one push per iteration:
+//! 1. [`World::observe`] (the arm out of the camera's view). Every box within
+//!    [`Problem::tolerance`] of its goal: [`StopReason::Success`].
+//! 2. Without a current plan, plan from the observed configuration ([`crate::rrt::plan`]) with
+//!    each box's current learned model ([`PlanningModel::snapshot`] of a [`LearnedViscous`]).
+//! 3. The box farthest from its pose in the plan's next configuration is pushed toward that pose
+//!    by [`steer`] from its observed pose; [`World::push`] executes it.
+//! 4. Observe; that box's model learns from the push ([`learn_step`]).
+//! 5. Observed configuration within [`ExecConfig::replan_position_m`] and
+//!    [`ExecConfig::replan_angle_rad`] of the plan's next configuration: the plan advances;
+//!    else it is dropped and step 2 replans.
+//!
+//! A push the arm refuses ([`WorldError::Refused`]) is banned (its pusher path counts as
+//! unreachable from then on) and the loop replans, up to [`ExecConfig::max_refused`] times. The
+//! loop never panics on what a world returns: a missing box, a non-finite pose or a malformed
+//! observation is a [`StopReason`].
+
+use serde::{Deserialize, Serialize};
+use slp_hal::PlanarPose;
+
+use crate::learner::Observation;
+use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
+use crate::problem::{Plan, PlanStats, PlanStep, Problem, Reach, pose_error};
+use crate::rrt::{PlanningModel, RrtConfig, plan, steer};
+
+/// What the executor drives: the camera and the arm. The application implements it over its
+/// nodes and the simulator; tests implement it over a model.
+pub trait World {
+    /// Moves the arm out of the camera's view and observes: one entry per box id 0..N (`None`:
+    /// not seen).
+    ///
+    /// # Errors
+    /// A [`WorldError`]; [`WorldError::Refused`] counts as a fault here.
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError>;
+
+    /// Executes one push: approach above `step.pusher_path_m[0]` at a safe height, descend,
+    /// follow the path at push height over `step.push.duration_s`, retreat upwards.
+    ///
+    /// # Errors
+    /// A [`WorldError`]; [`WorldError::Refused`] when the arm cannot execute this push (the
+    /// executor then tries another).
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError>;
+}
+
+/// What the arm measured during a push.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PushFeedback {
+    /// Mean pusher force magnitude over the push, N (from joint efforts, `J^T F = tau`); `None`
+    /// without an estimate.
+    pub mean_force_n: Option<f64>,
+}
+
+/// Why a world call failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum WorldError {
+    /// The hardware (or simulator) failed: the run ends.
+    #[error("hardware fault: {0}")]
+    Fault(String),
+    /// The arm cannot execute this push (out of reach, IK failure): another push is tried.
+    #[error("the arm cannot execute the push: {0}")]
+    Refused(String),
+    /// Someone stopped the run.
+    #[error("stopped: {0}")]
+    Stopped(String),
+}
+
+/// Settings of the execution loop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExecConfig {
+    /// Pushes allowed.
+    pub max_pushes: u32,
+    /// Replan when a box is farther than this from its pose in the plan's next configuration,
+    /// m.
+    pub replan_position_m: f64,
+    /// Replan when a box's orientation is farther than this from the plan's (modulo its
+    /// symmetry), rad.
+    pub replan_angle_rad: f64,
+    /// The planner's settings (each replan uses `seed + replans`).
+    pub rrt: RrtConfig,
+    /// The estimator each box's model learns with.
+    pub estimator: EstimatorKind,
+    /// Mass guessed for every box, kg (sets the initial `alpha1`).
+    pub mass_guess_kg: f64,
+    /// Refused pushes tolerated before giving up.
+    pub max_refused: u32,
+}
+
+impl Default for ExecConfig {
+    fn default() -> Self {
+        Self {
+            max_pushes: 60,
+            replan_position_m: 0.01,
+            replan_angle_rad: 0.1,
+            rrt: RrtConfig::default(),
+            estimator: EstimatorKind::Rls,
+            mass_guess_kg: 0.4,
+            max_refused: 5,
+        }
+    }
+}
+
+/// Why the run ended.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum StopReason {
+    /// Every box within the tolerance of its goal.
+    Success,
+    /// [`ExecConfig::max_pushes`] spent.
+    PushBudget,
+    /// The planner found no plan, or no push made progress.
+    NoPlan {
+        /// Why.
+        message: String,
+    },
+    /// A box was not seen.
+    LostBox {
+        /// Which.
+        id: usize,
+    },
+    /// A hardware fault, or an observation the executor cannot use (wrong length, not finite).
+    Fault {
+        /// What.
+        message: String,
+    },
+    /// The world stopped the run.
+    Stopped {
+        /// Why.
+        message: String,
+    },
+}
+
+/// What became of one box.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BoxOutcome {
+    /// Box id.
+    pub id: usize,
+    /// Its last observed pose.
+    pub final_pose: PlanarPose,
+    /// Distance from its goal, m.
+    pub final_error_m: f64,
+    /// Orientation error modulo its symmetry, rad.
+    pub final_error_rad: f64,
+    /// Pushes it received.
+    pub pushes: u32,
+    /// Learned `alpha1` (`None` without force feedback).
+    pub alpha1: Option<f64>,
+    /// Learned `alpha2`.
+    pub alpha2: Option<f64>,
+    /// Learned `c`, m.
+    pub c_m: f64,
+    /// Its standard deviation, m.
+    pub c_std_m: Option<f64>,
+    /// Position error of the prediction of its last push, m (`None`: never pushed).
+    pub prediction_error_m: Option<f64>,
+    /// One record per push it learned from.
+    pub learning: Vec<PushRecord>,
+}
+
+/// One executed push.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ExecutedPush {
+    /// Push number, from 1.
+    pub index: u32,
+    /// Which box.
+    pub box_id: usize,
+    /// The push as executed (computed from the OBSERVED pose).
+    pub step: PlanStep,
+    /// The observed configuration before it.
+    pub before: Vec<PlanarPose>,
+    /// The observed configuration after it.
+    pub after: Vec<PlanarPose>,
+    /// The pushed box's predicted pose after it.
+    pub predicted: PlanarPose,
+    /// Whether the observation after it was too far from the plan, so the plan was dropped.
+    pub replanned: bool,
+}
+
+/// The record of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ExecReport {
+    /// `reason == Success`.
+    pub success: bool,
+    /// Why it ended.
+    pub reason: StopReason,
+    /// Pushes executed.
+    pub pushes: u32,
+    /// Plans dropped and recomputed (drift, a refused push, a plan used up short of the goal).
+    pub replans: u32,
+    /// The first observation (empty if there was none).
+    pub first_observation: Vec<PlanarPose>,
+    /// The last usable observation.
+    pub final_observation: Vec<PlanarPose>,
+    /// Every plan computed, in order.
+    pub plans: Vec<Plan>,
+    /// Every push executed.
+    pub history: Vec<ExecutedPush>,
+    /// Per box.
+    pub boxes: Vec<BoxOutcome>,
+}
+
+/// Progress after each push or replan, for a UI or a log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Progress {
+    /// Pushes so far.
+    pub pushes: u32,
+    /// The budget.
+    pub max_pushes: u32,
+    /// Replans so far.
+    pub replans: u32,
+    /// Per box: distance from the goal, m, and orientation error, rad.
+    pub errors: Vec<(f64, f64)>,
+    /// Per box: the learned `c`, m.
+    pub c_m: Vec<f64>,
+    /// What just happened.
+    pub message: String,
+}
+
+/// A reach that also refuses the pushes the arm has refused (same start and end within 5 mm).
+struct Banned<'a, R: Reach + ?Sized> {
+    inner: &'a R,
+    paths: Vec<([f64; 2], [f64; 2])>,
+}
+
+impl<R: Reach + ?Sized> Reach for Banned<'_, R> {
+    fn reachable(&self, path_m: &[[f64; 2]]) -> bool {
+        let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.005;
+        let (Some(first), Some(last)) = (path_m.first(), path_m.last()) else {
+            return false;
+        };
+        self.inner.reachable(path_m)
+            && !self
+                .paths
+                .iter()
+                .any(|(a, b)| near(*a, *first) && near(*b, *last))
+    }
+}
+
+/// Observes and checks the answer.
+fn observe_checked<W: World + ?Sized>(
+    world: &mut W,
+    n: usize,
+) -> Result<Vec<PlanarPose>, StopReason> {
+    let seen = world.observe().map_err(world_stop)?;
+    if seen.len() != n {
+        return Err(StopReason::Fault {
+            message: format!("the observation has {} entries for {n} boxes", seen.len()),
+        });
+    }
+    let mut out = Vec::with_capacity(n);
+    for (id, p) in seen.into_iter().enumerate() {
+        let Some(p) = p else {
+            return Err(StopReason::LostBox { id });
+        };
+        if !p.is_finite() {
+            return Err(StopReason::Fault {
+                message: format!(
+                    "bad observation: box {id} at ({}, {}, {}) is not finite",
+                    p.x_m, p.y_m, p.theta_rad
+                ),
+            });
+        }
+        out.push(p);
+    }
+    Ok(out)
+}
+
+fn world_stop(e: WorldError) -> StopReason {
+    match e {
+        WorldError::Fault(m) | WorldError::Refused(m) => StopReason::Fault { message: m },
+        WorldError::Stopped(m) => StopReason::Stopped { message: m },
+    }
+}
+
+/// The executor's state between iterations.
+struct Run {
+    n: usize,
+    models: Vec<LearnedViscous>,
+    records: Vec<Vec<PushRecord>>,
+    box_pushes: Vec<u32>,
+    pushes: u32,
+    replans: u32,
+    first: Vec<PlanarPose>,
+    obs: Vec<PlanarPose>,
+    plans: Vec<Plan>,
+    history: Vec<ExecutedPush>,
+}
+
+impl Run {
+    fn errors(&self, task: &Problem) -> Vec<(f64, f64)> {
+        self.obs
+            .iter()
+            .zip(&task.goal)
+            .zip(&task.sizes)
+            .map(|((p, g), s)| pose_error(p, g, *s))
+            .collect()
+    }
+
+    fn progress(&self, task: &Problem, cfg: &ExecConfig, message: String) -> Progress {
+        Progress {
+            pushes: self.pushes,
+            max_pushes: cfg.max_pushes,
+            replans: self.replans,
+            errors: self.errors(task),
+            c_m: self.models.iter().map(|m| m.estimate().c_m).collect(),
+            message,
+        }
+    }
+
+    fn report(self, task: &Problem, reason: StopReason) -> ExecReport {
+        let errors = if self.obs.len() == self.n {
+            self.errors(task)
+        } else {
+            Vec::new()
+        };
+        let boxes = (0..self.n)
+            .zip(self.models.iter().zip(self.records))
+            .map(|(id, (m, learning))| {
+                let est = m.estimate();
+                let (final_pose, (e, a)) = match (self.obs.get(id), errors.get(id)) {
+                    (Some(p), Some(err)) => (*p, *err),
+                    _ => (
+                        PlanarPose::new(f64::NAN, f64::NAN, f64::NAN),
+                        (f64::NAN, f64::NAN),
+                    ),
+                };
+                BoxOutcome {
+                    id,
+                    final_pose,
+                    final_error_m: e,
+                    final_error_rad: a,
+                    pushes: self.box_pushes.get(id).copied().unwrap_or(0),
+                    alpha1: est.alpha1,
+                    alpha2: est.alpha2,
+                    c_m: est.c_m,
+                    c_std_m: est.c_std_m,
+                    prediction_error_m: learning.last().map(|r| r.prediction_error_m),
+                    learning,
+                }
+            })
+            .collect();
+        ExecReport {
+            success: reason == StopReason::Success,
+            reason,
+            pushes: self.pushes,
+            replans: self.replans,
+            first_observation: self.first,
+            final_observation: self.obs,
+            plans: self.plans,
+            history: self.history,
+            boxes,
+        }
+    }
+}
+
+/// Whether every box of `a` is within the thresholds of `b`.
+fn close(task: &Problem, cfg: &ExecConfig, a: &[PlanarPose], b: &[PlanarPose]) -> bool {
+    a.iter().zip(b).zip(&task.sizes).all(|((p, q), s)| {
+        let (e, r) = pose_error(p, q, *s);
+        e <= cfg.replan_position_m && r <= cfg.replan_angle_rad
+    })
+}
+
+/// Runs the execution loop (paper IV-C) on `world` until every box of `task` is within its
+/// tolerance or a [`StopReason`] ends it; `progress` is called after every push and replan.
+/// `task.start` is ignored: the first observation replaces it.
+///
+/// Each iteration is one push, so at most [`ExecConfig::max_pushes`] pushes; replanning without
+/// a push in between is bounded too (three in a row end the run with
+/// [`StopReason::NoPlan`]).
+pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
+    world: &mut W,
+    task: &Problem,
+    reach: &R,
+    cfg: &ExecConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> ExecReport {
+    let n = task.sizes.len();
+    let mut models = Vec::with_capacity(n);
+    let mut model_error = None;
+    for (i, s) in task.sizes.iter().enumerate() {
+        match LearnedViscous::for_box(cfg.estimator, s.length_m, s.width_m, cfg.mass_guess_kg) {
+            Ok(m) => models.push(m),
+            Err(e) => {
+                model_error.get_or_insert(format!("box {i}: {e}"));
+            }
+        }
+    }
+    let mut run = Run {
+        n,
+        models,
+        records: vec![Vec::new(); n],
+        box_pushes: vec![0; n],
+        pushes: 0,
+        replans: 0,
+        first: Vec::new(),
+        obs: Vec::new(),
+        plans: Vec::new(),
+        history: Vec::new(),
+    };
+    if let Some(message) = model_error {
+        return run.report(task, StopReason::NoPlan { message });
+    }
+    if task.goal.len() != n {
+        let message = format!("the task has {n} boxes but {} goals", task.goal.len());
+        return run.report(task, StopReason::NoPlan { message });
+    }
+    match observe_checked(world, n) {
+        Ok(o) => {
+            run.first.clone_from(&o);
+            run.obs = o;
+        }
+        Err(reason) => return run.report(task, reason),
+    }
+    let mut banned = Banned {
+        inner: reach,
+        paths: Vec::new(),
+    };
+    let mut refused = 0u32;
+    let mut idle_replans = 0u32;
+    // The current plan, the index of its next step, and whether no push happened since it was
+    // made.
+    let mut current: Option<(Plan, usize, bool)> = None;
+    let reason = loop {
+        if run
+            .obs
+            .iter()
+            .zip(&task.goal)
+            .zip(&task.sizes)
+            .all(|((p, g), s)| task.tolerance.reached(p, g, *s))
+        {
+            break StopReason::Success;
+        }
+        if run.pushes >= cfg.max_pushes {
+            break StopReason::PushBudget;
+        }
+        if idle_replans >= 3 {
+            break StopReason::NoPlan {
+                message: format!(
+                    "{idle_replans} replans in a row without a push that makes progress"
+                ),
+            };
+        }
+        let problem = Problem {
+            start: run.obs.clone(),
+            ..task.clone()
+        };
+        let rrt = RrtConfig {
+            seed: cfg.rrt.seed.wrapping_add(u64::from(run.replans)),
+            ..cfg.rrt
+        };
+        let frozen: Result<Vec<PlanningModel>, _> = run
+            .models
+            .iter()
+            .zip(&task.sizes)
+            .map(|(m, s)| PlanningModel::snapshot(m, *s, &rrt))
+            .collect();
+        let frozen = match frozen {
+            Ok(f) => f,
+            Err(e) => {
+                break StopReason::NoPlan {
+                    message: format!("a learned model is unusable: {e}"),
+                };
+            }
+        };
+        let (p, k, fresh) = match current.take() {
+            Some(c) => c,
+            None => match plan(&problem, &frozen, &banned, &rrt) {
+                Ok(p) => {
+                    run.plans.push(p.clone());
+                    let msg = format!("planned {} pushes", p.steps.len());
+                    progress(&run.progress(task, cfg, msg));
+                    (p, 0, true)
+                }
+                Err(e) => {
+                    break StopReason::NoPlan {
+                        message: e.to_string(),
+                    };
+                }
+            },
+        };
+        let Some(next) = p.steps.get(k) else {
+            // Used up short of the task's tolerance: plan again from here.
+            run.replans += 1;
+            idle_replans += 1;
+            continue;
+        };
+        let target = &next.config;
+        // The box farthest from its pose in the next planned configuration (metric of the
+        // planner).
+        let w = rrt.angle_weight_m_per_rad;
+        let dist = |i: usize| {
+            let (e, a) = pose_error(&run.obs[i], &target[i], task.sizes[i]);
+            e.hypot(w * a)
+        };
+        let b = (0..n)
+            .max_by(|&i, &j| dist(i).total_cmp(&dist(j)))
+            .unwrap_or(next.box_id);
+        let mut stats = PlanStats::default();
+        let step = steer(
+            &problem, &frozen, &banned, &run.obs, b, &target[b], &rrt, &mut stats,
+        )
+        .or_else(|| (fresh && b == next.box_id && p.start == run.obs).then(|| next.clone()));
+        let Some(step) = step else {
+            if dist(b) < 1e-3 {
+                // Already there: the plan's step is done.
+                current = Some((p, k + 1, fresh));
+            } else {
+                run.replans += 1;
+                idle_replans += 1;
+                let msg = format!("no push brings box {b} closer to its planned pose: replan");
+                progress(&run.progress(task, cfg, msg));
+            }
+            continue;
+        };
+        let feedback = match world.push(&step) {
+            Ok(f) => f,
+            Err(WorldError::Refused(m)) => {
+                refused += 1;
+                if refused > cfg.max_refused {
+                    break StopReason::NoPlan {
+                        message: format!("the arm refused {refused} pushes; the last: {m}"),
+                    };
+                }
+                if let (Some(a), Some(z)) = (step.pusher_path_m.first(), step.pusher_path_m.last())
+                {
+                    banned.paths.push((*a, *z));
+                }
+                run.replans += 1;
+                let msg = format!("the arm refused a push of box {b} ({m}): replan");
+                progress(&run.progress(task, cfg, msg));
+                continue;
+            }
+            Err(e) => break world_stop(e),
+        };
+        run.pushes += 1;
+        run.box_pushes[b] += 1;
+        idle_replans = 0;
+        let before = run.obs.clone();
+        let after = match observe_checked(world, n) {
+            Ok(o) => o,
+            Err(reason) => break reason,
+        };
+        let force = feedback.mean_force_n.filter(|f| f.is_finite() && *f > 0.0);
+        let learned = learn_step(
+            &mut run.models[b],
+            &step.push,
+            &Observation {
+                pose: after[b],
+                mean_force_n: force,
+            },
+        )
+        .or_else(|_| {
+            learn_step(
+                &mut run.models[b],
+                &step.push,
+                &Observation {
+                    pose: after[b],
+                    mean_force_n: None,
+                },
+            )
+        });
+        if let Ok(rep) = &learned {
+            let record = PushRecord::new(run.records[b].len() + 1, rep, &run.models[b].estimate());
+            run.records[b].push(record);
+        }
+        let on_plan = close(task, cfg, &after, target);
+        current = on_plan.then_some((p, k + 1, false));
+        if !on_plan {
+            run.replans += 1;
+        }
+        let predicted = step.config[b];
+        let (e, a) = pose_error(&after[b], &predicted, task.sizes[b]);
+        run.history.push(ExecutedPush {
+            index: run.pushes,
+            box_id: b,
+            step,
+            before,
+            after: after.clone(),
+            predicted,
+            replanned: !on_plan,
+        });
+        run.obs = after;
+        let msg = format!(
+            "push {} of box {b}: {:.1} mm, {:.1} deg from its prediction{}{}",
+            run.pushes,
+            e * 1e3,
+            a.to_degrees(),
+            if learned.is_err() {
+                ", not learned"
+            } else {
+                ""
+            },
+            if on_plan {
+                ""
+            } else {
+                "; off the plan: replan"
+            }
+        );
+        progress(&run.progress(task, cfg, msg));
+    };
+    run.report(task, reason)
+}

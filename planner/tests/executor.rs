@@ -1,0 +1,450 @@
+//! The executor against two kinds of worlds written here: a scripted one (pre-written or
+//! as-planned observations, faults, refusals, vanishing boxes) and one whose physics is the
+//! Coulomb reference with camera noise, where the run must reach the goals and learn `c`.
+
+use std::collections::VecDeque;
+
+use slp_hal::PlanarPose;
+use slp_planner::{
+    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Layout, MotionModel, PlanStep, Problem,
+    PushFeedback, PusherMotion, SplitMix64, StopReason, Table, Tolerance, World, WorldError,
+    execute,
+};
+
+const REACH: Annulus = Annulus {
+    inner_m: 0.2,
+    outer_m: 0.78,
+};
+
+/// The scenario `three-boxes` (assets/scenarios/three-boxes.toml).
+fn three_boxes() -> Problem {
+    Problem {
+        sizes: vec![
+            BoxSize::new(0.10, 0.06),
+            BoxSize::new(0.08, 0.08),
+            BoxSize::new(0.12, 0.05),
+        ],
+        start: vec![
+            PlanarPose::new(0.38, -0.15, 0.30),
+            PlanarPose::new(0.55, -0.02, 0.0),
+            PlanarPose::new(0.48, 0.22, 0.60),
+        ],
+        goal: vec![
+            PlanarPose::new(0.50, 0.10, -0.40),
+            PlanarPose::new(0.40, 0.24, 0.0),
+            PlanarPose::new(0.40, -0.16, 1.00),
+        ],
+        table: Table {
+            center_m: [0.45, 0.0],
+            size_m: [0.5, 0.7],
+        },
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    }
+}
+
+/// What the scripted world's next observation is.
+#[derive(Debug, Clone)]
+enum Obs {
+    /// The configuration the last push's step predicted.
+    AsPlanned,
+    /// As planned, with box `id` shifted.
+    Shifted { id: usize, dx: f64, dy: f64 },
+    /// Exactly this.
+    Fixed(Vec<Option<PlanarPose>>),
+}
+
+/// What the scripted world's next push does.
+#[derive(Debug, Clone)]
+enum Act {
+    Ok,
+    Refuse,
+    Fault,
+    Stop,
+}
+
+struct Scripted {
+    first: Option<Vec<Option<PlanarPose>>>,
+    obs: VecDeque<Obs>,
+    acts: VecDeque<Act>,
+    last: Vec<PlanarPose>,
+    pushes: usize,
+    refused: usize,
+}
+
+impl Scripted {
+    fn new(start: &[PlanarPose], obs: Vec<Obs>, acts: Vec<Act>) -> Self {
+        Self {
+            first: Some(start.iter().copied().map(Some).collect()),
+            obs: obs.into(),
+            acts: acts.into(),
+            last: start.to_vec(),
+            pushes: 0,
+            refused: 0,
+        }
+    }
+}
+
+impl World for Scripted {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        if let Some(f) = self.first.take() {
+            return Ok(f);
+        }
+        Ok(match self.obs.pop_front().unwrap_or(Obs::AsPlanned) {
+            Obs::AsPlanned => self.last.iter().copied().map(Some).collect(),
+            Obs::Shifted { id, dx, dy } => {
+                self.last[id].x_m += dx;
+                self.last[id].y_m += dy;
+                self.last.iter().copied().map(Some).collect()
+            }
+            Obs::Fixed(v) => v,
+        })
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        match self.acts.pop_front().unwrap_or(Act::Ok) {
+            Act::Ok => {
+                self.pushes += 1;
+                self.last.clone_from(&step.config);
+                Ok(PushFeedback::default())
+            }
+            Act::Refuse => {
+                self.refused += 1;
+                Err(WorldError::Refused("joint limit".into()))
+            }
+            Act::Fault => Err(WorldError::Fault("CAN bus off".into())),
+            Act::Stop => Err(WorldError::Stopped("operator".into())),
+        }
+    }
+}
+
+fn run(world: &mut dyn World, cfg: &ExecConfig) -> slp_planner::ExecReport {
+    let task = three_boxes();
+    let mut calls = 0;
+    let report = execute(world, &task, &REACH, cfg, &mut |_p| calls += 1);
+    assert!(calls > 0 || report.pushes == 0);
+    report
+}
+
+#[test]
+fn as_planned_world_succeeds_without_replanning() {
+    let task = three_boxes();
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(r.reason, StopReason::Success, "{r:?}");
+    assert!(r.success);
+    assert_eq!(r.replans, 0);
+    assert_eq!(r.plans.len(), 1);
+    assert!(r.pushes as usize <= r.plans[0].steps.len());
+    assert_eq!(r.pushes as usize, w.pushes);
+    assert_eq!(r.history.len(), w.pushes);
+    for b in &r.boxes {
+        assert!(b.final_error_m <= task.tolerance.position_m);
+        assert!(b.final_error_rad <= task.tolerance.angle_rad);
+        assert_eq!(b.learning.len() as u32, b.pushes);
+    }
+    // Each push was computed from the pose observed before it.
+    for h in &r.history {
+        assert_eq!(h.step.push.start, h.before[h.box_id]);
+        assert!(!h.replanned);
+    }
+}
+
+#[test]
+fn drift_beyond_the_threshold_replans_once() {
+    let task = three_boxes();
+    // After the second push, box 1 is 3 cm away from where the plan put it.
+    let obs = vec![
+        Obs::AsPlanned,
+        Obs::Shifted {
+            id: 1,
+            dx: 0.0,
+            dy: 0.03,
+        },
+    ];
+    let mut w = Scripted::new(&task.start, obs, vec![]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(r.reason, StopReason::Success, "{:?}", r.reason);
+    assert_eq!(r.replans, 1);
+    assert_eq!(r.plans.len(), 2);
+    assert!(!r.history[0].replanned && r.history[1].replanned);
+    // The second plan starts at the drifted observation.
+    assert_eq!(r.plans[1].start, r.history[1].after);
+    // A drift within the threshold does not replan.
+    let obs = vec![Obs::Shifted {
+        id: 0,
+        dx: 0.004,
+        dy: 0.0,
+    }];
+    let mut w = Scripted::new(&task.start, obs, vec![]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert!(r.success, "{:?}", r.reason);
+    assert_eq!(r.replans, 0);
+}
+
+#[test]
+fn a_vanished_box_stops_the_run() {
+    let task = three_boxes();
+    let mut lost: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();
+    lost[2] = None;
+    let mut w = Scripted::new(
+        &task.start,
+        vec![Obs::AsPlanned, Obs::AsPlanned, Obs::Fixed(lost.clone())],
+        vec![],
+    );
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(r.reason, StopReason::LostBox { id: 2 });
+    assert_eq!(r.pushes, 3);
+    assert!(!r.success);
+    // Not seen at the first observation either.
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    w.first = Some(lost);
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(r.reason, StopReason::LostBox { id: 2 });
+    assert!(r.first_observation.is_empty() && r.pushes == 0);
+}
+
+#[test]
+fn faults_and_stops_end_the_run() {
+    let task = three_boxes();
+    let mut w = Scripted::new(&task.start, vec![], vec![Act::Ok, Act::Fault]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(
+        r.reason,
+        StopReason::Fault {
+            message: "CAN bus off".into()
+        }
+    );
+    assert_eq!(r.pushes, 1);
+    let mut w = Scripted::new(&task.start, vec![], vec![Act::Stop]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert!(matches!(r.reason, StopReason::Stopped { .. }));
+    assert_eq!(r.pushes, 0);
+}
+
+#[test]
+fn refused_pushes_are_replanned_then_given_up() {
+    let task = three_boxes();
+    let mut w = Scripted::new(&task.start, vec![], vec![Act::Refuse, Act::Ok, Act::Refuse]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert!(r.success, "{:?}", r.reason);
+    assert_eq!(w.refused, 2);
+    assert!(r.replans >= 2);
+    // The refused primitive is not tried again right away.
+    assert_ne!(
+        r.plans[0].steps[0].pusher_path_m[0],
+        r.plans[1].steps[0].pusher_path_m[0]
+    );
+    let cfg = ExecConfig {
+        max_refused: 3,
+        ..ExecConfig::default()
+    };
+    let mut w = Scripted::new(&task.start, vec![], vec![Act::Refuse; 10]);
+    let r = run(&mut w, &cfg);
+    assert!(
+        matches!(r.reason, StopReason::NoPlan { .. }),
+        "{:?}",
+        r.reason
+    );
+    assert_eq!(w.refused, 4);
+    assert_eq!(r.pushes, 0);
+}
+
+#[test]
+fn bad_observations_are_stop_reasons_not_panics() {
+    let task = three_boxes();
+    let mut nan: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();
+    nan[1] = Some(PlanarPose::new(f64::NAN, 0.0, 0.0));
+    let mut short = nan.clone();
+    short.pop();
+    let mut far = task.start.clone();
+    far[0].x_m = 1e300;
+    let far: Vec<_> = far.into_iter().map(Some).collect();
+    let mut overlapping: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();
+    overlapping[1] = overlapping[0];
+    for (first, want) in [
+        (nan, "fault"),
+        (short, "fault"),
+        (far, "no_plan"),
+        (overlapping, "no_plan"),
+    ] {
+        let mut w = Scripted::new(&task.start, vec![], vec![]);
+        w.first = Some(first);
+        let r = run(&mut w, &ExecConfig::default());
+        let tag = serde_json::to_value(&r.reason).expect("json")["reason"].clone();
+        assert_eq!(tag, want, "{:?}", r.reason);
+        assert_eq!(r.pushes, 0);
+    }
+    // A NaN after a push, and a bogus force.
+    let mut nan: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();
+    nan[0] = Some(PlanarPose::new(0.4, f64::INFINITY, 0.0));
+    let mut w = Scripted::new(&task.start, vec![Obs::Fixed(nan)], vec![]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert!(matches!(r.reason, StopReason::Fault { .. }));
+    assert_eq!(r.pushes, 1);
+}
+
+#[test]
+fn the_push_budget_is_respected() {
+    let task = three_boxes();
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let cfg = ExecConfig {
+        max_pushes: 3,
+        ..ExecConfig::default()
+    };
+    let r = run(&mut w, &cfg);
+    assert_eq!(r.reason, StopReason::PushBudget);
+    assert_eq!(r.pushes, 3);
+    assert_eq!(w.pushes, 3);
+}
+
+/// A normal deviate (Box-Muller).
+fn gauss(rng: &mut SplitMix64) -> f64 {
+    let u1 = rng.next_f64().max(1e-300);
+    let u2 = rng.next_f64();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// The Coulomb reference as the world: each box has its own friction, the simulator's 4 x 4
+/// support points; a push is the planned primitive from the TRUE pose, at the offset where the
+/// pusher actually lands (its planned start point in the true box's frame); the camera adds 1
+/// mm and 0.5 degree of noise; the force estimate is 5 % off.
+struct CoulombWorld {
+    truth: Vec<PlanarPose>,
+    sizes: Vec<BoxSize>,
+    physics: Vec<CoulombModel>,
+    rng: SplitMix64,
+    force_feedback: bool,
+}
+
+impl World for CoulombWorld {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        let rng = &mut self.rng;
+        Ok(self
+            .truth
+            .iter()
+            .map(|p| {
+                Some(PlanarPose::new(
+                    p.x_m + 1e-3 * gauss(rng),
+                    p.y_m + 1e-3 * gauss(rng),
+                    p.theta_rad + 0.5_f64.to_radians() * gauss(rng),
+                ))
+            })
+            .collect())
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        let b = step.box_id;
+        let size = self.sizes[b];
+        let truth = self.truth[b];
+        let start = *step
+            .pusher_path_m
+            .first()
+            .ok_or_else(|| WorldError::Refused("empty path".into()))?;
+        let q = truth.inverse_transform_point(start);
+        let edge: Edge = step.push.edge;
+        let t = edge.tangent();
+        let (_, half) = edge.half_extents(size);
+        let u = (q[0] * t[0] + q[1] * t[1]).clamp(-0.95 * half, 0.95 * half);
+        let PusherMotion::BodyNormal { .. } = step.push.motion else {
+            return Err(WorldError::Refused("not a normal push".into()));
+        };
+        let push = slp_planner::Push {
+            start: truth,
+            offset_m: u,
+            ..step.push
+        };
+        let out = self.physics[b]
+            .predict(&push)
+            .map_err(|e| WorldError::Fault(e.to_string()))?
+            .outcome;
+        self.truth[b] = out.pose;
+        let f = out.mean_force_n * (1.0 + 0.05 * gauss(&mut self.rng));
+        Ok(PushFeedback {
+            mean_force_n: self.force_feedback.then_some(f),
+        })
+    }
+}
+
+fn coulomb_world(seed: u64, force_feedback: bool) -> CoulombWorld {
+    let task = three_boxes();
+    let mut rng = SplitMix64::new(seed);
+    let masses = [0.4, 0.3, 0.5];
+    let physics = masses
+        .iter()
+        .map(|&mass_kg| CoulombModel {
+            mu: 0.2 + 0.6 * rng.next_f64(),
+            mass_kg,
+            layout: Layout::Grid(4),
+        })
+        .collect();
+    CoulombWorld {
+        truth: task.start.clone(),
+        sizes: task.sizes.clone(),
+        physics,
+        rng,
+        force_feedback,
+    }
+}
+
+#[test]
+fn coulomb_world_reaches_the_goals_and_learns_c() {
+    let task = three_boxes();
+    let seeds = 12u64;
+    let mut ok = 0;
+    let mut c_errors = Vec::new();
+    for seed in 0..seeds {
+        let mut w = coulomb_world(seed, seed % 2 == 0);
+        let cfg = ExecConfig {
+            rrt: slp_planner::RrtConfig {
+                seed,
+                ..Default::default()
+            },
+            ..ExecConfig::default()
+        };
+        let r = execute(&mut w, &task, &REACH, &cfg, &mut |_| {});
+        let worst = r
+            .boxes
+            .iter()
+            .map(|b| (b.final_error_m * 1e3, b.final_error_rad.to_degrees()))
+            .fold((0.0_f64, 0.0_f64), |a, e| (a.0.max(e.0), a.1.max(e.1)));
+        eprintln!(
+            "seed {seed}: {:?}, {} pushes, {} replans, worst error {:.1} mm {:.1} deg",
+            r.reason, r.pushes, r.replans, worst.0, worst.1
+        );
+        if r.success {
+            ok += 1;
+            // The truth agrees: every box within the tolerance (the camera noise aside).
+            for (i, p) in w.truth.iter().enumerate() {
+                let (e, a) = slp_planner::pose_error(p, &task.goal[i], task.sizes[i]);
+                assert!(
+                    e < task.tolerance.position_m + 0.004 && a < task.tolerance.angle_rad + 0.03
+                );
+            }
+        }
+        for (b, phys) in r.boxes.iter().zip(&w.physics) {
+            if b.learning.len() >= 3 {
+                let size = task.sizes[b.id];
+                let c_eq = phys
+                    .patch(size.length_m, size.width_m)
+                    .expect("patch")
+                    .equivalent_c_m();
+                c_errors.push((b.c_m - c_eq).abs() / c_eq);
+            }
+        }
+    }
+    c_errors.sort_by(f64::total_cmp);
+    let worst_c = c_errors.last().copied().unwrap_or(0.0);
+    eprintln!(
+        "{ok} of {seeds} reached the goals; c within {:.1} % (median {:.1} %) of the Coulomb-equivalent over {} boxes",
+        worst_c * 100.0,
+        c_errors.get(c_errors.len() / 2).copied().unwrap_or(0.0) * 100.0,
+        c_errors.len()
+    );
+    assert!(ok * 100 >= 75 * seeds, "{ok} of {seeds}");
+    assert!(!c_errors.is_empty());
+    assert!(worst_c < 0.15, "c off by {:.1} %", worst_c * 100.0);
+}
