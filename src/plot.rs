@@ -175,16 +175,29 @@ impl Canvas {
         }
     }
 
-    /// A filled disc of diameter `width_px` at `p` (one pixel for widths up to 1).
+    /// A brush of `width_px` at `p`: one pixel for widths up to 1, a square of `round(width)`
+    /// pixels up to 3 (even lines keep an even thickness whatever their sub-pixel position),
+    /// a disc of that diameter beyond.
     fn stamp(&mut self, p: [f64; 2], width_px: f64, c: [u8; 3]) {
         if !(p[0].is_finite() && p[1].is_finite()) {
             return;
         }
-        let (cx, cy) = (p[0].round() as i64, p[1].round() as i64);
         if width_px <= 1.0 {
-            self.put(cx, cy, c);
+            self.put(p[0].round() as i64, p[1].round() as i64, c);
             return;
         }
+        if width_px <= 3.0 {
+            let n = width_px.round() as i64;
+            let x0 = (p[0] - 0.5 * n as f64 + 0.5).floor() as i64;
+            let y0 = (p[1] - 0.5 * n as f64 + 0.5).floor() as i64;
+            for y in y0..y0 + n {
+                for x in x0..x0 + n {
+                    self.put(x, y, c);
+                }
+            }
+            return;
+        }
+        let (cx, cy) = (p[0].round() as i64, p[1].round() as i64);
         let r = 0.5 * width_px;
         let ri = r.ceil() as i64;
         for dy in -ri..=ri {
@@ -567,7 +580,7 @@ impl Axes {
         let h = text_width(y_label, scale);
         c.text_up(
             y_label,
-            [a.x0 - 26 - max_label_w, (a.y0 + a.y1) / 2 - h / 2],
+            [a.x0 - 34 - max_label_w, (a.y0 + a.y1) / 2 - h / 2],
             scale,
             INK,
         );
@@ -598,7 +611,7 @@ pub fn legend(c: &mut Canvas, at: [i64; 2], entries: &[LegendEntry]) -> PxRect {
     let r = PxRect {
         x0: at[0],
         y0: at[1],
-        x1: at[0] + 12 + sample_w + 10 + text_w + 12,
+        x1: at[0] + 12 + sample_w + 14 + text_w + 12,
         y1: at[1] + 8 + row_h * entries.len() as i64 + 4,
     };
     c.fill_rect(r, WHITE);
@@ -620,7 +633,7 @@ pub fn legend(c: &mut Canvas, at: [i64; 2], entries: &[LegendEntry]) -> PxRect {
         }
         c.text(
             &e.label,
-            [r.x0 + 12 + sample_w + 10, y as i64 - 7],
+            [r.x0 + 12 + sample_w + 14, y as i64 - 7],
             scale,
             INK,
         );

@@ -260,6 +260,15 @@ pub fn render_paths(input: &PathsInput) -> Result<RgbImage, ReportError> {
     c.fill_polygon(&ring, INK, 0.25);
     c.polygon(&ring, &Stroke::solid(INK, 2.0));
     c.cross(base, 8.0, &Stroke::solid(INK, 2.0));
+    c.text(
+        "ARM BASE",
+        [
+            base[0].round() as i64 - text_width("ARM BASE", 2) / 2,
+            (base[1] + base_r).round() as i64 + 6,
+        ],
+        2,
+        INK,
+    );
 
     for b in &input.boxes {
         let col = box_colour(b.id);
@@ -295,7 +304,7 @@ pub fn render_paths(input: &PathsInput) -> Result<RgbImage, ReportError> {
         // Observed: outlines every few pushes and at the end, the centre path with a dot per
         // push.
         let n = b.observed.len();
-        let every = n.div_ceil(6).max(1);
+        let every = n.div_ceil(4).max(1);
         for (k, p) in b.observed.iter().enumerate() {
             if k + 1 == n {
                 c.polygon(&footprint_px(&ax, p, b.size_m), &Stroke::solid(col, 2.0));
@@ -575,7 +584,7 @@ pub fn render_learning(input: &LearningInput) -> Result<RgbImage, ReportError> {
                 x1,
                 y1: 320,
             },
-            title: "C ESTIMATE (MM), BAND +-1 STD",
+            title: "C ESTIMATE (MM), BAND \u{b1}1 STD",
             y_label: "C (MM)",
             value: |p| p.c_m * 1e3,
             band: Some(|p| p.c_std_m.map(|s| s * 1e3)),
@@ -618,7 +627,11 @@ pub fn render_learning(input: &LearningInput) -> Result<RgbImage, ReportError> {
         .map(|b| LegendEntry {
             stroke: Stroke::solid(box_colour(b.id), 2.0),
             dot: true,
-            label: format!("BOX {}", b.id),
+            label: if b.points.is_empty() {
+                format!("BOX {} (NO PUSHES)", b.id)
+            } else {
+                format!("BOX {}", b.id)
+            },
         })
         .collect();
     if input
@@ -629,7 +642,7 @@ pub fn render_learning(input: &LearningInput) -> Result<RgbImage, ReportError> {
         entries.push(LegendEntry {
             stroke: Stroke::solid(lighten([90, 90, 90], 0.7), 12.0),
             dot: false,
-            label: "+-1 STD".into(),
+            label: "\u{b1}1 STD".into(),
         });
     }
     legend(&mut c, [x1 + 30, 80], &entries);
@@ -717,20 +730,32 @@ pub fn render_camera(
             0.25 * q.iter().map(|p| p[1]).sum::<f64>(),
         ]
     };
+    // Ids in scale-2 digits with a black outline, so they read on any background.
     let id_at = |c: &mut Canvas, id: usize, p: [f64; 2], colour: [u8; 3]| {
         let s = id.to_string();
-        let w = text_width(&s, 3);
-        c.text(
-            &s,
-            [p[0].round() as i64 - w / 2, p[1].round() as i64 - 10],
-            3,
-            colour,
-        );
+        let w = text_width(&s, 2);
+        let at = [p[0].round() as i64 - w / 2, p[1].round() as i64 - 7];
+        for (dx, dy) in [
+            (-1, 0),
+            (1, 0),
+            (0, -1),
+            (0, 1),
+            (-1, -1),
+            (1, 1),
+            (-1, 1),
+            (1, -1),
+        ] {
+            c.text(&s, [at[0] + dx, at[1] + dy], 2, [0, 0, 0]);
+        }
+        c.text(&s, at, 2, colour);
     };
+    // Goal ids sit above the goal outline (the observed box's id takes the centre once the box
+    // is there).
     for (id, (pose, size)) in goals.iter().enumerate() {
         if let Some(q) = project_top(project, pose, *size) {
             c.polygon(&q, &Stroke::solid(CAMERA_GOAL_COLOUR, 2.0));
-            id_at(&mut c, id, centre(&q), CAMERA_GOAL_COLOUR);
+            let top = q.iter().fold(q[0], |a, p| if p[1] < a[1] { *p } else { a });
+            id_at(&mut c, id, [top[0], top[1] - 12.0], CAMERA_GOAL_COLOUR);
         }
     }
     for (id, (pose, size)) in boxes.iter().enumerate() {
