@@ -221,8 +221,9 @@ fn stream(seed: u64, k: usize) -> Rng {
     Rng(a ^ (k as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
 }
 
-fn round_to(v: f64, step: f64) -> f64 {
-    (v / step).round() * step
+/// `v` with `decimals` decimals, exactly as the file's parser will read it back.
+fn round_to(v: f64, decimals: usize) -> f64 {
+    format!("{v:.decimals$}").parse().unwrap_or(v)
 }
 
 /// One generated box (rounded to what the file says).
@@ -331,9 +332,9 @@ fn on_table(r: &Rect) -> bool {
 fn random_pose(rng: &mut Rng) -> PlanarPose {
     let [x0, x1, y0, y1] = table_bounds();
     PlanarPose::new(
-        round_to(rng.range(x0, x1), 1e-4),
-        round_to(rng.range(y0, y1), 1e-4),
-        round_to(rng.range(-std::f64::consts::PI, std::f64::consts::PI), 1e-4),
+        round_to(rng.range(x0, x1), 4),
+        round_to(rng.range(y0, y1), 4),
+        round_to(rng.range(-std::f64::consts::PI, std::f64::consts::PI), 4),
     )
 }
 
@@ -363,12 +364,12 @@ fn try_boxes(rng: &mut Rng, arm: &Arm, n: usize) -> Option<Vec<GenBox>> {
     };
     for _ in 0..n {
         let size_m = [
-            round_to(rng.range(0.04, 0.12), 1e-3),
-            round_to(rng.range(0.04, 0.12), 1e-3),
-            round_to(rng.range(0.04, 0.06), 1e-3),
+            round_to(rng.range(0.04, 0.12), 3),
+            round_to(rng.range(0.04, 0.12), 3),
+            round_to(rng.range(0.04, 0.06), 3),
         ];
-        let mass_kg = round_to(rng.range(0.2, 0.6), 0.01);
-        let friction = round_to(rng.range(0.2, 0.8), 0.01);
+        let mass_kg = round_to(rng.range(0.2, 0.6), 2);
+        let friction = round_to(rng.range(0.2, 0.8), 2);
         let half = [0.5 * size_m[0], 0.5 * size_m[1]];
         let start = place(rng, arm, half, |r| {
             boxes.iter().all(|o| {

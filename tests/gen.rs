@@ -116,9 +116,65 @@ fn generated_files_load_keep_clear_and_stay_in_reach() {
             }
         }
     }
+    // Numbers as written: no binary-rounding tails like 0.46330000000000005.
+    for (_, text) in &out {
+        assert!(
+            !text.contains("0000000") && !text.contains("9999999"),
+            "{text}"
+        );
+    }
     // The box counts vary over the range.
     assert!(counts.iter().any(|&n| n != counts[0]), "{counts:?}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every generated pose passes the controller's trajectory check for `slp track`'s scripted
+/// push from every edge (from its home configuration above the table).
+#[test]
+fn generated_poses_pass_the_trajectory_check() {
+    use slp::track::{home_configuration, push_waypoints, safe_height_m};
+    use slp_control::{
+        ControllerConfig, IkConfig, IkSolver, Kinematics, Trajectory, check_trajectory,
+    };
+    let model = RobotModel::lwa3()
+        .unwrap()
+        .with_pusher_radius(0.015)
+        .unwrap();
+    let cfg = ControllerConfig::default();
+    let out = generate(&GenConfig {
+        count: 4,
+        boxes: BoxRange { min: 2, max: 4 },
+        seed: 21,
+    })
+    .unwrap();
+    let mut checked = 0;
+    for (name, text) in &out {
+        let s = Scenario::from_toml_str(text, name).unwrap();
+        let ik = IkSolver::new(
+            Kinematics::new(&model),
+            IkConfig {
+                seed: s.seed,
+                ..IkConfig::default()
+            },
+        );
+        for (i, b) in s.boxes.iter().enumerate() {
+            for pose in [b.start, b.goal] {
+                let q_home =
+                    home_configuration(&ik, &pose, safe_height_m(b.size_m, 0.015)).unwrap();
+                let from = ik.kinematics().pusher_position(&q_home);
+                let yaw = ik.kinematics().tool_yaw_rad(&q_home);
+                for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+                    let wps =
+                        push_waypoints([from.x, from.y, from.z], yaw, &pose, b.size_m, 0.015, dir);
+                    let traj = Trajectory::new(1, &wps).unwrap();
+                    let r = check_trajectory(&ik, &cfg, traj, &q_home);
+                    assert!(r.is_ok(), "{name} box {i} {pose:?} edge {dir:?}: {r:?}");
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert!(checked >= 32);
 }
 
 #[test]
