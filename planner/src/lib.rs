@@ -1,7 +1,7 @@
 //! Planning for slp: motion models of pushed boxes (the Coulomb reference and the viscous
 //! quasi-static model of paper section III), the online learner of their parameters, and the
-//! push primitives they predict. The RRT over the 3N configuration space and the executor state
-//! machine (section IV) come with the planning issue.
+//! push primitives they predict; the RRT push planner over the 3N configuration space and the
+//! executor state machine that runs plans against a world and replans (section IV).
 //!
 //! It is a pure library: no threads, no IPC, no simulator, no camera. Inputs are checked:
 //! degenerate pushes (zero length, offset beyond the edge, NaN, zero-area box) are
@@ -17,6 +17,12 @@
 //!   ([`LogEkf`]).
 //! - [`model`]: the [`MotionModel`] trait, [`LearnedViscous`], [`CoulombModel`] and
 //!   [`learn_step`].
+//! - [`problem`]: the planning vocabulary ([`Problem`], [`Tolerance`], [`Reach`], [`Plan`]).
+//! - [`geometry`]: footprints, the exact rectangle test, table bounds, the pusher as a (swept)
+//!   disc.
+//! - [`rrt`]: [`plan`], [`steer`], [`pusher_path`], [`check_plan`]; [`PlanningModel`], a learned
+//!   model frozen for one planning run.
+//! - [`executor`]: [`execute`] over a [`World`] (observe, push), paper IV-C.
 //!
 //! # The learning loop (what `slp learn` runs per push)
 //! ```

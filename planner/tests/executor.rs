@@ -448,3 +448,68 @@ fn coulomb_world_reaches_the_goals_and_learns_c() {
     assert!(!c_errors.is_empty());
     assert!(worst_c < 0.15, "c off by {:.1} %", worst_c * 100.0);
 }
+
+#[test]
+#[ignore = "survey: cargo test --release -p slp-planner --test executor -- --ignored --nocapture"]
+fn survey_coulomb_world() {
+    let task = three_boxes();
+    for estimator in [
+        slp_planner::EstimatorKind::Rls,
+        slp_planner::EstimatorKind::Paper,
+    ] {
+        let (mut ok, mut pushes, mut replans, mut worst_mm, mut c_err) =
+            (0, Vec::new(), Vec::new(), 0.0_f64, Vec::new());
+        let seeds = 40u64;
+        for seed in 0..seeds {
+            let mut w = coulomb_world(seed, seed % 2 == 0);
+            let cfg = ExecConfig {
+                rrt: slp_planner::RrtConfig {
+                    seed,
+                    ..Default::default()
+                },
+                estimator,
+                ..ExecConfig::default()
+            };
+            let r = execute(&mut w, &task, &REACH, &cfg, &mut |_| {});
+            if r.success {
+                ok += 1;
+                pushes.push(r.pushes);
+                replans.push(r.replans);
+                for (i, p) in w.truth.iter().enumerate() {
+                    let (e, _) = slp_planner::pose_error(p, &task.goal[i], task.sizes[i]);
+                    worst_mm = worst_mm.max(e * 1e3);
+                }
+            } else {
+                eprintln!("seed {seed}: {:?}", r.reason);
+            }
+            for (b, phys) in r.boxes.iter().zip(&w.physics) {
+                let s = task.sizes[b.id];
+                let c_eq = phys
+                    .patch(s.length_m, s.width_m)
+                    .expect("patch")
+                    .equivalent_c_m();
+                c_err.push(100.0 * (b.c_m - c_eq).abs() / c_eq);
+            }
+        }
+        pushes.sort_unstable();
+        replans.sort_unstable();
+        c_err.sort_by(f64::total_cmp);
+        let q = |v: &[u32], f: f64| {
+            v.get(((v.len() as f64 - 1.0) * f) as usize)
+                .copied()
+                .unwrap_or(0)
+        };
+        eprintln!(
+            "{estimator:?}: {ok}/{seeds} succeeded; pushes p50 {} p90 {} max {}; replans p50 {} p90 {} max {}; worst true final error {worst_mm:.1} mm; c error p50 {:.1} % p90 {:.1} % max {:.1} %",
+            q(&pushes, 0.5),
+            q(&pushes, 0.9),
+            q(&pushes, 1.0),
+            q(&replans, 0.5),
+            q(&replans, 0.9),
+            q(&replans, 1.0),
+            c_err[c_err.len() / 2],
+            c_err[c_err.len() * 9 / 10],
+            c_err[c_err.len() - 1],
+        );
+    }
+}

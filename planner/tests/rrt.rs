@@ -415,3 +415,38 @@ fn survey_three_boxes() {
         q(1.0)
     );
 }
+
+#[test]
+#[ignore = "survey"]
+fn survey_plan_composition() {
+    let p = three_boxes();
+    let m = models(&p);
+    for seed in 0..5 {
+        let pl = plan(
+            &p,
+            &m,
+            &REACH,
+            &RrtConfig {
+                seed,
+                ..RrtConfig::default()
+            },
+        )
+        .expect("plan");
+        let s: Vec<String> = pl
+            .steps
+            .iter()
+            .map(|s| {
+                format!(
+                    "{}{}",
+                    s.box_id,
+                    match s.push.duration_s {
+                        d if d > 1.0 => "L",
+                        d if d > 0.3 => "m",
+                        _ => "s",
+                    }
+                )
+            })
+            .collect();
+        println!("{}", s.join(" "));
+    }
+}
