@@ -462,7 +462,7 @@ fn check_learning(input: &LearningInput) -> Result<(), ReportError> {
     Ok(())
 }
 
-/// `[lo, hi]` of `values` with 8 % padding; `[lo - 1, hi + 1]`-like for a flat series.
+/// `[lo, hi]` of `values` with 8 % padding (from 0 with `from_zero`).
 fn data_range(values: impl Iterator<Item = f64>, from_zero: bool) -> [f64; 2] {
     let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
         (l.min(v), h.max(v))
@@ -474,8 +474,11 @@ fn data_range(values: impl Iterator<Item = f64>, from_zero: bool) -> [f64; 2] {
         return [0.0, 1.0];
     }
     if hi - lo < 1e-9 {
-        let d = (0.1 * hi.abs()).max(1e-3);
-        return [lo - d, hi + d];
+        // A flat series: one unit (mm or degree) either side, not below zero when counted
+        // from it.
+        let d = (0.1 * hi.abs()).max(1.0);
+        let lo = if from_zero && lo >= 0.0 { 0.0 } else { lo - d };
+        return [lo, hi + d];
     }
     let pad = 0.08 * (hi - lo);
     hi += pad;
