@@ -513,3 +513,28 @@ fn survey_coulomb_world() {
         );
     }
 }
+
+#[test]
+fn same_world_seed_same_report() {
+    let task = three_boxes();
+    let cfg = ExecConfig::default();
+    let a = execute(
+        &mut coulomb_world(5, true),
+        &task,
+        &REACH,
+        &cfg,
+        &mut |_| {},
+    );
+    let b = execute(
+        &mut coulomb_world(5, true),
+        &task,
+        &REACH,
+        &cfg,
+        &mut |_| {},
+    );
+    assert_eq!(a, b);
+    assert!(a.pushes > 0);
+    // The report serialises with the reason as a tag.
+    let json = serde_json::to_value(&a).expect("json");
+    assert!(json["reason"]["reason"].is_string());
+}
