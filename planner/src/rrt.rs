@@ -21,8 +21,10 @@
 //!   the pusher's approach disc and swept path (radius plus clearance) clear of every other box,
 //!   and [`Reach::reachable`] on the whole pusher path.
 //! - **Durations** (our deviation from the paper's constant duration): every primitive is tried
-//!   with [`RrtConfig::push_duration_s`] and shorter ones ([`RrtConfig::durations_s`]). With
-//!   only long pushes, landing within a few millimetres of a goal is luck.
+//!   with [`RrtConfig::push_duration_s`] and shorter ones ([`RrtConfig::durations_s`]; by
+//!   default 2 s, 0.5 s and 0.125 s: 4 cm, 1 cm and 2.5 mm of pusher travel). With only long
+//!   pushes, landing within a few millimetres of a goal is luck: with two levels 45 of 100 seeds
+//!   of the three-box scenario got stuck a few mm from the goal, with three none did.
 //!
 //! Deterministic: the only randomness is a SplitMix64 stream from [`RrtConfig::seed`], there is
 //! no wall clock, so the same inputs and seed give the same plan on every platform.
