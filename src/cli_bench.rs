@@ -46,6 +46,10 @@ pub enum BenchCommand {
     /// The control thread alone at its rate over the simulator, holding position: period error,
     /// compute time, overruns, and what scheduling it got.
     Loop(LoopArgs),
+    /// The RRT planner alone on a scenario's starts and goals with the viscous model fixed:
+    /// success rate, time to first solution, tree nodes, propagations, pushes (p50, p90, max over
+    /// K seeds).
+    Plan(crate::cli_plan::BenchPlanArgs),
 }
 
 /// `slp bench loop`.
@@ -1064,6 +1068,7 @@ fn print_table(r: &IpcReport) {
 #[must_use]
 pub fn run(cmd: BenchCommand) -> ExitCode {
     match cmd {
+        BenchCommand::Plan(a) => crate::cli_plan::bench_plan(&a),
         BenchCommand::Ipc(a) => {
             let result = PeerLauncher::this_executable().and_then(|l| run_ipc(&a, &l));
             match result {

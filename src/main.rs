@@ -21,9 +21,10 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Run the mission on a scenario in the simulator (today: the scripted push of `track`; the
-    /// planner arrives with its issue).
-    Run(TrackArgs),
+    /// Run the mission on a scenario in the simulator: calibrate the camera, then observe, plan,
+    /// push and learn until every box is at its goal (control, perception and planner nodes over
+    /// iceoryx2).
+    Run(RunArgs),
     /// One scripted push with the real control stack: approach, descend, push 5 cm, retreat.
     Track(TrackArgs),
     /// List the built-in scenarios.
@@ -45,7 +46,10 @@ enum Command {
     /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
     #[command(subcommand)]
     Can(slp::cli_can::CanCommand),
-    /// Latency benchmarks (`slp bench ipc`, `slp bench loop`).
+    /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
+    /// starts and goals on the table).
+    Gen(slp::cli_gen::GenArgs),
+    /// Benchmarks (`slp bench ipc`, `slp bench loop`, `slp bench plan`).
     Bench {
         #[command(subcommand)]
         cmd: slp::cli_bench::BenchCommand,
@@ -81,6 +85,19 @@ struct TrackArgs {
     can: String,
 }
 
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    #[command(flatten)]
+    track: TrackArgs,
+    /// Write report.json, start.png, final.png, paths.png and learning.png to this directory.
+    #[arg(long, value_name = "DIR")]
+    report: Option<std::path::PathBuf>,
+    /// Bring-up: one scripted push through the nodes (no camera, no planner), e.g. on a new arm
+    /// with --backend lwa3.
+    #[arg(long)]
+    scripted: bool,
+}
+
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 enum BackendArg {
     /// The rapier simulator.
@@ -103,22 +120,11 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
     };
     if is_run && !args.json {
         eprintln!(
-            "slp run: control, planner and perception nodes over iceoryx2; the planner is still the scripted push of `slp track` (box 0 of {}) and perception publishes nothing yet",
+            "slp run --scripted: one scripted push of box 0 of {} through the control node (no camera, no planner)",
             scenario.name
         );
     }
-    let opts = TrackOptions {
-        realtime: args.realtime,
-        seed: args.seed,
-        request_rt: !args.no_rt,
-        spin_us: args.spin_us,
-        backend: match args.backend {
-            BackendArg::Sim => slp::track::TrackBackend::Sim,
-            BackendArg::Lwa3 => slp::track::TrackBackend::Lwa3 {
-                can: args.can.clone(),
-            },
-        },
-    };
+    let opts = track_options(args);
     let result = if is_run {
         slp::nodes::run_threads(&scenario, &slp::nodes::NodeOptions::for_run(opts.clone()))
             .map_err(anyhow::Error::from)
@@ -193,6 +199,86 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
     }
 }
 
+fn track_options(args: &TrackArgs) -> TrackOptions {
+    TrackOptions {
+        realtime: args.realtime,
+        seed: args.seed,
+        request_rt: !args.no_rt,
+        spin_us: args.spin_us,
+        backend: match args.backend {
+            BackendArg::Sim => slp::track::TrackBackend::Sim,
+            BackendArg::Lwa3 => slp::track::TrackBackend::Lwa3 {
+                can: args.can.clone(),
+            },
+        },
+    }
+}
+
+fn run_mission(args: &RunArgs) -> ExitCode {
+    let t = &args.track;
+    if t.backend != BackendArg::Sim {
+        eprintln!(
+            "slp: the mission needs the overhead camera, which only the simulator has here; on an LWA3 use `slp run --scripted --backend lwa3` (one push through the nodes) or `slp track --backend lwa3`"
+        );
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
+    let scenario = match Scenario::resolve(&t.scenario) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("slp: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    if let Some(dir) = &args.report
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        eprintln!(
+            "slp: cannot create the report directory {}: {e}",
+            dir.display()
+        );
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
+    if !t.json {
+        eprintln!(
+            "slp run: {} ({} boxes) in the simulator: calibrate, observe, plan, push, learn",
+            scenario.name,
+            scenario.boxes.len()
+        );
+    }
+    let opts = slp::run::RunOptions {
+        track: track_options(t),
+        progress: !t.json,
+        report_dir: args.report.clone(),
+        ..slp::run::RunOptions::default()
+    };
+    match slp::run::run(&scenario, &opts) {
+        Ok((report, outcome)) => {
+            if let Some(dir) = &args.report
+                && let Err(e) = slp::run::write_report_dir(dir, &scenario, &report, &outcome)
+            {
+                eprintln!("slp: writing the report to {}: {e:#}", dir.display());
+                return ExitCode::from(EXIT_FAULT);
+            }
+            if t.json {
+                match serde_json::to_string_pretty(&report) {
+                    Ok(s) => println!("{s}"),
+                    Err(e) => {
+                        eprintln!("slp: cannot encode the report: {e}");
+                        return ExitCode::from(EXIT_FAULT);
+                    }
+                }
+            } else {
+                print!("{}", slp::run::format_text(&report));
+            }
+            ExitCode::from(report.exit_code())
+        }
+        Err(e) => {
+            eprintln!("slp: {e}");
+            ExitCode::from(EXIT_FAULT)
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -203,7 +289,8 @@ fn main() -> ExitCode {
         }
     };
     match cli.command {
-        Command::Run(args) => run_track(&args, true),
+        Command::Run(args) if args.scripted => run_track(&args.track, true),
+        Command::Run(args) => run_mission(&args),
         Command::Track(args) => run_track(&args, false),
         Command::Scenarios => {
             for name in Scenario::builtin_names() {
@@ -220,6 +307,7 @@ fn main() -> ExitCode {
         }
         Command::Node { which } => slp::nodes::node_main(&which),
         Command::Bench { cmd } => slp::cli_bench::run(cmd),
+        Command::Gen(args) => slp::cli_gen::run(&args),
         Command::Can(c) => slp::cli_can::run(c),
         Command::Perceive(args) => slp::cli_perceive::run(&args),
         Command::Check { file } => match Scenario::load(&file) {

@@ -327,7 +327,9 @@ fn lockstep_freezes_when_settled_until_the_next_command() {
         .unwrap();
     // Wait for the settle after trajectory 1.
     let settled = loop {
-        let s = srx.recv_timeout(std::time::Duration::from_secs(30)).unwrap();
+        let s = srx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .unwrap();
         if let Some(RunnerEvent::Settled { seq }) = s.event {
             break (seq, s.tick, s.state);
         }

@@ -8,8 +8,9 @@ use std::time::Duration;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use slp::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
-    EventCode, FrameHeaderMsg, JointStateMsg, MAX_OBJECTS, ObjectListMsg, PerceptionRequestKind, PerceptionRequestMsg,
-    ToolPoseMsg, TrackedBox, TrajectoryMsg, TrajectoryMsgError, fault_code, fault_kind,
+    EventCode, FrameHeaderMsg, JointStateMsg, MAX_OBJECTS, ObjectListMsg, PerceptionRequestKind,
+    PerceptionRequestMsg, ToolPoseMsg, TrackedBox, TrajectoryMsg, TrajectoryMsgError, fault_code,
+    fault_kind,
 };
 use slp::ipc::ports::TrajectoryAckMsg;
 use slp::ipc::{IpcError, Names, Svc, TopicKind, create_node, open_topic};

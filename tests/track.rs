@@ -112,6 +112,7 @@ fn slp_run_over_the_nodes_drives_the_emulated_lwa3() {
     let o = Command::new(env!("CARGO_BIN_EXE_slp"))
         .args([
             "run",
+            "--scripted",
             "--json",
             "--backend",
             "lwa3",

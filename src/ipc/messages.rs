@@ -794,7 +794,12 @@ impl SimSceneMsg {
             pusher_radius_m: t.pusher_radius_m,
             ..Self::default()
         };
-        for (i, b) in m.boxes.iter_mut().enumerate().take(t.count.min(MAX_OBJECTS)) {
+        for (i, b) in m
+            .boxes
+            .iter_mut()
+            .enumerate()
+            .take(t.count.min(MAX_OBJECTS))
+        {
             let p = t.poses[i];
             *b = [p.x_m, p.y_m, p.theta_rad, t.base_z_m[i]];
         }
@@ -821,7 +826,11 @@ impl SimSceneMsg {
                 })
                 .collect(),
             pusher: (self.has_pusher != 0).then(|| slp_sim::camera::ScenePusher {
-                center_m: nalgebra::Vector3::new(self.pusher_m[0], self.pusher_m[1], self.pusher_m[2]),
+                center_m: nalgebra::Vector3::new(
+                    self.pusher_m[0],
+                    self.pusher_m[1],
+                    self.pusher_m[2],
+                ),
                 radius_m: self.pusher_radius_m,
             }),
             stamp_ns: self.stamp_ns,

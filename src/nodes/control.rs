@@ -25,9 +25,7 @@ use slp_hal::{Arm, ArmState, Clock};
 use slp_sim::SceneReader;
 
 use super::{NodeError, log};
-use crate::ipc::messages::{
-    AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryMsg, reject_code,
-};
+use crate::ipc::messages::{AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryMsg, reject_code};
 use crate::ipc::ports::{
     IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, TrajectoryAckMsg, send_now, status_relay,
 };

@@ -9,7 +9,7 @@
 //! killed outright (SIGKILL) leaves shared memory that the next node's start-up removes.
 
 pub mod control;
-// MISSION pub mod mission;
+pub mod mission;
 pub mod perception;
 pub mod planner;
 
@@ -31,7 +31,7 @@ use crate::ipc::messages::AfterTrajectory;
 use crate::ipc::{IpcError, Names, Shutdown, TopicKind};
 use crate::track::{TrackBackend, TrackOptions, TrackReport, home_configuration, safe_height_m};
 use control::{ControlOutcome, ControlSetup, run_control};
-use perception::{PerceptionOutcome, run_perception};
+use perception::{PerceptionOutcome, run_sim_perception};
 use planner::{PlannerOptions, PlannerOutcome, run_planner};
 
 /// Why a node failed.
@@ -244,28 +244,26 @@ pub fn run_lwa3_control(
         if opts.track.realtime {
             let (arm, clock) = crate::cli_can::emulated_arm_realtime(&model, &q_home, rate_hz, 100)
                 .map_err(|e| setup_err(&e))?;
-            let (_, r, s) =
-                control_over(
-                    Limited::new(arm),
-                    clock,
-                    ik,
-                    scenario,
-                    opts,
-                    Backing::lwa3(false),
-                )?;
+            let (_, r, s) = control_over(
+                Limited::new(arm),
+                clock,
+                ik,
+                scenario,
+                opts,
+                Backing::lwa3(false),
+            )?;
             (r, s)
         } else {
             let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, rate_hz)
                 .map_err(|e| setup_err(&e))?;
-            let (_, r, s) =
-                control_over(
-                    Limited::new(arm),
-                    clock,
-                    ik,
-                    scenario,
-                    opts,
-                    Backing::lwa3(false),
-                )?;
+            let (_, r, s) = control_over(
+                Limited::new(arm),
+                clock,
+                ik,
+                scenario,
+                opts,
+                Backing::lwa3(false),
+            )?;
             (r, s)
         }
     } else {
@@ -436,8 +434,16 @@ pub fn run_planner_node(
 ///
 /// # Errors
 /// [`NodeError`].
-pub fn run_perception_node(opts: &NodeOptions) -> Result<PerceptionOutcome, NodeError> {
-    run_perception(&Names::new(&opts.instance)?, &opts.shutdown)
+pub fn run_perception_node(
+    scenario: &Scenario,
+    opts: &NodeOptions,
+) -> Result<PerceptionOutcome, NodeError> {
+    run_sim_perception(
+        &Names::new(&opts.instance)?,
+        &opts.shutdown,
+        scenario,
+        opts.peer_timeout,
+    )
 }
 
 /// `slp run`: control, planner and perception as threads of this process, linked by iceoryx2
@@ -460,8 +466,9 @@ pub fn run_threads(
     let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
     let perception = {
         let o = stack.clone();
+        let s = scenario.clone();
         spawn("slp-perception")
-            .spawn(move || run_perception_node(&o))
+            .spawn(move || run_perception_node(&s, &o))
             .map_err(|e| NodeError::Thread {
                 message: e.to_string(),
             })?
@@ -667,9 +674,12 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 .map(NodeReport::Planner)
                 .map_err(Err)
         }
-        NodeCommand::Perception { .. } => run_perception_node(&opts)
-            .map(NodeReport::Perception)
-            .map_err(Err),
+        NodeCommand::Perception { .. } => {
+            let s = scenario()?;
+            run_perception_node(&s, &opts)
+                .map(NodeReport::Perception)
+                .map_err(Err)
+        }
     }
 }
 

@@ -338,19 +338,6 @@ pub struct PerceptionOutcome {
     pub last_boxes: Vec<PerceivedBox>,
 }
 
-/// The ports of a perception node with a no-camera setup, kept until the caller passes a
-/// [`PerceptionSetup`] to [`run_perception_with`]: every frame request fails with `NO_FRAME`.
-///
-/// # Errors
-/// As [`run_perception_with`].
-pub fn run_perception(names: &Names, shutdown: &Shutdown) -> Result<PerceptionOutcome, NodeError> {
-    run_perception_with(
-        names,
-        shutdown,
-        PerceptionSetup::new(NoCamera, Vec::new(), Duration::ZERO),
-    )
-}
-
 /// The simulator's perception node: [`PerceptionSetup::sim`] then [`run_perception_with`].
 ///
 /// # Errors

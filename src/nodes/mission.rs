@@ -1,0 +1,776 @@
+//! The mission planner node (what `slp run` runs, paper section IV): calibrate the camera with
+//! the arm, then the executor of `slp-planner` (observe, plan with the RRT, push, learn,
+//! replan) over the other nodes.
+//!
+//! [`IpcWorld`] is the executor's [`World`] over iceoryx2: a push becomes one Cartesian
+//! trajectory for the control node (approach above the push at a safe height, descend, follow
+//! the predicted pusher path, retreat), an observation a park move out of the camera's view and
+//! an "observe now" request to the perception node. Between the two it waits until the control
+//! node reports the arm settled (in lockstep the simulated world then stands still, so what the
+//! camera sees is the world after the motion, bit for bit the same on every run).
+//!
+//! It knows what a robot would: joint states, control statuses, perception's answers, and from
+//! the scenario only what a user gives (goals, the table, the tolerance, the push budget, and
+//! rough start positions as the boxes' labels).
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::PortFactory;
+use serde::Serialize;
+use slp_control::Trajectory;
+use slp_control::kinematics::Kinematics;
+use slp_hal::{CartesianWaypoint, PlanarPose};
+use slp_planner::executor::{
+    ExecConfig, ExecReport, Progress, PushFeedback, World, WorldError, execute,
+};
+use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
+
+use crate::reach::IkReach;
+use slp_sim::scenario::Scenario;
+
+use super::{NodeError, log};
+use crate::ipc::messages::{
+    AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
+    PerceptionRequestKind, PerceptionRequestMsg, TrajectoryMsg, perception_code,
+};
+use crate::ipc::ports::{TrajectoryAckMsg, send_now};
+use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
+
+/// Transit speed of the pusher between pushes, m/s.
+const TRANSIT_SPEED_M_S: f64 = 0.15;
+/// Vertical speed (descend, retreat), m/s.
+const VERTICAL_SPEED_M_S: f64 = 0.10;
+/// The pusher starts this far behind the face, so it never lands on the box.
+const PRE_CONTACT_M: f64 = 0.006;
+/// Pusher centre above the table during a push: its radius plus this.
+const PUSH_ABOVE_RADIUS_M: f64 = 0.005;
+/// Transit clearance above the tallest box.
+const SAFE_CLEARANCE_M: f64 = 0.05;
+/// Where the pusher waits while the camera looks: near the base and high, so it projects
+/// outside the table (the calibration points of `slp perceive` end here too).
+pub const PARK_M: [f64; 3] = [0.22, 0.0, 0.28];
+/// Samples of the pusher path sent per push (the trajectory holds 64 waypoints).
+const PATH_SAMPLES: usize = 24;
+
+/// Mission settings.
+#[derive(Debug, Clone)]
+pub struct MissionOptions {
+    /// How long to wait for a peer, and for a status while the arm moves.
+    pub peer_timeout: Duration,
+    /// The executor's settings (push budget, replanning, RRT seed).
+    pub exec: ExecConfig,
+    /// Print progress lines on stderr.
+    pub progress: bool,
+}
+
+/// One calibration point.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct MarkerRecord {
+    /// Pusher centre from forward kinematics, m.
+    pub world_m: [f64; 3],
+    /// The marker in the image, px.
+    pub image_px: [f64; 2],
+}
+
+/// What the mission did.
+#[derive(Debug, Clone, Serialize)]
+pub struct MissionOutcome {
+    /// The executor's report.
+    pub exec: ExecReport,
+    /// Held-out RMS error of the calibration, m.
+    pub calibration_error_m: Option<f64>,
+    /// Calibration points measured.
+    pub markers: Vec<MarkerRecord>,
+    /// Calibration points the arm could not reach (the control node refused the move).
+    pub markers_refused: usize,
+    /// Trajectories sent.
+    pub trajectories: u64,
+    /// Pushes the control node refused.
+    pub refused_pushes: u64,
+    /// Box footprints and heights as perception measured them at the first observation, m.
+    pub measured_sizes_m: Vec<[f64; 3]>,
+}
+
+/// A box as perception saw it: its pose and its measured size, m.
+type Seen = (PlanarPose, [f64; 3]);
+
+/// The executor's world over iceoryx2.
+pub struct IpcWorld<'a> {
+    names: &'a Names,
+    shutdown: &'a Shutdown,
+    timeout: Duration,
+    model: slp_control::RobotModel,
+    kin: Kinematics,
+    joints: Subscriber<Svc, JointStateMsg, ()>,
+    status: Subscriber<Svc, ControlStatusMsg, ()>,
+    acks: Subscriber<Svc, TrajectoryAckMsg, ()>,
+    trajectories: Publisher<Svc, TrajectoryMsg, ()>,
+    requests: Publisher<Svc, PerceptionRequestMsg, ()>,
+    answers: Subscriber<Svc, PerceptionAckMsg, ()>,
+    objects: Subscriber<Svc, ObjectListMsg, ()>,
+    joint: JointStateMsg,
+    newest: ControlStatusMsg,
+    seq: u64,
+    request_seq: u64,
+    n_boxes: usize,
+    yaw_rad: f64,
+    push_z_m: f64,
+    safe_z_m: f64,
+    /// Stamp of the arm's clock when it last settled, ns.
+    settled_ns: u64,
+    refused_pushes: u64,
+    last_sizes: Vec<[f64; 3]>,
+}
+
+fn fault(e: impl std::fmt::Display) -> WorldError {
+    WorldError::Fault(e.to_string())
+}
+
+fn waypoint(p: [f64; 3], yaw: f64, t: f64) -> CartesianWaypoint {
+    CartesianWaypoint {
+        x_m: p[0],
+        y_m: p[1],
+        z_m: p[2],
+        yaw_rad: yaw,
+        t_s: t,
+    }
+}
+
+/// Appends a straight segment to `p` at `speed` (PCHIP starts and stops each segment at rest:
+/// 1.5 times the constant-speed time).
+fn go(out: &mut Vec<CartesianWaypoint>, p: [f64; 3], speed: f64) {
+    let Some(last) = out.last().copied() else {
+        return;
+    };
+    let d =
+        ((p[0] - last.x_m).powi(2) + (p[1] - last.y_m).powi(2) + (p[2] - last.z_m).powi(2)).sqrt();
+    if d < 1e-4 {
+        return;
+    }
+    out.push(waypoint(
+        p,
+        last.yaw_rad,
+        last.t_s + (1.5 * d / speed).max(0.2),
+    ));
+}
+
+impl<'a> IpcWorld<'a> {
+    /// Opens the ports and waits for the control node (joint state, trajectory subscriber) and
+    /// the perception node (request subscriber).
+    ///
+    /// # Errors
+    /// [`NodeError`] when a port cannot be made or a peer does not appear in time.
+    pub fn connect(
+        node: &iceoryx2::node::Node<Svc>,
+        names: &'a Names,
+        shutdown: &'a Shutdown,
+        scenario: &Scenario,
+        timeout: Duration,
+    ) -> Result<Self, NodeError> {
+        let joints = open_topic::<JointStateMsg>(node, names, TopicKind::JointState)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
+        let status = open_topic::<ControlStatusMsg>(node, names, TopicKind::ControlStatus)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, TopicKind::ControlStatus, &e))?;
+        let acks = open_topic::<TrajectoryAckMsg>(node, names, TopicKind::TrajectoryAck)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, TopicKind::TrajectoryAck, &e))?;
+        let traj_service = open_topic::<TrajectoryMsg>(node, names, TopicKind::Trajectory)?;
+        let trajectories = traj_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| NodeError::port("publisher", names, TopicKind::Trajectory, &e))?;
+        let req_service =
+            open_topic::<PerceptionRequestMsg>(node, names, TopicKind::PerceptionRequest)?;
+        let requests = req_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| NodeError::port("publisher", names, TopicKind::PerceptionRequest, &e))?;
+        let answers = open_topic::<PerceptionAckMsg>(node, names, TopicKind::PerceptionAck)?
+            .subscriber_builder()
+            .buffer_size(TopicKind::PerceptionAck.qos().buffer)
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, TopicKind::PerceptionAck, &e))?;
+        let objects = open_topic::<ObjectListMsg>(node, names, TopicKind::Objects)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, TopicKind::Objects, &e))?;
+
+        let mut latest: Option<JointStateMsg> = None;
+        wait_until(
+            names,
+            &format!(
+                "the control node's joint state on {}",
+                names.path(TopicKind::JointState)
+            ),
+            timeout,
+            shutdown,
+            || {
+                while let Ok(Some(s)) = joints.receive() {
+                    latest = Some(*s.payload());
+                }
+                latest.is_some()
+            },
+        )?;
+        wait_until(
+            names,
+            &format!(
+                "the control node's trajectory subscriber on {}",
+                names.path(TopicKind::Trajectory)
+            ),
+            timeout,
+            shutdown,
+            || traj_service.dynamic_config().number_of_subscribers() > 0,
+        )?;
+        wait_until(
+            names,
+            &format!(
+                "the perception node's request subscriber on {}",
+                names.path(TopicKind::PerceptionRequest)
+            ),
+            timeout,
+            shutdown,
+            || req_service.dynamic_config().number_of_subscribers() > 0,
+        )?;
+        let joint = latest.unwrap_or_default();
+        let model = slp_control::RobotModel::lwa3()
+            .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
+            .map_err(|e| NodeError::Plan {
+                message: e.to_string(),
+            })?;
+        let kin = Kinematics::new(&model);
+        let yaw_rad = kin.tool_yaw_rad(&joint.to_state().q_rad);
+        let tallest = scenario
+            .boxes
+            .iter()
+            .map(|b| b.size_m[2])
+            .fold(0.0_f64, f64::max);
+        Ok(Self {
+            names,
+            shutdown,
+            timeout,
+            model,
+            kin,
+            joints,
+            status,
+            acks,
+            trajectories,
+            requests,
+            answers,
+            objects,
+            joint,
+            newest: ControlStatusMsg::default(),
+            seq: 0,
+            request_seq: 0,
+            n_boxes: scenario.boxes.len(),
+            yaw_rad,
+            push_z_m: scenario.pusher.radius_m + PUSH_ABOVE_RADIUS_M,
+            // Until perception has measured the boxes: the scenario's heights stand in for the
+            // user's statement of how tall the objects are at most.
+            safe_z_m: tallest + SAFE_CLEARANCE_M + scenario.pusher.radius_m,
+            settled_ns: 0,
+            refused_pushes: 0,
+            last_sizes: Vec::new(),
+        })
+    }
+
+    fn drain(&mut self) {
+        while let Ok(Some(s)) = self.joints.receive() {
+            self.joint = *s.payload();
+        }
+        while let Ok(Some(s)) = self.status.receive() {
+            self.newest = *s.payload();
+        }
+    }
+
+    /// The pusher centre from forward kinematics of the newest joint state.
+    fn pusher_m(&mut self) -> [f64; 3] {
+        self.drain();
+        let p = self.kin.pusher_position(&self.joint.to_state().q_rad);
+        [p.x, p.y, p.z]
+    }
+
+    fn stopped(&self, what: &str) -> Result<(), WorldError> {
+        if self.shutdown.is_requested() {
+            return Err(WorldError::Stopped(format!("shut down while {what}")));
+        }
+        Ok(())
+    }
+
+    /// Sends `waypoints` as one trajectory, then waits until it is done and the arm has
+    /// settled. `after`: what the control node does after it.
+    fn run_trajectory(
+        &mut self,
+        waypoints: &[CartesianWaypoint],
+        after: AfterTrajectory,
+    ) -> Result<(), WorldError> {
+        self.seq += 1;
+        let seq = self.seq;
+        let traj = Trajectory::new(seq, waypoints)
+            .map_err(|e| WorldError::Refused(format!("trajectory {seq}: {e}")))?;
+        if !send_now(
+            &self.trajectories,
+            TrajectoryMsg::from_trajectory(&traj, after),
+        ) {
+            return Err(fault(format!(
+                "sending trajectory {seq} on {} failed",
+                self.names.path(TopicKind::Trajectory)
+            )));
+        }
+        // The control node's check: accepted or refused.
+        let asked = Instant::now();
+        let ack = loop {
+            self.stopped("waiting for the control node's answer")?;
+            let mut got = None;
+            while let Ok(Some(s)) = self.acks.receive() {
+                if s.payload().seq == seq {
+                    got = Some(*s.payload());
+                }
+            }
+            if let Some(a) = got {
+                break a;
+            }
+            if asked.elapsed() > self.timeout {
+                return Err(fault(format!(
+                    "the control node did not answer trajectory {seq} within {:.0} s",
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        if ack.accepted == 0 {
+            return Err(WorldError::Refused(format!(
+                "the control node refused trajectory {seq} (reason code {})",
+                ack.reject_code
+            )));
+        }
+        if after == AfterTrajectory::StopWhenIdle {
+            return Ok(());
+        }
+        // Follow the status until done and settled.
+        let mut last_heard = Instant::now();
+        loop {
+            self.stopped("the arm was moving")?;
+            let before = self.newest.tick;
+            self.drain();
+            let s = self.newest;
+            if s.tick != before {
+                last_heard = Instant::now();
+            }
+            if s.last_rejected_seq == seq {
+                return Err(WorldError::Refused(format!(
+                    "the control loop aborted trajectory {seq} (reason code {})",
+                    s.reject_code
+                )));
+            }
+            match s.control_mode() {
+                ControlMode::Faulted => {
+                    return Err(fault(format!(
+                        "the arm faulted during trajectory {seq} (fault code {})",
+                        s.fault_kind
+                    )));
+                }
+                ControlMode::Stopped => {
+                    return Err(WorldError::Stopped(format!(
+                        "the control loop stopped during trajectory {seq}"
+                    )));
+                }
+                _ => {}
+            }
+            if s.is_done(seq) && s.last_settled_seq == seq {
+                self.settled_ns = s.stamp_ns;
+                return Ok(());
+            }
+            if last_heard.elapsed() > self.timeout {
+                return Err(fault(format!(
+                    "no control status for {:.0} s during trajectory {seq}",
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+    }
+
+    /// Moves the pusher to `to`: up to the safe height first when it is lower, across, down.
+    fn move_to(&mut self, to: [f64; 3], after: AfterTrajectory) -> Result<(), WorldError> {
+        let from = self.pusher_m();
+        let mut wps = vec![waypoint(from, self.yaw_rad, 0.0)];
+        // Up to the safe height when lower, then one straight line that stays above it (both
+        // ends are at or above it), then down.
+        let up = self.safe_z_m.max(from[2]);
+        go(&mut wps, [from[0], from[1], up], VERTICAL_SPEED_M_S);
+        let over = self.safe_z_m.max(to[2]);
+        go(&mut wps, [to[0], to[1], over], TRANSIT_SPEED_M_S);
+        go(&mut wps, to, VERTICAL_SPEED_M_S);
+        if wps.len() == 1 {
+            go(&mut wps, [to[0], to[1], to[2] + 1e-3], VERTICAL_SPEED_M_S);
+        }
+        self.run_trajectory(&wps, after)
+    }
+
+    /// One perception request; waits for its answer.
+    fn ask(&mut self, mut req: PerceptionRequestMsg) -> Result<PerceptionAckMsg, WorldError> {
+        self.request_seq += 1;
+        req.seq = self.request_seq;
+        req.not_before_ns = self.settled_ns;
+        if !send_now(&self.requests, req) {
+            return Err(fault(format!(
+                "sending a request on {} failed",
+                self.names.path(TopicKind::PerceptionRequest)
+            )));
+        }
+        let asked = Instant::now();
+        loop {
+            self.stopped("waiting for perception")?;
+            while let Ok(Some(s)) = self.answers.receive() {
+                if s.payload().seq == req.seq {
+                    return Ok(*s.payload());
+                }
+            }
+            if asked.elapsed() > self.timeout {
+                return Err(fault(format!(
+                    "perception did not answer request {} within {:.0} s",
+                    req.seq,
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// Calibrates the camera: the pusher to each point, a marker request at each, then the
+    /// solve with the last `held.len()` points held out.
+    ///
+    /// # Errors
+    /// When too few points can be measured, or perception fails.
+    pub fn calibrate(
+        &mut self,
+        fit: &[[f64; 3]],
+        held: &[[f64; 3]],
+        markers: &mut Vec<MarkerRecord>,
+    ) -> Result<(f64, usize), WorldError> {
+        let mut refused = 0;
+        let mut held_ok = 0u32;
+        for (k, &p) in fit.iter().chain(held).enumerate() {
+            match self.move_to(p, AfterTrajectory::Hold) {
+                Ok(()) => {}
+                Err(WorldError::Refused(why)) => {
+                    log(
+                        "planner",
+                        &format!("calibration point {p:.3?} skipped: {why}"),
+                    );
+                    refused += 1;
+                    continue;
+                }
+                Err(e) => return Err(e),
+            }
+            let world_m = self.pusher_m();
+            let ack = self.ask(PerceptionRequestMsg {
+                kind: PerceptionRequestKind::Marker as u32,
+                point_m: world_m,
+                ..PerceptionRequestMsg::default()
+            })?;
+            if ack.ok == 0 {
+                return Err(fault(format!(
+                    "calibration: {} at {world_m:.3?}",
+                    perception_code::describe(ack.code)
+                )));
+            }
+            if k >= fit.len() {
+                held_ok += 1;
+            }
+            markers.push(MarkerRecord {
+                world_m,
+                image_px: ack.image_px,
+            });
+        }
+        let ack = self.ask(PerceptionRequestMsg {
+            kind: PerceptionRequestKind::Calibrate as u32,
+            held_out: held_ok,
+            ..PerceptionRequestMsg::default()
+        })?;
+        if ack.ok == 0 {
+            return Err(fault(format!(
+                "calibration: {}",
+                perception_code::describe(ack.code)
+            )));
+        }
+        Ok((ack.value, refused))
+    }
+
+    /// Parks and asks perception for the boxes; also keeps their measured sizes.
+    fn look(&mut self) -> Result<Vec<Option<Seen>>, WorldError> {
+        self.move_to(PARK_M, AfterTrajectory::Hold)?;
+        let ack = self.ask(PerceptionRequestMsg {
+            kind: PerceptionRequestKind::Observe as u32,
+            expected: u32::try_from(self.n_boxes).unwrap_or(0),
+            ..PerceptionRequestMsg::default()
+        })?;
+        if ack.ok == 0 && ack.code != perception_code::BOX_MISSING {
+            return Err(fault(format!(
+                "perception: {}",
+                perception_code::describe(ack.code)
+            )));
+        }
+        // The list was published before the answer.
+        let mut list = None;
+        while let Ok(Some(s)) = self.objects.receive() {
+            if s.payload().request_seq == ack.seq {
+                list = Some(*s.payload());
+            }
+        }
+        let Some(list) = list else {
+            return Err(fault(format!(
+                "perception answered request {} but its object list did not arrive",
+                ack.seq
+            )));
+        };
+        let mut out = vec![None; self.n_boxes];
+        for b in list.boxes() {
+            if let Some(slot) = usize::try_from(b.id).ok().and_then(|i| out.get_mut(i)) {
+                *slot = Some((b.pose, b.size_m));
+            }
+        }
+        Ok(out)
+    }
+
+    /// The first look: every box's pose and measured size, and the safe height from them.
+    ///
+    /// # Errors
+    /// When a box is not seen.
+    pub fn survey(&mut self) -> Result<Vec<(PlanarPose, [f64; 3])>, WorldError> {
+        let seen = self.look()?;
+        let mut out = Vec::with_capacity(seen.len());
+        for (i, s) in seen.into_iter().enumerate() {
+            match s {
+                Some(b) => out.push(b),
+                None => return Err(fault(format!("box {i} is not seen by the camera"))),
+            }
+        }
+        let tallest = out.iter().map(|b| b.1[2]).fold(0.0_f64, f64::max);
+        let r = self.push_z_m - PUSH_ABOVE_RADIUS_M;
+        self.safe_z_m = self.safe_z_m.max(tallest + SAFE_CLEARANCE_M + r);
+        self.last_sizes = out.iter().map(|b| b.1).collect();
+        Ok(out)
+    }
+
+    /// Parks the arm and asks the control node to stop once it has settled.
+    ///
+    /// # Errors
+    /// As the move.
+    pub fn finish(&mut self) -> Result<(), WorldError> {
+        self.move_to(PARK_M, AfterTrajectory::StopWhenIdle)
+    }
+}
+
+impl World for IpcWorld<'_> {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        Ok(self
+            .look()?
+            .into_iter()
+            .map(|b| b.map(|(p, _)| p))
+            .collect())
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        let path = &step.pusher_path_m;
+        let (Some(first), Some(second)) = (path.first(), path.get(1)) else {
+            return Err(WorldError::Refused(
+                "a push path needs at least two points".into(),
+            ));
+        };
+        let dx = second[0] - first[0];
+        let dy = second[1] - first[1];
+        let d = dx.hypot(dy);
+        if !(d.is_finite() && d > 0.0) {
+            return Err(WorldError::Refused("the push path does not move".into()));
+        }
+        let pre = [
+            first[0] - PRE_CONTACT_M * dx / d,
+            first[1] - PRE_CONTACT_M * dy / d,
+            self.push_z_m,
+        ];
+        let from = self.pusher_m();
+        let mut wps = vec![waypoint(from, self.yaw_rad, 0.0)];
+        let z_safe = self.safe_z_m;
+        go(
+            &mut wps,
+            [from[0], from[1], z_safe.max(from[2])],
+            VERTICAL_SPEED_M_S,
+        );
+        go(&mut wps, [pre[0], pre[1], z_safe], TRANSIT_SPEED_M_S);
+        go(&mut wps, pre, VERTICAL_SPEED_M_S);
+        // Close the gap at the push speed, then the path on the push's own clock.
+        let duration = step.push.duration_s;
+        let speed = match step.push.motion {
+            slp_planner::PusherMotion::BodyNormal { speed_m_s } => speed_m_s,
+            slp_planner::PusherMotion::WorldStraight { velocity_m_s, .. } => {
+                velocity_m_s[0].hypot(velocity_m_s[1])
+            }
+        };
+        if !(speed > 0.0 && duration > 0.0) {
+            return Err(WorldError::Refused("a push with no speed".into()));
+        }
+        let t_contact = wps.last().map_or(0.0, |w| w.t_s) + (PRE_CONTACT_M / speed).max(0.05);
+        wps.push(waypoint(
+            [first[0], first[1], self.push_z_m],
+            self.yaw_rad,
+            t_contact,
+        ));
+        let n = path.len();
+        let stride = (n.saturating_sub(1)).div_ceil(PATH_SAMPLES).max(1);
+        let mut k = stride;
+        while k < n {
+            let p = path[k];
+            let t = t_contact + duration * k as f64 / (n - 1) as f64;
+            wps.push(waypoint([p[0], p[1], self.push_z_m], self.yaw_rad, t));
+            if k == n - 1 {
+                break;
+            }
+            k = (k + stride).min(n - 1);
+        }
+        let last = path[n - 1];
+        go(&mut wps, [last[0], last[1], z_safe], VERTICAL_SPEED_M_S);
+        match self.run_trajectory(&wps, AfterTrajectory::Hold) {
+            Err(WorldError::Refused(why)) => {
+                self.refused_pushes += 1;
+                Err(WorldError::Refused(why))
+            }
+            other => other.map(|()| PushFeedback::default()),
+        }
+    }
+}
+
+/// The problem the executor solves: the scenario's goals, table and tolerance, with the
+/// footprints perception measured (the start is replaced by the executor's first observation).
+#[must_use]
+pub fn task_of(scenario: &Scenario, surveyed: &[(PlanarPose, [f64; 3])]) -> Problem {
+    Problem {
+        sizes: surveyed
+            .iter()
+            .map(|(_, s)| BoxSize::new(s[0], s[1]))
+            .collect(),
+        start: surveyed.iter().map(|(p, _)| *p).collect(),
+        goal: scenario.boxes.iter().map(|b| b.goal).collect(),
+        table: Table {
+            center_m: scenario.table.center,
+            size_m: scenario.table.size,
+        },
+        tolerance: Tolerance {
+            position_m: scenario.goal_tolerance.position_m,
+            angle_rad: scenario.goal_tolerance.angle_rad,
+        },
+        pusher_radius_m: scenario.pusher.radius_m,
+    }
+}
+
+/// One progress line.
+#[must_use]
+pub fn progress_line(p: &Progress) -> String {
+    let errors: Vec<String> = p
+        .errors
+        .iter()
+        .zip(&p.c_m)
+        .enumerate()
+        .map(|(i, ((e, a), c))| {
+            format!(
+                "box {i}: {:5.1} mm {:5.1} deg c {:4.1} mm",
+                e * 1e3,
+                a.to_degrees(),
+                c * 1e3
+            )
+        })
+        .collect();
+    format!(
+        "push {:>3}/{}  replans {:>2}  {}{}",
+        p.pushes,
+        p.max_pushes,
+        p.replans,
+        errors.join(" | "),
+        if p.message.is_empty() {
+            String::new()
+        } else {
+            format!("  ({})", p.message)
+        }
+    )
+}
+
+/// Runs the mission against the control and perception nodes of `names`.
+///
+/// # Errors
+/// [`NodeError`] when a peer does not appear or the calibration fails; a failed mission (goal
+/// not reached, a box lost, a fault during the pushes) is an `Ok` with its reason in the
+/// executor's report.
+pub fn run_mission(
+    scenario: &Scenario,
+    names: &Names,
+    shutdown: &Shutdown,
+    opts: &MissionOptions,
+) -> Result<MissionOutcome, NodeError> {
+    let node = create_node(names, "planner")?;
+    log(
+        "planner",
+        &format!(
+            "mission on {}: waiting for the control and perception nodes",
+            scenario.name
+        ),
+    );
+    let mut world = IpcWorld::connect(&node, names, shutdown, scenario, opts.peer_timeout)?;
+    let world_err = |e: WorldError| NodeError::Plan {
+        message: e.to_string(),
+    };
+    let (fit, held) = crate::cli_perceive::calibration_targets();
+    let mut markers = Vec::new();
+    let (residual, markers_refused) = world
+        .calibrate(&fit, &held, &mut markers)
+        .map_err(world_err)?;
+    log(
+        "planner",
+        &format!(
+            "camera calibrated from {} points: held-out error {:.2} mm",
+            markers.len(),
+            residual * 1e3
+        ),
+    );
+    let surveyed = world.survey().map_err(world_err)?;
+    let task = task_of(scenario, &surveyed);
+    // The planner's reach: the arm's IK at the heights this world pushes and travels at.
+    let reach =
+        IkReach::new(&world.model, opts.exec.rrt.seed).with_heights(world.push_z_m, world.safe_z_m);
+    let mut exec_cfg = opts.exec;
+    exec_cfg.max_pushes = scenario.limits.max_pushes;
+    let show = opts.progress;
+    let exec = execute(&mut world, &task, &reach, &exec_cfg, &mut |p: &Progress| {
+        if show {
+            eprintln!("slp run: {}", progress_line(p));
+        }
+    });
+    log(
+        "planner",
+        &format!(
+            "mission {}: {} pushes, {} replans ({:?})",
+            if exec.success { "succeeded" } else { "ended" },
+            exec.pushes,
+            exec.replans,
+            exec.reason
+        ),
+    );
+    if let Err(e) = world.finish() {
+        log("planner", &format!("final park: {e}"));
+    }
+    Ok(MissionOutcome {
+        exec,
+        calibration_error_m: Some(residual),
+        markers,
+        markers_refused,
+        trajectories: world.seq,
+        refused_pushes: world.refused_pushes,
+        measured_sizes_m: world.last_sizes.clone(),
+    })
+}

@@ -1,0 +1,421 @@
+//! `slp run`: the whole mission (paper section IV) on a scenario, its nodes as threads of this
+//! process linked by iceoryx2: control over the simulator (lockstep, frozen while the arm rests),
+//! perception over the simulated camera, and the mission planner. The report of
+//! `scenario-format.md`, and with `--report DIR` its pictures.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use slp_hal::PlanarPose;
+use slp_planner::executor::{ExecConfig, StopReason};
+use slp_planner::{BoxSize, pose_error};
+use slp_sim::scenario::Scenario;
+
+use crate::ipc::{Names, Shutdown};
+use crate::nodes::mission::{MissionOptions, MissionOutcome, run_mission};
+use crate::nodes::{ControlReport, NodeError, NodeOptions, run_backend_control};
+use crate::track::TrackOptions;
+
+/// Exit status: goal not reached within the limits.
+pub const EXIT_NOT_REACHED: u8 = 1;
+/// Exit status: a hardware or runtime fault.
+pub const EXIT_FAULT: u8 = 3;
+
+/// One box in the report (`scenario-format.md`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunBox {
+    /// Box id (scenario order).
+    pub id: usize,
+    /// Final centre error, as the camera saw it, m.
+    pub final_error_m: f64,
+    /// Final orientation error modulo the footprint's symmetry, rad.
+    pub final_error_rad: f64,
+    /// Pushes of this box.
+    pub pushes: u32,
+    /// Learned translational damping (with a force estimate only), N s/m.
+    pub alpha1: Option<f64>,
+    /// Learned rotational damping (with a force estimate only), N m s.
+    pub alpha2: Option<f64>,
+    /// Learned `c = sqrt(alpha2 / alpha1)`, m.
+    pub c: f64,
+    /// Its one-sigma uncertainty, m.
+    pub c_std: Option<f64>,
+    /// The learned model's error on the box's last push, m.
+    pub prediction_error_m: Option<f64>,
+}
+
+/// Simulator-only truth of one box.
+#[derive(Debug, Clone, Serialize)]
+pub struct TruthBox {
+    /// Box id.
+    pub id: usize,
+    /// True Coulomb friction.
+    pub friction: f64,
+    /// True mass, kg.
+    pub mass_kg: f64,
+    /// True final pose.
+    pub final_pose: PlanarPose,
+    /// True final centre error, m.
+    pub final_error_m: f64,
+    /// True final orientation error, rad.
+    pub final_error_rad: f64,
+}
+
+/// Simulator-only fields.
+#[derive(Debug, Clone, Serialize)]
+pub struct Truth {
+    /// Per box.
+    pub boxes: Vec<TruthBox>,
+    /// Whether every box is truly within the tolerance.
+    pub success: bool,
+}
+
+/// The JSON object `slp run --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Every box within the goal tolerance (as observed).
+    pub success: bool,
+    /// Why the run ended.
+    pub stop: StopReason,
+    /// Pushes executed.
+    pub pushes: u32,
+    /// Replans.
+    pub replans: u32,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+    /// Per box.
+    pub boxes: Vec<RunBox>,
+    /// Hinges found between boxes (the connected-objects issue; none yet).
+    pub hinges_detected: Vec<serde_json::Value>,
+    /// Held-out calibration error, m.
+    pub calibration_error_m: Option<f64>,
+    /// Control loop figures.
+    pub control: ControlFigures,
+    /// Simulator only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Truth>,
+    /// Where `--report` wrote its files.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report_dir: Option<PathBuf>,
+}
+
+/// The control loop's side of the run.
+#[derive(Debug, Clone, Serialize)]
+pub struct ControlFigures {
+    /// Largest tracking error while a trajectory ran, m.
+    pub max_tracking_error_m: f64,
+    /// Lowest pusher centre, m.
+    pub min_pusher_height_m: f64,
+    /// Trajectories accepted, refused, done.
+    pub trajectories_accepted: u64,
+    /// Refused by the check.
+    pub trajectories_refused: u64,
+    /// Done.
+    pub trajectories_done: u64,
+    /// A fault that stopped the loop.
+    pub fault: Option<String>,
+}
+
+impl RunReport {
+    /// The exit status of `scenario-format.md`.
+    #[must_use]
+    pub fn exit_code(&self) -> u8 {
+        match (&self.stop, self.success) {
+            (_, true) => 0,
+            (StopReason::Fault { .. } | StopReason::Stopped { .. }, _) => EXIT_FAULT,
+            _ if self.control.fault.is_some() => EXIT_FAULT,
+            _ => EXIT_NOT_REACHED,
+        }
+    }
+}
+
+/// `slp run` settings.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Pacing, seed, backend.
+    pub track: TrackOptions,
+    /// Progress lines on stderr.
+    pub progress: bool,
+    /// Write the report and pictures here.
+    pub report_dir: Option<PathBuf>,
+    /// Stops the run (besides SIGINT / SIGTERM).
+    pub shutdown: Shutdown,
+    /// How long a node waits for a peer.
+    pub peer_timeout: Duration,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            track: TrackOptions::default(),
+            progress: false,
+            report_dir: None,
+            shutdown: Shutdown::new(),
+            peer_timeout: crate::nodes::DEFAULT_PEER_TIMEOUT,
+        }
+    }
+}
+
+/// Runs the mission: control, perception and planner nodes as threads, under a private
+/// instance `run-<pid>-<k>`.
+///
+/// # Errors
+/// [`NodeError`] when a node cannot start, a peer never appears or the calibration fails.
+pub fn run(
+    scenario: &Scenario,
+    opts: &RunOptions,
+) -> Result<(RunReport, MissionOutcome), NodeError> {
+    static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let _ = crate::ipc::shutdown::install_signal_handlers();
+    let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let instance = format!("run-{}-{k}", std::process::id());
+    let names = Names::new(&instance)?;
+    let stack = Shutdown::new();
+    let node_opts = NodeOptions {
+        track: opts.track.clone(),
+        instance: instance.clone(),
+        peer_timeout: opts.peer_timeout,
+        shutdown: stack.clone(),
+        freeze_when_settled: true,
+        ..NodeOptions::default()
+    };
+    let wall = Instant::now();
+    let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
+    let thread_err = |e: std::io::Error| NodeError::Thread {
+        message: e.to_string(),
+    };
+    let perception = {
+        let names = names.clone();
+        let stop = stack.clone();
+        let s = scenario.clone();
+        let timeout = opts.peer_timeout;
+        spawn("slp-perception")
+            .spawn(move || crate::nodes::perception::run_sim_perception(&names, &stop, &s, timeout))
+            .map_err(thread_err)?
+    };
+    let mission = {
+        let names = names.clone();
+        let stop = stack.clone();
+        let s = scenario.clone();
+        let seed = opts.track.seed.unwrap_or(scenario.seed);
+        let mopts = MissionOptions {
+            peer_timeout: opts.peer_timeout,
+            exec: {
+                let mut e = ExecConfig::default();
+                e.rrt.seed = seed;
+                e
+            },
+            progress: opts.progress,
+        };
+        spawn("slp-planner")
+            .spawn(move || run_mission(&s, &names, &stop, &mopts))
+            .map_err(thread_err)?
+    };
+    // Forward the caller's stop into the stack's.
+    let forward = {
+        let outer = opts.shutdown.clone();
+        let inner = stack.clone();
+        spawn("slp-stop")
+            .spawn(move || {
+                while !inner.is_requested() {
+                    if outer.is_requested() {
+                        inner.request();
+                    }
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            })
+            .map_err(thread_err)?
+    };
+    let control = run_backend_control(scenario, &node_opts);
+    if control.is_err() {
+        stack.request();
+    }
+    let mission = mission.join();
+    stack.request();
+    let _ = perception.join();
+    let _ = forward.join();
+    let (control, _summary) = control?;
+    let outcome = mission.map_err(|_| NodeError::Thread {
+        message: "the planner thread panicked".into(),
+    })??;
+    let report = build_report(
+        scenario,
+        &control,
+        &outcome,
+        wall.elapsed().as_secs_f64(),
+        opts.report_dir.as_deref(),
+    );
+    Ok((report, outcome))
+}
+
+/// The report of a finished mission.
+#[must_use]
+pub fn build_report(
+    scenario: &Scenario,
+    control: &ControlReport,
+    outcome: &MissionOutcome,
+    wall_time_s: f64,
+    report_dir: Option<&Path>,
+) -> RunReport {
+    let exec = &outcome.exec;
+    let boxes = exec
+        .boxes
+        .iter()
+        .map(|b| RunBox {
+            id: b.id,
+            final_error_m: b.final_error_m,
+            final_error_rad: b.final_error_rad,
+            pushes: b.pushes,
+            alpha1: b.alpha1,
+            alpha2: b.alpha2,
+            c: b.c_m,
+            c_std: b.c_std_m,
+            prediction_error_m: b.prediction_error_m,
+        })
+        .collect();
+    let truth = control.truth_final_poses.as_ref().map(|poses| {
+        let boxes: Vec<TruthBox> = scenario
+            .boxes
+            .iter()
+            .zip(poses)
+            .enumerate()
+            .map(|(id, (b, p))| {
+                let (e, a) = pose_error(p, &b.goal, BoxSize::new(b.size_m[0], b.size_m[1]));
+                TruthBox {
+                    id,
+                    friction: b.friction,
+                    mass_kg: b.mass_kg,
+                    final_pose: *p,
+                    final_error_m: e,
+                    final_error_rad: a,
+                }
+            })
+            .collect();
+        let success = boxes.iter().all(|b| {
+            b.final_error_m <= scenario.goal_tolerance.position_m
+                && b.final_error_rad <= scenario.goal_tolerance.angle_rad
+        });
+        Truth { boxes, success }
+    });
+    RunReport {
+        scenario: scenario.name.clone(),
+        success: exec.success,
+        stop: exec.reason.clone(),
+        pushes: exec.pushes,
+        replans: exec.replans,
+        sim_time_s: control.track.sim_time_s,
+        wall_time_s,
+        boxes,
+        hinges_detected: Vec::new(),
+        calibration_error_m: outcome.calibration_error_m,
+        control: ControlFigures {
+            max_tracking_error_m: control.track.max_tracking_error_m,
+            min_pusher_height_m: control.track.min_pusher_height_m,
+            trajectories_accepted: control.trajectories_accepted,
+            trajectories_refused: control.trajectories_refused,
+            trajectories_done: control.trajectories_done,
+            fault: control.fault.clone(),
+        },
+        truth,
+        report_dir: report_dir.map(Path::to_path_buf),
+    }
+}
+
+/// The terminal summary of a run.
+#[must_use]
+pub fn format_text(r: &RunReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(out, "scenario            {}", r.scenario);
+    let _ = writeln!(
+        out,
+        "result              {}",
+        if r.success {
+            "every box at its goal".to_owned()
+        } else {
+            format!("goal NOT reached: {}", stop_sentence(&r.stop))
+        }
+    );
+    let _ = writeln!(out, "pushes              {}", r.pushes);
+    let _ = writeln!(out, "replans             {}", r.replans);
+    if let Some(c) = r.calibration_error_m {
+        let _ = writeln!(out, "calibration error   {:.2} mm", c * 1e3);
+    }
+    for b in &r.boxes {
+        let _ = writeln!(
+            out,
+            "box {}               error {:.1} mm {:.1} deg, {} pushes, c {:.1} mm{}, last prediction error {}",
+            b.id,
+            b.final_error_m * 1e3,
+            b.final_error_rad.to_degrees(),
+            b.pushes,
+            b.c * 1e3,
+            b.c_std
+                .map_or(String::new(), |s| format!(" +- {:.1}", s * 1e3)),
+            b.prediction_error_m
+                .map_or("-".to_owned(), |e| format!("{:.1} mm", e * 1e3)),
+        );
+    }
+    if let Some(t) = &r.truth {
+        for b in &t.boxes {
+            let _ = writeln!(
+                out,
+                "truth box {}         error {:.1} mm {:.1} deg (friction {:.2})",
+                b.id,
+                b.final_error_m * 1e3,
+                b.final_error_rad.to_degrees(),
+                b.friction
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "control             max tracking error {:.2} mm, min pusher height {:.1} mm, {} trajectories",
+        r.control.max_tracking_error_m * 1e3,
+        r.control.min_pusher_height_m * 1e3,
+        r.control.trajectories_done
+    );
+    let _ = writeln!(out, "sim time            {:.1} s", r.sim_time_s);
+    let _ = writeln!(out, "wall time           {:.1} s", r.wall_time_s);
+    if let Some(d) = &r.report_dir {
+        let _ = writeln!(out, "report              {}", d.display());
+    }
+    out
+}
+
+/// A sentence for a stop reason.
+#[must_use]
+pub fn stop_sentence(s: &StopReason) -> String {
+    match s {
+        StopReason::Success => "success".into(),
+        StopReason::PushBudget => "the push budget is spent".into(),
+        StopReason::NoPlan { message } => format!("no plan found: {message}"),
+        StopReason::LostBox { id } => format!("perception lost box {id}"),
+        StopReason::Fault { message } => format!("fault: {message}"),
+        StopReason::Stopped { message } => format!("stopped: {message}"),
+    }
+}
+
+/// Writes `report.json` and the pictures into `dir`.
+///
+/// # Errors
+/// When a file cannot be written.
+pub fn write_report_dir(
+    dir: &Path,
+    scenario: &Scenario,
+    report: &RunReport,
+    outcome: &MissionOutcome,
+) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    let _ = scenario;
+    let json = serde_json::json!({ "run": report, "mission": outcome });
+    let path = dir.join("report.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

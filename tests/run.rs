@@ -1,0 +1,109 @@
+//! `slp run`, the whole mission, through the binary: the built-in three-box scenario succeeds in
+//! the simulator (as the camera sees it and in the simulator's truth), the run repeats bit for
+//! bit with one seed, the report directory holds its files, and bad input is refused with a
+//! clear message and exit status 2.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::{Command, Output};
+
+fn slp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(args)
+        .env("IOX2_LOG_LEVEL", "Error")
+        .output()
+        .unwrap()
+}
+
+fn run_json(extra: &[&str]) -> (serde_json::Value, String) {
+    let mut args = vec!["run", "--json"];
+    args.extend_from_slice(extra);
+    let o = slp(&args);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(
+        o.status.success(),
+        "slp run {extra:?} failed ({:?}):\n{err}\nstdout:\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout)
+    );
+    (serde_json::from_slice(&o.stdout).unwrap(), err)
+}
+
+#[test]
+fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("slp-run-report-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (a, _) = run_json(&["--report", dir.to_str().unwrap()]);
+    assert_eq!(a["scenario"], "three-boxes");
+    assert_eq!(a["success"], true, "{a:#}");
+    let pushes = a["pushes"].as_u64().unwrap();
+    assert!(pushes > 0 && pushes <= 60, "pushes {pushes}");
+    let boxes = a["boxes"].as_array().unwrap();
+    assert_eq!(boxes.len(), 3);
+    for b in boxes {
+        assert!(b["final_error_m"].as_f64().unwrap() <= 0.01, "{b}");
+        assert!(b["final_error_rad"].as_f64().unwrap() <= 0.087, "{b}");
+        let c = b["c"].as_f64().unwrap();
+        assert!(c > 0.0 && c < 0.2, "learned c {c}");
+    }
+    // The simulator's truth agrees with what the camera saw (within the camera's error).
+    let truth = &a["truth"];
+    for t in truth["boxes"].as_array().unwrap() {
+        assert!(t["final_error_m"].as_f64().unwrap() <= 0.013, "{t}");
+        assert!(t["final_error_rad"].as_f64().unwrap() <= 0.11, "{t}");
+    }
+    let cal = a["calibration_error_m"].as_f64().unwrap();
+    assert!(cal < 0.003, "calibration error {cal}");
+    assert!(a["control"]["max_tracking_error_m"].as_f64().unwrap() < 0.005);
+    assert!(a["control"]["min_pusher_height_m"].as_f64().unwrap() > 0.014);
+    for f in [
+        "report.json",
+        "start.png",
+        "final.png",
+        "paths.png",
+        "learning.png",
+    ] {
+        let p = dir.join(f);
+        let len = std::fs::metadata(&p)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            .len();
+        assert!(len > 1000, "{} is {len} bytes", p.display());
+    }
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(saved["run"]["pushes"], a["pushes"]);
+
+    // Same seed: the same run, bit for bit (wall time and the report path aside).
+    let (mut b, _) = run_json(&[]);
+    let mut a = a;
+    for v in [&mut a, &mut b] {
+        let o = v.as_object_mut().unwrap();
+        o.remove("wall_time_s");
+        o.remove("report_dir");
+    }
+    assert_eq!(a, b, "two runs with one seed differ");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_refused_with_a_clear_message() {
+    let o = slp(&["run", "--scenario", "no-such-scenario"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("no-such-scenario"), "{e}");
+
+    let o = slp(&["run", "--backend", "lwa3"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("camera") && e.contains("--scripted"), "{e}");
+
+    let o = slp(&["run", "--seed", "minus-one"]);
+    assert_eq!(o.status.code(), Some(2));
+
+    let f = std::env::temp_dir().join(format!("slp-run-not-a-dir-{}", std::process::id()));
+    std::fs::write(&f, "a file").unwrap();
+    let o = slp(&["run", "--report", f.join("sub").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("report directory"), "{e}");
+    let _ = std::fs::remove_file(&f);
+}
