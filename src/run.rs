@@ -401,10 +401,13 @@ pub fn stop_sentence(s: &StopReason) -> String {
     }
 }
 
-/// Writes `report.json` and the pictures into `dir`.
+/// Writes `report.json` and the pictures into `dir`: `start.png` and `final.png` (the camera's
+/// view with the goals outlined and the boxes as the robot saw them, like the paper's Fig. 8),
+/// `paths.png` (each box's observed path beside the planned ones over the table) and
+/// `learning.png` (the learned `c` and the prediction error per push).
 ///
 /// # Errors
-/// When a file cannot be written.
+/// When a file cannot be written or a picture cannot be drawn.
 pub fn write_report_dir(
     dir: &Path,
     scenario: &Scenario,
@@ -412,10 +415,125 @@ pub fn write_report_dir(
     outcome: &MissionOutcome,
 ) -> anyhow::Result<()> {
     use anyhow::Context as _;
-    let _ = scenario;
+    use slp_hal::Camera as _;
+
     let json = serde_json::json!({ "run": report, "mission": outcome });
     let path = dir.join("report.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("writing {}", path.display()))?;
+
+    let exec = &outcome.exec;
+    let size_of = |i: usize| -> [f64; 3] {
+        outcome
+            .measured_sizes_m
+            .get(i)
+            .copied()
+            .unwrap_or(scenario.boxes[i].size_m)
+    };
+    let goals: Vec<(PlanarPose, [f64; 3])> =
+        scenario.boxes.iter().map(|b| (b.goal, b.size_m)).collect();
+
+    // The camera's views: the simulator's world at the start and at the end, rendered by the
+    // simulated camera; the goal outlines projected by the same camera.
+    let mut camera = slp_sim::SimCamera::for_scenario(scenario)?;
+    let scene_of = |poses: &[PlanarPose]| slp_sim::Scene {
+        boxes: scenario
+            .boxes
+            .iter()
+            .zip(poses)
+            .map(|(b, p)| slp_sim::camera::SceneBox {
+                pose: *p,
+                size_m: b.size_m,
+                base_z_m: 0.0,
+            })
+            .collect(),
+        pusher: None,
+        stamp_ns: 0,
+    };
+    let starts: Vec<PlanarPose> = scenario.boxes.iter().map(|b| b.start).collect();
+    let finals: Vec<PlanarPose> = report
+        .truth
+        .as_ref()
+        .map(|t| t.boxes.iter().map(|b| b.final_pose).collect())
+        .unwrap_or_else(|| exec.final_observation.clone());
+    for (name, world, seen) in [
+        ("start.png", &starts, &exec.first_observation),
+        ("final.png", &finals, &exec.final_observation),
+    ] {
+        camera.set_scene(scene_of(world));
+        let mut frame = slp_hal::GrayFrame::default();
+        camera.capture(&mut frame)?;
+        let img = slp_perception::identify::frame_to_image(&frame)?;
+        let model = camera.model().clone();
+        let project = move |p: [f64; 3]| model.project(&nalgebra::Vector3::new(p[0], p[1], p[2]));
+        let observed: Vec<(PlanarPose, [f64; 3])> = seen
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (*p, size_of(i)))
+            .collect();
+        let path = dir.join(name);
+        crate::report_png::write_camera_png(&path, &img, &project, &observed, &goals)
+            .with_context(|| format!("drawing {}", path.display()))?;
+    }
+
+    // Top view: observed paths and plans.
+    let n = scenario.boxes.len();
+    let boxes = (0..n)
+        .map(|i| {
+            let mut observed: Vec<PlanarPose> =
+                exec.first_observation.get(i).copied().into_iter().collect();
+            observed.extend(exec.history.iter().filter_map(|h| h.after.get(i).copied()));
+            let planned = exec
+                .plans
+                .iter()
+                .map(|plan| {
+                    let mut v: Vec<PlanarPose> = plan.start.get(i).copied().into_iter().collect();
+                    v.extend(plan.steps.iter().filter_map(|s| s.config.get(i).copied()));
+                    v
+                })
+                .collect();
+            let s = size_of(i);
+            crate::report_png::BoxPaths {
+                id: i,
+                size_m: [s[0], s[1]],
+                start: exec
+                    .first_observation
+                    .get(i)
+                    .copied()
+                    .unwrap_or(scenario.boxes[i].start),
+                goal: scenario.boxes[i].goal,
+                observed,
+                planned,
+            }
+        })
+        .collect();
+    let [x0, y0, x1, y1] = scenario.table.bounds();
+    let path = dir.join("paths.png");
+    crate::report_png::write_paths_png(
+        &path,
+        &crate::report_png::PathsInput {
+            table_m: [x0, x1, y0, y1],
+            boxes,
+        },
+    )
+    .with_context(|| format!("drawing {}", path.display()))?;
+
+    let learning = crate::report_png::LearningInput {
+        boxes: exec
+            .boxes
+            .iter()
+            .map(|b| crate::report_png::BoxLearning {
+                id: b.id,
+                points: b
+                    .learning
+                    .iter()
+                    .map(crate::report_png::LearningPoint::from)
+                    .collect(),
+            })
+            .collect(),
+    };
+    let path = dir.join("learning.png");
+    crate::report_png::write_learning_png(&path, &learning)
+        .with_context(|| format!("drawing {}", path.display()))?;
     Ok(())
 }

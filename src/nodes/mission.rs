@@ -649,6 +649,9 @@ impl World for IpcWorld<'_> {
 
 /// The problem the executor solves: the scenario's goals, table and tolerance, with the
 /// footprints perception measured (the start is replaced by the executor's first observation).
+/// The user's rough start poses are the boxes' labels: their positions tell perception which
+/// box is which, their orientations which way the user's body axes point (the goals are given
+/// in those axes).
 #[must_use]
 pub fn task_of(scenario: &Scenario, surveyed: &[(PlanarPose, [f64; 3])]) -> Problem {
     Problem {
@@ -657,7 +660,19 @@ pub fn task_of(scenario: &Scenario, surveyed: &[(PlanarPose, [f64; 3])]) -> Prob
             .map(|(_, s)| BoxSize::new(s[0], s[1]))
             .collect(),
         start: surveyed.iter().map(|(p, _)| *p).collect(),
-        goal: scenario.boxes.iter().map(|b| b.goal).collect(),
+        goal: scenario
+            .boxes
+            .iter()
+            .zip(surveyed)
+            .map(|(b, (seen, _))| {
+                // The camera names a box's axes its own way (length along the longer side);
+                // the user's start and goal share one body frame. The quarter turns between the
+                // two, read off the start, carry the goal's orientation into the camera's frame.
+                let quarter = std::f64::consts::FRAC_PI_2;
+                let k = ((seen.theta_rad - b.start.theta_rad) / quarter).round();
+                PlanarPose::new(b.goal.x_m, b.goal.y_m, b.goal.theta_rad + k * quarter)
+            })
+            .collect(),
         table: Table {
             center_m: scenario.table.center,
             size_m: scenario.table.size,
