@@ -4,6 +4,7 @@
 pub mod cli_bench;
 pub mod cli_can;
 pub mod cli_gen;
+pub mod cli_learn;
 pub mod cli_perceive;
 pub mod cli_plan;
 pub mod ipc;

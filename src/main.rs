@@ -46,6 +46,9 @@ enum Command {
     /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
     #[command(subcommand)]
     Can(slp::cli_can::CanCommand),
+    /// Push one box K times with the full stack and learn its motion model: per push the
+    /// estimates, their uncertainty and the prediction error of the model learned so far.
+    Learn(slp::cli_learn::LearnArgs),
     /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
     /// starts and goals on the table).
     Gen(slp::cli_gen::GenArgs),
@@ -308,6 +311,7 @@ fn main() -> ExitCode {
         Command::Node { which } => slp::nodes::node_main(&which),
         Command::Bench { cmd } => slp::cli_bench::run(cmd),
         Command::Gen(args) => slp::cli_gen::run(&args),
+        Command::Learn(args) => slp::cli_learn::run(&args),
         Command::Can(c) => slp::cli_can::run(c),
         Command::Perceive(args) => slp::cli_perceive::run(&args),
         Command::Check { file } => match Scenario::load(&file) {

@@ -170,6 +170,41 @@ pub fn run(
     scenario: &Scenario,
     opts: &RunOptions,
 ) -> Result<(RunReport, MissionOutcome), NodeError> {
+    let seed = opts.track.seed.unwrap_or(scenario.seed);
+    let mopts = MissionOptions {
+        peer_timeout: opts.peer_timeout,
+        exec: {
+            let mut e = ExecConfig::default();
+            e.rrt.seed = seed;
+            e
+        },
+        progress: opts.progress,
+    };
+    let (control, outcome, wall_time_s) = run_stack(scenario, opts, move |s, names, stop| {
+        run_mission(s, names, stop, &mopts)
+    })?;
+    let report = build_report(
+        scenario,
+        &control,
+        &outcome,
+        wall_time_s,
+        opts.report_dir.as_deref(),
+    );
+    Ok((report, outcome))
+}
+
+/// Runs the control node over the simulator (lockstep, frozen while the arm rests) and the
+/// perception node over the simulated camera as threads, under a private instance
+/// `run-<pid>-<k>`, and `planner` on a third thread against them; stops the stack when the
+/// planner returns.
+///
+/// # Errors
+/// [`NodeError`] from the control node, or the planner's.
+pub fn run_stack<T: Send + 'static>(
+    scenario: &Scenario,
+    opts: &RunOptions,
+    planner: impl FnOnce(&Scenario, &Names, &Shutdown) -> Result<T, NodeError> + Send + 'static,
+) -> Result<(ControlReport, T, f64), NodeError> {
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let _ = crate::ipc::shutdown::install_signal_handlers();
     let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -198,33 +233,43 @@ pub fn run(
             .spawn(move || crate::nodes::perception::run_sim_perception(&names, &stop, &s, timeout))
             .map_err(thread_err)?
     };
-    let mission = {
+    let planner_done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let planned = {
         let names = names.clone();
         let stop = stack.clone();
         let s = scenario.clone();
-        let seed = opts.track.seed.unwrap_or(scenario.seed);
-        let mopts = MissionOptions {
-            peer_timeout: opts.peer_timeout,
-            exec: {
-                let mut e = ExecConfig::default();
-                e.rrt.seed = seed;
-                e
-            },
-            progress: opts.progress,
-        };
+        let done = planner_done.clone();
         spawn("slp-planner")
-            .spawn(move || run_mission(&s, &names, &stop, &mopts))
+            .spawn(move || {
+                let r = planner(&s, &names, &stop);
+                // A failed planner leaves the control loop holding: stop the stack now.
+                if r.is_err() {
+                    stop.request();
+                }
+                done.store(true, std::sync::atomic::Ordering::Release);
+                r
+            })
             .map_err(thread_err)?
     };
-    // Forward the caller's stop into the stack's.
+    // Forward the caller's stop into the stack's; and stop a control node that has not ended
+    // a peer timeout after the planner finished (its last trajectory asks it to stop).
     let forward = {
         let outer = opts.shutdown.clone();
         let inner = stack.clone();
+        let done = planner_done.clone();
+        let grace = opts.peer_timeout;
         spawn("slp-stop")
             .spawn(move || {
+                let mut done_at: Option<Instant> = None;
                 while !inner.is_requested() {
                     if outer.is_requested() {
                         inner.request();
+                    }
+                    if done.load(std::sync::atomic::Ordering::Acquire) {
+                        let t = *done_at.get_or_insert_with(Instant::now);
+                        if t.elapsed() > grace {
+                            inner.request();
+                        }
                     }
                     std::thread::sleep(Duration::from_millis(10));
                 }
@@ -235,22 +280,15 @@ pub fn run(
     if control.is_err() {
         stack.request();
     }
-    let mission = mission.join();
+    let planned = planned.join();
     stack.request();
     let _ = perception.join();
     let _ = forward.join();
     let (control, _summary) = control?;
-    let outcome = mission.map_err(|_| NodeError::Thread {
+    let outcome = planned.map_err(|_| NodeError::Thread {
         message: "the planner thread panicked".into(),
     })??;
-    let report = build_report(
-        scenario,
-        &control,
-        &outcome,
-        wall.elapsed().as_secs_f64(),
-        opts.report_dir.as_deref(),
-    );
-    Ok((report, outcome))
+    Ok((control, outcome, wall.elapsed().as_secs_f64()))
 }
 
 /// The report of a finished mission.
@@ -464,7 +502,7 @@ pub fn write_report_dir(
         let mut frame = slp_hal::GrayFrame::default();
         camera.capture(&mut frame)?;
         let img = slp_perception::identify::frame_to_image(&frame)?;
-        let model = camera.model().clone();
+        let model = *camera.model();
         let project = move |p: [f64; 3]| model.project(&nalgebra::Vector3::new(p[0], p[1], p[2]));
         let observed: Vec<(PlanarPose, [f64; 3])> = seen
             .iter()

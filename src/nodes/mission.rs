@@ -567,6 +567,24 @@ impl<'a> IpcWorld<'a> {
     pub fn finish(&mut self) -> Result<(), WorldError> {
         self.move_to(PARK_M, AfterTrajectory::StopWhenIdle)
     }
+
+    /// The arm's model (pusher radius from the scenario).
+    #[must_use]
+    pub fn model(&self) -> &slp_control::RobotModel {
+        &self.model
+    }
+
+    /// Pusher centre heights, m: during a push, and in transit.
+    #[must_use]
+    pub fn heights_m(&self) -> (f64, f64) {
+        (self.push_z_m, self.safe_z_m)
+    }
+
+    /// Trajectories sent so far.
+    #[must_use]
+    pub fn trajectories(&self) -> u64 {
+        self.seq
+    }
 }
 
 impl World for IpcWorld<'_> {
@@ -716,6 +734,54 @@ pub fn progress_line(p: &Progress) -> String {
     )
 }
 
+/// A connected, calibrated world.
+pub struct Prepared<'a> {
+    /// The world.
+    pub world: IpcWorld<'a>,
+    /// Held-out calibration error, m.
+    pub residual: f64,
+    /// The calibration points measured.
+    pub markers: Vec<MarkerRecord>,
+    /// Calibration points the arm could not reach.
+    pub markers_refused: usize,
+}
+
+/// Connects to the control and perception nodes and calibrates the camera with the arm.
+///
+/// # Errors
+/// When a peer does not appear or the calibration fails.
+pub fn prepare<'a>(
+    node: &iceoryx2::node::Node<Svc>,
+    scenario: &Scenario,
+    names: &'a Names,
+    shutdown: &'a Shutdown,
+    timeout: Duration,
+) -> Result<Prepared<'a>, NodeError> {
+    let mut world = IpcWorld::connect(node, names, shutdown, scenario, timeout)?;
+    let (fit, held) = crate::cli_perceive::calibration_targets();
+    let mut markers = Vec::new();
+    let (residual, markers_refused) =
+        world
+            .calibrate(&fit, &held, &mut markers)
+            .map_err(|e| NodeError::Plan {
+                message: e.to_string(),
+            })?;
+    log(
+        "planner",
+        &format!(
+            "camera calibrated from {} points: held-out error {:.2} mm",
+            markers.len(),
+            residual * 1e3
+        ),
+    );
+    Ok(Prepared {
+        world,
+        residual,
+        markers,
+        markers_refused,
+    })
+}
+
 /// Runs the mission against the control and perception nodes of `names`.
 ///
 /// # Errors
@@ -736,23 +802,15 @@ pub fn run_mission(
             scenario.name
         ),
     );
-    let mut world = IpcWorld::connect(&node, names, shutdown, scenario, opts.peer_timeout)?;
+    let Prepared {
+        mut world,
+        residual,
+        markers,
+        markers_refused,
+    } = prepare(&node, scenario, names, shutdown, opts.peer_timeout)?;
     let world_err = |e: WorldError| NodeError::Plan {
         message: e.to_string(),
     };
-    let (fit, held) = crate::cli_perceive::calibration_targets();
-    let mut markers = Vec::new();
-    let (residual, markers_refused) = world
-        .calibrate(&fit, &held, &mut markers)
-        .map_err(world_err)?;
-    log(
-        "planner",
-        &format!(
-            "camera calibrated from {} points: held-out error {:.2} mm",
-            markers.len(),
-            residual * 1e3
-        ),
-    );
     let surveyed = world.survey().map_err(world_err)?;
     let task = task_of(scenario, &surveyed);
     // The planner's reach: the arm's IK at the heights this world pushes and travels at.

@@ -1,0 +1,455 @@
+//! `slp learn`: the arm pushes one box K times in the simulator with the full stack (control,
+//! perception and this learning loop as nodes over iceoryx2; the camera calibrated with the arm
+//! first), with varied edges and offsets, and prints per push the learned parameters, their
+//! uncertainty and the error of the model learned so far on that push (predicted before it,
+//! measured after it by the camera). `--report DIR` writes `learning.png` and `learn.json`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use serde::Serialize;
+use slp_hal::PlanarPose;
+use slp_planner::executor::World;
+use slp_planner::geometry::{Footprint, inside_table, overlap, path_overlaps};
+use slp_planner::rrt::pusher_path;
+use slp_planner::{
+    BoxSize, CoulombModel, Edge, EstimatorKind, Layout, LearnedViscous, MotionModel, Observation,
+    PlanStep, Push, PushRecord, PusherMotion, Reach, Table, learn_step,
+};
+use slp_sim::scenario::Scenario;
+
+use crate::ipc::{Names, Shutdown};
+use crate::nodes::NodeError;
+use crate::nodes::mission::{Prepared, prepare};
+use crate::reach::IkReach;
+use crate::run::{RunOptions, run_stack};
+
+const EXIT_BAD_INPUT: u8 = 2;
+const EXIT_FAULT: u8 = 3;
+
+/// Pusher speed of a learning push, m/s.
+const SPEED_M_S: f64 = 0.02;
+/// Pusher travel of a learning push, m (the 5 cm push).
+const TRAVEL_M: f64 = 0.05;
+/// Offsets tried, as fractions of the half edge, in turn.
+const OFFSETS: [f64; 6] = [0.35, -0.25, 0.15, -0.45, 0.0, 0.3];
+/// Points of the pusher path.
+const PATH_SAMPLES: usize = 24;
+/// Room kept to the table's edge and to other boxes, m.
+const MARGIN_M: f64 = 0.01;
+
+/// Which estimator.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EstimatorArg {
+    /// The paper's law, eqs. (9)-(11).
+    Paper,
+    /// The iterated EKF on log-parameters over all pushes.
+    Rls,
+}
+
+/// Arguments of `slp learn`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LearnArgs {
+    /// A scenario file, or the name of a built-in scenario.
+    #[arg(long, default_value = "three-boxes")]
+    pub scenario: String,
+    /// The box to push (its id: scenario order).
+    #[arg(long = "box", default_value_t = 0)]
+    pub box_id: usize,
+    /// Pushes.
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=60))]
+    pub pushes: u32,
+    /// The estimator.
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Rls)]
+    pub estimator: EstimatorArg,
+    /// Print one JSON object on stdout and nothing else.
+    #[arg(long)]
+    pub json: bool,
+    /// Write learning.png and learn.json to this directory.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Simulator truth of the pushed box.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnTruth {
+    /// Coulomb friction box-table.
+    pub friction: f64,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// `c` of the Coulomb model of the simulator's support grid at the mean offset of the
+    /// pushes (what the learned `c` should approach), m.
+    pub coulomb_equivalent_c_m: Option<f64>,
+}
+
+/// The JSON of `slp learn`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// The pushed box.
+    #[serde(rename = "box")]
+    pub box_id: usize,
+    /// "paper" or "rls".
+    pub estimator: &'static str,
+    /// One record per push, in order; push k's prediction used pushes 1..k-1 only.
+    pub pushes: Vec<PushRecord>,
+    /// The executed pushes (edge, offset, start pose, duration).
+    pub executed: Vec<Push>,
+    /// Held-out calibration error, m.
+    pub calibration_error_m: f64,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+    /// Simulator only.
+    pub truth: LearnTruth,
+    /// Why the run stopped early, if it did.
+    pub stopped_early: Option<String>,
+}
+
+/// The learning loop's result.
+struct Learned {
+    records: Vec<PushRecord>,
+    executed: Vec<Push>,
+    residual: f64,
+    stopped_early: Option<String>,
+}
+
+/// The candidate pushes of push `k`, in the order they are tried.
+fn candidates(k: usize, start: PlanarPose, size: BoxSize, radius_m: f64) -> Vec<Push> {
+    let mut out = Vec::new();
+    for j in 0..Edge::ALL.len() * OFFSETS.len() {
+        let edge = Edge::ALL[(k + j) % Edge::ALL.len()];
+        let frac = OFFSETS[(k + j / Edge::ALL.len()) % OFFSETS.len()];
+        let (_, half) = edge.half_extents(size);
+        out.push(Push {
+            start,
+            size,
+            edge,
+            offset_m: frac * half,
+            motion: PusherMotion::BodyNormal {
+                speed_m_s: SPEED_M_S,
+            },
+            duration_s: TRAVEL_M / SPEED_M_S,
+            pusher_radius_m: radius_m,
+        });
+    }
+    out
+}
+
+/// The first candidate the arm can execute that keeps the box on the table and clear of the
+/// others, with its predicted pusher path.
+/// What a learning push must respect besides the box itself.
+struct Room<'a, R> {
+    config: &'a [PlanarPose],
+    sizes: &'a [BoxSize],
+    table: Table,
+    reach: &'a R,
+    radius_m: f64,
+}
+
+fn choose<R: Reach>(
+    k: usize,
+    model: &LearnedViscous,
+    id: usize,
+    room: &Room<'_, R>,
+) -> Option<(Push, Vec<[f64; 2]>)> {
+    let Room {
+        config,
+        sizes,
+        table,
+        reach,
+        radius_m,
+    } = *room;
+    let table = &table;
+    let others: Vec<Footprint> = config
+        .iter()
+        .zip(sizes)
+        .enumerate()
+        .filter(|(i, _)| *i != id)
+        .map(|(_, (p, s))| Footprint::new(*p, *s))
+        .collect();
+    for push in candidates(k, config[id], sizes[id], radius_m) {
+        let Ok(pred) = model.predict(&push) else {
+            continue;
+        };
+        let end = Footprint::new(pred.outcome.pose, sizes[id]);
+        if !inside_table(&end, table, MARGIN_M) || others.iter().any(|o| overlap(&end, o, MARGIN_M))
+        {
+            continue;
+        }
+        let Ok(path) = pusher_path(model, &push, radius_m, PATH_SAMPLES) else {
+            continue;
+        };
+        if others
+            .iter()
+            .any(|o| path_overlaps(&path, radius_m + MARGIN_M, o))
+        {
+            continue;
+        }
+        if reach.reachable(&path) {
+            return Some((push, path));
+        }
+    }
+    None
+}
+
+fn learn_loop(
+    scenario: &Scenario,
+    names: &Names,
+    shutdown: &Shutdown,
+    args: &LearnArgs,
+    timeout: std::time::Duration,
+) -> Result<Learned, NodeError> {
+    let node = crate::ipc::create_node(names, "planner")?;
+    let Prepared {
+        mut world,
+        residual,
+        ..
+    } = prepare(&node, scenario, names, shutdown, timeout)?;
+    let plan_err = |e: &dyn std::fmt::Display| NodeError::Plan {
+        message: e.to_string(),
+    };
+    let surveyed = world.survey().map_err(|e| plan_err(&e))?;
+    let sizes: Vec<BoxSize> = surveyed
+        .iter()
+        .map(|(_, s)| BoxSize::new(s[0], s[1]))
+        .collect();
+    let id = args.box_id;
+    let size = sizes[id];
+    let kind = match args.estimator {
+        EstimatorArg::Paper => EstimatorKind::Paper,
+        EstimatorArg::Rls => EstimatorKind::Rls,
+    };
+    // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
+    let mut model = LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
+        .map_err(|e| plan_err(&e))?;
+    let (push_z, safe_z) = world.heights_m();
+    let reach = IkReach::new(world.model(), args.seed.unwrap_or(scenario.seed))
+        .with_heights(push_z, safe_z);
+    let table = Table {
+        center_m: scenario.table.center,
+        size_m: scenario.table.size,
+    };
+    let radius = scenario.pusher.radius_m;
+    let mut config: Vec<PlanarPose> = surveyed.iter().map(|(p, _)| *p).collect();
+    let mut records = Vec::new();
+    let mut executed = Vec::new();
+    let mut stopped_early = None;
+    for k in 0..args.pushes as usize {
+        let room = Room {
+            config: &config,
+            sizes: &sizes,
+            table,
+            reach: &reach,
+            radius_m: radius,
+        };
+        let Some((push, path)) = choose(k, &model, id, &room) else {
+            stopped_early = Some(format!(
+                "no push of box {id} keeps it on the table and within the arm's reach after {k} pushes"
+            ));
+            break;
+        };
+        let step = PlanStep {
+            box_id: id,
+            push,
+            pusher_path_m: path,
+            config: config.clone(),
+        };
+        let feedback = match world.push(&step) {
+            Ok(f) => f,
+            Err(e) => {
+                stopped_early = Some(e.to_string());
+                break;
+            }
+        };
+        let seen = world.observe().map_err(|e| plan_err(&e))?;
+        let Some(Some(pose)) = seen.get(id).copied() else {
+            stopped_early = Some(format!("perception lost box {id}"));
+            break;
+        };
+        let observed = Observation {
+            pose,
+            mean_force_n: feedback.mean_force_n,
+        };
+        let report = learn_step(&mut model, &push, &observed).map_err(|e| plan_err(&e))?;
+        let rec = PushRecord::new(k + 1, &report, &model.estimate());
+        if !args.json {
+            eprintln!(
+                "slp learn: push {:>2} edge {:?} offset {:+5.1} mm: c {:5.1} mm{}, alpha1 {}, prediction error {:4.1} mm {:4.1} deg",
+                k + 1,
+                push.edge,
+                push.offset_m * 1e3,
+                rec.c_m * 1e3,
+                rec.c_std_m
+                    .map_or(String::new(), |s| format!(" +- {:.1}", s * 1e3)),
+                rec.alpha1.map_or("-".into(), |a| format!("{a:.1} N s/m")),
+                rec.prediction_error_m * 1e3,
+                rec.prediction_error_rad.to_degrees()
+            );
+        }
+        records.push(rec);
+        executed.push(push);
+        for (slot, s) in config.iter_mut().zip(&seen) {
+            if let Some(p) = s {
+                *slot = *p;
+            }
+        }
+    }
+    if let Err(e) = world.finish() {
+        crate::nodes::log("planner", &format!("final park: {e}"));
+    }
+    Ok(Learned {
+        records,
+        executed,
+        residual,
+        stopped_early,
+    })
+}
+
+/// Runs `slp learn`.
+///
+/// # Errors
+/// A message for bad input (`Err(Ok(message))`) or a node failure (`Err(Err(error))`).
+pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>> {
+    let scenario = Scenario::resolve(&args.scenario).map_err(|e| Ok(e.to_string()))?;
+    if args.box_id >= scenario.boxes.len() {
+        return Err(Ok(format!(
+            "--box {}: scenario {} has boxes 0 to {}",
+            args.box_id,
+            scenario.name,
+            scenario.boxes.len() - 1
+        )));
+    }
+    let opts = RunOptions {
+        track: crate::track::TrackOptions {
+            seed: args.seed,
+            ..crate::track::TrackOptions::default()
+        },
+        ..RunOptions::default()
+    };
+    let a = args.clone();
+    let timeout = opts.peer_timeout;
+    let (control, learned, wall_time_s) = run_stack(&scenario, &opts, move |s, names, stop| {
+        learn_loop(s, names, stop, &a, timeout)
+    })
+    .map_err(Err)?;
+    let b = &scenario.boxes[args.box_id];
+    let coulomb = CoulombModel {
+        mu: b.friction,
+        mass_kg: b.mass_kg,
+        layout: Layout::Grid(4),
+    };
+    // The true box in the true body axes: the executed pushes are in the camera's axes, which
+    // may be a quarter turn off; the mean over the pushes' (edge, offset) of the Coulomb c is
+    // the same for a box and its quarter-turned self only when taken in matching axes, so use
+    // the camera's size (the first push's) with the true pressure layout.
+    let coulomb_equivalent_c_m = learned.executed.first().and_then(|first| {
+        let patch = coulomb
+            .patch(first.size.length_m, first.size.width_m)
+            .ok()?;
+        let cs: Vec<f64> = learned
+            .executed
+            .iter()
+            .filter_map(|p| patch.equivalent_c_at(p.size, p.edge, p.offset_m).ok())
+            .collect();
+        (!cs.is_empty()).then(|| cs.iter().sum::<f64>() / cs.len() as f64)
+    });
+    Ok(LearnReport {
+        scenario: scenario.name.clone(),
+        box_id: args.box_id,
+        estimator: match args.estimator {
+            EstimatorArg::Paper => "paper",
+            EstimatorArg::Rls => "rls",
+        },
+        pushes: learned.records,
+        executed: learned.executed,
+        calibration_error_m: learned.residual,
+        sim_time_s: control.track.sim_time_s,
+        wall_time_s,
+        truth: LearnTruth {
+            friction: b.friction,
+            mass_kg: b.mass_kg,
+            coulomb_equivalent_c_m,
+        },
+        stopped_early: learned.stopped_early,
+    })
+}
+
+/// `slp learn` as the CLI runs it.
+#[must_use]
+pub fn run(args: &LearnArgs) -> ExitCode {
+    if let Some(dir) = &args.report
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        eprintln!(
+            "slp: cannot create the report directory {}: {e}",
+            dir.display()
+        );
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
+    let report = match learn(args) {
+        Ok(r) => r,
+        Err(Ok(bad)) => {
+            eprintln!("slp: {bad}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+        Err(Err(e)) => {
+            eprintln!("slp: {e}");
+            return ExitCode::from(EXIT_FAULT);
+        }
+    };
+    if let Some(dir) = &args.report {
+        let learning = crate::report_png::LearningInput {
+            boxes: vec![crate::report_png::BoxLearning {
+                id: report.box_id,
+                points: report
+                    .pushes
+                    .iter()
+                    .map(crate::report_png::LearningPoint::from)
+                    .collect(),
+            }],
+        };
+        let png = dir.join("learning.png");
+        if let Err(e) = crate::report_png::write_learning_png(&png, &learning) {
+            eprintln!("slp: writing {}: {e}", png.display());
+            return ExitCode::from(EXIT_FAULT);
+        }
+        let json = dir.join("learn.json");
+        let text = serde_json::to_string_pretty(&report).unwrap_or_default();
+        if let Err(e) = std::fs::write(&json, text) {
+            eprintln!("slp: writing {}: {e}", json.display());
+            return ExitCode::from(EXIT_FAULT);
+        }
+    }
+    if args.json {
+        match serde_json::to_string_pretty(&report) {
+            Ok(s) => println!("{s}"),
+            Err(e) => {
+                eprintln!("slp: cannot encode the report: {e}");
+                return ExitCode::from(EXIT_FAULT);
+            }
+        }
+    } else {
+        if let Some(c) = report.truth.coulomb_equivalent_c_m {
+            println!(
+                "box {} of {}: true friction {:.2}, Coulomb-equivalent c {:.1} mm",
+                report.box_id,
+                report.scenario,
+                report.truth.friction,
+                c * 1e3
+            );
+        }
+        if let Some(why) = &report.stopped_early {
+            println!("stopped early: {why}");
+        }
+    }
+    if report.stopped_early.is_some() {
+        return ExitCode::from(1);
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,80 @@
+//! `slp learn` through the binary: the arm pushes one box with the full stack, the camera
+//! observes after each push, and the report carries one record per push whose prediction used
+//! only the earlier pushes; bad flags are refused with exit status 2.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::{Command, Output};
+
+fn slp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(args)
+        .env("IOX2_LOG_LEVEL", "Error")
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn three_pushes_learn_c_and_report_each_prediction() {
+    let dir = std::env::temp_dir().join(format!("slp-learn-{}", std::process::id()));
+    let o = slp(&[
+        "learn",
+        "--json",
+        "--pushes",
+        "3",
+        "--box",
+        "2",
+        "--report",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "{:?}: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["box"], 2);
+    let pushes = v["pushes"].as_array().unwrap();
+    assert_eq!(pushes.len(), 3);
+    for (k, p) in pushes.iter().enumerate() {
+        assert_eq!(p["push"], k + 1);
+        let c = p["c"].as_f64().unwrap();
+        assert!(c > 0.005 && c < 0.1, "c {c}");
+        let e = p["prediction_error_m"].as_f64().unwrap();
+        // A 5 cm push: a model that predicts nothing would be 50 mm off.
+        assert!(e.is_finite() && e < 0.02, "push {}: {e} m", k + 1);
+        assert!(p["prediction_error_rad"].as_f64().unwrap().is_finite());
+        assert!(p["c_std"].as_f64().unwrap() > 0.0);
+    }
+    // The learned c lands near the Coulomb-equivalent c of the simulator's box.
+    let c_true = v["truth"]["coulomb_equivalent_c_m"].as_f64().unwrap();
+    let c_last = pushes[2]["c"].as_f64().unwrap();
+    assert!(
+        (c_last - c_true).abs() < 0.25 * c_true,
+        "learned c {c_last} vs Coulomb-equivalent {c_true}"
+    );
+    // Edges vary between pushes.
+    let edges: std::collections::HashSet<String> = v["executed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["edge"].to_string())
+        .collect();
+    assert!(edges.len() >= 2, "{edges:?}");
+    assert!(std::fs::metadata(dir.join("learning.png")).unwrap().len() > 1000);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_flags_are_refused() {
+    let o = slp(&["learn", "--box", "9"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--box 9") && e.contains("boxes 0 to 2"), "{e}");
+    let o = slp(&["learn", "--pushes", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = slp(&["learn", "--estimator", "magic"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = slp(&["learn", "--scenario", "/no/such/file.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+}
