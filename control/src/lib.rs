@@ -6,6 +6,7 @@
 //! traits, with time from an injected [`slp_hal::Clock`].
 
 pub mod controller;
+pub mod dynamics;
 pub mod ik;
 pub mod interpolator;
 pub mod kinematics;
@@ -15,6 +16,9 @@ pub mod rt;
 pub mod runner;
 
 pub use controller::{CheckedTrajectory, Controller, ControllerConfig, check_trajectory};
+pub use dynamics::{
+    Dynamics, ForceEstimate, ForceEstimator, ForceEstimatorConfig, GRAVITY_M_S2, PushForceAverager,
+};
 pub use ik::{IkConfig, IkError, IkSolution, IkSolver, IkTarget};
 pub use interpolator::{
     CartesianReference, Interpolator, MAX_WAYPOINTS, Trajectory, TrajectoryError,
