@@ -912,6 +912,101 @@ impl Sim {
             .and_then(|c| c.shape().as_ball().map(|b| f64::from(b.radius)))
             .unwrap_or(0.0)
     }
+
+    /// Truth, for tests (no sensor measures it): the total contact force the boxes exert on the
+    /// pusher (sphere and stem) during the last step, world axes, N. Zero without contact.
+    ///
+    /// Read from rapier's narrow phase: the normal and friction impulses its solver wrote back to
+    /// each active contact point of the pairs with the pusher's colliders, summed over the
+    /// step's substeps and divided by the step. Friction impulses are in the tangent basis the
+    /// solver builds from the contact normal (`orthonormal_vector` of the force direction).
+    /// Contacts of the pusher with the table are not included (see [`Self::motor_effort_nm`]).
+    ///
+    /// # Real-time
+    /// No allocation.
+    #[must_use]
+    pub fn pusher_contact_force_world(&self) -> [f64; 3] {
+        let (f, _) = self.pusher_contacts(true);
+        [f.x, f.y, f.z]
+    }
+
+    /// Truth, for tests: the joints' servo (motor) torques during the last step, N m, by joint:
+    /// what an LWA3 module's motor current measures. It is the effort of
+    /// [`Self::joint_state`] (every constraint torque on the joints) minus the generalized force
+    /// of all the pusher link's contacts (boxes and table), mapped through rapier's own body
+    /// Jacobian of the last link at each contact point. NaN when the effort is.
+    ///
+    /// # Real-time
+    /// No allocation in slp's code (rapier's Jacobian is read in place).
+    #[must_use]
+    pub fn motor_effort_nm(&self) -> JointVec {
+        let (_, tau_contact) = self.pusher_contacts(false);
+        JointVec::from_fn(|i, _| self.effort_nm[i] - tau_contact[i])
+    }
+
+    /// The contacts on the pusher link's colliders over the last step: their total force (world,
+    /// N; from boxes only when `boxes_only`) and their generalized force, by joint (N m).
+    fn pusher_contacts(&self, boxes_only: bool) -> (Vector3<f64>, [f64; N_JOINTS]) {
+        use rapier3d::utils::OrthonormalBasis;
+        let mut force = Vector3::zeros();
+        let mut tau = [0.0; N_JOINTS];
+        let dt = self.dt_s as f32;
+        let last = self.link_bodies[N_JOINTS - 1];
+        let Some(body) = self.world.bodies.get(last) else {
+            return (force, tau);
+        };
+        let mb = self.world.multibody_joints.get_multibody(self.multibody);
+        let jac = mb.map(|mb| mb.body_jacobian(self.link_ids[N_JOINTS - 1]));
+        for &pusher in body.colliders() {
+            for pair in self.world.narrow_phase.contact_pairs_with(pusher) {
+                let pusher_is_1 = pair.collider1 == pusher;
+                let other = if pusher_is_1 {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                let other_body = self.world.colliders.get(other).and_then(|c| c.parent());
+                if boxes_only && !self.boxes.iter().any(|b| Some(b.body) == other_body) {
+                    continue;
+                }
+                for m in pair.solver_manifolds() {
+                    // The solver applies +impulse along force_dir1 = -normal to body 1.
+                    let dir1 = -m.data.normal;
+                    let t1 = dir1.orthonormal_vector();
+                    let t2 = dir1.cross(t1);
+                    for sc in m.data.solver_contacts.iter() {
+                        let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) else {
+                            continue;
+                        };
+                        let d = &pt.data;
+                        let mut f1 = (dir1 * d.impulse
+                            + t1 * d.tangent_impulse.x
+                            + t2 * d.tangent_impulse.y)
+                            / dt;
+                        let arm = if pusher_is_1 {
+                            d.solver_dp1
+                        } else {
+                            f1 = -f1;
+                            d.solver_dp2
+                        };
+                        force += Vector3::new(f64::from(f1.x), f64::from(f1.y), f64::from(f1.z));
+                        let torque = arm.cross(f1);
+                        if let Some(j) = jac {
+                            let w = [f1.x, f1.y, f1.z, torque.x, torque.y, torque.z];
+                            for (t, &dof) in tau.iter_mut().zip(&self.dofs) {
+                                if dof < j.ncols() {
+                                    for (r, wr) in w.iter().enumerate() {
+                                        *t += f64::from(j[(r, dof)]) * f64::from(*wr);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        (force, tau)
+    }
 }
 
 #[cfg(test)]
