@@ -39,17 +39,45 @@ use crate::ipc::{Names, quiet_iceoryx2_logs};
 #[derive(clap::Subcommand, Debug, Clone)]
 pub enum BenchCommand {
     /// Round-trip latency of slp's messages through iceoryx2 (threads, processes) and crossbeam.
-    Ipc(IpcArgs),
+    Ipc(IpcCmd),
     /// The echo side of `slp bench ipc` in another process (started by it).
     #[command(hide = true)]
     IpcPeer(PeerArgs),
     /// The control thread alone at its rate over the simulator, holding position: period error,
     /// compute time, overruns, and what scheduling it got.
-    Loop(LoopArgs),
+    Loop(LoopCmd),
+    /// End to end through the real control node: planner publish -> first joint command, and
+    /// HAL joint state -> a subscriber in another process.
+    E2e(crate::cli_bench_e2e::E2eArgs),
+    /// The subscriber side of `slp bench e2e` in another process (started by it).
+    #[command(hide = true)]
+    E2ePeer(crate::cli_bench_e2e::E2ePeerArgs),
     /// The RRT planner alone on a scenario's starts and goals with the viscous model fixed:
     /// success rate, time to first solution, tree nodes, propagations, pushes (p50, p90, max over
     /// K seeds).
     Plan(crate::cli_plan::BenchPlanArgs),
+}
+
+/// `slp bench ipc` on the command line: the benchmark's arguments and where to put pictures.
+#[derive(clap::Args, Debug, Clone)]
+pub struct IpcCmd {
+    /// The benchmark's arguments.
+    #[command(flatten)]
+    pub args: IpcArgs,
+    /// Write one histogram PNG per case into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// `slp bench loop` on the command line: the benchmark's arguments and where to put pictures.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LoopCmd {
+    /// The benchmark's arguments.
+    #[command(flatten)]
+    pub args: LoopArgs,
+    /// Write the histograms of the period error and the compute time (PNG) into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 /// `slp bench loop`.
@@ -111,6 +139,18 @@ impl slp_control::runner::StatusSink for Discard {
 /// # Errors
 /// [`BenchError::Setup`] when the scenario or the simulator cannot be set up.
 pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
+    run_loop_with_samples(a).map(|(r, _)| r)
+}
+
+/// [`run_loop`], with the per-tick period error and compute time as measured at the HAL
+/// ([`StampedArm`](crate::cli_bench_e2e::StampedArm): the wall clock at the start of each read
+/// and the end of each write) for the histograms.
+///
+/// # Errors
+/// As [`run_loop`].
+pub fn run_loop_with_samples(
+    a: &LoopArgs,
+) -> Result<(LoopReport, Vec<crate::bench_hist::Distribution>), BenchError> {
     use slp_control::controller::ControllerConfig;
     use slp_control::ik::{IkConfig, IkSolver};
     use slp_control::kinematics::Kinematics;
@@ -154,6 +194,12 @@ pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
     arm.configure().map_err(|e| setup(&e))?;
     arm.activate().map_err(|e| setup(&e))?;
     let period_ns = arm.info().period_ns();
+    let max_ticks = (a.seconds * 1e9 / period_ns.max(1) as f64) as u64;
+    // One slot per tick: the ring never wraps.
+    let stamps = crate::cli_bench_e2e::Stamps::new(
+        usize::try_from(max_ticks).unwrap_or(0).saturating_add(4),
+    );
+    let arm = crate::cli_bench_e2e::StampedArm::new(arm, stamps.clone());
     let cfg = RunnerConfig {
         pacing: Pacing::Realtime {
             spin_ns: a.spin_us * 1_000,
@@ -165,7 +211,7 @@ pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
         },
         period_ns,
         status_every: 1_000,
-        max_ticks: (a.seconds * 1e9 / period_ns.max(1) as f64) as u64,
+        max_ticks,
         settle_ticks: 0,
     };
     let controller = Controller::new(ik, ControllerConfig::default(), &q_home);
@@ -203,7 +249,33 @@ pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
         let _ = h.join();
     }
     let (_, summary) = result.map_err(|e| setup(&e))?;
-    Ok(LoopReport {
+    let mut period_error = Vec::new();
+    let mut compute = Vec::new();
+    let mut prev_read: Option<u64> = None;
+    for t in 1..=summary.ticks {
+        let Some((r, w)) = stamps.tick(t) else {
+            prev_read = None;
+            continue;
+        };
+        compute.push(w.saturating_sub(r) as f64 / 1e3);
+        if let Some(p) = prev_read {
+            period_error.push(r.saturating_sub(p).abs_diff(period_ns) as f64 / 1e3);
+        }
+        prev_read = Some(r);
+    }
+    let dists = vec![
+        crate::bench_hist::Distribution::new(
+            "loop-period-error",
+            "control loop: |period - nominal| (HAL read to read)",
+            period_error,
+        ),
+        crate::bench_hist::Distribution::new(
+            "loop-compute",
+            "control loop: HAL read -> HAL write per tick",
+            compute,
+        ),
+    ];
+    let report = LoopReport {
         seconds: a.seconds,
         stress: a.stress,
         stress_threads,
@@ -213,7 +285,8 @@ pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
         period_error: summary.period_error,
         compute: summary.compute,
         rt: summary.rt.summary(),
-    })
+    };
+    Ok((report, dists))
 }
 
 /// `slp bench ipc`.
@@ -922,6 +995,17 @@ fn summarise(
 /// # Errors
 /// [`BenchError`] from the first case that fails.
 pub fn run_ipc(a: &IpcArgs, launcher: &PeerLauncher) -> Result<IpcReport, BenchError> {
+    run_ipc_with_samples(a, launcher).map(|(r, _)| r)
+}
+
+/// [`run_ipc`], with every case's round trips for the histograms.
+///
+/// # Errors
+/// As [`run_ipc`].
+pub fn run_ipc_with_samples(
+    a: &IpcArgs,
+    launcher: &PeerLauncher,
+) -> Result<(IpcReport, Vec<crate::bench_hist::Distribution>), BenchError> {
     quiet_iceoryx2_logs();
     let instance = format!("bench{}", std::process::id());
     Names::new(&instance).map_err(|e| BenchError::Peer {
@@ -1025,6 +1109,7 @@ pub fn run_ipc(a: &IpcArgs, launcher: &PeerLauncher) -> Result<IpcReport, BenchE
         ),
     ];
     let mut out = Vec::new();
+    let mut dists = Vec::new();
     for (name, transport, flavour, between, wait, payload, run) in cases {
         if a.only.as_deref().is_some_and(|f| !name.contains(f)) {
             continue;
@@ -1033,17 +1118,23 @@ pub fn run_ipc(a: &IpcArgs, launcher: &PeerLauncher) -> Result<IpcReport, BenchE
             eprintln!("slp bench ipc: {name} ...");
         }
         let ns = run()?;
+        dists.push(crate::bench_hist::Distribution::new(
+            &format!("ipc {name}"),
+            &format!("round trip: {name}"),
+            crate::bench_hist::us_of(&ns),
+        ));
         out.push(summarise(
             name, transport, flavour, between, wait, payload, ns,
         ));
     }
-    Ok(IpcReport {
+    let report = IpcReport {
         samples: a.samples,
         warmup: a.warmup,
         cpus: std::thread::available_parallelism().map_or(1, usize::from),
         note: "busy cases spin on both sides inside the measured loop only; event cases sleep (iceoryx2 WaitSet on a Listener, crossbeam blocking recv); round trips, CLOCK_MONOTONIC",
         cases: out,
-    })
+    };
+    Ok((report, dists))
 }
 
 fn print_table(r: &IpcReport) {
@@ -1064,15 +1155,45 @@ fn print_table(r: &IpcReport) {
     println!("{}", r.note);
 }
 
+/// Writes the histograms of `dists` into `dir` if given (naming each file on stderr unless
+/// `quiet`); the exit code 3 when that fails.
+fn write_report(
+    dir: Option<&std::path::Path>,
+    dists: &[crate::bench_hist::Distribution],
+    quiet: bool,
+    bench: &str,
+) -> Result<(), ExitCode> {
+    let Some(dir) = dir else {
+        return Ok(());
+    };
+    match crate::bench_hist::write_all(dir, dists) {
+        Ok(paths) => {
+            if !quiet {
+                for p in paths {
+                    eprintln!("slp bench {bench}: wrote {}", p.display());
+                }
+            }
+            Ok(())
+        }
+        Err(e) => {
+            eprintln!("slp bench {bench}: {e}");
+            Err(ExitCode::from(3))
+        }
+    }
+}
+
 /// `slp bench ...` as the CLI runs it (exit 0, or 3 when a benchmark fails).
 #[must_use]
 pub fn run(cmd: BenchCommand) -> ExitCode {
     match cmd {
         BenchCommand::Plan(a) => crate::cli_plan::bench_plan(&a),
-        BenchCommand::Ipc(a) => {
-            let result = PeerLauncher::this_executable().and_then(|l| run_ipc(&a, &l));
+        BenchCommand::Ipc(IpcCmd { args: a, report }) => {
+            let result = PeerLauncher::this_executable().and_then(|l| run_ipc_with_samples(&a, &l));
             match result {
-                Ok(r) => {
+                Ok((r, dists)) => {
+                    if let Err(code) = write_report(report.as_deref(), &dists, a.json, "ipc") {
+                        return code;
+                    }
                     if a.json {
                         match serde_json::to_string_pretty(&r) {
                             Ok(s) => println!("{s}"),
@@ -1092,8 +1213,13 @@ pub fn run(cmd: BenchCommand) -> ExitCode {
                 }
             }
         }
-        BenchCommand::Loop(a) => match run_loop(&a) {
-            Ok(r) => {
+        BenchCommand::E2e(a) => crate::cli_bench_e2e::main(&a),
+        BenchCommand::E2ePeer(p) => crate::cli_bench_e2e::peer_main(&p),
+        BenchCommand::Loop(LoopCmd { args: a, report }) => match run_loop_with_samples(&a) {
+            Ok((r, dists)) => {
+                if let Err(code) = write_report(report.as_deref(), &dists, a.json, "loop") {
+                    return code;
+                }
                 if a.json {
                     match serde_json::to_string_pretty(&r) {
                         Ok(s) => println!("{s}"),

@@ -1,0 +1,1018 @@
+//! `slp bench e2e`: two end-to-end latencies of the real control node ([`run_control`] over the
+//! simulator's arm), N samples each.
+//!
+//! 1. **Planner to command.** A planner-side thread (this one) sends N small valid trajectories
+//!    (1 cm moves of the pusher, each sent only once the previous one has started, after a
+//!    random 0.3 to 2.3 ms pause so that the sends fall on every phase of the io thread's poll
+//!    and of the control tick). Each is stamped with `CLOCK_MONOTONIC` just before `send`; the
+//!    end is the wall clock read *in the control thread* right after the joint command of the
+//!    tick whose status reports `RunnerEvent::Started` for it has been written to the arm. That
+//!    stamp comes from [`StampedArm`], a HAL wrapper whose `read` and `write` store the wall
+//!    clock in a preallocated ring of atomics indexed by tick (no allocation, no lock, no
+//!    system call), which this thread looks up once it sees the `Started` status.
+//!    The breakdown: publish -> acknowledgement seen (the io thread's 1 ms poll, the check,
+//!    the handoff, the ack's trip and this thread's poll), `check_trajectory` (the same call on
+//!    the same message and joints, rerun in this thread after the sample: the io thread cannot
+//!    be timed from outside), their difference (an estimate of publish -> io-thread receive),
+//!    ack seen -> first command (signed: the ack can be seen after the command), and the
+//!    `Started` tick's own read -> write.
+//! 2. **HAL to subscriber.** [`StampedArm`] stamps every measured joint state with
+//!    `CLOCK_MONOTONIC` at the HAL read (the simulator stamps its own time otherwise); the
+//!    control node publishes it on `joint_state` (control thread -> relay -> io thread ->
+//!    iceoryx2); a subscriber in another process (`slp bench e2e-peer`, hidden, this
+//!    executable again) reads its own `CLOCK_MONOTONIC` on arrival. The clock is one per host,
+//!    so the difference is valid across processes.
+//!
+//! Pacing: realtime (wall-clock deadlines, `clock_nanosleep` then a short spin), with no
+//! SCHED_FIFO, mlockall or pinning requested. Latencies to a *command* only mean something
+//! against the wall clock: in lockstep the loop ticks back to back (and waits for the first
+//! trajectory before it starts), so the wait for the next tick, the largest share after the
+//! check, would vanish. Real-time requests are left out on purpose: the machine is shared, and
+//! a SCHED_FIFO thread that spins starves whatever shares its core. What the OS granted is
+//! printed.
+//!
+//! The subscribers of this thread and of the peer poll (the control node's publishers never
+//! notify): every `--poll-us`, with the timer slack of those threads set to 1 us; a sighting is
+//! late by up to one poll.
+
+use std::path::PathBuf;
+use std::process::{Command, ExitCode, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::PortFactory;
+use serde::{Deserialize, Serialize};
+use slp_control::controller::{ControllerConfig, check_trajectory};
+use slp_control::ik::IkSolver;
+use slp_control::rt::RtRequest;
+use slp_control::runner::{Pacing, RunnerConfig};
+use slp_control::{RobotModel, Trajectory};
+use slp_hal::{
+    Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, JointVec, Lifecycle, Limited,
+    MonotonicClock,
+};
+
+use crate::bench_hist::{Distribution, Summary, us_of};
+use crate::cli_bench::BenchError;
+use crate::ipc::messages::{
+    AfterTrajectory, ControlStatusMsg, EventCode, JointStateMsg, TrajectoryMsg,
+};
+use crate::ipc::ports::TrajectoryAckMsg;
+use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
+use crate::nodes::control::{ControlSetup, run_control};
+
+/// `slp bench e2e`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct E2eArgs {
+    /// Samples of each latency.
+    #[arg(long, default_value_t = 1_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub samples: u64,
+    /// Print one JSON object on stdout and nothing else.
+    #[arg(long)]
+    pub json: bool,
+    /// Write one histogram PNG per distribution into this directory.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// The control thread sleeps until this many microseconds before each deadline, then spins.
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    pub spin_us: u64,
+    /// How often the planner-side thread and the peer look at their subscribers, microseconds.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub poll_us: u64,
+    /// A scenario file, or the name of a built-in scenario (the arm starts as in `slp track`).
+    #[arg(long, default_value = "three-boxes")]
+    pub scenario: String,
+}
+
+/// `slp bench e2e-peer`: the subscriber of `slp bench e2e` in another process.
+#[derive(clap::Args, Debug, Clone)]
+pub struct E2ePeerArgs {
+    /// The stack's instance: slp/<instance>/joint_state.
+    #[arg(long)]
+    pub instance: String,
+    /// Joint states to time.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub samples: u64,
+    /// Joint states received and not timed first.
+    #[arg(long, default_value_t = 50)]
+    pub warmup: u64,
+    /// Poll period, microseconds.
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub poll_us: u64,
+}
+
+// ------------------------------------------------------------------------------------------
+// The HAL wrapper.
+
+/// Wall-clock stamps of the control thread's HAL calls, one slot per tick (a ring).
+///
+/// # Real-time
+/// Written by [`StampedArm`] on the control thread with relaxed and release stores only.
+#[derive(Debug)]
+pub struct Stamps {
+    read_ns: Box<[AtomicU64]>,
+    write_ns: Box<[AtomicU64]>,
+    tag: Box<[AtomicU64]>,
+    writes: AtomicU64,
+    policy: AtomicI64,
+    priority: AtomicI64,
+}
+
+impl Stamps {
+    /// A ring of `len` ticks (at least 2).
+    #[must_use]
+    pub fn new(len: usize) -> Arc<Self> {
+        let len = len.max(2);
+        let zeros = || (0..len).map(|_| AtomicU64::new(0)).collect::<Box<[_]>>();
+        Arc::new(Self {
+            read_ns: zeros(),
+            write_ns: zeros(),
+            tag: zeros(),
+            writes: AtomicU64::new(0),
+            policy: AtomicI64::new(-1),
+            priority: AtomicI64::new(-1),
+        })
+    }
+
+    fn slot(&self, tick: u64) -> usize {
+        (tick % self.tag.len() as u64) as usize
+    }
+
+    /// `(read, write)` wall-clock stamps of tick `tick` (1-based, as in `RunnerStatus::tick`),
+    /// ns: the start of its HAL read and the end of its HAL write. None when the ring no longer
+    /// (or not yet) holds it.
+    #[must_use]
+    pub fn tick(&self, tick: u64) -> Option<(u64, u64)> {
+        let i = self.slot(tick);
+        if self.tag[i].load(Ordering::Acquire) != tick {
+            return None;
+        }
+        let r = self.read_ns[i].load(Ordering::Relaxed);
+        let w = self.write_ns[i].load(Ordering::Relaxed);
+        (self.tag[i].load(Ordering::Acquire) == tick).then_some((r, w))
+    }
+
+    /// Writes so far (= ticks).
+    #[must_use]
+    pub fn writes(&self) -> u64 {
+        self.writes.load(Ordering::Acquire)
+    }
+
+    /// The control thread's scheduling policy and priority as read on its first write.
+    #[must_use]
+    pub fn sched(&self) -> String {
+        let p = self.policy.load(Ordering::Relaxed);
+        let name = match i32::try_from(p) {
+            Ok(libc::SCHED_OTHER) => "SCHED_OTHER".to_owned(),
+            Ok(libc::SCHED_FIFO) => "SCHED_FIFO".to_owned(),
+            Ok(libc::SCHED_RR) => "SCHED_RR".to_owned(),
+            Ok(libc::SCHED_BATCH) => "SCHED_BATCH".to_owned(),
+            Ok(libc::SCHED_IDLE) => "SCHED_IDLE".to_owned(),
+            _ if p < 0 => "unknown".to_owned(),
+            _ => format!("policy {p}"),
+        };
+        format!("{name} priority {}", self.priority.load(Ordering::Relaxed))
+    }
+}
+
+/// An [`Arm`] that stamps every state it reads with `CLOCK_MONOTONIC` (at the start of the
+/// read, as a driver stamps its bus sample) and records the wall clock of every read and write
+/// in [`Stamps`].
+///
+/// # Real-time
+/// `read` and `write` add two clock reads and a few atomic stores; the first `write` also asks
+/// the OS for the thread's scheduling policy (two system calls, once).
+pub struct StampedArm<A: Arm> {
+    inner: A,
+    stamps: Arc<Stamps>,
+    writes: u64,
+}
+
+impl<A: Arm> StampedArm<A> {
+    /// Wraps `inner`, recording into `stamps`.
+    pub fn new(inner: A, stamps: Arc<Stamps>) -> Self {
+        Self {
+            inner,
+            stamps,
+            writes: 0,
+        }
+    }
+
+    /// The wrapped arm.
+    pub fn into_inner(self) -> A {
+        self.inner
+    }
+}
+
+impl<A: Arm> Arm for StampedArm<A> {
+    type Error = A::Error;
+
+    fn info(&self) -> &ArmInfo {
+        self.inner.info()
+    }
+
+    fn lifecycle(&self) -> Lifecycle {
+        self.inner.lifecycle()
+    }
+
+    fn configure(&mut self) -> Result<(), Self::Error> {
+        self.inner.configure()
+    }
+
+    fn activate(&mut self) -> Result<(), Self::Error> {
+        self.inner.activate()
+    }
+
+    fn deactivate(&mut self) -> Result<(), Self::Error> {
+        self.inner.deactivate()
+    }
+
+    fn halt(&mut self) -> Result<(), Self::Error> {
+        self.inner.halt()
+    }
+
+    fn read(&mut self, state: &mut ArmState) -> Result<(), Self::Error> {
+        let t = MonotonicClock::read_ns();
+        self.inner.read(state)?;
+        state.stamp_ns = t;
+        // The read of the tick that the next write ends.
+        let i = self.stamps.slot(self.writes + 1);
+        self.stamps.read_ns[i].store(t, Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn write(&mut self, command: &ArmCommand) -> Result<(), Self::Error> {
+        let r = self.inner.write(command);
+        let t = MonotonicClock::read_ns();
+        self.writes += 1;
+        if self.writes == 1 {
+            // SAFETY: plain queries of the calling thread's scheduling; `param` is written by
+            // the OS.
+            unsafe {
+                let policy = libc::sched_getscheduler(0);
+                let mut param: libc::sched_param = std::mem::zeroed();
+                libc::sched_getparam(0, &raw mut param);
+                self.stamps
+                    .policy
+                    .store(i64::from(policy), Ordering::Relaxed);
+                self.stamps
+                    .priority
+                    .store(i64::from(param.sched_priority), Ordering::Relaxed);
+            }
+        }
+        let i = self.stamps.slot(self.writes);
+        self.stamps.write_ns[i].store(t, Ordering::Relaxed);
+        self.stamps.tag[i].store(self.writes, Ordering::Release);
+        self.stamps.writes.store(self.writes, Ordering::Release);
+        r
+    }
+}
+
+// ------------------------------------------------------------------------------------------
+// The report.
+
+/// What `slp bench e2e` measured (microseconds).
+#[derive(Debug, Clone, Serialize)]
+pub struct E2eReport {
+    /// Samples asked for, per latency.
+    pub samples: u64,
+    /// CPUs online.
+    pub cpus: usize,
+    /// How the control loop was paced.
+    pub pacing: &'static str,
+    /// Control period, us.
+    pub period_us: f64,
+    /// The control thread's spin before each deadline, us.
+    pub spin_us: u64,
+    /// The subscribers' poll period, us.
+    pub poll_us: u64,
+    /// What the control thread asked for and got (the runner's report).
+    pub control_rt: String,
+    /// The control thread's scheduling as read on its first tick.
+    pub control_sched: String,
+    /// The other threads (planner side, io thread, peer process).
+    pub other_threads: &'static str,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Deadline overruns over the run.
+    pub overruns: u64,
+    /// Statuses the relay dropped.
+    pub statuses_dropped: u64,
+    /// Publish (planner side) -> first joint command written (control thread).
+    pub planner_to_command: Summary,
+    /// Publish -> the acknowledgement seen by the planner side.
+    pub publish_to_ack: Summary,
+    /// `check_trajectory` on the same message and joints, rerun on the planner side.
+    pub check_rerun: Summary,
+    /// Estimate of publish -> io-thread receive: publish -> ack minus the rerun check, per
+    /// sample (signed).
+    pub publish_to_io_receive_est: Summary,
+    /// Ack seen -> first command (signed: the ack may be seen after the command).
+    pub ack_to_command: Summary,
+    /// The `Started` tick's HAL read -> HAL write (includes the controller's start).
+    pub started_tick_read_to_write: Summary,
+    /// Publish -> the `Started` status seen by the planner side.
+    pub publish_to_started_status: Summary,
+    /// HAL read stamp -> arrival at a subscriber in another process.
+    pub hal_to_subscriber: Summary,
+    /// Joint states the peer missed (tick gaps) while timing.
+    pub hal_lost: u64,
+    /// Trajectories whose `Started` event was not seen (not timed).
+    pub started_missed: u64,
+    /// How to read the figures.
+    pub note: &'static str,
+}
+
+/// The report and its distributions, for `--report`.
+pub struct E2eRun {
+    /// The figures.
+    pub report: E2eReport,
+    /// Every distribution, for the histograms.
+    pub distributions: Vec<Distribution>,
+}
+
+/// What the peer prints.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PeerResult {
+    /// Arrival minus HAL stamp, ns, one per joint state timed.
+    pub latencies_ns: Vec<u64>,
+    /// Tick gaps while timing.
+    pub lost: u64,
+}
+
+/// How the peer process is started.
+#[derive(Debug, Clone)]
+pub struct E2eLauncher {
+    /// The executable.
+    pub program: PathBuf,
+    /// Arguments before the peer's own (`--instance ... --samples ... --poll-us ...`).
+    pub args: Vec<String>,
+}
+
+impl E2eLauncher {
+    /// This executable with `bench e2e-peer`.
+    ///
+    /// # Errors
+    /// When the running executable's path is unknown.
+    pub fn this_executable() -> Result<Self, BenchError> {
+        Ok(Self {
+            program: std::env::current_exe().map_err(|e| BenchError::Peer {
+                message: format!("cannot find this executable: {e}"),
+            })?,
+            args: vec!["bench".into(), "e2e-peer".into()],
+        })
+    }
+}
+
+fn setup_err(e: &dyn std::fmt::Display) -> BenchError {
+    BenchError::Setup {
+        message: e.to_string(),
+    }
+}
+
+fn peer_err(e: &dyn std::fmt::Display) -> BenchError {
+    BenchError::Peer {
+        message: e.to_string(),
+    }
+}
+
+/// Sets the calling thread's timer slack to 1 us, so short sleeps end on time.
+fn tight_timer_slack() {
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument and affects the calling thread only.
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1_000 as libc::c_ulong, 0, 0, 0);
+    }
+}
+
+/// The model, IK and start configuration of `slp track` for `scenario`.
+fn arm_setup(
+    scenario: &slp_sim::scenario::Scenario,
+) -> Result<(RobotModel, IkSolver, JointVec), BenchError> {
+    use slp_control::ik::IkConfig;
+    use slp_control::kinematics::Kinematics;
+    let Some(box0) = scenario.boxes.first() else {
+        return Err(setup_err(&"the scenario has no box"));
+    };
+    let model = RobotModel::lwa3()
+        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
+        .map_err(|e| setup_err(&e))?;
+    let ik = IkSolver::new(
+        Kinematics::new(&model),
+        IkConfig {
+            seed: scenario.seed,
+            ..IkConfig::default()
+        },
+    );
+    let q_home = crate::track::home_configuration(
+        &ik,
+        &box0.start,
+        crate::track::safe_height_m(box0.size_m, scenario.pusher.radius_m),
+    )
+    .map_err(|e| setup_err(&format!("{e:#}")))?;
+    Ok((model, ik, q_home))
+}
+
+/// The stamped simulator arm, its clock, the IK and the start configuration.
+pub type StampedSim = (
+    StampedArm<Limited<slp_sim::SimArm>>,
+    slp_hal::SimClock,
+    IkSolver,
+    JointVec,
+);
+
+/// The simulator's arm of `scenario` at the start of `slp track`, stamped, configured and
+/// active; with its clock, IK and period.
+///
+/// # Errors
+/// [`BenchError::Setup`].
+pub fn stamped_sim_arm(
+    scenario: &slp_sim::scenario::Scenario,
+    stamps: Arc<Stamps>,
+) -> Result<StampedSim, BenchError> {
+    let (model, ik, q_home) = arm_setup(scenario)?;
+    let sim = slp_sim::Sim::new(&model, scenario, &slp_sim::SimConfig::default(), &q_home)
+        .map_err(|e| setup_err(&e))?;
+    let clock = sim.clock();
+    let mut arm = StampedArm::new(Limited::new(slp_sim::SimArm::new(sim)), stamps);
+    arm.configure().map_err(|e| setup_err(&e))?;
+    arm.activate().map_err(|e| setup_err(&e))?;
+    Ok((arm, clock, ik, q_home))
+}
+
+/// A small xorshift for the pauses between sends.
+struct Jitter(u64);
+
+impl Jitter {
+    fn next_unit(&mut self) -> f64 {
+        let mut x = self.0;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        self.0 = x;
+        (x >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// One timed trajectory, ns (wall clock, `CLOCK_MONOTONIC`).
+struct TrajSample {
+    published: u64,
+    ack_seen: u64,
+    started_seen: u64,
+    tick_read: u64,
+    tick_write: u64,
+    check_ns: u64,
+}
+
+/// Checks the arguments a caller other than the CLI may get wrong; resolves the scenario.
+///
+/// # Errors
+/// [`BenchError::Setup`] saying which argument is wrong.
+pub fn validate(a: &E2eArgs) -> Result<slp_sim::scenario::Scenario, BenchError> {
+    if a.samples == 0 {
+        return Err(setup_err(&"--samples must be at least 1"));
+    }
+    if a.poll_us == 0 {
+        return Err(setup_err(&"--poll-us must be at least 1"));
+    }
+    slp_sim::scenario::Scenario::resolve(&a.scenario).map_err(|e| setup_err(&e))
+}
+
+/// Runs both measurements against a control node started here; the peer process is started by
+/// `launcher`.
+///
+/// # Errors
+/// [`BenchError`] when the node cannot be set up, a trajectory is refused, or the peer fails.
+pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError> {
+    let scenario = validate(a)?;
+    let instance = format!("e2e{}", std::process::id());
+    let names = Names::new(&instance).map_err(|e| setup_err(&e))?;
+    let stamps = Stamps::new(1 << 16);
+    let (arm, clock, ik, q_home) = stamped_sim_arm(&scenario, stamps.clone())?;
+    let period_ns = arm.info().period_ns();
+    let setup = ControlSetup {
+        clock,
+        ik: ik.clone(),
+        cfg: ControllerConfig::default(),
+        runner: RunnerConfig {
+            pacing: Pacing::Realtime {
+                spin_ns: a.spin_us * 1_000,
+                rt: RtRequest::none(),
+            },
+            period_ns,
+            status_every: 1,
+            // A safety net: an hour.
+            max_ticks: 3_600_000_000_000 / period_ns.max(1),
+            settle_ticks: 500_000_000 / period_ns.max(1),
+        },
+        first_trajectory_timeout: Duration::from_secs(30),
+        freeze_when_settled: false,
+        scene: None,
+    };
+    let shutdown = Shutdown::new();
+    let control = {
+        let names = names.clone();
+        let shutdown = shutdown.clone();
+        std::thread::Builder::new()
+            .name("slp-bench-node".into())
+            .spawn(move || run_control(arm, setup, &names, &shutdown))
+            .map_err(|e| setup_err(&e))?
+    };
+    let measured = measure(a, &names, &shutdown, &stamps, &ik, &q_home, launcher);
+    shutdown.request();
+    let outcome = control
+        .join()
+        .map_err(|_| setup_err(&"the control node's thread panicked"))?
+        .map_err(|e| setup_err(&e))?;
+    let (traj, peer, missed) = measured?;
+
+    let us = |ns: i128| ns as f64 / 1e3;
+    let col =
+        |f: &dyn Fn(&TrajSample) -> i128| -> Vec<f64> { traj.iter().map(|s| us(f(s))).collect() };
+    let i = |v: u64| i128::from(v);
+    let d_total = col(&|s| i(s.tick_write) - i(s.published));
+    let d_ack = col(&|s| i(s.ack_seen) - i(s.published));
+    let d_check = col(&|s| i(s.check_ns));
+    let d_recv = col(&|s| i(s.ack_seen) - i(s.published) - i(s.check_ns));
+    let d_ack_cmd = col(&|s| i(s.tick_write) - i(s.ack_seen));
+    let d_tick = col(&|s| i(s.tick_write) - i(s.tick_read));
+    let d_started = col(&|s| i(s.started_seen) - i(s.published));
+    let d_hal = us_of(&peer.latencies_ns);
+    let summary = &outcome.summary;
+    let report = E2eReport {
+        samples: a.samples,
+        cpus: std::thread::available_parallelism().map_or(1, usize::from),
+        pacing: "realtime: wall-clock deadlines, clock_nanosleep then spin; no SCHED_FIFO, mlockall or pinning requested",
+        period_us: period_ns as f64 / 1e3,
+        spin_us: a.spin_us,
+        poll_us: a.poll_us,
+        control_rt: summary.rt.summary(),
+        control_sched: stamps.sched(),
+        other_threads: "planner side, control io thread and peer process: SCHED_OTHER, not pinned",
+        ticks: summary.ticks,
+        overruns: summary.overruns,
+        statuses_dropped: summary.statuses_dropped,
+        planner_to_command: Summary::of(&d_total),
+        publish_to_ack: Summary::of(&d_ack),
+        check_rerun: Summary::of(&d_check),
+        publish_to_io_receive_est: Summary::of(&d_recv),
+        ack_to_command: Summary::of(&d_ack_cmd),
+        started_tick_read_to_write: Summary::of(&d_tick),
+        publish_to_started_status: Summary::of(&d_started),
+        hal_to_subscriber: Summary::of(&d_hal),
+        hal_lost: peer.lost,
+        started_missed: missed,
+        note: "CLOCK_MONOTONIC throughout; planner_to_command ends in the control thread right after the HAL write of the tick reporting Started; check_rerun is the same check_trajectory call rerun on the planner side (the io thread is not instrumented), so publish_to_io_receive_est and ack_to_command are estimates; sightings by polling subscribers are late by up to one poll",
+    };
+    let distributions = vec![
+        Distribution::new(
+            "e2e-planner-to-command",
+            "planner publish -> first joint command (control thread)",
+            d_total,
+        ),
+        Distribution::new(
+            "e2e-publish-to-ack",
+            "publish -> acknowledgement seen (io poll + check + ack)",
+            d_ack,
+        ),
+        Distribution::new(
+            "e2e-check-rerun",
+            "check_trajectory (rerun on the planner side)",
+            d_check,
+        ),
+        Distribution::new(
+            "e2e-publish-to-io-receive-est",
+            "publish -> io thread receive (estimate: ack - check)",
+            d_recv,
+        ),
+        Distribution::new(
+            "e2e-ack-to-command",
+            "ack seen -> first joint command (signed)",
+            d_ack_cmd,
+        ),
+        Distribution::new(
+            "e2e-started-tick-read-to-write",
+            "Started tick: HAL read -> HAL write",
+            d_tick,
+        ),
+        Distribution::new(
+            "e2e-publish-to-started-status",
+            "publish -> Started status seen (planner side)",
+            d_started,
+        ),
+        Distribution::new(
+            "e2e-hal-to-subscriber",
+            "HAL read stamp -> subscriber in another process",
+            d_hal,
+        ),
+    ];
+    Ok(E2eRun {
+        report,
+        distributions,
+    })
+}
+
+type Measured = (Vec<TrajSample>, PeerResult, u64);
+
+/// Both measurements, against the running control node of `names`.
+fn measure(
+    a: &E2eArgs,
+    names: &Names,
+    shutdown: &Shutdown,
+    stamps: &Stamps,
+    ik: &IkSolver,
+    q_home: &JointVec,
+    launcher: &E2eLauncher,
+) -> Result<Measured, BenchError> {
+    tight_timer_slack();
+    let node = create_node(names, "bench-planner").map_err(|e| setup_err(&e))?;
+    let joints = open_topic::<JointStateMsg>(&node, names, TopicKind::JointState)
+        .map_err(|e| setup_err(&e))?
+        .subscriber_builder()
+        .buffer_size(TopicKind::JointState.qos().buffer)
+        .create()
+        .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
+    let status = open_topic::<ControlStatusMsg>(&node, names, TopicKind::ControlStatus)
+        .map_err(|e| setup_err(&e))?
+        .subscriber_builder()
+        .buffer_size(TopicKind::ControlStatus.qos().buffer)
+        .create()
+        .map_err(|e| setup_err(&format!("control/status subscriber: {e:?}")))?;
+    let acks = open_topic::<TrajectoryAckMsg>(&node, names, TopicKind::TrajectoryAck)
+        .map_err(|e| setup_err(&e))?
+        .subscriber_builder()
+        .buffer_size(TopicKind::TrajectoryAck.qos().buffer)
+        .create()
+        .map_err(|e| setup_err(&format!("trajectory/ack subscriber: {e:?}")))?;
+    let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)
+        .map_err(|e| setup_err(&e))?;
+    let publisher = traj_service
+        .publisher_builder()
+        .create()
+        .map_err(|e| setup_err(&format!("trajectory publisher: {e:?}")))?;
+    let mut latest: Option<JointStateMsg> = None;
+    let wait = Duration::from_secs(30);
+    wait_until(
+        names,
+        "the control node's joint state",
+        wait,
+        shutdown,
+        || {
+            while let Ok(Some(s)) = joints.receive() {
+                latest = Some(*s.payload());
+            }
+            latest.is_some()
+        },
+    )
+    .map_err(|e| setup_err(&e))?;
+    wait_until(
+        names,
+        "the control node's trajectory subscriber",
+        wait,
+        shutdown,
+        || traj_service.dynamic_config().number_of_subscribers() > 0,
+    )
+    .map_err(|e| setup_err(&e))?;
+
+    let kin = ik.kinematics();
+    let home = kin.pusher_position(q_home);
+    let yaw = kin.tool_yaw_rad(q_home);
+    let cfg = ControllerConfig::default();
+    let poll = Duration::from_micros(a.poll_us);
+    let mut jitter = Jitter(0x9E37_79B9_7F4A_7C15 ^ u64::from(std::process::id()));
+    let mut out = Vec::with_capacity(usize::try_from(a.samples).unwrap_or(0));
+    let mut missed = 0u64;
+    let mut seq = 0u64;
+    while (out.len() as u64) < a.samples {
+        if missed > a.samples {
+            return Err(setup_err(&format!(
+                "{missed} Started events were not seen: the status relay is dropping"
+            )));
+        }
+        seq += 1;
+        std::thread::sleep(Duration::from_secs_f64(
+            0.3e-3 + 2.0e-3 * jitter.next_unit(),
+        ));
+        while let Ok(Some(s)) = joints.receive() {
+            latest = Some(*s.payload());
+        }
+        while let Ok(Some(_)) = status.receive() {}
+        while let Ok(Some(_)) = acks.receive() {}
+        let Some(js) = latest else {
+            return Err(setup_err(&"no joint state"));
+        };
+        let q = js.to_state().q_rad;
+        let p = kin.pusher_position(&q);
+        // 1 cm along x, towards the start so the pusher never wanders off.
+        let dx = if p.x > home.x { -0.01 } else { 0.01 };
+        let wp = |x: f64, t_s: f64| CartesianWaypoint {
+            x_m: x,
+            y_m: p.y,
+            z_m: p.z,
+            yaw_rad: yaw,
+            t_s,
+        };
+        let traj =
+            Trajectory::new(seq, &[wp(p.x, 0.0), wp(p.x + dx, 0.25)]).map_err(|e| setup_err(&e))?;
+        let msg = TrajectoryMsg::from_trajectory(&traj, AfterTrajectory::Hold);
+        let sample = publisher
+            .loan_uninit()
+            .map_err(|e| setup_err(&format!("trajectory loan: {e:?}")))?;
+        let published = MonotonicClock::read_ns();
+        sample
+            .write_payload(msg)
+            .send()
+            .map_err(|e| setup_err(&format!("trajectory send: {e:?}")))?;
+        let mut ack_seen = None;
+        let mut started: Option<(u64, u64)> = None;
+        let mut seen_without_event = false;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while ack_seen.is_none() || (started.is_none() && !seen_without_event) {
+            while let Ok(Some(s)) = acks.receive() {
+                let m = *s.payload();
+                if m.seq == seq {
+                    if m.accepted == 0 {
+                        return Err(setup_err(&format!(
+                            "the control node refused trajectory {seq} (reason code {})",
+                            m.reject_code
+                        )));
+                    }
+                    ack_seen.get_or_insert(MonotonicClock::read_ns());
+                }
+            }
+            while let Ok(Some(s)) = status.receive() {
+                let m = *s.payload();
+                if m.event == EventCode::Started as u32 && m.event_seq == seq {
+                    started.get_or_insert((m.tick, MonotonicClock::read_ns()));
+                } else if m.last_rejected_seq == seq {
+                    return Err(setup_err(&format!(
+                        "the control loop rejected trajectory {seq} (reason code {})",
+                        m.reject_code
+                    )));
+                } else if m.last_started_seq >= seq && started.is_none() {
+                    seen_without_event = true;
+                }
+            }
+            if Instant::now() > deadline {
+                return Err(setup_err(&format!(
+                    "trajectory {seq}: no {} within 10 s",
+                    if ack_seen.is_none() {
+                        "acknowledgement"
+                    } else {
+                        "Started status"
+                    }
+                )));
+            }
+            if shutdown.is_requested() {
+                return Err(setup_err(&"shut down"));
+            }
+            std::thread::sleep(poll);
+        }
+        let (Some(ack_seen), Some((tick, started_seen))) = (ack_seen, started) else {
+            missed += 1;
+            continue;
+        };
+        let Some((tick_read, tick_write)) = stamps.tick(tick) else {
+            missed += 1;
+            continue;
+        };
+        // The io thread's check, rerun on the same message and joints.
+        let t0 = MonotonicClock::read_ns();
+        let checked = msg
+            .to_trajectory()
+            .ok()
+            .and_then(|t| check_trajectory(ik, &cfg, t, &q).ok());
+        let check_ns = MonotonicClock::read_ns().saturating_sub(t0);
+        if checked.is_none() {
+            return Err(setup_err(&format!(
+                "trajectory {seq} passed the node's check but not the rerun"
+            )));
+        }
+        out.push(TrajSample {
+            published,
+            ack_seen,
+            started_seen,
+            tick_read,
+            tick_write,
+            check_ns,
+        });
+    }
+    let peer = run_peer_process(a, names, launcher)?;
+    Ok((out, peer, missed))
+}
+
+fn run_peer_process(
+    a: &E2eArgs,
+    names: &Names,
+    launcher: &E2eLauncher,
+) -> Result<PeerResult, BenchError> {
+    let child = Command::new(&launcher.program)
+        .args(&launcher.args)
+        .args([
+            "--instance",
+            names.instance(),
+            "--samples",
+            &a.samples.to_string(),
+            "--poll-us",
+            &a.poll_us.to_string(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| peer_err(&format!("cannot start {}: {e}", launcher.program.display())))?;
+    let out = child.wait_with_output().map_err(|e| peer_err(&e))?;
+    if !out.status.success() {
+        return Err(peer_err(&format!(
+            "the peer process failed ({})",
+            out.status
+        )));
+    }
+    serde_json::from_slice(&out.stdout)
+        .map_err(|e| peer_err(&format!("the peer's answer is not readable: {e}")))
+}
+
+/// The peer: times `samples` joint states of `instance` from their HAL stamp to their arrival
+/// here, then prints a [`PeerResult`] as JSON on stdout.
+///
+/// # Errors
+/// [`BenchError`] when the services cannot be opened or no joint state comes in time.
+pub fn run_e2e_peer(p: &E2ePeerArgs) -> Result<PeerResult, BenchError> {
+    tight_timer_slack();
+    let names = Names::new(&p.instance).map_err(|e| setup_err(&e))?;
+    let node = create_node(&names, "bench-peer").map_err(|e| setup_err(&e))?;
+    let joints = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState)
+        .map_err(|e| setup_err(&e))?
+        .subscriber_builder()
+        .buffer_size(TopicKind::JointState.qos().buffer)
+        .create()
+        .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
+    let poll = Duration::from_micros(p.poll_us);
+    let start = MonotonicClock::read_ns();
+    let mut out = Vec::with_capacity(usize::try_from(p.samples).unwrap_or(0));
+    let mut seen = 0u64;
+    let mut last_tick: Option<u64> = None;
+    let mut lost = 0u64;
+    // Ten seconds for the first sample, then two per sample at most.
+    let give_up = Instant::now() + Duration::from_secs(10) + Duration::from_millis(2 * p.samples);
+    while (out.len() as u64) < p.samples {
+        loop {
+            let s = match joints.receive() {
+                Ok(Some(s)) => *s.payload(),
+                Ok(None) => break,
+                Err(e) => return Err(peer_err(&format!("receive: {e:?}"))),
+            };
+            let now = MonotonicClock::read_ns();
+            // The topic's history (published before this subscriber existed) is not timed.
+            if s.stamp_ns < start {
+                continue;
+            }
+            seen += 1;
+            if seen <= p.warmup {
+                last_tick = Some(s.tick);
+                continue;
+            }
+            if let Some(t) = last_tick {
+                lost += s.tick.saturating_sub(t + 1);
+            }
+            last_tick = Some(s.tick);
+            if (out.len() as u64) < p.samples {
+                out.push(now.saturating_sub(s.stamp_ns));
+            }
+        }
+        if Instant::now() > give_up {
+            return Err(peer_err(&format!(
+                "only {} joint states on {} in time",
+                out.len(),
+                names.path(TopicKind::JointState)
+            )));
+        }
+        std::thread::sleep(poll);
+    }
+    Ok(PeerResult {
+        latencies_ns: out,
+        lost,
+    })
+}
+
+/// Prints the table of `r`.
+pub fn print_table(r: &E2eReport) {
+    println!(
+        "end to end, {} samples each, control at {:.0} Hz ({}), {} CPUs; microseconds",
+        r.samples,
+        1e6 / r.period_us,
+        r.pacing,
+        r.cpus
+    );
+    println!(
+        "{:<46} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "path", "n", "p50", "p90", "p99", "p99.9", "max"
+    );
+    let row = |name: &str, s: &Summary| {
+        println!(
+            "{:<46} {:>6} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            name, s.samples, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+        );
+    };
+    row(
+        "planner publish -> first joint command",
+        &r.planner_to_command,
+    );
+    row("  publish -> ack seen", &r.publish_to_ack);
+    row("  check_trajectory (rerun, same input)", &r.check_rerun);
+    row(
+        "  publish -> io receive (est: ack - check)",
+        &r.publish_to_io_receive_est,
+    );
+    row("  ack seen -> first command (signed)", &r.ack_to_command);
+    row(
+        "  Started tick: HAL read -> write",
+        &r.started_tick_read_to_write,
+    );
+    row(
+        "  publish -> Started status seen",
+        &r.publish_to_started_status,
+    );
+    row(
+        "HAL stamp -> subscriber in another process",
+        &r.hal_to_subscriber,
+    );
+    println!(
+        "lost joint states {}, Started not seen {}, ticks {}, overruns {}, statuses dropped {}",
+        r.hal_lost, r.started_missed, r.ticks, r.overruns, r.statuses_dropped
+    );
+    println!(
+        "scheduling     control thread: {} ({})",
+        r.control_sched, r.control_rt
+    );
+    println!("               {}", r.other_threads);
+    println!(
+        "polling        subscribers every {} us; control spin {} us",
+        r.poll_us, r.spin_us
+    );
+    println!("{}", r.note);
+}
+
+/// `slp bench e2e` as the CLI runs it: 0, 2 for bad input, 3 when the benchmark fails.
+#[must_use]
+pub fn main(a: &E2eArgs) -> ExitCode {
+    if let Err(e) = validate(a) {
+        eprintln!("slp bench e2e: {e}");
+        return ExitCode::from(2);
+    }
+    let run = match E2eLauncher::this_executable().and_then(|l| run_e2e(a, &l)) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("slp bench e2e: {e}");
+            return ExitCode::from(3);
+        }
+    };
+    if let Some(dir) = &a.report {
+        match crate::bench_hist::write_all(dir, &run.distributions) {
+            Ok(paths) => {
+                if !a.json {
+                    for p in paths {
+                        eprintln!("slp bench e2e: wrote {}", p.display());
+                    }
+                }
+            }
+            Err(e) => {
+                eprintln!("slp bench e2e: {e}");
+                return ExitCode::from(3);
+            }
+        }
+    }
+    if a.json {
+        match serde_json::to_string_pretty(&run.report) {
+            Ok(s) => println!("{s}"),
+            Err(e) => {
+                eprintln!("slp: cannot encode the report: {e}");
+                return ExitCode::from(3);
+            }
+        }
+    } else {
+        print_table(&run.report);
+    }
+    ExitCode::SUCCESS
+}
+
+/// `slp bench e2e-peer` as the CLI runs it: prints the result as JSON; 0, or 3 on failure.
+#[must_use]
+pub fn peer_main(p: &E2ePeerArgs) -> ExitCode {
+    match run_e2e_peer(p) {
+        Ok(r) => match serde_json::to_string(&r) {
+            Ok(s) => {
+                println!("{s}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("slp bench e2e-peer: {e}");
+                ExitCode::from(3)
+            }
+        },
+        Err(e) => {
+            eprintln!("slp bench e2e-peer: {e}");
+            ExitCode::from(3)
+        }
+    }
+}

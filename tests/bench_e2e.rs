@@ -1,0 +1,189 @@
+//! `slp bench e2e` through the binary: a short run reports ordered percentiles over positive
+//! counts, bad flags exit 2 with a clear message, `--report` writes PNGs of the right size. No
+//! figure is asserted (a shared, noisy machine); `figures` (ignored) prints a full run.
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+use std::process::Command;
+
+fn slp() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_slp"))
+}
+
+fn temp_dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("slp-bench-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn assert_ordered(name: &str, s: &serde_json::Value, signed: bool) {
+    let f = |k: &str| s[k].as_f64().unwrap_or_else(|| panic!("{name}.{k} in {s}"));
+    let n = s["samples"].as_u64().unwrap();
+    assert!(n > 0, "{name}: no samples");
+    let (min, p50, p90, p99, p999, max) = (
+        f("min_us"),
+        f("p50_us"),
+        f("p90_us"),
+        f("p99_us"),
+        f("p999_us"),
+        f("max_us"),
+    );
+    assert!(
+        min <= p50 && p50 <= p90 && p90 <= p99 && p99 <= p999 && p999 <= max,
+        "{name}: {s}"
+    );
+    if !signed {
+        assert!(min >= 0.0, "{name}: {s}");
+    }
+}
+
+fn pngs_decode(dir: &Path, names: &[&str]) {
+    for n in names {
+        let p = dir.join(format!("{n}.png"));
+        let img = image::open(&p)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            .to_rgb8();
+        assert_eq!(
+            img.dimensions(),
+            (slp::bench_hist::WIDTH, slp::bench_hist::HEIGHT),
+            "{}",
+            p.display()
+        );
+    }
+}
+
+#[test]
+fn e2e_reports_ordered_percentiles_and_pictures() {
+    let dir = temp_dir("run");
+    let out = slp()
+        .args(["bench", "e2e", "--samples", "40", "--json", "--report"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["samples"], 40);
+    for k in [
+        "planner_to_command",
+        "publish_to_ack",
+        "check_rerun",
+        "started_tick_read_to_write",
+        "publish_to_started_status",
+        "hal_to_subscriber",
+    ] {
+        assert_ordered(k, &r[k], false);
+    }
+    for k in ["publish_to_io_receive_est", "ack_to_command"] {
+        assert_ordered(k, &r[k], true);
+    }
+    assert_eq!(r["planner_to_command"]["samples"], 40);
+    assert_eq!(r["hal_to_subscriber"]["samples"], 40);
+    assert!(r["ticks"].as_u64().unwrap() > 0);
+    assert!(r["control_sched"].as_str().unwrap().starts_with("SCHED_"));
+    pngs_decode(
+        &dir,
+        &[
+            "e2e-planner-to-command",
+            "e2e-publish-to-ack",
+            "e2e-check-rerun",
+            "e2e-publish-to-io-receive-est",
+            "e2e-ack-to-command",
+            "e2e-started-tick-read-to-write",
+            "e2e-publish-to-started-status",
+            "e2e-hal-to-subscriber",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_flags_exit_2_with_a_clear_message() {
+    for args in [
+        &["bench", "e2e", "--samples", "0"][..],
+        &["bench", "e2e", "--samples", "-3"][..],
+        &["bench", "e2e", "--poll-us", "0"][..],
+        &["bench", "e2e", "--scenario", "no-such-scenario"][..],
+    ] {
+        let out = slp().args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        let flag = args[2];
+        assert!(
+            err.contains(flag) || err.contains(args[3]),
+            "{args:?}: {err}"
+        );
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+}
+
+#[test]
+fn loop_and_ipc_reports_write_pictures() {
+    let dir = temp_dir("loop");
+    let out = slp()
+        .args([
+            "bench",
+            "loop",
+            "--seconds",
+            "0.3",
+            "--no-rt",
+            "--json",
+            "--report",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    pngs_decode(&dir, &["loop-period-error", "loop-compute"]);
+    let out = slp()
+        .args([
+            "bench",
+            "ipc",
+            "--samples",
+            "200",
+            "--warmup",
+            "10",
+            "--only",
+            "threads event",
+            "--json",
+            "--report",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    pngs_decode(
+        &dir,
+        &[
+            "ipc-iceoryx2-threads-event-joint_state",
+            "ipc-crossbeam-threads-event-joint_state",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The full run: `cargo test --release --test bench_e2e figures -- --ignored --nocapture`
+/// (`SLP_E2E_SAMPLES` sets the samples).
+#[test]
+#[ignore = "a benchmark, not a test"]
+fn figures() {
+    let samples = std::env::var("SLP_E2E_SAMPLES").unwrap_or_else(|_| "2000".into());
+    let out = slp()
+        .args(["bench", "e2e", "--samples", &samples])
+        .output()
+        .unwrap();
+    println!("{}", String::from_utf8_lossy(&out.stdout));
+    assert!(out.status.success());
+}
