@@ -101,7 +101,8 @@ impl Dynamics {
     /// of `J_com,i^T m_i g_up`. A motor torque equal to this keeps the arm at rest.
     ///
     /// # Real-time
-    /// Allocation-free: one forward pass and a tip-to-base sweep (about 0.2 us).
+    /// Allocation-free: one forward pass and a tip-to-base sweep (about 0.25 us, measured in the
+    /// root crate's `tests/force.rs`).
     #[must_use]
     pub fn gravity_torques(&self, q: &JointVec) -> JointVec {
         let mut frames = ChainFrames::default();
@@ -193,8 +194,8 @@ impl ForceEstimate {
 /// residual).
 ///
 /// # Real-time
-/// [`Self::estimate`] is allocation-free (one forward pass, a 3 x 3 solve; see the report of the
-/// force test for the measured cost).
+/// [`Self::estimate`] is allocation-free: one forward pass, a 3 x 3 Cholesky solve (about 0.4 us,
+/// measured in the root crate's `tests/force.rs`).
 #[derive(Clone, Debug)]
 pub struct ForceEstimator {
     dynamics: Dynamics,
@@ -266,11 +267,16 @@ impl ForceEstimator {
     /// Allocation-free.
     #[must_use]
     pub fn estimate(&self, state: &ArmState) -> ForceEstimate {
-        let kin = self.dynamics.kinematics();
-        let chain = kin.chain(&state.q_rad);
-        let j = Kinematics::position_jacobian_of(&chain);
         let mut frames = ChainFrames::default();
-        kin.forward(&state.q_rad, &mut frames);
+        self.dynamics.kin.forward(&state.q_rad, &mut frames);
+        // One forward pass serves both the Jacobian and gravity.
+        let p = frames.t_world_pusher.translation.vector;
+        let mut j = Matrix3x7::zeros();
+        for i in 0..N_JOINTS {
+            let t = &frames.t_world_link[i];
+            let axis = t.rotation * self.dynamics.axis_local[i];
+            j.set_column(i, &axis.cross(&(p - t.translation.vector)));
+        }
         let g = self.dynamics.gravity_torques_of(&frames);
         let ext = state.effort_nm - g - self.baseline_nm;
         let force = solve_force(&j, &ext, self.cfg.damping_m);
