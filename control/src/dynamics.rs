@@ -139,9 +139,8 @@ impl Dynamics {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ForceEstimatorConfig {
     /// Damping of the least-squares solve, m (the `lambda` of `(J J^T + lambda^2 I) F = J tau`):
-    /// limits the force that an unexplained torque can produce near a singularity. Default 1e-3,
-    /// negligible against the LWA3's reach (`J J^T` has eigenvalues of order 0.01 to 1 m^2 in
-    /// pushing poses).
+    /// limits the force that an unexplained torque can produce near a singularity. Default 1e-3:
+    /// `lambda^2 = 1e-6 m^2`, negligible unless `J J^T` is close to singular.
     pub damping_m: f64,
 }
 
