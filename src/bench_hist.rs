@@ -199,17 +199,24 @@ impl Scale {
     }
 }
 
-/// The x range (in mapped units) and the scale for `s` (finite samples, at least one). A linear
+/// The x range (in mapped units) and the scale for `s` (finite samples, at least one): log
+/// unless a sample is negative (or none is positive). A linear
 /// range stops short of a far tail (beyond p99 + 4 (p99 - p50)) so the bulk stays readable.
 fn x_range(s: &[f64], sum: &Summary) -> (Scale, [f64; 2]) {
     let lo = s.iter().copied().fold(f64::INFINITY, f64::min);
     let mut hi = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if lo <= 0.0 {
+    let lo_pos = s
+        .iter()
+        .copied()
+        .filter(|v| *v > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    if lo < 0.0 || hi <= 0.0 {
         let cut = sum.p99_us + 4.0 * (sum.p99_us - sum.p50_us).max(1.0);
         hi = hi.min(cut);
     }
-    if lo > 0.0 {
-        let a = lo.log10().floor();
+    if lo >= 0.0 && hi > 0.0 {
+        // Zeros go to the first bin; nothing below 0.01 us gets a decade of its own.
+        let a = lo_pos.log10().floor().max(-2.0);
         let b = hi.log10().ceil().max(a + 1.0);
         (Scale::Log, [a, b])
     } else {
@@ -272,6 +279,13 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
     }
     let (scale, xr) = x_range(&s, &sum);
     let beyond = s.iter().filter(|v| scale.map(**v) > xr[1]).count();
+    let below = s
+        .iter()
+        .filter(|v| {
+            let m = scale.map(**v);
+            m.is_nan() || m < xr[0]
+        })
+        .count();
     let bins = match scale {
         Scale::Log => ((xr[1] - xr[0]) * 30.0).round().max(1.0) as usize,
         Scale::Linear => 60,
@@ -289,6 +303,11 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
             0
         };
         counts[k] += 1;
+    }
+    if below > 0 {
+        n.push_str(&format!(
+            ", {below} at or below the left edge in the first bin"
+        ));
     }
     if beyond > 0 {
         n.push_str(&format!(
@@ -392,7 +411,7 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
     for (name, v, colour) in marks {
         let st = Stroke::dashed(colour, 2.0, 6.0, 4.0);
         let off_right = scale.map(v) > xr[1];
-        let px = axes.to_px([scale.map(v).min(xr[1]), 0.0])[0];
+        let px = axes.to_px([scale.map(v).clamp(xr[0], xr[1]), 0.0])[0];
         let name = if off_right {
             format!("{name}>")
         } else {

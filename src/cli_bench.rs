@@ -266,7 +266,7 @@ pub fn run_loop_with_samples(
     let dists = vec![
         crate::bench_hist::Distribution::new(
             "loop-period-error",
-            "control loop: |period - nominal| (HAL read to read)",
+            "control loop: abs(period - nominal), HAL read to read",
             period_error,
         ),
         crate::bench_hist::Distribution::new(

@@ -3,8 +3,96 @@
 //! figure is asserted (a shared, noisy machine); `figures` (ignored) prints a full run.
 #![allow(clippy::unwrap_used)]
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::Path;
 use std::process::Command;
+
+use slp::cli_bench_e2e::{StampedArm, Stamps, stamped_sim_arm};
+use slp_hal::{Arm, ArmCommand, ArmState};
+
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note() {
+    let _ = ARMED.try_with(|armed| {
+        if armed.get() {
+            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        // SAFETY: same contract as ours.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        note();
+        // SAFETY: same contract as ours.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        // SAFETY: same contract as ours.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by this thread in `ticks` read/write cycles of `arm` (after two warm-up
+/// cycles).
+fn cycle_allocations(arm: &mut impl Arm, ticks: usize) -> u64 {
+    let mut state = ArmState::default();
+    let stop = ArmCommand::stop();
+    for _ in 0..2 {
+        arm.read(&mut state).unwrap();
+        arm.write(&stop).unwrap();
+    }
+    COUNT.with(|c| c.set(0));
+    ARMED.with(|a| a.set(true));
+    for _ in 0..ticks {
+        arm.read(&mut state).unwrap();
+        arm.write(&stop).unwrap();
+    }
+    ARMED.with(|a| a.set(false));
+    COUNT.with(Cell::get)
+}
+
+/// The HAL wrapper that stamps the control thread's reads and writes adds no allocation to
+/// them, and stamps with CLOCK_MONOTONIC by tick.
+#[test]
+fn stamped_arm_allocates_nothing_and_stamps_by_tick() {
+    let scenario = slp_sim::scenario::Scenario::resolve("three-boxes").unwrap();
+    let stamps = Stamps::new(64);
+    let (stamped, ..) = stamped_sim_arm(&scenario, stamps.clone()).unwrap();
+    let mut bare = stamped.into_inner();
+    let bare_count = cycle_allocations(&mut bare, 200);
+    let mut stamped = StampedArm::new(bare, stamps.clone());
+    let stamped_count = cycle_allocations(&mut stamped, 200);
+    assert_eq!(stamped_count, bare_count, "the wrapper allocates");
+    assert_eq!(stamps.writes(), 202);
+    let (r, w) = stamps.tick(202).unwrap();
+    assert!(r > 0 && r <= w);
+    assert!(w <= slp_hal::MonotonicClock::read_ns());
+    assert!(
+        stamps.tick(202 - 64).is_none(),
+        "overwritten slots are not reported"
+    );
+    let mut state = ArmState::default();
+    let before = slp_hal::MonotonicClock::read_ns();
+    stamped.read(&mut state).unwrap();
+    assert!(state.stamp_ns >= before && state.stamp_ns <= slp_hal::MonotonicClock::read_ns());
+    assert!(stamps.sched().starts_with("SCHED_"), "{}", stamps.sched());
+}
 
 fn slp() -> Command {
     Command::new(env!("CARGO_BIN_EXE_slp"))
