@@ -316,13 +316,13 @@ fn push_force_from_motor_torques_matches_the_contact_force_and_mu_m_g() {
         r.est_mean_n,
         mu_m_g
     );
-    // Sim::joint_state's effort is every constraint torque on the joints, the contact's J^T f
-    // included (its docs): quasi-static it is g(q) and hides the push. If the simulator comes to
-    // report motor torques there, this fails: then feed joint_state directly above.
+    // Sim::joint_state reports the motor torques (what an LWA3 module's current measures), so
+    // the force estimated from it is the same as from the motor torques above.
     assert!(
-        r.raw_mean_n.abs() < 0.1 * r.truth_mean_n,
-        "joint_state's effort now shows the contact ({} N)",
-        r.raw_mean_n
+        (r.raw_mean_n - r.est_mean_n).abs() < 0.02 * r.truth_mean_n,
+        "joint_state's effort gives {} N, the motor torques {} N",
+        r.raw_mean_n,
+        r.est_mean_n
     );
 
     // Cost of one estimate (informative only: shared cores, test profile at opt-level 2).

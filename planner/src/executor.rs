@@ -25,7 +25,7 @@ use slp_hal::PlanarPose;
 use crate::learner::Observation;
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Plan, PlanStats, PlanStep, Problem, Reach, pose_error};
-use crate::rrt::{PlanningModel, RrtConfig, plan, steer};
+use crate::rrt::{PlanError, PlanningModel, RrtConfig, plan, steer};
 
 /// What the executor drives: the camera and the arm. The application implements it over its
 /// nodes and the simulator; tests implement it over a model.
@@ -102,6 +102,39 @@ impl Default for ExecConfig {
             max_refused: 5,
         }
     }
+}
+
+/// A push whose observed end is farther from its prediction than this fraction of the pusher's
+/// travel is an outlier (not learned from).
+pub const OUTLIER_TRAVEL_FRACTION: f64 = 0.6;
+/// ... or whose heading is this far off, rad.
+pub const OUTLIER_ANGLE_RAD: f64 = 0.5;
+/// Seeds tried before a replan counts as failed.
+pub const PLAN_ATTEMPTS: u64 = 3;
+
+/// [`plan`] with up to [`PLAN_ATTEMPTS`] seeds (a random tree that failed within its budget
+/// often succeeds with another seed); the last error when none does.
+fn plan_retrying(
+    problem: &Problem,
+    models: &[PlanningModel],
+    reach: &(impl Reach + ?Sized),
+    rrt: &RrtConfig,
+) -> Result<Plan, PlanError> {
+    let mut last = None;
+    for k in 0..PLAN_ATTEMPTS {
+        let cfg = RrtConfig {
+            seed: rrt.seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+            ..*rrt
+        };
+        match plan(problem, models, reach, &cfg) {
+            Ok(p) => return Ok(p),
+            Err(e @ PlanError::NoPlan { .. }) => last = Some(e),
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last.unwrap_or(PlanError::BadConfig {
+        what: "no planning attempt".to_owned(),
+    }))
 }
 
 /// Why the run ended.
@@ -267,6 +300,40 @@ fn observe_checked<W: World + ?Sized>(
         out.push(p);
     }
     Ok(out)
+}
+
+/// A box whose sides differ by less than this fraction of the longer one may be seen with its
+/// axes swapped: a camera measures its sides to a few millimetres, so "length" and "breadth"
+/// can trade places between two frames, and its heading jumps by a quarter turn.
+pub const AMBIGUOUS_SIDES_FRACTION: f64 = 0.15;
+
+/// Reads each box's observed heading in the axes closest to the expected one: adds the
+/// multiple of the camera's ambiguity (a half turn for a rectangle, whose image is the same
+/// turned by pi; a quarter turn for a near-square box, whose "length" and "breadth" a camera
+/// measuring sides to a few millimetres may swap between frames) that brings it nearest to the
+/// expected heading. The expected one carries the predicted rotation of the push, so only the
+/// prediction's error must stay below half the ambiguity; the sizes the robot keeps for the box
+/// stay the ones it measured first.
+#[must_use]
+pub fn disambiguate_axes(
+    mut seen: Vec<PlanarPose>,
+    expected: &[PlanarPose],
+    sizes: &[crate::push::BoxSize],
+) -> Vec<PlanarPose> {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    for ((p, e), s) in seen.iter_mut().zip(expected).zip(sizes) {
+        let long = s.length_m.max(s.width_m);
+        let step = if (s.length_m - s.width_m).abs() < AMBIGUOUS_SIDES_FRACTION * long {
+            FRAC_PI_2
+        } else {
+            PI
+        };
+        let k = ((e.theta_rad - p.theta_rad) / step).round();
+        if k.is_finite() {
+            p.theta_rad += k * step;
+        }
+    }
+    seen
 }
 
 fn world_stop(e: WorldError) -> StopReason {
@@ -469,7 +536,7 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
         };
         let (p, k, fresh) = match current.take() {
             Some(c) => c,
-            None => match plan(&problem, &frozen, &banned, &rrt) {
+            None => match plan_retrying(&problem, &frozen, &banned, &rrt) {
                 Ok(p) => {
                     run.plans.push(p.clone());
                     let msg = format!("planned {} pushes", p.steps.len());
@@ -545,25 +612,43 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
             Ok(o) => o,
             Err(reason) => break reason,
         };
+        // What the robot expects: box b where its push was predicted to end, the others where
+        // they were.
+        let mut expected = before.clone();
+        expected[b] = step.config[b];
+        let after = disambiguate_axes(after, &expected, &task.sizes);
         let force = feedback.mean_force_n.filter(|f| f.is_finite() && *f > 0.0);
-        let learned = learn_step(
-            &mut run.models[b],
-            &step.push,
-            &Observation {
-                pose: after[b],
-                mean_force_n: force,
-            },
-        )
-        .or_else(|_| {
+        // A push whose outcome is far outside anything a push does (the pusher slid off a
+        // corner, the box hit another) would corrupt the estimate: not learned from.
+        let predicted = step.config[b];
+        let (e_pred, a_pred) = pose_error(&after[b], &predicted, task.sizes[b]);
+        let travel = step.push.pusher_travel_m();
+        let outlier =
+            e_pred > OUTLIER_TRAVEL_FRACTION * travel.max(0.01) || a_pred > OUTLIER_ANGLE_RAD;
+        let learned = if outlier {
+            Err(crate::error::PlannerError::IllConditioned {
+                what: "the box did not move like a push (contact lost?)",
+            })
+        } else {
             learn_step(
                 &mut run.models[b],
                 &step.push,
                 &Observation {
                     pose: after[b],
-                    mean_force_n: None,
+                    mean_force_n: force,
                 },
             )
-        });
+            .or_else(|_| {
+                learn_step(
+                    &mut run.models[b],
+                    &step.push,
+                    &Observation {
+                        pose: after[b],
+                        mean_force_n: None,
+                    },
+                )
+            })
+        };
         if let Ok(rep) = &learned {
             let record = PushRecord::new(run.records[b].len() + 1, rep, &run.models[b].estimate());
             run.records[b].push(record);
@@ -573,8 +658,7 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
         if !on_plan {
             run.replans += 1;
         }
-        let predicted = step.config[b];
-        let (e, a) = pose_error(&after[b], &predicted, task.sizes[b]);
+        let (e, a) = (e_pred, a_pred);
         run.history.push(ExecutedPush {
             index: run.pushes,
             box_id: b,
@@ -590,7 +674,9 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
             run.pushes,
             e * 1e3,
             a.to_degrees(),
-            if learned.is_err() {
+            if outlier {
+                ", an outlier: not learned"
+            } else if learned.is_err() {
                 ", not learned"
             } else {
                 ""

@@ -97,7 +97,7 @@ impl Default for RrtConfig {
             short_push_fraction: 0.25,
             duration_levels: 3,
             offsets_per_edge: 5,
-            max_offset_fraction: 0.7,
+            max_offset_fraction: 0.6,
             goal_fraction: 0.5,
             path_step_m: 0.01,
         }

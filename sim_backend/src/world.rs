@@ -791,8 +791,12 @@ impl Sim {
             dv[d] = (f64::from(qd[d]) - f64::from(self.qd_before[d]) - f64::from(acc[d]) * dt) / dt;
         }
         let tau = minv * dv;
+        // What the servos apply (a module's motor current measures this): the reconstructed
+        // total minus the pusher contacts' generalized force, which the multibody's velocity
+        // change contains but no motor produced.
+        let (_, tau_contact) = self.pusher_contacts(false);
         for i in 0..N_JOINTS {
-            self.effort_nm[i] = tau[self.dofs[i]];
+            self.effort_nm[i] = tau[self.dofs[i]] - tau_contact[i];
         }
     }
 
@@ -930,18 +934,17 @@ impl Sim {
         [f.x, f.y, f.z]
     }
 
-    /// Truth, for tests: the joints' servo (motor) torques during the last step, N m, by joint:
-    /// what an LWA3 module's motor current measures. It is the effort of
-    /// [`Self::joint_state`] (every constraint torque on the joints) minus the generalized force
-    /// of all the pusher link's contacts (boxes and table), mapped through rapier's own body
-    /// Jacobian of the last link at each contact point. NaN when the effort is.
+    /// The joints' servo (motor) torques during the last step, N m, by joint: what an LWA3
+    /// module's motor current measures, and what [`Self::joint_state`] reports as the effort
+    /// (the multibody's reconstructed constraint torques minus the generalized force of all the
+    /// pusher link's contacts, boxes and table, mapped through rapier's body Jacobian of the
+    /// last link at each contact point). NaN when the reconstruction fails.
     ///
     /// # Real-time
-    /// No allocation in slp's code (rapier's Jacobian is read in place).
+    /// No allocation.
     #[must_use]
     pub fn motor_effort_nm(&self) -> JointVec {
-        let (_, tau_contact) = self.pusher_contacts(false);
-        JointVec::from_fn(|i, _| self.effort_nm[i] - tau_contact[i])
+        JointVec::from_fn(|i, _| self.effort_nm[i])
     }
 
     /// The contacts on the pusher link's colliders over the last step: their total force (world,

@@ -425,6 +425,8 @@ pub struct ControlStatusMsg {
     pub last_settled_seq: u64,
     /// Settle count so far (tells two settles after the same trajectory apart).
     pub settles: u64,
+    /// Stamp of the tick that started `last_started_seq`, ns (the trajectory's time zero).
+    pub last_started_stamp_ns: u64,
 }
 
 impl ControlStatusMsg {
@@ -448,6 +450,7 @@ impl ControlStatusMsg {
                 self.event = EventCode::Started as u32;
                 self.event_seq = seq;
                 self.last_started_seq = seq;
+                self.last_started_stamp_ns = s.state.stamp_ns;
                 self.last_settled_seq = 0;
             }
             Some(RunnerEvent::Settled { seq }) => {

@@ -93,6 +93,63 @@ pub struct MissionOutcome {
     pub measured_sizes_m: Vec<[f64; 3]>,
 }
 
+/// Samples joint states during a push for the force estimate: a baseline over the free
+/// approach just before contact, then the mean force along the push while in contact.
+struct ForceSampler {
+    /// Trajectory time of the baseline window and of the contact window, s (before the
+    /// control node's time scale).
+    baseline_s: (f64, f64),
+    contact_s: (f64, f64),
+    baseline: Vec<slp_hal::ArmState>,
+    averager: slp_control::dynamics::PushForceAverager,
+    calibrated: bool,
+}
+
+impl ForceSampler {
+    fn new(dir: [f64; 2], baseline_s: (f64, f64), contact_s: (f64, f64)) -> Self {
+        Self {
+            baseline_s,
+            contact_s,
+            baseline: Vec::new(),
+            averager: slp_control::dynamics::PushForceAverager::new(
+                nalgebra::Vector2::new(dir[0], dir[1]),
+                CONTACT_THRESHOLD_N,
+            ),
+            calibrated: false,
+        }
+    }
+
+    /// One joint state at trajectory time `t_s`.
+    fn feed(
+        &mut self,
+        est: &mut slp_control::dynamics::ForceEstimator,
+        t_s: f64,
+        state: &slp_hal::ArmState,
+    ) {
+        if t_s >= self.baseline_s.0 && t_s < self.baseline_s.1 {
+            self.baseline.push(*state);
+        } else if t_s >= self.contact_s.0 && t_s <= self.contact_s.1 {
+            if !self.calibrated {
+                est.calibrate_baseline(self.baseline.iter());
+                self.calibrated = true;
+            }
+            self.averager.add_state(est, state);
+        }
+    }
+
+    /// The mean force while in contact, N; `None` with too few samples.
+    fn mean_force_n(&self) -> Option<f64> {
+        (self.averager.count() >= 5)
+            .then(|| self.averager.mean_force_n())
+            .flatten()
+    }
+}
+
+/// Force below which the pusher counts as not touching, N.
+const CONTACT_THRESHOLD_N: f64 = 0.1;
+/// Skip this long after contact (the impact goes into the arm's inertia first), s.
+const IMPACT_S: f64 = 0.1;
+
 /// A box as perception saw it: its pose and its measured size, m.
 type Seen = (PlanarPose, [f64; 3]);
 
@@ -103,6 +160,7 @@ pub struct IpcWorld<'a> {
     timeout: Duration,
     model: slp_control::RobotModel,
     kin: Kinematics,
+    force: slp_control::dynamics::ForceEstimator,
     joints: Subscriber<Svc, JointStateMsg, ()>,
     status: Subscriber<Svc, ControlStatusMsg, ()>,
     acks: Subscriber<Svc, TrajectoryAckMsg, ()>,
@@ -255,6 +313,10 @@ impl<'a> IpcWorld<'a> {
             names,
             shutdown,
             timeout,
+            force: slp_control::dynamics::ForceEstimator::new(
+                slp_control::dynamics::Dynamics::new(&model),
+                slp_control::dynamics::ForceEstimatorConfig::default(),
+            ),
             model,
             kin,
             joints,
@@ -310,6 +372,16 @@ impl<'a> IpcWorld<'a> {
         waypoints: &[CartesianWaypoint],
         after: AfterTrajectory,
     ) -> Result<(), WorldError> {
+        self.run_sampled(waypoints, after, None)
+    }
+
+    /// [`Self::run_trajectory`], feeding the joint states seen during it to `sampler`.
+    fn run_sampled(
+        &mut self,
+        waypoints: &[CartesianWaypoint],
+        after: AfterTrajectory,
+        mut sampler: Option<&mut ForceSampler>,
+    ) -> Result<(), WorldError> {
         self.seq += 1;
         let seq = self.seq;
         let traj = Trajectory::new(seq, waypoints)
@@ -355,10 +427,26 @@ impl<'a> IpcWorld<'a> {
         }
         // Follow the status until done and settled.
         let mut last_heard = Instant::now();
+        let scale = if ack.time_scale.is_finite() && ack.time_scale > 0.0 {
+            ack.time_scale
+        } else {
+            1.0
+        };
         loop {
             self.stopped("the arm was moving")?;
             let before = self.newest.tick;
-            self.drain();
+            while let Ok(Some(st)) = self.status.receive() {
+                self.newest = *st.payload();
+            }
+            let started =
+                (self.newest.last_started_seq == seq).then_some(self.newest.last_started_stamp_ns);
+            while let Ok(Some(j)) = self.joints.receive() {
+                self.joint = *j.payload();
+                if let (Some(smp), Some(t0)) = (sampler.as_deref_mut(), started) {
+                    let t = (self.joint.stamp_ns as f64 - t0 as f64) * 1e-9 / scale;
+                    smp.feed(&mut self.force, t, &self.joint.to_state());
+                }
+            }
             let s = self.newest;
             if s.tick != before {
                 last_heard = Instant::now();
@@ -655,12 +743,23 @@ impl World for IpcWorld<'_> {
         }
         let last = path[n - 1];
         go(&mut wps, [last[0], last[1], z_safe], VERTICAL_SPEED_M_S);
-        match self.run_trajectory(&wps, AfterTrajectory::Hold) {
+        // The force: baseline over the last part of the approach at push height (moving at
+        // the push's speed, not touching), the mean along the push over the contact.
+        let t_pre = t_contact - (PRE_CONTACT_M / speed).max(0.05);
+        let mut sampler = ForceSampler::new(
+            [dx / d, dy / d],
+            (t_pre + 0.5 * (t_contact - t_pre), t_contact - 0.02),
+            (t_contact + IMPACT_S, t_contact + duration),
+        );
+        self.force.clear_baseline();
+        match self.run_sampled(&wps, AfterTrajectory::Hold, Some(&mut sampler)) {
             Err(WorldError::Refused(why)) => {
                 self.refused_pushes += 1;
                 Err(WorldError::Refused(why))
             }
-            other => other.map(|()| PushFeedback::default()),
+            other => other.map(|()| PushFeedback {
+                mean_force_n: sampler.mean_force_n(),
+            }),
         }
     }
 }
