@@ -167,7 +167,14 @@ impl TopicKind {
     pub const fn qos(self) -> Qos {
         match self {
             // State: late joiners get the newest; a slow reader loses the oldest.
-            Self::JointState | Self::ToolPose | Self::ControlStatus | Self::Objects => Qos {
+            // Joint states: room for a subscriber that needs every one of them (the mission's
+            // force estimate over a push, which must not depend on when its thread ran): a
+            // fifth of a second of a lockstep loop running ten times faster than real time.
+            Self::JointState => Qos {
+                history: 1,
+                buffer: JOINT_STATE_BUFFER,
+            },
+            Self::ToolPose | Self::ControlStatus | Self::Objects => Qos {
                 history: 1,
                 buffer: 4,
             },
@@ -195,6 +202,9 @@ impl TopicKind {
         }
     }
 }
+
+/// Subscriber buffer of the joint-state topic, samples.
+pub const JOINT_STATE_BUFFER: usize = 2048;
 
 /// History and subscriber buffer of a topic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -229,6 +229,7 @@ impl<'a> IpcWorld<'a> {
     ) -> Result<Self, NodeError> {
         let joints = open_topic::<JointStateMsg>(node, names, TopicKind::JointState)?
             .subscriber_builder()
+            .buffer_size(crate::ipc::JOINT_STATE_BUFFER)
             .create()
             .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
         let status = open_topic::<ControlStatusMsg>(node, names, TopicKind::ControlStatus)?
@@ -380,7 +381,7 @@ impl<'a> IpcWorld<'a> {
         &mut self,
         waypoints: &[CartesianWaypoint],
         after: AfterTrajectory,
-        mut sampler: Option<&mut ForceSampler>,
+        sampler: Option<&mut ForceSampler>,
     ) -> Result<(), WorldError> {
         self.seq += 1;
         let seq = self.seq;
@@ -427,6 +428,7 @@ impl<'a> IpcWorld<'a> {
         }
         // Follow the status until done and settled.
         let mut last_heard = Instant::now();
+        let mut collected: Vec<JointStateMsg> = Vec::new();
         let scale = if ack.time_scale.is_finite() && ack.time_scale > 0.0 {
             ack.time_scale
         } else {
@@ -438,14 +440,13 @@ impl<'a> IpcWorld<'a> {
             while let Ok(Some(st)) = self.status.receive() {
                 self.newest = *st.payload();
             }
-            let started =
-                (self.newest.last_started_seq == seq).then_some(self.newest.last_started_stamp_ns);
             while let Ok(Some(j)) = self.joints.receive() {
-                self.joint = *j.payload();
-                if let (Some(smp), Some(t0)) = (sampler.as_deref_mut(), started) {
-                    let t = (self.joint.stamp_ns as f64 - t0 as f64) * 1e-9 / scale;
-                    smp.feed(&mut self.force, t, &self.joint.to_state());
+                let js = *j.payload();
+                // Every tick once (a heartbeat or a settle repeats one), in order.
+                if sampler.is_some() && js.tick > self.joint.tick {
+                    collected.push(js);
                 }
+                self.joint = js;
             }
             let s = self.newest;
             if s.tick != before {
@@ -473,6 +474,26 @@ impl<'a> IpcWorld<'a> {
             }
             if s.is_done(seq) && s.last_settled_seq == seq {
                 self.settled_ns = s.stamp_ns;
+                if let Some(smp) = sampler {
+                    // The trajectory's time zero is the tick that started it.
+                    let t0 = s.last_started_stamp_ns as f64;
+                    let mut gaps = 0u64;
+                    for w in collected.windows(2) {
+                        gaps += w[1].tick.saturating_sub(w[0].tick + 1);
+                    }
+                    if gaps > 0 {
+                        log(
+                            "planner",
+                            &format!(
+                                "trajectory {seq}: {gaps} joint states missed (the force estimate uses the rest; this run may not repeat bit for bit)"
+                            ),
+                        );
+                    }
+                    for js in &collected {
+                        let t = (js.stamp_ns as f64 - t0) * 1e-9 / scale;
+                        smp.feed(&mut self.force, t, &js.to_state());
+                    }
+                }
                 return Ok(());
             }
             if last_heard.elapsed() > self.timeout {
