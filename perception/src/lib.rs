@@ -2,16 +2,21 @@
 //! ([`calib`]: the paper's affine map, eq. 1, a homography, and a full projective camera),
 //! identification of boxes in a grey image ([`identify`]: threshold, Canny, contours, rotated
 //! rectangles, the paper's filters), boxes fitted in 3D ([`model3d`]) and tracking them between
-//! frames ([`track`]: optimal assignment); the robot's perception state across frames
-//! ([`pipeline`]: calibration pairs, boxes with the user's stable ids); and a camera that replays
-//! a folder of images ([`replay`]).
+//! frames ([`track`]: optimal assignment); hinges between boxes from their relative motion
+//! ([`hinge`]: paper section III-C, and a rigid/revolute/free model comparison); the robot's
+//! perception state across frames ([`pipeline`]: calibration pairs, boxes with the user's stable ids); and the lab's cameras
+//! ([`cameras`]: the pixel formats webcams deliver, a folder of PNG or JPEG files replayed, and a
+//! V4L2 device behind the `v4l2` feature). [`replay`] is the older PNG-only folder camera, kept
+//! until it is removed in favour of [`FolderCamera`].
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
 //! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
 //! with the truth from the outside.
 
 pub mod calib;
+pub mod cameras;
 mod error;
+pub mod hinge;
 pub mod identify;
 pub mod model3d;
 pub mod pipeline;
@@ -23,7 +28,11 @@ use std::path::Path;
 use serde::Serialize;
 
 pub use calib::{Calibration, Correspondence, MapKind};
+pub use cameras::{CameraError, FolderCamera};
 pub use error::PerceptionError;
+pub use hinge::{
+    DetectedHinge, HingeConfig, HingeDetector, HingeMatrix, JointModel, PairModel, PaperJoint,
+};
 pub use identify::{
     Detection, Identification, IdentifyConfig, ImageRect, identify, identify_image,
 };
@@ -73,11 +82,19 @@ pub fn rect_to_plane(rect: &ImageRect, map: impl Fn([f64; 2]) -> [f64; 2]) -> Pl
     }
 }
 
-/// Decodes an image file's bytes (PNG) to grey.
+/// Decodes an image file's bytes (PNG or JPEG, told apart by their content, not by a file name)
+/// to grey. Colour images become their luma (the `image` crate's conversion).
 ///
 /// # Errors
-/// [`PerceptionError::Decode`] for bytes that are not a complete image of a supported format.
+/// [`PerceptionError::Decode`] for bytes that are not a complete image of a supported format
+/// (a JPEG without its end-of-image marker is truncated, and refused).
 pub fn decode_image(bytes: &[u8], source_name: &str) -> Result<image::GrayImage, PerceptionError> {
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        cameras::convert::check_jpeg(bytes).map_err(|why| PerceptionError::Decode {
+            source_name: source_name.to_owned(),
+            message: why.to_owned(),
+        })?;
+    }
     image::load_from_memory(bytes)
         .map(|i| i.to_luma8())
         .map_err(|e| PerceptionError::Decode {

@@ -1,0 +1,270 @@
+//! A Video4Linux2 capture device as a [`Camera`], through the `v4l` crate (feature `v4l2`).
+//!
+//! **Not tried on a camera.** This driver is written against the `v4l` crate's API and compiles;
+//! it has not been run against a device. What is tested is the conversion of each pixel format it
+//! may negotiate ([`super::convert`]), on buffers built in the tests.
+//!
+//! # Building
+//! `v4l` generates its kernel-header bindings at build time with bindgen, which loads libclang:
+//! the feature needs a libclang shared library and the kernel's `linux/videodev2.h` (Debian:
+//! `apt-get install libclang-dev linux-libc-dev`). That is why the feature is off by default.
+//!
+//! # Panics
+//! The `v4l` crate itself panics on a few malformed driver answers (a non-UTF-8 card name, an
+//! unknown field order); its stream panics in `Drop` when stopping fails, which this driver
+//! avoids by stopping the stream itself and leaking it, not panicking, when that fails.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use slp_hal::{Camera, CameraInfo, GrayFrame, TimestampNs};
+use v4l::buffer::Type;
+use v4l::capability::Flags as CapFlags;
+use v4l::io::mmap::Stream;
+use v4l::io::traits::{CaptureStream, Stream as _};
+use v4l::video::Capture;
+use v4l::{Device, Format, FourCC};
+
+use super::CameraError;
+use super::convert::{PixelFormat, RawLayout, to_grey};
+
+/// How a [`V4l2Camera`] is opened.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct V4l2Config {
+    /// Width asked for; the driver may choose the nearest size it has ([`Camera::info`] tells).
+    pub width_px: u32,
+    /// Height asked for.
+    pub height_px: u32,
+    /// Memory-mapped buffers in the driver's queue (at least 2).
+    pub buffers: u32,
+    /// How long a capture waits for a frame.
+    pub timeout_ms: u32,
+    /// Frames dropped before the first one delivered, while auto exposure settles.
+    pub warmup_frames: u32,
+}
+
+impl Default for V4l2Config {
+    /// 640 x 480, 4 buffers, 2 s timeout, 5 warm-up frames.
+    fn default() -> Self {
+        Self {
+            width_px: 640,
+            height_px: 480,
+            buffers: 4,
+            timeout_ms: 2_000,
+            warmup_frames: 5,
+        }
+    }
+}
+
+/// A V4L2 capture device (`/dev/videoN`) delivering grey frames.
+///
+/// Opening negotiates the first pixel format of [`PixelFormat::PREFERENCE`] the device offers
+/// (GREY, then YUYV, UYVY, MJPEG, RGB24, BGR24) at the asked size, and streams with
+/// memory-mapped buffers. Each capture dequeues the next filled buffer and converts it; frames
+/// are stamped with the driver's buffer timestamp (the kernel's monotonic clock for UVC
+/// webcams).
+pub struct V4l2Camera {
+    device_path: PathBuf,
+    stream: Option<Stream<'static>>,
+    _device: Device,
+    layout: RawLayout,
+    warmup_left: u32,
+    timeout_ms: u32,
+}
+
+impl std::fmt::Debug for V4l2Camera {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("V4l2Camera")
+            .field("device_path", &self.device_path)
+            .field("layout", &self.layout)
+            .finish_non_exhaustive()
+    }
+}
+
+impl V4l2Camera {
+    /// Opens `device` (e.g. `/dev/video0`), negotiates a format and maps the buffers. Streaming
+    /// starts with the first capture.
+    ///
+    /// # Errors
+    /// [`CameraError::Device`] when the device cannot be opened or queried, is not a streaming
+    /// capture device, or refuses the buffers; [`CameraError::NoFormat`] when it offers no
+    /// format this crate converts; [`CameraError::BadLayout`] for a negotiated layout that cannot
+    /// be an image.
+    pub fn open(device: &Path, cfg: &V4l2Config) -> Result<Self, CameraError> {
+        let dev_err = |op: &'static str| {
+            move |e: std::io::Error| CameraError::Device {
+                device: device.to_owned(),
+                op,
+                message: e.to_string(),
+            }
+        };
+        let dev = Device::with_path(device).map_err(dev_err("open"))?;
+        let caps = dev.query_caps().map_err(dev_err("query capabilities"))?;
+        if !caps
+            .capabilities
+            .contains(CapFlags::VIDEO_CAPTURE | CapFlags::STREAMING)
+        {
+            return Err(CameraError::Device {
+                device: device.to_owned(),
+                op: "check capabilities",
+                message: format!(
+                    "not a streaming video capture device ({})",
+                    caps.capabilities
+                ),
+            });
+        }
+        let offered: Vec<FourCC> = dev
+            .enum_formats()
+            .map_err(dev_err("enumerate formats"))?
+            .into_iter()
+            .map(|d| d.fourcc)
+            .collect();
+        let mut layout = None;
+        'formats: for want in PixelFormat::PREFERENCE {
+            for &fourcc in &offered {
+                if PixelFormat::from_fourcc(fourcc.repr) != Some(want) {
+                    continue;
+                }
+                let mut fmt = Format::new(cfg.width_px, cfg.height_px, fourcc);
+                fmt.field_order = v4l::format::FieldOrder::Progressive;
+                let got = dev.set_format(&fmt).map_err(dev_err("set format"))?;
+                if PixelFormat::from_fourcc(got.fourcc.repr) == Some(want) {
+                    layout = Some(RawLayout {
+                        format: want,
+                        width_px: got.width,
+                        height_px: got.height,
+                        stride_bytes: got.stride,
+                    });
+                    break 'formats;
+                }
+            }
+        }
+        let Some(layout) = layout else {
+            return Err(CameraError::NoFormat {
+                device: device.to_owned(),
+                offered: offered
+                    .iter()
+                    .map(|f| String::from_utf8_lossy(&f.repr).into_owned())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        };
+        layout.row_bytes()?;
+        let mut stream = Stream::with_buffers(&dev, Type::VideoCapture, cfg.buffers.max(2))
+            .map_err(dev_err("map buffers"))?;
+        stream.set_timeout(Duration::from_millis(u64::from(
+            cfg.timeout_ms.clamp(1, i32::MAX as u32),
+        )));
+        Ok(Self {
+            device_path: device.to_owned(),
+            stream: Some(stream),
+            _device: dev,
+            layout,
+            warmup_left: cfg.warmup_frames,
+            timeout_ms: cfg.timeout_ms,
+        })
+    }
+
+    /// The negotiated format, size and stride.
+    #[must_use]
+    pub fn layout(&self) -> RawLayout {
+        self.layout
+    }
+
+    /// The device node.
+    #[must_use]
+    pub fn device_path(&self) -> &Path {
+        &self.device_path
+    }
+
+    fn next_frame(&mut self, frame: &mut GrayFrame) -> Result<(), CameraError> {
+        let device = &self.device_path;
+        let Some(stream) = self.stream.as_mut() else {
+            return Err(CameraError::Device {
+                device: device.clone(),
+                op: "capture",
+                message: "the stream was stopped".to_owned(),
+            });
+        };
+        let (buf, meta) = CaptureStream::next(stream).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::TimedOut {
+                CameraError::Timeout {
+                    device: device.clone(),
+                    timeout_ms: self.timeout_ms,
+                }
+            } else {
+                CameraError::Device {
+                    device: device.clone(),
+                    op: "dequeue a buffer",
+                    message: e.to_string(),
+                }
+            }
+        })?;
+        if meta.flags.contains(v4l::buffer::Flags::ERROR) {
+            return Err(CameraError::CorruptFrame {
+                device: device.clone(),
+                sequence: meta.sequence,
+            });
+        }
+        // `bytesused` is the payload; 0 (some drivers for uncompressed formats) means all of it.
+        let used = match meta.bytesused as usize {
+            0 => buf.len(),
+            n => n.min(buf.len()),
+        };
+        let mut data = &buf[..used];
+        // Drivers may pad an uncompressed payload past `stride * height` (`sizeimage`).
+        if let Some(n) = self.layout.frame_bytes()?
+            && data.len() > n
+        {
+            data = &data[..n];
+        }
+        to_grey(&self.layout, data, frame)?;
+        let ts = meta.timestamp;
+        let sec = u64::try_from(ts.sec).unwrap_or(0);
+        let usec = u64::try_from(ts.usec).unwrap_or(0);
+        frame.stamp_ns = sec
+            .saturating_mul(1_000_000_000)
+            .saturating_add(usec.saturating_mul(1_000)) as TimestampNs;
+        Ok(())
+    }
+}
+
+impl Camera for V4l2Camera {
+    type Error = CameraError;
+
+    fn info(&self) -> CameraInfo {
+        CameraInfo {
+            width_px: self.layout.width_px,
+            height_px: self.layout.height_px,
+        }
+    }
+
+    /// Dequeues the next frame (the first capture starts streaming and drops the warm-up
+    /// frames) and converts it to grey.
+    ///
+    /// # Errors
+    /// [`CameraError::Timeout`] when no frame arrives in time, [`CameraError::CorruptFrame`]
+    /// when the driver flags one, [`CameraError::Device`] when dequeuing fails, and the
+    /// conversion's errors ([`to_grey`]) for a short or undecodable buffer.
+    fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
+        while self.warmup_left > 0 {
+            self.warmup_left -= 1;
+            match self.next_frame(frame) {
+                Ok(()) | Err(CameraError::CorruptFrame { .. } | CameraError::Jpeg { .. }) => {}
+                Err(e) => return Err(e),
+            }
+        }
+        self.next_frame(frame)
+    }
+}
+
+impl Drop for V4l2Camera {
+    fn drop(&mut self) {
+        if let Some(mut stream) = self.stream.take()
+            && stream.stop().is_err()
+        {
+            // `v4l`'s stream panics in its own `Drop` when stopping fails; leak it instead.
+            std::mem::forget(stream);
+        }
+    }
+}
