@@ -92,9 +92,13 @@ struct TrackArgs {
 struct RunArgs {
     #[command(flatten)]
     track: TrackArgs,
-    /// Write report.json, start.png, final.png, paths.png and learning.png to this directory.
+    /// Write report.json, start.png, final.png, paths.png and learning.png to this directory
+    /// (default: slp-report/<scenario>).
     #[arg(long, value_name = "DIR")]
     report: Option<std::path::PathBuf>,
+    /// Write no report directory.
+    #[arg(long, conflicts_with = "report")]
+    no_report: bool,
     /// Bring-up: one scripted push through the nodes (no camera, no planner), e.g. on a new arm
     /// with --backend lwa3.
     #[arg(long)]
@@ -232,7 +236,14 @@ fn run_mission(args: &RunArgs) -> ExitCode {
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
-    if let Some(dir) = &args.report
+    let report_dir = if args.no_report {
+        None
+    } else {
+        Some(args.report.clone().unwrap_or_else(|| {
+            std::path::Path::new("slp-report").join(scenario.name.replace(['/', '\\'], "_"))
+        }))
+    };
+    if let Some(dir) = &report_dir
         && let Err(e) = std::fs::create_dir_all(dir)
     {
         eprintln!(
@@ -251,12 +262,12 @@ fn run_mission(args: &RunArgs) -> ExitCode {
     let opts = slp::run::RunOptions {
         track: track_options(t),
         progress: !t.json,
-        report_dir: args.report.clone(),
+        report_dir: report_dir.clone(),
         ..slp::run::RunOptions::default()
     };
     match slp::run::run(&scenario, &opts) {
         Ok((report, outcome)) => {
-            if let Some(dir) = &args.report
+            if let Some(dir) = &report_dir
                 && let Err(e) = slp::run::write_report_dir(dir, &scenario, &report, &outcome)
             {
                 eprintln!("slp: writing the report to {}: {e:#}", dir.display());

@@ -73,7 +73,7 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     assert_eq!(saved["run"]["pushes"], a["pushes"]);
 
     // Same seed: the same run, bit for bit (wall time and the report path aside).
-    let (mut b, _) = run_json(&[]);
+    let (mut b, _) = run_json(&["--no-report"]);
     let mut a = a;
     for v in [&mut a, &mut b] {
         let o = v.as_object_mut().unwrap();
@@ -97,6 +97,8 @@ fn bad_input_is_refused_with_a_clear_message() {
     assert!(e.contains("camera") && e.contains("--scripted"), "{e}");
 
     let o = slp(&["run", "--seed", "minus-one"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = slp(&["run", "--report", "x", "--no-report"]);
     assert_eq!(o.status.code(), Some(2));
 
     let f = std::env::temp_dir().join(format!("slp-run-not-a-dir-{}", std::process::id()));
