@@ -174,7 +174,13 @@ impl TopicKind {
                 history: 1,
                 buffer: JOINT_STATE_BUFFER,
             },
-            Self::ToolPose | Self::ControlStatus | Self::Objects => Qos {
+            // Statuses: a burst from the io thread after a long iteration must not push a
+            // Started or Done out before a polling reader sees it.
+            Self::ControlStatus => Qos {
+                history: 1,
+                buffer: 16,
+            },
+            Self::ToolPose | Self::Objects => Qos {
                 history: 1,
                 buffer: 4,
             },
