@@ -2,8 +2,12 @@
 //! control stack to k points, capture the start configuration, identify the boxes and print each
 //! one in world coordinates beside the simulator's truth, with the errors. `--image` writes the
 //! frame with the detected rectangles and their ids drawn on it; `--save-frame` and
-//! `--save-calibration` keep the raw frame and the calibration for `--from-image IN.png --calibration CAL.json`, which runs the same pipeline on
-//! an image file (how a lab user checks a real camera; PNG).
+//! `--save-calibration` keep the raw frame and the calibration for `--from-image IN.png
+//! --calibration CAL.json`, which runs the same pipeline on an image file (PNG or JPEG, told apart
+//! by content). With a saved calibration the frames can also come from the lab's cameras:
+//! `--camera /dev/videoN` (a V4L2 device; only in a build with the `v4l2` feature) or
+//! `--camera-folder DIR` (the PNG and JPEG files of a folder in name order, a lab session
+//! replayed at a desk); `--frames N` identifies N frames, one report each.
 //!
 //! The robot's side sees only what a real one would: the pusher's position from forward
 //! kinematics of the measured joints, and camera frames. The simulator's truth is read only for
@@ -21,6 +25,7 @@ use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
 use slp_control::{Controller, RobotModel, Trajectory};
 use slp_hal::{Arm, ArmState, Camera, CartesianWaypoint, GrayFrame, JointVec, Limited};
 use slp_perception::calib::{MarkerConfig, find_marker};
+use slp_perception::cameras::{CameraError, FolderCamera, FolderConfig};
 use slp_perception::identify::{Identification, Rejection, frame_to_image};
 use slp_perception::{
     Box3, Calibration, Correspondence, FitConfig, IdentifyConfig, PlaneBox, fit_box,
@@ -46,27 +51,47 @@ const CAL_PLANE_Z_M: f64 = 0.08;
 
 /// Arguments of `slp perceive`.
 #[derive(clap::Args, Debug, Clone)]
+#[command(group(
+    clap::ArgGroup::new("frame_source")
+        .args(["from_image", "camera", "camera_folder"])
+        .multiple(false)
+))]
 pub struct PerceiveArgs {
     /// A scenario file, or the name of a built-in scenario.
     #[arg(long, default_value = "three-boxes")]
     pub scenario: String,
-    /// Print one JSON object on stdout and nothing else.
+    /// Print one JSON object on stdout and nothing else (one per line, JSON Lines, for several
+    /// frames).
     #[arg(long)]
     pub json: bool,
-    /// Write the camera frame with the detected rectangles and ids to this PNG.
+    /// Write the camera frame with the detected rectangles and ids to this PNG (for several
+    /// frames, OUT-0000.png, OUT-0001.png, ...).
     #[arg(long, value_name = "OUT.png")]
     pub image: Option<PathBuf>,
-    /// Write the raw camera frame (grey, what `--from-image` reads) to this PNG.
+    /// Write the raw camera frame (grey, what `--from-image` reads) to this PNG (numbered like
+    /// `--image` for several frames).
     #[arg(long, value_name = "FRAME.png")]
     pub save_frame: Option<PathBuf>,
     /// Save the calibration as JSON (for `--from-image ... --calibration`).
     #[arg(long, value_name = "CAL.json")]
     pub save_calibration: Option<PathBuf>,
-    /// Run the pipeline on an image file instead of the simulator (needs --calibration).
+    /// Run the pipeline on an image file (PNG or JPEG) instead of the simulator (needs
+    /// --calibration).
     #[arg(long, value_name = "IN.png", requires = "calibration")]
     pub from_image: Option<PathBuf>,
+    /// Run the pipeline on frames of a V4L2 camera at the calibration's resolution (needs
+    /// --calibration and a build with the `v4l2` feature).
+    #[arg(long, value_name = "/dev/videoN", requires = "calibration")]
+    pub camera: Option<PathBuf>,
+    /// Run the pipeline on the PNG and JPEG files of a folder, in name order (needs
+    /// --calibration).
+    #[arg(long, value_name = "DIR", requires = "calibration")]
+    pub camera_folder: Option<PathBuf>,
+    /// Frames to identify with --camera (default 1) or --camera-folder (default: every file).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub frames: Option<u32>,
     /// A calibration saved by --save-calibration.
-    #[arg(long, value_name = "CAL.json", requires = "from_image")]
+    #[arg(long, value_name = "CAL.json", requires = "frame_source")]
     pub calibration: Option<PathBuf>,
 }
 
@@ -157,13 +182,32 @@ pub struct PerceiveReport {
     pub unreachable_points: Vec<[f64; 3]>,
 }
 
+/// `--camera` in a binary built without the `v4l2` feature.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "`--camera {}`: this slp was built without V4L2 support; rebuild it with \
+     `cargo build --release --features v4l2` (which needs libclang, Debian: libclang-dev), or \
+     replay saved frames with --camera-folder DIR",
+    device.display()
+)]
+struct NoV4l2Build {
+    device: PathBuf,
+}
+
 /// Runs `slp perceive`.
 #[must_use]
 pub fn run(args: &PerceiveArgs) -> ExitCode {
-    let result = match (&args.from_image, &args.calibration) {
-        (Some(img), Some(cal)) => from_image(args, img, cal),
+    let result = match (
+        &args.from_image,
+        &args.camera,
+        &args.camera_folder,
+        &args.calibration,
+    ) {
+        (Some(img), _, _, Some(cal)) => from_image(args, img, cal).map(|r| vec![r]),
+        (_, Some(dev), _, Some(cal)) => from_v4l2(args, dev, cal),
+        (_, _, Some(dir), Some(cal)) => from_folder(args, dir, cal),
         _ => match Scenario::resolve(&args.scenario) {
-            Ok(s) => in_simulator(args, &s),
+            Ok(s) => in_simulator(args, &s).map(|r| vec![r]),
             Err(e) => {
                 eprintln!("slp: {e}");
                 return ExitCode::from(EXIT_BAD_INPUT);
@@ -171,21 +215,33 @@ pub fn run(args: &PerceiveArgs) -> ExitCode {
         },
     };
     match result {
-        Ok(report) => {
-            let text = if args.json {
-                match serde_json::to_string_pretty(&report) {
-                    Ok(s) => s + "\n",
-                    Err(e) => {
-                        eprintln!("slp: cannot encode the report: {e}");
-                        return ExitCode::from(EXIT_FAULT);
+        Ok(reports) => {
+            let mut text = String::new();
+            for (k, report) in reports.iter().enumerate() {
+                if args.json {
+                    // One report pretty-printed; several as JSON Lines.
+                    let encoded = if reports.len() == 1 {
+                        serde_json::to_string_pretty(report)
+                    } else {
+                        serde_json::to_string(report)
+                    };
+                    match encoded {
+                        Ok(s) => text += &(s + "\n"),
+                        Err(e) => {
+                            eprintln!("slp: cannot encode the report: {e}");
+                            return ExitCode::from(EXIT_FAULT);
+                        }
                     }
+                } else {
+                    if k > 0 {
+                        text.push('\n');
+                    }
+                    text += &format_text(report);
                 }
-            } else {
-                format_text(&report)
-            };
+            }
             // A closed pipe (`| head`) is the reader's choice, not a fault.
             let _ = std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes());
-            if report.within_targets == Some(false) {
+            if reports.iter().any(|r| r.within_targets == Some(false)) {
                 ExitCode::from(EXIT_NOT_REACHED)
             } else {
                 ExitCode::SUCCESS
@@ -203,6 +259,15 @@ pub fn run(args: &PerceiveArgs) -> ExitCode {
                                 | slp_perception::PerceptionError::WrongSize { .. }
                         )
                     })
+                    // A camera that cannot be opened or delivers bad frames is bad input; one
+                    // that stops answering or flags its frames is a fault.
+                    || c.downcast_ref::<CameraError>().is_some_and(|e| {
+                        !matches!(
+                            e,
+                            CameraError::Timeout { .. } | CameraError::CorruptFrame { .. }
+                        )
+                    })
+                    || c.downcast_ref::<NoV4l2Build>().is_some()
                     || c.downcast_ref::<std::io::Error>().is_some()
             });
             ExitCode::from(if bad_input {
@@ -530,11 +595,33 @@ pub fn in_simulator(args: &PerceiveArgs, scenario: &Scenario) -> Result<Perceive
     Ok(report)
 }
 
-fn from_image(args: &PerceiveArgs, img_path: &Path, cal_path: &Path) -> Result<PerceiveReport> {
+fn load_calibration(cal_path: &Path) -> Result<Calibration> {
     let text = std::fs::read_to_string(cal_path)
         .with_context(|| format!("reading {}", cal_path.display()))?;
-    let cal = Calibration::from_json(&text, &cal_path.display().to_string())?;
+    Ok(Calibration::from_json(
+        &text,
+        &cal_path.display().to_string(),
+    )?)
+}
+
+fn from_image(args: &PerceiveArgs, img_path: &Path, cal_path: &Path) -> Result<PerceiveReport> {
+    let cal = load_calibration(cal_path)?;
     let img = slp_perception::load_image(img_path)?;
+    identify_with(
+        &cal,
+        &img,
+        &img_path.display().to_string(),
+        args.image.as_deref(),
+    )
+}
+
+/// Identifies the boxes of `img` with a saved calibration; writes the overlay to `overlay`.
+fn identify_with(
+    cal: &Calibration,
+    img: &image::GrayImage,
+    source: &str,
+    overlay: Option<&Path>,
+) -> Result<PerceiveReport> {
     let (w, h) = img.dimensions();
     if [w, h] != cal.resolution {
         return Err(slp_perception::PerceptionError::WrongSize {
@@ -545,12 +632,102 @@ fn from_image(args: &PerceiveArgs, img_path: &Path, cal_path: &Path) -> Result<P
         }
         .into());
     }
-    let id = identify_image(&img, &IdentifyConfig::default())?;
-    let report = build_report(&img_path.display().to_string(), &cal, &id, None);
-    if let Some(path) = &args.image {
-        write_overlay(&img, &id, &report, path)?;
+    let id = identify_image(img, &IdentifyConfig::default())?;
+    let report = build_report(source, cal, &id, None);
+    if let Some(path) = overlay {
+        write_overlay(img, &id, &report, path)?;
     }
     Ok(report)
+}
+
+/// `path` itself for a single frame, else `stem-kkkk.ext`.
+fn numbered(path: &Path, k: usize, many: bool) -> PathBuf {
+    if !many {
+        return path.to_owned();
+    }
+    let stem = path
+        .file_stem()
+        .map_or_else(|| "frame".to_owned(), |s| s.to_string_lossy().into_owned());
+    let ext = path
+        .extension()
+        .map_or_else(|| "png".to_owned(), |s| s.to_string_lossy().into_owned());
+    path.with_file_name(format!("{stem}-{k:04}.{ext}"))
+}
+
+/// Captures `frames` frames from `camera` and identifies the boxes of each with the saved
+/// calibration; `source` names frame `k` in its report.
+fn from_camera<C>(
+    args: &PerceiveArgs,
+    camera: &mut C,
+    cal: &Calibration,
+    frames: usize,
+    source: impl Fn(&C, usize) -> String,
+) -> Result<Vec<PerceiveReport>>
+where
+    C: Camera,
+    C::Error: std::error::Error + Send + Sync + 'static,
+{
+    let many = frames > 1;
+    let mut frame = GrayFrame::default();
+    let mut reports = Vec::with_capacity(frames);
+    for k in 0..frames {
+        camera
+            .capture(&mut frame)
+            .with_context(|| format!("capturing frame {k}"))?;
+        let name = source(camera, k);
+        let img = frame_to_image(&frame)?;
+        if let Some(path) = &args.save_frame {
+            let path = numbered(path, k, many);
+            img.save(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        let overlay = args.image.as_deref().map(|p| numbered(p, k, many));
+        reports.push(identify_with(cal, &img, &name, overlay.as_deref())?);
+    }
+    Ok(reports)
+}
+
+/// `--camera-folder DIR`: the folder's files in name order.
+fn from_folder(args: &PerceiveArgs, dir: &Path, cal_path: &Path) -> Result<Vec<PerceiveReport>> {
+    let cal = load_calibration(cal_path)?;
+    let mut camera = FolderCamera::open(dir, FolderConfig::default())?;
+    let frames = args.frames.map_or(camera.files().len(), |n| n as usize);
+    from_camera(args, &mut camera, &cal, frames, |c, k| {
+        c.last_file().map_or_else(
+            || format!("{} frame {k}", dir.display()),
+            |p| p.display().to_string(),
+        )
+    })
+}
+
+/// `--camera /dev/videoN`: a V4L2 device at the calibration's resolution.
+#[cfg(feature = "v4l2")]
+fn from_v4l2(args: &PerceiveArgs, device: &Path, cal_path: &Path) -> Result<Vec<PerceiveReport>> {
+    use slp_perception::cameras::{V4l2Camera, V4l2Config};
+    let cal = load_calibration(cal_path)?;
+    let cfg = V4l2Config {
+        width_px: cal.resolution[0],
+        height_px: cal.resolution[1],
+        ..V4l2Config::default()
+    };
+    let mut camera = V4l2Camera::open(device, &cfg)?;
+    let frames = args.frames.map_or(1, |n| n as usize);
+    from_camera(args, &mut camera, &cal, frames, |c, k| {
+        format!(
+            "{} ({}) frame {k}",
+            device.display(),
+            c.layout().format.name()
+        )
+    })
+}
+
+/// `--camera` without the `v4l2` feature: a clear error.
+#[cfg(not(feature = "v4l2"))]
+fn from_v4l2(_args: &PerceiveArgs, device: &Path, _cal_path: &Path) -> Result<Vec<PerceiveReport>> {
+    Err(NoV4l2Build {
+        device: device.to_owned(),
+    }
+    .into())
 }
 
 fn angle_error(a: f64, b: f64, period: f64) -> f64 {

@@ -14,6 +14,9 @@ fn args(dir: &std::path::Path, name: &str) -> PerceiveArgs {
         save_frame: Some(dir.join(format!("{name}.png"))),
         save_calibration: Some(dir.join(format!("{name}.json"))),
         from_image: None,
+        camera: None,
+        camera_folder: None,
+        frames: None,
         calibration: None,
     }
 }
