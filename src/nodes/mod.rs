@@ -577,6 +577,10 @@ pub enum NodeCommand {
         /// With --realtime: sleep until this many microseconds before each deadline, then spin.
         #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
         spin_us: u64,
+        /// Lockstep: freeze simulated time whenever the arm has settled, until the next
+        /// trajectory (what `slp run` does for the mission).
+        #[arg(long)]
+        freeze_when_settled: bool,
     },
     /// The planner (today: the scripted push of `slp track`).
     Planner {
@@ -586,6 +590,10 @@ pub enum NodeCommand {
         /// After the push: stop the control loop, or keep it holding.
         #[arg(long, value_enum, default_value = "stop")]
         then: Then,
+        /// Run the whole mission (calibrate, observe, plan, push, learn) instead of the scripted
+        /// push; the control node should then run with --freeze-when-settled.
+        #[arg(long)]
+        mission: bool,
     },
     /// The perception node (today: its ports only).
     Perception {
@@ -605,6 +613,8 @@ pub enum NodeReport {
     Planner(PlannerOutcome),
     /// Perception.
     Perception(PerceptionOutcome),
+    /// The mission planner.
+    Mission(Box<mission::MissionOutcome>),
 }
 
 const EXIT_NOT_REACHED: u8 = 1;
@@ -650,8 +660,10 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             realtime,
             no_rt,
             spin_us,
+            freeze_when_settled,
             ..
         } => {
+            opts.freeze_when_settled = *freeze_when_settled;
             opts.track.realtime = *realtime;
             opts.track.request_rt = !no_rt;
             opts.track.spin_us = *spin_us;
@@ -662,6 +674,22 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             let s = scenario()?;
             run_backend_control(&s, &opts)
                 .map(|(r, _)| NodeReport::Control(r))
+                .map_err(Err)
+        }
+        NodeCommand::Planner { mission: true, .. } => {
+            let s = scenario()?;
+            let names = Names::new(&opts.instance).map_err(|e| Err(e.into()))?;
+            let mopts = mission::MissionOptions {
+                peer_timeout: opts.peer_timeout,
+                exec: {
+                    let mut e = slp_planner::executor::ExecConfig::default();
+                    e.rrt.seed = opts.track.seed.unwrap_or(s.seed);
+                    e
+                },
+                progress: true,
+            };
+            mission::run_mission(&s, &names, &opts.shutdown, &mopts)
+                .map(|m| NodeReport::Mission(Box::new(m)))
                 .map_err(Err)
         }
         NodeCommand::Planner { then, .. } => {
@@ -711,6 +739,7 @@ pub fn node_main(cmd: &NodeCommand) -> ExitCode {
                     ExitCode::from(EXIT_NOT_REACHED)
                 }
                 NodeReport::Planner(p) if !p.done => ExitCode::from(EXIT_NOT_REACHED),
+                NodeReport::Mission(m) if !m.exec.success => ExitCode::from(EXIT_NOT_REACHED),
                 _ => ExitCode::SUCCESS,
             }
         }
