@@ -2,11 +2,12 @@
 //! ([`calib`]: the paper's affine map, eq. 1, a homography, and a full projective camera),
 //! identification of boxes in a grey image ([`identify`]: threshold, Canny, contours, rotated
 //! rectangles, the paper's filters), boxes fitted in 3D ([`model3d`]) and tracking them between
-//! frames ([`track`]: optimal assignment); the robot's perception state across frames
-//! ([`pipeline`]: calibration pairs, boxes with the user's stable ids); and the lab's cameras
-//! ([`cameras`]: the pixel formats webcams deliver, a folder of PNG or JPEG files replayed, and a
-//! V4L2 device behind the `v4l2` feature). [`replay`] is the older PNG-only folder camera, kept
-//! until it is removed in favour of [`FolderCamera`].
+//! frames ([`track`]: optimal assignment); hinges between boxes from their relative motion
+//! ([`hinge`]: paper section III-C, and a rigid/revolute/free model comparison); the robot's
+//! perception state across frames ([`pipeline`]: calibration pairs, boxes with the user's stable
+//! ids); and the lab's cameras ([`cameras`]: the pixel formats webcams deliver, a folder of PNG or
+//! JPEG files replayed, and a V4L2 device behind the `v4l2` feature). [`replay`] is the older
+//! PNG-only folder camera, kept until it is removed in favour of [`FolderCamera`].
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
 //! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
@@ -15,6 +16,7 @@
 pub mod calib;
 pub mod cameras;
 mod error;
+pub mod hinge;
 pub mod identify;
 pub mod model3d;
 pub mod pipeline;
@@ -28,6 +30,9 @@ use serde::Serialize;
 pub use calib::{Calibration, Correspondence, MapKind};
 pub use cameras::{CameraError, FolderCamera};
 pub use error::PerceptionError;
+pub use hinge::{
+    DetectedHinge, HingeConfig, HingeDetector, HingeMatrix, JointModel, PairModel, PaperJoint,
+};
 pub use identify::{
     Detection, Identification, IdentifyConfig, ImageRect, identify, identify_image,
 };
