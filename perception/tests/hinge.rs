@@ -656,3 +656,32 @@ fn cost_per_update() {
         );
     }
 }
+
+/// The paper's rule with a centre from every pair of frames: the same joint on exact data, more
+/// centres, and no joint for a pushed-alone box.
+#[test]
+fn paper_rule_over_all_frame_pairs() {
+    let cfg = HingeConfig {
+        all_frame_pairs: true,
+        ..HingeConfig::default()
+    };
+    let mut rng = Rng(11);
+    let run = hinged(&mut rng, 4);
+    let exact: Vec<Configuration> = run
+        .truth
+        .iter()
+        .enumerate()
+        .map(|(k, ps)| Configuration {
+            stamp_ns: k as u64,
+            poses: ps.iter().copied().map(Some).collect(),
+        })
+        .collect();
+    let det = detect(&exact, cfg);
+    let p = det.paper_joint(0, 1).unwrap();
+    assert!(p.joint && p.centres + p.small_rotations == 10);
+    assert!(dist(p.mean_m, run.hinge.unwrap()[0]) < 1e-9);
+    let free = free_static_and_rotating(&mut rng, 6);
+    let det = detect(&free.observed(&mut rng), cfg);
+    assert!(!det.paper_joint(0, 1).unwrap().joint);
+    assert!(det.hinges().is_empty());
+}
