@@ -90,8 +90,10 @@ pub struct RunReport {
     pub wall_time_s: f64,
     /// Per box.
     pub boxes: Vec<RunBox>,
-    /// Hinges found between boxes (the connected-objects issue; none yet).
-    pub hinges_detected: Vec<serde_json::Value>,
+    /// Hinges found between boxes from their observed motion (paper III-C: the relative
+    /// centre of rotation, decided by a rigid / revolute / free model comparison). The planner
+    /// does not use them yet.
+    pub hinges_detected: Vec<slp_perception::hinge::DetectedHinge>,
     /// Held-out calibration error, m.
     pub calibration_error_m: Option<f64>,
     /// Control loop figures.
@@ -291,6 +293,27 @@ pub fn run_stack<T: Send + 'static>(
     Ok((control, outcome, wall.elapsed().as_secs_f64()))
 }
 
+/// The hinges the camera's observations of a mission show: every observed configuration (the
+/// first, then the one after each push) through the hinge detector, with the footprints
+/// perception measured.
+#[must_use]
+pub fn detect_hinges(outcome: &MissionOutcome) -> Vec<slp_perception::hinge::DetectedHinge> {
+    use slp_perception::hinge::{HingeConfig, HingeDetector};
+    let exec = &outcome.exec;
+    let n = exec.first_observation.len();
+    let mut det = HingeDetector::new(n, HingeConfig::default());
+    for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
+        det.set_box_size(i, [s[0], s[1]]);
+    }
+    let frames =
+        std::iter::once(&exec.first_observation).chain(exec.history.iter().map(|h| &h.after));
+    for (k, cfg) in frames.enumerate() {
+        let poses: Vec<Option<PlanarPose>> = cfg.iter().copied().map(Some).collect();
+        let _ = det.update(k as u64 + 1, &poses);
+    }
+    det.hinges()
+}
+
 /// The report of a finished mission.
 #[must_use]
 pub fn build_report(
@@ -349,7 +372,7 @@ pub fn build_report(
         sim_time_s: control.track.sim_time_s,
         wall_time_s,
         boxes,
-        hinges_detected: Vec::new(),
+        hinges_detected: detect_hinges(outcome),
         calibration_error_m: outcome.calibration_error_m,
         control: ControlFigures {
             max_tracking_error_m: control.track.max_tracking_error_m,
