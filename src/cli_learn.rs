@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use serde::Serialize;
 use slp_hal::PlanarPose;
-use slp_planner::executor::World;
+use slp_planner::executor::{World, disambiguate_axes};
 use slp_planner::geometry::{Footprint, inside_table, overlap, path_overlaps};
 use slp_planner::rrt::pusher_path;
 use slp_planner::{
@@ -109,6 +109,8 @@ pub struct LearnReport {
     pub truth: LearnTruth,
     /// Why the run stopped early, if it did.
     pub stopped_early: Option<String>,
+    /// Pushes whose outcome the estimator refused (its estimate unchanged by them).
+    pub not_learned: Vec<NotLearned>,
 }
 
 /// The learning loop's result.
@@ -117,6 +119,16 @@ struct Learned {
     executed: Vec<Push>,
     residual: f64,
     stopped_early: Option<String>,
+    not_learned: Vec<NotLearned>,
+}
+
+/// A push the estimator did not learn from.
+#[derive(Debug, Clone, Serialize)]
+pub struct NotLearned {
+    /// The push (from 1).
+    pub push: usize,
+    /// Why.
+    pub why: String,
 }
 
 /// The candidate pushes of push `k`, in the order they are tried.
@@ -240,6 +252,7 @@ fn learn_loop(
     let mut records = Vec::new();
     let mut executed = Vec::new();
     let mut stopped_early = None;
+    let mut not_learned = Vec::new();
     for k in 0..args.pushes as usize {
         let room = Room {
             config: &config,
@@ -272,11 +285,35 @@ fn learn_loop(
             stopped_early = Some(format!("perception lost box {id}"));
             break;
         };
+        // Read the heading in the axes the robot expects (the camera cannot tell a rectangle
+        // from itself turned by pi, nor a near-square box's sides apart).
+        let predicted = model.predict(&push).map_err(|e| plan_err(&e))?;
+        let pose = disambiguate_axes(vec![pose], &[predicted.outcome.pose], &[size])[0];
         let observed = Observation {
             pose,
             mean_force_n: feedback.mean_force_n,
         };
-        let report = learn_step(&mut model, &push, &observed).map_err(|e| plan_err(&e))?;
+        let report = match learn_step(&mut model, &push, &observed) {
+            Ok(r) => r,
+            Err(e) => {
+                // The estimator refused this outcome (the model is unchanged): keep the
+                // prediction's error and say so.
+                not_learned.push(NotLearned {
+                    push: k + 1,
+                    why: e.to_string(),
+                });
+                let p = predicted.outcome.pose;
+                slp_planner::StepReport {
+                    prediction: predicted,
+                    prediction_error_m: (p.x_m - pose.x_m).hypot(p.y_m - pose.y_m),
+                    prediction_error_rad: slp_planner::angle_error(
+                        p.theta_rad,
+                        pose.theta_rad,
+                        std::f64::consts::TAU,
+                    ),
+                }
+            }
+        };
         let rec = PushRecord::new(k + 1, &report, &model.estimate());
         if !args.json {
             eprintln!(
@@ -308,6 +345,7 @@ fn learn_loop(
         executed,
         residual,
         stopped_early,
+        not_learned,
     })
 }
 
@@ -377,6 +415,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
             coulomb_equivalent_c_m,
         },
         stopped_early: learned.stopped_early,
+        not_learned: learned.not_learned,
     })
 }
 
