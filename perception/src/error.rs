@@ -89,3 +89,17 @@ pub enum PerceptionError {
         message: String,
     },
 }
+
+impl slp_hal::Error for PerceptionError {
+    fn kind(&self) -> slp_hal::ErrorKind {
+        use slp_hal::ErrorKind;
+        match self {
+            Self::Decode { .. } | Self::BadFrame { .. } | Self::WrongSize { .. } => {
+                ErrorKind::Communication
+            }
+            Self::BadConfig { .. } | Self::BadCalibration { .. } => ErrorKind::Configuration,
+            Self::NotFinite { .. } => ErrorKind::NotANumber,
+            _ => ErrorKind::Other,
+        }
+    }
+}

@@ -6,8 +6,7 @@
 //! ([`hinge`]: paper section III-C, and a rigid/revolute/free model comparison); the robot's
 //! perception state across frames ([`pipeline`]: calibration pairs, boxes with the user's stable
 //! ids); and the lab's cameras ([`cameras`]: the pixel formats webcams deliver, a folder of PNG or
-//! JPEG files replayed, and a V4L2 device behind the `v4l2` feature). [`replay`] is the older
-//! PNG-only folder camera, kept until it is removed in favour of [`FolderCamera`].
+//! JPEG files replayed, and a V4L2 device behind the `v4l2` feature).
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
 //! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
@@ -20,7 +19,6 @@ pub mod hinge;
 pub mod identify;
 pub mod model3d;
 pub mod pipeline;
-pub mod replay;
 pub mod track;
 
 use std::path::Path;
