@@ -422,6 +422,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
 /// `slp learn` as the CLI runs it.
 #[must_use]
 pub fn run(args: &LearnArgs) -> ExitCode {
+    crate::nodes::set_quiet(args.json);
     if let Some(dir) = &args.report
         && let Err(e) = std::fs::create_dir_all(dir)
     {

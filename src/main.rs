@@ -252,6 +252,8 @@ fn run_mission(args: &RunArgs) -> ExitCode {
         );
         return ExitCode::from(EXIT_BAD_INPUT);
     }
+    // With --json the report is the output: no node log lines, no progress.
+    slp::nodes::set_quiet(t.json);
     if !t.json {
         eprintln!(
             "slp run: {} ({} boxes) in the simulator: calibrate, observe, plan, push, learn",

@@ -32,7 +32,12 @@ fn run_json(extra: &[&str]) -> (serde_json::Value, String) {
 fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     let dir = std::env::temp_dir().join(format!("slp-run-report-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (a, _) = run_json(&["--report", dir.to_str().unwrap()]);
+    let (a, err) = run_json(&["--report", dir.to_str().unwrap()]);
+    // Quiet with --json: no progress, no node log lines.
+    assert!(
+        !err.contains("slp control:") && !err.contains("slp run: push"),
+        "{err}"
+    );
     assert_eq!(a["scenario"], "three-boxes");
     assert_eq!(a["success"], true, "{a:#}");
     let pushes = a["pushes"].as_u64().unwrap();
