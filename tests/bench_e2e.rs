@@ -3,50 +3,15 @@
 //! figure is asserted (a shared, noisy machine); `figures` (ignored) prints a full run.
 #![allow(clippy::unwrap_used)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use slp_hal::alloc_count::CountingAlloc;
 use std::path::Path;
 use std::process::Command;
 
 use slp::cli_bench_e2e::{StampedArm, Stamps, stamped_sim_arm};
 use slp_hal::{Arm, ArmCommand, ArmState};
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    let _ = ARMED.try_with(|armed| {
-        if armed.get() {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 /// Allocations made by this thread in `ticks` read/write cycles of `arm` (after two warm-up
 /// cycles).
@@ -57,14 +22,13 @@ fn cycle_allocations(arm: &mut impl Arm, ticks: usize) -> u64 {
         arm.read(&mut state).unwrap();
         arm.write(&stop).unwrap();
     }
-    COUNT.with(|c| c.set(0));
-    ARMED.with(|a| a.set(true));
-    for _ in 0..ticks {
-        arm.read(&mut state).unwrap();
-        arm.write(&stop).unwrap();
-    }
-    ARMED.with(|a| a.set(false));
-    COUNT.with(Cell::get)
+    let ((), n) = slp_hal::alloc_count::counting(|| {
+        for _ in 0..ticks {
+            arm.read(&mut state).unwrap();
+            arm.write(&stop).unwrap();
+        }
+    });
+    n
 }
 
 /// The HAL wrapper that stamps the control thread's reads and writes adds no allocation to

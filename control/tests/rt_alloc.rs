@@ -2,10 +2,6 @@
 //! nothing. A counting global allocator counts allocations made by the calling thread while armed.
 #![allow(clippy::unwrap_used)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use slp_control::controller::{ControllerConfig, StepInput, StepOutput, check_trajectory};
 use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
@@ -16,53 +12,10 @@ use slp_hal::{
     Lifecycle, SimClock,
 };
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-static TOTAL: AtomicU64 = AtomicU64::new(0);
-
-fn note() {
-    // try_with: the thread-local may be gone during thread teardown.
-    let _ = ARMED.try_with(|armed| {
-        if armed.get() {
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-            TOTAL.fetch_add(1, Ordering::Relaxed);
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as ours.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        // SAFETY: same contract as ours.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as ours.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
-fn count() -> u64 {
-    COUNT.with(Cell::get)
-}
-
-fn arm(on: bool) {
-    ARMED.with(|a| a.set(on));
-}
+use slp_hal::alloc_count::{CountingAlloc, arm, count};
 
 fn setup() -> (IkSolver, JointVec, Trajectory) {
     let model = RobotModel::lwa3().unwrap();

@@ -11,6 +11,7 @@
 //! The world frame is the robot base frame: z up, the table top is the plane z = 0 (REP 103).
 //! Transforms read right to left: `t_world_tool * p_tool` is a world point.
 
+pub mod alloc_count;
 mod arm;
 mod camera;
 mod clock;
