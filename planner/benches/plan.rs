@@ -2,42 +2,16 @@
 //! one steering call, and one pusher path.
 #![allow(clippy::unwrap_used)]
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+use common::three_boxes;
+
 use criterion::{Criterion, criterion_group, criterion_main};
-use slp_hal::PlanarPose;
 use slp_planner::{
-    Annulus, BoxSize, Edge, PlanStats, PlanningModel, Problem, Push, PusherMotion, RrtConfig,
-    Table, Tolerance, Viscous, plan, pusher_path, steer,
+    Annulus, Edge, PlanStats, PlanningModel, Push, PusherMotion, RrtConfig, Viscous, plan,
+    pusher_path, steer,
 };
 use std::hint::black_box;
-
-fn three_boxes() -> Problem {
-    Problem {
-        sizes: vec![
-            BoxSize::new(0.10, 0.06),
-            BoxSize::new(0.08, 0.08),
-            BoxSize::new(0.12, 0.05),
-        ],
-        start: vec![
-            PlanarPose::new(0.38, -0.15, 0.30),
-            PlanarPose::new(0.55, -0.02, 0.0),
-            PlanarPose::new(0.48, 0.22, 0.60),
-        ],
-        goal: vec![
-            PlanarPose::new(0.50, 0.10, -0.40),
-            PlanarPose::new(0.40, 0.24, 0.0),
-            PlanarPose::new(0.40, -0.16, 1.00),
-        ],
-        table: Table {
-            center_m: [0.45, 0.0],
-            size_m: [0.5, 0.7],
-        },
-        tolerance: Tolerance {
-            position_m: 0.01,
-            angle_rad: 0.087,
-        },
-        pusher_radius_m: 0.015,
-    }
-}
 
 fn bench_plan(c: &mut Criterion) {
     let p = three_boxes();

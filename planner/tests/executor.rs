@@ -2,49 +2,21 @@
 //! as-planned observations, faults, refusals, vanishing boxes) and one whose physics is the
 //! Coulomb reference with camera noise, where the run must reach the goals and learn `c`.
 
+mod common;
+use common::three_boxes;
+
 use std::collections::VecDeque;
 
 use slp_hal::PlanarPose;
 use slp_planner::{
-    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Layout, MotionModel, PlanStep, Problem,
-    PushFeedback, PusherMotion, SplitMix64, StopReason, Table, Tolerance, World, WorldError,
-    execute,
+    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Layout, MotionModel, PlanStep, PushFeedback,
+    PusherMotion, SplitMix64, StopReason, World, WorldError, execute,
 };
 
 const REACH: Annulus = Annulus {
     inner_m: 0.2,
     outer_m: 0.78,
 };
-
-/// The scenario `three-boxes` (assets/scenarios/three-boxes.toml).
-fn three_boxes() -> Problem {
-    Problem {
-        sizes: vec![
-            BoxSize::new(0.10, 0.06),
-            BoxSize::new(0.08, 0.08),
-            BoxSize::new(0.12, 0.05),
-        ],
-        start: vec![
-            PlanarPose::new(0.38, -0.15, 0.30),
-            PlanarPose::new(0.55, -0.02, 0.0),
-            PlanarPose::new(0.48, 0.22, 0.60),
-        ],
-        goal: vec![
-            PlanarPose::new(0.50, 0.10, -0.40),
-            PlanarPose::new(0.40, 0.24, 0.0),
-            PlanarPose::new(0.40, -0.16, 1.00),
-        ],
-        table: Table {
-            center_m: [0.45, 0.0],
-            size_m: [0.5, 0.7],
-        },
-        tolerance: Tolerance {
-            position_m: 0.01,
-            angle_rad: 0.087,
-        },
-        pusher_radius_m: 0.015,
-    }
-}
 
 /// What the scripted world's next observation is.
 #[derive(Debug, Clone)]

@@ -2,18 +2,17 @@
 //! must pass `check_plan` and a brute-force point-sampling overlap test written here, seeded
 //! determinism, success rates over fixed seeds, and the separating-axis test on hand cases.
 
+mod common;
+use common::{TABLE, three_boxes};
+
 use proptest::prelude::*;
 use slp_hal::PlanarPose;
 use slp_planner::geometry::{Footprint, overlap, separation};
 use slp_planner::{
-    Annulus, BoxSize, PlanError, PlanningModel, Problem, RrtConfig, Table, Tolerance, Viscous,
-    check_plan, plan,
+    Annulus, BoxSize, PlanError, PlanningModel, Problem, RrtConfig, Tolerance, Viscous, check_plan,
+    plan,
 };
 
-const TABLE: Table = Table {
-    center_m: [0.45, 0.0],
-    size_m: [0.5, 0.7],
-};
 const REACH: Annulus = Annulus {
     inner_m: 0.2,
     outer_m: 0.78,
@@ -21,33 +20,6 @@ const REACH: Annulus = Annulus {
 
 fn fp(x: f64, y: f64, th: f64, l: f64, w: f64) -> Footprint {
     Footprint::new(PlanarPose::new(x, y, th), BoxSize::new(l, w))
-}
-
-/// The scenario `three-boxes` (assets/scenarios/three-boxes.toml).
-fn three_boxes() -> Problem {
-    Problem {
-        sizes: vec![
-            BoxSize::new(0.10, 0.06),
-            BoxSize::new(0.08, 0.08),
-            BoxSize::new(0.12, 0.05),
-        ],
-        start: vec![
-            PlanarPose::new(0.38, -0.15, 0.30),
-            PlanarPose::new(0.55, -0.02, 0.0),
-            PlanarPose::new(0.48, 0.22, 0.60),
-        ],
-        goal: vec![
-            PlanarPose::new(0.50, 0.10, -0.40),
-            PlanarPose::new(0.40, 0.24, 0.0),
-            PlanarPose::new(0.40, -0.16, 1.00),
-        ],
-        table: TABLE,
-        tolerance: Tolerance {
-            position_m: 0.01,
-            angle_rad: 0.087,
-        },
-        pusher_radius_m: 0.015,
-    }
 }
 
 /// Viscous models with `c` near the Coulomb-equivalent of each footprint.
