@@ -8,10 +8,11 @@ use slp_control::controller::{ControllerConfig, RejectReason, check_trajectory};
 use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_control::rt::RtRequest;
-use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig};
+use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, Watchdog};
 use slp_control::{Controller, RobotModel, Trajectory};
 use slp_hal::{
-    Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, ErrorKind, JointVec, Lifecycle, Limited,
+    Arm, ArmCommand, ArmFault, ArmInfo, ArmState, CartesianWaypoint, ErrorKind, Faulty, JointVec,
+    Lifecycle, Limited, ScheduledFault,
 };
 use slp_sim::scenario::Scenario;
 use slp_sim::{SimArm, SimConfig};
@@ -260,6 +261,166 @@ fn a_fault_mid_motion_halts_the_arm_and_is_reported() {
     assert!(f.contains("timeout") && f.contains("halted"), "{f}");
 }
 
+/// Runs a 3 s trajectory on the simulator with `fault` injected at 0.8 s; returns the arm (to
+/// look at the simulator afterwards) and the summary.
+fn run_with_fault(r: &Rig, fault: ArmFault) -> (Faulty<Limited<SimArm>>, RunSummary) {
+    let t = r.traj(1, &[([0.45, 0.10, 0.20], 3.0)]);
+    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    let faulty = Faulty::new(
+        arm,
+        Some(ScheduledFault {
+            fault,
+            at_ns: 800_000_000,
+        }),
+    );
+    r.run(
+        faulty,
+        clock,
+        &[RunnerCommand::Trajectory(c), RunnerCommand::StopWhenIdle],
+        10_000,
+    )
+}
+
+/// After a halt the simulated arm must stand still: step the simulator on and measure how far
+/// the pusher drifts.
+fn drift_after_halt(arm: &mut Faulty<Limited<SimArm>>, r: &Rig) -> f64 {
+    let sim = arm.inner_mut().inner_mut();
+    let mut st = ArmState::default();
+    sim.read(&mut st).unwrap();
+    let before = r.ik.kinematics().pusher_position(&st.q_rad);
+    for _ in 0..200 {
+        // A halted arm refuses commands; physics goes on.
+        let _ = sim.write(&ArmCommand::stop());
+        sim.sim_mut().step(&JointVec::zeros());
+    }
+    sim.read(&mut st).unwrap();
+    (r.ik.kinematics().pusher_position(&st.q_rad) - before).norm()
+}
+
+#[test]
+fn a_module_error_mid_motion_halts_the_arm_at_that_tick() {
+    let r = rig();
+    let (mut arm, s) = run_with_fault(&r, ArmFault::Error(ErrorKind::DeviceFault));
+    assert_eq!(s.trajectories_done, 0, "the trajectory must not complete");
+    // The fault starts with the read stamped 0.8 s: tick 800 (the first read is stamped 0).
+    assert_eq!(s.ticks, 800, "{s:?}");
+    assert_eq!(arm.lifecycle(), Lifecycle::Halted);
+    let f = s.fault.clone().unwrap();
+    assert!(f.contains("device fault") && f.contains("halted"), "{f}");
+    let drift = drift_after_halt(&mut arm, &r);
+    assert!(drift < 1e-3, "the halted arm drifted {drift} m");
+}
+
+#[test]
+fn a_stalled_hal_trips_the_watchdog_within_its_stale_limit() {
+    let r = rig();
+    let (mut arm, s) = run_with_fault(&r, ArmFault::Stall);
+    assert!(arm.fault_active());
+    // Reads from 0.8 s on repeat the last good state: the watchdog counts 5 stale reads.
+    let stale = u64::from(Watchdog::default().stale_ticks);
+    assert_eq!(s.ticks, 800 + stale - 1, "{s:?}");
+    assert_eq!(arm.lifecycle(), Lifecycle::Halted);
+    let f = s.fault.clone().unwrap();
+    assert!(
+        f.contains("watchdog") && f.contains("did not advance"),
+        "{f}"
+    );
+    assert_eq!(s.trajectories_done, 0);
+    let drift = drift_after_halt(&mut arm, &r);
+    assert!(drift < 1e-3, "the halted arm drifted {drift} m");
+}
+
+#[test]
+fn without_the_stale_check_a_stalled_hal_would_keep_the_arm_moving() {
+    // The counterfactual that shows the watchdog is what stops the arm: with the check off the
+    // loop runs the whole trajectory on a frozen state.
+    let r = rig();
+    let t = r.traj(1, &[([0.45, 0.10, 0.20], 1.5)]);
+    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    let faulty = Faulty::new(
+        arm,
+        Some(ScheduledFault {
+            fault: ArmFault::Stall,
+            at_ns: 800_000_000,
+        }),
+    );
+    let controller = Controller::new(r.ik.clone(), ControllerConfig::default(), &r.q0);
+    let rc = RunnerConfig {
+        pacing: Pacing::Lockstep,
+        period_ns: 1_000_000,
+        status_every: 1000,
+        max_ticks: 1_200,
+        settle_ticks: 300,
+    };
+    let (tx, mut rx) = crossbeam_channel::bounded(8);
+    let (mut stx, _srx) = crossbeam_channel::bounded(10_000);
+    tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
+    let (arm, s) = Runner::new(faulty, clock, controller, rc)
+        .watchdog(Watchdog {
+            stale_ticks: 0,
+            ..Watchdog::default()
+        })
+        .run(&mut rx, &mut stx)
+        .unwrap();
+    assert!(s.fault.is_none(), "{s:?}");
+    assert_eq!(s.ticks, 1_200);
+    assert_ne!(arm.lifecycle(), Lifecycle::Halted);
+}
+
+#[test]
+fn a_hal_slower_than_its_budget_trips_the_watchdog_with_realtime_pacing() {
+    let r = rig();
+    let t = r.traj(1, &[([0.42, 0.02, 0.20], 1.0)]);
+    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
+    let arm = r.arm();
+    let clock = arm.inner().sim().clock();
+    // Every read from 0.2 s on takes 3 ms more: three periods, never less (a sleep never ends
+    // early), so each of those ticks misses the 1 ms budget whatever the machine does.
+    let faulty = Faulty::new(
+        arm,
+        Some(ScheduledFault {
+            fault: ArmFault::Slow(std::time::Duration::from_millis(3)),
+            at_ns: 200_000_000,
+        }),
+    );
+    let controller = Controller::new(r.ik.clone(), ControllerConfig::default(), &r.q0);
+    let rc = RunnerConfig {
+        pacing: Pacing::Realtime {
+            spin_ns: 200_000,
+            rt: RtRequest::none(),
+        },
+        period_ns: 1_000_000,
+        status_every: 100,
+        max_ticks: 5_000,
+        settle_ticks: 100,
+    };
+    let (tx, mut rx) = crossbeam_channel::bounded(4);
+    let (mut stx, _srx) = crossbeam_channel::bounded(1000);
+    tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
+    tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
+    let (arm, s) = Runner::new(faulty, clock, controller, rc)
+        .run(&mut rx, &mut stx)
+        .unwrap();
+    assert_eq!(arm.lifecycle(), Lifecycle::Halted, "{s:?}");
+    assert_eq!(s.trajectories_done, 0);
+    let f = s.fault.clone().unwrap();
+    assert!(
+        f.contains("watchdog") && f.contains("budget of 1000 us"),
+        "{f}"
+    );
+    // Simulated time: it tripped on the third slow tick after 0.2 s, not later.
+    let budget = u64::from(Watchdog::default().budget_misses);
+    assert!(
+        s.ticks >= 200 + budget - 1 && s.ticks <= 200 + budget,
+        "{}",
+        s.ticks
+    );
+}
+
 #[test]
 fn realtime_pacing_runs_and_reports_period_statistics() {
     let r = rig();
@@ -283,7 +444,13 @@ fn realtime_pacing_runs_and_reports_period_statistics() {
     let (mut stx, _srx) = crossbeam_channel::bounded(100);
     tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
     tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
+    // The HAL-budget watchdog is off here: on a shared machine a debug-build physics step may
+    // exceed 1 ms of wall time, and this test is about pacing (the watchdog has its own test).
     let (_arm, s) = Runner::new(arm, clock, controller, rc)
+        .watchdog(Watchdog {
+            budget_misses: 0,
+            ..Watchdog::default()
+        })
         .run(&mut rx, &mut stx)
         .unwrap();
     assert_eq!(s.trajectories_done, 1, "{s:?}");

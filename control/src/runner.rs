@@ -283,6 +283,47 @@ pub struct Runner<A: Arm, K: Clock> {
     controller: Controller,
     cfg: RunnerConfig,
     freeze_when_settled: bool,
+    watchdog: Watchdog,
+}
+
+/// The control thread's watchdog on the HAL: when the arm stops answering, the loop halts it
+/// (the fault is [`ErrorKind::Timeout`], reported as [`RunnerEvent::Fault`], and
+/// [`RunSummary::fault`] says which check tripped).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Watchdog {
+    /// Halt when this many consecutive reads return a joint state whose stamp did not advance
+    /// (the device stopped answering while the link still returns data). 0 disables.
+    pub stale_ticks: u32,
+    /// Real-time pacing only: a tick's `read` plus `write` longer than this is a budget miss,
+    /// ns; 0 means one control period.
+    pub hal_budget_ns: TimestampNs,
+    /// Real-time pacing only: halt after this many consecutive budget misses (a single late
+    /// tick is the host's scheduling, several in a row are a HAL that answers too slowly).
+    /// 0 disables.
+    pub budget_misses: u32,
+}
+
+impl Default for Watchdog {
+    fn default() -> Self {
+        Self {
+            stale_ticks: 5,
+            hal_budget_ns: 0,
+            budget_misses: 3,
+        }
+    }
+}
+
+/// Which watchdog check halted the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum WatchdogTrip {
+    Stale {
+        ticks: u32,
+    },
+    OverBudget {
+        ns: TimestampNs,
+        budget_ns: TimestampNs,
+        misses: u32,
+    },
 }
 
 /// Why a run could not start.
@@ -318,7 +359,16 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             controller,
             cfg,
             freeze_when_settled: false,
+            watchdog: Watchdog::default(),
         }
+    }
+
+    /// Replaces the default [`Watchdog`] (5 stale reads; 3 consecutive reads + writes over one
+    /// period with real-time pacing).
+    #[must_use]
+    pub fn watchdog(mut self, watchdog: Watchdog) -> Self {
+        self.watchdog = watchdog;
+        self
     }
 
     /// Lockstep only: once [`RunnerEvent::Settled`] is reported, stop ticking (simulated time
@@ -412,6 +462,17 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
         let mut last_tick_clock = clock_start;
         let mut last_tick_wall = MonotonicClock::read_ns();
         let mut deadline = last_tick_wall + self.cfg.period_ns;
+        let wd = self.watchdog;
+        let realtime = matches!(self.cfg.pacing, Pacing::Realtime { .. });
+        let hal_budget_ns = if wd.hal_budget_ns == 0 {
+            self.cfg.period_ns
+        } else {
+            wd.hal_budget_ns
+        };
+        let mut last_stamp = state.stamp_ns;
+        let mut stale = 0u32;
+        let mut over_budget = 0u32;
+        let mut trip: Option<WatchdogTrip> = None;
 
         // --- the real-time loop: no allocation, no locks, no logging below this line ---
         while summary.ticks < self.cfg.max_ticks {
@@ -430,6 +491,18 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             if let Err(e) = self.arm.read(&mut state) {
                 fault = Some(e.kind());
                 break;
+            }
+            let read_ns = MonotonicClock::read_ns().saturating_sub(wall_start);
+            if state.stamp_ns > last_stamp {
+                last_stamp = state.stamp_ns;
+                stale = 0;
+            } else {
+                stale += 1;
+                if wd.stale_ticks > 0 && stale >= wd.stale_ticks {
+                    trip = Some(WatchdogTrip::Stale { ticks: stale });
+                    fault = Some(ErrorKind::Timeout);
+                    break;
+                }
             }
             let mut event = None;
             let mut stop = false;
@@ -478,9 +551,27 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
             }
             summary.min_pusher_height_m = summary.min_pusher_height_m.min(out.measured_pusher_m.z);
             summary.clamped_ticks += u64::from(out.clamped);
+            let write_start = MonotonicClock::read_ns();
             if let Err(e) = self.arm.write(&out.command) {
                 fault = Some(e.kind());
                 break;
+            }
+            if realtime && wd.budget_misses > 0 {
+                let hal_ns = read_ns + MonotonicClock::read_ns().saturating_sub(write_start);
+                if hal_ns > hal_budget_ns {
+                    over_budget += 1;
+                    if over_budget >= wd.budget_misses {
+                        trip = Some(WatchdogTrip::OverBudget {
+                            ns: hal_ns,
+                            budget_ns: hal_budget_ns,
+                            misses: over_budget,
+                        });
+                        fault = Some(ErrorKind::Timeout);
+                        break;
+                    }
+                } else {
+                    over_budget = 0;
+                }
             }
             let compute_ns = MonotonicClock::read_ns().saturating_sub(wall_start);
             if compute_ns > compute_hist.max_ns {
@@ -550,7 +641,23 @@ impl<A: Arm + 'static, K: Clock + 'static> Runner<A, K> {
         if let Some(kind) = fault {
             // Stop the arm first, then report.
             let _ = self.arm.halt();
-            summary.fault = Some(format!("arm fault: {kind}; the arm was halted"));
+            summary.fault = Some(match trip {
+                Some(WatchdogTrip::Stale { ticks }) => format!(
+                    "watchdog: the arm's joint state did not advance for {ticks} ticks \
+                     (the HAL stopped answering); the arm was halted"
+                ),
+                Some(WatchdogTrip::OverBudget {
+                    ns,
+                    budget_ns,
+                    misses,
+                }) => format!(
+                    "watchdog: the HAL's read + write took longer than its budget of {} us \
+                     {misses} ticks in a row (last {} us); the arm was halted",
+                    budget_ns / 1000,
+                    ns / 1000
+                ),
+                None => format!("arm fault: {kind}; the arm was halted"),
+            });
             let _ = status.publish(&RunnerStatus {
                 tick: summary.ticks,
                 state,

@@ -16,6 +16,7 @@ mod arm;
 mod camera;
 mod clock;
 mod error;
+mod faulty;
 mod limited;
 pub mod lwa3;
 mod types;
@@ -26,6 +27,7 @@ pub use arm::{
 pub use camera::{Camera, CameraInfo, GrayFrame};
 pub use clock::{Clock, MonotonicClock, SimClock};
 pub use error::{Error, ErrorKind};
+pub use faulty::{ArmFault, Faulty, FaultyError, ScheduledFault};
 pub use limited::{Limited, LimitedError};
 pub use types::{
     Backend, CartesianWaypoint, JointVec, N_JOINTS, PlanarPose, SpatialPose, TimestampNs, Vec3,
