@@ -20,4 +20,4 @@ pub use arm::SimArm;
 pub use camera::{Scene, SimCamera};
 pub use error::SimError;
 pub use tap::{SceneReader, SceneTap, TapScene, scene_tap};
-pub use world::{SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};
+pub use world::{Knock, SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};

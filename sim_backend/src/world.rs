@@ -299,6 +299,23 @@ pub struct Sim {
     qd_meas: [f64; N_JOINTS],
     effort_nm: [f64; N_JOINTS],
     scratch_minv: DMatrix<f32>,
+    /// Scheduled knocks, sorted by time; `next_knock` is the first not yet applied.
+    knocks: Vec<Knock>,
+    next_knock: usize,
+}
+
+/// An unmodelled disturbance: at `at_ns` box `box_index` is given this planar velocity (a hand,
+/// a cable, another robot knocking it), and then slides to rest on its own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Knock {
+    /// When, ns of simulated time.
+    pub at_ns: TimestampNs,
+    /// Which box (scenario order).
+    pub box_index: usize,
+    /// Its new velocity in the world frame, m/s.
+    pub v_m_s: [f64; 2],
+    /// Its new rate of turn, rad/s.
+    pub omega_rad_s: f64,
 }
 
 impl core::fmt::Debug for Sim {
@@ -662,6 +679,8 @@ impl Sim {
             qd_meas: [0.0; N_JOINTS],
             effort_nm: [0.0; N_JOINTS],
             scratch_minv: DMatrix::zeros(N_JOINTS, N_JOINTS),
+            knocks: Vec::new(),
+            next_knock: 0,
         })
     }
 
@@ -736,6 +755,13 @@ impl Sim {
         let qd = mb.generalized_velocity();
         for d in 0..N_JOINTS {
             self.qd_before[d] = qd[d];
+        }
+        while let Some(k) = self.knocks.get(self.next_knock).copied() {
+            if k.at_ns > self.clock.now_ns() {
+                break;
+            }
+            self.next_knock += 1;
+            self.set_box_velocity(k.box_index, k.v_m_s, k.omega_rad_s);
         }
 
         self.world.step();
@@ -885,6 +911,37 @@ impl Sim {
             body.set_linvel(Vector::new(v_m_s[0] as f32, v_m_s[1] as f32, 0.0), true);
             body.set_angvel(Vector::new(0.0, 0.0, omega_rad_s as f32), true);
         }
+    }
+
+    /// Schedules a [`Knock`]: applied at the start of the first step at or after its time (a
+    /// time already past applies at the next step).
+    ///
+    /// # Errors
+    /// [`SimError::BadConfig`] for a box index out of range or a non-finite velocity.
+    pub fn schedule_knock(&mut self, knock: Knock) -> Result<(), SimError> {
+        if knock.box_index >= self.boxes.len() {
+            return Err(SimError::BadConfig {
+                field: "knock.box_index",
+                value: knock.box_index as f64,
+                expected: "a box of the scenario",
+            });
+        }
+        for (field, v) in [
+            ("knock.v_x", knock.v_m_s[0]),
+            ("knock.v_y", knock.v_m_s[1]),
+            ("knock.omega", knock.omega_rad_s),
+        ] {
+            if !v.is_finite() {
+                return Err(SimError::BadConfig {
+                    field,
+                    value: v,
+                    expected: "a finite velocity",
+                });
+            }
+        }
+        let at = self.knocks[self.next_knock..].partition_point(|k| k.at_ns <= knock.at_ns);
+        self.knocks.insert(self.next_knock + at, knock);
+        Ok(())
     }
 
     /// The support points of box `i` in its body frame (x along its length, y along its

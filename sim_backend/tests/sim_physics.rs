@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use slp_control::{Kinematics, RobotModel};
 use slp_hal::{Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointVec, Lifecycle, N_JOINTS};
 use slp_sim::scenario::Scenario;
-use slp_sim::{Sim, SimArm, SimConfig};
+use slp_sim::{Knock, Sim, SimArm, SimConfig};
 
 /// Counts heap allocations per thread, so parallel tests do not disturb each other.
 struct CountingAllocator;
@@ -245,6 +245,62 @@ fn a_sliding_box_stops_where_coulomb_friction_says() {
             "mu {mu}: slid {d} m, expected {expected} m"
         );
     }
+}
+
+#[test]
+fn a_scheduled_knock_lands_on_its_tick_and_slides_the_box_as_far_as_friction_allows() {
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    let mu = 0.35;
+    sc.boxes[0].friction = mu;
+    let mut s = Sim::new(&model(), &sc, &SimConfig::default(), &JointVec::zeros()).unwrap();
+    let v0 = 0.4;
+    s.schedule_knock(Knock {
+        at_ns: 200_000_000,
+        box_index: 0,
+        v_m_s: [0.0, v0],
+        omega_rad_s: 0.0,
+    })
+    .unwrap();
+    let zero = JointVec::zeros();
+    let p0 = s.box_pose(0);
+    for _ in 0..200 {
+        s.step(&zero);
+    }
+    let before = s.box_pose(0);
+    assert!(
+        (before.y_m - p0.y_m).abs() < 1e-4,
+        "moved before the knock: {before:?} vs {p0:?}"
+    );
+    for _ in 0..3000 {
+        s.step(&zero);
+    }
+    let after = s.box_pose(0);
+    let d = after.y_m - before.y_m;
+    let expected = v0 * v0 / (2.0 * mu * 9.81);
+    assert!(
+        (d - expected).abs() < 0.1 * expected,
+        "slid {d} m, expected {expected} m"
+    );
+    assert!((after.x_m - before.x_m).abs() < 0.1 * expected);
+    // Bad knocks are refused.
+    let e = s
+        .schedule_knock(Knock {
+            at_ns: 0,
+            box_index: 5,
+            v_m_s: [0.0, 0.0],
+            omega_rad_s: 0.0,
+        })
+        .unwrap_err();
+    assert!(e.to_string().contains("knock.box_index"), "{e}");
+    let e = s
+        .schedule_knock(Knock {
+            at_ns: 0,
+            box_index: 0,
+            v_m_s: [f64::NAN, 0.0],
+            omega_rad_s: 0.0,
+        })
+        .unwrap_err();
+    assert!(e.to_string().contains("finite"), "{e}");
 }
 
 #[test]
