@@ -368,6 +368,66 @@ fn a_raised_fault_mid_motion_halts_and_names_module_and_cause() {
 }
 
 #[test]
+fn a_fault_scheduled_on_the_bus_clock_lands_on_its_cycle_and_halts() {
+    // TOW_ERROR on module 3 at 0.2 s: 250 Hz cycles, so the cycle after t = 0.2 s fails.
+    let mut a = active();
+    let mut st = ArmState::default();
+    a.read(&mut st).unwrap();
+    let t0 = st.stamp_ns;
+    assert!(a.bus_mut().schedule(
+        t0 + 200_000_000,
+        Some(Fault::Raise {
+            module: 3,
+            flags: state::TOW_ERROR,
+            sticky: false,
+        }),
+    ));
+    let mut cycles = 0u32;
+    let e = loop {
+        cycles += 1;
+        assert!(cycles < 1000, "the scheduled fault never came");
+        if let Err(e) = a.read(&mut st) {
+            break e;
+        }
+        if let Err(e) = a.write(&ArmCommand::velocity(moving())) {
+            break e;
+        }
+    };
+    assert!(
+        matches!(e, Lwa3Error::ModuleFault { module: 3, state } if state.has(state::TOW_ERROR)),
+        "{e}"
+    );
+    assert!(
+        st.stamp_ns >= t0 + 196_000_000,
+        "too early: {}",
+        st.stamp_ns - t0
+    );
+    assert!((50..=52).contains(&cycles), "failed on cycle {cycles}");
+    assert_eq!(a.lifecycle(), Lifecycle::Halted);
+    assert!(all_halted(&a));
+    // Bus-off scheduled the same way, and a full schedule says so.
+    let mut b = active();
+    b.read(&mut st).unwrap();
+    assert!(b.bus_mut().schedule(st.stamp_ns + 40_000_000, None));
+    let e = loop {
+        if let Err(e) = b
+            .read(&mut st)
+            .and_then(|()| b.write(&ArmCommand::velocity(moving())))
+        {
+            break e;
+        }
+    };
+    assert_eq!(e.kind(), ErrorKind::Communication, "{e}");
+    for _ in 0..slp_hal::lwa3::SCHEDULE_CAPACITY {
+        assert!(b.bus_mut().schedule(u64::MAX, None));
+    }
+    assert!(
+        !b.bus_mut().schedule(u64::MAX, None),
+        "the schedule must be bounded"
+    );
+}
+
+#[test]
 fn a_dropped_reply_halts_with_a_timeout_naming_the_module() {
     let e = fault_in_motion(
         Some(Fault::DropReplies {

@@ -701,10 +701,16 @@ pub struct EmulatedBus<C: BusClock> {
     /// (replies have the lower ids, so they win a tie).
     pending: [(TimestampNs, Frame); PENDING_CAPACITY],
     n_pending: usize,
+    /// Faults to inject later, by time (`None`: bus-off), sorted; the first `n_scheduled`.
+    scheduled: [(TimestampNs, Option<Fault>); SCHEDULE_CAPACITY],
+    n_scheduled: usize,
 }
 
 /// Replies the emulated bus can hold before they reach the wire.
 const PENDING_CAPACITY: usize = 64;
+
+/// Faults the emulated bus can hold for later injection.
+pub const SCHEDULE_CAPACITY: usize = 16;
 
 impl<C: BusClock> EmulatedBus<C> {
     /// An emulated chain powered up now on `clock`.
@@ -723,6 +729,41 @@ impl<C: BusClock> EmulatedBus<C> {
             sent: 0,
             pending: [(0, Frame::default()); PENDING_CAPACITY],
             n_pending: 0,
+            scheduled: [(0, None); SCHEDULE_CAPACITY],
+            n_scheduled: 0,
+        }
+    }
+
+    /// Injects `fault` at `at_ns` on the bus clock (`None`: the controller goes bus-off), at
+    /// the first bus call at or after that time: a fault "mid-push" lands on the same cycle of
+    /// every lockstep run. Returns false when [`SCHEDULE_CAPACITY`] faults are already waiting.
+    pub fn schedule(&mut self, at_ns: TimestampNs, fault: Option<Fault>) -> bool {
+        if self.n_scheduled == SCHEDULE_CAPACITY {
+            return false;
+        }
+        let mut k = self.n_scheduled;
+        while k > 0 && self.scheduled[k - 1].0 > at_ns {
+            self.scheduled[k] = self.scheduled[k - 1];
+            k -= 1;
+        }
+        self.scheduled[k] = (at_ns, fault);
+        self.n_scheduled += 1;
+        true
+    }
+
+    /// Applies the scheduled faults whose time has come.
+    fn apply_scheduled(&mut self) {
+        let now = self.clock.now_ns();
+        while self.n_scheduled > 0 && self.scheduled[0].0 <= now {
+            let (_, f) = self.scheduled[0];
+            self.scheduled.copy_within(1..self.n_scheduled, 0);
+            self.n_scheduled -= 1;
+            match f {
+                Some(f) => {
+                    self.emulator.inject(f);
+                }
+                None => self.bus_off = true,
+            }
         }
     }
 
@@ -811,6 +852,7 @@ impl<C: BusClock> EmulatedBus<C> {
 
 impl<C: BusClock + Send> Bus for EmulatedBus<C> {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+        self.apply_scheduled();
         if self.bus_off {
             return Err(BusError::BusOff);
         }
@@ -849,6 +891,7 @@ impl<C: BusClock + Send> Bus for EmulatedBus<C> {
     }
 
     fn receive(&mut self, timeout_ns: u64) -> Result<Option<Frame>, BusError> {
+        self.apply_scheduled();
         if self.bus_off {
             return Err(BusError::BusOff);
         }

@@ -20,7 +20,9 @@ pub mod socketcan;
 
 pub use bus::{Bus, BusClock, BusError};
 pub use driver::{Lwa3, Lwa3Config, Lwa3Error, ModuleProbe};
-pub use emulator::{EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault};
+pub use emulator::{
+    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, SCHEDULE_CAPACITY,
+};
 
 use crate::{JointLimits, JointVec, N_JOINTS};
 
