@@ -70,6 +70,7 @@ pub mod coulomb;
 pub mod error;
 pub mod executor;
 pub mod geometry;
+pub mod hinged;
 pub mod learner;
 pub mod model;
 pub mod problem;
@@ -84,6 +85,10 @@ pub use executor::{
     WorldError, execute,
 };
 pub use geometry::Footprint;
+pub use hinged::{
+    ArticulatedPose, BendRange, HingedPair, PairEkf, PairEstimate, PairObservation, PairOutcome,
+    PairPush, PairSolution,
+};
 pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,

@@ -1,0 +1,1034 @@
+//! Two boxes joined by a hinge (a revolute joint about the vertical axis): the viscous
+//! quasi-static model of [`crate::viscous`] extended to the pair, and a learner for its
+//! parameters.
+//!
+//! # The model
+//! Each box `i` keeps its own viscous resistance, the diagonal "resistance matrix"
+//! `R_i = diag(alpha1_i, alpha1_i, alpha2_i)` on its twist `xi_i = (v_i, w_i)` (centre velocity,
+//! rotation rate): friction wrench `-R_i xi_i` about the box's centre. The pin at the anchor
+//! transmits a force `lambda` (on the pushed box; `-lambda` on the other) and makes the anchor's
+//! velocity the same in both boxes:
+//!
+//! ```text
+//! G xi = 0,   G = [ I  J r_p | -I  -J r_o ]        (2 rows; r = anchor minus centre, J r = (-r_y, r_x))
+//! ```
+//!
+//! The pusher acts on the pushed box `p` at the contact point `c`. Quasi-static balance is
+//! `R xi = G^T lambda + W_d^T F`, with `W_d` the wrench of the pusher force's direction(s) at
+//! `c`. With `xi = R^-1 (G^T lambda + W_d^T F)` the unknowns reduce to `(lambda, F)` and the
+//! constraints (pin, and the contact's velocity rows `W_c`) give the Schur complement
+//!
+//! ```text
+//! [G; W_c] R^-1 [G; W_d]^T (lambda, F) = (0, 0, v_contact)
+//! ```
+//!
+//! a 4 x 4 system (sticking contact: the contact point moves with the pusher, `W_c = W_d` = the
+//! two point-velocity rows; sliding: the normal row only, the force on the friction cone's edge
+//! `d = n + sigma mu t`). For sticking and for a frictionless pusher it is exactly the KKT
+//! system of "minimise the dissipation `xi^T R xi` subject to the pin and the contact's velocity
+//! constraint", so the system matrix is symmetric positive definite: `G` has `-I` in the other
+//! box's columns, so no combination of its rows is a contact row, and `R` is positive definite.
+//! No bend is singular (straight pair, anchor at a corner, push line through the anchor are
+//! ordinary cases); the tests check each against an independent solution.
+//!
+//! Kinematics of a position-controlled push depend on the four parameters only through
+//! `c_0`, `c_1` and the ratio `alpha1_1 / alpha1_0`; the force scales with `alpha1_0`.
+//!
+//! # Pushes
+//! [`HingedPair::simulate`] integrates a [`PairPush`] (one box of the pair pushed with either
+//! [`PusherMotion`]): [`PusherMotion::BodyNormal`] with RK4 on `(x_p, y_p, theta_p, bend)`
+//! ([`BODY_NORMAL_STEPS`] steps; the pushed box's body twist depends on the bend alone);
+//! [`PusherMotion::WorldStraight`] with the midpoint steps and the contact re-closing of
+//! [`crate::push::simulate`]. The other box's pose is always rebuilt from the pushed box's pose
+//! and the bend, so the anchor never drifts apart. The model knows nothing of box-box contact:
+//! [`PairOutcome::overlapped`] says whether the footprints overlapped during the push (the
+//! prediction is then not physical; [`HingedPair::bend_range`] gives the free range).
+//!
+//! # The articulated configuration
+//! A pair is one object with four coordinates, [`ArticulatedPose`]: box 0's pose (the base) and
+//! the bend `theta_1 - theta_0`. [`HingedPair::poses`] and [`HingedPair::config`] convert.
+//!
+//! # Learning
+//! [`PairEkf`]: the iterated EKF of [`crate::learner::LogEkf`] on the four log-dampings, with
+//! both boxes' observed final poses (6 rows) and, when there is one, the mean pusher force.
+//! Without a force the overall scale is unobserved (its covariance stays at the prior), exactly
+//! as for one box.
+
+use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
+use serde::{Deserialize, Serialize};
+use slp_hal::PlanarPose;
+
+use crate::error::{PlannerError, finite};
+use crate::geometry::{Footprint, overlap};
+use crate::learner::{Noise, Observation};
+use crate::push::{
+    BoxSize, Contact, ContactMode, Edge, Push, PusherMotion, STRAIGHT_STEPS, Twist, advance, rotate,
+};
+use crate::viscous::Viscous;
+
+/// How far apart the anchor's images in the two boxes may be in a push's start poses, metres
+/// (the scenario format's hinge tolerance).
+pub const ANCHOR_TOLERANCE_M: f64 = 0.002;
+
+/// RK4 steps of a [`PusherMotion::BodyNormal`] pair push.
+pub const BODY_NORMAL_STEPS: usize = 200;
+
+/// `a` wrapped into `(-pi, pi]`.
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let w = a - t * (a / t).round();
+    if w <= -std::f64::consts::PI { w + t } else { w }
+}
+
+/// A hinged pair as one articulated object: box 0's pose and the bend `theta_1 - theta_0`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ArticulatedPose {
+    /// Box 0's pose.
+    pub base: PlanarPose,
+    /// `theta_1 - theta_0`, radians, wrapped into `(-pi, pi]`.
+    pub bend_rad: f64,
+}
+
+/// The range of bends over which the two footprints stay apart (see
+/// [`HingedPair::bend_range`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum BendRange {
+    /// `lo_rad < bend < hi_rad` (`lo_rad` may be below `-pi`, `hi_rad` above `pi`: the interval
+    /// is the connected one that holds the bend asked about, unwrapped).
+    Limited {
+        /// Lower end, radians.
+        lo_rad: f64,
+        /// Upper end, radians.
+        hi_rad: f64,
+    },
+    /// The boxes never touch (an anchor on a long link): every bend is free.
+    Free,
+}
+
+impl BendRange {
+    /// Whether `bend_rad` lies inside the range (a bend off by whole turns counts).
+    #[must_use]
+    pub fn contains(&self, bend_rad: f64) -> bool {
+        match *self {
+            Self::Free => true,
+            Self::Limited { lo_rad, hi_rad } => {
+                let mid = 0.5 * (lo_rad + hi_rad);
+                let b = mid + wrap(bend_rad - mid);
+                b > lo_rad && b < hi_rad
+            }
+        }
+    }
+}
+
+/// Two boxes joined by a hinge, with their viscous parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HingedPair {
+    /// The two footprints.
+    pub sizes: [BoxSize; 2],
+    /// The anchor in box 0's body axes and in box 1's, metres.
+    pub anchor_in_boxes: [[f64; 2]; 2],
+    /// Each box's viscous parameters.
+    pub params: [Viscous; 2],
+}
+
+/// A push of one box of a hinged pair.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairPush {
+    /// Both boxes' poses at the start; the anchor's two images must lie within
+    /// [`ANCHOR_TOLERANCE_M`] (the pushed box's pose and the bend are used, the other box is
+    /// rebuilt from them).
+    pub start: [PlanarPose; 2],
+    /// Which box (0 or 1) is pushed.
+    pub pushed: usize,
+    /// Its pushed face.
+    pub edge: Edge,
+    /// Offset of the push point along [`Edge::tangent`], metres (as [`Push::offset_m`]).
+    pub offset_m: f64,
+    /// The pusher's motion.
+    pub motion: PusherMotion,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// Pusher radius, m (matters for [`PusherMotion::WorldStraight`] only).
+    pub pusher_radius_m: f64,
+}
+
+impl PairPush {
+    /// The same push as a single-box [`Push`] of the pushed box of `pair`.
+    #[must_use]
+    pub fn single(&self, pair: &HingedPair) -> Push {
+        let p = self.pushed.min(1);
+        Push {
+            start: self.start[p],
+            size: pair.sizes[p],
+            edge: self.edge,
+            offset_m: self.offset_m,
+            motion: self.motion,
+            duration_s: self.duration_s,
+            pusher_radius_m: self.pusher_radius_m,
+        }
+    }
+}
+
+/// The quasi-static answer at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairSolution {
+    /// Each box's twist in its own body axes (index = box id).
+    pub twists: [Twist; 2],
+    /// The pusher's force on the pushed box, its body axes, N.
+    pub force_n: [f64; 2],
+    /// The pin's force on the pushed box, its body axes, N (the other box gets the opposite).
+    pub pin_force_n: [f64; 2],
+    /// Sticking, sliding or separating.
+    pub mode: ContactMode,
+}
+
+/// The result of a pair push.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairOutcome {
+    /// Both boxes' final poses.
+    pub poses: [PlanarPose; 2],
+    /// The final bend `theta_1 - theta_0`, radians, unwrapped from the start's.
+    pub bend_rad: f64,
+    /// Mean pusher force magnitude over the contact, N.
+    pub mean_force_n: f64,
+    /// Time in contact, s.
+    pub contact_time_s: f64,
+    /// Whether the two footprints overlapped at some step: the model ignores box-box contact,
+    /// so such a prediction is not physical.
+    pub overlapped: bool,
+}
+
+impl HingedPair {
+    /// A pair; sizes positive, anchors finite, parameters valid.
+    ///
+    /// # Errors
+    /// [`PlannerError::NotFinite`], [`PlannerError::DegenerateBox`],
+    /// [`PlannerError::BadParameter`].
+    pub fn new(
+        sizes: [BoxSize; 2],
+        anchor_in_boxes: [[f64; 2]; 2],
+        params: [Viscous; 2],
+    ) -> Result<Self, PlannerError> {
+        for s in sizes {
+            s.check()?;
+        }
+        for a in anchor_in_boxes {
+            finite(a[0], "anchor x")?;
+            finite(a[1], "anchor y")?;
+        }
+        for v in params {
+            Viscous::new(v.alpha1, v.alpha2)?;
+        }
+        Ok(Self {
+            sizes,
+            anchor_in_boxes,
+            params,
+        })
+    }
+
+    /// A pair from both boxes' poses and the anchor in the world (as a scenario's `[[hinge]]`
+    /// or the hinge detector gives it).
+    ///
+    /// # Errors
+    /// As [`HingedPair::new`]; a non-finite pose.
+    pub fn from_world_anchor(
+        poses: [PlanarPose; 2],
+        anchor_world_m: [f64; 2],
+        sizes: [BoxSize; 2],
+        params: [Viscous; 2],
+    ) -> Result<Self, PlannerError> {
+        for p in poses {
+            if !p.is_finite() {
+                return Err(PlannerError::NotFinite { what: "box pose" });
+            }
+        }
+        Self::new(
+            sizes,
+            [
+                poses[0].inverse_transform_point(anchor_world_m),
+                poses[1].inverse_transform_point(anchor_world_m),
+            ],
+            params,
+        )
+    }
+
+    /// The same geometry with other parameters.
+    ///
+    /// # Errors
+    /// Invalid parameters.
+    pub fn with_params(&self, params: [Viscous; 2]) -> Result<Self, PlannerError> {
+        Self::new(self.sizes, self.anchor_in_boxes, params)
+    }
+
+    /// The anchor in the world as box `i` at `pose` carries it.
+    #[must_use]
+    pub fn anchor_world(&self, i: usize, pose: &PlanarPose) -> [f64; 2] {
+        pose.transform_point(self.anchor_in_boxes[i.min(1)])
+    }
+
+    /// Distance between the anchor's two images, metres (0 for poses that respect the hinge).
+    #[must_use]
+    pub fn anchor_gap_m(&self, poses: &[PlanarPose; 2]) -> f64 {
+        let a = self.anchor_world(0, &poses[0]);
+        let b = self.anchor_world(1, &poses[1]);
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    }
+
+    /// Box `1 - known`'s pose when box `known` is at `pose` and the bend `theta_1 - theta_0` is
+    /// `bend_rad`.
+    #[must_use]
+    pub fn other_pose(&self, known: usize, pose: &PlanarPose, bend_rad: f64) -> PlanarPose {
+        let k = known.min(1);
+        let o = 1 - k;
+        let theta = if k == 0 {
+            pose.theta_rad + bend_rad
+        } else {
+            pose.theta_rad - bend_rad
+        };
+        let anchor = pose.transform_point(self.anchor_in_boxes[k]);
+        let arm = rotate(theta, self.anchor_in_boxes[o]);
+        PlanarPose::new(anchor[0] - arm[0], anchor[1] - arm[1], theta)
+    }
+
+    /// Both poses of an articulated configuration.
+    #[must_use]
+    pub fn poses(&self, cfg: &ArticulatedPose) -> [PlanarPose; 2] {
+        [cfg.base, self.other_pose(0, &cfg.base, cfg.bend_rad)]
+    }
+
+    /// The articulated configuration of two observed poses (box 0's pose, the bend; box 1's
+    /// position is not used: see [`HingedPair::anchor_gap_m`] for how far it is off).
+    #[must_use]
+    pub fn config(poses: &[PlanarPose; 2]) -> ArticulatedPose {
+        ArticulatedPose {
+            base: poses[0],
+            bend_rad: wrap(poses[1].theta_rad - poses[0].theta_rad),
+        }
+    }
+
+    /// Both footprints of a configuration (for collision checks against other objects).
+    #[must_use]
+    pub fn footprints(&self, cfg: &ArticulatedPose) -> [Footprint; 2] {
+        let [a, b] = self.poses(cfg);
+        [
+            Footprint::new(a, self.sizes[0]),
+            Footprint::new(b, self.sizes[1]),
+        ]
+    }
+
+    /// Whether the two footprints come closer than `margin_m` at `bend_rad` (interiors overlap
+    /// for `margin_m <= 0`).
+    #[must_use]
+    pub fn self_overlap(&self, bend_rad: f64, margin_m: f64) -> bool {
+        let [a, b] = self.footprints(&ArticulatedPose {
+            base: PlanarPose::default(),
+            bend_rad,
+        });
+        overlap(&a, &b, margin_m)
+    }
+
+    /// The connected range of bends around `bend_rad` over which the footprints keep
+    /// `margin_m` apart: scanned in 0.01 rad steps either way, each end refined by bisection to
+    /// 1e-9 rad.
+    ///
+    /// # Errors
+    /// [`PlannerError::NotFinite`]; [`PlannerError::BadParameter`] when the footprints already
+    /// collide at `bend_rad`.
+    pub fn bend_range(&self, bend_rad: f64, margin_m: f64) -> Result<BendRange, PlannerError> {
+        finite(bend_rad, "bend")?;
+        finite(margin_m, "margin")?;
+        if self.self_overlap(bend_rad, margin_m) {
+            return Err(PlannerError::BadParameter {
+                name: "bend_rad",
+                value: bend_rad,
+                expected: "a bend at which the two boxes do not collide",
+            });
+        }
+        let step = 0.01;
+        let n = (std::f64::consts::TAU / step).ceil() as usize;
+        let mut ends = [0.0; 2];
+        for (e, dir) in ends.iter_mut().zip([-1.0, 1.0]) {
+            let hit =
+                (1..=n).find(|&k| self.self_overlap(bend_rad + dir * step * k as f64, margin_m));
+            let Some(k) = hit else {
+                return Ok(BendRange::Free);
+            };
+            let (mut free, mut hit) = (
+                bend_rad + dir * step * (k - 1) as f64,
+                bend_rad + dir * step * k as f64,
+            );
+            while (hit - free).abs() > 1e-9 {
+                let mid = 0.5 * (free + hit);
+                if self.self_overlap(mid, margin_m) {
+                    hit = mid;
+                } else {
+                    free = mid;
+                }
+            }
+            *e = free;
+        }
+        Ok(BendRange::Limited {
+            lo_rad: ends[0],
+            hi_rad: ends[1],
+        })
+    }
+
+    /// The quasi-static solve for one instant: box `pushed` with `contact` (in its body axes),
+    /// at bend `theta_1 - theta_0 = bend_rad`.
+    ///
+    /// # Errors
+    /// Bad inputs; [`PlannerError::NoSolution`] for a sliding contact that jams.
+    pub fn solve_contact(
+        &self,
+        pushed: usize,
+        bend_rad: f64,
+        contact: &Contact,
+    ) -> Result<PairSolution, PlannerError> {
+        if pushed > 1 {
+            return Err(PlannerError::BadParameter {
+                name: "pushed",
+                value: pushed as f64,
+                expected: "0 or 1",
+            });
+        }
+        finite(bend_rad, "bend")?;
+        for (v, what) in [
+            (contact.point_m[0], "contact point"),
+            (contact.point_m[1], "contact point"),
+            (contact.normal[0], "contact normal"),
+            (contact.normal[1], "contact normal"),
+            (contact.pusher_velocity_m_s[0], "pusher velocity"),
+            (contact.pusher_velocity_m_s[1], "pusher velocity"),
+            (contact.mu_pusher, "pusher friction"),
+        ] {
+            finite(v, what)?;
+        }
+        if contact.mu_pusher < 0.0 {
+            return Err(PlannerError::BadParameter {
+                name: "mu_pusher",
+                value: contact.mu_pusher,
+                expected: ">= 0",
+            });
+        }
+        let nn = contact.normal[0].hypot(contact.normal[1]);
+        if (nn - 1.0).abs() > 1e-6 {
+            return Err(PlannerError::BadParameter {
+                name: "contact normal length",
+                value: nn,
+                expected: "1",
+            });
+        }
+        self.solve_unchecked(pushed, bend_rad, contact)
+    }
+
+    fn solve_unchecked(
+        &self,
+        p: usize,
+        bend_rad: f64,
+        contact: &Contact,
+    ) -> Result<PairSolution, PlannerError> {
+        let o = 1 - p;
+        let n = contact.normal;
+        let t = [n[1], -n[0]];
+        let vp = contact.pusher_velocity_m_s;
+        let vn = vp[0] * n[0] + vp[1] * n[1];
+        if vn <= 0.0 {
+            return Ok(PairSolution {
+                twists: [Twist::default(); 2],
+                force_n: [0.0; 2],
+                pin_force_n: [0.0; 2],
+                mode: ContactMode::Separating,
+            });
+        }
+        // The other box's heading relative to the pushed one.
+        let phi = if p == 0 { bend_rad } else { -bend_rad };
+        let rp = self.anchor_in_boxes[p];
+        let q = rotate(phi, self.anchor_in_boxes[o]);
+        let (vp_, vo_) = (self.params[p], self.params[o]);
+        let rinv = [
+            1.0 / vp_.alpha1,
+            1.0 / vp_.alpha1,
+            1.0 / vp_.alpha2,
+            1.0 / vo_.alpha1,
+            1.0 / vo_.alpha1,
+            1.0 / vo_.alpha2,
+        ];
+        let g1 = [1.0, 0.0, -rp[1], -1.0, 0.0, q[1]];
+        let g2 = [0.0, 1.0, rp[0], 0.0, -1.0, -q[0]];
+        let c = contact.point_m;
+        let row = |e: [f64; 2]| [e[0], e[1], c[0] * e[1] - c[1] * e[0], 0.0, 0.0, 0.0];
+        let solve = |cr: &[[f64; 6]; 4], dr: &[[f64; 6]; 4], rhs: [f64; 4], pad: bool| {
+            schur(&rinv, cr, dr, rhs, pad).ok_or(PlannerError::NoSolution {
+                what: "hinged pair: singular contact system",
+            })
+        };
+        let finish = |xi: [f64; 6], force: [f64; 2], pin: [f64; 2], mode| {
+            let vo = rotate(-phi, [xi[3], xi[4]]);
+            let mut twists = [Twist::default(); 2];
+            twists[p] = Twist::new(xi[0], xi[1], xi[2]);
+            twists[o] = Twist::new(vo[0], vo[1], xi[5]);
+            PairSolution {
+                twists,
+                force_n: force,
+                pin_force_n: pin,
+                mode,
+            }
+        };
+        // Sliding: the force along `d` on the cone's edge, the normal velocity imposed.
+        let slide = |d: [f64; 2]| -> Result<PairSolution, PlannerError> {
+            let zero = [0.0; 6];
+            let cr = [g1, g2, row(n), zero];
+            let dr = [g1, g2, row(d), zero];
+            let (xi, y) = solve(&cr, &dr, [0.0, 0.0, vn, 0.0], true)?;
+            if y[2] <= 0.0 {
+                return Err(PlannerError::NoSolution {
+                    what: "hinged pair: sliding contact jams (no normal motion)",
+                });
+            }
+            Ok(finish(
+                xi,
+                [y[2] * d[0], y[2] * d[1]],
+                [y[0], y[1]],
+                ContactMode::Sliding,
+            ))
+        };
+        let mu = contact.mu_pusher;
+        if mu == 0.0 {
+            return slide(n);
+        }
+        let rows = [g1, g2, row([1.0, 0.0]), row([0.0, 1.0])];
+        let (xi, y) = solve(&rows, &rows, [0.0, 0.0, vp[0], vp[1]], false)?;
+        let f = [y[2], y[3]];
+        let fn_ = f[0] * n[0] + f[1] * n[1];
+        let ft = f[0] * t[0] + f[1] * t[1];
+        // A sticking force that would pull (fn <= 0) is no answer: the pusher slides instead.
+        if fn_ > 0.0 && ft.abs() <= mu * fn_ * (1.0 + 1e-12) {
+            return Ok(finish(xi, f, [y[0], y[1]], ContactMode::Sticking));
+        }
+        let sigma = ft.signum();
+        slide([n[0] + sigma * mu * t[0], n[1] + sigma * mu * t[1]])
+    }
+
+    /// Checks a pair push: the single-box checks of [`Push::check`] on the pushed box, `pushed`
+    /// in 0..2, start poses that respect the hinge.
+    ///
+    /// # Errors
+    /// The matching [`PlannerError`].
+    pub fn check_push(&self, push: &PairPush) -> Result<(), PlannerError> {
+        if push.pushed > 1 {
+            return Err(PlannerError::BadParameter {
+                name: "pushed",
+                value: push.pushed as f64,
+                expected: "0 or 1",
+            });
+        }
+        push.single(self).check()?;
+        let other = push.start[1 - push.pushed];
+        if !other.is_finite() {
+            return Err(PlannerError::NotFinite {
+                what: "other box's start pose",
+            });
+        }
+        let gap = self.anchor_gap_m(&push.start);
+        if gap > ANCHOR_TOLERANCE_M {
+            return Err(PlannerError::BadParameter {
+                name: "anchor gap at the start poses, m",
+                value: gap,
+                expected: "<= 0.002 (the start poses must respect the hinge)",
+            });
+        }
+        Ok(())
+    }
+
+    /// Integrates a pair push (see the module docs).
+    ///
+    /// # Errors
+    /// [`HingedPair::check_push`]'s errors and the solve's.
+    pub fn simulate(&self, push: &PairPush) -> Result<PairOutcome, PlannerError> {
+        self.check_push(push)?;
+        let p = push.pushed;
+        let size = self.sizes[p];
+        let n = push.edge.inward_normal();
+        let bend0 = push.start[1].theta_rad - push.start[0].theta_rad;
+        // The other box's heading relative to the pushed one, unwrapped from the start's.
+        let sign = if p == 0 { 1.0 } else { -1.0 };
+        let mut phi = sign * bend0;
+        let mut pose = push.start[p];
+        let mut overlapped = false;
+        let (force_integral, contact_time) = match push.motion {
+            PusherMotion::BodyNormal { speed_m_s } => {
+                let contact = Contact {
+                    point_m: push.edge.contact_point(size, push.offset_m),
+                    normal: n,
+                    pusher_velocity_m_s: [speed_m_s * n[0], speed_m_s * n[1]],
+                    mu_pusher: 0.0,
+                };
+                let deriv = |s: [f64; 4]| -> Result<([f64; 4], f64), PlannerError> {
+                    let sol = self.solve_unchecked(p, sign * s[3], &contact)?;
+                    let tw = sol.twists[p];
+                    let v = rotate(s[2], [tw.vx_m_s, tw.vy_m_s]);
+                    let wo = sol.twists[1 - p].w_rad_s;
+                    Ok((
+                        [v[0], v[1], tw.w_rad_s, wo - tw.w_rad_s],
+                        sol.force_n[0].hypot(sol.force_n[1]),
+                    ))
+                };
+                let h = push.duration_s / BODY_NORMAL_STEPS as f64;
+                let mut s = [pose.x_m, pose.y_m, pose.theta_rad, phi];
+                let add = |s: [f64; 4], k: [f64; 4], c: f64| {
+                    [
+                        s[0] + c * k[0],
+                        s[1] + c * k[1],
+                        s[2] + c * k[2],
+                        s[3] + c * k[3],
+                    ]
+                };
+                let mut force = 0.0;
+                for _ in 0..BODY_NORMAL_STEPS {
+                    let (k1, f1) = deriv(s)?;
+                    let (k2, f2) = deriv(add(s, k1, 0.5 * h))?;
+                    let (k3, f3) = deriv(add(s, k2, 0.5 * h))?;
+                    let (k4, f4) = deriv(add(s, k3, h))?;
+                    for i in 0..4 {
+                        s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+                    }
+                    force += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4);
+                    overlapped |= self.self_overlap(sign * s[3], 0.0);
+                }
+                pose = PlanarPose::new(s[0], s[1], s[2]);
+                phi = s[3];
+                (force, push.duration_s)
+            }
+            PusherMotion::WorldStraight {
+                velocity_m_s,
+                mu_pusher,
+            } => {
+                let (hh, half_edge) = push.edge.half_extents(size);
+                let r = push.pusher_radius_m;
+                let c0 = pose.transform_point(push.edge.contact_point(size, push.offset_m));
+                let n0 = rotate(pose.theta_rad, n);
+                let q0 = [c0[0] - r * n0[0], c0[1] - r * n0[1]];
+                let dt = push.duration_s / STRAIGHT_STEPS as f64;
+                let speed = velocity_m_s[0].hypot(velocity_m_s[1]);
+                let tol = 1e-9 + 1e-6 * hh + 0.1 * speed * dt;
+                let t_dir = push.edge.tangent();
+                let contact_at = |pp: PlanarPose, t: f64| -> Option<(Contact, f64)> {
+                    let q = [q0[0] + velocity_m_s[0] * t, q0[1] + velocity_m_s[1] * t];
+                    let qb = pp.inverse_transform_point(q);
+                    let foot = [qb[0] + r * n[0], qb[1] + r * n[1]];
+                    let depth = foot[0] * n[0] + foot[1] * n[1] + hh;
+                    let u = foot[0] * t_dir[0] + foot[1] * t_dir[1];
+                    if depth < -tol || u.abs() > half_edge {
+                        return None;
+                    }
+                    Some((
+                        Contact {
+                            point_m: [-hh * n[0] + u * t_dir[0], -hh * n[1] + u * t_dir[1]],
+                            normal: n,
+                            pusher_velocity_m_s: rotate(-pp.theta_rad, velocity_m_s),
+                            mu_pusher,
+                        },
+                        depth,
+                    ))
+                };
+                let mut force = 0.0;
+                let mut time = 0.0;
+                for k in 0..STRAIGHT_STEPS {
+                    let t = k as f64 * dt;
+                    let Some((c, _)) = contact_at(pose, t) else {
+                        continue;
+                    };
+                    let s1 = self.solve_unchecked(p, sign * phi, &c)?;
+                    if s1.mode == ContactMode::Separating {
+                        continue;
+                    }
+                    let rel = |s: &PairSolution| s.twists[1 - p].w_rad_s - s.twists[p].w_rad_s;
+                    let mid = advance(pose, s1.twists[p], 0.5 * dt);
+                    let phi_mid = phi + 0.5 * dt * rel(&s1);
+                    let s2 = match contact_at(mid, t + 0.5 * dt) {
+                        Some((c2, _)) => self.solve_unchecked(p, sign * phi_mid, &c2)?,
+                        None => s1,
+                    };
+                    pose = advance(pose, s2.twists[p], dt);
+                    phi += dt * rel(&s2);
+                    force += s2.force_n[0].hypot(s2.force_n[1]) * dt;
+                    time += dt;
+                    if let Some((_, depth)) = contact_at(pose, t + dt) {
+                        let nw = rotate(pose.theta_rad, n);
+                        pose.x_m += depth * nw[0];
+                        pose.y_m += depth * nw[1];
+                    }
+                    overlapped |= self.self_overlap(sign * phi, 0.0);
+                }
+                (force, time)
+            }
+        };
+        let bend = sign * phi;
+        let other = self.other_pose(p, &pose, bend);
+        let mut poses = [pose; 2];
+        poses[1 - p] = other;
+        if !poses.iter().all(PlanarPose::is_finite) {
+            return Err(PlannerError::NoSolution {
+                what: "hinged pair push integration left the finite range",
+            });
+        }
+        Ok(PairOutcome {
+            poses,
+            bend_rad: bend,
+            mean_force_n: if contact_time > 0.0 {
+                force_integral / contact_time
+            } else {
+                0.0
+            },
+            contact_time_s: contact_time,
+            overlapped,
+        })
+    }
+}
+
+/// An observed outcome of a pair push: both boxes' poses after it and, when estimated, the mean
+/// pusher force.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairObservation {
+    /// Both boxes' poses after the push.
+    pub poses: [PlanarPose; 2],
+    /// Mean pusher force magnitude, N; `None` without a force estimate.
+    pub mean_force_n: Option<f64>,
+}
+
+impl PairObservation {
+    /// The single-box [`Observation`] of box `i`.
+    #[must_use]
+    pub fn of_box(&self, i: usize) -> Observation {
+        Observation {
+            pose: self.poses[i.min(1)],
+            mean_force_n: self.mean_force_n,
+        }
+    }
+}
+
+/// A pair's parameter estimate with its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairEstimate {
+    /// The current parameters (the scale is only meaningful once `force_seen`).
+    pub params: [Viscous; 2],
+    /// `c_i = sqrt(alpha2_i / alpha1_i)`, metres.
+    pub c_m: [f64; 2],
+    /// One standard deviation of each `c_i`, metres (first order).
+    pub c_std_m: [f64; 2],
+    /// `alpha1_1 / alpha1_0`: how much the other box resists relative to the first; the
+    /// kinematics observe it.
+    pub alpha1_ratio: f64,
+    /// One standard deviation of `ln(alpha1_1 / alpha1_0)`.
+    pub ln_ratio_std: f64,
+    /// Whether a force has been observed (else the common scale is the prior's).
+    pub force_seen: bool,
+    /// Updates applied.
+    pub pushes: usize,
+}
+
+/// Gauss-Newton iterations per [`PairEkf`] update.
+const PAIR_IEKF_ITERATIONS: usize = 6;
+
+/// Central-difference step of the [`PairEkf`] Jacobian, in log-parameters.
+const PAIR_JACOBIAN_STEP: f64 = 1e-4;
+
+/// The iterated EKF on `x = (ln alpha1_0, ln alpha2_0, ln alpha1_1, ln alpha2_1)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairEkf {
+    /// The pair's geometry (its `params` are the estimate's).
+    pub pair: HingedPair,
+    /// The log-parameters.
+    pub x: [f64; 4],
+    /// Their covariance.
+    pub p: [[f64; 4]; 4],
+    /// Observation noise (per box pose; the force's relative noise; per-push drift).
+    pub noise: Noise,
+    /// Updates applied.
+    pub pushes: usize,
+    /// Whether a force has been observed.
+    pub force_seen: bool,
+}
+
+impl PairEkf {
+    /// Starts from `pair`'s parameters with a log-normal prior of `prior_log_std` on each.
+    ///
+    /// # Errors
+    /// A non-finite or non-positive prior std or noise.
+    pub fn new(pair: HingedPair, prior_log_std: f64, noise: Noise) -> Result<Self, PlannerError> {
+        for (name, v) in [
+            ("prior_log_std", prior_log_std),
+            ("noise.position_m", noise.position_m),
+            ("noise.angle_rad", noise.angle_rad),
+            ("noise.force_rel", noise.force_rel),
+        ] {
+            finite(v, name)?;
+            if v <= 0.0 {
+                return Err(PlannerError::BadParameter {
+                    name,
+                    value: v,
+                    expected: "> 0",
+                });
+            }
+        }
+        finite(noise.drift_log, "noise.drift_log")?;
+        let v = prior_log_std * prior_log_std;
+        let mut p = [[0.0; 4]; 4];
+        for (i, row) in p.iter_mut().enumerate() {
+            row[i] = v;
+        }
+        let m = pair.params;
+        Ok(Self {
+            pair,
+            x: [
+                m[0].alpha1.ln(),
+                m[0].alpha2.ln(),
+                m[1].alpha1.ln(),
+                m[1].alpha2.ln(),
+            ],
+            p,
+            noise,
+            pushes: 0,
+            force_seen: false,
+        })
+    }
+
+    /// Starts from the two boxes' single-box filters (what the executor has learned before it
+    /// knew of the hinge): their log-parameters and covariances, block-diagonal.
+    ///
+    /// # Errors
+    /// As [`HingedPair::with_params`].
+    pub fn from_single(
+        pair: &HingedPair,
+        singles: [&crate::learner::LogEkf; 2],
+    ) -> Result<Self, PlannerError> {
+        let x = [
+            singles[0].x[0],
+            singles[0].x[1],
+            singles[1].x[0],
+            singles[1].x[1],
+        ];
+        let mut p = [[0.0; 4]; 4];
+        for (b, s) in singles.iter().enumerate() {
+            for i in 0..2 {
+                for j in 0..2 {
+                    p[2 * b + i][2 * b + j] = s.p[i][j];
+                }
+            }
+        }
+        let pair = pair.with_params(params_at(x)?)?;
+        Ok(Self {
+            pair,
+            x,
+            p,
+            noise: singles[0].noise,
+            pushes: singles[0].pushes + singles[1].pushes,
+            force_seen: singles[0].force_seen || singles[1].force_seen,
+        })
+    }
+
+    /// The pair at the current estimate.
+    #[must_use]
+    pub fn model(&self) -> HingedPair {
+        self.pair
+    }
+
+    /// Predicts a push with the current estimate.
+    ///
+    /// # Errors
+    /// As [`HingedPair::simulate`].
+    pub fn predict(&self, push: &PairPush) -> Result<PairOutcome, PlannerError> {
+        self.pair.simulate(push)
+    }
+
+    /// The current estimate.
+    #[must_use]
+    pub fn estimate(&self) -> PairEstimate {
+        let m = self.pair.params;
+        let var_ln_c = |i: usize| {
+            let (a, b) = (2 * i, 2 * i + 1);
+            0.25 * (self.p[a][a] + self.p[b][b] - 2.0 * self.p[a][b])
+        };
+        let c = [m[0].c_m(), m[1].c_m()];
+        PairEstimate {
+            params: m,
+            c_m: c,
+            c_std_m: [
+                c[0] * var_ln_c(0).max(0.0).sqrt(),
+                c[1] * var_ln_c(1).max(0.0).sqrt(),
+            ],
+            alpha1_ratio: m[1].alpha1 / m[0].alpha1,
+            ln_ratio_std: (self.p[0][0] + self.p[2][2] - 2.0 * self.p[0][2])
+                .max(0.0)
+                .sqrt(),
+            force_seen: self.force_seen,
+            pushes: self.pushes,
+        }
+    }
+
+    /// The predicted measurement (both final poses, and the log force when `with_force`).
+    fn measure(
+        &self,
+        x: [f64; 4],
+        push: &PairPush,
+        with_force: bool,
+    ) -> Result<DVector<f64>, PlannerError> {
+        let out = self.pair.with_params(params_at(x)?)?.simulate(push)?;
+        let mut h = vec![];
+        for q in out.poses {
+            h.extend([q.x_m, q.y_m, q.theta_rad]);
+        }
+        if with_force {
+            h.push(out.mean_force_n.max(1e-12).ln());
+        }
+        Ok(DVector::from_vec(h))
+    }
+
+    /// Learns from the observed outcome of `push` (iterated EKF; on error the filter is
+    /// unchanged).
+    ///
+    /// # Errors
+    /// Bad inputs, a non-finite observation or force, a failed solve or an ill-conditioned
+    /// update.
+    pub fn update(
+        &mut self,
+        push: &PairPush,
+        observed: &PairObservation,
+    ) -> Result<(), PlannerError> {
+        self.pair.check_push(push)?;
+        for q in observed.poses {
+            if !q.is_finite() {
+                return Err(PlannerError::NotFinite {
+                    what: "observed pose",
+                });
+            }
+        }
+        if let Some(f) = observed.mean_force_n {
+            finite(f, "observed force")?;
+            if f <= 0.0 {
+                return Err(PlannerError::IllConditioned {
+                    what: "observed force is not positive",
+                });
+            }
+        }
+        let with_force = observed.mean_force_n.is_some();
+        let rows = if with_force { 7 } else { 6 };
+        let mut z = DVector::zeros(rows);
+        let mut sigma = DVector::zeros(rows);
+        for (i, q) in observed.poses.iter().enumerate() {
+            z[3 * i] = q.x_m;
+            z[3 * i + 1] = q.y_m;
+            z[3 * i + 2] = q.theta_rad;
+            sigma[3 * i] = self.noise.position_m;
+            sigma[3 * i + 1] = self.noise.position_m;
+            sigma[3 * i + 2] = self.noise.angle_rad;
+        }
+        if let Some(f) = observed.mean_force_n {
+            z[6] = f.ln();
+            sigma[6] = self.noise.force_rel;
+        }
+        let residual = |h: &DVector<f64>| {
+            let mut r = &z - h;
+            for i in [2, 5] {
+                r[i] = wrap(r[i]);
+            }
+            r
+        };
+        let x0 = nalgebra::Vector4::from(self.x);
+        let q = self.noise.drift_log * self.noise.drift_log;
+        let mut p0 = Matrix4::from_fn(|i, j| self.p[i][j]);
+        for i in 0..4 {
+            p0[(i, i)] += q;
+        }
+        let rn = DMatrix::from_diagonal(&sigma.map(|s| s * s));
+        let mut xi = x0;
+        let mut last = None;
+        for _ in 0..PAIR_IEKF_ITERATIONS {
+            let xa: [f64; 4] = xi.into();
+            let h = self.measure(xa, push, with_force)?;
+            let mut jac = DMatrix::zeros(rows, 4);
+            for k in 0..4 {
+                let mut up = xa;
+                let mut dn = xa;
+                up[k] += PAIR_JACOBIAN_STEP;
+                dn[k] -= PAIR_JACOBIAN_STEP;
+                let d = residual(&self.measure(dn, push, with_force)?)
+                    - residual(&self.measure(up, push, with_force)?);
+                jac.set_column(k, &(d / (2.0 * PAIR_JACOBIAN_STEP)));
+            }
+            let p0d = DMatrix::from_fn(4, 4, |i, j| p0[(i, j)]);
+            let s = &jac * &p0d * jac.transpose() + &rn;
+            let s_inv = s.try_inverse().ok_or(PlannerError::IllConditioned {
+                what: "pair EKF: singular innovation covariance",
+            })?;
+            let k = &p0d * jac.transpose() * s_inv;
+            let dx0 = DVector::from_fn(4, |i, _| x0[i] - xi[i]);
+            let innov = residual(&h) - &jac * dx0;
+            let step = &k * innov;
+            let next = x0 + nalgebra::Vector4::from_fn(|i, _| step[i]);
+            if !next.iter().all(|v| v.is_finite()) {
+                return Err(PlannerError::IllConditioned {
+                    what: "pair EKF: non-finite update",
+                });
+            }
+            xi = next;
+            last = Some((k, jac, p0d));
+        }
+        let Some((k, jac, p0d)) = last else {
+            return Err(PlannerError::IllConditioned {
+                what: "pair EKF: no iteration",
+            });
+        };
+        let pn = (DMatrix::identity(4, 4) - &k * &jac) * &p0d;
+        let x: [f64; 4] = xi.into();
+        let pair = self.pair.with_params(params_at(x)?)?;
+        // Symmetrise against round-off.
+        let mut p = [[0.0; 4]; 4];
+        for (i, row) in p.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = 0.5 * (pn[(i, j)] + pn[(j, i)]);
+            }
+        }
+        self.pair = pair;
+        self.x = x;
+        self.p = p;
+        self.pushes += 1;
+        self.force_seen |= with_force;
+        Ok(())
+    }
+}
+
+/// Solves `C R^-1 D^T y = rhs` and returns `(xi, y)` with `xi = R^-1 D^T y` (`rinv` the
+/// diagonal of `R^-1`); with `pad`, row and column 3 are unused (identity). `None` when the
+/// system is singular or the answer is not finite.
+fn schur(
+    rinv: &[f64; 6],
+    cr: &[[f64; 6]; 4],
+    dr: &[[f64; 6]; 4],
+    rhs: [f64; 4],
+    pad: bool,
+) -> Option<([f64; 6], [f64; 4])> {
+    let mut s = Matrix4::<f64>::zeros();
+    for i in 0..4 {
+        for j in 0..4 {
+            s[(i, j)] = (0..6).map(|k| cr[i][k] * rinv[k] * dr[j][k]).sum();
+        }
+    }
+    if pad {
+        s[(3, 3)] = 1.0;
+    }
+    let y = s.lu().solve(&Vector4::from(rhs))?;
+    let mut xi = [0.0; 6];
+    for (k, x) in xi.iter_mut().enumerate() {
+        *x = rinv[k] * (0..4).map(|j| dr[j][k] * y[j]).sum::<f64>();
+    }
+    (y.iter().all(|v| v.is_finite()) && xi.iter().all(|v| v.is_finite()))
+        .then_some((xi, [y[0], y[1], y[2], y[3]]))
+}
+
+fn params_at(x: [f64; 4]) -> Result<[Viscous; 2], PlannerError> {
+    Ok([
+        Viscous::new(x[0].exp(), x[1].exp())?,
+        Viscous::new(x[2].exp(), x[3].exp())?,
+    ])
+}

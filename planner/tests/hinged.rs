@@ -1,0 +1,805 @@
+//! The hinged-pair viscous model against independent truths: a derivative-free minimisation of
+//! the dissipation (written here, in the world frame, with its own parametrisation of the
+//! feasible motions), the limits (a frictionless second box is a single box; an immovable
+//! second box pins the first at the anchor; a straight pair pushed along its axis translates),
+//! the power balance of the force, relabelling symmetry, the free bend range against a closed
+//! form, the learner on synthetic outcomes, and bad inputs.
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)]
+
+use slp_hal::PlanarPose;
+use slp_planner::hinged::{BendRange, PairEkf, PairObservation, PairPush};
+use slp_planner::{
+    BoxSize, Contact, ContactMode, Edge, HingedPair, Noise, Push, PusherMotion, Viscous, simulate,
+};
+
+fn v(a1: f64, c: f64) -> Viscous {
+    Viscous::new(a1, a1 * c * c).unwrap()
+}
+
+fn rot(th: f64, p: [f64; 2]) -> [f64; 2] {
+    let (s, c) = th.sin_cos();
+    [c * p[0] - s * p[1], s * p[0] + c * p[1]]
+}
+
+/// `J r = (-r_y, r_x)`.
+fn j(r: [f64; 2]) -> [f64; 2] {
+    [-r[1], r[0]]
+}
+
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// Derivative-free pattern search (compass search) of a smooth function of `N` variables,
+/// halving the step on failure down to `tol`.
+fn compass<const N: usize>(
+    f: impl Fn(&[f64; N]) -> f64,
+    x0: [f64; N],
+    step0: f64,
+    tol: f64,
+) -> [f64; N] {
+    let mut x = x0;
+    let mut fx = f(&x);
+    let mut step = step0;
+    while step > tol {
+        let mut improved = false;
+        for i in 0..N {
+            for s in [1.0, -1.0] {
+                let mut y = x;
+                y[i] += s * step;
+                let fy = f(&y);
+                if fy < fx {
+                    x = y;
+                    fx = fy;
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            step *= 0.5;
+        }
+    }
+    x
+}
+
+/// The world-frame twists `(v_p, w_p, v_o, w_o)` of the minimum-dissipation motion of the pair
+/// at `poses` with box `p` pushed frictionlessly at body point `c` along body normal `n` with
+/// speed `vn`: parametrised by `(s, w_p, w_o)`, `v_p = (vn - w_p n.Jc) n + s t` (the contact
+/// constraint), `v_o` from the anchor (the pin).
+fn brute_force_normal(
+    pair: &HingedPair,
+    poses: [PlanarPose; 2],
+    p: usize,
+    c: [f64; 2],
+    n: [f64; 2],
+    vn: f64,
+) -> ([f64; 2], f64, [f64; 2], f64) {
+    let o = 1 - p;
+    let th = poses[p].theta_rad;
+    let nw = rot(th, n);
+    let tw = [nw[1], -nw[0]];
+    let cw = rot(th, c);
+    let anchor = pair.anchor_world(p, &poses[p]);
+    let rp = [anchor[0] - poses[p].x_m, anchor[1] - poses[p].y_m];
+    let ro = [anchor[0] - poses[o].x_m, anchor[1] - poses[o].y_m];
+    let (mp, mo) = (pair.params[p], pair.params[o]);
+    let motion = |x: &[f64; 3]| {
+        let (s, wp, wo) = (x[0], x[1], x[2]);
+        let k = vn - wp * dot(nw, j(cw));
+        let vp = [k * nw[0] + s * tw[0], k * nw[1] + s * tw[1]];
+        let va = [vp[0] + wp * j(rp)[0], vp[1] + wp * j(rp)[1]];
+        let vo = [va[0] - wo * j(ro)[0], va[1] - wo * j(ro)[1]];
+        (vp, wp, vo, wo)
+    };
+    let d = |x: &[f64; 3]| {
+        let (vp, wp, vo, wo) = motion(x);
+        mp.alpha1 * dot(vp, vp)
+            + mp.alpha2 * wp * wp
+            + mo.alpha1 * dot(vo, vo)
+            + mo.alpha2 * wo * wo
+    };
+    let x = compass(d, [0.0; 3], 0.05, 1e-13);
+    motion(&x)
+}
+
+/// The same with the contact point's whole velocity imposed (a sticking contact): free
+/// `(w_p, w_o)`.
+fn brute_force_stick(
+    pair: &HingedPair,
+    poses: [PlanarPose; 2],
+    p: usize,
+    c: [f64; 2],
+    vc_body: [f64; 2],
+) -> ([f64; 2], f64, [f64; 2], f64) {
+    let o = 1 - p;
+    let th = poses[p].theta_rad;
+    let cw = rot(th, c);
+    let vcw = rot(th, vc_body);
+    let anchor = pair.anchor_world(p, &poses[p]);
+    let rp = [anchor[0] - poses[p].x_m, anchor[1] - poses[p].y_m];
+    let ro = [anchor[0] - poses[o].x_m, anchor[1] - poses[o].y_m];
+    let (mp, mo) = (pair.params[p], pair.params[o]);
+    let motion = |x: &[f64; 2]| {
+        let (wp, wo) = (x[0], x[1]);
+        let vp = [vcw[0] - wp * j(cw)[0], vcw[1] - wp * j(cw)[1]];
+        let va = [vp[0] + wp * j(rp)[0], vp[1] + wp * j(rp)[1]];
+        let vo = [va[0] - wo * j(ro)[0], va[1] - wo * j(ro)[1]];
+        (vp, wp, vo, wo)
+    };
+    let d = |x: &[f64; 2]| {
+        let (vp, wp, vo, wo) = motion(x);
+        mp.alpha1 * dot(vp, vp)
+            + mp.alpha2 * wp * wp
+            + mo.alpha1 * dot(vo, vo)
+            + mo.alpha2 * wo * wo
+    };
+    let x = compass(d, [0.0; 2], 0.5, 1e-13);
+    motion(&x)
+}
+
+/// World-frame centre velocities and rates of a solution's body twists.
+fn world_twists(sol: &slp_planner::PairSolution, poses: [PlanarPose; 2]) -> [([f64; 2], f64); 2] {
+    [0, 1].map(|i| {
+        let t = sol.twists[i];
+        (rot(poses[i].theta_rad, [t.vx_m_s, t.vy_m_s]), t.w_rad_s)
+    })
+}
+
+/// The hinged-pair scenario's geometry (two 8 x 5 cm boxes, anchor 2 mm inside box 0's +x face,
+/// 7 mm outside box 1's -x face).
+fn builtin_like(params: [Viscous; 2]) -> HingedPair {
+    HingedPair::new(
+        [BoxSize::new(0.08, 0.05); 2],
+        [[0.038, 0.0], [-0.047, 0.0]],
+        params,
+    )
+    .unwrap()
+}
+
+/// Geometries covering the degenerate cases: straight, anchor at a corner, anchor far out on a
+/// link, unequal boxes.
+fn geometries() -> Vec<(&'static str, HingedPair)> {
+    vec![
+        ("builtin", builtin_like([v(2.0, 0.025), v(2.0, 0.025)])),
+        (
+            "corner anchor",
+            HingedPair::new(
+                [BoxSize::new(0.10, 0.06), BoxSize::new(0.06, 0.04)],
+                [[0.05, 0.03], [-0.03, -0.02]],
+                [v(3.0, 0.03), v(1.0, 0.02)],
+            )
+            .unwrap(),
+        ),
+        (
+            "far anchor",
+            HingedPair::new(
+                [BoxSize::new(0.08, 0.05), BoxSize::new(0.08, 0.08)],
+                [[0.30, 0.01], [-0.10, 0.0]],
+                [v(1.5, 0.02), v(4.0, 0.035)],
+            )
+            .unwrap(),
+        ),
+    ]
+}
+
+#[test]
+fn frictionless_push_matches_a_brute_force_minimisation_of_the_dissipation() {
+    let mut worst = 0.0f64;
+    let mut cases = 0;
+    for (name, pair) in geometries() {
+        for bend in [0.0, 1e-9, 0.15, -0.4, 1.2] {
+            for pushed in [0, 1] {
+                for edge in Edge::ALL {
+                    for u_frac in [0.0, 0.6, -0.9] {
+                        let size = pair.sizes[pushed];
+                        let (_, half) = edge.half_extents(size);
+                        let u = u_frac * half;
+                        let base = PlanarPose::new(0.4, -0.05, 0.7);
+                        let mut poses = [base; 2];
+                        poses[1 - pushed] = pair.other_pose(pushed, &base, bend);
+                        let n = edge.inward_normal();
+                        let c = edge.contact_point(size, u);
+                        let vn = 0.01;
+                        let contact = Contact {
+                            point_m: c,
+                            normal: n,
+                            pusher_velocity_m_s: [vn * n[0], vn * n[1]],
+                            mu_pusher: 0.0,
+                        };
+                        let sol = pair.solve_contact(pushed, bend, &contact).unwrap();
+                        assert_eq!(sol.mode, ContactMode::Sliding);
+                        let w = world_twists(&sol, poses);
+                        let (vp, wp, vo, wo) = brute_force_normal(&pair, poses, pushed, c, n, vn);
+                        let o = 1 - pushed;
+                        let err = [
+                            (w[pushed].0[0] - vp[0]).abs(),
+                            (w[pushed].0[1] - vp[1]).abs(),
+                            (w[pushed].1 - wp).abs() * 0.05,
+                            (w[o].0[0] - vo[0]).abs(),
+                            (w[o].0[1] - vo[1]).abs(),
+                            (w[o].1 - wo).abs() * 0.05,
+                        ]
+                        .into_iter()
+                        .fold(0.0, f64::max);
+                        assert!(
+                            err < 1e-8,
+                            "{name} bend {bend} box {pushed} {edge:?} u {u}: error {err:e} m/s"
+                        );
+                        // The force is normal and its power is the dissipation.
+                        let f = sol.force_n;
+                        assert!((f[0] * n[1] - f[1] * n[0]).abs() < 1e-12);
+                        let (mp, mo) = (pair.params[pushed], pair.params[o]);
+                        let diss = mp.alpha1 * dot(vp, vp)
+                            + mp.alpha2 * wp * wp
+                            + mo.alpha1 * dot(vo, vo)
+                            + mo.alpha2 * wo * wo;
+                        let power = dot(f, n) * vn;
+                        assert!(
+                            (power - diss).abs() < 1e-9 * diss.max(1e-12),
+                            "{name}: power {power} vs dissipation {diss}"
+                        );
+                        worst = worst.max(err);
+                        cases += 1;
+                    }
+                }
+            }
+        }
+    }
+    println!("{cases} contact solves, worst twist error against the brute force {worst:.2e} m/s");
+}
+
+#[test]
+fn sticking_contact_matches_the_brute_force_and_lies_in_the_cone() {
+    let mut stick = 0;
+    let mut slide = 0;
+    for (name, pair) in geometries() {
+        for bend in [0.0, 0.3, -0.8] {
+            for pushed in [0, 1] {
+                for (edge, u, vt) in [
+                    (Edge::NegY, 0.0, 0.0),
+                    (Edge::NegX, 0.01, 0.001),
+                    (Edge::PosY, -0.02, -0.002),
+                    (Edge::PosX, 0.015, 0.02),
+                ] {
+                    let size = pair.sizes[pushed];
+                    let n = edge.inward_normal();
+                    let t = edge.tangent();
+                    let c = edge.contact_point(size, u);
+                    let vn = 0.01;
+                    let vb = [vn * n[0] + vt * t[0], vn * n[1] + vt * t[1]];
+                    let mu = 0.3;
+                    let contact = Contact {
+                        point_m: c,
+                        normal: n,
+                        pusher_velocity_m_s: vb,
+                        mu_pusher: mu,
+                    };
+                    let sol = pair.solve_contact(pushed, bend, &contact).unwrap();
+                    let fn_ = dot(sol.force_n, n);
+                    let ft = dot(sol.force_n, t);
+                    assert!(fn_ > 0.0);
+                    assert!(
+                        ft.abs() <= mu * fn_ * (1.0 + 1e-9),
+                        "{name}: outside the cone"
+                    );
+                    let base = PlanarPose::new(0.3, 0.1, -0.2);
+                    let mut poses = [base; 2];
+                    poses[1 - pushed] = pair.other_pose(pushed, &base, bend);
+                    let w = world_twists(&sol, poses);
+                    // The contact point's normal velocity is the pusher's, always.
+                    let tw = sol.twists[pushed];
+                    let vc = tw.point_velocity(c);
+                    assert!((dot(vc, n) - vn).abs() < 1e-12);
+                    match sol.mode {
+                        ContactMode::Sticking => {
+                            stick += 1;
+                            assert!((vc[0] - vb[0]).abs() < 1e-12 && (vc[1] - vb[1]).abs() < 1e-12);
+                            let (vp, wp, vo, wo) = brute_force_stick(&pair, poses, pushed, c, vb);
+                            let o = 1 - pushed;
+                            for (a, b) in [
+                                (w[pushed].0[0], vp[0]),
+                                (w[pushed].0[1], vp[1]),
+                                (w[pushed].1 * 0.05, wp * 0.05),
+                                (w[o].0[0], vo[0]),
+                                (w[o].0[1], vo[1]),
+                                (w[o].1 * 0.05, wo * 0.05),
+                            ] {
+                                assert!((a - b).abs() < 1e-8, "{name} {edge:?}: {a} vs {b}");
+                            }
+                        }
+                        ContactMode::Sliding => {
+                            slide += 1;
+                            // On the cone's edge, and sliding against the friction.
+                            assert!((ft.abs() - mu * fn_).abs() < 1e-9 * fn_);
+                            let slip = dot(vb, t) - dot(vc, t);
+                            assert!(slip * ft > 0.0, "{name}: friction must oppose the slip");
+                        }
+                        ContactMode::Separating => panic!("pushing contact separated"),
+                    }
+                }
+            }
+        }
+    }
+    println!("{stick} sticking and {slide} sliding contacts");
+    assert!(stick > 10 && slide > 3, "both modes must be exercised");
+}
+
+#[test]
+fn a_frictionless_second_box_leaves_a_single_box() {
+    for pushed in [0, 1] {
+        let mut params = [v(2.0, 0.03); 2];
+        params[1 - pushed] = v(2e-7, 0.01);
+        let pair = builtin_like(params);
+        let single = params[pushed];
+        let start0 = PlanarPose::new(0.35, 0.1, 0.2);
+        let start = {
+            let mut s = [start0; 2];
+            s[1 - pushed] = pair.other_pose(pushed, &start0, 0.1);
+            s
+        };
+        for (edge, u) in [(Edge::NegY, 0.01), (Edge::PosX, -0.015), (Edge::PosY, 0.03)] {
+            for motion in [
+                PusherMotion::BodyNormal { speed_m_s: 0.01 },
+                PusherMotion::WorldStraight {
+                    velocity_m_s: {
+                        let n = rot(start0.theta_rad, edge.inward_normal());
+                        [0.01 * n[0] + 0.002 * n[1], 0.01 * n[1] - 0.002 * n[0]]
+                    },
+                    mu_pusher: 0.2,
+                },
+            ] {
+                let push = PairPush {
+                    start,
+                    pushed,
+                    edge,
+                    offset_m: u,
+                    motion,
+                    duration_s: 4.0,
+                    pusher_radius_m: 0.015,
+                };
+                let out = pair.simulate(&push).unwrap();
+                let truth = simulate(&single, &push.single(&pair)).unwrap();
+                let q = out.poses[pushed];
+                let e = (q.x_m - truth.pose.x_m)
+                    .hypot(q.y_m - truth.pose.y_m)
+                    .max(0.05 * (q.theta_rad - truth.pose.theta_rad).abs());
+                assert!(
+                    e < 1e-6,
+                    "box {pushed} {edge:?} {motion:?}: {e:e} ({q:?} vs {:?})",
+                    truth.pose
+                );
+                assert!((out.mean_force_n - truth.mean_force_n).abs() < 1e-5 * truth.mean_force_n);
+                // The dragged box still hangs on the anchor.
+                assert!(pair.anchor_gap_m(&out.poses) < 1e-12);
+            }
+        }
+    }
+}
+
+#[test]
+fn an_immovable_second_box_pins_the_first_at_the_anchor() {
+    let pair = builtin_like([v(2.0, 0.025), v(2e7, 0.025)]);
+    let start0 = PlanarPose::new(0.35, 0.1, 0.0);
+    let start = [start0, pair.other_pose(0, &start0, 0.0)];
+    let (edge, u, vn, t) = (Edge::NegY, -0.02, 0.01, 3.0);
+    let push = PairPush {
+        start,
+        pushed: 0,
+        edge,
+        offset_m: u,
+        motion: PusherMotion::BodyNormal { speed_m_s: vn },
+        duration_s: t,
+        pusher_radius_m: 0.015,
+    };
+    let out = pair.simulate(&push).unwrap();
+    // Rotation about the fixed anchor r: the contact point c moves at w J (c - r), whose normal
+    // component is vn.
+    let r = pair.anchor_in_boxes[0];
+    let c = edge.contact_point(pair.sizes[0], u);
+    let n = edge.inward_normal();
+    let w = vn / dot(n, j([c[0] - r[0], c[1] - r[1]]));
+    let th = w * t;
+    let anchor = pair.anchor_world(0, &start0);
+    let centre = rot(th, [-r[0], -r[1]]);
+    let truth = PlanarPose::new(anchor[0] + centre[0], anchor[1] + centre[1], th);
+    let q = out.poses[0];
+    println!("pinned: model {q:?}, closed form {truth:?}");
+    assert!((q.x_m - truth.x_m).abs() < 1e-6 && (q.y_m - truth.y_m).abs() < 1e-6);
+    assert!((q.theta_rad - truth.theta_rad).abs() < 1e-5);
+    let b = out.poses[1];
+    assert!((b.x_m - start[1].x_m).hypot(b.y_m - start[1].y_m) < 1e-6);
+}
+
+#[test]
+fn a_straight_pair_pushed_along_its_axis_translates_with_the_summed_resistance() {
+    // Anchor on the common axis, push through both centres and the anchor (the push line
+    // through the anchor): pure translation, force vn (alpha1_0 + alpha1_1).
+    let pair = builtin_like([v(2.0, 0.025), v(5.0, 0.04)]);
+    let start0 = PlanarPose::new(0.3, 0.0, 0.4);
+    let start = [start0, pair.other_pose(0, &start0, 0.0)];
+    for motion in [
+        PusherMotion::BodyNormal { speed_m_s: 0.01 },
+        PusherMotion::WorldStraight {
+            velocity_m_s: rot(0.4, [0.01, 0.0]),
+            mu_pusher: 0.3,
+        },
+    ] {
+        let push = PairPush {
+            start,
+            pushed: 0,
+            edge: Edge::NegX,
+            offset_m: 0.0,
+            motion,
+            duration_s: 5.0,
+            pusher_radius_m: 0.015,
+        };
+        let out = pair.simulate(&push).unwrap();
+        let d = rot(0.4, [0.05, 0.0]);
+        for i in 0..2 {
+            let q = out.poses[i];
+            assert!(
+                (q.x_m - start[i].x_m - d[0]).abs() < 1e-9,
+                "{motion:?} box {i}: {q:?}"
+            );
+            assert!((q.y_m - start[i].y_m - d[1]).abs() < 1e-9);
+            assert!((q.theta_rad - 0.4).abs() < 1e-9);
+        }
+        assert!(
+            (out.mean_force_n - 0.01 * 7.0).abs() < 1e-9,
+            "{}",
+            out.mean_force_n
+        );
+        assert!(!out.overlapped);
+    }
+}
+
+#[test]
+fn relabelling_the_boxes_gives_the_same_push() {
+    for (name, pair) in geometries() {
+        let swapped = HingedPair::new(
+            [pair.sizes[1], pair.sizes[0]],
+            [pair.anchor_in_boxes[1], pair.anchor_in_boxes[0]],
+            [pair.params[1], pair.params[0]],
+        )
+        .unwrap();
+        let base = PlanarPose::new(0.4, 0.0, -0.3);
+        let start = [base, pair.other_pose(0, &base, 0.35)];
+        for motion in [
+            PusherMotion::BodyNormal { speed_m_s: 0.012 },
+            PusherMotion::WorldStraight {
+                velocity_m_s: rot(-0.3, [0.002, 0.01]),
+                mu_pusher: 0.2,
+            },
+        ] {
+            let push = PairPush {
+                start,
+                pushed: 0,
+                edge: Edge::NegY,
+                offset_m: 0.012,
+                motion,
+                duration_s: 4.0,
+                pusher_radius_m: 0.015,
+            };
+            let a = pair.simulate(&push).unwrap();
+            let b = swapped
+                .simulate(&PairPush {
+                    start: [start[1], start[0]],
+                    pushed: 1,
+                    ..push
+                })
+                .unwrap();
+            for i in 0..2 {
+                let (p, q) = (a.poses[i], b.poses[1 - i]);
+                assert!(
+                    (p.x_m - q.x_m).abs() < 1e-12
+                        && (p.y_m - q.y_m).abs() < 1e-12
+                        && (p.theta_rad - q.theta_rad).abs() < 1e-12,
+                    "{name} {motion:?}: {p:?} vs {q:?}"
+                );
+            }
+            assert!((a.bend_rad + b.bend_rad).abs() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn the_push_integration_converges_and_keeps_the_anchor() {
+    // RK4 over BODY_NORMAL_STEPS against the same RK4 with a step 8x smaller, done here by
+    // chaining 8 pushes of an eighth of the duration (the state carries over exactly).
+    let pair = geometries()[1].1;
+    let base = PlanarPose::new(0.4, 0.1, 0.5);
+    let start = [base, pair.other_pose(0, &base, 0.6)];
+    let push = PairPush {
+        start,
+        pushed: 1,
+        edge: Edge::PosY,
+        offset_m: 0.015,
+        motion: PusherMotion::BodyNormal { speed_m_s: 0.01 },
+        duration_s: 8.0,
+        pusher_radius_m: 0.015,
+    };
+    let coarse = pair.simulate(&push).unwrap();
+    let mut s = start;
+    for _ in 0..8 {
+        s = pair
+            .simulate(&PairPush {
+                start: s,
+                duration_s: 1.0,
+                ..push
+            })
+            .unwrap()
+            .poses;
+    }
+    for i in 0..2 {
+        let (a, b) = (coarse.poses[i], s[i]);
+        assert!(
+            (a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9,
+            "{a:?} {b:?}"
+        );
+        assert!((a.theta_rad - b.theta_rad).abs() < 1e-9);
+    }
+    assert!(pair.anchor_gap_m(&coarse.poses) < 1e-12);
+    // The push did bend the pair.
+    assert!((coarse.bend_rad - 0.6).abs() > 0.05, "{}", coarse.bend_rad);
+}
+
+#[test]
+fn the_free_bend_range_of_the_builtin_pair_is_the_closed_form() {
+    let pair = builtin_like([v(2.0, 0.025); 2]);
+    // Box 0's corner (0.002, -0.025) from the anchor meets box 1's face 7 mm beyond it:
+    // 0.002 cos b + 0.025 sin |b| = 0.007.
+    let r = 0.025f64.hypot(0.002);
+    let b = (0.007 / r).asin() - 0.002f64.atan2(0.025);
+    let BendRange::Limited { lo_rad, hi_rad } = pair.bend_range(0.0, 0.0).unwrap() else {
+        panic!("the builtin pair is limited");
+    };
+    println!("bend range [{lo_rad:.6}, {hi_rad:.6}], closed form +-{b:.6}");
+    assert!((hi_rad - b).abs() < 1e-7 && (lo_rad + b).abs() < 1e-7);
+    let range = pair.bend_range(0.0, 0.0).unwrap();
+    assert!(range.contains(0.9 * b) && !range.contains(1.1 * b) && !range.contains(-1.1 * b));
+    // A long link never touches; a colliding bend is an error.
+    assert_eq!(
+        geometries()[2].1.bend_range(0.0, 0.0).unwrap(),
+        BendRange::Free
+    );
+    assert!(pair.bend_range(0.5, 0.0).is_err());
+    assert!(pair.bend_range(f64::NAN, 0.0).is_err());
+}
+
+#[test]
+fn bad_inputs_are_errors_not_nan() {
+    let pair = builtin_like([v(2.0, 0.025); 2]);
+    let base = PlanarPose::new(0.35, 0.1, 0.0);
+    let good = PairPush {
+        start: [base, pair.other_pose(0, &base, 0.0)],
+        pushed: 0,
+        edge: Edge::NegY,
+        offset_m: 0.01,
+        motion: PusherMotion::BodyNormal { speed_m_s: 0.01 },
+        duration_s: 3.0,
+        pusher_radius_m: 0.015,
+    };
+    assert!(pair.simulate(&good).is_ok());
+    let bad = [
+        PairPush { pushed: 2, ..good },
+        PairPush {
+            start: [PlanarPose::new(f64::NAN, 0.1, 0.0), good.start[1]],
+            ..good
+        },
+        PairPush {
+            start: [good.start[0], PlanarPose::new(0.4, f64::INFINITY, 0.0)],
+            ..good
+        },
+        PairPush {
+            offset_m: 0.05,
+            ..good
+        },
+        PairPush {
+            offset_m: f64::NAN,
+            ..good
+        },
+        PairPush {
+            duration_s: 0.0,
+            ..good
+        },
+        PairPush {
+            motion: PusherMotion::BodyNormal { speed_m_s: 0.0 },
+            ..good
+        },
+        PairPush {
+            motion: PusherMotion::WorldStraight {
+                velocity_m_s: [0.0, -0.01],
+                mu_pusher: 0.2,
+            },
+            ..good
+        },
+        // Start poses 1 cm off the hinge.
+        PairPush {
+            start: [base, PlanarPose::new(0.445, 0.1, 0.0)],
+            ..good
+        },
+    ];
+    for (k, p) in bad.iter().enumerate() {
+        assert!(pair.simulate(p).is_err(), "case {k} accepted");
+    }
+    assert!(
+        HingedPair::new(
+            [BoxSize::new(0.0, 0.05); 2],
+            pair.anchor_in_boxes,
+            pair.params
+        )
+        .is_err()
+    );
+    assert!(HingedPair::new(pair.sizes, [[f64::NAN, 0.0], [0.0, 0.0]], pair.params).is_err());
+    let zero = Viscous {
+        alpha1: 0.0,
+        alpha2: 1.0,
+    };
+    assert!(HingedPair::new(pair.sizes, pair.anchor_in_boxes, [zero, pair.params[1]]).is_err());
+    let c = Contact {
+        point_m: [0.0, -0.025],
+        normal: [0.0, 1.0],
+        pusher_velocity_m_s: [0.0, 0.01],
+        mu_pusher: 0.2,
+    };
+    assert!(pair.solve_contact(0, f64::NAN, &c).is_err());
+    assert!(
+        pair.solve_contact(
+            0,
+            0.0,
+            &Contact {
+                normal: [0.0, 2.0],
+                ..c
+            }
+        )
+        .is_err()
+    );
+    assert!(
+        pair.solve_contact(
+            0,
+            0.0,
+            &Contact {
+                mu_pusher: -1.0,
+                ..c
+            }
+        )
+        .is_err()
+    );
+    // Pulling away is a separating contact: nothing moves.
+    let away = pair
+        .solve_contact(
+            0,
+            0.0,
+            &Contact {
+                pusher_velocity_m_s: [0.0, -0.01],
+                ..c
+            },
+        )
+        .unwrap();
+    assert_eq!(away.mode, ContactMode::Separating);
+    // A single-box push is the pushed box's.
+    let single: Push = good.single(&pair);
+    assert_eq!(single.start, base);
+}
+
+/// Pushes that move a pair around (both boxes pushed, several faces).
+fn training_pushes(pair: &HingedPair, start: [PlanarPose; 2]) -> Vec<PairPush> {
+    let mut out = vec![];
+    let mut s = start;
+    for (k, (pushed, edge, u)) in [
+        (0, Edge::NegY, 0.02),
+        (1, Edge::PosY, -0.02),
+        (0, Edge::NegX, 0.01),
+        (1, Edge::NegY, 0.03),
+        (0, Edge::PosY, -0.03),
+        (1, Edge::PosX, 0.0),
+        (0, Edge::NegY, -0.01),
+        (1, Edge::NegY, -0.025),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let push = PairPush {
+            start: s,
+            pushed,
+            edge,
+            offset_m: u,
+            motion: PusherMotion::BodyNormal {
+                speed_m_s: 0.01 + 0.001 * k as f64,
+            },
+            duration_s: 3.0,
+            pusher_radius_m: 0.015,
+        };
+        s = pair.simulate(&push).unwrap().poses;
+        out.push(push);
+    }
+    out
+}
+
+#[test]
+fn the_pair_learner_recovers_the_parameters_from_both_boxes_outcomes() {
+    let truth = builtin_like([v(3.0, 0.028), v(1.2, 0.02)]);
+    let start0 = PlanarPose::new(0.35, 0.1, 0.0);
+    let start = [start0, truth.other_pose(0, &start0, 0.0)];
+    let pushes = training_pushes(&truth, start);
+    for with_force in [true, false] {
+        let guess = truth.with_params([v(1.0, 0.04), v(1.0, 0.04)]).unwrap();
+        let mut ekf = PairEkf::new(guess, 1.5, Noise::default()).unwrap();
+        let mut first_err = 0.0;
+        let mut last_err = 0.0;
+        for (k, push) in pushes.iter().enumerate() {
+            let out = truth.simulate(push).unwrap();
+            let pred = ekf.predict(push).unwrap();
+            let err = (0..2)
+                .map(|i| {
+                    (pred.poses[i].x_m - out.poses[i].x_m)
+                        .hypot(pred.poses[i].y_m - out.poses[i].y_m)
+                })
+                .fold(0.0, f64::max);
+            if k == 0 {
+                first_err = err;
+            }
+            last_err = err;
+            let obs = PairObservation {
+                poses: out.poses,
+                mean_force_n: with_force.then_some(out.mean_force_n),
+            };
+            ekf.update(push, &obs).unwrap();
+        }
+        let est = ekf.estimate();
+        println!(
+            "force {with_force}: c {:?} (truth 0.028, 0.020) +- {:?}, alpha1 ratio {:.3} (truth 0.4), alpha1_0 {:.3} (truth 3.0); prediction error first {:.2} mm, last {:.3} mm",
+            est.c_m,
+            est.c_std_m,
+            est.alpha1_ratio,
+            est.params[0].alpha1,
+            first_err * 1e3,
+            last_err * 1e3
+        );
+        assert!((est.c_m[0] / 0.028 - 1.0).abs() < 0.02, "{est:?}");
+        assert!((est.c_m[1] / 0.020 - 1.0).abs() < 0.02, "{est:?}");
+        assert!((est.alpha1_ratio / 0.4 - 1.0).abs() < 0.03, "{est:?}");
+        assert!(last_err < 5e-4 && last_err < 0.1 * first_err);
+        assert_eq!(est.force_seen, with_force);
+        if with_force {
+            assert!((est.params[0].alpha1 / 3.0 - 1.0).abs() < 0.03, "{est:?}");
+        }
+    }
+}
+
+#[test]
+fn the_pair_learner_refuses_bad_observations_and_stays_unchanged() {
+    let pair = builtin_like([v(2.0, 0.025); 2]);
+    let base = PlanarPose::new(0.35, 0.1, 0.0);
+    let push = PairPush {
+        start: [base, pair.other_pose(0, &base, 0.0)],
+        pushed: 0,
+        edge: Edge::NegY,
+        offset_m: 0.01,
+        motion: PusherMotion::BodyNormal { speed_m_s: 0.01 },
+        duration_s: 3.0,
+        pusher_radius_m: 0.015,
+    };
+    let mut ekf = PairEkf::new(pair, 1.0, Noise::default()).unwrap();
+    let before = ekf;
+    let out = pair.simulate(&push).unwrap();
+    for obs in [
+        PairObservation {
+            poses: [PlanarPose::new(f64::NAN, 0.0, 0.0), out.poses[1]],
+            mean_force_n: None,
+        },
+        PairObservation {
+            poses: out.poses,
+            mean_force_n: Some(f64::NAN),
+        },
+        PairObservation {
+            poses: out.poses,
+            mean_force_n: Some(-1.0),
+        },
+    ] {
+        assert!(ekf.update(&push, &obs).is_err());
+        assert_eq!(ekf, before);
+    }
+    assert!(PairEkf::new(pair, 0.0, Noise::default()).is_err());
+    assert!(PairEkf::new(pair, f64::NAN, Noise::default()).is_err());
+}
