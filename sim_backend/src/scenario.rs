@@ -62,7 +62,7 @@ const GEOMETRY_EPS_M: f64 = 1e-9;
 pub const HINGE_GOAL_TOLERANCE_M: f64 = 0.002;
 
 /// The built-in scenarios, embedded at compile time from `assets/scenarios/`.
-const BUILTINS: [(&str, &str); 3] = [
+const BUILTINS: [(&str, &str); 4] = [
     (
         "three-boxes",
         include_str!("../../assets/scenarios/three-boxes.toml"),
@@ -75,9 +75,13 @@ const BUILTINS: [(&str, &str); 3] = [
         "hinged-pair",
         include_str!("../../assets/scenarios/hinged-pair.toml"),
     ),
+    (
+        "hinged-chain",
+        include_str!("../../assets/scenarios/hinged-chain.toml"),
+    ),
 ];
 
-const BUILTIN_NAMES: [&str; 3] = [BUILTINS[0].0, BUILTINS[1].0, BUILTINS[2].0];
+const BUILTIN_NAMES: [&str; 4] = [BUILTINS[0].0, BUILTINS[1].0, BUILTINS[2].0, BUILTINS[3].0];
 
 // ---------------------------------------------------------------------------------------------
 // The validated scenario

@@ -614,7 +614,7 @@ fn wrong_type_is_located() {
 fn every_builtin_loads_and_validates() {
     assert_eq!(
         Scenario::builtin_names(),
-        &["three-boxes", "one-box", "hinged-pair"]
+        &["three-boxes", "one-box", "hinged-pair", "hinged-chain"]
     );
     for name in Scenario::builtin_names() {
         let s = Scenario::builtin(name).unwrap_or_else(|e| panic!("{e}"));
