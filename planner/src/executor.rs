@@ -273,12 +273,41 @@ impl<R: Reach + ?Sized> Reach for Banned<'_, R> {
     }
 }
 
-/// Observes and checks the answer.
+/// Looks this many times before a missing box (or an observation the world could not make,
+/// [`WorldError::Refused`]) ends the run: a dropped frame or a hand passing over the table is
+/// transient, a box that fell off the table is not.
+pub const OBSERVE_ATTEMPTS: u32 = 3;
+
+/// Observes and checks the answer, looking again (up to [`OBSERVE_ATTEMPTS`] looks) while a box
+/// is missing or the world could not observe.
 fn observe_checked<W: World + ?Sized>(
     world: &mut W,
     n: usize,
 ) -> Result<Vec<PlanarPose>, StopReason> {
-    let seen = world.observe().map_err(world_stop)?;
+    let mut attempt = 1;
+    loop {
+        let retryable = match world.observe() {
+            Ok(seen) => match check_observation(seen, n) {
+                Err(StopReason::LostBox { id }) => StopReason::LostBox { id },
+                other => return other,
+            },
+            Err(WorldError::Refused(message)) => StopReason::Fault {
+                message: format!("no observation after {attempt} looks: {message}"),
+            },
+            Err(e) => return Err(world_stop(e)),
+        };
+        if attempt >= OBSERVE_ATTEMPTS {
+            return Err(retryable);
+        }
+        attempt += 1;
+    }
+}
+
+/// Checks one observation of `n` boxes.
+fn check_observation(
+    seen: Vec<Option<PlanarPose>>,
+    n: usize,
+) -> Result<Vec<PlanarPose>, StopReason> {
     if seen.len() != n {
         return Err(StopReason::Fault {
             message: format!("the observation has {} entries for {n} boxes", seen.len()),

@@ -158,25 +158,102 @@ fn drift_beyond_the_threshold_replans_once() {
 }
 
 #[test]
-fn a_vanished_box_stops_the_run() {
+fn a_vanished_box_stops_the_run_after_three_looks() {
     let task = three_boxes();
     let mut lost: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();
     lost[2] = None;
+    let gone = Obs::Fixed(lost.clone());
     let mut w = Scripted::new(
         &task.start,
-        vec![Obs::AsPlanned, Obs::AsPlanned, Obs::Fixed(lost.clone())],
+        vec![
+            Obs::AsPlanned,
+            Obs::AsPlanned,
+            gone.clone(),
+            gone.clone(),
+            gone.clone(),
+        ],
         vec![],
     );
     let r = run(&mut w, &ExecConfig::default());
     assert_eq!(r.reason, StopReason::LostBox { id: 2 });
     assert_eq!(r.pushes, 3);
     assert!(!r.success);
-    // Not seen at the first observation either.
-    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    assert!(w.obs.is_empty(), "it must have looked three times");
+    // Not seen at the first observation either (the first look and two more).
+    let mut w = Scripted::new(&task.start, vec![gone.clone(), gone.clone()], vec![]);
     w.first = Some(lost);
     let r = run(&mut w, &ExecConfig::default());
     assert_eq!(r.reason, StopReason::LostBox { id: 2 });
     assert!(r.first_observation.is_empty() && r.pushes == 0);
+}
+
+#[test]
+fn a_box_missing_for_two_looks_is_looked_for_again_and_the_run_goes_on() {
+    // A hand over the table, a dropped frame: the third look sees every box.
+    let task = three_boxes();
+    let mut lost: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();
+    lost[1] = None;
+    let gone = Obs::Fixed(lost);
+    let mut w = Scripted::new(
+        &task.start,
+        vec![Obs::AsPlanned, gone.clone(), gone],
+        vec![],
+    );
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(r.reason, StopReason::Success, "{:?}", r.reason);
+    assert_eq!(
+        r.replans, 0,
+        "the observation after the retry is as planned"
+    );
+}
+
+/// A world whose observations fail (the camera answered nothing) on given calls.
+struct Blind {
+    inner: Scripted,
+    calls: u32,
+    fail_on: Vec<u32>,
+}
+
+impl World for Blind {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        self.calls += 1;
+        if self.fail_on.contains(&self.calls) {
+            return Err(WorldError::Refused("no frame within 2 s".into()));
+        }
+        self.inner.observe()
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        self.inner.push(step)
+    }
+}
+
+#[test]
+fn an_observation_the_world_could_not_make_is_retried_then_gives_up() {
+    let task = three_boxes();
+    let mut w = Blind {
+        inner: Scripted::new(&task.start, vec![], vec![]),
+        calls: 0,
+        fail_on: vec![1, 3, 4],
+    };
+    let r = run(&mut w, &ExecConfig::default());
+    assert_eq!(r.reason, StopReason::Success, "{:?}", r.reason);
+    let mut w = Blind {
+        inner: Scripted::new(&task.start, vec![], vec![]),
+        calls: 0,
+        fail_on: vec![3, 4, 5],
+    };
+    let r = run(&mut w, &ExecConfig::default());
+    match &r.reason {
+        StopReason::Fault { message } => {
+            assert!(
+                message.contains("after 3 looks") && message.contains("no frame"),
+                "{message}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(r.pushes, 2);
 }
 
 #[test]
