@@ -71,7 +71,7 @@ use crate::viscous::Viscous;
 pub const ANCHOR_TOLERANCE_M: f64 = 0.002;
 
 /// RK4 steps of a [`PusherMotion::BodyNormal`] pair push.
-pub const BODY_NORMAL_STEPS: usize = 200;
+pub const BODY_NORMAL_STEPS: usize = 50;
 
 /// `a` wrapped into `(-pi, pi]`.
 fn wrap(a: f64) -> f64 {

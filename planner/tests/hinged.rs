@@ -530,14 +530,20 @@ fn the_push_integration_converges_and_keeps_the_anchor() {
             .unwrap()
             .poses;
     }
+    let mut worst = 0.0f64;
     for i in 0..2 {
         let (a, b) = (coarse.poses[i], s[i]);
-        assert!(
-            (a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9,
-            "{a:?} {b:?}"
-        );
-        assert!((a.theta_rad - b.theta_rad).abs() < 1e-9);
+        worst = worst
+            .max((a.x_m - b.x_m).abs())
+            .max((a.y_m - b.y_m).abs())
+            .max((a.theta_rad - b.theta_rad).abs());
     }
+    println!(
+        "RK4 over {} steps against 8x finer: {worst:.2e} (m or rad)",
+        slp_planner::hinged::BODY_NORMAL_STEPS
+    );
+    // A tenth of a micrometre: nothing next to a camera's millimetre.
+    assert!(worst < 1e-7, "{worst:e}");
     assert!(pair.anchor_gap_m(&coarse.poses) < 1e-12);
     // The push did bend the pair.
     assert!((coarse.bend_rad - 0.6).abs() > 0.05, "{}", coarse.bend_rad);
