@@ -13,6 +13,8 @@ pub mod ipc;
 pub mod nodes;
 pub mod plot;
 pub mod reach;
+pub mod record;
+pub mod replay;
 pub mod report_png;
 pub mod run;
 pub mod track;

@@ -49,6 +49,9 @@ enum Command {
     /// Push one box K times with the full stack and learn its motion model: per push the
     /// estimates, their uncertainty and the prediction error of the model learned so far.
     Learn(slp::cli_learn::LearnArgs),
+    /// Re-run the planner and perception on a `slp run --record` file and check that their
+    /// outputs match the recording (exit 1 on a divergence, 2 for a bad file).
+    Replay(slp::replay::ReplayArgs),
     /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
     /// starts and goals on the table).
     Gen(slp::cli_gen::GenArgs),
@@ -103,6 +106,9 @@ struct RunArgs {
     /// with --backend lwa3.
     #[arg(long)]
     scripted: bool,
+    /// Record every iceoryx2 message of the run to this MCAP file (replay it with `slp replay`).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<std::path::PathBuf>,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -265,6 +271,10 @@ fn run_mission(args: &RunArgs) -> ExitCode {
         track: track_options(t),
         progress: !t.json,
         report_dir: report_dir.clone(),
+        record: args
+            .record
+            .as_deref()
+            .map(|p| slp::record::RecordSpec::for_cli(p, &t.scenario)),
         ..slp::run::RunOptions::default()
     };
     match slp::run::run(&scenario, &opts) {
@@ -325,6 +335,7 @@ fn main() -> ExitCode {
         Command::Bench { cmd } => slp::cli_bench::run(cmd),
         Command::Gen(args) => slp::cli_gen::run(&args),
         Command::Learn(args) => slp::cli_learn::run(&args),
+        Command::Replay(args) => slp::replay::run(&args),
         Command::Can(c) => slp::cli_can::run(c),
         Command::Perceive(args) => slp::cli_perceive::run(&args),
         Command::Check { file } => match Scenario::load(&file) {

@@ -149,6 +149,8 @@ pub struct RunOptions {
     pub shutdown: Shutdown,
     /// How long a node waits for a peer.
     pub peer_timeout: Duration,
+    /// Record every message of the run to this MCAP file (`slp run --record`).
+    pub record: Option<crate::record::RecordSpec>,
 }
 
 impl Default for RunOptions {
@@ -159,6 +161,7 @@ impl Default for RunOptions {
             report_dir: None,
             shutdown: Shutdown::new(),
             peer_timeout: crate::nodes::DEFAULT_PEER_TIMEOUT,
+            record: None,
         }
     }
 }
@@ -220,6 +223,19 @@ pub fn run_stack<T: Send + 'static>(
         shutdown: stack.clone(),
         freeze_when_settled: true,
         ..NodeOptions::default()
+    };
+    // The recorder subscribes to every service before a node starts, so it misses nothing.
+    let recorder = match &opts.record {
+        Some(spec) => {
+            let seed = opts.track.seed.unwrap_or(scenario.seed);
+            let meta = crate::record::run_meta(&names, scenario, spec, seed, opts.peer_timeout);
+            Some(
+                crate::record::start(&names, spec, meta).map_err(|e| NodeError::Setup {
+                    message: e.to_string(),
+                })?,
+            )
+        }
+        None => None,
     };
     let wall = Instant::now();
     let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
@@ -286,6 +302,12 @@ pub fn run_stack<T: Send + 'static>(
     stack.request();
     let _ = perception.join();
     let _ = forward.join();
+    if let Some(r) = recorder {
+        let summary = r.finish().map_err(|e| NodeError::Setup {
+            message: e.to_string(),
+        })?;
+        eprintln!("slp run: {}", crate::record::summary_line(&summary));
+    }
     let (control, _summary) = control?;
     let outcome = planned.map_err(|_| NodeError::Thread {
         message: "the planner thread panicked".into(),

@@ -1,0 +1,919 @@
+//! `slp run --record FILE.mcap`: every iceoryx2 message of the run's instance, with its receive
+//! time, in an MCAP file (the robotics log format Foxglove and the `mcap` tools read).
+//!
+//! # What the file holds
+//! - One channel per publish-subscribe service of the stack, topic = the service name
+//!   (`slp/<instance>/joint_state`, ...), schema = the Rust payload type (`slp::JointStateMsg`, its
+//!   layout as text, schema encoding [`SCHEMA_ENCODING`]), message encoding [`MESSAGE_ENCODING`]:
+//!   the `#[repr(C)]` payload's memory image (little-endian, no padding; see [`wire`]). Camera
+//!   frames are the 24-byte [`FrameHeaderMsg`] user header followed by the grey pixels.
+//! - `log_time`: when the recorder received the message, ns since the Unix epoch.
+//!   `publish_time`: the message's own stamp where it has one (the arm's clock, ns: joint
+//!   states, tool poses, statuses, object lists, scenes, frames), else the receive time.
+//!   `sequence`: the message's number on its channel, from 1.
+//! - The channel [`RUN_TOPIC`] (JSON): first the run's description ([`RunMeta`]: scenario,
+//!   seed, timeouts), last the recorder's own summary ([`RecordSummary`]: counts and losses).
+//!
+//! # Losing nothing
+//! The recorder is one more iceoryx2 participant (a thread of `slp run`) that subscribes to every
+//! service before any node starts, so it sees every message from the first. iceoryx2 never lets
+//! a slow subscriber hold a publisher back: the services overflow safely (a full subscriber
+//! queue drops its oldest sample), so the recorder cannot block the stack, but it could lose
+//! messages if it fell behind. Its queues are therefore large: it creates the high-rate services
+//! (joint states, tool poses, statuses, scenes) with room for [`RECORD_BUFFER`] samples per
+//! subscriber (the others open them with their usual, smaller requirement, which a larger service
+//! satisfies; a subscriber that asks for no size gets the larger queue, which changes nothing
+//! for one that drains it). Loss is detected, not assumed away: every topic with a counter
+//! (control ticks, trajectory and request numbers, frame numbers) is checked for gaps, and the
+//! tool-pose count against the joint-state count; the summary reports them and `slp run` says so.
+//!
+//! [`FrameHeaderMsg`]: crate::ipc::messages::FrameHeaderMsg
+
+pub mod wire;
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use iceoryx2::node::Node;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+use slp_sim::scenario::Scenario;
+
+use crate::ipc::messages::{
+    ControlCommandMsg, ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg,
+    PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg, ToolPoseMsg, TrajectoryMsg,
+};
+use crate::ipc::ports::TrajectoryAckMsg;
+use crate::ipc::{IpcError, Names, Svc, TopicKind, create_node};
+use wire::Wire;
+
+/// Schema encoding of the payload channels: a text description of the `#[repr(C)]` layout.
+pub const SCHEMA_ENCODING: &str = "x-slp-repr-c";
+/// Message encoding of the payload channels: the payload's little-endian memory image.
+pub const MESSAGE_ENCODING: &str = "x-slp-repr-c-le";
+/// The channel of the run's description and the recorder's summary (JSON).
+pub const RUN_TOPIC: &str = "slp/recording";
+/// Version of this file layout, in [`RunMeta::format`].
+pub const FORMAT: u32 = 1;
+/// Samples each of the recorder's high-rate subscribers holds.
+pub const RECORD_BUFFER: usize = 4096;
+/// Samples each of its other subscribers holds.
+const RECORD_BUFFER_LOW: usize = 64;
+/// How long the recorder sleeps when every queue is empty.
+const IDLE: Duration = Duration::from_micros(200);
+
+/// The topics of a run, in the order the recorder drains them each pass (requests before
+/// their answers, so the log order follows cause and effect as closely as a poller can).
+pub const RUN_TOPICS: [TopicKind; 11] = [
+    TopicKind::Trajectory,
+    TopicKind::PerceptionRequest,
+    TopicKind::ControlCommand,
+    TopicKind::TrajectoryAck,
+    TopicKind::JointState,
+    TopicKind::ToolPose,
+    TopicKind::ControlStatus,
+    TopicKind::SimScene,
+    TopicKind::CameraFrame,
+    TopicKind::Objects,
+    TopicKind::PerceptionAck,
+];
+
+/// What can go wrong recording.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordError {
+    /// The file cannot be created or written.
+    #[error("recording to {path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// The services cannot be opened.
+    #[error("recorder: {0}")]
+    Ipc(#[from] IpcError),
+    /// The recorder thread failed.
+    #[error("recorder thread: {message}")]
+    Thread {
+        /// What failed.
+        message: String,
+    },
+}
+
+/// Where and what to record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordSpec {
+    /// The MCAP file to write.
+    pub path: PathBuf,
+    /// The scenario's TOML text when it came from a file (a built-in is named instead).
+    pub scenario_toml: Option<String>,
+}
+
+impl RecordSpec {
+    /// Records to `path`; `scenario_arg` is what `slp run` was given (a built-in name or a
+    /// file): a file's text goes into the recording so a replay needs nothing else.
+    #[must_use]
+    pub fn for_cli(path: &Path, scenario_arg: &str) -> Self {
+        let p = Path::new(scenario_arg);
+        Self {
+            path: path.to_path_buf(),
+            scenario_toml: p
+                .is_file()
+                .then(|| std::fs::read_to_string(p).ok())
+                .flatten(),
+        }
+    }
+}
+
+/// The run's description, the first message on [`RUN_TOPIC`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunMeta {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// `slp`'s version.
+    pub slp_version: String,
+    /// The iceoryx2 instance recorded.
+    pub instance: String,
+    /// The scenario's name.
+    pub scenario_name: String,
+    /// The scenario as `slp` read it (JSON text), to check a replay's scenario against.
+    pub scenario: String,
+    /// The scenario file's text, when it came from a file.
+    pub scenario_toml: Option<String>,
+    /// The planner's RRT seed.
+    pub seed: u64,
+    /// The nodes' peer timeout, s.
+    pub peer_timeout_s: f64,
+    /// When recording started, ns since the Unix epoch.
+    pub started_unix_ns: u64,
+}
+
+/// One topic of the summary.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct TopicSummary {
+    /// Service name.
+    pub topic: String,
+    /// Payload type.
+    pub type_name: String,
+    /// Messages recorded.
+    pub messages: u64,
+    /// Payload bytes recorded.
+    pub bytes: u64,
+    /// Numbers missing from the topic's counter (ticks, sequence numbers), if it has one.
+    pub gaps: u64,
+    /// Receive errors.
+    pub receive_errors: u64,
+}
+
+/// What the recorder did, the last message on [`RUN_TOPIC`].
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct RecordSummary {
+    /// The file.
+    pub path: PathBuf,
+    /// Messages recorded, all topics.
+    pub messages: u64,
+    /// Per topic.
+    pub topics: Vec<TopicSummary>,
+    /// Gaps found in the counters plus tool poses missing against joint states: 0 when nothing
+    /// was lost that the recorder can tell.
+    pub lost: u64,
+    /// How long the recorder ran, s.
+    pub wall_s: f64,
+    /// Size of the file, bytes (filled in after it is closed; 0 inside the file).
+    pub file_bytes: u64,
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// The counter a topic's messages carry (consecutive values; repeats allowed), if any.
+type KeyFn<T> = fn(&T) -> Option<u64>;
+/// The message's own stamp, if it has one.
+type StampFn<T> = fn(&T) -> Option<u64>;
+
+/// Counts gaps in a counter that should step by one (repeats allowed: heartbeats).
+#[derive(Debug, Default, Clone, Copy)]
+struct GapCheck {
+    last: Option<u64>,
+    gaps: u64,
+}
+
+impl GapCheck {
+    fn see(&mut self, v: u64) {
+        if let Some(l) = self.last
+            && v > l + 1
+        {
+            self.gaps += v - l - 1;
+        }
+        if self.last.is_none_or(|l| v > l) {
+            self.last = Some(v);
+        }
+    }
+}
+
+struct Counters {
+    channel: u16,
+    messages: u64,
+    bytes: u64,
+    gaps: GapCheck,
+    receive_errors: u64,
+}
+
+trait Tap: Send {
+    fn topic(&self) -> TopicKind;
+    fn type_name(&self) -> &'static str;
+    /// Drains the queue into `w`; the number of messages.
+    fn drain(&mut self, w: &mut Sink) -> Result<usize, RecordError>;
+    fn counters(&self) -> &Counters;
+    fn counters_mut(&mut self) -> &mut Counters;
+}
+
+struct Sink {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    buf: Vec<u8>,
+}
+
+impl Sink {
+    fn write(
+        &mut self,
+        c: &mut Counters,
+        publish_time: Option<u64>,
+        data_len: usize,
+    ) -> Result<(), RecordError> {
+        let log_time = now_ns();
+        c.messages += 1;
+        c.bytes += data_len as u64;
+        let header = mcap::records::MessageHeader {
+            channel_id: c.channel,
+            sequence: u32::try_from(c.messages).unwrap_or(u32::MAX),
+            log_time,
+            publish_time: publish_time.unwrap_or(log_time),
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|e| RecordError::File {
+                path: self.path.clone(),
+                message: e.to_string(),
+            })
+    }
+}
+
+struct TypedTap<T: Debug + ZeroCopySend + Wire + Copy + 'static> {
+    topic: TopicKind,
+    sub: Subscriber<Svc, T, ()>,
+    key: KeyFn<T>,
+    stamp: StampFn<T>,
+    c: Counters,
+}
+
+use std::fmt::Debug;
+
+impl<T: Debug + ZeroCopySend + Wire + Copy + 'static> Tap for TypedTap<T> {
+    fn topic(&self) -> TopicKind {
+        self.topic
+    }
+    fn type_name(&self) -> &'static str {
+        T::TYPE
+    }
+    fn drain(&mut self, w: &mut Sink) -> Result<usize, RecordError> {
+        let mut n = 0;
+        loop {
+            match self.sub.receive() {
+                Ok(Some(s)) => {
+                    let m = *s.payload();
+                    drop(s);
+                    w.buf.clear();
+                    m.put(&mut w.buf);
+                    if let Some(k) = (self.key)(&m) {
+                        self.c.gaps.see(k);
+                    }
+                    let len = w.buf.len();
+                    w.write(&mut self.c, (self.stamp)(&m), len)?;
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(_) => {
+                    self.c.receive_errors += 1;
+                    return Ok(n);
+                }
+            }
+        }
+    }
+    fn counters(&self) -> &Counters {
+        &self.c
+    }
+    fn counters_mut(&mut self) -> &mut Counters {
+        &mut self.c
+    }
+}
+
+struct FrameTap {
+    sub: Subscriber<Svc, [u8], FrameHeaderMsg>,
+    c: Counters,
+}
+
+impl Tap for FrameTap {
+    fn topic(&self) -> TopicKind {
+        TopicKind::CameraFrame
+    }
+    fn type_name(&self) -> &'static str {
+        FrameHeaderMsg::TYPE
+    }
+    fn drain(&mut self, w: &mut Sink) -> Result<usize, RecordError> {
+        let mut n = 0;
+        loop {
+            match self.sub.receive() {
+                Ok(Some(s)) => {
+                    let h = *s.user_header();
+                    w.buf.clear();
+                    h.put(&mut w.buf);
+                    w.buf.extend_from_slice(s.payload());
+                    drop(s);
+                    self.c.gaps.see(h.seq);
+                    let len = w.buf.len();
+                    w.write(&mut self.c, Some(h.stamp_ns), len)?;
+                    n += 1;
+                }
+                Ok(None) => return Ok(n),
+                Err(_) => {
+                    self.c.receive_errors += 1;
+                    return Ok(n);
+                }
+            }
+        }
+    }
+    fn counters(&self) -> &Counters {
+        &self.c
+    }
+    fn counters_mut(&mut self) -> &mut Counters {
+        &mut self.c
+    }
+}
+
+/// The recorder's queue length on `topic`.
+#[must_use]
+pub fn record_buffer(topic: TopicKind) -> usize {
+    match topic {
+        TopicKind::JointState
+        | TopicKind::ToolPose
+        | TopicKind::ControlStatus
+        | TopicKind::SimScene => RECORD_BUFFER.max(topic.qos().buffer),
+        // Frames are large and come one per perception request: the usual queue.
+        TopicKind::CameraFrame => topic.qos().buffer,
+        _ => RECORD_BUFFER_LOW.max(topic.qos().buffer),
+    }
+}
+
+/// Opens (or creates) `topic` as [`crate::ipc::open_topic`] does, with room for `buffer`
+/// samples per subscriber.
+///
+/// # Errors
+/// [`IpcError::Service`].
+pub fn open_topic_with_buffer<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    names: &Names,
+    topic: TopicKind,
+    buffer: usize,
+) -> Result<crate::ipc::Topic<T>, IpcError> {
+    let qos = topic.qos();
+    node.service_builder(&names.service(topic)?)
+        .publish_subscribe::<T>()
+        .history_size(qos.history)
+        .subscriber_max_buffer_size(buffer.max(qos.buffer))
+        .enable_safe_overflow(true)
+        .max_publishers(4)
+        .max_subscribers(16)
+        .max_nodes(32)
+        .open_or_create()
+        .map_err(|e| IpcError::Service {
+            service: names.path(topic),
+            message: format!("{e:?}"),
+        })
+}
+
+/// Opens the camera-frame service as the perception node does (slice payload, frame header).
+///
+/// # Errors
+/// [`IpcError::Service`].
+pub fn open_frames(
+    node: &Node<Svc>,
+    names: &Names,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [u8], FrameHeaderMsg>,
+    IpcError,
+> {
+    let topic = TopicKind::CameraFrame;
+    let qos = topic.qos();
+    node.service_builder(&names.service(topic)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<FrameHeaderMsg>()
+        .history_size(qos.history)
+        .subscriber_max_buffer_size(qos.buffer)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| IpcError::Service {
+            service: names.path(topic),
+            message: format!("{e:?}"),
+        })
+}
+
+fn typed<T: Debug + ZeroCopySend + Wire + Copy + 'static>(
+    node: &Node<Svc>,
+    names: &Names,
+    topic: TopicKind,
+    key: KeyFn<T>,
+    stamp: StampFn<T>,
+) -> Result<Box<dyn Tap>, IpcError> {
+    let buffer = record_buffer(topic);
+    let sub = open_topic_with_buffer::<T>(node, names, topic, buffer)?
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| IpcError::Port {
+            port: "subscriber",
+            service: names.path(topic),
+            message: e.to_string(),
+        })?;
+    Ok(Box::new(TypedTap {
+        topic,
+        sub,
+        key,
+        stamp,
+        c: Counters {
+            channel: 0,
+            messages: 0,
+            bytes: 0,
+            gaps: GapCheck::default(),
+            receive_errors: 0,
+        },
+    }))
+}
+
+fn nonzero(v: u64) -> Option<u64> {
+    (v != 0).then_some(v)
+}
+
+fn taps(node: &Node<Svc>, names: &Names) -> Result<Vec<Box<dyn Tap>>, IpcError> {
+    let mut out = Vec::with_capacity(RUN_TOPICS.len());
+    for topic in RUN_TOPICS {
+        let tap = match topic {
+            TopicKind::Trajectory => {
+                typed::<TrajectoryMsg>(node, names, topic, |m| Some(m.seq), |_| None)?
+            }
+            TopicKind::PerceptionRequest => typed::<PerceptionRequestMsg>(
+                node,
+                names,
+                topic,
+                |m| Some(m.seq),
+                |m| nonzero(m.stamp_ns),
+            )?,
+            TopicKind::ControlCommand => {
+                typed::<ControlCommandMsg>(node, names, topic, |_| None, |_| None)?
+            }
+            TopicKind::TrajectoryAck => {
+                typed::<TrajectoryAckMsg>(node, names, topic, |_| None, |_| None)?
+            }
+            TopicKind::JointState => {
+                typed::<JointStateMsg>(node, names, topic, |m| Some(m.tick), |m| Some(m.stamp_ns))?
+            }
+            TopicKind::ToolPose => {
+                typed::<ToolPoseMsg>(node, names, topic, |_| None, |m| Some(m.stamp_ns))?
+            }
+            TopicKind::ControlStatus => typed::<ControlStatusMsg>(
+                node,
+                names,
+                topic,
+                |m| Some(m.tick),
+                |m| Some(m.stamp_ns),
+            )?,
+            TopicKind::SimScene => {
+                typed::<SimSceneMsg>(node, names, topic, |_| None, |m| Some(m.stamp_ns))?
+            }
+            TopicKind::Objects => {
+                typed::<ObjectListMsg>(node, names, topic, |_| None, |m| nonzero(m.stamp_ns))?
+            }
+            TopicKind::PerceptionAck => {
+                typed::<PerceptionAckMsg>(node, names, topic, |m| Some(m.seq), |_| None)?
+            }
+            TopicKind::CameraFrame => {
+                let sub = open_frames(node, names)?
+                    .subscriber_builder()
+                    .buffer_size(record_buffer(topic))
+                    .create()
+                    .map_err(|e| IpcError::Port {
+                        port: "subscriber",
+                        service: names.path(topic),
+                        message: e.to_string(),
+                    })?;
+                Box::new(FrameTap {
+                    sub,
+                    c: Counters {
+                        channel: 0,
+                        messages: 0,
+                        bytes: 0,
+                        gaps: GapCheck::default(),
+                        receive_errors: 0,
+                    },
+                })
+            }
+            // Not part of a run.
+            TopicKind::BenchPing | TopicKind::BenchPong => continue,
+        };
+        out.push(tap);
+    }
+    Ok(out)
+}
+
+/// The schema text of a topic's payload.
+#[must_use]
+pub fn schema_of(topic: TopicKind) -> (&'static str, String) {
+    use crate::ipc::messages as m;
+    match topic {
+        TopicKind::Trajectory => (
+            m::TrajectoryMsg::TYPE,
+            wire::schema_text::<m::TrajectoryMsg>("Only the first `len` waypoints count."),
+        ),
+        TopicKind::PerceptionRequest => (
+            m::PerceptionRequestMsg::TYPE,
+            wire::schema_text::<m::PerceptionRequestMsg>("kind: 1 observe, 2 marker, 3 calibrate."),
+        ),
+        TopicKind::ControlCommand => (
+            m::ControlCommandMsg::TYPE,
+            wire::schema_text::<m::ControlCommandMsg>("kind: 1 stop, 2 stop when idle."),
+        ),
+        TopicKind::TrajectoryAck => (
+            TrajectoryAckMsg::TYPE,
+            wire::schema_text::<TrajectoryAckMsg>("accepted: 1 yes, 0 refused."),
+        ),
+        TopicKind::JointState => (
+            m::JointStateMsg::TYPE,
+            wire::schema_text::<m::JointStateMsg>("Stamps: the arm's clock, ns."),
+        ),
+        TopicKind::ToolPose => (
+            m::ToolPoseMsg::TYPE,
+            wire::schema_text::<m::ToolPoseMsg>("rotation_ijkw: unit quaternion."),
+        ),
+        TopicKind::ControlStatus => (
+            m::ControlStatusMsg::TYPE,
+            wire::schema_text::<m::ControlStatusMsg>(
+                "mode: 0 holding, 1 tracking, 2 stopped, 3 faulted; event: 0 none, 1 started, 2 done, 3 rejected, 4 fault, 5 settled.",
+            ),
+        ),
+        TopicKind::SimScene => (
+            m::SimSceneMsg::TYPE,
+            wire::schema_text::<m::SimSceneMsg>(
+                "boxes[i] = [x_m, y_m, theta_rad, base_z_m]; only the first `count`.",
+            ),
+        ),
+        TopicKind::Objects => (
+            m::ObjectListMsg::TYPE,
+            wire::schema_text::<m::ObjectListMsg>(
+                "Only the first `count` objects count; pose = [x_m, y_m, theta_rad].",
+            ),
+        ),
+        TopicKind::PerceptionAck => (
+            m::PerceptionAckMsg::TYPE,
+            wire::schema_text::<m::PerceptionAckMsg>("ok: 1 succeeded, 0 failed (code)."),
+        ),
+        TopicKind::CameraFrame => (
+            m::FrameHeaderMsg::TYPE,
+            wire::schema_text::<m::FrameHeaderMsg>(
+                "A message is this 24-byte header followed by width_px * height_px grey pixels (u8, row-major).",
+            ),
+        ),
+        TopicKind::BenchPing | TopicKind::BenchPong => ("slp::BenchMsg", String::new()),
+    }
+}
+
+fn file_err(path: &Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
+    move |e| RecordError::File {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// A running recorder.
+pub struct Recorder {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<Result<RecordSummary, RecordError>>,
+}
+
+/// The run's description for `scenario` under `names`.
+#[must_use]
+pub fn run_meta(
+    names: &Names,
+    scenario: &Scenario,
+    spec: &RecordSpec,
+    seed: u64,
+    peer_timeout: Duration,
+) -> RunMeta {
+    RunMeta {
+        format: FORMAT,
+        slp_version: env!("CARGO_PKG_VERSION").to_owned(),
+        instance: names.instance().to_owned(),
+        scenario_name: scenario.name.clone(),
+        scenario: serde_json::to_string(scenario).unwrap_or_default(),
+        scenario_toml: spec.scenario_toml.clone(),
+        seed,
+        peer_timeout_s: peer_timeout.as_secs_f64(),
+        started_unix_ns: now_ns(),
+    }
+}
+
+/// Starts recording every service of `names` to `spec.path`: creates the file and subscribes
+/// to every topic before returning, so a node started afterwards loses nothing to it.
+///
+/// # Errors
+/// [`RecordError`] when the file or a subscriber cannot be created.
+pub fn start(names: &Names, spec: &RecordSpec, meta: RunMeta) -> Result<Recorder, RecordError> {
+    let path = spec.path.clone();
+    let file = File::create(&path).map_err(|e| RecordError::File {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    let (ready_tx, ready_rx) = crossbeam_channel::bounded::<Result<(), RecordError>>(1);
+    let stop = Arc::new(AtomicBool::new(false));
+    let names = names.clone();
+    let stop_t = stop.clone();
+    let thread = std::thread::Builder::new()
+        .name("slp-recorder".into())
+        .spawn(move || {
+            let setup = (|| -> Result<_, RecordError> {
+                let node = create_node(&names, "recorder")?;
+                let taps = taps(&node, &names)?;
+                let writer = mcap::WriteOptions::new()
+                    .compression(Some(mcap::Compression::Zstd))
+                    .profile("")
+                    .create(BufWriter::new(file))
+                    .map_err(file_err(&path))?;
+                Ok((node, taps, writer))
+            })();
+            let (node, mut taps, writer) = match setup {
+                Ok(v) => {
+                    let _ = ready_tx.send(Ok(()));
+                    v
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return Err(RecordError::Thread {
+                        message: "setup failed".into(),
+                    });
+                }
+            };
+            record_loop(&node, &mut taps, writer, &path, &meta, &stop_t)
+        })
+        .map_err(|e| RecordError::Thread {
+            message: e.to_string(),
+        })?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(Recorder { stop, thread }),
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            Err(e)
+        }
+        Err(_) => Err(match thread.join() {
+            Ok(Err(e)) => e,
+            _ => RecordError::Thread {
+                message: "the recorder thread ended during setup".into(),
+            },
+        }),
+    }
+}
+
+fn record_loop(
+    _node: &Node<Svc>,
+    taps: &mut [Box<dyn Tap>],
+    writer: mcap::Writer<BufWriter<File>>,
+    path: &Path,
+    meta: &RunMeta,
+    stop: &AtomicBool,
+) -> Result<RecordSummary, RecordError> {
+    let started = Instant::now();
+    let mut sink = Sink {
+        writer,
+        path: path.to_path_buf(),
+        buf: Vec::with_capacity(1 << 20),
+    };
+    let fe = file_err(path);
+    let json_schema = sink
+        .writer
+        .add_schema("slp.Recording", "jsonschema", br#"{"type":"object"}"#)
+        .map_err(&fe)?;
+    let run_channel = sink
+        .writer
+        .add_channel(json_schema, RUN_TOPIC, "json", &BTreeMap::new())
+        .map_err(&fe)?;
+    let names = Names::new(&meta.instance)?;
+    for tap in taps.iter_mut() {
+        let (type_name, text) = schema_of(tap.topic());
+        let schema = sink
+            .writer
+            .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
+            .map_err(&fe)?;
+        let mut md = BTreeMap::new();
+        md.insert("type".to_owned(), tap.type_name().to_owned());
+        let ch = sink
+            .writer
+            .add_channel(schema, &names.path(tap.topic()), MESSAGE_ENCODING, &md)
+            .map_err(&fe)?;
+        set_channel(tap.as_mut(), ch);
+    }
+    let mut run_seq = 0u32;
+    let mut write_json = |sink: &mut Sink, v: &[u8]| -> Result<(), RecordError> {
+        run_seq += 1;
+        let t = now_ns();
+        sink.writer
+            .write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: run_channel,
+                    sequence: run_seq,
+                    log_time: t,
+                    publish_time: t,
+                },
+                v,
+            )
+            .map_err(&fe)
+    };
+    let meta_json = serde_json::to_vec(meta).map_err(|e| RecordError::Thread {
+        message: e.to_string(),
+    })?;
+    write_json(&mut sink, &meta_json)?;
+    loop {
+        // Read the flag before the pass: the last pass after a stop drains what is left.
+        let stopping = stop.load(Ordering::Acquire);
+        let mut n = 0;
+        for tap in taps.iter_mut() {
+            n += tap.drain(&mut sink)?;
+        }
+        if stopping && n == 0 {
+            break;
+        }
+        if n == 0 {
+            std::thread::sleep(IDLE);
+        }
+    }
+    let topics: Vec<TopicSummary> = taps
+        .iter()
+        .map(|t| {
+            let c = t.counters();
+            TopicSummary {
+                topic: names.path(t.topic()),
+                type_name: t.type_name().to_owned(),
+                messages: c.messages,
+                bytes: c.bytes,
+                gaps: c.gaps.gaps,
+                receive_errors: c.receive_errors,
+            }
+        })
+        .collect();
+    let count = |k: TopicKind| {
+        taps.iter()
+            .find(|t| t.topic() == k)
+            .map_or(0, |t| t.counters().messages)
+    };
+    let pose_missing = count(TopicKind::JointState).abs_diff(count(TopicKind::ToolPose));
+    let lost = topics
+        .iter()
+        .map(|t| t.gaps + t.receive_errors)
+        .sum::<u64>()
+        + pose_missing;
+    let summary = RecordSummary {
+        path: path.to_path_buf(),
+        messages: topics.iter().map(|t| t.messages).sum(),
+        topics,
+        lost,
+        wall_s: started.elapsed().as_secs_f64(),
+        file_bytes: 0,
+    };
+    let json = serde_json::to_vec(&summary).map_err(|e| RecordError::Thread {
+        message: e.to_string(),
+    })?;
+    write_json(&mut sink, &json)?;
+    sink.writer.finish().map_err(&fe)?;
+    Ok(summary)
+}
+
+fn set_channel(tap: &mut dyn Tap, ch: u16) {
+    tap.counters_mut().channel = ch;
+}
+
+impl Recorder {
+    /// Stops after draining what is queued, closes the file and returns the summary (with the
+    /// file's size).
+    ///
+    /// # Errors
+    /// [`RecordError`] when writing failed at any point.
+    pub fn finish(self) -> Result<RecordSummary, RecordError> {
+        self.stop.store(true, Ordering::Release);
+        let mut s = self.thread.join().map_err(|_| RecordError::Thread {
+            message: "the recorder thread panicked".into(),
+        })??;
+        s.file_bytes = std::fs::metadata(&s.path).map_or(0, |m| m.len());
+        Ok(s)
+    }
+}
+
+/// One line for the terminal: what was recorded, and any loss.
+#[must_use]
+pub fn summary_line(s: &RecordSummary) -> String {
+    let mut line = format!(
+        "recorded {} messages on {} topics to {} ({:.1} MB)",
+        s.messages,
+        s.topics.iter().filter(|t| t.messages > 0).count(),
+        s.path.display(),
+        s.file_bytes as f64 / 1e6
+    );
+    if s.lost > 0 {
+        use std::fmt::Write as _;
+        let _ = write!(line, "; WARNING: {} messages lost or missing (", s.lost);
+        for t in s.topics.iter().filter(|t| t.gaps + t.receive_errors > 0) {
+            let _ = write!(
+                line,
+                "{}: {} gaps, {} errors; ",
+                t.topic, t.gaps, t.receive_errors
+            );
+        }
+        line.push(')');
+    }
+    line
+}
+
+/// Copies the recording `src` to `dst`, letting `edit` change each message's bytes (given its
+/// index in the file and its topic): for tests that tamper with a recording, and for trimming.
+///
+/// # Errors
+/// [`RecordError::File`] when `src` is not readable MCAP or `dst` cannot be written.
+pub fn rewrite(
+    src: &Path,
+    dst: &Path,
+    mut edit: impl FnMut(usize, &str, &mut Vec<u8>),
+) -> Result<u64, RecordError> {
+    let bytes = std::fs::read(src).map_err(|e| RecordError::File {
+        path: src.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let rerr = |e: mcap::McapError| RecordError::File {
+        path: src.to_path_buf(),
+        message: e.to_string(),
+    };
+    let werr = file_err(dst);
+    let file = File::create(dst).map_err(|e| RecordError::File {
+        path: dst.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("")
+        .create(BufWriter::new(file))
+        .map_err(&werr)?;
+    let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut n = 0u64;
+    for (i, m) in mcap::MessageStream::new(&bytes).map_err(rerr)?.enumerate() {
+        let m = m.map_err(rerr)?;
+        let ch = match channels.get(&m.channel.id) {
+            Some(c) => *c,
+            None => {
+                let schema = match &m.channel.schema {
+                    Some(s) => w.add_schema(&s.name, &s.encoding, &s.data).map_err(&werr)?,
+                    None => 0,
+                };
+                let c = w
+                    .add_channel(
+                        schema,
+                        &m.channel.topic,
+                        &m.channel.message_encoding,
+                        &m.channel.metadata,
+                    )
+                    .map_err(&werr)?;
+                channels.insert(m.channel.id, c);
+                c
+            }
+        };
+        let mut data = m.data.into_owned();
+        edit(i, &m.channel.topic, &mut data);
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: m.sequence,
+                log_time: m.log_time,
+                publish_time: m.publish_time,
+            },
+            &data,
+        )
+        .map_err(&werr)?;
+        n += 1;
+    }
+    w.finish().map_err(&werr)?;
+    Ok(n)
+}
