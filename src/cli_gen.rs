@@ -11,6 +11,18 @@
 //!   before contact to 5 cm past it) is [`IkReach`]-reachable from all four edges;
 //! - each goal is at least [`MIN_TRAVEL_M`] from its start.
 //!
+//! With `--hinges N` (1 or 2), boxes 0..=N form a hinged chain: box `k` and box `k + 1` are
+//! joined by a vertical hinge whose anchor lies [`HINGE_INSET_M`] inside box `k`'s +x face, with
+//! box `k + 1`'s -x face [`HINGE_GAP_M`] beyond that face (the geometry of the built-in
+//! `hinged-pair`, with random sizes and a random sideways offset of the anchor). The chain is
+//! placed as one articulated object (box 0's pose and the bends `theta_{k+1} - theta_k`), at its
+//! start and at its goal, so the goal respects every hinge by construction (the anchor is the
+//! same point in both boxes' goal poses up to the file's 0.1 mm rounding) and each bend stays
+//! within [`BEND_RANGE_USE`] of the hinge's free range (where the two footprints do not touch,
+//! [`slp_planner::HingedPair::bend_range`]). Chain members keep [`CHAIN_MARGIN_M`] from each
+//! other instead of [`CLEARANCE_M`]; everything else (table, reach, travel, the clearance to
+//! the other boxes and between one member's goal and another's start) is as for free boxes.
+//!
 //! Determinism: scenario `k` of seed `S` comes from its own random stream seeded by `(S, k)`,
 //! so the same seed gives the same files, and `--count 10` gives the first ten files of
 //! `--count 50`. Every file is validated with the scenario parser before it is written.
@@ -21,7 +33,7 @@ use std::process::ExitCode;
 
 use slp_control::RobotModel;
 use slp_hal::PlanarPose;
-use slp_planner::{Annulus, Reach};
+use slp_planner::{Annulus, BendRange, BoxSize, HingedPair, Reach, Viscous};
 use slp_sim::scenario::Scenario;
 
 use crate::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
@@ -48,6 +60,17 @@ pub const TABLE_CENTER_M: [f64; 2] = [0.45, 0.0];
 pub const TABLE_SIZE_M: [f64; 2] = [0.50, 0.70];
 /// Pusher radius, m.
 pub const PUSHER_RADIUS_M: f64 = 0.015;
+
+/// Most hinges per scenario (a chain of three boxes).
+pub const MAX_HINGES: usize = 2;
+/// How far inside box `k`'s +x face a generated hinge's anchor lies, m.
+pub const HINGE_INSET_M: f64 = 0.002;
+/// The gap between box `k`'s +x face and box `k + 1`'s -x face at a straight hinge, m.
+pub const HINGE_GAP_M: f64 = 0.005;
+/// The fraction of a hinge's free bend range that generated bends use.
+pub const BEND_RANGE_USE: f64 = 0.6;
+/// Least distance between two members of a hinged chain, m (the bend range's margin).
+pub const CHAIN_MARGIN_M: f64 = 0.001;
 
 /// How far before the contact `slp track`'s push comes down, m.
 const APPROACH_GAP_M: f64 = 0.03;
@@ -126,6 +149,10 @@ pub struct GenArgs {
     /// Seed of the generator: the same seed writes the same files.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Hinges per scenario, 0 to 2: boxes 0..=N form a hinged chain (so every scenario needs at
+    /// least N + 1 boxes: e.g. `--hinges 1 --boxes 2..3`).
+    #[arg(long, default_value_t = 0)]
+    pub hinges: usize,
     /// Directory for the files `gen-<seed>-<k>.toml` (created if missing).
     #[arg(long, default_value = "scenarios/generated")]
     pub out: PathBuf,
@@ -140,6 +167,8 @@ pub struct GenConfig {
     pub boxes: BoxRange,
     /// Generator seed.
     pub seed: u64,
+    /// Hinges per scenario (a chain of `hinges + 1` boxes), at most [`MAX_HINGES`].
+    pub hinges: usize,
 }
 
 /// Why `slp gen` failed.
@@ -155,6 +184,19 @@ pub enum GenError {
     /// `--boxes` outside `1..=8` or empty.
     #[error("--boxes must lie within 1..{MAX_BOXES} with min <= max, got {min}..{max}")]
     BadBoxes {
+        /// Fewest boxes asked for.
+        min: usize,
+        /// Most boxes asked for.
+        max: usize,
+    },
+    /// `--hinges` above [`MAX_HINGES`], or more than the fewest boxes allow.
+    #[error(
+        "--hinges {hinges} needs at most {MAX_HINGES} hinges and at least {} boxes in every scenario, got --boxes {min}..{max}",
+        hinges.saturating_add(1)
+    )]
+    BadHinges {
+        /// Hinges asked for.
+        hinges: usize,
         /// Fewest boxes asked for.
         min: usize,
         /// Most boxes asked for.
@@ -355,14 +397,15 @@ fn place(
     })
 }
 
-/// One attempt at the boxes of a scenario with `n` boxes.
-fn try_boxes(rng: &mut Rng, arm: &Arm, n: usize) -> Option<Vec<GenBox>> {
-    let mut boxes: Vec<GenBox> = Vec::with_capacity(n);
+/// One attempt at the boxes of a scenario with `n` boxes, the first ones `placed` already.
+fn try_boxes(rng: &mut Rng, arm: &Arm, n: usize, placed: Vec<GenBox>) -> Option<Vec<GenBox>> {
+    let mut boxes: Vec<GenBox> = placed;
+    let first = boxes.len();
     let rect = |b: &GenBox, pose: PlanarPose| Rect {
         pose,
         half: [0.5 * b.size_m[0], 0.5 * b.size_m[1]],
     };
-    for _ in 0..n {
+    for _ in first..n {
         let size_m = [
             round_to(rng.range(0.04, 0.12), 3),
             round_to(rng.range(0.04, 0.12), 3),
@@ -395,6 +438,151 @@ fn try_boxes(rng: &mut Rng, arm: &Arm, n: usize) -> Option<Vec<GenBox>> {
     Some(boxes)
 }
 
+/// A generated hinge: the two boxes and the anchor in the world at the start poses.
+#[derive(Debug, Clone, Copy)]
+struct GenHinge {
+    boxes: [usize; 2],
+    anchor_m: [f64; 2],
+}
+
+/// The pair of chain members `k`, `k + 1` (parameters do not matter for geometry).
+fn chain_pair(sizes: &[[f64; 3]], anchors: &[[[f64; 2]; 2]], k: usize) -> Option<HingedPair> {
+    let v = Viscous::new(1.0, 1e-3).ok()?;
+    HingedPair::new(
+        [
+            BoxSize::new(sizes[k][0], sizes[k][1]),
+            BoxSize::new(sizes[k + 1][0], sizes[k + 1][1]),
+        ],
+        anchors[k],
+        [v, v],
+    )
+    .ok()
+}
+
+/// The members' poses of a chain from box 0's pose and the bends, rounded as the file writes
+/// them (positions to 0.1 mm, headings to 1e-4 rad).
+fn chain_poses(pairs: &[HingedPair], base: PlanarPose, bends: &[f64]) -> Vec<PlanarPose> {
+    let mut exact = vec![base];
+    for (pair, bend) in pairs.iter().zip(bends) {
+        let last = exact[exact.len() - 1];
+        exact.push(pair.other_pose(0, &last, *bend));
+    }
+    exact
+        .into_iter()
+        .map(|p| {
+            PlanarPose::new(
+                round_to(p.x_m, 4),
+                round_to(p.y_m, 4),
+                round_to(p.theta_rad, 4),
+            )
+        })
+        .collect()
+}
+
+/// Draws a placement of the chain (box 0's pose and the bends) whose members are on the table,
+/// pushable, [`CHAIN_MARGIN_M`] apart and pass `fits` (given the member index and footprint).
+fn place_chain(
+    rng: &mut Rng,
+    arm: &Arm,
+    pairs: &[HingedPair],
+    ranges: &[(f64, f64)],
+    halves: &[[f64; 2]],
+    fits: impl Fn(usize, &Rect) -> bool,
+) -> Option<Vec<PlanarPose>> {
+    (0..PLACEMENT_TRIES).find_map(|_| {
+        let base = random_pose(rng);
+        let bends: Vec<f64> = ranges
+            .iter()
+            .map(|&(lo, hi)| round_to(rng.range(BEND_RANGE_USE * lo, BEND_RANGE_USE * hi), 4))
+            .collect();
+        let poses = chain_poses(pairs, base, &bends);
+        let rects: Vec<Rect> = poses
+            .iter()
+            .zip(halves)
+            .map(|(&pose, &half)| Rect { pose, half })
+            .collect();
+        let ok = rects.iter().enumerate().all(|(i, r)| {
+            on_table(r)
+                && arm.pushable(&r.pose, r.half)
+                && fits(i, r)
+                && rects[..i].iter().all(|o| clear_of(o, r, CHAIN_MARGIN_M))
+        });
+        ok.then_some(poses)
+    })
+}
+
+/// One attempt at a hinged chain of `hinges + 1` boxes: the boxes (start and goal from the
+/// articulated placement) and the hinges.
+fn try_chain(rng: &mut Rng, arm: &Arm, hinges: usize) -> Option<(Vec<GenBox>, Vec<GenHinge>)> {
+    let n = hinges + 1;
+    let mut sizes = Vec::with_capacity(n);
+    let mut masses = Vec::with_capacity(n);
+    for _ in 0..n {
+        sizes.push([
+            round_to(rng.range(0.06, 0.10), 3),
+            round_to(rng.range(0.04, 0.07), 3),
+            round_to(rng.range(0.04, 0.06), 3),
+        ]);
+        masses.push((
+            round_to(rng.range(0.2, 0.6), 2),
+            round_to(rng.range(0.2, 0.8), 2),
+        ));
+    }
+    let anchors: Vec<[[f64; 2]; 2]> = (0..hinges)
+        .map(|k| {
+            let y = round_to(rng.range(-0.01, 0.01), 3);
+            [
+                [0.5 * sizes[k][0] - HINGE_INSET_M, y],
+                [-(0.5 * sizes[k + 1][0] + HINGE_GAP_M + HINGE_INSET_M), y],
+            ]
+        })
+        .collect();
+    let pairs: Vec<HingedPair> = (0..hinges)
+        .map(|k| chain_pair(&sizes, &anchors, k))
+        .collect::<Option<_>>()?;
+    let ranges: Vec<(f64, f64)> = pairs
+        .iter()
+        .map(|p| match p.bend_range(0.0, CHAIN_MARGIN_M).ok()? {
+            BendRange::Limited { lo_rad, hi_rad } => Some((lo_rad, hi_rad)),
+            BendRange::Free => Some((-std::f64::consts::PI, std::f64::consts::PI)),
+        })
+        .collect::<Option<_>>()?;
+    let halves: Vec<[f64; 2]> = sizes.iter().map(|s| [0.5 * s[0], 0.5 * s[1]]).collect();
+    let starts = place_chain(rng, arm, &pairs, &ranges, &halves, |_, _| true)?;
+    let start_rects: Vec<Rect> = starts
+        .iter()
+        .zip(&halves)
+        .map(|(&pose, &half)| Rect { pose, half })
+        .collect();
+    let goals = place_chain(rng, arm, &pairs, &ranges, &halves, |i, r| {
+        let s = &starts[i];
+        (r.pose.x_m - s.x_m).hypot(r.pose.y_m - s.y_m) >= MIN_TRAVEL_M
+            && start_rects
+                .iter()
+                .enumerate()
+                .all(|(j, o)| j == i || clear_of(r, o, CLEARANCE_M))
+    })?;
+    let boxes = (0..n)
+        .map(|i| GenBox {
+            size_m: sizes[i],
+            mass_kg: masses[i].0,
+            friction: masses[i].1,
+            start: starts[i],
+            goal: goals[i],
+        })
+        .collect();
+    let hinges = (0..hinges)
+        .map(|k| {
+            let a = starts[k].transform_point(anchors[k][0]);
+            GenHinge {
+                boxes: [k, k + 1],
+                anchor_m: [round_to(a[0], 4), round_to(a[1], 4)],
+            }
+        })
+        .collect();
+    Some((boxes, hinges))
+}
+
 /// Formats a number as the file writes it: shortest round-trip form, always with a decimal
 /// point (TOML needs one for a float).
 fn num(v: f64) -> String {
@@ -411,12 +599,24 @@ fn triple(v: [f64; 3]) -> String {
 }
 
 /// The scenario file of `boxes`.
-fn to_toml(cfg: &GenConfig, k: usize, name: &str, ring: &Annulus, boxes: &[GenBox]) -> String {
+fn to_toml(
+    cfg: &GenConfig,
+    k: usize,
+    name: &str,
+    ring: &Annulus,
+    boxes: &[GenBox],
+    hinges: &[GenHinge],
+) -> String {
     let mut t = String::new();
+    let hinge_flag = if cfg.hinges > 0 {
+        format!(" --hinges {}", cfg.hinges)
+    } else {
+        String::new()
+    };
     // Writing to a String cannot fail.
     let _ = writeln!(
         t,
-        "# Generated by `slp gen --count {} --boxes {} --seed {}`: scenario {k} (0-based) of that run.",
+        "# Generated by `slp gen --count {} --boxes {} --seed {}{hinge_flag}`: scenario {k} (0-based) of that run.",
         cfg.count, cfg.boxes, cfg.seed
     );
     let _ = writeln!(
@@ -434,6 +634,14 @@ fn to_toml(cfg: &GenConfig, k: usize, name: &str, ring: &Annulus, boxes: &[GenBo
         t,
         "# margin and pushable from all four edges by IK; goals at least {MIN_TRAVEL_M} m from starts."
     );
+    if !hinges.is_empty() {
+        let _ = writeln!(
+            t,
+            "# Boxes 0..={} are a hinged chain (anchor {HINGE_INSET_M} m inside box k's +x face, faces \
+             {HINGE_GAP_M} m apart); bends within {BEND_RANGE_USE} of the free range.",
+            hinges.len()
+        );
+    }
     let _ = writeln!(t, "name = \"{name}\"");
     let mut r = stream(cfg.seed, k);
     let _ = writeln!(t, "seed = {}", r.next_u64() >> 33);
@@ -470,6 +678,17 @@ fn to_toml(cfg: &GenConfig, k: usize, name: &str, ring: &Annulus, boxes: &[GenBo
         let _ = writeln!(t, "start = {}", pose(&b.start));
         let _ = writeln!(t, "goal = {}", pose(&b.goal));
     }
+    for h in hinges {
+        let _ = writeln!(t);
+        let _ = writeln!(t, "[[hinge]]");
+        let _ = writeln!(t, "boxes = [{}, {}]", h.boxes[0], h.boxes[1]);
+        let _ = writeln!(
+            t,
+            "anchor = [{}, {}]",
+            num(h.anchor_m[0]),
+            num(h.anchor_m[1])
+        );
+    }
     let _ = writeln!(t);
     let _ = writeln!(t, "[goal_tolerance]");
     let _ = writeln!(t, "position = 0.01");
@@ -490,7 +709,8 @@ pub fn scenario_name(seed: u64, k: usize) -> String {
 /// validated with [`Scenario::from_toml_str`].
 ///
 /// # Errors
-/// [`GenError::BadCount`] or [`GenError::BadBoxes`] for a bad configuration,
+/// [`GenError::BadCount`], [`GenError::BadBoxes`] or [`GenError::BadHinges`] for a bad
+/// configuration,
 /// [`GenError::Model`] when the arm model cannot be built, [`GenError::NoRoom`] when a
 /// scenario's boxes cannot be placed within the bounded attempts.
 pub fn generate(cfg: &GenConfig) -> Result<Vec<(String, String)>, GenError> {
@@ -500,6 +720,13 @@ pub fn generate(cfg: &GenConfig) -> Result<Vec<(String, String)>, GenError> {
     let BoxRange { min, max } = cfg.boxes;
     if min == 0 || max > MAX_BOXES || min > max {
         return Err(GenError::BadBoxes { min, max });
+    }
+    if cfg.hinges > MAX_HINGES || (cfg.hinges > 0 && min < cfg.hinges + 1) {
+        return Err(GenError::BadHinges {
+            hinges: cfg.hinges,
+            min,
+            max,
+        });
     }
     let model = RobotModel::lwa3()?.with_pusher_radius(PUSHER_RADIUS_M)?;
     let reach = IkReach::new(&model, cfg.seed);
@@ -513,8 +740,13 @@ pub fn generate(cfg: &GenConfig) -> Result<Vec<(String, String)>, GenError> {
         rng.next_u64();
         let n = rng.int(min, max);
         let text = (0..SCENARIO_ATTEMPTS).find_map(|_| {
-            let boxes = try_boxes(&mut rng, &arm, n)?;
-            let text = to_toml(cfg, k, &name, &ring, &boxes);
+            let (chain, hinges) = if cfg.hinges > 0 {
+                try_chain(&mut rng, &arm, cfg.hinges)?
+            } else {
+                (Vec::new(), Vec::new())
+            };
+            let boxes = try_boxes(&mut rng, &arm, n, chain)?;
+            let text = to_toml(cfg, k, &name, &ring, &boxes, &hinges);
             Scenario::from_toml_str(&text, &name).ok().map(|_| text)
         });
         match text {
@@ -562,10 +794,14 @@ pub fn run(args: &GenArgs) -> ExitCode {
         count: usize::try_from(args.count).unwrap_or(usize::MAX),
         boxes: args.boxes,
         seed: args.seed,
+        hinges: args.hinges,
     };
     let scenarios = match generate(&cfg) {
         Ok(s) => s,
-        Err(e @ (GenError::BadCount { .. } | GenError::BadBoxes { .. })) => {
+        Err(
+            e
+            @ (GenError::BadCount { .. } | GenError::BadBoxes { .. } | GenError::BadHinges { .. }),
+        ) => {
             eprintln!("error: {e}");
             return ExitCode::from(EXIT_BAD_INPUT);
         }

@@ -3,7 +3,8 @@
 
 use clap::Parser;
 use slp::cli_gen::{
-    BoxRange, CLEARANCE_M, GenArgs, GenConfig, GenError, generate, parse_box_range, write_all,
+    BoxRange, CLEARANCE_M, GenArgs, GenConfig, GenError, MAX_HINGES, generate, parse_box_range,
+    write_all,
 };
 use slp::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
 use slp_control::RobotModel;
@@ -71,6 +72,7 @@ fn generated_files_load_keep_clear_and_stay_in_reach() {
         count: 12,
         boxes: BoxRange { min: 1, max: 5 },
         seed: 3,
+        hinges: 0,
     };
     let out = generate(&cfg).unwrap();
     assert_eq!(out.len(), 12);
@@ -145,6 +147,7 @@ fn generated_poses_pass_the_trajectory_check() {
         count: 4,
         boxes: BoxRange { min: 2, max: 4 },
         seed: 21,
+        hinges: 0,
     })
     .unwrap();
     let mut checked = 0;
@@ -183,6 +186,7 @@ fn same_seed_same_files_and_prefixes() {
         count: 4,
         boxes: BoxRange { min: 2, max: 3 },
         seed: 11,
+        hinges: 0,
     };
     let b = GenConfig { count: 2, ..a };
     let c = GenConfig { seed: 12, ..a };
@@ -211,6 +215,7 @@ fn eight_boxes_fit() {
         count: 2,
         boxes: BoxRange { min: 8, max: 8 },
         seed: 5,
+        hinges: 0,
     };
     for (name, text) in generate(&cfg).unwrap() {
         assert_eq!(
@@ -237,8 +242,8 @@ fn box_ranges_parse() {
 fn flags_defaults_and_garbage() {
     let a = parse(&[]).unwrap();
     assert_eq!(
-        (a.count, a.boxes, a.seed),
-        (50, BoxRange { min: 1, max: 4 }, 1)
+        (a.count, a.boxes, a.seed, a.hinges),
+        (50, BoxRange { min: 1, max: 4 }, 1, 0)
     );
     assert_eq!(a.out, std::path::PathBuf::from("scenarios/generated"));
     let a = parse(&[
@@ -257,6 +262,9 @@ fn flags_defaults_and_garbage() {
         (&["--boxes", "x"][..], "--boxes"),
         (&["--seed=-1"][..], "--seed"),
         (&["--seed", "x"][..], "--seed"),
+        (&["--hinges=-1"][..], "--hinges"),
+        (&["--hinges", "one"][..], "--hinges"),
+        (&["--hinges", "1.5"][..], "--hinges"),
     ] {
         let e = parse(args).unwrap_err();
         assert_eq!(e.exit_code(), 2, "{args:?}");
@@ -267,6 +275,7 @@ fn flags_defaults_and_garbage() {
         count: 0,
         boxes: BoxRange { min: 1, max: 2 },
         seed: 1,
+        hinges: 0,
     })
     .unwrap_err();
     assert!(matches!(e, GenError::BadCount { .. }) && e.to_string().contains("--count"));
@@ -274,6 +283,7 @@ fn flags_defaults_and_garbage() {
         count: 1,
         boxes: BoxRange { min: 0, max: 9 },
         seed: 1,
+        hinges: 0,
     })
     .unwrap_err();
     assert!(matches!(e, GenError::BadBoxes { .. }) && e.to_string().contains("--boxes"));
@@ -326,6 +336,7 @@ fn reach_cost() {
         count: 50,
         boxes: BoxRange { min: 1, max: 4 },
         seed: 1,
+        hinges: 0,
     })
     .unwrap();
     println!(
@@ -393,4 +404,156 @@ fn reach_agrees_with_the_trajectory_check() {
     println!("both {both}, reach only {reach_only}, check only {check_only}, neither {neither}");
     assert!(disagreements.is_empty(), "{disagreements:#?}");
     assert!(both > 100);
+}
+
+/// The wrapped angle difference `a - b`.
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// Whether the footprints of `a` at `pa` and `b` at `pb` come within `d_m`, by sampling both.
+fn closer_than(a: &BoxSpec, pa: &PlanarPose, b: &BoxSpec, pb: &PlanarPose, d_m: f64) -> bool {
+    footprint_samples(b, pb)
+        .into_iter()
+        .any(|p| distance_to_footprint(a, pa, p) < d_m)
+        || footprint_samples(a, pa)
+            .into_iter()
+            .any(|p| distance_to_footprint(b, pb, p) < d_m)
+}
+
+#[test]
+fn hinged_files_keep_their_hinges_at_the_goal_and_bend_freely() {
+    let reach = reach();
+    for (hinges, boxes, count, seed) in [
+        (1, BoxRange { min: 2, max: 3 }, 8, 4),
+        (2, BoxRange { min: 3, max: 3 }, 3, 8),
+    ] {
+        let cfg = GenConfig {
+            count,
+            boxes,
+            seed,
+            hinges,
+        };
+        let out = generate(&cfg).unwrap();
+        assert_eq!(out, generate(&cfg).unwrap(), "same seed, same files");
+        let mut counts = vec![];
+        for (name, text) in &out {
+            assert!(text.contains(&format!("--hinges {hinges}")), "{text}");
+            let s = Scenario::from_toml_str(text, name).unwrap();
+            counts.push(s.boxes.len());
+            assert_eq!(s.hinges.len(), hinges, "{name}");
+            for (k, h) in s.hinges.iter().enumerate() {
+                assert_eq!(h.boxes, [k, k + 1], "{name}: a chain");
+                let (a, b) = (&s.boxes[k], &s.boxes[k + 1]);
+                assert_eq!(
+                    distance_to_footprint(a, &a.start, h.anchor_m),
+                    0.0,
+                    "{name}"
+                );
+                let pa = a.start.inverse_transform_point(h.anchor_m);
+                let pb = b.start.inverse_transform_point(h.anchor_m);
+                let ga = a.goal.transform_point(pa);
+                let gb = b.goal.transform_point(pb);
+                let gap = (ga[0] - gb[0]).hypot(ga[1] - gb[1]);
+                assert!(gap < 0.5e-3, "{name} hinge {k}: goal anchors {gap} m apart");
+                // From straight to the start's and to the goal's bend, the boxes never touch
+                // (box b turned about the anchor, box a held).
+                for (pose_a, pose_b, what) in
+                    [(a.start, b.start, "start"), (a.goal, b.goal, "goal")]
+                {
+                    let anchor = pose_a.transform_point(pa);
+                    let bend = wrap(pose_b.theta_rad - pose_a.theta_rad);
+                    let steps = (bend.abs() / 0.005).ceil().max(1.0) as usize;
+                    for i in 0..=steps {
+                        let th = pose_a.theta_rad + bend * i as f64 / steps as f64;
+                        let (sn, cs) = th.sin_cos();
+                        let q = PlanarPose::new(
+                            anchor[0] - (cs * pb[0] - sn * pb[1]),
+                            anchor[1] - (sn * pb[0] + cs * pb[1]),
+                            th,
+                        );
+                        assert!(
+                            !closer_than(a, &pose_a, b, &q, 0.3e-3),
+                            "{name} hinge {k} {what}: the boxes touch on the way to bend {bend}"
+                        );
+                    }
+                }
+            }
+            for (i, bi) in s.boxes.iter().enumerate() {
+                let travel = (bi.goal.x_m - bi.start.x_m).hypot(bi.goal.y_m - bi.start.y_m);
+                assert!(travel >= 0.05, "{name} box {i} travels {travel}");
+                for pose in [bi.start, bi.goal] {
+                    assert!(reach.reachable(&[[pose.x_m, pose.y_m]]), "{name} box {i}");
+                }
+                for (j, bj) in s.boxes.iter().enumerate().take(i) {
+                    let both_chain = i <= hinges;
+                    // Chain members only must not overlap; free boxes keep the clearance.
+                    let d = if both_chain {
+                        0.3e-3
+                    } else {
+                        CLEARANCE_M - 1e-3
+                    };
+                    for (pi, pj, what) in
+                        [(bi.start, bj.start, "starts"), (bi.goal, bj.goal, "goals")]
+                    {
+                        assert!(
+                            !closer_than(bi, &pi, bj, &pj, d),
+                            "{name}: boxes {i}, {j} {what}"
+                        );
+                    }
+                    for (pi, pj, what) in [
+                        (bi.goal, bj.start, "goal-start"),
+                        (bi.start, bj.goal, "start-goal"),
+                    ] {
+                        assert!(
+                            !closer_than(bi, &pi, bj, &pj, CLEARANCE_M - 1e-3),
+                            "{name}: boxes {i}, {j} {what}"
+                        );
+                    }
+                }
+            }
+        }
+        if boxes.min != boxes.max {
+            assert!(counts.iter().any(|&n| n != counts[0]), "{counts:?}");
+        }
+    }
+}
+
+#[test]
+fn hinge_counts_the_boxes_cannot_hold_are_bad_input() {
+    for (hinges, min, max) in [
+        (MAX_HINGES + 1, 4, 5),
+        (1, 1, 3),
+        (2, 2, 3),
+        (3, 3, 3),
+        (usize::MAX, 8, 8),
+    ] {
+        let e = generate(&GenConfig {
+            count: 1,
+            boxes: BoxRange { min, max },
+            seed: 1,
+            hinges,
+        })
+        .unwrap_err();
+        assert!(
+            matches!(e, GenError::BadHinges { .. }) && e.to_string().contains("--hinges"),
+            "{hinges} hinges, {min}..{max} boxes: {e}"
+        );
+    }
+    // The command line says the same with the bad-input status, and writes nothing.
+    let dir = std::env::temp_dir().join(format!("slp-gen-hinges-{}", std::process::id()));
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args([
+            "gen", "--count", "1", "--boxes", "1..3", "--hinges", "1", "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--hinges 1") && err.contains("2 boxes"),
+        "{err}"
+    );
+    assert!(!dir.exists());
 }
