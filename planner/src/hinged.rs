@@ -54,7 +54,7 @@
 //! Without a force the overall scale is unobserved (its covariance stays at the prior), exactly
 //! as for one box.
 
-use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix4, Matrix5, Vector5};
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
@@ -129,7 +129,16 @@ pub struct HingedPair {
     pub anchor_in_boxes: [[f64; 2]; 2],
     /// Each box's viscous parameters.
     pub params: [Viscous; 2],
+    /// The bends `[lo, hi]` (radians, `theta_1 - theta_0`) at which the boxes touch, if any
+    /// ([`HingedPair::with_bend_limits`]): there the pair moves as one rigid body while the push
+    /// drives the bend further (a one-sided lock; the pin takes the contact's force, the lock
+    /// its moment). `None`: the boxes pass through each other (see [`PairOutcome::overlapped`]).
+    #[serde(default)]
+    pub bend_limits_rad: Option<[f64; 2]>,
 }
+
+/// How close to a bend limit a solve counts as at the limit, radians.
+pub const LIMIT_EPS_RAD: f64 = 1e-9;
 
 /// A push of one box of a hinged pair.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -180,6 +189,11 @@ pub struct PairSolution {
     pub pin_force_n: [f64; 2],
     /// Sticking, sliding or separating.
     pub mode: ContactMode,
+    /// Whether the pair is at a bend limit and moves as one rigid body.
+    pub locked: bool,
+    /// The limit's moment on the pushed box, N m (the other box gets the opposite); 0 unless
+    /// `locked`.
+    pub limit_moment_nm: f64,
 }
 
 /// The result of a pair push.
@@ -223,7 +237,19 @@ impl HingedPair {
             sizes,
             anchor_in_boxes,
             params,
+            bend_limits_rad: None,
         })
+    }
+
+    /// The same pair with the boxes' contact as bend limits: `range` from
+    /// [`HingedPair::bend_range`] ([`BendRange::Free`] means no limits).
+    #[must_use]
+    pub fn with_bend_limits(mut self, range: BendRange) -> Self {
+        self.bend_limits_rad = match range {
+            BendRange::Limited { lo_rad, hi_rad } => Some([lo_rad, hi_rad]),
+            BendRange::Free => None,
+        };
+        self
     }
 
     /// A pair from both boxes' poses and the anchor in the world (as a scenario's `[[hinge]]`
@@ -257,7 +283,9 @@ impl HingedPair {
     /// # Errors
     /// Invalid parameters.
     pub fn with_params(&self, params: [Viscous; 2]) -> Result<Self, PlannerError> {
-        Self::new(self.sizes, self.anchor_in_boxes, params)
+        let mut p = Self::new(self.sizes, self.anchor_in_boxes, params)?;
+        p.bend_limits_rad = self.bend_limits_rad;
+        Ok(p)
     }
 
     /// The anchor in the world as box `i` at `pose` carries it.
@@ -418,7 +446,35 @@ impl HingedPair {
                 expected: "1",
             });
         }
-        self.solve_unchecked(pushed, bend_rad, contact)
+        self.solve_at(pushed, bend_rad, contact)
+    }
+
+    /// The solve with the bend limits: locked when at a limit and the free motion would cross
+    /// it.
+    fn solve_at(
+        &self,
+        p: usize,
+        bend_rad: f64,
+        contact: &Contact,
+    ) -> Result<PairSolution, PlannerError> {
+        let free = self.solve_unchecked(p, bend_rad, contact, false)?;
+        if let Some([lo, hi]) = self.bend_limits_rad {
+            let rate = free.twists[1].w_rad_s - free.twists[0].w_rad_s;
+            if (bend_rad >= hi - LIMIT_EPS_RAD && rate > 0.0)
+                || (bend_rad <= lo + LIMIT_EPS_RAD && rate < 0.0)
+            {
+                return self.solve_unchecked(p, bend_rad, contact, true);
+            }
+        }
+        Ok(free)
+    }
+
+    /// `bend_rad` clamped into the limits.
+    fn clamp_bend(&self, bend_rad: f64) -> f64 {
+        match self.bend_limits_rad {
+            Some([lo, hi]) => bend_rad.clamp(lo, hi),
+            None => bend_rad,
+        }
     }
 
     fn solve_unchecked(
@@ -426,6 +482,7 @@ impl HingedPair {
         p: usize,
         bend_rad: f64,
         contact: &Contact,
+        lock: bool,
     ) -> Result<PairSolution, PlannerError> {
         let o = 1 - p;
         let n = contact.normal;
@@ -438,6 +495,8 @@ impl HingedPair {
                 force_n: [0.0; 2],
                 pin_force_n: [0.0; 2],
                 mode: ContactMode::Separating,
+                locked: false,
+                limit_moment_nm: 0.0,
             });
         }
         // The other box's heading relative to the pushed one.
@@ -457,12 +516,19 @@ impl HingedPair {
         let g2 = [0.0, 1.0, rp[0], 0.0, -1.0, -q[0]];
         let c = contact.point_m;
         let row = |e: [f64; 2]| [e[0], e[1], c[0] * e[1] - c[1] * e[0], 0.0, 0.0, 0.0];
-        let solve = |cr: &[[f64; 6]; 4], dr: &[[f64; 6]; 4], rhs: [f64; 4], pad: bool| {
+        let zero = [0.0; 6];
+        // Row 2: the lock (no bend rate, a moment pair), or unused.
+        let l = if lock {
+            [0.0, 0.0, 1.0, 0.0, 0.0, -1.0]
+        } else {
+            zero
+        };
+        let solve = |cr: &[[f64; 6]; 5], dr: &[[f64; 6]; 5], rhs: [f64; 5], pad: [bool; 5]| {
             schur(&rinv, cr, dr, rhs, pad).ok_or(PlannerError::NoSolution {
                 what: "hinged pair: singular contact system",
             })
         };
-        let finish = |xi: [f64; 6], force: [f64; 2], pin: [f64; 2], mode| {
+        let finish = |xi: [f64; 6], force: [f64; 2], y: [f64; 5], mode| {
             let vo = rotate(-phi, [xi[3], xi[4]]);
             let mut twists = [Twist::default(); 2];
             twists[p] = Twist::new(xi[0], xi[1], xi[2]);
@@ -470,25 +536,29 @@ impl HingedPair {
             PairSolution {
                 twists,
                 force_n: force,
-                pin_force_n: pin,
+                pin_force_n: [y[0], y[1]],
                 mode,
+                locked: lock,
+                limit_moment_nm: if lock { y[2] } else { 0.0 },
             }
         };
+        let pad = [false, false, !lock, false, false];
         // Sliding: the force along `d` on the cone's edge, the normal velocity imposed.
         let slide = |d: [f64; 2]| -> Result<PairSolution, PlannerError> {
-            let zero = [0.0; 6];
-            let cr = [g1, g2, row(n), zero];
-            let dr = [g1, g2, row(d), zero];
-            let (xi, y) = solve(&cr, &dr, [0.0, 0.0, vn, 0.0], true)?;
-            if y[2] <= 0.0 {
+            let cr = [g1, g2, l, row(n), zero];
+            let dr = [g1, g2, l, row(d), zero];
+            let mut pad1 = pad;
+            pad1[4] = true;
+            let (xi, y) = solve(&cr, &dr, [0.0, 0.0, 0.0, vn, 0.0], pad1)?;
+            if y[3] <= 0.0 {
                 return Err(PlannerError::NoSolution {
                     what: "hinged pair: sliding contact jams (no normal motion)",
                 });
             }
             Ok(finish(
                 xi,
-                [y[2] * d[0], y[2] * d[1]],
-                [y[0], y[1]],
+                [y[3] * d[0], y[3] * d[1]],
+                y,
                 ContactMode::Sliding,
             ))
         };
@@ -496,14 +566,14 @@ impl HingedPair {
         if mu == 0.0 {
             return slide(n);
         }
-        let rows = [g1, g2, row([1.0, 0.0]), row([0.0, 1.0])];
-        let (xi, y) = solve(&rows, &rows, [0.0, 0.0, vp[0], vp[1]], false)?;
-        let f = [y[2], y[3]];
+        let rows = [g1, g2, l, row([1.0, 0.0]), row([0.0, 1.0])];
+        let (xi, y) = solve(&rows, &rows, [0.0, 0.0, 0.0, vp[0], vp[1]], pad)?;
+        let f = [y[3], y[4]];
         let fn_ = f[0] * n[0] + f[1] * n[1];
         let ft = f[0] * t[0] + f[1] * t[1];
         // A sticking force that would pull (fn <= 0) is no answer: the pusher slides instead.
         if fn_ > 0.0 && ft.abs() <= mu * fn_ * (1.0 + 1e-12) {
-            return Ok(finish(xi, f, [y[0], y[1]], ContactMode::Sticking));
+            return Ok(finish(xi, f, y, ContactMode::Sticking));
         }
         let sigma = ft.signum();
         slide([n[0] + sigma * mu * t[0], n[1] + sigma * mu * t[1]])
@@ -537,6 +607,16 @@ impl HingedPair {
                 expected: "<= 0.002 (the start poses must respect the hinge)",
             });
         }
+        if let Some([lo, hi]) = self.bend_limits_rad {
+            let bend = push.start[1].theta_rad - push.start[0].theta_rad;
+            if bend < lo - 1e-6 || bend > hi + 1e-6 {
+                return Err(PlannerError::BadParameter {
+                    name: "start bend, rad",
+                    value: bend,
+                    expected: "within the pair's bend limits",
+                });
+            }
+        }
         Ok(())
     }
 
@@ -564,7 +644,7 @@ impl HingedPair {
                     mu_pusher: 0.0,
                 };
                 let deriv = |s: [f64; 4]| -> Result<([f64; 4], f64), PlannerError> {
-                    let sol = self.solve_unchecked(p, sign * s[3], &contact)?;
+                    let sol = self.solve_at(p, self.clamp_bend(sign * s[3]), &contact)?;
                     let tw = sol.twists[p];
                     let v = rotate(s[2], [tw.vx_m_s, tw.vy_m_s]);
                     let wo = sol.twists[1 - p].w_rad_s;
@@ -592,6 +672,7 @@ impl HingedPair {
                     for i in 0..4 {
                         s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
                     }
+                    s[3] = sign * self.clamp_bend(sign * s[3]);
                     force += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4);
                     overlapped |= self.self_overlap(sign * s[3], 0.0);
                 }
@@ -638,19 +719,19 @@ impl HingedPair {
                     let Some((c, _)) = contact_at(pose, t) else {
                         continue;
                     };
-                    let s1 = self.solve_unchecked(p, sign * phi, &c)?;
+                    let s1 = self.solve_at(p, sign * phi, &c)?;
                     if s1.mode == ContactMode::Separating {
                         continue;
                     }
                     let rel = |s: &PairSolution| s.twists[1 - p].w_rad_s - s.twists[p].w_rad_s;
                     let mid = advance(pose, s1.twists[p], 0.5 * dt);
-                    let phi_mid = phi + 0.5 * dt * rel(&s1);
+                    let phi_mid = sign * self.clamp_bend(sign * (phi + 0.5 * dt * rel(&s1)));
                     let s2 = match contact_at(mid, t + 0.5 * dt) {
-                        Some((c2, _)) => self.solve_unchecked(p, sign * phi_mid, &c2)?,
+                        Some((c2, _)) => self.solve_at(p, sign * phi_mid, &c2)?,
                         None => s1,
                     };
                     pose = advance(pose, s2.twists[p], dt);
-                    phi += dt * rel(&s2);
+                    phi = sign * self.clamp_bend(sign * (phi + dt * rel(&s2)));
                     force += s2.force_n[0].hypot(s2.force_n[1]) * dt;
                     time += dt;
                     if let Some((_, depth)) = contact_at(pose, t + dt) {
@@ -999,31 +1080,31 @@ impl PairEkf {
 }
 
 /// Solves `C R^-1 D^T y = rhs` and returns `(xi, y)` with `xi = R^-1 D^T y` (`rinv` the
-/// diagonal of `R^-1`); with `pad`, row and column 3 are unused (identity). `None` when the
-/// system is singular or the answer is not finite.
+/// diagonal of `R^-1`); a row `i` with `pad[i]` is unused (zero rows, identity on the
+/// diagonal, `y_i = 0`). `None` when the system is singular or the answer is not finite.
 fn schur(
     rinv: &[f64; 6],
-    cr: &[[f64; 6]; 4],
-    dr: &[[f64; 6]; 4],
-    rhs: [f64; 4],
-    pad: bool,
-) -> Option<([f64; 6], [f64; 4])> {
-    let mut s = Matrix4::<f64>::zeros();
-    for i in 0..4 {
-        for j in 0..4 {
+    cr: &[[f64; 6]; 5],
+    dr: &[[f64; 6]; 5],
+    rhs: [f64; 5],
+    pad: [bool; 5],
+) -> Option<([f64; 6], [f64; 5])> {
+    let mut s = Matrix5::<f64>::zeros();
+    for i in 0..5 {
+        for j in 0..5 {
             s[(i, j)] = (0..6).map(|k| cr[i][k] * rinv[k] * dr[j][k]).sum();
         }
+        if pad[i] {
+            s[(i, i)] = 1.0;
+        }
     }
-    if pad {
-        s[(3, 3)] = 1.0;
-    }
-    let y = s.lu().solve(&Vector4::from(rhs))?;
+    let y = s.lu().solve(&Vector5::from(rhs))?;
     let mut xi = [0.0; 6];
     for (k, x) in xi.iter_mut().enumerate() {
-        *x = rinv[k] * (0..4).map(|j| dr[j][k] * y[j]).sum::<f64>();
+        *x = rinv[k] * (0..5).map(|j| dr[j][k] * y[j]).sum::<f64>();
     }
     (y.iter().all(|v| v.is_finite()) && xi.iter().all(|v| v.is_finite()))
-        .then_some((xi, [y[0], y[1], y[2], y[3]]))
+        .then_some((xi, [y[0], y[1], y[2], y[3], y[4]]))
 }
 
 fn params_at(x: [f64; 4]) -> Result<[Viscous; 2], PlannerError> {

@@ -809,3 +809,146 @@ fn the_pair_learner_refuses_bad_observations_and_stays_unchanged() {
     assert!(PairEkf::new(pair, 0.0, Noise::default()).is_err());
     assert!(PairEkf::new(pair, f64::NAN, Noise::default()).is_err());
 }
+
+/// The world-frame twists of the minimum-dissipation RIGID motion of the pair (both boxes turn
+/// together) under a frictionless push: free `(s, w)`.
+fn brute_force_rigid(
+    pair: &HingedPair,
+    poses: [PlanarPose; 2],
+    p: usize,
+    c: [f64; 2],
+    n: [f64; 2],
+    vn: f64,
+) -> ([f64; 2], f64, [f64; 2], f64) {
+    let o = 1 - p;
+    let th = poses[p].theta_rad;
+    let nw = rot(th, n);
+    let tw = [nw[1], -nw[0]];
+    let cw = rot(th, c);
+    let d_o = [poses[o].x_m - poses[p].x_m, poses[o].y_m - poses[p].y_m];
+    let (mp, mo) = (pair.params[p], pair.params[o]);
+    let motion = |x: &[f64; 2]| {
+        let (s, w) = (x[0], x[1]);
+        let k = vn - w * dot(nw, j(cw));
+        let vp = [k * nw[0] + s * tw[0], k * nw[1] + s * tw[1]];
+        let vo = [vp[0] + w * j(d_o)[0], vp[1] + w * j(d_o)[1]];
+        (vp, w, vo, w)
+    };
+    let d = |x: &[f64; 2]| {
+        let (vp, wp, vo, wo) = motion(x);
+        mp.alpha1 * dot(vp, vp)
+            + mp.alpha2 * wp * wp
+            + mo.alpha1 * dot(vo, vo)
+            + mo.alpha2 * wo * wo
+    };
+    let x = compass(d, [0.0; 2], 0.05, 1e-13);
+    motion(&x)
+}
+
+#[test]
+fn at_a_bend_limit_the_pair_moves_as_one_rigid_body_while_pushed_into_it() {
+    let free = builtin_like([v(2.0, 0.025), v(3.0, 0.03)]);
+    let range = free.bend_range(0.0, 0.0).unwrap();
+    let BendRange::Limited { lo_rad, hi_rad } = range else {
+        panic!("limited");
+    };
+    let pair = free.with_bend_limits(range);
+    let mut locked = 0;
+    let mut released = 0;
+    for bend in [lo_rad, hi_rad] {
+        for pushed in [0, 1] {
+            for (edge, u) in [
+                (Edge::NegY, 0.0),
+                (Edge::PosY, 0.02),
+                (Edge::NegY, -0.03),
+                (Edge::PosY, -0.02),
+            ] {
+                let size = pair.sizes[pushed];
+                let n = edge.inward_normal();
+                let c = edge.contact_point(size, u);
+                let vn = 0.01;
+                let contact = Contact {
+                    point_m: c,
+                    normal: n,
+                    pusher_velocity_m_s: [vn * n[0], vn * n[1]],
+                    mu_pusher: 0.0,
+                };
+                let base = PlanarPose::new(0.4, 0.0, 0.3);
+                let mut poses = [base; 2];
+                poses[1 - pushed] = pair.other_pose(pushed, &base, bend);
+                let unlimited = free.solve_contact(pushed, bend, &contact).unwrap();
+                let rate = unlimited.twists[1].w_rad_s - unlimited.twists[0].w_rad_s;
+                let into = (bend == hi_rad && rate > 0.0) || (bend == lo_rad && rate < 0.0);
+                let sol = pair.solve_contact(pushed, bend, &contact).unwrap();
+                assert_eq!(sol.locked, into);
+                if !into {
+                    released += 1;
+                    assert_eq!(sol, unlimited, "moving away from the limit is free");
+                    continue;
+                }
+                locked += 1;
+                let (vp, wp, vo, wo) = brute_force_rigid(&pair, poses, pushed, c, n, vn);
+                let w = world_twists(&sol, poses);
+                let o = 1 - pushed;
+                for (a, b) in [
+                    (w[pushed].0[0], vp[0]),
+                    (w[pushed].0[1], vp[1]),
+                    (w[pushed].1 * 0.05, wp * 0.05),
+                    (w[o].0[0], vo[0]),
+                    (w[o].0[1], vo[1]),
+                    (w[o].1 * 0.05, wo * 0.05),
+                ] {
+                    assert!(
+                        (a - b).abs() < 1e-8,
+                        "bend {bend} box {pushed} {edge:?}: {a} vs {b}"
+                    );
+                }
+                // The limit pushes back against the bend the free motion wanted.
+                let m_on_1 = if pushed == 1 {
+                    sol.limit_moment_nm
+                } else {
+                    -sol.limit_moment_nm
+                };
+                assert!(
+                    m_on_1 * rate < 0.0,
+                    "the lock must resist: {m_on_1} vs rate {rate}"
+                );
+            }
+        }
+    }
+    println!("{locked} locked and {released} released contacts at the limits");
+    assert!(locked >= 4 && released >= 4);
+
+    // A push that bends the pair: with the limits it stops at the limit, no overlap; without,
+    // the footprints overlap.
+    let base = PlanarPose::new(0.35, 0.1, 0.0);
+    let push = PairPush {
+        start: [base, pair.other_pose(0, &base, 0.0)],
+        pushed: 1,
+        edge: Edge::NegY,
+        offset_m: 0.03,
+        motion: PusherMotion::WorldStraight {
+            velocity_m_s: [0.0, 0.01],
+            mu_pusher: 0.2,
+        },
+        duration_s: 6.0,
+        pusher_radius_m: 0.015,
+    };
+    let through = free.simulate(&push).unwrap();
+    let stopped = pair.simulate(&push).unwrap();
+    println!(
+        "bend without limits {:.3} (overlap {}), with {:.3} (limits {lo_rad:.3}, {hi_rad:.3})",
+        through.bend_rad, through.overlapped, stopped.bend_rad
+    );
+    assert!(through.overlapped && !stopped.overlapped);
+    assert!(stopped.bend_rad <= hi_rad + 1e-12 && stopped.bend_rad >= lo_rad - 1e-12);
+    assert!((stopped.bend_rad - hi_rad).abs() < 1e-9 || (stopped.bend_rad - lo_rad).abs() < 1e-9);
+    assert!(pair.anchor_gap_m(&stopped.poses) < 1e-12);
+    // A start beyond the limits is refused.
+    let bent = PairPush {
+        start: [base, pair.other_pose(0, &base, hi_rad + 0.1)],
+        ..push
+    };
+    assert!(pair.simulate(&bent).is_err());
+    assert!(free.simulate(&bent).is_ok());
+}
