@@ -27,6 +27,7 @@ use iceoryx2::prelude::{
     SynchronousMultiplexing, WaitSetBuilder, ZeroCopySend, ipc, ipc_threadsafe,
 };
 use iceoryx2::service::Service;
+use iceoryx2::waitset::WaitSet;
 use serde::Serialize;
 use slp_control::Trajectory;
 use slp_hal::{CartesianWaypoint, MonotonicClock};
@@ -368,6 +369,9 @@ pub struct PeerArgs {
     /// The message.
     #[arg(long, value_enum)]
     pub payload: PayloadKind,
+    /// What each side does with a message.
+    #[arg(long, value_enum, default_value = "transport")]
+    pub job: Job,
 }
 
 /// Why a benchmark failed.
@@ -452,13 +456,28 @@ impl Numbered for TrajectoryMsg {
 
 const STOP: u64 = u64::MAX;
 
-/// One side's iceoryx2 ports.
+/// What each side does with a message (`--job`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Job {
+    /// The job of iceoryx2's own publish-subscribe benchmark, through slp's wrapper: every
+    /// sample is loaned and written (the whole message) before the round trip starts
+    /// ([`Preloaned`]); on the latency path the sender sets the sequence number in place and
+    /// sends, the receiver reads the sequence number in place (zero copy) and checks it.
+    Transport,
+    /// A node's job: the receiver copies the whole message out of shared memory, the sender
+    /// copies a whole message in (the echo sends back what it received). Every byte crosses
+    /// between the cores each way.
+    Copy,
+}
+
+/// One side's iceoryx2 ports (the listener is returned beside them, so a WaitSet can borrow it
+/// while the ports send).
 struct Ends<S: Service, T: Numbered> {
     _node: Node<S>,
     tx: Preloaned<S, T>,
     rx: Subscriber<S, T, ()>,
     notifier: Notifier<S>,
-    listener: Listener<S>,
 }
 
 fn service_name(instance: &str, tag: &str, dir: &str) -> Result<ServiceName, BenchError> {
@@ -470,7 +489,7 @@ fn ends<S: Service, T: Numbered>(
     instance: &str,
     tag: &str,
     echo: bool,
-) -> Result<Ends<S, T>, BenchError> {
+) -> Result<(Ends<S, T>, Listener<S>), BenchError> {
     quiet_iceoryx2_logs();
     let node = NodeBuilder::new()
         .name(
@@ -522,21 +541,34 @@ fn ends<S: Service, T: Numbered>(
         .listener_builder()
         .create()
         .map_err(iox("listener"))?;
-    Ok(Ends {
-        _node: node,
-        tx: Preloaned::new(tx),
-        rx,
-        notifier,
+    Ok((
+        Ends {
+            _node: node,
+            tx: Preloaned::with_template(tx, T::make()),
+            rx,
+            notifier,
+        },
         listener,
-    })
+    ))
+}
+
+/// A message as received: its sequence number, and with [`Job::Copy`] the whole value.
+struct Received<T> {
+    seq: u64,
+    value: Option<T>,
 }
 
 impl<S: Service, T: Numbered> Ends<S, T>
 where
     Listener<S>: SynchronousMultiplexing,
 {
-    fn send(&mut self, m: T, wait: Wait) -> Result<(), BenchError> {
-        if !self.tx.send(m) {
+    /// Sends `seq` (transport: in place into the prepared sample) or `value` (copy).
+    fn send(&mut self, seq: u64, value: &T, job: Job, wait: Wait) -> Result<(), BenchError> {
+        let ok = match job {
+            Job::Transport => self.tx.send_with(|m| m.set_seq(seq)),
+            Job::Copy => self.tx.send(*value),
+        };
+        if !ok {
             return Err(BenchError::Iceoryx2 {
                 what: "send".into(),
                 message: "loan or send failed".into(),
@@ -548,59 +580,97 @@ where
         Ok(())
     }
 
-    /// Waits for the next message (busy: polls; event: sleeps on a WaitSet).
-    fn receive(&self, wait: Wait) -> Result<T, BenchError> {
-        match wait {
-            Wait::Busy => loop {
-                // No pause instruction: iceoryx2's own benchmark polls bare, and a pause costs
-                // tens of nanoseconds on the path being measured.
-                if let Some(s) = self.rx.receive().map_err(iox("receive"))? {
-                    return Ok(*s.payload());
-                }
-            },
-            Wait::Event => {
-                let ws = WaitSetBuilder::new()
-                    .signal_handling_mode(SignalHandlingMode::Disabled)
-                    .create::<S>()
-                    .map_err(iox("waitset"))?;
-                let _guard = ws
-                    .attach_notification(&self.listener)
-                    .map_err(iox("attach"))?;
-                loop {
-                    if let Some(s) = self.rx.receive().map_err(iox("receive"))? {
-                        let _ = self.listener.try_wait(|_| {});
-                        return Ok(*s.payload());
+    /// Waits for the next message: polls (busy) or sleeps on `ws` (event).
+    fn receive(
+        &self,
+        job: Job,
+        events: Option<(&WaitSet<S>, &Listener<S>)>,
+    ) -> Result<Received<T>, BenchError> {
+        loop {
+            // No pause instruction while busy: iceoryx2's own benchmark polls bare, and a pause
+            // costs tens of nanoseconds on the path being measured.
+            if let Some(s) = self.rx.receive().map_err(iox("receive"))? {
+                let r = match job {
+                    Job::Transport => Received {
+                        seq: s.payload().seq(),
+                        value: None,
+                    },
+                    Job::Copy => {
+                        let v = *s.payload();
+                        Received {
+                            seq: v.seq(),
+                            value: Some(v),
+                        }
                     }
-                    ws.wait_and_process_once_with_timeout(
-                        |_| CallbackProgression::Stop,
-                        Duration::from_secs(5),
-                    )
-                    .map_err(iox("wait"))?;
-                    let _ = self.listener.try_wait(|_| {});
+                };
+                if let Some((_, l)) = events {
+                    let _ = l.try_wait(|_| {});
                 }
+                return Ok(r);
+            }
+            if let Some((ws, l)) = events {
+                ws.wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Stop,
+                    Duration::from_secs(5),
+                )
+                .map_err(iox("wait"))?;
+                let _ = l.try_wait(|_| {});
             }
         }
     }
 }
 
-/// The echo loop: answers every ping until the stop message.
-fn echo<S: Service, T: Numbered>(e: &mut Ends<S, T>, wait: Wait) -> Result<(), BenchError>
+/// Runs `f` with the WaitSet the event variant sleeps on (`None` when busy).
+fn with_events<S: Service, R>(
+    listener: &Listener<S>,
+    wait: Wait,
+    f: impl FnOnce(Option<(&WaitSet<S>, &Listener<S>)>) -> Result<R, BenchError>,
+) -> Result<R, BenchError>
 where
     Listener<S>: SynchronousMultiplexing,
 {
-    loop {
-        let m = e.receive(wait)?;
-        if m.seq() == STOP {
-            return Ok(());
+    match wait {
+        Wait::Busy => f(None),
+        Wait::Event => {
+            let ws = WaitSetBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<S>()
+                .map_err(iox("waitset"))?;
+            let _guard = ws.attach_notification(listener).map_err(iox("attach"))?;
+            f(Some((&ws, listener)))
         }
-        e.send(m, wait)?;
     }
+}
+
+/// The echo loop: answers every ping (with its sequence number, or with the message itself)
+/// until the stop message.
+fn echo<S: Service, T: Numbered>(
+    e: &mut Ends<S, T>,
+    listener: &Listener<S>,
+    wait: Wait,
+    job: Job,
+) -> Result<(), BenchError>
+where
+    Listener<S>: SynchronousMultiplexing,
+{
+    let template = T::make();
+    with_events(listener, wait, |ev| {
+        loop {
+            let m = e.receive(job, ev)?;
+            if m.seq == STOP {
+                return Ok(());
+            }
+            e.send(m.seq, m.value.as_ref().unwrap_or(&template), job, wait)?;
+        }
+    })
 }
 
 /// The ping loop: `warmup + samples` round trips, the last `samples` timed (ns).
 fn ping<S: Service, T: Numbered>(
     e: &mut Ends<S, T>,
+    listener: &Listener<S>,
     wait: Wait,
+    job: Job,
     warmup: u64,
     samples: u64,
 ) -> Result<Vec<u64>, BenchError>
@@ -609,23 +679,20 @@ where
 {
     let mut out = Vec::with_capacity(usize::try_from(samples).unwrap_or(0));
     let mut m = T::make();
-    for i in 0..warmup + samples {
-        m.set_seq(i);
-        let t0 = MonotonicClock::read_ns();
-        e.send(m, wait)?;
-        loop {
-            let back = e.receive(wait)?;
-            if back.seq() == i {
-                break;
+    with_events(listener, wait, |ev| {
+        for i in 0..warmup + samples {
+            m.set_seq(i);
+            let t0 = MonotonicClock::read_ns();
+            e.send(i, &m, job, wait)?;
+            while e.receive(job, ev)?.seq != i {}
+            let dt = MonotonicClock::read_ns().saturating_sub(t0);
+            if i >= warmup {
+                out.push(dt);
             }
         }
-        let dt = MonotonicClock::read_ns().saturating_sub(t0);
-        if i >= warmup {
-            out.push(dt);
-        }
-    }
-    m.set_seq(STOP);
-    e.send(m, wait)?;
+        m.set_seq(STOP);
+        e.send(STOP, &m, job, wait)
+    })?;
     Ok(out)
 }
 
@@ -633,6 +700,7 @@ fn iceoryx2_threads<S: Service, T: Numbered>(
     instance: &str,
     tag: &str,
     wait: Wait,
+    job: Job,
     a: &IpcArgs,
 ) -> Result<Vec<u64>, BenchError>
 where
@@ -648,7 +716,7 @@ where
             if pin {
                 let _ = pin_to(1);
             }
-            let mut e = match ends::<S, T>(&inst, &tag2, true) {
+            let (mut e, l) = match ends::<S, T>(&inst, &tag2, true) {
                 Ok(e) => e,
                 Err(err) => {
                     let _ = ready_tx.send(Err(err.clone()));
@@ -656,7 +724,7 @@ where
                 }
             };
             let _ = ready_tx.send(Ok(()));
-            echo(&mut e, wait)
+            echo(&mut e, &l, wait, job)
         })
         .map_err(|e| BenchError::Peer {
             message: e.to_string(),
@@ -665,9 +733,9 @@ where
     ready_rx
         .recv_timeout(Duration::from_secs(10))
         .map_err(|e| peer_err(e.to_string()))??;
-    let mut e = ends::<S, T>(instance, tag, false)?;
+    let (mut e, l) = ends::<S, T>(instance, tag, false)?;
     let old = if a.pin { pin_to(0) } else { None };
-    let r = ping(&mut e, wait, a.warmup, a.samples);
+    let r = ping(&mut e, &l, wait, job, a.warmup, a.samples);
     restore_affinity(old);
     let joined = echo_thread
         .join()
@@ -682,11 +750,32 @@ where
 pub struct PeerLauncher {
     /// The executable.
     pub program: PathBuf,
-    /// Arguments before the peer's own (`--instance ... --wait ... --payload ...`).
+    /// Arguments before the peer's own (`--instance ... --wait ... --payload ... --job ...`).
     pub args: Vec<String>,
     /// Append the peer's own arguments; without, the peer reads them from the environment
-    /// variable `SLP_BENCH_PEER` ("<instance> <wait> <payload>"), which is always set.
+    /// variable `SLP_BENCH_PEER` ("<instance> <wait> <payload> <job>"), which is always set.
     pub append_peer_args: bool,
+}
+
+const fn wait_arg(w: Wait) -> &'static str {
+    match w {
+        Wait::Busy => "busy",
+        Wait::Event => "event",
+    }
+}
+
+const fn payload_arg(p: PayloadKind) -> &'static str {
+    match p {
+        PayloadKind::JointState => "joint-state",
+        PayloadKind::Trajectory => "trajectory",
+    }
+}
+
+const fn job_arg(j: Job) -> &'static str {
+    match j {
+        Job::Transport => "transport",
+        Job::Copy => "copy",
+    }
 }
 
 impl PeerLauncher {
@@ -704,21 +793,29 @@ impl PeerLauncher {
         })
     }
 
-    fn spawn(&self, instance: &str, wait: Wait, payload: PayloadKind) -> Result<Child, BenchError> {
-        let w = match wait {
-            Wait::Busy => "busy",
-            Wait::Event => "event",
-        };
-        let p = match payload {
-            PayloadKind::JointState => "joint-state",
-            PayloadKind::Trajectory => "trajectory",
-        };
+    fn spawn(
+        &self,
+        instance: &str,
+        wait: Wait,
+        payload: PayloadKind,
+        job: Job,
+    ) -> Result<Child, BenchError> {
+        let (w, p, j) = (wait_arg(wait), payload_arg(payload), job_arg(job));
         let mut cmd = Command::new(&self.program);
         cmd.args(&self.args);
         if self.append_peer_args {
-            cmd.args(["--instance", instance, "--wait", w, "--payload", p]);
+            cmd.args([
+                "--instance",
+                instance,
+                "--wait",
+                w,
+                "--payload",
+                p,
+                "--job",
+                j,
+            ]);
         }
-        cmd.env("SLP_BENCH_PEER", format!("{instance} {w} {p}"))
+        cmd.env("SLP_BENCH_PEER", format!("{instance} {w} {p} {j}"))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -729,10 +826,16 @@ impl PeerLauncher {
     }
 }
 
-/// The peer's arguments from `SLP_BENCH_PEER` ("<instance> <wait> <payload>"), if set.
+/// The peer's arguments from `SLP_BENCH_PEER` ("<instance> <wait> <payload> <job>"), if set
+/// and well formed.
 #[must_use]
 pub fn peer_args_from_env() -> Option<PeerArgs> {
-    let v = std::env::var("SLP_BENCH_PEER").ok()?;
+    parse_peer_args(&std::env::var("SLP_BENCH_PEER").ok()?)
+}
+
+/// [`peer_args_from_env`] on a given text; None unless it is four known words.
+#[must_use]
+pub fn parse_peer_args(v: &str) -> Option<PeerArgs> {
     let mut it = v.split_whitespace();
     let instance = it.next()?.to_owned();
     let wait = match it.next()? {
@@ -745,10 +848,19 @@ pub fn peer_args_from_env() -> Option<PeerArgs> {
         "trajectory" => PayloadKind::Trajectory,
         _ => return None,
     };
+    let job = match it.next()? {
+        "transport" => Job::Transport,
+        "copy" => Job::Copy,
+        _ => return None,
+    };
+    if it.next().is_some() {
+        return None;
+    }
     Some(PeerArgs {
         instance,
         wait,
         payload,
+        job,
     })
 }
 
@@ -757,31 +869,30 @@ pub fn peer_args_from_env() -> Option<PeerArgs> {
 /// # Errors
 /// [`BenchError`].
 pub fn run_peer(p: &PeerArgs) -> Result<(), BenchError> {
-    let tag = tag_of(p.payload, p.wait, true);
+    let tag = tag_of(p.payload, p.wait, p.job, true);
+    type Ts = ipc_threadsafe::Service;
     match p.payload {
-        PayloadKind::JointState => echo(
-            &mut ends::<ipc_threadsafe::Service, JointStateMsg>(&p.instance, &tag, true)?,
-            p.wait,
-        ),
-        PayloadKind::Trajectory => echo(
-            &mut ends::<ipc_threadsafe::Service, TrajectoryMsg>(&p.instance, &tag, true)?,
-            p.wait,
-        ),
+        PayloadKind::JointState => {
+            let (mut e, l) = ends::<Ts, JointStateMsg>(&p.instance, &tag, true)?;
+            echo(&mut e, &l, p.wait, p.job)
+        }
+        PayloadKind::Trajectory => {
+            let (mut e, l) = ends::<Ts, TrajectoryMsg>(&p.instance, &tag, true)?;
+            echo(&mut e, &l, p.wait, p.job)
+        }
     }
 }
 
-fn tag_of(payload: PayloadKind, wait: Wait, process: bool) -> String {
+fn tag_of(payload: PayloadKind, wait: Wait, job: Job, process: bool) -> String {
     format!(
-        "{}-{}-{}",
+        "{}-{}-{}-{}",
         if process { "proc" } else { "thread" },
         match payload {
             PayloadKind::JointState => "js",
             PayloadKind::Trajectory => "traj",
         },
-        match wait {
-            Wait::Busy => "busy",
-            Wait::Event => "event",
-        }
+        wait_arg(wait),
+        job_arg(job)
     )
 }
 
@@ -789,12 +900,13 @@ fn iceoryx2_processes<T: Numbered>(
     instance: &str,
     payload: PayloadKind,
     wait: Wait,
+    job: Job,
     a: &IpcArgs,
     launcher: &PeerLauncher,
 ) -> Result<Vec<u64>, BenchError> {
-    let tag = tag_of(payload, wait, true);
-    let mut e = ends::<ipc_threadsafe::Service, T>(instance, &tag, false)?;
-    let mut child = launcher.spawn(instance, wait, payload)?;
+    let tag = tag_of(payload, wait, job, true);
+    let (mut e, l) = ends::<ipc_threadsafe::Service, T>(instance, &tag, false)?;
+    let mut child = launcher.spawn(instance, wait, payload, job)?;
     // The peer is ready when its subscriber, publisher and listener are there.
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -829,7 +941,7 @@ fn iceoryx2_processes<T: Numbered>(
     }
     // The pong publisher may come a moment after the ping subscriber.
     std::thread::sleep(Duration::from_millis(20));
-    let r = ping(&mut e, wait, a.warmup, a.samples);
+    let r = ping(&mut e, &l, wait, job, a.warmup, a.samples);
     if r.is_err() {
         let _ = child.kill();
     }
@@ -911,6 +1023,10 @@ pub struct CaseReport {
     pub wait: Wait,
     /// The message.
     pub payload: PayloadKind,
+    /// What each side does with it: `transport` (iceoryx2's own benchmark's job: sequence
+    /// number set and read in place, the rest written before the round trip) or `copy` (the
+    /// whole message copied out and back in; crossbeam always moves the whole value).
+    pub job: Job,
     /// Its size, bytes.
     pub payload_bytes: usize,
     /// Round trips measured.
@@ -953,6 +1069,7 @@ fn summarise(
     between: &'static str,
     wait: Wait,
     payload: PayloadKind,
+    job: Job,
     mut ns: Vec<u64>,
 ) -> CaseReport {
     ns.sort_unstable();
@@ -971,6 +1088,7 @@ fn summarise(
         between,
         wait,
         payload,
+        job,
         payload_bytes: match payload {
             PayloadKind::JointState => size_of::<JointStateMsg>(),
             PayloadKind::Trajectory => size_of::<TrajectoryMsg>(),
@@ -987,6 +1105,58 @@ fn summarise(
         p99_us: q(0.99),
         p999_us: q(0.999),
         max_us: ns.last().map_or(0.0, |v| *v as f64 / 1e3),
+    }
+}
+
+/// One benchmark case: how to run it and how to label it.
+struct Case<'a> {
+    name: &'static str,
+    transport: &'static str,
+    flavour: &'static str,
+    between: &'static str,
+    wait: Wait,
+    payload: PayloadKind,
+    job: Job,
+    run: Box<dyn Fn() -> Result<Vec<u64>, BenchError> + 'a>,
+}
+
+impl<'a> Case<'a> {
+    fn new(
+        name: &'static str,
+        flavour: &'static str,
+        between: &'static str,
+        wait: Wait,
+        payload: PayloadKind,
+        job: Job,
+        run: impl Fn() -> Result<Vec<u64>, BenchError> + 'a,
+    ) -> Self {
+        Self {
+            name,
+            transport: "iceoryx2",
+            flavour,
+            between,
+            wait,
+            payload,
+            job,
+            run: Box::new(run),
+        }
+    }
+
+    fn crossbeam(
+        name: &'static str,
+        wait: Wait,
+        run: impl Fn() -> Result<Vec<u64>, BenchError> + 'a,
+    ) -> Self {
+        Self {
+            name,
+            transport: "crossbeam",
+            flavour: "-",
+            between: "threads",
+            wait,
+            payload: PayloadKind::JointState,
+            job: Job::Copy,
+            run: Box::new(run),
+        }
     }
 }
 
@@ -1015,102 +1185,130 @@ pub fn run_ipc_with_samples(
     type St = ipc::Service;
     use PayloadKind::{JointState as Js, Trajectory as Tr};
     use Wait::{Busy, Event};
-    type Runner<'a> = Box<dyn Fn() -> Result<Vec<u64>, BenchError> + 'a>;
     let i = instance.as_str();
-    let cases: Vec<(
-        String,
-        &'static str,
-        &'static str,
-        &'static str,
-        Wait,
-        PayloadKind,
-        Runner<'_>,
-    )> = vec![
-        (
-            "iceoryx2 threads busy joint_state".into(),
-            "iceoryx2",
-            "ipc_threadsafe",
+    use Job::{Copy as Cp, Transport as Tp};
+    let ts = "ipc_threadsafe";
+    let cases: Vec<Case<'_>> = vec![
+        Case::new(
+            "iceoryx2 threads busy joint_state",
+            ts,
             "threads",
             Busy,
             Js,
-            Box::new(move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-busy", Busy, a)),
+            Tp,
+            move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-busy", Busy, Tp, a),
         ),
-        (
-            "iceoryx2 threads busy trajectory".into(),
-            "iceoryx2",
-            "ipc_threadsafe",
+        Case::new(
+            "iceoryx2 threads busy joint_state copy",
+            ts,
+            "threads",
+            Busy,
+            Js,
+            Cp,
+            move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-busy-copy", Busy, Cp, a),
+        ),
+        Case::new(
+            "iceoryx2 threads busy trajectory",
+            ts,
             "threads",
             Busy,
             Tr,
-            Box::new(move || iceoryx2_threads::<Ts, TrajectoryMsg>(i, "t-ts-traj-busy", Busy, a)),
+            Tp,
+            move || iceoryx2_threads::<Ts, TrajectoryMsg>(i, "t-ts-traj-busy", Busy, Tp, a),
         ),
-        (
-            "iceoryx2(ipc) threads busy joint_state".into(),
-            "iceoryx2",
+        Case::new(
+            "iceoryx2 threads busy trajectory copy",
+            ts,
+            "threads",
+            Busy,
+            Tr,
+            Cp,
+            move || iceoryx2_threads::<Ts, TrajectoryMsg>(i, "t-ts-traj-busy-copy", Busy, Cp, a),
+        ),
+        Case::new(
+            "iceoryx2(ipc) threads busy joint_state",
             "ipc",
             "threads",
             Busy,
             Js,
-            Box::new(move || iceoryx2_threads::<St, JointStateMsg>(i, "t-st-js-busy", Busy, a)),
+            Tp,
+            move || iceoryx2_threads::<St, JointStateMsg>(i, "t-st-js-busy", Busy, Tp, a),
         ),
-        (
-            "iceoryx2 threads event joint_state".into(),
-            "iceoryx2",
-            "ipc_threadsafe",
+        Case::new(
+            "iceoryx2(ipc) threads busy joint_state copy",
+            "ipc",
+            "threads",
+            Busy,
+            Js,
+            Cp,
+            move || iceoryx2_threads::<St, JointStateMsg>(i, "t-st-js-busy-copy", Busy, Cp, a),
+        ),
+        Case::new(
+            "iceoryx2 threads event joint_state",
+            ts,
             "threads",
             Event,
             Js,
-            Box::new(move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-event", Event, a)),
+            Cp,
+            move || iceoryx2_threads::<Ts, JointStateMsg>(i, "t-ts-js-event", Event, Cp, a),
         ),
-        (
-            "iceoryx2 processes busy joint_state".into(),
-            "iceoryx2",
-            "ipc_threadsafe",
+        Case::new(
+            "iceoryx2 processes busy joint_state",
+            ts,
             "processes",
             Busy,
             Js,
-            Box::new(move || iceoryx2_processes::<JointStateMsg>(i, Js, Busy, a, launcher)),
+            Tp,
+            move || iceoryx2_processes::<JointStateMsg>(i, Js, Busy, Tp, a, launcher),
         ),
-        (
-            "iceoryx2 processes busy trajectory".into(),
-            "iceoryx2",
-            "ipc_threadsafe",
+        Case::new(
+            "iceoryx2 processes busy joint_state copy",
+            ts,
+            "processes",
+            Busy,
+            Js,
+            Cp,
+            move || iceoryx2_processes::<JointStateMsg>(i, Js, Busy, Cp, a, launcher),
+        ),
+        Case::new(
+            "iceoryx2 processes busy trajectory copy",
+            ts,
             "processes",
             Busy,
             Tr,
-            Box::new(move || iceoryx2_processes::<TrajectoryMsg>(i, Tr, Busy, a, launcher)),
+            Cp,
+            move || iceoryx2_processes::<TrajectoryMsg>(i, Tr, Busy, Cp, a, launcher),
         ),
-        (
-            "iceoryx2 processes event joint_state".into(),
-            "iceoryx2",
-            "ipc_threadsafe",
+        Case::new(
+            "iceoryx2 processes event joint_state",
+            ts,
             "processes",
             Event,
             Js,
-            Box::new(move || iceoryx2_processes::<JointStateMsg>(i, Js, Event, a, launcher)),
+            Cp,
+            move || iceoryx2_processes::<JointStateMsg>(i, Js, Event, Cp, a, launcher),
         ),
-        (
-            "crossbeam threads busy joint_state".into(),
-            "crossbeam",
-            "-",
-            "threads",
-            Busy,
-            Js,
-            Box::new(move || crossbeam_threads::<JointStateMsg>(Busy, a)),
-        ),
-        (
-            "crossbeam threads event joint_state".into(),
-            "crossbeam",
-            "-",
-            "threads",
-            Event,
-            Js,
-            Box::new(move || crossbeam_threads::<JointStateMsg>(Event, a)),
-        ),
+        Case::crossbeam("crossbeam threads busy joint_state", Busy, move || {
+            crossbeam_threads::<JointStateMsg>(Busy, a)
+        }),
+        Case::crossbeam("crossbeam threads event joint_state", Event, move || {
+            crossbeam_threads::<JointStateMsg>(Event, a)
+        }),
     ];
     let mut out = Vec::new();
     let mut dists = Vec::new();
-    for (name, transport, flavour, between, wait, payload, run) in cases {
+    for c in cases {
+        let Case {
+            name,
+            transport,
+            flavour,
+            between,
+            wait,
+            payload,
+            job,
+            run,
+        } = c;
+        let name = name.to_owned();
         if a.only.as_deref().is_some_and(|f| !name.contains(f)) {
             continue;
         }
@@ -1124,7 +1322,7 @@ pub fn run_ipc_with_samples(
             crate::bench_hist::us_of(&ns),
         ));
         out.push(summarise(
-            name, transport, flavour, between, wait, payload, ns,
+            name, transport, flavour, between, wait, payload, job, ns,
         ));
     }
     let report = IpcReport {

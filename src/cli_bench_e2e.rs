@@ -41,9 +41,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::PortFactory;
+use iceoryx2::prelude::{CallbackProgression, PortFactory, SignalHandlingMode, WaitSetBuilder};
 use serde::{Deserialize, Serialize};
-use slp_control::controller::{ControllerConfig, check_trajectory};
+use slp_control::controller::ControllerConfig;
 use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunnerConfig};
@@ -55,11 +55,14 @@ use slp_hal::{
 
 use crate::bench_hist::{Distribution, Summary, us_of};
 use crate::cli_bench::BenchError;
+use crate::ipc::events::{Inlet, notifier, take_pending};
 use crate::ipc::messages::{
     AfterTrajectory, ControlStatusMsg, EventCode, JointStateMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
-use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
+use crate::ipc::ports::{
+    TRAJECTORY_TIMING_PATH, TRAJECTORY_TIMING_QOS, TrajectoryAckMsg, TrajectoryTimingMsg,
+};
+use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
 use crate::nodes::control::{ControlSetup, run_control};
 
 /// `slp bench e2e`.
@@ -77,9 +80,14 @@ pub struct E2eArgs {
     /// The control thread sleeps until this many microseconds before each deadline, then spins.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
     pub spin_us: u64,
-    /// How often the planner-side thread and the peer look at their subscribers, microseconds.
+    /// With `--poll`: how often the planner-side thread and the peer look at their
+    /// subscribers, microseconds.
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub poll_us: u64,
+    /// Poll the planner side's and the peer's subscribers every `--poll-us` instead of sleeping
+    /// on their listeners (the control node notifies after publishing).
+    #[arg(long)]
+    pub poll: bool,
     /// A scenario file, or the name of a built-in scenario (the arm starts as in `slp track`).
     #[arg(long, default_value = "three-boxes")]
     pub scenario: String,
@@ -97,9 +105,12 @@ pub struct E2ePeerArgs {
     /// Joint states received and not timed first.
     #[arg(long, default_value_t = 50)]
     pub warmup: u64,
-    /// Poll period, microseconds.
+    /// Poll period, microseconds (with `--poll`).
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
     pub poll_us: u64,
+    /// Poll every `--poll-us` instead of sleeping on the `joint_state` listener.
+    #[arg(long)]
+    pub poll: bool,
 }
 
 // ------------------------------------------------------------------------------------------
@@ -285,7 +296,9 @@ pub struct E2eReport {
     pub period_us: f64,
     /// The control thread's spin before each deadline, us.
     pub spin_us: u64,
-    /// The subscribers' poll period, us.
+    /// How the planner side and the peer wait: "event" (on the listeners) or "poll".
+    pub wait: &'static str,
+    /// The subscribers' poll period with `wait` = "poll", us.
     pub poll_us: u64,
     /// What the control thread asked for and got (the runner's report).
     pub control_rt: String,
@@ -301,15 +314,19 @@ pub struct E2eReport {
     pub statuses_dropped: u64,
     /// Publish (planner side) -> first joint command written (control thread).
     pub planner_to_command: Summary,
+    /// Publish -> the control node's io thread took it from its subscriber (its own stamp).
+    pub publish_to_io_received: Summary,
+    /// Io received -> decode and `check_trajectory` done.
+    pub io_received_to_checked: Summary,
+    /// Checked -> in the control thread's queue.
+    pub checked_to_handed: Summary,
+    /// In the queue -> first joint command written (the control thread takes it at its next
+    /// tick, then steps and writes).
+    pub handed_to_command: Summary,
+    /// In the queue -> the HAL read of the tick that takes it (the wait for the next tick).
+    pub handed_to_tick_start: Summary,
     /// Publish -> the acknowledgement seen by the planner side.
     pub publish_to_ack: Summary,
-    /// `check_trajectory` on the same message and joints, rerun on the planner side.
-    pub check_rerun: Summary,
-    /// Estimate of publish -> io-thread receive: publish -> ack minus the rerun check, per
-    /// sample (signed).
-    pub publish_to_io_receive_est: Summary,
-    /// Ack seen -> first command (signed: the ack may be seen after the command).
-    pub ack_to_command: Summary,
     /// The `Started` tick's HAL read -> HAL write (includes the controller's start).
     pub started_tick_read_to_write: Summary,
     /// Publish -> the `Started` status seen by the planner side.
@@ -461,7 +478,8 @@ struct TrajSample {
     started_seen: u64,
     tick_read: u64,
     tick_write: u64,
-    check_ns: u64,
+    /// The io thread's stamps.
+    timing: TrajectoryTimingMsg,
 }
 
 /// Checks the arguments a caller other than the CLI may get wrong; resolves the scenario.
@@ -531,10 +549,12 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
         |f: &dyn Fn(&TrajSample) -> i128| -> Vec<f64> { traj.iter().map(|s| us(f(s))).collect() };
     let i = |v: u64| i128::from(v);
     let d_total = col(&|s| i(s.tick_write) - i(s.published));
+    let d_recv = col(&|s| i(s.timing.received_ns) - i(s.published));
+    let d_check = col(&|s| i(s.timing.checked_ns) - i(s.timing.received_ns));
+    let d_hand = col(&|s| i(s.timing.handed_ns) - i(s.timing.checked_ns));
+    let d_cmd = col(&|s| i(s.tick_write) - i(s.timing.handed_ns));
+    let d_tick_start = col(&|s| i(s.tick_read) - i(s.timing.handed_ns));
     let d_ack = col(&|s| i(s.ack_seen) - i(s.published));
-    let d_check = col(&|s| i(s.check_ns));
-    let d_recv = col(&|s| i(s.ack_seen) - i(s.published) - i(s.check_ns));
-    let d_ack_cmd = col(&|s| i(s.tick_write) - i(s.ack_seen));
     let d_tick = col(&|s| i(s.tick_write) - i(s.tick_read));
     let d_started = col(&|s| i(s.started_seen) - i(s.published));
     let d_hal = us_of(&peer.latencies_ns);
@@ -545,6 +565,7 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
         pacing: "realtime: wall-clock deadlines, clock_nanosleep then spin; no SCHED_FIFO, mlockall or pinning requested",
         period_us: period_ns as f64 / 1e3,
         spin_us: a.spin_us,
+        wait: if a.poll { "poll" } else { "event" },
         poll_us: a.poll_us,
         control_rt: summary.rt.summary(),
         control_sched: stamps.sched(),
@@ -553,16 +574,18 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
         overruns: summary.overruns,
         statuses_dropped: summary.statuses_dropped,
         planner_to_command: Summary::of(&d_total),
+        publish_to_io_received: Summary::of(&d_recv),
+        io_received_to_checked: Summary::of(&d_check),
+        checked_to_handed: Summary::of(&d_hand),
+        handed_to_command: Summary::of(&d_cmd),
+        handed_to_tick_start: Summary::of(&d_tick_start),
         publish_to_ack: Summary::of(&d_ack),
-        check_rerun: Summary::of(&d_check),
-        publish_to_io_receive_est: Summary::of(&d_recv),
-        ack_to_command: Summary::of(&d_ack_cmd),
         started_tick_read_to_write: Summary::of(&d_tick),
         publish_to_started_status: Summary::of(&d_started),
         hal_to_subscriber: Summary::of(&d_hal),
         hal_lost: peer.lost,
         started_missed: missed,
-        note: "CLOCK_MONOTONIC throughout; planner_to_command ends in the control thread right after the HAL write of the tick reporting Started; check_rerun is the same check_trajectory call rerun on the planner side (the io thread is not instrumented), so publish_to_io_receive_est and ack_to_command are estimates; sightings by polling subscribers are late by up to one poll",
+        note: "CLOCK_MONOTONIC throughout (one clock per host); publish -> io received -> checked -> handed are the control node's own stamps (trajectory/timing); the first joint command is stamped in the control thread right after the HAL write of the tick reporting Started; handed -> tick start is the wait for the control thread's next tick (signed: a tick whose read came before the handoff can still take it); sightings on the planner side and in the peer are by listener wake-ups (or polls with --poll)",
     };
     let distributions = vec![
         Distribution::new(
@@ -571,24 +594,34 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
             d_total,
         ),
         Distribution::new(
-            "e2e-publish-to-ack",
-            "publish -> acknowledgement seen (io poll + check + ack)",
-            d_ack,
-        ),
-        Distribution::new(
-            "e2e-check-rerun",
-            "check_trajectory (rerun on the planner side)",
-            d_check,
-        ),
-        Distribution::new(
-            "e2e-publish-to-io-receive-est",
-            "publish -> io thread receive (estimate: ack - check)",
+            "e2e-publish-to-io-received",
+            "publish -> control io thread received",
             d_recv,
         ),
         Distribution::new(
-            "e2e-ack-to-command",
-            "ack seen -> first joint command (signed)",
-            d_ack_cmd,
+            "e2e-io-received-to-checked",
+            "io received -> check done",
+            d_check,
+        ),
+        Distribution::new(
+            "e2e-checked-to-handed",
+            "check done -> in the control thread's queue",
+            d_hand,
+        ),
+        Distribution::new(
+            "e2e-handed-to-command",
+            "in the queue -> first joint command written",
+            d_cmd,
+        ),
+        Distribution::new(
+            "e2e-handed-to-tick-start",
+            "in the queue -> HAL read of the tick taking it (signed)",
+            d_tick_start,
+        ),
+        Distribution::new(
+            "e2e-publish-to-ack",
+            "publish -> acknowledgement seen (planner side)",
+            d_ack,
         ),
         Distribution::new(
             "e2e-started-tick-read-to-write",
@@ -632,24 +665,54 @@ fn measure(
         .buffer_size(TopicKind::JointState.qos().buffer)
         .create()
         .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
-    let status = open_topic::<ControlStatusMsg>(&node, names, TopicKind::ControlStatus)
-        .map_err(|e| setup_err(&e))?
-        .subscriber_builder()
-        .buffer_size(TopicKind::ControlStatus.qos().buffer)
-        .create()
-        .map_err(|e| setup_err(&format!("control/status subscriber: {e:?}")))?;
-    let acks = open_topic::<TrajectoryAckMsg>(&node, names, TopicKind::TrajectoryAck)
-        .map_err(|e| setup_err(&e))?
-        .subscriber_builder()
-        .buffer_size(TopicKind::TrajectoryAck.qos().buffer)
-        .create()
-        .map_err(|e| setup_err(&format!("trajectory/ack subscriber: {e:?}")))?;
+    let status = Inlet::<ControlStatusMsg>::create(&node, names, TopicKind::ControlStatus, None)
+        .map_err(|e| setup_err(&e))?;
+    let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck, None)
+        .map_err(|e| setup_err(&e))?;
+    let timings = Inlet::<TrajectoryTimingMsg>::create_path(
+        &node,
+        names,
+        TRAJECTORY_TIMING_PATH,
+        TRAJECTORY_TIMING_QOS,
+    )
+    .map_err(|e| setup_err(&e))?;
     let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)
         .map_err(|e| setup_err(&e))?;
     let publisher = traj_service
         .publisher_builder()
         .create()
         .map_err(|e| setup_err(&format!("trajectory publisher: {e:?}")))?;
+    let wake_control =
+        notifier(&node, names, TopicKind::Trajectory.path()).map_err(|e| setup_err(&e))?;
+    // Between looks at the subscribers: sleep on their listeners, or poll.
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| setup_err(&format!("WaitSet: {e:?}")))?;
+    let listeners = [acks.listener(), status.listener(), timings.listener()];
+    let mut guards = Vec::new();
+    if !a.poll {
+        for l in listeners {
+            guards.push(
+                waitset
+                    .attach_notification(l)
+                    .map_err(|e| setup_err(&format!("WaitSet attach: {e:?}")))?,
+            );
+        }
+    }
+    let pause = || {
+        if a.poll {
+            std::thread::sleep(Duration::from_micros(a.poll_us));
+        } else {
+            let _ = waitset.wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Stop,
+                Duration::from_millis(20),
+            );
+            for l in listeners {
+                let _ = take_pending(l);
+            }
+        }
+    };
     let mut latest: Option<JointStateMsg> = None;
     let wait = Duration::from_secs(30);
     wait_until(
@@ -677,8 +740,6 @@ fn measure(
     let kin = ik.kinematics();
     let home = kin.pusher_position(q_home);
     let yaw = kin.tool_yaw_rad(q_home);
-    let cfg = ControllerConfig::default();
-    let poll = Duration::from_micros(a.poll_us);
     let mut jitter = Jitter(0x9E37_79B9_7F4A_7C15 ^ u64::from(std::process::id()));
     let mut out = Vec::with_capacity(usize::try_from(a.samples).unwrap_or(0));
     let mut missed = 0u64;
@@ -698,6 +759,7 @@ fn measure(
         }
         while let Ok(Some(_)) = status.receive() {}
         while let Ok(Some(_)) = acks.receive() {}
+        while let Ok(Some(_)) = timings.receive() {}
         let Some(js) = latest else {
             return Err(setup_err(&"no joint state"));
         };
@@ -723,11 +785,18 @@ fn measure(
             .write_payload(msg)
             .send()
             .map_err(|e| setup_err(&format!("trajectory send: {e:?}")))?;
+        let _ = wake_control.notify();
         let mut ack_seen = None;
+        let mut timing: Option<TrajectoryTimingMsg> = None;
         let mut started: Option<(u64, u64)> = None;
         let mut seen_without_event = false;
         let deadline = Instant::now() + Duration::from_secs(10);
-        while ack_seen.is_none() || (started.is_none() && !seen_without_event) {
+        while ack_seen.is_none() || timing.is_none() || (started.is_none() && !seen_without_event) {
+            while let Ok(Some(s)) = timings.receive() {
+                if s.payload().seq == seq {
+                    timing = Some(*s.payload());
+                }
+            }
             while let Ok(Some(s)) = acks.receive() {
                 let m = *s.payload();
                 if m.seq == seq {
@@ -758,6 +827,8 @@ fn measure(
                     "trajectory {seq}: no {} within 10 s",
                     if ack_seen.is_none() {
                         "acknowledgement"
+                    } else if timing.is_none() {
+                        "timing"
                     } else {
                         "Started status"
                     }
@@ -766,9 +837,11 @@ fn measure(
             if shutdown.is_requested() {
                 return Err(setup_err(&"shut down"));
             }
-            std::thread::sleep(poll);
+            pause();
         }
-        let (Some(ack_seen), Some((tick, started_seen))) = (ack_seen, started) else {
+        let (Some(ack_seen), Some((tick, started_seen)), Some(timing)) =
+            (ack_seen, started, timing)
+        else {
             missed += 1;
             continue;
         };
@@ -776,16 +849,9 @@ fn measure(
             missed += 1;
             continue;
         };
-        // The io thread's check, rerun on the same message and joints.
-        let t0 = MonotonicClock::read_ns();
-        let checked = msg
-            .to_trajectory()
-            .ok()
-            .and_then(|t| check_trajectory(ik, &cfg, t, &q).ok());
-        let check_ns = MonotonicClock::read_ns().saturating_sub(t0);
-        if checked.is_none() {
+        if timing.handed_ns == 0 {
             return Err(setup_err(&format!(
-                "trajectory {seq} passed the node's check but not the rerun"
+                "trajectory {seq} was acknowledged but its timing says refused"
             )));
         }
         out.push(TrajSample {
@@ -794,9 +860,10 @@ fn measure(
             started_seen,
             tick_read,
             tick_write,
-            check_ns,
+            timing,
         });
     }
+    drop(guards);
     let peer = run_peer_process(a, names, launcher)?;
     Ok((out, peer, missed))
 }
@@ -816,6 +883,7 @@ fn run_peer_process(
             "--poll-us",
             &a.poll_us.to_string(),
         ])
+        .args(a.poll.then_some("--poll"))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
@@ -841,12 +909,8 @@ pub fn run_e2e_peer(p: &E2ePeerArgs) -> Result<PeerResult, BenchError> {
     tight_timer_slack();
     let names = Names::new(&p.instance).map_err(|e| setup_err(&e))?;
     let node = create_node(&names, "bench-peer").map_err(|e| setup_err(&e))?;
-    let joints = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState)
-        .map_err(|e| setup_err(&e))?
-        .subscriber_builder()
-        .buffer_size(TopicKind::JointState.qos().buffer)
-        .create()
-        .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
+    let joints = Inlet::<JointStateMsg>::create(&node, &names, TopicKind::JointState, None)
+        .map_err(|e| setup_err(&e))?;
     let poll = Duration::from_micros(p.poll_us);
     let start = MonotonicClock::read_ns();
     let mut out = Vec::with_capacity(usize::try_from(p.samples).unwrap_or(0));
@@ -887,7 +951,12 @@ pub fn run_e2e_peer(p: &E2ePeerArgs) -> Result<PeerResult, BenchError> {
                 names.path(TopicKind::JointState)
             )));
         }
-        std::thread::sleep(poll);
+        if p.poll {
+            std::thread::sleep(poll);
+        } else {
+            // Woken by the control node's io thread after each batch of joint states.
+            joints.wait(Duration::from_millis(20));
+        }
     }
     Ok(PeerResult {
         latencies_ns: out,
@@ -918,13 +987,18 @@ pub fn print_table(r: &E2eReport) {
         "planner publish -> first joint command",
         &r.planner_to_command,
     );
-    row("  publish -> ack seen", &r.publish_to_ack);
-    row("  check_trajectory (rerun, same input)", &r.check_rerun);
+    row("  publish -> io thread received", &r.publish_to_io_received);
+    row("  io received -> checked", &r.io_received_to_checked);
     row(
-        "  publish -> io receive (est: ack - check)",
-        &r.publish_to_io_receive_est,
+        "  checked -> handed to control thread",
+        &r.checked_to_handed,
     );
-    row("  ack seen -> first command (signed)", &r.ack_to_command);
+    row("  handed -> first joint command", &r.handed_to_command);
+    row(
+        "    handed -> next tick's HAL read (signed)",
+        &r.handed_to_tick_start,
+    );
+    row("  publish -> ack seen (planner side)", &r.publish_to_ack);
     row(
         "  Started tick: HAL read -> write",
         &r.started_tick_read_to_write,
@@ -946,16 +1020,25 @@ pub fn print_table(r: &E2eReport) {
         r.control_sched, r.control_rt
     );
     println!("               {}", r.other_threads);
-    println!(
-        "polling        subscribers every {} us; control spin {} us",
-        r.poll_us, r.spin_us
-    );
+    if r.wait == "poll" {
+        println!(
+            "waiting        planner side and peer poll every {} us; control spin {} us",
+            r.poll_us, r.spin_us
+        );
+    } else {
+        println!(
+            "waiting        planner side and peer sleep on iceoryx2 listeners; control spin {} us",
+            r.spin_us
+        );
+    }
     println!("{}", r.note);
 }
 
 /// `slp bench e2e` as the CLI runs it: 0, 2 for bad input, 3 when the benchmark fails.
 #[must_use]
 pub fn main(a: &E2eArgs) -> ExitCode {
+    // The control node's log lines (one per accepted trajectory) are not the benchmark's output.
+    crate::nodes::set_quiet(true);
     if let Err(e) = validate(a) {
         eprintln!("slp bench e2e: {e}");
         return ExitCode::from(2);

@@ -120,19 +120,37 @@ fn e2e_reports_ordered_percentiles_and_pictures() {
     );
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(r["samples"], 40);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !err.contains("accepted"),
+        "the control node's log lines leak into the benchmark: {err}"
+    );
     for k in [
         "planner_to_command",
+        "publish_to_io_received",
+        "io_received_to_checked",
+        "checked_to_handed",
+        "handed_to_command",
         "publish_to_ack",
-        "check_rerun",
         "started_tick_read_to_write",
         "publish_to_started_status",
         "hal_to_subscriber",
     ] {
         assert_ordered(k, &r[k], false);
     }
-    for k in ["publish_to_io_receive_est", "ack_to_command"] {
-        assert_ordered(k, &r[k], true);
-    }
+    assert_ordered("handed_to_tick_start", &r["handed_to_tick_start"], true);
+    // The steps are stamps of one clock along one path: they add up to the whole.
+    let p50 = |k: &str| r[k]["p50_us"].as_f64().unwrap();
+    let max = |k: &str| r[k]["max_us"].as_f64().unwrap();
+    let steps = [
+        "publish_to_io_received",
+        "io_received_to_checked",
+        "checked_to_handed",
+        "handed_to_command",
+    ];
+    assert!(steps.iter().all(|k| p50(k) <= max("planner_to_command")));
+    assert!(steps.iter().map(|k| max(k)).sum::<f64>() >= max("planner_to_command") - 1e-6);
+    assert_eq!(r["wait"], "event");
     assert_eq!(r["planner_to_command"]["samples"], 40);
     assert_eq!(r["hal_to_subscriber"]["samples"], 40);
     assert!(r["ticks"].as_u64().unwrap() > 0);
@@ -141,10 +159,12 @@ fn e2e_reports_ordered_percentiles_and_pictures() {
         &dir,
         &[
             "e2e-planner-to-command",
+            "e2e-publish-to-io-received",
+            "e2e-io-received-to-checked",
+            "e2e-checked-to-handed",
+            "e2e-handed-to-command",
+            "e2e-handed-to-tick-start",
             "e2e-publish-to-ack",
-            "e2e-check-rerun",
-            "e2e-publish-to-io-receive-est",
-            "e2e-ack-to-command",
             "e2e-started-tick-read-to-write",
             "e2e-publish-to-started-status",
             "e2e-hal-to-subscriber",

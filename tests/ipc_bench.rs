@@ -3,7 +3,9 @@
 //! The second process is this test binary re-invoked on the `peer` test.
 #![allow(clippy::unwrap_used)]
 
-use slp::cli_bench::{IpcArgs, PeerLauncher, peer_args_from_env, run_ipc, run_peer};
+use slp::cli_bench::{
+    IpcArgs, Job, PeerLauncher, Wait, parse_peer_args, peer_args_from_env, run_ipc, run_peer,
+};
 
 /// The echo process: runs only when `SLP_BENCH_PEER` is set.
 #[test]
@@ -36,7 +38,24 @@ fn every_case_runs_and_reports_ordered_percentiles() {
         pin: false,
     };
     let r = run_ipc(&args, &launcher()).unwrap();
-    assert_eq!(r.cases.len(), 9);
+    assert_eq!(r.cases.len(), 13);
+    // Every figure the issue asks for: threads and processes, busy and WaitSet, crossbeam spin
+    // and blocking.
+    let has = |transport: &str, between: &str, wait: Wait| {
+        r.cases
+            .iter()
+            .any(|c| c.transport == transport && c.between == between && c.wait == wait)
+    };
+    for (t, b) in [
+        ("iceoryx2", "threads"),
+        ("iceoryx2", "processes"),
+        ("crossbeam", "threads"),
+    ] {
+        assert!(has(t, b, Wait::Busy), "{t} {b} busy");
+        assert!(has(t, b, Wait::Event), "{t} {b} event");
+    }
+    assert!(r.cases.iter().any(|c| c.job == Job::Transport));
+    assert!(r.cases.iter().any(|c| c.job == Job::Copy));
     for c in &r.cases {
         assert_eq!(c.samples, 300, "{}", c.name);
         assert!(c.min_us <= c.p50_us, "{}", c.name);
@@ -44,6 +63,27 @@ fn every_case_runs_and_reports_ordered_percentiles() {
         assert!(c.p99_us <= c.p999_us && c.p999_us <= c.max_us, "{}", c.name);
     }
     serde_json::to_string(&r).unwrap();
+}
+
+#[test]
+fn peer_arguments_from_the_environment_are_checked() {
+    let p = parse_peer_args("bench1 event trajectory copy").unwrap();
+    assert_eq!(p.instance, "bench1");
+    assert_eq!(p.wait, Wait::Event);
+    assert_eq!(p.job, Job::Copy);
+    for bad in [
+        "",
+        "bench1",
+        "bench1 busy",
+        "bench1 busy joint-state",
+        "bench1 sleepy joint-state copy",
+        "bench1 busy pose copy",
+        "bench1 busy joint-state teleport",
+        "bench1 busy joint-state copy extra",
+        "\u{0} \u{1} \u{2} \u{3}",
+    ] {
+        assert!(parse_peer_args(bad).is_none(), "{bad:?}");
+    }
 }
 
 /// The full run: `cargo test --release -p slp --test ipc_bench figures -- --ignored --nocapture`

@@ -5,6 +5,7 @@
 
 use slp_hal::alloc_count::CountingAlloc;
 
+use slp::ipc::events::{CONTROL_RELAY_EVENT, RelayWake, listener, take_pending, wait_on};
 use slp::ipc::messages::{ControlCommandKind, ControlCommandMsg, ControlStatusMsg, JointStateMsg};
 use slp::ipc::ports::{IpcCommands, IpcStatus, status_relay};
 use slp::ipc::{Names, Shutdown, TopicKind, create_node, open_topic};
@@ -28,7 +29,11 @@ fn control_ports_allocate_nothing() {
     let kin = Kinematics::new(&RobotModel::lwa3().unwrap());
     let (tx, rx) = crossbeam_channel::bounded(8);
     let mut commands = IpcCommands::new(&node, &names, rx, Shutdown::new()).unwrap();
-    let (mut sink, mut relay) = status_relay(IpcStatus::new(&node, &names, kin).unwrap(), 4096);
+    let (sink, mut relay) = status_relay(IpcStatus::new(&node, &names, kin).unwrap(), 4096);
+    // The control thread wakes the io thread after every status: that notifier must not
+    // allocate either, with a listener that sleeps and one that never takes its notifications.
+    let relay_listener = listener(&node, &names, CONTROL_RELAY_EVENT).unwrap();
+    let mut sink = sink.with_wake(RelayWake::new(&node, &names).unwrap());
 
     // Peers on every topic, so the ports really deliver.
     let peer = create_node(&names, "peer").unwrap();
@@ -69,6 +74,8 @@ fn control_ports_allocate_nothing() {
         .unwrap();
     tx.send(RunnerCommand::StopWhenIdle).unwrap();
 
+    // The notification reaches the listener (the io thread's wake-up works).
+    assert!(wait_on(&relay_listener, std::time::Duration::from_secs(5)));
     let ((published, polled), allocations) = armed(|| {
         let mut published = 0;
         let mut polled = 0;
@@ -79,10 +86,17 @@ fn control_ports_allocate_nothing() {
             while commands.poll().is_some() {
                 polled += 1;
             }
+            // Half the time the io thread has taken the notification, so the next one sends
+            // its datagram again.
+            if tick % 2 == 1 {
+                let _ = take_pending(&relay_listener);
+            }
         }
         (published, polled)
     });
     assert_eq!(allocations, 0, "the control ports allocated");
+    // The last status's notification is still there for the io thread.
+    assert!(take_pending(&relay_listener));
     assert_eq!(published, 2_000);
     assert_eq!(polled, 2, "the channel's and the subscriber's command");
     assert!(relay.drain());

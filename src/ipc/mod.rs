@@ -13,6 +13,7 @@
 //! [`CommandSource`]: slp_control::runner::CommandSource
 //! [`StatusSink`]: slp_control::runner::StatusSink
 
+pub mod events;
 pub mod messages;
 pub mod ports;
 pub mod shutdown;
@@ -24,7 +25,7 @@ use iceoryx2::node::Node;
 use iceoryx2::prelude::{
     LogLevel, NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ZeroCopySend, ipc_threadsafe,
 };
-use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::service::port_factory::publish_subscribe;
 
 pub use shutdown::Shutdown;
 
@@ -222,9 +223,9 @@ pub struct Qos {
 }
 
 /// Most publishers, subscribers and nodes per service.
-const MAX_PUBLISHERS: usize = 4;
-const MAX_SUBSCRIBERS: usize = 16;
-const MAX_NODES: usize = 32;
+pub(crate) const MAX_PUBLISHERS: usize = 4;
+pub(crate) const MAX_SUBSCRIBERS: usize = 16;
+pub(crate) const MAX_NODES: usize = 32;
 
 /// The service names of one stack: `slp/<instance>/<topic>`.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -343,8 +344,26 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     names: &Names,
     topic: TopicKind,
 ) -> Result<Topic<T>, IpcError> {
-    let qos = topic.qos();
-    node.service_builder(&names.service(topic)?)
+    open_topic_path(node, names, topic.path(), topic.qos())
+}
+
+/// Opens (or creates) the publish-subscribe service `slp/<instance>/<path>` with `qos`: for the
+/// services that are not a [`TopicKind`] (see [`ports::TRAJECTORY_TIMING_PATH`]).
+///
+/// # Errors
+/// [`IpcError::Service`].
+pub fn open_topic_path<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    names: &Names,
+    path: &str,
+    qos: Qos,
+) -> Result<Topic<T>, IpcError> {
+    let full = format!("slp/{}/{path}", names.instance());
+    let name = ServiceName::new(&full).map_err(|e| IpcError::Service {
+        service: full.clone(),
+        message: format!("{e:?}"),
+    })?;
+    node.service_builder(&name)
         .publish_subscribe::<T>()
         .history_size(qos.history)
         .subscriber_max_buffer_size(qos.buffer)
@@ -354,32 +373,12 @@ pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
         .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| IpcError::Service {
-            service: names.path(topic),
+            service: full,
             message: format!("{e:?}"),
         })
 }
 
-/// Opens (or creates) the event service beside `topic` (same name), used to wake a waiting
-/// reader; the control thread never notifies.
-///
-/// # Errors
-/// [`IpcError::Service`].
-pub fn open_event(
-    node: &Node<Svc>,
-    names: &Names,
-    topic: TopicKind,
-) -> Result<event::PortFactory<Svc>, IpcError> {
-    node.service_builder(&names.service(topic)?)
-        .event()
-        .max_notifiers(MAX_PUBLISHERS)
-        .max_listeners(MAX_SUBSCRIBERS)
-        .max_nodes(MAX_NODES)
-        .open_or_create()
-        .map_err(|e| IpcError::Service {
-            service: format!("{} (event)", names.path(topic)),
-            message: format!("{e:?}"),
-        })
-}
+pub use events::open_event;
 
 /// Polls `ready` every `poll` until it is true, the timeout passes or a shutdown is requested.
 /// For waiting on peers at start-up, never on the control thread.

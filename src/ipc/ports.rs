@@ -15,17 +15,16 @@
 //! and a relay thread publishes through [`IpcStatus`]. Receiving does not allocate, so commands
 //! come straight from an iceoryx2 subscriber. `tests/ipc_rt_alloc.rs` holds both facts.
 
-use std::mem::MaybeUninit;
-use std::time::Duration;
-
 use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
-use iceoryx2::sample_mut_uninit::SampleMutUninit;
+use iceoryx2::sample_mut::SampleMut;
 use slp_control::kinematics::Kinematics;
 use slp_control::runner::{CommandSource, RunnerCommand, RunnerStatus, StatusSink};
 
+use super::events::{RelayWake, notifier};
 use super::messages::{
     ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg, JointStateMsg,
     ToolPoseMsg,
@@ -48,6 +47,41 @@ pub struct TrajectoryAckMsg {
     pub time_scale: f64,
     /// Duration after scaling, s (accepted only).
     pub duration_s: f64,
+}
+
+/// Path (below `slp/<instance>/`) of the topic of [`TrajectoryTimingMsg`]s. Not a
+/// [`TopicKind`](super::TopicKind): it is a diagnostic beside the acknowledgements, opened with
+/// [`super::open_topic_path`].
+pub const TRAJECTORY_TIMING_PATH: &str = "trajectory/timing";
+
+/// Quality of service of [`TRAJECTORY_TIMING_PATH`]: as the acknowledgements.
+pub const TRAJECTORY_TIMING_QOS: super::Qos = super::Qos {
+    history: 1,
+    buffer: 8,
+};
+
+/// Where the control node's io thread spent a trajectory's time, published on
+/// `slp/<instance>/trajectory/timing` right after its [`TrajectoryAckMsg`] (beside it rather
+/// than in it, so the acknowledgement's layout stays what its readers know). Wall clock
+/// (`CLOCK_MONOTONIC`, one per host, so comparable across processes), ns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("slp::TrajectoryTimingMsg")]
+pub struct TrajectoryTimingMsg {
+    /// The trajectory's sequence number.
+    pub seq: u64,
+    /// When the io thread took it from its subscriber.
+    pub received_ns: u64,
+    /// When the decode and `check_trajectory` ended.
+    pub checked_ns: u64,
+    /// When the checked trajectory was in the control thread's queue (0 when refused).
+    pub handed_ns: u64,
+    /// When its acknowledgement had been sent.
+    pub acked_ns: u64,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    /// Zero (the size stays a multiple of 8 with no implicit padding).
+    pub reserved: u32,
 }
 
 /// Wire code of a malformed trajectory message in [`TrajectoryAckMsg::reject_code`].
@@ -141,6 +175,10 @@ pub struct IpcStatus {
     joint: Preloaned<Svc, JointStateMsg>,
     tool: Preloaned<Svc, ToolPoseMsg>,
     status: Preloaned<Svc, ControlStatusMsg>,
+    /// The readers' wake-ups beside the three topics.
+    wakes: [Notifier<Svc>; 3],
+    /// Samples sent since the last [`IpcStatus::notify`].
+    unnotified: bool,
     kin: Kinematics,
     last: ControlStatusMsg,
     last_status: Option<RunnerStatus>,
@@ -177,48 +215,93 @@ pub fn send_now<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     }
 }
 
-/// A publisher that keeps its next sample loaned, so a send is write-and-send and the loan
-/// (a heap allocation and, for `ipc_threadsafe`, the port mutex in iceoryx2 0.10) happens after
-/// the sample has left, off the latency path.
+/// A publisher that keeps its next sample loaned and already written, so a send touches only
+/// what changes: the loan (a heap allocation and, for `ipc_threadsafe`, the port mutex in
+/// iceoryx2 0.10) and the copy of the bulk of the message happen after the previous sample has
+/// left, off the latency path.
+///
+/// - [`Preloaned::send`] writes a whole value into the loaned sample and sends it.
+/// - [`Preloaned::send_with`] lets a closure change the loaned sample in place (it holds the
+///   template, see [`Preloaned::with_template`]) and sends it: a message whose bulk is known
+///   ahead and whose few fields (a sequence number, a stamp) are set at the last moment costs
+///   those fields' writes on the latency path, not the whole copy.
 ///
 /// # Real-time
-/// `send` allocates (the next loan): not for the control thread.
+/// `send` and `send_with` allocate (the next loan): not for the control thread.
 pub struct Preloaned<
     S: iceoryx2::service::Service,
     T: std::fmt::Debug + ZeroCopySend + Copy + 'static,
 > {
     publisher: Publisher<S, T, ()>,
-    next: Option<SampleMutUninit<S, MaybeUninit<T>, ()>>,
+    next: Option<SampleMut<S, T, ()>>,
+    template: T,
 }
 
 impl<S: iceoryx2::service::Service, T: std::fmt::Debug + ZeroCopySend + Copy + 'static>
     Preloaned<S, T>
 {
-    /// Wraps `publisher` and loans its first sample.
+    /// Wraps `publisher`; every loaned sample starts as `template`.
     #[must_use]
-    pub fn new(publisher: Publisher<S, T, ()>) -> Self {
-        let next = publisher.loan_uninit().ok();
-        Self { publisher, next }
+    pub fn with_template(publisher: Publisher<S, T, ()>, template: T) -> Self {
+        let mut p = Self {
+            publisher,
+            next: None,
+            template,
+        };
+        p.reload();
+        p
+    }
+
+    /// Loans the next sample and writes the template into it.
+    fn reload(&mut self) {
+        self.next = self
+            .publisher
+            .loan_uninit()
+            .ok()
+            .map(|s| s.write_payload(self.template));
+    }
+
+    /// Sends the loaned sample after `fill` has changed it in place (it starts as the
+    /// template); false on failure.
+    pub fn send_with(&mut self, fill: impl FnOnce(&mut T)) -> bool {
+        let mut sample = match self.next.take() {
+            Some(s) => s,
+            None => match self.publisher.loan_uninit() {
+                Ok(s) => s.write_payload(self.template),
+                Err(_) => return false,
+            },
+        };
+        fill(sample.payload_mut());
+        let ok = sample.send().is_ok();
+        self.reload();
+        ok
     }
 
     /// Sends `value` without waiting; false on failure.
     pub fn send(&mut self, value: T) -> bool {
-        let sample = match self.next.take() {
-            Some(s) => s,
-            None => match self.publisher.loan_uninit() {
-                Ok(s) => s,
-                Err(_) => return false,
-            },
-        };
-        let ok = sample.write_payload(value).send().is_ok();
-        self.next = self.publisher.loan_uninit().ok();
-        ok
+        self.send_with(|m| *m = value)
+    }
+
+    /// Changes the template of the samples loaned from now on (the one already loaned keeps
+    /// the old one).
+    pub fn set_template(&mut self, template: T) {
+        self.template = template;
     }
 
     /// The publisher.
     #[must_use]
     pub fn publisher(&self) -> &Publisher<S, T, ()> {
         &self.publisher
+    }
+}
+
+impl<S: iceoryx2::service::Service, T: std::fmt::Debug + ZeroCopySend + Copy + Default + 'static>
+    Preloaned<S, T>
+{
+    /// Wraps `publisher`; every loaned sample starts as `T::default()`.
+    #[must_use]
+    pub fn new(publisher: Publisher<S, T, ()>) -> Self {
+        Self::with_template(publisher, T::default())
     }
 }
 
@@ -236,6 +319,12 @@ impl IpcStatus {
             joint: Preloaned::new(publisher(node, names, TopicKind::JointState)?),
             tool: Preloaned::new(publisher(node, names, TopicKind::ToolPose)?),
             status: Preloaned::new(publisher(node, names, TopicKind::ControlStatus)?),
+            wakes: [
+                notifier(node, names, TopicKind::JointState.path())?,
+                notifier(node, names, TopicKind::ToolPose.path())?,
+                notifier(node, names, TopicKind::ControlStatus.path())?,
+            ],
+            unnotified: false,
             kin,
             last: ControlStatusMsg::default(),
             last_status: None,
@@ -268,7 +357,20 @@ impl IpcStatus {
         self.last.mode = mode as u32;
         self.last.event = super::messages::EventCode::None as u32;
         self.last.active_seq = 0;
-        self.status.send(self.last)
+        let ok = self.status.send(self.last);
+        self.unnotified = true;
+        self.notify();
+        ok
+    }
+
+    /// Wakes the readers of the three topics if anything was published since the last call
+    /// (once per batch of statuses, not per sample).
+    pub fn notify(&mut self) {
+        if std::mem::take(&mut self.unnotified) {
+            for w in &self.wakes {
+                let _ = w.notify();
+            }
+        }
     }
 }
 
@@ -284,6 +386,7 @@ impl StatusSink for IpcStatus {
         let ok = self.joint.send(JointStateMsg::from_state(&s.state, s.tick))
             & self.tool.send(tool)
             & self.status.send(self.last);
+        self.unnotified = true;
         if !ok {
             self.send_errors += 1;
         }
@@ -291,19 +394,36 @@ impl StatusSink for IpcStatus {
     }
 }
 
-/// The control thread's status sink: hands each status to the [`StatusRelay`] thread.
+/// The control thread's status sink: hands each status to the [`StatusRelay`] thread, and wakes
+/// it when it has a [`RelayWake`].
 ///
 /// # Real-time
-/// `publish` is a `try_send` on a bounded array channel whose receiver never blocks (it polls),
-/// so no waker is ever taken: no allocation, no lock, no system call. A full channel drops the
-/// status (the runner counts it).
+/// `publish` is a `try_send` on a bounded array channel whose receiver never blocks in
+/// crossbeam (it sleeps on the iceoryx2 listener instead), so no crossbeam waker is ever
+/// taken: no allocation, no lock. The wake-up ([`RelayWake::notify`]) never blocks and
+/// allocates nothing; it makes a non-blocking system call only when the io thread has taken
+/// the previous one. A full channel drops the status (the runner counts it).
 pub struct RelayedStatus {
     tx: Sender<RunnerStatus>,
+    wake: Option<RelayWake>,
+}
+
+impl RelayedStatus {
+    /// Wakes the relay thread through `wake` after every status.
+    #[must_use]
+    pub fn with_wake(mut self, wake: RelayWake) -> Self {
+        self.wake = Some(wake);
+        self
+    }
 }
 
 impl StatusSink for RelayedStatus {
     fn publish(&mut self, status: &RunnerStatus) -> bool {
-        !matches!(self.tx.try_send(*status), Err(TrySendError::Full(_)))
+        let ok = !matches!(self.tx.try_send(*status), Err(TrySendError::Full(_)));
+        if let Some(w) = &self.wake {
+            w.notify();
+        }
+        ok
     }
 }
 
@@ -318,7 +438,7 @@ pub struct StatusRelay {
 #[must_use]
 pub fn status_relay(out: IpcStatus, capacity: usize) -> (RelayedStatus, StatusRelay) {
     let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
-    (RelayedStatus { tx }, StatusRelay { rx, out })
+    (RelayedStatus { tx, wake: None }, StatusRelay { rx, out })
 }
 
 impl StatusRelay {
@@ -328,44 +448,41 @@ impl StatusRelay {
         self.drain_with(|_| {})
     }
 
-    /// As [`StatusRelay::drain`], showing each status to `seen` after publishing it.
+    /// As [`StatusRelay::drain`], showing each status to `seen` after publishing it; wakes the
+    /// readers once at the end when anything was published.
     pub fn drain_with(&mut self, mut seen: impl FnMut(&RunnerStatus)) -> bool {
-        loop {
+        let alive = loop {
             match self.rx.try_recv() {
                 Ok(s) => {
                     let _ = self.out.publish(&s);
                     seen(&s);
                 }
-                Err(TryRecvError::Empty) => return true,
-                Err(TryRecvError::Disconnected) => return false,
+                Err(TryRecvError::Empty) => break true,
+                Err(TryRecvError::Disconnected) => break false,
             }
-        }
+        };
+        self.out.notify();
+        alive
     }
 
-    /// Publishes the last status again, without its event ([`IpcStatus::heartbeat`]).
+    /// Publishes the last status again, without its event ([`IpcStatus::heartbeat`]), and wakes
+    /// the readers.
     pub fn heartbeat(&mut self) -> bool {
-        self.out.heartbeat()
+        let ok = self.out.heartbeat();
+        self.out.notify();
+        ok
     }
 
-    /// Publishes `status` directly (for the state before the loop starts).
+    /// Publishes `status` directly (for the state before the loop starts) and wakes the readers.
     pub fn publish_now(&mut self, status: &RunnerStatus) -> bool {
-        self.out.publish(status)
+        let ok = self.out.publish(status);
+        self.out.notify();
+        ok
     }
 
     /// The publisher, for the final status.
     #[must_use]
     pub fn into_publisher(self) -> IpcStatus {
-        self.out
-    }
-
-    /// Drains every `poll` until the sink is dropped, then returns the publisher for the final
-    /// status. Polls rather than blocks so the control thread's `try_send` never has a waiter to
-    /// wake.
-    #[must_use]
-    pub fn run(mut self, poll: Duration) -> IpcStatus {
-        while self.drain() {
-            std::thread::sleep(poll);
-        }
         self.out
     }
 }

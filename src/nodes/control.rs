@@ -6,17 +6,19 @@
 //!   statuses leave through [`RelayedStatus`]. It never waits on another node.
 //! - `slp-control-io`: publishes the relayed statuses (joint state, tool pose, control status),
 //!   receives trajectories, checks them (`check_trajectory`, milliseconds of IK, so never on the
-//!   loop) from the newest measured joints, acknowledges them, and notices a planner that has
-//!   gone (dead nodes are cleaned and the publisher count drops). It polls every millisecond:
-//!   with two cores nothing here spins.
+//!   loop) from the newest measured joints, acknowledges them (with the wall-clock stamps of
+//!   receipt, end of check and handoff), and notices a planner that has gone (dead nodes are
+//!   cleaned and the publisher count drops). It sleeps on an iceoryx2 WaitSet: woken by the
+//!   control thread after each status ([`RelayWake`]) and by the planner after each trajectory
+//!   (the `trajectory` event), with a timeout for the heartbeat, the peer check and the end of
+//!   the loop. With two cores nothing here spins.
 //! - the caller's thread, which waits for the runner.
 
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::Sender;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::PortFactory;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::{CallbackProgression, PortFactory, SignalHandlingMode, WaitSetBuilder};
 use slp_control::Controller;
 use slp_control::controller::{ControllerConfig, StepOutput, check_trajectory};
 use slp_control::ik::IkSolver;
@@ -25,14 +27,18 @@ use slp_hal::{Arm, ArmState, Clock};
 use slp_sim::SceneReader;
 
 use super::{NodeError, log};
+use crate::ipc::events::{CONTROL_RELAY_EVENT, Inlet, Outlet, RelayWake, listener, take_pending};
 use crate::ipc::messages::{AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryMsg, reject_code};
 use crate::ipc::ports::{
-    IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, TrajectoryAckMsg, send_now, status_relay,
+    IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, TRAJECTORY_TIMING_PATH,
+    TRAJECTORY_TIMING_QOS, TrajectoryAckMsg, TrajectoryTimingMsg, status_relay,
 };
 use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
+use slp_hal::MonotonicClock;
 
-/// How often the io thread wakes.
-const IO_POLL: Duration = Duration::from_millis(1);
+/// The io thread's longest sleep when nothing wakes it (and its poll period should the WaitSet
+/// fail).
+const IO_WAIT: Duration = Duration::from_millis(10);
 /// Republish the last status after this long without one (see [`IpcStatus::heartbeat`]).
 const HEARTBEAT: Duration = Duration::from_millis(50);
 /// How often it looks for dead peers.
@@ -81,11 +87,11 @@ pub struct ControlOutcome<A> {
 /// The io thread's ports and state.
 struct Io {
     relay: StatusRelay,
-    scene: Option<(SceneReader, Publisher<Svc, SimSceneMsg, ()>)>,
+    scene: Option<(SceneReader, Outlet<SimSceneMsg>)>,
     last_scene_ns: Option<u64>,
-    trajectories: Subscriber<Svc, TrajectoryMsg, ()>,
     trajectory_publishers: Box<dyn Fn() -> usize + Send>,
-    ack: Publisher<Svc, TrajectoryAckMsg, ()>,
+    ack: Outlet<TrajectoryAckMsg>,
+    timing: Outlet<TrajectoryTimingMsg>,
     to_loop: Sender<RunnerCommand>,
     ik: IkSolver,
     cfg: ControllerConfig,
@@ -99,10 +105,16 @@ struct Io {
     mission_over: bool,
 }
 
+/// What the io thread sleeps on.
+struct IoWake {
+    trajectories: Inlet<TrajectoryMsg>,
+    relay: Option<Listener<Svc>>,
+}
+
 impl Io {
-    fn handle_trajectories(&mut self) {
+    fn handle_trajectories(&mut self, trajectories: &Inlet<TrajectoryMsg>) {
         loop {
-            let msg = match self.trajectories.receive() {
+            let msg = match trajectories.receive() {
                 Ok(Some(s)) => *s.payload(),
                 Ok(None) => return,
                 Err(e) => {
@@ -110,46 +122,77 @@ impl Io {
                     return;
                 }
             };
-            self.check_and_forward(&msg);
+            let received_ns = MonotonicClock::read_ns();
+            self.check_and_forward(&msg, received_ns);
         }
     }
 
-    fn refuse(&mut self, seq: u64, code: u32, why: &str) {
+    fn refuse(&mut self, seq: u64, code: u32, why: &str, received_ns: u64, checked_ns: u64) {
         self.refused += 1;
         log("control", &format!("trajectory {seq} refused: {why}"));
-        let _ = send_now(
-            &self.ack,
-            TrajectoryAckMsg {
-                seq,
-                accepted: 0,
-                reject_code: code,
-                time_scale: 0.0,
-                duration_s: 0.0,
-            },
-        );
+        let _ = self.ack.send(TrajectoryAckMsg {
+            seq,
+            accepted: 0,
+            reject_code: code,
+            time_scale: 0.0,
+            duration_s: 0.0,
+        });
+        self.send_timing(seq, received_ns, checked_ns, 0);
     }
 
-    fn check_and_forward(&mut self, msg: &TrajectoryMsg) {
+    /// The stamps of trajectory `seq`, after its acknowledgement (`handed_ns` 0: refused).
+    fn send_timing(&self, seq: u64, received_ns: u64, checked_ns: u64, handed_ns: u64) {
+        let _ = self.timing.send(TrajectoryTimingMsg {
+            seq,
+            received_ns,
+            checked_ns,
+            handed_ns,
+            acked_ns: MonotonicClock::read_ns(),
+            accepted: u32::from(handed_ns != 0),
+            reserved: 0,
+        });
+    }
+
+    fn check_and_forward(&mut self, msg: &TrajectoryMsg, received_ns: u64) {
         let (traj, after) = match (msg.to_trajectory(), msg.after()) {
             (Ok(t), Ok(a)) => (t, a),
             (Err(e), _) | (_, Err(e)) => {
-                return self.refuse(msg.seq, REJECT_MALFORMED, &e.to_string());
+                let now = MonotonicClock::read_ns();
+                return self.refuse(msg.seq, REJECT_MALFORMED, &e.to_string(), received_ns, now);
             }
         };
-        match check_trajectory(&self.ik, &self.cfg, traj, &self.latest.q_rad) {
+        let checked = check_trajectory(&self.ik, &self.cfg, traj, &self.latest.q_rad);
+        let checked_ns = MonotonicClock::read_ns();
+        match checked {
             Ok(checked) => {
                 let report = checked.report;
                 let mut ok = self
                     .to_loop
                     .try_send(RunnerCommand::Trajectory(checked))
                     .is_ok();
+                let handed_ns = MonotonicClock::read_ns();
                 if ok && after == AfterTrajectory::StopWhenIdle {
                     ok = self.to_loop.try_send(RunnerCommand::StopWhenIdle).is_ok();
                     self.mission_over = true;
                 }
                 if !ok {
-                    return self.refuse(msg.seq, REJECT_MALFORMED, "the control loop has ended");
+                    return self.refuse(
+                        msg.seq,
+                        REJECT_MALFORMED,
+                        "the control loop has ended",
+                        received_ns,
+                        checked_ns,
+                    );
                 }
+                // The ack first, the log line after: the line is off the latency path.
+                let _ = self.ack.send(TrajectoryAckMsg {
+                    seq: msg.seq,
+                    accepted: 1,
+                    reject_code: 0,
+                    time_scale: report.time_scale,
+                    duration_s: report.duration_s,
+                });
+                self.send_timing(msg.seq, received_ns, checked_ns, handed_ns);
                 self.accepted += 1;
                 self.time_scale.get_or_insert(report.time_scale);
                 log(
@@ -166,18 +209,14 @@ impl Io {
                         }
                     ),
                 );
-                let _ = send_now(
-                    &self.ack,
-                    TrajectoryAckMsg {
-                        seq: msg.seq,
-                        accepted: 1,
-                        reject_code: 0,
-                        time_scale: report.time_scale,
-                        duration_s: report.duration_s,
-                    },
-                );
             }
-            Err(reason) => self.refuse(msg.seq, reject_code(&reason), &reason.to_string()),
+            Err(reason) => self.refuse(
+                msg.seq,
+                reject_code(&reason),
+                &reason.to_string(),
+                received_ns,
+                checked_ns,
+            ),
         }
     }
 
@@ -192,18 +231,45 @@ impl Io {
         if self.last_scene_ns == Some(tap.stamp_ns) {
             return;
         }
-        if send_now(publisher, SimSceneMsg::from_tap(&tap)) {
+        if publisher.send(SimSceneMsg::from_tap(&tap)) {
             self.last_scene_ns = Some(tap.stamp_ns);
         }
     }
 
     /// Runs until the control thread's sink is dropped; returns the publisher for the final
-    /// status.
-    fn run(mut self) -> (IpcStatus, IoTotals) {
+    /// status. Sleeps on `wake` between rounds.
+    fn run(mut self, wake: &IoWake) -> (IpcStatus, IoTotals) {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| {
+                log(
+                    "control",
+                    &format!(
+                        "no WaitSet ({e:?}): the io thread polls every {} ms",
+                        IO_WAIT.as_millis()
+                    ),
+                );
+            })
+            .ok();
+        let mut guards = Vec::new();
+        if let Some(ws) = &waitset {
+            for l in std::iter::once(wake.trajectories.listener()).chain(wake.relay.as_ref()) {
+                match ws.attach_notification(l) {
+                    Ok(g) => guards.push(g),
+                    Err(e) => log("control", &format!("cannot attach a listener: {e:?}")),
+                }
+            }
+        }
         let mut last_peer_check = Instant::now();
         let mut planner_seen = false;
         let mut last_publish = Instant::now();
         loop {
+            // Take the notifications first: whatever is sent from now on wakes the next wait.
+            let _ = take_pending(wake.trajectories.listener());
+            if let Some(l) = &wake.relay {
+                let _ = take_pending(l);
+            }
             let mut relayed = false;
             let alive = self.relay.drain_with(|s| {
                 self.latest = s.state;
@@ -215,7 +281,7 @@ impl Io {
                 let _ = self.relay.heartbeat();
                 last_publish = Instant::now();
             }
-            self.handle_trajectories();
+            self.handle_trajectories(&wake.trajectories);
             self.publish_scene();
             if last_peer_check.elapsed() >= PEER_CHECK {
                 last_peer_check = Instant::now();
@@ -239,8 +305,15 @@ impl Io {
             if !alive {
                 break;
             }
-            std::thread::sleep(IO_POLL);
+            match &waitset {
+                Some(ws) if !guards.is_empty() => {
+                    let _ = ws
+                        .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, IO_WAIT);
+                }
+                _ => std::thread::sleep(Duration::from_millis(1)),
+            }
         }
+        drop(guards);
         let rest = IoTotals {
             time_scale: self.time_scale,
             accepted: self.accepted,
@@ -276,16 +349,18 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let commands = IpcCommands::new(&node, names, from_io, shutdown.clone())?;
     let publisher = IpcStatus::new(&node, names, setup.ik.kinematics().clone())?;
     let (sink, relay) = status_relay(publisher, RELAY_CAPACITY);
+    // The control thread wakes the io thread after each status.
+    let relay_listener = listener(&node, names, CONTROL_RELAY_EVENT)?;
+    let sink = sink.with_wake(RelayWake::new(&node, names)?);
     let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
-    let trajectories = traj_service
-        .subscriber_builder()
-        .buffer_size(TopicKind::Trajectory.qos().buffer)
-        .create()
-        .map_err(|e| NodeError::port("subscriber", names, TopicKind::Trajectory, &e))?;
-    let ack = open_topic::<TrajectoryAckMsg>(&node, names, TopicKind::TrajectoryAck)?
-        .publisher_builder()
-        .create()
-        .map_err(|e| NodeError::port("publisher", names, TopicKind::TrajectoryAck, &e))?;
+    let trajectories = Inlet::<TrajectoryMsg>::create(&node, names, TopicKind::Trajectory, None)?;
+    let ack = Outlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck)?;
+    let timing = Outlet::<TrajectoryTimingMsg>::create_path(
+        &node,
+        names,
+        TRAJECTORY_TIMING_PATH,
+        TRAJECTORY_TIMING_QOS,
+    )?;
 
     // The state the peers see before the first tick, and the check's start.
     let mut initial = ArmState::default();
@@ -304,10 +379,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let scene = match setup.scene {
         Some(reader) => Some((
             reader,
-            open_topic::<SimSceneMsg>(&node, names, TopicKind::SimScene)?
-                .publisher_builder()
-                .create()
-                .map_err(|e| NodeError::port("publisher", names, TopicKind::SimScene, &e))?,
+            Outlet::<SimSceneMsg>::create(&node, names, TopicKind::SimScene)?,
         )),
         None => None,
     };
@@ -315,13 +387,13 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
         relay,
         scene,
         last_scene_ns: None,
-        trajectories,
         trajectory_publishers: Box::new(move || {
             traj_service_for_count
                 .dynamic_config()
                 .number_of_publishers()
         }),
         ack,
+        timing,
         to_loop,
         ik: setup.ik.clone(),
         cfg: setup.cfg,
@@ -342,7 +414,12 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     );
     let io_thread = std::thread::Builder::new()
         .name("slp-control-io".into())
-        .spawn(move || io.run())
+        .spawn(move || {
+            io.run(&IoWake {
+                trajectories,
+                relay: Some(relay_listener),
+            })
+        })
         .map_err(|e| NodeError::Thread {
             message: e.to_string(),
         })?;

@@ -15,7 +15,6 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::PortFactory;
 use serde::Serialize;
@@ -31,11 +30,12 @@ use crate::reach::IkReach;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
+use crate::ipc::events::{Inlet, Outlet};
 use crate::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestKind, PerceptionRequestMsg, TrajectoryMsg, perception_code,
 };
-use crate::ipc::ports::{TrajectoryAckMsg, send_now};
+use crate::ipc::ports::TrajectoryAckMsg;
 use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
 
 /// Transit speed of the pusher between pushes, m/s.
@@ -153,6 +153,10 @@ const IMPACT_S: f64 = 0.1;
 /// A box as perception saw it: its pose and its measured size, m.
 type Seen = (PlanarPose, [f64; 3]);
 
+/// The longest sleep on a listener while waiting for a peer's answer or status (the peers
+/// notify after publishing; the timeout is for shutdowns and peer timeouts).
+const WAIT_SLICE: Duration = Duration::from_millis(20);
+
 /// The executor's world over iceoryx2.
 pub struct IpcWorld<'a> {
     names: &'a Names,
@@ -162,11 +166,11 @@ pub struct IpcWorld<'a> {
     kin: Kinematics,
     force: slp_control::dynamics::ForceEstimator,
     joints: Subscriber<Svc, JointStateMsg, ()>,
-    status: Subscriber<Svc, ControlStatusMsg, ()>,
-    acks: Subscriber<Svc, TrajectoryAckMsg, ()>,
-    trajectories: Publisher<Svc, TrajectoryMsg, ()>,
-    requests: Publisher<Svc, PerceptionRequestMsg, ()>,
-    answers: Subscriber<Svc, PerceptionAckMsg, ()>,
+    status: Inlet<ControlStatusMsg>,
+    acks: Inlet<TrajectoryAckMsg>,
+    trajectories: Outlet<TrajectoryMsg>,
+    requests: Outlet<PerceptionRequestMsg>,
+    answers: Inlet<PerceptionAckMsg>,
     objects: Subscriber<Svc, ObjectListMsg, ()>,
     joint: JointStateMsg,
     newest: ControlStatusMsg,
@@ -232,30 +236,14 @@ impl<'a> IpcWorld<'a> {
             .buffer_size(crate::ipc::JOINT_STATE_BUFFER)
             .create()
             .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
-        let status = open_topic::<ControlStatusMsg>(node, names, TopicKind::ControlStatus)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| NodeError::port("subscriber", names, TopicKind::ControlStatus, &e))?;
-        let acks = open_topic::<TrajectoryAckMsg>(node, names, TopicKind::TrajectoryAck)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| NodeError::port("subscriber", names, TopicKind::TrajectoryAck, &e))?;
+        let status = Inlet::create(node, names, TopicKind::ControlStatus, None)?;
+        let acks = Inlet::create(node, names, TopicKind::TrajectoryAck, None)?;
         let traj_service = open_topic::<TrajectoryMsg>(node, names, TopicKind::Trajectory)?;
-        let trajectories = traj_service
-            .publisher_builder()
-            .create()
-            .map_err(|e| NodeError::port("publisher", names, TopicKind::Trajectory, &e))?;
+        let trajectories = Outlet::create(node, names, TopicKind::Trajectory)?;
         let req_service =
             open_topic::<PerceptionRequestMsg>(node, names, TopicKind::PerceptionRequest)?;
-        let requests = req_service
-            .publisher_builder()
-            .create()
-            .map_err(|e| NodeError::port("publisher", names, TopicKind::PerceptionRequest, &e))?;
-        let answers = open_topic::<PerceptionAckMsg>(node, names, TopicKind::PerceptionAck)?
-            .subscriber_builder()
-            .buffer_size(TopicKind::PerceptionAck.qos().buffer)
-            .create()
-            .map_err(|e| NodeError::port("subscriber", names, TopicKind::PerceptionAck, &e))?;
+        let requests = Outlet::create(node, names, TopicKind::PerceptionRequest)?;
+        let answers = Inlet::create(node, names, TopicKind::PerceptionAck, None)?;
         let objects = open_topic::<ObjectListMsg>(node, names, TopicKind::Objects)?
             .subscriber_builder()
             .create()
@@ -387,10 +375,10 @@ impl<'a> IpcWorld<'a> {
         let seq = self.seq;
         let traj = Trajectory::new(seq, waypoints)
             .map_err(|e| WorldError::Refused(format!("trajectory {seq}: {e}")))?;
-        if !send_now(
-            &self.trajectories,
-            TrajectoryMsg::from_trajectory(&traj, after),
-        ) {
+        if !self
+            .trajectories
+            .send(TrajectoryMsg::from_trajectory(&traj, after))
+        {
             return Err(fault(format!(
                 "sending trajectory {seq} on {} failed",
                 self.names.path(TopicKind::Trajectory)
@@ -415,7 +403,7 @@ impl<'a> IpcWorld<'a> {
                     self.timeout.as_secs_f64()
                 )));
             }
-            std::thread::sleep(Duration::from_millis(1));
+            self.acks.wait(WAIT_SLICE);
         };
         if ack.accepted == 0 {
             return Err(WorldError::Refused(format!(
@@ -502,7 +490,8 @@ impl<'a> IpcWorld<'a> {
                     self.timeout.as_secs_f64()
                 )));
             }
-            std::thread::sleep(Duration::from_micros(500));
+            // The control node's io thread notifies after every batch of statuses.
+            self.status.wait(WAIT_SLICE);
         }
     }
 
@@ -528,7 +517,7 @@ impl<'a> IpcWorld<'a> {
         self.request_seq += 1;
         req.seq = self.request_seq;
         req.not_before_ns = self.settled_ns;
-        if !send_now(&self.requests, req) {
+        if !self.requests.send(req) {
             return Err(fault(format!(
                 "sending a request on {} failed",
                 self.names.path(TopicKind::PerceptionRequest)
@@ -549,7 +538,7 @@ impl<'a> IpcWorld<'a> {
                     self.timeout.as_secs_f64()
                 )));
             }
-            std::thread::sleep(Duration::from_millis(1));
+            self.answers.wait(WAIT_SLICE);
         }
     }
 

@@ -29,8 +29,8 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::Node;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::AllocationStrategy;
 use slp_hal::{Camera, GrayFrame, PlanarPose};
 use slp_perception::identify::frame_to_image;
@@ -39,15 +39,17 @@ use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, SimCamera};
 
 use super::{NodeError, log};
+use crate::ipc::events::{Inlet, Outlet, notifier};
 use crate::ipc::messages::{
     FrameHeaderMsg, MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind,
     PerceptionRequestMsg, SimSceneMsg, TrackedBox, perception_code,
 };
-use crate::ipc::ports::send_now;
-use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic};
+use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node};
 
-/// How long the node sleeps when no request is pending.
-const IDLE_POLL: Duration = Duration::from_millis(1);
+/// The node's longest sleep on a listener when nothing is published (it wakes on the
+/// requester's and the scene publisher's notifications; the timeout is for shutdowns and
+/// frame timeouts).
+const WAIT_SLICE: Duration = Duration::from_millis(20);
 /// The longest single wait on the frame source, so a shutdown is seen while waiting.
 const FRAME_SLICE: Duration = Duration::from_millis(50);
 
@@ -106,7 +108,7 @@ impl FrameSource for NoCamera {
 pub struct SimSceneCamera {
     // Keeps the subscriber's node alive.
     _node: Node<Svc>,
-    scenes: Subscriber<Svc, SimSceneMsg, ()>,
+    scenes: Inlet<SimSceneMsg>,
     newest: Option<SimSceneMsg>,
     camera: SimCamera,
     scenario: Scenario,
@@ -132,11 +134,7 @@ impl SimSceneCamera {
     pub fn new(names: &Names, scenario: &Scenario) -> Result<Self, NodeError> {
         let node = create_node(names, "perception-camera")?;
         let topic = TopicKind::SimScene;
-        let scenes = open_topic::<SimSceneMsg>(&node, names, topic)?
-            .subscriber_builder()
-            .buffer_size(topic.qos().buffer)
-            .create()
-            .map_err(|e| NodeError::port("subscriber", names, topic, &e))?;
+        let scenes = Inlet::<SimSceneMsg>::create(&node, names, topic, None)?;
         let camera = SimCamera::for_scenario(scenario).map_err(|e| NodeError::Setup {
             message: format!("the simulated camera of {}: {e}", scenario.name),
         })?;
@@ -232,14 +230,16 @@ impl FrameSource for SimSceneCamera {
                     })?;
                 return Ok(frame);
             }
-            if start.elapsed() >= timeout {
+            let elapsed = start.elapsed();
+            if elapsed >= timeout {
                 return Err(FrameSourceError::Timeout {
                     not_before_ns,
-                    waited_ms: u64::try_from(start.elapsed().as_millis()).unwrap_or(u64::MAX),
+                    waited_ms: u64::try_from(elapsed.as_millis()).unwrap_or(u64::MAX),
                     newest_ns: self.newest_stamp_ns(),
                 });
             }
-            std::thread::sleep(IDLE_POLL);
+            // Woken by the control node's notification after each new scene.
+            self.scenes.wait((timeout - elapsed).min(WAIT_SLICE));
         }
     }
 }
@@ -357,9 +357,9 @@ struct Server<F> {
     pipeline: Pipeline,
     frame_timeout: Duration,
     unmeasured_height_m: f64,
-    objects: Publisher<Svc, ObjectListMsg, ()>,
-    acks: Publisher<Svc, PerceptionAckMsg, ()>,
-    frames: Option<Publisher<Svc, [u8], FrameHeaderMsg>>,
+    objects: Outlet<ObjectListMsg>,
+    acks: Outlet<PerceptionAckMsg>,
+    frames: Option<(Publisher<Svc, [u8], FrameHeaderMsg>, Notifier<Svc>)>,
     shutdown: Shutdown,
     outcome: PerceptionOutcome,
     observe_ms_sum: f64,
@@ -402,21 +402,15 @@ pub fn run_perception_with<F: FrameSource>(
 ) -> Result<PerceptionOutcome, NodeError> {
     let node = create_node(names, "perception")?;
     let rq = TopicKind::PerceptionRequest;
-    let requests = open_topic::<PerceptionRequestMsg>(&node, names, rq)?
-        .subscriber_builder()
-        .buffer_size(rq.qos().buffer)
-        .create()
-        .map_err(|e| NodeError::port("subscriber", names, rq, &e))?;
-    let objects = open_topic::<ObjectListMsg>(&node, names, TopicKind::Objects)?
-        .publisher_builder()
-        .create()
-        .map_err(|e| NodeError::port("publisher", names, TopicKind::Objects, &e))?;
-    let acks = open_topic::<PerceptionAckMsg>(&node, names, TopicKind::PerceptionAck)?
-        .publisher_builder()
-        .create()
-        .map_err(|e| NodeError::port("publisher", names, TopicKind::PerceptionAck, &e))?;
+    let requests = Inlet::<PerceptionRequestMsg>::create(&node, names, rq, None)?;
+    let objects = Outlet::<ObjectListMsg>::create(&node, names, TopicKind::Objects)?;
+    let acks = Outlet::<PerceptionAckMsg>::create(&node, names, TopicKind::PerceptionAck)?;
     let frames = if setup.publish_frames {
-        match frame_publisher(&node, names) {
+        match frame_publisher(&node, names).and_then(|p| {
+            notifier(&node, names, TopicKind::CameraFrame.path())
+                .map(|n| (p, n))
+                .map_err(|e| e.to_string())
+        }) {
             Ok(p) => Some(p),
             Err(e) => {
                 log(
@@ -471,7 +465,9 @@ pub fn run_perception_with<F: FrameSource>(
                 drop(sample);
                 server.handle(&r);
             }
-            Ok(None) => std::thread::sleep(IDLE_POLL),
+            Ok(None) => {
+                requests.wait(WAIT_SLICE);
+            }
             Err(e) => {
                 receive_errors += 1;
                 if receive_errors.is_power_of_two() {
@@ -480,7 +476,7 @@ pub fn run_perception_with<F: FrameSource>(
                         &format!("receiving a request failed ({receive_errors} so far): {e:?}"),
                     );
                 }
-                std::thread::sleep(IDLE_POLL);
+                requests.wait(WAIT_SLICE);
             }
         }
     }
@@ -534,7 +530,7 @@ impl<F: FrameSource> Server<F> {
                 ),
             );
         }
-        if !send_now(&self.acks, ack) {
+        if !self.acks.send(ack) {
             self.outcome.send_failures += 1;
             log(
                 "perception",
@@ -574,7 +570,7 @@ impl<F: FrameSource> Server<F> {
             }
         };
         self.outcome.frames += 1;
-        if let Some(p) = &self.frames {
+        if let Some((p, wake)) = &self.frames {
             let header = FrameHeaderMsg::of(&frame, self.outcome.frames);
             let sent = p
                 .loan_slice_uninit(frame.pixels.len())
@@ -586,7 +582,10 @@ impl<F: FrameSource> Server<F> {
                         .map_err(|e| format!("{e:?}"))
                 });
             match sent {
-                Ok(_) => self.outcome.frames_published += 1,
+                Ok(_) => {
+                    self.outcome.frames_published += 1;
+                    let _ = wake.notify();
+                }
                 Err(e) => {
                     self.outcome.send_failures += 1;
                     log(
@@ -654,7 +653,7 @@ impl<F: FrameSource> Server<F> {
         }
         // `boxes` fits by construction; an empty list if it somehow did not.
         let list = ObjectListMsg::new(frame.stamp_ns, r.seq, &boxes).unwrap_or_default();
-        if !send_now(&self.objects, list) {
+        if !self.objects.send(list) {
             self.outcome.send_failures += 1;
             log(
                 "perception",

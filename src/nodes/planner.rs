@@ -14,15 +14,17 @@ use slp_control::kinematics::Kinematics;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
+use crate::ipc::events::{Inlet, Outlet};
 use crate::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::{TrajectoryAckMsg, send_now};
+use crate::ipc::ports::TrajectoryAckMsg;
 use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
 use crate::track::{ScriptedPush, plan_scripted_push};
 
-/// How often the planner looks at the control status.
-const STATUS_POLL: Duration = Duration::from_millis(2);
+/// The planner's longest sleep on a listener when nothing is published (it wakes on the
+/// control node's notifications; the timeout is for shutdowns and peer timeouts).
+const WAIT_SLICE: Duration = Duration::from_millis(20);
 
 /// Planner settings.
 #[derive(Debug, Clone, Copy)]
@@ -92,19 +94,10 @@ pub fn run_planner(
         .subscriber_builder()
         .create()
         .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
-    let status = open_topic::<ControlStatusMsg>(&node, names, TopicKind::ControlStatus)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| NodeError::port("subscriber", names, TopicKind::ControlStatus, &e))?;
-    let acks = open_topic::<TrajectoryAckMsg>(&node, names, TopicKind::TrajectoryAck)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| NodeError::port("subscriber", names, TopicKind::TrajectoryAck, &e))?;
+    let status = Inlet::<ControlStatusMsg>::create(&node, names, TopicKind::ControlStatus, None)?;
+    let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck, None)?;
     let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
-    let trajectories = traj_service
-        .publisher_builder()
-        .create()
-        .map_err(|e| NodeError::port("publisher", names, TopicKind::Trajectory, &e))?;
+    let trajectories = Outlet::<TrajectoryMsg>::create(&node, names, TopicKind::Trajectory)?;
 
     log(
         "planner",
@@ -180,10 +173,7 @@ pub fn run_planner(
         ),
     );
     let published = Instant::now();
-    if !send_now(
-        &trajectories,
-        TrajectoryMsg::from_trajectory(&trajectory, opts.after),
-    ) {
+    if !trajectories.send(TrajectoryMsg::from_trajectory(&trajectory, opts.after)) {
         return Err(NodeError::Ipc(crate::ipc::IpcError::Send {
             service: names.path(TopicKind::Trajectory),
             message: "loan or send failed".into(),
@@ -191,23 +181,35 @@ pub fn run_planner(
     }
 
     let mut ack: Option<TrajectoryAckMsg> = None;
-    wait_until(
-        names,
-        &format!(
-            "the control node's answer on {}",
-            names.path(TopicKind::TrajectoryAck)
-        ),
-        opts.peer_timeout,
-        shutdown,
-        || {
-            while let Ok(Some(s)) = acks.receive() {
-                if s.payload().seq == opts.seq {
-                    ack = Some(*s.payload());
-                }
+    loop {
+        while let Ok(Some(s)) = acks.receive() {
+            if s.payload().seq == opts.seq {
+                ack = Some(*s.payload());
             }
-            ack.is_some()
-        },
-    )?;
+        }
+        if ack.is_some() {
+            break;
+        }
+        if shutdown.is_requested() {
+            return Err(NodeError::Ipc(crate::ipc::IpcError::ShutDown {
+                what: format!(
+                    "the control node's answer on {}",
+                    names.path(TopicKind::TrajectoryAck)
+                ),
+            }));
+        }
+        if published.elapsed() >= opts.peer_timeout {
+            return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
+                what: format!(
+                    "the control node's answer on {}",
+                    names.path(TopicKind::TrajectoryAck)
+                ),
+                instance: names.instance().to_owned(),
+                waited_s: published.elapsed().as_secs_f64(),
+            }));
+        }
+        acks.wait(WAIT_SLICE);
+    }
     let publish_to_ack_us = published.elapsed().as_secs_f64() * 1e6;
     let Some(ack) = ack else {
         return Err(NodeError::Plan {
@@ -290,6 +292,6 @@ pub fn run_planner(
                 waited_s: last_heard.elapsed().as_secs_f64(),
             }));
         }
-        std::thread::sleep(STATUS_POLL);
+        status.wait(WAIT_SLICE);
     }
 }
