@@ -1062,16 +1062,17 @@ pub struct IpcReport {
     pub cases: Vec<CaseReport>,
 }
 
-fn summarise(
-    name: String,
-    transport: &'static str,
-    flavour: &'static str,
-    between: &'static str,
-    wait: Wait,
-    payload: PayloadKind,
-    job: Job,
-    mut ns: Vec<u64>,
-) -> CaseReport {
+fn summarise(c: &Case<'_>, mut ns: Vec<u64>) -> CaseReport {
+    let Case {
+        name,
+        transport,
+        flavour,
+        between,
+        wait,
+        payload,
+        job,
+        ..
+    } = *c;
     ns.sort_unstable();
     let n = ns.len();
     let q = |p: f64| -> f64 {
@@ -1082,7 +1083,7 @@ fn summarise(
         ns[i] as f64 / 1e3
     };
     CaseReport {
-        name,
+        name: name.to_owned(),
         transport,
         flavour,
         between,
@@ -1298,32 +1299,20 @@ pub fn run_ipc_with_samples(
     let mut out = Vec::new();
     let mut dists = Vec::new();
     for c in cases {
-        let Case {
-            name,
-            transport,
-            flavour,
-            between,
-            wait,
-            payload,
-            job,
-            run,
-        } = c;
-        let name = name.to_owned();
+        let name = c.name;
         if a.only.as_deref().is_some_and(|f| !name.contains(f)) {
             continue;
         }
         if !a.json {
             eprintln!("slp bench ipc: {name} ...");
         }
-        let ns = run()?;
+        let ns = (c.run)()?;
         dists.push(crate::bench_hist::Distribution::new(
             &format!("ipc {name}"),
             &format!("round trip: {name}"),
             crate::bench_hist::us_of(&ns),
         ));
-        out.push(summarise(
-            name, transport, flavour, between, wait, payload, job, ns,
-        ));
+        out.push(summarise(&c, ns));
     }
     let report = IpcReport {
         samples: a.samples,

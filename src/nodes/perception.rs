@@ -359,12 +359,15 @@ struct Server<F> {
     unmeasured_height_m: f64,
     objects: Outlet<ObjectListMsg>,
     acks: Outlet<PerceptionAckMsg>,
-    frames: Option<(Publisher<Svc, [u8], FrameHeaderMsg>, Notifier<Svc>)>,
+    frames: Option<FrameOutlet>,
     shutdown: Shutdown,
     outcome: PerceptionOutcome,
     observe_ms_sum: f64,
     observe_answered: u64,
 }
+
+/// The `camera/frame` publisher and the notifier beside it.
+type FrameOutlet = (Publisher<Svc, [u8], FrameHeaderMsg>, Notifier<Svc>);
 
 /// A failed request: its code and the log line.
 type Failure = (u32, String);
