@@ -20,8 +20,8 @@
 //! a slow subscriber hold a publisher back: the services overflow safely (a full subscriber
 //! queue drops its oldest sample), so the recorder cannot block the stack, but it could lose
 //! messages if it fell behind. Its queues are therefore large: it creates the high-rate services
-//! (joint states, tool poses, statuses, scenes) with room for [`RECORD_BUFFER`] samples per
-//! subscriber (the others open them with their usual, smaller requirement, which a larger service
+//! (joint states, tool poses, statuses; scenes with half as many) with room for
+//! [`RECORD_BUFFER`] samples per subscriber (the others open them with their usual, smaller requirement, which a larger service
 //! satisfies; a subscriber that asks for no size gets the larger queue, which changes nothing
 //! for one that drains it). Loss is detected, not assumed away: every topic with a counter
 //! (control ticks, trajectory and request numbers, frame numbers) is checked for gaps, and the
@@ -62,7 +62,9 @@ pub const RUN_TOPIC: &str = "slp/recording";
 /// Version of this file layout, in [`RunMeta::format`].
 pub const FORMAT: u32 = 1;
 /// Samples each of the recorder's high-rate subscribers holds.
-pub const RECORD_BUFFER: usize = 4096;
+pub const RECORD_BUFFER: usize = 8192;
+/// Samples the recorder's scene subscriber holds (a scene is larger: 560 bytes).
+const RECORD_BUFFER_SCENE: usize = 4096;
 /// Samples each of its other subscribers holds.
 const RECORD_BUFFER_LOW: usize = 64;
 /// How long the recorder sleeps when every queue is empty.
@@ -238,9 +240,16 @@ trait Tap: Send {
     fn counters_mut(&mut self) -> &mut Counters;
 }
 
+/// A message on its way to the writer thread.
+struct Pending {
+    header: mcap::records::MessageHeader,
+    data: Vec<u8>,
+}
+
+/// The receiving thread's end: messages go to the writer thread, so compressing and writing
+/// never delay the draining of the queues.
 struct Sink {
-    writer: mcap::Writer<BufWriter<File>>,
-    path: PathBuf,
+    tx: crossbeam_channel::Sender<Pending>,
     buf: Vec<u8>,
 }
 
@@ -260,11 +269,13 @@ impl Sink {
             log_time,
             publish_time: publish_time.unwrap_or(log_time),
         };
-        self.writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|e| RecordError::File {
-                path: self.path.clone(),
-                message: e.to_string(),
+        self.tx
+            .send(Pending {
+                header,
+                data: self.buf.clone(),
+            })
+            .map_err(|_| RecordError::Thread {
+                message: "the writer thread stopped".into(),
             })
     }
 }
@@ -365,10 +376,10 @@ impl Tap for FrameTap {
 #[must_use]
 pub fn record_buffer(topic: TopicKind) -> usize {
     match topic {
-        TopicKind::JointState
-        | TopicKind::ToolPose
-        | TopicKind::ControlStatus
-        | TopicKind::SimScene => RECORD_BUFFER.max(topic.qos().buffer),
+        TopicKind::JointState | TopicKind::ToolPose | TopicKind::ControlStatus => {
+            RECORD_BUFFER.max(topic.qos().buffer)
+        }
+        TopicKind::SimScene => RECORD_BUFFER_SCENE.max(topic.qos().buffer),
         // Frames are large and come one per perception request: the usual queue.
         TopicKind::CameraFrame => topic.qos().buffer,
         _ => RECORD_BUFFER_LOW.max(topic.qos().buffer),
@@ -604,9 +615,21 @@ fn file_err(path: &Path) -> impl Fn(mcap::McapError) -> RecordError + '_ {
 }
 
 /// A running recorder.
+///
+/// Dropping it without [`Recorder::finish`] (a run that failed to start) stops the thread too;
+/// the file is then closed as far as it got.
 pub struct Recorder {
     stop: Arc<AtomicBool>,
-    thread: std::thread::JoinHandle<Result<RecordSummary, RecordError>>,
+    thread: Option<std::thread::JoinHandle<Result<RecordSummary, RecordError>>>,
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 /// The run's description for `scenario` under `names`.
@@ -677,7 +700,10 @@ pub fn start(names: &Names, spec: &RecordSpec, meta: RunMeta) -> Result<Recorder
             message: e.to_string(),
         })?;
     match ready_rx.recv() {
-        Ok(Ok(())) => Ok(Recorder { stop, thread }),
+        Ok(Ok(())) => Ok(Recorder {
+            stop,
+            thread: Some(thread),
+        }),
         Ok(Err(e)) => {
             let _ = thread.join();
             Err(e)
@@ -694,74 +720,95 @@ pub fn start(names: &Names, spec: &RecordSpec, meta: RunMeta) -> Result<Recorder
 fn record_loop(
     _node: &Node<Svc>,
     taps: &mut [Box<dyn Tap>],
-    writer: mcap::Writer<BufWriter<File>>,
+    mut writer: mcap::Writer<BufWriter<File>>,
     path: &Path,
     meta: &RunMeta,
     stop: &AtomicBool,
 ) -> Result<RecordSummary, RecordError> {
     let started = Instant::now();
-    let mut sink = Sink {
-        writer,
-        path: path.to_path_buf(),
-        buf: Vec::with_capacity(1 << 20),
-    };
     let fe = file_err(path);
-    let json_schema = sink
-        .writer
+    let json_schema = writer
         .add_schema("slp.Recording", "jsonschema", br#"{"type":"object"}"#)
         .map_err(&fe)?;
-    let run_channel = sink
-        .writer
+    let run_channel = writer
         .add_channel(json_schema, RUN_TOPIC, "json", &BTreeMap::new())
         .map_err(&fe)?;
     let names = Names::new(&meta.instance)?;
     for tap in taps.iter_mut() {
         let (type_name, text) = schema_of(tap.topic());
-        let schema = sink
-            .writer
+        let schema = writer
             .add_schema(type_name, SCHEMA_ENCODING, text.as_bytes())
             .map_err(&fe)?;
         let mut md = BTreeMap::new();
         md.insert("type".to_owned(), tap.type_name().to_owned());
-        let ch = sink
-            .writer
+        let ch = writer
             .add_channel(schema, &names.path(tap.topic()), MESSAGE_ENCODING, &md)
             .map_err(&fe)?;
         set_channel(tap.as_mut(), ch);
     }
-    let mut run_seq = 0u32;
-    let mut write_json = |sink: &mut Sink, v: &[u8]| -> Result<(), RecordError> {
-        run_seq += 1;
+    let json_header = |seq: u32| {
         let t = now_ns();
-        sink.writer
-            .write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: run_channel,
-                    sequence: run_seq,
-                    log_time: t,
-                    publish_time: t,
-                },
-                v,
-            )
-            .map_err(&fe)
+        mcap::records::MessageHeader {
+            channel_id: run_channel,
+            sequence: seq,
+            log_time: t,
+            publish_time: t,
+        }
     };
     let meta_json = serde_json::to_vec(meta).map_err(|e| RecordError::Thread {
         message: e.to_string(),
     })?;
-    write_json(&mut sink, &meta_json)?;
-    loop {
-        // Read the flag before the pass: the last pass after a stop drains what is left.
-        let stopping = stop.load(Ordering::Acquire);
-        let mut n = 0;
-        for tap in taps.iter_mut() {
-            n += tap.drain(&mut sink)?;
+    writer
+        .write_to_known_channel(&json_header(1), &meta_json)
+        .map_err(&fe)?;
+    // The writer thread: compresses and writes while this one keeps draining.
+    let (tx, rx) = crossbeam_channel::unbounded::<Pending>();
+    let wpath = path.to_path_buf();
+    let writer_thread = std::thread::Builder::new()
+        .name("slp-recorder-writer".into())
+        .spawn(move || -> Result<(), RecordError> {
+            let fe = file_err(&wpath);
+            for p in rx {
+                writer
+                    .write_to_known_channel(&p.header, &p.data)
+                    .map_err(&fe)?;
+            }
+            writer.finish().map_err(&fe)?;
+            Ok(())
+        })
+        .map_err(|e| RecordError::Thread {
+            message: e.to_string(),
+        })?;
+    let mut sink = Sink {
+        tx,
+        buf: Vec::with_capacity(1 << 20),
+    };
+    let drained = (|| -> Result<(), RecordError> {
+        loop {
+            // Read the flag before the pass: the last pass after a stop drains what is left.
+            let stopping = stop.load(Ordering::Acquire);
+            let mut n = 0;
+            for tap in taps.iter_mut() {
+                n += tap.drain(&mut sink)?;
+            }
+            if stopping && n == 0 {
+                return Ok(());
+            }
+            if n == 0 {
+                std::thread::sleep(IDLE);
+            }
         }
-        if stopping && n == 0 {
-            break;
-        }
-        if n == 0 {
-            std::thread::sleep(IDLE);
-        }
+    })();
+    let finish = |sink: Sink| -> Result<(), RecordError> {
+        drop(sink);
+        writer_thread.join().map_err(|_| RecordError::Thread {
+            message: "the writer thread panicked".into(),
+        })?
+    };
+    if let Err(e) = drained {
+        // The writer's own error says more than "it stopped".
+        finish(sink)?;
+        return Err(e);
     }
     let topics: Vec<TopicSummary> = taps
         .iter()
@@ -799,8 +846,14 @@ fn record_loop(
     let json = serde_json::to_vec(&summary).map_err(|e| RecordError::Thread {
         message: e.to_string(),
     })?;
-    write_json(&mut sink, &json)?;
-    sink.writer.finish().map_err(&fe)?;
+    let sent = sink.tx.send(Pending {
+        header: json_header(2),
+        data: json,
+    });
+    finish(sink)?;
+    sent.map_err(|_| RecordError::Thread {
+        message: "the writer thread stopped".into(),
+    })?;
     Ok(summary)
 }
 
@@ -814,9 +867,12 @@ impl Recorder {
     ///
     /// # Errors
     /// [`RecordError`] when writing failed at any point.
-    pub fn finish(self) -> Result<RecordSummary, RecordError> {
+    pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
         self.stop.store(true, Ordering::Release);
-        let mut s = self.thread.join().map_err(|_| RecordError::Thread {
+        let thread = self.thread.take().ok_or_else(|| RecordError::Thread {
+            message: "the recorder was already finished".into(),
+        })?;
+        let mut s = thread.join().map_err(|_| RecordError::Thread {
             message: "the recorder thread panicked".into(),
         })??;
         s.file_bytes = std::fs::metadata(&s.path).map_or(0, |m| m.len());
