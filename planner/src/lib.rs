@@ -100,7 +100,7 @@ pub use problem::{
 };
 pub use push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,
-    QuasiStatic, Twist, Wrench, advance, simulate,
+    QuasiStatic, Twist, Wrench, advance, simulate, simulate_pusher_path,
 };
 pub use rrt::{
     PlanError, PlanningModel, RrtConfig, SplitMix64, check_plan, plan, pusher_path, steer,

@@ -497,6 +497,128 @@ pub fn simulate<L: QuasiStatic + ?Sized>(
     }
 }
 
+/// Integrates a push where the pusher centre follows a given world path: `path_m[k]` at time
+/// `k * dt_s`, linear in between, with pusher-box friction `mu_pusher` on `edge` (the contact is
+/// the foot of the pusher centre on that face, lost when the pusher is off the face or behind
+/// it). Midpoint steps, one per path segment, with the same constraint-drift correction as
+/// [`PusherMotion::WorldStraight`]. This is how a box responds to a pusher that does not follow
+/// it: the executor sends a pusher path computed beforehand, and the box may turn differently.
+///
+/// # Errors
+/// A degenerate size, a path of fewer than two points or with a non-finite point, a non-finite
+/// or non-positive step or radius, and the contact law's errors.
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_pusher_path<L: QuasiStatic + ?Sized>(
+    law: &L,
+    start: PlanarPose,
+    size: BoxSize,
+    edge: Edge,
+    path_m: &[[f64; 2]],
+    dt_s: f64,
+    pusher_radius_m: f64,
+    mu_pusher: f64,
+) -> Result<PushOutcome, PlannerError> {
+    size.check()?;
+    check_pose(start)?;
+    if path_m.len() < 2 {
+        return Err(PlannerError::BadParameter {
+            name: "pusher path points",
+            value: path_m.len() as f64,
+            expected: ">= 2",
+        });
+    }
+    if path_m
+        .iter()
+        .any(|p| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(PlannerError::NotFinite {
+            what: "pusher path",
+        });
+    }
+    for (name, v) in [("dt_s", dt_s), ("pusher radius", pusher_radius_m)] {
+        finite(v, name)?;
+        if v <= 0.0 {
+            return Err(PlannerError::BadParameter {
+                name,
+                value: v,
+                expected: "> 0",
+            });
+        }
+    }
+    finite(mu_pusher, "pusher friction")?;
+    let n = edge.inward_normal();
+    let t_dir = edge.tangent();
+    let (h, half_edge) = edge.half_extents(size);
+    let r = pusher_radius_m;
+    let at = |t: f64| -> ([f64; 2], [f64; 2]) {
+        let s = (t / dt_s).clamp(0.0, (path_m.len() - 1) as f64);
+        let i = (s.floor() as usize).min(path_m.len() - 2);
+        let f = s - i as f64;
+        let (a, b) = (path_m[i], path_m[i + 1]);
+        (
+            [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])],
+            [(b[0] - a[0]) / dt_s, (b[1] - a[1]) / dt_s],
+        )
+    };
+    let contact_at = |p: PlanarPose, t: f64, tol: f64| -> Option<(Contact, f64)> {
+        let (q, v) = at(t);
+        let qb = p.inverse_transform_point(q);
+        let foot = [qb[0] + r * n[0], qb[1] + r * n[1]];
+        let depth = foot[0] * n[0] + foot[1] * n[1] + h;
+        let u = foot[0] * t_dir[0] + foot[1] * t_dir[1];
+        if depth < -tol || u.abs() > half_edge {
+            return None;
+        }
+        Some((
+            Contact {
+                point_m: [-h * n[0] + u * t_dir[0], -h * n[1] + u * t_dir[1]],
+                normal: n,
+                pusher_velocity_m_s: rotate(-p.theta_rad, v),
+                mu_pusher,
+            },
+            depth,
+        ))
+    };
+    let mut pose = start;
+    let mut force_sum = 0.0;
+    let mut contact_time = 0.0;
+    for k in 0..path_m.len() - 1 {
+        let t = k as f64 * dt_s;
+        let (_, v) = at(t);
+        let tol = 1e-9 + 1e-6 * h + 0.1 * v[0].hypot(v[1]) * dt_s;
+        let Some((c, _)) = contact_at(pose, t, tol) else {
+            continue;
+        };
+        let s1 = law.solve_contact(&c)?;
+        if s1.mode == ContactMode::Separating {
+            continue;
+        }
+        let mid = advance(pose, s1.twist, 0.5 * dt_s);
+        let s2 = match contact_at(mid, t + 0.5 * dt_s, tol) {
+            Some((c2, _)) => law.solve_contact(&c2)?,
+            None => s1,
+        };
+        pose = advance(pose, s2.twist, dt_s);
+        force_sum += s2.force_n[0].hypot(s2.force_n[1]) * dt_s;
+        contact_time += dt_s;
+        if let Some((_, depth)) = contact_at(pose, t + dt_s, tol) {
+            let nw = rotate(pose.theta_rad, n);
+            pose.x_m += depth * nw[0];
+            pose.y_m += depth * nw[1];
+        }
+    }
+    check_pose(pose)?;
+    Ok(PushOutcome {
+        pose,
+        mean_force_n: if contact_time > 0.0 {
+            force_sum / contact_time
+        } else {
+            0.0
+        },
+        contact_time_s: contact_time,
+    })
+}
+
 fn check_pose(pose: PlanarPose) -> Result<(), PlannerError> {
     if pose.is_finite() {
         Ok(())
@@ -510,6 +632,53 @@ fn check_pose(pose: PlanarPose) -> Result<(), PlannerError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A straight path sampled as points gives the straight-line integrator's answer, and
+    /// degenerate paths are errors.
+    #[test]
+    fn pusher_path_integrator_matches_straight_push() {
+        let law = crate::viscous::Viscous::new(2.0, 2.0 * 0.03f64.powi(2)).unwrap();
+        let start = PlanarPose::new(0.1, 0.2, 0.4);
+        let size = BoxSize::new(0.1, 0.06);
+        let edge = Edge::NegY;
+        let r = 0.015;
+        let n0 = rotate(start.theta_rad, edge.inward_normal());
+        let v = [0.02 * (n0[0] + 0.3 * n0[1]), 0.02 * (n0[1] - 0.3 * n0[0])];
+        let push = Push {
+            start,
+            size,
+            edge,
+            offset_m: 0.02,
+            motion: PusherMotion::WorldStraight {
+                velocity_m_s: v,
+                mu_pusher: 0.2,
+            },
+            duration_s: 2.0,
+            pusher_radius_m: r,
+        };
+        let a = simulate(&law, &push).unwrap();
+        let c0 = start.transform_point(edge.contact_point(size, 0.02));
+        let q0 = [c0[0] - r * n0[0], c0[1] - r * n0[1]];
+        let steps = STRAIGHT_STEPS;
+        let dt = 2.0 / steps as f64;
+        let path: Vec<[f64; 2]> = (0..=steps)
+            .map(|k| [q0[0] + v[0] * dt * k as f64, q0[1] + v[1] * dt * k as f64])
+            .collect();
+        let b = simulate_pusher_path(&law, start, size, edge, &path, dt, r, 0.2).unwrap();
+        assert!((a.pose.x_m - b.pose.x_m).abs() < 1e-9, "{a:?} {b:?}");
+        assert!((a.pose.y_m - b.pose.y_m).abs() < 1e-9);
+        assert!((a.pose.theta_rad - b.pose.theta_rad).abs() < 1e-9);
+        assert!((a.mean_force_n - b.mean_force_n).abs() < 1e-9);
+        assert!(simulate_pusher_path(&law, start, size, edge, &path[..1], dt, r, 0.2).is_err());
+        let mut bad = path.clone();
+        bad[3][0] = f64::NAN;
+        assert!(simulate_pusher_path(&law, start, size, edge, &bad, dt, r, 0.2).is_err());
+        assert!(simulate_pusher_path(&law, start, size, edge, &path, 0.0, r, 0.2).is_err());
+        assert!(
+            simulate_pusher_path(&law, start, BoxSize::new(0.0, 0.1), edge, &path, dt, r, 0.2)
+                .is_err()
+        );
+    }
 
     #[test]
     fn tangent_cross_normal_is_one_and_contact_on_face() {
