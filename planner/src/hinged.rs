@@ -288,6 +288,59 @@ impl HingedPair {
         Ok(p)
     }
 
+    /// The viscous pair equivalent to two Coulomb boxes for `push`: box `i` with friction times
+    /// weight `mu_weight_n[i]` and the Coulomb-equivalent length `c_m[i]`
+    /// ([`crate::CoulombPatch::equivalent_c_m`]) gets `alpha1_i = mu_i W_i / s_i`,
+    /// `alpha2_i = alpha1_i c_i^2`, with `s_i = sqrt(|v_i|^2 + c_i^2 w_i^2)` the box's mean
+    /// speed over the push (the ellipsoidal limit surface: pure translation resisted by
+    /// `mu W`, pure rotation by `mu W c`). Viscous damping is proportional to speed and Coulomb
+    /// friction is not, so a box dragged slowly resists a Coulomb push more than one viscous
+    /// coefficient for both would say; `s_i` comes from the pair's own prediction, iterated
+    /// `iterations` times from `s_i` = the pusher's speed. The kinematics depend only on the
+    /// ratio of the `alpha1`s and the `c`s.
+    ///
+    /// # Errors
+    /// Non-positive or non-finite inputs; the push's errors.
+    pub fn coulomb_equivalent(
+        &self,
+        push: &PairPush,
+        mu_weight_n: [f64; 2],
+        c_m: [f64; 2],
+        iterations: usize,
+    ) -> Result<Self, PlannerError> {
+        for v in mu_weight_n.into_iter().chain(c_m) {
+            finite(v, "Coulomb equivalent input")?;
+            if v <= 0.0 {
+                return Err(PlannerError::BadParameter {
+                    name: "mu_weight_n or c_m",
+                    value: v,
+                    expected: "> 0",
+                });
+            }
+        }
+        self.check_push(push)?;
+        let v0 = push.single(self).pusher_travel_m() / push.duration_s;
+        let at = |s: [f64; 2]| -> Result<Self, PlannerError> {
+            let a = [0, 1].map(|i| mu_weight_n[i] / s[i].max(1e-3 * v0));
+            self.with_params([
+                Viscous::new(a[0], a[0] * c_m[0] * c_m[0])?,
+                Viscous::new(a[1], a[1] * c_m[1] * c_m[1])?,
+            ])
+        };
+        let mut pair = at([v0, v0])?;
+        for _ in 0..iterations {
+            let out = pair.simulate(push)?;
+            let s = [0, 1].map(|i| {
+                let (a, b) = (push.start[i], out.poses[i]);
+                let d = (b.x_m - a.x_m).hypot(b.y_m - a.y_m);
+                let w = wrap(b.theta_rad - a.theta_rad);
+                d.hypot(c_m[i] * w) / push.duration_s
+            });
+            pair = at(s)?;
+        }
+        Ok(pair)
+    }
+
     /// The anchor in the world as box `i` at `pose` carries it.
     #[must_use]
     pub fn anchor_world(&self, i: usize, pose: &PlanarPose) -> [f64; 2] {
@@ -829,7 +882,17 @@ pub struct PairEkf {
     pub pushes: usize,
     /// Whether a force has been observed.
     pub force_seen: bool,
+    /// Whether predictions scale each box's damping with its own speed
+    /// ([`HingedPair::coulomb_equivalent`], [`SPEED_SCALING_ITERATIONS`] iterations): the
+    /// parameters are then those at 1 m/s, `alpha1_i = mu_i W_i`, `alpha2_i = mu_i W_i c_i^2`,
+    /// and what is learned is the Coulomb boxes' friction load and `c`. Off by default (the
+    /// plain viscous pair, as [`crate::LogEkf`] for one box).
+    #[serde(default)]
+    pub speed_scaled: bool,
 }
+
+/// Iterations of [`HingedPair::coulomb_equivalent`] in a speed-scaled [`PairEkf`].
+pub const SPEED_SCALING_ITERATIONS: usize = 4;
 
 impl PairEkf {
     /// Starts from `pair`'s parameters with a log-normal prior of `prior_log_std` on each.
@@ -871,6 +934,7 @@ impl PairEkf {
             noise,
             pushes: 0,
             force_seen: false,
+            speed_scaled: false,
         })
     }
 
@@ -905,6 +969,7 @@ impl PairEkf {
             noise: singles[0].noise,
             pushes: singles[0].pushes + singles[1].pushes,
             force_seen: singles[0].force_seen || singles[1].force_seen,
+            speed_scaled: false,
         })
     }
 
@@ -919,7 +984,29 @@ impl PairEkf {
     /// # Errors
     /// As [`HingedPair::simulate`].
     pub fn predict(&self, push: &PairPush) -> Result<PairOutcome, PlannerError> {
-        self.pair.simulate(push)
+        self.model_for(&self.pair, push)?.simulate(push)
+    }
+
+    /// The same filter with speed scaling on or off (see [`PairEkf::speed_scaled`]); the
+    /// parameters are kept, so start a speed-scaled filter from parameters at 1 m/s.
+    #[must_use]
+    pub const fn with_speed_scaling(mut self, on: bool) -> Self {
+        self.speed_scaled = on;
+        self
+    }
+
+    /// The viscous pair that predicts `push` from parameters `pair.params`.
+    fn model_for(&self, pair: &HingedPair, push: &PairPush) -> Result<HingedPair, PlannerError> {
+        if !self.speed_scaled {
+            return Ok(*pair);
+        }
+        let m = pair.params;
+        pair.coulomb_equivalent(
+            push,
+            [m[0].alpha1, m[1].alpha1],
+            [m[0].c_m(), m[1].c_m()],
+            SPEED_SCALING_ITERATIONS,
+        )
     }
 
     /// The current estimate.
@@ -954,7 +1041,8 @@ impl PairEkf {
         push: &PairPush,
         with_force: bool,
     ) -> Result<DVector<f64>, PlannerError> {
-        let out = self.pair.with_params(params_at(x)?)?.simulate(push)?;
+        let pair = self.pair.with_params(params_at(x)?)?;
+        let out = self.model_for(&pair, push)?.simulate(push)?;
         let mut h = vec![];
         for q in out.poses {
             h.extend([q.x_m, q.y_m, q.theta_rad]);

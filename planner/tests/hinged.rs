@@ -952,3 +952,64 @@ fn at_a_bend_limit_the_pair_moves_as_one_rigid_body_while_pushed_into_it() {
     assert!(pair.simulate(&bent).is_err());
     assert!(free.simulate(&bent).is_ok());
 }
+
+#[test]
+fn the_coulomb_equivalent_is_a_fixed_point_of_the_boxes_speeds() {
+    let pair = builtin_like([v(1.0, 0.025); 2]);
+    let base = PlanarPose::new(0.35, 0.1, 0.0);
+    let push = PairPush {
+        start: [base, pair.other_pose(0, &base, 0.0)],
+        pushed: 0,
+        edge: Edge::NegX,
+        offset_m: 0.015,
+        motion: PusherMotion::BodyNormal { speed_m_s: 0.02 },
+        duration_s: 1.0,
+        pusher_radius_m: 0.015,
+    };
+    let mu_w = [1.2, 0.9];
+    let c = [0.025, 0.03];
+    let eq = pair.coulomb_equivalent(&push, mu_w, c, 30).unwrap();
+    let out = eq.simulate(&push).unwrap();
+    for i in 0..2 {
+        let (a, b) = (push.start[i], out.poses[i]);
+        let s = (b.x_m - a.x_m)
+            .hypot(b.y_m - a.y_m)
+            .hypot(c[i] * (b.theta_rad - a.theta_rad))
+            / push.duration_s;
+        let a1 = eq.params[i].alpha1;
+        println!("box {i}: alpha1 {a1:.3}, mu W / s = {:.3}", mu_w[i] / s);
+        assert!((a1 * s / mu_w[i] - 1.0).abs() < 1e-3, "box {i}");
+        assert!((eq.params[i].c_m() - c[i]).abs() < 1e-12);
+    }
+    // (A box dragged so slowly that it would stop is the other fixed point, where the speed
+    // clamp of 1e-3 of the pusher's binds: the iteration's answer is then a pinned box.)
+    assert!(pair.coulomb_equivalent(&push, [0.0, 1.0], c, 3).is_err());
+    assert!(
+        pair.coulomb_equivalent(&push, mu_w, [f64::NAN, 0.03], 3)
+            .is_err()
+    );
+    // A speed-scaled learner on outcomes of the Coulomb-equivalent truth learns its c's.
+    let truth_at_1 = pair.with_params([0, 1].map(|i| v(mu_w[i], c[i]))).unwrap();
+    let truth = PairEkf::new(truth_at_1, 1.0, Noise::default())
+        .unwrap()
+        .with_speed_scaling(true);
+    let guess = pair.with_params([v(1.0, 0.04), v(3.0, 0.02)]).unwrap();
+    let mut ekf = PairEkf::new(guess, 1.0, Noise::default())
+        .unwrap()
+        .with_speed_scaling(true);
+    for p in training_pushes(&pair, push.start).iter().take(5) {
+        let out = truth.predict(p).unwrap();
+        ekf.update(
+            p,
+            &PairObservation {
+                poses: out.poses,
+                mean_force_n: None,
+            },
+        )
+        .unwrap();
+    }
+    let est = ekf.estimate();
+    println!("speed-scaled learner: {est:?}");
+    assert!((est.c_m[0] / c[0] - 1.0).abs() < 0.05 && (est.c_m[1] / c[1] - 1.0).abs() < 0.05);
+    assert!((est.alpha1_ratio / 0.75 - 1.0).abs() < 0.05);
+}
