@@ -1318,7 +1318,7 @@ pub fn run_ipc_with_samples(
         samples: a.samples,
         warmup: a.warmup,
         cpus: std::thread::available_parallelism().map_or(1, usize::from),
-        note: "busy cases spin on both sides inside the measured loop only; event cases sleep (iceoryx2 WaitSet on a Listener, crossbeam blocking recv); round trips, CLOCK_MONOTONIC",
+        note: "busy cases spin on both sides inside the measured loop only; event cases sleep (iceoryx2 WaitSet on a Listener, one WaitSet per side for the whole case; crossbeam blocking recv); transport = iceoryx2's own benchmark's job through slp's wrapper (samples loaned and written before the round trip, sequence number set and read in place), copy = the whole message copied out and back in on each side; round trips, CLOCK_MONOTONIC",
         cases: out,
     };
     Ok((report, dists))

@@ -3,19 +3,19 @@
 //!
 //! 1. **Planner to command.** A planner-side thread (this one) sends N small valid trajectories
 //!    (1 cm moves of the pusher, each sent only once the previous one has started, after a
-//!    random 0.3 to 2.3 ms pause so that the sends fall on every phase of the io thread's poll
-//!    and of the control tick). Each is stamped with `CLOCK_MONOTONIC` just before `send`; the
+//!    random 0.3 to 2.3 ms pause so that the sends fall on every phase of the control tick). Each is stamped with `CLOCK_MONOTONIC` just before `send`; the
 //!    end is the wall clock read *in the control thread* right after the joint command of the
 //!    tick whose status reports `RunnerEvent::Started` for it has been written to the arm. That
 //!    stamp comes from [`StampedArm`], a HAL wrapper whose `read` and `write` store the wall
 //!    clock in a preallocated ring of atomics indexed by tick (no allocation, no lock, no
 //!    system call), which this thread looks up once it sees the `Started` status.
-//!    The breakdown: publish -> acknowledgement seen (the io thread's 1 ms poll, the check,
-//!    the handoff, the ack's trip and this thread's poll), `check_trajectory` (the same call on
-//!    the same message and joints, rerun in this thread after the sample: the io thread cannot
-//!    be timed from outside), their difference (an estimate of publish -> io-thread receive),
-//!    ack seen -> first command (signed: the ack can be seen after the command), and the
-//!    `Started` tick's own read -> write.
+//!    The breakdown, from the control node's own stamps (`trajectory/timing`, one
+//!    [`TrajectoryTimingMsg`] per trajectory, same clock): publish -> io thread received
+//!    (iceoryx2 and the io thread's wake-up) -> checked (decode and `check_trajectory`) ->
+//!    handed (in the control thread's queue) -> first joint command (the wait for the next
+//!    tick, then that tick's read, step and write). Besides: handed -> the next tick's HAL
+//!    read, publish -> acknowledgement seen here, publish -> `Started` status seen here, and
+//!    the `Started` tick's own read -> write.
 //! 2. **HAL to subscriber.** [`StampedArm`] stamps every measured joint state with
 //!    `CLOCK_MONOTONIC` at the HAL read (the simulator stamps its own time otherwise); the
 //!    control node publishes it on `joint_state` (control thread -> relay -> io thread ->
@@ -31,9 +31,9 @@
 //! a SCHED_FIFO thread that spins starves whatever shares its core. What the OS granted is
 //! printed.
 //!
-//! The subscribers of this thread and of the peer poll (the control node's publishers never
-//! notify): every `--poll-us`, with the timer slack of those threads set to 1 us; a sighting is
-//! late by up to one poll.
+//! This thread and the peer sleep on the listeners beside their subscribers (the control node's
+//! io thread notifies after publishing), as the nodes do; with `--poll` they poll every
+//! `--poll-us` instead (timer slack 1 us; a sighting is late by up to one poll).
 
 use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};

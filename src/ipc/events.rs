@@ -51,7 +51,7 @@ pub fn open_event_path(
     })?;
     node.service_builder(&name)
         .event()
-        .max_notifiers(MAX_PUBLISHERS.max(4))
+        .max_notifiers(MAX_PUBLISHERS)
         .max_listeners(MAX_SUBSCRIBERS)
         .max_nodes(MAX_NODES)
         .open_or_create()

@@ -64,7 +64,7 @@ pub struct PlannerOutcome {
     /// Whether the control node reported it done.
     pub done: bool,
     /// Wall time from publishing the trajectory to receiving the control node's acceptance
-    /// (iceoryx2 both ways, the io thread's poll and the trajectory check), us.
+    /// (iceoryx2 both ways, the io thread's wake-up and the trajectory check), us.
     pub publish_to_ack_us: f64,
     /// Wall time from publishing the trajectory to seeing its `Started` status: an upper bound
     /// of publish-to-first-command (the command is written in the tick that reports `Started`;
