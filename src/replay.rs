@@ -807,9 +807,9 @@ pub fn replay_perception(rec: &Recording, scenario: &Scenario) -> Result<PartRep
 }
 
 /// A planner output.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 enum Output {
-    Trajectory(TrajectoryMsg),
+    Trajectory(Box<TrajectoryMsg>),
     Request(PerceptionRequestMsg),
 }
 
@@ -927,7 +927,7 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
             let asked = Instant::now();
             let got = loop {
                 if let Ok(Some(s)) = trajectories.receive() {
-                    break Some(Output::Trajectory(*s.payload()));
+                    break Some(Output::Trajectory(Box::new(*s.payload())));
                 }
                 if let Ok(Some(s)) = requests.receive() {
                     break Some(Output::Request(*s.payload()));
@@ -987,6 +987,7 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
             compared += 1;
             match got {
                 Output::Trajectory(b) => {
+                    let b = *b;
                     let seq = b.seq;
                     let Some((k, a)) = rec
                         .trajectories
@@ -1064,7 +1065,7 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
                         if tick != prev_tick {
                             prev_tick = tick;
                             ticks += 1;
-                            if ticks % TICKS_PER_MS == 0 {
+                            if ticks.is_multiple_of(TICKS_PER_MS) {
                                 std::thread::sleep(Duration::from_millis(1));
                             }
                         }

@@ -15,17 +15,22 @@
 //!   seed, timeouts), last the recorder's own summary ([`RecordSummary`]: counts and losses).
 //!
 //! # Losing nothing
-//! The recorder is one more iceoryx2 participant (a thread of `slp run`) that subscribes to every
-//! service before any node starts, so it sees every message from the first. iceoryx2 never lets
-//! a slow subscriber hold a publisher back: the services overflow safely (a full subscriber
-//! queue drops its oldest sample), so the recorder cannot block the stack, but it could lose
-//! messages if it fell behind. Its queues are therefore large: it creates the high-rate services
-//! (joint states, tool poses, statuses; scenes with half as many) with room for
-//! [`RECORD_BUFFER`] samples per subscriber (the others open them with their usual, smaller requirement, which a larger service
-//! satisfies; a subscriber that asks for no size gets the larger queue, which changes nothing
-//! for one that drains it). Loss is detected, not assumed away: every topic with a counter
-//! (control ticks, trajectory and request numbers, frame numbers) is checked for gaps, and the
-//! tool-pose count against the joint-state count; the summary reports them and `slp run` says so.
+//! The recorder is one more iceoryx2 participant (two threads of `slp run`) that subscribes to
+//! every service before any node starts, so it sees every message from the first. iceoryx2
+//! never lets a slow subscriber hold a publisher back: the services overflow safely (a full
+//! subscriber queue drops its oldest sample), so the recorder cannot block or change the stack,
+//! but it could lose messages if it fell behind. So one thread only drains the queues (a copy
+//! per message) and hands the messages to a second that compresses and writes; and the queues
+//! are large: the recorder creates the high-rate services (joint states, tool poses, statuses;
+//! scenes with half as many) with room for [`RECORD_BUFFER`] samples per subscriber. The nodes
+//! open them with their usual, smaller requirement, which a larger service satisfies; a
+//! subscriber that asks for no size gets the larger queue, which changes nothing for one that
+//! drains it (a recorded run's report is the same as an unrecorded one's). Loss is detected,
+//! not assumed away: every topic with a counter (control ticks, trajectory and request numbers,
+//! frame numbers) is checked for gaps, and the tool-pose count against the joint-state count;
+//! the summary reports them and `slp run` says so.
+//!
+//! Not recorded: the event services beside the topics (wake-ups that carry no data).
 //!
 //! [`FrameHeaderMsg`]: crate::ipc::messages::FrameHeaderMsg
 
