@@ -29,15 +29,14 @@ fn hinged_chain_loads_with_two_hinges_and_consistent_goals() {
         let gap = (ga[0] - gb[0]).hypot(ga[1] - gb[1]);
         println!("hinge {:?}: goal anchor gap {:.3} mm", h.boxes, gap * 1e3);
         assert!(gap < 0.2e-3, "the file's rounding is 0.1 mm, got {gap} m");
-        // The goal bend is inside the free range of the two boxes (+-0.203 rad, see the file).
+        // The goal bend is inside the free range of the two boxes (+-0.665 rad, see the file).
         let bend = bb.goal.theta_rad - ba.goal.theta_rad;
         assert!(bend.abs() < 0.2, "bend {bend}");
     }
     // Turning the last box alone at its goal breaks the second hinge.
-    let text = include_str!("../../assets/scenarios/hinged-chain.toml").replace(
-        "goal = [0.5263, -0.0966, 0.28]",
-        "goal = [0.5263, -0.0966, 0.0]",
-    );
+    let file = include_str!("../../assets/scenarios/hinged-chain.toml");
+    let text = file.replace(", 0.28]", ", 0.0]");
+    assert_ne!(text, file, "box 2's goal heading is 0.28 in the file");
     let err = Scenario::from_toml_str(&text, "bent").unwrap_err();
     assert_eq!(err.field(), Some("box[2].goal"), "{err}");
     assert!(HINGE_GOAL_TOLERANCE_M > 0.0);
