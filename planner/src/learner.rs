@@ -491,3 +491,282 @@ fn check_observation(o: &Observation) -> Result<(), PlannerError> {
     }
     Ok(())
 }
+
+/// The pusher's path as executed (or commanded): world points `points_m[k]` at time `k * dt_s`,
+/// with the pusher-box friction coefficient. With it the learner explains an outcome by what
+/// the pusher really did, not by the primitive it was meant to do: a pusher sent along a path
+/// predicted with a wrong `c` does not follow the box, and with friction it drags it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PusherTrack {
+    /// Pusher centre, world, m, from before the contact to the end of the push.
+    pub points_m: Vec<[f64; 2]>,
+    /// Time between points, s.
+    pub dt_s: f64,
+    /// Pusher-box friction coefficient.
+    pub mu_pusher: f64,
+    /// Pusher radius, m.
+    pub radius_m: f64,
+}
+
+/// Prior standard deviation of the centre-of-friction shift, m.
+pub const SHIFT_PRIOR_STD_M: f64 = 0.01;
+
+/// An iterated EKF on `x = (ln alpha1, ln alpha2, shift)` of a [`crate::ShiftedViscous`]:
+/// [`LogEkf`] with the centre of friction's forward shift as a third state (prior 0 with
+/// [`SHIFT_PRIOR_STD_M`]). A push's outcome is predicted along the primitive, or along the
+/// pusher's executed track with friction when one is given ([`ShiftEkf::update_along`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ShiftEkf {
+    /// `(ln alpha1, ln alpha2, shift_m)`.
+    pub x: [f64; 3],
+    /// Covariance of `x`.
+    pub p: [[f64; 3]; 3],
+    /// Observation noise.
+    pub noise: Noise,
+    /// Updates applied.
+    pub pushes: usize,
+    /// Whether a force has ever been observed.
+    pub force_seen: bool,
+    /// How `c` varies over the pushes.
+    pub profile: CProfile,
+}
+
+type M3 = nalgebra::Matrix3<f64>;
+type V3 = nalgebra::Vector3<f64>;
+
+impl ShiftEkf {
+    /// Starts from a guess (shift 0) with a log-normal prior of `prior_log_std` per damping.
+    ///
+    /// # Errors
+    /// As [`LogEkf::new`].
+    pub fn new(guess: Viscous, prior_log_std: f64, noise: Noise) -> Result<Self, PlannerError> {
+        let e = LogEkf::new(guess, prior_log_std, noise)?;
+        let v = prior_log_std * prior_log_std;
+        let s = SHIFT_PRIOR_STD_M * SHIFT_PRIOR_STD_M;
+        Ok(Self {
+            x: [e.x[0], e.x[1], 0.0],
+            p: [[v, 0.0, 0.0], [0.0, v, 0.0], [0.0, 0.0, s]],
+            noise,
+            pushes: 0,
+            force_seen: false,
+            profile: CProfile::Constant,
+        })
+    }
+
+    /// The same filter with another [`CProfile`].
+    #[must_use]
+    pub const fn with_profile(mut self, profile: CProfile) -> Self {
+        self.profile = profile;
+        self
+    }
+
+    /// The centred viscous part at the profile's reference.
+    #[must_use]
+    pub fn model(&self) -> Viscous {
+        model_at([self.x[0], self.x[1]], 1.0)
+    }
+
+    /// The law for `push` (profile applied).
+    ///
+    /// # Errors
+    /// As [`CProfile::gain`].
+    pub fn law_for(&self, push: &Push) -> Result<crate::ShiftedViscous, PlannerError> {
+        Ok(law_at(self.x, self.profile.gain(push)?))
+    }
+
+    /// The current estimate (`c` of the centred part) with its standard deviation.
+    #[must_use]
+    pub fn estimate(&self) -> Estimate {
+        let m = self.model();
+        let var_ln_c = 0.25 * (self.p[0][0] + self.p[1][1] - 2.0 * self.p[0][1]);
+        Estimate {
+            alpha1: self.force_seen.then_some(m.alpha1),
+            alpha2: self.force_seen.then_some(m.alpha2),
+            c_m: m.c_m(),
+            c_std_m: Some(m.c_m() * var_ln_c.max(0.0).sqrt()),
+            pushes: self.pushes,
+        }
+    }
+
+    /// The centre-of-friction shift and its standard deviation, m.
+    #[must_use]
+    pub fn shift_m(&self) -> (f64, f64) {
+        (self.x[2], self.p[2][2].max(0.0).sqrt())
+    }
+
+    fn outcome(
+        x: [f64; 3],
+        gain: f64,
+        push: &Push,
+        track: Option<&PusherTrack>,
+    ) -> Result<crate::PushOutcome, PlannerError> {
+        let law = law_at(x, gain);
+        match track {
+            None => simulate(&law, push),
+            Some(t) => crate::push::simulate_pusher_path(
+                &law,
+                push.start,
+                push.size,
+                push.edge,
+                &t.points_m,
+                t.dt_s,
+                t.radius_m,
+                t.mu_pusher,
+            ),
+        }
+    }
+
+    /// Predicted pose std for a push from the parameter covariance (first order).
+    ///
+    /// # Errors
+    /// As [`simulate`].
+    pub fn prediction_std(&self, push: &Push) -> Result<[f64; 3], PlannerError> {
+        let gain = self.profile.gain(push)?;
+        let (h, _) = self.jacobian(self.x, gain, push, None, false)?;
+        let p = M3::from_fn(|i, j| self.p[i][j]);
+        let mut out = [0.0; 3];
+        for (i, o) in out.iter_mut().enumerate() {
+            let hi = V3::new(h[i][0], h[i][1], h[i][2]);
+            *o = (hi.transpose() * p * hi)[(0, 0)].max(0.0).sqrt();
+        }
+        Ok(out)
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn jacobian(
+        &self,
+        x: [f64; 3],
+        gain: f64,
+        push: &Push,
+        track: Option<&PusherTrack>,
+        with_force: bool,
+    ) -> Result<([[f64; 3]; 4], crate::PushOutcome), PlannerError> {
+        let eps = [1e-5, 1e-5, 1e-6];
+        let mut h = [[0.0; 3]; 4];
+        for j in 0..3 {
+            let mut xp = x;
+            let mut xm = x;
+            xp[j] += eps[j];
+            xm[j] -= eps[j];
+            let op = Self::outcome(xp, gain, push, track)?;
+            let om = Self::outcome(xm, gain, push, track)?;
+            let d = 2.0 * eps[j];
+            h[0][j] = (op.pose.x_m - om.pose.x_m) / d;
+            h[1][j] = (op.pose.y_m - om.pose.y_m) / d;
+            h[2][j] = wrap(op.pose.theta_rad - om.pose.theta_rad) / d;
+            if with_force {
+                h[3][j] = (op.mean_force_n.max(1e-12).ln() - om.mean_force_n.max(1e-12).ln()) / d;
+            }
+        }
+        Ok((h, Self::outcome(x, gain, push, track)?))
+    }
+
+    /// One update with the outcome of the primitive `push` as planned.
+    ///
+    /// # Errors
+    /// As [`LogEkf::update`].
+    pub fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        self.update_inner(push, None, observed)
+    }
+
+    /// One update with the outcome of `push` executed by a pusher along `track` (the box's
+    /// start is `push.start`).
+    ///
+    /// # Errors
+    /// As [`LogEkf::update`], and a degenerate track.
+    pub fn update_along(
+        &mut self,
+        push: &Push,
+        track: &PusherTrack,
+        observed: &Observation,
+    ) -> Result<(), PlannerError> {
+        self.update_inner(push, Some(track), observed)
+    }
+
+    fn update_inner(
+        &mut self,
+        push: &Push,
+        track: Option<&PusherTrack>,
+        observed: &Observation,
+    ) -> Result<(), PlannerError> {
+        push.check()?;
+        check_observation(observed)?;
+        let q = self.noise.drift_log * self.noise.drift_log;
+        let mut p0 = M3::from_fn(|i, j| self.p[i][j]);
+        p0[(0, 0)] += q;
+        p0[(1, 1)] += q;
+        let pinv = p0.try_inverse().ok_or(PlannerError::IllConditioned {
+            what: "singular prior covariance",
+        })?;
+        let gain = self.profile.gain(push)?;
+        let with_force = observed.mean_force_n.is_some();
+        let x0 = V3::new(self.x[0], self.x[1], self.x[2]);
+        let mut x = x0;
+        let mut info = pinv;
+        for _ in 0..IEKF_ITERATIONS {
+            let (h, out) = self.jacobian([x[0], x[1], x[2]], gain, push, track, with_force)?;
+            let mut r = [
+                observed.pose.x_m - out.pose.x_m,
+                observed.pose.y_m - out.pose.y_m,
+                wrap(observed.pose.theta_rad - out.pose.theta_rad),
+                0.0,
+            ];
+            let mut s = [
+                self.noise.position_m,
+                self.noise.position_m,
+                self.noise.angle_rad,
+                1.0,
+            ];
+            let mut rows = 3;
+            if let Some(f) = observed.mean_force_n {
+                r[3] = f.max(1e-12).ln() - out.mean_force_n.max(1e-12).ln();
+                s[3] = self.noise.force_rel;
+                rows = 4;
+            }
+            let mut a = pinv;
+            let mut g = -(pinv * (x - x0));
+            for k in 0..rows {
+                let hk = V3::new(h[k][0], h[k][1], h[k][2]);
+                let w = 1.0 / (s[k] * s[k]);
+                g += hk * (w * r[k]);
+                a += hk * hk.transpose() * w;
+            }
+            let ainv = a.try_inverse().ok_or(PlannerError::IllConditioned {
+                what: "singular information matrix",
+            })?;
+            let step = ainv * g;
+            // Damped like LogEkf; the shift (metres) counts 100 times (1 cm as 1 in log).
+            let len = step[0].hypot(step[1]).hypot(100.0 * step[2]);
+            let k = if len > 2.0 { 2.0 / len } else { 1.0 };
+            x += step * k;
+            info = a;
+            if len < 1e-10 {
+                break;
+            }
+        }
+        let p = info.try_inverse().ok_or(PlannerError::IllConditioned {
+            what: "singular posterior",
+        })?;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(PlannerError::NoSolution {
+                what: "estimator diverged",
+            });
+        }
+        self.x = [x[0], x[1], x[2]];
+        self.p = [
+            [p[(0, 0)], p[(0, 1)], p[(0, 2)]],
+            [p[(1, 0)], p[(1, 1)], p[(1, 2)]],
+            [p[(2, 0)], p[(2, 1)], p[(2, 2)]],
+        ];
+        self.pushes += 1;
+        self.force_seen |= with_force;
+        Ok(())
+    }
+}
+
+fn law_at(x: [f64; 3], gain: f64) -> crate::ShiftedViscous {
+    crate::ShiftedViscous {
+        viscous: model_at([x[0], x[1]], gain),
+        shift_m: x[2],
+    }
+}

@@ -89,7 +89,10 @@ pub use hinged::{
     ArticulatedPose, BendRange, HingedPair, PairEkf, PairEstimate, PairObservation, PairOutcome,
     PairPush, PairSolution,
 };
-pub use learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw};
+pub use learner::{
+    CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, SHIFT_PRIOR_STD_M,
+    ShiftEkf,
+};
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
     learn_step,
@@ -105,4 +108,4 @@ pub use push::{
 pub use rrt::{
     PlanError, PlanningModel, RrtConfig, SplitMix64, check_plan, plan, pusher_path, steer,
 };
-pub use viscous::{NormalPush, Viscous};
+pub use viscous::{NormalPush, ShiftedViscous, Viscous};

@@ -6,7 +6,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite};
-use crate::learner::{CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, wrap};
+use crate::learner::{
+    CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, ShiftEkf, wrap,
+};
 use crate::push::{Push, PushOutcome, simulate};
 use crate::viscous::Viscous;
 
@@ -42,12 +44,17 @@ pub enum EstimatorKind {
     Paper,
     /// The iterated EKF on log-parameters over all pushes.
     Rls,
+    /// The iterated EKF with the centre of friction's forward shift as a third parameter
+    /// ([`crate::ShiftedViscous`], [`ShiftEkf`]); learns from the pusher's executed track when
+    /// given one ([`LearnedViscous::update_along`]).
+    RlsShift,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 enum State {
     Paper(PaperLaw),
     Rls(LogEkf),
+    Shift(ShiftEkf),
 }
 
 /// The viscous quasi-static model with its online learner.
@@ -73,6 +80,9 @@ impl LearnedViscous {
             EstimatorKind::Paper => State::Paper(PaperLaw::new(guess)),
             EstimatorKind::Rls => {
                 State::Rls(LogEkf::new(guess, prior_log_std, noise)?.with_profile(profile))
+            }
+            EstimatorKind::RlsShift => {
+                State::Shift(ShiftEkf::new(guess, prior_log_std, noise)?.with_profile(profile))
             }
         };
         Ok(Self { state })
@@ -114,8 +124,10 @@ impl LearnedViscous {
     /// The same learner with another profile (RLS only; the paper's law ignores it).
     #[must_use]
     pub fn with_profile(mut self, profile: CProfile) -> Self {
-        if let State::Rls(e) = &mut self.state {
-            *e = e.with_profile(profile);
+        match &mut self.state {
+            State::Rls(e) => *e = e.with_profile(profile),
+            State::Shift(e) => *e = e.with_profile(profile),
+            State::Paper(_) => {}
         }
         self
     }
@@ -126,6 +138,7 @@ impl LearnedViscous {
         match &self.state {
             State::Paper(p) => p.model,
             State::Rls(e) => e.model(),
+            State::Shift(e) => e.model(),
         }
     }
 
@@ -137,6 +150,35 @@ impl LearnedViscous {
         match &self.state {
             State::Paper(p) => Ok(p.model),
             State::Rls(e) => e.model_for(push),
+            State::Shift(e) => Ok(e.law_for(push)?.viscous),
+        }
+    }
+
+    /// The centre-of-friction shift and its standard deviation, m ([`EstimatorKind::RlsShift`]
+    /// only).
+    #[must_use]
+    pub fn shift_m(&self) -> Option<(f64, f64)> {
+        match &self.state {
+            State::Shift(e) => Some(e.shift_m()),
+            _ => None,
+        }
+    }
+
+    /// Learns from the outcome of `push` executed by a pusher along `track` (for
+    /// [`EstimatorKind::RlsShift`]; the other estimators learn from the primitive, as
+    /// [`MotionModel::update`]). On error the model is unchanged.
+    ///
+    /// # Errors
+    /// As [`MotionModel::update`], and a degenerate track.
+    pub fn update_along(
+        &mut self,
+        push: &Push,
+        track: &PusherTrack,
+        observed: &Observation,
+    ) -> Result<(), PlannerError> {
+        match &mut self.state {
+            State::Shift(e) => e.update_along(push, track, observed),
+            _ => self.update(push, observed),
         }
     }
 
@@ -146,16 +188,21 @@ impl LearnedViscous {
         match &self.state {
             State::Paper(p) => p.estimate(),
             State::Rls(e) => e.estimate(),
+            State::Shift(e) => e.estimate(),
         }
     }
 }
 
 impl MotionModel for LearnedViscous {
     fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
-        let outcome = simulate(&self.model_for(push)?, push)?;
+        let outcome = match &self.state {
+            State::Shift(e) => simulate(&e.law_for(push)?, push)?,
+            _ => simulate(&self.model_for(push)?, push)?,
+        };
         let pose_std = match &self.state {
             State::Paper(_) => None,
             State::Rls(e) => Some(e.prediction_std(push)?),
+            State::Shift(e) => Some(e.prediction_std(push)?),
         };
         Ok(Prediction { outcome, pose_std })
     }
@@ -164,6 +211,7 @@ impl MotionModel for LearnedViscous {
         match &mut self.state {
             State::Paper(p) => p.update(push, observed),
             State::Rls(e) => e.update(push, observed),
+            State::Shift(e) => e.update(push, observed),
         }
     }
 }

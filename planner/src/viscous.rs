@@ -232,6 +232,52 @@ impl QuasiStatic for Viscous {
     }
 }
 
+/// The viscous model with its centre of friction moved off the box's centre: by `shift_m`
+/// along the pushed face's inward normal (towards where the box is pushed).
+///
+/// A pusher above the table tilts the box's weight towards the leading side: the horizontal
+/// push at height `z_p` and the friction at the table make a moment `F z_p` that the pressure
+/// balances by moving its centre forward by `F z_p / (m g)`, about `mu z_p` (up to 16 mm for
+/// `mu = 0.8` and the mission's 2 cm push height; the simulator's rigid box on its support
+/// grid does this). The damping then acts about that point: the rotation of a normal push is
+/// the centred model's (the lever arm is still the offset `u`), but the box's centre drifts
+/// sideways by `w * shift` (measured against the simulator in `planner/NOTES.md`). `shift_m = 0`
+/// is [`Viscous`] itself.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ShiftedViscous {
+    /// The dampings, about the centre of friction.
+    pub viscous: Viscous,
+    /// Forward shift of the centre of friction along the pushed face's inward normal, m.
+    pub shift_m: f64,
+}
+
+impl ShiftedViscous {
+    /// # Errors
+    /// A non-finite shift.
+    pub fn new(viscous: Viscous, shift_m: f64) -> Result<Self, PlannerError> {
+        finite(shift_m, "centre-of-friction shift")?;
+        Ok(Self { viscous, shift_m })
+    }
+}
+
+impl QuasiStatic for ShiftedViscous {
+    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
+        check_contact(contact)?;
+        let n = contact.normal;
+        let pf = [self.shift_m * n[0], self.shift_m * n[1]];
+        let shifted = Contact {
+            point_m: [contact.point_m[0] - pf[0], contact.point_m[1] - pf[1]],
+            ..*contact
+        };
+        let mut s = self.viscous.solve_contact(&shifted)?;
+        // The twist about the centre of friction, moved to the body origin.
+        let w = s.twist.w_rad_s;
+        s.twist.vx_m_s += w * pf[1];
+        s.twist.vy_m_s -= w * pf[0];
+        Ok(s)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -396,6 +442,44 @@ mod tests {
         };
         let out = simulate(&m, &push).unwrap();
         assert!(close(out.pose, PlanarPose::new(0.0, 0.05, 0.0), 1e-9, 1e-9));
+    }
+
+    /// A shifted centre of friction keeps a normal push's rotation and speed along the normal
+    /// and adds the sideways drift `w * shift`; zero shift is the centred model.
+    #[test]
+    fn shifted_centre_keeps_rotation_and_drifts_sideways() {
+        let m = Viscous::new(2.0, 2.0 * 0.025f64.powi(2)).unwrap();
+        for edge in Edge::ALL {
+            let c = Contact {
+                point_m: edge.contact_point(BoxSize::new(0.1, 0.06), 0.02),
+                normal: edge.inward_normal(),
+                pusher_velocity_m_s: [
+                    0.01 * edge.inward_normal()[0],
+                    0.01 * edge.inward_normal()[1],
+                ],
+                mu_pusher: 0.0,
+            };
+            let a = m.solve_contact(&c).unwrap();
+            let b = ShiftedViscous::new(m, 0.012)
+                .unwrap()
+                .solve_contact(&c)
+                .unwrap();
+            let z = ShiftedViscous::new(m, 0.0)
+                .unwrap()
+                .solve_contact(&c)
+                .unwrap();
+            assert_eq!(a, z);
+            assert!((a.twist.w_rad_s - b.twist.w_rad_s).abs() < 1e-15);
+            let t = edge.tangent();
+            let dv = [
+                b.twist.vx_m_s - a.twist.vx_m_s,
+                b.twist.vy_m_s - a.twist.vy_m_s,
+            ];
+            let w = a.twist.w_rad_s;
+            assert!((dv[0] - 0.012 * w * t[0]).abs() < 1e-15, "{edge:?} {dv:?}");
+            assert!((dv[1] - 0.012 * w * t[1]).abs() < 1e-15);
+        }
+        assert!(ShiftedViscous::new(m, f64::NAN).is_err());
     }
 
     #[test]

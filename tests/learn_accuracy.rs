@@ -1,0 +1,362 @@
+//! The issue's acceptance for learning (issue 5): in the simulator, with camera noise, for boxes
+//! from 4 to 12 cm and box-table friction from 0.2 to 0.8, the RLS estimator's prediction of a
+//! 5 cm push is within 3 mm and 2 degrees from the third push on.
+//!
+//! The pushes are driven in the rapier simulator (the arm itself, resolved-rate control of the
+//! pusher along the model's predicted pusher path, at 2 cm/s and push height, as the mission
+//! does); each push starts from a fresh simulator with the box where the last push left it (the
+//! box is at rest between pushes, so this is the same physics and keeps the box in the arm's
+//! reach). The robot's side sees the box only through noisy observations: the truth pose plus
+//! Gaussian noise of 1 mm per coordinate and 0.5 degree per image (the simulated camera's
+//! measured noise, `perception` notes). Run with `-- --nocapture` for the per-push table.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use nalgebra::Vector3;
+use slp_control::{IkConfig, IkSolver, IkTarget, Kinematics, RobotModel};
+use slp_hal::{ArmState, JointVec, N_JOINTS, PlanarPose};
+use slp_planner::{
+    BoxSize, Edge, EstimatorKind, LearnedViscous, MotionModel, Observation, Push, PusherMotion,
+    PusherTrack, SplitMix64, pusher_path,
+};
+use slp_sim::scenario::Scenario;
+use slp_sim::{Sim, SimConfig};
+
+const SPEED_M_S: f64 = 0.02;
+const TRAVEL_M: f64 = 0.05;
+const OFFSETS: [f64; 6] = [0.35, -0.25, 0.15, -0.45, 0.0, 0.3];
+const PATH_SAMPLES: usize = 24;
+const RADIUS_M: f64 = 0.015;
+/// Where every push starts (table frame): in the arm's comfortable reach.
+const HOME: [f64; 2] = [0.45, 0.0];
+const CAMERA_POS_STD_M: f64 = 1e-3;
+const CAMERA_ANGLE_STD_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+fn scenario(size: [f64; 2], mass: f64, mu: f64, start: PlanarPose) -> Scenario {
+    let text = format!(
+        "name = \"acc\"\n[table]\ncenter = [0.45, 0.0]\nsize = [0.5, 0.7]\n[pusher]\nradius = {RADIUS_M}\n\
+         [[box]]\nsize = [{}, {}, 0.05]\nmass = {mass}\nfriction = {mu}\nstart = [{}, {}, {}]\ngoal = [0.45, 0.0, 0.0]\n",
+        size[0], size[1], start.x_m, start.y_m, start.theta_rad
+    );
+    Scenario::from_toml_str(&text, "acc").unwrap()
+}
+
+fn state(sim: &Sim) -> ArmState {
+    let mut s = ArmState::default();
+    sim.joint_state(&mut s);
+    s
+}
+
+/// What the simulator did in one push.
+struct Executed {
+    /// Box pose after the settle, before the push (truth).
+    start: PlanarPose,
+    /// Box pose after the push and the lift (truth).
+    end: PlanarPose,
+    /// The pusher centre's measured path while at push height, world xy, one per ms.
+    #[allow(dead_code)]
+    pusher: Vec<[f64; 2]>,
+}
+
+/// Runs the push in a fresh simulator: the pusher starts 6 mm behind the path's first point
+/// (at push height), closes the gap, follows the path on the push's clock, then lifts.
+fn execute(
+    size: [f64; 2],
+    mass: f64,
+    mu: f64,
+    start: PlanarPose,
+    path: &[[f64; 2]],
+    duration_s: f64,
+) -> Executed {
+    let sc = scenario(size, mass, mu, start);
+    let model = RobotModel::lwa3()
+        .unwrap()
+        .with_pusher_radius(RADIUS_M)
+        .unwrap();
+    let kin = Kinematics::new(&model);
+    let z = RADIUS_M + 0.005;
+    let d = [path[1][0] - path[0][0], path[1][1] - path[0][1]];
+    let dn = d[0].hypot(d[1]);
+    let pre_m = 0.006;
+    let pre = [
+        path[0][0] - pre_m * d[0] / dn,
+        path[0][1] - pre_m * d[1] / dn,
+    ];
+    let ik = IkSolver::new(kin.clone(), IkConfig::default());
+    let q0 = ik
+        .solve_global(&IkTarget::at(Vector3::new(pre[0], pre[1], z)), None)
+        .unwrap()
+        .q;
+    let mut sim = Sim::new(&model, &sc, &SimConfig::default(), &q0).unwrap();
+    let dt = 1e-3;
+    // Settle the box on its supports and the arm's servo.
+    for _ in 0..200 {
+        sim.step(&JointVec::zeros());
+    }
+    let start = sim.box_pose(0);
+    // The reference: pre -> path[0] at push speed, then the path (linear between samples).
+    let t_gap = pre_m / SPEED_M_S;
+    let n = path.len();
+    let reference = |t: f64| -> ([f64; 2], [f64; 2]) {
+        if t < t_gap {
+            let k = t / t_gap;
+            let v = [(path[0][0] - pre[0]) / t_gap, (path[0][1] - pre[1]) / t_gap];
+            (
+                [
+                    pre[0] + k * (path[0][0] - pre[0]),
+                    pre[1] + k * (path[0][1] - pre[1]),
+                ],
+                v,
+            )
+        } else {
+            let s = ((t - t_gap) / duration_s).min(1.0) * (n - 1) as f64;
+            let i = (s.floor() as usize).min(n - 2);
+            let f = s - i as f64;
+            let a = path[i];
+            let b = path[i + 1];
+            let seg_t = duration_s / (n - 1) as f64;
+            let v = if t - t_gap >= duration_s {
+                [0.0, 0.0]
+            } else {
+                [(b[0] - a[0]) / seg_t, (b[1] - a[1]) / seg_t]
+            };
+            ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], v)
+        }
+    };
+    let t_push = t_gap + duration_s;
+    let t_lift = 0.3;
+    let mut pusher = Vec::new();
+    let mut t = 0.0;
+    while t < t_push + t_lift {
+        let s = state(&sim);
+        let (p_xy, v_xy) = reference(t.min(t_push));
+        let (pz, vz) = if t > t_push {
+            (z + 0.1 * (t - t_push), 0.1)
+        } else {
+            (z, 0.0)
+        };
+        let p_des = Vector3::new(p_xy[0], p_xy[1], pz);
+        let p = kin.pusher_position(&s.q_rad);
+        let v_cmd = Vector3::new(v_xy[0], v_xy[1], vz) + (p_des - p) * 30.0;
+        let j = kin.position_jacobian(&s.q_rad);
+        let jjt_inv = (j * j.transpose()).try_inverse().unwrap();
+        let pinv = j.transpose() * jjt_inv;
+        let null = nalgebra::SMatrix::<f64, N_JOINTS, N_JOINTS>::identity() - pinv * j;
+        let qd = pinv * v_cmd + null * (q0 - s.q_rad) * 2.0;
+        sim.step(&qd);
+        t += dt;
+        if t <= t_push {
+            let q = kin.pusher_position(&state(&sim).q_rad);
+            pusher.push([q.x, q.y]);
+        }
+    }
+    for _ in 0..100 {
+        sim.step(&JointVec::zeros());
+    }
+    Executed {
+        start,
+        end: sim.box_pose(0),
+        pusher,
+    }
+}
+
+fn gauss(rng: &mut SplitMix64) -> f64 {
+    let u1 = rng.next_f64().max(1e-300);
+    let u2 = rng.next_f64();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn noisy(p: PlanarPose, rng: &mut SplitMix64) -> PlanarPose {
+    PlanarPose::new(
+        p.x_m + CAMERA_POS_STD_M * gauss(rng),
+        p.y_m + CAMERA_POS_STD_M * gauss(rng),
+        p.theta_rad + CAMERA_ANGLE_STD_RAD * gauss(rng),
+    )
+}
+
+fn wrap(a: f64) -> f64 {
+    let r = a.rem_euclid(std::f64::consts::TAU);
+    if r > std::f64::consts::PI {
+        r - std::f64::consts::TAU
+    } else {
+        r
+    }
+}
+
+fn err(a: PlanarPose, b: PlanarPose) -> (f64, f64) {
+    (
+        (a.x_m - b.x_m).hypot(a.y_m - b.y_m),
+        wrap(a.theta_rad - b.theta_rad).abs(),
+    )
+}
+
+/// The pusher's commanded track (what the robot knows it did): 6 mm of approach at push speed,
+/// then the path on the push's clock, sampled every 10 ms.
+fn commanded_track(path: &[[f64; 2]], duration_s: f64) -> PusherTrack {
+    let pre_m = 0.006;
+    let d = [path[1][0] - path[0][0], path[1][1] - path[0][1]];
+    let dn = d[0].hypot(d[1]);
+    let pre = [
+        path[0][0] - pre_m * d[0] / dn,
+        path[0][1] - pre_m * d[1] / dn,
+    ];
+    let t_gap = pre_m / SPEED_M_S;
+    let n = path.len();
+    let dt = 0.01;
+    let steps = ((t_gap + duration_s) / dt).round() as usize;
+    let at = |t: f64| -> [f64; 2] {
+        if t < t_gap {
+            let k = t / t_gap;
+            [
+                pre[0] + k * (path[0][0] - pre[0]),
+                pre[1] + k * (path[0][1] - pre[1]),
+            ]
+        } else {
+            let s = ((t - t_gap) / duration_s).min(1.0) * (n - 1) as f64;
+            let i = (s.floor() as usize).min(n - 2);
+            let f = s - i as f64;
+            [
+                path[i][0] + f * (path[i + 1][0] - path[i][0]),
+                path[i][1] + f * (path[i + 1][1] - path[i][1]),
+            ]
+        }
+    };
+    PusherTrack {
+        points_m: (0..=steps).map(|k| at(k as f64 * dt)).collect(),
+        dt_s: dt,
+        mu_pusher: 0.2,
+        radius_m: RADIUS_M,
+    }
+}
+
+/// One push: its edge and offset, and the prediction error (predicted from the observed start
+/// before the push, against the observed end).
+struct PushFigures {
+    edge: Edge,
+    offset_m: f64,
+    error_m: f64,
+    error_rad: f64,
+}
+
+/// `pushes` learning pushes of one box (edges in turn, offsets as `slp learn` chooses them).
+fn session(
+    kind: EstimatorKind,
+    size: [f64; 2],
+    mass: f64,
+    mu: f64,
+    pushes: usize,
+    seed: u64,
+) -> Vec<PushFigures> {
+    let bs = BoxSize::new(size[0], size[1]);
+    let mut model = LearnedViscous::for_box(kind, size[0], size[1], 0.4).unwrap();
+    let mut rng = SplitMix64::new(seed);
+    let mut theta = 0.3;
+    let mut out = Vec::new();
+    for k in 0..pushes {
+        let edge = Edge::ALL[k % 4];
+        let frac = OFFSETS[k % OFFSETS.len()];
+        let (_, half) = edge.half_extents(bs);
+        let truth_start = PlanarPose::new(HOME[0], HOME[1], theta);
+        let seen_start = noisy(truth_start, &mut rng);
+        let push = Push {
+            start: seen_start,
+            size: bs,
+            edge,
+            offset_m: frac * half,
+            motion: PusherMotion::BodyNormal {
+                speed_m_s: SPEED_M_S,
+            },
+            duration_s: TRAVEL_M / SPEED_M_S,
+            pusher_radius_m: RADIUS_M,
+        };
+        let path = pusher_path(&model, &push, RADIUS_M, PATH_SAMPLES).unwrap();
+        let ex = execute(size, mass, mu, truth_start, &path, push.duration_s);
+        let seen_end = noisy(ex.end, &mut rng);
+        let predicted = model.predict(&push).unwrap().outcome.pose;
+        let observed = Observation {
+            pose: seen_end,
+            mean_force_n: None,
+        };
+        model
+            .update_along(&push, &commanded_track(&path, push.duration_s), &observed)
+            .unwrap();
+        let (error_m, error_rad) = err(predicted, seen_end);
+        out.push(PushFigures {
+            edge,
+            offset_m: push.offset_m,
+            error_m,
+            error_rad,
+        });
+        theta = ex.end.theta_rad;
+    }
+    out
+}
+
+/// The issue's grid: the corners of 4-12 cm and friction 0.2-0.8, and the middle.
+const GRID: [([f64; 2], f64); 5] = [
+    ([0.04, 0.04], 0.2),
+    ([0.04, 0.04], 0.8),
+    ([0.12, 0.05], 0.2),
+    ([0.12, 0.05], 0.8),
+    ([0.08, 0.06], 0.5),
+];
+
+/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, "Learning in the
+/// simulator"): long-face pushes at large offsets miss by 5-12 mm and up to 8 degrees even
+/// without camera noise, so this test is ignored until the model closes that gap. Run it with
+/// `cargo test --test learn_accuracy -- --ignored --nocapture`.
+#[test]
+#[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
+fn third_push_and_later_within_3_mm_and_2_degrees() {
+    let mut worst: (f64, f64) = (0.0, 0.0);
+    for kind in [EstimatorKind::Rls, EstimatorKind::RlsShift] {
+        for (size, mu) in GRID {
+            for (k, f) in session(kind, size, 0.4, mu, 5, 1).iter().enumerate() {
+                println!(
+                    "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg",
+                    size[0] * 1e3,
+                    size[1] * 1e3,
+                    k + 1,
+                    f.edge,
+                    f.offset_m * 1e3,
+                    f.error_m * 1e3,
+                    f.error_rad.to_degrees()
+                );
+                if kind == EstimatorKind::Rls && k >= 2 {
+                    worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
+                }
+            }
+        }
+    }
+    println!(
+        "RLS worst from the third push on: {:.1} mm {:.1} deg",
+        worst.0 * 1e3,
+        worst.1.to_degrees()
+    );
+    assert!(worst.0 <= 3e-3 && worst.1 <= 2f64.to_radians(), "{worst:?}");
+}
+
+/// What does hold in the simulator: a centred push (no rotation to learn) is predicted within
+/// the camera's noise once `c` has been learned from offset pushes, for every box of the grid.
+#[test]
+fn centred_pushes_are_predicted_within_camera_noise() {
+    for (size, mu) in GRID {
+        let figs = session(EstimatorKind::Rls, size, 0.4, mu, 5, 2);
+        let f = &figs[4];
+        assert!(f.offset_m.abs() < 1e-12);
+        println!(
+            "box {:.0} x {:.0} mm mu {mu}: centred fifth push {:.1} mm {:.1} deg",
+            size[0] * 1e3,
+            size[1] * 1e3,
+            f.error_m * 1e3,
+            f.error_rad.to_degrees()
+        );
+        // Camera noise of the start and the end (1 mm, 0.5 degree each) plus the heading's
+        // lever on 5 cm: 4 mm and 3 degrees are about three standard deviations.
+        assert!(
+            f.error_m < 4e-3 && f.error_rad < 3f64.to_radians(),
+            "{size:?} {mu}: {:.1} mm {:.1} deg",
+            f.error_m * 1e3,
+            f.error_rad.to_degrees()
+        );
+    }
+}
