@@ -107,7 +107,7 @@ struct RunArgs {
     #[arg(long)]
     scripted: bool,
     /// Record every iceoryx2 message of the run to this MCAP file (replay it with `slp replay`).
-    #[arg(long, value_name = "FILE.mcap")]
+    #[arg(long, value_name = "FILE.mcap", conflicts_with = "scripted")]
     record: Option<std::path::PathBuf>,
 }
 

@@ -262,5 +262,21 @@ fn files_that_are_not_recordings_are_refused() {
         assert!(err.contains(says), "{}: {err}", f.display());
         assert!(o.stdout.is_empty(), "{}", f.display());
     }
+    // A recording that cannot be written stops the run before any node starts.
+    let nowhere = dir.join("no-such-dir").join("x.mcap");
+    let o = slp(&[
+        "run",
+        "--scenario",
+        "one-box",
+        "--no-report",
+        "--record",
+        nowhere.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("recording to") && err.contains("x.mcap"), "{err}");
+    // The scripted bring-up has no planner to record.
+    let o = slp(&["run", "--scripted", "--record", nowhere.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
     let _ = std::fs::remove_dir_all(&dir);
 }
