@@ -978,3 +978,58 @@ pub fn rewrite(
     w.finish().map_err(&werr)?;
     Ok(n)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_count_missing_numbers_not_repeats() {
+        let mut g = GapCheck::default();
+        for v in [1, 2, 2, 3, 3, 3, 4] {
+            g.see(v);
+        }
+        assert_eq!(g.gaps, 0, "repeats (heartbeats) are not losses");
+        for v in [7, 8, 10] {
+            g.see(v);
+        }
+        // 5 and 6 missing, then 9.
+        assert_eq!(g.gaps, 3);
+        // An old number seen late neither counts nor moves the counter back.
+        g.see(2);
+        g.see(11);
+        assert_eq!(g.gaps, 3);
+    }
+
+    #[test]
+    fn the_summary_line_warns_of_losses() {
+        let topic = |gaps| TopicSummary {
+            topic: "slp/x/joint_state".into(),
+            type_name: "slp::JointStateMsg".into(),
+            messages: 10,
+            bytes: 1840,
+            gaps,
+            receive_errors: 0,
+        };
+        let mut s = RecordSummary {
+            path: PathBuf::from("/tmp/x.mcap"),
+            messages: 10,
+            topics: vec![topic(0)],
+            lost: 0,
+            wall_s: 1.0,
+            file_bytes: 2_000_000,
+        };
+        assert!(
+            !summary_line(&s).contains("WARNING"),
+            "{}",
+            summary_line(&s)
+        );
+        s.topics = vec![topic(4)];
+        s.lost = 4;
+        let line = summary_line(&s);
+        assert!(
+            line.contains("WARNING: 4 messages lost") && line.contains("joint_state: 4 gaps"),
+            "{line}"
+        );
+    }
+}
