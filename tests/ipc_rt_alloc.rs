@@ -5,7 +5,7 @@
 
 use slp_hal::alloc_count::CountingAlloc;
 
-use slp::ipc::events::{CONTROL_RELAY_EVENT, RelayWake, listener, take_pending, wait_on};
+use slp::ipc::events::{CONTROL_RELAY_EVENT, RelayWake, listener, wait_on};
 use slp::ipc::messages::{ControlCommandKind, ControlCommandMsg, ControlStatusMsg, JointStateMsg};
 use slp::ipc::ports::{IpcCommands, IpcStatus, status_relay};
 use slp::ipc::{Names, Shutdown, TopicKind, create_node, open_topic};
@@ -30,8 +30,8 @@ fn control_ports_allocate_nothing() {
     let (tx, rx) = crossbeam_channel::bounded(8);
     let mut commands = IpcCommands::new(&node, &names, rx, Shutdown::new()).unwrap();
     let (sink, mut relay) = status_relay(IpcStatus::new(&node, &names, kin).unwrap(), 4096);
-    // The control thread wakes the io thread after every status: that notifier must not
-    // allocate either, with a listener that sleeps and one that never takes its notifications.
+    // The control thread wakes the io thread after a status: that notifier must not allocate
+    // either.
     let relay_listener = listener(&node, &names, CONTROL_RELAY_EVENT).unwrap();
     let mut sink = sink.with_wake(RelayWake::new(&node, &names).unwrap());
 
@@ -76,6 +76,17 @@ fn control_ports_allocate_nothing() {
 
     // The notification reaches the listener (the io thread's wake-up works).
     assert!(wait_on(&relay_listener, std::time::Duration::from_secs(5)));
+    // The io thread's half, as in the control node: drain, then sleep on the listener. It
+    // runs on its own thread, so its allocations (iceoryx2's loans) are not counted.
+    let io = std::thread::spawn(move || {
+        let mut wakeups = 0u64;
+        while relay.drain() {
+            if wait_on(&relay_listener, std::time::Duration::from_millis(50)) {
+                wakeups += 1;
+            }
+        }
+        (relay, wakeups)
+    });
     let ((published, polled), allocations) = armed(|| {
         let mut published = 0;
         let mut polled = 0;
@@ -86,20 +97,21 @@ fn control_ports_allocate_nothing() {
             while commands.poll().is_some() {
                 polled += 1;
             }
-            // Half the time the io thread has taken the notification, so the next one sends
-            // its datagram again.
-            if tick % 2 == 1 {
-                let _ = take_pending(&relay_listener);
+            // A tick's worth of rest now and then, so the io thread drains and sleeps and the
+            // next status's notification goes out again.
+            if tick % 8 == 0 {
+                std::thread::sleep(std::time::Duration::from_micros(200));
             }
         }
         (published, polled)
     });
+    drop(sink);
+    let (mut relay, wakeups) = io.join().unwrap();
     assert_eq!(allocations, 0, "the control ports allocated");
-    // The last status's notification is still there for the io thread.
-    assert!(take_pending(&relay_listener));
+    assert!(wakeups > 0, "the control thread never woke the io thread");
     assert_eq!(published, 2_000);
     assert_eq!(polled, 2, "the channel's and the subscriber's command");
-    assert!(relay.drain());
+    assert!(!relay.drain(), "the sink is gone");
     assert!(js_sub.receive().unwrap().is_some());
     let mut last = None;
     while let Some(s) = st_sub.receive().unwrap() {

@@ -402,7 +402,8 @@ impl StatusSink for IpcStatus {
 /// crossbeam (it sleeps on the iceoryx2 listener instead), so no crossbeam waker is ever
 /// taken: no allocation, no lock. The wake-up ([`RelayWake::notify`]) never blocks and
 /// allocates nothing; it makes a non-blocking system call only when the io thread has taken
-/// the previous one. A full channel drops the status (the runner counts it).
+/// the previous one, and only for the first status of a batch. A full channel drops the status
+/// (the runner counts it).
 pub struct RelayedStatus {
     tx: Sender<RunnerStatus>,
     wake: Option<RelayWake>,
@@ -420,7 +421,12 @@ impl RelayedStatus {
 impl StatusSink for RelayedStatus {
     fn publish(&mut self, status: &RunnerStatus) -> bool {
         let ok = !matches!(self.tx.try_send(*status), Err(TrySendError::Full(_)));
-        if let Some(w) = &self.wake {
+        // Only the first status of a batch wakes the relay: with more queued, the relay is
+        // awake and draining (it takes until the channel is empty, so it takes this one too)
+        // or a notification is already pending.
+        if let Some(w) = &self.wake
+            && self.tx.len() <= 1
+        {
             w.notify();
         }
         ok

@@ -9,9 +9,11 @@
 //!   loop) from the newest measured joints, acknowledges them (with the wall-clock stamps of
 //!   receipt, end of check and handoff), and notices a planner that has gone (dead nodes are
 //!   cleaned and the publisher count drops). It sleeps on an iceoryx2 WaitSet: woken by the
-//!   control thread after each status ([`RelayWake`]) and by the planner after each trajectory
-//!   (the `trajectory` event), with a timeout for the heartbeat, the peer check and the end of
-//!   the loop. With two cores nothing here spins.
+//!   planner after each trajectory (the `trajectory` event) and, with realtime pacing, by the
+//!   control thread after each status ([`RelayWake`]), with a timeout for the heartbeat, the
+//!   peer check and the end of the loop (in lockstep, where the loop runs flat out in
+//!   simulated time, the timeout is 1 ms and is the statuses' relay period). With two cores
+//!   nothing here spins.
 //! - the caller's thread, which waits for the runner.
 
 use std::time::{Duration, Instant};
@@ -39,6 +41,9 @@ use slp_hal::MonotonicClock;
 /// The io thread's longest sleep when nothing wakes it (and its poll period should the WaitSet
 /// fail).
 const IO_WAIT: Duration = Duration::from_millis(10);
+/// The io thread's longest sleep in lockstep, where the control thread does not wake it: the
+/// relay period of the statuses (as the poll before the nodes waited on events).
+const IO_WAIT_LOCKSTEP: Duration = Duration::from_millis(1);
 /// Republish the last status after this long without one (see [`IpcStatus::heartbeat`]).
 const HEARTBEAT: Duration = Duration::from_millis(50);
 /// How often it looks for dead peers.
@@ -109,6 +114,8 @@ struct Io {
 struct IoWake {
     trajectories: Inlet<TrajectoryMsg>,
     relay: Option<Listener<Svc>>,
+    /// The longest sleep.
+    timeout: Duration,
 }
 
 impl Io {
@@ -307,8 +314,10 @@ impl Io {
             }
             match &waitset {
                 Some(ws) if !guards.is_empty() => {
-                    let _ = ws
-                        .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, IO_WAIT);
+                    let _ = ws.wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Stop,
+                        wake.timeout,
+                    );
                 }
                 _ => std::thread::sleep(Duration::from_millis(1)),
             }
@@ -349,9 +358,20 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let commands = IpcCommands::new(&node, names, from_io, shutdown.clone())?;
     let publisher = IpcStatus::new(&node, names, setup.ik.kinematics().clone())?;
     let (sink, relay) = status_relay(publisher, RELAY_CAPACITY);
-    // The control thread wakes the io thread after each status.
-    let relay_listener = listener(&node, names, CONTROL_RELAY_EVENT)?;
-    let sink = sink.with_wake(RelayWake::new(&node, names)?);
+    // Realtime: the control thread wakes the io thread after each status. Lockstep: the loop
+    // ticks back to back in simulated time, and waking the io thread per tick would only take
+    // the cores from the loop and the other nodes; the io thread relays every IO_WAIT_LOCKSTEP
+    // (still woken at once by a trajectory).
+    let realtime = setup.runner.pacing != Pacing::Lockstep;
+    let (sink, relay_listener, io_wait) = if realtime {
+        (
+            sink.with_wake(RelayWake::new(&node, names)?),
+            Some(listener(&node, names, CONTROL_RELAY_EVENT)?),
+            IO_WAIT,
+        )
+    } else {
+        (sink, None, IO_WAIT_LOCKSTEP)
+    };
     let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
     let trajectories = Inlet::<TrajectoryMsg>::create(&node, names, TopicKind::Trajectory, None)?;
     let ack = Outlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck)?;
@@ -417,7 +437,8 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
         .spawn(move || {
             io.run(&IoWake {
                 trajectories,
-                relay: Some(relay_listener),
+                relay: relay_listener,
+                timeout: io_wait,
             })
         })
         .map_err(|e| NodeError::Thread {
