@@ -88,6 +88,15 @@ fn a_recorded_run_replays_exactly_and_a_moved_box_is_found() {
         );
     }
     assert_eq!(counts["joint_state"], counts["tool_pose"], "{counts:?}");
+    // The decisions also in JSON, one for one.
+    for t in [
+        "trajectory",
+        "perception/request",
+        "objects",
+        "perception/ack",
+    ] {
+        assert_eq!(counts[t], counts[&format!("{t}.json")], "{t}: {counts:?}");
+    }
     assert_eq!(counts["trajectory"], counts["trajectory/ack"], "{counts:?}");
     assert_eq!(
         counts["perception/request"], counts["perception/ack"],
@@ -274,7 +283,10 @@ fn files_that_are_not_recordings_are_refused() {
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "{err}");
-    assert!(err.contains("recording to") && err.contains("x.mcap"), "{err}");
+    assert!(
+        err.contains("recording to") && err.contains("x.mcap"),
+        "{err}"
+    );
     // The scripted bring-up has no planner to record.
     let o = slp(&["run", "--scripted", "--record", nowhere.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));

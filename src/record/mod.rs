@@ -7,6 +7,10 @@
 //!   layout as text, schema encoding [`SCHEMA_ENCODING`]), message encoding [`MESSAGE_ENCODING`]:
 //!   the `#[repr(C)]` payload's memory image (little-endian, no padding; see [`wire`]). Camera
 //!   frames are the 24-byte [`FrameHeaderMsg`] user header followed by the grey pixels.
+//! - Beside the raw channel, the low-rate topics (trajectories, their acknowledgements,
+//!   perception requests, answers and object lists, control commands) have a JSON channel
+//!   `<service>.json` (message encoding `json`, fields by name), which Foxglove shows and plots
+//!   as it is; the replay reads the raw channels only.
 //! - `log_time`: when the recorder received the message, ns since the Unix epoch.
 //!   `publish_time`: the message's own stamp where it has one (the arm's clock, ns: joint
 //!   states, tool poses, statuses, object lists, scenes, frames), else the receive time.
@@ -64,6 +68,8 @@ pub const SCHEMA_ENCODING: &str = "x-slp-repr-c";
 pub const MESSAGE_ENCODING: &str = "x-slp-repr-c-le";
 /// The channel of the run's description and the recorder's summary (JSON).
 pub const RUN_TOPIC: &str = "slp/recording";
+/// Suffix of the JSON twin of a low-rate topic's channel (`slp/<instance>/trajectory.json`).
+pub const JSON_SUFFIX: &str = ".json";
 /// Version of this file layout, in [`RunMeta::format`].
 pub const FORMAT: u32 = 1;
 /// Samples each of the recorder's high-rate subscribers holds.
@@ -551,6 +557,26 @@ fn taps(node: &Node<Svc>, names: &Names) -> Result<Vec<Box<dyn Tap>>, IpcError> 
     Ok(out)
 }
 
+/// Encodes a payload's bytes as JSON.
+type JsonFn = fn(&[u8]) -> Option<String>;
+
+/// The JSON encoder of a topic that also gets a JSON channel (for Foxglove and other viewers):
+/// the planner's and perception's decisions and answers, a few hundred messages a run. The
+/// high-rate topics (joint states, tool poses, statuses, scenes: millions) and the frames have
+/// their raw channel only.
+fn json_twin(topic: TopicKind) -> Option<JsonFn> {
+    use crate::ipc::messages as m;
+    Some(match topic {
+        TopicKind::Trajectory => wire::json_of::<m::TrajectoryMsg>,
+        TopicKind::PerceptionRequest => wire::json_of::<m::PerceptionRequestMsg>,
+        TopicKind::ControlCommand => wire::json_of::<m::ControlCommandMsg>,
+        TopicKind::TrajectoryAck => wire::json_of::<TrajectoryAckMsg>,
+        TopicKind::Objects => wire::json_of::<m::ObjectListMsg>,
+        TopicKind::PerceptionAck => wire::json_of::<m::PerceptionAckMsg>,
+        _ => return None,
+    })
+}
+
 /// The schema text of a topic's payload.
 #[must_use]
 pub fn schema_of(topic: TopicKind) -> (&'static str, String) {
@@ -739,6 +765,7 @@ fn record_loop(
         .add_channel(json_schema, RUN_TOPIC, "json", &BTreeMap::new())
         .map_err(&fe)?;
     let names = Names::new(&meta.instance)?;
+    let mut twins: BTreeMap<u16, (u16, JsonFn)> = BTreeMap::new();
     for tap in taps.iter_mut() {
         let (type_name, text) = schema_of(tap.topic());
         let schema = writer
@@ -750,6 +777,24 @@ fn record_loop(
             .add_channel(schema, &names.path(tap.topic()), MESSAGE_ENCODING, &md)
             .map_err(&fe)?;
         set_channel(tap.as_mut(), ch);
+        if let Some(encode) = json_twin(tap.topic()) {
+            let js = writer
+                .add_schema(
+                    &format!("{type_name}.json"),
+                    "jsonschema",
+                    format!(r#"{{"type":"object","title":"{type_name}"}}"#).as_bytes(),
+                )
+                .map_err(&fe)?;
+            let twin = writer
+                .add_channel(
+                    js,
+                    &format!("{}{JSON_SUFFIX}", names.path(tap.topic())),
+                    "json",
+                    &md,
+                )
+                .map_err(&fe)?;
+            twins.insert(ch, (twin, encode));
+        }
     }
     let json_header = |seq: u32| {
         let t = now_ns();
@@ -777,6 +822,15 @@ fn record_loop(
                 writer
                     .write_to_known_channel(&p.header, &p.data)
                     .map_err(&fe)?;
+                if let Some((twin, encode)) = twins.get(&p.header.channel_id)
+                    && let Some(text) = encode(&p.data)
+                {
+                    let mut h = p.header;
+                    h.channel_id = *twin;
+                    writer
+                        .write_to_known_channel(&h, text.as_bytes())
+                        .map_err(&fe)?;
+                }
             }
             writer.finish().map_err(&fe)?;
             Ok(())

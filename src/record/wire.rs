@@ -27,6 +27,8 @@ pub trait Wire: Sized {
     fn get(b: &[u8]) -> Option<Self>;
     /// Every scalar field as `(path, value)`, in order.
     fn flat(&self, path: &str, out: &mut Vec<(String, String)>);
+    /// Appends the value as JSON (objects by field name; a non-finite float as `null`).
+    fn json(&self, out: &mut String);
     /// Whether the type has fields of its own (a struct).
     const COMPOUND: bool = false;
     /// Layout lines (`offset size type name`) of a struct's own fields, `base` its offset.
@@ -79,6 +81,9 @@ macro_rules! wire_scalar {
             fn flat(&self, path: &str, out: &mut Vec<(String, String)>) {
                 out.push((path.to_owned(), format!($fmt, self)));
             }
+            fn json(&self, out: &mut String) {
+                json_scalar(*self, out);
+            }
         }
     };
 }
@@ -108,6 +113,16 @@ impl<T: Wire, const N: usize> Wire for [T; N] {
             v.flat(&format!("{path}[{i}]"), out);
         }
     }
+    fn json(&self, out: &mut String) {
+        out.push('[');
+        for (i, v) in self.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            v.json(out);
+        }
+        out.push(']');
+    }
     fn layout_field(name: &str, base: usize, indent: usize, out: &mut String) {
         use std::fmt::Write as _;
         let _ = writeln!(
@@ -123,6 +138,48 @@ impl<T: Wire, const N: usize> Wire for [T; N] {
             T::layout_fields(0, indent + 1, out);
         }
     }
+}
+
+trait JsonScalar {
+    fn write_json(self, out: &mut String);
+}
+
+impl JsonScalar for u32 {
+    fn write_json(self, out: &mut String) {
+        use std::fmt::Write as _;
+        let _ = write!(out, "{self}");
+    }
+}
+
+impl JsonScalar for u64 {
+    fn write_json(self, out: &mut String) {
+        use std::fmt::Write as _;
+        let _ = write!(out, "{self}");
+    }
+}
+
+impl JsonScalar for f64 {
+    fn write_json(self, out: &mut String) {
+        use std::fmt::Write as _;
+        if self.is_finite() {
+            let _ = write!(out, "{self:?}");
+        } else {
+            out.push_str("null");
+        }
+    }
+}
+
+fn json_scalar(v: impl JsonScalar, out: &mut String) {
+    v.write_json(out);
+}
+
+/// `T` decoded from `bytes` as JSON text, `None` when the bytes are not a `T`.
+#[must_use]
+pub fn json_of<T: Wire>(bytes: &[u8]) -> Option<String> {
+    let v = T::from_bytes(bytes)?;
+    let mut s = String::with_capacity(2 * T::SIZE);
+    v.json(&mut s);
+    Some(s)
 }
 
 fn join(path: &str, field: &str) -> String {
@@ -154,6 +211,20 @@ macro_rules! wire_struct {
             }
             fn flat(&self, path: &str, out: &mut Vec<(String, String)>) {
                 $( self.$f.flat(&join(path, stringify!($f)), out); )*
+            }
+            fn json(&self, out: &mut String) {
+                out.push('{');
+                let mut first = true;
+                $(
+                    if !first {
+                        out.push(',');
+                    }
+                    first = false;
+                    out.push_str(concat!("\"", stringify!($f), "\":"));
+                    self.$f.json(out);
+                )*
+                let _ = first;
+                out.push('}');
             }
             fn layout_fields(base: usize, indent: usize, out: &mut String) {
                 $(
@@ -276,6 +347,23 @@ mod tests {
         assert_eq!(d.len(), 1);
         assert_eq!(d[0].0, "objects[0].pose[0]");
         assert_eq!(d[0].1, "0.5");
+    }
+
+    #[test]
+    fn json_is_valid_and_nested_by_field() {
+        let mut m = ObjectListMsg {
+            stamp_ns: 7,
+            count: 1,
+            ..ObjectListMsg::default()
+        };
+        m.objects[0].pose = [0.5, f64::NAN, 1.0];
+        let text = json_of::<ObjectListMsg>(&m.to_bytes()).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["stamp_ns"], 7);
+        assert_eq!(v["objects"][0]["pose"][0], 0.5);
+        assert!(v["objects"][0]["pose"][1].is_null());
+        assert_eq!(v["objects"].as_array().unwrap().len(), 16);
+        assert_eq!(json_of::<ObjectListMsg>(&[0u8; 3]), None);
     }
 
     #[test]
