@@ -448,3 +448,34 @@ fn an_orbit_past_joint_1_limit_is_refused() {
         other => panic!("expected an IK refusal, got {:?}", other.map(|c| c.report)),
     }
 }
+
+/// The same for reach: a waypoint 1.5 m out, between two of the check's samples.
+#[test]
+#[ignore = "fails: check_trajectory samples every check_step_s and misses a waypoint between two samples (issue 9 item 3 report)"]
+fn an_unreachable_waypoint_between_check_samples_is_refused() {
+    let f = fixture();
+    let w = |x: f64, t: f64| CartesianWaypoint {
+        x_m: x,
+        y_m: f.p0.y,
+        z_m: f.p0.z,
+        yaw_rad: f.yaw0,
+        t_s: t,
+    };
+    let traj = Trajectory::new(
+        4,
+        &[
+            w(f.p0.x, 0.0),
+            w(f.p0.x, 1.0),
+            w(1.9, 1.0025),
+            w(f.p0.x, 1.005),
+            w(f.p0.x, 1.5),
+        ],
+    )
+    .unwrap();
+    let r = check_trajectory(&f.ik, &f.cfg, traj, &f.q0);
+    assert!(
+        matches!(r, Err(RejectReason::Unreachable { .. })),
+        "accepted: {:?}",
+        r.map(|c| c.report)
+    );
+}
