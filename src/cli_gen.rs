@@ -14,7 +14,7 @@
 //! With `--hinges N` (1 or 2), boxes 0..=N form a hinged chain: box `k` and box `k + 1` are
 //! joined by a vertical hinge whose anchor lies [`HINGE_INSET_M`] inside box `k`'s +x face, with
 //! box `k + 1`'s -x face [`HINGE_GAP_M`] beyond that face (the geometry of the built-in
-//! `hinged-pair`, with random sizes and a random sideways offset of the anchor). The chain is
+//! `hinged-chain`, with random sizes and a random sideways offset of the anchor). The chain is
 //! placed as one articulated object (box 0's pose and the bends `theta_{k+1} - theta_k`), at its
 //! start and at its goal, so the goal respects every hinge by construction (the anchor is the
 //! same point in both boxes' goal poses up to the file's 0.1 mm rounding) and each bend stays
@@ -65,12 +65,16 @@ pub const PUSHER_RADIUS_M: f64 = 0.015;
 pub const MAX_HINGES: usize = 2;
 /// How far inside box `k`'s +x face a generated hinge's anchor lies, m.
 pub const HINGE_INSET_M: f64 = 0.002;
-/// The gap between box `k`'s +x face and box `k + 1`'s -x face at a straight hinge, m.
-pub const HINGE_GAP_M: f64 = 0.005;
+/// The gap between box `k`'s +x face and box `k + 1`'s -x face at a straight hinge, m. With
+/// 5 mm (the built-in `hinged-pair`'s) the camera merged bent neighbours or misjudged a box's
+/// size by 4-6 mm in 2 of 6 generated scenarios; with 15 mm (the built-in `hinged-chain`'s) and
+/// [`CHAIN_MARGIN_M`] none did (see the report of issue 8).
+pub const HINGE_GAP_M: f64 = 0.015;
 /// The fraction of a hinge's free bend range that generated bends use.
 pub const BEND_RANGE_USE: f64 = 0.6;
-/// Least distance between two members of a hinged chain, m (the bend range's margin).
-pub const CHAIN_MARGIN_M: f64 = 0.001;
+/// Least distance between two members of a hinged chain, m (the bend range's margin): enough
+/// for the camera to see two boxes.
+pub const CHAIN_MARGIN_M: f64 = 0.008;
 
 /// How far before the contact `slp track`'s push comes down, m.
 const APPROACH_GAP_M: f64 = 0.03;
