@@ -1,13 +1,15 @@
 //! Criterion benches of the motion models: the Coulomb load for one twist (closed form, far
 //! field, the simulator's 4 x 4 support points), the quasi-static push solve (sticking and
-//! sliding), one viscous prediction, one learner update.
+//! sliding), one viscous prediction (centred and with a shifted centre of friction), one learner
+//! update (the paper's law, the RLS, the 3-state RLS on the primitive and along a pusher track).
 #![allow(clippy::unwrap_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use slp_hal::PlanarPose;
 use slp_planner::{
     BoxSize, CProfile, Contact, ContactMode, CoulombPatch, Edge, Layout, LogEkf, Noise,
-    Observation, PaperLaw, Push, PusherMotion, QuasiStatic, Twist, Viscous, simulate,
+    Observation, PaperLaw, Push, PusherMotion, PusherTrack, QuasiStatic, ShiftEkf, ShiftedViscous,
+    Twist, Viscous, simulate,
 };
 use std::hint::black_box;
 
@@ -101,6 +103,47 @@ fn bench_viscous_and_learner(c: &mut Criterion) {
         b.iter(|| {
             let mut e = shaped;
             e.update(black_box(&p), &obs).unwrap();
+            e
+        })
+    });
+    let shifted = ShiftedViscous::new(m, 0.008).unwrap();
+    c.bench_function("shifted_viscous_simulate_body_normal", |b| {
+        b.iter(|| simulate(&shifted, black_box(&p)).unwrap())
+    });
+    let sekf = ShiftEkf::new(guess, 1.5, Noise::default()).unwrap();
+    c.bench_function("learner_update_rls_shift", |b| {
+        b.iter(|| {
+            let mut e = sekf;
+            e.update(black_box(&p), &obs).unwrap();
+            e
+        })
+    });
+    // The pusher's track of the same push, 10 ms samples (as tests/learn_accuracy.rs builds it).
+    let track = {
+        let c0 = p
+            .start
+            .transform_point(p.edge.contact_point(p.size, p.offset_m));
+        let n = p.edge.inward_normal();
+        let (s, co) = p.start.theta_rad.sin_cos();
+        let nw = [co * n[0] - s * n[1], s * n[0] + co * n[1]];
+        let q0 = [c0[0] - 0.015 * nw[0], c0[1] - 0.015 * nw[1]];
+        let steps = (p.duration_s / 0.01).round() as usize;
+        PusherTrack {
+            points_m: (0..=steps)
+                .map(|k| {
+                    let t = k as f64 * 0.01;
+                    [q0[0] + 0.01 * t * nw[0], q0[1] + 0.01 * t * nw[1]]
+                })
+                .collect(),
+            dt_s: 0.01,
+            mu_pusher: 0.2,
+            radius_m: 0.015,
+        }
+    };
+    c.bench_function("learner_update_rls_shift_along_track", |b| {
+        b.iter(|| {
+            let mut e = sekf;
+            e.update_along(black_box(&p), &track, &obs).unwrap();
             e
         })
     });
