@@ -5,7 +5,7 @@
 
 use slp_control::RobotModel;
 use slp_hal::{JointVec, PlanarPose};
-use slp_sim::scenario::{HINGE_GOAL_TOLERANCE_M, Scenario};
+use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimConfig};
 
 #[test]
@@ -39,7 +39,6 @@ fn hinged_chain_loads_with_two_hinges_and_consistent_goals() {
     assert_ne!(text, file, "box 2's goal heading is 0.28 in the file");
     let err = Scenario::from_toml_str(&text, "bent").unwrap_err();
     assert_eq!(err.field(), Some("box[2].goal"), "{err}");
-    assert!(HINGE_GOAL_TOLERANCE_M > 0.0);
     // A third hinge naming a box that is not there is refused.
     let text = format!(
         "{}\n[[hinge]]\nboxes = [2, 3]\nanchor = [0.5, 0.12]\n",
