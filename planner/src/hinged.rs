@@ -40,9 +40,21 @@
 //! ([`BODY_NORMAL_STEPS`] steps; the pushed box's body twist depends on the bend alone);
 //! [`PusherMotion::WorldStraight`] with the midpoint steps and the contact re-closing of
 //! [`crate::push::simulate`]. The other box's pose is always rebuilt from the pushed box's pose
-//! and the bend, so the anchor never drifts apart. The model knows nothing of box-box contact:
-//! [`PairOutcome::overlapped`] says whether the footprints overlapped during the push (the
-//! prediction is then not physical; [`HingedPair::bend_range`] gives the free range).
+//! and the bend, so the anchor never drifts apart.
+//!
+//! Where the boxes touch, [`HingedPair::with_bend_limits`] (from [`HingedPair::bend_range`])
+//! turns the contact into a one-sided lock: at a limit, while the push drives the bend further,
+//! the pair moves as one rigid body (one more row in the Schur system, the lock's moment).
+//! Without limits the boxes pass through each other and [`PairOutcome::overlapped`] says so.
+//!
+//! # Viscous against Coulomb
+//! Viscous damping grows with speed and Coulomb friction does not, so in a Coulomb world a box
+//! dragged slowly by the hinge resists more, relative to the pushed one, than one viscous
+//! coefficient per box says. [`HingedPair::coulomb_equivalent`] scales each box's damping by
+//! its own mean speed over the push (iterated). Against the simulator
+//! (`tests/hinged_sim.rs`, six arm pushes of the built-in `hinged-pair`) the pair with the
+//! pusher-speed equivalent is off by up to 8.6 mm (mean 3.3), the speed-scaled one by up to
+//! 2.2 mm (mean 1.4), which is what the single-box model achieves on the lone box (2.8, 1.4).
 //!
 //! # The articulated configuration
 //! A pair is one object with four coordinates, [`ArticulatedPose`]: box 0's pose (the base) and
@@ -52,7 +64,24 @@
 //! [`PairEkf`]: the iterated EKF of [`crate::learner::LogEkf`] on the four log-dampings, with
 //! both boxes' observed final poses (6 rows) and, when there is one, the mean pusher force.
 //! Without a force the overall scale is unobserved (its covariance stays at the prior), exactly
-//! as for one box.
+//! as for one box: the kinematics fix `c_0`, `c_1` and `alpha1_1 / alpha1_0`.
+//! [`PairEkf::with_speed_scaling`] learns the same four numbers as parameters at 1 m/s through
+//! [`HingedPair::coulomb_equivalent`] (the boxes' friction loads and `c`s).
+//!
+//! # For the planner and the executor
+//! - State: a detected pair is one articulated object, [`ArticulatedPose`] (box 0's pose and the
+//!   bend), 4 coordinates instead of 6; the RRT samples the base pose as for a box and the bend
+//!   uniformly in the free range ([`HingedPair::bend_range`] with the collision margin), and its
+//!   goal test takes both boxes' goal poses ([`HingedPair::poses`]).
+//! - Steering: a push of either box is a [`PairPush`]; [`HingedPair::simulate`] (or
+//!   [`PairEkf::predict`]) gives both boxes' poses, so one primitive moves two footprints.
+//! - Collisions: [`HingedPair::footprints`] against the other boxes and the table as for two
+//!   boxes; the pair's own two footprints are not tested against each other (the bend limits
+//!   keep them apart); the pusher path is the pushed box's, so [`PairPush::single`] gives the
+//!   single-box [`Push`] for the existing reach and sweep checks.
+//! - Switching mid-mission: when the hinge detector reports `[a, b]` with an anchor, build the
+//!   pair with [`HingedPair::from_world_anchor`] from the last observed poses, add the limits,
+//!   seed its learner from the two single-box filters ([`PairEkf::from_single`]) and replan.
 
 use nalgebra::{DMatrix, DVector, Matrix4, Matrix5, Vector5};
 use serde::{Deserialize, Serialize};
