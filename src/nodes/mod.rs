@@ -721,8 +721,9 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
     }
 }
 
-/// `slp node ...` as the CLI runs it: prints the report (JSON with `--json`) and maps the
-/// outcome to the exit status (0 done, 1 goal not reached, 2 bad input, 3 fault).
+/// `slp node ...` as the CLI runs it: prints the report (JSON with `--json`, and then no log
+/// lines) and maps the outcome to the exit status (0 done, 1 goal not reached, 2 bad input, 3
+/// fault).
 #[must_use]
 pub fn node_main(cmd: &NodeCommand) -> ExitCode {
     let json = match cmd {
@@ -730,6 +731,10 @@ pub fn node_main(cmd: &NodeCommand) -> ExitCode {
         | NodeCommand::Planner { common, .. }
         | NodeCommand::Perception { common } => common.json,
     };
+    if json {
+        // The report on stdout is the output; the log lines would be noise beside it.
+        set_quiet(true);
+    }
     match run_node(cmd) {
         Ok(report) => {
             if json {
