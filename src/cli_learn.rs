@@ -45,6 +45,9 @@ pub enum EstimatorArg {
     Paper,
     /// The iterated EKF on log-parameters over all pushes.
     Rls,
+    /// The 3-state EKF with the centre of friction's shift, learning along the pusher's
+    /// commanded track with pusher-box friction (experimental, see planner/NOTES.md).
+    RlsShift,
 }
 
 /// Arguments of `slp learn`.
@@ -129,6 +132,65 @@ pub struct NotLearned {
     pub push: usize,
     /// Why.
     pub why: String,
+}
+
+/// How far behind the path's first point the mission's push starts (`nodes::mission`'s
+/// `PRE_CONTACT_M`), m; it closes that gap at the push speed.
+const PRE_CONTACT_M: f64 = 0.006;
+/// Pusher-box friction the learner assumes (the simulator's `pusher_box_friction`; a steel or
+/// plastic ball on cardboard is about 0.2-0.3).
+const MU_PUSHER: f64 = 0.2;
+
+/// The pusher's commanded track of a push: the approach from `PRE_CONTACT_M` behind the path
+/// at push speed, then the path on the push's clock, every 10 ms.
+fn commanded_track(
+    path: &[[f64; 2]],
+    duration_s: f64,
+    speed_m_s: f64,
+    radius_m: f64,
+) -> Result<slp_planner::PusherTrack, slp_planner::PlannerError> {
+    let bad = slp_planner::PlannerError::NotFinite {
+        what: "pusher path",
+    };
+    let (Some(first), Some(second)) = (path.first(), path.get(1)) else {
+        return Err(bad);
+    };
+    let d = [second[0] - first[0], second[1] - first[1]];
+    let dn = d[0].hypot(d[1]);
+    if !(dn.is_finite() && dn > 0.0 && speed_m_s > 0.0 && duration_s > 0.0) {
+        return Err(bad);
+    }
+    let pre = [
+        first[0] - PRE_CONTACT_M * d[0] / dn,
+        first[1] - PRE_CONTACT_M * d[1] / dn,
+    ];
+    let t_gap = (PRE_CONTACT_M / speed_m_s).max(0.05);
+    let n = path.len();
+    let dt = 0.01;
+    let steps = ((t_gap + duration_s) / dt).round() as usize;
+    let at = |t: f64| -> [f64; 2] {
+        if t < t_gap {
+            let k = t / t_gap;
+            [
+                pre[0] + k * (first[0] - pre[0]),
+                pre[1] + k * (first[1] - pre[1]),
+            ]
+        } else {
+            let s = ((t - t_gap) / duration_s).min(1.0) * (n - 1) as f64;
+            let i = (s.floor() as usize).min(n - 2);
+            let f = s - i as f64;
+            [
+                path[i][0] + f * (path[i + 1][0] - path[i][0]),
+                path[i][1] + f * (path[i + 1][1] - path[i][1]),
+            ]
+        }
+    };
+    Ok(slp_planner::PusherTrack {
+        points_m: (0..=steps).map(|k| at(k as f64 * dt)).collect(),
+        dt_s: dt,
+        mu_pusher: MU_PUSHER,
+        radius_m,
+    })
 }
 
 /// The candidate pushes of push `k`, in the order they are tried.
@@ -236,6 +298,7 @@ fn learn_loop(
     let kind = match args.estimator {
         EstimatorArg::Paper => EstimatorKind::Paper,
         EstimatorArg::Rls => EstimatorKind::Rls,
+        EstimatorArg::RlsShift => EstimatorKind::RlsShift,
     };
     // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
     let mut model = LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
@@ -293,7 +356,25 @@ fn learn_loop(
             pose,
             mean_force_n: feedback.mean_force_n,
         };
-        let report = match learn_step(&mut model, &push, &observed) {
+        let stepped = if kind == EstimatorKind::RlsShift {
+            let track = commanded_track(&step.pusher_path_m, push.duration_s, SPEED_M_S, radius);
+            track.and_then(|track| {
+                model.update_along(&push, &track, &observed)?;
+                let p = predicted.outcome.pose;
+                Ok(slp_planner::StepReport {
+                    prediction: predicted,
+                    prediction_error_m: (p.x_m - pose.x_m).hypot(p.y_m - pose.y_m),
+                    prediction_error_rad: slp_planner::angle_error(
+                        p.theta_rad,
+                        pose.theta_rad,
+                        std::f64::consts::TAU,
+                    ),
+                })
+            })
+        } else {
+            learn_step(&mut model, &push, &observed)
+        };
+        let report = match stepped {
             Ok(r) => r,
             Err(e) => {
                 // The estimator refused this outcome (the model is unchanged): keep the
@@ -403,6 +484,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
         estimator: match args.estimator {
             EstimatorArg::Paper => "paper",
             EstimatorArg::Rls => "rls",
+            EstimatorArg::RlsShift => "rls-shift",
         },
         pushes: learned.records,
         executed: learned.executed,
