@@ -188,16 +188,40 @@ pub fn check_trajectory(
         });
     }
     let min_z_m = min_pusher_z(ik, &cfg.safety);
+    // PCHIP is shape-preserving: on each segment z stays between its two waypoints' heights, so
+    // the waypoints bound the whole path from below (samples alone can step over a short dip).
+    for w in trajectory.waypoints() {
+        if w.z_m < min_z_m {
+            return Err(RejectReason::BelowTable {
+                t_s: w.t_s,
+                z_m: w.z_m,
+                min_z_m,
+            });
+        }
+    }
     let limits = kin.limits();
     let duration = interp.duration_s();
-    let steps = (duration / cfg.check_step_s).ceil().max(1.0) as usize;
+    let waypoints = trajectory.waypoints();
     let mut q = *q_start;
     let mut peak_ratio = 0.0f64;
     let mut max_tilt = 0.0f64;
     let mut min_link_z = f64::INFINITY;
     let mut t_prev = 0.0;
-    for k in 0..=steps {
-        let t_s = (k as f64 * cfg.check_step_s).min(duration);
+    // Every check_step_s within each segment and at every waypoint (a waypoint between two grid
+    // samples would otherwise never be solved for).
+    let mut seg = 0;
+    let mut t_next = 0.0f64;
+    loop {
+        let t_s = t_next;
+        while seg + 1 < waypoints.len() && waypoints[seg + 1].t_s <= t_s {
+            seg += 1;
+        }
+        t_next = match waypoints.get(seg + 1) {
+            // No sliver of a step just before a waypoint: the grid point is skipped for it.
+            Some(w) if t_s + 1.5 * cfg.check_step_s > w.t_s => w.t_s,
+            Some(_) => t_s + cfg.check_step_s,
+            None => f64::INFINITY,
+        };
         let r = interp.sample(t_s);
         if r.position_m.z < min_z_m {
             return Err(RejectReason::BelowTable {
@@ -234,6 +258,9 @@ pub fn check_trajectory(
         t_prev = t_s;
         max_tilt = max_tilt.max(sol.tilt_rad);
         min_link_z = min_link_z.min(kin.lowest_point_m(&q));
+        if t_s >= duration {
+            break;
+        }
     }
     let time_scale = (peak_ratio / cfg.velocity_margin).max(1.0);
     let interpolator = interp.with_time_scale(time_scale);

@@ -369,7 +369,6 @@ proptest! {
 /// A dip below the table that falls between two of the check's samples (every 5 ms of nominal
 /// time): the reference passes through every waypoint, so it does go below the minimum.
 #[test]
-#[ignore = "fails: check_trajectory samples every check_step_s and misses a waypoint between two samples (issue 9 item 3 report)"]
 fn a_dip_between_check_samples_is_refused() {
     let f = fixture();
     let w = |z: f64, t: f64| CartesianWaypoint {
@@ -451,7 +450,6 @@ fn an_orbit_past_joint_1_limit_is_refused() {
 
 /// The same for reach: a waypoint 1.5 m out, between two of the check's samples.
 #[test]
-#[ignore = "fails: check_trajectory samples every check_step_s and misses a waypoint between two samples (issue 9 item 3 report)"]
 fn an_unreachable_waypoint_between_check_samples_is_refused() {
     let f = fixture();
     let w = |x: f64, t: f64| CartesianWaypoint {
