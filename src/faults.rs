@@ -4,9 +4,9 @@
 //!
 //! | fault | parameter | injected in | reaction |
 //! |---|---|---|---|
-//! | `camera-drop` | every Nth frame (default 3) | the perception node's frame source | that observation fails (`NO_FRAME`); the planner asks again |
+//! | `camera-drop` | every Nth frame (default 3) | the perception node's frame source | perception waits for the next frame (within its frame timeout); a request left without a frame is asked again by the planner (3 times), then the run stops |
 //! | `camera-noise` | sigma, grey levels (default 12) | every frame | perception works through it; outliers are not learned from |
-//! | `camera-occlude` | every Nth frame (default 4) | a dark band over half the frame | boxes under it are missing; the planner looks again |
+//! | `camera-occlude` | every Nth frame (default 4) | a dark band over the left half, top three quarters | a box under it is missing (`BOX_MISSING`) or a marker is not found (`NO_MARKER`): the planner asks again (3 times, then the executor looks 3 times) |
 //! | `knock` | `BOX@T` (default `0@40`) | the simulator: box BOX given 0.35 m/s and 1 rad/s at T s | the observation disagrees with the plan: not learned from, replanned |
 //! | `hal-stall` | T s (default 20) | the HAL (any backend): reads return a frozen state | the control thread's watchdog halts the arm; the mission stops (exit 3) |
 //! | `module-error` | `MODULE@T` (default `4@20`) | the emulated LWA3 (`--backend lwa3 --can emulated`): TOW_ERROR; on the simulator a device fault | the arm halts in that cycle; the mission stops (exit 3) |
@@ -14,7 +14,7 @@
 //! | `can-ack-late` | `MODULE@T` | the emulated LWA3: replies 20 ms late | as lost: a late ack is a timeout |
 //! | `can-corrupt` | `MODULE@T` | the emulated LWA3: malformed replies | the driver halts on the malformed frame; exit 3 |
 //! | `cpu-hog` | threads (default 1) | busy threads beside the stack for the whole run | the loop keeps its rate as far as the host allows; overruns are counted; nothing is unsafe |
-//! | `bad-trajectory` | `table` or `joint` | the planner's first push is replaced by one through the table (or past a joint limit) | the control node refuses it before it starts, the arm holds; the mission stops with the refusal (exit 3) |
+//! | `bad-trajectory` | `table` or `joint` | the planner's first push is replaced by one through the table (or out of reach) | the control node refuses it before it starts, the arm holds; the executor counts a refused push and replans |
 //!
 //! Times are simulated seconds from the start of the run (lockstep: every run with one seed
 //! injects on the same tick).
@@ -318,7 +318,6 @@ impl FaultSpec {
                 | Self::CanAckLost { .. }
                 | Self::CanAckLate { .. }
                 | Self::CanCorrupt { .. }
-                | Self::BadTrajectory { .. }
         )
     }
 }
@@ -422,7 +421,8 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
     ) -> Result<GrayFrame, FrameSourceError> {
         let mut frame = self.inner.frame(not_before_ns, timeout)?;
         self.frames += 1;
-        let nth = |every: Option<u32>| every.is_some_and(|e| self.frames % u64::from(e) == 0);
+        let nth =
+            |every: Option<u32>| every.is_some_and(|e| self.frames.is_multiple_of(u64::from(e)));
         if nth(self.drop_every) {
             self.injected[0] += 1;
             return Err(FrameSourceError::Timeout {
@@ -537,6 +537,7 @@ mod tests {
         );
         assert!(FaultSpec::parse("hal-stall").unwrap().stops_the_run());
         assert!(!FaultSpec::parse("knock").unwrap().stops_the_run());
+        assert!(!FaultSpec::parse("bad-trajectory").unwrap().stops_the_run());
     }
 
     #[test]

@@ -9,6 +9,7 @@ pub mod cli_gen;
 pub mod cli_learn;
 pub mod cli_perceive;
 pub mod cli_plan;
+pub mod cli_soak;
 pub mod faults;
 pub mod ipc;
 pub mod nodes;

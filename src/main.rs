@@ -52,6 +52,9 @@ enum Command {
     /// Re-run the planner and perception on a `slp run --record` file and check that their
     /// outputs match the recording (exit 1 on a divergence, 2 for a bad file).
     Replay(slp::replay::ReplayArgs),
+    /// Generated scenarios back to back with random injected faults, for M minutes: runs,
+    /// successes, faults survived, missed deadlines, memory.
+    Soak(slp::cli_soak::SoakArgs),
     /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
     /// starts and goals on the table).
     Gen(slp::cli_gen::GenArgs),
@@ -109,6 +112,15 @@ struct RunArgs {
     /// Record every iceoryx2 message of the run to this MCAP file (replay it with `slp replay`).
     #[arg(long, value_name = "FILE.mcap", conflicts_with = "scripted")]
     record: Option<std::path::PathBuf>,
+    /// Inject a fault: NAME[:PARAM], several allowed (camera-drop, camera-noise,
+    /// camera-occlude, knock, hal-stall, module-error, can-ack-lost, can-ack-late, can-corrupt,
+    /// cpu-hog, bad-trajectory; see the README's operations section).
+    #[arg(long = "fault", value_name = "NAME[:PARAM]", value_parser = parse_fault, conflicts_with = "scripted")]
+    faults: Vec<slp::faults::FaultSpec>,
+}
+
+fn parse_fault(s: &str) -> Result<slp::faults::FaultSpec, String> {
+    slp::faults::FaultSpec::parse(s).map_err(|e| e.why)
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -275,6 +287,7 @@ fn run_mission(args: &RunArgs) -> ExitCode {
             .record
             .as_deref()
             .map(|p| slp::record::RecordSpec::for_cli(p, &t.scenario)),
+        faults: args.faults.clone(),
         ..slp::run::RunOptions::default()
     };
     match slp::run::run(&scenario, &opts) {
@@ -334,6 +347,7 @@ fn main() -> ExitCode {
         Command::Node { which } => slp::nodes::node_main(&which),
         Command::Bench { cmd } => slp::cli_bench::run(cmd),
         Command::Gen(args) => slp::cli_gen::run(&args),
+        Command::Soak(args) => slp::cli_soak::run_soak(&args),
         Command::Learn(args) => slp::cli_learn::run(&args),
         Command::Replay(args) => slp::replay::run(&args),
         Command::Can(c) => slp::cli_can::run(c),

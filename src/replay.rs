@@ -867,6 +867,7 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
             peer_timeout: timeout,
             exec,
             progress: false,
+            faults: Vec::new(),
         };
         std::thread::Builder::new()
             .name("slp-replay-planner".into())

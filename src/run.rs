@@ -121,6 +121,8 @@ pub struct ControlFigures {
     pub trajectories_done: u64,
     /// A fault that stopped the loop.
     pub fault: Option<String>,
+    /// Control deadlines missed (real-time pacing; 0 in lockstep).
+    pub overruns: u64,
 }
 
 impl RunReport {
@@ -151,6 +153,8 @@ pub struct RunOptions {
     pub peer_timeout: Duration,
     /// Record every message of the run to this MCAP file (`slp run --record`).
     pub record: Option<crate::record::RecordSpec>,
+    /// Faults to inject (`slp run --fault`, see [`crate::faults`]).
+    pub faults: Vec<crate::faults::FaultSpec>,
 }
 
 impl Default for RunOptions {
@@ -162,6 +166,7 @@ impl Default for RunOptions {
             shutdown: Shutdown::new(),
             peer_timeout: crate::nodes::DEFAULT_PEER_TIMEOUT,
             record: None,
+            faults: Vec::new(),
         }
     }
 }
@@ -184,6 +189,7 @@ pub fn run(
             e
         },
         progress: opts.progress,
+        faults: opts.faults.clone(),
     };
     let (control, outcome, wall_time_s) = run_stack(scenario, opts, move |s, names, stop| {
         run_mission(s, names, stop, &mopts)
@@ -222,8 +228,14 @@ pub fn run_stack<T: Send + 'static>(
         peer_timeout: opts.peer_timeout,
         shutdown: stack.clone(),
         freeze_when_settled: true,
+        faults: opts.faults.clone(),
         ..NodeOptions::default()
     };
+    // A CPU hog, when asked for, loads the machine for the whole run.
+    let _hog = opts.faults.iter().find_map(|f| match *f {
+        crate::faults::FaultSpec::CpuHog { threads } => Some(crate::faults::CpuHog::start(threads)),
+        _ => None,
+    });
     // The recorder subscribes to every service before a node starts, so it misses nothing.
     let recorder = match &opts.record {
         Some(spec) => {
@@ -247,8 +259,14 @@ pub fn run_stack<T: Send + 'static>(
         let stop = stack.clone();
         let s = scenario.clone();
         let timeout = opts.peer_timeout;
+        let faults = opts.faults.clone();
+        let seed = opts.track.seed.unwrap_or(scenario.seed);
         spawn("slp-perception")
-            .spawn(move || crate::nodes::perception::run_sim_perception(&names, &stop, &s, timeout))
+            .spawn(move || {
+                crate::nodes::perception::run_sim_perception_with_faults(
+                    &names, &stop, &s, timeout, &faults, seed,
+                )
+            })
             .map_err(thread_err)?
     };
     let planner_done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -403,6 +421,7 @@ pub fn build_report(
             trajectories_refused: control.trajectories_refused,
             trajectories_done: control.trajectories_done,
             fault: control.fault.clone(),
+            overruns: control.track.overruns,
         },
         truth,
         report_dir: report_dir.map(Path::to_path_buf),

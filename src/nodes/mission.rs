@@ -22,10 +22,11 @@ use slp_control::Trajectory;
 use slp_control::kinematics::Kinematics;
 use slp_hal::{CartesianWaypoint, PlanarPose};
 use slp_planner::executor::{
-    ExecConfig, ExecReport, Progress, PushFeedback, World, WorldError, execute,
+    ExecConfig, ExecReport, OBSERVE_ATTEMPTS, Progress, PushFeedback, World, WorldError, execute,
 };
 use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
+use crate::faults::BadTrajectoryKind;
 use crate::reach::IkReach;
 use slp_sim::scenario::Scenario;
 
@@ -63,6 +64,8 @@ pub struct MissionOptions {
     pub exec: ExecConfig,
     /// Print progress lines on stderr.
     pub progress: bool,
+    /// Faults to inject (`--fault`): the planner takes `bad-trajectory`.
+    pub faults: Vec<crate::faults::FaultSpec>,
 }
 
 /// One calibration point.
@@ -184,6 +187,8 @@ pub struct IpcWorld<'a> {
     settled_ns: u64,
     refused_pushes: u64,
     last_sizes: Vec<[f64; 3]>,
+    /// An injected fault: the next push is replaced by this bad trajectory.
+    bad_trajectory: Option<BadTrajectoryKind>,
 }
 
 fn fault(e: impl std::fmt::Display) -> WorldError {
@@ -328,6 +333,7 @@ impl<'a> IpcWorld<'a> {
             settled_ns: 0,
             refused_pushes: 0,
             last_sizes: Vec::new(),
+            bad_trajectory: None,
         })
     }
 
@@ -569,11 +575,18 @@ impl<'a> IpcWorld<'a> {
                 Err(e) => return Err(e),
             }
             let world_m = self.pusher_m();
-            let ack = self.ask(PerceptionRequestMsg {
-                kind: PerceptionRequestKind::Marker as u32,
-                point_m: world_m,
-                ..PerceptionRequestMsg::default()
-            })?;
+            let ack = self.ask_retrying(
+                PerceptionRequestMsg {
+                    kind: PerceptionRequestKind::Marker as u32,
+                    point_m: world_m,
+                    ..PerceptionRequestMsg::default()
+                },
+                &[
+                    perception_code::NO_FRAME,
+                    perception_code::BAD_FRAME,
+                    perception_code::NO_MARKER,
+                ],
+            )?;
             if ack.ok == 0 {
                 return Err(fault(format!(
                     "calibration: {} at {world_m:.3?}",
@@ -602,14 +615,89 @@ impl<'a> IpcWorld<'a> {
         Ok((ack.value, refused))
     }
 
-    /// Parks and asks perception for the boxes; also keeps their measured sizes.
+    /// Replaces the next push by a trajectory the control node must refuse (an injected
+    /// fault: a planner bug, a corrupted message).
+    pub fn inject_bad_trajectory(&mut self, kind: BadTrajectoryKind) {
+        self.bad_trajectory = Some(kind);
+    }
+
+    /// Sends the injected bad trajectory: from the pusher down through the table, or out of
+    /// the arm's reach. The control node must refuse it before it starts; the arm holds.
+    fn send_bad_trajectory(&mut self, kind: BadTrajectoryKind) -> Result<PushFeedback, WorldError> {
+        let from = self.pusher_m();
+        let mut wps = vec![waypoint(from, self.yaw_rad, 0.0)];
+        match kind {
+            BadTrajectoryKind::Table => go(&mut wps, [from[0], from[1], -0.03], VERTICAL_SPEED_M_S),
+            BadTrajectoryKind::Joint => go(&mut wps, [1.6, 0.0, from[2]], TRANSIT_SPEED_M_S),
+        }
+        log(
+            "planner",
+            &format!("injected fault: sending a trajectory {kind:?} instead of the next push"),
+        );
+        match self.run_sampled(&wps, AfterTrajectory::Hold, None) {
+            Err(WorldError::Refused(why)) => {
+                self.refused_pushes += 1;
+                Err(WorldError::Refused(format!(
+                    "injected bad trajectory: {why}"
+                )))
+            }
+            Err(e) => Err(e),
+            Ok(()) => Err(fault(
+                "the control node ran an injected trajectory it had to refuse",
+            )),
+        }
+    }
+
+    /// [`Self::ask`], asked again (up to [`OBSERVE_ATTEMPTS`] times in all) while the answer
+    /// fails with one of `transient` (a dropped frame, a marker hidden for a moment).
+    fn ask_retrying(
+        &mut self,
+        req: PerceptionRequestMsg,
+        transient: &[u32],
+    ) -> Result<PerceptionAckMsg, WorldError> {
+        let mut attempt = 1;
+        loop {
+            let ack = self.ask(req)?;
+            if ack.ok != 0 || !transient.contains(&ack.code) || attempt >= OBSERVE_ATTEMPTS {
+                return Ok(ack);
+            }
+            log(
+                "planner",
+                &format!(
+                    "perception: {} (request {}); asking again",
+                    perception_code::describe(ack.code),
+                    ack.seq
+                ),
+            );
+            attempt += 1;
+        }
+    }
+
+    /// Parks and asks perception for the boxes; also keeps their measured sizes. A frame that
+    /// did not come or a box not seen is asked for again; a frame that never comes is an
+    /// observation the world could not make ([`WorldError::Refused`]: the executor looks again).
     fn look(&mut self) -> Result<Vec<Option<Seen>>, WorldError> {
         self.move_to(PARK_M, AfterTrajectory::Hold)?;
-        let ack = self.ask(PerceptionRequestMsg {
-            kind: PerceptionRequestKind::Observe as u32,
-            expected: u32::try_from(self.n_boxes).unwrap_or(0),
-            ..PerceptionRequestMsg::default()
-        })?;
+        let ack = self.ask_retrying(
+            PerceptionRequestMsg {
+                kind: PerceptionRequestKind::Observe as u32,
+                expected: u32::try_from(self.n_boxes).unwrap_or(0),
+                ..PerceptionRequestMsg::default()
+            },
+            &[
+                perception_code::NO_FRAME,
+                perception_code::BAD_FRAME,
+                perception_code::BOX_MISSING,
+            ],
+        )?;
+        if ack.ok == 0
+            && [perception_code::NO_FRAME, perception_code::BAD_FRAME].contains(&ack.code)
+        {
+            return Err(WorldError::Refused(format!(
+                "perception: {}",
+                perception_code::describe(ack.code)
+            )));
+        }
         if ack.ok == 0 && ack.code != perception_code::BOX_MISSING {
             return Err(fault(format!(
                 "perception: {}",
@@ -695,6 +783,9 @@ impl World for IpcWorld<'_> {
     }
 
     fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        if let Some(kind) = self.bad_trajectory.take() {
+            return self.send_bad_trajectory(kind);
+        }
         let path = &step.pusher_path_m;
         let (Some(first), Some(second)) = (path.first(), path.get(1)) else {
             return Err(WorldError::Refused(
@@ -920,6 +1011,11 @@ pub fn run_mission(
     let world_err = |e: WorldError| NodeError::Plan {
         message: e.to_string(),
     };
+    for f in &opts.faults {
+        if let crate::faults::FaultSpec::BadTrajectory { kind } = *f {
+            world.inject_bad_trajectory(kind);
+        }
+    }
     let surveyed = world.survey().map_err(world_err)?;
     let task = task_of(scenario, &surveyed);
     // The planner's reach: the arm's IK at the heights this world pushes and travels at.

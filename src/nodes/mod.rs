@@ -23,15 +23,17 @@ use slp_control::ik::{IkConfig, IkSolver};
 use slp_control::kinematics::Kinematics;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunSummary, RunnerConfig};
-use slp_hal::{Arm, Limited, PlanarPose};
+use slp_hal::lwa3::{BusClock, EmulatedBus, Fault, Lwa3, consts::state};
+use slp_hal::{Arm, ArmFault, ErrorKind, Faulty, Limited, PlanarPose, ScheduledFault};
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimArm, SimConfig};
 
+use crate::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
 use crate::ipc::messages::AfterTrajectory;
 use crate::ipc::{IpcError, Names, Shutdown, TopicKind};
 use crate::track::{TrackBackend, TrackOptions, TrackReport, home_configuration, safe_height_m};
 use control::{ControlOutcome, ControlSetup, run_control};
-use perception::{PerceptionOutcome, run_sim_perception};
+use perception::{PerceptionOutcome, run_sim_perception_with_faults};
 use planner::{PlannerOptions, PlannerOutcome, run_planner};
 
 /// Why a node failed.
@@ -119,6 +121,9 @@ pub struct NodeOptions {
     /// Lockstep: freeze simulated time whenever the arm has settled, until the next trajectory
     /// (the mission: perception and planning between pushes cost no simulated time).
     pub freeze_when_settled: bool,
+    /// Faults to inject (`--fault`): the control node takes the HAL's, the simulator's and the
+    /// emulated CAN bus's; the perception node the camera's.
+    pub faults: Vec<FaultSpec>,
 }
 
 impl Default for NodeOptions {
@@ -130,6 +135,7 @@ impl Default for NodeOptions {
             after: AfterTrajectory::StopWhenIdle,
             shutdown: Shutdown::new(),
             freeze_when_settled: false,
+            faults: Vec::new(),
         }
     }
 }
@@ -208,13 +214,32 @@ pub fn run_sim_control(
     opts: &NodeOptions,
 ) -> Result<(ControlReport, RunSummary), NodeError> {
     let (model, ik, q_home) = arm_setup(scenario, opts)?;
-    let sim =
+    if let Some(f) = opts.faults.iter().find(|f| f.needs_emulated_can()) {
+        return Err(NodeError::Setup {
+            message: format!("--fault {f} needs the emulated LWA3: --backend lwa3 --can emulated"),
+        });
+    }
+    let mut sim =
         Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
+    for f in &opts.faults {
+        if let FaultSpec::Knock { box_index, at_s } = *f {
+            sim.schedule_knock(slp_sim::Knock {
+                at_ns: at_ns(at_s),
+                box_index,
+                v_m_s: [0.0, KNOCK_SPEED_M_S],
+                omega_rad_s: KNOCK_TURN_RAD_S,
+            })
+            .map_err(|e| setup_err(&format!("--fault {f}: {e}")))?;
+        }
+    }
     let clock = sim.clock();
     let start_pose = sim.box_pose(0);
     let (tap, reader) = slp_sim::scene_tap();
     let (arm, report, summary) = control_over(
-        Limited::new(SimArm::new(sim).with_tap(tap, scenario)),
+        Faulty::new(
+            Limited::new(SimArm::new(sim).with_tap(tap, scenario)),
+            hal_fault(&opts.faults, 0, true),
+        ),
         clock,
         ik,
         scenario,
@@ -225,7 +250,7 @@ pub fn run_sim_control(
             scene: Some(reader),
         },
     )?;
-    let sim = arm.into_inner().into_sim();
+    let sim = arm.into_inner().into_inner().into_sim();
     let end_pose: PlanarPose = sim.box_pose(0);
     let report = ControlReport {
         truth_final_poses: Some(sim.box_poses()),
@@ -252,10 +277,12 @@ pub fn run_lwa3_control(
     let rate_hz = crate::track::LWA3_RATE_HZ;
     let (report, summary) = if can == "emulated" {
         if opts.track.realtime {
-            let (arm, clock) = crate::cli_can::emulated_arm_realtime(&model, &q_home, rate_hz, 100)
-                .map_err(|e| setup_err(&e))?;
+            let (mut arm, clock) =
+                crate::cli_can::emulated_arm_realtime(&model, &q_home, rate_hz, 100)
+                    .map_err(|e| setup_err(&e))?;
+            let t0 = schedule_can_faults(&mut arm, &opts.faults)?;
             let (_, r, s) = control_over(
-                Limited::new(arm),
+                Faulty::new(Limited::new(arm), hal_fault(&opts.faults, t0, false)),
                 clock,
                 ik,
                 scenario,
@@ -264,10 +291,11 @@ pub fn run_lwa3_control(
             )?;
             (r, s)
         } else {
-            let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, rate_hz)
+            let (mut arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, rate_hz)
                 .map_err(|e| setup_err(&e))?;
+            let t0 = schedule_can_faults(&mut arm, &opts.faults)?;
             let (_, r, s) = control_over(
-                Limited::new(arm),
+                Faulty::new(Limited::new(arm), hal_fault(&opts.faults, t0, false)),
                 clock,
                 ik,
                 scenario,
@@ -277,6 +305,14 @@ pub fn run_lwa3_control(
             (r, s)
         }
     } else {
+        if let Some(f) = opts.faults.first() {
+            return Err(NodeError::Setup {
+                message: format!(
+                    "--fault {f}: faults are injected into the simulator and the emulated LWA3 \
+                     only, never into a real arm on {can}"
+                ),
+            });
+        }
         let arm = crate::cli_can::socketcan_arm(&model, can, rate_hz).map_err(|e| setup_err(&e))?;
         let (_, r, s) = control_over(
             Limited::new(arm),
@@ -289,6 +325,70 @@ pub fn run_lwa3_control(
         (r, s)
     };
     Ok((report, summary))
+}
+
+/// The HAL fault among `faults` (the first one: a stall, or on the simulator a module error as
+/// a device fault), at `t0_ns` + its time on the arm's clock.
+fn hal_fault(faults: &[FaultSpec], t0_ns: u64, module_error_too: bool) -> Option<ScheduledFault> {
+    faults.iter().find_map(|f| match *f {
+        FaultSpec::HalStall { at_s } => Some(ScheduledFault {
+            fault: ArmFault::Stall,
+            at_ns: t0_ns + at_ns(at_s),
+        }),
+        FaultSpec::ModuleError { at_s, .. } if module_error_too => Some(ScheduledFault {
+            fault: ArmFault::Error(ErrorKind::DeviceFault),
+            at_ns: t0_ns + at_ns(at_s),
+        }),
+        _ => None,
+    })
+}
+
+/// Schedules the CAN-side faults among `faults` on the emulated bus; returns the bus clock's
+/// time zero they are counted from.
+fn schedule_can_faults<C: BusClock>(
+    arm: &mut Lwa3<EmulatedBus<C>>,
+    faults: &[FaultSpec],
+) -> Result<u64, NodeError> {
+    let t0 = arm.bus().clock().now_ns();
+    for f in faults {
+        let (module, at_s, fault) = match *f {
+            FaultSpec::ModuleError { module, at_s } => (
+                module,
+                at_s,
+                Fault::Raise {
+                    module,
+                    flags: state::TOW_ERROR,
+                    sticky: false,
+                },
+            ),
+            FaultSpec::CanAckLost { module, at_s } => {
+                (module, at_s, Fault::DropReplies { module, count: 3 })
+            }
+            FaultSpec::CanAckLate { module, at_s } => (
+                module,
+                at_s,
+                Fault::Latency {
+                    module,
+                    ns: 20_000_000,
+                },
+            ),
+            FaultSpec::CanCorrupt { module, at_s } => {
+                (module, at_s, Fault::CorruptReplies { module, count: 3 })
+            }
+            FaultSpec::Knock { .. } => {
+                return Err(NodeError::Setup {
+                    message: format!("--fault {f} needs the simulator (there are no boxes)"),
+                });
+            }
+            _ => continue,
+        };
+        if !arm.bus_mut().schedule(t0 + at_ns(at_s), Some(fault)) {
+            return Err(NodeError::Setup {
+                message: format!("--fault {f}: too many CAN faults (module {module})"),
+            });
+        }
+    }
+    Ok(t0)
 }
 
 /// Runs the control node over the backend `opts.track.backend` names.
@@ -448,11 +548,13 @@ pub fn run_perception_node(
     scenario: &Scenario,
     opts: &NodeOptions,
 ) -> Result<PerceptionOutcome, NodeError> {
-    run_sim_perception(
+    run_sim_perception_with_faults(
         &Names::new(&opts.instance)?,
         &opts.shutdown,
         scenario,
         opts.peer_timeout,
+        &opts.faults,
+        opts.track.seed.unwrap_or(scenario.seed),
     )
 }
 
@@ -697,6 +799,7 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                     e
                 },
                 progress: true,
+                faults: opts.faults.clone(),
             };
             mission::run_mission(&s, &names, &opts.shutdown, &mopts)
                 .map(|m| NodeReport::Mission(Box::new(m)))

@@ -352,6 +352,44 @@ pub fn run_sim_perception(
     run_perception_with(names, shutdown, setup)
 }
 
+/// [`run_sim_perception`] with the camera faults among `faults` applied to every frame
+/// ([`crate::faults::FaultyFrames`], noise seeded by `seed`); without camera faults the same.
+///
+/// # Errors
+/// As [`run_sim_perception`].
+pub fn run_sim_perception_with_faults(
+    names: &Names,
+    shutdown: &Shutdown,
+    scenario: &Scenario,
+    frame_timeout: Duration,
+    faults: &[crate::faults::FaultSpec],
+    seed: u64,
+) -> Result<PerceptionOutcome, NodeError> {
+    let setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
+    if !faults.iter().any(crate::faults::FaultSpec::is_camera) {
+        return run_perception_with(names, shutdown, setup);
+    }
+    let PerceptionSetup {
+        camera,
+        labels,
+        pipeline,
+        calibration,
+        frame_timeout,
+        publish_frames,
+        unmeasured_height_m,
+    } = setup;
+    let faulty = PerceptionSetup {
+        camera: crate::faults::FaultyFrames::new(camera, faults, seed),
+        labels,
+        pipeline,
+        calibration,
+        frame_timeout,
+        publish_frames,
+        unmeasured_height_m,
+    };
+    run_perception_with(names, shutdown, faulty)
+}
+
 struct Server<F> {
     camera: F,
     pipeline: Pipeline,
