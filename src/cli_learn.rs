@@ -48,6 +48,9 @@ pub enum EstimatorArg {
     /// The 3-state EKF with the centre of friction's shift, learning along the pusher's
     /// commanded track with pusher-box friction (experimental, see planner/NOTES.md).
     RlsShift,
+    /// The 3-state EKF with the effective pusher-box friction, learning along the pusher's
+    /// commanded track (experimental, see planner/NOTES.md).
+    RlsFriction,
 }
 
 /// Arguments of `slp learn`.
@@ -299,6 +302,7 @@ fn learn_loop(
         EstimatorArg::Paper => EstimatorKind::Paper,
         EstimatorArg::Rls => EstimatorKind::Rls,
         EstimatorArg::RlsShift => EstimatorKind::RlsShift,
+        EstimatorArg::RlsFriction => EstimatorKind::RlsPusherFriction,
     };
     // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
     let mut model = LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
@@ -356,7 +360,11 @@ fn learn_loop(
             pose,
             mean_force_n: feedback.mean_force_n,
         };
-        let stepped = if kind == EstimatorKind::RlsShift {
+        let along_track = matches!(
+            kind,
+            EstimatorKind::RlsShift | EstimatorKind::RlsPusherFriction
+        );
+        let stepped = if along_track {
             let track = commanded_track(&step.pusher_path_m, push.duration_s, SPEED_M_S, radius);
             track.and_then(|track| {
                 model.update_along(&push, &track, &observed)?;
@@ -485,6 +493,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
             EstimatorArg::Paper => "paper",
             EstimatorArg::Rls => "rls",
             EstimatorArg::RlsShift => "rls-shift",
+            EstimatorArg::RlsFriction => "rls-friction",
         },
         pushes: learned.records,
         executed: learned.executed,

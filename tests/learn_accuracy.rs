@@ -308,7 +308,11 @@ const GRID: [([f64; 2], f64); 5] = [
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut worst: (f64, f64) = (0.0, 0.0);
-    for kind in [EstimatorKind::Rls, EstimatorKind::RlsShift] {
+    for kind in [
+        EstimatorKind::Rls,
+        EstimatorKind::RlsShift,
+        EstimatorKind::RlsPusherFriction,
+    ] {
         for (size, mu) in GRID {
             for (k, f) in session(kind, size, 0.4, mu, 5, 1).iter().enumerate() {
                 println!(

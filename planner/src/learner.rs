@@ -529,6 +529,20 @@ pub struct ShiftEkf {
     pub force_seen: bool,
     /// How `c` varies over the pushes.
     pub profile: CProfile,
+    /// What the third state is.
+    pub third: ThirdState,
+}
+
+/// The third state of a [`ShiftEkf`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ThirdState {
+    /// The centre of friction's forward shift, m.
+    Shift,
+    /// `ln mu_p`, the effective pusher-box friction along the pusher's track (the shift is 0).
+    /// It does not change a primitive's prediction (a pusher that follows the box exerts a
+    /// normal force) but it decides how a box that does not follow the predicted path is
+    /// dragged, so learning it keeps `c` from absorbing that.
+    PusherFriction,
 }
 
 type M3 = nalgebra::Matrix3<f64>;
@@ -550,7 +564,40 @@ impl ShiftEkf {
             pushes: 0,
             force_seen: false,
             profile: CProfile::Constant,
+            third: ThirdState::Shift,
         })
+    }
+
+    /// The filter with `ln mu_p` as its third state instead of the shift: prior `mu_p_guess`
+    /// with a log standard deviation of 0.7.
+    ///
+    /// # Errors
+    /// As [`LogEkf::new`], and a non-positive guess.
+    pub fn with_pusher_friction(
+        guess: Viscous,
+        prior_log_std: f64,
+        noise: Noise,
+        mu_p_guess: f64,
+    ) -> Result<Self, PlannerError> {
+        finite(mu_p_guess, "pusher friction guess")?;
+        if mu_p_guess <= 0.0 {
+            return Err(PlannerError::BadParameter {
+                name: "pusher friction guess",
+                value: mu_p_guess,
+                expected: "> 0",
+            });
+        }
+        let mut e = Self::new(guess, prior_log_std, noise)?;
+        e.x[2] = mu_p_guess.ln();
+        e.p[2][2] = 0.49;
+        e.third = ThirdState::PusherFriction;
+        Ok(e)
+    }
+
+    /// The learned pusher-box friction ([`ThirdState::PusherFriction`] only).
+    #[must_use]
+    pub fn pusher_friction(&self) -> Option<f64> {
+        (self.third == ThirdState::PusherFriction).then(|| self.x[2].exp())
     }
 
     /// The same filter with another [`CProfile`].
@@ -571,7 +618,7 @@ impl ShiftEkf {
     /// # Errors
     /// As [`CProfile::gain`].
     pub fn law_for(&self, push: &Push) -> Result<crate::ShiftedViscous, PlannerError> {
-        Ok(law_at(self.x, self.profile.gain(push)?))
+        Ok(law_at(self.x, self.third, self.profile.gain(push)?))
     }
 
     /// The current estimate (`c` of the centred part) with its standard deviation.
@@ -595,12 +642,13 @@ impl ShiftEkf {
     }
 
     fn outcome(
+        &self,
         x: [f64; 3],
         gain: f64,
         push: &Push,
         track: Option<&PusherTrack>,
     ) -> Result<crate::PushOutcome, PlannerError> {
-        let law = law_at(x, gain);
+        let law = law_at(x, self.third, gain);
         match track {
             None => simulate(&law, push),
             Some(t) => crate::push::simulate_pusher_path(
@@ -611,7 +659,10 @@ impl ShiftEkf {
                 &t.points_m,
                 t.dt_s,
                 t.radius_m,
-                t.mu_pusher,
+                match self.third {
+                    ThirdState::Shift => t.mu_pusher,
+                    ThirdState::PusherFriction => x[2].exp(),
+                },
             ),
         }
     }
@@ -648,8 +699,8 @@ impl ShiftEkf {
             let mut xm = x;
             xp[j] += eps[j];
             xm[j] -= eps[j];
-            let op = Self::outcome(xp, gain, push, track)?;
-            let om = Self::outcome(xm, gain, push, track)?;
+            let op = self.outcome(xp, gain, push, track)?;
+            let om = self.outcome(xm, gain, push, track)?;
             let d = 2.0 * eps[j];
             h[0][j] = (op.pose.x_m - om.pose.x_m) / d;
             h[1][j] = (op.pose.y_m - om.pose.y_m) / d;
@@ -658,7 +709,7 @@ impl ShiftEkf {
                 h[3][j] = (op.mean_force_n.max(1e-12).ln() - om.mean_force_n.max(1e-12).ln()) / d;
             }
         }
-        Ok((h, Self::outcome(x, gain, push, track)?))
+        Ok((h, self.outcome(x, gain, push, track)?))
     }
 
     /// One update with the outcome of the primitive `push` as planned.
@@ -736,7 +787,11 @@ impl ShiftEkf {
             })?;
             let step = ainv * g;
             // Damped like LogEkf; the shift (metres) counts 100 times (1 cm as 1 in log).
-            let len = step[0].hypot(step[1]).hypot(100.0 * step[2]);
+            let w3 = match self.third {
+                ThirdState::Shift => 100.0,
+                ThirdState::PusherFriction => 1.0,
+            };
+            let len = step[0].hypot(step[1]).hypot(w3 * step[2]);
             let k = if len > 2.0 { 2.0 / len } else { 1.0 };
             x += step * k;
             info = a;
@@ -764,9 +819,12 @@ impl ShiftEkf {
     }
 }
 
-fn law_at(x: [f64; 3], gain: f64) -> crate::ShiftedViscous {
+fn law_at(x: [f64; 3], third: ThirdState, gain: f64) -> crate::ShiftedViscous {
     crate::ShiftedViscous {
         viscous: model_at([x[0], x[1]], gain),
-        shift_m: x[2],
+        shift_m: match third {
+            ThirdState::Shift => x[2],
+            ThirdState::PusherFriction => 0.0,
+        },
     }
 }

@@ -91,7 +91,7 @@ pub use hinged::{
 };
 pub use learner::{
     CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, SHIFT_PRIOR_STD_M,
-    ShiftEkf,
+    ShiftEkf, ThirdState,
 };
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,

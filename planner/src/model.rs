@@ -48,6 +48,9 @@ pub enum EstimatorKind {
     /// ([`crate::ShiftedViscous`], [`ShiftEkf`]); learns from the pusher's executed track when
     /// given one ([`LearnedViscous::update_along`]).
     RlsShift,
+    /// The iterated EKF with the effective pusher-box friction as a third parameter, learning
+    /// along the pusher's executed track ([`LearnedViscous::update_along`]; prior 0.2).
+    RlsPusherFriction,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -84,6 +87,10 @@ impl LearnedViscous {
             EstimatorKind::RlsShift => {
                 State::Shift(ShiftEkf::new(guess, prior_log_std, noise)?.with_profile(profile))
             }
+            EstimatorKind::RlsPusherFriction => State::Shift(
+                ShiftEkf::with_pusher_friction(guess, prior_log_std, noise, 0.2)?
+                    .with_profile(profile),
+            ),
         };
         Ok(Self { state })
     }
@@ -159,7 +166,16 @@ impl LearnedViscous {
     #[must_use]
     pub fn shift_m(&self) -> Option<(f64, f64)> {
         match &self.state {
-            State::Shift(e) => Some(e.shift_m()),
+            State::Shift(e) if e.third == crate::learner::ThirdState::Shift => Some(e.shift_m()),
+            _ => None,
+        }
+    }
+
+    /// The learned effective pusher-box friction ([`EstimatorKind::RlsPusherFriction`] only).
+    #[must_use]
+    pub fn pusher_friction(&self) -> Option<f64> {
+        match &self.state {
+            State::Shift(e) => e.pusher_friction(),
             _ => None,
         }
     }
