@@ -125,7 +125,8 @@ pub fn rss_kib() -> u64 {
 /// emulated LWA3 and are tested on their own).
 #[must_use]
 pub fn draw_fault(rng: &mut SplitMix64, boxes: usize) -> FaultSpec {
-    let t = 5.0 + 55.0 * rng.next_f64();
+    // Simulated seconds, 0.1 s steps: from the calibration (the first ~20 s) to late pushes.
+    let t = (50.0 + 1450.0 * rng.next_f64()).round() / 10.0;
     match rng.below(8) {
         0 => FaultSpec::CameraDrop {
             every: 2 + rng.below(4) as u32,

@@ -347,6 +347,55 @@ impl fmt::Display for FaultSpec {
     }
 }
 
+/// What the faults are injected into.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Target {
+    /// The simulator, with `boxes` boxes.
+    Sim {
+        /// Boxes of the scenario.
+        boxes: usize,
+    },
+    /// The in-process emulated LWA3 (no boxes, no camera).
+    EmulatedLwa3,
+    /// A real arm on a CAN interface: nothing may be injected.
+    RealArm,
+}
+
+/// Checks that every fault can be injected into `target`, before anything starts.
+///
+/// # Errors
+/// The first fault that cannot, with why.
+pub fn check_target(faults: &[FaultSpec], target: Target) -> Result<(), FaultParseError> {
+    for f in faults {
+        let why = match (target, f) {
+            (Target::RealArm, _) => Some(
+                "faults are injected into the simulator and the emulated LWA3 only, never \
+                 into a real arm"
+                    .to_string(),
+            ),
+            (Target::Sim { .. }, f) if f.needs_emulated_can() => {
+                Some("needs the emulated LWA3: --backend lwa3 --can emulated".to_string())
+            }
+            (Target::Sim { boxes }, FaultSpec::Knock { box_index, .. }) if *box_index >= boxes => {
+                Some(format!(
+                    "there is no box {box_index}: the scenario has {boxes} (ids from 0)"
+                ))
+            }
+            (Target::EmulatedLwa3, FaultSpec::Knock { .. }) => {
+                Some("needs the simulator: the emulated LWA3 has no boxes".to_string())
+            }
+            _ => None,
+        };
+        if let Some(why) = why {
+            return Err(FaultParseError {
+                given: f.to_string(),
+                why,
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Seconds to the clock's nanoseconds.
 #[must_use]
 pub fn at_ns(at_s: f64) -> u64 {
@@ -562,6 +611,30 @@ mod tests {
             assert!(e.contains(says), "{given:?}: {e}");
             assert!(e.starts_with("--fault"), "{e}");
         }
+    }
+
+    #[test]
+    fn faults_are_checked_against_what_they_are_injected_into() {
+        let knock3 = FaultSpec::parse("knock:3@10").unwrap();
+        let can = FaultSpec::parse("can-ack-lost").unwrap();
+        let stall = FaultSpec::parse("hal-stall").unwrap();
+        assert!(check_target(&[knock3, stall], Target::Sim { boxes: 4 }).is_ok());
+        let e = check_target(&[stall, knock3], Target::Sim { boxes: 3 }).unwrap_err();
+        assert!(
+            e.to_string().contains("no box 3: the scenario has 3"),
+            "{e}"
+        );
+        let e = check_target(&[can], Target::Sim { boxes: 3 }).unwrap_err();
+        assert!(
+            e.to_string().contains("--backend lwa3 --can emulated"),
+            "{e}"
+        );
+        assert!(check_target(&[can, stall], Target::EmulatedLwa3).is_ok());
+        let e = check_target(&[knock3], Target::EmulatedLwa3).unwrap_err();
+        assert!(e.to_string().contains("no boxes"), "{e}");
+        let e = check_target(&[stall], Target::RealArm).unwrap_err();
+        assert!(e.to_string().contains("never into a real arm"), "{e}");
+        assert!(check_target(&[], Target::RealArm).is_ok());
     }
 
     /// A source of flat grey frames.

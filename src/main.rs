@@ -115,8 +115,26 @@ struct RunArgs {
     /// Inject a fault: NAME[:PARAM], several allowed (camera-drop, camera-noise,
     /// camera-occlude, knock, hal-stall, module-error, can-ack-lost, can-ack-late, can-corrupt,
     /// cpu-hog, bad-trajectory; see the README's operations section).
-    #[arg(long = "fault", value_name = "NAME[:PARAM]", value_parser = parse_fault, conflicts_with = "scripted")]
+    /// With --scripted only the control node's faults apply (HAL, CAN, knock).
+    #[arg(long = "fault", value_name = "NAME[:PARAM]", value_parser = parse_fault)]
     faults: Vec<slp::faults::FaultSpec>,
+}
+
+/// Refuses faults the run's backend cannot take (exit status 2), before anything starts.
+fn check_faults(faults: &[slp::faults::FaultSpec], t: &TrackArgs, boxes: usize) -> bool {
+    use slp::faults::Target;
+    let target = match t.backend {
+        BackendArg::Sim => Target::Sim { boxes },
+        BackendArg::Lwa3 if t.can == "emulated" => Target::EmulatedLwa3,
+        BackendArg::Lwa3 => Target::RealArm,
+    };
+    match slp::faults::check_target(faults, target) {
+        Ok(()) => true,
+        Err(e) => {
+            eprintln!("slp: {e}");
+            false
+        }
+    }
 }
 
 fn parse_fault(s: &str) -> Result<slp::faults::FaultSpec, String> {
@@ -135,7 +153,7 @@ const EXIT_NOT_REACHED: u8 = 1;
 const EXIT_BAD_INPUT: u8 = 2;
 const EXIT_FAULT: u8 = 3;
 
-fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
+fn run_track(args: &TrackArgs, is_run: bool, faults: &[slp::faults::FaultSpec]) -> ExitCode {
     let scenario = match Scenario::resolve(&args.scenario) {
         Ok(s) => s,
         Err(e) => {
@@ -143,6 +161,9 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
+    if !check_faults(faults, args, scenario.boxes.len()) {
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
     if is_run && !args.json {
         eprintln!(
             "slp run --scripted: one scripted push of box 0 of {} through the control node (no camera, no planner)",
@@ -151,8 +172,11 @@ fn run_track(args: &TrackArgs, is_run: bool) -> ExitCode {
     }
     let opts = track_options(args);
     let result = if is_run {
-        slp::nodes::run_threads(&scenario, &slp::nodes::NodeOptions::for_run(opts.clone()))
-            .map_err(anyhow::Error::from)
+        let node_opts = slp::nodes::NodeOptions {
+            faults: faults.to_vec(),
+            ..slp::nodes::NodeOptions::for_run(opts.clone())
+        };
+        slp::nodes::run_threads(&scenario, &node_opts).map_err(anyhow::Error::from)
     } else {
         track(&scenario, &opts)
     };
@@ -254,6 +278,9 @@ fn run_mission(args: &RunArgs) -> ExitCode {
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
+    if !check_faults(&args.faults, t, scenario.boxes.len()) {
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
     let report_dir = if args.no_report {
         None
     } else {
@@ -328,9 +355,9 @@ fn main() -> ExitCode {
         }
     };
     match cli.command {
-        Command::Run(args) if args.scripted => run_track(&args.track, true),
+        Command::Run(args) if args.scripted => run_track(&args.track, true, &args.faults),
         Command::Run(args) => run_mission(&args),
-        Command::Track(args) => run_track(&args, false),
+        Command::Track(args) => run_track(&args, false, &[]),
         Command::Scenarios => {
             for name in Scenario::builtin_names() {
                 match Scenario::builtin(name) {

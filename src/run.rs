@@ -123,6 +123,9 @@ pub struct ControlFigures {
     pub fault: Option<String>,
     /// Control deadlines missed (real-time pacing; 0 in lockstep).
     pub overruns: u64,
+    /// With `--fault`: the injected faults that took effect in the control node.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faults_taken: Option<crate::nodes::FaultsTaken>,
 }
 
 impl RunReport {
@@ -422,6 +425,7 @@ pub fn build_report(
             trajectories_done: control.trajectories_done,
             fault: control.fault.clone(),
             overruns: control.track.overruns,
+            faults_taken: control.faults_taken,
         },
         truth,
         report_dir: report_dir.map(Path::to_path_buf),

@@ -48,8 +48,6 @@ fn state(sim: &Sim) -> ArmState {
 
 /// What the simulator did in one push.
 struct Executed {
-    /// Box pose after the settle, before the push (truth).
-    start: PlanarPose,
     /// Box pose after the push and the lift (truth).
     end: PlanarPose,
     /// The pusher centre's measured path while at push height, world xy, one per ms.
@@ -92,7 +90,6 @@ fn execute(
     for _ in 0..200 {
         sim.step(&JointVec::zeros());
     }
-    let start = sim.box_pose(0);
     // The reference: pre -> path[0] at push speed, then the path (linear between samples).
     let t_gap = pre_m / SPEED_M_S;
     let n = path.len();
@@ -153,7 +150,6 @@ fn execute(
         sim.step(&JointVec::zeros());
     }
     Executed {
-        start,
         end: sim.box_pose(0),
         pusher,
     }

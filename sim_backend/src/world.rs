@@ -944,6 +944,12 @@ impl Sim {
         Ok(())
     }
 
+    /// Knocks applied so far (see [`Sim::schedule_knock`]).
+    #[must_use]
+    pub fn knocks_applied(&self) -> usize {
+        self.next_knock
+    }
+
     /// The support points of box `i` in its body frame (x along its length, y along its
     /// breadth), metres: the centres of `n x n` equal cells of the bottom face, each carrying an
     /// equal share of the weight. Empty for an out-of-range index. Allocates.

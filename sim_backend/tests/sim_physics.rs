@@ -267,6 +267,7 @@ fn a_scheduled_knock_lands_on_its_tick_and_slides_the_box_as_far_as_friction_all
         s.step(&zero);
     }
     let before = s.box_pose(0);
+    assert_eq!(s.knocks_applied(), 0);
     assert!(
         (before.y_m - p0.y_m).abs() < 1e-4,
         "moved before the knock: {before:?} vs {p0:?}"
@@ -274,6 +275,7 @@ fn a_scheduled_knock_lands_on_its_tick_and_slides_the_box_as_far_as_friction_all
     for _ in 0..3000 {
         s.step(&zero);
     }
+    assert_eq!(s.knocks_applied(), 1);
     let after = s.box_pose(0);
     let d = after.y_m - before.y_m;
     let expected = v0 * v0 / (2.0 * mu * 9.81);

@@ -171,6 +171,19 @@ pub struct ControlReport {
     /// Simulator only: every box's true pose when the loop ended.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth_final_poses: Option<Vec<PlanarPose>>,
+    /// Injected faults that took effect in the control node: knocks applied, and whether the
+    /// HAL fault (`hal-stall`, `module-error`) had started when the loop ended.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faults_taken: Option<FaultsTaken>,
+}
+
+/// Injected faults that took effect in the control node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct FaultsTaken {
+    /// Knocks the simulator applied.
+    pub knocks: usize,
+    /// The HAL fault had started.
+    pub hal_fault: bool,
 }
 
 /// What backs the control node besides the arm.
@@ -250,10 +263,15 @@ pub fn run_sim_control(
             scene: Some(reader),
         },
     )?;
+    let hal_fault = arm.fault_active();
     let sim = arm.into_inner().into_inner().into_sim();
     let end_pose: PlanarPose = sim.box_pose(0);
     let report = ControlReport {
         truth_final_poses: Some(sim.box_poses()),
+        faults_taken: (!opts.faults.is_empty()).then_some(FaultsTaken {
+            knocks: sim.knocks_applied(),
+            hal_fault,
+        }),
         track: report
             .track
             .with_box(&start_pose, &end_pose, sim.time_ns() as f64 * 1e-9),
@@ -514,6 +532,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
         trajectories_done: summary.trajectories_done,
         fault: summary.fault.clone(),
         truth_final_poses: None,
+        faults_taken: None,
     };
     Ok((arm, report, summary))
 }
