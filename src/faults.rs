@@ -532,6 +532,15 @@ impl CpuHog {
         Self { stop, threads }
     }
 
+    /// The hog `faults` asks for (`cpu-hog`), if any.
+    #[must_use]
+    pub fn for_faults(faults: &[FaultSpec]) -> Option<Self> {
+        faults.iter().find_map(|f| match *f {
+            FaultSpec::CpuHog { threads } => Some(Self::start(threads)),
+            _ => None,
+        })
+    }
+
     /// How many threads are spinning.
     #[must_use]
     pub fn threads(&self) -> usize {

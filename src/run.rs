@@ -235,10 +235,7 @@ pub fn run_stack<T: Send + 'static>(
         ..NodeOptions::default()
     };
     // A CPU hog, when asked for, loads the machine for the whole run.
-    let _hog = opts.faults.iter().find_map(|f| match *f {
-        crate::faults::FaultSpec::CpuHog { threads } => Some(crate::faults::CpuHog::start(threads)),
-        _ => None,
-    });
+    let _hog = crate::faults::CpuHog::for_faults(&opts.faults);
     // The recorder subscribes to every service before a node starts, so it misses nothing.
     let recorder = match &opts.record {
         Some(spec) => {

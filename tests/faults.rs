@@ -188,3 +188,23 @@ fn faults_the_backend_cannot_take_are_refused_before_anything_starts() {
         );
     }
 }
+
+#[test]
+fn a_cpu_hog_changes_nothing_in_lockstep() {
+    // Lockstep time is the simulator's: busy threads beside the stack slow the wall clock only.
+    // (With --realtime the loop counts the deadlines it misses; that figure is for `slp soak` and
+    // `slp bench loop --stress`, not for a test on a shared machine.)
+    let run = |extra: &[&str]| {
+        let mut args = vec!["run", "--scripted", "--json", "--scenario", "one-box"];
+        args.extend_from_slice(extra);
+        let o = slp(&args);
+        assert_eq!(o.status.code(), Some(0), "{extra:?}: {}", stderr(&o));
+        let mut r = json(&o);
+        r.as_object_mut().unwrap().remove("wall_time_s");
+        r
+    };
+    let calm = run(&[]);
+    let loaded = run(&["--fault", "cpu-hog:2"]);
+    assert_eq!(calm, loaded);
+    assert_eq!(loaded["overruns"], 0);
+}

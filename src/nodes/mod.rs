@@ -594,6 +594,8 @@ pub fn run_threads(
     };
     let outer = opts.shutdown.clone();
     let inner = stack.shutdown.clone();
+    // A CPU hog, when asked for, loads the machine for the whole run.
+    let _hog = crate::faults::CpuHog::for_faults(&opts.faults);
     let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
     let perception = {
         let o = stack.clone();
