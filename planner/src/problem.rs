@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
+use crate::hinged::HingedPair;
 use crate::push::{BoxSize, Push};
 
 /// The table area boxes may use (world frame, metres): an axis-aligned rectangle.
@@ -130,6 +131,22 @@ pub struct Problem {
     pub pusher_radius_m: f64,
 }
 
+/// A known hinge between two boxes of a [`Problem`] (from the hinge detector): box
+/// `boxes[0]` is the pair's box 0, `boxes[1]` its box 1; `pair` holds both footprints, the
+/// anchor in both boxes' axes, the viscous parameters the planner predicts the pair with and,
+/// usually, the bend limits ([`HingedPair::with_bend_limits`]) that keep the two boxes apart.
+///
+/// The planner ([`crate::rrt::plan_hinged`]) treats the two boxes as one articulated object:
+/// a push of either moves both (predicted with [`HingedPair::simulate`]), and the two are not
+/// kept apart by the clearance (the bend limits do that).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Hinge {
+    /// The two boxes (distinct ids of the problem).
+    pub boxes: [usize; 2],
+    /// The pair's model.
+    pub pair: HingedPair,
+}
+
 /// One push of a plan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanStep {
@@ -140,7 +157,8 @@ pub struct PlanStep {
     /// The pusher centre's path during the push, world x, y (at least its first and last
     /// point), as the model predicts it.
     pub pusher_path_m: Vec<[f64; 2]>,
-    /// The whole configuration after the push (box `box_id` moved, the others as before).
+    /// The whole configuration after the push (box `box_id` moved, and its hinged partner when
+    /// it has one; the others as before).
     pub config: Vec<PlanarPose>,
 }
 

@@ -38,9 +38,12 @@ use crate::error::PlannerError;
 use crate::geometry::{
     Footprint, axis_gap, disc_overlaps, overlap, path_overlaps, separation, table_excess,
 };
+use crate::hinged::{ANCHOR_TOLERANCE_M, PairPush};
 use crate::learner::Observation;
 use crate::model::{LearnedViscous, MotionModel, Prediction};
-use crate::problem::{Plan, PlanStats, PlanStep, Problem, Reach, angle_error, symmetry_period};
+use crate::problem::{
+    Hinge, Plan, PlanStats, PlanStep, Problem, Reach, angle_error, symmetry_period,
+};
 use crate::push::{BoxSize, Edge, Push, PusherMotion, simulate};
 use crate::viscous::Viscous;
 
@@ -365,6 +368,10 @@ impl SplitMix64 {
 struct Ctx<'a> {
     problem: &'a Problem,
     cfg: &'a RrtConfig,
+    /// The known hinges.
+    hinges: &'a [Hinge],
+    /// Per box: `(hinge index, its index in the pair)` for a hinged box.
+    member: Vec<Option<(usize, usize)>>,
     periods: Vec<f64>,
     /// Required clearance of pair (i, j), `n * i + j`.
     clear: Vec<f64>,
@@ -377,7 +384,7 @@ struct Ctx<'a> {
 }
 
 impl<'a> Ctx<'a> {
-    fn new(problem: &'a Problem, cfg: &'a RrtConfig) -> Self {
+    fn new(problem: &'a Problem, cfg: &'a RrtConfig, hinges: &'a [Hinge]) -> Self {
         let n = problem.sizes.len();
         let fp = |i: usize| Footprint::new(problem.goal[i], problem.sizes[i]);
         let mut clear = vec![0.0; n * n];
@@ -398,6 +405,8 @@ impl<'a> Ctx<'a> {
         Self {
             problem,
             cfg,
+            hinges,
+            member: members(n, hinges),
             periods: problem.sizes.iter().map(|s| symmetry_period(*s)).collect(),
             clear,
             margin,
@@ -408,6 +417,15 @@ impl<'a> Ctx<'a> {
 
     fn n(&self) -> usize {
         self.problem.sizes.len()
+    }
+
+    /// The box hinged to box `i`, if any.
+    fn partner(&self, i: usize) -> Option<usize> {
+        self.member
+            .get(i)
+            .copied()
+            .flatten()
+            .map(|(h, m)| self.hinges[h].boxes[1 - m])
     }
 
     /// The metric's squared distance of box `i`'s poses.
@@ -476,6 +494,122 @@ impl<'a> Ctx<'a> {
         }
         true
     }
+}
+
+impl Ctx<'_> {
+    /// Whether pushing member `m` of hinge `h` from `config`, both members along `traj` (their
+    /// sampled poses, the last final) with the pusher on `path` (one point per sample), is
+    /// valid: both members on the table as for one box, never overlapping each other, the
+    /// pusher clear of the partner, and the other boxes as in [`Ctx::valid_push`] for each
+    /// member (the pair's own members are not kept apart by the clearance).
+    fn valid_pair_push(
+        &self,
+        config: &[PlanarPose],
+        h: usize,
+        m: usize,
+        traj: &[[PlanarPose; 2]],
+        path: &[[f64; 2]],
+    ) -> bool {
+        let hinge = &self.hinges[h];
+        let ids = hinge.boxes;
+        let sizes = hinge.pair.sizes;
+        let table = &self.problem.table;
+        let Some(last) = traj.last() else {
+            return false;
+        };
+        if traj.len() != path.len() {
+            return false;
+        }
+        for q in 0..2 {
+            let i = ids[q];
+            let parent_fp = Footprint::new(config[i], sizes[q]);
+            let excess = table_excess(&Footprint::new(last[q], sizes[q]), table);
+            if excess > (-self.margin[i]).max(table_excess(&parent_fp, table)) {
+                return false;
+            }
+        }
+        let radius = self.problem.pusher_radius_m;
+        for (poses, p) in traj.iter().zip(path) {
+            let a = Footprint::new(poses[0], sizes[0]);
+            let b = Footprint::new(poses[1], sizes[1]);
+            if overlap(&a, &b, 0.0) {
+                return false;
+            }
+            let partner = if m == 0 { &b } else { &a };
+            if disc_overlaps(*p, radius, partner) {
+                return false;
+            }
+        }
+        if path_overlaps(
+            path,
+            radius,
+            &Footprint::new(config[ids[1 - m]], sizes[1 - m]),
+        ) {
+            return false;
+        }
+        let n = self.n();
+        let r = radius + self.cfg.clearance_m;
+        for j in (0..n).filter(|&j| !ids.contains(&j)) {
+            let other = Footprint::new(config[j], self.problem.sizes[j]);
+            if disc_overlaps(path[0], r, &other) || path_overlaps(path, r, &other) {
+                return false;
+            }
+            for q in 0..2 {
+                let i = ids[q];
+                let parent_fp = Footprint::new(config[i], sizes[q]);
+                let clear = self.clear[n * i + j];
+                let mut parent: Option<f64> = None;
+                for poses in traj {
+                    let fp = Footprint::new(poses[q], sizes[q]);
+                    if !overlap(&fp, &other, clear) {
+                        continue;
+                    }
+                    let before =
+                        *parent.get_or_insert_with(|| signed_separation(&parent_fp, &other));
+                    let now = signed_separation(&fp, &other);
+                    if now < before.min(clear) || (now <= 0.0 && before > 0.0) {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Per box of `n`: `(hinge index, index in the pair)` (the first hinge naming it).
+fn members(n: usize, hinges: &[Hinge]) -> Vec<Option<(usize, usize)>> {
+    let mut member = vec![None; n];
+    for (h, hinge) in hinges.iter().enumerate() {
+        for (m, &b) in hinge.boxes.iter().enumerate() {
+            if let Some(slot) = member.get_mut(b) {
+                slot.get_or_insert((h, m));
+            }
+        }
+    }
+    member
+}
+
+/// `a` wrapped into `(-pi, pi]`.
+fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let w = a - t * (a / t).round();
+    if w <= -std::f64::consts::PI { w + t } else { w }
+}
+
+/// The pair's start poses for a push of member `m` from `config`: member `m` where it is, the
+/// partner rebuilt from it and the observed bend (clamped into the bend limits), so the anchor's
+/// two images coincide whatever the camera's noise.
+fn pair_start(hinge: &Hinge, config: &[PlanarPose], m: usize) -> ([PlanarPose; 2], f64) {
+    let ids = hinge.boxes;
+    let mut bend = wrap_angle(config[ids[1]].theta_rad - config[ids[0]].theta_rad);
+    if let Some([lo, hi]) = hinge.pair.bend_limits_rad {
+        let mid = 0.5 * (lo + hi);
+        bend = (mid + wrap_angle(bend - mid)).clamp(lo, hi);
+    }
+    let mut start = [config[ids[0]], config[ids[1]]];
+    start[1 - m] = hinge.pair.other_pose(m, &config[ids[m]], bend);
+    (start, bend)
 }
 
 /// The distance of two footprints, or minus their overlap depth along the best separating
@@ -588,6 +722,7 @@ struct Candidate {
     push: Push,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn steer_in<M: MotionModel>(
     ctx: &Ctx<'_>,
     models: &[M],
@@ -595,8 +730,12 @@ fn steer_in<M: MotionModel>(
     config: &[PlanarPose],
     box_id: usize,
     target: &PlanarPose,
+    partner_target: Option<&PlanarPose>,
     stats: &mut PlanStats,
 ) -> Option<PlanStep> {
+    if let Some((h, m)) = ctx.member.get(box_id).copied().flatten() {
+        return steer_pair(ctx, reach, config, h, m, target, partner_target, stats);
+    }
     let cfg = ctx.cfg;
     let problem = ctx.problem;
     let size = problem.sizes[box_id];
@@ -664,6 +803,116 @@ fn steer_in<M: MotionModel>(
     None
 }
 
+/// [`steer_in`] for member `m` of hinge `h`: every primitive on that box is a [`PairPush`]
+/// predicted by the pair's [`crate::HingedPair::simulate`] (both members move); a candidate
+/// must bring the sum of both members' squared distances (the pushed one to `target`, the
+/// partner to `partner_target`, or to where it is) down, and never let the members overlap.
+#[allow(clippy::too_many_arguments)]
+fn steer_pair(
+    ctx: &Ctx<'_>,
+    reach: &(impl Reach + ?Sized),
+    config: &[PlanarPose],
+    h: usize,
+    m: usize,
+    target: &PlanarPose,
+    partner_target: Option<&PlanarPose>,
+    stats: &mut PlanStats,
+) -> Option<PlanStep> {
+    let cfg = ctx.cfg;
+    let problem = ctx.problem;
+    let hinge = &ctx.hinges[h];
+    let pair = &hinge.pair;
+    let ids = hinge.boxes;
+    let (box_id, other) = (ids[m], ids[1 - m]);
+    let partner_goal = partner_target.copied().unwrap_or(config[other]);
+    let (start, _) = pair_start(hinge, config, m);
+    let d = |poses: &[PlanarPose; 2]| {
+        ctx.d2(box_id, &poses[m], target) + ctx.d2(other, &poses[1 - m], &partner_goal)
+    };
+    let d0 = d(&[config[ids[0]], config[ids[1]]]);
+    let size = pair.sizes[m];
+    let (durations, nd) = cfg.durations_s();
+    let mut cands: Vec<(f64, PairPush)> =
+        Vec::with_capacity(8 * cfg.offsets_per_edge.max(1) as usize);
+    for edge in Edge::ALL {
+        let (_, half_edge) = edge.half_extents(size);
+        for k in 0..cfg.offsets_per_edge.max(1) {
+            let offset_m = cfg.offset_m(k, half_edge);
+            for &duration_s in &durations[..nd] {
+                let push = PairPush {
+                    start,
+                    pushed: m,
+                    edge,
+                    offset_m,
+                    motion: PusherMotion::BodyNormal {
+                        speed_m_s: cfg.push_speed_m_s,
+                    },
+                    duration_s,
+                    pusher_radius_m: problem.pusher_radius_m,
+                };
+                stats.propagations += 1;
+                match pair.simulate(&push) {
+                    Ok(out) => {
+                        ctx.predicted.set(true);
+                        let d2 = d(&out.poses);
+                        if !out.overlapped && d2 < d0 * (1.0 - 1e-9) {
+                            cands.push((d2, push));
+                        }
+                    }
+                    Err(e) => {
+                        if ctx.first_error.get().is_none() {
+                            ctx.first_error.set(Some((box_id, e)));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+    'cands: for (_, push) in cands {
+        let samples = samples_for(cfg, push.duration_s);
+        let single = push.single(pair);
+        let c = single.edge.contact_point(size, single.offset_m);
+        let nrm = single.edge.inward_normal();
+        let r = problem.pusher_radius_m;
+        let q = [c[0] - r * nrm[0], c[1] - r * nrm[1]];
+        let mut traj = Vec::with_capacity(samples);
+        let mut path = Vec::with_capacity(samples);
+        for k in 0..samples {
+            let poses = if k == 0 {
+                start
+            } else {
+                let t = push.duration_s * k as f64 / (samples - 1) as f64;
+                stats.propagations += 1;
+                match pair.simulate(&PairPush {
+                    duration_s: t,
+                    ..push
+                }) {
+                    Ok(o) => o.poses,
+                    Err(_) => continue 'cands,
+                }
+            };
+            path.push(poses[m].transform_point(q));
+            traj.push(poses);
+        }
+        if !ctx.valid_pair_push(config, h, m, &traj, &path) || !reach.reachable(&path) {
+            continue;
+        }
+        let mut next = config.to_vec();
+        if let Some(last) = traj.last() {
+            next[ids[0]] = last[0];
+            next[ids[1]] = last[1];
+        }
+        return Some(PlanStep {
+            box_id,
+            push: single,
+            pusher_path_m: path,
+            config: next,
+        });
+    }
+    None
+}
+
 /// The best single push of box `box_id` from configuration `config` toward `target` (the
 /// greedy step and the steering function): every primitive (4 edges x
 /// [`RrtConfig::offsets_per_edge`] x the durations of [`RrtConfig::durations_s`]) is predicted
@@ -693,8 +942,102 @@ pub fn steer<M: MotionModel>(
     {
         return None;
     }
-    let ctx = Ctx::new(problem, cfg);
-    steer_in(&ctx, models, reach, config, box_id, target, stats)
+    let ctx = Ctx::new(problem, cfg, &[]);
+    steer_in(&ctx, models, reach, config, box_id, target, None, stats)
+}
+
+/// [`steer`] with known hinges: a push of a hinged box moves its partner too (predicted with
+/// the hinge's [`crate::HingedPair`]), and the pair is steered toward `targets` (one pose per
+/// box; the pushed box's and its partner's are used). `None` as for [`steer`], and for hinges
+/// [`plan_hinged`] refuses.
+#[allow(clippy::too_many_arguments)]
+pub fn steer_hinged<M: MotionModel>(
+    problem: &Problem,
+    hinges: &[Hinge],
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    config: &[PlanarPose],
+    box_id: usize,
+    targets: &[PlanarPose],
+    cfg: &RrtConfig,
+    stats: &mut PlanStats,
+) -> Option<PlanStep> {
+    let n = problem.sizes.len();
+    if targets.len() != n || box_id >= n || check_hinges(problem, hinges).is_err() {
+        return None;
+    }
+    if hinges.is_empty() {
+        return steer(
+            problem,
+            models,
+            reach,
+            config,
+            box_id,
+            &targets[box_id],
+            cfg,
+            stats,
+        );
+    }
+    if config.len() != n
+        || models.len() != n
+        || problem.goal.len() != n
+        || targets.iter().any(|p| !p.is_finite())
+        || config.iter().any(|p| !p.is_finite())
+        || cfg.check().is_err()
+    {
+        return None;
+    }
+    let ctx = Ctx::new(problem, cfg, hinges);
+    let partner = ctx.partner(box_id).map(|o| &targets[o]);
+    steer_in(
+        &ctx,
+        models,
+        reach,
+        config,
+        box_id,
+        &targets[box_id],
+        partner,
+        stats,
+    )
+}
+
+/// Checks the hinges against the problem: distinct box ids in range, each box in at most one
+/// hinge (chains are not planned yet), the pair's footprints those of its boxes.
+fn check_hinges(problem: &Problem, hinges: &[Hinge]) -> Result<(), PlanError> {
+    let n = problem.sizes.len();
+    let bad = |what: String| Err(PlanError::BadProblem { what });
+    let mut used = vec![false; n];
+    for (h, hinge) in hinges.iter().enumerate() {
+        let [a, b] = hinge.boxes;
+        if a >= n || b >= n || a == b {
+            return bad(format!(
+                "hinge {h} joins boxes {a} and {b} (two distinct boxes of {n})"
+            ));
+        }
+        for i in [a, b] {
+            if used[i] {
+                return bad(format!(
+                    "box {i} is in more than one hinge (chains are not planned)"
+                ));
+            }
+            used[i] = true;
+        }
+        if hinge.pair.sizes != [problem.sizes[a], problem.sizes[b]] {
+            return bad(format!(
+                "hinge {h}: its footprints are not boxes {a} and {b}'s"
+            ));
+        }
+        if hinge
+            .pair
+            .anchor_in_boxes
+            .iter()
+            .flatten()
+            .any(|v| !v.is_finite())
+        {
+            return bad(format!("hinge {h}: the anchor is not finite"));
+        }
+    }
+    Ok(())
 }
 
 fn check_problem<M>(problem: &Problem, models: &[M]) -> Result<(), PlanError> {
@@ -742,6 +1085,7 @@ fn check_problem<M>(problem: &Problem, models: &[M]) -> Result<(), PlanError> {
 /// overlapping by more than `overlap_allowance_m` (along their best separating axis).
 fn config_violation(
     problem: &Problem,
+    member: &[Option<(usize, usize)>],
     config: &[PlanarPose],
     center_only: bool,
     overlap_allowance_m: f64,
@@ -764,6 +1108,13 @@ fn config_violation(
     }
     for i in 0..n {
         for j in i + 1..n {
+            let same_hinge = matches!(
+                (member.get(i).copied().flatten(), member.get(j).copied().flatten()),
+                (Some((h, _)), Some((k, _))) if h == k
+            );
+            if same_hinge {
+                continue;
+            }
             let a = Footprint::new(config[i], problem.sizes[i]);
             let b = Footprint::new(config[j], problem.sizes[j]);
             if axis_gap(&a, &b) < -overlap_allowance_m {
@@ -843,16 +1194,70 @@ pub fn plan<M: MotionModel>(
     reach: &(impl Reach + ?Sized),
     cfg: &RrtConfig,
 ) -> Result<Plan, PlanError> {
+    plan_hinged(problem, &[], models, reach, cfg)
+}
+
+/// How far apart the anchor's two images may be in the start configuration (camera noise; the
+/// first push of the pair rebuilds the partner from the pushed box and the bend), m.
+pub const START_ANCHOR_TOLERANCE_M: f64 = 0.01;
+
+/// [`plan`] with known hinges: each hinged pair is one articulated object. A push of either
+/// member is predicted with the hinge's [`crate::HingedPair`] (both boxes move; `models` is
+/// used for unhinged boxes only), the two members are not kept apart by the clearance (the
+/// pair's bend limits do that; a prediction in which they overlap is refused), the pusher
+/// stays clear of the partner, and the other boxes keep their clearance from both members. A
+/// random sample gives a pair a bend drawn uniformly within its limits. A plan's step then
+/// moves the pushed box and its partner. With no hinges this is [`plan`], bit for bit.
+///
+/// # Errors
+/// As [`plan`]; [`PlanError::BadProblem`] for hinges that do not fit the problem (a box id out
+/// of range, a box in two hinges, footprints that are not the boxes'),
+/// [`PlanError::StartInvalid`] / [`PlanError::GoalInvalid`] for a configuration whose anchor
+/// images are farther apart than [`START_ANCHOR_TOLERANCE_M`] / [`ANCHOR_TOLERANCE_M`].
+pub fn plan_hinged<M: MotionModel>(
+    problem: &Problem,
+    hinges: &[Hinge],
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    cfg: &RrtConfig,
+) -> Result<Plan, PlanError> {
     check_problem(problem, models)?;
     cfg.check()?;
-    if let Some(reason) = config_violation(problem, &problem.start, true, START_OVERLAP_ALLOWANCE_M)
-    {
+    check_hinges(problem, hinges)?;
+    let member = members(problem.sizes.len(), hinges);
+    if let Some(reason) = config_violation(
+        problem,
+        &member,
+        &problem.start,
+        true,
+        START_OVERLAP_ALLOWANCE_M,
+    ) {
         return Err(PlanError::StartInvalid { reason });
     }
-    if let Some(reason) = config_violation(problem, &problem.goal, false, 0.0) {
+    if let Some(reason) = config_violation(problem, &member, &problem.goal, false, 0.0) {
         return Err(PlanError::GoalInvalid { reason });
     }
-    let ctx = Ctx::new(problem, cfg);
+    for (h, hinge) in hinges.iter().enumerate() {
+        let [a, b] = hinge.boxes;
+        let gap = |c: &[PlanarPose]| hinge.pair.anchor_gap_m(&[c[a], c[b]]);
+        if gap(&problem.start) > START_ANCHOR_TOLERANCE_M {
+            return Err(PlanError::StartInvalid {
+                reason: format!(
+                    "hinge {h}: the anchor's images in boxes {a} and {b} are {:.4} m apart",
+                    gap(&problem.start)
+                ),
+            });
+        }
+        if gap(&problem.goal) > ANCHOR_TOLERANCE_M {
+            return Err(PlanError::GoalInvalid {
+                reason: format!(
+                    "hinge {h}: the anchor's images in boxes {a} and {b} are {:.4} m apart",
+                    gap(&problem.goal)
+                ),
+            });
+        }
+    }
+    let ctx = Ctx::new(problem, cfg, hinges);
     let n = ctx.n();
     let mut stats = PlanStats {
         nodes: 1,
@@ -900,6 +1305,7 @@ pub fn plan<M: MotionModel>(
                 ))
             });
             for &b in &order {
+                let partner = ctx.partner(b).map(|o| &problem.goal[o]);
                 let step = steer_in(
                     &ctx,
                     models,
@@ -907,6 +1313,7 @@ pub fn plan<M: MotionModel>(
                     &config,
                     b,
                     &problem.goal[b],
+                    partner,
                     &mut stats,
                 );
                 if let Some(step) = step {
@@ -926,6 +1333,15 @@ pub fn plan<M: MotionModel>(
                     ctx.periods[i] * rng.next_f64(),
                 );
             }
+            // Only with hinges: more draws would change the unhinged stream.
+            for hinge in hinges {
+                let bend = match hinge.pair.bend_limits_rad {
+                    Some([lo, hi]) => lo + (hi - lo) * rng.next_f64(),
+                    None => std::f64::consts::TAU * rng.next_f64(),
+                };
+                let [a, b] = hinge.boxes;
+                sample[b] = hinge.pair.other_pose(0, &sample[a], bend);
+            }
             let node = (0..tree.len())
                 .min_by(|&a, &c| {
                     ctx.config_d2(tree.config(a), &sample)
@@ -933,7 +1349,10 @@ pub fn plan<M: MotionModel>(
                 })
                 .unwrap_or(0);
             let config = tree.config(node).to_vec();
-            if let Some(step) = steer_in(&ctx, models, reach, &config, b, &sample[b], &mut stats) {
+            let partner = ctx.partner(b).map(|o| &sample[o]);
+            if let Some(step) = steer_in(
+                &ctx, models, reach, &config, b, &sample[b], partner, &mut stats,
+            ) {
                 added = Some((node, step));
             }
         }
