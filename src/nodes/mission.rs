@@ -189,7 +189,12 @@ pub struct IpcWorld<'a> {
     last_sizes: Vec<[f64; 3]>,
     /// An injected fault: the next push is replaced by this bad trajectory.
     bad_trajectory: Option<BadTrajectoryKind>,
+    /// Calibrations run again because perception answered uncalibrated (a restarted node).
+    recalibrations: u32,
 }
+
+/// Calibrations a mission runs again for a restarted perception node before it gives up.
+const MAX_RECALIBRATIONS: u32 = 3;
 
 fn fault(e: impl std::fmt::Display) -> WorldError {
     WorldError::Fault(e.to_string())
@@ -334,6 +339,7 @@ impl<'a> IpcWorld<'a> {
             refused_pushes: 0,
             last_sizes: Vec::new(),
             bad_trajectory: None,
+            recalibrations: 0,
         })
     }
 
@@ -529,7 +535,8 @@ impl<'a> IpcWorld<'a> {
                 self.names.path(TopicKind::PerceptionRequest)
             )));
         }
-        let asked = Instant::now();
+        let mut asked = Instant::now();
+        let mut resent = false;
         loop {
             self.stopped("waiting for perception")?;
             while let Ok(Some(s)) = self.answers.receive() {
@@ -538,11 +545,31 @@ impl<'a> IpcWorld<'a> {
                 }
             }
             if asked.elapsed() > self.timeout {
-                return Err(fault(format!(
-                    "perception did not answer request {} within {:.0} s",
-                    req.seq,
-                    self.timeout.as_secs_f64()
-                )));
+                if resent {
+                    return Err(fault(format!(
+                        "perception did not answer request {} within {:.0} s, twice",
+                        req.seq,
+                        self.timeout.as_secs_f64()
+                    )));
+                }
+                // A perception node that died took the request with it (requests are not
+                // replayed to a node that starts later): ask once more, for a restarted one.
+                log(
+                    "planner",
+                    &format!(
+                        "perception did not answer request {} within {:.0} s: asking once more",
+                        req.seq,
+                        self.timeout.as_secs_f64()
+                    ),
+                );
+                resent = true;
+                asked = Instant::now();
+                if !self.requests.send(req) {
+                    return Err(fault(format!(
+                        "sending a request on {} failed",
+                        self.names.path(TopicKind::PerceptionRequest)
+                    )));
+                }
             }
             self.answers.wait(WAIT_SLICE);
         }
@@ -690,6 +717,32 @@ impl<'a> IpcWorld<'a> {
                 perception_code::BOX_MISSING,
             ],
         )?;
+        if ack.ok == 0 && ack.code == perception_code::NOT_CALIBRATED {
+            // Perception restarted (it lost its calibration): calibrate again and look again.
+            if self.recalibrations >= MAX_RECALIBRATIONS {
+                return Err(fault(format!(
+                    "perception lost its calibration {} times",
+                    self.recalibrations + 1
+                )));
+            }
+            self.recalibrations += 1;
+            log(
+                "planner",
+                "perception answered uncalibrated (a restarted node?): calibrating again",
+            );
+            let (fit, held) = crate::cli_perceive::calibration_targets();
+            let mut markers = Vec::new();
+            let (residual, _) = self.calibrate(&fit, &held, &mut markers)?;
+            log(
+                "planner",
+                &format!(
+                    "camera calibrated again from {} points: held-out error {:.2} mm",
+                    markers.len(),
+                    residual * 1e3
+                ),
+            );
+            return self.look();
+        }
         if ack.ok == 0
             && [perception_code::NO_FRAME, perception_code::BAD_FRAME].contains(&ack.code)
         {

@@ -1,0 +1,132 @@
+//! Nodes killed and restarted mid-mission rejoin, as separate processes of the real binary:
+//! the perception node is SIGKILLed after the calibration and started again (a request that
+//! died with it is asked once more after the planner's peer timeout; the new node answers
+//! uncalibrated, the planner calibrates again and goes on); then the planner is SIGKILLed and
+//! started again (the control node holds meanwhile; the new planner calibrates and finishes the
+//! mission). The control node runs throughout and never faults.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Node {
+    child: Child,
+    log: PathBuf,
+}
+
+fn start(dir: &Path, name: &str, args: &[&str]) -> Node {
+    let log = dir.join(format!("{name}.log"));
+    let file = std::fs::File::create(&log).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_slp"))
+        .arg("node")
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(file)
+        .spawn()
+        .expect("slp node starts");
+    Node { child, log }
+}
+
+fn log_of(n: &Node) -> String {
+    std::fs::read_to_string(&n.log).unwrap_or_default()
+}
+
+/// Waits until the node's log contains `line` (or the node ends, or 10 minutes pass).
+fn wait_for(n: &mut Node, line: &str) {
+    let t0 = Instant::now();
+    while !log_of(n).contains(line) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(600),
+            "no {line:?} after 10 min:\n{}",
+            log_of(n)
+        );
+        if let Ok(Some(status)) = n.child.try_wait() {
+            panic!("ended ({status}) before {line:?}:\n{}", log_of(n));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn sigkill(n: &mut Node) {
+    let pid = i32::try_from(n.child.id()).unwrap();
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+    let _ = n.child.wait();
+}
+
+#[test]
+fn killed_perception_and_planner_nodes_rejoin_and_the_mission_succeeds() {
+    let dir = std::env::temp_dir().join(format!("slp-restart-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let inst = format!("restart{}", std::process::id());
+    let common = ["--instance", inst.as_str(), "--scenario", "one-box"];
+    let with = |extra: &[&'static str]| -> Vec<&str> {
+        let mut v: Vec<&str> = Vec::new();
+        v.extend_from_slice(&extra[..1]);
+        v.extend_from_slice(&common);
+        v.extend_from_slice(&extra[1..]);
+        v
+    };
+    let mut control = start(
+        &dir,
+        "control",
+        &with(&["control", "--freeze-when-settled"]),
+    );
+    let mut perception = start(&dir, "perception-1", &with(&["perception"]));
+    let planner_args = with(&["planner", "--mission", "--peer-timeout-s", "5"]);
+    let mut planner = start(&dir, "planner-1", &planner_args);
+
+    // Perception dies after the calibration, while the planner is about to ask it to observe.
+    wait_for(&mut planner, "camera calibrated from");
+    sigkill(&mut perception);
+    let mut perception = start(&dir, "perception-2", &with(&["perception"]));
+    wait_for(&mut planner, "calibrating again");
+    wait_for(&mut planner, "camera calibrated again");
+    // (Whether the planner's observe request died with the old node, and was asked once more
+    // after the peer timeout, or was sent to the new one, depends on where the kill landed;
+    // either way the new node answers uncalibrated and the planner calibrates it again.)
+
+    // Then the planner dies; the control node holds the arm until a new planner takes over.
+    wait_for(&mut planner, "slp run: push   1/");
+    sigkill(&mut planner);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        control.child.try_wait().unwrap().is_none(),
+        "the control node ended with the planner:\n{}",
+        log_of(&control)
+    );
+    let mut planner = start(&dir, "planner-2", &planner_args);
+    let status = loop {
+        if let Some(s) = planner.child.try_wait().unwrap() {
+            break s;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let second = log_of(&planner);
+    assert!(
+        status.success(),
+        "the new planner failed ({status}):\n{second}"
+    );
+    assert!(second.contains("mission succeeded"), "{second}");
+
+    // The control node stops with the new planner's last trajectory, with no fault.
+    let t0 = Instant::now();
+    let cstatus = loop {
+        if let Some(s) = control.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "control did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let clog = log_of(&control);
+    assert!(cstatus.success(), "control ended with {cstatus}:\n{clog}");
+    assert!(clog.contains("the arm is deactivated"), "{clog}");
+    assert!(!clog.contains("fault") && !clog.contains("halted"), "{clog}");
+    assert!(clog.contains("the planner left"), "{clog}");
+    sigkill(&mut perception);
+    let _ = std::fs::remove_dir_all(&dir);
+}
