@@ -24,8 +24,8 @@ use slp_hal::PlanarPose;
 
 use crate::learner::Observation;
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
-use crate::problem::{Plan, PlanStats, PlanStep, Problem, Reach, pose_error};
-use crate::rrt::{PlanError, PlanningModel, RrtConfig, plan, steer};
+use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
+use crate::rrt::{PlanError, PlanningModel, RrtConfig, plan_hinged, steer_hinged};
 
 /// What the executor drives: the camera and the arm. The application implements it over its
 /// nodes and the simulator; tests implement it over a model.
@@ -116,6 +116,7 @@ pub const PLAN_ATTEMPTS: u64 = 3;
 /// often succeeds with another seed); the last error when none does.
 fn plan_retrying(
     problem: &Problem,
+    hinges: &[Hinge],
     models: &[PlanningModel],
     reach: &(impl Reach + ?Sized),
     rrt: &RrtConfig,
@@ -126,7 +127,7 @@ fn plan_retrying(
             seed: rrt.seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
             ..*rrt
         };
-        match plan(problem, models, reach, &cfg) {
+        match plan_hinged(problem, hinges, models, reach, &cfg) {
             Ok(p) => return Ok(p),
             Err(e @ PlanError::NoPlan { .. }) => last = Some(e),
             Err(e) => return Err(e),
@@ -475,6 +476,25 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
     cfg: &ExecConfig,
     progress: &mut dyn FnMut(&Progress),
 ) -> ExecReport {
+    execute_hinged(world, task, &[], reach, cfg, progress)
+}
+
+/// [`execute`] with known hinges (from the hinge detector): every plan and every push treats
+/// a hinged pair as one articulated object ([`plan_hinged`], [`steer_hinged`]), predicted with
+/// the hinge's pair model whose viscous parameters are refreshed from the two boxes' learned
+/// models before each planning round (the anchor and the bend limits as given). A push of a
+/// hinged box is expected to move its partner as predicted and is not learned from by the
+/// single-box models (they would take the partner's drag for the box's own friction); the
+/// pair's own learner ([`crate::PairEkf`]) is not wired in yet. With no hinges this is
+/// [`execute`].
+pub fn execute_hinged<W: World + ?Sized, R: Reach + ?Sized>(
+    world: &mut W,
+    task: &Problem,
+    hinges: &[Hinge],
+    reach: &R,
+    cfg: &ExecConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> ExecReport {
     let n = task.sizes.len();
     let mut models = Vec::with_capacity(n);
     let mut model_error = None;
@@ -563,9 +583,18 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
                 };
             }
         };
+        let mut live: Vec<Hinge> = hinges.to_vec();
+        for h in &mut live {
+            let [a, c] = h.boxes;
+            if let (Some(ma), Some(mc)) = (run.models.get(a), run.models.get(c))
+                && let Ok(pair) = h.pair.with_params([ma.model(), mc.model()])
+            {
+                h.pair = pair;
+            }
+        }
         let (p, k, fresh) = match current.take() {
             Some(c) => c,
-            None => match plan_retrying(&problem, &frozen, &banned, &rrt) {
+            None => match plan_retrying(&problem, &live, &frozen, &banned, &rrt) {
                 Ok(p) => {
                     run.plans.push(p.clone());
                     let msg = format!("planned {} pushes", p.steps.len());
@@ -596,9 +625,9 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
         let b = (0..n)
             .max_by(|&i, &j| dist(i).total_cmp(&dist(j)))
             .unwrap_or(next.box_id);
-        let mut stats = PlanStats::default();
-        let step = steer(
-            &problem, &frozen, &banned, &run.obs, b, &target[b], &rrt, &mut stats,
+        let mut stats = crate::problem::PlanStats::default();
+        let step = steer_hinged(
+            &problem, &live, &frozen, &banned, &run.obs, b, target, &rrt, &mut stats,
         )
         .or_else(|| (fresh && b == next.box_id && p.start == run.obs).then(|| next.clone()));
         let Some(step) = step else {
@@ -643,8 +672,15 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
         };
         // What the robot expects: box b where its push was predicted to end, the others where
         // they were.
+        let partner = live
+            .iter()
+            .find(|h| h.boxes.contains(&b))
+            .map(|h| h.boxes[usize::from(h.boxes[0] == b)]);
         let mut expected = before.clone();
         expected[b] = step.config[b];
+        if let Some(o) = partner {
+            expected[o] = step.config[o];
+        }
         let after = disambiguate_axes(after, &expected, &task.sizes);
         let force = feedback.mean_force_n.filter(|f| f.is_finite() && *f > 0.0);
         // A push whose outcome is far outside anything a push does (the pusher slid off a
@@ -657,6 +693,10 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
         let learned = if outlier {
             Err(crate::error::PlannerError::IllConditioned {
                 what: "the box did not move like a push (contact lost?)",
+            })
+        } else if partner.is_some() {
+            Err(crate::error::PlannerError::IllConditioned {
+                what: "a hinged box's push is not a single-box push",
             })
         } else {
             learn_step(

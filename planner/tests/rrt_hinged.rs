@@ -4,7 +4,7 @@
 //! the members never share an interior point (brute-force point sampling), the other box keeps
 //! its clearance from both members, boxes not in the pair stay bit for bit, the goal is
 //! reached. Also: no hinges gives exactly `plan`, and hinges that do not fit are errors.
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)]
 
 mod common;
 use common::{TABLE, three_boxes};

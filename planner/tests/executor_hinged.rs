@@ -1,0 +1,275 @@
+//! The executor with a known hinge against a world written here: the built-in `hinged-pair`
+//! geometry plus a free box, where a push of either member moves both per the hinged-pair model
+//! with the world's own (different) parameters, the free box per its own viscous model, and
+//! the camera adds Gaussian noise. The run must reach every goal, the pair must have moved
+//! together, and the world's boxes never overlap (point-sampled brute force).
+#![allow(clippy::unwrap_used)]
+
+use slp_hal::PlanarPose;
+use slp_planner::executor::execute_hinged;
+use slp_planner::geometry::Footprint;
+use slp_planner::hinged::PairPush;
+use slp_planner::problem::Hinge;
+use slp_planner::{
+    Annulus, BoxSize, ExecConfig, ExecReport, HingedPair, PlanStep, Problem, PushFeedback,
+    SplitMix64, StopReason, Table, Tolerance, Viscous, World, WorldError, execute, simulate,
+};
+
+/// The table of the built-in scenarios.
+const TABLE: Table = Table {
+    center_m: [0.45, 0.0],
+    size_m: [0.5, 0.7],
+};
+
+const REACH: Annulus = Annulus {
+    inner_m: 0.2,
+    outer_m: 0.78,
+};
+
+const SIZE: BoxSize = BoxSize {
+    length_m: 0.08,
+    width_m: 0.05,
+};
+const THIRD: BoxSize = BoxSize {
+    length_m: 0.06,
+    width_m: 0.06,
+};
+const ANCHOR: [[f64; 2]; 2] = [[0.038, 0.0], [-0.047, 0.0]];
+
+fn task() -> Problem {
+    Problem {
+        sizes: vec![SIZE, SIZE, THIRD],
+        start: vec![PlanarPose::new(0.0, 0.0, 0.0); 3],
+        goal: vec![
+            PlanarPose::new(0.45, -0.10, -0.3),
+            PlanarPose::new(0.531_204, -0.125_119, -0.3),
+            PlanarPose::new(0.40, 0.20, 0.2),
+        ],
+        table: TABLE,
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    }
+}
+
+fn visc(a1: f64, c: f64) -> Viscous {
+    Viscous::new(a1, a1 * c * c).unwrap()
+}
+
+fn gauss(rng: &mut SplitMix64) -> f64 {
+    let u1 = rng.next_f64().max(1e-300);
+    let u2 = rng.next_f64();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// The world: true poses, a true pair (parameters unlike the executor's prior), a camera with
+/// `noise_m` of position noise (and 3 mrad of heading noise per mm of it).
+struct HingedWorld {
+    poses: Vec<PlanarPose>,
+    pair: HingedPair,
+    third: Viscous,
+    rng: SplitMix64,
+    noise_m: f64,
+    pushes: usize,
+    worst_overlap: bool,
+}
+
+impl HingedWorld {
+    fn new(seed: u64, noise_m: f64) -> Self {
+        let pair =
+            HingedPair::new([SIZE; 2], ANCHOR, [visc(150.0, 0.022), visc(260.0, 0.030)]).unwrap();
+        let range = pair.bend_range(0.0, 0.0).unwrap();
+        Self {
+            poses: vec![
+                PlanarPose::new(0.35, 0.10, 0.0),
+                PlanarPose::new(0.435, 0.10, 0.0),
+                PlanarPose::new(0.55, -0.05, 0.0),
+            ],
+            pair: pair.with_bend_limits(range),
+            third: visc(220.0, 0.028),
+            rng: SplitMix64::new(seed),
+            noise_m,
+            pushes: 0,
+            worst_overlap: false,
+        }
+    }
+}
+
+fn brute_overlap(a: &Footprint, b: &Footprint) -> bool {
+    let k = 30;
+    let eps = 1e-6;
+    let (hx, hy) = (0.5 * a.size.length_m - eps, 0.5 * a.size.width_m - eps);
+    (0..=k).any(|i| {
+        (0..=k).any(|j| {
+            let bx = -hx + 2.0 * hx * f64::from(i) / f64::from(k);
+            let by = -hy + 2.0 * hy * f64::from(j) / f64::from(k);
+            let q = b
+                .pose
+                .inverse_transform_point(a.pose.transform_point([bx, by]));
+            q[0].abs() < 0.5 * b.size.length_m - eps && q[1].abs() < 0.5 * b.size.width_m - eps
+        })
+    })
+}
+
+impl World for HingedWorld {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        let n = self.noise_m;
+        let mut out = Vec::with_capacity(self.poses.len());
+        for p in &self.poses {
+            let (dx, dy, dt) = (
+                gauss(&mut self.rng),
+                gauss(&mut self.rng),
+                gauss(&mut self.rng),
+            );
+            out.push(Some(PlanarPose::new(
+                p.x_m + n * dx,
+                p.y_m + n * dy,
+                p.theta_rad + 3.0 * n * dt,
+            )));
+        }
+        Ok(out)
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        self.pushes += 1;
+        let b = step.box_id;
+        // The push as the arm executes it: from the box's TRUE pose (the pusher goes to the
+        // face it was sent to; the executor computed it from a noisy observation, the offset
+        // and the face are what carry over).
+        let push = step.push;
+        if b < 2 {
+            let out = self
+                .pair
+                .simulate(&PairPush {
+                    start: [self.poses[0], self.poses[1]],
+                    pushed: b,
+                    edge: push.edge,
+                    offset_m: push.offset_m,
+                    motion: push.motion,
+                    duration_s: push.duration_s,
+                    pusher_radius_m: push.pusher_radius_m,
+                })
+                .map_err(|e| WorldError::Fault(e.to_string()))?;
+            self.poses[0] = out.poses[0];
+            self.poses[1] = out.poses[1];
+        } else {
+            let out = simulate(
+                &self.third,
+                &slp_planner::Push {
+                    start: self.poses[b],
+                    ..push
+                },
+            )
+            .map_err(|e| WorldError::Fault(e.to_string()))?;
+            self.poses[b] = out.pose;
+        }
+        let sizes = [SIZE, SIZE, THIRD];
+        for i in 0..3 {
+            for j in i + 1..3 {
+                let fi = Footprint::new(self.poses[i], sizes[i]);
+                let fj = Footprint::new(self.poses[j], sizes[j]);
+                self.worst_overlap |= brute_overlap(&fi, &fj);
+            }
+        }
+        Ok(PushFeedback::default())
+    }
+}
+
+/// The hinge as the detector would give it: the anchor in the world at the first observation
+/// (the true one here, 1 mm off), the parameters a placeholder the executor refreshes.
+fn detected_hinge(world: &HingedWorld) -> Hinge {
+    let anchor = world.poses[0].transform_point(ANCHOR[0]);
+    let pair = HingedPair::from_world_anchor(
+        [world.poses[0], world.poses[1]],
+        [anchor[0] + 0.001, anchor[1]],
+        [SIZE; 2],
+        [visc(200.0, 0.025); 2],
+    )
+    .unwrap();
+    let range = pair.bend_range(0.0, 0.002).unwrap();
+    Hinge {
+        boxes: [0, 1],
+        pair: pair.with_bend_limits(range),
+    }
+}
+
+fn run(seed: u64, hinged: bool) -> (ExecReport, HingedWorld) {
+    let mut world = HingedWorld::new(seed, 0.0005);
+    let hinge = detected_hinge(&world);
+    let cfg = ExecConfig {
+        max_pushes: 80,
+        ..ExecConfig::default()
+    };
+    let task = task();
+    let report = if hinged {
+        execute_hinged(&mut world, &task, &[hinge], &REACH, &cfg, &mut |_| {})
+    } else {
+        execute(&mut world, &task, &REACH, &cfg, &mut |_| {})
+    };
+    (report, world)
+}
+
+#[test]
+fn with_the_hinge_the_pair_and_the_free_box_reach_their_goals() {
+    let task = task();
+    for seed in [1, 2] {
+        let (r, world) = run(seed, true);
+        eprintln!(
+            "seed {seed}: {:?}, {} pushes, {} replans, {} plans",
+            r.reason,
+            r.pushes,
+            r.replans,
+            r.plans.len()
+        );
+        assert_eq!(r.reason, StopReason::Success, "seed {seed}: {r:?}");
+        // Success is judged by the executor on noisy observations; the world's truth too.
+        for (i, p) in world.poses.iter().enumerate() {
+            let (e, a) = slp_planner::pose_error(p, &task.goal[i], task.sizes[i]);
+            assert!(
+                e <= task.tolerance.position_m + 0.002 && a <= task.tolerance.angle_rad + 0.01,
+                "seed {seed}: box {i} truly {e:.4} m, {a:.3} rad from its goal"
+            );
+        }
+        assert!(!world.worst_overlap, "seed {seed}: boxes overlapped");
+        // Pushes of one member moved the other as the executor predicted (within noise and the
+        // model gap), not as if it stayed put.
+        let together = r
+            .history
+            .iter()
+            .filter(|h| h.box_id < 2)
+            .filter(|h| {
+                let o = 1 - h.box_id;
+                let moved =
+                    (h.after[o].x_m - h.before[o].x_m).hypot(h.after[o].y_m - h.before[o].y_m);
+                let pred_err = (h.after[o].x_m - h.step.config[o].x_m)
+                    .hypot(h.after[o].y_m - h.step.config[o].y_m);
+                moved > 0.01 && pred_err < 0.5 * moved
+            })
+            .count();
+        assert!(
+            together > 0,
+            "seed {seed}: no push moved the pair together as predicted"
+        );
+        for h in &r.history {
+            if h.box_id < 2 {
+                assert_ne!(h.step.config[1 - h.box_id], h.before[1 - h.box_id]);
+            }
+        }
+    }
+}
+
+#[test]
+fn without_the_hinge_the_same_world_does_worse() {
+    // The executor that does not know the hinge predicts the partner to stay put: every push
+    // of the pair is off its plan. It replans more (or fails) than the one that knows it.
+    let (with, _) = run(1, true);
+    let (without, _) = run(1, false);
+    eprintln!(
+        "with the hinge: {:?} after {} pushes, {} replans; without: {:?} after {} pushes, {} replans",
+        with.reason, with.pushes, with.replans, without.reason, without.pushes, without.replans
+    );
+    assert!(with.success);
+    assert!(!without.success || without.replans > with.replans);
+}
