@@ -207,6 +207,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
             seed: 0,
             peer_timeout_s: 0.0,
             started_unix_ns: 0,
+            faults: Vec::new(),
         },
         summary: None,
         counts: BTreeMap::new(),
@@ -567,9 +568,15 @@ pub fn replay_perception(rec: &Recording, scenario: &Scenario) -> Result<PartRep
         let names = names.clone();
         let stop = stop.clone();
         let s = scenario.clone();
+        let faults = recorded_faults(&rec.meta)?;
+        let seed = rec.meta.seed;
         std::thread::Builder::new()
             .name("slp-replay-perception".into())
-            .spawn(move || crate::nodes::perception::run_sim_perception(&names, &stop, &s, timeout))
+            .spawn(move || {
+                crate::nodes::perception::run_sim_perception_with_faults(
+                    &names, &stop, &s, timeout, &faults, seed,
+                )
+            })
             .map_err(|e| ReplayError::Failed {
                 message: e.to_string(),
             })?
@@ -867,7 +874,7 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
             peer_timeout: timeout,
             exec,
             progress: false,
-            faults: Vec::new(),
+            faults: recorded_faults(&rec.meta)?,
         };
         std::thread::Builder::new()
             .name("slp-replay-planner".into())
@@ -1271,4 +1278,17 @@ pub fn run(args: &ReplayArgs) -> ExitCode {
             ExitCode::from(EXIT_FAILED)
         }
     }
+}
+
+/// The faults the recorded run injected (its perception and planner sides are replayed with
+/// them: camera faults on the frames, a bad trajectory instead of the first push).
+fn recorded_faults(meta: &RunMeta) -> Result<Vec<crate::faults::FaultSpec>, ReplayError> {
+    meta.faults
+        .iter()
+        .map(|f| {
+            crate::faults::FaultSpec::parse(f).map_err(|e| ReplayError::Failed {
+                message: format!("the recording's fault list: {e}"),
+            })
+        })
+        .collect()
 }

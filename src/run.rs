@@ -240,7 +240,14 @@ pub fn run_stack<T: Send + 'static>(
     let recorder = match &opts.record {
         Some(spec) => {
             let seed = opts.track.seed.unwrap_or(scenario.seed);
-            let meta = crate::record::run_meta(&names, scenario, spec, seed, opts.peer_timeout);
+            let meta = crate::record::run_meta(
+                &names,
+                scenario,
+                spec,
+                seed,
+                opts.peer_timeout,
+                &opts.faults,
+            );
             Some(
                 crate::record::start(&names, spec, meta).map_err(|e| NodeError::Setup {
                     message: e.to_string(),

@@ -49,6 +49,8 @@ fn topic_counts(file: &Path) -> BTreeMap<String, u64> {
 #[test]
 fn a_recorded_run_replays_exactly_and_a_moved_box_is_found() {
     let file = tmp("one-box.mcap");
+    // With two injected faults, which the recording lists and the replay applies again: occluded
+    // frames (perception is asked again) and a bad trajectory instead of the first push.
     let o = slp(&[
         "run",
         "--scenario",
@@ -57,9 +59,18 @@ fn a_recorded_run_replays_exactly_and_a_moved_box_is_found() {
         "--no-report",
         "--record",
         file.to_str().unwrap(),
+        "--fault",
+        "camera-occlude:3",
+        "--fault",
+        "bad-trajectory",
     ]);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "slp run failed: {err}");
+    let run_json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        run_json["control"]["trajectories_refused"], 1,
+        "{run_json:#}"
+    );
     let run: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(run["success"], true, "{run:#}");
     assert!(

@@ -166,6 +166,9 @@ pub struct RunMeta {
     pub peer_timeout_s: f64,
     /// When recording started, ns since the Unix epoch.
     pub started_unix_ns: u64,
+    /// The faults injected (`--fault` specs), replayed with the run.
+    #[serde(default)]
+    pub faults: Vec<String>,
 }
 
 /// One topic of the summary.
@@ -671,6 +674,7 @@ pub fn run_meta(
     spec: &RecordSpec,
     seed: u64,
     peer_timeout: Duration,
+    faults: &[crate::faults::FaultSpec],
 ) -> RunMeta {
     RunMeta {
         format: FORMAT,
@@ -682,6 +686,7 @@ pub fn run_meta(
         seed,
         peer_timeout_s: peer_timeout.as_secs_f64(),
         started_unix_ns: now_ns(),
+        faults: faults.iter().map(ToString::to_string).collect(),
     }
 }
 
