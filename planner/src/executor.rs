@@ -22,6 +22,8 @@
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
+use crate::geometry::{Footprint, separation};
+use crate::hinged::HingedPair;
 use crate::learner::Observation;
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
@@ -495,7 +497,202 @@ pub fn execute_hinged<W: World + ?Sized, R: Reach + ?Sized>(
     cfg: &ExecConfig,
     progress: &mut dyn FnMut(&Progress),
 ) -> ExecReport {
+    execute_inner(world, task, hinges, None, reach, cfg, progress)
+}
+
+/// A hinge as a detector reports it: the two boxes and the anchor in the world, at the
+/// observation the detector was last given.
+pub type ReportedHinge = ([usize; 2], [f64; 2]);
+
+/// A hinge detector fed one observation at a time ([`execute_detecting`]).
+pub type Detect<'a> = dyn FnMut(&[PlanarPose]) -> Vec<ReportedHinge> + 'a;
+
+/// [`execute_hinged`] learning the hinges on the way: `detect` is given the first observation
+/// and the observation after every push (in order, one call each; a hinge detector fed frame
+/// by frame) and returns every hinge it believes in so far. A reported hinge between two boxes
+/// not yet in one becomes a [`Hinge`] at once: [`HingedPair::from_world_anchor`] with the
+/// latest observed poses and the boxes' learned models, bend limits from
+/// [`HingedPair::bend_range`] about the observed bend with a 2 mm margin (no margin if the
+/// boxes are closer than that), and the plan is dropped, so the next push is planned with it.
+/// A hinge on a box already hinged (a chain) is not used: the planner handles one hinge per
+/// box.
+pub fn execute_detecting<W: World + ?Sized, R: Reach + ?Sized>(
+    world: &mut W,
+    task: &Problem,
+    reach: &R,
+    cfg: &ExecConfig,
+    detect: &mut dyn FnMut(&[PlanarPose]) -> Vec<ReportedHinge>,
+    progress: &mut dyn FnMut(&Progress),
+) -> ExecReport {
+    execute_inner(world, task, &[], Some(detect), reach, cfg, progress)
+}
+
+/// Margin the bend limits of a detected hinge keep between the two boxes, m.
+pub const DETECTED_BEND_MARGIN_M: f64 = 0.002;
+
+/// Adds the hinges of `reported` that are new and usable to `known`; the boxes of those added.
+fn adopt_hinges(
+    known: &mut Vec<Hinge>,
+    reported: &[ReportedHinge],
+    obs: &[PlanarPose],
+    task: &Problem,
+    models: &[LearnedViscous],
+) -> Vec<[usize; 2]> {
     let n = task.sizes.len();
+    let mut added = Vec::new();
+    for &([a, b], anchor) in reported {
+        if a >= n
+            || b >= n
+            || a == b
+            || obs.len() != n
+            || models.len() != n
+            || !anchor.iter().all(|v| v.is_finite())
+            || known
+                .iter()
+                .any(|h| h.boxes.contains(&a) || h.boxes.contains(&b))
+        {
+            continue;
+        }
+        let Ok(pair) = HingedPair::from_world_anchor(
+            [obs[a], obs[b]],
+            anchor,
+            [task.sizes[a], task.sizes[b]],
+            [models[a].model(), models[b].model()],
+        ) else {
+            continue;
+        };
+        let bend = obs[b].theta_rad - obs[a].theta_rad;
+        let Ok(range) = pair
+            .bend_range(bend, DETECTED_BEND_MARGIN_M)
+            .or_else(|_| pair.bend_range(bend, 0.0))
+        else {
+            continue;
+        };
+        known.push(Hinge {
+            boxes: [a, b],
+            pair: pair.with_bend_limits(range),
+        });
+        added.push([a, b]);
+    }
+    added
+}
+
+/// A box with another box closer than this (footprint to footprint) at the first observation
+/// gets one exploratory push before the first plan when the executor detects hinges, m.
+pub const EXPLORE_NEIGHBOUR_M: f64 = 0.03;
+
+/// The turn an exploratory push steers toward (either way), rad.
+pub const EXPLORE_TURN_RAD: f64 = 0.6;
+
+/// Exploratory pushes before the first plan ([`execute_detecting`]): each box with a neighbour
+/// within [`EXPLORE_NEIGHBOUR_M`] and no known hinge is pushed once toward its pose turned by
+/// [`EXPLORE_TURN_RAD`] (a turning push shows a hinge: the partner follows at the anchor), the
+/// detector sees the result and a reported hinge is adopted before the next exploratory push.
+/// Not learned from: a hinged box does not move like a single box.
+#[allow(clippy::too_many_arguments)]
+fn explore<W: World + ?Sized, R: Reach + ?Sized>(
+    world: &mut W,
+    task: &Problem,
+    cfg: &ExecConfig,
+    run: &mut Run,
+    known: &mut Vec<Hinge>,
+    banned: &Banned<'_, R>,
+    detect: &mut dyn FnMut(&[PlanarPose]) -> Vec<ReportedHinge>,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<(), StopReason> {
+    let n = run.n;
+    if task.goal.len() != n || run.obs.len() != n {
+        return Ok(());
+    }
+    let fp = |c: &[PlanarPose], i: usize| Footprint::new(c[i], task.sizes[i]);
+    let crowded: Vec<usize> = (0..n)
+        .filter(|&i| {
+            (0..n).any(|j| {
+                j != i && separation(&fp(&run.obs, i), &fp(&run.obs, j)) < EXPLORE_NEIGHBOUR_M
+            })
+        })
+        .collect();
+    for i in crowded {
+        if known.iter().any(|h| h.boxes.contains(&i)) || run.pushes >= cfg.max_pushes {
+            continue;
+        }
+        let problem = Problem {
+            start: run.obs.clone(),
+            ..task.clone()
+        };
+        let rrt = RrtConfig {
+            seed: cfg.rrt.seed,
+            ..cfg.rrt
+        };
+        let Ok(frozen) = run
+            .models
+            .iter()
+            .zip(&task.sizes)
+            .map(|(m, s)| PlanningModel::snapshot(m, *s, &rrt))
+            .collect::<Result<Vec<_>, _>>()
+        else {
+            return Ok(());
+        };
+        let mut stats = crate::problem::PlanStats::default();
+        let step = [EXPLORE_TURN_RAD, -EXPLORE_TURN_RAD].iter().find_map(|d| {
+            let mut targets = run.obs.clone();
+            targets[i].theta_rad += d;
+            steer_hinged(
+                &problem, known, &frozen, banned, &run.obs, i, &targets, &rrt, &mut stats,
+            )
+        });
+        let Some(step) = step else {
+            continue;
+        };
+        match world.push(&step) {
+            Ok(_) => {}
+            Err(WorldError::Refused(_)) => continue,
+            Err(e) => return Err(world_stop(e)),
+        }
+        run.pushes += 1;
+        run.box_pushes[i] += 1;
+        let before = run.obs.clone();
+        let after = observe_checked(world, n)?;
+        let mut expected = before.clone();
+        expected[i] = step.config[i];
+        let after = disambiguate_axes(after, &expected, &task.sizes);
+        run.history.push(ExecutedPush {
+            index: run.pushes,
+            box_id: i,
+            predicted: step.config[i],
+            step,
+            before,
+            after: after.clone(),
+            replanned: false,
+        });
+        run.obs = after;
+        let reported = detect(&run.obs);
+        let mut msg = format!(
+            "push {}: exploratory push of box {i} (a neighbour within {:.0} mm)",
+            run.pushes,
+            EXPLORE_NEIGHBOUR_M * 1e3
+        );
+        for [a, c] in adopt_hinges(known, &reported, &run.obs, task, &run.models) {
+            msg.push_str(&format!(
+                "; a hinge between boxes {a} and {c}: plan with it"
+            ));
+        }
+        progress(&run.progress(task, cfg, msg));
+    }
+    Ok(())
+}
+
+fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
+    world: &mut W,
+    task: &Problem,
+    hinges: &[Hinge],
+    mut detect: Option<&mut Detect<'_>>,
+    reach: &R,
+    cfg: &ExecConfig,
+    progress: &mut dyn FnMut(&Progress),
+) -> ExecReport {
+    let n = task.sizes.len();
+    let mut known: Vec<Hinge> = hinges.to_vec();
     let mut models = Vec::with_capacity(n);
     let mut model_error = None;
     for (i, s) in task.sizes.iter().enumerate() {
@@ -532,10 +729,21 @@ pub fn execute_hinged<W: World + ?Sized, R: Reach + ?Sized>(
         }
         Err(reason) => return run.report(task, reason),
     }
+    if let Some(d) = detect.as_mut() {
+        let reported = d(&run.obs);
+        adopt_hinges(&mut known, &reported, &run.obs, task, &run.models);
+    }
     let mut banned = Banned {
         inner: reach,
         paths: Vec::new(),
     };
+    if let Some(d) = detect.as_mut()
+        && let Err(reason) = explore(
+            world, task, cfg, &mut run, &mut known, &banned, &mut **d, progress,
+        )
+    {
+        return run.report(task, reason);
+    }
     let mut refused = 0u32;
     let mut idle_replans = 0u32;
     // The current plan, the index of its next step, and whether no push happened since it was
@@ -583,7 +791,7 @@ pub fn execute_hinged<W: World + ?Sized, R: Reach + ?Sized>(
                 };
             }
         };
-        let mut live: Vec<Hinge> = hinges.to_vec();
+        let mut live: Vec<Hinge> = known.clone();
         for h in &mut live {
             let [a, c] = h.boxes;
             if let (Some(ma), Some(mc)) = (run.models.get(a), run.models.get(c))
@@ -738,8 +946,20 @@ pub fn execute_hinged<W: World + ?Sized, R: Reach + ?Sized>(
             replanned: !on_plan,
         });
         run.obs = after;
+        let mut adopted = String::new();
+        if let Some(d) = detect.as_mut() {
+            let reported = d(&run.obs);
+            for [a, c] in adopt_hinges(&mut known, &reported, &run.obs, task, &run.models) {
+                adopted.push_str(&format!(
+                    "; a hinge between boxes {a} and {c}: replan with it"
+                ));
+            }
+            if !adopted.is_empty() && current.take().is_some() {
+                run.replans += 1;
+            }
+        }
         let msg = format!(
-            "push {} of box {b}: {:.1} mm, {:.1} deg from its prediction{}{}",
+            "push {} of box {b}: {:.1} mm, {:.1} deg from its prediction{}{}{}",
             run.pushes,
             e * 1e3,
             a.to_degrees(),
@@ -754,7 +974,8 @@ pub fn execute_hinged<W: World + ?Sized, R: Reach + ?Sized>(
                 ""
             } else {
                 "; off the plan: replan"
-            }
+            },
+            adopted
         );
         progress(&run.progress(task, cfg, msg));
     };

@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used)]
 
 use slp_hal::PlanarPose;
-use slp_planner::executor::execute_hinged;
+use slp_planner::executor::{execute_detecting, execute_hinged};
 use slp_planner::geometry::Footprint;
 use slp_planner::hinged::PairPush;
 use slp_planner::problem::Hinge;
@@ -272,4 +272,127 @@ fn without_the_hinge_the_same_world_does_worse() {
     );
     assert!(with.success);
     assert!(!without.success || without.replans > with.replans);
+}
+
+/// A detector written here for the test: the relative centre of rotation of box 1 in box 0's
+/// axes between the first observation and the latest (paper III-C with two frames), reported
+/// once the relative rotation exceeds 0.15 rad (the first pushes of the pair reveal it). It
+/// looks at pair (0, 1) only.
+struct TwoFrameDetector {
+    first: Option<(PlanarPose, PlanarPose)>,
+    calls: usize,
+    first_report: Option<usize>,
+}
+
+impl TwoFrameDetector {
+    fn detect(&mut self, obs: &[PlanarPose]) -> Vec<([usize; 2], [f64; 2])> {
+        self.calls += 1;
+        let rel = |a: &PlanarPose, b: &PlanarPose| {
+            let t = a.inverse_transform_point([b.x_m, b.y_m]);
+            (t, b.theta_rad - a.theta_rad)
+        };
+        let (a0, b0) = *self.first.get_or_insert((obs[0], obs[1]));
+        let (t0, p0) = rel(&a0, &b0);
+        let (t1, p1) = rel(&obs[0], &obs[1]);
+        let d = p1 - p0;
+        if d.abs() < 0.15 {
+            return Vec::new();
+        }
+        // q1 o q0^-1: x -> R(d) (x - t0) + t1; its fixed point p: (I - R(d)) p = t1 - R(d) t0.
+        let (s, c) = d.sin_cos();
+        let r = [c * t0[0] - s * t0[1], s * t0[0] + c * t0[1]];
+        let rhs = [t1[0] - r[0], t1[1] - r[1]];
+        let (m00, m01, m10, m11) = (1.0 - c, s, -s, 1.0 - c);
+        let det = m00 * m11 - m01 * m10;
+        let p = [
+            (m11 * rhs[0] - m01 * rhs[1]) / det,
+            (-m10 * rhs[0] + m00 * rhs[1]) / det,
+        ];
+        self.first_report.get_or_insert(self.calls);
+        vec![([0, 1], obs[0].transform_point(p))]
+    }
+}
+
+#[test]
+fn a_hinge_detected_during_the_run_is_planned_with_and_the_run_succeeds() {
+    let task = task();
+    let mut world = HingedWorld::new(3, 0.0003);
+    let cfg = ExecConfig {
+        max_pushes: 80,
+        ..ExecConfig::default()
+    };
+    let mut det = TwoFrameDetector {
+        first: None,
+        calls: 0,
+        first_report: None,
+    };
+    let mut messages = Vec::new();
+    let r = execute_detecting(
+        &mut world,
+        &task,
+        &REACH,
+        &cfg,
+        &mut |obs| det.detect(obs),
+        &mut |p| messages.push(p.message.clone()),
+    );
+    let adopted = messages
+        .iter()
+        .position(|m| m.contains("a hinge between boxes 0 and 1"));
+    eprintln!(
+        "{:?} after {} pushes, {} replans; detector first reported at call {:?} of {}; adopted at message {adopted:?}",
+        r.reason, r.pushes, r.replans, det.first_report, det.calls
+    );
+    // One call per observation: the first and one after each push.
+    assert_eq!(det.calls, r.pushes as usize + 1);
+    let first = det
+        .first_report
+        .expect("the pair never rotated relative to each other");
+    assert!(first > 1, "reported from the first frame alone");
+    assert!(adopted.is_some(), "the reported hinge was not adopted");
+    assert_eq!(r.reason, StopReason::Success, "{r:?}");
+    // After adoption, pushes of a member predict the partner's motion.
+    let k = first - 1;
+    assert!(
+        r.history[k..]
+            .iter()
+            .filter(|h| h.box_id < 2)
+            .all(|h| h.step.config[1 - h.box_id] != h.before[1 - h.box_id])
+    );
+}
+
+#[test]
+fn garbage_from_the_detector_is_ignored() {
+    // Out-of-range boxes, a box hinged to itself, a NaN anchor, an anchor that puts the boxes
+    // in collision at no bend (far inside both): the run goes on as without hinges.
+    let task = task();
+    let cfg = ExecConfig {
+        max_pushes: 3,
+        rrt: slp_planner::RrtConfig {
+            max_iterations: 2000,
+            ..slp_planner::RrtConfig::default()
+        },
+        ..ExecConfig::default()
+    };
+    let mut world = HingedWorld::new(4, 0.0);
+    let mut calls = 0;
+    let mut messages = Vec::new();
+    let r = execute_detecting(
+        &mut world,
+        &task,
+        &REACH,
+        &cfg,
+        &mut |_| {
+            calls += 1;
+            vec![
+                ([0, 7], [0.4, 0.1]),
+                ([2, 2], [0.5, 0.0]),
+                ([0, 1], [f64::NAN, 0.1]),
+            ]
+        },
+        &mut |p| messages.push(p.message.clone()),
+    );
+    assert!(calls >= 1);
+    assert!(!messages.iter().any(|m| m.contains("a hinge between")));
+    // Without the hinge this task does not plan (see the test above).
+    assert!(matches!(r.reason, StopReason::NoPlan { .. }), "{r:?}");
 }
