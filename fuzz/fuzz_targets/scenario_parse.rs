@@ -1,5 +1,5 @@
 //! Scenario files come from users: any text must parse to a scenario or a `ScenarioError` whose
-//! message renders, never a panic. What parses is valid (`validate` agrees), and it writes back
+//! message renders, never a panic, and a line it names lies inside the text. What parses is valid (`validate` agrees), and it writes back
 //! (`toml::to_string`) to a file that parses to the same scenario.
 #![no_main]
 
@@ -25,7 +25,11 @@ fuzz_target!(|data: &[u8]| {
         Err(e) => {
             let msg = e.to_string();
             assert!(!msg.is_empty());
-            let _ = (e.line(), e.field());
+            let _ = e.field();
+            // A reported line lies inside the text (or just after it, for a missing key at the end).
+            if let Some(line) = e.line() {
+                assert!(line >= 1 && line <= text.lines().count() + 1, "line {line}: {msg}");
+            }
         }
     }
 });
