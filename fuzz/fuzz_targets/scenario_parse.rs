@@ -1,6 +1,7 @@
 //! Scenario files come from users: any text must parse to a scenario or a `ScenarioError` whose
-//! message renders, never a panic, and a line it names lies inside the text. What parses is valid (`validate` agrees), and it writes back
-//! (`toml::to_string`) to a file that parses to the same scenario.
+//! message renders, never a panic, and a line it names lies inside the text. What parses is
+//! valid (`validate` agrees), and it writes back (`toml::to_string`) to a file that parses to the
+//! same scenario.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
