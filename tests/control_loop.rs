@@ -82,22 +82,51 @@ impl Rig {
         cmds: &[RunnerCommand],
         max_ticks: u64,
     ) -> (A, RunSummary) {
+        self.run_with(arm, clock, cmds, lockstep(max_ticks), Watchdog::default())
+    }
+
+    fn run_with<A: Arm + 'static>(
+        &self,
+        arm: A,
+        clock: slp_hal::SimClock,
+        cmds: &[RunnerCommand],
+        rc: RunnerConfig,
+        watchdog: Watchdog,
+    ) -> (A, RunSummary) {
         let controller = Controller::new(self.ik.clone(), ControllerConfig::default(), &self.q0);
-        let rc = RunnerConfig {
-            pacing: Pacing::Lockstep,
-            period_ns: 1_000_000,
-            status_every: 1000,
-            max_ticks,
-            settle_ticks: 300,
-        };
         let (tx, mut rx) = crossbeam_channel::bounded(8);
         let (mut stx, _srx) = crossbeam_channel::bounded(10_000);
         for c in cmds {
             tx.try_send(*c).unwrap();
         }
         Runner::new(arm, clock, controller, rc)
+            .watchdog(watchdog)
             .run(&mut rx, &mut stx)
             .unwrap()
+    }
+}
+
+fn lockstep(max_ticks: u64) -> RunnerConfig {
+    RunnerConfig {
+        pacing: Pacing::Lockstep,
+        period_ns: 1_000_000,
+        status_every: 1000,
+        max_ticks,
+        settle_ticks: 300,
+    }
+}
+
+/// Real-time pacing without SCHED_FIFO (the test machine is shared).
+fn realtime(max_ticks: u64) -> RunnerConfig {
+    RunnerConfig {
+        pacing: Pacing::Realtime {
+            spin_ns: 200_000,
+            rt: RtRequest::none(),
+        },
+        period_ns: 1_000_000,
+        status_every: 100,
+        max_ticks,
+        settle_ticks: 100,
     }
 }
 
@@ -261,10 +290,17 @@ fn a_fault_mid_motion_halts_the_arm_and_is_reported() {
     assert!(f.contains("timeout") && f.contains("halted"), "{f}");
 }
 
-/// Runs a 3 s trajectory on the simulator with `fault` injected at 0.8 s; returns the arm (to
-/// look at the simulator afterwards) and the summary.
-fn run_with_fault(r: &Rig, fault: ArmFault) -> (Faulty<Limited<SimArm>>, RunSummary) {
-    let t = r.traj(1, &[([0.45, 0.10, 0.20], 3.0)]);
+/// Runs a trajectory to `[0.45, 0.10, 0.20]` ending at `end_s` on the simulator with `fault`
+/// injected at `at_s`; returns the arm (to look at the simulator afterwards) and the summary.
+fn run_faulty(
+    r: &Rig,
+    fault: ArmFault,
+    at_s: f64,
+    end_s: f64,
+    rc: RunnerConfig,
+    watchdog: Watchdog,
+) -> (Faulty<Limited<SimArm>>, RunSummary) {
+    let t = r.traj(1, &[([0.45, 0.10, 0.20], end_s)]);
     let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
     let arm = r.arm();
     let clock = arm.inner().sim().clock();
@@ -272,15 +308,16 @@ fn run_with_fault(r: &Rig, fault: ArmFault) -> (Faulty<Limited<SimArm>>, RunSumm
         arm,
         Some(ScheduledFault {
             fault,
-            at_ns: 800_000_000,
+            at_ns: (at_s * 1e9) as u64,
         }),
     );
-    r.run(
-        faulty,
-        clock,
-        &[RunnerCommand::Trajectory(c), RunnerCommand::StopWhenIdle],
-        10_000,
-    )
+    let cmds = [RunnerCommand::Trajectory(c), RunnerCommand::StopWhenIdle];
+    r.run_with(faulty, clock, &cmds, rc, watchdog)
+}
+
+/// A 3 s trajectory, `fault` at 0.8 s, lockstep, the default watchdog.
+fn run_with_fault(r: &Rig, fault: ArmFault) -> (Faulty<Limited<SimArm>>, RunSummary) {
+    run_faulty(r, fault, 0.8, 3.0, lockstep(10_000), Watchdog::default())
 }
 
 /// After a halt the simulated arm must stand still: step the simulator on and measure how far
@@ -337,35 +374,11 @@ fn without_the_stale_check_a_stalled_hal_would_keep_the_arm_moving() {
     // The counterfactual that shows the watchdog is what stops the arm: with the check off the
     // loop runs the whole trajectory on a frozen state.
     let r = rig();
-    let t = r.traj(1, &[([0.45, 0.10, 0.20], 1.5)]);
-    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
-    let arm = r.arm();
-    let clock = arm.inner().sim().clock();
-    let faulty = Faulty::new(
-        arm,
-        Some(ScheduledFault {
-            fault: ArmFault::Stall,
-            at_ns: 800_000_000,
-        }),
-    );
-    let controller = Controller::new(r.ik.clone(), ControllerConfig::default(), &r.q0);
-    let rc = RunnerConfig {
-        pacing: Pacing::Lockstep,
-        period_ns: 1_000_000,
-        status_every: 1000,
-        max_ticks: 1_200,
-        settle_ticks: 300,
+    let off = Watchdog {
+        stale_ticks: 0,
+        ..Watchdog::default()
     };
-    let (tx, mut rx) = crossbeam_channel::bounded(8);
-    let (mut stx, _srx) = crossbeam_channel::bounded(10_000);
-    tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
-    let (arm, s) = Runner::new(faulty, clock, controller, rc)
-        .watchdog(Watchdog {
-            stale_ticks: 0,
-            ..Watchdog::default()
-        })
-        .run(&mut rx, &mut stx)
-        .unwrap();
+    let (arm, s) = run_faulty(&r, ArmFault::Stall, 0.8, 1.5, lockstep(1_200), off);
     assert!(s.fault.is_none(), "{s:?}");
     assert_eq!(s.ticks, 1_200);
     assert_ne!(arm.lifecycle(), Lifecycle::Halted);
@@ -374,37 +387,10 @@ fn without_the_stale_check_a_stalled_hal_would_keep_the_arm_moving() {
 #[test]
 fn a_hal_slower_than_its_budget_trips_the_watchdog_with_realtime_pacing() {
     let r = rig();
-    let t = r.traj(1, &[([0.42, 0.02, 0.20], 1.0)]);
-    let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
-    let arm = r.arm();
-    let clock = arm.inner().sim().clock();
     // Every read from 0.2 s on takes 3 ms more: three periods, never less (a sleep never ends
     // early), so each of those ticks misses the 1 ms budget whatever the machine does.
-    let faulty = Faulty::new(
-        arm,
-        Some(ScheduledFault {
-            fault: ArmFault::Slow(std::time::Duration::from_millis(3)),
-            at_ns: 200_000_000,
-        }),
-    );
-    let controller = Controller::new(r.ik.clone(), ControllerConfig::default(), &r.q0);
-    let rc = RunnerConfig {
-        pacing: Pacing::Realtime {
-            spin_ns: 200_000,
-            rt: RtRequest::none(),
-        },
-        period_ns: 1_000_000,
-        status_every: 100,
-        max_ticks: 5_000,
-        settle_ticks: 100,
-    };
-    let (tx, mut rx) = crossbeam_channel::bounded(4);
-    let (mut stx, _srx) = crossbeam_channel::bounded(1000);
-    tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
-    tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
-    let (arm, s) = Runner::new(faulty, clock, controller, rc)
-        .run(&mut rx, &mut stx)
-        .unwrap();
+    let slow = ArmFault::Slow(std::time::Duration::from_millis(3));
+    let (arm, s) = run_faulty(&r, slow, 0.2, 1.0, realtime(5_000), Watchdog::default());
     assert_eq!(arm.lifecycle(), Lifecycle::Halted, "{s:?}");
     assert_eq!(s.trajectories_done, 0);
     let f = s.fault.clone().unwrap();
@@ -428,31 +414,15 @@ fn realtime_pacing_runs_and_reports_period_statistics() {
     let c = check_trajectory(&r.ik, &ControllerConfig::default(), t, &r.q0).unwrap();
     let arm = r.arm();
     let clock = arm.inner().sim().clock();
-    let controller = Controller::new(r.ik.clone(), ControllerConfig::default(), &r.q0);
-    // No SCHED_FIFO here: the test machine is shared. Figures are printed, never asserted.
-    let rc = RunnerConfig {
-        pacing: Pacing::Realtime {
-            spin_ns: 200_000,
-            rt: RtRequest::none(),
-        },
-        period_ns: 1_000_000,
-        status_every: 100,
-        max_ticks: 2_000,
-        settle_ticks: 100,
+    // Figures are printed, never asserted. The HAL-budget watchdog is off here: on a shared
+    // machine a debug-build physics step may exceed 1 ms of wall time, and this test is about
+    // pacing (the watchdog has its own test).
+    let cmds = [RunnerCommand::Trajectory(c), RunnerCommand::StopWhenIdle];
+    let no_budget = Watchdog {
+        budget_misses: 0,
+        ..Watchdog::default()
     };
-    let (tx, mut rx) = crossbeam_channel::bounded(4);
-    let (mut stx, _srx) = crossbeam_channel::bounded(100);
-    tx.try_send(RunnerCommand::Trajectory(c)).unwrap();
-    tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
-    // The HAL-budget watchdog is off here: on a shared machine a debug-build physics step may
-    // exceed 1 ms of wall time, and this test is about pacing (the watchdog has its own test).
-    let (_arm, s) = Runner::new(arm, clock, controller, rc)
-        .watchdog(Watchdog {
-            budget_misses: 0,
-            ..Watchdog::default()
-        })
-        .run(&mut rx, &mut stx)
-        .unwrap();
+    let (_arm, s) = r.run_with(arm, clock, &cmds, realtime(2_000), no_budget);
     assert_eq!(s.trajectories_done, 1, "{s:?}");
     assert!(s.ticks > 300);
     assert!(
