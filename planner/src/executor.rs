@@ -581,14 +581,20 @@ fn adopt_hinges(
 /// gets one exploratory push before the first plan when the executor detects hinges, m.
 pub const EXPLORE_NEIGHBOUR_M: f64 = 0.03;
 
-/// The turn an exploratory push steers toward (either way), rad.
-pub const EXPLORE_TURN_RAD: f64 = 0.6;
+/// The turn an exploratory push steers toward, rad.
+pub const EXPLORE_TURN_RAD: f64 = 0.1;
 
-/// Exploratory pushes before the first plan ([`execute_detecting`]): each box with a neighbour
-/// within [`EXPLORE_NEIGHBOUR_M`] and no known hinge is pushed once toward its pose turned by
-/// [`EXPLORE_TURN_RAD`] (a turning push shows a hinge: the partner follows at the anchor), the
-/// detector sees the result and a reported hinge is adopted before the next exploratory push.
-/// Not learned from: a hinged box does not move like a single box.
+/// Exploratory pushes before the first plan, at most.
+pub const EXPLORE_PUSHES: usize = 4;
+
+/// Exploratory pushes before the first plan ([`execute_detecting`]): while some box with a
+/// neighbour within [`EXPLORE_NEIGHBOUR_M`] (at the first observation) has no known hinge, up
+/// to [`EXPLORE_PUSHES`] pushes of the first such box, each toward its pose turned by
+/// [`EXPLORE_TURN_RAD`]: one way, back, back again, and one way (a turning push shows a hinge:
+/// the partner follows at the anchor; the relative angle visits about 0, +t and -t, the
+/// distinct angles a detector wants, and the pair never bends far enough to close the gap the
+/// camera needs to tell the boxes apart). The detector sees each result and a reported hinge is adopted at once. Not
+/// learned from: a hinged box does not move like a single box.
 #[allow(clippy::too_many_arguments)]
 fn explore<W: World + ?Sized, R: Reach + ?Sized>(
     world: &mut W,
@@ -612,10 +618,21 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
             })
         })
         .collect();
-    for i in crowded {
-        if known.iter().any(|h| h.boxes.contains(&i)) || run.pushes >= cfg.max_pushes {
-            continue;
+    for k in 0..EXPLORE_PUSHES {
+        let open: Vec<usize> = crowded
+            .iter()
+            .copied()
+            .filter(|i| !known.iter().any(|h| h.boxes.contains(i)))
+            .collect();
+        if open.is_empty() || run.pushes >= cfg.max_pushes {
+            break;
         }
+        let i = open[0];
+        let turn = if matches!(k % 4, 0 | 3) {
+            EXPLORE_TURN_RAD
+        } else {
+            -EXPLORE_TURN_RAD
+        };
         let problem = Problem {
             start: run.obs.clone(),
             ..task.clone()
@@ -634,7 +651,7 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
             return Ok(());
         };
         let mut stats = crate::problem::PlanStats::default();
-        let step = [EXPLORE_TURN_RAD, -EXPLORE_TURN_RAD].iter().find_map(|d| {
+        let step = [turn, -turn].iter().find_map(|d| {
             let mut targets = run.obs.clone();
             targets[i].theta_rad += d;
             steer_hinged(

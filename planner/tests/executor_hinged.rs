@@ -275,11 +275,11 @@ fn without_the_hinge_the_same_world_does_worse() {
 }
 
 /// A detector written here for the test: the relative centre of rotation of box 1 in box 0's
-/// axes between the first observation and the latest (paper III-C with two frames), reported
-/// once the relative rotation exceeds 0.15 rad (the first pushes of the pair reveal it). It
-/// looks at pair (0, 1) only.
+/// axes (paper III-C with two frames) between the latest observation and the earlier one whose
+/// relative angle differs most, reported once that difference exceeds 0.06 rad (the first
+/// pushes of the pair reveal it). It looks at pair (0, 1) only.
 struct TwoFrameDetector {
-    first: Option<(PlanarPose, PlanarPose)>,
+    frames: Vec<(PlanarPose, PlanarPose)>,
     calls: usize,
     first_report: Option<usize>,
 }
@@ -291,11 +291,18 @@ impl TwoFrameDetector {
             let t = a.inverse_transform_point([b.x_m, b.y_m]);
             (t, b.theta_rad - a.theta_rad)
         };
-        let (a0, b0) = *self.first.get_or_insert((obs[0], obs[1]));
-        let (t0, p0) = rel(&a0, &b0);
+        self.frames.push((obs[0], obs[1]));
         let (t1, p1) = rel(&obs[0], &obs[1]);
+        let Some((t0, p0)) = self
+            .frames
+            .iter()
+            .map(|(a, b)| rel(a, b))
+            .max_by(|x, y| (x.1 - p1).abs().total_cmp(&(y.1 - p1).abs()))
+        else {
+            return Vec::new();
+        };
         let d = p1 - p0;
-        if d.abs() < 0.15 {
+        if d.abs() < 0.06 {
             return Vec::new();
         }
         // q1 o q0^-1: x -> R(d) (x - t0) + t1; its fixed point p: (I - R(d)) p = t1 - R(d) t0.
@@ -322,7 +329,7 @@ fn a_hinge_detected_during_the_run_is_planned_with_and_the_run_succeeds() {
         ..ExecConfig::default()
     };
     let mut det = TwoFrameDetector {
-        first: None,
+        frames: Vec::new(),
         calls: 0,
         first_report: None,
     };
@@ -393,6 +400,16 @@ fn garbage_from_the_detector_is_ignored() {
     );
     assert!(calls >= 1);
     assert!(!messages.iter().any(|m| m.contains("a hinge between")));
-    // Without the hinge this task does not plan (see the test above).
-    assert!(matches!(r.reason, StopReason::NoPlan { .. }), "{r:?}");
+    // Without the hinge this task does not plan (see the test above): the exploratory pushes
+    // use the budget or the plan fails.
+    assert!(
+        matches!(r.reason, StopReason::NoPlan { .. } | StopReason::PushBudget),
+        "{:?}",
+        r.reason
+    );
+    assert!(
+        r.history
+            .iter()
+            .all(|h| h.box_id < 2 && h.step.config[2] == h.before[2])
+    );
 }
