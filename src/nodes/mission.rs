@@ -22,7 +22,7 @@ use slp_control::Trajectory;
 use slp_control::kinematics::Kinematics;
 use slp_hal::{CartesianWaypoint, PlanarPose};
 use slp_planner::executor::{
-    ExecConfig, ExecReport, OBSERVE_ATTEMPTS, Progress, PushFeedback, World, WorldError, execute,
+    ExecConfig, ExecReport, OBSERVE_ATTEMPTS, Progress, PushFeedback, World, WorldError,
 };
 use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
@@ -1077,11 +1077,38 @@ pub fn run_mission(
     let mut exec_cfg = opts.exec;
     exec_cfg.max_pushes = scenario.limits.max_pushes;
     let show = opts.progress;
-    let exec = execute(&mut world, &task, &reach, &exec_cfg, &mut |p: &Progress| {
-        if show {
-            eprintln!("slp run: {}", progress_line(p));
-        }
-    });
+    // Hinges from the detector, fed every observation the executor makes (the first, and one
+    // after each push): a reported hinge is planned with from the next push on.
+    let mut detector = slp_perception::hinge::HingeDetector::new(
+        task.sizes.len(),
+        slp_perception::hinge::HingeConfig::default(),
+    );
+    for (i, s) in task.sizes.iter().enumerate() {
+        detector.set_box_size(i, [s.length_m, s.width_m]);
+    }
+    let mut frame = 0u64;
+    let mut detect = |obs: &[PlanarPose]| {
+        frame += 1;
+        let poses: Vec<Option<PlanarPose>> = obs.iter().copied().map(Some).collect();
+        let _ = detector.update(frame, &poses);
+        detector
+            .hinges()
+            .into_iter()
+            .map(|h| (h.boxes, h.anchor))
+            .collect::<Vec<_>>()
+    };
+    let exec = slp_planner::executor::execute_detecting(
+        &mut world,
+        &task,
+        &reach,
+        &exec_cfg,
+        &mut detect,
+        &mut |p: &Progress| {
+            if show {
+                eprintln!("slp run: {}", progress_line(p));
+            }
+        },
+    );
     log(
         "planner",
         &format!(
