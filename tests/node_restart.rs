@@ -125,7 +125,10 @@ fn killed_perception_and_planner_nodes_rejoin_and_the_mission_succeeds() {
     let clog = log_of(&control);
     assert!(cstatus.success(), "control ended with {cstatus}:\n{clog}");
     assert!(clog.contains("the arm is deactivated"), "{clog}");
-    assert!(!clog.contains("fault") && !clog.contains("halted"), "{clog}");
+    assert!(
+        !clog.contains("fault") && !clog.contains("halted"),
+        "{clog}"
+    );
     assert!(clog.contains("the planner left"), "{clog}");
     sigkill(&mut perception);
     let _ = std::fs::remove_dir_all(&dir);
