@@ -167,8 +167,14 @@ fn bad(path: &Path, message: impl Into<String>) -> ReplayError {
     }
 }
 
-fn decode<T: Wire>(path: &Path, index: usize, topic: &str, data: &[u8]) -> Result<T, ReplayError> {
-    T::from_bytes(data).ok_or_else(|| {
+/// Message `index` of `topic` as a recorded `T`, or a bad-file error naming both.
+fn decode<T: Wire>(
+    path: &Path,
+    index: usize,
+    topic: &str,
+    data: &[u8],
+) -> Result<Rec<T>, ReplayError> {
+    let msg = T::from_bytes(data).ok_or_else(|| {
         bad(
             path,
             format!(
@@ -178,7 +184,8 @@ fn decode<T: Wire>(path: &Path, index: usize, topic: &str, data: &[u8]) -> Resul
                 T::SIZE
             ),
         )
-    })
+    })?;
+    Ok(Rec { index, msg })
 }
 
 /// Reads and decodes a recording.
@@ -270,38 +277,26 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
         };
         let d: &[u8] = &m.data;
         match sub {
-            p if p == TopicKind::Trajectory.path() => rec.trajectories.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::PerceptionRequest.path() => rec.requests.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::TrajectoryAck.path() => rec.traj_acks.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::JointState.path() => rec.joints.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::ControlStatus.path() => rec.statuses.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::Objects.path() => rec.objects.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::PerceptionAck.path() => rec.perception_acks.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
-            p if p == TopicKind::SimScene.path() => rec.scenes.push(Rec {
-                index,
-                msg: decode(path, index, topic, d)?,
-            }),
+            p if p == TopicKind::Trajectory.path() => {
+                rec.trajectories.push(decode(path, index, topic, d)?)
+            }
+            p if p == TopicKind::PerceptionRequest.path() => {
+                rec.requests.push(decode(path, index, topic, d)?)
+            }
+            p if p == TopicKind::TrajectoryAck.path() => {
+                rec.traj_acks.push(decode(path, index, topic, d)?)
+            }
+            p if p == TopicKind::JointState.path() => {
+                rec.joints.push(decode(path, index, topic, d)?)
+            }
+            p if p == TopicKind::ControlStatus.path() => {
+                rec.statuses.push(decode(path, index, topic, d)?)
+            }
+            p if p == TopicKind::Objects.path() => rec.objects.push(decode(path, index, topic, d)?),
+            p if p == TopicKind::PerceptionAck.path() => {
+                rec.perception_acks.push(decode(path, index, topic, d)?)
+            }
+            p if p == TopicKind::SimScene.path() => rec.scenes.push(decode(path, index, topic, d)?),
             p if p == TopicKind::CameraFrame.path() => {
                 let h: FrameHeaderMsg = FrameHeaderMsg::get(d)
                     .ok_or_else(|| bad(path, format!("message {index} on {topic}: too short")))?;
