@@ -319,11 +319,14 @@ fn run_mission(args: &RunArgs) -> ExitCode {
     };
     match slp::run::run(&scenario, &opts) {
         Ok((report, outcome)) => {
+            let mut report_failed = false;
             if let Some(dir) = &report_dir
                 && let Err(e) = slp::run::write_report_dir(dir, &scenario, &report, &outcome)
             {
+                // The run's result is still printed below: a report that could not be drawn
+                // must not lose it.
                 eprintln!("slp: writing the report to {}: {e:#}", dir.display());
-                return ExitCode::from(EXIT_FAULT);
+                report_failed = true;
             }
             if t.json {
                 match serde_json::to_string_pretty(&report) {
@@ -335,6 +338,9 @@ fn run_mission(args: &RunArgs) -> ExitCode {
                 }
             } else {
                 print!("{}", slp::run::format_text(&report));
+            }
+            if report_failed {
+                return ExitCode::from(EXIT_FAULT);
             }
             ExitCode::from(report.exit_code())
         }

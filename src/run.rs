@@ -62,11 +62,32 @@ pub struct TruthBox {
     pub final_error_rad: f64,
 }
 
+/// A hinge of the scenario, with what the camera made of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct TruthHinge {
+    /// The two boxes, as in the scenario file.
+    pub boxes: [usize; 2],
+    /// The anchor in world x, y at the true final poses (the mean of the point as carried by
+    /// each box), m.
+    pub anchor: [f64; 2],
+    /// Distance from the detected anchor (`hinges_detected`, at the final observation) to
+    /// `anchor`, m; `None` when the hinge was not detected.
+    pub detected_anchor_error_m: Option<f64>,
+    /// The push after which the detector (fed the same observations as during the run) first
+    /// reported the hinge; `None` when it never did.
+    pub detected_after_push: Option<u32>,
+    /// How many pushes up to `detected_after_push` moved either box of the pair (by more than
+    /// 2 mm or 1 degree between the observations before and after).
+    pub pair_pushes_to_detect: Option<u32>,
+}
+
 /// Simulator-only fields.
 #[derive(Debug, Clone, Serialize)]
 pub struct Truth {
     /// Per box.
     pub boxes: Vec<TruthBox>,
+    /// The scenario's hinges.
+    pub hinges: Vec<TruthHinge>,
     /// Whether every box is truly within the tolerance.
     pub success: bool,
 }
@@ -345,10 +366,10 @@ pub fn run_stack<T: Send + 'static>(
 /// perception measured.
 #[must_use]
 pub fn detect_hinges(outcome: &MissionOutcome) -> Vec<slp_perception::hinge::DetectedHinge> {
-    use slp_perception::hinge::{HingeConfig, HingeDetector};
+    use slp_perception::hinge::HingeDetector;
     let exec = &outcome.exec;
     let n = exec.first_observation.len();
-    let mut det = HingeDetector::new(n, HingeConfig::default());
+    let mut det = HingeDetector::new(n, crate::nodes::mission::hinge_config());
     for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
         det.set_box_size(i, [s[0], s[1]]);
     }
@@ -359,6 +380,77 @@ pub fn detect_hinges(outcome: &MissionOutcome) -> Vec<slp_perception::hinge::Det
         let _ = det.update(k as u64 + 1, &poses);
     }
     det.hinges()
+}
+
+/// The detector's timeline for the pair `[a, b]`: fed the first observation, then the one after
+/// each push, as during the run: the push after which it first reported the pair, and how many
+/// pushes up to then moved either box (more than 2 mm or 1 degree).
+#[must_use]
+pub fn hinge_timeline(outcome: &MissionOutcome, [a, b]: [usize; 2]) -> Option<(u32, u32)> {
+    use slp_perception::hinge::HingeDetector;
+    let exec = &outcome.exec;
+    let n = exec.first_observation.len();
+    let mut det = HingeDetector::new(n, crate::nodes::mission::hinge_config());
+    for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
+        det.set_box_size(i, [s[0], s[1]]);
+    }
+    let pair = [a.min(b), a.max(b)];
+    let feed = |det: &mut HingeDetector, k: u64, c: &[PlanarPose]| {
+        let poses: Vec<Option<PlanarPose>> = c.iter().copied().map(Some).collect();
+        let _ = det.update(k, &poses);
+        det.hinges().iter().any(|h| h.boxes == pair)
+    };
+    if feed(&mut det, 1, &exec.first_observation) {
+        return Some((0, 0));
+    }
+    let moved = |p: &PlanarPose, q: &PlanarPose| {
+        (p.x_m - q.x_m).hypot(p.y_m - q.y_m) > 0.002
+            || (p.theta_rad - q.theta_rad).abs() > 1f64.to_radians()
+    };
+    let mut pair_pushes = 0u32;
+    for (k, h) in exec.history.iter().enumerate() {
+        if [a, b].iter().any(|&i| match (h.before.get(i), h.after.get(i)) {
+            (Some(p), Some(q)) => moved(p, q),
+            _ => false,
+        }) {
+            pair_pushes += 1;
+        }
+        if feed(&mut det, k as u64 + 2, &h.after) {
+            return Some((h.index, pair_pushes));
+        }
+    }
+    None
+}
+
+fn truth_hinge(
+    scenario: &Scenario,
+    h: &slp_sim::scenario::HingeSpec,
+    final_poses: &[PlanarPose],
+    detected: &[slp_perception::hinge::DetectedHinge],
+    outcome: &MissionOutcome,
+) -> TruthHinge {
+    let [a, b] = h.boxes;
+    let carried = |i: usize| -> Option<[f64; 2]> {
+        let local = scenario.boxes.get(i)?.start.inverse_transform_point(h.anchor_m);
+        Some(final_poses.get(i)?.transform_point(local))
+    };
+    let anchor = match (carried(a), carried(b)) {
+        (Some(p), Some(q)) => [0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1])],
+        _ => [f64::NAN; 2],
+    };
+    let pair = [a.min(b), a.max(b)];
+    let detected_anchor_error_m = detected
+        .iter()
+        .find(|d| d.boxes == pair)
+        .map(|d| (d.anchor[0] - anchor[0]).hypot(d.anchor[1] - anchor[1]));
+    let timeline = hinge_timeline(outcome, [a, b]);
+    TruthHinge {
+        boxes: h.boxes,
+        anchor,
+        detected_anchor_error_m,
+        detected_after_push: timeline.map(|t| t.0),
+        pair_pushes_to_detect: timeline.map(|t| t.1),
+    }
 }
 
 /// The report of a finished mission.
@@ -386,6 +478,7 @@ pub fn build_report(
             prediction_error_m: b.prediction_error_m,
         })
         .collect();
+    let detected = detect_hinges(outcome);
     let truth = control.truth_final_poses.as_ref().map(|poses| {
         let boxes: Vec<TruthBox> = scenario
             .boxes
@@ -408,7 +501,16 @@ pub fn build_report(
             b.final_error_m <= scenario.goal_tolerance.position_m
                 && b.final_error_rad <= scenario.goal_tolerance.angle_rad
         });
-        Truth { boxes, success }
+        let hinges = scenario
+            .hinges
+            .iter()
+            .map(|h| truth_hinge(scenario, h, poses, &detected, outcome))
+            .collect();
+        Truth {
+            boxes,
+            hinges,
+            success,
+        }
     });
     RunReport {
         scenario: scenario.name.clone(),
@@ -419,7 +521,7 @@ pub fn build_report(
         sim_time_s: control.track.sim_time_s,
         wall_time_s,
         boxes,
-        hinges_detected: detect_hinges(outcome),
+        hinges_detected: detected,
         calibration_error_m: outcome.calibration_error_m,
         control: ControlFigures {
             max_tracking_error_m: control.track.max_tracking_error_m,
@@ -643,6 +745,16 @@ pub fn write_report_dir(
             .collect(),
     };
     let path = dir.join("learning.png");
+    if learning.boxes.iter().all(|b| b.points.is_empty()) {
+        // No push was learned from (the run ended first, or every push was exploratory): no
+        // curve to draw, and an old picture from an earlier run must not stand for this one.
+        match std::fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("removing {}", path.display())),
+        }
+        return Ok(());
+    }
     crate::report_png::write_learning_png(&path, &learning)
         .with_context(|| format!("drawing {}", path.display()))?;
     Ok(())

@@ -89,6 +89,38 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The built-in `hinged-pair` (two boxes 5 mm apart, hinged; the planner is not told): the
+/// exploratory pushes reveal the hinge, the executor plans with it, and both boxes reach their
+/// goals. The anchor the camera found is within 1 cm of the simulator's true one, found within
+/// the first 4 pushes that moved the pair.
+#[test]
+fn the_hinged_pair_is_detected_and_both_boxes_reach_their_goals() {
+    let dir = std::env::temp_dir().join(format!("slp-run-hinged-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (a, _) = run_json(&["--scenario", "hinged-pair", "--report", dir.to_str().unwrap()]);
+    assert_eq!(a["success"], true, "{a:#}");
+    let detected = a["hinges_detected"].as_array().unwrap();
+    assert_eq!(detected.len(), 1, "{a:#}");
+    assert_eq!(detected[0]["boxes"], serde_json::json!([0, 1]));
+    let truth = &a["truth"]["hinges"][0];
+    let err = truth["detected_anchor_error_m"].as_f64().unwrap();
+    assert!(err < 0.01, "anchor error {err}");
+    let pushes = truth["pair_pushes_to_detect"].as_u64().unwrap();
+    assert!((1..=4).contains(&pushes), "{truth}");
+    // The simulator's truth agrees with what the camera saw (within the camera's error: the
+    // observed success may be a hair inside the tolerance while the truth is a hair outside).
+    for t in a["truth"]["boxes"].as_array().unwrap() {
+        assert!(t["final_error_m"].as_f64().unwrap() <= 0.013, "{t}");
+        assert!(t["final_error_rad"].as_f64().unwrap() <= 0.11, "{t}");
+    }
+    // The report directory holds the pictures (and no learning curve: a hinged box's pushes
+    // are not learned from as a single box's).
+    for f in ["report.json", "start.png", "final.png", "paths.png"] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn bad_input_is_refused_with_a_clear_message() {
     let o = slp(&["run", "--scenario", "no-such-scenario"]);

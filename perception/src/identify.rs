@@ -460,7 +460,7 @@ pub fn identify_image(
         threshold: level,
         ..Identification::default()
     };
-    let mut candidates: Vec<(ImageRect, usize, f64, bool)> = Vec::new();
+    let mut candidates: Vec<Candidate> = Vec::new();
     for c in contours
         .iter()
         .filter(|c| c.border_type == BorderType::Outer)
@@ -496,37 +496,36 @@ pub fn identify_image(
         let area = imageproc::geometry::contour_area(&c.points);
         match paper_filters(cfg, c.points.len(), &rect, area) {
             Err(reason) => {
-                out.rejections.push(Rejection {
-                    center_px: rect.center_px,
-                    reason,
-                });
+                // Two boxes closer than a pixel or two (a bent hinged pair) make one edge curve
+                // that is no rectangle; split it where the threshold separates them
+                // (4-connected: the gap between them is a 1-pixel diagonal line).
+                let split = matches!(reason, RejectReason::NotRectangular { .. })
+                    && split_merged(
+                        cfg,
+                        &mask,
+                        &rect,
+                        Connectivity::Four,
+                        &mut candidates,
+                        &mut out.rejections,
+                    );
+                if !split {
+                    out.rejections.push(Rejection {
+                        center_px: rect.center_px,
+                        reason,
+                    });
+                }
                 continue;
             }
             Ok(ratio) => {
                 // Edge linking can join neighbours: count the threshold blobs under the rectangle.
-                let labels = LocalLabels::new(&mask, &rect);
-                let blobs = blobs_in(&labels, &rect);
-                if blobs.len() >= 2 {
-                    out.rejections.push(Rejection {
-                        center_px: rect.center_px,
-                        reason: RejectReason::Merged { blobs: blobs.len() },
-                    });
-                    for label in blobs {
-                        let boundary = blob_boundary(&labels, label, &rect);
-                        let Some(r) = min_area_rect(&boundary) else {
-                            continue;
-                        };
-                        let pts: Vec<Point<i32>> = boundary_chain(&boundary);
-                        let a = imageproc::geometry::contour_area(&pts);
-                        match paper_filters(cfg, boundary.len(), &r, a) {
-                            Ok(ratio) => candidates.push((r, boundary.len(), ratio, true)),
-                            Err(reason) => out.rejections.push(Rejection {
-                                center_px: r.center_px,
-                                reason,
-                            }),
-                        }
-                    }
-                } else {
+                if !split_merged(
+                    cfg,
+                    &mask,
+                    &rect,
+                    Connectivity::Eight,
+                    &mut candidates,
+                    &mut out.rejections,
+                ) {
                     candidates.push((rect, c.points.len(), ratio, false));
                 }
             }
@@ -566,6 +565,87 @@ pub fn identify_image(
     out.detections
         .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
     Ok(out)
+}
+
+/// Most pixels [`split_merged`] erodes to part two boxes that touch.
+const MAX_SPLIT_EROSION_PX: u8 = 2;
+
+/// A candidate's parts: (rectangle, boundary points, area ratio, split).
+type Candidate = (ImageRect, usize, f64, bool);
+
+/// When the threshold blobs under `rect` (labelled with `connectivity`) are two or more, records
+/// the merge, examines each blob on its own (those passing steps 4 and 5 become candidates) and
+/// returns true; false for a single blob. With `Connectivity::Four` (a second look at a contour
+/// that was no rectangle) the mask is also eroded by up to [`MAX_SPLIT_EROSION_PX`] to part
+/// touching boxes, and a single blob is examined too.
+fn split_merged(
+    cfg: &IdentifyConfig,
+    mask: &GrayImage,
+    rect: &ImageRect,
+    connectivity: Connectivity,
+    candidates: &mut Vec<Candidate>,
+    rejections: &mut Vec<Rejection>,
+) -> bool {
+    let mut labels = LocalLabels::new(mask, rect, connectivity);
+    let mut blobs = blobs_in(&labels, rect);
+    // `Four` is the second look at a contour that is no rectangle (see the caller).
+    let second_look = connectivity == Connectivity::Four;
+    // Boxes touching at a corner (a hinged pair bent to its limit) share a pixel or two: an
+    // erosion by the 4-neighbour cross (one pixel, then two) parts them; each part's rectangle
+    // is then grown back by the pixels the erosion took (refinement measures the sides from the
+    // image anyway).
+    let mut grow_px = 0.0;
+    if second_look && blobs.len() < 2 {
+        for k in 1..=MAX_SPLIT_EROSION_PX {
+            let eroded =
+                imageproc::morphology::erode(mask, imageproc::distance_transform::Norm::L1, k);
+            let l = LocalLabels::new(&eroded, rect, connectivity);
+            let b = blobs_in(&l, rect);
+            if b.len() >= 2 {
+                (labels, blobs, grow_px) = (l, b, f64::from(k));
+                break;
+            }
+        }
+    }
+    if blobs.len() >= 2 {
+        rejections.push(Rejection {
+            center_px: rect.center_px,
+            reason: RejectReason::Merged { blobs: blobs.len() },
+        });
+    } else if !(second_look && blobs.len() == 1) {
+        return false;
+    }
+    // One blob on a second look: the edge curve ran into a neighbour's through a gap of a pixel
+    // or two (the threshold keeps them apart); the blob is examined on its own.
+    for label in blobs {
+        let boundary = blob_boundary(&labels, label, rect);
+        let Some(mut r) = min_area_rect(&boundary) else {
+            continue;
+        };
+        let a = if second_look {
+            // Its pixels against its rectangle (of pixel centres, one pixel short each way):
+            // the hull of a ragged blob (noise) fills its rectangle as well as a box does.
+            let (w, h) = labels.size;
+            let pixels = rect_pixels(&r, w, h)
+                .filter(|&(x, y)| labels.get(i64::from(x), i64::from(y)) == label)
+                .count() as f64;
+            pixels * r.length_px * r.breadth_px / ((r.length_px + 1.0) * (r.breadth_px + 1.0))
+        } else {
+            let pts: Vec<Point<i32>> = boundary_chain(&boundary);
+            imageproc::geometry::contour_area(&pts)
+        };
+        let filtered = paper_filters(cfg, boundary.len(), &r, a);
+        r.length_px += 2.0 * grow_px;
+        r.breadth_px += 2.0 * grow_px;
+        match filtered {
+            Ok(ratio) => candidates.push((r, boundary.len(), ratio, true)),
+            Err(reason) => rejections.push(Rejection {
+                center_px: r.center_px,
+                reason,
+            }),
+        }
+    }
+    true
 }
 
 fn touches_border(rect: &ImageRect, margin: f64, w: u32, h: u32) -> bool {
@@ -717,7 +797,7 @@ struct LocalLabels {
 }
 
 impl LocalLabels {
-    fn new(mask: &GrayImage, rect: &ImageRect) -> Self {
+    fn new(mask: &GrayImage, rect: &ImageRect, connectivity: Connectivity) -> Self {
         let (w, h) = mask.dimensions();
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for p in rect.corners() {
@@ -735,7 +815,7 @@ impl LocalLabels {
             x0,
             y0,
             size: (w, h),
-            labels: connected_components(&crop, Connectivity::Eight, image::Luma([0u8])),
+            labels: connected_components(&crop, connectivity, image::Luma([0u8])),
         }
     }
 

@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
 use crate::geometry::{Footprint, separation};
-use crate::hinged::HingedPair;
+use crate::hinged::{BendRange, HingedPair};
 use crate::learner::Observation;
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
@@ -390,6 +390,13 @@ struct Run {
 }
 
 impl Run {
+    /// Every configuration observed so far: the first, then the one after each push.
+    fn seen(&self) -> Vec<&[PlanarPose]> {
+        std::iter::once(self.first.as_slice())
+            .chain(self.history.iter().map(|h| h.after.as_slice()))
+            .collect()
+    }
+
     fn errors(&self, task: &Problem) -> Vec<(f64, f64)> {
         self.obs
             .iter()
@@ -530,11 +537,43 @@ pub fn execute_detecting<W: World + ?Sized, R: Reach + ?Sized>(
 /// Margin the bend limits of a detected hinge keep between the two boxes, m.
 pub const DETECTED_BEND_MARGIN_M: f64 = 0.002;
 
+/// How far beyond the bends the camera has told a detected pair's boxes apart at (and the
+/// goal's bend) its planned bends may go, rad.
+pub const SEEN_BEND_SLACK_RAD: f64 = 0.0;
+
+/// The bends of `[a, b]` in the observed configurations `seen` (unwrapped around `bend`), with
+/// the goal's bend: their hull grown by [`SEEN_BEND_SLACK_RAD`].
+fn seen_bend_hull(
+    seen: &[&[PlanarPose]],
+    goal: &[PlanarPose],
+    [a, b]: [usize; 2],
+    bend: f64,
+) -> [f64; 2] {
+    let near = |x: f64| bend + crate::learner::wrap(x - bend);
+    let mut hull = [bend, bend];
+    let goal_bend = (goal.len() > a.max(b)).then(|| goal[b].theta_rad - goal[a].theta_rad);
+    let bends = seen
+        .iter()
+        .filter(|c| c.len() > a.max(b))
+        .map(|c| c[b].theta_rad - c[a].theta_rad)
+        .chain(goal_bend);
+    for x in bends.filter(|x| x.is_finite()).map(near) {
+        hull = [hull[0].min(x), hull[1].max(x)];
+    }
+    [hull[0] - SEEN_BEND_SLACK_RAD, hull[1] + SEEN_BEND_SLACK_RAD]
+}
+
 /// Adds the hinges of `reported` that are new and usable to `known`; the boxes of those added.
+/// A new hinge's bend limits keep [`DETECTED_BEND_MARGIN_M`] between the modelled footprints
+/// and stay within the hull of the bends in `seen` and the goal's ([`seen_bend_hull`]): the
+/// footprints come from the camera (a millimetre or two short) and the anchor from the detector,
+/// so the modelled gap at a bend can be several millimetres more than the real one, while a bend
+/// the camera has seen is one at which it tells the two boxes apart.
 fn adopt_hinges(
     known: &mut Vec<Hinge>,
     reported: &[ReportedHinge],
     obs: &[PlanarPose],
+    seen: &[&[PlanarPose]],
     task: &Problem,
     models: &[LearnedViscous],
 ) -> Vec<[usize; 2]> {
@@ -567,6 +606,17 @@ fn adopt_hinges(
             .or_else(|_| pair.bend_range(bend, 0.0))
         else {
             continue;
+        };
+        let [lo, hi] = seen_bend_hull(seen, &task.goal, [a, b], bend);
+        let range = match range {
+            BendRange::Free => BendRange::Limited {
+                lo_rad: lo,
+                hi_rad: hi,
+            },
+            BendRange::Limited { lo_rad, hi_rad } => BendRange::Limited {
+                lo_rad: lo_rad.max(lo),
+                hi_rad: hi_rad.min(hi),
+            },
         };
         known.push(Hinge {
             boxes: [a, b],
@@ -689,7 +739,8 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
             run.pushes,
             EXPLORE_NEIGHBOUR_M * 1e3
         );
-        for [a, c] in adopt_hinges(known, &reported, &run.obs, task, &run.models) {
+        let seen = run.seen();
+        for [a, c] in adopt_hinges(known, &reported, &run.obs, &seen, task, &run.models) {
             msg.push_str(&format!(
                 "; a hinge between boxes {a} and {c}: plan with it"
             ));
@@ -748,7 +799,8 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
     }
     if let Some(d) = detect.as_mut() {
         let reported = d(&run.obs);
-        adopt_hinges(&mut known, &reported, &run.obs, task, &run.models);
+        let seen = run.seen();
+        adopt_hinges(&mut known, &reported, &run.obs, &seen, task, &run.models);
     }
     let mut banned = Banned {
         inner: reach,
@@ -966,7 +1018,8 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         let mut adopted = String::new();
         if let Some(d) = detect.as_mut() {
             let reported = d(&run.obs);
-            for [a, c] in adopt_hinges(&mut known, &reported, &run.obs, task, &run.models) {
+            let seen = run.seen();
+            for [a, c] in adopt_hinges(&mut known, &reported, &run.obs, &seen, task, &run.models) {
                 adopted.push_str(&format!(
                     "; a hinge between boxes {a} and {c}: replan with it"
                 ));

@@ -1037,6 +1037,24 @@ pub fn prepare<'a>(
 
 /// Runs the mission against the control and perception nodes of `names`.
 ///
+/// The hinge detector's settings for the camera the mission observes with. The noise is that of
+/// one box's pose *relative to another* in one image, which is what the detector fits: common
+/// errors of both boxes (calibration, the table's height) cancel in it. Measured on the
+/// simulated camera, the revolute fits of hinged pairs leave chi^2 about 0.2 of its degrees of
+/// freedom at the defaults (1 mm, 0.5 degree): a relative noise near 0.2-0.3 mm. The values
+/// below keep a factor of about 2 over that.
+#[must_use]
+pub fn hinge_config() -> slp_perception::hinge::HingeConfig {
+    slp_perception::hinge::HingeConfig {
+        position_sigma_m: 0.0005,
+        angle_sigma_rad: 0.25_f64.to_radians(),
+        // With the noise above about twice the measured one, 6 mm is about 3 of the real
+        // sigmas: an anchor declared is within the 1 cm the planner needs.
+        max_anchor_sigma_m: 0.006,
+        ..slp_perception::hinge::HingeConfig::default()
+    }
+}
+
 /// # Errors
 /// [`NodeError`] when a peer does not appear or the calibration fails; a failed mission (goal
 /// not reached, a box lost, a fault during the pushes) is an `Ok` with its reason in the
@@ -1079,10 +1097,7 @@ pub fn run_mission(
     let show = opts.progress;
     // Hinges from the detector, fed every observation the executor makes (the first, and one
     // after each push): a reported hinge is planned with from the next push on.
-    let mut detector = slp_perception::hinge::HingeDetector::new(
-        task.sizes.len(),
-        slp_perception::hinge::HingeConfig::default(),
-    );
+    let mut detector = slp_perception::hinge::HingeDetector::new(task.sizes.len(), hinge_config());
     for (i, s) in task.sizes.iter().enumerate() {
         detector.set_box_size(i, [s.length_m, s.width_m]);
     }
