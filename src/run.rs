@@ -409,10 +409,13 @@ pub fn hinge_timeline(outcome: &MissionOutcome, [a, b]: [usize; 2]) -> Option<(u
     };
     let mut pair_pushes = 0u32;
     for (k, h) in exec.history.iter().enumerate() {
-        if [a, b].iter().any(|&i| match (h.before.get(i), h.after.get(i)) {
-            (Some(p), Some(q)) => moved(p, q),
-            _ => false,
-        }) {
+        if [a, b]
+            .iter()
+            .any(|&i| match (h.before.get(i), h.after.get(i)) {
+                (Some(p), Some(q)) => moved(p, q),
+                _ => false,
+            })
+        {
             pair_pushes += 1;
         }
         if feed(&mut det, k as u64 + 2, &h.after) {
@@ -431,7 +434,11 @@ fn truth_hinge(
 ) -> TruthHinge {
     let [a, b] = h.boxes;
     let carried = |i: usize| -> Option<[f64; 2]> {
-        let local = scenario.boxes.get(i)?.start.inverse_transform_point(h.anchor_m);
+        let local = scenario
+            .boxes
+            .get(i)?
+            .start
+            .inverse_transform_point(h.anchor_m);
         Some(final_poses.get(i)?.transform_point(local))
     };
     let anchor = match (carried(a), carried(b)) {

@@ -97,7 +97,12 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
 fn the_hinged_pair_is_detected_and_both_boxes_reach_their_goals() {
     let dir = std::env::temp_dir().join(format!("slp-run-hinged-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (a, _) = run_json(&["--scenario", "hinged-pair", "--report", dir.to_str().unwrap()]);
+    let (a, _) = run_json(&[
+        "--scenario",
+        "hinged-pair",
+        "--report",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(a["success"], true, "{a:#}");
     let detected = a["hinges_detected"].as_array().unwrap();
     assert_eq!(detected.len(), 1, "{a:#}");
