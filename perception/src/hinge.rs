@@ -77,7 +77,8 @@ pub struct HingeConfig {
     /// A hinge's anchor is at most this far from each box's centre, metres. Default 0.10.
     pub max_anchor_range_m: f64,
     /// For boxes whose size is known ([`HingeDetector::set_box_size`]), the anchor is at most
-    /// this far outside each one's footprint, metres. Default 0.015.
+    /// this far outside one of the two footprints, metres (a scenario's anchor lies inside one
+    /// of them; the other box hangs on the link). Default 0.015.
     pub max_anchor_gap_m: f64,
     /// The model comparison declares a hinge only when the anchor's standard deviation (per axis,
     /// from the fit) is at most this, metres: until then the hinge is not yet known. Default 0.004.
@@ -172,7 +173,7 @@ pub struct PairModel {
     pub rms_residual_m: f64,
     /// The revolute model won with at least the configured confidence, from enough frames, the
     /// spread test passed, the anchor is known to the configured sigma and lies within range of
-    /// both boxes (and within the gap of their footprints where their sizes are known).
+    /// both boxes (and within the gap of one of their footprints where their sizes are known).
     pub hinge: bool,
 }
 
@@ -476,15 +477,21 @@ impl PairState {
             JointModel::Free
         };
         let spread_ok = self.clusters.len() >= cfg.min_distinct_angles.max(3);
-        let near = |c: [f64; 2], size: Option<[f64; 2]>| {
-            c[0].hypot(c[1]) <= cfg.max_anchor_range_m
-                && size.is_none_or(|s| {
-                    let gx = (c[0].abs() - s[0] / 2.0).max(0.0);
-                    let gy = (c[1].abs() - s[1] / 2.0).max(0.0);
-                    gx.hypot(gy) <= cfg.max_anchor_gap_m
-                })
+        let in_reach = |c: [f64; 2]| c[0].hypot(c[1]) <= cfg.max_anchor_range_m;
+        // Without a known size a footprint does not rule the anchor out.
+        let on_footprint = |c: [f64; 2], size: Option<[f64; 2]>| {
+            size.is_none_or(|s| {
+                let gx = (c[0].abs() - s[0] / 2.0).max(0.0);
+                let gy = (c[1].abs() - s[1] / 2.0).max(0.0);
+                gx.hypot(gy) <= cfg.max_anchor_gap_m
+            })
         };
-        let in_range = anchor.is_some_and(|[c_a, c_b]| near(c_a, sizes[0]) && near(c_b, sizes[1]));
+        // The axis lies on (or next to) one of the two boxes, the link reaching to the other.
+        let in_range = anchor.is_some_and(|[c_a, c_b]| {
+            in_reach(c_a)
+                && in_reach(c_b)
+                && (on_footprint(c_a, sizes[0]) || on_footprint(c_b, sizes[1]))
+        });
         let hinge = best == JointModel::Revolute
             && posterior[1] >= cfg.min_confidence
             && self.k >= cfg.min_frames
@@ -547,7 +554,7 @@ impl HingeDetector {
 
     /// Tells the detector box `id`'s footprint, `[length, breadth]` in metres along its body x
     /// and y (the length axis is the heading, as [`crate::PlaneBox`] has it): a hinge's anchor
-    /// must then lie within [`HingeConfig::max_anchor_gap_m`] of it. Ignored for an id out of
+    /// must then lie within [`HingeConfig::max_anchor_gap_m`] of it or of its partner's. Ignored for an id out of
     /// range or sizes that are not positive and finite.
     pub fn set_box_size(&mut self, id: usize, size_m: [f64; 2]) {
         if let Some(s) = self.sizes.get_mut(id)

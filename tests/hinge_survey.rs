@@ -1,0 +1,182 @@
+//! The issue's acceptance for hinges (issue 8), over whole missions in the simulator: 30
+//! generated scenarios with one hinge among 2-3 boxes (`slp gen --hinges 1 --boxes 2..3`), and
+//! the same 30 with the hinge taken out (the boxes then start 15 mm apart, so the executor's
+//! exploratory pushes move them next to each other, and the detector must not see a hinge).
+//!
+//! - the hinge is detected in at least 95 % of the hinged ones, its anchor within 1 cm of the
+//!   simulator's, within the first 4 pushes that moved the pair;
+//! - at least 80 % of the hinged ones succeed;
+//! - no hinge is reported in the unhinged ones.
+//!
+//! About 60 missions of 20-60 s each in release on two threads: ignored in CI. Run with
+//! `cargo test --release --test hinge_survey -- --ignored --nocapture` for the table.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::Mutex;
+
+use slp::cli_gen::{BoxRange, GenConfig, generate};
+use slp::run::{RunOptions, RunReport, run};
+use slp_sim::scenario::Scenario;
+
+const COUNT: usize = 30;
+const SEED: u64 = 8;
+const THREADS: usize = 2;
+
+/// One mission's figures.
+#[derive(Debug, Clone)]
+struct Row {
+    name: String,
+    hinged: bool,
+    boxes: usize,
+    success: bool,
+    stop: String,
+    pushes: u32,
+    /// Hinges reported between pairs the scenario does not hinge.
+    false_hinges: usize,
+    /// Detected (the true pair in `hinges_detected`).
+    detected: bool,
+    anchor_error_m: Option<f64>,
+    pair_pushes_to_detect: Option<u32>,
+    wall_s: f64,
+}
+
+fn row(s: &Scenario, r: &RunReport) -> Row {
+    let truth = r.truth.as_ref().unwrap();
+    let true_pairs: Vec<[usize; 2]> = s
+        .hinges
+        .iter()
+        .map(|h| [h.boxes[0].min(h.boxes[1]), h.boxes[0].max(h.boxes[1])])
+        .collect();
+    let h = truth.hinges.first();
+    Row {
+        name: s.name.clone(),
+        hinged: !s.hinges.is_empty(),
+        boxes: s.boxes.len(),
+        success: r.success,
+        stop: format!("{:?}", r.stop),
+        pushes: r.pushes,
+        false_hinges: r
+            .hinges_detected
+            .iter()
+            .filter(|d| !true_pairs.contains(&d.boxes))
+            .count(),
+        detected: h.is_some_and(|h| h.detected_anchor_error_m.is_some()),
+        anchor_error_m: h.and_then(|h| h.detected_anchor_error_m),
+        pair_pushes_to_detect: h.and_then(|h| h.pair_pushes_to_detect),
+        wall_s: r.wall_time_s,
+    }
+}
+
+#[test]
+#[ignore = "about 60 whole missions: run in release with --ignored --nocapture"]
+fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
+    slp::nodes::set_quiet(true);
+    let files = generate(&GenConfig {
+        count: COUNT,
+        boxes: BoxRange { min: 2, max: 3 },
+        seed: SEED,
+        hinges: 1,
+    })
+    .unwrap();
+    let mut jobs: Vec<Scenario> = Vec::new();
+    for (name, text) in &files {
+        let s = Scenario::from_toml_str(text, name).unwrap();
+        let mut free = s.clone();
+        free.name = format!("{name}-unhinged");
+        free.hinges.clear();
+        jobs.push(s);
+        jobs.push(free);
+    }
+    let queue = Mutex::new(jobs.into_iter().enumerate().collect::<Vec<_>>());
+    let rows = Mutex::new(Vec::new());
+    std::thread::scope(|sc| {
+        for _ in 0..THREADS {
+            sc.spawn(|| {
+                loop {
+                    let Some((k, s)) = queue.lock().unwrap().pop() else {
+                        break;
+                    };
+                    let r = run(&s, &RunOptions::default());
+                    let row = match r {
+                        Ok((report, _)) => row(&s, &report),
+                        Err(e) => Row {
+                            name: s.name.clone(),
+                            hinged: !s.hinges.is_empty(),
+                            boxes: s.boxes.len(),
+                            success: false,
+                            stop: format!("error: {e}"),
+                            pushes: 0,
+                            false_hinges: 0,
+                            detected: false,
+                            anchor_error_m: None,
+                            pair_pushes_to_detect: None,
+                            wall_s: 0.0,
+                        },
+                    };
+                    eprintln!("{k:>3} {row:?}");
+                    rows.lock().unwrap().push(row);
+                }
+            });
+        }
+    });
+    let mut rows = rows.into_inner().unwrap();
+    rows.sort_by(|a, b| a.name.cmp(&b.name));
+    println!(
+        "| scenario | boxes | success | stop | pushes | detected | anchor error mm | pair pushes to detect | false hinges | wall s |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
+            r.name,
+            r.boxes,
+            r.success,
+            r.stop.chars().take(60).collect::<String>(),
+            r.pushes,
+            if r.hinged {
+                r.detected.to_string()
+            } else {
+                "-".into()
+            },
+            r.anchor_error_m
+                .map_or("-".into(), |e| format!("{:.1}", e * 1e3)),
+            r.pair_pushes_to_detect
+                .map_or("-".into(), |p| p.to_string()),
+            r.false_hinges,
+            r.wall_s
+        );
+    }
+    let hinged: Vec<&Row> = rows.iter().filter(|r| r.hinged).collect();
+    let free: Vec<&Row> = rows.iter().filter(|r| !r.hinged).collect();
+    let good_detection = hinged
+        .iter()
+        .filter(|r| {
+            r.detected
+                && r.anchor_error_m.is_some_and(|e| e <= 0.01)
+                && r.pair_pushes_to_detect.is_some_and(|p| p <= 4)
+        })
+        .count();
+    let hinged_success = hinged.iter().filter(|r| r.success).count();
+    let free_success = free.iter().filter(|r| r.success).count();
+    let false_runs = free.iter().filter(|r| r.false_hinges > 0).count()
+        + hinged.iter().filter(|r| r.false_hinges > 0).count();
+    println!(
+        "hinged: detected (anchor <= 1 cm, <= 4 pair pushes) {good_detection}/{}, success {hinged_success}/{}; \
+         unhinged: success {free_success}/{}; runs with a false hinge {false_runs}",
+        hinged.len(),
+        hinged.len(),
+        free.len()
+    );
+    assert_eq!(hinged.len(), COUNT);
+    assert!(
+        good_detection * 100 >= 95 * hinged.len(),
+        "detection {good_detection}/{}",
+        hinged.len()
+    );
+    assert!(
+        hinged_success * 100 >= 80 * hinged.len(),
+        "success {hinged_success}/{}",
+        hinged.len()
+    );
+    assert_eq!(false_runs, 0, "runs with a false hinge");
+}
