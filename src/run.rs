@@ -361,18 +361,25 @@ pub fn run_stack<T: Send + 'static>(
     Ok((control, outcome, wall.elapsed().as_secs_f64()))
 }
 
+/// A hinge detector set up as the mission's (its settings, the footprints perception measured),
+/// fed nothing yet.
+fn mission_detector(outcome: &MissionOutcome) -> slp_perception::hinge::HingeDetector {
+    let n = outcome.exec.first_observation.len();
+    let mut det =
+        slp_perception::hinge::HingeDetector::new(n, crate::nodes::mission::hinge_config());
+    for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
+        det.set_box_size(i, [s[0], s[1]]);
+    }
+    det
+}
+
 /// The hinges the camera's observations of a mission show: every observed configuration (the
 /// first, then the one after each push) through the hinge detector, with the footprints
 /// perception measured.
 #[must_use]
 pub fn detect_hinges(outcome: &MissionOutcome) -> Vec<slp_perception::hinge::DetectedHinge> {
-    use slp_perception::hinge::HingeDetector;
     let exec = &outcome.exec;
-    let n = exec.first_observation.len();
-    let mut det = HingeDetector::new(n, crate::nodes::mission::hinge_config());
-    for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
-        det.set_box_size(i, [s[0], s[1]]);
-    }
+    let mut det = mission_detector(outcome);
     let frames =
         std::iter::once(&exec.first_observation).chain(exec.history.iter().map(|h| &h.after));
     for (k, cfg) in frames.enumerate() {
@@ -389,11 +396,7 @@ pub fn detect_hinges(outcome: &MissionOutcome) -> Vec<slp_perception::hinge::Det
 pub fn hinge_timeline(outcome: &MissionOutcome, [a, b]: [usize; 2]) -> Option<(u32, u32)> {
     use slp_perception::hinge::HingeDetector;
     let exec = &outcome.exec;
-    let n = exec.first_observation.len();
-    let mut det = HingeDetector::new(n, crate::nodes::mission::hinge_config());
-    for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
-        det.set_box_size(i, [s[0], s[1]]);
-    }
+    let mut det = mission_detector(outcome);
     let pair = [a.min(b), a.max(b)];
     let feed = |det: &mut HingeDetector, k: u64, c: &[PlanarPose]| {
         let poses: Vec<Option<PlanarPose>> = c.iter().copied().map(Some).collect();
