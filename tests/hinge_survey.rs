@@ -15,6 +15,7 @@
 use std::sync::Mutex;
 
 use slp::cli_gen::{BoxRange, GenConfig, generate};
+use slp::nodes::mission::MissionOutcome;
 use slp::run::{RunOptions, RunReport, run};
 use slp_sim::scenario::Scenario;
 
@@ -37,10 +38,15 @@ struct Row {
     detected: bool,
     anchor_error_m: Option<f64>,
     pair_pushes_to_detect: Option<u32>,
+    /// The span of the hinged pair's relative angle over the executor's observations (the
+    /// first and after every push), degrees: what the detector had to work with.
+    bend_span_deg: Option<f64>,
+    /// The lowest confidence among the hinges reported (true or false).
+    min_confidence: Option<f64>,
     wall_s: f64,
 }
 
-fn row(s: &Scenario, r: &RunReport) -> Row {
+fn row(s: &Scenario, r: &RunReport, m: &MissionOutcome) -> Row {
     let truth = r.truth.as_ref().unwrap();
     let true_pairs: Vec<[usize; 2]> = s
         .hinges
@@ -63,14 +69,31 @@ fn row(s: &Scenario, r: &RunReport) -> Row {
         detected: h.is_some_and(|h| h.detected_anchor_error_m.is_some()),
         anchor_error_m: h.and_then(|h| h.detected_anchor_error_m),
         pair_pushes_to_detect: h.and_then(|h| h.pair_pushes_to_detect),
+        bend_span_deg: s.hinges.first().and_then(|h| {
+            let [a, b] = h.boxes;
+            let e = &m.exec;
+            let bends: Vec<f64> = std::iter::once(&e.first_observation)
+                .chain(e.history.iter().map(|p| &p.after))
+                .filter(|c| c.len() > a.max(b))
+                .map(|c| c[b].theta_rad - c[a].theta_rad)
+                .collect();
+            let first = *bends.first()?;
+            let rel = bends.iter().map(|x| wrap(x - first));
+            let (lo, hi) = rel.fold((0.0f64, 0.0f64), |(l, h), x| (l.min(x), h.max(x)));
+            Some((hi - lo).to_degrees())
+        }),
+        min_confidence: r
+            .hinges_detected
+            .iter()
+            .map(|d| d.confidence)
+            .reduce(f64::min),
         wall_s: r.wall_time_s,
     }
 }
 
-#[test]
-#[ignore = "about 60 whole missions: run in release with --ignored --nocapture"]
-fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
-    slp::nodes::set_quiet(true);
+/// The 30 generated hinged scenarios and, after each, the same without its hinge; every
+/// mission limited to `max_pushes` when given.
+fn jobs(max_pushes: Option<u32>) -> Vec<Scenario> {
     let files = generate(&GenConfig {
         count: COUNT,
         boxes: BoxRange { min: 2, max: 3 },
@@ -80,13 +103,22 @@ fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
     .unwrap();
     let mut jobs: Vec<Scenario> = Vec::new();
     for (name, text) in &files {
-        let s = Scenario::from_toml_str(text, name).unwrap();
+        let mut s = Scenario::from_toml_str(text, name).unwrap();
+        if let Some(m) = max_pushes {
+            s.limits.max_pushes = m;
+        }
         let mut free = s.clone();
         free.name = format!("{name}-unhinged");
         free.hinges.clear();
         jobs.push(s);
         jobs.push(free);
     }
+    jobs
+}
+
+/// Runs every job in-process on [`THREADS`] threads; rows sorted by name.
+fn survey(jobs: Vec<Scenario>) -> Vec<Row> {
+    slp::nodes::set_quiet(true);
     let queue = Mutex::new(jobs.into_iter().enumerate().collect::<Vec<_>>());
     let rows = Mutex::new(Vec::new());
     std::thread::scope(|sc| {
@@ -98,7 +130,7 @@ fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
                     };
                     let r = run(&s, &RunOptions::default());
                     let row = match r {
-                        Ok((report, _)) => row(&s, &report),
+                        Ok((report, m)) => row(&s, &report, &m),
                         Err(e) => Row {
                             name: s.name.clone(),
                             hinged: !s.hinges.is_empty(),
@@ -110,6 +142,8 @@ fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
                             detected: false,
                             anchor_error_m: None,
                             pair_pushes_to_detect: None,
+                            bend_span_deg: None,
+                            min_confidence: None,
                             wall_s: 0.0,
                         },
                     };
@@ -121,13 +155,53 @@ fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
     });
     let mut rows = rows.into_inner().unwrap();
     rows.sort_by(|a, b| a.name.cmp(&b.name));
+    rows
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// A row counts as a good detection: the true pair reported, anchor within 1 cm, within the
+/// first 4 pushes that moved the pair.
+fn good(r: &Row) -> bool {
+    r.detected
+        && r.anchor_error_m.is_some_and(|e| e <= 0.01)
+        && r.pair_pushes_to_detect.is_some_and(|p| p <= 4)
+}
+
+/// The detection half of the acceptance only, fast: every mission stops after 4 pushes, the
+/// exploratory pushes, which come before the first plan (so no RRT runs).
+/// Says nothing about success or about false hinges later in a mission.
+#[test]
+#[ignore = "60 short missions: run in release with --ignored --nocapture"]
+fn hinges_are_detected_in_the_first_pushes_of_generated_scenarios() {
+    let rows = survey(jobs(Some(4)));
+    print_table(&rows);
+    let hinged: Vec<&Row> = rows.iter().filter(|r| r.hinged).collect();
+    let detected = hinged.iter().filter(|r| good(r)).count();
+    let false_runs = rows.iter().filter(|r| r.false_hinges > 0).count();
     println!(
-        "| scenario | boxes | success | stop | pushes | detected | anchor error mm | pair pushes to detect | false hinges | wall s |"
+        "first 4 pushes: detected (anchor <= 1 cm, <= 4 pair pushes) {detected}/{}; runs with a false hinge {false_runs}",
+        hinged.len()
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    for r in &rows {
+    assert_eq!(hinged.len(), COUNT);
+    assert!(
+        detected * 100 >= 95 * hinged.len(),
+        "detection {detected}/{}",
+        hinged.len()
+    );
+    assert_eq!(false_runs, 0, "runs with a false hinge");
+}
+
+fn print_table(rows: &[Row]) {
+    println!(
+        "| scenario | boxes | success | stop | pushes | detected | anchor error mm | pair pushes to detect | bend span deg | confidence | false hinges | wall s |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for r in rows {
         println!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} |",
             r.name,
             r.boxes,
             r.success,
@@ -142,20 +216,22 @@ fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
                 .map_or("-".into(), |e| format!("{:.1}", e * 1e3)),
             r.pair_pushes_to_detect
                 .map_or("-".into(), |p| p.to_string()),
+            r.bend_span_deg.map_or("-".into(), |b| format!("{b:.1}")),
+            r.min_confidence.map_or("-".into(), |c| format!("{c:.3}")),
             r.false_hinges,
             r.wall_s
         );
     }
+}
+
+#[test]
+#[ignore = "about 60 whole missions: run in release with --ignored --nocapture"]
+fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
+    let rows = survey(jobs(None));
+    print_table(&rows);
     let hinged: Vec<&Row> = rows.iter().filter(|r| r.hinged).collect();
     let free: Vec<&Row> = rows.iter().filter(|r| !r.hinged).collect();
-    let good_detection = hinged
-        .iter()
-        .filter(|r| {
-            r.detected
-                && r.anchor_error_m.is_some_and(|e| e <= 0.01)
-                && r.pair_pushes_to_detect.is_some_and(|p| p <= 4)
-        })
-        .count();
+    let good_detection = hinged.iter().filter(|r| good(r)).count();
     let hinged_success = hinged.iter().filter(|r| r.success).count();
     let free_success = free.iter().filter(|r| r.success).count();
     let false_runs = free.iter().filter(|r| r.false_hinges > 0).count()

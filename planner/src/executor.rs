@@ -631,8 +631,11 @@ fn adopt_hinges(
 /// gets one exploratory push before the first plan when the executor detects hinges, m.
 pub const EXPLORE_NEIGHBOUR_M: f64 = 0.03;
 
-/// The turn an exploratory push steers toward, rad.
-pub const EXPLORE_TURN_RAD: f64 = 0.1;
+/// The turn an exploratory push steers toward, rad. 0.1 bent heavy-partner pairs of generated
+/// scenarios by 2-4 degrees in four pushes, too little for the detector's anchor sigma gate (9
+/// of 30 found); with 0.25 the pair's relative angle spans 22-63 degrees over the first four
+/// pushes and the hinge is reported at the third (`planner/NOTES.md`).
+pub const EXPLORE_TURN_RAD: f64 = 0.25;
 
 /// Exploratory pushes before the first plan, at most.
 pub const EXPLORE_PUSHES: usize = 4;
@@ -641,10 +644,9 @@ pub const EXPLORE_PUSHES: usize = 4;
 /// neighbour within [`EXPLORE_NEIGHBOUR_M`] (at the first observation) has no known hinge, up
 /// to [`EXPLORE_PUSHES`] pushes of the first such box, each toward its pose turned by
 /// [`EXPLORE_TURN_RAD`]: one way, back, back again, and one way (a turning push shows a hinge:
-/// the partner follows at the anchor; the relative angle visits about 0, +t and -t, the
-/// distinct angles a detector wants, and the pair never bends far enough to close the gap the
-/// camera needs to tell the boxes apart). The detector sees each result and a reported hinge is adopted at once. Not
-/// learned from: a hinged box does not move like a single box.
+/// the partner follows at the anchor; the relative angle visits several distinct values, which
+/// a detector wants). The detector sees each result and a reported hinge is adopted at once.
+/// Not learned from: a hinged box does not move like a single box.
 #[allow(clippy::too_many_arguments)]
 fn explore<W: World + ?Sized, R: Reach + ?Sized>(
     world: &mut W,

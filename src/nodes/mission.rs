@@ -1051,6 +1051,10 @@ pub fn hinge_config() -> slp_perception::hinge::HingeConfig {
         // With the noise above about twice the measured one, 6 mm is about 3 of the real
         // sigmas: an anchor declared is within the 1 cm the planner needs.
         max_anchor_sigma_m: 0.006,
+        // Exploratory turns of 0.25 rad beside a static neighbour can line up three centres of
+        // rotation by chance (a generated unhinged scenario reported one at 0.51); a true hinge
+        // fits within its noise and scores above 0.99 by its third push.
+        min_confidence: 0.9,
         ..slp_perception::hinge::HingeConfig::default()
     }
 }
