@@ -504,7 +504,7 @@ pub fn identify_image(
                         cfg,
                         &mask,
                         &rect,
-                        Connectivity::Four,
+                        Look::Second,
                         &mut candidates,
                         &mut out.rejections,
                     );
@@ -522,7 +522,7 @@ pub fn identify_image(
                     cfg,
                     &mask,
                     &rect,
-                    Connectivity::Eight,
+                    Look::First,
                     &mut candidates,
                     &mut out.rejections,
                 ) {
@@ -573,23 +573,38 @@ const MAX_SPLIT_EROSION_PX: u8 = 2;
 /// A candidate's parts: (rectangle, boundary points, area ratio, split).
 type Candidate = (ImageRect, usize, f64, bool);
 
-/// When the threshold blobs under `rect` (labelled with `connectivity`) are two or more, records
-/// the merge, examines each blob on its own (those passing steps 4 and 5 become candidates) and
-/// returns true; false for a single blob. With `Connectivity::Four` (a second look at a contour
-/// that was no rectangle) the mask is also eroded by up to [`MAX_SPLIT_EROSION_PX`] to part
-/// touching boxes, and a single blob is examined too.
+/// Which look [`split_merged`] takes at a contour's threshold blobs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Look {
+    /// A contour that passed steps 4 and 5: did edge linking join neighbours? 8-connected
+    /// blobs, each judged by its boundary's area.
+    First,
+    /// A contour that is no rectangle: two boxes closer than a pixel or two. 4-connected blobs
+    /// (the gap is a 1-pixel diagonal line), eroded if need be, a single blob examined too, each
+    /// judged by its pixel count.
+    Second,
+}
+
+/// When the threshold blobs under `rect` are two or more, records the merge, examines each blob
+/// on its own (those passing steps 4 and 5 become candidates) and returns true; false for a
+/// single blob. On [`Look::Second`] the mask is also eroded by up to [`MAX_SPLIT_EROSION_PX`] to
+/// part touching boxes, and a single blob is examined too.
 fn split_merged(
     cfg: &IdentifyConfig,
     mask: &GrayImage,
     rect: &ImageRect,
-    connectivity: Connectivity,
+    look: Look,
     candidates: &mut Vec<Candidate>,
     rejections: &mut Vec<Rejection>,
 ) -> bool {
+    let second_look = look == Look::Second;
+    let connectivity = if second_look {
+        Connectivity::Four
+    } else {
+        Connectivity::Eight
+    };
     let mut labels = LocalLabels::new(mask, rect, connectivity);
     let mut blobs = blobs_in(&labels, rect);
-    // `Four` is the second look at a contour that is no rectangle (see the caller).
-    let second_look = connectivity == Connectivity::Four;
     // Boxes touching at a corner (a hinged pair bent to its limit) share a pixel or two: an
     // erosion by the 4-neighbour cross (one pixel, then two) parts them; each part's rectangle
     // is then grown back by the pixels the erosion took (refinement measures the sides from the

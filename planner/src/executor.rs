@@ -563,20 +563,21 @@ fn seen_bend_hull(
     [hull[0] - SEEN_BEND_SLACK_RAD, hull[1] + SEEN_BEND_SLACK_RAD]
 }
 
-/// Adds the hinges of `reported` that are new and usable to `known`; the boxes of those added.
-/// A new hinge's bend limits keep [`DETECTED_BEND_MARGIN_M`] between the modelled footprints
-/// and stay within the hull of the bends in `seen` and the goal's ([`seen_bend_hull`]): the
+/// Adds the hinges of `reported` that are new and usable to `known`, built at the run's current
+/// observation with its models; the boxes of those added. A new hinge's bend limits keep
+/// [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay within the hull of the
+/// bends the run has seen ([`Run::seen`]) and the goal's ([`seen_bend_hull`]): the
 /// footprints come from the camera (a millimetre or two short) and the anchor from the detector,
 /// so the modelled gap at a bend can be several millimetres more than the real one, while a bend
 /// the camera has seen is one at which it tells the two boxes apart.
 fn adopt_hinges(
     known: &mut Vec<Hinge>,
     reported: &[ReportedHinge],
-    obs: &[PlanarPose],
-    seen: &[&[PlanarPose]],
+    run: &Run,
     task: &Problem,
-    models: &[LearnedViscous],
 ) -> Vec<[usize; 2]> {
+    let (obs, models) = (run.obs.as_slice(), run.models.as_slice());
+    let seen = run.seen();
     let n = task.sizes.len();
     let mut added = Vec::new();
     for &([a, b], anchor) in reported {
@@ -607,7 +608,7 @@ fn adopt_hinges(
         else {
             continue;
         };
-        let [lo, hi] = seen_bend_hull(seen, &task.goal, [a, b], bend);
+        let [lo, hi] = seen_bend_hull(&seen, &task.goal, [a, b], bend);
         let range = match range {
             BendRange::Free => BendRange::Limited {
                 lo_rad: lo,
@@ -741,8 +742,7 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
             run.pushes,
             EXPLORE_NEIGHBOUR_M * 1e3
         );
-        let seen = run.seen();
-        for [a, c] in adopt_hinges(known, &reported, &run.obs, &seen, task, &run.models) {
+        for [a, c] in adopt_hinges(known, &reported, run, task) {
             msg.push_str(&format!(
                 "; a hinge between boxes {a} and {c}: plan with it"
             ));
@@ -801,8 +801,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
     }
     if let Some(d) = detect.as_mut() {
         let reported = d(&run.obs);
-        let seen = run.seen();
-        adopt_hinges(&mut known, &reported, &run.obs, &seen, task, &run.models);
+        adopt_hinges(&mut known, &reported, &run, task);
     }
     let mut banned = Banned {
         inner: reach,
@@ -1020,8 +1019,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         let mut adopted = String::new();
         if let Some(d) = detect.as_mut() {
             let reported = d(&run.obs);
-            let seen = run.seen();
-            for [a, c] in adopt_hinges(&mut known, &reported, &run.obs, &seen, task, &run.models) {
+            for [a, c] in adopt_hinges(&mut known, &reported, &run, task) {
                 adopted.push_str(&format!(
                     "; a hinge between boxes {a} and {c}: replan with it"
                 ));
