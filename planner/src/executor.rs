@@ -114,8 +114,41 @@ pub const OUTLIER_ANGLE_RAD: f64 = 0.5;
 /// Seeds tried before a replan counts as failed.
 pub const PLAN_ATTEMPTS: u64 = 3;
 
+/// `goal` with the members of each hinge moved onto the hinge's model: the boxes of a pair whose
+/// anchor images at the goal are apart by `g` (at most `max_gap_m`) each moved by half of it,
+/// toward each other, headings kept. A detected anchor is a few millimetres off the true one, so
+/// a goal that the true hinge reaches exactly can leave the two images of the modelled anchor
+/// 2-5 mm apart at a bend other than the observed one, and a goal off the model's manifold is
+/// one the planner refuses ([`PlanError::GoalInvalid`]). Larger gaps are left as they are (the
+/// model, not the goal, is wrong then).
+#[must_use]
+pub fn goal_on_hinges(goal: &[PlanarPose], hinges: &[Hinge], max_gap_m: f64) -> Vec<PlanarPose> {
+    let mut out = goal.to_vec();
+    for h in hinges {
+        let [a, b] = h.boxes;
+        if a >= goal.len() || b >= goal.len() || a == b {
+            continue;
+        }
+        let pa = h.pair.anchor_world(0, &goal[a]);
+        let pb = h.pair.anchor_world(1, &goal[b]);
+        let g = [pa[0] - pb[0], pa[1] - pb[1]];
+        let gap = g[0].hypot(g[1]);
+        if !(gap.is_finite() && gap <= max_gap_m) {
+            continue;
+        }
+        out[a].x_m -= 0.5 * g[0];
+        out[a].y_m -= 0.5 * g[1];
+        out[b].x_m += 0.5 * g[0];
+        out[b].y_m += 0.5 * g[1];
+    }
+    out
+}
+
 /// [`plan`] with up to [`PLAN_ATTEMPTS`] seeds (a random tree that failed within its budget
-/// often succeeds with another seed); the last error when none does.
+/// often succeeds with another seed); the last error when none does. Hinged pairs plan toward
+/// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
+/// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
+/// goal fraction of the moved one).
 fn plan_retrying(
     problem: &Problem,
     hinges: &[Hinge],
@@ -123,6 +156,16 @@ fn plan_retrying(
     reach: &(impl Reach + ?Sized),
     rrt: &RrtConfig,
 ) -> Result<Plan, PlanError> {
+    let moved;
+    let problem = if hinges.is_empty() {
+        problem
+    } else {
+        moved = Problem {
+            goal: goal_on_hinges(&problem.goal, hinges, 0.5 * problem.tolerance.position_m),
+            ..problem.clone()
+        };
+        &moved
+    };
     let mut last = None;
     for k in 0..PLAN_ATTEMPTS {
         let cfg = RrtConfig {

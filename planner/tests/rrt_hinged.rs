@@ -10,8 +10,9 @@ mod common;
 use common::{TABLE, three_boxes};
 
 use slp_hal::PlanarPose;
+use slp_planner::executor::goal_on_hinges;
 use slp_planner::geometry::{Footprint, separation};
-use slp_planner::hinged::PairPush;
+use slp_planner::hinged::{ANCHOR_TOLERANCE_M, BendRange, PairPush};
 use slp_planner::problem::Hinge;
 use slp_planner::rrt::plan_hinged;
 use slp_planner::{
@@ -321,4 +322,77 @@ fn hinges_that_do_not_fit_are_errors() {
         run(&[hinge], &off),
         Err(PlanError::StartInvalid { .. })
     ));
+}
+
+/// A detected anchor is a few millimetres off the true one: the goal the true hinge reaches
+/// leaves the modelled anchor's images apart at a bend other than the start's, and the planner
+/// refuses it; moved onto the model (`goal_on_hinges`) it plans, and the plan's end is within
+/// the tolerance of the true goals.
+#[test]
+fn a_goal_moved_onto_a_detected_hinge_is_planned() {
+    let (mut problem, _) = problem();
+    let s = problem.sizes[0];
+    // As generated scenarios: faces 15 mm apart, the anchor 2 mm inside box 0.
+    let truth = HingedPair::new([s, s], [[0.038, 0.0], [-0.057, 0.0]], [visc(s), visc(s)]).unwrap();
+    problem.start[1] = truth.other_pose(0, &problem.start[0], 0.0);
+    // The detector's anchor, 8 mm off along the link (the same world point at the start's bend).
+    let pair = HingedPair::new([s, s], [[0.046, 0.0], [-0.049, 0.0]], [visc(s), visc(s)]).unwrap();
+    let range = pair.bend_range(0.0, 0.002).unwrap();
+    let bend = match range {
+        BendRange::Free => 0.3,
+        BendRange::Limited { hi_rad, .. } => (0.8 * hi_rad).min(0.3),
+    };
+    problem.goal[1] = truth.other_pose(0, &problem.goal[0], bend);
+    let detected = Hinge {
+        boxes: [0, 1],
+        pair: pair.with_bend_limits(range),
+    };
+    assert!(
+        detected
+            .pair
+            .anchor_gap_m(&[problem.start[0], problem.start[1]])
+            < 1e-9
+    );
+    let gap = detected
+        .pair
+        .anchor_gap_m(&[problem.goal[0], problem.goal[1]]);
+    assert!(
+        gap > ANCHOR_TOLERANCE_M && gap < 0.005,
+        "bend {bend}: gap {gap}"
+    );
+    let models = models(&problem);
+    let cfg = RrtConfig::default();
+    assert!(matches!(
+        plan_hinged(&problem, &[detected], &models, &REACH, &cfg),
+        Err(PlanError::GoalInvalid { .. })
+    ));
+    // Too large a gap for the allowance: left as it is.
+    assert_eq!(
+        goal_on_hinges(&problem.goal, &[detected], 0.5 * gap),
+        problem.goal
+    );
+    let moved = goal_on_hinges(&problem.goal, &[detected], 0.005);
+    assert!(detected.pair.anchor_gap_m(&[moved[0], moved[1]]) < 1e-9);
+    for i in 0..2 {
+        let d = (moved[i].x_m - problem.goal[i].x_m).hypot(moved[i].y_m - problem.goal[i].y_m);
+        assert!((d - 0.5 * gap).abs() < 1e-9, "box {i}: moved {d}");
+        assert_eq!(moved[i].theta_rad, problem.goal[i].theta_rad);
+    }
+    assert_eq!(moved[2], problem.goal[2]);
+    let p2 = Problem {
+        goal: moved,
+        ..problem.clone()
+    };
+    let plan = plan_hinged(&p2, &[detected], &models, &REACH, &cfg).unwrap();
+    let end = &plan.steps.last().unwrap().config;
+    for i in 0..3 {
+        assert!(
+            problem
+                .tolerance
+                .reached(&end[i], &problem.goal[i], problem.sizes[i]),
+            "box {i}: {:?} against {:?}",
+            end[i],
+            problem.goal[i]
+        );
+    }
 }
