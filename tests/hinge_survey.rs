@@ -8,8 +8,10 @@
 //! - at least 80 % of the hinged ones succeed;
 //! - no hinge is reported in the unhinged ones.
 //!
-//! About 60 missions of 20-60 s each in release on two threads: ignored in CI. Run with
-//! `cargo test --release --test hinge_survey -- --ignored --nocapture` for the table.
+//! About 60 missions of 1-50 minutes each in release on two threads: ignored in CI. Run with
+//! `cargo test --release --test hinge_survey -- --ignored --nocapture` for the table;
+//! `... hinges_are_detected_in_the_first` runs the detection half alone (every mission stopped
+//! after 4 pushes: about 45 minutes).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::sync::Mutex;
