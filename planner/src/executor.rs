@@ -116,7 +116,7 @@ pub const PLAN_ATTEMPTS: u64 = 3;
 
 /// `goal` with the members of each hinge moved onto the hinge's model: the boxes of a pair whose
 /// anchor images at the goal are apart by `g` (at most `max_gap_m`) each moved by half of it,
-/// toward each other, headings kept. A detected anchor is a few millimetres off the true one, so
+/// bringing the two images together, headings kept. A detected anchor is a few millimetres off the true one, so
 /// a goal that the true hinge reaches exactly can leave the two images of the modelled anchor
 /// 2-5 mm apart at a bend other than the observed one, and a goal off the model's manifold is
 /// one the planner refuses ([`PlanError::GoalInvalid`]). Larger gaps are left as they are (the
@@ -677,8 +677,8 @@ pub const EXPLORE_NEIGHBOUR_M: f64 = 0.03;
 
 /// The turn an exploratory push steers toward, rad. 0.1 bent heavy-partner pairs of generated
 /// scenarios by 2-4 degrees in four pushes, too little for the detector's anchor sigma gate (9
-/// of 30 found); with 0.25 the pair's relative angle spans 22-63 degrees over the first four
-/// pushes and the hinge is reported at the third (`planner/NOTES.md`).
+/// of 30 found); with 0.25 the pair's relative angle spans 20-89 degrees over the first four
+/// pushes and the hinge is reported at the third (29 of 30) or fourth (`planner/NOTES.md`).
 pub const EXPLORE_TURN_RAD: f64 = 0.25;
 
 /// Exploratory pushes before the first plan, at most.

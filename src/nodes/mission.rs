@@ -1052,8 +1052,8 @@ pub fn hinge_config() -> slp_perception::hinge::HingeConfig {
         // sigmas: an anchor declared is within the 1 cm the planner needs.
         max_anchor_sigma_m: 0.006,
         // Exploratory turns of 0.25 rad beside a static neighbour can line up three centres of
-        // rotation by chance (a generated unhinged scenario reported one at 0.51); a true hinge
-        // fits within its noise and scores above 0.99 by its third push.
+        // rotation by chance (a generated unhinged scenario reported one at 0.51); true hinges
+        // of the generated set scored 0.92-0.9997 when reported (`planner/NOTES.md`).
         min_confidence: 0.9,
         ..slp_perception::hinge::HingeConfig::default()
     }
