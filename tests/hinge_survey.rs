@@ -19,6 +19,7 @@ use std::sync::Mutex;
 use slp::cli_gen::{BoxRange, GenConfig, generate};
 use slp::nodes::mission::MissionOutcome;
 use slp::run::{RunOptions, RunReport, run};
+use slp_perception::hinge::wrap_pi;
 use slp_sim::scenario::Scenario;
 
 const COUNT: usize = 30;
@@ -80,7 +81,7 @@ fn row(s: &Scenario, r: &RunReport, m: &MissionOutcome) -> Row {
                 .map(|c| c[b].theta_rad - c[a].theta_rad)
                 .collect();
             let first = *bends.first()?;
-            let rel = bends.iter().map(|x| wrap(x - first));
+            let rel = bends.iter().map(|x| wrap_pi(x - first));
             let (lo, hi) = rel.fold((0.0f64, 0.0f64), |(l, h), x| (l.min(x), h.max(x)));
             Some((hi - lo).to_degrees())
         }),
@@ -158,10 +159,6 @@ fn survey(jobs: Vec<Scenario>) -> Vec<Row> {
     let mut rows = rows.into_inner().unwrap();
     rows.sort_by(|a, b| a.name.cmp(&b.name));
     rows
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
 /// A row counts as a good detection: the true pair reported, anchor within 1 cm, within the
