@@ -23,11 +23,11 @@ use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
 use crate::geometry::{Footprint, separation};
-use crate::hinged::{BendRange, HingedPair};
-use crate::learner::Observation;
+use crate::hinged::{BendRange, HingedPair, PairEkf, PairObservation, PairPush};
+use crate::learner::{Noise, Observation};
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
-use crate::rrt::{PlanError, PlanningModel, RrtConfig, plan_hinged, steer_hinged};
+use crate::rrt::{PlanError, PlanningModel, RrtConfig, pair_start, plan_hinged, steer_hinged};
 
 /// What the executor drives: the camera and the arm. The application implements it over its
 /// nodes and the simulator; tests implement it over a model.
@@ -111,6 +111,14 @@ impl Default for ExecConfig {
 pub const OUTLIER_TRAVEL_FRACTION: f64 = 0.6;
 /// ... or whose heading is this far off, rad.
 pub const OUTLIER_ANGLE_RAD: f64 = 0.5;
+/// Prior standard deviation of the log friction load of each box of a hinged pair's filter
+/// ([`PairEkf::with_c_prior`], started from the boxes' own models when the pair is first
+/// pushed): the loads are guesses from one mass for all, and their ratio, which decides how the
+/// pair bends, is not known at all.
+pub const PAIR_LOAD_LOG_STD: f64 = 1.0;
+/// ... and of each box's log `c` (a footprint's guess, or what the box learned alone).
+pub const PAIR_C_LOG_STD: f64 = 0.25;
+
 /// Seeds tried before a replan counts as failed.
 pub const PLAN_ATTEMPTS: u64 = 3;
 
@@ -149,6 +157,72 @@ pub fn goal_on_hinges(goal: &[PlanarPose], hinges: &[Hinge], max_gap_m: f64) -> 
 /// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
 /// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
 /// goal fraction of the moved one).
+/// Learns hinge `hinge`'s pair filter (in `filters`, by its boxes; made from `hinge.pair`, whose
+/// parameters are the boxes' own models', on the pair's first push) from the push `push` of its
+/// member `b` observed from `before` to `after`: both members' final poses and the pusher
+/// force when there is one (an update the force makes fail is done again without it). The push is rebuilt as the [`PairPush`] the planner predicted: the pushed
+/// member's observed start, the partner rebuilt on the hinge at the observed bend.
+fn learn_pair(
+    filters: &mut Vec<([usize; 2], PairEkf)>,
+    hinge: &Hinge,
+    b: usize,
+    before: &[PlanarPose],
+    after: &[PlanarPose],
+    push: &crate::push::Push,
+    force_n: Option<f64>,
+) -> Result<(), crate::error::PlannerError> {
+    let ids = hinge.boxes;
+    let m = usize::from(ids[1] == b);
+    let (start, _) = pair_start(hinge, before, m);
+    let pair_push = PairPush {
+        start,
+        pushed: m,
+        edge: push.edge,
+        offset_m: push.offset_m,
+        motion: push.motion,
+        duration_s: push.duration_s,
+        pusher_radius_m: push.pusher_radius_m,
+    };
+    let observed = PairObservation {
+        poses: [after[ids[0]], after[ids[1]]],
+        mean_force_n: force_n,
+    };
+    let i = match filters.iter().position(|(k, _)| *k == ids) {
+        Some(i) => i,
+        None => {
+            let f = PairEkf::with_c_prior(
+                hinge.pair,
+                PAIR_LOAD_LOG_STD,
+                PAIR_C_LOG_STD,
+                Noise::default(),
+            )?;
+            filters.push((ids, f));
+            filters.len() - 1
+        }
+    };
+    let filter = &mut filters[i].1;
+    // The hinge's current geometry (a re-detected anchor, the bends seen so far); its
+    // parameters are the filter's own.
+    filter.pair = hinge.pair.with_params(filter.model().params)?;
+    let mut trial = *filter;
+    match trial.update(&pair_push, &observed) {
+        Ok(()) => {}
+        Err(e) if force_n.is_none() => return Err(e),
+        Err(_) => {
+            trial = *filter;
+            trial.update(
+                &pair_push,
+                &PairObservation {
+                    mean_force_n: None,
+                    ..observed
+                },
+            )?;
+        }
+    }
+    *filter = trial;
+    Ok(())
+}
+
 fn plan_retrying(
     problem: &Problem,
     hinges: &[Hinge],
@@ -280,6 +354,27 @@ pub struct ExecReport {
     pub history: Vec<ExecutedPush>,
     /// Per box.
     pub boxes: Vec<BoxOutcome>,
+    /// Per hinged pair the run pushed: what its own filter learned.
+    #[serde(default)]
+    pub pairs: Vec<PairLearned>,
+}
+
+/// What a hinged pair's filter ([`PairEkf`]) learned from the pushes of its members.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PairLearned {
+    /// The pair's boxes `[a, b]`.
+    pub boxes: [usize; 2],
+    /// Each box's `c`, m (in the order of `boxes`).
+    pub c_m: [f64; 2],
+    /// Their standard deviations, m.
+    pub c_std_m: [f64; 2],
+    /// Box `b`'s friction load over box `a`'s (`alpha1_b / alpha1_a`), which decides how the
+    /// pair bends.
+    pub load_ratio: f64,
+    /// One standard deviation of its logarithm.
+    pub ln_load_ratio_std: f64,
+    /// Pushes of the pair learned from.
+    pub pushes: usize,
 }
 
 /// Progress after each push or replan, for a UI or a log.
@@ -430,6 +525,8 @@ struct Run {
     obs: Vec<PlanarPose>,
     plans: Vec<Plan>,
     history: Vec<ExecutedPush>,
+    /// Each pushed hinged pair's own filter, by its boxes.
+    pairs: Vec<([usize; 2], PairEkf)>,
 }
 
 impl Run {
@@ -502,6 +599,21 @@ impl Run {
             plans: self.plans,
             history: self.history,
             boxes,
+            pairs: self
+                .pairs
+                .iter()
+                .map(|(k, f)| {
+                    let e = f.estimate();
+                    PairLearned {
+                        boxes: *k,
+                        c_m: e.c_m,
+                        c_std_m: e.c_std_m,
+                        load_ratio: e.alpha1_ratio,
+                        ln_load_ratio_std: e.ln_ratio_std,
+                        pushes: f.pushes,
+                    }
+                })
+                .collect(),
         }
     }
 }
@@ -827,6 +939,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         obs: Vec::new(),
         plans: Vec::new(),
         history: Vec::new(),
+        pairs: Vec::new(),
     };
     if let Some(message) = model_error {
         return run.report(task, StopReason::NoPlan { message });
@@ -906,6 +1019,12 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         };
         let mut live: Vec<Hinge> = known.clone();
         for h in &mut live {
+            if let Some((_, f)) = run.pairs.iter().find(|(k, _)| *k == h.boxes)
+                && let Ok(pair) = h.pair.with_params(f.model().params)
+            {
+                h.pair = pair;
+                continue;
+            }
             let [a, c] = h.boxes;
             if let (Some(ma), Some(mc)) = (run.models.get(a), run.models.get(c))
                 && let Ok(pair) = h.pair.with_params([ma.model(), mc.model()])
@@ -936,33 +1055,42 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             continue;
         };
         let target = &next.config;
-        // The box farthest from its pose in the next planned configuration (metric of the
-        // planner).
+        // The boxes away from their pose in the next planned configuration, farthest first
+        // (metric of the planner); the farthest one some push brings closer is pushed. Every
+        // box is tried before a replan: of a hinged pair the partner is often the box the
+        // plan's step moves most, and only a push of the member the plan pushes brings it there.
         let w = rrt.angle_weight_m_per_rad;
         let dist = |i: usize| {
             let (e, a) = pose_error(&run.obs[i], &target[i], task.sizes[i]);
             e.hypot(w * a)
         };
-        let b = (0..n)
-            .max_by(|&i, &j| dist(i).total_cmp(&dist(j)))
-            .unwrap_or(next.box_id);
+        let mut away: Vec<usize> = (0..n).filter(|&i| dist(i) >= 1e-3).collect();
+        if away.is_empty() {
+            // Already there: the plan's step is done.
+            current = Some((p, k + 1, fresh));
+            continue;
+        }
+        away.sort_by(|&i, &j| dist(j).total_cmp(&dist(i)));
         let mut stats = crate::problem::PlanStats::default();
-        let step = steer_hinged(
-            &problem, &live, &frozen, &banned, &run.obs, b, target, &rrt, &mut stats,
-        )
-        .or_else(|| (fresh && b == next.box_id && p.start == run.obs).then(|| next.clone()));
+        let step = away
+            .iter()
+            .find_map(|&i| {
+                steer_hinged(
+                    &problem, &live, &frozen, &banned, &run.obs, i, target, &rrt, &mut stats,
+                )
+            })
+            .or_else(|| (fresh && p.start == run.obs).then(|| next.clone()));
         let Some(step) = step else {
-            if dist(b) < 1e-3 {
-                // Already there: the plan's step is done.
-                current = Some((p, k + 1, fresh));
-            } else {
-                run.replans += 1;
-                idle_replans += 1;
-                let msg = format!("no push brings box {b} closer to its planned pose: replan");
-                progress(&run.progress(task, cfg, msg));
-            }
+            run.replans += 1;
+            idle_replans += 1;
+            let msg = format!(
+                "no push brings box {} closer to its planned pose: replan",
+                away[0]
+            );
+            progress(&run.progress(task, cfg, msg));
             continue;
         };
+        let b = step.box_id;
         let feedback = match world.push(&step) {
             Ok(f) => f,
             Err(WorldError::Refused(m)) => {
@@ -1015,10 +1143,8 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             Err(crate::error::PlannerError::IllConditioned {
                 what: "the box did not move like a push (contact lost?)",
             })
-        } else if partner.is_some() {
-            Err(crate::error::PlannerError::IllConditioned {
-                what: "a hinged box's push is not a single-box push",
-            })
+        } else if let Some(h) = live.iter().find(|h| h.boxes.contains(&b)) {
+            learn_pair(&mut run.pairs, h, b, &before, &after, &step.push, force).map(|()| None)
         } else {
             learn_step(
                 &mut run.models[b],
@@ -1038,8 +1164,9 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
                     },
                 )
             })
+            .map(Some)
         };
-        if let Ok(rep) = &learned {
+        if let Ok(Some(rep)) = &learned {
             let record = PushRecord::new(run.records[b].len() + 1, rep, &run.models[b].estimate());
             run.records[b].push(record);
         }
@@ -1076,12 +1203,31 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             run.pushes,
             e * 1e3,
             a.to_degrees(),
-            if outlier {
-                ", an outlier: not learned"
-            } else if learned.is_err() {
-                ", not learned"
-            } else {
-                ""
+            match (&learned, partner) {
+                _ if outlier => ", an outlier: not learned".to_owned(),
+                (Err(_), _) => ", not learned".to_owned(),
+                (Ok(None), Some(o)) => run
+                    .pairs
+                    .iter()
+                    .find(|(k, _)| k.contains(&b))
+                    .map(|(k, f)| {
+                        let e = f.estimate();
+                        format!(
+                            ", learned with box {o}: c {:.1} mm (box {}), {:.1} mm (box {}), \
+                             box {o}'s friction load {:.2} times box {b}'s",
+                            e.c_m[0] * 1e3,
+                            k[0],
+                            e.c_m[1] * 1e3,
+                            k[1],
+                            if k[0] == b {
+                                e.alpha1_ratio
+                            } else {
+                                e.alpha1_ratio.recip()
+                            }
+                        )
+                    })
+                    .unwrap_or_default(),
+                _ => String::new(),
             },
             if on_plan {
                 ""

@@ -967,6 +967,44 @@ impl PairEkf {
         })
     }
 
+    /// Starts from `pair`'s parameters with independent log-normal priors on each box's friction
+    /// load `alpha1_i` (`load_log_std`) and on its `c_i` (`c_log_std`): `ln alpha2_i = ln alpha1_i
+    /// + 2 ln c_i`, so `var ln alpha1_i = s1^2`, `cov(ln alpha1_i, ln alpha2_i) = s1^2`,
+    /// `var ln alpha2_i = s1^2 + 4 sc^2`. For a pair whose loads are unknown (their ratio
+    /// decides how the pair bends) while each `c` is known to a footprint's guess: one push
+    /// then moves the ratio, not the `c`s (which [`PairEkf::new`]'s equal priors let it fit).
+    ///
+    /// # Errors
+    /// As [`PairEkf::new`], for both stds.
+    pub fn with_c_prior(
+        pair: HingedPair,
+        load_log_std: f64,
+        c_log_std: f64,
+        noise: Noise,
+    ) -> Result<Self, PlannerError> {
+        for (name, v) in [("load_log_std", load_log_std), ("c_log_std", c_log_std)] {
+            finite(v, name)?;
+            if v <= 0.0 {
+                return Err(PlannerError::BadParameter {
+                    name,
+                    value: v,
+                    expected: "> 0",
+                });
+            }
+        }
+        let mut f = Self::new(pair, load_log_std, noise)?;
+        let (s1, sc) = (load_log_std * load_log_std, c_log_std * c_log_std);
+        f.p = [[0.0; 4]; 4];
+        for b in 0..2 {
+            let (i, j) = (2 * b, 2 * b + 1);
+            f.p[i][i] = s1;
+            f.p[i][j] = s1;
+            f.p[j][i] = s1;
+            f.p[j][j] = s1 + 4.0 * sc;
+        }
+        Ok(f)
+    }
+
     /// Starts from the two boxes' single-box filters (what the executor has learned before it
     /// knew of the hinge): their log-parameters and covariances, block-diagonal.
     ///

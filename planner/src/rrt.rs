@@ -600,7 +600,7 @@ fn wrap_angle(a: f64) -> f64 {
 /// The pair's start poses for a push of member `m` from `config`: member `m` where it is, the
 /// partner rebuilt from it and the observed bend (clamped into the bend limits), so the anchor's
 /// two images coincide whatever the camera's noise.
-fn pair_start(hinge: &Hinge, config: &[PlanarPose], m: usize) -> ([PlanarPose; 2], f64) {
+pub(crate) fn pair_start(hinge: &Hinge, config: &[PlanarPose], m: usize) -> ([PlanarPose; 2], f64) {
     let ids = hinge.boxes;
     let mut bend = wrap_angle(config[ids[1]].theta_rad - config[ids[0]].theta_rad);
     if let Some([lo, hi]) = hinge.pair.bend_limits_rad {

@@ -257,6 +257,21 @@ fn with_the_hinge_the_pair_and_the_free_box_reach_their_goals() {
                 assert_ne!(h.step.config[1 - h.box_id], h.before[1 - h.box_id]);
             }
         }
+        // The pair's own filter learned from its members' pushes: the world's friction load
+        // ratio is 260 / 150 where the executor's guess (one mass for both) is 1.
+        let pair_pushes = r.history.iter().filter(|h| h.box_id < 2).count();
+        let [learned] = r.pairs.as_slice() else {
+            panic!("seed {seed}: {} pair filters", r.pairs.len());
+        };
+        eprintln!("seed {seed}: {pair_pushes} pair pushes, learned {learned:?}");
+        assert_eq!(learned.boxes, [0, 1]);
+        assert!(learned.pushes > 0 && learned.pushes <= pair_pushes);
+        let truth = 260.0 / 150.0;
+        assert!(
+            (learned.load_ratio / truth).ln().abs() < 0.2,
+            "seed {seed}: load ratio {} (truth {truth})",
+            learned.load_ratio
+        );
     }
 }
 

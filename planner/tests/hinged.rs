@@ -774,6 +774,73 @@ fn the_pair_learner_recovers_the_parameters_from_both_boxes_outcomes() {
 }
 
 #[test]
+fn a_c_prior_learns_the_load_ratio_from_the_first_pushes_and_keeps_the_cs() {
+    // The executor's case: each box's c known to a footprint's guess, the friction loads (one
+    // mass guess for both) wrong by a ratio of 2.5.
+    let truth = builtin_like([v(1.0, 0.025), v(2.5, 0.022)]);
+    let guess = truth.with_params([v(1.0, 0.025), v(1.0, 0.022)]).unwrap();
+    let ekf0 = PairEkf::with_c_prior(guess, 1.0, 0.25, Noise::default()).unwrap();
+    // The prior is the one asked for.
+    let e0 = ekf0.estimate();
+    for (i, c) in [0.025, 0.022].into_iter().enumerate() {
+        assert!((e0.c_m[i] - c).abs() < 1e-12);
+        assert!((e0.c_std_m[i] / (0.25 * c) - 1.0).abs() < 1e-9, "{e0:?}");
+    }
+    assert!((e0.ln_ratio_std - 2f64.sqrt()).abs() < 1e-9, "{e0:?}");
+    let start0 = PlanarPose::new(0.35, 0.1, 0.0);
+    let start = [start0, truth.other_pose(0, &start0, 0.0)];
+    let pushes = training_pushes(&truth, start);
+    let mut ekf = ekf0;
+    let mut equal = PairEkf::new(guess, 1.0, Noise::default()).unwrap();
+    for push in &pushes[..2] {
+        let obs = PairObservation {
+            poses: truth.simulate(push).unwrap().poses,
+            mean_force_n: None,
+        };
+        ekf.update(push, &obs).unwrap();
+        equal.update(push, &obs).unwrap();
+    }
+    let (est, eq) = (ekf.estimate(), equal.estimate());
+    let c_drift = |e: &slp_planner::hinged::PairEstimate| {
+        (e.c_m[0] / 0.025 - 1.0)
+            .abs()
+            .max((e.c_m[1] / 0.022 - 1.0).abs())
+    };
+    println!(
+        "after 2 pushes: c prior: ratio {:.3} (truth 2.5), c drift {:.3}; equal priors: ratio {:.3}, c drift {:.3}",
+        est.alpha1_ratio,
+        c_drift(&est),
+        eq.alpha1_ratio,
+        c_drift(&eq)
+    );
+    assert!((est.alpha1_ratio / 2.5 - 1.0).abs() < 0.1, "{est:?}");
+    assert!(c_drift(&est) < 0.1, "{est:?}");
+    // And the third push is predicted better than the guess predicts it.
+    let out = truth.simulate(&pushes[2]).unwrap();
+    let err = |f: &PairEkf| {
+        let p = f.predict(&pushes[2]).unwrap();
+        (0..2)
+            .map(|i| (p.poses[i].x_m - out.poses[i].x_m).hypot(p.poses[i].y_m - out.poses[i].y_m))
+            .fold(0.0, f64::max)
+    };
+    println!(
+        "third push: guess {:.2} mm, learned {:.3} mm",
+        err(&ekf0) * 1e3,
+        err(&ekf) * 1e3
+    );
+    assert!(err(&ekf) < 0.2 * err(&ekf0));
+    for (s1, sc) in [
+        (0.0, 0.25),
+        (1.0, -0.1),
+        (f64::NAN, 0.25),
+        (1.0, f64::INFINITY),
+    ] {
+        let e = PairEkf::with_c_prior(guess, s1, sc, Noise::default()).unwrap_err();
+        assert!(e.to_string().contains("std"), "{e}");
+    }
+}
+
+#[test]
 fn the_pair_learner_refuses_bad_observations_and_stays_unchanged() {
     let pair = builtin_like([v(2.0, 0.025); 2]);
     let base = PlanarPose::new(0.35, 0.1, 0.0);
