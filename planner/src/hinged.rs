@@ -164,6 +164,14 @@ pub struct HingedPair {
     /// its moment). `None`: the boxes pass through each other (see [`PairOutcome::overlapped`]).
     #[serde(default)]
     pub bend_limits_rad: Option<[f64; 2]>,
+    /// The bends `[lo, hi]` a plan may take the pair to, inside the limits
+    /// ([`HingedPair::with_plan_bends`]); `None`: the limits. A model's limits are where it
+    /// predicts the boxes to touch; a detected pair's real contact may come earlier (the
+    /// camera's footprints are short, the anchor a few millimetres off) and touching boxes are
+    /// one blob to the camera, so a plan keeps to bends the camera has told apart while the
+    /// predictions keep the physical lock where the model has it.
+    #[serde(default)]
+    pub plan_bends_rad: Option<[f64; 2]>,
 }
 
 /// How close to a bend limit a solve counts as at the limit, radians.
@@ -267,6 +275,7 @@ impl HingedPair {
             anchor_in_boxes,
             params,
             bend_limits_rad: None,
+            plan_bends_rad: None,
         })
     }
 
@@ -279,6 +288,23 @@ impl HingedPair {
             BendRange::Free => None,
         };
         self
+    }
+
+    /// The same pair whose plans keep to bends in `[lo_rad, hi_rad]` (within the limits, if
+    /// any: the intersection; an empty one, or non-finite bounds, give `None`, the limits).
+    #[must_use]
+    pub fn with_plan_bends(mut self, lo_rad: f64, hi_rad: f64) -> Self {
+        let [lo, hi] = self
+            .bend_limits_rad
+            .map_or([lo_rad, hi_rad], |[l, h]| [lo_rad.max(l), hi_rad.min(h)]);
+        self.plan_bends_rad = (lo.is_finite() && hi.is_finite() && lo <= hi).then_some([lo, hi]);
+        self
+    }
+
+    /// The bends a plan may take the pair to: [`HingedPair::plan_bends_rad`], else the limits.
+    #[must_use]
+    pub fn plan_range_rad(&self) -> Option<[f64; 2]> {
+        self.plan_bends_rad.or(self.bend_limits_rad)
     }
 
     /// A pair from both boxes' poses and the anchor in the world (as a scenario's `[[hinge]]`
@@ -314,6 +340,7 @@ impl HingedPair {
     pub fn with_params(&self, params: [Viscous; 2]) -> Result<Self, PlannerError> {
         let mut p = Self::new(self.sizes, self.anchor_in_boxes, params)?;
         p.bend_limits_rad = self.bend_limits_rad;
+        p.plan_bends_rad = self.plan_bends_rad;
         Ok(p)
     }
 

@@ -496,6 +496,9 @@ impl<'a> Ctx<'a> {
     }
 }
 
+/// Slack of the check of a pair's plan bends, rad.
+const PLAN_BEND_EPS_RAD: f64 = 1e-6;
+
 impl Ctx<'_> {
     /// Whether pushing member `m` of hinge `h` from `config`, both members along `traj` (their
     /// sampled poses, the last final) with the pusher on `path` (one point per sample), is
@@ -525,6 +528,21 @@ impl Ctx<'_> {
             let parent_fp = Footprint::new(config[i], sizes[q]);
             let excess = table_excess(&Footprint::new(last[q], sizes[q]), table);
             if excess > (-self.margin[i]).max(table_excess(&parent_fp, table)) {
+                return false;
+            }
+        }
+        // Bends within the plan's bends, if the pair has them (or the start's side of them: a
+        // start outside may only come back); the limits are the model's own lock.
+        if let (Some([lo, hi]), Some(first)) = (hinge.pair.plan_bends_rad, traj.first()) {
+            let mid = 0.5 * (lo + hi);
+            let bend =
+                |q: &[PlanarPose; 2]| mid + wrap_angle(q[1].theta_rad - q[0].theta_rad - mid);
+            let b0 = bend(first);
+            let (lo, hi) = (
+                lo.min(b0) - PLAN_BEND_EPS_RAD,
+                hi.max(b0) + PLAN_BEND_EPS_RAD,
+            );
+            if traj.iter().any(|q| !(lo..=hi).contains(&bend(q))) {
                 return false;
             }
         }
@@ -1335,7 +1353,7 @@ pub fn plan_hinged<M: MotionModel>(
             }
             // Only with hinges: more draws would change the unhinged stream.
             for hinge in hinges {
-                let bend = match hinge.pair.bend_limits_rad {
+                let bend = match hinge.pair.plan_range_rad() {
                     Some([lo, hi]) => lo + (hi - lo) * rng.next_f64(),
                     None => std::f64::consts::TAU * rng.next_f64(),
                 };

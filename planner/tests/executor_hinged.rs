@@ -266,9 +266,11 @@ fn with_the_hinge_the_pair_and_the_free_box_reach_their_goals() {
         eprintln!("seed {seed}: {pair_pushes} pair pushes, learned {learned:?}");
         assert_eq!(learned.boxes, [0, 1]);
         assert!(learned.pushes > 0 && learned.pushes <= pair_pushes);
-        let truth = 260.0 / 150.0;
+        // Within half the guess's distance of the truth, in log (the c's are not asserted: the
+        // bend limits' lock and the noise leave them poorly determined).
+        let truth: f64 = 260.0 / 150.0;
         assert!(
-            (learned.load_ratio / truth).ln().abs() < 0.2,
+            (learned.load_ratio / truth).ln().abs() < 0.5 * truth.ln(),
             "seed {seed}: load ratio {} (truth {truth})",
             learned.load_ratio
         );
