@@ -396,3 +396,85 @@ fn a_goal_moved_onto_a_detected_hinge_is_planned() {
         );
     }
 }
+
+/// The largest `|bend|` over a hinged plan, re-simulated at 20 instants per pair push.
+fn max_abs_bend(hinge: &Hinge, plan: &Plan) -> f64 {
+    let [a, b] = hinge.boxes;
+    let mut prev = plan.start.clone();
+    let mut worst: f64 = 0.0;
+    for step in &plan.steps {
+        if let Some(m) = hinge.boxes.iter().position(|&i| i == step.box_id) {
+            let push = PairPush {
+                start: [prev[a], prev[b]],
+                pushed: m,
+                edge: step.push.edge,
+                offset_m: step.push.offset_m,
+                motion: step.push.motion,
+                duration_s: step.push.duration_s,
+                pusher_radius_m: step.push.pusher_radius_m,
+            };
+            worst = worst.max((prev[b].theta_rad - prev[a].theta_rad).abs());
+            for k in 1..=20 {
+                let out = hinge
+                    .pair
+                    .simulate(&PairPush {
+                        duration_s: push.duration_s * f64::from(k) / 20.0,
+                        ..push
+                    })
+                    .unwrap();
+                worst = worst.max(out.bend_rad.abs());
+            }
+        }
+        prev.clone_from(&step.config);
+    }
+    worst
+}
+
+#[test]
+fn a_plan_keeps_to_the_pairs_plan_bends() {
+    // The goal needs no bend (both members at -0.3); the free plan bends the pair on the way.
+    // With plan bends of +-0.05 rad (inside the limits) no pushed instant leaves them.
+    let (problem, hinge) = problem();
+    let models = models(&problem);
+    let narrow = Hinge {
+        pair: hinge.pair.with_plan_bends(-0.05, 0.05),
+        ..hinge
+    };
+    assert_eq!(narrow.pair.plan_bends_rad, Some([-0.05, 0.05]));
+    assert_eq!(narrow.pair.bend_limits_rad, hinge.pair.bend_limits_rad);
+    let (mut planned, mut free_wider) = (0, false);
+    for seed in 1..=3 {
+        let cfg = RrtConfig {
+            seed,
+            ..RrtConfig::default()
+        };
+        let free = plan_hinged(&problem, &[hinge], &models, &REACH, &cfg)
+            .map(|p| max_abs_bend(&hinge, &p));
+        free_wider |= matches!(free, Ok(w) if w > 0.05 + 1e-5);
+        match plan_hinged(&problem, &[narrow], &models, &REACH, &cfg) {
+            Ok(p) => {
+                let worst = max_abs_bend(&narrow, &p);
+                eprintln!(
+                    "seed {seed}: largest bend {worst:.4} rad with plan bends +-0.05, {free:?} without"
+                );
+                assert!(worst <= 0.05 + 1e-5, "seed {seed}: bend {worst}");
+                check_hinged_plan(&problem, &narrow, &p)
+                    .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+                planned += 1;
+            }
+            Err(e) => eprintln!("seed {seed}: {e}; without plan bends {free:?}"),
+        }
+    }
+    assert!(planned >= 2, "{planned} of 3 seeds planned");
+    // The check bites: without plan bends the same task bends the pair further.
+    assert!(free_wider);
+    // An empty intersection with the limits leaves the limits.
+    let limits = hinge.pair.bend_limits_rad.unwrap();
+    assert_eq!(
+        hinge
+            .pair
+            .with_plan_bends(limits[1] + 0.1, limits[1] + 0.2)
+            .plan_bends_rad,
+        None
+    );
+}
