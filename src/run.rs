@@ -112,9 +112,12 @@ pub struct RunReport {
     /// Per box.
     pub boxes: Vec<RunBox>,
     /// Hinges found between boxes from their observed motion (paper III-C: the relative
-    /// centre of rotation, decided by a rigid / revolute / free model comparison). The planner
-    /// does not use them yet.
+    /// centre of rotation, decided by a rigid / revolute / free model comparison), in the
+    /// final configuration. The planner plans with each as it is reported during the run.
     pub hinges_detected: Vec<slp_perception::hinge::DetectedHinge>,
+    /// What each pushed hinged pair's own filter learned (its members' `c` and the ratio of
+    /// their friction loads); the per-box figures in `boxes` are the boxes' lone pushes only.
+    pub pairs_learned: Vec<slp_planner::PairLearned>,
     /// Held-out calibration error, m.
     pub calibration_error_m: Option<f64>,
     /// Control loop figures.
@@ -532,6 +535,7 @@ pub fn build_report(
         wall_time_s,
         boxes,
         hinges_detected: detected,
+        pairs_learned: exec.pairs.clone(),
         calibration_error_m: outcome.calibration_error_m,
         control: ControlFigures {
             max_tracking_error_m: control.track.max_tracking_error_m,
@@ -581,6 +585,18 @@ pub fn format_text(r: &RunReport) -> String {
                 .map_or(String::new(), |s| format!(" +- {:.1}", s * 1e3)),
             b.prediction_error_m
                 .map_or("-".to_owned(), |e| format!("{:.1} mm", e * 1e3)),
+        );
+    }
+    for p in &r.pairs_learned {
+        let [a, b] = p.boxes;
+        let _ = writeln!(
+            out,
+            "pair {a}-{b}            c {:.1} mm (box {a}), {:.1} mm (box {b}); box {b}'s friction load {:.2} times box {a}'s (x/ {:.2}), {} pushes",
+            p.c_m[0] * 1e3,
+            p.c_m[1] * 1e3,
+            p.load_ratio,
+            p.ln_load_ratio_std.exp(),
+            p.pushes
         );
     }
     if let Some(t) = &r.truth {

@@ -112,6 +112,12 @@ fn the_hinged_pair_is_detected_and_both_boxes_reach_their_goals() {
     assert!(err < 0.01, "anchor error {err}");
     let pushes = truth["pair_pushes_to_detect"].as_u64().unwrap();
     assert!((1..=4).contains(&pushes), "{truth}");
+    // The pair's own filter learned from its members' pushes after the hinge was adopted.
+    let pairs = a["pairs_learned"].as_array().unwrap();
+    assert_eq!(pairs.len(), 1, "{a:#}");
+    assert_eq!(pairs[0]["boxes"], serde_json::json!([0, 1]));
+    assert!(pairs[0]["pushes"].as_u64().unwrap() >= 1, "{}", pairs[0]);
+    assert!(pairs[0]["load_ratio"].as_f64().unwrap() > 0.0);
     // The simulator's truth agrees with what the camera saw (within the camera's error: the
     // observed success may be a hair inside the tolerance while the truth is a hair outside).
     for t in a["truth"]["boxes"].as_array().unwrap() {

@@ -14,8 +14,7 @@
 //!    the pair's filter, [`PairEkf`], from both members).
 //! 5. Observed configuration within [`ExecConfig::replan_position_m`] and
 //!    [`ExecConfig::replan_angle_rad`] of the plan's next configuration: the plan advances;
-//!    within them of the push's predicted end (it stopped short of the plan's step): the same
-//!    step is steered for again; else the plan is dropped and step 2 replans.
+//!    else it is dropped and step 2 replans.
 //!
 //! A push the arm refuses ([`WorldError::Refused`]) is banned (its pusher path counts as
 //! unreachable from then on) and the loop replans, up to [`ExecConfig::max_refused`] times. The
@@ -26,7 +25,7 @@ use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
 use crate::geometry::{Footprint, separation};
-use crate::hinged::{HingedPair, PairEkf, PairObservation, PairPush};
+use crate::hinged::{BendRange, HingedPair, PairEkf, PairObservation, PairPush};
 use crate::learner::{Noise, Observation};
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
@@ -767,31 +766,23 @@ fn adopt_hinges(
             continue;
         };
         let [lo, hi] = seen_bend_hull(&seen, &task.goal, [a, b], bend);
+        let range = match range {
+            BendRange::Free => BendRange::Limited {
+                lo_rad: lo,
+                hi_rad: hi,
+            },
+            BendRange::Limited { lo_rad, hi_rad } => BendRange::Limited {
+                lo_rad: lo_rad.max(lo),
+                hi_rad: hi_rad.min(hi),
+            },
+        };
         known.push(Hinge {
             boxes: [a, b],
-            pair: pair.with_bend_limits(range).with_plan_bends(lo, hi),
+            pair: pair.with_bend_limits(range),
         });
         added.push([a, b]);
     }
     added
-}
-
-/// Grows the plan bends ([`HingedPair::with_plan_bends`]) of each known hinge that has them (the
-/// detected ones, [`adopt_hinges`]) to the hull of the bends the run has seen and the goal's
-/// ([`seen_bend_hull`]), within its limits: a bend the camera has told the boxes apart at is one
-/// a plan may go back to. A hinge given to the run keeps its own.
-fn widen_plan_bends(known: &mut [Hinge], run: &Run, task: &Problem) {
-    let seen = run.seen();
-    for h in known {
-        let [a, b] = h.boxes;
-        let (Some(pa), Some(pb), Some([l, u])) =
-            (run.obs.get(a), run.obs.get(b), h.pair.plan_bends_rad)
-        else {
-            continue;
-        };
-        let [lo, hi] = seen_bend_hull(&seen, &task.goal, h.boxes, pb.theta_rad - pa.theta_rad);
-        h.pair = h.pair.with_plan_bends(lo.min(l), hi.max(u));
-    }
 }
 
 /// A box with another box closer than this (footprint to footprint) at the first observation
@@ -1181,20 +1172,11 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             let record = PushRecord::new(run.records[b].len() + 1, rep, &run.models[b].estimate());
             run.records[b].push(record);
         }
-        // On the plan: its step is done. Else, where the push was predicted to end (a steered
-        // push may stop short of the plan's step): the same step is steered for again. Else the
-        // world drifted from the plan: replan.
         let on_plan = close(task, cfg, &after, target);
-        let as_predicted = !on_plan && close(task, cfg, &after, &step.config);
-        current = if on_plan {
-            Some((p, k + 1, false))
-        } else if as_predicted {
-            Some((p, k, false))
-        } else {
+        current = on_plan.then_some((p, k + 1, false));
+        if !on_plan {
             run.replans += 1;
-            None
-        };
-        let replanned = current.is_none();
+        }
         let (e, a) = (e_pred, a_pred);
         run.history.push(ExecutedPush {
             index: run.pushes,
@@ -1203,10 +1185,9 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             before,
             after: after.clone(),
             predicted,
-            replanned,
+            replanned: !on_plan,
         });
         run.obs = after;
-        widen_plan_bends(&mut known, &run, task);
         let mut adopted = String::new();
         if let Some(d) = detect.as_mut() {
             let reported = d(&run.obs);
@@ -1252,8 +1233,6 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             },
             if on_plan {
                 ""
-            } else if as_predicted {
-                "; short of the plan's step: on toward it"
             } else {
                 "; off the plan: replan"
             },
