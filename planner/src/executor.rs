@@ -154,16 +154,12 @@ pub fn goal_on_hinges(goal: &[PlanarPose], hinges: &[Hinge], max_gap_m: f64) -> 
     out
 }
 
-/// [`plan`] with up to [`PLAN_ATTEMPTS`] seeds (a random tree that failed within its budget
-/// often succeeds with another seed); the last error when none does. Hinged pairs plan toward
-/// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
-/// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
-/// goal fraction of the moved one).
 /// Learns hinge `hinge`'s pair filter (in `filters`, by its boxes; made from `hinge.pair`, whose
 /// parameters are the boxes' own models', on the pair's first push) from the push `push` of its
 /// member `b` observed from `before` to `after`: both members' final poses and the pusher
-/// force when there is one (an update the force makes fail is done again without it). The push is rebuilt as the [`PairPush`] the planner predicted: the pushed
-/// member's observed start, the partner rebuilt on the hinge at the observed bend.
+/// force when there is one (an update the force makes fail is done again without it). The
+/// push is rebuilt as the [`PairPush`] the planner predicted: the pushed member's observed
+/// start, the partner rebuilt on the hinge at the observed bend.
 fn learn_pair(
     filters: &mut Vec<([usize; 2], PairEkf)>,
     hinge: &Hinge,
@@ -225,6 +221,11 @@ fn learn_pair(
     Ok(())
 }
 
+/// [`plan`] with up to [`PLAN_ATTEMPTS`] seeds (a random tree that failed within its budget
+/// often succeeds with another seed); the last error when none does. Hinged pairs plan toward
+/// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
+/// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
+/// goal fraction of the moved one).
 fn plan_retrying(
     problem: &Problem,
     hinges: &[Hinge],
