@@ -87,3 +87,17 @@ pub(crate) fn finite(v: f64, what: &'static str) -> Result<f64, PlannerError> {
         Err(PlannerError::NotFinite { what })
     }
 }
+
+/// `Ok(v)` when `v` is finite and positive: [`PlannerError::NotFinite`], else
+/// [`PlannerError::BadParameter`] (`expected: "> 0"`).
+pub(crate) fn positive(v: f64, name: &'static str) -> Result<f64, PlannerError> {
+    finite(v, name)?;
+    if v <= 0.0 {
+        return Err(PlannerError::BadParameter {
+            name,
+            value: v,
+            expected: "> 0",
+        });
+    }
+    Ok(v)
+}

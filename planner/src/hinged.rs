@@ -87,7 +87,7 @@ use nalgebra::{DMatrix, DVector, Matrix4, Matrix5, Vector5};
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
-use crate::error::{PlannerError, finite};
+use crate::error::{PlannerError, finite, positive};
 use crate::geometry::{Footprint, overlap};
 use crate::learner::{Noise, Observation};
 use crate::push::{
@@ -964,14 +964,7 @@ impl PairEkf {
             ("noise.angle_rad", noise.angle_rad),
             ("noise.force_rel", noise.force_rel),
         ] {
-            finite(v, name)?;
-            if v <= 0.0 {
-                return Err(PlannerError::BadParameter {
-                    name,
-                    value: v,
-                    expected: "> 0",
-                });
-            }
+            positive(v, name)?;
         }
         finite(noise.drift_log, "noise.drift_log")?;
         let v = prior_log_std * prior_log_std;
@@ -1012,14 +1005,7 @@ impl PairEkf {
         noise: Noise,
     ) -> Result<Self, PlannerError> {
         for (name, v) in [("load_log_std", load_log_std), ("c_log_std", c_log_std)] {
-            finite(v, name)?;
-            if v <= 0.0 {
-                return Err(PlannerError::BadParameter {
-                    name,
-                    value: v,
-                    expected: "> 0",
-                });
-            }
+            positive(v, name)?;
         }
         let mut f = Self::new(pair, load_log_std, noise)?;
         let (s1, sc) = (load_log_std * load_log_std, c_log_std * c_log_std);

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
 use crate::coulomb::{CoulombPatch, Layout};
-use crate::error::{PlannerError, finite};
+use crate::error::{PlannerError, finite, positive};
 use crate::push::{Push, PusherMotion, simulate};
 use crate::viscous::Viscous;
 
@@ -242,14 +242,7 @@ impl LogEkf {
             ("noise.angle_rad", noise.angle_rad),
             ("noise.force_rel", noise.force_rel),
         ] {
-            finite(v, name)?;
-            if v <= 0.0 {
-                return Err(PlannerError::BadParameter {
-                    name,
-                    value: v,
-                    expected: "> 0",
-                });
-            }
+            positive(v, name)?;
         }
         finite(noise.drift_log, "noise.drift_log")?;
         let v = prior_log_std * prior_log_std;

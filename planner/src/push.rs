@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
-use crate::error::{PlannerError, finite};
+use crate::error::{PlannerError, finite, positive};
 
 /// A planar rigid-body velocity in body axes: the velocity of the body origin and the rotation
 /// rate about z.
@@ -536,14 +536,7 @@ pub fn simulate_pusher_path<L: QuasiStatic + ?Sized>(
         });
     }
     for (name, v) in [("dt_s", dt_s), ("pusher radius", pusher_radius_m)] {
-        finite(v, name)?;
-        if v <= 0.0 {
-            return Err(PlannerError::BadParameter {
-                name,
-                value: v,
-                expected: "> 0",
-            });
-        }
+        positive(v, name)?;
     }
     finite(mu_pusher, "pusher friction")?;
     let n = edge.inward_normal();
