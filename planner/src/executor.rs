@@ -29,7 +29,9 @@ use crate::hinged::{BendRange, HingedPair, PairEkf, PairObservation, PairPush};
 use crate::learner::{Noise, Observation};
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
-use crate::rrt::{PlanError, PlanningModel, RrtConfig, pair_start, plan_hinged, steer_hinged};
+use crate::rrt::{
+    PlanError, PlanningModel, RrtConfig, pair_start, plan_hinged_until, steer_hinged,
+};
 
 /// What the executor drives: the camera and the arm. The application implements it over its
 /// nodes and the simulator; tests implement it over a model.
@@ -48,6 +50,13 @@ pub trait World {
     /// A [`WorldError`]; [`WorldError::Refused`] when the arm cannot execute this push (the
     /// executor then tries another).
     fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError>;
+
+    /// Whether someone asked the run to stop (a shutdown signal). Polled while the planner
+    /// searches, so a long plan does not outlive the request; the run then ends with
+    /// [`StopReason::Stopped`]. The default never stops.
+    fn stop_requested(&self) -> bool {
+        false
+    }
 }
 
 /// What the arm measured during a push.
@@ -232,6 +241,7 @@ fn plan_retrying(
     models: &[PlanningModel],
     reach: &(impl Reach + ?Sized),
     rrt: &RrtConfig,
+    stop: &dyn Fn() -> bool,
 ) -> Result<Plan, PlanError> {
     let moved;
     let problem = if hinges.is_empty() {
@@ -249,7 +259,7 @@ fn plan_retrying(
             seed: rrt.seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
             ..*rrt
         };
-        match plan_hinged(problem, hinges, models, reach, &cfg) {
+        match plan_hinged_until(problem, hinges, models, reach, &cfg, stop) {
             Ok(p) => return Ok(p),
             Err(e @ PlanError::NoPlan { .. }) => last = Some(e),
             Err(e) => return Err(e),
@@ -647,7 +657,7 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
 }
 
 /// [`execute`] with known hinges (from the hinge detector): every plan and every push treats
-/// a hinged pair as one articulated object ([`plan_hinged`], [`steer_hinged`]), predicted with
+/// a hinged pair as one articulated object ([`crate::rrt::plan_hinged`], [`steer_hinged`]), predicted with
 /// the hinge's pair model whose viscous parameters are refreshed from the two boxes' learned
 /// models before each planning round (the anchor and the bend limits as given). A push of a
 /// hinged box is expected to move its partner as predicted and is not learned from by the
@@ -1037,12 +1047,19 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         }
         let (p, k, fresh) = match current.take() {
             Some(c) => c,
-            None => match plan_retrying(&problem, &live, &frozen, &banned, &rrt) {
+            None => match plan_retrying(&problem, &live, &frozen, &banned, &rrt, &|| {
+                world.stop_requested()
+            }) {
                 Ok(p) => {
                     run.plans.push(p.clone());
                     let msg = format!("planned {} pushes", p.steps.len());
                     progress(&run.progress(task, cfg, msg));
                     (p, 0, true)
+                }
+                Err(e @ PlanError::Stopped { .. }) => {
+                    break StopReason::Stopped {
+                        message: format!("while planning: {e}"),
+                    };
                 }
                 Err(e) => {
                     break StopReason::NoPlan {

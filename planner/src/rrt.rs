@@ -233,6 +233,12 @@ pub enum PlanError {
         /// Distance of the closest node to the goal (metric of [`RrtConfig`]).
         closest_m: f64,
     },
+    /// The caller's stop predicate asked the planner to give up ([`plan_hinged_until`]).
+    #[error("stopped after {iterations} iterations")]
+    Stopped {
+        /// Iterations spent.
+        iterations: u64,
+    },
     /// The motion model of a box failed on every push tried.
     #[error("the motion model of box {box_id} failed: {source}")]
     Model {
@@ -1239,6 +1245,27 @@ pub fn plan_hinged<M: MotionModel>(
     reach: &(impl Reach + ?Sized),
     cfg: &RrtConfig,
 ) -> Result<Plan, PlanError> {
+    plan_hinged_until(problem, hinges, models, reach, cfg, &|| false)
+}
+
+/// How many iterations [`plan_hinged_until`] runs between two calls of its stop predicate.
+pub const STOP_POLL_ITERATIONS: u64 = 16;
+
+/// [`plan_hinged`] that gives up when `stop` returns true: it is asked before the first
+/// iteration and then every [`STOP_POLL_ITERATIONS`] iterations (a hinged plan can take
+/// minutes; a mission's shutdown flag must end it within a fraction of a second). `stop` does
+/// not change the search: a plan that completes is the same as [`plan_hinged`]'s, bit for bit.
+///
+/// # Errors
+/// As [`plan_hinged`]; [`PlanError::Stopped`] when `stop` returned true.
+pub fn plan_hinged_until<M: MotionModel>(
+    problem: &Problem,
+    hinges: &[Hinge],
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    cfg: &RrtConfig,
+    stop: &dyn Fn() -> bool,
+) -> Result<Plan, PlanError> {
     check_problem(problem, models)?;
     cfg.check()?;
     check_hinges(problem, hinges)?;
@@ -1301,6 +1328,11 @@ pub fn plan_hinged<M: MotionModel>(
     let mut sample = vec![PlanarPose::new(0.0, 0.0, 0.0); n];
     let mut order: Vec<usize> = Vec::with_capacity(n);
     while stats.iterations < cfg.max_iterations {
+        if stats.iterations % STOP_POLL_ITERATIONS == 0 && stop() {
+            return Err(PlanError::Stopped {
+                iterations: stats.iterations,
+            });
+        }
         stats.iterations += 1;
         let greedy = rng.next_f64() < cfg.goal_bias;
         let mut added: Option<(usize, PlanStep)> = None;

@@ -274,6 +274,55 @@ fn faults_and_stops_end_the_run() {
     assert_eq!(r.pushes, 0);
 }
 
+/// A world that asks to stop as soon as the planner polls it: the run must end before its
+/// first push, as stopped, not planned out.
+struct StopWhilePlanning {
+    start: Vec<Option<PlanarPose>>,
+    polled: std::cell::Cell<u32>,
+    pushes: usize,
+}
+
+impl World for StopWhilePlanning {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        Ok(self.start.clone())
+    }
+
+    fn push(&mut self, _step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        self.pushes += 1;
+        Ok(PushFeedback::default())
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.polled.set(self.polled.get() + 1);
+        true
+    }
+}
+
+#[test]
+fn a_stop_requested_while_planning_ends_the_run_before_a_push() {
+    let task = three_boxes();
+    let mut w = StopWhilePlanning {
+        start: task.start.iter().copied().map(Some).collect(),
+        polled: std::cell::Cell::new(0),
+        pushes: 0,
+    };
+    let r = run(&mut w, &ExecConfig::default());
+    match &r.reason {
+        StopReason::Stopped { message } => {
+            assert!(message.contains("while planning"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(r.pushes, 0);
+    assert_eq!(w.pushes, 0);
+    assert!(r.plans.is_empty());
+    assert_eq!(
+        w.polled.get(),
+        1,
+        "one plan attempt, stopped at its first poll"
+    );
+}
+
 #[test]
 fn refused_pushes_are_replanned_then_given_up() {
     let task = three_boxes();

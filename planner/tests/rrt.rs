@@ -9,8 +9,8 @@ use proptest::prelude::*;
 use slp_hal::PlanarPose;
 use slp_planner::geometry::{Footprint, overlap, separation};
 use slp_planner::{
-    Annulus, BoxSize, PlanError, PlanningModel, Problem, RrtConfig, Tolerance, Viscous, check_plan,
-    plan,
+    Annulus, BoxSize, PlanError, PlanningModel, Problem, RrtConfig, STOP_POLL_ITERATIONS,
+    Tolerance, Viscous, check_plan, plan, plan_hinged_until,
 };
 
 const REACH: Annulus = Annulus {
@@ -273,6 +273,48 @@ fn random_problems_mostly_plan() {
     }
     eprintln!("random problems: {ok} of {total} planned");
     assert!(ok * 100 >= 90 * total, "{ok} of {total}");
+}
+
+#[test]
+fn a_stop_predicate_ends_the_search_and_otherwise_changes_nothing() {
+    let p = three_boxes();
+    let m = models(&p);
+    let cfg = RrtConfig::default();
+    let free = plan(&p, &m, &REACH, &cfg).expect("plan");
+    assert!(
+        free.stats.iterations > 3 * STOP_POLL_ITERATIONS,
+        "{:?}",
+        free.stats
+    );
+    // Asked but never true: the same plan, bit for bit, and asked once per poll period.
+    let asked = std::cell::Cell::new(0_u64);
+    let never = plan_hinged_until(&p, &[], &m, &REACH, &cfg, &|| {
+        asked.set(asked.get() + 1);
+        false
+    })
+    .expect("plan");
+    assert_eq!(never, free);
+    assert_eq!(
+        asked.get(),
+        free.stats.iterations.div_ceil(STOP_POLL_ITERATIONS)
+    );
+    // True from its third call on: the search ends there, with the iterations spent.
+    asked.set(0);
+    let stopped = plan_hinged_until(&p, &[], &m, &REACH, &cfg, &|| {
+        asked.set(asked.get() + 1);
+        asked.get() >= 3
+    });
+    assert_eq!(
+        stopped,
+        Err(PlanError::Stopped {
+            iterations: 2 * STOP_POLL_ITERATIONS
+        })
+    );
+    // Already requested: no iteration at all.
+    assert_eq!(
+        plan_hinged_until(&p, &[], &m, &REACH, &cfg, &|| true),
+        Err(PlanError::Stopped { iterations: 0 })
+    );
 }
 
 #[test]

@@ -916,6 +916,10 @@ impl World for IpcWorld<'_> {
             }),
         }
     }
+
+    fn stop_requested(&self) -> bool {
+        self.shutdown.is_requested()
+    }
 }
 
 /// The problem the executor solves: the scenario's goals, table and tolerance, with the
