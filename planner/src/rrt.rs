@@ -1328,7 +1328,7 @@ pub fn plan_hinged_until<M: MotionModel>(
     let mut sample = vec![PlanarPose::new(0.0, 0.0, 0.0); n];
     let mut order: Vec<usize> = Vec::with_capacity(n);
     while stats.iterations < cfg.max_iterations {
-        if stats.iterations % STOP_POLL_ITERATIONS == 0 && stop() {
+        if stats.iterations.is_multiple_of(STOP_POLL_ITERATIONS) && stop() {
             return Err(PlanError::Stopped {
                 iterations: stats.iterations,
             });
