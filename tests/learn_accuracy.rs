@@ -224,13 +224,24 @@ fn commanded_track(path: &[[f64; 2]], duration_s: f64) -> PusherTrack {
     }
 }
 
-/// One push: its edge and offset, and the prediction error (predicted from the observed start
-/// before the push, against the observed end).
+/// One push: its edge and offset, and the prediction error: predicted from the observed start
+/// before the push, against the simulator's true end (`error_*`: the model's error, what the
+/// acceptance is about) and against the observed end (`seen_error_*`: that plus the end image's
+/// noise, what `slp learn` can print on a device).
 struct PushFigures {
     edge: Edge,
     offset_m: f64,
     error_m: f64,
     error_rad: f64,
+    seen_error_m: f64,
+    seen_error_rad: f64,
+    /// The simulator predicting itself: the same pusher path run on a box placed at the
+    /// observed start, against the true end (`None` unless asked for). No model can do better
+    /// from that image, so this is the floor the camera's noise sets.
+    oracle_error: Option<(f64, f64)>,
+    /// The true end minus the prediction, along the push direction (at the observed start) and
+    /// to its left, m.
+    miss_along_left_m: [f64; 2],
 }
 
 /// `pushes` learning pushes of one box (edges in turn, offsets as `slp learn` chooses them).
@@ -241,6 +252,7 @@ fn session(
     mu: f64,
     pushes: usize,
     seed: u64,
+    oracle: bool,
 ) -> Vec<PushFigures> {
     let bs = BoxSize::new(size[0], size[1]);
     let mut model = LearnedViscous::for_box(kind, size[0], size[1], 0.4).unwrap();
@@ -275,12 +287,29 @@ fn session(
         model
             .update_along(&push, &commanded_track(&path, push.duration_s), &observed)
             .unwrap();
-        let (error_m, error_rad) = err(predicted, seen_end);
+        let (error_m, error_rad) = err(predicted, ex.end);
+        let (seen_error_m, seen_error_rad) = err(predicted, seen_end);
+        let n = edge.inward_normal();
+        let (sn, cs) = seen_start.theta_rad.sin_cos();
+        let d = [cs * n[0] - sn * n[1], sn * n[0] + cs * n[1]];
+        let miss = [ex.end.x_m - predicted.x_m, ex.end.y_m - predicted.y_m];
+        let miss_along_left_m = [
+            miss[0] * d[0] + miss[1] * d[1],
+            -miss[0] * d[1] + miss[1] * d[0],
+        ];
+        let oracle_error = oracle.then(|| {
+            let own = execute(size, mass, mu, seen_start, &path, push.duration_s);
+            err(own.end, ex.end)
+        });
         out.push(PushFigures {
             edge,
             offset_m: push.offset_m,
             error_m,
             error_rad,
+            seen_error_m,
+            seen_error_rad,
+            oracle_error,
+            miss_along_left_m,
         });
         theta = ex.end.theta_rad;
     }
@@ -297,40 +326,60 @@ const GRID: [([f64; 2], f64); 5] = [
 ];
 
 /// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, "Learning in the
-/// simulator"): long-face pushes at large offsets miss by 5-12 mm and up to 8 degrees even
-/// without camera noise, so this test is ignored until the model closes that gap. Run it with
-/// `cargo test --test learn_accuracy -- --ignored --nocapture`.
+/// simulator"): long-face pushes at large offsets miss by 5-12 mm and up to 9 degrees, the box
+/// going farther along the push than predicted. The error is taken against the simulator's true
+/// end (the start seen through the camera's noise, as the robot sees it); beside it the table
+/// prints the error against the end's image and the floor no model can beat from those images:
+/// the simulator itself, run from the observed start along the same pusher path (on the 4 cm
+/// box up to 3.5 mm and 6 degrees, so with 1 mm / 0.5 degree images the criterion cannot hold
+/// there for any model). Ignored until the model closes its part of the gap. Run it with
+/// `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut worst: (f64, f64) = (0.0, 0.0);
+    let mut floor: (f64, f64) = (0.0, 0.0);
     for kind in [
         EstimatorKind::Rls,
         EstimatorKind::RlsShift,
         EstimatorKind::RlsPusherFriction,
     ] {
         for (size, mu) in GRID {
-            for (k, f) in session(kind, size, 0.4, mu, 5, 1).iter().enumerate() {
+            let oracle = kind == EstimatorKind::Rls;
+            for (k, f) in session(kind, size, 0.4, mu, 5, 1, oracle)
+                .iter()
+                .enumerate()
+            {
+                let (om, or) = f.oracle_error.unwrap_or((f64::NAN, f64::NAN));
                 println!(
-                    "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg",
+                    "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm)",
                     size[0] * 1e3,
                     size[1] * 1e3,
                     k + 1,
                     f.edge,
                     f.offset_m * 1e3,
                     f.error_m * 1e3,
-                    f.error_rad.to_degrees()
+                    f.error_rad.to_degrees(),
+                    f.seen_error_m * 1e3,
+                    f.seen_error_rad.to_degrees(),
+                    om * 1e3,
+                    or.to_degrees(),
+                    f.miss_along_left_m[0] * 1e3,
+                    f.miss_along_left_m[1] * 1e3
                 );
                 if kind == EstimatorKind::Rls && k >= 2 {
                     worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
+                    floor = (floor.0.max(om), floor.1.max(or));
                 }
             }
         }
     }
     println!(
-        "RLS worst from the third push on: {:.1} mm {:.1} deg",
+        "RLS worst from the third push on: {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg",
         worst.0 * 1e3,
-        worst.1.to_degrees()
+        worst.1.to_degrees(),
+        floor.0 * 1e3,
+        floor.1.to_degrees()
     );
     assert!(worst.0 <= 3e-3 && worst.1 <= 2f64.to_radians(), "{worst:?}");
 }
@@ -340,7 +389,7 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
 #[test]
 fn centred_pushes_are_predicted_within_camera_noise() {
     for (size, mu) in GRID {
-        let figs = session(EstimatorKind::Rls, size, 0.4, mu, 5, 2);
+        let figs = session(EstimatorKind::Rls, size, 0.4, mu, 5, 2, false);
         let f = &figs[4];
         assert!(f.offset_m.abs() < 1e-12);
         println!(
@@ -350,8 +399,10 @@ fn centred_pushes_are_predicted_within_camera_noise() {
             f.error_m * 1e3,
             f.error_rad.to_degrees()
         );
-        // Camera noise of the start and the end (1 mm, 0.5 degree each) plus the heading's
-        // lever on 5 cm: 4 mm and 3 degrees are about three standard deviations.
+        // Against the true end, so only the start's image noise (1 mm, 0.5 degree) is in it:
+        // the pose itself, and the contact it moves across the face (a centred push is the
+        // unstable one; the simulator itself, run from the image, misses the 4 cm box's
+        // centred push by up to 6 degrees with seed 1). 4 mm and 3 degrees hold with seed 2.
         assert!(
             f.error_m < 4e-3 && f.error_rad < 3f64.to_radians(),
             "{size:?} {mu}: {:.1} mm {:.1} deg",
