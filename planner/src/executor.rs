@@ -30,7 +30,8 @@ use crate::learner::{Noise, Observation};
 use crate::model::{EstimatorKind, LearnedViscous, PushRecord, learn_step};
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
 use crate::rrt::{
-    PlanError, PlanningModel, RrtConfig, pair_start, plan_hinged_until, steer_hinged,
+    PlanError, PlanningModel, RrtConfig, START_ANCHOR_TOLERANCE_M, pair_start, plan_hinged_until,
+    steer_hinged,
 };
 
 /// What the executor drives: the camera and the arm. The application implements it over its
@@ -1030,6 +1031,33 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
                 };
             }
         };
+        // A hinge the observation contradicts (its anchor's images in the two boxes apart by
+        // more than the planner accepts at a start) was a wrong detection or a wrong anchor:
+        // it is dropped with its pair filter, so the run plans without it instead of ending on
+        // an invalid start. The detector may report it again; it is then adopted afresh at the
+        // observation of that time.
+        let before = known.len();
+        known.retain(|h| {
+            let [a, c] = h.boxes;
+            // Out-of-range boxes stay for the planner to refuse with its message.
+            let (Some(&pa), Some(&pc)) = (run.obs.get(a), run.obs.get(c)) else {
+                return true;
+            };
+            let gap = h.pair.anchor_gap_m(&[pa, pc]);
+            if gap > START_ANCHOR_TOLERANCE_M || !gap.is_finite() {
+                run.pairs.retain(|(k, _)| *k != h.boxes);
+                let msg = format!(
+                    "the hinge between boxes {a} and {c} is dropped: its anchor's images are {:.1} mm apart",
+                    gap * 1e3
+                );
+                progress(&run.progress(task, cfg, msg));
+                return false;
+            }
+            true
+        });
+        if known.len() != before {
+            current = None;
+        }
         let mut live: Vec<Hinge> = known.clone();
         for h in &mut live {
             if let Some((_, f)) = run.pairs.iter().find(|(k, _)| *k == h.boxes)

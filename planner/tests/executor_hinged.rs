@@ -430,3 +430,51 @@ fn garbage_from_the_detector_is_ignored() {
             .all(|h| h.box_id < 2 && h.step.config[2] == h.before[2])
     );
 }
+
+#[test]
+fn a_hinge_the_observations_contradict_is_dropped_and_the_run_goes_on() {
+    // The detector reports, once, a hinge between box 0 and the free box 2 (anchor midway):
+    // the first push of either leaves the other behind, the anchor's images part, and the
+    // executor drops the hinge instead of ending on an invalid start.
+    let task = task();
+    let cfg = ExecConfig {
+        max_pushes: 6,
+        rrt: slp_planner::RrtConfig {
+            max_iterations: 2000,
+            ..slp_planner::RrtConfig::default()
+        },
+        ..ExecConfig::default()
+    };
+    let mut world = HingedWorld::new(5, 0.0);
+    let (p0, p2) = (world.poses[0], world.poses[2]);
+    let mid = [0.5 * (p0.x_m + p2.x_m), 0.5 * (p0.y_m + p2.y_m)];
+    let mut calls = 0;
+    let mut messages = Vec::new();
+    let r = execute_detecting(
+        &mut world,
+        &task,
+        &REACH,
+        &cfg,
+        &mut |_| {
+            calls += 1;
+            if calls == 1 {
+                vec![([0, 2], mid)]
+            } else {
+                vec![]
+            }
+        },
+        &mut |p| messages.push(p.message.clone()),
+    );
+    // Adopted at the first observation (silently: no push has been made); the exploratory
+    // pushes of box 1 drag box 0 along on the real hinge, box 2 stays.
+    let dropped = messages
+        .iter()
+        .position(|m| m.contains("the hinge between boxes 0 and 2 is dropped"));
+    let planned = messages.iter().rposition(|m| m.starts_with("planned"));
+    assert!(dropped.is_some(), "{messages:#?}");
+    assert!(planned > dropped, "{messages:#?}");
+    assert!(r.pairs.is_empty(), "{:?}", r.pairs);
+    let reason = format!("{:?}", r.reason);
+    assert!(!reason.contains("anchor's images"), "{reason}");
+    assert!(r.pushes >= 1, "{r:?}");
+}
