@@ -520,6 +520,64 @@ pub fn disambiguate_axes(
     seen
 }
 
+/// Picks, for the members of each hinge in `hinges` whose anchor images `seen` puts more than
+/// [`START_ANCHOR_TOLERANCE_M`] apart, the readings of their headings (a rectangle's up to a
+/// half turn, a square's up to a quarter turn, as [`disambiguate_axes`]) that bring the images
+/// within it, the closest such pair of readings. The camera cannot tell those readings apart,
+/// and a reading picked by the prediction alone flips a member whose turn was mispredicted by
+/// over a quarter turn: its anchor image then lands on the far end of the box (`gen-8-18`,
+/// 68 mm), and learning from it drives the pair's load ratio to nothing. Returns the hinges
+/// mended. Hinges that no reading mends are left for the caller.
+fn mend_headings_on_hinges(
+    seen: &mut [PlanarPose],
+    hinges: &[Hinge],
+    sizes: &[crate::push::BoxSize],
+) -> Vec<[usize; 2]> {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let step = |s: &crate::push::BoxSize| {
+        let long = s.length_m.max(s.width_m);
+        if (s.length_m - s.width_m).abs() < AMBIGUOUS_SIDES_FRACTION * long {
+            FRAC_PI_2
+        } else {
+            PI
+        }
+    };
+    let mut mended = Vec::new();
+    for h in hinges {
+        let [a, c] = h.boxes;
+        let (Some(&pa), Some(&pc), Some(sa), Some(sc)) =
+            (seen.get(a), seen.get(c), sizes.get(a), sizes.get(c))
+        else {
+            continue;
+        };
+        let gap = h.pair.anchor_gap_m(&[pa, pc]);
+        if gap <= START_ANCHOR_TOLERANCE_M || !gap.is_finite() {
+            continue;
+        }
+        let (ka, kc) = (
+            (std::f64::consts::TAU / step(sa)).round() as i32,
+            (std::f64::consts::TAU / step(sc)).round() as i32,
+        );
+        let mut best: Option<(f64, PlanarPose, PlanarPose)> = None;
+        for i in 0..ka {
+            for j in 0..kc {
+                let qa = PlanarPose::new(pa.x_m, pa.y_m, pa.theta_rad + f64::from(i) * step(sa));
+                let qc = PlanarPose::new(pc.x_m, pc.y_m, pc.theta_rad + f64::from(j) * step(sc));
+                let g = h.pair.anchor_gap_m(&[qa, qc]);
+                if g <= START_ANCHOR_TOLERANCE_M && best.is_none_or(|(bg, _, _)| g < bg) {
+                    best = Some((g, qa, qc));
+                }
+            }
+        }
+        if let Some((_, qa, qc)) = best {
+            seen[a] = qa;
+            seen[c] = qc;
+            mended.push(h.boxes);
+        }
+    }
+    mended
+}
+
 fn world_stop(e: WorldError) -> StopReason {
     match e {
         WorldError::Fault(m) | WorldError::Refused(m) => StopReason::Fault { message: m },
@@ -894,7 +952,13 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
         let after = observe_checked(world, n)?;
         let mut expected = before.clone();
         expected[i] = step.config[i];
-        let after = disambiguate_axes(after, &expected, &task.sizes);
+        let mut after = disambiguate_axes(after, &expected, &task.sizes);
+        for [a, c] in mend_headings_on_hinges(&mut after, known, &task.sizes) {
+            let msg = format!(
+                "the headings of boxes {a} and {c} read again to fit their hinge (the prediction had picked a flipped one)"
+            );
+            progress(&run.progress(task, cfg, msg));
+        }
         run.history.push(ExecutedPush {
             index: run.pushes,
             box_id: i,
@@ -1036,6 +1100,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         // it is dropped with its pair filter, so the run plans without it instead of ending on
         // an invalid start. The detector may report it again; it is then adopted afresh at the
         // observation of that time.
+        let _ = mend_headings_on_hinges(&mut run.obs, &known, &task.sizes);
         let before = known.len();
         known.retain(|h| {
             let [a, c] = h.boxes;
@@ -1178,7 +1243,13 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         if let Some(o) = partner {
             expected[o] = step.config[o];
         }
-        let after = disambiguate_axes(after, &expected, &task.sizes);
+        let mut after = disambiguate_axes(after, &expected, &task.sizes);
+        for [a, c] in mend_headings_on_hinges(&mut after, &live, &task.sizes) {
+            let msg = format!(
+                "the headings of boxes {a} and {c} read again to fit their hinge (the prediction had picked a flipped one)"
+            );
+            progress(&run.progress(task, cfg, msg));
+        }
         let force = feedback.mean_force_n.filter(|f| f.is_finite() && *f > 0.0);
         // A push whose outcome is far outside anything a push does (the pusher slid off a
         // corner, the box hit another) would corrupt the estimate: not learned from.
@@ -1287,4 +1358,68 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         progress(&run.progress(task, cfg, msg));
     };
     run.report(task, reason)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::push::BoxSize;
+    use crate::viscous::Viscous;
+
+    fn pair(sizes: [BoxSize; 2]) -> Hinge {
+        let v = Viscous::new(200.0, 200.0 * 0.02 * 0.02).expect("viscous");
+        let anchor = [[0.038, 0.0], [-0.038, 0.0]];
+        Hinge {
+            boxes: [0, 1],
+            pair: HingedPair::new(sizes, anchor, [v, v]).expect("pair"),
+        }
+    }
+
+    #[test]
+    fn a_flipped_heading_is_read_again_to_fit_the_hinge() {
+        let s = BoxSize::new(0.08, 0.05);
+        let h = pair([s, s]);
+        let truth = [
+            PlanarPose::new(0.40, 0.10, 0.3),
+            h.pair.other_pose(0, &PlanarPose::new(0.40, 0.10, 0.3), 0.4),
+        ];
+        assert!(h.pair.anchor_gap_m(&truth) < 1e-9);
+        // Box 1 read half a turn off (its footprint is the same): the anchor image is 76 mm off.
+        let mut seen = vec![truth[0], truth[1]];
+        seen[1].theta_rad += std::f64::consts::PI;
+        assert!(h.pair.anchor_gap_m(&[seen[0], seen[1]]) > 0.07);
+        let mended = mend_headings_on_hinges(&mut seen, std::slice::from_ref(&h), &[s, s]);
+        assert_eq!(mended, vec![[0, 1]]);
+        assert!(h.pair.anchor_gap_m(&[seen[0], seen[1]]) < 1e-9);
+        for (q, t) in seen.iter().zip(&truth) {
+            let d = (q.theta_rad - t.theta_rad).rem_euclid(std::f64::consts::TAU);
+            assert!(d.min(std::f64::consts::TAU - d) < 1e-9, "{q:?} {t:?}");
+            assert_eq!((q.x_m, q.y_m), (t.x_m, t.y_m));
+        }
+        // A consistent reading is left alone.
+        let mut same = truth.to_vec();
+        assert!(mend_headings_on_hinges(&mut same, std::slice::from_ref(&h), &[s, s]).is_empty());
+        assert_eq!(same, truth.to_vec());
+        // A member 5 cm away fits no reading: nothing is changed, the caller drops the hinge.
+        let mut far = truth.to_vec();
+        far[1].x_m += 0.05;
+        let before = far.clone();
+        assert!(mend_headings_on_hinges(&mut far, std::slice::from_ref(&h), &[s, s]).is_empty());
+        assert_eq!(far, before);
+    }
+
+    #[test]
+    fn a_square_member_is_tried_at_every_quarter_turn() {
+        let r = BoxSize::new(0.08, 0.05);
+        let q = BoxSize::new(0.076, 0.076);
+        let h = pair([r, q]);
+        let p0 = PlanarPose::new(0.45, -0.05, -0.2);
+        let truth = [p0, h.pair.other_pose(0, &p0, -0.3)];
+        let mut seen = truth.to_vec();
+        seen[1].theta_rad -= std::f64::consts::FRAC_PI_2;
+        assert!(h.pair.anchor_gap_m(&[seen[0], seen[1]]) > 0.03);
+        let mended = mend_headings_on_hinges(&mut seen, std::slice::from_ref(&h), &[r, q]);
+        assert_eq!(mended, vec![[0, 1]]);
+        assert!(h.pair.anchor_gap_m(&[seen[0], seen[1]]) < 1e-9);
+    }
 }
