@@ -504,14 +504,8 @@ pub fn disambiguate_axes(
     expected: &[PlanarPose],
     sizes: &[crate::push::BoxSize],
 ) -> Vec<PlanarPose> {
-    use std::f64::consts::{FRAC_PI_2, PI};
     for ((p, e), s) in seen.iter_mut().zip(expected).zip(sizes) {
-        let long = s.length_m.max(s.width_m);
-        let step = if (s.length_m - s.width_m).abs() < AMBIGUOUS_SIDES_FRACTION * long {
-            FRAC_PI_2
-        } else {
-            PI
-        };
+        let step = heading_step(s);
         let k = ((e.theta_rad - p.theta_rad) / step).round();
         if k.is_finite() {
             p.theta_rad += k * step;
@@ -533,15 +527,7 @@ fn mend_headings_on_hinges(
     hinges: &[Hinge],
     sizes: &[crate::push::BoxSize],
 ) -> Vec<[usize; 2]> {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    let step = |s: &crate::push::BoxSize| {
-        let long = s.length_m.max(s.width_m);
-        if (s.length_m - s.width_m).abs() < AMBIGUOUS_SIDES_FRACTION * long {
-            FRAC_PI_2
-        } else {
-            PI
-        }
-    };
+    let step = heading_step;
     let mut mended = Vec::new();
     for h in hinges {
         let [a, c] = h.boxes;
@@ -576,6 +562,17 @@ fn mend_headings_on_hinges(
         }
     }
     mended
+}
+
+/// The turn after which the camera sees a box the same: a quarter turn for a square (sides
+/// within [`AMBIGUOUS_SIDES_FRACTION`]), else a half turn.
+fn heading_step(s: &crate::push::BoxSize) -> f64 {
+    let long = s.length_m.max(s.width_m);
+    if (s.length_m - s.width_m).abs() < AMBIGUOUS_SIDES_FRACTION * long {
+        std::f64::consts::FRAC_PI_2
+    } else {
+        std::f64::consts::PI
+    }
 }
 
 fn world_stop(e: WorldError) -> StopReason {
@@ -716,8 +713,8 @@ pub fn execute<W: World + ?Sized, R: Reach + ?Sized>(
 }
 
 /// [`execute`] with known hinges (from the hinge detector): every plan and every push treats
-/// a hinged pair as one articulated object ([`crate::rrt::plan_hinged`], [`steer_hinged`]), predicted with
-/// the hinge's pair model whose viscous parameters are refreshed from the two boxes' learned
+/// a hinged pair as one articulated object ([`crate::rrt::plan_hinged`], [`steer_hinged`]),
+/// predicted with the hinge's pair model whose viscous parameters are refreshed from the two boxes' learned
 /// models before each planning round (the anchor and the bend limits as given). A push of a
 /// hinged box is expected to move its partner as predicted and is not learned from by the
 /// single-box models (they would take the partner's drag for the box's own friction); the
@@ -1100,6 +1097,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         // it is dropped with its pair filter, so the run plans without it instead of ending on
         // an invalid start. The detector may report it again; it is then adopted afresh at the
         // observation of that time.
+        // (First the members' headings are read to fit their hinge where a reading does.)
         let _ = mend_headings_on_hinges(&mut run.obs, &known, &task.sizes);
         let before = known.len();
         known.retain(|h| {
