@@ -575,6 +575,13 @@ fn heading_step(s: &crate::push::BoxSize) -> f64 {
     }
 }
 
+/// The progress line of a pair [`mend_headings_on_hinges`] mended.
+fn mended_message(a: usize, c: usize) -> String {
+    format!(
+        "the headings of boxes {a} and {c} read again to fit their hinge (the prediction had picked a flipped one)"
+    )
+}
+
 fn world_stop(e: WorldError) -> StopReason {
     match e {
         WorldError::Fault(m) | WorldError::Refused(m) => StopReason::Fault { message: m },
@@ -951,10 +958,7 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
         expected[i] = step.config[i];
         let mut after = disambiguate_axes(after, &expected, &task.sizes);
         for [a, c] in mend_headings_on_hinges(&mut after, known, &task.sizes) {
-            let msg = format!(
-                "the headings of boxes {a} and {c} read again to fit their hinge (the prediction had picked a flipped one)"
-            );
-            progress(&run.progress(task, cfg, msg));
+            progress(&run.progress(task, cfg, mended_message(a, c)));
         }
         run.history.push(ExecutedPush {
             index: run.pushes,
@@ -1243,10 +1247,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         }
         let mut after = disambiguate_axes(after, &expected, &task.sizes);
         for [a, c] in mend_headings_on_hinges(&mut after, &live, &task.sizes) {
-            let msg = format!(
-                "the headings of boxes {a} and {c} read again to fit their hinge (the prediction had picked a flipped one)"
-            );
-            progress(&run.progress(task, cfg, msg));
+            progress(&run.progress(task, cfg, mended_message(a, c)));
         }
         let force = feedback.mean_force_n.filter(|f| f.is_finite() && *f > 0.0);
         // A push whose outcome is far outside anything a push does (the pusher slid off a

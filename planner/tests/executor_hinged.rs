@@ -384,19 +384,24 @@ fn a_hinge_detected_during_the_run_is_planned_with_and_the_run_succeeds() {
     );
 }
 
-#[test]
-fn garbage_from_the_detector_is_ignored() {
-    // Out-of-range boxes, a box hinged to itself, a NaN anchor, an anchor that puts the boxes
-    // in collision at no bend (far inside both): the run goes on as without hinges.
-    let task = task();
-    let cfg = ExecConfig {
-        max_pushes: 3,
+/// A short run: `max_pushes` pushes, plans of at most 2000 iterations.
+fn short_run(max_pushes: u32) -> ExecConfig {
+    ExecConfig {
+        max_pushes,
         rrt: slp_planner::RrtConfig {
             max_iterations: 2000,
             ..slp_planner::RrtConfig::default()
         },
         ..ExecConfig::default()
-    };
+    }
+}
+
+#[test]
+fn garbage_from_the_detector_is_ignored() {
+    // Out-of-range boxes, a box hinged to itself, a NaN anchor, an anchor that puts the boxes
+    // in collision at no bend (far inside both): the run goes on as without hinges.
+    let task = task();
+    let cfg = short_run(3);
     let mut world = HingedWorld::new(4, 0.0);
     let mut calls = 0;
     let mut messages = Vec::new();
@@ -437,14 +442,7 @@ fn a_hinge_the_observations_contradict_is_dropped_and_the_run_goes_on() {
     // the first push of either leaves the other behind, the anchor's images part, and the
     // executor drops the hinge instead of ending on an invalid start.
     let task = task();
-    let cfg = ExecConfig {
-        max_pushes: 6,
-        rrt: slp_planner::RrtConfig {
-            max_iterations: 2000,
-            ..slp_planner::RrtConfig::default()
-        },
-        ..ExecConfig::default()
-    };
+    let cfg = short_run(6);
     let mut world = HingedWorld::new(5, 0.0);
     let (p0, p2) = (world.poses[0], world.poses[2]);
     let mid = [0.5 * (p0.x_m + p2.x_m), 0.5 * (p0.y_m + p2.y_m)];
