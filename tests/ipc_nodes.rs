@@ -1,7 +1,8 @@
 //! The nodes over iceoryx2: `slp run`'s threads give `slp track`'s result; separate processes
 //! give the same; the control loop keeps running and holds when the planner process is killed
 //! mid-trajectory and its subscriber disappears; a SIGKILLed run leaves nothing that stops the
-//! next from starting; peers that never come are reported, not waited on forever.
+//! next from starting; peers that never come are reported, not waited on forever; a repeated
+//! SIGTERM within a second is the same request (`timeout(1)` sends two), a later one kills.
 //!
 //! Child processes are this test binary re-invoked on the `child` test with `SLP_IPC_CHILD` set.
 //! Every test uses its own instance name (process id and test name), so parallel tests never
@@ -52,6 +53,23 @@ fn child() {
     }
     let _ = slp::ipc::shutdown::install_signal_handlers();
     match which.as_str() {
+        "signal-wait" => {
+            // Waits for the stop, then does a little work after it (a report to write).
+            println!("CHILD-READY");
+            let stop = Shutdown::new();
+            let t = Instant::now();
+            while !stop.is_requested() && t.elapsed() < Duration::from_secs(60) {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            std::thread::sleep(Duration::from_millis(200));
+            println!("CHILD-STOPPED {:?}", slp::ipc::shutdown::signal_received());
+        }
+        "signal-hang" => {
+            // A node that hangs: it never looks at the flag.
+            println!("CHILD-READY");
+            std::thread::sleep(Duration::from_secs(60));
+            println!("CHILD-SURVIVED");
+        }
         "planner" => match run_planner_node(&scenario(), &o) {
             Ok(out) => println!("CHILD-PLANNER {} {}", out.pushed_edge, out.done),
             Err(e) => println!("CHILD-PLANNER-ERR {e}"),
@@ -223,6 +241,68 @@ fn kill(child: &Child, sig: i32) {
     let pid = i32::try_from(child.id()).unwrap();
     // SAFETY: kill(2) on our own child's pid.
     assert_eq!(unsafe { libc::kill(pid, sig) }, 0);
+}
+
+/// Spawns a signal child and waits until it has installed its handlers.
+fn ready_child(
+    which: &str,
+) -> (
+    Child,
+    std::io::Lines<std::io::BufReader<std::process::ChildStdout>>,
+) {
+    use std::io::BufRead;
+    let mut child = spawn_child(which, &instance(which), "");
+    let mut lines = std::io::BufReader::new(child.stdout.take().unwrap()).lines();
+    while let Some(line) = lines.next() {
+        if line.unwrap().contains("CHILD-READY") {
+            return (child, lines);
+        }
+    }
+    let status = child.wait();
+    panic!("the child ended before it was ready: {status:?}");
+}
+
+/// `timeout(1)` sends its TERM to the child and then to the child's process group: two TERMs,
+/// the second after the first was delivered. The second is the same request, not a kill.
+#[test]
+fn a_second_sigterm_soon_after_the_first_does_not_kill() {
+    let (mut child, lines) = ready_child("signal-wait");
+    kill(&child, libc::SIGTERM);
+    std::thread::sleep(Duration::from_millis(20));
+    kill(&child, libc::SIGTERM);
+    let status = child.wait().unwrap();
+    let out: Vec<String> = lines.map(Result::unwrap).collect();
+    assert!(status.success(), "{status:?} {out:?}");
+    assert!(
+        out.iter().any(|l| l.contains("CHILD-STOPPED Some(15)")),
+        "{out:?}"
+    );
+}
+
+/// A process that does not stop on the first signal is killed by one that comes a second or
+/// more later (and not sooner).
+#[test]
+fn a_later_sigterm_kills_a_process_that_hangs() {
+    use std::os::unix::process::ExitStatusExt;
+    let (mut child, lines) = ready_child("signal-hang");
+    let first = Instant::now();
+    kill(&child, libc::SIGTERM);
+    let status = loop {
+        std::thread::sleep(Duration::from_millis(250));
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if first.elapsed() > Duration::from_secs(30) {
+            let _ = child.kill();
+            panic!("repeated TERMs for 30 s did not kill the child");
+        }
+        kill(&child, libc::SIGTERM);
+    };
+    let after = first.elapsed();
+    let out: Vec<String> = lines.map(Result::unwrap).collect();
+    assert_eq!(status.signal(), Some(libc::SIGTERM), "{status:?} {out:?}");
+    // The child's own clock decides; ours started before its first signal.
+    assert!(after >= Duration::from_secs(1), "killed after {after:?}");
 }
 
 /// Regression guard for the safety case: the planner process is killed mid-trajectory

@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::process::{Command, Output};
+use std::time::Duration;
 
 fn slp(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_slp"))
@@ -130,6 +131,54 @@ fn the_hinged_pair_is_detected_and_both_boxes_reach_their_goals() {
         assert!(dir.join(f).exists(), "{f} missing");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Two TERMs a moment apart in the middle of the pushes (what `timeout(1)` sends): the run stops
+/// the arm and still prints its report, with the stop as its result.
+#[test]
+fn two_sigterms_stop_the_run_and_its_report_is_printed() {
+    use std::io::{BufRead, Read};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(["run", "--no-report"])
+        .env("IOX2_LOG_LEVEL", "Error")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = i32::try_from(child.id()).unwrap();
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut log = String::new();
+    loop {
+        let mut line = String::new();
+        let n = err.read_line(&mut line).unwrap();
+        assert!(n > 0, "the run ended before its second push:\n{log}");
+        log.push_str(&line);
+        if line.contains("slp run: push   2/") {
+            break;
+        }
+    }
+    for pause in [Duration::ZERO, Duration::from_millis(50)] {
+        std::thread::sleep(pause);
+        // SAFETY: kill(2) on our own child's pid.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGTERM) }, 0);
+    }
+    let mut rest = String::new();
+    err.read_to_string(&mut rest).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{:?}\n{rest}\n{stdout}",
+        out.status
+    );
+    // Stopped during a push ("shut down while the arm was moving") or a plan ("while planning").
+    let result = stdout
+        .lines()
+        .find(|l| l.starts_with("result"))
+        .unwrap_or("");
+    assert!(result.contains("stopped:"), "{stdout}");
+    assert!(stdout.contains("pushes"), "{stdout}");
 }
 
 #[test]
