@@ -37,7 +37,9 @@
 //! # Pushes
 //! [`HingedPair::simulate`] integrates a [`PairPush`] (one box of the pair pushed with either
 //! [`PusherMotion`]): [`PusherMotion::BodyNormal`] with RK4 on `(x_p, y_p, theta_p, bend)`
-//! ([`BODY_NORMAL_STEPS`] steps; the pushed box's body twist depends on the bend alone);
+//! ([`BODY_NORMAL_STEPS`] steps; the pushed box's body twist depends on the bend alone; a step
+//! in which the bend reaches a limit is cut where it does, so the lock's kink costs no accuracy;
+//! [`HingedPair::simulate_times`] gives the outcomes at several durations from one integration);
 //! [`PusherMotion::WorldStraight`] with the midpoint steps and the contact re-closing of
 //! [`crate::push::simulate`]. The other box's pose is always rebuilt from the pushed box's pose
 //! and the bend, so the anchor never drifts apart.
@@ -101,6 +103,12 @@ pub const ANCHOR_TOLERANCE_M: f64 = 0.002;
 
 /// RK4 steps of a [`PusherMotion::BodyNormal`] pair push.
 pub const BODY_NORMAL_STEPS: usize = 50;
+
+/// Secant steps that find where, inside an RK4 step, the bend reaches its limit.
+const EVENT_ITERATIONS: usize = 6;
+
+/// How close to the limit the secant's bend must come, radians.
+const EVENT_TOLERANCE_RAD: f64 = 1e-10;
 
 /// `a` wrapped into `(-pi, pi]`.
 fn wrap(a: f64) -> f64 {
@@ -737,124 +745,266 @@ impl HingedPair {
     /// [`HingedPair::check_push`]'s errors and the solve's.
     pub fn simulate(&self, push: &PairPush) -> Result<PairOutcome, PlannerError> {
         self.check_push(push)?;
+        let (velocity_m_s, mu_pusher) = match push.motion {
+            PusherMotion::BodyNormal { speed_m_s } => {
+                let mut out = None;
+                self.body_normal(push, speed_m_s, &[push.duration_s], &mut |_, o| {
+                    out = Some(o);
+                })?;
+                return out.ok_or(PlannerError::NoSolution {
+                    what: "hinged pair push: no outcome",
+                });
+            }
+            PusherMotion::WorldStraight {
+                velocity_m_s,
+                mu_pusher,
+            } => (velocity_m_s, mu_pusher),
+        };
+        // The pusher's centre moves along a straight world line: midpoint steps with the
+        // contact re-closed after each.
+        let p = push.pushed;
+        let size = self.sizes[p];
+        let n = push.edge.inward_normal();
+        let bend0 = push.start[1].theta_rad - push.start[0].theta_rad;
+        let sign = if p == 0 { 1.0 } else { -1.0 };
+        let mut phi = sign * bend0;
+        let mut pose = push.start[p];
+        let mut overlapped = false;
+        let (hh, half_edge) = push.edge.half_extents(size);
+        let r = push.pusher_radius_m;
+        let c0 = pose.transform_point(push.edge.contact_point(size, push.offset_m));
+        let n0 = rotate(pose.theta_rad, n);
+        let q0 = [c0[0] - r * n0[0], c0[1] - r * n0[1]];
+        let dt = push.duration_s / STRAIGHT_STEPS as f64;
+        let speed = velocity_m_s[0].hypot(velocity_m_s[1]);
+        let tol = 1e-9 + 1e-6 * hh + 0.1 * speed * dt;
+        let t_dir = push.edge.tangent();
+        let contact_at = |pp: PlanarPose, t: f64| -> Option<(Contact, f64)> {
+            let q = [q0[0] + velocity_m_s[0] * t, q0[1] + velocity_m_s[1] * t];
+            let qb = pp.inverse_transform_point(q);
+            let foot = [qb[0] + r * n[0], qb[1] + r * n[1]];
+            let depth = foot[0] * n[0] + foot[1] * n[1] + hh;
+            let u = foot[0] * t_dir[0] + foot[1] * t_dir[1];
+            if depth < -tol || u.abs() > half_edge {
+                return None;
+            }
+            Some((
+                Contact {
+                    point_m: [-hh * n[0] + u * t_dir[0], -hh * n[1] + u * t_dir[1]],
+                    normal: n,
+                    pusher_velocity_m_s: rotate(-pp.theta_rad, velocity_m_s),
+                    mu_pusher,
+                },
+                depth,
+            ))
+        };
+        let mut force = 0.0;
+        let mut time = 0.0;
+        for k in 0..STRAIGHT_STEPS {
+            let t = k as f64 * dt;
+            let Some((c, _)) = contact_at(pose, t) else {
+                continue;
+            };
+            let s1 = self.solve_at(p, sign * phi, &c)?;
+            if s1.mode == ContactMode::Separating {
+                continue;
+            }
+            let rel = |s: &PairSolution| s.twists[1 - p].w_rad_s - s.twists[p].w_rad_s;
+            let mid = advance(pose, s1.twists[p], 0.5 * dt);
+            let phi_mid = sign * self.clamp_bend(sign * (phi + 0.5 * dt * rel(&s1)));
+            let s2 = match contact_at(mid, t + 0.5 * dt) {
+                Some((c2, _)) => self.solve_at(p, sign * phi_mid, &c2)?,
+                None => s1,
+            };
+            pose = advance(pose, s2.twists[p], dt);
+            phi = sign * self.clamp_bend(sign * (phi + dt * rel(&s2)));
+            force += s2.force_n[0].hypot(s2.force_n[1]) * dt;
+            time += dt;
+            if let Some((_, depth)) = contact_at(pose, t + dt) {
+                let nw = rotate(pose.theta_rad, n);
+                pose.x_m += depth * nw[0];
+                pose.y_m += depth * nw[1];
+            }
+            overlapped |= self.self_overlap(sign * phi, 0.0);
+        }
+        self.outcome(p, pose, phi, force, time, overlapped)
+    }
+
+    /// [`HingedPair::simulate`] of `push` cut short at each of `times_s` (ascending, in
+    /// `(0, push.duration_s]`), as one integration: `each(k, outcome)` is called with the
+    /// outcome at `times_s[k]`, in order. A [`PusherMotion::BodyNormal`] push is integrated
+    /// once, with steps no longer than [`HingedPair::simulate`]'s for the whole push (the
+    /// outcome at `push.duration_s` alone is bit for bit `simulate`'s; at the earlier times it
+    /// differs from `simulate` of the shorter push by the integration error, well under a
+    /// micrometre); a [`PusherMotion::WorldStraight`] push is simulated once per time.
+    ///
+    /// # Errors
+    /// [`HingedPair::check_push`]'s errors, times that are not ascending in
+    /// `(0, push.duration_s]`, and the solve's: an error after some outcomes were given means the
+    /// later times have none.
+    pub fn simulate_times(
+        &self,
+        push: &PairPush,
+        times_s: &[f64],
+        each: &mut dyn FnMut(usize, PairOutcome),
+    ) -> Result<(), PlannerError> {
+        self.check_push(push)?;
+        let mut prev = 0.0;
+        for &t in times_s {
+            if !(t > prev && t <= push.duration_s) {
+                return Err(PlannerError::BadParameter {
+                    name: "push time, s",
+                    value: t,
+                    expected: "ascending, in (0, the push's duration]",
+                });
+            }
+            prev = t;
+        }
+        match push.motion {
+            PusherMotion::BodyNormal { speed_m_s } => {
+                self.body_normal(push, speed_m_s, times_s, each)
+            }
+            PusherMotion::WorldStraight { .. } => {
+                for (k, &duration_s) in times_s.iter().enumerate() {
+                    each(
+                        k,
+                        self.simulate(&PairPush {
+                            duration_s,
+                            ..*push
+                        })?,
+                    );
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// RK4 on `(x_p, y_p, theta_p, bend)` of a checked body-normal push, one outcome per time of
+    /// `times_s` (checked ascending): each interval between them in the fewest equal steps no
+    /// longer than `push.duration_s / BODY_NORMAL_STEPS`.
+    fn body_normal(
+        &self,
+        push: &PairPush,
+        speed_m_s: f64,
+        times_s: &[f64],
+        each: &mut dyn FnMut(usize, PairOutcome),
+    ) -> Result<(), PlannerError> {
         let p = push.pushed;
         let size = self.sizes[p];
         let n = push.edge.inward_normal();
         let bend0 = push.start[1].theta_rad - push.start[0].theta_rad;
         // The other box's heading relative to the pushed one, unwrapped from the start's.
         let sign = if p == 0 { 1.0 } else { -1.0 };
-        let mut phi = sign * bend0;
-        let mut pose = push.start[p];
-        let mut overlapped = false;
-        let (force_integral, contact_time) = match push.motion {
-            PusherMotion::BodyNormal { speed_m_s } => {
-                let contact = Contact {
-                    point_m: push.edge.contact_point(size, push.offset_m),
-                    normal: n,
-                    pusher_velocity_m_s: [speed_m_s * n[0], speed_m_s * n[1]],
-                    mu_pusher: 0.0,
-                };
-                let deriv = |s: [f64; 4]| -> Result<([f64; 4], f64), PlannerError> {
-                    let sol = self.solve_at(p, self.clamp_bend(sign * s[3]), &contact)?;
-                    let tw = sol.twists[p];
-                    let v = rotate(s[2], [tw.vx_m_s, tw.vy_m_s]);
-                    let wo = sol.twists[1 - p].w_rad_s;
-                    Ok((
-                        [v[0], v[1], tw.w_rad_s, wo - tw.w_rad_s],
-                        sol.force_n[0].hypot(sol.force_n[1]),
-                    ))
-                };
-                let h = push.duration_s / BODY_NORMAL_STEPS as f64;
-                let mut s = [pose.x_m, pose.y_m, pose.theta_rad, phi];
-                let add = |s: [f64; 4], k: [f64; 4], c: f64| {
-                    [
-                        s[0] + c * k[0],
-                        s[1] + c * k[1],
-                        s[2] + c * k[2],
-                        s[3] + c * k[3],
-                    ]
-                };
-                let mut force = 0.0;
-                for _ in 0..BODY_NORMAL_STEPS {
-                    let (k1, f1) = deriv(s)?;
-                    let (k2, f2) = deriv(add(s, k1, 0.5 * h))?;
-                    let (k3, f3) = deriv(add(s, k2, 0.5 * h))?;
-                    let (k4, f4) = deriv(add(s, k3, h))?;
-                    for i in 0..4 {
-                        s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-                    }
-                    s[3] = sign * self.clamp_bend(sign * s[3]);
-                    force += h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4);
-                    overlapped |= self.self_overlap(sign * s[3], 0.0);
-                }
-                pose = PlanarPose::new(s[0], s[1], s[2]);
-                phi = s[3];
-                (force, push.duration_s)
-            }
-            PusherMotion::WorldStraight {
-                velocity_m_s,
-                mu_pusher,
-            } => {
-                let (hh, half_edge) = push.edge.half_extents(size);
-                let r = push.pusher_radius_m;
-                let c0 = pose.transform_point(push.edge.contact_point(size, push.offset_m));
-                let n0 = rotate(pose.theta_rad, n);
-                let q0 = [c0[0] - r * n0[0], c0[1] - r * n0[1]];
-                let dt = push.duration_s / STRAIGHT_STEPS as f64;
-                let speed = velocity_m_s[0].hypot(velocity_m_s[1]);
-                let tol = 1e-9 + 1e-6 * hh + 0.1 * speed * dt;
-                let t_dir = push.edge.tangent();
-                let contact_at = |pp: PlanarPose, t: f64| -> Option<(Contact, f64)> {
-                    let q = [q0[0] + velocity_m_s[0] * t, q0[1] + velocity_m_s[1] * t];
-                    let qb = pp.inverse_transform_point(q);
-                    let foot = [qb[0] + r * n[0], qb[1] + r * n[1]];
-                    let depth = foot[0] * n[0] + foot[1] * n[1] + hh;
-                    let u = foot[0] * t_dir[0] + foot[1] * t_dir[1];
-                    if depth < -tol || u.abs() > half_edge {
-                        return None;
-                    }
-                    Some((
-                        Contact {
-                            point_m: [-hh * n[0] + u * t_dir[0], -hh * n[1] + u * t_dir[1]],
-                            normal: n,
-                            pusher_velocity_m_s: rotate(-pp.theta_rad, velocity_m_s),
-                            mu_pusher,
-                        },
-                        depth,
-                    ))
-                };
-                let mut force = 0.0;
-                let mut time = 0.0;
-                for k in 0..STRAIGHT_STEPS {
-                    let t = k as f64 * dt;
-                    let Some((c, _)) = contact_at(pose, t) else {
-                        continue;
-                    };
-                    let s1 = self.solve_at(p, sign * phi, &c)?;
-                    if s1.mode == ContactMode::Separating {
-                        continue;
-                    }
-                    let rel = |s: &PairSolution| s.twists[1 - p].w_rad_s - s.twists[p].w_rad_s;
-                    let mid = advance(pose, s1.twists[p], 0.5 * dt);
-                    let phi_mid = sign * self.clamp_bend(sign * (phi + 0.5 * dt * rel(&s1)));
-                    let s2 = match contact_at(mid, t + 0.5 * dt) {
-                        Some((c2, _)) => self.solve_at(p, sign * phi_mid, &c2)?,
-                        None => s1,
-                    };
-                    pose = advance(pose, s2.twists[p], dt);
-                    phi = sign * self.clamp_bend(sign * (phi + dt * rel(&s2)));
-                    force += s2.force_n[0].hypot(s2.force_n[1]) * dt;
-                    time += dt;
-                    if let Some((_, depth)) = contact_at(pose, t + dt) {
-                        let nw = rotate(pose.theta_rad, n);
-                        pose.x_m += depth * nw[0];
-                        pose.y_m += depth * nw[1];
-                    }
-                    overlapped |= self.self_overlap(sign * phi, 0.0);
-                }
-                (force, time)
-            }
+        let contact = Contact {
+            point_m: push.edge.contact_point(size, push.offset_m),
+            normal: n,
+            pusher_velocity_m_s: [speed_m_s * n[0], speed_m_s * n[1]],
+            mu_pusher: 0.0,
         };
+        let deriv = |s: [f64; 4]| -> Result<([f64; 4], f64), PlannerError> {
+            let sol = self.solve_at(p, self.clamp_bend(sign * s[3]), &contact)?;
+            let tw = sol.twists[p];
+            let v = rotate(s[2], [tw.vx_m_s, tw.vy_m_s]);
+            let wo = sol.twists[1 - p].w_rad_s;
+            Ok((
+                [v[0], v[1], tw.w_rad_s, wo - tw.w_rad_s],
+                sol.force_n[0].hypot(sol.force_n[1]),
+            ))
+        };
+        let add = |s: [f64; 4], k: [f64; 4], c: f64| {
+            [
+                s[0] + c * k[0],
+                s[1] + c * k[1],
+                s[2] + c * k[2],
+                s[3] + c * k[3],
+            ]
+        };
+        // One RK4 step of length h: the new state (bend not clamped) and the force's integral.
+        let rk4 = |s: [f64; 4], h: f64| -> Result<([f64; 4], f64), PlannerError> {
+            let (k1, f1) = deriv(s)?;
+            let (k2, f2) = deriv(add(s, k1, 0.5 * h))?;
+            let (k3, f3) = deriv(add(s, k2, 0.5 * h))?;
+            let (k4, f4) = deriv(add(s, k3, h))?;
+            let mut n = s;
+            for i in 0..4 {
+                n[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            }
+            Ok((n, h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)))
+        };
+        let h_max = push.duration_s / BODY_NORMAL_STEPS as f64;
+        let start = push.start[p];
+        let mut s = [start.x_m, start.y_m, start.theta_rad, sign * bend0];
+        let mut force = 0.0;
+        let mut overlapped = false;
+        let mut t0 = 0.0;
+        for (k, &t1) in times_s.iter().enumerate() {
+            // The fewest steps no longer than h_max (a hair of slack so that a whole push is
+            // BODY_NORMAL_STEPS steps exactly).
+            let steps = (((t1 - t0) / h_max) - 1e-9).ceil().max(1.0);
+            let h = (t1 - t0) / steps;
+            for _ in 0..steps as usize {
+                let (next, f) = rk4(s, h)?;
+                // A step that carries the bend past a limit: the lock sets in inside it, a kink
+                // a fixed step would cross at first order. Step to the limit (secant on the
+                // fraction of the step), then on from there.
+                let (b0, b1) = (sign * s[3], sign * next[3]);
+                let limit = match self.bend_limits_rad {
+                    Some([_, hi]) if b0 < hi - LIMIT_EPS_RAD && b1 > hi => Some(hi),
+                    Some([lo, _]) if b0 > lo + LIMIT_EPS_RAD && b1 < lo => Some(lo),
+                    _ => None,
+                };
+                if let Some(limit) = limit {
+                    let (mut t_lo, mut b_lo) = (0.0, b0);
+                    let (mut t_hi, mut b_hi) = (1.0, b1);
+                    let mut at = (s, 0.0, 0.0);
+                    for _ in 0..EVENT_ITERATIONS {
+                        let tau = (t_lo + (limit - b_lo) / (b_hi - b_lo) * (t_hi - t_lo))
+                            .clamp(t_lo, t_hi);
+                        let (a, fa) = rk4(s, tau * h)?;
+                        let b = sign * a[3];
+                        at = (a, tau, fa);
+                        if (b - limit).abs() <= EVENT_TOLERANCE_RAD {
+                            break;
+                        }
+                        if (b - limit) * (b1 - b0) < 0.0 {
+                            (t_lo, b_lo) = (tau, b);
+                        } else {
+                            (t_hi, b_hi) = (tau, b);
+                        }
+                    }
+                    let (mut a, tau, fa) = at;
+                    a[3] = sign * self.clamp_bend(sign * a[3]);
+                    force += fa;
+                    overlapped |= self.self_overlap(sign * a[3], 0.0);
+                    let (rest, fr) = rk4(a, (1.0 - tau) * h)?;
+                    s = rest;
+                    force += fr;
+                } else {
+                    s = next;
+                    force += f;
+                }
+                s[3] = sign * self.clamp_bend(sign * s[3]);
+                overlapped |= self.self_overlap(sign * s[3], 0.0);
+            }
+            let pose = PlanarPose::new(s[0], s[1], s[2]);
+            each(k, self.outcome(p, pose, s[3], force, t1, overlapped)?);
+            t0 = t1;
+        }
+        Ok(())
+    }
+
+    /// The outcome of a push of box `p` that left it at `pose` with the other box's relative
+    /// heading `phi` (the bend times the sign of `p`).
+    fn outcome(
+        &self,
+        p: usize,
+        pose: PlanarPose,
+        phi: f64,
+        force_integral: f64,
+        contact_time: f64,
+        overlapped: bool,
+    ) -> Result<PairOutcome, PlannerError> {
+        let sign = if p == 0 { 1.0 } else { -1.0 };
         let bend = sign * phi;
         let other = self.other_pose(p, &pose, bend);
         let mut poses = [pose; 2];

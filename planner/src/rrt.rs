@@ -856,43 +856,60 @@ fn steer_pair(
     let d0 = d(&[config[ids[0]], config[ids[1]]]);
     let size = pair.sizes[m];
     let (durations, nd) = cfg.durations_s();
+    // The durations ascending, for one integration per edge and offset that stops at each.
+    let mut ascending = [0.0; 4];
+    for (a, d) in ascending.iter_mut().zip(durations[..nd].iter().rev()) {
+        *a = *d;
+    }
+    let ascending = &ascending[..nd];
     let mut cands: Vec<(f64, PairPush)> =
         Vec::with_capacity(8 * cfg.offsets_per_edge.max(1) as usize);
     for edge in Edge::ALL {
         let (_, half_edge) = edge.half_extents(size);
         for k in 0..cfg.offsets_per_edge.max(1) {
             let offset_m = cfg.offset_m(k, half_edge);
-            for &duration_s in &durations[..nd] {
-                let push = PairPush {
-                    start,
-                    pushed: m,
-                    edge,
-                    offset_m,
-                    motion: PusherMotion::BodyNormal {
-                        speed_m_s: cfg.push_speed_m_s,
-                    },
-                    duration_s,
-                    pusher_radius_m: problem.pusher_radius_m,
-                };
-                stats.propagations += 1;
-                match pair.simulate(&push) {
-                    Ok(out) => {
-                        ctx.predicted.set(true);
-                        let d2 = d(&out.poses);
-                        if !out.overlapped && d2 < d0 * (1.0 - 1e-9) {
-                            cands.push((d2, push));
-                        }
-                    }
-                    Err(e) => {
-                        if ctx.first_error.get().is_none() {
-                            ctx.first_error.set(Some((box_id, e)));
-                        }
-                    }
+            let push = PairPush {
+                start,
+                pushed: m,
+                edge,
+                offset_m,
+                motion: PusherMotion::BodyNormal {
+                    speed_m_s: cfg.push_speed_m_s,
+                },
+                duration_s: durations[0],
+                pusher_radius_m: problem.pusher_radius_m,
+            };
+            stats.propagations += 1;
+            // Longest first, as the durations are tried.
+            let mut found: [Option<f64>; 4] = [None; 4];
+            let r = pair.simulate_times(&push, ascending, &mut |j, out| {
+                let d2 = d(&out.poses);
+                if !out.overlapped && d2 < d0 * (1.0 - 1e-9) {
+                    found[nd - 1 - j] = Some(d2);
+                }
+            });
+            if let Err(e) = r {
+                if ctx.first_error.get().is_none() {
+                    ctx.first_error.set(Some((box_id, e)));
+                }
+            } else {
+                ctx.predicted.set(true);
+            }
+            for (j, d2) in found[..nd].iter().enumerate() {
+                if let Some(d2) = *d2 {
+                    cands.push((
+                        d2,
+                        PairPush {
+                            duration_s: durations[j],
+                            ..push
+                        },
+                    ));
                 }
             }
         }
     }
     cands.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut times: Vec<f64> = Vec::with_capacity(64);
     'cands: for (_, push) in cands {
         let samples = samples_for(cfg, push.duration_s);
         let single = push.single(pair);
@@ -901,24 +918,28 @@ fn steer_pair(
         let r = problem.pusher_radius_m;
         let q = [c[0] - r * nrm[0], c[1] - r * nrm[1]];
         let mut traj = Vec::with_capacity(samples);
-        let mut path = Vec::with_capacity(samples);
-        for k in 0..samples {
-            let poses = if k == 0 {
-                start
-            } else {
-                let t = push.duration_s * k as f64 / (samples - 1) as f64;
-                stats.propagations += 1;
-                match pair.simulate(&PairPush {
-                    duration_s: t,
-                    ..push
-                }) {
-                    Ok(o) => o.poses,
-                    Err(_) => continue 'cands,
-                }
-            };
-            path.push(poses[m].transform_point(q));
-            traj.push(poses);
+        traj.push(start);
+        // The samples between the ends in one integration; the end exactly as
+        // `HingedPair::simulate` predicts it (the plan's poses are the model's).
+        times.clear();
+        times.extend((1..samples - 1).map(|k| push.duration_s * k as f64 / (samples - 1) as f64));
+        if !times.is_empty() {
+            stats.propagations += 1;
+            if pair
+                .simulate_times(&push, &times, &mut |_, o| traj.push(o.poses))
+                .is_err()
+            {
+                continue 'cands;
+            }
         }
+        if samples > 1 {
+            stats.propagations += 1;
+            match pair.simulate(&push) {
+                Ok(o) => traj.push(o.poses),
+                Err(_) => continue 'cands,
+            }
+        }
+        let path: Vec<[f64; 2]> = traj.iter().map(|p| p[m].transform_point(q)).collect();
         if !ctx.valid_pair_push(config, h, m, &traj, &path) || !reach.reachable(&path) {
             continue;
         }

@@ -550,6 +550,116 @@ fn the_push_integration_converges_and_keeps_the_anchor() {
 }
 
 #[test]
+fn one_integration_cut_at_several_times_is_simulate_of_each_shorter_push() {
+    // The planner's shared integration: cut at the push's own duration only, it is simulate
+    // bit for bit; cut at several times, each outcome is simulate of that shorter push within
+    // the integration's error. Unhinged-limit and limited pairs, both members pushed, both motions.
+    let base = PlanarPose::new(0.4, 0.1, 0.5);
+    let limited = builtin_like([v(2.0, 0.025); 2]);
+    let range = limited.bend_range(0.0, 0.0).unwrap();
+    assert!(matches!(range, BendRange::Limited { .. }));
+    let limited = limited.with_bend_limits(range);
+    let times = [0.125, 0.5, 1.25, 2.0];
+    let mut checked = 0;
+    let mut worst = [0.0f64; 2];
+    for (name, pair, bend) in [("free", geometries()[1].1, 0.6), ("limited", limited, 0.0)] {
+        for pushed in 0..2 {
+            for motion in [
+                PusherMotion::BodyNormal { speed_m_s: 0.02 },
+                PusherMotion::WorldStraight {
+                    velocity_m_s: rot(base.theta_rad, [0.0, 0.02]),
+                    mu_pusher: 0.3,
+                },
+            ] {
+                let start = [base, pair.other_pose(0, &base, bend)];
+                let push = PairPush {
+                    start,
+                    pushed,
+                    edge: Edge::NegY,
+                    offset_m: 0.01,
+                    motion,
+                    duration_s: 2.0,
+                    pusher_radius_m: 0.015,
+                };
+                let mut got = Vec::new();
+                pair.simulate_times(&push, &times, &mut |k, o| got.push((k, o)))
+                    .unwrap();
+                assert_eq!(got.iter().map(|g| g.0).collect::<Vec<_>>(), [0, 1, 2, 3]);
+                // The overlap flag is sampled at the integration's steps (so a short push alone,
+                // in finer steps, can see a touch the shared steps miss), and once set it stays.
+                for w in got.windows(2) {
+                    assert!(!w[0].1.overlapped || w[1].1.overlapped, "{name} {pushed}");
+                }
+                // Cut only at the push's own duration: simulate, bit for bit.
+                let mut whole = None;
+                pair.simulate_times(&push, &[2.0], &mut |_, o| whole = Some(o))
+                    .unwrap();
+                assert_eq!(
+                    whole,
+                    Some(pair.simulate(&push).unwrap()),
+                    "{name} {pushed}"
+                );
+                for (k, o) in &got {
+                    let alone = pair
+                        .simulate(&PairPush {
+                            duration_s: times[*k],
+                            ..push
+                        })
+                        .unwrap();
+                    for i in 0..2 {
+                        let (a, b) = (o.poses[i], alone.poses[i]);
+                        let e = (a.x_m - b.x_m)
+                            .abs()
+                            .max((a.y_m - b.y_m).abs())
+                            .max((a.theta_rad - b.theta_rad).abs());
+                        let w = &mut worst[usize::from(name == "limited")];
+                        *w = w.max(e);
+                    }
+                    assert!((o.contact_time_s - alone.contact_time_s).abs() < 1e-9);
+                    checked += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(checked, 2 * 2 * 2 * times.len());
+    println!(
+        "shared against separate integrations: free {:.1e}, limited {:.1e} (m or rad)",
+        worst[0], worst[1]
+    );
+    // Free: RK4's error, far under a micrometre.
+    assert!(worst[0] < 1e-8, "{:e}", worst[0]);
+    // At a bend limit the motion has a kink (the lock sets in): the integration steps to it
+    // inside the step (without that, fixed steps crossed it at first order, 1.6 mm apart here).
+    assert!(worst[1] < 1e-6, "{:e}", worst[1]);
+    // Times that are not ascending in (0, duration] are refused, and nothing is reported.
+    let pair = geometries()[1].1;
+    let push = PairPush {
+        start: [base, pair.other_pose(0, &base, 0.6)],
+        pushed: 0,
+        edge: Edge::NegY,
+        offset_m: 0.01,
+        motion: PusherMotion::BodyNormal { speed_m_s: 0.02 },
+        duration_s: 2.0,
+        pusher_radius_m: 0.015,
+    };
+    for bad in [
+        &[0.5, 0.25][..],
+        &[0.0, 1.0],
+        &[-1.0],
+        &[1.0, 1.0],
+        &[2.5],
+        &[f64::NAN],
+    ] {
+        let mut n = 0;
+        let e = pair
+            .simulate_times(&push, bad, &mut |_, _| n += 1)
+            .unwrap_err();
+        assert!(e.to_string().contains("push time"), "{bad:?}: {e}");
+        assert_eq!(n, 0, "{bad:?}");
+    }
+}
+
+#[test]
 fn the_free_bend_range_of_the_builtin_pair_is_the_closed_form() {
     let pair = builtin_like([v(2.0, 0.025); 2]);
     // Box 0's corner (0.002, -0.025) from the anchor meets box 1's face 7 mm beyond it:
