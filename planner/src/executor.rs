@@ -131,8 +131,38 @@ pub const PAIR_LOAD_LOG_STD: f64 = 1.0;
 /// ... and of each box's log `c` (a footprint's guess, or what the box learned alone).
 pub const PAIR_C_LOG_STD: f64 = 0.25;
 
-/// Seeds tried before a replan counts as failed.
+/// Seeds tried before a replan counts as failed (each with the whole iteration budget) when no
+/// hinge is known; with hinges, the same total budget is spent in restarts
+/// ([`plan_budgets`]).
 pub const PLAN_ATTEMPTS: u64 = 3;
+
+/// The first restart's iteration budget of a plan with hinges; each next one doubles, up to the
+/// configured budget. Over 30 seeds of the hinged-pair planning test 29 found a plan within 29 to
+/// 147 iterations and the 30th none within 20 000 (`tests/rrt_hinged.rs`): a tree that has not
+/// found the goal early seldom does later, so short restarts beat one long search.
+pub const HINGED_FIRST_BUDGET: u64 = 500;
+
+/// The iteration budgets of the attempts of one plan, in order, for a configured budget of
+/// `max_iterations`: [`PLAN_ATTEMPTS`] times `max_iterations` without hinges; with hinges
+/// doubling restarts from [`HINGED_FIRST_BUDGET`] (capped at `max_iterations`) whose sum is the
+/// same `PLAN_ATTEMPTS * max_iterations`.
+#[must_use]
+pub fn plan_budgets(hinged: bool, max_iterations: u64) -> Vec<u64> {
+    if !hinged {
+        return vec![max_iterations; PLAN_ATTEMPTS as usize];
+    }
+    let total = PLAN_ATTEMPTS.saturating_mul(max_iterations);
+    let mut budgets = Vec::new();
+    let mut spent = 0u64;
+    let mut next = HINGED_FIRST_BUDGET.min(max_iterations).max(1);
+    while spent < total {
+        let b = next.min(total - spent);
+        budgets.push(b);
+        spent += b;
+        next = next.saturating_mul(2).min(max_iterations.max(1));
+    }
+    budgets
+}
 
 /// `goal` with the members of each hinge moved onto the hinge's model: the boxes of a pair whose
 /// anchor images at the goal are apart by `g` (at most `max_gap_m`) each moved by half of it,
@@ -231,8 +261,8 @@ fn learn_pair(
     Ok(())
 }
 
-/// [`plan`] with up to [`PLAN_ATTEMPTS`] seeds (a random tree that failed within its budget
-/// often succeeds with another seed); the last error when none does. Hinged pairs plan toward
+/// [`plan`] with one seed per budget of [`plan_budgets`] (a random tree that failed within its
+/// budget often succeeds with another seed); the last error when none does. Hinged pairs plan toward
 /// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
 /// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
 /// goal fraction of the moved one).
@@ -255,9 +285,10 @@ fn plan_retrying(
         &moved
     };
     let mut last = None;
-    for k in 0..PLAN_ATTEMPTS {
+    for (k, budget) in (0u64..).zip(plan_budgets(!hinges.is_empty(), rrt.max_iterations)) {
         let cfg = RrtConfig {
             seed: rrt.seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+            max_iterations: budget,
             ..*rrt
         };
         match plan_hinged_until(problem, hinges, models, reach, &cfg, stop) {
@@ -1372,6 +1403,23 @@ mod tests {
             boxes: [0, 1],
             pair: HingedPair::new(sizes, anchor, [v, v]).expect("pair"),
         }
+    }
+
+    #[test]
+    fn hinged_plans_restart_with_doubling_budgets_of_the_same_total() {
+        assert_eq!(plan_budgets(false, 20_000), vec![20_000; 3]);
+        let b = plan_budgets(true, 20_000);
+        assert_eq!(
+            b,
+            vec![500, 1000, 2000, 4000, 8000, 16_000, 20_000, 8500],
+            "{b:?}"
+        );
+        assert_eq!(b.iter().sum::<u64>(), 60_000);
+        // A budget below the first restart's: its own attempts.
+        assert_eq!(plan_budgets(true, 100), vec![100; 3]);
+        assert_eq!(plan_budgets(true, 1), vec![1; 3]);
+        assert!(plan_budgets(true, 0).is_empty());
+        assert!(plan_budgets(false, 0).iter().all(|&b| b == 0));
     }
 
     #[test]

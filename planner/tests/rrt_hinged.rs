@@ -201,8 +201,11 @@ fn hinged_pair_plans_pass_the_independent_check() {
     let mut ok = 0;
     let seeds = 4;
     for seed in 1..=seeds {
+        // Seeds that plan here do within 150 iterations; one that does not within 2000 does not
+        // within 20 000 either (`iterations_to_a_plan_over_seeds`).
         let cfg = RrtConfig {
             seed,
+            max_iterations: 2000,
             ..RrtConfig::default()
         };
         match plan_hinged(&problem, &[hinge], &models, &REACH, &cfg) {
@@ -477,4 +480,49 @@ fn a_plan_keeps_to_the_pairs_plan_bends() {
             .plan_bends_rad,
         None
     );
+}
+
+/// Survey (ignored: minutes in release): the iterations the hinged RRT needs on this problem,
+/// over seeds, within a budget. A heavy tail (most seeds quick, some never within the budget)
+/// says restarts with short budgets beat one long search.
+/// `cargo test --release -p slp-planner --test rrt_hinged -- --ignored --nocapture`
+#[test]
+#[ignore = "survey: minutes in release"]
+fn iterations_to_a_plan_over_seeds() {
+    let (problem, hinge) = problem();
+    let models = models(&problem);
+    let budget = std::env::var("SLP_RRT_BUDGET")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5000);
+    let mut found = Vec::new();
+    for seed in 1..=30 {
+        let cfg = RrtConfig {
+            seed,
+            max_iterations: budget,
+            ..RrtConfig::default()
+        };
+        match plan_hinged(&problem, &[hinge], &models, &REACH, &cfg) {
+            Ok(p) => {
+                // The clearance is checked at the planner's samples; the check here samples 20
+                // instants per push and may find a dip between them.
+                let check = check_hinged_plan(&problem, &hinge, &p)
+                    .err()
+                    .unwrap_or_default();
+                println!(
+                    "seed {seed}: {} iterations, {} pushes {check}",
+                    p.stats.iterations,
+                    p.steps.len()
+                );
+                found.push(p.stats.iterations);
+            }
+            Err(e) => println!("seed {seed}: {e}"),
+        }
+    }
+    found.sort_unstable();
+    println!(
+        "{} of 30 within {budget}: iterations {found:?}",
+        found.len()
+    );
+    assert!(!found.is_empty());
 }
