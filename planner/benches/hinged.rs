@@ -63,6 +63,25 @@ fn bench_hinged(c: &mut Criterion) {
     c.bench_function("hinged_push_body_normal_rk4_50", |b| {
         b.iter(|| pair.simulate(black_box(&push)).unwrap())
     });
+    // The planner's three durations of one primitive (the RRT's 4 s, 1 s, 0.25 s here): one
+    // integration cut at each, against three separate ones.
+    let durations = [0.25, 1.0, 4.0];
+    c.bench_function("hinged_push_three_durations_one_integration", |b| {
+        b.iter(|| {
+            let mut last = None;
+            pair.simulate_times(black_box(&push), &durations, &mut |_, o| last = Some(o))
+                .unwrap();
+            last
+        })
+    });
+    c.bench_function("hinged_push_three_durations_separately", |b| {
+        b.iter(|| {
+            durations.map(|duration_s| {
+                pair.simulate(black_box(&PairPush { duration_s, ..push }))
+                    .unwrap()
+            })
+        })
+    });
     c.bench_function("hinged_push_world_straight_200", |b| {
         b.iter(|| pair.simulate(black_box(&straight)).unwrap())
     });

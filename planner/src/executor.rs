@@ -136,6 +136,14 @@ pub const PAIR_C_LOG_STD: f64 = 0.25;
 /// ([`plan_budgets`]).
 pub const PLAN_ATTEMPTS: u64 = 3;
 
+/// How much farther than [`ExecConfig::replan_position_m`] and [`ExecConfig::replan_angle_rad`]
+/// a member of a hinged pair may be from the plan before the executor replans. The pair model
+/// predicts the partner a push drags to 5 mm and 5-12 degrees, so at the single-box thresholds
+/// nearly every pair push replanned (30 of 40 pushes), and a run that follows only the first
+/// step of each new random tree wanders. The plan's configurations stay waypoints: every push is
+/// computed (and checked for collisions and reach) from the observed poses.
+pub const HINGED_REPLAN_FACTOR: f64 = 2.5;
+
 /// The first restart's iteration budget of a plan with hinges; each next one doubles, up to the
 /// configured budget. Over 30 seeds of the hinged-pair planning test 29 found a plan within 29 to
 /// 147 iterations and the 30th none within 20 000 (`tests/rrt_hinged.rs`): a tree that has not
@@ -725,12 +733,28 @@ impl Run {
     }
 }
 
-/// Whether every box of `a` is within the thresholds of `b`.
-fn close(task: &Problem, cfg: &ExecConfig, a: &[PlanarPose], b: &[PlanarPose]) -> bool {
-    a.iter().zip(b).zip(&task.sizes).all(|((p, q), s)| {
-        let (e, r) = pose_error(p, q, *s);
-        e <= cfg.replan_position_m && r <= cfg.replan_angle_rad
-    })
+/// Whether every box of `a` is within the thresholds of `b`; a member of one of `hinges` within
+/// [`HINGED_REPLAN_FACTOR`] times them.
+fn close(
+    task: &Problem,
+    cfg: &ExecConfig,
+    hinges: &[Hinge],
+    a: &[PlanarPose],
+    b: &[PlanarPose],
+) -> bool {
+    a.iter()
+        .zip(b)
+        .zip(&task.sizes)
+        .enumerate()
+        .all(|(i, ((p, q), s))| {
+            let f = if hinges.iter().any(|h| h.boxes.contains(&i)) {
+                HINGED_REPLAN_FACTOR
+            } else {
+                1.0
+            };
+            let (e, r) = pose_error(p, q, *s);
+            e <= f * cfg.replan_position_m && r <= f * cfg.replan_angle_rad
+        })
 }
 
 /// Runs the execution loop (paper IV-C) on `world` until every box of `task` is within its
@@ -1319,7 +1343,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
             let record = PushRecord::new(run.records[b].len() + 1, rep, &run.models[b].estimate());
             run.records[b].push(record);
         }
-        let on_plan = close(task, cfg, &after, target);
+        let on_plan = close(task, cfg, &live, &after, target);
         current = on_plan.then_some((p, k + 1, false));
         if !on_plan {
             run.replans += 1;
@@ -1403,6 +1427,46 @@ mod tests {
             boxes: [0, 1],
             pair: HingedPair::new(sizes, anchor, [v, v]).expect("pair"),
         }
+    }
+
+    #[test]
+    fn a_hinged_member_follows_its_plan_within_wider_thresholds() {
+        let s = BoxSize::new(0.08, 0.05);
+        let at = |x: f64| PlanarPose::new(x, 0.1, 0.0);
+        let task = Problem {
+            sizes: vec![s; 3],
+            start: vec![at(0.3), at(0.385), at(0.6)],
+            goal: vec![at(0.3), at(0.385), at(0.6)],
+            table: crate::problem::Table {
+                center_m: [0.5, 0.0],
+                size_m: [0.8, 0.8],
+            },
+            tolerance: crate::problem::Tolerance {
+                position_m: 0.01,
+                angle_rad: 0.087,
+            },
+            pusher_radius_m: 0.015,
+        };
+        let cfg = ExecConfig::default();
+        let hinges = [pair([s, s])];
+        let plan = task.start.clone();
+        // 2 cm off: a hinged member stays on the plan, a free box does not; without the hinge
+        // neither does.
+        let mut member_off = plan.clone();
+        member_off[1].x_m += 0.02;
+        let mut free_off = plan.clone();
+        free_off[2].x_m += 0.02;
+        assert!(close(&task, &cfg, &hinges, &member_off, &plan));
+        assert!(!close(&task, &cfg, &[], &member_off, &plan));
+        assert!(!close(&task, &cfg, &hinges, &free_off, &plan));
+        // ... and the angle alike (0.2 rad against 0.1 and 0.25).
+        let mut turned = plan.clone();
+        turned[0].theta_rad += 0.2;
+        assert!(close(&task, &cfg, &hinges, &turned, &plan));
+        assert!(!close(&task, &cfg, &[], &turned, &plan));
+        // Beyond the wider thresholds a member replans too.
+        member_off[1].x_m += 0.01;
+        assert!(!close(&task, &cfg, &hinges, &member_off, &plan));
     }
 
     #[test]
