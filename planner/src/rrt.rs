@@ -932,12 +932,11 @@ fn steer_pair(
                 continue 'cands;
             }
         }
-        if samples > 1 {
-            stats.propagations += 1;
-            match pair.simulate(&push) {
-                Ok(o) => traj.push(o.poses),
-                Err(_) => continue 'cands,
-            }
+        // `samples_for` gives at least 2: the end is always a sample.
+        stats.propagations += 1;
+        match pair.simulate(&push) {
+            Ok(o) => traj.push(o.poses),
+            Err(_) => continue 'cands,
         }
         let path: Vec<[f64; 2]> = traj.iter().map(|p| p[m].transform_point(q)).collect();
         if !ctx.valid_pair_push(config, h, m, &traj, &path) || !reach.reachable(&path) {
