@@ -199,7 +199,13 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
     if !bytes.starts_with(MAGIC) {
         return Err(bad(path, "not an MCAP file (no MCAP magic at the start)"));
     }
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(path, format!("MCAP: {e}")))?;
+    crate::record::check_integrity(&bytes)
+        .map_err(|e| bad(path, format!("MCAP: {e} (truncated or corrupted)")))?;
+    let stream = mcap::MessageStream::new_with_options(
+        &bytes,
+        mcap::read::Options::ValidateChunkCrcs.into(),
+    )
+    .map_err(|e| bad(path, format!("MCAP: {e}")))?;
     let mut meta: Option<RunMeta> = None;
     let mut summary = None;
     let mut prefix = String::new();

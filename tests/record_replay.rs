@@ -219,14 +219,23 @@ fn a_recorded_run_replays_exactly_and_a_moved_box_is_found() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("truncated or corrupted"), "{err}");
-    // Corrupted: a stretch of the middle zeroed (a chunk's compressed data or its length).
-    let mut bad = bytes.clone();
-    let mid = bad.len() / 2;
-    bad[mid..mid + 4096].fill(0);
-    std::fs::write(&cut, &bad).unwrap();
-    let o = slp(&["replay", cut.to_str().unwrap()]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    // Corrupted: 4 KiB zeroed at each of nine places, wherever they fall (a chunk's compressed
+    // data, a chunk's length, a message index the stream skips, the summary). A zeroed message
+    // index once replayed as a match, and a zeroed chunk length aborted on an allocation of
+    // exabytes: every one is now refused by the checksums before a message is read.
+    for k in 1..=9 {
+        let mut bad = bytes.clone();
+        let at = (bad.len() - 4096) * k / 9;
+        bad[at..at + 4096].fill(0);
+        std::fs::write(&cut, &bad).unwrap();
+        let o = slp(&["replay", cut.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "zeroed at {at}: {err}");
+        assert!(
+            err.contains("truncated or corrupted"),
+            "zeroed at {at}: {err}"
+        );
+    }
     for f in [&file, &tampered, &cut] {
         let _ = std::fs::remove_file(f);
     }

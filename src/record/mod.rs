@@ -969,6 +969,59 @@ pub fn summary_line(s: &RecordSummary) -> String {
     line
 }
 
+/// Checks a whole MCAP file's checksums before anything reads its messages: the data section's
+/// CRC (every record up to the data end, chunks as written, so no corrupted chunk is ever
+/// decompressed), the summary section's, and that no record claims to be longer than the
+/// file. The mcap crate's message stream checks none of these by default: a zeroed stretch of a
+/// chunk could decompress into messages that replayed as if nothing had happened, and a
+/// corrupted chunk length asked it for an allocation of exabytes, which aborts the process.
+///
+/// # Errors
+/// The reader's message (a CRC mismatch with both values, a record too large, an unexpected
+/// end, bad magic) for the first problem found.
+pub fn check_integrity(bytes: &[u8]) -> Result<(), String> {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_emit_chunks(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_record_length_limit(bytes.len()),
+    );
+    let mut at = 0usize;
+    let mut data_crc = false;
+    let mut summary_crc = false;
+    while let Some(event) = reader.next_event() {
+        let want = match event.map_err(|e| e.to_string())? {
+            LinearReadEvent::ReadRequest(n) => n.min(bytes.len() - at),
+            LinearReadEvent::Record { data, opcode } => {
+                // A zero CRC means "not computed": this slp always writes both, so a zero is
+                // a corrupted field, not an old file.
+                let crc_at = |off: usize| {
+                    data.get(off..off + 4)
+                        .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                };
+                if opcode == mcap::records::op::DATA_END {
+                    data_crc = crc_at(0).is_some_and(|c| c != 0);
+                } else if opcode == mcap::records::op::FOOTER {
+                    summary_crc = crc_at(16).is_some_and(|c| c != 0);
+                }
+                continue;
+            }
+        };
+        reader.insert(want).copy_from_slice(&bytes[at..at + want]);
+        reader.notify_read(want);
+        at += want;
+    }
+    if !data_crc {
+        return Err("the data end record has no data section CRC".into());
+    }
+    if !summary_crc {
+        return Err("the footer has no summary section CRC".into());
+    }
+    Ok(())
+}
+
 /// Copies the recording `src` to `dst`, letting `edit` change each message's bytes (given its
 /// index in the file and its topic): for tests that tamper with a recording, and for trimming.
 ///
@@ -987,6 +1040,10 @@ pub fn rewrite(
         path: src.to_path_buf(),
         message: e.to_string(),
     };
+    check_integrity(&bytes).map_err(|message| RecordError::File {
+        path: src.to_path_buf(),
+        message,
+    })?;
     let werr = file_err(dst);
     let file = File::create(dst).map_err(|e| RecordError::File {
         path: dst.to_path_buf(),
@@ -1041,6 +1098,65 @@ pub fn rewrite(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A small MCAP file written the way the recorder writes one: zstd chunks, three channels.
+    fn small_recording() -> Vec<u8> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .chunk_size(Some(256))
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        let chans: Vec<u16> = ["a", "b", "c"]
+            .iter()
+            .map(|t| w.add_channel(0, t, "slp", &BTreeMap::new()).unwrap())
+            .collect();
+        for i in 0u64..40 {
+            let data: Vec<u8> = (0..24).map(|j| (i * 7 + j) as u8).collect();
+            let header = mcap::records::MessageHeader {
+                channel_id: chans[(i % 3) as usize],
+                sequence: i as u32,
+                log_time: i,
+                publish_time: i,
+            };
+            w.write_to_known_channel(&header, &data).unwrap();
+        }
+        w.finish().unwrap();
+        w.into_inner().into_inner()
+    }
+
+    #[test]
+    fn every_corrupted_byte_of_a_recording_is_found() {
+        let good = small_recording();
+        assert_eq!(check_integrity(&good), Ok(()));
+        assert!(good.len() > 1000, "{} bytes", good.len());
+        // Every byte in turn, inverted: magic, records, chunks, indexes, summary, footer.
+        for i in 0..good.len() {
+            let mut bad = good.clone();
+            bad[i] ^= 0xff;
+            assert!(check_integrity(&bad).is_err(), "byte {i} of {}", good.len());
+        }
+        // Cut anywhere.
+        for n in [0, 1, 8, 9, good.len() / 2, good.len() - 9, good.len() - 1] {
+            let e = check_integrity(&good[..n]).unwrap_err();
+            assert!(!e.is_empty(), "cut at {n}");
+        }
+        // A CRC that was never written (zero) is refused, not skipped: this slp writes both.
+        for (data, summary, missing) in [
+            (false, true, "no data section CRC"),
+            (true, false, "no summary section CRC"),
+        ] {
+            let mut w = mcap::WriteOptions::new()
+                .calculate_data_section_crc(data)
+                .calculate_summary_section_crc(summary)
+                .create(std::io::Cursor::new(Vec::new()))
+                .unwrap();
+            w.finish().unwrap();
+            let bytes = w.into_inner().into_inner();
+            let e = check_integrity(&bytes).unwrap_err();
+            assert!(e.contains(missing), "{e}");
+        }
+    }
 
     #[test]
     fn gaps_count_missing_numbers_not_repeats() {
