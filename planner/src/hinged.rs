@@ -37,7 +37,8 @@
 //! # Pushes
 //! [`HingedPair::simulate`] integrates a [`PairPush`] (one box of the pair pushed with either
 //! [`PusherMotion`]): [`PusherMotion::BodyNormal`] with RK4 on `(x_p, y_p, theta_p, bend)`
-//! ([`BODY_NORMAL_STEPS`] steps; the pushed box's body twist depends on the bend alone; a step
+//! (steps of at most [`BODY_NORMAL_STEP_M`] of pusher travel; the pushed box's body twist
+//! depends on the bend alone; a step
 //! in which the bend reaches a limit is cut where it does, so the lock's kink costs no accuracy;
 //! [`HingedPair::simulate_times`] gives the outcomes at several durations from one integration);
 //! [`PusherMotion::WorldStraight`] with the midpoint steps and the contact re-closing of
@@ -101,8 +102,13 @@ use crate::viscous::Viscous;
 /// (the scenario format's hinge tolerance).
 pub const ANCHOR_TOLERANCE_M: f64 = 0.002;
 
-/// RK4 steps of a [`PusherMotion::BodyNormal`] pair push.
-pub const BODY_NORMAL_STEPS: usize = 50;
+/// The longest RK4 step of a [`PusherMotion::BodyNormal`] pair push, in metres of pusher travel
+/// (a quasi-static push's state moves with the pusher's travel, not with time). 5 mm: over the
+/// planner's 8 cm push, against steps four times shorter, over the test's geometries, edges,
+/// offsets and start bends, the median error is 3e-7 m or rad and the worst 8e-5 (a push that
+/// folds the pair by two radians). 50 steps per push, as before, cost three times as much
+/// for a worst of 1e-6.
+pub const BODY_NORMAL_STEP_M: f64 = 0.005;
 
 /// Secant steps that find where, inside an RK4 step, the bend reaches its limit.
 const EVENT_ITERATIONS: usize = 6;
@@ -833,10 +839,10 @@ impl HingedPair {
     /// [`HingedPair::simulate`] of `push` cut short at each of `times_s` (ascending, in
     /// `(0, push.duration_s]`), as one integration: `each(k, outcome)` is called with the
     /// outcome at `times_s[k]`, in order. A [`PusherMotion::BodyNormal`] push is integrated
-    /// once, with steps no longer than [`HingedPair::simulate`]'s for the whole push (the
+    /// once, in steps of at most [`BODY_NORMAL_STEP_M`] of travel between the times (the
     /// outcome at `push.duration_s` alone is bit for bit `simulate`'s; at the earlier times it
-    /// differs from `simulate` of the shorter push by the integration error, well under a
-    /// micrometre); a [`PusherMotion::WorldStraight`] push is simulated once per time.
+    /// differs from `simulate` of the shorter push by the integration error, a few
+    /// micrometres); a [`PusherMotion::WorldStraight`] push is simulated once per time.
     ///
     /// # Errors
     /// [`HingedPair::check_push`]'s errors, times that are not ascending in
@@ -881,7 +887,7 @@ impl HingedPair {
 
     /// RK4 on `(x_p, y_p, theta_p, bend)` of a checked body-normal push, one outcome per time of
     /// `times_s` (checked ascending): each interval between them in the fewest equal steps no
-    /// longer than `push.duration_s / BODY_NORMAL_STEPS`.
+    /// longer than [`BODY_NORMAL_STEP_M`] of travel.
     fn body_normal(
         &self,
         push: &PairPush,
@@ -931,15 +937,15 @@ impl HingedPair {
             }
             Ok((n, h / 6.0 * (f1 + 2.0 * f2 + 2.0 * f3 + f4)))
         };
-        let h_max = push.duration_s / BODY_NORMAL_STEPS as f64;
+        let h_max = BODY_NORMAL_STEP_M / speed_m_s.abs();
         let start = push.start[p];
         let mut s = [start.x_m, start.y_m, start.theta_rad, sign * bend0];
         let mut force = 0.0;
         let mut overlapped = false;
         let mut t0 = 0.0;
         for (k, &t1) in times_s.iter().enumerate() {
-            // The fewest steps no longer than h_max (a hair of slack so that a whole push is
-            // BODY_NORMAL_STEPS steps exactly).
+            // The fewest steps no longer than h_max (a hair of slack so that a push of a
+            // whole number of steps takes that many).
             let steps = (((t1 - t0) / h_max) - 1e-9).ceil().max(1.0);
             let h = (t1 - t0) / steps;
             for _ in 0..steps as usize {

@@ -504,49 +504,76 @@ fn relabelling_the_boxes_gives_the_same_push() {
 
 #[test]
 fn the_push_integration_converges_and_keeps_the_anchor() {
-    // RK4 over BODY_NORMAL_STEPS against the same RK4 with a step 8x smaller, done here by
-    // chaining 8 pushes of an eighth of the duration (the state carries over exactly).
-    let pair = geometries()[1].1;
+    // RK4 in steps of BODY_NORMAL_STEP_M of travel against the same RK4 with steps 4x shorter,
+    // done by chaining 64 pushes of a 64th of the travel (one step each; the state carries over
+    // exactly): the planner's longest push (8 cm), every geometry, pushed box, edge, three
+    // offsets and three start bends.
+    let step = slp_planner::hinged::BODY_NORMAL_STEP_M;
+    let (speed, duration) = (0.02, 4.0);
+    assert!((speed * duration / 64.0 - step / 4.0).abs() < 1e-12);
     let base = PlanarPose::new(0.4, 0.1, 0.5);
-    let start = [base, pair.other_pose(0, &base, 0.6)];
-    let push = PairPush {
-        start,
-        pushed: 1,
-        edge: Edge::PosY,
-        offset_m: 0.015,
-        motion: PusherMotion::BodyNormal { speed_m_s: 0.01 },
-        duration_s: 8.0,
-        pusher_radius_m: 0.015,
-    };
-    let coarse = pair.simulate(&push).unwrap();
-    let mut s = start;
-    for _ in 0..8 {
-        s = pair
-            .simulate(&PairPush {
-                start: s,
-                duration_s: 1.0,
-                ..push
-            })
-            .unwrap()
-            .poses;
+    let (mut errors, mut cases, mut bent) = (Vec::new(), 0, 0);
+    for (name, pair) in geometries() {
+        for pushed in 0..2 {
+            for edge in Edge::ALL {
+                let (_, half) = edge.half_extents(pair.sizes[pushed]);
+                for u in [0.0, 0.6 * half, -0.9 * half] {
+                    for bend in [0.0, 0.6, -1.2] {
+                        let mut start = [base; 2];
+                        start[1 - pushed] = pair.other_pose(pushed, &base, bend);
+                        let push = PairPush {
+                            start,
+                            pushed,
+                            edge,
+                            offset_m: u,
+                            motion: PusherMotion::BodyNormal { speed_m_s: speed },
+                            duration_s: duration,
+                            pusher_radius_m: 0.015,
+                        };
+                        let coarse = pair.simulate(&push).unwrap();
+                        let mut s = start;
+                        for _ in 0..64 {
+                            s = pair
+                                .simulate(&PairPush {
+                                    start: s,
+                                    duration_s: duration / 64.0,
+                                    ..push
+                                })
+                                .unwrap()
+                                .poses;
+                        }
+                        let mut e = 0.0f64;
+                        for i in 0..2 {
+                            let (a, b) = (coarse.poses[i], s[i]);
+                            e = e
+                                .max((a.x_m - b.x_m).abs())
+                                .max((a.y_m - b.y_m).abs())
+                                .max((a.theta_rad - b.theta_rad).abs());
+                        }
+                        errors.push(e);
+                        assert!(
+                            pair.anchor_gap_m(&coarse.poses) < 1e-12,
+                            "{name} {pushed} {edge:?}"
+                        );
+                        cases += 1;
+                        bent += usize::from((coarse.bend_rad - bend).abs() > 0.05);
+                    }
+                }
+            }
+        }
     }
-    let mut worst = 0.0f64;
-    for i in 0..2 {
-        let (a, b) = (coarse.poses[i], s[i]);
-        worst = worst
-            .max((a.x_m - b.x_m).abs())
-            .max((a.y_m - b.y_m).abs())
-            .max((a.theta_rad - b.theta_rad).abs());
-    }
+    errors.sort_by(f64::total_cmp);
+    let (median, worst) = (errors[errors.len() / 2], errors[errors.len() - 1]);
     println!(
-        "RK4 over {} steps against 8x finer: {worst:.2e} (m or rad)",
-        slp_planner::hinged::BODY_NORMAL_STEPS
+        "RK4 in {step} m steps against 4x shorter, {cases} pushes: median {median:.2e}, \
+         worst {worst:.2e} (m or rad)"
     );
-    // A tenth of a micrometre: nothing next to a camera's millimetre.
-    assert!(worst < 1e-7, "{worst:e}");
-    assert!(pair.anchor_gap_m(&coarse.poses) < 1e-12);
-    // The push did bend the pair.
-    assert!((coarse.bend_rad - 0.6).abs() > 0.05, "{}", coarse.bend_rad);
+    // Typically a few tenths of a micrometre; a tenth of a millimetre where a push folds the pair by two
+    // radians: nothing next to a camera's millimetres.
+    assert!(median < 1e-6, "{median:e}");
+    assert!(worst < 1e-4, "{worst:e}");
+    // Most pushes bend the pair (the rest push through the anchor or along the pair).
+    assert!(bent * 2 > cases, "{bent} of {cases} bent");
 }
 
 #[test]
@@ -626,11 +653,12 @@ fn one_integration_cut_at_several_times_is_simulate_of_each_shorter_push() {
         "shared against separate integrations: free {:.1e}, limited {:.1e} (m or rad)",
         worst[0], worst[1]
     );
-    // Free: RK4's error, far under a micrometre.
-    assert!(worst[0] < 1e-8, "{:e}", worst[0]);
+    // Free: RK4's error (the shared integration's steps between the times are not those of
+    // the shorter pushes alone), a few micrometres.
+    assert!(worst[0] < 1e-5, "{:e}", worst[0]);
     // At a bend limit the motion has a kink (the lock sets in): the integration steps to it
     // inside the step (without that, fixed steps crossed it at first order, 1.6 mm apart here).
-    assert!(worst[1] < 1e-6, "{:e}", worst[1]);
+    assert!(worst[1] < 1e-5, "{:e}", worst[1]);
     // Times that are not ascending in (0, duration] are refused, and nothing is reported.
     let pair = geometries()[1].1;
     let push = PairPush {
