@@ -972,9 +972,9 @@ pub fn summary_line(s: &RecordSummary) -> String {
 /// Checks a whole MCAP file's checksums before anything reads its messages: the data section's
 /// CRC (every record up to the data end, chunks as written, so no corrupted chunk is ever
 /// decompressed), the summary section's, and that no record claims to be longer than the
-/// file. The mcap crate's message stream checks none of these by default: a zeroed stretch of a
-/// chunk could decompress into messages that replayed as if nothing had happened, and a
-/// corrupted chunk length asked it for an allocation of exabytes, which aborts the process.
+/// file. The mcap crate's message stream checks none of these by default: a zeroed message
+/// index (a record the stream skips) replayed as if nothing had happened, and a zeroed stretch
+/// of a chunk asked it for an allocation of exabytes, which aborts the process.
 ///
 /// # Errors
 /// The reader's message (a CRC mismatch with both values, a record too large, an unexpected
