@@ -60,7 +60,7 @@ fn bench_hinged(c: &mut Criterion) {
         },
         ..push
     };
-    c.bench_function("hinged_push_body_normal_rk4_50", |b| {
+    c.bench_function("hinged_push_body_normal_4cm", |b| {
         b.iter(|| pair.simulate(black_box(&push)).unwrap())
     });
     // The planner's three durations of one primitive (the RRT's 4 s, 1 s, 0.25 s here): one
