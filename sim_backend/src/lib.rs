@@ -9,15 +9,29 @@
 //! reports and the camera renderer; the robot's side of the stack must not read them. This is the
 //! only crate of slp that touches rapier; its public API speaks nalgebra and hal types.
 
+//!
+//! Everything but [`scenario`] needs the default feature `physics`; without it the crate is the
+//! scenario format alone.
+
+#[cfg(feature = "physics")]
 mod arm;
+#[cfg(feature = "physics")]
 pub mod camera;
+#[cfg(feature = "physics")]
 mod error;
 pub mod scenario;
+#[cfg(feature = "physics")]
 pub mod tap;
+#[cfg(feature = "physics")]
 mod world;
 
+#[cfg(feature = "physics")]
 pub use arm::SimArm;
+#[cfg(feature = "physics")]
 pub use camera::{Scene, SimCamera};
+#[cfg(feature = "physics")]
 pub use error::SimError;
+#[cfg(feature = "physics")]
 pub use tap::{SceneReader, SceneTap, TapScene, scene_tap};
+#[cfg(feature = "physics")]
 pub use world::{Knock, SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};
