@@ -63,7 +63,9 @@ fi
 VMLINUZ="$KDIR/vmlinuz"
 
 echo "== vcan: test binaries"
-TEST_BIN="$(cargo test -p slp-hal --test lwa3_transport --no-run --message-format=json 2>/dev/null \
+# --workspace, not -p slp-hal: the workspace's feature set, so the test step's build is reused
+# (with -p, cargo resolves hal's features alone and compiles it and its dependents again, 38 s).
+TEST_BIN="$(cargo test --workspace --test lwa3_transport --no-run --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
 [ -x "$TEST_BIN" ] || { echo "could not build the transport tests"; exit 1; }
 # SLP_CAN_BIN: any binary with the `can` subcommand (default: the slp binary, once it has it).
