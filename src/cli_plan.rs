@@ -2,11 +2,19 @@
 //! with one fixed viscous model for every box and the annulus reach (0.2 to 0.78 m): success
 //! rate, time to the first solution, tree nodes, model propagations and pushes in the plan
 //! (p50, p90, max over the solved seeds). No simulator, no IPC: the planner library only.
+//!
+//! A scenario with `[[hinge]]`s is planned with them, as the executor plans once it knows them:
+//! each pair built at the start from the scenario's true anchor ([`hinge_at`], bend limits
+//! within the start's and the goal's bends), the goals moved onto the pairs, restarts with
+//! doubling budgets ([`plan_retrying`]). Chains (a box in two hinges) are refused, as the
+//! planner refuses them.
 
 use std::process::ExitCode;
 use std::time::Instant;
 
 use serde::Serialize;
+use slp_planner::executor::{hinge_at, plan_retrying};
+use slp_planner::problem::Hinge;
 use slp_planner::{
     Annulus, BoxSize, PlanningModel, Problem, RrtConfig, Table, Tolerance, Viscous, plan,
 };
@@ -78,6 +86,8 @@ pub struct BenchPlanReport {
     pub scenario: String,
     /// Boxes in it.
     pub boxes: usize,
+    /// Its hinges (planned with as known).
+    pub hinges: usize,
     /// The model's `alpha1`.
     pub alpha1: f64,
     /// The model's `alpha2`.
@@ -146,6 +156,21 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
     let viscous = Viscous::new(args.alpha1, args.alpha2).map_err(|e| e.to_string())?;
     let problem = problem_of(&scenario);
     let models = vec![PlanningModel::fixed(viscous); problem.sizes.len()];
+    let hinges = scenario
+        .hinges
+        .iter()
+        .map(|h| {
+            hinge_at(
+                &problem.start,
+                &[problem.start.as_slice()],
+                h.boxes,
+                h.anchor_m,
+                &problem,
+                [viscous; 2],
+            )
+            .ok_or_else(|| format!("hinge {:?}: the pair cannot be modelled", h.boxes))
+        })
+        .collect::<Result<Vec<Hinge>, String>>()?;
     let reach = Annulus {
         inner_m: 0.2,
         outer_m: 0.78,
@@ -156,7 +181,11 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
     for seed in 0..args.seeds {
         let cfg = RrtConfig { seed, ..base };
         let t0 = Instant::now();
-        let result = plan(&problem, &models, &reach, &cfg);
+        let result = if hinges.is_empty() {
+            plan(&problem, &models, &reach, &cfg)
+        } else {
+            plan_retrying(&problem, &hinges, &models, &reach, &cfg, &|| false)
+        };
         let dt = t0.elapsed().as_secs_f64() * 1e3;
         match result {
             Ok(p) => {
@@ -175,6 +204,7 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
     Ok(BenchPlanReport {
         scenario: scenario.name,
         boxes: problem.sizes.len(),
+        hinges: hinges.len(),
         alpha1: viscous.alpha1,
         alpha2: viscous.alpha2,
         c_m: viscous.c_m(),
@@ -214,9 +244,10 @@ pub fn bench_plan(args: &BenchPlanArgs) -> ExitCode {
     }
     let r = &report;
     println!(
-        "slp bench plan: {}, {} boxes, alpha1 {} alpha2 {} (c = {:.1} mm), {} seeds",
+        "slp bench plan: {}, {} boxes, {} hinges, alpha1 {} alpha2 {} (c = {:.1} mm), {} seeds",
         r.scenario,
         r.boxes,
+        r.hinges,
         r.alpha1,
         r.alpha2,
         r.c_m * 1e3,
@@ -292,5 +323,19 @@ mod tests {
         assert_eq!(r.boxes, 3);
         assert_eq!(r.solved, 3, "{:?}", r.failures);
         assert!(r.pushes.p50 >= 3.0);
+    }
+
+    /// The built-in pair is planned with its hinge (the executor's planning, from the true
+    /// anchor), and every plan moves both boxes.
+    #[test]
+    fn the_hinged_pair_plans_with_its_hinge() {
+        let r = bench_plan_report(&BenchPlanArgs {
+            scenario: "hinged-pair".into(),
+            ..args()
+        })
+        .expect("report");
+        assert_eq!((r.boxes, r.hinges), (2, 1));
+        assert_eq!(r.solved, 3, "{:?}", r.failures);
+        assert!(r.pushes.p50 >= 2.0);
     }
 }

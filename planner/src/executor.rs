@@ -33,6 +33,7 @@ use crate::rrt::{
     PlanError, PlanningModel, RrtConfig, START_ANCHOR_TOLERANCE_M, pair_start, plan_hinged_until,
     steer_hinged,
 };
+use crate::viscous::Viscous;
 
 /// What the executor drives: the camera and the arm. The application implements it over its
 /// nodes and the simulator; tests implement it over a model.
@@ -274,7 +275,7 @@ fn learn_pair(
 /// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
 /// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
 /// goal fraction of the moved one).
-fn plan_retrying(
+pub fn plan_retrying(
     problem: &Problem,
     hinges: &[Hinge],
     models: &[PlanningModel],
@@ -849,6 +850,58 @@ fn seen_bend_hull(
     [hull[0] - SEEN_BEND_SLACK_RAD, hull[1] + SEEN_BEND_SLACK_RAD]
 }
 
+/// The hinge between boxes `a` and `b` as the executor plans with it: the pair built at the
+/// observation `obs` with the anchor `anchor` (world), the members' models `params`, and bend
+/// limits that
+/// keep [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay within the hull of
+/// the bends in `seen` and the goal's ([`seen_bend_hull`]). `None` when the pair cannot be built
+/// (ids or slices that do not fit, footprints that already collide at the observed bend). The
+/// goal is `task.goal`.
+#[must_use]
+pub fn hinge_at(
+    obs: &[PlanarPose],
+    seen: &[&[PlanarPose]],
+    [a, b]: [usize; 2],
+    anchor: [f64; 2],
+    task: &Problem,
+    params: [Viscous; 2],
+) -> Option<Hinge> {
+    let n = task.sizes.len();
+    if a >= n || b >= n || a == b || obs.len() != n {
+        return None;
+    }
+    let Ok(pair) = HingedPair::from_world_anchor(
+        [obs[a], obs[b]],
+        anchor,
+        [task.sizes[a], task.sizes[b]],
+        params,
+    ) else {
+        return None;
+    };
+    let bend = obs[b].theta_rad - obs[a].theta_rad;
+    let Ok(range) = pair
+        .bend_range(bend, DETECTED_BEND_MARGIN_M)
+        .or_else(|_| pair.bend_range(bend, 0.0))
+    else {
+        return None;
+    };
+    let [lo, hi] = seen_bend_hull(seen, &task.goal, [a, b], bend);
+    let range = match range {
+        BendRange::Free => BendRange::Limited {
+            lo_rad: lo,
+            hi_rad: hi,
+        },
+        BendRange::Limited { lo_rad, hi_rad } => BendRange::Limited {
+            lo_rad: lo_rad.max(lo),
+            hi_rad: hi_rad.min(hi),
+        },
+    };
+    Some(Hinge {
+        boxes: [a, b],
+        pair: pair.with_bend_limits(range),
+    })
+}
+
 /// Adds the hinges of `reported` that are new and usable to `known`, built at the run's current
 /// observation with its models; the boxes of those added. A new hinge's bend limits keep
 /// [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay within the hull of the
@@ -864,14 +917,9 @@ fn adopt_hinges(
 ) -> Vec<[usize; 2]> {
     let (obs, models) = (run.obs.as_slice(), run.models.as_slice());
     let seen = run.seen();
-    let n = task.sizes.len();
     let mut added = Vec::new();
     for &([a, b], anchor) in reported {
-        if a >= n
-            || b >= n
-            || a == b
-            || obs.len() != n
-            || models.len() != n
+        if a.max(b) >= models.len()
             || !anchor.iter().all(|v| v.is_finite())
             || known
                 .iter()
@@ -879,36 +927,17 @@ fn adopt_hinges(
         {
             continue;
         }
-        let Ok(pair) = HingedPair::from_world_anchor(
-            [obs[a], obs[b]],
+        let Some(hinge) = hinge_at(
+            obs,
+            &seen,
+            [a, b],
             anchor,
-            [task.sizes[a], task.sizes[b]],
+            task,
             [models[a].model(), models[b].model()],
         ) else {
             continue;
         };
-        let bend = obs[b].theta_rad - obs[a].theta_rad;
-        let Ok(range) = pair
-            .bend_range(bend, DETECTED_BEND_MARGIN_M)
-            .or_else(|_| pair.bend_range(bend, 0.0))
-        else {
-            continue;
-        };
-        let [lo, hi] = seen_bend_hull(&seen, &task.goal, [a, b], bend);
-        let range = match range {
-            BendRange::Free => BendRange::Limited {
-                lo_rad: lo,
-                hi_rad: hi,
-            },
-            BendRange::Limited { lo_rad, hi_rad } => BendRange::Limited {
-                lo_rad: lo_rad.max(lo),
-                hi_rad: hi_rad.min(hi),
-            },
-        };
-        known.push(Hinge {
-            boxes: [a, b],
-            pair: pair.with_bend_limits(range),
-        });
+        known.push(hinge);
         added.push([a, b]);
     }
     added
