@@ -326,7 +326,7 @@ mod tests {
     }
 
     /// The built-in pair is planned with its hinge (the executor's planning, from the true
-    /// anchor), and every plan moves both boxes.
+    /// anchor) on every seed.
     #[test]
     fn the_hinged_pair_plans_with_its_hinge() {
         let r = bench_plan_report(&BenchPlanArgs {
