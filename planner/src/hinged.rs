@@ -1387,8 +1387,6 @@ impl PairEkf {
             });
         };
         let pn = (DMatrix::identity(4, 4) - &k * &jac) * &p0d;
-        let x: [f64; 4] = xi.into();
-        let pair = self.pair.with_params(params_at(x)?)?;
         // Symmetrise against round-off.
         let mut p = [[0.0; 4]; 4];
         for (i, row) in p.iter_mut().enumerate() {
@@ -1396,6 +1394,8 @@ impl PairEkf {
                 *v = 0.5 * (pn[(i, j)] + pn[(j, i)]);
             }
         }
+        let x = project_c(xi.into(), &p, self.pair.sizes);
+        let pair = self.pair.with_params(params_at(x)?)?;
         self.pair = pair;
         self.x = x;
         self.p = p;
@@ -1403,6 +1403,55 @@ impl PairEkf {
         self.force_seen |= with_force;
         Ok(())
     }
+}
+
+/// The largest `c` a box's friction can have: its half diagonal. `c^2 = alpha2 / alpha1` is the
+/// pressure-weighted mean of `r^2` over the footprint for viscous friction (the mean of `r` for
+/// Coulomb friction), `r` the distance from the centre, and no point of the footprint is
+/// farther than a corner.
+#[must_use]
+pub fn c_bound_m(size: BoxSize) -> f64 {
+    0.5 * size.length_m.hypot(size.width_m)
+}
+
+/// Log-parameters `x` (`ln alpha1`, `ln alpha2` per box) with each box's `c` brought within
+/// [`c_bound_m`] of its footprint: where `ln alpha2_i - ln alpha1_i > 2 ln c_max_i`, the estimate
+/// is projected onto the bound in the metric of the covariance `p` (the constrained Kalman
+/// filter's estimate projection: `x - p d (d^T x - b) / (d^T p d)`, `d` the constraint's
+/// direction), so the correction is spread over both parameters as their correlation says; the
+/// covariance is kept. One box's projection can move the other's `c` through their
+/// correlation, so the two are projected in turn until neither exceeds its bound.
+fn project_c(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f64; 4] {
+    for _ in 0..4 {
+        let mut moved = false;
+        for (b, size) in sizes.iter().enumerate() {
+            let (i, j) = (2 * b, 2 * b + 1);
+            let excess = (x[j] - x[i]) - 2.0 * c_bound_m(*size).ln();
+            if excess.is_nan() || excess <= 0.0 {
+                continue;
+            }
+            // d = e_j - e_i; p d and d^T p d.
+            let pd: [f64; 4] = std::array::from_fn(|r| p[r][j] - p[r][i]);
+            let dpd = pd[j] - pd[i];
+            if dpd > 1e-12 && pd.iter().all(|v| v.is_finite()) {
+                for (xr, pr) in x.iter_mut().zip(pd) {
+                    *xr -= pr * excess / dpd;
+                }
+            } else {
+                x[j] -= excess;
+            }
+            // Exactly on the bound (round-off aside).
+            let left = (x[j] - x[i]) - 2.0 * c_bound_m(*size).ln();
+            if left > 0.0 {
+                x[j] -= left;
+            }
+            moved = true;
+        }
+        if !moved {
+            break;
+        }
+    }
+    x
 }
 
 /// Solves `C R^-1 D^T y = rhs` and returns `(xi, y)` with `xi = R^-1 D^T y` (`rinv` the
@@ -1560,6 +1609,150 @@ mod tests {
             checked += 1;
         }
         assert_eq!(checked, 2000);
+    }
+
+    const SIZES: [BoxSize; 2] = [
+        BoxSize {
+            length_m: 0.08,
+            width_m: 0.05,
+        },
+        BoxSize {
+            length_m: 0.06,
+            width_m: 0.04,
+        },
+    ];
+
+    /// `ln alpha1`, `ln alpha2` of a box with load `alpha1` and `c`.
+    fn logs(alpha1: f64, c: f64) -> [f64; 2] {
+        [alpha1.ln(), (alpha1 * c * c).ln()]
+    }
+
+    fn c_of(x: &[f64; 4], b: usize) -> f64 {
+        (0.5 * (x[2 * b + 1] - x[2 * b])).exp()
+    }
+
+    #[test]
+    fn a_c_within_the_footprint_is_left_alone() {
+        let p = [
+            [0.3, 0.1, 0.0, 0.0],
+            [0.1, 0.5, 0.0, 0.0],
+            [0.0, 0.0, 0.3, 0.2],
+            [0.0, 0.0, 0.2, 0.4],
+        ];
+        let [a, b] = logs(100.0, 0.9 * c_bound_m(SIZES[0]));
+        let [c, d] = logs(300.0, 0.02);
+        let x = [a, b, c, d];
+        assert_eq!(project_c(x, &p, SIZES), x);
+    }
+
+    /// A `c` beyond the half diagonal ends on it, the correction split between `alpha1` and
+    /// `alpha2` as the covariance says (equal variances, no correlation: half each way), the
+    /// other box untouched when uncorrelated.
+    #[test]
+    fn a_c_beyond_the_footprint_is_projected_onto_it() {
+        let bound = c_bound_m(SIZES[1]);
+        assert!((bound - 0.5 * 0.06_f64.hypot(0.04)).abs() < 1e-15);
+        let mut p = [[0.0; 4]; 4];
+        for (i, row) in p.iter_mut().enumerate() {
+            row[i] = 0.25;
+        }
+        let [a, b] = logs(100.0, 0.02);
+        let [c, d] = logs(300.0, 6.0 * bound);
+        let x = project_c([a, b, c, d], &p, SIZES);
+        assert_eq!([x[0], x[1]], [a, b]);
+        assert!(
+            (c_of(&x, 1) - bound).abs() < 1e-12 * bound,
+            "{}",
+            c_of(&x, 1)
+        );
+        let excess = (d - c) - 2.0 * bound.ln();
+        assert!((x[2] - (c + 0.5 * excess)).abs() < 1e-12);
+        assert!((x[3] - (d - 0.5 * excess)).abs() < 1e-12);
+    }
+
+    /// Correlated boxes: projecting one moves the other, and the result has both within their
+    /// bounds; a degenerate covariance still gives the bound.
+    #[test]
+    fn correlated_and_degenerate_projections_end_within_the_bounds() {
+        let p = [
+            [0.3, 0.25, 0.2, 0.1],
+            [0.25, 0.5, 0.1, 0.3],
+            [0.2, 0.1, 0.3, 0.25],
+            [0.1, 0.3, 0.25, 0.5],
+        ];
+        let [a, b] = logs(100.0, 4.0 * c_bound_m(SIZES[0]));
+        let [c, d] = logs(50.0, 3.0 * c_bound_m(SIZES[1]));
+        for cov in [p, [[0.0; 4]; 4]] {
+            let x = project_c([a, b, c, d], &cov, SIZES);
+            for (i, size) in SIZES.iter().enumerate() {
+                let bound = c_bound_m(*size);
+                assert!(
+                    c_of(&x, i) <= bound * (1.0 + 1e-12),
+                    "box {i}: {}",
+                    c_of(&x, i)
+                );
+                assert!(c_of(&x, i) > 0.5 * bound, "box {i}: {}", c_of(&x, i));
+            }
+            assert!(x.iter().all(|v| v.is_finite()));
+        }
+    }
+
+    /// Observations of a pair whose second box turns as no box of its footprint can (`c` six
+    /// times its half diagonal: hardly at all): the filter's `c` for it goes up to the bound and
+    /// no farther.
+    #[test]
+    fn the_pair_filter_never_learns_a_c_beyond_the_footprint() {
+        let anchors = [[0.045, 0.0], [-0.035, 0.0]];
+        let v = |alpha1: f64, c: f64| Viscous::new(alpha1, alpha1 * c * c).expect("viscous");
+        let truth = HingedPair::new(
+            SIZES,
+            anchors,
+            [v(100.0, 0.025), v(100.0, 6.0 * c_bound_m(SIZES[1]))],
+        )
+        .expect("pair");
+        let guess =
+            HingedPair::new(SIZES, anchors, [v(100.0, 0.025), v(100.0, 0.02)]).expect("pair");
+        let mut f = PairEkf::with_c_prior(guess, 1.0, 0.25, Noise::default()).expect("filter");
+        let start = [
+            PlanarPose::new(0.4, 0.0, 0.0),
+            PlanarPose::new(0.48, 0.0, 0.3),
+        ];
+        let start = [start[0], truth.other_pose(0, &start[0], 0.3)];
+        let bound = c_bound_m(SIZES[1]);
+        let mut highest: f64 = 0.0;
+        for (k, (edge, offset_m)) in [
+            (Edge::NegY, 0.02),
+            (Edge::PosY, -0.02),
+            (Edge::NegY, 0.03),
+            (Edge::NegX, 0.01),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let push = PairPush {
+                start,
+                pushed: 0,
+                edge,
+                offset_m,
+                motion: PusherMotion::BodyNormal { speed_m_s: 0.02 },
+                duration_s: 1.5,
+                pusher_radius_m: 0.015,
+            };
+            let seen = truth.simulate(&push).expect("truth");
+            f.update(
+                &push,
+                &PairObservation {
+                    poses: seen.poses,
+                    mean_force_n: None,
+                },
+            )
+            .unwrap_or_else(|e| panic!("update {k}: {e}"));
+            let c = f.estimate().c_m[1];
+            assert!(c <= bound * (1.0 + 1e-9), "push {k}: c {c} beyond {bound}");
+            highest = highest.max(c);
+        }
+        // It did learn that the box resists turning: c went up from its 20 mm guess.
+        assert!(highest > 0.9 * bound, "highest c {highest}, bound {bound}");
     }
 
     #[test]
