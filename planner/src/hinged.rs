@@ -1502,10 +1502,11 @@ fn schur(
         }
         a.swap(col, piv);
         let inv = 1.0 / a[col][col];
-        for r in col + 1..m {
-            let f = a[r][col] * inv;
-            for c in col..=m {
-                a[r][c] -= f * a[col][c];
+        let pivot = a[col];
+        for row in a.iter_mut().take(m).skip(col + 1) {
+            let f = row[col] * inv;
+            for (x, p) in row[col..=m].iter_mut().zip(&pivot[col..=m]) {
+                *x -= f * p;
             }
         }
     }
