@@ -6,7 +6,7 @@
 //! A scenario with `[[hinge]]`s is planned with them, as the executor plans once it knows them:
 //! each pair built at the start from the scenario's true anchor ([`hinge_at`], bend limits
 //! within the start's and the goal's bends), the goals moved onto the pairs, restarts with
-//! doubling budgets ([`plan_retrying`]). Chains (a box in two hinges) are refused, as the
+//! doubling budgets ([`plan_retrying`]; `--prefer-steps` for its search for a shorter plan). Chains (a box in two hinges) are refused, as the
 //! planner refuses them.
 
 use std::process::ExitCode;
@@ -35,6 +35,11 @@ pub struct BenchPlanArgs {
     /// Planner seeds to run (0..K).
     #[arg(long, default_value_t = 20)]
     pub seeds: u64,
+    /// Hinged scenarios: a plan longer than this many pushes is compared with more attempts
+    /// and the shortest kept, as the executor does with half its pushes left (default: the
+    /// first plan found).
+    #[arg(long)]
+    pub prefer_steps: Option<usize>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -184,7 +189,15 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
         let result = if hinges.is_empty() {
             plan(&problem, &models, &reach, &cfg)
         } else {
-            plan_retrying(&problem, &hinges, &models, &reach, &cfg, &|| false)
+            plan_retrying(
+                &problem,
+                &hinges,
+                &models,
+                &reach,
+                &cfg,
+                args.prefer_steps.unwrap_or(usize::MAX),
+                &|| false,
+            )
         };
         let dt = t0.elapsed().as_secs_f64() * 1e3;
         match result {
@@ -287,6 +300,7 @@ mod tests {
             alpha1: 200.0,
             alpha2: 0.3,
             seeds: 3,
+            prefer_steps: None,
             json: false,
         }
     }

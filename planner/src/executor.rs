@@ -270,17 +270,25 @@ fn learn_pair(
     Ok(())
 }
 
+/// A hinged plan longer than the caller's `prefer_steps` is followed by up to this many more
+/// attempts (fresh seeds, each with the budget that found it), and the shortest plan is kept:
+/// the random tree's plans for a pair vary by half between seeds (`slp bench plan` on the
+/// generated pairs: 24 to 37 pushes for one problem), and a pair's run spends its push budget.
+pub const SHORTER_PLAN_ATTEMPTS: u64 = 3;
+
 /// [`plan`] with one seed per budget of [`plan_budgets`] (a random tree that failed within its
 /// budget often succeeds with another seed); the last error when none does. Hinged pairs plan toward
 /// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
 /// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
-/// goal fraction of the moved one).
+/// goal fraction of the moved one), and a hinged plan of more than `prefer_steps` pushes is
+/// compared with [`SHORTER_PLAN_ATTEMPTS`] more (the shortest is returned; ties keep the first).
 pub fn plan_retrying(
     problem: &Problem,
     hinges: &[Hinge],
     models: &[PlanningModel],
     reach: &(impl Reach + ?Sized),
     rrt: &RrtConfig,
+    prefer_steps: usize,
     stop: &dyn Fn() -> bool,
 ) -> Result<Plan, PlanError> {
     let moved;
@@ -293,15 +301,37 @@ pub fn plan_retrying(
         };
         &moved
     };
+    let seed = |k: u64| rrt.seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let budgets = plan_budgets(!hinges.is_empty(), rrt.max_iterations);
     let mut last = None;
-    for (k, budget) in (0u64..).zip(plan_budgets(!hinges.is_empty(), rrt.max_iterations)) {
+    for (k, &budget) in (0u64..).zip(&budgets) {
         let cfg = RrtConfig {
-            seed: rrt.seed.wrapping_add(k.wrapping_mul(0x9E37_79B9_7F4A_7C15)),
+            seed: seed(k),
             max_iterations: budget,
             ..*rrt
         };
         match plan_hinged_until(problem, hinges, models, reach, &cfg, stop) {
-            Ok(p) => return Ok(p),
+            Ok(p) if hinges.is_empty() || p.steps.len() <= prefer_steps => return Ok(p),
+            Ok(mut best) => {
+                // Further seeds after every budget's (so none repeats one already tried).
+                let more = budgets.len() as u64;
+                for j in 0..SHORTER_PLAN_ATTEMPTS {
+                    let cfg = RrtConfig {
+                        seed: seed(more + k * SHORTER_PLAN_ATTEMPTS + j),
+                        ..cfg
+                    };
+                    match plan_hinged_until(problem, hinges, models, reach, &cfg, stop) {
+                        Ok(p) if p.steps.len() < best.steps.len() => best = p,
+                        Ok(_) | Err(PlanError::NoPlan { .. }) => {}
+                        Err(e @ PlanError::Stopped { .. }) => return Err(e),
+                        Err(_) => break,
+                    }
+                    if best.steps.len() <= prefer_steps {
+                        break;
+                    }
+                }
+                return Ok(best);
+            }
             Err(e @ PlanError::NoPlan { .. }) => last = Some(e),
             Err(e) => return Err(e),
         }
@@ -1224,9 +1254,12 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
                 h.pair = pair;
             }
         }
+        // A plan that needs more than half the pushes left will not survive the pair's misses
+        // and replans: look for a shorter one.
+        let prefer = (cfg.max_pushes.saturating_sub(run.pushes) / 2) as usize;
         let (p, k, fresh) = match current.take() {
             Some(c) => c,
-            None => match plan_retrying(&problem, &live, &frozen, &banned, &rrt, &|| {
+            None => match plan_retrying(&problem, &live, &frozen, &banned, &rrt, prefer, &|| {
                 world.stop_requested()
             }) {
                 Ok(p) => {
