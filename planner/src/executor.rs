@@ -881,12 +881,11 @@ fn seen_bend_hull(
 }
 
 /// The hinge between boxes `a` and `b` as the executor plans with it: the pair built at the
-/// observation `obs` with the anchor `anchor` (world), the members' models `params`, and bend
-/// limits that
-/// keep [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay within the hull of
-/// the bends in `seen` and the goal's ([`seen_bend_hull`]). `None` when the pair cannot be built
-/// (ids or slices that do not fit, footprints that already collide at the observed bend). The
-/// goal is `task.goal`.
+/// observation `obs` with the anchor `anchor` (world) and the members' models `params`, with
+/// bend limits that keep [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay
+/// within the hull of the bends in `seen` and the goal's (`task.goal`, [`seen_bend_hull`]).
+/// `None` when the pair cannot be built (ids or slices that do not fit, footprints that already
+/// collide at the observed bend).
 #[must_use]
 pub fn hinge_at(
     obs: &[PlanarPose],
