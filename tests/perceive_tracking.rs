@@ -46,7 +46,7 @@ goal = [0.45, -0.25, 0.5]
 "#;
 
 /// The projective camera from marker images at known points (the arm's part is tested in
-/// `tests/perceive.rs`; here only the tracking is under test).
+/// `tests/e2e/perceive.rs`; here only the tracking is under test).
 fn calibration(s: &Scenario) -> Calibration {
     let mut r = Renderer::new(&s.camera, &s.table, s.seed).unwrap();
     let mut frame = GrayFrame::default();

@@ -33,7 +33,12 @@ fn run_json(extra: &[&str]) -> (serde_json::Value, String) {
 fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     let dir = std::env::temp_dir().join(format!("slp-run-report-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (a, err) = run_json(&["--report", dir.to_str().unwrap()]);
+    // The second run of the same seed, side by side with the first (the comparison is below).
+    let (a, err, b) = std::thread::scope(|s| {
+        let second = s.spawn(|| run_json(&["--no-report"]).0);
+        let (a, err) = run_json(&["--report", dir.to_str().unwrap()]);
+        (a, err, second.join().unwrap())
+    });
     // Quiet with --json: no progress, no node log lines.
     assert!(
         !err.contains("slp control:") && !err.contains("slp run: push"),
@@ -79,8 +84,7 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     assert_eq!(saved["run"]["pushes"], a["pushes"]);
 
     // Same seed: the same run, bit for bit (wall time and the report path aside).
-    let (mut b, _) = run_json(&["--no-report"]);
-    let mut a = a;
+    let (mut a, mut b) = (a, b);
     for v in [&mut a, &mut b] {
         let o = v.as_object_mut().unwrap();
         o.remove("wall_time_s");

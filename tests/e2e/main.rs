@@ -1,0 +1,12 @@
+//! The tests that drive whole missions through the `slp` binary (or the simulator with the full
+//! control stack), in one test binary. cargo runs test binaries one after another and each of
+//! these keeps about one core busy, so as separate binaries they left the second core idle for
+//! most of `cargo test`; here libtest runs them side by side.
+
+mod faults;
+mod learn;
+// `slp run`'s own tests, the longest: early in libtest's order, which is by name.
+mod mission;
+mod node_restart;
+mod perceive;
+mod record_replay;
