@@ -40,6 +40,12 @@ pub struct BenchPlanArgs {
     /// first plan found).
     #[arg(long)]
     pub prefer_steps: Option<usize>,
+    /// Plan the planning problem a run ended on instead of a scenario: a `report.json` of
+    /// `slp run --report` (or `slp run --json`'s output) whose run ended on "no plan" (its
+    /// `failed_planning`), with the run's reach, models, hinges and refused pushes. Seed k of
+    /// `--seeds` is the run's planner seed plus k, so seed 0 repeats the run's own attempt.
+    #[arg(long, value_name = "REPORT", conflicts_with_all = ["scenario", "alpha1", "alpha2", "prefer_steps"])]
+    pub case: Option<std::path::PathBuf>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -93,12 +99,12 @@ pub struct BenchPlanReport {
     pub boxes: usize,
     /// Its hinges (planned with as known).
     pub hinges: usize,
-    /// The model's `alpha1`.
-    pub alpha1: f64,
-    /// The model's `alpha2`.
-    pub alpha2: f64,
-    /// `c = sqrt(alpha2 / alpha1)`, m.
-    pub c_m: f64,
+    /// The model's `alpha1` (null with `--case`: the run's learned models).
+    pub alpha1: Option<f64>,
+    /// The model's `alpha2` (null with `--case`).
+    pub alpha2: Option<f64>,
+    /// `c = sqrt(alpha2 / alpha1)`, m (null with `--case`).
+    pub c_m: Option<f64>,
     /// Seeds run.
     pub seeds: u64,
     /// Seeds that found a plan.
@@ -156,6 +162,9 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
     if args.seeds == 0 {
         return Err("--seeds must be at least 1".to_owned());
     }
+    if let Some(path) = &args.case {
+        return case_report(path, args.seeds);
+    }
     let scenario = Scenario::resolve(&args.scenario)
         .map_err(|e| format!("cannot load scenario {:?}: {e}", args.scenario))?;
     let viscous = Viscous::new(args.alpha1, args.alpha2).map_err(|e| e.to_string())?;
@@ -181,12 +190,9 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
         outer_m: 0.78,
     };
     let base = RrtConfig::default();
-    let (mut time, mut nodes, mut props, mut pushes) = (vec![], vec![], vec![], vec![]);
-    let mut failures = Vec::new();
-    for seed in 0..args.seeds {
+    let m = measure(0..args.seeds, |seed| {
         let cfg = RrtConfig { seed, ..base };
-        let t0 = Instant::now();
-        let result = if hinges.is_empty() {
+        if hinges.is_empty() {
             plan(&problem, &models, &reach, &cfg)
         } else {
             plan_retrying(
@@ -198,39 +204,118 @@ pub fn bench_plan_report(args: &BenchPlanArgs) -> Result<BenchPlanReport, String
                 args.prefer_steps.unwrap_or(usize::MAX),
                 &|| false,
             )
-        };
+        }
+    });
+    Ok(m.report(
+        scenario.name,
+        problem.sizes.len(),
+        hinges.len(),
+        Some(viscous),
+        base,
+    ))
+}
+
+/// The figures of the solved seeds, and the failures.
+struct Measured {
+    seeds: u64,
+    time: Vec<f64>,
+    nodes: Vec<f64>,
+    props: Vec<f64>,
+    pushes: Vec<f64>,
+    failures: Vec<Failure>,
+}
+
+/// Plans once per seed, timing each.
+fn measure(
+    seeds: std::ops::Range<u64>,
+    mut plan_with: impl FnMut(u64) -> Result<slp_planner::Plan, slp_planner::PlanError>,
+) -> Measured {
+    let mut m = Measured {
+        seeds: seeds.end - seeds.start,
+        time: vec![],
+        nodes: vec![],
+        props: vec![],
+        pushes: vec![],
+        failures: vec![],
+    };
+    for seed in seeds {
+        let t0 = Instant::now();
+        let result = plan_with(seed);
         let dt = t0.elapsed().as_secs_f64() * 1e3;
         match result {
             Ok(p) => {
-                time.push(dt);
-                nodes.push(p.stats.nodes as f64);
-                props.push(p.stats.propagations as f64);
-                pushes.push(p.steps.len() as f64);
+                m.time.push(dt);
+                m.nodes.push(p.stats.nodes as f64);
+                m.props.push(p.stats.propagations as f64);
+                m.pushes.push(p.steps.len() as f64);
             }
-            Err(e) => failures.push(Failure {
+            Err(e) => m.failures.push(Failure {
                 seed,
                 error: e.to_string(),
             }),
         }
     }
-    let solved = time.len() as u64;
-    Ok(BenchPlanReport {
-        scenario: scenario.name,
-        boxes: problem.sizes.len(),
-        hinges: hinges.len(),
-        alpha1: viscous.alpha1,
-        alpha2: viscous.alpha2,
-        c_m: viscous.c_m(),
-        seeds: args.seeds,
-        solved,
-        success_rate: solved as f64 / args.seeds as f64,
-        time_ms: Quantiles::of(time),
-        nodes: Quantiles::of(nodes),
-        propagations: Quantiles::of(props),
-        pushes: Quantiles::of(pushes),
-        failures,
-        rrt: base,
-    })
+    m
+}
+
+impl Measured {
+    fn report(
+        self,
+        scenario: String,
+        boxes: usize,
+        hinges: usize,
+        viscous: Option<Viscous>,
+        rrt: RrtConfig,
+    ) -> BenchPlanReport {
+        let solved = self.time.len() as u64;
+        BenchPlanReport {
+            scenario,
+            boxes,
+            hinges,
+            alpha1: viscous.map(|v| v.alpha1),
+            alpha2: viscous.map(|v| v.alpha2),
+            c_m: viscous.map(|v| v.c_m()),
+            seeds: self.seeds,
+            solved,
+            success_rate: solved as f64 / self.seeds as f64,
+            time_ms: Quantiles::of(self.time),
+            nodes: Quantiles::of(self.nodes),
+            propagations: Quantiles::of(self.props),
+            pushes: Quantiles::of(self.pushes),
+            failures: self.failures,
+            rrt,
+        }
+    }
+}
+
+/// `--case`: the planning problem a run's report ended on, planned with seeds `rrt.seed + k`.
+fn case_report(path: &std::path::Path, seeds: u64) -> Result<BenchPlanReport, String> {
+    let shown = path.display();
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read {shown}: {e}"))?;
+    let json: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|e| format!("{shown} is not JSON (a run's report.json): {e}"))?;
+    // report.json holds the run under "run"; `slp run --json` prints it bare.
+    let run = json.get("run").unwrap_or(&json);
+    let Some(failed) = run.get("failed_planning") else {
+        return Err(format!(
+            "{shown} has no `failed_planning`: only the report of a run that ended on \"no plan\" holds one"
+        ));
+    };
+    let failed: crate::run::FailedPlanning = serde_json::from_value(failed.clone())
+        .map_err(|e| format!("{shown}: `failed_planning` is not a planning case: {e}"))?;
+    let reach = failed.reach.build().map_err(|e| format!("{shown}: {e}"))?;
+    let case = &failed.case;
+    let first = case.rrt.seed;
+    let m = measure(0..seeds, |k| {
+        case.replan(&reach, Some(first.wrapping_add(k)), &|| false)
+    });
+    Ok(m.report(
+        format!("{shown}"),
+        case.problem.sizes.len(),
+        case.hinges.len(),
+        None,
+        case.rrt,
+    ))
 }
 
 /// `slp bench plan`: prints the report as a table, or as one JSON object with `--json`. Exit 0
@@ -256,15 +341,15 @@ pub fn bench_plan(args: &BenchPlanArgs) -> ExitCode {
         return ExitCode::SUCCESS;
     }
     let r = &report;
+    let model = match (r.alpha1, r.alpha2, r.c_m) {
+        (Some(a1), Some(a2), Some(c)) => {
+            format!("alpha1 {a1} alpha2 {a2} (c = {:.1} mm)", c * 1e3)
+        }
+        _ => "the run's learned models".to_owned(),
+    };
     println!(
-        "slp bench plan: {}, {} boxes, {} hinges, alpha1 {} alpha2 {} (c = {:.1} mm), {} seeds",
-        r.scenario,
-        r.boxes,
-        r.hinges,
-        r.alpha1,
-        r.alpha2,
-        r.c_m * 1e3,
-        r.seeds
+        "slp bench plan: {}, {} boxes, {} hinges, {model}, {} seeds",
+        r.scenario, r.boxes, r.hinges, r.seeds
     );
     println!(
         "solved {} of {} ({:.0} %)",
@@ -293,6 +378,113 @@ pub fn bench_plan(args: &BenchPlanArgs) -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nodes::mission::ReachSpec;
+    use crate::run::FailedPlanning;
+    use slp_planner::PlanningCase;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("slp-plan-case-{}-{name}", std::process::id()))
+    }
+
+    /// The three-box scenario's problem as a run's failed planning case, with `max_iterations`.
+    fn case_file(name: &str, max_iterations: u64, wrap_in_run: bool) -> std::path::PathBuf {
+        let problem = problem_of(&Scenario::resolve("three-boxes").unwrap());
+        let viscous = Viscous::new(200.0, 0.3).unwrap();
+        let failed = FailedPlanning {
+            reach: ReachSpec {
+                push_z_m: 0.035,
+                safe_z_m: 0.15,
+                seed: 7,
+            },
+            case: PlanningCase {
+                models: vec![PlanningModel::fixed(viscous); problem.sizes.len()],
+                problem,
+                hinges: vec![],
+                refused_paths_m: vec![],
+                rrt: RrtConfig {
+                    max_iterations,
+                    seed: 40,
+                    ..RrtConfig::default()
+                },
+                prefer_steps: usize::MAX,
+            },
+        };
+        let report = serde_json::json!({ "stop": "no_plan", "failed_planning": failed });
+        let json = if wrap_in_run {
+            serde_json::json!({ "run": report })
+        } else {
+            report
+        };
+        let p = tmp(name);
+        std::fs::write(&p, serde_json::to_string(&json).unwrap()).unwrap();
+        p
+    }
+
+    fn case_args(path: &std::path::Path, seeds: u64) -> BenchPlanArgs {
+        BenchPlanArgs {
+            case: Some(path.to_path_buf()),
+            seeds,
+            ..args()
+        }
+    }
+
+    #[test]
+    fn a_runs_failed_planning_case_is_planned_again_with_its_reach() {
+        // Seed 0 is the run's own attempt: with 2 iterations, the run's "no plan" again, word
+        // for word, on every seed.
+        let p = case_file("tight", 2, true);
+        let r = bench_plan_report(&case_args(&p, 2)).unwrap();
+        assert_eq!(
+            (r.solved, r.failures.len(), r.boxes, r.hinges),
+            (0, 2, 3, 0)
+        );
+        assert_eq!(r.failures[0].seed, 0);
+        assert!(
+            r.failures[0].error.contains("no plan within"),
+            "{:?}",
+            r.failures
+        );
+        assert_eq!(r.rrt.seed, 40);
+        assert_eq!(r.alpha1, None);
+        // The same problem with the planner's budget (and `slp run --json`'s bare report) plans.
+        let q = case_file("roomy", RrtConfig::default().max_iterations, false);
+        let r = bench_plan_report(&case_args(&q, 1)).unwrap();
+        assert_eq!(r.solved, 1, "{:?}", r.failures);
+        assert!(r.pushes.max >= 3.0);
+        for f in [p, q] {
+            let _ = std::fs::remove_file(f);
+        }
+    }
+
+    #[test]
+    fn case_files_that_are_not_failed_runs_are_refused_with_a_sentence() {
+        let garbage = tmp("garbage");
+        std::fs::write(&garbage, b"\x89PNG not json").unwrap();
+        let succeeded = tmp("succeeded");
+        std::fs::write(&succeeded, r#"{"run": {"success": true}}"#).unwrap();
+        let mangled = tmp("mangled");
+        std::fs::write(&mangled, r#"{"failed_planning": {"reach": 3}}"#).unwrap();
+        let bad_reach = case_file("bad-reach", 2, false);
+        let text = std::fs::read_to_string(&bad_reach)
+            .unwrap()
+            .replace("0.035", "-0.035");
+        std::fs::write(&bad_reach, text).unwrap();
+        for (path, want) in [
+            (tmp("missing"), "cannot read"),
+            (garbage.clone(), "is not JSON"),
+            (succeeded.clone(), "has no `failed_planning`"),
+            (mangled.clone(), "is not a planning case"),
+            (bad_reach.clone(), "reach heights: push -0.035 m"),
+        ] {
+            let a = case_args(&path, 1);
+            let e = bench_plan_report(&a).unwrap_err();
+            assert!(e.contains(want), "{}: {e}", path.display());
+            assert_eq!(bench_plan(&a), ExitCode::from(2));
+        }
+        for f in [garbage, succeeded, mangled, bad_reach] {
+            let _ = std::fs::remove_file(f);
+        }
+    }
 
     fn args() -> BenchPlanArgs {
         BenchPlanArgs {
@@ -301,6 +493,7 @@ mod tests {
             alpha2: 0.3,
             seeds: 3,
             prefer_steps: None,
+            case: None,
             json: false,
         }
     }

@@ -128,6 +128,19 @@ pub struct RunReport {
     /// Where `--report` wrote its files.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub report_dir: Option<PathBuf>,
+    /// When the run ended on "no plan": the planning problem it ended on, whole (`slp bench
+    /// plan --case` plans it again).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failed_planning: Option<FailedPlanning>,
+}
+
+/// A planning problem a run ended on, and the reach it was planned with.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct FailedPlanning {
+    /// The reach.
+    pub reach: crate::nodes::mission::ReachSpec,
+    /// The problem and everything else the planner was given.
+    pub case: slp_planner::PlanningCase,
 }
 
 /// The control loop's side of the run.
@@ -549,6 +562,10 @@ pub fn build_report(
         },
         truth,
         report_dir: report_dir.map(Path::to_path_buf),
+        failed_planning: exec.failed_planning.as_ref().map(|c| FailedPlanning {
+            reach: outcome.reach,
+            case: (**c).clone(),
+        }),
     }
 }
 

@@ -441,6 +441,65 @@ pub struct ExecReport {
     /// Per hinged pair the run pushed: what its own filter learned.
     #[serde(default)]
     pub pairs: Vec<PairLearned>,
+    /// When the run ended because the planner found no plan: that planning problem, whole, so
+    /// it can be planned again outside the run ([`PlanningCase::replan`], `slp bench plan
+    /// --case`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failed_planning: Option<Box<PlanningCase>>,
+}
+
+/// One call of the executor's planner ([`plan_retrying`]) with everything it was given: the
+/// problem from the configuration observed at the time, the hinges with the parameters and bend
+/// limits they had, the frozen models, the pushes the arm had refused, the planner's settings
+/// and its preference for shorter plans. The reach itself is the caller's (the executor is
+/// generic over it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanningCase {
+    /// The problem, from the observed configuration.
+    pub problem: Problem,
+    /// The hinges planned with.
+    pub hinges: Vec<Hinge>,
+    /// One frozen model per box.
+    pub models: Vec<PlanningModel>,
+    /// Pushes the arm refused, pusher path start and end (refused again within 5 mm of both).
+    pub refused_paths_m: Vec<([f64; 2], [f64; 2])>,
+    /// The planner's settings, seed included.
+    pub rrt: RrtConfig,
+    /// `prefer_steps` of [`plan_retrying`].
+    pub prefer_steps: usize,
+}
+
+impl PlanningCase {
+    /// Plans the case again with `reach` (and the refused pushes) and the case's settings,
+    /// `rrt.seed` replaced by `seed` when given: with the reach the run had and no seed, the
+    /// same result as in the run (the planner is deterministic for a seed).
+    ///
+    /// # Errors
+    /// As [`plan_retrying`].
+    pub fn replan(
+        &self,
+        reach: &(impl Reach + ?Sized),
+        seed: Option<u64>,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Plan, PlanError> {
+        let banned = Banned {
+            inner: reach,
+            paths: self.refused_paths_m.clone(),
+        };
+        let rrt = RrtConfig {
+            seed: seed.unwrap_or(self.rrt.seed),
+            ..self.rrt
+        };
+        plan_retrying(
+            &self.problem,
+            &self.hinges,
+            &self.models,
+            &banned,
+            &rrt,
+            self.prefer_steps,
+            stop,
+        )
+    }
 }
 
 /// What a hinged pair's filter ([`PairEkf`]) learned from the pushes of its members.
@@ -673,6 +732,8 @@ struct Run {
     history: Vec<ExecutedPush>,
     /// Each pushed hinged pair's own filter, by its boxes.
     pairs: Vec<([usize; 2], PairEkf)>,
+    /// The planning problem the run ended on, when it did.
+    failed_planning: Option<Box<PlanningCase>>,
 }
 
 impl Run {
@@ -760,6 +821,7 @@ impl Run {
                     }
                 })
                 .collect(),
+            failed_planning: self.failed_planning,
         }
     }
 }
@@ -1132,6 +1194,7 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         plans: Vec::new(),
         history: Vec::new(),
         pairs: Vec::new(),
+        failed_planning: None,
     };
     if let Some(message) = model_error {
         return run.report(task, StopReason::NoPlan { message });
@@ -1273,6 +1336,14 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
                     };
                 }
                 Err(e) => {
+                    run.failed_planning = Some(Box::new(PlanningCase {
+                        problem: problem.clone(),
+                        hinges: live.clone(),
+                        models: frozen.clone(),
+                        refused_paths_m: banned.paths.clone(),
+                        rrt,
+                        prefer_steps: prefer,
+                    }));
                     break StopReason::NoPlan {
                         message: e.to_string(),
                     };

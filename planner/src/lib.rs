@@ -81,8 +81,8 @@ pub mod viscous;
 pub use coulomb::{CoulombPatch, Layout, SupportPoint};
 pub use error::PlannerError;
 pub use executor::{
-    BoxOutcome, ExecConfig, ExecReport, ExecutedPush, PairLearned, Progress, PushFeedback,
-    StopReason, World, WorldError, execute,
+    BoxOutcome, ExecConfig, ExecReport, ExecutedPush, PairLearned, PlanningCase, Progress,
+    PushFeedback, StopReason, World, WorldError, execute,
 };
 pub use geometry::Footprint;
 pub use hinged::{

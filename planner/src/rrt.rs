@@ -254,7 +254,7 @@ pub enum PlanError {
 /// learner shapes `c` over the offsets. Use [`PlanningModel::snapshot`] of a
 /// [`LearnedViscous`] (its [`crate::CProfile`] evaluated once per primitive instead of once
 /// per prediction) or [`PlanningModel::fixed`] for known parameters.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanningModel {
     fallback: Viscous,
     table: Vec<(Edge, f64, Viscous)>,

@@ -352,6 +352,48 @@ fn refused_pushes_are_replanned_then_given_up() {
 }
 
 #[test]
+fn a_run_without_a_plan_reports_its_planning_case_which_plans_the_same_again() {
+    let task = three_boxes();
+    // Three iterations per attempt: the tree cannot reach three goals 10 to 30 cm away.
+    let mut cfg = ExecConfig::default();
+    cfg.rrt.max_iterations = 3;
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let r = run(&mut w, &cfg);
+    let StopReason::NoPlan { message } = &r.reason else {
+        panic!("{:?}", r.reason);
+    };
+    assert!(message.contains("no plan within"), "{message}");
+    let case = r.failed_planning.as_deref().expect("the case is reported");
+    assert_eq!(case.problem.start, task.start);
+    assert_eq!(case.problem.goal, task.goal);
+    assert_eq!(case.models.len(), 3);
+    assert!(case.hinges.is_empty() && case.refused_paths_m.is_empty());
+    assert_eq!(case.rrt.max_iterations, 3);
+    // Through JSON (as a report carries it) and planned again: the same failure, counters and
+    // all. With the default budget the same problem plans.
+    let text = serde_json::to_string(&r).expect("json");
+    let back: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let again: slp_planner::PlanningCase =
+        serde_json::from_value(back["failed_planning"].clone()).expect("a case");
+    assert_eq!(&again, case);
+    let e = again.replan(&REACH, None, &|| false).expect_err("no plan");
+    assert_eq!(&e.to_string(), message);
+    let mut roomy = again.clone();
+    roomy.rrt.max_iterations = ExecConfig::default().rrt.max_iterations;
+    let plan = roomy.replan(&REACH, None, &|| false).expect("a plan");
+    assert!(!plan.steps.is_empty());
+    // A run that found its plans reports none.
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let r = run(&mut w, &ExecConfig::default());
+    assert!(r.success && r.failed_planning.is_none());
+    assert!(
+        !serde_json::to_string(&r)
+            .expect("json")
+            .contains("failed_planning")
+    );
+}
+
+#[test]
 fn bad_observations_are_stop_reasons_not_panics() {
     let task = three_boxes();
     let mut nan: Vec<Option<PlanarPose>> = task.start.iter().copied().map(Some).collect();

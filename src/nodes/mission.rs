@@ -94,6 +94,38 @@ pub struct MissionOutcome {
     pub refused_pushes: u64,
     /// Box footprints and heights as perception measured them at the first observation, m.
     pub measured_sizes_m: Vec<[f64; 3]>,
+    /// The planner's reach: the heights and seed its [`IkReach`] was made with.
+    pub reach: ReachSpec,
+}
+
+/// How a mission's [`IkReach`] was made (the LWA3 model's IK at these heights, with this
+/// seed), so a planning problem of the run can be planned again with the same reach.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct ReachSpec {
+    /// Pusher centre height while pushing, m.
+    pub push_z_m: f64,
+    /// Travel height above the boxes, m.
+    pub safe_z_m: f64,
+    /// The IK's seed.
+    pub seed: u64,
+}
+
+impl ReachSpec {
+    /// The reach.
+    ///
+    /// # Errors
+    /// The LWA3 model does not load (a build defect), or the heights are not a push height
+    /// above the table with a travel height no lower.
+    pub fn build(&self) -> Result<IkReach, String> {
+        let (p, t) = (self.push_z_m, self.safe_z_m);
+        if !(p.is_finite() && t.is_finite() && p > 0.0 && t >= p) {
+            return Err(format!(
+                "reach heights: push {p} m, travel {t} m (the push height must be above the table and the travel height no lower)"
+            ));
+        }
+        let model = slp_control::RobotModel::lwa3().map_err(|e| e.to_string())?;
+        Ok(IkReach::new(&model, self.seed).with_heights(self.push_z_m, self.safe_z_m))
+    }
 }
 
 /// Samples joint states during a push for the force estimate: a baseline over the free
@@ -1098,6 +1130,11 @@ pub fn run_mission(
     let surveyed = world.survey().map_err(world_err)?;
     let task = task_of(scenario, &surveyed);
     // The planner's reach: the arm's IK at the heights this world pushes and travels at.
+    let reach_spec = ReachSpec {
+        push_z_m: world.push_z_m,
+        safe_z_m: world.safe_z_m,
+        seed: opts.exec.rrt.seed,
+    };
     let reach =
         IkReach::new(&world.model, opts.exec.rrt.seed).with_heights(world.push_z_m, world.safe_z_m);
     let mut exec_cfg = opts.exec;
@@ -1153,5 +1190,6 @@ pub fn run_mission(
         trajectories: world.seq,
         refused_pushes: world.refused_pushes,
         measured_sizes_m: world.last_sizes.clone(),
+        reach: reach_spec,
     })
 }
