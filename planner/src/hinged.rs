@@ -1394,7 +1394,7 @@ impl PairEkf {
                 *v = 0.5 * (pn[(i, j)] + pn[(j, i)]);
             }
         }
-        let x = project_c(xi.into(), &p, self.pair.sizes);
+        let x = project_bounds(xi.into(), &p, self.pair.sizes);
         let pair = self.pair.with_params(params_at(x)?)?;
         self.pair = pair;
         self.x = x;
@@ -1414,19 +1414,37 @@ pub fn c_bound_m(size: BoxSize) -> f64 {
     0.5 * size.length_m.hypot(size.width_m)
 }
 
-/// Log-parameters `x` (`ln alpha1`, `ln alpha2` per box) with each box's `c` brought within
-/// [`c_bound_m`] of its footprint: where `ln alpha2_i - ln alpha1_i > 2 ln c_max_i`, the estimate
-/// is projected onto the bound in the metric of the covariance `p` (the constrained Kalman
-/// filter's estimate projection: `x - p d (d^T x - b) / (d^T p d)`, `d` the constraint's
-/// direction), so the correction is spread over both parameters as their correlation says; the
-/// covariance is kept. One box's projection can move the other's `c` through their
-/// correlation, so the two are projected in turn until neither exceeds its bound.
-fn project_c(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f64; 4] {
-    for _ in 0..4 {
+/// The largest friction load ratio `alpha1_1 / alpha1_0` (and its inverse) a [`PairEkf`]
+/// keeps. The task's boxes have box-table friction 0.2 to 0.8 and masses 0.2 to 0.6 kg (the
+/// issue's range; `slp gen` draws from it), so `mu W` differs by at most 12 times between two
+/// boxes; the viscous equivalent of a pair's push spreads that further with the two boxes'
+/// different speeds, hence the margin. Without the bound, a pair whose pushes hardly move one
+/// box lets the ratio run away along the direction the pushes do not observe: `gen-8-6`
+/// (true ratio 0.29) ended on "no plan" with 1e6, and plans in milliseconds at 20.
+pub const PAIR_LOAD_RATIO_BOUND: f64 = 30.0;
+
+/// Log-parameters `x` (`ln alpha1`, `ln alpha2` per box) brought within the pair's bounds:
+/// each box's `c` within [`c_bound_m`] of its footprint (`ln alpha2_i - ln alpha1_i <=
+/// 2 ln c_max_i`) and the load ratio within [`PAIR_LOAD_RATIO_BOUND`] either way
+/// (`|ln alpha1_1 - ln alpha1_0| <= ln R`). A violated bound is met by projecting the estimate
+/// onto it in the metric of the covariance `p` (the constrained Kalman filter's estimate
+/// projection: `x - p d (d^T x - b) / (d^T p d)`, `d` the constraint's direction), so the
+/// correction is spread over the parameters as their correlation says; the covariance is kept.
+/// One projection can break another bound through the correlations, so they are applied in
+/// turn until none is exceeded.
+fn project_bounds(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f64; 4] {
+    let ln_r = PAIR_LOAD_RATIO_BOUND.ln();
+    // (i, j, b): x[j] - x[i] <= b.
+    let bounds = [
+        (0, 1, 2.0 * c_bound_m(sizes[0]).ln()),
+        (2, 3, 2.0 * c_bound_m(sizes[1]).ln()),
+        (0, 2, ln_r),
+        (2, 0, ln_r),
+    ];
+    for _ in 0..8 {
         let mut moved = false;
-        for (b, size) in sizes.iter().enumerate() {
-            let (i, j) = (2 * b, 2 * b + 1);
-            let excess = (x[j] - x[i]) - 2.0 * c_bound_m(*size).ln();
+        for &(i, j, b) in &bounds {
+            let excess = (x[j] - x[i]) - b;
             if excess.is_nan() || excess <= 0.0 {
                 continue;
             }
@@ -1441,7 +1459,7 @@ fn project_c(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f64; 4
                 x[j] -= excess;
             }
             // Exactly on the bound (round-off aside).
-            let left = (x[j] - x[i]) - 2.0 * c_bound_m(*size).ln();
+            let left = (x[j] - x[i]) - b;
             if left > 0.0 {
                 x[j] -= left;
             }
@@ -1449,6 +1467,14 @@ fn project_c(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f64; 4
         }
         if !moved {
             break;
+        }
+    }
+    // Where the projections in turn have not settled: the ratio through `alpha1_1`, then each
+    // `c` through its `alpha2` (which the ratio does not involve), so every bound holds.
+    if x.iter().all(|v| v.is_finite()) {
+        x[2] = x[2].clamp(x[0] - ln_r, x[0] + ln_r);
+        for &(i, j, b) in &bounds[..2] {
+            x[j] = x[j].min(x[i] + b);
         }
     }
     x
@@ -1643,7 +1669,7 @@ mod tests {
         let [a, b] = logs(100.0, 0.9 * c_bound_m(SIZES[0]));
         let [c, d] = logs(300.0, 0.02);
         let x = [a, b, c, d];
-        assert_eq!(project_c(x, &p, SIZES), x);
+        assert_eq!(project_bounds(x, &p, SIZES), x);
     }
 
     /// A `c` beyond the half diagonal ends on it, the correction split between `alpha1` and
@@ -1659,7 +1685,7 @@ mod tests {
         }
         let [a, b] = logs(100.0, 0.02);
         let [c, d] = logs(300.0, 6.0 * bound);
-        let x = project_c([a, b, c, d], &p, SIZES);
+        let x = project_bounds([a, b, c, d], &p, SIZES);
         assert_eq!([x[0], x[1]], [a, b]);
         assert!(
             (c_of(&x, 1) - bound).abs() < 1e-12 * bound,
@@ -1684,7 +1710,7 @@ mod tests {
         let [a, b] = logs(100.0, 4.0 * c_bound_m(SIZES[0]));
         let [c, d] = logs(50.0, 3.0 * c_bound_m(SIZES[1]));
         for cov in [p, [[0.0; 4]; 4]] {
-            let x = project_c([a, b, c, d], &cov, SIZES);
+            let x = project_bounds([a, b, c, d], &cov, SIZES);
             for (i, size) in SIZES.iter().enumerate() {
                 let bound = c_bound_m(*size);
                 assert!(
@@ -1696,6 +1722,37 @@ mod tests {
             }
             assert!(x.iter().all(|v| v.is_finite()));
         }
+    }
+
+    /// A load ratio beyond the bound, either way, ends on it; with a correlated covariance the
+    /// `c`s stay within their bounds too, and a ratio within the bound is left alone.
+    #[test]
+    fn a_runaway_load_ratio_is_projected_onto_its_bound() {
+        let p = [
+            [0.3, 0.25, 0.2, 0.1],
+            [0.25, 0.5, 0.1, 0.3],
+            [0.2, 0.1, 0.3, 0.25],
+            [0.1, 0.3, 0.25, 0.5],
+        ];
+        let c = 0.9 * c_bound_m(SIZES[0]).min(c_bound_m(SIZES[1]));
+        let ratio = |x: &[f64; 4]| (x[2] - x[0]).exp();
+        for (r, want) in [
+            (1e6, PAIR_LOAD_RATIO_BOUND),
+            (1e-6, 1.0 / PAIR_LOAD_RATIO_BOUND),
+        ] {
+            for cov in [p, [[0.0; 4]; 4]] {
+                let [a, b] = logs(0.2, c);
+                let [e, d] = logs(0.2 * r, c);
+                let x = project_bounds([a, b, e, d], &cov, SIZES);
+                assert!((ratio(&x) / want - 1.0).abs() < 1e-9, "{r}: {}", ratio(&x));
+                for (i, size) in SIZES.iter().enumerate() {
+                    assert!(c_of(&x, i) <= c_bound_m(*size) * (1.0 + 1e-12), "box {i}");
+                }
+            }
+        }
+        let [a, b] = logs(100.0, c);
+        let [e, d] = logs(100.0 * 0.5 * PAIR_LOAD_RATIO_BOUND, c);
+        assert_eq!(project_bounds([a, b, e, d], &p, SIZES), [a, b, e, d]);
     }
 
     /// Observations of a pair whose second box turns as no box of its footprint can (`c` six
