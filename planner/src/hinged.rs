@@ -1414,6 +1414,18 @@ pub fn c_bound_m(size: BoxSize) -> f64 {
     0.5 * size.length_m.hypot(size.width_m)
 }
 
+/// The smallest `c` a [`PairEkf`] keeps for a box: half the `c` of uniform pressure over its
+/// footprint (`sqrt((l^2 + w^2) / 12)`), which is uniform pressure over the footprint's middle
+/// half. This is a prior on flat-bottomed boxes, not a law: a rigid box's pressure may in
+/// principle gather at a point. Without it a pair member whose turning the pushes hardly
+/// observe drifts to a `c` of millimetres (`hinged-pair` ended with 1.7 mm, `gen-8-6` with
+/// 5 um), a box that in the model turns about any push; `gen-8-15`'s planning case with 1.8 mm
+/// found no plan in 8500 iterations and plans in 0.2 s with this bound.
+#[must_use]
+pub fn c_lower_bound_m(size: BoxSize) -> f64 {
+    0.5 * (size.length_m.powi(2) + size.width_m.powi(2)).sqrt() / 12f64.sqrt()
+}
+
 /// The largest friction load ratio `alpha1_1 / alpha1_0` (and its inverse) a [`PairEkf`]
 /// keeps. The task's boxes have box-table friction 0.2 to 0.8 and masses 0.2 to 0.6 kg (the
 /// issue's range; `slp gen` draws from it), so `mu W` differs by at most 12 times between two
@@ -1424,8 +1436,8 @@ pub fn c_bound_m(size: BoxSize) -> f64 {
 pub const PAIR_LOAD_RATIO_BOUND: f64 = 30.0;
 
 /// Log-parameters `x` (`ln alpha1`, `ln alpha2` per box) brought within the pair's bounds:
-/// each box's `c` within [`c_bound_m`] of its footprint (`ln alpha2_i - ln alpha1_i <=
-/// 2 ln c_max_i`) and the load ratio within [`PAIR_LOAD_RATIO_BOUND`] either way
+/// each box's `c` between [`c_lower_bound_m`] and [`c_bound_m`] of its footprint
+/// (`2 ln c_min_i <= ln alpha2_i - ln alpha1_i <= 2 ln c_max_i`) and the load ratio within [`PAIR_LOAD_RATIO_BOUND`] either way
 /// (`|ln alpha1_1 - ln alpha1_0| <= ln R`). A violated bound is met by projecting the estimate
 /// onto it in the metric of the covariance `p` (the constrained Kalman filter's estimate
 /// projection: `x - p d (d^T x - b) / (d^T p d)`, `d` the constraint's direction), so the
@@ -1434,10 +1446,14 @@ pub const PAIR_LOAD_RATIO_BOUND: f64 = 30.0;
 /// turn until none is exceeded.
 fn project_bounds(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f64; 4] {
     let ln_r = PAIR_LOAD_RATIO_BOUND.ln();
+    let hi = |b: usize| 2.0 * c_bound_m(sizes[b]).ln();
+    let lo = |b: usize| 2.0 * c_lower_bound_m(sizes[b]).ln();
     // (i, j, b): x[j] - x[i] <= b.
     let bounds = [
-        (0, 1, 2.0 * c_bound_m(sizes[0]).ln()),
-        (2, 3, 2.0 * c_bound_m(sizes[1]).ln()),
+        (0, 1, hi(0)),
+        (2, 3, hi(1)),
+        (1, 0, -lo(0)),
+        (3, 2, -lo(1)),
         (0, 2, ln_r),
         (2, 0, ln_r),
     ];
@@ -1470,11 +1486,12 @@ fn project_bounds(mut x: [f64; 4], p: &[[f64; 4]; 4], sizes: [BoxSize; 2]) -> [f
         }
     }
     // Where the projections in turn have not settled: the ratio through `alpha1_1`, then each
-    // `c` through its `alpha2` (which the ratio does not involve), so every bound holds.
+    // `c` through its `alpha2` (which the ratio does not involve), so every bound holds (the
+    // lower bound is below the upper one for every footprint: 0.29 of the half diagonal).
     if x.iter().all(|v| v.is_finite()) {
         x[2] = x[2].clamp(x[0] - ln_r, x[0] + ln_r);
-        for &(i, j, b) in &bounds[..2] {
-            x[j] = x[j].min(x[i] + b);
+        for b in 0..2 {
+            x[2 * b + 1] = x[2 * b + 1].clamp(x[2 * b] + lo(b), x[2 * b] + hi(b));
         }
     }
     x
@@ -1722,6 +1739,32 @@ mod tests {
             }
             assert!(x.iter().all(|v| v.is_finite()));
         }
+    }
+
+    /// A `c` below the lower bound ends on it, the correction split as the covariance says;
+    /// the bounds are ordered for any footprint.
+    #[test]
+    fn a_c_below_the_prior_is_projected_onto_it() {
+        for s in [SIZES[0], SIZES[1], BoxSize::new(0.3, 0.001)] {
+            assert!(c_lower_bound_m(s) < 0.3 * c_bound_m(s));
+        }
+        let lo = c_lower_bound_m(SIZES[0]);
+        assert!(
+            (lo - 0.5 * (0.08_f64.powi(2) + 0.05_f64.powi(2)).sqrt() / 12f64.sqrt()).abs() < 1e-15
+        );
+        let mut p = [[0.0; 4]; 4];
+        for (i, row) in p.iter_mut().enumerate() {
+            row[i] = 0.25;
+        }
+        // (Both loads alike: the ratio's bound stays out of it.)
+        let [a, b] = logs(100.0, 1e-3);
+        let [c, d] = logs(100.0, 0.02);
+        let x = project_bounds([a, b, c, d], &p, SIZES);
+        assert!((c_of(&x, 0) - lo).abs() < 1e-12 * lo, "{}", c_of(&x, 0));
+        let short = 2.0 * lo.ln() - (b - a);
+        assert!((x[0] - (a - 0.5 * short)).abs() < 1e-12);
+        assert!((x[1] - (b + 0.5 * short)).abs() < 1e-12);
+        assert_eq!([x[2], x[3]], [c, d]);
     }
 
     /// A load ratio beyond the bound, either way, ends on it; with a correlated covariance the
