@@ -3,15 +3,7 @@
 //! only the earlier pushes; bad flags are refused with exit status 2.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Command, Output};
-
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .env("IOX2_LOG_LEVEL", "Error")
-        .output()
-        .unwrap()
-}
+use super::slp;
 
 #[test]
 fn three_pushes_learn_c_and_report_each_prediction() {

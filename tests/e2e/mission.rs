@@ -4,16 +4,10 @@
 //! clear message and exit status 2.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Command, Output};
-use std::time::Duration;
+use std::process::Command;
 
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .env("IOX2_LOG_LEVEL", "Error")
-        .output()
-        .unwrap()
-}
+use super::slp;
+use std::time::Duration;
 
 fn run_json(extra: &[&str]) -> (serde_json::Value, String) {
     let mut args = vec!["run", "--json"];

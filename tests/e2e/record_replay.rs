@@ -8,18 +8,11 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+use super::slp;
 
 use slp::ipc::messages::ObjectListMsg;
 use slp::record::wire::Wire;
-
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .env("IOX2_LOG_LEVEL", "Error")
-        .output()
-        .unwrap()
-}
 
 fn tmp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("slp-record-{}-{name}", std::process::id()))
