@@ -898,8 +898,8 @@ pub type Detect<'a> = dyn FnMut(&[PlanarPose]) -> Vec<ReportedHinge> + 'a;
 /// by frame) and returns every hinge it believes in so far. A reported hinge between two boxes
 /// not yet in one becomes a [`Hinge`] at once: [`HingedPair::from_world_anchor`] with the
 /// latest observed poses and the boxes' learned models, bend limits from
-/// [`HingedPair::bend_range`] about the observed bend with a 2 mm margin (no margin if the
-/// boxes are closer than that), and the plan is dropped, so the next push is planned with it.
+/// [`detected_bend_limits`] (grown to every bend seen later), and the plan is dropped, so the
+/// next push is planned with it.
 /// A hinge on a box already hinged (a chain) is not used: the planner handles one hinge per
 /// box.
 pub fn execute_detecting<W: World + ?Sized, R: Reach + ?Sized>(
@@ -944,8 +944,7 @@ fn seen_bend_hull(
 
 /// The hinge between boxes `a` and `b` as the executor plans with it: the pair built at the
 /// observation `obs` with the anchor `anchor` (world) and the members' models `params`, with
-/// bend limits that keep [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay
-/// within the hull of the bends in `seen` and the goal's (`task.goal`, [`seen_bend_hull`]).
+/// the bend limits of [`detected_bend_limits`] (the seen bends in `seen`, the goal `task.goal`).
 /// `None` when the pair cannot be built (ids or slices that do not fit, footprints that already
 /// collide at the observed bend).
 #[must_use]
@@ -969,15 +968,33 @@ pub fn hinge_at(
     ) else {
         return None;
     };
-    let bend = obs[b].theta_rad - obs[a].theta_rad;
-    let Ok(range) = pair
+    let range = detected_bend_limits(&pair, obs, seen, [a, b], task)?;
+    Some(Hinge {
+        boxes: [a, b],
+        pair: pair.with_bend_limits(range),
+    })
+}
+
+/// The bend limits of a detected hinge `[a, b]` modelled by `pair`, at the observation `obs`:
+/// the range about the observed bend that keeps [`DETECTED_BEND_MARGIN_M`] between the
+/// modelled footprints (no margin if the boxes are closer than that), cut to the hull of the
+/// bends in `seen` and the goal's ([`seen_bend_hull`]). `None` when the footprints collide at
+/// the observed bend.
+fn detected_bend_limits(
+    pair: &HingedPair,
+    obs: &[PlanarPose],
+    seen: &[&[PlanarPose]],
+    [a, b]: [usize; 2],
+    task: &Problem,
+) -> Option<BendRange> {
+    let (pa, pb) = (obs.get(a)?, obs.get(b)?);
+    let bend = pb.theta_rad - pa.theta_rad;
+    let range = pair
         .bend_range(bend, DETECTED_BEND_MARGIN_M)
         .or_else(|_| pair.bend_range(bend, 0.0))
-    else {
-        return None;
-    };
+        .ok()?;
     let [lo, hi] = seen_bend_hull(seen, &task.goal, [a, b], bend);
-    let range = match range {
+    Some(match range {
         BendRange::Free => BendRange::Limited {
             lo_rad: lo,
             hi_rad: hi,
@@ -986,20 +1003,32 @@ pub fn hinge_at(
             lo_rad: lo_rad.max(lo),
             hi_rad: hi_rad.min(hi),
         },
-    };
-    Some(Hinge {
-        boxes: [a, b],
-        pair: pair.with_bend_limits(range),
     })
 }
 
+/// Grows the bend limits of the detected hinges `known` to the bends the run has seen since
+/// they were adopted ([`detected_bend_limits`] at the run's observation): a bend the camera has
+/// seen is one the real pair reaches with its boxes apart, so a model that locks short of it
+/// mispredicts every push that bends the pair further, and a plan from it starts outside its
+/// own limits (`gen-8-4` and `gen-8-6` ended on "no plan" so, their starts 0.08 and 0.9 rad
+/// beyond the limits fixed when their hinges were adopted; their cases planned in 1 s and 10 ms
+/// with the limits grown). A hinge whose footprints collide at the observed bend keeps its
+/// limits.
+fn grow_seen_bends(known: &mut [Hinge], run: &Run, task: &Problem) {
+    let seen = run.seen();
+    for h in known {
+        if let Some(range) = detected_bend_limits(&h.pair, &run.obs, &seen, h.boxes, task) {
+            h.pair = h.pair.with_bend_limits(range);
+        }
+    }
+}
+
 /// Adds the hinges of `reported` that are new and usable to `known`, built at the run's current
-/// observation with its models; the boxes of those added. A new hinge's bend limits keep
-/// [`DETECTED_BEND_MARGIN_M`] between the modelled footprints and stay within the hull of the
-/// bends the run has seen ([`Run::seen`]) and the goal's ([`seen_bend_hull`]): the
-/// footprints come from the camera (a millimetre or two short) and the anchor from the detector,
-/// so the modelled gap at a bend can be several millimetres more than the real one, while a bend
-/// the camera has seen is one at which it tells the two boxes apart.
+/// observation with its models; the boxes of those added. A new hinge's bend limits are
+/// [`detected_bend_limits`] of the bends the run has seen ([`Run::seen`]): the footprints come
+/// from the camera (a millimetre or two short) and the anchor from the detector, so the
+/// modelled gap at a bend can be several millimetres more than the real one, while a bend the
+/// camera has seen is one at which it tells the two boxes apart.
 fn adopt_hinges(
     known: &mut Vec<Hinge>,
     reported: &[ReportedHinge],
@@ -1300,6 +1329,9 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         });
         if known.len() != before {
             current = None;
+        }
+        if detect.is_some() {
+            grow_seen_bends(&mut known, &run, task);
         }
         let mut live: Vec<Hinge> = known.clone();
         for h in &mut live {
@@ -1649,6 +1681,80 @@ mod tests {
         let before = far.clone();
         assert!(mend_headings_on_hinges(&mut far, std::slice::from_ref(&h), &[s, s]).is_empty());
         assert_eq!(far, before);
+    }
+
+    #[test]
+    fn a_detected_hinges_limits_grow_to_the_bends_seen_and_stop_short_of_contact() {
+        let s = BoxSize::new(0.08, 0.05);
+        let v = Viscous::new(200.0, 200.0 * 0.02 * 0.02).expect("viscous");
+        // Faces 20 mm apart at the anchor.
+        let pair = HingedPair::new([s, s], [[0.05, 0.0], [-0.05, 0.0]], [v, v]).expect("pair");
+        let range = |margin: f64| match pair.bend_range(0.0, margin) {
+            Ok(BendRange::Limited { lo_rad, hi_rad }) => [lo_rad, hi_rad],
+            other => panic!("a pair whose boxes touch somewhere has limits: {other:?}"),
+        };
+        let (touch, limit) = (range(0.0), range(DETECTED_BEND_MARGIN_M));
+        assert!(touch[1] > limit[1] + 0.02, "{touch:?} {limit:?}");
+        let at = |bend: f64| {
+            let p0 = PlanarPose::new(0.4, 0.0, 0.1);
+            vec![p0, pair.other_pose(0, &p0, bend)]
+        };
+        let task = Problem {
+            sizes: vec![s; 2],
+            start: at(0.0),
+            goal: at(-0.1),
+            table: crate::problem::Table {
+                center_m: [0.45, 0.0],
+                size_m: [0.5, 0.7],
+            },
+            tolerance: crate::problem::Tolerance {
+                position_m: 0.01,
+                angle_rad: 0.087,
+            },
+            pusher_radius_m: 0.015,
+        };
+        let mut run = Run {
+            n: 2,
+            models: Vec::new(),
+            records: vec![Vec::new(); 2],
+            box_pushes: vec![0; 2],
+            pushes: 0,
+            replans: 0,
+            first: at(0.0),
+            obs: at(0.0),
+            plans: Vec::new(),
+            history: Vec::new(),
+            pairs: Vec::new(),
+            failed_planning: None,
+        };
+        let close = |h: &Hinge, want: [f64; 2]| {
+            let got = h.pair.bend_limits_rad.expect("limits");
+            assert!(
+                (got[0] - want[0]).abs() < 1e-9 && (got[1] - want[1]).abs() < 1e-9,
+                "{got:?} against {want:?}"
+            );
+        };
+        let anchor = pair.anchor_world(0, &run.obs[0]);
+        let h = hinge_at(&run.obs, &run.seen(), [0, 1], anchor, &task, [v, v]).expect("hinge");
+        // Adopted straight: the seen bend and the goal's.
+        close(&h, [-0.1, 0.0]);
+        // The pair is then seen bent: the limits take the bend in.
+        let bent = 0.5 * limit[1];
+        run.obs = at(bent);
+        let mut known = vec![h];
+        grow_seen_bends(&mut known, &run, &task);
+        close(&known[0], [-0.1, bent]);
+        // An observation at which the modelled footprints overlap (a camera's short footprints,
+        // a detector's anchor a few millimetres off) changes nothing.
+        run.obs = at(touch[0] - 0.02);
+        let mut far = known.clone();
+        grow_seen_bends(&mut far, &run, &task);
+        assert_eq!(far[0].pair.bend_limits_rad, known[0].pair.bend_limits_rad);
+        // Seen bends closer than the collision margin are cut at the margin.
+        run.first = at(0.5 * (limit[1] + touch[1]));
+        run.obs = at(0.1);
+        grow_seen_bends(&mut far, &run, &task);
+        close(&far[0], [-0.1, limit[1]]);
     }
 
     #[test]
