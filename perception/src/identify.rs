@@ -567,8 +567,11 @@ pub fn identify_image(
     Ok(out)
 }
 
-/// Most pixels [`split_merged`] erodes to part two boxes that touch.
-const MAX_SPLIT_EROSION_PX: u8 = 2;
+/// Most pixels [`split_merged`] erodes to part two boxes that touch. A corner pressed into a
+/// neighbour's side (a hinged pair bent past its modelled limit, `gen-8-22`) needs 3 at the
+/// default camera's 2.2 mm per pixel; 2 had lost both boxes. The first erosion that parts the
+/// blob is taken, so a larger bound costs nothing where a smaller one does.
+const MAX_SPLIT_EROSION_PX: u8 = 4;
 
 /// A candidate's parts: (rectangle, boundary points, area ratio, split).
 type Candidate = (ImageRect, usize, f64, bool);
@@ -605,8 +608,8 @@ fn split_merged(
     };
     let mut labels = LocalLabels::new(mask, rect, connectivity);
     let mut blobs = blobs_in(&labels, rect);
-    // Boxes touching at a corner (a hinged pair bent to its limit) share a pixel or two: an
-    // erosion by the 4-neighbour cross (one pixel, then two) parts them; each part's rectangle
+    // Boxes touching at a corner (a hinged pair bent to its limit) share a few pixels: an
+    // erosion by the 4-neighbour cross (one pixel, then more) parts them; each part's rectangle
     // is then grown back by the pixels the erosion took (refinement measures the sides from the
     // image anyway).
     let mut grow_px = 0.0;

@@ -466,3 +466,20 @@ fn bent_and_touching_hinged_pairs_meet_the_accuracy_targets() {
         check_accuracy_within(&s, 0.0025, 0.0035);
     }
 }
+
+/// `gen-8-22` (`slp gen --count 30 --boxes 2..3 --seed 8 --hinges 1`) where its mission lost
+/// both boxes: the pair bent until box 1's corner pressed into box 0's side.
+#[test]
+fn a_pair_bent_into_contact_at_a_corner_is_two_boxes() {
+    let mut s = Scenario::builtin("hinged-pair").unwrap();
+    s.name = "gen-8-22 in contact".into();
+    s.hinges.clear();
+    for (b, (size, p)) in s.boxes.iter_mut().zip([
+        ([0.064, 0.058, 0.058], [0.532_772, 0.190_204, 0.159_927]),
+        ([0.081, 0.054, 0.041], [0.603_799, 0.238_301, 0.821_413]),
+    ]) {
+        b.size_m = size;
+        b.start = PlanarPose::new(p[0], p[1], p[2]);
+    }
+    check_accuracy_within(&s, 0.0025, 0.0035);
+}
