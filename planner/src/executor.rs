@@ -133,9 +133,14 @@ pub const PAIR_LOAD_LOG_STD: f64 = 1.0;
 pub const PAIR_C_LOG_STD: f64 = 0.25;
 
 /// Seeds tried before a replan counts as failed (each with the whole iteration budget) when no
-/// hinge is known; with hinges, the same total budget is spent in restarts
-/// ([`plan_budgets`]).
+/// hinge is known.
 pub const PLAN_ATTEMPTS: u64 = 3;
+
+/// With hinges, the iteration budget of one plan in multiples of the configured one, spent in
+/// restarts ([`plan_budgets`]). At 3 (the free boxes' total), 4 of 30 hinged runs of
+/// `slp gen --seed 8` ended on "no plan" while the same cases planned with one of the next two
+/// seeds (`slp bench plan --case`: `gen-8-4`, `-13`, `-26`): the restarts' luck, not the problem.
+pub const HINGED_PLAN_ATTEMPTS: u64 = 5;
 
 /// How much farther than [`ExecConfig::replan_position_m`] and [`ExecConfig::replan_angle_rad`]
 /// a member of a hinged pair may be from the plan before the executor replans. The pair model
@@ -153,14 +158,14 @@ pub const HINGED_FIRST_BUDGET: u64 = 500;
 
 /// The iteration budgets of the attempts of one plan, in order, for a configured budget of
 /// `max_iterations`: [`PLAN_ATTEMPTS`] times `max_iterations` without hinges; with hinges
-/// doubling restarts from [`HINGED_FIRST_BUDGET`] (capped at `max_iterations`) whose sum is the
-/// same `PLAN_ATTEMPTS * max_iterations`.
+/// doubling restarts from [`HINGED_FIRST_BUDGET`] (capped at `max_iterations`) whose sum is
+/// `HINGED_PLAN_ATTEMPTS * max_iterations` ([`HINGED_PLAN_ATTEMPTS`]).
 #[must_use]
 pub fn plan_budgets(hinged: bool, max_iterations: u64) -> Vec<u64> {
     if !hinged {
         return vec![max_iterations; PLAN_ATTEMPTS as usize];
     }
-    let total = PLAN_ATTEMPTS.saturating_mul(max_iterations);
+    let total = HINGED_PLAN_ATTEMPTS.saturating_mul(max_iterations);
     let mut budgets = Vec::new();
     let mut spent = 0u64;
     let mut next = HINGED_FIRST_BUDGET.min(max_iterations).max(1);
@@ -1634,18 +1639,20 @@ mod tests {
     }
 
     #[test]
-    fn hinged_plans_restart_with_doubling_budgets_of_the_same_total() {
+    fn hinged_plans_restart_with_doubling_budgets_up_to_their_own_total() {
         assert_eq!(plan_budgets(false, 20_000), vec![20_000; 3]);
         let b = plan_budgets(true, 20_000);
         assert_eq!(
             b,
-            vec![500, 1000, 2000, 4000, 8000, 16_000, 20_000, 8500],
+            vec![
+                500, 1000, 2000, 4000, 8000, 16_000, 20_000, 20_000, 20_000, 8500
+            ],
             "{b:?}"
         );
-        assert_eq!(b.iter().sum::<u64>(), 60_000);
+        assert_eq!(b.iter().sum::<u64>(), 100_000);
         // A budget below the first restart's: its own attempts.
-        assert_eq!(plan_budgets(true, 100), vec![100; 3]);
-        assert_eq!(plan_budgets(true, 1), vec![1; 3]);
+        assert_eq!(plan_budgets(true, 100), vec![100; 5]);
+        assert_eq!(plan_budgets(true, 1), vec![1; 5]);
         assert!(plan_budgets(true, 0).is_empty());
         assert!(plan_budgets(false, 0).iter().all(|&b| b == 0));
     }
