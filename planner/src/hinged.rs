@@ -1689,6 +1689,23 @@ mod tests {
         assert_eq!(project_bounds(x, &p, SIZES), x);
     }
 
+    /// A covariance of the four log parameters with every pair correlated (eigenvalues 0.042 to
+    /// 1.08).
+    const CORRELATED: [[f64; 4]; 4] = [
+        [0.35, 0.25, 0.2, 0.1],
+        [0.25, 0.55, 0.1, 0.3],
+        [0.2, 0.1, 0.35, 0.25],
+        [0.1, 0.3, 0.25, 0.55],
+    ];
+
+    /// Equal variances, no correlation.
+    const UNCORRELATED: [[f64; 4]; 4] = [
+        [0.25, 0.0, 0.0, 0.0],
+        [0.0, 0.25, 0.0, 0.0],
+        [0.0, 0.0, 0.25, 0.0],
+        [0.0, 0.0, 0.0, 0.25],
+    ];
+
     /// A `c` beyond the half diagonal ends on it, the correction split between `alpha1` and
     /// `alpha2` as the covariance says (equal variances, no correlation: half each way), the
     /// other box untouched when uncorrelated.
@@ -1696,10 +1713,7 @@ mod tests {
     fn a_c_beyond_the_footprint_is_projected_onto_it() {
         let bound = c_bound_m(SIZES[1]);
         assert!((bound - 0.5 * 0.06_f64.hypot(0.04)).abs() < 1e-15);
-        let mut p = [[0.0; 4]; 4];
-        for (i, row) in p.iter_mut().enumerate() {
-            row[i] = 0.25;
-        }
+        let p = UNCORRELATED;
         let [a, b] = logs(100.0, 0.02);
         let [c, d] = logs(300.0, 6.0 * bound);
         let x = project_bounds([a, b, c, d], &p, SIZES);
@@ -1718,12 +1732,7 @@ mod tests {
     /// bounds; a degenerate covariance still gives the bound.
     #[test]
     fn correlated_and_degenerate_projections_end_within_the_bounds() {
-        let p = [
-            [0.3, 0.25, 0.2, 0.1],
-            [0.25, 0.5, 0.1, 0.3],
-            [0.2, 0.1, 0.3, 0.25],
-            [0.1, 0.3, 0.25, 0.5],
-        ];
+        let p = CORRELATED;
         let [a, b] = logs(100.0, 4.0 * c_bound_m(SIZES[0]));
         let [c, d] = logs(50.0, 3.0 * c_bound_m(SIZES[1]));
         for cov in [p, [[0.0; 4]; 4]] {
@@ -1752,10 +1761,7 @@ mod tests {
         assert!(
             (lo - 0.5 * (0.08_f64.powi(2) + 0.05_f64.powi(2)).sqrt() / 12f64.sqrt()).abs() < 1e-15
         );
-        let mut p = [[0.0; 4]; 4];
-        for (i, row) in p.iter_mut().enumerate() {
-            row[i] = 0.25;
-        }
+        let p = UNCORRELATED;
         // (Both loads alike: the ratio's bound stays out of it.)
         let [a, b] = logs(100.0, 1e-3);
         let [c, d] = logs(100.0, 0.02);
@@ -1771,12 +1777,7 @@ mod tests {
     /// `c`s stay within their bounds too, and a ratio within the bound is left alone.
     #[test]
     fn a_runaway_load_ratio_is_projected_onto_its_bound() {
-        let p = [
-            [0.3, 0.25, 0.2, 0.1],
-            [0.25, 0.5, 0.1, 0.3],
-            [0.2, 0.1, 0.3, 0.25],
-            [0.1, 0.3, 0.25, 0.5],
-        ];
+        let p = CORRELATED;
         let c = 0.9 * c_bound_m(SIZES[0]).min(c_bound_m(SIZES[1]));
         let ratio = |x: &[f64; 4]| (x[2] - x[0]).exp();
         for (r, want) in [
