@@ -5,10 +5,10 @@
 //! The loop, one push per iteration:
 //! 1. [`World::observe`] (the arm out of the camera's view). Every box within
 //!    [`Problem::tolerance`] of its goal: [`StopReason::Success`].
-//! 2. Without a current plan, plan from the observed configuration ([`crate::rrt::plan`]) with
+//! 2. Without a current plan, plan from the observed configuration ([`plan_retrying`]) with
 //!    each box's current learned model ([`PlanningModel::snapshot`] of a [`LearnedViscous`]).
 //! 3. The box farthest from its pose in the plan's next configuration that some push brings
-//!    closer is pushed toward that pose by [`steer`] from its observed pose; [`World::push`]
+//!    closer is pushed toward that pose by [`crate::rrt::steer_hinged`] from its observed pose; [`World::push`]
 //!    executes it.
 //! 4. Observe; that box's model learns from the push ([`learn_step`]; a member of a hinged pair:
 //!    the pair's filter, [`PairEkf`], from both members).
@@ -281,7 +281,7 @@ fn learn_pair(
 /// generated pairs: 24 to 37 pushes for one problem), and a pair's run spends its push budget.
 pub const SHORTER_PLAN_ATTEMPTS: u64 = 3;
 
-/// [`plan`] with one seed per budget of [`plan_budgets`] (a random tree that failed within its
+/// [`crate::rrt::plan_hinged_until`] with one seed per budget of [`plan_budgets`] (a random tree that failed within its
 /// budget often succeeds with another seed); the last error when none does. Hinged pairs plan toward
 /// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
 /// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
@@ -983,9 +983,10 @@ pub fn hinge_at(
 /// The bend limits of a detected hinge `[a, b]` modelled by `pair`, at the observation `obs`:
 /// the range about the observed bend that keeps [`DETECTED_BEND_MARGIN_M`] between the
 /// modelled footprints (no margin if the boxes are closer than that), cut to the hull of the
-/// bends in `seen` and the goal's ([`seen_bend_hull`]). `None` when the footprints collide at
-/// the observed bend.
-fn detected_bend_limits(
+/// bends in `seen` and the goal's (grown by [`SEEN_BEND_SLACK_RAD`]). `None` when the
+/// footprints collide at the observed bend.
+#[must_use]
+pub fn detected_bend_limits(
     pair: &HingedPair,
     obs: &[PlanarPose],
     seen: &[&[PlanarPose]],
