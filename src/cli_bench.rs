@@ -360,7 +360,7 @@ pub enum PayloadKind {
 /// `slp bench ipc-peer`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct PeerArgs {
-    /// The services' root: slp/<instance>/bench/...
+    /// The services' root: `slp/<instance>/bench/...`
     #[arg(long)]
     pub instance: String,
     /// How to wait.
@@ -753,7 +753,7 @@ pub struct PeerLauncher {
     /// Arguments before the peer's own (`--instance ... --wait ... --payload ... --job ...`).
     pub args: Vec<String>,
     /// Append the peer's own arguments; without, the peer reads them from the environment
-    /// variable `SLP_BENCH_PEER` ("<instance> <wait> <payload> <job>"), which is always set.
+    /// variable `SLP_BENCH_PEER` (`"<instance> <wait> <payload> <job>"`), which is always set.
     pub append_peer_args: bool,
 }
 
@@ -826,7 +826,7 @@ impl PeerLauncher {
     }
 }
 
-/// The peer's arguments from `SLP_BENCH_PEER` ("<instance> <wait> <payload> <job>"), if set
+/// The peer's arguments from `SLP_BENCH_PEER` (`"<instance> <wait> <payload> <job>"`), if set
 /// and well formed.
 #[must_use]
 pub fn peer_args_from_env() -> Option<PeerArgs> {

@@ -96,7 +96,7 @@ pub struct E2eArgs {
 /// `slp bench e2e-peer`: the subscriber of `slp bench e2e` in another process.
 #[derive(clap::Args, Debug, Clone)]
 pub struct E2ePeerArgs {
-    /// The stack's instance: slp/<instance>/joint_state.
+    /// The stack's instance: `slp/<instance>/joint_state`.
     #[arg(long)]
     pub instance: String,
     /// Joint states to time.

@@ -50,7 +50,7 @@ pub struct TrajectoryAckMsg {
 }
 
 /// Path (below `slp/<instance>/`) of the topic of [`TrajectoryTimingMsg`]s. Not a
-/// [`TopicKind`](super::TopicKind): it is a diagnostic beside the acknowledgements, opened with
+/// [`TopicKind`]: it is a diagnostic beside the acknowledgements, opened with
 /// [`super::open_topic_path`].
 pub const TRAJECTORY_TIMING_PATH: &str = "trajectory/timing";
 

@@ -3,7 +3,7 @@
 //! Three threads:
 //! - `slp-control`: the runner. Commands come from [`IpcCommands`] (checked trajectories from
 //!   the io thread, control commands straight from iceoryx2, a requested shutdown as `Stop`);
-//!   statuses leave through [`RelayedStatus`]. It never waits on another node.
+//!   statuses leave through [`RelayedStatus`](crate::ipc::ports::RelayedStatus). It never waits on another node.
 //! - `slp-control-io`: publishes the relayed statuses (joint state, tool pose, control status),
 //!   receives trajectories, checks them (`check_trajectory`, milliseconds of IK, so never on the
 //!   loop) from the newest measured joints, acknowledges them (with the wall-clock stamps of

@@ -660,7 +660,7 @@ pub enum Backend {
 /// Arguments every node takes.
 #[derive(clap::Args, Debug, Clone)]
 pub struct CommonArgs {
-    /// Instance name: the services live under slp/<instance>/ (two stacks on one host need two
+    /// Instance name: the services live under `slp/<instance>/` (two stacks on one host need two
     /// names).
     #[arg(long, default_value = Names::DEFAULT_INSTANCE)]
     pub instance: String,

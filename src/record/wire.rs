@@ -3,7 +3,7 @@
 //! field by field without `unsafe`, plus a text schema of its layout and a flat list of its
 //! fields for divergence reports.
 //!
-//! Every message type is declared once with [`wire_struct!`]: the struct literal in `get` fails
+//! Every message type is declared once with `wire_struct!`: the struct literal in `get` fails
 //! to compile when a field is added, and compile-time checks hold that the declared fields
 //! cover the whole struct at the offsets `std::mem::offset_of!` gives (so the recorded bytes are
 //! exactly the shared-memory image on a little-endian machine).
