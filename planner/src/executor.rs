@@ -281,6 +281,14 @@ fn learn_pair(
 /// generated pairs: 24 to 37 pushes for one problem), and a pair's run spends its push budget.
 pub const SHORTER_PLAN_ATTEMPTS: u64 = 3;
 
+/// The shorter-plan attempts after a plan found at restart `k` take the seeds
+/// `SHORTER_PLAN_SEED_BASE + 3 k + j` of [`plan_retrying`]'s stream (restart `k` takes `k`). 8 was the number of
+/// restarts before [`HINGED_PLAN_ATTEMPTS`] went from 3 to 5; it is kept so that the longer
+/// budget changes only the runs whose restarts all failed (with the new count, every run with a
+/// long hinged plan had drawn other shorter plans, and the survey could not tell the budget's
+/// effect from that reshuffle).
+pub const SHORTER_PLAN_SEED_BASE: u64 = 8;
+
 /// [`crate::rrt::plan_hinged_until`] with one seed per budget of [`plan_budgets`] (a random tree that failed within its
 /// budget often succeeds with another seed); the last error when none does. Hinged pairs plan toward
 /// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
@@ -318,8 +326,9 @@ pub fn plan_retrying(
         match plan_hinged_until(problem, hinges, models, reach, &cfg, stop) {
             Ok(p) if hinges.is_empty() || p.steps.len() <= prefer_steps => return Ok(p),
             Ok(mut best) => {
-                // Further seeds after every budget's (so none repeats one already tried).
-                let more = budgets.len() as u64;
+                // Further seeds after the restarts' (none repeats one tried: the restarts after
+                // `k` are not run).
+                let more = SHORTER_PLAN_SEED_BASE;
                 for j in 0..SHORTER_PLAN_ATTEMPTS {
                     let cfg = RrtConfig {
                         seed: seed(more + k * SHORTER_PLAN_ATTEMPTS + j),
