@@ -719,45 +719,6 @@ fn heading_step(s: &crate::push::BoxSize) -> f64 {
 }
 
 /// The progress line of a pair [`mend_headings_on_hinges`] mended.
-/// Largest gap between a hinge's anchor images that [`snap_onto_hinges`] closes, m; a wider one
-/// is a wrong hinge (or a wrong reading no heading mends) and the caller drops the hinge.
-pub const HINGE_SNAP_MAX_M: f64 = 0.025;
-
-/// Moves the members of each hinge in `hinges` whose anchor images `seen` puts more than
-/// [`START_ANCHOR_TOLERANCE_M`] and at most [`HINGE_SNAP_MAX_M`] apart by half the gap each,
-/// toward each other (headings kept), so the images meet: the observation projected onto the
-/// hinge, both boxes trusted alike. Two boxes that touch are one blob to the camera, and the
-/// parts it is split into are off by up to a centimetre on the touching side (`gen-8-15`: 12.5
-/// mm between the images, box 0's rectangle reaching into box 1); such a frame had the hinge
-/// dropped and the run then ended on "invalid start: boxes 0 and 1 overlap". Returns the hinges
-/// moved with their gaps.
-fn snap_onto_hinges(seen: &mut [PlanarPose], hinges: &[Hinge]) -> Vec<([usize; 2], f64)> {
-    let mut snapped = Vec::new();
-    for h in hinges {
-        let [a, c] = h.boxes;
-        let (Some(&pa), Some(&pc)) = (seen.get(a), seen.get(c)) else {
-            continue;
-        };
-        let (ia, ic) = (h.pair.anchor_world(0, &pa), h.pair.anchor_world(1, &pc));
-        let d = [ic[0] - ia[0], ic[1] - ia[1]];
-        let gap = d[0].hypot(d[1]);
-        if !(gap > START_ANCHOR_TOLERANCE_M && gap <= HINGE_SNAP_MAX_M) {
-            continue;
-        }
-        seen[a] = PlanarPose::new(pa.x_m + 0.5 * d[0], pa.y_m + 0.5 * d[1], pa.theta_rad);
-        seen[c] = PlanarPose::new(pc.x_m - 0.5 * d[0], pc.y_m - 0.5 * d[1], pc.theta_rad);
-        snapped.push((h.boxes, gap));
-    }
-    snapped
-}
-
-fn snapped_message([a, c]: [usize; 2], gap_m: f64) -> String {
-    format!(
-        "boxes {a} and {c} moved by half of the {:.1} mm between their hinge's anchor images each",
-        gap_m * 1e3
-    )
-}
-
 fn mended_message(a: usize, c: usize) -> String {
     format!(
         "the headings of boxes {a} and {c} read again to fit their hinge (the prediction had picked a flipped one)"
@@ -1218,9 +1179,6 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
         for [a, c] in mend_headings_on_hinges(&mut after, known, &task.sizes) {
             progress(&run.progress(task, cfg, mended_message(a, c)));
         }
-        for (ids, gap) in snap_onto_hinges(&mut after, known) {
-            progress(&run.progress(task, cfg, snapped_message(ids, gap)));
-        }
         run.history.push(ExecutedPush {
             index: run.pushes,
             box_id: i,
@@ -1363,10 +1321,8 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         // it is dropped with its pair filter, so the run plans without it instead of ending on
         // an invalid start. The detector may report it again; it is then adopted afresh at the
         // observation of that time.
-        // (First the members' headings are read to fit their hinge where a reading does, and
-        // members whose anchor images are a little too far apart are moved onto it.)
+        // (First the members' headings are read to fit their hinge where a reading does.)
         let _ = mend_headings_on_hinges(&mut run.obs, &known, &task.sizes);
-        let _ = snap_onto_hinges(&mut run.obs, &known);
         let before = known.len();
         known.retain(|h| {
             let [a, c] = h.boxes;
@@ -1526,9 +1482,6 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         let mut after = disambiguate_axes(after, &expected, &task.sizes);
         for [a, c] in mend_headings_on_hinges(&mut after, &live, &task.sizes) {
             progress(&run.progress(task, cfg, mended_message(a, c)));
-        }
-        for (ids, gap) in snap_onto_hinges(&mut after, &live) {
-            progress(&run.progress(task, cfg, snapped_message(ids, gap)));
         }
         let force = feedback.mean_force_n.filter(|f| f.is_finite() && *f > 0.0);
         // A push whose outcome is far outside anything a push does (the pusher slid off a
@@ -1819,41 +1772,6 @@ mod tests {
         run.obs = at(0.1);
         grow_seen_bends(&mut far, &run, &task);
         close(&far[0], [-0.1, limit[1]]);
-    }
-
-    #[test]
-    fn members_a_little_off_their_hinge_are_moved_onto_it_and_far_ones_are_not() {
-        let s = BoxSize::new(0.08, 0.05);
-        let h = pair([s, s]);
-        let p0 = PlanarPose::new(0.40, 0.10, 0.3);
-        let truth = [p0, h.pair.other_pose(0, &p0, 0.4)];
-        for (dx, dy, moved) in [
-            (0.012, -0.005, true),
-            (0.0, 0.024, true),
-            (0.006, 0.0, false),
-            (0.03, 0.0, false),
-        ] {
-            let mut seen = truth.to_vec();
-            seen[1].x_m += dx;
-            seen[1].y_m += dy;
-            let before = seen.clone();
-            let gap = dx.hypot(dy);
-            let got = snap_onto_hinges(&mut seen, std::slice::from_ref(&h));
-            if !moved {
-                assert!(got.is_empty(), "{gap}");
-                assert_eq!(seen, before);
-                continue;
-            }
-            assert_eq!(got.len(), 1);
-            assert_eq!(got[0].0, [0, 1]);
-            assert!((got[0].1 - gap).abs() < 1e-12, "{got:?}");
-            assert!(h.pair.anchor_gap_m(&[seen[0], seen[1]]) < 1e-12);
-            for (q, b) in seen.iter().zip(&before) {
-                assert_eq!(q.theta_rad, b.theta_rad);
-                let m = (q.x_m - b.x_m).hypot(q.y_m - b.y_m);
-                assert!((m - 0.5 * gap).abs() < 1e-12, "{m} {gap}");
-            }
-        }
     }
 
     #[test]
