@@ -1608,24 +1608,34 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_hinged_member_follows_its_plan_within_wider_thresholds() {
-        let s = BoxSize::new(0.08, 0.05);
-        let at = |x: f64| PlanarPose::new(x, 0.1, 0.0);
-        let task = Problem {
-            sizes: vec![s; 3],
-            start: vec![at(0.3), at(0.385), at(0.6)],
-            goal: vec![at(0.3), at(0.385), at(0.6)],
-            table: crate::problem::Table {
-                center_m: [0.5, 0.0],
-                size_m: [0.8, 0.8],
-            },
+    /// A task on a table centred at `center_m` of `size_m`, the task's usual tolerance (1 cm,
+    /// 5 degrees) and pusher (15 mm).
+    fn task_on(
+        center_m: [f64; 2],
+        size_m: [f64; 2],
+        sizes: Vec<BoxSize>,
+        start: Vec<PlanarPose>,
+        goal: Vec<PlanarPose>,
+    ) -> Problem {
+        Problem {
+            sizes,
+            start,
+            goal,
+            table: crate::problem::Table { center_m, size_m },
             tolerance: crate::problem::Tolerance {
                 position_m: 0.01,
                 angle_rad: 0.087,
             },
             pusher_radius_m: 0.015,
-        };
+        }
+    }
+
+    #[test]
+    fn a_hinged_member_follows_its_plan_within_wider_thresholds() {
+        let s = BoxSize::new(0.08, 0.05);
+        let at = |x: f64| PlanarPose::new(x, 0.1, 0.0);
+        let here = vec![at(0.3), at(0.385), at(0.6)];
+        let task = task_on([0.5, 0.0], [0.8, 0.8], vec![s; 3], here.clone(), here);
         let cfg = ExecConfig::default();
         let hinges = [pair([s, s])];
         let plan = task.start.clone();
@@ -1716,20 +1726,7 @@ mod tests {
             let p0 = PlanarPose::new(0.4, 0.0, 0.1);
             vec![p0, pair.other_pose(0, &p0, bend)]
         };
-        let task = Problem {
-            sizes: vec![s; 2],
-            start: at(0.0),
-            goal: at(-0.1),
-            table: crate::problem::Table {
-                center_m: [0.45, 0.0],
-                size_m: [0.5, 0.7],
-            },
-            tolerance: crate::problem::Tolerance {
-                position_m: 0.01,
-                angle_rad: 0.087,
-            },
-            pusher_radius_m: 0.015,
-        };
+        let task = task_on([0.45, 0.0], [0.5, 0.7], vec![s; 2], at(0.0), at(-0.1));
         let mut run = Run {
             n: 2,
             models: Vec::new(),
