@@ -8,8 +8,8 @@
 //! 2. Without a current plan, plan from the observed configuration ([`plan_retrying`]) with
 //!    each box's current learned model ([`PlanningModel::snapshot`] of a [`LearnedViscous`]).
 //! 3. The box farthest from its pose in the plan's next configuration that some push brings
-//!    closer is pushed toward that pose by [`crate::rrt::steer_hinged`] from its observed pose; [`World::push`]
-//!    executes it.
+//!    closer is pushed toward that pose by [`crate::rrt::steer_hinged`] from its observed pose;
+//!    [`World::push`] executes it.
 //! 4. Observe; that box's model learns from the push ([`learn_step`]; a member of a hinged pair:
 //!    the pair's filter, [`PairEkf`], from both members).
 //! 5. Observed configuration within [`ExecConfig::replan_position_m`] and
@@ -137,9 +137,10 @@ pub const PAIR_C_LOG_STD: f64 = 0.25;
 pub const PLAN_ATTEMPTS: u64 = 3;
 
 /// With hinges, the iteration budget of one plan in multiples of the configured one, spent in
-/// restarts ([`plan_budgets`]). At 3 (the free boxes' total), 4 of 30 hinged runs of
-/// `slp gen --seed 8` ended on "no plan" while the same cases planned with one of the next two
-/// seeds (`slp bench plan --case`: `gen-8-4`, `-13`, `-26`): the restarts' luck, not the problem.
+/// restarts ([`plan_budgets`]). At 3 (the free boxes' total), the "no plan" cases of the hinged
+/// runs `gen-8-4` and `gen-8-13` (`slp gen --seed 8`) planned with one of the next two seeds
+/// (`slp bench plan --case`): the restarts' luck, not the problem. At 5 both plan on their own
+/// seed, at the 9th restart.
 pub const HINGED_PLAN_ATTEMPTS: u64 = 5;
 
 /// How much farther than [`ExecConfig::replan_position_m`] and [`ExecConfig::replan_angle_rad`]
@@ -282,19 +283,20 @@ fn learn_pair(
 pub const SHORTER_PLAN_ATTEMPTS: u64 = 3;
 
 /// The shorter-plan attempts after a plan found at restart `k` take the seeds
-/// `SHORTER_PLAN_SEED_BASE + 3 k + j` of [`plan_retrying`]'s stream (restart `k` takes `k`). 8 was the number of
-/// restarts before [`HINGED_PLAN_ATTEMPTS`] went from 3 to 5; it is kept so that the longer
-/// budget changes only the runs whose restarts all failed (with the new count, every run with a
-/// long hinged plan had drawn other shorter plans, and the survey could not tell the budget's
-/// effect from that reshuffle).
+/// `SHORTER_PLAN_SEED_BASE + 3 k + j` of [`plan_retrying`]'s stream (restart `k` takes `k`).
+/// 8 was the number of restarts before [`HINGED_PLAN_ATTEMPTS`] went from 3 to 5; it is kept so
+/// that the longer budget changes only the runs whose restarts all failed (with the new count,
+/// every run with a long hinged plan had drawn other shorter plans, and the survey could not
+/// tell the budget's effect from that reshuffle).
 pub const SHORTER_PLAN_SEED_BASE: u64 = 8;
 
-/// [`crate::rrt::plan_hinged_until`] with one seed per budget of [`plan_budgets`] (a random tree that failed within its
-/// budget often succeeds with another seed); the last error when none does. Hinged pairs plan toward
-/// their goals moved onto the hinges' models ([`goal_on_hinges`], gaps up to half the position
-/// tolerance, so a box ends within the tolerance of its own goal when it is within the planner's
-/// goal fraction of the moved one), and a hinged plan of more than `prefer_steps` pushes is
-/// compared with [`SHORTER_PLAN_ATTEMPTS`] more (the shortest is returned; ties keep the first).
+/// [`crate::rrt::plan_hinged_until`] with one seed per budget of [`plan_budgets`] (a random
+/// tree that failed within its budget often succeeds with another seed); the last error when
+/// none does. Hinged pairs plan toward their goals moved onto the hinges' models
+/// ([`goal_on_hinges`], gaps up to half the position tolerance, so a box ends within the
+/// tolerance of its own goal when it is within the planner's goal fraction of the moved one),
+/// and a hinged plan of more than `prefer_steps` pushes is compared with
+/// [`SHORTER_PLAN_ATTEMPTS`] more (the shortest is returned; ties keep the first).
 pub fn plan_retrying(
     problem: &Problem,
     hinges: &[Hinge],
