@@ -140,7 +140,7 @@ pub const PLAN_ATTEMPTS: u64 = 3;
 /// restarts ([`plan_budgets`]). At 3 (the free boxes' total), the "no plan" cases of the hinged
 /// runs `gen-8-4` and `gen-8-13` (`slp gen --seed 8`) planned with one of the next two seeds
 /// (`slp bench plan --case`): the restarts' luck, not the problem. At 5 both plan on their own
-/// seed, at the 9th restart.
+/// seed, in the iterations the longer budget adds (8957 and 9728 nodes).
 pub const HINGED_PLAN_ATTEMPTS: u64 = 5;
 
 /// How much farther than [`ExecConfig::replan_position_m`] and [`ExecConfig::replan_angle_rad`]
@@ -1028,8 +1028,9 @@ pub fn detected_bend_limits(
 /// seen is one the real pair reaches with its boxes apart, so a model that locks short of it
 /// mispredicts every push that bends the pair further, and a plan from it starts outside its
 /// own limits (`gen-8-4` and `gen-8-6` ended on "no plan" so, their starts 0.08 and 0.9 rad
-/// beyond the limits fixed when their hinges were adopted; their cases planned in 1 s and 10 ms
-/// with the limits grown). A hinge whose footprints collide at the observed bend keeps its
+/// beyond the limits fixed when their hinges were adopted; with the limits grown, `gen-8-6`'s
+/// case planned on 3 of 3 seeds in about 10 ms and `gen-8-4`'s on 2 of 3, in 1 s and 60 s). A
+/// hinge whose footprints collide at the observed bend keeps its
 /// limits.
 fn grow_seen_bends(known: &mut [Hinge], run: &Run, task: &Problem) {
     let seen = run.seen();
