@@ -103,6 +103,16 @@ pub struct ExecConfig {
     pub mass_guess_kg: f64,
     /// Refused pushes tolerated before giving up.
     pub max_refused: u32,
+    /// When the planner finds no plan, push toward the goal itself while some push is
+    /// predicted to get closer ([`toward_goal`]), and plan again when none is; `false`: a "no
+    /// plan" ends the run.
+    #[serde(default = "yes")]
+    pub toward_goal_without_plan: bool,
+}
+
+/// `true`, the default of a stored [`ExecConfig`] without the field.
+fn yes() -> bool {
+    true
 }
 
 impl Default for ExecConfig {
@@ -115,6 +125,7 @@ impl Default for ExecConfig {
             estimator: EstimatorKind::Rls,
             mass_guess_kg: 0.4,
             max_refused: 5,
+            toward_goal_without_plan: true,
         }
     }
 }
@@ -355,6 +366,56 @@ pub fn plan_retrying(
     Err(last.unwrap_or(PlanError::BadConfig {
         what: "no planning attempt".to_owned(),
     }))
+}
+
+/// One push toward the goal itself, for when the planner found no plan: [`steer_hinged`] from
+/// the observed configuration (`problem.start`) toward the goal (moved onto the hinges' models as
+/// [`plan_retrying`] does), trying the boxes outside the tolerance farthest first (planner's
+/// metric); `None` when no push is predicted to bring any of them (with its partner) closer.
+/// The planner's "no plan" is about the whole way to the goal region; a push that gets closer
+/// is still progress, and the next iteration plans again from where it ends.
+#[allow(clippy::too_many_arguments)]
+fn toward_goal(
+    problem: &Problem,
+    hinges: &[Hinge],
+    models: &[PlanningModel],
+    reach: &(impl Reach + ?Sized),
+    rrt: &RrtConfig,
+) -> Option<PlanStep> {
+    let goal = goal_on_hinges(&problem.goal, hinges, 0.5 * problem.tolerance.position_m);
+    let obs = &problem.start;
+    let n = problem.sizes.len();
+    if goal.len() != n || obs.len() != n {
+        return None;
+    }
+    let w = rrt.angle_weight_m_per_rad;
+    let dist = |i: usize| {
+        let (e, a) = pose_error(&obs[i], &goal[i], problem.sizes[i]);
+        e.hypot(w * a)
+    };
+    let mut away: Vec<usize> = (0..n)
+        .filter(|&i| {
+            !problem
+                .tolerance
+                .reached(&obs[i], &goal[i], problem.sizes[i])
+        })
+        .collect();
+    away.sort_by(|&i, &j| dist(j).total_cmp(&dist(i)));
+    let mut stats = crate::problem::PlanStats::default();
+    away.iter().find_map(|&i| {
+        steer_hinged(
+            problem, hinges, models, reach, obs, i, &goal, rrt, &mut stats,
+        )
+    })
+}
+
+/// A plan of the one push `step` from `start` (a push of [`toward_goal`]).
+fn one_push_plan(start: &[PlanarPose], step: PlanStep) -> Plan {
+    Plan {
+        start: start.to_vec(),
+        steps: vec![step],
+        stats: crate::problem::PlanStats::default(),
+    }
 }
 
 /// Why the run ended.
@@ -1143,8 +1204,11 @@ fn explore<W: World + ?Sized, R: Reach + ?Sized>(
             start: run.obs.clone(),
             ..task.clone()
         };
+        // Without the long push: an exploratory push turns the box a little, and the
+        // detector's evidence (EXPLORE_TURN_RAD) was measured with these pushes.
         let rrt = RrtConfig {
             seed: cfg.rrt.seed,
+            long_push_factor: 1.0,
             ..cfg.rrt
         };
         let Ok(frozen) = run
@@ -1277,6 +1341,9 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
     // The current plan, the index of its next step, and whether no push happened since it was
     // made.
     let mut current: Option<(Plan, usize, bool)> = None;
+    // After a "no plan" that [`toward_goal`] answered: push toward the goal, without planning,
+    // for as long as some push is predicted to get closer.
+    let mut greedy = false;
     let reason = loop {
         if run
             .obs
@@ -1369,36 +1436,63 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         // A plan that needs more than half the pushes left will not survive the pair's misses
         // and replans: look for a shorter one.
         let prefer = (cfg.max_pushes.saturating_sub(run.pushes) / 2) as usize;
-        let (p, k, fresh) = match current.take() {
-            Some(c) => c,
-            None => match plan_retrying(&problem, &live, &frozen, &banned, &rrt, prefer, &|| {
-                world.stop_requested()
-            }) {
-                Ok(p) => {
-                    run.plans.push(p.clone());
-                    let msg = format!("planned {} pushes", p.steps.len());
-                    progress(&run.progress(task, cfg, msg));
-                    (p, 0, true)
+        let mut toward = None;
+        if current.is_none() && greedy && cfg.toward_goal_without_plan {
+            toward = toward_goal(&problem, &live, &frozen, &banned, &rrt);
+            greedy = toward.is_some();
+        }
+        let (p, k, fresh) = match (current.take(), toward) {
+            (Some(c), _) => c,
+            (None, Some(step)) => {
+                let msg = format!("one more push of box {} toward the goal", step.box_id);
+                progress(&run.progress(task, cfg, msg));
+                (one_push_plan(&run.obs, step), 0, true)
+            }
+            (None, None) => {
+                let planned =
+                    plan_retrying(&problem, &live, &frozen, &banned, &rrt, prefer, &|| {
+                        world.stop_requested()
+                    });
+                let fallback = match &planned {
+                    Err(PlanError::NoPlan { .. }) if cfg.toward_goal_without_plan => {
+                        toward_goal(&problem, &live, &frozen, &banned, &rrt)
+                    }
+                    _ => None,
+                };
+                match (planned, fallback) {
+                    (Ok(p), _) => {
+                        run.plans.push(p.clone());
+                        let msg = format!("planned {} pushes", p.steps.len());
+                        progress(&run.progress(task, cfg, msg));
+                        (p, 0, true)
+                    }
+                    (Err(e), Some(step)) => {
+                        run.replans += 1;
+                        greedy = true;
+                        let msg = format!("{e}; one push of box {} toward the goal", step.box_id);
+                        progress(&run.progress(task, cfg, msg));
+                        (one_push_plan(&run.obs, step), 0, true)
+                    }
+                    (Err(e @ PlanError::Stopped { .. }), None) => {
+                        break StopReason::Stopped {
+                            message: format!("while planning: {e}"),
+                        };
+                    }
+                    (Err(e), None) => {
+                        run.failed_planning = Some(Box::new(PlanningCase {
+                            problem: problem.clone(),
+                            hinges: live.clone(),
+                            models: frozen.clone(),
+                            refused_paths_m: banned.paths.clone(),
+                            rrt,
+                            prefer_steps: prefer,
+                        }));
+                        break StopReason::NoPlan {
+                            message: e.to_string(),
+                        };
+                    }
                 }
-                Err(e @ PlanError::Stopped { .. }) => {
-                    break StopReason::Stopped {
-                        message: format!("while planning: {e}"),
-                    };
-                }
-                Err(e) => {
-                    run.failed_planning = Some(Box::new(PlanningCase {
-                        problem: problem.clone(),
-                        hinges: live.clone(),
-                        models: frozen.clone(),
-                        refused_paths_m: banned.paths.clone(),
-                        rrt,
-                        prefer_steps: prefer,
-                    }));
-                    break StopReason::NoPlan {
-                        message: e.to_string(),
-                    };
-                }
-            },
+            }
         };
         let Some(next) = p.steps.get(k) else {
             // Used up short of the task's tolerance: plan again from here.
@@ -1424,14 +1518,20 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         }
         away.sort_by(|&i, &j| dist(j).total_cmp(&dist(i)));
         let mut stats = crate::problem::PlanStats::default();
-        let step = away
-            .iter()
-            .find_map(|&i| {
-                steer_hinged(
-                    &problem, &live, &frozen, &banned, &run.obs, i, target, &rrt, &mut stats,
-                )
-            })
-            .or_else(|| (fresh && p.start == run.obs).then(|| next.clone()));
+        // A push toward the goal was chosen from these very poses for the goal: it is made as
+        // it is (steered again toward its predicted end, another box's push may come closer to
+        // that end and no closer to the goal).
+        let step = if greedy && fresh && k == 0 && p.start == run.obs {
+            Some(next.clone())
+        } else {
+            away.iter()
+                .find_map(|&i| {
+                    steer_hinged(
+                        &problem, &live, &frozen, &banned, &run.obs, i, target, &rrt, &mut stats,
+                    )
+                })
+                .or_else(|| (fresh && p.start == run.obs).then(|| next.clone()))
+        };
         let Some(step) = step else {
             run.replans += 1;
             idle_replans += 1;

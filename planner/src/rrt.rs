@@ -21,10 +21,17 @@
 //!   the pusher's approach disc and swept path (radius plus clearance) clear of every other box,
 //!   and [`Reach::reachable`] on the whole pusher path.
 //! - **Durations** (our deviation from the paper's constant duration): every primitive is tried
-//!   with [`RrtConfig::push_duration_s`] and shorter ones ([`RrtConfig::durations_s`]; by
-//!   default 2 s, 0.5 s and 0.125 s: 4 cm, 1 cm and 2.5 mm of pusher travel). With only long
-//!   pushes, landing within a few millimetres of a goal is luck: with two levels 45 of 100 seeds
-//!   of the three-box scenario got stuck a few mm from the goal, with three none did.
+//!   with [`RrtConfig::push_duration_s`], a longer one ([`RrtConfig::long_push_factor`]) and
+//!   shorter ones ([`RrtConfig::durations_s`]; by default 4 s, 2 s, 0.5 s and 0.125 s: 8 cm,
+//!   4 cm, 1 cm and 2.5 mm of pusher travel). With only long pushes, landing within a few
+//!   millimetres of a goal is luck: with two levels (4 and 1 cm) 45 of 100 seeds of the
+//!   three-box scenario got stuck a few mm from the goal, with three none did. The 8 cm push is
+//!   for far goals: a hinged pair 0.5-0.6 m from its goal took 41 pushes (median of 4 seeds,
+//!   `slp bench plan` on `slp gen --seed 8 --hinges 1` scenario 11) with 4 cm as the longest
+//!   and 29 with 8 cm. Over those 30 generated scenarios the runs went from 23 to 27
+//!   successes (the other 3 mostly on "no plan" near the goal; `planner/NOTES.md`). Scaling
+//!   the three levels up instead (8, 2 and 0.5 cm) gave 22: five runs ended on "no plan" with
+//!   the tree's closest configuration 0.009-0.010 from the goal in the planner's metric.
 //!
 //! Deterministic: the only randomness is a SplitMix64 stream from [`RrtConfig::seed`], there is
 //! no wall clock, so the same inputs and seed give the same plan on every platform.
@@ -46,6 +53,11 @@ use crate::problem::{
 };
 use crate::push::{BoxSize, Edge, Push, PusherMotion, simulate};
 use crate::viscous::Viscous;
+
+/// [`RrtConfig::long_push_factor`] of a stored configuration that has none: no long push.
+fn no_long_push() -> f64 {
+    1.0
+}
 
 /// Tuning of the planner. Every field is plain data, so a configuration can be stored with a
 /// report and replayed.
@@ -72,8 +84,13 @@ pub struct RrtConfig {
     pub short_push_fraction: f64,
     /// How many durations each primitive is tried with: `push_duration_s` times
     /// `short_push_fraction^k` for `k < duration_levels` (1: the paper's constant duration
-    /// only; at most 4).
+    /// only; at most 4, or 3 with a long push).
     pub duration_levels: u32,
+    /// A longer push tried before those, `long_push_factor` times `push_duration_s`; 1 (or
+    /// less): none. A stored configuration without the field has none (as planned before it
+    /// existed).
+    #[serde(default = "no_long_push")]
+    pub long_push_factor: f64,
     /// Push offsets tried per edge, evenly spaced over `[-max, max]` of the half edge (1: the
     /// midpoint only).
     pub offsets_per_edge: u32,
@@ -99,6 +116,7 @@ impl Default for RrtConfig {
             table_margin_m: 0.005,
             short_push_fraction: 0.25,
             duration_levels: 3,
+            long_push_factor: 2.0,
             offsets_per_edge: 5,
             max_offset_fraction: 0.6,
             goal_fraction: 0.5,
@@ -112,18 +130,24 @@ impl RrtConfig {
     #[must_use]
     pub fn durations_s(&self) -> ([f64; 4], usize) {
         let f = self.short_push_fraction;
+        let long = self.long_push_factor > 1.0;
+        let most = if long { 3 } else { 4 };
         let levels = if f > 0.0 && f < 1.0 {
-            (self.duration_levels as usize).clamp(1, 4)
+            (self.duration_levels as usize).clamp(1, most)
         } else {
             1
         };
         let mut d = [0.0; 4];
+        let first = usize::from(long);
+        if long {
+            d[0] = self.push_duration_s * self.long_push_factor;
+        }
         let mut t = self.push_duration_s;
-        for v in d.iter_mut().take(levels) {
+        for v in d.iter_mut().skip(first).take(levels) {
             *v = t;
             t *= f;
         }
-        (d, levels)
+        (d, first + levels)
     }
 
     /// The offset of primitive `k` (of [`RrtConfig::offsets_per_edge`]) on an edge of half
@@ -156,9 +180,10 @@ impl RrtConfig {
             || !nonneg(self.clearance_m)
             || !nonneg(self.table_margin_m)
             || !nonneg(self.short_push_fraction)
+            || !nonneg(self.long_push_factor)
         {
             return bad(
-                "angle weight, clearance, table margin and short push fraction must be >= 0",
+                "angle weight, clearance, table margin, short push fraction and long push factor must be >= 0",
             );
         }
         if !(self.max_offset_fraction.is_finite()

@@ -3,14 +3,14 @@
 //! Coulomb reference with camera noise, where the run must reach the goals and learn `c`.
 
 mod common;
-use common::three_boxes;
+use common::{TABLE, three_boxes};
 
 use std::collections::VecDeque;
 
 use slp_hal::PlanarPose;
 use slp_planner::{
-    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Layout, MotionModel, PlanStep, PushFeedback,
-    PusherMotion, SplitMix64, StopReason, World, WorldError, execute,
+    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Layout, MotionModel, PlanStep, Problem,
+    PushFeedback, PusherMotion, SplitMix64, StopReason, Tolerance, World, WorldError, execute,
 };
 
 const REACH: Annulus = Annulus {
@@ -355,7 +355,11 @@ fn refused_pushes_are_replanned_then_given_up() {
 fn a_run_without_a_plan_reports_its_planning_case_which_plans_the_same_again() {
     let task = three_boxes();
     // Three iterations per attempt: the tree cannot reach three goals 10 to 30 cm away.
-    let mut cfg = ExecConfig::default();
+    // (Without pushes toward the goal instead, which the next test holds.)
+    let mut cfg = ExecConfig {
+        toward_goal_without_plan: false,
+        ..ExecConfig::default()
+    };
     cfg.rrt.max_iterations = 3;
     let mut w = Scripted::new(&task.start, vec![], vec![]);
     let r = run(&mut w, &cfg);
@@ -390,6 +394,61 @@ fn a_run_without_a_plan_reports_its_planning_case_which_plans_the_same_again() {
         !serde_json::to_string(&r)
             .expect("json")
             .contains("failed_planning")
+    );
+}
+
+#[test]
+fn without_a_plan_the_run_pushes_toward_the_goal_while_that_gets_closer() {
+    // One box 25 cm from its goal and one iteration per planning attempt: no tree reaches the
+    // goal region from the start (a push moves the box at most 8 cm).
+    let task = Problem {
+        sizes: vec![BoxSize::new(0.08, 0.06)],
+        start: vec![PlanarPose::new(0.40, -0.10, 0.0)],
+        goal: vec![PlanarPose::new(0.42, 0.15, 0.2)],
+        table: TABLE,
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    };
+    let mut cfg = ExecConfig::default();
+    cfg.rrt.max_iterations = 1;
+    let off = ExecConfig {
+        toward_goal_without_plan: false,
+        ..cfg
+    };
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let r = execute(&mut w, &task, &REACH, &off, &mut |_p| {});
+    assert!(
+        matches!(r.reason, StopReason::NoPlan { .. }),
+        "{:?}",
+        r.reason
+    );
+    assert_eq!(r.pushes, 0);
+    // With the fallback the same run gets there, each push toward the goal bringing the box
+    // closer in the planner's metric (the world moves it as predicted).
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let mut messages = Vec::new();
+    let r = execute(&mut w, &task, &REACH, &cfg, &mut |p| {
+        messages.push(p.message.clone());
+    });
+    assert_eq!(r.reason, StopReason::Success, "{:?}", r.reason);
+    assert!(r.failed_planning.is_none());
+    assert!(r.pushes >= 3, "{} pushes", r.pushes);
+    let weight = cfg.rrt.angle_weight_m_per_rad;
+    let metric = |p: &PlanarPose| {
+        let g = &task.goal[0];
+        (p.x_m - g.x_m)
+            .hypot(p.y_m - g.y_m)
+            .hypot(weight * (p.theta_rad - g.theta_rad))
+    };
+    for h in &r.history {
+        assert!(metric(&h.after[0]) < metric(&h.before[0]), "{h:?}");
+    }
+    assert!(
+        messages.iter().any(|m| m.contains("toward the goal")),
+        "{messages:?}"
     );
 }
 

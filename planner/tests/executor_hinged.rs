@@ -341,10 +341,14 @@ impl TwoFrameDetector {
 fn a_hinge_detected_during_the_run_is_planned_with_and_the_run_succeeds() {
     let task = task();
     let mut world = HingedWorld::new(3, 0.0003);
-    let cfg = ExecConfig {
+    // Without the long push: with it, this world's run meets one "no plan" (pushed toward the
+    // goal, then planned again, and it succeeds), and that search's 100 000 iterations take
+    // three minutes; this test is about the detection.
+    let mut cfg = ExecConfig {
         max_pushes: 80,
         ..ExecConfig::default()
     };
+    cfg.rrt.long_push_factor = 1.0;
     let mut det = TwoFrameDetector {
         frames: Vec::new(),
         calls: 0,
@@ -468,9 +472,15 @@ fn a_hinge_the_observations_contradict_is_dropped_and_the_run_goes_on() {
     let dropped = messages
         .iter()
         .position(|m| m.contains("the hinge between boxes 0 and 2 is dropped"));
-    let planned = messages.iter().rposition(|m| m.starts_with("planned"));
+    // Then planned again, or (no plan: this task needs the real hinge) pushed toward the goal.
+    let planned = messages
+        .iter()
+        .rposition(|m| m.starts_with("planned") || m.ends_with("toward the goal"));
+    let pushed = messages
+        .iter()
+        .rposition(|m| m.starts_with("push ") && !m.contains("exploratory"));
     assert!(dropped.is_some(), "{messages:#?}");
-    assert!(planned > dropped, "{messages:#?}");
+    assert!(planned > dropped && pushed > planned, "{messages:#?}");
     assert!(r.pairs.is_empty(), "{:?}", r.pairs);
     let reason = format!("{:?}", r.reason);
     assert!(!reason.contains("anchor's images"), "{reason}");

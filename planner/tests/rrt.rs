@@ -279,7 +279,12 @@ fn random_problems_mostly_plan() {
 fn a_stop_predicate_ends_the_search_and_otherwise_changes_nothing() {
     let p = three_boxes();
     let m = models(&p);
-    let cfg = RrtConfig::default();
+    // Without the long push, whose plans of this problem take fewer iterations than the three
+    // poll periods this test needs (46 on seed 1).
+    let cfg = RrtConfig {
+        long_push_factor: 1.0,
+        ..RrtConfig::default()
+    };
     let free = plan(&p, &m, &REACH, &cfg).expect("plan");
     assert!(
         free.stats.iterations > 3 * STOP_POLL_ITERATIONS,
@@ -327,6 +332,50 @@ fn same_seed_same_plan_other_seed_other_plan() {
     assert_eq!(a, b);
     let c = plan(&p, &m, &REACH, &RrtConfig { seed: 99, ..cfg }).expect("plan");
     assert_ne!(a, c);
+}
+
+#[test]
+fn primitives_take_a_long_push_then_the_papers_and_shorter_ones() {
+    let cfg = RrtConfig::default();
+    let (d, n) = cfg.durations_s();
+    assert_eq!(&d[..n], &[4.0, 2.0, 0.5, 0.125]);
+    // Without the long push: the paper's duration and the shorter ones, as before it existed;
+    // a stored configuration without the field is read that way.
+    let short = RrtConfig {
+        long_push_factor: 1.0,
+        ..cfg
+    };
+    let (d, n) = short.durations_s();
+    assert_eq!(&d[..n], &[2.0, 0.5, 0.125]);
+    let mut stored = serde_json::to_value(cfg).expect("json");
+    stored
+        .as_object_mut()
+        .expect("an object")
+        .remove("long_push_factor");
+    let read: RrtConfig = serde_json::from_value(stored).expect("a config");
+    assert_eq!(read, short);
+    // At most four durations in all.
+    let many = RrtConfig {
+        duration_levels: 9,
+        ..cfg
+    };
+    assert_eq!(many.durations_s().1, 4);
+    // The plans use it: some step of a three-box plan travels the long push's 8 cm.
+    let p = three_boxes();
+    let plan = plan(&p, &models(&p), &REACH, &cfg).expect("a plan");
+    let longest = plan
+        .steps
+        .iter()
+        .map(|s| s.push.pusher_travel_m())
+        .fold(0.0, f64::max);
+    assert!((longest - 0.08).abs() < 1e-9, "longest push {longest} m");
+    let bad = RrtConfig {
+        long_push_factor: -1.0,
+        ..cfg
+    };
+    let e =
+        plan_hinged_until(&p, &[], &models(&p), &REACH, &bad, &|| false).expect_err("a bad config");
+    assert!(e.to_string().contains("long push factor"), "{e}");
 }
 
 #[test]
