@@ -7,6 +7,9 @@
 //!    [`Problem::tolerance`] of its goal: [`StopReason::Success`].
 //! 2. Without a current plan, plan from the observed configuration ([`plan_retrying`]) with
 //!    each box's current learned model ([`PlanningModel::snapshot`] of a [`LearnedViscous`]).
+//!    No plan found: one push toward the goal itself ([`ExecConfig::toward_goal_without_plan`])
+//!    is the plan, and so on while such a push is predicted to get closer; then plan again, and
+//!    a second "no plan" with no such push ends the run.
 //! 3. The box farthest from its pose in the plan's next configuration that some push brings
 //!    closer is pushed toward that pose by [`crate::rrt::steer_hinged`] from its observed pose;
 //!    [`World::push`] executes it.
@@ -104,8 +107,8 @@ pub struct ExecConfig {
     /// Refused pushes tolerated before giving up.
     pub max_refused: u32,
     /// When the planner finds no plan, push toward the goal itself while some push is
-    /// predicted to get closer ([`toward_goal`]), and plan again when none is; `false`: a "no
-    /// plan" ends the run.
+    /// predicted to get closer ([`steer_hinged`] toward the goal), and plan again when none
+    /// is; `false`: a "no plan" ends the run.
     #[serde(default = "yes")]
     pub toward_goal_without_plan: bool,
 }
