@@ -377,7 +377,6 @@ pub fn plan_retrying(
 /// metric); `None` when no push is predicted to bring any of them (with its partner) closer.
 /// The planner's "no plan" is about the whole way to the goal region; a push that gets closer
 /// is still progress, and the next iteration plans again from where it ends.
-#[allow(clippy::too_many_arguments)]
 fn toward_goal(
     problem: &Problem,
     hinges: &[Hinge],
