@@ -307,9 +307,7 @@ pub const SHORTER_PLAN_SEED_BASE: u64 = 8;
 /// [`crate::rrt::plan_hinged_until`] with one seed per budget of [`plan_budgets`] (a random
 /// tree that failed within its budget often succeeds with another seed); the last error when
 /// none does. Hinged pairs plan toward their goals moved onto the hinges' models
-/// ([`goal_on_hinges`], gaps up to half the position tolerance, so a box ends within the
-/// tolerance of its own goal when it is within the planner's goal fraction of the moved one),
-/// and a hinged plan of more than `prefer_steps` pushes is compared with
+/// ([`planning_goal`]), and a hinged plan of more than `prefer_steps` pushes is compared with
 /// [`SHORTER_PLAN_ATTEMPTS`] more (the shortest is returned; ties keep the first).
 pub fn plan_retrying(
     problem: &Problem,
@@ -325,7 +323,7 @@ pub fn plan_retrying(
         problem
     } else {
         moved = Problem {
-            goal: goal_on_hinges(&problem.goal, hinges, 0.5 * problem.tolerance.position_m),
+            goal: planning_goal(problem, hinges),
             ..problem.clone()
         };
         &moved
@@ -372,8 +370,8 @@ pub fn plan_retrying(
 }
 
 /// One push toward the goal itself, for when the planner found no plan: [`steer_hinged`] from
-/// the observed configuration (`problem.start`) toward the goal (moved onto the hinges' models as
-/// [`plan_retrying`] does), trying the boxes outside the tolerance farthest first (planner's
+/// the observed configuration (`problem.start`) toward the goal the planner aims at
+/// ([`planning_goal`]), trying the boxes outside the tolerance farthest first (planner's
 /// metric); `None` when no push is predicted to bring any of them (with its partner) closer.
 /// The planner's "no plan" is about the whole way to the goal region; a push that gets closer
 /// is still progress, and the next iteration plans again from where it ends.
@@ -384,31 +382,60 @@ fn toward_goal(
     reach: &(impl Reach + ?Sized),
     rrt: &RrtConfig,
 ) -> Option<PlanStep> {
-    let goal = goal_on_hinges(&problem.goal, hinges, 0.5 * problem.tolerance.position_m);
+    let goal = planning_goal(problem, hinges);
     let obs = &problem.start;
     let n = problem.sizes.len();
     if goal.len() != n || obs.len() != n {
         return None;
     }
-    let w = rrt.angle_weight_m_per_rad;
-    let dist = |i: usize| {
-        let (e, a) = pose_error(&obs[i], &goal[i], problem.sizes[i]);
-        e.hypot(w * a)
-    };
-    let mut away: Vec<usize> = (0..n)
-        .filter(|&i| {
+    let away = farthest_first(
+        obs,
+        &goal,
+        &problem.sizes,
+        rrt.angle_weight_m_per_rad,
+        |i, _| {
             !problem
                 .tolerance
                 .reached(&obs[i], &goal[i], problem.sizes[i])
-        })
-        .collect();
-    away.sort_by(|&i, &j| dist(j).total_cmp(&dist(i)));
+        },
+    );
     let mut stats = crate::problem::PlanStats::default();
     away.iter().find_map(|&i| {
         steer_hinged(
             problem, hinges, models, reach, obs, i, &goal, rrt, &mut stats,
         )
     })
+}
+
+/// The goal the planner aims at ([`plan_retrying`], and the pushes toward the goal without a
+/// plan): `problem.goal` with each hinged pair moved onto its hinge's model
+/// ([`goal_on_hinges`], gaps up to half the position tolerance, so a box ends within the
+/// tolerance of its own goal when it is within the planner's goal fraction of the moved one).
+#[must_use]
+pub fn planning_goal(problem: &Problem, hinges: &[Hinge]) -> Vec<PlanarPose> {
+    goal_on_hinges(&problem.goal, hinges, 0.5 * problem.tolerance.position_m)
+}
+
+/// The boxes `i` for which `keep(i, d)` holds, `d` being box `i`'s distance from `to[i]` at
+/// `from[i]` in the planner's metric (`sqrt(dx^2 + dy^2 + (w dtheta)^2)`, `w` in m/rad),
+/// farthest first (ties in id order). `from`, `to` and `sizes` have one entry per box.
+fn farthest_first(
+    from: &[PlanarPose],
+    to: &[PlanarPose],
+    sizes: &[crate::push::BoxSize],
+    w: f64,
+    keep: impl Fn(usize, f64) -> bool,
+) -> Vec<usize> {
+    let mut away: Vec<(usize, f64)> = (0..sizes.len())
+        .map(|i| {
+            let (e, a) = pose_error(&from[i], &to[i], sizes[i]);
+            (i, e.hypot(w * a))
+        })
+        .filter(|&(i, d)| keep(i, d))
+        .collect();
+    // Stable: ties keep the id order.
+    away.sort_by(|x, y| y.1.total_cmp(&x.1));
+    away.into_iter().map(|(i, _)| i).collect()
 }
 
 /// A plan of the one push `step` from `start` (a push of [`toward_goal`]).
@@ -1507,18 +1534,18 @@ fn execute_inner<W: World + ?Sized, R: Reach + ?Sized>(
         // (metric of the planner); the farthest one some push brings closer is pushed. Every
         // box is tried before a replan: of a hinged pair the partner is often the box the
         // plan's step moves most, and only a push of the member the plan pushes brings it there.
-        let w = rrt.angle_weight_m_per_rad;
-        let dist = |i: usize| {
-            let (e, a) = pose_error(&run.obs[i], &target[i], task.sizes[i]);
-            e.hypot(w * a)
-        };
-        let mut away: Vec<usize> = (0..n).filter(|&i| dist(i) >= 1e-3).collect();
+        let away = farthest_first(
+            &run.obs,
+            target,
+            &task.sizes,
+            rrt.angle_weight_m_per_rad,
+            |_, d| d >= 1e-3,
+        );
         if away.is_empty() {
             // Already there: the plan's step is done.
             current = Some((p, k + 1, fresh));
             continue;
         }
-        away.sort_by(|&i, &j| dist(j).total_cmp(&dist(i)));
         let mut stats = crate::problem::PlanStats::default();
         // A push toward the goal was chosen from these very poses for the goal: it is made as
         // it is (steered again toward its predicted end, another box's push may come closer to
