@@ -193,6 +193,8 @@ struct PushReport {
     rms_n: f64,
     /// RMS of the same over the steady part of the contact, N.
     steady_rms_n: f64,
+    /// Mean of the true force along the push over the steady part of the contact, N.
+    steady_truth_mean_n: f64,
     /// Mean vertical force the pusher applies (friction at the contact), N.
     truth_up_n: f64,
 }
@@ -222,7 +224,7 @@ fn evaluate(samples: &[Sample], contact_x: f64, model: &RobotModel) -> PushRepor
     let raw_est = ForceEstimator::new(Dynamics::new(model), ForceEstimatorConfig::default());
     let (mut truth_sum, mut truth_n) = (0.0, 0usize);
     let (mut err_sum, mut err_sq, mut up_sum) = (0.0, 0.0, 0.0);
-    let (mut steady_sq, mut steady_n) = (0.0, 0usize);
+    let (mut steady_sq, mut steady_n, mut steady_truth) = (0.0, 0usize, 0.0);
     let x_stop = samples.last().map_or(0.0, |s| s.pusher_x_m);
     // Like the executor: after the approach (from the end of the baseline window on).
     for s in samples.iter().filter(|s| s.pusher_x_m >= contact_x - 0.003) {
@@ -239,6 +241,7 @@ fn evaluate(samples: &[Sample], contact_x: f64, model: &RobotModel) -> PushRepor
             if truth_n > 20 && s.pusher_x_m < x_stop - 0.001 {
                 steady_sq += e * e;
                 steady_n += 1;
+                steady_truth += applied.x;
             }
             up_sum += applied.z;
             // The raw joint_state effort over the same samples.
@@ -256,6 +259,7 @@ fn evaluate(samples: &[Sample], contact_x: f64, model: &RobotModel) -> PushRepor
         bias_n: err_sum / truth_n.max(1) as f64,
         rms_n: (err_sq / truth_n.max(1) as f64).sqrt(),
         steady_rms_n: (steady_sq / steady_n.max(1) as f64).sqrt(),
+        steady_truth_mean_n: steady_truth / steady_n.max(1) as f64,
         truth_up_n: up_sum / truth_n.max(1) as f64,
     }
 }
@@ -304,10 +308,13 @@ fn push_force_from_motor_torques_matches_the_contact_force_and_mu_m_g() {
         "rms {}",
         r.steady_rms_n
     );
+    // The simulator's friction itself, once the push is steady: Coulomb's mu times the load the
+    // table carries (measured: 2 % under it; the mean over the whole contact is another 3-4 %
+    // lower, from the impact and the stop, which the estimate above follows).
     assert!(
-        (r.est_mean_n - mu_n).abs() < 0.05 * mu_n,
-        "estimate {} vs mu (m g - F_up) {}",
-        r.est_mean_n,
+        (r.steady_truth_mean_n - mu_n).abs() < 0.03 * mu_n,
+        "steady contact force {} vs mu (m g - F_up) {}",
+        r.steady_truth_mean_n,
         mu_n
     );
     assert!(

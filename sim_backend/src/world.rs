@@ -109,6 +109,19 @@ pub struct SimConfig {
     /// rapier's length unit, metres: scales its contact slop (0.5 % of it) and prediction
     /// distance (2 %). Default 0.1, so boxes sink at most about 0.5 mm into the table.
     pub length_unit_m: f64,
+    /// Factor on each box's roll and pitch inertia (about its horizontal body axes; yaw keeps
+    /// the solid box's). Default 1000. rapier's soft contacts act like springs whose stiffness
+    /// is proportional to each contact's effective mass, and a support point's vertical
+    /// effective mass falls with its distance from the centre through the roll and pitch
+    /// inertia. With the solid box's inertia (factor 1) a 12 x 5 cm box at rest carries 0.39 N
+    /// on its four inner supports and 0.15 N on its corners instead of 0.245 N on each, so its
+    /// frictional moment is too small: spun on the table it turns 17 % farther than Coulomb
+    /// friction over its grid says. At 1000 the coupling is below 0.5 % of `1/m` for any box of
+    /// a valid scenario and every support carries 0.244-0.249 N (`sim_physics` tests). Only the
+    /// tilting dynamics slow down: a box settles on its supports in about 0.2 s, and a push's
+    /// tipping moment still shifts the load forward, fully within 0.1 s of contact (20 ms at
+    /// factor 1; a 12 x 5 cm box at friction 0.8 pushed on its long face).
+    pub tilt_inertia_scale: f64,
 }
 
 impl Default for SimConfig {
@@ -122,6 +135,7 @@ impl Default for SimConfig {
             servo_bandwidth_hz: 200.0,
             max_following_error_rad: 0.05,
             length_unit_m: 0.1,
+            tilt_inertia_scale: 1000.0,
         }
     }
 }
@@ -170,6 +184,15 @@ impl SimConfig {
         }
         if !(self.length_unit_m.is_finite() && self.length_unit_m > 0.0) {
             return Err(bad("length_unit_m", self.length_unit_m, "positive"));
+        }
+        if !(self.tilt_inertia_scale.is_finite()
+            && (1.0..=1.0e6).contains(&self.tilt_inertia_scale))
+        {
+            return Err(bad(
+                "tilt_inertia_scale",
+                self.tilt_inertia_scale,
+                "in [1, 1e6]",
+            ));
         }
         Ok(())
     }
@@ -540,9 +563,11 @@ impl Sim {
                 return Err(bad("start", "finite"));
             }
             let m = b.mass_kg;
+            // Roll and pitch inertia scaled (see `SimConfig::tilt_inertia_scale`); yaw is the box's.
+            let k_tilt = cfg.tilt_inertia_scale;
             let inertia = Vector::new(
-                (m * (w * w + h * h) / 12.0) as f32,
-                (m * (l * l + h * h) / 12.0) as f32,
+                (k_tilt * m * (w * w + h * h) / 12.0) as f32,
+                (k_tilt * m * (l * l + h * h) / 12.0) as f32,
                 (m * (l * l + w * w) / 12.0) as f32,
             );
             let body = world.insert_body(
@@ -978,6 +1003,43 @@ impl Sim {
             .get(self.pusher_collider)
             .and_then(|c| c.shape().as_ball().map(|b| f64::from(b.radius)))
             .unwrap_or(0.0)
+    }
+
+    /// Truth, for tests (no sensor measures it): the table's normal force on each support point
+    /// of box `box_index` during the last step, N, with the point's body position (the order of
+    /// [`Self::support_points_body`]). Empty for a bad index.
+    #[must_use]
+    pub fn support_normal_forces_n(&self, box_index: usize) -> Vec<([f64; 2], f64)> {
+        let Some(b) = self.boxes.get(box_index) else {
+            return Vec::new();
+        };
+        let Some(body) = self.world.bodies.get(b.body) else {
+            return Vec::new();
+        };
+        let dt = self.dt_s;
+        let inv = body.position().inverse();
+        let mut out = Vec::new();
+        for &c in body.colliders() {
+            let Some(col) = self.world.colliders.get(c) else {
+                continue;
+            };
+            if col.shape().as_ball().is_none() {
+                continue;
+            }
+            let centre = inv * col.position().translation;
+            let mut n = 0.0;
+            for pair in self.world.narrow_phase.contact_pairs_with(c) {
+                for m in pair.solver_manifolds() {
+                    for sc in m.data.solver_contacts.iter() {
+                        if let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) {
+                            n += f64::from(pt.data.impulse) / dt;
+                        }
+                    }
+                }
+            }
+            out.push(([f64::from(centre.x), f64::from(centre.y)], n));
+        }
+        out
     }
 
     /// Truth, for tests (no sensor measures it): the total contact force the boxes exert on the

@@ -247,6 +247,85 @@ fn a_sliding_box_stops_where_coulomb_friction_says() {
     }
 }
 
+/// One box of `size` (x, y, height 5 cm), 0.4 kg, friction `mu`, settled on the table.
+fn settled_box(size: [f64; 2], mu: f64) -> Sim {
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    sc.boxes[0].size_m = [size[0], size[1], 0.05];
+    sc.boxes[0].mass_kg = 0.4;
+    sc.boxes[0].friction = mu;
+    let mut s = Sim::new(&model(), &sc, &SimConfig::default(), &JointVec::zeros()).unwrap();
+    for _ in 0..500 {
+        s.step(&JointVec::zeros());
+    }
+    s
+}
+
+/// The support grid is the midpoint rule of a uniform pressure only if every support carries
+/// the same share of the weight: rapier's soft contacts would not give that by themselves (see
+/// `SimConfig::tilt_inertia_scale`: with the solid box's roll and pitch inertia the 12 x 5 cm
+/// box's inner supports carry 0.39 N and its corners 0.15 N).
+#[test]
+fn a_box_at_rest_carries_its_weight_equally_on_every_support() {
+    for size in [[0.12, 0.05], [0.04, 0.04], [0.08, 0.06]] {
+        let s = settled_box(size, 0.3);
+        let loads = s.support_normal_forces_n(0);
+        assert_eq!(loads.len(), s.support_points_body(0).len());
+        let w = 0.4 * 9.81;
+        let total: f64 = loads.iter().map(|l| l.1).sum();
+        let share = w / loads.len() as f64;
+        let (lo, hi) = loads.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), l| {
+            (lo.min(l.1), hi.max(l.1))
+        });
+        println!(
+            "{size:?}: total {total:.4} N (weight {w:.4}), supports {lo:.4}-{hi:.4} N (equal share {share:.4})"
+        );
+        assert!((total - w).abs() < 0.005 * w, "{size:?}: total {total}");
+        assert!(
+            lo > 0.97 * share && hi < 1.03 * share,
+            "{size:?}: {lo}-{hi} N against {share}"
+        );
+    }
+    assert!(
+        settled_box([0.1, 0.06], 0.3)
+            .support_normal_forces_n(7)
+            .is_empty()
+    );
+}
+
+/// Spun in place, a box stops when the work of Coulomb friction over its supports has taken
+/// its kinetic energy: `theta = w0^2 / (2 alpha)` with `alpha = mu m g mean|r_i| / I_z`.
+#[test]
+fn a_spinning_box_stops_where_coulomb_friction_over_its_supports_says() {
+    let mu = 0.3;
+    for size in [[0.12, 0.05], [0.08, 0.06]] {
+        let mut s = settled_box(size, mu);
+        let p0 = s.box_pose(0);
+        let w0 = 3.0;
+        s.set_box_velocity(0, [0.0, 0.0], w0);
+        for _ in 0..2000 {
+            s.step(&JointVec::zeros());
+        }
+        let p1 = s.box_pose(0);
+        let turned = p1.theta_rad - p0.theta_rad;
+        let pts = s.support_points_body(0);
+        let mean_r = pts.iter().map(|p| p[0].hypot(p[1])).sum::<f64>() / pts.len() as f64;
+        let iz = 0.4 * (size[0] * size[0] + size[1] * size[1]) / 12.0;
+        let expected = w0 * w0 * iz / (2.0 * mu * 0.4 * 9.81 * mean_r);
+        let drift = (p1.x_m - p0.x_m).hypot(p1.y_m - p0.y_m);
+        println!(
+            "{size:?}: turned {:.3} deg, Coulomb {:.3} deg, centre moved {:.3} mm",
+            turned.to_degrees(),
+            expected.to_degrees(),
+            drift * 1e3
+        );
+        assert!(
+            (turned - expected).abs() < 0.05 * expected,
+            "{size:?}: turned {turned} rad, expected {expected}"
+        );
+        assert!(drift < 5e-4, "{drift}");
+    }
+}
+
 #[test]
 fn a_scheduled_knock_lands_on_its_tick_and_slides_the_box_as_far_as_friction_allows() {
     let mut sc = Scenario::builtin("one-box").unwrap();
@@ -519,6 +598,14 @@ fn bad_inputs_are_named() {
         ),
         "{e}"
     );
+    for k in [0.5, f64::NAN, 1e7] {
+        let cfg = SimConfig {
+            tilt_inertia_scale: k,
+            ..SimConfig::default()
+        };
+        let e = Sim::new(&m, &sc, &cfg, &JointVec::zeros()).unwrap_err();
+        assert!(e.to_string().contains("tilt_inertia_scale"), "{k}: {e}");
+    }
     let mut q = JointVec::zeros();
     q[1] = 3.0;
     let e = Sim::new(&m, &sc, &SimConfig::default(), &q).unwrap_err();

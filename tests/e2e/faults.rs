@@ -72,8 +72,8 @@ fn faults_that_stop_the_run_halt_the_arm_name_the_cause_and_exit_3() {
 
 #[test]
 fn a_stall_mid_mission_ends_the_run_with_a_fault_and_a_report() {
-    // one-box: calibration and survey take the first 95 s or so of simulated time, the pushes
-    // run to about 140 s.
+    // one-box: calibration and survey take the first 95 s or so of simulated time, its two
+    // pushes run to about 110 s; at 103 s the first is done and the second under way.
     let o = slp(&[
         "run",
         "--scenario",
@@ -81,7 +81,7 @@ fn a_stall_mid_mission_ends_the_run_with_a_fault_and_a_report() {
         "--json",
         "--no-report",
         "--fault",
-        "hal-stall:125",
+        "hal-stall:103",
     ]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(3), "{err}");
@@ -95,7 +95,7 @@ fn a_stall_mid_mission_ends_the_run_with_a_fault_and_a_report() {
     );
     assert_eq!(r["control"]["faults_taken"]["hal_fault"], true);
     let t = r["sim_time_s"].as_f64().unwrap();
-    assert!((125.0..125.1).contains(&t), "stopped at {t} s");
+    assert!((103.0..103.1).contains(&t), "stopped at {t} s");
     assert!(r["pushes"].as_u64().unwrap() >= 1, "{r}");
 }
 
