@@ -17,7 +17,9 @@
 //!   ([`Sim::support_points_body`]) sees the same friction force and moment. 4 x 4 is chosen
 //!   because the frictional moment of a uniform square patch (the mean of |r|) is within about
 //!   2 % of the continuous value (3 x 3: about 5 %; 5 x 5: about 1 %), while 16 contacts a box
-//!   keeps three boxes at 48 table contacts; support never collapses to the four corners.
+//!   keeps three boxes at 48 table contacts; support never collapses to the four corners. The
+//!   weights are equal only because each box's roll and pitch inertia is scaled up
+//!   ([`SimConfig::tilt_inertia_scale`]): rapier's soft contacts share a load by effective mass.
 //! - **side cuboid for boxes**: the box raised by 1 mm (so it never touches the table), colliding
 //!   only with other boxes' side cuboids.
 //! - **side cuboid for the pusher**: the same cuboid again, colliding only with the pusher
@@ -31,6 +33,14 @@
 //! [`SimConfig::box_box_friction`]. Hence effective box-table = `min(friction, 10)` = `friction`,
 //! pusher-box = `pusher_box_friction`, box-box = `Average(bb, bb)` = `box_box_friction`. Rapier's
 //! `FrictionModel::Coulomb` (one friction cone per contact point) is used. Restitution is 0.
+//!
+//! Known limit (`planner/NOTES.md`, fourteenth session): rapier caps, at each contact point, the
+//! impulse that would stop the point, so a sliding point's friction opposes its slip weighted
+//! by the point's effective mass, not its slip. Through the yaw inertia that mass is anisotropic
+//! away from the centre (at a 12 x 5 cm box's corner 2.5 against 6.1 per kg), and a box that
+//! slides while it turns turns faster than Coulomb friction over its supports says (a
+//! frictionless push on the short face of a 12 x 5 cm box at 0.2: twice as fast). A box that
+//! only slides or only spins follows Coulomb friction within 1-4 % (`sim_physics` tests).
 //!
 //! # Arm
 //! Base fixed at the world origin; link `i` is a dynamic body at the model's link frame, with the
