@@ -309,8 +309,8 @@ fn push_force_from_motor_torques_matches_the_contact_force_and_mu_m_g() {
         r.steady_rms_n
     );
     // The simulator's friction itself, once the push is steady: Coulomb's mu times the load the
-    // table carries (measured: 2 % under it; the mean over the whole contact is another 3-4 %
-    // lower, from the impact and the stop, which the estimate above follows).
+    // table carries (measured: 2.14 N, 2 % under it; the mean over the whole contact, impact and
+    // stop included, is 3.5 % lower still, and the estimate above follows that mean).
     assert!(
         (r.steady_truth_mean_n - mu_n).abs() < 0.03 * mu_n,
         "steady contact force {} vs mu (m g - F_up) {}",
