@@ -9,9 +9,9 @@
 //! reach). The robot's side sees the box only through noisy observations: the truth pose plus
 //! Gaussian noise of 1 mm per coordinate and 0.5 degree per image. That is far worse than the
 //! simulated camera: through the renderer and perception a resting box's pose scatters by
-//! under 0.01 mm and 0.04 degree per image (`planner/NOTES.md`, fourteenth session), so these
-//! figures stand for a lab camera, not for the simulator's. Run with `-- --nocapture` for the
-//! per-push table.
+//! under 0.01 mm and 0.04 degree per image (`planner/NOTES.md`, fourteenth session). These
+//! figures are a pessimistic stand-in: a lab camera's noise has not been measured. Run with
+//! `-- --nocapture` for the per-push table.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use nalgebra::Vector3;
