@@ -39,7 +39,7 @@
 //! by the point's effective mass, not its slip. Through the yaw inertia that mass is anisotropic
 //! away from the centre (at a 12 x 5 cm box's corner 2.5 against 6.1 per kg), and a box that
 //! slides while it turns turns faster than Coulomb friction over its supports says (a
-//! frictionless push on the short face of a 12 x 5 cm box at 0.2: twice as fast). A box that
+//! frictionless push on the short face of a 12 x 5 cm box at 0.2: 1.5 times as fast). A box that
 //! only slides or only spins follows Coulomb friction within 1-4 % (`sim_physics` tests).
 //!
 //! # Arm
