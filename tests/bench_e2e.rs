@@ -39,8 +39,9 @@ fn stamped_arm_allocates_nothing_and_stamps_by_tick() {
     let stamps = Stamps::new(64);
     let (stamped, ..) = stamped_sim_arm(&scenario, stamps.clone()).unwrap();
     let mut bare = stamped.into_inner();
-    // rapier allocates on every step, the same count per step once the boxes have settled on
-    // their supports (within 200 ms): compare two windows after that.
+    // rapier allocates on every step. While the boxes settle on their supports (about 0.2 s)
+    // the count differs between windows (7600 against 7603 without this warm-up), so both
+    // windows are counted after that.
     cycle_allocations(&mut bare, 500);
     let bare_count = cycle_allocations(&mut bare, 200);
     let mut stamped = StampedArm::new(bare, stamps.clone());

@@ -110,8 +110,9 @@ fn threads_give_the_result_of_track() {
     assert_eq!(ran.pacing, "lockstep");
     // The nodes plan and check from the measured joints, which the simulator (f32 inside) gives
     // back 5e-8 rad off the commanded start that `slp track` uses. The box follows that start
-    // to under a micron and 3e-5 rad (measured: 0.8 um, 2.9e-5 rad with the simulator's default
-    // `tilt_inertia_scale`; under 1e-5 rad with the solid box's inertia).
+    // closely (measured in release: 0.8 um and 2.9e-5 rad apart with the simulator's default
+    // `tilt_inertia_scale`; under 1e-5 rad with the solid box's inertia); the tolerances, 5 um
+    // and 1e-4 rad, leave room above that.
     let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
     let some = |v: Option<f64>| v.expect("the simulator reports the box");
     assert!(close(

@@ -40,7 +40,8 @@
 //! away from the centre (at a 12 x 5 cm box's corner 2.5 against 6.1 per kg), and a box that
 //! slides while it turns turns faster than Coulomb friction over its supports says (a
 //! frictionless push on the short face of a 12 x 5 cm box at 0.2: 1.5 times as fast). A box that
-//! only slides or only spins follows Coulomb friction within 1-4 % (`sim_physics` tests).
+//! only slides or only spins follows Coulomb friction: in the `sim_physics` tests a sliding box
+//! stops 0.3-0.4 % and a box spun at 3 rad/s 0.6-0.8 % from where it says.
 //!
 //! # Arm
 //! Base fixed at the world origin; link `i` is a dynamic body at the model's link frame, with the
@@ -126,8 +127,10 @@ pub struct SimConfig {
     /// inertia. With the solid box's inertia (factor 1) a 12 x 5 cm box at rest carries 0.39 N
     /// on its four inner supports and 0.15 N on its corners instead of 0.245 N on each, so its
     /// frictional moment is too small: spun on the table it turns 17 % farther than Coulomb
-    /// friction over its grid says. At 1000 the coupling is below 0.5 % of `1/m` for any box of
-    /// a valid scenario and every support carries 0.244-0.249 N (`sim_physics` tests). Only the
+    /// friction over its grid says. The coupling of a support's vertical effective mass through
+    /// roll and pitch is at most `6 / factor` of `1/m` for any box (3 per axis, from the solid
+    /// box's inertia), 0.6 % at 1000; the `sim_physics` tests' boxes then carry 0.244-0.249 N on
+    /// every support. Only the
     /// tilting dynamics slow down: a box settles on its supports in about 0.2 s, and a push's
     /// tipping moment still shifts the load forward, fully within 0.1 s of contact (20 ms at
     /// factor 1; a 12 x 5 cm box at friction 0.8 pushed on its long face).
@@ -1016,8 +1019,8 @@ impl Sim {
     }
 
     /// Truth, for tests (no sensor measures it): the table's normal force on each support point
-    /// of box `box_index` during the last step, N, with the point's body position (the order of
-    /// [`Self::support_points_body`]). Empty for a bad index.
+    /// of box `box_index` during the last step, N, each with the point's body position. Empty
+    /// for a bad index.
     #[must_use]
     pub fn support_normal_forces_n(&self, box_index: usize) -> Vec<([f64; 2], f64)> {
         let Some(b) = self.boxes.get(box_index) else {
