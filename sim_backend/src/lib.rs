@@ -19,6 +19,8 @@ mod arm;
 pub mod camera;
 #[cfg(feature = "physics")]
 mod error;
+#[cfg(feature = "physics")]
+mod friction;
 pub mod scenario;
 #[cfg(feature = "physics")]
 pub mod tap;
@@ -34,4 +36,6 @@ pub use error::SimError;
 #[cfg(feature = "physics")]
 pub use tap::{SceneReader, SceneTap, TapScene, scene_tap};
 #[cfg(feature = "physics")]
-pub use world::{Knock, SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION};
+pub use world::{
+    Knock, SIDE_LIFT_M, SUPPORT_SPHERE_RADIUS_M, Sim, SimConfig, TABLE_FRICTION, TableFriction,
+};

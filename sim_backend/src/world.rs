@@ -28,20 +28,28 @@
 //! # Friction
 //! rapier combines two colliders' coefficients with the higher-priority rule of the two
 //! (`Average < Min < Multiply < Max`). The table and the pusher-side cuboids use [`TABLE_FRICTION`]
-//! (a high coefficient) with `Min`; support spheres carry the box's scenario `friction`, the pusher
-//! sphere and stem [`SimConfig::pusher_box_friction`], the box-box cuboids
-//! [`SimConfig::box_box_friction`]. Hence effective box-table = `min(friction, 10)` = `friction`,
-//! pusher-box = `pusher_box_friction`, box-box = `Average(bb, bb)` = `box_box_friction`. Rapier's
-//! `FrictionModel::Coulomb` (one friction cone per contact point) is used. Restitution is 0.
+//! (a high coefficient) with `Min`; the pusher sphere and stem carry
+//! [`SimConfig::pusher_box_friction`], the box-box cuboids [`SimConfig::box_box_friction`]. Hence
+//! pusher-box = `pusher_box_friction`, box-box = `Average(bb, bb)` = `box_box_friction`, with
+//! rapier's `FrictionModel::Coulomb` (one friction cone per contact point). Restitution is 0.
 //!
-//! Known limit (`planner/NOTES.md`, fourteenth session): rapier caps, at each contact point, the
-//! impulse that would stop the point, so a sliding point's friction opposes its slip weighted
-//! by the point's effective mass, not its slip. Through the yaw inertia that mass is anisotropic
-//! away from the centre (at a 12 x 5 cm box's corner 2.5 against 6.1 per kg), and a box that
-//! slides while it turns turns faster than Coulomb friction over its supports says (a
-//! frictionless push on the short face of a 12 x 5 cm box at 0.2: 1.5 times as fast). A box that
-//! only slides or only spins follows Coulomb friction: in the `sim_physics` tests a sliding box
-//! stops 0.3-0.4 % and a box spun at 3 rad/s 0.6-0.8 % from where it says.
+//! **Box-table friction** is the box's scenario `friction`, applied by slp's own planar solve
+//! ([`TableFriction::Planar`], the default): the support spheres carry friction 0 (so rapier's
+//! table contacts are frictionless), and around each rapier step the friction of the box's
+//! supports is solved for the box as a whole (`friction` module: the twist of maximal
+//! dissipation, each sliding support's friction `mu N_i` exactly against its slip, `N_i` the
+//! support's normal force from rapier's contacts, so a push's load shift is in it). Why not
+//! rapier's: at each contact rapier caps the impulse that would stop the point, so a sliding
+//! point's friction opposes its slip weighted by the point's effective mass, not its slip.
+//! Through the yaw inertia that mass is anisotropic away from the centre (at a 12 x 5 cm box's
+//! corner its inverse is 2.5 against 6.1 per kg), and a box that slides while it turns turned
+//! faster than Coulomb friction over its supports says. Measured (`planner/NOTES.md`, fifteenth
+//! session; a frictionless push of a 12 x 5 cm box at 0.2 on its short face, 11 mm off centre,
+//! against the Coulomb model of its 16 supports with the push's load shift, along the pusher's
+//! measured path): after 2.5 s of contact rapier's friction ends 4.9 degrees from that model,
+//! the planar solve 0.4 degree and 0.9 mm. [`TableFriction::Rapier`] keeps rapier's friction for
+//! comparison. With the planar solve a box sliding to rest stops within 0.01 mm of
+//! `v^2 / (2 mu g)` and a spinning one within 0.05 % of the Coulomb angle (`sim_physics`).
 //!
 //! # Arm
 //! Base fixed at the world origin; link `i` is a dynamic body at the model's link frame, with the
@@ -135,6 +143,27 @@ pub struct SimConfig {
     /// tipping moment still shifts the load forward, fully within 0.1 s of contact (20 ms at
     /// factor 1; a 12 x 5 cm box at friction 0.8 pushed on its long face).
     pub tilt_inertia_scale: f64,
+    /// Who computes the table's friction on the boxes. Default [`TableFriction::Planar`].
+    pub table_friction: TableFriction,
+}
+
+/// How the table's Coulomb friction on a box's support points is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TableFriction {
+    /// slp's planar solve of each box's friction over its supports with maximal dissipation:
+    /// each sliding support's friction is `mu N` against its slip (rapier's table contacts are
+    /// frictionless). Half of a step's friction is applied before rapier's step and half after
+    /// it, each with the last step's normal impulses, as impulses at the supports (so their
+    /// tipping moment acts on the box too). The pose then moves with the mean of the velocities
+    /// before and after the friction, which is exact for a box sliding to rest, and the pusher's
+    /// contact, the other boxes' and the hinges, solved inside rapier's step, answer the first
+    /// half within the step. See the module docs.
+    #[default]
+    Planar,
+    /// rapier's own friction at each support contact: it caps the impulse that would stop the
+    /// point, so a sliding point's friction opposes its slip weighted by its effective mass
+    /// (see the module docs). Kept to measure that against.
+    Rapier,
 }
 
 impl Default for SimConfig {
@@ -149,6 +178,7 @@ impl Default for SimConfig {
             max_following_error_rad: 0.05,
             length_unit_m: 0.1,
             tilt_inertia_scale: 1000.0,
+            table_friction: TableFriction::Planar,
         }
     }
 }
@@ -216,6 +246,17 @@ impl SimConfig {
 struct SimBox {
     body: RigidBodyHandle,
     support_body: Vec<[f64; 2]>,
+    /// The support spheres, in `support_body` order.
+    supports: Vec<ColliderHandle>,
+    /// Box-table friction coefficient.
+    mu: f64,
+    mass_kg: f64,
+    inertia_z_kg_m2: f64,
+    /// Scratch for the planar friction solve, one entry per support (no allocation per step).
+    scratch_offsets_m: Vec<[f64; 2]>,
+    scratch_limits_n_s: Vec<f64>,
+    scratch_impulses_n_s: Vec<[f64; 2]>,
+    scratch_points: Vec<Vector>,
 }
 
 fn v3(v: &Vector3<f64>) -> Vector {
@@ -338,6 +379,7 @@ pub struct Sim {
     /// Scheduled knocks, sorted by time; `next_knock` is the first not yet applied.
     knocks: Vec<Knock>,
     next_knock: usize,
+    table_friction: TableFriction,
 }
 
 /// An unmodelled disturbance: at `at_ns` box `box_index` is given this planar velocity (a hand,
@@ -598,19 +640,31 @@ impl Sim {
             );
             let r_s = SUPPORT_SPHERE_RADIUS_M.min(0.5 * l.min(w) / n as f64);
             let mut support_body = Vec::with_capacity(n * n);
+            let mut supports = Vec::with_capacity(n * n);
+            // With the planar solve rapier's table contacts are frictionless (`Min` with 0).
+            let support_friction = match cfg.table_friction {
+                TableFriction::Planar => 0.0,
+                TableFriction::Rapier => b.friction as f32,
+            };
             for ix in 0..n {
                 for iy in 0..n {
                     let x = ((ix as f64 + 0.5) / n as f64 - 0.5) * l;
                     let y = ((iy as f64 + 0.5) / n as f64 - 0.5) * w;
                     support_body.push([x, y]);
-                    world.insert_collider(
-                        ColliderBuilder::ball(r_s as f32)
-                            .translation(Vector::new(x as f32, y as f32, (-0.5 * h + r_s) as f32))
-                            .density(0.0)
-                            .friction(b.friction as f32)
-                            .friction_combine_rule(CoefficientCombineRule::Average)
-                            .collision_groups(groups(G_SUPPORT, G_TABLE)),
-                        Some(body),
+                    supports.push(
+                        world.insert_collider(
+                            ColliderBuilder::ball(r_s as f32)
+                                .translation(Vector::new(
+                                    x as f32,
+                                    y as f32,
+                                    (-0.5 * h + r_s) as f32,
+                                ))
+                                .density(0.0)
+                                .friction(support_friction)
+                                .friction_combine_rule(CoefficientCombineRule::Average)
+                                .collision_groups(groups(G_SUPPORT, G_TABLE)),
+                            Some(body),
+                        ),
                     );
                 }
             }
@@ -638,7 +692,19 @@ impl Sim {
                     .collision_groups(groups(G_BOX_PUSH, G_PUSHER | G_STEM)),
                 Some(body),
             );
-            boxes.push(SimBox { body, support_body });
+            let k = support_body.len();
+            boxes.push(SimBox {
+                body,
+                support_body,
+                supports,
+                mu: b.friction,
+                mass_kg: m,
+                inertia_z_kg_m2: m * (l * l + w * w) / 12.0,
+                scratch_offsets_m: vec![[0.0; 2]; k],
+                scratch_limits_n_s: vec![0.0; k],
+                scratch_impulses_n_s: vec![[0.0; 2]; k],
+                scratch_points: vec![Vector::ZERO; k],
+            });
         }
 
         // --- Hinges: revolute impulse joints about world z at the anchor, at the height of the
@@ -719,6 +785,7 @@ impl Sim {
             scratch_minv: DMatrix::zeros(N_JOINTS, N_JOINTS),
             knocks: Vec::new(),
             next_knock: 0,
+            table_friction: cfg.table_friction,
         })
     }
 
@@ -802,7 +869,15 @@ impl Sim {
             self.set_box_velocity(k.box_index, k.v_m_s, k.omega_rad_s);
         }
 
+        // The table's friction in two halves around rapier's step (see `TableFriction::Planar`).
+        let planar = self.table_friction == TableFriction::Planar;
+        if planar {
+            self.apply_table_friction(0.5);
+        }
         self.world.step();
+        if planar {
+            self.apply_table_friction(0.5);
+        }
         self.clock.advance_ns(self.period_ns);
         if let Some(mb) = self.world.multibody_joints.get_multibody(self.multibody) {
             for i in 0..N_JOINTS {
@@ -813,6 +888,61 @@ impl Sim {
             }
         }
         self.update_effort();
+    }
+
+    /// `share` of one step's table friction on every box ([`TableFriction::Planar`]): the
+    /// supports' normal impulses of the last step (what the narrow phase holds), the planar
+    /// solve of [`crate::friction`] with `share` of their friction limits, and its impulses
+    /// applied at the supports' contact points.
+    fn apply_table_friction(&mut self, share: f64) {
+        for b in &mut self.boxes {
+            let Some(body) = self.world.bodies.get(b.body) else {
+                continue;
+            };
+            let com = body.center_of_mass();
+            let (v0, w0) = (body.linvel(), body.angvel());
+            for (k, &c) in b.supports.iter().enumerate() {
+                let mut p_n_s = 0.0;
+                let mut point = Vector::ZERO;
+                if let Some(col) = self.world.colliders.get(c) {
+                    let centre = col.position().translation;
+                    let r_s = col.shape().as_ball().map_or(0.0, |s| s.radius);
+                    point = Vector::new(centre.x, centre.y, centre.z - r_s);
+                    for pair in self.world.narrow_phase.contact_pairs_with(c) {
+                        for m in pair.solver_manifolds() {
+                            for sc in m.data.solver_contacts.iter() {
+                                if let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) {
+                                    p_n_s += f64::from(pt.data.impulse);
+                                }
+                            }
+                        }
+                    }
+                }
+                b.scratch_offsets_m[k] = [f64::from(point.x - com.x), f64::from(point.y - com.y)];
+                b.scratch_limits_n_s[k] = share * b.mu * p_n_s.max(0.0);
+                b.scratch_points[k] = point;
+            }
+            let planar = crate::friction::PlanarBox {
+                mass_kg: b.mass_kg,
+                inertia_z_kg_m2: b.inertia_z_kg_m2,
+                offsets_m: &b.scratch_offsets_m,
+                limits_n_s: &b.scratch_limits_n_s,
+            };
+            let z_free = [f64::from(v0.x), f64::from(v0.y), f64::from(w0.z)];
+            crate::friction::solve(&planar, z_free, &mut b.scratch_impulses_n_s);
+            let Some(body) = self.world.bodies.get_mut(b.body) else {
+                continue;
+            };
+            for (imp, point) in b.scratch_impulses_n_s.iter().zip(&b.scratch_points) {
+                if imp[0] != 0.0 || imp[1] != 0.0 {
+                    body.apply_impulse_at_point(
+                        Vector::new(imp[0] as f32, imp[1] as f32, 0.0),
+                        *point,
+                        true,
+                    );
+                }
+            }
+        }
     }
 
     /// Joint torques of the last step from the multibody's equations of motion:
@@ -1205,11 +1335,9 @@ mod tests {
             let support = find(&sim, G_SUPPORT, body);
             let side = find(&sim, G_BOX_SIDE, body);
             let push = find(&sim, G_BOX_PUSH, body);
-            assert_eq!(
-                combine(support, table),
-                Some(spec.friction as f32),
-                "box {i}"
-            );
+            // rapier's table contacts are frictionless; the planar solve applies the box's own.
+            assert_eq!(combine(support, table), Some(0.0), "box {i}");
+            assert_eq!(sim.boxes[i].mu, spec.friction, "box {i}");
             assert_eq!(combine(pusher, push), Some(0.23));
             assert_eq!(combine(stem, push), Some(0.23));
             assert_eq!(combine(side, table), None);
@@ -1225,6 +1353,26 @@ mod tests {
                     assert_eq!(combine(push, find(&sim, G_BOX_PUSH, other)), None);
                 }
             }
+        }
+        let rapier_cfg = SimConfig {
+            table_friction: TableFriction::Rapier,
+            ..cfg
+        };
+        let sim_r = Sim::new(
+            &RobotModel::lwa3().unwrap(),
+            &sc,
+            &rapier_cfg,
+            &JointVec::zeros(),
+        )
+        .unwrap();
+        let table_r = find(&sim_r, G_TABLE, None);
+        for (i, spec) in sc.boxes.iter().enumerate() {
+            let support = find(&sim_r, G_SUPPORT, Some(sim_r.boxes[i].body));
+            assert_eq!(
+                combine(support, table_r),
+                Some(spec.friction as f32),
+                "box {i}"
+            );
         }
         // Arm links other than the last carry no collider at all.
         for b in &sim.link_bodies[..N_JOINTS - 1] {

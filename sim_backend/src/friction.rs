@@ -1,0 +1,400 @@
+//! The table's Coulomb friction on one box, solved in the plane for one step.
+//!
+//! A box is a rigid body in the plane with twist `z = (v_x, v_y, omega)` and mass matrix
+//! `M = diag(m, m, I_z)`; it rests on support points at offsets `r_i` from its centre of mass,
+//! each carrying a normal impulse `P_i` over the step. Given the twist the rest of the step left
+//! it with (`z_free`: the contacts, joints and gravity solved without the table's friction), the
+//! step's friction is the one of maximal dissipation (implicit in the velocity, as a rigid-body
+//! solver treats friction):
+//!
+//! `z+ = argmin_z  1/2 (z - z_free)^T M (z - z_free) + sum_i mu P_i |s_i(z)|`,
+//! `s_i(z) = (v_x - omega r_iy, v_y + omega r_ix)` (the slip of point `i`).
+//!
+//! The objective is convex. At the minimiser a sliding point's friction impulse is
+//! `-mu P_i s_i / |s_i|`: exactly opposed to its slip, whatever the box's shape and inertia. That
+//! is the difference from rapier's per-contact solve, which caps the impulse that would stop a
+//! point and so opposes its slip weighted by the point's effective mass (see the `world` module
+//! docs). When the friction can absorb the box's momentum within the step (`M z_free` inside the
+//! set of wrenches the supports can carry) the minimiser is `z+ = 0`: the box sticks.
+//!
+//! Solved by Newton's method on `|s| ~ sqrt(|s|^2 + eps^2)` with `eps` brought down from 1 mm/s
+//! to 1e-9 m/s (each stage starts where the last ended; a backtracking line search keeps every
+//! step descending). A sticking box is left creeping at about `eps`; a sliding one's friction
+//! differs from the exact `mu P_i` by `eps^2 / (2 |s_i|^2)` of it. Nothing here allocates.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// The smoothing stages, m/s of slip.
+const EPS_STAGES_M_S: [f64; 4] = [1e-3, 1e-5, 1e-7, 1e-9];
+/// Newton iterations per stage at most (a stage usually takes 2-8).
+const MAX_NEWTON: usize = 60;
+
+/// One box's data for [`solve`]. `offsets_m`, `limits_n_s` and `impulses_n_s` have one entry
+/// per support point.
+#[derive(Debug)]
+pub(crate) struct PlanarBox<'a> {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Moment of inertia about the vertical axis through the centre of mass, kg m^2.
+    pub inertia_z_kg_m2: f64,
+    /// Each support's horizontal offset from the centre of mass, world axes, m.
+    pub offsets_m: &'a [[f64; 2]],
+    /// Each support's largest friction impulse over the step, `mu P_i`, N s (>= 0).
+    pub limits_n_s: &'a [f64],
+}
+
+/// The twist after the step's friction, and each support's friction impulse (world axes, N s)
+/// in `impulses_n_s`; their sum and moment are `M (z+ - z_free)`.
+///
+/// Returns `z_free` unchanged (and zero impulses) when no support carries load, when the mass
+/// or inertia is not positive and finite, or when an input is not finite.
+pub(crate) fn solve(
+    b: &PlanarBox<'_>,
+    z_free: [f64; 3],
+    impulses_n_s: &mut [[f64; 2]],
+) -> [f64; 3] {
+    let n = b
+        .offsets_m
+        .len()
+        .min(b.limits_n_s.len())
+        .min(impulses_n_s.len());
+    for imp in impulses_n_s.iter_mut() {
+        *imp = [0.0, 0.0];
+    }
+    let usable = b.mass_kg.is_finite()
+        && b.mass_kg > 0.0
+        && b.inertia_z_kg_m2.is_finite()
+        && b.inertia_z_kg_m2 > 0.0
+        && z_free.iter().all(|v| v.is_finite())
+        && b.offsets_m[..n]
+            .iter()
+            .all(|r| r[0].is_finite() && r[1].is_finite())
+        && b.limits_n_s[..n].iter().all(|c| c.is_finite() && *c >= 0.0);
+    if !usable || b.limits_n_s[..n].iter().all(|c| *c == 0.0) {
+        return z_free;
+    }
+    let m = Vector3::new(b.mass_kg, b.mass_kg, b.inertia_z_kg_m2);
+    // Length that makes omega comparable with a speed in the step test.
+    let radius = (b.inertia_z_kg_m2 / b.mass_kg).sqrt();
+    let zf = Vector3::from(z_free);
+    let mut z = zf;
+    for eps in EPS_STAGES_M_S {
+        for _ in 0..MAX_NEWTON {
+            let (g, h) = gradient_hessian(b, n, &m, &zf, &z, eps);
+            let Some(chol) = h.cholesky() else {
+                break;
+            };
+            let d = -chol.solve(&g);
+            let slope = g.dot(&d);
+            if slope.is_nan() || slope >= 0.0 {
+                break;
+            }
+            let f0 = objective(b, n, &m, &zf, &z, eps);
+            let mut t = 1.0;
+            let mut accepted = false;
+            for _ in 0..60 {
+                let trial = z + d * t;
+                if objective(b, n, &m, &zf, &trial, eps) <= f0 + 1e-4 * t * slope {
+                    z = trial;
+                    accepted = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
+            if !accepted || step < 1e-3 * eps {
+                break;
+            }
+        }
+    }
+    let eps = EPS_STAGES_M_S[EPS_STAGES_M_S.len() - 1];
+    // The twist the impulses give exactly (the minimiser's optimality condition up to the
+    // solver's tolerance), so the caller's body and this answer agree.
+    let mut out = zf;
+    for ((imp, &r), &c) in impulses_n_s
+        .iter_mut()
+        .zip(b.offsets_m)
+        .zip(b.limits_n_s)
+        .take(n)
+    {
+        let s = slip(r, &z);
+        let rho = (s[0] * s[0] + s[1] * s[1] + eps * eps).sqrt();
+        let [px, py] = [-c * s[0] / rho, -c * s[1] / rho];
+        *imp = [px, py];
+        out[0] += px / m[0];
+        out[1] += py / m[1];
+        out[2] += (r[0] * py - r[1] * px) / m[2];
+    }
+    [out[0], out[1], out[2]]
+}
+
+fn slip(r: [f64; 2], z: &Vector3<f64>) -> [f64; 2] {
+    [z[0] - z[2] * r[1], z[1] + z[2] * r[0]]
+}
+
+fn objective(
+    b: &PlanarBox<'_>,
+    n: usize,
+    m: &Vector3<f64>,
+    zf: &Vector3<f64>,
+    z: &Vector3<f64>,
+    eps: f64,
+) -> f64 {
+    let dz = z - zf;
+    let mut f = 0.5 * (m[0] * dz[0] * dz[0] + m[1] * dz[1] * dz[1] + m[2] * dz[2] * dz[2]);
+    for i in 0..n {
+        let s = slip(b.offsets_m[i], z);
+        f += b.limits_n_s[i] * ((s[0] * s[0] + s[1] * s[1] + eps * eps).sqrt() - eps);
+    }
+    f
+}
+
+fn gradient_hessian(
+    b: &PlanarBox<'_>,
+    n: usize,
+    m: &Vector3<f64>,
+    zf: &Vector3<f64>,
+    z: &Vector3<f64>,
+    eps: f64,
+) -> (Vector3<f64>, Matrix3<f64>) {
+    let dz = z - zf;
+    let mut g = m.component_mul(&dz);
+    let mut h = Matrix3::from_diagonal(m);
+    for i in 0..n {
+        let c = b.limits_n_s[i];
+        if c == 0.0 {
+            continue;
+        }
+        let [rx, ry] = b.offsets_m[i];
+        let s = slip(b.offsets_m[i], z);
+        let rho2 = s[0] * s[0] + s[1] * s[1] + eps * eps;
+        let rho = rho2.sqrt();
+        // J = [[1, 0, -ry], [0, 1, rx]].
+        let u = [s[0] / rho, s[1] / rho];
+        g[0] += c * u[0];
+        g[1] += c * u[1];
+        g[2] += c * (-ry * u[0] + rx * u[1]);
+        // K = (I - u u^T) / rho, then J^T K J.
+        let k00 = (1.0 - u[0] * u[0]) / rho;
+        let k01 = -u[0] * u[1] / rho;
+        let k11 = (1.0 - u[1] * u[1]) / rho;
+        let a = [[1.0, 0.0], [0.0, 1.0], [-ry, rx]];
+        for p in 0..3 {
+            for q in 0..3 {
+                let kp0 = k00 * a[q][0] + k01 * a[q][1];
+                let kp1 = k01 * a[q][0] + k11 * a[q][1];
+                h[(p, q)] += c * (a[p][0] * kp0 + a[p][1] * kp1);
+            }
+        }
+    }
+    (g, h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 4 x 4 grid on a `l x w` footprint, each point carrying `p` N s.
+    fn grid(l: f64, w: f64, p: f64) -> (Vec<[f64; 2]>, Vec<f64>) {
+        let mut r = Vec::new();
+        for ix in 0..4 {
+            for iy in 0..4 {
+                r.push([
+                    ((ix as f64 + 0.5) / 4.0 - 0.5) * l,
+                    ((iy as f64 + 0.5) / 4.0 - 0.5) * w,
+                ]);
+            }
+        }
+        let n = r.len();
+        (r, vec![p; n])
+    }
+
+    fn inertia(m: f64, l: f64, w: f64) -> f64 {
+        m * (l * l + w * w) / 12.0
+    }
+
+    /// The exact (unsmoothed) objective, for checking the minimiser from outside.
+    fn exact_objective(b: &PlanarBox<'_>, zf: [f64; 3], z: [f64; 3]) -> f64 {
+        let m = [b.mass_kg, b.mass_kg, b.inertia_z_kg_m2];
+        let mut f = 0.0;
+        for k in 0..3 {
+            f += 0.5 * m[k] * (z[k] - zf[k]).powi(2);
+        }
+        for (r, c) in b.offsets_m.iter().zip(b.limits_n_s) {
+            let s = [z[0] - z[2] * r[1], z[1] + z[2] * r[0]];
+            f += c * s[0].hypot(s[1]);
+        }
+        f
+    }
+
+    #[test]
+    fn a_sliding_box_loses_mu_g_dt_of_speed_along_its_slide() {
+        // 0.4 kg at mu 0.5 over 1 ms: friction impulse mu m g dt = 1.962e-3 N s in all.
+        let (m, mu, dt, g) = (0.4, 0.5, 1e-3, 9.81);
+        let (r, c) = grid(0.12, 0.05, mu * m * g * dt / 16.0);
+        let b = PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: inertia(m, 0.12, 0.05),
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let mut imp = vec![[0.0; 2]; 16];
+        let v = [0.3, -0.4];
+        let z = solve(&b, [v[0], v[1], 0.0], &mut imp);
+        let speed = v[0].hypot(v[1]);
+        let expect = speed - mu * g * dt;
+        assert!((z[0].hypot(z[1]) - expect).abs() < 1e-12, "{z:?}");
+        assert!(
+            (z[0] * v[1] - z[1] * v[0]).abs() < 1e-12,
+            "direction kept: {z:?}"
+        );
+        assert!(z[2].abs() < 1e-12, "a symmetric grid adds no turn: {z:?}");
+    }
+
+    #[test]
+    fn a_spinning_box_loses_the_supports_moment_over_its_inertia() {
+        let (m, mu, dt, g) = (0.4, 0.8, 1e-3, 9.81);
+        let (l, w) = (0.08, 0.06);
+        let p = mu * m * g * dt / 16.0;
+        let (r, c) = grid(l, w, p);
+        let i_z = inertia(m, l, w);
+        let b = PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: i_z,
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let mut imp = vec![[0.0; 2]; 16];
+        let z = solve(&b, [0.0, 0.0, 3.0], &mut imp);
+        let moment: f64 = r.iter().map(|q| p * q[0].hypot(q[1])).sum();
+        assert!((z[2] - (3.0 - moment / i_z)).abs() < 1e-10, "{z:?}");
+        assert!(z[0].abs() < 1e-12 && z[1].abs() < 1e-12, "{z:?}");
+        // Each point's impulse is tangential: normal to its offset, magnitude mu P.
+        for (q, f) in r.iter().zip(&imp) {
+            assert!((f[0].hypot(f[1]) - p).abs() < 1e-15);
+            assert!((f[0] * q[0] + f[1] * q[1]).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn momentum_the_supports_can_absorb_leaves_the_box_at_rest() {
+        let (m, mu, dt, g) = (0.4, 0.3, 1e-3, 9.81);
+        let (r, c) = grid(0.12, 0.05, mu * m * g * dt / 16.0);
+        let b = PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: inertia(m, 0.12, 0.05),
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let mut imp = vec![[0.0; 2]; 16];
+        // 90 % of what the friction can stop in translation, plus a little turn.
+        let v = 0.9 * mu * g * dt;
+        let z = solve(&b, [v, 0.0, 0.01], &mut imp);
+        // Creeping at about the smoothing's 1e-9 m/s at the supports.
+        assert!(
+            z[0].hypot(z[1]) < 1e-8 && (z[2] * 0.13).abs() < 1e-8,
+            "{z:?}"
+        );
+        let total: f64 = imp.iter().map(|f| f[0]).sum();
+        assert!((total + m * v).abs() < 1e-8 * m, "{total}");
+    }
+
+    #[test]
+    fn slide_and_turn_matches_a_brute_force_minimum_and_opposes_each_slip() {
+        let (m, dt, g) = (0.4, 1e-3, 9.81);
+        let mut rng = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..40 {
+            let l = 0.04 + 0.08 * next();
+            let w = 0.04 + 0.08 * next();
+            let mu = 0.2 + 0.6 * next();
+            // Uneven loads (a tipping moment shifts them forward).
+            let (r, mut c) = grid(l, w, 0.0);
+            for (k, ck) in c.iter_mut().enumerate() {
+                *ck = mu * m * g * dt / 16.0 * (0.5 + next() + 0.02 * k as f64);
+            }
+            let b = PlanarBox {
+                mass_kg: m,
+                inertia_z_kg_m2: inertia(m, l, w),
+                offsets_m: &r,
+                limits_n_s: &c,
+            };
+            let zf = [
+                0.05 * (next() - 0.5),
+                0.05 * (next() - 0.5),
+                1.5 * (next() - 0.5),
+            ];
+            let mut imp = vec![[0.0; 2]; 16];
+            let z = solve(&b, zf, &mut imp);
+            let f = exact_objective(&b, zf, z);
+            // No nearby twist does better (the objective is convex: a local check is global).
+            for k in 0..200 {
+                let scale = 1e-6 * (1.0 + (k % 4) as f64 * 30.0);
+                let trial = [
+                    z[0] + scale * (next() - 0.5),
+                    z[1] + scale * (next() - 0.5),
+                    z[2] + scale * 20.0 * (next() - 0.5),
+                ];
+                assert!(
+                    exact_objective(&b, zf, trial) >= f - 1e-15,
+                    "case {case}: {trial:?} beats {z:?}"
+                );
+            }
+            // Sliding points: impulse mu P against the slip.
+            for i in 0..16 {
+                let s = [z[0] - z[2] * r[i][1], z[1] + z[2] * r[i][0]];
+                let sn = s[0].hypot(s[1]);
+                if sn > 1e-6 {
+                    let fi = imp[i];
+                    assert!(
+                        (fi[0].hypot(fi[1]) - c[i]).abs() < 1e-6 * c[i],
+                        "case {case}"
+                    );
+                    let cross = fi[0] * s[1] - fi[1] * s[0];
+                    let dot = fi[0] * s[0] + fi[1] * s[1];
+                    assert!(
+                        cross.abs() < 1e-6 * c[i] * sn && dot < 0.0,
+                        "case {case}: {cross} {dot} {sn} {z:?} {zf:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn no_load_or_bad_numbers_leave_the_twist_alone() {
+        let (r, c) = grid(0.1, 0.1, 0.0);
+        let b = PlanarBox {
+            mass_kg: 0.4,
+            inertia_z_kg_m2: 1e-3,
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let mut imp = vec![[1.0; 2]; 16];
+        assert_eq!(solve(&b, [0.1, 0.2, 0.3], &mut imp), [0.1, 0.2, 0.3]);
+        assert!(imp.iter().all(|f| *f == [0.0, 0.0]));
+        let (r, c) = grid(0.1, 0.1, 1e-4);
+        let b = PlanarBox {
+            mass_kg: f64::NAN,
+            inertia_z_kg_m2: 1e-3,
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        assert_eq!(solve(&b, [0.1, 0.2, 0.3], &mut imp), [0.1, 0.2, 0.3]);
+        let b = PlanarBox {
+            mass_kg: 0.4,
+            inertia_z_kg_m2: 1e-3,
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        assert_eq!(
+            solve(&b, [f64::INFINITY, 0.2, 0.3], &mut imp)[0],
+            f64::INFINITY
+        );
+    }
+}
