@@ -10,7 +10,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use slp_control::{Kinematics, RobotModel};
 use slp_hal::{Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointVec, Lifecycle, N_JOINTS};
 use slp_sim::scenario::Scenario;
-use slp_sim::{Knock, Sim, SimArm, SimConfig};
+use slp_sim::{Knock, Sim, SimArm, SimConfig, TableFriction};
 
 /// Counts heap allocations per thread, so parallel tests do not disturb each other.
 struct CountingAllocator;
@@ -240,8 +240,9 @@ fn a_sliding_box_stops_where_coulomb_friction_says() {
             d * 1e3,
             expected * 1e3
         );
+        // Measured with the planar friction solve: within 0.01 mm (rapier's own friction: 0.3-0.4 %).
         assert!(
-            (d - expected).abs() < 0.1 * expected,
+            (d - expected).abs() < 0.005 * expected,
             "mu {mu}: slid {d} m, expected {expected} m"
         );
     }
@@ -318,12 +319,123 @@ fn a_spinning_box_stops_where_coulomb_friction_over_its_supports_says() {
             expected.to_degrees(),
             drift * 1e3
         );
+        // Measured with the planar friction solve: within 0.05 % (rapier's own: 0.6-0.8 %).
         assert!(
-            (turned - expected).abs() < 0.05 * expected,
+            (turned - expected).abs() < 0.01 * expected,
             "{size:?}: turned {turned} rad, expected {expected}"
         );
         assert!(drift < 5e-4, "{drift}");
     }
+}
+
+/// Coulomb friction over `points` (equal loads), a box sliding and turning from `(v, w)`:
+/// integrated until it stops (forward Euler, 1 us). Returns the displacement (world) and the
+/// turn. Translation and rotation stop together under Coulomb friction, so the end is sharp.
+fn coulomb_slide_and_turn(
+    points: &[[f64; 2]],
+    mu: f64,
+    m: f64,
+    iz: f64,
+    v0: [f64; 2],
+    w0: f64,
+) -> ([f64; 2], f64) {
+    let g = 9.81;
+    let per = mu * m * g / points.len() as f64;
+    let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut vx, mut vy, mut w) = (v0[0], v0[1], w0);
+    let h = 1e-6;
+    for _ in 0..5_000_000 {
+        let (s, c) = th.sin_cos();
+        let (mut fx, mut fy, mut tz) = (0.0, 0.0, 0.0);
+        for p in points {
+            let (rx, ry) = (c * p[0] - s * p[1], s * p[0] + c * p[1]);
+            let (sx, sy) = (vx - w * ry, vy + w * rx);
+            let n = sx.hypot(sy);
+            if n > 0.0 {
+                fx -= per * sx / n;
+                fy -= per * sy / n;
+                tz -= per * (rx * sy - ry * sx) / n;
+            }
+        }
+        let (nvx, nvy, nw) = (vx + h * fx / m, vy + h * fy / m, w + h * tz / iz);
+        // Stopped: the step would reverse the motion.
+        if nvx * vx + nvy * vy <= 0.0 && nw * w <= 0.0 {
+            break;
+        }
+        vx = nvx;
+        vy = nvy;
+        w = nw;
+        x += h * vx;
+        y += h * vy;
+        th += h * w;
+    }
+    ([x, y], th)
+}
+
+/// A box knocked into a slide with a turn (a flat box, so the friction's tipping moment shifts
+/// its load by under 1 mm) stops where Coulomb friction over its supports says: each support's
+/// friction against its own slip. rapier's own per-contact friction does not (it opposes the
+/// slip weighted by the point's effective mass); its figures are printed beside.
+#[test]
+fn a_box_sliding_and_turning_stops_where_coulomb_friction_over_its_supports_says() {
+    let (mu, m, size) = (0.3, 0.4, [0.12, 0.05]);
+    let (v0, w0) = ([0.25, 0.1], 4.0);
+    let iz = m * (size[0] * size[0] + size[1] * size[1]) / 12.0;
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    sc.boxes[0].size_m = [size[0], size[1], 0.006];
+    sc.boxes[0].mass_kg = m;
+    sc.boxes[0].friction = mu;
+    let run = |table_friction| {
+        let cfg = SimConfig {
+            table_friction,
+            ..SimConfig::default()
+        };
+        let mut s = Sim::new(&model(), &sc, &cfg, &JointVec::zeros()).unwrap();
+        for _ in 0..500 {
+            s.step(&JointVec::zeros());
+        }
+        let p0 = s.box_pose(0);
+        s.set_box_velocity(0, v0, w0);
+        for _ in 0..1500 {
+            s.step(&JointVec::zeros());
+        }
+        let p1 = s.box_pose(0);
+        let pts: Vec<[f64; 2]> = s.support_points_body(0);
+        // The support grid in the world at the start pose.
+        let (sn, cs) = p0.theta_rad.sin_cos();
+        let world: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| [cs * p[0] - sn * p[1], sn * p[0] + cs * p[1]])
+            .collect();
+        (
+            [p1.x_m - p0.x_m, p1.y_m - p0.y_m],
+            p1.theta_rad - p0.theta_rad,
+            world,
+        )
+    };
+    let (d, turn, world) = run(TableFriction::Planar);
+    // The reference turns the grid with the box: give it the body offsets at the start pose.
+    let (d_ref, turn_ref) = coulomb_slide_and_turn(&world, mu, m, iz, v0, w0);
+    let (d_r, turn_r, _) = run(TableFriction::Rapier);
+    let miss = |a: [f64; 2]| (a[0] - d_ref[0]).hypot(a[1] - d_ref[1]);
+    println!(
+        "Coulomb: moved ({:.2}, {:.2}) mm, turned {:.2} deg; planar solve: {:.2} mm and {:.2} deg off; rapier's friction: {:.2} mm and {:.2} deg off",
+        d_ref[0] * 1e3,
+        d_ref[1] * 1e3,
+        turn_ref.to_degrees(),
+        miss(d) * 1e3,
+        (turn - turn_ref).to_degrees(),
+        miss(d_r) * 1e3,
+        (turn_r - turn_ref).to_degrees()
+    );
+    let dist = d_ref[0].hypot(d_ref[1]);
+    // Measured: 0.10 mm of 14.1 (the flat box's load shift) and 0.02 deg of 13.7; rapier's
+    // friction 0.78 mm and 3.2 deg.
+    assert!(miss(d) < 0.015 * dist, "{d:?} against {d_ref:?}");
+    assert!(
+        (turn - turn_ref).abs() < 0.01 * turn_ref.abs(),
+        "{turn} against {turn_ref}"
+    );
 }
 
 #[test]
