@@ -370,8 +370,11 @@ fn format_text(r: &PerceiveReport) -> String {
 }
 
 /// Calibration points: a 3 x 3 grid on the calibration plane, the same grid's corners higher up
-/// (non-coplanar points for the projective camera), and held-out points between them.
-pub(crate) fn calibration_targets() -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+/// (non-coplanar points for the projective camera), and held-out points between them; world,
+/// metres, (fit, held out). `slp perceive` and the mission move the pusher to these; the
+/// integration tests render the marker at them.
+#[must_use]
+pub fn calibration_targets() -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
     let z = CAL_PLANE_Z_M;
     let mut fit = Vec::new();
     for &x in &[0.32, 0.45, 0.58] {

@@ -4,16 +4,15 @@
 //! boxes swap places passing 3 cm apart; a third leaves the view and comes back.
 #![allow(missing_docs, clippy::unwrap_used)]
 
+mod common;
+
 use nalgebra::Vector3;
 use slp_control::RobotModel;
 use slp_hal::{Camera, GrayFrame, JointVec};
-use slp_perception::calib::{MarkerConfig, find_marker};
-use slp_perception::identify::frame_to_image;
 use slp_perception::{
-    Calibration, Correspondence, FitConfig, IdentifyConfig, Observation, Tracker, TrackerConfig,
-    fit_box, identify,
+    FitConfig, IdentifyConfig, Observation, Tracker, TrackerConfig, fit_box, identify,
 };
-use slp_sim::camera::{Renderer, Scene, ScenePusher};
+use slp_sim::camera::Scene;
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimCamera, SimConfig};
 
@@ -45,42 +44,12 @@ start = [0.45, -0.25, 0.5]
 goal = [0.45, -0.25, 0.5]
 "#;
 
-/// The projective camera from marker images at known points (the arm's part is tested in
-/// `tests/e2e/perceive.rs`; here only the tracking is under test).
-fn calibration(s: &Scenario) -> Calibration {
-    let mut r = Renderer::new(&s.camera, &s.table, s.seed).unwrap();
-    let mut frame = GrayFrame::default();
-    let mut measure = |w: [f64; 3]| {
-        let scene = Scene {
-            boxes: vec![],
-            pusher: Some(ScenePusher {
-                center_m: Vector3::from(w),
-                radius_m: 0.015,
-            }),
-            stamp_ns: 0,
-        };
-        r.render(&scene, &mut frame);
-        let img = frame_to_image(&frame).unwrap();
-        Correspondence {
-            world_m: w,
-            image_px: find_marker(&img, &MarkerConfig::default()).unwrap(),
-        }
-    };
-    let mut fit = Vec::new();
-    for &x in &[0.3, 0.45, 0.6] {
-        for &y in &[-0.25, 0.0, 0.25] {
-            fit.push(measure([x, y, 0.08]));
-            fit.push(measure([x + 0.02, y - 0.03, 0.2]));
-        }
-    }
-    let held = vec![measure([0.4, 0.1, 0.08]), measure([0.5, -0.1, 0.08])];
-    Calibration::solve(&fit, &held, s.camera.resolution).unwrap()
-}
-
 #[test]
 fn ids_survive_a_swap_and_a_trip_out_of_view() {
     let s = Scenario::from_toml_str(SCENARIO, "swap").unwrap();
-    let cam = calibration(&s).projective.unwrap();
+    // The projective camera from marker images at known points (the arm's part is tested in
+    // `tests/e2e/perceive.rs`; here only the tracking is under test).
+    let cam = common::camera::calibrate(&s).projective.unwrap();
     let model = RobotModel::lwa3().unwrap();
     // The arm folded up out of the way.
     let q = JointVec::from_column_slice(&[0.0, -0.3, 0.0, 0.6, 0.0, 0.3, 0.0]);

@@ -1,4 +1,5 @@
 //! Test code shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod camera;
 pub mod conformance;
