@@ -4,22 +4,35 @@
 //!
 //! The pushes are driven in the rapier simulator (the arm itself, resolved-rate control of the
 //! pusher along the model's predicted pusher path, at 2 cm/s and push height, as the mission
-//! does); each push starts from a fresh simulator with the box where the last push left it (the
-//! box is at rest between pushes, so this is the same physics and keeps the box in the arm's
-//! reach). The robot's side sees the box only through noisy observations: the truth pose plus
-//! Gaussian noise of 1 mm per coordinate and 0.5 degree per image. That is far worse than the
-//! simulated camera: through the renderer and perception a resting box's pose scatters by
-//! under 0.01 mm and 0.04 degree per image (`planner/NOTES.md`, fourteenth session). These
-//! figures are a pessimistic stand-in: a lab camera's noise has not been measured. Run with
-//! `-- --nocapture` for the per-push table.
+//! does); each push starts from a fresh simulator with the box back at (0.45, 0), turned as the
+//! last push left it (the box is at rest between pushes, so this is the same physics, and it
+//! keeps the box in the arm's reach).
+//!
+//! The robot's side sees the box only through the simulated camera. Before and after every push
+//! the box, alone in the view (the pusher lifted out of it), is rendered by the scenario's
+//! camera (640 x 480, 1.2 m over (0.45, 0), 2 grey levels of pixel noise, a noise seed of its
+//! own per image; its view spans world x 0.45 +- 0.52 m and y +- 0.69 m, the boxes stay within
+//! 12 cm of its centre), then identified and fitted in 3-D by the perception library, with a
+//! calibration solved from rendered marker images (`tests/common/camera.rs`). A failed
+//! identification or fit fails the test; nothing falls back on the truth.
+//!
+//! Measured from a scratch test (release; the grid's three footprints at (0.45, 0) and 2-5 cm
+//! from it, three headings, 20 noise seeds each): per image the pose scatters by 0.002-0.008 mm
+//! per coordinate and 0.005-0.04 degree (std). Its mean is off by under 0.005 mm and 0.08 degree
+//! at (0.45, 0), and by up to 0.38 mm and 0.12 degree 5 cm from it (the 3-D fit's bias). In the
+//! acceptance run (seed 1, three estimators) the images are off the truth by at most 0.41 mm and
+//! 0.35 degree. Run with `-- --nocapture` for the per-push table.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
+use common::camera::{calibrate, observe_box};
 use nalgebra::Vector3;
 use slp_control::{IkConfig, IkSolver, IkTarget, Kinematics, RobotModel};
 use slp_hal::{ArmState, JointVec, N_JOINTS, PlanarPose};
 use slp_planner::{
     BoxSize, Edge, EstimatorKind, LearnedViscous, MotionModel, Observation, Push, PusherMotion,
-    PusherTrack, SplitMix64, pusher_path,
+    PusherTrack, pusher_path,
 };
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimConfig};
@@ -31,13 +44,16 @@ const PATH_SAMPLES: usize = 24;
 const RADIUS_M: f64 = 0.015;
 /// Where every push starts (table frame): in the arm's comfortable reach.
 const HOME: [f64; 2] = [0.45, 0.0];
-const CAMERA_POS_STD_M: f64 = 1e-3;
-const CAMERA_ANGLE_STD_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+/// The boxes' height, m.
+const HEIGHT_M: f64 = 0.05;
+/// The camera's pixel noise, grey levels: the built-in scenarios'.
+const CAMERA_NOISE_GREY: f64 = 2.0;
 
 fn scenario(size: [f64; 2], mass: f64, mu: f64, start: PlanarPose) -> Scenario {
     let text = format!(
         "name = \"acc\"\n[table]\ncenter = [0.45, 0.0]\nsize = [0.5, 0.7]\n[pusher]\nradius = {RADIUS_M}\n\
-         [[box]]\nsize = [{}, {}, 0.05]\nmass = {mass}\nfriction = {mu}\nstart = [{}, {}, {}]\ngoal = [0.45, 0.0, 0.0]\n",
+         [camera]\nheight = 1.2\nresolution = [640, 480]\nfov_deg = 60.0\nnoise_std = {CAMERA_NOISE_GREY}\n\
+         [[box]]\nsize = [{}, {}, {HEIGHT_M}]\nmass = {mass}\nfriction = {mu}\nstart = [{}, {}, {}]\ngoal = [0.45, 0.0, 0.0]\n",
         size[0], size[1], start.x_m, start.y_m, start.theta_rad
     );
     Scenario::from_toml_str(&text, "acc").unwrap()
@@ -158,20 +174,6 @@ fn execute(
     }
 }
 
-fn gauss(rng: &mut SplitMix64) -> f64 {
-    let u1 = rng.next_f64().max(1e-300);
-    let u2 = rng.next_f64();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-fn noisy(p: PlanarPose, rng: &mut SplitMix64) -> PlanarPose {
-    PlanarPose::new(
-        p.x_m + CAMERA_POS_STD_M * gauss(rng),
-        p.y_m + CAMERA_POS_STD_M * gauss(rng),
-        p.theta_rad + CAMERA_ANGLE_STD_RAD * gauss(rng),
-    )
-}
-
 fn wrap(a: f64) -> f64 {
     let r = a.rem_euclid(std::f64::consts::TAU);
     if r > std::f64::consts::PI {
@@ -230,10 +232,13 @@ fn commanded_track(path: &[[f64; 2]], duration_s: f64) -> PusherTrack {
 /// One push: its edge and offset, and the prediction error: predicted from the observed start
 /// before the push, against the simulator's true end (`error_*`: the model's error, what the
 /// acceptance is about) and against the observed end (`seen_error_*`: that plus the end image's
-/// noise, what `slp learn` can print on a device).
+/// error, what `slp learn` can print on a device).
 struct PushFigures {
     edge: Edge,
     offset_m: f64,
+    /// The start's and the end's image against the truth, (m, rad).
+    start_image_error: (f64, f64),
+    end_image_error: (f64, f64),
     error_m: f64,
     error_rad: f64,
     seen_error_m: f64,
@@ -247,7 +252,15 @@ struct PushFigures {
     miss_along_left_m: [f64; 2],
 }
 
-/// `pushes` learning pushes of one box (edges in turn, offsets as `slp learn` chooses them).
+/// The simulated camera's noise seed for image `which` (0 before, 1 after) of push `k` of the
+/// session with `seed`: every image of a run has its own.
+fn image_seed(seed: u64, k: usize, which: u64) -> u64 {
+    seed * 1000 + 2 * k as u64 + which
+}
+
+/// `pushes` learning pushes of one box (edges in turn, offsets as `slp learn` chooses them),
+/// every start and end seen through the simulated camera ([`observe_box`], calibrated once per
+/// session from marker images). Panics, naming the push and the image, when perception fails.
 fn session(
     kind: EstimatorKind,
     size: [f64; 2],
@@ -259,15 +272,39 @@ fn session(
 ) -> Vec<PushFigures> {
     let bs = BoxSize::new(size[0], size[1]);
     let mut model = LearnedViscous::for_box(kind, size[0], size[1], 0.4).unwrap();
-    let mut rng = SplitMix64::new(seed);
     let mut theta = 0.3;
+    // The calibration depends only on the table, the camera and the scenario's seed, which do
+    // not change with the box: every session gets the same one.
+    let sc = scenario(size, mass, mu, PlanarPose::new(HOME[0], HOME[1], theta));
+    let cal = calibrate(&sc);
+    let size3 = [size[0], size[1], HEIGHT_M];
+    let look = |truth: PlanarPose, k: usize, which: u64, near_rad: f64| {
+        observe_box(
+            &sc,
+            &cal,
+            size3,
+            truth,
+            image_seed(seed, k, which),
+            near_rad,
+        )
+        .unwrap_or_else(|e| {
+            panic!(
+                "push {} of the {size:?} box, mu {mu}: the {} image at {truth:?}: {e}",
+                k + 1,
+                ["start", "end"][which as usize]
+            )
+        })
+    };
+    // The heading the robot last saw, to take each image's heading on its branch (the box's
+    // symmetry): at first the start heading this session sets.
+    let mut seen_theta = theta;
     let mut out = Vec::new();
     for k in 0..pushes {
         let edge = Edge::ALL[k % 4];
         let frac = OFFSETS[k % OFFSETS.len()];
         let (_, half) = edge.half_extents(bs);
         let truth_start = PlanarPose::new(HOME[0], HOME[1], theta);
-        let seen_start = noisy(truth_start, &mut rng);
+        let seen_start = look(truth_start, k, 0, seen_theta);
         let push = Push {
             start: seen_start,
             size: bs,
@@ -281,8 +318,9 @@ fn session(
         };
         let path = pusher_path(&model, &push, RADIUS_M, PATH_SAMPLES).unwrap();
         let ex = execute(size, mass, mu, truth_start, &path, push.duration_s);
-        let seen_end = noisy(ex.end, &mut rng);
         let predicted = model.predict(&push).unwrap().outcome.pose;
+        let seen_end = look(ex.end, k, 1, predicted.theta_rad);
+        seen_theta = seen_end.theta_rad;
         let observed = Observation {
             pose: seen_end,
             mean_force_n: None,
@@ -307,6 +345,8 @@ fn session(
         out.push(PushFigures {
             edge,
             offset_m: push.offset_m,
+            start_image_error: err(seen_start, truth_start),
+            end_image_error: err(seen_end, ex.end),
             error_m,
             error_rad,
             seen_error_m,
@@ -329,19 +369,21 @@ const GRID: [([f64; 2], f64); 5] = [
 ];
 
 /// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, "Learning in the
-/// simulator"): long-face pushes at large offsets miss by 5-12 mm and up to 9 degrees, the box
-/// going farther along the push than predicted. The error is taken against the simulator's true
-/// end (the start seen through the camera's noise, as the robot sees it); beside it the table
-/// prints the error against the end's image and the floor no model can beat from those images:
-/// the simulator itself, run from the observed start along the same pusher path (on the 4 cm
-/// box up to 3.5 mm and 6 degrees, so with 1 mm / 0.5 degree images the criterion cannot hold
-/// there for any model). Ignored until the model closes its part of the gap. Run it with
+/// simulator"): measured with seed 1, the RLS estimator's worst error from the third push on is
+/// 11.3 mm and 10.1 degrees (both on the 4 cm boxes); offset pushes miss by 1.6-11.3 mm, mostly
+/// farther along the push than predicted. The error is taken against the simulator's true end,
+/// predicted from the start's image, as the robot sees it; beside it the table prints the error
+/// against the end's image and the floor no model can beat from those images: the simulator
+/// itself, run from the observed start along the same pusher path. That floor is 0.3 mm and
+/// 0.4 degree at worst: the camera leaves the criterion within reach, the gap is the model's.
+/// Ignored until the model closes it. Run it with
 /// `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut worst: (f64, f64) = (0.0, 0.0);
     let mut floor: (f64, f64) = (0.0, 0.0);
+    let mut image: (f64, f64) = (0.0, 0.0);
     for kind in [
         EstimatorKind::Rls,
         EstimatorKind::RlsShift,
@@ -354,8 +396,11 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
                 .enumerate()
             {
                 let (om, or) = f.oracle_error.unwrap_or((f64::NAN, f64::NAN));
+                for (m, r) in [f.start_image_error, f.end_image_error] {
+                    image = (image.0.max(m), image.1.max(r));
+                }
                 println!(
-                    "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm)",
+                    "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm; images off by {:.3} mm {:.3} deg and {:.3} mm {:.3} deg)",
                     size[0] * 1e3,
                     size[1] * 1e3,
                     k + 1,
@@ -368,7 +413,11 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
                     om * 1e3,
                     or.to_degrees(),
                     f.miss_along_left_m[0] * 1e3,
-                    f.miss_along_left_m[1] * 1e3
+                    f.miss_along_left_m[1] * 1e3,
+                    f.start_image_error.0 * 1e3,
+                    f.start_image_error.1.to_degrees(),
+                    f.end_image_error.0 * 1e3,
+                    f.end_image_error.1.to_degrees()
                 );
                 if kind == EstimatorKind::Rls && k >= 2 {
                     worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
@@ -378,36 +427,43 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
         }
     }
     println!(
-        "RLS worst from the third push on: {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg",
+        "RLS worst from the third push on: {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg; the images' worst error against the truth: {:.3} mm {:.3} deg",
         worst.0 * 1e3,
         worst.1.to_degrees(),
         floor.0 * 1e3,
-        floor.1.to_degrees()
+        floor.1.to_degrees(),
+        image.0 * 1e3,
+        image.1.to_degrees()
     );
     assert!(worst.0 <= 3e-3 && worst.1 <= 2f64.to_radians(), "{worst:?}");
 }
 
-/// What does hold in the simulator: a centred push (no rotation to learn) is predicted within
-/// the camera's noise once `c` has been learned from offset pushes, for every box of the grid.
+/// What does hold in the simulator: a centred push (no rotation to learn), seen through the
+/// simulated camera, is predicted within 1.5 mm and 1.5 degrees once `c` has been learned from
+/// the four offset pushes before it, for every box of the grid.
 #[test]
-fn centred_pushes_are_predicted_within_camera_noise() {
+fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
     for (size, mu) in GRID {
         let figs = session(EstimatorKind::Rls, size, 0.4, mu, 5, 2, false);
         let f = &figs[4];
         assert!(f.offset_m.abs() < 1e-12);
         println!(
-            "box {:.0} x {:.0} mm mu {mu}: centred fifth push {:.1} mm {:.1} deg",
+            "box {:.0} x {:.0} mm mu {mu}: centred fifth push {:.2} mm {:.2} deg (start image off by {:.3} mm {:.3} deg)",
             size[0] * 1e3,
             size[1] * 1e3,
             f.error_m * 1e3,
-            f.error_rad.to_degrees()
+            f.error_rad.to_degrees(),
+            f.start_image_error.0 * 1e3,
+            f.start_image_error.1.to_degrees()
         );
-        // Against the true end, so only the start's image noise (1 mm, 0.5 degree) is in it:
-        // the pose itself, and the contact it moves across the face (a centred push is the
-        // unstable one; the simulator itself, run from the image, misses the 4 cm box's
-        // centred push by up to 6 degrees with seed 1). 4 mm and 3 degrees hold with seed 2.
+        // Against the true end. Measured with seed 2: 0.14-0.71 mm and 0.01-0.68 degree, from
+        // start images off by at most 0.010 mm and 0.17 degree. That is the model's error: the
+        // simulator itself, run from the image, misses the centred pushes by up to 0.3 mm and
+        // 0.4 degree with seed 1 (a centred push is the unstable one). The bounds leave about
+        // twice the measured error. (With synthetic 1 mm / 0.5 degree images they had to be
+        // 4 mm and 3 degrees.)
         assert!(
-            f.error_m < 4e-3 && f.error_rad < 3f64.to_radians(),
+            f.error_m < 1.5e-3 && f.error_rad < 1.5f64.to_radians(),
             "{size:?} {mu}: {:.1} mm {:.1} deg",
             f.error_m * 1e3,
             f.error_rad.to_degrees()
