@@ -734,16 +734,26 @@ fn bad_inputs_are_named() {
 #[test]
 fn print_step_time_arm_and_three_boxes() {
     // Prints only: wall-clock numbers are not asserted (shared machine, debug or release).
-    let mut s = sim("three-boxes", &q_work());
-    let mut cmd = JointVec::zeros();
-    let n = 1000;
-    let t0 = std::time::Instant::now();
-    for k in 0..n {
-        cmd[0] = 0.2 * (k as f64 * 1e-3).sin();
-        s.step(&cmd);
+    for table_friction in [TableFriction::Planar, TableFriction::Rapier] {
+        let cfg = SimConfig {
+            table_friction,
+            ..SimConfig::default()
+        };
+        let sc = Scenario::builtin("three-boxes").unwrap();
+        let mut s = Sim::new(&model(), &sc, &cfg, &q_work()).unwrap();
+        let mut cmd = JointVec::zeros();
+        let n = 1000;
+        let t0 = std::time::Instant::now();
+        for k in 0..n {
+            cmd[0] = 0.2 * (k as f64 * 1e-3).sin();
+            s.step(&cmd);
+        }
+        let per = t0.elapsed().as_secs_f64() / n as f64;
+        println!(
+            "step time, arm + 3 boxes, {table_friction:?} table friction: {:.1} us/step",
+            per * 1e6
+        );
     }
-    let per = t0.elapsed().as_secs_f64() / n as f64;
-    println!("step time, arm + 3 boxes: {:.1} us/step", per * 1e6);
 }
 
 /// A pose with the pusher at (about 0.45, 0, `z`) pointing down, by a coarse search over the
