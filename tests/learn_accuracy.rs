@@ -20,8 +20,8 @@
 //! from it, three headings, 20 noise seeds each): per image the pose scatters by 0.002-0.008 mm
 //! per coordinate and 0.005-0.04 degree (std). Its mean is off by under 0.005 mm and 0.08 degree
 //! at (0.45, 0), and by up to 0.38 mm and 0.12 degree 5 cm from it (the 3-D fit's bias). In the
-//! acceptance run (seed 1, three estimators) the images are off the truth by at most 0.41 mm and
-//! 0.35 degree. Run with `-- --nocapture` for the per-push table.
+//! acceptance run (seed 1, three estimators) the images are off the truth by at most 0.51 mm and
+//! 0.46 degree. Run with `-- --nocapture` for the per-push table.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
@@ -368,16 +368,17 @@ const GRID: [([f64; 2], f64); 5] = [
     ([0.08, 0.06], 0.5),
 ];
 
-/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, "Learning in the
-/// simulator"): measured with seed 1, the RLS estimator's worst error from the third push on is
-/// 11.3 mm and 10.1 degrees (both on the 4 cm boxes); offset pushes miss by 1.6-11.3 mm, mostly
-/// farther along the push than predicted. The error is taken against the simulator's true end,
-/// predicted from the start's image, as the robot sees it; beside it the table prints the error
-/// against the end's image and the floor no model can beat from those images: the simulator
-/// itself, run from the observed start along the same pusher path. That floor is 0.3 mm and
-/// 0.4 degree at worst: the camera leaves the criterion within reach, the gap is the model's.
-/// Ignored until the model closes it. Run it with
-/// `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
+/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, fifteenth session):
+/// measured with seed 1 (the simulator's planar table friction), the RLS estimator's worst error
+/// from the third push on is 11.6 mm and 7.5 degrees (4 cm box at 0.8: 11.6 mm; 4 cm box at 0.2:
+/// 7.5 degrees); offset pushes miss by 2.6-11.6 mm, farther along the push and to the side the
+/// box turns, the way a centre of pressure moved forward by the push's tipping moment drifts it.
+/// The error is taken against the simulator's true end, predicted from the start's image, as the
+/// robot sees it; beside it the table prints the error against the end's image and the floor no
+/// model can beat from those images: the simulator itself, run from the observed start along the
+/// same pusher path. That floor is 0.1 mm and 0.6 degree at worst: the camera leaves the
+/// criterion within reach, the gap is the model's. Ignored until the model closes it. Run it
+/// with `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
@@ -456,12 +457,13 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
             f.start_image_error.0 * 1e3,
             f.start_image_error.1.to_degrees()
         );
-        // Against the true end. Measured with seed 2: 0.14-0.71 mm and 0.01-0.68 degree, from
-        // start images off by at most 0.010 mm and 0.17 degree. That is the model's error: the
-        // simulator itself, run from the image, misses the centred pushes by up to 0.3 mm and
-        // 0.4 degree with seed 1 (a centred push is the unstable one). The bounds leave about
-        // twice the measured error. (With synthetic 1 mm / 0.5 degree images they had to be
-        // 4 mm and 3 degrees.)
+        // Against the true end. Measured with seed 2: 0.17-0.60 mm and 0.05-0.42 degree, from
+        // start images off by at most 0.011 mm and 0.17 degree (0.14-0.71 mm and 0.01-0.68
+        // degree with rapier's table friction). That is the model's error: the simulator
+        // itself, run from the image, misses the centred pushes by up to 0.1 mm and 0.6 degree
+        // with seed 1 (a centred push is the unstable one). The bounds leave about twice the
+        // measured error. (With synthetic 1 mm / 0.5 degree images they had to be 4 mm and 3
+        // degrees.)
         assert!(
             f.error_m < 1.5e-3 && f.error_rad < 1.5f64.to_radians(),
             "{size:?} {mu}: {:.1} mm {:.1} deg",
