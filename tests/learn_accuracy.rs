@@ -31,11 +31,11 @@ use nalgebra::Vector3;
 use slp_control::{IkConfig, IkSolver, IkTarget, Kinematics, RobotModel};
 use slp_hal::{ArmState, JointVec, N_JOINTS, PlanarPose};
 use slp_planner::{
-    BoxSize, Edge, EstimatorKind, LearnedViscous, MotionModel, Observation, Push, PusherMotion,
-    PusherTrack, pusher_path,
+    BoxSize, Edge, EstimatorKind, LearnedViscous, LoadShifted, MotionModel, Observation, Push,
+    PusherMotion, PusherTrack, pusher_path, simulate_pusher_path,
 };
 use slp_sim::scenario::Scenario;
-use slp_sim::{Sim, SimConfig};
+use slp_sim::{Sim, SimConfig, TableFriction};
 
 const SPEED_M_S: f64 = 0.02;
 const TRAVEL_M: f64 = 0.05;
@@ -70,13 +70,13 @@ struct Executed {
     /// Box pose after the push and the lift (truth).
     end: PlanarPose,
     /// The pusher centre's measured path while at push height, world xy, one per ms.
-    #[allow(dead_code)]
     pusher: Vec<[f64; 2]>,
 }
 
 /// Runs the push in a fresh simulator: the pusher starts 6 mm behind the path's first point
 /// (at push height), closes the gap, follows the path on the push's clock, then lifts.
 fn execute(
+    cfg: &SimConfig,
     size: [f64; 2],
     mass: f64,
     mu: f64,
@@ -103,7 +103,7 @@ fn execute(
         .solve_global(&IkTarget::at(Vector3::new(pre[0], pre[1], z)), None)
         .unwrap()
         .q;
-    let mut sim = Sim::new(&model, &sc, &SimConfig::default(), &q0).unwrap();
+    let mut sim = Sim::new(&model, &sc, cfg, &q0).unwrap();
     let dt = 1e-3;
     // Settle the box on its supports and the arm's servo.
     for _ in 0..200 {
@@ -317,7 +317,15 @@ fn session(
             pusher_radius_m: RADIUS_M,
         };
         let path = pusher_path(&model, &push, RADIUS_M, PATH_SAMPLES).unwrap();
-        let ex = execute(size, mass, mu, truth_start, &path, push.duration_s);
+        let ex = execute(
+            &SimConfig::default(),
+            size,
+            mass,
+            mu,
+            truth_start,
+            &path,
+            push.duration_s,
+        );
         let predicted = model.predict(&push).unwrap().outcome.pose;
         let seen_end = look(ex.end, k, 1, predicted.theta_rad);
         seen_theta = seen_end.theta_rad;
@@ -339,7 +347,15 @@ fn session(
             -miss[0] * d[1] + miss[1] * d[0],
         ];
         let oracle_error = oracle.then(|| {
-            let own = execute(size, mass, mu, seen_start, &path, push.duration_s);
+            let own = execute(
+                &SimConfig::default(),
+                size,
+                mass,
+                mu,
+                seen_start,
+                &path,
+                push.duration_s,
+            );
             err(own.end, ex.end)
         });
         out.push(PushFigures {
@@ -469,6 +485,71 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
             "{size:?} {mu}: {:.1} mm {:.1} deg",
             f.error_m * 1e3,
             f.error_rad.to_degrees()
+        );
+    }
+}
+
+/// The simulator's own physics, apart from learning: a frictionless pusher (the arm, along a
+/// prior model's pusher path) moves a 12 x 5 cm box at friction 0.2 where the Coulomb model of
+/// its 16 supports, with the loads following the push's tipping moment ([`LoadShifted`] at the
+/// pusher's centre height), says it goes along the pusher's measured path: on its long face
+/// 0.35 of the half edge off centre (it turns about 44 degrees) and on its short face 0.45 off
+/// (it slides while it turns). Measured: 0.54 mm and 0.59 degree, 0.87 mm and 0.38 degree;
+/// rapier's own table friction, printed beside, 0.20 mm and 0.44 degree on the long face but
+/// 2.3 mm and 5.0 degrees on the short one (it turned the box 29 degrees, the model 24). Not covered (`planner/NOTES.md`, fifteenth session): the pusher's friction
+/// on the face (with 0.2 the simulator's pusher carries up to a fifth of its push force
+/// vertically), and the 4 cm boxes, where the model is 2-3 mm and 2-4 degrees off along the
+/// same path.
+#[test]
+fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() {
+    let (size, mass, mu) = ([0.12, 0.05], 0.4, 0.2);
+    let bs = BoxSize::new(size[0], size[1]);
+    let prior = LearnedViscous::for_box(EstimatorKind::Rls, size[0], size[1], mass).unwrap();
+    let law = LoadShifted::grid(size[0], size[1], 4, mu, mass * 9.81, RADIUS_M + 0.005).unwrap();
+    for (edge, frac) in [(Edge::PosY, 0.35), (Edge::NegX, -0.45)] {
+        let (_, half) = edge.half_extents(bs);
+        let start = PlanarPose::new(HOME[0], HOME[1], 0.3);
+        let push = Push {
+            start,
+            size: bs,
+            edge,
+            offset_m: frac * half,
+            motion: PusherMotion::BodyNormal {
+                speed_m_s: SPEED_M_S,
+            },
+            duration_s: TRAVEL_M / SPEED_M_S,
+            pusher_radius_m: RADIUS_M,
+        };
+        let path = pusher_path(&prior, &push, RADIUS_M, PATH_SAMPLES).unwrap();
+        let mut ends = Vec::new();
+        for table_friction in [TableFriction::Planar, TableFriction::Rapier] {
+            let cfg = SimConfig {
+                pusher_box_friction: 0.0,
+                table_friction,
+                ..SimConfig::default()
+            };
+            let ex = execute(&cfg, size, mass, mu, start, &path, push.duration_s);
+            let model =
+                simulate_pusher_path(&law, start, bs, edge, &ex.pusher, 1e-3, RADIUS_M, 0.0)
+                    .unwrap()
+                    .pose;
+            let (e_m, e_rad) = err(model, ex.end);
+            println!(
+                "{edge:?} u {:+.1} mm, {table_friction:?} table friction: turned {:.1} deg, model {:.1}; {:.2} mm {:.2} deg from the model",
+                push.offset_m * 1e3,
+                wrap(ex.end.theta_rad - start.theta_rad).to_degrees(),
+                wrap(model.theta_rad - start.theta_rad).to_degrees(),
+                e_m * 1e3,
+                e_rad.to_degrees()
+            );
+            ends.push((e_m, e_rad));
+        }
+        let (e_m, e_rad) = ends[0];
+        assert!(
+            e_m < 1.5e-3 && e_rad < 1.5f64.to_radians(),
+            "{edge:?}: {:.2} mm {:.2} deg from the load-shifted Coulomb model",
+            e_m * 1e3,
+            e_rad.to_degrees()
         );
     }
 }

@@ -12,6 +12,8 @@
 //!   integrates any [`QuasiStatic`] contact law over a push.
 //! - [`coulomb`]: [`CoulombPatch`], the friction load of a box for a twist (closed form) and its
 //!   quasi-static push solve.
+//! - [`load_shift`]: [`LoadShifted`], the Coulomb push of a box whose support loads follow the
+//!   push's tipping moment.
 //! - [`viscous`]: [`Viscous`], eqs. (6)-(8) and the position-controlled form.
 //! - [`learner`]: the paper's law eqs. (9)-(11) ([`PaperLaw`]) and the log-parameter EKF
 //!   ([`LogEkf`]).
@@ -72,6 +74,7 @@ pub mod executor;
 pub mod geometry;
 pub mod hinged;
 pub mod learner;
+pub mod load_shift;
 pub mod model;
 pub mod problem;
 pub mod push;
@@ -93,6 +96,7 @@ pub use learner::{
     CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, SHIFT_PRIOR_STD_M,
     ShiftEkf, ThirdState,
 };
+pub use load_shift::LoadShifted;
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
     learn_step,

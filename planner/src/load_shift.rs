@@ -1,0 +1,342 @@
+//! Coulomb friction of a box whose support loads follow the push.
+//!
+//! A pusher's force `f` acts at the push height `z_p` above the table, the table's friction
+//! `-f` at the table: together a tipping moment `z_p z x f` that the table's normal forces must
+//! balance, so the centre of pressure moves forward by `z_p f / W` (`mu z_p` for a box sliding
+//! straight: 4 mm at 0.2 and 16 mm at 0.8 for a 2 cm push height). A box that turns is pushed
+//! about that moved centre, not its middle: it drifts sideways by the turn times the shift.
+//!
+//! [`LoadShifted`] models the box as rigid on equal, linear, unilateral supports (the points
+//! of a [`CoulombPatch`] grid): the table's normal force at support `i` is
+//! `N_i = max(0, d + a x_i + b y_i)` with `sum N_i = W` and `sum N_i (x_i, y_i) = z_p f`, so
+//! supports behind a large shift lift off. The push is solved as [`CoulombPatch`]'s with those
+//! loads, at the fixed point where the loads are those of the force they produce. The
+//! simulator's boxes are such a box (equal supports, its table friction the planar Coulomb
+//! solve); it pushes at the pusher's centre height.
+//!
+//! Not modelled: the pusher's vertical friction on the face (the simulator's pusher carries part
+//! of the weight with it), the time the load takes to shift, and tipping (an error).
+
+use crate::coulomb::{CoulombPatch, SupportPoint};
+use crate::error::{PlannerError, finite};
+use crate::push::{Contact, ContactSolution, QuasiStatic};
+
+/// Fixed-point iterations on the force at most.
+pub const MAX_FIXED_POINT: usize = 30;
+/// The fixed point's tolerance on the force, as a fraction of the weight.
+pub const FIXED_POINT_TOL: f64 = 1e-3;
+/// Active-set passes of the unilateral load solve at most.
+const MAX_ACTIVE_SET: usize = 64;
+
+/// A box on equal, unilateral support points whose loads follow the push's tipping moment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadShifted {
+    points_m: Vec<[f64; 2]>,
+    mu: f64,
+    weight_n: f64,
+    push_height_m: f64,
+}
+
+impl LoadShifted {
+    /// Equal supports at `points_m` (body axes, m), box-table friction `mu`, weight `weight_n`,
+    /// pushed at `push_height_m` above the table.
+    ///
+    /// # Errors
+    /// Fewer than three points or points on one line (no tipping moment can be carried), a
+    /// non-finite coordinate, a non-positive friction or weight, a negative or non-finite push
+    /// height.
+    pub fn from_points(
+        points_m: &[[f64; 2]],
+        mu: f64,
+        weight_n: f64,
+        push_height_m: f64,
+    ) -> Result<Self, PlannerError> {
+        for p in points_m {
+            finite(p[0], "support point x")?;
+            finite(p[1], "support point y")?;
+        }
+        // Checks friction and weight.
+        CoulombPatch::equal_points(points_m, mu, weight_n)?;
+        finite(push_height_m, "push height")?;
+        if push_height_m < 0.0 {
+            return Err(PlannerError::BadParameter {
+                name: "push_height_m",
+                value: push_height_m,
+                expected: ">= 0",
+            });
+        }
+        if moment_matrix(points_m, &vec![true; points_m.len()])
+            .try_inverse()
+            .is_none()
+        {
+            return Err(PlannerError::BadParameter {
+                name: "support points",
+                value: points_m.len() as f64,
+                expected: "at least three, not on one line",
+            });
+        }
+        Ok(Self {
+            points_m: points_m.to_vec(),
+            mu,
+            weight_n,
+            push_height_m,
+        })
+    }
+
+    /// The centres of `n x n` equal cells of a `length_m x width_m` footprint (the simulator's
+    /// support grid), as [`LoadShifted::from_points`].
+    ///
+    /// # Errors
+    /// As [`CoulombPatch::grid`], and `n < 2`.
+    pub fn grid(
+        length_m: f64,
+        width_m: f64,
+        n: usize,
+        mu: f64,
+        weight_n: f64,
+        push_height_m: f64,
+    ) -> Result<Self, PlannerError> {
+        crate::push::BoxSize::new(length_m, width_m).check()?;
+        if n < 2 {
+            return Err(PlannerError::BadParameter {
+                name: "grid n",
+                value: n as f64,
+                expected: ">= 2",
+            });
+        }
+        let mut pts = Vec::with_capacity(n * n);
+        for i in 0..n {
+            for j in 0..n {
+                pts.push([
+                    length_m * ((i as f64 + 0.5) / n as f64 - 0.5),
+                    width_m * ((j as f64 + 0.5) / n as f64 - 0.5),
+                ]);
+            }
+        }
+        Self::from_points(&pts, mu, weight_n, push_height_m)
+    }
+
+    /// The support points, body axes, m.
+    #[must_use]
+    pub fn points_m(&self) -> &[[f64; 2]] {
+        &self.points_m
+    }
+
+    /// The table's normal force on each support (N, in [`Self::points_m`] order) while the
+    /// pusher's horizontal force on the box is `force_n` (body axes, N).
+    ///
+    /// # Errors
+    /// A non-finite force; [`PlannerError::NoSolution`] when the centre of pressure
+    /// `z_p f / W` leaves the supports (the push tips the box).
+    pub fn loads(&self, force_n: [f64; 2]) -> Result<Vec<f64>, PlannerError> {
+        finite(force_n[0], "pusher force x")?;
+        finite(force_n[1], "pusher force y")?;
+        let target = nalgebra::Vector3::new(
+            self.weight_n,
+            self.push_height_m * force_n[0],
+            self.push_height_m * force_n[1],
+        );
+        let n = self.points_m.len();
+        let mut active = vec![true; n];
+        let mut out = vec![0.0; n];
+        for _ in 0..MAX_ACTIVE_SET {
+            let tipped = PlannerError::NoSolution {
+                what: "the push tips the box: its centre of pressure leaves the supports",
+            };
+            let inv = moment_matrix(&self.points_m, &active)
+                .try_inverse()
+                .ok_or(tipped.clone())?;
+            let plane = inv * target;
+            let mut changed = false;
+            for ((p, on), o) in self.points_m.iter().zip(active.iter_mut()).zip(&mut out) {
+                let v = plane[0] + plane[1] * p[0] + plane[2] * p[1];
+                let now = v > 0.0;
+                *o = v.max(0.0);
+                changed |= now != *on;
+                *on = now;
+            }
+            if !changed {
+                // The plane through the carrying supports balances the moment exactly; a
+                // balance the supports cannot reach leaves a support on the wrong side.
+                return Ok(out);
+            }
+            if !active.iter().any(|a| *a) {
+                return Err(tipped);
+            }
+        }
+        Err(PlannerError::NoSolution {
+            what: "support loads did not settle (the push is at the tipping limit)",
+        })
+    }
+
+    /// The friction patch carrying the loads of `force_n`.
+    fn patch_for(&self, force_n: [f64; 2]) -> Result<CoulombPatch, PlannerError> {
+        let loads = self.loads(force_n)?;
+        let pts: Vec<SupportPoint> = self
+            .points_m
+            .iter()
+            .zip(&loads)
+            .map(|(p, &w)| SupportPoint {
+                x_m: p[0],
+                y_m: p[1],
+                weight: w,
+            })
+            .collect();
+        CoulombPatch::from_points(&pts, self.mu, self.weight_n)
+    }
+}
+
+/// `sum [1, x, y]^T [1, x, y]` over the active points.
+fn moment_matrix(points_m: &[[f64; 2]], active: &[bool]) -> nalgebra::Matrix3<f64> {
+    let mut a = nalgebra::Matrix3::zeros();
+    for (p, _) in points_m.iter().zip(active).filter(|(_, on)| **on) {
+        let v = nalgebra::Vector3::new(1.0, p[0], p[1]);
+        a += v * v.transpose();
+    }
+    a
+}
+
+impl QuasiStatic for LoadShifted {
+    /// [`CoulombPatch`]'s push solve with the loads of the pusher force, iterated from equal
+    /// loads until the force changes by under [`FIXED_POINT_TOL`] of the weight, at most
+    /// [`MAX_FIXED_POINT`] times (then the last solve is the answer: the push solve's own
+    /// accuracy, about 1e-3 of the force when the contact slides, is the floor; a force error
+    /// of 1e-3 of the weight moves the centre of pressure by 1e-3 of the push height).
+    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
+        let mut force = [0.0, 0.0];
+        let mut last = None;
+        for _ in 0..MAX_FIXED_POINT {
+            let s = self.patch_for(force)?.solve_contact(contact)?;
+            let change = (s.force_n[0] - force[0]).hypot(s.force_n[1] - force[1]);
+            force = s.force_n;
+            last = Some(s);
+            if change <= FIXED_POINT_TOL * self.weight_n {
+                break;
+            }
+        }
+        last.ok_or(PlannerError::NoSolution {
+            what: "load-shifted push: no solve",
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::push::Twist;
+
+    fn moments(l: &LoadShifted, loads: &[f64]) -> [f64; 3] {
+        let mut m = [0.0; 3];
+        for (p, n) in l.points_m().iter().zip(loads) {
+            m[0] += n;
+            m[1] += n * p[0];
+            m[2] += n * p[1];
+        }
+        m
+    }
+
+    #[test]
+    fn no_force_shares_the_weight_equally_and_a_small_one_tilts_it_linearly() {
+        let l = LoadShifted::grid(0.12, 0.05, 4, 0.5, 4.0, 0.02).unwrap();
+        let rest = l.loads([0.0, 0.0]).unwrap();
+        assert!(rest.iter().all(|n| (n - 0.25).abs() < 1e-12), "{rest:?}");
+        let f = [0.3, -0.2];
+        let loads = l.loads(f).unwrap();
+        let m = moments(&l, &loads);
+        assert!((m[0] - 4.0).abs() < 1e-12);
+        assert!((m[1] - 0.02 * f[0]).abs() < 1e-12 && (m[2] - 0.02 * f[1]).abs() < 1e-12);
+        // Without lift-off the linear spring solution has a closed form.
+        let sx: f64 = l.points_m().iter().map(|p| p[0] * p[0]).sum();
+        let sy: f64 = l.points_m().iter().map(|p| p[1] * p[1]).sum();
+        for (p, n) in l.points_m().iter().zip(&loads) {
+            let expect = 0.25 + 0.02 * (f[0] * p[0] / sx + f[1] * p[1] / sy);
+            assert!((n - expect).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_large_shift_lifts_the_rear_supports_and_still_balances() {
+        // 4 cm deep box, 2 cm push height, force 0.7 W: the centre of pressure 14 mm forward,
+        // beyond what equal springs on all rows can carry (the rear row would pull).
+        let l = LoadShifted::grid(0.04, 0.04, 4, 0.8, 3.924, 0.02).unwrap();
+        let f = [0.7 * 3.924, 0.0];
+        let loads = l.loads(f).unwrap();
+        let m = moments(&l, &loads);
+        assert!((m[0] - 3.924).abs() < 1e-9 && (m[1] - 0.02 * f[0]).abs() < 1e-9);
+        assert!(m[2].abs() < 1e-12);
+        assert!(loads.iter().all(|n| *n >= 0.0));
+        for (p, n) in l.points_m().iter().zip(&loads) {
+            if p[0] < -0.01 {
+                assert_eq!(*n, 0.0, "rear support at {p:?} carries {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_centre_of_pressure_beyond_the_front_supports_is_a_tipping_error() {
+        let l = LoadShifted::grid(0.04, 0.04, 4, 0.8, 3.924, 0.02).unwrap();
+        // 0.02 * f / W = 20 mm: beyond the front row at 15 mm (a straight slide at 0.8 would
+        // put it at 16 mm: at this push height a 4 cm box at 0.8 tips unless it turns).
+        let e = l.loads([3.924, 0.0]).unwrap_err();
+        assert!(e.to_string().contains("tips"), "{e}");
+        assert!(l.loads([f64::NAN, 0.0]).is_err());
+    }
+
+    #[test]
+    fn at_zero_height_it_is_the_equal_point_patch() {
+        let l = LoadShifted::grid(0.08, 0.06, 4, 0.5, 3.924, 0.0).unwrap();
+        let p = CoulombPatch::grid(0.08, 0.06, 4, 0.5, 3.924).unwrap();
+        let c = Contact {
+            point_m: [-0.04, 0.012],
+            normal: [1.0, 0.0],
+            pusher_velocity_m_s: [0.02, 0.0],
+            mu_pusher: 0.2,
+        };
+        let a = l.solve_contact(&c).unwrap();
+        let b = p.solve_contact(&c).unwrap();
+        assert!((a.twist.w_rad_s - b.twist.w_rad_s).abs() < 1e-12);
+        assert!((a.twist.vx_m_s - b.twist.vx_m_s).abs() < 1e-12);
+        assert!((a.twist.vy_m_s - b.twist.vy_m_s).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_shift_drifts_a_turning_box_toward_its_turn_and_balances_the_moment() {
+        // An offset push on the long face at 0.8: the box turns about a centre of pressure
+        // moved forward, so its centre gains a sideways velocity the flat patch does not have.
+        let (mu, w, zp) = (0.8, 3.924, 0.02);
+        let l = LoadShifted::grid(0.12, 0.05, 4, mu, w, zp).unwrap();
+        let flat = CoulombPatch::grid(0.12, 0.05, 4, mu, w).unwrap();
+        let c = Contact {
+            point_m: [0.015, -0.025],
+            normal: [0.0, 1.0],
+            pusher_velocity_m_s: [0.0, 0.02],
+            mu_pusher: 0.0,
+        };
+        let s = l.solve_contact(&c).unwrap();
+        let s0 = flat.solve_contact(&c).unwrap();
+        let t: Twist = s.twist;
+        // Flat and symmetric: the centre moves only along the push.
+        assert!(s0.twist.vx_m_s.abs() < 1e-9 * s0.twist.vy_m_s.abs().max(1e-12));
+        // Shifted: the centre of pressure is ahead (+y) by zp f_y / W, so the centre, behind
+        // it, swings opposite to the turn's motion of points ahead: v_x = +w * shift.
+        let shift = zp * s.force_n[1] / w;
+        assert!(shift > 0.008, "{shift}");
+        assert!(t.vx_m_s * t.w_rad_s > 0.0, "{t:?}");
+        // The loads it used balance that force's moment.
+        let loads = l.loads(s.force_n).unwrap();
+        let m = moments(&l, &loads);
+        assert!((m[2] - zp * s.force_n[1]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        assert!(LoadShifted::grid(0.1, 0.1, 1, 0.5, 1.0, 0.02).is_err());
+        assert!(LoadShifted::grid(0.1, 0.1, 4, 0.5, 1.0, -0.01).is_err());
+        assert!(LoadShifted::grid(0.1, 0.1, 4, 0.5, 1.0, f64::NAN).is_err());
+        assert!(LoadShifted::grid(0.1, 0.1, 4, 0.0, 1.0, 0.02).is_err());
+        assert!(LoadShifted::grid(0.0, 0.1, 4, 0.5, 1.0, 0.02).is_err());
+        let line = [[0.0, 0.0], [0.01, 0.0], [0.02, 0.0]];
+        let e = LoadShifted::from_points(&line, 0.5, 1.0, 0.02).unwrap_err();
+        assert!(e.to_string().contains("line"), "{e}");
+    }
+}
