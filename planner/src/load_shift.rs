@@ -145,7 +145,7 @@ impl LoadShifted {
             };
             let inv = moment_matrix(&self.points_m, &active)
                 .try_inverse()
-                .ok_or(tipped.clone())?;
+                .ok_or(tipped)?;
             let plane = inv * target;
             let mut changed = false;
             for ((p, on), o) in self.points_m.iter().zip(active.iter_mut()).zip(&mut out) {
