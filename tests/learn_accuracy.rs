@@ -31,8 +31,8 @@ use nalgebra::Vector3;
 use slp_control::{IkConfig, IkSolver, IkTarget, Kinematics, RobotModel};
 use slp_hal::{ArmState, JointVec, N_JOINTS, PlanarPose};
 use slp_planner::{
-    BoxSize, Edge, EstimatorKind, LearnedViscous, LoadShifted, MotionModel, Observation, Push,
-    PusherMotion, PusherTrack, pusher_path, simulate_pusher_path,
+    BoxSize, Edge, EstimatorKind, LearnedLoadShift, LearnedViscous, LoadShifted, MotionModel,
+    Noise, Observation, Push, PusherMotion, PusherTrack, pusher_path, simulate_pusher_path,
 };
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimConfig, TableFriction};
@@ -258,11 +258,75 @@ fn image_seed(seed: u64, k: usize, which: u64) -> u64 {
     seed * 1000 + 2 * k as u64 + which
 }
 
+/// Which estimator a session runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Estimator {
+    /// The viscous model with one of its estimators.
+    Viscous(EstimatorKind),
+    /// [`LearnedLoadShift`]: the load-shifted Coulomb model of a 4 x 4 grid of the footprint,
+    /// its friction learned, pushed at the pusher's centre height with pusher friction 0.2.
+    LoadShift,
+}
+
+enum Learner {
+    Viscous(LearnedViscous),
+    LoadShift(LearnedLoadShift),
+}
+
+impl Learner {
+    fn new(kind: Estimator, size: [f64; 2]) -> Self {
+        match kind {
+            Estimator::Viscous(k) => {
+                Self::Viscous(LearnedViscous::for_box(k, size[0], size[1], 0.4).unwrap())
+            }
+            Estimator::LoadShift => Self::LoadShift(
+                LearnedLoadShift::new(4, RADIUS_M + 0.005, Noise::default()).unwrap(),
+            ),
+        }
+    }
+
+    /// The prediction of `push`: the viscous model's primitive; the load-shifted model's
+    /// rollout along the commanded track (with the pusher's friction).
+    fn predict_for(&self, push: &Push, track: &PusherTrack) -> PlanarPose {
+        match self {
+            Self::Viscous(m) => m.predict(push).unwrap().outcome.pose,
+            Self::LoadShift(m) => m.predict_along(push, track).unwrap().outcome.pose,
+        }
+    }
+
+    fn update_along(&mut self, push: &Push, track: &PusherTrack, observed: &Observation) {
+        match self {
+            Self::Viscous(m) => m.update_along(push, track, observed).unwrap(),
+            Self::LoadShift(m) => m.update_along(push, track, observed).unwrap(),
+        }
+    }
+}
+
+impl MotionModel for Learner {
+    fn predict(&self, push: &Push) -> Result<slp_planner::Prediction, slp_planner::PlannerError> {
+        match self {
+            Self::Viscous(m) => m.predict(push),
+            Self::LoadShift(m) => m.predict(push),
+        }
+    }
+
+    fn update(
+        &mut self,
+        push: &Push,
+        observed: &Observation,
+    ) -> Result<(), slp_planner::PlannerError> {
+        match self {
+            Self::Viscous(m) => m.update(push, observed),
+            Self::LoadShift(m) => m.update(push, observed),
+        }
+    }
+}
+
 /// `pushes` learning pushes of one box (edges in turn, offsets as `slp learn` chooses them),
 /// every start and end seen through the simulated camera ([`observe_box`], calibrated once per
 /// session from marker images). Panics, naming the push and the image, when perception fails.
 fn session(
-    kind: EstimatorKind,
+    kind: Estimator,
     size: [f64; 2],
     mass: f64,
     mu: f64,
@@ -271,7 +335,7 @@ fn session(
     oracle: bool,
 ) -> Vec<PushFigures> {
     let bs = BoxSize::new(size[0], size[1]);
-    let mut model = LearnedViscous::for_box(kind, size[0], size[1], 0.4).unwrap();
+    let mut model = Learner::new(kind, size);
     let mut theta = 0.3;
     // The calibration depends only on the table, the camera and the scenario's seed, which do
     // not change with the box: every session gets the same one.
@@ -326,16 +390,14 @@ fn session(
             &path,
             push.duration_s,
         );
-        let predicted = model.predict(&push).unwrap().outcome.pose;
+        let predicted = model.predict_for(&push, &commanded_track(&path, push.duration_s));
         let seen_end = look(ex.end, k, 1, predicted.theta_rad);
         seen_theta = seen_end.theta_rad;
         let observed = Observation {
             pose: seen_end,
             mean_force_n: None,
         };
-        model
-            .update_along(&push, &commanded_track(&path, push.duration_s), &observed)
-            .unwrap();
+        model.update_along(&push, &commanded_track(&path, push.duration_s), &observed);
         let (error_m, error_rad) = err(predicted, ex.end);
         let (seen_error_m, seen_error_rad) = err(predicted, seen_end);
         let n = edge.inward_normal();
@@ -393,21 +455,27 @@ const GRID: [([f64; 2], f64); 5] = [
 /// robot sees it; beside it the table prints the error against the end's image and the floor no
 /// model can beat from those images: the simulator itself, run from the observed start along the
 /// same pusher path. That floor is 0.1 mm and 0.6 degree at worst: the camera leaves the
-/// criterion within reach, the gap is the model's. Ignored until the model closes it. Run it
-/// with `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
+/// criterion within reach, the gap is the model's. Beside the viscous estimators the table runs
+/// [`LearnedLoadShift`] (friction learned, predicted along the commanded track): worst from the
+/// third push on 4.8 mm and 5.5 degrees (4 cm box at 0.8); the 12 x 5 cm boxes within 2.8 mm and
+/// 0.9 degree, the 8 x 6 cm box 2.2 mm and 2.9 degrees, the 4 cm box at 0.2 2.0 mm and 2.6
+/// degrees. Ignored until a model closes the gap. Run it with
+/// `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut worst: (f64, f64) = (0.0, 0.0);
     let mut floor: (f64, f64) = (0.0, 0.0);
     let mut image: (f64, f64) = (0.0, 0.0);
+    let mut worst_load_shift: (f64, f64) = (0.0, 0.0);
     for kind in [
-        EstimatorKind::Rls,
-        EstimatorKind::RlsShift,
-        EstimatorKind::RlsPusherFriction,
+        Estimator::Viscous(EstimatorKind::Rls),
+        Estimator::Viscous(EstimatorKind::RlsShift),
+        Estimator::Viscous(EstimatorKind::RlsPusherFriction),
+        Estimator::LoadShift,
     ] {
         for (size, mu) in GRID {
-            let oracle = kind == EstimatorKind::Rls;
+            let oracle = kind == Estimator::Viscous(EstimatorKind::Rls);
             for (k, f) in session(kind, size, 0.4, mu, 5, 1, oracle)
                 .iter()
                 .enumerate()
@@ -436,9 +504,15 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
                     f.end_image_error.0 * 1e3,
                     f.end_image_error.1.to_degrees()
                 );
-                if kind == EstimatorKind::Rls && k >= 2 {
+                if oracle && k >= 2 {
                     worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
                     floor = (floor.0.max(om), floor.1.max(or));
+                }
+                if kind == Estimator::LoadShift && k >= 2 {
+                    worst_load_shift = (
+                        worst_load_shift.0.max(f.error_m),
+                        worst_load_shift.1.max(f.error_rad),
+                    );
                 }
             }
         }
@@ -452,6 +526,11 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
         image.0 * 1e3,
         image.1.to_degrees()
     );
+    println!(
+        "load-shifted Coulomb, friction learned: worst from the third push on {:.1} mm {:.1} deg",
+        worst_load_shift.0 * 1e3,
+        worst_load_shift.1.to_degrees()
+    );
     assert!(worst.0 <= 3e-3 && worst.1 <= 2f64.to_radians(), "{worst:?}");
 }
 
@@ -461,7 +540,15 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
 #[test]
 fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
     for (size, mu) in GRID {
-        let figs = session(EstimatorKind::Rls, size, 0.4, mu, 5, 2, false);
+        let figs = session(
+            Estimator::Viscous(EstimatorKind::Rls),
+            size,
+            0.4,
+            mu,
+            5,
+            2,
+            false,
+        );
         let f = &figs[4];
         assert!(f.offset_m.abs() < 1e-12);
         println!(

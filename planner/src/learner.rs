@@ -466,7 +466,7 @@ pub(crate) fn wrap(a: f64) -> f64 {
     if r > std::f64::consts::PI { r - tau } else { r }
 }
 
-fn check_observation(o: &Observation) -> Result<(), PlannerError> {
+pub(crate) fn check_observation(o: &Observation) -> Result<(), PlannerError> {
     if !o.pose.is_finite() {
         return Err(PlannerError::NotFinite {
             what: "observed pose",

@@ -96,7 +96,7 @@ pub use learner::{
     CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, SHIFT_PRIOR_STD_M,
     ShiftEkf, ThirdState,
 };
-pub use load_shift::LoadShifted;
+pub use load_shift::{LearnedLoadShift, LoadShifted};
 pub use model::{
     CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
     learn_step,

@@ -16,10 +16,20 @@
 //!
 //! Not modelled: the pusher's vertical friction on the face (the simulator's pusher carries part
 //! of the weight with it), the time the load takes to shift, and tipping (an error).
+//!
+//! [`LearnedLoadShift`] learns the one unknown, the box-table friction, from outcomes. In the
+//! simulator (`tests/learn_accuracy.rs`, seed 1, through the camera) it predicts the pushes from
+//! the third on within 2.8 mm and 0.9 degree on 12 x 5 cm boxes at 0.2 and 0.8, within 2.2 mm and
+//! 2.9 degrees on an 8 x 6 cm box at 0.5, and within 4.8 mm and 5.5 degrees on 4 cm boxes (the
+//! viscous RLS: 11.6 mm and 7.5 degrees).
+
+use slp_hal::PlanarPose;
 
 use crate::coulomb::{CoulombPatch, SupportPoint};
 use crate::error::{PlannerError, finite};
-use crate::push::{Contact, ContactSolution, QuasiStatic};
+use crate::learner::{Observation, PusherTrack};
+use crate::model::{MotionModel, Prediction};
+use crate::push::{Contact, ContactSolution, Push, QuasiStatic, simulate, simulate_pusher_path};
 
 /// Fixed-point iterations on the force at most.
 pub const MAX_FIXED_POINT: usize = 30;
@@ -220,6 +230,268 @@ impl QuasiStatic for LoadShifted {
     }
 }
 
+/// Prior of the box-table friction: median 0.4, log standard deviation 0.7 (0.2 and 0.8 are
+/// one standard deviation out).
+const MU_PRIOR: (f64, f64) = (0.4, 0.7);
+/// Gauss-Newton iterations of an update at most.
+const LEARN_ITERATIONS: usize = 8;
+/// Step of the finite-difference Jacobian in `ln mu`.
+const LN_MU_STEP: f64 = 1e-3;
+
+/// A pushed box modelled as [`LoadShifted`] on an `n x n` grid of its footprint (the camera's
+/// size), with the box-table friction `mu` learned from the pushes' outcomes. `mu` matters to
+/// the motion only through the load shift (`z_p f / W`, `f` about `mu W`), so it is learned
+/// from where the box goes, not from a force. An iterated Kalman filter on `ln mu`: each update
+/// explains the observed end by a rollout along the pusher's track (its friction `mu_p`
+/// included); a prediction is the push primitive's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnedLoadShift {
+    ln_mu: f64,
+    var: f64,
+    grid: usize,
+    push_height_m: f64,
+    noise: crate::learner::Noise,
+    pushes: usize,
+}
+
+impl LearnedLoadShift {
+    /// Starts from the prior (`mu` 0.4, log std 0.7) for a box pushed at `push_height_m` (the
+    /// pusher's centre above the table), on a `grid x grid` layout, with `noise` (its
+    /// `position_m` and `angle_rad`; `drift_log` is added to `ln mu`'s variance per push).
+    ///
+    /// # Errors
+    /// `grid < 2`, a negative or non-finite height or noise.
+    pub fn new(
+        grid: usize,
+        push_height_m: f64,
+        noise: crate::learner::Noise,
+    ) -> Result<Self, PlannerError> {
+        LoadShifted::grid(0.1, 0.1, grid, MU_PRIOR.0, 1.0, push_height_m)?;
+        for (v, what) in [
+            (noise.position_m, "position noise"),
+            (noise.angle_rad, "angle noise"),
+            (noise.drift_log, "drift"),
+        ] {
+            finite(v, what)?;
+            if v < 0.0 || (what != "drift" && v == 0.0) {
+                return Err(PlannerError::BadParameter {
+                    name: what,
+                    value: v,
+                    expected: "> 0 (drift >= 0)",
+                });
+            }
+        }
+        Ok(Self {
+            ln_mu: MU_PRIOR.0.ln(),
+            var: MU_PRIOR.1 * MU_PRIOR.1,
+            grid,
+            push_height_m,
+            noise,
+            pushes: 0,
+        })
+    }
+
+    /// The friction estimate and its log standard deviation.
+    #[must_use]
+    pub fn mu(&self) -> (f64, f64) {
+        (self.ln_mu.exp(), self.var.sqrt())
+    }
+
+    /// Updates applied.
+    #[must_use]
+    pub fn pushes(&self) -> usize {
+        self.pushes
+    }
+
+    /// The law of a box of `push`'s size at friction `exp(ln_mu)` (unit weight: the motion does
+    /// not depend on it).
+    fn law(&self, push: &Push, ln_mu: f64) -> Result<LoadShifted, PlannerError> {
+        LoadShifted::grid(
+            push.size.length_m,
+            push.size.width_m,
+            self.grid,
+            ln_mu.exp(),
+            1.0,
+            self.push_height_m,
+        )
+    }
+
+    fn outcome(
+        &self,
+        push: &Push,
+        track: Option<&PusherTrack>,
+        ln_mu: f64,
+    ) -> Result<PlanarPose, PlannerError> {
+        let law = self.law(push, ln_mu)?;
+        let out = match track {
+            None => simulate(&law, push)?,
+            Some(t) => simulate_pusher_path(
+                &law,
+                push.start,
+                push.size,
+                push.edge,
+                &t.points_m,
+                t.dt_s,
+                t.radius_m,
+                t.mu_pusher,
+            )?,
+        };
+        Ok(out.pose)
+    }
+
+    /// The outcome of `push` executed by a pusher along `track` (its friction included), at the
+    /// estimate. This is the prediction to compare with what the box does when the arm follows
+    /// `track`: a translating sphere whose centre follows the body point one radius outside the
+    /// push point ([`crate::pusher_path`]) slips on the face at `omega * radius`, so with
+    /// pusher friction the box does not do what the frictionless primitive
+    /// ([`MotionModel::predict`]) says (a 8 x 6 cm box turned 42.9 degrees by the primitive
+    /// turns 47.3 along its own path with friction 0.2).
+    ///
+    /// # Errors
+    /// As [`simulate_pusher_path`].
+    pub fn predict_along(
+        &self,
+        push: &Push,
+        track: &PusherTrack,
+    ) -> Result<Prediction, PlannerError> {
+        push.check()?;
+        let law = self.law(push, self.ln_mu)?;
+        let outcome = simulate_pusher_path(
+            &law,
+            push.start,
+            push.size,
+            push.edge,
+            &track.points_m,
+            track.dt_s,
+            track.radius_m,
+            track.mu_pusher,
+        )?;
+        Ok(Prediction {
+            outcome,
+            pose_std: None,
+        })
+    }
+
+    /// Learns from the outcome of `push` executed by a pusher along `track` (the box's start is
+    /// `push.start`). On error the model is unchanged.
+    ///
+    /// # Errors
+    /// [`Push::check`]'s, a non-finite observation, a failed rollout (e.g. a push that tips the
+    /// box at the estimate).
+    pub fn update_along(
+        &mut self,
+        push: &Push,
+        track: &PusherTrack,
+        observed: &Observation,
+    ) -> Result<(), PlannerError> {
+        self.update_inner(push, Some(track), observed)
+    }
+
+    fn update_inner(
+        &mut self,
+        push: &Push,
+        track: Option<&PusherTrack>,
+        observed: &Observation,
+    ) -> Result<(), PlannerError> {
+        push.check()?;
+        crate::learner::check_observation(observed)?;
+        let p0 = self.var + self.noise.drift_log * self.noise.drift_log;
+        let x0 = self.ln_mu;
+        let sigma = [
+            self.noise.position_m,
+            self.noise.position_m,
+            self.noise.angle_rad,
+        ];
+        let residual = |pose: PlanarPose| {
+            [
+                observed.pose.x_m - pose.x_m,
+                observed.pose.y_m - pose.y_m,
+                crate::learner::wrap(observed.pose.theta_rad - pose.theta_rad),
+            ]
+        };
+        // The posterior's negative log density at `x` and its Gauss-Newton step there; `None`
+        // where a rollout fails (a friction at which the push would tip the box).
+        let eval = |x: f64| -> Option<(f64, f64, f64)> {
+            let r = residual(self.outcome(push, track, x).ok()?);
+            let rh = residual(self.outcome(push, track, x + LN_MU_STEP).ok()?);
+            let rl = residual(self.outcome(push, track, x - LN_MU_STEP).ok()?);
+            let (mut a, mut g) = (1.0 / p0, -(x - x0) / p0);
+            let mut cost = 0.5 * (x - x0) * (x - x0) / p0;
+            for k in 0..3 {
+                // d h / d x = -(d r / d x).
+                let j = -(rh[k] - rl[k]) / (2.0 * LN_MU_STEP);
+                let w = 1.0 / (sigma[k] * sigma[k]);
+                a += j * j * w;
+                g += j * w * r[k];
+                cost += 0.5 * w * r[k] * r[k];
+            }
+            Some((cost, g / a, a))
+        };
+        let Some((mut cost, mut step, mut info)) = eval(x0) else {
+            return Err(PlannerError::NoSolution {
+                what: "load-shift estimator: the push cannot be rolled out at the estimate",
+            });
+        };
+        let mut x = x0;
+        for _ in 0..LEARN_ITERATIONS {
+            // Backtrack until the cost falls (and the rollout exists).
+            let mut t = step.clamp(-1.0, 1.0);
+            let mut moved = false;
+            for _ in 0..12 {
+                if let Some((c, s, a)) = eval(x + t)
+                    && c <= cost
+                {
+                    x += t;
+                    (cost, step, info) = (c, s, a);
+                    moved = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            if !moved || t.abs() < 1e-6 {
+                break;
+            }
+        }
+        if !(x.is_finite() && info.is_finite() && info > 0.0) {
+            return Err(PlannerError::NoSolution {
+                what: "load-shift estimator diverged",
+            });
+        }
+        // Friction outside [0.01, 5] is no box on a table.
+        self.ln_mu = x.clamp(0.01f64.ln(), 5.0f64.ln());
+        self.var = 1.0 / info;
+        self.pushes += 1;
+        Ok(())
+    }
+}
+
+impl MotionModel for LearnedLoadShift {
+    /// The primitive at the estimate; `pose_std` from `ln mu`'s variance through a
+    /// finite-difference sensitivity.
+    fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
+        push.check()?;
+        let law = self.law(push, self.ln_mu)?;
+        let outcome = simulate(&law, push)?;
+        let hi = self.outcome(push, None, self.ln_mu + LN_MU_STEP)?;
+        let lo = self.outcome(push, None, self.ln_mu - LN_MU_STEP)?;
+        let sd = self.var.sqrt() / (2.0 * LN_MU_STEP);
+        Ok(Prediction {
+            outcome,
+            pose_std: Some([
+                (hi.x_m - lo.x_m).abs() * sd,
+                (hi.y_m - lo.y_m).abs() * sd,
+                crate::learner::wrap(hi.theta_rad - lo.theta_rad).abs() * sd,
+            ]),
+        })
+    }
+
+    /// Learns from the primitive as planned (see [`LearnedLoadShift::update_along`] for the
+    /// executed track).
+    fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        self.update_inner(push, None, observed)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,6 +600,61 @@ mod tests {
         assert!((m[2] - zp * s.force_n[1]).abs() < 1e-9);
     }
 
+    /// Outcomes generated by the load-shifted Coulomb model itself (at the true friction, along
+    /// the pusher's track, with pusher friction) are explained: the estimate converges to it.
+    #[test]
+    fn the_learner_recovers_the_friction_of_load_shifted_outcomes() {
+        use crate::learner::Noise;
+        use crate::push::{BoxSize, Edge, PusherMotion};
+        for (mu_true, size) in [(0.8, [0.08, 0.06]), (0.25, [0.12, 0.05])] {
+            let truth = LoadShifted::grid(size[0], size[1], 4, mu_true, 1.0, 0.02).unwrap();
+            let mut m = LearnedLoadShift::new(4, 0.02, Noise::default()).unwrap();
+            let bs = BoxSize::new(size[0], size[1]);
+            let mut pose = PlanarPose::new(0.4, 0.0, 0.3);
+            for (k, frac) in [0.35, -0.25, 0.15].into_iter().enumerate() {
+                let edge = Edge::ALL[k % 4];
+                let (_, half) = edge.half_extents(bs);
+                let push = Push {
+                    start: pose,
+                    size: bs,
+                    edge,
+                    offset_m: frac * half,
+                    motion: PusherMotion::BodyNormal { speed_m_s: 0.02 },
+                    duration_s: 2.5,
+                    pusher_radius_m: 0.015,
+                };
+                let path = crate::rrt::pusher_path(&m, &push, 0.015, 26).unwrap();
+                let track = PusherTrack {
+                    points_m: path,
+                    dt_s: 0.1,
+                    mu_pusher: 0.2,
+                    radius_m: 0.015,
+                };
+                let end =
+                    simulate_pusher_path(&truth, pose, bs, edge, &track.points_m, 0.1, 0.015, 0.2)
+                        .unwrap()
+                        .pose;
+                m.update_along(
+                    &push,
+                    &track,
+                    &Observation {
+                        pose: end,
+                        mean_force_n: None,
+                    },
+                )
+                .unwrap();
+                pose = end;
+            }
+            let (mu, ln_std) = m.mu();
+            assert_eq!(m.pushes(), 3);
+            assert!(
+                (mu / mu_true - 1.0).abs() < 0.05,
+                "{mu_true}: learned {mu} (log std {ln_std})"
+            );
+            assert!(ln_std < 0.3, "{ln_std}");
+        }
+    }
+
     #[test]
     fn bad_inputs_are_errors() {
         assert!(LoadShifted::grid(0.1, 0.1, 1, 0.5, 1.0, 0.02).is_err());
@@ -335,6 +662,12 @@ mod tests {
         assert!(LoadShifted::grid(0.1, 0.1, 4, 0.5, 1.0, f64::NAN).is_err());
         assert!(LoadShifted::grid(0.1, 0.1, 4, 0.0, 1.0, 0.02).is_err());
         assert!(LoadShifted::grid(0.0, 0.1, 4, 0.5, 1.0, 0.02).is_err());
+        assert!(LearnedLoadShift::new(1, 0.02, crate::learner::Noise::default()).is_err());
+        let bad_noise = crate::learner::Noise {
+            position_m: 0.0,
+            ..crate::learner::Noise::default()
+        };
+        assert!(LearnedLoadShift::new(4, 0.02, bad_noise).is_err());
         let line = [[0.0, 0.0], [0.01, 0.0], [0.02, 0.0]];
         let e = LoadShifted::from_points(&line, 0.5, 1.0, 0.02).unwrap_err();
         assert!(e.to_string().contains("line"), "{e}");
