@@ -87,6 +87,10 @@ pub const TABLE_FRICTION: f64 = 10.0;
 /// spheres touch the table, metres.
 pub const SIDE_LIFT_M: f64 = 0.001;
 
+/// Slip speed below which a box counts as at rest for the planar table friction, m/s (0.1 um
+/// per second: 0.04 mm over a 400 s mission at most).
+const REST_SLIP_M_S: f64 = 1e-7;
+
 /// Largest radius of a support sphere, metres.
 pub const SUPPORT_SPHERE_RADIUS_M: f64 = 0.002;
 
@@ -929,19 +933,33 @@ impl Sim {
                 limits_n_s: &b.scratch_limits_n_s,
             };
             let z_free = [f64::from(v0.x), f64::from(v0.y), f64::from(w0.z)];
+            // A box at rest (every support slipping under REST_SLIP_M_S) is left alone: its
+            // velocity is solver noise, kept below that bound by the solve whenever it grows
+            // past it. Touching the body costs rapier a modified body in its next step.
+            let slip_max = b.scratch_offsets_m.iter().fold(0.0f64, |m, r| {
+                m.max((z_free[0] - z_free[2] * r[1]).hypot(z_free[1] + z_free[2] * r[0]))
+            });
+            if slip_max < REST_SLIP_M_S {
+                continue;
+            }
             crate::friction::solve(&planar, z_free, &mut b.scratch_impulses_n_s);
             let Some(body) = self.world.bodies.get_mut(b.body) else {
                 continue;
             };
+            // The impulses' sum and moment about the centre of mass (with their tipping part:
+            // they act at table level), applied at once.
+            let mut total = Vector3::<f64>::zeros();
+            let mut moment = Vector3::<f64>::zeros();
+            let c = Vector3::new(f64::from(com.x), f64::from(com.y), f64::from(com.z));
             for (imp, point) in b.scratch_impulses_n_s.iter().zip(&b.scratch_points) {
-                if imp[0] != 0.0 || imp[1] != 0.0 {
-                    body.apply_impulse_at_point(
-                        Vector::new(imp[0] as f32, imp[1] as f32, 0.0),
-                        *point,
-                        true,
-                    );
-                }
+                let f = Vector3::new(imp[0], imp[1], 0.0);
+                let r =
+                    Vector3::new(f64::from(point.x), f64::from(point.y), f64::from(point.z)) - c;
+                total += f;
+                moment += r.cross(&f);
             }
+            body.apply_impulse(v3(&total), false);
+            body.apply_torque_impulse(v3(&moment), false);
         }
     }
 

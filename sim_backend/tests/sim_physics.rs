@@ -734,6 +734,7 @@ fn bad_inputs_are_named() {
 #[test]
 fn print_step_time_arm_and_three_boxes() {
     // Prints only: wall-clock numbers are not asserted (shared machine, debug or release).
+    // Measured (release, quiet): planar 56-60 us, rapier's 53-57 us per step.
     for table_friction in [TableFriction::Planar, TableFriction::Rapier] {
         let cfg = SimConfig {
             table_friction,
