@@ -1,15 +1,16 @@
 //! Criterion benches of the motion models: the Coulomb load for one twist (closed form, far
 //! field, the simulator's 4 x 4 support points), the quasi-static push solve (sticking and
 //! sliding), one viscous prediction (centred and with a shifted centre of friction), one learner
-//! update (the paper's law, the RLS, the 3-state RLS on the primitive and along a pusher track).
+//! update (the paper's law, the RLS, the 3-state RLS on the primitive and along a pusher track,
+//! the load-shifted Coulomb model's friction learner along the track).
 #![allow(clippy::unwrap_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use slp_hal::PlanarPose;
 use slp_planner::{
-    BoxSize, CProfile, Contact, ContactMode, CoulombPatch, Edge, Layout, LogEkf, Noise,
-    Observation, PaperLaw, Push, PusherMotion, PusherTrack, QuasiStatic, ShiftEkf, ShiftedViscous,
-    Twist, Viscous, simulate,
+    BoxSize, CProfile, Contact, ContactMode, CoulombPatch, Edge, Layout, LearnedLoadShift,
+    LoadShifted, LogEkf, Noise, Observation, PaperLaw, Push, PusherMotion, PusherTrack,
+    QuasiStatic, ShiftEkf, ShiftedViscous, Twist, Viscous, simulate,
 };
 use std::hint::black_box;
 
@@ -143,6 +144,20 @@ fn bench_viscous_and_learner(c: &mut Criterion) {
     c.bench_function("learner_update_rls_shift_along_track", |b| {
         b.iter(|| {
             let mut e = sekf;
+            e.update_along(black_box(&p), &track, &obs).unwrap();
+            e
+        })
+    });
+    // The load-shifted Coulomb push and its friction learner along the same track.
+    let shifted_patch =
+        LoadShifted::grid(p.size.length_m, p.size.width_m, 4, 0.5, 1.0, 0.02).unwrap();
+    c.bench_function("load_shifted_simulate_body_normal", |b| {
+        b.iter(|| simulate(&shifted_patch, black_box(&p)).unwrap())
+    });
+    let lls = LearnedLoadShift::new(4, 0.02, Noise::default()).unwrap();
+    c.bench_function("learner_update_load_shift_along_track", |b| {
+        b.iter(|| {
+            let mut e = lls.clone();
             e.update_along(black_box(&p), &track, &obs).unwrap();
             e
         })
