@@ -258,6 +258,21 @@ fn image_seed(seed: u64, k: usize, which: u64) -> u64 {
     seed * 1000 + 2 * k as u64 + which
 }
 
+/// A 5 cm push at 2 cm/s along the face's normal, as the harness makes them.
+fn learning_push(start: PlanarPose, size: BoxSize, edge: Edge, offset_m: f64) -> Push {
+    Push {
+        start,
+        size,
+        edge,
+        offset_m,
+        motion: PusherMotion::BodyNormal {
+            speed_m_s: SPEED_M_S,
+        },
+        duration_s: TRAVEL_M / SPEED_M_S,
+        pusher_radius_m: RADIUS_M,
+    }
+}
+
 /// Which estimator a session runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Estimator {
@@ -369,17 +384,7 @@ fn session(
         let (_, half) = edge.half_extents(bs);
         let truth_start = PlanarPose::new(HOME[0], HOME[1], theta);
         let seen_start = look(truth_start, k, 0, seen_theta);
-        let push = Push {
-            start: seen_start,
-            size: bs,
-            edge,
-            offset_m: frac * half,
-            motion: PusherMotion::BodyNormal {
-                speed_m_s: SPEED_M_S,
-            },
-            duration_s: TRAVEL_M / SPEED_M_S,
-            pusher_radius_m: RADIUS_M,
-        };
+        let push = learning_push(seen_start, bs, edge, frac * half);
         let path = pusher_path(&model, &push, RADIUS_M, PATH_SAMPLES).unwrap();
         let ex = execute(
             &SimConfig::default(),
@@ -596,17 +601,7 @@ fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() 
     for (edge, frac) in [(Edge::PosY, 0.35), (Edge::NegX, -0.45)] {
         let (_, half) = edge.half_extents(bs);
         let start = PlanarPose::new(HOME[0], HOME[1], 0.3);
-        let push = Push {
-            start,
-            size: bs,
-            edge,
-            offset_m: frac * half,
-            motion: PusherMotion::BodyNormal {
-                speed_m_s: SPEED_M_S,
-            },
-            duration_s: TRAVEL_M / SPEED_M_S,
-            pusher_radius_m: RADIUS_M,
-        };
+        let push = learning_push(start, bs, edge, frac * half);
         let path = pusher_path(&prior, &push, RADIUS_M, PATH_SAMPLES).unwrap();
         let mut ends = Vec::new();
         for table_friction in [TableFriction::Planar, TableFriction::Rapier] {

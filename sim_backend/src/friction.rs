@@ -213,6 +213,26 @@ mod tests {
         m * (l * l + w * w) / 12.0
     }
 
+    /// Twist, impulses, offsets, each support's limit.
+    type GridStep = ([f64; 3], Vec<[f64; 2]>, Vec<[f64; 2]>, f64);
+
+    /// Solves the step of a `l x w`, `m` kg box on a 4 x 4 grid, each support limited to
+    /// `mu m g dt / 16`; returns the twist, the impulses, the offsets and the limits.
+    fn solve_grid(m: f64, size: [f64; 2], mu: f64, z_free: [f64; 3]) -> GridStep {
+        let (dt, g) = (1e-3, 9.81);
+        let p = mu * m * g * dt / 16.0;
+        let (r, c) = grid(size[0], size[1], p);
+        let b = PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: inertia(m, size[0], size[1]),
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let mut imp = vec![[0.0; 2]; 16];
+        let z = solve(&b, z_free, &mut imp);
+        (z, imp, r, p)
+    }
+
     /// The exact (unsmoothed) objective, for checking the minimiser from outside.
     fn exact_objective(b: &PlanarBox<'_>, zf: [f64; 3], z: [f64; 3]) -> f64 {
         let m = [b.mass_kg, b.mass_kg, b.inertia_z_kg_m2];
@@ -230,17 +250,9 @@ mod tests {
     #[test]
     fn a_sliding_box_loses_mu_g_dt_of_speed_along_its_slide() {
         // 0.4 kg at mu 0.5 over 1 ms: friction impulse mu m g dt = 1.962e-3 N s in all.
-        let (m, mu, dt, g) = (0.4, 0.5, 1e-3, 9.81);
-        let (r, c) = grid(0.12, 0.05, mu * m * g * dt / 16.0);
-        let b = PlanarBox {
-            mass_kg: m,
-            inertia_z_kg_m2: inertia(m, 0.12, 0.05),
-            offsets_m: &r,
-            limits_n_s: &c,
-        };
-        let mut imp = vec![[0.0; 2]; 16];
+        let (mu, dt, g) = (0.5, 1e-3, 9.81);
         let v = [0.3, -0.4];
-        let z = solve(&b, [v[0], v[1], 0.0], &mut imp);
+        let (z, _, _, _) = solve_grid(0.4, [0.12, 0.05], mu, [v[0], v[1], 0.0]);
         let speed = v[0].hypot(v[1]);
         let expect = speed - mu * g * dt;
         assert!((z[0].hypot(z[1]) - expect).abs() < 1e-12, "{z:?}");
@@ -253,19 +265,9 @@ mod tests {
 
     #[test]
     fn a_spinning_box_loses_the_supports_moment_over_its_inertia() {
-        let (m, mu, dt, g) = (0.4, 0.8, 1e-3, 9.81);
-        let (l, w) = (0.08, 0.06);
-        let p = mu * m * g * dt / 16.0;
-        let (r, c) = grid(l, w, p);
+        let (m, l, w) = (0.4, 0.08, 0.06);
+        let (z, imp, r, p) = solve_grid(m, [l, w], 0.8, [0.0, 0.0, 3.0]);
         let i_z = inertia(m, l, w);
-        let b = PlanarBox {
-            mass_kg: m,
-            inertia_z_kg_m2: i_z,
-            offsets_m: &r,
-            limits_n_s: &c,
-        };
-        let mut imp = vec![[0.0; 2]; 16];
-        let z = solve(&b, [0.0, 0.0, 3.0], &mut imp);
         let moment: f64 = r.iter().map(|q| p * q[0].hypot(q[1])).sum();
         assert!((z[2] - (3.0 - moment / i_z)).abs() < 1e-10, "{z:?}");
         assert!(z[0].abs() < 1e-12 && z[1].abs() < 1e-12, "{z:?}");
@@ -279,17 +281,9 @@ mod tests {
     #[test]
     fn momentum_the_supports_can_absorb_leaves_the_box_at_rest() {
         let (m, mu, dt, g) = (0.4, 0.3, 1e-3, 9.81);
-        let (r, c) = grid(0.12, 0.05, mu * m * g * dt / 16.0);
-        let b = PlanarBox {
-            mass_kg: m,
-            inertia_z_kg_m2: inertia(m, 0.12, 0.05),
-            offsets_m: &r,
-            limits_n_s: &c,
-        };
-        let mut imp = vec![[0.0; 2]; 16];
         // 90 % of what the friction can stop in translation, plus a little turn.
         let v = 0.9 * mu * g * dt;
-        let z = solve(&b, [v, 0.0, 0.01], &mut imp);
+        let (z, imp, _, _) = solve_grid(m, [0.12, 0.05], mu, [v, 0.0, 0.01]);
         // Creeping at about the smoothing's 1e-9 m/s at the supports.
         assert!(
             z[0].hypot(z[1]) < 1e-8 && (z[2] * 0.13).abs() < 1e-8,
