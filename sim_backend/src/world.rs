@@ -245,6 +245,22 @@ impl SimConfig {
     }
 }
 
+/// The normal impulse rapier's solver wrote back to the active contacts of `collider` in the
+/// last step, N s (its substeps summed).
+fn normal_impulse_n_s(world: &PhysicsWorld, collider: ColliderHandle) -> f64 {
+    let mut p = 0.0;
+    for pair in world.narrow_phase.contact_pairs_with(collider) {
+        for m in pair.solver_manifolds() {
+            for sc in m.data.solver_contacts.iter() {
+                if let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) {
+                    p += f64::from(pt.data.impulse);
+                }
+            }
+        }
+    }
+    p
+}
+
 /// One simulated box.
 #[derive(Debug, Clone)]
 struct SimBox {
@@ -896,8 +912,8 @@ impl Sim {
 
     /// `share` of one step's table friction on every box ([`TableFriction::Planar`]): the
     /// supports' normal impulses of the last step (what the narrow phase holds), the planar
-    /// solve of [`crate::friction`] with `share` of their friction limits, and its impulses
-    /// applied at the supports' contact points.
+    /// solve of [`crate::friction`] with `share` of their friction limits, and its impulses,
+    /// which act at the supports' contact points, applied as their sum and moment.
     fn apply_table_friction(&mut self, share: f64) {
         for b in &mut self.boxes {
             let Some(body) = self.world.bodies.get(b.body) else {
@@ -906,22 +922,13 @@ impl Sim {
             let com = body.center_of_mass();
             let (v0, w0) = (body.linvel(), body.angvel());
             for (k, &c) in b.supports.iter().enumerate() {
-                let mut p_n_s = 0.0;
                 let mut point = Vector::ZERO;
                 if let Some(col) = self.world.colliders.get(c) {
                     let centre = col.position().translation;
                     let r_s = col.shape().as_ball().map_or(0.0, |s| s.radius);
                     point = Vector::new(centre.x, centre.y, centre.z - r_s);
-                    for pair in self.world.narrow_phase.contact_pairs_with(c) {
-                        for m in pair.solver_manifolds() {
-                            for sc in m.data.solver_contacts.iter() {
-                                if let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) {
-                                    p_n_s += f64::from(pt.data.impulse);
-                                }
-                            }
-                        }
-                    }
                 }
+                let p_n_s = normal_impulse_n_s(&self.world, c);
                 b.scratch_offsets_m[k] = [f64::from(point.x - com.x), f64::from(point.y - com.y)];
                 b.scratch_limits_n_s[k] = share * b.mu * p_n_s.max(0.0);
                 b.scratch_points[k] = point;
@@ -1188,16 +1195,7 @@ impl Sim {
                 continue;
             }
             let centre = inv * col.position().translation;
-            let mut n = 0.0;
-            for pair in self.world.narrow_phase.contact_pairs_with(c) {
-                for m in pair.solver_manifolds() {
-                    for sc in m.data.solver_contacts.iter() {
-                        if let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) {
-                            n += f64::from(pt.data.impulse) / dt;
-                        }
-                    }
-                }
-            }
+            let n = normal_impulse_n_s(&self.world, c) / dt;
             out.push(([f64::from(centre.x), f64::from(centre.y)], n));
         }
         out
