@@ -29,7 +29,9 @@ use crate::coulomb::{CoulombPatch, SupportPoint};
 use crate::error::{PlannerError, finite};
 use crate::learner::{Observation, PusherTrack};
 use crate::model::{MotionModel, Prediction};
-use crate::push::{Contact, ContactSolution, Push, QuasiStatic, simulate, simulate_pusher_path};
+use crate::push::{
+    Contact, ContactSolution, Push, PushOutcome, QuasiStatic, simulate, simulate_pusher_path,
+};
 
 /// Fixed-point iterations on the force at most.
 pub const MAX_FIXED_POINT: usize = 30;
@@ -316,15 +318,16 @@ impl LearnedLoadShift {
         )
     }
 
+    /// The primitive (`track` `None`) or the rollout along `track`, at friction `exp(ln_mu)`.
     fn outcome(
         &self,
         push: &Push,
         track: Option<&PusherTrack>,
         ln_mu: f64,
-    ) -> Result<PlanarPose, PlannerError> {
+    ) -> Result<PushOutcome, PlannerError> {
         let law = self.law(push, ln_mu)?;
-        let out = match track {
-            None => simulate(&law, push)?,
+        match track {
+            None => simulate(&law, push),
             Some(t) => simulate_pusher_path(
                 &law,
                 push.start,
@@ -334,9 +337,8 @@ impl LearnedLoadShift {
                 t.dt_s,
                 t.radius_m,
                 t.mu_pusher,
-            )?,
-        };
-        Ok(out.pose)
+            ),
+        }
     }
 
     /// The outcome of `push` executed by a pusher along `track` (its friction included), at the
@@ -344,7 +346,7 @@ impl LearnedLoadShift {
     /// `track`: a translating sphere whose centre follows the body point one radius outside the
     /// push point ([`crate::pusher_path`]) slips on the face at `omega * radius`, so with
     /// pusher friction the box does not do what the frictionless primitive
-    /// ([`MotionModel::predict`]) says (a 8 x 6 cm box turned 42.9 degrees by the primitive
+    /// ([`MotionModel::predict`]) says (an 8 x 6 cm box turned 42.9 degrees by the primitive
     /// turns 47.3 along its own path with friction 0.2).
     ///
     /// # Errors
@@ -355,19 +357,8 @@ impl LearnedLoadShift {
         track: &PusherTrack,
     ) -> Result<Prediction, PlannerError> {
         push.check()?;
-        let law = self.law(push, self.ln_mu)?;
-        let outcome = simulate_pusher_path(
-            &law,
-            push.start,
-            push.size,
-            push.edge,
-            &track.points_m,
-            track.dt_s,
-            track.radius_m,
-            track.mu_pusher,
-        )?;
         Ok(Prediction {
-            outcome,
+            outcome: self.outcome(push, Some(track), self.ln_mu)?,
             pose_std: None,
         })
     }
@@ -412,9 +403,9 @@ impl LearnedLoadShift {
         // The posterior's negative log density at `x` and its Gauss-Newton step there; `None`
         // where a rollout fails (a friction at which the push would tip the box).
         let eval = |x: f64| -> Option<(f64, f64, f64)> {
-            let r = residual(self.outcome(push, track, x).ok()?);
-            let rh = residual(self.outcome(push, track, x + LN_MU_STEP).ok()?);
-            let rl = residual(self.outcome(push, track, x - LN_MU_STEP).ok()?);
+            let r = residual(self.outcome(push, track, x).ok()?.pose);
+            let rh = residual(self.outcome(push, track, x + LN_MU_STEP).ok()?.pose);
+            let rl = residual(self.outcome(push, track, x - LN_MU_STEP).ok()?.pose);
             let (mut a, mut g) = (1.0 / p0, -(x - x0) / p0);
             let mut cost = 0.5 * (x - x0) * (x - x0) / p0;
             for k in 0..3 {
@@ -470,10 +461,9 @@ impl MotionModel for LearnedLoadShift {
     /// finite-difference sensitivity.
     fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
         push.check()?;
-        let law = self.law(push, self.ln_mu)?;
-        let outcome = simulate(&law, push)?;
-        let hi = self.outcome(push, None, self.ln_mu + LN_MU_STEP)?;
-        let lo = self.outcome(push, None, self.ln_mu - LN_MU_STEP)?;
+        let outcome = self.outcome(push, None, self.ln_mu)?;
+        let hi = self.outcome(push, None, self.ln_mu + LN_MU_STEP)?.pose;
+        let lo = self.outcome(push, None, self.ln_mu - LN_MU_STEP)?.pose;
         let sd = self.var.sqrt() / (2.0 * LN_MU_STEP);
         Ok(Prediction {
             outcome,
