@@ -20,7 +20,7 @@
 //! from it, three headings, 20 noise seeds each): per image the pose scatters by 0.002-0.008 mm
 //! per coordinate and 0.005-0.04 degree (std). Its mean is off by under 0.005 mm and 0.08 degree
 //! at (0.45, 0), and by up to 0.38 mm and 0.12 degree 5 cm from it (the 3-D fit's bias). In the
-//! acceptance run (seed 1, three estimators) the images are off the truth by at most 0.51 mm and
+//! acceptance run (seed 1, four estimators) the images are off the truth by at most 0.48 mm and
 //! 0.46 degree. Run with `-- --nocapture` for the per-push table.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -300,11 +300,12 @@ impl Learner {
         }
     }
 
-    /// The prediction of `push`: the viscous model's primitive; the load-shifted model's
-    /// rollout along the commanded track (with the pusher's friction).
+    /// The prediction of `push`: the model's rollout along the commanded track, with the
+    /// pusher's friction (what the arm's path does to the box; the frictionless primitive
+    /// ignores the pusher's slip on the face).
     fn predict_for(&self, push: &Push, track: &PusherTrack) -> PlanarPose {
         match self {
-            Self::Viscous(m) => m.predict(push).unwrap().outcome.pose,
+            Self::Viscous(m) => m.predict_along(push, track).unwrap().outcome.pose,
             Self::LoadShift(m) => m.predict_along(push, track).unwrap().outcome.pose,
         }
     }
@@ -451,21 +452,19 @@ const GRID: [([f64; 2], f64); 5] = [
     ([0.08, 0.06], 0.5),
 ];
 
-/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, fifteenth session):
-/// measured with seed 1 (the simulator's planar table friction), the RLS estimator's worst error
-/// from the third push on is 11.6 mm and 7.5 degrees (4 cm box at 0.8: 11.6 mm; 4 cm box at 0.2:
-/// 7.5 degrees); offset pushes miss by 2.6-11.6 mm, farther along the push and to the side the
-/// box turns, the way a centre of pressure moved forward by the push's tipping moment drifts it.
-/// The error is taken against the simulator's true end, predicted from the start's image, as the
-/// robot sees it; beside it the table prints the error against the end's image and the floor no
-/// model can beat from those images: the simulator itself, run from the observed start along the
-/// same pusher path. That floor is 0.1 mm and 0.6 degree at worst: the camera leaves the
-/// criterion within reach, the gap is the model's. Beside the viscous estimators the table runs
-/// [`LearnedLoadShift`] (friction learned, predicted along the commanded track): worst from the
-/// third push on 4.8 mm and 5.5 degrees (4 cm box at 0.8); the 12 x 5 cm boxes within 2.8 mm and
-/// 0.9 degree, the 8 x 6 cm box 2.2 mm and 2.9 degrees, the 4 cm box at 0.2 2.0 mm and 2.6
-/// degrees. Ignored until a model closes the gap. Run it with
-/// `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
+/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, fifteenth session). Each
+/// prediction is the model's rollout along the commanded track with the pusher's friction (the
+/// frictionless primitive ignores the pusher's slip on the face). Measured with seed 1: the RLS
+/// estimator's worst error from the third push on is 6.4 mm and 6.5 degrees (with the primitive
+/// as the prediction: 11.7 mm and 6.6 degrees). Beside it: the RLS with the pusher friction
+/// learned, 3.2 mm and 5.3 degrees; [`LearnedLoadShift`] (the load-shifted Coulomb model, its
+/// friction learned), 5.1 mm and 5.4 degrees, within 2.9 mm and 0.9 degree on the 12 x 5 cm
+/// boxes. The error is taken against the simulator's true end, predicted from the start's
+/// image, as the robot sees it; beside it the table prints the error against the end's image
+/// and the floor no model can beat from those images: the simulator itself, run from the
+/// observed start along the same pusher path. That floor is 0.2 mm and 0.6 degree at worst: the
+/// camera leaves the criterion within reach, the gap is the models'. Ignored until a model
+/// closes it. Run it with `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
@@ -565,11 +564,11 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
             f.start_image_error.0 * 1e3,
             f.start_image_error.1.to_degrees()
         );
-        // Against the true end. Measured with seed 2: 0.17-0.60 mm and 0.05-0.42 degree, from
-        // start images off by at most 0.011 mm and 0.17 degree (0.14-0.71 mm and 0.01-0.68
+        // Against the true end. Measured with seed 2: 0.17-0.60 mm and 0.00-0.42 degree, from
+        // start images off by at most 0.012 mm and 0.16 degree (0.14-0.71 mm and 0.01-0.68
         // degree with rapier's table friction). That is the model's error: the simulator
-        // itself, run from the image, misses the centred pushes by up to 0.1 mm and 0.6 degree
-        // with seed 1 (a centred push is the unstable one). The bounds leave about twice the
+        // itself, run from the image, misses the pushes by up to 0.2 mm and 0.6 degree with
+        // seed 1 (a centred push is the unstable one). The bounds leave about twice the
         // measured error. (With synthetic 1 mm / 0.5 degree images they had to be 4 mm and 3
         // degrees.)
         assert!(

@@ -18,10 +18,10 @@
 //! of the weight with it), the time the load takes to shift, and tipping (an error).
 //!
 //! [`LearnedLoadShift`] learns the one unknown, the box-table friction, from outcomes. In the
-//! simulator (`tests/learn_accuracy.rs`, seed 1, through the camera) it predicts the pushes from
-//! the third on within 2.8 mm and 0.9 degree on 12 x 5 cm boxes at 0.2 and 0.8, within 2.2 mm and
-//! 2.9 degrees on an 8 x 6 cm box at 0.5, and within 4.8 mm and 5.5 degrees on 4 cm boxes (the
-//! viscous RLS: 11.6 mm and 7.5 degrees).
+//! simulator (`tests/learn_accuracy.rs`, seed 1, through the camera, along the commanded track)
+//! it predicts the pushes from the third on within 2.9 mm and 0.9 degree on 12 x 5 cm boxes at
+//! 0.2 and 0.8, within 2.2 mm and 2.9 degrees on an 8 x 6 cm box at 0.5, and within 5.1 mm and
+//! 5.4 degrees on 4 cm boxes (the viscous RLS along the same track: 6.4 mm and 6.5 degrees).
 
 use slp_hal::PlanarPose;
 

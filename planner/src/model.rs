@@ -9,7 +9,7 @@ use crate::error::{PlannerError, finite};
 use crate::learner::{
     CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, ShiftEkf, wrap,
 };
-use crate::push::{Push, PushOutcome, simulate};
+use crate::push::{Push, PushOutcome, simulate, simulate_pusher_path};
 use crate::viscous::Viscous;
 
 /// A model's prediction of a push.
@@ -196,6 +196,41 @@ impl LearnedViscous {
             State::Shift(e) => e.update_along(push, track, observed),
             _ => self.update(push, observed),
         }
+    }
+
+    /// The outcome of `push` executed by a pusher along `track` (its friction included: the
+    /// learned one for [`EstimatorKind::RlsPusherFriction`], the track's otherwise), at the
+    /// estimate. The pusher of [`crate::pusher_path`] slips on the face at `omega * radius`, so
+    /// with pusher friction this is what the arm's path does, not the frictionless primitive of
+    /// [`MotionModel::predict`]. No uncertainty is propagated (`pose_std` is `None`).
+    ///
+    /// # Errors
+    /// As [`crate::simulate_pusher_path`].
+    pub fn predict_along(
+        &self,
+        push: &Push,
+        track: &PusherTrack,
+    ) -> Result<Prediction, PlannerError> {
+        push.check()?;
+        let mu_p = self.pusher_friction().unwrap_or(track.mu_pusher);
+        let law = match &self.state {
+            State::Shift(e) => e.law_for(push)?,
+            _ => crate::ShiftedViscous::new(self.model_for(push)?, 0.0)?,
+        };
+        let outcome = simulate_pusher_path(
+            &law,
+            push.start,
+            push.size,
+            push.edge,
+            &track.points_m,
+            track.dt_s,
+            track.radius_m,
+            mu_p,
+        )?;
+        Ok(Prediction {
+            outcome,
+            pose_std: None,
+        })
     }
 
     /// The current estimate and its uncertainty.
