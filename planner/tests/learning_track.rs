@@ -102,3 +102,43 @@ fn degenerate_inputs_are_errors() {
     assert_eq!(e.pushes, 0);
     assert!(ShiftedViscous::new(v, f64::INFINITY).is_err());
 }
+
+/// The pusher of `pusher_path` follows the body point one radius outside the push point; a
+/// translating sphere there slips on the face at `omega * radius`. Without pusher friction the
+/// slip does nothing and the rollout along the path is the primitive; with friction it drags
+/// the box, and `predict_along` says where. Measured (10 x 6 cm, long face, 15 mm off centre):
+/// the primitive turns the box 46.11 degrees, the frictionless rollout 46.11, the rollout with
+/// pusher friction 0.2 49.92.
+#[test]
+fn along_its_own_path_the_primitive_holds_only_without_pusher_friction() {
+    use slp_planner::{EstimatorKind, LearnedViscous, MotionModel};
+    let model = LearnedViscous::for_box(EstimatorKind::Rls, 0.1, 0.06, 0.4).unwrap();
+    let p = push(Edge::PosY, -0.015);
+    let primitive = model.predict(&p).unwrap().outcome.pose;
+    let path = pusher_path(&model, &p, 0.015, 251).unwrap();
+    let along = |mu_p: f64| {
+        let t = PusherTrack {
+            points_m: path.clone(),
+            dt_s: 0.01,
+            mu_pusher: mu_p,
+            radius_m: 0.015,
+        };
+        model.predict_along(&p, &t).unwrap().outcome.pose
+    };
+    let turn = |q: PlanarPose| (q.theta_rad - p.start.theta_rad).to_degrees();
+    let (free, rough) = (along(0.0), along(0.2));
+    println!(
+        "turn: primitive {:.2} deg, along the path frictionless {:.2}, with pusher friction 0.2 {:.2}",
+        turn(primitive),
+        turn(free),
+        turn(rough)
+    );
+    assert!((turn(free) - turn(primitive)).abs() < 0.05);
+    assert!((free.x_m - primitive.x_m).hypot(free.y_m - primitive.y_m) < 5e-5);
+    assert!(
+        turn(rough).abs() > turn(primitive).abs() + 1.0,
+        "{} against {}",
+        turn(rough),
+        turn(primitive)
+    );
+}
