@@ -501,6 +501,31 @@ pub struct PusherTrack {
     pub radius_m: f64,
 }
 
+impl PusherTrack {
+    /// `push`'s box moved by `law` with the pusher along this track, at pusher-box friction
+    /// `mu_pusher` (the track's own, or one learned).
+    ///
+    /// # Errors
+    /// As [`crate::simulate_pusher_path`].
+    pub fn simulate<L: crate::QuasiStatic + ?Sized>(
+        &self,
+        law: &L,
+        push: &Push,
+        mu_pusher: f64,
+    ) -> Result<crate::PushOutcome, PlannerError> {
+        crate::push::simulate_pusher_path(
+            law,
+            push.start,
+            push.size,
+            push.edge,
+            &self.points_m,
+            self.dt_s,
+            self.radius_m,
+            mu_pusher,
+        )
+    }
+}
+
 /// Prior standard deviation of the centre-of-friction shift, m.
 pub const SHIFT_PRIOR_STD_M: f64 = 0.01;
 
@@ -644,14 +669,9 @@ impl ShiftEkf {
         let law = law_at(x, self.third, gain);
         match track {
             None => simulate(&law, push),
-            Some(t) => crate::push::simulate_pusher_path(
+            Some(t) => t.simulate(
                 &law,
-                push.start,
-                push.size,
-                push.edge,
-                &t.points_m,
-                t.dt_s,
-                t.radius_m,
+                push,
                 match self.third {
                     ThirdState::Shift => t.mu_pusher,
                     ThirdState::PusherFriction => x[2].exp(),

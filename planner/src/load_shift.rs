@@ -29,9 +29,7 @@ use crate::coulomb::{CoulombPatch, SupportPoint};
 use crate::error::{PlannerError, finite};
 use crate::learner::{Observation, PusherTrack};
 use crate::model::{MotionModel, Prediction};
-use crate::push::{
-    Contact, ContactSolution, Push, PushOutcome, QuasiStatic, simulate, simulate_pusher_path,
-};
+use crate::push::{Contact, ContactSolution, Push, PushOutcome, QuasiStatic, simulate};
 
 /// Fixed-point iterations on the force at most.
 pub const MAX_FIXED_POINT: usize = 30;
@@ -328,16 +326,7 @@ impl LearnedLoadShift {
         let law = self.law(push, ln_mu)?;
         match track {
             None => simulate(&law, push),
-            Some(t) => simulate_pusher_path(
-                &law,
-                push.start,
-                push.size,
-                push.edge,
-                &t.points_m,
-                t.dt_s,
-                t.radius_m,
-                t.mu_pusher,
-            ),
+            Some(t) => t.simulate(&law, push, t.mu_pusher),
         }
     }
 
@@ -350,7 +339,7 @@ impl LearnedLoadShift {
     /// turns 47.3 along its own path with friction 0.2).
     ///
     /// # Errors
-    /// As [`simulate_pusher_path`].
+    /// As [`PusherTrack::simulate`].
     pub fn predict_along(
         &self,
         push: &Push,
@@ -486,6 +475,7 @@ impl MotionModel for LearnedLoadShift {
 mod tests {
     use super::*;
     use crate::push::Twist;
+    use crate::push::simulate_pusher_path;
 
     fn moments(l: &LoadShifted, loads: &[f64]) -> [f64; 3] {
         let mut m = [0.0; 3];

@@ -9,7 +9,7 @@ use crate::error::{PlannerError, finite};
 use crate::learner::{
     CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, ShiftEkf, wrap,
 };
-use crate::push::{Push, PushOutcome, simulate, simulate_pusher_path};
+use crate::push::{Push, PushOutcome, simulate};
 use crate::viscous::Viscous;
 
 /// A model's prediction of a push.
@@ -205,7 +205,7 @@ impl LearnedViscous {
     /// [`MotionModel::predict`]. No uncertainty is propagated (`pose_std` is `None`).
     ///
     /// # Errors
-    /// As [`crate::simulate_pusher_path`].
+    /// As [`PusherTrack::simulate`].
     pub fn predict_along(
         &self,
         push: &Push,
@@ -217,18 +217,8 @@ impl LearnedViscous {
             State::Shift(e) => e.law_for(push)?,
             _ => crate::ShiftedViscous::new(self.model_for(push)?, 0.0)?,
         };
-        let outcome = simulate_pusher_path(
-            &law,
-            push.start,
-            push.size,
-            push.edge,
-            &track.points_m,
-            track.dt_s,
-            track.radius_m,
-            mu_p,
-        )?;
         Ok(Prediction {
-            outcome,
+            outcome: track.simulate(&law, push, mu_p)?,
             pose_std: None,
         })
     }
