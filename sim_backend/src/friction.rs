@@ -43,14 +43,34 @@ pub(crate) struct PlanarBox<'a> {
     pub limits_n_s: &'a [f64],
 }
 
+/// A pusher pressing on the box: the step must leave the box's velocity at the contact point,
+/// along the push direction, no slower than the pusher's (`a . z >= b`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PusherConstraint {
+    /// `(n_x, n_y, r_x n_y - r_y n_x)`: `n` the horizontal unit direction of the pusher's force
+    /// on the box, `r` the contact point's offset from the centre of mass, m.
+    pub a: [f64; 3],
+    /// The pusher's velocity at the contact point along `n`, m/s.
+    pub b: f64,
+}
+
 /// The twist after the step's friction, and each support's friction impulse (world axes, N s)
 /// in `impulses_n_s`; their sum and moment are `M (z+ - z_free)`.
+///
+/// With a `pusher`, the twist at which the friction is taken is the one of maximal dissipation
+/// among those the pusher's contact allows (`a . z >= b`): the friction of a pushed box is then
+/// the one its constrained motion meets, whatever its inertia, and the pusher's own impulse
+/// (`M (z+ - z_free)` minus the friction's) is left to the caller's contact solver. Without it,
+/// friction taken at the unconstrained twist decelerates the box before the push restores it
+/// along the contact normal only, and that biases its turn by `I_z` (a 4 cm box at friction 0.2
+/// turned 3 degrees less in 80 than with a quarter of its inertia).
 ///
 /// Returns `z_free` unchanged (and zero impulses) when no support carries load, when the mass
 /// or inertia is not positive and finite, or when an input is not finite.
 pub(crate) fn solve(
     b: &PlanarBox<'_>,
     z_free: [f64; 3],
+    pusher: Option<&PusherConstraint>,
     impulses_n_s: &mut [[f64; 2]],
 ) -> [f64; 3] {
     let n = b
@@ -107,6 +127,12 @@ pub(crate) fn solve(
             }
         }
     }
+    if let Some(p) = pusher.filter(|p| p.a.iter().chain([&p.b]).all(|v| v.is_finite())) {
+        let a = Vector3::from(p.a);
+        if a.dot(&z) < p.b {
+            z = constrained(b, n, &m, &zf, z, &a, p.b, radius);
+        }
+    }
     let eps = EPS_STAGES_M_S[EPS_STAGES_M_S.len() - 1];
     // The twist the impulses give exactly (the minimiser's optimality condition up to the
     // solver's tolerance), so the caller's body and this answer agree.
@@ -126,6 +152,65 @@ pub(crate) fn solve(
         out[2] += (r[0] * py - r[1] * px) / m[2];
     }
     [out[0], out[1], out[2]]
+}
+
+/// The minimiser on the plane `a . z = b`: `z` moved onto it in the metric `M`, then Newton's
+/// method within it (each step `d` solves the equality-constrained quadratic model, `a . d = 0`),
+/// through the same smoothing stages.
+#[allow(clippy::too_many_arguments)]
+fn constrained(
+    b: &PlanarBox<'_>,
+    n: usize,
+    m: &Vector3<f64>,
+    zf: &Vector3<f64>,
+    mut z: Vector3<f64>,
+    a: &Vector3<f64>,
+    rhs: f64,
+    radius: f64,
+) -> Vector3<f64> {
+    let minv_a = a.component_div(m);
+    let q = a.dot(&minv_a);
+    if !(q.is_finite() && q > 0.0) {
+        return z;
+    }
+    z += minv_a * ((rhs - a.dot(&z)) / q);
+    for eps in EPS_STAGES_M_S {
+        for _ in 0..MAX_NEWTON {
+            let (g, h) = gradient_hessian(b, n, m, zf, &z, eps);
+            let Some(chol) = h.cholesky() else {
+                break;
+            };
+            let u = chol.solve(&g);
+            let w = chol.solve(a);
+            let aw = a.dot(&w);
+            if !(aw.is_finite() && aw > 0.0) {
+                break;
+            }
+            let lambda = -a.dot(&u) / aw;
+            let d = -(u + w * lambda);
+            let slope = g.dot(&d);
+            if slope.is_nan() || slope >= 0.0 {
+                break;
+            }
+            let f0 = objective(b, n, m, zf, &z, eps);
+            let mut t = 1.0;
+            let mut accepted = false;
+            for _ in 0..60 {
+                let trial = z + d * t;
+                if objective(b, n, m, zf, &trial, eps) <= f0 + 1e-4 * t * slope {
+                    z = trial;
+                    accepted = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
+            if !accepted || step < 1e-3 * eps {
+                break;
+            }
+        }
+    }
+    z
 }
 
 fn slip(r: [f64; 2], z: &Vector3<f64>) -> [f64; 2] {
@@ -229,7 +314,7 @@ mod tests {
             limits_n_s: &c,
         };
         let mut imp = vec![[0.0; 2]; 16];
-        let z = solve(&b, z_free, &mut imp);
+        let z = solve(&b, z_free, None, &mut imp);
         (z, imp, r, p)
     }
 
@@ -324,7 +409,7 @@ mod tests {
                 1.5 * (next() - 0.5),
             ];
             let mut imp = vec![[0.0; 2]; 16];
-            let z = solve(&b, zf, &mut imp);
+            let z = solve(&b, zf, None, &mut imp);
             let f = exact_objective(&b, zf, z);
             // No nearby twist does better (the objective is convex: a local check is global).
             for k in 0..200 {
@@ -370,7 +455,7 @@ mod tests {
             limits_n_s: &c,
         };
         let mut imp = vec![[1.0; 2]; 16];
-        assert_eq!(solve(&b, [0.1, 0.2, 0.3], &mut imp), [0.1, 0.2, 0.3]);
+        assert_eq!(solve(&b, [0.1, 0.2, 0.3], None, &mut imp), [0.1, 0.2, 0.3]);
         assert!(imp.iter().all(|f| *f == [0.0, 0.0]));
         let (r, c) = grid(0.1, 0.1, 1e-4);
         let b = PlanarBox {
@@ -379,7 +464,7 @@ mod tests {
             offsets_m: &r,
             limits_n_s: &c,
         };
-        assert_eq!(solve(&b, [0.1, 0.2, 0.3], &mut imp), [0.1, 0.2, 0.3]);
+        assert_eq!(solve(&b, [0.1, 0.2, 0.3], None, &mut imp), [0.1, 0.2, 0.3]);
         let b = PlanarBox {
             mass_kg: 0.4,
             inertia_z_kg_m2: 1e-3,
@@ -387,8 +472,58 @@ mod tests {
             limits_n_s: &c,
         };
         assert_eq!(
-            solve(&b, [f64::INFINITY, 0.2, 0.3], &mut imp)[0],
+            solve(&b, [f64::INFINITY, 0.2, 0.3], None, &mut imp)[0],
             f64::INFINITY
         );
+    }
+
+    /// A box the friction alone would stop within the step, pushed at its middle by a pusher
+    /// moving at its speed: without the pusher the box sticks (its friction takes its whole
+    /// momentum), with it the box keeps the pusher's speed, so every support slides and carries
+    /// its whole limit against the push, and nothing turns. Pushed 15 mm off centre instead,
+    /// the supports' friction turns against the moment the push would give.
+    #[test]
+    fn a_pushed_box_takes_the_friction_of_the_motion_the_pusher_allows() {
+        let (m, size) = (0.4, [0.04, 0.04]);
+        // Limits ten times what stops the box at 2 cm/s within the step.
+        let p = 10.0 * m * 0.02 / 16.0;
+        let (r, c) = grid(size[0], size[1], p);
+        let b = PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: inertia(m, size[0], size[1]),
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let z_free = [0.02, 0.0, 0.0];
+        let mut imp = vec![[0.0; 2]; 16];
+        let free = solve(&b, z_free, None, &mut imp);
+        assert!(free.iter().all(|v| v.abs() < 1e-6), "{free:?}");
+        let push = PusherConstraint {
+            a: [1.0, 0.0, 0.0],
+            b: 0.02,
+        };
+        solve(&b, z_free, Some(&push), &mut imp);
+        for f in &imp {
+            assert!(
+                (f[0] + p).abs() < 1e-9 * p && f[1].abs() < 1e-9 * p,
+                "{f:?}"
+            );
+        }
+        // Off centre: the contact at (-20, 15) mm, pushing along +x.
+        let push = PusherConstraint {
+            a: [1.0, 0.0, -0.015],
+            b: 0.02,
+        };
+        solve(&b, z_free, Some(&push), &mut imp);
+        let moment: f64 = imp
+            .iter()
+            .zip(&r)
+            .map(|(f, r)| r[0] * f[1] - r[1] * f[0])
+            .sum();
+        let total: f64 = imp.iter().map(|f| f[0].hypot(f[1])).sum();
+        // The push at +15 mm turns the box clockwise; its friction's moment is
+        // counter-clockwise, and a sticking support carries less than its limit.
+        assert!(moment > 0.0, "{moment}");
+        assert!(total <= 16.0 * p * (1.0 + 1e-9));
     }
 }

@@ -50,6 +50,13 @@
 //! the planar solve 0.4 degree and 0.9 mm. [`TableFriction::Rapier`] keeps rapier's friction for
 //! comparison. With the planar solve a box sliding to rest stops within 0.01 mm of
 //! `v^2 / (2 mu g)` and a spinning one within 0.05 % of the Coulomb angle (`sim_physics`).
+//! While the pusher pushes a box, its contact is a constraint of that box's friction solve
+//! (`friction::PusherConstraint`), so the friction is the one of the motion the push allows.
+//!
+//! **Contacts are determined afresh every step** (rapier's contact recycling is off): recycled
+//! contacts keep their normals frozen in world space while a box turns by up to about 11
+//! degrees, which tilted the pusher's force on a turning box by up to 4 degrees off the face's
+//! normal.
 //!
 //! # Arm
 //! Base fixed at the world origin; link `i` is a dynamic body at the model's link frame, with the
@@ -147,6 +154,11 @@ pub struct SimConfig {
     /// tipping moment still shifts the load forward, fully within 0.1 s of contact (20 ms at
     /// factor 1; a 12 x 5 cm box at friction 0.8 pushed on its long face).
     pub tilt_inertia_scale: f64,
+    /// Factor on each box's yaw inertia (about its vertical axis). Default 1: the solid box's,
+    /// `m (l^2 + w^2) / 12`; a hollow box, or one whose load sits at its walls, has up to about
+    /// 2.5 times that (0.4 for one loaded at its middle). A quasi-static push does not depend on
+    /// it; inertia shows only in how a box coasts, is knocked and stops.
+    pub yaw_inertia_scale: f64,
     /// Who computes the table's friction on the boxes. Default [`TableFriction::Planar`].
     pub table_friction: TableFriction,
 }
@@ -161,7 +173,12 @@ pub enum TableFriction {
     /// tipping moment acts on the box too). The pose then moves with the mean of the velocities
     /// before and after the friction, which is exact for a box sliding to rest, and the pusher's
     /// contact, the other boxes' and the hinges, solved inside rapier's step, answer the first
-    /// half within the step. See the module docs.
+    /// half within the step. Each half's friction is the one of the twist the pusher allows
+    /// while it pushes the box (its velocity at the contact, along the contact normal, no less
+    /// than the pusher's), so a pushed box moves as quasi-static Coulomb friction says whatever
+    /// its inertia: taken at the free twist instead, a 4 cm box pushed 0.35 off centre turned
+    /// 82.1-86.4 degrees in 5 cm over a sixteenfold range of yaw inertia, 83.2-83.5 with it.
+    /// See the module docs.
     #[default]
     Planar,
     /// rapier's own friction at each support contact: it caps the impulse that would stop the
@@ -182,6 +199,7 @@ impl Default for SimConfig {
             max_following_error_rad: 0.05,
             length_unit_m: 0.1,
             tilt_inertia_scale: 1000.0,
+            yaw_inertia_scale: 1.0,
             table_friction: TableFriction::Planar,
         }
     }
@@ -241,6 +259,13 @@ impl SimConfig {
                 "in [1, 1e6]",
             ));
         }
+        if !(self.yaw_inertia_scale.is_finite() && (0.1..=10.0).contains(&self.yaw_inertia_scale)) {
+            return Err(bad(
+                "yaw_inertia_scale",
+                self.yaw_inertia_scale,
+                "in [0.1, 10]",
+            ));
+        }
         Ok(())
     }
 }
@@ -259,6 +284,78 @@ fn normal_impulse_n_s(world: &PhysicsWorld, collider: ColliderHandle) -> f64 {
         }
     }
     p
+}
+
+/// The pusher's contact with box `body` as a constraint of its friction solve: `None` unless
+/// exactly one of the pusher link's contact points touches the box and pushed it in the last
+/// solve (a positive normal impulse). The direction is the contact normal's horizontal part,
+/// the pusher's velocity taken at the contact point.
+fn pusher_constraint(
+    world: &PhysicsWorld,
+    pusher_body: RigidBodyHandle,
+    body: RigidBodyHandle,
+) -> Option<crate::friction::PusherConstraint> {
+    let link = world.bodies.get(pusher_body)?;
+    let target = world.bodies.get(body)?;
+    let mut found = None;
+    let mut count = 0;
+    for &pc in link.colliders() {
+        for pair in world.narrow_phase.contact_pairs_with(pc) {
+            let pusher_is_1 = pair.collider1 == pc;
+            let other = if pusher_is_1 {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
+            if world.colliders.get(other).and_then(|c| c.parent()) != Some(body) {
+                continue;
+            }
+            let Some(own) = world.colliders.get(pc) else {
+                continue;
+            };
+            for m in pair.solver_manifolds() {
+                for sc in m.data.solver_contacts.iter() {
+                    let Some(pt) = m.points.get(sc.contact_indices()[0] as usize) else {
+                        continue;
+                    };
+                    if pt.data.impulse <= 0.0 {
+                        continue;
+                    }
+                    count += 1;
+                    // The solver pushes body 2 along the normal, body 1 against it.
+                    let normal = if pusher_is_1 {
+                        m.data.normal
+                    } else {
+                        -m.data.normal
+                    };
+                    let local = if pusher_is_1 {
+                        pt.local_p1
+                    } else {
+                        pt.local_p2
+                    };
+                    let point = own.position() * local;
+                    found = Some((normal, point));
+                }
+            }
+        }
+    }
+    if count != 1 {
+        return None;
+    }
+    let (normal, point) = found?;
+    let (nx, ny) = (f64::from(normal.x), f64::from(normal.y));
+    let len = nx.hypot(ny);
+    if len < 1e-6 {
+        return None;
+    }
+    let (nx, ny) = (nx / len, ny / len);
+    let com = target.center_of_mass();
+    let (rx, ry) = (f64::from(point.x - com.x), f64::from(point.y - com.y));
+    let v = link.velocity_at_point(point);
+    Some(crate::friction::PusherConstraint {
+        a: [nx, ny, rx * ny - ry * nx],
+        b: nx * f64::from(v.x) + ny * f64::from(v.y),
+    })
 }
 
 /// One simulated box.
@@ -457,6 +554,14 @@ impl Sim {
         ip.num_solver_iterations = cfg.solver_iterations;
         ip.length_unit = cfg.length_unit_m as f32;
         ip.friction_model = FrictionModel::Coulomb;
+        // Contact recycling keeps a pair's contact normals and points frozen in world space
+        // until the pair has drifted by `normalized_contact_recycle_distance` (5 mm at the
+        // default length unit) or a body has turned by about 11 degrees. A turning box's face
+        // normal then lags its pose by up to 4 degrees: the pusher's force on it gets a
+        // tangential part of about 5 % (with a frictionless pusher), and a 4 cm box pushed
+        // 0.35 off centre turned 80.5 degrees instead of the 83.5 that Coulomb friction over
+        // its supports says. Every pair is determined afresh each step.
+        ip.contact_recycling = false;
 
         // --- The arm. Link frames at q_initial by the model's own chain.
         let omega = 2.0 * core::f64::consts::PI * cfg.servo_bandwidth_hz;
@@ -638,12 +743,14 @@ impl Sim {
                 return Err(bad("start", "finite"));
             }
             let m = b.mass_kg;
-            // Roll and pitch inertia scaled (see `SimConfig::tilt_inertia_scale`); yaw is the box's.
+            // Roll and pitch inertia scaled (see `SimConfig::tilt_inertia_scale`), yaw by
+            // `SimConfig::yaw_inertia_scale` (1: the solid box's).
             let k_tilt = cfg.tilt_inertia_scale;
+            let i_yaw = cfg.yaw_inertia_scale * m * (l * l + w * w) / 12.0;
             let inertia = Vector::new(
                 (k_tilt * m * (w * w + h * h) / 12.0) as f32,
                 (k_tilt * m * (l * l + h * h) / 12.0) as f32,
-                (m * (l * l + w * w) / 12.0) as f32,
+                i_yaw as f32,
             );
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
@@ -719,7 +826,7 @@ impl Sim {
                 supports,
                 mu: b.friction,
                 mass_kg: m,
-                inertia_z_kg_m2: m * (l * l + w * w) / 12.0,
+                inertia_z_kg_m2: i_yaw,
                 scratch_offsets_m: vec![[0.0; 2]; k],
                 scratch_limits_n_s: vec![0.0; k],
                 scratch_impulses_n_s: vec![[0.0; 2]; k],
@@ -949,7 +1056,13 @@ impl Sim {
             if slip_max < REST_SLIP_M_S {
                 continue;
             }
-            crate::friction::solve(&planar, z_free, &mut b.scratch_impulses_n_s);
+            let pusher = pusher_constraint(&self.world, self.link_bodies[N_JOINTS - 1], b.body);
+            crate::friction::solve(
+                &planar,
+                z_free,
+                pusher.as_ref(),
+                &mut b.scratch_impulses_n_s,
+            );
             let Some(body) = self.world.bodies.get_mut(b.body) else {
                 continue;
             };

@@ -902,3 +902,100 @@ fn joint_limits_from_the_urdf_stop_the_arm() {
     }
     assert!((state(&s).qd_rad_s[0] - m.limits.vel_max_rad_s[0]).abs() < 0.02);
 }
+
+/// What the arm's pusher does to a 4 x 4 x 5 cm box (0.4 kg, table friction 0.2) pushed 7 mm
+/// off centre on its -x face by a frictionless pusher (radius 15 mm, centre 20 mm over the
+/// table) moving 5 cm straight along +x at 2 cm/s under resolved-rate control: the largest angle
+/// between the pusher's force on the box and the face's inward normal while they touch, and the
+/// box's pose at the end.
+fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::PlanarPose) {
+    use slp_control::{IkConfig, IkSolver, IkTarget};
+    let m = model().with_pusher_radius(0.015).unwrap();
+    let kin = Kinematics::new(&m);
+    let mut sc = Scenario::builtin("one-box").unwrap();
+    sc.pusher.radius_m = 0.015;
+    let b = &mut sc.boxes[0];
+    b.size_m = [0.04, 0.04, 0.05];
+    b.mass_kg = 0.4;
+    b.friction = 0.2;
+    b.start = slp_hal::PlanarPose::new(0.45, 0.0, 0.0);
+    let z = 0.02;
+    let start = Vector3::new(0.45 - 0.02 - 0.015 - 0.004, 0.007, z);
+    let ik = IkSolver::new(kin.clone(), IkConfig::default());
+    let q0 = ik.solve_global(&IkTarget::at(start), None).unwrap().q;
+    let cfg = SimConfig {
+        pusher_box_friction: 0.0,
+        yaw_inertia_scale,
+        ..SimConfig::default()
+    };
+    let mut s = Sim::new(&m, &sc, &cfg, &q0).unwrap();
+    for _ in 0..200 {
+        s.step(&JointVec::zeros());
+    }
+    let (v, dt) = (0.02, 1e-3);
+    let mut worst = 0.0f64;
+    for k in 0..2700 {
+        let t = k as f64 * dt;
+        let st = state(&s);
+        let target = start + Vector3::new(v * t.min(2.7), 0.0, 0.0);
+        let p = kin.pusher_position(&st.q_rad);
+        let v_cmd = Vector3::new(v, 0.0, 0.0) + (target - p) * 30.0;
+        let j = kin.position_jacobian(&st.q_rad);
+        let pinv = j.transpose() * (j * j.transpose()).try_inverse().unwrap();
+        let null = nalgebra::SMatrix::<f64, N_JOINTS, N_JOINTS>::identity() - pinv * j;
+        let qd = pinv * v_cmd + null * (q0 - st.q_rad) * 2.0;
+        s.step(&qd);
+        // The boxes' force on the pusher; the pusher's on the box is its opposite.
+        let f = s.pusher_contact_force_world();
+        if f[0].hypot(f[1]) > 0.05 {
+            let pose = s.box_pose(0);
+            let off = (-f[1]).atan2(-f[0]) - pose.theta_rad;
+            worst = worst.max(off.sin().atan2(off.cos()).abs());
+        }
+    }
+    (worst, s.box_pose(0))
+}
+
+/// A frictionless pusher's force on a turning box stays on the face's normal (an exact property
+/// of a frictionless contact), and the box's quasi-static motion does not depend on its yaw
+/// inertia. Both failed before the seventeenth session (`planner/NOTES.md`): rapier's contact
+/// recycling kept the contact normal frozen while the box turned, up to 4 degrees off, and the
+/// table's friction was taken at the box's free twist before the pusher's contact restored it,
+/// which made the turn depend on the inertia.
+#[test]
+fn a_frictionless_push_acts_along_the_face_normal_and_not_through_the_yaw_inertia() {
+    let (dev1, end1) = frictionless_off_centre_push(1.0);
+    let (dev_lo, end_lo) = frictionless_off_centre_push(0.25);
+    let (dev_hi, end_hi) = frictionless_off_centre_push(4.0);
+    let turn = |p: slp_hal::PlanarPose| p.theta_rad.to_degrees();
+    println!(
+        "force off the face normal at most {:.3} / {:.3} / {:.3} deg; turned {:.2} / {:.2} / {:.2} deg at yaw inertia x1 / x0.25 / x4; end x {:.2} / {:.2} / {:.2} mm",
+        dev1.to_degrees(),
+        dev_lo.to_degrees(),
+        dev_hi.to_degrees(),
+        turn(end1),
+        turn(end_lo),
+        turn(end_hi),
+        (end1.x_m - 0.45) * 1e3,
+        (end_lo.x_m - 0.45) * 1e3,
+        (end_hi.x_m - 0.45) * 1e3
+    );
+    // The box must have turned for the test to say anything.
+    assert!(turn(end1) < -20.0, "turned only {} deg", turn(end1));
+    for d in [dev1, dev_lo, dev_hi] {
+        assert!(
+            d.to_degrees() < 0.3,
+            "force {} deg off the normal",
+            d.to_degrees()
+        );
+    }
+    for e in [end_lo, end_hi] {
+        assert!(
+            (turn(e) - turn(end1)).abs() < 0.6,
+            "turned {} deg against {} at unit inertia",
+            turn(e),
+            turn(end1)
+        );
+        assert!((e.x_m - end1.x_m).hypot(e.y_m - end1.y_m) < 0.5e-3);
+    }
+}
