@@ -303,17 +303,23 @@ impl Learner {
     /// The prediction of `push`: the model's rollout along the commanded track, with the
     /// pusher's friction (what the arm's path does to the box; the frictionless primitive
     /// ignores the pusher's slip on the face).
-    fn predict_for(&self, push: &Push, track: &PusherTrack) -> PlanarPose {
+    /// The viscous models always have one; [`LearnedLoadShift`] has none when its rollout
+    /// tips the box (its centre of pressure leaves the supports), which is a miss.
+    fn predict_for(&self, push: &Push, track: &PusherTrack) -> Option<PlanarPose> {
         match self {
-            Self::Viscous(m) => m.predict_along(push, track).unwrap().outcome.pose,
-            Self::LoadShift(m) => m.predict_along(push, track).unwrap().outcome.pose,
+            Self::Viscous(m) => Some(m.predict_along(push, track).unwrap().outcome.pose),
+            Self::LoadShift(m) => m.predict_along(push, track).ok().map(|p| p.outcome.pose),
         }
     }
 
+    /// On error (a [`LearnedLoadShift`] whose every friction tips the box on this track) the
+    /// model stays as it was.
     fn update_along(&mut self, push: &Push, track: &PusherTrack, observed: &Observation) {
         match self {
             Self::Viscous(m) => m.update_along(push, track, observed).unwrap(),
-            Self::LoadShift(m) => m.update_along(push, track, observed).unwrap(),
+            Self::LoadShift(m) => {
+                let _ = m.update_along(push, track, observed);
+            }
         }
     }
 }
@@ -386,7 +392,13 @@ fn session(
         let truth_start = PlanarPose::new(HOME[0], HOME[1], theta);
         let seen_start = look(truth_start, k, 0, seen_theta);
         let push = learning_push(seen_start, bs, edge, frac * half);
-        let path = pusher_path(&model, &push, RADIUS_M, PATH_SAMPLES).unwrap();
+        // The model's own pusher path; where its primitive tips the box (the load-shifted model
+        // with a large friction), the prior viscous model's, so the push is still made.
+        let path = pusher_path(&model, &push, RADIUS_M, PATH_SAMPLES).unwrap_or_else(|_| {
+            let prior =
+                LearnedViscous::for_box(EstimatorKind::Rls, size[0], size[1], mass).unwrap();
+            pusher_path(&prior, &push, RADIUS_M, PATH_SAMPLES).unwrap()
+        });
         let ex = execute(
             &SimConfig::default(),
             size,
@@ -396,7 +408,9 @@ fn session(
             &path,
             push.duration_s,
         );
-        let predicted = model.predict_for(&push, &commanded_track(&path, push.duration_s));
+        let prediction = model.predict_for(&push, &commanded_track(&path, push.duration_s));
+        // No prediction counts as an infinite miss; the figures below take the start for it.
+        let predicted = prediction.unwrap_or(seen_start);
         let seen_end = look(ex.end, k, 1, predicted.theta_rad);
         seen_theta = seen_end.theta_rad;
         let observed = Observation {
@@ -404,7 +418,10 @@ fn session(
             mean_force_n: None,
         };
         model.update_along(&push, &commanded_track(&path, push.duration_s), &observed);
-        let (error_m, error_rad) = err(predicted, ex.end);
+        let (error_m, error_rad) = match prediction {
+            Some(p) => err(p, ex.end),
+            None => (f64::INFINITY, f64::INFINITY),
+        };
         let (seen_error_m, seen_error_rad) = err(predicted, seen_end);
         let n = edge.inward_normal();
         let (sn, cs) = seen_start.theta_rad.sin_cos();
@@ -581,23 +598,32 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
 }
 
 /// The simulator's own physics, apart from learning: a frictionless pusher (the arm, along a
-/// prior model's pusher path) moves a 12 x 5 cm box at friction 0.2 where the Coulomb model of
-/// its 16 supports, with the loads following the push's tipping moment ([`LoadShifted`] at the
-/// pusher's centre height), says it goes along the pusher's measured path: on its long face
-/// 0.35 of the half edge off centre (it turns about 44 degrees) and on its short face 0.45 off
-/// (it slides while it turns). Measured: 0.54 mm and 0.59 degree, 0.87 mm and 0.38 degree;
-/// rapier's own table friction, printed beside, 0.20 mm and 0.44 degree on the long face but
-/// 2.3 mm and 5.0 degrees on the short one (it turned the box 29 degrees, the model 24). Not covered (`planner/NOTES.md`, fifteenth session): the pusher's friction
-/// on the face (with 0.2 the simulator's pusher carries up to a fifth of its push force
-/// vertically), and the 4 cm boxes, where the model is 2-3 mm and 2-4 degrees off along the
-/// same path.
+/// prior model's pusher path) moves a box where the Coulomb model of its 16 supports, with the
+/// loads following the push's tipping moment ([`LoadShifted`] at the pusher's centre height),
+/// says it goes along the pusher's measured path. A 12 x 5 cm box at friction 0.2 on its long
+/// face 0.35 of the half edge off centre (it turns about 44 degrees) and on its short face 0.45
+/// off (it slides while it turns); a 4 x 4 cm box at 0.2 on a face 0.35 off centre (it turns
+/// about 84 degrees). Measured: 0.13 mm and 0.19 degree, 0.14 mm and 0.07 degree, 0.27 mm and
+/// 0.02 degree. Until the seventeenth session (`planner/NOTES.md`) they were 0.54 mm and 0.59
+/// degree, 0.87 and 0.38, and 2.7 mm and 3.2 degrees for the 4 cm box: rapier's contact
+/// recycling held the pusher's contact normal up to 4 degrees off a turning box's face.
+/// rapier's own table friction, printed beside, ends 0.9 mm and 0.3 degree off on the long
+/// face but 3.5 mm and 5.7 degrees on the short one (it turns the box 30 degrees, the model
+/// 24), and 4.1 mm and 6.5 degrees on the 4 cm box.
+/// Not covered: the pusher's friction on the face (with 0.2 the simulator's pusher carries up to
+/// a fifth of its push force vertically: `planner/NOTES.md`).
 #[test]
 fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() {
-    let (size, mass, mu) = ([0.12, 0.05], 0.4, 0.2);
-    let bs = BoxSize::new(size[0], size[1]);
-    let prior = LearnedViscous::for_box(EstimatorKind::Rls, size[0], size[1], mass).unwrap();
-    let law = LoadShifted::grid(size[0], size[1], 4, mu, mass * 9.81, RADIUS_M + 0.005).unwrap();
-    for (edge, frac) in [(Edge::PosY, 0.35), (Edge::NegX, -0.45)] {
+    let mass = 0.4;
+    for (size, mu, edge, frac) in [
+        ([0.12, 0.05], 0.2, Edge::PosY, 0.35),
+        ([0.12, 0.05], 0.2, Edge::NegX, -0.45),
+        ([0.04, 0.04], 0.2, Edge::PosX, 0.35),
+    ] {
+        let bs = BoxSize::new(size[0], size[1]);
+        let prior = LearnedViscous::for_box(EstimatorKind::Rls, size[0], size[1], mass).unwrap();
+        let law =
+            LoadShifted::grid(size[0], size[1], 4, mu, mass * 9.81, RADIUS_M + 0.005).unwrap();
         let (_, half) = edge.half_extents(bs);
         let start = PlanarPose::new(HOME[0], HOME[1], 0.3);
         let push = learning_push(start, bs, edge, frac * half);
@@ -616,7 +642,7 @@ fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() 
                     .pose;
             let (e_m, e_rad) = err(model, ex.end);
             println!(
-                "{edge:?} u {:+.1} mm, {table_friction:?} table friction: turned {:.1} deg, model {:.1}; {:.2} mm {:.2} deg from the model",
+                "{size:?} {edge:?} u {:+.1} mm, {table_friction:?} table friction: turned {:.1} deg, model {:.1}; {:.2} mm {:.2} deg from the model",
                 push.offset_m * 1e3,
                 wrap(ex.end.theta_rad - start.theta_rad).to_degrees(),
                 wrap(model.theta_rad - start.theta_rad).to_degrees(),
@@ -627,8 +653,8 @@ fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() 
         }
         let (e_m, e_rad) = ends[0];
         assert!(
-            e_m < 1.5e-3 && e_rad < 1.5f64.to_radians(),
-            "{edge:?}: {:.2} mm {:.2} deg from the load-shifted Coulomb model",
+            e_m < 0.5e-3 && e_rad < 0.5f64.to_radians(),
+            "{size:?} {edge:?}: {:.2} mm {:.2} deg from the load-shifted Coulomb model",
             e_m * 1e3,
             e_rad.to_degrees()
         );
