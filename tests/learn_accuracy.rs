@@ -469,19 +469,23 @@ const GRID: [([f64; 2], f64); 5] = [
     ([0.08, 0.06], 0.5),
 ];
 
-/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, fifteenth session). Each
-/// prediction is the model's rollout along the commanded track with the pusher's friction (the
-/// frictionless primitive ignores the pusher's slip on the face). Measured with seed 1: the RLS
-/// estimator's worst error from the third push on is 6.4 mm and 6.5 degrees (with the primitive
-/// as the prediction: 11.7 mm and 6.6 degrees). Beside it: the RLS with the pusher friction
-/// learned, 3.2 mm and 5.3 degrees; [`LearnedLoadShift`] (the load-shifted Coulomb model, its
-/// friction learned), 5.1 mm and 5.4 degrees, within 2.9 mm and 0.9 degree on the 12 x 5 cm
-/// boxes. The error is taken against the simulator's true end, predicted from the start's
-/// image, as the robot sees it; beside it the table prints the error against the end's image
-/// and the floor no model can beat from those images: the simulator itself, run from the
-/// observed start along the same pusher path. That floor is 0.2 mm and 0.6 degree at worst: the
-/// camera leaves the criterion within reach, the gap is the models'. Ignored until a model
-/// closes it. Run it with `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
+/// The acceptance criterion itself. NOT MET (see `planner/NOTES.md`, seventeenth session).
+/// Each prediction is the model's rollout along the commanded track with the pusher's friction
+/// (the frictionless primitive ignores the pusher's slip on the face). Measured with seed 1: the
+/// RLS estimator's worst error from the third push on is 6.6 mm and 6.4 degrees; the RLS with
+/// the pusher friction learned, 5.8 mm and 7.9 degrees. [`LearnedLoadShift`] (the load-shifted
+/// Coulomb model, its friction learned) is within 2.3 mm and 1.4 degrees on the 4 cm box at 0.2,
+/// both 12 x 5 cm boxes and the 8 x 6 box, but on the 4 cm box at 0.8 it misses push 4 by 4.5
+/// degrees and for push 5 predicts the box tipping (a miss): at the 20 mm push height that box
+/// is past its tipping limit over the simulator's support grid (centre of pressure 16 mm ahead,
+/// supports at 15 mm), and only its slow tilt keeps it up. The error is taken against the
+/// simulator's true end, predicted from the start's image, as the robot sees it; beside it the
+/// table prints the error against the end's image and the floor no model can beat from those
+/// images: the simulator itself, run from the observed start along the same pusher path. That
+/// floor is 0.9 mm and 1.1 degrees on every push but one: the 8 x 6 box's fourth, which the
+/// simulator itself ends 2.9 mm and 4.2 degrees apart from starting 0.5 degree apart (a push
+/// that unstable is not predictable from the image). Ignored until a model closes the gap. Run
+/// it with `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 5 acceptance, not met yet: see planner/NOTES.md"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
