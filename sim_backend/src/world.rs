@@ -46,8 +46,9 @@
 //! faster than Coulomb friction over its supports says. Measured (`planner/NOTES.md`, fifteenth
 //! session; a frictionless push of a 12 x 5 cm box at 0.2 on its short face, 11 mm off centre,
 //! against the Coulomb model of its 16 supports with the push's load shift, along the pusher's
-//! measured path): after 2.5 s of contact rapier's friction ends 4.9 degrees from that model,
-//! the planar solve 0.4 degree and 0.9 mm. [`TableFriction::Rapier`] keeps rapier's friction for
+//! measured path): after 2.5 s of contact rapier's friction ends 5.7 degrees from that model,
+//! the planar solve 0.07 degree and 0.14 mm (0.4 degree and 0.9 mm while rapier still recycled
+//! contacts, below). [`TableFriction::Rapier`] keeps rapier's friction for
 //! comparison. With the planar solve a box sliding to rest stops within 0.01 mm of
 //! `v^2 / (2 mu g)` and a spinning one within 0.05 % of the Coulomb angle (`sim_physics`).
 //! While the pusher pushes a box, its contact is a constraint of that box's friction solve
