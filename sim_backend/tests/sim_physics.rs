@@ -718,6 +718,17 @@ fn bad_inputs_are_named() {
         let e = Sim::new(&m, &sc, &cfg, &JointVec::zeros()).unwrap_err();
         assert!(e.to_string().contains("tilt_inertia_scale"), "{k}: {e}");
     }
+    for k in [0.0, -1.0, f64::INFINITY, 20.0] {
+        let cfg = SimConfig {
+            yaw_inertia_scale: k,
+            ..SimConfig::default()
+        };
+        let e = Sim::new(&m, &sc, &cfg, &JointVec::zeros()).unwrap_err();
+        assert!(
+            e.to_string().contains("yaw_inertia_scale") && e.to_string().contains("[0.1, 10]"),
+            "{k}: {e}"
+        );
+    }
     let mut q = JointVec::zeros();
     q[1] = 3.0;
     let e = Sim::new(&m, &sc, &SimConfig::default(), &q).unwrap_err();
