@@ -60,6 +60,10 @@ pub struct TruthBox {
     pub final_error_m: f64,
     /// True final orientation error, rad.
     pub final_error_rad: f64,
+    /// True final tilt: the box's vertical axis against the world's, rad (0 standing, about
+    /// `pi / 2` fallen on a side; a box tilted more than a few degrees is one the camera's
+    /// top-face fit may no longer find).
+    pub final_tilt_rad: f64,
 }
 
 /// A hinge of the scenario, with what the camera made of it.
@@ -520,6 +524,11 @@ pub fn build_report(
                     final_pose: *p,
                     final_error_m: e,
                     final_error_rad: a,
+                    final_tilt_rad: control
+                        .truth_final_tilts_rad
+                        .as_ref()
+                        .and_then(|t| t.get(id).copied())
+                        .unwrap_or(0.0),
                 }
             })
             .collect();
@@ -620,11 +629,16 @@ pub fn format_text(r: &RunReport) -> String {
         for b in &t.boxes {
             let _ = writeln!(
                 out,
-                "truth box {}         error {:.1} mm {:.1} deg (friction {:.2})",
+                "truth box {}         error {:.1} mm {:.1} deg (friction {:.2}){}",
                 b.id,
                 b.final_error_m * 1e3,
                 b.final_error_rad.to_degrees(),
-                b.friction
+                b.friction,
+                if b.final_tilt_rad > 2f64.to_radians() {
+                    format!(", tilted {:.1} deg", b.final_tilt_rad.to_degrees())
+                } else {
+                    String::new()
+                }
             );
         }
     }

@@ -1208,6 +1208,20 @@ impl Sim {
         )
     }
 
+    /// The angle between box `i`'s vertical axis and the world's, rad in `[0, pi]`: 0 while it
+    /// stands on its bottom face, about `pi / 2` when it has fallen on a side (0 for an
+    /// out-of-range index). Truth, for reports and tests.
+    #[must_use]
+    pub fn box_tilt_rad(&self, i: usize) -> f64 {
+        self.boxes
+            .get(i)
+            .and_then(|b| self.world.bodies.get(b.body))
+            .map_or(0.0, |body| {
+                let up = body.position().rotation * Vector::Z;
+                f64::from(up.z).clamp(-1.0, 1.0).acos()
+            })
+    }
+
     /// Sets box `i`'s planar velocity (world frame; m/s and rad/s), e.g. to start a slide in a
     /// test or a scenario set-up. Out-of-range indices are ignored.
     pub fn set_box_velocity(&mut self, i: usize, v_m_s: [f64; 2], omega_rad_s: f64) {

@@ -914,12 +914,12 @@ fn joint_limits_from_the_urdf_stop_the_arm() {
     assert!((state(&s).qd_rad_s[0] - m.limits.vel_max_rad_s[0]).abs() < 0.02);
 }
 
-/// What the arm's pusher does to a 4 x 4 x 5 cm box (0.4 kg, table friction 0.2) pushed 7 mm
-/// off centre on its -x face by a frictionless pusher (radius 15 mm, centre 20 mm over the
+/// What the arm's pusher does to a 4 x 4 x 5 cm box (0.4 kg, table friction `mu`) pushed
+/// `offset_m` off centre on its -x face by a pusher (radius 15 mm, centre 20 mm over the
 /// table) moving 5 cm straight along +x at 2 cm/s under resolved-rate control: the largest angle
-/// between the pusher's force on the box and the face's inward normal while they touch, and the
-/// box's pose at the end.
-fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::PlanarPose) {
+/// between the pusher's force on the box and the face's inward normal while they touch, the
+/// box's pose at the end and its largest tilt ([`Sim::box_tilt_rad`]) during the push.
+fn straight_push(cfg: &SimConfig, mu: f64, offset_m: f64) -> (f64, slp_hal::PlanarPose, f64) {
     use slp_control::{IkConfig, IkSolver, IkTarget};
     let m = model().with_pusher_radius(0.015).unwrap();
     let kin = Kinematics::new(&m);
@@ -928,23 +928,19 @@ fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::Planar
     let b = &mut sc.boxes[0];
     b.size_m = [0.04, 0.04, 0.05];
     b.mass_kg = 0.4;
-    b.friction = 0.2;
+    b.friction = mu;
     b.start = slp_hal::PlanarPose::new(0.45, 0.0, 0.0);
     let z = 0.02;
-    let start = Vector3::new(0.45 - 0.02 - 0.015 - 0.004, 0.007, z);
+    let start = Vector3::new(0.45 - 0.02 - 0.015 - 0.004, offset_m, z);
     let ik = IkSolver::new(kin.clone(), IkConfig::default());
     let q0 = ik.solve_global(&IkTarget::at(start), None).unwrap().q;
-    let cfg = SimConfig {
-        pusher_box_friction: 0.0,
-        yaw_inertia_scale,
-        ..SimConfig::default()
-    };
-    let mut s = Sim::new(&m, &sc, &cfg, &q0).unwrap();
+    let mut s = Sim::new(&m, &sc, cfg, &q0).unwrap();
     for _ in 0..200 {
         s.step(&JointVec::zeros());
     }
     let (v, dt) = (0.02, 1e-3);
     let mut worst = 0.0f64;
+    let mut tilt = 0.0f64;
     for k in 0..2700 {
         let t = k as f64 * dt;
         let st = state(&s);
@@ -963,8 +959,42 @@ fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::Planar
             let off = (-f[1]).atan2(-f[0]) - pose.theta_rad;
             worst = worst.max(off.sin().atan2(off.cos()).abs());
         }
+        tilt = tilt.max(s.box_tilt_rad(0));
     }
-    (worst, s.box_pose(0))
+    (worst, s.box_pose(0), tilt)
+}
+
+fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::PlanarPose) {
+    let cfg = SimConfig {
+        pusher_box_friction: 0.0,
+        yaw_inertia_scale,
+        ..SimConfig::default()
+    };
+    let (dev, end, _) = straight_push(&cfg, 0.2, 0.007);
+    (dev, end)
+}
+
+/// Pushed through its middle 20 mm over the table, a 4 cm box tips where `mu z_p` passes its
+/// front supports (15 mm from the centre, the 4 x 4 grid's front row): at friction 0.8 (16 mm)
+/// it tips forward (measured: up to 18 degrees, leaning on the pusher), at 0.5 (10 mm) it
+/// stands (0.1 degree). With the solid box's tilt inertia (factor 1), so that it tips within the
+/// push; [`Sim::box_tilt_rad`] reads it.
+#[test]
+fn a_box_pushed_past_its_tipping_limit_tips_and_the_tilt_says_so() {
+    let cfg = SimConfig {
+        pusher_box_friction: 0.0,
+        tilt_inertia_scale: 1.0,
+        ..SimConfig::default()
+    };
+    let (_, _, tilt_stands) = straight_push(&cfg, 0.5, 0.0);
+    let (_, _, tilt_falls) = straight_push(&cfg, 0.8, 0.0);
+    println!(
+        "largest tilt: {:.2} deg at friction 0.5, {:.1} deg at 0.8",
+        tilt_stands.to_degrees(),
+        tilt_falls.to_degrees()
+    );
+    assert!(tilt_stands.to_degrees() < 1.0, "{tilt_stands}");
+    assert!(tilt_falls.to_degrees() > 10.0, "{tilt_falls}");
 }
 
 /// A frictionless pusher's force on a turning box stays on the face's normal (an exact property

@@ -171,6 +171,10 @@ pub struct ControlReport {
     /// Simulator only: every box's true pose when the loop ended.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth_final_poses: Option<Vec<PlanarPose>>,
+    /// Simulator only: every box's tilt when the loop ended (its vertical axis against the
+    /// world's), rad.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth_final_tilts_rad: Option<Vec<f64>>,
     /// Injected faults that took effect in the control node: knocks applied, and whether the
     /// HAL fault (`hal-stall`, `module-error`) had started when the loop ended.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -268,6 +272,7 @@ pub fn run_sim_control(
     let end_pose: PlanarPose = sim.box_pose(0);
     let report = ControlReport {
         truth_final_poses: Some(sim.box_poses()),
+        truth_final_tilts_rad: Some((0..sim.num_boxes()).map(|i| sim.box_tilt_rad(i)).collect()),
         faults_taken: (!opts.faults.is_empty()).then_some(FaultsTaken {
             knocks: sim.knocks_applied(),
             hal_fault,
@@ -532,6 +537,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
         trajectories_done: summary.trajectories_done,
         fault: summary.fault.clone(),
         truth_final_poses: None,
+        truth_final_tilts_rad: None,
         faults_taken: None,
     };
     Ok((arm, report, summary))

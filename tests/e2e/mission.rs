@@ -55,6 +55,8 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     for t in truth["boxes"].as_array().unwrap() {
         assert!(t["final_error_m"].as_f64().unwrap() <= 0.013, "{t}");
         assert!(t["final_error_rad"].as_f64().unwrap() <= 0.11, "{t}");
+        // Every box still stands on its bottom face.
+        assert!(t["final_tilt_rad"].as_f64().unwrap() < 0.01, "{t}");
     }
     let cal = a["calibration_error_m"].as_f64().unwrap();
     assert!(cal < 0.003, "calibration error {cal}");
