@@ -62,8 +62,8 @@ pub(crate) struct PusherConstraint {
 /// the one its constrained motion meets, whatever its inertia, and the pusher's own impulse
 /// (`M (z+ - z_free)` minus the friction's) is left to the caller's contact solver. Without it,
 /// friction taken at the unconstrained twist decelerates the box before the push restores it
-/// along the contact normal only, and that biases its turn by `I_z` (a 4 cm box at friction 0.2
-/// turned 3 degrees less in 80 than with a quarter of its inertia).
+/// along the contact normal only, and that biases its turn by `I_z` (a 4 cm box at friction 0.2,
+/// pushed 7 mm off centre, turned 83.3 degrees in 5 cm, and 86.4 with a quarter of its inertia).
 ///
 /// Returns `z_free` unchanged (and zero impulses) when no support carries load, when the mass
 /// or inertia is not positive and finite, or when an input is not finite.
@@ -109,20 +109,7 @@ pub(crate) fn solve(
             if slope.is_nan() || slope >= 0.0 {
                 break;
             }
-            let f0 = objective(b, n, &m, &zf, &z, eps);
-            let mut t = 1.0;
-            let mut accepted = false;
-            for _ in 0..60 {
-                let trial = z + d * t;
-                if objective(b, n, &m, &zf, &trial, eps) <= f0 + 1e-4 * t * slope {
-                    z = trial;
-                    accepted = true;
-                    break;
-                }
-                t *= 0.5;
-            }
-            let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
-            if !accepted || step < 1e-3 * eps {
+            if !descend(b, n, &m, &zf, &mut z, &d, slope, eps, radius) {
                 break;
             }
         }
@@ -192,25 +179,42 @@ fn constrained(
             if slope.is_nan() || slope >= 0.0 {
                 break;
             }
-            let f0 = objective(b, n, m, zf, &z, eps);
-            let mut t = 1.0;
-            let mut accepted = false;
-            for _ in 0..60 {
-                let trial = z + d * t;
-                if objective(b, n, m, zf, &trial, eps) <= f0 + 1e-4 * t * slope {
-                    z = trial;
-                    accepted = true;
-                    break;
-                }
-                t *= 0.5;
-            }
-            let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
-            if !accepted || step < 1e-3 * eps {
+            if !descend(b, n, m, zf, &mut z, &d, slope, eps, radius) {
                 break;
             }
         }
     }
     z
+}
+
+/// One backtracking (Armijo) step from `z` along the descent direction `d` (`slope` the
+/// directional derivative, negative): `z` moves to the first of `d, d/2, d/4, ...` that lowers
+/// the objective enough. `false` when none does or the step was below `1e-3 eps` (converged
+/// at this smoothing), which ends the stage.
+#[allow(clippy::too_many_arguments)]
+fn descend(
+    b: &PlanarBox<'_>,
+    n: usize,
+    m: &Vector3<f64>,
+    zf: &Vector3<f64>,
+    z: &mut Vector3<f64>,
+    d: &Vector3<f64>,
+    slope: f64,
+    eps: f64,
+    radius: f64,
+) -> bool {
+    let f0 = objective(b, n, m, zf, z, eps);
+    let mut t = 1.0;
+    for _ in 0..60 {
+        let trial = *z + d * t;
+        if objective(b, n, m, zf, &trial, eps) <= f0 + 1e-4 * t * slope {
+            *z = trial;
+            let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
+            return step >= 1e-3 * eps;
+        }
+        t *= 0.5;
+    }
+    false
 }
 
 fn slip(r: [f64; 2], z: &Vector3<f64>) -> [f64; 2] {
