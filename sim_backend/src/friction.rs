@@ -97,27 +97,17 @@ pub(crate) fn solve(
     // Length that makes omega comparable with a speed in the step test.
     let radius = (b.inertia_z_kg_m2 / b.mass_kg).sqrt();
     let zf = Vector3::from(z_free);
-    let mut z = zf;
-    for eps in EPS_STAGES_M_S {
-        for _ in 0..MAX_NEWTON {
-            let (g, h) = gradient_hessian(b, n, &m, &zf, &z, eps);
-            let Some(chol) = h.cholesky() else {
-                break;
-            };
-            let d = -chol.solve(&g);
-            let slope = g.dot(&d);
-            if slope.is_nan() || slope >= 0.0 {
-                break;
-            }
-            if !descend(b, n, &m, &zf, &mut z, &d, slope, eps, radius) {
-                break;
-            }
-        }
-    }
+    let mut z = minimise(b, n, &m, &zf, zf, None, radius);
     if let Some(p) = pusher.filter(|p| p.a.iter().chain([&p.b]).all(|v| v.is_finite())) {
         let a = Vector3::from(p.a);
-        if a.dot(&z) < p.b {
-            z = constrained(b, n, &m, &zf, z, &a, p.b, radius);
+        // A pusher only pushes: the constraint binds when the free minimiser is slower than
+        // it. Then start on the plane `a . z = b` (the free one moved onto it in the metric
+        // `M`) and minimise within it.
+        let minv_a = a.component_div(&m);
+        let q = a.dot(&minv_a);
+        if a.dot(&z) < p.b && q.is_finite() && q > 0.0 {
+            let on_plane = z + minv_a * ((p.b - a.dot(&z)) / q);
+            z = minimise(b, n, &m, &zf, on_plane, Some(&a), radius);
         }
     }
     let eps = EPS_STAGES_M_S[EPS_STAGES_M_S.len() - 1];
@@ -141,26 +131,18 @@ pub(crate) fn solve(
     [out[0], out[1], out[2]]
 }
 
-/// The minimiser on the plane `a . z = b`: `z` moved onto it in the metric `M`, then Newton's
-/// method within it (each step `d` solves the equality-constrained quadratic model, `a . d = 0`),
-/// through the same smoothing stages.
-#[allow(clippy::too_many_arguments)]
-fn constrained(
+/// Newton's method on the smoothed objective from `z`, through the smoothing stages; with a
+/// `plane` normal `a`, within the plane through `z` (each step `d` solves the quadratic model
+/// with `a . d = 0`, so a start on `a . z = b` stays on it).
+fn minimise(
     b: &PlanarBox<'_>,
     n: usize,
     m: &Vector3<f64>,
     zf: &Vector3<f64>,
     mut z: Vector3<f64>,
-    a: &Vector3<f64>,
-    rhs: f64,
+    plane: Option<&Vector3<f64>>,
     radius: f64,
 ) -> Vector3<f64> {
-    let minv_a = a.component_div(m);
-    let q = a.dot(&minv_a);
-    if !(q.is_finite() && q > 0.0) {
-        return z;
-    }
-    z += minv_a * ((rhs - a.dot(&z)) / q);
     for eps in EPS_STAGES_M_S {
         for _ in 0..MAX_NEWTON {
             let (g, h) = gradient_hessian(b, n, m, zf, &z, eps);
@@ -168,13 +150,17 @@ fn constrained(
                 break;
             };
             let u = chol.solve(&g);
-            let w = chol.solve(a);
-            let aw = a.dot(&w);
-            if !(aw.is_finite() && aw > 0.0) {
-                break;
-            }
-            let lambda = -a.dot(&u) / aw;
-            let d = -(u + w * lambda);
+            let d = match plane {
+                None => -u,
+                Some(a) => {
+                    let w = chol.solve(a);
+                    let aw = a.dot(&w);
+                    if !(aw.is_finite() && aw > 0.0) {
+                        break;
+                    }
+                    -(u + w * (-a.dot(&u) / aw))
+                }
+            };
             let slope = g.dot(&d);
             if slope.is_nan() || slope >= 0.0 {
                 break;
