@@ -601,23 +601,25 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
     }
 }
 
-/// The simulator's own physics, apart from learning: a frictionless pusher (the arm, along a
-/// prior model's pusher path) moves a box where the Coulomb model of its 16 supports, with the
-/// loads following the push's tipping moment ([`LoadShifted`] at the pusher's centre height),
-/// says it goes along the pusher's measured path. A 12 x 5 cm box at friction 0.2 on its long
-/// face 0.35 of the half edge off centre (it turns about 44 degrees) and on its short face 0.45
-/// off (it slides while it turns); a 4 x 4 cm box at 0.2 on a face 0.35 off centre (it turns
-/// about 84 degrees). Measured: 0.13 mm and 0.19 degree, 0.14 mm and 0.07 degree, 0.27 mm and
-/// 0.02 degree. Until the seventeenth session (`planner/NOTES.md`) they were 0.54 mm and 0.59
-/// degree, 0.87 and 0.38, and 2.7 mm and 3.2 degrees for the 4 cm box: rapier's contact
-/// recycling held the pusher's contact normal up to 4 degrees off a turning box's face.
-/// rapier's own table friction, printed beside, ends 0.9 mm and 0.3 degree off on the long
-/// face but 3.5 mm and 5.7 degrees on the short one (it turns the box 30 degrees, the model
-/// 24), and 4.1 mm and 6.5 degrees on the 4 cm box.
-/// Not covered: the pusher's friction on the face (with 0.2 the simulator's pusher carries up to
-/// a fifth of its push force vertically: `planner/NOTES.md`).
+/// The simulator's own physics, apart from learning: a pusher (the arm, along a prior model's
+/// pusher path) moves a box where the Coulomb model of its 16 supports, with the loads
+/// following the push's tipping moment ([`LoadShifted`] at the pusher's centre height) and the
+/// same pusher friction, says it goes along the pusher's measured path. A 12 x 5 cm box at
+/// friction 0.2 on its long face 0.35 of the half edge off centre (it turns about 44 degrees)
+/// and on its short face 0.45 off (it slides while it turns); a 4 x 4 cm box at 0.2 on a face
+/// 0.35 off centre (it turns about 84 degrees frictionless, 80 with the pusher's friction 0.2).
+/// Measured, frictionless: 0.13 mm and 0.19 degree, 0.14 mm and 0.07 degree, 0.27 mm and 0.02
+/// degree; with the pusher's friction 0.2 (the default): 0.17 and 0.18, 0.36 and 0.38, 0.38
+/// and 0.21. Until the seventeenth session (`planner/NOTES.md`) the frictionless ones were 0.54
+/// mm and 0.59 degree, 0.87 and 0.38, and 2.7 mm and 3.2 degrees for the 4 cm box (rapier's
+/// contact recycling held the pusher's contact normal up to 4 degrees off a turning box's
+/// face). Until the eighteenth the pusher's friction was rapier's 3-D cone, which carried up
+/// to a fifth of the push vertically, and the test had no pusher friction. rapier's own table
+/// friction, printed beside for the frictionless pusher, ends 0.9 mm and 0.3 degree off on the
+/// long face but 3.5 mm and 5.7 degrees on the short one (it turns the box 30 degrees, the
+/// model 24), and 4.1 mm and 6.5 degrees on the 4 cm box.
 #[test]
-fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() {
+fn a_push_follows_the_load_shifted_coulomb_model_of_the_supports() {
     let mass = 0.4;
     for (size, mu, edge, frac) in [
         ([0.12, 0.05], 0.2, Edge::PosY, 0.35),
@@ -632,35 +634,38 @@ fn a_frictionless_push_follows_the_load_shifted_coulomb_model_of_the_supports() 
         let start = PlanarPose::new(HOME[0], HOME[1], 0.3);
         let push = learning_push(start, bs, edge, frac * half);
         let path = pusher_path(&prior, &push, RADIUS_M, PATH_SAMPLES).unwrap();
-        let mut ends = Vec::new();
-        for table_friction in [TableFriction::Planar, TableFriction::Rapier] {
+        for (mu_pusher, table_friction) in [
+            (0.0, TableFriction::Planar),
+            (0.0, TableFriction::Rapier),
+            (0.2, TableFriction::Planar),
+        ] {
             let cfg = SimConfig {
-                pusher_box_friction: 0.0,
+                pusher_box_friction: mu_pusher,
                 table_friction,
                 ..SimConfig::default()
             };
             let ex = execute(&cfg, size, mass, mu, start, &path, push.duration_s);
             let model =
-                simulate_pusher_path(&law, start, bs, edge, &ex.pusher, 1e-3, RADIUS_M, 0.0)
+                simulate_pusher_path(&law, start, bs, edge, &ex.pusher, 1e-3, RADIUS_M, mu_pusher)
                     .unwrap()
                     .pose;
             let (e_m, e_rad) = err(model, ex.end);
             println!(
-                "{size:?} {edge:?} u {:+.1} mm, {table_friction:?} table friction: turned {:.1} deg, model {:.1}; {:.2} mm {:.2} deg from the model",
+                "{size:?} {edge:?} u {:+.1} mm, pusher friction {mu_pusher}, {table_friction:?} table friction: turned {:.1} deg, model {:.1}; {:.2} mm {:.2} deg from the model",
                 push.offset_m * 1e3,
                 wrap(ex.end.theta_rad - start.theta_rad).to_degrees(),
                 wrap(model.theta_rad - start.theta_rad).to_degrees(),
                 e_m * 1e3,
                 e_rad.to_degrees()
             );
-            ends.push((e_m, e_rad));
+            if table_friction == TableFriction::Planar {
+                assert!(
+                    e_m < 0.5e-3 && e_rad < 0.5f64.to_radians(),
+                    "{size:?} {edge:?}, pusher friction {mu_pusher}: {:.2} mm {:.2} deg from the load-shifted Coulomb model",
+                    e_m * 1e3,
+                    e_rad.to_degrees()
+                );
+            }
         }
-        let (e_m, e_rad) = ends[0];
-        assert!(
-            e_m < 0.5e-3 && e_rad < 0.5f64.to_radians(),
-            "{size:?} {edge:?}: {:.2} mm {:.2} deg from the load-shifted Coulomb model",
-            e_m * 1e3,
-            e_rad.to_degrees()
-        );
     }
 }

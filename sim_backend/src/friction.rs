@@ -44,7 +44,9 @@ pub(crate) struct PlanarBox<'a> {
 }
 
 /// A pusher pressing on the box: the step must leave the box's velocity at the contact point,
-/// along the push direction, no slower than the pusher's (`a . z >= b`).
+/// along the push direction, no slower than the pusher's (`a . z >= b`); while it presses, its
+/// Coulomb friction acts in the horizontal plane along the face (`t`, normal to `n`), against
+/// the box's slip on the pusher there (`a_t . z - b_t`), at most `limit_n_s`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct PusherConstraint {
     /// `(n_x, n_y, r_x n_y - r_y n_x)`: `n` the horizontal unit direction of the pusher's force
@@ -52,15 +54,48 @@ pub(crate) struct PusherConstraint {
     pub a: [f64; 3],
     /// The pusher's velocity at the contact point along `n`, m/s.
     pub b: f64,
+    /// `(t_x, t_y, r_x t_y - r_y t_x)` for the horizontal tangent `t = (-n_y, n_x)`.
+    pub a_t: [f64; 3],
+    /// The pusher's velocity at the contact point along `t`, m/s.
+    pub b_t: f64,
+    /// The largest friction impulse the pusher carries along `t` over the step, `mu_p P_n`
+    /// (N s, >= 0; 0 for a frictionless pusher).
+    pub limit_n_s: f64,
+}
+
+/// The pusher's friction as a term of the objective: `limit |a . z - b|`.
+#[derive(Debug, Clone, Copy)]
+struct Slide {
+    a: Vector3<f64>,
+    b: f64,
+    limit: f64,
+}
+
+impl Slide {
+    fn slip(&self, z: &Vector3<f64>) -> f64 {
+        self.a.dot(z) - self.b
+    }
+}
+
+/// What [`solve`] returns: the twist after the step's friction, and the pusher's friction
+/// impulse on the box along its `t` (N s; 0 without a pressing pusher).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Solved {
+    pub twist: [f64; 3],
+    pub pusher_tangent_n_s: f64,
 }
 
 /// The twist after the step's friction, and each support's friction impulse (world axes, N s)
-/// in `impulses_n_s`; their sum and moment are `M (z+ - z_free)`.
+/// in `impulses_n_s`; with the pusher's friction impulse their sum and moment are
+/// `M (z+ - z_free)`.
 ///
 /// With a `pusher`, the twist at which the friction is taken is the one of maximal dissipation
 /// among those the pusher's contact allows (`a . z >= b`): the friction of a pushed box is then
-/// the one its constrained motion meets, whatever its inertia, and the pusher's own impulse
-/// (`M (z+ - z_free)` minus the friction's) is left to the caller's contact solver. Without it,
+/// the one its constrained motion meets, whatever its inertia, and the pusher's normal impulse
+/// (`M (z+ - z_free)` minus the friction's) is left to the caller's contact solver. While the
+/// constraint binds, the pusher's own friction is part of the same minimisation (the term
+/// `limit_n_s |a_t . z - b_t|`): its impulse opposes the box's slip along the face at its
+/// limit, or holds the box's contact point to the pusher's (sticking) below it. Without it,
 /// friction taken at the unconstrained twist decelerates the box before the push restores it
 /// along the contact normal only, and that biases its turn by `I_z` (a 4 cm box at friction 0.2,
 /// pushed 7 mm off centre, turned 83.3 degrees in 5 cm, and 86.4 with a quarter of its inertia).
@@ -72,7 +107,7 @@ pub(crate) fn solve(
     z_free: [f64; 3],
     pusher: Option<&PusherConstraint>,
     impulses_n_s: &mut [[f64; 2]],
-) -> [f64; 3] {
+) -> Solved {
     let n = b
         .offsets_m
         .len()
@@ -90,24 +125,41 @@ pub(crate) fn solve(
             .iter()
             .all(|r| r[0].is_finite() && r[1].is_finite())
         && b.limits_n_s[..n].iter().all(|c| c.is_finite() && *c >= 0.0);
+    let unchanged = Solved {
+        twist: z_free,
+        pusher_tangent_n_s: 0.0,
+    };
     if !usable || b.limits_n_s[..n].iter().all(|c| *c == 0.0) {
-        return z_free;
+        return unchanged;
     }
     let m = Vector3::new(b.mass_kg, b.mass_kg, b.inertia_z_kg_m2);
     // Length that makes omega comparable with a speed in the step test.
     let radius = (b.inertia_z_kg_m2 / b.mass_kg).sqrt();
     let zf = Vector3::from(z_free);
-    let mut z = minimise(b, n, &m, &zf, zf, None, radius);
-    if let Some(p) = pusher.filter(|p| p.a.iter().chain([&p.b]).all(|v| v.is_finite())) {
+    let mut z = minimise(b, n, &m, &zf, zf, None, None, radius);
+    let mut slide = None;
+    let finite = |p: &&PusherConstraint| {
+        p.a.iter()
+            .chain(&p.a_t)
+            .chain([&p.b, &p.b_t, &p.limit_n_s])
+            .all(|v| v.is_finite())
+            && p.limit_n_s >= 0.0
+    };
+    if let Some(p) = pusher.filter(finite) {
         let a = Vector3::from(p.a);
         // A pusher only pushes: the constraint binds when the free minimiser is slower than
         // it. Then start on the plane `a . z = b` (the free one moved onto it in the metric
-        // `M`) and minimise within it.
+        // `M`) and minimise within it, with the pusher's friction.
         let minv_a = a.component_div(&m);
         let q = a.dot(&minv_a);
         if a.dot(&z) < p.b && q.is_finite() && q > 0.0 {
             let on_plane = z + minv_a * ((p.b - a.dot(&z)) / q);
-            z = minimise(b, n, &m, &zf, on_plane, Some(&a), radius);
+            slide = (p.limit_n_s > 0.0).then(|| Slide {
+                a: Vector3::from(p.a_t),
+                b: p.b_t,
+                limit: p.limit_n_s,
+            });
+            z = minimise(b, n, &m, &zf, on_plane, Some(&a), slide.as_ref(), radius);
         }
     }
     let eps = EPS_STAGES_M_S[EPS_STAGES_M_S.len() - 1];
@@ -128,12 +180,22 @@ pub(crate) fn solve(
         out[1] += py / m[1];
         out[2] += (r[0] * py - r[1] * px) / m[2];
     }
-    [out[0], out[1], out[2]]
+    let mut pusher_tangent_n_s = 0.0;
+    if let Some(sl) = &slide {
+        let s = sl.slip(&z);
+        pusher_tangent_n_s = -sl.limit * s / (s * s + eps * eps).sqrt();
+        out += sl.a.component_div(&m) * pusher_tangent_n_s;
+    }
+    Solved {
+        twist: [out[0], out[1], out[2]],
+        pusher_tangent_n_s,
+    }
 }
 
-/// Newton's method on the smoothed objective from `z`, through the smoothing stages; with a
-/// `plane` normal `a`, within the plane through `z` (each step `d` solves the quadratic model
-/// with `a . d = 0`, so a start on `a . z = b` stays on it).
+/// Newton's method on the smoothed objective (with the pusher's `slide` term if any) from `z`,
+/// through the smoothing stages; with a `plane` normal `a`, within the plane through `z` (each
+/// step `d` solves the quadratic model with `a . d = 0`, so a start on `a . z = b` stays on it).
+#[allow(clippy::too_many_arguments)]
 fn minimise(
     b: &PlanarBox<'_>,
     n: usize,
@@ -141,11 +203,12 @@ fn minimise(
     zf: &Vector3<f64>,
     mut z: Vector3<f64>,
     plane: Option<&Vector3<f64>>,
+    slide: Option<&Slide>,
     radius: f64,
 ) -> Vector3<f64> {
     for eps in EPS_STAGES_M_S {
         for _ in 0..MAX_NEWTON {
-            let (g, h) = gradient_hessian(b, n, m, zf, &z, eps);
+            let (g, h) = gradient_hessian(b, n, m, zf, &z, slide, eps);
             let Some(chol) = h.cholesky() else {
                 break;
             };
@@ -165,7 +228,7 @@ fn minimise(
             if slope.is_nan() || slope >= 0.0 {
                 break;
             }
-            if !descend(b, n, m, zf, &mut z, &d, slope, eps, radius) {
+            if !descend(b, n, m, zf, &mut z, &d, slope, slide, eps, radius) {
                 break;
             }
         }
@@ -186,14 +249,15 @@ fn descend(
     z: &mut Vector3<f64>,
     d: &Vector3<f64>,
     slope: f64,
+    slide: Option<&Slide>,
     eps: f64,
     radius: f64,
 ) -> bool {
-    let f0 = objective(b, n, m, zf, z, eps);
+    let f0 = objective(b, n, m, zf, z, slide, eps);
     let mut t = 1.0;
     for _ in 0..60 {
         let trial = *z + d * t;
-        if objective(b, n, m, zf, &trial, eps) <= f0 + 1e-4 * t * slope {
+        if objective(b, n, m, zf, &trial, slide, eps) <= f0 + 1e-4 * t * slope {
             *z = trial;
             let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
             return step >= 1e-3 * eps;
@@ -213,6 +277,7 @@ fn objective(
     m: &Vector3<f64>,
     zf: &Vector3<f64>,
     z: &Vector3<f64>,
+    slide: Option<&Slide>,
     eps: f64,
 ) -> f64 {
     let dz = z - zf;
@@ -220,6 +285,10 @@ fn objective(
     for i in 0..n {
         let s = slip(b.offsets_m[i], z);
         f += b.limits_n_s[i] * ((s[0] * s[0] + s[1] * s[1] + eps * eps).sqrt() - eps);
+    }
+    if let Some(sl) = slide {
+        let s = sl.slip(z);
+        f += sl.limit * ((s * s + eps * eps).sqrt() - eps);
     }
     f
 }
@@ -230,6 +299,7 @@ fn gradient_hessian(
     m: &Vector3<f64>,
     zf: &Vector3<f64>,
     z: &Vector3<f64>,
+    slide: Option<&Slide>,
     eps: f64,
 ) -> (Vector3<f64>, Matrix3<f64>) {
     let dz = z - zf;
@@ -261,6 +331,14 @@ fn gradient_hessian(
                 h[(p, q)] += c * (a[p][0] * kp0 + a[p][1] * kp1);
             }
         }
+    }
+    if let Some(sl) = slide {
+        // d/dz of limit sqrt(s^2 + eps^2) with s = a . z - b: limit s / rho a, and the
+        // curvature limit eps^2 / rho^3 a a^T.
+        let s = sl.slip(z);
+        let rho = (s * s + eps * eps).sqrt();
+        g += sl.a * (sl.limit * s / rho);
+        h += sl.a * sl.a.transpose() * (sl.limit * eps * eps / (rho * rho * rho));
     }
     (g, h)
 }
@@ -304,7 +382,7 @@ mod tests {
             limits_n_s: &c,
         };
         let mut imp = vec![[0.0; 2]; 16];
-        let z = solve(&b, z_free, None, &mut imp);
+        let z = solve(&b, z_free, None, &mut imp).twist;
         (z, imp, r, p)
     }
 
@@ -399,7 +477,7 @@ mod tests {
                 1.5 * (next() - 0.5),
             ];
             let mut imp = vec![[0.0; 2]; 16];
-            let z = solve(&b, zf, None, &mut imp);
+            let z = solve(&b, zf, None, &mut imp).twist;
             let f = exact_objective(&b, zf, z);
             // No nearby twist does better (the objective is convex: a local check is global).
             for k in 0..200 {
@@ -445,7 +523,10 @@ mod tests {
             limits_n_s: &c,
         };
         let mut imp = vec![[1.0; 2]; 16];
-        assert_eq!(solve(&b, [0.1, 0.2, 0.3], None, &mut imp), [0.1, 0.2, 0.3]);
+        assert_eq!(
+            solve(&b, [0.1, 0.2, 0.3], None, &mut imp).twist,
+            [0.1, 0.2, 0.3]
+        );
         assert!(imp.iter().all(|f| *f == [0.0, 0.0]));
         let (r, c) = grid(0.1, 0.1, 1e-4);
         let b = PlanarBox {
@@ -454,7 +535,10 @@ mod tests {
             offsets_m: &r,
             limits_n_s: &c,
         };
-        assert_eq!(solve(&b, [0.1, 0.2, 0.3], None, &mut imp), [0.1, 0.2, 0.3]);
+        assert_eq!(
+            solve(&b, [0.1, 0.2, 0.3], None, &mut imp).twist,
+            [0.1, 0.2, 0.3]
+        );
         let b = PlanarBox {
             mass_kg: 0.4,
             inertia_z_kg_m2: 1e-3,
@@ -462,7 +546,7 @@ mod tests {
             limits_n_s: &c,
         };
         assert_eq!(
-            solve(&b, [f64::INFINITY, 0.2, 0.3], None, &mut imp)[0],
+            solve(&b, [f64::INFINITY, 0.2, 0.3], None, &mut imp).twist[0],
             f64::INFINITY
         );
     }
@@ -486,11 +570,14 @@ mod tests {
         };
         let z_free = [0.02, 0.0, 0.0];
         let mut imp = vec![[0.0; 2]; 16];
-        let free = solve(&b, z_free, None, &mut imp);
+        let free = solve(&b, z_free, None, &mut imp).twist;
         assert!(free.iter().all(|v| v.abs() < 1e-6), "{free:?}");
         let push = PusherConstraint {
             a: [1.0, 0.0, 0.0],
             b: 0.02,
+            a_t: [0.0, 1.0, -0.02],
+            b_t: 0.0,
+            limit_n_s: 0.0,
         };
         solve(&b, z_free, Some(&push), &mut imp);
         for f in &imp {
@@ -503,6 +590,9 @@ mod tests {
         let push = PusherConstraint {
             a: [1.0, 0.0, -0.015],
             b: 0.02,
+            a_t: [0.0, 1.0, -0.02],
+            b_t: 0.0,
+            limit_n_s: 0.0,
         };
         solve(&b, z_free, Some(&push), &mut imp);
         let moment: f64 = imp
@@ -515,5 +605,63 @@ mod tests {
         // counter-clockwise, and a sticking support carries less than its limit.
         assert!(moment > 0.0, "{moment}");
         assert!(total <= 16.0 * p * (1.0 + 1e-9));
+    }
+
+    /// The pusher's friction along the face (Coulomb's law at the pusher): the box pushed at
+    /// its middle by a pusher that also moves along the face at 1 cm/s. With a small limit the
+    /// pusher slides on the box and its friction is the whole limit, against the box's slip
+    /// relative to it; with a large one the contact sticks (the box's contact point keeps the
+    /// pusher's tangential speed) and the friction is below the limit.
+    #[test]
+    fn the_pushers_friction_opposes_its_slip_at_its_limit_or_holds_the_contact() {
+        let (m, size) = (0.4, [0.04, 0.04]);
+        let p = 10.0 * m * 0.02 / 16.0;
+        let (r, c) = grid(size[0], size[1], p);
+        let b = PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: inertia(m, size[0], size[1]),
+            offsets_m: &r,
+            limits_n_s: &c,
+        };
+        let z_free = [0.02, 0.0, 0.0];
+        let mut imp = vec![[0.0; 2]; 16];
+        // Contact at (-20, 0) mm pushing +x; t = (0, 1), so a_t = (0, 1, r_x) = (0, 1, -0.02).
+        let push = |limit| PusherConstraint {
+            a: [1.0, 0.0, 0.0],
+            b: 0.02,
+            a_t: [0.0, 1.0, -0.02],
+            b_t: 0.01,
+            limit_n_s: limit,
+        };
+        let small = 0.01 * p;
+        let sol = solve(&b, z_free, Some(&push(small)), &mut imp);
+        let z = sol.twist;
+        let slip = z[1] - 0.02 * z[2] - 0.01;
+        assert!(
+            slip < -1e-6,
+            "the box lags the pusher along the face: {slip}"
+        );
+        assert!(
+            (sol.pusher_tangent_n_s - small).abs() < 1e-9 * small,
+            "{} against {small}",
+            sol.pusher_tangent_n_s
+        );
+        // Momentum: the supports' and the pusher's friction account for M (z+ - z_free) but
+        // for the pusher's normal impulse (along x only).
+        let fy: f64 = imp.iter().map(|f| f[1]).sum::<f64>() + sol.pusher_tangent_n_s;
+        assert!((m * (z[1] - z_free[1]) - fy).abs() < 1e-12, "{fy}");
+        let big = 100.0 * p;
+        let sol = solve(&b, z_free, Some(&push(big)), &mut imp);
+        let z = sol.twist;
+        let slip = z[1] - 0.02 * z[2] - 0.01;
+        assert!(slip.abs() < 1e-7, "sticking: {slip}");
+        assert!(
+            sol.pusher_tangent_n_s > 0.0 && sol.pusher_tangent_n_s < big,
+            "{}",
+            sol.pusher_tangent_n_s
+        );
+        // A frictionless pusher (limit 0) adds nothing.
+        let sol = solve(&b, z_free, Some(&push(0.0)), &mut imp);
+        assert_eq!(sol.pusher_tangent_n_s, 0.0);
     }
 }

@@ -54,6 +54,21 @@
 //! While the pusher pushes a box, its contact is a constraint of that box's friction solve
 //! (`friction::PusherConstraint`), so the friction is the one of the motion the push allows.
 //!
+//! **The pusher's friction on a box** is in the same solve, in the table's plane: rapier's
+//! pusher contacts are frictionless (they give the normal force), and the solve adds the
+//! pusher's Coulomb friction along the face (at most [`SimConfig::pusher_box_friction`] times
+//! the contact's normal impulse, against the box's slip on the pusher, or sticking below it),
+//! applied to the box at the contact point. Why not rapier's: its 3-D cone at the pusher is
+//! statically indeterminate under a push's tipping moment, and its solver filled the cone
+//! vertically (0.15 N up on a 0.755 N push, all through the push), which lifted the box at the
+//! pushed face and left no horizontal friction. A stiff pusher that holds its height does not
+//! slide vertically on the face, so it carries no vertical friction. The friction's reaction on
+//! the arm is in the joint efforts (`J^T f`, as a servo holding its path against it would
+//! carry it), not applied to the multibody: applied as a force on the pusher link, rapier let
+//! the arm fall up to 18 mm behind its path under 0.2 N. Measured against the planner's
+//! load-shifted Coulomb model with the same pusher friction along the pusher's measured path:
+//! within 0.4 mm and 0.4 degree (`tests/learn_accuracy.rs`).
+//!
 //! **Contacts are determined afresh every step** (rapier's contact recycling is off): recycled
 //! contacts keep their normals frozen in world space while a box turns by up to about 11
 //! degrees, which tilted the pusher's force on a turning box by up to 4 degrees off the face's
@@ -120,7 +135,9 @@ pub struct SimConfig {
     pub rate_hz: f64,
     /// Effective Coulomb coefficient between the pusher (sphere and stem) and a box. Default 0.2:
     /// a smooth steel or plastic ball on cardboard or wood is about 0.2 to 0.3; the planner's
-    /// push model assumes this is known and small.
+    /// push model assumes this is known and small. With [`TableFriction::Planar`] it acts in the
+    /// plane of the table only (along the face, in the planar solve); with
+    /// [`TableFriction::Rapier`] it is rapier's 3-D cone.
     pub pusher_box_friction: f64,
     /// Effective Coulomb coefficient between two boxes. Default 0.3.
     pub box_box_friction: f64,
@@ -295,7 +312,8 @@ fn pusher_constraint(
     world: &PhysicsWorld,
     pusher_body: RigidBodyHandle,
     body: RigidBodyHandle,
-) -> Option<crate::friction::PusherConstraint> {
+    friction_share: f64,
+) -> Option<(crate::friction::PusherConstraint, Vector)> {
     let link = world.bodies.get(pusher_body)?;
     let target = world.bodies.get(body)?;
     let mut found = None;
@@ -335,7 +353,7 @@ fn pusher_constraint(
                         pt.local_p2
                     };
                     let point = own.position() * local;
-                    found = Some((normal, point));
+                    found = Some((normal, point, pt.data.impulse));
                 }
             }
         }
@@ -343,20 +361,28 @@ fn pusher_constraint(
     if count != 1 {
         return None;
     }
-    let (normal, point) = found?;
+    let (normal, point, impulse) = found?;
     let (nx, ny) = (f64::from(normal.x), f64::from(normal.y));
     let len = nx.hypot(ny);
     if len < 1e-6 {
         return None;
     }
     let (nx, ny) = (nx / len, ny / len);
+    let (tx, ty) = (-ny, nx);
     let com = target.center_of_mass();
     let (rx, ry) = (f64::from(point.x - com.x), f64::from(point.y - com.y));
     let v = link.velocity_at_point(point);
-    Some(crate::friction::PusherConstraint {
-        a: [nx, ny, rx * ny - ry * nx],
-        b: nx * f64::from(v.x) + ny * f64::from(v.y),
-    })
+    let (vx, vy) = (f64::from(v.x), f64::from(v.y));
+    Some((
+        crate::friction::PusherConstraint {
+            a: [nx, ny, rx * ny - ry * nx],
+            b: nx * vx + ny * vy,
+            a_t: [tx, ty, rx * ty - ry * tx],
+            b_t: tx * vx + ty * vy,
+            limit_n_s: friction_share * f64::from(impulse).max(0.0),
+        },
+        point,
+    ))
 }
 
 /// One simulated box.
@@ -498,6 +524,16 @@ pub struct Sim {
     knocks: Vec<Knock>,
     next_knock: usize,
     table_friction: TableFriction,
+    /// Pusher-box friction coefficient (applied by the planar solve with
+    /// [`TableFriction::Planar`]).
+    pusher_mu: f64,
+    /// The pusher's friction on the boxes in the half step after rapier's, N s (world), and the
+    /// contact point it acts at: counted in the next step.
+    carry_impulse_n_s: Vector3<f64>,
+    carry_point: Vector,
+    /// The pusher's friction force on the boxes over the last step (world, N), and where.
+    pusher_friction_n: Vector3<f64>,
+    pusher_friction_point: Vector,
 }
 
 /// An unmodelled disturbance: at `at_ns` box `box_index` is given this planar velocity (a hand,
@@ -631,7 +667,12 @@ impl Sim {
         let last = link_bodies[N_JOINTS - 1];
         let t_flange_pusher = model.pusher.t_flange_pusher;
         let pusher_in_flange = v3(&t_flange_pusher.translation.vector);
-        let pusher_friction = cfg.pusher_box_friction as f32;
+        // With the planar solve the pusher's friction on a box is slp's too (in the plane of
+        // the table, `friction::PusherConstraint`): rapier's pusher contacts are frictionless.
+        let pusher_friction = match cfg.table_friction {
+            TableFriction::Planar => 0.0,
+            TableFriction::Rapier => cfg.pusher_box_friction as f32,
+        };
         let pusher_collider = world.insert_collider(
             ColliderBuilder::ball(scenario.pusher.radius_m as f32)
                 .position(pose(&t_flange_pusher))
@@ -914,6 +955,11 @@ impl Sim {
             knocks: Vec::new(),
             next_knock: 0,
             table_friction: cfg.table_friction,
+            pusher_mu: cfg.pusher_box_friction,
+            carry_impulse_n_s: Vector3::zeros(),
+            carry_point: Vector::ZERO,
+            pusher_friction_n: Vector3::zeros(),
+            pusher_friction_point: Vector::ZERO,
         })
     }
 
@@ -997,14 +1043,24 @@ impl Sim {
             self.set_box_velocity(k.box_index, k.v_m_s, k.omega_rad_s);
         }
 
-        // The table's friction in two halves around rapier's step (see `TableFriction::Planar`).
+        // The table's and the pusher's friction in two halves around rapier's step (see
+        // `TableFriction::Planar`). The pusher's friction over a step: the half after the last
+        // step's and the one before this (its reaction is in the joint efforts, not applied to
+        // the arm: see `update_effort`).
         let planar = self.table_friction == TableFriction::Planar;
         if planar {
-            self.apply_table_friction(0.5);
+            let carried = (self.carry_impulse_n_s, self.carry_point);
+            let before = self.apply_table_friction(0.5);
+            self.pusher_friction_n = (carried.0 + before.0) / dt;
+            self.pusher_friction_point = if before.0 == Vector3::zeros() {
+                carried.1
+            } else {
+                before.1
+            };
         }
         self.world.step();
         if planar {
-            self.apply_table_friction(0.5);
+            (self.carry_impulse_n_s, self.carry_point) = self.apply_table_friction(0.5);
         }
         self.clock.advance_ns(self.period_ns);
         if let Some(mb) = self.world.multibody_joints.get_multibody(self.multibody) {
@@ -1021,8 +1077,14 @@ impl Sim {
     /// `share` of one step's table friction on every box ([`TableFriction::Planar`]): the
     /// supports' normal impulses of the last step (what the narrow phase holds), the planar
     /// solve of [`crate::friction`] with `share` of their friction limits, and its impulses,
-    /// which act at the supports' contact points, applied as their sum and moment.
-    fn apply_table_friction(&mut self, share: f64) {
+    /// which act at the supports' contact points, applied as their sum and moment; with the
+    /// pusher's friction where it presses on a box, applied at its contact point. Returns the
+    /// pusher's friction impulse on the boxes (world, N s) and the contact point (the last
+    /// box's, where the pusher touches several).
+    fn apply_table_friction(&mut self, share: f64) -> (Vector3<f64>, Vector) {
+        let pusher_link = self.link_bodies[N_JOINTS - 1];
+        let mut pusher_total = Vector3::<f64>::zeros();
+        let mut pusher_point = Vector::ZERO;
         for b in &mut self.boxes {
             let Some(body) = self.world.bodies.get(b.body) else {
                 continue;
@@ -1057,16 +1119,25 @@ impl Sim {
             if slip_max < REST_SLIP_M_S {
                 continue;
             }
-            let pusher = pusher_constraint(&self.world, self.link_bodies[N_JOINTS - 1], b.body);
-            crate::friction::solve(
+            let pusher =
+                pusher_constraint(&self.world, pusher_link, b.body, share * self.pusher_mu);
+            let solved = crate::friction::solve(
                 &planar,
                 z_free,
-                pusher.as_ref(),
+                pusher.as_ref().map(|(p, _)| p),
                 &mut b.scratch_impulses_n_s,
             );
             let Some(body) = self.world.bodies.get_mut(b.body) else {
                 continue;
             };
+            if let Some((p, point)) = &pusher
+                && solved.pusher_tangent_n_s != 0.0
+            {
+                let imp = Vector3::new(p.a_t[0], p.a_t[1], 0.0) * solved.pusher_tangent_n_s;
+                body.apply_impulse_at_point(v3(&imp), *point, false);
+                pusher_total += imp;
+                pusher_point = *point;
+            }
             // The impulses' sum and moment about the centre of mass (with their tipping part:
             // they act at table level), applied at once.
             let mut total = Vector3::<f64>::zeros();
@@ -1082,6 +1153,7 @@ impl Sim {
             body.apply_impulse(v3(&total), false);
             body.apply_torque_impulse(v3(&moment), false);
         }
+        (pusher_total, pusher_point)
     }
 
     /// Joint torques of the last step from the multibody's equations of motion:
@@ -1128,8 +1200,9 @@ impl Sim {
         // total minus the pusher contacts' generalized force, which the multibody's velocity
         // change contains but no motor produced.
         let (_, tau_contact) = self.pusher_contacts(false);
+        let tau_friction = self.pusher_friction_torques();
         for i in 0..N_JOINTS {
-            self.effort_nm[i] = tau[self.dofs[i]] - tau_contact[i];
+            self.effort_nm[i] = tau[self.dofs[i]] - tau_contact[i] - tau_friction[i];
         }
     }
 
@@ -1336,6 +1409,8 @@ impl Sim {
     /// each active contact point of the pairs with the pusher's colliders, summed over the
     /// step's substeps and divided by the step. Friction impulses are in the tangent basis the
     /// solver builds from the contact normal (`orthonormal_vector` of the force direction).
+    /// With [`TableFriction::Planar`] rapier's pusher contacts are frictionless and the
+    /// pusher's friction is the planar solve's, as the pusher link felt it over the step.
     /// Contacts of the pusher with the table are not included (see [`Self::motor_effort_nm`]).
     ///
     /// # Real-time
@@ -1343,6 +1418,7 @@ impl Sim {
     #[must_use]
     pub fn pusher_contact_force_world(&self) -> [f64; 3] {
         let (f, _) = self.pusher_contacts(true);
+        let f = f - self.pusher_friction_n;
         [f.x, f.y, f.z]
     }
 
@@ -1361,6 +1437,40 @@ impl Sim {
 
     /// The contacts on the pusher link's colliders over the last step: their total force (world,
     /// N; from boxes only when `boxes_only`) and their generalized force, by joint (N m).
+    /// `J^T f` of the pusher's friction on the pusher (the opposite of its friction on the
+    /// boxes over the last step, [`TableFriction::Planar`]), by joint. The planar solve applies
+    /// that friction to the boxes only: the arm is a stiff position servo, so its reaction would
+    /// move the pusher by micrometres, but a servo holding its path against it carries it in its
+    /// torque, so the efforts (and a force estimate from them) include it. (Applied to the
+    /// pusher link as a force, rapier's multibody let the arm fall centimetres behind its path
+    /// under 0.2 N: `planner/NOTES.md`, eighteenth session.)
+    fn pusher_friction_torques(&self) -> [f64; N_JOINTS] {
+        let mut tau = [0.0; N_JOINTS];
+        if self.pusher_friction_n == Vector3::zeros() {
+            return tau;
+        }
+        let (Some(mb), Some(body)) = (
+            self.world.multibody_joints.get_multibody(self.multibody),
+            self.world.bodies.get(self.link_bodies[N_JOINTS - 1]),
+        ) else {
+            return tau;
+        };
+        let j = mb.body_jacobian(self.link_ids[N_JOINTS - 1]);
+        let f = -self.pusher_friction_n;
+        let arm = self.pusher_friction_point - body.center_of_mass();
+        let arm = Vector3::new(f64::from(arm.x), f64::from(arm.y), f64::from(arm.z));
+        let torque = arm.cross(&f);
+        let w = [f.x, f.y, f.z, torque.x, torque.y, torque.z];
+        for (t, &dof) in tau.iter_mut().zip(&self.dofs) {
+            if dof < j.ncols() {
+                for (r, wr) in w.iter().enumerate() {
+                    *t += f64::from(j[(r, dof)]) * wr;
+                }
+            }
+        }
+        tau
+    }
+
     fn pusher_contacts(&self, boxes_only: bool) -> (Vector3<f64>, [f64; N_JOINTS]) {
         use rapier3d::utils::OrthonormalBasis;
         let mut force = Vector3::zeros();
@@ -1468,7 +1578,9 @@ mod tests {
         let table = find(&sim, G_TABLE, None);
         let pusher = find(&sim, G_PUSHER, None);
         let stem = find(&sim, G_STEM, None);
-        assert_eq!(combine(pusher, table), Some(0.23));
+        // rapier's pusher contacts are frictionless; the planar solve applies the pusher's.
+        assert_eq!(combine(pusher, table), Some(0.0));
+        assert_eq!(sim.pusher_mu, 0.23);
         assert_eq!(
             combine(stem, table),
             None,
@@ -1482,8 +1594,8 @@ mod tests {
             // rapier's table contacts are frictionless; the planar solve applies the box's own.
             assert_eq!(combine(support, table), Some(0.0), "box {i}");
             assert_eq!(sim.boxes[i].mu, spec.friction, "box {i}");
-            assert_eq!(combine(pusher, push), Some(0.23));
-            assert_eq!(combine(stem, push), Some(0.23));
+            assert_eq!(combine(pusher, push), Some(0.0));
+            assert_eq!(combine(stem, push), Some(0.0));
             assert_eq!(combine(side, table), None);
             assert_eq!(combine(push, table), None);
             assert_eq!(combine(support, pusher), None);
@@ -1510,7 +1622,13 @@ mod tests {
         )
         .unwrap();
         let table_r = find(&sim_r, G_TABLE, None);
+        let pusher_r = find(&sim_r, G_PUSHER, None);
+        let stem_r = find(&sim_r, G_STEM, None);
+        assert_eq!(combine(pusher_r, table_r), Some(0.23));
         for (i, spec) in sc.boxes.iter().enumerate() {
+            let push = find(&sim_r, G_BOX_PUSH, Some(sim_r.boxes[i].body));
+            assert_eq!(combine(pusher_r, push), Some(0.23));
+            assert_eq!(combine(stem_r, push), Some(0.23));
             let support = find(&sim_r, G_SUPPORT, Some(sim_r.boxes[i].body));
             assert_eq!(
                 combine(support, table_r),
