@@ -13,8 +13,9 @@ use slp_planner::executor::{World, disambiguate_axes};
 use slp_planner::geometry::{Footprint, inside_table, overlap, path_overlaps};
 use slp_planner::rrt::pusher_path;
 use slp_planner::{
-    BoxSize, CoulombModel, Edge, EstimatorKind, Layout, LearnedViscous, MotionModel, Observation,
-    PlanStep, Push, PushRecord, PusherMotion, Reach, Table, learn_step,
+    BoxSize, CoulombModel, Edge, EstimatorKind, Layout, LearnedLoadShift, LearnedViscous,
+    MotionModel, Noise, Observation, PlanStep, PlannerError, Prediction, Push, PushRecord,
+    PusherMotion, Reach, Table, learn_step,
 };
 use slp_sim::scenario::Scenario;
 
@@ -51,6 +52,37 @@ pub enum EstimatorArg {
     /// The 3-state EKF with the effective pusher-box friction, learning along the pusher's
     /// commanded track (experimental, see planner/NOTES.md).
     RlsFriction,
+    /// The load-shifted Coulomb model of a 4 x 4 support grid with its box-table friction
+    /// learned (a Kalman filter on ln mu), predicting and learning along the pusher's
+    /// commanded track with pusher-box friction: the estimator issue 5's acceptance is met by
+    /// (planner/NOTES.md, eighteenth session). `c` is the viscous c it is equivalent to on
+    /// each push; `mu` and `mu_log_std` are its own estimate.
+    LoadShift,
+}
+
+/// Support points per side the load-shift estimator assumes (the simulator's default grid).
+const LOAD_SHIFT_GRID: usize = 4;
+
+/// The model being learned.
+enum Learner {
+    Viscous(LearnedViscous, EstimatorKind),
+    LoadShift(LearnedLoadShift),
+}
+
+impl MotionModel for Learner {
+    fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
+        match self {
+            Self::Viscous(m, _) => m.predict(push),
+            Self::LoadShift(m) => m.predict(push),
+        }
+    }
+
+    fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
+        match self {
+            Self::Viscous(m, _) => m.update(push, observed),
+            Self::LoadShift(m) => m.update(push, observed),
+        }
+    }
 }
 
 /// Arguments of `slp learn`.
@@ -99,7 +131,7 @@ pub struct LearnReport {
     /// The pushed box.
     #[serde(rename = "box")]
     pub box_id: usize,
-    /// "paper" or "rls".
+    /// "paper", "rls", "rls-shift", "rls-friction" or "load-shift".
     pub estimator: &'static str,
     /// One record per push, in order; push k's prediction used pushes 1..k-1 only.
     pub pushes: Vec<PushRecord>,
@@ -196,6 +228,32 @@ fn commanded_track(
     })
 }
 
+/// Push `push`'s record: the viscous estimators' estimate; for the load-shifted model the `c`
+/// it is equivalent to on this push (`LearnedLoadShift::equivalent_c_at`; NaN, printed as
+/// null, where that push would tip the box at the estimate) and its `mu`.
+fn record(push: usize, report: &slp_planner::StepReport, model: &Learner, p: &Push) -> PushRecord {
+    match model {
+        Learner::Viscous(m, _) => PushRecord::new(push, report, &m.estimate()),
+        Learner::LoadShift(m) => {
+            let (c, c_std) = m
+                .equivalent_c_at(p.size, p.edge, p.offset_m)
+                .map_or((f64::NAN, None), |(c, s)| (c, Some(s)));
+            let (mu, mu_log_std) = m.mu();
+            PushRecord {
+                push,
+                alpha1: None,
+                alpha2: None,
+                c_m: c,
+                c_std_m: c_std,
+                prediction_error_m: report.prediction_error_m,
+                prediction_error_rad: report.prediction_error_rad,
+                mu: Some(mu),
+                mu_log_std: Some(mu_log_std),
+            }
+        }
+    }
+}
+
 /// The candidate pushes of push `k`, in the order they are tried.
 fn candidates(k: usize, start: PlanarPose, size: BoxSize, radius_m: f64) -> Vec<Push> {
     let mut out = Vec::new();
@@ -229,9 +287,9 @@ struct Room<'a, R> {
     radius_m: f64,
 }
 
-fn choose<R: Reach>(
+fn choose<M: MotionModel, R: Reach>(
     k: usize,
-    model: &LearnedViscous,
+    model: &M,
     id: usize,
     room: &Room<'_, R>,
 ) -> Option<(Push, Vec<[f64; 2]>)> {
@@ -298,16 +356,26 @@ fn learn_loop(
         .collect();
     let id = args.box_id;
     let size = sizes[id];
-    let kind = match args.estimator {
-        EstimatorArg::Paper => EstimatorKind::Paper,
-        EstimatorArg::Rls => EstimatorKind::Rls,
-        EstimatorArg::RlsShift => EstimatorKind::RlsShift,
-        EstimatorArg::RlsFriction => EstimatorKind::RlsPusherFriction,
-    };
-    // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
-    let mut model = LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
-        .map_err(|e| plan_err(&e))?;
     let (push_z, safe_z) = world.heights_m();
+    let kind = match args.estimator {
+        EstimatorArg::Paper => Some(EstimatorKind::Paper),
+        EstimatorArg::Rls => Some(EstimatorKind::Rls),
+        EstimatorArg::RlsShift => Some(EstimatorKind::RlsShift),
+        EstimatorArg::RlsFriction => Some(EstimatorKind::RlsPusherFriction),
+        EstimatorArg::LoadShift => None,
+    };
+    let mut model = match kind {
+        // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
+        Some(kind) => Learner::Viscous(
+            LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
+                .map_err(|e| plan_err(&e))?,
+            kind,
+        ),
+        None => Learner::LoadShift(
+            LearnedLoadShift::new(LOAD_SHIFT_GRID, push_z, Noise::default())
+                .map_err(|e| plan_err(&e))?,
+        ),
+    };
     let reach = IkReach::new(world.model(), args.seed.unwrap_or(scenario.seed))
         .with_heights(push_z, safe_z);
     let table = Table {
@@ -354,20 +422,34 @@ fn learn_loop(
         };
         // Read the heading in the axes the robot expects (the camera cannot tell a rectangle
         // from itself turned by pi, nor a near-square box's sides apart).
-        let predicted = model.predict(&push).map_err(|e| plan_err(&e))?;
+        let track = commanded_track(&step.pusher_path_m, push.duration_s, SPEED_M_S, radius);
+        let predicted = match (&model, &track) {
+            // The load-shifted model predicts what the arm's path does to the box (the pusher's
+            // friction included), where it can (the primitive where that rollout tips it).
+            (Learner::LoadShift(m), Ok(t)) => {
+                m.predict_along(&push, t).or_else(|_| model.predict(&push))
+            }
+            _ => model.predict(&push),
+        }
+        .map_err(|e| plan_err(&e))?;
         let pose = disambiguate_axes(vec![pose], &[predicted.outcome.pose], &[size])[0];
         let observed = Observation {
             pose,
             mean_force_n: feedback.mean_force_n,
         };
-        let along_track = matches!(
-            kind,
-            EstimatorKind::RlsShift | EstimatorKind::RlsPusherFriction
-        );
+        let along_track = match &model {
+            Learner::Viscous(_, kind) => matches!(
+                kind,
+                EstimatorKind::RlsShift | EstimatorKind::RlsPusherFriction
+            ),
+            Learner::LoadShift(_) => true,
+        };
         let stepped = if along_track {
-            let track = commanded_track(&step.pusher_path_m, push.duration_s, SPEED_M_S, radius);
             track.and_then(|track| {
-                model.update_along(&push, &track, &observed)?;
+                match &mut model {
+                    Learner::Viscous(m, _) => m.update_along(&push, &track, &observed)?,
+                    Learner::LoadShift(m) => m.update_along(&push, &track, &observed)?,
+                }
                 let p = predicted.outcome.pose;
                 Ok(slp_planner::StepReport {
                     prediction: predicted,
@@ -403,10 +485,10 @@ fn learn_loop(
                 }
             }
         };
-        let rec = PushRecord::new(k + 1, &report, &model.estimate());
+        let rec = record(k + 1, &report, &model, &push);
         if !args.json {
             eprintln!(
-                "slp learn: push {:>2} edge {:?} offset {:+5.1} mm: c {:5.1} mm{}, alpha1 {}, prediction error {:4.1} mm {:4.1} deg",
+                "slp learn: push {:>2} edge {:?} offset {:+5.1} mm: c {:5.1} mm{}, alpha1 {}{}, prediction error {:4.1} mm {:4.1} deg",
                 k + 1,
                 push.edge,
                 push.offset_m * 1e3,
@@ -414,6 +496,10 @@ fn learn_loop(
                 rec.c_std_m
                     .map_or(String::new(), |s| format!(" +- {:.1}", s * 1e3)),
                 rec.alpha1.map_or("-".into(), |a| format!("{a:.1} N s/m")),
+                rec.mu.map_or(String::new(), |mu| format!(
+                    ", mu {mu:.3} (log std {:.3})",
+                    rec.mu_log_std.unwrap_or(f64::NAN)
+                )),
                 rec.prediction_error_m * 1e3,
                 rec.prediction_error_rad.to_degrees()
             );
@@ -494,6 +580,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
             EstimatorArg::Rls => "rls",
             EstimatorArg::RlsShift => "rls-shift",
             EstimatorArg::RlsFriction => "rls-friction",
+            EstimatorArg::LoadShift => "load-shift",
         },
         pushes: learned.records,
         executed: learned.executed,

@@ -408,6 +408,10 @@ pub struct LearningPoint {
     pub error_m: f64,
     /// Heading error of that prediction, rad.
     pub error_rad: f64,
+    /// The box-table friction estimate and its log standard deviation, for an estimator that
+    /// learns it (the load-shifted Coulomb model): when every point has it, the first panel
+    /// shows it instead of `c` (that estimator's `c` is a per-push equivalent, not its state).
+    pub mu: Option<(f64, f64)>,
 }
 
 impl From<&PushRecord> for LearningPoint {
@@ -418,6 +422,7 @@ impl From<&PushRecord> for LearningPoint {
             c_std_m: r.c_std_m,
             error_m: r.prediction_error_m,
             error_rad: r.prediction_error_rad,
+            mu: r.mu.zip(r.mu_log_std),
         }
     }
 }
@@ -452,10 +457,21 @@ fn check_learning(input: &LearningInput) -> Result<(), ReportError> {
     for b in &input.boxes {
         for p in &b.points {
             let (id, k) = (b.id, p.push);
+            // With a friction estimate the c of a push may be absent (NaN: that push would
+            // tip the box at the estimate); it is not drawn then.
+            let (mu, mu_std) = p.mu.unwrap_or((1.0, 0.0));
+            let c = if p.mu.is_some() { 0.0 } else { p.c_m };
             check_values(
                 P,
-                || format!("box {id} push {k} (c, std, errors)"),
-                &[p.c_m, p.c_std_m.unwrap_or(0.0), p.error_m, p.error_rad],
+                || format!("box {id} push {k} (c or mu, std, errors)"),
+                &[
+                    c,
+                    p.c_std_m.unwrap_or(0.0),
+                    mu,
+                    mu_std,
+                    p.error_m,
+                    p.error_rad,
+                ],
             )?;
         }
     }
@@ -579,19 +595,37 @@ pub fn render_learning(input: &LearningInput) -> Result<RgbImage, ReportError> {
         .min(max_push);
     let x = [min_push as f64 - 0.5, max_push as f64 + 0.5];
     let (x0, x1) = (130, 800);
+    let first = PxRect {
+        x0,
+        y0: 80,
+        x1,
+        y1: 320,
+    };
+    let friction = input
+        .boxes
+        .iter()
+        .flat_map(|b| &b.points)
+        .all(|p| p.mu.is_some());
     let panels = [
-        Panel {
-            area: PxRect {
-                x0,
-                y0: 80,
-                x1,
-                y1: 320,
-            },
-            title: "C ESTIMATE (MM), BAND \u{b1}1 STD",
-            y_label: "C (MM)",
-            value: |p| p.c_m * 1e3,
-            band: Some(|p| p.c_std_m.map(|s| s * 1e3)),
-            from_zero: false,
+        if friction {
+            Panel {
+                area: first,
+                title: "FRICTION ESTIMATE (MU), BAND \u{b1}1 STD",
+                y_label: "MU",
+                value: |p| p.mu.map_or(f64::NAN, |m| m.0),
+                // The log standard deviation through d mu = mu d ln mu.
+                band: Some(|p| p.mu.map(|m| m.0 * m.1)),
+                from_zero: false,
+            }
+        } else {
+            Panel {
+                area: first,
+                title: "C ESTIMATE (MM), BAND \u{b1}1 STD",
+                y_label: "C (MM)",
+                value: |p| p.c_m * 1e3,
+                band: Some(|p| p.c_std_m.map(|s| s * 1e3)),
+                from_zero: false,
+            }
         },
         Panel {
             area: PxRect {

@@ -148,6 +148,8 @@ fn learning_input() -> LearningInput {
         c_std_m: std,
         prediction_error_m: e,
         prediction_error_rad: 3.0 * e,
+        mu: None,
+        mu_log_std: None,
     };
     LearningInput {
         boxes: vec![

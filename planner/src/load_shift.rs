@@ -303,6 +303,69 @@ impl LearnedLoadShift {
         self.pushes
     }
 
+    /// The viscous model's `c` that the learned model is equivalent to for a frictionless
+    /// normal push at `offset_m` on `edge` of a `size` box (`c^2 = u v / w` of the load-shifted
+    /// contact solve at the push's start, as [`crate::CoulombPatch::equivalent_c_at`]), and
+    /// its standard deviation through `ln mu`'s (a finite-difference sensitivity). A Coulomb
+    /// box has no single `c`: this is the one of that push. An offset below 1e-3 of the half
+    /// edge is evaluated there (the `u -> 0` limit).
+    ///
+    /// # Errors
+    /// A degenerate size, an offset beyond the edge or not finite, a failed solve (a push that
+    /// tips the box at the estimate).
+    pub fn equivalent_c_at(
+        &self,
+        size: crate::push::BoxSize,
+        edge: crate::push::Edge,
+        offset_m: f64,
+    ) -> Result<(f64, f64), PlannerError> {
+        size.check()?;
+        finite(offset_m, "offset")?;
+        let (_, half_edge_m) = edge.half_extents(size);
+        if offset_m.abs() > half_edge_m {
+            return Err(PlannerError::OffsetBeyondEdge {
+                offset_m,
+                half_edge_m,
+            });
+        }
+        let u = if offset_m.abs() < 1e-3 * half_edge_m {
+            1e-3 * half_edge_m.copysign(offset_m)
+        } else {
+            offset_m
+        };
+        let n = edge.inward_normal();
+        let c_at = |ln_mu: f64| -> Result<f64, PlannerError> {
+            let law = LoadShifted::grid(
+                size.length_m,
+                size.width_m,
+                self.grid,
+                ln_mu.exp(),
+                1.0,
+                self.push_height_m,
+            )?;
+            let sol = law.solve_contact(&crate::push::Contact {
+                point_m: edge.contact_point(size, u),
+                normal: n,
+                pusher_velocity_m_s: n,
+                mu_pusher: 0.0,
+            })?;
+            let v = sol.twist.vx_m_s * n[0] + sol.twist.vy_m_s * n[1];
+            let c2 = u * v / sol.twist.w_rad_s;
+            if c2 > 0.0 && c2.is_finite() {
+                Ok(c2.sqrt())
+            } else {
+                Err(PlannerError::NoSolution {
+                    what: "equivalent c (no rotation)",
+                })
+            }
+        };
+        let c = c_at(self.ln_mu)?;
+        let hi = c_at(self.ln_mu + LN_MU_STEP)?;
+        let lo = c_at(self.ln_mu - LN_MU_STEP)?;
+        let std = (hi - lo).abs() / (2.0 * LN_MU_STEP) * self.var.sqrt();
+        Ok((c, std))
+    }
+
     /// The law of a box of `push`'s size at friction `exp(ln_mu)` (unit weight: the motion does
     /// not depend on it).
     fn law(&self, push: &Push, ln_mu: f64) -> Result<LoadShifted, PlannerError> {
@@ -651,5 +714,33 @@ mod tests {
         let line = [[0.0, 0.0], [0.01, 0.0], [0.02, 0.0]];
         let e = LoadShifted::from_points(&line, 0.5, 1.0, 0.02).unwrap_err();
         assert!(e.to_string().contains("line"), "{e}");
+    }
+
+    /// At push height 0 there is no load shift: the learned model's equivalent `c` is the
+    /// Coulomb grid's (`CoulombPatch::equivalent_c_at`, an independent solve), whatever `mu`,
+    /// so its uncertainty is zero. At 2 cm the shift moves it, and `ln mu`'s uncertainty shows.
+    #[test]
+    fn equivalent_c_is_the_coulomb_grids_without_a_load_shift_and_moves_with_one() {
+        use crate::push::{BoxSize, Edge};
+        let noise = crate::learner::Noise::default();
+        let size = BoxSize::new(0.08, 0.06);
+        let flat = LearnedLoadShift::new(4, 0.0, noise).unwrap();
+        let patch = CoulombPatch::grid(0.08, 0.06, 4, 0.4, 1.0).unwrap();
+        for (edge, u) in [(Edge::PosX, 0.01), (Edge::NegY, -0.02), (Edge::PosY, 0.0)] {
+            let (c, sd) = flat.equivalent_c_at(size, edge, u).unwrap();
+            let want = patch.equivalent_c_at(size, edge, u).unwrap();
+            assert!((c - want).abs() < 1e-9 * want, "{edge:?} {u}: {c} {want}");
+            assert!(sd < 1e-9 * c, "{sd}");
+        }
+        let high = LearnedLoadShift::new(4, 0.02, noise).unwrap();
+        let (c, sd) = high.equivalent_c_at(size, Edge::PosX, 0.01).unwrap();
+        let want = patch.equivalent_c_at(size, Edge::PosX, 0.01).unwrap();
+        assert!(
+            (c - want).abs() > 1e-3 * want && sd > 0.0,
+            "{c} {want} {sd}"
+        );
+        let beyond = high.equivalent_c_at(size, Edge::PosX, 0.05).unwrap_err();
+        assert!(beyond.to_string().contains("offset"), "{beyond}");
+        assert!(high.equivalent_c_at(size, Edge::PosX, f64::NAN).is_err());
     }
 }

@@ -347,8 +347,10 @@ pub fn learn_step<M: MotionModel + ?Sized>(
 
 /// One line of the `slp learn` report, with the JSON field names: `push` (from 1),
 /// `alpha1`, `alpha2` (null without a force estimate), `c`, `c_std` (null for the paper's law),
-/// `prediction_error_m`, `prediction_error_rad`. Push k's prediction used pushes 1..k-1 only
-/// (it comes from [`learn_step`]); the estimate is the one after push k.
+/// `prediction_error_m`, `prediction_error_rad`; and for the load-shifted Coulomb estimator
+/// ([`crate::LearnedLoadShift`]) `mu` and `mu_log_std` (absent for the others). Push k's
+/// prediction used pushes 1..k-1 only (it comes from [`learn_step`]); the estimate is the one
+/// after push k.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PushRecord {
     /// Push number, from 1.
@@ -367,6 +369,12 @@ pub struct PushRecord {
     pub prediction_error_m: f64,
     /// Heading error of the prediction made before this push, radians.
     pub prediction_error_rad: f64,
+    /// The box-table friction learned after this push ([`crate::LearnedLoadShift`] only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mu: Option<f64>,
+    /// Its log standard deviation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mu_log_std: Option<f64>,
 }
 
 impl PushRecord {
@@ -381,6 +389,8 @@ impl PushRecord {
             c_std_m: estimate.c_std_m,
             prediction_error_m: report.prediction_error_m,
             prediction_error_rad: report.prediction_error_rad,
+            mu: None,
+            mu_log_std: None,
         }
     }
 }
