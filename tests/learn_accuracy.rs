@@ -461,9 +461,9 @@ const GRID: [([f64; 2], f64); 5] = [
 /// 0.2-0.8, seen through the simulated camera. Held to the estimator that learns the motion
 /// the simulator's physics has: [`LearnedLoadShift`], the load-shifted Coulomb model of the
 /// supports with its friction learned (a Kalman filter on `ln mu` over all pushes so far, with
-/// its uncertainty). The viscous RLS is printed beside it; it cannot meet the criterion, since
-/// its `c` is one number for every offset and edge and it has no load shift (measured with
-/// seed 1 in `planner/NOTES.md`, eighteenth session).
+/// its uncertainty). The viscous RLS and the paper's law are printed beside it; the RLS cannot
+/// meet the criterion, since its `c` is one number for every offset and edge and it has no
+/// load shift.
 ///
 /// The simulator here has a 6 x 6 support grid (the model the same): with the default 4 x 4,
 /// the 4 cm box at friction 0.8, pushed at the 20 mm push height, has its centre of pressure
@@ -475,12 +475,11 @@ const GRID: [([f64; 2], f64); 5] = [
 /// (the frictionless primitive ignores the pusher's slip on the face), from the start's image,
 /// against the simulator's true end. Beside it the table prints the error against the end's
 /// image and, for the RLS run, the floor no model can beat from those images: the simulator
-/// itself, run from the observed start along the same pusher path. Measured (seed 1): see
-/// `planner/NOTES.md`, eighteenth session. About 2 minutes in release, far longer in the
-/// debug profile, hence ignored: run it with
-/// `cargo test --release --test learn_accuracy -- --ignored --nocapture`.
+/// itself, run from the observed start along the same pusher path. Measured (seed 1), worst
+/// from the third push on: `LearnedLoadShift` 0.9 mm and 1.0 degree; the viscous RLS 7.0 mm and
+/// 5.9 degrees; the paper's law 5.2 mm and 11.4 degrees; the floor 1.5 mm and 1.8 degrees
+/// (per push in `planner/NOTES.md`, eighteenth session). About 80 s.
 #[test]
-#[ignore = "issue 5 acceptance, minutes in release: run with --release -- --ignored"]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let cfg = SimConfig {
         support_grid: 6,
@@ -490,10 +489,12 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut floor: (f64, f64) = (0.0, 0.0);
     let mut image: (f64, f64) = (0.0, 0.0);
     let mut worst_load_shift: (f64, f64) = (0.0, 0.0);
+    let mut worst_paper: (f64, f64) = (0.0, 0.0);
+    // The experimental viscous estimators (`RlsShift`, `RlsPusherFriction`) are left out for
+    // time; their figures are in `planner/NOTES.md`.
     for kind in [
         Estimator::Viscous(EstimatorKind::Rls),
-        Estimator::Viscous(EstimatorKind::RlsShift),
-        Estimator::Viscous(EstimatorKind::RlsPusherFriction),
+        Estimator::Viscous(EstimatorKind::Paper),
         Estimator::LoadShift,
     ] {
         for (size, mu) in GRID {
@@ -530,6 +531,9 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
                     worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
                     floor = (floor.0.max(om), floor.1.max(or));
                 }
+                if kind == Estimator::Viscous(EstimatorKind::Paper) && k >= 2 {
+                    worst_paper = (worst_paper.0.max(f.error_m), worst_paper.1.max(f.error_rad));
+                }
                 if kind == Estimator::LoadShift && k >= 2 {
                     worst_load_shift = (
                         worst_load_shift.0.max(f.error_m),
@@ -547,6 +551,11 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
         floor.1.to_degrees(),
         image.0 * 1e3,
         image.1.to_degrees()
+    );
+    println!(
+        "the paper's law: worst from the third push on {:.1} mm {:.1} deg",
+        worst_paper.0 * 1e3,
+        worst_paper.1.to_degrees()
     );
     println!(
         "load-shifted Coulomb, friction learned: worst from the third push on {:.1} mm {:.1} deg",

@@ -196,6 +196,36 @@ fn learning_picture_is_written() {
     }
 }
 
+/// An estimator that learns the friction (the load-shifted Coulomb model): the first panel
+/// shows `mu` instead of its per-push equivalent `c`, which may be absent (NaN) on a push that
+/// would tip the box; a non-finite `mu` is an error naming the push.
+#[test]
+fn learning_picture_shows_the_friction_of_an_estimator_that_learns_it() {
+    let point = |push: usize, c: f64, mu: f64| LearningPoint {
+        push,
+        c_m: c,
+        c_std_m: None,
+        error_m: 0.002 / push as f64,
+        error_rad: 0.01 / push as f64,
+        mu: Some((mu, 0.3 / push as f64)),
+    };
+    let input = |points| LearningInput {
+        boxes: vec![BoxLearning { id: 0, points }],
+    };
+    let good = input(vec![
+        point(1, 0.03, 0.3),
+        point(2, f64::NAN, 0.26),
+        point(3, 0.031, 0.25),
+    ]);
+    let path = out_dir().join("learning-friction.png");
+    write_learning_png(&path, &good).unwrap();
+    let img = image::open(&path).unwrap().to_rgb8();
+    assert!(img.pixels().filter(|p| p.0 == box_colour(0)).count() > 200);
+    let bad = input(vec![point(1, 0.03, 0.3), point(2, 0.03, f64::INFINITY)]);
+    let e = write_learning_png(&out_dir().join("x-friction.png"), &bad).unwrap_err();
+    assert!(e.to_string().contains("box 0 push 2"), "{e}");
+}
+
 /// A straight-down pinhole written here, independent of the simulator's camera: 600 px per
 /// metre at the table top, image centre over (0.45, 0), image u along world -y, v along -x.
 fn pinhole(p: [f64; 3]) -> Option<[f64; 2]> {
