@@ -919,7 +919,15 @@ fn joint_limits_from_the_urdf_stop_the_arm() {
 /// table) moving 5 cm straight along +x at 2 cm/s under resolved-rate control: the largest angle
 /// between the pusher's force on the box and the face's inward normal while they touch, the
 /// box's pose at the end and its largest tilt ([`Sim::box_tilt_rad`]) during the push.
-fn straight_push(cfg: &SimConfig, mu: f64, offset_m: f64) -> (f64, slp_hal::PlanarPose, f64) {
+/// What [`straight_push`] measured: the largest angle of the pusher's horizontal force off the
+/// face's normal (rad), the box's end pose, its largest tilt (rad), and while it pushes (over
+/// 0.5 N, from 0.1 s after the first touch) the largest such angle and the largest vertical
+/// share of the force (`|F_z| / |F_h|`). In the first steps of the touch the force leans up to
+/// 35 degrees: the pusher's friction limit is the last step's normal impulse, and the impact's
+/// falls from step to step.
+type StraightPush = (f64, slp_hal::PlanarPose, f64, [f64; 2]);
+
+fn straight_push(cfg: &SimConfig, mu: f64, offset_m: f64) -> StraightPush {
     use slp_control::{IkConfig, IkSolver, IkTarget};
     let m = model().with_pusher_radius(0.015).unwrap();
     let kin = Kinematics::new(&m);
@@ -941,6 +949,7 @@ fn straight_push(cfg: &SimConfig, mu: f64, offset_m: f64) -> (f64, slp_hal::Plan
     let (v, dt) = (0.02, 1e-3);
     let mut worst = 0.0f64;
     let mut tilt = 0.0f64;
+    let mut pushing = [0.0f64; 2];
     for k in 0..2700 {
         let t = k as f64 * dt;
         let st = state(&s);
@@ -957,11 +966,17 @@ fn straight_push(cfg: &SimConfig, mu: f64, offset_m: f64) -> (f64, slp_hal::Plan
         if f[0].hypot(f[1]) > 0.05 {
             let pose = s.box_pose(0);
             let off = (-f[1]).atan2(-f[0]) - pose.theta_rad;
-            worst = worst.max(off.sin().atan2(off.cos()).abs());
+            let off = off.sin().atan2(off.cos()).abs();
+            worst = worst.max(off);
+            // Contact begins near k = 200 (4 mm at 2 cm/s), with an impact.
+            if f[0].hypot(f[1]) > 0.5 && k >= 300 {
+                pushing[0] = pushing[0].max(off);
+                pushing[1] = pushing[1].max(f[2].abs() / f[0].hypot(f[1]));
+            }
         }
         tilt = tilt.max(s.box_tilt_rad(0));
     }
-    (worst, s.box_pose(0), tilt)
+    (worst, s.box_pose(0), tilt, pushing)
 }
 
 fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::PlanarPose) {
@@ -970,7 +985,7 @@ fn frictionless_off_centre_push(yaw_inertia_scale: f64) -> (f64, slp_hal::Planar
         yaw_inertia_scale,
         ..SimConfig::default()
     };
-    let (dev, end, _) = straight_push(&cfg, 0.2, 0.007);
+    let (dev, end, _, _) = straight_push(&cfg, 0.2, 0.007);
     (dev, end)
 }
 
@@ -986,8 +1001,8 @@ fn a_box_pushed_past_its_tipping_limit_tips_and_the_tilt_says_so() {
         tilt_inertia_scale: 1.0,
         ..SimConfig::default()
     };
-    let (_, _, tilt_stands) = straight_push(&cfg, 0.5, 0.0);
-    let (_, _, tilt_falls) = straight_push(&cfg, 0.8, 0.0);
+    let (_, _, tilt_stands, _) = straight_push(&cfg, 0.5, 0.0);
+    let (_, _, tilt_falls, _) = straight_push(&cfg, 0.8, 0.0);
     println!(
         "largest tilt: {:.2} deg at friction 0.5, {:.1} deg at 0.8",
         tilt_stands.to_degrees(),
@@ -1039,4 +1054,29 @@ fn a_frictionless_push_acts_along_the_face_normal_and_not_through_the_yaw_inerti
         );
         assert!((e.x_m - end1.x_m).hypot(e.y_m - end1.y_m) < 0.5e-3);
     }
+}
+
+/// Coulomb's law at the pusher (friction 0.2, the default): pushed 7 mm off centre, the 4 cm
+/// box turns and the pusher slides along its face, so the force leans off the face's normal by
+/// at most `atan 0.2` = 11.31 degrees, and reaches it while sliding; and it has no vertical
+/// part, since the pusher holds its height on the face. Measured: 11.43 degrees (the friction
+/// is taken half a step before the contact's normal, while the box turns), vertical share
+/// 1e-4 (the planar solve's friction is horizontal, rapier's pusher contact frictionless).
+/// Before the eighteenth session rapier's 3-D cone carried up to 0.2 of the push vertically
+/// (`planner/NOTES.md`).
+#[test]
+fn the_pushers_friction_is_coulombs_along_the_face_and_carries_nothing_vertically() {
+    let cfg = SimConfig::default();
+    assert_eq!(cfg.pusher_box_friction, 0.2);
+    let (_, _, _, [lean, vertical]) = straight_push(&cfg, 0.2, 0.007);
+    let cone = 0.2f64.atan();
+    println!(
+        "force off the face normal at most {:.3} deg (cone {:.3}); vertical share at most {:.4}",
+        lean.to_degrees(),
+        cone.to_degrees(),
+        vertical
+    );
+    assert!(lean <= cone + 0.3f64.to_radians(), "{}", lean.to_degrees());
+    assert!(lean >= cone - 0.3f64.to_radians(), "{}", lean.to_degrees());
+    assert!(vertical < 0.01, "{vertical}");
 }
