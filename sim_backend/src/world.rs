@@ -1410,7 +1410,8 @@ impl Sim {
     /// step's substeps and divided by the step. Friction impulses are in the tangent basis the
     /// solver builds from the contact normal (`orthonormal_vector` of the force direction).
     /// With [`TableFriction::Planar`] rapier's pusher contacts are frictionless and the
-    /// pusher's friction is the planar solve's, as the pusher link felt it over the step.
+    /// pusher's friction is the planar solve's over the step (which the arm carries in its
+    /// efforts, not in its motion: see the module docs).
     /// Contacts of the pusher with the table are not included (see [`Self::motor_effort_nm`]).
     ///
     /// # Real-time
@@ -1435,15 +1436,14 @@ impl Sim {
         JointVec::from_fn(|i, _| self.effort_nm[i])
     }
 
-    /// The contacts on the pusher link's colliders over the last step: their total force (world,
-    /// N; from boxes only when `boxes_only`) and their generalized force, by joint (N m).
     /// `J^T f` of the pusher's friction on the pusher (the opposite of its friction on the
     /// boxes over the last step, [`TableFriction::Planar`]), by joint. The planar solve applies
-    /// that friction to the boxes only: the arm is a stiff position servo, so its reaction would
-    /// move the pusher by micrometres, but a servo holding its path against it carries it in its
-    /// torque, so the efforts (and a force estimate from them) include it. (Applied to the
-    /// pusher link as a force, rapier's multibody let the arm fall centimetres behind its path
-    /// under 0.2 N: `planner/NOTES.md`, eighteenth session.)
+    /// that friction to the boxes only: the arm is a stiff position servo (it tracks its path
+    /// within 0.03 mm against the push's own 0.75 N), so its reaction would hardly move the
+    /// pusher, but a servo holding its path against it carries it in its torque, so the efforts
+    /// (and a force estimate from them) include it. (Applied to the pusher link as a force,
+    /// rapier's multibody let the arm fall up to 18 mm behind its path under 0.2 N:
+    /// `planner/NOTES.md`, eighteenth session.)
     fn pusher_friction_torques(&self) -> [f64; N_JOINTS] {
         let mut tau = [0.0; N_JOINTS];
         if self.pusher_friction_n == Vector3::zeros() {
@@ -1471,6 +1471,8 @@ impl Sim {
         tau
     }
 
+    /// The contacts on the pusher link's colliders over the last step: their total force (world,
+    /// N; from boxes only when `boxes_only`) and their generalized force, by joint (N m).
     fn pusher_contacts(&self, boxes_only: bool) -> (Vector3<f64>, [f64; N_JOINTS]) {
         use rapier3d::utils::OrthonormalBasis;
         let mut force = Vector3::zeros();
