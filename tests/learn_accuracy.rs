@@ -597,9 +597,10 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
             f.start_image_error.0 * 1e3,
             f.start_image_error.1.to_degrees()
         );
-        // Against the true end. Measured with seed 2: 0.17-0.60 mm and 0.00-0.42 degree, from
-        // start images off by at most 0.012 mm and 0.16 degree (0.14-0.71 mm and 0.01-0.68
-        // degree with rapier's table friction). That is the model's error: the simulator
+        // Against the true end. Measured with seed 2: 0.43-0.64 mm and 0.06-0.68 degree, from
+        // start images off by at most 0.013 mm and 0.55 degree (eighteenth session, the
+        // pusher's friction along the face; 0.17-0.60 mm and 0.00-0.42 degree before it, and
+        // 0.14-0.71 mm and 0.01-0.68 degree with rapier's table friction). That is the model's error: the simulator
         // itself, run from the image, misses the pushes by up to 0.2 mm and 0.6 degree with
         // seed 1 (a centred push is the unstable one). The bounds leave about twice the
         // measured error. (With synthetic 1 mm / 0.5 degree images they had to be 4 mm and 3

@@ -229,6 +229,25 @@ pub struct LogEkf {
 /// Gauss-Newton iterations per update.
 const IEKF_ITERATIONS: usize = 6;
 
+/// Makes the `(ln alpha1, ln alpha2)` block of a prior covariance the one of independent
+/// `ln alpha1` (its variance kept) and `ln c` with standard deviation `c_log_std`:
+/// `ln alpha2 = ln alpha1 + 2 ln c`, so `Var(ln alpha2) = Var(ln alpha1) + 4 Var(ln c)` and
+/// `Cov = Var(ln alpha1)`. Independent priors on the two dampings instead tie `c` to
+/// `alpha1`: a force that corrects `alpha1` (a centred push says nothing about `alpha2`) then
+/// moves `c` by half that correction (in logs). Measured in `slp run`: a prior `alpha1` 2.9
+/// times too large (a guessed friction of 0.5 at 1 cm/s, against 0.35 at 2 cm/s) took a box's
+/// `c` from 31.6 to 53.4 mm on one centred push, and its offset pushes then turned twice as far
+/// as predicted. A non-finite or non-positive `c_log_std` leaves the block as it is.
+fn c_prior<const N: usize>(p: &mut [[f64; N]; N], c_log_std: f64) {
+    if !(c_log_std.is_finite() && c_log_std > 0.0) || N < 2 {
+        return;
+    }
+    let v1 = p[0][0];
+    p[0][1] = v1;
+    p[1][0] = v1;
+    p[1][1] = v1 + 4.0 * c_log_std * c_log_std;
+}
+
 impl LogEkf {
     /// Starts from a guess with a log-normal prior of standard deviation `prior_log_std` on each
     /// damping (e.g. 1.5: a factor of 4.5).
@@ -260,6 +279,14 @@ impl LogEkf {
     #[must_use]
     pub const fn with_profile(mut self, profile: CProfile) -> Self {
         self.profile = profile;
+        self
+    }
+
+    /// The same filter with its prior on `ln c` (`(ln alpha2 - ln alpha1) / 2`) given its own
+    /// standard deviation, independent of `ln alpha1`'s: see [`c_prior`].
+    #[must_use]
+    pub fn with_c_prior(mut self, c_log_std: f64) -> Self {
+        c_prior(&mut self.p, c_log_std);
         self
     }
 
@@ -622,6 +649,14 @@ impl ShiftEkf {
     #[must_use]
     pub const fn with_profile(mut self, profile: CProfile) -> Self {
         self.profile = profile;
+        self
+    }
+
+    /// The same filter with its prior on `ln c` (`(ln alpha2 - ln alpha1) / 2`) given its own
+    /// standard deviation, independent of `ln alpha1`'s: see [`c_prior`].
+    #[must_use]
+    pub fn with_c_prior(mut self, c_log_std: f64) -> Self {
+        c_prior(&mut self.p, c_log_std);
         self
     }
 

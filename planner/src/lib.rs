@@ -98,8 +98,8 @@ pub use learner::{
 };
 pub use load_shift::{LearnedLoadShift, LoadShifted};
 pub use model::{
-    CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction, PushRecord, StepReport,
-    learn_step,
+    C_PRIOR_LOG_STD, CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction,
+    PushRecord, StepReport, learn_step,
 };
 pub use problem::{
     Annulus, Anywhere, Plan, PlanStats, PlanStep, Problem, Reach, Table, Tolerance, angle_error,

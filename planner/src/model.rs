@@ -37,6 +37,10 @@ pub trait MotionModel {
     fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError>;
 }
 
+/// Log standard deviation of the prior on `c` of [`LearnedViscous::for_box`] (a factor of
+/// 1.65): the footprint fixes `c` far better than anything fixes `alpha1` (log std 1.5).
+pub const C_PRIOR_LOG_STD: f64 = 0.5;
+
 /// Which estimator a [`LearnedViscous`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum EstimatorKind {
@@ -97,9 +101,10 @@ impl LearnedViscous {
 
     /// A learner for a box whose friction is unknown: `c` guessed from the footprint (the mean
     /// distance from the centre of a uniform rectangle, the Coulomb-equivalent `c`), `alpha1`
-    /// from a guessed `mu m g / v` with `mu = 0.5` at 1 cm/s; wide prior (log std 1.5), the
-    /// default camera noise, and for the RLS estimator the uniform [`CProfile::CoulombShape`]
-    /// profile (see [`LearnedViscous::with_profile`] for another layout).
+    /// from a guessed `mu m g / v` with `mu = 0.5` at 1 cm/s; a wide prior on `ln alpha1` (log
+    /// std 1.5) and an independent one on `ln c` ([`C_PRIOR_LOG_STD`]), the default camera noise,
+    /// and for the RLS estimators the uniform [`CProfile::CoulombShape`] profile (see
+    /// [`LearnedViscous::with_profile`] for another layout).
     ///
     /// # Errors
     /// A degenerate size or a non-positive mass.
@@ -119,13 +124,26 @@ impl LearnedViscous {
             });
         }
         let alpha1 = 0.5 * mass_kg * 9.81 / 0.01;
-        Self::new(
+        Ok(Self::new(
             kind,
             Viscous::new(alpha1, alpha1 * c * c)?,
             1.5,
             Noise::default(),
             CProfile::CoulombShape(Layout::Uniform),
-        )
+        )?
+        .with_c_prior(C_PRIOR_LOG_STD))
+    }
+
+    /// The same learner with its prior on `ln c` independent of `ln alpha1`'s, with standard
+    /// deviation `c_log_std` (RLS estimators only; see [`crate::LogEkf::with_c_prior`]).
+    #[must_use]
+    pub fn with_c_prior(mut self, c_log_std: f64) -> Self {
+        match &mut self.state {
+            State::Paper(_) => {}
+            State::Rls(e) => *e = e.with_c_prior(c_log_std),
+            State::Shift(e) => *e = e.with_c_prior(c_log_std),
+        }
+        self
     }
 
     /// The same learner with another profile (RLS only; the paper's law ignores it).

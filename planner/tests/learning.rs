@@ -161,6 +161,52 @@ fn rls_learns_c_alone_without_force_and_alphas_with_it() {
     }
 }
 
+/// A centred push with a force says what `alpha1` is and nothing about `c` (a straight push's
+/// kinematics do not depend on it). With the prior of `LearnedViscous::for_box` (`ln c`
+/// independent of `ln alpha1`) learning `alpha1` leaves `c` where it was; with independent
+/// priors on the two dampings, `c` moves by half the correction of `ln alpha1` (here a factor
+/// of 3 in `alpha1`: `c` grows by 1.7, as a box in `slp run` did before the eighteenth session).
+#[test]
+fn a_force_on_a_centred_push_teaches_alpha1_and_leaves_c_alone() {
+    let size = BoxSize::new(0.1, 0.06);
+    let learned = |m: &mut LearnedViscous| {
+        let prior = m.model();
+        // The truth: the prior's c, a third of its alpha1.
+        let truth = Viscous::new(prior.alpha1 / 3.0, prior.alpha2 / 3.0).unwrap();
+        let push = normal_push(PlanarPose::new(0.4, 0.0, 0.3), size, Edge::NegX, 0.0);
+        let out = slp_planner::simulate(&truth, &push).unwrap();
+        m.update(
+            &push,
+            &Observation {
+                pose: out.pose,
+                mean_force_n: Some(out.mean_force_n),
+            },
+        )
+        .unwrap();
+        let e = m.estimate();
+        (e.c_m / prior.c_m(), e.alpha1.unwrap() / truth.alpha1)
+    };
+    let mut with_c_prior = LearnedViscous::for_box(EstimatorKind::Rls, 0.1, 0.06, 0.4).unwrap();
+    let (c_ratio, a_ratio) = learned(&mut with_c_prior);
+    assert!((c_ratio - 1.0).abs() < 0.02, "c moved by {c_ratio}");
+    assert!((a_ratio - 1.0).abs() < 0.05, "alpha1 off by {a_ratio}");
+    let mut independent = LearnedViscous::new(
+        EstimatorKind::Rls,
+        LearnedViscous::for_box(EstimatorKind::Rls, 0.1, 0.06, 0.4)
+            .unwrap()
+            .model(),
+        1.5,
+        Noise::default(),
+        CProfile::CoulombShape(Layout::Uniform),
+    )
+    .unwrap();
+    let (c_ratio, _) = learned(&mut independent);
+    assert!(
+        c_ratio > 1.5,
+        "independent priors: c moved by only {c_ratio}"
+    );
+}
+
 /// The learner fed by the Coulomb model converges to the Coulomb model's equivalent c for the
 /// pushes it sees (`CoulombPatch::equivalent_c_at`), within 5 %, with a camera's noise; with
 /// the Coulomb profile its reference c converges to `c_eq = M_max / F_max`.
