@@ -283,7 +283,10 @@ impl LogEkf {
     }
 
     /// The same filter with its prior on `ln c` (`(ln alpha2 - ln alpha1) / 2`) given its own
-    /// standard deviation, independent of `ln alpha1`'s: see [`c_prior`].
+    /// standard deviation, independent of `ln alpha1`'s: `Var(ln alpha2) = Var(ln alpha1) +
+    /// 4 c_log_std^2`, `Cov(ln alpha1, ln alpha2) = Var(ln alpha1)`. With independent priors on
+    /// the two dampings a force that corrects `alpha1` moves `c` too. A non-finite or
+    /// non-positive `c_log_std` leaves the prior as it is.
     #[must_use]
     pub fn with_c_prior(mut self, c_log_std: f64) -> Self {
         c_prior(&mut self.p, c_log_std);
@@ -653,7 +656,10 @@ impl ShiftEkf {
     }
 
     /// The same filter with its prior on `ln c` (`(ln alpha2 - ln alpha1) / 2`) given its own
-    /// standard deviation, independent of `ln alpha1`'s: see [`c_prior`].
+    /// standard deviation, independent of `ln alpha1`'s: `Var(ln alpha2) = Var(ln alpha1) +
+    /// 4 c_log_std^2`, `Cov(ln alpha1, ln alpha2) = Var(ln alpha1)`. With independent priors on
+    /// the two dampings a force that corrects `alpha1` moves `c` too. A non-finite or
+    /// non-positive `c_log_std` leaves the prior as it is.
     #[must_use]
     pub fn with_c_prior(mut self, c_log_std: f64) -> Self {
         c_prior(&mut self.p, c_log_std);
