@@ -54,9 +54,9 @@ pub enum EstimatorArg {
     RlsFriction,
     /// The load-shifted Coulomb model of a 4 x 4 support grid with its box-table friction
     /// learned (a Kalman filter on ln mu), predicting and learning along the pusher's
-    /// commanded track with pusher-box friction: the estimator issue 5's acceptance is met by
-    /// (planner/NOTES.md, eighteenth session). `c` is the viscous c it is equivalent to on
-    /// each push; `mu` and `mu_log_std` are its own estimate.
+    /// commanded track with pusher-box friction: the most accurate estimator here (within 1 mm
+    /// and 1 degree from the third push in the simulator; planner/NOTES.md). `c` is the viscous
+    /// c it is equivalent to on each push; `mu` and `mu_log_std` are its own estimate.
     LoadShift,
 }
 
