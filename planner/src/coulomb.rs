@@ -295,36 +295,7 @@ impl CoulombPatch {
         edge: crate::push::Edge,
         offset_m: f64,
     ) -> Result<f64, PlannerError> {
-        size.check()?;
-        finite(offset_m, "offset")?;
-        let (_, half_edge_m) = edge.half_extents(size);
-        if offset_m.abs() > half_edge_m {
-            return Err(PlannerError::OffsetBeyondEdge {
-                offset_m,
-                half_edge_m,
-            });
-        }
-        let u = if offset_m.abs() < 1e-3 * half_edge_m {
-            1e-3 * half_edge_m
-        } else {
-            offset_m
-        };
-        let n = edge.inward_normal();
-        let sol = self.solve_contact(&Contact {
-            point_m: edge.contact_point(size, u),
-            normal: n,
-            pusher_velocity_m_s: n,
-            mu_pusher: 0.0,
-        })?;
-        let v = sol.twist.vx_m_s * n[0] + sol.twist.vy_m_s * n[1];
-        let c2 = u * v / sol.twist.w_rad_s;
-        if c2 > 0.0 && c2.is_finite() {
-            Ok(c2.sqrt())
-        } else {
-            Err(PlannerError::NoSolution {
-                what: "equivalent c (no rotation)",
-            })
-        }
+        equivalent_c_of(self, size, edge, offset_m)
     }
 
     /// The friction load on the box for a body twist: force and moment about the body origin,
@@ -523,6 +494,51 @@ impl QuasiStatic for CoulombPatch {
 }
 
 /// Checks a contact's numbers.
+/// The viscous `c` that predicts a frictionless normal push at `offset_m` on `edge` exactly
+/// under the contact law `law`: `c^2 = u v / w` of its solve at the push's start (the notes'
+/// position-controlled form solved for `c`). An offset below 1e-3 of the half edge is
+/// evaluated at that value (the `u -> 0` limit).
+///
+/// # Errors
+/// A degenerate size, an offset beyond the edge or not finite, a failed solve, no rotation.
+pub(crate) fn equivalent_c_of<L: QuasiStatic>(
+    law: &L,
+    size: crate::push::BoxSize,
+    edge: crate::push::Edge,
+    offset_m: f64,
+) -> Result<f64, PlannerError> {
+    size.check()?;
+    finite(offset_m, "offset")?;
+    let (_, half_edge_m) = edge.half_extents(size);
+    if offset_m.abs() > half_edge_m {
+        return Err(PlannerError::OffsetBeyondEdge {
+            offset_m,
+            half_edge_m,
+        });
+    }
+    let u = if offset_m.abs() < 1e-3 * half_edge_m {
+        1e-3 * half_edge_m
+    } else {
+        offset_m
+    };
+    let n = edge.inward_normal();
+    let sol = law.solve_contact(&Contact {
+        point_m: edge.contact_point(size, u),
+        normal: n,
+        pusher_velocity_m_s: n,
+        mu_pusher: 0.0,
+    })?;
+    let v = sol.twist.vx_m_s * n[0] + sol.twist.vy_m_s * n[1];
+    let c2 = u * v / sol.twist.w_rad_s;
+    if c2 > 0.0 && c2.is_finite() {
+        Ok(c2.sqrt())
+    } else {
+        Err(PlannerError::NoSolution {
+            what: "equivalent c (no rotation)",
+        })
+    }
+}
+
 pub(crate) fn check_contact(contact: &Contact) -> Result<(), PlannerError> {
     for (v, what) in [
         (contact.point_m[0], "contact point x"),

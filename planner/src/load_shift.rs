@@ -319,21 +319,6 @@ impl LearnedLoadShift {
         edge: crate::push::Edge,
         offset_m: f64,
     ) -> Result<(f64, f64), PlannerError> {
-        size.check()?;
-        finite(offset_m, "offset")?;
-        let (_, half_edge_m) = edge.half_extents(size);
-        if offset_m.abs() > half_edge_m {
-            return Err(PlannerError::OffsetBeyondEdge {
-                offset_m,
-                half_edge_m,
-            });
-        }
-        let u = if offset_m.abs() < 1e-3 * half_edge_m {
-            1e-3 * half_edge_m.copysign(offset_m)
-        } else {
-            offset_m
-        };
-        let n = edge.inward_normal();
         let c_at = |ln_mu: f64| -> Result<f64, PlannerError> {
             let law = LoadShifted::grid(
                 size.length_m,
@@ -343,21 +328,7 @@ impl LearnedLoadShift {
                 1.0,
                 self.push_height_m,
             )?;
-            let sol = law.solve_contact(&crate::push::Contact {
-                point_m: edge.contact_point(size, u),
-                normal: n,
-                pusher_velocity_m_s: n,
-                mu_pusher: 0.0,
-            })?;
-            let v = sol.twist.vx_m_s * n[0] + sol.twist.vy_m_s * n[1];
-            let c2 = u * v / sol.twist.w_rad_s;
-            if c2 > 0.0 && c2.is_finite() {
-                Ok(c2.sqrt())
-            } else {
-                Err(PlannerError::NoSolution {
-                    what: "equivalent c (no rotation)",
-                })
-            }
+            crate::coulomb::equivalent_c_of(&law, size, edge, offset_m)
         };
         let c = c_at(self.ln_mu)?;
         let hi = c_at(self.ln_mu + LN_MU_STEP)?;
@@ -717,7 +688,8 @@ mod tests {
     }
 
     /// At push height 0 there is no load shift: the learned model's equivalent `c` is the
-    /// Coulomb grid's (`CoulombPatch::equivalent_c_at`, an independent solve), whatever `mu`,
+    /// Coulomb grid's (`CoulombPatch::equivalent_c_at`: the same `c^2 = u v / w`, from the
+    /// Coulomb patch's own contact solve instead of the load-shifted one), whatever `mu`,
     /// so its uncertainty is zero. At 2 cm the shift moves it, and `ln mu`'s uncertainty shows.
     #[test]
     fn equivalent_c_is_the_coulomb_grids_without_a_load_shift_and_moves_with_one() {
