@@ -366,6 +366,16 @@ mod tests {
         m * (l * l + w * w) / 12.0
     }
 
+    /// A solid `m` kg box of footprint `size` on supports `r` with limits `c`.
+    fn planar_box<'a>(m: f64, size: [f64; 2], r: &'a [[f64; 2]], c: &'a [f64]) -> PlanarBox<'a> {
+        PlanarBox {
+            mass_kg: m,
+            inertia_z_kg_m2: inertia(m, size[0], size[1]),
+            offsets_m: r,
+            limits_n_s: c,
+        }
+    }
+
     /// Twist, impulses, offsets, each support's limit.
     type GridStep = ([f64; 3], Vec<[f64; 2]>, Vec<[f64; 2]>, f64);
 
@@ -375,12 +385,7 @@ mod tests {
         let (dt, g) = (1e-3, 9.81);
         let p = mu * m * g * dt / 16.0;
         let (r, c) = grid(size[0], size[1], p);
-        let b = PlanarBox {
-            mass_kg: m,
-            inertia_z_kg_m2: inertia(m, size[0], size[1]),
-            offsets_m: &r,
-            limits_n_s: &c,
-        };
+        let b = planar_box(m, size, &r, &c);
         let mut imp = vec![[0.0; 2]; 16];
         let z = solve(&b, z_free, None, &mut imp).twist;
         (z, imp, r, p)
@@ -562,12 +567,7 @@ mod tests {
         // Limits ten times what stops the box at 2 cm/s within the step.
         let p = 10.0 * m * 0.02 / 16.0;
         let (r, c) = grid(size[0], size[1], p);
-        let b = PlanarBox {
-            mass_kg: m,
-            inertia_z_kg_m2: inertia(m, size[0], size[1]),
-            offsets_m: &r,
-            limits_n_s: &c,
-        };
+        let b = planar_box(m, size, &r, &c);
         let z_free = [0.02, 0.0, 0.0];
         let mut imp = vec![[0.0; 2]; 16];
         let free = solve(&b, z_free, None, &mut imp).twist;
@@ -617,12 +617,7 @@ mod tests {
         let (m, size) = (0.4, [0.04, 0.04]);
         let p = 10.0 * m * 0.02 / 16.0;
         let (r, c) = grid(size[0], size[1], p);
-        let b = PlanarBox {
-            mass_kg: m,
-            inertia_z_kg_m2: inertia(m, size[0], size[1]),
-            offsets_m: &r,
-            limits_n_s: &c,
-        };
+        let b = planar_box(m, size, &r, &c);
         let z_free = [0.02, 0.0, 0.0];
         let mut imp = vec![[0.0; 2]; 16];
         // Contact at (-20, 0) mm pushing +x; t = (0, 1), so a_t = (0, 1, r_x) = (0, 1, -0.02).
