@@ -476,9 +476,10 @@ const GRID: [([f64; 2], f64); 5] = [
 /// against the simulator's true end. Beside it the table prints the error against the end's
 /// image and, for the RLS run, the floor no model can beat from those images: the simulator
 /// itself, run from the observed start along the same pusher path. Measured (seed 1), worst
-/// from the third push on: `LearnedLoadShift` 0.9 mm and 1.0 degree; the viscous RLS 7.0 mm and
-/// 5.9 degrees; the paper's law 5.2 mm and 11.4 degrees; the floor 1.5 mm and 1.8 degrees
-/// (per push in `planner/NOTES.md`, eighteenth session). About 80 s.
+/// from the third push on: `LearnedLoadShift` 0.9 mm and 1.0 degree; the viscous RLS 6.9 mm and
+/// 7.0 degrees; the paper's law 5.2 mm and 11.4 degrees; the floor, along the RLS's pusher
+/// paths, 1.2 mm and 2.7 degrees (per push in `planner/NOTES.md`, eighteenth session). About
+/// 80 s.
 #[test]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let cfg = SimConfig {
