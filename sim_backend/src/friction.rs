@@ -366,6 +366,15 @@ mod tests {
         m * (l * l + w * w) / 12.0
     }
 
+    /// A 0.4 kg, 4 x 4 cm box on a 4 x 4 grid whose limits are ten times what stops it from
+    /// 2 cm/s within the step: mass, size, each support's limit, offsets, limits.
+    fn stopped_in_a_step() -> (f64, [f64; 2], f64, Vec<[f64; 2]>, Vec<f64>) {
+        let (m, size) = (0.4, [0.04, 0.04]);
+        let p = 10.0 * m * 0.02 / 16.0;
+        let (r, c) = grid(size[0], size[1], p);
+        (m, size, p, r, c)
+    }
+
     /// A solid `m` kg box of footprint `size` on supports `r` with limits `c`.
     fn planar_box<'a>(m: f64, size: [f64; 2], r: &'a [[f64; 2]], c: &'a [f64]) -> PlanarBox<'a> {
         PlanarBox {
@@ -563,10 +572,7 @@ mod tests {
     /// the supports' friction turns against the moment the push would give.
     #[test]
     fn a_pushed_box_takes_the_friction_of_the_motion_the_pusher_allows() {
-        let (m, size) = (0.4, [0.04, 0.04]);
-        // Limits ten times what stops the box at 2 cm/s within the step.
-        let p = 10.0 * m * 0.02 / 16.0;
-        let (r, c) = grid(size[0], size[1], p);
+        let (m, size, p, r, c) = stopped_in_a_step();
         let b = planar_box(m, size, &r, &c);
         let z_free = [0.02, 0.0, 0.0];
         let mut imp = vec![[0.0; 2]; 16];
@@ -614,9 +620,7 @@ mod tests {
     /// pusher's tangential speed) and the friction is below the limit.
     #[test]
     fn the_pushers_friction_opposes_its_slip_at_its_limit_or_holds_the_contact() {
-        let (m, size) = (0.4, [0.04, 0.04]);
-        let p = 10.0 * m * 0.02 / 16.0;
-        let (r, c) = grid(size[0], size[1], p);
+        let (m, size, p, r, c) = stopped_in_a_step();
         let b = planar_box(m, size, &r, &c);
         let z_free = [0.02, 0.0, 0.0];
         let mut imp = vec![[0.0; 2]; 16];

@@ -5,6 +5,17 @@
 
 use super::slp;
 
+/// The JSON report of a `slp learn --json` run that must have succeeded.
+fn succeeded(o: &std::process::Output) -> serde_json::Value {
+    assert!(
+        o.status.success(),
+        "{:?}: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 #[test]
 fn three_pushes_learn_c_and_report_each_prediction() {
     let dir = std::env::temp_dir().join(format!("slp-learn-{}", std::process::id()));
@@ -18,13 +29,7 @@ fn three_pushes_learn_c_and_report_each_prediction() {
         "--report",
         dir.to_str().unwrap(),
     ]);
-    assert!(
-        o.status.success(),
-        "{:?}: {}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = succeeded(&o);
     assert_eq!(v["box"], 2);
     let pushes = v["pushes"].as_array().unwrap();
     assert_eq!(pushes.len(), 3);
@@ -74,13 +79,7 @@ fn the_load_shift_estimator_learns_the_friction_and_predicts_within_3_mm_and_2_d
         "--estimator",
         "load-shift",
     ]);
-    assert!(
-        o.status.success(),
-        "{:?}: {}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = succeeded(&o);
     assert_eq!(v["estimator"], "load-shift");
     let pushes = v["pushes"].as_array().unwrap();
     assert_eq!(pushes.len(), 5);
