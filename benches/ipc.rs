@@ -4,7 +4,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use slp::ipc::messages::{AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryMsg};
-use slp::ipc::ports::{Preloaned, send_now};
+use slp::ipc::ports::Preloaned;
+use slp::ipc::send_now;
 use slp::ipc::{Names, TopicKind, create_node, open_topic};
 use slp_control::Trajectory;
 use slp_control::controller::StepOutput;

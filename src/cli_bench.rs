@@ -182,10 +182,10 @@ pub fn run_loop_with_samples(
             ..IkConfig::default()
         },
     );
-    let q_home = crate::track::home_configuration(
+    let q_home = crate::runtime::rig::home_configuration(
         &ik,
         &box0.start,
-        crate::track::safe_height_m(box0.size_m, scenario.pusher.radius_m),
+        crate::runtime::rig::safe_height_m(box0.size_m, scenario.pusher.radius_m),
     )
     .map_err(|e| setup(&format!("{e:#}")))?;
     let sim = slp_sim::Sim::new(&model, &scenario, &slp_sim::SimConfig::default(), &q_home)

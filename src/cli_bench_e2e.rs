@@ -421,10 +421,10 @@ fn arm_setup(
             ..IkConfig::default()
         },
     );
-    let q_home = crate::track::home_configuration(
+    let q_home = crate::runtime::rig::home_configuration(
         &ik,
         &box0.start,
-        crate::track::safe_height_m(box0.size_m, scenario.pusher.radius_m),
+        crate::runtime::rig::safe_height_m(box0.size_m, scenario.pusher.radius_m),
     )
     .map_err(|e| setup_err(&format!("{e:#}")))?;
     Ok((model, ik, q_home))

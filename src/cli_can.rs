@@ -1,4 +1,4 @@
-//! `slp can ...`: the LWA3's CAN tools, and the constructors the backends use.
+//! `slp can ...`: the LWA3's CAN tools.
 //!
 //! - `slp can emulate --can IF`: serve the emulated LWA3 (seven M5 modules) on a CAN interface;
 //! - `slp can probe --can IF|emulated`: list the modules and their state;
@@ -13,15 +13,16 @@
 use std::process::ExitCode;
 
 use serde::Serialize;
+
+use crate::runtime::rig::{emulated_arm, lwa3_model, socketcan_arm};
 use slp_control::RobotModel;
 use slp_hal::lwa3::bus::{Bus, BusError};
 use slp_hal::lwa3::codec::Frame;
 use slp_hal::lwa3::consts::BITRATE_BIT_S;
 use slp_hal::lwa3::{
     EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Lwa3, Lwa3Config, Lwa3Error,
-    emulated_lwa3,
 };
-use slp_hal::{Arm, ArmCommand, JointVec, MonotonicClock, N_JOINTS, SimClock, TimestampNs};
+use slp_hal::{Arm, ArmCommand, JointVec, MonotonicClock, N_JOINTS, TimestampNs};
 
 const EXIT_BAD_INPUT: u8 = 2;
 const EXIT_FAULT: u8 = 3;
@@ -101,76 +102,6 @@ pub fn run(cmd: CanCommand) -> ExitCode {
             watchdog_ms * 1_000_000,
         ),
     }
-}
-
-/// The robot description the driver checks the modules against.
-///
-/// # Errors
-/// When the URDF cannot be loaded.
-pub fn lwa3_model() -> Result<RobotModel, String> {
-    RobotModel::lwa3().map_err(|e| format!("robot description: {e}"))
-}
-
-/// The LWA3 on the in-process emulator at `q0`, in lockstep on a new simulated clock (each
-/// cycle takes one period of it): what `slp track --backend lwa3 --can emulated` runs. Give the
-/// clock to the runner. The arm is returned unconfigured.
-///
-/// # Errors
-/// Never with the default module ids (the driver constructor's `Result`).
-pub fn emulated_arm(
-    model: &RobotModel,
-    q0: &JointVec,
-    rate_hz: f64,
-) -> Result<(Lwa3<EmulatedBus<SimClock>>, SimClock), Lwa3Error> {
-    let clock = SimClock::new();
-    let arm = emulated_lwa3(
-        model.joint_names(),
-        model.limits,
-        q0,
-        clock.clone(),
-        rate_hz,
-    )?;
-    Ok((arm, clock))
-}
-
-/// The LWA3 on the in-process emulator at `q0`, on the wall clock (`slp track --realtime
-/// --backend lwa3 --can emulated`): wire times and reply latencies pass in real time and the
-/// runner's realtime pacing sleeps between cycles; give it the returned clock. `watchdog_ms` is
-/// the emulated modules' watchdog timeout (100 in the emulator's default; a host that stalls
-/// longer trips it, as on hardware). The arm is returned unconfigured.
-///
-/// # Errors
-/// Never with the default module ids (the driver constructor's `Result`).
-pub fn emulated_arm_realtime(
-    model: &RobotModel,
-    q0: &JointVec,
-    rate_hz: f64,
-    watchdog_ms: u64,
-) -> Result<(Lwa3<EmulatedBus<MonotonicClock>>, MonotonicClock), Lwa3Error> {
-    let mut emu = EmulatorConfig::lwa3(&model.limits, q0);
-    emu.watchdog_timeout_ns = watchdog_ms * 1_000_000;
-    let bus = EmulatedBus::new(emu, MonotonicClock, EmulatedPacing::FreeRunning);
-    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
-    cfg.control_rate_hz = rate_hz;
-    Ok((Lwa3::new(bus, cfg)?, MonotonicClock))
-}
-
-/// The LWA3 on a SocketCAN interface, streaming at `rate_hz`; pace it with the wall clock. The
-/// arm is returned unconfigured.
-///
-/// # Errors
-/// When the interface cannot be opened.
-#[cfg(target_os = "linux")]
-pub fn socketcan_arm(
-    model: &RobotModel,
-    ifname: &str,
-    rate_hz: f64,
-) -> Result<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>, String> {
-    let bus = slp_hal::lwa3::socketcan::SocketCanBus::open(ifname)
-        .map_err(|e| format!("CAN interface {ifname}: {e}"))?;
-    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
-    cfg.control_rate_hz = rate_hz;
-    Lwa3::new(bus, cfg).map_err(|e| e.to_string())
 }
 
 fn emulate(ifname: &str, seconds: Option<f64>, watchdog_ms: u64) -> ExitCode {

@@ -24,6 +24,7 @@ use crate::nodes::NodeError;
 use crate::nodes::mission::{Prepared, prepare};
 use crate::reach::IkReach;
 use crate::run::{RunOptions, run_stack};
+use crate::runtime::pushes;
 
 const EXIT_BAD_INPUT: u8 = 2;
 const EXIT_FAULT: u8 = 3;
@@ -169,60 +170,30 @@ pub struct NotLearned {
     pub why: String,
 }
 
-/// How far behind the path's first point the mission's push starts (`nodes::mission`'s
-/// `PRE_CONTACT_M`), m; it closes that gap at the push speed.
-const PRE_CONTACT_M: f64 = 0.006;
 /// Pusher-box friction the learner assumes (the simulator's `pusher_box_friction`; a steel or
 /// plastic ball on cardboard is about 0.2-0.3).
 const MU_PUSHER: f64 = 0.2;
 
-/// The pusher's commanded track of a push: the approach from `PRE_CONTACT_M` behind the path
-/// at push speed, then the path on the push's clock, every 10 ms.
+/// The pusher's commanded track of a push, as the push compiler commands it
+/// ([`pushes::commanded_track`]).
 fn commanded_track(
     path: &[[f64; 2]],
     duration_s: f64,
     speed_m_s: f64,
     radius_m: f64,
 ) -> Result<slp_planner::PusherTrack, slp_planner::PlannerError> {
-    let bad = slp_planner::PlannerError::NotFinite {
-        what: "pusher path",
+    let planned = pushes::PlannedPush {
+        path_m: path,
+        duration_s,
+        speed_m_s,
     };
-    let (Some(first), Some(second)) = (path.first(), path.get(1)) else {
-        return Err(bad);
-    };
-    let d = [second[0] - first[0], second[1] - first[1]];
-    let dn = d[0].hypot(d[1]);
-    if !(dn.is_finite() && dn > 0.0 && speed_m_s > 0.0 && duration_s > 0.0) {
-        return Err(bad);
-    }
-    let pre = [
-        first[0] - PRE_CONTACT_M * d[0] / dn,
-        first[1] - PRE_CONTACT_M * d[1] / dn,
-    ];
-    let t_gap = (PRE_CONTACT_M / speed_m_s).max(0.05);
-    let n = path.len();
-    let dt = 0.01;
-    let steps = ((t_gap + duration_s) / dt).round() as usize;
-    let at = |t: f64| -> [f64; 2] {
-        if t < t_gap {
-            let k = t / t_gap;
-            [
-                pre[0] + k * (first[0] - pre[0]),
-                pre[1] + k * (first[1] - pre[1]),
-            ]
-        } else {
-            let s = ((t - t_gap) / duration_s).min(1.0) * (n - 1) as f64;
-            let i = (s.floor() as usize).min(n - 2);
-            let f = s - i as f64;
-            [
-                path[i][0] + f * (path[i + 1][0] - path[i][0]),
-                path[i][1] + f * (path[i + 1][1] - path[i][1]),
-            ]
-        }
-    };
+    let points_m =
+        pushes::commanded_track(&planned).map_err(|_| slp_planner::PlannerError::NotFinite {
+            what: "pusher path",
+        })?;
     Ok(slp_planner::PusherTrack {
-        points_m: (0..=steps).map(|k| at(k as f64 * dt)).collect(),
-        dt_s: dt,
+        points_m,
+        dt_s: pushes::TRACK_DT_S,
         mu_pusher: MU_PUSHER,
         radius_m,
     })
@@ -539,9 +510,9 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
         )));
     }
     let opts = RunOptions {
-        track: crate::track::TrackOptions {
+        rig: crate::runtime::rig::RigOptions {
             seed: args.seed,
-            ..crate::track::TrackOptions::default()
+            ..crate::runtime::rig::RigOptions::default()
         },
         ..RunOptions::default()
     };

@@ -19,4 +19,5 @@ pub mod record;
 pub mod replay;
 pub mod report_png;
 pub mod run;
+pub mod runtime;
 pub mod track;

@@ -5,7 +5,8 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use slp::track::{TrackOptions, track};
+use slp::runtime::rig::{BackendSpec, RigOptions};
+use slp::track::track;
 use slp_sim::scenario::Scenario;
 
 #[derive(Parser, Debug)]
@@ -248,15 +249,15 @@ fn run_track(args: &TrackArgs, is_run: bool, faults: &[slp::faults::FaultSpec]) 
     }
 }
 
-fn track_options(args: &TrackArgs) -> TrackOptions {
-    TrackOptions {
+fn track_options(args: &TrackArgs) -> RigOptions {
+    RigOptions {
         realtime: args.realtime,
         seed: args.seed,
         request_rt: !args.no_rt,
         spin_us: args.spin_us,
         backend: match args.backend {
-            BackendArg::Sim => slp::track::TrackBackend::Sim,
-            BackendArg::Lwa3 => slp::track::TrackBackend::Lwa3 {
+            BackendArg::Sim => BackendSpec::Sim,
+            BackendArg::Lwa3 => BackendSpec::Lwa3 {
                 can: args.can.clone(),
             },
         },
@@ -307,7 +308,7 @@ fn run_mission(args: &RunArgs) -> ExitCode {
         );
     }
     let opts = slp::run::RunOptions {
-        track: track_options(t),
+        rig: track_options(t),
         progress: !t.json,
         report_dir: report_dir.clone(),
         record: args

@@ -32,13 +32,11 @@ use slp_control::{ControllerConfig, RobotModel};
 use slp_hal::JointVec;
 use slp_planner::{Annulus, Reach};
 
-use crate::track::safe_height_m;
+use crate::runtime::pushes::push_height_m;
+use crate::runtime::rig::safe_height_m;
 
 /// Largest distance between two consecutive IK samples along a path or the approach, m.
 pub const MAX_STEP_M: f64 = 0.005;
-
-/// Pusher centre height during a push above one pusher radius, m: what `slp track` uses.
-pub const PUSH_HEIGHT_ABOVE_RADIUS_M: f64 = 0.005;
 
 /// Box height assumed for the default safe transit height, m (the tallest box `slp gen` makes).
 pub const DEFAULT_BOX_HEIGHT_M: f64 = 0.06;
@@ -76,8 +74,8 @@ pub struct IkReach {
 impl IkReach {
     /// The reach of the arm `model` (its pusher radius included: build it with
     /// `RobotModel::with_pusher_radius` from the scenario) with the controller's IK
-    /// configuration and `seed` for the IK restarts. Push height: one pusher radius plus
-    /// [`PUSH_HEIGHT_ABOVE_RADIUS_M`]; safe height: `slp track`'s over a box of
+    /// configuration and `seed` for the IK restarts. Push height: the push compiler's
+    /// ([`push_height_m`]); safe height: the home pose's over a box of
     /// [`DEFAULT_BOX_HEIGHT_M`]. Measures the ring for the pre-check ([`reach_ring`] along
     /// [`RING_HEADINGS_RAD`]): some tens of milliseconds.
     #[must_use]
@@ -93,7 +91,7 @@ impl IkReach {
         );
         let safety = ControllerConfig::default().safety;
         let mut reach = Self {
-            push_z_m: radius_m + PUSH_HEIGHT_ABOVE_RADIUS_M,
+            push_z_m: push_height_m(radius_m),
             safe_z_m: safe_height_m([0.0, 0.0, DEFAULT_BOX_HEIGHT_M], radius_m),
             min_z_m: safety.table_z_m + radius_m + safety.pusher_margin_m,
             ik,

@@ -44,7 +44,8 @@ use crate::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg,
     PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::{TrajectoryAckMsg, send_now};
+use crate::ipc::ports::TrajectoryAckMsg;
+use crate::ipc::send_now;
 use crate::ipc::{IpcError, Names, Shutdown, Svc, TopicKind, create_node, open_topic};
 use crate::record::wire::{self, Wire};
 use crate::record::{RUN_TOPIC, RecordSummary, RunMeta};

@@ -15,7 +15,7 @@ use slp_sim::scenario::Scenario;
 use crate::ipc::{Names, Shutdown};
 use crate::nodes::mission::{MissionOptions, MissionOutcome, run_mission};
 use crate::nodes::{ControlReport, NodeError, NodeOptions, run_backend_control};
-use crate::track::TrackOptions;
+use crate::runtime::rig::RigOptions;
 
 /// Exit status: goal not reached within the limits.
 pub const EXIT_NOT_REACHED: u8 = 1;
@@ -186,7 +186,7 @@ impl RunReport {
 #[derive(Debug, Clone)]
 pub struct RunOptions {
     /// Pacing, seed, backend.
-    pub track: TrackOptions,
+    pub rig: RigOptions,
     /// Progress lines on stderr.
     pub progress: bool,
     /// Write the report and pictures here.
@@ -204,7 +204,7 @@ pub struct RunOptions {
 impl Default for RunOptions {
     fn default() -> Self {
         Self {
-            track: TrackOptions::default(),
+            rig: RigOptions::default(),
             progress: false,
             report_dir: None,
             shutdown: Shutdown::new(),
@@ -224,7 +224,7 @@ pub fn run(
     scenario: &Scenario,
     opts: &RunOptions,
 ) -> Result<(RunReport, MissionOutcome), NodeError> {
-    let seed = opts.track.seed.unwrap_or(scenario.seed);
+    let seed = opts.rig.seed.unwrap_or(scenario.seed);
     let mopts = MissionOptions {
         peer_timeout: opts.peer_timeout,
         exec: {
@@ -267,7 +267,7 @@ pub fn run_stack<T: Send + 'static>(
     let names = Names::new(&instance)?;
     let stack = Shutdown::new();
     let node_opts = NodeOptions {
-        track: opts.track.clone(),
+        rig: opts.rig.clone(),
         instance: instance.clone(),
         peer_timeout: opts.peer_timeout,
         shutdown: stack.clone(),
@@ -280,7 +280,7 @@ pub fn run_stack<T: Send + 'static>(
     // The recorder subscribes to every service before a node starts, so it misses nothing.
     let recorder = match &opts.record {
         Some(spec) => {
-            let seed = opts.track.seed.unwrap_or(scenario.seed);
+            let seed = opts.rig.seed.unwrap_or(scenario.seed);
             let meta = crate::record::run_meta(
                 &names,
                 scenario,
@@ -308,7 +308,7 @@ pub fn run_stack<T: Send + 'static>(
         let s = scenario.clone();
         let timeout = opts.peer_timeout;
         let faults = opts.faults.clone();
-        let seed = opts.track.seed.unwrap_or(scenario.seed);
+        let seed = opts.rig.seed.unwrap_or(scenario.seed);
         spawn("slp-perception")
             .spawn(move || {
                 crate::nodes::perception::run_sim_perception_with_faults(

@@ -8,79 +8,15 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use slp_control::controller::{CheckedTrajectory, ControllerConfig, check_trajectory};
-use slp_control::ik::{IkConfig, IkSolver, IkTarget};
-use slp_control::kinematics::Kinematics;
+use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig};
-use slp_control::{Controller, RobotModel, Trajectory};
-use slp_hal::{Arm, CartesianWaypoint, Clock, JointVec, Limited, MonotonicClock, PlanarPose};
+use slp_control::{Controller, Trajectory};
+use slp_hal::{Arm, Clock, JointVec, PlanarPose};
 use slp_sim::scenario::Scenario;
-use slp_sim::{Sim, SimArm, SimConfig};
 
-/// Speeds of the scripted push.
-const TRANSIT_SPEED_M_S: f64 = 0.10;
-const DESCEND_SPEED_M_S: f64 = 0.05;
-const PUSH_SPEED_M_S: f64 = 0.03;
-/// How far before the contact the pusher comes down, m.
-const APPROACH_GAP_M: f64 = 0.03;
-/// How far past the contact it pushes, m.
-const PUSH_PAST_CONTACT_M: f64 = 0.05;
-/// Clearance of the pusher's underside over the box top in transit, m.
-const SAFE_CLEARANCE_M: f64 = 0.08;
-/// Pusher centre height during the push above one radius, m.
-const PUSH_HEIGHT_ABOVE_RADIUS_M: f64 = 0.005;
-
-/// Options of `slp track`.
-#[derive(Debug, Clone)]
-pub struct TrackOptions {
-    /// Wall-clock pacing instead of lockstep.
-    pub realtime: bool,
-    /// Overrides the scenario's seed.
-    pub seed: Option<u64>,
-    /// Realtime pacing: ask for SCHED_FIFO, mlockall and a pinned core.
-    pub request_rt: bool,
-    /// Realtime pacing: sleep until this long before each deadline, then spin, us.
-    pub spin_us: u64,
-    /// Which arm.
-    pub backend: TrackBackend,
-}
-
-/// Which arm `slp track` drives.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
-pub enum TrackBackend {
-    /// The rapier simulator (arm, table and boxes).
-    #[default]
-    Sim,
-    /// The Schunk LWA3 driver on a CAN interface, or `emulated` for the in-process module
-    /// emulator (no boxes: the push moves through empty space).
-    Lwa3 {
-        /// Interface name, or `emulated`.
-        can: String,
-    },
-}
-
-impl TrackBackend {
-    /// The name used on the command line and in reports.
-    #[must_use]
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Sim => "sim",
-            Self::Lwa3 { .. } => "lwa3",
-        }
-    }
-}
-
-impl Default for TrackOptions {
-    fn default() -> Self {
-        Self {
-            realtime: false,
-            seed: None,
-            request_rt: true,
-            spin_us: 200,
-            backend: TrackBackend::Sim,
-        }
-    }
-}
+use crate::runtime::pushes::scripted_push;
+use crate::runtime::rig::{ArmUser, Rig, RigArm, RigOptions, safe_height_m};
 
 /// What `slp track --json` prints.
 #[derive(Debug, Clone, Serialize)]
@@ -167,65 +103,6 @@ impl TrackReport {
     }
 }
 
-fn waypoint(p: [f64; 3], yaw: f64, t: f64) -> CartesianWaypoint {
-    CartesianWaypoint {
-        x_m: p[0],
-        y_m: p[1],
-        z_m: p[2],
-        yaw_rad: yaw,
-        t_s: t,
-    }
-}
-
-/// The scripted push of one box edge, as waypoints from the pusher's current position `from`.
-/// `edge_dir_body` is the push direction in the box's body axes (a unit axis).
-#[must_use]
-pub fn push_waypoints(
-    from: [f64; 3],
-    yaw: f64,
-    pose: &PlanarPose,
-    size_m: [f64; 3],
-    radius_m: f64,
-    edge_dir_body: [f64; 2],
-) -> Vec<CartesianWaypoint> {
-    let half = if edge_dir_body[0] != 0.0 {
-        size_m[0] / 2.0
-    } else {
-        size_m[1] / 2.0
-    };
-    let (s, c) = pose.theta_rad.sin_cos();
-    let dir = [
-        c * edge_dir_body[0] - s * edge_dir_body[1],
-        s * edge_dir_body[0] + c * edge_dir_body[1],
-    ];
-    // Pusher centre touching the edge's midpoint.
-    let contact_body = [
-        -edge_dir_body[0] * (half + radius_m),
-        -edge_dir_body[1] * (half + radius_m),
-    ];
-    let contact = pose.transform_point(contact_body);
-    let along = |d: f64| [contact[0] + d * dir[0], contact[1] + d * dir[1]];
-    let pre = along(-APPROACH_GAP_M);
-    let end = along(PUSH_PAST_CONTACT_M);
-    let z_push = radius_m + PUSH_HEIGHT_ABOVE_RADIUS_M;
-    let z_safe = size_m[2] + SAFE_CLEARANCE_M + radius_m;
-    let mut t = 0.0;
-    let mut out = vec![waypoint(from, yaw, 0.0)];
-    let mut go = |p: [f64; 3], speed: f64, out: &mut Vec<CartesianWaypoint>| {
-        let last = out[out.len() - 1];
-        let d = ((p[0] - last.x_m).powi(2) + (p[1] - last.y_m).powi(2) + (p[2] - last.z_m).powi(2))
-            .sqrt();
-        // PCHIP starts and stops each straight segment at rest: 1.5x the constant-speed time.
-        t += (1.5 * d / speed).max(0.2);
-        out.push(waypoint(p, yaw, t));
-    };
-    go([pre[0], pre[1], z_safe], TRANSIT_SPEED_M_S, &mut out);
-    go([pre[0], pre[1], z_push], DESCEND_SPEED_M_S, &mut out);
-    go([end[0], end[1], z_push], PUSH_SPEED_M_S, &mut out);
-    go([end[0], end[1], z_safe], DESCEND_SPEED_M_S, &mut out);
-    out
-}
-
 /// The four push directions in body axes, in the order they are tried.
 const EDGES: [(&str, [f64; 2]); 4] = [
     ("+x", [1.0, 0.0]),
@@ -233,30 +110,6 @@ const EDGES: [(&str, [f64; 2]); 4] = [
     ("+y", [0.0, 1.0]),
     ("-y", [0.0, -1.0]),
 ];
-
-/// A start configuration: the pusher at a safe height over the segment from the base to the box,
-/// tool pointing down.
-///
-/// # Errors
-/// When IK finds no such configuration.
-pub fn home_configuration(ik: &IkSolver, box_pose: &PlanarPose, z_m: f64) -> Result<JointVec> {
-    let r = box_pose.x_m.hypot(box_pose.y_m).max(1e-6);
-    let k = (0.40 / r).min(1.0);
-    let target = IkTarget {
-        position_m: nalgebra::Vector3::new(box_pose.x_m * k, box_pose.y_m * k, z_m),
-        yaw_rad: None,
-    };
-    Ok(ik
-        .solve_global(&target, None)
-        .context("no start configuration for the arm above the table")?
-        .q)
-}
-
-/// Pusher centre height in transit over a box of `size_m`, m.
-#[must_use]
-pub fn safe_height_m(size_m: [f64; 3], radius_m: f64) -> f64 {
-    size_m[2] + SAFE_CLEARANCE_M + radius_m
-}
 
 /// A planned scripted push.
 #[derive(Debug, Clone, Copy)]
@@ -289,12 +142,13 @@ pub fn plan_scripted_push(
     let yaw = kin.tool_yaw_rad(q_start);
     let mut refusals = Vec::new();
     for (name, dir) in EDGES {
-        let wps = push_waypoints(
+        let wps = scripted_push(
             [from.x, from.y, from.z],
             yaw,
             box_pose,
             size_m,
             radius_m,
+            safe_height_m(size_m, radius_m),
             dir,
         );
         let traj = Trajectory::new(seq, &wps)?;
@@ -315,46 +169,28 @@ pub fn plan_scripted_push(
     )
 }
 
-/// Runs the scripted push on `scenario` in the simulator.
+/// Runs the scripted push on `scenario` on the backend `opts` names.
 ///
 /// # Errors
 /// When the scenario cannot be simulated, no edge of box 0 can be pushed, or the control
 /// thread fails to start.
-pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, RunSummary)> {
+pub fn track(scenario: &Scenario, opts: &RigOptions) -> Result<(TrackReport, RunSummary)> {
     let Some(box0) = scenario.boxes.first() else {
         bail!("scenario {} has no box to push", scenario.name);
     };
-    let model = RobotModel::lwa3()?.with_pusher_radius(scenario.pusher.radius_m)?;
-    let kin = Kinematics::new(&model);
-    let seed = opts.seed.unwrap_or(scenario.seed);
-    let ik = IkSolver::new(
-        kin.clone(),
-        IkConfig {
-            seed,
-            ..IkConfig::default()
-        },
-    );
-    let q_home = home_configuration(
-        &ik,
-        &box0.start,
-        safe_height_m(box0.size_m, scenario.pusher.radius_m),
-    )?;
-
+    let (rig, _) = Rig::build(scenario, opts, &[], false)?;
     let cfg = ControllerConfig::default();
-    let ScriptedPush {
-        edge: pushed_edge,
-        checked,
-        ..
-    } = plan_scripted_push(
-        &ik,
+    let radius_m = scenario.pusher.radius_m;
+    let robot = &rig.robot;
+    let ScriptedPush { edge, checked, .. } = plan_scripted_push(
+        &robot.ik,
         &cfg,
-        &q_home,
+        &robot.q_home,
         &box0.start,
         box0.size_m,
-        scenario.pusher.radius_m,
+        radius_m,
         1,
     )?;
-
     let pacing = if opts.realtime {
         Pacing::Realtime {
             spin_ns: opts.spin_us * 1_000,
@@ -367,96 +203,104 @@ pub fn track(scenario: &Scenario, opts: &TrackOptions) -> Result<(TrackReport, R
     } else {
         Pacing::Lockstep
     };
-    let controller = Controller::new(ik, cfg, &q_home);
     let pacing_name = if opts.realtime {
         "realtime"
     } else {
         "lockstep"
     };
+    let backend = rig.backend;
+    let start_pose = rig.start_pose;
+    let run = ScriptedRun {
+        ik: robot.ik.clone(),
+        cfg,
+        q_home: robot.q_home,
+        box_pose: box0.start,
+        size_m: box0.size_m,
+        radius_m,
+        edge,
+        checked,
+        pacing,
+        spin_us: opts.spin_us,
+    };
     let wall = Instant::now();
-    // Each backend gives the run's summary, the edge and time scale it pushed with, and (the
-    // simulator only) box 0's start and end with the simulated time.
-    type SimTruth = Option<(PlanarPose, PlanarPose, f64)>;
-    let (summary, pushed_edge, time_scale, truth): (RunSummary, &'static str, f64, SimTruth) =
-        match &opts.backend {
-            TrackBackend::Sim => {
-                // The simulator itself draws no random numbers; the seed feeds the IK restarts
-                // (and, later, camera noise).
-                let sim = Sim::new(&model, scenario, &SimConfig::default(), &q_home)?;
-                let clock = sim.clock();
-                let start_pose = sim.box_pose(0);
-                let (arm, summary) = drive(
-                    Limited::new(SimArm::new(sim)),
-                    clock,
-                    controller,
-                    checked,
-                    pacing,
-                )?;
-                let sim = arm.into_inner().into_sim();
-                let truth = Some((start_pose, sim.box_pose(0), sim.time_ns() as f64 * 1e-9));
-                (summary, pushed_edge, checked.report.time_scale, truth)
-            }
-            TrackBackend::Lwa3 { can } if can == "emulated" => {
-                // The emulated modules start where the simulator's arm would: at q_home.
-                let summary = if opts.realtime {
-                    let (arm, clock) =
-                        crate::cli_can::emulated_arm_realtime(&model, &q_home, LWA3_RATE_HZ, 100)?;
-                    drive(Limited::new(arm), clock, controller, checked, pacing)?.1
-                } else {
-                    let (arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, LWA3_RATE_HZ)?;
-                    drive(Limited::new(arm), clock, controller, checked, pacing)?.1
-                };
-                (summary, pushed_edge, checked.report.time_scale, None)
-            }
-            TrackBackend::Lwa3 { can } => {
-                // A real arm is where it is: the push is planned from its measured joints.
-                let mut arm = Limited::new(
-                    crate::cli_can::socketcan_arm(&model, can, LWA3_RATE_HZ)
-                        .map_err(|e| anyhow::anyhow!(e))?,
-                );
-                arm.configure()?;
-                let mut state = slp_hal::ArmState::default();
-                arm.read(&mut state)?;
-                let push = plan_scripted_push(
-                    controller.ik(),
-                    controller.config(),
-                    &state.q_rad,
-                    &box0.start,
-                    box0.size_m,
-                    scenario.pusher.radius_m,
-                    1,
-                )?;
-                let controller =
-                    Controller::new(controller.ik().clone(), *controller.config(), &state.q_rad);
-                let pacing = match pacing {
-                    Pacing::Lockstep => Pacing::Realtime {
-                        spin_ns: opts.spin_us * 1_000,
-                        rt: RtRequest::full(),
-                    },
-                    p => p,
-                };
-                let summary = drive(arm, MonotonicClock, controller, push.checked, pacing)?.1;
-                (summary, push.edge, push.checked.report.time_scale, None)
-            }
-        };
+    let (summary, pushed_edge, time_scale, sim) = rig.drive(run)?;
     let mut report = TrackReport::from_summary(
         &scenario.name,
-        opts.backend.name(),
+        backend,
         pacing_name,
         pushed_edge,
         time_scale,
         wall.elapsed().as_secs_f64(),
         &summary,
     );
-    if let Some((start, end, sim_time_s)) = truth {
-        report = report.with_box(&start, &end, sim_time_s);
+    if let (Some(start), Some(sim)) = (start_pose, sim) {
+        report = report.with_box(&start, &sim.box_pose(0), sim.time_ns() as f64 * 1e-9);
     }
     Ok((report, summary))
 }
 
-/// The rate the LWA3 driver streams at: under the bus limit of about 500-600 Hz for seven
-/// modules with acks (see `lwa3-hardware.md`).
-pub const LWA3_RATE_HZ: f64 = 250.0;
+/// The scripted push as planned from the home pose, to run on any rig's arm.
+struct ScriptedRun {
+    ik: IkSolver,
+    cfg: ControllerConfig,
+    q_home: JointVec,
+    box_pose: PlanarPose,
+    size_m: [f64; 3],
+    radius_m: f64,
+    edge: &'static str,
+    checked: CheckedTrajectory,
+    pacing: Pacing,
+    spin_us: u64,
+}
+
+impl ArmUser for ScriptedRun {
+    /// The run's summary, the edge pushed, the time scale and the simulator after the run.
+    type Output = Result<(RunSummary, &'static str, f64, Option<slp_sim::Sim>)>;
+
+    fn use_arm<A: RigArm, K: Clock + 'static>(
+        self,
+        mut arm: A,
+        clock: K,
+        realtime: bool,
+    ) -> Self::Output {
+        if !realtime {
+            // The simulator and the emulated modules start at the home pose.
+            let controller = Controller::new(self.ik, self.cfg, &self.q_home);
+            let (arm, summary) = drive(arm, clock, controller, self.checked, self.pacing)?;
+            return Ok((
+                summary,
+                self.edge,
+                self.checked.report.time_scale,
+                arm.into_sim(),
+            ));
+        }
+        // A real arm is where it is: the push is planned from its measured joints.
+        arm.configure()
+            .map_err(|e| anyhow::anyhow!("configuring the arm: {e}"))?;
+        let mut state = slp_hal::ArmState::default();
+        arm.read(&mut state)
+            .map_err(|e| anyhow::anyhow!("reading the arm: {e}"))?;
+        let push = plan_scripted_push(
+            &self.ik,
+            &self.cfg,
+            &state.q_rad,
+            &self.box_pose,
+            self.size_m,
+            self.radius_m,
+            1,
+        )?;
+        let controller = Controller::new(self.ik, self.cfg, &state.q_rad);
+        let pacing = match self.pacing {
+            Pacing::Lockstep => Pacing::Realtime {
+                spin_ns: self.spin_us * 1_000,
+                rt: RtRequest::full(),
+            },
+            p => p,
+        };
+        let summary = drive(arm, clock, controller, push.checked, pacing)?.1;
+        Ok((summary, push.edge, push.checked.report.time_scale, None))
+    }
+}
 
 /// Activates `arm` and runs the control loop on its own thread until `checked` is done and the
 /// arm has settled; returns the arm and the run's summary.

@@ -134,7 +134,8 @@ fn generated_files_load_keep_clear_and_stay_in_reach() {
 /// push from every edge (from its home configuration above the table).
 #[test]
 fn generated_poses_pass_the_trajectory_check() {
-    use slp::track::{home_configuration, push_waypoints, safe_height_m};
+    use slp::runtime::pushes::scripted_push;
+    use slp::runtime::rig::{home_configuration, safe_height_m};
     use slp_control::{
         ControllerConfig, IkConfig, IkSolver, Kinematics, Trajectory, check_trajectory,
     };
@@ -167,8 +168,16 @@ fn generated_poses_pass_the_trajectory_check() {
                 let from = ik.kinematics().pusher_position(&q_home);
                 let yaw = ik.kinematics().tool_yaw_rad(&q_home);
                 for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
-                    let wps =
-                        push_waypoints([from.x, from.y, from.z], yaw, &pose, b.size_m, 0.015, dir);
+                    let z_safe = safe_height_m(b.size_m, 0.015);
+                    let wps = scripted_push(
+                        [from.x, from.y, from.z],
+                        yaw,
+                        &pose,
+                        b.size_m,
+                        0.015,
+                        z_safe,
+                        dir,
+                    );
                     let traj = Trajectory::new(1, &wps).unwrap();
                     let r = check_trajectory(&ik, &cfg, traj, &q_home);
                     assert!(r.is_ok(), "{name} box {i} {pose:?} edge {dir:?}: {r:?}");
@@ -350,7 +359,8 @@ fn reach_cost() {
 /// `slp track` (from its home configuration) for boxes all over the table, every edge.
 #[test]
 fn reach_agrees_with_the_trajectory_check() {
-    use slp::track::{home_configuration, push_waypoints, safe_height_m};
+    use slp::runtime::pushes::scripted_push;
+    use slp::runtime::rig::{home_configuration, safe_height_m};
     use slp_control::{
         ControllerConfig, IkConfig, IkSolver, Kinematics, Trajectory, check_trajectory,
     };
@@ -384,7 +394,15 @@ fn reach_agrees_with_the_trajectory_check() {
             let from = ik.kinematics().pusher_position(&q_home);
             let yaw = ik.kinematics().tool_yaw_rad(&q_home);
             for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
-                let wps = push_waypoints([from.x, from.y, from.z], yaw, &pose, size, 0.015, dir);
+                let wps = scripted_push(
+                    [from.x, from.y, from.z],
+                    yaw,
+                    &pose,
+                    size,
+                    0.015,
+                    z_safe,
+                    dir,
+                );
                 // The push itself: waypoints 2 (down at push height) to 3 (end).
                 let path = [[wps[2].x_m, wps[2].y_m], [wps[3].x_m, wps[3].y_m]];
                 let r = reach.reachable(&path);

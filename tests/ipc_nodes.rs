@@ -17,8 +17,9 @@ use slp::ipc::messages::{
     JointStateMsg,
 };
 use slp::ipc::{IpcError, Names, Shutdown, TopicKind, create_node, open_topic};
-use slp::nodes::{NodeError, NodeOptions, run_planner_node, run_sim_control, run_threads};
-use slp::track::{TrackOptions, track};
+use slp::nodes::{NodeError, NodeOptions, run_backend_control, run_planner_node, run_threads};
+use slp::runtime::rig::RigOptions;
+use slp::track::track;
 use slp_sim::scenario::Scenario;
 
 fn instance(test: &str) -> String {
@@ -75,12 +76,12 @@ fn child() {
             Err(e) => println!("CHILD-PLANNER-ERR {e}"),
         },
         "control" => {
-            let (r, _) = run_sim_control(&scenario(), &o).unwrap();
+            let (r, _) = run_backend_control(&scenario(), &o).unwrap();
             println!("CHILD-CONTROL {}", serde_json::to_string(&r).unwrap());
         }
         "hog" => {
             // Creates every control service as a control node would, then waits to be killed.
-            let (r, _) = run_sim_control(&scenario(), &o).unwrap();
+            let (r, _) = run_backend_control(&scenario(), &o).unwrap();
             println!("CHILD-HOG ended {}", r.trajectories_done);
         }
         other => panic!("unknown child {other}"),
@@ -102,7 +103,7 @@ fn spawn_child(which: &str, instance: &str, then: &str) -> Child {
 #[test]
 fn threads_give_the_result_of_track() {
     let s = scenario();
-    let (tracked, _) = track(&s, &TrackOptions::default()).unwrap();
+    let (tracked, _) = track(&s, &RigOptions::default()).unwrap();
     let (ran, summary) = run_threads(&s, &opts("threads")).unwrap();
     assert!(summary.fault.is_none());
     assert_eq!(summary.trajectories_done, 1);
@@ -164,7 +165,7 @@ fn processes_give_the_result_of_track() {
     let (ok_c, out_c) = child_output(control);
     let (ok_p, out_p) = child_output(planner);
     assert!(ok_c && ok_p, "control: {out_c}\nplanner: {out_p}");
-    let (tracked, _) = track(&scenario(), &TrackOptions::default()).unwrap();
+    let (tracked, _) = track(&scenario(), &RigOptions::default()).unwrap();
     assert!(out_p.contains(&format!("CHILD-PLANNER {} true", tracked.pushed_edge)));
     let r = control_report(&out_c);
     assert_eq!(r["trajectories_done"], 1);
@@ -318,7 +319,7 @@ fn control_keeps_running_and_holds_when_the_planner_is_killed() {
         ..opts("killplanner")
     };
     let control_opts = o.clone();
-    let control = std::thread::spawn(move || run_sim_control(&scenario(), &control_opts));
+    let control = std::thread::spawn(move || run_backend_control(&scenario(), &control_opts));
     let mut planner = spawn_child("planner", &o.instance, "hold");
     let mut watch = Watch::new(&o.instance);
     watch.wait_for("the push to start", |s| {
@@ -419,7 +420,7 @@ fn missing_peers_are_reported_not_awaited_forever() {
         peer_timeout: Duration::from_millis(300),
         ..opts("nopeer2")
     };
-    match run_sim_control(&scenario(), &o) {
+    match run_backend_control(&scenario(), &o) {
         Err(NodeError::Ipc(IpcError::PeerTimeout { what, .. })) => {
             assert!(what.contains("trajectory"), "{what}");
         }
@@ -443,8 +444,8 @@ fn missing_peers_are_reported_not_awaited_forever() {
 #[ignore = "13 s of wall-clock pacing"]
 fn realtime_threads_run() {
     let mut o = opts("realtime");
-    o.track.realtime = true;
-    o.track.request_rt = false;
+    o.rig.realtime = true;
+    o.rig.request_rt = false;
     let (r, summary) = run_threads(&scenario(), &o).unwrap();
     assert_eq!(summary.trajectories_done, 1);
     assert!(summary.fault.is_none());

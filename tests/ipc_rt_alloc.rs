@@ -131,10 +131,10 @@ fn iceoryx2_publish_allocates_so_statuses_are_relayed() {
     let p = svc.publisher_builder().create().unwrap();
     let s = svc.subscriber_builder().create().unwrap();
     for _ in 0..10 {
-        assert!(slp::ipc::ports::send_now(&p, JointStateMsg::default()));
+        assert!(slp::ipc::send_now(&p, JointStateMsg::default()));
         while s.receive().unwrap().is_some() {}
     }
-    let (_, sent) = armed(|| slp::ipc::ports::send_now(&p, JointStateMsg::default()));
+    let (_, sent) = armed(|| slp::ipc::send_now(&p, JointStateMsg::default()));
     let (_, received) = armed(|| s.receive().unwrap().map(|x| x.payload().tick));
     assert_eq!(
         received, 0,

@@ -115,7 +115,8 @@ fn the_control_loop_tracks_a_cartesian_trajectory_on_the_emulated_lwa3() {
 
 #[test]
 fn the_scripted_push_of_slp_track_tracks_within_the_simulators_bound_on_the_emulated_lwa3() {
-    use slp::track::{home_configuration, plan_scripted_push, safe_height_m};
+    use slp::runtime::rig::{home_configuration, safe_height_m};
+    use slp::track::plan_scripted_push;
     let scenario = slp_sim::scenario::Scenario::builtin("one-box").unwrap();
     let box0 = &scenario.boxes[0];
     let model = RobotModel::lwa3()
@@ -141,7 +142,7 @@ fn the_scripted_push_of_slp_track_tracks_within_the_simulators_bound_on_the_emul
     )
     .unwrap();
     // What `slp track --backend lwa3 --can emulated` runs.
-    let (arm, clock) = slp::cli_can::emulated_arm(&model, &q_home, RATE_HZ).unwrap();
+    let (arm, clock) = slp::runtime::rig::emulated_arm(&model, &q_home, RATE_HZ).unwrap();
     let mut arm = Limited::new(arm);
     arm.configure().unwrap();
     arm.activate().unwrap();

@@ -134,7 +134,7 @@ impl Rig {
 
     fn send(&self, mut r: PerceptionRequestMsg) {
         r.seq = self.seq;
-        assert!(slp::ipc::ports::send_now(&self.requests, r));
+        assert!(slp::ipc::send_now(&self.requests, r));
     }
 
     /// The scene of the simulator, with the pusher at `pusher` (none drawn for `None`), and a
@@ -157,7 +157,7 @@ impl Rig {
     }
 
     fn publish(&self, m: SimSceneMsg) {
-        assert!(slp::ipc::ports::send_now(&self.scenes, m));
+        assert!(slp::ipc::send_now(&self.scenes, m));
     }
 
     /// Sends `r` (its `seq` set here) and waits for its ack.

@@ -4,14 +4,15 @@
 
 use std::process::Command;
 
-use slp::track::{TrackOptions, track};
+use slp::runtime::rig::RigOptions;
+use slp::track::track;
 use slp_sim::scenario::Scenario;
 
 #[test]
 fn scripted_push_tracks_within_2mm_stays_above_the_table_and_moves_the_box_4_to_6_cm() {
     for name in ["three-boxes", "one-box"] {
         let scenario = Scenario::builtin(name).unwrap();
-        let (report, summary) = track(&scenario, &TrackOptions::default()).unwrap();
+        let (report, summary) = track(&scenario, &RigOptions::default()).unwrap();
         assert!(summary.fault.is_none(), "{name}: {:?}", summary.fault);
         assert_eq!(summary.trajectories_done, 1, "{name}: {summary:?}");
         assert!(

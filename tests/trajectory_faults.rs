@@ -17,7 +17,7 @@ use slp::ipc::messages::{
 };
 use slp::ipc::ports::{REJECT_MALFORMED, TrajectoryAckMsg};
 use slp::ipc::{Names, Svc, TopicKind, create_node, open_topic};
-use slp::nodes::{NodeOptions, run_sim_control};
+use slp::nodes::{NodeOptions, run_backend_control};
 use slp_control::controller::RejectReason;
 use slp_control::kinematics::Kinematics;
 use slp_control::{RobotModel, Trajectory};
@@ -168,7 +168,7 @@ fn trajectories_crossing_the_table_or_a_joint_limit_are_refused_and_the_arm_hold
     };
     let control_opts = opts.clone();
     let sc = scenario.clone();
-    let control = std::thread::spawn(move || run_sim_control(&sc, &control_opts));
+    let control = std::thread::spawn(move || run_backend_control(&sc, &control_opts));
     let mut p = Planner::new(&opts.instance);
     p.wait_for("the first joint state", |p| p.newest_joints.is_some());
 

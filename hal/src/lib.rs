@@ -3,9 +3,10 @@
 //! ([`Arm`], [`Camera`], [`Clock`]), their shared error vocabulary ([`ErrorKind`]) and safety
 //! wrappers that implement the same traits ([`Limited`]).
 //!
-//! This crate depends on no other crate of slp. It holds no algorithm and no backend: the rapier
-//! simulator lives in `slp-sim`, the kinematics in `slp-control`. The Schunk LWA3 CAN driver will
-//! live here, in its own module, when the LWA3 issue lands.
+//! This crate depends on no other crate of slp. It holds no algorithm and no simulator: the
+//! rapier simulator lives in `slp-sim`, the kinematics in `slp-control`. The Schunk LWA3 CAN
+//! driver lives here, in [`lwa3`]. [`math`] holds the numeric vocabulary every crate shares (the
+//! angle wrap, the seeded generator).
 //!
 //! # Frames
 //! The world frame is the robot base frame: z up, the table top is the plane z = 0 (REP 103).
@@ -19,6 +20,7 @@ mod error;
 mod faulty;
 mod limited;
 pub mod lwa3;
+pub mod math;
 mod types;
 
 pub use arm::{

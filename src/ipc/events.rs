@@ -29,8 +29,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
 
-use super::ports::send_now;
-use super::{IpcError, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Names, Svc, TopicKind};
+use super::{
+    IpcError, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Names, Svc, TopicKind, send_now,
+};
 
 /// Path of the control node's internal wake-up event (the control thread to its io thread).
 pub const CONTROL_RELAY_EVENT: &str = "control/relay";

@@ -380,6 +380,21 @@ pub fn open_topic_path<T: Debug + ZeroCopySend + 'static>(
 
 pub use events::open_event;
 
+/// Sends `value` without waiting; false on failure.
+///
+/// # Real-time
+/// Allocates: iceoryx2 0.10 heap-allocates per loaned sample (see [`ports::Preloaned`]), so
+/// the control thread never calls this; its io thread does.
+pub fn send_now<T: Debug + ZeroCopySend + Copy + 'static>(
+    p: &iceoryx2::port::publisher::Publisher<Svc, T, ()>,
+    value: T,
+) -> bool {
+    match p.loan_uninit() {
+        Ok(sample) => sample.write_payload(value).send().is_ok(),
+        Err(_) => false,
+    }
+}
+
 /// Polls `ready` every `poll` until it is true, the timeout passes or a shutdown is requested.
 /// For waiting on peers at start-up, never on the control thread.
 ///

@@ -201,20 +201,6 @@ fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
         })
 }
 
-/// Sends `value` without waiting; false on failure.
-///
-/// # Real-time
-/// No allocation: the sample is loaned from the publisher's preallocated pool.
-pub fn send_now<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
-    p: &Publisher<Svc, T, ()>,
-    value: T,
-) -> bool {
-    match p.loan_uninit() {
-        Ok(sample) => sample.write_payload(value).send().is_ok(),
-        Err(_) => false,
-    }
-}
-
 /// A publisher that keeps its next sample loaned and already written, so a send touches only
 /// what changes: the loan (a heap allocation and, for `ipc_threadsafe`, the port mutex in
 /// iceoryx2 0.10) and the copy of the bulk of the message happen after the previous sample has

@@ -28,6 +28,9 @@ use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
 use crate::faults::BadTrajectoryKind;
 use crate::reach::IkReach;
+use crate::runtime::pushes::{
+    self, PUSH_ABOVE_RADIUS_M, TRANSIT_SPEED_M_S, VERTICAL_SPEED_M_S, push_height_m,
+};
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
@@ -39,21 +42,11 @@ use crate::ipc::messages::{
 use crate::ipc::ports::TrajectoryAckMsg;
 use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
 
-/// Transit speed of the pusher between pushes, m/s.
-const TRANSIT_SPEED_M_S: f64 = 0.15;
-/// Vertical speed (descend, retreat), m/s.
-const VERTICAL_SPEED_M_S: f64 = 0.10;
-/// The pusher starts this far behind the face, so it never lands on the box.
-const PRE_CONTACT_M: f64 = 0.006;
-/// Pusher centre above the table during a push: its radius plus this.
-const PUSH_ABOVE_RADIUS_M: f64 = 0.005;
 /// Transit clearance above the tallest box.
 const SAFE_CLEARANCE_M: f64 = 0.05;
 /// Where the pusher waits while the camera looks: near the base and high, so it projects
 /// outside the table (the calibration points of `slp perceive` end here too).
 pub const PARK_M: [f64; 3] = [0.22, 0.0, 0.28];
-/// Samples of the pusher path sent per push (the trajectory holds 64 waypoints).
-const PATH_SAMPLES: usize = 24;
 
 /// Mission settings.
 #[derive(Debug, Clone)]
@@ -232,34 +225,6 @@ fn fault(e: impl std::fmt::Display) -> WorldError {
     WorldError::Fault(e.to_string())
 }
 
-fn waypoint(p: [f64; 3], yaw: f64, t: f64) -> CartesianWaypoint {
-    CartesianWaypoint {
-        x_m: p[0],
-        y_m: p[1],
-        z_m: p[2],
-        yaw_rad: yaw,
-        t_s: t,
-    }
-}
-
-/// Appends a straight segment to `p` at `speed` (PCHIP starts and stops each segment at rest:
-/// 1.5 times the constant-speed time).
-fn go(out: &mut Vec<CartesianWaypoint>, p: [f64; 3], speed: f64) {
-    let Some(last) = out.last().copied() else {
-        return;
-    };
-    let d =
-        ((p[0] - last.x_m).powi(2) + (p[1] - last.y_m).powi(2) + (p[2] - last.z_m).powi(2)).sqrt();
-    if d < 1e-4 {
-        return;
-    }
-    out.push(waypoint(
-        p,
-        last.yaw_rad,
-        last.t_s + (1.5 * d / speed).max(0.2),
-    ));
-}
-
 impl<'a> IpcWorld<'a> {
     /// Opens the ports and waits for the control node (joint state, trajectory subscriber) and
     /// the perception node (request subscriber).
@@ -363,7 +328,7 @@ impl<'a> IpcWorld<'a> {
             request_seq: 0,
             n_boxes: scenario.boxes.len(),
             yaw_rad,
-            push_z_m: scenario.pusher.radius_m + PUSH_ABOVE_RADIUS_M,
+            push_z_m: push_height_m(scenario.pusher.radius_m),
             // Until perception has measured the boxes: the scenario's heights stand in for the
             // user's statement of how tall the objects are at most.
             safe_z_m: tallest + SAFE_CLEARANCE_M + scenario.pusher.radius_m,
@@ -542,17 +507,7 @@ impl<'a> IpcWorld<'a> {
     /// Moves the pusher to `to`: up to the safe height first when it is lower, across, down.
     fn move_to(&mut self, to: [f64; 3], after: AfterTrajectory) -> Result<(), WorldError> {
         let from = self.pusher_m();
-        let mut wps = vec![waypoint(from, self.yaw_rad, 0.0)];
-        // Up to the safe height when lower, then one straight line that stays above it (both
-        // ends are at or above it), then down.
-        let up = self.safe_z_m.max(from[2]);
-        go(&mut wps, [from[0], from[1], up], VERTICAL_SPEED_M_S);
-        let over = self.safe_z_m.max(to[2]);
-        go(&mut wps, [to[0], to[1], over], TRANSIT_SPEED_M_S);
-        go(&mut wps, to, VERTICAL_SPEED_M_S);
-        if wps.len() == 1 {
-            go(&mut wps, [to[0], to[1], to[2] + 1e-3], VERTICAL_SPEED_M_S);
-        }
+        let wps = pushes::transfer(from, self.yaw_rad, to, self.safe_z_m);
         self.run_trajectory(&wps, after)
     }
 
@@ -684,11 +639,12 @@ impl<'a> IpcWorld<'a> {
     /// the arm's reach. The control node must refuse it before it starts; the arm holds.
     fn send_bad_trajectory(&mut self, kind: BadTrajectoryKind) -> Result<PushFeedback, WorldError> {
         let from = self.pusher_m();
-        let mut wps = vec![waypoint(from, self.yaw_rad, 0.0)];
+        let mut s = pushes::Segments::from(from, self.yaw_rad);
         match kind {
-            BadTrajectoryKind::Table => go(&mut wps, [from[0], from[1], -0.03], VERTICAL_SPEED_M_S),
-            BadTrajectoryKind::Joint => go(&mut wps, [1.6, 0.0, from[2]], TRANSIT_SPEED_M_S),
+            BadTrajectoryKind::Table => s.go([from[0], from[1], -0.03], VERTICAL_SPEED_M_S),
+            BadTrajectoryKind::Joint => s.go([1.6, 0.0, from[2]], TRANSIT_SPEED_M_S),
         }
+        let wps = s.into_waypoints();
         log(
             "planner",
             &format!("injected fault: sending a trajectory {kind:?} instead of the next push"),
@@ -871,72 +827,34 @@ impl World for IpcWorld<'_> {
         if let Some(kind) = self.bad_trajectory.take() {
             return self.send_bad_trajectory(kind);
         }
-        let path = &step.pusher_path_m;
-        let (Some(first), Some(second)) = (path.first(), path.get(1)) else {
-            return Err(WorldError::Refused(
-                "a push path needs at least two points".into(),
-            ));
-        };
-        let dx = second[0] - first[0];
-        let dy = second[1] - first[1];
-        let d = dx.hypot(dy);
-        if !(d.is_finite() && d > 0.0) {
-            return Err(WorldError::Refused("the push path does not move".into()));
-        }
-        let pre = [
-            first[0] - PRE_CONTACT_M * dx / d,
-            first[1] - PRE_CONTACT_M * dy / d,
-            self.push_z_m,
-        ];
-        let from = self.pusher_m();
-        let mut wps = vec![waypoint(from, self.yaw_rad, 0.0)];
-        let z_safe = self.safe_z_m;
-        go(
-            &mut wps,
-            [from[0], from[1], z_safe.max(from[2])],
-            VERTICAL_SPEED_M_S,
-        );
-        go(&mut wps, [pre[0], pre[1], z_safe], TRANSIT_SPEED_M_S);
-        go(&mut wps, pre, VERTICAL_SPEED_M_S);
-        // Close the gap at the push speed, then the path on the push's own clock.
-        let duration = step.push.duration_s;
-        let speed = match step.push.motion {
+        let speed_m_s = match step.push.motion {
             slp_planner::PusherMotion::BodyNormal { speed_m_s } => speed_m_s,
             slp_planner::PusherMotion::WorldStraight { velocity_m_s, .. } => {
                 velocity_m_s[0].hypot(velocity_m_s[1])
             }
         };
-        if !(speed > 0.0 && duration > 0.0) {
-            return Err(WorldError::Refused("a push with no speed".into()));
-        }
-        let t_contact = wps.last().map_or(0.0, |w| w.t_s) + (PRE_CONTACT_M / speed).max(0.05);
-        wps.push(waypoint(
-            [first[0], first[1], self.push_z_m],
+        let planned = pushes::PlannedPush {
+            path_m: &step.pusher_path_m,
+            duration_s: step.push.duration_s,
+            speed_m_s,
+        };
+        let push = pushes::compile_push(
+            self.pusher_m(),
             self.yaw_rad,
-            t_contact,
-        ));
-        let n = path.len();
-        let stride = (n.saturating_sub(1)).div_ceil(PATH_SAMPLES).max(1);
-        let mut k = stride;
-        while k < n {
-            let p = path[k];
-            let t = t_contact + duration * k as f64 / (n - 1) as f64;
-            wps.push(waypoint([p[0], p[1], self.push_z_m], self.yaw_rad, t));
-            if k == n - 1 {
-                break;
-            }
-            k = (k + stride).min(n - 1);
-        }
-        let last = path[n - 1];
-        go(&mut wps, [last[0], last[1], z_safe], VERTICAL_SPEED_M_S);
+            self.push_z_m,
+            self.safe_z_m,
+            &planned,
+        )
+        .map_err(|e| WorldError::Refused(e.to_string()))?;
+        let (t_pre, t_contact) = (push.t_pre_s, push.t_contact_s);
         // The force: baseline over the last part of the approach at push height (moving at
         // the push's speed, not touching), the mean along the push over the contact.
-        let t_pre = t_contact - (PRE_CONTACT_M / speed).max(0.05);
         let mut sampler = ForceSampler::new(
-            [dx / d, dy / d],
+            push.dir,
             (t_pre + 0.5 * (t_contact - t_pre), t_contact - 0.02),
-            (t_contact + IMPACT_S, t_contact + duration),
+            (t_contact + IMPACT_S, t_contact + planned.duration_s),
         );
+        let wps = push.waypoints;
         self.force.clear_baseline();
         match self.run_sampled(&wps, AfterTrajectory::Hold, Some(&mut sampler)) {
             Err(WorldError::Refused(why)) => {

@@ -17,21 +17,18 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use serde::Serialize;
-use slp_control::RobotModel;
 use slp_control::controller::ControllerConfig;
-use slp_control::ik::{IkConfig, IkSolver};
-use slp_control::kinematics::Kinematics;
+use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunSummary, RunnerConfig};
-use slp_hal::lwa3::{BusClock, EmulatedBus, Fault, Lwa3, consts::state};
-use slp_hal::{Arm, ArmFault, ErrorKind, Faulty, Limited, PlanarPose, ScheduledFault};
+use slp_hal::{Arm, PlanarPose};
 use slp_sim::scenario::Scenario;
-use slp_sim::{Sim, SimArm, SimConfig};
 
-use crate::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
+use crate::faults::FaultSpec;
 use crate::ipc::messages::AfterTrajectory;
 use crate::ipc::{IpcError, Names, Shutdown, TopicKind};
-use crate::track::{TrackBackend, TrackOptions, TrackReport, home_configuration, safe_height_m};
+use crate::runtime::rig::{ArmUser, BackendSpec, Rig, RigArm, RigOptions};
+use crate::track::TrackReport;
 use control::{ControlOutcome, ControlSetup, run_control};
 use perception::{PerceptionOutcome, run_sim_perception_with_faults};
 use planner::{PlannerOptions, PlannerOutcome, run_planner};
@@ -108,8 +105,8 @@ pub const DEFAULT_PEER_TIMEOUT: Duration = Duration::from_secs(30);
 /// Options shared by every way of running the nodes.
 #[derive(Debug, Clone)]
 pub struct NodeOptions {
-    /// Pacing and real-time requests (as `slp track`).
-    pub track: TrackOptions,
+    /// The backend, pacing and real-time requests.
+    pub rig: RigOptions,
     /// Instance name: the services live under `slp/<instance>/`.
     pub instance: String,
     /// How long a node waits for its peers.
@@ -129,7 +126,7 @@ pub struct NodeOptions {
 impl Default for NodeOptions {
     fn default() -> Self {
         Self {
-            track: TrackOptions::default(),
+            rig: RigOptions::default(),
             instance: Names::DEFAULT_INSTANCE.to_owned(),
             peer_timeout: DEFAULT_PEER_TIMEOUT,
             after: AfterTrajectory::StopWhenIdle,
@@ -144,9 +141,9 @@ impl NodeOptions {
     /// Options for `slp run`: all nodes are threads of this process, so the instance is private
     /// to it (`run-<pid>`) and two runs on one host never meet.
     #[must_use]
-    pub fn for_run(track: TrackOptions) -> Self {
+    pub fn for_run(rig: RigOptions) -> Self {
         Self {
-            track,
+            rig,
             instance: format!("run-{}", std::process::id()),
             ..Self::default()
         }
@@ -200,16 +197,6 @@ struct Backing {
     scene: Option<slp_sim::SceneReader>,
 }
 
-impl Backing {
-    fn lwa3(force_realtime: bool) -> Self {
-        Self {
-            name: "lwa3",
-            force_realtime,
-            scene: None,
-        }
-    }
-}
-
 impl ControlReport {
     /// `slp track`'s report, with the planner's edge.
     #[must_use]
@@ -221,54 +208,32 @@ impl ControlReport {
     }
 }
 
-/// Runs the control node over the simulator of `scenario`, the arm starting where `slp track`
-/// starts it (the pusher at a safe height towards box 0).
+/// Runs the control node over the backend `opts.rig.backend` names: the simulator of
+/// `scenario` (the arm starting where `slp track` starts it, the pusher at a safe height
+/// towards box 0, the scene tapped for the simulated camera), the emulated LWA3 modules
+/// starting there too, or the LWA3 on a CAN interface where it is (realtime pacing, whatever
+/// was asked; no boxes to report).
 ///
 /// # Errors
 /// [`NodeError`].
-pub fn run_sim_control(
+pub fn run_backend_control(
     scenario: &Scenario,
     opts: &NodeOptions,
 ) -> Result<(ControlReport, RunSummary), NodeError> {
-    let (model, ik, q_home) = arm_setup(scenario, opts)?;
-    if let Some(f) = opts.faults.iter().find(|f| f.needs_emulated_can()) {
-        return Err(NodeError::Setup {
-            message: format!("--fault {f} needs the emulated LWA3: --backend lwa3 --can emulated"),
-        });
-    }
-    let mut sim =
-        Sim::new(&model, scenario, &SimConfig::default(), &q_home).map_err(|e| setup_err(&e))?;
-    for f in &opts.faults {
-        if let FaultSpec::Knock { box_index, at_s } = *f {
-            sim.schedule_knock(slp_sim::Knock {
-                at_ns: at_ns(at_s),
-                box_index,
-                v_m_s: [0.0, KNOCK_SPEED_M_S],
-                omega_rad_s: KNOCK_TURN_RAD_S,
-            })
-            .map_err(|e| setup_err(&format!("--fault {f}: {e}")))?;
-        }
-    }
-    let clock = sim.clock();
-    let start_pose = sim.box_pose(0);
-    let (tap, reader) = slp_sim::scene_tap();
-    let (arm, report, summary) = control_over(
-        Faulty::new(
-            Limited::new(SimArm::new(sim).with_tap(tap, scenario)),
-            hal_fault(&opts.faults, 0, true),
-        ),
-        clock,
-        ik,
+    let (rig, extras) =
+        Rig::build(scenario, &opts.rig, &opts.faults, true).map_err(|e| setup_err(&e))?;
+    let start_pose = rig.start_pose;
+    let user = ControlUser {
+        ik: rig.robot.ik.clone(),
         scenario,
         opts,
-        Backing {
-            name: "sim",
-            force_realtime: false,
-            scene: Some(reader),
-        },
-    )?;
-    let hal_fault = arm.fault_active();
-    let sim = arm.into_inner().into_inner().into_sim();
+        backend: rig.backend,
+        scene: extras.scene,
+    };
+    let (report, summary, hal_fault, sim) = rig.drive(user)?;
+    let (Some(sim), Some(start_pose)) = (sim, start_pose) else {
+        return Ok((report, summary));
+    };
     let end_pose: PlanarPose = sim.box_pose(0);
     let report = ControlReport {
         truth_final_poses: Some(sim.box_poses()),
@@ -285,183 +250,47 @@ pub fn run_sim_control(
     Ok((report, summary))
 }
 
-/// Runs the control node over the Schunk LWA3 driver: on the in-process emulated modules
-/// (`can == "emulated"`, starting where the simulator's arm would) or on a CAN interface (the arm
-/// where it is; realtime pacing, whatever was asked). There are no boxes to report.
-///
-/// # Errors
-/// [`NodeError`].
-pub fn run_lwa3_control(
-    scenario: &Scenario,
-    opts: &NodeOptions,
-    can: &str,
-) -> Result<(ControlReport, RunSummary), NodeError> {
-    let (model, ik, q_home) = arm_setup(scenario, opts)?;
-    let rate_hz = crate::track::LWA3_RATE_HZ;
-    let (report, summary) = if can == "emulated" {
-        if opts.track.realtime {
-            let (mut arm, clock) =
-                crate::cli_can::emulated_arm_realtime(&model, &q_home, rate_hz, 100)
-                    .map_err(|e| setup_err(&e))?;
-            let t0 = schedule_can_faults(&mut arm, &opts.faults)?;
-            let (_, r, s) = control_over(
-                Faulty::new(Limited::new(arm), hal_fault(&opts.faults, t0, false)),
-                clock,
-                ik,
-                scenario,
-                opts,
-                Backing::lwa3(false),
-            )?;
-            (r, s)
-        } else {
-            let (mut arm, clock) = crate::cli_can::emulated_arm(&model, &q_home, rate_hz)
-                .map_err(|e| setup_err(&e))?;
-            let t0 = schedule_can_faults(&mut arm, &opts.faults)?;
-            let (_, r, s) = control_over(
-                Faulty::new(Limited::new(arm), hal_fault(&opts.faults, t0, false)),
-                clock,
-                ik,
-                scenario,
-                opts,
-                Backing::lwa3(false),
-            )?;
-            (r, s)
-        }
-    } else {
-        if let Some(f) = opts.faults.first() {
-            return Err(NodeError::Setup {
-                message: format!(
-                    "--fault {f}: faults are injected into the simulator and the emulated LWA3 \
-                     only, never into a real arm on {can}"
-                ),
-            });
-        }
-        let arm = crate::cli_can::socketcan_arm(&model, can, rate_hz).map_err(|e| setup_err(&e))?;
-        let (_, r, s) = control_over(
-            Limited::new(arm),
-            slp_hal::MonotonicClock,
-            ik,
-            scenario,
-            opts,
-            Backing::lwa3(true),
-        )?;
-        (r, s)
-    };
-    Ok((report, summary))
-}
-
-/// The HAL fault among `faults` (the first one: a stall, or on the simulator a module error as
-/// a device fault), at `t0_ns` + its time on the arm's clock.
-fn hal_fault(faults: &[FaultSpec], t0_ns: u64, module_error_too: bool) -> Option<ScheduledFault> {
-    faults.iter().find_map(|f| match *f {
-        FaultSpec::HalStall { at_s } => Some(ScheduledFault {
-            fault: ArmFault::Stall,
-            at_ns: t0_ns + at_ns(at_s),
-        }),
-        FaultSpec::ModuleError { at_s, .. } if module_error_too => Some(ScheduledFault {
-            fault: ArmFault::Error(ErrorKind::DeviceFault),
-            at_ns: t0_ns + at_ns(at_s),
-        }),
-        _ => None,
-    })
-}
-
-/// Schedules the CAN-side faults among `faults` on the emulated bus; returns the bus clock's
-/// time zero they are counted from.
-fn schedule_can_faults<C: BusClock>(
-    arm: &mut Lwa3<EmulatedBus<C>>,
-    faults: &[FaultSpec],
-) -> Result<u64, NodeError> {
-    let t0 = arm.bus().clock().now_ns();
-    for f in faults {
-        let (module, at_s, fault) = match *f {
-            FaultSpec::ModuleError { module, at_s } => (
-                module,
-                at_s,
-                Fault::Raise {
-                    module,
-                    flags: state::TOW_ERROR,
-                    sticky: false,
-                },
-            ),
-            FaultSpec::CanAckLost { module, at_s } => {
-                (module, at_s, Fault::DropReplies { module, count: 3 })
-            }
-            FaultSpec::CanAckLate { module, at_s } => (
-                module,
-                at_s,
-                Fault::Latency {
-                    module,
-                    ns: 20_000_000,
-                },
-            ),
-            FaultSpec::CanCorrupt { module, at_s } => {
-                (module, at_s, Fault::CorruptReplies { module, count: 3 })
-            }
-            FaultSpec::Knock { .. } => {
-                return Err(NodeError::Setup {
-                    message: format!("--fault {f} needs the simulator (there are no boxes)"),
-                });
-            }
-            _ => continue,
-        };
-        if !arm.bus_mut().schedule(t0 + at_ns(at_s), Some(fault)) {
-            return Err(NodeError::Setup {
-                message: format!("--fault {f}: too many CAN faults (module {module})"),
-            });
-        }
-    }
-    Ok(t0)
-}
-
-/// Runs the control node over the backend `opts.track.backend` names.
-///
-/// # Errors
-/// [`NodeError`].
-pub fn run_backend_control(
-    scenario: &Scenario,
-    opts: &NodeOptions,
-) -> Result<(ControlReport, RunSummary), NodeError> {
-    match &opts.track.backend {
-        TrackBackend::Sim => run_sim_control(scenario, opts),
-        TrackBackend::Lwa3 { can } => run_lwa3_control(scenario, opts, can),
-    }
-}
-
 fn setup_err(e: &dyn std::fmt::Display) -> NodeError {
     NodeError::Setup {
         message: e.to_string(),
     }
 }
 
-/// The model (pusher radius from the scenario), the IK solver (seeded) and the start
-/// configuration `slp track` uses: the pusher at a safe height towards box 0.
-fn arm_setup(
-    scenario: &Scenario,
-    opts: &NodeOptions,
-) -> Result<(RobotModel, IkSolver, slp_hal::JointVec), NodeError> {
-    let Some(box0) = scenario.boxes.first() else {
-        return Err(NodeError::Setup {
-            message: format!("scenario {} has no box", scenario.name),
-        });
-    };
-    let model = RobotModel::lwa3()
-        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
-        .map_err(|e| setup_err(&e))?;
-    let ik = IkSolver::new(
-        Kinematics::new(&model),
-        IkConfig {
-            seed: opts.track.seed.unwrap_or(scenario.seed),
-            ..IkConfig::default()
-        },
-    );
-    let q_home = home_configuration(
-        &ik,
-        &box0.start,
-        safe_height_m(box0.size_m, scenario.pusher.radius_m),
-    )
-    .map_err(|e| setup_err(&format!("{e:#}")))?;
-    Ok((model, ik, q_home))
+/// The control node over a rig's arm.
+struct ControlUser<'a> {
+    ik: IkSolver,
+    scenario: &'a Scenario,
+    opts: &'a NodeOptions,
+    backend: &'static str,
+    scene: Option<slp_sim::SceneReader>,
+}
+
+impl ArmUser for ControlUser<'_> {
+    /// The report (box fields empty: only a simulator knows them), the run's summary, whether
+    /// the injected HAL fault had started, and the simulator after the run.
+    type Output = Result<(ControlReport, RunSummary, bool, Option<slp_sim::Sim>), NodeError>;
+
+    fn use_arm<A: RigArm, K: slp_hal::Clock + 'static>(
+        self,
+        arm: A,
+        clock: K,
+        realtime: bool,
+    ) -> Self::Output {
+        let (arm, report, summary) = control_over(
+            arm,
+            clock,
+            self.ik,
+            self.scenario,
+            self.opts,
+            Backing {
+                name: self.backend,
+                force_realtime: realtime,
+                scene: self.scene,
+            },
+        )?;
+        let hal_fault = arm.hal_fault_active();
+        Ok((report, summary, hal_fault, arm.into_sim()))
+    }
 }
 
 /// Configures and activates `arm`, runs the control node over it, and reports (box fields empty:
@@ -483,7 +312,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     arm.configure().map_err(|e| setup_err(&e))?;
     arm.activate().map_err(|e| setup_err(&e))?;
     let period_ns = arm.info().period_ns();
-    let t = &opts.track;
+    let t = &opts.rig;
     let realtime = t.realtime || force_realtime;
     let pacing = if realtime {
         Pacing::Realtime {
@@ -560,7 +389,7 @@ pub fn run_planner_node(
             after: opts.after,
             peer_timeout: opts.peer_timeout,
             seq: 1,
-            seed: opts.track.seed,
+            seed: opts.rig.seed,
         },
     )
 }
@@ -579,7 +408,7 @@ pub fn run_perception_node(
         scenario,
         opts.peer_timeout,
         &opts.faults,
-        opts.track.seed.unwrap_or(scenario.seed),
+        opts.rig.seed.unwrap_or(scenario.seed),
     )
 }
 
@@ -769,9 +598,9 @@ fn options(common: &CommonArgs) -> Result<NodeOptions, String> {
     }
     Names::new(&common.instance).map_err(|e| e.to_string())?;
     Ok(NodeOptions {
-        track: TrackOptions {
+        rig: RigOptions {
             seed: common.seed,
-            ..TrackOptions::default()
+            ..RigOptions::default()
         },
         instance: common.instance.clone(),
         peer_timeout: Duration::from_secs_f64(common.peer_timeout_s),
@@ -803,12 +632,12 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             ..
         } => {
             opts.freeze_when_settled = *freeze_when_settled;
-            opts.track.realtime = *realtime;
-            opts.track.request_rt = !no_rt;
-            opts.track.spin_us = *spin_us;
-            opts.track.backend = match backend {
-                Backend::Sim => TrackBackend::Sim,
-                Backend::Lwa3 => TrackBackend::Lwa3 { can: can.clone() },
+            opts.rig.realtime = *realtime;
+            opts.rig.request_rt = !no_rt;
+            opts.rig.spin_us = *spin_us;
+            opts.rig.backend = match backend {
+                Backend::Sim => BackendSpec::Sim,
+                Backend::Lwa3 => BackendSpec::Lwa3 { can: can.clone() },
             };
             let s = scenario()?;
             run_backend_control(&s, &opts)
@@ -822,7 +651,7 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 peer_timeout: opts.peer_timeout,
                 exec: {
                     let mut e = slp_planner::executor::ExecConfig::default();
-                    e.rrt.seed = opts.track.seed.unwrap_or(s.seed);
+                    e.rrt.seed = opts.rig.seed.unwrap_or(s.seed);
                     e
                 },
                 progress: true,

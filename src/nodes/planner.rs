@@ -1,16 +1,13 @@
-//! The planner node. Until the planning issue lands it runs the scripted push of `slp track`:
-//! from the arm's measured joints (the control node's joint state) it plans the push of box 0,
-//! checks it the way the control node will, publishes it as a trajectory and follows the control
-//! status until it is done. Box 0's pose comes from the scenario, as in `slp track`; perception
-//! does not answer yet. Nothing else is faked.
+//! The scripted planner node (`slp run --scripted`, `slp node planner` without `--mission`):
+//! the bring-up of an arm. From the arm's measured joints (the control node's joint state) it
+//! plans `slp track`'s push of box 0, checks it the way the control node will, publishes it as a
+//! trajectory and follows the control status until it is done. Box 0's pose comes from the
+//! scenario file: there is no camera in this mode. The mission planner is `mission.rs`.
 
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
-use slp_control::RobotModel;
 use slp_control::controller::ControllerConfig;
-use slp_control::ik::{IkConfig, IkSolver};
-use slp_control::kinematics::Kinematics;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
@@ -20,6 +17,7 @@ use crate::ipc::messages::{
 };
 use crate::ipc::ports::TrajectoryAckMsg;
 use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
+use crate::runtime::rig::{model_with_pusher, seeded_ik};
 use crate::track::{ScriptedPush, plan_scripted_push};
 
 /// The planner's longest sleep on a listener when nothing is published (it wakes on the
@@ -139,18 +137,10 @@ pub fn run_planner(
     };
     let state = js.to_state();
 
-    let model = RobotModel::lwa3()
-        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
-        .map_err(|e| NodeError::Plan {
-            message: e.to_string(),
-        })?;
-    let ik = IkSolver::new(
-        Kinematics::new(&model),
-        IkConfig {
-            seed: opts.seed.unwrap_or(scenario.seed),
-            ..IkConfig::default()
-        },
-    );
+    let model = model_with_pusher(scenario.pusher.radius_m).map_err(|e| NodeError::Plan {
+        message: e.to_string(),
+    })?;
+    let ik = seeded_ik(&model, opts.seed.unwrap_or(scenario.seed));
     let ScriptedPush {
         edge, trajectory, ..
     } = plan_scripted_push(

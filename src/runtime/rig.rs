@@ -1,0 +1,581 @@
+//! The rig builder: a scenario, a backend spec and the faults to inject become the robot model,
+//! the seeded IK, the home pose and one arm with its clock. Every way of running the stack
+//! (`slp track`, the control node, the benchmarks) builds its arm here, and the backend matrix
+//! (simulator, emulated LWA3 in lockstep or in real time, LWA3 on SocketCAN) is expanded once,
+//! in [`Rig::drive`]: the caller writes one [`ArmUser`], generic over the arm and its clock.
+
+use slp_control::RobotModel;
+use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+use slp_control::kinematics::Kinematics;
+use slp_hal::lwa3::{
+    BusClock, EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, Lwa3, Lwa3Config, Lwa3Error,
+    consts::state, emulated_lwa3,
+};
+use slp_hal::{
+    Arm, ArmFault, Clock, ErrorKind, Faulty, JointVec, Limited, MonotonicClock, PlanarPose,
+    ScheduledFault, SimClock,
+};
+use slp_sim::scenario::Scenario;
+use slp_sim::{SceneReader, Sim, SimArm, SimConfig};
+
+use crate::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
+
+/// The rate the LWA3 driver streams at: under the bus limit of about 500-600 Hz for seven
+/// modules with acks (see `lwa3-hardware.md`).
+pub const LWA3_RATE_HZ: f64 = 250.0;
+
+/// Clearance of the pusher's underside over the box top in transit from the home pose, m.
+const HOME_CLEARANCE_M: f64 = 0.08;
+
+/// The emulated modules' watchdog timeout with real-time pacing, ms (the emulator's default).
+const EMULATED_WATCHDOG_MS: u64 = 100;
+
+/// Which arm the stack drives.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum BackendSpec {
+    /// The rapier simulator (arm, table and boxes).
+    #[default]
+    Sim,
+    /// The Schunk LWA3 driver on a CAN interface, or `emulated` for the in-process module
+    /// emulator (no boxes: a push moves through empty space).
+    Lwa3 {
+        /// Interface name, or `emulated`.
+        can: String,
+    },
+}
+
+impl BackendSpec {
+    /// The name used on the command line and in reports.
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Lwa3 { .. } => "lwa3",
+        }
+    }
+}
+
+/// How the stack runs its arm: the backend, the pacing and the real-time requests, the seed.
+#[derive(Debug, Clone)]
+pub struct RigOptions {
+    /// Wall-clock pacing instead of lockstep.
+    pub realtime: bool,
+    /// Overrides the scenario's seed.
+    pub seed: Option<u64>,
+    /// Realtime pacing: ask for SCHED_FIFO, mlockall and a pinned core.
+    pub request_rt: bool,
+    /// Realtime pacing: sleep until this long before each deadline, then spin, us.
+    pub spin_us: u64,
+    /// Which arm.
+    pub backend: BackendSpec,
+}
+
+impl Default for RigOptions {
+    fn default() -> Self {
+        Self {
+            realtime: false,
+            seed: None,
+            request_rt: true,
+            spin_us: 200,
+            backend: BackendSpec::Sim,
+        }
+    }
+}
+
+/// Why a rig could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RigError {
+    /// The scenario has no box to start from.
+    #[error("scenario {scenario} has no box")]
+    NoBox {
+        /// The scenario's name.
+        scenario: String,
+    },
+    /// The robot description could not be loaded or adapted.
+    #[error("{message}")]
+    Model {
+        /// What failed.
+        message: String,
+    },
+    /// IK found no home pose.
+    #[error("no start configuration for the arm above the table")]
+    NoHome,
+    /// The simulator could not be built from the scenario.
+    #[error("{message}")]
+    Sim {
+        /// What failed.
+        message: String,
+    },
+    /// A fault cannot be injected into this backend (the message names the fault and why).
+    #[error("{message}")]
+    Fault {
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The LWA3 driver or its bus could not be set up.
+    #[error("{message}")]
+    Lwa3 {
+        /// What failed.
+        message: String,
+    },
+}
+
+/// The robot of a scenario: its model (the scenario's pusher radius), the IK solver seeded with
+/// the run's seed and the home configuration (the pusher at a safe height towards box 0).
+#[derive(Debug, Clone)]
+pub struct Robot {
+    /// The LWA3 with the scenario's pusher.
+    pub model: RobotModel,
+    /// The seeded IK solver.
+    pub ik: IkSolver,
+    /// Where the arm starts in the simulator and on the emulated modules.
+    pub q_home: JointVec,
+}
+
+impl Robot {
+    /// The robot of `scenario`, IK seeded with `seed` (the scenario's when `None`).
+    ///
+    /// # Errors
+    /// [`RigError::NoBox`], [`RigError::Model`], [`RigError::NoHome`].
+    pub fn for_scenario(scenario: &Scenario, seed: Option<u64>) -> Result<Self, RigError> {
+        let Some(box0) = scenario.boxes.first() else {
+            return Err(RigError::NoBox {
+                scenario: scenario.name.clone(),
+            });
+        };
+        let model = model_with_pusher(scenario.pusher.radius_m)?;
+        let ik = seeded_ik(&model, seed.unwrap_or(scenario.seed));
+        let q_home = home_configuration(
+            &ik,
+            &box0.start,
+            safe_height_m(box0.size_m, scenario.pusher.radius_m),
+        )?;
+        Ok(Self { model, ik, q_home })
+    }
+}
+
+/// The LWA3 with a pusher of `radius_m`.
+///
+/// # Errors
+/// [`RigError::Model`] when the URDF does not load or the radius is refused.
+pub fn model_with_pusher(radius_m: f64) -> Result<RobotModel, RigError> {
+    RobotModel::lwa3()
+        .and_then(|m| m.with_pusher_radius(radius_m))
+        .map_err(|e| RigError::Model {
+            message: e.to_string(),
+        })
+}
+
+/// The controller's IK solver for `model`, its restarts seeded with `seed`.
+#[must_use]
+pub fn seeded_ik(model: &RobotModel, seed: u64) -> IkSolver {
+    IkSolver::new(
+        Kinematics::new(model),
+        IkConfig {
+            seed,
+            ..IkConfig::default()
+        },
+    )
+}
+
+/// A start configuration: the pusher at a safe height over the segment from the base to the box,
+/// tool pointing down.
+///
+/// # Errors
+/// [`RigError::NoHome`] when IK finds no such configuration.
+pub fn home_configuration(
+    ik: &IkSolver,
+    box_pose: &PlanarPose,
+    z_m: f64,
+) -> Result<JointVec, RigError> {
+    let r = box_pose.x_m.hypot(box_pose.y_m).max(1e-6);
+    let k = (0.40 / r).min(1.0);
+    let target = IkTarget {
+        position_m: nalgebra::Vector3::new(box_pose.x_m * k, box_pose.y_m * k, z_m),
+        yaw_rad: None,
+    };
+    ik.solve_global(&target, None)
+        .map(|s| s.q)
+        .map_err(|_| RigError::NoHome)
+}
+
+/// Pusher centre height in transit over a box of `size_m` from the home pose, m.
+#[must_use]
+pub fn safe_height_m(size_m: [f64; 3], radius_m: f64) -> f64 {
+    size_m[2] + HOME_CLEARANCE_M + radius_m
+}
+
+/// The robot description the driver checks the modules against.
+///
+/// # Errors
+/// When the URDF cannot be loaded.
+pub fn lwa3_model() -> Result<RobotModel, String> {
+    RobotModel::lwa3().map_err(|e| format!("robot description: {e}"))
+}
+
+/// The LWA3 on the in-process emulator at `q0`, in lockstep on a new simulated clock (each
+/// cycle takes one period of it). Give the clock to the runner. The arm is returned
+/// unconfigured.
+///
+/// # Errors
+/// Never with the default module ids (the driver constructor's `Result`).
+pub fn emulated_arm(
+    model: &RobotModel,
+    q0: &JointVec,
+    rate_hz: f64,
+) -> Result<(Lwa3<EmulatedBus<SimClock>>, SimClock), Lwa3Error> {
+    let clock = SimClock::new();
+    let arm = emulated_lwa3(
+        model.joint_names(),
+        model.limits,
+        q0,
+        clock.clone(),
+        rate_hz,
+    )?;
+    Ok((arm, clock))
+}
+
+/// The LWA3 on the in-process emulator at `q0`, on the wall clock: wire times and reply latencies
+/// pass in real time and the runner's realtime pacing sleeps between cycles; give it the
+/// returned clock. `watchdog_ms` is the emulated modules' watchdog timeout (a host that stalls
+/// longer trips it, as on hardware). The arm is returned unconfigured.
+///
+/// # Errors
+/// Never with the default module ids (the driver constructor's `Result`).
+pub fn emulated_arm_realtime(
+    model: &RobotModel,
+    q0: &JointVec,
+    rate_hz: f64,
+    watchdog_ms: u64,
+) -> Result<(Lwa3<EmulatedBus<MonotonicClock>>, MonotonicClock), Lwa3Error> {
+    let mut emu = EmulatorConfig::lwa3(&model.limits, q0);
+    emu.watchdog_timeout_ns = watchdog_ms * 1_000_000;
+    let bus = EmulatedBus::new(emu, MonotonicClock, EmulatedPacing::FreeRunning);
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = rate_hz;
+    Ok((Lwa3::new(bus, cfg)?, MonotonicClock))
+}
+
+/// The LWA3 on a SocketCAN interface, streaming at `rate_hz`; pace it with the wall clock. The
+/// arm is returned unconfigured.
+///
+/// # Errors
+/// When the interface cannot be opened.
+#[cfg(target_os = "linux")]
+pub fn socketcan_arm(
+    model: &RobotModel,
+    ifname: &str,
+    rate_hz: f64,
+) -> Result<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>, String> {
+    let bus = slp_hal::lwa3::socketcan::SocketCanBus::open(ifname)
+        .map_err(|e| format!("CAN interface {ifname}: {e}"))?;
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = rate_hz;
+    Lwa3::new(bus, cfg).map_err(|e| e.to_string())
+}
+
+/// An arm as a rig hands it out: a `hal::Arm` behind the limits and the fault injector, that
+/// says after the run what only its backend knows.
+pub trait RigArm: Arm + Send + 'static {
+    /// Whether the injected HAL fault had started.
+    fn hal_fault_active(&self) -> bool;
+    /// The simulator behind the arm, for its truth; `None` on the LWA3.
+    fn into_sim(self) -> Option<Sim>;
+}
+
+/// The simulator's arm as the rig builds it.
+pub type SimRigArm = Faulty<Limited<SimArm>>;
+/// The emulated LWA3 as the rig builds it, on clock `C`.
+pub type EmulatedRigArm<C> = Faulty<Limited<Lwa3<EmulatedBus<C>>>>;
+
+impl RigArm for SimRigArm {
+    fn hal_fault_active(&self) -> bool {
+        self.fault_active()
+    }
+
+    fn into_sim(self) -> Option<Sim> {
+        Some(self.into_inner().into_inner().into_sim())
+    }
+}
+
+impl<C: BusClock + Send + 'static> RigArm for EmulatedRigArm<C>
+where
+    Lwa3<EmulatedBus<C>>: Arm,
+{
+    fn hal_fault_active(&self) -> bool {
+        self.fault_active()
+    }
+
+    fn into_sim(self) -> Option<Sim> {
+        None
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl RigArm for Limited<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>> {
+    fn hal_fault_active(&self) -> bool {
+        false
+    }
+
+    fn into_sim(self) -> Option<Sim> {
+        None
+    }
+}
+
+/// What uses a rig's arm: one generic body for every backend.
+pub trait ArmUser {
+    /// What the use gives back.
+    type Output;
+    /// Uses `arm` on `clock` (the clock the control loop reads). `realtime` says the backend
+    /// must be paced by the wall clock whatever was asked (a real arm).
+    fn use_arm<A: RigArm, K: Clock + 'static>(
+        self,
+        arm: A,
+        clock: K,
+        realtime: bool,
+    ) -> Self::Output;
+}
+
+/// The arm a rig built, with its clock.
+enum Built {
+    Sim(Box<SimRigArm>, SimClock),
+    EmulatedLockstep(Box<EmulatedRigArm<SimClock>>, SimClock),
+    EmulatedRealtime(Box<EmulatedRigArm<MonotonicClock>>, MonotonicClock),
+    #[cfg(target_os = "linux")]
+    SocketCan(Box<Limited<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>>>),
+}
+
+/// A robot and the arm it runs on, built from a scenario, the rig options and the faults.
+pub struct Rig {
+    /// The robot: model, IK, home pose.
+    pub robot: Robot,
+    /// The backend's name for reports (`sim`, `lwa3`).
+    pub backend: &'static str,
+    /// The simulator's box 0 at the start (simulator only).
+    pub start_pose: Option<PlanarPose>,
+    built: Built,
+}
+
+impl std::fmt::Debug for Rig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rig")
+            .field("backend", &self.backend)
+            .field("q_home", &self.robot.q_home)
+            .finish_non_exhaustive()
+    }
+}
+
+/// What a rig's simulator also gives: the scene for the simulated camera.
+#[derive(Debug, Default)]
+pub struct SimExtras {
+    /// The simulator's camera view, when a scene tap was asked for.
+    pub scene: Option<SceneReader>,
+}
+
+impl Rig {
+    /// Builds the rig of `scenario` for `opts`, with `faults` scheduled where they belong (knocks
+    /// in the simulator, HAL faults in the fault injector, CAN faults on the emulated bus).
+    /// `scene_tap`: give the simulator a scene tap for the simulated camera (returned in
+    /// [`SimExtras`]).
+    ///
+    /// # Errors
+    /// [`RigError`]: a bad scenario for the simulator, a fault the backend cannot take, a CAN
+    /// interface that does not open.
+    pub fn build(
+        scenario: &Scenario,
+        opts: &RigOptions,
+        faults: &[FaultSpec],
+        scene_tap: bool,
+    ) -> Result<(Self, SimExtras), RigError> {
+        let robot = Robot::for_scenario(scenario, opts.seed)?;
+        let mut extras = SimExtras::default();
+        let mut start_pose = None;
+        let built = match &opts.backend {
+            BackendSpec::Sim => {
+                let (arm, clock, start, scene) = sim_arm(scenario, &robot, faults, scene_tap)?;
+                start_pose = Some(start);
+                extras.scene = scene;
+                Built::Sim(Box::new(arm), clock)
+            }
+            BackendSpec::Lwa3 { can } if can == "emulated" => emulated(&robot, opts, faults)?,
+            BackendSpec::Lwa3 { can } => socketcan(&robot, can, faults)?,
+        };
+        Ok((
+            Self {
+                robot,
+                backend: opts.backend.name(),
+                start_pose,
+                built,
+            },
+            extras,
+        ))
+    }
+
+    /// Hands the arm and its clock to `user`: the one place the backends are told apart.
+    pub fn drive<U: ArmUser>(self, user: U) -> U::Output {
+        match self.built {
+            Built::Sim(arm, clock) => user.use_arm(*arm, clock, false),
+            Built::EmulatedLockstep(arm, clock) => user.use_arm(*arm, clock, false),
+            Built::EmulatedRealtime(arm, clock) => user.use_arm(*arm, clock, false),
+            #[cfg(target_os = "linux")]
+            Built::SocketCan(arm) => user.use_arm(*arm, MonotonicClock, true),
+        }
+    }
+}
+
+/// The simulator of `scenario` with the arm at home, knocks scheduled, behind the limits and the
+/// HAL fault; its clock, box 0's start and the scene reader when asked for.
+fn sim_arm(
+    scenario: &Scenario,
+    robot: &Robot,
+    faults: &[FaultSpec],
+    scene_tap: bool,
+) -> Result<(SimRigArm, SimClock, PlanarPose, Option<SceneReader>), RigError> {
+    if let Some(f) = faults.iter().find(|f| f.needs_emulated_can()) {
+        return Err(RigError::Fault {
+            message: format!("--fault {f} needs the emulated LWA3: --backend lwa3 --can emulated"),
+        });
+    }
+    let sim_err = |e: &dyn std::fmt::Display| RigError::Sim {
+        message: e.to_string(),
+    };
+    let mut sim = Sim::new(&robot.model, scenario, &SimConfig::default(), &robot.q_home)
+        .map_err(|e| sim_err(&e))?;
+    for f in faults {
+        if let FaultSpec::Knock { box_index, at_s } = *f {
+            sim.schedule_knock(slp_sim::Knock {
+                at_ns: at_ns(at_s),
+                box_index,
+                v_m_s: [0.0, KNOCK_SPEED_M_S],
+                omega_rad_s: KNOCK_TURN_RAD_S,
+            })
+            .map_err(|e| sim_err(&format!("--fault {f}: {e}")))?;
+        }
+    }
+    let clock = sim.clock();
+    let start_pose = sim.box_pose(0);
+    let (arm, scene) = if scene_tap {
+        let (tap, reader) = slp_sim::scene_tap();
+        (SimArm::new(sim).with_tap(tap, scenario), Some(reader))
+    } else {
+        (SimArm::new(sim), None)
+    };
+    let arm = Faulty::new(Limited::new(arm), hal_fault(faults, 0, true));
+    Ok((arm, clock, start_pose, scene))
+}
+
+/// The emulated LWA3 at home, on a simulated clock in lockstep or on the wall clock, with the
+/// CAN faults on its bus and the HAL fault in front.
+fn emulated(robot: &Robot, opts: &RigOptions, faults: &[FaultSpec]) -> Result<Built, RigError> {
+    let lwa3_err = |e: Lwa3Error| RigError::Lwa3 {
+        message: e.to_string(),
+    };
+    if opts.realtime {
+        let (mut arm, clock) = emulated_arm_realtime(
+            &robot.model,
+            &robot.q_home,
+            LWA3_RATE_HZ,
+            EMULATED_WATCHDOG_MS,
+        )
+        .map_err(lwa3_err)?;
+        let t0 = schedule_can_faults(&mut arm, faults)?;
+        let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
+        Ok(Built::EmulatedRealtime(Box::new(arm), clock))
+    } else {
+        let (mut arm, clock) =
+            emulated_arm(&robot.model, &robot.q_home, LWA3_RATE_HZ).map_err(lwa3_err)?;
+        let t0 = schedule_can_faults(&mut arm, faults)?;
+        let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
+        Ok(Built::EmulatedLockstep(Box::new(arm), clock))
+    }
+}
+
+/// The LWA3 on CAN interface `can`, behind the limits; no fault is ever injected into it.
+fn socketcan(robot: &Robot, can: &str, faults: &[FaultSpec]) -> Result<Built, RigError> {
+    if let Some(f) = faults.first() {
+        return Err(RigError::Fault {
+            message: format!(
+                "--fault {f}: faults are injected into the simulator and the emulated LWA3 \
+                 only, never into a real arm on {can}"
+            ),
+        });
+    }
+    #[cfg(target_os = "linux")]
+    {
+        let arm = socketcan_arm(&robot.model, can, LWA3_RATE_HZ)
+            .map_err(|message| RigError::Lwa3 { message })?;
+        Ok(Built::SocketCan(Box::new(Limited::new(arm))))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = robot;
+        Err(RigError::Lwa3 {
+            message: format!("CAN interface {can}: SocketCAN needs Linux"),
+        })
+    }
+}
+
+/// The HAL fault among `faults` (the first one: a stall, or on the simulator a module error as
+/// a device fault), at `t0_ns` + its time on the arm's clock.
+fn hal_fault(faults: &[FaultSpec], t0_ns: u64, module_error_too: bool) -> Option<ScheduledFault> {
+    faults.iter().find_map(|f| match *f {
+        FaultSpec::HalStall { at_s } => Some(ScheduledFault {
+            fault: ArmFault::Stall,
+            at_ns: t0_ns + at_ns(at_s),
+        }),
+        FaultSpec::ModuleError { at_s, .. } if module_error_too => Some(ScheduledFault {
+            fault: ArmFault::Error(ErrorKind::DeviceFault),
+            at_ns: t0_ns + at_ns(at_s),
+        }),
+        _ => None,
+    })
+}
+
+/// Schedules the CAN-side faults among `faults` on the emulated bus; returns the bus clock's
+/// time zero they are counted from.
+fn schedule_can_faults<C: BusClock>(
+    arm: &mut Lwa3<EmulatedBus<C>>,
+    faults: &[FaultSpec],
+) -> Result<u64, RigError> {
+    let t0 = arm.bus().clock().now_ns();
+    for f in faults {
+        let (module, at_s, fault) = match *f {
+            FaultSpec::ModuleError { module, at_s } => (
+                module,
+                at_s,
+                Fault::Raise {
+                    module,
+                    flags: state::TOW_ERROR,
+                    sticky: false,
+                },
+            ),
+            FaultSpec::CanAckLost { module, at_s } => {
+                (module, at_s, Fault::DropReplies { module, count: 3 })
+            }
+            FaultSpec::CanAckLate { module, at_s } => (
+                module,
+                at_s,
+                Fault::Latency {
+                    module,
+                    ns: 20_000_000,
+                },
+            ),
+            FaultSpec::CanCorrupt { module, at_s } => {
+                (module, at_s, Fault::CorruptReplies { module, count: 3 })
+            }
+            FaultSpec::Knock { .. } => {
+                return Err(RigError::Fault {
+                    message: format!("--fault {f} needs the simulator (there are no boxes)"),
+                });
+            }
+            _ => continue,
+        };
+        if !arm.bus_mut().schedule(t0 + at_ns(at_s), Some(fault)) {
+            return Err(RigError::Fault {
+                message: format!("--fault {f}: too many CAN faults (module {module})"),
+            });
+        }
+    }
+    Ok(t0)
+}
