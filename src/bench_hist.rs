@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use image::RgbImage;
 use serde::Serialize;
 
-use crate::plot::{
+use crate::cli::plot::{
     Axes, Canvas, INK, LegendEntry, PALETTE, PxRect, Stroke, WHITE, legend, lighten, nice_ticks,
     text_width,
 };
@@ -325,7 +325,7 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
     axes.draw(&mut c, 0, 6, "", "samples");
     // x ticks.
     let ink = Stroke::solid(INK, 1.0);
-    let grid = Stroke::solid(crate::plot::GRID, 1.0);
+    let grid = Stroke::solid(crate::cli::plot::GRID, 1.0);
     let mut ticks: Vec<(f64, Option<String>)> = Vec::new();
     match scale {
         Scale::Log => {
@@ -345,7 +345,7 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
         Scale::Linear => {
             let (t, step) = nice_ticks(xr[0], xr[1], 9);
             for v in t {
-                ticks.push((v, Some(crate::plot::tick_label(v, step))));
+                ticks.push((v, Some(crate::cli::plot::tick_label(v, step))));
             }
         }
     }

@@ -56,7 +56,7 @@ pub enum BenchCommand {
     /// The RRT planner alone on a scenario's starts and goals with the viscous model fixed:
     /// success rate, time to first solution, tree nodes, propagations, pushes (p50, p90, max over
     /// K seeds).
-    Plan(crate::cli_plan::BenchPlanArgs),
+    Plan(crate::cli::plan::BenchPlanArgs),
 }
 
 /// `slp bench ipc` on the command line: the benchmark's arguments and where to put pictures.
@@ -1373,7 +1373,7 @@ fn write_report(
 #[must_use]
 pub fn run(cmd: BenchCommand) -> ExitCode {
     match cmd {
-        BenchCommand::Plan(a) => crate::cli_plan::bench_plan(&a),
+        BenchCommand::Plan(a) => crate::cli::plan::bench_plan(&a),
         BenchCommand::Ipc(IpcCmd { args: a, report }) => {
             let result = PeerLauncher::this_executable().and_then(|l| run_ipc_with_samples(&a, &l));
             match result {

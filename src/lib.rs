@@ -1,23 +1,15 @@
-//! The slp application: the CLI's commands as library functions, so the integration tests in
-//! `tests/` drive exactly what the binary runs.
+//! The slp application, in two layers. [`runtime`] is the stack: the rig builder, the push
+//! compiler, the iceoryx2 services and nodes, record and replay. [`cli`] is the command line
+//! over it: arguments, printing, exit codes, pictures. The CLI depends on the runtime, never the
+//! reverse; the integration tests in `tests/` drive the same functions the binary runs.
 
 pub mod bench_hist;
+pub mod cli;
 pub mod cli_bench;
 pub mod cli_bench_e2e;
-pub mod cli_can;
-pub mod cli_gen;
-pub mod cli_learn;
-pub mod cli_perceive;
-pub mod cli_plan;
-pub mod cli_soak;
 pub mod faults;
 pub mod ipc;
 pub mod nodes;
-pub mod plot;
-pub mod reach;
 pub mod record;
 pub mod replay;
-pub mod report_png;
-pub mod run;
 pub mod runtime;
-pub mod track;

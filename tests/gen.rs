@@ -2,11 +2,11 @@
 #![allow(clippy::unwrap_used)]
 
 use clap::Parser;
-use slp::cli_gen::{
+use slp::cli::generate::{
     BoxRange, CLEARANCE_M, GenArgs, GenConfig, GenError, MAX_HINGES, generate, parse_box_range,
     write_all,
 };
-use slp::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
+use slp::runtime::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
 use slp_control::RobotModel;
 use slp_hal::PlanarPose;
 use slp_planner::Reach;

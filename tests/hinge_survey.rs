@@ -16,9 +16,9 @@
 
 use std::sync::Mutex;
 
-use slp::cli_gen::{BoxRange, GenConfig, generate};
+use slp::cli::generate::{BoxRange, GenConfig, generate};
 use slp::nodes::mission::MissionOutcome;
-use slp::run::{RunOptions, RunReport, run};
+use slp::runtime::run::{RunOptions, RunReport, run};
 use slp_perception::hinge::wrap_pi;
 use slp_sim::scenario::Scenario;
 

@@ -19,7 +19,7 @@ use slp::ipc::messages::{
 use slp::ipc::{IpcError, Names, Shutdown, TopicKind, create_node, open_topic};
 use slp::nodes::{NodeError, NodeOptions, run_backend_control, run_planner_node, run_threads};
 use slp::runtime::rig::RigOptions;
-use slp::track::track;
+use slp::runtime::track::track;
 use slp_sim::scenario::Scenario;
 
 fn instance(test: &str) -> String {

@@ -3,7 +3,7 @@
 //! the stuffing bounds, not against wall-clock numbers).
 #![allow(clippy::unwrap_used)]
 
-use slp::cli_can::{MeteredBus, bench_arm};
+use slp::cli::can::{MeteredBus, bench_arm};
 use slp::runtime::rig::{emulated_arm, emulated_arm_realtime, lwa3_model};
 use slp_hal::lwa3::{EmulatedBus, EmulatedPacing, EmulatorConfig, Lwa3, Lwa3Config};
 use slp_hal::{Arm, JointVec, SimClock};

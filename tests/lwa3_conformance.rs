@@ -116,7 +116,7 @@ fn the_control_loop_tracks_a_cartesian_trajectory_on_the_emulated_lwa3() {
 #[test]
 fn the_scripted_push_of_slp_track_tracks_within_the_simulators_bound_on_the_emulated_lwa3() {
     use slp::runtime::rig::{home_configuration, safe_height_m};
-    use slp::track::plan_scripted_push;
+    use slp::runtime::track::plan_scripted_push;
     let scenario = slp_sim::scenario::Scenario::builtin("one-box").unwrap();
     let box0 = &scenario.boxes[0];
     let model = RobotModel::lwa3()

@@ -7,8 +7,8 @@ use std::path::PathBuf;
 
 use image::GrayImage;
 use nalgebra::Vector3;
-use slp::plot::box_colour;
-use slp::report_png::{
+use slp::cli::plot::box_colour;
+use slp::cli::report_png::{
     BoxLearning, BoxPaths, CAMERA_GOAL_COLOUR, CAMERA_OBSERVED_COLOUR, LEARNING_SIZE_PX,
     LearningInput, LearningPoint, PATHS_SIZE_PX, PathsInput, ReportError, paths_axes,
     write_camera_png, write_learning_png, write_paths_png,

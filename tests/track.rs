@@ -5,7 +5,7 @@
 use std::process::Command;
 
 use slp::runtime::rig::RigOptions;
-use slp::track::track;
+use slp::runtime::track::track;
 use slp_sim::scenario::Scenario;
 
 #[test]

@@ -27,10 +27,10 @@ use slp_planner::executor::{
 use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
 use crate::faults::BadTrajectoryKind;
-use crate::reach::IkReach;
 use crate::runtime::pushes::{
     self, PUSH_ABOVE_RADIUS_M, TRANSIT_SPEED_M_S, VERTICAL_SPEED_M_S, push_height_m,
 };
+use crate::runtime::reach::IkReach;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
@@ -718,7 +718,7 @@ impl<'a> IpcWorld<'a> {
                 "planner",
                 "perception answered uncalibrated (a restarted node?): calibrating again",
             );
-            let (fit, held) = crate::cli_perceive::calibration_targets();
+            let (fit, held) = crate::runtime::calibration::calibration_targets();
             let mut markers = Vec::new();
             let (residual, _) = self.calibrate(&fit, &held, &mut markers)?;
             log(
@@ -965,7 +965,7 @@ pub fn prepare<'a>(
     timeout: Duration,
 ) -> Result<Prepared<'a>, NodeError> {
     let mut world = IpcWorld::connect(node, names, shutdown, scenario, timeout)?;
-    let (fit, held) = crate::cli_perceive::calibration_targets();
+    let (fit, held) = crate::runtime::calibration::calibration_targets();
     let mut markers = Vec::new();
     let (residual, markers_refused) =
         world

@@ -18,7 +18,7 @@ use crate::ipc::messages::{
 use crate::ipc::ports::TrajectoryAckMsg;
 use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
-use crate::track::{ScriptedPush, plan_scripted_push};
+use crate::runtime::track::{ScriptedPush, plan_scripted_push};
 
 /// The planner's longest sleep on a listener when nothing is published (it wakes on the
 /// control node's notifications; the timeout is for shutdowns and peer timeouts).

@@ -3,5 +3,9 @@
 //! planned pushes into trajectories. The command-line layer (`crate::cli`) depends on this
 //! layer, never the reverse.
 
+pub mod calibration;
 pub mod pushes;
+pub mod reach;
 pub mod rig;
+pub mod run;
+pub mod track;

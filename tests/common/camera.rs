@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
-use slp::cli_perceive::calibration_targets;
+use slp::runtime::calibration::calibration_targets;
 use slp_hal::{GrayFrame, PlanarPose};
 use slp_perception::identify::frame_to_image;
 use slp_perception::{

@@ -3,7 +3,7 @@
 //! targets against the simulator's truth; a saved calibration replayed on the saved frame.
 #![allow(missing_docs, clippy::unwrap_used)]
 
-use slp::cli_perceive::{PerceiveArgs, in_simulator};
+use slp::cli::perceive::{PerceiveArgs, in_simulator};
 use slp_sim::scenario::Scenario;
 
 fn args(dir: &std::path::Path, name: &str) -> PerceiveArgs {
@@ -61,7 +61,7 @@ fn builtin_scenarios_within_targets() {
             ..a.clone()
         };
         assert_eq!(
-            slp::cli_perceive::run(&replay),
+            slp::cli::perceive::run(&replay),
             std::process::ExitCode::SUCCESS
         );
         // A truncated image and an image of another size than the calibration's are bad input
@@ -74,7 +74,7 @@ fn builtin_scenarios_within_targets() {
             ..replay.clone()
         };
         assert_eq!(
-            slp::cli_perceive::run(&bad),
+            slp::cli::perceive::run(&bad),
             std::process::ExitCode::from(2)
         );
         let small = dir.join(format!("{name}-small.png"));
@@ -84,7 +84,7 @@ fn builtin_scenarios_within_targets() {
             ..replay.clone()
         };
         assert_eq!(
-            slp::cli_perceive::run(&bad),
+            slp::cli::perceive::run(&bad),
             std::process::ExitCode::from(2)
         );
     }

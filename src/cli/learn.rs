@@ -19,15 +19,13 @@ use slp_planner::{
 };
 use slp_sim::scenario::Scenario;
 
+use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
 use crate::ipc::{Names, Shutdown};
 use crate::nodes::NodeError;
 use crate::nodes::mission::{Prepared, prepare};
-use crate::reach::IkReach;
-use crate::run::{RunOptions, run_stack};
 use crate::runtime::pushes;
-
-const EXIT_BAD_INPUT: u8 = 2;
-const EXIT_FAULT: u8 = 3;
+use crate::runtime::reach::IkReach;
+use crate::runtime::run::{RunOptions, run_stack};
 
 /// Pusher speed of a learning push, m/s.
 const SPEED_M_S: f64 = 0.02;
@@ -593,18 +591,18 @@ pub fn run(args: &LearnArgs) -> ExitCode {
         }
     };
     if let Some(dir) = &args.report {
-        let learning = crate::report_png::LearningInput {
-            boxes: vec![crate::report_png::BoxLearning {
+        let learning = crate::cli::report_png::LearningInput {
+            boxes: vec![crate::cli::report_png::BoxLearning {
                 id: report.box_id,
                 points: report
                     .pushes
                     .iter()
-                    .map(crate::report_png::LearningPoint::from)
+                    .map(crate::cli::report_png::LearningPoint::from)
                     .collect(),
             }],
         };
         let png = dir.join("learning.png");
-        if let Err(e) = crate::report_png::write_learning_png(&png, &learning) {
+        if let Err(e) = crate::cli::report_png::write_learning_png(&png, &learning) {
             eprintln!("slp: writing {}: {e}", png.display());
             return ExitCode::from(EXIT_FAULT);
         }

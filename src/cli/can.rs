@@ -14,6 +14,7 @@ use std::process::ExitCode;
 
 use serde::Serialize;
 
+use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
 use crate::runtime::rig::{emulated_arm, lwa3_model, socketcan_arm};
 use slp_control::RobotModel;
 use slp_hal::lwa3::bus::{Bus, BusError};
@@ -23,9 +24,6 @@ use slp_hal::lwa3::{
     EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Lwa3, Lwa3Config, Lwa3Error,
 };
 use slp_hal::{Arm, ArmCommand, JointVec, MonotonicClock, N_JOINTS, TimestampNs};
-
-const EXIT_BAD_INPUT: u8 = 2;
-const EXIT_FAULT: u8 = 3;
 
 /// The `slp can` subcommands.
 #[derive(clap::Subcommand, Debug, Clone, PartialEq)]

@@ -34,9 +34,8 @@ use slp_perception::{
 use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
 
-const EXIT_NOT_REACHED: u8 = 1;
-const EXIT_BAD_INPUT: u8 = 2;
-const EXIT_FAULT: u8 = 3;
+use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
+use crate::runtime::calibration::{CAL_PLANE_Z_M, calibration_targets};
 
 /// The accuracy targets.
 const TARGET_POSITION_M: f64 = 0.002;
@@ -45,9 +44,6 @@ const TARGET_SIZE_M: f64 = 0.003;
 
 /// Pusher speed between calibration points, m/s.
 const CAL_SPEED_M_S: f64 = 0.15;
-/// Height of the calibration plane (the pusher centre): above every built-in box plus the
-/// pusher's radius, so straight moves between points clear them.
-const CAL_PLANE_Z_M: f64 = 0.08;
 
 /// Arguments of `slp perceive`.
 #[derive(clap::Args, Debug, Clone)]
@@ -367,34 +363,6 @@ fn format_text(r: &PerceiveReport) -> String {
         );
     }
     out
-}
-
-/// Calibration points: a 3 x 3 grid on the calibration plane, the same grid's corners higher up
-/// (non-coplanar points for the projective camera), and held-out points between them; world,
-/// metres, (fit, held out). `slp perceive` and the mission move the pusher to these; the
-/// integration tests render the marker at them.
-#[must_use]
-pub fn calibration_targets() -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
-    let z = CAL_PLANE_Z_M;
-    let mut fit = Vec::new();
-    for &x in &[0.32, 0.45, 0.58] {
-        for &y in &[-0.22, 0.0, 0.22] {
-            fit.push([x, y, z]);
-        }
-    }
-    for &(x, y) in &[(0.34, -0.18), (0.56, 0.18), (0.56, -0.18), (0.34, 0.18)] {
-        fit.push([x, y, z + 0.10]);
-    }
-    fit.push([0.45, 0.0, z + 0.20]);
-    fit.push([0.40, 0.10, z + 0.16]);
-    let held = vec![
-        [0.385, 0.11, z],
-        [0.515, -0.11, z],
-        [0.385, -0.11, z],
-        [0.515, 0.11, z],
-        [0.45, -0.05, z + 0.12],
-    ];
-    (fit, held)
 }
 
 /// The arm, its camera and what the robot knows, between control runs.

@@ -36,12 +36,8 @@ use slp_hal::PlanarPose;
 use slp_planner::{Annulus, BendRange, BoxSize, HingedPair, Reach, Viscous};
 use slp_sim::scenario::Scenario;
 
-use crate::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
-
-/// Exit status for bad flags (the scenario format's "bad input").
-pub const EXIT_BAD_INPUT: u8 = 2;
-/// Exit status when the files cannot be generated or written.
-pub const EXIT_FAULT: u8 = 3;
+use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
+use crate::runtime::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
 
 /// Most boxes per scenario.
 pub const MAX_BOXES: usize = 8;

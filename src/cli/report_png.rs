@@ -17,7 +17,7 @@ use image::{GrayImage, RgbImage};
 use slp_hal::PlanarPose;
 use slp_planner::PushRecord;
 
-use crate::plot::{
+use crate::cli::plot::{
     Axes, Canvas, INK, LegendEntry, PxRect, Stroke, WHITE, box_colour, legend, lighten, text_width,
 };
 

@@ -18,10 +18,10 @@ use serde::Serialize;
 use slp_planner::SplitMix64;
 use slp_sim::scenario::Scenario;
 
-use crate::cli_gen::{BoxRange, GenConfig, generate, parse_box_range};
+use crate::cli::generate::{BoxRange, GenConfig, generate, parse_box_range};
 use crate::faults::{BadTrajectoryKind, FaultSpec};
 use crate::ipc::Shutdown;
-use crate::run::{RunOptions, run};
+use crate::runtime::run::{RunOptions, run};
 
 /// Arguments of `slp soak`.
 #[derive(clap::Args, Debug, Clone)]
@@ -227,15 +227,15 @@ fn soak_one(
             // The stack could not start or a node failed before the mission: a clear error is
             // a survived fault only for faults that stop the run.
             record.ended = format!("error: {e}");
-            record.exit = Some(crate::run::EXIT_FAULT);
+            record.exit = Some(crate::cli::EXIT_FAULT);
             if !fault.stops_the_run() {
                 record.failure = Some(format!("the run failed on a fault it should carry: {e}"));
             }
         }
         Ok(Ok(Ok((report, _outcome)))) => {
-            let exit = report.exit_code();
+            let exit = crate::cli::run::exit_code(&report);
             record.exit = Some(exit);
-            record.ended = crate::run::stop_sentence(&report.stop);
+            record.ended = crate::cli::run::stop_sentence(&report.stop);
             record.overruns = report.control.overruns;
             // The table top is z = 0: the pusher's centre must stay a radius above it.
             let floor_m = scenario.pusher.radius_m - 1e-3;
@@ -248,11 +248,11 @@ fn soak_one(
                 && !f.contains("halted")
             {
                 record.failure = Some(format!("the control loop ended without a halt: {f}"));
-            } else if fault.stops_the_run() && exit != crate::run::EXIT_FAULT {
+            } else if fault.stops_the_run() && exit != crate::cli::EXIT_FAULT {
                 record.failure = Some(format!(
                     "{fault} should stop the run with a fault, it ended with status {exit}"
                 ));
-            } else if !fault.stops_the_run() && exit == crate::run::EXIT_FAULT {
+            } else if !fault.stops_the_run() && exit == crate::cli::EXIT_FAULT {
                 record.failure = Some(format!(
                     "{fault} should be carried, the run stopped: {}",
                     record.ended

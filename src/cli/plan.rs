@@ -301,7 +301,7 @@ fn case_report(path: &std::path::Path, seeds: u64) -> Result<BenchPlanReport, St
             "{shown} has no `failed_planning`: only the report of a run that ended on \"no plan\" holds one"
         ));
     };
-    let failed: crate::run::FailedPlanning = serde_json::from_value(failed.clone())
+    let failed: crate::runtime::run::FailedPlanning = serde_json::from_value(failed.clone())
         .map_err(|e| format!("{shown}: `failed_planning` is not a planning case: {e}"))?;
     let reach = failed.reach.build().map_err(|e| format!("{shown}: {e}"))?;
     let case = &failed.case;
@@ -379,7 +379,7 @@ pub fn bench_plan(args: &BenchPlanArgs) -> ExitCode {
 mod tests {
     use super::*;
     use crate::nodes::mission::ReachSpec;
-    use crate::run::FailedPlanning;
+    use crate::runtime::run::FailedPlanning;
     use slp_planner::PlanningCase;
 
     fn tmp(name: &str) -> std::path::PathBuf {

@@ -1,0 +1,138 @@
+//! The command-line layer: one file per command (arguments, printing, exit codes, pictures),
+//! over the runtime layer (`crate::runtime`), which never depends on it.
+//!
+//! Exit status: 0 success, 1 goal not reached, 2 bad input, 3 hardware or runtime fault.
+
+pub mod can;
+pub mod generate;
+pub mod learn;
+pub mod node;
+pub mod perceive;
+pub mod plan;
+pub mod plot;
+pub mod report_png;
+pub mod run;
+pub mod soak;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use slp_sim::scenario::Scenario;
+
+/// Exit status: the goal was not reached.
+pub const EXIT_NOT_REACHED: u8 = 1;
+/// Exit status: bad input (arguments, files).
+pub const EXIT_BAD_INPUT: u8 = 2;
+/// Exit status: a hardware or runtime fault.
+pub const EXIT_FAULT: u8 = 3;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "slp",
+    version,
+    about = "Simultaneous learning and planning: push boxes with a Schunk LWA3"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run the mission on a scenario in the simulator: calibrate the camera, then observe, plan,
+    /// push and learn until every box is at its goal (control, perception and planner nodes over
+    /// iceoryx2).
+    Run(run::RunArgs),
+    /// One scripted push with the real control stack: approach, descend, push 5 cm, retreat.
+    Track(run::TrackArgs),
+    /// List the built-in scenarios.
+    Scenarios,
+    /// Validate a scenario file: exit 0, or 2 with the error (field and line) on stderr.
+    Check {
+        /// The scenario file.
+        file: std::path::PathBuf,
+    },
+    /// Run one node of the stack (control, planner or perception) in this process; the others
+    /// run in their own, linked by iceoryx2 under slp/<instance>/.
+    Node {
+        #[command(subcommand)]
+        which: node::NodeCommand,
+    },
+    /// Calibrate the overhead camera with the arm, identify the boxes and compare with the
+    /// simulator's truth (or run on an image file with a saved calibration).
+    Perceive(crate::cli::perceive::PerceiveArgs),
+    /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
+    #[command(subcommand)]
+    Can(crate::cli::can::CanCommand),
+    /// Push one box K times with the full stack and learn its motion model: per push the
+    /// estimates, their uncertainty and the prediction error of the model learned so far.
+    Learn(crate::cli::learn::LearnArgs),
+    /// Re-run the planner and perception on a `slp run --record` file and check that their
+    /// outputs match the recording (exit 1 on a divergence, 2 for a bad file).
+    Replay(crate::replay::ReplayArgs),
+    /// Generated scenarios back to back with random injected faults, for M minutes: runs,
+    /// successes, faults survived, missed deadlines, memory.
+    Soak(crate::cli::soak::SoakArgs),
+    /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
+    /// starts and goals on the table).
+    Gen(crate::cli::generate::GenArgs),
+    /// Benchmarks (`slp bench ipc`, `slp bench loop`, `slp bench plan`).
+    Bench {
+        #[command(subcommand)]
+        cmd: crate::cli_bench::BenchCommand,
+    },
+}
+
+/// Parses the command line and runs the command: what the `slp` binary does.
+#[must_use]
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { EXIT_BAD_INPUT } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match cli.command {
+        Command::Run(args) if args.scripted => run::run_track(&args.track, true, &args.faults),
+        Command::Run(args) => run::run_mission(&args),
+        Command::Track(args) => run::run_track(&args, false, &[]),
+        Command::Scenarios => {
+            for name in Scenario::builtin_names() {
+                match Scenario::builtin(name) {
+                    Ok(s) => println!(
+                        "{name:<14} {} box(es), {} hinge(s)",
+                        s.boxes.len(),
+                        s.hinges.len()
+                    ),
+                    Err(e) => println!("{name:<14} INVALID: {e}"),
+                }
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Node { which } => node::node_main(&which),
+        Command::Bench { cmd } => crate::cli_bench::run(cmd),
+        Command::Gen(args) => crate::cli::generate::run(&args),
+        Command::Soak(args) => crate::cli::soak::run_soak(&args),
+        Command::Learn(args) => crate::cli::learn::run(&args),
+        Command::Replay(args) => crate::replay::run(&args),
+        Command::Can(c) => crate::cli::can::run(c),
+        Command::Perceive(args) => crate::cli::perceive::run(&args),
+        Command::Check { file } => match Scenario::load(&file) {
+            Ok(s) => {
+                println!(
+                    "{}: ok ({} box(es), {} hinge(s))",
+                    file.display(),
+                    s.boxes.len(),
+                    s.hinges.len()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("slp: {e}");
+                ExitCode::from(EXIT_BAD_INPUT)
+            }
+        },
+    }
+}
