@@ -13,6 +13,7 @@
 use core::f64::consts::PI;
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
+use slp_hal::math::{SplitMix64, wrap_angle as wrap};
 use slp_hal::{JointVec, N_JOINTS};
 
 use crate::kinematics::{Chain, Kinematics, Matrix3x7, lowest_of, tilt_of};
@@ -408,11 +409,11 @@ impl IkSolver {
             }
         }
         if search.best.is_none() {
-            let mut rng = SplitMix64(self.cfg.seed);
+            let mut rng = SplitMix64::new(self.cfg.seed);
             let lim = self.kin.limits();
             for _ in 0..self.cfg.restarts {
                 let q = JointVec::from_fn(|i, _| {
-                    lim.pos_min_rad[i] + rng.unit() * (lim.pos_max_rad[i] - lim.pos_min_rad[i])
+                    lim.pos_min_rad[i] + rng.next_f64() * (lim.pos_max_rad[i] - lim.pos_min_rad[i])
                 });
                 self.try_start(target, q, gains, q_hint, &mut search);
             }
@@ -867,28 +868,4 @@ impl Default for Search {
             failure: None,
         }
     }
-}
-
-/// SplitMix64 (Steele, Lea, Flood 2014): tiny, seedable, good enough for restart points.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-}
-
-/// An angle wrapped into (-pi, pi].
-fn wrap(a: f64) -> f64 {
-    let w = a.rem_euclid(2.0 * PI);
-    if w > PI { w - 2.0 * PI } else { w }
 }

@@ -33,6 +33,7 @@ use std::process::ExitCode;
 
 use slp_control::RobotModel;
 use slp_hal::PlanarPose;
+use slp_hal::math::SplitMix64 as Rng;
 use slp_planner::{Annulus, BendRange, BoxSize, HingedPair, Reach, Viscous};
 use slp_sim::scenario::Scenario;
 
@@ -228,39 +229,17 @@ pub enum GenError {
     },
 }
 
-/// SplitMix64 (Steele, Lea, Flood 2014): tiny, seedable, and the same on every platform.
-#[derive(Debug, Clone)]
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-
-    /// Uniform in `lo..=hi`.
-    fn int(&mut self, lo: usize, hi: usize) -> usize {
-        lo + (self.next_u64() % (hi - lo + 1) as u64) as usize
-    }
+/// Uniform in `lo..=hi` (the generated files' counts; the modulo is kept so that a seed gives
+/// the same files as before).
+fn int_in(rng: &mut Rng, lo: usize, hi: usize) -> usize {
+    lo + (rng.next_u64() % (hi - lo + 1) as u64) as usize
 }
 
 /// The stream of scenario `k` of `seed`.
 fn stream(seed: u64, k: usize) -> Rng {
-    let mut r = Rng(seed ^ 0x5CE7_A410_0000_0000);
+    let mut r = Rng::new(seed ^ 0x5CE7_A410_0000_0000);
     let a = r.next_u64();
-    Rng(a ^ (k as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
+    Rng::new(a ^ (k as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
 }
 
 /// `v` with `decimals` decimals, exactly as the file's parser will read it back.
@@ -738,7 +717,7 @@ pub fn generate(cfg: &GenConfig) -> Result<Vec<(String, String)>, GenError> {
         let mut rng = stream(cfg.seed, k);
         // The first draw is the file's `seed` (see `to_toml`); the boxes use the rest.
         rng.next_u64();
-        let n = rng.int(min, max);
+        let n = int_in(&mut rng, min, max);
         let text = (0..SCENARIO_ATTEMPTS).find_map(|_| {
             let (chain, hinges) = if cfg.hinges > 0 {
                 try_chain(&mut rng, &arm, cfg.hinges)?

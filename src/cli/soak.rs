@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use slp_planner::SplitMix64;
+use slp_hal::math::SplitMix64;
 use slp_sim::scenario::Scenario;
 
 use crate::cli::generate::{BoxRange, GenConfig, generate, parse_box_range};
