@@ -1,7 +1,10 @@
-//! The slp nodes over iceoryx2: `control` (the runner over a `hal::Arm`, today the simulator),
-//! `planner` (today the scripted push of `slp track`) and `perception` (ports only until its
-//! pipeline lands). [`run_threads`] runs all three as threads of one process (what `slp run`
-//! does); [`run_node`] runs one of them per process (`slp node ...`) on the same services.
+//! The slp nodes over iceoryx2: `control` (the runner over the rig's `hal::Arm`: the simulator
+//! or the LWA3), `mission` (the planner of the mission: calibrate, observe, plan, push, learn),
+//! `planner` (the scripted push of `slp track`, for bring-up) and `perception` (calibration,
+//! identification and tracking over camera frames). [`run_threads`] runs control, the scripted
+//! planner and perception as threads of one process (`slp run --scripted`; the mission's
+//! threads are in `runtime::run`); `slp node ...` runs one of them per process on the same
+//! services.
 //!
 //! Peers find each other by instance name (`slp/<instance>/...`); each waits for the others with
 //! a timeout and says what it waited for. SIGINT / SIGTERM stop every node: the control loop
@@ -371,7 +374,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     Ok((arm, report, summary))
 }
 
-/// Runs the planner node (today the scripted push) for `scenario`.
+/// Runs the scripted planner node for `scenario`.
 ///
 /// # Errors
 /// [`NodeError`].
