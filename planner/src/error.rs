@@ -64,6 +64,12 @@ pub enum PlannerError {
         /// Which solve.
         what: &'static str,
     },
+    /// A combination the code does not offer (e.g. an estimator a model does not run).
+    #[error("unsupported: {what}")]
+    Unsupported {
+        /// What was asked for.
+        what: &'static str,
+    },
 }
 
 impl slp_hal::Error for PlannerError {
@@ -73,7 +79,8 @@ impl slp_hal::Error for PlannerError {
             Self::DegenerateBox { .. }
             | Self::ZeroLengthPush { .. }
             | Self::OffsetBeyondEdge { .. }
-            | Self::BadParameter { .. } => ErrorKind::Configuration,
+            | Self::BadParameter { .. }
+            | Self::Unsupported { .. } => ErrorKind::Configuration,
             _ => ErrorKind::Other,
         }
     }

@@ -24,7 +24,7 @@
 //!   disc.
 //! - [`rrt`]: [`plan`], [`steer`], [`pusher_path`], [`check_plan`]; [`PlanningModel`], a learned
 //!   model frozen for one planning run.
-//! - [`executor`]: [`execute`] over a [`World`] (observe, push), paper IV-C.
+//! - [`executor`]: the [`Executor`] state machine over a [`World`] (observe, push), paper IV-C.
 //!
 //! # The learning loop (what `slp learn` runs per push)
 //! ```
@@ -84,8 +84,9 @@ pub mod viscous;
 pub use coulomb::{CoulombPatch, Layout, SupportPoint};
 pub use error::PlannerError;
 pub use executor::{
-    BoxOutcome, ExecConfig, ExecReport, ExecutedPush, PairLearned, PlanningCase, Progress,
-    PushFeedback, StopReason, World, WorldError, execute,
+    BoxOutcome, ExecConfig, ExecEvent, ExecModel, ExecReport, ExecTuning, ExecutedPush, Executor,
+    ExecutorBuilder, Learning, PairLearned, Phase, PlanTuning, PlanningCase, Progress,
+    PushFeedback, Step, StopReason, World, WorldError,
 };
 pub use geometry::Footprint;
 pub use hinged::{

@@ -41,7 +41,10 @@ pub trait MotionModel {
 /// 1.65): the footprint fixes `c` far better than anything fixes `alpha1` (log std 1.5).
 pub const C_PRIOR_LOG_STD: f64 = 0.5;
 
-/// Which estimator a [`LearnedViscous`] runs.
+/// The estimators of the box's motion a learner can run: the viscous family (a
+/// [`LearnedViscous`]) and the load-shifted Coulomb model ([`crate::LearnedLoadShift`], which
+/// [`LearnedViscous::new`] refuses). The CLI's `--estimator`, the executor
+/// ([`crate::ExecConfig::estimator`]) and the tests name them with it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum EstimatorKind {
     /// The paper's law, eqs. (9)-(11).
@@ -55,6 +58,9 @@ pub enum EstimatorKind {
     /// The iterated EKF with the effective pusher-box friction as a third parameter, learning
     /// along the pusher's executed track ([`LearnedViscous::update_along`]; prior 0.2).
     RlsPusherFriction,
+    /// The load-shifted Coulomb model with its box-table friction learned
+    /// ([`crate::LearnedLoadShift`]); not a viscous model.
+    LoadShift,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -95,6 +101,11 @@ impl LearnedViscous {
                 ShiftEkf::with_pusher_friction(guess, prior_log_std, noise, 0.2)?
                     .with_profile(profile),
             ),
+            EstimatorKind::LoadShift => {
+                return Err(PlannerError::Unsupported {
+                    what: "the load-shift estimator is not a viscous model",
+                });
+            }
         };
         Ok(Self { state })
     }

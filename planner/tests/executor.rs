@@ -9,8 +9,8 @@ use std::collections::VecDeque;
 
 use slp_hal::PlanarPose;
 use slp_planner::{
-    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Layout, MotionModel, PlanStep, Problem,
-    PushFeedback, PusherMotion, SplitMix64, StopReason, Tolerance, World, WorldError, execute,
+    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Executor, Layout, MotionModel, PlanStep,
+    Problem, PushFeedback, PusherMotion, SplitMix64, StopReason, Tolerance, World, WorldError,
 };
 
 const REACH: Annulus = Annulus {
@@ -96,7 +96,10 @@ impl World for Scripted {
 fn run(world: &mut dyn World, cfg: &ExecConfig) -> slp_planner::ExecReport {
     let task = three_boxes();
     let mut calls = 0;
-    let report = execute(world, &task, &REACH, cfg, &mut |_p| calls += 1);
+    let report = Executor::builder(&task, &REACH)
+        .config(cfg)
+        .build()
+        .run(world, |_p| calls += 1);
     assert!(calls > 0 || report.pushes == 0);
     report
 }
@@ -419,7 +422,10 @@ fn without_a_plan_the_run_pushes_toward_the_goal_while_that_gets_closer() {
         ..cfg
     };
     let mut w = Scripted::new(&task.start, vec![], vec![]);
-    let r = execute(&mut w, &task, &REACH, &off, &mut |_p| {});
+    let r = Executor::builder(&task, &REACH)
+        .config(&off)
+        .build()
+        .run(&mut w, |_p| {});
     assert!(
         matches!(r.reason, StopReason::NoPlan { .. }),
         "{:?}",
@@ -430,9 +436,12 @@ fn without_a_plan_the_run_pushes_toward_the_goal_while_that_gets_closer() {
     // closer in the planner's metric (the world moves it as predicted).
     let mut w = Scripted::new(&task.start, vec![], vec![]);
     let mut messages = Vec::new();
-    let r = execute(&mut w, &task, &REACH, &cfg, &mut |p| {
-        messages.push(p.message.clone());
-    });
+    let r = Executor::builder(&task, &REACH)
+        .config(&cfg)
+        .build()
+        .run(&mut w, |p| {
+            messages.push(p.message());
+        });
     assert_eq!(r.reason, StopReason::Success, "{:?}", r.reason);
     assert!(r.failed_planning.is_none());
     assert!(r.pushes >= 3, "{} pushes", r.pushes);
@@ -604,7 +613,10 @@ fn coulomb_world_reaches_the_goals_and_learns_c() {
             },
             ..ExecConfig::default()
         };
-        let r = execute(&mut w, &task, &REACH, &cfg, &mut |_| {});
+        let r = Executor::builder(&task, &REACH)
+            .config(&cfg)
+            .build()
+            .run(&mut w, |_| {});
         let worst = r
             .boxes
             .iter()
@@ -669,7 +681,10 @@ fn survey_coulomb_world() {
                 estimator,
                 ..ExecConfig::default()
             };
-            let r = execute(&mut w, &task, &REACH, &cfg, &mut |_| {});
+            let r = Executor::builder(&task, &REACH)
+                .config(&cfg)
+                .build()
+                .run(&mut w, |_| {});
             if r.success {
                 ok += 1;
                 pushes.push(r.pushes);
@@ -717,20 +732,14 @@ fn survey_coulomb_world() {
 fn same_world_seed_same_report() {
     let task = three_boxes();
     let cfg = ExecConfig::default();
-    let a = execute(
-        &mut coulomb_world(5, true),
-        &task,
-        &REACH,
-        &cfg,
-        &mut |_| {},
-    );
-    let b = execute(
-        &mut coulomb_world(5, true),
-        &task,
-        &REACH,
-        &cfg,
-        &mut |_| {},
-    );
+    let a = Executor::builder(&task, &REACH)
+        .config(&cfg)
+        .build()
+        .run(&mut coulomb_world(5, true), |_| {});
+    let b = Executor::builder(&task, &REACH)
+        .config(&cfg)
+        .build()
+        .run(&mut coulomb_world(5, true), |_| {});
     assert_eq!(a, b);
     assert!(a.pushes > 0);
     // The report serialises with the reason as a tag.

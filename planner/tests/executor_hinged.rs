@@ -6,13 +6,12 @@
 #![allow(clippy::unwrap_used)]
 
 use slp_hal::PlanarPose;
-use slp_planner::executor::{execute_detecting, execute_hinged};
 use slp_planner::geometry::Footprint;
 use slp_planner::hinged::PairPush;
 use slp_planner::problem::Hinge;
 use slp_planner::{
-    Annulus, BoxSize, ExecConfig, ExecReport, HingedPair, PlanStep, Problem, PushFeedback,
-    SplitMix64, StopReason, Table, Tolerance, Viscous, World, WorldError, execute, simulate,
+    Annulus, BoxSize, ExecConfig, ExecReport, Executor, HingedPair, PlanStep, Problem,
+    PushFeedback, SplitMix64, StopReason, Table, Tolerance, Viscous, World, WorldError, simulate,
 };
 
 /// The table of the built-in scenarios.
@@ -204,9 +203,16 @@ fn run(seed: u64, hinged: bool) -> (ExecReport, HingedWorld) {
     };
     let task = task();
     let report = if hinged {
-        execute_hinged(&mut world, &task, &[hinge], &REACH, &cfg, &mut |_| {})
+        Executor::builder(&task, &REACH)
+            .hinges(&[hinge])
+            .config(&cfg)
+            .build()
+            .run(&mut world, |_| {})
     } else {
-        execute(&mut world, &task, &REACH, &cfg, &mut |_| {})
+        Executor::builder(&task, &REACH)
+            .config(&cfg)
+            .build()
+            .run(&mut world, |_| {})
     };
     (report, world)
 }
@@ -355,14 +361,11 @@ fn a_hinge_detected_during_the_run_is_planned_with_and_the_run_succeeds() {
         first_report: None,
     };
     let mut messages = Vec::new();
-    let r = execute_detecting(
-        &mut world,
-        &task,
-        &REACH,
-        &cfg,
-        &mut |obs| det.detect(obs),
-        &mut |p| messages.push(p.message.clone()),
-    );
+    let r = Executor::builder(&task, &REACH)
+        .config(&cfg)
+        .detector(|obs| det.detect(obs))
+        .build()
+        .run(&mut world, |p| messages.push(p.message()));
     let adopted = messages
         .iter()
         .position(|m| m.contains("a hinge between boxes 0 and 1"));
@@ -409,21 +412,18 @@ fn garbage_from_the_detector_is_ignored() {
     let mut world = HingedWorld::new(4, 0.0);
     let mut calls = 0;
     let mut messages = Vec::new();
-    let r = execute_detecting(
-        &mut world,
-        &task,
-        &REACH,
-        &cfg,
-        &mut |_| {
+    let r = Executor::builder(&task, &REACH)
+        .config(&cfg)
+        .detector(|_| {
             calls += 1;
             vec![
                 ([0, 7], [0.4, 0.1]),
                 ([2, 2], [0.5, 0.0]),
                 ([0, 1], [f64::NAN, 0.1]),
             ]
-        },
-        &mut |p| messages.push(p.message.clone()),
-    );
+        })
+        .build()
+        .run(&mut world, |p| messages.push(p.message()));
     assert!(calls >= 1);
     assert!(!messages.iter().any(|m| m.contains("a hinge between")));
     // Without the hinge this task does not plan (see the test above): the exploratory pushes
@@ -452,21 +452,18 @@ fn a_hinge_the_observations_contradict_is_dropped_and_the_run_goes_on() {
     let mid = [0.5 * (p0.x_m + p2.x_m), 0.5 * (p0.y_m + p2.y_m)];
     let mut calls = 0;
     let mut messages = Vec::new();
-    let r = execute_detecting(
-        &mut world,
-        &task,
-        &REACH,
-        &cfg,
-        &mut |_| {
+    let r = Executor::builder(&task, &REACH)
+        .config(&cfg)
+        .detector(|_| {
             calls += 1;
             if calls == 1 {
                 vec![([0, 2], mid)]
             } else {
                 vec![]
             }
-        },
-        &mut |p| messages.push(p.message.clone()),
-    );
+        })
+        .build()
+        .run(&mut world, |p| messages.push(p.message()));
     // Adopted at the first observation (silently: no push has been made); the exploratory
     // pushes of box 1 drag box 0 along on the real hinge, box 2 stays.
     let dropped = messages

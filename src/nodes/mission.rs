@@ -22,7 +22,7 @@ use slp_control::Trajectory;
 use slp_control::kinematics::Kinematics;
 use slp_hal::{CartesianWaypoint, PlanarPose};
 use slp_planner::executor::{
-    ExecConfig, ExecReport, OBSERVE_ATTEMPTS, Progress, PushFeedback, World, WorldError,
+    ExecConfig, ExecReport, ExecTuning, Progress, PushFeedback, World, WorldError,
 };
 use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
@@ -707,8 +707,8 @@ impl<'a> IpcWorld<'a> {
         }
     }
 
-    /// [`Self::ask`], asked again (up to [`OBSERVE_ATTEMPTS`] times in all) while the answer
-    /// fails with one of `transient` (a dropped frame, a marker hidden for a moment).
+    /// [`Self::ask`], asked again (up to [`ExecTuning::observe_attempts`] times in all) while the
+    /// answer fails with one of `transient` (a dropped frame, a marker hidden for a moment).
     fn ask_retrying(
         &mut self,
         req: PerceptionRequestMsg,
@@ -717,7 +717,10 @@ impl<'a> IpcWorld<'a> {
         let mut attempt = 1;
         loop {
             let ack = self.ask(req)?;
-            if ack.ok != 0 || !transient.contains(&ack.code) || attempt >= OBSERVE_ATTEMPTS {
+            if ack.ok != 0
+                || !transient.contains(&ack.code)
+                || attempt >= ExecTuning::default().observe_attempts
+            {
                 return Ok(ack);
             }
             log(
@@ -1015,10 +1018,9 @@ pub fn progress_line(p: &Progress) -> String {
         p.max_pushes,
         p.replans,
         errors.join(" | "),
-        if p.message.is_empty() {
-            String::new()
-        } else {
-            format!("  ({})", p.message)
+        match p.message() {
+            m if m.is_empty() => String::new(),
+            m => format!("  ({m})"),
         }
     )
 }
@@ -1157,18 +1159,15 @@ pub fn run_mission(
             .map(|h| (h.boxes, h.anchor))
             .collect::<Vec<_>>()
     };
-    let exec = slp_planner::executor::execute_detecting(
-        &mut world,
-        &task,
-        &reach,
-        &exec_cfg,
-        &mut detect,
-        &mut |p: &Progress| {
+    let exec = slp_planner::executor::Executor::builder(&task, &reach)
+        .config(&exec_cfg)
+        .detector(&mut detect)
+        .build()
+        .run(&mut world, |p: &Progress| {
             if show {
                 eprintln!("slp run: {}", progress_line(p));
             }
-        },
-    );
+        });
     log(
         "planner",
         &format!(
