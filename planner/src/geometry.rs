@@ -6,10 +6,32 @@
 //! Everything is in the world (table) frame of [`PlanarPose`], metres; a footprint's body axes
 //! are x along its length, y along its width, as in [`crate::push`].
 
+use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
-use crate::problem::Table;
 use crate::push::BoxSize;
+
+/// The table area boxes may use (world frame, metres): an axis-aligned rectangle.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Table {
+    /// Centre x, y.
+    pub center_m: [f64; 2],
+    /// Extent along x and y.
+    pub size_m: [f64; 2],
+}
+
+impl Table {
+    /// `[x_min, x_max, y_min, y_max]`.
+    #[must_use]
+    pub fn bounds(&self) -> [f64; 4] {
+        [
+            self.center_m[0] - 0.5 * self.size_m[0],
+            self.center_m[0] + 0.5 * self.size_m[0],
+            self.center_m[1] - 0.5 * self.size_m[1],
+            self.center_m[1] + 0.5 * self.size_m[1],
+        ]
+    }
+}
 
 /// A box's footprint on the table: where it is and how large it is.
 #[derive(Debug, Clone, Copy, PartialEq)]

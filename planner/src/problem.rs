@@ -7,30 +7,9 @@
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
+pub use crate::geometry::Table;
 use crate::hinged::HingedPair;
 use crate::push::{BoxSize, Push};
-
-/// The table area boxes may use (world frame, metres): an axis-aligned rectangle.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Table {
-    /// Centre x, y.
-    pub center_m: [f64; 2],
-    /// Extent along x and y.
-    pub size_m: [f64; 2],
-}
-
-impl Table {
-    /// `[x_min, x_max, y_min, y_max]`.
-    #[must_use]
-    pub fn bounds(&self) -> [f64; 4] {
-        [
-            self.center_m[0] - 0.5 * self.size_m[0],
-            self.center_m[0] + 0.5 * self.size_m[0],
-            self.center_m[1] - 0.5 * self.size_m[1],
-            self.center_m[1] + 0.5 * self.size_m[1],
-        ]
-    }
-}
 
 /// When a box counts as at its goal.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
