@@ -394,9 +394,8 @@ pub fn c_bound_m(size: BoxSize) -> f64 {
 /// footprint (`sqrt((l^2 + w^2) / 12)`), which is uniform pressure over the footprint's middle
 /// half. This is a prior on flat-bottomed boxes, not a law: a rigid box's pressure may in
 /// principle gather at a point. Without it a pair member whose turning the pushes hardly
-/// observe drifts to a `c` of millimetres (`hinged-pair` ended with 1.7 mm, `gen-8-6` with
-/// 5 um), a box that in the model turns about any push; `gen-8-15`'s planning case with 1.8 mm
-/// found no plan in 8500 iterations and plans in 0.2 s with this bound.
+/// observe drifts to a `c` of millimetres, a box that in the model turns about any push, for
+/// which the planner finds no plan (`planner/NOTES.md`).
 #[must_use]
 pub fn c_lower_bound_m(size: BoxSize) -> f64 {
     0.5 * (size.length_m.powi(2) + size.width_m.powi(2)).sqrt() / 12f64.sqrt()
@@ -407,8 +406,8 @@ pub fn c_lower_bound_m(size: BoxSize) -> f64 {
 /// issue's range; `slp gen` draws from it), so `mu W` differs by at most 12 times between two
 /// boxes; the viscous equivalent of a pair's push spreads that further with the two boxes'
 /// different speeds, hence the margin. Without the bound, a pair whose pushes hardly move one
-/// box lets the ratio run away along the direction the pushes do not observe: `gen-8-6`
-/// (true ratio 0.29) ended on "no plan" with 1e6, and plans in milliseconds at 20.
+/// box lets the ratio run away along the direction the pushes do not observe, and a runaway
+/// ratio leaves the planner without a plan (`planner/NOTES.md`).
 pub const PAIR_LOAD_RATIO_BOUND: f64 = 30.0;
 
 /// Log-parameters `x` (`ln alpha1`, `ln alpha2` per box) brought within the pair's bounds:

@@ -13,8 +13,7 @@ use crate::viscous::Viscous;
 /// (a quasi-static push's state moves with the pusher's travel, not with time). 5 mm: over the
 /// planner's 8 cm push, against steps four times shorter, over the test's geometries, edges,
 /// offsets and start bends, the median error is 3e-7 m or rad and the worst 8e-5 (a push that
-/// folds the pair by two radians). 50 steps per push, as before, cost three times as much
-/// for a worst of 1e-6.
+/// folds the pair by two radians).
 pub const BODY_NORMAL_STEP_M: f64 = 0.005;
 
 /// Secant steps that find where, inside an RK4 step, the bend reaches its limit.

@@ -191,8 +191,8 @@ impl HingedPair {
 /// singular or the answer is not finite.
 ///
 /// Gaussian elimination with partial pivoting on the (at most 5 x 5) rows in use, on the stack:
-/// this is the pair model's inner loop (one or two solves per RK4 stage, about 60 % of a hinged
-/// plan's time with nalgebra's general LU).
+/// this is the pair model's inner loop (one or two solves per RK4 stage), where a general LU
+/// costs a large share of a hinged plan's time (`planner/NOTES.md`).
 fn schur(
     rinv: &[f64; 6],
     cr: &[[f64; 6]; 5],
@@ -262,8 +262,7 @@ mod tests {
     use super::*;
     use nalgebra::{Matrix5, Vector5};
 
-    /// The padded 5 x 5 system solved by nalgebra's LU, as `schur` did before it was written
-    /// out: the reference.
+    /// The padded 5 x 5 system solved by nalgebra's general LU: the reference.
     fn reference(
         rinv: &[f64; 6],
         cr: &[[f64; 6]; 5],
