@@ -16,6 +16,7 @@ use slp_hal::PlanarPose;
 
 use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite, positive};
+use crate::kalman::{NormalEquations, add_drift, damping};
 use crate::push::{Push, PusherMotion, simulate};
 use crate::viscous::Viscous;
 
@@ -375,10 +376,8 @@ impl LogEkf {
         check_observation(observed)?;
         // Process noise first: the model error depends on the push.
         let q = self.noise.drift_log * self.noise.drift_log;
-        let p0 = [
-            [self.p[0][0] + q, self.p[0][1]],
-            [self.p[1][0], self.p[1][1] + q],
-        ];
+        let mut p0 = self.p;
+        add_drift(&mut p0, q, 2);
         let pinv = inv2(p0).ok_or(PlannerError::IllConditioned {
             what: "singular prior covariance",
         })?;
@@ -389,22 +388,11 @@ impl LogEkf {
         for _ in 0..IEKF_ITERATIONS {
             let (r, s, rows) = Self::residuals(x, gain, push, observed, &self.noise)?;
             let h = jacobian_rows(x, gain, push, observed.mean_force_n.is_some())?;
-            // Normal equations of the MAP cost linearised at x.
-            let mut a = pinv;
-            let dx0 = [x[0] - x0[0], x[1] - x0[1]];
-            let mut g = [
-                -(pinv[0][0] * dx0[0] + pinv[0][1] * dx0[1]),
-                -(pinv[1][0] * dx0[0] + pinv[1][1] * dx0[1]),
-            ];
+            let mut ne = NormalEquations::at_prior(pinv, x, x0);
             for k in 0..rows {
-                let w = 1.0 / (s[k] * s[k]);
-                for i in 0..2 {
-                    g[i] += h[k][i] * w * r[k];
-                    for j in 0..2 {
-                        a[i][j] += h[k][i] * w * h[k][j];
-                    }
-                }
+                ne.add_row(&h[k], r[k], s[k]);
             }
+            let NormalEquations { a, g } = ne;
             let ainv = inv2(a).ok_or(PlannerError::IllConditioned {
                 what: "singular information matrix",
             })?;
@@ -415,7 +403,7 @@ impl LogEkf {
             // Damped: a log step beyond 2 (a factor of 7) per iteration is the linearisation
             // talking, not the data.
             let len = step[0].hypot(step[1]);
-            let k = if len > 2.0 { 2.0 / len } else { 1.0 };
+            let k = damping(len, 2.0);
             x = [x[0] + k * step[0], x[1] + k * step[1]];
             info = a;
             if len < 1e-10 {
@@ -797,9 +785,10 @@ impl ShiftEkf {
         push.check()?;
         check_observation(observed)?;
         let q = self.noise.drift_log * self.noise.drift_log;
-        let mut p0 = M3::from_fn(|i, j| self.p[i][j]);
-        p0[(0, 0)] += q;
-        p0[(1, 1)] += q;
+        // The dampings drift; the third state does not.
+        let mut p = self.p;
+        add_drift(&mut p, q, 2);
+        let p0 = M3::from_fn(|i, j| p[i][j]);
         let pinv = p0.try_inverse().ok_or(PlannerError::IllConditioned {
             what: "singular prior covariance",
         })?;
@@ -846,7 +835,7 @@ impl ShiftEkf {
                 ThirdState::PusherFriction => 1.0,
             };
             let len = step[0].hypot(step[1]).hypot(w3 * step[2]);
-            let k = if len > 2.0 { 2.0 / len } else { 1.0 };
+            let k = damping(len, 2.0);
             x += step * k;
             info = a;
             if len < 1e-10 {

@@ -73,6 +73,7 @@ pub mod error;
 pub mod executor;
 pub mod geometry;
 pub mod hinged;
+mod kalman;
 pub mod learner;
 pub mod load_shift;
 pub mod model;

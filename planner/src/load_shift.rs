@@ -409,7 +409,9 @@ impl LearnedLoadShift {
     ) -> Result<(), PlannerError> {
         push.check()?;
         crate::learner::check_observation(observed)?;
-        let p0 = self.var + self.noise.drift_log * self.noise.drift_log;
+        let mut var = [[self.var]];
+        crate::kalman::add_drift(&mut var, self.noise.drift_log * self.noise.drift_log, 1);
+        let p0 = var[0][0];
         let x0 = self.ln_mu;
         let sigma = [
             self.noise.position_m,

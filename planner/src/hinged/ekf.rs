@@ -6,6 +6,7 @@ use slp_hal::PlanarPose;
 
 use super::pair::{HingedPair, PairOutcome, PairPush, wrap};
 use crate::error::{PlannerError, finite, positive};
+use crate::kalman::add_drift;
 use crate::learner::{Noise, Observation};
 use crate::push::BoxSize;
 use crate::viscous::Viscous;
@@ -319,10 +320,9 @@ impl PairEkf {
         };
         let x0 = nalgebra::Vector4::from(self.x);
         let q = self.noise.drift_log * self.noise.drift_log;
-        let mut p0 = Matrix4::from_fn(|i, j| self.p[i][j]);
-        for i in 0..4 {
-            p0[(i, i)] += q;
-        }
+        let mut p = self.p;
+        add_drift(&mut p, q, 4);
+        let p0 = Matrix4::from_fn(|i, j| p[i][j]);
         let rn = DMatrix::from_diagonal(&sigma.map(|s| s * s));
         let mut xi = x0;
         let mut last = None;
