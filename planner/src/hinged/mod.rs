@@ -85,6 +85,11 @@
 //! - Switching mid-mission: when the hinge detector reports `[a, b]` with an anchor, build the
 //!   pair with [`HingedPair::from_world_anchor`] from the last observed poses, add the limits,
 //!   seed its learner from the two single-box filters ([`PairEkf::from_single`]) and replan.
+//!
+//! [`PusherMotion`]: crate::push::PusherMotion
+//! [`PusherMotion::BodyNormal`]: crate::push::PusherMotion::BodyNormal
+//! [`PusherMotion::WorldStraight`]: crate::push::PusherMotion::WorldStraight
+//! [`Push`]: crate::push::Push
 
 mod ekf;
 mod geometry;

@@ -76,7 +76,7 @@ impl HingedPair {
         Ok(pair)
     }
 
-    /// Checks a pair push: the single-box checks of [`Push::check`] on the pushed box, `pushed`
+    /// Checks a pair push: the single-box checks of [`Push::check`](crate::push::Push::check) on the pushed box, `pushed`
     /// in 0..2, start poses that respect the hinge.
     ///
     /// # Errors
