@@ -1069,6 +1069,20 @@ fn locate(text: &str, span: &Range<usize>) -> Located {
 // ---------------------------------------------------------------------------------------------
 
 fn validate(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+    validate_table_camera_pusher(s, ctx)?;
+    let bounds = s.table.bounds();
+    for (i, b) in s.boxes.iter().enumerate() {
+        validate_box(ctx, &s.table, bounds, i, b)?;
+    }
+    validate_no_overlap(s, ctx)?;
+    for (k, h) in s.hinges.iter().enumerate() {
+        validate_hinge(s, ctx, k, h)?;
+    }
+    validate_goal_tolerance_and_limits(s, ctx)
+}
+
+/// The table, the camera and the pusher.
+fn validate_table_camera_pusher(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
     let origin = || ctx.origin.clone();
 
     let t = &s.table;
@@ -1113,64 +1127,78 @@ fn validate(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
     non_negative(ctx, "camera.blur_px", c.blur_px)?;
 
     positive(ctx, "pusher.radius", &[s.pusher.radius_m])?;
+    Ok(())
+}
 
-    let bounds = t.bounds();
-    for (i, b) in s.boxes.iter().enumerate() {
-        let size_field = format!("box[{i}].size");
-        positive(ctx, &size_field, &b.size_m)?;
-        positive(ctx, &format!("box[{i}].mass"), &[b.mass_kg])?;
-        let f_field = format!("box[{i}].friction");
-        finite(ctx, &f_field, &[b.friction])?;
-        if !(b.friction > 0.0 && b.friction <= 2.0) {
-            return Err(out_of_range(ctx, &f_field, b.friction, "(0, 2]"));
-        }
-        for (kind, p) in [("start", &b.start), ("goal", &b.goal)] {
-            finite(
-                ctx,
-                &format!("box[{i}].{kind}"),
-                &[p.x_m, p.y_m, p.theta_rad],
-            )?;
-        }
-        if !rect_fits(b.size_m[0], b.size_m[1], t.size[0], t.size[1]) {
-            return Err(ScenarioError::BoxLargerThanTable {
+/// Box `i` on a table whose rectangle is `bounds` (x min, y min, x max, y max): its size, mass,
+/// friction and poses, and that it fits on the table at its start and goal.
+fn validate_box(
+    ctx: &Ctx,
+    t: &TableSpec,
+    bounds: [f64; 4],
+    i: usize,
+    b: &BoxSpec,
+) -> Result<(), ScenarioError> {
+    let origin = || ctx.origin.clone();
+    let size_field = format!("box[{i}].size");
+    positive(ctx, &size_field, &b.size_m)?;
+    positive(ctx, &format!("box[{i}].mass"), &[b.mass_kg])?;
+    let f_field = format!("box[{i}].friction");
+    finite(ctx, &f_field, &[b.friction])?;
+    if !(b.friction > 0.0 && b.friction <= 2.0) {
+        return Err(out_of_range(ctx, &f_field, b.friction, "(0, 2]"));
+    }
+    for (kind, p) in [("start", &b.start), ("goal", &b.goal)] {
+        finite(
+            ctx,
+            &format!("box[{i}].{kind}"),
+            &[p.x_m, p.y_m, p.theta_rad],
+        )?;
+    }
+    if !rect_fits(b.size_m[0], b.size_m[1], t.size[0], t.size[1]) {
+        return Err(ScenarioError::BoxLargerThanTable {
+            origin: origin(),
+            line: ctx.line(&size_field),
+            field: size_field,
+            box_id: i,
+            length_m: b.size_m[0],
+            breadth_m: b.size_m[1],
+            table_size_m: t.size,
+        });
+    }
+    for (kind, p) in [("start", &b.start), ("goal", &b.goal)] {
+        // Distance of each corner outside the table rectangle (0 inside).
+        let (corner, outside_m) = b
+            .footprint_corners(p)
+            .into_iter()
+            .map(|q| {
+                let dx = (bounds[0] - q[0]).max(q[0] - bounds[2]).max(0.0);
+                let dy = (bounds[1] - q[1]).max(q[1] - bounds[3]).max(0.0);
+                (q, dx.hypot(dy))
+            })
+            .fold(
+                ([0.0; 2], 0.0),
+                |best, c| if c.1 > best.1 { c } else { best },
+            );
+        if outside_m > GEOMETRY_EPS_M {
+            let field = format!("box[{i}].{kind}");
+            return Err(ScenarioError::OffTable {
                 origin: origin(),
-                line: ctx.line(&size_field),
-                field: size_field,
+                line: ctx.line(&field),
+                field,
                 box_id: i,
-                length_m: b.size_m[0],
-                breadth_m: b.size_m[1],
-                table_size_m: t.size,
+                pose_kind: kind,
+                corner,
+                outside_m,
             });
         }
-        for (kind, p) in [("start", &b.start), ("goal", &b.goal)] {
-            // Distance of each corner outside the table rectangle (0 inside).
-            let (corner, outside_m) = b
-                .footprint_corners(p)
-                .into_iter()
-                .map(|q| {
-                    let dx = (bounds[0] - q[0]).max(q[0] - bounds[2]).max(0.0);
-                    let dy = (bounds[1] - q[1]).max(q[1] - bounds[3]).max(0.0);
-                    (q, dx.hypot(dy))
-                })
-                .fold(
-                    ([0.0; 2], 0.0),
-                    |best, c| if c.1 > best.1 { c } else { best },
-                );
-            if outside_m > GEOMETRY_EPS_M {
-                let field = format!("box[{i}].{kind}");
-                return Err(ScenarioError::OffTable {
-                    origin: origin(),
-                    line: ctx.line(&field),
-                    field,
-                    box_id: i,
-                    pose_kind: kind,
-                    corner,
-                    outside_m,
-                });
-            }
-        }
     }
+    Ok(())
+}
 
+/// No two boxes overlap, at their starts or at their goals.
+fn validate_no_overlap(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+    let origin = || ctx.origin.clone();
     for kind in ["start", "goal"] {
         let pose_of = |b: &BoxSpec| if kind == "start" { b.start } else { b.goal };
         for (j, bj) in s.boxes.iter().enumerate() {
@@ -1190,65 +1218,74 @@ fn validate(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
             }
         }
     }
+    Ok(())
+}
 
-    for (k, h) in s.hinges.iter().enumerate() {
-        let field = format!("hinge[{k}].boxes");
-        let n = s.boxes.len();
-        if let Some(&bad) = h.boxes.iter().find(|&&id| id >= n) {
-            return Err(ScenarioError::HingeUnknownBox {
-                origin: origin(),
-                line: ctx.line(&field),
-                field,
-                hinge_id: k,
-                box_id: bad,
-                n_boxes: n,
-            });
-        }
-        let [a, b] = h.boxes;
-        if a == b {
-            return Err(ScenarioError::HingeSameBox {
-                origin: origin(),
-                line: ctx.line(&field),
-                field,
-                hinge_id: k,
-                box_id: a,
-            });
-        }
-        let anchor_field = format!("hinge[{k}].anchor");
-        finite(ctx, &anchor_field, &h.anchor_m)?;
-        let (ba, bb) = (&s.boxes[a], &s.boxes[b]);
-        if !ba.footprint_contains(&ba.start, h.anchor_m)
-            && !bb.footprint_contains(&bb.start, h.anchor_m)
-        {
-            return Err(ScenarioError::AnchorOutside {
-                origin: origin(),
-                line: ctx.line(&anchor_field),
-                field: anchor_field,
-                hinge_id: k,
-                anchor_m: h.anchor_m,
-                boxes: h.boxes,
-            });
-        }
-        let at_goal_a = ba
-            .goal
-            .transform_point(ba.start.inverse_transform_point(h.anchor_m));
-        let at_goal_b = bb
-            .goal
-            .transform_point(bb.start.inverse_transform_point(h.anchor_m));
-        let gap_m = (at_goal_a[0] - at_goal_b[0]).hypot(at_goal_a[1] - at_goal_b[1]);
-        if gap_m > HINGE_GOAL_TOLERANCE_M {
-            let field = format!("box[{b}].goal");
-            return Err(ScenarioError::HingeBrokenAtGoal {
-                origin: origin(),
-                line: ctx.line(&field),
-                field,
-                hinge_id: k,
-                boxes: h.boxes,
-                gap_m,
-            });
-        }
+/// Hinge `k`: two distinct existing boxes, an anchor inside one of them at the start, and goals
+/// that keep the anchor together.
+fn validate_hinge(s: &Scenario, ctx: &Ctx, k: usize, h: &HingeSpec) -> Result<(), ScenarioError> {
+    let origin = || ctx.origin.clone();
+    let field = format!("hinge[{k}].boxes");
+    let n = s.boxes.len();
+    if let Some(&bad) = h.boxes.iter().find(|&&id| id >= n) {
+        return Err(ScenarioError::HingeUnknownBox {
+            origin: origin(),
+            line: ctx.line(&field),
+            field,
+            hinge_id: k,
+            box_id: bad,
+            n_boxes: n,
+        });
     }
+    let [a, b] = h.boxes;
+    if a == b {
+        return Err(ScenarioError::HingeSameBox {
+            origin: origin(),
+            line: ctx.line(&field),
+            field,
+            hinge_id: k,
+            box_id: a,
+        });
+    }
+    let anchor_field = format!("hinge[{k}].anchor");
+    finite(ctx, &anchor_field, &h.anchor_m)?;
+    let (ba, bb) = (&s.boxes[a], &s.boxes[b]);
+    if !ba.footprint_contains(&ba.start, h.anchor_m)
+        && !bb.footprint_contains(&bb.start, h.anchor_m)
+    {
+        return Err(ScenarioError::AnchorOutside {
+            origin: origin(),
+            line: ctx.line(&anchor_field),
+            field: anchor_field,
+            hinge_id: k,
+            anchor_m: h.anchor_m,
+            boxes: h.boxes,
+        });
+    }
+    let at_goal_a = ba
+        .goal
+        .transform_point(ba.start.inverse_transform_point(h.anchor_m));
+    let at_goal_b = bb
+        .goal
+        .transform_point(bb.start.inverse_transform_point(h.anchor_m));
+    let gap_m = (at_goal_a[0] - at_goal_b[0]).hypot(at_goal_a[1] - at_goal_b[1]);
+    if gap_m > HINGE_GOAL_TOLERANCE_M {
+        let field = format!("box[{b}].goal");
+        return Err(ScenarioError::HingeBrokenAtGoal {
+            origin: origin(),
+            line: ctx.line(&field),
+            field,
+            hinge_id: k,
+            boxes: h.boxes,
+            gap_m,
+        });
+    }
+    Ok(())
+}
 
+/// The goal tolerance and the run's limits.
+fn validate_goal_tolerance_and_limits(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+    let origin = || ctx.origin.clone();
     positive(
         ctx,
         "goal_tolerance.position",
