@@ -1,16 +1,20 @@
-//! Real-time discipline: the control `step()` and a whole loop iteration of the runner allocate
-//! nothing. A counting global allocator counts allocations made by the calling thread while armed.
+//! Real-time discipline: the control `step()` and a whole loop iteration of the runner (lockstep,
+//! and real-time pacing on a mock wall clock) allocate nothing. A counting global allocator counts
+//! allocations made by the calling thread while armed.
 #![allow(clippy::unwrap_used)]
 
 use slp_control::controller::{ControllerConfig, StepInput, StepOutput, check_trajectory};
 use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
-use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
+use slp_control::rt::RtRequest;
+use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, WallClock};
 use slp_control::{Controller, RobotModel, Trajectory};
 use slp_hal::{
-    Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, CommandModes, ErrorKind, JointVec,
-    Lifecycle, SimClock,
+    Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, Clock, CommandModes, ErrorKind,
+    JointVec, Lifecycle, SimClock,
 };
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
@@ -144,13 +148,18 @@ impl Arm for IdealArm {
         self.state.qd_rad_s = cmd.qd_rad_s;
         self.state.q_rad += cmd.qd_rad_s * dt;
         self.clock.advance_ns(1_000_000);
-        self.state.stamp_ns = slp_hal::Clock::now_ns(&self.clock);
+        self.state.stamp_ns = self.clock.now_ns();
         Ok(())
     }
 }
 
-#[test]
-fn a_whole_runner_iteration_allocates_nothing() {
+/// A runner over an [`IdealArm`] that will run one trajectory, then stop when idle.
+fn ideal_runner(
+    pacing: Pacing,
+) -> (
+    Runner<IdealArm, SimClock>,
+    crossbeam_channel::Receiver<RunnerCommand>,
+) {
     let (ik, q0, traj) = setup();
     let cfg = ControllerConfig::default();
     let checked = check_trajectory(&ik, &cfg, traj, &q0).unwrap();
@@ -178,23 +187,20 @@ fn a_whole_runner_iteration_allocates_nothing() {
     arm_.activate().unwrap();
     let controller = Controller::new(ik, cfg, &q0);
     let rc = RunnerConfig {
-        pacing: Pacing::Lockstep,
+        pacing,
         period_ns: 1_000_000,
         status_every: 10,
         max_ticks: 15_000,
         settle_ticks: 200,
     };
-    let (tx, mut rx) = crossbeam_channel::bounded(4);
-    let (mut stx, srx) = crossbeam_channel::bounded(64);
+    let (tx, rx) = crossbeam_channel::bounded(4);
     tx.try_send(RunnerCommand::Trajectory(checked)).unwrap();
     tx.try_send(RunnerCommand::StopWhenIdle).unwrap();
-    // Run on this thread: the status queue fills up and statuses are dropped, which must not
-    // allocate either.
-    let (arm_back, summary) = Runner::new(arm_, clock, controller, rc)
-        .run(&mut rx, &mut stx)
-        .unwrap();
-    arm(false);
-    drop(srx);
+    (Runner::new(arm_, clock, controller, rc), rx)
+}
+
+/// The allocations between consecutive writes, over a whole run.
+fn assert_no_iteration_allocated(summary: &RunSummary, arm_back: &IdealArm) {
     assert_eq!(summary.trajectories_done, 1, "{summary:?}");
     assert!(
         summary.statuses_dropped > 0,
@@ -205,4 +211,57 @@ fn a_whole_runner_iteration_allocates_nothing() {
     let per_tick: Vec<u64> = marks.windows(2).map(|w| w[1] - w[0]).collect();
     let worst = per_tick.iter().copied().max().unwrap_or(0);
     assert_eq!(worst, 0, "a loop iteration allocated {worst} times");
+}
+
+#[test]
+fn a_whole_runner_iteration_allocates_nothing() {
+    let (runner, mut rx) = ideal_runner(Pacing::Lockstep);
+    let (mut stx, srx) = crossbeam_channel::bounded(64);
+    // Run on this thread: the status queue fills up and statuses are dropped, which must not
+    // allocate either.
+    let (arm_back, summary) = runner.run(&mut rx, &mut stx).unwrap();
+    arm(false);
+    drop(srx);
+    assert_no_iteration_allocated(&summary, &arm_back);
+}
+
+/// A wall clock that jumps to each deadline it is asked to wait for, so real-time pacing runs
+/// at once.
+#[derive(Debug, Clone, Default)]
+struct JumpingWall {
+    now: Arc<AtomicU64>,
+}
+
+impl Clock for JumpingWall {
+    fn now_ns(&self) -> u64 {
+        self.now.load(Ordering::SeqCst)
+    }
+}
+
+impl WallClock for JumpingWall {
+    fn sleep_until_ns(&self, deadline_ns: u64, _spin_ns: u64) {
+        self.now.fetch_max(deadline_ns, Ordering::SeqCst);
+    }
+}
+
+#[test]
+fn a_whole_realtime_runner_iteration_allocates_nothing() {
+    // Real-time pacing puts the pacer and the watchdog's HAL timing on the counted path.
+    let pacing = Pacing::Realtime {
+        spin_ns: 0,
+        rt: RtRequest::none(),
+    };
+    let (runner, mut rx) = ideal_runner(pacing);
+    let (mut stx, srx) = crossbeam_channel::bounded(64);
+    let wall = JumpingWall::default();
+    let (arm_back, summary) = runner
+        .with_wall_clock(wall.clone())
+        .run(&mut rx, &mut stx)
+        .unwrap();
+    arm(false);
+    drop(srx);
+    assert_no_iteration_allocated(&summary, &arm_back);
+    assert_eq!(summary.overruns, 0);
+    // One wait per tick but the last, which stopped the loop.
+    assert_eq!(wall.now_ns(), (summary.ticks - 1) * 1_000_000);
 }
