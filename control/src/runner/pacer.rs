@@ -74,15 +74,16 @@ pub(crate) mod tests {
 
     use super::*;
 
-    /// A wall clock the test moves: `sleep_until_ns` jumps to the deadline (never back), and
-    /// each read or wait can be made to cost time. Clones share the time.
+    /// A wall clock the test moves: it stands still until `advance_ns`, and `sleep_until_ns`
+    /// jumps to the deadline (never back), plus a late wake-up if one is set. Clones share the
+    /// time.
     #[derive(Debug, Clone, Default)]
     pub(crate) struct MockWall {
         now: Arc<AtomicU64>,
         /// Wall time every `sleep_until_ns` call adds after reaching its deadline (a late
         /// wake-up), ns.
         wake_late_ns: Arc<AtomicU64>,
-        /// Calls to `sleep_until_ns`, with their deadlines' last value.
+        /// Calls to `sleep_until_ns`, and the last one's deadline.
         sleeps: Arc<AtomicU64>,
         last_deadline: Arc<AtomicU64>,
     }
