@@ -1,9 +1,7 @@
 //! The slp application: the CLI's commands as library functions, so the integration tests in
 //! `tests/` drive exactly what the binary runs.
 
-pub mod bench_hist;
 pub mod cli_bench;
-pub mod cli_bench_e2e;
 pub mod cli_can;
 pub mod cli_gen;
 pub mod cli_learn;

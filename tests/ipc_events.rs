@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
-use slp::cli_bench_e2e::{Stamps, stamped_sim_arm};
+use slp::cli_bench::{Stamps, stamped_sim_arm};
 use slp::ipc::events::{Inlet, Outlet};
 use slp::ipc::messages::{AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryMsg};
 use slp::ipc::ports::{

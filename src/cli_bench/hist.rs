@@ -42,8 +42,11 @@ pub struct Summary {
     pub mean_us: f64,
 }
 
-/// The nearest-rank `p` quantile (0 < p <= 1) of sorted samples; 0 when empty.
-fn rank(sorted: &[f64], p: f64) -> f64 {
+/// The nearest-rank `p` quantile (0 < p <= 1) of samples sorted in ascending order: the
+/// smallest sample with at least a fraction `p` of the samples at or below it; 0 when empty.
+/// Every percentile the benchmarks report is this one.
+#[must_use]
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
     let n = sorted.len();
     if n == 0 {
         return 0.0;
@@ -66,10 +69,10 @@ impl Summary {
         Self {
             samples: n,
             min_us: s.first().copied().unwrap_or(0.0),
-            p50_us: rank(&s, 0.5),
-            p90_us: rank(&s, 0.9),
-            p99_us: rank(&s, 0.99),
-            p999_us: rank(&s, 0.999),
+            p50_us: percentile(&s, 0.5),
+            p90_us: percentile(&s, 0.9),
+            p99_us: percentile(&s, 0.99),
+            p999_us: percentile(&s, 0.999),
             max_us: s.last().copied().unwrap_or(0.0),
             mean_us: if n == 0 {
                 0.0
@@ -286,24 +289,7 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
             m.is_nan() || m < xr[0]
         })
         .count();
-    let bins = match scale {
-        Scale::Log => ((xr[1] - xr[0]) * 30.0).round().max(1.0) as usize,
-        Scale::Linear => 60,
-    };
-    let width = (xr[1] - xr[0]) / bins as f64;
-    let mut counts = vec![0u64; bins];
-    for v in &s {
-        let k = ((scale.map(*v) - xr[0]) / width).floor();
-        if k >= bins as f64 {
-            continue;
-        }
-        let k = if k.is_finite() && k > 0.0 {
-            (k as usize).min(bins - 1)
-        } else {
-            0
-        };
-        counts[k] += 1;
-    }
+    let (counts, width) = bin_counts(&s, scale, xr);
     if below > 0 {
         n.push_str(&format!(
             ", {below} at or below the left edge in the first bin"
@@ -323,7 +309,42 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
         .map_or(top * 1.1, |l| if *l >= top * 1.05 { *l } else { l + ystep });
     let axes = Axes::new(area, xr, [0.0, ymax]);
     axes.draw(&mut c, 0, 6, "", "samples");
-    // x ticks.
+    draw_x_ticks(&mut c, &axes, area, scale, xr);
+    draw_bars(&mut c, &axes, area, &counts, xr[0], width);
+    let entries = draw_markers(&mut c, &axes, area, scale, xr, &sum);
+    // The legend right of the plot, values in us.
+    let r = legend(&mut c, [area.x1 + 20, area.y0], &entries);
+    c.text("microseconds", [r.x0, r.y1 + 8], 2, INK);
+    c.into_image()
+}
+
+/// The bin counts of `s` over the x range `xr` (30 bins a decade on a log scale, 60 on a
+/// linear one; samples at or below the left edge in the first bin, beyond the right edge in
+/// none) and the bin width in mapped units.
+fn bin_counts(s: &[f64], scale: Scale, xr: [f64; 2]) -> (Vec<u64>, f64) {
+    let bins = match scale {
+        Scale::Log => ((xr[1] - xr[0]) * 30.0).round().max(1.0) as usize,
+        Scale::Linear => 60,
+    };
+    let width = (xr[1] - xr[0]) / bins as f64;
+    let mut counts = vec![0u64; bins];
+    for v in s {
+        let k = ((scale.map(*v) - xr[0]) / width).floor();
+        if k >= bins as f64 {
+            continue;
+        }
+        let k = if k.is_finite() && k > 0.0 {
+            (k as usize).min(bins - 1)
+        } else {
+            0
+        };
+        counts[k] += 1;
+    }
+    (counts, width)
+}
+
+/// The x ticks, their grid lines and labels, and the x axis's title.
+fn draw_x_ticks(c: &mut Canvas, axes: &Axes, area: PxRect, scale: Scale, xr: [f64; 2]) {
     let ink = Stroke::solid(INK, 1.0);
     let grid = Stroke::solid(crate::plot::GRID, 1.0);
     let mut ticks: Vec<(f64, Option<String>)> = Vec::new();
@@ -371,15 +392,18 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
         2,
         INK,
     );
-    // Bars.
+}
+
+/// The bars of `counts`, bin `k` from `left + k width` (mapped units).
+fn draw_bars(c: &mut Canvas, axes: &Axes, area: PxRect, counts: &[u64], left: f64, width: f64) {
     let bar = PALETTE[0];
     c.set_clip(Some(area));
     for (k, n) in counts.iter().enumerate() {
         if *n == 0 {
             continue;
         }
-        let a = axes.to_px([xr[0] + k as f64 * width, 0.0]);
-        let b = axes.to_px([xr[0] + (k + 1) as f64 * width, *n as f64]);
+        let a = axes.to_px([left + k as f64 * width, 0.0]);
+        let b = axes.to_px([left + (k + 1) as f64 * width, *n as f64]);
         let (x0, x1) = (
             a[0].round() as i64,
             (b[0].round() as i64 - 1).max(a[0].round() as i64),
@@ -397,7 +421,18 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
         );
     }
     c.set_clip(None);
-    // Percentile markers, labelled above the plot on staggered rows.
+}
+
+/// The percentile and maximum markers, labelled above the plot on staggered rows; their
+/// legend entries.
+fn draw_markers(
+    c: &mut Canvas,
+    axes: &Axes,
+    area: PxRect,
+    scale: Scale,
+    xr: [f64; 2],
+    sum: &Summary,
+) -> Vec<LegendEntry> {
     let marks = [
         ("p50", sum.p50_us, PALETTE[2]),
         ("p90", sum.p90_us, PALETTE[4]),
@@ -454,10 +489,37 @@ pub fn render(title: &str, samples_us: &[f64]) -> RgbImage {
         );
         c.text(name, [x, y], 2, *colour);
     }
-    // The legend right of the plot, values in us.
-    let r = legend(&mut c, [area.x1 + 20, area.y0], &entries);
-    c.text("microseconds", [r.x0, r.y1 + 8], 2, INK);
-    c.into_image()
+    entries
+}
+
+/// Writes the histograms of `dists` into `dir` if given, naming each file on stderr unless
+/// `quiet` (`slp bench <bench>: wrote ...`); the exit code 3 when that fails.
+///
+/// # Errors
+/// Exit code 3, the failure said on stderr.
+pub(super) fn write_report(
+    dir: Option<&Path>,
+    dists: &[Distribution],
+    quiet: bool,
+    bench: &str,
+) -> Result<(), std::process::ExitCode> {
+    let Some(dir) = dir else {
+        return Ok(());
+    };
+    match write_all(dir, dists) {
+        Ok(paths) => {
+            if !quiet {
+                for p in paths {
+                    eprintln!("slp bench {bench}: wrote {}", p.display());
+                }
+            }
+            Ok(())
+        }
+        Err(e) => {
+            eprintln!("slp bench {bench}: {e}");
+            Err(std::process::ExitCode::from(3))
+        }
+    }
 }
 
 #[cfg(test)]

@@ -3,12 +3,13 @@
 //!
 //! 1. **Planner to command.** A planner-side thread (this one) sends N small valid trajectories
 //!    (1 cm moves of the pusher, each sent only once the previous one has started, after a
-//!    random 0.3 to 2.3 ms pause so that the sends fall on every phase of the control tick). Each is stamped with `CLOCK_MONOTONIC` just before `send`; the
-//!    end is the wall clock read *in the control thread* right after the joint command of the
-//!    tick whose status reports `RunnerEvent::Started` for it has been written to the arm. That
-//!    stamp comes from [`StampedArm`], a HAL wrapper whose `read` and `write` store the wall
-//!    clock in a preallocated ring of atomics indexed by tick (no allocation, no lock, no
-//!    system call), which this thread looks up once it sees the `Started` status.
+//!    random 0.3 to 2.3 ms pause so that the sends fall on every phase of the control tick).
+//!    Each is stamped with `CLOCK_MONOTONIC` just before `send`; the end is the wall clock read
+//!    *in the control thread* right after the joint command of the tick whose status reports
+//!    `RunnerEvent::Started` for it has been written to the arm. That stamp comes from
+//!    [`StampedArm`](super::stamped::StampedArm), a HAL wrapper whose `read` and `write` store
+//!    the wall clock in a preallocated ring of atomics indexed by tick (no allocation, no lock,
+//!    no system call), which this thread looks up once it sees the `Started` status.
 //!    The breakdown, from the control node's own stamps (`trajectory/timing`, one
 //!    [`TrajectoryTimingMsg`] per trajectory, same clock): publish -> io thread received
 //!    (iceoryx2 and the io thread's wake-up) -> checked (decode and `check_trajectory`) ->
@@ -16,12 +17,12 @@
 //!    tick, then that tick's read, step and write). Besides: handed -> the next tick's HAL
 //!    read, publish -> acknowledgement seen here, publish -> `Started` status seen here, and
 //!    the `Started` tick's own read -> write.
-//! 2. **HAL to subscriber.** [`StampedArm`] stamps every measured joint state with
-//!    `CLOCK_MONOTONIC` at the HAL read (the simulator stamps its own time otherwise); the
-//!    control node publishes it on `joint_state` (control thread -> relay -> io thread ->
-//!    iceoryx2); a subscriber in another process (`slp bench e2e-peer`, hidden, this
-//!    executable again) reads its own `CLOCK_MONOTONIC` on arrival. The clock is one per host,
-//!    so the difference is valid across processes.
+//! 2. **HAL to subscriber.** [`StampedArm`](super::stamped::StampedArm) stamps every measured
+//!    joint state with `CLOCK_MONOTONIC` at the HAL read (the simulator stamps its own time
+//!    otherwise); the control node publishes it on `joint_state` (control thread -> relay ->
+//!    io thread -> iceoryx2); a subscriber in another process (`slp bench e2e-peer`, hidden,
+//!    this executable again) reads its own `CLOCK_MONOTONIC` on arrival. The clock is one per
+//!    host, so the difference is valid across processes.
 //!
 //! Pacing: realtime (wall-clock deadlines, `clock_nanosleep` then a short spin), with no
 //! SCHED_FIFO, mlockall or pinning requested. Latencies to a *command* only mean something
@@ -37,24 +38,22 @@
 
 use std::path::PathBuf;
 use std::process::{Command, ExitCode, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{CallbackProgression, PortFactory, SignalHandlingMode, WaitSetBuilder};
 use serde::{Deserialize, Serialize};
+use slp_control::Trajectory;
 use slp_control::controller::ControllerConfig;
 use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunnerConfig};
-use slp_control::{RobotModel, Trajectory};
-use slp_hal::{
-    Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, JointVec, Lifecycle, Limited,
-    MonotonicClock,
-};
+use slp_hal::{Arm, CartesianWaypoint, JointVec, MonotonicClock};
 
-use crate::bench_hist::{Distribution, Summary, us_of};
-use crate::cli_bench::BenchError;
+use super::error::{BenchError, peer_err, setup_err};
+use super::hist::{Distribution, Summary, us_of, write_report};
+use super::stamped::{Stamps, stamped_sim_arm};
 use crate::ipc::events::{Inlet, notifier, take_pending};
 use crate::ipc::messages::{
     AfterTrajectory, ControlStatusMsg, EventCode, JointStateMsg, TrajectoryMsg,
@@ -112,176 +111,6 @@ pub struct E2ePeerArgs {
     #[arg(long)]
     pub poll: bool,
 }
-
-// ------------------------------------------------------------------------------------------
-// The HAL wrapper.
-
-/// Wall-clock stamps of the control thread's HAL calls, one slot per tick (a ring).
-///
-/// # Real-time
-/// Written by [`StampedArm`] on the control thread with relaxed and release stores only.
-#[derive(Debug)]
-pub struct Stamps {
-    read_ns: Box<[AtomicU64]>,
-    write_ns: Box<[AtomicU64]>,
-    tag: Box<[AtomicU64]>,
-    writes: AtomicU64,
-    policy: AtomicI64,
-    priority: AtomicI64,
-}
-
-impl Stamps {
-    /// A ring of `len` ticks (at least 2).
-    #[must_use]
-    pub fn new(len: usize) -> Arc<Self> {
-        let len = len.max(2);
-        let zeros = || (0..len).map(|_| AtomicU64::new(0)).collect::<Box<[_]>>();
-        Arc::new(Self {
-            read_ns: zeros(),
-            write_ns: zeros(),
-            tag: zeros(),
-            writes: AtomicU64::new(0),
-            policy: AtomicI64::new(-1),
-            priority: AtomicI64::new(-1),
-        })
-    }
-
-    fn slot(&self, tick: u64) -> usize {
-        (tick % self.tag.len() as u64) as usize
-    }
-
-    /// `(read, write)` wall-clock stamps of tick `tick` (1-based, as in `RunnerStatus::tick`),
-    /// ns: the start of its HAL read and the end of its HAL write. None when the ring no longer
-    /// (or not yet) holds it.
-    #[must_use]
-    pub fn tick(&self, tick: u64) -> Option<(u64, u64)> {
-        let i = self.slot(tick);
-        if self.tag[i].load(Ordering::Acquire) != tick {
-            return None;
-        }
-        let r = self.read_ns[i].load(Ordering::Relaxed);
-        let w = self.write_ns[i].load(Ordering::Relaxed);
-        (self.tag[i].load(Ordering::Acquire) == tick).then_some((r, w))
-    }
-
-    /// Writes so far (= ticks).
-    #[must_use]
-    pub fn writes(&self) -> u64 {
-        self.writes.load(Ordering::Acquire)
-    }
-
-    /// The control thread's scheduling policy and priority as read on its first write.
-    #[must_use]
-    pub fn sched(&self) -> String {
-        let p = self.policy.load(Ordering::Relaxed);
-        let name = match i32::try_from(p) {
-            Ok(libc::SCHED_OTHER) => "SCHED_OTHER".to_owned(),
-            Ok(libc::SCHED_FIFO) => "SCHED_FIFO".to_owned(),
-            Ok(libc::SCHED_RR) => "SCHED_RR".to_owned(),
-            Ok(libc::SCHED_BATCH) => "SCHED_BATCH".to_owned(),
-            Ok(libc::SCHED_IDLE) => "SCHED_IDLE".to_owned(),
-            _ if p < 0 => "unknown".to_owned(),
-            _ => format!("policy {p}"),
-        };
-        format!("{name} priority {}", self.priority.load(Ordering::Relaxed))
-    }
-}
-
-/// An [`Arm`] that stamps every state it reads with `CLOCK_MONOTONIC` (at the start of the
-/// read, as a driver stamps its bus sample) and records the wall clock of every read and write
-/// in [`Stamps`].
-///
-/// # Real-time
-/// `read` and `write` add two clock reads and a few atomic stores; the first `write` also asks
-/// the OS for the thread's scheduling policy (two system calls, once).
-pub struct StampedArm<A: Arm> {
-    inner: A,
-    stamps: Arc<Stamps>,
-    writes: u64,
-}
-
-impl<A: Arm> StampedArm<A> {
-    /// Wraps `inner`, recording into `stamps`.
-    pub fn new(inner: A, stamps: Arc<Stamps>) -> Self {
-        Self {
-            inner,
-            stamps,
-            writes: 0,
-        }
-    }
-
-    /// The wrapped arm.
-    pub fn into_inner(self) -> A {
-        self.inner
-    }
-}
-
-impl<A: Arm> Arm for StampedArm<A> {
-    type Error = A::Error;
-
-    fn info(&self) -> &ArmInfo {
-        self.inner.info()
-    }
-
-    fn lifecycle(&self) -> Lifecycle {
-        self.inner.lifecycle()
-    }
-
-    fn configure(&mut self) -> Result<(), Self::Error> {
-        self.inner.configure()
-    }
-
-    fn activate(&mut self) -> Result<(), Self::Error> {
-        self.inner.activate()
-    }
-
-    fn deactivate(&mut self) -> Result<(), Self::Error> {
-        self.inner.deactivate()
-    }
-
-    fn halt(&mut self) -> Result<(), Self::Error> {
-        self.inner.halt()
-    }
-
-    fn read(&mut self, state: &mut ArmState) -> Result<(), Self::Error> {
-        let t = MonotonicClock::read_ns();
-        self.inner.read(state)?;
-        state.stamp_ns = t;
-        // The read of the tick that the next write ends.
-        let i = self.stamps.slot(self.writes + 1);
-        self.stamps.read_ns[i].store(t, Ordering::Relaxed);
-        Ok(())
-    }
-
-    fn write(&mut self, command: &ArmCommand) -> Result<(), Self::Error> {
-        let r = self.inner.write(command);
-        let t = MonotonicClock::read_ns();
-        self.writes += 1;
-        if self.writes == 1 {
-            // SAFETY: plain queries of the calling thread's scheduling; `param` is written by
-            // the OS.
-            unsafe {
-                let policy = libc::sched_getscheduler(0);
-                let mut param: libc::sched_param = std::mem::zeroed();
-                libc::sched_getparam(0, &raw mut param);
-                self.stamps
-                    .policy
-                    .store(i64::from(policy), Ordering::Relaxed);
-                self.stamps
-                    .priority
-                    .store(i64::from(param.sched_priority), Ordering::Relaxed);
-            }
-        }
-        let i = self.stamps.slot(self.writes);
-        self.stamps.write_ns[i].store(t, Ordering::Relaxed);
-        self.stamps.tag[i].store(self.writes, Ordering::Release);
-        self.stamps.writes.store(self.writes, Ordering::Release);
-        r
-    }
-}
-
-// ------------------------------------------------------------------------------------------
-// The report.
 
 /// What `slp bench e2e` measured (microseconds).
 #[derive(Debug, Clone, Serialize)]
@@ -382,79 +211,12 @@ impl E2eLauncher {
     }
 }
 
-fn setup_err(e: &dyn std::fmt::Display) -> BenchError {
-    BenchError::Setup {
-        message: e.to_string(),
-    }
-}
-
-fn peer_err(e: &dyn std::fmt::Display) -> BenchError {
-    BenchError::Peer {
-        message: e.to_string(),
-    }
-}
-
 /// Sets the calling thread's timer slack to 1 us, so short sleeps end on time.
 fn tight_timer_slack() {
     // SAFETY: PR_SET_TIMERSLACK takes one integer argument and affects the calling thread only.
     unsafe {
         libc::prctl(libc::PR_SET_TIMERSLACK, 1_000 as libc::c_ulong, 0, 0, 0);
     }
-}
-
-/// The model, IK and start configuration of `slp track` for `scenario`.
-fn arm_setup(
-    scenario: &slp_sim::scenario::Scenario,
-) -> Result<(RobotModel, IkSolver, JointVec), BenchError> {
-    use slp_control::ik::IkConfig;
-    use slp_control::kinematics::Kinematics;
-    let Some(box0) = scenario.boxes.first() else {
-        return Err(setup_err(&"the scenario has no box"));
-    };
-    let model = RobotModel::lwa3()
-        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
-        .map_err(|e| setup_err(&e))?;
-    let ik = IkSolver::new(
-        Kinematics::new(&model),
-        IkConfig {
-            seed: scenario.seed,
-            ..IkConfig::default()
-        },
-    );
-    let q_home = crate::track::home_configuration(
-        &ik,
-        &box0.start,
-        crate::track::safe_height_m(box0.size_m, scenario.pusher.radius_m),
-    )
-    .map_err(|e| setup_err(&format!("{e:#}")))?;
-    Ok((model, ik, q_home))
-}
-
-/// The stamped simulator arm, its clock, the IK and the start configuration.
-pub type StampedSim = (
-    StampedArm<Limited<slp_sim::SimArm>>,
-    slp_hal::SimClock,
-    IkSolver,
-    JointVec,
-);
-
-/// The simulator's arm of `scenario` at the start of `slp track`, stamped, configured and
-/// active; with its clock, IK and period.
-///
-/// # Errors
-/// [`BenchError::Setup`].
-pub fn stamped_sim_arm(
-    scenario: &slp_sim::scenario::Scenario,
-    stamps: Arc<Stamps>,
-) -> Result<StampedSim, BenchError> {
-    let (model, ik, q_home) = arm_setup(scenario)?;
-    let sim = slp_sim::Sim::new(&model, scenario, &slp_sim::SimConfig::default(), &q_home)
-        .map_err(|e| setup_err(&e))?;
-    let clock = sim.clock();
-    let mut arm = StampedArm::new(Limited::new(slp_sim::SimArm::new(sim)), stamps);
-    arm.configure().map_err(|e| setup_err(&e))?;
-    arm.activate().map_err(|e| setup_err(&e))?;
-    Ok((arm, clock, ik, q_home))
 }
 
 /// A small xorshift for the pauses between sends.
@@ -543,22 +305,8 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
         .map_err(|_| setup_err(&"the control node's thread panicked"))?
         .map_err(|e| setup_err(&e))?;
     let (traj, peer, missed) = measured?;
-
-    let us = |ns: i128| ns as f64 / 1e3;
-    let col =
-        |f: &dyn Fn(&TrajSample) -> i128| -> Vec<f64> { traj.iter().map(|s| us(f(s))).collect() };
-    let i = |v: u64| i128::from(v);
-    let d_total = col(&|s| i(s.tick_write) - i(s.published));
-    let d_recv = col(&|s| i(s.timing.received_ns) - i(s.published));
-    let d_check = col(&|s| i(s.timing.checked_ns) - i(s.timing.received_ns));
-    let d_hand = col(&|s| i(s.timing.handed_ns) - i(s.timing.checked_ns));
-    let d_cmd = col(&|s| i(s.tick_write) - i(s.timing.handed_ns));
-    let d_tick_start = col(&|s| i(s.tick_read) - i(s.timing.handed_ns));
-    let d_ack = col(&|s| i(s.ack_seen) - i(s.published));
-    let d_tick = col(&|s| i(s.tick_write) - i(s.tick_read));
-    let d_started = col(&|s| i(s.started_seen) - i(s.published));
-    let d_hal = us_of(&peer.latencies_ns);
     let summary = &outcome.summary;
+    let d = Durations::of(&traj, &peer);
     let report = E2eReport {
         samples: a.samples,
         cpus: std::thread::available_parallelism().map_or(1, usize::from),
@@ -573,79 +321,311 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
         ticks: summary.ticks,
         overruns: summary.overruns,
         statuses_dropped: summary.statuses_dropped,
-        planner_to_command: Summary::of(&d_total),
-        publish_to_io_received: Summary::of(&d_recv),
-        io_received_to_checked: Summary::of(&d_check),
-        checked_to_handed: Summary::of(&d_hand),
-        handed_to_command: Summary::of(&d_cmd),
-        handed_to_tick_start: Summary::of(&d_tick_start),
-        publish_to_ack: Summary::of(&d_ack),
-        started_tick_read_to_write: Summary::of(&d_tick),
-        publish_to_started_status: Summary::of(&d_started),
-        hal_to_subscriber: Summary::of(&d_hal),
+        planner_to_command: Summary::of(&d.total),
+        publish_to_io_received: Summary::of(&d.recv),
+        io_received_to_checked: Summary::of(&d.check),
+        checked_to_handed: Summary::of(&d.hand),
+        handed_to_command: Summary::of(&d.cmd),
+        handed_to_tick_start: Summary::of(&d.tick_start),
+        publish_to_ack: Summary::of(&d.ack),
+        started_tick_read_to_write: Summary::of(&d.tick),
+        publish_to_started_status: Summary::of(&d.started),
+        hal_to_subscriber: Summary::of(&d.hal),
         hal_lost: peer.lost,
         started_missed: missed,
         note: "CLOCK_MONOTONIC throughout (one clock per host); publish -> io received -> checked -> handed are the control node's own stamps (trajectory/timing); the first joint command is stamped in the control thread right after the HAL write of the tick reporting Started; handed -> tick start is the wait for the control thread's next tick (signed: a tick whose read came before the handoff can still take it); sightings on the planner side and in the peer are by listener wake-ups (or polls with --poll)",
     };
-    let distributions = vec![
-        Distribution::new(
-            "e2e-planner-to-command",
-            "planner publish -> first joint command (control thread)",
-            d_total,
-        ),
-        Distribution::new(
-            "e2e-publish-to-io-received",
-            "publish -> control io thread received",
-            d_recv,
-        ),
-        Distribution::new(
-            "e2e-io-received-to-checked",
-            "io received -> check done",
-            d_check,
-        ),
-        Distribution::new(
-            "e2e-checked-to-handed",
-            "check done -> in the control thread's queue",
-            d_hand,
-        ),
-        Distribution::new(
-            "e2e-handed-to-command",
-            "in the queue -> first joint command written",
-            d_cmd,
-        ),
-        Distribution::new(
-            "e2e-handed-to-tick-start",
-            "in the queue -> HAL read of the tick taking it (signed)",
-            d_tick_start,
-        ),
-        Distribution::new(
-            "e2e-publish-to-ack",
-            "publish -> acknowledgement seen (planner side)",
-            d_ack,
-        ),
-        Distribution::new(
-            "e2e-started-tick-read-to-write",
-            "Started tick: HAL read -> HAL write",
-            d_tick,
-        ),
-        Distribution::new(
-            "e2e-publish-to-started-status",
-            "publish -> Started status seen (planner side)",
-            d_started,
-        ),
-        Distribution::new(
-            "e2e-hal-to-subscriber",
-            "HAL read stamp -> subscriber in another process",
-            d_hal,
-        ),
-    ];
     Ok(E2eRun {
         report,
-        distributions,
+        distributions: d.distributions(),
     })
 }
 
+/// Every measured duration, one sample per timed trajectory (per joint state for `hal`), us.
+struct Durations {
+    total: Vec<f64>,
+    recv: Vec<f64>,
+    check: Vec<f64>,
+    hand: Vec<f64>,
+    cmd: Vec<f64>,
+    tick_start: Vec<f64>,
+    ack: Vec<f64>,
+    tick: Vec<f64>,
+    started: Vec<f64>,
+    hal: Vec<f64>,
+}
+
+impl Durations {
+    fn of(traj: &[TrajSample], peer: &PeerResult) -> Self {
+        let us = |ns: i128| ns as f64 / 1e3;
+        let col = |f: &dyn Fn(&TrajSample) -> i128| -> Vec<f64> {
+            traj.iter().map(|s| us(f(s))).collect()
+        };
+        let i = |v: u64| i128::from(v);
+        Self {
+            total: col(&|s| i(s.tick_write) - i(s.published)),
+            recv: col(&|s| i(s.timing.received_ns) - i(s.published)),
+            check: col(&|s| i(s.timing.checked_ns) - i(s.timing.received_ns)),
+            hand: col(&|s| i(s.timing.handed_ns) - i(s.timing.checked_ns)),
+            cmd: col(&|s| i(s.tick_write) - i(s.timing.handed_ns)),
+            tick_start: col(&|s| i(s.tick_read) - i(s.timing.handed_ns)),
+            ack: col(&|s| i(s.ack_seen) - i(s.published)),
+            tick: col(&|s| i(s.tick_write) - i(s.tick_read)),
+            started: col(&|s| i(s.started_seen) - i(s.published)),
+            hal: us_of(&peer.latencies_ns),
+        }
+    }
+
+    /// The distributions to draw, named and titled.
+    fn distributions(self) -> Vec<Distribution> {
+        vec![
+            Distribution::new(
+                "e2e-planner-to-command",
+                "planner publish -> first joint command (control thread)",
+                self.total,
+            ),
+            Distribution::new(
+                "e2e-publish-to-io-received",
+                "publish -> control io thread received",
+                self.recv,
+            ),
+            Distribution::new(
+                "e2e-io-received-to-checked",
+                "io received -> check done",
+                self.check,
+            ),
+            Distribution::new(
+                "e2e-checked-to-handed",
+                "check done -> in the control thread's queue",
+                self.hand,
+            ),
+            Distribution::new(
+                "e2e-handed-to-command",
+                "in the queue -> first joint command written",
+                self.cmd,
+            ),
+            Distribution::new(
+                "e2e-handed-to-tick-start",
+                "in the queue -> HAL read of the tick taking it (signed)",
+                self.tick_start,
+            ),
+            Distribution::new(
+                "e2e-publish-to-ack",
+                "publish -> acknowledgement seen (planner side)",
+                self.ack,
+            ),
+            Distribution::new(
+                "e2e-started-tick-read-to-write",
+                "Started tick: HAL read -> HAL write",
+                self.tick,
+            ),
+            Distribution::new(
+                "e2e-publish-to-started-status",
+                "publish -> Started status seen (planner side)",
+                self.started,
+            ),
+            Distribution::new(
+                "e2e-hal-to-subscriber",
+                "HAL read stamp -> subscriber in another process",
+                self.hal,
+            ),
+        ]
+    }
+}
+
+/// The timed trajectories, the peer's result and the trajectories whose start was not seen.
 type Measured = (Vec<TrajSample>, PeerResult, u64);
+
+/// The planner side's ports on the control node's services (fields in the order they are
+/// dropped: the ports before their node).
+struct PlannerSide {
+    wake_control: iceoryx2::port::notifier::Notifier<Svc>,
+    publisher: Publisher<Svc, TrajectoryMsg, ()>,
+    traj_service: crate::ipc::Topic<TrajectoryMsg>,
+    timings: Inlet<TrajectoryTimingMsg>,
+    acks: Inlet<TrajectoryAckMsg>,
+    status: Inlet<ControlStatusMsg>,
+    joints: Subscriber<Svc, JointStateMsg, ()>,
+    _node: iceoryx2::node::Node<Svc>,
+}
+
+/// What was seen of one trajectory: its acknowledgement, its `Started` status (tick and when)
+/// and its timing, each once it came.
+#[derive(Default)]
+struct Sightings {
+    ack_seen: Option<u64>,
+    timing: Option<TrajectoryTimingMsg>,
+    started: Option<(u64, u64)>,
+    /// A status showed the trajectory started without its `Started` event (dropped).
+    seen_without_event: bool,
+}
+
+impl PlannerSide {
+    fn open(names: &Names) -> Result<Self, BenchError> {
+        let node = create_node(names, "bench-planner").map_err(|e| setup_err(&e))?;
+        let joints = open_topic::<JointStateMsg>(&node, names, TopicKind::JointState)
+            .map_err(|e| setup_err(&e))?
+            .subscriber_builder()
+            .buffer_size(TopicKind::JointState.qos().buffer)
+            .create()
+            .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
+        let status =
+            Inlet::<ControlStatusMsg>::create(&node, names, TopicKind::ControlStatus, None)
+                .map_err(|e| setup_err(&e))?;
+        let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck, None)
+            .map_err(|e| setup_err(&e))?;
+        let timings = Inlet::<TrajectoryTimingMsg>::create_path(
+            &node,
+            names,
+            TRAJECTORY_TIMING_PATH,
+            TRAJECTORY_TIMING_QOS,
+        )
+        .map_err(|e| setup_err(&e))?;
+        let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)
+            .map_err(|e| setup_err(&e))?;
+        let publisher = traj_service
+            .publisher_builder()
+            .create()
+            .map_err(|e| setup_err(&format!("trajectory publisher: {e:?}")))?;
+        let wake_control =
+            notifier(&node, names, TopicKind::Trajectory.path()).map_err(|e| setup_err(&e))?;
+        Ok(Self {
+            wake_control,
+            publisher,
+            traj_service,
+            timings,
+            acks,
+            status,
+            joints,
+            _node: node,
+        })
+    }
+
+    /// Takes the joint states queued so far, keeping the newest in `latest`.
+    fn take_joints(&self, latest: &mut Option<JointStateMsg>) {
+        while let Ok(Some(s)) = self.joints.receive() {
+            *latest = Some(*s.payload());
+        }
+    }
+
+    /// Waits for the control node's first joint state (the newest one) and its trajectory
+    /// subscriber.
+    fn wait_ready(
+        &self,
+        names: &Names,
+        shutdown: &Shutdown,
+    ) -> Result<Option<JointStateMsg>, BenchError> {
+        let mut latest: Option<JointStateMsg> = None;
+        let wait = Duration::from_secs(30);
+        wait_until(
+            names,
+            "the control node's joint state",
+            wait,
+            shutdown,
+            || {
+                self.take_joints(&mut latest);
+                latest.is_some()
+            },
+        )
+        .map_err(|e| setup_err(&e))?;
+        wait_until(
+            names,
+            "the control node's trajectory subscriber",
+            wait,
+            shutdown,
+            || self.traj_service.dynamic_config().number_of_subscribers() > 0,
+        )
+        .map_err(|e| setup_err(&e))?;
+        Ok(latest)
+    }
+
+    /// Publishes `traj` and wakes the control node; the wall clock just before the send.
+    fn publish(&self, traj: &Trajectory) -> Result<u64, BenchError> {
+        let msg = TrajectoryMsg::from_trajectory(traj, AfterTrajectory::Hold);
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| setup_err(&format!("trajectory loan: {e:?}")))?;
+        let published = MonotonicClock::read_ns();
+        sample
+            .write_payload(msg)
+            .send()
+            .map_err(|e| setup_err(&format!("trajectory send: {e:?}")))?;
+        let _ = self.wake_control.notify();
+        Ok(published)
+    }
+
+    /// Looks once at the timings, acknowledgements and statuses for trajectory `seq`.
+    fn look(&self, seq: u64, seen: &mut Sightings) -> Result<(), BenchError> {
+        while let Ok(Some(s)) = self.timings.receive() {
+            if s.payload().seq == seq {
+                seen.timing = Some(*s.payload());
+            }
+        }
+        while let Ok(Some(s)) = self.acks.receive() {
+            let m = *s.payload();
+            if m.seq == seq {
+                if m.accepted == 0 {
+                    return Err(setup_err(&format!(
+                        "the control node refused trajectory {seq} (reason code {})",
+                        m.reject_code
+                    )));
+                }
+                seen.ack_seen.get_or_insert(MonotonicClock::read_ns());
+            }
+        }
+        while let Ok(Some(s)) = self.status.receive() {
+            let m = *s.payload();
+            if m.event == EventCode::Started as u32 && m.event_seq == seq {
+                seen.started
+                    .get_or_insert((m.tick, MonotonicClock::read_ns()));
+            } else if m.last_rejected_seq == seq {
+                return Err(setup_err(&format!(
+                    "the control loop rejected trajectory {seq} (reason code {})",
+                    m.reject_code
+                )));
+            } else if m.last_started_seq >= seq && seen.started.is_none() {
+                seen.seen_without_event = true;
+            }
+        }
+        Ok(())
+    }
+
+    /// Watches trajectory `seq` until its acknowledgement, its timing and its start have been
+    /// seen (or its start is known to have been missed), for at most 10 s; `pause` between looks.
+    fn await_started(
+        &self,
+        seq: u64,
+        shutdown: &Shutdown,
+        pause: &dyn Fn(),
+    ) -> Result<Sightings, BenchError> {
+        let mut seen = Sightings::default();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while seen.ack_seen.is_none()
+            || seen.timing.is_none()
+            || (seen.started.is_none() && !seen.seen_without_event)
+        {
+            self.look(seq, &mut seen)?;
+            if Instant::now() > deadline {
+                return Err(setup_err(&format!(
+                    "trajectory {seq}: no {} within 10 s",
+                    if seen.ack_seen.is_none() {
+                        "acknowledgement"
+                    } else if seen.timing.is_none() {
+                        "timing"
+                    } else {
+                        "Started status"
+                    }
+                )));
+            }
+            if shutdown.is_requested() {
+                return Err(setup_err(&"shut down"));
+            }
+            pause();
+        }
+        Ok(seen)
+    }
+}
 
 /// Both measurements, against the running control node of `names`.
 fn measure(
@@ -658,38 +638,17 @@ fn measure(
     launcher: &E2eLauncher,
 ) -> Result<Measured, BenchError> {
     tight_timer_slack();
-    let node = create_node(names, "bench-planner").map_err(|e| setup_err(&e))?;
-    let joints = open_topic::<JointStateMsg>(&node, names, TopicKind::JointState)
-        .map_err(|e| setup_err(&e))?
-        .subscriber_builder()
-        .buffer_size(TopicKind::JointState.qos().buffer)
-        .create()
-        .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
-    let status = Inlet::<ControlStatusMsg>::create(&node, names, TopicKind::ControlStatus, None)
-        .map_err(|e| setup_err(&e))?;
-    let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck, None)
-        .map_err(|e| setup_err(&e))?;
-    let timings = Inlet::<TrajectoryTimingMsg>::create_path(
-        &node,
-        names,
-        TRAJECTORY_TIMING_PATH,
-        TRAJECTORY_TIMING_QOS,
-    )
-    .map_err(|e| setup_err(&e))?;
-    let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)
-        .map_err(|e| setup_err(&e))?;
-    let publisher = traj_service
-        .publisher_builder()
-        .create()
-        .map_err(|e| setup_err(&format!("trajectory publisher: {e:?}")))?;
-    let wake_control =
-        notifier(&node, names, TopicKind::Trajectory.path()).map_err(|e| setup_err(&e))?;
+    let side = PlannerSide::open(names)?;
     // Between looks at the subscribers: sleep on their listeners, or poll.
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
         .map_err(|e| setup_err(&format!("WaitSet: {e:?}")))?;
-    let listeners = [acks.listener(), status.listener(), timings.listener()];
+    let listeners = [
+        side.acks.listener(),
+        side.status.listener(),
+        side.timings.listener(),
+    ];
     let mut guards = Vec::new();
     if !a.poll {
         for l in listeners {
@@ -713,30 +672,28 @@ fn measure(
             }
         }
     };
-    let mut latest: Option<JointStateMsg> = None;
-    let wait = Duration::from_secs(30);
-    wait_until(
-        names,
-        "the control node's joint state",
-        wait,
-        shutdown,
-        || {
-            while let Ok(Some(s)) = joints.receive() {
-                latest = Some(*s.payload());
-            }
-            latest.is_some()
-        },
-    )
-    .map_err(|e| setup_err(&e))?;
-    wait_until(
-        names,
-        "the control node's trajectory subscriber",
-        wait,
-        shutdown,
-        || traj_service.dynamic_config().number_of_subscribers() > 0,
-    )
-    .map_err(|e| setup_err(&e))?;
+    let mut latest = side.wait_ready(names, shutdown)?;
+    let (out, missed) =
+        time_trajectories(a, &side, shutdown, stamps, ik, q_home, &pause, &mut latest)?;
+    drop(guards);
+    let peer = run_peer_process(a, names, launcher)?;
+    Ok((out, peer, missed))
+}
 
+/// The planner-to-command measurement: `a.samples` trajectories of 1 cm, each sent once the
+/// previous one has started, after a random 0.3 to 2.3 ms pause; the samples and the number
+/// of trajectories whose start was not seen.
+#[allow(clippy::too_many_arguments)]
+fn time_trajectories(
+    a: &E2eArgs,
+    side: &PlannerSide,
+    shutdown: &Shutdown,
+    stamps: &Stamps,
+    ik: &IkSolver,
+    q_home: &JointVec,
+    pause: &dyn Fn(),
+    latest: &mut Option<JointStateMsg>,
+) -> Result<(Vec<TrajSample>, u64), BenchError> {
     let kin = ik.kinematics();
     let home = kin.pusher_position(q_home);
     let yaw = kin.tool_yaw_rad(q_home);
@@ -754,13 +711,11 @@ fn measure(
         std::thread::sleep(Duration::from_secs_f64(
             0.3e-3 + 2.0e-3 * jitter.next_unit(),
         ));
-        while let Ok(Some(s)) = joints.receive() {
-            latest = Some(*s.payload());
-        }
-        while let Ok(Some(_)) = status.receive() {}
-        while let Ok(Some(_)) = acks.receive() {}
-        while let Ok(Some(_)) = timings.receive() {}
-        let Some(js) = latest else {
+        side.take_joints(latest);
+        while let Ok(Some(_)) = side.status.receive() {}
+        while let Ok(Some(_)) = side.acks.receive() {}
+        while let Ok(Some(_)) = side.timings.receive() {}
+        let Some(js) = *latest else {
             return Err(setup_err(&"no joint state"));
         };
         let q = js.to_state().q_rad;
@@ -776,71 +731,10 @@ fn measure(
         };
         let traj =
             Trajectory::new(seq, &[wp(p.x, 0.0), wp(p.x + dx, 0.25)]).map_err(|e| setup_err(&e))?;
-        let msg = TrajectoryMsg::from_trajectory(&traj, AfterTrajectory::Hold);
-        let sample = publisher
-            .loan_uninit()
-            .map_err(|e| setup_err(&format!("trajectory loan: {e:?}")))?;
-        let published = MonotonicClock::read_ns();
-        sample
-            .write_payload(msg)
-            .send()
-            .map_err(|e| setup_err(&format!("trajectory send: {e:?}")))?;
-        let _ = wake_control.notify();
-        let mut ack_seen = None;
-        let mut timing: Option<TrajectoryTimingMsg> = None;
-        let mut started: Option<(u64, u64)> = None;
-        let mut seen_without_event = false;
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while ack_seen.is_none() || timing.is_none() || (started.is_none() && !seen_without_event) {
-            while let Ok(Some(s)) = timings.receive() {
-                if s.payload().seq == seq {
-                    timing = Some(*s.payload());
-                }
-            }
-            while let Ok(Some(s)) = acks.receive() {
-                let m = *s.payload();
-                if m.seq == seq {
-                    if m.accepted == 0 {
-                        return Err(setup_err(&format!(
-                            "the control node refused trajectory {seq} (reason code {})",
-                            m.reject_code
-                        )));
-                    }
-                    ack_seen.get_or_insert(MonotonicClock::read_ns());
-                }
-            }
-            while let Ok(Some(s)) = status.receive() {
-                let m = *s.payload();
-                if m.event == EventCode::Started as u32 && m.event_seq == seq {
-                    started.get_or_insert((m.tick, MonotonicClock::read_ns()));
-                } else if m.last_rejected_seq == seq {
-                    return Err(setup_err(&format!(
-                        "the control loop rejected trajectory {seq} (reason code {})",
-                        m.reject_code
-                    )));
-                } else if m.last_started_seq >= seq && started.is_none() {
-                    seen_without_event = true;
-                }
-            }
-            if Instant::now() > deadline {
-                return Err(setup_err(&format!(
-                    "trajectory {seq}: no {} within 10 s",
-                    if ack_seen.is_none() {
-                        "acknowledgement"
-                    } else if timing.is_none() {
-                        "timing"
-                    } else {
-                        "Started status"
-                    }
-                )));
-            }
-            if shutdown.is_requested() {
-                return Err(setup_err(&"shut down"));
-            }
-            pause();
-        }
+        let published = side.publish(&traj)?;
+        let seen = side.await_started(seq, shutdown, pause)?;
         let (Some(ack_seen), Some((tick, started_seen)), Some(timing)) =
-            (ack_seen, started, timing)
+            (seen.ack_seen, seen.started, seen.timing)
         else {
             missed += 1;
             continue;
@@ -863,11 +757,10 @@ fn measure(
             timing,
         });
     }
-    drop(guards);
-    let peer = run_peer_process(a, names, launcher)?;
-    Ok((out, peer, missed))
+    Ok((out, missed))
 }
 
+/// Starts the peer process on `names` and reads its result.
 fn run_peer_process(
     a: &E2eArgs,
     names: &Names,
@@ -1050,20 +943,8 @@ pub fn main(a: &E2eArgs) -> ExitCode {
             return ExitCode::from(3);
         }
     };
-    if let Some(dir) = &a.report {
-        match crate::bench_hist::write_all(dir, &run.distributions) {
-            Ok(paths) => {
-                if !a.json {
-                    for p in paths {
-                        eprintln!("slp bench e2e: wrote {}", p.display());
-                    }
-                }
-            }
-            Err(e) => {
-                eprintln!("slp bench e2e: {e}");
-                return ExitCode::from(3);
-            }
-        }
+    if let Err(code) = write_report(a.report.as_deref(), &run.distributions, a.json, "e2e") {
+        return code;
     }
     if a.json {
         match serde_json::to_string_pretty(&run.report) {

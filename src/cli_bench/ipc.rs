@@ -9,9 +9,6 @@
 //! control thread's deadline wait is the only spin in the stack).
 //!
 //! The second process is `slp bench ipc-peer` (hidden), re-invoked from the running executable.
-//!
-//! `slp bench loop`: the control thread alone over the simulator at its rate, holding position,
-//! paced by the wall clock, optionally with every other core kept busy (`--stress`).
 
 use std::fmt::Debug;
 use std::path::PathBuf;
@@ -36,28 +33,8 @@ use crate::ipc::messages::{AfterTrajectory, JointStateMsg, TrajectoryMsg};
 use crate::ipc::ports::Preloaned;
 use crate::ipc::{Names, quiet_iceoryx2_logs};
 
-/// `slp bench ...`.
-#[derive(clap::Subcommand, Debug, Clone)]
-pub enum BenchCommand {
-    /// Round-trip latency of slp's messages through iceoryx2 (threads, processes) and crossbeam.
-    Ipc(IpcCmd),
-    /// The echo side of `slp bench ipc` in another process (started by it).
-    #[command(hide = true)]
-    IpcPeer(PeerArgs),
-    /// The control thread alone at its rate over the simulator, holding position: period error,
-    /// compute time, overruns, and what scheduling it got.
-    Loop(LoopCmd),
-    /// End to end through the real control node: planner publish -> first joint command, and
-    /// HAL joint state -> a subscriber in another process.
-    E2e(crate::cli_bench_e2e::E2eArgs),
-    /// The subscriber side of `slp bench e2e` in another process (started by it).
-    #[command(hide = true)]
-    E2ePeer(crate::cli_bench_e2e::E2ePeerArgs),
-    /// The RRT planner alone on a scenario's starts and goals with the viscous model fixed:
-    /// success rate, time to first solution, tree nodes, propagations, pushes (p50, p90, max over
-    /// K seeds).
-    Plan(crate::cli_plan::BenchPlanArgs),
-}
+use super::error::BenchError;
+use super::hist::{Distribution, percentile, us_of, write_report};
 
 /// `slp bench ipc` on the command line: the benchmark's arguments and where to put pictures.
 #[derive(clap::Args, Debug, Clone)]
@@ -69,227 +46,6 @@ pub struct IpcCmd {
     #[arg(long)]
     pub report: Option<PathBuf>,
 }
-
-/// `slp bench loop` on the command line: the benchmark's arguments and where to put pictures.
-#[derive(clap::Args, Debug, Clone)]
-pub struct LoopCmd {
-    /// The benchmark's arguments.
-    #[command(flatten)]
-    pub args: LoopArgs,
-    /// Write the histograms of the period error and the compute time (PNG) into this directory.
-    #[arg(long)]
-    pub report: Option<PathBuf>,
-}
-
-/// `slp bench loop`.
-#[derive(clap::Args, Debug, Clone)]
-pub struct LoopArgs {
-    /// How long to run, seconds of wall clock.
-    #[arg(long, default_value_t = 10.0)]
-    pub seconds: f64,
-    /// Keep the other cores busy with spinning threads while the loop runs.
-    #[arg(long)]
-    pub stress: bool,
-    /// Do not ask for SCHED_FIFO, mlockall and core pinning.
-    #[arg(long)]
-    pub no_rt: bool,
-    /// Sleep until this many microseconds before each deadline, then spin.
-    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=100_000))]
-    pub spin_us: u64,
-    /// A scenario file, or the name of a built-in scenario (the arm starts as in `slp track`).
-    #[arg(long, default_value = "three-boxes")]
-    pub scenario: String,
-    /// Print one JSON object on stdout and nothing else.
-    #[arg(long)]
-    pub json: bool,
-}
-
-/// What `slp bench loop` measured.
-#[derive(Debug, Clone, Serialize)]
-pub struct LoopReport {
-    /// Seconds asked for.
-    pub seconds: f64,
-    /// Whether the other cores were kept busy.
-    pub stress: bool,
-    /// Spinning threads started for the stress.
-    pub stress_threads: usize,
-    /// Ticks run.
-    pub ticks: u64,
-    /// Loop period, us.
-    pub period_us: f64,
-    /// Deadline overruns.
-    pub overruns: u64,
-    /// |period - nominal| by the wall clock, us.
-    pub period_error: slp_control::runner::Percentiles,
-    /// read + step + write per tick, us.
-    pub compute: slp_control::runner::Percentiles,
-    /// What the OS granted the control thread.
-    pub rt: String,
-}
-
-struct Discard;
-
-impl slp_control::runner::StatusSink for Discard {
-    fn publish(&mut self, _status: &slp_control::runner::RunnerStatus) -> bool {
-        true
-    }
-}
-
-/// Runs the control loop alone, holding position, paced by the wall clock.
-///
-/// # Errors
-/// [`BenchError::Setup`] when the scenario or the simulator cannot be set up.
-pub fn run_loop(a: &LoopArgs) -> Result<LoopReport, BenchError> {
-    run_loop_with_samples(a).map(|(r, _)| r)
-}
-
-/// [`run_loop`], with the per-tick period error and compute time as measured at the HAL
-/// ([`StampedArm`](crate::cli_bench_e2e::StampedArm): the wall clock at the start of each read
-/// and the end of each write) for the histograms.
-///
-/// # Errors
-/// As [`run_loop`].
-pub fn run_loop_with_samples(
-    a: &LoopArgs,
-) -> Result<(LoopReport, Vec<crate::bench_hist::Distribution>), BenchError> {
-    use slp_control::controller::ControllerConfig;
-    use slp_control::ik::{IkConfig, IkSolver};
-    use slp_control::kinematics::Kinematics;
-    use slp_control::rt::RtRequest;
-    use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
-    use slp_control::{Controller, RobotModel};
-    use slp_hal::{Arm, Limited};
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
-
-    let setup = |e: &dyn std::fmt::Display| BenchError::Setup {
-        message: e.to_string(),
-    };
-    if !(a.seconds.is_finite() && a.seconds > 0.0) {
-        return Err(setup(&format!("--seconds must be > 0, not {}", a.seconds)));
-    }
-    let scenario = slp_sim::scenario::Scenario::resolve(&a.scenario).map_err(|e| setup(&e))?;
-    let Some(box0) = scenario.boxes.first() else {
-        return Err(setup(&"the scenario has no box"));
-    };
-    let model = RobotModel::lwa3()
-        .and_then(|m| m.with_pusher_radius(scenario.pusher.radius_m))
-        .map_err(|e| setup(&e))?;
-    let ik = IkSolver::new(
-        Kinematics::new(&model),
-        IkConfig {
-            seed: scenario.seed,
-            ..IkConfig::default()
-        },
-    );
-    let q_home = crate::track::home_configuration(
-        &ik,
-        &box0.start,
-        crate::track::safe_height_m(box0.size_m, scenario.pusher.radius_m),
-    )
-    .map_err(|e| setup(&format!("{e:#}")))?;
-    let sim = slp_sim::Sim::new(&model, &scenario, &slp_sim::SimConfig::default(), &q_home)
-        .map_err(|e| setup(&e))?;
-    let clock = sim.clock();
-    let mut arm = Limited::new(slp_sim::SimArm::new(sim));
-    arm.configure().map_err(|e| setup(&e))?;
-    arm.activate().map_err(|e| setup(&e))?;
-    let period_ns = arm.info().period_ns();
-    let max_ticks = (a.seconds * 1e9 / period_ns.max(1) as f64) as u64;
-    // One slot per tick: the ring never wraps.
-    let stamps = crate::cli_bench_e2e::Stamps::new(
-        usize::try_from(max_ticks).unwrap_or(0).saturating_add(4),
-    );
-    let arm = crate::cli_bench_e2e::StampedArm::new(arm, stamps.clone());
-    let cfg = RunnerConfig {
-        pacing: Pacing::Realtime {
-            spin_ns: a.spin_us * 1_000,
-            rt: if a.no_rt {
-                RtRequest::none()
-            } else {
-                RtRequest::full()
-            },
-        },
-        period_ns,
-        status_every: 1_000,
-        max_ticks,
-        settle_ticks: 0,
-    };
-    let controller = Controller::new(ik, ControllerConfig::default(), &q_home);
-    let stop = Arc::new(AtomicBool::new(false));
-    let hogs: Vec<_> = if a.stress {
-        let n = std::thread::available_parallelism()
-            .map_or(1, usize::from)
-            .saturating_sub(1)
-            .max(1);
-        (0..n)
-            .filter_map(|_| {
-                let stop = stop.clone();
-                // The stress is a spinning thread by definition.
-                std::thread::Builder::new()
-                    .name("slp-bench-hog".into())
-                    .spawn(move || {
-                        let mut x = 0u64;
-                        while !stop.load(Ordering::Relaxed) {
-                            x = std::hint::black_box(
-                                x.wrapping_mul(6364136223846793005).wrapping_add(1),
-                            );
-                        }
-                    })
-                    .ok()
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let (_keep, commands) = crossbeam_channel::bounded::<RunnerCommand>(1);
-    let result = Runner::new(arm, clock, controller, cfg).run(&mut { commands }, &mut Discard);
-    stop.store(true, Ordering::Relaxed);
-    let stress_threads = hogs.len();
-    for h in hogs {
-        let _ = h.join();
-    }
-    let (_, summary) = result.map_err(|e| setup(&e))?;
-    let mut period_error = Vec::new();
-    let mut compute = Vec::new();
-    let mut prev_read: Option<u64> = None;
-    for t in 1..=summary.ticks {
-        let Some((r, w)) = stamps.tick(t) else {
-            prev_read = None;
-            continue;
-        };
-        compute.push(w.saturating_sub(r) as f64 / 1e3);
-        if let Some(p) = prev_read {
-            period_error.push(r.saturating_sub(p).abs_diff(period_ns) as f64 / 1e3);
-        }
-        prev_read = Some(r);
-    }
-    let dists = vec![
-        crate::bench_hist::Distribution::new(
-            "loop-period-error",
-            "control loop: abs(period - nominal), HAL read to read",
-            period_error,
-        ),
-        crate::bench_hist::Distribution::new(
-            "loop-compute",
-            "control loop: HAL read -> HAL write per tick",
-            compute,
-        ),
-    ];
-    let report = LoopReport {
-        seconds: a.seconds,
-        stress: a.stress,
-        stress_threads,
-        ticks: summary.ticks,
-        period_us: period_ns as f64 / 1e3,
-        overruns: summary.overruns,
-        period_error: summary.period_error,
-        compute: summary.compute,
-        rt: summary.rt.summary(),
-    };
-    Ok((report, dists))
-}
-
 /// `slp bench ipc`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct IpcArgs {
@@ -373,33 +129,6 @@ pub struct PeerArgs {
     #[arg(long, value_enum, default_value = "transport")]
     pub job: Job,
 }
-
-/// Why a benchmark failed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum BenchError {
-    /// iceoryx2 refused something.
-    #[error("iceoryx2: {what}: {message}")]
-    Iceoryx2 {
-        /// What was being done.
-        what: String,
-        /// iceoryx2's error.
-        message: String,
-    },
-    /// The loop benchmark could not be set up.
-    #[error("setup: {message}")]
-    Setup {
-        /// What failed.
-        message: String,
-    },
-    /// The peer (thread or process) failed or did not appear.
-    #[error("peer: {message}")]
-    Peer {
-        /// What happened.
-        message: String,
-    },
-}
-
 fn iox<E: Debug>(what: &str) -> impl FnOnce(E) -> BenchError + '_ {
     move |e| BenchError::Iceoryx2 {
         what: what.to_owned(),
@@ -1062,6 +791,7 @@ pub struct IpcReport {
     pub cases: Vec<CaseReport>,
 }
 
+/// The figures of one case's round trips `ns` (nearest-rank percentiles, as every benchmark).
 fn summarise(c: &Case<'_>, mut ns: Vec<u64>) -> CaseReport {
     let Case {
         name,
@@ -1075,13 +805,8 @@ fn summarise(c: &Case<'_>, mut ns: Vec<u64>) -> CaseReport {
     } = *c;
     ns.sort_unstable();
     let n = ns.len();
-    let q = |p: f64| -> f64 {
-        if n == 0 {
-            return 0.0;
-        }
-        let i = ((n as f64 * p).ceil() as usize).clamp(1, n) - 1;
-        ns[i] as f64 / 1e3
-    };
+    let us = us_of(&ns);
+    let q = |p: f64| percentile(&us, p);
     CaseReport {
         name: name.to_owned(),
         transport,
@@ -1095,7 +820,7 @@ fn summarise(c: &Case<'_>, mut ns: Vec<u64>) -> CaseReport {
             PayloadKind::Trajectory => size_of::<TrajectoryMsg>(),
         },
         samples: n,
-        min_us: ns.first().map_or(0.0, |v| *v as f64 / 1e3),
+        min_us: us.first().copied().unwrap_or(0.0),
         mean_us: if n == 0 {
             0.0
         } else {
@@ -1105,7 +830,7 @@ fn summarise(c: &Case<'_>, mut ns: Vec<u64>) -> CaseReport {
         p90_us: q(0.9),
         p99_us: q(0.99),
         p999_us: q(0.999),
-        max_us: ns.last().map_or(0.0, |v| *v as f64 / 1e3),
+        max_us: us.last().copied().unwrap_or(0.0),
     }
 }
 
@@ -1169,27 +894,15 @@ pub fn run_ipc(a: &IpcArgs, launcher: &PeerLauncher) -> Result<IpcReport, BenchE
     run_ipc_with_samples(a, launcher).map(|(r, _)| r)
 }
 
-/// [`run_ipc`], with every case's round trips for the histograms.
-///
-/// # Errors
-/// As [`run_ipc`].
-pub fn run_ipc_with_samples(
-    a: &IpcArgs,
-    launcher: &PeerLauncher,
-) -> Result<(IpcReport, Vec<crate::bench_hist::Distribution>), BenchError> {
-    quiet_iceoryx2_logs();
-    let instance = format!("bench{}", std::process::id());
-    Names::new(&instance).map_err(|e| BenchError::Peer {
-        message: e.to_string(),
-    })?;
+/// Every case, named and labelled, each running against the instance `i` with `a`'s counts.
+fn cases<'a>(i: &'a str, a: &'a IpcArgs, launcher: &'a PeerLauncher) -> Vec<Case<'a>> {
     type Ts = ipc_threadsafe::Service;
     type St = ipc::Service;
+    use Job::{Copy as Cp, Transport as Tp};
     use PayloadKind::{JointState as Js, Trajectory as Tr};
     use Wait::{Busy, Event};
-    let i = instance.as_str();
-    use Job::{Copy as Cp, Transport as Tp};
     let ts = "ipc_threadsafe";
-    let cases: Vec<Case<'_>> = vec![
+    vec![
         Case::new(
             "iceoryx2 threads busy joint_state",
             ts,
@@ -1295,7 +1008,23 @@ pub fn run_ipc_with_samples(
         Case::crossbeam("crossbeam threads event joint_state", Event, move || {
             crossbeam_threads::<JointStateMsg>(Event, a)
         }),
-    ];
+    ]
+}
+
+/// [`run_ipc`], with every case's round trips for the histograms.
+///
+/// # Errors
+/// As [`run_ipc`].
+pub fn run_ipc_with_samples(
+    a: &IpcArgs,
+    launcher: &PeerLauncher,
+) -> Result<(IpcReport, Vec<Distribution>), BenchError> {
+    quiet_iceoryx2_logs();
+    let instance = format!("bench{}", std::process::id());
+    Names::new(&instance).map_err(|e| BenchError::Peer {
+        message: e.to_string(),
+    })?;
+    let cases = cases(&instance, a, launcher);
     let mut out = Vec::new();
     let mut dists = Vec::new();
     for c in cases {
@@ -1307,10 +1036,10 @@ pub fn run_ipc_with_samples(
             eprintln!("slp bench ipc: {name} ...");
         }
         let ns = (c.run)()?;
-        dists.push(crate::bench_hist::Distribution::new(
+        dists.push(Distribution::new(
             &format!("ipc {name}"),
             &format!("round trip: {name}"),
-            crate::bench_hist::us_of(&ns),
+            us_of(&ns),
         ));
         out.push(summarise(&c, ns));
     }
@@ -1342,115 +1071,44 @@ fn print_table(r: &IpcReport) {
     println!("{}", r.note);
 }
 
-/// Writes the histograms of `dists` into `dir` if given (naming each file on stderr unless
-/// `quiet`); the exit code 3 when that fails.
-fn write_report(
-    dir: Option<&std::path::Path>,
-    dists: &[crate::bench_hist::Distribution],
-    quiet: bool,
-    bench: &str,
-) -> Result<(), ExitCode> {
-    let Some(dir) = dir else {
-        return Ok(());
-    };
-    match crate::bench_hist::write_all(dir, dists) {
-        Ok(paths) => {
-            if !quiet {
-                for p in paths {
-                    eprintln!("slp bench {bench}: wrote {}", p.display());
-                }
+/// `slp bench ipc` as the CLI runs it: 0, or 3 when the benchmark fails.
+#[must_use]
+pub fn main(cmd: &IpcCmd) -> ExitCode {
+    let a = &cmd.args;
+    let result = PeerLauncher::this_executable().and_then(|l| run_ipc_with_samples(a, &l));
+    match result {
+        Ok((r, dists)) => {
+            if let Err(code) = write_report(cmd.report.as_deref(), &dists, a.json, "ipc") {
+                return code;
             }
-            Ok(())
+            if a.json {
+                match serde_json::to_string_pretty(&r) {
+                    Ok(s) => println!("{s}"),
+                    Err(e) => {
+                        eprintln!("slp: cannot encode the report: {e}");
+                        return ExitCode::from(3);
+                    }
+                }
+            } else {
+                print_table(&r);
+            }
+            ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("slp bench {bench}: {e}");
-            Err(ExitCode::from(3))
+            eprintln!("slp bench ipc: {e}");
+            ExitCode::from(3)
         }
     }
 }
 
-/// `slp bench ...` as the CLI runs it (exit 0, or 3 when a benchmark fails).
+/// `slp bench ipc-peer` as the CLI runs it: 0, or 3 when the echo fails.
 #[must_use]
-pub fn run(cmd: BenchCommand) -> ExitCode {
-    match cmd {
-        BenchCommand::Plan(a) => crate::cli_plan::bench_plan(&a),
-        BenchCommand::Ipc(IpcCmd { args: a, report }) => {
-            let result = PeerLauncher::this_executable().and_then(|l| run_ipc_with_samples(&a, &l));
-            match result {
-                Ok((r, dists)) => {
-                    if let Err(code) = write_report(report.as_deref(), &dists, a.json, "ipc") {
-                        return code;
-                    }
-                    if a.json {
-                        match serde_json::to_string_pretty(&r) {
-                            Ok(s) => println!("{s}"),
-                            Err(e) => {
-                                eprintln!("slp: cannot encode the report: {e}");
-                                return ExitCode::from(3);
-                            }
-                        }
-                    } else {
-                        print_table(&r);
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("slp bench ipc: {e}");
-                    ExitCode::from(3)
-                }
-            }
+pub fn peer_main(p: &PeerArgs) -> ExitCode {
+    match run_peer(p) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("slp bench ipc-peer: {e}");
+            ExitCode::from(3)
         }
-        BenchCommand::E2e(a) => crate::cli_bench_e2e::main(&a),
-        BenchCommand::E2ePeer(p) => crate::cli_bench_e2e::peer_main(&p),
-        BenchCommand::Loop(LoopCmd { args: a, report }) => match run_loop_with_samples(&a) {
-            Ok((r, dists)) => {
-                if let Err(code) = write_report(report.as_deref(), &dists, a.json, "loop") {
-                    return code;
-                }
-                if a.json {
-                    match serde_json::to_string_pretty(&r) {
-                        Ok(s) => println!("{s}"),
-                        Err(e) => {
-                            eprintln!("slp: cannot encode the report: {e}");
-                            return ExitCode::from(3);
-                        }
-                    }
-                } else {
-                    let p = |x: &slp_control::runner::Percentiles| {
-                        format!(
-                            "p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1} us",
-                            x.p50_us, x.p99_us, x.p999_us, x.max_us
-                        )
-                    };
-                    println!(
-                        "control loop alone, {} s at {:.0} Hz{}",
-                        r.seconds,
-                        1e6 / r.period_us,
-                        if r.stress {
-                            format!(", {} spinning threads beside it", r.stress_threads)
-                        } else {
-                            String::new()
-                        }
-                    );
-                    println!("ticks          {}", r.ticks);
-                    println!("overruns       {}", r.overruns);
-                    println!("period error   {}", p(&r.period_error));
-                    println!("compute        {}", p(&r.compute));
-                    println!("scheduling     {}", r.rt);
-                }
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("slp bench loop: {e}");
-                ExitCode::from(2)
-            }
-        },
-        BenchCommand::IpcPeer(p) => match run_peer(&p) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("slp bench ipc-peer: {e}");
-                ExitCode::from(3)
-            }
-        },
     }
 }
