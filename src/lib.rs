@@ -3,10 +3,8 @@
 //! over it: arguments, printing, exit codes, pictures. The CLI depends on the runtime, never the
 //! reverse; the integration tests in `tests/` drive the same functions the binary runs.
 
-pub mod bench_hist;
 pub mod cli;
 pub mod cli_bench;
-pub mod cli_bench_e2e;
 pub mod faults;
 pub mod ipc;
 pub mod nodes;
