@@ -6,7 +6,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use slp::ipc::messages::{AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryMsg};
 use slp::ipc::ports::Preloaned;
 use slp::ipc::send_now;
-use slp::ipc::{Names, TopicKind, create_node, open_topic};
+use slp::ipc::topics;
+use slp::ipc::{Names, create_node, open_topic};
 use slp_control::Trajectory;
 use slp_control::controller::StepOutput;
 use slp_control::interpolator::MAX_WAYPOINTS;
@@ -67,7 +68,7 @@ fn encoding(c: &mut Criterion) {
 fn publish_receive(c: &mut Criterion) {
     let names = Names::new(&format!("crit{}", std::process::id())).unwrap();
     let node = create_node(&names, "bench").unwrap();
-    let svc = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState).unwrap();
+    let svc = open_topic::<JointStateMsg>(&node, &names, topics::JOINT_STATE).unwrap();
     let publ = svc.publisher_builder().create().unwrap();
     let sub = svc.subscriber_builder().create().unwrap();
     let m = JointStateMsg::from_state(&state(), 1);

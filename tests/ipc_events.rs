@@ -10,12 +10,13 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::PortFactory;
 use slp::cli_bench::{Stamps, stamped_sim_arm};
 use slp::ipc::events::{Inlet, Outlet};
-use slp::ipc::messages::{AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryMsg};
-use slp::ipc::ports::{
-    REJECT_MALFORMED, TRAJECTORY_TIMING_PATH, TRAJECTORY_TIMING_QOS, TrajectoryAckMsg,
+use slp::ipc::messages::{
+    AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryAckMsg, TrajectoryMsg,
     TrajectoryTimingMsg,
 };
-use slp::ipc::{Names, Shutdown, TopicKind, create_node, open_topic};
+use slp::ipc::ports::REJECT_MALFORMED;
+use slp::ipc::topics;
+use slp::ipc::{Names, Shutdown, create_node, open_topic};
 use slp::nodes::control::{ControlSetup, run_control};
 use slp_control::Trajectory;
 use slp_control::controller::ControllerConfig;
@@ -31,8 +32,8 @@ fn names(test: &str) -> Names {
 fn an_inlet_sleeps_until_its_outlet_sends() {
     let names = names("inlet");
     let node = create_node(&names, "events").unwrap();
-    let inlet = Inlet::<JointStateMsg>::create(&node, &names, TopicKind::JointState, None).unwrap();
-    let outlet = Outlet::<JointStateMsg>::create(&node, &names, TopicKind::JointState).unwrap();
+    let inlet = Inlet::<JointStateMsg>::create(&node, &names, topics::JOINT_STATE, None).unwrap();
+    let outlet = Outlet::<JointStateMsg>::create(&node, &names, topics::JOINT_STATE).unwrap();
     // Nothing sent: the wait ends by its timeout, without a notification.
     assert!(!inlet.wait(Duration::from_millis(20)));
     assert!(inlet.receive().unwrap().is_none());
@@ -42,8 +43,7 @@ fn an_inlet_sleeps_until_its_outlet_sends() {
         let names = names.clone();
         std::thread::spawn(move || {
             let node = create_node(&names, "events-sender").unwrap();
-            let out =
-                Outlet::<JointStateMsg>::create(&node, &names, TopicKind::JointState).unwrap();
+            let out = Outlet::<JointStateMsg>::create(&node, &names, topics::JOINT_STATE).unwrap();
             std::thread::sleep(Duration::from_millis(30));
             assert!(out.send(JointStateMsg {
                 tick: 7,
@@ -112,21 +112,16 @@ fn the_control_node_stamps_every_trajectory_along_its_path() {
 
     let node = create_node(&names, "timing-planner").unwrap();
     let status =
-        Inlet::<ControlStatusMsg>::create(&node, &names, TopicKind::ControlStatus, None).unwrap();
+        Inlet::<ControlStatusMsg>::create(&node, &names, topics::CONTROL_STATUS, None).unwrap();
     let acks =
-        Inlet::<TrajectoryAckMsg>::create(&node, &names, TopicKind::TrajectoryAck, None).unwrap();
-    let timings = Inlet::<TrajectoryTimingMsg>::create_path(
-        &node,
-        &names,
-        TRAJECTORY_TIMING_PATH,
-        TRAJECTORY_TIMING_QOS,
-    )
-    .unwrap();
-    let trajectories =
-        Outlet::<TrajectoryMsg>::create(&node, &names, TopicKind::Trajectory).unwrap();
+        Inlet::<TrajectoryAckMsg>::create(&node, &names, topics::TRAJECTORY_ACK, None).unwrap();
+    let timings =
+        Inlet::<TrajectoryTimingMsg>::create(&node, &names, topics::TRAJECTORY_TIMING, None)
+            .unwrap();
+    let trajectories = Outlet::<TrajectoryMsg>::create(&node, &names, topics::TRAJECTORY).unwrap();
     // The control node is up once its status arrives and it subscribes to trajectories.
     let deadline = Instant::now() + Duration::from_secs(30);
-    let traj_service = open_topic::<TrajectoryMsg>(&node, &names, TopicKind::Trajectory).unwrap();
+    let traj_service = open_topic::<TrajectoryMsg>(&node, &names, topics::TRAJECTORY).unwrap();
     while status.receive().unwrap().is_none()
         || traj_service.dynamic_config().number_of_subscribers() == 0
     {

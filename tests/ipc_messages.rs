@@ -6,14 +6,15 @@
 use std::time::Duration;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use slp::ipc::messages::TrajectoryAckMsg;
 use slp::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
     EventCode, FrameHeaderMsg, JointStateMsg, MAX_OBJECTS, ObjectListMsg, PerceptionRequestKind,
     PerceptionRequestMsg, ToolPoseMsg, TrackedBox, TrajectoryMsg, TrajectoryMsgError, fault_code,
     fault_kind,
 };
-use slp::ipc::ports::TrajectoryAckMsg;
-use slp::ipc::{IpcError, Names, Svc, TopicKind, create_node, open_topic};
+use slp::ipc::topics;
+use slp::ipc::{IpcError, Names, Svc, Topic, create_node, open_topic};
 use slp_control::Trajectory;
 use slp_control::controller::{RejectReason, StepOutput};
 use slp_control::interpolator::MAX_WAYPOINTS;
@@ -226,18 +227,18 @@ fn bad_instance_names_are_refused() {
         ));
     }
     assert_eq!(
-        Names::new("lab-2_b").unwrap().path(TopicKind::JointState),
+        Names::new("lab-2_b").unwrap().path(topics::JOINT_STATE),
         "slp/lab-2_b/joint_state"
     );
 }
 
 /// Publishes `value` on `topic` and receives it back through shared memory.
-fn through_iceoryx2<T>(names: &Names, topic: TopicKind, value: T) -> T
+fn through_iceoryx2<T>(names: &Names, topic: Topic<T>, value: T) -> T
 where
     T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
 {
     let node = create_node(names, "test").unwrap();
-    let service = open_topic::<T>(&node, names, topic).unwrap();
+    let service = open_topic(&node, names, topic).unwrap();
     let sub = service.subscriber_builder().create().unwrap();
     let publ = service.publisher_builder().create().unwrap();
     publ.send_copy(value).unwrap();
@@ -254,17 +255,17 @@ where
 fn every_payload_crosses_shared_memory() {
     let n = names("every");
     let js = JointStateMsg::from_state(&state(), 3);
-    assert_eq!(through_iceoryx2(&n, TopicKind::JointState, js), js);
+    assert_eq!(through_iceoryx2(&n, topics::JOINT_STATE, js), js);
     let tp = ToolPoseMsg::from_pose(4, &Isometry3::translation(0.1, 0.2, 0.3));
-    assert_eq!(through_iceoryx2(&n, TopicKind::ToolPose, tp), tp);
+    assert_eq!(through_iceoryx2(&n, topics::TOOL_POSE, tp), tp);
     let tr = TrajectoryMsg::from_trajectory(&trajectory(11, MAX_WAYPOINTS), AfterTrajectory::Hold);
-    let got = through_iceoryx2(&n, TopicKind::Trajectory, tr);
+    let got = through_iceoryx2(&n, topics::TRAJECTORY, tr);
     assert_eq!(got.to_trajectory().unwrap(), trajectory(11, MAX_WAYPOINTS));
     let mut st = ControlStatusMsg::default();
     st.update(&status(9, Some(2), Some(RunnerEvent::Started { seq: 2 })));
-    assert_eq!(through_iceoryx2(&n, TopicKind::ControlStatus, st), st);
+    assert_eq!(through_iceoryx2(&n, topics::CONTROL_STATUS, st), st);
     let cmd = ControlCommandMsg::new(5, ControlCommandKind::StopWhenIdle);
-    assert_eq!(through_iceoryx2(&n, TopicKind::ControlCommand, cmd), cmd);
+    assert_eq!(through_iceoryx2(&n, topics::CONTROL_COMMAND, cmd), cmd);
     let ack = TrajectoryAckMsg {
         seq: 11,
         accepted: 1,
@@ -272,9 +273,9 @@ fn every_payload_crosses_shared_memory() {
         time_scale: 1.25,
         duration_s: 6.0,
     };
-    assert_eq!(through_iceoryx2(&n, TopicKind::TrajectoryAck, ack), ack);
+    assert_eq!(through_iceoryx2(&n, topics::TRAJECTORY_ACK, ack), ack);
     let ol = ObjectListMsg::new(77, 4, &boxes(3)).unwrap();
-    assert_eq!(through_iceoryx2(&n, TopicKind::Objects, ol), ol);
+    assert_eq!(through_iceoryx2(&n, topics::OBJECTS, ol), ol);
     let rq = PerceptionRequestMsg {
         seq: 4,
         stamp_ns: 70,
@@ -286,7 +287,7 @@ fn every_payload_crosses_shared_memory() {
         reserved: 0,
     };
     assert_eq!(rq.request_kind(), Some(PerceptionRequestKind::Marker));
-    assert_eq!(through_iceoryx2(&n, TopicKind::PerceptionRequest, rq), rq);
+    assert_eq!(through_iceoryx2(&n, topics::PERCEPTION_REQUEST, rq), rq);
 }
 
 #[test]
@@ -294,7 +295,7 @@ fn camera_frame_crosses_shared_memory_as_a_slice() {
     let n = names("frame");
     let node = create_node(&n, "test").unwrap();
     let service = node
-        .service_builder(&n.service(TopicKind::CameraFrame).unwrap())
+        .service_builder(&n.service(topics::CAMERA_FRAME).unwrap())
         .publish_subscribe::<[u8]>()
         .user_header::<FrameHeaderMsg>()
         .open_or_create()
@@ -330,8 +331,8 @@ fn two_instances_do_not_collide() {
     let a = names("coll-a");
     let b = names("coll-b");
     let node = create_node(&a, "test").unwrap();
-    let sa = open_topic::<JointStateMsg>(&node, &a, TopicKind::JointState).unwrap();
-    let sb = open_topic::<JointStateMsg>(&node, &b, TopicKind::JointState).unwrap();
+    let sa = open_topic::<JointStateMsg>(&node, &a, topics::JOINT_STATE).unwrap();
+    let sb = open_topic::<JointStateMsg>(&node, &b, topics::JOINT_STATE).unwrap();
     let sub_b = sb.subscriber_builder().create().unwrap();
     let pub_a = sa.publisher_builder().create().unwrap();
     pub_a.send_copy(JointStateMsg::default()).unwrap();

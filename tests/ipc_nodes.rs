@@ -16,7 +16,8 @@ use slp::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
     JointStateMsg,
 };
-use slp::ipc::{IpcError, Names, Shutdown, TopicKind, create_node, open_topic};
+use slp::ipc::topics;
+use slp::ipc::{IpcError, Names, Shutdown, create_node, open_topic};
 use slp::nodes::{NodeError, NodeOptions, run_backend_control, run_planner_node, run_threads};
 use slp::runtime::rig::RigOptions;
 use slp::runtime::track::track;
@@ -190,17 +191,17 @@ impl Watch {
     fn new(inst: &str) -> Self {
         let names = Names::new(inst).unwrap();
         let node = create_node(&names, "watch").unwrap();
-        let status = open_topic::<ControlStatusMsg>(&node, &names, TopicKind::ControlStatus)
+        let status = open_topic::<ControlStatusMsg>(&node, &names, topics::CONTROL_STATUS)
             .unwrap()
             .subscriber_builder()
             .create()
             .unwrap();
-        let joints = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState)
+        let joints = open_topic::<JointStateMsg>(&node, &names, topics::JOINT_STATE)
             .unwrap()
             .subscriber_builder()
             .create()
             .unwrap();
-        let commands = open_topic::<ControlCommandMsg>(&node, &names, TopicKind::ControlCommand)
+        let commands = open_topic::<ControlCommandMsg>(&node, &names, topics::CONTROL_COMMAND)
             .unwrap()
             .publisher_builder()
             .create()

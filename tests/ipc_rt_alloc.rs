@@ -8,7 +8,8 @@ use slp_hal::alloc_count::CountingAlloc;
 use slp::ipc::events::{CONTROL_RELAY_EVENT, RelayWake, listener, wait_on};
 use slp::ipc::messages::{ControlCommandKind, ControlCommandMsg, ControlStatusMsg, JointStateMsg};
 use slp::ipc::ports::{IpcCommands, IpcStatus, status_relay};
-use slp::ipc::{Names, Shutdown, TopicKind, create_node, open_topic};
+use slp::ipc::topics;
+use slp::ipc::{Names, Shutdown, create_node, open_topic};
 use slp_control::RobotModel;
 use slp_control::controller::StepOutput;
 use slp_control::kinematics::Kinematics;
@@ -37,17 +38,17 @@ fn control_ports_allocate_nothing() {
 
     // Peers on every topic, so the ports really deliver.
     let peer = create_node(&names, "peer").unwrap();
-    let cmd_pub = open_topic::<ControlCommandMsg>(&peer, &names, TopicKind::ControlCommand)
+    let cmd_pub = open_topic::<ControlCommandMsg>(&peer, &names, topics::CONTROL_COMMAND)
         .unwrap()
         .publisher_builder()
         .create()
         .unwrap();
-    let js_sub = open_topic::<JointStateMsg>(&peer, &names, TopicKind::JointState)
+    let js_sub = open_topic::<JointStateMsg>(&peer, &names, topics::JOINT_STATE)
         .unwrap()
         .subscriber_builder()
         .create()
         .unwrap();
-    let st_sub = open_topic::<ControlStatusMsg>(&peer, &names, TopicKind::ControlStatus)
+    let st_sub = open_topic::<ControlStatusMsg>(&peer, &names, topics::CONTROL_STATUS)
         .unwrap()
         .subscriber_builder()
         .create()
@@ -127,7 +128,7 @@ fn control_ports_allocate_nothing() {
 fn iceoryx2_publish_allocates_so_statuses_are_relayed() {
     let names = Names::new(&format!("t{}-canary", std::process::id())).unwrap();
     let node = create_node(&names, "canary").unwrap();
-    let svc = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState).unwrap();
+    let svc = open_topic::<JointStateMsg>(&node, &names, topics::JOINT_STATE).unwrap();
     let p = svc.publisher_builder().create().unwrap();
     let s = svc.subscriber_builder().create().unwrap();
     for _ in 0..10 {

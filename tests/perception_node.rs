@@ -15,7 +15,8 @@ use slp::ipc::messages::{
     FrameHeaderMsg, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind, PerceptionRequestMsg,
     SimSceneMsg, TrackedBox, perception_code,
 };
-use slp::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic};
+use slp::ipc::topics;
+use slp::ipc::{Names, Shutdown, Svc, create_node, open_topic};
 use slp::nodes::NodeError;
 use slp::nodes::perception::{PerceptionOutcome, PerceptionSetup, run_perception_with};
 use slp_control::RobotModel;
@@ -59,23 +60,23 @@ impl Rig {
         let instance = format!("t{}-{test}", std::process::id());
         let names = Names::new(&instance).unwrap();
         let node = create_node(&names, "test").unwrap();
-        let scenes = open_topic::<SimSceneMsg>(&node, &names, TopicKind::SimScene)
+        let scenes = open_topic::<SimSceneMsg>(&node, &names, topics::SIM_SCENE)
             .unwrap()
             .publisher_builder()
             .create()
             .unwrap();
         let requests =
-            open_topic::<PerceptionRequestMsg>(&node, &names, TopicKind::PerceptionRequest)
+            open_topic::<PerceptionRequestMsg>(&node, &names, topics::PERCEPTION_REQUEST)
                 .unwrap()
                 .publisher_builder()
                 .create()
                 .unwrap();
-        let acks = open_topic::<PerceptionAckMsg>(&node, &names, TopicKind::PerceptionAck)
+        let acks = open_topic::<PerceptionAckMsg>(&node, &names, topics::PERCEPTION_ACK)
             .unwrap()
             .subscriber_builder()
             .create()
             .unwrap();
-        let objects = open_topic::<ObjectListMsg>(&node, &names, TopicKind::Objects)
+        let objects = open_topic::<ObjectListMsg>(&node, &names, topics::OBJECTS)
             .unwrap()
             .subscriber_builder()
             .create()
@@ -475,9 +476,9 @@ fn frames_are_published_for_other_nodes() {
     let mut rig = Rig::new("frames", Duration::from_secs(5));
     let names = Names::new(&format!("t{}-frames", std::process::id())).unwrap();
     let node = create_node(&names, "test-frames").unwrap();
-    let qos = TopicKind::CameraFrame.qos();
+    let qos = topics::CAMERA_FRAME.qos();
     let frames = node
-        .service_builder(&names.service(TopicKind::CameraFrame).unwrap())
+        .service_builder(&names.service(topics::CAMERA_FRAME).unwrap())
         .publish_subscribe::<[u8]>()
         .user_header::<FrameHeaderMsg>()
         .history_size(qos.history)

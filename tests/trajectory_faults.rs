@@ -11,12 +11,14 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use nalgebra::Vector3;
+use slp::ipc::messages::TrajectoryAckMsg;
 use slp::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
     JointStateMsg, TrajectoryMsg, reject_code,
 };
-use slp::ipc::ports::{REJECT_MALFORMED, TrajectoryAckMsg};
-use slp::ipc::{Names, Svc, TopicKind, create_node, open_topic};
+use slp::ipc::ports::REJECT_MALFORMED;
+use slp::ipc::topics;
+use slp::ipc::{Names, Svc, create_node, open_topic};
 use slp::nodes::{NodeOptions, run_backend_control};
 use slp_control::controller::RejectReason;
 use slp_control::kinematics::Kinematics;
@@ -40,27 +42,27 @@ impl Planner {
     fn new(inst: &str) -> Self {
         let names = Names::new(inst).unwrap();
         let node = create_node(&names, "test-planner").unwrap();
-        let trajectories = open_topic::<TrajectoryMsg>(&node, &names, TopicKind::Trajectory)
+        let trajectories = open_topic::<TrajectoryMsg>(&node, &names, topics::TRAJECTORY)
             .unwrap()
             .publisher_builder()
             .create()
             .unwrap();
-        let acks = open_topic::<TrajectoryAckMsg>(&node, &names, TopicKind::TrajectoryAck)
+        let acks = open_topic::<TrajectoryAckMsg>(&node, &names, topics::TRAJECTORY_ACK)
             .unwrap()
             .subscriber_builder()
             .create()
             .unwrap();
-        let status = open_topic::<ControlStatusMsg>(&node, &names, TopicKind::ControlStatus)
+        let status = open_topic::<ControlStatusMsg>(&node, &names, topics::CONTROL_STATUS)
             .unwrap()
             .subscriber_builder()
             .create()
             .unwrap();
-        let joints = open_topic::<JointStateMsg>(&node, &names, TopicKind::JointState)
+        let joints = open_topic::<JointStateMsg>(&node, &names, topics::JOINT_STATE)
             .unwrap()
             .subscriber_builder()
             .create()
             .unwrap();
-        let commands = open_topic::<ControlCommandMsg>(&node, &names, TopicKind::ControlCommand)
+        let commands = open_topic::<ControlCommandMsg>(&node, &names, topics::CONTROL_COMMAND)
             .unwrap()
             .publisher_builder()
             .create()

@@ -56,12 +56,11 @@ use super::hist::{Distribution, Summary, us_of, write_report};
 use super::stamped::{Stamps, stamped_sim_arm};
 use crate::ipc::events::{Inlet, notifier, take_pending};
 use crate::ipc::messages::{
-    AfterTrajectory, ControlStatusMsg, EventCode, JointStateMsg, TrajectoryMsg,
+    AfterTrajectory, ControlStatusMsg, EventCode, JointStateMsg, TrajectoryAckMsg, TrajectoryMsg,
+    TrajectoryTimingMsg,
 };
-use crate::ipc::ports::{
-    TRAJECTORY_TIMING_PATH, TRAJECTORY_TIMING_QOS, TrajectoryAckMsg, TrajectoryTimingMsg,
-};
-use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
+use crate::ipc::topics;
+use crate::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
 use crate::nodes::control::{ControlSetup, run_control};
 
 /// `slp bench e2e`.
@@ -441,7 +440,7 @@ type Measured = (Vec<TrajSample>, PeerResult, u64);
 struct PlannerSide {
     wake_control: iceoryx2::port::notifier::Notifier<Svc>,
     publisher: Publisher<Svc, TrajectoryMsg, ()>,
-    traj_service: crate::ipc::Topic<TrajectoryMsg>,
+    traj_service: crate::ipc::Service<TrajectoryMsg>,
     timings: Inlet<TrajectoryTimingMsg>,
     acks: Inlet<TrajectoryAckMsg>,
     status: Inlet<ControlStatusMsg>,
@@ -463,32 +462,27 @@ struct Sightings {
 impl PlannerSide {
     fn open(names: &Names) -> Result<Self, BenchError> {
         let node = create_node(names, "bench-planner").map_err(|e| setup_err(&e))?;
-        let joints = open_topic::<JointStateMsg>(&node, names, TopicKind::JointState)
+        let joints = open_topic::<JointStateMsg>(&node, names, topics::JOINT_STATE)
             .map_err(|e| setup_err(&e))?
             .subscriber_builder()
-            .buffer_size(TopicKind::JointState.qos().buffer)
+            .buffer_size(topics::JOINT_STATE.qos().buffer)
             .create()
             .map_err(|e| setup_err(&format!("joint_state subscriber: {e:?}")))?;
-        let status =
-            Inlet::<ControlStatusMsg>::create(&node, names, TopicKind::ControlStatus, None)
-                .map_err(|e| setup_err(&e))?;
-        let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck, None)
+        let status = Inlet::<ControlStatusMsg>::create(&node, names, topics::CONTROL_STATUS, None)
             .map_err(|e| setup_err(&e))?;
-        let timings = Inlet::<TrajectoryTimingMsg>::create_path(
-            &node,
-            names,
-            TRAJECTORY_TIMING_PATH,
-            TRAJECTORY_TIMING_QOS,
-        )
-        .map_err(|e| setup_err(&e))?;
-        let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)
+        let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, topics::TRAJECTORY_ACK, None)
+            .map_err(|e| setup_err(&e))?;
+        let timings =
+            Inlet::<TrajectoryTimingMsg>::create(&node, names, topics::TRAJECTORY_TIMING, None)
+                .map_err(|e| setup_err(&e))?;
+        let traj_service = open_topic::<TrajectoryMsg>(&node, names, topics::TRAJECTORY)
             .map_err(|e| setup_err(&e))?;
         let publisher = traj_service
             .publisher_builder()
             .create()
             .map_err(|e| setup_err(&format!("trajectory publisher: {e:?}")))?;
         let wake_control =
-            notifier(&node, names, TopicKind::Trajectory.path()).map_err(|e| setup_err(&e))?;
+            notifier(&node, names, topics::TRAJECTORY.path()).map_err(|e| setup_err(&e))?;
         Ok(Self {
             wake_control,
             publisher,
@@ -802,7 +796,7 @@ pub fn run_e2e_peer(p: &E2ePeerArgs) -> Result<PeerResult, BenchError> {
     tight_timer_slack();
     let names = Names::new(&p.instance).map_err(|e| setup_err(&e))?;
     let node = create_node(&names, "bench-peer").map_err(|e| setup_err(&e))?;
-    let joints = Inlet::<JointStateMsg>::create(&node, &names, TopicKind::JointState, None)
+    let joints = Inlet::<JointStateMsg>::create(&node, &names, topics::JOINT_STATE, None)
         .map_err(|e| setup_err(&e))?;
     let poll = Duration::from_micros(p.poll_us);
     let start = MonotonicClock::read_ns();
@@ -841,7 +835,7 @@ pub fn run_e2e_peer(p: &E2ePeerArgs) -> Result<PeerResult, BenchError> {
             return Err(peer_err(&format!(
                 "only {} joint states on {} in time",
                 out.len(),
-                names.path(TopicKind::JointState)
+                names.path(topics::JOINT_STATE)
             )));
         }
         if p.poll {

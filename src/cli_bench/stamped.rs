@@ -178,7 +178,8 @@ impl<A: Arm> Arm for StampedArm<A> {
 pub(super) fn arm_setup(
     scenario: &slp_sim::scenario::Scenario,
 ) -> Result<(RobotModel, IkSolver, JointVec), BenchError> {
-    let robot = crate::runtime::rig::Robot::for_scenario(scenario, None).map_err(|e| setup_err(&e))?;
+    let robot =
+        crate::runtime::rig::Robot::for_scenario(scenario, None).map_err(|e| setup_err(&e))?;
     Ok((robot.model, robot.ik, robot.q_home))
 }
 

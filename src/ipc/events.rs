@@ -29,9 +29,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
 
-use super::{
-    IpcError, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Names, Svc, TopicKind, send_now,
-};
+use super::{IpcError, MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, Names, Svc, Topic, send_now};
 
 /// Path of the control node's internal wake-up event (the control thread to its io thread).
 pub const CONTROL_RELAY_EVENT: &str = "control/relay";
@@ -66,10 +64,10 @@ pub fn open_event_path(
 ///
 /// # Errors
 /// [`IpcError::Service`].
-pub fn open_event(
+pub fn open_event<T: ?Sized>(
     node: &Node<Svc>,
     names: &Names,
-    topic: TopicKind,
+    topic: Topic<T>,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
     open_event_path(node, names, topic.path())
 }
@@ -135,21 +133,8 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
     ///
     /// # Errors
     /// [`IpcError`].
-    pub fn create(node: &Node<Svc>, names: &Names, topic: TopicKind) -> Result<Self, IpcError> {
-        Self::create_path(node, names, topic.path(), topic.qos())
-    }
-
-    /// The publisher on `slp/<instance>/<path>` (a service that is not a [`TopicKind`]) and
-    /// the notifier beside it.
-    ///
-    /// # Errors
-    /// [`IpcError`].
-    pub fn create_path(
-        node: &Node<Svc>,
-        names: &Names,
-        path: &str,
-        qos: super::Qos,
-    ) -> Result<Self, IpcError> {
+    pub fn create(node: &Node<Svc>, names: &Names, topic: Topic<T>) -> Result<Self, IpcError> {
+        let (path, qos) = (topic.path(), topic.qos());
         let publisher = super::open_topic_path::<T>(node, names, path, qos)?
             .publisher_builder()
             .create()
@@ -197,25 +182,11 @@ impl<T: Debug + ZeroCopySend + 'static> Inlet<T> {
     pub fn create(
         node: &Node<Svc>,
         names: &Names,
-        topic: TopicKind,
+        topic: Topic<T>,
         buffer: Option<usize>,
     ) -> Result<Self, IpcError> {
         let qos = topic.qos();
         Self::build(node, names, topic.path(), qos, buffer.unwrap_or(qos.buffer))
-    }
-
-    /// The subscriber on `slp/<instance>/<path>` (a service that is not a [`TopicKind`]; the
-    /// service's buffer and the subscriber's are `qos.buffer`) and the listener beside it.
-    ///
-    /// # Errors
-    /// [`IpcError`].
-    pub fn create_path(
-        node: &Node<Svc>,
-        names: &Names,
-        path: &str,
-        qos: super::Qos,
-    ) -> Result<Self, IpcError> {
-        Self::build(node, names, path, qos, qos.buffer)
     }
 
     fn build(

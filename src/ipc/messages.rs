@@ -914,3 +914,45 @@ impl FrameHeaderMsg {
         Ok(())
     }
 }
+
+/// The checker's answer to a trajectory: accepted (and queued for the control thread) or refused
+/// before it reached the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("slp::TrajectoryAckMsg")]
+pub struct TrajectoryAckMsg {
+    /// The trajectory's sequence number.
+    pub seq: u64,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    /// Why it was refused: [`reject_code`], or 100 for a malformed message.
+    pub reject_code: u32,
+    /// Factor the check stretched the timeline by (accepted only).
+    pub time_scale: f64,
+    /// Duration after scaling, s (accepted only).
+    pub duration_s: f64,
+}
+
+/// Where the control node's io thread spent a trajectory's time, published on
+/// `slp/<instance>/trajectory/timing` ([`super::topics::TRAJECTORY_TIMING`]) right after its [`TrajectoryAckMsg`] (beside it rather
+/// than in it, so the acknowledgement's layout stays what its readers know). Wall clock
+/// (`CLOCK_MONOTONIC`, one per host, so comparable across processes), ns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("slp::TrajectoryTimingMsg")]
+pub struct TrajectoryTimingMsg {
+    /// The trajectory's sequence number.
+    pub seq: u64,
+    /// When the io thread took it from its subscriber.
+    pub received_ns: u64,
+    /// When the decode and `check_trajectory` ended.
+    pub checked_ns: u64,
+    /// When the checked trajectory was in the control thread's queue (0 when refused).
+    pub handed_ns: u64,
+    /// When its acknowledgement had been sent.
+    pub acked_ns: u64,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    /// Zero (the size stays a multiple of 8 with no implicit padding).
+    pub reserved: u32,
+}

@@ -1,6 +1,7 @@
-//! The iceoryx2 services that link the slp nodes: message types, service names under one root,
-//! the quality of service of each topic, and the control thread's [`CommandSource`] /
-//! [`StatusSink`] over iceoryx2 ports.
+//! The iceoryx2 services that link the slp nodes: the payloads ([`messages`]), every topic as a
+//! typed constant (service path, quality of service and payload type: [`topics`]), service
+//! names under one root, the wake-up events beside the topics ([`events`]), and the control
+//! thread's [`CommandSource`] / [`StatusSink`] over iceoryx2 ports ([`ports`]).
 //!
 //! Every service of one stack lives under `slp/<instance>/...`, so two stacks on one host (two
 //! runs, two parallel tests) never share a service: pick a different instance name.
@@ -17,6 +18,7 @@ pub mod events;
 pub mod messages;
 pub mod ports;
 pub mod shutdown;
+pub mod topics;
 
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
@@ -32,8 +34,10 @@ pub use shutdown::Shutdown;
 /// The iceoryx2 service flavour of every slp port.
 pub type Svc = ipc_threadsafe::Service;
 
-/// A publish-subscribe service of payload `T` (no user header).
-pub type Topic<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+/// An open publish-subscribe service of payload `T` (no user header).
+pub type Service<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+
+pub use topics::Topic;
 
 /// What can go wrong setting up or using the services.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -111,7 +115,8 @@ pub fn quiet_iceoryx2_logs() {
     iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
 }
 
-/// The topics of one stack.
+/// The topics of one stack, untyped: what a recording's channels are keyed by. Ports are opened
+/// from the typed constants of [`topics`], built from these.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TopicKind {
     /// [`messages::JointStateMsg`], from control, every tick.
@@ -124,7 +129,7 @@ pub enum TopicKind {
     ControlCommand,
     /// [`messages::TrajectoryMsg`], from the planner to control.
     Trajectory,
-    /// [`ports::TrajectoryAckMsg`], from control's checker: accepted or refused, and why.
+    /// [`messages::TrajectoryAckMsg`], from control's checker: accepted or refused, and why.
     TrajectoryAck,
     /// [`messages::ObjectListMsg`], from perception.
     Objects,
@@ -265,20 +270,38 @@ impl Names {
 
     /// The full name of `topic`, as text.
     #[must_use]
-    pub fn path(&self, topic: TopicKind) -> String {
-        format!("slp/{}/{}", self.instance, topic.path())
+    pub fn path(&self, topic: impl ServicePath) -> String {
+        format!("slp/{}/{}", self.instance, topic.service_path())
     }
 
     /// The iceoryx2 service name of `topic`.
     ///
     /// # Errors
     /// [`IpcError::Service`] if iceoryx2 refuses the name (it cannot for a valid instance).
-    pub fn service(&self, topic: TopicKind) -> Result<ServiceName, IpcError> {
+    pub fn service(&self, topic: impl ServicePath) -> Result<ServiceName, IpcError> {
         let path = self.path(topic);
         ServiceName::new(&path).map_err(|e| IpcError::Service {
             service: path,
             message: format!("{e:?}"),
         })
+    }
+}
+
+/// What names a service below `slp/<instance>/`: a typed [`Topic`] or its [`TopicKind`].
+pub trait ServicePath {
+    /// The path below `slp/<instance>/`.
+    fn service_path(&self) -> &'static str;
+}
+
+impl ServicePath for TopicKind {
+    fn service_path(&self) -> &'static str {
+        self.path()
+    }
+}
+
+impl<T: ?Sized> ServicePath for Topic<T> {
+    fn service_path(&self) -> &'static str {
+        self.path()
     }
 }
 
@@ -342,13 +365,12 @@ pub fn dead_nodes(names: &Names) -> Result<usize, IpcError> {
 pub fn open_topic<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     names: &Names,
-    topic: TopicKind,
-) -> Result<Topic<T>, IpcError> {
+    topic: Topic<T>,
+) -> Result<Service<T>, IpcError> {
     open_topic_path(node, names, topic.path(), topic.qos())
 }
 
-/// Opens (or creates) the publish-subscribe service `slp/<instance>/<path>` with `qos`: for the
-/// services that are not a [`TopicKind`] (see [`ports::TRAJECTORY_TIMING_PATH`]).
+/// Opens (or creates) the publish-subscribe service `slp/<instance>/<path>` with `qos`.
 ///
 /// # Errors
 /// [`IpcError::Service`].
@@ -357,7 +379,7 @@ pub fn open_topic_path<T: Debug + ZeroCopySend + 'static>(
     names: &Names,
     path: &str,
     qos: Qos,
-) -> Result<Topic<T>, IpcError> {
+) -> Result<Service<T>, IpcError> {
     let full = format!("slp/{}/{path}", names.instance());
     let name = ServiceName::new(&full).map_err(|e| IpcError::Service {
         service: full.clone(),

@@ -29,60 +29,7 @@ use super::messages::{
     ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg, JointStateMsg,
     ToolPoseMsg,
 };
-use super::{IpcError, Names, Shutdown, Svc, TopicKind, open_topic};
-
-/// The checker's answer to a trajectory: accepted (and queued for the control thread) or refused
-/// before it reached the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[repr(C)]
-#[type_name("slp::TrajectoryAckMsg")]
-pub struct TrajectoryAckMsg {
-    /// The trajectory's sequence number.
-    pub seq: u64,
-    /// 1 accepted, 0 refused.
-    pub accepted: u32,
-    /// Why it was refused: [`super::messages::reject_code`], or 100 for a malformed message.
-    pub reject_code: u32,
-    /// Factor the check stretched the timeline by (accepted only).
-    pub time_scale: f64,
-    /// Duration after scaling, s (accepted only).
-    pub duration_s: f64,
-}
-
-/// Path (below `slp/<instance>/`) of the topic of [`TrajectoryTimingMsg`]s. Not a
-/// [`TopicKind`]: it is a diagnostic beside the acknowledgements, opened with
-/// [`super::open_topic_path`].
-pub const TRAJECTORY_TIMING_PATH: &str = "trajectory/timing";
-
-/// Quality of service of [`TRAJECTORY_TIMING_PATH`]: as the acknowledgements.
-pub const TRAJECTORY_TIMING_QOS: super::Qos = super::Qos {
-    history: 1,
-    buffer: 8,
-};
-
-/// Where the control node's io thread spent a trajectory's time, published on
-/// `slp/<instance>/trajectory/timing` right after its [`TrajectoryAckMsg`] (beside it rather
-/// than in it, so the acknowledgement's layout stays what its readers know). Wall clock
-/// (`CLOCK_MONOTONIC`, one per host, so comparable across processes), ns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[repr(C)]
-#[type_name("slp::TrajectoryTimingMsg")]
-pub struct TrajectoryTimingMsg {
-    /// The trajectory's sequence number.
-    pub seq: u64,
-    /// When the io thread took it from its subscriber.
-    pub received_ns: u64,
-    /// When the decode and `check_trajectory` ended.
-    pub checked_ns: u64,
-    /// When the checked trajectory was in the control thread's queue (0 when refused).
-    pub handed_ns: u64,
-    /// When its acknowledgement had been sent.
-    pub acked_ns: u64,
-    /// 1 accepted, 0 refused.
-    pub accepted: u32,
-    /// Zero (the size stays a multiple of 8 with no implicit padding).
-    pub reserved: u32,
-}
+use super::{IpcError, Names, Shutdown, Svc, Topic, open_topic, topics};
 
 /// Wire code of a malformed trajectory message in [`TrajectoryAckMsg::reject_code`].
 pub const REJECT_MALFORMED: u32 = 100;
@@ -114,8 +61,8 @@ impl IpcCommands {
         checked: Receiver<RunnerCommand>,
         shutdown: Shutdown,
     ) -> Result<Self, IpcError> {
-        let topic = TopicKind::ControlCommand;
-        let service = open_topic::<ControlCommandMsg>(node, names, topic)?;
+        let topic = topics::CONTROL_COMMAND;
+        let service = open_topic(node, names, topic)?;
         let commands = service
             .subscriber_builder()
             .buffer_size(topic.qos().buffer)
@@ -189,9 +136,9 @@ pub struct IpcStatus {
 fn publisher<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &iceoryx2::node::Node<Svc>,
     names: &Names,
-    topic: TopicKind,
+    topic: Topic<T>,
 ) -> Result<Publisher<Svc, T, ()>, IpcError> {
-    open_topic::<T>(node, names, topic)?
+    open_topic(node, names, topic)?
         .publisher_builder()
         .create()
         .map_err(|e| IpcError::Port {
@@ -302,13 +249,13 @@ impl IpcStatus {
         kin: Kinematics,
     ) -> Result<Self, IpcError> {
         Ok(Self {
-            joint: Preloaned::new(publisher(node, names, TopicKind::JointState)?),
-            tool: Preloaned::new(publisher(node, names, TopicKind::ToolPose)?),
-            status: Preloaned::new(publisher(node, names, TopicKind::ControlStatus)?),
+            joint: Preloaned::new(publisher(node, names, topics::JOINT_STATE)?),
+            tool: Preloaned::new(publisher(node, names, topics::TOOL_POSE)?),
+            status: Preloaned::new(publisher(node, names, topics::CONTROL_STATUS)?),
             wakes: [
-                notifier(node, names, TopicKind::JointState.path())?,
-                notifier(node, names, TopicKind::ToolPose.path())?,
-                notifier(node, names, TopicKind::ControlStatus.path())?,
+                notifier(node, names, topics::JOINT_STATE.path())?,
+                notifier(node, names, topics::TOOL_POSE.path())?,
+                notifier(node, names, topics::CONTROL_STATUS.path())?,
             ],
             unnotified: false,
             kin,

@@ -30,12 +30,13 @@ use slp_sim::SceneReader;
 
 use super::{NodeError, log};
 use crate::ipc::events::{CONTROL_RELAY_EVENT, Inlet, Outlet, RelayWake, listener, take_pending};
-use crate::ipc::messages::{AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryMsg, reject_code};
-use crate::ipc::ports::{
-    IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, TRAJECTORY_TIMING_PATH,
-    TRAJECTORY_TIMING_QOS, TrajectoryAckMsg, TrajectoryTimingMsg, status_relay,
+use crate::ipc::messages::{
+    AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryAckMsg, TrajectoryMsg,
+    TrajectoryTimingMsg, reject_code,
 };
-use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
+use crate::ipc::ports::{IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, status_relay};
+use crate::ipc::topics;
+use crate::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
 use slp_hal::MonotonicClock;
 
 /// The io thread's longest sleep when nothing wakes it (and its poll period should the WaitSet
@@ -303,7 +304,7 @@ impl Io {
                             "control",
                             &format!(
                                 "the planner left (no publisher on {}); the loop keeps running and holds at the end of the last trajectory",
-                                self.names.path(TopicKind::Trajectory)
+                                self.names.path(topics::TRAJECTORY)
                             ),
                         );
                     }
@@ -372,15 +373,10 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     } else {
         (sink, None, IO_WAIT_LOCKSTEP)
     };
-    let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
-    let trajectories = Inlet::<TrajectoryMsg>::create(&node, names, TopicKind::Trajectory, None)?;
-    let ack = Outlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck)?;
-    let timing = Outlet::<TrajectoryTimingMsg>::create_path(
-        &node,
-        names,
-        TRAJECTORY_TIMING_PATH,
-        TRAJECTORY_TIMING_QOS,
-    )?;
+    let traj_service = open_topic::<TrajectoryMsg>(&node, names, topics::TRAJECTORY)?;
+    let trajectories = Inlet::<TrajectoryMsg>::create(&node, names, topics::TRAJECTORY, None)?;
+    let ack = Outlet::<TrajectoryAckMsg>::create(&node, names, topics::TRAJECTORY_ACK)?;
+    let timing = Outlet::<TrajectoryTimingMsg>::create(&node, names, topics::TRAJECTORY_TIMING)?;
 
     // The state the peers see before the first tick, and the check's start.
     let mut initial = ArmState::default();
@@ -399,7 +395,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let scene = match setup.scene {
         Some(reader) => Some((
             reader,
-            Outlet::<SimSceneMsg>::create(&node, names, TopicKind::SimScene)?,
+            Outlet::<SimSceneMsg>::create(&node, names, topics::SIM_SCENE)?,
         )),
         None => None,
     };
@@ -450,7 +446,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
             names,
             &format!(
                 "a trajectory on {} (the planner node)",
-                names.path(TopicKind::Trajectory)
+                names.path(topics::TRAJECTORY)
             ),
             setup.first_trajectory_timeout,
             shutdown,

@@ -35,12 +35,13 @@ use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
 use crate::ipc::events::{Inlet, Outlet};
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestKind, PerceptionRequestMsg, TrajectoryMsg, perception_code,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
-use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic, wait_until};
+use crate::ipc::topics;
+use crate::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
 
 /// Transit clearance above the tallest box.
 const SAFE_CLEARANCE_M: f64 = 0.05;
@@ -238,30 +239,30 @@ impl<'a> IpcWorld<'a> {
         scenario: &Scenario,
         timeout: Duration,
     ) -> Result<Self, NodeError> {
-        let joints = open_topic::<JointStateMsg>(node, names, TopicKind::JointState)?
+        let joints = open_topic::<JointStateMsg>(node, names, topics::JOINT_STATE)?
             .subscriber_builder()
             .buffer_size(crate::ipc::JOINT_STATE_BUFFER)
             .create()
-            .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
-        let status = Inlet::create(node, names, TopicKind::ControlStatus, None)?;
-        let acks = Inlet::create(node, names, TopicKind::TrajectoryAck, None)?;
-        let traj_service = open_topic::<TrajectoryMsg>(node, names, TopicKind::Trajectory)?;
-        let trajectories = Outlet::create(node, names, TopicKind::Trajectory)?;
+            .map_err(|e| NodeError::port("subscriber", names, topics::JOINT_STATE, &e))?;
+        let status = Inlet::create(node, names, topics::CONTROL_STATUS, None)?;
+        let acks = Inlet::create(node, names, topics::TRAJECTORY_ACK, None)?;
+        let traj_service = open_topic::<TrajectoryMsg>(node, names, topics::TRAJECTORY)?;
+        let trajectories = Outlet::create(node, names, topics::TRAJECTORY)?;
         let req_service =
-            open_topic::<PerceptionRequestMsg>(node, names, TopicKind::PerceptionRequest)?;
-        let requests = Outlet::create(node, names, TopicKind::PerceptionRequest)?;
-        let answers = Inlet::create(node, names, TopicKind::PerceptionAck, None)?;
-        let objects = open_topic::<ObjectListMsg>(node, names, TopicKind::Objects)?
+            open_topic::<PerceptionRequestMsg>(node, names, topics::PERCEPTION_REQUEST)?;
+        let requests = Outlet::create(node, names, topics::PERCEPTION_REQUEST)?;
+        let answers = Inlet::create(node, names, topics::PERCEPTION_ACK, None)?;
+        let objects = open_topic::<ObjectListMsg>(node, names, topics::OBJECTS)?
             .subscriber_builder()
             .create()
-            .map_err(|e| NodeError::port("subscriber", names, TopicKind::Objects, &e))?;
+            .map_err(|e| NodeError::port("subscriber", names, topics::OBJECTS, &e))?;
 
         let mut latest: Option<JointStateMsg> = None;
         wait_until(
             names,
             &format!(
                 "the control node's joint state on {}",
-                names.path(TopicKind::JointState)
+                names.path(topics::JOINT_STATE)
             ),
             timeout,
             shutdown,
@@ -276,7 +277,7 @@ impl<'a> IpcWorld<'a> {
             names,
             &format!(
                 "the control node's trajectory subscriber on {}",
-                names.path(TopicKind::Trajectory)
+                names.path(topics::TRAJECTORY)
             ),
             timeout,
             shutdown,
@@ -286,7 +287,7 @@ impl<'a> IpcWorld<'a> {
             names,
             &format!(
                 "the perception node's request subscriber on {}",
-                names.path(TopicKind::PerceptionRequest)
+                names.path(topics::PERCEPTION_REQUEST)
             ),
             timeout,
             shutdown,
@@ -390,7 +391,7 @@ impl<'a> IpcWorld<'a> {
         {
             return Err(fault(format!(
                 "sending trajectory {seq} on {} failed",
-                self.names.path(TopicKind::Trajectory)
+                self.names.path(topics::TRAJECTORY)
             )));
         }
         // The control node's check: accepted or refused.
@@ -519,7 +520,7 @@ impl<'a> IpcWorld<'a> {
         if !self.requests.send(req) {
             return Err(fault(format!(
                 "sending a request on {} failed",
-                self.names.path(TopicKind::PerceptionRequest)
+                self.names.path(topics::PERCEPTION_REQUEST)
             )));
         }
         let mut asked = Instant::now();
@@ -554,7 +555,7 @@ impl<'a> IpcWorld<'a> {
                 if !self.requests.send(req) {
                     return Err(fault(format!(
                         "sending a request on {} failed",
-                        self.names.path(TopicKind::PerceptionRequest)
+                        self.names.path(topics::PERCEPTION_REQUEST)
                     )));
                 }
             }

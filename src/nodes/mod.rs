@@ -28,7 +28,7 @@ use slp_sim::scenario::Scenario;
 
 use crate::faults::FaultSpec;
 use crate::ipc::messages::AfterTrajectory;
-use crate::ipc::{IpcError, Names, Shutdown, TopicKind};
+use crate::ipc::{IpcError, Names, Shutdown};
 use crate::runtime::rig::{ArmUser, Rig, RigArm, RigOptions};
 use crate::runtime::track::TrackReport;
 use control::{ControlOutcome, ControlSetup, run_control};
@@ -77,7 +77,12 @@ pub enum NodeError {
 }
 
 impl NodeError {
-    fn port(port: &'static str, names: &Names, topic: TopicKind, e: &dyn std::fmt::Debug) -> Self {
+    fn port(
+        port: &'static str,
+        names: &Names,
+        topic: impl crate::ipc::ServicePath,
+        e: &dyn std::fmt::Debug,
+    ) -> Self {
         Self::Ipc(IpcError::Port {
             port,
             service: names.path(topic),

@@ -44,7 +44,8 @@ use crate::ipc::messages::{
     FrameHeaderMsg, MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind,
     PerceptionRequestMsg, SimSceneMsg, TrackedBox, perception_code,
 };
-use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node};
+use crate::ipc::topics;
+use crate::ipc::{Names, Shutdown, Svc, create_node};
 
 /// The node's longest sleep on a listener when nothing is published (it wakes on the
 /// requester's and the scene publisher's notifications; the timeout is for shutdowns and
@@ -133,7 +134,7 @@ impl SimSceneCamera {
     /// [`NodeError`] when the service or the camera cannot be set up.
     pub fn new(names: &Names, scenario: &Scenario) -> Result<Self, NodeError> {
         let node = create_node(names, "perception-camera")?;
-        let topic = TopicKind::SimScene;
+        let topic = topics::SIM_SCENE;
         let scenes = Inlet::<SimSceneMsg>::create(&node, names, topic, None)?;
         let camera = SimCamera::for_scenario(scenario).map_err(|e| NodeError::Setup {
             message: format!("the simulated camera of {}: {e}", scenario.name),
@@ -414,7 +415,7 @@ fn frame_publisher(
     node: &Node<Svc>,
     names: &Names,
 ) -> Result<Publisher<Svc, [u8], FrameHeaderMsg>, String> {
-    let topic = TopicKind::CameraFrame;
+    let topic = topics::CAMERA_FRAME;
     let qos = topic.qos();
     let service = names.service(topic).map_err(|e| e.to_string())?;
     node.service_builder(&service)
@@ -442,13 +443,13 @@ pub fn run_perception_with<F: FrameSource>(
     setup: PerceptionSetup<F>,
 ) -> Result<PerceptionOutcome, NodeError> {
     let node = create_node(names, "perception")?;
-    let rq = TopicKind::PerceptionRequest;
+    let rq = topics::PERCEPTION_REQUEST;
     let requests = Inlet::<PerceptionRequestMsg>::create(&node, names, rq, None)?;
-    let objects = Outlet::<ObjectListMsg>::create(&node, names, TopicKind::Objects)?;
-    let acks = Outlet::<PerceptionAckMsg>::create(&node, names, TopicKind::PerceptionAck)?;
+    let objects = Outlet::<ObjectListMsg>::create(&node, names, topics::OBJECTS)?;
+    let acks = Outlet::<PerceptionAckMsg>::create(&node, names, topics::PERCEPTION_ACK)?;
     let frames = if setup.publish_frames {
         match frame_publisher(&node, names).and_then(|p| {
-            notifier(&node, names, TopicKind::CameraFrame.path())
+            notifier(&node, names, topics::CAMERA_FRAME.path())
                 .map(|n| (p, n))
                 .map_err(|e| e.to_string())
         }) {
@@ -458,7 +459,7 @@ pub fn run_perception_with<F: FrameSource>(
                     "perception",
                     &format!(
                         "frames will not be published on {}: {e}",
-                        names.path(TopicKind::CameraFrame)
+                        names.path(topics::CAMERA_FRAME)
                     ),
                 );
                 None

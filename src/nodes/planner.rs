@@ -12,11 +12,12 @@ use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
 use crate::ipc::events::{Inlet, Outlet};
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
-use crate::ipc::{Names, Shutdown, TopicKind, create_node, open_topic, wait_until};
+use crate::ipc::topics;
+use crate::ipc::{Names, Shutdown, create_node, open_topic, wait_until};
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
 use crate::runtime::track::{ScriptedPush, plan_scripted_push};
 
@@ -88,20 +89,20 @@ pub fn run_planner(
         });
     };
     let node = create_node(names, "planner")?;
-    let joints = open_topic::<JointStateMsg>(&node, names, TopicKind::JointState)?
+    let joints = open_topic::<JointStateMsg>(&node, names, topics::JOINT_STATE)?
         .subscriber_builder()
         .create()
-        .map_err(|e| NodeError::port("subscriber", names, TopicKind::JointState, &e))?;
-    let status = Inlet::<ControlStatusMsg>::create(&node, names, TopicKind::ControlStatus, None)?;
-    let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, TopicKind::TrajectoryAck, None)?;
-    let traj_service = open_topic::<TrajectoryMsg>(&node, names, TopicKind::Trajectory)?;
-    let trajectories = Outlet::<TrajectoryMsg>::create(&node, names, TopicKind::Trajectory)?;
+        .map_err(|e| NodeError::port("subscriber", names, topics::JOINT_STATE, &e))?;
+    let status = Inlet::<ControlStatusMsg>::create(&node, names, topics::CONTROL_STATUS, None)?;
+    let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, topics::TRAJECTORY_ACK, None)?;
+    let traj_service = open_topic::<TrajectoryMsg>(&node, names, topics::TRAJECTORY)?;
+    let trajectories = Outlet::<TrajectoryMsg>::create(&node, names, topics::TRAJECTORY)?;
 
     log(
         "planner",
         &format!(
             "waiting for the control node on {}",
-            names.path(TopicKind::JointState)
+            names.path(topics::JOINT_STATE)
         ),
     );
     let mut latest: Option<JointStateMsg> = None;
@@ -109,7 +110,7 @@ pub fn run_planner(
         names,
         &format!(
             "the control node's joint state on {}",
-            names.path(TopicKind::JointState)
+            names.path(topics::JOINT_STATE)
         ),
         opts.peer_timeout,
         shutdown,
@@ -124,7 +125,7 @@ pub fn run_planner(
         names,
         &format!(
             "the control node's trajectory subscriber on {}",
-            names.path(TopicKind::Trajectory)
+            names.path(topics::TRAJECTORY)
         ),
         opts.peer_timeout,
         shutdown,
@@ -165,7 +166,7 @@ pub fn run_planner(
     let published = Instant::now();
     if !trajectories.send(TrajectoryMsg::from_trajectory(&trajectory, opts.after)) {
         return Err(NodeError::Ipc(crate::ipc::IpcError::Send {
-            service: names.path(TopicKind::Trajectory),
+            service: names.path(topics::TRAJECTORY),
             message: "loan or send failed".into(),
         }));
     }
@@ -184,7 +185,7 @@ pub fn run_planner(
             return Err(NodeError::Ipc(crate::ipc::IpcError::ShutDown {
                 what: format!(
                     "the control node's answer on {}",
-                    names.path(TopicKind::TrajectoryAck)
+                    names.path(topics::TRAJECTORY_ACK)
                 ),
             }));
         }
@@ -192,7 +193,7 @@ pub fn run_planner(
             return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
                 what: format!(
                     "the control node's answer on {}",
-                    names.path(TopicKind::TrajectoryAck)
+                    names.path(topics::TRAJECTORY_ACK)
                 ),
                 instance: names.instance().to_owned(),
                 waited_s: published.elapsed().as_secs_f64(),
@@ -274,10 +275,7 @@ pub fn run_planner(
         }
         if last_heard.elapsed() > opts.peer_timeout {
             return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
-                what: format!(
-                    "a control status on {}",
-                    names.path(TopicKind::ControlStatus)
-                ),
+                what: format!("a control status on {}", names.path(topics::CONTROL_STATUS)),
                 instance: names.instance().to_owned(),
                 waited_s: last_heard.elapsed().as_secs_f64(),
             }));

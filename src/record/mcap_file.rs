@@ -10,7 +10,7 @@ use super::taps::{Pending, Tap, set_channel};
 use super::wire;
 use super::wire::Wire as _;
 use super::{JSON_SUFFIX, MESSAGE_ENCODING, RUN_TOPIC, RecordError, SCHEMA_ENCODING, now_ns};
-use crate::ipc::ports::TrajectoryAckMsg;
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::{Names, TopicKind};
 
 /// The recorder's MCAP file.

@@ -9,12 +9,12 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use super::wire::Wire;
 use super::{RECORD_BUFFER, RUN_TOPICS, RecordError, now_ns};
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::messages::{
     ControlCommandMsg, ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg,
     PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg, ToolPoseMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
-use crate::ipc::{IpcError, Names, Svc, TopicKind};
+use crate::ipc::{IpcError, Names, Svc, Topic, TopicKind};
 
 /// Samples the recorder's scene subscriber holds (a scene is larger: 560 bytes).
 const RECORD_BUFFER_SCENE: usize = 4096;
@@ -224,9 +224,9 @@ pub fn record_buffer(topic: TopicKind) -> usize {
 pub fn open_topic_with_buffer<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Svc>,
     names: &Names,
-    topic: TopicKind,
+    topic: Topic<T>,
     buffer: usize,
-) -> Result<crate::ipc::Topic<T>, IpcError> {
+) -> Result<crate::ipc::Service<T>, IpcError> {
     let qos = topic.qos();
     node.service_builder(&names.service(topic)?)
         .publish_subscribe::<T>()
@@ -278,7 +278,7 @@ fn typed<T: Debug + ZeroCopySend + Wire + Copy + 'static>(
     stamp: StampFn<T>,
 ) -> Result<Box<dyn Tap>, IpcError> {
     let buffer = record_buffer(topic);
-    let sub = open_topic_with_buffer::<T>(node, names, topic, buffer)?
+    let sub = open_topic_with_buffer(node, names, Topic::<T>::of(topic), buffer)?
         .subscriber_builder()
         .buffer_size(buffer)
         .create()

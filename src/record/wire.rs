@@ -8,12 +8,12 @@
 //! cover the whole struct at the offsets `std::mem::offset_of!` gives (so the recorded bytes are
 //! exactly the shared-memory image on a little-endian machine).
 
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::messages::{
     ControlCommandMsg, ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg,
     PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg, ToolPoseMsg, TrackedBoxMsg, TrajectoryMsg,
     WaypointMsg,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
 
 /// A payload with a fixed little-endian byte form.
 pub trait Wire: Sized {

@@ -11,7 +11,7 @@ use iceoryx2::prelude::{PortFactory as _, ZeroCopySend};
 
 use super::ReplayError;
 use crate::ipc::send_now;
-use crate::ipc::{Names, Svc, TopicKind, open_topic};
+use crate::ipc::{Names, Svc, Topic, open_topic};
 
 /// A fresh instance for one part's replay, `replay-<pid>-<k>-<part>`.
 pub(super) fn fresh_names(part: &str) -> Result<Names, ReplayError> {
@@ -29,7 +29,7 @@ pub(super) struct Out<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
     publisher: Publisher<Svc, T, ()>,
     wake: Notifier<Svc>,
     topic: String,
-    service: crate::ipc::Topic<T>,
+    service: crate::ipc::Service<T>,
 }
 
 impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Out<T> {
@@ -37,10 +37,10 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Out<T> {
     pub(super) fn new(
         node: &iceoryx2::node::Node<Svc>,
         names: &Names,
-        topic: TopicKind,
+        topic: Topic<T>,
         buffer: usize,
     ) -> Result<Self, ReplayError> {
-        let service = crate::record::open_topic_with_buffer::<T>(node, names, topic, buffer)?;
+        let service = crate::record::open_topic_with_buffer(node, names, topic, buffer)?;
         let publisher = service
             .publisher_builder()
             .create()
@@ -82,9 +82,9 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Out<T> {
 pub(super) fn subscriber<T: std::fmt::Debug + ZeroCopySend + Copy + 'static>(
     node: &iceoryx2::node::Node<Svc>,
     names: &Names,
-    topic: TopicKind,
+    topic: Topic<T>,
 ) -> Result<Subscriber<Svc, T, ()>, ReplayError> {
-    open_topic::<T>(node, names, topic)?
+    open_topic(node, names, topic)?
         .subscriber_builder()
         .buffer_size(topic.qos().buffer)
         .create()

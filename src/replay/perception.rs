@@ -14,6 +14,7 @@ use super::report::{Divergence, PartReport, Tally, diverge};
 use crate::ipc::messages::{
     FrameHeaderMsg, ObjectListMsg, PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg,
 };
+use crate::ipc::topics;
 use crate::ipc::{Shutdown, Svc, TopicKind, create_node};
 
 /// The replayed planner and simulator as perception sees them.
@@ -39,10 +40,10 @@ impl Peer {
         names: &crate::ipc::Names,
     ) -> Result<Self, ReplayError> {
         Ok(Self {
-            requests: Out::new(node, names, TopicKind::PerceptionRequest, 0)?,
-            scenes: Out::new(node, names, TopicKind::SimScene, 0)?,
-            objects: subscriber(node, names, TopicKind::Objects)?,
-            acks: subscriber(node, names, TopicKind::PerceptionAck)?,
+            requests: Out::new(node, names, topics::PERCEPTION_REQUEST, 0)?,
+            scenes: Out::new(node, names, topics::SIM_SCENE, 0)?,
+            objects: subscriber(node, names, topics::OBJECTS)?,
+            acks: subscriber(node, names, topics::PERCEPTION_ACK)?,
             frames: crate::record::open_frames(node, names)?
                 .subscriber_builder()
                 .create()

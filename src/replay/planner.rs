@@ -14,11 +14,12 @@ use super::ReplayError;
 use super::peers::{Out, fresh_names, subscriber, wait_for};
 use super::recording::{Recording, peer_timeout, recorded_faults};
 use super::report::{Divergence, PartReport, Tally, diverge};
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
+use crate::ipc::topics;
 use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node};
 
 /// Control ticks published per millisecond while replaying a trajectory to the planner (its
@@ -59,20 +60,20 @@ impl Peer {
             joints: Out::new(
                 node,
                 names,
-                TopicKind::JointState,
+                topics::JOINT_STATE,
                 crate::ipc::JOINT_STATE_BUFFER,
             )?,
             statuses: Out::new(
                 node,
                 names,
-                TopicKind::ControlStatus,
+                topics::CONTROL_STATUS,
                 crate::record::RECORD_BUFFER,
             )?,
-            traj_acks: Out::new(node, names, TopicKind::TrajectoryAck, 0)?,
-            objects: Out::new(node, names, TopicKind::Objects, 0)?,
-            answers: Out::new(node, names, TopicKind::PerceptionAck, 0)?,
-            trajectories: subscriber(node, names, TopicKind::Trajectory)?,
-            requests: subscriber(node, names, TopicKind::PerceptionRequest)?,
+            traj_acks: Out::new(node, names, topics::TRAJECTORY_ACK, 0)?,
+            objects: Out::new(node, names, topics::OBJECTS, 0)?,
+            answers: Out::new(node, names, topics::PERCEPTION_ACK, 0)?,
+            trajectories: subscriber(node, names, topics::TRAJECTORY)?,
+            requests: subscriber(node, names, topics::PERCEPTION_REQUEST)?,
         })
     }
 

@@ -8,11 +8,11 @@ use slp_sim::scenario::Scenario;
 
 use super::ReplayError;
 use crate::ipc::TopicKind;
+use crate::ipc::messages::TrajectoryAckMsg;
 use crate::ipc::messages::{
     ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestMsg, SimSceneMsg, TrajectoryMsg,
 };
-use crate::ipc::ports::TrajectoryAckMsg;
 use crate::record::wire::Wire;
 use crate::record::{RUN_TOPIC, RecordSummary, RunMeta};
 
