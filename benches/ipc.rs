@@ -3,11 +3,13 @@
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use slp::ipc::messages::{AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryMsg};
-use slp::ipc::ports::Preloaned;
-use slp::ipc::send_now;
-use slp::ipc::topics;
-use slp::ipc::{Names, create_node, open_topic};
+use slp::runtime::ipc::messages::{
+    AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryMsg,
+};
+use slp::runtime::ipc::ports::Preloaned;
+use slp::runtime::ipc::send_now;
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{Names, create_node, open_topic};
 use slp_control::Trajectory;
 use slp_control::controller::StepOutput;
 use slp_control::interpolator::MAX_WAYPOINTS;

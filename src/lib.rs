@@ -4,10 +4,4 @@
 //! reverse; the integration tests in `tests/` drive the same functions the binary runs.
 
 pub mod cli;
-pub mod cli_bench;
-pub mod faults;
-pub mod ipc;
-pub mod nodes;
-pub mod record;
-pub mod replay;
 pub mod runtime;

@@ -7,7 +7,7 @@ use slp_hal::alloc_count::CountingAlloc;
 use std::path::Path;
 use std::process::Command;
 
-use slp::cli_bench::{StampedArm, Stamps, stamped_sim_arm};
+use slp::cli::bench::{StampedArm, Stamps, stamped_sim_arm};
 use slp_hal::{Arm, ArmCommand, ArmState};
 
 #[global_allocator]
@@ -101,7 +101,7 @@ fn pngs_decode(dir: &Path, names: &[&str]) {
             .to_rgb8();
         assert_eq!(
             img.dimensions(),
-            (slp::cli_bench::hist::WIDTH, slp::cli_bench::hist::HEIGHT),
+            (slp::cli::bench::hist::WIDTH, slp::cli::bench::hist::HEIGHT),
             "{}",
             p.display()
         );

@@ -17,7 +17,7 @@
 use std::sync::Mutex;
 
 use slp::cli::generate::{BoxRange, GenConfig, generate};
-use slp::nodes::mission::MissionOutcome;
+use slp::runtime::nodes::mission::MissionOutcome;
 use slp::runtime::run::{RunOptions, RunReport, run};
 use slp_perception::hinge::wrap_pi;
 use slp_sim::scenario::Scenario;
@@ -121,7 +121,7 @@ fn jobs(max_pushes: Option<u32>) -> Vec<Scenario> {
 
 /// Runs every job in-process on [`THREADS`] threads; rows sorted by name.
 fn survey(jobs: Vec<Scenario>) -> Vec<Row> {
-    slp::nodes::set_quiet(true);
+    slp::runtime::nodes::set_quiet(true);
     let queue = Mutex::new(jobs.into_iter().enumerate().collect::<Vec<_>>());
     let rows = Mutex::new(Vec::new());
     std::thread::scope(|sc| {

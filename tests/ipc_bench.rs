@@ -3,7 +3,7 @@
 //! The second process is this test binary re-invoked on the `peer` test.
 #![allow(clippy::unwrap_used)]
 
-use slp::cli_bench::{
+use slp::cli::bench::{
     IpcArgs, Job, PeerLauncher, Wait, parse_peer_args, peer_args_from_env, run_ipc, run_peer,
 };
 
@@ -114,7 +114,7 @@ fn loop_bench_runs() {
     if peer_args_from_env().is_some() {
         return;
     }
-    let r = slp::cli_bench::run_loop(&slp::cli_bench::LoopArgs {
+    let r = slp::cli::bench::run_loop(&slp::cli::bench::LoopArgs {
         seconds: 0.2,
         stress: true,
         no_rt: true,
@@ -127,7 +127,7 @@ fn loop_bench_runs() {
     assert!(r.stress_threads >= 1);
     assert!(r.compute.p50_us <= r.compute.max_us);
     assert!(
-        slp::cli_bench::run_loop(&slp::cli_bench::LoopArgs {
+        slp::cli::bench::run_loop(&slp::cli::bench::LoopArgs {
             seconds: -1.0,
             stress: false,
             no_rt: true,
@@ -150,7 +150,7 @@ fn loop_figures() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(10.0);
-    let r = slp::cli_bench::run_loop(&slp::cli_bench::LoopArgs {
+    let r = slp::cli::bench::run_loop(&slp::cli::bench::LoopArgs {
         seconds,
         stress: std::env::var("SLP_LOOP_STRESS").as_deref() == Ok("1"),
         no_rt: false,

@@ -8,16 +8,16 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::PortFactory;
-use slp::cli_bench::{Stamps, stamped_sim_arm};
-use slp::ipc::events::{Inlet, Outlet};
-use slp::ipc::messages::{
+use slp::cli::bench::{Stamps, stamped_sim_arm};
+use slp::runtime::ipc::events::{Inlet, Outlet};
+use slp::runtime::ipc::messages::{
     AfterTrajectory, ControlStatusMsg, JointStateMsg, TrajectoryAckMsg, TrajectoryMsg,
     TrajectoryTimingMsg,
 };
-use slp::ipc::ports::REJECT_MALFORMED;
-use slp::ipc::topics;
-use slp::ipc::{Names, Shutdown, create_node, open_topic};
-use slp::nodes::control::{ControlSetup, run_control};
+use slp::runtime::ipc::ports::REJECT_MALFORMED;
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{Names, Shutdown, create_node, open_topic};
+use slp::runtime::nodes::control::{ControlSetup, run_control};
 use slp_control::Trajectory;
 use slp_control::controller::ControllerConfig;
 use slp_control::rt::RtRequest;

@@ -6,15 +6,15 @@
 use std::time::Duration;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use slp::ipc::messages::TrajectoryAckMsg;
-use slp::ipc::messages::{
+use slp::runtime::ipc::messages::TrajectoryAckMsg;
+use slp::runtime::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
     EventCode, FrameHeaderMsg, JointStateMsg, MAX_OBJECTS, ObjectListMsg, PerceptionRequestKind,
     PerceptionRequestMsg, ToolPoseMsg, TrackedBox, TrajectoryMsg, TrajectoryMsgError, fault_code,
     fault_kind,
 };
-use slp::ipc::topics;
-use slp::ipc::{IpcError, Names, Svc, Topic, create_node, open_topic};
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{IpcError, Names, Svc, Topic, create_node, open_topic};
 use slp_control::Trajectory;
 use slp_control::controller::{RejectReason, StepOutput};
 use slp_control::interpolator::MAX_WAYPOINTS;

@@ -12,13 +12,15 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use slp::ipc::messages::{
+use slp::runtime::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
     JointStateMsg,
 };
-use slp::ipc::topics;
-use slp::ipc::{IpcError, Names, Shutdown, create_node, open_topic};
-use slp::nodes::{NodeError, NodeOptions, run_backend_control, run_planner_node, run_threads};
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{IpcError, Names, Shutdown, create_node, open_topic};
+use slp::runtime::nodes::{
+    NodeError, NodeOptions, run_backend_control, run_planner_node, run_threads,
+};
 use slp::runtime::rig::RigOptions;
 use slp::runtime::track::track;
 use slp_sim::scenario::Scenario;
@@ -53,7 +55,7 @@ fn child() {
     if std::env::var("SLP_IPC_THEN").as_deref() == Ok("hold") {
         o.after = AfterTrajectory::Hold;
     }
-    let _ = slp::ipc::shutdown::install_signal_handlers();
+    let _ = slp::runtime::ipc::shutdown::install_signal_handlers();
     match which.as_str() {
         "signal-wait" => {
             // Waits for the stop, then does a little work after it (a report to write).
@@ -64,7 +66,10 @@ fn child() {
                 std::thread::sleep(Duration::from_millis(1));
             }
             std::thread::sleep(Duration::from_millis(200));
-            println!("CHILD-STOPPED {:?}", slp::ipc::shutdown::signal_received());
+            println!(
+                "CHILD-STOPPED {:?}",
+                slp::runtime::ipc::shutdown::signal_received()
+            );
         }
         "signal-hang" => {
             // A node that hangs: it never looks at the flag.
@@ -179,10 +184,10 @@ fn processes_give_the_result_of_track() {
 
 /// A subscriber of the control status, as a test's eyes.
 struct Watch {
-    _node: iceoryx2::node::Node<slp::ipc::Svc>,
-    status: iceoryx2::port::subscriber::Subscriber<slp::ipc::Svc, ControlStatusMsg, ()>,
-    joints: iceoryx2::port::subscriber::Subscriber<slp::ipc::Svc, JointStateMsg, ()>,
-    commands: iceoryx2::port::publisher::Publisher<slp::ipc::Svc, ControlCommandMsg, ()>,
+    _node: iceoryx2::node::Node<slp::runtime::ipc::Svc>,
+    status: iceoryx2::port::subscriber::Subscriber<slp::runtime::ipc::Svc, ControlStatusMsg, ()>,
+    joints: iceoryx2::port::subscriber::Subscriber<slp::runtime::ipc::Svc, JointStateMsg, ()>,
+    commands: iceoryx2::port::publisher::Publisher<slp::runtime::ipc::Svc, ControlCommandMsg, ()>,
     newest: ControlStatusMsg,
     newest_joints: JointStateMsg,
 }
@@ -371,7 +376,7 @@ fn a_killed_run_leaves_nothing_that_stops_the_next() {
     let _ = hog.wait();
     let _ = planner.wait();
     let names = Names::new(&inst).unwrap();
-    let dead_after_kill = slp::ipc::dead_nodes(&names).unwrap();
+    let dead_after_kill = slp::runtime::ipc::dead_nodes(&names).unwrap();
     drop(watch);
     // The killed nodes' shared memory is there until some node's start-up (this one, or any
     // other test's, in parallel) removes it.
@@ -382,7 +387,7 @@ fn a_killed_run_leaves_nothing_that_stops_the_next() {
     assert_eq!(summary.trajectories_done, 1);
     assert!(summary.fault.is_none());
     assert!(report.box_displacement_m.unwrap() > 0.01);
-    assert_eq!(slp::ipc::dead_nodes(&names).unwrap(), 0);
+    assert_eq!(slp::runtime::ipc::dead_nodes(&names).unwrap(), 0);
 }
 
 #[test]

@@ -5,11 +5,13 @@
 
 use slp_hal::alloc_count::CountingAlloc;
 
-use slp::ipc::events::{CONTROL_RELAY_EVENT, RelayWake, listener, wait_on};
-use slp::ipc::messages::{ControlCommandKind, ControlCommandMsg, ControlStatusMsg, JointStateMsg};
-use slp::ipc::ports::{IpcCommands, IpcStatus, status_relay};
-use slp::ipc::topics;
-use slp::ipc::{Names, Shutdown, create_node, open_topic};
+use slp::runtime::ipc::events::{CONTROL_RELAY_EVENT, RelayWake, listener, wait_on};
+use slp::runtime::ipc::messages::{
+    ControlCommandKind, ControlCommandMsg, ControlStatusMsg, JointStateMsg,
+};
+use slp::runtime::ipc::ports::{IpcCommands, IpcStatus, status_relay};
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{Names, Shutdown, create_node, open_topic};
 use slp_control::RobotModel;
 use slp_control::controller::StepOutput;
 use slp_control::kinematics::Kinematics;
@@ -132,10 +134,10 @@ fn iceoryx2_publish_allocates_so_statuses_are_relayed() {
     let p = svc.publisher_builder().create().unwrap();
     let s = svc.subscriber_builder().create().unwrap();
     for _ in 0..10 {
-        assert!(slp::ipc::send_now(&p, JointStateMsg::default()));
+        assert!(slp::runtime::ipc::send_now(&p, JointStateMsg::default()));
         while s.receive().unwrap().is_some() {}
     }
-    let (_, sent) = armed(|| slp::ipc::send_now(&p, JointStateMsg::default()));
+    let (_, sent) = armed(|| slp::runtime::ipc::send_now(&p, JointStateMsg::default()));
     let (_, received) = armed(|| s.receive().unwrap().map(|x| x.payload().tick));
     assert_eq!(
         received, 0,

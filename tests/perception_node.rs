@@ -11,14 +11,14 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use slp::ipc::messages::{
+use slp::runtime::ipc::messages::{
     FrameHeaderMsg, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind, PerceptionRequestMsg,
     SimSceneMsg, TrackedBox, perception_code,
 };
-use slp::ipc::topics;
-use slp::ipc::{Names, Shutdown, Svc, create_node, open_topic};
-use slp::nodes::NodeError;
-use slp::nodes::perception::{PerceptionOutcome, PerceptionSetup, run_perception_with};
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic};
+use slp::runtime::nodes::NodeError;
+use slp::runtime::nodes::perception::{PerceptionOutcome, PerceptionSetup, run_perception_with};
 use slp_control::RobotModel;
 use slp_hal::JointVec;
 use slp_perception::track::continue_angle;
@@ -135,7 +135,7 @@ impl Rig {
 
     fn send(&self, mut r: PerceptionRequestMsg) {
         r.seq = self.seq;
-        assert!(slp::ipc::send_now(&self.requests, r));
+        assert!(slp::runtime::ipc::send_now(&self.requests, r));
     }
 
     /// The scene of the simulator, with the pusher at `pusher` (none drawn for `None`), and a
@@ -158,7 +158,7 @@ impl Rig {
     }
 
     fn publish(&self, m: SimSceneMsg) {
-        assert!(slp::ipc::send_now(&self.scenes, m));
+        assert!(slp::runtime::ipc::send_now(&self.scenes, m));
     }
 
     /// Sends `r` (its `seq` set here) and waits for its ack.

@@ -2,7 +2,7 @@
 //! control node (simulated arm, lockstep) is sent, over iceoryx2 like a planner, a valid
 //! trajectory and then trajectories that dip below the table, wind joint 1 past its limit, or
 //! are malformed. Each bad one is refused with an ack naming the reason (the `reject_code` of
-//! `slp::ipc::messages::reject_code`, 100 for a malformed message), nothing starts, and the arm
+//! `slp::runtime::ipc::messages::reject_code`, 100 for a malformed message), nothing starts, and the arm
 //! holds where it was: joints unchanged and at rest, the loop ticking, no fault.
 #![allow(clippy::unwrap_used)]
 
@@ -11,15 +11,15 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use nalgebra::Vector3;
-use slp::ipc::messages::TrajectoryAckMsg;
-use slp::ipc::messages::{
+use slp::runtime::ipc::messages::TrajectoryAckMsg;
+use slp::runtime::ipc::messages::{
     AfterTrajectory, ControlCommandKind, ControlCommandMsg, ControlMode, ControlStatusMsg,
     JointStateMsg, TrajectoryMsg, reject_code,
 };
-use slp::ipc::ports::REJECT_MALFORMED;
-use slp::ipc::topics;
-use slp::ipc::{Names, Svc, create_node, open_topic};
-use slp::nodes::{NodeOptions, run_backend_control};
+use slp::runtime::ipc::ports::REJECT_MALFORMED;
+use slp::runtime::ipc::topics;
+use slp::runtime::ipc::{Names, Svc, create_node, open_topic};
+use slp::runtime::nodes::{NodeOptions, run_backend_control};
 use slp_control::controller::RejectReason;
 use slp_control::kinematics::Kinematics;
 use slp_control::{RobotModel, Trajectory};

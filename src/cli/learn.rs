@@ -20,9 +20,9 @@ use slp_planner::{
 use slp_sim::scenario::Scenario;
 
 use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
-use crate::ipc::{Names, Shutdown};
-use crate::nodes::NodeError;
-use crate::nodes::mission::{Prepared, prepare};
+use crate::runtime::ipc::{Names, Shutdown};
+use crate::runtime::nodes::NodeError;
+use crate::runtime::nodes::mission::{Prepared, prepare};
 use crate::runtime::pushes;
 use crate::runtime::reach::IkReach;
 use crate::runtime::run::{RunOptions, run_stack};
@@ -309,7 +309,7 @@ fn learn_loop(
     args: &LearnArgs,
     timeout: std::time::Duration,
 ) -> Result<Learned, NodeError> {
-    let node = crate::ipc::create_node(names, "planner")?;
+    let node = crate::runtime::ipc::create_node(names, "planner")?;
     let Prepared {
         mut world,
         residual,
@@ -482,7 +482,7 @@ fn learn_loop(
         }
     }
     if let Err(e) = world.finish() {
-        crate::nodes::log("planner", &format!("final park: {e}"));
+        crate::runtime::nodes::log("planner", &format!("final park: {e}"));
     }
     Ok(Learned {
         records,
@@ -569,7 +569,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
 /// `slp learn` as the CLI runs it.
 #[must_use]
 pub fn run(args: &LearnArgs) -> ExitCode {
-    crate::nodes::set_quiet(args.json);
+    crate::runtime::nodes::set_quiet(args.json);
     if let Some(dir) = &args.report
         && let Err(e) = std::fs::create_dir_all(dir)
     {

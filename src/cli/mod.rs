@@ -3,6 +3,7 @@
 //!
 //! Exit status: 0 success, 1 goal not reached, 2 bad input, 3 hardware or runtime fault.
 
+pub mod bench;
 pub mod can;
 pub mod generate;
 pub mod learn;
@@ -10,6 +11,7 @@ pub mod node;
 pub mod perceive;
 pub mod plan;
 pub mod plot;
+pub mod replay;
 pub mod report_png;
 pub mod run;
 pub mod soak;
@@ -60,26 +62,26 @@ enum Command {
     },
     /// Calibrate the overhead camera with the arm, identify the boxes and compare with the
     /// simulator's truth (or run on an image file with a saved calibration).
-    Perceive(crate::cli::perceive::PerceiveArgs),
+    Perceive(perceive::PerceiveArgs),
     /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
     #[command(subcommand)]
-    Can(crate::cli::can::CanCommand),
+    Can(can::CanCommand),
     /// Push one box K times with the full stack and learn its motion model: per push the
     /// estimates, their uncertainty and the prediction error of the model learned so far.
-    Learn(crate::cli::learn::LearnArgs),
+    Learn(learn::LearnArgs),
     /// Re-run the planner and perception on a `slp run --record` file and check that their
     /// outputs match the recording (exit 1 on a divergence, 2 for a bad file).
-    Replay(crate::replay::ReplayArgs),
+    Replay(replay::ReplayArgs),
     /// Generated scenarios back to back with random injected faults, for M minutes: runs,
     /// successes, faults survived, missed deadlines, memory.
-    Soak(crate::cli::soak::SoakArgs),
+    Soak(soak::SoakArgs),
     /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
     /// starts and goals on the table).
-    Gen(crate::cli::generate::GenArgs),
+    Gen(generate::GenArgs),
     /// Benchmarks (`slp bench ipc`, `slp bench loop`, `slp bench plan`).
     Bench {
         #[command(subcommand)]
-        cmd: crate::cli_bench::BenchCommand,
+        cmd: bench::BenchCommand,
     },
 }
 
@@ -112,13 +114,13 @@ pub fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Node { which } => node::node_main(&which),
-        Command::Bench { cmd } => crate::cli_bench::run(cmd),
-        Command::Gen(args) => crate::cli::generate::run(&args),
-        Command::Soak(args) => crate::cli::soak::run_soak(&args),
-        Command::Learn(args) => crate::cli::learn::run(&args),
-        Command::Replay(args) => crate::replay::run(&args),
-        Command::Can(c) => crate::cli::can::run(c),
-        Command::Perceive(args) => crate::cli::perceive::run(&args),
+        Command::Bench { cmd } => bench::run(cmd),
+        Command::Gen(args) => generate::run(&args),
+        Command::Soak(args) => soak::run_soak(&args),
+        Command::Learn(args) => learn::run(&args),
+        Command::Replay(args) => replay::run(&args),
+        Command::Can(c) => can::run(c),
+        Command::Perceive(args) => perceive::run(&args),
         Command::Check { file } => match Scenario::load(&file) {
             Ok(s) => {
                 println!(

@@ -8,12 +8,12 @@ use serde::Serialize;
 use slp_sim::scenario::Scenario;
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
-use crate::ipc::Names;
-use crate::ipc::messages::AfterTrajectory;
-use crate::nodes::mission;
-use crate::nodes::perception::PerceptionOutcome;
-use crate::nodes::planner::PlannerOutcome;
-use crate::nodes::{
+use crate::runtime::ipc::Names;
+use crate::runtime::ipc::messages::AfterTrajectory;
+use crate::runtime::nodes::mission;
+use crate::runtime::nodes::perception::PerceptionOutcome;
+use crate::runtime::nodes::planner::PlannerOutcome;
+use crate::runtime::nodes::{
     ControlReport, NodeError, NodeOptions, run_backend_control, run_perception_node,
     run_planner_node, set_quiet,
 };
@@ -147,7 +147,7 @@ fn options(common: &CommonArgs) -> Result<NodeOptions, String> {
 /// # Errors
 /// A message for bad input (`Err(Ok(message))`) or the node's failure (`Err(Err(error))`).
 pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeError>> {
-    let _ = crate::ipc::shutdown::install_signal_handlers();
+    let _ = crate::runtime::ipc::shutdown::install_signal_handlers();
     let common = match cmd {
         NodeCommand::Control { common, .. }
         | NodeCommand::Planner { common, .. }

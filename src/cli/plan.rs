@@ -378,7 +378,7 @@ pub fn bench_plan(args: &BenchPlanArgs) -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nodes::mission::ReachSpec;
+    use crate::runtime::nodes::mission::ReachSpec;
     use crate::runtime::run::FailedPlanning;
     use slp_planner::PlanningCase;
 

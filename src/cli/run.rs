@@ -9,7 +9,7 @@ use slp_planner::executor::StopReason;
 use slp_sim::scenario::Scenario;
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
-use crate::nodes::mission::MissionOutcome;
+use crate::runtime::nodes::mission::MissionOutcome;
 use crate::runtime::rig::{BackendSpec, RigOptions};
 use crate::runtime::run::RunReport;
 use crate::runtime::track::track;
@@ -66,18 +66,18 @@ pub(crate) struct RunArgs {
     /// cpu-hog, bad-trajectory; see the README's operations section).
     /// With --scripted only the control node's faults apply (HAL, CAN, knock).
     #[arg(long = "fault", value_name = "NAME[:PARAM]", value_parser = parse_fault)]
-    pub(crate) faults: Vec<crate::faults::FaultSpec>,
+    pub(crate) faults: Vec<crate::runtime::faults::FaultSpec>,
 }
 
 /// Refuses faults the run's backend cannot take (exit status 2), before anything starts.
-fn check_faults(faults: &[crate::faults::FaultSpec], t: &TrackArgs, boxes: usize) -> bool {
-    use crate::faults::Target;
+fn check_faults(faults: &[crate::runtime::faults::FaultSpec], t: &TrackArgs, boxes: usize) -> bool {
+    use crate::runtime::faults::Target;
     let target = match t.backend {
         BackendArg::Sim => Target::Sim { boxes },
         BackendArg::Lwa3 if t.can == "emulated" => Target::EmulatedLwa3,
         BackendArg::Lwa3 => Target::RealArm,
     };
-    match crate::faults::check_target(faults, target) {
+    match crate::runtime::faults::check_target(faults, target) {
         Ok(()) => true,
         Err(e) => {
             eprintln!("slp: {e}");
@@ -86,8 +86,8 @@ fn check_faults(faults: &[crate::faults::FaultSpec], t: &TrackArgs, boxes: usize
     }
 }
 
-fn parse_fault(s: &str) -> Result<crate::faults::FaultSpec, String> {
-    crate::faults::FaultSpec::parse(s).map_err(|e| e.why)
+fn parse_fault(s: &str) -> Result<crate::runtime::faults::FaultSpec, String> {
+    crate::runtime::faults::FaultSpec::parse(s).map_err(|e| e.why)
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,7 +101,7 @@ pub(crate) enum BackendArg {
 pub(crate) fn run_track(
     args: &TrackArgs,
     is_run: bool,
-    faults: &[crate::faults::FaultSpec],
+    faults: &[crate::runtime::faults::FaultSpec],
 ) -> ExitCode {
     let scenario = match Scenario::resolve(&args.scenario) {
         Ok(s) => s,
@@ -121,11 +121,11 @@ pub(crate) fn run_track(
     }
     let opts = track_options(args);
     let result = if is_run {
-        let node_opts = crate::nodes::NodeOptions {
+        let node_opts = crate::runtime::nodes::NodeOptions {
             faults: faults.to_vec(),
-            ..crate::nodes::NodeOptions::for_run(opts.clone())
+            ..crate::runtime::nodes::NodeOptions::for_run(opts.clone())
         };
-        crate::nodes::run_threads(&scenario, &node_opts).map_err(anyhow::Error::from)
+        crate::runtime::nodes::run_threads(&scenario, &node_opts).map_err(anyhow::Error::from)
     } else {
         track(&scenario, &opts)
     };
@@ -247,7 +247,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     // With --json the report is the output: no node log lines, no progress.
-    crate::nodes::set_quiet(t.json);
+    crate::runtime::nodes::set_quiet(t.json);
     if !t.json {
         eprintln!(
             "slp run: {} ({} boxes) in the simulator: calibrate, observe, plan, push, learn",
@@ -262,7 +262,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
         record: args
             .record
             .as_deref()
-            .map(|p| crate::record::RecordSpec::for_cli(p, &t.scenario)),
+            .map(|p| crate::runtime::record::RecordSpec::for_cli(p, &t.scenario)),
         faults: args.faults.clone(),
         ..crate::runtime::run::RunOptions::default()
     };

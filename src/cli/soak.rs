@@ -1,5 +1,5 @@
 //! `slp soak --minutes M`: generated scenarios back to back, each with a random injected fault
-//! (see [`crate::faults`]), through the whole stack in this process, and what survived.
+//! (see [`crate::runtime::faults`]), through the whole stack in this process, and what survived.
 //!
 //! A run *survived* its fault when it ended on its own (no panic, no node stuck past the
 //! wall-clock limit), the arm was left safe (the control loop ended by its orderly stop or by a
@@ -19,8 +19,8 @@ use slp_hal::math::SplitMix64;
 use slp_sim::scenario::Scenario;
 
 use crate::cli::generate::{BoxRange, GenConfig, generate, parse_box_range};
-use crate::faults::{BadTrajectoryKind, FaultSpec};
-use crate::ipc::Shutdown;
+use crate::runtime::faults::{BadTrajectoryKind, FaultSpec};
+use crate::runtime::ipc::Shutdown;
 use crate::runtime::run::{RunOptions, run};
 
 /// Arguments of `slp soak`.
@@ -282,7 +282,7 @@ pub fn run_soak(args: &SoakArgs) -> ExitCode {
         eprintln!("slp soak: --run-timeout-s must be at least 1");
         return ExitCode::from(2);
     }
-    crate::nodes::set_quiet(true);
+    crate::runtime::nodes::set_quiet(true);
     let start = Instant::now();
     let deadline = Duration::from_secs_f64(args.minutes * 60.0);
     let mut rng = SplitMix64::new(args.seed ^ 0x50AC_50AC);

@@ -18,7 +18,7 @@ use slp_hal::{
 use slp_sim::scenario::Scenario;
 use slp_sim::{SceneReader, Sim, SimArm, SimConfig};
 
-use crate::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
+use crate::runtime::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
 
 /// The rate the LWA3 driver streams at: under the bus limit of about 500-600 Hz for seven
 /// modules with acks (see `lwa3-hardware.md`).

@@ -12,9 +12,9 @@ use slp_planner::executor::{ExecConfig, StopReason};
 use slp_planner::{BoxSize, pose_error};
 use slp_sim::scenario::Scenario;
 
-use crate::ipc::{Names, Shutdown};
-use crate::nodes::mission::{MissionOptions, MissionOutcome, run_mission};
-use crate::nodes::{ControlReport, NodeError, NodeOptions, run_backend_control};
+use crate::runtime::ipc::{Names, Shutdown};
+use crate::runtime::nodes::mission::{MissionOptions, MissionOutcome, run_mission};
+use crate::runtime::nodes::{ControlReport, NodeError, NodeOptions, run_backend_control};
 use crate::runtime::rig::RigOptions;
 
 /// One box in the report (`scenario-format.md`).
@@ -137,7 +137,7 @@ pub struct RunReport {
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct FailedPlanning {
     /// The reach.
-    pub reach: crate::nodes::mission::ReachSpec,
+    pub reach: crate::runtime::nodes::mission::ReachSpec,
     /// The problem and everything else the planner was given.
     pub case: slp_planner::PlanningCase,
 }
@@ -161,7 +161,7 @@ pub struct ControlFigures {
     pub overruns: u64,
     /// With `--fault`: the injected faults that took effect in the control node.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub faults_taken: Option<crate::nodes::FaultsTaken>,
+    pub faults_taken: Option<crate::runtime::nodes::FaultsTaken>,
 }
 
 /// `slp run` settings.
@@ -178,9 +178,9 @@ pub struct RunOptions {
     /// How long a node waits for a peer.
     pub peer_timeout: Duration,
     /// Record every message of the run to this MCAP file (`slp run --record`).
-    pub record: Option<crate::record::RecordSpec>,
-    /// Faults to inject (`slp run --fault`, see [`crate::faults`]).
-    pub faults: Vec<crate::faults::FaultSpec>,
+    pub record: Option<crate::runtime::record::RecordSpec>,
+    /// Faults to inject (`slp run --fault`, see [`crate::runtime::faults`]).
+    pub faults: Vec<crate::runtime::faults::FaultSpec>,
 }
 
 impl Default for RunOptions {
@@ -190,7 +190,7 @@ impl Default for RunOptions {
             progress: false,
             report_dir: None,
             shutdown: Shutdown::new(),
-            peer_timeout: crate::nodes::DEFAULT_PEER_TIMEOUT,
+            peer_timeout: crate::runtime::nodes::DEFAULT_PEER_TIMEOUT,
             record: None,
             faults: Vec::new(),
         }
@@ -243,7 +243,7 @@ pub fn run_stack<T: Send + 'static>(
     planner: impl FnOnce(&Scenario, &Names, &Shutdown) -> Result<T, NodeError> + Send + 'static,
 ) -> Result<(ControlReport, T, f64), NodeError> {
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let _ = crate::ipc::shutdown::install_signal_handlers();
+    let _ = crate::runtime::ipc::shutdown::install_signal_handlers();
     let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let instance = format!("run-{}-{k}", std::process::id());
     let names = Names::new(&instance)?;
@@ -258,12 +258,12 @@ pub fn run_stack<T: Send + 'static>(
         ..NodeOptions::default()
     };
     // A CPU hog, when asked for, loads the machine for the whole run.
-    let _hog = crate::faults::CpuHog::for_faults(&opts.faults);
+    let _hog = crate::runtime::faults::CpuHog::for_faults(&opts.faults);
     // The recorder subscribes to every service before a node starts, so it misses nothing.
     let recorder = match &opts.record {
         Some(spec) => {
             let seed = opts.rig.seed.unwrap_or(scenario.seed);
-            let meta = crate::record::run_meta(
+            let meta = crate::runtime::record::run_meta(
                 &names,
                 scenario,
                 spec,
@@ -272,8 +272,10 @@ pub fn run_stack<T: Send + 'static>(
                 &opts.faults,
             );
             Some(
-                crate::record::start(&names, spec, meta).map_err(|e| NodeError::Setup {
-                    message: e.to_string(),
+                crate::runtime::record::start(&names, spec, meta).map_err(|e| {
+                    NodeError::Setup {
+                        message: e.to_string(),
+                    }
                 })?,
             )
         }
@@ -293,7 +295,7 @@ pub fn run_stack<T: Send + 'static>(
         let seed = opts.rig.seed.unwrap_or(scenario.seed);
         spawn("slp-perception")
             .spawn(move || {
-                crate::nodes::perception::run_sim_perception_with_faults(
+                crate::runtime::nodes::perception::run_sim_perception_with_faults(
                     &names, &stop, &s, timeout, &faults, seed,
                 )
             })
@@ -354,7 +356,10 @@ pub fn run_stack<T: Send + 'static>(
         let summary = r.finish().map_err(|e| NodeError::Setup {
             message: e.to_string(),
         })?;
-        eprintln!("slp run: {}", crate::record::summary_line(&summary));
+        eprintln!(
+            "slp run: {}",
+            crate::runtime::record::summary_line(&summary)
+        );
     }
     let (control, _summary) = control?;
     let outcome = planned.map_err(|_| NodeError::Thread {
@@ -367,8 +372,10 @@ pub fn run_stack<T: Send + 'static>(
 /// fed nothing yet.
 fn mission_detector(outcome: &MissionOutcome) -> slp_perception::hinge::HingeDetector {
     let n = outcome.exec.first_observation.len();
-    let mut det =
-        slp_perception::hinge::HingeDetector::new(n, crate::nodes::mission::hinge_config());
+    let mut det = slp_perception::hinge::HingeDetector::new(
+        n,
+        crate::runtime::nodes::mission::hinge_config(),
+    );
     for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
         det.set_box_size(i, [s[0], s[1]]);
     }

@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 
 use super::slp;
 
-use slp::ipc::messages::ObjectListMsg;
-use slp::record::wire::Wire;
+use slp::runtime::ipc::messages::ObjectListMsg;
+use slp::runtime::record::wire::Wire;
 
 fn tmp(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("slp-record-{}-{name}", std::process::id()))
@@ -114,11 +114,11 @@ fn a_recorded_run_replays_exactly_and_a_moved_box_is_found() {
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         if m.channel.topic.ends_with("/perception/request") {
-            let r = slp::ipc::messages::PerceptionRequestMsg::from_bytes(&m.data).unwrap();
+            let r = slp::runtime::ipc::messages::PerceptionRequestMsg::from_bytes(&m.data).unwrap();
             observes += u64::from(r.kind == 1);
         } else if m.channel.topic.ends_with("/joint_state") {
             ticks.insert(
-                slp::ipc::messages::JointStateMsg::from_bytes(&m.data)
+                slp::runtime::ipc::messages::JointStateMsg::from_bytes(&m.data)
                     .unwrap()
                     .tick,
             );
@@ -163,7 +163,7 @@ fn a_recorded_run_replays_exactly_and_a_moved_box_is_found() {
     let mut seen = 0;
     let mut moved_index = None;
     let mut moved_x = 0.0;
-    slp::record::rewrite(&file, &tampered, |i, topic, data| {
+    slp::runtime::record::rewrite(&file, &tampered, |i, topic, data| {
         if topic.ends_with("/objects") {
             seen += 1;
             if seen == 2 {

@@ -9,12 +9,12 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use super::wire::Wire;
 use super::{RECORD_BUFFER, RUN_TOPICS, RecordError, now_ns};
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::messages::{
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::messages::{
     ControlCommandMsg, ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg,
     PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg, ToolPoseMsg, TrajectoryMsg,
 };
-use crate::ipc::{IpcError, Names, Svc, Topic, TopicKind};
+use crate::runtime::ipc::{IpcError, Names, Svc, Topic, TopicKind};
 
 /// Samples the recorder's scene subscriber holds (a scene is larger: 560 bytes).
 const RECORD_BUFFER_SCENE: usize = 4096;
@@ -216,7 +216,7 @@ pub fn record_buffer(topic: TopicKind) -> usize {
     }
 }
 
-/// Opens (or creates) `topic` as [`crate::ipc::open_topic`] does, with room for `buffer`
+/// Opens (or creates) `topic` as [`crate::runtime::ipc::open_topic`] does, with room for `buffer`
 /// samples per subscriber.
 ///
 /// # Errors
@@ -226,7 +226,7 @@ pub fn open_topic_with_buffer<T: Debug + ZeroCopySend + 'static>(
     names: &Names,
     topic: Topic<T>,
     buffer: usize,
-) -> Result<crate::ipc::Service<T>, IpcError> {
+) -> Result<crate::runtime::ipc::Service<T>, IpcError> {
     let qos = topic.qos();
     node.service_builder(&names.service(topic)?)
         .publish_subscribe::<T>()

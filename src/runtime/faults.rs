@@ -27,7 +27,7 @@ use std::time::Duration;
 
 use slp_hal::GrayFrame;
 
-use crate::nodes::perception::{FrameSource, FrameSourceError};
+use crate::runtime::nodes::perception::{FrameSource, FrameSourceError};
 
 /// One injected fault.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -11,13 +11,13 @@ use slp_control::controller::ControllerConfig;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
-use crate::ipc::events::{Inlet, Outlet};
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::messages::{
+use crate::runtime::ipc::events::{Inlet, Outlet};
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, TrajectoryMsg,
 };
-use crate::ipc::topics;
-use crate::ipc::{Names, Shutdown, create_node, open_topic, wait_until};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Names, Shutdown, create_node, open_topic, wait_until};
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
 use crate::runtime::track::{ScriptedPush, plan_scripted_push};
 
@@ -165,7 +165,7 @@ pub fn run_planner(
     );
     let published = Instant::now();
     if !trajectories.send(TrajectoryMsg::from_trajectory(&trajectory, opts.after)) {
-        return Err(NodeError::Ipc(crate::ipc::IpcError::Send {
+        return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::Send {
             service: names.path(topics::TRAJECTORY),
             message: "loan or send failed".into(),
         }));
@@ -182,7 +182,7 @@ pub fn run_planner(
             break;
         }
         if shutdown.is_requested() {
-            return Err(NodeError::Ipc(crate::ipc::IpcError::ShutDown {
+            return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::ShutDown {
                 what: format!(
                     "the control node's answer on {}",
                     names.path(topics::TRAJECTORY_ACK)
@@ -190,7 +190,7 @@ pub fn run_planner(
             }));
         }
         if published.elapsed() >= opts.peer_timeout {
-            return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
+            return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
                 what: format!(
                     "the control node's answer on {}",
                     names.path(topics::TRAJECTORY_ACK)
@@ -274,7 +274,7 @@ pub fn run_planner(
             return Ok(outcome);
         }
         if last_heard.elapsed() > opts.peer_timeout {
-            return Err(NodeError::Ipc(crate::ipc::IpcError::PeerTimeout {
+            return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
                 what: format!("a control status on {}", names.path(topics::CONTROL_STATUS)),
                 instance: names.instance().to_owned(),
                 waited_s: last_heard.elapsed().as_secs_f64(),

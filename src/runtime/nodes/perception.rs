@@ -39,13 +39,13 @@ use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, SimCamera};
 
 use super::{NodeError, log};
-use crate::ipc::events::{Inlet, Outlet, notifier};
-use crate::ipc::messages::{
+use crate::runtime::ipc::events::{Inlet, Outlet, notifier};
+use crate::runtime::ipc::messages::{
     FrameHeaderMsg, MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind,
     PerceptionRequestMsg, SimSceneMsg, TrackedBox, perception_code,
 };
-use crate::ipc::topics;
-use crate::ipc::{Names, Shutdown, Svc, create_node};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Names, Shutdown, Svc, create_node};
 
 /// The node's longest sleep on a listener when nothing is published (it wakes on the
 /// requester's and the scene publisher's notifications; the timeout is for shutdowns and
@@ -354,7 +354,7 @@ pub fn run_sim_perception(
 }
 
 /// [`run_sim_perception`] with the camera faults among `faults` applied to every frame
-/// ([`crate::faults::FaultyFrames`], noise seeded by `seed`); without camera faults the same.
+/// ([`crate::runtime::faults::FaultyFrames`], noise seeded by `seed`); without camera faults the same.
 ///
 /// # Errors
 /// As [`run_sim_perception`].
@@ -363,11 +363,14 @@ pub fn run_sim_perception_with_faults(
     shutdown: &Shutdown,
     scenario: &Scenario,
     frame_timeout: Duration,
-    faults: &[crate::faults::FaultSpec],
+    faults: &[crate::runtime::faults::FaultSpec],
     seed: u64,
 ) -> Result<PerceptionOutcome, NodeError> {
     let setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
-    if !faults.iter().any(crate::faults::FaultSpec::is_camera) {
+    if !faults
+        .iter()
+        .any(crate::runtime::faults::FaultSpec::is_camera)
+    {
         return run_perception_with(names, shutdown, setup);
     }
     let PerceptionSetup {
@@ -380,7 +383,7 @@ pub fn run_sim_perception_with_faults(
         unmeasured_height_m,
     } = setup;
     let faulty = PerceptionSetup {
-        camera: crate::faults::FaultyFrames::new(camera, faults, seed),
+        camera: crate::runtime::faults::FaultyFrames::new(camera, faults, seed),
         labels,
         pipeline,
         calibration,

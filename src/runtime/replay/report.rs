@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use crate::record::wire::{self, Wire};
+use crate::runtime::record::wire::{self, Wire};
 
 /// One field that differs.
 #[derive(Debug, Clone, Serialize, PartialEq, Eq)]

@@ -8,8 +8,8 @@
 //! cover the whole struct at the offsets `std::mem::offset_of!` gives (so the recorded bytes are
 //! exactly the shared-memory image on a little-endian machine).
 
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::messages::{
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::messages::{
     ControlCommandMsg, ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg,
     PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg, ToolPoseMsg, TrackedBoxMsg, TrajectoryMsg,
     WaypointMsg,
@@ -278,7 +278,7 @@ wire_struct!(TrackedBoxMsg, "slp::TrackedBoxMsg" {
 });
 wire_struct!(ObjectListMsg, "slp::ObjectListMsg" {
     stamp_ns: u64, request_seq: u64, count: u32, reserved: u32,
-    objects: [TrackedBoxMsg; crate::ipc::messages::MAX_OBJECTS],
+    objects: [TrackedBoxMsg; crate::runtime::ipc::messages::MAX_OBJECTS],
 });
 wire_struct!(PerceptionRequestMsg, "slp::PerceptionRequestMsg" {
     seq: u64, stamp_ns: u64, kind: u32, held_out: u32, not_before_ns: u64, point_m: [f64; 3],
@@ -289,7 +289,7 @@ wire_struct!(PerceptionAckMsg, "slp::PerceptionAckMsg" {
 });
 wire_struct!(SimSceneMsg, "slp::SimSceneMsg" {
     stamp_ns: u64, count: u32, has_pusher: u32,
-    boxes: [[f64; 4]; crate::ipc::messages::MAX_OBJECTS], pusher_m: [f64; 3], pusher_radius_m: f64,
+    boxes: [[f64; 4]; crate::runtime::ipc::messages::MAX_OBJECTS], pusher_m: [f64; 3], pusher_radius_m: f64,
 });
 wire_struct!(FrameHeaderMsg, "slp::FrameHeaderMsg" {
     stamp_ns: u64, seq: u64, width_px: u32, height_px: u32,

@@ -29,9 +29,9 @@ use serde::Serialize;
 use slp_control::Trajectory;
 use slp_hal::{CartesianWaypoint, MonotonicClock};
 
-use crate::ipc::messages::{AfterTrajectory, JointStateMsg, TrajectoryMsg};
-use crate::ipc::ports::Preloaned;
-use crate::ipc::{Names, quiet_iceoryx2_logs};
+use crate::runtime::ipc::messages::{AfterTrajectory, JointStateMsg, TrajectoryMsg};
+use crate::runtime::ipc::ports::Preloaned;
+use crate::runtime::ipc::{Names, quiet_iceoryx2_logs};
 
 use super::error::BenchError;
 use super::hist::{Distribution, percentile, us_of, write_report};

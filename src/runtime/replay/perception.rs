@@ -11,11 +11,11 @@ use super::ReplayError;
 use super::peers::{Out, fresh_names, subscriber, wait_for};
 use super::recording::{Frame, Rec, Recording, peer_timeout, recorded_faults};
 use super::report::{Divergence, PartReport, Tally, diverge};
-use crate::ipc::messages::{
+use crate::runtime::ipc::messages::{
     FrameHeaderMsg, ObjectListMsg, PerceptionAckMsg, PerceptionRequestMsg, SimSceneMsg,
 };
-use crate::ipc::topics;
-use crate::ipc::{Shutdown, Svc, TopicKind, create_node};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Shutdown, Svc, TopicKind, create_node};
 
 /// The replayed planner and simulator as perception sees them.
 struct Peer {
@@ -37,14 +37,14 @@ struct Answer {
 impl Peer {
     fn open(
         node: &iceoryx2::node::Node<Svc>,
-        names: &crate::ipc::Names,
+        names: &crate::runtime::ipc::Names,
     ) -> Result<Self, ReplayError> {
         Ok(Self {
             requests: Out::new(node, names, topics::PERCEPTION_REQUEST, 0)?,
             scenes: Out::new(node, names, topics::SIM_SCENE, 0)?,
             objects: subscriber(node, names, topics::OBJECTS)?,
             acks: subscriber(node, names, topics::PERCEPTION_ACK)?,
-            frames: crate::record::open_frames(node, names)?
+            frames: crate::runtime::record::open_frames(node, names)?
                 .subscriber_builder()
                 .create()
                 .map_err(|e| ReplayError::Failed {
@@ -114,7 +114,7 @@ pub fn replay_perception(rec: &Recording, scenario: &Scenario) -> Result<PartRep
         std::thread::Builder::new()
             .name("slp-replay-perception".into())
             .spawn(move || {
-                crate::nodes::perception::run_sim_perception_with_faults(
+                crate::runtime::nodes::perception::run_sim_perception_with_faults(
                     &names, &stop, &s, timeout, &faults, seed,
                 )
             })

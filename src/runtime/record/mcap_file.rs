@@ -10,8 +10,8 @@ use super::taps::{Pending, Tap, set_channel};
 use super::wire;
 use super::wire::Wire as _;
 use super::{JSON_SUFFIX, MESSAGE_ENCODING, RUN_TOPIC, RecordError, SCHEMA_ENCODING, now_ns};
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::{Names, TopicKind};
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::{Names, TopicKind};
 
 /// The recorder's MCAP file.
 pub(super) type McapWriter = mcap::Writer<BufWriter<File>>;
@@ -24,7 +24,7 @@ pub(super) type JsonFn = fn(&[u8]) -> Option<String>;
 /// high-rate topics (joint states, tool poses, statuses, scenes: millions) and the frames have
 /// their raw channel only.
 fn json_twin(topic: TopicKind) -> Option<JsonFn> {
-    use crate::ipc::messages as m;
+    use crate::runtime::ipc::messages as m;
     Some(match topic {
         TopicKind::Trajectory => wire::json_of::<m::TrajectoryMsg>,
         TopicKind::PerceptionRequest => wire::json_of::<m::PerceptionRequestMsg>,
@@ -39,7 +39,7 @@ fn json_twin(topic: TopicKind) -> Option<JsonFn> {
 /// The schema text of a topic's payload.
 #[must_use]
 pub fn schema_of(topic: TopicKind) -> (&'static str, String) {
-    use crate::ipc::messages as m;
+    use crate::runtime::ipc::messages as m;
     match topic {
         TopicKind::Trajectory => (
             m::TrajectoryMsg::TYPE,

@@ -13,7 +13,7 @@ use iceoryx2::node::Node;
 use super::mcap_file::{McapWriter, add_channels, file_err, run_header, spawn_writer};
 use super::taps::{Pending, Sink, Tap, taps};
 use super::{RecordError, RecordSpec, RecordSummary, RunMeta, TopicSummary};
-use crate::ipc::{Names, Svc, TopicKind, create_node};
+use crate::runtime::ipc::{Names, Svc, TopicKind, create_node};
 
 /// How long the recorder sleeps when every queue is empty.
 const IDLE: Duration = Duration::from_micros(200);

@@ -40,7 +40,7 @@
 //! channels and the writer thread, and the checks and copies of whole files; `recorder.rs` the
 //! recorder's threads and its loop; [`wire`] the payloads' recorded form.
 //!
-//! [`FrameHeaderMsg`]: crate::ipc::messages::FrameHeaderMsg
+//! [`FrameHeaderMsg`]: crate::runtime::ipc::messages::FrameHeaderMsg
 
 pub mod wire;
 
@@ -54,7 +54,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use serde::{Deserialize, Serialize};
 use slp_sim::scenario::Scenario;
 
-use crate::ipc::{IpcError, Names, TopicKind};
+use crate::runtime::ipc::{IpcError, Names, TopicKind};
 
 pub use mcap_file::{check_integrity, rewrite, schema_of};
 pub use recorder::{Recorder, start};
@@ -212,7 +212,7 @@ pub fn run_meta(
     spec: &RecordSpec,
     seed: u64,
     peer_timeout: Duration,
-    faults: &[crate::faults::FaultSpec],
+    faults: &[crate::runtime::faults::FaultSpec],
 ) -> RunMeta {
     RunMeta {
         format: FORMAT,

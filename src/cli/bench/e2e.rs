@@ -54,14 +54,14 @@ use slp_hal::{Arm, CartesianWaypoint, JointVec, MonotonicClock};
 use super::error::{BenchError, peer_err, setup_err};
 use super::hist::{Distribution, Summary, us_of, write_report};
 use super::stamped::{Stamps, stamped_sim_arm};
-use crate::ipc::events::{Inlet, notifier, take_pending};
-use crate::ipc::messages::{
+use crate::runtime::ipc::events::{Inlet, notifier, take_pending};
+use crate::runtime::ipc::messages::{
     AfterTrajectory, ControlStatusMsg, EventCode, JointStateMsg, TrajectoryAckMsg, TrajectoryMsg,
     TrajectoryTimingMsg,
 };
-use crate::ipc::topics;
-use crate::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
-use crate::nodes::control::{ControlSetup, run_control};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
+use crate::runtime::nodes::control::{ControlSetup, run_control};
 
 /// `slp bench e2e`.
 #[derive(clap::Args, Debug, Clone)]
@@ -440,7 +440,7 @@ type Measured = (Vec<TrajSample>, PeerResult, u64);
 struct PlannerSide {
     wake_control: iceoryx2::port::notifier::Notifier<Svc>,
     publisher: Publisher<Svc, TrajectoryMsg, ()>,
-    traj_service: crate::ipc::Service<TrajectoryMsg>,
+    traj_service: crate::runtime::ipc::Service<TrajectoryMsg>,
     timings: Inlet<TrajectoryTimingMsg>,
     acks: Inlet<TrajectoryAckMsg>,
     status: Inlet<ControlStatusMsg>,
@@ -925,7 +925,7 @@ pub fn print_table(r: &E2eReport) {
 #[must_use]
 pub fn main(a: &E2eArgs) -> ExitCode {
     // The control node's log lines (one per accepted trajectory) are not the benchmark's output.
-    crate::nodes::set_quiet(true);
+    crate::runtime::nodes::set_quiet(true);
     if let Err(e) = validate(a) {
         eprintln!("slp bench e2e: {e}");
         return ExitCode::from(2);

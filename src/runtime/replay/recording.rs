@@ -7,14 +7,14 @@ use std::path::Path;
 use slp_sim::scenario::Scenario;
 
 use super::ReplayError;
-use crate::ipc::TopicKind;
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::messages::{
+use crate::runtime::ipc::TopicKind;
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::messages::{
     ControlStatusMsg, FrameHeaderMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestMsg, SimSceneMsg, TrajectoryMsg,
 };
-use crate::record::wire::Wire;
-use crate::record::{RUN_TOPIC, RecordSummary, RunMeta};
+use crate::runtime::record::wire::Wire;
+use crate::runtime::record::{RUN_TOPIC, RecordSummary, RunMeta};
 
 /// A recorded message: its index in the file (0-based, every channel) and its payload.
 #[derive(Debug, Clone)]
@@ -203,13 +203,13 @@ fn decode_meta(path: &Path, index: usize, data: &[u8]) -> Result<RunMeta, Replay
             format!("message {index} on {RUN_TOPIC}: not a run description: {e}"),
         )
     })?;
-    if v.format != crate::record::FORMAT {
+    if v.format != crate::runtime::record::FORMAT {
         return Err(bad(
             path,
             format!(
                 "recording format {}, this slp reads {}",
                 v.format,
-                crate::record::FORMAT
+                crate::runtime::record::FORMAT
             ),
         ));
     }
@@ -227,7 +227,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
     if !bytes.starts_with(MAGIC) {
         return Err(bad(path, "not an MCAP file (no MCAP magic at the start)"));
     }
-    crate::record::check_integrity(&bytes)
+    crate::runtime::record::check_integrity(&bytes)
         .map_err(|e| bad(path, format!("MCAP: {e} (truncated or corrupted)")))?;
     let stream = mcap::MessageStream::new_with_options(
         &bytes,
@@ -319,11 +319,11 @@ pub fn scenario_of(
 /// them: camera faults on the frames, a bad trajectory instead of the first push).
 pub(super) fn recorded_faults(
     meta: &RunMeta,
-) -> Result<Vec<crate::faults::FaultSpec>, ReplayError> {
+) -> Result<Vec<crate::runtime::faults::FaultSpec>, ReplayError> {
     meta.faults
         .iter()
         .map(|f| {
-            crate::faults::FaultSpec::parse(f).map_err(|e| ReplayError::Failed {
+            crate::runtime::faults::FaultSpec::parse(f).map_err(|e| ReplayError::Failed {
                 message: format!("the recording's fault list: {e}"),
             })
         })

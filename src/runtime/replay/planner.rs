@@ -14,13 +14,13 @@ use super::ReplayError;
 use super::peers::{Out, fresh_names, subscriber, wait_for};
 use super::recording::{Recording, peer_timeout, recorded_faults};
 use super::report::{Divergence, PartReport, Tally, diverge};
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::messages::{
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestMsg, TrajectoryMsg,
 };
-use crate::ipc::topics;
-use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Names, Shutdown, Svc, TopicKind, create_node};
 
 /// Control ticks published per millisecond while replaying a trajectory to the planner (its
 /// joint-state queue of 2048 then holds over a tenth of a second of them).
@@ -61,13 +61,13 @@ impl Peer {
                 node,
                 names,
                 topics::JOINT_STATE,
-                crate::ipc::JOINT_STATE_BUFFER,
+                crate::runtime::ipc::JOINT_STATE_BUFFER,
             )?,
             statuses: Out::new(
                 node,
                 names,
                 topics::CONTROL_STATUS,
-                crate::record::RECORD_BUFFER,
+                crate::runtime::record::RECORD_BUFFER,
             )?,
             traj_acks: Out::new(node, names, topics::TRAJECTORY_ACK, 0)?,
             objects: Out::new(node, names, topics::OBJECTS, 0)?,
@@ -113,7 +113,7 @@ impl Peer {
 /// # Errors
 /// [`ReplayError::Failed`] when the services or the planner cannot run.
 pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport, ReplayError> {
-    use crate::nodes::mission::{MissionOptions, run_mission};
+    use crate::runtime::nodes::mission::{MissionOptions, run_mission};
     let start = Instant::now();
     let timeout = peer_timeout(&rec.meta);
     let names = fresh_names("planner")?;

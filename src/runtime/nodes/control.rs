@@ -3,7 +3,7 @@
 //! Three threads:
 //! - `slp-control`: the runner. Commands come from [`IpcCommands`] (checked trajectories from
 //!   the io thread, control commands straight from iceoryx2, a requested shutdown as `Stop`);
-//!   statuses leave through [`RelayedStatus`](crate::ipc::ports::RelayedStatus). It never waits on another node.
+//!   statuses leave through [`RelayedStatus`](crate::runtime::ipc::ports::RelayedStatus). It never waits on another node.
 //! - `slp-control-io`: publishes the relayed statuses (joint state, tool pose, control status),
 //!   receives trajectories, checks them (`check_trajectory`, milliseconds of IK, so never on the
 //!   loop) from the newest measured joints, acknowledges them (with the wall-clock stamps of
@@ -29,14 +29,18 @@ use slp_hal::{Arm, ArmState, Clock};
 use slp_sim::SceneReader;
 
 use super::{NodeError, log};
-use crate::ipc::events::{CONTROL_RELAY_EVENT, Inlet, Outlet, RelayWake, listener, take_pending};
-use crate::ipc::messages::{
+use crate::runtime::ipc::events::{
+    CONTROL_RELAY_EVENT, Inlet, Outlet, RelayWake, listener, take_pending,
+};
+use crate::runtime::ipc::messages::{
     AfterTrajectory, ControlMode, SimSceneMsg, TrajectoryAckMsg, TrajectoryMsg,
     TrajectoryTimingMsg, reject_code,
 };
-use crate::ipc::ports::{IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, status_relay};
-use crate::ipc::topics;
-use crate::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
+use crate::runtime::ipc::ports::{
+    IpcCommands, IpcStatus, REJECT_MALFORMED, StatusRelay, status_relay,
+};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
 use slp_hal::MonotonicClock;
 
 /// The io thread's longest sleep when nothing wakes it (and its poll period should the WaitSet

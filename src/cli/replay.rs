@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use super::{Part, ReplayError, ReplayReport, replay};
+use crate::runtime::replay::{Part, ReplayError, ReplayReport, replay};
 
 /// Exit status: an output differs from the recording.
 pub const EXIT_DIVERGED: u8 = 1;
@@ -86,7 +86,7 @@ pub fn format_text(r: &ReplayReport) -> String {
 /// `slp replay`.
 #[must_use]
 pub fn run(args: &ReplayArgs) -> ExitCode {
-    crate::nodes::set_quiet(true);
+    crate::runtime::nodes::set_quiet(true);
     match replay(&args.file, args.only, args.scenario.as_deref()) {
         Ok(r) => {
             if args.json {

@@ -10,8 +10,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{PortFactory as _, ZeroCopySend};
 
 use super::ReplayError;
-use crate::ipc::send_now;
-use crate::ipc::{Names, Svc, Topic, open_topic};
+use crate::runtime::ipc::send_now;
+use crate::runtime::ipc::{Names, Svc, Topic, open_topic};
 
 /// A fresh instance for one part's replay, `replay-<pid>-<k>-<part>`.
 pub(super) fn fresh_names(part: &str) -> Result<Names, ReplayError> {
@@ -29,7 +29,7 @@ pub(super) struct Out<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> {
     publisher: Publisher<Svc, T, ()>,
     wake: Notifier<Svc>,
     topic: String,
-    service: crate::ipc::Service<T>,
+    service: crate::runtime::ipc::Service<T>,
 }
 
 impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Out<T> {
@@ -40,14 +40,14 @@ impl<T: std::fmt::Debug + ZeroCopySend + Copy + 'static> Out<T> {
         topic: Topic<T>,
         buffer: usize,
     ) -> Result<Self, ReplayError> {
-        let service = crate::record::open_topic_with_buffer(node, names, topic, buffer)?;
+        let service = crate::runtime::record::open_topic_with_buffer(node, names, topic, buffer)?;
         let publisher = service
             .publisher_builder()
             .create()
             .map_err(|e| ReplayError::Failed {
                 message: format!("publisher on {}: {e}", names.path(topic)),
             })?;
-        let wake = crate::ipc::open_event(node, names, topic)?
+        let wake = crate::runtime::ipc::open_event(node, names, topic)?
             .notifier_builder()
             .create()
             .map_err(|e| ReplayError::Failed {

@@ -26,9 +26,9 @@ use slp_control::runner::{Pacing, RunSummary, RunnerConfig};
 use slp_hal::{Arm, PlanarPose};
 use slp_sim::scenario::Scenario;
 
-use crate::faults::FaultSpec;
-use crate::ipc::messages::AfterTrajectory;
-use crate::ipc::{IpcError, Names, Shutdown};
+use crate::runtime::faults::FaultSpec;
+use crate::runtime::ipc::messages::AfterTrajectory;
+use crate::runtime::ipc::{IpcError, Names, Shutdown};
 use crate::runtime::rig::{ArmUser, Rig, RigArm, RigOptions};
 use crate::runtime::track::TrackReport;
 use control::{ControlOutcome, ControlSetup, run_control};
@@ -80,7 +80,7 @@ impl NodeError {
     fn port(
         port: &'static str,
         names: &Names,
-        topic: impl crate::ipc::ServicePath,
+        topic: impl crate::runtime::ipc::ServicePath,
         e: &dyn std::fmt::Debug,
     ) -> Self {
         Self::Ipc(IpcError::Port {
@@ -428,7 +428,7 @@ pub fn run_threads(
     scenario: &Scenario,
     opts: &NodeOptions,
 ) -> Result<(TrackReport, RunSummary), NodeError> {
-    let _ = crate::ipc::shutdown::install_signal_handlers();
+    let _ = crate::runtime::ipc::shutdown::install_signal_handlers();
     // The stack's own stop, so ending this run stops only its threads.
     let stack = NodeOptions {
         shutdown: Shutdown::new(),
@@ -437,7 +437,7 @@ pub fn run_threads(
     let outer = opts.shutdown.clone();
     let inner = stack.shutdown.clone();
     // A CPU hog, when asked for, loads the machine for the whole run.
-    let _hog = crate::faults::CpuHog::for_faults(&opts.faults);
+    let _hog = crate::runtime::faults::CpuHog::for_faults(&opts.faults);
     let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
     let perception = {
         let o = stack.clone();

@@ -23,16 +23,13 @@
 //! recording's `log_time`s are not compared either. The first divergence of each part is
 //! reported with the recorded message's index in the file, its topic and the differing fields.
 //!
-//! Exit status: 0 when both parts match, [`EXIT_DIVERGED`] on a divergence, [`EXIT_BAD_FILE`]
-//! for a file that is not a readable slp recording, [`EXIT_FAILED`] when the replay itself
-//! cannot run.
+//! The command line (`slp replay`: arguments, terminal report, exit statuses) is
+//! `crate::cli::replay`.
 //!
 //! Files: `recording.rs` reads and checks the recording, `peers.rs` holds the replayer's
 //! ports, `perception.rs` and `planner.rs` replay the two parts, `report.rs` is the comparison's
-//! vocabulary (divergences and reports), `cli.rs` the command line (arguments, terminal report,
-//! exit status).
+//! vocabulary (divergences and reports).
 
-mod cli;
 mod peers;
 mod perception;
 mod planner;
@@ -43,13 +40,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-pub use cli::{EXIT_BAD_FILE, EXIT_DIVERGED, EXIT_FAILED, ReplayArgs, format_text, run};
 pub use perception::replay_perception;
 pub use planner::replay_planner;
 pub use recording::{Frame, Rec, Recording, read_recording, scenario_of};
 pub use report::{Divergence, FieldDiff, PartReport, ReplayReport};
 
-use crate::ipc::IpcError;
+use crate::runtime::ipc::IpcError;
 
 /// Which node to replay.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -26,7 +26,7 @@ use slp_planner::executor::{
 };
 use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
-use crate::faults::BadTrajectoryKind;
+use crate::runtime::faults::BadTrajectoryKind;
 use crate::runtime::pushes::{
     self, PUSH_ABOVE_RADIUS_M, TRANSIT_SPEED_M_S, VERTICAL_SPEED_M_S, push_height_m,
 };
@@ -34,14 +34,14 @@ use crate::runtime::reach::IkReach;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
-use crate::ipc::events::{Inlet, Outlet};
-use crate::ipc::messages::TrajectoryAckMsg;
-use crate::ipc::messages::{
+use crate::runtime::ipc::events::{Inlet, Outlet};
+use crate::runtime::ipc::messages::TrajectoryAckMsg;
+use crate::runtime::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, ObjectListMsg, PerceptionAckMsg,
     PerceptionRequestKind, PerceptionRequestMsg, TrajectoryMsg, perception_code,
 };
-use crate::ipc::topics;
-use crate::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
+use crate::runtime::ipc::topics;
+use crate::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
 
 /// Transit clearance above the tallest box.
 const SAFE_CLEARANCE_M: f64 = 0.05;
@@ -59,7 +59,7 @@ pub struct MissionOptions {
     /// Print progress lines on stderr.
     pub progress: bool,
     /// Faults to inject (`--fault`): the planner takes `bad-trajectory`.
-    pub faults: Vec<crate::faults::FaultSpec>,
+    pub faults: Vec<crate::runtime::faults::FaultSpec>,
 }
 
 /// One calibration point.
@@ -241,7 +241,7 @@ impl<'a> IpcWorld<'a> {
     ) -> Result<Self, NodeError> {
         let joints = open_topic::<JointStateMsg>(node, names, topics::JOINT_STATE)?
             .subscriber_builder()
-            .buffer_size(crate::ipc::JOINT_STATE_BUFFER)
+            .buffer_size(crate::runtime::ipc::JOINT_STATE_BUFFER)
             .create()
             .map_err(|e| NodeError::port("subscriber", names, topics::JOINT_STATE, &e))?;
         let status = Inlet::create(node, names, topics::CONTROL_STATUS, None)?;
@@ -1044,7 +1044,7 @@ pub fn run_mission(
         message: e.to_string(),
     };
     for f in &opts.faults {
-        if let crate::faults::FaultSpec::BadTrajectory { kind } = *f {
+        if let crate::runtime::faults::FaultSpec::BadTrajectory { kind } = *f {
             world.inject_bad_trajectory(kind);
         }
     }
