@@ -11,6 +11,7 @@
 //!   learns c alone and its covariance keeps the unobserved direction at the prior, so the
 //!   uncertainty of c stays honest. Log parameters keep both dampings positive.
 
+pub(crate) use slp_hal::math::wrap_angle as wrap;
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
@@ -477,12 +478,6 @@ fn inv2(a: [[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
     ])
 }
 
-/// An angle wrapped to `(-pi, pi]`.
-pub(crate) fn wrap(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let r = a.rem_euclid(tau);
-    if r > std::f64::consts::PI { r - tau } else { r }
-}
 
 pub(crate) fn check_observation(o: &Observation) -> Result<(), PlannerError> {
     if !o.pose.is_finite() {

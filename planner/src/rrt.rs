@@ -39,6 +39,7 @@
 use std::cell::Cell;
 
 use serde::{Deserialize, Serialize};
+use slp_hal::math::{SplitMix64, wrap_angle};
 use slp_hal::PlanarPose;
 
 use crate::error::PlannerError;
@@ -361,40 +362,6 @@ impl MotionModel for PlanningModel {
     }
 }
 
-/// SplitMix64: a small, seedable, platform-independent generator (Steele, Lea, Flood 2014).
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// A stream from `seed`.
-    #[must_use]
-    pub const fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`, 53 bits.
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in `0..n` (`n > 0`; 0 for `n == 0`).
-    pub fn below(&mut self, n: usize) -> usize {
-        if n == 0 {
-            return 0;
-        }
-        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
-    }
-}
-
 /// Per-problem constants of the checks: footprints, symmetry periods, clearances per pair.
 struct Ctx<'a> {
     problem: &'a Problem,
@@ -637,13 +604,6 @@ fn members(n: usize, hinges: &[Hinge]) -> Vec<Option<(usize, usize)>> {
         }
     }
     member
-}
-
-/// `a` wrapped into `(-pi, pi]`.
-fn wrap_angle(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
 /// The pair's start poses for a push of member `m` from `config`: member `m` where it is, the

@@ -8,9 +8,10 @@ use common::{TABLE, three_boxes};
 use std::collections::VecDeque;
 
 use slp_hal::PlanarPose;
+use slp_hal::math::SplitMix64;
 use slp_planner::{
     Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Executor, Layout, MotionModel, PlanStep,
-    Problem, PushFeedback, PusherMotion, SplitMix64, StopReason, Tolerance, World, WorldError,
+    Problem, PushFeedback, PusherMotion, StopReason, Tolerance, World, WorldError,
 };
 
 const REACH: Annulus = Annulus {

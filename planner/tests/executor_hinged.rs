@@ -6,12 +6,13 @@
 #![allow(clippy::unwrap_used)]
 
 use slp_hal::PlanarPose;
+use slp_hal::math::SplitMix64;
 use slp_planner::geometry::Footprint;
 use slp_planner::hinged::PairPush;
 use slp_planner::problem::Hinge;
 use slp_planner::{
     Annulus, BoxSize, ExecConfig, ExecReport, Executor, HingedPair, PlanStep, Problem,
-    PushFeedback, SplitMix64, StopReason, Table, Tolerance, Viscous, World, WorldError, simulate,
+    PushFeedback, StopReason, Table, Tolerance, Viscous, World, WorldError, simulate,
 };
 
 /// The table of the built-in scenarios.

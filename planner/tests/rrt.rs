@@ -126,7 +126,7 @@ fn three_boxes_plans_for_most_seeds() {
 /// Random boxes 4-12 cm on the table, starts and goals apart (circumscribed circles 1 cm
 /// apart, so they cannot overlap whatever the SAT says) and `edge_m` inside the table.
 fn random_problem(n: usize, seed: u64, edge_m: f64) -> Problem {
-    let mut rng = slp_planner::SplitMix64::new(seed);
+    let mut rng = slp_hal::math::SplitMix64::new(seed);
     let mut u = |a: f64, b: f64| a + (b - a) * rng.next_f64();
     let sizes: Vec<BoxSize> = (0..n)
         .map(|_| BoxSize::new(u(0.04, 0.12), u(0.04, 0.12)))
@@ -214,7 +214,7 @@ fn brute_check(p: &Problem, pl: &slp_planner::Plan) -> Result<(), String> {
 }
 
 fn random_models(p: &Problem, seed: u64) -> Vec<PlanningModel> {
-    let mut rng = slp_planner::SplitMix64::new(seed ^ 0x00C0_FFEE);
+    let mut rng = slp_hal::math::SplitMix64::new(seed ^ 0x00C0_FFEE);
     p.sizes
         .iter()
         .map(|s| {

@@ -1,6 +1,7 @@
 //! The pair's vocabulary: the articulated pose, bend limits, the pair and its pushes and
 //! outcomes, and building a pair.
 
+pub(super) use slp_hal::math::wrap_angle as wrap;
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
@@ -12,12 +13,6 @@ use crate::viscous::Viscous;
 /// (the scenario format's hinge tolerance).
 pub const ANCHOR_TOLERANCE_M: f64 = 0.002;
 
-/// `a` wrapped into `(-pi, pi]`.
-pub(super) fn wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -std::f64::consts::PI { w + t } else { w }
-}
 
 /// A hinged pair as one articulated object: box 0's pose and the bend `theta_1 - theta_0`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

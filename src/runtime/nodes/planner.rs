@@ -6,6 +6,7 @@
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::PortFactory;
 use slp_control::controller::ControllerConfig;
 use slp_sim::scenario::Scenario;
@@ -17,7 +18,7 @@ use crate::runtime::ipc::messages::{
     AfterTrajectory, ControlMode, ControlStatusMsg, JointStateMsg, TrajectoryMsg,
 };
 use crate::runtime::ipc::topics;
-use crate::runtime::ipc::{Names, Shutdown, create_node, open_topic, wait_until};
+use crate::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
 use crate::runtime::track::{ScriptedPush, plan_scripted_push};
 
@@ -89,54 +90,8 @@ pub fn run_planner(
         });
     };
     let node = create_node(names, "planner")?;
-    let joints = open_topic::<JointStateMsg>(&node, names, topics::JOINT_STATE)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| NodeError::port("subscriber", names, topics::JOINT_STATE, &e))?;
-    let status = Inlet::<ControlStatusMsg>::create(&node, names, topics::CONTROL_STATUS, None)?;
-    let acks = Inlet::<TrajectoryAckMsg>::create(&node, names, topics::TRAJECTORY_ACK, None)?;
-    let traj_service = open_topic::<TrajectoryMsg>(&node, names, topics::TRAJECTORY)?;
-    let trajectories = Outlet::<TrajectoryMsg>::create(&node, names, topics::TRAJECTORY)?;
-
-    log(
-        "planner",
-        &format!(
-            "waiting for the control node on {}",
-            names.path(topics::JOINT_STATE)
-        ),
-    );
-    let mut latest: Option<JointStateMsg> = None;
-    wait_until(
-        names,
-        &format!(
-            "the control node's joint state on {}",
-            names.path(topics::JOINT_STATE)
-        ),
-        opts.peer_timeout,
-        shutdown,
-        || {
-            while let Ok(Some(s)) = joints.receive() {
-                latest = Some(*s.payload());
-            }
-            latest.is_some()
-        },
-    )?;
-    wait_until(
-        names,
-        &format!(
-            "the control node's trajectory subscriber on {}",
-            names.path(topics::TRAJECTORY)
-        ),
-        opts.peer_timeout,
-        shutdown,
-        || traj_service.dynamic_config().number_of_subscribers() > 0,
-    )?;
-    let Some(js) = latest else {
-        return Err(NodeError::Plan {
-            message: "no joint state".into(),
-        });
-    };
-    let state = js.to_state();
+    let ports = Ports::open(&node, names)?;
+    let state = ports.wait_for_control(names, shutdown, opts)?;
 
     let model = model_with_pusher(scenario.pusher.radius_m).map_err(|e| NodeError::Plan {
         message: e.to_string(),
@@ -159,127 +114,213 @@ pub fn run_planner(
     log(
         "planner",
         &format!(
-            "scripted push of box 0 of {} (edge {edge}; box pose from the scenario: perception does not answer yet); publishing trajectory {}",
+            "scripted push of box 0 of {} (edge {edge}; box pose from the scenario file); publishing trajectory {}",
             scenario.name, opts.seq
         ),
     );
     let published = Instant::now();
-    if !trajectories.send(TrajectoryMsg::from_trajectory(&trajectory, opts.after)) {
+    if !ports
+        .trajectories
+        .send(TrajectoryMsg::from_trajectory(&trajectory, opts.after))
+    {
         return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::Send {
             service: names.path(topics::TRAJECTORY),
             message: "loan or send failed".into(),
         }));
     }
-
-    let mut ack: Option<TrajectoryAckMsg> = None;
-    loop {
-        while let Ok(Some(s)) = acks.receive() {
-            if s.payload().seq == opts.seq {
-                ack = Some(*s.payload());
-            }
-        }
-        if ack.is_some() {
-            break;
-        }
-        if shutdown.is_requested() {
-            return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::ShutDown {
-                what: format!(
-                    "the control node's answer on {}",
-                    names.path(topics::TRAJECTORY_ACK)
-                ),
-            }));
-        }
-        if published.elapsed() >= opts.peer_timeout {
-            return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
-                what: format!(
-                    "the control node's answer on {}",
-                    names.path(topics::TRAJECTORY_ACK)
-                ),
-                instance: names.instance().to_owned(),
-                waited_s: published.elapsed().as_secs_f64(),
-            }));
-        }
-        acks.wait(WAIT_SLICE);
-    }
+    let ack = ports.await_ack(names, shutdown, opts, published)?;
     let publish_to_ack_us = published.elapsed().as_secs_f64() * 1e6;
-    let Some(ack) = ack else {
-        return Err(NodeError::Plan {
-            message: "no answer".into(),
-        });
-    };
     if ack.accepted == 0 {
         return Err(NodeError::Refused {
             seq: opts.seq,
             code: ack.reject_code,
         });
     }
+    let outcome = PlannerOutcome {
+        pushed_edge: edge,
+        seq: opts.seq,
+        time_scale: ack.time_scale,
+        duration_s: ack.duration_s,
+        done: false,
+        publish_to_ack_us,
+        publish_to_started_us: f64::NAN,
+    };
+    ports.follow_status(names, shutdown, opts, published, outcome)
+}
 
-    // Follow the status until done, refused, or the loop ends.
-    let mut last_heard = Instant::now();
-    let mut newest = ControlStatusMsg::default();
-    let mut publish_to_started_us = f64::NAN;
-    loop {
-        let mut heard = false;
-        while let Ok(Some(s)) = status.receive() {
-            newest = *s.payload();
-            heard = true;
-        }
-        if heard {
-            last_heard = Instant::now();
-            if publish_to_started_us.is_nan() && newest.last_started_seq == opts.seq {
-                publish_to_started_us = published.elapsed().as_secs_f64() * 1e6;
-            }
-        }
-        let mode = newest.control_mode();
-        let outcome = PlannerOutcome {
-            pushed_edge: edge,
-            seq: opts.seq,
-            time_scale: ack.time_scale,
-            duration_s: ack.duration_s,
-            done: newest.is_done(opts.seq),
-            publish_to_ack_us,
-            publish_to_started_us,
+/// The scripted planner's ports.
+struct Ports {
+    joints: Subscriber<Svc, JointStateMsg, ()>,
+    status: Inlet<ControlStatusMsg>,
+    acks: Inlet<TrajectoryAckMsg>,
+    traj_service: crate::runtime::ipc::Service<TrajectoryMsg>,
+    trajectories: Outlet<TrajectoryMsg>,
+}
+
+impl Ports {
+    fn open(node: &iceoryx2::node::Node<Svc>, names: &Names) -> Result<Self, NodeError> {
+        let joints = open_topic::<JointStateMsg>(node, names, topics::JOINT_STATE)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| NodeError::port("subscriber", names, topics::JOINT_STATE, &e))?;
+        Ok(Self {
+            joints,
+            status: Inlet::create(node, names, topics::CONTROL_STATUS, None)?,
+            acks: Inlet::create(node, names, topics::TRAJECTORY_ACK, None)?,
+            traj_service: open_topic(node, names, topics::TRAJECTORY)?,
+            trajectories: Outlet::create(node, names, topics::TRAJECTORY)?,
+        })
+    }
+
+    /// Waits for the control node's joint state and trajectory subscriber; the newest state.
+    fn wait_for_control(
+        &self,
+        names: &Names,
+        shutdown: &Shutdown,
+        opts: &PlannerOptions,
+    ) -> Result<slp_hal::ArmState, NodeError> {
+        log(
+            "planner",
+            &format!(
+                "waiting for the control node on {}",
+                names.path(topics::JOINT_STATE)
+            ),
+        );
+        let mut latest: Option<JointStateMsg> = None;
+        wait_until(
+            names,
+            &format!(
+                "the control node's joint state on {}",
+                names.path(topics::JOINT_STATE)
+            ),
+            opts.peer_timeout,
+            shutdown,
+            || {
+                while let Ok(Some(s)) = self.joints.receive() {
+                    latest = Some(*s.payload());
+                }
+                latest.is_some()
+            },
+        )?;
+        wait_until(
+            names,
+            &format!(
+                "the control node's trajectory subscriber on {}",
+                names.path(topics::TRAJECTORY)
+            ),
+            opts.peer_timeout,
+            shutdown,
+            || self.traj_service.dynamic_config().number_of_subscribers() > 0,
+        )?;
+        latest.map(|js| js.to_state()).ok_or(NodeError::Plan {
+            message: "no joint state".into(),
+        })
+    }
+
+    /// Waits for the control node's answer to trajectory `opts.seq`, published at `published`.
+    fn await_ack(
+        &self,
+        names: &Names,
+        shutdown: &Shutdown,
+        opts: &PlannerOptions,
+        published: Instant,
+    ) -> Result<TrajectoryAckMsg, NodeError> {
+        let what = || {
+            format!(
+                "the control node's answer on {}",
+                names.path(topics::TRAJECTORY_ACK)
+            )
         };
-        if outcome.done {
-            log(
-                "planner",
-                &format!(
-                    "trajectory {} done (publish to acceptance {:.0} us, to started {:.0} us)",
-                    opts.seq, publish_to_ack_us, publish_to_started_us
-                ),
-            );
-            return Ok(outcome);
+        loop {
+            let mut ack = None;
+            while let Ok(Some(s)) = self.acks.receive() {
+                if s.payload().seq == opts.seq {
+                    ack = Some(*s.payload());
+                }
+            }
+            if let Some(ack) = ack {
+                return Ok(ack);
+            }
+            if shutdown.is_requested() {
+                return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::ShutDown { what: what() }));
+            }
+            if published.elapsed() >= opts.peer_timeout {
+                return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
+                    what: what(),
+                    instance: names.instance().to_owned(),
+                    waited_s: published.elapsed().as_secs_f64(),
+                }));
+            }
+            self.acks.wait(WAIT_SLICE);
         }
-        if newest.last_rejected_seq == opts.seq {
-            return Err(NodeError::Refused {
-                seq: opts.seq,
-                code: newest.reject_code,
-            });
+    }
+
+    /// Follows the control status until the trajectory is done, refused, or the loop ends.
+    fn follow_status(
+        &self,
+        names: &Names,
+        shutdown: &Shutdown,
+        opts: &PlannerOptions,
+        published: Instant,
+        mut outcome: PlannerOutcome,
+    ) -> Result<PlannerOutcome, NodeError> {
+        let mut last_heard = Instant::now();
+        let mut newest = ControlStatusMsg::default();
+        loop {
+            let mut heard = false;
+            while let Ok(Some(s)) = self.status.receive() {
+                newest = *s.payload();
+                heard = true;
+            }
+            if heard {
+                last_heard = Instant::now();
+                if outcome.publish_to_started_us.is_nan() && newest.last_started_seq == opts.seq {
+                    outcome.publish_to_started_us = published.elapsed().as_secs_f64() * 1e6;
+                }
+            }
+            let mode = newest.control_mode();
+            outcome.done = newest.is_done(opts.seq);
+            if outcome.done {
+                log(
+                    "planner",
+                    &format!(
+                        "trajectory {} done (publish to acceptance {:.0} us, to started {:.0} us)",
+                        opts.seq, outcome.publish_to_ack_us, outcome.publish_to_started_us
+                    ),
+                );
+                return Ok(outcome);
+            }
+            if newest.last_rejected_seq == opts.seq {
+                return Err(NodeError::Refused {
+                    seq: opts.seq,
+                    code: newest.reject_code,
+                });
+            }
+            if matches!(mode, ControlMode::Stopped | ControlMode::Faulted) && heard {
+                log(
+                    "planner",
+                    &format!(
+                        "the control loop ended ({mode:?}) before trajectory {} was done",
+                        opts.seq
+                    ),
+                );
+                return Ok(outcome);
+            }
+            if shutdown.is_requested() {
+                log(
+                    "planner",
+                    &format!("shut down before trajectory {} was done", opts.seq),
+                );
+                return Ok(outcome);
+            }
+            if last_heard.elapsed() > opts.peer_timeout {
+                return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
+                    what: format!("a control status on {}", names.path(topics::CONTROL_STATUS)),
+                    instance: names.instance().to_owned(),
+                    waited_s: last_heard.elapsed().as_secs_f64(),
+                }));
+            }
+            self.status.wait(WAIT_SLICE);
         }
-        if matches!(mode, ControlMode::Stopped | ControlMode::Faulted) && heard {
-            log(
-                "planner",
-                &format!(
-                    "the control loop ended ({mode:?}) before trajectory {} was done",
-                    opts.seq
-                ),
-            );
-            return Ok(outcome);
-        }
-        if shutdown.is_requested() {
-            log(
-                "planner",
-                &format!("shut down before trajectory {} was done", opts.seq),
-            );
-            return Ok(outcome);
-        }
-        if last_heard.elapsed() > opts.peer_timeout {
-            return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
-                what: format!("a control status on {}", names.path(topics::CONTROL_STATUS)),
-                instance: names.instance().to_owned(),
-                waited_s: last_heard.elapsed().as_secs_f64(),
-            }));
-        }
-        status.wait(WAIT_SLICE);
     }
 }
