@@ -11,9 +11,9 @@
 //!   learns c alone and its covariance keeps the unobserved direction at the prior, so the
 //!   uncertainty of c stays honest. Log parameters keep both dampings positive.
 
-pub(crate) use slp_hal::math::wrap_angle as wrap;
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
+pub(crate) use slp_hal::math::wrap_angle as wrap;
 
 use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite, positive};
@@ -477,7 +477,6 @@ fn inv2(a: [[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
         [-a[1][0] / det, a[0][0] / det],
     ])
 }
-
 
 pub(crate) fn check_observation(o: &Observation) -> Result<(), PlannerError> {
     if !o.pose.is_finite() {

@@ -112,7 +112,7 @@ pub use push::{
     QuasiStatic, Twist, Wrench, advance, simulate, simulate_pusher_path,
 };
 pub use rrt::{
-    PlanError, PlanningModel, RrtConfig, STOP_POLL_ITERATIONS, check_plan, plan,
-    plan_hinged_until, pusher_path, steer,
+    PlanError, PlanningModel, RrtConfig, STOP_POLL_ITERATIONS, check_plan, plan, plan_hinged_until,
+    pusher_path, steer,
 };
 pub use viscous::{NormalPush, ShiftedViscous, Viscous};

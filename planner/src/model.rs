@@ -63,6 +63,29 @@ pub enum EstimatorKind {
     LoadShift,
 }
 
+impl EstimatorKind {
+    /// Every estimator, in the order the command line lists them.
+    pub const ALL: [Self; 5] = [
+        Self::Paper,
+        Self::Rls,
+        Self::RlsShift,
+        Self::RlsPusherFriction,
+        Self::LoadShift,
+    ];
+
+    /// The name on the command line and in reports (`--estimator NAME`).
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Rls => "rls",
+            Self::RlsShift => "rls-shift",
+            Self::RlsPusherFriction => "rls-friction",
+            Self::LoadShift => "load-shift",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 enum State {
     Paper(PaperLaw),

@@ -39,8 +39,8 @@
 use std::cell::Cell;
 
 use serde::{Deserialize, Serialize};
-use slp_hal::math::{SplitMix64, wrap_angle};
 use slp_hal::PlanarPose;
+use slp_hal::math::{SplitMix64, wrap_angle};
 
 use crate::error::PlannerError;
 use crate::geometry::{

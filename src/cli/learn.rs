@@ -59,6 +59,18 @@ pub enum EstimatorArg {
     LoadShift,
 }
 
+impl From<EstimatorArg> for EstimatorKind {
+    fn from(a: EstimatorArg) -> Self {
+        match a {
+            EstimatorArg::Paper => Self::Paper,
+            EstimatorArg::Rls => Self::Rls,
+            EstimatorArg::RlsShift => Self::RlsShift,
+            EstimatorArg::RlsFriction => Self::RlsPusherFriction,
+            EstimatorArg::LoadShift => Self::LoadShift,
+        }
+    }
+}
+
 /// Support points per side the load-shift estimator assumes (the simulator's default grid).
 const LOAD_SHIFT_GRID: usize = 4;
 
@@ -326,23 +338,16 @@ fn learn_loop(
     let id = args.box_id;
     let size = sizes[id];
     let (push_z, safe_z) = world.heights_m();
-    let kind = match args.estimator {
-        EstimatorArg::Paper => Some(EstimatorKind::Paper),
-        EstimatorArg::Rls => Some(EstimatorKind::Rls),
-        EstimatorArg::RlsShift => Some(EstimatorKind::RlsShift),
-        EstimatorArg::RlsFriction => Some(EstimatorKind::RlsPusherFriction),
-        EstimatorArg::LoadShift => None,
-    };
-    let mut model = match kind {
+    let mut model = match EstimatorKind::from(args.estimator) {
+        EstimatorKind::LoadShift => Learner::LoadShift(
+            LearnedLoadShift::new(LOAD_SHIFT_GRID, push_z, Noise::default())
+                .map_err(|e| plan_err(&e))?,
+        ),
         // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
-        Some(kind) => Learner::Viscous(
+        kind => Learner::Viscous(
             LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
                 .map_err(|e| plan_err(&e))?,
             kind,
-        ),
-        None => Learner::LoadShift(
-            LearnedLoadShift::new(LOAD_SHIFT_GRID, push_z, Noise::default())
-                .map_err(|e| plan_err(&e))?,
         ),
     };
     let reach = IkReach::new(world.model(), args.seed.unwrap_or(scenario.seed))
@@ -544,13 +549,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
     Ok(LearnReport {
         scenario: scenario.name.clone(),
         box_id: args.box_id,
-        estimator: match args.estimator {
-            EstimatorArg::Paper => "paper",
-            EstimatorArg::Rls => "rls",
-            EstimatorArg::RlsShift => "rls-shift",
-            EstimatorArg::RlsFriction => "rls-friction",
-            EstimatorArg::LoadShift => "load-shift",
-        },
+        estimator: EstimatorKind::from(args.estimator).name(),
         pushes: learned.records,
         executed: learned.executed,
         calibration_error_m: learned.residual,
@@ -639,4 +638,30 @@ pub fn run(args: &LearnArgs) -> ExitCode {
         return ExitCode::from(1);
     }
     ExitCode::SUCCESS
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::ValueEnum as _;
+
+    #[test]
+    fn every_estimator_flag_names_the_planners_estimator_of_that_name() {
+        let flags: Vec<(String, &'static str)> = EstimatorArg::value_variants()
+            .iter()
+            .map(|a| {
+                let flag = a
+                    .to_possible_value()
+                    .map(|v| v.get_name().to_owned())
+                    .unwrap_or_default();
+                (flag, EstimatorKind::from(*a).name())
+            })
+            .collect();
+        for (flag, name) in &flags {
+            assert_eq!(flag, name);
+        }
+        let names: Vec<&str> = EstimatorKind::ALL.iter().map(|k| k.name()).collect();
+        let listed: Vec<&str> = flags.iter().map(|(_, n)| *n).collect();
+        assert_eq!(names, listed);
+    }
 }

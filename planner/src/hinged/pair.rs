@@ -1,9 +1,9 @@
 //! The pair's vocabulary: the articulated pose, bend limits, the pair and its pushes and
 //! outcomes, and building a pair.
 
-pub(super) use slp_hal::math::wrap_angle as wrap;
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
+pub(super) use slp_hal::math::wrap_angle as wrap;
 
 use crate::error::{PlannerError, finite};
 use crate::push::{BoxSize, ContactMode, Edge, Push, PusherMotion, Twist};
@@ -12,7 +12,6 @@ use crate::viscous::Viscous;
 /// How far apart the anchor's images in the two boxes may be in a push's start poses, metres
 /// (the scenario format's hinge tolerance).
 pub const ANCHOR_TOLERANCE_M: f64 = 0.002;
-
 
 /// A hinged pair as one articulated object: box 0's pose and the bend `theta_1 - theta_0`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

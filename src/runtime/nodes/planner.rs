@@ -242,7 +242,9 @@ impl Ports {
                 return Ok(ack);
             }
             if shutdown.is_requested() {
-                return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::ShutDown { what: what() }));
+                return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::ShutDown {
+                    what: what(),
+                }));
             }
             if published.elapsed() >= opts.peer_timeout {
                 return Err(NodeError::Ipc(crate::runtime::ipc::IpcError::PeerTimeout {
