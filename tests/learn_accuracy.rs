@@ -478,7 +478,7 @@ const GRID: [([f64; 2], f64); 5] = [
 /// itself, run from the observed start along the same pusher path. Measured (seed 1), worst
 /// from the third push on: `LearnedLoadShift` 0.9 mm and 1.0 degree; the viscous RLS 6.9 mm and
 /// 7.0 degrees; the paper's law 5.2 mm and 11.4 degrees; the floor, along the RLS's pusher
-/// paths, 1.2 mm and 2.7 degrees (per push in `planner/NOTES.md`, eighteenth session). About
+/// paths, 1.2 mm and 2.7 degrees (per push in `docs/planner-notes.md`). About
 /// 80 s.
 #[test]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
@@ -492,7 +492,7 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut worst_load_shift: (f64, f64) = (0.0, 0.0);
     let mut worst_paper: (f64, f64) = (0.0, 0.0);
     // The experimental viscous estimators (`RlsShift`, `RlsPusherFriction`) are left out for
-    // time; their figures are in `planner/NOTES.md`.
+    // time; their figures are in `docs/planner-notes.md`.
     for kind in [
         Estimator::Viscous(EstimatorKind::Rls),
         Estimator::Viscous(EstimatorKind::Paper),
@@ -599,9 +599,9 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
             f.start_image_error.1.to_degrees()
         );
         // Against the true end. Measured with seed 2: 0.43-0.64 mm and 0.06-0.68 degree, from
-        // start images off by at most 0.013 mm and 0.55 degree (eighteenth session, the
-        // pusher's friction along the face; 0.17-0.60 mm and 0.00-0.42 degree before it, and
-        // 0.14-0.71 mm and 0.01-0.68 degree with rapier's table friction). That is the model's error: the simulator
+        // start images off by at most 0.013 mm and 0.55 degree (with the pusher's friction
+        // along the face; 0.17-0.60 mm and 0.00-0.42 degree without it, and 0.14-0.71 mm and
+        // 0.01-0.68 degree with rapier's table friction). That is the model's error: the simulator
         // itself, run from the image, misses the pushes by up to 0.2 mm and 0.6 degree with
         // seed 1 (a centred push is the unstable one). The bounds leave about twice the
         // measured error. (With synthetic 1 mm / 0.5 degree images they had to be 4 mm and 3
@@ -624,11 +624,11 @@ fn centred_pushes_are_predicted_within_1_5_mm_and_1_5_degrees() {
 /// 0.35 off centre (it turns about 84 degrees frictionless, 80 with the pusher's friction 0.2).
 /// Measured, frictionless: 0.13 mm and 0.19 degree, 0.14 mm and 0.07 degree, 0.27 mm and 0.02
 /// degree; with the pusher's friction 0.2 (the default): 0.17 and 0.18, 0.36 and 0.38, 0.38
-/// and 0.21. Until the seventeenth session (`planner/NOTES.md`) the frictionless ones were 0.54
+/// and 0.21. With rapier's contact recycling (`docs/planner-notes.md`) the frictionless ones were 0.54
 /// mm and 0.59 degree, 0.87 and 0.38, and 2.7 mm and 3.2 degrees for the 4 cm box (rapier's
 /// contact recycling held the pusher's contact normal up to 4 degrees off a turning box's
-/// face). Until the eighteenth the pusher's friction was rapier's 3-D cone, which carried up
-/// to a fifth of the push vertically, and the test had no pusher friction. rapier's own table
+/// face). rapier's 3-D cone for the pusher's friction carried up to a fifth of the push
+/// vertically, so the pusher's friction is the planar solve's instead. rapier's own table
 /// friction, printed beside for the frictionless pusher, ends 0.9 mm and 0.3 degree off on the
 /// long face but 3.5 mm and 5.7 degrees on the short one (it turns the box 30 degrees, the
 /// model 24), and 4.1 mm and 6.5 degrees on the 4 cm box.

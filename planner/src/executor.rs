@@ -152,7 +152,7 @@ impl Default for ExecConfig {
 }
 
 /// The thresholds and counts the execution loop decides with; the defaults are the measured
-/// ones (the evidence is in `planner/NOTES.md`).
+/// ones (the evidence is in `docs/planner-notes.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ExecTuning {

@@ -29,7 +29,7 @@
 //!   for far goals: a hinged pair 0.5-0.6 m from its goal took 41 pushes (median of 4 seeds,
 //!   `slp bench plan` on `slp gen --seed 8 --hinges 1` scenario 11) with 4 cm as the longest
 //!   and 29 with 8 cm. Over those 30 generated scenarios the runs went from 23 to 27
-//!   successes (the other 3 mostly on "no plan" near the goal; `planner/NOTES.md`). Scaling
+//!   successes (the other 3 mostly on "no plan" near the goal; `docs/planner-notes.md`). Scaling
 //!   the three levels up instead (8, 2 and 0.5 cm) gave 22: seven runs ended on "no plan" with
 //!   the tree's closest configuration 0.009-0.018 from the goal in the planner's metric.
 //!

@@ -241,7 +241,7 @@ impl QuasiStatic for Viscous {
 /// `mu = 0.8` and the mission's 2 cm push height; the simulator's rigid box on its support
 /// grid does this). The damping then acts about that point: the rotation of a normal push is
 /// the centred model's (the lever arm is still the offset `u`), but the box's centre drifts
-/// sideways by `w * shift` (measured against the simulator in `planner/NOTES.md`). `shift_m = 0`
+/// sideways by `w * shift` (measured against the simulator in `docs/planner-notes.md`). `shift_m = 0`
 /// is [`Viscous`] itself.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ShiftedViscous {

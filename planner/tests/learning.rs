@@ -165,7 +165,7 @@ fn rls_learns_c_alone_without_force_and_alphas_with_it() {
 /// kinematics do not depend on it). With the prior of `LearnedViscous::for_box` (`ln c`
 /// independent of `ln alpha1`) learning `alpha1` leaves `c` where it was; with independent
 /// priors on the two dampings, `c` moves by half the correction of `ln alpha1` (here a factor
-/// of 3 in `alpha1`: `c` grows by 1.7, as a box in `slp run` did before the eighteenth session).
+/// of 3 in `alpha1`: `c` grows by 1.7, as a box in `slp run` did with such priors).
 #[test]
 fn a_force_on_a_centred_push_teaches_alpha1_and_leaves_c_alone() {
     let size = BoxSize::new(0.1, 0.06);

@@ -1014,10 +1014,10 @@ fn a_box_pushed_past_its_tipping_limit_tips_and_the_tilt_says_so() {
 
 /// A frictionless pusher's force on a turning box stays on the face's normal (an exact property
 /// of a frictionless contact), and the box's quasi-static motion does not depend on its yaw
-/// inertia. Both failed before the seventeenth session (`planner/NOTES.md`): rapier's contact
-/// recycling kept the contact normal frozen while the box turned, up to 4 degrees off, and the
-/// table's friction was taken at the box's free twist before the pusher's contact restored it,
-/// which made the turn depend on the inertia.
+/// inertia. Regression: with rapier's contact recycling the contact normal stayed frozen while
+/// the box turned, up to 4 degrees off, and with the table's friction taken at the box's free
+/// twist before the pusher's contact restored it the turn depended on the inertia
+/// (`docs/planner-notes.md`).
 #[test]
 fn a_frictionless_push_acts_along_the_face_normal_and_not_through_the_yaw_inertia() {
     let (dev1, end1) = frictionless_off_centre_push(1.0);
@@ -1062,8 +1062,8 @@ fn a_frictionless_push_acts_along_the_face_normal_and_not_through_the_yaw_inerti
 /// part, since the pusher holds its height on the face. Measured: 11.43 degrees (the friction
 /// is taken half a step before the contact's normal, while the box turns), vertical share
 /// 1e-4 (the planar solve's friction is horizontal, rapier's pusher contact frictionless).
-/// Before the eighteenth session rapier's 3-D cone carried up to 0.2 of the push vertically
-/// (`planner/NOTES.md`).
+/// Regression: rapier's own 3-D friction cone at the pusher carried up to 0.2 of the push
+/// vertically (`docs/planner-notes.md`).
 #[test]
 fn the_pushers_friction_is_coulombs_along_the_face_and_carries_nothing_vertically() {
     let cfg = SimConfig::default();

@@ -65,7 +65,7 @@ pub const HINGE_INSET_M: f64 = 0.002;
 /// The gap between box `k`'s +x face and box `k + 1`'s -x face at a straight hinge, m. With
 /// 5 mm (the built-in `hinged-pair`'s) the camera merged bent neighbours or misjudged a box's
 /// size by 4-6 mm in 2 of 6 generated scenarios; with 15 mm (the built-in `hinged-chain`'s) and
-/// [`CHAIN_MARGIN_M`] none did (see the report of issue 8).
+/// [`CHAIN_MARGIN_M`] none did.
 pub const HINGE_GAP_M: f64 = 0.015;
 /// The fraction of a hinge's free bend range that generated bends use.
 pub const BEND_RANGE_USE: f64 = 0.6;

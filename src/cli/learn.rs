@@ -29,7 +29,7 @@ use crate::runtime::run::{RunOptions, run_stack};
 
 /// Pusher speed of a learning push, m/s.
 const SPEED_M_S: f64 = 0.02;
-/// Pusher travel of a learning push, m (the 5 cm push).
+/// Pusher travel of a learning push, m.
 const TRAVEL_M: f64 = 0.05;
 /// Offsets tried, as fractions of the half edge, in turn.
 const OFFSETS: [f64; 6] = [0.35, -0.25, 0.15, -0.45, 0.0, 0.3];
@@ -46,15 +46,15 @@ pub enum EstimatorArg {
     /// The iterated EKF on log-parameters over all pushes.
     Rls,
     /// The 3-state EKF with the centre of friction's shift, learning along the pusher's
-    /// commanded track with pusher-box friction (experimental, see planner/NOTES.md).
+    /// commanded track with pusher-box friction (experimental, see docs/planner-notes.md).
     RlsShift,
     /// The 3-state EKF with the effective pusher-box friction, learning along the pusher's
-    /// commanded track (experimental, see planner/NOTES.md).
+    /// commanded track (experimental, see docs/planner-notes.md).
     RlsFriction,
     /// The load-shifted Coulomb model of a 4 x 4 support grid with its box-table friction
     /// learned (a Kalman filter on ln mu), predicting and learning along the pusher's
     /// commanded track with pusher-box friction: the most accurate estimator here (within 1 mm
-    /// and 1 degree from the third push in the simulator; planner/NOTES.md). `c` is the viscous
+    /// and 1 degree from the third push in the simulator; docs/planner-notes.md). `c` is the viscous
     /// c it is equivalent to on each push; `mu` and `mu_log_std` are its own estimate.
     LoadShift,
 }

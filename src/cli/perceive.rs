@@ -37,7 +37,7 @@ use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
 use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::calibration::{CAL_PLANE_Z_M, calibration_targets};
 
-/// The accuracy targets.
+/// The perception accuracy targets: centre 2 mm, heading 1 degree, sides 3 mm.
 const TARGET_POSITION_M: f64 = 0.002;
 const TARGET_ANGLE_RAD: f64 = 1.0 * std::f64::consts::PI / 180.0;
 const TARGET_SIZE_M: f64 = 0.003;
@@ -172,7 +172,7 @@ pub struct PerceiveReport {
     pub rejections: Vec<Rejection>,
     /// Simulator only: scenario indices of true boxes nothing was matched to.
     pub missed: Vec<usize>,
-    /// Simulator only: every box found and within the targets (2 mm, 1 deg, 3 mm).
+    /// Simulator only: every box found and within the accuracy targets (2 mm, 1 deg, 3 mm).
     pub within_targets: Option<bool>,
     /// Calibration points the arm could not reach (refused by the trajectory check).
     pub unreachable_points: Vec<[f64; 3]>,

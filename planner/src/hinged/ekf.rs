@@ -395,7 +395,7 @@ pub fn c_bound_m(size: BoxSize) -> f64 {
 /// half. This is a prior on flat-bottomed boxes, not a law: a rigid box's pressure may in
 /// principle gather at a point. Without it a pair member whose turning the pushes hardly
 /// observe drifts to a `c` of millimetres, a box that in the model turns about any push, for
-/// which the planner finds no plan (`planner/NOTES.md`).
+/// which the planner finds no plan (`docs/planner-notes.md`).
 #[must_use]
 pub fn c_lower_bound_m(size: BoxSize) -> f64 {
     0.5 * (size.length_m.powi(2) + size.width_m.powi(2)).sqrt() / 12f64.sqrt()
@@ -407,7 +407,7 @@ pub fn c_lower_bound_m(size: BoxSize) -> f64 {
 /// boxes; the viscous equivalent of a pair's push spreads that further with the two boxes'
 /// different speeds, hence the margin. Without the bound, a pair whose pushes hardly move one
 /// box lets the ratio run away along the direction the pushes do not observe, and a runaway
-/// ratio leaves the planner without a plan (`planner/NOTES.md`).
+/// ratio leaves the planner without a plan (`docs/planner-notes.md`).
 pub const PAIR_LOAD_RATIO_BOUND: f64 = 30.0;
 
 /// Log-parameters `x` (`ln alpha1`, `ln alpha2` per box) brought within the pair's bounds:

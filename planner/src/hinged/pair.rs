@@ -74,7 +74,7 @@ pub struct HingedPair {
     /// camera's footprints are short, the anchor a few millimetres off) and touching boxes are
     /// one blob to the camera, so a plan may keep to bends the camera has told apart while the
     /// predictions keep the physical lock where the model has it. The executor does not set
-    /// them (with them the built-in `hinged-pair` loses a box; `planner/NOTES.md`); it narrows
+    /// them (with them the built-in `hinged-pair` loses a box; `docs/planner-notes.md`); it narrows
     /// the limits instead.
     #[serde(default)]
     pub plan_bends_rad: Option<[f64; 2]>,

@@ -192,7 +192,7 @@ impl HingedPair {
 ///
 /// Gaussian elimination with partial pivoting on the (at most 5 x 5) rows in use, on the stack:
 /// this is the pair model's inner loop (one or two solves per RK4 stage), where a general LU
-/// costs a large share of a hinged plan's time (`planner/NOTES.md`).
+/// costs a large share of a hinged plan's time (`docs/planner-notes.md`).
 fn schur(
     rinv: &[f64; 6],
     cr: &[[f64; 6]; 5],

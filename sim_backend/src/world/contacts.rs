@@ -114,7 +114,7 @@ impl Sim {
     /// pusher, but a servo holding its path against it carries it in its torque, so the efforts
     /// (and a force estimate from them) include it. (Applied to the pusher link as a force,
     /// rapier's multibody let the arm fall up to 18 mm behind its path under 0.2 N:
-    /// `planner/NOTES.md`.)
+    /// `docs/planner-notes.md`.)
     pub(super) fn pusher_friction_torques(&self) -> [f64; N_JOINTS] {
         let mut tau = [0.0; N_JOINTS];
         if self.pusher_friction_n == Vector3::zeros() {

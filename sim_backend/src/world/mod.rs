@@ -55,7 +55,7 @@
 //! point's friction opposes its slip weighted by the point's effective mass, not its slip.
 //! Through the yaw inertia that mass is anisotropic away from the centre (at a 12 x 5 cm box's
 //! corner its inverse is 2.5 against 6.1 per kg), and a box that slides while it turns turned
-//! faster than Coulomb friction over its supports says. Measured (`planner/NOTES.md`: a
+//! faster than Coulomb friction over its supports says. Measured (`docs/planner-notes.md`: a
 //! frictionless push of a 12 x 5 cm box at 0.2 on its short face, 11 mm off centre, against the
 //! Coulomb model of its 16 supports with the push's load shift, along the pusher's measured
 //! path): after 2.5 s of contact rapier's friction ends 5.7 degrees from that model, the planar

@@ -1010,7 +1010,7 @@ pub fn hinge_config() -> slp_perception::hinge::HingeConfig {
         max_anchor_sigma_m: 0.006,
         // Exploratory turns of 0.25 rad beside a static neighbour can line up three centres of
         // rotation by chance (a generated unhinged scenario reported one at 0.51); true hinges
-        // of the generated set scored 0.92-0.9997 when reported (`planner/NOTES.md`).
+        // of the generated set scored 0.92-0.9997 when reported (`docs/planner-notes.md`).
         min_confidence: 0.9,
         ..slp_perception::hinge::HingeConfig::default()
     }
