@@ -411,72 +411,13 @@ fn learn_loop(
             pose,
             mean_force_n: feedback.mean_force_n,
         };
-        let along_track = match &model {
-            Learner::Viscous(_, kind) => matches!(
-                kind,
-                EstimatorKind::RlsShift | EstimatorKind::RlsPusherFriction
-            ),
-            Learner::LoadShift(_) => true,
-        };
-        let stepped = if along_track {
-            track.and_then(|track| {
-                match &mut model {
-                    Learner::Viscous(m, _) => m.update_along(&push, &track, &observed)?,
-                    Learner::LoadShift(m) => m.update_along(&push, &track, &observed)?,
-                }
-                let p = predicted.outcome.pose;
-                Ok(slp_planner::StepReport {
-                    prediction: predicted,
-                    prediction_error_m: (p.x_m - pose.x_m).hypot(p.y_m - pose.y_m),
-                    prediction_error_rad: slp_planner::angle_error(
-                        p.theta_rad,
-                        pose.theta_rad,
-                        std::f64::consts::TAU,
-                    ),
-                })
-            })
-        } else {
-            learn_step(&mut model, &push, &observed)
-        };
-        let report = match stepped {
-            Ok(r) => r,
-            Err(e) => {
-                // The estimator refused this outcome (the model is unchanged): keep the
-                // prediction's error and say so.
-                not_learned.push(NotLearned {
-                    push: k + 1,
-                    why: e.to_string(),
-                });
-                let p = predicted.outcome.pose;
-                slp_planner::StepReport {
-                    prediction: predicted,
-                    prediction_error_m: (p.x_m - pose.x_m).hypot(p.y_m - pose.y_m),
-                    prediction_error_rad: slp_planner::angle_error(
-                        p.theta_rad,
-                        pose.theta_rad,
-                        std::f64::consts::TAU,
-                    ),
-                }
-            }
-        };
+        let (report, refused) = learn_push(&mut model, &push, track, predicted, &observed);
+        if let Some(why) = refused {
+            not_learned.push(NotLearned { push: k + 1, why });
+        }
         let rec = record(k + 1, &report, &model, &push);
         if !args.json {
-            eprintln!(
-                "slp learn: push {:>2} edge {:?} offset {:+5.1} mm: c {:5.1} mm{}, alpha1 {}{}, prediction error {:4.1} mm {:4.1} deg",
-                k + 1,
-                push.edge,
-                push.offset_m * 1e3,
-                rec.c_m * 1e3,
-                rec.c_std_m
-                    .map_or(String::new(), |s| format!(" +- {:.1}", s * 1e3)),
-                rec.alpha1.map_or("-".into(), |a| format!("{a:.1} N s/m")),
-                rec.mu.map_or(String::new(), |mu| format!(
-                    ", mu {mu:.3} (log std {:.3})",
-                    rec.mu_log_std.unwrap_or(f64::NAN)
-                )),
-                rec.prediction_error_m * 1e3,
-                rec.prediction_error_rad.to_degrees()
-            );
+            eprintln!("{}", progress_line(k + 1, &push, &rec));
         }
         records.push(rec);
         executed.push(push);
@@ -496,6 +437,75 @@ fn learn_loop(
         stopped_early,
         not_learned,
     })
+}
+
+/// The report of a push the model predicted as `predicted` and the camera saw at `pose`.
+fn step_report(predicted: Prediction, pose: PlanarPose) -> slp_planner::StepReport {
+    let p = predicted.outcome.pose;
+    slp_planner::StepReport {
+        prediction: predicted,
+        prediction_error_m: (p.x_m - pose.x_m).hypot(p.y_m - pose.y_m),
+        prediction_error_rad: slp_planner::angle_error(
+            p.theta_rad,
+            pose.theta_rad,
+            std::f64::consts::TAU,
+        ),
+    }
+}
+
+/// Learns from the observed outcome of `push` (along the commanded `track` for the estimators
+/// that learn along it): the push's report, and why the estimator refused the outcome when it
+/// did (the model is then unchanged and the report is the prediction's error).
+fn learn_push(
+    model: &mut Learner,
+    push: &Push,
+    track: Result<slp_planner::PusherTrack, PlannerError>,
+    predicted: Prediction,
+    observed: &Observation,
+) -> (slp_planner::StepReport, Option<String>) {
+    let along_track = match model {
+        Learner::Viscous(_, kind) => matches!(
+            kind,
+            EstimatorKind::RlsShift | EstimatorKind::RlsPusherFriction
+        ),
+        Learner::LoadShift(_) => true,
+    };
+    let pose = observed.pose;
+    let stepped = if along_track {
+        track.and_then(|track| {
+            match model {
+                Learner::Viscous(m, _) => m.update_along(push, &track, observed)?,
+                Learner::LoadShift(m) => m.update_along(push, &track, observed)?,
+            }
+            Ok(step_report(predicted, pose))
+        })
+    } else {
+        learn_step(model, push, observed)
+    };
+    match stepped {
+        Ok(r) => (r, None),
+        Err(e) => (step_report(predicted, pose), Some(e.to_string())),
+    }
+}
+
+/// The progress line of push `push_no`.
+fn progress_line(push_no: usize, push: &Push, rec: &PushRecord) -> String {
+    format!(
+        "slp learn: push {:>2} edge {:?} offset {:+5.1} mm: c {:5.1} mm{}, alpha1 {}{}, prediction error {:4.1} mm {:4.1} deg",
+        push_no,
+        push.edge,
+        push.offset_m * 1e3,
+        rec.c_m * 1e3,
+        rec.c_std_m
+            .map_or(String::new(), |s| format!(" +- {:.1}", s * 1e3)),
+        rec.alpha1.map_or("-".into(), |a| format!("{a:.1} N s/m")),
+        rec.mu.map_or(String::new(), |mu| format!(
+            ", mu {mu:.3} (log std {:.3})",
+            rec.mu_log_std.unwrap_or(f64::NAN)
+        )),
+        rec.prediction_error_m * 1e3,
+        rec.prediction_error_rad.to_degrees()
+    )
 }
 
 /// Runs `slp learn`.

@@ -377,73 +377,21 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     } else {
         (sink, None, IO_WAIT_LOCKSTEP)
     };
-    let traj_service = open_topic::<TrajectoryMsg>(&node, names, topics::TRAJECTORY)?;
-    let trajectories = Inlet::<TrajectoryMsg>::create(&node, names, topics::TRAJECTORY, None)?;
-    let ack = Outlet::<TrajectoryAckMsg>::create(&node, names, topics::TRAJECTORY_ACK)?;
-    let timing = Outlet::<TrajectoryTimingMsg>::create(&node, names, topics::TRAJECTORY_TIMING)?;
-
-    // The state the peers see before the first tick, and the check's start.
-    let mut initial = ArmState::default();
-    arm.read(&mut initial).map_err(|e| NodeError::Arm {
-        message: format!("first read of the arm failed: {e}"),
-    })?;
-    let mut relay = relay;
-    relay.publish_now(&RunnerStatus {
-        tick: 0,
-        state: initial,
-        output: StepOutput::default(),
-        overruns: 0,
-        event: None,
-    });
-    let traj_service_for_count = traj_service;
-    let scene = match setup.scene {
-        Some(reader) => Some((
-            reader,
-            Outlet::<SimSceneMsg>::create(&node, names, topics::SIM_SCENE)?,
-        )),
-        None => None,
-    };
-    let io = Io {
-        relay,
-        scene,
-        last_scene_ns: None,
-        trajectory_publishers: Box::new(move || {
-            traj_service_for_count
-                .dynamic_config()
-                .number_of_publishers()
-        }),
-        ack,
-        timing,
-        to_loop,
-        ik: setup.ik.clone(),
-        cfg: setup.cfg,
-        latest: initial,
+    let io_thread = spawn_io(
         node,
-        names: names.clone(),
-        time_scale: None,
-        accepted: 0,
-        refused: 0,
-        mission_over: false,
-    };
-    log(
-        "control",
-        &format!(
-            "up on slp/{}: publishing joint_state, tool_pose, control/status; waiting for trajectories",
-            names.instance()
-        ),
-    );
-    let io_thread = std::thread::Builder::new()
-        .name("slp-control-io".into())
-        .spawn(move || {
-            io.run(&IoWake {
-                trajectories,
-                relay: relay_listener,
-                timeout: io_wait,
-            })
-        })
-        .map_err(|e| NodeError::Thread {
-            message: e.to_string(),
-        })?;
+        names,
+        &mut arm,
+        relay,
+        IoSetup {
+            scene: setup.scene,
+            ik: setup.ik.clone(),
+            cfg: setup.cfg,
+            to_loop,
+            relay_listener,
+            io_wait,
+        },
+    )?;
+    let (io_thread, initial) = io_thread;
 
     if setup.runner.pacing == Pacing::Lockstep {
         let waited = wait_until(
@@ -517,4 +465,95 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
         accepted: rest.accepted,
         refused: rest.refused,
     })
+}
+
+/// What the io thread is built from besides the node, the relay and the arm's first state.
+struct IoSetup {
+    scene: Option<SceneReader>,
+    ik: IkSolver,
+    cfg: ControllerConfig,
+    to_loop: crossbeam_channel::Sender<RunnerCommand>,
+    relay_listener: Option<Listener<Svc>>,
+    io_wait: Duration,
+}
+
+/// The io thread's handle.
+type IoThread = std::thread::JoinHandle<(IpcStatus, IoTotals)>;
+
+/// Reads the arm's first state, publishes it, opens the io thread's ports and starts it; the
+/// thread and that state (the check's start).
+fn spawn_io<A: Arm>(
+    node: iceoryx2::node::Node<Svc>,
+    names: &Names,
+    arm: &mut A,
+    mut relay: StatusRelay,
+    io: IoSetup,
+) -> Result<(IoThread, ArmState), NodeError> {
+    let traj_service = open_topic::<TrajectoryMsg>(&node, names, topics::TRAJECTORY)?;
+    let trajectories = Inlet::<TrajectoryMsg>::create(&node, names, topics::TRAJECTORY, None)?;
+    let ack = Outlet::<TrajectoryAckMsg>::create(&node, names, topics::TRAJECTORY_ACK)?;
+    let timing = Outlet::<TrajectoryTimingMsg>::create(&node, names, topics::TRAJECTORY_TIMING)?;
+
+    // The state the peers see before the first tick, and the check's start.
+    let mut initial = ArmState::default();
+    arm.read(&mut initial).map_err(|e| NodeError::Arm {
+        message: format!("first read of the arm failed: {e}"),
+    })?;
+    relay.publish_now(&RunnerStatus {
+        tick: 0,
+        state: initial,
+        output: StepOutput::default(),
+        overruns: 0,
+        event: None,
+    });
+    let traj_service_for_count = traj_service;
+    let scene = match io.scene {
+        Some(reader) => Some((
+            reader,
+            Outlet::<SimSceneMsg>::create(&node, names, topics::SIM_SCENE)?,
+        )),
+        None => None,
+    };
+    let state = Io {
+        relay,
+        scene,
+        last_scene_ns: None,
+        trajectory_publishers: Box::new(move || {
+            traj_service_for_count
+                .dynamic_config()
+                .number_of_publishers()
+        }),
+        ack,
+        timing,
+        to_loop: io.to_loop,
+        ik: io.ik,
+        cfg: io.cfg,
+        latest: initial,
+        node,
+        names: names.clone(),
+        time_scale: None,
+        accepted: 0,
+        refused: 0,
+        mission_over: false,
+    };
+    log(
+        "control",
+        &format!(
+            "up on slp/{}: publishing joint_state, tool_pose, control/status; waiting for trajectories",
+            names.instance()
+        ),
+    );
+    let io_thread = std::thread::Builder::new()
+        .name("slp-control-io".into())
+        .spawn(move || {
+            state.run(&IoWake {
+                trajectories,
+                relay: io.relay_listener,
+                timeout: io.io_wait,
+            })
+        })
+        .map_err(|e| NodeError::Thread {
+            message: e.to_string(),
+        })?;
+    Ok((io_thread, initial))
 }
