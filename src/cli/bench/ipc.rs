@@ -1112,3 +1112,25 @@ pub fn peer_main(p: &PeerArgs) -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::bench::hist::Summary;
+
+    #[test]
+    fn a_case_reports_the_percentiles_of_every_benchmark() {
+        // Unsorted, with repeats.
+        let ns: Vec<u64> = (1..=1000u64).map(|v| v * 37 % 1009 + 500).collect();
+        let case = Case::crossbeam("x", Wait::Busy, || Ok(Vec::new()));
+        let r = summarise(&case, ns.clone());
+        let s = Summary::of_ns(&ns);
+        assert_eq!(r.samples, s.samples);
+        assert_eq!(
+            [r.min_us, r.p50_us, r.p90_us, r.p99_us, r.p999_us, r.max_us],
+            [s.min_us, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us]
+        );
+        let empty = summarise(&case, Vec::new());
+        assert_eq!([empty.p50_us, empty.max_us, empty.mean_us], [0.0; 3]);
+    }
+}

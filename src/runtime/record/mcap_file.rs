@@ -16,6 +16,9 @@ use crate::runtime::ipc::{Names, TopicKind};
 /// The recorder's MCAP file.
 pub(super) type McapWriter = mcap::Writer<BufWriter<File>>;
 
+/// The writer thread: its result is the first write error, if any.
+pub(super) type WriterThread = std::thread::JoinHandle<Result<(), RecordError>>;
+
 /// Encodes a payload's bytes as JSON.
 pub(super) type JsonFn = fn(&[u8]) -> Option<String>;
 
@@ -178,13 +181,7 @@ pub(super) fn spawn_writer(
     mut writer: McapWriter,
     twins: BTreeMap<u16, (u16, JsonFn)>,
     path: &Path,
-) -> Result<
-    (
-        crossbeam_channel::Sender<Pending>,
-        std::thread::JoinHandle<Result<(), RecordError>>,
-    ),
-    RecordError,
-> {
+) -> Result<(crossbeam_channel::Sender<Pending>, WriterThread), RecordError> {
     let (tx, rx) = crossbeam_channel::unbounded::<Pending>();
     let wpath = path.to_path_buf();
     let thread = std::thread::Builder::new()
