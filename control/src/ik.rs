@@ -13,7 +13,7 @@
 use core::f64::consts::PI;
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
-use slp_hal::math::{SplitMix64, wrap_angle as wrap};
+use slp_hal::math::SplitMix64;
 use slp_hal::{JointVec, N_JOINTS};
 
 use crate::kinematics::{Chain, Kinematics, Matrix3x7, lowest_of, tilt_of};
@@ -868,4 +868,12 @@ impl Default for Search {
             failure: None,
         }
     }
+}
+
+/// An angle wrapped into (-pi, pi], through `rem_euclid`: a negative angle comes back within an
+/// ulp of itself, not bit for bit as `slp_hal::math::wrap_angle` gives it. Kept because the
+/// IK's solutions, and through them every simulated run, are reproduced bit for bit with it.
+fn wrap(a: f64) -> f64 {
+    let w = a.rem_euclid(2.0 * PI);
+    if w > PI { w - 2.0 * PI } else { w }
 }

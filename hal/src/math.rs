@@ -4,6 +4,10 @@ use std::f64::consts::{PI, TAU};
 
 /// `a` wrapped into `(-pi, pi]`. Exact for angles already in range (they come back unchanged,
 /// bit for bit); otherwise the nearest multiple of `2 pi` is taken off.
+///
+/// The IK and the viscous learner keep a `rem_euclid` wrap of their own, which returns a
+/// negative angle within an ulp of itself rather than exactly: moved onto this one, the
+/// simulated runs change at that ulp and then diverge (`docs/structure-notes.md`).
 #[must_use]
 pub fn wrap_angle(a: f64) -> f64 {
     let w = a - TAU * (a / TAU).round();

@@ -13,7 +13,6 @@
 
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
-pub(crate) use slp_hal::math::wrap_angle as wrap;
 
 use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite, positive};
@@ -476,6 +475,15 @@ fn inv2(a: [[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
         [a[1][1] / det, -a[0][1] / det],
         [-a[1][0] / det, a[0][0] / det],
     ])
+}
+
+/// An angle wrapped to `(-pi, pi]`, through `rem_euclid`: a negative angle comes back within
+/// an ulp of itself, not bit for bit as `slp_hal::math::wrap_angle` gives it. Kept because the
+/// learned parameters, and through them every simulated run, are reproduced bit for bit with it.
+pub(crate) fn wrap(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    let r = a.rem_euclid(tau);
+    if r > std::f64::consts::PI { r - tau } else { r }
 }
 
 pub(crate) fn check_observation(o: &Observation) -> Result<(), PlannerError> {

@@ -623,12 +623,8 @@ pub fn run(args: &LearnArgs) -> ExitCode {
         }
     }
     if args.json {
-        match serde_json::to_string_pretty(&report) {
-            Ok(s) => println!("{s}"),
-            Err(e) => {
-                eprintln!("slp: cannot encode the report: {e}");
-                return ExitCode::from(EXIT_FAULT);
-            }
+        if let Err(code) = crate::cli::print_json(&report) {
+            return code;
         }
     } else {
         if let Some(c) = report.truth.coulomb_equivalent_c_m {

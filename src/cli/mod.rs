@@ -85,6 +85,24 @@ enum Command {
     },
 }
 
+/// Prints `report` on stdout as pretty JSON; when it cannot be encoded, says so on stderr and
+/// gives the fault exit status.
+///
+/// # Errors
+/// The exit status to return when the report cannot be encoded.
+pub fn print_json(report: &impl serde::Serialize) -> Result<(), ExitCode> {
+    match serde_json::to_string_pretty(report) {
+        Ok(s) => {
+            println!("{s}");
+            Ok(())
+        }
+        Err(e) => {
+            eprintln!("slp: cannot encode the report: {e}");
+            Err(ExitCode::from(EXIT_FAULT))
+        }
+    }
+}
+
 /// Parses the command line and runs the command: what the `slp` binary does.
 #[must_use]
 pub fn main() -> ExitCode {

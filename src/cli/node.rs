@@ -231,12 +231,8 @@ pub fn node_main(cmd: &NodeCommand) -> ExitCode {
     match run_node(cmd) {
         Ok(report) => {
             if json {
-                match serde_json::to_string_pretty(&report) {
-                    Ok(s) => println!("{s}"),
-                    Err(e) => {
-                        eprintln!("slp: cannot encode the report: {e}");
-                        return ExitCode::from(EXIT_FAULT);
-                    }
+                if let Err(code) = crate::cli::print_json(&report) {
+                    return code;
                 }
             } else {
                 println!("{report:#?}");

@@ -20,6 +20,8 @@ use slp_planner::{
 };
 use slp_sim::scenario::Scenario;
 
+use crate::cli::bench::hist::percentile;
+
 /// `slp bench plan`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchPlanArgs {
@@ -64,19 +66,11 @@ pub struct Quantiles {
 
 impl Quantiles {
     fn of(mut v: Vec<f64>) -> Self {
-        if v.is_empty() {
-            return Self {
-                p50: 0.0,
-                p90: 0.0,
-                max: 0.0,
-            };
-        }
         v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
         Self {
-            p50: at(0.5),
-            p90: at(0.9),
-            max: at(1.0),
+            p50: percentile(&v, 0.5),
+            p90: percentile(&v, 0.9),
+            max: percentile(&v, 1.0),
         }
     }
 }

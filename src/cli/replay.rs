@@ -90,12 +90,8 @@ pub fn run(args: &ReplayArgs) -> ExitCode {
     match replay(&args.file, args.only, args.scenario.as_deref()) {
         Ok(r) => {
             if args.json {
-                match serde_json::to_string_pretty(&r) {
-                    Ok(s) => println!("{s}"),
-                    Err(e) => {
-                        eprintln!("slp: cannot encode the report: {e}");
-                        return ExitCode::from(EXIT_FAILED);
-                    }
+                if let Err(code) = crate::cli::print_json(&r) {
+                    return code;
                 }
             } else {
                 print!("{}", format_text(&r));

@@ -132,12 +132,8 @@ pub(crate) fn run_track(
     match result {
         Ok((report, summary)) => {
             if args.json {
-                match serde_json::to_string_pretty(&report) {
-                    Ok(s) => println!("{s}"),
-                    Err(e) => {
-                        eprintln!("slp: cannot encode the report: {e}");
-                        return ExitCode::from(EXIT_FAULT);
-                    }
+                if let Err(code) = crate::cli::print_json(&report) {
+                    return code;
                 }
             } else {
                 println!("scenario            {}", report.scenario);
@@ -278,12 +274,8 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
                 report_failed = true;
             }
             if t.json {
-                match serde_json::to_string_pretty(&report) {
-                    Ok(s) => println!("{s}"),
-                    Err(e) => {
-                        eprintln!("slp: cannot encode the report: {e}");
-                        return ExitCode::from(EXIT_FAULT);
-                    }
+                if let Err(code) = crate::cli::print_json(&report) {
+                    return code;
                 }
             } else {
                 print!("{}", format_text(&report));

@@ -941,12 +941,8 @@ pub fn main(a: &E2eArgs) -> ExitCode {
         return code;
     }
     if a.json {
-        match serde_json::to_string_pretty(&run.report) {
-            Ok(s) => println!("{s}"),
-            Err(e) => {
-                eprintln!("slp: cannot encode the report: {e}");
-                return ExitCode::from(3);
-            }
+        if let Err(code) = crate::cli::print_json(&run.report) {
+            return code;
         }
     } else {
         print_table(&run.report);

@@ -1082,12 +1082,8 @@ pub fn main(cmd: &IpcCmd) -> ExitCode {
                 return code;
             }
             if a.json {
-                match serde_json::to_string_pretty(&r) {
-                    Ok(s) => println!("{s}"),
-                    Err(e) => {
-                        eprintln!("slp: cannot encode the report: {e}");
-                        return ExitCode::from(3);
-                    }
+                if let Err(code) = crate::cli::print_json(&r) {
+                    return code;
                 }
             } else {
                 print_table(&r);
