@@ -1,7 +1,15 @@
-//! The overhead camera. Declared here; the simulated camera and the perception pipeline that
-//! consumes it arrive with the perception issue.
+//! The overhead camera: what a frame is and the [`Camera`] trait every camera implements (the
+//! simulator's renderer, the simulated scene over iceoryx2, a folder of files, a V4L2 device, and
+//! wrappers that inject faults), so the perception node runs on any of them.
+//!
+//! # Clocks
+//! A frame's `stamp_ns` is when it was exposed, on the camera's clock: simulated time for the
+//! simulator, the kernel's monotonic clock for a V4L2 device, a virtual clock for a folder of
+//! files. [`Camera::capture_after`] compares stamps on that clock; its timeout is a real-time wait.
 
-use crate::{Error, TimestampNs};
+use std::time::Duration;
+
+use crate::{Error, ErrorKind, TimestampNs};
 
 /// What a camera produces.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,23 +27,116 @@ pub struct GrayFrame {
     pub width_px: u32,
     /// Height in pixels.
     pub height_px: u32,
-    /// When the image was exposed, on the backend's clock.
+    /// When the image was exposed, on the camera's clock.
     pub stamp_ns: TimestampNs,
     /// Pixels, row major.
     pub pixels: Vec<u8>,
 }
 
 /// A camera that delivers grey images.
+///
+/// Errors say what went wrong through [`Error::kind`], which generic code (the perception node)
+/// acts on:
+/// - [`ErrorKind::Timeout`]: no frame exposed late enough arrived in time; asking again may
+///   succeed.
+/// - [`ErrorKind::Configuration`]: there is no usable camera (none configured, a spec that
+///   cannot be used); asking again will not help.
+/// - [`ErrorKind::Communication`], [`ErrorKind::DeviceFault`], [`ErrorKind::InvalidState`]:
+///   the device or the link to it failed, or the camera cannot deliver in its state (a folder
+///   played to its end).
 pub trait Camera: Send {
-    /// The backend's error type.
+    /// The camera's error type.
     type Error: Error;
 
-    /// Resolution of the frames [`Camera::capture`] delivers.
+    /// Resolution of the frames the camera delivers.
     fn info(&self) -> CameraInfo;
 
-    /// Captures one frame into `frame`, reusing its buffer.
+    /// Captures the camera's next frame into `frame`, reusing its buffer.
     ///
     /// # Errors
-    /// When the device cannot deliver an image (kind `Timeout`, `Communication`, `DeviceFault`).
+    /// When the device cannot deliver an image (kind `Timeout`, `Communication`, `DeviceFault`,
+    /// `InvalidState`).
     fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error>;
+
+    /// Captures a frame exposed at or after `not_before_ns` (the camera's clock) into `frame`,
+    /// reusing its buffer, waiting at most about `timeout` for it. Frames exposed earlier are
+    /// passed over. There is no default: only the camera knows whether it can wait, for how
+    /// long, and how to say that nothing came.
+    ///
+    /// # Errors
+    /// Kind [`ErrorKind::Timeout`] when no such frame arrived within `timeout` (a camera that
+    /// knows none can arrive says so at once); otherwise as [`Camera::capture`]. On an error
+    /// `frame`'s content is unspecified.
+    ///
+    /// # Real-time
+    /// Blocks up to `timeout` (a device's own capture timeout may add to it, see the
+    /// implementation); not for a hard real-time thread.
+    fn capture_after(
+        &mut self,
+        not_before_ns: TimestampNs,
+        timeout: Duration,
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error>;
+}
+
+impl<C: Camera + ?Sized> Camera for &mut C {
+    type Error = C::Error;
+
+    fn info(&self) -> CameraInfo {
+        (**self).info()
+    }
+
+    fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
+        (**self).capture(frame)
+    }
+
+    fn capture_after(
+        &mut self,
+        not_before_ns: TimestampNs,
+        timeout: Duration,
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
+        (**self).capture_after(not_before_ns, timeout, frame)
+    }
+}
+
+/// The error of [`NoCamera`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("no camera is configured")]
+pub struct NoCameraError;
+
+impl Error for NoCameraError {
+    /// [`ErrorKind::Configuration`]: asking again will not help.
+    fn kind(&self) -> ErrorKind {
+        ErrorKind::Configuration
+    }
+}
+
+/// The camera of a setup that has none: every capture fails with [`NoCameraError`] at once.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NoCamera;
+
+impl Camera for NoCamera {
+    type Error = NoCameraError;
+
+    /// A zero-sized image.
+    fn info(&self) -> CameraInfo {
+        CameraInfo {
+            width_px: 0,
+            height_px: 0,
+        }
+    }
+
+    fn capture(&mut self, _: &mut GrayFrame) -> Result<(), Self::Error> {
+        Err(NoCameraError)
+    }
+
+    fn capture_after(
+        &mut self,
+        _: TimestampNs,
+        _: Duration,
+        _: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
+        Err(NoCameraError)
+    }
 }

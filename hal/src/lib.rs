@@ -1,11 +1,12 @@
 //! The hardware abstraction layer of slp: the vocabulary every other crate speaks (fixed-size joint
 //! vectors, planar and spatial poses, nanosecond timestamps, units in names), the hardware traits
-//! ([`Arm`], [`Camera`], [`Clock`]), their shared error vocabulary ([`ErrorKind`]) and safety
-//! wrappers that implement the same traits ([`Limited`]).
+//! ([`Arm`], [`Camera`], [`Clock`]), their shared error vocabulary ([`ErrorKind`]), wrappers that
+//! implement the same traits (the [`Limited`] safety layer, the [`Faulty`] fault injector) and
+//! the Schunk LWA3 CAN driver ([`lwa3`]).
 //!
-//! This crate depends on no other crate of slp. It holds no algorithm and no backend: the rapier
-//! simulator lives in `slp-sim`, the kinematics in `slp-control`. The Schunk LWA3 CAN driver will
-//! live here, in its own module, when the LWA3 issue lands.
+//! This crate depends on no other crate of slp. It holds no algorithm and no simulator: the
+//! rapier simulator lives in `slp-sim`, the kinematics in `slp-control`, the cameras other than
+//! [`NoCamera`] in `slp-sim` and `slp-perception`.
 //!
 //! # Frames
 //! The world frame is the robot base frame: z up, the table top is the plane z = 0 (REP 103).
@@ -24,7 +25,7 @@ mod types;
 pub use arm::{
     Arm, ArmCommand, ArmInfo, ArmState, CommandMode, CommandModes, JointLimits, Lifecycle,
 };
-pub use camera::{Camera, CameraInfo, GrayFrame};
+pub use camera::{Camera, CameraInfo, GrayFrame, NoCamera, NoCameraError};
 pub use clock::{Clock, MonotonicClock, SimClock};
 pub use error::{Error, ErrorKind};
 pub use faulty::{ArmFault, Faulty, FaultyError, ScheduledFault};

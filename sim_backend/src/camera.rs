@@ -43,6 +43,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+use std::time::Duration;
+
 use nalgebra::{Matrix3, Matrix3x4, Vector3};
 use slp_hal::{Camera, CameraInfo, ErrorKind, GrayFrame, PlanarPose, TimestampNs};
 
@@ -86,6 +88,15 @@ pub enum SimCameraError {
     /// `capture` was called before any scene snapshot was given.
     #[error("the simulated camera has no scene snapshot to render yet")]
     NoScene,
+    /// The snapshot held was taken before the stamp asked for, and no newer one can arrive while
+    /// the camera is being asked (its owner hands snapshots with [`SimCamera::set_scene`]).
+    #[error("the scene snapshot at {scene_ns} ns is older than the {not_before_ns} ns asked for")]
+    Stale {
+        /// The earliest exposure asked for, ns of simulated time.
+        not_before_ns: TimestampNs,
+        /// The snapshot's stamp, ns of simulated time.
+        scene_ns: TimestampNs,
+    },
 }
 
 impl slp_hal::Error for SimCameraError {
@@ -93,6 +104,7 @@ impl slp_hal::Error for SimCameraError {
         match self {
             Self::BadSpec { .. } => ErrorKind::Configuration,
             Self::NoScene => ErrorKind::InvalidState,
+            Self::Stale { .. } => ErrorKind::Timeout,
         }
     }
 }
@@ -734,8 +746,36 @@ impl Camera for SimCamera {
         self.renderer.info()
     }
 
+    /// Renders the snapshot held, stamped with its time.
+    ///
+    /// # Errors
+    /// [`SimCameraError::NoScene`] before the first [`SimCamera::set_scene`].
     fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
         let scene = self.scene.as_ref().ok_or(SimCameraError::NoScene)?;
+        self.renderer.render(scene, frame);
+        Ok(())
+    }
+
+    /// Renders the snapshot held if it was taken at or after `not_before_ns`. Never waits:
+    /// nothing newer can be handed to the camera during the call, so an older snapshot is a
+    /// timeout at once.
+    ///
+    /// # Errors
+    /// [`SimCameraError::NoScene`] before the first snapshot; [`SimCameraError::Stale`] (kind
+    /// `Timeout`) when the snapshot is older than asked.
+    fn capture_after(
+        &mut self,
+        not_before_ns: TimestampNs,
+        _timeout: Duration,
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
+        let scene = self.scene.as_ref().ok_or(SimCameraError::NoScene)?;
+        if scene.stamp_ns < not_before_ns {
+            return Err(SimCameraError::Stale {
+                not_before_ns,
+                scene_ns: scene.stamp_ns,
+            });
+        }
         self.renderer.render(scene, frame);
         Ok(())
     }

@@ -1,6 +1,16 @@
 //! A camera that plays the image files of a folder in file-name order.
+//!
+//! # Clock
+//! A folder has no clock of its own: a file is exposed when it is read. Its frames are stamped
+//! on a virtual clock that starts at [`FolderConfig::start_ns`] and advances by
+//! [`FolderConfig::period_ns`] per file. A request for a frame at or after a stamp later than the
+//! next one ([`Camera::capture_after`]) moves that clock forward to the stamp asked: the next file
+//! is stamped with it and later files follow from there. So each request plays exactly one file
+//! (a lab session saved one frame per request replays one frame per request), it never waits and
+//! never times out, and stamps always increase.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use slp_hal::{Camera, CameraInfo, GrayFrame, TimestampNs};
 
@@ -22,7 +32,8 @@ pub struct FolderConfig {
     /// Stamp of the first frame.
     pub start_ns: TimestampNs,
     /// Time between frames: frame `k` (counting every capture, also across loops) is stamped
-    /// `start_ns + k * period_ns`.
+    /// `start_ns + k * period_ns`, unless [`Camera::capture_after`] moved the clock forward
+    /// (see the module's "Clock").
     pub period_ns: u64,
     /// After the last file.
     pub at_end: AtEnd,
@@ -40,7 +51,7 @@ impl Default for FolderConfig {
 }
 
 /// Plays the `.png`, `.jpg` and `.jpeg` files of a folder (not its subfolders) in file-name
-/// order, one per [`Camera::capture`], as grey frames: how a lab session saved frame by frame is
+/// order, one per capture, as grey frames: how a lab session saved frame by frame is
 /// replayed at a desk. Files are decoded by their content (a JPEG named `.png` plays), colour
 /// images turned to grey. The first file fixes the resolution; a later file of another size is an
 /// error, as is a file that does not decode (the error names the file; the next capture goes on
@@ -50,7 +61,8 @@ pub struct FolderCamera {
     dir: PathBuf,
     files: Vec<PathBuf>,
     next: usize,
-    frames: u64,
+    /// The stamp of the next file played, on the folder's virtual clock.
+    next_stamp_ns: TimestampNs,
     info: CameraInfo,
     cfg: FolderConfig,
     last: Option<usize>,
@@ -90,7 +102,7 @@ impl FolderCamera {
             dir: dir.to_owned(),
             files,
             next: 0,
-            frames: 0,
+            next_stamp_ns: cfg.start_ns,
             info: CameraInfo {
                 width_px,
                 height_px,
@@ -131,21 +143,10 @@ fn load(path: &Path) -> Result<image::GrayImage, CameraError> {
     })
 }
 
-impl Camera for FolderCamera {
-    type Error = CameraError;
-
-    fn info(&self) -> CameraInfo {
-        self.info
-    }
-
-    /// Decodes the next file into `frame`.
-    ///
-    /// # Errors
-    /// [`CameraError::File`] for a file that cannot be read or decoded,
-    /// [`CameraError::SizeChanged`] for one of another size than the first, and
-    /// [`CameraError::EndOfFolder`] after the last file unless the camera loops. A failed file
-    /// still counts as played; `frame` is left as it was.
-    fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
+impl FolderCamera {
+    /// Plays the next file into `frame`, stamped at or after `not_before_ns` on the folder's
+    /// clock (see the module's "Clock").
+    fn play(&mut self, not_before_ns: TimestampNs, frame: &mut GrayFrame) -> Result<(), CameraError> {
         if self.next == self.files.len() {
             match self.cfg.at_end {
                 AtEnd::Stop => {
@@ -160,11 +161,8 @@ impl Camera for FolderCamera {
         let index = self.next;
         self.next += 1;
         self.last = Some(index);
-        let stamp_ns = self
-            .cfg
-            .start_ns
-            .saturating_add(self.frames.saturating_mul(self.cfg.period_ns));
-        self.frames += 1;
+        let stamp_ns = self.next_stamp_ns.max(not_before_ns);
+        self.next_stamp_ns = stamp_ns.saturating_add(self.cfg.period_ns);
         let path = &self.files[index];
         let img = load(path)?;
         let (w, h) = img.dimensions();
@@ -183,5 +181,38 @@ impl Camera for FolderCamera {
         frame.pixels.clear();
         frame.pixels.extend_from_slice(img.as_raw());
         Ok(())
+    }
+}
+
+impl Camera for FolderCamera {
+    type Error = CameraError;
+
+    fn info(&self) -> CameraInfo {
+        self.info
+    }
+
+    /// Decodes the next file into `frame`.
+    ///
+    /// # Errors
+    /// [`CameraError::File`] for a file that cannot be read or decoded,
+    /// [`CameraError::SizeChanged`] for one of another size than the first, and
+    /// [`CameraError::EndOfFolder`] after the last file unless the camera loops. A failed file
+    /// still counts as played (and its stamp as used); `frame` is left as it was.
+    fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
+        self.play(0, frame)
+    }
+
+    /// Decodes the next file into `frame`, stamped at `not_before_ns` if that is later than the
+    /// folder's clock (which then continues from there). Never waits, so `timeout` is not used.
+    ///
+    /// # Errors
+    /// As [`FolderCamera::capture`]; never a timeout.
+    fn capture_after(
+        &mut self,
+        not_before_ns: TimestampNs,
+        _timeout: Duration,
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
+        self.play(not_before_ns, frame)
     }
 }

@@ -4,13 +4,14 @@
 //! (`V4l2Camera`, e.g. the lab's overhead camera on `/dev/video0`).
 //!
 //! Every camera here implements [`slp_hal::Camera`] like the simulated one, so the perception
-//! pipeline runs unchanged on any of them.
+//! node runs unchanged on any of them.
 //!
 //! # What has been tried
 //! The conversions are tested on sample buffers built in the tests (hand-encoded YUYV, JPEGs
 //! encoded in the test, truncated and random buffers); the folder camera on folders the tests
-//! write. **The V4L2 path has not been tried on a camera**: it is written against the `v4l`
-//! crate's API and compiles, nothing more is claimed.
+//! write and through the camera conformance suite and the perception node (root `tests/`).
+//! **The V4L2 path has not been tried on a camera**: it is written against the `v4l` crate's API,
+//! compiles and is linted; nothing more is claimed.
 
 pub mod convert;
 mod folder;
@@ -152,6 +153,21 @@ pub enum CameraError {
         /// The timeout.
         timeout_ms: u32,
     },
+    /// Frames came, but none exposed at or after the stamp asked for within the wait asked for.
+    #[error(
+        "{} delivered no frame exposed at or after {not_before_ns} ns within {waited_ms} ms (newest: {newest_ns:?} ns)",
+        device.display()
+    )]
+    NoFrameAfter {
+        /// The device node.
+        device: PathBuf,
+        /// The earliest exposure asked for, ns on the device's clock.
+        not_before_ns: u64,
+        /// How long it waited, ms.
+        waited_ms: u64,
+        /// The newest exposure delivered, ns.
+        newest_ns: Option<u64>,
+    },
     /// The driver flagged a frame as corrupted.
     #[error("{} flagged frame {sequence} as corrupted", device.display())]
     CorruptFrame {
@@ -177,7 +193,7 @@ impl slp_hal::Error for CameraError {
             | Self::Device { .. }
             | Self::CorruptFrame { .. } => ErrorKind::Communication,
             Self::EndOfFolder { .. } => ErrorKind::InvalidState,
-            Self::Timeout { .. } => ErrorKind::Timeout,
+            Self::Timeout { .. } | Self::NoFrameAfter { .. } => ErrorKind::Timeout,
         }
     }
 }

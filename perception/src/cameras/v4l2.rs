@@ -1,8 +1,14 @@
 //! A Video4Linux2 capture device as a [`Camera`], through the `v4l` crate (feature `v4l2`).
 //!
-//! **Not tried on a camera.** This driver is written against the `v4l` crate's API and compiles;
-//! it has not been run against a device. What is tested is the conversion of each pixel format it
-//! may negotiate ([`super::convert`]), on buffers built in the tests.
+//! **Not tried on a camera.** This driver is written against the `v4l` crate's API, compiles and
+//! is linted in CI; it has not been run against a device (the camera conformance suite reports
+//! its instance as skipped where no `/dev/video*` exists). What is tested is the conversion of
+//! each pixel format it may negotiate ([`super::convert`]), on buffers built in the tests.
+//!
+//! # Clock
+//! Frames carry the driver's buffer timestamp, `CLOCK_MONOTONIC` for UVC webcams and `vivid`
+//! (the clock of [`slp_hal::MonotonicClock`]), so [`Camera::capture_after`] compares them with
+//! stamps of the arm's real-time clock.
 //!
 //! # Building
 //! `v4l` generates its kernel-header bindings at build time with bindgen, which loads libclang:
@@ -15,7 +21,7 @@
 //! avoids by stopping the stream itself and leaking it, not panicking, when that fails.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use slp_hal::{Camera, CameraInfo, GrayFrame, TimestampNs};
 use v4l::buffer::Type;
@@ -255,6 +261,49 @@ impl Camera for V4l2Camera {
             }
         }
         self.next_frame(frame)
+    }
+
+    /// Dequeues frames until one exposed at or after `not_before_ns` (`CLOCK_MONOTONIC`), each
+    /// dequeue waiting at most what is left of `timeout` (and at most the configured
+    /// [`V4l2Config::timeout_ms`]); older frames are dropped.
+    ///
+    /// # Errors
+    /// [`CameraError::NoFrameAfter`] when only older frames came within `timeout`,
+    /// [`CameraError::Timeout`] when the device delivered none; otherwise as
+    /// [`V4l2Camera::capture`].
+    fn capture_after(
+        &mut self,
+        not_before_ns: TimestampNs,
+        timeout: Duration,
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
+        let start = Instant::now();
+        let device_wait = Duration::from_millis(u64::from(self.timeout_ms.max(1)));
+        let mut newest_ns = None;
+        loop {
+            let left = timeout.saturating_sub(start.elapsed());
+            if let Some(stream) = self.stream.as_mut() {
+                stream.set_timeout(left.clamp(Duration::from_millis(1), device_wait));
+            }
+            let got = self.capture(frame);
+            if let Some(stream) = self.stream.as_mut() {
+                stream.set_timeout(device_wait);
+            }
+            got?;
+            if frame.stamp_ns >= not_before_ns {
+                return Ok(());
+            }
+            newest_ns = Some(frame.stamp_ns);
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Err(CameraError::NoFrameAfter {
+                    device: self.device_path.clone(),
+                    not_before_ns,
+                    waited_ms: u64::try_from(waited.as_millis()).unwrap_or(u64::MAX),
+                    newest_ns,
+                });
+            }
+        }
     }
 }
 
