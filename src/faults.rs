@@ -4,7 +4,7 @@
 //!
 //! | fault | parameter | injected in | reaction |
 //! |---|---|---|---|
-//! | `camera-drop` | every Nth frame (default 3) | the perception node's frame source | perception waits for the next frame (within its frame timeout); a request left without a frame is asked again by the planner (3 times), then the run stops |
+//! | `camera-drop` | every Nth frame (default 3) | the perception node's camera ([`FaultyCamera`]) | perception waits for the next frame (within its frame timeout); a request left without a frame is asked again by the planner (3 times), then the run stops |
 //! | `camera-noise` | sigma, grey levels (default 12) | every frame | perception works through it; outliers are not learned from |
 //! | `camera-occlude` | every Nth frame (default 4) | a dark band over the left half, top three quarters | a box under it is missing (`BOX_MISSING`) or a marker is not found (`NO_MARKER`): the planner asks again (3 times, then the executor looks 3 times) |
 //! | `knock` | `BOX@T` (default `0@40`) | the simulator: box BOX given 0.35 m/s and 1 rad/s at T s | the observation disagrees with the plan: not learned from, replanned |
@@ -25,9 +25,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use slp_hal::GrayFrame;
-
-use crate::nodes::perception::{FrameSource, FrameSourceError};
+use slp_hal::{Camera, CameraInfo, ErrorKind, GrayFrame, TimestampNs};
 
 /// One injected fault.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -409,10 +407,42 @@ pub const KNOCK_SPEED_M_S: f64 = 0.35;
 /// The rate of turn a knocked box is given, rad/s.
 pub const KNOCK_TURN_RAD_S: f64 = 1.0;
 
-/// A frame source with the camera faults of `faults` applied to another one's frames.
+/// The error of [`FaultyCamera`]: the wrapped camera's, or an injected drop.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FaultyCameraError<E> {
+    /// The wrapped camera failed on its own.
+    #[error("{error}")]
+    Camera {
+        /// Its error.
+        error: E,
+    },
+    /// An injected `camera-drop`: the frame was captured and thrown away.
+    #[error("injected fault: frame {frame} (exposed at {stamp_ns} ns) dropped")]
+    Dropped {
+        /// The frame's number among those the wrapper passed on or dropped, from 1.
+        frame: u64,
+        /// Its exposure, ns on the camera's clock.
+        stamp_ns: TimestampNs,
+    },
+}
+
+impl<E: slp_hal::Error> slp_hal::Error for FaultyCameraError<E> {
+    /// A drop is a [`ErrorKind::Timeout`], as a frame lost on the way is: the frame did not come,
+    /// the next one may.
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Camera { error } => error.kind(),
+            Self::Dropped { .. } => ErrorKind::Timeout,
+        }
+    }
+}
+
+/// A camera with the camera faults of `faults` applied to another camera's frames, as
+/// [`slp_hal::Faulty`] injects faults into an arm: it implements the same trait as what it wraps.
 /// Deterministic: noise comes from a seeded generator, drops and occlusions from a frame count.
-pub struct FaultyFrames<F> {
-    inner: F,
+pub struct FaultyCamera<C> {
+    inner: C,
     drop_every: Option<u32>,
     occlude_every: Option<u32>,
     noise_sigma: Option<f64>,
@@ -422,9 +452,9 @@ pub struct FaultyFrames<F> {
     pub injected: [u64; 3],
 }
 
-impl<F: FrameSource> FaultyFrames<F> {
+impl<C: Camera> FaultyCamera<C> {
     /// Wraps `inner` with the camera faults among `faults` (others are ignored).
-    pub fn new(inner: F, faults: &[FaultSpec], seed: u64) -> Self {
+    pub fn new(inner: C, faults: &[FaultSpec], seed: u64) -> Self {
         let mut s = Self {
             inner,
             drop_every: None,
@@ -462,22 +492,29 @@ impl<F: FrameSource> FaultyFrames<F> {
     }
 }
 
-impl<F: FrameSource> FrameSource for FaultyFrames<F> {
-    fn frame(
-        &mut self,
-        not_before_ns: u64,
-        timeout: Duration,
-    ) -> Result<GrayFrame, FrameSourceError> {
-        let mut frame = self.inner.frame(not_before_ns, timeout)?;
+impl<C: Camera> FaultyCamera<C> {
+    /// The wrapped camera.
+    pub fn inner(&self) -> &C {
+        &self.inner
+    }
+
+    /// The wrapped camera, mutably (to hand a simulated camera its scene, say).
+    pub fn inner_mut(&mut self) -> &mut C {
+        &mut self.inner
+    }
+
+    /// Applies the faults to a frame the wrapped camera delivered: the frame count decides
+    /// drops and occlusions (a dropped frame is neither occluded nor noised), the seeded
+    /// generator the noise.
+    fn inject(&mut self, frame: &mut GrayFrame) -> Result<(), FaultyCameraError<C::Error>> {
         self.frames += 1;
         let nth =
             |every: Option<u32>| every.is_some_and(|e| self.frames.is_multiple_of(u64::from(e)));
         if nth(self.drop_every) {
             self.injected[0] += 1;
-            return Err(FrameSourceError::Timeout {
-                not_before_ns,
-                waited_ms: 0,
-                newest_ns: Some(frame.stamp_ns),
+            return Err(FaultyCameraError::Dropped {
+                frame: self.frames,
+                stamp_ns: frame.stamp_ns,
             });
         }
         let w = frame.width_px as usize;
@@ -498,7 +535,43 @@ impl<F: FrameSource> FrameSource for FaultyFrames<F> {
                 frame.pixels[i] = v.round().clamp(0.0, 255.0) as u8;
             }
         }
-        Ok(frame)
+        Ok(())
+    }
+}
+
+impl<C: Camera> Camera for FaultyCamera<C> {
+    type Error = FaultyCameraError<C::Error>;
+
+    fn info(&self) -> CameraInfo {
+        self.inner.info()
+    }
+
+    /// The wrapped camera's next frame, dropped, occluded or noised as the faults say.
+    ///
+    /// # Errors
+    /// [`FaultyCameraError::Camera`] when the wrapped camera fails (the frame is not counted);
+    /// [`FaultyCameraError::Dropped`] (kind `Timeout`) for a dropped frame.
+    fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
+        self.inner
+            .capture(frame)
+            .map_err(|error| FaultyCameraError::Camera { error })?;
+        self.inject(frame)
+    }
+
+    /// The wrapped camera's frame at or after `not_before_ns`, with the faults applied.
+    ///
+    /// # Errors
+    /// As [`FaultyCamera::capture`].
+    fn capture_after(
+        &mut self,
+        not_before_ns: TimestampNs,
+        timeout: Duration,
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
+        self.inner
+            .capture_after(not_before_ns, timeout, frame)
+            .map_err(|error| FaultyCameraError::Camera { error })?;
+        self.inject(frame)
     }
 }
 
@@ -646,19 +719,43 @@ mod tests {
         assert!(check_target(&[], Target::RealArm).is_ok());
     }
 
-    /// A source of flat grey frames.
+    /// A camera of flat grey frames, each stamped one later than the one before.
     struct Flat(u64);
 
-    impl FrameSource for Flat {
-        fn frame(&mut self, _: u64, _: Duration) -> Result<GrayFrame, FrameSourceError> {
+    impl Camera for Flat {
+        type Error = ErrorKind;
+
+        fn info(&self) -> CameraInfo {
+            CameraInfo {
+                width_px: 8,
+                height_px: 4,
+            }
+        }
+
+        fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), ErrorKind> {
             self.0 += 1;
-            Ok(GrayFrame {
+            *frame = GrayFrame {
                 width_px: 8,
                 height_px: 4,
                 stamp_ns: self.0,
                 pixels: vec![100; 32],
-            })
+            };
+            Ok(())
         }
+
+        fn capture_after(
+            &mut self,
+            _: TimestampNs,
+            _: Duration,
+            frame: &mut GrayFrame,
+        ) -> Result<(), ErrorKind> {
+            self.capture(frame)
+        }
+    }
+
+    fn frame_of<C: Camera>(cam: &mut C) -> Result<GrayFrame, C::Error> {
+        let mut f = GrayFrame::default();
+        cam.capture_after(0, Duration::ZERO, &mut f).map(|()| f)
     }
 
     #[test]
@@ -667,11 +764,14 @@ mod tests {
             FaultSpec::CameraDrop { every: 3 },
             FaultSpec::CameraOcclude { every: 2 },
         ];
-        let mut cam = FaultyFrames::new(Flat(0), &faults, 1);
+        let mut cam = FaultyCamera::new(Flat(0), &faults, 1);
         let mut outcomes = Vec::new();
         for _ in 0..6 {
-            outcomes.push(match cam.frame(0, Duration::ZERO) {
-                Err(FrameSourceError::Timeout { .. }) => 'd',
+            outcomes.push(match frame_of(&mut cam) {
+                Err(e @ FaultyCameraError::Dropped { .. }) => {
+                    assert_eq!(slp_hal::Error::kind(&e), ErrorKind::Timeout);
+                    'd'
+                }
                 Ok(f) if f.pixels[0] == 12 && f.pixels[7] == 100 && f.pixels[31] == 100 => 'o',
                 Ok(f) if f.pixels.iter().all(|&p| p == 100) => 'c',
                 Ok(f) => panic!("unexpected frame {:?}", f.pixels),
@@ -682,8 +782,8 @@ mod tests {
         assert_eq!(outcomes.iter().collect::<String>(), "codocd");
         assert_eq!(cam.injected, [2, 2, 0]);
 
-        let mut noisy = FaultyFrames::new(Flat(0), &[FaultSpec::CameraNoise { sigma: 10.0 }], 7);
-        let f = noisy.frame(0, Duration::ZERO).unwrap();
+        let mut noisy = FaultyCamera::new(Flat(0), &[FaultSpec::CameraNoise { sigma: 10.0 }], 7);
+        let f = frame_of(&mut noisy).unwrap();
         let n = f.pixels.len() as f64;
         let mean = f.pixels.iter().map(|&p| f64::from(p)).sum::<f64>() / n;
         let sd = (f
@@ -698,8 +798,8 @@ mod tests {
             "{mean} {sd}"
         );
         // Seeded: the same seed gives the same noise.
-        let mut again = FaultyFrames::new(Flat(0), &[FaultSpec::CameraNoise { sigma: 10.0 }], 7);
-        assert_eq!(again.frame(0, Duration::ZERO).unwrap().pixels, f.pixels);
+        let mut again = FaultyCamera::new(Flat(0), &[FaultSpec::CameraNoise { sigma: 10.0 }], 7);
+        assert_eq!(frame_of(&mut again).unwrap().pixels, f.pixels);
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! The perception node: answers [`PerceptionRequestMsg`]s with the [`Pipeline`] of
-//! `slp-perception` over frames from a [`FrameSource`].
+//! `slp-perception` over frames from any [`slp_hal::Camera`] (generic: [`run_perception_with`]).
+//! The camera's clock must be the requester's: `not_before_ns` is compared with frame stamps.
 //!
 //! - `Observe`: a frame exposed no earlier than `not_before_ns`, identified, placed in the world
 //!   and tracked; the boxes (ids: the scenario's order, see [`slp_perception::pipeline`]) go out
@@ -14,8 +15,10 @@
 //! Every request gets exactly one [`PerceptionAckMsg`] on `perception/ack`; a failure is an ack
 //! with a [`perception_code`] and a log line, never a panic or a silent drop. Codes:
 //! `UNKNOWN_REQUEST` (kind), `NOT_CALIBRATED` (observing first), `NO_FRAME` (nothing new enough
-//! within [`PerceptionSetup::frame_timeout`]), `BAD_FRAME` (the source or the image pipeline
-//! failed), `NO_MARKER`, `CALIBRATION_FAILED` (also a non-finite `point_m`), `BOX_MISSING`.
+//! within [`PerceptionSetup::frame_timeout`]: camera errors of kind `Timeout`, or of kind
+//! `Configuration`, no usable camera), `BAD_FRAME` (any other camera error, or the image
+//! pipeline failed), `NO_MARKER`, `CALIBRATION_FAILED` (also a non-finite `point_m`),
+//! `BOX_MISSING`.
 //!
 //! Every frame captured is also published on `camera/frame` ([`FrameHeaderMsg`] header, `[u8]`
 //! pixels; `seq` counts the frames, `stamp_ns` is the one of the object list made from it) so
@@ -24,7 +27,8 @@
 //! In the simulator the frames come from [`SimSceneCamera`]: it renders the newest
 //! [`SimSceneMsg`] the control node publishes (the simulator's box poses and pusher; box sizes
 //! from the scenario) with the scenario's simulated camera. Perception itself never sees more
-//! than the rendered image. A lab camera implements the same [`FrameSource`].
+//! than the rendered image. Camera faults (`--fault camera-*`) wrap it in a
+//! [`FaultyCamera`].
 
 use std::time::{Duration, Instant};
 
@@ -32,13 +36,14 @@ use iceoryx2::node::Node;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::AllocationStrategy;
-use slp_hal::{Camera, GrayFrame, PlanarPose};
+use slp_hal::{Camera, CameraInfo, Error as _, ErrorKind, GrayFrame, PlanarPose, TimestampNs};
 use slp_perception::identify::frame_to_image;
 use slp_perception::{Calibration, PerceivedBox, PerceptionError, Pipeline, PipelineConfig};
 use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, SimCamera};
 
 use super::{NodeError, log};
+use crate::faults::{FaultSpec, FaultyCamera};
 use crate::ipc::events::{Inlet, Outlet, notifier};
 use crate::ipc::messages::{
     FrameHeaderMsg, MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind,
@@ -50,13 +55,13 @@ use crate::ipc::{Names, Shutdown, Svc, TopicKind, create_node};
 /// requester's and the scene publisher's notifications; the timeout is for shutdowns and
 /// frame timeouts).
 const WAIT_SLICE: Duration = Duration::from_millis(20);
-/// The longest single wait on the frame source, so a shutdown is seen while waiting.
+/// The longest single wait on the camera, so a shutdown is seen while waiting.
 const FRAME_SLICE: Duration = Duration::from_millis(50);
 
-/// Why a [`FrameSource`] gave no frame.
+/// Why a [`SimSceneCamera`] gave no frame.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
-pub enum FrameSourceError {
+pub enum SimSceneCameraError {
     /// Nothing exposed at or after `not_before_ns` arrived in time.
     #[error(
         "no frame exposed at or after {not_before_ns} ns within {waited_ms} ms (newest: {newest_ns:?} ns)"
@@ -66,45 +71,43 @@ pub enum FrameSourceError {
         not_before_ns: u64,
         /// How long it waited, ms.
         waited_ms: u64,
-        /// The newest exposure the source had, ns.
+        /// The newest exposure the camera had, ns.
         newest_ns: Option<u64>,
     },
-    /// The source failed (a malformed scene, a camera error).
-    #[error("frame source: {message}")]
-    Source {
-        /// What failed.
+    /// Receiving a scene from the `sim/scene` topic failed.
+    #[error("scene camera: receiving a scene: {message}")]
+    Receive {
+        /// iceoryx2's message.
         message: String,
     },
-    /// The node has no camera.
-    #[error("no camera is configured for this perception node")]
-    NoCamera,
+    /// A scene holds a value the renderer cannot draw.
+    #[error("scene camera: scene at {stamp_ns} ns: {what}")]
+    BadScene {
+        /// The scene's stamp, ns.
+        stamp_ns: u64,
+        /// What is wrong with it.
+        what: String,
+    },
+    /// The simulated camera failed to render.
+    #[error("scene camera: {error}")]
+    Render {
+        /// Its error.
+        error: slp_sim::camera::SimCameraError,
+    },
 }
 
-/// Where the perception node's frames come from.
-pub trait FrameSource {
-    /// A frame exposed at or after `not_before_ns` (the arm's clock), waiting at most `timeout`.
-    ///
-    /// # Errors
-    /// [`FrameSourceError::Timeout`] when none arrives in time; others when the source fails.
-    fn frame(
-        &mut self,
-        not_before_ns: u64,
-        timeout: Duration,
-    ) -> Result<GrayFrame, FrameSourceError>;
-}
-
-/// No camera: every frame request fails with [`FrameSourceError::NoCamera`].
-#[derive(Debug, Clone, Copy, Default)]
-pub struct NoCamera;
-
-impl FrameSource for NoCamera {
-    fn frame(&mut self, _: u64, _: Duration) -> Result<GrayFrame, FrameSourceError> {
-        Err(FrameSourceError::NoCamera)
+impl slp_hal::Error for SimSceneCameraError {
+    fn kind(&self) -> ErrorKind {
+        match self {
+            Self::Timeout { .. } => ErrorKind::Timeout,
+            Self::Receive { .. } | Self::BadScene { .. } => ErrorKind::Communication,
+            Self::Render { error } => error.kind(),
+        }
     }
 }
 
 /// The simulated camera over the `sim/scene` topic: renders the newest [`SimSceneMsg`] with the
-/// scenario's [`SimCamera`].
+/// scenario's [`SimCamera`]. Its clock is the simulator's (the scenes' stamps).
 pub struct SimSceneCamera {
     // Keeps the subscriber's node alive.
     _node: Node<Svc>,
@@ -160,7 +163,7 @@ impl SimSceneCamera {
         self.received
     }
 
-    fn drain(&mut self) -> Result<(), FrameSourceError> {
+    fn drain(&mut self) -> Result<(), SimSceneCameraError> {
         loop {
             match self.scenes.receive() {
                 Ok(Some(s)) => {
@@ -169,24 +172,34 @@ impl SimSceneCamera {
                 }
                 Ok(None) => return Ok(()),
                 Err(e) => {
-                    return Err(FrameSourceError::Source {
-                        message: format!("receiving a scene: {e:?}"),
+                    return Err(SimSceneCameraError::Receive {
+                        message: format!("{e:?}"),
                     });
                 }
             }
         }
     }
+
+    /// Renders scene `m` into `frame`.
+    fn render(&mut self, m: &SimSceneMsg, frame: &mut GrayFrame) -> Result<(), SimSceneCameraError> {
+        let scene = scene_of(m, &self.scenario)?;
+        self.camera.set_scene(scene);
+        self.camera
+            .capture(frame)
+            .map_err(|error| SimSceneCameraError::Render { error })
+    }
 }
 
 /// The camera's scene of `m` ([`SimSceneMsg::to_scene`]) after checking that every value it
 /// uses is finite (a renderer fed NaN draws nonsense).
-fn scene_of(m: &SimSceneMsg, scenario: &Scenario) -> Result<Scene, FrameSourceError> {
+fn scene_of(m: &SimSceneMsg, scenario: &Scenario) -> Result<Scene, SimSceneCameraError> {
     let n = usize::try_from(m.count)
         .unwrap_or(usize::MAX)
         .min(MAX_OBJECTS)
         .min(scenario.boxes.len());
-    let bad = |what: String| FrameSourceError::Source {
-        message: format!("scene at {} ns: {what}", m.stamp_ns),
+    let bad = |what: String| SimSceneCameraError::BadScene {
+        stamp_ns: m.stamp_ns,
+        what,
     };
     if let Some((i, b)) = m
         .boxes
@@ -210,29 +223,44 @@ fn scene_of(m: &SimSceneMsg, scenario: &Scenario) -> Result<Scene, FrameSourceEr
     Ok(m.to_scene(scenario))
 }
 
-impl FrameSource for SimSceneCamera {
-    fn frame(
+impl Camera for SimSceneCamera {
+    type Error = SimSceneCameraError;
+
+    fn info(&self) -> CameraInfo {
+        self.camera.info()
+    }
+
+    /// Renders the newest scene received so far.
+    ///
+    /// # Errors
+    /// [`SimSceneCameraError::Timeout`] (waiting 0 ms) before the first scene;
+    /// [`SimSceneCameraError::Receive`] or [`SimSceneCameraError::BadScene`] for a scene that
+    /// cannot be had or drawn.
+    fn capture(&mut self, frame: &mut GrayFrame) -> Result<(), Self::Error> {
+        self.capture_after(0, Duration::ZERO, frame)
+    }
+
+    /// Renders the newest scene once one stamped at or after `not_before_ns` has been received,
+    /// waking on the control node's notifications, waiting at most `timeout`.
+    ///
+    /// # Errors
+    /// [`SimSceneCameraError::Timeout`] when none arrives in time; as
+    /// [`SimSceneCamera::capture`] otherwise.
+    fn capture_after(
         &mut self,
-        not_before_ns: u64,
+        not_before_ns: TimestampNs,
         timeout: Duration,
-    ) -> Result<GrayFrame, FrameSourceError> {
+        frame: &mut GrayFrame,
+    ) -> Result<(), Self::Error> {
         let start = Instant::now();
         loop {
             self.drain()?;
             if let Some(m) = self.newest.filter(|m| m.stamp_ns >= not_before_ns) {
-                let scene = scene_of(&m, &self.scenario)?;
-                self.camera.set_scene(scene);
-                let mut frame = GrayFrame::default();
-                self.camera
-                    .capture(&mut frame)
-                    .map_err(|e| FrameSourceError::Source {
-                        message: e.to_string(),
-                    })?;
-                return Ok(frame);
+                return self.render(&m, frame);
             }
             let elapsed = start.elapsed();
             if elapsed >= timeout {
-                return Err(FrameSourceError::Timeout {
+                return Err(SimSceneCameraError::Timeout {
                     not_before_ns,
                     waited_ms: u64::try_from(elapsed.as_millis()).unwrap_or(u64::MAX),
                     newest_ns: self.newest_stamp_ns(),
@@ -246,9 +274,9 @@ impl FrameSource for SimSceneCamera {
 
 /// What the perception node runs with.
 #[derive(Debug, Clone)]
-pub struct PerceptionSetup<F> {
-    /// Where frames come from.
-    pub camera: F,
+pub struct PerceptionSetup<C> {
+    /// Where frames come from; its clock is the requester's.
+    pub camera: C,
     /// The rough world `(x, y)` of each box, metres: box `i` is reported with id `i` (in the
     /// simulator: the scenario's start positions).
     pub labels: Vec<[f64; 2]>,
@@ -266,10 +294,10 @@ pub struct PerceptionSetup<F> {
     pub unmeasured_height_m: f64,
 }
 
-impl<F> PerceptionSetup<F> {
+impl<C> PerceptionSetup<C> {
     /// A setup with the default pipeline settings, no saved calibration, frames published.
     #[must_use]
-    pub fn new(camera: F, labels: Vec<[f64; 2]>, frame_timeout: Duration) -> Self {
+    pub fn new(camera: C, labels: Vec<[f64; 2]>, frame_timeout: Duration) -> Self {
         let pipeline = PipelineConfig::default();
         Self {
             camera,
@@ -353,7 +381,7 @@ pub fn run_sim_perception(
 }
 
 /// [`run_sim_perception`] with the camera faults among `faults` applied to every frame
-/// ([`crate::faults::FaultyFrames`], noise seeded by `seed`); without camera faults the same.
+/// ([`FaultyCamera`], noise seeded by `seed`); without camera faults the same.
 ///
 /// # Errors
 /// As [`run_sim_perception`].
@@ -362,36 +390,46 @@ pub fn run_sim_perception_with_faults(
     shutdown: &Shutdown,
     scenario: &Scenario,
     frame_timeout: Duration,
-    faults: &[crate::faults::FaultSpec],
+    faults: &[FaultSpec],
     seed: u64,
 ) -> Result<PerceptionOutcome, NodeError> {
     let setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
-    if !faults.iter().any(crate::faults::FaultSpec::is_camera) {
+    if !faults.iter().any(FaultSpec::is_camera) {
         return run_perception_with(names, shutdown, setup);
     }
-    let PerceptionSetup {
-        camera,
-        labels,
-        pipeline,
-        calibration,
-        frame_timeout,
-        publish_frames,
-        unmeasured_height_m,
-    } = setup;
-    let faulty = PerceptionSetup {
-        camera: crate::faults::FaultyFrames::new(camera, faults, seed),
-        labels,
-        pipeline,
-        calibration,
-        frame_timeout,
-        publish_frames,
-        unmeasured_height_m,
-    };
+    let faulty = setup.map_camera(|camera| FaultyCamera::new(camera, faults, seed));
     run_perception_with(names, shutdown, faulty)
 }
 
-struct Server<F> {
-    camera: F,
+impl<C> PerceptionSetup<C> {
+    /// The same setup with its camera replaced by `wrap(camera)` (a fault injector, say).
+    #[must_use]
+    pub fn map_camera<D>(self, wrap: impl FnOnce(C) -> D) -> PerceptionSetup<D> {
+        let Self {
+            camera,
+            labels,
+            pipeline,
+            calibration,
+            frame_timeout,
+            publish_frames,
+            unmeasured_height_m,
+        } = self;
+        PerceptionSetup {
+            camera: wrap(camera),
+            labels,
+            pipeline,
+            calibration,
+            frame_timeout,
+            publish_frames,
+            unmeasured_height_m,
+        }
+    }
+}
+
+struct Server<C> {
+    camera: C,
+    /// The frame buffer every capture reuses.
+    frame: GrayFrame,
     pipeline: Pipeline,
     frame_timeout: Duration,
     unmeasured_height_m: f64,
@@ -432,14 +470,14 @@ fn frame_publisher(
         .map_err(|e| format!("{e:?}"))
 }
 
-/// Runs the perception node until `shutdown`.
+/// Runs the perception node over `setup.camera` until `shutdown`.
 ///
 /// # Errors
 /// [`NodeError`] when the services cannot be set up. A failed request is an ack, not an error.
-pub fn run_perception_with<F: FrameSource>(
+pub fn run_perception_with<C: Camera>(
     names: &Names,
     shutdown: &Shutdown,
-    setup: PerceptionSetup<F>,
+    setup: PerceptionSetup<C>,
 ) -> Result<PerceptionOutcome, NodeError> {
     let node = create_node(names, "perception")?;
     let rq = TopicKind::PerceptionRequest;
@@ -487,6 +525,7 @@ pub fn run_perception_with<F: FrameSource>(
     );
     let mut server = Server {
         camera: setup.camera,
+        frame: GrayFrame::default(),
         pipeline,
         frame_timeout: setup.frame_timeout,
         unmeasured_height_m: setup.unmeasured_height_m,
@@ -528,7 +567,7 @@ pub fn run_perception_with<F: FrameSource>(
     Ok(outcome)
 }
 
-impl<F: FrameSource> Server<F> {
+impl<C: Camera> Server<C> {
     fn handle(&mut self, r: &PerceptionRequestMsg) {
         let start = Instant::now();
         self.outcome.requests += 1;
@@ -584,35 +623,43 @@ impl<F: FrameSource> Server<F> {
         }
     }
 
-    /// A frame exposed at or after `not_before_ns`, in slices so a shutdown is seen; published
-    /// on `camera/frame` when enabled.
-    fn frame(&mut self, not_before_ns: u64) -> Result<GrayFrame, Failure> {
+    /// Captures into `self.frame` a frame exposed at or after `not_before_ns`, in slices so a
+    /// shutdown is seen; published on `camera/frame` when enabled.
+    fn frame(&mut self, not_before_ns: u64) -> Result<(), Failure> {
         let start = Instant::now();
         let deadline = start + self.frame_timeout;
-        let frame = loop {
+        loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.camera.frame(not_before_ns, left.min(FRAME_SLICE)) {
-                Ok(f) => break f,
-                Err(FrameSourceError::Timeout { newest_ns, .. }) => {
+            let Err(e) =
+                self.camera
+                    .capture_after(not_before_ns, left.min(FRAME_SLICE), &mut self.frame)
+            else {
+                break;
+            };
+            match e.kind() {
+                ErrorKind::Timeout => {
                     if left.is_zero() || self.shutdown.is_requested() {
-                        let e = FrameSourceError::Timeout {
-                            not_before_ns,
-                            waited_ms: u64::try_from(start.elapsed().as_millis())
-                                .unwrap_or(u64::MAX),
-                            newest_ns,
-                        };
-                        return Err((perception_code::NO_FRAME, e.to_string()));
+                        let waited_ms =
+                            u64::try_from(start.elapsed().as_millis()).unwrap_or(u64::MAX);
+                        return Err((
+                            perception_code::NO_FRAME,
+                            format!(
+                                "no frame exposed at or after {not_before_ns} ns within \
+                                 {waited_ms} ms (last: {e})"
+                            ),
+                        ));
                     }
                 }
-                Err(e @ FrameSourceError::Source { .. }) => {
-                    return Err((perception_code::BAD_FRAME, e.to_string()));
+                ErrorKind::Configuration => {
+                    return Err((perception_code::NO_FRAME, e.to_string()));
                 }
-                Err(e) => return Err((perception_code::NO_FRAME, e.to_string())),
+                _ => return Err((perception_code::BAD_FRAME, e.to_string())),
             }
-        };
+        }
         self.outcome.frames += 1;
+        let frame = &self.frame;
         if let Some((p, wake)) = &self.frames {
-            let header = FrameHeaderMsg::of(&frame, self.outcome.frames);
+            let header = FrameHeaderMsg::of(frame, self.outcome.frames);
             let sent = p
                 .loan_slice_uninit(frame.pixels.len())
                 .map_err(|e| format!("{e:?}"))
@@ -636,7 +683,7 @@ impl<F: FrameSource> Server<F> {
                 }
             }
         }
-        Ok(frame)
+        Ok(())
     }
 
     fn observe(
@@ -650,13 +697,11 @@ impl<F: FrameSource> Server<F> {
                 "no calibration yet: send marker and calibrate requests first".to_owned(),
             ));
         }
-        let frame = self.frame(r.not_before_ns)?;
-        ack.frame_stamp_ns = frame.stamp_ns;
-        let image = frame_to_image(&frame).map_err(bad_frame)?;
-        let seen = self
-            .pipeline
-            .observe(&image, frame.stamp_ns)
-            .map_err(bad_frame)?;
+        self.frame(r.not_before_ns)?;
+        let stamp_ns = self.frame.stamp_ns;
+        ack.frame_stamp_ns = stamp_ns;
+        let image = frame_to_image(&self.frame).map_err(bad_frame)?;
+        let seen = self.pipeline.observe(&image, stamp_ns).map_err(bad_frame)?;
         let mut boxes: Vec<TrackedBox> = seen
             .boxes
             .iter()
@@ -668,7 +713,7 @@ impl<F: FrameSource> Server<F> {
                     b.breadth_m,
                     b.height_m.unwrap_or(self.unmeasured_height_m),
                 ],
-                stamp_ns: frame.stamp_ns,
+                stamp_ns,
             })
             .collect();
         if boxes.len() > MAX_OBJECTS {
@@ -693,7 +738,7 @@ impl<F: FrameSource> Server<F> {
             );
         }
         // `boxes` fits by construction; an empty list if it somehow did not.
-        let list = ObjectListMsg::new(frame.stamp_ns, r.seq, &boxes).unwrap_or_default();
+        let list = ObjectListMsg::new(stamp_ns, r.seq, &boxes).unwrap_or_default();
         if !self.objects.send(list) {
             self.outcome.send_failures += 1;
             log(
@@ -709,9 +754,8 @@ impl<F: FrameSource> Server<F> {
             return Err((
                 perception_code::BOX_MISSING,
                 format!(
-                    "{} of {expected} boxes seen (ids {ids:?}) in the frame at {} ns",
+                    "{} of {expected} boxes seen (ids {ids:?}) in the frame at {stamp_ns} ns",
                     boxes.len(),
-                    frame.stamp_ns
                 ),
             ));
         }
@@ -723,9 +767,9 @@ impl<F: FrameSource> Server<F> {
         r: &PerceptionRequestMsg,
         ack: &mut PerceptionAckMsg,
     ) -> Result<(), Failure> {
-        let frame = self.frame(r.not_before_ns)?;
-        ack.frame_stamp_ns = frame.stamp_ns;
-        let image = frame_to_image(&frame).map_err(bad_frame)?;
+        self.frame(r.not_before_ns)?;
+        ack.frame_stamp_ns = self.frame.stamp_ns;
+        let image = frame_to_image(&self.frame).map_err(bad_frame)?;
         match self.pipeline.add_marker(&image, r.point_m) {
             Ok(px) => {
                 ack.image_px = px;
