@@ -181,7 +181,11 @@ impl SimSceneCamera {
     }
 
     /// Renders scene `m` into `frame`.
-    fn render(&mut self, m: &SimSceneMsg, frame: &mut GrayFrame) -> Result<(), SimSceneCameraError> {
+    fn render(
+        &mut self,
+        m: &SimSceneMsg,
+        frame: &mut GrayFrame,
+    ) -> Result<(), SimSceneCameraError> {
         let scene = scene_of(m, &self.scenario)?;
         self.camera.set_scene(scene);
         self.camera

@@ -146,7 +146,11 @@ fn load(path: &Path) -> Result<image::GrayImage, CameraError> {
 impl FolderCamera {
     /// Plays the next file into `frame`, stamped at or after `not_before_ns` on the folder's
     /// clock (see the module's "Clock").
-    fn play(&mut self, not_before_ns: TimestampNs, frame: &mut GrayFrame) -> Result<(), CameraError> {
+    fn play(
+        &mut self,
+        not_before_ns: TimestampNs,
+        frame: &mut GrayFrame,
+    ) -> Result<(), CameraError> {
         if self.next == self.files.len() {
             match self.cfg.at_end {
                 AtEnd::Stop => {
