@@ -2,4 +2,5 @@
 #![allow(dead_code)]
 
 pub mod camera;
+pub mod camera_conformance;
 pub mod conformance;

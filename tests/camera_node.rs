@@ -1,0 +1,275 @@
+//! Any `hal::Camera` feeds the perception node (`run_perception_with`, over real iceoryx2): the
+//! simulator's `SimCamera` handed a scene, and a `FolderCamera` playing the same rendered frame
+//! from a PNG file, give the same boxes at the scenario's start poses; camera errors become the
+//! acks the node documents (a timeout or no camera: `NO_FRAME`; a folder played out:
+//! `BAD_FRAME`). The V4L2 camera is shown to fit the node by type (it cannot run here).
+#![allow(missing_docs, clippy::unwrap_used)]
+
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use slp::ipc::messages::{
+    ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind, PerceptionRequestMsg, TrackedBox,
+    perception_code,
+};
+use slp::ipc::{Names, Shutdown, Svc, TopicKind, create_node, open_topic};
+use slp::nodes::NodeError;
+use slp::nodes::perception::{PerceptionOutcome, PerceptionSetup, run_perception_with};
+use slp_hal::{Camera, GrayFrame, NoCamera};
+use slp_perception::cameras::{AtEnd, FolderCamera, FolderConfig};
+use slp_sim::SimCamera;
+use slp_sim::camera::{Renderer, Scene, SceneBox};
+use slp_sim::scenario::Scenario;
+
+mod common;
+
+/// The V4L2 camera fits the node: this compiles only if `run_perception_with` takes it.
+#[cfg(feature = "v4l2")]
+const _: fn(
+    &Names,
+    &Shutdown,
+    PerceptionSetup<slp_perception::cameras::V4l2Camera>,
+) -> Result<PerceptionOutcome, NodeError> = run_perception_with;
+
+const POSITION_M: f64 = 0.002;
+
+fn start_scene(s: &Scenario, stamp_ns: u64) -> Scene {
+    Scene {
+        boxes: s
+            .boxes
+            .iter()
+            .map(|b| SceneBox {
+                pose: b.start,
+                size_m: b.size_m,
+                base_z_m: 0.0,
+            })
+            .collect(),
+        pusher: None,
+        stamp_ns,
+    }
+}
+
+/// The perception node on its own thread over `camera`, calibrated, and the requester's ports.
+struct Node {
+    _node: iceoryx2::node::Node<Svc>,
+    requests: Publisher<Svc, PerceptionRequestMsg, ()>,
+    acks: Subscriber<Svc, PerceptionAckMsg, ()>,
+    objects: Subscriber<Svc, ObjectListMsg, ()>,
+    seq: u64,
+    shutdown: Shutdown,
+    handle: Option<JoinHandle<Result<PerceptionOutcome, NodeError>>>,
+}
+
+impl Node {
+    fn start<C: Camera + 'static>(
+        test: &str,
+        s: &Scenario,
+        camera: C,
+        frame_timeout: Duration,
+    ) -> Self {
+        let names = Names::new(&format!("t{}-camnode-{test}", std::process::id())).unwrap();
+        let node = create_node(&names, "test").unwrap();
+        let requests =
+            open_topic::<PerceptionRequestMsg>(&node, &names, TopicKind::PerceptionRequest)
+                .unwrap()
+                .publisher_builder()
+                .create()
+                .unwrap();
+        let acks = open_topic::<PerceptionAckMsg>(&node, &names, TopicKind::PerceptionAck)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let objects = open_topic::<ObjectListMsg>(&node, &names, TopicKind::Objects)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        let labels = s.boxes.iter().map(|b| [b.start.x_m, b.start.y_m]).collect();
+        let mut setup = PerceptionSetup::new(camera, labels, frame_timeout);
+        setup.calibration = Some(common::camera::calibrate(s));
+        setup.publish_frames = false;
+        let shutdown = Shutdown::new();
+        let handle = {
+            let sd = shutdown.clone();
+            std::thread::spawn(move || run_perception_with(&names, &sd, setup))
+        };
+        let mut n = Self {
+            _node: node,
+            requests,
+            acks,
+            objects,
+            seq: 0,
+            shutdown,
+            handle: Some(handle),
+        };
+        n.wait_until_up();
+        n
+    }
+
+    /// Requests sent before the node subscribes are lost: ping with an unknown kind until one
+    /// is answered.
+    fn wait_until_up(&mut self) {
+        let start = Instant::now();
+        loop {
+            assert!(start.elapsed() < Duration::from_secs(30), "no node");
+            self.seq += 1;
+            self.send(PerceptionRequestMsg {
+                kind: 77,
+                ..PerceptionRequestMsg::default()
+            });
+            std::thread::sleep(Duration::from_millis(20));
+            if let Some(a) = self.acks.receive().unwrap() {
+                assert_eq!(a.payload().code, perception_code::UNKNOWN_REQUEST);
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        while self.acks.receive().unwrap().is_some() {}
+    }
+
+    fn send(&self, mut r: PerceptionRequestMsg) {
+        r.seq = self.seq;
+        self.requests.send_copy(r).unwrap();
+    }
+
+    /// Observes with frames at or after `not_before_ns`: the ack and the object list.
+    fn observe(&mut self, not_before_ns: u64) -> (PerceptionAckMsg, Vec<TrackedBox>) {
+        self.seq += 1;
+        self.send(PerceptionRequestMsg {
+            kind: PerceptionRequestKind::Observe as u32,
+            not_before_ns,
+            expected: 3,
+            ..PerceptionRequestMsg::default()
+        });
+        let start = Instant::now();
+        let ack = loop {
+            assert!(start.elapsed() < Duration::from_secs(30), "no ack");
+            match self.acks.receive().unwrap() {
+                Some(a) if a.payload().seq == self.seq => break *a.payload(),
+                Some(_) => {}
+                None => std::thread::sleep(Duration::from_millis(1)),
+            }
+        };
+        let mut list = Vec::new();
+        while let Some(o) = self.objects.receive().unwrap() {
+            if o.payload().request_seq == self.seq {
+                list = o.payload().boxes().collect();
+            }
+        }
+        (ack, list)
+    }
+
+    fn stop(mut self) -> PerceptionOutcome {
+        self.shutdown.request();
+        self.handle.take().unwrap().join().unwrap().unwrap()
+    }
+}
+
+/// The boxes at the scenario's start poses, ids in its order, within [`POSITION_M`].
+fn assert_start_poses(s: &Scenario, ack: &PerceptionAckMsg, list: &[TrackedBox], what: &str) {
+    assert_eq!(
+        (ack.ok, ack.code, ack.value),
+        (1, 0, 3.0),
+        "{what}: {ack:?}"
+    );
+    let ids: Vec<u32> = list.iter().map(|b| b.id).collect();
+    assert_eq!(ids, vec![0, 1, 2], "{what}");
+    for b in list {
+        let t = s.boxes[b.id as usize].start;
+        let d = (b.pose.x_m - t.x_m).hypot(b.pose.y_m - t.y_m);
+        assert!(d < POSITION_M, "{what}: box {} {:.2} mm off", b.id, d * 1e3);
+    }
+}
+
+#[test]
+fn a_sim_camera_and_a_folder_of_its_frame_feed_the_node_alike() {
+    let s = Scenario::builtin("three-boxes").unwrap();
+
+    // The simulator's camera, handed the start scene at 7 s.
+    let mut sim = SimCamera::for_scenario(&s).unwrap();
+    sim.set_scene(start_scene(&s, 7_000_000_000));
+    let mut node = Node::start("sim", &s, sim, Duration::from_millis(300));
+    let (ack, from_sim) = node.observe(7_000_000_000);
+    assert_eq!(ack.frame_stamp_ns, 7_000_000_000);
+    assert_start_poses(&s, &ack, &from_sim, "sim camera");
+    // Nothing newer can come: NO_FRAME, after the frame timeout.
+    let start = Instant::now();
+    let (ack, list) = node.observe(8_000_000_000);
+    assert_eq!(
+        (ack.ok, ack.code),
+        (0, perception_code::NO_FRAME),
+        "{ack:?}"
+    );
+    assert!(list.is_empty());
+    assert!(start.elapsed() >= Duration::from_millis(300));
+    let out = node.stop();
+    // The pings of `wait_until_up` are failures too (unknown kind).
+    assert_eq!(
+        (out.observe, out.failures - out.unknown, out.frames),
+        (2, 1, 1)
+    );
+
+    // The same first frame of the same renderer, saved as a PNG and played by a folder camera
+    // that stops after it.
+    let dir = std::env::temp_dir().join(format!("slp-camnode-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut f = GrayFrame::default();
+    Renderer::new(&s.camera, &s.table, s.seed)
+        .unwrap()
+        .render(&start_scene(&s, 0), &mut f);
+    image::GrayImage::from_raw(f.width_px, f.height_px, f.pixels)
+        .unwrap()
+        .save(dir.join("frame-000.png"))
+        .unwrap();
+    let cfg = FolderConfig {
+        at_end: AtEnd::Stop,
+        ..FolderConfig::default()
+    };
+    let folder = FolderCamera::open(&dir, cfg).unwrap();
+    let mut node = Node::start("folder", &s, folder, Duration::from_millis(300));
+    // The folder's clock moves to the stamp asked.
+    let (ack, from_folder) = node.observe(7_000_000_000);
+    assert_eq!(ack.frame_stamp_ns, 7_000_000_000);
+    assert_start_poses(&s, &ack, &from_folder, "folder camera");
+    assert_eq!(from_folder, from_sim, "the same pixels give the same boxes");
+    // Played out: BAD_FRAME at once (not a timeout).
+    let (ack, _) = node.observe(8_000_000_000);
+    assert_eq!(
+        (ack.ok, ack.code),
+        (0, perception_code::BAD_FRAME),
+        "{ack:?}"
+    );
+    let out = node.stop();
+    // The pings of `wait_until_up` are failures too (unknown kind).
+    assert_eq!(
+        (out.observe, out.failures - out.unknown, out.frames),
+        (2, 1, 1)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn without_a_camera_every_frame_request_is_no_frame() {
+    let s = Scenario::builtin("three-boxes").unwrap();
+    let mut node = Node::start("none", &s, NoCamera, Duration::from_secs(5));
+    let start = Instant::now();
+    let (ack, list) = node.observe(0);
+    assert_eq!(
+        (ack.ok, ack.code),
+        (0, perception_code::NO_FRAME),
+        "{ack:?}"
+    );
+    assert!(list.is_empty());
+    // At once: no camera is not a camera that is late.
+    assert!(start.elapsed() < Duration::from_secs(4));
+    let out = node.stop();
+    // The pings of `wait_until_up` are failures too (unknown kind).
+    assert_eq!(
+        (out.observe, out.failures - out.unknown, out.frames),
+        (1, 1, 0)
+    );
+}
