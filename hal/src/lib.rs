@@ -17,6 +17,7 @@ mod camera;
 mod clock;
 mod error;
 mod faulty;
+mod footprint;
 mod limited;
 pub mod lwa3;
 mod types;
@@ -28,6 +29,7 @@ pub use camera::{Camera, CameraInfo, GrayFrame};
 pub use clock::{Clock, MonotonicClock, SimClock};
 pub use error::{Error, ErrorKind};
 pub use faulty::{ArmFault, Faulty, FaultyError, ScheduledFault};
+pub use footprint::BoxFootprint;
 pub use limited::{Limited, LimitedError};
 pub use types::{
     Backend, CartesianWaypoint, JointVec, N_JOINTS, PlanarPose, SpatialPose, TimestampNs, Vec3,
