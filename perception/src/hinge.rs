@@ -552,8 +552,8 @@ impl HingeDetector {
         }
     }
 
-    /// Tells the detector box `id`'s footprint, `[length, breadth]` in metres along its body x
-    /// and y (the length axis is the heading, as [`crate::PlaneBox`] has it): a hinge's anchor
+    /// Tells the detector box `id`'s footprint, `[length, width]` in metres along its body x
+    /// and y (the length axis is the heading, as [`slp_hal::BoxFootprint`] has it): a hinge's anchor
     /// must then lie within [`HingeConfig::max_anchor_gap_m`] of it or of its partner's. Ignored for an id out of
     /// range or sizes that are not positive and finite.
     pub fn set_box_size(&mut self, id: usize, size_m: [f64; 2]) {

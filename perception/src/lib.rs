@@ -9,8 +9,8 @@
 //! JPEG files replayed, and a V4L2 device behind the `v4l2` feature).
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
-//! and depends on no simulator crate (only `slp-hal` for the frame type); tests compare its output
-//! with the truth from the outside.
+//! and depends on no simulator crate (only `slp-hal` for the frame and footprint types); tests
+//! compare its output with the truth from the outside.
 
 pub mod calib;
 pub mod cameras;
@@ -23,7 +23,8 @@ pub mod track;
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::ser::{SerializeStruct, Serializer};
+use slp_hal::{BoxFootprint, PlanarPose};
 
 pub use calib::{Calibration, Correspondence, MapKind};
 pub use cameras::{CameraError, FolderCamera};
@@ -38,26 +39,13 @@ pub use model3d::{Box3, FitConfig, fit_box};
 pub use pipeline::{
     LabelConfig, Labeller, Observed, PerceivedBox, Pipeline, PipelineConfig, Placement,
 };
-pub use track::{Observation, Tracker, TrackerConfig};
+pub use track::{Tracker, TrackerConfig};
 
-/// A box in the world from a plane map: the top face mapped to the calibration plane.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PlaneBox {
-    /// Centre x, metres.
-    pub x_m: f64,
-    /// Centre y, metres.
-    pub y_m: f64,
-    /// Orientation of the length axis, radians, in `(-pi/2, pi/2]`.
-    pub theta_rad: f64,
-    /// Length, metres.
-    pub length_m: f64,
-    /// Breadth, metres.
-    pub breadth_m: f64,
-}
-
-/// Maps an image rectangle through `map` (image -> world plane) corner by corner.
+/// Maps an image rectangle through `map` (image -> world plane) corner by corner: the box's top
+/// face on the calibration plane, `pose.theta_rad` (the length axis) in `(-pi/2, pi/2]` and
+/// `length_m >= width_m`.
 #[must_use]
-pub fn rect_to_plane(rect: &ImageRect, map: impl Fn([f64; 2]) -> [f64; 2]) -> PlaneBox {
+pub fn rect_to_plane(rect: &ImageRect, map: impl Fn([f64; 2]) -> [f64; 2]) -> BoxFootprint {
     let w = rect.corners().map(map);
     let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
     let v = [
@@ -71,13 +59,42 @@ pub fn rect_to_plane(rect: &ImageRect, map: impl Fn([f64; 2]) -> [f64; 2]) -> Pl
         std::mem::swap(&mut l, &mut b);
         th += std::f64::consts::FRAC_PI_2;
     }
-    PlaneBox {
-        x_m: w.iter().map(|p| p[0]).sum::<f64>() / 4.0,
-        y_m: w.iter().map(|p| p[1]).sum::<f64>() / 4.0,
-        theta_rad: identify::wrap_half_pi(th),
-        length_m: l,
-        breadth_m: b,
-    }
+    BoxFootprint::new(
+        PlanarPose::new(
+            w.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+            w.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+            identify::wrap_half_pi(th),
+        ),
+        l,
+        b,
+    )
+}
+
+/// Serialises a footprint flat, in the layout of the reports that print one from
+/// [`rect_to_plane`] (`slp perceive --json`'s `plane`): `x_m`, `y_m`, `theta_rad`, `length_m`,
+/// `breadth_m` (the footprint's `width_m`). For `#[serde(serialize_with = "...")]`.
+///
+/// # Errors
+/// The serializer's.
+pub fn serialize_plane_box<S: Serializer>(
+    footprint: &BoxFootprint,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    let mut s = serializer.serialize_struct("PlaneBox", 5)?;
+    serialize_footprint_fields(&mut s, footprint)?;
+    s.end()
+}
+
+/// The five fields of a footprint in the reports' flat layout (see [`serialize_plane_box`]).
+fn serialize_footprint_fields<S: SerializeStruct>(
+    s: &mut S,
+    f: &BoxFootprint,
+) -> Result<(), S::Error> {
+    s.serialize_field("x_m", &f.pose.x_m)?;
+    s.serialize_field("y_m", &f.pose.y_m)?;
+    s.serialize_field("theta_rad", &f.pose.theta_rad)?;
+    s.serialize_field("length_m", &f.length_m)?;
+    s.serialize_field("breadth_m", &f.width_m)
 }
 
 /// Decodes an image file's bytes (PNG or JPEG, told apart by their content, not by a file name)

@@ -1,7 +1,7 @@
 //! Boxes in 3D (issue item 7): a top face 4-6 cm above the table is misplaced by a map of the
 //! table plane by `h / H` times its distance from the optical axis, and looks larger by
 //! `H / (H - h)`. With a full projective camera ([`crate::calib::Projective`]) each detection is
-//! fitted as a box standing on the table: footprint pose, length, breadth and height, so that
+//! fitted as a box standing on the table: footprint pose, length, width and height, so that
 //! its projected top edges and the outer edges of its visible side faces fall on the edge points
 //! identification measured.
 //!
@@ -10,6 +10,7 @@
 //! `height_observed: false`.
 
 use serde::Serialize;
+use slp_hal::{BoxFootprint, PlanarPose};
 
 use crate::calib::Projective;
 use crate::identify::{Detection, ImageRect, wrap_half_pi};
@@ -38,16 +39,9 @@ impl Default for FitConfig {
 /// A box fitted in 3D.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Box3 {
-    /// Footprint centre x, metres.
-    pub x_m: f64,
-    /// Footprint centre y, metres.
-    pub y_m: f64,
-    /// Orientation of the length axis, radians, in `(-pi/2, pi/2]`.
-    pub theta_rad: f64,
-    /// Length, metres (>= breadth).
-    pub length_m: f64,
-    /// Breadth, metres.
-    pub breadth_m: f64,
+    /// The footprint on the table (world frame, z = 0): `pose.theta_rad`, the length axis, in
+    /// `(-pi/2, pi/2]`, and `length_m >= width_m`.
+    pub footprint: BoxFootprint,
     /// Height, metres.
     pub height_m: f64,
     /// Whether a side face constrained the height (else the prior did).
@@ -207,11 +201,7 @@ pub fn fit_box(det: &Detection, cam: &Projective, cfg: &FitConfig) -> Option<Box
     }
     let n = (r.len() - 1).max(1) as f64;
     Some(Box3 {
-        x_m: x,
-        y_m: y,
-        theta_rad: wrap_half_pi(th),
-        length_m: l,
-        breadth_m: b,
+        footprint: BoxFootprint::new(PlanarPose::new(x, y, wrap_half_pi(th)), l, b),
         height_m: h,
         height_observed: observed,
         rms_px: (sq(&r[..r.len() - 1]) / n).sqrt(),

@@ -18,12 +18,14 @@
 
 use image::GrayImage;
 use serde::Serialize;
+use serde::ser::{SerializeStruct, Serializer};
+use slp_hal::BoxFootprint;
 
 use crate::calib::{Calibration, Correspondence, MarkerConfig, find_marker};
 use crate::identify::{Identification, IdentifyConfig, ImageRect, identify_image};
 use crate::model3d::{FitConfig, fit_box};
-use crate::track::{Observation, Tracker, TrackerConfig, continue_angle, hungarian};
-use crate::{PerceptionError, rect_to_plane};
+use crate::track::{Tracker, TrackerConfig, continue_angle, hungarian};
+use crate::{PerceptionError, rect_to_plane, serialize_footprint_fields};
 
 /// How labels are given to tracks.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -35,10 +37,10 @@ pub struct LabelConfig {
     /// was last seen, metres (a push can move a box farther than the tracker's gate). Default
     /// 0.30.
     pub reentry_gate_m: f64,
-    /// ... and only when its length and breadth are each within this of the label's last ones,
+    /// ... and only when its length and width are each within this of the label's last ones,
     /// metres. Default 0.01.
     pub reentry_size_tolerance_m: f64,
-    /// Length and breadth closer than this make a square (symmetry pi/2), metres. Default 0.006
+    /// Length and width closer than this make a square (symmetry pi/2), metres. Default 0.006
     /// (the tracker's).
     pub square_tolerance_m: f64,
 }
@@ -58,7 +60,7 @@ impl Default for LabelConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LabelState {
     /// Last observation, `theta_rad` continuous.
-    pub last: Observation,
+    pub last: BoxFootprint,
     /// Frames in which it was seen.
     pub frames_seen: u64,
 }
@@ -125,18 +127,10 @@ impl Labeller {
             .map(|&(_, l)| l)
     }
 
-    fn period(&self, o: &Observation) -> f64 {
-        if (o.length_m - o.breadth_m).abs() < self.cfg.square_tolerance_m {
-            std::f64::consts::FRAC_PI_2
-        } else {
-            std::f64::consts::PI
-        }
-    }
-
     /// Tracks this frame's observations and labels them: `out[k]` is observation `k`'s label and
     /// continued angle, `None` for a box no label fits (more boxes than labels, or one too far
     /// from every free label).
-    pub fn update(&mut self, obs: &[Observation]) -> Vec<Option<Labelled>> {
+    pub fn update(&mut self, obs: &[BoxFootprint]) -> Vec<Option<Labelled>> {
         let (track_ids, _events) = self.tracker.update(obs);
         let mut label: Vec<Option<usize>> = track_ids.iter().map(|&t| self.label_of(t)).collect();
         let free: Vec<usize> = (0..self.labels.len())
@@ -150,16 +144,14 @@ impl Labeller {
                 let o = &obs[k];
                 match &self.state[l] {
                     Some(s) => {
-                        let d = (o.x_m - s.last.x_m).hypot(o.y_m - s.last.y_m);
-                        let size = (o.length_m - s.last.length_m)
-                            .abs()
-                            .max((o.breadth_m - s.last.breadth_m).abs());
+                        let d = o.centre_distance_m(&s.last);
+                        let size = o.size_difference_m(&s.last);
                         (d <= self.cfg.reentry_gate_m && size <= self.cfg.reentry_size_tolerance_m)
                             .then_some(d)
                     }
                     None => {
                         let [x, y] = self.labels[l];
-                        let d = (o.x_m - x).hypot(o.y_m - y);
+                        let d = (o.pose.x_m - x).hypot(o.pose.y_m - y);
                         (d <= self.cfg.first_gate_m).then_some(d)
                     }
                 }
@@ -191,14 +183,13 @@ impl Labeller {
                 out.push(None);
                 continue;
             };
-            let period = self.period(o);
-            let prev = self.state[l].map_or(0.0, |s| s.last.theta_rad);
-            let theta_rad = continue_angle(o.theta_rad, prev, period);
+            let period = o.symmetry_rad(self.cfg.square_tolerance_m);
+            let prev = self.state[l].map_or(0.0, |s| s.last.pose.theta_rad);
+            let theta_rad = continue_angle(o.pose.theta_rad, prev, period);
             let frames_seen = self.state[l].map_or(0, |s| s.frames_seen) + 1;
-            self.state[l] = Some(LabelState {
-                last: Observation { theta_rad, ..*o },
-                frames_seen,
-            });
+            let mut last = *o;
+            last.pose.theta_rad = theta_rad;
+            self.state[l] = Some(LabelState { last, frames_seen });
             out.push(Some(Labelled {
                 label: l,
                 theta_rad,
@@ -235,26 +226,35 @@ pub enum Placement {
 }
 
 /// A box the pipeline saw, with its label.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+///
+/// Serialised flat, in the layout of the reports that print it (the perception node's
+/// `last_boxes`): `id`, `x_m`, `y_m`, `theta_rad`, `length_m`, `breadth_m` (the footprint's
+/// `width_m`), `height_m`, `placement`, `image_rect`.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PerceivedBox {
     /// The label: index into the pipeline's labels.
     pub id: usize,
-    /// Footprint centre x, metres, world.
-    pub x_m: f64,
-    /// Footprint centre y, metres, world.
-    pub y_m: f64,
-    /// Orientation of the length axis, radians, continuous across frames (not wrapped).
-    pub theta_rad: f64,
-    /// Length, metres (>= breadth).
-    pub length_m: f64,
-    /// Breadth, metres.
-    pub breadth_m: f64,
+    /// The footprint in the world, `length_m >= width_m`; `pose.theta_rad` is the length axis,
+    /// continuous across frames (not wrapped).
+    pub footprint: BoxFootprint,
     /// Height, metres (from the 3D fit; `None` with a plane map).
     pub height_m: Option<f64>,
     /// How it was placed.
     pub placement: Placement,
     /// The rectangle identification found, image pixels.
     pub image_rect: ImageRect,
+}
+
+impl Serialize for PerceivedBox {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut s = serializer.serialize_struct("PerceivedBox", 9)?;
+        s.serialize_field("id", &self.id)?;
+        serialize_footprint_fields(&mut s, &self.footprint)?;
+        s.serialize_field("height_m", &self.height_m)?;
+        s.serialize_field("placement", &self.placement)?;
+        s.serialize_field("image_rect", &self.image_rect)?;
+        s.end()
+    }
 }
 
 /// What one [`Pipeline::observe`] saw.
@@ -435,42 +435,22 @@ impl Pipeline {
             let b = match b3 {
                 Some(b) => PerceivedBox {
                     id: usize::MAX,
-                    x_m: b.x_m,
-                    y_m: b.y_m,
-                    theta_rad: b.theta_rad,
-                    length_m: b.length_m,
-                    breadth_m: b.breadth_m,
+                    footprint: b.footprint,
                     height_m: Some(b.height_m),
                     placement: Placement::Projective3d,
                     image_rect: det.rect,
                 },
-                None => {
-                    let p = rect_to_plane(&det.rect, |uv| cal.image_to_plane(uv));
-                    PerceivedBox {
-                        id: usize::MAX,
-                        x_m: p.x_m,
-                        y_m: p.y_m,
-                        theta_rad: p.theta_rad,
-                        length_m: p.length_m,
-                        breadth_m: p.breadth_m,
-                        height_m: None,
-                        placement: Placement::Plane,
-                        image_rect: det.rect,
-                    }
-                }
+                None => PerceivedBox {
+                    id: usize::MAX,
+                    footprint: rect_to_plane(&det.rect, |uv| cal.image_to_plane(uv)),
+                    height_m: None,
+                    placement: Placement::Plane,
+                    image_rect: det.rect,
+                },
             };
             placed.push(b);
         }
-        let obs: Vec<Observation> = placed
-            .iter()
-            .map(|b| Observation {
-                x_m: b.x_m,
-                y_m: b.y_m,
-                theta_rad: b.theta_rad,
-                length_m: b.length_m,
-                breadth_m: b.breadth_m,
-            })
-            .collect();
+        let obs: Vec<BoxFootprint> = placed.iter().map(|b| b.footprint).collect();
         let labels = self.labeller.update(&obs);
         let mut boxes = Vec::with_capacity(placed.len());
         let mut unlabelled = Vec::new();
@@ -478,7 +458,7 @@ impl Pipeline {
             match l {
                 Some(l) => {
                     b.id = l.label;
-                    b.theta_rad = l.theta_rad;
+                    b.footprint.pose.theta_rad = l.theta_rad;
                     boxes.push(b);
                 }
                 None => unlabelled.push(b),
@@ -516,14 +496,8 @@ mod tests {
     use super::*;
     use std::f64::consts::{FRAC_PI_2, PI};
 
-    fn o(x: f64, y: f64, th: f64, l: f64, b: f64) -> Observation {
-        Observation {
-            x_m: x,
-            y_m: y,
-            theta_rad: th,
-            length_m: l,
-            breadth_m: b,
-        }
+    fn o(x: f64, y: f64, th: f64, l: f64, w: f64) -> BoxFootprint {
+        BoxFootprint::new(slp_hal::PlanarPose::new(x, y, th), l, w)
     }
 
     fn labeller() -> Labeller {
@@ -634,6 +608,27 @@ mod tests {
             assert!((b - square).abs() < 1e-9, "step {k}: {b} vs {square}");
         }
         assert!((square + 100f64.to_radians()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_perceived_box_serialises_flat_with_the_report_keys() {
+        let b = PerceivedBox {
+            id: 2,
+            footprint: o(0.5, -0.25, 0.75, 0.125, 0.0625),
+            height_m: Some(0.05),
+            placement: Placement::Plane,
+            image_rect: ImageRect {
+                center_px: [320.0, 240.0],
+                theta_rad: 0.5,
+                length_px: 40.0,
+                breadth_px: 20.0,
+            },
+        };
+        let json = serde_json::to_string(&b).unwrap_or_default();
+        assert_eq!(
+            json,
+            r#"{"id":2,"x_m":0.5,"y_m":-0.25,"theta_rad":0.75,"length_m":0.125,"breadth_m":0.0625,"height_m":0.05,"placement":"plane","image_rect":{"center_px":[320.0,240.0],"theta_rad":0.5,"length_px":40.0,"breadth_px":20.0}}"#
+        );
     }
 
     #[test]

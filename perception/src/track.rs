@@ -6,8 +6,11 @@
 //!
 //! Mismatched counts follow the paper: what can be matched is matched and the farthest are left
 //! out ("ignore the object that is farthest away"), and every such case is reported as an event.
+//!
+//! An observation is a [`BoxFootprint`] in the world, `theta_rad` any representative.
 
 use serde::Serialize;
+use slp_hal::BoxFootprint;
 
 /// The optimal assignment for a `rows x cols` cost matrix (row major) with `rows <= cols`
 /// (transpose otherwise): `out[r]` is the column of row `r`, minimising the summed cost.
@@ -109,28 +112,13 @@ pub fn hungarian(cost: &[f64], rows: usize, cols: usize) -> Vec<usize> {
     out
 }
 
-/// One box as identification sees it in the world.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Observation {
-    /// Centre x, metres.
-    pub x_m: f64,
-    /// Centre y, metres.
-    pub y_m: f64,
-    /// Orientation of the length axis, radians (any representative).
-    pub theta_rad: f64,
-    /// Length, metres.
-    pub length_m: f64,
-    /// Breadth, metres.
-    pub breadth_m: f64,
-}
-
 /// A tracked box.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Track {
     /// Stable id.
     pub id: usize,
     /// Latest observation, with `theta_rad` continued from the previous one.
-    pub state: Observation,
+    pub footprint: BoxFootprint,
     /// Frames since it was last seen (0 = seen in the latest frame).
     pub missed: u32,
 }
@@ -140,11 +128,11 @@ pub struct Track {
 pub struct TrackerConfig {
     /// A match farther than this is refused (vanish + appear instead), metres. Default 0.08.
     pub max_match_distance_m: f64,
-    /// Length and breadth closer than this make a square (symmetry pi/2), metres. Default 0.006.
+    /// Length and width closer than this make a square (symmetry pi/2), metres. Default 0.006.
     pub square_tolerance_m: f64,
     /// A vanished box is remembered this many frames for re-entry. Default 1000.
     pub max_missed: u32,
-    /// A new box takes a remembered id when its length and breadth are each within this, metres.
+    /// A new box takes a remembered id when its length and width are each within this, metres.
     /// Default 0.006.
     pub reentry_size_tolerance_m: f64,
 }
@@ -237,13 +225,13 @@ impl Tracker {
     }
 
     /// Ids of this frame's observations (in their order) after the update, with the events.
-    pub fn update(&mut self, obs: &[Observation]) -> (Vec<usize>, Vec<TrackEvent>) {
+    pub fn update(&mut self, obs: &[BoxFootprint]) -> (Vec<usize>, Vec<TrackEvent>) {
         let mut events = Vec::new();
         let mut ids = vec![usize::MAX; obs.len()];
         let active: Vec<usize> = (0..self.tracks.len())
             .filter(|&i| self.tracks[i].missed == 0)
             .collect();
-        let dist = |t: &Track, o: &Observation| (t.state.x_m - o.x_m).hypot(t.state.y_m - o.y_m);
+        let dist = |t: &Track, o: &BoxFootprint| t.footprint.centre_distance_m(o);
         // Optimal assignment of observations to the tracks seen last frame.
         let mut matched_track = vec![false; self.tracks.len()];
         if !active.is_empty() && !obs.is_empty() {
@@ -283,11 +271,7 @@ impl Tracker {
             .filter(|&i| !matched_track[i] && self.tracks[i].missed > 0)
             .collect();
         if !spare.is_empty() && !lost.is_empty() {
-            let size = |t: &Track, o: &Observation| {
-                (t.state.length_m - o.length_m)
-                    .abs()
-                    .max((t.state.breadth_m - o.breadth_m).abs())
-            };
+            let size = |t: &Track, o: &BoxFootprint| t.footprint.size_difference_m(o);
             let cost: Vec<f64> = spare
                 .iter()
                 .flat_map(|&o| lost.iter().map(move |&t| (t, o)))
@@ -328,7 +312,7 @@ impl Tracker {
                 self.next_id += 1;
                 self.tracks.push(Track {
                     id,
-                    state: *o,
+                    footprint: *o,
                     missed: 0,
                 });
                 ids[oi] = id;
@@ -339,17 +323,12 @@ impl Tracker {
         (ids, events)
     }
 
-    fn apply(&mut self, ti: usize, o: &Observation) {
+    fn apply(&mut self, ti: usize, o: &BoxFootprint) {
         let t = &mut self.tracks[ti];
-        let square = (o.length_m - o.breadth_m).abs() < self.cfg.square_tolerance_m;
-        let period = if square {
-            std::f64::consts::FRAC_PI_2
-        } else {
-            std::f64::consts::PI
-        };
+        let period = o.symmetry_rad(self.cfg.square_tolerance_m);
         let mut s = *o;
-        s.theta_rad = continue_angle(o.theta_rad, t.state.theta_rad, period);
-        t.state = s;
+        s.pose.theta_rad = continue_angle(o.pose.theta_rad, t.footprint.pose.theta_rad, period);
+        t.footprint = s;
         t.missed = 0;
     }
 }
@@ -407,14 +386,8 @@ mod tests {
         assert_eq!(b, vec![0, 1, usize::MAX]);
     }
 
-    fn o(x: f64, y: f64, th: f64, l: f64, b: f64) -> Observation {
-        Observation {
-            x_m: x,
-            y_m: y,
-            theta_rad: th,
-            length_m: l,
-            breadth_m: b,
-        }
+    fn o(x: f64, y: f64, th: f64, l: f64, w: f64) -> BoxFootprint {
+        BoxFootprint::new(slp_hal::PlanarPose::new(x, y, th), l, w)
     }
 
     #[test]
@@ -428,8 +401,10 @@ mod tests {
             o(0.41, 0.0, -1.60, 0.1, 0.06),
         ]);
         assert_eq!(ids, vec![1, 0]);
-        assert!((t.tracks()[0].state.theta_rad - (-1.60 + std::f64::consts::PI)).abs() < 1e-9);
-        assert!((t.tracks()[1].state.theta_rad - 0.2).abs() < 1e-3);
+        assert!(
+            (t.tracks()[0].footprint.pose.theta_rad - (-1.60 + std::f64::consts::PI)).abs() < 1e-9
+        );
+        assert!((t.tracks()[1].footprint.pose.theta_rad - 0.2).abs() < 1e-3);
         // Box 0 leaves the view, then comes back elsewhere.
         let (ids, ev) = t.update(&[o(0.52, 0.1, 0.2, 0.08, 0.08)]);
         assert_eq!(ids, vec![1]);

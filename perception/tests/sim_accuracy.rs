@@ -134,8 +134,9 @@ fn check_accuracy_within(s: &Scenario, pos_max_m: f64, size_max_m: f64) {
                 .iter()
                 .enumerate()
                 .min_by(|a, b| {
-                    let da = (a.1.start.x_m - b3.x_m).hypot(a.1.start.y_m - b3.y_m);
-                    let db = (b.1.start.x_m - b3.x_m).hypot(b.1.start.y_m - b3.y_m);
+                    let c = b3.footprint.pose;
+                    let da = (a.1.start.x_m - c.x_m).hypot(a.1.start.y_m - c.y_m);
+                    let db = (b.1.start.x_m - c.x_m).hypot(b.1.start.y_m - c.y_m);
                     da.total_cmp(&db)
                 })
                 .unwrap();
@@ -146,12 +147,13 @@ fn check_accuracy_within(s: &Scenario, pos_max_m: f64, size_max_m: f64) {
             } else {
                 std::f64::consts::PI
             };
-            let pos = (truth.x_m - b3.x_m).hypot(truth.y_m - b3.y_m);
-            let ang = ang_err(truth.theta_rad, b3.theta_rad, period);
-            let size = (b3.length_m - t.size_m[0])
+            let f = b3.footprint;
+            let pos = (truth.x_m - f.pose.x_m).hypot(truth.y_m - f.pose.y_m);
+            let ang = ang_err(truth.theta_rad, f.pose.theta_rad, period);
+            let size = (f.length_m - t.size_m[0])
                 .abs()
-                .max((b3.breadth_m - t.size_m[1]).abs());
-            let ppos = (truth.x_m - plane.x_m).hypot(truth.y_m - plane.y_m);
+                .max((f.width_m - t.size_m[1]).abs());
+            let ppos = (truth.x_m - plane.pose.x_m).hypot(truth.y_m - plane.pose.y_m);
             println!(
                 "  box {i}: 3D pos {:.2} mm ang {:.3} deg size {:.2} mm h {:.1} mm (true {:.1}, seen {}) rms {:.2} px | plane pos {:.2} mm size {:.2} mm",
                 pos * 1e3,
@@ -164,7 +166,7 @@ fn check_accuracy_within(s: &Scenario, pos_max_m: f64, size_max_m: f64) {
                 ppos * 1e3,
                 (plane.length_m - t.size_m[0])
                     .abs()
-                    .max((plane.breadth_m - t.size_m[1]).abs())
+                    .max((plane.width_m - t.size_m[1]).abs())
                     * 1e3
             );
             assert!(pos <= pos_max_m, "{name} box {i}: position error {pos}");
@@ -224,7 +226,8 @@ fn tilted_camera_shows_the_affine_error() {
         &FitConfig::default(),
     )
     .unwrap();
-    assert!((b3.x_m - b.start.x_m).hypot(b3.y_m - b.start.y_m) < 0.002);
+    let c = b3.footprint.pose;
+    assert!((c.x_m - b.start.x_m).hypot(c.y_m - b.start.y_m) < 0.002);
 }
 
 #[test]
@@ -316,7 +319,8 @@ fn boxes_one_pixel_apart_are_split_not_merged() {
 
 #[test]
 fn tracking_keeps_ids_through_swaps_and_reentry() {
-    use slp_perception::{Observation, Tracker, TrackerConfig};
+    use slp_hal::BoxFootprint;
+    use slp_perception::{Tracker, TrackerConfig};
     let s = Scenario::builtin("three-boxes").unwrap();
     let cal = calibrate(&s);
     let cam = cal.projective.unwrap();
@@ -370,16 +374,7 @@ fn tracking_keeps_ids_through_swaps_and_reentry() {
             .iter()
             .filter_map(|d| fit_box(d, &cam, &FitConfig::default()))
             .collect();
-        let obs: Vec<Observation> = fitted
-            .iter()
-            .map(|b| Observation {
-                x_m: b.x_m,
-                y_m: b.y_m,
-                theta_rad: b.theta_rad,
-                length_m: b.length_m,
-                breadth_m: b.breadth_m,
-            })
-            .collect();
+        let obs: Vec<BoxFootprint> = fitted.iter().map(|b| b.footprint).collect();
         let (ids, _events) = tracker.update(&obs);
         let expect = if (10..20).contains(&k) { 2 } else { 3 };
         assert_eq!(obs.len(), expect, "frame {k}");
@@ -388,9 +383,9 @@ fn tracking_keeps_ids_through_swaps_and_reentry() {
                 .iter()
                 .enumerate()
                 .min_by(|a, b| {
-                    (a.1.pose.x_m - o.x_m)
-                        .hypot(a.1.pose.y_m - o.y_m)
-                        .total_cmp(&(b.1.pose.x_m - o.x_m).hypot(b.1.pose.y_m - o.y_m))
+                    (a.1.pose.x_m - o.pose.x_m)
+                        .hypot(a.1.pose.y_m - o.pose.y_m)
+                        .total_cmp(&(b.1.pose.x_m - o.pose.x_m).hypot(b.1.pose.y_m - o.pose.y_m))
                 })
                 .unwrap()
                 .0;
