@@ -23,13 +23,15 @@ use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
 use slp_control::{Controller, RobotModel, Trajectory};
-use slp_hal::{Arm, ArmState, Camera, CartesianWaypoint, GrayFrame, JointVec, Limited};
+use slp_hal::{
+    Arm, ArmState, BoxFootprint, Camera, CartesianWaypoint, GrayFrame, JointVec, Limited,
+};
 use slp_perception::calib::{MarkerConfig, find_marker};
 use slp_perception::cameras::{CameraError, FolderCamera, FolderConfig};
 use slp_perception::identify::{Identification, Rejection, frame_to_image};
 use slp_perception::{
-    Box3, Calibration, Correspondence, FitConfig, IdentifyConfig, PlaneBox, fit_box,
-    identify_image, rect_to_plane,
+    Box3, Calibration, Correspondence, FitConfig, IdentifyConfig, fit_box, identify_image,
+    rect_to_plane,
 };
 use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
@@ -147,8 +149,10 @@ pub struct BoxReport {
     pub image_theta: f64,
     /// Image length and breadth, px.
     pub image_size_px: [f64; 2],
-    /// The same box through the chosen plane map (what the paper's pipeline gives).
-    pub plane: PlaneBox,
+    /// The same box through the chosen plane map (what the paper's pipeline gives); in the JSON,
+    /// flat with `breadth_m` for its `width_m`.
+    #[serde(serialize_with = "slp_perception::serialize_plane_box")]
+    pub plane: BoxFootprint,
     /// Simulator only: the scenario index of the nearest true box.
     pub truth_index: Option<usize>,
     /// Simulator only: centre error, m.
@@ -753,16 +757,14 @@ fn build_report(
             .projective
             .as_ref()
             .and_then(|cam| fit_box(det, cam, &fit_cfg));
-        let (x, y, theta, length, breadth) = match &b3 {
-            Some(b) => (b.x_m, b.y_m, b.theta_rad, b.length_m, b.breadth_m),
-            None => (
-                plane.x_m,
-                plane.y_m,
-                plane.theta_rad,
-                plane.length_m,
-                plane.breadth_m,
-            ),
-        };
+        let f = b3.map_or(plane, |b| b.footprint);
+        let (x, y, theta, length, breadth) = (
+            f.pose.x_m,
+            f.pose.y_m,
+            f.pose.theta_rad,
+            f.length_m,
+            f.width_m,
+        );
         let mut r = BoxReport {
             id: k,
             x,
@@ -803,7 +805,7 @@ fn build_report(
                 r.error_rad = Some(angle_error(theta, p[2], period));
                 r.size_error_m = Some((length - s[0]).abs().max((breadth - s[1]).abs()));
                 r.height_error_m = r.height.map(|h| h - s[2]);
-                r.plane_error_m = Some((p[0] - plane.x_m).hypot(p[1] - plane.y_m));
+                r.plane_error_m = Some((p[0] - plane.pose.x_m).hypot(p[1] - plane.pose.y_m));
             }
         }
         boxes.push(r);

@@ -8,10 +8,8 @@ mod common;
 
 use nalgebra::Vector3;
 use slp_control::RobotModel;
-use slp_hal::{Camera, GrayFrame, JointVec};
-use slp_perception::{
-    FitConfig, IdentifyConfig, Observation, Tracker, TrackerConfig, fit_box, identify,
-};
+use slp_hal::{BoxFootprint, Camera, GrayFrame, JointVec};
+use slp_perception::{FitConfig, IdentifyConfig, Tracker, TrackerConfig, fit_box, identify};
 use slp_sim::camera::Scene;
 use slp_sim::scenario::Scenario;
 use slp_sim::{Sim, SimCamera, SimConfig};
@@ -87,16 +85,7 @@ fn ids_survive_a_swap_and_a_trip_out_of_view() {
             .iter()
             .filter_map(|d| fit_box(d, &cam, &FitConfig::default()))
             .collect();
-        let obs: Vec<Observation> = fitted
-            .iter()
-            .map(|b| Observation {
-                x_m: b.x_m,
-                y_m: b.y_m,
-                theta_rad: b.theta_rad,
-                length_m: b.length_m,
-                breadth_m: b.breadth_m,
-            })
-            .collect();
+        let obs: Vec<BoxFootprint> = fitted.iter().map(|b| b.footprint).collect();
         let (ids, _) = tracker.update(&obs);
         let truth = sim.box_poses();
         let in_view = (0..3)
@@ -113,7 +102,7 @@ fn ids_survive_a_swap_and_a_trip_out_of_view() {
             let (i, d) = truth
                 .iter()
                 .enumerate()
-                .map(|(i, p)| (i, (p.x_m - o.x_m).hypot(p.y_m - o.y_m)))
+                .map(|(i, p)| (i, (p.x_m - o.pose.x_m).hypot(p.y_m - o.pose.y_m)))
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .unwrap();
             assert!(d < 0.003, "frame {k}: box {i} placed {d} m off");

@@ -32,7 +32,7 @@ use iceoryx2::node::Node;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::AllocationStrategy;
-use slp_hal::{Camera, GrayFrame, PlanarPose};
+use slp_hal::{Camera, GrayFrame};
 use slp_perception::identify::frame_to_image;
 use slp_perception::{Calibration, PerceivedBox, PerceptionError, Pipeline, PipelineConfig};
 use slp_sim::scenario::Scenario;
@@ -662,10 +662,10 @@ impl<F: FrameSource> Server<F> {
             .iter()
             .map(|b| TrackedBox {
                 id: u32::try_from(b.id).unwrap_or(u32::MAX),
-                pose: PlanarPose::new(b.x_m, b.y_m, b.theta_rad),
+                pose: b.footprint.pose,
                 size_m: [
-                    b.length_m,
-                    b.breadth_m,
+                    b.footprint.length_m,
+                    b.footprint.width_m,
                     b.height_m.unwrap_or(self.unmeasured_height_m),
                 ],
                 stamp_ns: frame.stamp_ns,

@@ -94,6 +94,7 @@ pub fn observe_box(
     } else {
         std::f64::consts::PI
     };
-    let theta = b.theta_rad + period * ((near_rad - b.theta_rad) / period).round();
-    Ok(PlanarPose::new(b.x_m, b.y_m, theta))
+    let p = b.footprint.pose;
+    let theta = p.theta_rad + period * ((near_rad - p.theta_rad) / period).round();
+    Ok(PlanarPose::new(p.x_m, p.y_m, theta))
 }
