@@ -130,3 +130,24 @@ pub fn load_image(path: &Path) -> Result<image::GrayImage, PerceptionError> {
     })?;
     decode_image(&bytes, &name)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Serialize;
+
+    #[test]
+    fn a_plane_box_serialises_flat_with_the_report_keys() {
+        #[derive(Serialize)]
+        struct Report {
+            #[serde(serialize_with = "serialize_plane_box")]
+            plane: BoxFootprint,
+        }
+        let plane = BoxFootprint::new(PlanarPose::new(0.5, -0.25, 0.75), 0.125, 0.0625);
+        let json = serde_json::to_string(&Report { plane }).unwrap_or_default();
+        assert_eq!(
+            json,
+            r#"{"plane":{"x_m":0.5,"y_m":-0.25,"theta_rad":0.75,"length_m":0.125,"breadth_m":0.0625}}"#
+        );
+    }
+}
