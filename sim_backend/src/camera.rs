@@ -46,6 +46,7 @@
 use std::time::Duration;
 
 use nalgebra::{Matrix3, Matrix3x4, Vector3};
+use slp_hal::math::SplitMix64;
 use slp_hal::{Camera, CameraInfo, ErrorKind, GrayFrame, PlanarPose, TimestampNs};
 
 use crate::Sim;
@@ -296,25 +297,21 @@ impl CameraModel {
     }
 }
 
-/// Deterministic noise: splitmix64.
+/// Deterministic pixel noise from the shared seeded generator.
 #[derive(Debug, Clone)]
 struct Noise {
-    state: u64,
+    rng: SplitMix64,
 }
 
 impl Noise {
     fn new(seed: u64) -> Self {
         Self {
-            state: seed ^ 0x9E37_79B9_7F4A_7C15,
+            rng: SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15),
         }
     }
 
     fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.rng.next_u64()
     }
 
     /// A unit-variance deviate, approximately normal: the sum of four 16-bit uniforms from one

@@ -25,6 +25,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use slp_hal::math::SplitMix64;
 use slp_hal::{Camera, CameraInfo, ErrorKind, GrayFrame, TimestampNs};
 
 /// One injected fault.
@@ -447,7 +448,7 @@ pub struct FaultyCamera<C> {
     occlude_every: Option<u32>,
     noise_sigma: Option<f64>,
     frames: u64,
-    rng: u64,
+    rng: SplitMix64,
     /// Frames dropped, occluded and noised so far.
     pub injected: [u64; 3],
 }
@@ -461,7 +462,7 @@ impl<C: Camera> FaultyCamera<C> {
             occlude_every: None,
             noise_sigma: None,
             frames: 0,
-            rng: seed ^ 0x5DEE_CE66_D1CE_B00C,
+            rng: SplitMix64::new(seed ^ 0x5DEE_CE66_D1CE_B00C),
             injected: [0; 3],
         };
         for f in faults {
@@ -476,12 +477,7 @@ impl<C: Camera> FaultyCamera<C> {
     }
 
     fn next_u64(&mut self) -> u64 {
-        // SplitMix64.
-        self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.rng.next_u64()
     }
 
     fn gaussian(&mut self) -> f64 {
