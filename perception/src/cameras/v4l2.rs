@@ -279,7 +279,6 @@ impl Camera for V4l2Camera {
     ) -> Result<(), Self::Error> {
         let start = Instant::now();
         let device_wait = Duration::from_millis(u64::from(self.timeout_ms.max(1)));
-        let mut newest_ns = None;
         loop {
             let left = timeout.saturating_sub(start.elapsed());
             if let Some(stream) = self.stream.as_mut() {
@@ -293,14 +292,13 @@ impl Camera for V4l2Camera {
             if frame.stamp_ns >= not_before_ns {
                 return Ok(());
             }
-            newest_ns = Some(frame.stamp_ns);
             let waited = start.elapsed();
             if waited >= timeout {
                 return Err(CameraError::NoFrameAfter {
                     device: self.device_path.clone(),
                     not_before_ns,
                     waited_ms: u64::try_from(waited.as_millis()).unwrap_or(u64::MAX),
-                    newest_ns,
+                    newest_ns: Some(frame.stamp_ns),
                 });
             }
         }
