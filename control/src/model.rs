@@ -310,7 +310,55 @@ fn joint_type_name(t: &urdf_rs::JointType) -> &'static str {
     }
 }
 
+/// The joint graph of a URDF, indexed by link name.
+struct Graph<'a> {
+    links: HashMap<&'a str, &'a urdf_rs::Link>,
+    parent_of: HashMap<&'a str, &'a urdf_rs::Joint>,
+    children_of: HashMap<&'a str, Vec<&'a urdf_rs::Joint>>,
+}
+
+/// The serial chain from the root link to the tip.
+struct Chain<'a> {
+    /// The revolute joints, base to tip.
+    revolute: Vec<&'a urdf_rs::Joint>,
+    /// The fixed joints after the last revolute joint, in order.
+    tip_fixed: Vec<&'a urdf_rs::Joint>,
+    /// The last link of the chain, which carries the pusher.
+    tip: &'a str,
+}
+
 fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
+    let graph = index_graph(robot)?;
+    let base = find_root(robot, &graph.parent_of)?;
+    let chain = walk_chain(base, &graph.children_of)?;
+    // Every link must be on the chain: a stray link is a second root and was caught above.
+    let (limits, joints) = joint_models(&chain.revolute)?;
+    let mut link_inertias = Vec::with_capacity(N_JOINTS + 1);
+    link_inertias.push(inertia(graph.links[base])?);
+    for j in &chain.revolute {
+        link_inertias.push(inertia(graph.links[j.child.link.as_str()])?);
+    }
+    let pusher = pusher(&chain, graph.links[chain.tip])?;
+
+    let missing = || ModelError::MissingJoint {
+        base: base.to_string(),
+        found: 0,
+        expected: N_JOINTS,
+    };
+    let joints: [JointModel; N_JOINTS] = joints.try_into().map_err(|_| missing())?;
+    let links_arr: [LinkInertia; N_JOINTS + 1] = link_inertias.try_into().map_err(|_| missing())?;
+    Ok(RobotModel {
+        name: robot.name.clone(),
+        joints,
+        links: links_arr,
+        pusher,
+        limits,
+    })
+}
+
+/// Indexes links and joints by name, checking in file order that names are unique, that every
+/// joint names defined links, and that no link has two parents.
+fn index_graph(robot: &urdf_rs::Robot) -> Result<Graph<'_>, ModelError> {
     let mut links: HashMap<&str, &urdf_rs::Link> = HashMap::new();
     for l in &robot.links {
         if links.insert(l.name.as_str(), l).is_some() {
@@ -350,6 +398,18 @@ fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
             .or_default()
             .push(j);
     }
+    Ok(Graph {
+        links,
+        parent_of,
+        children_of,
+    })
+}
+
+/// The one link without a parent joint.
+fn find_root<'a>(
+    robot: &'a urdf_rs::Robot,
+    parent_of: &HashMap<&str, &urdf_rs::Joint>,
+) -> Result<&'a str, ModelError> {
     let roots: Vec<&str> = robot
         .links
         .iter()
@@ -376,9 +436,15 @@ fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
             roots: roots.join(", "),
         });
     }
-    let base = roots[0];
+    Ok(roots[0])
+}
 
-    // Walk the chain from the root.
+/// Walks the chain from the root: exactly `N_JOINTS` revolute joints, then only fixed joints,
+/// with no branch.
+fn walk_chain<'a>(
+    base: &'a str,
+    children_of: &HashMap<&'a str, Vec<&'a urdf_rs::Joint>>,
+) -> Result<Chain<'a>, ModelError> {
     let mut chain: Vec<&urdf_rs::Joint> = Vec::new();
     let mut tip_fixed: Vec<&urdf_rs::Joint> = Vec::new();
     let mut link = base;
@@ -433,8 +499,16 @@ fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
             expected: N_JOINTS,
         });
     }
-    // Every link must be on the chain: a stray link is a second root and was caught above.
+    Ok(Chain {
+        revolute: chain,
+        tip_fixed,
+        tip: link,
+    })
+}
 
+/// The chain's joint models and limits, checked joint by joint in chain order (each joint's
+/// `<limit>`, then its axis, then its origin).
+fn joint_models(chain: &[&urdf_rs::Joint]) -> Result<(JointLimits, Vec<JointModel>), ModelError> {
     let mut limits = JointLimits {
         pos_min_rad: JointVec::zeros(),
         pos_max_rad: JointVec::zeros(),
@@ -443,68 +517,74 @@ fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
     };
     let mut joints = Vec::with_capacity(N_JOINTS);
     for (i, j) in chain.iter().enumerate() {
-        let l = &j.limit;
-        let no = |what: String| ModelError::NoLimits {
-            joint: j.name.clone(),
-            what,
-        };
-        if !(l.lower.is_finite() && l.upper.is_finite() && l.lower < l.upper) {
-            return Err(no(format!(
-                "lower {} and upper {} must be finite with lower < upper (is <limit> missing?)",
-                l.lower, l.upper
-            )));
-        }
-        if !(l.velocity.is_finite() && l.velocity > 0.0) {
-            return Err(no(format!("velocity {} must be positive", l.velocity)));
-        }
-        if !(l.effort.is_finite() && l.effort > 0.0) {
-            return Err(no(format!("effort {} must be positive", l.effort)));
-        }
+        let l = joint_limit(j)?;
         limits.pos_min_rad[i] = l.lower;
         limits.pos_max_rad[i] = l.upper;
         limits.vel_max_rad_s[i] = l.velocity;
         limits.effort_max_nm[i] = l.effort;
-        let axis = j.axis.xyz.0;
-        let v = Vector3::from(axis);
-        if !v.iter().all(|c| c.is_finite()) || v.norm() < 1e-9 {
-            return Err(ModelError::BadAxis {
-                joint: j.name.clone(),
-                axis,
-            });
-        }
-        if !finite_pose(&j.origin) {
-            return Err(ModelError::BadValue {
-                element: "joint",
-                name: j.name.clone(),
-                what: "origin must be finite".into(),
-            });
-        }
-        joints.push(JointModel {
-            name: j.name.clone(),
-            t_parent_joint: isometry(&j.origin),
-            axis: Unit::new_normalize(v),
+        joints.push(joint_model(j)?);
+    }
+    Ok((limits, joints))
+}
+
+/// A revolute joint's `<limit>`: finite bounds with lower < upper, positive velocity and effort.
+fn joint_limit(j: &urdf_rs::Joint) -> Result<&urdf_rs::JointLimit, ModelError> {
+    let l = &j.limit;
+    let no = |what: String| ModelError::NoLimits {
+        joint: j.name.clone(),
+        what,
+    };
+    if !(l.lower.is_finite() && l.upper.is_finite() && l.lower < l.upper) {
+        return Err(no(format!(
+            "lower {} and upper {} must be finite with lower < upper (is <limit> missing?)",
+            l.lower, l.upper
+        )));
+    }
+    if !(l.velocity.is_finite() && l.velocity > 0.0) {
+        return Err(no(format!("velocity {} must be positive", l.velocity)));
+    }
+    if !(l.effort.is_finite() && l.effort > 0.0) {
+        return Err(no(format!("effort {} must be positive", l.effort)));
+    }
+    Ok(l)
+}
+
+/// A revolute joint's frame and axis: the axis non-zero and finite, then the origin finite.
+fn joint_model(j: &urdf_rs::Joint) -> Result<JointModel, ModelError> {
+    let axis = j.axis.xyz.0;
+    let v = Vector3::from(axis);
+    if !v.iter().all(|c| c.is_finite()) || v.norm() < 1e-9 {
+        return Err(ModelError::BadAxis {
+            joint: j.name.clone(),
+            axis,
         });
     }
+    Ok(JointModel {
+        name: j.name.clone(),
+        t_parent_joint: joint_origin(j)?,
+        axis: Unit::new_normalize(v),
+    })
+}
 
-    let mut link_inertias = Vec::with_capacity(N_JOINTS + 1);
-    link_inertias.push(inertia(links[base])?);
-    for j in &chain {
-        link_inertias.push(inertia(links[j.child.link.as_str()])?);
+/// A joint's `<origin>`, which must be finite.
+fn joint_origin(j: &urdf_rs::Joint) -> Result<Isometry3<f64>, ModelError> {
+    if !finite_pose(&j.origin) {
+        return Err(ModelError::BadValue {
+            element: "joint",
+            name: j.name.clone(),
+            what: "origin must be finite".into(),
+        });
     }
+    Ok(isometry(&j.origin))
+}
 
-    // The pusher: the tip link (after any fixed joints) with a sphere collision.
-    let mut t_flange_pusher = Isometry3::identity();
-    for j in &tip_fixed {
-        if !finite_pose(&j.origin) {
-            return Err(ModelError::BadValue {
-                element: "joint",
-                name: j.name.clone(),
-                what: "origin must be finite".into(),
-            });
-        }
-        t_flange_pusher *= isometry(&j.origin);
+/// The pusher: the tip link (after any fixed joints) with a sphere collision, and the first
+/// cylinder collision as its stem.
+fn pusher(chain: &Chain<'_>, tip: &urdf_rs::Link) -> Result<PusherModel, ModelError> {
+    let mut t_flange_tip = Isometry3::identity();
+    for j in &chain.tip_fixed {
+        t_flange_tip *= joint_origin(j)?;
     }
-    let tip = links[link];
     let mut sphere = None;
     let mut stem = None;
     for c in &tip.collision {
@@ -524,13 +604,13 @@ fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
     }
     let Some((t_tip_sphere, radius_m)) = sphere else {
         return Err(ModelError::NoPusher {
-            link: link.to_string(),
+            link: chain.tip.to_string(),
         });
     };
     if !(radius_m.is_finite() && radius_m > 0.0) {
         return Err(ModelError::BadValue {
             element: "link",
-            name: link.to_string(),
+            name: chain.tip.to_string(),
             what: format!("pusher sphere radius {radius_m} must be positive"),
         });
     }
@@ -541,33 +621,12 @@ fn build(robot: &urdf_rs::Robot) -> Result<RobotModel, ModelError> {
     });
     let mut pusher_inertia = inertia(tip)?;
     pusher_inertia.t_link_com = t_tip_sphere.inverse() * pusher_inertia.t_link_com;
-
-    let joints: [JointModel; N_JOINTS] =
-        joints.try_into().map_err(|_| ModelError::MissingJoint {
-            base: base.to_string(),
-            found: 0,
-            expected: N_JOINTS,
-        })?;
-    let links_arr: [LinkInertia; N_JOINTS + 1] =
-        link_inertias
-            .try_into()
-            .map_err(|_| ModelError::MissingJoint {
-                base: base.to_string(),
-                found: 0,
-                expected: N_JOINTS,
-            })?;
-    Ok(RobotModel {
-        name: robot.name.clone(),
-        joints,
-        links: links_arr,
-        pusher: PusherModel {
-            link: link.to_string(),
-            t_flange_pusher: t_flange_pusher * t_tip_sphere,
-            radius_m,
-            inertia: pusher_inertia,
-            stem,
-        },
-        limits,
+    Ok(PusherModel {
+        link: chain.tip.to_string(),
+        t_flange_pusher: t_flange_tip * t_tip_sphere,
+        radius_m,
+        inertia: pusher_inertia,
+        stem,
     })
 }
 
