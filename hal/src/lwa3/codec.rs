@@ -868,6 +868,81 @@ fn decode_value(t: ParamType, p: &[u8]) -> ParamValue {
     }
 }
 
+/// A received payload with its CAN id: the checks every decoder below shares.
+struct Rx<'a> {
+    can_id: u16,
+    p: &'a [u8],
+    len: u8,
+}
+
+impl Rx<'_> {
+    fn want(&self, expected: u8, command: u8) -> Result<(), DecodeError> {
+        if self.len == expected {
+            Ok(())
+        } else {
+            Err(DecodeError::WrongLength {
+                id: self.can_id,
+                command,
+                expected,
+                actual: self.len,
+            })
+        }
+    }
+
+    /// A payload too short to hold even its parameter or motion id: `expected` is the length the
+    /// full frame would have.
+    fn at_least(&self, min: u8, expected: u8, command: u8) -> Result<(), DecodeError> {
+        if self.len >= min {
+            Ok(())
+        } else {
+            Err(DecodeError::WrongLength {
+                id: self.can_id,
+                command,
+                expected,
+                actual: self.len,
+            })
+        }
+    }
+
+    /// The module addressed in the id range starting at `base` (the id is in that range).
+    fn module_of(&self, base: u16) -> Result<ModuleId, DecodeError> {
+        u8::try_from(self.can_id - base)
+            .ok()
+            .and_then(ModuleId::new)
+            .ok_or(DecodeError::BadModuleId { id: self.can_id })
+    }
+
+    fn param_of(&self, raw: u8) -> Result<ParamId, DecodeError> {
+        ParamId::from_raw(raw).ok_or(DecodeError::UnknownParam {
+            id: self.can_id,
+            param: raw,
+        })
+    }
+
+    /// Byte 0, the command.
+    fn command_byte(&self) -> Result<u8, DecodeError> {
+        self.p
+            .first()
+            .copied()
+            .ok_or(DecodeError::Empty { id: self.can_id })
+    }
+
+    fn unknown_command(&self, command: u8) -> DecodeError {
+        DecodeError::UnknownCommand {
+            id: self.can_id,
+            command,
+        }
+    }
+
+    /// `<cmd> <param> <value>`: the parameter id, then the length its type needs, then the value.
+    fn param_value(&self, c: u8) -> Result<(ParamId, ParamValue), DecodeError> {
+        self.at_least(2, 2, c)?;
+        let param = self.param_of(self.p[1])?;
+        self.want(2 + value_len(param.value_type()), c)?;
+        Ok((param, decode_value(param.value_type(), &self.p[2..])))
+    }
+}
+
 /// Decodes a CAN frame as M5.
 ///
 /// # Errors
@@ -876,230 +951,194 @@ fn decode_value(t: ParamType, p: &[u8]) -> ParamValue {
 pub fn decode(frame: &Frame) -> Result<M5Frame, DecodeError> {
     let can_id = frame.raw_id();
     let p = frame.payload();
-    let len = p.len() as u8;
-    let want = |expected: u8, command: u8| {
-        if len == expected {
-            Ok(())
-        } else {
-            Err(DecodeError::WrongLength {
-                id: can_id,
-                command,
-                expected,
-                actual: len,
-            })
-        }
-    };
-    // A payload too short to hold even its parameter or motion id: `expected` is the length the
-    // full frame would have.
-    let at_least = |min: u8, expected: u8, command: u8| {
-        if len >= min {
-            Ok(())
-        } else {
-            Err(DecodeError::WrongLength {
-                id: can_id,
-                command,
-                expected,
-                actual: len,
-            })
-        }
-    };
-    let module_of = |base: u16| {
-        u8::try_from(can_id - base)
-            .ok()
-            .and_then(ModuleId::new)
-            .ok_or(DecodeError::BadModuleId { id: can_id })
-    };
-    let param_of = |raw: u8| {
-        ParamId::from_raw(raw).ok_or(DecodeError::UnknownParam {
-            id: can_id,
-            param: raw,
-        })
+    let rx = Rx {
+        can_id,
+        p,
+        len: p.len() as u8,
     };
     let in_range =
         |base: u16| can_id >= base && can_id <= base + u16::from(super::consts::MODULE_ID_MAX);
 
     if can_id == id::BROADCAST {
-        let c = *p.first().ok_or(DecodeError::Empty { id: can_id })?;
-        let command = match c {
-            cmd::STARTMOVE => BroadcastCommand::StartMove,
-            cmd::WATCHDOG => BroadcastCommand::Watchdog,
-            cmd::RECALCPID => BroadcastCommand::RecalcPid,
-            _ => {
-                return Err(DecodeError::UnknownCommand {
-                    id: can_id,
-                    command: c,
-                });
-            }
-        };
-        want(2, c)?;
-        return Ok(M5Frame::Broadcast {
-            command,
-            param: p[1],
-        });
+        return decode_broadcast(&rx);
     }
     if in_range(id::STATE) {
-        let module = module_of(id::STATE)?;
+        let module = rx.module_of(id::STATE)?;
         let mut data = [0u8; 8];
         data[..p.len()].copy_from_slice(p);
-        return Ok(M5Frame::State { module, len, data });
+        return Ok(M5Frame::State {
+            module,
+            len: rx.len,
+            data,
+        });
     }
     if in_range(id::GET) {
-        let module = module_of(id::GET)?;
-        let c = *p.first().ok_or(DecodeError::Empty { id: can_id })?;
+        let module = rx.module_of(id::GET)?;
+        let c = rx.command_byte()?;
         if c != cmd::GETPARAM {
-            return Err(DecodeError::UnknownCommand {
-                id: can_id,
-                command: c,
-            });
+            return Err(rx.unknown_command(c));
         }
-        want(2, c)?;
+        rx.want(2, c)?;
         return Ok(M5Frame::Get {
             module,
-            param: param_of(p[1])?,
+            param: rx.param_of(p[1])?,
         });
     }
     if in_range(id::CMD) {
-        let module = module_of(id::CMD)?;
-        let c = *p.first().ok_or(DecodeError::Empty { id: can_id })?;
-        let command = match c {
-            cmd::RESET | cmd::HOME | cmd::HALT | cmd::SAVEPOS | cmd::SAVEPARAMS => {
-                want(1, c)?;
-                match c {
-                    cmd::RESET => Command::Reset,
-                    cmd::HOME => Command::Home,
-                    cmd::HALT => Command::Halt,
-                    cmd::SAVEPOS => Command::SavePos,
-                    _ => Command::SaveParams,
-                }
-            }
-            cmd::SETPARAM => {
-                at_least(2, 2, c)?;
-                let param = param_of(p[1])?;
-                want(2 + value_len(param.value_type()), c)?;
-                Command::SetParam {
-                    param,
-                    value: decode_value(param.value_type(), &p[2..]),
-                }
-            }
-            cmd::SETMOVE => {
-                at_least(2, 2, c)?;
-                let raw = p[1];
-                const PLAIN: [u8; 8] = [
-                    motion::FRAMP,
-                    motion::FSTEP,
-                    motion::FVEL,
-                    motion::FCUR,
-                    motion::IRAMP,
-                    motion::ISTEP,
-                    motion::IVEL,
-                    motion::ICUR,
-                ];
-                // Plain ids are 0x04..=0x0D and extended ones plain + 10: the sets are disjoint.
-                let (plain, acked) = if PLAIN.contains(&raw) {
-                    (raw, false)
-                } else if raw >= motion::EXT_OFFSET && PLAIN.contains(&(raw - motion::EXT_OFFSET)) {
-                    (raw - motion::EXT_OFFSET, true)
-                } else {
-                    return Err(DecodeError::UnknownMotion {
-                        id: can_id,
-                        motion: raw,
-                    });
-                };
-                let has_time = matches!(plain, motion::FSTEP | motion::ISTEP);
-                want(if has_time { 8 } else { 6 }, c)?;
-                let v = &p[2..];
-                let motion = match plain {
-                    motion::FRAMP => Motion::FRamp {
-                        pos_rad: f32_at(v, 0),
-                    },
-                    motion::FSTEP => Motion::FStep {
-                        pos_rad: f32_at(v, 0),
-                        time_ms: u16_at(v, 4),
-                    },
-                    motion::FVEL => Motion::FVel {
-                        vel_rad_s: f32_at(v, 0),
-                    },
-                    motion::FCUR => Motion::FCur {
-                        cur_a: f32_at(v, 0),
-                    },
-                    motion::IRAMP => Motion::IRamp { pos: i32_at(v, 0) },
-                    motion::ISTEP => Motion::IStep {
-                        pos: i32_at(v, 0),
-                        time_ms: u16_at(v, 4),
-                    },
-                    motion::IVEL => Motion::IVel { vel: i32_at(v, 0) },
-                    _ => Motion::ICur { cur: i32_at(v, 0) },
-                };
-                Command::Move { motion, acked }
-            }
-            _ => {
-                return Err(DecodeError::UnknownCommand {
-                    id: can_id,
-                    command: c,
-                });
-            }
-        };
+        let module = rx.module_of(id::CMD)?;
+        let command = decode_command(&rx)?;
         return Ok(M5Frame::Command { module, command });
     }
     if in_range(id::REPLY) {
-        let module = module_of(id::REPLY)?;
-        let c = *p.first().ok_or(DecodeError::Empty { id: can_id })?;
-        let reply = match c {
-            cmd::RESET | cmd::HOME | cmd::HALT | cmd::SAVEPOS | cmd::SAVEPARAMS => {
-                Reply::Ack { command: c }
-            }
-            cmd::SETPARAM => {
-                want(2, c)?;
-                Reply::SetParamAck {
-                    param: param_of(p[1])?,
-                }
-            }
-            cmd::GETPARAM => {
-                at_least(2, 2, c)?;
-                let param = param_of(p[1])?;
-                want(2 + value_len(param.value_type()), c)?;
-                Reply::Param {
-                    param,
-                    value: decode_value(param.value_type(), &p[2..]),
-                }
-            }
-            cmd::SETMOVE => {
-                at_least(2, 8, c)?;
-                let m = p[1];
-                let ext = [
-                    motion::FRAMP_EXT,
-                    motion::FSTEP_EXT,
-                    motion::FVEL_EXT,
-                    motion::FCUR_EXT,
-                    motion::IRAMP_EXT,
-                    motion::ISTEP_EXT,
-                    motion::IVEL_EXT,
-                    motion::ICUR_EXT,
-                ];
-                if !ext.contains(&m) {
-                    return Err(DecodeError::UnknownMotion {
-                        id: can_id,
-                        motion: m,
-                    });
-                }
-                want(8, c)?;
-                Reply::Motion {
-                    motion_id: m,
-                    pos_rad: f32_at(p, 2),
-                    state: ShortState(p[6]),
-                    dio: p[7],
-                }
-            }
-            _ => {
-                return Err(DecodeError::UnknownCommand {
-                    id: can_id,
-                    command: c,
-                });
-            }
-        };
+        let module = rx.module_of(id::REPLY)?;
+        let reply = decode_reply(&rx)?;
         return Ok(M5Frame::Reply { module, reply });
     }
     Err(DecodeError::UnknownId { id: can_id })
+}
+
+/// A frame on the broadcast id: `<cmd> <param>`.
+fn decode_broadcast(rx: &Rx<'_>) -> Result<M5Frame, DecodeError> {
+    let c = rx.command_byte()?;
+    let command = match c {
+        cmd::STARTMOVE => BroadcastCommand::StartMove,
+        cmd::WATCHDOG => BroadcastCommand::Watchdog,
+        cmd::RECALCPID => BroadcastCommand::RecalcPid,
+        _ => return Err(rx.unknown_command(c)),
+    };
+    rx.want(2, c)?;
+    Ok(M5Frame::Broadcast {
+        command,
+        param: rx.p[1],
+    })
+}
+
+/// A command to a module (the CMD id range).
+fn decode_command(rx: &Rx<'_>) -> Result<Command, DecodeError> {
+    let c = rx.command_byte()?;
+    match c {
+        cmd::RESET | cmd::HOME | cmd::HALT | cmd::SAVEPOS | cmd::SAVEPARAMS => {
+            rx.want(1, c)?;
+            Ok(match c {
+                cmd::RESET => Command::Reset,
+                cmd::HOME => Command::Home,
+                cmd::HALT => Command::Halt,
+                cmd::SAVEPOS => Command::SavePos,
+                _ => Command::SaveParams,
+            })
+        }
+        cmd::SETPARAM => {
+            let (param, value) = rx.param_value(c)?;
+            Ok(Command::SetParam { param, value })
+        }
+        cmd::SETMOVE => decode_set_move(rx, c),
+        _ => Err(rx.unknown_command(c)),
+    }
+}
+
+/// `SETMOVE <motion> <value> [<time>]`: a plain motion id, or an extended one asking for an ack.
+fn decode_set_move(rx: &Rx<'_>, c: u8) -> Result<Command, DecodeError> {
+    rx.at_least(2, 2, c)?;
+    let raw = rx.p[1];
+    const PLAIN: [u8; 8] = [
+        motion::FRAMP,
+        motion::FSTEP,
+        motion::FVEL,
+        motion::FCUR,
+        motion::IRAMP,
+        motion::ISTEP,
+        motion::IVEL,
+        motion::ICUR,
+    ];
+    // Plain ids are 0x04..=0x0D and extended ones plain + 10: the sets are disjoint.
+    let (plain, acked) = if PLAIN.contains(&raw) {
+        (raw, false)
+    } else if raw >= motion::EXT_OFFSET && PLAIN.contains(&(raw - motion::EXT_OFFSET)) {
+        (raw - motion::EXT_OFFSET, true)
+    } else {
+        return Err(DecodeError::UnknownMotion {
+            id: rx.can_id,
+            motion: raw,
+        });
+    };
+    let has_time = matches!(plain, motion::FSTEP | motion::ISTEP);
+    rx.want(if has_time { 8 } else { 6 }, c)?;
+    let v = &rx.p[2..];
+    let motion = match plain {
+        motion::FRAMP => Motion::FRamp {
+            pos_rad: f32_at(v, 0),
+        },
+        motion::FSTEP => Motion::FStep {
+            pos_rad: f32_at(v, 0),
+            time_ms: u16_at(v, 4),
+        },
+        motion::FVEL => Motion::FVel {
+            vel_rad_s: f32_at(v, 0),
+        },
+        motion::FCUR => Motion::FCur {
+            cur_a: f32_at(v, 0),
+        },
+        motion::IRAMP => Motion::IRamp { pos: i32_at(v, 0) },
+        motion::ISTEP => Motion::IStep {
+            pos: i32_at(v, 0),
+            time_ms: u16_at(v, 4),
+        },
+        motion::IVEL => Motion::IVel { vel: i32_at(v, 0) },
+        _ => Motion::ICur { cur: i32_at(v, 0) },
+    };
+    Ok(Command::Move { motion, acked })
+}
+
+/// A module's reply (the REPLY id range).
+fn decode_reply(rx: &Rx<'_>) -> Result<Reply, DecodeError> {
+    let c = rx.command_byte()?;
+    match c {
+        cmd::RESET | cmd::HOME | cmd::HALT | cmd::SAVEPOS | cmd::SAVEPARAMS => {
+            Ok(Reply::Ack { command: c })
+        }
+        cmd::SETPARAM => {
+            rx.want(2, c)?;
+            Ok(Reply::SetParamAck {
+                param: rx.param_of(rx.p[1])?,
+            })
+        }
+        cmd::GETPARAM => {
+            let (param, value) = rx.param_value(c)?;
+            Ok(Reply::Param { param, value })
+        }
+        cmd::SETMOVE => decode_motion_reply(rx, c),
+        _ => Err(rx.unknown_command(c)),
+    }
+}
+
+/// The reply to an acked motion: `SETMOVE <extended motion> <pos f32> <state> <dio>`.
+fn decode_motion_reply(rx: &Rx<'_>, c: u8) -> Result<Reply, DecodeError> {
+    rx.at_least(2, 8, c)?;
+    let m = rx.p[1];
+    let ext = [
+        motion::FRAMP_EXT,
+        motion::FSTEP_EXT,
+        motion::FVEL_EXT,
+        motion::FCUR_EXT,
+        motion::IRAMP_EXT,
+        motion::ISTEP_EXT,
+        motion::IVEL_EXT,
+        motion::ICUR_EXT,
+    ];
+    if !ext.contains(&m) {
+        return Err(DecodeError::UnknownMotion {
+            id: rx.can_id,
+            motion: m,
+        });
+    }
+    rx.want(8, c)?;
+    let p = rx.p;
+    Ok(Reply::Motion {
+        motion_id: m,
+        pos_rad: f32_at(p, 2),
+        state: ShortState(p[6]),
+        dio: p[7],
+    })
 }
 
 /// Decodes any [`embedded_can::Frame`] (e.g. a SocketCAN frame) as M5.
