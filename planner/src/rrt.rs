@@ -1178,6 +1178,23 @@ impl Tree {
         self.parent.len()
     }
 
+    /// The node nearest the goal among those not yet exhausted.
+    fn closest_open(&self) -> Option<usize> {
+        (0..self.len())
+            .filter(|&k| !self.exhausted[k])
+            .min_by(|&a, &b| self.goal_d2[a].total_cmp(&self.goal_d2[b]))
+    }
+
+    /// Adds the node `step` reaches from `parent`.
+    fn add(&mut self, parent: usize, step: PlanStep, ctx: &Ctx<'_>, goal: &[PlanarPose]) {
+        self.goal_d2.push(ctx.config_d2(&step.config, goal));
+        self.configs.extend_from_slice(&step.config);
+        self.parent.push(parent);
+        self.exhausted.push(false);
+        self.steps
+            .push(Some((step.box_id, step.push, step.pusher_path_m)));
+    }
+
     fn plan(&self, leaf: usize, stats: PlanStats) -> Plan {
         let mut chain = Vec::new();
         let mut k = leaf;
@@ -1274,6 +1291,65 @@ pub fn plan_hinged_until<M: MotionModel>(
     check_problem(problem, models)?;
     cfg.check()?;
     check_hinges(problem, hinges)?;
+    check_endpoints(problem, hinges)?;
+    let ctx = Ctx::new(problem, cfg, hinges);
+    let n = ctx.n();
+    let mut stats = PlanStats {
+        nodes: 1,
+        ..PlanStats::default()
+    };
+    if (0..n).all(|i| ctx.at_goal(i, &problem.start[i])) {
+        return Ok(Plan {
+            start: problem.start.clone(),
+            steps: Vec::new(),
+            stats,
+        });
+    }
+    let mut tree = Tree {
+        n,
+        configs: problem.start.clone(),
+        parent: vec![0],
+        steps: vec![None],
+        goal_d2: vec![ctx.config_d2(&problem.start, &problem.goal)],
+        exhausted: vec![false],
+    };
+    let mut rng = SplitMix64::new(cfg.seed);
+    let mut sampler = Sampler {
+        bounds: problem.table.bounds(),
+        config: vec![PlanarPose::new(0.0, 0.0, 0.0); n],
+    };
+    let mut order: Vec<usize> = Vec::with_capacity(n);
+    while stats.iterations < cfg.max_iterations {
+        if stats.iterations.is_multiple_of(STOP_POLL_ITERATIONS) && stop() {
+            return Err(PlanError::Stopped {
+                iterations: stats.iterations,
+            });
+        }
+        stats.iterations += 1;
+        let greedy = rng.next_f64() < cfg.goal_bias;
+        let greedy_node = if greedy { tree.closest_open() } else { None };
+        let added = if let Some(node) = greedy_node {
+            extend_to_goal(&ctx, models, reach, &mut tree, node, &mut order, &mut stats)
+        } else {
+            let b = sampler.draw(&ctx, &mut rng);
+            extend_to_sample(&ctx, models, reach, &tree, b, &sampler.config, &mut stats)
+        };
+        if let Some((parent, step)) = added {
+            let k = tree.len();
+            let done = (0..n).all(|i| ctx.at_goal(i, &step.config[i]));
+            tree.add(parent, step, &ctx, &problem.goal);
+            stats.nodes = tree.len() as u64;
+            if done {
+                return Ok(tree.plan(k, stats));
+            }
+        }
+    }
+    Err(search_failed(&ctx, &tree, &stats))
+}
+
+/// The start and the goal as configurations: each valid (the start with
+/// [`START_OVERLAP_ALLOWANCE_M`]), then each hinge's anchor images together.
+fn check_endpoints(problem: &Problem, hinges: &[Hinge]) -> Result<(), PlanError> {
     let member = members(problem.sizes.len(), hinges);
     if let Some(reason) = config_violation(
         problem,
@@ -1307,138 +1383,112 @@ pub fn plan_hinged_until<M: MotionModel>(
             });
         }
     }
-    let ctx = Ctx::new(problem, cfg, hinges);
-    let n = ctx.n();
-    let mut stats = PlanStats {
-        nodes: 1,
-        ..PlanStats::default()
-    };
-    if (0..n).all(|i| ctx.at_goal(i, &problem.start[i])) {
-        return Ok(Plan {
-            start: problem.start.clone(),
-            steps: Vec::new(),
-            stats,
-        });
+    Ok(())
+}
+
+/// The random configurations the search steers toward, drawn into one buffer.
+struct Sampler {
+    /// The table's `[x0, x1, y0, y1]`.
+    bounds: [f64; 4],
+    /// The last configuration drawn.
+    config: Vec<PlanarPose>,
+}
+
+impl Sampler {
+    /// Draws the box to move, then a configuration into `self.config`: each box uniform on the
+    /// table with its angle uniform over its symmetry period, then each hinge's bend, which
+    /// places the hinge's second box. Returns the box.
+    fn draw(&mut self, ctx: &Ctx<'_>, rng: &mut SplitMix64) -> usize {
+        let [x0, x1, y0, y1] = self.bounds;
+        let b = rng.below(ctx.n());
+        for (i, s) in self.config.iter_mut().enumerate() {
+            *s = PlanarPose::new(
+                x0 + (x1 - x0) * rng.next_f64(),
+                y0 + (y1 - y0) * rng.next_f64(),
+                ctx.periods[i] * rng.next_f64(),
+            );
+        }
+        // Only with hinges: more draws would change the unhinged stream.
+        for hinge in ctx.hinges {
+            let bend = match hinge.pair.plan_range_rad() {
+                Some([lo, hi]) => lo + (hi - lo) * rng.next_f64(),
+                None => std::f64::consts::TAU * rng.next_f64(),
+            };
+            let [a, b] = hinge.boxes;
+            self.config[b] = hinge.pair.other_pose(0, &self.config[a], bend);
+        }
+        b
     }
-    let mut tree = Tree {
-        n,
-        configs: problem.start.clone(),
-        parent: vec![0],
-        steps: vec![None],
-        goal_d2: vec![ctx.config_d2(&problem.start, &problem.goal)],
-        exhausted: vec![false],
-    };
-    let mut rng = SplitMix64::new(cfg.seed);
-    let [x0, x1, y0, y1] = problem.table.bounds();
-    let mut sample = vec![PlanarPose::new(0.0, 0.0, 0.0); n];
-    let mut order: Vec<usize> = Vec::with_capacity(n);
-    while stats.iterations < cfg.max_iterations {
-        if stats.iterations.is_multiple_of(STOP_POLL_ITERATIONS) && stop() {
-            return Err(PlanError::Stopped {
-                iterations: stats.iterations,
-            });
-        }
-        stats.iterations += 1;
-        let greedy = rng.next_f64() < cfg.goal_bias;
-        let mut added: Option<(usize, PlanStep)> = None;
-        let greedy_node = if greedy {
-            (0..tree.len())
-                .filter(|&k| !tree.exhausted[k])
-                .min_by(|&a, &b| tree.goal_d2[a].total_cmp(&tree.goal_d2[b]))
-        } else {
-            None
-        };
-        if let Some(node) = greedy_node {
-            let config = tree.config(node).to_vec();
-            order.clear();
-            order.extend((0..n).filter(|&i| !ctx.at_goal(i, &config[i])));
-            order.sort_by(|&a, &b| {
-                ctx.d2(b, &config[b], &problem.goal[b]).total_cmp(&ctx.d2(
-                    a,
-                    &config[a],
-                    &problem.goal[a],
-                ))
-            });
-            for &b in &order {
-                let partner = ctx.partner(b).map(|o| &problem.goal[o]);
-                let step = steer_in(
-                    &ctx,
-                    models,
-                    reach,
-                    &config,
-                    b,
-                    &problem.goal[b],
-                    partner,
-                    &mut stats,
-                );
-                if let Some(step) = step {
-                    added = Some((node, step));
-                    break;
-                }
-            }
-            if added.is_none() {
-                tree.exhausted[node] = true;
-            }
-        } else {
-            let b = rng.below(n);
-            for (i, s) in sample.iter_mut().enumerate() {
-                *s = PlanarPose::new(
-                    x0 + (x1 - x0) * rng.next_f64(),
-                    y0 + (y1 - y0) * rng.next_f64(),
-                    ctx.periods[i] * rng.next_f64(),
-                );
-            }
-            // Only with hinges: more draws would change the unhinged stream.
-            for hinge in hinges {
-                let bend = match hinge.pair.plan_range_rad() {
-                    Some([lo, hi]) => lo + (hi - lo) * rng.next_f64(),
-                    None => std::f64::consts::TAU * rng.next_f64(),
-                };
-                let [a, b] = hinge.boxes;
-                sample[b] = hinge.pair.other_pose(0, &sample[a], bend);
-            }
-            let node = (0..tree.len())
-                .min_by(|&a, &c| {
-                    ctx.config_d2(tree.config(a), &sample)
-                        .total_cmp(&ctx.config_d2(tree.config(c), &sample))
-                })
-                .unwrap_or(0);
-            let config = tree.config(node).to_vec();
-            let partner = ctx.partner(b).map(|o| &sample[o]);
-            if let Some(step) = steer_in(
-                &ctx, models, reach, &config, b, &sample[b], partner, &mut stats,
-            ) {
-                added = Some((node, step));
-            }
-        }
-        if let Some((parent, step)) = added {
-            let k = tree.len();
-            let done = (0..n).all(|i| ctx.at_goal(i, &step.config[i]));
-            tree.goal_d2
-                .push(ctx.config_d2(&step.config, &problem.goal));
-            tree.configs.extend_from_slice(&step.config);
-            tree.parent.push(parent);
-            tree.exhausted.push(false);
-            tree.steps
-                .push(Some((step.box_id, step.push, step.pusher_path_m)));
-            stats.nodes = tree.len() as u64;
-            if done {
-                return Ok(tree.plan(k, stats));
-            }
+}
+
+/// The greedy half of an iteration: from `node`, steers the boxes not at their goal, farthest
+/// first, toward the goal; the first push found is the new edge. A node from which no box
+/// moves is marked exhausted.
+fn extend_to_goal<M: MotionModel>(
+    ctx: &Ctx<'_>,
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    tree: &mut Tree,
+    node: usize,
+    order: &mut Vec<usize>,
+    stats: &mut PlanStats,
+) -> Option<(usize, PlanStep)> {
+    let goal = &ctx.problem.goal;
+    let config = tree.config(node).to_vec();
+    order.clear();
+    order.extend((0..ctx.n()).filter(|&i| !ctx.at_goal(i, &config[i])));
+    order.sort_by(|&a, &b| {
+        ctx.d2(b, &config[b], &goal[b])
+            .total_cmp(&ctx.d2(a, &config[a], &goal[a]))
+    });
+    for &b in order.iter() {
+        let partner = ctx.partner(b).map(|o| &goal[o]);
+        let step = steer_in(ctx, models, reach, &config, b, &goal[b], partner, stats);
+        if let Some(step) = step {
+            return Some((node, step));
         }
     }
+    tree.exhausted[node] = true;
+    None
+}
+
+/// The random half of an iteration: from the node nearest `sample`, steers box `b` toward its
+/// pose in `sample`.
+fn extend_to_sample<M: MotionModel>(
+    ctx: &Ctx<'_>,
+    models: &[M],
+    reach: &(impl Reach + ?Sized),
+    tree: &Tree,
+    b: usize,
+    sample: &[PlanarPose],
+    stats: &mut PlanStats,
+) -> Option<(usize, PlanStep)> {
+    let node = (0..tree.len())
+        .min_by(|&a, &c| {
+            ctx.config_d2(tree.config(a), sample)
+                .total_cmp(&ctx.config_d2(tree.config(c), sample))
+        })
+        .unwrap_or(0);
+    let config = tree.config(node).to_vec();
+    let partner = ctx.partner(b).map(|o| &sample[o]);
+    steer_in(ctx, models, reach, &config, b, &sample[b], partner, stats).map(|step| (node, step))
+}
+
+/// The error of a search that ran out of iterations: the model's, when no prediction ever
+/// succeeded, else how close it came.
+fn search_failed(ctx: &Ctx<'_>, tree: &Tree, stats: &PlanStats) -> PlanError {
     if !ctx.predicted.get()
         && let Some((box_id, source)) = ctx.first_error.get()
     {
-        return Err(PlanError::Model { box_id, source });
+        return PlanError::Model { box_id, source };
     }
     let closest = tree.goal_d2.iter().copied().fold(f64::INFINITY, f64::min);
-    Err(PlanError::NoPlan {
+    PlanError::NoPlan {
         iterations: stats.iterations,
         nodes: stats.nodes,
         propagations: stats.propagations,
         closest_m: closest.sqrt(),
-    })
+    }
 }
 
 /// Checks a plan against its problem, independently of the planner's metric and models: the
