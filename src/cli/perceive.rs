@@ -19,10 +19,10 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use slp_control::controller::{ControllerConfig, check_trajectory};
-use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+use slp_control::ik::{IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
-use slp_control::{Controller, RobotModel, Trajectory};
+use slp_control::{Controller, Trajectory};
 use slp_hal::{
     Arm, ArmState, BoxFootprint, Camera, CartesianWaypoint, GrayFrame, JointVec, Limited,
 };
@@ -38,6 +38,7 @@ use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
 
 use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::calibration::{CAL_PLANE_Z_M, calibration_targets};
+use crate::runtime::rig::{model_with_pusher, seeded_ik};
 
 /// The perception accuracy targets: centre 2 mm, heading 1 degree, sides 3 mm.
 const TARGET_POSITION_M: f64 = 0.002;
@@ -384,15 +385,9 @@ struct Rig {
 
 impl Rig {
     fn new(scenario: &Scenario) -> Result<Self> {
-        let model = RobotModel::lwa3()?.with_pusher_radius(scenario.pusher.radius_m)?;
+        let model = model_with_pusher(scenario.pusher.radius_m)?;
         let kin = Kinematics::new(&model);
-        let ik = IkSolver::new(
-            kin.clone(),
-            IkConfig {
-                seed: scenario.seed,
-                ..IkConfig::default()
-            },
-        );
+        let ik = seeded_ik(&model, scenario.seed);
         let start = IkTarget {
             position_m: nalgebra::Vector3::new(0.30, 0.0, CAL_PLANE_Z_M + 0.15),
             yaw_rad: None,
