@@ -6,8 +6,8 @@
 //!
 //! This crate depends on no other crate of slp. It holds no algorithm and no simulator: the
 //! rapier simulator lives in `slp-sim`, the kinematics in `slp-control`, the cameras other than
-//! [`NoCamera`] in `slp-sim` and `slp-perception`. [`math`] holds the numeric vocabulary every
-//! crate shares (the angle wrap, the seeded generator).
+//! [`NoCamera`] in `slp-sim` and `slp-perception`. [`math`] holds the seeded generator every
+//! crate draws from and the planner's angle wrap.
 //!
 //! # Frames
 //! The world frame is the robot base frame: z up, the table top is the plane z = 0 (REP 103).
