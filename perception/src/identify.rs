@@ -568,8 +568,9 @@ pub fn identify_image(
 }
 
 /// Most pixels [`split_merged`] erodes to part two boxes that touch. A corner pressed into a
-/// neighbour's side (a hinged pair bent past its modelled limit, `gen-8-22`) needs 3 at the
-/// default camera's 2.2 mm per pixel; 2 had lost both boxes. The first erosion that parts the
+/// neighbour's side (a hinged pair bent past its modelled limit: the regression test
+/// `perception/tests/sim_accuracy.rs` renders one) needs 3 at the default camera's 2.2 mm per
+/// pixel; 2 loses both boxes. The first erosion that parts the
 /// blob is taken, so a larger bound costs nothing where a smaller one does.
 const MAX_SPLIT_EROSION_PX: u8 = 4;
 

@@ -579,3 +579,91 @@ fn schedule_can_faults<C: BusClock>(
     }
     Ok(t0)
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn fault(s: &str) -> FaultSpec {
+        FaultSpec::parse(s).unwrap()
+    }
+
+    fn build_err(opts: &RigOptions, faults: &[FaultSpec]) -> String {
+        let s = Scenario::builtin("one-box").unwrap();
+        match Rig::build(&s, opts, faults, false) {
+            Ok(_) => panic!("the rig was built with {faults:?}"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn a_fault_the_backend_cannot_take_is_refused_naming_the_fault_and_why() {
+        let sim = RigOptions::default();
+        let msg = build_err(&sim, &[fault("can-ack-lost:3@1")]);
+        assert!(
+            msg.contains("can-ack-lost") && msg.contains("emulated LWA3"),
+            "{msg}"
+        );
+        let emulated = RigOptions {
+            backend: BackendSpec::Lwa3 {
+                can: "emulated".into(),
+            },
+            ..RigOptions::default()
+        };
+        let msg = build_err(&emulated, &[fault("knock:0@1")]);
+        assert!(
+            msg.contains("knock") && msg.contains("needs the simulator"),
+            "{msg}"
+        );
+        let real = RigOptions {
+            backend: BackendSpec::Lwa3 { can: "can0".into() },
+            ..RigOptions::default()
+        };
+        let msg = build_err(&real, &[fault("hal-stall:1")]);
+        assert!(msg.contains("never into a real arm on can0"), "{msg}");
+    }
+
+    #[test]
+    fn a_scenario_without_boxes_has_no_home_to_start_from() {
+        let mut s = Scenario::builtin("one-box").unwrap();
+        s.boxes.clear();
+        let e = Robot::for_scenario(&s, None).unwrap_err();
+        assert_eq!(e, RigError::NoBox { scenario: s.name });
+    }
+
+    #[test]
+    fn each_backend_hands_its_arm_to_the_user_with_its_pacing() {
+        struct Probe;
+        impl ArmUser for Probe {
+            type Output = (bool, bool, f64);
+            fn use_arm<A: RigArm, K: Clock + 'static>(
+                self,
+                arm: A,
+                _clock: K,
+                realtime: bool,
+            ) -> Self::Output {
+                let rate = 1e9 / arm.info().period_ns() as f64;
+                (realtime, arm.into_sim().is_some(), rate)
+            }
+        }
+        let s = Scenario::builtin("one-box").unwrap();
+        let (rig, extras) = Rig::build(&s, &RigOptions::default(), &[], true).unwrap();
+        assert_eq!(rig.backend, "sim");
+        assert!(rig.start_pose.is_some() && extras.scene.is_some());
+        let (realtime, sim, _) = rig.drive(Probe);
+        assert!(!realtime && sim);
+        let emulated = RigOptions {
+            backend: BackendSpec::Lwa3 {
+                can: "emulated".into(),
+            },
+            ..RigOptions::default()
+        };
+        let (rig, extras) = Rig::build(&s, &emulated, &[], true).unwrap();
+        assert_eq!(rig.backend, "lwa3");
+        assert!(rig.start_pose.is_none() && extras.scene.is_none());
+        let (realtime, sim, rate) = rig.drive(Probe);
+        assert!(!realtime && !sim);
+        assert!((rate - LWA3_RATE_HZ).abs() < 1.0, "{rate}");
+    }
+}
