@@ -246,6 +246,12 @@ pub enum RunError {
         /// The arm's error.
         message: String,
     },
+    /// The configured control period is zero: no deadline can follow another.
+    #[error("the control period must be positive, not {period_ns} ns")]
+    BadPeriod {
+        /// The period configured, ns.
+        period_ns: u64,
+    },
     /// The thread could not be spawned or panicked.
     #[error("control thread: {message}")]
     Thread {
@@ -386,6 +392,12 @@ impl<A: Arm + 'static, K: Clock + 'static, W: WallClock + 'static> Runner<A, K, 
         commands: &mut impl CommandSource,
         status: &mut impl StatusSink,
     ) -> Result<(A, RunSummary), RunError> {
+        if self.cfg.period_ns == 0 {
+            let _ = self.arm.halt();
+            return Err(RunError::BadPeriod {
+                period_ns: self.cfg.period_ns,
+            });
+        }
         if self.arm.lifecycle() != Lifecycle::Active {
             return Err(RunError::NotActive {
                 lifecycle: self.arm.lifecycle(),
@@ -877,6 +889,24 @@ mod tests {
         assert_eq!(arm.lifecycle, Lifecycle::Halted);
         // Each counted tick overran its deadline.
         assert_eq!(s.overruns, misses - 1);
+    }
+
+    /// Regression: a zero period made the real-time pacer divide by zero on its first missed
+    /// deadline (a panic on the control thread); it is refused before the loop starts.
+    #[test]
+    fn a_zero_control_period_is_refused_before_the_loop_starts() {
+        let wall = MockWall::at(0);
+        let mut runner = realtime_runner(&wall, 100_000, 100_000, 10);
+        runner.cfg.period_ns = 0;
+        let (_tx, mut rx) = crossbeam_channel::bounded::<RunnerCommand>(1);
+        let (mut stx, _srx) = crossbeam_channel::bounded::<RunnerStatus>(64);
+        let err = runner.run(&mut rx, &mut stx).map(|_| ()).unwrap_err();
+        assert_eq!(err, RunError::BadPeriod { period_ns: 0 });
+        assert_eq!(
+            err.to_string(),
+            "the control period must be positive, not 0 ns"
+        );
+        assert_eq!(wall.sleeps(), 0);
     }
 
     #[test]
