@@ -274,3 +274,75 @@ fn without_a_camera_every_frame_request_is_no_frame() {
         (1, 1, 0)
     );
 }
+
+/// A camera that answers every request with a timeout at once, counting the requests.
+struct Impatient {
+    calls: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// Its only answer.
+#[derive(Debug)]
+struct NotYet;
+
+impl std::fmt::Display for NotYet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("no frame yet")
+    }
+}
+
+impl slp_hal::Error for NotYet {
+    fn kind(&self) -> slp_hal::ErrorKind {
+        slp_hal::ErrorKind::Timeout
+    }
+}
+
+impl Camera for Impatient {
+    type Error = NotYet;
+
+    fn info(&self) -> slp_hal::CameraInfo {
+        slp_hal::CameraInfo {
+            width_px: 640,
+            height_px: 480,
+        }
+    }
+
+    fn capture(&mut self, _frame: &mut GrayFrame) -> Result<(), NotYet> {
+        Err(NotYet)
+    }
+
+    fn capture_after(
+        &mut self,
+        _not_before_ns: u64,
+        _timeout: Duration,
+        _frame: &mut GrayFrame,
+    ) -> Result<(), NotYet> {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Err(NotYet)
+    }
+}
+
+/// Regression: a camera that answered Timeout without waiting was asked again at once, in a
+/// spin on the perception thread, until the frame timeout. It is asked again after a pause: at
+/// most one request per pause of the frame timeout, however fast the camera answers.
+#[test]
+fn a_camera_that_times_out_at_once_is_not_asked_in_a_spin() {
+    let s = Scenario::builtin("one-box").unwrap();
+    let calls = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let camera = Impatient {
+        calls: calls.clone(),
+    };
+    let timeout = Duration::from_millis(200);
+    let mut node = Node::start("impatient", &s, camera, timeout);
+    let (ack, list) = node.observe(1_000_000_000);
+    assert_eq!(
+        (ack.ok, ack.code),
+        (0, perception_code::NO_FRAME),
+        "{ack:?}"
+    );
+    assert!(list.is_empty());
+    node.stop();
+    // The pause is 2 ms: at most 100 requests in 200 ms, and a couple at the edges.
+    let n = calls.load(std::sync::atomic::Ordering::Relaxed);
+    assert!((1..=102).contains(&n), "{n} requests in {timeout:?}");
+}

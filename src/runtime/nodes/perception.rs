@@ -59,6 +59,9 @@ const WAIT_SLICE: Duration = Duration::from_millis(20);
 /// The longest single wait on the camera, so a shutdown is seen while waiting.
 const FRAME_SLICE: Duration = Duration::from_millis(50);
 
+/// The pause before asking again a camera that answered Timeout without waiting.
+const IMMEDIATE_RETRY: Duration = Duration::from_millis(2);
+
 /// Why a [`SimSceneCamera`] gave no frame.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -635,14 +638,22 @@ impl<C: Camera> Server<C> {
         let deadline = start + self.frame_timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let Err(e) =
-                self.camera
-                    .capture_after(not_before_ns, left.min(FRAME_SLICE), &mut self.frame)
+            let asked = left.min(FRAME_SLICE);
+            let called = Instant::now();
+            let Err(e) = self
+                .camera
+                .capture_after(not_before_ns, asked, &mut self.frame)
             else {
                 break;
             };
             match e.kind() {
                 ErrorKind::Timeout => {
+                    // A camera that answers Timeout without waiting (a dropped frame, a
+                    // snapshot older than asked) is asked again after a pause, not in a spin.
+                    let spent = called.elapsed();
+                    if spent < asked / 2 {
+                        std::thread::sleep((asked - spent).min(IMMEDIATE_RETRY));
+                    }
                     if left.is_zero() || self.shutdown.is_requested() {
                         let waited_ms =
                             u64::try_from(start.elapsed().as_millis()).unwrap_or(u64::MAX);
