@@ -18,7 +18,7 @@ use slp::runtime::nodes::perception::SimSceneCamera;
 use slp_hal::{Camera, Error, ErrorKind, GrayFrame};
 use slp_perception::cameras::{AtEnd, FolderCamera, FolderConfig};
 use slp_sim::SimCamera;
-use slp_sim::camera::{Renderer, Scene, SceneBox};
+use slp_sim::camera::Renderer;
 use slp_sim::scenario::Scenario;
 
 mod common;
@@ -27,23 +27,6 @@ use common::camera_conformance::{CameraClock, CameraRig};
 
 fn scenario() -> Scenario {
     Scenario::builtin("three-boxes").unwrap()
-}
-
-/// The scenario's boxes at their start poses, stamped `stamp_ns`.
-fn scene_at(s: &Scenario, stamp_ns: u64) -> Scene {
-    Scene {
-        boxes: s
-            .boxes
-            .iter()
-            .map(|b| SceneBox {
-                pose: b.start,
-                size_m: b.size_m,
-                base_z_m: 0.0,
-            })
-            .collect(),
-        pusher: None,
-        stamp_ns,
-    }
 }
 
 /// The simulator's camera, handed a scene per exposure.
@@ -56,7 +39,8 @@ impl CameraRig for SimRig {
         &mut self.0
     }
     fn expose(&mut self, stamp_ns: u64) {
-        self.0.set_scene(scene_at(&self.1, stamp_ns));
+        self.0
+            .set_scene(common::camera::start_scene(&self.1, stamp_ns));
     }
 }
 
@@ -76,7 +60,9 @@ impl CameraRig for FaultyRig {
         &mut self.0
     }
     fn expose(&mut self, stamp_ns: u64) {
-        self.0.inner_mut().set_scene(scene_at(&self.1, stamp_ns));
+        self.0
+            .inner_mut()
+            .set_scene(common::camera::start_scene(&self.1, stamp_ns));
     }
 }
 
@@ -176,7 +162,7 @@ fn rendered_folder(n: usize) -> TempDir {
     let mut r = Renderer::new(&s.camera, &s.table, s.seed).unwrap();
     let mut f = GrayFrame::default();
     for k in 0..n {
-        r.render(&scene_at(&s, 0), &mut f);
+        r.render(&common::camera::start_scene(&s, 0), &mut f);
         image::GrayImage::from_raw(f.width_px, f.height_px, f.pixels.clone())
             .unwrap()
             .save(dir.join(format!("frame-{k:03}.png")))
@@ -209,7 +195,8 @@ fn a_dropped_frame_is_a_timeout_and_the_next_request_gets_a_frame() {
         &[FaultSpec::CameraDrop { every: 2 }],
         1,
     );
-    cam.inner_mut().set_scene(scene_at(&s, 10));
+    cam.inner_mut()
+        .set_scene(common::camera::start_scene(&s, 10));
     let mut f = GrayFrame::default();
     cam.capture_after(10, Duration::from_secs(1), &mut f)
         .unwrap();

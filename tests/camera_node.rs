@@ -14,14 +14,13 @@ use slp::runtime::ipc::messages::{
     ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind, PerceptionRequestMsg, TrackedBox,
     perception_code,
 };
-use slp::runtime::ipc::topics;
-use slp::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic};
+use slp::runtime::ipc::{Names, Shutdown, Svc, create_node};
 use slp::runtime::nodes::NodeError;
 use slp::runtime::nodes::perception::{PerceptionOutcome, PerceptionSetup, run_perception_with};
 use slp_hal::{Camera, GrayFrame, NoCamera};
 use slp_perception::cameras::{AtEnd, FolderCamera, FolderConfig};
 use slp_sim::SimCamera;
-use slp_sim::camera::{Renderer, Scene, SceneBox};
+use slp_sim::camera::Renderer;
 use slp_sim::scenario::Scenario;
 
 mod common;
@@ -35,22 +34,6 @@ const _: fn(
 ) -> Result<PerceptionOutcome, NodeError> = run_perception_with;
 
 const POSITION_M: f64 = 0.002;
-
-fn start_scene(s: &Scenario, stamp_ns: u64) -> Scene {
-    Scene {
-        boxes: s
-            .boxes
-            .iter()
-            .map(|b| SceneBox {
-                pose: b.start,
-                size_m: b.size_m,
-                base_z_m: 0.0,
-            })
-            .collect(),
-        pusher: None,
-        stamp_ns,
-    }
-}
 
 /// The perception node on its own thread over `camera`, calibrated, and the requester's ports.
 struct Node {
@@ -72,22 +55,11 @@ impl Node {
     ) -> Self {
         let names = Names::new(&format!("t{}-camnode-{test}", std::process::id())).unwrap();
         let node = create_node(&names, "test").unwrap();
-        let requests =
-            open_topic::<PerceptionRequestMsg>(&node, &names, topics::PERCEPTION_REQUEST)
-                .unwrap()
-                .publisher_builder()
-                .create()
-                .unwrap();
-        let acks = open_topic::<PerceptionAckMsg>(&node, &names, topics::PERCEPTION_ACK)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let objects = open_topic::<ObjectListMsg>(&node, &names, topics::OBJECTS)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
+        let common::perception::Requester {
+            requests,
+            acks,
+            objects,
+        } = common::perception::Requester::open(&node, &names);
         let labels = s.boxes.iter().map(|b| [b.start.x_m, b.start.y_m]).collect();
         let mut setup = PerceptionSetup::new(camera, labels, frame_timeout);
         setup.calibration = Some(common::camera::calibrate(s));
@@ -191,7 +163,7 @@ fn a_sim_camera_and_a_folder_of_its_frame_feed_the_node_alike() {
 
     // The simulator's camera, handed the start scene at 7 s.
     let mut sim = SimCamera::for_scenario(&s).unwrap();
-    sim.set_scene(start_scene(&s, 7_000_000_000));
+    sim.set_scene(common::camera::start_scene(&s, 7_000_000_000));
     let mut node = Node::start("sim", &s, sim, Duration::from_millis(300));
     let (ack, from_sim) = node.observe(7_000_000_000);
     assert_eq!(ack.frame_stamp_ns, 7_000_000_000);
@@ -221,7 +193,7 @@ fn a_sim_camera_and_a_folder_of_its_frame_feed_the_node_alike() {
     let mut f = GrayFrame::default();
     Renderer::new(&s.camera, &s.table, s.seed)
         .unwrap()
-        .render(&start_scene(&s, 0), &mut f);
+        .render(&common::camera::start_scene(&s, 0), &mut f);
     image::GrayImage::from_raw(f.width_px, f.height_px, f.pixels)
         .unwrap()
         .save(dir.join("frame-000.png"))

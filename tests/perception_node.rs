@@ -6,6 +6,8 @@
 //! Every failure is an ack with its code. Each test has its own instance name.
 #![allow(missing_docs, clippy::unwrap_used)]
 
+mod common;
+
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -65,22 +67,11 @@ impl Rig {
             .publisher_builder()
             .create()
             .unwrap();
-        let requests =
-            open_topic::<PerceptionRequestMsg>(&node, &names, topics::PERCEPTION_REQUEST)
-                .unwrap()
-                .publisher_builder()
-                .create()
-                .unwrap();
-        let acks = open_topic::<PerceptionAckMsg>(&node, &names, topics::PERCEPTION_ACK)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
-        let objects = open_topic::<ObjectListMsg>(&node, &names, topics::OBJECTS)
-            .unwrap()
-            .subscriber_builder()
-            .create()
-            .unwrap();
+        let common::perception::Requester {
+            requests,
+            acks,
+            objects,
+        } = common::perception::Requester::open(&node, &names);
         let shutdown = Shutdown::new();
         let handle = {
             let (s, sd) = (scenario.clone(), shutdown.clone());

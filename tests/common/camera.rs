@@ -98,3 +98,22 @@ pub fn observe_box(
     let theta = p.theta_rad + period * ((near_rad - p.theta_rad) / period).round();
     Ok(PlanarPose::new(p.x_m, p.y_m, theta))
 }
+
+/// The scenario's boxes at their start poses, alone on the table (no pusher), stamped
+/// `stamp_ns`.
+#[must_use]
+pub fn start_scene(s: &Scenario, stamp_ns: u64) -> Scene {
+    Scene {
+        boxes: s
+            .boxes
+            .iter()
+            .map(|b| SceneBox {
+                pose: b.start,
+                size_m: b.size_m,
+                base_z_m: 0.0,
+            })
+            .collect(),
+        pusher: None,
+        stamp_ns,
+    }
+}

@@ -4,3 +4,4 @@
 pub mod camera;
 pub mod camera_conformance;
 pub mod conformance;
+pub mod perception;

@@ -6,8 +6,8 @@
 //! [`FolderConfig::period_ns`] per file. A request for a frame at or after a stamp later than the
 //! next one ([`Camera::capture_after`]) moves that clock forward to the stamp asked: the next file
 //! is stamped with it and later files follow from there. So each request plays exactly one file
-//! (a lab session saved one frame per request replays one frame per request), it never waits and
-//! never times out, and stamps always increase.
+//! (a folder saved one frame per request in the lab replays one frame per request), it never
+//! waits and never times out, and stamps always increase.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -51,7 +51,7 @@ impl Default for FolderConfig {
 }
 
 /// Plays the `.png`, `.jpg` and `.jpeg` files of a folder (not its subfolders) in file-name
-/// order, one per capture, as grey frames: how a lab session saved frame by frame is
+/// order, one per capture, as grey frames: how frames saved one by one in the lab are
 /// replayed at a desk. Files are decoded by their content (a JPEG named `.png` plays), colour
 /// images turned to grey. The first file fixes the resolution; a later file of another size is an
 /// error, as is a file that does not decode (the error names the file; the next capture goes on

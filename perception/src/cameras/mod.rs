@@ -1,6 +1,6 @@
 //! Cameras for the lab: the pixel formats webcams deliver converted to grey ([`convert`]), a
-//! camera that plays a folder of image files in name order ([`FolderCamera`], for replaying a lab
-//! session at a desk) and, behind the cargo feature `v4l2`, a Video4Linux2 capture device
+//! camera that plays a folder of image files in name order ([`FolderCamera`], for replaying the lab's
+//! saved frames at a desk) and, behind the cargo feature `v4l2`, a Video4Linux2 capture device
 //! (`V4l2Camera`, e.g. the lab's overhead camera on `/dev/video0`).
 //!
 //! Every camera here implements [`slp_hal::Camera`] like the simulated one, so the perception
