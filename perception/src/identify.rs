@@ -473,22 +473,12 @@ pub fn identify_image(
         let Some(rect) = min_area_rect(&pts) else {
             continue;
         };
-        // A box cut by the border has an open edge curve: say so rather than "not rectangular".
-        if touches_border(&rect, cfg.border_margin_px, w, h) && rect.length_px >= cfg.min_length_px
-        {
+        // A box cut by the border has an open edge curve: say so rather than "not rectangular"
+        // (for curves long enough to be a box's).
+        if let Some(reason) = obstructed(&rect, cfg, (w, h), marker_px, Some(cfg.min_length_px)) {
             out.rejections.push(Rejection {
                 center_px: rect.center_px,
-                reason: RejectReason::TouchesBorder,
-            });
-            continue;
-        }
-        // The marker (the pusher) itself, or a box under it: the arm is in the way.
-        if let Some(m) = marker_px
-            && rect.contains(m, cfg.arm_margin_px)
-        {
-            out.rejections.push(Rejection {
-                center_px: rect.center_px,
-                reason: RejectReason::ArmInView,
+                reason,
             });
             continue;
         }
@@ -531,20 +521,50 @@ pub fn identify_image(
             }
         }
     }
+    measure_candidates(img, cfg, level, candidates, &mut out);
+    out.detections
+        .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
+    Ok(out)
+}
+
+/// Why `rect` cannot be measured where it is: cut by the image border (when at least
+/// `border_min_length_px` long, if given) or under the marker, the pusher, with the arm in the
+/// way.
+fn obstructed(
+    rect: &ImageRect,
+    cfg: &IdentifyConfig,
+    (w, h): (u32, u32),
+    marker_px: Option<[f64; 2]>,
+    border_min_length_px: Option<f64>,
+) -> Option<RejectReason> {
+    if touches_border(rect, cfg.border_margin_px, w, h)
+        && border_min_length_px.is_none_or(|l| rect.length_px >= l)
+    {
+        return Some(RejectReason::TouchesBorder);
+    }
+    if let Some(m) = marker_px
+        && rect.contains(m, cfg.arm_margin_px)
+    {
+        return Some(RejectReason::ArmInView);
+    }
+    None
+}
+
+/// The detections of the candidates that pass (the split ones were not checked for the border
+/// and the marker yet), refined to sub-pixel sides when `cfg.refine`.
+fn measure_candidates(
+    img: &GrayImage,
+    cfg: &IdentifyConfig,
+    level: u8,
+    candidates: Vec<Candidate>,
+    out: &mut Identification,
+) {
+    let (w, h) = img.dimensions();
     for (rect, contour_points, area_ratio, split) in candidates {
-        if touches_border(&rect, cfg.border_margin_px, w, h) {
+        if let Some(reason) = obstructed(&rect, cfg, (w, h), out.marker_px, None) {
             out.rejections.push(Rejection {
                 center_px: rect.center_px,
-                reason: RejectReason::TouchesBorder,
-            });
-            continue;
-        }
-        if let Some(m) = marker_px
-            && rect.contains(m, cfg.arm_margin_px)
-        {
-            out.rejections.push(Rejection {
-                center_px: rect.center_px,
-                reason: RejectReason::ArmInView,
+                reason,
             });
             continue;
         }
@@ -562,9 +582,6 @@ pub fn identify_image(
             sides,
         });
     }
-    out.detections
-        .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
-    Ok(out)
 }
 
 /// Most pixels [`split_merged`] erodes to part two boxes that touch. A corner pressed into a
