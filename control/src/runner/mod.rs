@@ -215,6 +215,33 @@ pub struct RunSummary {
     pub final_state: ArmState,
 }
 
+impl RunSummary {
+    /// The summary before the first tick: nothing counted, the lowest pusher height not seen.
+    #[must_use]
+    pub(crate) fn before_the_first_tick(rt: crate::rt::RtReport) -> Self {
+        Self {
+            ticks: 0,
+            clock_elapsed_s: 0.0,
+            loop_rate_hz: 0.0,
+            overruns: 0,
+            period_error: Percentiles::default(),
+            compute: Percentiles::default(),
+            compute_max_tick: 0,
+            rt,
+            max_tracking_error_m: 0.0,
+            min_pusher_height_m: f64::INFINITY,
+            trajectories_started: 0,
+            trajectories_done: 0,
+            trajectories_rejected: 0,
+            last_rejection: None,
+            clamped_ticks: 0,
+            statuses_dropped: 0,
+            fault: None,
+            final_state: ArmState::default(),
+        }
+    }
+}
+
 /// What a finished run gives back: the arm and the summary.
 pub type RunResult<A> = Result<(A, RunSummary), RunError>;
 
@@ -446,26 +473,7 @@ impl<A: Arm + 'static, K: Clock + 'static, W: WallClock + 'static> Runner<A, K, 
             state,
             input: StepInput::default(),
             out: StepOutput::default(),
-            summary: RunSummary {
-                ticks: 0,
-                clock_elapsed_s: 0.0,
-                loop_rate_hz: 0.0,
-                overruns: 0,
-                period_error: Percentiles::default(),
-                compute: Percentiles::default(),
-                compute_max_tick: 0,
-                rt,
-                max_tracking_error_m: 0.0,
-                min_pusher_height_m: f64::INFINITY,
-                trajectories_started: 0,
-                trajectories_done: 0,
-                trajectories_rejected: 0,
-                last_rejection: None,
-                clamped_ticks: 0,
-                statuses_dropped: 0,
-                fault: None,
-                final_state: ArmState::default(),
-            },
+            summary: RunSummary::before_the_first_tick(rt),
             stats: LoopStats::new(self.cfg.period_ns, realtime, clock_start, wall_start),
             watchdog: WatchdogMonitor::new(
                 self.watchdog,

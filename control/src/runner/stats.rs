@@ -220,23 +220,7 @@ mod tests {
     fn empty_summary(ticks: u64) -> RunSummary {
         RunSummary {
             ticks,
-            clock_elapsed_s: 0.0,
-            loop_rate_hz: 0.0,
-            overruns: 0,
-            period_error: Percentiles::default(),
-            compute: Percentiles::default(),
-            compute_max_tick: 0,
-            rt: crate::rt::RtReport::default(),
-            max_tracking_error_m: 0.0,
-            min_pusher_height_m: f64::INFINITY,
-            trajectories_started: 0,
-            trajectories_done: 0,
-            trajectories_rejected: 0,
-            last_rejection: None,
-            clamped_ticks: 0,
-            statuses_dropped: 0,
-            fault: None,
-            final_state: slp_hal::ArmState::default(),
+            ..RunSummary::before_the_first_tick(crate::rt::RtReport::default())
         }
     }
 }
