@@ -17,6 +17,8 @@
 //! - [`viscous`]: [`Viscous`], eqs. (6)-(8) and the position-controlled form.
 //! - [`learner`]: the paper's law eqs. (9)-(11) ([`PaperLaw`]) and the log-parameter EKF
 //!   ([`LogEkf`]).
+//! - [`logged`]: [`logged_push`], a push as a log records it (a timed pusher path) in these
+//!   terms.
 //! - [`model`]: the [`MotionModel`] trait, [`LearnedViscous`], [`CoulombModel`] and
 //!   [`learn_step`].
 //! - [`problem`]: the planning vocabulary ([`Problem`], [`Tolerance`], [`Reach`], [`Plan`]).
@@ -76,6 +78,7 @@ pub mod hinged;
 mod kalman;
 pub mod learner;
 pub mod load_shift;
+pub mod logged;
 pub mod model;
 pub mod problem;
 pub mod push;
@@ -99,6 +102,7 @@ pub use learner::{
     ShiftEkf, ThirdState,
 };
 pub use load_shift::{LearnedLoadShift, LoadShifted};
+pub use logged::{LOGGED_DT_S, LoggedPushPlan, logged_push};
 pub use model::{
     C_PRIOR_LOG_STD, CoulombModel, EstimatorKind, LearnedViscous, MotionModel, Prediction,
     PushRecord, StepReport, learn_step,
