@@ -120,6 +120,10 @@ pub struct LearnArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Fit the estimator to this push log (JSON Lines, `../shared/docs/push-log.md`) instead
+    /// of pushing in the simulator: per push the prediction, its error and what was learned.
+    #[arg(long, value_name = "FILE.jsonl", conflicts_with_all = ["scenario", "box_id", "pushes", "report", "seed"])]
+    pub from: Option<PathBuf>,
 }
 
 /// Simulator truth of the pushed box.
@@ -578,6 +582,9 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
 /// `slp learn` as the CLI runs it.
 #[must_use]
 pub fn run(args: &LearnArgs) -> ExitCode {
+    if let Some(path) = &args.from {
+        return crate::cli::learn_from::run(args.estimator.into(), path, args.json);
+    }
     crate::runtime::nodes::set_quiet(args.json);
     if let Some(dir) = &args.report
         && let Err(e) = std::fs::create_dir_all(dir)

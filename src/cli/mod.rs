@@ -7,6 +7,7 @@ pub mod bench;
 pub mod can;
 pub mod generate;
 pub mod learn;
+pub mod learn_from;
 pub mod node;
 pub mod perceive;
 pub mod plan;
