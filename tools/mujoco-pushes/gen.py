@@ -351,6 +351,42 @@ def plan_push(box, pose, face, offset, angle, gap, travel, speed):
     return (x + sw[0], y + sw[1]), dw
 
 
+def push_once(sim, start_xy, dirw, speed, n_move, on_sample=None):
+    """Moves the pusher from start_xy along dirw at speed for n_move samples, then holds it
+    until the box is at rest. Returns (path samples [t, x, y], per-step force on the box,
+    largest lift of the box) or None if the box did not come to rest within 5 s. on_sample, if
+    given, is called with the simulation at each sample (before its step)."""
+    dt = sim.s.timestep
+    steps_per_sample = round(SAMPLE_S / dt)
+    move_steps = n_move * steps_per_sample
+    sim.max_tilt = 0.0
+    max_lift = 0.0
+    forces, path = [], []
+    step = 0
+    hold = 0
+    while True:
+        moving = step < move_steps
+        s = min(step, move_steps) * dt * speed
+        p = (start_xy[0] + dirw[0] * s, start_xy[1] + dirw[1] * s)
+        if step % steps_per_sample == 0:
+            path.append([step * dt, p[0], p[1]])
+            if on_sample:
+                on_sample(sim)
+            # The log ends on a sample after the pusher has stopped and the box is at rest.
+            if step > move_steps and hold * dt >= REST_HOLD_S:
+                return path, forces, max_lift
+            if step * dt > move_steps * dt + 5.0:
+                return None
+        sim.pusher_xy = p
+        sim.pusher_v = (dirw[0] * speed, dirw[1] * speed) if moving else (0.0, 0.0)
+        sim.step()
+        forces.append(sim.pusher_force())
+        max_lift = max(max_lift, sim.lift())
+        lin, ang = sim.speeds()
+        hold = hold + 1 if (lin < REST_LIN_MPS and ang < REST_ANG_RPS) else 0
+        step += 1
+
+
 def run_box(args):
     """All pushes of one box: (log lines, truth entry, notes). Deterministic in (seed, box id)."""
     seed, box_id, kind, n_pushes, settings, attempt = args
@@ -393,32 +429,11 @@ def run_box(args):
         n_move = max(1, round(travel / speed / SAMPLE_S))
         travel = n_move * SAMPLE_S * speed
         steps_per_sample = round(SAMPLE_S / dt)
-        move_steps = n_move * steps_per_sample
         start_xy, dirw = plan_push(box, pose, face, offset, angle, gap, travel, speed)
-        sim.max_tilt = 0.0
-        max_lift = 0.0
-        forces, path = [], []
-        step = 0
-        hold = 0
-        while True:
-            moving = step < move_steps
-            s = min(step, move_steps) * dt * speed
-            p = (start_xy[0] + dirw[0] * s, start_xy[1] + dirw[1] * s)
-            if step % steps_per_sample == 0:
-                path.append([step * dt, p[0], p[1]])
-                # The log ends on a sample after the pusher has stopped and the box is at rest.
-                if not moving and step > move_steps and hold * dt >= REST_HOLD_S:
-                    break
-                if step * dt > move_steps * dt + 5.0:
-                    return None, None, f"box {box_id} push {k}: box still moving 5 s after the pusher stopped"
-            sim.pusher_xy = p
-            sim.pusher_v = (dirw[0] * speed, dirw[1] * speed) if moving else (0.0, 0.0)
-            sim.step()
-            forces.append(sim.pusher_force())
-            max_lift = max(max_lift, sim.lift())
-            lin, ang = sim.speeds()
-            hold = hold + 1 if (lin < REST_LIN_MPS and ang < REST_ANG_RPS) else 0
-            step += 1
+        res = push_once(sim, start_xy, dirw, speed, n_move)
+        if res is None:
+            return None, None, f"box {box_id} push {k}: box still moving 5 s after the pusher stopped"
+        path, forces, max_lift = res
         if sim.max_tilt > MAX_TILT_DEG or max_lift > MAX_LIFT_M:
             return None, None, (f"box {box_id} push {k}: tipped (tilt {sim.max_tilt:.1f} deg, "
                                 f"lift {max_lift * 1e3:.2f} mm)")
