@@ -193,8 +193,8 @@ def check_turn(settings):
 
 def check_determinism(settings):
     """(4) Same seed, byte-identical output, whatever the number of workers."""
-    a = gen.generate(3, 3, 7, settings, 1, gen.KINDS, log=None)
-    b = gen.generate(3, 3, 7, settings, 2, gen.KINDS, log=None)
+    a = gen.generate(3, 3, 7, settings, 1, gen.KINDS)
+    b = gen.generate(3, 3, 7, settings, 2, gen.KINDS)
     same = a[0] == b[0] and json.dumps(a[1]) == json.dumps(b[1])
     return report("determinism", same, f"3 boxes x 3 pushes twice (1 and 2 workers): "
                   f"{'byte-identical' if same else 'DIFFERENT'} ({len(a[0])} bytes)")

@@ -16,7 +16,6 @@ import math
 import multiprocessing
 import os
 import sys
-import tempfile
 import time
 
 import mujoco
@@ -473,7 +472,7 @@ def run_box(args):
 # ----------------------------------------------------------------------------------------------
 # Generation.
 
-def generate(n_boxes, n_pushes, seed, settings, workers, kinds, max_attempts=5, log=sys.stderr):
+def generate(n_boxes, n_pushes, seed, settings, workers, kinds, max_attempts=5):
     """All boxes: (jsonl text, truth dict, summary lines)."""
     t0 = time.time()
     pending = {b: 0 for b in range(n_boxes)}
