@@ -397,8 +397,9 @@ pub fn stop_sentence(s: &StopReason) -> String {
 
 /// Writes `report.json` and the pictures into `dir`: `start.png` and `final.png` (the camera's
 /// view with the goals outlined and the boxes as the robot saw them, like the paper's Fig. 8),
-/// `paths.png` (each box's observed path beside the planned ones over the table) and
-/// `learning.png` (the learned `c` and the prediction error per push).
+/// `paths.png` (each box's observed path beside the planned ones over the table),
+/// `learning.png` (the learned `c` and the prediction error per push) and `pushes.jsonl` (the
+/// pushes as a push log, for `slp learn --from`).
 ///
 /// # Errors
 /// When a file cannot be written or a picture cannot be drawn.
@@ -415,6 +416,12 @@ pub fn write_report_dir(
     let path = dir.join("report.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("writing {}", path.display()))?;
+    let path = dir.join("pushes.jsonl");
+    std::fs::write(
+        &path,
+        crate::runtime::push_log::to_jsonl(&outcome.push_log)?,
+    )
+    .with_context(|| format!("writing {}", path.display()))?;
 
     let exec = &outcome.exec;
     let size_of = |i: usize| -> [f64; 3] {

@@ -78,6 +78,24 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     assert_eq!(saved["run"]["pushes"], a["pushes"]);
+    // The pushes as a push log: one line per push, each refitted by `slp learn --from`.
+    let log = dir.join("pushes.jsonl");
+    let lines = slp::runtime::push_log::read(&log).unwrap();
+    assert_eq!(lines.len() as u64, pushes);
+    for (l, h) in lines
+        .iter()
+        .zip(saved["mission"]["exec"]["history"].as_array().unwrap())
+    {
+        assert_eq!(l.box_id, h["box_id"].as_u64().unwrap());
+        assert!(l.force.is_some() && l.pusher.path.len() > 50, "{l:?}");
+    }
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(["learn", "--from", log.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fit: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(fit["pushes"].as_array().unwrap().len() as u64, pushes);
 
     // Same seed: the same run, bit for bit (wall time and the report path aside).
     let (mut a, mut b) = (a, b);

@@ -34,6 +34,10 @@ use crate::runtime::reach::IkReach;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
+use crate::runtime::push_log::LoggedPush;
+use push_logger::{PathSampler, PendingPush};
+
+mod push_logger;
 use crate::runtime::ipc::events::{Inlet, Outlet};
 use crate::runtime::ipc::messages::TrajectoryAckMsg;
 use crate::runtime::ipc::messages::{
@@ -90,6 +94,9 @@ pub struct MissionOutcome {
     pub measured_sizes_m: Vec<[f64; 3]>,
     /// The planner's reach: the heights and seed its [`IkReach`] was made with.
     pub reach: ReachSpec,
+    /// The pushes, as a push log records them (`pushes.jsonl` of the report directory).
+    #[serde(skip)]
+    pub push_log: Vec<LoggedPush>,
 }
 
 /// How a mission's [`IkReach`] was made (the LWA3 model's IK at these heights, with this
@@ -132,10 +139,12 @@ struct ForceSampler {
     baseline: Vec<slp_hal::ArmState>,
     averager: slp_control::dynamics::PushForceAverager,
     calibrated: bool,
+    /// The push's path and force for the push log.
+    log: PathSampler,
 }
 
 impl ForceSampler {
-    fn new(dir: [f64; 2], baseline_s: (f64, f64), contact_s: (f64, f64)) -> Self {
+    fn new(dir: [f64; 2], baseline_s: (f64, f64), contact_s: (f64, f64), log: PathSampler) -> Self {
         Self {
             baseline_s,
             contact_s,
@@ -145,11 +154,25 @@ impl ForceSampler {
                 CONTACT_THRESHOLD_N,
             ),
             calibrated: false,
+            log,
         }
     }
 
     /// One joint state at trajectory time `t_s`.
     fn feed(
+        &mut self,
+        est: &mut slp_control::dynamics::ForceEstimator,
+        kin: &Kinematics,
+        t_s: f64,
+        state: &slp_hal::ArmState,
+    ) {
+        self.feed_force(est, t_s, state);
+        self.log
+            .feed(kin, self.calibrated.then_some(&*est), t_s, state);
+    }
+
+    /// The force windows: the baseline, then the mean over the contact.
+    fn feed_force(
         &mut self,
         est: &mut slp_control::dynamics::ForceEstimator,
         t_s: f64,
@@ -176,6 +199,8 @@ impl ForceSampler {
 
 /// Force below which the pusher counts as not touching, N.
 const CONTACT_THRESHOLD_N: f64 = 0.1;
+/// The push log's path goes on this long after the push's end, s (the pusher holds there).
+const LOG_AFTER_S: f64 = 0.2;
 /// Skip this long after contact (the impact goes into the arm's inertia first), s.
 const IMPACT_S: f64 = 0.1;
 
@@ -217,6 +242,14 @@ pub struct IpcWorld<'a> {
     bad_trajectory: Option<BadTrajectoryKind>,
     /// Calibrations run again because perception answered uncalibrated (a restarted node).
     recalibrations: u32,
+    /// The pusher's radius, m.
+    radius_m: f64,
+    /// The last push, until the observation after it says where its box came to rest.
+    pending: Option<PendingPush>,
+    /// The pushes done, as a push log records them.
+    logged: Vec<LoggedPush>,
+    /// The push log's `source`.
+    source: String,
 }
 
 /// Calibrations a mission runs again for a restarted perception node before it gives up.
@@ -338,7 +371,17 @@ impl<'a> IpcWorld<'a> {
             last_sizes: Vec::new(),
             bad_trajectory: None,
             recalibrations: 0,
+            radius_m: scenario.pusher.radius_m,
+            pending: None,
+            logged: Vec::new(),
+            source: format!("slp run, scenario {}", scenario.name),
         })
+    }
+
+    /// The pushes done so far whose outcome was observed, as a push log records them.
+    #[must_use]
+    pub fn push_log(&self) -> &[LoggedPush] {
+        &self.logged
     }
 
     fn drain(&mut self) {
@@ -489,7 +532,7 @@ impl<'a> IpcWorld<'a> {
                     }
                     for js in &collected {
                         let t = (js.stamp_ns as f64 - t0) * 1e-9 / scale;
-                        smp.feed(&mut self.force, t, &js.to_state());
+                        smp.feed(&mut self.force, &self.kin, t, &js.to_state());
                     }
                 }
                 return Ok(());
@@ -820,11 +863,18 @@ impl<'a> IpcWorld<'a> {
 
 impl World for IpcWorld<'_> {
     fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
-        Ok(self
+        let seen: Vec<Option<PlanarPose>> = self
             .look()?
             .into_iter()
             .map(|b| b.map(|(p, _)| p))
-            .collect())
+            .collect();
+        if let Some(pending) = self.pending.take()
+            && let Some(Some(end)) = seen.get(pending.box_id).copied()
+            && let Some(line) = pending.finish(end, &self.source)
+        {
+            self.logged.push(line);
+        }
+        Ok(seen)
     }
 
     fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
@@ -857,16 +907,30 @@ impl World for IpcWorld<'_> {
             push.dir,
             (t_pre + 0.5 * (t_contact - t_pre), t_contact - 0.02),
             (t_contact + IMPACT_S, t_contact + planned.duration_s),
+            PathSampler::new(t_pre, t_contact + planned.duration_s + LOG_AFTER_S),
         );
         let wps = push.waypoints;
         self.force.clear_baseline();
+        self.pending = None;
         match self.run_sampled(&wps, AfterTrajectory::Hold, Some(&mut sampler)) {
             Err(WorldError::Refused(why)) => {
                 self.refused_pushes += 1;
                 Err(WorldError::Refused(why))
             }
-            other => other.map(|()| PushFeedback {
-                mean_force_n: sampler.mean_force_n(),
+            other => other.map(|()| {
+                let mean_force_n = sampler.mean_force_n();
+                self.pending = Some(PendingPush {
+                    box_id: step.box_id,
+                    size_m: [
+                        step.push.size.length_m,
+                        step.push.size.width_m,
+                        self.last_sizes.get(step.box_id).map_or(0.0, |s| s[2]),
+                    ],
+                    start: step.push.start,
+                    radius_m: self.radius_m,
+                    samples: sampler.log,
+                });
+                PushFeedback { mean_force_n }
             }),
         }
     }
@@ -1100,6 +1164,8 @@ pub fn run_mission(
     if let Err(e) = world.finish() {
         log("planner", &format!("final park: {e}"));
     }
+    let push_log =
+        push_logger::with_executor_ends(std::mem::take(&mut world.logged), &exec.history);
     Ok(MissionOutcome {
         exec,
         calibration_error_m: Some(residual),
@@ -1109,5 +1175,6 @@ pub fn run_mission(
         refused_pushes: world.refused_pushes,
         measured_sizes_m: world.last_sizes.clone(),
         reach: reach_spec,
+        push_log,
     })
 }
