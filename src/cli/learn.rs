@@ -2,7 +2,9 @@
 //! perception and this learning loop as nodes over iceoryx2; the camera calibrated with the arm
 //! first), with varied edges and offsets, and prints per push the learned parameters, their
 //! uncertainty and the error of the model learned so far on that push (predicted before it,
-//! measured after it by the camera). `--report DIR` writes `learning.png` and `learn.json`.
+//! measured after it by the camera). `--report DIR` writes `learning.png`, `learn.json` and
+//! `pushes.jsonl` (the pushes as a push log). `--from FILE.jsonl` fits a push log instead
+//! (`learn_from`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,6 +25,7 @@ use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
 use crate::runtime::ipc::{Names, Shutdown};
 use crate::runtime::nodes::NodeError;
 use crate::runtime::nodes::mission::{Prepared, prepare};
+use crate::runtime::push_log::LoggedPush;
 use crate::runtime::pushes;
 use crate::runtime::reach::IkReach;
 use crate::runtime::run::{RunOptions, run_stack};
@@ -164,10 +167,14 @@ pub struct LearnReport {
     pub stopped_early: Option<String>,
     /// Pushes whose outcome the estimator refused (its estimate unchanged by them).
     pub not_learned: Vec<NotLearned>,
+    /// The pushes as a push log records them (`pushes.jsonl` beside `learn.json`).
+    #[serde(skip)]
+    pub push_log: Vec<LoggedPush>,
 }
 
 /// The learning loop's result.
 struct Learned {
+    push_log: Vec<LoggedPush>,
     records: Vec<PushRecord>,
     executed: Vec<Push>,
     residual: f64,
@@ -411,6 +418,7 @@ fn learn_loop(
         }
         .map_err(|e| plan_err(&e))?;
         let pose = disambiguate_axes(vec![pose], &[predicted.outcome.pose], &[size])[0];
+        world.reread_last_end(id, pose);
         let observed = Observation {
             pose,
             mean_force_n: feedback.mean_force_n,
@@ -435,6 +443,7 @@ fn learn_loop(
         crate::runtime::nodes::log("planner", &format!("final park: {e}"));
     }
     Ok(Learned {
+        push_log: world.push_log().to_vec(),
         records,
         executed,
         residual,
@@ -576,6 +585,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
         },
         stopped_early: learned.stopped_early,
         not_learned: learned.not_learned,
+        push_log: learned.push_log,
     })
 }
 
@@ -626,6 +636,14 @@ pub fn run(args: &LearnArgs) -> ExitCode {
         let text = serde_json::to_string_pretty(&report).unwrap_or_default();
         if let Err(e) = std::fs::write(&json, text) {
             eprintln!("slp: writing {}: {e}", json.display());
+            return ExitCode::from(EXIT_FAULT);
+        }
+        let log = dir.join("pushes.jsonl");
+        let written = crate::runtime::push_log::to_jsonl(&report.push_log)
+            .map_err(|e| e.to_string())
+            .and_then(|text| std::fs::write(&log, text).map_err(|e| e.to_string()));
+        if let Err(e) = written {
+            eprintln!("slp: writing {}: {e}", log.display());
             return ExitCode::from(EXIT_FAULT);
         }
     }

@@ -384,6 +384,16 @@ impl<'a> IpcWorld<'a> {
         &self.logged
     }
 
+    /// Replaces the end of the last logged push of box `box_id` (if the last one is of that
+    /// box) with `end`: the pose read in the axes the caller expects (its prediction's).
+    pub fn reread_last_end(&mut self, box_id: usize, end: PlanarPose) {
+        if let Some(last) = self.logged.last_mut()
+            && last.box_id == box_id as u64
+        {
+            last.end = end.into();
+        }
+    }
+
     fn drain(&mut self) {
         while let Ok(Some(s)) = self.joints.receive() {
             self.joint = *s.payload();
