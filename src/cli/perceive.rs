@@ -37,7 +37,7 @@ use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
 
 use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
-use crate::runtime::calibration::{CAL_PLANE_Z_M, calibration_targets};
+use crate::runtime::calibration::{calibration_plane_z_m, calibration_targets};
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
 
 /// The perception accuracy targets: centre 2 mm, heading 1 degree, sides 3 mm.
@@ -389,7 +389,7 @@ impl Rig {
         let kin = Kinematics::new(&model);
         let ik = seeded_ik(&model, scenario.seed);
         let start = IkTarget {
-            position_m: nalgebra::Vector3::new(0.30, 0.0, CAL_PLANE_Z_M + 0.15),
+            position_m: nalgebra::Vector3::new(0.30, 0.0, calibration_plane_z_m(scenario) + 0.15),
             yaw_rad: None,
         };
         let q = ik
@@ -531,7 +531,8 @@ impl Rig {
 /// marker is not found or a file cannot be written.
 pub fn in_simulator(args: &PerceiveArgs, scenario: &Scenario) -> Result<PerceiveReport> {
     let mut rig = Rig::new(scenario)?;
-    let (fit_t, held_t) = calibration_targets();
+    let plane_z_m = calibration_plane_z_m(scenario);
+    let (fit_t, held_t) = calibration_targets(plane_z_m);
     let (fit, mut refused) = rig.measure(&fit_t)?;
     let (held, refused_held) = rig.measure(&held_t)?;
     refused.extend(refused_held);
@@ -541,7 +542,7 @@ pub fn in_simulator(args: &PerceiveArgs, scenario: &Scenario) -> Result<Perceive
             .with_context(|| format!("writing {}", path.display()))?;
     }
     // Park the pusher near the base, high up, out of the boxes' way.
-    let _ = rig.move_to([0.22, 0.0, CAL_PLANE_Z_M + 0.20])?;
+    let _ = rig.move_to([0.22, 0.0, plane_z_m + 0.20])?;
     let mut frame = GrayFrame::default();
     rig.capture(&mut frame)?;
     let img = frame_to_image(&frame)?;

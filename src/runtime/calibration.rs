@@ -1,17 +1,41 @@
 //! Where the arm holds the pusher's marker while the camera is calibrated: the same points for
 //! `slp perceive`, the mission and the tests that render the marker.
 
-/// Height of the calibration plane (the pusher centre): above every built-in box plus the
-/// pusher's radius, so straight moves between points clear them.
-pub const CAL_PLANE_Z_M: f64 = 0.08;
+use slp_sim::scenario::Scenario;
 
-/// Calibration points: a 3 x 3 grid on the calibration plane, the same grid's corners higher up
-/// (non-coplanar points for the projective camera), and held-out points between them; world,
-/// metres, (fit, held out). `slp perceive` and the mission move the pusher to these; the
-/// integration tests render the marker at them.
+/// Lowest height of the calibration plane (the pusher centre), m: above every built-in box plus
+/// the pusher's radius, so straight moves between points clear them.
+pub const CAL_PLANE_Z_M: f64 = 0.08;
+/// Room kept between the pusher's bottom and the top of the tallest box, m.
+pub const CAL_CLEARANCE_M: f64 = 0.015;
+
+/// The calibration plane of a table: [`CAL_PLANE_Z_M`], or higher where the scenario's tallest
+/// box and the pusher's radius need it (with [`CAL_CLEARANCE_M`]), so that the sweep between the
+/// points passes over every box instead of through it.
 #[must_use]
-pub fn calibration_targets() -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
-    let z = CAL_PLANE_Z_M;
+pub fn calibration_plane_z_m(scenario: &Scenario) -> f64 {
+    let tallest = scenario
+        .boxes
+        .iter()
+        .map(|b| b.size_m[2])
+        .fold(0.0_f64, f64::max);
+    let needed = tallest + scenario.pusher.radius_m + CAL_CLEARANCE_M;
+    // Within a micrometre of the lowest plane is the lowest plane (5 + 1.5 + 1.5 cm is not
+    // exactly 8 cm in binary).
+    if needed <= CAL_PLANE_Z_M + 1e-6 {
+        CAL_PLANE_Z_M
+    } else {
+        needed
+    }
+}
+
+/// Calibration points: a 3 x 3 grid on the calibration plane at `plane_z_m`, the same grid's
+/// corners higher up (non-coplanar points for the projective camera), and held-out points
+/// between them; world, metres, (fit, held out). `slp perceive` and the mission move the pusher
+/// to these (on [`calibration_plane_z_m`]); the integration tests render the marker at them.
+#[must_use]
+pub fn calibration_targets(plane_z_m: f64) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+    let z = plane_z_m;
     let mut fit = Vec::new();
     for &x in &[0.32, 0.45, 0.58] {
         for &y in &[-0.22, 0.0, 0.22] {

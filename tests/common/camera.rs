@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used)]
 
 use nalgebra::Vector3;
-use slp::runtime::calibration::calibration_targets;
+use slp::runtime::calibration::{calibration_plane_z_m, calibration_targets};
 use slp_hal::{GrayFrame, PlanarPose};
 use slp_perception::identify::frame_to_image;
 use slp_perception::{
@@ -24,7 +24,7 @@ pub fn calibrate(s: &Scenario) -> Calibration {
     let mut renderer = Renderer::new(&s.camera, &s.table, s.seed).unwrap();
     let mut frame = GrayFrame::default();
     let mut pipeline = Pipeline::new(Vec::new(), PipelineConfig::default());
-    let (fit, held) = calibration_targets();
+    let (fit, held) = calibration_targets(calibration_plane_z_m(s));
     for &w in fit.iter().chain(&held) {
         let scene = Scene {
             boxes: vec![],

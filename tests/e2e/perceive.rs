@@ -90,3 +90,30 @@ fn builtin_scenarios_within_targets() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A box taller than the lowest calibration plane's clearance (7 cm, under the pusher of
+/// radius 15 mm at the plane's 8 cm) standing below a calibration point: the sweep passes over
+/// it, so it is seen where it was put. Before the plane followed the tallest box, the sweep
+/// carried it 3.6 cm away.
+#[test]
+fn the_calibration_sweep_passes_over_a_tall_box() {
+    let dir = std::env::temp_dir().join(format!("slp-perceive-tall-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let s = Scenario::from_toml_str(
+        "name = \"tall-under-calibration\"\nseed = 1\n[table]\ncenter = [0.45, 0.0]\n\
+         size = [0.50, 0.70]\n[[box]]\nsize = [0.06, 0.05, 0.07]\nmass = 0.3\nfriction = 0.4\n\
+         start = [0.45, 0.22, 0.0]\ngoal = [0.45, 0.22, 0.0]\n",
+        "tall",
+    )
+    .unwrap();
+    let r = in_simulator(&args(&dir, "tall"), &s).unwrap();
+    assert!(r.calibration.plane_z_m > 0.09, "{:?}", r.calibration);
+    let b = &r.boxes[0];
+    let moved = (b.x - 0.45).hypot(b.y - 0.22);
+    assert!(
+        moved < 0.002,
+        "the box is seen {:.1} mm from where it stood",
+        moved * 1e3
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

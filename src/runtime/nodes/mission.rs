@@ -250,6 +250,8 @@ pub struct IpcWorld<'a> {
     logged: Vec<LoggedPush>,
     /// The push log's `source`.
     source: String,
+    /// The calibration plane's height, m (above the scenario's tallest box).
+    cal_plane_z_m: f64,
 }
 
 /// Calibrations a mission runs again for a restarted perception node before it gives up.
@@ -375,6 +377,7 @@ impl<'a> IpcWorld<'a> {
             pending: None,
             logged: Vec::new(),
             source: format!("slp run, scenario {}", scenario.name),
+            cal_plane_z_m: crate::runtime::calibration::calibration_plane_z_m(scenario),
         })
     }
 
@@ -775,7 +778,7 @@ impl<'a> IpcWorld<'a> {
                 "planner",
                 "perception answered uncalibrated (a restarted node?): calibrating again",
             );
-            let (fit, held) = crate::runtime::calibration::calibration_targets();
+            let (fit, held) = crate::runtime::calibration::calibration_targets(self.cal_plane_z_m);
             let mut markers = Vec::new();
             let (residual, _) = self.calibrate(&fit, &held, &mut markers)?;
             log(
@@ -1042,7 +1045,7 @@ pub fn prepare<'a>(
     timeout: Duration,
 ) -> Result<Prepared<'a>, NodeError> {
     let mut world = IpcWorld::connect(node, names, shutdown, scenario, timeout)?;
-    let (fit, held) = crate::runtime::calibration::calibration_targets();
+    let (fit, held) = crate::runtime::calibration::calibration_targets(world.cal_plane_z_m);
     let mut markers = Vec::new();
     let (residual, markers_refused) =
         world
