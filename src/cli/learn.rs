@@ -74,6 +74,22 @@ impl From<EstimatorArg> for EstimatorKind {
     }
 }
 
+impl EstimatorArg {
+    /// The estimator as the mission's motion model, or why it cannot be one.
+    ///
+    /// # Errors
+    /// An estimator the executor cannot plan with.
+    pub fn for_mission(self) -> Result<EstimatorKind, String> {
+        match self {
+            Self::LoadShift => Err(format!(
+                "--estimator {}: the executor cannot plan with it (it predicts one push at a time along the arm's path)",
+                EstimatorKind::from(self).name()
+            )),
+            other => Ok(other.into()),
+        }
+    }
+}
+
 /// Support points per side the load-shift estimator assumes (the simulator's default grid).
 const LOAD_SHIFT_GRID: usize = 4;
 

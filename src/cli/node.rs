@@ -99,6 +99,9 @@ pub enum NodeCommand {
         /// push; the control node should then run with --freeze-when-settled.
         #[arg(long)]
         mission: bool,
+        /// With --mission: the motion model each box is planned and learned with.
+        #[arg(long, value_enum, default_value_t = crate::cli::learn::EstimatorArg::Rls)]
+        estimator: crate::cli::learn::EstimatorArg,
     },
     /// The perception node: calibration, identification and tracking of the boxes in the
     /// camera's frames.
@@ -178,7 +181,11 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 .map(|(r, _)| NodeReport::Control(r))
                 .map_err(Err)
         }
-        NodeCommand::Planner { mission: true, .. } => {
+        NodeCommand::Planner {
+            mission: true,
+            estimator,
+            ..
+        } => {
             let s = scenario()?;
             let names = Names::new(&opts.instance).map_err(|e| Err(e.into()))?;
             let mopts = mission::MissionOptions {
@@ -186,6 +193,7 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 exec: {
                     let mut e = slp_planner::executor::ExecConfig::default();
                     e.rrt.seed = opts.rig.seed.unwrap_or(s.seed);
+                    e.estimator = estimator.for_mission().map_err(Ok)?;
                     e
                 },
                 progress: true,

@@ -67,6 +67,10 @@ pub(crate) struct RunArgs {
     /// With --scripted only the control node's faults apply (HAL, CAN, knock).
     #[arg(long = "fault", value_name = "NAME[:PARAM]", value_parser = parse_fault)]
     pub(crate) faults: Vec<crate::runtime::faults::FaultSpec>,
+    /// The motion model each box is planned and learned with (`slp learn --estimator`'s names;
+    /// the report names it).
+    #[arg(long, value_enum, default_value_t = crate::cli::learn::EstimatorArg::Rls)]
+    pub(crate) estimator: crate::cli::learn::EstimatorArg,
 }
 
 /// Refuses faults the run's backend cannot take (exit status 2), before anything starts.
@@ -226,6 +230,13 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
     if !check_faults(&args.faults, t, scenario.boxes.len()) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
+    let estimator = match args.estimator.for_mission() {
+        Ok(e) => e,
+        Err(why) => {
+            eprintln!("slp: {why}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
     let report_dir = if args.no_report {
         None
     } else {
@@ -260,6 +271,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
             .as_deref()
             .map(|p| crate::runtime::record::RecordSpec::for_cli(p, &t.scenario)),
         faults: args.faults.clone(),
+        estimator,
         ..crate::runtime::run::RunOptions::default()
     };
     match crate::runtime::run::run(&scenario, &opts) {

@@ -96,6 +96,8 @@ pub struct Truth {
 pub struct RunReport {
     /// Scenario name.
     pub scenario: String,
+    /// The motion model the boxes were planned and learned with (`--estimator`).
+    pub estimator: &'static str,
     /// Every box within the goal tolerance (as observed).
     pub success: bool,
     /// Why the run ended.
@@ -181,6 +183,8 @@ pub struct RunOptions {
     pub record: Option<crate::runtime::record::RecordSpec>,
     /// Faults to inject (`slp run --fault`, see [`crate::runtime::faults`]).
     pub faults: Vec<crate::runtime::faults::FaultSpec>,
+    /// The motion model the mission plans and learns with.
+    pub estimator: slp_planner::EstimatorKind,
 }
 
 impl Default for RunOptions {
@@ -193,6 +197,7 @@ impl Default for RunOptions {
             peer_timeout: crate::runtime::nodes::DEFAULT_PEER_TIMEOUT,
             record: None,
             faults: Vec::new(),
+            estimator: slp_planner::EstimatorKind::Rls,
         }
     }
 }
@@ -212,6 +217,7 @@ pub fn run(
         exec: {
             let mut e = ExecConfig::default();
             e.rrt.seed = seed;
+            e.estimator = opts.estimator;
             e
         },
         progress: opts.progress,
@@ -538,6 +544,7 @@ pub fn build_report(
     });
     RunReport {
         scenario: scenario.name.clone(),
+        estimator: outcome.estimator,
         success: exec.success,
         stop: exec.reason.clone(),
         pushes: exec.pushes,

@@ -78,6 +78,8 @@ pub struct MarkerRecord {
 /// What the mission did.
 #[derive(Debug, Clone, Serialize)]
 pub struct MissionOutcome {
+    /// The motion model the boxes were planned and learned with.
+    pub estimator: &'static str,
     /// The executor's report.
     pub exec: ExecReport,
     /// Held-out RMS error of the calibration, m.
@@ -1180,6 +1182,7 @@ pub fn run_mission(
     let push_log =
         push_logger::with_executor_ends(std::mem::take(&mut world.logged), &exec.history);
     Ok(MissionOutcome {
+        estimator: exec_cfg.estimator.name(),
         exec,
         calibration_error_m: Some(residual),
         markers,
