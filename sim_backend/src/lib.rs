@@ -22,6 +22,7 @@ mod error;
 #[cfg(feature = "physics")]
 mod friction;
 pub mod scenario;
+pub mod support;
 #[cfg(feature = "physics")]
 pub mod tap;
 #[cfg(feature = "physics")]

@@ -54,6 +54,8 @@ use serde::{Deserialize, Serialize, Serializer};
 use slp_hal::PlanarPose;
 use toml::Spanned;
 
+pub use crate::support::SupportKind;
+
 /// Geometric slack, metres: touching footprints do not overlap, a footprint touching the table
 /// edge is on the table, an anchor on a footprint's edge is inside it.
 const GEOMETRY_EPS_M: f64 = 1e-9;
@@ -193,7 +195,7 @@ impl Default for PusherSpec {
     }
 }
 
-/// `[[box]]`: one cuboid object. Every key is required.
+/// `[[box]]`: one cuboid object. Every key is required but `support`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct BoxSpec {
     /// Key `size`: length (body x), breadth (body y), height, metres; all positive.
@@ -210,6 +212,11 @@ pub struct BoxSpec {
     /// Key `goal`: `[x, y, theta]`, world frame.
     #[serde(serialize_with = "serialize_pose")]
     pub goal: PlanarPose,
+    /// Key `support` (slp's extension of the format; optional): how the box's weight is spread
+    /// over its bottom face, `"uniform"` (default), `"corners"`, `"ring"` or `"random:SEED"`
+    /// (truth). See [`SupportKind`]. Left out when written back if uniform.
+    #[serde(skip_serializing_if = "SupportKind::is_uniform")]
+    pub support: SupportKind,
 }
 
 impl BoxSpec {
@@ -766,6 +773,7 @@ struct RawBox {
     friction: Spanned<f64>,
     start: Spanned<[f64; 3]>,
     goal: Spanned<[f64; 3]>,
+    support: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -905,12 +913,26 @@ fn parse(text: &str, default_name: &str, origin: &str) -> Result<Scenario, Scena
         rec.lines
             .insert(format!("box[{i}]"), line_of(text, b.span().start));
         let b = b.into_inner();
+        let support_field = format!("box[{i}].support");
+        let support = match b.support {
+            None => SupportKind::Uniform,
+            Some(v) => {
+                let line = line_of(text, v.span().start);
+                SupportKind::parse(v.get_ref()).map_err(|message| ScenarioError::InvalidValue {
+                    origin: origin.to_owned(),
+                    field: Some(support_field.clone()),
+                    line: Some(line),
+                    message,
+                })?
+            }
+        };
         boxes.push(BoxSpec {
             size_m: rec.take(format!("box[{i}].size"), b.size),
             mass_kg: rec.take(format!("box[{i}].mass"), b.mass),
             friction: rec.take(format!("box[{i}].friction"), b.friction),
             start: pose(rec.take(format!("box[{i}].start"), b.start)),
             goal: pose(rec.take(format!("box[{i}].goal"), b.goal)),
+            support,
         });
     }
 
@@ -1439,6 +1461,7 @@ mod tests {
             friction: 0.5,
             start: PlanarPose::default(),
             goal: PlanarPose::default(),
+            support: SupportKind::Uniform,
         };
         let a = b.footprint_corners(&PlanarPose::new(0.0, 0.0, 0.0));
         let touching = b.footprint_corners(&PlanarPose::new(0.1, 0.0, 0.0));
@@ -1481,6 +1504,7 @@ mod tests {
                 friction: 0.5,
                 start: PlanarPose::default(),
                 goal: PlanarPose::default(),
+                support: SupportKind::Uniform,
             };
             let c0 = b.footprint_corners(&PlanarPose::new(0.0, 0.0, 0.3));
             let c1 = b.footprint_corners(&PlanarPose::new(x, y, t));

@@ -814,3 +814,71 @@ proptest! {
         }
     }
 }
+
+// ----- the `support` key (slp's extension) ---------------------------------------------------------
+
+#[test]
+fn support_defaults_to_uniform_and_reads_every_kind() {
+    use slp_sim::scenario::SupportKind;
+    let s = load(TWO_BOXES).unwrap();
+    assert!(s.boxes.iter().all(|b| b.support == SupportKind::Uniform));
+    // Written out, the default is the file without the key: a scenario's text, and the report
+    // that embeds it, are what they were before the key existed.
+    assert!(!toml::to_string(&s).unwrap().contains("support"));
+    for (value, kind) in [
+        ("uniform", SupportKind::Uniform),
+        ("corners", SupportKind::Corners),
+        ("ring", SupportKind::Ring),
+        ("random:0", SupportKind::Random { seed: 0 }),
+        (
+            "random:18446744073709551615",
+            SupportKind::Random { seed: u64::MAX },
+        ),
+    ] {
+        // After box 1's goal (line 15).
+        let text = append(TWO_BOXES, &format!("support = \"{value}\"\n"));
+        let s = load(&text).unwrap_or_else(|e| panic!("{value}: {e}"));
+        assert_eq!(s.boxes[0].support, SupportKind::Uniform);
+        assert_eq!(s.boxes[1].support, kind, "{value}");
+        let written = toml::to_string(&s).unwrap();
+        assert_eq!(
+            written.contains("support"),
+            kind != SupportKind::Uniform,
+            "{written}"
+        );
+        assert_eq!(load(&written).unwrap(), s, "{written}");
+    }
+}
+
+#[test]
+fn a_bad_support_is_refused_naming_the_box_and_the_key() {
+    // Box 0's support, in place of its goal's line neighbour: line 10 is box 1's header, so put
+    // the key on a line of its own after box 0's goal (line 9).
+    let with = |v: &str| {
+        let mut lines: Vec<String> = TWO_BOXES.lines().map(str::to_owned).collect();
+        lines.insert(9, format!("support = {v}"));
+        lines.join("\n") + "\n"
+    };
+    let expected = "expected \"uniform\" (the default), \"corners\", \"ring\" or \"random:SEED\"";
+    for bad in ["\"edges\"", "\"Corners\"", "\"random\"", "\"\""] {
+        let err = assert_rejected(&with(bad), "box[0].support", 10, expected);
+        assert!(err.to_string().contains(bad), "{err}");
+    }
+    let err = assert_rejected(&with("\"random:-3\""), "box[0].support", 10, "`-3`");
+    assert_eq!(
+        err.to_string(),
+        "bad-scenario, line 10: `box[0].support`: \"random:-3\": the seed `-3` is not a whole number from 0 to 18446744073709551615"
+    );
+    assert_rejected(&with("\"random:1.5\""), "box[0].support", 10, "`1.5`");
+    // Not a string at all: the deserializer's message, still at the key.
+    assert_rejected(&with("4"), "box[0].support", 10, "string");
+    assert_rejected(&with("{ random = 3 }"), "box[0].support", 10, "string");
+    // A misspelt key is unknown, and the message lists `support` among the allowed ones.
+    let err = assert_rejected(
+        &append(TWO_BOXES, "suport = \"ring\"\n"),
+        "box[1].suport",
+        16,
+        "unknown key",
+    );
+    assert!(err.to_string().contains("`support`"), "{err}");
+}
