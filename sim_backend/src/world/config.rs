@@ -16,8 +16,9 @@ pub struct SimConfig {
     pub pusher_box_friction: f64,
     /// Effective Coulomb coefficient between two boxes. Default 0.3.
     pub box_box_friction: f64,
-    /// Support points along each side of a box's bottom face (`n x n` in all). Default 4; see
-    /// the `world` module docs for why.
+    /// Support points along each side of a box's bottom face (`n x n` in all) for a box whose
+    /// scenario `support` is `"uniform"` (the default); the other layouts have their own counts.
+    /// Default 4; see the `world` module docs for why.
     pub support_grid: usize,
     /// rapier solver iterations (substeps) per step. Default 4.
     pub solver_iterations: usize,

@@ -32,6 +32,14 @@
 //!   keeps three boxes at 48 table contacts; support never collapses to the four corners. The
 //!   weights are equal only because each box's roll and pitch inertia is scaled up
 //!   ([`SimConfig::tilt_inertia_scale`]): rapier's soft contacts share a load by effective mass.
+//!   That is the default layout; a box's scenario key `support` ([`SupportKind`]) stands it on
+//!   other points instead: four near its corners, a ring of 12 along its edges, or 4 to 9 seeded
+//!   random points, each sphere at most 2 mm and 5 % of the shorter side in radius, its lowest
+//!   point on the bottom face. Alike supports share the weight and a push's tipping moment as
+//!   equal linear springs would (a plane of loads through the points), so a layout whose points
+//!   are not centred and symmetric carries unequal loads: a different pressure distribution.
+//!   Nothing else depends on the layout: the friction solve below takes each support's load from
+//!   rapier's contacts, wherever the supports are.
 //! - **side cuboid for boxes**: the box raised by 1 mm (so it never touches the table), colliding
 //!   only with other boxes' side cuboids.
 //! - **side cuboid for the pusher**: the same cuboid again, colliding only with the pusher
@@ -119,6 +127,8 @@ pub use config::{SimConfig, TableFriction};
 
 use crate::SimError;
 use crate::scenario::Scenario;
+#[cfg(doc)]
+use crate::support::SupportKind;
 use contacts::normal_impulse_n_s;
 use objects::SimBox;
 
@@ -465,8 +475,9 @@ impl Sim {
     }
 
     /// The support points of box `i` in its body frame (x along its length, y along its
-    /// breadth), metres: the centres of `n x n` equal cells of the bottom face, each carrying an
-    /// equal share of the weight. Empty for an out-of-range index. Allocates.
+    /// breadth), metres: those of its scenario `support` ([`SupportKind::points_body`]), for the
+    /// default the centres of `n x n` equal cells of the bottom face, each carrying an equal
+    /// share of the weight. Empty for an out-of-range index. Allocates.
     #[must_use]
     pub fn support_points_body(&self, box_index: usize) -> Vec<[f64; 2]> {
         self.boxes

@@ -13,6 +13,7 @@ use super::{
 };
 use crate::SimError;
 use crate::scenario::{BoxSpec, Scenario};
+use crate::support::{SUPPORT_EXTENT, SupportKind};
 
 /// One simulated box.
 #[derive(Debug, Clone)]
@@ -127,9 +128,14 @@ fn check_box(bi: usize, b: &BoxSpec) -> Result<(), SimError> {
     Ok(())
 }
 
-/// The `n x n` support spheres of a box (`n` = [`SimConfig::support_grid`]) at the centres of
-/// equal cells of its bottom face, lowest points on that face, row by row along its length.
-/// Returns their body-frame positions and their handles, in the same order.
+/// The support spheres of a box at the points of its [`SupportKind`], lowest points on its
+/// bottom face, in [`SupportKind::points_body`] order (uniform: the `n x n` grid of
+/// [`SimConfig::support_grid`], row by row along its length). Returns their body-frame positions
+/// and their handles, in the same order.
+///
+/// Sphere radius: [`SUPPORT_SPHERE_RADIUS_M`], at most half a grid cell for the uniform grid
+/// and at most the inset of the other kinds' points from the footprint's edges (5 % of the
+/// shorter side), so every sphere stays under the box.
 fn insert_supports(
     world: &mut PhysicsWorld,
     cfg: &SimConfig,
@@ -138,31 +144,29 @@ fn insert_supports(
 ) -> (Vec<[f64; 2]>, Vec<ColliderHandle>) {
     let n = cfg.support_grid;
     let [l, w, h] = b.size_m;
-    let r_s = SUPPORT_SPHERE_RADIUS_M.min(0.5 * l.min(w) / n as f64);
-    let mut support_body = Vec::with_capacity(n * n);
-    let mut supports = Vec::with_capacity(n * n);
+    let r_s = match b.support {
+        SupportKind::Uniform => SUPPORT_SPHERE_RADIUS_M.min(0.5 * l.min(w) / n as f64),
+        _ => SUPPORT_SPHERE_RADIUS_M.min(0.5 * (1.0 - SUPPORT_EXTENT) * l.min(w)),
+    };
+    let support_body = b.support.points_body(l, w, n);
+    let mut supports = Vec::with_capacity(support_body.len());
     // With the planar solve rapier's table contacts are frictionless (`Min` with 0).
     let support_friction = match cfg.table_friction {
         TableFriction::Planar => 0.0,
         TableFriction::Rapier => b.friction as f32,
     };
-    for ix in 0..n {
-        for iy in 0..n {
-            let x = ((ix as f64 + 0.5) / n as f64 - 0.5) * l;
-            let y = ((iy as f64 + 0.5) / n as f64 - 0.5) * w;
-            support_body.push([x, y]);
-            supports.push(
-                world.insert_collider(
-                    ColliderBuilder::ball(r_s as f32)
-                        .translation(Vector::new(x as f32, y as f32, (-0.5 * h + r_s) as f32))
-                        .density(0.0)
-                        .friction(support_friction)
-                        .friction_combine_rule(CoefficientCombineRule::Average)
-                        .collision_groups(groups(G_SUPPORT, G_TABLE)),
-                    Some(body),
-                ),
-            );
-        }
+    for &[x, y] in &support_body {
+        supports.push(
+            world.insert_collider(
+                ColliderBuilder::ball(r_s as f32)
+                    .translation(Vector::new(x as f32, y as f32, (-0.5 * h + r_s) as f32))
+                    .density(0.0)
+                    .friction(support_friction)
+                    .friction_combine_rule(CoefficientCombineRule::Average)
+                    .collision_groups(groups(G_SUPPORT, G_TABLE)),
+                Some(body),
+            ),
+        );
     }
     (support_body, supports)
 }
