@@ -5,8 +5,13 @@
 //! name), the offending field (`box[1].friction`) and, when the scenario came from text, the
 //! 1-based line of the offending value.
 //!
-//! The robot's side of the stack must not read the "truth" fields (mass, friction, hinges): only
-//! the simulator and the reports do.
+//! The robot's side of the stack must not read the "truth" fields (mass, friction, hinges, the
+//! boxes' `support`): only the simulator and the reports do.
+//!
+//! # Extensions
+//! Beyond the format, a `[[box]]` may have the key `support` (optional, default `"uniform"`):
+//! the layout of the points it stands on, [`SupportKind`]. The project README's "Scenario-format
+//! extensions" describes it.
 //!
 //! # Frames
 //! Every position is in the world frame (= robot base frame), metres; angles are radians about
