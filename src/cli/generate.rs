@@ -203,7 +203,7 @@ fn draw_supports(seed: u64, k: usize, n: usize, kinds: &[SupportDraw]) -> Vec<Op
         return vec![None; n];
     }
     let mut r = stream(seed, k);
-    let mut rng = Rng::new(r.next_u64() ^ 0x5077_0a75_D4A3_0000);
+    let mut rng = Rng::new(r.next_u64() ^ 0x5077_0A75_D4A3_0000);
     (0..n)
         .map(|_| {
             Some(match kinds[rng.below(kinds.len())] {
