@@ -15,9 +15,9 @@ use slp_planner::executor::{World, disambiguate_axes};
 use slp_planner::geometry::{Footprint, inside_table, overlap, path_overlaps};
 use slp_planner::rrt::pusher_path;
 use slp_planner::{
-    BoxSize, CoulombModel, Edge, EstimatorKind, Layout, LearnedLoadShift, LearnedViscous,
-    MotionModel, Noise, Observation, PlanStep, PlannerError, Prediction, Push, PushRecord,
-    PusherMotion, Reach, Table, learn_step,
+    BoxSize, CoulombPatch, Edge, EstimatorKind, LearnedLoadShift, LearnedViscous, MotionModel,
+    Noise, Observation, PlanStep, PlannerError, Prediction, Push, PushRecord, PusherMotion, Reach,
+    Table, learn_step,
 };
 use slp_sim::scenario::Scenario;
 
@@ -537,6 +537,34 @@ fn progress_line(push_no: usize, push: &Push, rec: &PushRecord) -> String {
     )
 }
 
+/// The simulator's Coulomb patch of box `b` (its support layout, loads at rest, friction and
+/// weight) in the axes of a camera that measured its footprint as `seen`: the layout turned by
+/// a quarter when the camera's length is the box's breadth. Truth, for the report only.
+fn true_patch(b: &slp_sim::scenario::BoxSpec, seen: BoxSize) -> Result<CoulombPatch, PlannerError> {
+    let grid = slp_sim::SimConfig::default().support_grid;
+    let body = b.support.points_body(b.size_m[0], b.size_m[1], grid);
+    let turned = (seen.length_m - b.size_m[1]).abs() < (seen.length_m - b.size_m[0]).abs();
+    let points: Vec<[f64; 2]> = body
+        .iter()
+        .map(|p| if turned { [p[1], -p[0]] } else { *p })
+        .collect();
+    let shares = slp_sim::support::rest_shares(&points).unwrap_or_else(|| vec![1.0; points.len()]);
+    let supports: Vec<slp_planner::SupportPoint> = points
+        .iter()
+        .zip(&shares)
+        .map(|(p, w)| slp_planner::SupportPoint {
+            x_m: p[0],
+            y_m: p[1],
+            weight: w.max(0.0),
+        })
+        .collect();
+    CoulombPatch::from_points(
+        &supports,
+        b.friction,
+        b.mass_kg * slp_planner::model::G_M_S2,
+    )
+}
+
 /// Runs `slp learn`.
 ///
 /// # Errors
@@ -565,19 +593,12 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
     })
     .map_err(Err)?;
     let b = &scenario.boxes[args.box_id];
-    let coulomb = CoulombModel {
-        mu: b.friction,
-        mass_kg: b.mass_kg,
-        layout: Layout::Grid(4),
-    };
     // The true box in the true body axes: the executed pushes are in the camera's axes, which
     // may be a quarter turn off; the mean over the pushes' (edge, offset) of the Coulomb c is
-    // the same for a box and its quarter-turned self only when taken in matching axes, so use
-    // the camera's size (the first push's) with the true pressure layout.
+    // the same for a box and its quarter-turned self only when taken in matching axes, so the
+    // true support layout is turned into the camera's axes (the first push's size).
     let coulomb_equivalent_c_m = learned.executed.first().and_then(|first| {
-        let patch = coulomb
-            .patch(first.size.length_m, first.size.width_m)
-            .ok()?;
+        let patch = true_patch(b, first.size).ok()?;
         let cs: Vec<f64> = learned
             .executed
             .iter()
