@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs every cargo-fuzz target of fuzz/ (m5_decode, scenario_parse, image_decode) for a bounded
+# Runs every cargo-fuzz target of fuzz/ (m5_decode, scenario_parse, image_decode, push_log_parse) for a bounded
 # time on the stable toolchain and fails if any of them crashes, printing the input that did.
 #
 #   FUZZ_SECONDS   seconds per target (default 60)

@@ -6,8 +6,8 @@
 
 use std::process::{Command, Output};
 
-use slp::runtime::push_log::{self, LogPose, LogPusher, LogSize, LoggedPush};
 use slp_hal::PlanarPose;
+use slp_planner::push_log::{self, LogPose, LogPusher, LogSize, LoggedPush};
 use slp_planner::{BoxSize, CoulombPatch, logged_push};
 
 fn slp(args: &[&str]) -> Output {

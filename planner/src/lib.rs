@@ -19,6 +19,8 @@
 //!   ([`LogEkf`]).
 //! - [`logged`]: [`logged_push`], a push as a log records it (a timed pusher path) in these
 //!   terms.
+//! - [`push_log`]: push logs (JSON Lines: a lab's, another simulator's, `slp run`'s), read
+//!   strictly with line and field.
 //! - [`model`]: the [`MotionModel`] trait, [`LearnedViscous`], [`CoulombModel`] and
 //!   [`learn_step`].
 //! - [`problem`]: the planning vocabulary ([`Problem`], [`Tolerance`], [`Reach`], [`Plan`]).
@@ -82,6 +84,7 @@ pub mod logged;
 pub mod model;
 pub mod problem;
 pub mod push;
+pub mod push_log;
 pub mod rrt;
 pub mod viscous;
 

@@ -25,10 +25,10 @@ use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
 use crate::runtime::ipc::{Names, Shutdown};
 use crate::runtime::nodes::NodeError;
 use crate::runtime::nodes::mission::{Prepared, prepare};
-use crate::runtime::push_log::LoggedPush;
 use crate::runtime::pushes;
 use crate::runtime::reach::IkReach;
 use crate::runtime::run::{RunOptions, run_stack};
+use slp_planner::push_log::LoggedPush;
 
 /// Pusher speed of a learning push, m/s.
 const SPEED_M_S: f64 = 0.02;
@@ -676,7 +676,7 @@ pub fn run(args: &LearnArgs) -> ExitCode {
             return ExitCode::from(EXIT_FAULT);
         }
         let log = dir.join("pushes.jsonl");
-        let written = crate::runtime::push_log::to_jsonl(&report.push_log)
+        let written = slp_planner::push_log::to_jsonl(&report.push_log)
             .map_err(|e| e.to_string())
             .and_then(|text| std::fs::write(&log, text).map_err(|e| e.to_string()));
         if let Err(e) = written {

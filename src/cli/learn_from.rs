@@ -1,4 +1,4 @@
-//! `slp learn --from FILE.jsonl`: the learner fitted to a push log (`runtime::push_log`), push
+//! `slp learn --from FILE.jsonl`: the learner fitted to a push log (`slp_planner::push_log`), push
 //! by push as the mission learns online. Per push, in file order: the end pose predicted from
 //! the start, the pusher's path and what was learned from that box's earlier pushes; its error;
 //! the parameters learned after it. The summary gives the errors from each box's third push on.
@@ -16,7 +16,7 @@ use slp_planner::{
 
 use crate::cli::EXIT_BAD_INPUT;
 use crate::cli::bench::hist::percentile;
-use crate::runtime::push_log::{self, LogPose, LoggedPush};
+use slp_planner::push_log::{self, LogPose, LoggedPush};
 
 /// Pusher-box friction assumed by the estimators that do not learn it: a prior, not a
 /// measurement (a steel or plastic ball on cardboard or wood is about 0.2-0.3).
@@ -280,7 +280,8 @@ pub fn fit(kind: EstimatorKind, pushes: &[LoggedPush]) -> Result<(Vec<FittedPush
 /// # Errors
 /// The log's read or format error, or [`fit`]'s.
 pub fn report(kind: EstimatorKind, path: &Path) -> Result<LogReport, String> {
-    let pushes = push_log::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let pushes = push_log::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     let (fitted, boxes) = fit(kind, &pushes)?;
     let scored: Vec<&FittedPush> = fitted
         .iter()

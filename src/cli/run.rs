@@ -429,11 +429,8 @@ pub fn write_report_dir(
     std::fs::write(&path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("writing {}", path.display()))?;
     let path = dir.join("pushes.jsonl");
-    std::fs::write(
-        &path,
-        crate::runtime::push_log::to_jsonl(&outcome.push_log)?,
-    )
-    .with_context(|| format!("writing {}", path.display()))?;
+    std::fs::write(&path, slp_planner::push_log::to_jsonl(&outcome.push_log)?)
+        .with_context(|| format!("writing {}", path.display()))?;
 
     let exec = &outcome.exec;
     let size_of = |i: usize| -> [f64; 3] {

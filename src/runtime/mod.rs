@@ -7,7 +7,6 @@
 //!   [`nodes`] the control, perception, mission and scripted-planner nodes over them; [`run`]
 //!   runs the mission's nodes as threads and builds the report; [`track`] runs one scripted
 //!   push without them.
-//! - [`push_log`] reads and writes push logs (JSON Lines, one push per line).
 //! - [`faults`] injects faults; [`record`] and [`replay`] record every service to MCAP and
 //!   replay the planner and perception against a recording.
 //!
@@ -17,7 +16,6 @@ pub mod calibration;
 pub mod faults;
 pub mod ipc;
 pub mod nodes;
-pub mod push_log;
 pub mod pushes;
 pub mod reach;
 pub mod record;

@@ -80,7 +80,7 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     assert_eq!(saved["run"]["pushes"], a["pushes"]);
     // The pushes as a push log: one line per push, each refitted by `slp learn --from`.
     let log = dir.join("pushes.jsonl");
-    let lines = slp::runtime::push_log::read(&log).unwrap();
+    let lines = slp_planner::push_log::parse(&std::fs::read_to_string(&log).unwrap()).unwrap();
     assert_eq!(lines.len() as u64, pushes);
     for (l, h) in lines
         .iter()

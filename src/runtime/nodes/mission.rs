@@ -34,8 +34,8 @@ use crate::runtime::reach::IkReach;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
-use crate::runtime::push_log::LoggedPush;
 use push_logger::{PathSampler, PendingPush};
+use slp_planner::push_log::LoggedPush;
 
 mod push_logger;
 use crate::runtime::ipc::events::{Inlet, Outlet};

@@ -1,4 +1,4 @@
-//! The mission's pushes as a push log records them (`runtime::push_log`): the pusher centre's
+//! The mission's pushes as a push log records them (`slp_planner::push_log`): the pusher centre's
 //! path from forward kinematics of the measured joint states and the force estimated from their
 //! efforts, every [`LOG_DT_S`], from the pre-contact point to the end of the push; the box's
 //! pose at rest before it and after it as the executor saw them.
@@ -8,7 +8,7 @@ use slp_control::kinematics::Kinematics;
 use slp_hal::{ArmState, PlanarPose};
 use slp_planner::ExecutedPush;
 
-use crate::runtime::push_log::{LogPose, LogPusher, LogSize, LoggedPush, MAX_SAMPLE_GAP_S};
+use slp_planner::push_log::{LogPose, LogPusher, LogSize, LoggedPush, MAX_SAMPLE_GAP_S};
 
 /// Sample period of a logged path, s.
 pub const LOG_DT_S: f64 = 0.01;

@@ -92,14 +92,6 @@ pub struct LoggedPush {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum PushLogError {
-    /// The file could not be read.
-    #[error("{path}: {why}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The OS's answer.
-        why: String,
-    },
     /// A line is not a push (bad JSON, a missing or unknown key, a wrong type).
     #[error("line {line}, column {column}: {why}")]
     Syntax {
@@ -144,18 +136,6 @@ pub fn parse(text: &str) -> Result<Vec<LoggedPush>, PushLogError> {
         return Err(PushLogError::Empty);
     }
     Ok(out)
-}
-
-/// Reads and parses the push log at `path`.
-///
-/// # Errors
-/// As [`parse`], and the file's read error.
-pub fn read(path: &std::path::Path) -> Result<Vec<LoggedPush>, PushLogError> {
-    let text = std::fs::read_to_string(path).map_err(|e| PushLogError::Io {
-        path: path.display().to_string(),
-        why: e.to_string(),
-    })?;
-    parse(&text)
 }
 
 /// The log's text: one line per push, in order.
@@ -375,14 +355,5 @@ mod tests {
         p[0].end.theta_rad = f64::NAN;
         let e = to_jsonl(&p).unwrap_err().to_string();
         assert_eq!(e, "line 1: end.theta_rad: NaN is not a finite number");
-    }
-
-    #[test]
-    fn an_absent_file_names_itself() {
-        let e = read(std::path::Path::new("/nonexistent/pushes.jsonl")).unwrap_err();
-        assert!(
-            e.to_string().starts_with("/nonexistent/pushes.jsonl: "),
-            "{e}"
-        );
     }
 }
