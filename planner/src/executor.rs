@@ -45,7 +45,7 @@ use crate::model::{
     EstimatorKind, LearnedViscous, MotionModel, PushRecord, StepReport, learn_step,
 };
 use crate::problem::{Hinge, Plan, PlanStep, Problem, Reach, pose_error};
-use crate::push::BoxSize;
+use crate::push::{BoxSize, Push};
 use crate::rrt::{
     PlanError, PlanningModel, RrtConfig, START_ANCHOR_TOLERANCE_M, pair_start, plan_hinged_until,
     steer_hinged,
@@ -413,6 +413,78 @@ pub trait ExecModel: MotionModel + Sized {
     /// # Errors
     /// A model the planner cannot use.
     fn freeze(&self, size: BoxSize, rrt: &RrtConfig) -> Result<PlanningModel, PlannerError>;
+
+    /// One predict-observe-update step of `push`, executed with the pusher centre along
+    /// `path_m` (the plan step's commanded path, uniform in time over the push's duration).
+    /// The default learns from the primitive ([`learn_step`]).
+    ///
+    /// # Errors
+    /// As [`learn_step`].
+    fn learn_executed(
+        &mut self,
+        push: &Push,
+        path_m: &[[f64; 2]],
+        observed: &Observation,
+    ) -> Result<StepReport, PlannerError> {
+        let _ = path_m;
+        learn_step(self, push, observed)
+    }
+}
+
+impl ExecModel for crate::friction_learner::LearnedFriction {
+    fn for_box(
+        estimator: EstimatorKind,
+        size: BoxSize,
+        mass_guess_kg: f64,
+    ) -> Result<Self, PlannerError> {
+        if estimator != EstimatorKind::Friction {
+            return Err(PlannerError::Unsupported {
+                what: "LearnedFriction runs the friction estimator only",
+            });
+        }
+        Self::for_box(size, mass_guess_kg, crate::learner::Noise::default())
+    }
+
+    fn estimate(&self) -> Estimate {
+        Self::estimate(self)
+    }
+
+    fn viscous(&self) -> Viscous {
+        Self::viscous(self)
+    }
+
+    /// The viscous model of the fitted limit surface's `c` (the ellipsoid's kinematics), for
+    /// the planner's search.
+    fn freeze(&self, _size: BoxSize, _rrt: &RrtConfig) -> Result<PlanningModel, PlannerError> {
+        Ok(PlanningModel::fixed(Self::viscous(self)))
+    }
+
+    /// Predicts and learns along the commanded path (the learned pusher friction applied).
+    fn learn_executed(
+        &mut self,
+        push: &Push,
+        path_m: &[[f64; 2]],
+        observed: &Observation,
+    ) -> Result<StepReport, PlannerError> {
+        if path_m.len() < 2 {
+            return learn_step(self, push, observed);
+        }
+        let track = crate::learner::PusherTrack {
+            points_m: path_m.to_vec(),
+            dt_s: push.duration_s / (path_m.len() - 1) as f64,
+            mu_pusher: 0.0,
+            radius_m: push.pusher_radius_m.max(1e-4),
+        };
+        let prediction = self.predict_along(push, &track)?;
+        let p = prediction.outcome.pose;
+        let report = StepReport {
+            prediction,
+            prediction_error_m: (p.x_m - observed.pose.x_m).hypot(p.y_m - observed.pose.y_m),
+            prediction_error_rad: crate::learner::wrap(p.theta_rad - observed.pose.theta_rad).abs(),
+        };
+        self.update_along(push, &track, observed)?;
+        Ok(report)
+    }
 }
 
 impl ExecModel for LearnedViscous {
@@ -2463,8 +2535,9 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
             pose: after[b],
             mean_force_n,
         };
-        learn_step(model, &step.push, &observed(force))
-            .or_else(|_| learn_step(model, &step.push, &observed(None)))
+        model
+            .learn_executed(&step.push, &step.pusher_path_m, &observed(force))
+            .or_else(|_| model.learn_executed(&step.push, &step.pusher_path_m, &observed(None)))
             .map(Some)
     }
 

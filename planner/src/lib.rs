@@ -15,6 +15,8 @@
 //! - [`load_shift`]: [`LoadShifted`], the Coulomb push of a box whose support loads follow the
 //!   push's tipping moment.
 //! - [`viscous`]: [`Viscous`], eqs. (6)-(8) and the position-controlled form.
+//! - [`friction_learner`]: [`LearnedFriction`], a limit surface, pusher friction and centre of
+//!   friction learned from a box's pushes ([`FrictionLaw`]).
 //! - [`learner`]: the paper's law eqs. (9)-(11) ([`PaperLaw`]) and the log-parameter EKF
 //!   ([`LogEkf`]).
 //! - [`model`]: the [`MotionModel`] trait, [`LearnedViscous`], [`CoulombModel`] and
@@ -71,6 +73,7 @@
 pub mod coulomb;
 pub mod error;
 pub mod executor;
+pub mod friction_learner;
 pub mod geometry;
 pub mod hinged;
 mod kalman;
@@ -89,6 +92,7 @@ pub use executor::{
     ExecutorBuilder, Learning, PairLearned, Phase, PlanTuning, PlanningCase, Progress,
     PushFeedback, Step, StopReason, World, WorldError,
 };
+pub use friction_learner::{FrictionEstimate, FrictionLaw, LearnedFriction};
 pub use geometry::Footprint;
 pub use hinged::{
     ArticulatedPose, BendRange, HingedPair, PairEkf, PairEstimate, PairObservation, PairOutcome,

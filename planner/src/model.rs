@@ -61,16 +61,20 @@ pub enum EstimatorKind {
     /// The load-shifted Coulomb model with its box-table friction learned
     /// ([`crate::LearnedLoadShift`]); not a viscous model.
     LoadShift,
+    /// A convex limit surface, the pusher-box friction and the centre of friction learned
+    /// together by a batch fit ([`crate::LearnedFriction`]); not a viscous model.
+    Friction,
 }
 
 impl EstimatorKind {
     /// Every estimator, in the order the command line lists them.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::Paper,
         Self::Rls,
         Self::RlsShift,
         Self::RlsPusherFriction,
         Self::LoadShift,
+        Self::Friction,
     ];
 
     /// The name on the command line and in reports (`--estimator NAME`).
@@ -82,6 +86,7 @@ impl EstimatorKind {
             Self::RlsShift => "rls-shift",
             Self::RlsPusherFriction => "rls-friction",
             Self::LoadShift => "load-shift",
+            Self::Friction => "friction",
         }
     }
 }
@@ -127,6 +132,11 @@ impl LearnedViscous {
             EstimatorKind::LoadShift => {
                 return Err(PlannerError::Unsupported {
                     what: "the load-shift estimator is not a viscous model",
+                });
+            }
+            EstimatorKind::Friction => {
+                return Err(PlannerError::Unsupported {
+                    what: "the friction estimator is not a viscous model",
                 });
             }
         };
