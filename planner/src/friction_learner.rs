@@ -53,7 +53,7 @@ use crate::viscous::Viscous;
 /// Fixed-point passes on the load-shifted centre of friction at most.
 const SHIFT_PASSES: usize = 12;
 /// Their tolerance on the centre of friction, m.
-const SHIFT_TOL_M: f64 = 1e-10;
+const SHIFT_TOL_M: f64 = 1e-9;
 
 /// A convex limit surface about a centre of friction that follows the push (see the module
 /// docs), as a [`QuasiStatic`] contact law. Forces are in units of the maximum friction force.
@@ -63,6 +63,10 @@ pub struct FrictionLaw {
     pub c_m: f64,
     /// Exponent `p` of the limit surface (2: the ellipsoid).
     pub shape_p: f64,
+    /// Anisotropy `a` of the moment capacity: `c` for a force at angle `psi` to body x is
+    /// `c exp(a cos 2 psi)` (a long box resists turning differently when pushed along its
+    /// length than across it).
+    pub anisotropy: f64,
     /// Forward shift of the centre of friction at the maximum friction force, m (`mu z_p`).
     pub shift_m: f64,
     /// The centre of friction at rest, body axes, m.
@@ -71,15 +75,24 @@ pub struct FrictionLaw {
 
 impl FrictionLaw {
     /// # Errors
-    /// A non-finite value, `c <= 0`, `p` outside `[1.05, 10]`.
+    /// A non-finite value, `c <= 0`, `p` outside `[1.05, 10]`, `|a| > 1`.
     pub fn new(
         c_m: f64,
         shape_p: f64,
+        anisotropy: f64,
         shift_m: f64,
         centre_m: [f64; 2],
     ) -> Result<Self, PlannerError> {
         positive(c_m, "c")?;
         finite(shape_p, "limit surface exponent")?;
+        finite(anisotropy, "anisotropy")?;
+        if anisotropy.abs() > 1.0 {
+            return Err(PlannerError::BadParameter {
+                name: "anisotropy",
+                value: anisotropy,
+                expected: "in [-1, 1]",
+            });
+        }
         finite(shift_m, "centre-of-friction shift")?;
         finite(centre_m[0], "centre of friction x")?;
         finite(centre_m[1], "centre of friction y")?;
@@ -93,6 +106,7 @@ impl FrictionLaw {
         Ok(Self {
             c_m,
             shape_p,
+            anisotropy,
             shift_m,
             centre_m,
         })
@@ -103,19 +117,33 @@ impl FrictionLaw {
     /// # Errors
     /// As [`FrictionLaw::new`].
     pub fn ellipsoid(c_m: f64) -> Result<Self, PlannerError> {
-        Self::new(c_m, 2.0, 0.0, [0.0, 0.0])
+        Self::new(c_m, 2.0, 0.0, 0.0, [0.0, 0.0])
     }
 
     /// For a unit pusher force `d` at `q` (relative to the centre of friction): the twist
-    /// direction about the centre of friction `(v, w)` (along `grad H` of the wrench) and the
-    /// force's scale onto the limit surface `1 / H`.
+    /// direction about the centre of friction `(v, w)` (along `grad H` of the wrench) and
+    /// `g^p` (the force's scale onto the limit surface is `1 / H = (1 + g^p)^(-1/p)`).
+    ///
+    /// With `G = H^p = |f|^p + |m|^p c(psi)^-p`, `grad G / p` at `|f| = 1` is
+    /// `v = d - g^p (c'/c) psi_hat`, `w = g^(p-1) sign(m) / c(psi)`, `g = |m| / c(psi)`,
+    /// `c'/c = -2 a sin 2 psi`, `psi_hat` the unit vector a quarter turn from `d`.
     fn response(&self, q: [f64; 2], d: [f64; 2]) -> ([f64; 2], f64, f64) {
         let m = q[0] * d[1] - q[1] * d[0];
-        let g = m.abs() / self.c_m;
+        // cos 2 psi and sin 2 psi of d = (cos psi, sin psi).
+        let (cos2, sin2) = (d[0] * d[0] - d[1] * d[1], 2.0 * d[0] * d[1]);
+        let c = if self.anisotropy == 0.0 {
+            self.c_m
+        } else {
+            self.c_m * (self.anisotropy * cos2).exp()
+        };
+        let dlnc = -2.0 * self.anisotropy * sin2;
+        let g = m.abs() / c;
         let p = self.shape_p;
-        let w = g.powf(p - 1.0) * m.signum() / self.c_m;
-        let h = (1.0 + g.powf(p)).powf(1.0 / p);
-        (d, w, 1.0 / h)
+        let gp1 = if p == 2.0 { g } else { g.powf(p - 1.0) };
+        let gp = gp1 * g;
+        let w = gp1 * m.signum() / c;
+        let v = [d[0] + gp * dlnc * d[1], d[1] - gp * dlnc * d[0]];
+        (v, w, gp)
     }
 
     /// The contact solved about the centre of friction `pc`: twist about the body origin,
@@ -129,29 +157,30 @@ impl FrictionLaw {
             return Ok(ContactSolution::separating());
         }
         let q = [contact.point_m[0] - pc[0], contact.point_m[1] - pc[1]];
-        let dir = |phi: f64| {
-            let (s, c) = phi.sin_cos();
-            [c * n[0] + s * t[0], c * n[1] + s * t[1]]
+        // The force direction of tangent-to-normal ratio `tau` (the cone's edges at +-mu_p).
+        let dir = |tau: f64| {
+            let k = 1.0 / (1.0 + tau * tau).sqrt();
+            [k * (n[0] + tau * t[0]), k * (n[1] + tau * t[1])]
         };
         // Velocity of the contact point for force direction `d` (up to scale).
         let contact_velocity = |d: [f64; 2]| {
             let (v, w, _) = self.response(q, d);
             [v[0] - w * q[1], v[1] + w * q[0]]
         };
-        let vp_len = vp[0].hypot(vp[1]);
+        let vp2 = vp[0] * vp[0] + vp[1] * vp[1];
         // Sine of the angle from the contact's velocity to the pusher's.
-        let mismatch = |phi: f64| {
-            let u = contact_velocity(dir(phi));
-            (u[0] * vp[1] - u[1] * vp[0]) / (u[0].hypot(u[1]) * vp_len)
+        let mismatch = |tau: f64| {
+            let u = contact_velocity(dir(tau));
+            (u[0] * vp[1] - u[1] * vp[0]) / ((u[0] * u[0] + u[1] * u[1]) * vp2).sqrt()
         };
         let mu_p = contact.mu_pusher.max(0.0);
         let (phi, sticking) = if mu_p == 0.0 {
             (0.0, false)
         } else {
-            let edge = mu_p.atan();
+            let edge = mu_p;
             let (lo, hi) = (mismatch(-edge), mismatch(edge));
             if lo * hi <= 0.0 {
-                let root = brent(mismatch, -edge, edge, 1e-12).ok_or(PlannerError::NoSolution {
+                let root = brent(mismatch, -edge, edge, 1e-10).ok_or(PlannerError::NoSolution {
                     what: "friction law: the sticking force direction",
                 })?;
                 (root, true)
@@ -162,7 +191,8 @@ impl FrictionLaw {
             }
         };
         let d = dir(phi);
-        let (v, w, scale) = self.response(q, d);
+        let (v, w, gp) = self.response(q, d);
+        let scale = (1.0 + gp).powf(-1.0 / self.shape_p);
         let u = contact_velocity(d);
         let lambda = if sticking {
             (u[0] * vp[0] + u[1] * vp[1]) / (u[0] * u[0] + u[1] * u[1])
@@ -193,19 +223,23 @@ impl FrictionLaw {
     }
 }
 
-impl QuasiStatic for FrictionLaw {
-    /// The contact solved about the centre of friction the solution's own force puts it at:
-    /// a fixed point, iterated from the shift of a force along the face's normal.
-    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
+impl FrictionLaw {
+    /// The contact solved about the centre of friction the solution's own force puts it at: a
+    /// fixed point, iterated from `guess` (or the shift of a force along the face's normal).
+    fn solve_from(
+        &self,
+        contact: &Contact,
+        guess: Option<[f64; 2]>,
+    ) -> Result<(ContactSolution, [f64; 2]), PlannerError> {
         check_contact(contact)?;
         let n = contact.normal;
-        let mut pc = [
+        let mut pc = guess.unwrap_or([
             self.centre_m[0] + self.shift_m * n[0],
             self.centre_m[1] + self.shift_m * n[1],
-        ];
+        ]);
         let mut sol = self.solve_at(contact, pc)?;
         if self.shift_m == 0.0 || sol.mode == ContactMode::Separating {
-            return Ok(sol);
+            return Ok((sol, pc));
         }
         for _ in 0..SHIFT_PASSES {
             let next = [
@@ -219,7 +253,32 @@ impl QuasiStatic for FrictionLaw {
                 break;
             }
         }
-        Ok(sol)
+        Ok((sol, pc))
+    }
+}
+
+impl QuasiStatic for FrictionLaw {
+    /// The contact solved about the centre of friction its own force puts it at (see the
+    /// module docs).
+    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
+        self.solve_from(contact, None).map(|(s, _)| s)
+    }
+}
+
+/// A [`FrictionLaw`] that starts each solve's fixed point from the last solve's centre of
+/// friction: along one rollout the centre moves little between steps.
+struct WarmLaw {
+    law: FrictionLaw,
+    last: std::cell::Cell<Option<[f64; 2]>>,
+}
+
+impl QuasiStatic for WarmLaw {
+    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
+        let (s, pc) = self.law.solve_from(contact, self.last.get())?;
+        if s.mode != ContactMode::Separating {
+            self.last.set(Some(pc));
+        }
+        Ok(s)
     }
 }
 
@@ -237,19 +296,21 @@ pub const SHIFT_PRIOR_M: (f64, f64) = (0.008, 0.008);
 pub const C_LOG_STD: f64 = 0.5;
 /// Prior of `ln(p - 1)`: mean (the ellipsoid) and standard deviation.
 pub const SHAPE_PRIOR: (f64, f64) = (0.0, 0.5);
+/// Prior standard deviation of the anisotropy about the uniform footprint's.
+pub const ANISOTROPY_PRIOR_STD: f64 = 0.3;
 /// Prior standard deviation of the static offset, as a fraction of the footprint's side.
 pub const OFFSET_PRIOR_REL: f64 = 0.1;
 /// Segments of a pusher track at most; longer tracks are resampled (uniform in time).
-pub const MAX_TRACK_SEGMENTS: usize = 60;
+pub const MAX_TRACK_SEGMENTS: usize = 40;
 /// Levenberg-Marquardt iterations per fit at most.
 const LM_ITERATIONS: usize = 12;
 /// Forward-difference steps of the parameters.
-const FD_STEP: [f64; 6] = [1e-4, 1e-4, 1e-6, 1e-4, 1e-6, 1e-6];
+const FD_STEP: [f64; 7] = [1e-4, 1e-4, 1e-6, 1e-4, 1e-4, 1e-6, 1e-6];
 
-/// Number of parameters of the base model (`ln c`, `ln mu_p`, `L`, `ln(p - 1)`).
-const BASE: usize = 4;
+/// Number of parameters of the base model (`ln c`, `ln mu_p`, `L`, `ln(p - 1)`, `a`).
+const BASE: usize = 5;
 /// With the static offset.
-const FULL: usize = 6;
+const FULL: usize = 7;
 
 /// One push the learner has seen: the start, the box, the face, the pusher's track (resampled)
 /// and the observed end.
@@ -273,6 +334,8 @@ struct Fit {
     cov: [[f64; FULL]; FULL],
     log_evidence: f64,
     chi2: f64,
+    /// The objective at `x`: half the squared whitened residuals, priors included.
+    cost: f64,
 }
 
 /// The learned parameters with one standard deviation each.
@@ -286,6 +349,8 @@ pub struct FrictionEstimate {
     pub shift_m: (f64, f64),
     /// Limit surface exponent `p` and its std.
     pub shape_p: (f64, f64),
+    /// Anisotropy `a` of `c` and its std.
+    pub anisotropy: (f64, f64),
     /// Static centre-of-friction offset (body x, y), m, and their stds; `None` when the
     /// evidence does not select the offset model.
     pub offset_m: Option<([f64; 2], [f64; 2])>,
@@ -309,12 +374,14 @@ pub struct LearnedFriction {
 
 /// The prior mean and standard deviation of the parameters for a box of `size`.
 fn prior(size: BoxSize) -> ([f64; FULL], [f64; FULL]) {
+    let a = footprint_reference(size).map_or(0.0, |r| r.1);
     (
         [
             0.0,
             MU_PUSHER_PRIOR.0.ln(),
             SHIFT_PRIOR_M.0,
             SHAPE_PRIOR.0,
+            a,
             0.0,
             0.0,
         ],
@@ -323,15 +390,26 @@ fn prior(size: BoxSize) -> ([f64; FULL], [f64; FULL]) {
             MU_PUSHER_PRIOR.1,
             SHIFT_PRIOR_M.1,
             SHAPE_PRIOR.1,
+            ANISOTROPY_PRIOR_STD,
             OFFSET_PRIOR_REL * size.length_m,
             OFFSET_PRIOR_REL * size.width_m,
         ],
     )
 }
 
+/// The uniformly loaded footprint's `c` and anisotropy, the priors' reference: from its
+/// equivalent `c` of pushes at a quarter of the half face on the x and the y faces
+/// (`c_x = c e^a`, `c_y = c e^-a`).
+fn footprint_reference(size: BoxSize) -> Result<(f64, f64), PlannerError> {
+    let patch = CoulombPatch::uniform(size.length_m, size.width_m, 1.0, 1.0)?;
+    let cx = patch.equivalent_c_at(size, Edge::PosX, 0.125 * size.width_m)?;
+    let cy = patch.equivalent_c_at(size, Edge::PosY, 0.125 * size.length_m)?;
+    Ok(((cx * cy).sqrt(), 0.5 * (cx / cy).ln()))
+}
+
 /// `c` of a uniformly loaded footprint (the prior's reference).
 fn c_ref(size: BoxSize) -> Result<f64, PlannerError> {
-    Ok(CoulombPatch::uniform(size.length_m, size.width_m, 1.0, 1.0)?.equivalent_c_m())
+    footprint_reference(size).map(|r| r.0)
 }
 
 impl Fit {
@@ -347,6 +425,7 @@ impl Fit {
             cov,
             log_evidence: 0.0,
             chi2: 0.0,
+            cost: 0.0,
         }
     }
 
@@ -355,16 +434,17 @@ impl Fit {
     }
 }
 
-/// The law of parameters `x` for a box of `size` (`x[4..]` ignored below [`FULL`] dims).
+/// The law of parameters `x` for a box of `size` (`x[5..]` ignored below [`FULL`] dims).
 fn law_of(x: &[f64; FULL], dim: usize, size: BoxSize) -> Result<FrictionLaw, PlannerError> {
     let centre = if dim == FULL {
-        [x[4], x[5]]
+        [x[5], x[6]]
     } else {
         [0.0, 0.0]
     };
     FrictionLaw::new(
         c_ref(size)? * x[0].exp(),
         (1.0 + x[3].exp()).clamp(1.05, 10.0),
+        x[4].clamp(-1.0, 1.0),
         x[2],
         centre,
     )
@@ -372,7 +452,10 @@ fn law_of(x: &[f64; FULL], dim: usize, size: BoxSize) -> Result<FrictionLaw, Pla
 
 /// The end pose of `s` under parameters `x`.
 fn rollout(s: &Sample, x: &[f64; FULL], dim: usize) -> Result<PlanarPose, PlannerError> {
-    let law = law_of(x, dim, s.size)?;
+    let law = WarmLaw {
+        law: law_of(x, dim, s.size)?,
+        last: std::cell::Cell::new(None),
+    };
     let out = simulate_pusher_path(
         &law,
         s.start,
@@ -522,13 +605,18 @@ fn fit(samples: &[Sample], start: &Fit, size: BoxSize) -> Result<Fit, PlannerErr
             let mut xn = x;
             for i in 0..dim {
                 // A step beyond a factor of e in a log-parameter or 2 cm is the linearisation.
-                let bound = if i == 2 || i >= BASE { 0.02 } else { 1.0 };
+                let bound = match i {
+                    2 => 0.02,
+                    4 => 0.3,
+                    i if i >= BASE => 0.02,
+                    _ => 1.0,
+                };
                 xn[i] += step[i].clamp(-bound, bound);
             }
             if let Ok(rn) = residuals(samples, &xn, dim, size) {
                 let cn = sum_sq(&rn);
                 if cn < cost {
-                    small = cost - cn < 1e-6 * cost.max(1.0);
+                    small = cost - cn < 1e-4 * cost.max(1.0);
                     x = xn;
                     r = rn;
                     cost = cn;
@@ -579,7 +667,28 @@ fn fit(samples: &[Sample], start: &Fit, size: BoxSize) -> Result<Fit, PlannerErr
         cov,
         log_evidence: -0.5 * cost + 0.5 * log_det_prior - 0.5 * log_det_h,
         chi2,
+        cost: 0.5 * cost,
     })
+}
+
+/// The track from just before the pusher first reaches the box at `start` (the box rests until
+/// then), resampled to at most [`MAX_TRACK_SEGMENTS`] segments, uniform in time; the new step.
+fn prepare_track(start: PlanarPose, size: BoxSize, track: &PusherTrack) -> (Vec<[f64; 2]>, f64) {
+    let (hx, hy) = (0.5 * size.length_m, 0.5 * size.width_m);
+    let reach = track.radius_m + 5e-4;
+    let first = track
+        .points_m
+        .iter()
+        .position(|q| {
+            let b = start.inverse_transform_point(*q);
+            let ex = (b[0].abs() - hx).max(0.0);
+            let ey = (b[1].abs() - hy).max(0.0);
+            ex.hypot(ey) <= reach
+        })
+        .unwrap_or(0)
+        .saturating_sub(1)
+        .min(track.points_m.len() - 2);
+    resample(&track.points_m[first..], track.dt_s)
 }
 
 /// `points_m` resampled to at most [`MAX_TRACK_SEGMENTS`] segments, uniform in time; the new
@@ -686,7 +795,8 @@ impl LearnedFriction {
             mu_pusher: (mu, mu * f.std(1)),
             shift_m: (f.x[2], f.std(2)),
             shape_p: (1.0 + p1, p1 * f.std(3)),
-            offset_m: (f.dim == FULL).then(|| ([f.x[4], f.x[5]], [f.std(4), f.std(5)])),
+            anisotropy: (f.x[4], f.std(4)),
+            offset_m: (f.dim == FULL).then(|| ([f.x[5], f.x[6]], [f.std(5), f.std(6)])),
             offset_log_bayes: if self.samples.is_empty() {
                 0.0
             } else {
@@ -771,7 +881,7 @@ impl LearnedFriction {
     ) -> Result<Prediction, PlannerError> {
         push.check()?;
         check_track(track)?;
-        let (points_m, dt_s) = resample(&track.points_m, track.dt_s);
+        let (points_m, dt_s) = prepare_track(push.start, push.size, track);
         let s = Sample {
             start: push.start,
             size: push.size,
@@ -783,7 +893,10 @@ impl LearnedFriction {
             sigma: [1.0; 3],
         };
         let f = self.chosen();
-        let law = law_of(&f.x, f.dim, push.size)?;
+        let law = WarmLaw {
+            law: law_of(&f.x, f.dim, push.size)?,
+            last: std::cell::Cell::new(None),
+        };
         let outcome: PushOutcome = simulate_pusher_path(
             &law,
             s.start,
@@ -834,7 +947,7 @@ impl LearnedFriction {
         push.check()?;
         check_track(track)?;
         check_observation(observed)?;
-        let (points_m, dt_s) = resample(&track.points_m, track.dt_s);
+        let (points_m, dt_s) = prepare_track(push.start, push.size, track);
         let disp = (observed.pose.x_m - push.start.x_m).hypot(observed.pose.y_m - push.start.y_m);
         let turn = wrap(observed.pose.theta_rad - push.start.theta_rad).abs();
         let sp = self.noise.position_m.hypot(MODEL_ERROR_REL * disp);
@@ -851,16 +964,31 @@ impl LearnedFriction {
             sigma: [sp, sp, sa],
         });
         let base = fit(&samples, &self.base, self.size)?;
-        // The offset model starts from the base fit's values where it has none better.
-        let mut start = self.offset.clone();
-        if self.samples.is_empty() {
-            start.x[..BASE].copy_from_slice(&base.x[..BASE]);
-        }
-        let offset = fit(&samples, &start, self.size).or_else(|_| {
-            let mut s = Fit::at_prior(FULL, self.size);
-            s.x[..BASE].copy_from_slice(&base.x[..BASE]);
-            fit(&samples, &s, self.size)
-        })?;
+        // The offset model from its last fit and from the base fit without an offset: the
+        // better of the two (the offset trades against the shift and the shape, and one start
+        // can stall where the other does not).
+        let mut from_base = Fit::at_prior(FULL, self.size);
+        from_base.x[..BASE].copy_from_slice(&base.x[..BASE]);
+        let a = fit(&samples, &from_base, self.size);
+        let b = if self.samples.is_empty() {
+            Err(PlannerError::Unsupported {
+                what: "no last fit",
+            })
+        } else {
+            fit(&samples, &self.offset, self.size)
+        };
+        let offset = match (a, b) {
+            (Ok(a), Ok(b)) => {
+                if a.cost <= b.cost {
+                    a
+                } else {
+                    b
+                }
+            }
+            (Ok(a), Err(_)) => a,
+            (Err(_), Ok(b)) => b,
+            (Err(e), Err(_)) => return Err(e),
+        };
         self.samples = samples;
         self.base = base;
         self.offset = offset;
@@ -955,7 +1083,7 @@ mod tests {
             .unwrap()
             .solve_contact(&ct)
             .unwrap();
-        let shifted = FrictionLaw::new(0.03, 2.0, 0.01, [0.0, 0.0])
+        let shifted = FrictionLaw::new(0.03, 2.0, 0.0, 0.01, [0.0, 0.0])
             .unwrap()
             .solve_contact(&ct)
             .unwrap();
@@ -965,7 +1093,7 @@ mod tests {
             "{shifted:?}"
         );
         let centred = contact([0.0, -0.025], [0.0, 1.0], [0.0, 0.02], 0.0);
-        let off = FrictionLaw::new(0.03, 2.0, 0.0, [0.01, 0.0])
+        let off = FrictionLaw::new(0.03, 2.0, 0.0, 0.0, [0.01, 0.0])
             .unwrap()
             .solve_contact(&centred)
             .unwrap();
@@ -975,10 +1103,11 @@ mod tests {
 
     #[test]
     fn bad_laws_and_tracks_are_errors() {
-        assert!(FrictionLaw::new(0.0, 2.0, 0.0, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 0.5, 0.0, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 2.0, f64::NAN, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 2.0, 0.0, [f64::INFINITY, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.0, 2.0, 0.0, 0.0, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 2.0, 1.5, 0.0, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 0.5, 0.0, 0.0, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 2.0, 0.0, f64::NAN, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 2.0, 0.0, 0.0, [f64::INFINITY, 0.0]).is_err());
         let ok = PusherTrack {
             points_m: vec![[0.0, 0.0], [0.0, 0.01]],
             dt_s: 0.1,
