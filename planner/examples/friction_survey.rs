@@ -415,7 +415,8 @@ fn run(logs: &[BoxLog], verbose: bool) -> Survey {
             let counted = k >= 2;
             let tally = |sv: &mut Survey, name: &str, e: (f64, f64)| {
                 if counted {
-                    for kind in [log.kind.as_str(), "all"] {
+                    let stage = if k < 4 { "pushes 3-4" } else { "pushes 5+" };
+                    for kind in [log.kind.as_str(), "all", stage] {
                         sv.tallies
                             .entry((name.to_string(), kind.to_string()))
                             .or_default()
@@ -545,6 +546,8 @@ fn print(title: &str, sv: &Survey, kinds: &[String]) {
     println!();
     let mut all = kinds.to_vec();
     all.push("all".into());
+    all.push("pushes 3-4".into());
+    all.push("pushes 5+".into());
     for kind in &all {
         let n = sv
             .tallies

@@ -759,6 +759,18 @@ impl LearnedFriction {
         })
     }
 
+    /// The offset model's posterior probability: its evidence against the base model's with
+    /// prior odds `exp(-OFFSET_EVIDENCE_MARGIN)` (so it is selected, over one half, exactly when
+    /// it wins by the margin).
+    #[must_use]
+    pub fn offset_weight(&self) -> f64 {
+        if self.samples.is_empty() {
+            return 0.0;
+        }
+        let z = self.offset.log_evidence - self.base.log_evidence - OFFSET_EVIDENCE_MARGIN;
+        1.0 / (1.0 + (-z).exp())
+    }
+
     /// Whether the evidence selects the offset model.
     #[must_use]
     pub fn offset_selected(&self) -> bool {
@@ -892,39 +904,76 @@ impl LearnedFriction {
             end: push.start,
             sigma: [1.0; 3],
         };
-        let f = self.chosen();
-        let law = WarmLaw {
-            law: law_of(&f.x, f.dim, push.size)?,
-            last: std::cell::Cell::new(None),
-        };
-        let outcome: PushOutcome = simulate_pusher_path(
-            &law,
-            s.start,
-            s.size,
-            s.edge,
-            &s.points_m,
-            s.dt_s,
-            s.radius_m,
-            f.x[1].exp(),
-        )?;
-        let p0 = outcome.pose;
-        let mut jac = [[0.0; FULL]; 3];
-        for i in 0..f.dim {
-            let mut x = f.x;
-            x[i] += FD_STEP[i];
-            let p = rollout(&s, &x, f.dim)?;
-            jac[0][i] = (p.x_m - p0.x_m) / FD_STEP[i];
-            jac[1][i] = (p.y_m - p0.y_m) / FD_STEP[i];
-            jac[2][i] = wrap(p.theta_rad - p0.theta_rad) / FD_STEP[i];
+        // Both models, averaged with their posterior probabilities (model averaging: the
+        // offset model's weight grows with its evidence, no jump when it is selected).
+        let w1 = self.offset_weight();
+        let mut parts: Vec<(f64, PushOutcome, [f64; 3])> = Vec::with_capacity(2);
+        for (w, f) in [(1.0 - w1, &self.base), (w1, &self.offset)] {
+            if w < 1e-3 {
+                continue;
+            }
+            let law = WarmLaw {
+                law: law_of(&f.x, f.dim, push.size)?,
+                last: std::cell::Cell::new(None),
+            };
+            let outcome: PushOutcome = simulate_pusher_path(
+                &law,
+                s.start,
+                s.size,
+                s.edge,
+                &s.points_m,
+                s.dt_s,
+                s.radius_m,
+                f.x[1].exp(),
+            )?;
+            let p0 = outcome.pose;
+            let mut jac = [[0.0; FULL]; 3];
+            for i in 0..f.dim {
+                let mut x = f.x;
+                x[i] += FD_STEP[i];
+                let p = rollout(&s, &x, f.dim)?;
+                jac[0][i] = (p.x_m - p0.x_m) / FD_STEP[i];
+                jac[1][i] = (p.y_m - p0.y_m) / FD_STEP[i];
+                jac[2][i] = wrap(p.theta_rad - p0.theta_rad) / FD_STEP[i];
+            }
+            let var = std::array::from_fn(|k| {
+                let mut v = 0.0;
+                for i in 0..f.dim {
+                    for j in 0..f.dim {
+                        v += jac[k][i] * f.cov[i][j] * jac[k][j];
+                    }
+                }
+                v.max(0.0)
+            });
+            parts.push((w, outcome, var));
         }
+        let total: f64 = parts.iter().map(|p| p.0).sum();
+        let (_, first, _) = parts[0];
+        let mut mean = [0.0; 3];
+        let mut outcome = first;
+        outcome.mean_force_n = 0.0;
+        outcome.contact_time_s = 0.0;
+        for (w, o, _) in &parts {
+            let w = w / total;
+            mean[0] += w * o.pose.x_m;
+            mean[1] += w * o.pose.y_m;
+            mean[2] += w * wrap(o.pose.theta_rad - first.pose.theta_rad);
+            outcome.mean_force_n += w * o.mean_force_n;
+            outcome.contact_time_s += w * o.contact_time_s;
+        }
+        outcome.pose = PlanarPose::new(mean[0], mean[1], first.pose.theta_rad + mean[2]);
+        // The mixture's variance: each model's plus its spread about the mean.
         let pose_std = std::array::from_fn(|k| {
             let mut v = 0.0;
-            for i in 0..f.dim {
-                for j in 0..f.dim {
-                    v += jac[k][i] * f.cov[i][j] * jac[k][j];
-                }
+            for (w, o, var) in &parts {
+                let d = match k {
+                    0 => o.pose.x_m - outcome.pose.x_m,
+                    1 => o.pose.y_m - outcome.pose.y_m,
+                    _ => wrap(o.pose.theta_rad - outcome.pose.theta_rad),
+                };
+                v += w / total * (var[k] + d * d);
             }
-            v.max(0.0).sqrt()
+            f64::sqrt(v)
         });
         Ok(Prediction {
             outcome,
