@@ -687,6 +687,92 @@ fn read_mujoco(dir: &str) -> Result<Vec<BoxLog>, String> {
     Ok(boxes.into_values().collect())
 }
 
+/// Diagnosis only (`--diagnose DIR`): the planner's load-shifted Coulomb model with each
+/// MuJoCo box's hidden truth (supports, friction, pusher height and friction, centre of mass)
+/// along the logged pusher path, against the logged end: how far the engine is from that
+/// physics. No learner sees any of this.
+fn diagnose(dir: &str) -> Result<(), String> {
+    let logs = read_mujoco(dir)?;
+    let text = std::fs::read_to_string(format!("{dir}/truth.json")).map_err(|e| e.to_string())?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    let boxes = v
+        .get("boxes")
+        .and_then(serde_json::Value::as_array)
+        .ok_or("no boxes")?;
+    let mut tallies: BTreeMap<String, Tally> = BTreeMap::new();
+    for (log, b) in logs.iter().zip(boxes) {
+        let f = |k: &str| {
+            b.get(k)
+                .and_then(serde_json::Value::as_f64)
+                .unwrap_or(f64::NAN)
+        };
+        let com: Vec<f64> = b
+            .get("com_body_m")
+            .and_then(serde_json::Value::as_array)
+            .map(|a| a.iter().filter_map(serde_json::Value::as_f64).collect())
+            .unwrap_or_default();
+        let d = [
+            com.first().copied().unwrap_or(0.0),
+            com.get(1).copied().unwrap_or(0.0),
+        ];
+        let pts: Vec<[f64; 2]> = b
+            .get("support_points_body_m")
+            .and_then(serde_json::Value::as_array)
+            .map(|a| {
+                a.iter()
+                    .filter_map(|p| {
+                        let p = p.as_array()?;
+                        Some([p[0].as_f64()? - d[0], p[1].as_f64()? - d[1]])
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        let (mu, mu_p, z_p) = (f("mu_table"), f("mu_pusher"), f("pusher_height_m"));
+        let Ok(inner) = LoadShifted::from_points(&pts, mu, 9.81 * f("mass_kg"), z_p) else {
+            continue;
+        };
+        let law = Offset { inner, d };
+        for (k, s) in log.pushes.iter().enumerate() {
+            let Some((push, _)) = primitive(log.size, s, 0.0) else {
+                continue;
+            };
+            for (name, mp) in [("truth mu_p", mu_p), ("mu_p 0", 0.0)] {
+                let e = simulate_pusher_path(
+                    &law, s.start, log.size, push.edge, &s.path, s.dt_s, s.radius_m, mp,
+                )
+                .map_or((f64::NAN, f64::NAN), |o| errors(o.pose, s.end));
+                if name == "truth mu_p" {
+                    println!(
+                        "box {} {} push {k} {:?} u {:+.2}: load-shifted truth {:.1} mm {:.1} deg",
+                        b.get("box")
+                            .and_then(serde_json::Value::as_i64)
+                            .unwrap_or(-1),
+                        log.kind,
+                        push.edge,
+                        push.offset_m / push.edge.half_extents(push.size).1,
+                        e.0,
+                        e.1
+                    );
+                }
+                tallies
+                    .entry(format!("{} {name}", log.kind))
+                    .or_default()
+                    .add(e);
+            }
+        }
+    }
+    for (k, t) in &tallies {
+        println!(
+            "{k}: median {:.1} mm {:.1} deg, p90 {:.1} mm {:.1} deg",
+            quantile(&t.mm, 0.5),
+            quantile(&t.deg, 0.5),
+            quantile(&t.mm, 0.9),
+            quantile(&t.deg, 0.9)
+        );
+    }
+    Ok(())
+}
+
 fn main() {
     let mut args = std::env::args().skip(1);
     let mut boxes_per_kind = 5;
@@ -703,6 +789,14 @@ fn main() {
             "--mujoco" => mujoco.extend(args.next()),
             "--no-synthetic" => synthetic = false,
             "--verbose" => verbose = true,
+            "--diagnose" => {
+                if let Some(d) = args.next()
+                    && let Err(e) = diagnose(&d)
+                {
+                    eprintln!("{e}");
+                }
+                return;
+            }
             other => {
                 eprintln!("unknown argument {other}");
                 std::process::exit(2);

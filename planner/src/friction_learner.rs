@@ -827,12 +827,45 @@ impl LearnedFriction {
         law_of(&f.x, f.dim, size)
     }
 
-    /// The viscous model the fit is equivalent to for the planner's search: the ellipsoid's
-    /// `c`, `alpha1` from the guessed mass at friction 0.5 and 1 cm/s (the kinematics do not
-    /// depend on it).
+    /// The viscous `c` the learned model is equivalent to for a frictionless normal push at
+    /// `offset_m` on `edge` of a `size` box: `c^2 = u v / w` of its contact solve at the push's
+    /// start (as [`crate::CoulombPatch::equivalent_c_at`]; the base model's fit, the offset
+    /// left out, as a planner's symmetric model has none).
+    ///
+    /// # Errors
+    /// A degenerate size, an offset beyond the edge or not finite, a failed solve.
+    pub fn equivalent_c_at(
+        &self,
+        size: BoxSize,
+        edge: Edge,
+        offset_m: f64,
+    ) -> Result<f64, PlannerError> {
+        let law = law_of(&self.base.x, BASE, size)?;
+        crate::coulomb::equivalent_c_of(&law, size, edge, offset_m)
+    }
+
+    /// The viscous `c` of the planner's frozen model: the geometric mean of
+    /// [`LearnedFriction::equivalent_c_at`] on an x and a y face at a quarter of the half face.
+    ///
+    /// # Errors
+    /// As [`LearnedFriction::equivalent_c_at`].
+    pub fn viscous_c(&self) -> Result<f64, PlannerError> {
+        let s = self.size;
+        let cx = self.equivalent_c_at(s, Edge::PosX, 0.125 * s.width_m)?;
+        let cy = self.equivalent_c_at(s, Edge::PosY, 0.125 * s.length_m)?;
+        Ok((cx * cy).sqrt())
+    }
+
+    /// The viscous model the fit is equivalent to for the planner's search: `c` from
+    /// [`LearnedFriction::viscous_c`], `alpha1` from the guessed mass at friction 0.5 and 1 cm/s
+    /// (the kinematics do not depend on it).
     #[must_use]
     pub fn viscous(&self) -> Viscous {
-        let c = self.parameters().map_or(0.03, |p| p.c_m.0).clamp(1e-4, 1.0);
+        let c = self
+            .viscous_c()
+            .or_else(|_| self.parameters().map(|p| p.c_m.0))
+            .unwrap_or(0.03)
+            .clamp(1e-4, 1.0);
         let alpha1 = 0.5 * self.mass_guess_kg * crate::model::G_M_S2 / 0.01;
         Viscous {
             alpha1,
