@@ -506,10 +506,7 @@ fn cholesky_solve(
     let mut log_det = 0.0;
     for i in 0..dim {
         for j in 0..=i {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
+            let s = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
             if i == j {
                 if !(s > 0.0 && s.is_finite()) {
                     return None;
@@ -645,8 +642,8 @@ fn fit(samples: &[Sample], start: &Fit, size: BoxSize) -> Result<Fit, PlannerErr
         let (col, _) = cholesky_solve(&a, &e, dim).ok_or(PlannerError::IllConditioned {
             what: "friction learner: singular information matrix",
         })?;
-        for i in 0..dim {
-            cov[i][j] = col[i];
+        for (row, v) in cov.iter_mut().zip(col).take(dim) {
+            row[j] = v;
         }
     }
     let (_, std) = prior(size);
