@@ -67,6 +67,10 @@ pub struct FrictionLaw {
     /// `c exp(a cos 2 psi)` (a long box resists turning differently when pushed along its
     /// length than across it).
     pub anisotropy: f64,
+    /// Anisotropy `b` of the exponent: `p - 1` for a force at angle `psi` to body x is
+    /// `(p - 1) exp(b cos 2 psi)` (a long box's moment capacity grows with the offset
+    /// differently on its long and its short faces).
+    pub shape_anisotropy: f64,
     /// Forward shift of the centre of friction at the maximum friction force, m (`mu z_p`).
     pub shift_m: f64,
     /// The centre of friction at rest, body axes, m.
@@ -80,9 +84,18 @@ impl FrictionLaw {
         c_m: f64,
         shape_p: f64,
         anisotropy: f64,
+        shape_anisotropy: f64,
         shift_m: f64,
         centre_m: [f64; 2],
     ) -> Result<Self, PlannerError> {
+        finite(shape_anisotropy, "exponent anisotropy")?;
+        if shape_anisotropy.abs() > 2.0 {
+            return Err(PlannerError::BadParameter {
+                name: "exponent anisotropy",
+                value: shape_anisotropy,
+                expected: "in [-2, 2]",
+            });
+        }
         positive(c_m, "c")?;
         finite(shape_p, "limit surface exponent")?;
         finite(anisotropy, "anisotropy")?;
@@ -107,6 +120,7 @@ impl FrictionLaw {
             c_m,
             shape_p,
             anisotropy,
+            shape_anisotropy,
             shift_m,
             centre_m,
         })
@@ -117,17 +131,19 @@ impl FrictionLaw {
     /// # Errors
     /// As [`FrictionLaw::new`].
     pub fn ellipsoid(c_m: f64) -> Result<Self, PlannerError> {
-        Self::new(c_m, 2.0, 0.0, 0.0, [0.0, 0.0])
+        Self::new(c_m, 2.0, 0.0, 0.0, 0.0, [0.0, 0.0])
     }
 
     /// For a unit pusher force `d` at `q` (relative to the centre of friction): the twist
-    /// direction about the centre of friction `(v, w)` (along `grad H` of the wrench) and
-    /// `g^p` (the force's scale onto the limit surface is `1 / H = (1 + g^p)^(-1/p)`).
+    /// direction about the centre of friction `(v, w)` (along `grad H` of the wrench), `g^p`
+    /// and `p` (the force's scale onto the limit surface is `1 / H = (1 + g^p)^(-1/p)`).
     ///
-    /// With `G = H^p = |f|^p + |m|^p c(psi)^-p`, `grad G / p` at `|f| = 1` is
-    /// `v = d - g^p (c'/c) psi_hat`, `w = g^(p-1) sign(m) / c(psi)`, `g = |m| / c(psi)`,
-    /// `c'/c = -2 a sin 2 psi`, `psi_hat` the unit vector a quarter turn from `d`.
-    fn response(&self, q: [f64; 2], d: [f64; 2]) -> ([f64; 2], f64, f64) {
+    /// With `G = |f|^p + g^p`, `g = |m| / c(psi)`, `p = p(psi)` and `ln H = ln G / p`,
+    /// `G grad ln H` at `|f| = 1` is `w = g^(p-1) sign(m) / c` and
+    /// `v = d + psi_hat (-(p'/p^2) G ln G + g^p ln g p'/p - g^p c'/c)`, with
+    /// `c'/c = -2 a sin 2 psi`, `p' = -2 b (p - 1) sin 2 psi`, `psi_hat` the unit vector a
+    /// quarter turn from `d`.
+    fn response(&self, q: [f64; 2], d: [f64; 2]) -> ([f64; 2], f64, f64, f64) {
         let m = q[0] * d[1] - q[1] * d[0];
         // cos 2 psi and sin 2 psi of d = (cos psi, sin psi).
         let (cos2, sin2) = (d[0] * d[0] - d[1] * d[1], 2.0 * d[0] * d[1]);
@@ -138,12 +154,25 @@ impl FrictionLaw {
         };
         let dlnc = -2.0 * self.anisotropy * sin2;
         let g = m.abs() / c;
-        let p = self.shape_p;
+        let (p, dp) = if self.shape_anisotropy == 0.0 {
+            (self.shape_p, 0.0)
+        } else {
+            let pm1 = (self.shape_p - 1.0) * (self.shape_anisotropy * cos2).exp();
+            (
+                (1.0 + pm1).clamp(1.05, 10.0),
+                -2.0 * self.shape_anisotropy * pm1 * sin2,
+            )
+        };
         let gp1 = if p == 2.0 { g } else { g.powf(p - 1.0) };
         let gp = gp1 * g;
         let w = gp1 * m.signum() / c;
-        let v = [d[0] + gp * dlnc * d[1], d[1] - gp * dlnc * d[0]];
-        (v, w, gp)
+        let mut tangential = -gp * dlnc;
+        if dp != 0.0 && g > 0.0 {
+            let big = 1.0 + gp;
+            tangential += -(dp / (p * p)) * big * big.ln() + gp * g.ln() * dp / p;
+        }
+        let v = [d[0] - tangential * d[1], d[1] + tangential * d[0]];
+        (v, w, gp, p)
     }
 
     /// The contact solved about the centre of friction `pc`: twist about the body origin,
@@ -164,7 +193,7 @@ impl FrictionLaw {
         };
         // Velocity of the contact point for force direction `d` (up to scale).
         let contact_velocity = |d: [f64; 2]| {
-            let (v, w, _) = self.response(q, d);
+            let (v, w, _, _) = self.response(q, d);
             [v[0] - w * q[1], v[1] + w * q[0]]
         };
         let vp2 = vp[0] * vp[0] + vp[1] * vp[1];
@@ -191,8 +220,8 @@ impl FrictionLaw {
             }
         };
         let d = dir(phi);
-        let (v, w, gp) = self.response(q, d);
-        let scale = (1.0 + gp).powf(-1.0 / self.shape_p);
+        let (v, w, gp, p) = self.response(q, d);
+        let scale = (1.0 + gp).powf(-1.0 / p);
         let u = contact_velocity(d);
         let lambda = if sticking {
             (u[0] * vp[0] + u[1] * vp[1]) / (u[0] * u[0] + u[1] * u[1])
@@ -296,6 +325,8 @@ pub const SHIFT_PRIOR_M: (f64, f64) = (0.008, 0.008);
 pub const C_LOG_STD: f64 = 0.5;
 /// Prior of `ln(p - 1)`: mean (the ellipsoid) and standard deviation.
 pub const SHAPE_PRIOR: (f64, f64) = (0.0, 0.5);
+/// Prior standard deviation of the exponent's anisotropy (mean 0).
+pub const SHAPE_ANISOTROPY_PRIOR_STD: f64 = 0.25;
 /// Prior standard deviation of the anisotropy about the uniform footprint's.
 pub const ANISOTROPY_PRIOR_STD: f64 = 0.3;
 /// Prior standard deviation of the static offset, as a fraction of the footprint's side.
@@ -305,12 +336,12 @@ pub const MAX_TRACK_SEGMENTS: usize = 40;
 /// Levenberg-Marquardt iterations per fit at most.
 const LM_ITERATIONS: usize = 12;
 /// Forward-difference steps of the parameters.
-const FD_STEP: [f64; 7] = [1e-4, 1e-4, 1e-6, 1e-4, 1e-4, 1e-6, 1e-6];
+const FD_STEP: [f64; 8] = [1e-4, 1e-4, 1e-6, 1e-4, 1e-4, 1e-4, 1e-6, 1e-6];
 
 /// Number of parameters of the base model (`ln c`, `ln mu_p`, `L`, `ln(p - 1)`, `a`).
-const BASE: usize = 5;
+const BASE: usize = 6;
 /// With the static offset.
-const FULL: usize = 7;
+const FULL: usize = 8;
 
 /// One push the learner has seen: the start, the box, the face, the pusher's track (resampled)
 /// and the observed end.
@@ -351,6 +382,8 @@ pub struct FrictionEstimate {
     pub shape_p: (f64, f64),
     /// Anisotropy `a` of `c` and its std.
     pub anisotropy: (f64, f64),
+    /// Anisotropy `b` of the exponent and its std.
+    pub shape_anisotropy: (f64, f64),
     /// Static centre-of-friction offset (body x, y), m, and their stds; `None` when the
     /// evidence does not select the offset model.
     pub offset_m: Option<([f64; 2], [f64; 2])>,
@@ -384,6 +417,7 @@ fn prior(size: BoxSize) -> ([f64; FULL], [f64; FULL]) {
             a,
             0.0,
             0.0,
+            0.0,
         ],
         [
             C_LOG_STD,
@@ -391,6 +425,7 @@ fn prior(size: BoxSize) -> ([f64; FULL], [f64; FULL]) {
             SHIFT_PRIOR_M.1,
             SHAPE_PRIOR.1,
             ANISOTROPY_PRIOR_STD,
+            SHAPE_ANISOTROPY_PRIOR_STD,
             OFFSET_PRIOR_REL * size.length_m,
             OFFSET_PRIOR_REL * size.width_m,
         ],
@@ -437,7 +472,7 @@ impl Fit {
 /// The law of parameters `x` for a box of `size` (`x[5..]` ignored below [`FULL`] dims).
 fn law_of(x: &[f64; FULL], dim: usize, size: BoxSize) -> Result<FrictionLaw, PlannerError> {
     let centre = if dim == FULL {
-        [x[5], x[6]]
+        [x[6], x[7]]
     } else {
         [0.0, 0.0]
     };
@@ -445,6 +480,7 @@ fn law_of(x: &[f64; FULL], dim: usize, size: BoxSize) -> Result<FrictionLaw, Pla
         c_ref(size)? * x[0].exp(),
         (1.0 + x[3].exp()).clamp(1.05, 10.0),
         x[4].clamp(-1.0, 1.0),
+        x[5].clamp(-2.0, 2.0),
         x[2],
         centre,
     )
@@ -604,7 +640,7 @@ fn fit(samples: &[Sample], start: &Fit, size: BoxSize) -> Result<Fit, PlannerErr
                 // A step beyond a factor of e in a log-parameter or 2 cm is the linearisation.
                 let bound = match i {
                     2 => 0.02,
-                    4 => 0.3,
+                    4 | 5 => 0.3,
                     i if i >= BASE => 0.02,
                     _ => 1.0,
                 };
@@ -805,7 +841,8 @@ impl LearnedFriction {
             shift_m: (f.x[2], f.std(2)),
             shape_p: (1.0 + p1, p1 * f.std(3)),
             anisotropy: (f.x[4], f.std(4)),
-            offset_m: (f.dim == FULL).then(|| ([f.x[5], f.x[6]], [f.std(5), f.std(6)])),
+            shape_anisotropy: (f.x[5], f.std(5)),
+            offset_m: (f.dim == FULL).then(|| ([f.x[6], f.x[7]], [f.std(6), f.std(7)])),
             offset_log_bayes: if self.samples.is_empty() {
                 0.0
             } else {
@@ -1162,7 +1199,7 @@ mod tests {
             .unwrap()
             .solve_contact(&ct)
             .unwrap();
-        let shifted = FrictionLaw::new(0.03, 2.0, 0.0, 0.01, [0.0, 0.0])
+        let shifted = FrictionLaw::new(0.03, 2.0, 0.0, 0.0, 0.01, [0.0, 0.0])
             .unwrap()
             .solve_contact(&ct)
             .unwrap();
@@ -1172,7 +1209,7 @@ mod tests {
             "{shifted:?}"
         );
         let centred = contact([0.0, -0.025], [0.0, 1.0], [0.0, 0.02], 0.0);
-        let off = FrictionLaw::new(0.03, 2.0, 0.0, 0.0, [0.01, 0.0])
+        let off = FrictionLaw::new(0.03, 2.0, 0.0, 0.0, 0.0, [0.01, 0.0])
             .unwrap()
             .solve_contact(&centred)
             .unwrap();
@@ -1180,13 +1217,49 @@ mod tests {
         assert!(off.twist.w_rad_s < -0.05, "{off:?}");
     }
 
+    /// The twist direction is the limit surface's normal: `(v, w)` parallel to a numerical
+    /// gradient of `H(f, m) = (|f|^p + (|m| / c(psi))^p)^(1/p)` with both anisotropies on.
+    #[test]
+    fn the_response_is_the_gradient_of_the_limit_surface() {
+        let law = FrictionLaw::new(0.03, 1.6, 0.3, -0.7, 0.0, [0.0, 0.0]).unwrap();
+        let h = |f: [f64; 2], m: f64| {
+            let r = f[0].hypot(f[1]);
+            let (cos2, _) = ((f[0] * f[0] - f[1] * f[1]) / (r * r), 0.0);
+            let c = law.c_m * (law.anisotropy * cos2).exp();
+            let p = 1.0 + (law.shape_p - 1.0) * (law.shape_anisotropy * cos2).exp();
+            (r.powf(p) + (m.abs() / c).powf(p)).powf(1.0 / p)
+        };
+        for (q, ang) in [
+            ([0.02, -0.03], 0.3),
+            ([-0.01, 0.04], 2.0),
+            ([0.03, 0.01], -1.1),
+        ] {
+            let d = [f64::cos(ang), f64::sin(ang)];
+            let m = q[0] * d[1] - q[1] * d[0];
+            let (v, w, _, _) = law.response(q, d);
+            let e = 1e-7;
+            let g = [
+                (h([d[0] + e, d[1]], m) - h([d[0] - e, d[1]], m)) / (2.0 * e),
+                (h([d[0], d[1] + e], m) - h([d[0], d[1] - e], m)) / (2.0 * e),
+                (h(d, m + e) - h(d, m - e)) / (2.0 * e),
+            ];
+            let k = v[0] / g[0];
+            assert!(k > 0.0);
+            assert!((v[1] - k * g[1]).abs() < 1e-6 * k, "{v:?} {w} {g:?}");
+            assert!(
+                (w - k * g[2]).abs() < 1e-5 * k * g[2].abs().max(1.0),
+                "{v:?} {w} {g:?}"
+            );
+        }
+    }
+
     #[test]
     fn bad_laws_and_tracks_are_errors() {
-        assert!(FrictionLaw::new(0.0, 2.0, 0.0, 0.0, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 2.0, 1.5, 0.0, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 0.5, 0.0, 0.0, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 2.0, 0.0, f64::NAN, [0.0, 0.0]).is_err());
-        assert!(FrictionLaw::new(0.03, 2.0, 0.0, 0.0, [f64::INFINITY, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.0, 2.0, 0.0, 0.0, 0.0, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 2.0, 1.5, 0.0, 0.0, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 0.5, 0.0, 0.0, 0.0, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 2.0, 0.0, 0.0, f64::NAN, [0.0, 0.0]).is_err());
+        assert!(FrictionLaw::new(0.03, 2.0, 0.0, 0.0, 0.0, [f64::INFINITY, 0.0]).is_err());
         let ok = PusherTrack {
             points_m: vec![[0.0, 0.0], [0.0, 0.01]],
             dt_s: 0.1,
