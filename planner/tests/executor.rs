@@ -747,3 +747,44 @@ fn same_world_seed_same_report() {
     let json = serde_json::to_value(&a).expect("json");
     assert!(json["reason"]["reason"].is_string());
 }
+
+/// The executor with the friction estimator: it plans with the viscous model each box's
+/// `LearnedFriction` fit is equivalent to and learns along the commanded pusher paths. The
+/// Coulomb world's pushes are the planned primitives (no pusher friction), so this checks the
+/// plumbing and that the learned model keeps the mission on course, not the pusher friction.
+#[test]
+fn coulomb_world_reaches_the_goals_with_the_friction_estimator() {
+    let task = three_boxes();
+    let seeds = 3u64;
+    let mut ok = 0;
+    for seed in 0..seeds {
+        let mut w = coulomb_world(seed, false);
+        let cfg = ExecConfig {
+            rrt: slp_planner::RrtConfig {
+                seed,
+                ..Default::default()
+            },
+            estimator: slp_planner::EstimatorKind::Friction,
+            ..ExecConfig::default()
+        };
+        let r = Executor::builder(&task, &REACH)
+            .config(&cfg)
+            .model::<slp_planner::LearnedFriction>()
+            .build()
+            .run(&mut w, |_| {});
+        eprintln!(
+            "seed {seed}: {:?}, {} pushes, {} replans",
+            r.reason, r.pushes, r.replans
+        );
+        if r.success {
+            ok += 1;
+            for (i, p) in w.truth.iter().enumerate() {
+                let (e, a) = slp_planner::pose_error(p, &task.goal[i], task.sizes[i]);
+                assert!(
+                    e < task.tolerance.position_m + 0.004 && a < task.tolerance.angle_rad + 0.03
+                );
+            }
+        }
+    }
+    assert!(ok + 1 >= seeds, "{ok} of {seeds}");
+}
