@@ -453,10 +453,25 @@ impl ExecModel for crate::friction_learner::LearnedFriction {
         Self::viscous(self)
     }
 
-    /// The viscous model of the fitted limit surface's `c` (the ellipsoid's kinematics), for
-    /// the planner's search.
-    fn freeze(&self, _size: BoxSize, _rrt: &RrtConfig) -> Result<PlanningModel, PlannerError> {
-        Ok(PlanningModel::fixed(Self::viscous(self)))
+    /// Per primitive of the planner's table, the viscous model with the `c` the fit is
+    /// equivalent to for that push ([`crate::LearnedFriction::planning_c_at`]); the mean one
+    /// ([`Self::viscous`]) for any other push.
+    fn freeze(&self, size: BoxSize, rrt: &RrtConfig) -> Result<PlanningModel, PlannerError> {
+        let fallback = Self::viscous(self);
+        let mut table = Vec::with_capacity(4 * rrt.offsets_per_edge.max(1) as usize);
+        for edge in crate::push::Edge::ALL {
+            let (_, half_edge) = edge.half_extents(size);
+            for k in 0..rrt.offsets_per_edge.max(1) {
+                let offset_m = rrt.offset_m(k, half_edge);
+                let model = self
+                    .planning_c_at(size, edge, offset_m)
+                    .ok()
+                    .and_then(|c| Viscous::new(fallback.alpha1, fallback.alpha1 * c * c).ok())
+                    .unwrap_or(fallback);
+                table.push((edge, offset_m, model));
+            }
+        }
+        Ok(PlanningModel::from_table(fallback, table))
     }
 
     /// Predicts and learns along the commanded path (the learned pusher friction applied).

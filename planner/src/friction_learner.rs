@@ -878,6 +878,24 @@ impl LearnedFriction {
         crate::coulomb::equivalent_c_of(&law, size, edge, offset_m)
     }
 
+    /// As [`LearnedFriction::equivalent_c_at`] with the offset model when the evidence selects
+    /// it (an offset centre of friction changes how a push turns the box); for the planner's
+    /// per-primitive models. A push the selected law turns against its lever arm has no
+    /// viscous equivalent (an error).
+    ///
+    /// # Errors
+    /// As [`LearnedFriction::equivalent_c_at`].
+    pub fn planning_c_at(
+        &self,
+        size: BoxSize,
+        edge: Edge,
+        offset_m: f64,
+    ) -> Result<f64, PlannerError> {
+        let f = self.chosen();
+        let law = law_of(&f.x, f.dim, size)?;
+        crate::coulomb::equivalent_c_of(&law, size, edge, offset_m)
+    }
+
     /// The viscous `c` of the planner's frozen model: the geometric mean of
     /// [`LearnedFriction::equivalent_c_at`] on an x and a y face at a quarter of the half face.
     ///

@@ -331,6 +331,14 @@ impl PlanningModel {
         })
     }
 
+    /// A model from per-primitive viscous models `(edge, offset, model)` (matched exactly, as
+    /// [`PlanningModel::snapshot`]'s) and `fallback` for every other push: how a learner that
+    /// is not a [`LearnedViscous`] hands the planner the viscous models it is equivalent to.
+    #[must_use]
+    pub fn from_table(fallback: Viscous, table: Vec<(Edge, f64, Viscous)>) -> Self {
+        Self { fallback, table }
+    }
+
     /// The viscous model used for `push`.
     #[must_use]
     pub fn model_for(&self, push: &Push) -> Viscous {
