@@ -335,6 +335,8 @@ pub const OFFSET_PRIOR_REL: f64 = 0.1;
 pub const MAX_TRACK_SEGMENTS: usize = 40;
 /// Levenberg-Marquardt iterations per fit at most.
 const LM_ITERATIONS: usize = 12;
+/// At most, from the last fit (one push more moves the optimum little; the next update goes on).
+const LM_WARM_ITERATIONS: usize = 5;
 /// Forward-difference steps of the parameters.
 const FD_STEP: [f64; 8] = [1e-4, 1e-4, 1e-6, 1e-4, 1e-4, 1e-4, 1e-6, 1e-6];
 
@@ -608,7 +610,12 @@ fn normal_equations(
 }
 
 /// Levenberg-Marquardt from `start`; the fit with its Laplace evidence.
-fn fit(samples: &[Sample], start: &Fit, size: BoxSize) -> Result<Fit, PlannerError> {
+fn fit(
+    samples: &[Sample],
+    start: &Fit,
+    size: BoxSize,
+    iterations: usize,
+) -> Result<Fit, PlannerError> {
     let dim = start.dim;
     let mut x = start.x;
     let mut r = match residuals(samples, &x, dim, size) {
@@ -622,7 +629,7 @@ fn fit(samples: &[Sample], start: &Fit, size: BoxSize) -> Result<Fit, PlannerErr
     let mut cost = sum_sq(&r);
     let mut lambda = 1e-3;
     let (mut a, mut g) = normal_equations(samples, &x, dim, size, &r)?;
-    for _ in 0..LM_ITERATIONS {
+    for _ in 0..iterations {
         let mut accepted = false;
         let mut small = false;
         for _ in 0..8 {
@@ -1097,19 +1104,35 @@ impl LearnedFriction {
             end: observed.pose,
             sigma: [sp, sp, sa],
         });
-        let base = fit(&samples, &self.base, self.size)?;
-        // The offset model from its last fit and from the base fit without an offset: the
-        // better of the two (the offset trades against the shift and the shape, and one start
-        // can stall where the other does not).
-        let mut from_base = Fit::at_prior(FULL, self.size);
-        from_base.x[..BASE].copy_from_slice(&base.x[..BASE]);
-        let a = fit(&samples, &from_base, self.size);
-        let b = if self.samples.is_empty() {
+        let first = self.samples.is_empty();
+        let base_iterations = if first {
+            LM_ITERATIONS
+        } else {
+            LM_WARM_ITERATIONS
+        };
+        let base = fit(&samples, &self.base, self.size, base_iterations)?;
+        // The offset model from its last fit, and also from the base fit without an offset
+        // while the pushes are few or when the last fit has stalled above the base model's
+        // cost (the models are nested: the offset model's optimum is never worse); the better
+        // of the two (the offset trades against the shift and the shape).
+        let b = if first {
             Err(PlannerError::Unsupported {
                 what: "no last fit",
             })
         } else {
-            fit(&samples, &self.offset, self.size)
+            fit(&samples, &self.offset, self.size, LM_WARM_ITERATIONS)
+        };
+        let stalled = b
+            .as_ref()
+            .map_or(true, |b| b.cost > base.cost * (1.0 + 1e-6) + 1e-9);
+        let a = if samples.len() <= 4 || stalled {
+            let mut from_base = Fit::at_prior(FULL, self.size);
+            from_base.x[..BASE].copy_from_slice(&base.x[..BASE]);
+            fit(&samples, &from_base, self.size, LM_ITERATIONS)
+        } else {
+            Err(PlannerError::Unsupported {
+                what: "no restart needed",
+            })
         };
         let offset = match (a, b) {
             (Ok(a), Ok(b)) => {
