@@ -8,7 +8,9 @@
 //! and Tanie's ellipsoidal approximation): the table's friction wrench `(f, m)` about the
 //! centre of friction lies on the surface `H(f, m) = (|f|^p + |m / c|^p)^(1/p) = 1` (forces in
 //! units of the maximum friction force `mu m g`), and the box's twist about the centre of
-//! friction is along `grad H`. `p = 2` is the ellipsoid, whose kinematics are the viscous model
+//! friction is along `grad H`. `c` and `p - 1` may depend on the force's direction `psi` in body
+//! axes, as `exp(a cos 2 psi)` and `exp(b cos 2 psi)`: a long box turns differently when pushed
+//! along its length than across it. `p = 2` is the ellipsoid, whose kinematics are the viscous model
 //! of [`crate::Viscous`] with `c^2 = alpha2 / alpha1` (so `c`, the ratio of the maximum moment to
 //! the maximum force, is the paper's `c`); `p < 2` bends it toward the rhombus of a box on few
 //! supports far apart (a box on two points has `|f| + |m| / r = 1`), `p > 2` toward a box whose
@@ -26,15 +28,18 @@
 //! A batch fit over all of the box's pushes so far (at most a few dozen): Levenberg-Marquardt on
 //! the end poses' residuals, each push rolled out along the pusher's track, with the priors as
 //! pseudo-observations. Parameters `ln(c / c_ref)` (`c_ref` the uniform footprint's `c`),
-//! `ln mu_p`, `L`, `ln(p - 1)` and, in the offset model only, `o`. Two nested models are fitted
-//! (without and with the offset) and the one with the larger Laplace-approximated evidence is
-//! used, the offset model only when it wins by [`OFFSET_EVIDENCE_MARGIN`]. Standard deviations
+//! `ln mu_p`, `L`, `ln(p - 1)`, `a`, `b` and, in the offset model only, `o`. Two nested models
+//! are fitted (without and with the offset) and compared by their Laplace-approximated evidence:
+//! the offset model is selected when it wins by [`OFFSET_EVIDENCE_MARGIN`], and predictions
+//! average the two with those posterior odds ([`LearnedFriction::offset_weight`]). Standard
+//! deviations
 //! come from the fit's covariance (the inverse Gauss-Newton Hessian, inflated by the residuals'
 //! reduced chi-square when that exceeds one).
 //!
 //! Priors (documented, not measured on any one box): `c` log std 0.5 about the uniform
 //! footprint's; pusher friction median 0.3, log std 0.7; `L` 8 mm +- 8 mm; `p - 1` median 1 (the
-//! ellipsoid), log std 0.5; offset 0 +- a tenth of the footprint's side. Observation noise: the
+//! ellipsoid), log std 0.5; `a` the uniform footprint's +- 0.3; `b` 0 +- 0.25; offset 0 +- a
+//! tenth of the footprint's side. Observation noise: the
 //! camera's ([`Noise`]) plus a model error of [`MODEL_ERROR_REL`] of the push's displacement and
 //! rotation in quadrature.
 
