@@ -182,13 +182,22 @@ impl FrictionLaw {
 
     /// The contact solved about the centre of friction `pc`: twist about the body origin,
     /// force (limit-surface units), mode.
-    fn solve_at(&self, contact: &Contact, pc: [f64; 2]) -> Result<ContactSolution, PlannerError> {
+    ///
+    /// `tau_guess` (the last solve's tangent-to-normal ratio of the force) starts a secant
+    /// search for the sticking direction; without one, or when it fails, the cone's edges
+    /// bracket it. Returns the ratio used with the solution.
+    fn solve_at(
+        &self,
+        contact: &Contact,
+        pc: [f64; 2],
+        tau_guess: Option<f64>,
+    ) -> Result<(ContactSolution, f64), PlannerError> {
         let n = contact.normal;
         let t = [n[1], -n[0]];
         let vp = contact.pusher_velocity_m_s;
         let vn = vp[0] * n[0] + vp[1] * n[1];
         if vn <= 0.0 {
-            return Ok(ContactSolution::separating());
+            return Ok((ContactSolution::separating(), 0.0));
         }
         let q = [contact.point_m[0] - pc[0], contact.point_m[1] - pc[1]];
         // The force direction of tangent-to-normal ratio `tau` (the cone's edges at +-mu_p).
@@ -208,8 +217,20 @@ impl FrictionLaw {
             (u[0] * vp[1] - u[1] * vp[0]) / ((u[0] * u[0] + u[1] * u[1]) * vp2).sqrt()
         };
         let mu_p = contact.mu_pusher.max(0.0);
+        let secant = if mu_p == 0.0 {
+            None
+        } else {
+            tau_guess.and_then(|g| secant_root(&mismatch, g.clamp(-mu_p, mu_p)))
+        };
         let (phi, sticking) = if mu_p == 0.0 {
             (0.0, false)
+        } else if let Some(root) = secant {
+            // Monotone mismatch: a root beyond the cone means sliding on that side's edge.
+            if root.abs() <= mu_p {
+                (root, true)
+            } else {
+                (mu_p.copysign(root), false)
+            }
         } else {
             let edge = mu_p;
             let (lo, hi) = (mismatch(-edge), mismatch(edge));
@@ -240,21 +261,55 @@ impl FrictionLaw {
             vn / un
         };
         if !(lambda.is_finite() && lambda > 0.0) {
+            if secant.is_some() {
+                // The secant found the antiparallel direction: bracket instead.
+                return self.solve_at(contact, pc, None);
+            }
             return Err(PlannerError::NoSolution {
                 what: "friction law: no forward motion at the contact",
             });
         }
         let (vx, vy, wz) = (lambda * v[0], lambda * v[1], lambda * w);
-        Ok(ContactSolution {
-            twist: Twist::new(vx + wz * pc[1], vy - wz * pc[0], wz),
-            force_n: [scale * d[0], scale * d[1]],
-            mode: if sticking {
-                ContactMode::Sticking
-            } else {
-                ContactMode::Sliding
+        Ok((
+            ContactSolution {
+                twist: Twist::new(vx + wz * pc[1], vy - wz * pc[0], wz),
+                force_n: [scale * d[0], scale * d[1]],
+                mode: if sticking {
+                    ContactMode::Sticking
+                } else {
+                    ContactMode::Sliding
+                },
             },
-        })
+            phi,
+        ))
     }
+}
+
+/// A root of `f` by secant steps from `x0`: `None` unless they settle (steps below 1e-12)
+/// within 10 steps and `|x| < 10`.
+fn secant_root(f: &impl Fn(f64) -> f64, x0: f64) -> Option<f64> {
+    let (mut a, mut b) = (x0, x0 + 1e-6);
+    let (mut fa, mut fb) = (f(a), f(b));
+    for _ in 0..10 {
+        if fb == 0.0 {
+            return Some(b);
+        }
+        let slope = (fb - fa) / (b - a);
+        if !(slope.is_finite() && slope != 0.0) {
+            return None;
+        }
+        let c = b - fb / slope;
+        if !(c.is_finite() && c.abs() < 10.0) {
+            return None;
+        }
+        if (c - b).abs() < 1e-12 {
+            return Some(c);
+        }
+        (a, fa) = (b, fb);
+        b = c;
+        fb = f(b);
+    }
+    None
 }
 
 impl FrictionLaw {
@@ -263,17 +318,20 @@ impl FrictionLaw {
     fn solve_from(
         &self,
         contact: &Contact,
-        guess: Option<[f64; 2]>,
-    ) -> Result<(ContactSolution, [f64; 2]), PlannerError> {
+        guess: Option<([f64; 2], f64)>,
+    ) -> Result<(ContactSolution, [f64; 2], f64), PlannerError> {
         check_contact(contact)?;
         let n = contact.normal;
-        let mut pc = guess.unwrap_or([
-            self.centre_m[0] + self.shift_m * n[0],
-            self.centre_m[1] + self.shift_m * n[1],
-        ]);
-        let mut sol = self.solve_at(contact, pc)?;
+        let mut pc = guess.map_or(
+            [
+                self.centre_m[0] + self.shift_m * n[0],
+                self.centre_m[1] + self.shift_m * n[1],
+            ],
+            |g| g.0,
+        );
+        let (mut sol, mut tau) = self.solve_at(contact, pc, guess.map(|g| g.1))?;
         if self.shift_m == 0.0 || sol.mode == ContactMode::Separating {
-            return Ok((sol, pc));
+            return Ok((sol, pc, tau));
         }
         for _ in 0..SHIFT_PASSES {
             let next = [
@@ -282,12 +340,12 @@ impl FrictionLaw {
             ];
             let moved = (next[0] - pc[0]).hypot(next[1] - pc[1]);
             pc = next;
-            sol = self.solve_at(contact, pc)?;
+            (sol, tau) = self.solve_at(contact, pc, Some(tau))?;
             if moved < SHIFT_TOL_M {
                 break;
             }
         }
-        Ok((sol, pc))
+        Ok((sol, pc, tau))
     }
 }
 
@@ -295,22 +353,23 @@ impl QuasiStatic for FrictionLaw {
     /// The contact solved about the centre of friction its own force puts it at (see the
     /// module docs).
     fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
-        self.solve_from(contact, None).map(|(s, _)| s)
+        self.solve_from(contact, None).map(|(s, _, _)| s)
     }
 }
 
-/// A [`FrictionLaw`] that starts each solve's fixed point from the last solve's centre of
-/// friction: along one rollout the centre moves little between steps.
+/// A [`FrictionLaw`] that starts each solve from the last solve's centre of friction and force
+/// direction: along one rollout both move little between steps.
 struct WarmLaw {
     law: FrictionLaw,
-    last: std::cell::Cell<Option<[f64; 2]>>,
+    /// The last solve's centre of friction and force ratio.
+    last: std::cell::Cell<Option<([f64; 2], f64)>>,
 }
 
 impl QuasiStatic for WarmLaw {
     fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
-        let (s, pc) = self.law.solve_from(contact, self.last.get())?;
+        let (s, pc, tau) = self.law.solve_from(contact, self.last.get())?;
         if s.mode != ContactMode::Separating {
-            self.last.set(Some(pc));
+            self.last.set(Some((pc, tau)));
         }
         Ok(s)
     }
@@ -1296,6 +1355,46 @@ mod tests {
                 (w - k * g[2]).abs() < 1e-5 * k * g[2].abs().max(1.0),
                 "{v:?} {w} {g:?}"
             );
+        }
+    }
+
+    /// Warm starts (the last centre of friction and force direction, the secant search) change
+    /// no rollout: the same end pose as cold solves along an oblique, sliding-then-sticking
+    /// push.
+    #[test]
+    fn warm_started_rollouts_are_the_cold_ones() {
+        let law = FrictionLaw::new(0.028, 1.7, 0.2, -0.4, 0.009, [0.002, -0.003]).unwrap();
+        let warm = WarmLaw {
+            law,
+            last: std::cell::Cell::new(None),
+        };
+        let size = BoxSize::new(0.09, 0.07);
+        let start = PlanarPose::new(0.4, 0.0, 0.3);
+        let path: Vec<[f64; 2]> = (0..=120)
+            .map(|k| {
+                let s = 0.0005 * f64::from(k);
+                start.transform_point([0.012 + 0.35 * s, -0.035 - 0.013 + s])
+            })
+            .collect();
+        for mu_p in [0.0, 0.15, 0.5] {
+            let cold =
+                simulate_pusher_path(&law, start, size, Edge::NegY, &path, 0.02, 0.012, mu_p)
+                    .unwrap()
+                    .pose;
+            let hot =
+                simulate_pusher_path(&warm, start, size, Edge::NegY, &path, 0.02, 0.012, mu_p)
+                    .unwrap()
+                    .pose;
+            assert!(
+                (cold.x_m - hot.x_m).abs() < 1e-8,
+                "{mu_p}: {cold:?} {hot:?}"
+            );
+            assert!(
+                (cold.y_m - hot.y_m).abs() < 1e-8,
+                "{mu_p}: {cold:?} {hot:?}"
+            );
+            assert!((cold.theta_rad - hot.theta_rad).abs() < 1e-7, "{mu_p}");
+            assert!((cold.y_m - start.y_m).abs() > 0.01);
         }
     }
 
