@@ -151,7 +151,7 @@ fn a_bad_log_is_refused_with_its_line_and_field() {
 }
 
 #[test]
-fn an_estimator_that_needs_what_a_log_lacks_is_refused_and_so_are_simulator_flags() {
+fn an_unknown_estimator_is_refused_and_so_are_simulator_flags() {
     let p = temp_file(
         "one.jsonl",
         &push_log::to_jsonl(&corner_box_log()[..1]).unwrap(),
@@ -164,7 +164,7 @@ fn an_estimator_that_needs_what_a_log_lacks_is_refused_and_so_are_simulator_flag
         "load-shift",
     ]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("push height"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("invalid value 'load-shift'"));
     let o = slp(&["learn", "--from", p.to_str().unwrap(), "--box", "1"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("cannot be used with"));

@@ -58,9 +58,6 @@ pub enum EstimatorKind {
     /// The iterated EKF with the effective pusher-box friction as a third parameter, learning
     /// along the pusher's executed track ([`LearnedViscous::update_along`]; prior 0.2).
     RlsPusherFriction,
-    /// The load-shifted Coulomb model with its box-table friction learned
-    /// ([`crate::LearnedLoadShift`]); not a viscous model.
-    LoadShift,
     /// A convex limit surface, the pusher-box friction and the centre of friction learned
     /// together by a batch fit ([`crate::LearnedFriction`]); not a viscous model.
     Friction,
@@ -68,12 +65,11 @@ pub enum EstimatorKind {
 
 impl EstimatorKind {
     /// Every estimator, in the order the command line lists them.
-    pub const ALL: [Self; 6] = [
+    pub const ALL: [Self; 5] = [
         Self::Paper,
         Self::Rls,
         Self::RlsShift,
         Self::RlsPusherFriction,
-        Self::LoadShift,
         Self::Friction,
     ];
 
@@ -85,7 +81,6 @@ impl EstimatorKind {
             Self::Rls => "rls",
             Self::RlsShift => "rls-shift",
             Self::RlsPusherFriction => "rls-friction",
-            Self::LoadShift => "load-shift",
             Self::Friction => "friction",
         }
     }
@@ -129,11 +124,6 @@ impl LearnedViscous {
                 ShiftEkf::with_pusher_friction(guess, prior_log_std, noise, 0.2)?
                     .with_profile(profile),
             ),
-            EstimatorKind::LoadShift => {
-                return Err(PlannerError::Unsupported {
-                    what: "the load-shift estimator is not a viscous model",
-                });
-            }
             EstimatorKind::Friction => {
                 return Err(PlannerError::Unsupported {
                     what: "the friction estimator is not a viscous model",

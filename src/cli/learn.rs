@@ -15,7 +15,7 @@ use slp_planner::executor::{World, disambiguate_axes};
 use slp_planner::geometry::{Footprint, inside_table, overlap, path_overlaps};
 use slp_planner::rrt::pusher_path;
 use slp_planner::{
-    BoxSize, CoulombPatch, Edge, EstimatorKind, LearnedLoadShift, LearnedViscous, MotionModel,
+    BoxSize, CoulombPatch, Edge, EstimatorKind, LearnedFriction, LearnedViscous, MotionModel,
     Noise, Observation, PlanStep, PlannerError, Prediction, Push, PushRecord, PusherMotion, Reach,
     Table, learn_step,
 };
@@ -54,12 +54,11 @@ pub enum EstimatorArg {
     /// The 3-state EKF with the effective pusher-box friction, learning along the pusher's
     /// commanded track (experimental, see docs/planner-notes.md).
     RlsFriction,
-    /// The load-shifted Coulomb model of a 4 x 4 support grid with its box-table friction
-    /// learned (a Kalman filter on ln mu), predicting and learning along the pusher's
-    /// commanded track with pusher-box friction: the most accurate estimator here (within 1 mm
-    /// and 1 degree from the third push in the simulator; docs/planner-notes.md). `c` is the viscous
-    /// c it is equivalent to on each push; `mu` and `mu_log_std` are its own estimate.
-    LoadShift,
+    /// A limit surface with the pusher-box friction, the centre of friction's shift under the
+    /// push's tipping moment and (where the evidence selects it) its static offset, all learned
+    /// from the box's own pushes by a batch fit, predicting and learning along the pusher's
+    /// path (`slp_planner::LearnedFriction`, docs/planner-notes.md).
+    Friction,
 }
 
 impl From<EstimatorArg> for EstimatorKind {
@@ -69,7 +68,7 @@ impl From<EstimatorArg> for EstimatorKind {
             EstimatorArg::Rls => Self::Rls,
             EstimatorArg::RlsShift => Self::RlsShift,
             EstimatorArg::RlsFriction => Self::RlsPusherFriction,
-            EstimatorArg::LoadShift => Self::LoadShift,
+            EstimatorArg::Friction => Self::Friction,
         }
     }
 }
@@ -80,37 +79,28 @@ impl EstimatorArg {
     /// # Errors
     /// An estimator the executor cannot plan with.
     pub fn for_mission(self) -> Result<EstimatorKind, String> {
-        match self {
-            Self::LoadShift => Err(format!(
-                "--estimator {}: the executor cannot plan with it (it predicts one push at a time along the arm's path)",
-                EstimatorKind::from(self).name()
-            )),
-            other => Ok(other.into()),
-        }
+        Ok(self.into())
     }
 }
-
-/// Support points per side the load-shift estimator assumes (the simulator's default grid).
-const LOAD_SHIFT_GRID: usize = 4;
 
 /// The model being learned.
 enum Learner {
     Viscous(LearnedViscous, EstimatorKind),
-    LoadShift(LearnedLoadShift),
+    Friction(Box<LearnedFriction>),
 }
 
 impl MotionModel for Learner {
     fn predict(&self, push: &Push) -> Result<Prediction, PlannerError> {
         match self {
             Self::Viscous(m, _) => m.predict(push),
-            Self::LoadShift(m) => m.predict(push),
+            Self::Friction(m) => m.predict(push),
         }
     }
 
     fn update(&mut self, push: &Push, observed: &Observation) -> Result<(), PlannerError> {
         match self {
             Self::Viscous(m, _) => m.update(push, observed),
-            Self::LoadShift(m) => m.update(push, observed),
+            Self::Friction(m) => m.update(push, observed),
         }
     }
 }
@@ -165,7 +155,7 @@ pub struct LearnReport {
     /// The pushed box.
     #[serde(rename = "box")]
     pub box_id: usize,
-    /// "paper", "rls", "rls-shift", "rls-friction" or "load-shift".
+    /// The estimator's name (`EstimatorKind::name`).
     pub estimator: &'static str,
     /// One record per push, in order; push k's prediction used pushes 1..k-1 only.
     pub pushes: Vec<PushRecord>,
@@ -207,10 +197,6 @@ pub struct NotLearned {
     pub why: String,
 }
 
-/// Pusher-box friction the learner assumes (the simulator's `pusher_box_friction`; a steel or
-/// plastic ball on cardboard is about 0.2-0.3).
-const MU_PUSHER: f64 = 0.2;
-
 /// The pusher's commanded track of a push, as the push compiler commands it
 /// ([`pushes::commanded_track`]).
 fn commanded_track(
@@ -231,34 +217,17 @@ fn commanded_track(
     Ok(slp_planner::PusherTrack {
         points_m,
         dt_s: pushes::TRACK_DT_S,
-        mu_pusher: MU_PUSHER,
+        mu_pusher: crate::cli::learn_from::PUSHER_FRICTION_PRIOR,
         radius_m,
     })
 }
 
-/// Push `push`'s record: the viscous estimators' estimate; for the load-shifted model the `c`
-/// it is equivalent to on this push (`LearnedLoadShift::equivalent_c_at`; NaN, printed as
-/// null, where that push would tip the box at the estimate) and its `mu`.
-fn record(push: usize, report: &slp_planner::StepReport, model: &Learner, p: &Push) -> PushRecord {
+/// Push `push`'s record: the estimator's `c` and its uncertainty (the friction model's is its
+/// limit surface's).
+fn record(push: usize, report: &slp_planner::StepReport, model: &Learner) -> PushRecord {
     match model {
         Learner::Viscous(m, _) => PushRecord::new(push, report, &m.estimate()),
-        Learner::LoadShift(m) => {
-            let (c, c_std) = m
-                .equivalent_c_at(p.size, p.edge, p.offset_m)
-                .map_or((f64::NAN, None), |(c, s)| (c, Some(s)));
-            let (mu, mu_log_std) = m.mu();
-            PushRecord {
-                push,
-                alpha1: None,
-                alpha2: None,
-                c_m: c,
-                c_std_m: c_std,
-                prediction_error_m: report.prediction_error_m,
-                prediction_error_rad: report.prediction_error_rad,
-                mu: Some(mu),
-                mu_log_std: Some(mu_log_std),
-            }
-        }
+        Learner::Friction(m) => PushRecord::new(push, report, &m.estimate()),
     }
 }
 
@@ -365,12 +334,11 @@ fn learn_loop(
     let id = args.box_id;
     let size = sizes[id];
     let (push_z, safe_z) = world.heights_m();
+    // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
     let mut model = match EstimatorKind::from(args.estimator) {
-        EstimatorKind::LoadShift => Learner::LoadShift(
-            LearnedLoadShift::new(LOAD_SHIFT_GRID, push_z, Noise::default())
-                .map_err(|e| plan_err(&e))?,
-        ),
-        // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
+        EstimatorKind::Friction => Learner::Friction(Box::new(
+            LearnedFriction::for_box(size, 0.4, Noise::default()).map_err(|e| plan_err(&e))?,
+        )),
         kind => Learner::Viscous(
             LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
                 .map_err(|e| plan_err(&e))?,
@@ -425,11 +393,9 @@ fn learn_loop(
         // from itself turned by pi, nor a near-square box's sides apart).
         let track = commanded_track(&step.pusher_path_m, push.duration_s, SPEED_M_S, radius);
         let predicted = match (&model, &track) {
-            // The load-shifted model predicts what the arm's path does to the box (the pusher's
-            // friction included), where it can (the primitive where that rollout tips it).
-            (Learner::LoadShift(m), Ok(t)) => {
-                m.predict_along(&push, t).or_else(|_| model.predict(&push))
-            }
+            // The friction model predicts what the arm's path does to the box (the pusher's
+            // friction included).
+            (Learner::Friction(m), Ok(t)) => m.predict_along(&push, t),
             _ => model.predict(&push),
         }
         .map_err(|e| plan_err(&e))?;
@@ -443,7 +409,7 @@ fn learn_loop(
         if let Some(why) = refused {
             not_learned.push(NotLearned { push: k + 1, why });
         }
-        let rec = record(k + 1, &report, &model, &push);
+        let rec = record(k + 1, &report, &model);
         if !args.json {
             eprintln!("{}", progress_line(k + 1, &push, &rec));
         }
@@ -497,14 +463,14 @@ fn learn_push(
             kind,
             EstimatorKind::RlsShift | EstimatorKind::RlsPusherFriction
         ),
-        Learner::LoadShift(_) => true,
+        Learner::Friction(_) => true,
     };
     let pose = observed.pose;
     let stepped = if along_track {
         track.and_then(|track| {
             match model {
                 Learner::Viscous(m, _) => m.update_along(push, &track, observed)?,
-                Learner::LoadShift(m) => m.update_along(push, &track, observed)?,
+                Learner::Friction(m) => m.update_along(push, &track, observed)?,
             }
             Ok(step_report(predicted, pose))
         })

@@ -10,8 +10,8 @@ use std::process::ExitCode;
 use serde::Serialize;
 use slp_hal::PlanarPose;
 use slp_planner::{
-    BoxSize, EstimatorKind, LearnedViscous, LoggedPushPlan, Observation, PlannerError, Prediction,
-    angle_error, logged_push,
+    BoxSize, EstimatorKind, LearnedFriction, LearnedViscous, LoggedPushPlan, Noise, Observation,
+    PlannerError, Prediction, angle_error, logged_push,
 };
 
 use crate::cli::EXIT_BAD_INPUT;
@@ -60,6 +60,48 @@ pub trait LogLearner {
     fn learned(&self) -> Learned;
 }
 
+impl LogLearner for LearnedFriction {
+    fn predict(&self, plan: &LoggedPushPlan) -> Result<Prediction, PlannerError> {
+        self.predict_along(&plan.push, &plan.track)
+    }
+
+    fn learn(&mut self, plan: &LoggedPushPlan, observed: &Observation) -> Result<(), PlannerError> {
+        self.update_along(&plan.push, &plan.track, observed)
+    }
+
+    fn learned(&self) -> Learned {
+        let mut more = BTreeMap::new();
+        let Ok(p) = self.parameters() else {
+            return Learned {
+                c_m: f64::NAN,
+                c_std_m: None,
+                more,
+            };
+        };
+        for (name, std_name, (v, s)) in [
+            ("mu_pusher", "mu_pusher_std", p.mu_pusher),
+            ("shift_m", "shift_m_std", p.shift_m),
+            ("shape_p", "shape_p_std", p.shape_p),
+            ("anisotropy", "anisotropy_std", p.anisotropy),
+        ] {
+            more.insert(name, v);
+            more.insert(std_name, s);
+        }
+        if let Some((o, s)) = p.offset_m {
+            more.insert("offset_x_m", o[0]);
+            more.insert("offset_y_m", o[1]);
+            more.insert("offset_x_m_std", s[0]);
+            more.insert("offset_y_m_std", s[1]);
+        }
+        more.insert("offset_log_bayes", p.offset_log_bayes);
+        Learned {
+            c_m: p.c_m.0,
+            c_std_m: Some(p.c_m.1),
+            more,
+        }
+    }
+}
+
 impl LogLearner for LearnedViscous {
     fn predict(&self, plan: &LoggedPushPlan) -> Result<Prediction, PlannerError> {
         self.predict_along(&plan.push, &plan.track)
@@ -99,11 +141,9 @@ impl LogLearner for LearnedViscous {
 /// degenerate size.
 fn learner_for(kind: EstimatorKind, size: BoxSize) -> Result<Box<dyn LogLearner>, String> {
     match kind {
-        EstimatorKind::LoadShift => Err(format!(
-            "--estimator {}: it needs the support layout and the push height, which a push log \
-             does not give",
-            kind.name()
-        )),
+        EstimatorKind::Friction => LearnedFriction::for_box(size, MASS_GUESS_KG, Noise::default())
+            .map(|m| Box::new(m) as Box<dyn LogLearner>)
+            .map_err(|e| e.to_string()),
         kind => LearnedViscous::for_box(kind, size.length_m, size.width_m, MASS_GUESS_KG)
             .map(|m| Box::new(m) as Box<dyn LogLearner>)
             .map_err(|e| e.to_string()),

@@ -1157,15 +1157,21 @@ pub fn run_mission(
             .map(|h| (h.boxes, h.anchor))
             .collect::<Vec<_>>()
     };
-    let exec = slp_planner::executor::Executor::builder(&task, &reach)
+    let progress = |p: &Progress| {
+        if show {
+            eprintln!("slp run: {}", progress_line(p));
+        }
+    };
+    let builder = slp_planner::executor::Executor::builder(&task, &reach)
         .config(&exec_cfg)
-        .detector(&mut detect)
-        .build()
-        .run(&mut world, |p: &Progress| {
-            if show {
-                eprintln!("slp run: {}", progress_line(p));
-            }
-        });
+        .detector(&mut detect);
+    let exec = match exec_cfg.estimator {
+        slp_planner::EstimatorKind::Friction => builder
+            .model::<slp_planner::LearnedFriction>()
+            .build()
+            .run(&mut world, progress),
+        _ => builder.build().run(&mut world, progress),
+    };
     log(
         "planner",
         &format!(
