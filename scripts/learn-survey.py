@@ -177,7 +177,7 @@ def main():
     ap.add_argument("--logs", help="refit this push log instead of running the simulator")
     ap.add_argument(
         "--truth",
-        help="with --logs: tools/mujoco-pushes' truth.json (each box's `box` and support `kind`)",
+        help="with --logs: a truth.json naming each box's support `kind` (tools/mujoco-pushes' or this survey's)",
     )
     a = ap.parse_args()
     if not os.path.exists(a.slp):
@@ -210,6 +210,10 @@ def main():
     kind_of = {new: boxes[k]["kind"] for new, (k, _) in ids.items()}
     with open(os.path.join(a.out, "boxes.json"), "w") as f:
         json.dump(boxes, f, indent=1)
+    # The joined log's ids with their kinds, in the shape of tools/mujoco-pushes' truth.json
+    # (for `--logs all.jsonl --truth truth.json` later).
+    with open(os.path.join(a.out, "truth.json"), "w") as f:
+        json.dump({"boxes": [{"box": i, "kind": kind_of[i]} for i in sorted(kind_of)]}, f)
     print(f"{len(logs)} of {a.boxes} boxes logged; joined log {joined}")
     table(a.slp, joined, kind_of, estimators)
 
