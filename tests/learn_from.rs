@@ -92,7 +92,15 @@ fn corner_box_log() -> Vec<LoggedPush> {
 fn a_coulomb_log_is_fitted_push_by_push_and_its_later_pushes_are_predicted() {
     let log = corner_box_log();
     let p = temp_file("corners.jsonl", &push_log::to_jsonl(&log).unwrap());
-    let o = slp(&["learn", "--from", p.to_str().unwrap(), "--json"]);
+    let dir = p.with_file_name("corners-report");
+    let o = slp(&[
+        "learn",
+        "--from",
+        p.to_str().unwrap(),
+        "--json",
+        "--report",
+        dir.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let pushes = r["pushes"].as_array().unwrap();
@@ -113,6 +121,12 @@ fn a_coulomb_log_is_fitted_push_by_push_and_its_later_pushes_are_predicted() {
     let first = pushes[0]["error_m"].as_f64().unwrap();
     assert!(median < 0.004, "median {median}");
     assert!(median < first, "median {median} vs first {first}");
+    // The report: the same JSON, and the picture of every push.
+    let saved: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("learn.json")).unwrap()).unwrap();
+    assert_eq!(saved, r);
+    let png = image::open(dir.join("pushes.png")).unwrap();
+    assert_eq!(png.width(), 1200);
 }
 
 #[test]

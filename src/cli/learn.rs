@@ -123,7 +123,8 @@ pub struct LearnArgs {
     /// Print one JSON object on stdout and nothing else.
     #[arg(long)]
     pub json: bool,
-    /// Write learning.png and learn.json to this directory.
+    /// Write learning.png, pushes.png, learn.json and pushes.jsonl to this directory (with
+    /// --from: learn.json and pushes.png).
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
     /// Override the scenario's seed.
@@ -131,7 +132,7 @@ pub struct LearnArgs {
     pub seed: Option<u64>,
     /// Fit the estimator to this push log (JSON Lines, `../shared/docs/push-log.md`) instead
     /// of pushing in the simulator: per push the prediction, its error and what was learned.
-    #[arg(long, value_name = "FILE.jsonl", conflicts_with_all = ["scenario", "box_id", "pushes", "report", "seed"])]
+    #[arg(long, value_name = "FILE.jsonl", conflicts_with_all = ["scenario", "box_id", "pushes", "seed"])]
     pub from: Option<PathBuf>,
 }
 
@@ -596,7 +597,12 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
 #[must_use]
 pub fn run(args: &LearnArgs) -> ExitCode {
     if let Some(path) = &args.from {
-        return crate::cli::learn_from::run(args.estimator.into(), path, args.json);
+        return crate::cli::learn_from::run(
+            args.estimator.into(),
+            path,
+            args.json,
+            args.report.as_deref(),
+        );
     }
     crate::runtime::nodes::set_quiet(args.json);
     if let Some(dir) = &args.report
@@ -647,6 +653,21 @@ pub fn run(args: &LearnArgs) -> ExitCode {
             .and_then(|text| std::fs::write(&log, text).map_err(|e| e.to_string()));
         if let Err(e) = written {
             eprintln!("slp: writing {}: {e}", log.display());
+            return ExitCode::from(EXIT_FAULT);
+        }
+        // The same pushes refitted as a log, drawn push by push.
+        let drawn = crate::cli::learn_from::fit(args.estimator.into(), &report.push_log).and_then(
+            |(fitted, _)| {
+                crate::cli::pushes_png::write_pushes_png(
+                    &dir.join("pushes.png"),
+                    &report.push_log,
+                    &fitted,
+                )
+                .map_err(|e| e.to_string())
+            },
+        );
+        if let Err(e) = drawn {
+            eprintln!("slp: writing {}: {e}", dir.join("pushes.png").display());
             return ExitCode::from(EXIT_FAULT);
         }
     }

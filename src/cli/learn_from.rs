@@ -315,11 +315,11 @@ pub fn fit(kind: EstimatorKind, pushes: &[LoggedPush]) -> Result<(Vec<FittedPush
     Ok((out, learners.len()))
 }
 
-/// The report of fitting `kind` to the log at `path`.
+/// The report of fitting `kind` to the log at `path`, and the log's pushes.
 ///
 /// # Errors
 /// The log's read or format error, or [`fit`]'s.
-pub fn report(kind: EstimatorKind, path: &Path) -> Result<LogReport, String> {
+pub fn report(kind: EstimatorKind, path: &Path) -> Result<(LogReport, Vec<LoggedPush>), String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let pushes = push_log::parse(&text).map_err(|e| format!("{}: {e}", path.display()))?;
     let (fitted, boxes) = fit(kind, &pushes)?;
@@ -328,13 +328,16 @@ pub fn report(kind: EstimatorKind, path: &Path) -> Result<LogReport, String> {
         .filter(|p| p.push >= SCORED_FROM_PUSH)
         .collect();
     let scored = ErrorSummary::of(&scored);
-    Ok(LogReport {
-        from: path.display().to_string(),
-        estimator: kind.name(),
-        boxes,
-        pushes: fitted,
-        scored,
-    })
+    Ok((
+        LogReport {
+            from: path.display().to_string(),
+            estimator: kind.name(),
+            boxes,
+            pushes: fitted,
+            scored,
+        },
+        pushes,
+    ))
 }
 
 /// One line per push for the terminal.
@@ -374,16 +377,32 @@ fn push_line(p: &FittedPush) -> String {
     )
 }
 
-/// `slp learn --from` as the CLI runs it.
+/// Writes `learn.json` and `pushes.png` of `report` (fitted to `pushes`) into `dir`.
+fn write_report(dir: &Path, report: &LogReport, pushes: &[LoggedPush]) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let json = dir.join("learn.json");
+    let text = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
+    std::fs::write(&json, text).map_err(|e| format!("{}: {e}", json.display()))?;
+    crate::cli::pushes_png::write_pushes_png(&dir.join("pushes.png"), pushes, &report.pushes)
+        .map_err(|e| e.to_string())
+}
+
+/// `slp learn --from` as the CLI runs it; `report_dir` gets `learn.json` and `pushes.png`.
 #[must_use]
-pub fn run(kind: EstimatorKind, path: &Path, json: bool) -> ExitCode {
-    let report = match report(kind, path) {
+pub fn run(kind: EstimatorKind, path: &Path, json: bool, report_dir: Option<&Path>) -> ExitCode {
+    let (report, pushes) = match report(kind, path) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("slp: {e}");
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
+    if let Some(dir) = report_dir
+        && let Err(e) = write_report(dir, &report, &pushes)
+    {
+        eprintln!("slp: writing the report: {e}");
+        return ExitCode::from(crate::cli::EXIT_FAULT);
+    }
     if json {
         return match crate::cli::print_json(&report) {
             Ok(()) => ExitCode::SUCCESS,

@@ -12,6 +12,7 @@ pub mod node;
 pub mod perceive;
 pub mod plan;
 pub mod plot;
+pub mod pushes_png;
 pub mod replay;
 pub mod report_png;
 pub mod run;
