@@ -407,11 +407,32 @@ pub fn stop_sentence(s: &StopReason) -> String {
     }
 }
 
+/// `pushes.png` of a run: its push log refitted by the estimator it planned with (as
+/// `slp learn --from` would), each push's start, observed and predicted end. Nothing for a run
+/// without pushes.
+///
+/// # Errors
+/// A fit or picture that fails.
+pub fn write_pushes_picture(dir: &Path, outcome: &MissionOutcome) -> anyhow::Result<()> {
+    if outcome.push_log.is_empty() {
+        return Ok(());
+    }
+    let kind = slp_planner::EstimatorKind::ALL
+        .into_iter()
+        .find(|k| k.name() == outcome.estimator)
+        .unwrap_or(slp_planner::EstimatorKind::Rls);
+    let (fitted, _) =
+        crate::cli::learn_from::fit(kind, &outcome.push_log).map_err(anyhow::Error::msg)?;
+    crate::cli::pushes_png::write_pushes_png(&dir.join("pushes.png"), &outcome.push_log, &fitted)?;
+    Ok(())
+}
+
 /// Writes `report.json` and the pictures into `dir`: `start.png` and `final.png` (the camera's
 /// view with the goals outlined and the boxes as the robot saw them, like the paper's Fig. 8),
 /// `paths.png` (each box's observed path beside the planned ones over the table),
-/// `learning.png` (the learned `c` and the prediction error per push) and `pushes.jsonl` (the
-/// pushes as a push log, for `slp learn --from`).
+/// `learning.png` (the learned `c` and the prediction error per push), `pushes.jsonl` (the
+/// pushes as a push log, for `slp learn --from`) and `pushes.png` (that log refitted by the run's
+/// estimator, push by push: [`write_pushes_picture`]).
 ///
 /// # Errors
 /// When a file cannot be written or a picture cannot be drawn.
@@ -431,6 +452,7 @@ pub fn write_report_dir(
     let path = dir.join("pushes.jsonl");
     std::fs::write(&path, slp_planner::push_log::to_jsonl(&outcome.push_log)?)
         .with_context(|| format!("writing {}", path.display()))?;
+    write_pushes_picture(dir, outcome)?;
 
     let exec = &outcome.exec;
     let size_of = |i: usize| -> [f64; 3] {

@@ -68,6 +68,7 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
         "final.png",
         "paths.png",
         "learning.png",
+        "pushes.png",
     ] {
         let p = dir.join(f);
         let len = std::fs::metadata(&p)
