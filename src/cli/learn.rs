@@ -117,8 +117,9 @@ pub struct LearnArgs {
     /// Pushes.
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u32).range(1..=60))]
     pub pushes: u32,
-    /// The estimator.
-    #[arg(long, value_enum, default_value_t = EstimatorArg::Rls)]
+    /// The estimator. The default is the one that predicted best on the surveys, both MuJoCo's
+    /// push logs and the simulator's (README, "Learning"); the mission's default is `rls`.
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Friction)]
     pub estimator: EstimatorArg,
     /// Print one JSON object on stdout and nothing else.
     #[arg(long)]
