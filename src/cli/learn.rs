@@ -598,11 +598,16 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
 #[must_use]
 pub fn run(args: &LearnArgs) -> ExitCode {
     if let Some(path) = &args.from {
+        let draw = |dir: &std::path::Path, pushes: &[LoggedPush], fitted: &[_]| {
+            crate::cli::pushes_png::write_pushes_png(&dir.join("pushes.png"), pushes, fitted)
+                .map_err(|e| e.to_string())
+        };
         return crate::cli::learn_from::run(
             args.estimator.into(),
             path,
             args.json,
             args.report.as_deref(),
+            &draw,
         );
     }
     crate::runtime::nodes::set_quiet(args.json);

@@ -377,19 +377,33 @@ fn push_line(p: &FittedPush) -> String {
     )
 }
 
-/// Writes `learn.json` and `pushes.png` of `report` (fitted to `pushes`) into `dir`.
-fn write_report(dir: &Path, report: &LogReport, pushes: &[LoggedPush]) -> Result<(), String> {
+/// Draws the pictures of a fitted log into a report directory: `(dir, the log, its fit)`.
+pub type DrawFit<'a> = &'a dyn Fn(&Path, &[LoggedPush], &[FittedPush]) -> Result<(), String>;
+
+/// Writes `learn.json` of `report` (fitted to `pushes`) into `dir`, and what `draw` draws.
+fn write_report(
+    dir: &Path,
+    report: &LogReport,
+    pushes: &[LoggedPush],
+    draw: DrawFit<'_>,
+) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let json = dir.join("learn.json");
     let text = serde_json::to_string_pretty(report).map_err(|e| e.to_string())?;
     std::fs::write(&json, text).map_err(|e| format!("{}: {e}", json.display()))?;
-    crate::cli::pushes_png::write_pushes_png(&dir.join("pushes.png"), pushes, &report.pushes)
-        .map_err(|e| e.to_string())
+    draw(dir, pushes, &report.pushes)
 }
 
-/// `slp learn --from` as the CLI runs it; `report_dir` gets `learn.json` and `pushes.png`.
+/// `slp learn --from` as the CLI runs it; `report_dir` gets `learn.json` and what `draw` draws
+/// (the CLI's `pushes.png`).
 #[must_use]
-pub fn run(kind: EstimatorKind, path: &Path, json: bool, report_dir: Option<&Path>) -> ExitCode {
+pub fn run(
+    kind: EstimatorKind,
+    path: &Path,
+    json: bool,
+    report_dir: Option<&Path>,
+    draw: DrawFit<'_>,
+) -> ExitCode {
     let (report, pushes) = match report(kind, path) {
         Ok(r) => r,
         Err(e) => {
@@ -398,7 +412,7 @@ pub fn run(kind: EstimatorKind, path: &Path, json: bool, report_dir: Option<&Pat
         }
     };
     if let Some(dir) = report_dir
-        && let Err(e) = write_report(dir, &report, &pushes)
+        && let Err(e) = write_report(dir, &report, &pushes, draw)
     {
         eprintln!("slp: writing the report: {e}");
         return ExitCode::from(crate::cli::EXIT_FAULT);
