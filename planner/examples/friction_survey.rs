@@ -24,8 +24,8 @@ use std::time::Instant;
 use slp_hal::PlanarPose;
 use slp_planner::{
     BoxSize, ContactSolution, CoulombPatch, Edge, EstimatorKind, LearnedFriction, LearnedViscous,
-    LoadShifted, MotionModel, Noise, Observation, PlannerError, Push, PusherMotion, PusherTrack,
-    QuasiStatic, SupportPoint, Twist, simulate_pusher_path,
+    LoadShifted, MotionModel, Noise, Observation, OffsetCentre, PlannerError, Push, PusherMotion,
+    PusherTrack, QuasiStatic, SupportPoint, simulate_pusher_path,
 };
 
 /// splitmix64, enough for a survey.
@@ -49,33 +49,9 @@ impl Rng {
     }
 }
 
-/// A law about a centre of mass at `d` (body axes of the footprint's centre).
-struct Offset<L> {
-    inner: L,
-    d: [f64; 2],
-}
-
-impl<L: QuasiStatic> QuasiStatic for Offset<L> {
-    fn solve_contact(
-        &self,
-        contact: &slp_planner::Contact,
-    ) -> Result<ContactSolution, PlannerError> {
-        let mut c = *contact;
-        c.point_m = [c.point_m[0] - self.d[0], c.point_m[1] - self.d[1]];
-        let mut s = self.inner.solve_contact(&c)?;
-        let t = s.twist;
-        s.twist = Twist::new(
-            t.vx_m_s + t.w_rad_s * self.d[1],
-            t.vy_m_s - t.w_rad_s * self.d[0],
-            t.w_rad_s,
-        );
-        Ok(s)
-    }
-}
-
 enum Truth {
     Shifted(LoadShifted),
-    OffCentre(Offset<LoadShifted>),
+    OffCentre(OffsetCentre<LoadShifted>),
     Patch(CoulombPatch),
 }
 
@@ -190,9 +166,9 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
         }
         _ => {
             let d = [rng.uniform(-0.25, 0.25) * hx, rng.uniform(-0.25, 0.25) * hy];
-            Truth::OffCentre(Offset {
+            Truth::OffCentre(OffsetCentre {
                 inner: LoadShifted::from_points(&grid(4, d), mu, weight, z_p)?,
-                d,
+                d_m: d,
             })
         }
     };
@@ -731,7 +707,7 @@ fn diagnose(dir: &str) -> Result<(), String> {
         let Ok(inner) = LoadShifted::from_points(&pts, mu, 9.81 * f("mass_kg"), z_p) else {
             continue;
         };
-        let law = Offset { inner, d };
+        let law = OffsetCentre { inner, d_m: d };
         for (k, s) in log.pushes.iter().enumerate() {
             let Some((push, _)) = primitive(log.size, s, 0.0) else {
                 continue;

@@ -119,8 +119,8 @@ pub use problem::{
     pose_error, symmetry_period,
 };
 pub use push::{
-    BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,
-    QuasiStatic, Twist, Wrench, advance, simulate, simulate_pusher_path,
+    BoxSize, Contact, ContactMode, ContactSolution, Edge, OffsetCentre, Push, PushOutcome,
+    PusherMotion, QuasiStatic, Twist, Wrench, advance, simulate, simulate_pusher_path,
 };
 pub use rrt::{
     PlanError, PlanningModel, RrtConfig, STOP_POLL_ITERATIONS, check_plan, plan, plan_hinged_until,

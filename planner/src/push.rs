@@ -339,6 +339,34 @@ pub trait QuasiStatic {
     fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError>;
 }
 
+/// A contact law about a centre moved to `d_m` from the footprint's centre (body axes): `inner`
+/// solved with the contact point taken from there, its twist moved back to the footprint's
+/// centre. A Coulomb box whose centre of mass is off the middle is `OffsetCentre` of the
+/// centred box's law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffsetCentre<L> {
+    /// The law about the moved centre.
+    pub inner: L,
+    /// Where the centre is, from the footprint's centre, body axes, m.
+    pub d_m: [f64; 2],
+}
+
+impl<L: QuasiStatic> QuasiStatic for OffsetCentre<L> {
+    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
+        let d = self.d_m;
+        let mut c = *contact;
+        c.point_m = [c.point_m[0] - d[0], c.point_m[1] - d[1]];
+        let mut s = self.inner.solve_contact(&c)?;
+        let t = s.twist;
+        s.twist = Twist::new(
+            t.vx_m_s + t.w_rad_s * d[1],
+            t.vy_m_s - t.w_rad_s * d[0],
+            t.w_rad_s,
+        );
+        Ok(s)
+    }
+}
+
 /// The result of integrating a push.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PushOutcome {

@@ -3,31 +3,10 @@
 
 use slp_hal::PlanarPose;
 use slp_planner::{
-    BoxSize, Contact, ContactSolution, CoulombPatch, Edge, EstimatorKind, ExecModel,
-    LearnedFriction, LoadShifted, MotionModel, Noise, Observation, PlannerError, Push,
-    PusherMotion, PusherTrack, QuasiStatic, Twist, simulate_pusher_path,
+    BoxSize, CoulombPatch, Edge, EstimatorKind, ExecModel, LearnedFriction, LoadShifted,
+    MotionModel, Noise, Observation, OffsetCentre, Push, PusherMotion, PusherTrack, QuasiStatic,
+    simulate_pusher_path,
 };
-
-/// A Coulomb law about a centre of mass at `d` from the footprint's centre.
-struct Offset<L> {
-    inner: L,
-    d: [f64; 2],
-}
-
-impl<L: QuasiStatic> QuasiStatic for Offset<L> {
-    fn solve_contact(&self, contact: &Contact) -> Result<ContactSolution, PlannerError> {
-        let mut c = *contact;
-        c.point_m = [c.point_m[0] - self.d[0], c.point_m[1] - self.d[1]];
-        let mut s = self.inner.solve_contact(&c)?;
-        let t = s.twist;
-        s.twist = Twist::new(
-            t.vx_m_s + t.w_rad_s * self.d[1],
-            t.vy_m_s - t.w_rad_s * self.d[0],
-            t.w_rad_s,
-        );
-        Ok(s)
-    }
-}
 
 /// Faces, offsets (fractions of the half face), directions off the normal (degrees) and
 /// travel (m) of a fixed push sequence: all four faces, both turning senses, straight and
@@ -238,9 +217,9 @@ fn selects_the_offset_model_when_the_load_is_off_centre_and_not_when_centred() {
                 ]);
             }
         }
-        let truth = Offset {
+        let truth = OffsetCentre {
             inner: LoadShifted::from_points(&pts, 0.4, 4.0, 0.02).unwrap(),
-            d,
+            d_m: d,
         };
         let mut m = LearnedFriction::for_box(size, 0.4, noise()).unwrap();
         let worst = teach(&mut m, &truth, size, 0.25, 10);
