@@ -15,8 +15,8 @@
 //!
 //! MuJoCo logs (`--mujoco DIR`, repeatable): the push-log JSONL of `docs/push-log.md` in
 //! `DIR/boxes.jsonl`; `DIR/truth.json`, when present, only names each box's support kind for
-//! the tables. The reader here is a throwaway for this dev harness (the project's reader is
-//! `slp learn --from`).
+//! the tables. The log is read by `slp_planner::push_log` (as `slp learn --from` reads it) and
+//! resampled here on the survey's own 10 ms clock.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -103,8 +103,33 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
     let mu_p = rng.uniform(0.1, 0.5);
     let radius = rng.uniform(0.008, 0.02);
     let z_p = rng.uniform(0.3, 0.6) * height;
-    let (hx, hy) = (0.5 * size.length_m, 0.5 * size.width_m);
     let weight = 9.81 * rng.uniform(0.2, 1.0);
+    let truth = synthetic_truth(rng, kind, size, mu, weight, z_p)?;
+    let out = synthetic_pushes(rng, &truth, size, radius, mu_p, pushes);
+    Ok(BoxLog {
+        kind: kind.to_string(),
+        truth: format!(
+            "{:.0}x{:.0} mm mu {mu:.2} mu_p {mu_p:.2} z_p {:.0} mm (mu z_p {:.1} mm)",
+            1e3 * size.length_m,
+            1e3 * size.width_m,
+            1e3 * z_p,
+            1e3 * mu * z_p
+        ),
+        size,
+        pushes: out,
+    })
+}
+
+/// The hidden physics of a synthetic box of `kind` (supports drawn from `rng`).
+fn synthetic_truth(
+    rng: &mut Rng,
+    kind: &str,
+    size: BoxSize,
+    mu: f64,
+    weight: f64,
+    z_p: f64,
+) -> Result<Truth, PlannerError> {
+    let (hx, hy) = (0.5 * size.length_m, 0.5 * size.width_m);
     let grid = |n: usize, d: [f64; 2]| -> Vec<[f64; 2]> {
         let mut v = Vec::new();
         for i in 0..n {
@@ -117,7 +142,7 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
         }
         v
     };
-    let truth = match kind {
+    Ok(match kind {
         "corners" => {
             let k = rng.uniform(0.85, 0.98);
             let pts: Vec<[f64; 2]> = [[-1.0, -1.0], [-1.0, 1.0], [1.0, -1.0], [1.0, 1.0]]
@@ -171,7 +196,19 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
                 d_m: d,
             })
         }
-    };
+    })
+}
+
+/// Up to `pushes` pushes of a box whose physics is `truth`, as the camera sees them: random
+/// faces, offsets, directions and travels, the box put back in the middle after each.
+fn synthetic_pushes(
+    rng: &mut Rng,
+    truth: &Truth,
+    size: BoxSize,
+    radius: f64,
+    mu_p: f64,
+    pushes: usize,
+) -> Vec<Seen> {
     let noise = |rng: &mut Rng, p: PlanarPose| {
         PlanarPose::new(
             p.x_m + 0.0005 * rng.normal(),
@@ -211,8 +248,7 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
                 pose.transform_point([q0[0] + s * dir[0], q0[1] + s * dir[1]])
             })
             .collect();
-        let Ok(end) = simulate_pusher_path(&truth, pose, size, edge, &path, dt, radius, mu_p)
-        else {
+        let Ok(end) = simulate_pusher_path(truth, pose, size, edge, &path, dt, radius, mu_p) else {
             continue; // tipped or jammed: another push
         };
         if (end.pose.x_m - pose.x_m).hypot(end.pose.y_m - pose.y_m) < 0.005 {
@@ -220,7 +256,7 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
         }
         let seen_end = noise(rng, end.pose);
         let floor_end =
-            simulate_pusher_path(&truth, seen_start, size, edge, &path, dt, radius, mu_p)
+            simulate_pusher_path(truth, seen_start, size, edge, &path, dt, radius, mu_p)
                 .ok()
                 .map(|o| o.pose);
         out.push(Seen {
@@ -235,18 +271,7 @@ fn synthetic_box(rng: &mut Rng, kind: &str, pushes: usize) -> Result<BoxLog, Pla
         pose = PlanarPose::new(0.4, 0.0, end.pose.theta_rad);
         seen_start = noise(rng, pose);
     }
-    Ok(BoxLog {
-        kind: kind.to_string(),
-        truth: format!(
-            "{:.0}x{:.0} mm mu {mu:.2} mu_p {mu_p:.2} z_p {:.0} mm (mu z_p {:.1} mm)",
-            1e3 * size.length_m,
-            1e3 * size.width_m,
-            1e3 * z_p,
-            1e3 * mu * z_p
-        ),
-        size,
-        pushes: out,
-    })
+    out
 }
 
 /// The push primitive a learner is told: the face the pusher first meets in the observed start's
@@ -558,7 +583,8 @@ fn print(title: &str, sv: &Survey, kinds: &[String]) {
     println!();
 }
 
-/// Reads a push-log JSONL (throwaway reader for this harness; see the module docs).
+/// The boxes of `DIR/boxes.jsonl`, each push's path resampled every 10 ms, with the support
+/// kinds `DIR/truth.json` names.
 fn read_mujoco(dir: &str) -> Result<Vec<BoxLog>, String> {
     let text = std::fs::read_to_string(format!("{dir}/boxes.jsonl"))
         .map_err(|e| format!("{dir}/boxes.jsonl: {e}"))?;
@@ -578,54 +604,15 @@ fn read_mujoco(dir: &str) -> Result<Vec<BoxLog>, String> {
             })
         })
         .unwrap_or_default();
+    let pushes =
+        slp_planner::push_log::parse(&text).map_err(|e| format!("{dir}/boxes.jsonl: {e}"))?;
     let mut boxes: BTreeMap<i64, BoxLog> = BTreeMap::new();
-    for (line_no, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = |what: &str| format!("{dir}/boxes.jsonl line {}: {what}", line_no + 1);
-        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| bad(&e.to_string()))?;
-        let num = |p: &[&str]| -> Result<f64, String> {
-            let mut x = &v;
-            for k in p {
-                x = x
-                    .get(*k)
-                    .ok_or_else(|| bad(&format!("no {}", p.join("."))))?;
-            }
-            x.as_f64()
-                .ok_or_else(|| bad(&format!("{} not a number", p.join("."))))
-        };
-        let id = v
-            .get("box")
-            .and_then(serde_json::Value::as_i64)
-            .ok_or_else(|| bad("no box"))?;
-        let size = BoxSize::new(num(&["size", "length_m"])?, num(&["size", "breadth_m"])?);
-        let pose = |k: &str| -> Result<PlanarPose, String> {
-            Ok(PlanarPose::new(
-                num(&[k, "x_m"])?,
-                num(&[k, "y_m"])?,
-                num(&[k, "theta_rad"])?,
-            ))
-        };
-        let radius = num(&["pusher", "radius_m"])?;
-        let raw: Vec<[f64; 3]> = v
-            .get("pusher")
-            .and_then(|p| p.get("path"))
-            .and_then(serde_json::Value::as_array)
-            .ok_or_else(|| bad("no pusher.path"))?
-            .iter()
-            .map(|s| {
-                let a = s.as_array().filter(|a| a.len() == 3);
-                let g = |i: usize| a.and_then(|a| a[i].as_f64());
-                match (g(0), g(1), g(2)) {
-                    (Some(t), Some(x), Some(y)) => Ok([t, x, y]),
-                    _ => Err(bad("pusher.path sample")),
-                }
-            })
-            .collect::<Result<_, _>>()?;
-        if raw.len() < 2 {
-            return Err(bad("pusher.path has fewer than 2 samples"));
-        }
+    for p in pushes {
+        let id = i64::try_from(p.box_id)
+            .map_err(|e| format!("{dir}/boxes.jsonl: box {}: {e}", p.box_id))?;
+        let size = BoxSize::new(p.size.length_m, p.size.breadth_m);
+        let radius = p.pusher.radius_m;
+        let raw = &p.pusher.path;
         // Resampled at a uniform 10 ms (linear), as the track needs.
         let dt = 0.01;
         let t_end = raw[raw.len() - 1][0];
@@ -652,8 +639,8 @@ fn read_mujoco(dir: &str) -> Result<Vec<BoxLog>, String> {
             pushes: Vec::new(),
         });
         entry.pushes.push(Seen {
-            start: pose("start")?,
-            end: pose("end")?,
+            start: p.start.into(),
+            end: p.end.into(),
             path,
             dt_s: dt,
             radius_m: radius,
