@@ -248,8 +248,7 @@ fn mean_force(force: Option<&Vec<[f64; 3]>>) -> Option<f64> {
 /// `end` with its heading within a half turn of `near`'s (a log may wrap headings to
 /// (-pi, pi]; the learner compares headings unwrapped).
 fn unwrapped(end: PlanarPose, near: f64) -> PlanarPose {
-    let tau = std::f64::consts::TAU;
-    let d = (end.theta_rad - near + std::f64::consts::PI).rem_euclid(tau) - std::f64::consts::PI;
+    let d = slp_hal::math::wrap_angle(end.theta_rad - near);
     PlanarPose::new(end.x_m, end.y_m, near + d)
 }
 

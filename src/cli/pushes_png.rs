@@ -7,6 +7,8 @@ use std::path::Path;
 
 use image::RgbImage;
 use slp_hal::PlanarPose;
+use slp_planner::BoxSize;
+use slp_planner::geometry::corners;
 use slp_planner::push_log::LoggedPush;
 
 use crate::cli::learn_from::FittedPush;
@@ -27,21 +29,16 @@ const OBSERVED: [u8; 3] = [0, 150, 0];
 const PREDICTED: [u8; 3] = [210, 30, 30];
 const PUSHER: [u8; 3] = [40, 90, 220];
 
-fn corners(pose: PlanarPose, size: [f64; 2]) -> [[f64; 2]; 4] {
-    let (hl, hb) = (0.5 * size[0], 0.5 * size[1]);
-    [[hl, hb], [-hl, hb], [-hl, -hb], [hl, -hb]].map(|p| pose.transform_point(p))
-}
-
 /// One panel: the push's data in a square around its start, end and prediction.
 fn panel(c: &mut Canvas, area: PxRect, log: &LoggedPush, fit: &FittedPush) {
-    let size = [log.size.length_m, log.size.breadth_m];
+    let size = BoxSize::new(log.size.length_m, log.size.breadth_m);
     let start = PlanarPose::from(log.start);
     let observed = PlanarPose::from(fit.observed);
     let predicted = PlanarPose::from(fit.predicted);
     let shapes = [
-        corners(start, size),
-        corners(observed, size),
-        corners(predicted, size),
+        corners(&start, size),
+        corners(&observed, size),
+        corners(&predicted, size),
     ];
     let mut xs: Vec<f64> = shapes.iter().flatten().map(|p| p[0]).collect();
     let mut ys: Vec<f64> = shapes.iter().flatten().map(|p| p[1]).collect();

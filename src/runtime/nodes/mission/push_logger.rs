@@ -111,8 +111,8 @@ pub struct PendingPush {
 }
 
 impl PendingPush {
-    /// The log's line, with the box seen at rest at `end` (its heading taken within a quarter
-    /// turn of the start's: a rectangle seen turned by a half turn is itself), or `None` when
+    /// The log's line, with the box seen at rest at `end` (its heading read in the axes nearest
+    /// the start's, as the executor reads an observation: `disambiguate_axes`), or `None` when
     /// the path has fewer than two samples.
     #[must_use]
     pub fn finish(self, end: PlanarPose, source: &str) -> Option<LoggedPush> {
@@ -120,9 +120,8 @@ impl PendingPush {
         if path.len() < 2 {
             return None;
         }
-        let pi = std::f64::consts::PI;
-        let d = (end.theta_rad - self.start.theta_rad + 0.5 * pi).rem_euclid(pi) - 0.5 * pi;
-        let end = PlanarPose::new(end.x_m, end.y_m, self.start.theta_rad + d);
+        let size = slp_planner::BoxSize::new(self.size_m[0], self.size_m[1]);
+        let end = slp_planner::executor::disambiguate_axes(vec![end], &[self.start], &[size])[0];
         Some(LoggedPush {
             box_id: self.box_id as u64,
             size: LogSize {
