@@ -28,19 +28,15 @@ use slp_planner::{
     PusherTrack, QuasiStatic, SupportPoint, simulate_pusher_path,
 };
 
-/// splitmix64, enough for a survey.
-struct Rng(u64);
+/// The survey's draws: the project's seeded stream, with a normal deviate.
+struct Rng(slp_hal::math::SplitMix64);
 
 impl Rng {
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     fn uniform(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.range(a, b)
     }
     fn normal(&mut self) -> f64 {
         let u = self.uniform(1e-12, 1.0);
@@ -767,7 +763,7 @@ fn main() {
         }
     }
     if synthetic {
-        let mut rng = Rng(seed);
+        let mut rng = Rng(slp_hal::math::SplitMix64::new(seed));
         let mut logs = Vec::new();
         for _ in 0..boxes_per_kind {
             for kind in KINDS {
