@@ -5,16 +5,22 @@
 # `slp can emulate` + `slp can bench --can vcan0` when the binary has the `can` subcommand.
 #
 # Installs only Debian packages (qemu-system-x86, busybox-static, cpio, and the kernel package
-# that linux-image-amd64 depends on, downloaded by that exact name). Skips, with a message and
-# exit 0, only where qemu cannot be installed or run at all. Any test failure inside the VM
-# fails this script.
+# that linux-image-amd64 depends on, downloaded by that exact name). Where the VM cannot be made
+# or booted (no apt, no qemu, no kernel package), the step cannot run: in CI (`CI` set, as
+# `.ci/run` sets it) that fails the script; run by hand elsewhere it prints SKIPPED and exits 77,
+# never 0. Any test failure inside the VM, or fewer SocketCAN tests passing there than the test
+# binary lists, fails this script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
 
 skip() {
-    echo "== vcan tests SKIPPED: $*"
-    exit 0
+    if [ -n "${CI:-}" ]; then
+        echo "== vcan tests FAILED: they cannot run here: $*"
+        exit 1
+    fi
+    echo "== vcan tests SKIPPED (not in CI): $*"
+    exit 77
 }
 
 WORK="${SLP_VCAN_WORK:-target/vcan-vm}"
@@ -68,12 +74,13 @@ echo "== vcan: test binaries"
 TEST_BIN="$(cargo test --workspace --test lwa3_transport --no-run --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
 [ -x "$TEST_BIN" ] || { echo "could not build the transport tests"; exit 1; }
-# SLP_CAN_BIN: any binary with the `can` subcommand (default: the slp binary, once it has it).
-SLP_BIN="${SLP_CAN_BIN:-}"
-if [ -z "$SLP_BIN" ] && cargo build -q --bin slp 2>/dev/null && target/debug/slp can --help >/dev/null 2>&1; then
-    SLP_BIN="$(pwd)/target/debug/slp"
-fi
-[ -n "$SLP_BIN" ] || echo "(slp has no 'can' subcommand yet: emulate/bench over vcan not run)"
+# The SocketCAN tests the VM must pass: every test the binary lists under socketcan::.
+WANT="$("$TEST_BIN" --list --include-ignored socketcan:: 2>/dev/null | grep -c ': test$' || true)"
+[ "$WANT" -gt 0 ] || { echo "the transport test binary lists no socketcan:: tests"; exit 1; }
+# The slp binary serves the emulated modules and benchmarks the driver over vcan0.
+cargo build -q --bin slp || { echo "could not build slp"; exit 1; }
+SLP_BIN="$(pwd)/target/debug/slp"
+"$SLP_BIN" can --help >/dev/null || { echo "slp has no working 'can' subcommand"; exit 1; }
 
 echo "== vcan: initramfs"
 ROOT="$WORK/root"
@@ -84,12 +91,12 @@ for a in sh mount insmod echo cat poweroff sleep mkdir kill; do ln -sf busybox "
 # iproute2's ip (busybox's cannot create vcan) with its shared libraries, and the binaries'.
 cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
 cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
-[ -n "$SLP_BIN" ] && cp "$SLP_BIN" "$ROOT/bin/slp"
+cp "$SLP_BIN" "$ROOT/bin/slp"
 # Debug binaries carry hundreds of MB of debug info: the initramfs must fit the VM's memory.
-for b in "$ROOT/bin/lwa3_transport" ${SLP_BIN:+"$ROOT/bin/slp"}; do
+for b in "$ROOT/bin/lwa3_transport" "$ROOT/bin/slp"; do
     strip --strip-debug "$b" 2>/dev/null || true
 done
-for b in "$ROOT/sbin/ip" "$ROOT/bin/lwa3_transport" ${SLP_BIN:+"$ROOT/bin/slp"}; do
+for b in "$ROOT/sbin/ip" "$ROOT/bin/lwa3_transport" "$ROOT/bin/slp"; do
     ldd "$b" | awk '$2 == "=>" {print $3; next} $1 ~ /^\// {print $1}' | while read -r lib; do
         [ -f "$lib" ] || continue
         mkdir -p "$ROOT$(dirname "$lib")"
@@ -107,9 +114,9 @@ ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "could not creat
 echo "== in the VM: transport tests over vcan0"
 # The socketcan cases run the same generic transport tests as the in-process ones (which the
 # host runs in `cargo test`; under TCG their two polling threads only measure the emulator).
-SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1 socketcan::
+SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1 --include-ignored socketcan::
 rc=$?
-if [ $rc -eq 0 ] && [ -x /bin/slp ]; then
+if [ $rc -eq 0 ]; then
     echo "== in the VM: slp can emulate + slp can bench --can vcan0"
     /bin/slp can emulate --can vcan0 --seconds 60 --watchdog-ms 5000 &
     sleep 1
@@ -139,4 +146,6 @@ if [ -z "$res" ]; then
     exit 1
 fi
 [ "$res" = 0 ] || { echo "== vcan tests FAILED inside the VM (exit $res)"; exit 1; }
+got="$(awk '/^test result:/ {p += $4} END {print p + 0}' "$LOG")"
+[ "$got" -ge "$WANT" ] || { echo "== vcan tests FAILED: $got SocketCAN tests passed in the VM, $WANT listed"; exit 1; }
 echo "== vcan tests passed inside the VM"

@@ -1,6 +1,6 @@
 //! `slp bench e2e` through the binary: a short run reports ordered percentiles over positive
 //! counts, bad flags exit 2 with a clear message, `--report` writes PNGs of the right size. No
-//! figure is asserted (a shared, noisy machine); `figures` (ignored) prints a full run.
+//! figure is asserted (a shared, noisy machine): the figures are `slp bench e2e`'s.
 #![allow(clippy::unwrap_used)]
 
 use slp_hal::alloc_count::CountingAlloc;
@@ -248,18 +248,4 @@ fn loop_and_ipc_reports_write_pictures() {
         ],
     );
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-/// The full run: `cargo test --release --test bench_e2e figures -- --ignored --nocapture`
-/// (`SLP_E2E_SAMPLES` sets the samples).
-#[test]
-#[ignore = "a benchmark, not a test"]
-fn figures() {
-    let samples = std::env::var("SLP_E2E_SAMPLES").unwrap_or_else(|_| "2000".into());
-    let out = slp()
-        .args(["bench", "e2e", "--samples", &samples])
-        .output()
-        .unwrap();
-    println!("{}", String::from_utf8_lossy(&out.stdout));
-    assert!(out.status.success());
 }

@@ -6,7 +6,7 @@ use slp::cli::generate::{
     BoxRange, CLEARANCE_M, GenArgs, GenConfig, GenError, MAX_HINGES, generate, parse_box_range,
     write_all,
 };
-use slp::runtime::reach::{IkReach, RING_HEADINGS_RAD, reach_ring};
+use slp::runtime::reach::{IkReach, reach_ring};
 use slp_control::RobotModel;
 use slp_hal::PlanarPose;
 use slp_planner::Reach;
@@ -296,63 +296,6 @@ fn flags_defaults_and_garbage() {
     })
     .unwrap_err();
     assert!(matches!(e, GenError::BadBoxes { .. }) && e.to_string().contains("--boxes"));
-}
-
-#[test]
-#[ignore = "timing: run in release with --nocapture"]
-fn reach_cost() {
-    let t = std::time::Instant::now();
-    let r = reach();
-    println!("IkReach::new: {:?}, ring {:?}", t.elapsed(), r.ring());
-    for h in RING_HEADINGS_RAD {
-        println!("heading {h}: {:?}", reach_ring(&r, &[h]));
-    }
-    // Random 8 cm pushes over the three-boxes table.
-    let mut x = 12345u64;
-    let mut u = || {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        (x >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let paths: Vec<Vec<[f64; 2]>> = (0..2000)
-        .map(|_| {
-            let (px, py, a) = (
-                0.2 + 0.5 * u(),
-                -0.35 + 0.7 * u(),
-                std::f64::consts::TAU * u(),
-            );
-            vec![[px, py], [px + 0.08 * a.cos(), py + 0.08 * a.sin()]]
-        })
-        .collect();
-    let t = std::time::Instant::now();
-    let n_ok = paths.iter().filter(|p| r.reachable(p)).count();
-    let cold = t.elapsed() / 2000;
-    let t = std::time::Instant::now();
-    let _ = paths.iter().filter(|p| r.reachable(p)).count();
-    let warm = t.elapsed() / 2000;
-    let far: Vec<Vec<[f64; 2]>> = (0..2000)
-        .map(|k| vec![[0.9 + 1e-4 * k as f64, 0.0]])
-        .collect();
-    let t = std::time::Instant::now();
-    let _ = far.iter().filter(|p| r.reachable(p)).count();
-    let pre = t.elapsed() / 2000;
-    println!(
-        "8 cm paths: {n_ok}/2000 reachable; {cold:?}/call cold memo, {warm:?}/call warm; {pre:?}/call refused by the ring"
-    );
-    let t = std::time::Instant::now();
-    let g = generate(&GenConfig {
-        count: 50,
-        boxes: BoxRange { min: 1, max: 4 },
-        seed: 1,
-        hinges: 0,
-    })
-    .unwrap();
-    println!(
-        "generate 50 x 1..4 boxes: {:?} ({} files)",
-        t.elapsed(),
-        g.len()
-    );
 }
 
 /// What `IkReach` accepts, the controller's trajectory check accepts too: the scripted push of

@@ -1,5 +1,5 @@
 //! `slp bench ipc` runs every case to completion and reports ordered percentiles. No figure is
-//! asserted (figures belong in benchmark reports); `figures` (ignored) prints the full run.
+//! asserted: the figures are `slp bench ipc`'s and `slp bench loop`'s (README, Commands).
 //! The second process is this test binary re-invoked on the `peer` test.
 #![allow(clippy::unwrap_used)]
 
@@ -86,29 +86,6 @@ fn peer_arguments_from_the_environment_are_checked() {
     }
 }
 
-/// The full run: `cargo test --release -p slp --test ipc_bench figures -- --ignored --nocapture`
-/// (`SLP_BENCH_SAMPLES` sets the samples).
-#[test]
-#[ignore = "a benchmark, not a test"]
-fn figures() {
-    if peer_args_from_env().is_some() {
-        return;
-    }
-    let samples = std::env::var("SLP_BENCH_SAMPLES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20_000);
-    let args = IpcArgs {
-        samples,
-        warmup: 2_000,
-        json: true,
-        only: std::env::var("SLP_BENCH_ONLY").ok(),
-        pin: std::env::var("SLP_BENCH_PIN").as_deref() == Ok("1"),
-    };
-    let r = run_ipc(&args, &launcher()).unwrap();
-    println!("{}", serde_json::to_string_pretty(&r).unwrap());
-}
-
 #[test]
 fn loop_bench_runs() {
     if peer_args_from_env().is_some() {
@@ -137,27 +114,4 @@ fn loop_bench_runs() {
         })
         .is_err()
     );
-}
-
-/// `slp bench loop` figures: `SLP_LOOP_SECONDS`, `SLP_LOOP_STRESS=1`.
-#[test]
-#[ignore = "a benchmark, not a test"]
-fn loop_figures() {
-    if peer_args_from_env().is_some() {
-        return;
-    }
-    let seconds = std::env::var("SLP_LOOP_SECONDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(10.0);
-    let r = slp::cli::bench::run_loop(&slp::cli::bench::LoopArgs {
-        seconds,
-        stress: std::env::var("SLP_LOOP_STRESS").as_deref() == Ok("1"),
-        no_rt: false,
-        spin_us: 200,
-        scenario: "three-boxes".into(),
-        json: true,
-    })
-    .unwrap();
-    println!("{}", serde_json::to_string_pretty(&r).unwrap());
 }

@@ -444,10 +444,9 @@ fn missing_peers_are_reported_not_awaited_forever() {
     ));
 }
 
-/// The same push paced by the wall clock at 1 kHz (13 s; ignored by default, run with
-/// `-- --ignored`): the io thread checks the trajectory while the loop already holds.
+/// The same push paced by the wall clock at 1 kHz (13 s): the io thread checks the trajectory
+/// while the loop already holds.
 #[test]
-#[ignore = "13 s of wall-clock pacing"]
 fn realtime_threads_run() {
     let mut o = opts("realtime");
     o.rig.realtime = true;

@@ -1,6 +1,7 @@
 //! Transport tests, written once over `Bus` and run for every transport: the in-process
 //! endpoints (always) and SocketCAN on the interface named by `SLP_VCAN` (e.g. `vcan0`; the VM
-//! of `.ci/vcan-tests.sh` sets it; without it the SocketCAN cases say so and return).
+//! of `.ci/vcan-tests.sh` sets it and runs them with `--ignored`; elsewhere they are ignored,
+//! which libtest reports as skipped, not passed).
 //!
 //! Each transport must: carry every DLC both ways with the exact bytes, in order; time out with
 //! `None` no earlier than asked; and carry a whole driver session against the emulator serving
@@ -111,34 +112,36 @@ mod socketcan {
     use super::*;
     use slp_hal::lwa3::socketcan::SocketCanBus;
 
-    fn interface() -> Option<String> {
-        let i = std::env::var("SLP_VCAN").ok();
-        if i.is_none() {
-            eprintln!(
-                "SLP_VCAN is not set: SocketCAN transport tests skipped (see .ci/vcan-tests.sh)"
-            );
+    /// The interface in `SLP_VCAN`. These tests are ignored (reported as skipped) where no CAN
+    /// interface exists; asked for with `--ignored` and none named, they fail, never pass.
+    fn interface() -> String {
+        match std::env::var("SLP_VCAN") {
+            Ok(i) if !i.is_empty() => i,
+            _ => panic!("SLP_VCAN names no CAN interface (.ci/vcan-tests.sh runs these in a VM)"),
         }
-        i
     }
 
     #[test]
+    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vcan-tests.sh: a VM with vcan0)"]
     fn socketcan_carries_every_dlc() {
-        let Some(i) = interface() else { return };
+        let i = interface();
         let mut a = SocketCanBus::open(&i).unwrap();
         let mut b = SocketCanBus::open(&i).unwrap();
         carries_every_dlc_both_ways_in_order(&mut a, &mut b);
     }
 
     #[test]
+    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vcan-tests.sh: a VM with vcan0)"]
     fn socketcan_times_out() {
-        let Some(i) = interface() else { return };
+        let i = interface();
         let mut a = SocketCanBus::open(&i).unwrap();
         times_out_with_none(&mut a);
     }
 
     #[test]
+    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vcan-tests.sh: a VM with vcan0)"]
     fn socketcan_carries_a_driver_session() {
-        let Some(i) = interface() else { return };
+        let i = interface();
         let a = SocketCanBus::open(&i).unwrap();
         let b = SocketCanBus::open(&i).unwrap();
         carries_a_driver_session(a, b);

@@ -1,5 +1,5 @@
-//! The issue's acceptance for hinges (issue 8), over whole missions in the simulator: 30
-//! generated scenarios with one hinge among 2-3 boxes (`slp gen --hinges 1 --boxes 2..3`), and
+//! The acceptance for hinges (issue 8), over whole missions in the simulator: 30 generated
+//! scenarios with one hinge among 2-3 boxes (`slp gen --hinges 1 --boxes 2..3 --seed 8`), and
 //! the same 30 with the hinge taken out (the boxes then start 15 mm apart, so the executor's
 //! exploratory pushes move them next to each other, and the detector must not see a hinge).
 //!
@@ -8,11 +8,11 @@
 //! - at least 80 % of the hinged ones succeed;
 //! - no hinge is reported in the unhinged ones.
 //!
-//! About 60 missions of 1-50 minutes each in release on two threads: ignored in CI. Run with
-//! `cargo test --release --test hinge_survey -- --ignored --nocapture` for the table;
-//! `... hinges_are_detected_in_the_first` runs the detection half alone (every mission stopped
-//! after 4 pushes: about 45 minutes).
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! About 60 missions of 1-50 minutes each on two threads, too long for CI: a survey, not a test.
+//! `cargo bench --bench hinge_survey` prints the table and the verdict of each criterion (exit 1
+//! if one is not met); `cargo bench --bench hinge_survey -- --detection` runs the detection half
+//! alone (every mission stopped after 4 pushes, the exploratory ones: about 45 minutes).
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
 
 use std::sync::Mutex;
 
@@ -172,25 +172,41 @@ fn good(r: &Row) -> bool {
 /// The detection half of the acceptance only, fast: every mission stops after 4 pushes, the
 /// exploratory pushes, which come before the first plan (so no RRT runs).
 /// Says nothing about success or about false hinges later in a mission.
-#[test]
-#[ignore = "60 short missions: run in release with --ignored --nocapture"]
-fn hinges_are_detected_in_the_first_pushes_of_generated_scenarios() {
+fn detection_only() -> bool {
     let rows = survey(jobs(Some(4)));
     print_table(&rows);
     let hinged: Vec<&Row> = rows.iter().filter(|r| r.hinged).collect();
     let detected = hinged.iter().filter(|r| good(r)).count();
     let false_runs = rows.iter().filter(|r| r.false_hinges > 0).count();
+    println!("first 4 pushes:");
+    [
+        verdict(
+            "runs",
+            hinged.len() == COUNT,
+            &format!("{} hinged", hinged.len()),
+        ),
+        verdict(
+            "detected (anchor <= 1 cm, <= 4 pair pushes) >= 95 %",
+            detected * 100 >= 95 * hinged.len(),
+            &format!("{detected}/{}", hinged.len()),
+        ),
+        verdict(
+            "runs with a false hinge = 0",
+            false_runs == 0,
+            &false_runs.to_string(),
+        ),
+    ]
+    .iter()
+    .all(|&ok| ok)
+}
+
+/// Prints one criterion's figure and whether it is met.
+fn verdict(what: &str, ok: bool, figure: &str) -> bool {
     println!(
-        "first 4 pushes: detected (anchor <= 1 cm, <= 4 pair pushes) {detected}/{}; runs with a false hinge {false_runs}",
-        hinged.len()
+        "  {what}: {figure} ({})",
+        if ok { "met" } else { "NOT met" }
     );
-    assert_eq!(hinged.len(), COUNT);
-    assert!(
-        detected * 100 >= 95 * hinged.len(),
-        "detection {detected}/{}",
-        hinged.len()
-    );
-    assert_eq!(false_runs, 0, "runs with a false hinge");
+    ok
 }
 
 fn print_table(rows: &[Row]) {
@@ -223,9 +239,8 @@ fn print_table(rows: &[Row]) {
     }
 }
 
-#[test]
-#[ignore = "about 60 whole missions: run in release with --ignored --nocapture"]
-fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
+/// The whole acceptance: every mission to its end.
+fn whole_missions() -> bool {
     let rows = survey(jobs(None));
     print_table(&rows);
     let hinged: Vec<&Row> = rows.iter().filter(|r| r.hinged).collect();
@@ -233,25 +248,43 @@ fn hinges_are_detected_and_planned_with_over_generated_scenarios() {
     let good_detection = hinged.iter().filter(|r| good(r)).count();
     let hinged_success = hinged.iter().filter(|r| r.success).count();
     let free_success = free.iter().filter(|r| r.success).count();
-    let false_runs = free.iter().filter(|r| r.false_hinges > 0).count()
-        + hinged.iter().filter(|r| r.false_hinges > 0).count();
-    println!(
-        "hinged: detected (anchor <= 1 cm, <= 4 pair pushes) {good_detection}/{}, success {hinged_success}/{}; \
-         unhinged: success {free_success}/{}; runs with a false hinge {false_runs}",
-        hinged.len(),
-        hinged.len(),
-        free.len()
-    );
-    assert_eq!(hinged.len(), COUNT);
-    assert!(
-        good_detection * 100 >= 95 * hinged.len(),
-        "detection {good_detection}/{}",
-        hinged.len()
-    );
-    assert!(
-        hinged_success * 100 >= 80 * hinged.len(),
-        "success {hinged_success}/{}",
-        hinged.len()
-    );
-    assert_eq!(false_runs, 0, "runs with a false hinge");
+    let false_runs = rows.iter().filter(|r| r.false_hinges > 0).count();
+    println!("unhinged: success {free_success}/{}", free.len());
+    [
+        verdict(
+            "runs",
+            hinged.len() == COUNT,
+            &format!("{} hinged", hinged.len()),
+        ),
+        verdict(
+            "hinged: detected (anchor <= 1 cm, <= 4 pair pushes) >= 95 %",
+            good_detection * 100 >= 95 * hinged.len(),
+            &format!("{good_detection}/{}", hinged.len()),
+        ),
+        verdict(
+            "hinged: success >= 80 %",
+            hinged_success * 100 >= 80 * hinged.len(),
+            &format!("{hinged_success}/{}", hinged.len()),
+        ),
+        verdict(
+            "runs with a false hinge = 0",
+            false_runs == 0,
+            &false_runs.to_string(),
+        ),
+    ]
+    .iter()
+    .all(|&ok| ok)
+}
+
+fn main() -> std::process::ExitCode {
+    let ok = if std::env::args().any(|a| a == "--detection") {
+        detection_only()
+    } else {
+        whole_missions()
+    };
+    if ok {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
 }
