@@ -8,7 +8,7 @@
 #![allow(clippy::unwrap_used)]
 
 #[path = "../tests/common/mod.rs"]
-#[allow(dead_code)]
+#[allow(dead_code)] // the hinged fixture uses its table only
 mod common;
 #[path = "../tests/common/hinged_check.rs"]
 mod hinged_check;

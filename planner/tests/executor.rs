@@ -1,17 +1,20 @@
-//! The executor against two kinds of worlds written here: a scripted one (pre-written or
+//! The executor against two kinds of worlds: a scripted one written here (pre-written or
 //! as-planned observations, faults, refusals, vanishing boxes) and one whose physics is the
-//! Coulomb reference with camera noise, where the run must reach the goals and learn `c`.
+//! Coulomb reference with camera noise (`common/coulomb_world.rs`), where the run must reach the
+//! goals and learn `c`.
 
 mod common;
+#[path = "common/coulomb_world.rs"]
+mod coulomb_world;
 use common::{TABLE, three_boxes};
+use coulomb_world::coulomb_world;
 
 use std::collections::VecDeque;
 
 use slp_hal::PlanarPose;
-use slp_hal::math::SplitMix64;
 use slp_planner::{
-    Annulus, BoxSize, CoulombModel, Edge, ExecConfig, Executor, Layout, MotionModel, PlanStep,
-    Problem, PushFeedback, PusherMotion, StopReason, Tolerance, World, WorldError,
+    Annulus, BoxSize, ExecConfig, Executor, PlanStep, Problem, PushFeedback, StopReason, Tolerance,
+    World, WorldError,
 };
 
 const REACH: Annulus = Annulus {
@@ -510,95 +513,6 @@ fn the_push_budget_is_respected() {
     assert_eq!(w.pushes, 3);
 }
 
-/// A normal deviate (Box-Muller).
-fn gauss(rng: &mut SplitMix64) -> f64 {
-    let u1 = rng.next_f64().max(1e-300);
-    let u2 = rng.next_f64();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-/// The Coulomb reference as the world: each box has its own friction, the simulator's 4 x 4
-/// support points; a push is the planned primitive from the TRUE pose, at the offset where the
-/// pusher actually lands (its planned start point in the true box's frame); the camera adds 1
-/// mm and 0.5 degree of noise; the force estimate is 5 % off.
-struct CoulombWorld {
-    truth: Vec<PlanarPose>,
-    sizes: Vec<BoxSize>,
-    physics: Vec<CoulombModel>,
-    rng: SplitMix64,
-    force_feedback: bool,
-}
-
-impl World for CoulombWorld {
-    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
-        let rng = &mut self.rng;
-        Ok(self
-            .truth
-            .iter()
-            .map(|p| {
-                Some(PlanarPose::new(
-                    p.x_m + 1e-3 * gauss(rng),
-                    p.y_m + 1e-3 * gauss(rng),
-                    p.theta_rad + 0.5_f64.to_radians() * gauss(rng),
-                ))
-            })
-            .collect())
-    }
-
-    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
-        let b = step.box_id;
-        let size = self.sizes[b];
-        let truth = self.truth[b];
-        let start = *step
-            .pusher_path_m
-            .first()
-            .ok_or_else(|| WorldError::Refused("empty path".into()))?;
-        let q = truth.inverse_transform_point(start);
-        let edge: Edge = step.push.edge;
-        let t = edge.tangent();
-        let (_, half) = edge.half_extents(size);
-        let u = (q[0] * t[0] + q[1] * t[1]).clamp(-0.95 * half, 0.95 * half);
-        let PusherMotion::BodyNormal { .. } = step.push.motion else {
-            return Err(WorldError::Refused("not a normal push".into()));
-        };
-        let push = slp_planner::Push {
-            start: truth,
-            offset_m: u,
-            ..step.push
-        };
-        let out = self.physics[b]
-            .predict(&push)
-            .map_err(|e| WorldError::Fault(e.to_string()))?
-            .outcome;
-        self.truth[b] = out.pose;
-        let f = out.mean_force_n * (1.0 + 0.05 * gauss(&mut self.rng));
-        Ok(PushFeedback {
-            mean_force_n: self.force_feedback.then_some(f),
-        })
-    }
-}
-
-fn coulomb_world(seed: u64, force_feedback: bool) -> CoulombWorld {
-    let task = three_boxes();
-    let mut rng = SplitMix64::new(seed);
-    let masses = [0.4, 0.3, 0.5];
-    let physics = masses
-        .iter()
-        .map(|&mass_kg| CoulombModel {
-            mu: 0.2 + 0.6 * rng.next_f64(),
-            mass_kg,
-            layout: Layout::Grid(4),
-        })
-        .collect();
-    CoulombWorld {
-        truth: task.start.clone(),
-        sizes: task.sizes.clone(),
-        physics,
-        rng,
-        force_feedback,
-    }
-}
-
 #[test]
 fn coulomb_world_reaches_the_goals_and_learns_c() {
     let task = three_boxes();
@@ -659,74 +573,6 @@ fn coulomb_world_reaches_the_goals_and_learns_c() {
     assert!(ok * 100 >= 75 * seeds, "{ok} of {seeds}");
     assert!(!c_errors.is_empty());
     assert!(worst_c < 0.15, "c off by {:.1} %", worst_c * 100.0);
-}
-
-#[test]
-#[ignore = "survey: cargo test --release -p slp-planner --test executor -- --ignored --nocapture"]
-fn survey_coulomb_world() {
-    let task = three_boxes();
-    for estimator in [
-        slp_planner::EstimatorKind::Rls,
-        slp_planner::EstimatorKind::Paper,
-    ] {
-        let (mut ok, mut pushes, mut replans, mut worst_mm, mut c_err) =
-            (0, Vec::new(), Vec::new(), 0.0_f64, Vec::new());
-        let seeds = 40u64;
-        for seed in 0..seeds {
-            let mut w = coulomb_world(seed, seed % 2 == 0);
-            let cfg = ExecConfig {
-                rrt: slp_planner::RrtConfig {
-                    seed,
-                    ..Default::default()
-                },
-                estimator,
-                ..ExecConfig::default()
-            };
-            let r = Executor::builder(&task, &REACH)
-                .config(&cfg)
-                .build()
-                .run(&mut w, |_| {});
-            if r.success {
-                ok += 1;
-                pushes.push(r.pushes);
-                replans.push(r.replans);
-                for (i, p) in w.truth.iter().enumerate() {
-                    let (e, _) = slp_planner::pose_error(p, &task.goal[i], task.sizes[i]);
-                    worst_mm = worst_mm.max(e * 1e3);
-                }
-            } else {
-                eprintln!("seed {seed}: {:?}", r.reason);
-            }
-            for (b, phys) in r.boxes.iter().zip(&w.physics) {
-                let s = task.sizes[b.id];
-                let c_eq = phys
-                    .patch(s.length_m, s.width_m)
-                    .expect("patch")
-                    .equivalent_c_m();
-                c_err.push(100.0 * (b.c_m - c_eq).abs() / c_eq);
-            }
-        }
-        pushes.sort_unstable();
-        replans.sort_unstable();
-        c_err.sort_by(f64::total_cmp);
-        let q = |v: &[u32], f: f64| {
-            v.get(((v.len() as f64 - 1.0) * f) as usize)
-                .copied()
-                .unwrap_or(0)
-        };
-        eprintln!(
-            "{estimator:?}: {ok}/{seeds} succeeded; pushes p50 {} p90 {} max {}; replans p50 {} p90 {} max {}; worst true final error {worst_mm:.1} mm; c error p50 {:.1} % p90 {:.1} % max {:.1} %",
-            q(&pushes, 0.5),
-            q(&pushes, 0.9),
-            q(&pushes, 1.0),
-            q(&replans, 0.5),
-            q(&replans, 0.9),
-            q(&replans, 1.0),
-            c_err[c_err.len() / 2],
-            c_err[c_err.len() * 9 / 10],
-            c_err[c_err.len() - 1],
-        );
-    }
 }
 
 #[test]

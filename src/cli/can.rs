@@ -351,6 +351,19 @@ fn percentile_us(sorted_ns: &[u64], p: f64) -> f64 {
     sorted_ns[i] as f64 / 1e3
 }
 
+/// Peak joint velocity of the bench's motion, rad/s.
+const BENCH_PEAK_RAD_S: f64 = 0.2;
+/// Period of the bench's motion, s.
+const BENCH_PERIOD_S: f64 = 2.0;
+
+/// The velocity every joint is commanded `t_s` seconds into the bench: a sine of the wall time,
+/// so that the modules move and each joint stays within `BENCH_PEAK_RAD_S * BENCH_PERIOD_S / pi`
+/// (0.13 rad) of where it started whatever the cycle rate (on a slow bus, a sine of the cycle
+/// count would carry the joints past their soft limits).
+fn bench_velocity_rad_s(t_s: f64) -> f64 {
+    BENCH_PEAK_RAD_S * (std::f64::consts::TAU * t_s / BENCH_PERIOD_S).sin()
+}
+
 /// Streams `cycles` cycles on an active arm over a metered bus, as fast as it goes.
 ///
 /// # Errors
@@ -366,10 +379,9 @@ pub fn bench_arm<B: Bus>(
     let bits0 = arm.bus().bits;
     let frames0 = arm.bus().frames;
     let t_start = MonotonicClock::read_ns();
-    for k in 0..cycles {
-        // A slow sine on every joint, so the modules move.
-        let phase = k as f64 * 0.004;
-        let qd = JointVec::repeat(0.2 * (phase * std::f64::consts::TAU / 2.0).sin());
+    for _ in 0..cycles {
+        let t_s = (MonotonicClock::read_ns() - t_start) as f64 * 1e-9;
+        let qd = JointVec::repeat(bench_velocity_rad_s(t_s));
         let in_bus0 = arm.bus().in_bus_ns;
         let t0 = MonotonicClock::read_ns();
         arm.read(&mut st)?;
@@ -495,6 +507,30 @@ fn bench(
                 eprintln!("slp can bench: SocketCAN needs Linux ({name})");
                 ExitCode::from(EXIT_BAD_INPUT)
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The joints' excursion under the bench's motion, integrated at each cycle period from a
+    /// fast bus to a VM's slow one: within the bound of `bench_velocity_rad_s` plus one cycle's
+    /// step, however many cycles run.
+    #[test]
+    fn the_bench_keeps_the_joints_near_their_start_on_a_slow_bus() {
+        let bound = BENCH_PEAK_RAD_S * BENCH_PERIOD_S / std::f64::consts::PI;
+        for period_s in [0.001, 0.004, 0.06, 0.3] {
+            let (mut q, mut worst) = (0.0_f64, 0.0_f64);
+            for k in 0..2000 {
+                q += bench_velocity_rad_s(f64::from(k) * period_s) * period_s;
+                worst = worst.max(q.abs());
+            }
+            assert!(
+                worst <= bound + BENCH_PEAK_RAD_S * period_s,
+                "{worst} rad at a {period_s} s cycle"
+            );
         }
     }
 }
