@@ -1,33 +1,36 @@
 #!/usr/bin/env bash
-# The SocketCAN transport over a real Linux CAN interface: this machine's kernel has no vcan, so
-# boot Debian's kernel under qemu (software emulation, TCG), create vcan0 inside, and run the
-# transport tests (hal/tests/lwa3_transport.rs with SLP_VCAN=vcan0) there, plus
-# `slp can emulate` + `slp can bench --can vcan0` when the binary has the `can` subcommand.
+# The tests that need a kernel device this machine lacks, in a VM: this machine's kernel has no
+# vcan and no vivid, so boot Debian's kernel under qemu (software emulation, TCG) and inside it
+# - create vcan0 and run the SocketCAN transport tests (hal/tests/lwa3_transport.rs with
+#   SLP_VCAN=vcan0), then `slp can emulate` + `slp can bench --can vcan0`;
+# - load vivid (the kernel's virtual video test driver) and run the V4L2 camera's conformance
+#   suite on its capture node (tests/camera_conformance.rs built with --features v4l2,
+#   SLP_V4L2_DEVICE=/dev/video0).
 #
 # Installs only Debian packages (qemu-system-x86, busybox-static, cpio, and the kernel package
-# that linux-image-amd64 depends on, downloaded by that exact name). Where the VM cannot be made
-# or booted (no apt, no qemu, no kernel package), the step cannot run: in CI (`CI` set, as
-# `.ci/run` sets it) that fails the script; run by hand elsewhere it prints SKIPPED and exits 77,
-# never 0. Any test failure inside the VM, or fewer SocketCAN tests passing there than the test
-# binary lists, fails this script.
+# that linux-image-amd64 depends on, downloaded by that exact name; the v4l2 build needs
+# libclang, which .ci/run installs). Where the VM cannot be made or booted (no apt, no qemu, no
+# kernel package), the step cannot run: in CI (`CI` set, as `.ci/run` sets it) that fails the
+# script; run by hand elsewhere it prints SKIPPED and exits 77, never 0. Any test failure inside
+# the VM, or fewer tests passing there than the test binaries list, fails this script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
 
 skip() {
     if [ -n "${CI:-}" ]; then
-        echo "== vcan tests FAILED: they cannot run here: $*"
+        echo "== VM tests FAILED: they cannot run here: $*"
         exit 1
     fi
-    echo "== vcan tests SKIPPED (not in CI): $*"
+    echo "== VM tests SKIPPED (not in CI): $*"
     exit 77
 }
 
-WORK="${SLP_VCAN_WORK:-target/vcan-vm}"
+WORK="${SLP_VM_WORK:-target/vm}"
 mkdir -p "$WORK"
 WORK="$(cd "$WORK" && pwd)"
 
-echo "== vcan: host packages"
+echo "== VM: host packages"
 need=()
 command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
 dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
@@ -43,18 +46,21 @@ qemu-system-x86_64 --version >/dev/null 2>&1 || skip "qemu-system-x86_64 cannot 
 BUSYBOX=/bin/busybox
 [ -x "$BUSYBOX" ] || { echo "busybox-static installed no /bin/busybox"; exit 1; }
 
-echo "== vcan: kernel"
+echo "== VM: kernel"
 KPKG="$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/{print $2; exit}')"
 [ -n "$KPKG" ] || skip "apt-cache cannot resolve the kernel package of linux-image-amd64"
-# Cache only what the VM needs (the kernel and four modules), not the whole package.
-KDIR="$WORK/kernel-$KPKG"
+# The modules the VM loads, in load order: CAN, then vivid after its dependencies.
+CAN_MODULES="can-dev can can-raw vcan"
+MEDIA_MODULES="mc videodev videobuf2-common videobuf2-v4l2 rc-core cec v4l2-dv-timings v4l2-tpg videobuf2-memops videobuf2-dma-contig videobuf2-vmalloc vivid"
+# Cache only what the VM needs (the kernel and those modules), not the whole package.
+KDIR="$WORK/kernel-$KPKG-media"
 if [ ! -f "$KDIR/vmlinuz" ]; then
     (cd "$WORK" && rm -f "${KPKG}"_*.deb && apt-get download "$KPKG" >/dev/null) \
         || skip "cannot download $KPKG"
     rm -rf "$KDIR" "$WORK/extract"
     dpkg-deb -x "$WORK/${KPKG}"_*.deb "$WORK/extract"
     mkdir -p "$KDIR"
-    for m in can-dev can can-raw vcan; do
+    for m in $CAN_MODULES $MEDIA_MODULES; do
         f="$(find "$WORK/extract/lib/modules" -name "$m.ko*" | head -n1)"
         [ -n "$f" ] || { echo "module $m not in $KPKG"; exit 1; }
         case "$f" in
@@ -68,21 +74,28 @@ if [ ! -f "$KDIR/vmlinuz" ]; then
 fi
 VMLINUZ="$KDIR/vmlinuz"
 
-echo "== vcan: test binaries"
+echo "== VM: test binaries"
 # --workspace, not -p slp-hal: the workspace's feature set, so the test step's build is reused
 # (with -p, cargo resolves hal's features alone and compiles it and its dependents again, 38 s).
 TEST_BIN="$(cargo test --workspace --test lwa3_transport --no-run --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
 [ -x "$TEST_BIN" ] || { echo "could not build the transport tests"; exit 1; }
-# The SocketCAN tests the VM must pass: every test the binary lists under socketcan::.
-WANT="$("$TEST_BIN" --list --include-ignored socketcan:: 2>/dev/null | grep -c ': test$' || true)"
-[ "$WANT" -gt 0 ] || { echo "the transport test binary lists no socketcan:: tests"; exit 1; }
+# The V4L2 camera's conformance: the workspace's features plus slp's v4l2.
+V4L2_BIN="$(cargo test --workspace --features slp/v4l2 --test camera_conformance --no-run --message-format=json 2>/dev/null \
+    | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
+[ -x "$V4L2_BIN" ] || { echo "could not build the camera conformance tests with --features v4l2"; exit 1; }
+# The tests the VM must pass: every test the binaries list under socketcan:: and v4l2::.
+WANT_CAN="$("$TEST_BIN" --list --include-ignored socketcan:: 2>/dev/null | grep -c ': test$' || true)"
+WANT_V4L2="$("$V4L2_BIN" --list --include-ignored v4l2:: 2>/dev/null | grep -c ': test$' || true)"
+[ "$WANT_CAN" -gt 0 ] || { echo "the transport test binary lists no socketcan:: tests"; exit 1; }
+[ "$WANT_V4L2" -gt 0 ] || { echo "the camera conformance binary lists no v4l2:: tests"; exit 1; }
+WANT=$((WANT_CAN + WANT_V4L2))
 # The slp binary serves the emulated modules and benchmarks the driver over vcan0.
 cargo build -q --bin slp || { echo "could not build slp"; exit 1; }
 SLP_BIN="$(pwd)/target/debug/slp"
 "$SLP_BIN" can --help >/dev/null || { echo "slp has no working 'can' subcommand"; exit 1; }
 
-echo "== vcan: initramfs"
+echo "== VM: initramfs"
 ROOT="$WORK/root"
 rm -rf "$ROOT"
 mkdir -p "$ROOT"/{bin,sbin,proc,sys,dev,tmp,mod,lib,lib64}
@@ -91,12 +104,14 @@ for a in sh mount insmod echo cat poweroff sleep mkdir kill; do ln -sf busybox "
 # iproute2's ip (busybox's cannot create vcan) with its shared libraries, and the binaries'.
 cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
 cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
+cp "$V4L2_BIN" "$ROOT/bin/camera_conformance"
 cp "$SLP_BIN" "$ROOT/bin/slp"
+BINS=("$ROOT/bin/lwa3_transport" "$ROOT/bin/camera_conformance" "$ROOT/bin/slp")
 # Debug binaries carry hundreds of MB of debug info: the initramfs must fit the VM's memory.
-for b in "$ROOT/bin/lwa3_transport" "$ROOT/bin/slp"; do
+for b in "${BINS[@]}"; do
     strip --strip-debug "$b" 2>/dev/null || true
 done
-for b in "$ROOT/sbin/ip" "$ROOT/bin/lwa3_transport" "$ROOT/bin/slp"; do
+for b in "$ROOT/sbin/ip" "${BINS[@]}"; do
     ldd "$b" | awk '$2 == "=>" {print $3; next} $1 ~ /^\// {print $1}' | while read -r lib; do
         [ -f "$lib" ] || continue
         mkdir -p "$ROOT$(dirname "$lib")"
@@ -109,7 +124,7 @@ cat >"$ROOT/init" <<'INIT'
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev 2>/dev/null
-for m in can-dev can can-raw vcan; do insmod /mod/$m.ko || echo "insmod $m failed"; done
+for m in MODULES; do insmod /mod/$m.ko || echo "insmod $m failed"; done
 ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "could not create vcan0"
 echo "== in the VM: transport tests over vcan0"
 # The socketcan cases run the same generic transport tests as the in-process ones (which the
@@ -125,27 +140,32 @@ if [ $rc -eq 0 ]; then
     /bin/slp can bench --can vcan0 --cycles 500 --ack-timeout-us 200000
     rc=$?
 fi
-echo "SLP_VCAN_RESULT=$rc"
+echo "== in the VM: the V4L2 camera's conformance on vivid's /dev/video0"
+SLP_V4L2_DEVICE=/dev/video0 /bin/camera_conformance --test-threads=1 --include-ignored --nocapture v4l2::
+v=$?
+[ $rc -eq 0 ] && rc=$v
+echo "SLP_VM_RESULT=$rc"
 poweroff -f
 INIT
+sed -i "s/MODULES/$CAN_MODULES $MEDIA_MODULES/" "$ROOT/init"
 chmod +x "$ROOT/init"
 (cd "$ROOT" && find . | cpio -o -H newc --quiet | gzip -1 >"$WORK/initrd.gz")
 
-echo "== vcan: booting $KPKG under qemu (tcg)"
+echo "== VM: booting $KPKG under qemu (tcg)"
 LOG="$WORK/vm.log"
 set +e
-timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 1024 -smp 2 -nographic -no-reboot \
+timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 2048 -smp 2 -nographic -no-reboot \
     -kernel "$VMLINUZ" -initrd "$WORK/initrd.gz" \
     -append "console=ttyS0 quiet panic=-1 rdinit=/init" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
 qrc=${PIPESTATUS[0]}
 set -e
-res="$(sed -n 's/.*SLP_VCAN_RESULT=\([0-9]*\).*/\1/p' "$LOG" | tail -n1)"
+res="$(sed -n 's/.*SLP_VM_RESULT=\([0-9]*\).*/\1/p' "$LOG" | tail -n1)"
 if [ -z "$res" ]; then
     [ -s "$LOG" ] || skip "qemu exited ($qrc) without booting; see $LOG"
-    echo "== vcan tests: the VM did not report a result (qemu exit $qrc); see $LOG"
+    echo "== VM tests: the VM did not report a result (qemu exit $qrc); see $LOG"
     exit 1
 fi
-[ "$res" = 0 ] || { echo "== vcan tests FAILED inside the VM (exit $res)"; exit 1; }
+[ "$res" = 0 ] || { echo "== VM tests FAILED inside the VM (exit $res)"; exit 1; }
 got="$(awk '/^test result:/ {p += $4} END {print p + 0}' "$LOG")"
-[ "$got" -ge "$WANT" ] || { echo "== vcan tests FAILED: $got SocketCAN tests passed in the VM, $WANT listed"; exit 1; }
-echo "== vcan tests passed inside the VM"
+[ "$got" -ge "$WANT" ] || { echo "== VM tests FAILED: $got tests passed in the VM, $WANT listed ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2)"; exit 1; }
+echo "== VM tests passed inside the VM: $got ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2)"

@@ -250,6 +250,9 @@ mod v4l2 {
         fn origin_ns(&self) -> u64 {
             self.1
         }
+        fn clock_now_ns(&self) -> Option<u64> {
+            Some(MonotonicClock.now_ns())
+        }
     }
 
     fn rig() -> V4l2Rig {
@@ -261,6 +264,7 @@ mod v4l2 {
             dev.display()
         );
         let cam = V4l2Camera::open(&dev, &V4l2Config::default()).unwrap();
+        eprintln!("{}: {:?}", dev.display(), cam.layout());
         V4l2Rig(cam, MonotonicClock.now_ns())
     }
 

@@ -1,6 +1,6 @@
 //! Transport tests, written once over `Bus` and run for every transport: the in-process
 //! endpoints (always) and SocketCAN on the interface named by `SLP_VCAN` (e.g. `vcan0`; the VM
-//! of `.ci/vcan-tests.sh` sets it and runs them with `--ignored`; elsewhere they are ignored,
+//! of `.ci/vm-tests.sh` sets it and runs them with `--ignored`; elsewhere they are ignored,
 //! which libtest reports as skipped, not passed).
 //!
 //! Each transport must: carry every DLC both ways with the exact bytes, in order; time out with
@@ -117,12 +117,12 @@ mod socketcan {
     fn interface() -> String {
         match std::env::var("SLP_VCAN") {
             Ok(i) if !i.is_empty() => i,
-            _ => panic!("SLP_VCAN names no CAN interface (.ci/vcan-tests.sh runs these in a VM)"),
+            _ => panic!("SLP_VCAN names no CAN interface (.ci/vm-tests.sh runs these in a VM)"),
         }
     }
 
     #[test]
-    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vcan-tests.sh: a VM with vcan0)"]
+    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vm-tests.sh: a VM with vcan0)"]
     fn socketcan_carries_every_dlc() {
         let i = interface();
         let mut a = SocketCanBus::open(&i).unwrap();
@@ -131,7 +131,7 @@ mod socketcan {
     }
 
     #[test]
-    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vcan-tests.sh: a VM with vcan0)"]
+    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vm-tests.sh: a VM with vcan0)"]
     fn socketcan_times_out() {
         let i = interface();
         let mut a = SocketCanBus::open(&i).unwrap();
@@ -139,7 +139,7 @@ mod socketcan {
     }
 
     #[test]
-    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vcan-tests.sh: a VM with vcan0)"]
+    #[ignore = "skipped: needs a CAN interface named in SLP_VCAN (.ci/vm-tests.sh: a VM with vcan0)"]
     fn socketcan_carries_a_driver_session() {
         let i = interface();
         let a = SocketCanBus::open(&i).unwrap();

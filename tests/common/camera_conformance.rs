@@ -37,6 +37,12 @@ pub trait CameraRig: Send + 'static {
     fn origin_ns(&self) -> u64 {
         0
     }
+    /// Where the camera's clock is now, for a device whose clock runs on its own (the suite's
+    /// "later than any exposed" must be later than this); `None` for a rig whose clock is the
+    /// stamps it exposes.
+    fn clock_now_ns(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// The longest any single call may take before it counts as a hang.
@@ -142,7 +148,9 @@ pub fn the_future_is_a_timeout_not_a_hang<R: CameraRig>(rig: R) {
         rig.camera()
             .capture_after(t, Duration::from_secs(2), &mut f)
             .unwrap();
-        let mut later = t;
+        // A device may take long over its first frame (streaming starts, warm-up frames): the
+        // future counts from its clock, not from the stamp asked.
+        let mut later = rig.clock_now_ns().map_or(t, |now| now.max(t));
         for timeout in [Duration::from_millis(300), Duration::ZERO] {
             later += 1_000_000_000;
             let start = Instant::now();
@@ -155,7 +163,10 @@ pub fn the_future_is_a_timeout_not_a_hang<R: CameraRig>(rig: R) {
             match R::CLOCK {
                 CameraClock::External => {
                     let e = got.err().unwrap_or_else(|| {
-                        panic!("a frame at {} ns before it was exposed", f.stamp_ns)
+                        panic!(
+                            "a frame stamped {} ns, asked for one at or after {later} ns, came within {took:?} of a {timeout:?} timeout: before it was exposed",
+                            f.stamp_ns
+                        )
                     });
                     assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
                 }

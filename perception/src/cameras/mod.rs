@@ -25,7 +25,7 @@ use slp_hal::ErrorKind;
 pub use convert::{PixelFormat, RawLayout, to_grey};
 pub use folder::{AtEnd, FolderCamera, FolderConfig};
 #[cfg(feature = "v4l2")]
-pub use v4l2::{V4l2Camera, V4l2Config};
+pub use v4l2::{V4l2Camera, V4l2Config, frame_stamp_ns};
 
 /// What can go wrong converting a camera buffer, playing a folder or talking to a V4L2 device.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

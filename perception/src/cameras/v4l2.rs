@@ -1,14 +1,17 @@
 //! A Video4Linux2 capture device as a [`Camera`], through the `v4l` crate (feature `v4l2`).
 //!
-//! **Not tried on a camera.** This driver is written against the `v4l` crate's API, compiles and
-//! is linted in CI; it has not been run against a device (the camera conformance suite reports
-//! its instance as skipped where no `/dev/video*` exists). What is tested is the conversion of
-//! each pixel format it may negotiate ([`super::convert`]), on buffers built in the tests.
+//! **Not tried on a physical camera.** CI runs the camera conformance suite on it against the
+//! kernel's virtual test driver, vivid, in a VM (`.ci/vm-tests.sh`); elsewhere the suite reports
+//! its instance as skipped. The conversion of each pixel format it may negotiate
+//! ([`super::convert`]) is tested on buffers built in the tests; on a device, only the format
+//! vivid negotiates has run.
 //!
 //! # Clock
 //! Frames carry the driver's buffer timestamp, `CLOCK_MONOTONIC` for UVC webcams and `vivid`
 //! (the clock of [`slp_hal::MonotonicClock`]), so [`Camera::capture_after`] compares them with
-//! stamps of the arm's real-time clock.
+//! stamps of the arm's real-time clock. A driver stamp ahead of that clock when the frame is
+//! dequeued is taken as the dequeue time ([`frame_stamp_ns`]; counted by
+//! [`V4l2Camera::stamps_ahead`]).
 //!
 //! # Building
 //! `v4l` generates its kernel-header bindings at build time with bindgen, which loads libclang:
@@ -23,7 +26,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use slp_hal::{Camera, CameraInfo, GrayFrame, TimestampNs};
+use slp_hal::{Camera, CameraInfo, GrayFrame, MonotonicClock, TimestampNs};
 use v4l::buffer::Type;
 use v4l::capability::Flags as CapFlags;
 use v4l::io::mmap::Stream;
@@ -76,6 +79,29 @@ pub struct V4l2Camera {
     layout: RawLayout,
     warmup_left: u32,
     timeout_ms: u32,
+    stamps_ahead: u64,
+    /// The last dequeue timed out: every buffer is queued, none is held.
+    requeued_unread: bool,
+}
+
+/// A frame's stamp from the driver's buffer timestamp (`sec`, `usec` on `CLOCK_MONOTONIC`) and
+/// the monotonic clock when it was dequeued, and whether the driver's stamp was ahead of that
+/// clock. A frame cannot have been exposed after it was delivered: a stamp ahead of the clock
+/// (a driver on another clock, or one that stamps the schedule of its frames rather than their
+/// exposure) is taken as the dequeue time, so that a stale frame never passes for one exposed
+/// later than it was. A negative timestamp is 0.
+#[must_use]
+pub fn frame_stamp_ns(sec: i64, usec: i64, now_ns: TimestampNs) -> (TimestampNs, bool) {
+    let sec = u64::try_from(sec).unwrap_or(0);
+    let usec = u64::try_from(usec).unwrap_or(0);
+    let device = sec
+        .saturating_mul(1_000_000_000)
+        .saturating_add(usec.saturating_mul(1_000));
+    if device > now_ns {
+        (now_ns, true)
+    } else {
+        (device, false)
+    }
 }
 
 impl std::fmt::Debug for V4l2Camera {
@@ -168,7 +194,17 @@ impl V4l2Camera {
             layout,
             warmup_left: cfg.warmup_frames,
             timeout_ms: cfg.timeout_ms,
+            stamps_ahead: 0,
+            requeued_unread: false,
         })
+    }
+
+    /// Frames whose driver stamp was ahead of the monotonic clock when they were dequeued (each
+    /// stamped with the dequeue time instead). Nonzero means the device's clock is not
+    /// `CLOCK_MONOTONIC`, or runs ahead of it.
+    #[must_use]
+    pub fn stamps_ahead(&self) -> u64 {
+        self.stamps_ahead
     }
 
     /// The negotiated format, size and stride.
@@ -192,7 +228,17 @@ impl V4l2Camera {
                 message: "the stream was stopped".to_owned(),
             });
         };
-        let (buf, meta) = CaptureStream::next(stream).map_err(|e| {
+        // `next` queues the buffer it handed out last, then dequeues one. After a dequeue that
+        // timed out that buffer is queued already, and queueing it again fails (EINVAL): take
+        // one buffer back first (the oldest frame, dropped), which `next` then queues.
+        let got = if self.requeued_unread {
+            CaptureStream::dequeue(stream).and_then(|_| CaptureStream::next(stream))
+        } else {
+            CaptureStream::next(stream)
+        };
+        self.requeued_unread =
+            matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::TimedOut);
+        let (buf, meta) = got.map_err(|e| {
             if e.kind() == std::io::ErrorKind::TimedOut {
                 CameraError::Timeout {
                     device: device.clone(),
@@ -226,11 +272,9 @@ impl V4l2Camera {
         }
         to_grey(&self.layout, data, frame)?;
         let ts = meta.timestamp;
-        let sec = u64::try_from(ts.sec).unwrap_or(0);
-        let usec = u64::try_from(ts.usec).unwrap_or(0);
-        frame.stamp_ns = sec
-            .saturating_mul(1_000_000_000)
-            .saturating_add(usec.saturating_mul(1_000)) as TimestampNs;
+        let (stamp_ns, ahead) = frame_stamp_ns(ts.sec, ts.usec, MonotonicClock::read_ns());
+        frame.stamp_ns = stamp_ns;
+        self.stamps_ahead += u64::from(ahead);
         Ok(())
     }
 }
@@ -313,5 +357,26 @@ impl Drop for V4l2Camera {
             // `v4l`'s stream panics in its own `Drop` when stopping fails; leak it instead.
             std::mem::forget(stream);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::frame_stamp_ns;
+
+    #[test]
+    fn a_driver_stamp_at_or_before_the_dequeue_is_kept() {
+        assert_eq!(frame_stamp_ns(12, 345_678, 13_000_000_000), (12_345_678_000, false));
+        assert_eq!(frame_stamp_ns(12, 345_678, 12_345_678_000), (12_345_678_000, false));
+    }
+
+    #[test]
+    fn a_driver_stamp_ahead_of_the_dequeue_is_the_dequeue_time() {
+        assert_eq!(frame_stamp_ns(57, 169_307, 56_900_000_000), (56_900_000_000, true));
+    }
+
+    #[test]
+    fn a_negative_driver_stamp_is_zero() {
+        assert_eq!(frame_stamp_ns(-1, -5, 10), (0, false));
     }
 }
