@@ -236,8 +236,7 @@ impl V4l2Camera {
         } else {
             CaptureStream::next(stream)
         };
-        self.requeued_unread =
-            matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::TimedOut);
+        self.requeued_unread = matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::TimedOut);
         let (buf, meta) = got.map_err(|e| {
             if e.kind() == std::io::ErrorKind::TimedOut {
                 CameraError::Timeout {
@@ -366,13 +365,22 @@ mod tests {
 
     #[test]
     fn a_driver_stamp_at_or_before_the_dequeue_is_kept() {
-        assert_eq!(frame_stamp_ns(12, 345_678, 13_000_000_000), (12_345_678_000, false));
-        assert_eq!(frame_stamp_ns(12, 345_678, 12_345_678_000), (12_345_678_000, false));
+        assert_eq!(
+            frame_stamp_ns(12, 345_678, 13_000_000_000),
+            (12_345_678_000, false)
+        );
+        assert_eq!(
+            frame_stamp_ns(12, 345_678, 12_345_678_000),
+            (12_345_678_000, false)
+        );
     }
 
     #[test]
     fn a_driver_stamp_ahead_of_the_dequeue_is_the_dequeue_time() {
-        assert_eq!(frame_stamp_ns(57, 169_307, 56_900_000_000), (56_900_000_000, true));
+        assert_eq!(
+            frame_stamp_ns(57, 169_307, 56_900_000_000),
+            (56_900_000_000, true)
+        );
     }
 
     #[test]
