@@ -19,7 +19,7 @@ use std::sync::Mutex;
 use slp::cli::generate::{BoxRange, GenConfig, generate};
 use slp::runtime::nodes::mission::MissionOutcome;
 use slp::runtime::run::{RunOptions, RunReport, run};
-use slp_perception::hinge::wrap_pi;
+use slp_hal::math::wrap_angle;
 use slp_sim::scenario::Scenario;
 
 const COUNT: usize = 30;
@@ -81,7 +81,7 @@ fn row(s: &Scenario, r: &RunReport, m: &MissionOutcome) -> Row {
                 .map(|c| c[b].theta_rad - c[a].theta_rad)
                 .collect();
             let first = *bends.first()?;
-            let rel = bends.iter().map(|x| wrap_pi(x - first));
+            let rel = bends.iter().map(|x| wrap_angle(x - first));
             let (lo, hi) = rel.fold((0.0f64, 0.0f64), |(l, h), x| (l.min(x), h.max(x)));
             Some((hi - lo).to_degrees())
         }),

@@ -367,11 +367,6 @@ fn reach_agrees_with_the_trajectory_check() {
     assert!(both > 100);
 }
 
-/// The wrapped angle difference `a - b`.
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-}
-
 /// Whether the footprints of `a` at `pa` and `b` at `pb` come within `d_m`, by sampling both.
 fn closer_than(a: &BoxSpec, pa: &PlanarPose, b: &BoxSpec, pb: &PlanarPose, d_m: f64) -> bool {
     footprint_samples(b, pb)
@@ -423,7 +418,7 @@ fn hinged_files_keep_their_hinges_at_the_goal_and_bend_freely() {
                     [(a.start, b.start, "start"), (a.goal, b.goal, "goal")]
                 {
                     let anchor = pose_a.transform_point(pa);
-                    let bend = wrap(pose_b.theta_rad - pose_a.theta_rad);
+                    let bend = slp_hal::math::wrap_angle(pose_b.theta_rad - pose_a.theta_rad);
                     let steps = (bend.abs() / 0.005).ceil().max(1.0) as usize;
                     for i in 0..=steps {
                         let th = pose_a.theta_rad + bend * i as f64 / steps as f64;

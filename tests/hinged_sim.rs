@@ -89,8 +89,7 @@ fn equivalent(b: &slp_sim::scenario::BoxSpec) -> Viscous {
 }
 
 fn err(a: &PlanarPose, b: &PlanarPose) -> (f64, f64) {
-    let d = (a.theta_rad - b.theta_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-        - std::f64::consts::PI;
+    let d = slp_hal::math::wrap_angle(a.theta_rad - b.theta_rad);
     ((a.x_m - b.x_m).hypot(a.y_m - b.y_m), d.abs())
 }
 

@@ -174,19 +174,10 @@ fn execute(
     }
 }
 
-fn wrap(a: f64) -> f64 {
-    let r = a.rem_euclid(std::f64::consts::TAU);
-    if r > std::f64::consts::PI {
-        r - std::f64::consts::TAU
-    } else {
-        r
-    }
-}
-
 fn err(a: PlanarPose, b: PlanarPose) -> (f64, f64) {
     (
         (a.x_m - b.x_m).hypot(a.y_m - b.y_m),
-        wrap(a.theta_rad - b.theta_rad).abs(),
+        slp_hal::math::wrap_angle(a.theta_rad - b.theta_rad).abs(),
     )
 }
 
@@ -667,8 +658,8 @@ fn a_push_follows_the_load_shifted_coulomb_model_of_the_supports() {
             println!(
                 "{size:?} {edge:?} u {:+.1} mm, pusher friction {mu_pusher}, {table_friction:?} table friction: turned {:.1} deg, model {:.1}; {:.2} mm {:.2} deg from the model",
                 push.offset_m * 1e3,
-                wrap(ex.end.theta_rad - start.theta_rad).to_degrees(),
-                wrap(model.theta_rad - start.theta_rad).to_degrees(),
+                slp_hal::math::wrap_angle(ex.end.theta_rad - start.theta_rad).to_degrees(),
+                slp_hal::math::wrap_angle(model.theta_rad - start.theta_rad).to_degrees(),
                 e_m * 1e3,
                 e_rad.to_degrees()
             );

@@ -13,7 +13,7 @@
 use core::f64::consts::PI;
 
 use nalgebra::{Matrix2, Matrix3, SMatrix, Vector2, Vector3};
-use slp_hal::math::SplitMix64;
+use slp_hal::math::{SplitMix64, wrap_angle};
 use slp_hal::{JointVec, N_JOINTS};
 
 use crate::kinematics::{Chain, Kinematics, Matrix3x7, lowest_of, tilt_of};
@@ -233,7 +233,7 @@ impl PlanarSeeds {
         let mut phi = p.y.atan2(p.x);
         let mut r = p.xy().norm();
         if back {
-            phi = wrap(phi + PI);
+            phi = wrap_angle(phi + PI);
             r = -r;
         }
         // Direction of the tool z from vertical, in the plane: pi is straight down. Both lean
@@ -250,10 +250,10 @@ impl PlanarSeeds {
         let q4 = elbow * c4.acos();
         let q2 =
             wr.atan2(wz) - (self.fore_m * q4.sin()).atan2(self.upper_m + self.fore_m * q4.cos());
-        let q6 = wrap(t3 - q2 - q4);
+        let q6 = wrap_angle(t3 - q2 - q4);
         Some(JointVec::from_column_slice(&[
             phi,
-            wrap(q2),
+            wrap_angle(q2),
             0.0,
             q4,
             0.0,
@@ -581,7 +581,7 @@ impl IkSolver {
         // the sign of the axis' vertical component (negative when pointing down).
         let s = if c.axis[6].z < 0.0 { -1.0 } else { 1.0 };
         let lim = self.kin.limits();
-        wrap(s * wrap(yaw - yaw0)).clamp(lim.pos_min_rad[6], lim.pos_max_rad[6])
+        wrap_angle(s * wrap_angle(yaw - yaw0)).clamp(lim.pos_min_rad[6], lim.pos_max_rad[6])
     }
 
     fn sanitize(&self, q: &JointVec) -> JointVec {
@@ -868,12 +868,4 @@ impl Default for Search {
             failure: None,
         }
     }
-}
-
-/// An angle wrapped into (-pi, pi], through `rem_euclid`: a negative angle comes back within an
-/// ulp of itself, not bit for bit as `slp_hal::math::wrap_angle` gives it. Kept because the
-/// IK's solutions, and through them every simulated run, are reproduced bit for bit with it.
-fn wrap(a: f64) -> f64 {
-    let w = a.rem_euclid(2.0 * PI);
-    if w > PI { w - 2.0 * PI } else { w }
 }

@@ -1,17 +1,24 @@
-//! Small numeric vocabulary every crate shares: the angle wrap and the seeded generator.
+//! Small numeric vocabulary every crate shares: the angle wrap, the heading distance and the
+//! seeded generator.
 
 use std::f64::consts::{PI, TAU};
 
-/// `a` wrapped into `(-pi, pi]`. Exact for angles already in range (they come back unchanged,
-/// bit for bit); otherwise the nearest multiple of `2 pi` is taken off.
-///
-/// The IK and the viscous learner keep a `rem_euclid` wrap of their own, which returns a
-/// negative angle within an ulp of itself rather than exactly: moved onto this one, the
-/// simulated runs change at that ulp and then diverge (`docs/structure-notes.md`).
+/// `a` wrapped into `(-pi, pi]`: the one angle wrap of every crate. Exact for angles already in
+/// range (they come back unchanged, bit for bit); otherwise the nearest multiple of `2 pi` is
+/// taken off. NaN stays NaN.
 #[must_use]
 pub fn wrap_angle(a: f64) -> f64 {
     let w = a - TAU * (a / TAU).round();
     if w <= -PI { w + TAU } else { w }
+}
+
+/// `|a - b|` wrapped into `[0, period / 2]`: the distance between two headings of a shape that
+/// looks the same every `period` (`2 pi` for any box, `pi` for a rectangle's outline, `pi / 2`
+/// for a square's).
+#[must_use]
+pub fn angle_error(a_rad: f64, b_rad: f64, period: f64) -> f64 {
+    let d = (a_rad - b_rad).rem_euclid(period);
+    d.min(period - d)
 }
 
 /// SplitMix64 (Steele, Lea, Flood 2014): a small, seedable generator that gives the same stream
@@ -72,6 +79,16 @@ mod tests {
                 assert!((w - a).abs() < 1e-12, "{a} + {k} tau -> {w}");
             }
         }
+    }
+
+    #[test]
+    fn heading_distances_fold_by_the_period() {
+        assert!((angle_error(0.1, -0.1, TAU) - 0.2).abs() < 1e-15);
+        assert!((angle_error(PI - 0.05, -PI + 0.05, TAU) - 0.1).abs() < 1e-12);
+        // A rectangle turned half a turn is the same outline; a square a quarter turn.
+        assert!(angle_error(0.3 + PI, 0.3, PI) < 1e-12);
+        assert!((angle_error(0.3 + 1.5, 0.3, PI / 2.0) - (PI / 2.0 - 1.5)).abs() < 1e-12);
+        assert!(angle_error(f64::NAN, 0.0, TAU).is_nan());
     }
 
     #[test]

@@ -52,9 +52,8 @@
 //! assert!((hinges[0].anchor_in_boxes[0][0] - 0.04).abs() < 1e-6);
 //! ```
 
-use std::f64::consts::{PI, TAU};
-
 use serde::Serialize;
+use slp_hal::math::wrap_angle;
 use slp_hal::{PlanarPose, TimestampNs};
 
 /// At most this many distinct relative angles are remembered per pair (the spread test needs 3).
@@ -323,7 +322,7 @@ impl PairState {
     fn push(&mut self, pa: PlanarPose, pb: PlanarPose, cfg: &HingeConfig) {
         let rel = RelPose {
             r: pa.inverse_transform_point([pb.x_m, pb.y_m]),
-            phi: wrap_pi(pb.theta_rad - pa.theta_rad),
+            phi: wrap_angle(pb.theta_rad - pa.theta_rad),
         };
         if self.k == 0 {
             self.r0 = rel.r;
@@ -347,7 +346,7 @@ impl PairState {
             && self
                 .clusters
                 .iter()
-                .all(|&q| wrap_pi(rel.phi - q).abs() > min_rot)
+                .all(|&q| wrap_angle(rel.phi - q).abs() > min_rot)
         {
             self.clusters.push(rel.phi);
         }
@@ -798,7 +797,7 @@ pub fn rotation_centre(
     phi_f: f64,
     min_rotation_rad: f64,
 ) -> Option<[f64; 2]> {
-    let dth = wrap_pi(phi_f - phi_i);
+    let dth = wrap_angle(phi_f - phi_i);
     if dth.is_nan() || dth.abs() < min_rotation_rad {
         return None;
     }
@@ -809,13 +808,6 @@ pub fn rotation_centre(
         (r_i[1] + r_f[1]) / 2.0 + d[0] * k,
     ];
     (c[0].is_finite() && c[1].is_finite()).then_some(c)
-}
-
-/// An angle wrapped to `(-pi, pi]`.
-#[must_use]
-pub fn wrap_pi(x: f64) -> f64 {
-    let y = (x + PI).rem_euclid(TAU) - PI;
-    if y <= -PI { y + TAU } else { y }
 }
 
 #[cfg(test)]
@@ -832,14 +824,6 @@ mod tests {
             }
         }
         assert_eq!(seen, (0..10).collect::<Vec<_>>());
-    }
-
-    #[test]
-    fn wrap_range() {
-        assert!((wrap_pi(3.0 * PI) - PI).abs() < 1e-12);
-        assert!((wrap_pi(-PI) - PI).abs() < 1e-12);
-        assert!((wrap_pi(0.5) - 0.5).abs() < 1e-15);
-        assert!(wrap_pi(f64::NAN).is_nan());
     }
 
     #[test]

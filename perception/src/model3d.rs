@@ -10,6 +10,7 @@
 //! `height_observed: false`.
 
 use serde::Serialize;
+use slp_hal::math::wrap_angle;
 use slp_hal::{BoxFootprint, PlanarPose};
 
 use crate::calib::Projective;
@@ -105,8 +106,8 @@ pub fn fit_box(det: &Detection, cam: &Projective, cfg: &FitConfig) -> Option<Box
         let ang = (wb[1] - wa[1]).atan2(wb[0] - wa[0]);
         let k = (0..4)
             .min_by(|&i, &j| {
-                let di = wrap_pi(ang - init[2] - i as f64 * std::f64::consts::FRAC_PI_2).abs();
-                let dj = wrap_pi(ang - init[2] - j as f64 * std::f64::consts::FRAC_PI_2).abs();
+                let di = wrap_angle(ang - init[2] - i as f64 * std::f64::consts::FRAC_PI_2).abs();
+                let dj = wrap_angle(ang - init[2] - j as f64 * std::f64::consts::FRAC_PI_2).abs();
                 di.total_cmp(&dj)
             })
             .unwrap_or(0);
@@ -206,11 +207,6 @@ pub fn fit_box(det: &Detection, cam: &Projective, cfg: &FitConfig) -> Option<Box
         height_observed: observed,
         rms_px: (sq(&r[..r.len() - 1]) / n).sqrt(),
     })
-}
-
-fn wrap_pi(a: f64) -> f64 {
-    let pi = std::f64::consts::PI;
-    (a + pi).rem_euclid(2.0 * pi) - pi
 }
 
 /// `[x, y, theta, l, b, h0]` from the image rectangle back-projected onto `z = h0`.

@@ -60,11 +60,6 @@ fn calibrate(s: &Scenario) -> Calibration {
     Calibration::solve(&fit, &held, s.camera.resolution).unwrap()
 }
 
-fn ang_err(a: f64, b: f64, period: f64) -> f64 {
-    let d = (a - b).rem_euclid(period);
-    d.min(period - d)
-}
-
 #[test]
 fn builtin_scenarios_meet_the_accuracy_targets() {
     for name in Scenario::builtin_names() {
@@ -149,7 +144,7 @@ fn check_accuracy_within(s: &Scenario, pos_max_m: f64, size_max_m: f64) {
             };
             let f = b3.footprint;
             let pos = (truth.x_m - f.pose.x_m).hypot(truth.y_m - f.pose.y_m);
-            let ang = ang_err(truth.theta_rad, f.pose.theta_rad, period);
+            let ang = slp_hal::math::angle_error(truth.theta_rad, f.pose.theta_rad, period);
             let size = (f.length_m - t.size_m[0])
                 .abs()
                 .max((f.width_m - t.size_m[1]).abs());

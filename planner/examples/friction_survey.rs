@@ -336,8 +336,7 @@ fn primitive(size: BoxSize, s: &Seen, mu_p_assumed: f64) -> Option<(Push, Pusher
 }
 
 fn errors(p: PlanarPose, o: PlanarPose) -> (f64, f64) {
-    let d = (p.theta_rad - o.theta_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-        - std::f64::consts::PI;
+    let d = slp_hal::math::wrap_angle(p.theta_rad - o.theta_rad);
     (
         1e3 * (p.x_m - o.x_m).hypot(p.y_m - o.y_m),
         d.abs().to_degrees(),

@@ -495,7 +495,8 @@ impl ExecModel for crate::friction_learner::LearnedFriction {
         let report = StepReport {
             prediction,
             prediction_error_m: (p.x_m - observed.pose.x_m).hypot(p.y_m - observed.pose.y_m),
-            prediction_error_rad: crate::learner::wrap(p.theta_rad - observed.pose.theta_rad).abs(),
+            prediction_error_rad: slp_hal::math::wrap_angle(p.theta_rad - observed.pose.theta_rad)
+                .abs(),
         };
         self.update_along(push, &track, observed)?;
         Ok(report)
@@ -1448,7 +1449,7 @@ impl ExecTuning {
         [a, b]: [usize; 2],
         bend: f64,
     ) -> [f64; 2] {
-        let near = |x: f64| bend + crate::learner::wrap(x - bend);
+        let near = |x: f64| bend + slp_hal::math::wrap_angle(x - bend);
         let mut hull = [bend, bend];
         let goal_bend = (goal.len() > a.max(b)).then(|| goal[b].theta_rad - goal[a].theta_rad);
         let bends = seen
@@ -2690,8 +2691,10 @@ mod tests {
         assert_eq!(mended, vec![[0, 1]]);
         assert!(h.pair.anchor_gap_m(&[seen[0], seen[1]]) < 1e-9);
         for (q, t) in seen.iter().zip(&truth) {
-            let d = (q.theta_rad - t.theta_rad).rem_euclid(std::f64::consts::TAU);
-            assert!(d.min(std::f64::consts::TAU - d) < 1e-9, "{q:?} {t:?}");
+            assert!(
+                slp_hal::math::angle_error(q.theta_rad, t.theta_rad, std::f64::consts::TAU) < 1e-9,
+                "{q:?} {t:?}"
+            );
             assert_eq!((q.x_m, q.y_m), (t.x_m, t.y_m));
         }
         // A consistent reading is left alone.

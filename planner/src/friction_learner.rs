@@ -44,10 +44,11 @@
 //! rotation in quadrature.
 
 use slp_hal::PlanarPose;
+use slp_hal::math::wrap_angle;
 
 use crate::coulomb::{CoulombPatch, brent, check_contact};
 use crate::error::{PlannerError, finite, positive};
-use crate::learner::{Estimate, Noise, Observation, PusherTrack, check_observation, wrap};
+use crate::learner::{Estimate, Noise, Observation, PusherTrack, check_observation};
 use crate::model::{MotionModel, Prediction};
 use crate::push::{
     BoxSize, Contact, ContactMode, ContactSolution, Edge, Push, PushOutcome, PusherMotion,
@@ -585,7 +586,7 @@ fn residuals(
         let p = rollout(s, x, dim)?;
         r.push((s.end.x_m - p.x_m) / s.sigma[0]);
         r.push((s.end.y_m - p.y_m) / s.sigma[1]);
-        r.push(wrap(s.end.theta_rad - p.theta_rad) / s.sigma[2]);
+        r.push(wrap_angle(s.end.theta_rad - p.theta_rad) / s.sigma[2]);
     }
     for i in 0..dim {
         r.push((x[i] - mean[i]) / std[i]);
@@ -1090,7 +1091,7 @@ impl LearnedFriction {
                 let p = rollout(&s, &x, f.dim)?;
                 jac[0][i] = (p.x_m - p0.x_m) / FD_STEP[i];
                 jac[1][i] = (p.y_m - p0.y_m) / FD_STEP[i];
-                jac[2][i] = wrap(p.theta_rad - p0.theta_rad) / FD_STEP[i];
+                jac[2][i] = wrap_angle(p.theta_rad - p0.theta_rad) / FD_STEP[i];
             }
             let var = std::array::from_fn(|k| {
                 let mut v = 0.0;
@@ -1113,7 +1114,7 @@ impl LearnedFriction {
             let w = w / total;
             mean[0] += w * o.pose.x_m;
             mean[1] += w * o.pose.y_m;
-            mean[2] += w * wrap(o.pose.theta_rad - first.pose.theta_rad);
+            mean[2] += w * wrap_angle(o.pose.theta_rad - first.pose.theta_rad);
             outcome.mean_force_n += w * o.mean_force_n;
             outcome.contact_time_s += w * o.contact_time_s;
         }
@@ -1125,7 +1126,7 @@ impl LearnedFriction {
                 let d = match k {
                     0 => o.pose.x_m - outcome.pose.x_m,
                     1 => o.pose.y_m - outcome.pose.y_m,
-                    _ => wrap(o.pose.theta_rad - outcome.pose.theta_rad),
+                    _ => wrap_angle(o.pose.theta_rad - outcome.pose.theta_rad),
                 };
                 v += w / total * (var[k] + d * d);
             }
@@ -1154,7 +1155,7 @@ impl LearnedFriction {
         check_observation(observed)?;
         let (points_m, dt_s) = prepare_track(push.start, push.size, track);
         let disp = (observed.pose.x_m - push.start.x_m).hypot(observed.pose.y_m - push.start.y_m);
-        let turn = wrap(observed.pose.theta_rad - push.start.theta_rad).abs();
+        let turn = wrap_angle(observed.pose.theta_rad - push.start.theta_rad).abs();
         let sp = self.noise.position_m.hypot(MODEL_ERROR_REL * disp);
         let sa = self.noise.angle_rad.hypot(MODEL_ERROR_REL * turn);
         let mut samples = self.samples.clone();

@@ -4,9 +4,9 @@
 //! information form (the MAP cost of the Gaussian prior and independent Gaussian measurement
 //! rows, linearised at the iterate), and the damping of its steps.
 //!
-//! The filters keep their own arithmetic where it differs from this core's (the order of the
-//! products in the normal equations, nalgebra's or a hand-written inverse, the covariance form
-//! of the pair's filter): their results are part of the tests' and the mission's figures.
+//! `LogEkf`, `ShiftEkf` and `LearnedLoadShift` build their normal equations here and differ only
+//! in their states, rows and step rules; `PairEkf` is the covariance (Kalman gain) form of the
+//! same update over four states and takes its process noise from here.
 
 /// `p` with the process noise `q` (a variance per update) added to its first `n` diagonal
 /// entries (the states that drift; `n` at most `N`).

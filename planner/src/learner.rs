@@ -13,6 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
+use slp_hal::math::wrap_angle;
 
 use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite, positive};
@@ -335,7 +336,7 @@ impl LogEkf {
         let mut r = [
             observed.pose.x_m - out.pose.x_m,
             observed.pose.y_m - out.pose.y_m,
-            wrap(observed.pose.theta_rad - out.pose.theta_rad),
+            wrap_angle(observed.pose.theta_rad - out.pose.theta_rad),
             0.0,
         ];
         let mut s = [noise.position_m, noise.position_m, noise.angle_rad, 1.0];
@@ -452,7 +453,7 @@ fn jacobian_rows(
         let om = simulate(&model_at(xm, gain), push)?;
         h[0][j] = (op.pose.x_m - om.pose.x_m) / (2.0 * eps);
         h[1][j] = (op.pose.y_m - om.pose.y_m) / (2.0 * eps);
-        h[2][j] = wrap(op.pose.theta_rad - om.pose.theta_rad) / (2.0 * eps);
+        h[2][j] = wrap_angle(op.pose.theta_rad - om.pose.theta_rad) / (2.0 * eps);
         if with_force {
             h[3][j] =
                 (op.mean_force_n.max(1e-12).ln() - om.mean_force_n.max(1e-12).ln()) / (2.0 * eps);
@@ -475,15 +476,6 @@ fn inv2(a: [[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
         [a[1][1] / det, -a[0][1] / det],
         [-a[1][0] / det, a[0][0] / det],
     ])
-}
-
-/// An angle wrapped to `(-pi, pi]`, through `rem_euclid`: a negative angle comes back within
-/// an ulp of itself, not bit for bit as `slp_hal::math::wrap_angle` gives it. Kept because the
-/// learned parameters, and through them every simulated run, are reproduced bit for bit with it.
-pub(crate) fn wrap(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let r = a.rem_euclid(tau);
-    if r > std::f64::consts::PI { r - tau } else { r }
 }
 
 pub(crate) fn check_observation(o: &Observation) -> Result<(), PlannerError> {
@@ -748,7 +740,7 @@ impl ShiftEkf {
             let d = 2.0 * eps[j];
             h[0][j] = (op.pose.x_m - om.pose.x_m) / d;
             h[1][j] = (op.pose.y_m - om.pose.y_m) / d;
-            h[2][j] = wrap(op.pose.theta_rad - om.pose.theta_rad) / d;
+            h[2][j] = wrap_angle(op.pose.theta_rad - om.pose.theta_rad) / d;
             if with_force {
                 h[3][j] = (op.mean_force_n.max(1e-12).ln() - om.mean_force_n.max(1e-12).ln()) / d;
             }
@@ -804,7 +796,7 @@ impl ShiftEkf {
             let mut r = [
                 observed.pose.x_m - out.pose.x_m,
                 observed.pose.y_m - out.pose.y_m,
-                wrap(observed.pose.theta_rad - out.pose.theta_rad),
+                wrap_angle(observed.pose.theta_rad - out.pose.theta_rad),
                 0.0,
             ];
             let mut s = [
@@ -819,14 +811,16 @@ impl ShiftEkf {
                 s[3] = self.noise.force_rel;
                 rows = 4;
             }
-            let mut a = pinv;
-            let mut g = -(pinv * (x - x0));
+            let mut ne = NormalEquations::at_prior(
+                std::array::from_fn(|i| std::array::from_fn(|j| pinv[(i, j)])),
+                [x[0], x[1], x[2]],
+                [x0[0], x0[1], x0[2]],
+            );
             for k in 0..rows {
-                let hk = V3::new(h[k][0], h[k][1], h[k][2]);
-                let w = 1.0 / (s[k] * s[k]);
-                g += hk * (w * r[k]);
-                a += hk * hk.transpose() * w;
+                ne.add_row(&h[k], r[k], s[k]);
             }
+            let a = M3::from_fn(|i, j| ne.a[i][j]);
+            let g = V3::from(ne.g);
             let ainv = a.try_inverse().ok_or(PlannerError::IllConditioned {
                 what: "singular information matrix",
             })?;

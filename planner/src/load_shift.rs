@@ -27,6 +27,7 @@ use slp_hal::PlanarPose;
 
 use crate::coulomb::{CoulombPatch, SupportPoint};
 use crate::error::{PlannerError, finite};
+use crate::kalman::{NormalEquations, add_drift};
 use crate::learner::{Observation, PusherTrack};
 use crate::model::{MotionModel, Prediction};
 use crate::push::{Contact, ContactSolution, Push, PushOutcome, QuasiStatic, simulate};
@@ -410,7 +411,7 @@ impl LearnedLoadShift {
         push.check()?;
         crate::learner::check_observation(observed)?;
         let mut var = [[self.var]];
-        crate::kalman::add_drift(&mut var, self.noise.drift_log * self.noise.drift_log, 1);
+        add_drift(&mut var, self.noise.drift_log * self.noise.drift_log, 1);
         let p0 = var[0][0];
         let x0 = self.ln_mu;
         let sigma = [
@@ -422,7 +423,7 @@ impl LearnedLoadShift {
             [
                 observed.pose.x_m - pose.x_m,
                 observed.pose.y_m - pose.y_m,
-                crate::learner::wrap(observed.pose.theta_rad - pose.theta_rad),
+                slp_hal::math::wrap_angle(observed.pose.theta_rad - pose.theta_rad),
             ]
         };
         // The posterior's negative log density at `x` and its Gauss-Newton step there; `None`
@@ -431,16 +432,14 @@ impl LearnedLoadShift {
             let r = residual(self.outcome(push, track, x).ok()?.pose);
             let rh = residual(self.outcome(push, track, x + LN_MU_STEP).ok()?.pose);
             let rl = residual(self.outcome(push, track, x - LN_MU_STEP).ok()?.pose);
-            let (mut a, mut g) = (1.0 / p0, -(x - x0) / p0);
+            let mut ne = NormalEquations::at_prior([[1.0 / p0]], [x], [x0]);
             let mut cost = 0.5 * (x - x0) * (x - x0) / p0;
             for k in 0..3 {
                 // d h / d x = -(d r / d x).
-                let j = -(rh[k] - rl[k]) / (2.0 * LN_MU_STEP);
-                let w = 1.0 / (sigma[k] * sigma[k]);
-                a += j * j * w;
-                g += j * w * r[k];
-                cost += 0.5 * w * r[k] * r[k];
+                ne.add_row(&[-(rh[k] - rl[k]) / (2.0 * LN_MU_STEP)], r[k], sigma[k]);
+                cost += 0.5 * (r[k] / sigma[k]).powi(2);
             }
+            let (a, g) = (ne.a[0][0], ne.g[0]);
             Some((cost, g / a, a))
         };
         let Some((mut cost, mut step, mut info)) = eval(x0) else {
@@ -495,7 +494,7 @@ impl MotionModel for LearnedLoadShift {
             pose_std: Some([
                 (hi.x_m - lo.x_m).abs() * sd,
                 (hi.y_m - lo.y_m).abs() * sd,
-                crate::learner::wrap(hi.theta_rad - lo.theta_rad).abs() * sd,
+                slp_hal::math::wrap_angle(hi.theta_rad - lo.theta_rad).abs() * sd,
             ]),
         })
     }

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::coulomb::{CoulombPatch, Layout};
 use crate::error::{PlannerError, finite};
 use crate::learner::{
-    CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, ShiftEkf, wrap,
+    CProfile, Estimate, LogEkf, Noise, Observation, PaperLaw, PusherTrack, ShiftEkf,
 };
 use crate::push::{Push, PushOutcome, simulate};
 use crate::viscous::Viscous;
@@ -391,7 +391,8 @@ pub fn learn_step<M: MotionModel + ?Sized>(
     let report = StepReport {
         prediction,
         prediction_error_m: (p.x_m - observed.pose.x_m).hypot(p.y_m - observed.pose.y_m),
-        prediction_error_rad: wrap(p.theta_rad - observed.pose.theta_rad).abs(),
+        prediction_error_rad: slp_hal::math::wrap_angle(p.theta_rad - observed.pose.theta_rad)
+            .abs(),
     };
     model.update(push, observed)?;
     Ok(report)

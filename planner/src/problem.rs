@@ -31,12 +31,7 @@ pub fn symmetry_period(size: BoxSize) -> f64 {
     }
 }
 
-/// `|a - b|` wrapped into `[0, period / 2]`.
-#[must_use]
-pub fn angle_error(a_rad: f64, b_rad: f64, period: f64) -> f64 {
-    let d = (a_rad - b_rad).rem_euclid(period);
-    d.min(period - d)
-}
+pub use slp_hal::math::angle_error;
 
 /// Position and orientation error of `pose` from `goal` for a box of footprint `size`.
 #[must_use]

@@ -60,15 +60,6 @@ fn state(sim: &Sim) -> ArmState {
     s
 }
 
-fn wrap(a: f64) -> f64 {
-    let r = a.rem_euclid(std::f64::consts::TAU);
-    if r > std::f64::consts::PI {
-        r - std::f64::consts::TAU
-    } else {
-        r
-    }
-}
-
 /// What one push did: the box's end pose (truth) and the pusher centre's measured path while
 /// at push height, one point per ms.
 struct Pushed {
@@ -234,7 +225,7 @@ fn a_box_rests_on_every_layout_with_the_loads_of_statics_and_does_not_creep() {
         }
         let end = sim.box_pose(0);
         let creep = (end.x_m - start.x_m).hypot(end.y_m - start.y_m);
-        let turn = wrap(end.theta_rad - start.theta_rad).abs();
+        let turn = slp_hal::math::wrap_angle(end.theta_rad - start.theta_rad).abs();
         println!(
             "{kind}: {} supports, statics {:.3}-{:.3} N, rapier off by at most {:.2} % of an equal share; total {total:.4} N of {w:.4}; in 2 s crept {:.2e} m, turned {:.2e} rad, tilt {:.2e} rad",
             expect.len(),
@@ -295,10 +286,10 @@ fn an_offset_push_turns_each_layout_as_coulomb_friction_over_its_supports_says()
     for kind in KINDS {
         let pushed = push(SIZE_M, mu, kind, 0.012, 0.05);
         let model = model_end(SIZE_M, mu, &pushed);
-        let turn = wrap(pushed.end.theta_rad);
-        let model_turn = wrap(model.theta_rad);
+        let turn = slp_hal::math::wrap_angle(pushed.end.theta_rad);
+        let model_turn = slp_hal::math::wrap_angle(model.theta_rad);
         let e_m = (model.x_m - pushed.end.x_m).hypot(model.y_m - pushed.end.y_m);
-        let e_rad = wrap(model.theta_rad - pushed.end.theta_rad).abs();
+        let e_rad = slp_hal::math::wrap_angle(model.theta_rad - pushed.end.theta_rad).abs();
         println!(
             "{kind}: turned {:.2} deg, model {:.2}; end {:.2} mm and {:.2} deg from the model",
             turn.to_degrees(),

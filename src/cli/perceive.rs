@@ -701,11 +701,6 @@ fn from_v4l2(_args: &PerceiveArgs, device: &Path, _cal_path: &Path) -> Result<Ve
     .into())
 }
 
-fn angle_error(a: f64, b: f64, period: f64) -> f64 {
-    let d = (a - b).rem_euclid(period);
-    d.min(period - d)
-}
-
 fn build_report(
     source: &str,
     cal: &Calibration,
@@ -766,7 +761,7 @@ fn build_report(
                 used[i] = true;
                 r.truth_index = Some(i);
                 r.error_m = Some(d);
-                r.error_rad = Some(angle_error(theta, p[2], period));
+                r.error_rad = Some(slp_hal::math::angle_error(theta, p[2], period));
                 r.size_error_m = Some((length - s[0]).abs().max((breadth - s[1]).abs()));
                 r.height_error_m = r.height.map(|h| h - s[2]);
                 r.plane_error_m = Some((p[0] - plane.pose.x_m).hypot(p[1] - plane.pose.y_m));
