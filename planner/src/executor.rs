@@ -1902,6 +1902,14 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
         &self.known
     }
 
+    /// Each box's learned model as it stands, by box id (between two [`Self::step`]s: what
+    /// the next plan is made with). Read-only: for tests and tools that check what a push
+    /// taught (an outlier, [`Learning::Outlier`], must leave it as it was).
+    #[must_use]
+    pub fn models(&self) -> &[M] {
+        &self.run.models
+    }
+
     /// One step: the next pending event if there is one, else one phase against `world`.
     pub fn step<W: World + ?Sized>(&mut self, world: &mut W) -> Step {
         if let Some(p) = self.pending.pop_front() {

@@ -355,6 +355,24 @@ fn refused_pushes_are_replanned_then_given_up() {
     assert_eq!(r.pushes, 0);
 }
 
+/// The operations table's bad trajectory: with the default settings the executor replans
+/// after each of 5 refused pushes and the sixth ends the run.
+#[test]
+fn by_default_five_refused_pushes_are_replanned_and_the_sixth_ends_the_run() {
+    let task = three_boxes();
+    let mut w = Scripted::new(&task.start, vec![], vec![Act::Refuse; 10]);
+    let r = run(&mut w, &ExecConfig::default());
+    match &r.reason {
+        StopReason::NoPlan { message } => {
+            assert!(message.contains("the arm refused 6 pushes"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(w.refused, 6);
+    assert_eq!(r.pushes, 0);
+    assert!(r.replans >= 5, "{}", r.replans);
+}
+
 #[test]
 fn a_run_without_a_plan_reports_its_planning_case_which_plans_the_same_again() {
     let task = three_boxes();

@@ -1,0 +1,235 @@
+//! The executor's outlier rejection (README, operations: "an outcome far off any push is not
+//! learned from"): a push whose observed outcome is far from anything a push does (a box
+//! knocked, a frame read badly) leaves every box's learned model exactly as it was, while an
+//! ordinary push changes the pushed box's model (so the comparison can fail).
+//!
+//! The world is the Coulomb reference (each box its own friction, the simulator's support
+//! grid, the pusher landing where the planned path puts it on the true box), and, after one
+//! chosen push, the box is knocked: moved and turned by far more than any push of the plan.
+
+mod common;
+use common::three_boxes;
+
+use slp_hal::PlanarPose;
+use slp_planner::{
+    Annulus, CoulombModel, Edge, ExecConfig, ExecEvent, ExecModel, Executor, Layout,
+    LearnedFriction, LearnedViscous, Learning, MotionModel, Phase, PlanStep, PushFeedback,
+    PusherMotion, Step, World, WorldError,
+};
+
+const REACH: Annulus = Annulus {
+    inner_m: 0.2,
+    outer_m: 0.78,
+};
+
+/// The Coulomb reference, observed exactly; after push number `knock_after` the pushed box is
+/// knocked by `knock` (x, y, heading).
+struct KnockedWorld {
+    truth: Vec<PlanarPose>,
+    physics: Vec<CoulombModel>,
+    sizes: Vec<slp_planner::BoxSize>,
+    pushes: usize,
+    knock_after: usize,
+    knock: [f64; 3],
+}
+
+impl KnockedWorld {
+    fn new(knock_after: usize, knock: [f64; 3]) -> Self {
+        let task = three_boxes();
+        Self {
+            truth: task.start.clone(),
+            physics: [(0.45, 0.4), (0.3, 0.3), (0.6, 0.5)]
+                .iter()
+                .map(|&(mu, mass_kg)| CoulombModel {
+                    mu,
+                    mass_kg,
+                    layout: Layout::Grid(4),
+                })
+                .collect(),
+            sizes: task.sizes,
+            pushes: 0,
+            knock_after,
+            knock,
+        }
+    }
+}
+
+impl World for KnockedWorld {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        Ok(self.truth.iter().copied().map(Some).collect())
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        let b = step.box_id;
+        let truth = self.truth[b];
+        let start = *step
+            .pusher_path_m
+            .first()
+            .ok_or_else(|| WorldError::Refused("empty path".into()))?;
+        let q = truth.inverse_transform_point(start);
+        let edge: Edge = step.push.edge;
+        let t = edge.tangent();
+        let (_, half) = edge.half_extents(self.sizes[b]);
+        let u = (q[0] * t[0] + q[1] * t[1]).clamp(-0.95 * half, 0.95 * half);
+        let PusherMotion::BodyNormal { .. } = step.push.motion else {
+            return Err(WorldError::Refused("not a normal push".into()));
+        };
+        let push = slp_planner::Push {
+            start: truth,
+            offset_m: u,
+            ..step.push
+        };
+        let out = self.physics[b]
+            .predict(&push)
+            .map_err(|e| WorldError::Fault(e.to_string()))?
+            .outcome;
+        self.truth[b] = out.pose;
+        self.pushes += 1;
+        if self.pushes == self.knock_after {
+            let p = &mut self.truth[b];
+            p.x_m += self.knock[0];
+            p.y_m += self.knock[1];
+            p.theta_rad += self.knock[2];
+        }
+        Ok(PushFeedback {
+            mean_force_n: Some(out.mean_force_n),
+        })
+    }
+}
+
+/// What one push did to the models: its event's learning, and every box's model just before
+/// and just after the learn phase that handled it.
+struct Taught<M> {
+    push: u32,
+    box_id: usize,
+    learning: Learning,
+    off_plan: bool,
+    before: Vec<M>,
+    after: Vec<M>,
+}
+
+/// Steps a run of `three-boxes` against `world` to its end (at most `max_pushes` pushes),
+/// recording [`Taught`] for every push.
+fn run_recording<M: ExecModel + Clone>(
+    world: &mut KnockedWorld,
+    cfg: &ExecConfig,
+) -> Vec<Taught<M>> {
+    let task = three_boxes();
+    let mut exec = Executor::builder(&task, &REACH)
+        .config(cfg)
+        .model::<M>()
+        .build();
+    let mut out = Vec::new();
+    let mut models_at_learn: Option<(Vec<M>, Vec<M>)> = None;
+    loop {
+        let learning_now = exec.phase() == Phase::Learn;
+        let before = exec.models().to_vec();
+        match exec.step(world) {
+            Step::Finished => break,
+            Step::Moved(_) if learning_now => {
+                models_at_learn = Some((before, exec.models().to_vec()));
+            }
+            Step::Moved(_) => {}
+            Step::Progress(p) => {
+                if let ExecEvent::Pushed {
+                    push,
+                    box_id,
+                    learning,
+                    off_plan,
+                    ..
+                } = p.event
+                {
+                    let (before, after) = models_at_learn
+                        .take()
+                        .expect("a push's event follows its learn phase");
+                    out.push(Taught {
+                        push,
+                        box_id,
+                        learning,
+                        off_plan,
+                        before,
+                        after,
+                    });
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+fn cfg() -> ExecConfig {
+    ExecConfig {
+        max_pushes: 8,
+        ..ExecConfig::default()
+    }
+}
+
+/// The knock: 8 cm sideways and half a turn's fifth (0.6 rad), beyond both outlier gates
+/// (0.6 of the pusher's travel; 0.5 rad).
+const KNOCK: [f64; 3] = [0.0, 0.08, 0.6];
+
+fn check<M: ExecModel + Clone + PartialEq + std::fmt::Debug>(estimator: &str) {
+    let knocked_push = 2;
+    let mut world = KnockedWorld::new(knocked_push, KNOCK);
+    let mut c = cfg();
+    if estimator == "friction" {
+        c.estimator = slp_planner::EstimatorKind::Friction;
+    }
+    let taught = run_recording::<M>(&mut world, &c);
+    assert!(
+        taught.len() >= 3,
+        "{estimator}: only {} pushes; the knock and a push after it are needed",
+        taught.len()
+    );
+    for t in &taught {
+        let b = t.box_id;
+        if t.push as usize == knocked_push {
+            assert!(
+                matches!(t.learning, Learning::Outlier),
+                "{estimator}: the knocked push {} was {:?}",
+                t.push,
+                t.learning
+            );
+            assert_eq!(
+                t.before, t.after,
+                "{estimator}: the knocked push {} changed the learned models",
+                t.push
+            );
+            assert!(t.off_plan, "{estimator}: the knocked push did not replan");
+        } else {
+            // An ordinary push, observed exactly: learned, and the pushed box's model moved;
+            // the other boxes' models are untouched.
+            assert!(
+                matches!(t.learning, Learning::Learned),
+                "{estimator}: push {} of box {b} was {:?}",
+                t.push,
+                t.learning
+            );
+            assert_ne!(
+                t.before[b], t.after[b],
+                "{estimator}: push {} of box {b} taught its model nothing",
+                t.push
+            );
+            for (i, (x, y)) in t.before.iter().zip(&t.after).enumerate() {
+                if i != b {
+                    assert_eq!(
+                        x, y,
+                        "{estimator}: push {} of box {b} changed box {i}",
+                        t.push
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_knocked_push_leaves_every_learned_model_unchanged_and_an_ordinary_one_does_not() {
+    check::<LearnedViscous>("rls");
+}
+
+#[test]
+fn a_knocked_push_is_not_learned_from_by_the_friction_estimator_either() {
+    check::<LearnedFriction>("friction");
+}
