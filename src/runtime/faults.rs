@@ -4,7 +4,8 @@
 //!
 //! | fault | parameter | injected in | reaction |
 //! |---|---|---|---|
-//! | `camera-drop` | every Nth frame (default 3) | the perception node's camera ([`FaultyCamera`]) | perception waits for the next frame (within its frame timeout); a request left without a frame is asked again by the planner (3 times), then the run stops |
+//! | `camera-drop` | every Nth frame (default 3; 1: every frame) | the perception node's camera ([`FaultyCamera`]) | perception waits for the next frame (within its frame timeout); a request left without a frame is answered `NO_FRAME` and asked again by the planner (3 times); an observation: the executor looks 3 times; then the run stops with a fault |
+//! | `camera-dark` | T s (default 20) | the perception node's camera: every frame exposed at or after T is lost | as `camera-drop:1`, after a calibration that saw the camera |
 //! | `camera-noise` | sigma, grey levels (default 12) | every frame | perception works through it; outliers are not learned from |
 //! | `camera-occlude` | every Nth frame (default 4) | a dark band over the left half, top three quarters | a box under it is missing (`BOX_MISSING`) or a marker is not found (`NO_MARKER`): the planner asks again (3 times, then the executor looks 3 times) |
 //! | `knock` | `BOX@T` (default `0@40`) | the simulator: box BOX given 0.35 m/s and 1 rad/s at T s | the observation disagrees with the plan: not learned from, replanned |
@@ -33,8 +34,14 @@ use slp_hal::{Camera, CameraInfo, ErrorKind, GrayFrame, TimestampNs};
 pub enum FaultSpec {
     /// Every `every`-th frame the camera delivers is lost.
     CameraDrop {
-        /// Period, frames (>= 2).
+        /// Period, frames (>= 1; 1 loses every frame).
         every: u32,
+    },
+    /// Every frame exposed at or after `at_s` is lost: the camera goes dark mid-mission (a
+    /// cable pulled), after the calibration has seen it.
+    CameraDark {
+        /// When, simulated seconds.
+        at_s: f64,
     },
     /// Gaussian noise on every pixel.
     CameraNoise {
@@ -109,8 +116,9 @@ pub enum BadTrajectoryKind {
 }
 
 /// The names `--fault` accepts, in the order of the module's table.
-pub const FAULT_NAMES: [&str; 11] = [
+pub const FAULT_NAMES: [&str; 12] = [
     "camera-drop",
+    "camera-dark",
     "camera-noise",
     "camera-occlude",
     "knock",
@@ -150,13 +158,13 @@ impl FaultSpec {
             Some((n, p)) => (n.trim(), Some(p.trim())),
             None => (s.trim(), None),
         };
-        let period = |default: u32| -> Result<u32, FaultParseError> {
+        let period = |default: u32, min: u32| -> Result<u32, FaultParseError> {
             match param {
                 None => Ok(default),
                 Some(p) => match p.parse::<u32>() {
-                    Ok(n) if n >= 2 => Ok(n),
+                    Ok(n) if n >= min => Ok(n),
                     _ => Err(bad(format!(
-                        "the parameter is a period in frames, an integer >= 2, not {p:?}"
+                        "the parameter is a period in frames, an integer >= {min}, not {p:?}"
                     ))),
                 },
             }
@@ -209,7 +217,15 @@ impl FaultSpec {
             Ok((m as u8, t))
         };
         Ok(match name {
-            "camera-drop" => Self::CameraDrop { every: period(3)? },
+            "camera-drop" => Self::CameraDrop {
+                every: period(3, 1)?,
+            },
+            "camera-dark" => Self::CameraDark {
+                at_s: match param {
+                    None => 20.0,
+                    Some(p) => time(p)?,
+                },
+            },
             "camera-noise" => Self::CameraNoise {
                 sigma: match param {
                     None => 12.0,
@@ -224,7 +240,9 @@ impl FaultSpec {
                     },
                 },
             },
-            "camera-occlude" => Self::CameraOcclude { every: period(4)? },
+            "camera-occlude" => Self::CameraOcclude {
+                every: period(4, 2)?,
+            },
             "knock" => {
                 let (b, t) = at(0, 40.0, 63, "box index")?;
                 Self::Knock {
@@ -302,7 +320,10 @@ impl FaultSpec {
     pub fn is_camera(&self) -> bool {
         matches!(
             self,
-            Self::CameraDrop { .. } | Self::CameraNoise { .. } | Self::CameraOcclude { .. }
+            Self::CameraDrop { .. }
+                | Self::CameraDark { .. }
+                | Self::CameraNoise { .. }
+                | Self::CameraOcclude { .. }
         )
     }
 
@@ -312,7 +333,9 @@ impl FaultSpec {
     pub fn stops_the_run(&self) -> bool {
         matches!(
             self,
-            Self::HalStall { .. }
+            Self::CameraDrop { every: 1 }
+                | Self::CameraDark { .. }
+                | Self::HalStall { .. }
                 | Self::ModuleError { .. }
                 | Self::CanAckLost { .. }
                 | Self::CanAckLate { .. }
@@ -325,6 +348,7 @@ impl fmt::Display for FaultSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::CameraDrop { every } => write!(f, "camera-drop:{every}"),
+            Self::CameraDark { at_s } => write!(f, "camera-dark:{at_s}"),
             Self::CameraNoise { sigma } => write!(f, "camera-noise:{sigma}"),
             Self::CameraOcclude { every } => write!(f, "camera-occlude:{every}"),
             Self::Knock { box_index, at_s } => write!(f, "knock:{box_index}@{at_s}"),
@@ -445,6 +469,8 @@ impl<E: slp_hal::Error> slp_hal::Error for FaultyCameraError<E> {
 pub struct FaultyCamera<C> {
     inner: C,
     drop_every: Option<u32>,
+    /// Frames exposed at or after this, ns on the camera's clock, are all dropped.
+    dark_from_ns: Option<TimestampNs>,
     occlude_every: Option<u32>,
     noise_sigma: Option<f64>,
     frames: u64,
@@ -459,6 +485,7 @@ impl<C: Camera> FaultyCamera<C> {
         let mut s = Self {
             inner,
             drop_every: None,
+            dark_from_ns: None,
             occlude_every: None,
             noise_sigma: None,
             frames: 0,
@@ -468,6 +495,7 @@ impl<C: Camera> FaultyCamera<C> {
         for f in faults {
             match *f {
                 FaultSpec::CameraDrop { every } => s.drop_every = Some(every),
+                FaultSpec::CameraDark { at_s } => s.dark_from_ns = Some(at_ns(at_s)),
                 FaultSpec::CameraOcclude { every } => s.occlude_every = Some(every),
                 FaultSpec::CameraNoise { sigma } => s.noise_sigma = Some(sigma),
                 _ => {}
@@ -500,13 +528,14 @@ impl<C: Camera> FaultyCamera<C> {
     }
 
     /// Applies the faults to a frame the wrapped camera delivered: the frame count decides
-    /// drops and occlusions (a dropped frame is neither occluded nor noised), the seeded
-    /// generator the noise.
+    /// drops and occlusions (a dropped frame is neither occluded nor noised), the frame's
+    /// exposure time a dark camera, the seeded generator the noise.
     fn inject(&mut self, frame: &mut GrayFrame) -> Result<(), FaultyCameraError<C::Error>> {
         self.frames += 1;
         let nth =
             |every: Option<u32>| every.is_some_and(|e| self.frames.is_multiple_of(u64::from(e)));
-        if nth(self.drop_every) {
+        let dark = self.dark_from_ns.is_some_and(|t| frame.stamp_ns >= t);
+        if dark || nth(self.drop_every) {
             self.injected[0] += 1;
             return Err(FaultyCameraError::Dropped {
                 frame: self.frames,
@@ -657,12 +686,24 @@ mod tests {
             FaultSpec::parse("camera-drop:5").unwrap(),
             FaultSpec::CameraDrop { every: 5 }
         );
+        assert_eq!(
+            FaultSpec::parse("camera-drop:1").unwrap(),
+            FaultSpec::CameraDrop { every: 1 }
+        );
+        assert_eq!(
+            FaultSpec::parse("camera-dark:100").unwrap(),
+            FaultSpec::CameraDark { at_s: 100.0 }
+        );
+        assert!(FaultSpec::parse("camera-dark").unwrap().is_camera());
         assert!(
             FaultSpec::parse("can-corrupt:2@1")
                 .unwrap()
                 .needs_emulated_can()
         );
         assert!(FaultSpec::parse("hal-stall").unwrap().stops_the_run());
+        assert!(FaultSpec::parse("camera-dark").unwrap().stops_the_run());
+        assert!(FaultSpec::parse("camera-drop:1").unwrap().stops_the_run());
+        assert!(!FaultSpec::parse("camera-drop:2").unwrap().stops_the_run());
         assert!(!FaultSpec::parse("knock").unwrap().stops_the_run());
         assert!(!FaultSpec::parse("bad-trajectory").unwrap().stops_the_run());
     }
@@ -672,8 +713,10 @@ mod tests {
         for (given, says) in [
             ("", "no fault name"),
             ("wobble", "unknown fault \"wobble\"; known: camera-drop"),
-            ("camera-drop:1", "integer >= 2"),
-            ("camera-drop:x", "integer >= 2"),
+            ("camera-drop:0", "integer >= 1"),
+            ("camera-drop:x", "integer >= 1"),
+            ("camera-occlude:1", "integer >= 2"),
+            ("camera-dark:-1", "not a time"),
             ("camera-noise:-3", "(0, 128]"),
             ("camera-noise:nan", "(0, 128]"),
             ("knock:a@3", "not a box index"),
@@ -796,6 +839,24 @@ mod tests {
         // Seeded: the same seed gives the same noise.
         let mut again = FaultyCamera::new(Flat(0), &[FaultSpec::CameraNoise { sigma: 10.0 }], 7);
         assert_eq!(frame_of(&mut again).unwrap().pixels, f.pixels);
+    }
+
+    #[test]
+    fn a_dark_camera_loses_every_frame_from_its_time_on_and_none_before() {
+        // Frames stamped 1, 2, 3, ... ns; dark from 4 ns: three frames, then none.
+        let mut cam = FaultyCamera::new(Flat(0), &[FaultSpec::CameraDark { at_s: 4e-9 }], 1);
+        for stamp in 1..=3 {
+            assert_eq!(frame_of(&mut cam).unwrap().stamp_ns, stamp);
+        }
+        for _ in 0..5 {
+            let e = frame_of(&mut cam).unwrap_err();
+            assert!(matches!(e, FaultyCameraError::Dropped { .. }), "{e}");
+            assert_eq!(slp_hal::Error::kind(&e), ErrorKind::Timeout);
+        }
+        assert_eq!(cam.injected, [5, 0, 0]);
+        // And `camera-drop:1` loses every frame from the first.
+        let mut cam = FaultyCamera::new(Flat(0), &[FaultSpec::CameraDrop { every: 1 }], 1);
+        assert!((0..4).all(|_| frame_of(&mut cam).is_err()));
     }
 
     #[test]
