@@ -6,7 +6,10 @@
 //!
 //! Child processes are this test binary re-invoked on the `child` test with `SLP_IPC_CHILD` set.
 //! Every test uses its own instance name (process id and test name), so parallel tests never
-//! share a service.
+//! share a service. The SIGKILL test's processes also run in a directory of their own whose
+//! `config/iceoryx2.toml` (iceoryx2's project-local config, read first) gives them their own
+//! root and prefix: the dead nodes' clean-up any node's start-up does is then theirs alone, so
+//! what the kill left is there until the next run starts.
 #![allow(clippy::unwrap_used)]
 
 use std::process::{Child, Command, Stdio};
@@ -85,6 +88,7 @@ fn child() {
             let (r, _) = run_backend_control(&scenario(), &o).unwrap();
             println!("CHILD-CONTROL {}", serde_json::to_string(&r).unwrap());
         }
+        "sigkill-check" => sigkill_check(&o),
         "hog" => {
             // Creates every control service as a control node would, then waits to be killed.
             let (r, _) = run_backend_control(&scenario(), &o).unwrap();
@@ -289,6 +293,21 @@ fn a_second_sigterm_soon_after_the_first_does_not_kill() {
     );
 }
 
+/// SIGINT (Ctrl-C) is the same request as SIGTERM: the process stops in order and says which
+/// signal asked.
+#[test]
+fn a_sigint_stops_a_process_as_a_sigterm_does() {
+    let (mut child, lines) = ready_child("signal-wait");
+    kill(&child, libc::SIGINT);
+    let status = child.wait().unwrap();
+    let out: Vec<String> = lines.map(Result::unwrap).collect();
+    assert!(status.success(), "{status:?} {out:?}");
+    assert!(
+        out.iter().any(|l| l.contains("CHILD-STOPPED Some(2)")),
+        "{out:?}"
+    );
+}
+
 /// A process that does not stop on the first signal is killed by one that comes a second or
 /// more later (and not sooner).
 #[test]
@@ -363,31 +382,107 @@ fn control_keeps_running_and_holds_when_the_planner_is_killed() {
     assert_eq!(summary.trajectories_rejected, 0);
 }
 
+/// The SIGKILL test's checker, in a child process with an iceoryx2 root of its own: a control
+/// and a planner process killed mid-push; the dead nodes they leave counted; the next run on
+/// the same services; the dead nodes counted again.
+fn sigkill_check(o: &NodeOptions) {
+    let inst = o.instance.as_str();
+    let global = &iceoryx2::config::Config::global_config().global;
+    println!("CHILD-IOX2 {} {}", global.root_path(), global.prefix);
+    let control = spawn_child("control", inst, "stop");
+    let planner = spawn_child("planner", inst, "stop");
+    let mut watch = Watch::new(inst);
+    watch.wait_for("the push to start", |s| s.last_started_seq == 1);
+    for mut c in [control, planner] {
+        kill(&c, libc::SIGKILL);
+        let _ = c.wait();
+    }
+    let names = Names::new(inst).unwrap();
+    println!(
+        "CHILD-DEAD-AFTER-KILL {}",
+        slp::runtime::ipc::dead_nodes(&names).unwrap()
+    );
+    drop(watch);
+    let (report, summary) = run_threads(&scenario(), o).unwrap();
+    println!(
+        "CHILD-NEXT-RUN {} {} {}",
+        summary.trajectories_done,
+        summary.fault.is_none(),
+        report.box_displacement_m.unwrap_or(0.0)
+    );
+    println!(
+        "CHILD-DEAD-AFTER-NEXT {}",
+        slp::runtime::ipc::dead_nodes(&names).unwrap()
+    );
+}
+
 #[test]
 fn a_killed_run_leaves_nothing_that_stops_the_next() {
+    // An iceoryx2 root and prefix of this test's own (see the module's comment).
+    let dir = std::env::temp_dir().join(format!("slp-sigkill-{}", std::process::id()));
+    let root = dir.join("iox2");
+    std::fs::create_dir_all(dir.join("config")).unwrap();
+    std::fs::create_dir_all(&root).unwrap();
+    std::fs::write(
+        dir.join("config/iceoryx2.toml"),
+        format!(
+            "[global]\nroot-path = \"{}/\"\nprefix = \"slpk{}_\"\n",
+            root.display(),
+            std::process::id()
+        ),
+    )
+    .unwrap();
     let inst = instance("sigkill");
-    // A whole stack in one child process, killed mid-push.
-    let mut hog = spawn_child("control", &inst, "stop");
-    let mut planner = spawn_child("planner", &inst, "stop");
-    let mut watch = Watch::new(&inst);
-    watch.wait_for("the push to start", |s| s.last_started_seq == 1);
-    kill(&hog, libc::SIGKILL);
-    kill(&planner, libc::SIGKILL);
-    let _ = hog.wait();
-    let _ = planner.wait();
-    let names = Names::new(&inst).unwrap();
-    let dead_after_kill = slp::runtime::ipc::dead_nodes(&names).unwrap();
-    drop(watch);
-    // The killed nodes' shared memory is there until some node's start-up (this one, or any
-    // other test's, in parallel) removes it.
-    eprintln!("dead nodes of {inst} after the kill: {dead_after_kill}");
-    // The next run on the same services starts and finishes cleanly, and its start-up removes
-    // what the killed nodes left.
-    let (report, summary) = run_threads(&scenario(), &opts("sigkill")).unwrap();
-    assert_eq!(summary.trajectories_done, 1);
-    assert!(summary.fault.is_none());
-    assert!(report.box_displacement_m.unwrap() > 0.01);
-    assert_eq!(slp::runtime::ipc::dead_nodes(&names).unwrap(), 0);
+    let out = Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child", "--nocapture", "--test-threads=1"])
+        .current_dir(&dir)
+        .env("SLP_IPC_CHILD", "sigkill-check")
+        .env("SLP_IPC_INSTANCE", &inst)
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let _ = std::fs::remove_dir_all(&dir);
+    // iceoryx2 keeps one management segment per prefix in /dev/shm: this test's is its own.
+    let prefix = format!("slpk{}_", std::process::id());
+    for e in std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        if e.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+    assert!(out.status.success(), "{stdout}");
+    let field = |tag: &str| -> Vec<String> {
+        stdout
+            .lines()
+            .find_map(|l| l.split_once(tag).map(|(_, r)| r.to_owned()))
+            .unwrap_or_else(|| panic!("no {tag:?} in {stdout:?}"))
+            .split_whitespace()
+            .map(str::to_owned)
+            .collect()
+    };
+    // The checker ran on this test's own iceoryx2 root and prefix.
+    assert_eq!(
+        field("CHILD-IOX2 "),
+        [
+            format!("{}/", root.display()),
+            format!("slpk{}_", std::process::id())
+        ],
+        "{stdout}"
+    );
+    // The killed nodes left their shared memory behind ...
+    let dead: usize = field("CHILD-DEAD-AFTER-KILL ")[0].parse().unwrap();
+    assert!(dead > 0, "the kill left no dead node: {stdout}");
+    // ... the next run on the same services starts and finishes cleanly ...
+    let next = field("CHILD-NEXT-RUN ");
+    assert_eq!(next[0], "1", "{stdout}");
+    assert_eq!(next[1], "true", "{stdout}");
+    assert!(next[2].parse::<f64>().unwrap() > 0.01, "{stdout}");
+    // ... and its start-up removed what the killed nodes left.
+    assert_eq!(field("CHILD-DEAD-AFTER-NEXT ")[0], "0", "{stdout}");
 }
 
 #[test]

@@ -208,3 +208,184 @@ fn a_cpu_hog_changes_nothing_in_lockstep() {
     assert_eq!(calm, loaded);
     assert_eq!(loaded["overruns"], 0);
 }
+
+/// `slp run --json` of the one-box mission, without its wall time.
+fn mission_json(extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["run", "--json", "--no-report", "--scenario", "one-box"];
+    args.extend_from_slice(extra);
+    let o = slp(&args);
+    assert_eq!(o.status.code(), Some(0), "{extra:?}: {}", stderr(&o));
+    let mut r = json(&o);
+    r.as_object_mut().unwrap().remove("wall_time_s");
+    r
+}
+
+#[test]
+fn a_cpu_hog_changes_nothing_in_a_lockstep_mission() {
+    // The mission's planner and perception run between frozen ticks of the simulator, so two
+    // busy threads beside them change when, on the wall clock, things happen, never what.
+    let (calm, mut loaded) = std::thread::scope(|s| {
+        let loaded = s.spawn(|| mission_json(&["--fault", "cpu-hog:2"]));
+        (mission_json(&[]), loaded.join().unwrap())
+    });
+    // A run given faults says which of the simulator's it took: none here.
+    let taken = loaded["control"]
+        .as_object_mut()
+        .unwrap()
+        .remove("faults_taken");
+    assert_eq!(
+        taken,
+        Some(serde_json::json!({"knocks": 0, "hal_fault": false}))
+    );
+    assert_eq!(calm["success"], true, "{calm}");
+    assert!(calm["pushes"].as_u64().unwrap() >= 1, "{calm}");
+    assert_eq!(calm, loaded, "the hog changed the mission");
+    assert_eq!(loaded["control"]["overruns"], 0);
+}
+
+/// When the one-box mission's first push is under way, simulated seconds (calibration and the
+/// first looks take the time before it).
+const FIRST_PUSH_AT_S: f64 = 100.0;
+
+/// A camera that goes dark during the first push (`camera-dark`), the nodes as threads of this
+/// process as `slp run` has them, but perception's frame timeout 2 s (`slp run` waits its peer
+/// timeout, 30 s, for a frame): every request after the push is answered `NO_FRAME`; the planner
+/// asks 3 times per look, the executor looks 3 times, then the mission stops with a fault, which
+/// `slp run` exits with status 3. The control node never faults.
+#[test]
+fn a_camera_gone_dark_stops_the_mission_with_a_fault_after_three_asks_of_three_looks() {
+    use slp::runtime::faults::FaultSpec;
+    use slp::runtime::ipc::{Names, Shutdown};
+    use slp::runtime::nodes::mission::{MissionOptions, run_mission};
+    use slp::runtime::nodes::perception::run_sim_perception_with_faults;
+    use slp::runtime::nodes::{NodeOptions, run_backend_control};
+    use std::time::{Duration, Instant};
+
+    let scenario = slp_sim::scenario::Scenario::resolve("one-box").unwrap();
+    let instance = format!("dark{}", std::process::id());
+    let names = Names::new(&instance).unwrap();
+    let stop = Shutdown::new();
+    let dark = vec![FaultSpec::CameraDark {
+        at_s: FIRST_PUSH_AT_S,
+    }];
+    let control = {
+        let opts = NodeOptions {
+            instance: instance.clone(),
+            freeze_when_settled: true,
+            shutdown: stop.clone(),
+            ..NodeOptions::default()
+        };
+        let s = scenario.clone();
+        std::thread::spawn(move || run_backend_control(&s, &opts))
+    };
+    let perception = {
+        let (s, n, st) = (scenario.clone(), names.clone(), stop.clone());
+        std::thread::spawn(move || {
+            run_sim_perception_with_faults(&n, &st, &s, Duration::from_secs(2), &dark, s.seed)
+        })
+    };
+    let mut exec = slp_planner::ExecConfig::default();
+    exec.rrt.seed = scenario.seed;
+    let mission = run_mission(
+        &scenario,
+        &names,
+        &stop,
+        &MissionOptions {
+            peer_timeout: Duration::from_secs(60),
+            exec,
+            progress: false,
+            faults: Vec::new(),
+        },
+    );
+    // The mission parks the arm and tells the control node to stop once it has settled.
+    let t0 = Instant::now();
+    while !control.is_finished() && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    stop.request();
+    let (control, _) = control.join().unwrap().unwrap();
+    let perceived = perception.join().unwrap().unwrap();
+    let outcome = mission.unwrap();
+    let exec = &outcome.exec;
+    assert!(exec.pushes >= 1, "{:?}", exec.reason);
+    match &exec.reason {
+        slp_planner::StopReason::Fault { message } => assert!(
+            message.contains("no observation after 3 looks")
+                && message.contains("no camera frame arrived in time"),
+            "{message}"
+        ),
+        other => panic!("the mission ended {other:?}"),
+    }
+    // Three looks of three requests each, every one answered NO_FRAME; all before them seen.
+    assert_eq!(perceived.failures, 9, "{perceived:?}");
+    assert!(perceived.observe > 9, "{perceived:?}");
+    assert!(control.fault.is_none(), "{:?}", control.fault);
+    let report = slp::runtime::run::build_report(&scenario, &control, &outcome, 0.0, None);
+    assert_eq!(slp::cli::run::exit_code(&report), 3);
+}
+
+/// Three knocks 0.15 s apart during the one-box mission's second push (it is under way from
+/// about 100 s of simulated time): the box ends some 45 mm and 34 degrees from the push's
+/// prediction, beyond the executor's outlier gates (0.6 of the pusher's travel, 0.5 rad). One
+/// knock (0.35 m/s and 1 rad/s) moves it about 20 mm and 15 degrees: within them, learned from.
+const KNOCKS_IN_THE_SECOND_PUSH: [&str; 3] = ["knock:0@101.5", "knock:0@101.65", "knock:0@101.8"];
+
+/// The `c` a progress line shows for box 0, as printed.
+fn c_shown(line: &str) -> &str {
+    line.split(" c ")
+        .nth(1)
+        .and_then(|r| r.split(" mm").next())
+        .unwrap_or_else(|| panic!("no c in {line:?}"))
+        .trim()
+}
+
+#[test]
+fn a_knocked_outcome_far_off_its_push_is_not_learned_from_and_is_replanned() {
+    let dir = std::env::temp_dir().join(format!("slp-knocked-{}", std::process::id()));
+    let mut args = vec![
+        "run",
+        "--scenario",
+        "one-box",
+        "--report",
+        dir.to_str().unwrap(),
+    ];
+    for k in KNOCKS_IN_THE_SECOND_PUSH {
+        args.extend_from_slice(&["--fault", k]);
+    }
+    let o = slp(&args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let file: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let (r, exec) = (&file["run"], &file["mission"]["exec"]);
+    assert_eq!(r["success"], true, "{r}");
+    assert_eq!(r["control"]["faults_taken"]["knocks"], 3, "{r}");
+    // The knocked push: an outlier, not learned, replanned.
+    let pushed: Vec<&str> = err
+        .lines()
+        .filter(|l| l.contains("slp run: push ") && l.contains(" of box 0: "))
+        .collect();
+    let knocked = pushed
+        .iter()
+        .position(|l| l.contains("push 2 of box 0:"))
+        .unwrap_or_else(|| panic!("no second push:\n{err}"));
+    assert!(
+        pushed[knocked].contains("an outlier: not learned; off the plan: replan"),
+        "{}",
+        pushed[knocked]
+    );
+    assert_eq!(exec["history"][1]["replanned"], true);
+    // What the model had learned from push 1 is what it had after push 2 ...
+    assert_eq!(c_shown(pushed[knocked]), c_shown(pushed[knocked - 1]));
+    // ... and every other push was learned from: one record per push but the knocked one,
+    // numbered as the model counted them, and no record of the knocked push's error.
+    let pushes = r["pushes"].as_u64().unwrap();
+    assert!(pushes >= 3, "{pushes} pushes");
+    let learning = exec["boxes"][0]["learning"].as_array().unwrap();
+    assert_eq!(learning.len() as u64, pushes - 1, "{learning:?}");
+    for (k, rec) in learning.iter().enumerate() {
+        assert_eq!(rec["push"].as_u64(), Some(k as u64 + 1), "{rec}");
+        assert!(rec["prediction_error_m"].as_f64().unwrap() < 0.03, "{rec}");
+    }
+}
