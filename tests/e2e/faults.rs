@@ -8,6 +8,9 @@
 //! - Faults the mission carries (a knocked box, dropped / noisy / occluded frames, a bad
 //!   trajectory instead of a push) let it reach its goals: the bad trajectory is refused by the
 //!   control node and replanned around, missing boxes are asked for again, the knock is applied.
+//!   A push knocked far off its prediction is not learned from and is replanned.
+//! - A camera gone dark mid-mission: asked 3 times per look, looked at 3 times, then a fault.
+//! - A CPU hog changes nothing in lockstep, scripted push or mission.
 //! - A fault the backend cannot take is bad input (exit 2), refused before anything starts.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 

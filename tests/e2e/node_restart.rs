@@ -3,7 +3,9 @@
 //! died with it is asked once more after the planner's peer timeout; the new node answers
 //! uncalibrated, the planner calibrates again and goes on); then the planner is SIGKILLed and
 //! started again (the control node holds meanwhile; the new planner calibrates and finishes the
-//! mission). The control node runs throughout and never faults.
+//! mission). The control node runs throughout and never faults. A perception node killed and
+//! never started again stops the mission at the planner's second peer timeout; with none at all
+//! the planner stops before the arm moves; the control node holds the arm in both.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
