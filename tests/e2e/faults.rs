@@ -225,10 +225,11 @@ fn mission_json(extra: &[&str]) -> serde_json::Value {
 
 #[test]
 fn a_cpu_hog_changes_nothing_in_a_lockstep_mission() {
-    // The mission's planner and perception run between frozen ticks of the simulator, so two
-    // busy threads beside them change when, on the wall clock, things happen, never what.
+    // The mission's planner and perception run between frozen ticks of the simulator, so a
+    // busy thread beside them changes when, on the wall clock, things happen, never what (one
+    // thread: on 2 cores two made the test's wall time half as long again).
     let (calm, mut loaded) = std::thread::scope(|s| {
-        let loaded = s.spawn(|| mission_json(&["--fault", "cpu-hog:2"]));
+        let loaded = s.spawn(|| mission_json(&["--fault", "cpu-hog:1"]));
         (mission_json(&[]), loaded.join().unwrap())
     });
     // A run given faults says which of the simulator's it took: none here.
