@@ -227,7 +227,7 @@ fn mission_json(extra: &[&str]) -> serde_json::Value {
 fn a_cpu_hog_changes_nothing_in_a_lockstep_mission() {
     // The mission's planner and perception run between frozen ticks of the simulator, so a
     // busy thread beside them changes when, on the wall clock, things happen, never what (one
-    // thread: on 2 cores two made the test's wall time half as long again).
+    // is enough to show it, and each more lengthens the test on a 2-core CI machine).
     let (calm, mut loaded) = std::thread::scope(|s| {
         let loaded = s.spawn(|| mission_json(&["--fault", "cpu-hog:1"]));
         (mission_json(&[]), loaded.join().unwrap())
