@@ -30,6 +30,24 @@ pub const EXIT_BAD_INPUT: u8 = 2;
 /// Exit status: a hardware or runtime fault.
 pub const EXIT_FAULT: u8 = 3;
 
+/// The exit status of a mission that ended with `stop` (`slp run` and `slp node planner
+/// --mission` alike): 0 when it succeeded, [`EXIT_FAULT`] when a fault or a stop request ended
+/// it (or the control loop faulted), otherwise [`EXIT_NOT_REACHED`].
+#[must_use]
+pub fn mission_exit_code(
+    stop: &slp_planner::executor::StopReason,
+    success: bool,
+    control_faulted: bool,
+) -> u8 {
+    use slp_planner::executor::StopReason;
+    match (stop, success) {
+        (_, true) => 0,
+        (StopReason::Fault { .. } | StopReason::Stopped { .. }, _) => EXIT_FAULT,
+        _ if control_faulted => EXIT_FAULT,
+        _ => EXIT_NOT_REACHED,
+    }
+}
+
 #[derive(Parser, Debug)]
 #[command(
     name = "slp",
@@ -156,5 +174,38 @@ pub fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use slp_planner::executor::StopReason;
+
+    /// `slp run` and `slp node planner --mission` give a mission the same status: a fault or a
+    /// stop is 3 whichever process reports it, a goal not reached 1.
+    #[test]
+    fn a_mission_ended_by_a_fault_exits_3_from_either_command() {
+        let fault = StopReason::Fault {
+            message: "perception is gone".into(),
+        };
+        assert_eq!(mission_exit_code(&fault, false, false), EXIT_FAULT);
+        let stopped = StopReason::Stopped {
+            message: "SIGTERM".into(),
+        };
+        assert_eq!(mission_exit_code(&stopped, false, false), EXIT_FAULT);
+        assert_eq!(
+            mission_exit_code(&StopReason::PushBudget, false, false),
+            EXIT_NOT_REACHED
+        );
+        assert_eq!(
+            mission_exit_code(&StopReason::PushBudget, false, true),
+            EXIT_FAULT
+        );
+        assert_eq!(
+            mission_exit_code(&StopReason::LostBox { id: 2 }, false, false),
+            EXIT_NOT_REACHED
+        );
+        assert_eq!(mission_exit_code(&StopReason::Success, true, false), 0);
     }
 }

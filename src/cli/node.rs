@@ -251,7 +251,11 @@ pub fn node_main(cmd: &NodeCommand) -> ExitCode {
                     ExitCode::from(EXIT_NOT_REACHED)
                 }
                 NodeReport::Planner(p) if !p.done => ExitCode::from(EXIT_NOT_REACHED),
-                NodeReport::Mission(m) if !m.exec.success => ExitCode::from(EXIT_NOT_REACHED),
+                NodeReport::Mission(m) => ExitCode::from(crate::cli::mission_exit_code(
+                    &m.exec.reason,
+                    m.exec.success,
+                    false,
+                )),
                 _ => ExitCode::SUCCESS,
             }
         }

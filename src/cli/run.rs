@@ -61,7 +61,7 @@ pub(crate) struct RunArgs {
     /// Record every iceoryx2 message of the run to this MCAP file (replay it with `slp replay`).
     #[arg(long, value_name = "FILE.mcap", conflicts_with = "scripted")]
     pub(crate) record: Option<std::path::PathBuf>,
-    /// Inject a fault: NAME[:PARAM], several allowed (camera-drop, camera-noise,
+    /// Inject a fault: NAME[:PARAM], several allowed (camera-drop, camera-dark, camera-noise,
     /// camera-occlude, knock, hal-stall, module-error, can-ack-lost, can-ack-late, can-corrupt,
     /// cpu-hog, bad-trajectory; see the README's operations section).
     /// With --scripted only the control node's faults apply (HAL, CAN, knock).
@@ -307,12 +307,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
 /// The exit status of `scenario-format.md` for a run's report.
 #[must_use]
 pub fn exit_code(r: &RunReport) -> u8 {
-    match (&r.stop, r.success) {
-        (_, true) => 0,
-        (StopReason::Fault { .. } | StopReason::Stopped { .. }, _) => EXIT_FAULT,
-        _ if r.control.fault.is_some() => EXIT_FAULT,
-        _ => EXIT_NOT_REACHED,
-    }
+    super::mission_exit_code(&r.stop, r.success, r.control.fault.is_some())
 }
 
 /// The terminal summary of a run.
