@@ -1,12 +1,8 @@
 //! The LWA3 driver on the emulated bus: probing and refusals at configure, activation (reset,
 //! homing, brakes), streaming in velocity and step mode, and every injected fault: the arm halts
-//! within the failing call, the error names the module and the cause, nothing panics. Also: the
-//! read/write path allocates nothing.
+//! within the failing call, the error names the module and the cause, nothing panics. That the
+//! read/write path allocates nothing is `lwa3_rt_alloc.rs`.
 #![allow(clippy::unwrap_used)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use slp_hal::lwa3::codec::StateWord;
 use slp_hal::lwa3::consts::state;
@@ -17,29 +13,6 @@ use slp_hal::lwa3::{
 use slp_hal::{
     Arm, ArmCommand, ArmState, Error, ErrorKind, JointLimits, JointVec, Lifecycle, SimClock,
 };
-
-struct Counting;
-thread_local! {
-    // Per thread: the other tests of this binary run in parallel and allocate freely.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNTING.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-}
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 /// The spec's LWA3 limits (the URDF's; slp-hal cannot load the URDF itself).
 // 3.1415 is the spec's number, not an approximation of pi.
@@ -623,41 +596,6 @@ fn non_finite_commands_halt_and_position_mode_is_refused() {
         qd_rad_s: JointVec::zeros(),
     };
     assert_eq!(a.write(&cmd).unwrap_err().kind(), ErrorKind::Configuration);
-}
-
-#[test]
-fn read_and_write_allocate_nothing() {
-    // Sequential and pipelined, MoveVelExt and MoveStepExt.
-    for (pipelined, step) in [(false, false), (true, true)] {
-        let mut a = arm_with(emu_cfg(), |c| {
-            c.pipelined = pipelined;
-            c.step_modules = [step; 7];
-        });
-        a.configure().unwrap();
-        a.activate().unwrap();
-        let mut st = ArmState::default();
-        run(&mut a, &moving(), 5, &mut st);
-        ALLOCS.store(0, Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
-        for k in 0..500 {
-            let qd = if k % 100 < 50 { moving() } else { -moving() };
-            a.read(&mut st).unwrap();
-            a.write(&ArmCommand::velocity(qd)).unwrap();
-        }
-        // A fault path too: errors are Copy, no String.
-        a.bus_mut().inject(Fault::DropReplies {
-            module: 4,
-            count: 1,
-        });
-        let r = a.write(&ArmCommand::velocity(moving()));
-        COUNTING.with(|c| c.set(false));
-        assert!(r.is_err());
-        assert_eq!(
-            ALLOCS.load(Ordering::Relaxed),
-            0,
-            "pipelined {pipelined}, step {step}"
-        );
-    }
 }
 
 #[test]
