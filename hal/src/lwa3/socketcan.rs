@@ -16,6 +16,12 @@ use crate::{MonotonicClock, TimestampNs};
 pub const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
 
 /// A raw CAN socket bound to one interface.
+///
+/// # Real-time
+/// `send` and `receive` allocate nothing per frame (read from the socketcan 4.0 source; no test
+/// here: it needs a CAN interface): the frame is built on the stack and written with one
+/// `write(2)`, a receive is one `poll(2)` on a stack array and one `read(2)` into a stack
+/// `can_frame`, and their errors are errno or `ErrorKind` values, never boxed messages.
 pub struct SocketCanBus {
     socket: CanSocket,
 }
