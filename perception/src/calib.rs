@@ -821,4 +821,24 @@ mod tests {
             Err(PerceptionError::Degenerate { .. })
         ));
     }
+
+    #[test]
+    fn garbage_calibration_files_get_an_error_naming_the_file_and_the_place() {
+        for (text, says) in [
+            ("", "EOF while parsing"),
+            ("\u{89}PNG not a calibration", "expected value at line 1"),
+            ("{\"resolution\": [640, 480],\n \"plane_z_m\": ", "EOF while parsing"),
+            ("{\"resolution\": 3}", "invalid type"),
+            ("[1, 2, 3]", "invalid type"),
+            ("{\"resolution\": [640, 480]}", "missing field"),
+        ] {
+            let e = Calibration::from_json(text, "lab/cal.json").unwrap_err();
+            let msg = e.to_string();
+            assert!(matches!(e, PerceptionError::BadCalibration { .. }), "{msg}");
+            assert!(
+                msg.starts_with("calibration lab/cal.json: ") && msg.contains(says),
+                "{text:?}: {msg}"
+            );
+        }
+    }
 }
