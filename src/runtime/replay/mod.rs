@@ -42,7 +42,7 @@ use serde::Serialize;
 
 pub use perception::replay_perception;
 pub use planner::replay_planner;
-pub use recording::{Frame, Rec, Recording, read_recording, scenario_of};
+pub use recording::{Frame, Rec, Recording, read_recording, recording_from_bytes, scenario_of};
 pub use report::{Divergence, FieldDiff, PartReport, ReplayReport};
 
 use crate::runtime::ipc::IpcError;

@@ -223,14 +223,24 @@ fn decode_meta(path: &Path, index: usize, data: &[u8]) -> Result<RunMeta, Replay
 /// MCAP, or an MCAP file that is not an slp recording.
 pub fn read_recording(path: &Path) -> Result<Recording, ReplayError> {
     let bytes = std::fs::read(path).map_err(|e| bad(path, format!("cannot read: {e}")))?;
+    recording_from_bytes(&bytes, path)
+}
+
+/// Decodes a recording from the bytes of its file; `path` names it in errors. What
+/// [`read_recording`] does once the file is read (and what the fuzz target feeds).
+///
+/// # Errors
+/// [`ReplayError::BadFile`] for truncated or corrupted bytes, bytes that are not MCAP, or MCAP
+/// that is not an slp recording.
+pub fn recording_from_bytes(bytes: &[u8], path: &Path) -> Result<Recording, ReplayError> {
     const MAGIC: &[u8] = b"\x89MCAP0\r\n";
     if !bytes.starts_with(MAGIC) {
         return Err(bad(path, "not an MCAP file (no MCAP magic at the start)"));
     }
-    crate::runtime::record::check_integrity(&bytes)
+    crate::runtime::record::check_integrity(bytes)
         .map_err(|e| bad(path, format!("MCAP: {e} (truncated or corrupted)")))?;
     let stream = mcap::MessageStream::new_with_options(
-        &bytes,
+        bytes,
         mcap::read::Options::ValidateChunkCrcs.into(),
     )
     .map_err(|e| bad(path, format!("MCAP: {e}")))?;
@@ -334,3 +344,4 @@ pub(super) fn recorded_faults(
 pub(super) fn peer_timeout(meta: &RunMeta) -> std::time::Duration {
     std::time::Duration::from_secs_f64(meta.peer_timeout_s.clamp(1.0, 600.0))
 }
+
