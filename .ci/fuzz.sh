@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
-# Runs every cargo-fuzz target of fuzz/ (m5_decode, scenario_parse, image_decode, push_log_parse) for a bounded
-# time on the stable toolchain and fails if any of them crashes, printing the input that did.
+# Runs every cargo-fuzz target of fuzz/ for a bounded time on the stable toolchain and fails if
+# any of them crashes, printing the input that did. The targets: CAN frames (m5_decode), scenario
+# files (scenario_parse), image files and camera buffers (image_decode), push logs
+# (push_log_parse), robot descriptions (urdf_load), calibration files (calibration_parse) and the
+# recordings `slp replay` reads (mcap_read).
 #
 #   FUZZ_SECONDS   seconds per target (default 60)
 #   FUZZ_TARGETS   space-separated subset (default: all, from `cargo fuzz list`)

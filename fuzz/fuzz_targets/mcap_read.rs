@@ -4,7 +4,8 @@
 //! - even: the rest is the file, as `slp replay` reads it (`recording_from_bytes`: magic, every
 //!   CRC and record length, then the messages);
 //! - odd: the rest is a list of messages, each `[topic] [length, u16 le] [bytes]`, written into
-//!   a well-formed MCAP file (the recorder's options: zstd chunks, both CRCs) on the run topic
+//!   a well-formed MCAP file (chunked, both CRCs; uncompressed, which is faster to fuzz: the
+//!   even inputs have the recorder's zstd chunks) on the run topic
 //!   (topic 0), the recorded instance `fuzz`'s topics (1..=11, in `RUN_TOPICS` order) or a
 //!   foreign one (others), so the decoding behind the CRCs is fuzzed too.
 //!
@@ -29,7 +30,7 @@ use slp::runtime::replay::{Rec, ReplayError, recording_from_bytes, scenario_of};
 /// The messages of an odd input in a well-formed MCAP file.
 fn well_formed(mut rest: &[u8]) -> Option<Vec<u8>> {
     let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
+        .compression(None)
         .profile("")
         .chunk_size(Some(4096))
         .create(std::io::Cursor::new(Vec::new()))

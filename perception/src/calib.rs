@@ -827,7 +827,10 @@ mod tests {
         for (text, says) in [
             ("", "EOF while parsing"),
             ("\u{89}PNG not a calibration", "expected value at line 1"),
-            ("{\"resolution\": [640, 480],\n \"plane_z_m\": ", "EOF while parsing"),
+            (
+                "{\"resolution\": [640, 480],\n \"plane_z_m\": ",
+                "EOF while parsing",
+            ),
             ("{\"resolution\": 3}", "invalid type"),
             ("[1, 2, 3]", "invalid type"),
             ("{\"resolution\": [640, 480]}", "missing field"),
