@@ -239,11 +239,9 @@ pub fn recording_from_bytes(bytes: &[u8], path: &Path) -> Result<Recording, Repl
     }
     crate::runtime::record::check_integrity(bytes)
         .map_err(|e| bad(path, format!("MCAP: {e} (truncated or corrupted)")))?;
-    let stream = mcap::MessageStream::new_with_options(
-        bytes,
-        mcap::read::Options::ValidateChunkCrcs.into(),
-    )
-    .map_err(|e| bad(path, format!("MCAP: {e}")))?;
+    let stream =
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::ValidateChunkCrcs.into())
+            .map_err(|e| bad(path, format!("MCAP: {e}")))?;
     let mut meta: Option<RunMeta> = None;
     let mut summary = None;
     let mut prefix = String::new();
@@ -345,3 +343,52 @@ pub(super) fn peer_timeout(meta: &RunMeta) -> std::time::Duration {
     std::time::Duration::from_secs_f64(meta.peer_timeout_s.clamp(1.0, 600.0))
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fuzz target `mcap_read`'s seed: the first messages of each topic of a one-box
+    /// `slp run --record`, with the run's description and summary (after the target's mode
+    /// byte).
+    fn seed() -> Vec<u8> {
+        let p = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/fuzz/corpus/mcap_read/one-box-file"
+        );
+        let mut b = std::fs::read(p).unwrap();
+        assert_eq!(b.remove(0), 0, "the seed's mode byte picks the file form");
+        b
+    }
+
+    #[test]
+    fn the_fuzz_seed_is_a_recording() {
+        let r = recording_from_bytes(&seed(), Path::new("seed.mcap")).unwrap();
+        assert_eq!(r.meta.format, crate::runtime::record::FORMAT);
+        assert_eq!(r.meta.scenario_name, "one-box");
+        assert!(r.summary.is_some(), "the recorder's summary is kept");
+        assert_eq!((r.joints.len(), r.statuses.len()), (2, 2));
+        assert_eq!(r.frames.len(), 1);
+        assert!(!r.trajectories.is_empty() && !r.objects.is_empty());
+    }
+
+    #[test]
+    fn garbage_bytes_get_an_error_naming_the_file_and_the_problem() {
+        let good = seed();
+        let mut flipped = good.clone();
+        flipped[good.len() / 2] ^= 0x40;
+        let magic = b"\x89MCAP0\r\n".to_vec();
+        let cases: [(&[u8], &str); 5] = [
+            (b"", "not an MCAP file"),
+            (b"PNG and other things", "not an MCAP file"),
+            (&magic, "truncated or corrupted"),
+            (&good[..good.len() / 2], "truncated or corrupted"),
+            (&flipped, "truncated or corrupted"),
+        ];
+        for (bytes, says) in cases {
+            let e = recording_from_bytes(bytes, Path::new("x.mcap")).unwrap_err();
+            let msg = e.to_string();
+            assert!(matches!(e, ReplayError::BadFile { .. }), "{msg}");
+            assert!(msg.starts_with("x.mcap: ") && msg.contains(says), "{msg}");
+        }
+    }
+}
