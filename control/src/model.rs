@@ -267,6 +267,26 @@ fn finite_pose(pose: &urdf_rs::Pose) -> bool {
         .all(|v| v.is_finite())
 }
 
+/// Farthest a frame of the description may lie from its parent, m. An arm's links are metres
+/// long at most: a larger offset is a length in the wrong unit (millimetres) or garbage, and
+/// offsets near the range of `f64` add up to infinities in the kinematics.
+const MAX_OFFSET_M: f64 = 10.0;
+
+/// What is wrong with an `<origin>`, if anything: a number that is not finite, or an offset
+/// beyond [`MAX_OFFSET_M`].
+fn origin_problem(pose: &urdf_rs::Pose) -> Option<String> {
+    if !finite_pose(pose) {
+        return Some("origin must be finite".into());
+    }
+    let far = pose.xyz.0.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    (far > MAX_OFFSET_M).then(|| {
+        format!(
+            "origin {:?} is more than {MAX_OFFSET_M} m from its parent (a length in millimetres?)",
+            pose.xyz.0
+        )
+    })
+}
+
 fn inertia(link: &urdf_rs::Link) -> Result<LinkInertia, ModelError> {
     let bad = |what: String| ModelError::BadValue {
         element: "link",
@@ -284,6 +304,9 @@ fn inertia(link: &urdf_rs::Link) -> Result<LinkInertia, ModelError> {
     );
     if tensor.iter().any(|v| !v.is_finite()) || !finite_pose(&i.origin) {
         return Err(bad("inertial values must be finite".into()));
+    }
+    if let Some(what) = origin_problem(&i.origin) {
+        return Err(bad(format!("inertial {what}")));
     }
     if t.ixx < 0.0 || t.iyy < 0.0 || t.izz < 0.0 {
         return Err(bad(
@@ -566,13 +589,13 @@ fn joint_model(j: &urdf_rs::Joint) -> Result<JointModel, ModelError> {
     })
 }
 
-/// A joint's `<origin>`, which must be finite.
+/// A joint's `<origin>`, which must be finite and within [`MAX_OFFSET_M`].
 fn joint_origin(j: &urdf_rs::Joint) -> Result<Isometry3<f64>, ModelError> {
-    if !finite_pose(&j.origin) {
+    if let Some(what) = origin_problem(&j.origin) {
         return Err(ModelError::BadValue {
             element: "joint",
             name: j.name.clone(),
-            what: "origin must be finite".into(),
+            what,
         });
     }
     Ok(isometry(&j.origin))
@@ -587,12 +610,30 @@ fn pusher(chain: &Chain<'_>, tip: &urdf_rs::Link) -> Result<PusherModel, ModelEr
     }
     let mut sphere = None;
     let mut stem = None;
+    let bad = |what: String| ModelError::BadValue {
+        element: "link",
+        name: chain.tip.to_string(),
+        what,
+    };
     for c in &tip.collision {
+        let shape = match c.geometry {
+            urdf_rs::Geometry::Sphere { .. } if sphere.is_none() => "pusher sphere",
+            urdf_rs::Geometry::Cylinder { .. } if stem.is_none() => "pusher stem",
+            _ => continue,
+        };
+        if let Some(what) = origin_problem(&c.origin) {
+            return Err(bad(format!("{shape} {what}")));
+        }
         match c.geometry {
-            urdf_rs::Geometry::Sphere { radius } if sphere.is_none() => {
+            urdf_rs::Geometry::Sphere { radius } => {
                 sphere = Some((isometry(&c.origin), radius));
             }
-            urdf_rs::Geometry::Cylinder { radius, length } if stem.is_none() => {
+            urdf_rs::Geometry::Cylinder { radius, length } => {
+                if !(radius.is_finite() && radius > 0.0 && length.is_finite() && length > 0.0) {
+                    return Err(bad(format!(
+                        "pusher stem radius {radius} and length {length} must be positive"
+                    )));
+                }
                 stem = Some(StemModel {
                     t_pusher_stem: isometry(&c.origin),
                     radius_m: radius,
@@ -608,11 +649,9 @@ fn pusher(chain: &Chain<'_>, tip: &urdf_rs::Link) -> Result<PusherModel, ModelEr
         });
     };
     if !(radius_m.is_finite() && radius_m > 0.0) {
-        return Err(ModelError::BadValue {
-            element: "link",
-            name: chain.tip.to_string(),
-            what: format!("pusher sphere radius {radius_m} must be positive"),
-        });
+        return Err(bad(format!(
+            "pusher sphere radius {radius_m} must be positive"
+        )));
     }
     // Express the stem relative to the sphere centre, which is the tool point.
     let stem = stem.map(|s| StemModel {
@@ -785,5 +824,72 @@ mod tests {
             .with_pusher_radius(f64::NAN)
             .unwrap_err();
         assert!(matches!(e, ModelError::BadValue { .. }));
+    }
+
+    #[test]
+    fn a_pusher_at_a_non_finite_origin_is_refused() {
+        let sphere = "<origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><sphere";
+        let stem = "<origin xyz=\"0 0 -0.06\" rpy=\"0 0 0\"/>";
+        for (from, to, says) in [
+            (
+                sphere,
+                sphere.replace("xyz=\"0 0 0\"", "xyz=\"inf 0 0\""),
+                "pusher sphere",
+            ),
+            (
+                sphere,
+                sphere.replace("rpy=\"0 0 0\"", "rpy=\"NaN 0 0\""),
+                "pusher sphere",
+            ),
+            (stem, stem.replace("-0.06", "NaN"), "pusher stem"),
+        ] {
+            let e = mutate(from, &to).unwrap_err();
+            assert!(
+                matches!(&e, ModelError::BadValue { name, .. } if name == "pusher_link"),
+                "{e}"
+            );
+            let msg = e.to_string();
+            assert!(
+                msg.contains(says) && msg.contains("must be finite"),
+                "{msg}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_pusher_stem_without_a_size_is_refused() {
+        for size in [
+            "radius=\"-1\" length=\"0.09\"",
+            "radius=\"0.006\" length=\"NaN\"",
+        ] {
+            let e = mutate("radius=\"0.006\" length=\"0.09\"", size).unwrap_err();
+            assert!(e.to_string().contains("pusher stem radius"), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_origin_farther_than_ten_metres_is_refused() {
+        // Finite offsets near f64's range made the pusher's position infinite; 300 is a length
+        // in millimetres.
+        for far in ["1e308", "300"] {
+            let e = mutate("xyz=\"0 0 0.300\"", &format!("xyz=\"0 0 {far}\"")).unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                matches!(
+                    &e,
+                    ModelError::BadValue {
+                        element: "joint",
+                        ..
+                    }
+                ) && msg.contains("more than 10 m"),
+                "{msg}"
+            );
+        }
+        let e = mutate("<origin xyz=\"0 0 -0.06\"", "<origin xyz=\"0 0 -60\"").unwrap_err();
+        assert!(e.to_string().contains("pusher stem origin"), "{e}");
+        // Ten metres is still an arm's (if a large one).
+        let big = "<origin xyz=\"0 0 10\" rpy=\"0 0 0\"/>\n      <geometry><sphere";
+        let sphere = "<origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry><sphere";
+        assert!(mutate(sphere, big).is_ok());
     }
 }

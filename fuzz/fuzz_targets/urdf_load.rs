@@ -1,8 +1,10 @@
-//! Robot descriptions come from users (`--urdf FILE`): any text must load to a validated model
-//! or a `ModelError` whose message renders, never a panic. What loads is what the loader
-//! promises: seven revolute joints with finite limits (lower < upper, positive velocity and
-//! effort), unit axes and finite frames, a pusher of positive finite radius; and the kinematics
-//! built from it give a finite pusher position and yaw anywhere inside the joint limits.
+//! Robot descriptions come from users (`RobotModel::from_urdf_file`: an edited
+//! `assets/lwa3.urdf`, another arm's): any text must load to a validated model or a
+//! `ModelError` whose message renders, never a panic. What loads is what the loader promises:
+//! seven revolute joints with finite limits (lower < upper, positive velocity and effort), unit
+//! axes and finite frames, a pusher (and its stem, if any) of positive finite size at a finite
+//! frame; and the kinematics built from it give a finite pusher position and yaw anywhere inside
+//! the joint limits.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -40,10 +42,16 @@ fuzz_target!(|data: &[u8]| {
     let p = &model.pusher;
     assert!(p.radius_m.is_finite() && p.radius_m > 0.0, "pusher {}", p.radius_m);
     assert!(finite_iso(&p.t_flange_pusher));
+    if let Some(stem) = &p.stem {
+        assert!(stem.radius_m.is_finite() && stem.radius_m > 0.0, "{stem:?}");
+        assert!(stem.length_m.is_finite() && stem.length_m > 0.0, "{stem:?}");
+        assert!(finite_iso(&stem.t_pusher_stem), "{stem:?}");
+    }
     let kin = Kinematics::new(&model);
     // The limits' middle and both ends.
     for s in [0.5, 0.0, 1.0] {
-        let q: JointVec = l.pos_min_rad + (l.pos_max_rad - l.pos_min_rad) * s;
+        // As a blend, which cannot overflow for limits near f64's range.
+        let q: JointVec = l.pos_min_rad * (1.0 - s) + l.pos_max_rad * s;
         let pos = kin.pusher_position(&q);
         assert!(pos.iter().all(|v| v.is_finite()), "pusher at {pos:?} for q = {q:?}");
         assert!(kin.tool_yaw_rad(&q).is_finite());
