@@ -703,6 +703,21 @@ mod tests {
     }
 
     #[test]
+    fn garbage_text_is_a_parse_error() {
+        for text in ["", "not XML at all", "\u{1}\u{2}\u{3}", "<robot"] {
+            let e = RobotModel::from_urdf_str(text).unwrap_err();
+            assert!(matches!(e, ModelError::Parse { .. }), "{text:?}: {e}");
+            assert!(e.to_string().starts_with("malformed URDF"), "{text:?}: {e}");
+        }
+        // Well-formed XML that describes no robot: no links, so no root.
+        let e = RobotModel::from_urdf_str("<html><body/></html>").unwrap_err();
+        assert!(
+            e.to_string().contains("exactly one root link, found 0"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn missing_joint_is_named() {
         // Cut the chain after joint 5: joint 6 goes, so link 6 becomes a second root.
         let start = LWA3_URDF.find("<joint name=\"arm_6_joint\"").unwrap();
