@@ -34,7 +34,10 @@ fuzz_target!(|data: &[u8]| {
         }
         Err(e) => {
             let msg = e.to_string();
-            assert!(msg.contains("fuzz.json"), "the error does not name the file: {msg}");
+            assert!(
+                msg.contains("fuzz.json"),
+                "the error does not name the file: {msg}"
+            );
             assert!(matches!(e, PerceptionError::BadCalibration { .. }), "{e:?}");
         }
     }

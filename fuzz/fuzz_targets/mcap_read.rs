@@ -38,7 +38,10 @@ fn well_formed(mut rest: &[u8]) -> Option<Vec<u8>> {
     let mut channels = vec![w.add_channel(0, RUN_TOPIC, "json", &BTreeMap::new()).ok()?];
     for t in RUN_TOPICS {
         let topic = format!("slp/fuzz/{}", t.path());
-        channels.push(w.add_channel(0, &topic, "x-slp-repr-c-le", &BTreeMap::new()).ok()?);
+        channels.push(
+            w.add_channel(0, &topic, "x-slp-repr-c-le", &BTreeMap::new())
+                .ok()?,
+        );
     }
     channels.push(w.add_channel(0, "/other", "json", &BTreeMap::new()).ok()?);
     let mut seq = 0u32;

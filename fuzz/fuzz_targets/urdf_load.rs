@@ -36,11 +36,19 @@ fuzz_target!(|data: &[u8]| {
         assert!(l.vel_max_rad_s[i].is_finite() && l.vel_max_rad_s[i] > 0.0);
         assert!(l.effort_max_nm[i].is_finite() && l.effort_max_nm[i] > 0.0);
         let j = &model.joints[i];
-        assert!((j.axis.norm() - 1.0).abs() < 1e-9, "joint {i} axis {:?}", j.axis);
+        assert!(
+            (j.axis.norm() - 1.0).abs() < 1e-9,
+            "joint {i} axis {:?}",
+            j.axis
+        );
         assert!(finite_iso(&j.t_parent_joint), "joint {i} origin");
     }
     let p = &model.pusher;
-    assert!(p.radius_m.is_finite() && p.radius_m > 0.0, "pusher {}", p.radius_m);
+    assert!(
+        p.radius_m.is_finite() && p.radius_m > 0.0,
+        "pusher {}",
+        p.radius_m
+    );
     assert!(finite_iso(&p.t_flange_pusher));
     if let Some(stem) = &p.stem {
         assert!(stem.radius_m.is_finite() && stem.radius_m > 0.0, "{stem:?}");
@@ -53,7 +61,10 @@ fuzz_target!(|data: &[u8]| {
         // As a blend, which cannot overflow for limits near f64's range.
         let q: JointVec = l.pos_min_rad * (1.0 - s) + l.pos_max_rad * s;
         let pos = kin.pusher_position(&q);
-        assert!(pos.iter().all(|v| v.is_finite()), "pusher at {pos:?} for q = {q:?}");
+        assert!(
+            pos.iter().all(|v| v.is_finite()),
+            "pusher at {pos:?} for q = {q:?}"
+        );
         assert!(kin.tool_yaw_rad(&q).is_finite());
     }
 });
