@@ -6,7 +6,10 @@
 # recordings `slp replay` reads (mcap_read).
 #
 #   FUZZ_SECONDS   seconds per target (default 60)
-#   FUZZ_TARGETS   space-separated subset (default: all, from `cargo fuzz list`)
+#   FUZZ_TARGETS   space-separated subset (default: every target the features build)
+#   FUZZ_FEATURES  `recording` builds mcap_read too (it compiles the whole slp crate, rapier and
+#                  iceoryx2 included, with coverage: minutes more than the other six together;
+#                  .ci/run leaves it out to keep CI within its budget)
 #
 # Stable is enough: without a sanitizer (`--sanitizer none`) cargo-fuzz passes only -C options
 # (the sancov passes) and libfuzzer-sys builds libFuzzer itself with the cc crate (needs a C++
@@ -29,9 +32,12 @@ if [[ "$(cargo fuzz --version 2>/dev/null || true)" != "cargo-fuzz $CARGO_FUZZ_V
     cargo install --locked cargo-fuzz --version "$CARGO_FUZZ_VERSION"
 fi
 
-targets=${FUZZ_TARGETS:-$(cargo fuzz list)}
+features=${FUZZ_FEATURES:-}
+all=$(cargo fuzz list)
+if [[ "$features" != *recording* ]]; then all=$(grep -vx mcap_read <<<"$all"); fi
+targets=${FUZZ_TARGETS:-$all}
 echo "fuzz: building ${targets//$'\n'/ }"
-cargo fuzz build --sanitizer none
+cargo fuzz build --sanitizer none ${features:+--features "$features"}
 
 stamp=$(mktemp)
 trap 'rm -f "$stamp"' EXIT
@@ -41,7 +47,7 @@ for t in $targets; do
     mkdir -p "$work" "artifacts/$t"
     log="target/fuzz-$t.log"
     echo "fuzz: $t for ${FUZZ_SECONDS} s (seed corpus corpus/$t: $(ls "corpus/$t" | wc -l) inputs)"
-    if cargo fuzz run --sanitizer none "$t" "$work" "corpus/$t" -- \
+    if cargo fuzz run --sanitizer none ${features:+--features "$features"} "$t" "$work" "corpus/$t" -- \
         -max_total_time="$FUZZ_SECONDS" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
         >"$log" 2>&1; then
         grep -E '^stat::number_of_executed_units|^Done ' "$log" | sed "s/^/fuzz: $t: /" || true
