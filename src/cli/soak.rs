@@ -21,9 +21,12 @@
 //! scenario, and before the time a run reaches when it has pushed every box once
 //! ([`fault_window`]; the figures are measured in `docs/soak-notes.md`).
 //!
-//! Memory: the process's resident set after each run (anonymous and shared parts apart); the
-//! soak's memory is judged flat when no run after the warm-up is more than
-//! [`RSS_FLAT_TOLERANCE`] above the resident set at the end of the warm-up.
+//! Memory: the process's resident set after each run (anonymous and shared parts apart, and the
+//! allocator's heap in use and free); the soak's memory is judged flat when no run after the
+//! warm-up is more than [`RSS_FLAT_TOLERANCE`] above the resident set at the end of the warm-up.
+//! The soak hosts one mission after another in one process, so it fixes the allocator's
+//! thresholds ([`fix_heap_thresholds`]) and gives free pages back between runs
+//! ([`release_free_heap`]), as the exit of a one-mission process would.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -424,13 +427,35 @@ pub fn heap_kib() -> [u64; 2] {
     ]
 }
 
-/// Gives the memory the allocator holds free back to the system, in every arena (glibc's
-/// `malloc_trim`). Between two runs nothing is real-time, and what a finished run's threads
-/// freed is otherwise kept in the arenas those threads used: each run's threads land on other
-/// arenas of the up to eight per core glibc makes, and each keeps the high-water mark of the
-/// runs that used it (`docs/soak-notes.md`: the heap in use stays near 100 KiB after a run while
-/// the resident set climbs). A process that runs one mission (`slp run`) gives it all back at
-/// its exit; the soak, running missions back to back, does so between them.
+/// The allocator's trim and mmap thresholds, bytes: glibc's defaults, fixed.
+const HEAP_THRESHOLD_BYTES: i32 = 128 * 1024;
+
+/// Fixes glibc's trim and mmap thresholds at their defaults (128 KiB), for the soak's process.
+///
+/// Left dynamic, glibc raises both the first time a large mmapped block is freed (up to 32 MiB
+/// and 64 MiB): from then on blocks of that size come from the arenas, and a thread arena gives
+/// the free space at its top back only once it exceeds the trim threshold; `malloc_trim` does
+/// not shrink a thread arena's top at all. Every run's threads (control, perception, planner)
+/// land on one of the up to eight arenas per core glibc makes, so each arena kept the largest top
+/// any run left in it, and the resident set climbed run after run with the heap in use near
+/// 100 KiB (`docs/soak-notes.md`). With the thresholds fixed, a block above 128 KiB is mapped and
+/// unmapped on its own and an arena's top above 128 KiB is given back when it is freed. Runs
+/// compute the same things either way; only where the allocator takes memory from changes.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+pub fn fix_heap_thresholds() {
+    // SAFETY: mallopt only sets allocator parameters (under the main arena's lock).
+    unsafe {
+        let _ = libc::mallopt(libc::M_TRIM_THRESHOLD, HEAP_THRESHOLD_BYTES);
+        let _ = libc::mallopt(libc::M_MMAP_THRESHOLD, HEAP_THRESHOLD_BYTES);
+    }
+}
+
+/// Fixes the allocator's thresholds (nothing to do off glibc).
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+pub fn fix_heap_thresholds() {}
+
+/// Gives the whole free pages inside the allocator's arenas back to the system (glibc's
+/// `malloc_trim`), between two runs, when nothing is real-time.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 pub fn release_free_heap() {
     // SAFETY: malloc_trim only returns free pages of the allocator's own arenas to the system
@@ -677,6 +702,7 @@ pub fn run_soak(args: &SoakArgs) -> ExitCode {
         return ExitCode::from(2);
     }
     crate::runtime::nodes::set_quiet(true);
+    fix_heap_thresholds();
     let start = Instant::now();
     let deadline = Duration::from_secs_f64(args.minutes * 60.0);
     let mut rng = SplitMix64::new(args.seed ^ 0x50AC_50AC);
