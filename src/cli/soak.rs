@@ -129,7 +129,9 @@ pub fn error_is_specified_reaction(fault: &FaultSpec, error: &str) -> bool {
         | FaultSpec::CanAckLost { .. }
         | FaultSpec::CanAckLate { .. }
         | FaultSpec::CanCorrupt { .. } => error.contains("the arm faulted"),
-        FaultSpec::CameraDrop { .. } => error.contains("no camera frame arrived in time"),
+        FaultSpec::CameraDrop { .. } | FaultSpec::CameraDark { .. } => {
+            error.contains("no camera frame arrived in time")
+        }
         _ => false,
     }
 }
@@ -203,6 +205,8 @@ pub fn fault_taken(fault: &FaultSpec, report: &RunReport, outcome: &MissionOutco
         FaultSpec::CameraDrop { every } | FaultSpec::CameraOcclude { every } => {
             frames >= u64::from(every)
         }
+        // Frames exposed from `at_s` on are lost: taken once the run got that far.
+        FaultSpec::CameraDark { at_s } => report.sim_time_s >= at_s,
         // The hog's threads run from before the first node starts to the end of the run.
         FaultSpec::CpuHog { .. } => true,
         // It replaces the first push: sent once the executor pushed, or had a push refused.
