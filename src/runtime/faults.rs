@@ -144,6 +144,51 @@ pub struct FaultParseError {
 /// The latest a fault may be scheduled, simulated seconds (a run is shorter).
 const MAX_AT_S: f64 = 3600.0;
 
+/// A fault's time: seconds from the start of the run, 0 to [`MAX_AT_S`].
+fn parse_time(p: &str) -> Result<f64, String> {
+    match p.parse::<f64>() {
+        Ok(t) if t.is_finite() && (0.0..=MAX_AT_S).contains(&t) => Ok(t),
+        _ => Err(format!(
+            "{p:?} is not a time: seconds from the start, 0 to {MAX_AT_S}"
+        )),
+    }
+}
+
+/// `INDEX@T` with either part optional (`3`, `3@12.5`, `@12.5`; no parameter at all gives
+/// `default`), the index at most `max_index`; `what` names the index in the error.
+fn parse_at(
+    param: Option<&str>,
+    default: (usize, f64),
+    max_index: usize,
+    what: &str,
+) -> Result<(usize, f64), String> {
+    let Some(p) = param else {
+        return Ok(default);
+    };
+    let (i, t) = match p.split_once('@') {
+        Some((i, t)) => (i.trim(), Some(t.trim())),
+        None => (p, None),
+    };
+    let index = if i.is_empty() {
+        default.0
+    } else {
+        match i.parse::<usize>() {
+            Ok(n) if n <= max_index => n,
+            _ => {
+                return Err(format!(
+                    "{i:?} is not a {what} (an integer up to {max_index}); the parameter is \
+                     {what}@SECONDS"
+                ));
+            }
+        }
+    };
+    let t = match t {
+        Some(t) => parse_time(t)?,
+        None => default.1,
+    };
+    Ok((index, t))
+}
+
 impl FaultSpec {
     /// Parses `NAME[:PARAM]`.
     ///
@@ -169,45 +214,9 @@ impl FaultSpec {
                 },
             }
         };
-        let time = |p: &str| -> Result<f64, FaultParseError> {
-            match p.parse::<f64>() {
-                Ok(t) if t.is_finite() && (0.0..=MAX_AT_S).contains(&t) => Ok(t),
-                _ => Err(bad(format!(
-                    "{p:?} is not a time: seconds from the start, 0 to {MAX_AT_S}"
-                ))),
-            }
-        };
-        // `INDEX@T`, either part optional: `3`, `3@12.5`, `@12.5`.
-        let at = |default_index: usize,
-                  default_t: f64,
-                  max_index: usize,
-                  what: &str|
-         -> Result<(usize, f64), FaultParseError> {
-            let Some(p) = param else {
-                return Ok((default_index, default_t));
-            };
-            let (i, t) = match p.split_once('@') {
-                Some((i, t)) => (i.trim(), Some(t.trim())),
-                None => (p, None),
-            };
-            let index = if i.is_empty() {
-                default_index
-            } else {
-                match i.parse::<usize>() {
-                    Ok(n) if n <= max_index => n,
-                    _ => {
-                        return Err(bad(format!(
-                            "{i:?} is not a {what} (an integer up to {max_index}); the \
-                             parameter is {what}@SECONDS"
-                        )));
-                    }
-                }
-            };
-            let t = match t {
-                Some(t) => time(t)?,
-                None => default_t,
-            };
-            Ok((index, t))
+        let time = |p: &str| parse_time(p).map_err(bad);
+        let at = |default_index: usize, default_t: f64, max_index: usize, what: &str| {
+            parse_at(param, (default_index, default_t), max_index, what).map_err(bad)
         };
         let module_at = |what: &str| -> Result<(u8, f64), FaultParseError> {
             let (m, t) = at(4, 20.0, 7, what)?;
