@@ -8,13 +8,16 @@
 //! chosen push, the box is knocked: moved and turned by far more than any push of the plan.
 
 mod common;
+#[path = "common/coulomb_world.rs"]
+#[allow(dead_code)] // this test uses its push only
+mod coulomb_world;
 use common::three_boxes;
+use coulomb_world::coulomb_push;
 
 use slp_hal::PlanarPose;
 use slp_planner::{
-    Annulus, CoulombModel, Edge, ExecConfig, ExecEvent, ExecModel, Executor, Layout,
-    LearnedFriction, LearnedViscous, Learning, MotionModel, Phase, PlanStep, PushFeedback,
-    PusherMotion, Step, World, WorldError,
+    Annulus, CoulombModel, ExecConfig, ExecEvent, ExecModel, Executor, Layout, LearnedFriction,
+    LearnedViscous, Learning, Phase, PlanStep, PushFeedback, Step, World, WorldError,
 };
 
 const REACH: Annulus = Annulus {
@@ -61,28 +64,7 @@ impl World for KnockedWorld {
 
     fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
         let b = step.box_id;
-        let truth = self.truth[b];
-        let start = *step
-            .pusher_path_m
-            .first()
-            .ok_or_else(|| WorldError::Refused("empty path".into()))?;
-        let q = truth.inverse_transform_point(start);
-        let edge: Edge = step.push.edge;
-        let t = edge.tangent();
-        let (_, half) = edge.half_extents(self.sizes[b]);
-        let u = (q[0] * t[0] + q[1] * t[1]).clamp(-0.95 * half, 0.95 * half);
-        let PusherMotion::BodyNormal { .. } = step.push.motion else {
-            return Err(WorldError::Refused("not a normal push".into()));
-        };
-        let push = slp_planner::Push {
-            start: truth,
-            offset_m: u,
-            ..step.push
-        };
-        let out = self.physics[b]
-            .predict(&push)
-            .map_err(|e| WorldError::Fault(e.to_string()))?
-            .outcome;
+        let out = coulomb_push(&self.physics[b], self.truth[b], self.sizes[b], step)?;
         self.truth[b] = out.pose;
         self.pushes += 1;
         if self.pushes == self.knock_after {

@@ -5,8 +5,8 @@
 use slp_hal::PlanarPose;
 use slp_hal::math::SplitMix64;
 use slp_planner::{
-    BoxSize, CoulombModel, Edge, Layout, MotionModel, PlanStep, PushFeedback, PusherMotion, World,
-    WorldError,
+    BoxSize, CoulombModel, Edge, Layout, MotionModel, PlanStep, PushFeedback, PushOutcome,
+    PusherMotion, World, WorldError,
 };
 
 use crate::common::three_boxes;
@@ -48,29 +48,7 @@ impl World for CoulombWorld {
 
     fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
         let b = step.box_id;
-        let size = self.sizes[b];
-        let truth = self.truth[b];
-        let start = *step
-            .pusher_path_m
-            .first()
-            .ok_or_else(|| WorldError::Refused("empty path".into()))?;
-        let q = truth.inverse_transform_point(start);
-        let edge: Edge = step.push.edge;
-        let t = edge.tangent();
-        let (_, half) = edge.half_extents(size);
-        let u = (q[0] * t[0] + q[1] * t[1]).clamp(-0.95 * half, 0.95 * half);
-        let PusherMotion::BodyNormal { .. } = step.push.motion else {
-            return Err(WorldError::Refused("not a normal push".into()));
-        };
-        let push = slp_planner::Push {
-            start: truth,
-            offset_m: u,
-            ..step.push
-        };
-        let out = self.physics[b]
-            .predict(&push)
-            .map_err(|e| WorldError::Fault(e.to_string()))?
-            .outcome;
+        let out = coulomb_push(&self.physics[b], self.truth[b], self.sizes[b], step)?;
         self.truth[b] = out.pose;
         let f = out.mean_force_n * (1.0 + 0.05 * gauss(&mut self.rng));
         Ok(PushFeedback {
@@ -98,4 +76,36 @@ pub fn coulomb_world(seed: u64, force_feedback: bool) -> CoulombWorld {
         rng,
         force_feedback,
     }
+}
+
+/// The planned push as the Coulomb reference carries it out on the true box: the planned
+/// primitive from the box's TRUE pose, at the offset where the pusher actually lands (its
+/// planned start point in the true box's frame, kept off the corners).
+pub fn coulomb_push(
+    physics: &CoulombModel,
+    truth: PlanarPose,
+    size: BoxSize,
+    step: &PlanStep,
+) -> Result<PushOutcome, WorldError> {
+    let start = *step
+        .pusher_path_m
+        .first()
+        .ok_or_else(|| WorldError::Refused("empty path".into()))?;
+    let q = truth.inverse_transform_point(start);
+    let edge: Edge = step.push.edge;
+    let t = edge.tangent();
+    let (_, half) = edge.half_extents(size);
+    let u = (q[0] * t[0] + q[1] * t[1]).clamp(-0.95 * half, 0.95 * half);
+    let PusherMotion::BodyNormal { .. } = step.push.motion else {
+        return Err(WorldError::Refused("not a normal push".into()));
+    };
+    let push = slp_planner::Push {
+        start: truth,
+        offset_m: u,
+        ..step.push
+    };
+    Ok(physics
+        .predict(&push)
+        .map_err(|e| WorldError::Fault(e.to_string()))?
+        .outcome)
 }
