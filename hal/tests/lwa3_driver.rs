@@ -4,28 +4,16 @@
 //! read/write path allocates nothing is `lwa3_rt_alloc.rs`.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::limits;
+
 use slp_hal::lwa3::codec::StateWord;
 use slp_hal::lwa3::consts::state;
 use slp_hal::lwa3::driver::LimitName;
 use slp_hal::lwa3::{
     EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, Lwa3, Lwa3Config, Lwa3Error,
 };
-use slp_hal::{
-    Arm, ArmCommand, ArmState, Error, ErrorKind, JointLimits, JointVec, Lifecycle, SimClock,
-};
-
-/// The spec's LWA3 limits (the URDF's; slp-hal cannot load the URDF itself).
-// 3.1415 is the spec's number, not an approximation of pi.
-#[allow(clippy::approx_constant)]
-fn limits() -> JointLimits {
-    let p = [3.1415, 1.97, 3.1415, 1.97, 3.1415, 1.97, 3.1415];
-    JointLimits {
-        pos_min_rad: -JointVec::from_column_slice(&p),
-        pos_max_rad: JointVec::from_column_slice(&p),
-        vel_max_rad_s: JointVec::repeat(2.0),
-        effort_max_nm: JointVec::from_column_slice(&[370.0, 370.0, 176.0, 176.0, 41.6, 20.1, 9.6]),
-    }
-}
+use slp_hal::{Arm, ArmCommand, ArmState, Error, ErrorKind, JointVec, Lifecycle, SimClock};
 
 fn names() -> [String; 7] {
     core::array::from_fn(|i| format!("arm_{}_joint", i + 1))

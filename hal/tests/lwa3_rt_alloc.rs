@@ -11,6 +11,9 @@
 //! The count is checked to see allocations: a bus that allocates once per frame must be caught.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::limits;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -21,25 +24,12 @@ use slp_hal::lwa3::{
     EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, Lwa3, Lwa3Config,
 };
 use slp_hal::{
-    Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointLimits, JointVec, MonotonicClock,
-    SimClock, TimestampNs,
+    Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointVec, MonotonicClock, SimClock,
+    TimestampNs,
 };
 
 #[global_allocator]
 static GLOBAL: CountingAlloc = CountingAlloc;
-
-/// The spec's LWA3 limits (the URDF's; slp-hal cannot load the URDF itself).
-// 3.1415 is the spec's number, not an approximation of pi.
-#[allow(clippy::approx_constant)]
-fn limits() -> JointLimits {
-    let p = [3.1415, 1.97, 3.1415, 1.97, 3.1415, 1.97, 3.1415];
-    JointLimits {
-        pos_min_rad: -JointVec::from_column_slice(&p),
-        pos_max_rad: JointVec::from_column_slice(&p),
-        vel_max_rad_s: JointVec::repeat(2.0),
-        effort_max_nm: JointVec::from_column_slice(&[370.0, 370.0, 176.0, 176.0, 41.6, 20.1, 9.6]),
-    }
-}
 
 fn q0() -> JointVec {
     JointVec::from_column_slice(&[0.1, 0.5, -0.2, 1.0, 0.0, 0.6, 0.3])
