@@ -4,9 +4,8 @@
 //! information form (the MAP cost of the Gaussian prior and independent Gaussian measurement
 //! rows, linearised at the iterate), and the damping of its steps.
 //!
-//! `LogEkf`, `ShiftEkf` and `LearnedLoadShift` build their normal equations here and differ only
-//! in their states, rows and step rules; `PairEkf` is the covariance (Kalman gain) form of the
-//! same update over four states and takes its process noise from here.
+//! All four build their normal equations here and differ only in their states, rows and step
+//! rules.
 
 /// `p` with the process noise `q` (a variance per update) added to its first `n` diagonal
 /// entries (the states that drift; `n` at most `N`).

@@ -1,12 +1,12 @@
 //! The pair's iterated EKF on its four log-dampings, and the bounds it keeps them within.
 
-use nalgebra::{DMatrix, DVector, Matrix4};
+use nalgebra::{DVector, Matrix4};
 use serde::{Deserialize, Serialize};
 use slp_hal::PlanarPose;
 
 use super::pair::{HingedPair, PairOutcome, PairPush, wrap};
 use crate::error::{PlannerError, finite, positive};
-use crate::kalman::add_drift;
+use crate::kalman::{NormalEquations, add_drift};
 use crate::learner::{Noise, Observation};
 use crate::push::BoxSize;
 use crate::viscous::Viscous;
@@ -318,59 +318,60 @@ impl PairEkf {
             }
             r
         };
-        let x0 = nalgebra::Vector4::from(self.x);
+        let x0 = self.x;
         let q = self.noise.drift_log * self.noise.drift_log;
         let mut p = self.p;
         add_drift(&mut p, q, 4);
-        let p0 = Matrix4::from_fn(|i, j| p[i][j]);
-        let rn = DMatrix::from_diagonal(&sigma.map(|s| s * s));
+        let pinv =
+            Matrix4::from_fn(|i, j| p[i][j])
+                .try_inverse()
+                .ok_or(PlannerError::IllConditioned {
+                    what: "pair EKF: singular prior covariance",
+                })?;
+        let pinv: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| pinv[(i, j)]));
         let mut xi = x0;
-        let mut last = None;
+        let mut info = None;
         for _ in 0..PAIR_IEKF_ITERATIONS {
-            let xa: [f64; 4] = xi.into();
-            let h = self.measure(xa, push, with_force)?;
-            let mut jac = DMatrix::zeros(rows, 4);
+            let r = residual(&self.measure(xi, push, with_force)?);
+            let mut jac = [[0.0; 4]; 7];
             for k in 0..4 {
-                let mut up = xa;
-                let mut dn = xa;
+                let mut up = xi;
+                let mut dn = xi;
                 up[k] += PAIR_JACOBIAN_STEP;
                 dn[k] -= PAIR_JACOBIAN_STEP;
                 let d = residual(&self.measure(dn, push, with_force)?)
                     - residual(&self.measure(up, push, with_force)?);
-                jac.set_column(k, &(d / (2.0 * PAIR_JACOBIAN_STEP)));
+                for (row, dr) in jac.iter_mut().zip(d.iter()) {
+                    row[k] = dr / (2.0 * PAIR_JACOBIAN_STEP);
+                }
             }
-            let p0d = DMatrix::from_fn(4, 4, |i, j| p0[(i, j)]);
-            let s = &jac * &p0d * jac.transpose() + &rn;
-            let s_inv = s.try_inverse().ok_or(PlannerError::IllConditioned {
-                what: "pair EKF: singular innovation covariance",
-            })?;
-            let k = &p0d * jac.transpose() * s_inv;
-            let dx0 = DVector::from_fn(4, |i, _| x0[i] - xi[i]);
-            let innov = residual(&h) - &jac * dx0;
-            let step = &k * innov;
-            let next = x0 + nalgebra::Vector4::from_fn(|i, _| step[i]);
+            let mut ne = NormalEquations::at_prior(pinv, xi, x0);
+            for (k, row) in jac.iter().enumerate().take(rows) {
+                ne.add_row(row, r[k], sigma[k]);
+            }
+            let a = Matrix4::from_fn(|i, j| ne.a[i][j]);
+            let step = a.try_inverse().ok_or(PlannerError::IllConditioned {
+                what: "pair EKF: singular information matrix",
+            })? * nalgebra::Vector4::from(ne.g);
+            let next: [f64; 4] = std::array::from_fn(|i| xi[i] + step[i]);
             if !next.iter().all(|v| v.is_finite()) {
                 return Err(PlannerError::IllConditioned {
                     what: "pair EKF: non-finite update",
                 });
             }
             xi = next;
-            last = Some((k, jac, p0d));
+            info = Some(a);
         }
-        let Some((k, jac, p0d)) = last else {
-            return Err(PlannerError::IllConditioned {
-                what: "pair EKF: no iteration",
-            });
-        };
-        let pn = (DMatrix::identity(4, 4) - &k * &jac) * &p0d;
+        let posterior = info
+            .and_then(|a| a.try_inverse())
+            .ok_or(PlannerError::IllConditioned {
+                what: "pair EKF: singular posterior information",
+            })?;
         // Symmetrise against round-off.
-        let mut p = [[0.0; 4]; 4];
-        for (i, row) in p.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = 0.5 * (pn[(i, j)] + pn[(j, i)]);
-            }
-        }
-        let x = project_bounds(xi.into(), &p, self.pair.sizes);
+        let p: [[f64; 4]; 4] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| 0.5 * (posterior[(i, j)] + posterior[(j, i)]))
+        });
+        let x = project_bounds(xi, &p, self.pair.sizes);
         let pair = self.pair.with_params(params_at(x)?)?;
         self.pair = pair;
         self.x = x;
