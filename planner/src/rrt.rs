@@ -17,7 +17,8 @@
 //! - **Collisions**: the exact rectangle test of [`crate::geometry`] at the push's sampled
 //!   instants with [`RrtConfig::clearance_m`] between boxes (at most half the goal gap of a
 //!   pair, so goals closer than the clearance stay reachable; pairs already closer than that may
-//!   move but not come closer), boxes at least [`RrtConfig::table_margin_m`] inside the table,
+//!   move but not come closer, and boxes in contact may press 2 mm into each other: see
+//!   [`start_overlap_allowance_m`] for touching boxes at the start), boxes at least [`RrtConfig::table_margin_m`] inside the table,
 //!   the pusher's approach disc and swept path (radius plus clearance) clear of every other box,
 //!   and [`Reach::reachable`] on the whole pusher path.
 //! - **Durations** (our deviation from the paper's constant duration): every primitive is tried
@@ -489,11 +490,10 @@ impl<'a> Ctx<'a> {
                 if !overlap(&fp, &other, clear) {
                     continue;
                 }
-                // Closer than the clearance: allowed only for a pair already that close, and
-                // only if it does not come closer.
                 let before = *parent.get_or_insert_with(|| signed_separation(&parent_fp, &other));
                 let now = signed_separation(&fp, &other);
-                if now < before.min(clear) || (now <= 0.0 && before > 0.0) {
+                let floor = start_overlap_allowance_m(size, self.problem.sizes[j]);
+                if comes_too_close(before, now, clear, floor) {
                     return false;
                 }
             }
@@ -591,7 +591,8 @@ impl Ctx<'_> {
                     let before =
                         *parent.get_or_insert_with(|| signed_separation(&parent_fp, &other));
                     let now = signed_separation(&fp, &other);
-                    if now < before.min(clear) || (now <= 0.0 && before > 0.0) {
+                    let floor = start_overlap_allowance_m(sizes[q], self.problem.sizes[j]);
+                    if comes_too_close(before, now, clear, floor) {
                         return false;
                     }
                 }
@@ -627,6 +628,28 @@ pub(crate) fn pair_start(hinge: &Hinge, config: &[PlanarPose], m: usize) -> ([Pl
     let mut start = [config[ids[0]], config[ids[1]]];
     start[1 - m] = hinge.pair.other_pose(m, &config[ids[m]], bend);
     (start, bend)
+}
+
+/// Boxes closer than this are in contact (touching, or seen overlapping), m.
+const CONTACT_M: f64 = 0.001;
+
+/// How much further a box in contact with another may press into it during a push, m. The
+/// models know no contact between boxes, and any turn of a box pushed along a flat neighbour
+/// brings one of its corners closer; a real neighbour is nudged by that much and the next
+/// observation shows it.
+const CONTACT_SLACK_M: f64 = 0.002;
+
+/// Whether a box that came within `clear` of another during a push (signed separation `now`,
+/// `before` at the push's start) broke the collision rule. A pair farther apart than the
+/// clearance may not come within it; a pair already closer may move but not come closer,
+/// except that boxes in contact ([`CONTACT_M`]) may press [`CONTACT_SLACK_M`] further into each
+/// other, never deeper than `floor_m` ([`start_overlap_allowance_m`] of the pair).
+fn comes_too_close(before: f64, now: f64, clear: f64, floor_m: f64) -> bool {
+    if before < CONTACT_M {
+        let lowest = (before - CONTACT_SLACK_M).max(-floor_m).min(before);
+        return now < lowest;
+    }
+    now < before.min(clear) || (now <= 0.0 && before > 0.0)
 }
 
 /// The distance of two footprints, or minus their overlap depth along the best separating
@@ -1125,14 +1148,16 @@ fn config_violation(
     member: &[Option<(usize, usize)>],
     config: &[PlanarPose],
     center_only: bool,
-    overlap_allowance_m: f64,
+    overlap_allowance_m: &dyn Fn(BoxSize, BoxSize) -> f64,
 ) -> Option<String> {
     let n = problem.sizes.len();
     let [x0, x1, y0, y1] = problem.table.bounds();
     for (i, p) in config.iter().enumerate() {
         let fp = Footprint::new(*p, problem.sizes[i]);
         let off = if center_only {
-            !(x0..=x1).contains(&p.x_m) || !(y0..=y1).contains(&p.y_m)
+            // A box pushed over the area's edge (the table goes on beyond it) is planned back.
+            let m = start_off_table_allowance_m(problem.sizes[i]);
+            !(x0 - m..=x1 + m).contains(&p.x_m) || !(y0 - m..=y1 + m).contains(&p.y_m)
         } else {
             table_excess(&fp, &problem.table) > 1e-9
         };
@@ -1154,16 +1179,40 @@ fn config_violation(
             }
             let a = Footprint::new(config[i], problem.sizes[i]);
             let b = Footprint::new(config[j], problem.sizes[j]);
-            if axis_gap(&a, &b) < -overlap_allowance_m {
-                return Some(format!("boxes {i} and {j} overlap"));
+            let allowed = overlap_allowance_m(problem.sizes[i], problem.sizes[j]);
+            let depth = -axis_gap(&a, &b);
+            if depth > allowed {
+                return Some(format!(
+                    "boxes {i} and {j} overlap by {:.1} mm (at most {:.1} mm allowed)",
+                    1e3 * depth,
+                    1e3 * allowed
+                ));
             }
         }
     }
     None
 }
 
-/// Overlap of the start poses tolerated (camera noise on touching boxes), m.
-const START_OVERLAP_ALLOWANCE_M: f64 = 0.002;
+/// How far outside the table's area (the part objects may use; the table goes on beyond it)
+/// a box's centre may be in a start configuration, m: half the box's shorter side. A push
+/// that ended beyond the planned pose can leave a box there; the search may move it but never
+/// farther out.
+#[must_use]
+pub fn start_off_table_allowance_m(size: BoxSize) -> f64 {
+    0.5 * size.length_m.min(size.width_m)
+}
+
+/// How deep two boxes' footprints may overlap in a start configuration, m: a quarter of the
+/// shorter side of the smaller box, and at least 2 mm. Boxes that touch on the table (a push
+/// left them in contact, a cluttered table) are seen overlapping by the camera's footprint
+/// noise, and more for tall boxes seen obliquely; the search then moves such a pair apart or
+/// leaves it as it is, never closer ([`Ctx::valid_push`]). Deeper overlaps are not touching
+/// boxes but a wrong observation, and the start is refused.
+#[must_use]
+pub fn start_overlap_allowance_m(a: BoxSize, b: BoxSize) -> f64 {
+    let shortest = a.length_m.min(a.width_m).min(b.length_m).min(b.width_m);
+    (0.25 * shortest).max(0.002)
+}
 
 /// How a node was reached: the box, the push, the pusher path.
 type NodeStep = (usize, Push, Vec<[f64; 2]>);
@@ -1234,9 +1283,10 @@ impl Tree {
 /// `problem.tolerance`, with `models[i]` predicting box `i` and `reach` deciding which pusher
 /// paths the arm can follow. Deterministic for a seed.
 ///
-/// The start may have boxes partly off the table (their centres on it) or overlapping by up
-/// to 2 mm (camera noise on touching boxes): such boxes may move but never worse. The goal must
-/// be a valid configuration.
+/// The start may have boxes partly off the table (their centres at most
+/// [`start_off_table_allowance_m`] outside it) or touching, their
+/// footprints overlapping by up to [`start_overlap_allowance_m`]: such boxes may move but
+/// never worse. The goal must be a valid configuration.
 ///
 /// # Errors
 /// [`PlanError`]: inconsistent or out-of-range inputs, an invalid start or goal, a model that
@@ -1355,8 +1405,8 @@ pub fn plan_hinged_until<M: MotionModel>(
     Err(search_failed(&ctx, &tree, &stats))
 }
 
-/// The start and the goal as configurations: each valid (the start with
-/// [`START_OVERLAP_ALLOWANCE_M`]), then each hinge's anchor images together.
+/// The start and the goal as configurations: each valid (the start's boxes may overlap by
+/// [`start_overlap_allowance_m`]), then each hinge's anchor images together.
 fn check_endpoints(problem: &Problem, hinges: &[Hinge]) -> Result<(), PlanError> {
     let member = members(problem.sizes.len(), hinges);
     if let Some(reason) = config_violation(
@@ -1364,11 +1414,11 @@ fn check_endpoints(problem: &Problem, hinges: &[Hinge]) -> Result<(), PlanError>
         &member,
         &problem.start,
         true,
-        START_OVERLAP_ALLOWANCE_M,
+        &start_overlap_allowance_m,
     ) {
         return Err(PlanError::StartInvalid { reason });
     }
-    if let Some(reason) = config_violation(problem, &member, &problem.goal, false, 0.0) {
+    if let Some(reason) = config_violation(problem, &member, &problem.goal, false, &|_, _| 0.0) {
         return Err(PlanError::GoalInvalid { reason });
     }
     for (h, hinge) in hinges.iter().enumerate() {
@@ -1504,7 +1554,8 @@ fn search_failed(ctx: &Ctx<'_>, tree: &Tree, stats: &PlanStats) -> PlanError {
 /// where they were), its push starts from that box's previous pose with the box's footprint,
 /// its pusher path starts one pusher radius from the pushed box; every configuration after a
 /// step has every box on the table and no two boxes overlapping (pairs that already overlapped
-/// at the start may not overlap more), the pusher path never enters another box; the last
+/// at the start may not overlap more, and boxes within 1 mm may press 2 mm further into each
+/// other, never deeper than [`start_overlap_allowance_m`]), the pusher path never enters another box; the last
 /// configuration is within `problem.tolerance` of the goal.
 ///
 /// # Errors
@@ -1573,7 +1624,11 @@ pub fn check_plan(problem: &Problem, plan: &Plan) -> Result<(), String> {
             }
             for j in i + 1..n {
                 let now = signed_separation(&f, &fp(&step.config, j));
-                if now < 0.0 && now < start_sep(i, j) - 1e-12 {
+                let before = signed_separation(&fp(prev, i), &fp(prev, j));
+                let floor = start_overlap_allowance_m(problem.sizes[i], problem.sizes[j]);
+                let pressed = before < CONTACT_M
+                    && now >= (before - CONTACT_SLACK_M).max(-floor).min(before) - 1e-12;
+                if now < 0.0 && now < start_sep(i, j) - 1e-12 && !pressed {
                     return Err(format!("step {s}: boxes {i} and {j} overlap"));
                 }
             }

@@ -378,6 +378,77 @@ fn primitives_take_a_long_push_then_the_papers_and_shorter_ones() {
     assert!(e.to_string().contains("long push factor"), "{e}");
 }
 
+/// Two boxes seen touching (face to face, their footprints crossed by 4 mm as a camera sees
+/// touching boxes) with goals apart: planned from contact, never closer.
+#[test]
+fn touching_boxes_at_the_start_are_planned_apart() {
+    let size = BoxSize::new(0.08, 0.05);
+    let p = Problem {
+        sizes: vec![size, size],
+        start: vec![
+            PlanarPose::new(0.45, -0.023, 0.0),
+            PlanarPose::new(0.45, 0.023, 0.0),
+        ],
+        goal: vec![
+            PlanarPose::new(0.40, -0.15, 0.3),
+            PlanarPose::new(0.50, 0.15, -0.2),
+        ],
+        table: TABLE,
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    };
+    let [a, b] = [0, 1].map(|i| Footprint::new(p.start[i], size));
+    assert!(overlap(&a, &b, 0.0), "the start overlaps");
+    assert!(slp_planner::start_overlap_allowance_m(size, size) > 0.004);
+    let m = models(&p);
+    let mut planned = 0;
+    for seed in 0..4 {
+        let cfg = RrtConfig {
+            seed,
+            ..RrtConfig::default()
+        };
+        match plan(&p, &m, &REACH, &cfg) {
+            Ok(pl) => {
+                // check_plan holds a pair that overlapped at the start to never overlap more.
+                check_plan(&p, &pl).expect("valid plan");
+                planned += 1;
+            }
+            Err(e) => panic!("seed {seed}: {e}"),
+        }
+    }
+    assert_eq!(planned, 4);
+}
+
+/// A box left with its centre just past the table area's edge (a push that ran long) is
+/// planned back; one far beyond it is refused.
+#[test]
+fn a_box_just_past_the_tables_edge_is_planned_back() {
+    let size = BoxSize::new(0.07, 0.05);
+    let [_, x1, _, _] = TABLE.bounds();
+    let mut p = Problem {
+        sizes: vec![size],
+        start: vec![PlanarPose::new(x1 + 0.006, 0.1, 0.2)],
+        goal: vec![PlanarPose::new(0.5, 0.0, 0.0)],
+        table: TABLE,
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    };
+    assert!(slp_planner::start_off_table_allowance_m(size) > 0.006);
+    let m = models(&p);
+    let pl = plan(&p, &m, &REACH, &RrtConfig::default()).expect("planned back");
+    check_plan(&p, &pl).expect("valid plan");
+    p.start[0].x_m = x1 + 0.1;
+    let e = plan(&p, &m, &REACH, &RrtConfig::default()).expect_err("far off the table");
+    assert!(e.to_string().contains("box 0 at"), "{e}");
+    assert!(e.to_string().contains("is off the table"), "{e}");
+}
+
 #[test]
 fn bad_problems_are_errors() {
     let p = three_boxes();
@@ -390,11 +461,11 @@ fn bad_problems_are_errors() {
         Err(PlanError::Lengths { .. })
     ));
     let mut q = p.clone();
+    // Boxes on top of each other are not touching boxes but a wrong observation.
     q.start[1] = q.start[0];
-    assert!(matches!(
-        plan(&q, &m, &REACH, &cfg),
-        Err(PlanError::StartInvalid { .. })
-    ));
+    let e = plan(&q, &m, &REACH, &cfg).expect_err("coincident boxes");
+    assert!(matches!(e, PlanError::StartInvalid { .. }), "{e}");
+    assert!(e.to_string().contains("boxes 0 and 1 overlap by"), "{e}");
     let mut q = p.clone();
     q.goal[2].x_m = 0.9;
     assert!(matches!(
