@@ -29,6 +29,18 @@
 //! those of the same seed without the flag. Without it no box has the key (the uniform grid)
 //! and the files are as before the flag existed.
 //!
+//! With `--wide`, every draw widens to a held-out distribution ([`WIDE_SIZE_M`],
+//! [`WIDE_HEIGHT_M`], [`WIDE_FRICTION`], [`WIDE_MASS_KG`], [`WIDE_PUSHER_RADIUS_MM`] and a
+//! camera whose height, field of view, resolution and pixel noise vary about the defaults while
+//! it keeps [`VIEW_HALF_M`] about the table's centre in view; chain members keep their
+//! footprints, fixed by the hinge geometry, and widen the rest). Reach and pushability are
+//! checked with the scenario's own pusher, and footprints keep the larger of [`CLEARANCE_M`]
+//! and the pusher's diameter apart. With `--touching P`, a fraction `P` of the scenarios of two
+//! boxes or more start box 1 touching box 0 face to face, 0 to [`TOUCH_GAP_M`] apart. Both
+//! draw on streams of their own: a seed's box counts are the same with them as without, and
+//! without them the files are byte for byte those before the flags existed; the poses, drawn
+//! around the new boxes, differ.
+//!
 //! Determinism: scenario `k` of seed `S` comes from its own random stream seeded by `(S, k)`,
 //! so the same seed gives the same files, and `--count 10` gives the first ten files of
 //! `--count 50`. Every file is validated with the scenario parser before it is written.
@@ -78,6 +90,31 @@ pub const BEND_RANGE_USE: f64 = 0.6;
 /// Least distance between two members of a hinged chain, m (the bend range's margin): enough
 /// for the camera to see two boxes.
 pub const CHAIN_MARGIN_M: f64 = 0.008;
+
+/// `--wide`: the range of a box's length and breadth, m (chain members keep their own).
+pub const WIDE_SIZE_M: [f64; 2] = [0.05, 0.13];
+/// `--wide`: the range of a box's height, m.
+pub const WIDE_HEIGHT_M: [f64; 2] = [0.03, 0.08];
+/// `--wide`: the range of a box's friction.
+pub const WIDE_FRICTION: [f64; 2] = [0.15, 0.9];
+/// `--wide`: the range of a box's mass, kg.
+pub const WIDE_MASS_KG: [f64; 2] = [0.15, 0.8];
+/// `--wide`: the pusher's radius, whole millimetres in this range.
+pub const WIDE_PUSHER_RADIUS_MM: [u32; 2] = [12, 20];
+/// `--wide`: the camera's height above the table, m (the lower end raised where the field of
+/// view needs it, [`VIEW_HALF_M`]).
+pub const WIDE_CAMERA_HEIGHT_M: [f64; 2] = [1.0, 1.4];
+/// `--wide`: the camera's horizontal field of view, degrees.
+pub const WIDE_FOV_DEG: [f64; 2] = [50.0, 70.0];
+/// `--wide`: the camera's resolutions (all 4:3, as the default's).
+pub const WIDE_RESOLUTIONS: [[u32; 2]; 3] = [[640, 480], [800, 600], [960, 720]];
+/// `--wide`: the range of the camera's pixel noise, grey levels.
+pub const WIDE_NOISE_STD: [f64; 2] = [0.0, 4.0];
+/// Half the side of the square about the table's centre that a `--wide` camera sees on the
+/// table's plane in both image directions, m: the table's larger half extent (0.35) and 5 cm.
+pub const VIEW_HALF_M: f64 = 0.40;
+/// `--touching`: the largest gap between box 1's start and box 0's, m.
+pub const TOUCH_GAP_M: f64 = 0.001;
 
 /// How far before the contact `slp track`'s push comes down, m.
 const APPROACH_GAP_M: f64 = 0.03;
@@ -169,6 +206,104 @@ pub struct GenArgs {
     /// (every box on the uniform grid).
     #[arg(long, value_delimiter = ',', value_enum)]
     pub supports: Vec<SupportDraw>,
+    /// Widen every draw to the held-out distribution: sizes 5-13 cm, heights 3-8 cm, friction
+    /// 0.15-0.9, masses 0.15-0.8 kg, pusher radius 12-20 mm, the camera's height, field of
+    /// view, resolution and pixel noise varied about the defaults with the table in view. The
+    /// box count is the same `--seed`'s; the rest is drawn afresh.
+    #[arg(long)]
+    pub wide: bool,
+    /// The fraction (0 to 1) of scenarios whose box 1 starts touching box 0 face to face, 0 to
+    /// 1 mm apart (a scenario of one box has nothing to touch). Not with `--hinges`.
+    #[arg(long, default_value_t = 0.0, value_parser = parse_fraction)]
+    pub touching: f64,
+}
+
+/// Parses `--touching`: a number from 0 to 1.
+///
+/// # Errors
+/// A message saying what was expected and what was given.
+pub fn parse_fraction(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a fraction from 0 to 1, got `{s}`")),
+    }
+}
+
+/// The draws beyond the ordinary ones: `--wide` and `--touching`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Widen {
+    /// `--wide`: every draw from the held-out ranges (the `WIDE_*` constants).
+    pub wide: bool,
+    /// `--touching`: the fraction of scenarios (of two boxes or more) whose box 1 starts
+    /// touching box 0, in `[0, 1]`.
+    pub touching: f64,
+}
+
+/// What a `--wide` scenario draws once: the pusher and the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Look {
+    pusher_radius_mm: u32,
+    camera_height_m: f64,
+    fov_deg: f64,
+    resolution: [u32; 2],
+    noise_std: f64,
+}
+
+impl Look {
+    /// Draws the pusher and a camera that sees [`VIEW_HALF_M`] about the table's centre in
+    /// both image directions: the field of view first, then the height from the lowest that
+    /// this view allows.
+    fn draw(w: &mut Rng) -> Self {
+        let [r0, r1] = WIDE_PUSHER_RADIUS_MM;
+        let pusher_radius_mm = r0 + w.below((r1 - r0 + 1) as usize) as u32;
+        let fov_deg = round_to(w.range(WIDE_FOV_DEG[0], WIDE_FOV_DEG[1]), 1);
+        let resolution = WIDE_RESOLUTIONS[w.below(WIDE_RESOLUTIONS.len())];
+        let aspect = f64::from(resolution[1]) / f64::from(resolution[0]);
+        let lowest = VIEW_HALF_M / ((0.5 * fov_deg).to_radians().tan() * aspect);
+        // Rounded up to the centimetre, so the file's height still sees the square.
+        let lowest = (lowest * 100.0).ceil() / 100.0;
+        let [h0, h1] = WIDE_CAMERA_HEIGHT_M;
+        let camera_height_m = round_to(w.range(h0.max(lowest), h1.max(lowest)), 2);
+        let noise_std = round_to(w.range(WIDE_NOISE_STD[0], WIDE_NOISE_STD[1]), 1);
+        Self {
+            pusher_radius_mm,
+            camera_height_m,
+            fov_deg,
+            resolution,
+            noise_std,
+        }
+    }
+
+    fn pusher_radius_m(&self) -> f64 {
+        f64::from(self.pusher_radius_mm) / 1000.0
+    }
+}
+
+/// A stream of scenario `k` of `seed` apart from [`stream`] (told apart by `salt`), so the box
+/// count of a seed is the same with `--wide` and `--touching` as without.
+fn side_stream(seed: u64, k: usize, salt: u64) -> Rng {
+    let mut r = stream(seed, k);
+    Rng::new(r.next_u64() ^ salt)
+}
+
+/// The stream of `--wide`'s draws.
+fn wide_stream(seed: u64, k: usize) -> Rng {
+    side_stream(seed, k, 0x3A1D_E000_7E57_0000)
+}
+
+/// The stream of `--touching`'s draws (apart from `--wide`'s, so the wide boxes of a scenario
+/// that does not touch are the same whatever the fraction).
+fn touch_stream(seed: u64, k: usize) -> Rng {
+    side_stream(seed, k, 0x70C4_1260_0000_0000)
+}
+
+/// What a file says beyond its boxes with `--wide` or `--touching`.
+#[derive(Debug, Clone, Copy)]
+struct FileLook {
+    widen: Widen,
+    look: Option<Look>,
+    touch: bool,
+    clearance_m: f64,
 }
 
 /// A kind of support layout `slp gen --supports` draws from (the scenario key `support`).
@@ -262,6 +397,22 @@ pub enum GenError {
         /// Most boxes asked for.
         max: usize,
     },
+    /// `--touching` with `--hinges`: the chain's members are placed by their hinges.
+    #[error(
+        "--touching {touching} cannot be used with --hinges {hinges}: the chain's members are placed by their hinges"
+    )]
+    TouchingHinged {
+        /// The fraction asked for.
+        touching: f64,
+        /// Hinges asked for.
+        hinges: usize,
+    },
+    /// `--touching` outside `[0, 1]`.
+    #[error("--touching must be a fraction from 0 to 1, got {touching}")]
+    BadTouching {
+        /// The fraction asked for.
+        touching: f64,
+    },
     /// The arm model could not be built.
     #[error("robot model: {0}")]
     Model(#[from] slp_control::ModelError),
@@ -286,6 +437,21 @@ pub enum GenError {
         #[source]
         source: std::io::Error,
     },
+}
+
+impl GenError {
+    /// Whether the error is the flags' (exit status 2), not the generation's.
+    #[must_use]
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            Self::BadCount { .. }
+                | Self::BadBoxes { .. }
+                | Self::BadHinges { .. }
+                | Self::BadTouching { .. }
+                | Self::TouchingHinged { .. }
+        )
+    }
 }
 
 /// Uniform in `lo..=hi` (the generated files' counts; the modulo is kept so that a seed gives
@@ -358,19 +524,23 @@ fn clear_of(a: &Rect, b: &Rect, clearance_m: f64) -> bool {
     !quads_overlap(&a.corners(clearance_m), &b.corners(0.0))
 }
 
-/// The generator's view of the arm.
+/// The generator's view of the arm: its reach with the scenario's pusher, that pusher's radius
+/// and the clearance between footprints that lets it pass.
 struct Arm {
     reach: IkReach,
     ring: Annulus,
+    pusher_radius_m: f64,
+    clearance_m: f64,
 }
 
 impl Arm {
     /// Whether a box of half extents `half` at `pose` can be pushed from each of its edges.
     fn pushable(&self, pose: &PlanarPose, half: [f64; 2]) -> bool {
         let d = pose.x_m.hypot(pose.y_m);
-        let sweep = (half[0] + PUSHER_RADIUS_M + APPROACH_GAP_M)
+        let r = self.pusher_radius_m;
+        let sweep = (half[0] + r + APPROACH_GAP_M)
             .hypot(half[1])
-            .max(half[0].hypot(half[1] + PUSHER_RADIUS_M + APPROACH_GAP_M));
+            .max(half[0].hypot(half[1] + r + APPROACH_GAP_M));
         if d - sweep < self.ring.inner_m + REACH_MARGIN_M
             || d + sweep > self.ring.outer_m - REACH_MARGIN_M
         {
@@ -381,10 +551,7 @@ impl Arm {
             .iter()
             .all(|e: &[f64; 2]| {
                 let h = if e[0] != 0.0 { half[0] } else { half[1] };
-                let contact = pose.transform_point([
-                    -e[0] * (h + PUSHER_RADIUS_M),
-                    -e[1] * (h + PUSHER_RADIUS_M),
-                ]);
+                let contact = pose.transform_point([-e[0] * (h + r), -e[1] * (h + r)]);
                 let dir = [c * e[0] - s * e[1], s * e[0] + c * e[1]];
                 let at = |t: f64| [contact[0] + t * dir[0], contact[1] + t * dir[1]];
                 self.reach
@@ -435,34 +602,144 @@ fn place(
     })
 }
 
+/// Where a scenario's box properties and touching starts come from: without `--wide` and
+/// `--touching` every draw is on the scenario's own stream, in the order the files have always
+/// had; with either, those draws are on the scenario's stream of its own ([`wide_stream`]).
+struct BoxDraws<'a> {
+    /// `--wide`: sizes, heights, masses and frictions from the held-out ranges, on this stream.
+    wide: Option<&'a mut Rng>,
+    /// Box 1's start touches box 0's face to face, drawn on this stream.
+    touch: Option<&'a mut Rng>,
+}
+
+/// Size, mass and friction of a free box, drawn from the ordinary ranges on `rng` (the order
+/// of the draws is the files').
+fn narrow_box(rng: &mut Rng) -> ([f64; 3], f64, f64) {
+    let size_m = [
+        round_to(rng.range(0.04, 0.12), 3),
+        round_to(rng.range(0.04, 0.12), 3),
+        round_to(rng.range(0.04, 0.06), 3),
+    ];
+    let mass_kg = round_to(rng.range(0.2, 0.6), 2);
+    let friction = round_to(rng.range(0.2, 0.8), 2);
+    (size_m, mass_kg, friction)
+}
+
+/// Size, mass and friction of a free box from the `--wide` ranges.
+fn wide_box(w: &mut Rng) -> ([f64; 3], f64, f64) {
+    let [s0, s1] = WIDE_SIZE_M;
+    let [h0, h1] = WIDE_HEIGHT_M;
+    let size_m = [
+        round_to(w.range(s0, s1), 3),
+        round_to(w.range(s0, s1), 3),
+        round_to(w.range(h0, h1), 3),
+    ];
+    let (mass_kg, friction) = wide_mass_friction(w);
+    (size_m, mass_kg, friction)
+}
+
+/// Mass and friction from the `--wide` ranges.
+fn wide_mass_friction(w: &mut Rng) -> (f64, f64) {
+    let [m0, m1] = WIDE_MASS_KG;
+    let [f0, f1] = WIDE_FRICTION;
+    (round_to(w.range(m0, m1), 2), round_to(w.range(f0, f1), 2))
+}
+
+/// A start for a box of half extents `half` touching `base`'s start face to face: a face of
+/// `base` drawn, the box's heading `base`'s or a quarter turn from it, its face overlapping
+/// `base`'s by at least half the shorter of the two, a gap of 0 to [`TOUCH_GAP_M`] drawn; kept
+/// only when, as the file rounds it, the two footprints do not overlap and lie within
+/// [`TOUCH_GAP_M`] of each other.
+fn touching_start(w: &mut Rng, base: &GenBox, half: [f64; 2]) -> PlanarPose {
+    let b = [0.5 * base.size_m[0], 0.5 * base.size_m[1]];
+    let face = w.below(4);
+    let quarter = w.below(2);
+    let gap = w.range(0.0, TOUCH_GAP_M);
+    // The box's half extents along `base`'s x and y.
+    let e = if quarter == 0 {
+        half
+    } else {
+        [half[1], half[0]]
+    };
+    // Along the face (k: the face's axis index), the centres may be offset by up to the sum of
+    // the half lengths less the overlap kept.
+    let along = |w: &mut Rng, k: usize| {
+        let reach = b[k] + e[k] - b[k].min(e[k]);
+        w.range(-reach, reach)
+    };
+    let local = match face {
+        0 => [b[0] + gap + e[0], along(w, 1)],
+        1 => [-(b[0] + gap + e[0]), along(w, 1)],
+        2 => [along(w, 0), b[1] + gap + e[1]],
+        _ => [along(w, 0), -(b[1] + gap + e[1])],
+    };
+    let p = base.start.transform_point(local);
+    let theta = slp_hal::math::wrap_angle(
+        base.start.theta_rad
+            + if quarter == 0 {
+                0.0
+            } else {
+                0.5 * std::f64::consts::PI
+            },
+    );
+    PlanarPose::new(round_to(p[0], 4), round_to(p[1], 4), round_to(theta, 4))
+}
+
+/// Whether `a` and `b` touch as [`touching_start`] means it: no overlap, within
+/// [`TOUCH_GAP_M`].
+fn touching(a: &Rect, b: &Rect) -> bool {
+    !quads_overlap(&a.corners(0.0), &b.corners(0.0))
+        && quads_overlap(&a.corners(TOUCH_GAP_M), &b.corners(0.0))
+}
+
 /// One attempt at the boxes of a scenario with `n` boxes, the first ones `placed` already.
-fn try_boxes(rng: &mut Rng, arm: &Arm, n: usize, placed: Vec<GenBox>) -> Option<Vec<GenBox>> {
+fn try_boxes(
+    rng: &mut Rng,
+    arm: &Arm,
+    n: usize,
+    placed: Vec<GenBox>,
+    draws: &mut BoxDraws<'_>,
+) -> Option<Vec<GenBox>> {
     let mut boxes: Vec<GenBox> = placed;
     let first = boxes.len();
     let rect = |b: &GenBox, pose: PlanarPose| Rect {
         pose,
         half: [0.5 * b.size_m[0], 0.5 * b.size_m[1]],
     };
-    for _ in first..n {
-        let size_m = [
-            round_to(rng.range(0.04, 0.12), 3),
-            round_to(rng.range(0.04, 0.12), 3),
-            round_to(rng.range(0.04, 0.06), 3),
-        ];
-        let mass_kg = round_to(rng.range(0.2, 0.6), 2);
-        let friction = round_to(rng.range(0.2, 0.8), 2);
+    let clearance = arm.clearance_m;
+    for i in first..n {
+        let (size_m, mass_kg, friction) = match draws.wide.as_deref_mut() {
+            Some(w) => wide_box(w),
+            None => narrow_box(rng),
+        };
         let half = [0.5 * size_m[0], 0.5 * size_m[1]];
-        let start = place(rng, arm, half, |r| {
-            boxes.iter().all(|o| {
-                clear_of(r, &rect(o, o.start), CLEARANCE_M)
-                    && clear_of(r, &rect(o, o.goal), CLEARANCE_M)
-            })
-        })?;
+        let start = match (i, draws.touch.as_deref_mut(), boxes.first()) {
+            (1, Some(w), Some(base)) => {
+                let base_rect = rect(base, base.start);
+                (0..PLACEMENT_TRIES).find_map(|_| {
+                    let r = Rect {
+                        pose: touching_start(w, base, half),
+                        half,
+                    };
+                    (touching(&base_rect, &r)
+                        && on_table(&r)
+                        && arm.pushable(&r.pose, half)
+                        && clear_of(&r, &rect(base, base.goal), clearance))
+                    .then_some(r.pose)
+                })?
+            }
+            _ => place(rng, arm, half, |r| {
+                boxes.iter().all(|o| {
+                    clear_of(r, &rect(o, o.start), clearance)
+                        && clear_of(r, &rect(o, o.goal), clearance)
+                })
+            })?,
+        };
         let goal = place(rng, arm, half, |r| {
             (r.pose.x_m - start.x_m).hypot(r.pose.y_m - start.y_m) >= MIN_TRAVEL_M
                 && boxes.iter().all(|o| {
-                    clear_of(r, &rect(o, o.goal), CLEARANCE_M)
-                        && clear_of(r, &rect(o, o.start), CLEARANCE_M)
+                    clear_of(r, &rect(o, o.goal), clearance)
+                        && clear_of(r, &rect(o, o.start), clearance)
                 })
         })?;
         boxes.push(GenBox {
@@ -551,7 +828,12 @@ fn place_chain(
 
 /// One attempt at a hinged chain of `hinges + 1` boxes: the boxes (start and goal from the
 /// articulated placement) and the hinges.
-fn try_chain(rng: &mut Rng, arm: &Arm, hinges: usize) -> Option<(Vec<GenBox>, Vec<GenHinge>)> {
+fn try_chain(
+    rng: &mut Rng,
+    arm: &Arm,
+    hinges: usize,
+    wide: Option<&mut Rng>,
+) -> Option<(Vec<GenBox>, Vec<GenHinge>)> {
     let n = hinges + 1;
     let mut sizes = Vec::with_capacity(n);
     let mut masses = Vec::with_capacity(n);
@@ -565,6 +847,14 @@ fn try_chain(rng: &mut Rng, arm: &Arm, hinges: usize) -> Option<(Vec<GenBox>, Ve
             round_to(rng.range(0.2, 0.6), 2),
             round_to(rng.range(0.2, 0.8), 2),
         ));
+    }
+    // `--wide` redraws what the hinge geometry does not fix: heights, masses, frictions.
+    if let Some(w) = wide {
+        let [h0, h1] = WIDE_HEIGHT_M;
+        for (size, mass) in sizes.iter_mut().zip(masses.iter_mut()) {
+            size[2] = round_to(w.range(h0, h1), 3);
+            *mass = wide_mass_friction(w);
+        }
     }
     let anchors: Vec<[[f64; 2]; 2]> = (0..hinges)
         .map(|k| {
@@ -598,7 +888,7 @@ fn try_chain(rng: &mut Rng, arm: &Arm, hinges: usize) -> Option<(Vec<GenBox>, Ve
             && start_rects
                 .iter()
                 .enumerate()
-                .all(|(j, o)| j == i || clear_of(r, o, CLEARANCE_M))
+                .all(|(j, o)| j == i || clear_of(r, o, arm.clearance_m))
     })?;
     let boxes = (0..n)
         .map(|i| GenBox {
@@ -647,6 +937,7 @@ fn to_toml(
     hinges: &[GenHinge],
     kinds: &[SupportDraw],
     supports: &[Option<SupportKind>],
+    file: &FileLook,
 ) -> String {
     let mut t = String::new();
     let hinge_flag = if cfg.hinges > 0 {
@@ -660,17 +951,24 @@ fn to_toml(
         let list: Vec<String> = kinds.iter().map(ToString::to_string).collect();
         format!(" --supports {}", list.join(","))
     };
+    let wide_flag = if file.widen.wide { " --wide" } else { "" };
+    let touching_flag = if file.widen.touching > 0.0 {
+        format!(" --touching {}", file.widen.touching)
+    } else {
+        String::new()
+    };
     // Writing to a String cannot fail.
     let _ = writeln!(
         t,
-        "# Generated by `slp gen --count {} --boxes {} --seed {}{hinge_flag}{supports_flag}`: scenario {k} (0-based) of that run.",
+        "# Generated by `slp gen --count {} --boxes {} --seed {}{hinge_flag}{supports_flag}{wide_flag}{touching_flag}`: scenario {k} (0-based) of that run.",
         cfg.count, cfg.boxes, cfg.seed
     );
     let _ = writeln!(
         t,
-        "# {} random boxes; footprints {CLEARANCE_M} m apart at start, at goal and goal-to-start, \
+        "# {} random boxes; footprints {} m apart at start, at goal and goal-to-start, \
          {TABLE_MARGIN_M} m inside the table;",
-        boxes.len()
+        boxes.len(),
+        file.clearance_m
     );
     let _ = writeln!(
         t,
@@ -687,6 +985,12 @@ fn to_toml(
             "# Boxes 0..={} are a hinged chain (anchor {HINGE_INSET_M} m inside box k's +x face, faces \
              {HINGE_GAP_M} m apart); bends within {BEND_RANGE_USE} of the free range.",
             hinges.len()
+        );
+    }
+    if file.touch {
+        let _ = writeln!(
+            t,
+            "# Box 1 starts touching box 0 face to face (at most {TOUCH_GAP_M} m apart)."
         );
     }
     let _ = writeln!(t, "name = \"{name}\"");
@@ -708,13 +1012,24 @@ fn to_toml(
     );
     let _ = writeln!(t);
     let _ = writeln!(t, "[camera]");
-    let _ = writeln!(t, "height = 1.2");
-    let _ = writeln!(t, "resolution = [640, 480]");
-    let _ = writeln!(t, "fov_deg = 60.0");
-    let _ = writeln!(t, "noise_std = 2.0");
+    match &file.look {
+        None => {
+            let _ = writeln!(t, "height = 1.2");
+            let _ = writeln!(t, "resolution = [640, 480]");
+            let _ = writeln!(t, "fov_deg = 60.0");
+            let _ = writeln!(t, "noise_std = 2.0");
+        }
+        Some(l) => {
+            let _ = writeln!(t, "height = {}", num(l.camera_height_m));
+            let _ = writeln!(t, "resolution = [{}, {}]", l.resolution[0], l.resolution[1]);
+            let _ = writeln!(t, "fov_deg = {}", num(l.fov_deg));
+            let _ = writeln!(t, "noise_std = {}", num(l.noise_std));
+        }
+    }
     let _ = writeln!(t);
     let _ = writeln!(t, "[pusher]");
-    let _ = writeln!(t, "radius = {}", num(PUSHER_RADIUS_M));
+    let radius_m = file.look.map_or(PUSHER_RADIUS_M, |l| l.pusher_radius_m());
+    let _ = writeln!(t, "radius = {}", num(radius_m));
     for (i, b) in boxes.iter().enumerate() {
         let _ = writeln!(t);
         let _ = writeln!(t, "[[box]]                       # box {i}");
@@ -776,6 +1091,46 @@ pub fn generate_with_supports(
     cfg: &GenConfig,
     kinds: &[SupportDraw],
 ) -> Result<Vec<(String, String)>, GenError> {
+    generate_with(cfg, kinds, Widen::default())
+}
+
+/// The arm of a pusher: `None` the ordinary one ([`PUSHER_RADIUS_M`], [`CLEARANCE_M`]), else
+/// a `--wide` radius in millimetres (the clearance at least the pusher's diameter).
+fn arm_for(radius_mm: Option<u32>, seed: u64) -> Result<Arm, GenError> {
+    let (pusher_radius_m, clearance_m) = match radius_mm {
+        None => (PUSHER_RADIUS_M, CLEARANCE_M),
+        Some(mm) => {
+            let r = f64::from(mm) / 1000.0;
+            (r, CLEARANCE_M.max(2.0 * r))
+        }
+    };
+    let model = RobotModel::lwa3()?.with_pusher_radius(pusher_radius_m)?;
+    let reach = IkReach::new(&model, seed);
+    let ring = reach_ring(&reach, &RING_HEADINGS_RAD);
+    Ok(Arm {
+        reach,
+        ring,
+        pusher_radius_m,
+        clearance_m,
+    })
+}
+
+/// [`generate_with_supports`] with the draws of `widen` (`--wide`, `--touching`). With neither
+/// the files are [`generate_with_supports`]'s byte for byte. With either, the box count of
+/// each scenario is the same seed's; what `--wide` draws (the boxes' sizes, masses and
+/// frictions, the pusher, the camera) and the touching start come from a stream of their own,
+/// and the poses, drawn from the scenario's stream around the new boxes, differ from the
+/// ordinary files'. Every pose is pushable with the scenario's own pusher, and footprints keep
+/// at least its diameter apart.
+///
+/// # Errors
+/// As [`generate`]; [`GenError::BadTouching`] for a fraction outside `[0, 1]` and
+/// [`GenError::TouchingHinged`] for touching boxes with hinges.
+pub fn generate_with(
+    cfg: &GenConfig,
+    kinds: &[SupportDraw],
+    widen: Widen,
+) -> Result<Vec<(String, String)>, GenError> {
     if cfg.count == 0 {
         return Err(GenError::BadCount { count: cfg.count });
     }
@@ -790,10 +1145,19 @@ pub fn generate_with_supports(
             max,
         });
     }
-    let model = RobotModel::lwa3()?.with_pusher_radius(PUSHER_RADIUS_M)?;
-    let reach = IkReach::new(&model, cfg.seed);
-    let ring = reach_ring(&reach, &RING_HEADINGS_RAD);
-    let arm = Arm { reach, ring };
+    if !(0.0..=1.0).contains(&widen.touching) {
+        return Err(GenError::BadTouching {
+            touching: widen.touching,
+        });
+    }
+    if widen.touching > 0.0 && cfg.hinges > 0 {
+        return Err(GenError::TouchingHinged {
+            touching: widen.touching,
+            hinges: cfg.hinges,
+        });
+    }
+    // One arm per pusher radius, built when a scenario first needs it.
+    let mut arms: std::collections::BTreeMap<Option<u32>, Arm> = std::collections::BTreeMap::new();
     let mut out = Vec::with_capacity(cfg.count);
     for k in 0..cfg.count {
         let name = scenario_name(cfg.seed, k);
@@ -801,15 +1165,44 @@ pub fn generate_with_supports(
         // The first draw is the file's `seed` (see `to_toml`); the boxes use the rest.
         rng.next_u64();
         let n = int_in(&mut rng, min, max);
+        let mut wide_rng = wide_stream(cfg.seed, k);
+        let look = widen.wide.then(|| Look::draw(&mut wide_rng));
+        let mut touch_rng = (widen.touching > 0.0).then(|| touch_stream(cfg.seed, k));
+        let touch = match touch_rng.as_mut() {
+            Some(t) => n >= 2 && t.next_f64() < widen.touching,
+            None => false,
+        };
+        let key = look.map(|l| l.pusher_radius_mm);
+        let arm = match arms.entry(key) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => e.insert(arm_for(key, cfg.seed)?),
+        };
+        let file = FileLook {
+            widen,
+            look,
+            touch,
+            clearance_m: arm.clearance_m,
+        };
         let text = (0..SCENARIO_ATTEMPTS).find_map(|_| {
             let (chain, hinges) = if cfg.hinges > 0 {
-                try_chain(&mut rng, &arm, cfg.hinges)?
+                try_chain(
+                    &mut rng,
+                    arm,
+                    cfg.hinges,
+                    widen.wide.then_some(&mut wide_rng),
+                )?
             } else {
                 (Vec::new(), Vec::new())
             };
-            let boxes = try_boxes(&mut rng, &arm, n, chain)?;
+            let mut draws = BoxDraws {
+                wide: widen.wide.then_some(&mut wide_rng),
+                touch: if touch { touch_rng.as_mut() } else { None },
+            };
+            let boxes = try_boxes(&mut rng, arm, n, chain, &mut draws)?;
             let supports = draw_supports(cfg.seed, k, boxes.len(), kinds);
-            let text = to_toml(cfg, k, &name, &ring, &boxes, &hinges, kinds, &supports);
+            let text = to_toml(
+                cfg, k, &name, &arm.ring, &boxes, &hinges, kinds, &supports, &file,
+            );
             Scenario::from_toml_str(&text, &name).ok().map(|_| text)
         });
         match text {
@@ -859,12 +1252,13 @@ pub fn run(args: &GenArgs) -> ExitCode {
         seed: args.seed,
         hinges: args.hinges,
     };
-    let scenarios = match generate_with_supports(&cfg, &args.supports) {
+    let widen = Widen {
+        wide: args.wide,
+        touching: args.touching,
+    };
+    let scenarios = match generate_with(&cfg, &args.supports, widen) {
         Ok(s) => s,
-        Err(
-            e
-            @ (GenError::BadCount { .. } | GenError::BadBoxes { .. } | GenError::BadHinges { .. }),
-        ) => {
+        Err(e) if e.is_bad_input() => {
             eprintln!("error: {e}");
             return ExitCode::from(EXIT_BAD_INPUT);
         }
