@@ -17,6 +17,7 @@ pub mod replay;
 pub mod report_png;
 pub mod run;
 pub mod soak;
+pub mod survey;
 
 use std::process::ExitCode;
 
@@ -96,8 +97,13 @@ enum Command {
     /// successes, faults survived, missed deadlines, memory.
     Soak(soak::SoakArgs),
     /// Generate random scenario files (1-4 boxes, sizes 4-12 cm, friction 0.2-0.8, pushable
-    /// starts and goals on the table).
+    /// starts and goals on the table; --wide for a held-out distribution, --touching for
+    /// boxes that start in contact).
     Gen(generate::GenArgs),
+    /// Run the mission on a set of scenarios (a directory's `*.toml`, or generated with
+    /// --gen), one `slp run` process each, several at once, and print a table: solved or why
+    /// not, pushes, replans, wall time, and a summary.
+    Survey(survey::SurveyArgs),
     /// Benchmarks (`slp bench ipc`, `slp bench loop`, `slp bench plan`).
     Bench {
         #[command(subcommand)]
@@ -155,6 +161,7 @@ pub fn main() -> ExitCode {
         Command::Bench { cmd } => bench::run(cmd),
         Command::Gen(args) => generate::run(&args),
         Command::Soak(args) => soak::run_soak(&args),
+        Command::Survey(args) => survey::run(&args),
         Command::Learn(args) => learn::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Can(c) => can::run(c),
