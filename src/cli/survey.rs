@@ -1088,6 +1088,26 @@ mod tests {
         assert_eq!(no_plan_words(""), "(no message)");
     }
 
+    #[test]
+    fn a_child_that_cannot_be_started_is_an_error_naming_the_binary() {
+        let dir = std::env::temp_dir().join(format!("slp-survey-spawn-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let job = Job {
+            name: "x".into(),
+            file: PathBuf::from("x.toml"),
+            boxes: 1,
+        };
+        let exe = dir.join("no-such-slp");
+        let e = spawn(&exe, &job, &dir, None).unwrap_err();
+        assert!(
+            e.contains(&format!("cannot start `{} run`", exe.display())),
+            "{e}"
+        );
+        let e = spawn(&exe, &job, &dir.join("missing"), None).unwrap_err();
+        assert!(e.contains("cannot create"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     fn row(boxes: usize, class: Class, pushes: Option<u32>, replans: u32, wall: f64) -> Row {
         let job = Job {
             name: format!("s{boxes}"),
