@@ -179,7 +179,14 @@ fn bad_survey_input_is_refused_with_exit_2_naming_the_problem() {
         ),
         (vec![], "<DIR>".into()),
         (vec![s(&empty), "--gen"], "cannot be used with".into()),
-        (vec![s(&empty), "--seed", "3"], "--gen".into()),
+        (
+            vec![s(&empty), "--seed", "3"],
+            "--seed is a generator flag: it needs --gen".into(),
+        ),
+        (
+            vec![s(&empty), "--wide"],
+            "--wide is a generator flag: it needs --gen".into(),
+        ),
         (
             vec!["--gen", "--boxes", "0"],
             "invalid value '0' for '--boxes".into(),

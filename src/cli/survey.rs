@@ -58,29 +58,30 @@ pub struct SurveyArgs {
     /// Generate the scenarios instead (`slp gen`'s generator, into `--out DIR/scenarios`).
     #[arg(long = "gen")]
     pub gen_scenarios: bool,
-    /// With --gen: the generator's seed.
-    #[arg(long, default_value_t = 11, requires = "gen_scenarios")]
-    pub seed: u64,
-    /// With --gen: how many scenarios.
-    #[arg(long, default_value_t = 12, requires = "gen_scenarios",
-          value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub count: u64,
-    /// With --gen: boxes per scenario, `N` or `A..B` inclusive, within 1..8.
-    #[arg(long, default_value = "1..3", value_parser = parse_box_range, requires = "gen_scenarios")]
-    pub boxes: BoxRange,
-    /// With --gen: hinges per scenario, 0 to 2 (`slp gen --hinges`).
-    #[arg(long, default_value_t = 0, requires = "gen_scenarios")]
-    pub hinges: usize,
+    // The --gen flags are options with their defaults in `generated`, so that `gen_only`
+    // sees which were given.
+    /// With --gen: the generator's seed (default 11).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// With --gen: how many scenarios (default 12).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub count: Option<u64>,
+    /// With --gen: boxes per scenario, `N` or `A..B` inclusive, within 1..8 (default 1..3).
+    #[arg(long, value_parser = parse_box_range)]
+    pub boxes: Option<BoxRange>,
+    /// With --gen: hinges per scenario, 0 to 2 (`slp gen --hinges`; default 0).
+    #[arg(long)]
+    pub hinges: Option<usize>,
     /// With --gen: support layouts to draw from (`slp gen --supports`).
-    #[arg(long, value_delimiter = ',', value_enum, requires = "gen_scenarios")]
+    #[arg(long, value_delimiter = ',', value_enum)]
     pub supports: Vec<SupportDraw>,
     /// With --gen: the held-out distribution (`slp gen --wide`).
-    #[arg(long, requires = "gen_scenarios")]
+    #[arg(long)]
     pub wide: bool,
     /// With --gen: the fraction of scenarios whose box 1 starts touching box 0 (`slp gen
-    /// --touching`).
-    #[arg(long, default_value_t = 0.0, value_parser = parse_fraction, requires = "gen_scenarios")]
-    pub touching: f64,
+    /// --touching`; default 0).
+    #[arg(long, value_parser = parse_fraction)]
+    pub touching: Option<f64>,
     /// The motion model each run plans and learns with (`slp run --estimator`; default: its
     /// default).
     #[arg(long, value_enum)]
@@ -630,6 +631,24 @@ pub fn format_text(report: &SurveyReport) -> String {
     t
 }
 
+/// The first generator flag given without `--gen`, if any.
+fn gen_only(args: &SurveyArgs) -> Option<&'static str> {
+    if args.gen_scenarios {
+        return None;
+    }
+    [
+        ("--seed", args.seed.is_some()),
+        ("--count", args.count.is_some()),
+        ("--boxes", args.boxes.is_some()),
+        ("--hinges", args.hinges.is_some()),
+        ("--supports", !args.supports.is_empty()),
+        ("--wide", args.wide),
+        ("--touching", args.touching.is_some()),
+    ]
+    .into_iter()
+    .find_map(|(flag, given)| given.then_some(flag))
+}
+
 /// Why the survey could not start (exit status 2).
 fn bad(message: impl std::fmt::Display) -> ExitCode {
     eprintln!("slp survey: {message}");
@@ -675,14 +694,14 @@ fn job_of(file: &Path) -> Result<Job, String> {
 /// `--gen`: generates into `dir` and returns the jobs.
 fn generated(args: &SurveyArgs, dir: &Path) -> Result<Vec<Job>, ExitCode> {
     let cfg = GenConfig {
-        count: usize::try_from(args.count).unwrap_or(usize::MAX),
-        boxes: args.boxes,
-        seed: args.seed,
-        hinges: args.hinges,
+        count: usize::try_from(args.count.unwrap_or(12)).unwrap_or(usize::MAX),
+        boxes: args.boxes.unwrap_or(BoxRange { min: 1, max: 3 }),
+        seed: args.seed.unwrap_or(11),
+        hinges: args.hinges.unwrap_or(0),
     };
     let widen = Widen {
         wide: args.wide,
-        touching: args.touching,
+        touching: args.touching.unwrap_or(0.0),
     };
     let scenarios = match generate_with(&cfg, &args.supports, widen) {
         Ok(s) => s,
@@ -849,6 +868,9 @@ fn work_dir(args: &SurveyArgs) -> Result<(PathBuf, bool), String> {
 /// `slp survey`.
 #[must_use]
 pub fn run(args: &SurveyArgs) -> ExitCode {
+    if let Some(flag) = gen_only(args) {
+        return bad(format!("{flag} is a generator flag: it needs --gen"));
+    }
     let (dir, temporary) = match work_dir(args) {
         Ok(d) => d,
         Err(e) => return bad(e),
