@@ -25,7 +25,10 @@
 //! 7. [`Phase::Stopped`]: the run is over ([`Executor::finish`] gives the report).
 //!
 //! A push the arm refuses ([`WorldError::Refused`]) is banned (its pusher path counts as
-//! unreachable from then on) and the loop replans, up to [`ExecConfig::max_refused`] times. The
+//! unreachable from then on) and the loop replans, up to [`ExecConfig::max_refused`] times. So
+//! is a push whose outcome was an outlier (the box did not move like a push: the pusher missed
+//! it, slid off a corner, it hit another): not learned from, the model would predict the same
+//! push again, and the world would answer it the same way. The
 //! loop never panics on what a world returns: a missing box, a non-finite pose or a malformed
 //! observation is a [`StopReason`]. What happens is reported as typed [`ExecEvent`]s in a
 //! [`Progress`]; their `Display` is the progress text.
@@ -820,7 +823,8 @@ pub struct PlanningCase {
     pub hinges: Vec<Hinge>,
     /// One frozen model per box.
     pub models: Vec<PlanningModel>,
-    /// Pushes the arm refused, pusher path start and end (refused again within 5 mm of both).
+    /// Banned pushes (the arm refused them, or their outcome was an outlier), pusher path start
+    /// and end (banned again within 5 mm of both).
     pub refused_paths_m: Vec<([f64; 2], [f64; 2])>,
     /// The planner's settings, seed included.
     pub rrt: RrtConfig,
@@ -2482,6 +2486,10 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
             > tuning.outlier_travel_fraction * travel.max(tuning.outlier_min_travel_m)
             || a_pred > tuning.outlier_angle_rad;
         let learned = if outlier {
+            // Not learned from, so planned again unless banned.
+            if let (Some(a), Some(z)) = (step.pusher_path_m.first(), step.pusher_path_m.last()) {
+                self.banned.paths.push((*a, *z));
+            }
             Err(PlannerError::IllConditioned {
                 what: "the box did not move like a push (contact lost?)",
             })

@@ -6,6 +6,8 @@
 //! The world is the Coulomb reference (each box its own friction, the simulator's support
 //! grid, the pusher landing where the planned path puts it on the true box), and, after one
 //! chosen push, the box is knocked: moved and turned by far more than any push of the plan.
+//! A second world holds one box still for its first pushes: an outlier push is not pushed
+//! again.
 
 mod common;
 #[path = "common/coulomb_world.rs"]
@@ -214,4 +216,87 @@ fn a_knocked_push_leaves_every_learned_model_unchanged_and_an_ordinary_one_does_
 #[test]
 fn a_knocked_push_is_not_learned_from_by_the_friction_estimator_either() {
     check::<LearnedFriction>("friction");
+}
+
+/// The Coulomb reference whose box 0 does not move for its first `stuck` pushes (caught on
+/// something, or the pusher misses it where the camera put it); every pusher path pushed is
+/// kept.
+struct StuckWorld {
+    inner: KnockedWorld,
+    stuck: usize,
+    paths: Vec<(usize, [f64; 2], [f64; 2])>,
+}
+
+impl World for StuckWorld {
+    fn observe(&mut self) -> Result<Vec<Option<PlanarPose>>, WorldError> {
+        self.inner.observe()
+    }
+
+    fn push(&mut self, step: &PlanStep) -> Result<PushFeedback, WorldError> {
+        if let (Some(a), Some(z)) = (step.pusher_path_m.first(), step.pusher_path_m.last()) {
+            self.paths.push((step.box_id, *a, *z));
+        }
+        if step.box_id == 0 && self.stuck > 0 {
+            self.stuck -= 1;
+            return Ok(PushFeedback { mean_force_n: None });
+        }
+        self.inner.push(step)
+    }
+}
+
+/// A push that did not move its box (an outlier: not learned from) is not pushed again: with
+/// the model unchanged, the planner would plan it again from the same observation, and the
+/// same world would answer it the same way until the budget ran out.
+#[test]
+fn a_push_that_did_not_move_its_box_is_not_pushed_again() {
+    let mut world = StuckWorld {
+        inner: KnockedWorld::new(0, [0.0; 3]),
+        stuck: 3,
+        paths: Vec::new(),
+    };
+    let task = three_boxes();
+    let budget = ExecConfig {
+        max_pushes: 40,
+        ..ExecConfig::default()
+    };
+    let mut exec = Executor::builder(&task, &REACH)
+        .config(&budget)
+        .model::<LearnedViscous>()
+        .build();
+    let mut outliers = Vec::new();
+    loop {
+        match exec.step(&mut world) {
+            Step::Finished => break,
+            Step::Progress(p) => {
+                if let ExecEvent::Pushed {
+                    push,
+                    learning: Learning::Outlier,
+                    ..
+                } = p.event
+                {
+                    outliers.push(push as usize - 1);
+                }
+            }
+            _ => {}
+        }
+    }
+    assert!(
+        outliers.len() >= 3,
+        "the stuck pushes are outliers: {outliers:?}"
+    );
+    let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.005;
+    for &k in &outliers {
+        let (b, a, z) = world.paths[k];
+        let again = world.paths[k + 1..]
+            .iter()
+            .position(|&(c, a2, z2)| c == b && near(a, a2) && near(z, z2));
+        assert!(
+            again.is_none(),
+            "push {} repeated as push {:?}",
+            k + 1,
+            again.map(|j| k + j + 2)
+        );
+    }
+    let report = exec.finish();
+    assert!(report.success, "{:?}", report.reason);
 }
