@@ -9,74 +9,17 @@
 //! `-- --nocapture` for the numbers.
 #![allow(clippy::unwrap_used)]
 
-use nalgebra::{SMatrix, Vector3};
-use slp_control::{IkConfig, IkSolver, IkTarget, Kinematics, RobotModel};
-use slp_hal::{ArmState, JointVec, N_JOINTS, PlanarPose};
+#[path = "common/arm_push.rs"]
+mod arm_push;
+use arm_push::{APPROACH_M, Pushed, SPEED_M_S, arm_push};
+
+use slp_hal::PlanarPose;
 use slp_planner::hinged::{PairEkf, PairObservation, PairPush};
 use slp_planner::{
     BoxSize, CoulombPatch, Edge, HingedPair, Noise, Push, PusherMotion, Viscous, simulate,
 };
+use slp_sim::SimConfig;
 use slp_sim::scenario::Scenario;
-use slp_sim::{Sim, SimConfig};
-
-const SPEED_M_S: f64 = 0.02;
-const APPROACH_M: f64 = 0.02;
-
-/// A straight push of the pusher centre from `from` along the unit `dir` for `travel_m` at
-/// [`SPEED_M_S`]; the boxes' poses before and after.
-fn arm_push(
-    scenario: &Scenario,
-    from: [f64; 2],
-    dir: [f64; 2],
-    travel_m: f64,
-) -> (Vec<PlanarPose>, Vec<PlanarPose>) {
-    let model = RobotModel::lwa3()
-        .unwrap()
-        .with_pusher_radius(scenario.pusher.radius_m)
-        .unwrap();
-    let kin = Kinematics::new(&model);
-    let z = scenario.pusher.radius_m + 0.005;
-    let start = Vector3::new(from[0], from[1], z);
-    let ik = IkSolver::new(kin.clone(), IkConfig::default());
-    let q0 = ik.solve_global(&IkTarget::at(start), None).unwrap().q;
-    let mut sim = Sim::new(&model, scenario, &SimConfig::default(), &q0).unwrap();
-    let zero = JointVec::zeros();
-    for _ in 0..200 {
-        sim.step(&zero);
-    }
-    let before = sim.box_poses();
-    let dt = 1e-3;
-    let ramp_s = 0.05;
-    let mut s_des = 0.0;
-    let mut t = 0.0;
-    let mut st = ArmState::default();
-    while s_des < travel_m || t < travel_m / SPEED_M_S + 0.3 {
-        sim.joint_state(&mut st);
-        let v = if s_des >= travel_m {
-            0.0
-        } else {
-            SPEED_M_S * (t / ramp_s).min(1.0)
-        };
-        s_des = (s_des + v * dt).min(travel_m);
-        let p_des = start + Vector3::new(dir[0], dir[1], 0.0) * s_des;
-        let p = kin.pusher_position(&st.q_rad);
-        let v_cmd = Vector3::new(dir[0], dir[1], 0.0) * v + (p_des - p) * 20.0;
-        let j = kin.position_jacobian(&st.q_rad);
-        let pinv = j.transpose() * (j * j.transpose()).try_inverse().unwrap();
-        let null = SMatrix::<f64, N_JOINTS, N_JOINTS>::identity() - pinv * j;
-        let qd = pinv * v_cmd + null * (q0 - st.q_rad) * 2.0;
-        sim.step(&qd);
-        t += dt;
-    }
-    // Pull back up and let everything settle.
-    for _ in 0..300 {
-        sim.joint_state(&mut st);
-        let j = kin.position_jacobian(&st.q_rad);
-        let pinv = j.transpose() * (j * j.transpose()).try_inverse().unwrap();
-        sim.step(&(pinv * Vector3::new(-dir[0], -dir[1], 0.0) * 0.05));
-    }
-    (before, sim.box_poses())
-}
 
 /// The viscous equivalent of a scenario box: `alpha1 = mu m g / v`, `c` of the simulator's
 /// 4 x 4 support grid.
@@ -150,7 +93,13 @@ fn the_pair_model_predicts_both_boxes_of_the_simulated_hinged_pair() {
             mu_pusher: mu_p,
         };
         // The pair in the simulator.
-        let (before, after) = arm_push(&sc, from, n_world, APPROACH_M + travel);
+        let Pushed { before, after, .. } = arm_push(
+            &sc,
+            &SimConfig::default(),
+            from,
+            n_world,
+            APPROACH_M + travel,
+        );
         let after = [after[0], after[1]];
         let push = PairPush {
             start: [before[0], before[1]],
@@ -172,7 +121,17 @@ fn the_pair_model_predicts_both_boxes_of_the_simulated_hinged_pair() {
         let mut alone = sc.clone();
         alone.boxes = vec![b];
         alone.hinges.clear();
-        let (b1, a1) = arm_push(&alone, from, n_world, APPROACH_M + travel);
+        let Pushed {
+            before: b1,
+            after: a1,
+            ..
+        } = arm_push(
+            &alone,
+            &SimConfig::default(),
+            from,
+            n_world,
+            APPROACH_M + travel,
+        );
         let single = Push {
             start: b1[0],
             ..push.single(&pair)

@@ -124,6 +124,6 @@ pub use push::{
 };
 pub use rrt::{
     PlanError, PlanningModel, RrtConfig, STOP_POLL_ITERATIONS, check_plan, plan, plan_hinged_until,
-    pusher_path, start_off_table_allowance_m, start_overlap_allowance_m, steer,
+    pusher_path, shallow_face, start_off_table_allowance_m, start_overlap_allowance_m, steer,
 };
 pub use viscous::{NormalPush, ShiftedViscous, Viscous};

@@ -103,6 +103,12 @@ pub struct RrtConfig {
     /// Largest spacing of the sampled instants of a push (box poses and pusher path), m of
     /// pusher travel.
     pub path_step_m: f64,
+    /// Least depth of a pushed box along the push, m ([`shallow_face`]): a face whose depth is
+    /// under it is not pushed while the box has a deeper one (a shallow box pushed at its
+    /// pusher's height tips over). 0 (the default, and a stored configuration without the
+    /// field): every face is pushed.
+    #[serde(default)]
+    pub min_push_depth_m: f64,
 }
 
 impl Default for RrtConfig {
@@ -123,6 +129,7 @@ impl Default for RrtConfig {
             max_offset_fraction: 0.6,
             goal_fraction: 0.5,
             path_step_m: 0.01,
+            min_push_depth_m: 0.0,
         }
     }
 }
@@ -195,6 +202,9 @@ impl RrtConfig {
         }
         if !(pos(self.goal_fraction) && self.goal_fraction <= 1.0) {
             return bad("goal_fraction must be in (0, 1]");
+        }
+        if !nonneg(self.min_push_depth_m) {
+            return bad("min_push_depth_m must be >= 0");
         }
         if !pos(self.path_step_m) {
             return bad("path_step_m must be positive");
@@ -630,6 +640,21 @@ pub(crate) fn pair_start(hinge: &Hinge, config: &[PlanarPose], m: usize) -> ([Pl
     (start, bend)
 }
 
+/// Whether pushing `edge` of a box of `size` is refused by [`RrtConfig::min_push_depth_m`]:
+/// the box's depth along that push is under `min_depth_m` and its other depth is greater (a
+/// box with no face deep enough is pushed on its deepest ones).
+///
+/// Why depth: a box sliding under a push at height `z_p` carries the table's friction,
+/// `mu m g`, against a force whose moment about the box's leading bottom edge is `mu m g z_p`;
+/// its weight holds it down with `m g x`, `x` the distance from its centre to that edge of its
+/// supports (half the depth for a box standing on its whole bottom, less on a warped one). It
+/// tips when `mu z_p > x`, whatever its mass or height.
+#[must_use]
+pub fn shallow_face(edge: Edge, size: BoxSize, min_depth_m: f64) -> bool {
+    let (half_depth, half_edge) = edge.half_extents(size);
+    2.0 * half_depth < min_depth_m && half_depth < half_edge
+}
+
 /// Boxes closer than this are in contact (touching, or seen overlapping), m.
 const CONTACT_M: f64 = 0.001;
 
@@ -785,6 +810,9 @@ fn steer_in<M: MotionModel>(
     let (durations, nd) = cfg.durations_s();
     let mut cands: Vec<Candidate> = Vec::with_capacity(8 * cfg.offsets_per_edge.max(1) as usize);
     for edge in Edge::ALL {
+        if shallow_face(edge, size, cfg.min_push_depth_m) {
+            continue;
+        }
         let (_, half_edge) = edge.half_extents(size);
         for k in 0..cfg.offsets_per_edge.max(1) {
             let offset_m = cfg.offset_m(k, half_edge);

@@ -9,7 +9,7 @@ use proptest::prelude::*;
 use slp_hal::PlanarPose;
 use slp_planner::geometry::{Footprint, overlap, separation};
 use slp_planner::{
-    Annulus, BoxSize, PlanError, PlanningModel, Problem, RrtConfig, STOP_POLL_ITERATIONS,
+    Annulus, BoxSize, Edge, PlanError, PlanningModel, Problem, RrtConfig, STOP_POLL_ITERATIONS,
     Tolerance, Viscous, check_plan, plan, plan_hinged_until,
 };
 
@@ -447,6 +447,52 @@ fn a_box_just_past_the_tables_edge_is_planned_back() {
     let e = plan(&p, &m, &REACH, &RrtConfig::default()).expect_err("far off the table");
     assert!(e.to_string().contains("box 0 at"), "{e}");
     assert!(e.to_string().contains("is off the table"), "{e}");
+}
+
+/// With a least push depth, a long narrow box is pushed only on its short faces (pushed on
+/// its long faces it would tip), and still reaches a goal that needs it moved sideways and
+/// turned.
+#[test]
+fn a_least_push_depth_keeps_the_plan_off_a_narrow_boxs_long_faces() {
+    let size = BoxSize::new(0.098, 0.042);
+    let p = Problem {
+        sizes: vec![size],
+        start: vec![PlanarPose::new(0.40, -0.10, 0.0)],
+        goal: vec![PlanarPose::new(0.52, -0.06, 0.4)],
+        table: TABLE,
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    };
+    let m = models(&p);
+    let cfg = RrtConfig {
+        min_push_depth_m: 0.05,
+        ..RrtConfig::default()
+    };
+    let pl = plan(&p, &m, &REACH, &cfg).expect("a plan on the short faces");
+    check_plan(&p, &pl).expect("valid plan");
+    for (k, s) in pl.steps.iter().enumerate() {
+        assert!(
+            matches!(s.push.edge, Edge::PosX | Edge::NegX),
+            "step {k} pushes {:?}",
+            s.push.edge
+        );
+    }
+    // Without it the planner uses the long faces too (so the check above can fail).
+    let free = plan(&p, &m, &REACH, &RrtConfig::default()).expect("a plan");
+    assert!(
+        free.steps
+            .iter()
+            .any(|s| matches!(s.push.edge, Edge::PosY | Edge::NegY))
+    );
+    let bad = RrtConfig {
+        min_push_depth_m: -1.0,
+        ..cfg
+    };
+    let e = plan(&p, &m, &REACH, &bad).expect_err("a negative depth");
+    assert!(e.to_string().contains("min_push_depth_m"), "{e}");
 }
 
 #[test]

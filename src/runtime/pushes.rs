@@ -49,6 +49,24 @@ pub fn push_height_m(radius_m: f64) -> f64 {
     radius_m + PUSH_ABOVE_RADIUS_M
 }
 
+/// The highest box-table friction the mission guards against tipping for.
+pub const TIPPING_FRICTION_BOUND: f64 = 0.9;
+
+/// Where the leading edge of a box's supports is taken to lie, as a fraction of its half depth
+/// along the push: a box does not stand on its very edges (a warped or soft bottom, rounded
+/// edges), so it tips before its geometry says.
+pub const TIPPING_SUPPORT_FRACTION: f64 = 0.7;
+
+/// The least depth along a push of a box pushed at height `push_z_m` that does not tip at
+/// [`TIPPING_FRICTION_BOUND`] with its supports' edge at [`TIPPING_SUPPORT_FRACTION`] of its
+/// half depth, m: a box slides under `mu m g` against a force at height `z_p`, which tips it
+/// over its leading edge when `mu z_p` exceeds that edge's distance from its centre
+/// (`slp_planner::shallow_face`). 5.1 cm for the 15 mm pusher.
+#[must_use]
+pub fn tipping_depth_m(push_z_m: f64) -> f64 {
+    2.0 * TIPPING_FRICTION_BOUND * push_z_m / TIPPING_SUPPORT_FRACTION
+}
+
 /// Why a push cannot be compiled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
