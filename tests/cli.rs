@@ -1,18 +1,9 @@
 //! The command line: bad input gets a clear message and exit status 2; good input works.
 #![allow(clippy::unwrap_used)]
 
-use std::process::{Command, Output};
-
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+#[path = "common/bin.rs"]
+mod bin;
+use bin::{slp, stderr};
 
 fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("slp-cli-test-{}", std::process::id()));

@@ -4,18 +4,13 @@
 //! physics it was not written as.
 #![allow(clippy::unwrap_used)]
 
-use std::process::{Command, Output};
+#[path = "common/bin.rs"]
+mod bin;
+use bin::slp;
 
 use slp_hal::PlanarPose;
 use slp_planner::push_log::{self, LogPose, LogPusher, LogSize, LoggedPush};
 use slp_planner::{BoxSize, CoulombPatch, logged_push};
-
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("slp-learn-from-{}", std::process::id()));

@@ -3,18 +3,9 @@
 //! refused with a clear message.
 #![allow(clippy::unwrap_used)]
 
-use std::process::{Command, Output};
-
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+#[path = "common/bin.rs"]
+mod bin;
+use bin::{slp, stderr};
 
 #[test]
 fn a_one_run_soak_injects_its_fault_and_the_stack_reacts_as_specified() {

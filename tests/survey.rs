@@ -3,19 +3,11 @@
 //! refused with exit status 2 and a message naming the problem.
 #![allow(clippy::unwrap_used)]
 
+#[path = "common/bin.rs"]
+mod bin;
+use bin::{slp, stderr};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn slp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_slp"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// A fresh directory of this test's own.
 fn scratch(tag: &str) -> PathBuf {

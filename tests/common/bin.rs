@@ -1,0 +1,17 @@
+//! Running the slp binary from an integration test.
+#![allow(dead_code)] // each test uses what it needs
+
+use std::process::{Command, Output};
+
+/// `slp ARGS`, run to its end.
+pub fn slp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(args)
+        .output()
+        .expect("the slp binary runs")
+}
+
+/// A finished process's standard error as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
