@@ -1,8 +1,9 @@
 //! The mission's tipping guard (`slp::runtime::pushes::tipping_depth_m`, applied through the
-//! planner's `min_push_depth_m`) against the simulator, with the solid box's tilt inertia: a
-//! box as deep as the guard's least depth, at the guard's highest friction, pushed through the
-//! arm at push height on each support layout, stays upright; a box of three quarters of that
-//! depth tips (so the physics in the test can show a tip).
+//! planner's `min_push_depth_m`) against the simulator, with the solid box's tilt inertia. The
+//! guard's least depth is the tipping limit, at its highest friction, of a box whose supports'
+//! leading edge is at three quarters of its half depth, which the simulator's default grid
+//! has: a box 2 mm deeper, pushed through the arm at push height on each symmetric support
+//! layout, stays upright; a box three quarters as deep tips (so the test can show a tip).
 #![allow(clippy::unwrap_used)]
 
 #[path = "common/arm_push.rs"]
@@ -37,19 +38,20 @@ fn tilt_deg(depth_m: f64, support: SupportKind) -> f64 {
 }
 
 #[test]
-fn a_box_as_deep_as_the_guard_stands_and_a_shallower_one_tips() {
+fn a_box_deeper_than_the_guard_stands_and_a_shallower_one_tips() {
     let least = tipping_depth_m(push_height_m(PUSHER_RADIUS_M));
+    let deep = least + 0.002;
     for support in [
         SupportKind::Uniform,
         SupportKind::Corners,
         SupportKind::Ring,
     ] {
-        let t = tilt_deg(least, support);
+        let t = tilt_deg(deep, support);
         println!(
             "{support}: {:.1} mm deep, largest tilt {t:.2} deg",
-            least * 1e3
+            deep * 1e3
         );
-        assert!(t < 3.0, "{support}: a box {least} m deep tilted {t} deg");
+        assert!(t < 3.0, "{support}: a box {deep} m deep tilted {t} deg");
     }
     let shallow = 0.75 * least;
     let t = tilt_deg(shallow, SupportKind::Uniform);

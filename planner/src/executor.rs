@@ -2311,7 +2311,7 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
         rrt: &RrtConfig,
     ) -> Result<Current, StopReason> {
         let prefer = (self.cfg.max_pushes.saturating_sub(self.run.pushes) / 2) as usize;
-        let planned = self.cfg.tuning.plan.plan_retrying(
+        let mut planned = self.cfg.tuning.plan.plan_retrying(
             problem,
             live,
             frozen,
@@ -2320,6 +2320,26 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
             prefer,
             &|| world.stop_requested(),
         );
+        // A plan that pushes shallow faces (a box may tip) is better than none.
+        let unguarded = RrtConfig {
+            min_push_depth_m: 0.0,
+            ..*rrt
+        };
+        let rrt = if rrt.min_push_depth_m > 0.0 && matches!(planned, Err(PlanError::NoPlan { .. }))
+        {
+            planned = self.cfg.tuning.plan.plan_retrying(
+                problem,
+                live,
+                frozen,
+                &self.banned,
+                &unguarded,
+                prefer,
+                &|| world.stop_requested(),
+            );
+            &unguarded
+        } else {
+            rrt
+        };
         let fallback = match &planned {
             Err(PlanError::NoPlan { .. }) if self.cfg.toward_goal_without_plan => {
                 toward_goal(problem, live, frozen, &self.banned, rrt)

@@ -106,7 +106,8 @@ pub struct RrtConfig {
     /// Least depth of a pushed box along the push, m ([`shallow_face`]): a face whose depth is
     /// under it is not pushed while the box has a deeper one (a shallow box pushed at its
     /// pusher's height tips over). 0 (the default, and a stored configuration without the
-    /// field): every face is pushed.
+    /// field): every face is pushed. The executor plans again without it when it finds no
+    /// plan with it.
     #[serde(default)]
     pub min_push_depth_m: f64,
 }

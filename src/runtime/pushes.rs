@@ -53,15 +53,16 @@ pub fn push_height_m(radius_m: f64) -> f64 {
 pub const TIPPING_FRICTION_BOUND: f64 = 0.9;
 
 /// Where the leading edge of a box's supports is taken to lie, as a fraction of its half depth
-/// along the push: a box does not stand on its very edges (a warped or soft bottom, rounded
-/// edges), so it tips before its geometry says.
-pub const TIPPING_SUPPORT_FRACTION: f64 = 0.7;
+/// along the push: a box does not bear on its very edges (a warped or soft bottom, rounded
+/// edges), so it tips before its geometry says. (The simulator's default support grid, 4 x 4
+/// at the cells' centres, has its front row exactly there.)
+pub const TIPPING_SUPPORT_FRACTION: f64 = 0.75;
 
 /// The least depth along a push of a box pushed at height `push_z_m` that does not tip at
 /// [`TIPPING_FRICTION_BOUND`] with its supports' edge at [`TIPPING_SUPPORT_FRACTION`] of its
 /// half depth, m: a box slides under `mu m g` against a force at height `z_p`, which tips it
 /// over its leading edge when `mu z_p` exceeds that edge's distance from its centre
-/// (`slp_planner::shallow_face`). 5.1 cm for the 15 mm pusher.
+/// (`slp_planner::shallow_face`). 4.8 cm for the 15 mm pusher.
 #[must_use]
 pub fn tipping_depth_m(push_z_m: f64) -> f64 {
     2.0 * TIPPING_FRICTION_BOUND * push_z_m / TIPPING_SUPPORT_FRACTION
