@@ -354,6 +354,12 @@ pub enum RejectReason {
         /// Number of blobs.
         blobs: usize,
     },
+    /// The blob held boxes that touch; its detections were replaced by the known boxes fitted
+    /// into it ([`crate::split`]).
+    Touching {
+        /// Number of boxes fitted.
+        boxes: usize,
+    },
 }
 
 /// A candidate that was not kept, and why.
@@ -946,7 +952,7 @@ fn crossing(prof: &[f64], d0: f64, step: f64, level: f64, from: usize) -> Option
 }
 
 /// Total-least-squares line through points: (point on it, unit direction).
-fn fit_line(pts: &[[f64; 2]]) -> Option<([f64; 2], [f64; 2])> {
+pub(crate) fn fit_line(pts: &[[f64; 2]]) -> Option<([f64; 2], [f64; 2])> {
     if pts.len() < 2 {
         return None;
     }
@@ -988,6 +994,59 @@ fn refine(
     threshold: f64,
     cfg: &IdentifyConfig,
 ) -> (ImageRect, [SideEdges; 4]) {
+    let sides = measure_sides(img, rect, threshold, cfg);
+    let mut lines = [None; 4];
+    for (line, side) in lines.iter_mut().zip(&sides) {
+        if side.top_px.len() >= 3 {
+            *line = fit_line(&side.top_px);
+        }
+    }
+    let mut corners = [[0.0; 2]; 4];
+    for (k, corner) in corners.iter_mut().enumerate() {
+        // Corner k lies between sides (k, k+1) in the order +e1, +e2, -e1, -e2.
+        match (lines[k], lines[(k + 1) % 4]) {
+            (Some(l0), Some(l1)) => match intersect(l0, l1) {
+                Some(p) => *corner = p,
+                None => return (*rect, sides),
+            },
+            _ => return (*rect, sides),
+        }
+    }
+    // corners: (+e1,+e2), (+e2,-e1), (-e1,-e2), (-e2,+e1)
+    let center = [
+        corners.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+        corners.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+    ];
+    let dist = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+    // Sides along e1: corner 1 -> corner 0 and corner 2 -> corner 3.
+    let l = (dist(corners[0], corners[1]) + dist(corners[3], corners[2])) / 2.0;
+    let br = (dist(corners[0], corners[3]) + dist(corners[1], corners[2])) / 2.0;
+    let v = [
+        corners[0][0] - corners[1][0] + corners[3][0] - corners[2][0],
+        corners[0][1] - corners[1][1] + corners[3][1] - corners[2][1],
+    ];
+    let refined = ImageRect::from_frame(center, v, l, br);
+    if !(refined.length_px.is_finite()
+        && (refined.center_px[0] - rect.center_px[0])
+            .hypot(refined.center_px[1] - rect.center_px[1])
+            < 3.0
+        && (refined.length_px - rect.length_px).abs() < 4.0
+        && (refined.breadth_px - rect.breadth_px).abs() < 4.0)
+    {
+        return (*rect, sides);
+    }
+    (refined, sides)
+}
+
+/// The edge points of `rect`'s four sides (order `+e1, +e2, -e1, -e2` of its axes), measured
+/// along each side's outward normal as [`refine`] describes, from 3 px inside the side to
+/// [`IdentifyConfig::side_search_px`] beyond it.
+pub(crate) fn measure_sides(
+    img: &GrayImage,
+    rect: &ImageRect,
+    threshold: f64,
+    cfg: &IdentifyConfig,
+) -> [SideEdges; 4] {
     let (e1, e2) = rect.axes();
     let c = rect.center_px;
     let (a, b) = (rect.length_px / 2.0, rect.breadth_px / 2.0);
@@ -1003,7 +1062,6 @@ fn refine(
     }
     let i_in = median(&mut inner);
     let mut sides: [SideEdges; 4] = Default::default();
-    let mut lines = [None; 4];
     let step = 0.25;
     let d0 = -3.0;
     let nsamp = ((cfg.side_search_px - d0) / step) as usize + 1;
@@ -1068,43 +1126,6 @@ fn refine(
             side.bottom_px.clear();
             side.top_px = std::mem::take(&mut bare_top);
         }
-        if side.top_px.len() >= 3 {
-            lines[k] = fit_line(&side.top_px);
-        }
     }
-    let mut corners = [[0.0; 2]; 4];
-    for (k, corner) in corners.iter_mut().enumerate() {
-        // Corner k lies between sides (k, k+1) in the order +e1, +e2, -e1, -e2.
-        match (lines[k], lines[(k + 1) % 4]) {
-            (Some(l0), Some(l1)) => match intersect(l0, l1) {
-                Some(p) => *corner = p,
-                None => return (*rect, sides),
-            },
-            _ => return (*rect, sides),
-        }
-    }
-    // corners: (+e1,+e2), (+e2,-e1), (-e1,-e2), (-e2,+e1)
-    let center = [
-        corners.iter().map(|p| p[0]).sum::<f64>() / 4.0,
-        corners.iter().map(|p| p[1]).sum::<f64>() / 4.0,
-    ];
-    let dist = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
-    // Sides along e1: corner 1 -> corner 0 and corner 2 -> corner 3.
-    let l = (dist(corners[0], corners[1]) + dist(corners[3], corners[2])) / 2.0;
-    let br = (dist(corners[0], corners[3]) + dist(corners[1], corners[2])) / 2.0;
-    let v = [
-        corners[0][0] - corners[1][0] + corners[3][0] - corners[2][0],
-        corners[0][1] - corners[1][1] + corners[3][1] - corners[2][1],
-    ];
-    let refined = ImageRect::from_frame(center, v, l, br);
-    if !(refined.length_px.is_finite()
-        && (refined.center_px[0] - rect.center_px[0])
-            .hypot(refined.center_px[1] - rect.center_px[1])
-            < 3.0
-        && (refined.length_px - rect.length_px).abs() < 4.0
-        && (refined.breadth_px - rect.breadth_px).abs() < 4.0)
-    {
-        return (*rect, sides);
-    }
-    (refined, sides)
+    sides
 }
