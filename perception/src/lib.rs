@@ -19,6 +19,7 @@ pub mod hinge;
 pub mod identify;
 pub mod model3d;
 pub mod pipeline;
+pub mod split;
 pub mod track;
 
 use std::path::Path;
@@ -39,6 +40,7 @@ pub use model3d::{Box3, FitConfig, fit_box};
 pub use pipeline::{
     LabelConfig, Labeller, Observed, PerceivedBox, Pipeline, PipelineConfig, Placement,
 };
+pub use split::{ExpectedBox, SplitBox, SplitConfig};
 pub use track::{Tracker, TrackerConfig};
 
 /// Maps an image rectangle through `map` (image -> world plane) corner by corner: the box's top

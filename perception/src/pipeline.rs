@@ -22,8 +22,9 @@ use serde::ser::{SerializeStruct, Serializer};
 use slp_hal::BoxFootprint;
 
 use crate::calib::{Calibration, Correspondence, MarkerConfig, find_marker};
-use crate::identify::{Identification, IdentifyConfig, ImageRect, identify_image};
+use crate::identify::{Detection, Identification, IdentifyConfig, ImageRect, identify_image};
 use crate::model3d::{FitConfig, fit_box};
+use crate::split::{ExpectedBox, SplitConfig, separate};
 use crate::track::{Tracker, TrackerConfig, continue_angle, hungarian};
 use crate::{PerceptionError, rect_to_plane, serialize_footprint_fields};
 
@@ -212,6 +213,8 @@ pub struct PipelineConfig {
     pub tracker: TrackerConfig,
     /// Labelling.
     pub labels: LabelConfig,
+    /// Splitting blobs of boxes that touch ([`crate::split`]).
+    pub split: SplitConfig,
 }
 
 /// How a box was placed in the world.
@@ -223,13 +226,16 @@ pub enum Placement {
     /// Its top face mapped to the calibration plane by the chosen plane map
     /// ([`rect_to_plane`]).
     Plane,
+    /// A box a split placed ([`crate::split`]): its top face back-projected with the projective
+    /// camera onto the plane of its height (the known one, else the fit's prior).
+    SplitTop,
 }
 
 /// A box the pipeline saw, with its label.
 ///
 /// Serialised flat, in the layout of the reports that print it (the perception node's
 /// `last_boxes`): `id`, `x_m`, `y_m`, `theta_rad`, `length_m`, `breadth_m` (the footprint's
-/// `width_m`), `height_m`, `placement`, `image_rect`.
+/// `width_m`), `height_m`, `placement`, `split`, `image_rect`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PerceivedBox {
     /// The label: index into the pipeline's labels.
@@ -241,17 +247,21 @@ pub struct PerceivedBox {
     pub height_m: Option<f64>,
     /// How it was placed.
     pub placement: Placement,
+    /// It came from a split (of a merged contour by identification, or of a blob of touching
+    /// boxes by [`crate::split`]): a side or more of it was not seen, weigh it lower.
+    pub split: bool,
     /// The rectangle identification found, image pixels.
     pub image_rect: ImageRect,
 }
 
 impl Serialize for PerceivedBox {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        let mut s = serializer.serialize_struct("PerceivedBox", 9)?;
+        let mut s = serializer.serialize_struct("PerceivedBox", 10)?;
         s.serialize_field("id", &self.id)?;
         serialize_footprint_fields(&mut s, &self.footprint)?;
         s.serialize_field("height_m", &self.height_m)?;
         s.serialize_field("placement", &self.placement)?;
+        s.serialize_field("split", &self.split)?;
         s.serialize_field("image_rect", &self.image_rect)?;
         s.end()
     }
@@ -279,6 +289,8 @@ pub struct Pipeline {
     marker_resolution: Option<[u32; 2]>,
     calibration: Option<Calibration>,
     labeller: Labeller,
+    /// Known `[length, width, height]` per label, metres.
+    sizes: Vec<Option<[f64; 3]>>,
 }
 
 impl Pipeline {
@@ -292,7 +304,25 @@ impl Pipeline {
             marker_resolution: None,
             calibration: None,
             labeller: Labeller::new(labels, cfg.labels, cfg.tracker),
+            sizes: Vec::new(),
         }
+    }
+
+    /// Gives the boxes' sizes, `[length, width, height]` in metres per label (`None` or a
+    /// missing entry: not known; a size that is not finite and positive counts as not known).
+    /// The split of touching boxes ([`crate::split`]) fits boxes of these sizes, and places
+    /// them at these heights; a label without one is fitted with its last measured footprint.
+    pub fn set_sizes(&mut self, sizes: Vec<Option<[f64; 3]>>) {
+        self.sizes = sizes
+            .into_iter()
+            .map(|s| s.filter(|s| s.iter().all(|v| v.is_finite() && *v > 0.0)))
+            .collect();
+    }
+
+    /// The sizes given, per label.
+    #[must_use]
+    pub fn sizes(&self) -> &[Option<[f64; 3]>] {
+        &self.sizes
     }
 
     /// The settings.
@@ -425,9 +455,23 @@ impl Pipeline {
         if size != cal.resolution {
             return Err(wrong_size(size, cal.resolution));
         }
-        let identification = identify_image(image, &self.cfg.identify)?;
+        let mut identification = identify_image(image, &self.cfg.identify)?;
+        let expected = self.expected_boxes(cal);
+        let splits = separate(
+            image,
+            &mut identification,
+            &expected,
+            &self.cfg.identify,
+            &self.cfg.split,
+        );
         let mut placed = Vec::with_capacity(identification.detections.len());
-        for det in &identification.detections {
+        for (k, det) in identification.detections.iter().enumerate() {
+            if let Some(s) = splits.iter().find(|s| s.detection == k)
+                && let Some(b) = self.place_split(det, s.label, cal)
+            {
+                placed.push(b);
+                continue;
+            }
             let b3 = cal
                 .projective
                 .as_ref()
@@ -438,6 +482,7 @@ impl Pipeline {
                     footprint: b.footprint,
                     height_m: Some(b.height_m),
                     placement: Placement::Projective3d,
+                    split: det.split,
                     image_rect: det.rect,
                 },
                 None => PerceivedBox {
@@ -445,6 +490,7 @@ impl Pipeline {
                     footprint: rect_to_plane(&det.rect, |uv| cal.image_to_plane(uv)),
                     height_m: None,
                     placement: Placement::Plane,
+                    split: det.split,
                     image_rect: det.rect,
                 },
             };
@@ -472,6 +518,146 @@ impl Pipeline {
             identification,
         })
     }
+}
+
+impl Pipeline {
+    /// Label `l`'s `[length, width, height]`: the size given, else its last footprint's with
+    /// the fit's prior height.
+    fn size_of(&self, l: usize) -> Option<[f64; 3]> {
+        self.known_size(l).or_else(|| {
+            self.labeller
+                .state(l)
+                .map(|s| [s.last.length_m, s.last.width_m, self.cfg.fit.height_prior_m])
+        })
+    }
+
+    /// Label `l`'s size as given, `[length, width, height]` with `length >= width`.
+    fn known_size(&self, l: usize) -> Option<[f64; 3]> {
+        self.sizes.get(l).copied().flatten().map(|[a, b, h]| {
+            let (long, short) = if a >= b { (a, b) } else { (b, a) };
+            [long, short, h]
+        })
+    }
+
+    /// The labels as the split sees them: top faces in the image where each was last seen (or
+    /// at its rough position, of unknown angle), of its size.
+    fn expected_boxes(&self, cal: &Calibration) -> Vec<ExpectedBox> {
+        let mut out = Vec::new();
+        for (l, rough) in self.labeller.labels().iter().enumerate() {
+            let Some([len, wid, h]) = self.size_of(l) else {
+                continue;
+            };
+            let last = self.labeller.state(l).map(|s| s.last.pose);
+            let (x, y, th) =
+                last.map_or((rough[0], rough[1], 0.0), |p| (p.x_m, p.y_m, p.theta_rad));
+            let (s, c) = th.sin_cos();
+            let corner = |a: f64, b: f64| {
+                let (u, v) = (a * len / 2.0, b * wid / 2.0);
+                [x + u * c - v * s, y + u * s + v * c]
+            };
+            let world = [
+                corner(1.0, 1.0),
+                corner(-1.0, 1.0),
+                corner(-1.0, -1.0),
+                corner(1.0, -1.0),
+            ];
+            let mut px = [[0.0; 2]; 4];
+            let mut ok = true;
+            for (p, w) in px.iter_mut().zip(world) {
+                match world_to_image(cal, w, h) {
+                    Some(q) => *p = q,
+                    None => ok = false,
+                }
+            }
+            if !ok {
+                continue;
+            }
+            let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+            let l_px = (d(px[0], px[1]) + d(px[3], px[2])) / 2.0;
+            let w_px = (d(px[0], px[3]) + d(px[1], px[2])) / 2.0;
+            let v = [
+                px[0][0] - px[1][0] + px[3][0] - px[2][0],
+                px[0][1] - px[1][1] + px[3][1] - px[2][1],
+            ];
+            let centre = [
+                px.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+                px.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+            ];
+            let (size_px, turn) = if l_px >= w_px {
+                ([l_px, w_px], 0.0)
+            } else {
+                ([w_px, l_px], std::f64::consts::FRAC_PI_2)
+            };
+            out.push(ExpectedBox {
+                label: l,
+                center_px: centre,
+                theta_rad: last.map(|_| v[1].atan2(v[0]) + turn),
+                size_px,
+                size_known: self.known_size(l).is_some(),
+            });
+        }
+        out
+    }
+
+    /// A split's box in the world: its top face back-projected at its height.
+    fn place_split(
+        &self,
+        det: &Detection,
+        label: usize,
+        cal: &Calibration,
+    ) -> Option<PerceivedBox> {
+        let cam = cal.projective.as_ref()?;
+        let h = self
+            .size_of(label)
+            .map_or(self.cfg.fit.height_prior_m, |s| s[2]);
+        let footprint = rect_to_plane(&det.rect, |uv| {
+            cam.back_project(uv, h).unwrap_or([f64::NAN, f64::NAN])
+        });
+        let p = footprint.pose;
+        if !(p.x_m.is_finite() && p.y_m.is_finite() && footprint.length_m.is_finite()) {
+            return None;
+        }
+        Some(PerceivedBox {
+            id: usize::MAX,
+            footprint,
+            height_m: Some(h),
+            placement: Placement::SplitTop,
+            split: true,
+            image_rect: det.rect,
+        })
+    }
+}
+
+/// The image point of world `w` at height `h`: projected with the projective camera, else the
+/// chosen plane map inverted (Newton's method on it; the height is then the plane's).
+fn world_to_image(cal: &Calibration, w: [f64; 2], h: f64) -> Option<[f64; 2]> {
+    if let Some(cam) = &cal.projective {
+        return cam.project([w[0], w[1], h]);
+    }
+    let mut uv = [
+        f64::from(cal.resolution[0]) / 2.0,
+        f64::from(cal.resolution[1]) / 2.0,
+    ];
+    for _ in 0..20 {
+        let f = cal.image_to_plane(uv);
+        let r = [f[0] - w[0], f[1] - w[1]];
+        if r[0].hypot(r[1]) < 1e-7 {
+            return Some(uv);
+        }
+        let fu = cal.image_to_plane([uv[0] + 1.0, uv[1]]);
+        let fv = cal.image_to_plane([uv[0], uv[1] + 1.0]);
+        let (a, b, c, d) = (fu[0] - f[0], fv[0] - f[0], fu[1] - f[1], fv[1] - f[1]);
+        let det = a * d - b * c;
+        if !det.is_finite() || det.abs() < 1e-15 {
+            return None;
+        }
+        uv = [
+            uv[0] - (d * r[0] - b * r[1]) / det,
+            uv[1] - (-c * r[0] + a * r[1]) / det,
+        ];
+    }
+    let f = cal.image_to_plane(uv);
+    ((f[0] - w[0]).hypot(f[1] - w[1]) < 1e-5).then_some(uv)
 }
 
 fn wrong_size(got: [u32; 2], want: [u32; 2]) -> PerceptionError {
@@ -617,6 +803,7 @@ mod tests {
             footprint: o(0.5, -0.25, 0.75, 0.125, 0.0625),
             height_m: Some(0.05),
             placement: Placement::Plane,
+            split: false,
             image_rect: ImageRect {
                 center_px: [320.0, 240.0],
                 theta_rad: 0.5,
@@ -627,7 +814,7 @@ mod tests {
         let json = serde_json::to_string(&b).unwrap_or_default();
         assert_eq!(
             json,
-            r#"{"id":2,"x_m":0.5,"y_m":-0.25,"theta_rad":0.75,"length_m":0.125,"breadth_m":0.0625,"height_m":0.05,"placement":"plane","image_rect":{"center_px":[320.0,240.0],"theta_rad":0.5,"length_px":40.0,"breadth_px":20.0}}"#
+            r#"{"id":2,"x_m":0.5,"y_m":-0.25,"theta_rad":0.75,"length_m":0.125,"breadth_m":0.0625,"height_m":0.05,"placement":"plane","split":false,"image_rect":{"center_px":[320.0,240.0],"theta_rad":0.5,"length_px":40.0,"breadth_px":20.0}}"#
         );
     }
 

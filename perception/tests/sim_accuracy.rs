@@ -473,3 +473,205 @@ fn a_pair_bent_into_contact_at_a_corner_is_two_boxes() {
     }
     check_accuracy_within(&s, 0.0025, 0.0035);
 }
+
+/// One touching scene: `boxes` (size `[l, w, h]`, pose) rendered with the `one-box` camera, a
+/// pipeline labelled 5 mm off each box's centre and given the sizes observes one frame; each
+/// label's box is compared with its truth. Returns the worst (position m, angle rad, size m).
+fn observe_touching(
+    name: &str,
+    boxes: &[([f64; 3], [f64; 3])],
+    labels: &[[f64; 2]],
+    sizes: &[Option<[f64; 3]>],
+) -> Vec<slp_perception::PerceivedBox> {
+    use slp_perception::{Pipeline, PipelineConfig};
+    let s = Scenario::builtin("one-box").unwrap();
+    let cal = calibrate(&s);
+    let scene: Vec<SceneBox> = boxes
+        .iter()
+        .map(|(size, p)| SceneBox {
+            pose: PlanarPose::new(p[0], p[1], p[2]),
+            size_m: *size,
+            base_z_m: 0.0,
+        })
+        .collect();
+    let mut frame = GrayFrame::default();
+    render(&s, &scene, Some([0.15, 0.30, 0.10]), &mut frame);
+    let mut p = Pipeline::new(labels.to_vec(), PipelineConfig::default());
+    p.set_sizes(sizes.to_vec());
+    p.set_calibration(cal);
+    let img = frame_to_image(&frame).unwrap();
+    let seen = p.observe(&img, 0).unwrap();
+    println!(
+        "{name}: {} boxes, {} unlabelled, rejections {:?}",
+        seen.boxes.len(),
+        seen.unlabelled.len(),
+        seen.identification.rejections
+    );
+    seen.boxes
+}
+
+/// The worst errors of `seen` against `boxes` (label `i` is box `i`): position (m), heading
+/// (rad, modulo pi) and size (m, length and width); every box must be seen and split-marked
+/// as `split`.
+fn touching_errors(
+    name: &str,
+    boxes: &[([f64; 3], [f64; 3])],
+    seen: &[slp_perception::PerceivedBox],
+) -> (f64, f64, f64) {
+    assert_eq!(seen.len(), boxes.len(), "{name}: {seen:?}");
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    for (i, (size, p)) in boxes.iter().enumerate() {
+        let b = seen.iter().find(|b| b.id == i).unwrap();
+        let f = b.footprint;
+        let pos = (f.pose.x_m - p[0]).hypot(f.pose.y_m - p[1]);
+        let ang = slp_hal::math::angle_error(p[2], f.pose.theta_rad, std::f64::consts::PI);
+        let (l, w) = (size[0].max(size[1]), size[0].min(size[1]));
+        let sz = (f.length_m - l).abs().max((f.width_m - w).abs());
+        println!(
+            "  {name} box {i}: pos {:.2} mm ang {:.3} deg size {:.2} mm ({:?}, split {})",
+            pos * 1e3,
+            ang.to_degrees(),
+            sz * 1e3,
+            b.placement,
+            b.split
+        );
+        worst = (worst.0.max(pos), worst.1.max(ang), worst.2.max(sz));
+    }
+    worst
+}
+
+/// Two boxes `a` and `b` (sizes) with their centres `d_m` apart along the normal of heading
+/// `th_deg`, around `(x, y)`: face to face along their length sides.
+fn face_to_face(
+    a: [f64; 3],
+    b: [f64; 3],
+    x: f64,
+    y: f64,
+    th_deg: f64,
+    gap_m: f64,
+) -> Vec<([f64; 3], [f64; 3])> {
+    let th = th_deg.to_radians();
+    let n = [-th.sin(), th.cos()];
+    let (ha, hb) = (a[1] / 2.0, b[1] / 2.0);
+    // The contact line sits where a's side ends: centres at -(ha + gap/2) and +(hb + gap/2).
+    let oa = -(ha + gap_m / 2.0);
+    let ob = hb + gap_m / 2.0;
+    vec![
+        (a, [x + oa * n[0], y + oa * n[1], th]),
+        (b, [x + ob * n[0], y + ob * n[1], th]),
+    ]
+}
+
+fn labels_of(boxes: &[([f64; 3], [f64; 3])]) -> (Vec<[f64; 2]>, Vec<Option<[f64; 3]>>) {
+    (
+        boxes
+            .iter()
+            .map(|(_, p)| [p[0] + 0.004, p[1] - 0.003])
+            .collect(),
+        boxes.iter().map(|(s, _)| Some(*s)).collect(),
+    )
+}
+
+/// Two 8 x 5 x 5 cm boxes face to face, 0 and 1 mm apart (under a pixel: one blob), aligned
+/// with the table and turned 20 degrees, at the touching-pair scenario's place and off the
+/// optical axis. Each is found with the centre within 1.5 mm, the heading within 1 degree and
+/// the size within 2 mm (measured: see docs/perception-split.md).
+#[test]
+fn boxes_face_to_face_are_split_into_the_known_boxes() {
+    let size = [0.08, 0.05, 0.05];
+    for (x, y) in [(0.45, 0.0), (0.36, 0.17)] {
+        for th in [0.0, 20.0] {
+            for gap in [0.0, 0.001] {
+                let name = format!("face to face at ({x}, {y}), {th} deg, gap {gap} m");
+                let boxes = face_to_face(size, size, x, y, th, gap);
+                let (labels, sizes) = labels_of(&boxes);
+                let seen = observe_touching(&name, &boxes, &labels, &sizes);
+                let (pos, ang, sz) = touching_errors(&name, &boxes, &seen);
+                assert!(pos <= 0.0015, "{name}: position {pos}");
+                assert!(ang <= 1f64.to_radians(), "{name}: heading {ang}");
+                assert!(sz <= 0.002, "{name}: size {sz}");
+            }
+        }
+    }
+}
+
+/// A box whose corner touches another's long side, turned 30 degrees, and a pair bent by 10
+/// degrees whose near corners touch (as a hinged pair bends): both boxes found.
+#[test]
+fn a_corner_against_a_side_is_two_boxes() {
+    let size = [0.08, 0.05, 0.05];
+    for (name, th_b) in [("corner at 30 deg", 30f64), ("bent 10 deg", 10.0)] {
+        let t = th_b.to_radians();
+        // b's lowest corner (body (-l/2, -w/2)) on a's +y side, y = 0.025.
+        let low = -(size[0] / 2.0 * t.sin() + size[1] / 2.0 * t.cos());
+        let cx = -size[0] / 2.0 * t.cos() + size[1] / 2.0 * t.sin();
+        let (x, y) = (0.47, 0.025 - low);
+        let boxes = vec![(size, [0.45, 0.0, 0.0]), (size, [x, y, t])];
+        // The corner at (x + cx, 0.025) lies on a's side.
+        assert!((x + cx - 0.45).abs() < 0.04);
+        let (labels, sizes) = labels_of(&boxes);
+        let seen = observe_touching(name, &boxes, &labels, &sizes);
+        let (pos, ang, sz) = touching_errors(name, &boxes, &seen);
+        assert!(pos <= 0.002, "{name}: position {pos}");
+        assert!(ang <= 2f64.to_radians(), "{name}: heading {ang}");
+        assert!(sz <= 0.003, "{name}: size {sz}");
+    }
+}
+
+/// Boxes of different sizes face to face (8 x 5 and 6 x 4 cm, offset along the contact), and a
+/// 7 cm tall box against a 5 cm one: both found, placed at their known heights.
+#[test]
+fn touching_boxes_of_different_sizes_and_heights_are_two_boxes() {
+    let cases = [
+        (
+            "8x5 against 6x4",
+            vec![
+                ([0.08, 0.05, 0.05], [0.45, 0.0, 0.0]),
+                ([0.06, 0.04, 0.05], [0.46, 0.045, 0.0]),
+            ],
+        ),
+        (
+            "7 cm tall against 5 cm",
+            face_to_face([0.08, 0.05, 0.07], [0.08, 0.05, 0.05], 0.42, 0.08, 0.0, 0.0),
+        ),
+        (
+            "7 cm tall against 5 cm at 20 deg",
+            face_to_face(
+                [0.08, 0.05, 0.05],
+                [0.08, 0.05, 0.07],
+                0.50,
+                -0.10,
+                20.0,
+                0.0,
+            ),
+        ),
+    ];
+    for (name, boxes) in cases {
+        let (labels, sizes) = labels_of(&boxes);
+        let seen = observe_touching(name, &boxes, &labels, &sizes);
+        let (pos, ang, sz) = touching_errors(name, &boxes, &seen);
+        assert!(pos <= 0.002, "{name}: position {pos}");
+        assert!(ang <= 1.5f64.to_radians(), "{name}: heading {ang}");
+        assert!(sz <= 0.003, "{name}: size {sz}");
+    }
+}
+
+/// One 10 x 8 cm box whose size is known is not split, though a small box's rough position
+/// (5 x 4 cm) lies on it; without sizes, nothing is split either.
+#[test]
+fn a_big_box_is_not_split_when_the_sizes_say_it_is_one() {
+    let boxes = vec![([0.10, 0.08, 0.05], [0.45, 0.05, 0.3])];
+    let labels = vec![[0.44, 0.05], [0.47, 0.06]];
+    for sizes in [
+        vec![Some([0.10, 0.08, 0.05]), Some([0.05, 0.04, 0.05])],
+        vec![None, None],
+    ] {
+        let seen = observe_touching("one big box", &boxes, &labels, &sizes);
+        assert_eq!(seen.len(), 1, "{seen:?}");
+        let b = &seen[0];
+        assert_eq!(b.id, 0);
+        assert!(!b.split);
+        assert!((b.footprint.length_m - 0.10).abs() < 0.003, "{b:?}");
+        assert!((b.footprint.width_m - 0.08).abs() < 0.003, "{b:?}");
+    }
+}
