@@ -288,6 +288,9 @@ pub struct PerceptionSetup<C> {
     /// The rough world `(x, y)` of each box, metres: box `i` is reported with id `i` (in the
     /// simulator: the scenario's start positions).
     pub labels: Vec<[f64; 2]>,
+    /// Each box's `[length, width, height]`, metres, where known (in the simulator: the
+    /// scenario's sizes): the split of touching boxes fits these ([`Pipeline::set_sizes`]).
+    pub sizes: Vec<Option<[f64; 3]>>,
     /// Identification, marker search, 3D fit, tracking and labelling settings.
     pub pipeline: PipelineConfig,
     /// A saved calibration to start with (`None`: calibrate with `Marker` and `Calibrate`
@@ -310,6 +313,7 @@ impl<C> PerceptionSetup<C> {
         Self {
             camera,
             labels,
+            sizes: Vec::new(),
             pipeline,
             calibration: None,
             frame_timeout,
@@ -321,7 +325,7 @@ impl<C> PerceptionSetup<C> {
 
 impl PerceptionSetup<SimSceneCamera> {
     /// The simulator's setup: the camera of `scenario` over the scenes of `names`, labels at the
-    /// scenario's start positions.
+    /// scenario's start positions, sizes the scenario's.
     ///
     /// # Errors
     /// As [`SimSceneCamera::new`].
@@ -335,11 +339,9 @@ impl PerceptionSetup<SimSceneCamera> {
             .iter()
             .map(|b| [b.start.x_m, b.start.y_m])
             .collect();
-        Ok(Self::new(
-            SimSceneCamera::new(names, scenario)?,
-            labels,
-            frame_timeout,
-        ))
+        let mut setup = Self::new(SimSceneCamera::new(names, scenario)?, labels, frame_timeout);
+        setup.sizes = scenario.boxes.iter().map(|b| Some(b.size_m)).collect();
+        Ok(setup)
     }
 }
 
@@ -416,6 +418,7 @@ impl<C> PerceptionSetup<C> {
         let Self {
             camera,
             labels,
+            sizes,
             pipeline,
             calibration,
             frame_timeout,
@@ -425,6 +428,7 @@ impl<C> PerceptionSetup<C> {
         PerceptionSetup {
             camera: wrap(camera),
             labels,
+            sizes,
             pipeline,
             calibration,
             frame_timeout,
@@ -514,6 +518,7 @@ pub fn run_perception_with<C: Camera>(
         None
     };
     let mut pipeline = Pipeline::new(setup.labels.clone(), setup.pipeline);
+    pipeline.set_sizes(setup.sizes.clone());
     let calibrated = setup.calibration.is_some();
     if let Some(c) = setup.calibration {
         pipeline.set_calibration(c);
