@@ -1,7 +1,8 @@
 //! Perception for slp (paper section II): calibration of the overhead camera against the arm
 //! ([`calib`]: the paper's affine map, eq. 1, a homography, and a full projective camera),
 //! identification of boxes in a grey image ([`identify()`]: threshold, Canny, contours, rotated
-//! rectangles, the paper's filters), boxes fitted in 3D ([`model3d`]) and tracking them between
+//! rectangles, the paper's filters), blobs of touching boxes split into the boxes of known sizes
+//! ([`split`]), boxes fitted in 3D ([`model3d`]) and tracking them between
 //! frames ([`track`]: optimal assignment); hinges between boxes from their relative motion
 //! ([`hinge`]: paper section III-C, and a rigid/revolute/free model comparison); the robot's
 //! perception state across frames ([`pipeline`]: calibration pairs, boxes with the user's stable

@@ -14,6 +14,12 @@
 //! nearest its previous angle, modulo the box's symmetry (pi, or pi/2 for a square), so a box
 //! turned by 100 degrees over several frames reads 100 degrees, not -80.
 //!
+//! Boxes that touch make one blob of the threshold mask; with the boxes' sizes
+//! ([`Pipeline::set_sizes`], else each label's last measured footprint) and the labels' last
+//! sightings, [`crate::split`] refits such a blob as the boxes it must hold. Those boxes are
+//! placed at their known height (the projective camera's back-projection of the top face,
+//! [`Placement::SplitTop`]) and reported with [`PerceivedBox::split`].
+//!
 //! The logic that needs no image is in [`Labeller`], testable on world observations alone.
 
 use image::GrayImage;
@@ -435,9 +441,10 @@ impl Pipeline {
         self.labeller.reset();
     }
 
-    /// Identifies the boxes in `image` (exposed at `stamp_ns`), places each in the world (the 3D
-    /// box fit when the calibration has a projective camera and the fit succeeds, else the plane
-    /// map), tracks and labels them.
+    /// Identifies the boxes in `image` (exposed at `stamp_ns`), splits blobs of touching boxes
+    /// ([`crate::split`]), places each box in the world (a split's at its known height; else
+    /// the 3D box fit when the calibration has a projective camera and the fit succeeds, else
+    /// the plane map), tracks and labels them.
     ///
     /// # Errors
     /// [`PerceptionError::BadCalibration`] before a calibration was solved or set (with

@@ -289,7 +289,10 @@ fn initial_placements(blob: &ImageRect, members: &[ExpectedBox]) -> Vec<Vec<Rect
     inits
 }
 
-/// Most edge points of a side farther than this from the fitted side are not its, pixels.
+/// A detection and, for a split's, its label and the sides seen.
+type Placed = (Detection, Option<(usize, [bool; 4])>);
+
+/// Edge points farther than this from the fitted side are not the side's, pixels.
 const SIDE_REACH_PX: f64 = 2.0;
 
 /// Measures `fit`'s sides on `img` (see the module docs) and settles its pose and extents:
@@ -382,6 +385,100 @@ fn settle(
     (r.image_rect(), seen, sides)
 }
 
+/// The blob `blob` of `labels` as a fit's window (4 px around it) and its own rectangle; `None`
+/// when it reaches the border, lies by the arm's `marker_px`, or has an area nearer the largest
+/// member's than the members' summed area.
+fn blob_window(
+    labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>,
+    blob: u32,
+    members: &[ExpectedBox],
+    marker_px: Option<[f64; 2]>,
+    icfg: &IdentifyConfig,
+) -> Option<(Window, ImageRect)> {
+    let (w, h) = labels.dimensions();
+    // The blob's pixels and window.
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    let mut area = 0usize;
+    let mut pts: Vec<[f64; 2]> = Vec::new();
+    for (x, y, l) in labels.enumerate_pixels() {
+        if l[0] == blob {
+            area += 1;
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            pts.push([f64::from(x) + 0.5, f64::from(y) + 0.5]);
+        }
+    }
+    let margin = f64::from(x0.min(y0))
+        .min(f64::from(w - 1 - x1))
+        .min(f64::from(h - 1 - y1));
+    if margin < icfg.border_margin_px {
+        return None;
+    }
+    if let Some(m) = marker_px {
+        let grow = icfg.arm_margin_px;
+        if m[0] >= f64::from(x0) - grow
+            && m[0] <= f64::from(x1 + 1) + grow
+            && m[1] >= f64::from(y0) - grow
+            && m[1] <= f64::from(y1 + 1) + grow
+        {
+            return None;
+        }
+    }
+    let area = area as f64;
+    let sizes: Vec<f64> = members
+        .iter()
+        .map(|m| m.size_px[0] * m.size_px[1])
+        .collect();
+    let sum: f64 = sizes.iter().sum();
+    let largest = sizes.iter().copied().fold(0.0, f64::max);
+    if (area - sum).abs() >= (area - largest).abs() {
+        return None;
+    }
+    let blob_rect = min_area_rect(&pts)?;
+    let pad = 4i64;
+    let (wx0, wy0) = (i64::from(x0) - pad, i64::from(y0) - pad);
+    let (ww, wh) = (
+        (i64::from(x1) + pad - wx0 + 1) as usize,
+        (i64::from(y1) + pad - wy0 + 1) as usize,
+    );
+    let mut win = Window {
+        x0: wx0,
+        y0: wy0,
+        w: ww,
+        h: wh,
+        mask: vec![0; ww * wh],
+        area,
+    };
+    for j in 0..wh {
+        for i in 0..ww {
+            let (x, y) = (wx0 + i as i64, wy0 + j as i64);
+            if x >= 0
+                && y >= 0
+                && x < i64::from(w)
+                && y < i64::from(h)
+                && labels.get_pixel(x as u32, y as u32)[0] == blob
+            {
+                win.mask[j * ww + i] = 1;
+            }
+        }
+    }
+    Some((win, blob_rect))
+}
+
+/// The members' rectangles fitted into `win` (see the module docs) and the fit's cost.
+fn fit_members(win: &Window, blob_rect: &ImageRect, members: &[ExpectedBox]) -> (f64, Vec<Rect5>) {
+    // Each start searched coarsely, the best one finely.
+    let mut best: Option<(f64, Vec<Rect5>)> = None;
+    for mut rects in initial_placements(blob_rect, members) {
+        let c = optimise(win, &mut rects, 3.0, 0.5);
+        if best.as_ref().is_none_or(|(b, _)| c < *b) {
+            best = Some((c, rects));
+        }
+    }
+    let (_, mut rects) = best.unwrap_or_default();
+    let cost = optimise(win, &mut rects, 0.5, 0.03);
+    (cost, rects)
+}
+
 /// Splits the blobs of `id` that hold more `expected` boxes than detections (see the module
 /// docs), replacing their detections; the boxes that came from splits, by index into the
 /// (re-sorted) `id.detections`.
@@ -453,7 +550,7 @@ pub fn separate(
             && y < f64::from(h)
             && labels.get_pixel(x as u32, y as u32)[0] != 0
     };
-    let mut new_dets: Vec<(Detection, Option<(usize, [bool; 4])>)> = Vec::new();
+    let mut new_dets: Vec<Placed> = Vec::new();
     let mut replaced = vec![false; id.detections.len()];
     for blob in blobs {
         let members: Vec<ExpectedBox> = expected
@@ -473,83 +570,11 @@ pub fn separate(
         if members.len() < 2 || (dets.len() >= members.len() && !resplit) {
             continue;
         }
-        // The blob's pixels and window.
-        let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
-        let mut area = 0usize;
-        let mut pts: Vec<[f64; 2]> = Vec::new();
-        for (x, y, l) in labels.enumerate_pixels() {
-            if l[0] == blob {
-                area += 1;
-                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-                pts.push([f64::from(x) + 0.5, f64::from(y) + 0.5]);
-            }
-        }
-        let margin = f64::from(x0.min(y0))
-            .min(f64::from(w - 1 - x1))
-            .min(f64::from(h - 1 - y1));
-        if margin < icfg.border_margin_px {
-            continue;
-        }
-        if let Some(m) = id.marker_px {
-            let grow = icfg.arm_margin_px;
-            if m[0] >= f64::from(x0) - grow
-                && m[0] <= f64::from(x1 + 1) + grow
-                && m[1] >= f64::from(y0) - grow
-                && m[1] <= f64::from(y1 + 1) + grow
-            {
-                continue;
-            }
-        }
-        let area = area as f64;
-        let sizes: Vec<f64> = members
-            .iter()
-            .map(|m| m.size_px[0] * m.size_px[1])
-            .collect();
-        let sum: f64 = sizes.iter().sum();
-        let largest = sizes.iter().copied().fold(0.0, f64::max);
-        if (area - sum).abs() >= (area - largest).abs() {
-            continue;
-        }
-        let Some(blob_rect) = min_area_rect(&pts) else {
+        let Some((win, blob_rect)) = blob_window(&labels, blob, &members, id.marker_px, icfg)
+        else {
             continue;
         };
-        let pad = 4i64;
-        let (wx0, wy0) = (i64::from(x0) - pad, i64::from(y0) - pad);
-        let (ww, wh) = (
-            (i64::from(x1) + pad - wx0 + 1) as usize,
-            (i64::from(y1) + pad - wy0 + 1) as usize,
-        );
-        let mut win = Window {
-            x0: wx0,
-            y0: wy0,
-            w: ww,
-            h: wh,
-            mask: vec![0; ww * wh],
-            area,
-        };
-        for j in 0..wh {
-            for i in 0..ww {
-                let (x, y) = (wx0 + i as i64, wy0 + j as i64);
-                if x >= 0
-                    && y >= 0
-                    && x < i64::from(w)
-                    && y < i64::from(h)
-                    && labels.get_pixel(x as u32, y as u32)[0] == blob
-                {
-                    win.mask[j * ww + i] = 1;
-                }
-            }
-        }
-        // Each start searched coarsely, the best one finely.
-        let mut best: Option<(f64, Vec<Rect5>)> = None;
-        for mut rects in initial_placements(&blob_rect, &members) {
-            let c = optimise(&win, &mut rects, 3.0, 0.5);
-            if best.as_ref().is_none_or(|(b, _)| c < *b) {
-                best = Some((c, rects));
-            }
-        }
-        let Some((_, mut rects)) = best else { continue };
-        let cost = optimise(&win, &mut rects, 0.5, 0.03);
+        let (cost, rects) = fit_members(&win, &blob_rect, &members);
         if cost > cfg.max_mismatch * win.area {
             continue;
         }
@@ -581,7 +606,7 @@ pub fn separate(
         return Vec::new();
     }
     let old = std::mem::take(&mut id.detections);
-    let mut all: Vec<(Detection, Option<(usize, [bool; 4])>)> = old
+    let mut all: Vec<Placed> = old
         .into_iter()
         .zip(replaced)
         .filter(|(_, r)| !r)

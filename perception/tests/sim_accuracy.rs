@@ -475,8 +475,8 @@ fn a_pair_bent_into_contact_at_a_corner_is_two_boxes() {
 }
 
 /// One touching scene: `boxes` (size `[l, w, h]`, pose) rendered with the `one-box` camera, a
-/// pipeline labelled 5 mm off each box's centre and given the sizes observes one frame; each
-/// label's box is compared with its truth. Returns the worst (position m, angle rad, size m).
+/// pipeline labelled 5 mm off each box's centre and given `sizes` observes one frame: the
+/// labelled boxes.
 fn observe_touching(
     name: &str,
     boxes: &[([f64; 3], [f64; 3])],
@@ -511,8 +511,7 @@ fn observe_touching(
 }
 
 /// The worst errors of `seen` against `boxes` (label `i` is box `i`): position (m), heading
-/// (rad, modulo pi) and size (m, length and width); every box must be seen and split-marked
-/// as `split`.
+/// (rad, modulo pi) and size (m, length and width); every box must be seen.
 fn touching_errors(
     name: &str,
     boxes: &[([f64; 3], [f64; 3])],
@@ -575,7 +574,8 @@ fn labels_of(boxes: &[([f64; 3], [f64; 3])]) -> (Vec<[f64; 2]>, Vec<Option<[f64;
 /// Two 8 x 5 x 5 cm boxes face to face, 0 and 1 mm apart (under a pixel: one blob), aligned
 /// with the table and turned 20 degrees, at the touching-pair scenario's place and off the
 /// optical axis. Each is found with the centre within 1.5 mm, the heading within 1 degree and
-/// the size within 2 mm (measured: see docs/perception-split.md).
+/// the size within 2 mm (measured at most 0.73 mm, 0.06 degrees, 1.56 mm: the size off the axis
+/// and aligned with the pixel grid; docs/perception-split.md).
 #[test]
 fn boxes_face_to_face_are_split_into_the_known_boxes() {
     let size = [0.08, 0.05, 0.05];
@@ -596,7 +596,9 @@ fn boxes_face_to_face_are_split_into_the_known_boxes() {
 }
 
 /// A box whose corner touches another's long side, turned 30 degrees, and a pair bent by 10
-/// degrees whose near corners touch (as a hinged pair bends): both boxes found.
+/// degrees whose near corners touch (as a hinged pair bends): both boxes found within 2 mm,
+/// 2 degrees and 3 mm (measured at most 0.69 mm, 1.56 degrees, 1.38 mm: the bent pair's box
+/// whose side runs into the narrow wedge between them).
 #[test]
 fn a_corner_against_a_side_is_two_boxes() {
     let size = [0.08, 0.05, 0.05];
@@ -619,7 +621,8 @@ fn a_corner_against_a_side_is_two_boxes() {
 }
 
 /// Boxes of different sizes face to face (8 x 5 and 6 x 4 cm, offset along the contact), and a
-/// 7 cm tall box against a 5 cm one: both found, placed at their known heights.
+/// 7 cm tall box against a 5 cm one: both found, placed at their known heights, within 2 mm,
+/// 1.5 degrees and 3 mm (measured at most 0.85 mm, 0.03 degrees, 0.47 mm).
 #[test]
 fn touching_boxes_of_different_sizes_and_heights_are_two_boxes() {
     let cases = [
@@ -674,4 +677,82 @@ fn a_big_box_is_not_split_when_the_sizes_say_it_is_one() {
         assert!((b.footprint.length_m - 0.10).abs() < 0.003, "{b:?}");
         assert!((b.footprint.width_m - 0.08).abs() < 0.003, "{b:?}");
     }
+}
+
+/// Frames of one pipeline: `frames[k]` rendered and observed in turn; the boxes of each.
+fn observe_frames(
+    frames: &[Vec<([f64; 3], [f64; 3])>],
+    labels: &[[f64; 2]],
+    sizes: &[Option<[f64; 3]>],
+) -> Vec<Vec<slp_perception::PerceivedBox>> {
+    use slp_perception::{Pipeline, PipelineConfig};
+    let s = Scenario::builtin("one-box").unwrap();
+    let mut p = Pipeline::new(labels.to_vec(), PipelineConfig::default());
+    p.set_sizes(sizes.to_vec());
+    p.set_calibration(calibrate(&s));
+    let mut frame = GrayFrame::default();
+    frames
+        .iter()
+        .enumerate()
+        .map(|(k, boxes)| {
+            let scene: Vec<SceneBox> = boxes
+                .iter()
+                .map(|(size, q)| SceneBox {
+                    pose: PlanarPose::new(q[0], q[1], q[2]),
+                    size_m: *size,
+                    base_z_m: 0.0,
+                })
+                .collect();
+            render(&s, &scene, Some([0.15, 0.30, 0.10]), &mut frame);
+            let img = frame_to_image(&frame).unwrap();
+            p.observe(&img, k as u64).unwrap().boxes
+        })
+        .collect()
+}
+
+/// A touching pair pushed together (1.5 cm and 6 degrees between frames) is split again from
+/// where its boxes were last seen, and keeps its ids (measured at most 0.10 mm, 0.10 degrees,
+/// 0.47 mm).
+#[test]
+fn a_touching_pair_moved_together_keeps_its_ids() {
+    let size = [0.08, 0.05, 0.05];
+    let frames = [
+        face_to_face(size, size, 0.45, 0.0, 0.0, 0.0),
+        face_to_face(size, size, 0.46, 0.011, 6.0, 0.0),
+        face_to_face(size, size, 0.47, 0.022, 12.0, 0.0),
+    ];
+    let (labels, sizes) = labels_of(&frames[0]);
+    for (k, (boxes, seen)) in frames
+        .iter()
+        .zip(observe_frames(&frames, &labels, &sizes))
+        .enumerate()
+    {
+        let name = format!("moved pair, frame {k}");
+        let (pos, ang, sz) = touching_errors(&name, boxes, &seen);
+        assert!(pos <= 0.0015, "{name}: position {pos}");
+        assert!(ang <= 1f64.to_radians(), "{name}: heading {ang}");
+        assert!(sz <= 0.002, "{name}: size {sz}");
+    }
+}
+
+/// Without sizes given, two boxes seen apart and then pushed into contact are split with the
+/// sizes measured while they were apart (measured at most 0.29 mm, 0.001 degrees, 0.47 mm).
+#[test]
+fn without_sizes_boxes_seen_apart_are_split_when_they_touch() {
+    let size = [0.08, 0.05, 0.05];
+    let frames = [
+        face_to_face(size, size, 0.45, 0.0, 0.0, 0.03),
+        face_to_face(size, size, 0.45, 0.0, 0.0, 0.0),
+    ];
+    let (labels, _) = labels_of(&frames[0]);
+    let seen = observe_frames(&frames, &labels, &[]);
+    assert!(seen[0].iter().all(|b| !b.split));
+    for (k, (boxes, seen)) in frames.iter().zip(&seen).enumerate() {
+        let name = format!("no sizes, frame {k}");
+        let (pos, ang, sz) = touching_errors(&name, boxes, seen);
+        assert!(pos <= 0.002, "{name}: position {pos}");
+        assert!(ang <= 1f64.to_radians(), "{name}: heading {ang}");
+        assert!(sz <= 0.003, "{name}: size {sz}");
+    }
+    assert!(seen[1].iter().all(|b| b.split));
 }

@@ -3,7 +3,9 @@
 //! The camera's clock must be the requester's: `not_before_ns` is compared with frame stamps.
 //!
 //! - `Observe`: a frame exposed no earlier than `not_before_ns`, identified, placed in the world
-//!   and tracked; the boxes (ids: the scenario's order, see [`slp_perception::pipeline`]) go out
+//!   and tracked (boxes that touch split with the sizes of [`PerceptionSetup::sizes`], see
+//!   [`slp_perception::split`]); the boxes (ids: the scenario's order, see
+//!   [`slp_perception::pipeline`]) go out
 //!   as an [`ObjectListMsg`] with `request_seq` = the request's `seq` on `objects`, then an ack
 //!   with `value` = the number of boxes seen. Fewer than a non-zero `expected`: the list still
 //!   goes out, the ack says `BOX_MISSING`.
