@@ -315,7 +315,8 @@ pub struct Detection {
     pub contour_points: usize,
     /// Contour area / rectangle area (step 5).
     pub area_ratio: f64,
-    /// True when the candidate came from splitting a merged contour.
+    /// True when the candidate came from splitting a merged contour, or a blob of touching boxes
+    /// ([`crate::split`]).
     pub split: bool,
     /// Per side of the coarse rectangle (`+e1, +e2, -e1, -e2` of its axes): the measured edges,
     /// each with its outward normal.

@@ -36,6 +36,13 @@
 //! - Members are found by position: a box that has moved onto a blob from farther than the
 //!   reach since it was last seen is not a member, and the blob is left as identification saw
 //!   it.
+//! - Three or more members in one blob are fitted from their expected places only (the tilings
+//!   are for two).
+//! - A side running into a narrow wedge between two boxes (a pair bent a few degrees) is
+//!   measured short of its length; such a box's heading is the least sure (1.6 degrees off in
+//!   `perception/tests/sim_accuracy.rs`'s bent pair).
+//! - Placing a split's boxes at their height needs the projective camera; with a plane map
+//!   only they are mapped as any other detection.
 //!
 //! # Frames
 //! Image coordinates as in [`crate::identify`].
@@ -479,6 +486,26 @@ fn fit_members(win: &Window, blob_rect: &ImageRect, members: &[ExpectedBox]) -> 
     (cost, rects)
 }
 
+/// Whether any blob may need a split, from the detections alone (labelling the mask costs
+/// more): an expected centre on no detection, two on one, or a detection from identification's
+/// own split.
+fn worth_a_look(id: &Identification, expected: &[ExpectedBox]) -> bool {
+    let mut on = vec![0usize; id.detections.len()];
+    for e in expected {
+        let mut found = false;
+        for (n, d) in on.iter_mut().zip(&id.detections) {
+            if d.rect.contains(e.center_px, 2.0) {
+                *n += 1;
+                found = true;
+            }
+        }
+        if !found {
+            return true;
+        }
+    }
+    on.iter().any(|&n| n >= 2) || id.detections.iter().any(|d| d.split)
+}
+
 /// Splits the blobs of `id` that hold more `expected` boxes than detections (see the module
 /// docs), replacing their detections; the boxes that came from splits, by index into the
 /// (re-sorted) `id.detections`.
@@ -493,7 +520,12 @@ pub fn separate(
     icfg: &IdentifyConfig,
     cfg: &SplitConfig,
 ) -> Vec<SplitBox> {
-    if !cfg.enabled || expected.len() < 2 || img.width() == 0 || img.height() == 0 {
+    if !cfg.enabled
+        || expected.len() < 2
+        || img.width() == 0
+        || img.height() == 0
+        || !worth_a_look(id, expected)
+    {
         return Vec::new();
     }
     let inverted;

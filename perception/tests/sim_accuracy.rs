@@ -500,9 +500,11 @@ fn observe_touching(
     p.set_sizes(sizes.to_vec());
     p.set_calibration(cal);
     let img = frame_to_image(&frame).unwrap();
+    let start = std::time::Instant::now();
     let seen = p.observe(&img, 0).unwrap();
     println!(
-        "{name}: {} boxes, {} unlabelled, rejections {:?}",
+        "{name}: observed in {:.1} ms: {} boxes, {} unlabelled, rejections {:?}",
+        start.elapsed().as_secs_f64() * 1e3,
         seen.boxes.len(),
         seen.unlabelled.len(),
         seen.identification.rejections
