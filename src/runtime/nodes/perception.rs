@@ -3,7 +3,9 @@
 //! The camera's clock must be the requester's: `not_before_ns` is compared with frame stamps.
 //!
 //! - `Observe`: a frame exposed no earlier than `not_before_ns`, identified, placed in the world
-//!   and tracked; the boxes (ids: the scenario's order, see [`slp_perception::pipeline`]) go out
+//!   and tracked (boxes that touch split with the sizes of [`PerceptionSetup::sizes`], see
+//!   [`slp_perception::split`]); the boxes (ids: the scenario's order, see
+//!   [`slp_perception::pipeline`]) go out
 //!   as an [`ObjectListMsg`] with `request_seq` = the request's `seq` on `objects`, then an ack
 //!   with `value` = the number of boxes seen. Fewer than a non-zero `expected`: the list still
 //!   goes out, the ack says `BOX_MISSING`.
@@ -288,6 +290,9 @@ pub struct PerceptionSetup<C> {
     /// The rough world `(x, y)` of each box, metres: box `i` is reported with id `i` (in the
     /// simulator: the scenario's start positions).
     pub labels: Vec<[f64; 2]>,
+    /// Each box's `[length, width, height]`, metres, where known (in the simulator: the
+    /// scenario's sizes): the split of touching boxes fits these ([`Pipeline::set_sizes`]).
+    pub sizes: Vec<Option<[f64; 3]>>,
     /// Identification, marker search, 3D fit, tracking and labelling settings.
     pub pipeline: PipelineConfig,
     /// A saved calibration to start with (`None`: calibrate with `Marker` and `Calibrate`
@@ -310,6 +315,7 @@ impl<C> PerceptionSetup<C> {
         Self {
             camera,
             labels,
+            sizes: Vec::new(),
             pipeline,
             calibration: None,
             frame_timeout,
@@ -321,7 +327,7 @@ impl<C> PerceptionSetup<C> {
 
 impl PerceptionSetup<SimSceneCamera> {
     /// The simulator's setup: the camera of `scenario` over the scenes of `names`, labels at the
-    /// scenario's start positions.
+    /// scenario's start positions, sizes the scenario's.
     ///
     /// # Errors
     /// As [`SimSceneCamera::new`].
@@ -335,11 +341,9 @@ impl PerceptionSetup<SimSceneCamera> {
             .iter()
             .map(|b| [b.start.x_m, b.start.y_m])
             .collect();
-        Ok(Self::new(
-            SimSceneCamera::new(names, scenario)?,
-            labels,
-            frame_timeout,
-        ))
+        let mut setup = Self::new(SimSceneCamera::new(names, scenario)?, labels, frame_timeout);
+        setup.sizes = scenario.boxes.iter().map(|b| Some(b.size_m)).collect();
+        Ok(setup)
     }
 }
 
@@ -416,6 +420,7 @@ impl<C> PerceptionSetup<C> {
         let Self {
             camera,
             labels,
+            sizes,
             pipeline,
             calibration,
             frame_timeout,
@@ -425,6 +430,7 @@ impl<C> PerceptionSetup<C> {
         PerceptionSetup {
             camera: wrap(camera),
             labels,
+            sizes,
             pipeline,
             calibration,
             frame_timeout,
@@ -514,6 +520,7 @@ pub fn run_perception_with<C: Camera>(
         None
     };
     let mut pipeline = Pipeline::new(setup.labels.clone(), setup.pipeline);
+    pipeline.set_sizes(setup.sizes.clone());
     let calibrated = setup.calibration.is_some();
     if let Some(c) = setup.calibration {
         pipeline.set_calibration(c);
