@@ -27,8 +27,10 @@
 //! A push the arm refuses ([`WorldError::Refused`]) is banned (its pusher path counts as
 //! unreachable from then on) and the loop replans, up to [`ExecConfig::max_refused`] times. So
 //! is a push whose outcome was an outlier (the box did not move like a push: the pusher missed
-//! it, slid off a corner, it hit another): not learned from, the model would predict the same
-//! push again, and the world would answer it the same way. The
+//! it, slid off a corner, it hit another) twice from the same place: not learned from, the
+//! model predicts the same push again, and the world answers it the same way. (Banned at the
+//! first outlier, the short pushes near a goal, often outliers of a few millimetres, were
+//! taken away one by one.) The
 //! loop never panics on what a world returns: a missing box, a non-finite pose or a malformed
 //! observation is a [`StopReason`]. What happens is reported as typed [`ExecEvent`]s in a
 //! [`Progress`]; their `Display` is the progress text.
@@ -848,6 +850,7 @@ impl PlanningCase {
         let banned = Banned {
             inner: reach,
             paths: self.refused_paths_m.clone(),
+            outliers: Vec::new(),
         };
         let rrt = RrtConfig {
             seed: seed.unwrap_or(self.rrt.seed),
@@ -1119,23 +1122,40 @@ impl Progress {
     }
 }
 
-/// A reach that also refuses the pushes the arm has refused (same start and end within 5 mm).
+/// A reach that also refuses the banned pushes (same start and end within 5 mm): those the arm
+/// refused, and those whose outcome was an outlier twice.
 struct Banned<'a, R: Reach + ?Sized> {
     inner: &'a R,
     paths: Vec<([f64; 2], [f64; 2])>,
+    /// Pushes whose outcome was an outlier once.
+    outliers: Vec<([f64; 2], [f64; 2])>,
+}
+
+/// Whether pusher paths from `a` to `z` and from `b` to `y` count as the same push.
+fn same_push((a, z): ([f64; 2], [f64; 2]), (b, y): ([f64; 2], [f64; 2])) -> bool {
+    let near = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < 0.005;
+    near(a, b) && near(z, y)
+}
+
+impl<R: Reach + ?Sized> Banned<'_, R> {
+    /// Records a push whose outcome was an outlier; the second time the same push is one (from
+    /// the same place: the box did not move, or the world answered it the same way), it is
+    /// banned.
+    fn outlier(&mut self, push: ([f64; 2], [f64; 2])) {
+        if self.outliers.iter().any(|o| same_push(*o, push)) {
+            self.paths.push(push);
+        } else {
+            self.outliers.push(push);
+        }
+    }
 }
 
 impl<R: Reach + ?Sized> Reach for Banned<'_, R> {
     fn reachable(&self, path_m: &[[f64; 2]]) -> bool {
-        let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.005;
         let (Some(first), Some(last)) = (path_m.first(), path_m.last()) else {
             return false;
         };
-        self.inner.reachable(path_m)
-            && !self
-                .paths
-                .iter()
-                .any(|(a, b)| near(*a, *first) && near(*b, *last))
+        self.inner.reachable(path_m) && !self.paths.iter().any(|p| same_push(*p, (*first, *last)))
     }
 }
 
@@ -1791,6 +1811,7 @@ impl<'a, R: Reach + ?Sized, M: ExecModel> ExecutorBuilder<'a, R, M> {
             banned: Banned {
                 inner: self.reach,
                 paths: Vec::new(),
+                outliers: Vec::new(),
             },
             detect: self.detect,
             known: self.hinges,
@@ -2506,9 +2527,9 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
             > tuning.outlier_travel_fraction * travel.max(tuning.outlier_min_travel_m)
             || a_pred > tuning.outlier_angle_rad;
         let learned = if outlier {
-            // Not learned from, so planned again unless banned.
+            // Not learned from, so the same push would be planned again from the same place.
             if let (Some(a), Some(z)) = (step.pusher_path_m.first(), step.pusher_path_m.last()) {
-                self.banned.paths.push((*a, *z));
+                self.banned.outlier((*a, *z));
             }
             Err(PlannerError::IllConditioned {
                 what: "the box did not move like a push (contact lost?)",

@@ -244,11 +244,11 @@ impl World for StuckWorld {
     }
 }
 
-/// A push that did not move its box (an outlier: not learned from) is not pushed again: with
-/// the model unchanged, the planner would plan it again from the same observation, and the
-/// same world would answer it the same way until the budget ran out.
+/// A push that did not move its box (an outlier: not learned from) is pushed at most once more:
+/// with the model unchanged, the planner would plan it again from the same observation, and
+/// the same world would answer it the same way until the budget ran out.
 #[test]
-fn a_push_that_did_not_move_its_box_is_not_pushed_again() {
+fn a_push_that_did_not_move_its_box_is_not_pushed_a_third_time() {
     let mut world = StuckWorld {
         inner: KnockedWorld::new(0, [0.0; 3]),
         stuck: 3,
@@ -287,15 +287,12 @@ fn a_push_that_did_not_move_its_box_is_not_pushed_again() {
     let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 0.005;
     for &k in &outliers {
         let (b, a, z) = world.paths[k];
-        let again = world.paths[k + 1..]
+        let times = world
+            .paths
             .iter()
-            .position(|&(c, a2, z2)| c == b && near(a, a2) && near(z, z2));
-        assert!(
-            again.is_none(),
-            "push {} repeated as push {:?}",
-            k + 1,
-            again.map(|j| k + j + 2)
-        );
+            .filter(|&&(c, a2, z2)| c == b && near(a, a2) && near(z, z2))
+            .count();
+        assert!(times <= 2, "push {} pushed {times} times", k + 1);
     }
     let report = exec.finish();
     assert!(report.success, "{:?}", report.reason);
