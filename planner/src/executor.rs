@@ -2346,8 +2346,12 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
             min_push_depth_m: 0.0,
             ..*rrt
         };
-        let rrt = if rrt.min_push_depth_m > 0.0 && matches!(planned, Err(PlanError::NoPlan { .. }))
-        {
+        let guarded = problem.sizes.iter().any(|s| {
+            crate::push::Edge::ALL
+                .iter()
+                .any(|e| crate::rrt::shallow_face(*e, *s, rrt.min_push_depth_m))
+        });
+        let rrt = if guarded && matches!(planned, Err(PlanError::NoPlan { .. })) {
             planned = self.cfg.tuning.plan.plan_retrying(
                 problem,
                 live,

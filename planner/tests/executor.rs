@@ -652,3 +652,51 @@ fn coulomb_world_reaches_the_goals_with_the_friction_estimator() {
     }
     assert!(ok + 1 >= seeds, "{ok} of {seeds}");
 }
+
+/// An arm that can only push along world y (its reach refuses any pusher path that runs more
+/// along x than along y).
+struct SidewaysOnly;
+
+impl slp_planner::Reach for SidewaysOnly {
+    fn reachable(&self, path_m: &[[f64; 2]]) -> bool {
+        match (path_m.first(), path_m.last()) {
+            (Some(a), Some(z)) => {
+                REACH.reachable(path_m) && (z[0] - a[0]).abs() <= (z[1] - a[1]).abs()
+            }
+            _ => false,
+        }
+    }
+}
+
+/// The tipping guard keeps a narrow box's long faces free, but where only they can move the
+/// box (here the arm pushes along y only, and the box's long faces face y), the executor plans
+/// again without the guard instead of ending the run.
+#[test]
+fn a_narrow_box_only_its_long_faces_can_move_is_planned_without_the_guard() {
+    let size = BoxSize::new(0.098, 0.042);
+    let task = Problem {
+        sizes: vec![size],
+        start: vec![PlanarPose::new(0.45, -0.10, 0.0)],
+        goal: vec![PlanarPose::new(0.45, 0.0, 0.0)],
+        table: TABLE,
+        tolerance: Tolerance {
+            position_m: 0.01,
+            angle_rad: 0.087,
+        },
+        pusher_radius_m: 0.015,
+    };
+    let mut cfg = ExecConfig::default();
+    cfg.rrt.min_push_depth_m = 0.05;
+    cfg.rrt.max_iterations = 2000;
+    let mut w = Scripted::new(&task.start, vec![], vec![]);
+    let r = Executor::builder(&task, &SidewaysOnly)
+        .config(&cfg)
+        .build()
+        .run(&mut w, |_| {});
+    assert!(r.success, "{:?}", r.reason);
+    assert!(r.pushes >= 1);
+    assert!(r.history.iter().all(|h| matches!(
+        h.step.push.edge,
+        slp_planner::Edge::PosY | slp_planner::Edge::NegY
+    )));
+}
