@@ -2304,7 +2304,13 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
     ) -> Result<Current, StopReason> {
         let mut toward = None;
         if self.current.is_none() && self.greedy && self.cfg.toward_goal_without_plan {
-            toward = toward_goal(problem, live, frozen, &self.banned, rrt);
+            // After a "no plan" with the tipping guard and without it: every face may be pushed,
+            // as by the first push toward the goal.
+            let unguarded = RrtConfig {
+                min_push_depth_m: 0.0,
+                ..*rrt
+            };
+            toward = toward_goal(problem, live, frozen, &self.banned, &unguarded);
             self.greedy = toward.is_some();
         }
         match (self.current.take(), toward) {
