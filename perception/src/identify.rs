@@ -18,6 +18,8 @@
 //! right, `v` down; `theta_rad` of an [`ImageRect`] is the angle of its length axis from `+u`
 //! towards `+v`.
 
+use std::borrow::Cow;
+
 use image::GrayImage;
 use imageproc::contours::BorderType;
 use imageproc::point::Point;
@@ -259,6 +261,19 @@ pub fn min_area_rect(points: &[[f64; 2]]) -> Option<ImageRect> {
     best.map(|(_, r)| r)
 }
 
+/// `img` with the boxes bright on a dark table, as the threshold and the edge search take it:
+/// itself, or its inverted copy.
+pub(crate) fn bright_on_dark(img: &GrayImage, polarity: Polarity) -> Cow<'_, GrayImage> {
+    match polarity {
+        Polarity::BrightOnDark => Cow::Borrowed(img),
+        Polarity::DarkOnBright => {
+            let mut i = img.clone();
+            image::imageops::invert(&mut i);
+            Cow::Owned(i)
+        }
+    }
+}
+
 /// Andrew's monotone chain; counter-clockwise, no collinear points.
 fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
     let mut p: Vec<[f64; 2]> = points
@@ -436,16 +451,7 @@ pub fn identify_image(
             expected: 1,
         });
     }
-    let inverted;
-    let img = match cfg.polarity {
-        Polarity::BrightOnDark => img,
-        Polarity::DarkOnBright => {
-            let mut i = img.clone();
-            image::imageops::invert(&mut i);
-            inverted = i;
-            &inverted
-        }
-    };
+    let img = &bright_on_dark(img, cfg.polarity);
     let marker_px = cfg.marker.as_ref().and_then(|m| find_marker(img, m).ok());
     // Step 1: threshold.
     let level = match cfg.threshold {

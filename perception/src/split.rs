@@ -52,7 +52,7 @@ use imageproc::region_labelling::{Connectivity, connected_components};
 use serde::Serialize;
 
 use crate::identify::{
-    Detection, Identification, IdentifyConfig, ImageRect, Polarity, RejectReason, Rejection,
+    Detection, Identification, IdentifyConfig, ImageRect, RejectReason, Rejection, bright_on_dark,
     fit_line, measure_sides, min_area_rect, wrap_half_pi,
 };
 
@@ -528,16 +528,7 @@ pub fn separate(
     {
         return Vec::new();
     }
-    let inverted;
-    let img = match icfg.polarity {
-        Polarity::BrightOnDark => img,
-        Polarity::DarkOnBright => {
-            let mut i = img.clone();
-            image::imageops::invert(&mut i);
-            inverted = i;
-            &inverted
-        }
-    };
+    let img = &bright_on_dark(img, icfg.polarity);
     let level = id.threshold;
     let mask =
         imageproc::contrast::threshold(img, level, imageproc::contrast::ThresholdType::Binary);
