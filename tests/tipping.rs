@@ -1,5 +1,6 @@
-//! The mission's tipping guard (`slp::runtime::pushes::tipping_depth_m`, applied through the
-//! planner's `min_push_depth_m`) against the simulator, with the solid box's tilt inertia. The
+//! The tipping guard's depth (`slp::runtime::pushes::tipping_depth_m`, for the planner's
+//! `min_push_depth_m`; the mission does not set it, README "Tipping") against the simulator,
+//! with the solid box's tilt inertia. The
 //! guard's least depth is the tipping limit, at its highest friction, of a box whose supports'
 //! leading edge is at three quarters of its half depth, which the simulator's default grid
 //! has: a box 2 mm deeper, pushed through the arm at push height on each symmetric support

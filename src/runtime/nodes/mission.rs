@@ -1139,11 +1139,6 @@ pub fn run_mission(
         IkReach::new(&world.model, opts.exec.rrt.seed).with_heights(world.push_z_m, world.safe_z_m);
     let mut exec_cfg = opts.exec;
     exec_cfg.max_pushes = scenario.limits.max_pushes;
-    // Shallow faces are not pushed where the box has a deeper one: pushed there, it would tip.
-    exec_cfg.rrt.min_push_depth_m = exec_cfg
-        .rrt
-        .min_push_depth_m
-        .max(crate::runtime::pushes::tipping_depth_m(world.push_z_m));
     let show = opts.progress;
     // Hinges from the detector, fed every observation the executor makes (the first, and one
     // after each push): a reported hinge is planned with from the next push on.
