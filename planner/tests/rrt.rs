@@ -404,22 +404,15 @@ fn touching_boxes_at_the_start_are_planned_apart() {
     assert!(overlap(&a, &b, 0.0), "the start overlaps");
     assert!(slp_planner::start_overlap_allowance_m(size, size) > 0.004);
     let m = models(&p);
-    let mut planned = 0;
     for seed in 0..4 {
         let cfg = RrtConfig {
             seed,
             ..RrtConfig::default()
         };
-        match plan(&p, &m, &REACH, &cfg) {
-            Ok(pl) => {
-                // check_plan holds a pair that overlapped at the start to never overlap more.
-                check_plan(&p, &pl).expect("valid plan");
-                planned += 1;
-            }
-            Err(e) => panic!("seed {seed}: {e}"),
-        }
+        let pl = plan(&p, &m, &REACH, &cfg).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        // check_plan holds a pair that overlapped at the start to never overlap more.
+        check_plan(&p, &pl).expect("valid plan");
     }
-    assert_eq!(planned, 4);
 }
 
 /// A box left with its centre just past the table area's edge (a push that ran long) is
