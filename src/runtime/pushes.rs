@@ -5,8 +5,13 @@
 //!
 //! A push: up to the safe height when lower, across to a point [`PRE_CONTACT_M`] behind the
 //! path's first point, down to push height, the gap closed at the push speed, the path on the
-//! push's own clock, up to the safe height. Each straight segment is timed for PCHIP, which
-//! starts and stops it at rest: 1.5 times the constant-speed time, at least 0.2 s.
+//! push's own clock, a hold of [`HOLD_AT_END_S`], [`PRE_CONTACT_M`] back along the path's last
+//! direction, up to the safe height. Each straight segment is timed for PCHIP, which starts and
+//! stops it at rest: 1.5 times the constant-speed time, at least 0.2 s.
+//!
+//! The pusher leaves the face before it rises: lifted while it still presses, it rides up the
+//! face and over the box's top edge, its friction dragging the face up and the edge loaded
+//! downward, and a box can be carried back or tipped by it.
 
 use slp_hal::{CartesianWaypoint, PlanarPose};
 
@@ -14,8 +19,11 @@ use slp_hal::{CartesianWaypoint, PlanarPose};
 pub const TRANSIT_SPEED_M_S: f64 = 0.15;
 /// Vertical speed (descend, retreat), m/s.
 pub const VERTICAL_SPEED_M_S: f64 = 0.10;
-/// The pusher starts this far behind the face, so it never lands on the box, m.
+/// The pusher starts this far behind the face, so it never lands on the box, and backs off
+/// this far before it rises, m.
 pub const PRE_CONTACT_M: f64 = 0.006;
+/// The pusher holds at the path's end this long before it backs off, s.
+pub const HOLD_AT_END_S: f64 = 0.2;
 /// Pusher centre above the table during a push: its radius plus this, m.
 pub const PUSH_ABOVE_RADIUS_M: f64 = 0.005;
 /// Samples of the pusher path sent per push (a trajectory holds 64 waypoints).
@@ -285,12 +293,29 @@ pub fn compile_push(
         k = (k + stride).min(n - 1);
     }
     let last = path[n - 1];
-    s.go([last[0], last[1], safe_z_m], VERTICAL_SPEED_M_S);
+    let end_s = s.end_s();
+    s.at([last[0], last[1], push_z_m], end_s + HOLD_AT_END_S);
+    let away = last_direction(path).unwrap_or(dir);
+    let off = [
+        last[0] - PRE_CONTACT_M * away[0],
+        last[1] - PRE_CONTACT_M * away[1],
+    ];
+    s.go([off[0], off[1], push_z_m], VERTICAL_SPEED_M_S);
+    s.go([off[0], off[1], safe_z_m], VERTICAL_SPEED_M_S);
     Ok(CompiledPush {
         waypoints: s.into_waypoints(),
         dir,
         t_pre_s: t_contact - gap_s,
         t_contact_s: t_contact,
+    })
+}
+
+/// The unit direction of the last step of `path` that moves, if one does.
+fn last_direction(path: &[[f64; 2]]) -> Option<[f64; 2]> {
+    path.windows(2).rev().find_map(|w| {
+        let (dx, dy) = (w[1][0] - w[0][0], w[1][1] - w[0][1]);
+        let d = dx.hypot(dy);
+        (d.is_finite() && d > MIN_SEGMENT_M).then(|| [dx / d, dy / d])
     })
 }
 
@@ -330,7 +355,7 @@ pub fn commanded_track(push: &PlannedPush<'_>) -> Result<Vec<[f64; 2]>, PushErro
 /// The scripted push of one box edge (`slp track`), as waypoints from the pusher at `from`:
 /// approach at `safe_z_m` to [`scripted::APPROACH_GAP_M`] before the contact with the middle of
 /// the edge, descend to push height, push [`scripted::PUSH_PAST_CONTACT_M`] past the contact,
-/// retreat. `edge_dir_body` is the push direction in the box's body axes (a unit axis).
+/// back off [`PRE_CONTACT_M`] and rise. `edge_dir_body` is the push direction in the box's body axes (a unit axis).
 #[must_use]
 pub fn scripted_push(
     from: [f64; 3],
@@ -365,7 +390,9 @@ pub fn scripted_push(
     s.go([pre[0], pre[1], safe_z_m], scripted::TRANSIT_SPEED_M_S);
     s.go([pre[0], pre[1], z_push], scripted::DESCEND_SPEED_M_S);
     s.go([end[0], end[1], z_push], scripted::PUSH_SPEED_M_S);
-    s.go([end[0], end[1], safe_z_m], scripted::DESCEND_SPEED_M_S);
+    let off = along(scripted::PUSH_PAST_CONTACT_M - PRE_CONTACT_M);
+    s.go([off[0], off[1], z_push], scripted::DESCEND_SPEED_M_S);
+    s.go([off[0], off[1], safe_z_m], scripted::DESCEND_SPEED_M_S);
     s.into_waypoints()
 }
 
@@ -392,15 +419,41 @@ mod tests {
         assert!((w[1].x_m - (0.4 - PRE_CONTACT_M)).abs() < 1e-12);
         assert_eq!(w[2].z_m, 0.02);
         assert!((c.t_contact_s - c.t_pre_s - PRE_CONTACT_M / 0.025).abs() < 1e-12);
-        // The path's last point at the contact time plus the duration, then the retreat.
-        let end = w[w.len() - 2];
+        // The path's last point at the contact time plus the duration, held, then backed off
+        // the face at push height before the retreat up.
+        let end = w[w.len() - 4];
         assert!((end.x_m - 0.5).abs() < 1e-12 && (end.t_s - (c.t_contact_s + 4.0)).abs() < 1e-12);
-        assert_eq!(w[w.len() - 1].z_m, 0.15);
+        let held = w[w.len() - 3];
+        assert!(held.x_m == end.x_m && (held.t_s - end.t_s - HOLD_AT_END_S).abs() < 1e-12);
+        let off = w[w.len() - 2];
+        assert!((off.x_m - (0.5 - PRE_CONTACT_M)).abs() < 1e-12 && off.z_m == 0.02);
+        let up = w[w.len() - 1];
+        assert!(up.x_m == off.x_m && up.y_m == off.y_m && up.z_m == 0.15);
         // At most PATH_SAMPLES path points besides the contact.
         let on_path = w.iter().filter(|p| p.z_m == 0.02).count();
         assert!(on_path <= PATH_SAMPLES + 2, "{on_path}");
         assert!(w.windows(2).all(|p| p[1].t_s > p[0].t_s));
         assert!(w.iter().all(|p| p.yaw_rad == 0.1));
+    }
+
+    #[test]
+    fn the_pusher_backs_off_along_the_paths_last_direction_before_it_rises() {
+        // Along x, then along y, then standing still at the end.
+        let mut path: Vec<[f64; 2]> = (0..5).map(|k| [0.4 + 0.002 * k as f64, 0.1]).collect();
+        path.extend((1..5).map(|k| [0.408, 0.1 + 0.002 * k as f64]));
+        path.push([0.408, 0.108]);
+        let push = PlannedPush {
+            path_m: &path,
+            duration_s: 1.0,
+            speed_m_s: 0.02,
+        };
+        let w = compile_push([0.3, 0.0, 0.2], 0.0, 0.02, 0.15, &push)
+            .unwrap()
+            .waypoints;
+        let off = w[w.len() - 2];
+        assert!((off.x_m - 0.408).abs() < 1e-12, "{off:?}");
+        assert!((off.y_m - (0.108 - PRE_CONTACT_M)).abs() < 1e-12, "{off:?}");
+        assert_eq!(off.z_m, 0.02);
     }
 
     #[test]

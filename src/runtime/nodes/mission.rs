@@ -202,7 +202,7 @@ impl ForceSampler {
 /// Force below which the pusher counts as not touching, N.
 const CONTACT_THRESHOLD_N: f64 = 0.1;
 /// The push log's path goes on this long after the push's end, s (the pusher holds there).
-const LOG_AFTER_S: f64 = 0.2;
+const LOG_AFTER_S: f64 = pushes::HOLD_AT_END_S;
 /// Skip this long after contact (the impact goes into the arm's inertia first), s.
 const IMPACT_S: f64 = 0.1;
 
