@@ -243,7 +243,7 @@ impl Default for ExecTuning {
 }
 
 /// How one plan is searched for ([`PlanTuning::plan_retrying`]): restarts with fresh seeds,
-/// and for hinged pairs a search for a shorter plan.
+/// and a search for a shorter plan when the first is long.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PlanTuning {
@@ -258,11 +258,15 @@ pub struct PlanTuning {
     /// to the configured budget: a tree that has not found the goal early seldom does later,
     /// so short restarts beat one long search. Default 500.
     pub hinged_first_budget: u64,
-    /// A hinged plan longer than the caller's `prefer_steps` is followed by up to this many
-    /// more attempts (fresh seeds, each with the budget that found it), and the shortest plan
-    /// is kept: the random tree's plans for a pair vary by half between seeds, and a pair's run
-    /// spends its push budget. Default 3.
+    /// A plan longer than the caller's `prefer_steps` is followed by up to this many more
+    /// attempts (fresh seeds, each with the budget that found it), and the shortest plan is
+    /// kept: a random tree returns the first path it finds, whose length varies by half between
+    /// seeds, and each push of it costs a push of the run. Default 3.
     pub shorter_attempts: u64,
+    /// Without hinges the executor prefers plans of at most this many pushes per box outside
+    /// the tolerance (and at most half the pushes left): a longer one is compared with
+    /// [`Self::shorter_attempts`] more. Default 5.
+    pub prefer_pushes_per_box: usize,
     /// The shorter-plan attempts after a plan found at restart `k` take the seeds
     /// `shorter_seed_base + shorter_attempts * k + j` of the restarts' seed stream (restart `k`
     /// takes `k`). Default 8.
@@ -277,6 +281,7 @@ impl Default for PlanTuning {
             hinged_first_budget: 500,
             shorter_attempts: 3,
             shorter_seed_base: 8,
+            prefer_pushes_per_box: 5,
         }
     }
 }
@@ -307,8 +312,8 @@ impl PlanTuning {
     /// [`crate::rrt::plan_hinged_until`] with one seed per budget of [`Self::budgets`] (a
     /// random tree that failed within its budget often succeeds with another seed); the last
     /// error when none does. Hinged pairs plan toward their goals moved onto the hinges' models
-    /// ([`planning_goal`]), and a hinged plan of more than `prefer_steps` pushes is compared
-    /// with [`Self::shorter_attempts`] more (the shortest is returned; ties keep the first).
+    /// ([`planning_goal`]), and a plan of more than `prefer_steps` pushes is compared with
+    /// [`Self::shorter_attempts`] more (the shortest is returned; ties keep the first).
     ///
     /// # Errors
     /// The last [`PlanError::NoPlan`] when no attempt plans; any other planner error at once.
@@ -343,7 +348,7 @@ impl PlanTuning {
                 ..*rrt
             };
             match plan_hinged_until(problem, hinges, models, reach, &cfg, stop) {
-                Ok(p) if hinges.is_empty() || p.steps.len() <= prefer_steps => return Ok(p),
+                Ok(p) if p.steps.len() <= prefer_steps => return Ok(p),
                 Ok(mut best) => {
                     // Further seeds after the restarts' (none repeats one tried: the restarts
                     // after `k` are not run).
@@ -2326,9 +2331,10 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
     }
 
     /// A new plan ([`PlanTuning::plan_retrying`]); when there is none, one push toward the goal
-    /// ([`ExecConfig::toward_goal_without_plan`]) or the end of the run. A plan that needs more
-    /// than half the pushes left will not survive the pair's misses and replans: a shorter one
-    /// is looked for.
+    /// ([`ExecConfig::toward_goal_without_plan`]) or the end of the run. A plan of more than
+    /// half the pushes left (it will not survive the misses and replans), or without hinges of
+    /// more than [`PlanTuning::prefer_pushes_per_box`] per box away from its goal, makes the
+    /// planner look for a shorter one.
     fn plan_anew<W: World + ?Sized>(
         &mut self,
         world: &mut W,
@@ -2337,7 +2343,19 @@ impl<R: Reach + ?Sized, M: ExecModel> Executor<'_, R, M> {
         frozen: &[PlanningModel],
         rrt: &RrtConfig,
     ) -> Result<Current, StopReason> {
-        let prefer = (self.cfg.max_pushes.saturating_sub(self.run.pushes) / 2) as usize;
+        let away = (0..problem.sizes.len())
+            .filter(|&i| {
+                !problem
+                    .tolerance
+                    .reached(&problem.start[i], &problem.goal[i], problem.sizes[i])
+            })
+            .count();
+        let half_left = (self.cfg.max_pushes.saturating_sub(self.run.pushes) / 2) as usize;
+        let prefer = if live.is_empty() {
+            half_left.min(self.cfg.tuning.plan.prefer_pushes_per_box * away.max(1))
+        } else {
+            half_left
+        };
         let mut planned = self.cfg.tuning.plan.plan_retrying(
             problem,
             live,
