@@ -28,6 +28,7 @@ use serde::Serialize;
 
 use crate::PerceptionError;
 use crate::calib::{MarkerConfig, find_marker};
+use crate::runs::RunLabeller;
 
 /// Whether objects are brighter than the table or darker.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -422,6 +423,9 @@ pub fn frame_to_image(frame: &slp_hal::GrayFrame) -> Result<GrayImage, Perceptio
 
 /// Runs the pipeline on `frame`.
 ///
+/// Allocates its buffers on each call; a caller identifying frame after frame keeps an
+/// [`Identifier`] instead.
+///
 /// # Errors
 /// [`PerceptionError::BadFrame`] for a malformed frame, [`PerceptionError::BadConfig`] for a bad
 /// `cfg`. A frame with nothing in it gives an empty [`Identification`], not an error.
@@ -429,8 +433,9 @@ pub fn identify(
     frame: &slp_hal::GrayFrame,
     cfg: &IdentifyConfig,
 ) -> Result<Identification, PerceptionError> {
-    let img = frame_to_image(frame)?;
-    identify_image(&img, cfg)
+    let mut out = Identification::default();
+    Identifier::new().identify_into(frame, cfg, &mut out)?;
+    Ok(out)
 }
 
 /// [`identify`] on an image.
@@ -441,103 +446,321 @@ pub fn identify_image(
     img: &GrayImage,
     cfg: &IdentifyConfig,
 ) -> Result<Identification, PerceptionError> {
-    cfg.validate()?;
-    let (w, h) = img.dimensions();
-    if w == 0 || h == 0 {
-        return Err(PerceptionError::BadFrame {
-            width_px: w,
-            height_px: h,
-            len: 0,
-            expected: 1,
-        });
-    }
-    let img = &bright_on_dark(img, cfg.polarity);
-    let marker_px = cfg.marker.as_ref().and_then(|m| find_marker(img, m).ok());
-    // Step 1: threshold.
-    let level = match cfg.threshold {
-        ThresholdMode::Fixed(t) => t,
-        ThresholdMode::Otsu => imageproc::contrast::otsu_level(img),
-    };
-    let mask =
-        imageproc::contrast::threshold(img, level, imageproc::contrast::ThresholdType::Binary);
-    // Step 2: Canny. Step 3: contours (outer borders of the edge curves).
-    let contours = if cfg.blob_windows {
-        windowed_contours(&mask, cfg)
-    } else {
-        let edges = imageproc::edges::canny(&mask, cfg.canny_low, cfg.canny_high);
-        imageproc::contours::find_contours::<i32>(&edges)
-    };
+    let mut out = Identification::default();
+    Identifier::new().identify_image_into(img, cfg, &mut out)?;
+    Ok(out)
+}
 
-    let mut out = Identification {
-        marker_px,
-        threshold: level,
-        ..Identification::default()
-    };
-    let mut candidates: Vec<Candidate> = Vec::new();
-    for c in contours
-        .iter()
-        .filter(|c| c.border_type == BorderType::Outer)
-    {
-        let pts: Vec<[f64; 2]> = c
-            .points
-            .iter()
-            .map(|p| [f64::from(p.x) + 0.5, f64::from(p.y) + 0.5])
-            .collect();
-        let Some(rect) = min_area_rect(&pts) else {
-            continue;
-        };
-        // A box cut by the border has an open edge curve: say so rather than "not rectangular"
-        // (for curves long enough to be a box's).
-        if let Some(reason) = obstructed(&rect, cfg, (w, h), marker_px, Some(cfg.min_length_px)) {
-            out.rejections.push(Rejection {
-                center_px: rect.center_px,
-                reason,
+/// The pipeline with its buffers kept between frames: the frame's copy, the threshold mask, the
+/// mask's runs and blob windows, the contours and the candidates. [`identify`] and
+/// [`identify_image`] are this on a fresh `Identifier`; the results are the same.
+///
+/// # Real-time
+/// After the first frame of a size the frame's copy, the mask and the labelling allocate
+/// nothing. Canny and the contour tracer (imageproc) still allocate per blob window, and the
+/// detections' edge points are fresh `Vec`s.
+#[derive(Debug, Clone, Default)]
+pub struct Identifier {
+    /// The frame, bright on dark (a copy of the frame, or its inverted copy).
+    image: GrayImage,
+    scratch: Scratch,
+}
+
+/// The buffers of one identification, apart from the image.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    mask: GrayImage,
+    runs: RunLabeller,
+    windows: Vec<[i64; 4]>,
+    contours: Vec<imageproc::contours::Contour<i32>>,
+    points: Vec<[f64; 2]>,
+    candidates: Vec<Candidate>,
+}
+
+impl Identifier {
+    /// An identifier with empty buffers (they grow on the first frame).
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// [`identify`] into `out` (cleared first, its buffers reused).
+    ///
+    /// # Errors
+    /// As [`identify`]; `out` is then empty.
+    pub fn identify_into(
+        &mut self,
+        frame: &slp_hal::GrayFrame,
+        cfg: &IdentifyConfig,
+        out: &mut Identification,
+    ) -> Result<(), PerceptionError> {
+        clear(out);
+        let expected = frame.width_px as usize * frame.height_px as usize;
+        if expected == 0 || frame.pixels.len() != expected {
+            return Err(PerceptionError::BadFrame {
+                width_px: frame.width_px,
+                height_px: frame.height_px,
+                len: frame.pixels.len(),
+                expected: expected.max(1),
             });
-            continue;
         }
-        // Step 4 and 5.
-        let area = imageproc::geometry::contour_area(&c.points);
-        match paper_filters(cfg, c.points.len(), &rect, area) {
-            Err(reason) => {
-                // Two boxes closer than a pixel or two (a bent hinged pair) make one edge curve
-                // that is no rectangle; split it where the threshold separates them
-                // (4-connected: the gap between them is a 1-pixel diagonal line).
-                let split = matches!(reason, RejectReason::NotRectangular { .. })
-                    && split_merged(
-                        cfg,
-                        &mask,
-                        &rect,
-                        Look::Second,
-                        &mut candidates,
-                        &mut out.rejections,
-                    );
-                if !split {
-                    out.rejections.push(Rejection {
-                        center_px: rect.center_px,
-                        reason,
-                    });
-                }
+        cfg.validate()?;
+        copy_bright_on_dark(
+            &mut self.image,
+            frame.width_px,
+            frame.height_px,
+            &frame.pixels,
+            cfg.polarity,
+        );
+        self.scratch.run(&self.image, cfg, out);
+        Ok(())
+    }
+
+    /// [`identify_image`] into `out` (cleared first, its buffers reused).
+    ///
+    /// # Errors
+    /// As [`identify`]; `out` is then empty.
+    pub fn identify_image_into(
+        &mut self,
+        img: &GrayImage,
+        cfg: &IdentifyConfig,
+        out: &mut Identification,
+    ) -> Result<(), PerceptionError> {
+        clear(out);
+        cfg.validate()?;
+        let (w, h) = img.dimensions();
+        if w == 0 || h == 0 {
+            return Err(PerceptionError::BadFrame {
+                width_px: w,
+                height_px: h,
+                len: 0,
+                expected: 1,
+            });
+        }
+        match cfg.polarity {
+            Polarity::BrightOnDark => self.scratch.run(img, cfg, out),
+            Polarity::DarkOnBright => {
+                copy_bright_on_dark(&mut self.image, w, h, img.as_raw(), cfg.polarity);
+                self.scratch.run(&self.image, cfg, out);
+            }
+        }
+        Ok(())
+    }
+}
+
+fn clear(out: &mut Identification) {
+    out.detections.clear();
+    out.rejections.clear();
+    out.marker_px = None;
+    out.threshold = 0;
+}
+
+/// Copies `pixels` (`w` x `h`) into `dst`, inverted for [`Polarity::DarkOnBright`], reusing
+/// `dst`'s buffer.
+fn copy_bright_on_dark(dst: &mut GrayImage, w: u32, h: u32, pixels: &[u8], polarity: Polarity) {
+    let mut buf = std::mem::take(dst).into_raw();
+    buf.clear();
+    match polarity {
+        Polarity::BrightOnDark => buf.extend_from_slice(pixels),
+        Polarity::DarkOnBright => buf.extend(pixels.iter().map(|&p| 255 - p)),
+    }
+    // The caller checked that `pixels` holds `w * h` bytes; the fallback is never taken.
+    *dst = GrayImage::from_raw(w, h, buf).unwrap_or_else(|| GrayImage::new(w, h));
+}
+
+impl Scratch {
+    /// The pipeline on `img` (bright on dark, not empty; `cfg` valid).
+    fn run(&mut self, img: &GrayImage, cfg: &IdentifyConfig, out: &mut Identification) {
+        let (w, h) = img.dimensions();
+        let marker_px = cfg.marker.as_ref().and_then(|m| find_marker(img, m).ok());
+        // Step 1: threshold.
+        let level = match cfg.threshold {
+            ThresholdMode::Fixed(t) => t,
+            ThresholdMode::Otsu => imageproc::contrast::otsu_level(img),
+        };
+        threshold_into(&mut self.mask, img, level);
+        // Step 2: Canny. Step 3: contours (outer borders of the edge curves).
+        self.contours.clear();
+        if cfg.blob_windows {
+            self.windowed_contours(cfg);
+        } else {
+            let edges = imageproc::edges::canny(&self.mask, cfg.canny_low, cfg.canny_high);
+            self.contours
+                .extend(imageproc::contours::find_contours::<i32>(&edges));
+        }
+        out.marker_px = marker_px;
+        out.threshold = level;
+        self.candidates.clear();
+        let Self {
+            mask,
+            contours,
+            points,
+            candidates,
+            ..
+        } = self;
+        for c in contours
+            .iter()
+            .filter(|c| c.border_type == BorderType::Outer)
+        {
+            points.clear();
+            points.extend(
+                c.points
+                    .iter()
+                    .map(|p| [f64::from(p.x) + 0.5, f64::from(p.y) + 0.5]),
+            );
+            let Some(rect) = min_area_rect(points) else {
+                continue;
+            };
+            examine_contour(cfg, mask, c, rect, (w, h), marker_px, candidates, out);
+        }
+        measure_candidates(img, cfg, level, candidates, out);
+        out.detections
+            .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
+    }
+
+    /// Steps 2 and 3 on windows around the mask's blobs, into `self.contours`, in image
+    /// coordinates. Windows are the blobs' boxes grown by [`ROI_MARGIN_PX`]; blobs whose windows
+    /// overlap share one, so no edge curve crosses a window's side and each window's Canny sees
+    /// exactly what the whole frame's would.
+    fn windowed_contours(&mut self, cfg: &IdentifyConfig) {
+        let (w, h) = self.mask.dimensions();
+        let wins = &mut self.windows;
+        self.runs.blob_boxes(self.mask.as_raw(), w as usize, wins);
+        if wins.len() > MAX_WINDOWS {
+            // A cluttered frame: merging windows would cost more than Canny on the whole frame.
+            let edges = imageproc::edges::canny(&self.mask, cfg.canny_low, cfg.canny_high);
+            self.contours
+                .extend(imageproc::contours::find_contours::<i32>(&edges));
+            return;
+        }
+        let m = i64::from(ROI_MARGIN_PX);
+        for b in wins.iter_mut() {
+            *b = [b[0] - m, b[1] - m, b[2] + m, b[3] + m];
+        }
+        merge_overlapping(wins);
+        wins.sort_unstable();
+        for win in wins.iter() {
+            let x0 = win[0].clamp(0, i64::from(w)) as u32;
+            let y0 = win[1].clamp(0, i64::from(h)) as u32;
+            let x1 = (win[2] + 1).clamp(0, i64::from(w)) as u32;
+            let y1 = (win[3] + 1).clamp(0, i64::from(h)) as u32;
+            if x1 <= x0 || y1 <= y0 {
                 continue;
             }
-            Ok(ratio) => {
-                // Edge linking can join neighbours: count the threshold blobs under the rectangle.
-                if !split_merged(
-                    cfg,
-                    &mask,
-                    &rect,
-                    Look::First,
-                    &mut candidates,
-                    &mut out.rejections,
-                ) {
-                    candidates.push((rect, c.points.len(), ratio, false));
+            let crop = image::imageops::crop_imm(&self.mask, x0, y0, x1 - x0, y1 - y0).to_image();
+            let edges = imageproc::edges::canny(&crop, cfg.canny_low, cfg.canny_high);
+            for mut c in imageproc::contours::find_contours::<i32>(&edges) {
+                for p in &mut c.points {
+                    p.x += x0 as i32;
+                    p.y += y0 as i32;
                 }
+                c.parent = None;
+                self.contours.push(c);
             }
         }
     }
-    measure_candidates(img, cfg, level, candidates, &mut out);
-    out.detections
-        .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
-    Ok(out)
+}
+
+/// The binary mask of step 1 (255 above `level`, else 0) into `mask`, reusing its buffer.
+fn threshold_into(mask: &mut GrayImage, img: &GrayImage, level: u8) {
+    let (w, h) = img.dimensions();
+    let mut buf = std::mem::take(mask).into_raw();
+    buf.clear();
+    buf.extend(img.as_raw().iter().map(|&p| if p > level { 255 } else { 0 }));
+    *mask = GrayImage::from_raw(w, h, buf).unwrap_or_else(|| GrayImage::new(w, h));
+}
+
+/// Merges overlapping windows `[x0, y0, x1, y1]` (inclusive) until none overlap.
+fn merge_overlapping(wins: &mut Vec<[i64; 4]>) {
+    let overlap =
+        |a: &[i64; 4], b: &[i64; 4]| a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3];
+    loop {
+        let mut merged = false;
+        let mut i = 0;
+        while i < wins.len() {
+            let mut j = i + 1;
+            while j < wins.len() {
+                if overlap(&wins[i], &wins[j]) {
+                    let b = wins.swap_remove(j);
+                    let a = &mut wins[i];
+                    *a = [
+                        a[0].min(b[0]),
+                        a[1].min(b[1]),
+                        a[2].max(b[2]),
+                        a[3].max(b[3]),
+                    ];
+                    merged = true;
+                } else {
+                    j += 1;
+                }
+            }
+            i += 1;
+        }
+        if !merged {
+            break;
+        }
+    }
+}
+
+/// The border and marker checks and steps 4 and 5 for one outer contour with rectangle `rect`:
+/// a rejection, or candidates (the contour's own, or its split parts).
+#[allow(clippy::too_many_arguments)]
+fn examine_contour(
+    cfg: &IdentifyConfig,
+    mask: &GrayImage,
+    c: &imageproc::contours::Contour<i32>,
+    rect: ImageRect,
+    size: (u32, u32),
+    marker_px: Option<[f64; 2]>,
+    candidates: &mut Vec<Candidate>,
+    out: &mut Identification,
+) {
+    // A box cut by the border has an open edge curve: say so rather than "not rectangular"
+    // (for curves long enough to be a box's).
+    if let Some(reason) = obstructed(&rect, cfg, size, marker_px, Some(cfg.min_length_px)) {
+        out.rejections.push(Rejection {
+            center_px: rect.center_px,
+            reason,
+        });
+        return;
+    }
+    // Step 4 and 5.
+    let area = imageproc::geometry::contour_area(&c.points);
+    match paper_filters(cfg, c.points.len(), &rect, area) {
+        Err(reason) => {
+            // Two boxes closer than a pixel or two (a bent hinged pair) make one edge curve
+            // that is no rectangle; split it where the threshold separates them
+            // (4-connected: the gap between them is a 1-pixel diagonal line).
+            let split = matches!(reason, RejectReason::NotRectangular { .. })
+                && split_merged(
+                    cfg,
+                    mask,
+                    &rect,
+                    Look::Second,
+                    candidates,
+                    &mut out.rejections,
+                );
+            if !split {
+                out.rejections.push(Rejection {
+                    center_px: rect.center_px,
+                    reason,
+                });
+            }
+        }
+        Ok(ratio) => {
+            // Edge linking can join neighbours: count the threshold blobs under the rectangle.
+            if !split_merged(
+                cfg,
+                mask,
+                &rect,
+                Look::First,
+                candidates,
+                &mut out.rejections,
+            ) {
+                candidates.push((rect, c.points.len(), ratio, false));
+            }
+        }
+    }
 }
 
 /// Why `rect` cannot be measured where it is: cut by the image border (when at least
@@ -569,11 +792,11 @@ fn measure_candidates(
     img: &GrayImage,
     cfg: &IdentifyConfig,
     level: u8,
-    candidates: Vec<Candidate>,
+    candidates: &mut Vec<Candidate>,
     out: &mut Identification,
 ) {
     let (w, h) = img.dimensions();
-    for (rect, contour_points, area_ratio, split) in candidates {
+    for (rect, contour_points, area_ratio, split) in candidates.drain(..) {
         if let Some(reason) = obstructed(&rect, cfg, (w, h), out.marker_px, None) {
             out.rejections.push(Rejection {
                 center_px: rect.center_px,
@@ -708,92 +931,6 @@ fn touches_border(rect: &ImageRect, margin: f64, w: u32, h: u32) -> bool {
 
 /// More blobs than this and [`windowed_contours`] runs on the whole frame.
 const MAX_WINDOWS: usize = 64;
-
-/// Steps 2 and 3 on windows around the mask's blobs, in image coordinates. Windows are the blobs'
-/// boxes grown by [`ROI_MARGIN_PX`]; blobs whose windows overlap share one, so no edge curve
-/// crosses a window's side and each window's Canny sees exactly what the whole frame's would.
-fn windowed_contours(
-    mask: &GrayImage,
-    cfg: &IdentifyConfig,
-) -> Vec<imageproc::contours::Contour<i32>> {
-    let (w, h) = mask.dimensions();
-    let labels = connected_components(mask, Connectivity::Eight, image::Luma([0u8]));
-    let mut boxes: Vec<[i64; 4]> = Vec::new();
-    let mut index: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
-    for (x, y, l) in labels.enumerate_pixels() {
-        if l[0] == 0 {
-            continue;
-        }
-        let (x, y) = (i64::from(x), i64::from(y));
-        let k = *index.entry(l[0]).or_insert_with(|| {
-            boxes.push([x, y, x, y]);
-            boxes.len() - 1
-        });
-        let b = &mut boxes[k];
-        *b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
-    }
-    if boxes.len() > MAX_WINDOWS {
-        // A cluttered frame: merging windows would cost more than Canny on the whole frame.
-        let edges = imageproc::edges::canny(mask, cfg.canny_low, cfg.canny_high);
-        return imageproc::contours::find_contours::<i32>(&edges);
-    }
-    let m = i64::from(ROI_MARGIN_PX);
-    let mut wins: Vec<[i64; 4]> = boxes
-        .iter()
-        .map(|b| [b[0] - m, b[1] - m, b[2] + m, b[3] + m])
-        .collect();
-    // Merge overlapping windows until none overlap.
-    let overlap =
-        |a: &[i64; 4], b: &[i64; 4]| a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3];
-    loop {
-        let mut merged = false;
-        let mut i = 0;
-        while i < wins.len() {
-            let mut j = i + 1;
-            while j < wins.len() {
-                if overlap(&wins[i], &wins[j]) {
-                    let b = wins.swap_remove(j);
-                    let a = &mut wins[i];
-                    *a = [
-                        a[0].min(b[0]),
-                        a[1].min(b[1]),
-                        a[2].max(b[2]),
-                        a[3].max(b[3]),
-                    ];
-                    merged = true;
-                } else {
-                    j += 1;
-                }
-            }
-            i += 1;
-        }
-        if !merged {
-            break;
-        }
-    }
-    wins.sort_unstable();
-    let mut out = Vec::new();
-    for win in wins {
-        let x0 = win[0].clamp(0, i64::from(w)) as u32;
-        let y0 = win[1].clamp(0, i64::from(h)) as u32;
-        let x1 = (win[2] + 1).clamp(0, i64::from(w)) as u32;
-        let y1 = (win[3] + 1).clamp(0, i64::from(h)) as u32;
-        if x1 <= x0 || y1 <= y0 {
-            continue;
-        }
-        let crop = image::imageops::crop_imm(mask, x0, y0, x1 - x0, y1 - y0).to_image();
-        let edges = imageproc::edges::canny(&crop, cfg.canny_low, cfg.canny_high);
-        for mut c in imageproc::contours::find_contours::<i32>(&edges) {
-            for p in &mut c.points {
-                p.x += x0 as i32;
-                p.y += y0 as i32;
-            }
-            c.parent = None;
-            out.push(c);
-        }
-    }
-    out
-}
 
 /// Steps 4 and 5; the area ratio when the candidate passes.
 fn paper_filters(
@@ -935,17 +1072,21 @@ fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
     let (x0, y0) = (x.floor() as u32, y.floor() as u32);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
-    let g = |x, y| f64::from(img.get_pixel(x, y)[0]);
-    (g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx) * (1.0 - fy)
-        + (g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx) * fy
+    // Indexing the buffer directly: the coordinates are clamped inside it.
+    let raw = img.as_raw();
+    let (r0, r1) = (y0 as usize * w as usize, y1 as usize * w as usize);
+    let g = |r: usize, x: u32| f64::from(raw[r + x as usize]);
+    (g(r0, x0) * (1.0 - fx) + g(r0, x1) * fx) * (1.0 - fy)
+        + (g(r1, x0) * (1.0 - fx) + g(r1, x1) * fx) * fy
 }
 
+/// The element at index `len / 2` of `v` sorted (NaN for an empty `v`); `v` is reordered.
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    let k = v.len() / 2;
+    *v.select_nth_unstable_by(k, f64::total_cmp).1
 }
 
 /// First downward crossing of `level` in `prof` (samples at `d0 + i * step`) from index `from`,
@@ -1073,6 +1214,7 @@ pub(crate) fn measure_sides(
     let d0 = -3.0;
     let nsamp = ((cfg.side_search_px - d0) / step) as usize + 1;
     let mut prof = vec![0.0; nsamp];
+    let mut work: Vec<f64> = Vec::with_capacity(nsamp);
     for (k, side) in sides.iter_mut().enumerate() {
         let sgn = if k < 2 { 1.0 } else { -1.0 };
         let (n, t, half_n, half_t) = if k.is_multiple_of(2) {
@@ -1098,13 +1240,19 @@ pub(crate) fn measure_sides(
                 continue;
             };
             let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
-            let mut adj: Vec<f64> = prof[idx(d1 + 1.0)..=idx(d1 + 1.75)].to_vec();
-            let i_adj = median(&mut adj);
-            // The table: the darkest third beyond the edge (a neighbour may lie farther out).
-            let mut far: Vec<f64> = prof[idx(d1 + 1.25)..].to_vec();
-            far.sort_by(f64::total_cmp);
-            far.truncate(far.len().div_ceil(3));
-            let i_far = median(&mut far);
+            work.clear();
+            work.extend_from_slice(&prof[idx(d1 + 1.0)..=idx(d1 + 1.75)]);
+            let i_adj = median(&mut work);
+            // The table: the darkest third beyond the edge (a neighbour may lie farther out),
+            // its median: the element at half the third's length in sorted order.
+            work.clear();
+            work.extend_from_slice(&prof[idx(d1 + 1.25)..]);
+            let third = work.len().div_ceil(3);
+            let i_far = if third == 0 {
+                f64::NAN
+            } else {
+                *work.select_nth_unstable_by(third / 2, f64::total_cmp).1
+            };
             let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
             // The top edge as if the table lay beyond it.
             let bare = crossing(&prof, d0, step, (i_in + i_far) / 2.0, idx(d1 - 2.0));

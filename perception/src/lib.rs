@@ -20,6 +20,7 @@ pub mod hinge;
 pub mod identify;
 pub mod model3d;
 pub mod pipeline;
+mod runs;
 pub mod split;
 pub mod track;
 
@@ -35,7 +36,7 @@ pub use hinge::{
     DetectedHinge, HingeConfig, HingeDetector, HingeMatrix, JointModel, PairModel, PaperJoint,
 };
 pub use identify::{
-    Detection, Identification, IdentifyConfig, ImageRect, identify, identify_image,
+    Detection, Identification, IdentifyConfig, Identifier, ImageRect, identify, identify_image,
 };
 pub use model3d::{Box3, FitConfig, fit_box};
 pub use pipeline::{
