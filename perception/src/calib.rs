@@ -633,13 +633,17 @@ pub fn find_marker(img: &GrayImage, cfg: &MarkerConfig) -> Result<[f64; 2], Perc
     }
     // Label only the bounding box of the bright pixels (usually a few dozen).
     let (mut bx0, mut by0, mut bx1, mut by1) = (u32::MAX, u32::MAX, 0, 0);
-    for (x, y, p) in img.enumerate_pixels() {
-        if p[0] >= cfg.min_grey {
-            bx0 = bx0.min(x);
-            by0 = by0.min(y);
-            bx1 = bx1.max(x);
-            by1 = by1.max(y);
+    for (y, row) in img.as_raw().chunks_exact(w as usize).enumerate() {
+        // Most rows hold no bright pixel: one pass over the row tells.
+        if row.iter().fold(0u8, |m, &p| m.max(p)) < cfg.min_grey {
+            continue;
         }
+        let first = row.iter().position(|&p| p >= cfg.min_grey).unwrap_or(0);
+        let last = row.iter().rposition(|&p| p >= cfg.min_grey).unwrap_or(0);
+        bx0 = bx0.min(first as u32);
+        bx1 = bx1.max(last as u32);
+        by0 = by0.min(y as u32);
+        by1 = by1.max(y as u32);
     }
     if bx0 > bx1 {
         return Err(PerceptionError::MarkerNotFound {
