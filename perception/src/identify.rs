@@ -28,6 +28,7 @@ use serde::Serialize;
 
 use crate::PerceptionError;
 use crate::calib::{MarkerConfig, find_marker};
+use crate::canny::Canny;
 use crate::runs::RunLabeller;
 
 /// Whether objects are brighter than the table or darker.
@@ -475,6 +476,8 @@ struct Scratch {
     contours: Vec<imageproc::contours::Contour<i32>>,
     points: Vec<[f64; 2]>,
     candidates: Vec<Candidate>,
+    canny: Canny,
+    edges: GrayImage,
 }
 
 impl Identifier {
@@ -584,9 +587,7 @@ impl Scratch {
         if cfg.blob_windows {
             self.windowed_contours(cfg);
         } else {
-            let edges = imageproc::edges::canny(&self.mask, cfg.canny_low, cfg.canny_high);
-            self.contours
-                .extend(imageproc::contours::find_contours::<i32>(&edges));
+            self.contours_in([0, 0, w, h], cfg);
         }
         out.marker_px = marker_px;
         out.threshold = level;
@@ -628,9 +629,7 @@ impl Scratch {
         self.runs.blob_boxes(self.mask.as_raw(), w as usize, wins);
         if wins.len() > MAX_WINDOWS {
             // A cluttered frame: merging windows would cost more than Canny on the whole frame.
-            let edges = imageproc::edges::canny(&self.mask, cfg.canny_low, cfg.canny_high);
-            self.contours
-                .extend(imageproc::contours::find_contours::<i32>(&edges));
+            self.contours_in([0, 0, w, h], cfg);
             return;
         }
         let m = i64::from(ROI_MARGIN_PX);
@@ -639,7 +638,8 @@ impl Scratch {
         }
         merge_overlapping(wins);
         wins.sort_unstable();
-        for win in wins.iter() {
+        for k in 0..self.windows.len() {
+            let win = self.windows[k];
             let x0 = win[0].clamp(0, i64::from(w)) as u32;
             let y0 = win[1].clamp(0, i64::from(h)) as u32;
             let x1 = (win[2] + 1).clamp(0, i64::from(w)) as u32;
@@ -647,16 +647,41 @@ impl Scratch {
             if x1 <= x0 || y1 <= y0 {
                 continue;
             }
-            let crop = image::imageops::crop_imm(&self.mask, x0, y0, x1 - x0, y1 - y0).to_image();
+            self.contours_in([x0, y0, x1 - x0, y1 - y0], cfg);
+        }
+    }
+
+    /// Steps 2 and 3 on the window `[x0, y0, width, height]` of the mask, the contours appended
+    /// to `self.contours` in image coordinates (without parents: windows are traced apart).
+    fn contours_in(&mut self, [x0, y0, ww, wh]: [u32; 4], cfg: &IdentifyConfig) {
+        let found = if cfg.canny_low > 0.0 {
+            let win = [x0 as usize, y0 as usize, ww as usize, wh as usize];
+            self.canny.run(
+                &self.mask,
+                win,
+                cfg.canny_low,
+                cfg.canny_high,
+                &mut self.edges,
+            );
+            imageproc::contours::find_contours::<i32>(&self.edges)
+        } else {
+            // imageproc's hysteresis steps outside the image at a low threshold of zero; ours
+            // follows it everywhere else, so here imageproc itself runs.
+            let crop = image::imageops::crop_imm(&self.mask, x0, y0, ww, wh).to_image();
             let edges = imageproc::edges::canny(&crop, cfg.canny_low, cfg.canny_high);
-            for mut c in imageproc::contours::find_contours::<i32>(&edges) {
-                for p in &mut c.points {
-                    p.x += x0 as i32;
-                    p.y += y0 as i32;
-                }
-                c.parent = None;
-                self.contours.push(c);
+            imageproc::contours::find_contours::<i32>(&edges)
+        };
+        let (w, h) = self.mask.dimensions();
+        let whole = (x0, y0, ww, wh) == (0, 0, w, h);
+        for mut c in found {
+            for p in &mut c.points {
+                p.x += x0 as i32;
+                p.y += y0 as i32;
             }
+            if !whole {
+                c.parent = None;
+            }
+            self.contours.push(c);
         }
     }
 }
@@ -666,7 +691,11 @@ fn threshold_into(mask: &mut GrayImage, img: &GrayImage, level: u8) {
     let (w, h) = img.dimensions();
     let mut buf = std::mem::take(mask).into_raw();
     buf.clear();
-    buf.extend(img.as_raw().iter().map(|&p| if p > level { 255 } else { 0 }));
+    buf.extend(
+        img.as_raw()
+            .iter()
+            .map(|&p| if p > level { 255 } else { 0 }),
+    );
     *mask = GrayImage::from_raw(w, h, buf).unwrap_or_else(|| GrayImage::new(w, h));
 }
 

@@ -15,6 +15,7 @@
 
 pub mod calib;
 pub mod cameras;
+mod canny;
 mod error;
 pub mod hinge;
 pub mod identify;
@@ -36,7 +37,7 @@ pub use hinge::{
     DetectedHinge, HingeConfig, HingeDetector, HingeMatrix, JointModel, PairModel, PaperJoint,
 };
 pub use identify::{
-    Detection, Identification, IdentifyConfig, Identifier, ImageRect, identify, identify_image,
+    Detection, Identification, Identifier, IdentifyConfig, ImageRect, identify, identify_image,
 };
 pub use model3d::{Box3, FitConfig, fit_box};
 pub use pipeline::{

@@ -168,10 +168,17 @@ mod tests {
         let mut boxes = Vec::new();
         for case in 0..200 {
             // imageproc's labelling indexes past its forest on a 1 x 1 mask that is set.
-            let (w, h) = (2 + (rng.next_u64() % 40) as u32, 1 + (rng.next_u64() % 30) as u32);
+            let (w, h) = (
+                2 + (rng.next_u64() % 40) as u32,
+                1 + (rng.next_u64() % 30) as u32,
+            );
             let density = rng.next_u64() % 100;
             let mask = GrayImage::from_fn(w, h, |_, _| {
-                image::Luma([if rng.next_u64() % 100 < density { 255 } else { 0 }])
+                image::Luma([if rng.next_u64() % 100 < density {
+                    255
+                } else {
+                    0
+                }])
             });
             lab.blob_boxes(mask.as_raw(), w as usize, &mut boxes);
             assert_eq!(boxes, reference(&mask), "case {case} ({w} x {h})");
