@@ -23,7 +23,7 @@ use std::borrow::Cow;
 use image::GrayImage;
 use imageproc::contours::BorderType;
 use imageproc::point::Point;
-use imageproc::region_labelling::{Connectivity, connected_components};
+use imageproc::region_labelling::Connectivity;
 use serde::Serialize;
 
 use crate::PerceptionError;
@@ -1008,7 +1008,10 @@ struct LocalLabels {
     y0: u32,
     /// Image size, for [`rect_pixels`].
     size: (u32, u32),
-    labels: image::ImageBuffer<image::Luma<u32>, Vec<u32>>,
+    /// Width and height of the labelled box.
+    label_size: (u32, u32),
+    /// Labels over the box, row by row, numbered as imageproc's `connected_components` does.
+    labels: Vec<u32>,
 }
 
 impl LocalLabels {
@@ -1025,23 +1028,32 @@ impl LocalLabels {
         let cy = |v: f64| v.clamp(0.0, f64::from(h)) as u32;
         let (x0, x1) = (cx(x0.floor() - 2.0), cx(x1.ceil() + 2.0));
         let (y0, y1) = (cy(y0.floor() - 2.0), cy(y1.ceil() + 2.0));
-        let crop = image::imageops::crop_imm(mask, x0, y0, x1 - x0, y1 - y0).to_image();
+        let mut labels = Vec::new();
+        let win = [x0, y0, x1 - x0, y1 - y0].map(|v| v as usize);
+        RunLabeller::default().label_window(
+            mask.as_raw(),
+            w as usize,
+            win,
+            connectivity == Connectivity::Eight,
+            &mut labels,
+        );
         Self {
             x0,
             y0,
             size: (w, h),
-            labels: connected_components(&crop, connectivity, image::Luma([0u8])),
+            label_size: (x1 - x0, y1 - y0),
+            labels,
         }
     }
 
     /// The label at image pixel `(x, y)`; 0 outside the box or on the background.
     fn get(&self, x: i64, y: i64) -> u32 {
         let (lx, ly) = (x - i64::from(self.x0), y - i64::from(self.y0));
-        let (w, h) = self.labels.dimensions();
+        let (w, h) = self.label_size;
         if lx < 0 || ly < 0 || lx >= i64::from(w) || ly >= i64::from(h) {
             return 0;
         }
-        self.labels.get_pixel(lx as u32, ly as u32)[0]
+        self.labels[ly as usize * w as usize + lx as usize]
     }
 }
 
@@ -1098,7 +1110,8 @@ fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
     let (w, h) = img.dimensions();
     let x = (p[0] - 0.5).clamp(0.0, f64::from(w - 1));
     let y = (p[1] - 0.5).clamp(0.0, f64::from(h - 1));
-    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    // Truncation is the floor here: both are clamped to be non-negative.
+    let (x0, y0) = (x as u32, y as u32);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
     // Indexing the buffer directly: the coordinates are clamped inside it.

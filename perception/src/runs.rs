@@ -62,13 +62,61 @@ impl RunLabeller {
         }
     }
 
+    /// Labels of the blobs of the nonzero pixels in the window `[x0, y0, w, h]` of `mask`
+    /// (`stride` bytes a row), 8-connected when `eight`, else 4-connected, into `labels`
+    /// (`w * h`, row by row): 0 on the background, blobs numbered from 1 in the raster order of
+    /// their first pixel, as imageproc's `connected_components` numbers them.
+    pub(crate) fn label_window(
+        &mut self,
+        mask: &[u8],
+        stride: usize,
+        [x0, y0, w, h]: [usize; 4],
+        eight: bool,
+        labels: &mut Vec<u32>,
+    ) {
+        labels.clear();
+        labels.resize(w * h, 0);
+        self.runs.clear();
+        self.parent.clear();
+        let mut prev = 0..0;
+        for y in 0..h {
+            let row = &mask[(y0 + y) * stride + x0..(y0 + y) * stride + x0 + w];
+            let start = self.runs.len();
+            push_runs(row, y as u32, &mut self.runs);
+            for i in start..self.runs.len() {
+                self.parent.push(i as u32);
+            }
+            self.join(prev.clone(), start..self.runs.len(), u32::from(eight));
+            prev = start..self.runs.len();
+        }
+        self.blob_of_root.clear();
+        self.blob_of_root.resize(self.runs.len(), u32::MAX);
+        let mut next = 1;
+        for i in 0..self.runs.len() {
+            let root = self.find(i as u32) as usize;
+            if self.blob_of_root[root] == u32::MAX {
+                self.blob_of_root[root] = next;
+                next += 1;
+            }
+            let r = self.runs[i];
+            let row = r.y as usize * w;
+            labels[row + r.x0 as usize..=row + r.x1 as usize].fill(self.blob_of_root[root]);
+        }
+    }
+
     /// Unions each run of the row `cur` with the runs of the row above (`prev`) it touches,
     /// diagonals included.
     fn join_rows(&mut self, prev: std::ops::Range<usize>, cur: std::ops::Range<usize>) {
+        self.join(prev, cur, 1);
+    }
+
+    /// Unions each run of the row `cur` with the runs of the row above (`prev`) that overlap it
+    /// or, with `reach` 1, touch it diagonally (8-connected; 4-connected with `reach` 0).
+    fn join(&mut self, prev: std::ops::Range<usize>, cur: std::ops::Range<usize>, reach: u32) {
         let (mut i, mut j) = (prev.start, cur.start);
         while i < prev.end && j < cur.end {
             let (a, b) = (self.runs[i], self.runs[j]);
-            if a.y + 1 == b.y && a.x0 <= b.x1 + 1 && b.x0 <= a.x1 + 1 {
+            if a.y + 1 == b.y && a.x0 <= b.x1 + reach && b.x0 <= a.x1 + reach {
                 self.union(i as u32, j as u32);
             }
             // Advance the run that ends first; the other may touch the next one as well.
@@ -182,6 +230,37 @@ mod tests {
             });
             lab.blob_boxes(mask.as_raw(), w as usize, &mut boxes);
             assert_eq!(boxes, reference(&mask), "case {case} ({w} x {h})");
+        }
+    }
+
+    #[test]
+    fn window_labels_match_imageproc_labelling() {
+        let mut rng = slp_hal::math::SplitMix64::new(11);
+        let mut lab = RunLabeller::default();
+        let mut labels = Vec::new();
+        for case in 0..200 {
+            let (w, h) = (
+                2 + (rng.next_u64() % 40) as u32,
+                2 + (rng.next_u64() % 30) as u32,
+            );
+            let density = rng.next_u64() % 100;
+            let mask = GrayImage::from_fn(w, h, |_, _| {
+                image::Luma([if rng.next_u64() % 100 < density {
+                    255
+                } else {
+                    0
+                }])
+            });
+            let x0 = (rng.next_u64() % u64::from(w - 1)) as u32;
+            let y0 = (rng.next_u64() % u64::from(h - 1)) as u32;
+            let (ww, wh) = (w - x0, h - y0);
+            let crop = image::imageops::crop_imm(&mask, x0, y0, ww, wh).to_image();
+            for (eight, conn) in [(true, Connectivity::Eight), (false, Connectivity::Four)] {
+                let win = [x0 as usize, y0 as usize, ww as usize, wh as usize];
+                lab.label_window(mask.as_raw(), w as usize, win, eight, &mut labels);
+                let want = connected_components(&crop, conn, image::Luma([0u8]));
+                assert_eq!(labels, want.into_raw(), "case {case}, 8-connected {eight}");
+            }
         }
     }
 
