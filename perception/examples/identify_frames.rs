@@ -296,6 +296,14 @@ fn bench(dir: &Path, rounds: usize) -> Result<(), String> {
             }
         }
     }
+    // The slowest frame by its median over the rounds (Identifier).
+    let n = images.len();
+    let slowest = (0..n)
+        .map(|k| {
+            let mut t: Vec<f64> = times_kept.iter().skip(k).step_by(n).copied().collect();
+            (k, quantile(&mut t, 0.5))
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1));
     let score = Score::of(&truth, &results);
     println!(
         "slp ({} frames, {} boxes, {} rounds; times exclude decoding)",
@@ -306,6 +314,9 @@ fn bench(dir: &Path, rounds: usize) -> Result<(), String> {
     print_header();
     print_row("slp Identifier (kept buffers)", &mut times_kept, &score);
     print_row("slp identify_image (fresh)", &mut times_fresh, &score);
+    if let Some((k, t)) = slowest {
+        println!("slowest frame: {} ({t:.3} ms median)", truth.frames[k].file);
+    }
     Ok(())
 }
 

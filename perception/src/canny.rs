@@ -57,6 +57,71 @@ fn clamp_u8(x: f32) -> u8 {
     }
 }
 
+/// The gradient direction quantised to 45 degrees (imageproc's 0, 45, 90 and 135).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Direction {
+    Horizontal,
+    Rising,
+    Vertical,
+    Falling,
+}
+
+/// imageproc's quantisation: `atan2(gy, gx)` in degrees, folded into `[0, 180)`, against 22.5,
+/// 67.5, 112.5 and 157.5.
+fn direction_by_atan(gx: i16, gy: i16) -> Direction {
+    const RADIANS_TO_DEGREES: f32 = 180f32 / std::f32::consts::PI;
+    let mut angle = f32::from(gy).atan2(f32::from(gx)) * RADIANS_TO_DEGREES;
+    if angle < 0.0 {
+        angle += 180.0;
+    }
+    if !(22.5..157.5).contains(&angle) {
+        Direction::Horizontal
+    } else if (22.5..67.5).contains(&angle) {
+        Direction::Rising
+    } else if (67.5..112.5).contains(&angle) {
+        Direction::Vertical
+    } else {
+        Direction::Falling
+    }
+}
+
+/// [`direction_by_atan`] without the `atan2`: the slope `|gy / gx|` against tan 22.5 and
+/// tan 67.5 degrees. Slopes within a relative 1e-5 of either (where the `f32` rounding of the
+/// angle could fall on the other side) take the `atan2`.
+fn direction(gx: i16, gy: i16) -> Direction {
+    const TAN_22_5: f64 = 0.414_213_562_373_095_03;
+    const TAN_67_5: f64 = 2.414_213_562_373_095;
+    let (gx0, gy0) = (gx, gy);
+    // The gradient and its opposite have the same direction: fold onto gy >= 0 (the `atan2`
+    // below takes the gradient unfolded: imageproc's folding by adding 180 degrees rounds).
+    let (gx, gy) = if gy < 0 {
+        (-i32::from(gx), -i32::from(gy))
+    } else {
+        (i32::from(gx), i32::from(gy))
+    };
+    if gx == 0 {
+        return if gy == 0 {
+            Direction::Horizontal
+        } else {
+            Direction::Vertical
+        };
+    }
+    let slope = f64::from(gy) / f64::from(gx.abs());
+    let near = |t: f64| (slope - t).abs() <= 1e-5 * t;
+    if near(TAN_22_5) || near(TAN_67_5) {
+        return direction_by_atan(gx0, gy0);
+    }
+    if slope < TAN_22_5 {
+        Direction::Horizontal
+    } else if slope > TAN_67_5 {
+        Direction::Vertical
+    } else if gx > 0 {
+        Direction::Rising
+    } else {
+        Direction::Falling
+    }
+}
+
 impl Canny {
     /// The edges (255, else 0) of the window `[x0, x0 + w) x [y0, y0 + h)` of `img` into
     /// `edges` (resized to `w x h`), as `imageproc::edges::canny` gives for that window cropped
@@ -180,7 +245,6 @@ impl Canny {
 
     /// Non-maximum suppression into `self.thin` (zero on the window's border).
     fn suppress(&mut self, w: usize, h: usize) {
-        const RADIANS_TO_DEGREES: f32 = 180f32 / std::f32::consts::PI;
         self.thin.clear();
         self.thin.resize(w * h, 0.0);
         let g = &self.mag;
@@ -192,19 +256,11 @@ impl Canny {
                 if pixel == 0.0 {
                     continue;
                 }
-                let mut angle =
-                    f32::from(self.gy[i]).atan2(f32::from(self.gx[i])) * RADIANS_TO_DEGREES;
-                if angle < 0.0 {
-                    angle += 180.0;
-                }
-                let (c1, c2) = if !(22.5..157.5).contains(&angle) {
-                    (g[i - 1], g[i + 1])
-                } else if (22.5..67.5).contains(&angle) {
-                    (g[i + w + 1], g[i - w - 1])
-                } else if (67.5..112.5).contains(&angle) {
-                    (g[i - w], g[i + w])
-                } else {
-                    (g[i + w - 1], g[i - w + 1])
+                let (c1, c2) = match direction(self.gx[i], self.gy[i]) {
+                    Direction::Horizontal => (g[i - 1], g[i + 1]),
+                    Direction::Rising => (g[i + w + 1], g[i - w - 1]),
+                    Direction::Vertical => (g[i - w], g[i + w]),
+                    Direction::Falling => (g[i + w - 1], g[i - w + 1]),
                 };
                 if !(pixel < c1 || pixel < c2) {
                     self.thin[i] = pixel;
@@ -259,6 +315,21 @@ mod tests {
         let mut got = GrayImage::default();
         canny.run(img, win, low, high, &mut got);
         assert_eq!(got, want, "window {win:?} low {low} high {high}");
+    }
+
+    #[test]
+    fn the_direction_without_atan2_is_imageprocs_for_every_gradient() {
+        for gx in -1020i16..=1020 {
+            for gy in -1020i16..=1020 {
+                if gx != 0 || gy != 0 {
+                    assert_eq!(
+                        direction(gx, gy),
+                        direction_by_atan(gx, gy),
+                        "gx {gx} gy {gy}"
+                    );
+                }
+            }
+        }
     }
 
     /// Masks of random rotated rectangles (the threshold's look) and grey noise, whole and in

@@ -1122,6 +1122,44 @@ fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
         + (g(r1, x0) * (1.0 - fx) + g(r1, x1) * fx) * fy
 }
 
+/// `prof[i]` = [`sample`] at `base + (d0 + step i) n`. Where the whole line keeps a pixel's
+/// distance from the image's right and bottom edges, no clamp in [`sample`] acts, and the
+/// samples are taken without them (the same arithmetic, so the same values).
+fn profile(img: &GrayImage, base: [f64; 2], n: [f64; 2], d0: f64, step: f64, prof: &mut [f64]) {
+    let (w, h) = img.dimensions();
+    let at = |i: usize| {
+        let d = d0 + step * i as f64;
+        [base[0] + d * n[0] - 0.5, base[1] + d * n[1] - 0.5]
+    };
+    let last = prof.len().saturating_sub(1);
+    let inside = |q: [f64; 2]| {
+        const EPS: f64 = 1e-6;
+        q[0] >= EPS
+            && q[1] >= EPS
+            && q[0] <= f64::from(w) - 2.0 - EPS
+            && q[1] <= f64::from(h) - 2.0 - EPS
+    };
+    if !(w >= 2 && h >= 2 && inside(at(0)) && inside(at(last))) {
+        for (i, v) in prof.iter_mut().enumerate() {
+            let d = d0 + step * i as f64;
+            *v = sample(img, [base[0] + d * n[0], base[1] + d * n[1]]);
+        }
+        return;
+    }
+    let raw = img.as_raw();
+    let wu = w as usize;
+    for (i, v) in prof.iter_mut().enumerate() {
+        let d = d0 + step * i as f64;
+        let (x, y) = ((base[0] + d * n[0]) - 0.5, (base[1] + d * n[1]) - 0.5);
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let k = y0 * wu + x0;
+        let g = |k: usize| f64::from(raw[k]);
+        *v = (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
+            + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy;
+    }
+}
+
 /// The element at index `len / 2` of `v` sorted (NaN for an empty `v`); `v` is reordered.
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
@@ -1274,10 +1312,7 @@ pub(crate) fn measure_sides(
                 c[0] + half_n * n[0] + o * t[0],
                 c[1] + half_n * n[1] + o * t[1],
             ];
-            for (i, v) in prof.iter_mut().enumerate() {
-                let d = d0 + step * i as f64;
-                *v = sample(img, [base[0] + d * n[0], base[1] + d * n[1]]);
-            }
+            profile(img, base, n, d0, step, &mut prof);
             let Some(d1) = crossing(&prof, d0, step, threshold.min(i_in - 1.0), 0) else {
                 continue;
             };
