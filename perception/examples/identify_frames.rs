@@ -100,7 +100,7 @@ fn random_scene(rng: &mut SplitMix64, s: &Scenario, model: &CameraModel) -> Scen
         tries += 1;
         let l = rng.range(0.05, 0.14);
         // Squares, or clearly oblong: a nearly square box has no length axis to score.
-        let w = if rng.next_u64() % 5 == 0 {
+        let w = if rng.next_u64().is_multiple_of(5) {
             l
         } else {
             rng.range(0.035, 0.85 * l)
@@ -132,7 +132,7 @@ fn random_scene(rng: &mut SplitMix64, s: &Scenario, model: &CameraModel) -> Scen
     }
     // The pusher in half the frames, 10 cm clear of every box and above the table.
     let mut pusher = None;
-    if rng.next_u64() % 2 == 0 {
+    if rng.next_u64().is_multiple_of(2) {
         for _ in 0..100 {
             let p = Vector3::new(rng.range(x0, x1), rng.range(y0, y1), rng.range(0.05, 0.2));
             if boxes
@@ -262,6 +262,14 @@ fn bench(dir: &Path, rounds: usize) -> Result<(), String> {
     let mut results: Vec<Vec<[f64; 5]>> = vec![Vec::new(); images.len()];
     let mut times_kept = Vec::new();
     let mut times_fresh = Vec::new();
+    // The paper's steps alone, as OpenCV's pipeline runs them: no sub-pixel sides.
+    let coarse_cfg = IdentifyConfig {
+        refine: false,
+        ..cfg
+    };
+    let mut coarse = Identification::default();
+    let mut coarse_results: Vec<Vec<[f64; 5]>> = vec![Vec::new(); images.len()];
+    let mut times_coarse = Vec::new();
     for round in 0..rounds.max(1) {
         for (k, img) in images.iter().enumerate() {
             let t = Instant::now();
@@ -278,21 +286,14 @@ fn bench(dir: &Path, rounds: usize) -> Result<(), String> {
                     truth.frames[k].file
                 ));
             }
+            let t = Instant::now();
+            identifier
+                .identify_image_into(img, &coarse_cfg, &mut coarse)
+                .map_err(|e| e.to_string())?;
+            times_coarse.push(t.elapsed().as_secs_f64() * 1e3);
             if round == 0 {
-                results[k] = out
-                    .detections
-                    .iter()
-                    .map(|d| {
-                        let r = d.rect;
-                        [
-                            r.center_px[0],
-                            r.center_px[1],
-                            r.length_px,
-                            r.breadth_px,
-                            r.theta_rad,
-                        ]
-                    })
-                    .collect();
+                results[k] = rects(&out);
+                coarse_results[k] = rects(&coarse);
             }
         }
     }
@@ -314,10 +315,32 @@ fn bench(dir: &Path, rounds: usize) -> Result<(), String> {
     print_header();
     print_row("slp Identifier (kept buffers)", &mut times_kept, &score);
     print_row("slp identify_image (fresh)", &mut times_fresh, &score);
+    print_row(
+        "slp paper steps only (no refine)",
+        &mut times_coarse,
+        &Score::of(&truth, &coarse_results),
+    );
     if let Some((k, t)) = slowest {
         println!("slowest frame: {} ({t:.3} ms median)", truth.frames[k].file);
     }
     Ok(())
+}
+
+/// Each detection's `[u, v, length, breadth, theta]`.
+fn rects(id: &Identification) -> Vec<[f64; 5]> {
+    id.detections
+        .iter()
+        .map(|d| {
+            let r = d.rect;
+            [
+                r.center_px[0],
+                r.center_px[1],
+                r.length_px,
+                r.breadth_px,
+                r.theta_rad,
+            ]
+        })
+        .collect()
 }
 
 /// Errors of the detections against the truth. A truth box is found when a detection's centre
