@@ -1,12 +1,14 @@
 //! The whole identification pipeline (threshold, Canny, contours, rotated rectangles, filters,
 //! sub-pixel sides) on a 640 x 480 frame of the built-in `three-boxes` scenario; the same with
-//! Canny on the whole frame instead of blob windows; and without the sub-pixel refinement.
+//! Canny on the whole frame instead of blob windows; and without the sub-pixel refinement. Each
+//! through `identify` (fresh buffers per frame) and through an `Identifier` that keeps its
+//! buffers between frames (`_kept`).
 #![allow(missing_docs, clippy::unwrap_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use slp_hal::GrayFrame;
-use slp_perception::{IdentifyConfig, identify};
+use slp_perception::{Identification, IdentifyConfig, Identifier, identify};
 use slp_sim::camera::{Renderer, Scene, SceneBox, ScenePusher};
 use slp_sim::scenario::Scenario;
 
@@ -51,6 +53,17 @@ fn bench(c: &mut Criterion) {
     c.bench_function("identify_640x480_three_boxes_no_refine", |b| {
         b.iter(|| identify(&frame, &paper).unwrap());
     });
+    let mut identifier = Identifier::new();
+    let mut out = Identification::default();
+    for (name, cfg) in [
+        ("identify_640x480_three_boxes_kept", cfg),
+        ("identify_640x480_three_boxes_whole_frame_kept", whole),
+        ("identify_640x480_three_boxes_no_refine_kept", paper),
+    ] {
+        c.bench_function(name, |b| {
+            b.iter(|| identifier.identify_into(&frame, &cfg, &mut out).unwrap());
+        });
+    }
 }
 
 criterion_group!(benches, bench);
