@@ -8,7 +8,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
 use slp_hal::GrayFrame;
-use slp_perception::{Identification, IdentifyConfig, Identifier, identify};
+use slp_perception::{Identification, Identifier, IdentifyConfig, identify};
 use slp_sim::camera::{Renderer, Scene, SceneBox, ScenePusher};
 use slp_sim::scenario::Scenario;
 

@@ -445,3 +445,62 @@ fn print_row(name: &str, times: &mut [f64], s: &Score) {
         quantile(&mut a, 1.0),
     );
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch_dir(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("identify-frames-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let _ = std::fs::create_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn a_missing_or_garbled_truth_file_is_a_clear_error() {
+        let dir = scratch_dir("garbage");
+        let missing = read_truth(&dir).err().unwrap_or_default();
+        assert!(missing.contains("truth.json"), "{missing}");
+        let _ = std::fs::write(dir.join("truth.json"), b"\x89PNG not json {");
+        let binary = read_truth(&dir).err().unwrap_or_default();
+        assert!(
+            binary.contains("truth.json") && binary.contains("UTF-8"),
+            "{binary}"
+        );
+        let _ = std::fs::write(dir.join("truth.json"), "{\"frames\": [1, 2]}");
+        let garbled = read_truth(&dir).err().unwrap_or_default();
+        assert!(
+            garbled.contains("truth.json") && garbled.contains("line 1"),
+            "{garbled}"
+        );
+        let _ = std::fs::write(dir.join("truth.json"), r#"{"note": "", "frames": []}"#);
+        let empty = bench(&dir, 1).err().unwrap_or_default();
+        assert!(empty.contains("lists no frames"), "{empty}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_garbled_frame_is_a_clear_error() {
+        let dir = scratch_dir("frame");
+        let truth = r#"{"note": "", "frames": [{"file": "frame_000.png", "noise_std": 0,
+            "blur_px": 0, "lighting_gradient": 0, "boxes": []}]}"#;
+        let _ = std::fs::write(dir.join("truth.json"), truth);
+        let _ = std::fs::write(dir.join("frame_000.png"), b"not a png at all");
+        let e = bench(&dir, 1).err().unwrap_or_default();
+        assert!(e.contains("frame_000.png"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn rendered_frames_are_scored_against_their_truth() {
+        let dir = scratch_dir("render");
+        assert_eq!(render(&dir, 3, 5), Ok(()));
+        let truth = read_truth(&dir).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(truth.frames.len(), 3);
+        assert!(truth.frames.iter().all(|f| !f.boxes.is_empty()));
+        assert_eq!(bench(&dir, 1), Ok(()));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
