@@ -106,14 +106,15 @@ fn direction(gx: i16, gy: i16) -> Direction {
             Direction::Vertical
         };
     }
-    let slope = f64::from(gy) / f64::from(gx.abs());
-    let near = |t: f64| (slope - t).abs() <= 1e-5 * t;
+    // The slope gy / |gx| against t, as gy against t |gx| (no division).
+    let (fy, fx) = (f64::from(gy), f64::from(gx.abs()));
+    let near = |t: f64| (fy - t * fx).abs() <= 1e-5 * t * fx;
     if near(TAN_22_5) || near(TAN_67_5) {
         return direction_by_atan(gx0, gy0);
     }
-    if slope < TAN_22_5 {
+    if fy < TAN_22_5 * fx {
         Direction::Horizontal
-    } else if slope > TAN_67_5 {
+    } else if fy > TAN_67_5 * fx {
         Direction::Vertical
     } else if gx > 0 {
         Direction::Rising
@@ -160,6 +161,8 @@ impl Canny {
         self.horiz.resize(w * h, 0);
         self.row_set.clear();
         self.row_set.resize(h, false);
+        self.acc.clear();
+        self.acc.resize(w, 0.0);
         for y in 0..h {
             let row = &raw[(y0 + y) * stride + x0..(y0 + y) * stride + x0 + w];
             let (Some(first), Some(last)) = (
@@ -173,13 +176,29 @@ impl Canny {
             // Zero beyond the kernel's reach of the row's nonzero pixels.
             let lo = first.saturating_sub(r);
             let hi = (last + r).min(w - 1);
-            for (x, o) in out.iter_mut().enumerate().take(hi + 1).skip(lo) {
+            // Where the kernel stays inside the row, tap by tap over all pixels (the compiler
+            // vectorises it; each pixel still sums its taps in order); the rest with the clamp.
+            let (inner_lo, inner_hi) = (lo.max(r), hi.min(w.saturating_sub(r + 1)));
+            if inner_lo <= inner_hi && w > 2 * r {
+                let acc = &mut self.acc[..=inner_hi - inner_lo];
+                acc.iter_mut().for_each(|a| *a = 0.0);
+                for (i, &ki) in k.iter().enumerate() {
+                    let src = &row[inner_lo + i - r..=inner_hi + i - r];
+                    for (a, &p) in acc.iter_mut().zip(src) {
+                        *a += f32::from(p) * ki;
+                    }
+                }
+                for (o, &a) in out[inner_lo..=inner_hi].iter_mut().zip(acc.iter()) {
+                    *o = clamp_u8(a);
+                }
+            }
+            for x in (lo..=hi).filter(|&x| !(inner_lo..=inner_hi).contains(&x) || w <= 2 * r) {
                 let mut acc = 0.0f32;
                 for (i, &ki) in k.iter().enumerate() {
                     let xi = (x + i).saturating_sub(r).min(w - 1);
                     acc += f32::from(row[xi]) * ki;
                 }
-                *o = clamp_u8(acc);
+                out[x] = clamp_u8(acc);
             }
         }
         self.blur.clear();
