@@ -28,7 +28,7 @@ use serde::ser::{SerializeStruct, Serializer};
 use slp_hal::BoxFootprint;
 
 use crate::calib::{Calibration, Correspondence, MarkerConfig, find_marker};
-use crate::identify::{Detection, Identification, IdentifyConfig, ImageRect, identify_image};
+use crate::identify::{Detection, Identification, Identifier, IdentifyConfig, ImageRect};
 use crate::model3d::{FitConfig, fit_box};
 use crate::split::{ExpectedBox, SplitConfig, separate};
 use crate::track::{Tracker, TrackerConfig, continue_angle, hungarian};
@@ -297,6 +297,8 @@ pub struct Pipeline {
     labeller: Labeller,
     /// Known `[length, width, height]` per label, metres.
     sizes: Vec<Option<[f64; 3]>>,
+    /// Identification's buffers, kept between frames.
+    identifier: Identifier,
 }
 
 impl Pipeline {
@@ -311,6 +313,7 @@ impl Pipeline {
             calibration: None,
             labeller: Labeller::new(labels, cfg.labels, cfg.tracker),
             sizes: Vec::new(),
+            identifier: Identifier::new(),
         }
     }
 
@@ -449,7 +452,7 @@ impl Pipeline {
     /// # Errors
     /// [`PerceptionError::BadCalibration`] before a calibration was solved or set (with
     /// `source_name` `"pipeline"`), [`PerceptionError::WrongSize`] when `image` is not of the
-    /// calibration's size, and as [`identify_image`].
+    /// calibration's size, and as [`crate::identify_image`].
     pub fn observe(
         &mut self,
         image: &GrayImage,
@@ -462,7 +465,9 @@ impl Pipeline {
         if size != cal.resolution {
             return Err(wrong_size(size, cal.resolution));
         }
-        let mut identification = identify_image(image, &self.cfg.identify)?;
+        let mut identification = Identification::default();
+        self.identifier
+            .identify_image_into(image, &self.cfg.identify, &mut identification)?;
         let expected = self.expected_boxes(cal);
         let splits = separate(
             image,
