@@ -243,21 +243,34 @@ impl Canny {
             if rm.iter().chain(r0).chain(rp).all(|&p| p == 0) {
                 continue;
             }
-            for x in 0..w {
-                let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
-                let p = |row: &[u8], x: usize| i32::from(row[x]);
-                let gx =
-                    (p(rm, xp) - p(rm, xm)) + 2 * (p(r0, xp) - p(r0, xm)) + (p(rp, xp) - p(rp, xm));
-                let gy =
-                    (p(rp, xm) + 2 * p(rp, x) + p(rp, xp)) - (p(rm, xm) + 2 * p(rm, x) + p(rm, xp));
-                if gx == 0 && gy == 0 {
-                    continue;
+            let row = y * w..(y + 1) * w;
+            let (gxr, gyr) = (&mut self.gx[row.clone()], &mut self.gy[row.clone()]);
+            // Inside the row, over equal-length slices the compiler vectorises; the two end
+            // pixels with the clamp. |gx|, |gy| <= 4 * 255: i16 holds them.
+            if w >= 3 {
+                let m = w - 2;
+                let (a0, a1, a2) = (&rm[..m], &rm[1..=m], &rm[2..]);
+                let (b0, b2) = (&r0[..m], &r0[2..]);
+                let (c0, c1, c2) = (&rp[..m], &rp[1..=m], &rp[2..]);
+                let (ox, oy) = (&mut gxr[1..=m], &mut gyr[1..=m]);
+                for i in 0..m {
+                    let p = |r: &[u8]| i16::from(r[i]);
+                    ox[i] = (p(a2) - p(a0)) + 2 * (p(b2) - p(b0)) + (p(c2) - p(c0));
+                    oy[i] = (p(c0) + 2 * p(c1) + p(c2)) - (p(a0) + 2 * p(a1) + p(a2));
                 }
-                // |gx|, |gy| <= 4 * 255: no clamping to i16 is needed.
-                let (gx, gy) = (gx as i16, gy as i16);
-                self.gx[y * w + x] = gx;
-                self.gy[y * w + x] = gy;
-                self.mag[y * w + x] = f32::from(gx).hypot(f32::from(gy));
+            }
+            for x in [0, w - 1] {
+                let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let p = |row: &[u8], x: usize| i16::from(row[x]);
+                gxr[x] =
+                    (p(rm, xp) - p(rm, xm)) + 2 * (p(r0, xp) - p(r0, xm)) + (p(rp, xp) - p(rp, xm));
+                gyr[x] =
+                    (p(rp, xm) + 2 * p(rp, x) + p(rp, xp)) - (p(rm, xm) + 2 * p(rm, x) + p(rm, xp));
+            }
+            for ((m, &gx), &gy) in self.mag[row].iter_mut().zip(gxr.iter()).zip(gyr.iter()) {
+                if gx != 0 || gy != 0 {
+                    *m = f32::from(gx).hypot(f32::from(gy));
+                }
             }
         }
     }
@@ -268,6 +281,9 @@ impl Canny {
         self.thin.resize(w * h, 0.0);
         let g = &self.mag;
         for y in 1..h.saturating_sub(1) {
+            if g[y * w..(y + 1) * w].iter().all(|&m| m == 0.0) {
+                continue;
+            }
             for x in 1..w - 1 {
                 let i = y * w + x;
                 let pixel = g[i];
