@@ -633,7 +633,9 @@ pub fn find_marker(img: &GrayImage, cfg: &MarkerConfig) -> Result<[f64; 2], Perc
     }
     // Label only the bounding box of the bright pixels (usually a few dozen).
     let (mut bx0, mut by0, mut bx1, mut by1) = (u32::MAX, u32::MAX, 0, 0);
-    for (y, row) in img.as_raw().chunks_exact(w as usize).enumerate() {
+    // The pixels only: an image's buffer may be longer.
+    let pixels = &img.as_raw()[..w as usize * h as usize];
+    for (y, row) in pixels.chunks_exact(w as usize).enumerate() {
         // Most rows hold no bright pixel: one pass over the row tells.
         if row.iter().fold(0u8, |m, &p| m.max(p)) < cfg.min_grey {
             continue;

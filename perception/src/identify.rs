@@ -543,7 +543,8 @@ impl Identifier {
         match cfg.polarity {
             Polarity::BrightOnDark => self.scratch.run(img, cfg, out),
             Polarity::DarkOnBright => {
-                copy_bright_on_dark(&mut self.image, w, h, img.as_raw(), cfg.polarity);
+                let n = w as usize * h as usize;
+                copy_bright_on_dark(&mut self.image, w, h, &img.as_raw()[..n], cfg.polarity);
                 self.scratch.run(&self.image, cfg, out);
             }
         }
@@ -691,8 +692,10 @@ fn threshold_into(mask: &mut GrayImage, img: &GrayImage, level: u8) {
     let (w, h) = img.dimensions();
     let mut buf = std::mem::take(mask).into_raw();
     buf.clear();
+    // An image's buffer may be longer than its pixels; the mask holds the pixels only.
+    let n = w as usize * h as usize;
     buf.extend(
-        img.as_raw()
+        img.as_raw()[..n]
             .iter()
             .map(|&p| if p > level { 255 } else { 0 }),
     );
@@ -1360,4 +1363,49 @@ pub(crate) fn measure_sides(
         }
     }
     sides
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `GrayImage::from_raw` accepts a buffer longer than the pixels; what lies beyond them is
+    /// not part of the image.
+    #[test]
+    fn bytes_beyond_an_images_pixels_are_ignored() {
+        let (w, h) = (64u32, 48u32);
+        let img = GrayImage::from_fn(w, h, |x, y| {
+            let inside = (20..44).contains(&x) && (14..34).contains(&y);
+            image::Luma([if inside { 215 } else { 70 }])
+        });
+        let mut raw = img.as_raw().clone();
+        raw.extend(std::iter::repeat_n(255u8, 3 * w as usize));
+        let Some(long) = GrayImage::from_raw(w, h, raw) else {
+            panic!("image refused a longer buffer");
+        };
+        for polarity in [Polarity::BrightOnDark, Polarity::DarkOnBright] {
+            let cfg = IdentifyConfig {
+                polarity,
+                ..IdentifyConfig::default()
+            };
+            let (a, b) = if polarity == Polarity::BrightOnDark {
+                (img.clone(), long.clone())
+            } else {
+                let mut a = img.clone();
+                image::imageops::invert(&mut a);
+                let mut raw = a.as_raw().clone();
+                raw.extend(std::iter::repeat_n(0u8, 3 * w as usize));
+                let Some(b) = GrayImage::from_raw(w, h, raw) else {
+                    panic!("image refused a longer buffer");
+                };
+                (a, b)
+            };
+            let want = identify_image(&a, &cfg);
+            assert!(
+                want.as_ref().is_ok_and(|id| id.detections.len() == 1),
+                "{want:?}"
+            );
+            assert_eq!(identify_image(&b, &cfg), want, "{polarity:?}");
+        }
+    }
 }
