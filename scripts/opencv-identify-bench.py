@@ -139,8 +139,14 @@ def main():
     folder = sys.argv[1]
     rounds = int(sys.argv[2]) if len(sys.argv) == 3 else 10
     cv2.setNumThreads(1)
-    with open(f"{folder}/truth.json", encoding="utf-8") as f:
-        truth = json.load(f)
+    try:
+        with open(f"{folder}/truth.json", encoding="utf-8") as f:
+            truth = json.load(f)
+        frames = truth["frames"]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as e:
+        sys.exit(f"{folder}/truth.json: {e!r}")
+    if not frames:
+        sys.exit(f"{folder}/truth.json lists no frames")
     images = []
     for frame in truth["frames"]:
         img = cv2.imread(f"{folder}/{frame['file']}", cv2.IMREAD_GRAYSCALE)
