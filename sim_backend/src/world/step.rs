@@ -14,6 +14,17 @@ use super::{Sim, TableFriction};
 /// per second: 0.04 mm over a 400 s mission at most).
 const REST_SLIP_M_S: f64 = 1e-7;
 
+/// Squared slip speed below which a support is at rest without a closer look: half
+/// [`REST_SLIP_M_S`], so rounding in the sum of squares cannot carry it past the bound.
+const QUICK_REST_SLIP2_M2_S2: f64 = 0.25 * REST_SLIP_M_S * REST_SLIP_M_S;
+
+/// Whether a support's slip `(sx, sy)` counts as at rest: its speed (`hypot`) under
+/// [`REST_SLIP_M_S`], or not a number (a NaN speed never makes a box count as moving). The sum
+/// of squares settles the common case of a box at rest; near the bound `hypot` decides.
+fn slip_below_rest(sx: f64, sy: f64) -> bool {
+    sx * sx + sy * sy < QUICK_REST_SLIP2_M2_S2 || !(sx.hypot(sy) >= REST_SLIP_M_S)
+}
+
 impl Sim {
     /// Commands the joints' velocities and advances physics by one period.
     ///
@@ -126,10 +137,22 @@ impl Sim {
                     let r_s = col.shape().as_ball().map_or(0.0, |s| s.radius);
                     point = Vector::new(centre.x, centre.y, centre.z - r_s);
                 }
-                let p_n_s = normal_impulse_n_s(&self.world, c);
                 b.scratch_offsets_m[k] = [f64::from(point.x - com.x), f64::from(point.y - com.y)];
-                b.scratch_limits_n_s[k] = share * b.mu * p_n_s.max(0.0);
                 b.scratch_points[k] = point;
+            }
+            let z_free = [f64::from(v0.x), f64::from(v0.y), f64::from(w0.z)];
+            // A box at rest (every support slipping under REST_SLIP_M_S) is left alone: its
+            // velocity is solver noise, kept below that bound by the solve whenever it grows
+            // past it. Touching the body costs rapier a modified body in its next step. The
+            // test needs only the supports' positions, so a box at rest skips the walk of the
+            // contact graph for their loads below.
+            if b.scratch_offsets_m.iter().all(|r| {
+                slip_below_rest(z_free[0] - z_free[2] * r[1], z_free[1] + z_free[2] * r[0])
+            }) {
+                continue;
+            }
+            for (limit, &c) in b.scratch_limits_n_s.iter_mut().zip(&b.supports) {
+                *limit = share * b.mu * normal_impulse_n_s(&self.world, c).max(0.0);
             }
             let planar = crate::friction::PlanarBox {
                 mass_kg: b.mass_kg,
@@ -137,16 +160,6 @@ impl Sim {
                 offsets_m: &b.scratch_offsets_m,
                 limits_n_s: &b.scratch_limits_n_s,
             };
-            let z_free = [f64::from(v0.x), f64::from(v0.y), f64::from(w0.z)];
-            // A box at rest (every support slipping under REST_SLIP_M_S) is left alone: its
-            // velocity is solver noise, kept below that bound by the solve whenever it grows
-            // past it. Touching the body costs rapier a modified body in its next step.
-            let slip_max = b.scratch_offsets_m.iter().fold(0.0f64, |m, r| {
-                m.max((z_free[0] - z_free[2] * r[1]).hypot(z_free[1] + z_free[2] * r[0]))
-            });
-            if slip_max < REST_SLIP_M_S {
-                continue;
-            }
             let pusher =
                 pusher_constraint(&self.world, pusher_link, b.body, share * self.pusher_mu);
             let solved = crate::friction::solve(
