@@ -207,6 +207,8 @@ fn minimise(
     radius: f64,
 ) -> Vector3<f64> {
     for eps in EPS_STAGES_M_S {
+        // The objective at `z` once computed (by the accepted trial of the step before).
+        let mut f_z = None;
         for _ in 0..MAX_NEWTON {
             let (g, h) = gradient_hessian(b, n, m, zf, &z, slide, eps);
             let Some(chol) = h.cholesky() else {
@@ -228,7 +230,7 @@ fn minimise(
             if slope.is_nan() || slope >= 0.0 {
                 break;
             }
-            if !descend(b, n, m, zf, &mut z, &d, slope, slide, eps, radius) {
+            if !descend(b, n, m, zf, &mut z, &mut f_z, &d, slope, slide, eps, radius) {
                 break;
             }
         }
@@ -238,8 +240,9 @@ fn minimise(
 
 /// One backtracking (Armijo) step from `z` along the descent direction `d` (`slope` the
 /// directional derivative, negative): `z` moves to the first of `d, d/2, d/4, ...` that lowers
-/// the objective enough. `false` when none does or the step was below `1e-3 eps` (converged
-/// at this smoothing), which ends the stage.
+/// the objective enough. `f_z` is the objective at `z` (computed here if `None`), and at the
+/// new `z` on success. `false` when none does or the step was below `1e-3 eps` (converged at this
+/// smoothing), which ends the stage.
 #[allow(clippy::too_many_arguments)]
 fn descend(
     b: &PlanarBox<'_>,
@@ -247,18 +250,21 @@ fn descend(
     m: &Vector3<f64>,
     zf: &Vector3<f64>,
     z: &mut Vector3<f64>,
+    f_z: &mut Option<f64>,
     d: &Vector3<f64>,
     slope: f64,
     slide: Option<&Slide>,
     eps: f64,
     radius: f64,
 ) -> bool {
-    let f0 = objective(b, n, m, zf, z, slide, eps);
+    let f0 = *f_z.get_or_insert_with(|| objective(b, n, m, zf, z, slide, eps));
     let mut t = 1.0;
     for _ in 0..60 {
         let trial = *z + d * t;
-        if objective(b, n, m, zf, &trial, slide, eps) <= f0 + 1e-4 * t * slope {
+        let f_trial = objective(b, n, m, zf, &trial, slide, eps);
+        if f_trial <= f0 + 1e-4 * t * slope {
             *z = trial;
+            *f_z = Some(f_trial);
             let step = (d[0].abs().max(d[1].abs()).max(d[2].abs() * radius)) * t;
             return step >= 1e-3 * eps;
         }
