@@ -22,7 +22,11 @@ const QUICK_REST_SLIP2_M2_S2: f64 = 0.25 * REST_SLIP_M_S * REST_SLIP_M_S;
 /// [`REST_SLIP_M_S`], or not a number (a NaN speed never makes a box count as moving). The sum
 /// of squares settles the common case of a box at rest; near the bound `hypot` decides.
 fn slip_below_rest(sx: f64, sy: f64) -> bool {
-    sx * sx + sy * sy < QUICK_REST_SLIP2_M2_S2 || !(sx.hypot(sy) >= REST_SLIP_M_S)
+    if sx * sx + sy * sy < QUICK_REST_SLIP2_M2_S2 {
+        return true;
+    }
+    let speed = sx.hypot(sy);
+    speed < REST_SLIP_M_S || speed.is_nan()
 }
 
 impl Sim {
