@@ -122,14 +122,15 @@ impl IdentifyConfig {
     /// [`PerceptionError::BadConfig`] naming the first bad field.
     pub fn validate(&self) -> Result<(), PerceptionError> {
         let bad = |field, value: f64, why| Err(PerceptionError::BadConfig { field, value, why });
+        // A low threshold of zero would keep every pixel of a blob as an edge candidate.
         if !(self.canny_low.is_finite()
-            && self.canny_low >= 0.0
+            && self.canny_low > 0.0
             && self.canny_high >= self.canny_low)
         {
             return bad(
                 "canny_low",
                 f64::from(self.canny_low),
-                "0 <= canny_low <= canny_high",
+                "0 < canny_low <= canny_high",
             );
         }
         if !(self.min_area_ratio.is_finite() && (0.0..=1.0).contains(&self.min_area_ratio)) {
@@ -655,23 +656,16 @@ impl Scratch {
     /// Steps 2 and 3 on the window `[x0, y0, width, height]` of the mask, the contours appended
     /// to `self.contours` in image coordinates (without parents: windows are traced apart).
     fn contours_in(&mut self, [x0, y0, ww, wh]: [u32; 4], cfg: &IdentifyConfig) {
-        let found = if cfg.canny_low > 0.0 {
-            let win = [x0 as usize, y0 as usize, ww as usize, wh as usize];
-            self.canny.run(
-                &self.mask,
-                win,
-                cfg.canny_low,
-                cfg.canny_high,
-                &mut self.edges,
-            );
-            imageproc::contours::find_contours::<i32>(&self.edges)
-        } else {
-            // imageproc's hysteresis steps outside the image at a low threshold of zero; ours
-            // follows it everywhere else, so here imageproc itself runs.
-            let crop = image::imageops::crop_imm(&self.mask, x0, y0, ww, wh).to_image();
-            let edges = imageproc::edges::canny(&crop, cfg.canny_low, cfg.canny_high);
-            imageproc::contours::find_contours::<i32>(&edges)
-        };
+        // `validate` keeps `canny_low` above zero, where this Canny is imageproc's.
+        let win = [x0 as usize, y0 as usize, ww as usize, wh as usize];
+        self.canny.run(
+            &self.mask,
+            win,
+            cfg.canny_low,
+            cfg.canny_high,
+            &mut self.edges,
+        );
+        let found = imageproc::contours::find_contours::<i32>(&self.edges);
         let (w, h) = self.mask.dimensions();
         let whole = (x0, y0, ww, wh) == (0, 0, w, h);
         for mut c in found {

@@ -99,6 +99,38 @@ fn bad_config_is_an_error() {
     ));
 }
 
+/// Regression: a Canny low threshold of zero passed the check, and imageproc's Canny then
+/// panicked on the first frame with a blob.
+#[test]
+fn regression_a_zero_canny_low_threshold_is_refused_not_a_panic() {
+    let cfg = IdentifyConfig {
+        canny_low: 0.0,
+        ..IdentifyConfig::default()
+    };
+    let blob = frame(64, 48, |p| {
+        if (20..40).contains(&(p % 64)) {
+            230
+        } else {
+            20
+        }
+    });
+    let err = identify(&blob, &cfg).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            PerceptionError::BadConfig {
+                field: "canny_low",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("0 < canny_low <= canny_high"),
+        "{err}"
+    );
+}
+
 #[test]
 fn truncated_and_foreign_files_are_decode_errors() {
     let img = image::GrayImage::from_fn(64, 48, |x, y| image::Luma([(x + y) as u8]));
