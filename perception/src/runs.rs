@@ -209,6 +209,18 @@ mod tests {
         boxes
     }
 
+    /// A `w x h` mask whose pixels are set with a density drawn from `rng`.
+    fn random_mask(rng: &mut slp_hal::math::SplitMix64, w: u32, h: u32) -> GrayImage {
+        let density = rng.next_u64() % 100;
+        GrayImage::from_fn(w, h, |_, _| {
+            image::Luma([if rng.next_u64() % 100 < density {
+                255
+            } else {
+                0
+            }])
+        })
+    }
+
     #[test]
     fn blob_boxes_match_imageproc_labelling_on_random_masks() {
         let mut rng = slp_hal::math::SplitMix64::new(7);
@@ -220,14 +232,7 @@ mod tests {
                 2 + (rng.next_u64() % 40) as u32,
                 1 + (rng.next_u64() % 30) as u32,
             );
-            let density = rng.next_u64() % 100;
-            let mask = GrayImage::from_fn(w, h, |_, _| {
-                image::Luma([if rng.next_u64() % 100 < density {
-                    255
-                } else {
-                    0
-                }])
-            });
+            let mask = random_mask(&mut rng, w, h);
             lab.blob_boxes(mask.as_raw(), w as usize, &mut boxes);
             assert_eq!(boxes, reference(&mask), "case {case} ({w} x {h})");
         }
@@ -243,14 +248,7 @@ mod tests {
                 2 + (rng.next_u64() % 40) as u32,
                 2 + (rng.next_u64() % 30) as u32,
             );
-            let density = rng.next_u64() % 100;
-            let mask = GrayImage::from_fn(w, h, |_, _| {
-                image::Luma([if rng.next_u64() % 100 < density {
-                    255
-                } else {
-                    0
-                }])
-            });
+            let mask = random_mask(&mut rng, w, h);
             let x0 = (rng.next_u64() % u64::from(w - 1)) as u32;
             let y0 = (rng.next_u64() % u64::from(h - 1)) as u32;
             let (ww, wh) = (w - x0, h - y0);
