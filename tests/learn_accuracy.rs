@@ -452,9 +452,9 @@ const GRID: [([f64; 2], f64); 5] = [
 /// 0.2-0.8, seen through the simulated camera. Held to the estimator that learns the motion
 /// the simulator's physics has: [`LearnedLoadShift`], the load-shifted Coulomb model of the
 /// supports with its friction learned (a Kalman filter on `ln mu` over all pushes so far, with
-/// its uncertainty). The viscous RLS and the paper's law are printed beside it; the RLS cannot
-/// meet the criterion, since its `c` is one number for every offset and edge and it has no
-/// load shift.
+/// its uncertainty). The viscous RLS cannot meet the criterion, since its `c` is one number for
+/// every offset and edge and it has no load shift; it and the paper's law are compared with this
+/// estimator by `scripts/learn-survey.py` (`docs/planner-notes.md` has their figures on this grid).
 ///
 /// The simulator here has a 6 x 6 support grid (the model the same): with the default 4 x 4,
 /// the 4 cm box at friction 0.8, pushed at the 20 mm push height, has its centre of pressure
@@ -465,12 +465,8 @@ const GRID: [([f64; 2], f64); 5] = [
 /// Each prediction is the model's rollout along the commanded track with the pusher's friction
 /// (the frictionless primitive ignores the pusher's slip on the face), from the start's image,
 /// against the simulator's true end. Beside it the table prints the error against the end's
-/// image and, for the RLS run, the floor no model can beat from those images: the simulator
-/// itself, run from the observed start along the same pusher path. Measured (seed 1), worst
-/// from the third push on: `LearnedLoadShift` 0.9 mm and 1.0 degree; the viscous RLS 6.9 mm and
-/// 7.0 degrees; the paper's law 5.2 mm and 11.4 degrees; the floor, along the RLS's pusher
-/// paths, 1.2 mm and 2.7 degrees (per push in `docs/planner-notes.md`). About
-/// 80 s.
+/// image and the floor no model can beat from those images: the simulator itself, run from the
+/// observed start along the same pusher path. MEASURED
 #[test]
 fn third_push_and_later_within_3_mm_and_2_degrees() {
     let cfg = SimConfig {
@@ -480,63 +476,46 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
     let mut worst: (f64, f64) = (0.0, 0.0);
     let mut floor: (f64, f64) = (0.0, 0.0);
     let mut image: (f64, f64) = (0.0, 0.0);
-    let mut worst_load_shift: (f64, f64) = (0.0, 0.0);
-    let mut worst_paper: (f64, f64) = (0.0, 0.0);
-    // The experimental viscous estimators (`RlsShift`, `RlsPusherFriction`) are left out for
-    // time; their figures are in `docs/planner-notes.md`.
-    for kind in [
-        Estimator::Viscous(EstimatorKind::Rls),
-        Estimator::Viscous(EstimatorKind::Paper),
-        Estimator::LoadShift,
-    ] {
-        for (size, mu) in GRID {
-            let oracle = kind == Estimator::Viscous(EstimatorKind::Rls);
-            for (k, f) in session(&cfg, kind, size, 0.4, mu, 5, 1, oracle)
-                .iter()
-                .enumerate()
-            {
-                let (om, or) = f.oracle_error.unwrap_or((f64::NAN, f64::NAN));
-                for (m, r) in [f.start_image_error, f.end_image_error] {
-                    image = (image.0.max(m), image.1.max(r));
-                }
-                println!(
-                    "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm; images off by {:.3} mm {:.3} deg and {:.3} mm {:.3} deg)",
-                    size[0] * 1e3,
-                    size[1] * 1e3,
-                    k + 1,
-                    f.edge,
-                    f.offset_m * 1e3,
-                    f.error_m * 1e3,
-                    f.error_rad.to_degrees(),
-                    f.seen_error_m * 1e3,
-                    f.seen_error_rad.to_degrees(),
-                    om * 1e3,
-                    or.to_degrees(),
-                    f.miss_along_left_m[0] * 1e3,
-                    f.miss_along_left_m[1] * 1e3,
-                    f.start_image_error.0 * 1e3,
-                    f.start_image_error.1.to_degrees(),
-                    f.end_image_error.0 * 1e3,
-                    f.end_image_error.1.to_degrees()
-                );
-                if oracle && k >= 2 {
-                    worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
-                    floor = (floor.0.max(om), floor.1.max(or));
-                }
-                if kind == Estimator::Viscous(EstimatorKind::Paper) && k >= 2 {
-                    worst_paper = (worst_paper.0.max(f.error_m), worst_paper.1.max(f.error_rad));
-                }
-                if kind == Estimator::LoadShift && k >= 2 {
-                    worst_load_shift = (
-                        worst_load_shift.0.max(f.error_m),
-                        worst_load_shift.1.max(f.error_rad),
-                    );
-                }
+    // The other estimators (the viscous RLS and its variants, the paper's law) are compared on a
+    // wider distribution by `scripts/learn-survey.py`; here only the one held to the criterion.
+    let kind = Estimator::LoadShift;
+    for (size, mu) in GRID {
+        for (k, f) in session(&cfg, kind, size, 0.4, mu, 5, 1, true)
+            .iter()
+            .enumerate()
+        {
+            let (om, or) = f.oracle_error.unwrap_or((f64::NAN, f64::NAN));
+            for (m, r) in [f.start_image_error, f.end_image_error] {
+                image = (image.0.max(m), image.1.max(r));
+            }
+            println!(
+                "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm; images off by {:.3} mm {:.3} deg and {:.3} mm {:.3} deg)",
+                size[0] * 1e3,
+                size[1] * 1e3,
+                k + 1,
+                f.edge,
+                f.offset_m * 1e3,
+                f.error_m * 1e3,
+                f.error_rad.to_degrees(),
+                f.seen_error_m * 1e3,
+                f.seen_error_rad.to_degrees(),
+                om * 1e3,
+                or.to_degrees(),
+                f.miss_along_left_m[0] * 1e3,
+                f.miss_along_left_m[1] * 1e3,
+                f.start_image_error.0 * 1e3,
+                f.start_image_error.1.to_degrees(),
+                f.end_image_error.0 * 1e3,
+                f.end_image_error.1.to_degrees()
+            );
+            if k >= 2 {
+                worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
+                floor = (floor.0.max(om), floor.1.max(or));
             }
         }
     }
     println!(
-        "RLS worst from the third push on: {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg; the images' worst error against the truth: {:.3} mm {:.3} deg",
+        "load-shifted Coulomb, friction learned: worst from the third push on {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg; the images' worst error against the truth: {:.3} mm {:.3} deg",
         worst.0 * 1e3,
         worst.1.to_degrees(),
         floor.0 * 1e3,
@@ -544,21 +523,11 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
         image.0 * 1e3,
         image.1.to_degrees()
     );
-    println!(
-        "the paper's law: worst from the third push on {:.1} mm {:.1} deg",
-        worst_paper.0 * 1e3,
-        worst_paper.1.to_degrees()
-    );
-    println!(
-        "load-shifted Coulomb, friction learned: worst from the third push on {:.1} mm {:.1} deg",
-        worst_load_shift.0 * 1e3,
-        worst_load_shift.1.to_degrees()
-    );
     assert!(
-        worst_load_shift.0 <= 3e-3 && worst_load_shift.1 <= 2f64.to_radians(),
+        worst.0 <= 3e-3 && worst.1 <= 2f64.to_radians(),
         "load-shifted Coulomb: {:.1} mm {:.1} deg",
-        worst_load_shift.0 * 1e3,
-        worst_load_shift.1.to_degrees()
+        worst.0 * 1e3,
+        worst.1.to_degrees()
     );
 }
 

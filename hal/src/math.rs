@@ -17,8 +17,37 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// for a square's).
 #[must_use]
 pub fn angle_error(a_rad: f64, b_rad: f64, period: f64) -> f64 {
-    let d = (a_rad - b_rad).rem_euclid(period);
+    let d = rem_euclid_near(a_rad - b_rad, period);
     d.min(period - d)
+}
+
+/// `x.rem_euclid(period)`, bit for bit, without its `fmod` for `x` within four periods of zero
+/// (the planner's nearest-neighbour search takes this for every node; a square's period is
+/// `pi / 2`, so two headings in `[-pi, pi]` differ by up to four of them).
+///
+/// `fmod` returns the exact `|x| - n period` with the sign of `x`. Taking off `2 period` from
+/// `|x|` in `[2 period, 4 period)` and `period` from `|x|` in `[period, 2 period)` is exact
+/// (Sterbenz), so it reaches the same value; `rem_euclid` then adds `period` to a negative
+/// remainder, as here (a zero one stays `-0.0`). NaN, far angles and odd periods go to
+/// `rem_euclid` itself.
+#[inline]
+fn rem_euclid_near(x: f64, period: f64) -> f64 {
+    let twice = 2.0 * period;
+    let y = x.abs();
+    if !(period > 0.0 && twice < f64::INFINITY && y < 2.0 * twice) {
+        return x.rem_euclid(period);
+    }
+    let mut r = if y >= twice { y - twice } else { y };
+    if r >= period {
+        r -= period;
+    }
+    if x.is_sign_positive() {
+        r
+    } else if r == 0.0 {
+        -0.0
+    } else {
+        -r + period
+    }
 }
 
 /// SplitMix64 (Steele, Lea, Flood 2014): a small, seedable generator that gives the same stream
@@ -65,6 +94,75 @@ impl SplitMix64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_near_remainder_is_rem_euclid_bit_for_bit() {
+        let mut rng = SplitMix64::new(7);
+        for period in [
+            TAU,
+            PI,
+            PI / 2.0,
+            1.0,
+            0.1,
+            3.7e-9,
+            f64::INFINITY,
+            0.0,
+            -1.0,
+        ] {
+            let mut xs = vec![
+                0.0,
+                -0.0,
+                period,
+                -period,
+                2.0 * period,
+                -2.0 * period,
+                f64::NAN,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::MIN_POSITIVE,
+                -f64::MIN_POSITIVE,
+            ];
+            for edge in [
+                period,
+                -period,
+                2.0 * period,
+                -2.0 * period,
+                4.0 * period,
+                -4.0 * period,
+                0.0,
+            ] {
+                xs.push(next_down(edge));
+                xs.push(next_up(edge));
+            }
+            for _ in 0..20_000 {
+                xs.push((rng.next_f64() * 8.0 - 4.0) * period);
+                xs.push((rng.next_f64() * 2.0 - 1.0) * 1e3);
+            }
+            for x in xs {
+                assert_eq!(
+                    rem_euclid_near(x, period).to_bits(),
+                    x.rem_euclid(period).to_bits(),
+                    "{x:e} mod {period:e}"
+                );
+            }
+        }
+    }
+
+    fn next_up(x: f64) -> f64 {
+        if x.is_nan() || x == f64::INFINITY {
+            x
+        } else if x == 0.0 {
+            f64::from_bits(1)
+        } else if x > 0.0 {
+            f64::from_bits(x.to_bits() + 1)
+        } else {
+            f64::from_bits(x.to_bits() - 1)
+        }
+    }
+
+    fn next_down(x: f64) -> f64 {
+        -next_up(-x)
+    }
 
     #[test]
     fn angles_in_range_come_back_unchanged_and_others_land_in_range() {
