@@ -33,9 +33,11 @@
 //!   unknown size cannot be split out.
 //! - Where two boxes meet along a side, where one ends and the other begins comes from the
 //!   known sizes, not from the image: a size that is wrong moves the split line.
-//! - Members are found by position: a box that has moved onto a blob from farther than the
-//!   reach since it was last seen is not a member, and the blob is left as identification saw
-//!   it.
+//! - Members are found by position. A box that has moved onto a blob from farther than the
+//!   reach since it was last seen joins it only when the blob's area beyond its other members'
+//!   is about the box's own ([`SplitConfig::moved_reach_lengths`]); it is then placed first in
+//!   that remainder, not where it was seen. Two boxes that moved onto one blob are fitted from
+//!   their last angles only.
 //! - Three or more members in one blob are fitted from their expected places only (the tilings
 //!   are for two).
 //! - A side running into a narrow wedge between two boxes (a pair bent a few degrees) is
@@ -68,6 +70,11 @@ pub struct SplitConfig {
     /// An expected centre within this of a blob's pixel makes the box a member, pixels.
     /// Default 3.
     pub member_reach_px: f64,
+    /// A box whose expected centre lies on no blob (it has moved since it was last seen) joins
+    /// the nearest blob whose centroid is within this many of its lengths and whose area beyond
+    /// its members' is the box's own, within a half (see [`assign_moved`]). Default 4: a push
+    /// carries a box up to about two of its lengths. 0: such a box is no member.
+    pub moved_reach_lengths: f64,
 }
 
 impl Default for SplitConfig {
@@ -76,6 +83,7 @@ impl Default for SplitConfig {
             enabled: true,
             max_mismatch: 0.12,
             member_reach_px: 3.0,
+            moved_reach_lengths: 4.0,
         }
     }
 }
@@ -206,8 +214,14 @@ fn optimise(win: &Window, rects: &mut [Rect5], step_px: f64, min_step_px: f64) -
 
 /// Starting placements for `members` in the blob whose own rectangle is `blob`: where they
 /// were expected (as they were, and moved so their centroid is the blob's), and for two, the
-/// ways two rectangles of their sizes tile `blob` end to end.
-fn initial_placements(blob: &ImageRect, members: &[ExpectedBox]) -> Vec<Vec<Rect5>> {
+/// ways two rectangles of their sizes tile `blob` end to end. A member that `moved` here from
+/// afar starts instead in what the others leave of the blob ([`remainder_placements`]).
+fn initial_placements(
+    win: &Window,
+    blob: &ImageRect,
+    members: &[ExpectedBox],
+    moved: &[bool],
+) -> Vec<Vec<Rect5>> {
     let mut inits = Vec::new();
     let expected: Vec<Rect5> = members
         .iter()
@@ -217,6 +231,9 @@ fn initial_placements(blob: &ImageRect, members: &[ExpectedBox]) -> Vec<Vec<Rect
             ext: m.size_px,
         })
         .collect();
+    if moved.iter().any(|&m| m) {
+        inits.extend(remainder_placements(win, &expected, moved));
+    }
     let n = expected.len() as f64;
     let mean = expected
         .iter()
@@ -294,6 +311,141 @@ fn initial_placements(blob: &ImageRect, members: &[ExpectedBox]) -> Vec<Vec<Rect
         );
     }
     inits
+}
+
+/// Placements of the members that `moved` onto the blob, the others where they were expected:
+/// each moved one at the centroid of the blob's pixels that no other member's rectangle
+/// covers, at its last angle and along and across that remainder's own rectangle.
+fn remainder_placements(win: &Window, expected: &[Rect5], moved: &[bool]) -> Vec<Vec<Rect5>> {
+    let stayed: Vec<Rect5> = expected
+        .iter()
+        .zip(moved)
+        .filter(|(_, m)| !**m)
+        .map(|(r, _)| *r)
+        .collect();
+    let mut rest: Vec<[f64; 2]> = Vec::new();
+    for j in 0..win.h {
+        for i in 0..win.w {
+            if win.mask[j * win.w + i] == 0 {
+                continue;
+            }
+            let p = [
+                (win.x0 + i as i64) as f64 + 0.5,
+                (win.y0 + j as i64) as f64 + 0.5,
+            ];
+            if !stayed.iter().any(|r| r.image_rect().contains(p, 1.0)) {
+                rest.push(p);
+            }
+        }
+    }
+    let Some(rem) = min_area_rect(&rest) else {
+        return Vec::new();
+    };
+    let n = rest.len() as f64;
+    let centroid = rest
+        .iter()
+        .fold([0.0, 0.0], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n]);
+    let mut out = Vec::new();
+    for k in 0..3 {
+        let rects = expected
+            .iter()
+            .zip(moved)
+            .map(|(r, &m)| {
+                if !m {
+                    return *r;
+                }
+                let th = match k {
+                    0 => r.th,
+                    1 => rem.theta_rad,
+                    _ => rem.theta_rad + std::f64::consts::FRAC_PI_2,
+                };
+                Rect5 {
+                    c: centroid,
+                    th,
+                    ext: r.ext,
+                }
+            })
+            .collect();
+        out.push(rects);
+    }
+    out
+}
+
+/// Each label's pixel count and centroid (index 0 is the background's).
+fn blob_stats(labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>) -> Vec<(f64, [f64; 2])> {
+    let mut sums: Vec<(f64, [f64; 2])> = Vec::new();
+    for (x, y, l) in labels.enumerate_pixels() {
+        let l = l[0] as usize;
+        if l == 0 {
+            continue;
+        }
+        if sums.len() <= l {
+            sums.resize(l + 1, (0.0, [0.0, 0.0]));
+        }
+        let e = &mut sums[l];
+        e.0 += 1.0;
+        e.1[0] += f64::from(x) + 0.5;
+        e.1[1] += f64::from(y) + 0.5;
+    }
+    for e in &mut sums {
+        if e.0 > 0.0 {
+            e.1 = [e.1[0] / e.0, e.1[1] / e.0];
+        }
+    }
+    sums
+}
+
+/// Gives the expected boxes on no blob (`blob_of_member` 0: moved since last seen) to a blob
+/// that already has members: the nearest whose centroid is within
+/// [`SplitConfig::moved_reach_lengths`] of the box's lengths and whose area beyond its
+/// members' is between a half and one and a half of the box's. Which members moved, in
+/// `expected`'s order.
+fn assign_moved(
+    labels: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>,
+    expected: &[ExpectedBox],
+    blob_of_member: &mut [u32],
+    cfg: &SplitConfig,
+) -> Vec<bool> {
+    let mut moved = vec![false; expected.len()];
+    if cfg.moved_reach_lengths <= 0.0 || !blob_of_member.contains(&0) {
+        return moved;
+    }
+    let stats = blob_stats(labels);
+    let area = |e: &ExpectedBox| e.size_px[0] * e.size_px[1];
+    for k in 0..expected.len() {
+        if blob_of_member[k] != 0 {
+            continue;
+        }
+        let e = &expected[k];
+        let reach = cfg.moved_reach_lengths * e.size_px[0];
+        let mut best: Option<(f64, u32)> = None;
+        for (b, (count, c)) in stats.iter().enumerate() {
+            let b = b as u32;
+            if b == 0 || !blob_of_member.contains(&b) {
+                continue;
+            }
+            let members: f64 = expected
+                .iter()
+                .zip(blob_of_member.iter())
+                .filter(|(_, m)| **m == b)
+                .map(|(o, _)| area(o))
+                .sum();
+            let excess = count - members;
+            let d = (c[0] - e.center_px[0]).hypot(c[1] - e.center_px[1]);
+            if excess >= 0.5 * area(e)
+                && excess <= 1.5 * area(e)
+                && d <= reach
+                && best.is_none_or(|(bd, _)| d < bd)
+            {
+                best = Some((d, b));
+            }
+        }
+        if let Some((_, b)) = best {
+            blob_of_member[k] = b;
+            moved[k] = true;
+        }
+    }
+    moved
 }
 
 /// A detection and, for a split's, its label and the sides seen.
@@ -472,10 +624,15 @@ fn blob_window(
 }
 
 /// The members' rectangles fitted into `win` (see the module docs) and the fit's cost.
-fn fit_members(win: &Window, blob_rect: &ImageRect, members: &[ExpectedBox]) -> (f64, Vec<Rect5>) {
+fn fit_members(
+    win: &Window,
+    blob_rect: &ImageRect,
+    members: &[ExpectedBox],
+    moved: &[bool],
+) -> (f64, Vec<Rect5>) {
     // Each start searched coarsely, the best one finely.
     let mut best: Option<(f64, Vec<Rect5>)> = None;
-    for mut rects in initial_placements(blob_rect, members) {
+    for mut rects in initial_placements(win, blob_rect, members, moved) {
         let c = optimise(win, &mut rects, 3.0, 0.5);
         if best.as_ref().is_none_or(|(b, _)| c < *b) {
             best = Some((c, rects));
@@ -553,10 +710,11 @@ pub fn separate(
         }
         best.1
     };
-    let blob_of_member: Vec<u32> = expected
+    let mut blob_of_member: Vec<u32> = expected
         .iter()
         .map(|e| label_at(e.center_px, cfg.member_reach_px))
         .collect();
+    let moved = assign_moved(&labels, expected, &mut blob_of_member, cfg);
     let mut blobs: Vec<u32> = blob_of_member.iter().copied().filter(|&b| b != 0).collect();
     blobs.sort_unstable();
     blobs.dedup();
@@ -576,12 +734,13 @@ pub fn separate(
     let mut new_dets: Vec<Placed> = Vec::new();
     let mut replaced = vec![false; id.detections.len()];
     for blob in blobs {
-        let members: Vec<ExpectedBox> = expected
+        let (members, member_moved): (Vec<ExpectedBox>, Vec<bool>) = expected
             .iter()
             .zip(&blob_of_member)
-            .filter(|(_, b)| **b == blob)
-            .map(|(e, _)| *e)
-            .collect();
+            .zip(&moved)
+            .filter(|((_, b), _)| **b == blob)
+            .map(|((e, _), m)| (*e, *m))
+            .unzip();
         let dets: Vec<usize> = (0..id.detections.len())
             .filter(|&k| blob_of_det[k] == blob)
             .collect();
@@ -597,7 +756,7 @@ pub fn separate(
         else {
             continue;
         };
-        let (cost, rects) = fit_members(&win, &blob_rect, &members);
+        let (cost, rects) = fit_members(&win, &blob_rect, &members, &member_moved);
         if cost > cfg.max_mismatch * win.area {
             continue;
         }
@@ -752,6 +911,78 @@ mod tests {
             // The side against the neighbour is not seen, the other three are.
             assert_eq!(s.sides_seen.iter().filter(|v| **v).count(), 3, "{s:?}");
         }
+    }
+
+    /// The geometry of two boxes after a push (both at -50 degrees): a 31 x 28 px box pushed
+    /// 40 px along a 54 x 36 px neighbour's side, against it, until it overhangs the
+    /// neighbour's end by more than half its length. `a_at` is where the small one was last
+    /// seen.
+    fn pushed_against_a_corner(a_at: [f64; 2]) -> ([ImageRect; 2], [ExpectedBox; 2]) {
+        let th = -50f64.to_radians();
+        let (s, c) = th.sin_cos();
+        let body = |x: f64, y: f64| [200.0 + x * c - y * s, 150.0 + x * s + y * c];
+        let truth = [rect(body(0.0, 0.0), -50.0, 54.0, 36.0), {
+            // The small box's side on the big one's +e2 side, overhanging its end by 19 px.
+            rect(body(31.0, 18.0 + 14.0), -50.0, 31.0, 28.0)
+        }];
+        let mut big = expected(0, body(1.0, -1.0), [54.0, 36.0]);
+        big.theta_rad = Some(th);
+        let mut small = expected(1, a_at, [31.0, 28.0]);
+        small.theta_rad = Some(th + 0.1);
+        (truth, [big, small])
+    }
+
+    #[test]
+    fn a_box_pushed_against_a_neighbour_from_beyond_the_reach_is_split_out() {
+        // Last seen 40 px back along the big box's side, on bare table now.
+        let th = -50f64.to_radians();
+        let back = [
+            200.0 - 9.0 * th.cos() - 33.0 * th.sin(),
+            150.0 - 9.0 * th.sin() + 33.0 * th.cos(),
+        ];
+        let (truth, exp) = pushed_against_a_corner(back);
+        let img = draw(&truth, 400, 300);
+        let cfg = no_marker();
+        let mut id = crate::identify::identify_image(&img, &cfg).unwrap_or_default();
+        let found_alone = id.detections.len();
+        let split = separate(&img, &mut id, &exp, &cfg, &SplitConfig::default());
+        assert_eq!(split.len(), 2, "{found_alone} alone; {:?}", id.rejections);
+        for s in &split {
+            let d = id.detections[s.detection].rect;
+            let t = truth[s.label];
+            let pos = (d.center_px[0] - t.center_px[0]).hypot(d.center_px[1] - t.center_px[1]);
+            let ang = wrap_half_pi(d.theta_rad - t.theta_rad).abs();
+            assert!(pos < 0.5, "label {}: {d:?} vs {t:?}", s.label);
+            assert!(ang < 1f64.to_radians(), "label {}: {d:?} vs {t:?}", s.label);
+        }
+        // Without the moved box's search it stays lost: the blob is one member's.
+        let mut id = crate::identify::identify_image(&img, &cfg).unwrap_or_default();
+        let off = SplitConfig {
+            moved_reach_lengths: 0.0,
+            ..SplitConfig::default()
+        };
+        assert!(separate(&img, &mut id, &exp, &cfg, &off).is_empty());
+    }
+
+    #[test]
+    fn a_moved_box_joins_no_blob_its_size_does_not_fill_or_beyond_its_reach() {
+        let th = -50f64.to_radians();
+        let back = [
+            200.0 - 9.0 * th.cos() - 33.0 * th.sin(),
+            150.0 - 9.0 * th.sin() + 33.0 * th.cos(),
+        ];
+        let (truth, exp) = pushed_against_a_corner(back);
+        let img = draw(&truth, 400, 300);
+        let cfg = no_marker();
+        // A box of twice the area was expected: the blob's leftover is not it.
+        let mut big_small = exp;
+        big_small[1].size_px = [44.0, 40.0];
+        let mut id = crate::identify::identify_image(&img, &cfg).unwrap_or_default();
+        assert!(separate(&img, &mut id, &big_small, &cfg, &SplitConfig::default()).is_empty());
+        // Last seen farther than four of its lengths away.
+        let (_, far) = pushed_against_a_corner([200.0 + 140.0, 150.0 - 120.0]);
+        let mut id = crate::identify::identify_image(&img, &cfg).unwrap_or_default();
+        assert!(separate(&img, &mut id, &far, &cfg, &SplitConfig::default()).is_empty());
     }
 
     #[test]

@@ -758,3 +758,36 @@ fn without_sizes_boxes_seen_apart_are_split_when_they_touch() {
     }
     assert!(seen[1].iter().all(|b| b.split));
 }
+
+/// A 6.2 x 7.0 x 4.5 cm box beside a 12.1 x 8.0 x 6.4 cm one (both at -49.6 degrees), pushed
+/// 8 cm along the big one's long side until it overhangs its end, against it: the pair is one
+/// blob, and the small box's last sighting lies on bare table, beyond the split's member reach
+/// (the geometry of a generated table whose run ended "lost box 0"). Both boxes are found
+/// again, within 2 mm, 2 degrees and 3 mm.
+#[test]
+fn a_box_pushed_along_its_neighbour_past_its_end_is_found_again() {
+    // The small box's 7 cm side is its length: across the big box's length.
+    let (small, big) = ([0.07, 0.062, 0.045], [0.121, 0.08, 0.064]);
+    let th = -0.865f64;
+    let (s, c) = th.sin_cos();
+    let at = |x: f64, y: f64, turn: f64| [0.4475 + x * c - y * s, 0.02 + x * s + y * c, th + turn];
+    let across = std::f64::consts::FRAC_PI_2;
+    // In the big box's frame: its +y side at 4.0 cm, the small box's half length 3.5 cm (first
+    // seen 1.5 cm off that side).
+    let before = vec![
+        (small, at(-0.0096, 0.09, across)),
+        (big, at(0.0, 0.0, 0.0)),
+    ];
+    let after = vec![(small, at(0.0705, 0.075, across)), (big, at(0.0, 0.0, 0.0))];
+    let frames = [before, after];
+    let (labels, sizes) = labels_of(&frames[0]);
+    let seen = observe_frames(&frames, &labels, &sizes);
+    for (k, (boxes, seen)) in frames.iter().zip(&seen).enumerate() {
+        let name = format!("pushed past the end, frame {k}");
+        let (pos, ang, sz) = touching_errors(&name, boxes, seen);
+        assert!(pos <= 0.002, "{name}: position {pos}");
+        assert!(ang <= 2f64.to_radians(), "{name}: heading {ang}");
+        assert!(sz <= 0.003, "{name}: size {sz}");
+    }
+    assert!(seen[1].iter().all(|b| b.split), "{:?}", seen[1]);
+}
