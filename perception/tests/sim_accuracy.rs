@@ -774,10 +774,7 @@ fn a_box_pushed_along_its_neighbour_past_its_end_is_found_again() {
     let across = std::f64::consts::FRAC_PI_2;
     // In the big box's frame: its +y side at 4.0 cm, the small box's half length 3.5 cm (first
     // seen 1.5 cm off that side).
-    let before = vec![
-        (small, at(-0.0096, 0.09, across)),
-        (big, at(0.0, 0.0, 0.0)),
-    ];
+    let before = vec![(small, at(-0.0096, 0.09, across)), (big, at(0.0, 0.0, 0.0))];
     let after = vec![(small, at(0.0705, 0.075, across)), (big, at(0.0, 0.0, 0.0))];
     let frames = [before, after];
     let (labels, sizes) = labels_of(&frames[0]);

@@ -30,8 +30,8 @@ use slp_perception::calib::{MarkerConfig, find_marker};
 use slp_perception::cameras::{CameraError, FolderCamera, FolderConfig};
 use slp_perception::identify::{Identification, Rejection, frame_to_image};
 use slp_perception::{
-    Box3, Calibration, Correspondence, FitConfig, IdentifyConfig, fit_box, identify_image,
-    rect_to_plane,
+    Box3, Calibration, Correspondence, FitConfig, Identifier, IdentifyConfig, fit_box,
+    identify_image, rect_to_plane,
 };
 use slp_sim::scenario::Scenario;
 use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
@@ -579,6 +579,7 @@ fn from_image(args: &PerceiveArgs, img_path: &Path, cal_path: &Path) -> Result<P
     let cal = load_calibration(cal_path)?;
     let img = slp_perception::load_image(img_path)?;
     identify_with(
+        &mut Identifier::new(),
         &cal,
         &img,
         &img_path.display().to_string(),
@@ -586,8 +587,10 @@ fn from_image(args: &PerceiveArgs, img_path: &Path, cal_path: &Path) -> Result<P
     )
 }
 
-/// Identifies the boxes of `img` with a saved calibration; writes the overlay to `overlay`.
+/// Identifies the boxes of `img` with a saved calibration through `ident` (its buffers kept from
+/// frame to frame); writes the overlay to `overlay`.
 fn identify_with(
+    ident: &mut Identifier,
     cal: &Calibration,
     img: &image::GrayImage,
     source: &str,
@@ -603,7 +606,8 @@ fn identify_with(
         }
         .into());
     }
-    let id = identify_image(img, &IdentifyConfig::default())?;
+    let mut id = Identification::default();
+    ident.identify_image_into(img, &IdentifyConfig::default(), &mut id)?;
     let report = build_report(source, cal, &id, None);
     if let Some(path) = overlay {
         write_overlay(img, &id, &report, path)?;
@@ -640,6 +644,7 @@ where
 {
     let many = frames > 1;
     let mut frame = GrayFrame::default();
+    let mut ident = Identifier::new();
     let mut reports = Vec::with_capacity(frames);
     for k in 0..frames {
         camera
@@ -653,7 +658,13 @@ where
                 .with_context(|| format!("writing {}", path.display()))?;
         }
         let overlay = args.image.as_deref().map(|p| numbered(p, k, many));
-        reports.push(identify_with(cal, &img, &name, overlay.as_deref())?);
+        reports.push(identify_with(
+            &mut ident,
+            cal,
+            &img,
+            &name,
+            overlay.as_deref(),
+        )?);
     }
     Ok(reports)
 }

@@ -64,6 +64,37 @@ fn builtin_scenarios_within_targets() {
             slp::cli::perceive::run(&replay),
             std::process::ExitCode::SUCCESS
         );
+        // A folder of that frame twice, through one kept identifier: the same boxes both times.
+        let folder = dir.join(format!("{name}-folder"));
+        std::fs::create_dir_all(&folder).unwrap();
+        for k in 0..2 {
+            std::fs::copy(
+                a.save_frame.as_ref().unwrap(),
+                folder.join(format!("f{k}.png")),
+            )
+            .unwrap();
+        }
+        let o = super::slp(&[
+            "perceive",
+            "--json",
+            "--camera-folder",
+            folder.to_str().unwrap(),
+            "--calibration",
+            a.save_calibration.as_ref().unwrap().to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let frames: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(frames.len(), 2);
+        assert_eq!(
+            frames[0]["boxes"].as_array().map(Vec::len),
+            Some(s.boxes.len()),
+            "{name}: {}",
+            frames[0]
+        );
+        assert_eq!(frames[0]["boxes"], frames[1]["boxes"], "{name}");
         // A truncated image and an image of another size than the calibration's are bad input
         // (exit 2).
         let png = std::fs::read(a.save_frame.as_ref().unwrap()).unwrap();
