@@ -479,6 +479,7 @@ struct Scratch {
     candidates: Vec<Candidate>,
     canny: Canny,
     edges: GrayImage,
+    sides: SideScratch,
 }
 
 impl Identifier {
@@ -599,6 +600,7 @@ impl Scratch {
             contours,
             points,
             candidates,
+            sides,
             ..
         } = self;
         for c in contours
@@ -616,7 +618,7 @@ impl Scratch {
             };
             examine_contour(cfg, mask, c, rect, (w, h), marker_px, candidates, out);
         }
-        measure_candidates(img, cfg, level, candidates, out);
+        measure_candidates(img, cfg, level, candidates, sides, out);
         out.detections
             .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
     }
@@ -819,6 +821,7 @@ fn measure_candidates(
     cfg: &IdentifyConfig,
     level: u8,
     candidates: &mut Vec<Candidate>,
+    scratch: &mut SideScratch,
     out: &mut Identification,
 ) {
     let (w, h) = img.dimensions();
@@ -831,7 +834,7 @@ fn measure_candidates(
             continue;
         }
         let (refined, sides) = if cfg.refine {
-            refine(img, &rect, f64::from(level), cfg)
+            refine(img, &rect, f64::from(level), cfg, scratch)
         } else {
             (rect, Default::default())
         };
@@ -1119,36 +1122,32 @@ fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
         + (g(r1, x0) * (1.0 - fx) + g(r1, x1) * fx) * fy
 }
 
-/// `prof[i]` = [`sample`] at `base + (d0 + step i) n`. Where the whole line keeps a pixel's
-/// distance from the image's right and bottom edges, no clamp in [`sample`] acts, and the
-/// samples are taken without them (the same arithmetic, so the same values).
-fn profile(img: &GrayImage, base: [f64; 2], n: [f64; 2], d0: f64, step: f64, prof: &mut [f64]) {
+/// `prof[i]` = [`sample`] at `base + dn[i]`, where `dn[i]` is the offset `d n` of the line's
+/// `i`-th sample. Where the whole line keeps a pixel's distance from the image's right and bottom
+/// edges, no clamp in [`sample`] acts, and the samples are taken without them (the same
+/// arithmetic, so the same values).
+fn profile(img: &GrayImage, base: [f64; 2], dn: &[[f64; 2]], prof: &mut [f64]) {
     let (w, h) = img.dimensions();
-    let at = |i: usize| {
-        let d = d0 + step * i as f64;
-        [base[0] + d * n[0] - 0.5, base[1] + d * n[1] - 0.5]
-    };
-    let last = prof.len().saturating_sub(1);
     let inside = |q: [f64; 2]| {
         const EPS: f64 = 1e-6;
-        q[0] >= EPS
-            && q[1] >= EPS
-            && q[0] <= f64::from(w) - 2.0 - EPS
-            && q[1] <= f64::from(h) - 2.0 - EPS
+        let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
+        x >= EPS && y >= EPS && x <= f64::from(w) - 2.0 - EPS && y <= f64::from(h) - 2.0 - EPS
     };
-    if !(w >= 2 && h >= 2 && inside(at(0)) && inside(at(last))) {
-        for (i, v) in prof.iter_mut().enumerate() {
-            let d = d0 + step * i as f64;
-            *v = sample(img, [base[0] + d * n[0], base[1] + d * n[1]]);
+    let (Some(&first), Some(&last)) = (dn.first(), dn.last()) else {
+        return;
+    };
+    if !(w >= 2 && h >= 2 && inside(first) && inside(last)) {
+        for (v, q) in prof.iter_mut().zip(dn) {
+            *v = sample(img, [base[0] + q[0], base[1] + q[1]]);
         }
         return;
     }
     let raw = img.as_raw();
     let wu = w as usize;
-    for (i, v) in prof.iter_mut().enumerate() {
-        let d = d0 + step * i as f64;
-        let (x, y) = ((base[0] + d * n[0]) - 0.5, (base[1] + d * n[1]) - 0.5);
-        let (x0, y0) = (x as usize, y as usize);
+    for (v, q) in prof.iter_mut().zip(dn) {
+        let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
+        // Both are positive and within the image: the signed conversion is the floor.
+        let (x0, y0) = (x as i64 as usize, y as i64 as usize);
         let (fx, fy) = (x - x0 as f64, y - y0 as f64);
         let k = y0 * wu + x0;
         let g = |k: usize| f64::from(raw[k]);
@@ -1164,6 +1163,42 @@ fn median(v: &mut [f64]) -> f64 {
     }
     let k = v.len() / 2;
     *v.select_nth_unstable_by(k, f64::total_cmp).1
+}
+
+/// [`median`] of a copy of `v` for the few samples of a side face: sorted by insertion on the
+/// stack when they fit (the same element), else through `keys`.
+fn small_median(v: &[f64], keys: &mut Vec<u64>) -> f64 {
+    const N: usize = 8;
+    if v.is_empty() || v.len() > N {
+        return order_statistic(v, v.len() / 2, keys);
+    }
+    let mut s = [0.0; N];
+    for (i, &x) in v.iter().enumerate() {
+        let mut j = i;
+        while j > 0 && s[j - 1] > x {
+            s[j] = s[j - 1];
+            j -= 1;
+        }
+        s[j] = x;
+    }
+    s[v.len() / 2]
+}
+
+/// The element at index `r` of `v` sorted (NaN when there is none). The values are grey levels,
+/// finite and not negative, whose bit patterns sort as the values do.
+fn order_statistic(v: &[f64], r: usize, keys: &mut Vec<u64>) -> f64 {
+    if r >= v.len() {
+        return f64::NAN;
+    }
+    keys.clear();
+    keys.extend(v.iter().map(|x| x.to_bits()));
+    f64::from_bits(*keys.select_nth_unstable(r).1)
+}
+
+/// The median of the darkest third of `v`: the element at half the third's length in sorted
+/// order (NaN for an empty `v`).
+fn darkest_third_median(v: &[f64], keys: &mut Vec<u64>) -> f64 {
+    order_statistic(v, v.len().div_ceil(3) / 2, keys)
 }
 
 /// First downward crossing of `level` in `prof` (samples at `d0 + i * step`) from index `from`,
@@ -1218,8 +1253,9 @@ fn refine(
     rect: &ImageRect,
     threshold: f64,
     cfg: &IdentifyConfig,
+    scratch: &mut SideScratch,
 ) -> (ImageRect, [SideEdges; 4]) {
-    let sides = measure_sides(img, rect, threshold, cfg);
+    let sides = measure_sides(img, rect, threshold, cfg, scratch);
     let mut lines = [None; 4];
     for (line, side) in lines.iter_mut().zip(&sides) {
         if side.top_px.len() >= 3 {
@@ -1263,6 +1299,37 @@ fn refine(
     (refined, sides)
 }
 
+/// Distance between neighbouring profile lines along a side, pixels.
+const LINE_SPACING_PX: f64 = 1.5;
+
+/// The number of profile lines [`measure_sides`] takes along a side of half-length `half_t`.
+pub(crate) fn lines_along(half_t: f64) -> usize {
+    ((2.0 * half_t / LINE_SPACING_PX) as usize).clamp(5, 200)
+}
+
+/// Profile step along a side's normal, pixels.
+const PROFILE_STEP_PX: f64 = 0.25;
+
+/// Where a profile starts, along the normal from the side, pixels.
+const PROFILE_START_PX: f64 = -3.0;
+
+/// The buffers of [`measure_sides`], kept between boxes.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct SideScratch {
+    /// The centre's samples.
+    inner: Vec<f64>,
+    /// One profile line.
+    prof: Vec<f64>,
+    /// The offsets `d n` of a profile's samples along the side's normal.
+    dn: Vec<[f64; 2]>,
+    /// Selection keys.
+    keys: Vec<u64>,
+    /// The top edge's points as if the table lay beyond the side.
+    bare_top: Vec<[f64; 2]>,
+    /// And as if a side face did.
+    side_top: Vec<[f64; 2]>,
+}
+
 /// The edge points of `rect`'s four sides (order `+e1, +e2, -e1, -e2` of its axes), measured
 /// along each side's outward normal as [`refine`] describes, from 3 px inside the side to
 /// [`IdentifyConfig::side_search_px`] beyond it.
@@ -1271,11 +1338,20 @@ pub(crate) fn measure_sides(
     rect: &ImageRect,
     threshold: f64,
     cfg: &IdentifyConfig,
+    scratch: &mut SideScratch,
 ) -> [SideEdges; 4] {
+    let SideScratch {
+        inner,
+        prof,
+        dn,
+        keys,
+        bare_top,
+        side_top,
+    } = scratch;
     let (e1, e2) = rect.axes();
     let c = rect.center_px;
     let (a, b) = (rect.length_px / 2.0, rect.breadth_px / 2.0);
-    let mut inner: Vec<f64> = Vec::new();
+    inner.clear();
     for i in -4..=4 {
         for j in -4..=4 {
             let (s, t) = (f64::from(i) / 8.0 * a, f64::from(j) / 8.0 * b);
@@ -1285,13 +1361,13 @@ pub(crate) fn measure_sides(
             ));
         }
     }
-    let i_in = median(&mut inner);
+    let i_in = median(inner);
     let mut sides: [SideEdges; 4] = Default::default();
-    let step = 0.25;
-    let d0 = -3.0;
+    let (step, d0) = (PROFILE_STEP_PX, PROFILE_START_PX);
     let nsamp = ((cfg.side_search_px - d0) / step) as usize + 1;
-    let mut prof = vec![0.0; nsamp];
-    let mut work: Vec<f64> = Vec::with_capacity(nsamp);
+    prof.clear();
+    prof.resize(nsamp, 0.0);
+    let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
     for (k, side) in sides.iter_mut().enumerate() {
         let sgn = if k < 2 { 1.0 } else { -1.0 };
         let (n, t, half_n, half_t) = if k.is_multiple_of(2) {
@@ -1300,42 +1376,36 @@ pub(crate) fn measure_sides(
             ([sgn * e2[0], sgn * e2[1]], e1, b, a)
         };
         side.normal = n;
-        let mut bare_top: Vec<[f64; 2]> = Vec::new();
-        let mut side_top: Vec<[f64; 2]> = Vec::new();
-        let m = ((2.0 * half_t / 1.5) as usize).clamp(5, 200);
+        dn.clear();
+        dn.extend((0..nsamp).map(|i| {
+            let d = d0 + step * i as f64;
+            [d * n[0], d * n[1]]
+        }));
+        bare_top.clear();
+        side_top.clear();
+        let m = lines_along(half_t);
         for j in 0..m {
             let o = (-0.7 + 1.4 * j as f64 / (m - 1) as f64) * half_t;
             let base = [
                 c[0] + half_n * n[0] + o * t[0],
                 c[1] + half_n * n[1] + o * t[1],
             ];
-            profile(img, base, n, d0, step, &mut prof);
-            let Some(d1) = crossing(&prof, d0, step, threshold.min(i_in - 1.0), 0) else {
+            profile(img, base, dn, prof);
+            let Some(d1) = crossing(prof, d0, step, threshold.min(i_in - 1.0), 0) else {
                 continue;
             };
-            let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
-            work.clear();
-            work.extend_from_slice(&prof[idx(d1 + 1.0)..=idx(d1 + 1.75)]);
-            let i_adj = median(&mut work);
-            // The table: the darkest third beyond the edge (a neighbour may lie farther out),
-            // its median: the element at half the third's length in sorted order.
-            work.clear();
-            work.extend_from_slice(&prof[idx(d1 + 1.25)..]);
-            let third = work.len().div_ceil(3);
-            let i_far = if third == 0 {
-                f64::NAN
-            } else {
-                *work.select_nth_unstable_by(third / 2, f64::total_cmp).1
-            };
+            let i_adj = small_median(&prof[idx(d1 + 1.0)..=idx(d1 + 1.75)], keys);
+            // The table: the darkest third beyond the edge (a neighbour may lie farther out).
+            let i_far = darkest_third_median(&prof[idx(d1 + 1.25)..], keys);
             let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
             // The top edge as if the table lay beyond it.
-            let bare = crossing(&prof, d0, step, (i_in + i_far) / 2.0, idx(d1 - 2.0));
+            let bare = crossing(prof, d0, step, (i_in + i_far) / 2.0, idx(d1 - 2.0));
             // And as if a side face did, with that face's outer edge.
             let with_side = (i_adj - i_far > cfg.side_min_contrast)
                 .then(|| {
-                    let d = crossing(&prof, d0, step, (i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
+                    let d = crossing(prof, d0, step, (i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
                     // A side face narrower than this cannot be told from the edge's own blur.
-                    let db = crossing(&prof, d0, step, (i_adj + i_far) / 2.0, idx(d + 0.5))
+                    let db = crossing(prof, d0, step, (i_adj + i_far) / 2.0, idx(d + 0.5))
                         .filter(|db| db - d >= MIN_SIDE_WIDTH_PX)?;
                     Some((d, db))
                 })
@@ -1350,10 +1420,10 @@ pub(crate) fn measure_sides(
         }
         // A side face needs most of the side to show it.
         if side.bottom_px.len() * 2 >= bare_top.len().max(1) && side.bottom_px.len() >= 3 {
-            side.top_px = std::mem::take(&mut side_top);
+            side.top_px.extend_from_slice(side_top);
         } else {
             side.bottom_px.clear();
-            side.top_px = std::mem::take(&mut bare_top);
+            side.top_px.extend_from_slice(bare_top);
         }
     }
     sides

@@ -52,8 +52,8 @@ use imageproc::region_labelling::{Connectivity, connected_components};
 use serde::Serialize;
 
 use crate::identify::{
-    Detection, Identification, IdentifyConfig, ImageRect, RejectReason, Rejection, bright_on_dark,
-    fit_line, measure_sides, min_area_rect, wrap_half_pi,
+    Detection, Identification, IdentifyConfig, ImageRect, RejectReason, Rejection, SideScratch,
+    bright_on_dark, fit_line, measure_sides, min_area_rect, wrap_half_pi,
 };
 
 /// Settings of the split.
@@ -314,9 +314,10 @@ fn settle(
     let mut r = fit;
     let mut seen = [false; 4];
     let mut sides: [crate::identify::SideEdges; 4] = Default::default();
+    let mut scratch = SideScratch::default();
     for _ in 0..2 {
         let rect = r.image_rect();
-        sides = measure_sides(img, &rect, threshold, cfg);
+        sides = measure_sides(img, &rect, threshold, cfg, &mut scratch);
         let (e1, e2) = rect.axes();
         let half = [rect.length_px / 2.0, rect.breadth_px / 2.0];
         let c = rect.center_px;
@@ -332,7 +333,7 @@ fn settle(
                 d.abs() <= SIDE_REACH_PX && !beyond(2.0) && !beyond(3.5)
             });
             // The sample count measure_sides takes along a side.
-            let samples = ((2.0 * half_t / 1.5) as usize).clamp(5, 200);
+            let samples = crate::identify::lines_along(half_t);
             seen[k] = side.top_px.len() >= 4 && side.top_px.len() * 10 >= samples * 3;
             if !seen[k] {
                 continue;
