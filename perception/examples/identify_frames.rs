@@ -493,6 +493,47 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    /// The accuracy of the sub-pixel sides on the frames of the side-by-side table
+    /// (`render DIR 48 1`; `docs/perception-speed-notes.md`): every box found, the centre within
+    /// half a pixel, the mean errors at most those of the table (centre 0.131 px, size
+    /// 0.344 px, angle 0.072 degrees) with a margin of a few per cent, the maxima theirs with a
+    /// little more. Fewer profile lines along a side, a coarser step along them, or the table's
+    /// level from a single sample each fail it.
+    #[test]
+    fn the_tables_frames_keep_their_accuracy() {
+        let dir = scratch_dir("accuracy");
+        assert_eq!(render(&dir, 48, 1), Ok(()));
+        let truth = read_truth(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let mut identifier = Identifier::new();
+        let mut out = Identification::default();
+        let cfg = IdentifyConfig::default();
+        let results: Vec<Vec<[f64; 5]>> = truth
+            .frames
+            .iter()
+            .map(|f| {
+                let img = load_image(&dir.join(&f.file)).unwrap_or_else(|e| panic!("{e}"));
+                identifier
+                    .identify_image_into(&img, &cfg, &mut out)
+                    .unwrap_or_else(|e| panic!("{e}"));
+                rects(&out)
+            })
+            .collect();
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut s = Score::of(&truth, &results);
+        assert_eq!((s.found, s.truth, s.false_detections), (139, 139, 0));
+        let worst = |v: &mut Vec<f64>| quantile(v, 1.0);
+        let got = [
+            mean(&s.center),
+            worst(&mut s.center),
+            mean(&s.size),
+            worst(&mut s.size),
+            mean(&s.angle_deg),
+            worst(&mut s.angle_deg),
+        ];
+        let bound = [0.135, 0.5, 0.355, 1.25, 0.076, 0.65];
+        assert!(got.iter().zip(&bound).all(|(g, b)| g <= b), "{got:?}");
+    }
+
     #[test]
     fn rendered_frames_are_scored_against_their_truth() {
         let dir = scratch_dir("render");

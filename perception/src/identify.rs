@@ -1122,37 +1122,107 @@ fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
         + (g(r1, x0) * (1.0 - fx) + g(r1, x1) * fx) * fy
 }
 
-/// `prof[i]` = [`sample`] at `base + dn[i]`, where `dn[i]` is the offset `d n` of the line's
-/// `i`-th sample. Where the whole line keeps a pixel's distance from the image's right and bottom
-/// edges, no clamp in [`sample`] acts, and the samples are taken without them (the same
-/// arithmetic, so the same values).
-fn profile(img: &GrayImage, base: [f64; 2], dn: &[[f64; 2]], prof: &mut [f64]) {
-    let (w, h) = img.dimensions();
-    let inside = |q: [f64; 2]| {
-        const EPS: f64 = 1e-6;
-        let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
-        x >= EPS && y >= EPS && x <= f64::from(w) - 2.0 - EPS && y <= f64::from(h) - 2.0 - EPS
-    };
-    let (Some(&first), Some(&last)) = (dn.first(), dn.last()) else {
-        return;
-    };
-    if !(w >= 2 && h >= 2 && inside(first) && inside(last)) {
-        for (v, q) in prof.iter_mut().zip(dn) {
-            *v = sample(img, [base[0] + q[0], base[1] + q[1]]);
+/// One profile line: the samples at `base + dn[i]`, where `dn[i]` is the offset `d n` of the
+/// `i`-th sample along the side's normal, taken as they are asked for. Where the whole line keeps
+/// a pixel's distance from the image's right and bottom edges, no clamp in [`sample`] acts, and
+/// the samples are taken without them (the same arithmetic, so the same values).
+struct Line<'a> {
+    img: &'a GrayImage,
+    base: [f64; 2],
+    dn: &'a [[f64; 2]],
+    /// `prof[..filled]` holds the samples taken.
+    prof: &'a mut [f64],
+    filled: usize,
+    inside: bool,
+}
+
+/// Samples taken at once when a crossing's search runs past the ones taken.
+const LINE_CHUNK: usize = 8;
+
+impl<'a> Line<'a> {
+    fn new(img: &'a GrayImage, base: [f64; 2], dn: &'a [[f64; 2]], prof: &'a mut [f64]) -> Self {
+        let (w, h) = img.dimensions();
+        let within = |q: &[f64; 2]| {
+            const EPS: f64 = 1e-6;
+            let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
+            x >= EPS && y >= EPS && x <= f64::from(w) - 2.0 - EPS && y <= f64::from(h) - 2.0 - EPS
+        };
+        let inside =
+            w >= 2 && h >= 2 && dn.first().is_some_and(within) && dn.last().is_some_and(within);
+        let n = dn.len().min(prof.len());
+        Self {
+            img,
+            base,
+            dn: &dn[..n],
+            prof: &mut prof[..n],
+            filled: 0,
+            inside,
         }
-        return;
     }
-    let raw = img.as_raw();
-    let wu = w as usize;
-    for (v, q) in prof.iter_mut().zip(dn) {
+
+    fn len(&self) -> usize {
+        self.dn.len()
+    }
+
+    /// The `i`-th sample, computed (`i < len`).
+    fn sample_at(&self, i: usize) -> f64 {
+        let (base, q) = (self.base, self.dn[i]);
+        if !self.inside {
+            return sample(self.img, [base[0] + q[0], base[1] + q[1]]);
+        }
+        let raw = self.img.as_raw();
+        let wu = self.img.width() as usize;
         let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
         // Both are positive and within the image: the signed conversion is the floor.
         let (x0, y0) = (x as i64 as usize, y as i64 as usize);
         let (fx, fy) = (x - x0 as f64, y - y0 as f64);
         let k = y0 * wu + x0;
         let g = |k: usize| f64::from(raw[k]);
-        *v = (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
-            + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy;
+        (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
+            + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy
+    }
+
+    /// The `i`-th sample (`i < len`), from those taken if it is.
+    fn get(&self, i: usize) -> f64 {
+        if i < self.filled {
+            self.prof[i]
+        } else {
+            self.sample_at(i)
+        }
+    }
+
+    /// Takes the samples up to index `i` (clamped to the line).
+    fn fill_to(&mut self, i: usize) {
+        let end = (i + 1).min(self.len());
+        for j in self.filled..end {
+            self.prof[j] = self.sample_at(j);
+        }
+        self.filled = self.filled.max(end);
+    }
+
+    /// The samples `i..=j` (clamped to the line), taken.
+    fn span(&mut self, i: usize, j: usize) -> &[f64] {
+        self.fill_to(j);
+        let j = j.min(self.len().saturating_sub(1));
+        &self.prof[i.min(j)..=j]
+    }
+
+    /// First downward crossing of `level` from index `from`, linearly interpolated, as a
+    /// distance along the normal; the samples are taken as far as the search goes.
+    fn crossing(&mut self, level: f64, from: usize) -> Option<f64> {
+        for i in from.max(1)..self.len() {
+            if i >= self.filled {
+                self.fill_to(i + LINE_CHUNK);
+            }
+            let (a, b) = (self.prof[i - 1], self.prof[i]);
+            if a >= level && b < level {
+                return Some(
+                    PROFILE_START_PX
+                        + PROFILE_STEP_PX * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9)),
+                );
+            }
+        }
+        None
     }
 }
 
@@ -1199,16 +1269,6 @@ fn order_statistic(v: &[f64], r: usize, keys: &mut Vec<u64>) -> f64 {
 /// order (NaN for an empty `v`).
 fn darkest_third_median(v: &[f64], keys: &mut Vec<u64>) -> f64 {
     order_statistic(v, v.len().div_ceil(3) / 2, keys)
-}
-
-/// First downward crossing of `level` in `prof` (samples at `d0 + i * step`) from index `from`,
-/// linearly interpolated.
-fn crossing(prof: &[f64], d0: f64, step: f64, level: f64, from: usize) -> Option<f64> {
-    (from.max(1)..prof.len()).find_map(|i| {
-        let (a, b) = (prof[i - 1], prof[i]);
-        (a >= level && b < level)
-            .then(|| d0 + step * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9)))
-    })
 }
 
 /// Total-least-squares line through points: (point on it, unit direction).
@@ -1307,6 +1367,11 @@ pub(crate) fn lines_along(half_t: f64) -> usize {
     ((2.0 * half_t / LINE_SPACING_PX) as usize).clamp(5, 200)
 }
 
+/// The table's level beyond a side is taken from one profile sample in this many: one a pixel,
+/// about as many pixels as the profile crosses (neighbouring samples a quarter pixel apart share
+/// their pixels).
+const TABLE_STRIDE: usize = 4;
+
 /// Profile step along a side's normal, pixels.
 const PROFILE_STEP_PX: f64 = 0.25;
 
@@ -1324,6 +1389,8 @@ pub(crate) struct SideScratch {
     dn: Vec<[f64; 2]>,
     /// Selection keys.
     keys: Vec<u64>,
+    /// The samples the table's level is taken from.
+    table: Vec<f64>,
     /// The top edge's points as if the table lay beyond the side.
     bare_top: Vec<[f64; 2]>,
     /// And as if a side face did.
@@ -1345,6 +1412,7 @@ pub(crate) fn measure_sides(
         prof,
         dn,
         keys,
+        table,
         bare_top,
         side_top,
     } = scratch;
@@ -1390,22 +1458,29 @@ pub(crate) fn measure_sides(
                 c[0] + half_n * n[0] + o * t[0],
                 c[1] + half_n * n[1] + o * t[1],
             ];
-            profile(img, base, dn, prof);
-            let Some(d1) = crossing(prof, d0, step, threshold.min(i_in - 1.0), 0) else {
+            let mut line = Line::new(img, base, dn, prof);
+            let Some(d1) = line.crossing(threshold.min(i_in - 1.0), 0) else {
                 continue;
             };
-            let i_adj = small_median(&prof[idx(d1 + 1.0)..=idx(d1 + 1.75)], keys);
+            let i_adj = small_median(line.span(idx(d1 + 1.0), idx(d1 + 1.75)), keys);
             // The table: the darkest third beyond the edge (a neighbour may lie farther out).
-            let i_far = darkest_third_median(&prof[idx(d1 + 1.25)..], keys);
+            table.clear();
+            table.extend(
+                (idx(d1 + 1.25)..line.len())
+                    .step_by(TABLE_STRIDE)
+                    .map(|i| line.get(i)),
+            );
+            let i_far = darkest_third_median(table, keys);
             let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
             // The top edge as if the table lay beyond it.
-            let bare = crossing(prof, d0, step, (i_in + i_far) / 2.0, idx(d1 - 2.0));
+            let bare = line.crossing((i_in + i_far) / 2.0, idx(d1 - 2.0));
             // And as if a side face did, with that face's outer edge.
             let with_side = (i_adj - i_far > cfg.side_min_contrast)
                 .then(|| {
-                    let d = crossing(prof, d0, step, (i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
+                    let d = line.crossing((i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
                     // A side face narrower than this cannot be told from the edge's own blur.
-                    let db = crossing(prof, d0, step, (i_adj + i_far) / 2.0, idx(d + 0.5))
+                    let db = line
+                        .crossing((i_adj + i_far) / 2.0, idx(d + 0.5))
                         .filter(|db| db - d >= MIN_SIDE_WIDTH_PX)?;
                     Some((d, db))
                 })
@@ -1432,6 +1507,73 @@ pub(crate) fn measure_sides(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A line's samples, taken as its crossings ask for them, are those of the whole profile,
+    /// and its crossings are the first ones of the whole profile, inside the image and across
+    /// its border (where the samples are clamped).
+    #[test]
+    fn a_lines_crossings_are_those_of_its_whole_profile() {
+        let (w, h) = (90u32, 70u32);
+        let img = GrayImage::from_fn(w, h, |x, y| {
+            let v = (x * 37 + y * 91 + (x * y) % 23) % 256;
+            image::Luma([if (25..60).contains(&x) && (20..50).contains(&y) {
+                200
+            } else {
+                v as u8 / 3
+            }])
+        });
+        let n = 113;
+        let mut prof = vec![0.0; n];
+        let mut checked = 0;
+        for (k, base) in [
+            [60.2, 35.7],
+            [40.0, 49.9],
+            [2.5, 3.1],
+            [88.7, 60.3],
+            [30.3, 1.2],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let a = 0.4 + 1.3 * k as f64;
+            let nrm = [a.cos(), a.sin()];
+            let dn: Vec<[f64; 2]> = (0..n)
+                .map(|i| {
+                    let d = PROFILE_START_PX + PROFILE_STEP_PX * i as f64;
+                    [d * nrm[0], d * nrm[1]]
+                })
+                .collect();
+            let whole: Vec<f64> = dn
+                .iter()
+                .map(|q| sample(&img, [base[0] + q[0], base[1] + q[1]]))
+                .collect();
+            for level in [20.0, 60.0, 120.0, 190.0] {
+                for from in [0, 5, 40, 112, 200] {
+                    let want = (from.max(1)..n).find_map(|i| {
+                        let (a, b) = (whole[i - 1], whole[i]);
+                        (a >= level && b < level).then(|| {
+                            PROFILE_START_PX
+                                + PROFILE_STEP_PX
+                                    * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9))
+                        })
+                    });
+                    let mut line = Line::new(&img, base, &dn, &mut prof);
+                    let got = line.crossing(level, from);
+                    assert_eq!(
+                        got.map(f64::to_bits),
+                        want.map(f64::to_bits),
+                        "{base:?} {level} {from}"
+                    );
+                    checked += usize::from(want.is_some());
+                    for i in [0, 17, 64, 112] {
+                        assert_eq!(line.get(i).to_bits(), whole[i].to_bits());
+                    }
+                    assert_eq!(line.span(3, 9), &whole[3..=9]);
+                }
+            }
+        }
+        assert!(checked > 20, "{checked}");
+    }
 
     /// `GrayImage::from_raw` accepts a buffer longer than the pixels; what lies beyond them is
     /// not part of the image.
