@@ -123,6 +123,15 @@ fn direction(gx: i16, gy: i16) -> Direction {
     }
 }
 
+/// imageproc's magnitude `hypot(gx, gy)` in `f32`, as the square root of the sum of squares:
+/// for gradients of a `u8` image (`|gx|, |gy| <= 4 * 255`) the sum is an integer below 2^24,
+/// exact in `f32`, and its rounded square root is the rounded `hypot` (tested on every such
+/// gradient). Without the library call the row's loop is vectorised.
+fn magnitude(gx: i16, gy: i16) -> f32 {
+    let (x, y) = (f32::from(gx), f32::from(gy));
+    (x * x + y * y).sqrt()
+}
+
 impl Canny {
     /// The edges (255, else 0) of the window `[x0, x0 + w) x [y0, y0 + h)` of `img` into
     /// `edges` (resized to `w x h`), as `imageproc::edges::canny` gives for that window cropped
@@ -268,9 +277,7 @@ impl Canny {
                     (p(rp, xm) + 2 * p(rp, x) + p(rp, xp)) - (p(rm, xm) + 2 * p(rm, x) + p(rm, xp));
             }
             for ((m, &gx), &gy) in self.mag[row].iter_mut().zip(gxr.iter()).zip(gyr.iter()) {
-                if gx != 0 || gy != 0 {
-                    *m = f32::from(gx).hypot(f32::from(gy));
-                }
+                *m = magnitude(gx, gy);
             }
         }
     }
@@ -363,6 +370,20 @@ mod tests {
                         "gx {gx} gy {gy}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_magnitude_without_hypot_is_imageprocs_for_every_gradient() {
+        for gx in -1020i16..=1020 {
+            for gy in -1020i16..=1020 {
+                let want = f32::from(gx).hypot(f32::from(gy));
+                assert_eq!(
+                    magnitude(gx, gy).to_bits(),
+                    want.to_bits(),
+                    "gx {gx} gy {gy}"
+                );
             }
         }
     }
