@@ -1136,6 +1136,21 @@ struct Line<'a> {
     inside: bool,
 }
 
+/// [`sample`] at `base + q` of an image `wu` pixels wide, for a point whose clamps do not act
+/// (a pixel's distance inside the right and bottom edges, not left of or above the first
+/// pixel's centre).
+#[inline]
+fn bilinear_inside(raw: &[u8], wu: usize, base: [f64; 2], q: [f64; 2]) -> f64 {
+    let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
+    // Both are positive and within the image: the signed conversion is the floor.
+    let (x0, y0) = (x as i64 as usize, y as i64 as usize);
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    let k = y0 * wu + x0;
+    let g = |k: usize| f64::from(raw[k]);
+    (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
+        + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy
+}
+
 /// Samples taken at once when a crossing's search runs past the ones taken.
 const LINE_CHUNK: usize = 8;
 
@@ -1167,19 +1182,11 @@ impl<'a> Line<'a> {
     /// The `i`-th sample, computed (`i < len`).
     fn sample_at(&self, i: usize) -> f64 {
         let (base, q) = (self.base, self.dn[i]);
-        if !self.inside {
-            return sample(self.img, [base[0] + q[0], base[1] + q[1]]);
+        if self.inside {
+            bilinear_inside(self.img.as_raw(), self.img.width() as usize, base, q)
+        } else {
+            sample(self.img, [base[0] + q[0], base[1] + q[1]])
         }
-        let raw = self.img.as_raw();
-        let wu = self.img.width() as usize;
-        let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
-        // Both are positive and within the image: the signed conversion is the floor.
-        let (x0, y0) = (x as i64 as usize, y as i64 as usize);
-        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-        let k = y0 * wu + x0;
-        let g = |k: usize| f64::from(raw[k]);
-        (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
-            + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy
     }
 
     /// The `i`-th sample (`i < len`), from those taken if it is.
@@ -1194,10 +1201,22 @@ impl<'a> Line<'a> {
     /// Takes the samples up to index `i` (clamped to the line).
     fn fill_to(&mut self, i: usize) {
         let end = (i + 1).min(self.len());
-        for j in self.filled..end {
-            self.prof[j] = self.sample_at(j);
+        if self.filled >= end {
+            return;
         }
-        self.filled = self.filled.max(end);
+        let (base, dn) = (self.base, &self.dn[self.filled..end]);
+        let out = &mut self.prof[self.filled..end];
+        if self.inside {
+            let (raw, wu) = (self.img.as_raw(), self.img.width() as usize);
+            for (v, &q) in out.iter_mut().zip(dn) {
+                *v = bilinear_inside(raw, wu, base, q);
+            }
+        } else {
+            for (v, q) in out.iter_mut().zip(dn) {
+                *v = sample(self.img, [base[0] + q[0], base[1] + q[1]]);
+            }
+        }
+        self.filled = end;
     }
 
     /// The samples `i..=j` (clamped to the line), taken.
@@ -1268,7 +1287,26 @@ fn order_statistic(v: &[f64], r: usize, keys: &mut Vec<u64>) -> f64 {
 /// The median of the darkest third of `v`: the element at half the third's length in sorted
 /// order (NaN for an empty `v`).
 fn darkest_third_median(v: &[f64], keys: &mut Vec<u64>) -> f64 {
-    order_statistic(v, v.len().div_ceil(3) / 2, keys)
+    let r = v.len().div_ceil(3) / 2;
+    // The r + 1 smallest so far, sorted, on the stack when they fit: most values are rejected
+    // with one comparison.
+    const N: usize = 16;
+    if r >= N || r >= v.len() {
+        return order_statistic(v, r, keys);
+    }
+    let mut low = [f64::INFINITY; N];
+    let low = &mut low[..=r];
+    for &x in v {
+        if x < low[r] {
+            let mut j = r;
+            while j > 0 && low[j - 1] > x {
+                low[j] = low[j - 1];
+                j -= 1;
+            }
+            low[j] = x;
+        }
+    }
+    low[r]
 }
 
 /// Total-least-squares line through points: (point on it, unit direction).
@@ -1507,6 +1545,26 @@ pub(crate) fn measure_sides(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The darkest third's median is the element at half the third's length after a sort, for
+    /// short and long profiles, with ties and without.
+    #[test]
+    fn the_darkest_thirds_median_is_the_sorted_element() {
+        let mut rng = slp_hal::math::SplitMix64::new(7);
+        let mut keys = Vec::new();
+        for len in 0..140usize {
+            for levels in [3, 40, 256] {
+                let v: Vec<f64> = (0..len)
+                    .map(|_| (rng.next_u64() % levels) as f64 + 0.25 * (rng.next_u64() % 2) as f64)
+                    .collect();
+                let mut sorted = v.clone();
+                sorted.sort_by(f64::total_cmp);
+                let want = sorted.get(len.div_ceil(3) / 2).copied().unwrap_or(f64::NAN);
+                let got = darkest_third_median(&v, &mut keys);
+                assert_eq!(got.to_bits(), want.to_bits(), "{v:?}");
+            }
+        }
+    }
 
     /// A line's samples, taken as its crossings ask for them, are those of the whole profile,
     /// and its crossings are the first ones of the whole profile, inside the image and across
