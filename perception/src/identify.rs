@@ -1405,10 +1405,10 @@ pub(crate) fn lines_along(half_t: f64) -> usize {
     ((2.0 * half_t / LINE_SPACING_PX) as usize).clamp(5, 200)
 }
 
-/// The table's level beyond a side is taken from one profile sample in this many: one a pixel,
-/// about as many pixels as the profile crosses (neighbouring samples a quarter pixel apart share
-/// their pixels).
-const TABLE_STRIDE: usize = 4;
+/// The table's level beyond a side is taken from one profile sample in this many, 2 px apart:
+/// each bilinear sample reads a 2 x 2 patch, so the samples together still read about every
+/// pixel along the profile (neighbouring samples a quarter pixel apart share their pixels).
+const TABLE_STRIDE: usize = 8;
 
 /// Profile step along a side's normal, pixels.
 const PROFILE_STEP_PX: f64 = 0.25;
