@@ -1190,11 +1190,30 @@ impl<'a> Line<'a> {
     }
 
     /// The `i`-th sample (`i < len`), from those taken if it is.
+    #[cfg(test)]
     fn get(&self, i: usize) -> f64 {
         if i < self.filled {
             self.prof[i]
         } else {
             self.sample_at(i)
+        }
+    }
+
+    /// The samples `from, from + stride, ...` to the line's end into `out` (cleared first), from
+    /// those taken where they are; the others are computed and not kept.
+    fn strided(&self, from: usize, stride: usize, out: &mut Vec<f64>) {
+        out.clear();
+        let mut i = from;
+        while i < self.filled.min(self.len()) {
+            out.push(self.prof[i]);
+            i += stride;
+        }
+        let rest = (i..self.len()).step_by(stride.max(1));
+        if self.inside {
+            let (raw, wu) = (self.img.as_raw(), self.img.width() as usize);
+            out.extend(rest.map(|j| bilinear_inside(raw, wu, self.base, self.dn[j])));
+        } else {
+            out.extend(rest.map(|j| self.sample_at(j)));
         }
     }
 
@@ -1502,12 +1521,7 @@ pub(crate) fn measure_sides(
             };
             let i_adj = small_median(line.span(idx(d1 + 1.0), idx(d1 + 1.75)), keys);
             // The table: the darkest third beyond the edge (a neighbour may lie farther out).
-            table.clear();
-            table.extend(
-                (idx(d1 + 1.25)..line.len())
-                    .step_by(TABLE_STRIDE)
-                    .map(|i| line.get(i)),
-            );
+            line.strided(idx(d1 + 1.25), TABLE_STRIDE, table);
             let i_far = darkest_third_median(table, keys);
             let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
             // The top edge as if the table lay beyond it.
@@ -1626,6 +1640,10 @@ mod tests {
                     for i in [0, 17, 64, 112] {
                         assert_eq!(line.get(i).to_bits(), whole[i].to_bits());
                     }
+                    let mut strided = Vec::new();
+                    line.strided(from.min(n), 8, &mut strided);
+                    let want: Vec<f64> = whole.iter().skip(from).step_by(8).copied().collect();
+                    assert_eq!(strided, want);
                     assert_eq!(line.span(3, 9), &whole[3..=9]);
                 }
             }
