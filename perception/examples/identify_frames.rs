@@ -494,11 +494,12 @@ mod tests {
     }
 
     /// The accuracy of the sub-pixel sides on the frames of the side-by-side table
-    /// (`render DIR 48 1`; `docs/perception-speed-notes.md`): every box found, the centre within
-    /// half a pixel, the mean errors at most those of the table (centre 0.131 px, size
-    /// 0.344 px, angle 0.072 degrees) with a margin of a few per cent, the maxima theirs with a
-    /// little more. Fewer profile lines along a side, a coarser step along them, or the table's
-    /// level from a single sample each fail it.
+    /// (`render DIR 48 1`; `docs/perception-speed-notes.md`): every box found, no false one, the
+    /// centre within half a pixel, the mean errors no worse than those of the refinement that
+    /// sampled every profile in full (centre 0.131 px, size 0.344 px, angle 0.073 degrees) with
+    /// a few per cent on the centre and size, and the maxima within a few per cent of theirs
+    /// (size 1.215 px, angle 0.611 degrees). Fewer profile lines along a side (one in 3 px), a
+    /// coarser step along them (0.5 px), or the table's level from a single sample each fail it.
     #[test]
     fn the_tables_frames_keep_their_accuracy() {
         let dir = scratch_dir("accuracy");
@@ -530,7 +531,7 @@ mod tests {
             mean(&s.angle_deg),
             worst(&mut s.angle_deg),
         ];
-        let bound = [0.135, 0.5, 0.355, 1.25, 0.076, 0.65];
+        let bound = [0.135, 0.5, 0.355, 1.25, 0.073, 0.65];
         assert!(got.iter().zip(&bound).all(|(g, b)| g <= b), "{got:?}");
     }
 
