@@ -479,6 +479,7 @@ struct Scratch {
     candidates: Vec<Candidate>,
     canny: Canny,
     edges: GrayImage,
+    sides: SideScratch,
 }
 
 impl Identifier {
@@ -599,6 +600,7 @@ impl Scratch {
             contours,
             points,
             candidates,
+            sides,
             ..
         } = self;
         for c in contours
@@ -616,7 +618,7 @@ impl Scratch {
             };
             examine_contour(cfg, mask, c, rect, (w, h), marker_px, candidates, out);
         }
-        measure_candidates(img, cfg, level, candidates, out);
+        measure_candidates(img, cfg, level, candidates, sides, out);
         out.detections
             .sort_by(|a, b| a.rect.center_px[0].total_cmp(&b.rect.center_px[0]));
     }
@@ -819,6 +821,7 @@ fn measure_candidates(
     cfg: &IdentifyConfig,
     level: u8,
     candidates: &mut Vec<Candidate>,
+    scratch: &mut SideScratch,
     out: &mut Identification,
 ) {
     let (w, h) = img.dimensions();
@@ -831,7 +834,7 @@ fn measure_candidates(
             continue;
         }
         let (refined, sides) = if cfg.refine {
-            refine(img, &rect, f64::from(level), cfg)
+            refine(img, &rect, f64::from(level), cfg, scratch)
         } else {
             (rect, Default::default())
         };
@@ -1119,41 +1122,145 @@ fn sample(img: &GrayImage, p: [f64; 2]) -> f64 {
         + (g(r1, x0) * (1.0 - fx) + g(r1, x1) * fx) * fy
 }
 
-/// `prof[i]` = [`sample`] at `base + (d0 + step i) n`. Where the whole line keeps a pixel's
-/// distance from the image's right and bottom edges, no clamp in [`sample`] acts, and the
-/// samples are taken without them (the same arithmetic, so the same values).
-fn profile(img: &GrayImage, base: [f64; 2], n: [f64; 2], d0: f64, step: f64, prof: &mut [f64]) {
-    let (w, h) = img.dimensions();
-    let at = |i: usize| {
-        let d = d0 + step * i as f64;
-        [base[0] + d * n[0] - 0.5, base[1] + d * n[1] - 0.5]
-    };
-    let last = prof.len().saturating_sub(1);
-    let inside = |q: [f64; 2]| {
-        const EPS: f64 = 1e-6;
-        q[0] >= EPS
-            && q[1] >= EPS
-            && q[0] <= f64::from(w) - 2.0 - EPS
-            && q[1] <= f64::from(h) - 2.0 - EPS
-    };
-    if !(w >= 2 && h >= 2 && inside(at(0)) && inside(at(last))) {
-        for (i, v) in prof.iter_mut().enumerate() {
-            let d = d0 + step * i as f64;
-            *v = sample(img, [base[0] + d * n[0], base[1] + d * n[1]]);
+/// One profile line: the samples at `base + dn[i]`, where `dn[i]` is the offset `d n` of the
+/// `i`-th sample along the side's normal, taken as they are asked for. Where the whole line keeps
+/// a pixel's distance from the image's right and bottom edges, no clamp in [`sample`] acts, and
+/// the samples are taken without them (the same arithmetic, so the same values).
+struct Line<'a> {
+    img: &'a GrayImage,
+    base: [f64; 2],
+    dn: &'a [[f64; 2]],
+    /// `prof[..filled]` holds the samples taken.
+    prof: &'a mut [f64],
+    filled: usize,
+    inside: bool,
+}
+
+/// [`sample`] at `base + q` of an image `wu` pixels wide, for a point whose clamps do not act
+/// (a pixel's distance inside the right and bottom edges, not left of or above the first
+/// pixel's centre).
+#[inline]
+fn bilinear_inside(raw: &[u8], wu: usize, base: [f64; 2], q: [f64; 2]) -> f64 {
+    let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
+    // Both are positive and within the image: the signed conversion is the floor.
+    let (x0, y0) = (x as i64 as usize, y as i64 as usize);
+    let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+    let k = y0 * wu + x0;
+    let g = |k: usize| f64::from(raw[k]);
+    (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
+        + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy
+}
+
+/// Samples taken at once when a crossing's search runs past the ones taken.
+const LINE_CHUNK: usize = 8;
+
+impl<'a> Line<'a> {
+    fn new(img: &'a GrayImage, base: [f64; 2], dn: &'a [[f64; 2]], prof: &'a mut [f64]) -> Self {
+        let (w, h) = img.dimensions();
+        let within = |q: &[f64; 2]| {
+            const EPS: f64 = 1e-6;
+            let (x, y) = ((base[0] + q[0]) - 0.5, (base[1] + q[1]) - 0.5);
+            x >= EPS && y >= EPS && x <= f64::from(w) - 2.0 - EPS && y <= f64::from(h) - 2.0 - EPS
+        };
+        let inside =
+            w >= 2 && h >= 2 && dn.first().is_some_and(within) && dn.last().is_some_and(within);
+        let n = dn.len().min(prof.len());
+        Self {
+            img,
+            base,
+            dn: &dn[..n],
+            prof: &mut prof[..n],
+            filled: 0,
+            inside,
         }
-        return;
     }
-    let raw = img.as_raw();
-    let wu = w as usize;
-    for (i, v) in prof.iter_mut().enumerate() {
-        let d = d0 + step * i as f64;
-        let (x, y) = ((base[0] + d * n[0]) - 0.5, (base[1] + d * n[1]) - 0.5);
-        let (x0, y0) = (x as usize, y as usize);
-        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
-        let k = y0 * wu + x0;
-        let g = |k: usize| f64::from(raw[k]);
-        *v = (g(k) * (1.0 - fx) + g(k + 1) * fx) * (1.0 - fy)
-            + (g(k + wu) * (1.0 - fx) + g(k + wu + 1) * fx) * fy;
+
+    fn len(&self) -> usize {
+        self.dn.len()
+    }
+
+    /// The `i`-th sample, computed (`i < len`).
+    fn sample_at(&self, i: usize) -> f64 {
+        let (base, q) = (self.base, self.dn[i]);
+        if self.inside {
+            bilinear_inside(self.img.as_raw(), self.img.width() as usize, base, q)
+        } else {
+            sample(self.img, [base[0] + q[0], base[1] + q[1]])
+        }
+    }
+
+    /// The `i`-th sample (`i < len`), from those taken if it is.
+    #[cfg(test)]
+    fn get(&self, i: usize) -> f64 {
+        if i < self.filled {
+            self.prof[i]
+        } else {
+            self.sample_at(i)
+        }
+    }
+
+    /// The samples `from, from + stride, ...` to the line's end into `out` (cleared first), from
+    /// those taken where they are; the others are computed and not kept.
+    fn strided(&self, from: usize, stride: usize, out: &mut Vec<f64>) {
+        out.clear();
+        let mut i = from;
+        while i < self.filled.min(self.len()) {
+            out.push(self.prof[i]);
+            i += stride;
+        }
+        let rest = (i..self.len()).step_by(stride.max(1));
+        if self.inside {
+            let (raw, wu) = (self.img.as_raw(), self.img.width() as usize);
+            out.extend(rest.map(|j| bilinear_inside(raw, wu, self.base, self.dn[j])));
+        } else {
+            out.extend(rest.map(|j| self.sample_at(j)));
+        }
+    }
+
+    /// Takes the samples up to index `i` (clamped to the line).
+    fn fill_to(&mut self, i: usize) {
+        let end = (i + 1).min(self.len());
+        if self.filled >= end {
+            return;
+        }
+        let (base, dn) = (self.base, &self.dn[self.filled..end]);
+        let out = &mut self.prof[self.filled..end];
+        if self.inside {
+            let (raw, wu) = (self.img.as_raw(), self.img.width() as usize);
+            for (v, &q) in out.iter_mut().zip(dn) {
+                *v = bilinear_inside(raw, wu, base, q);
+            }
+        } else {
+            for (v, q) in out.iter_mut().zip(dn) {
+                *v = sample(self.img, [base[0] + q[0], base[1] + q[1]]);
+            }
+        }
+        self.filled = end;
+    }
+
+    /// The samples `i..=j` (clamped to the line), taken.
+    fn span(&mut self, i: usize, j: usize) -> &[f64] {
+        self.fill_to(j);
+        let j = j.min(self.len().saturating_sub(1));
+        &self.prof[i.min(j)..=j]
+    }
+
+    /// First downward crossing of `level` from index `from`, linearly interpolated, as a
+    /// distance along the normal; the samples are taken as far as the search goes.
+    fn crossing(&mut self, level: f64, from: usize) -> Option<f64> {
+        for i in from.max(1)..self.len() {
+            if i >= self.filled {
+                self.fill_to(i + LINE_CHUNK);
+            }
+            let (a, b) = (self.prof[i - 1], self.prof[i]);
+            if a >= level && b < level {
+                return Some(
+                    PROFILE_START_PX
+                        + PROFILE_STEP_PX * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9)),
+                );
+            }
+        }
+        None
     }
 }
 
@@ -1166,14 +1273,59 @@ fn median(v: &mut [f64]) -> f64 {
     *v.select_nth_unstable_by(k, f64::total_cmp).1
 }
 
-/// First downward crossing of `level` in `prof` (samples at `d0 + i * step`) from index `from`,
-/// linearly interpolated.
-fn crossing(prof: &[f64], d0: f64, step: f64, level: f64, from: usize) -> Option<f64> {
-    (from.max(1)..prof.len()).find_map(|i| {
-        let (a, b) = (prof[i - 1], prof[i]);
-        (a >= level && b < level)
-            .then(|| d0 + step * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9)))
-    })
+/// [`median`] of a copy of `v` for the few samples of a side face: sorted by insertion on the
+/// stack when they fit (the same element), else through `keys`.
+fn small_median(v: &[f64], keys: &mut Vec<u64>) -> f64 {
+    const N: usize = 8;
+    if v.is_empty() || v.len() > N {
+        return order_statistic(v, v.len() / 2, keys);
+    }
+    let mut s = [0.0; N];
+    for (i, &x) in v.iter().enumerate() {
+        let mut j = i;
+        while j > 0 && s[j - 1] > x {
+            s[j] = s[j - 1];
+            j -= 1;
+        }
+        s[j] = x;
+    }
+    s[v.len() / 2]
+}
+
+/// The element at index `r` of `v` sorted (NaN when there is none). The values are grey levels,
+/// finite and not negative, whose bit patterns sort as the values do.
+fn order_statistic(v: &[f64], r: usize, keys: &mut Vec<u64>) -> f64 {
+    if r >= v.len() {
+        return f64::NAN;
+    }
+    keys.clear();
+    keys.extend(v.iter().map(|x| x.to_bits()));
+    f64::from_bits(*keys.select_nth_unstable(r).1)
+}
+
+/// The median of the darkest third of `v`: the element at half the third's length in sorted
+/// order (NaN for an empty `v`).
+fn darkest_third_median(v: &[f64], keys: &mut Vec<u64>) -> f64 {
+    let r = v.len().div_ceil(3) / 2;
+    // The r + 1 smallest so far, sorted, on the stack when they fit: most values are rejected
+    // with one comparison.
+    const N: usize = 16;
+    if r >= N || r >= v.len() {
+        return order_statistic(v, r, keys);
+    }
+    let mut low = [f64::INFINITY; N];
+    let low = &mut low[..=r];
+    for &x in v {
+        if x < low[r] {
+            let mut j = r;
+            while j > 0 && low[j - 1] > x {
+                low[j] = low[j - 1];
+                j -= 1;
+            }
+            low[j] = x;
+        }
+    }
+    low[r]
 }
 
 /// Total-least-squares line through points: (point on it, unit direction).
@@ -1218,8 +1370,9 @@ fn refine(
     rect: &ImageRect,
     threshold: f64,
     cfg: &IdentifyConfig,
+    scratch: &mut SideScratch,
 ) -> (ImageRect, [SideEdges; 4]) {
-    let sides = measure_sides(img, rect, threshold, cfg);
+    let sides = measure_sides(img, rect, threshold, cfg, scratch);
     let mut lines = [None; 4];
     for (line, side) in lines.iter_mut().zip(&sides) {
         if side.top_px.len() >= 3 {
@@ -1263,6 +1416,44 @@ fn refine(
     (refined, sides)
 }
 
+/// Distance between neighbouring profile lines along a side, pixels.
+const LINE_SPACING_PX: f64 = 1.5;
+
+/// The number of profile lines [`measure_sides`] takes along a side of half-length `half_t`.
+pub(crate) fn lines_along(half_t: f64) -> usize {
+    ((2.0 * half_t / LINE_SPACING_PX) as usize).clamp(5, 200)
+}
+
+/// The table's level beyond a side is taken from one profile sample in this many, 2 px apart:
+/// each bilinear sample reads a 2 x 2 patch, so the samples together still read about every
+/// pixel along the profile (neighbouring samples a quarter pixel apart share their pixels).
+const TABLE_STRIDE: usize = 8;
+
+/// Profile step along a side's normal, pixels.
+const PROFILE_STEP_PX: f64 = 0.25;
+
+/// Where a profile starts, along the normal from the side, pixels.
+const PROFILE_START_PX: f64 = -3.0;
+
+/// The buffers of [`measure_sides`], kept between boxes.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct SideScratch {
+    /// The centre's samples.
+    inner: Vec<f64>,
+    /// One profile line.
+    prof: Vec<f64>,
+    /// The offsets `d n` of a profile's samples along the side's normal.
+    dn: Vec<[f64; 2]>,
+    /// Selection keys.
+    keys: Vec<u64>,
+    /// The samples the table's level is taken from.
+    table: Vec<f64>,
+    /// The top edge's points as if the table lay beyond the side.
+    bare_top: Vec<[f64; 2]>,
+    /// And as if a side face did.
+    side_top: Vec<[f64; 2]>,
+}
+
 /// The edge points of `rect`'s four sides (order `+e1, +e2, -e1, -e2` of its axes), measured
 /// along each side's outward normal as [`refine`] describes, from 3 px inside the side to
 /// [`IdentifyConfig::side_search_px`] beyond it.
@@ -1271,11 +1462,21 @@ pub(crate) fn measure_sides(
     rect: &ImageRect,
     threshold: f64,
     cfg: &IdentifyConfig,
+    scratch: &mut SideScratch,
 ) -> [SideEdges; 4] {
+    let SideScratch {
+        inner,
+        prof,
+        dn,
+        keys,
+        table,
+        bare_top,
+        side_top,
+    } = scratch;
     let (e1, e2) = rect.axes();
     let c = rect.center_px;
     let (a, b) = (rect.length_px / 2.0, rect.breadth_px / 2.0);
-    let mut inner: Vec<f64> = Vec::new();
+    inner.clear();
     for i in -4..=4 {
         for j in -4..=4 {
             let (s, t) = (f64::from(i) / 8.0 * a, f64::from(j) / 8.0 * b);
@@ -1285,13 +1486,13 @@ pub(crate) fn measure_sides(
             ));
         }
     }
-    let i_in = median(&mut inner);
+    let i_in = median(inner);
     let mut sides: [SideEdges; 4] = Default::default();
-    let step = 0.25;
-    let d0 = -3.0;
+    let (step, d0) = (PROFILE_STEP_PX, PROFILE_START_PX);
     let nsamp = ((cfg.side_search_px - d0) / step) as usize + 1;
-    let mut prof = vec![0.0; nsamp];
-    let mut work: Vec<f64> = Vec::with_capacity(nsamp);
+    prof.clear();
+    prof.resize(nsamp, 0.0);
+    let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
     for (k, side) in sides.iter_mut().enumerate() {
         let sgn = if k < 2 { 1.0 } else { -1.0 };
         let (n, t, half_n, half_t) = if k.is_multiple_of(2) {
@@ -1300,42 +1501,38 @@ pub(crate) fn measure_sides(
             ([sgn * e2[0], sgn * e2[1]], e1, b, a)
         };
         side.normal = n;
-        let mut bare_top: Vec<[f64; 2]> = Vec::new();
-        let mut side_top: Vec<[f64; 2]> = Vec::new();
-        let m = ((2.0 * half_t / 1.5) as usize).clamp(5, 200);
+        dn.clear();
+        dn.extend((0..nsamp).map(|i| {
+            let d = d0 + step * i as f64;
+            [d * n[0], d * n[1]]
+        }));
+        bare_top.clear();
+        side_top.clear();
+        let m = lines_along(half_t);
         for j in 0..m {
             let o = (-0.7 + 1.4 * j as f64 / (m - 1) as f64) * half_t;
             let base = [
                 c[0] + half_n * n[0] + o * t[0],
                 c[1] + half_n * n[1] + o * t[1],
             ];
-            profile(img, base, n, d0, step, &mut prof);
-            let Some(d1) = crossing(&prof, d0, step, threshold.min(i_in - 1.0), 0) else {
+            let mut line = Line::new(img, base, dn, prof);
+            let Some(d1) = line.crossing(threshold.min(i_in - 1.0), 0) else {
                 continue;
             };
-            let idx = |d: f64| (((d - d0) / step).max(0.0) as usize).min(nsamp - 1);
-            work.clear();
-            work.extend_from_slice(&prof[idx(d1 + 1.0)..=idx(d1 + 1.75)]);
-            let i_adj = median(&mut work);
-            // The table: the darkest third beyond the edge (a neighbour may lie farther out),
-            // its median: the element at half the third's length in sorted order.
-            work.clear();
-            work.extend_from_slice(&prof[idx(d1 + 1.25)..]);
-            let third = work.len().div_ceil(3);
-            let i_far = if third == 0 {
-                f64::NAN
-            } else {
-                *work.select_nth_unstable_by(third / 2, f64::total_cmp).1
-            };
+            let i_adj = small_median(line.span(idx(d1 + 1.0), idx(d1 + 1.75)), keys);
+            // The table: the darkest third beyond the edge (a neighbour may lie farther out).
+            line.strided(idx(d1 + 1.25), TABLE_STRIDE, table);
+            let i_far = darkest_third_median(table, keys);
             let at = |d: f64| [base[0] + d * n[0], base[1] + d * n[1]];
             // The top edge as if the table lay beyond it.
-            let bare = crossing(&prof, d0, step, (i_in + i_far) / 2.0, idx(d1 - 2.0));
+            let bare = line.crossing((i_in + i_far) / 2.0, idx(d1 - 2.0));
             // And as if a side face did, with that face's outer edge.
             let with_side = (i_adj - i_far > cfg.side_min_contrast)
                 .then(|| {
-                    let d = crossing(&prof, d0, step, (i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
+                    let d = line.crossing((i_in + i_adj) / 2.0, idx(d1 - 2.0))?;
                     // A side face narrower than this cannot be told from the edge's own blur.
-                    let db = crossing(&prof, d0, step, (i_adj + i_far) / 2.0, idx(d + 0.5))
+                    let db = line
+                        .crossing((i_adj + i_far) / 2.0, idx(d + 0.5))
                         .filter(|db| db - d >= MIN_SIDE_WIDTH_PX)?;
                     Some((d, db))
                 })
@@ -1350,10 +1547,10 @@ pub(crate) fn measure_sides(
         }
         // A side face needs most of the side to show it.
         if side.bottom_px.len() * 2 >= bare_top.len().max(1) && side.bottom_px.len() >= 3 {
-            side.top_px = std::mem::take(&mut side_top);
+            side.top_px.extend_from_slice(side_top);
         } else {
             side.bottom_px.clear();
-            side.top_px = std::mem::take(&mut bare_top);
+            side.top_px.extend_from_slice(bare_top);
         }
     }
     sides
@@ -1362,6 +1559,97 @@ pub(crate) fn measure_sides(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The darkest third's median is the element at half the third's length after a sort, for
+    /// short and long profiles, with ties and without.
+    #[test]
+    fn the_darkest_thirds_median_is_the_sorted_element() {
+        let mut rng = slp_hal::math::SplitMix64::new(7);
+        let mut keys = Vec::new();
+        for len in 0..140usize {
+            for levels in [3, 40, 256] {
+                let v: Vec<f64> = (0..len)
+                    .map(|_| (rng.next_u64() % levels) as f64 + 0.25 * (rng.next_u64() % 2) as f64)
+                    .collect();
+                let mut sorted = v.clone();
+                sorted.sort_by(f64::total_cmp);
+                let want = sorted.get(len.div_ceil(3) / 2).copied().unwrap_or(f64::NAN);
+                let got = darkest_third_median(&v, &mut keys);
+                assert_eq!(got.to_bits(), want.to_bits(), "{v:?}");
+            }
+        }
+    }
+
+    /// A line's samples, taken as its crossings ask for them, are those of the whole profile,
+    /// and its crossings are the first ones of the whole profile, inside the image and across
+    /// its border (where the samples are clamped).
+    #[test]
+    fn a_lines_crossings_are_those_of_its_whole_profile() {
+        let (w, h) = (90u32, 70u32);
+        let img = GrayImage::from_fn(w, h, |x, y| {
+            let v = (x * 37 + y * 91 + (x * y) % 23) % 256;
+            image::Luma([if (25..60).contains(&x) && (20..50).contains(&y) {
+                200
+            } else {
+                v as u8 / 3
+            }])
+        });
+        let n = 113;
+        let mut prof = vec![0.0; n];
+        let mut checked = 0;
+        for (k, base) in [
+            [60.2, 35.7],
+            [40.0, 49.9],
+            [2.5, 3.1],
+            [88.7, 60.3],
+            [30.3, 1.2],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let a = 0.4 + 1.3 * k as f64;
+            let nrm = [a.cos(), a.sin()];
+            let dn: Vec<[f64; 2]> = (0..n)
+                .map(|i| {
+                    let d = PROFILE_START_PX + PROFILE_STEP_PX * i as f64;
+                    [d * nrm[0], d * nrm[1]]
+                })
+                .collect();
+            let whole: Vec<f64> = dn
+                .iter()
+                .map(|q| sample(&img, [base[0] + q[0], base[1] + q[1]]))
+                .collect();
+            for level in [20.0, 60.0, 120.0, 190.0] {
+                for from in [0, 5, 40, 112, 200] {
+                    let want = (from.max(1)..n).find_map(|i| {
+                        let (a, b) = (whole[i - 1], whole[i]);
+                        (a >= level && b < level).then(|| {
+                            PROFILE_START_PX
+                                + PROFILE_STEP_PX
+                                    * ((i - 1) as f64 + (a - level) / (a - b).max(1e-9))
+                        })
+                    });
+                    let mut line = Line::new(&img, base, &dn, &mut prof);
+                    let got = line.crossing(level, from);
+                    assert_eq!(
+                        got.map(f64::to_bits),
+                        want.map(f64::to_bits),
+                        "{base:?} {level} {from}"
+                    );
+                    checked += usize::from(want.is_some());
+                    for i in [0, 17, 64, 112] {
+                        assert_eq!(line.get(i).to_bits(), whole[i].to_bits());
+                    }
+                    let mut strided = Vec::new();
+                    line.strided(from.min(n), 8, &mut strided);
+                    let want: Vec<f64> = whole.iter().skip(from).step_by(8).copied().collect();
+                    assert_eq!(strided, want);
+                    assert_eq!(line.span(3, 9), &whole[3..=9]);
+                }
+            }
+        }
+        assert!(checked > 20, "{checked}");
+    }
 
     /// `GrayImage::from_raw` accepts a buffer longer than the pixels; what lies beyond them is
     /// not part of the image.
