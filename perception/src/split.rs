@@ -933,15 +933,19 @@ mod tests {
         (truth, [big, small])
     }
 
-    #[test]
-    fn a_box_pushed_against_a_neighbour_from_beyond_the_reach_is_split_out() {
-        // Last seen 40 px back along the big box's side, on bare table now.
+    /// Where [`pushed_against_a_corner`]'s small box was last seen: 40 px back along the big
+    /// box's side, on bare table now.
+    fn seen_back_along_the_side() -> [f64; 2] {
         let th = -50f64.to_radians();
-        let back = [
+        [
             200.0 - 9.0 * th.cos() - 33.0 * th.sin(),
             150.0 - 9.0 * th.sin() + 33.0 * th.cos(),
-        ];
-        let (truth, exp) = pushed_against_a_corner(back);
+        ]
+    }
+
+    #[test]
+    fn a_box_pushed_against_a_neighbour_from_beyond_the_reach_is_split_out() {
+        let (truth, exp) = pushed_against_a_corner(seen_back_along_the_side());
         let img = draw(&truth, 400, 300);
         let cfg = no_marker();
         let mut id = crate::identify::identify_image(&img, &cfg).unwrap_or_default();
@@ -967,12 +971,7 @@ mod tests {
 
     #[test]
     fn a_moved_box_joins_no_blob_its_size_does_not_fill_or_beyond_its_reach() {
-        let th = -50f64.to_radians();
-        let back = [
-            200.0 - 9.0 * th.cos() - 33.0 * th.sin(),
-            150.0 - 9.0 * th.sin() + 33.0 * th.cos(),
-        ];
-        let (truth, exp) = pushed_against_a_corner(back);
+        let (truth, exp) = pushed_against_a_corner(seen_back_along_the_side());
         let img = draw(&truth, 400, 300);
         let cfg = no_marker();
         // A box of twice the area was expected: the blob's leftover is not it.
