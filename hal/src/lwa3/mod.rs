@@ -4,6 +4,8 @@
 //! - [`codec`]: every frame as a typed value, encode and decode;
 //! - [`bus`]: the transport trait ([`Bus`]) and the in-process bus;
 //! - [`emulator`]: seven emulated modules with dynamics and injectable faults;
+//! - [`motors`]: the modules' motor constants (from `config/lwa3-motors.toml`): current to
+//!   joint torque;
 //! - [`driver`]: [`Lwa3`], the [`crate::Arm`] implementation;
 //! - `socketcan` (feature `socketcan`, Linux): the SocketCAN transport.
 //!
@@ -15,6 +17,7 @@ pub mod codec;
 pub mod consts;
 pub mod driver;
 pub mod emulator;
+pub mod motors;
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub mod socketcan;
 
@@ -23,6 +26,7 @@ pub use driver::{Lwa3, Lwa3Config, Lwa3Error, ModuleProbe};
 pub use emulator::{
     EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, SCHEDULE_CAPACITY,
 };
+pub use motors::{MotorConstants, MotorTable, MotorTableError};
 
 use crate::{JointLimits, JointVec, N_JOINTS};
 
