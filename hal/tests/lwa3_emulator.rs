@@ -10,7 +10,7 @@ use slp_hal::lwa3::codec::{
     decode, encode,
 };
 use slp_hal::lwa3::consts::{config, motion, short, state};
-use slp_hal::lwa3::{EmulatedBus, EmulatedPacing, EmulatorConfig, Fault};
+use slp_hal::lwa3::{EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, MotorTable};
 use slp_hal::{Clock, JointLimits, JointVec, SimClock};
 
 fn limits() -> JointLimits {
@@ -172,6 +172,64 @@ fn sync_motion_waits_for_startmove_and_the_brake_releases() {
     cmd(&mut bus, 1, vel(0.5));
     bus.idle_ns(200_000_000);
     assert!((bus.emulator().module(1).unwrap().qd_rad_s - 0.5).abs() < 1e-9);
+}
+
+fn current_of(bus: &mut EmulatedBus<SimClock>, id: u8) -> f64 {
+    f64::from(get(bus, id, ParamId::ActFCur).as_f32().unwrap())
+}
+
+#[test]
+fn act_fcur_reports_the_current_of_the_torque_or_current_a_caller_set() {
+    let motors = MotorTable::bundled().unwrap();
+    let mut bus = bus_with(|_| {});
+    // Unloaded by default.
+    for id in 1..=7 {
+        assert_eq!(current_of(&mut bus, id), 0.0);
+    }
+    // Released and at rest: I = tau / (k_t N), no friction at rest.
+    cmd(&mut bus, 1, vel(0.0));
+    cmd(&mut bus, 2, vel(0.0));
+    start(&mut bus);
+    let m1 = *motors.for_module(1).unwrap();
+    assert!(bus.emulator_mut().set_joint_torque(1, 37.0, &m1));
+    let i = current_of(&mut bus, 1);
+    assert!((i - 37.0 / m1.nm_per_a()).abs() < 1e-5, "{i}");
+    assert_eq!(bus.emulator().module(1).unwrap().current_a, i);
+    // Moving at 0.5 rad/s: the motor also pays Coulomb and viscous friction.
+    cmd(&mut bus, 1, vel(0.5));
+    start(&mut bus);
+    bus.idle_ns(200_000_000);
+    let i = current_of(&mut bus, 1);
+    let want = (37.0 + m1.coulomb_friction_nm + 0.5 * m1.viscous_friction_nm_s_rad) / m1.nm_per_a();
+    assert!((i - want).abs() < 1e-5, "{i} vs {want}");
+    assert!((m1.joint_torque_nm(i, 0.5) - 37.0).abs() < 1e-4);
+    // A current set directly, and every module at once from a torque vector.
+    assert!(bus.emulator_mut().set_current_a(2, -1.25));
+    assert_eq!(current_of(&mut bus, 2), -1.25);
+    let tau = JointVec::from_column_slice(&[1.0, -2.0, 3.0, -4.0, 0.5, -0.25, 0.125]);
+    assert!(bus.emulator_mut().set_joint_torques(&tau, &motors));
+    let i2 = current_of(&mut bus, 2);
+    assert!((i2 - (-2.0 / motors.modules()[1].nm_per_a())).abs() < 1e-5);
+    // Braked (halted): the brake carries the load.
+    let i3 = current_of(&mut bus, 3);
+    assert_eq!(i3, 0.0, "module 3 never released its brake");
+    cmd(&mut bus, 2, Command::Halt);
+    assert_eq!(current_of(&mut bus, 2), 0.0);
+    // Unknown ids and an incomplete table are refused.
+    assert!(!bus.emulator_mut().set_current_a(9, 1.0));
+    assert!(!bus.emulator_mut().set_joint_torque(9, 1.0, &m1));
+    let other = MotorTable::parse(
+        &std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/lwa3-motors.toml"
+        ))
+        .unwrap()
+        .replace("id = 7", "id = 8"),
+        "m",
+        &[1, 2, 3, 4, 5, 6, 8],
+    )
+    .unwrap();
+    assert!(!bus.emulator_mut().set_joint_torques(&tau, &other));
 }
 
 #[test]

@@ -15,7 +15,12 @@
 //!   a moving module stops with COMM_ERROR | ERROR;
 //! - dynamics: velocity, step, ramp modes follow their target within the module's max velocity
 //!   and acceleration (fixed substeps); crossing a soft limit stops the joint at the limit with
-//!   BEYOND_SOFT | ERROR. Current mode is accepted and holds the joint (no torque model).
+//!   BEYOND_SOFT | ERROR. Current mode is accepted and holds the joint (no torque model);
+//! - motor current (ACT_FCUR): what a caller set through [`Emulator::set_current_a`], or the
+//!   current that delivers the joint torque set through [`Emulator::set_joint_torque`] at the
+//!   module's velocity, friction included, by the same [`MotorConstants`] the driver converts
+//!   with (a simulated lab feeds its multibody's torques here). Zero by default (a gravity-free,
+//!   unloaded arm), and zero while the brake is on (the brake carries the load).
 //!
 //! Faults ([`Fault`]): reply latency, dropped or corrupted replies, a module that stops
 //! answering, any state-word error raised mid-motion; bus-off is a fault of the
@@ -30,6 +35,7 @@ use super::codec::{
     ShortState, StateWord, decode, encode,
 };
 use super::consts::{cmd, config, short, state};
+use super::motors::{MotorConstants, MotorTable};
 use crate::{JointLimits, JointVec, N_JOINTS, TimestampNs};
 
 /// One emulated module's fixed facts.
@@ -167,6 +173,18 @@ enum Mode {
     Hold,
 }
 
+/// What loads a module's motor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Load {
+    /// A current, A.
+    Current(f64),
+    /// A joint torque the motor must deliver, N m, through these constants.
+    Torque {
+        torque_nm: f64,
+        motor: MotorConstants,
+    },
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Module {
     spec: ModuleSpec,
@@ -186,6 +204,7 @@ struct Module {
     spurious: u32,
     silent: bool,
     latency_ns: u64,
+    load: Load,
 }
 
 /// A read-only view of one emulated module.
@@ -197,6 +216,8 @@ pub struct ModuleView {
     pub qd_rad_s: f64,
     /// State word.
     pub state: StateWord,
+    /// The motor current ACT_FCUR reports now, A.
+    pub current_a: f64,
 }
 
 /// The emulated chain of modules.
@@ -237,6 +258,7 @@ impl Emulator {
                 spurious: 0,
                 silent: false,
                 latency_ns: spec.reply_latency_ns,
+                load: Load::Current(0.0),
             }
         });
         Self {
@@ -275,7 +297,60 @@ impl Emulator {
                 q_rad: m.q,
                 qd_rad_s: m.v,
                 state: StateWord(m.state),
+                current_a: m.current_a(),
             })
+    }
+
+    fn set_load(&mut self, id: u8, load: Load) -> bool {
+        let Some(m) = self.modules.iter_mut().find(|m| m.spec.id == id) else {
+            return false;
+        };
+        m.load = load;
+        true
+    }
+
+    /// Makes module `id` report `current_a` amps from now on. Returns false when no module has
+    /// that id.
+    pub fn set_current_a(&mut self, id: u8, current_a: f64) -> bool {
+        self.set_load(id, Load::Current(current_a))
+    }
+
+    /// Makes module `id` report, from now on, the current that delivers `torque_nm` to its
+    /// joint through `motor` at its velocity of the moment (friction added as
+    /// [`MotorConstants::current_for_a`] says). Returns false when no module has that id.
+    pub fn set_joint_torque(&mut self, id: u8, torque_nm: f64, motor: &MotorConstants) -> bool {
+        self.set_load(
+            id,
+            Load::Torque {
+                torque_nm,
+                motor: *motor,
+            },
+        )
+    }
+
+    /// [`Self::set_joint_torque`] for every module, base to tip (module `i` of the chain takes
+    /// `torque_nm[i]` and the constants `motors` gives for its id). Returns false, changing
+    /// nothing, when `motors` lacks one of the chain's modules.
+    ///
+    /// # Real-time
+    /// Allocation-free: a simulated lab may call it every physics step.
+    pub fn set_joint_torques(&mut self, torque_nm: &JointVec, motors: &MotorTable) -> bool {
+        if self
+            .modules
+            .iter()
+            .any(|m| motors.for_module(m.spec.id).is_none())
+        {
+            return false;
+        }
+        for (i, m) in self.modules.iter_mut().enumerate() {
+            if let Some(motor) = motors.for_module(m.spec.id) {
+                m.load = Load::Torque {
+                    torque_nm: torque_nm[i],
+                    motor: *motor,
+                };
+            }
+        }
+        true
     }
 
     /// Injects a fault now. Returns false when no module has that id.
@@ -399,6 +474,16 @@ impl Emulator {
 }
 
 impl Module {
+    fn current_a(&self) -> f64 {
+        if self.state & state::BRAKEACTIVE != 0 {
+            return 0.0;
+        }
+        match self.load {
+            Load::Current(a) => a,
+            Load::Torque { torque_nm, motor } => motor.current_for_a(torque_nm, self.v),
+        }
+    }
+
     fn refuses_motion(&self) -> bool {
         self.state & (state::HALTED | state::ERROR) != 0
             || self.state & state::HOME_OK == 0
@@ -548,7 +633,7 @@ impl Module {
         match p {
             ParamId::ActFPos => ParamValue::F32(self.q as f32),
             ParamId::ActFVel => ParamValue::F32(self.v as f32),
-            ParamId::ActFCur => ParamValue::F32(0.0),
+            ParamId::ActFCur => ParamValue::F32(self.current_a() as f32),
             ParamId::ActState => ParamValue::U32(self.state_word()),
             ParamId::ActConfig => ParamValue::U32(self.config),
             ParamId::ActFPosStateDio => ParamValue::PosStateDio {
