@@ -100,7 +100,9 @@ pub struct ArmState {
     pub q_rad: JointVec,
     /// Joint velocities, rad/s.
     pub qd_rad_s: JointVec,
-    /// Joint efforts (motor torques), N m; estimated from motor currents on hardware.
+    /// Joint efforts (motor torques), N m; estimated from motor currents on hardware. NaN for a
+    /// joint whose effort is not measured (e.g. an LWA3 module whose current is stale or not
+    /// read): consumers skip such samples.
     pub effort_nm: JointVec,
 }
 

@@ -6,15 +6,34 @@
 //! - `activate` resets every module, homes those that need it, releases the brakes (a zero
 //!   velocity motion) and checks that no module is halted, in error or braked;
 //! - each `write` is one streaming cycle: MoveStepExt for modules configured to use it, else
-//!   MoveVelExt, each ack awaited within its timeout; a WATCHDOG broadcast when due; the
-//!   STARTMOVE broadcast last;
+//!   MoveVelExt, each ack awaited within its timeout; then the motor current (GETPARAM
+//!   ACT_FCUR) of [`Lwa3Config::current_reads_per_cycle`] modules, round robin, each reply
+//!   awaited like an ack (or, when pipelined, the requests sent right after the motion
+//!   commands and every reply collected in whatever order it comes); a WATCHDOG broadcast
+//!   when due; the STARTMOVE broadcast last;
 //! - `read` returns the positions of the last cycle's acks and velocities from consecutive
 //!   acks, or polls ACT_FPOSSTATEDIO / ACT_FVEL when no cycle ran since the last read;
+//! - `read`'s `effort_nm` is each joint's torque from its last motor current, converted with the
+//!   module's [`MotorConstants`] (`k_t N I` less the joint friction at the velocity of the
+//!   moment; see [`super::motors`]): the motor torque the push-force estimator expects. A joint
+//!   whose current is older than [`Lwa3Config::current_max_age_ns`] (relative to the joint
+//!   sample), or was never read, reports NaN: not measured. The force estimator turns NaN into
+//!   a NaN force, which its averager skips, so with currents off (0 reads per cycle) or all
+//!   stale no push force reaches the learner and it learns from poses alone;
 //! - any missing ack, ERROR bit, malformed or unexpected reply, or bus error halts every module
 //!   within the same call and returns an error naming the module and the cause.
 //!
 //! Unverified spec items (see `../shared/docs/lwa3-hardware.md`) are fields of [`Lwa3Config`],
-//! never constants.
+//! never constants. So are the motor constants: the bundled `config/lwa3-motors.toml` holds
+//! placeholder estimates, and none of the current reading has touched a real LWA3 (the
+//! emulator answers ACT_FCUR as the spec describes it: an f32 in amps).
+//!
+//! # Bus budget
+//! A current read is a 2-byte request and a 6-byte reply, about 0.16-0.2 ms of wire time at
+//! 1 Mbit/s, plus one reply latency when the cycle is not pipelined; the seven motion pairs and
+//! STARTMOVE are about 1.6-2.0 ms. One read per cycle refreshes every joint's torque every
+//! seven cycles (28 ms at 250 Hz) for about a tenth more bus time; seven per cycle nearly
+//! double it. `slp can bench` prints the cycle rate and bus time for 0, 1 and 7 reads.
 
 use super::bus::{Bus, BusError};
 use super::codec::{
@@ -22,6 +41,7 @@ use super::codec::{
     ShortState, StateWord, decode, encode,
 };
 use super::consts::{STEP_TIME_CAP_MS, cmd, config, id, state};
+use super::motors::{MotorConstants, MotorTable};
 use crate::{
     Arm, ArmCommand, ArmInfo, ArmState, CommandMode, CommandModes, ErrorKind, JointLimits,
     JointVec, Lifecycle, N_JOINTS, TimestampNs,
@@ -69,11 +89,22 @@ pub struct Lwa3Config {
     pub poll_interval_ns: u64,
     /// Longest orderly stop in `deactivate`, ns.
     pub stop_timeout_ns: u64,
+    /// Modules whose motor current (ACT_FCUR) each streaming cycle reads, round robin, 0..=7
+    /// (0: none, the effort is NaN).
+    pub current_reads_per_cycle: u8,
+    /// A joint's current older than this when the joints are sampled reports NaN effort, ns.
+    /// `None`: two rounds of the round robin at the control rate plus one period (60 ms at
+    /// 250 Hz with one read per cycle). Less than one round is refused.
+    pub current_max_age_ns: Option<u64>,
+    /// The modules' motor constants; `None`: the bundled `config/lwa3-motors.toml`
+    /// ([`MotorTable::bundled`], unverified placeholders).
+    pub motors: Option<MotorTable>,
 }
 
 impl Lwa3Config {
     /// Defaults for the LWA3 (module ids 1..=7, 250 Hz, MoveVelExt everywhere, 5 ms ack timeout,
-    /// 10 ms step horizon, watchdog refreshed every 40 ms).
+    /// 10 ms step horizon, watchdog refreshed every 40 ms, one motor current read per cycle
+    /// with the bundled motor constants).
     #[must_use]
     pub fn new(joint_names: [String; N_JOINTS], expected_limits: JointLimits) -> Self {
         Self {
@@ -92,6 +123,9 @@ impl Lwa3Config {
             homing_timeout_ns: 60_000_000_000,
             poll_interval_ns: 10_000_000,
             stop_timeout_ns: 2_000_000_000,
+            current_reads_per_cycle: 1,
+            current_max_age_ns: None,
+            motors: None,
         }
     }
 }
@@ -242,6 +276,32 @@ pub enum Lwa3Error {
         /// The id.
         module: u8,
     },
+    /// More current reads per cycle than modules.
+    #[error("{per_cycle} current reads per cycle; the arm has 7 modules (0..=7)")]
+    BadCurrentReads {
+        /// The configured number.
+        per_cycle: u8,
+    },
+    /// A current age bound shorter than one round of the round robin: every joint would be
+    /// stale before it is read again.
+    #[error(
+        "a current max age of {max_age_us} us is shorter than the {round_us} us it takes to read every module's current once"
+    )]
+    CurrentAgeTooShort {
+        /// The configured bound, us.
+        max_age_us: u64,
+        /// One round of the round robin at the control rate, us.
+        round_us: u64,
+    },
+    /// The motor constants have no entry for a module.
+    #[error("module {module}: no motor constants in the given table")]
+    NoMotorConstants {
+        /// The module.
+        module: u8,
+    },
+    /// The bundled `config/lwa3-motors.toml` did not parse (a broken build; a test parses it).
+    #[error("the bundled motor constants (config/lwa3-motors.toml) do not parse")]
+    BundledMotorTable,
 }
 
 impl crate::Error for Lwa3Error {
@@ -249,7 +309,12 @@ impl crate::Error for Lwa3Error {
         match self {
             Self::InvalidState { .. } => ErrorKind::InvalidState,
             Self::Halted => ErrorKind::Halted,
-            Self::UnsupportedMode { .. } | Self::BadModuleId { .. } => ErrorKind::Configuration,
+            Self::UnsupportedMode { .. }
+            | Self::BadModuleId { .. }
+            | Self::BadCurrentReads { .. }
+            | Self::CurrentAgeTooShort { .. }
+            | Self::NoMotorConstants { .. }
+            | Self::BundledMotorTable => ErrorKind::Configuration,
             Self::NotANumber { .. } => ErrorKind::NotANumber,
             Self::Bus { .. }
             | Self::Malformed { .. }
@@ -293,7 +358,8 @@ pub struct ModuleProbe {
 ///
 /// # Real-time
 /// `read` and `write` allocate nothing; `write` blocks for the cycle's bus traffic: seven
-/// command/ack pairs and one or two broadcasts, each ack at most [`Lwa3Config::ack_timeout_ns`].
+/// command/ack pairs, the current reads and one or two broadcasts, each reply at most
+/// [`Lwa3Config::ack_timeout_ns`].
 pub struct Lwa3<B: Bus> {
     bus: B,
     cfg: Lwa3Config,
@@ -310,6 +376,97 @@ pub struct Lwa3<B: Bus> {
     last_cycle_bus_ns: u64,
     ack_latency_ns: [u64; N_JOINTS],
     cycles: u64,
+    currents: Currents,
+}
+
+/// The motor currents of the round robin and the joint torques from them.
+#[derive(Debug, Clone, Copy)]
+struct Currents {
+    motors: [MotorConstants; N_JOINTS],
+    per_cycle: usize,
+    max_age_ns: u64,
+    /// Next module to read.
+    next: usize,
+    current_a: [f64; N_JOINTS],
+    /// When each current arrived (0: never).
+    t_ns: [TimestampNs; N_JOINTS],
+    torque_nm: [f64; N_JOINTS],
+}
+
+impl Currents {
+    fn new(cfg: &Lwa3Config, ids: &[ModuleId; N_JOINTS], period_ns: u64) -> Result<Self, Lwa3Error> {
+        let per_cycle = cfg.current_reads_per_cycle;
+        if usize::from(per_cycle) > N_JOINTS {
+            return Err(Lwa3Error::BadCurrentReads { per_cycle });
+        }
+        let table = match cfg.motors {
+            Some(t) => t,
+            None => MotorTable::bundled().map_err(|_| Lwa3Error::BundledMotorTable)?,
+        };
+        let mut motors = *table.modules();
+        for (m, id) in motors.iter_mut().zip(ids) {
+            *m = *table
+                .for_module(id.get())
+                .ok_or(Lwa3Error::NoMotorConstants { module: id.get() })?;
+        }
+        let per_cycle = usize::from(per_cycle);
+        let round_ns = N_JOINTS.div_ceil(per_cycle.max(1)) as u64 * period_ns;
+        let max_age_ns = match cfg.current_max_age_ns {
+            None => 2 * round_ns + period_ns,
+            Some(age) if per_cycle > 0 && age < round_ns => {
+                return Err(Lwa3Error::CurrentAgeTooShort {
+                    max_age_us: age / 1000,
+                    round_us: round_ns / 1000,
+                });
+            }
+            Some(age) => age,
+        };
+        Ok(Self {
+            motors,
+            per_cycle,
+            max_age_ns,
+            next: 0,
+            current_a: [f64::NAN; N_JOINTS],
+            t_ns: [0; N_JOINTS],
+            torque_nm: [f64::NAN; N_JOINTS],
+        })
+    }
+
+    /// The modules to read this cycle.
+    fn due(&self) -> [bool; N_JOINTS] {
+        let mut due = [false; N_JOINTS];
+        for k in 0..self.per_cycle {
+            due[(self.next + k) % N_JOINTS] = true;
+        }
+        due
+    }
+
+    fn advance(&mut self) {
+        self.next = (self.next + self.per_cycle) % N_JOINTS;
+    }
+
+    /// Module `i`'s current `a`, arrived at `t` while its joint moved at `qd_rad_s`.
+    fn take(&mut self, i: usize, a: f32, t: TimestampNs, qd_rad_s: f64) {
+        let a = f64::from(a);
+        self.current_a[i] = a;
+        self.t_ns[i] = t;
+        self.torque_nm[i] = self.motors[i].joint_torque_nm(a, qd_rad_s);
+    }
+
+    /// Joint `i`'s torque for joints sampled at `stamp`: NaN when stale or never read.
+    fn effort_nm(&self, i: usize, stamp: TimestampNs) -> f64 {
+        let t = self.t_ns[i];
+        if t > 0 && stamp.saturating_sub(t) <= self.max_age_ns {
+            self.torque_nm[i]
+        } else {
+            f64::NAN
+        }
+    }
+
+    fn forget(&mut self) {
+        self.t_ns = [0; N_JOINTS];
+        self.next = 0;
+    }
 }
 
 /// Wire time of a MoveStepExt frame (8 bytes, typical stuffing) at 1 Mbit/s, ns.
@@ -328,6 +485,7 @@ impl<B: Bus> Lwa3<B> {
         for (slot, &raw) in ids.iter_mut().zip(cfg.module_ids.iter()) {
             *slot = ModuleId::new(raw).ok_or(Lwa3Error::BadModuleId { module: raw })?;
         }
+        let currents = Currents::new(&cfg, &ids, (1e9 / cfg.control_rate_hz).round() as u64)?;
         let info = ArmInfo {
             joint_names: cfg.joint_names.clone(),
             limits: cfg.expected_limits,
@@ -353,6 +511,7 @@ impl<B: Bus> Lwa3<B> {
             last_cycle_bus_ns: 0,
             ack_latency_ns: [0; N_JOINTS],
             cycles: 0,
+            currents,
         })
     }
 
@@ -382,6 +541,32 @@ impl<B: Bus> Lwa3<B> {
     #[must_use]
     pub fn ack_latencies_ns(&self) -> &[u64; N_JOINTS] {
         &self.ack_latency_ns
+    }
+
+    /// The last motor current read from each module, A (NaN before the first).
+    #[must_use]
+    pub fn currents_a(&self) -> &[f64; N_JOINTS] {
+        &self.currents.current_a
+    }
+
+    /// When each module's last current arrived, ns on the bus clock (0: never since
+    /// `configure`).
+    #[must_use]
+    pub fn current_stamps_ns(&self) -> &[TimestampNs; N_JOINTS] {
+        &self.currents.t_ns
+    }
+
+    /// The motor constants in use, base to tip.
+    #[must_use]
+    pub fn motors(&self) -> &[MotorConstants; N_JOINTS] {
+        &self.currents.motors
+    }
+
+    /// The age beyond which a current reports NaN effort, ns (resolved from
+    /// [`Lwa3Config::current_max_age_ns`]).
+    #[must_use]
+    pub fn current_max_age_ns(&self) -> u64 {
+        self.currents.max_age_ns
     }
 
     /// Streaming cycles run since construction.
@@ -860,22 +1045,38 @@ impl<B: Bus> Lwa3<B> {
         Ok(())
     }
 
-    /// Pipelined: every command first, then the seven acks in whatever order they come.
-    fn pipelined_acks(
+    /// Pipelined: every command and current request first, then the seven acks and the
+    /// currents of the modules `reading` in whatever order they come.
+    fn pipelined_replies(
         &mut self,
         motions: &[Motion; N_JOINTS],
         t_send: &[TimestampNs; N_JOINTS],
+        reading: &[bool; N_JOINTS],
     ) -> Result<(), Lwa3Error> {
+        let ext = |k: usize| motions[k].plain_id() + super::consts::motion::EXT_OFFSET;
+        let fcur = ParamId::ActFCur;
         let mut got = [false; N_JOINTS];
+        // A module whose current is not read this cycle has nothing to wait for.
+        let mut got_current = reading.map(|r| !r);
         let timeout = self.cfg.ack_timeout_ns;
         let deadline = self.bus.now_ns().saturating_add(timeout);
-        while let Some(missing) = (0..N_JOINTS).find(|&i| !got[i]) {
+        loop {
+            let awaited = (0..N_JOINTS)
+                .find(|&i| !got[i])
+                .map(|i| (i, cmd::SETMOVE, ext(i)))
+                .or_else(|| {
+                    (0..N_JOINTS)
+                        .find(|&i| !got_current[i])
+                        .map(|i| (i, cmd::GETPARAM, fcur.raw()))
+                });
+            let Some((missing, command, param)) = awaited else {
+                return Ok(());
+            };
             let module = self.module_raw(missing);
-            let ext = motions[missing].plain_id() + super::consts::motion::EXT_OFFSET;
             let no_reply = Lwa3Error::NoReply {
                 module,
-                command: cmd::SETMOVE,
-                param: ext,
+                command,
+                param,
                 timeout_us: timeout / 1000,
             };
             let f = self.next_frame(module, deadline, no_reply)?;
@@ -906,12 +1107,14 @@ impl<B: Bus> Lwa3<B> {
                         state,
                         ..
                     },
-                ) if !got[k]
-                    && motion_id == motions[k].plain_id() + super::consts::motion::EXT_OFFSET =>
-                {
+                ) if !got[k] && motion_id == ext(k) => {
                     got[k] = true;
                     let t_ack = self.bus.now_ns();
                     self.take_ack(k, pos_rad, state, t_send[k], t_ack)?;
+                }
+                (Some(k), Reply::Param { param, value }) if param == fcur && !got_current[k] => {
+                    got_current[k] = true;
+                    self.take_current(k, value)?;
                 }
                 (_, r) => {
                     let (c, p) = match r {
@@ -928,6 +1131,29 @@ impl<B: Bus> Lwa3<B> {
                     });
                 }
             }
+        }
+    }
+
+    /// Records module `i`'s ACT_FCUR reply value, arrived now.
+    fn take_current(&mut self, i: usize, value: ParamValue) -> Result<(), Lwa3Error> {
+        let a = value.as_f32().ok_or(Lwa3Error::ParamType {
+            module: self.module_raw(i),
+            param: ParamId::ActFCur.raw(),
+        })?;
+        let t = self.bus.now_ns();
+        self.currents.take(i, a, t, self.qd[i]);
+        Ok(())
+    }
+
+    /// Sends the current requests of the modules `reading`.
+    fn request_currents(&mut self, reading: &[bool; N_JOINTS]) -> Result<(), Lwa3Error> {
+        for i in (0..N_JOINTS).filter(|&i| reading[i]) {
+            let module = self.ids[i];
+            let get = M5Frame::Get {
+                module,
+                param: ParamId::ActFCur,
+            };
+            self.send(module.get(), &get)?;
         }
         Ok(())
     }
@@ -965,9 +1191,17 @@ impl<B: Bus> Lwa3<B> {
                 self.take_ack(i, pos, st, t_send[i], t_ack)?;
             }
         }
+        let reading = self.currents.due();
         if self.cfg.pipelined {
-            self.pipelined_acks(&motions, &t_send)?;
+            self.request_currents(&reading)?;
+            self.pipelined_replies(&motions, &t_send, &reading)?;
+        } else {
+            for i in (0..N_JOINTS).filter(|&i| reading[i]) {
+                let value = self.get_param(i, ParamId::ActFCur)?;
+                self.take_current(i, value)?;
+            }
         }
+        self.currents.advance();
         let due = self
             .last_watchdog_ns
             .is_none_or(|t| now.saturating_sub(t) >= self.cfg.watchdog_refresh_ns);
@@ -1026,6 +1260,7 @@ impl<B: Bus> Arm for Lwa3<B> {
         self.fresh = false;
         self.last_cycle_ns = None;
         self.t_ns = [0; N_JOINTS];
+        self.currents.forget();
         self.lifecycle = Lifecycle::Inactive;
         Ok(())
     }
@@ -1075,11 +1310,11 @@ impl<B: Bus> Arm for Lwa3<B> {
             return Err(self.fail(e));
         }
         self.fresh = false;
-        out.stamp_ns = self.t_ns.iter().copied().max().unwrap_or(0);
+        let stamp = self.t_ns.iter().copied().max().unwrap_or(0);
+        out.stamp_ns = stamp;
         out.q_rad = JointVec::from_column_slice(&self.q);
         out.qd_rad_s = JointVec::from_column_slice(&self.qd);
-        // Not measured by the streaming cycle (ACT_FCUR would double the bus load).
-        out.effort_nm = JointVec::zeros();
+        out.effort_nm = JointVec::from_fn(|i, _| self.currents.effort_nm(i, stamp));
         Ok(())
     }
 
