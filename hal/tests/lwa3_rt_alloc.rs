@@ -1,6 +1,7 @@
 //! Real-time discipline of the LWA3 driver: once the arm is active, its streaming cycle
-//! (`Arm::read`, then `Arm::write`: seven motion commands and their acks, the WATCHDOG and
-//! STARTMOVE broadcasts), the polled read, and the halt on a fault allocate nothing. Counted by
+//! (`Arm::read`, then `Arm::write`: seven motion commands and their acks, the motor-current
+//! reads, the WATCHDOG and STARTMOVE broadcasts), the polled read, and the halt on a fault
+//! (a lost motion ack or current reply) allocate nothing. Counted by
 //! the counting global allocator of `slp_hal::alloc_count`, on the calling thread only:
 //! - on the in-process emulated bus (lockstep on a simulated clock), where the emulated modules
 //!   run on the same thread, so the count covers driver, bus and emulator;
@@ -19,9 +20,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use slp_hal::alloc_count::{CountingAlloc, counting};
 use slp_hal::lwa3::bus::{Bus, BusError, pair};
-use slp_hal::lwa3::codec::Frame;
+use slp_hal::lwa3::codec::{Frame, ParamId};
 use slp_hal::lwa3::{
-    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, Lwa3, Lwa3Config,
+    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, Lwa3, Lwa3Config, MotorTable,
 };
 use slp_hal::{
     Arm, ArmCommand, ArmState, Error as _, ErrorKind, JointVec, MonotonicClock, SimClock,
@@ -41,7 +42,7 @@ fn moving() -> JointVec {
 
 const RATE_HZ: f64 = 250.0;
 
-fn driver_cfg(pipelined: bool, step: bool) -> Lwa3Config {
+fn driver_cfg(pipelined: bool, step: bool, current_reads: u8) -> Lwa3Config {
     let mut cfg = Lwa3Config::new(
         core::array::from_fn(|i| format!("arm_{}_joint", i + 1)),
         limits(),
@@ -49,19 +50,26 @@ fn driver_cfg(pipelined: bool, step: bool) -> Lwa3Config {
     cfg.control_rate_hz = RATE_HZ;
     cfg.pipelined = pipelined;
     cfg.step_modules = [step; 7];
+    cfg.current_reads_per_cycle = current_reads;
     cfg
 }
 
-/// The LWA3 on the in-process emulated bus, configured and active.
-fn active_emulated(pipelined: bool, step: bool) -> Lwa3<EmulatedBus<SimClock>> {
-    let bus = EmulatedBus::new(
+/// The LWA3 on the in-process emulated bus, configured and active, its emulated joints loaded
+/// with torques (so the currents read are not zeros).
+fn active_emulated(pipelined: bool, step: bool, current_reads: u8) -> Lwa3<EmulatedBus<SimClock>> {
+    let mut bus = EmulatedBus::new(
         EmulatorConfig::lwa3(&limits(), &q0()),
         SimClock::new(),
         EmulatedPacing::Lockstep {
             period_ns: (1e9 / RATE_HZ) as u64,
         },
     );
-    let mut a = Lwa3::new(bus, driver_cfg(pipelined, step)).unwrap();
+    let tau = JointVec::from_column_slice(&[50.0, -40.0, 20.0, -10.0, 4.0, -2.0, 1.0]);
+    assert!(
+        bus.emulator_mut()
+            .set_joint_torques(&tau, &MotorTable::bundled().unwrap())
+    );
+    let mut a = Lwa3::new(bus, driver_cfg(pipelined, step, current_reads)).unwrap();
     a.configure().unwrap();
     a.activate().unwrap();
     a
@@ -94,9 +102,19 @@ fn steady_state_allocations<B: Bus>(a: &mut Lwa3<B>, cycles: usize) -> u64 {
 #[test]
 fn the_cycle_on_the_emulated_bus_allocates_nothing() {
     for (pipelined, step) in [(false, false), (false, true), (true, false), (true, true)] {
-        let mut a = active_emulated(pipelined, step);
-        let n = steady_state_allocations(&mut a, 1000);
-        assert_eq!(n, 0, "pipelined {pipelined}, step {step}: {n} allocations");
+        for reads in [0, 1, 7] {
+            let mut a = active_emulated(pipelined, step, reads);
+            let n = steady_state_allocations(&mut a, 1000);
+            assert_eq!(
+                n, 0,
+                "pipelined {pipelined}, step {step}, {reads} current reads: {n} allocations"
+            );
+            if reads > 0 {
+                let mut st = ArmState::default();
+                a.read(&mut st).unwrap();
+                assert!(st.effort_nm.iter().all(|v| v.is_finite() && *v != 0.0));
+            }
+        }
     }
 }
 
@@ -104,13 +122,32 @@ fn the_cycle_on_the_emulated_bus_allocates_nothing() {
 fn a_failing_cycle_and_its_halt_allocate_nothing() {
     // A dropped ack: the cycle times out, the driver halts every module and returns the error
     // (`Copy`, no `String`); the next write is refused as halted.
-    for pipelined in [false, true] {
-        let mut a = active_emulated(pipelined, false);
+    let lost_current = Fault::DropParamReplies {
+        module: 4,
+        param: ParamId::ActFCur,
+        count: 1,
+    };
+    for (pipelined, fault) in [
+        (
+            false,
+            Fault::DropReplies {
+                module: 4,
+                count: 1,
+            },
+        ),
+        (
+            true,
+            Fault::DropReplies {
+                module: 4,
+                count: 1,
+            },
+        ),
+        (false, lost_current),
+        (true, lost_current),
+    ] {
+        let mut a = active_emulated(pipelined, false, 7);
         assert_eq!(steady_state_allocations(&mut a, 20), 0);
-        a.bus_mut().inject(Fault::DropReplies {
-            module: 4,
-            count: 1,
-        });
+        a.bus_mut().inject(fault);
         let (r, n) = counting(|| {
             let first = a.write(&ArmCommand::velocity(moving()));
             let again = a.write(&ArmCommand::velocity(moving()));
@@ -118,7 +155,7 @@ fn a_failing_cycle_and_its_halt_allocate_nothing() {
         });
         assert_eq!(r.0.unwrap_err().kind(), ErrorKind::Timeout);
         assert_eq!(r.1.unwrap_err().kind(), ErrorKind::Halted);
-        assert_eq!(n, 0, "pipelined {pipelined}: {n} allocations");
+        assert_eq!(n, 0, "pipelined {pipelined}, {fault:?}: {n} allocations");
     }
 }
 
@@ -148,7 +185,7 @@ fn a_bus_that_allocates_per_frame_is_caught() {
             period_ns: (1e9 / RATE_HZ) as u64,
         },
     ));
-    let mut a = Lwa3::new(bus, driver_cfg(false, false)).unwrap();
+    let mut a = Lwa3::new(bus, driver_cfg(false, false, 0)).unwrap();
     a.configure().unwrap();
     a.activate().unwrap();
     let n = steady_state_allocations(&mut a, 10);
@@ -159,7 +196,7 @@ fn a_bus_that_allocates_per_frame_is_caught() {
 
 /// The steady-state allocations of the driver's thread, the modules serving on their own thread
 /// at the other end of an in-process bus on the wall clock.
-fn allocations_with_modules_on_their_thread(pipelined: bool, step: bool) -> u64 {
+fn allocations_with_modules_on_their_thread(pipelined: bool, step: bool, reads: u8) -> u64 {
     let (host, mut device) = pair(&MonotonicClock);
     let stop = Arc::new(AtomicBool::new(false));
     let stop2 = stop.clone();
@@ -172,7 +209,7 @@ fn allocations_with_modules_on_their_thread(pipelined: bool, step: bool) -> u64 
         emu.serve(&mut device, &stop2)
             .map(|()| emu.frames_handled())
     });
-    let mut cfg = driver_cfg(pipelined, step);
+    let mut cfg = driver_cfg(pipelined, step, reads);
     // Thread wake-ups on a loaded machine: generous, this is not a timing test.
     cfg.ack_timeout_ns = 1_000_000_000;
     let mut a = Lwa3::new(host, cfg).unwrap();
@@ -188,8 +225,11 @@ fn allocations_with_modules_on_their_thread(pipelined: bool, step: bool) -> u64 
 
 #[test]
 fn the_cycle_against_modules_on_another_thread_allocates_nothing() {
-    for (pipelined, step) in [(false, false), (true, true)] {
-        let n = allocations_with_modules_on_their_thread(pipelined, step);
-        assert_eq!(n, 0, "pipelined {pipelined}, step {step}: {n} allocations");
+    for (pipelined, step, reads) in [(false, false, 1), (true, true, 7)] {
+        let n = allocations_with_modules_on_their_thread(pipelined, step, reads);
+        assert_eq!(
+            n, 0,
+            "pipelined {pipelined}, step {step}, {reads} current reads: {n} allocations"
+        );
     }
 }

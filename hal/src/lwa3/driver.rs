@@ -394,7 +394,11 @@ struct Currents {
 }
 
 impl Currents {
-    fn new(cfg: &Lwa3Config, ids: &[ModuleId; N_JOINTS], period_ns: u64) -> Result<Self, Lwa3Error> {
+    fn new(
+        cfg: &Lwa3Config,
+        ids: &[ModuleId; N_JOINTS],
+        period_ns: u64,
+    ) -> Result<Self, Lwa3Error> {
         let per_cycle = cfg.current_reads_per_cycle;
         if usize::from(per_cycle) > N_JOINTS {
             return Err(Lwa3Error::BadCurrentReads { per_cycle });

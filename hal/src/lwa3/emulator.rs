@@ -22,7 +22,8 @@
 //!   with (a simulated lab feeds its multibody's torques here). Zero by default (a gravity-free,
 //!   unloaded arm), and zero while the brake is on (the brake carries the load).
 //!
-//! Faults ([`Fault`]): reply latency, dropped or corrupted replies, a module that stops
+//! Faults ([`Fault`]): reply latency, dropped or corrupted replies (any, or those to one
+//! parameter, e.g. ACT_FCUR), a module that stops
 //! answering, any state-word error raised mid-motion; bus-off is a fault of the
 //! [`EmulatedBus`].
 //!
@@ -138,6 +139,24 @@ pub enum Fault {
         /// How many.
         count: u32,
     },
+    /// The next `count` replies to GETPARAM `param` are lost (other replies go out).
+    DropParamReplies {
+        /// Module id.
+        module: u8,
+        /// The parameter.
+        param: ParamId,
+        /// How many.
+        count: u32,
+    },
+    /// The next `count` replies to GETPARAM `param` are corrupted (truncated by a byte).
+    CorruptParamReplies {
+        /// Module id.
+        module: u8,
+        /// The parameter.
+        param: ParamId,
+        /// How many.
+        count: u32,
+    },
     /// Before each of its next `count` replies the module sends an unsolicited one (an
     /// ACT_FPOS value nobody asked for): a reply to a request never sent.
     SpuriousReplies {
@@ -202,6 +221,9 @@ struct Module {
     drop: u32,
     corrupt: u32,
     spurious: u32,
+    /// Replies to GETPARAM of this parameter to lose / corrupt, and how many.
+    drop_param: (Option<ParamId>, u32),
+    corrupt_param: (Option<ParamId>, u32),
     silent: bool,
     latency_ns: u64,
     load: Load,
@@ -256,6 +278,8 @@ impl Emulator {
                 drop: 0,
                 corrupt: 0,
                 spurious: 0,
+                drop_param: (None, 0),
+                corrupt_param: (None, 0),
                 silent: false,
                 latency_ns: spec.reply_latency_ns,
                 load: Load::Current(0.0),
@@ -360,6 +384,8 @@ impl Emulator {
             | Fault::DropReplies { module, .. }
             | Fault::CorruptReplies { module, .. }
             | Fault::SpuriousReplies { module, .. }
+            | Fault::DropParamReplies { module, .. }
+            | Fault::CorruptParamReplies { module, .. }
             | Fault::Silent { module, .. }
             | Fault::Raise { module, .. } => module,
         };
@@ -371,6 +397,10 @@ impl Emulator {
             Fault::DropReplies { count, .. } => m.drop = count,
             Fault::CorruptReplies { count, .. } => m.corrupt = count,
             Fault::SpuriousReplies { count, .. } => m.spurious = count,
+            Fault::DropParamReplies { param, count, .. } => m.drop_param = (Some(param), count),
+            Fault::CorruptParamReplies { param, count, .. } => {
+                m.corrupt_param = (Some(param), count);
+            }
             Fault::Silent { on, .. } => m.silent = on,
             Fault::Raise { flags, sticky, .. } => {
                 m.state |= flags | state::ERROR;
@@ -664,6 +694,21 @@ impl Module {
         at_ns: TimestampNs,
         out: &mut dyn FnMut(u64, &Frame),
     ) {
+        let to_param = match r {
+            Reply::Param { param, .. } => Some(*param),
+            _ => None,
+        };
+        let hits = |(p, n): &mut (Option<ParamId>, u32)| {
+            let hit = *n > 0 && p.is_some() && *p == to_param;
+            if hit {
+                *n -= 1;
+            }
+            hit
+        };
+        if hits(&mut self.drop_param) {
+            return;
+        }
+        let corrupt_this = hits(&mut self.corrupt_param);
         if self.drop > 0 {
             self.drop -= 1;
             return;
@@ -684,8 +729,10 @@ impl Module {
         let Ok(mut f) = encode(&M5Frame::Reply { module, reply: *r }) else {
             return;
         };
-        if self.corrupt > 0 {
-            self.corrupt -= 1;
+        if corrupt_this || self.corrupt > 0 {
+            if !corrupt_this {
+                self.corrupt -= 1;
+            }
             let p = f.payload();
             let mut d = [0u8; 8];
             d[..p.len()].copy_from_slice(p);
