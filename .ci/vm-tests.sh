@@ -133,11 +133,13 @@ SLP_VCAN=vcan0 /bin/lwa3_transport --test-threads=1 --include-ignored socketcan:
 rc=$?
 if [ $rc -eq 0 ]; then
     echo "== in the VM: slp can emulate + slp can bench --can vcan0"
-    /bin/slp can emulate --can vcan0 --seconds 60 --watchdog-ms 5000 &
+    # Long enough for the bench's three runs (0, 1 and 7 current reads per cycle); poweroff
+    # ends it otherwise.
+    /bin/slp can emulate --can vcan0 --seconds 300 --watchdog-ms 5000 &
     sleep 1
     # Emulated vCPUs shared by both processes: replies wait for the scheduler, so the ack and
     # watchdog timeouts are generous here (a functional check; the figures are not the hardware's).
-    /bin/slp can bench --can vcan0 --cycles 500 --ack-timeout-us 200000
+    /bin/slp can bench --can vcan0 --cycles 500 --ack-timeout-us 200000 --currents 0,1,7
     rc=$?
 fi
 echo "== in the VM: the V4L2 camera's conformance on vivid's /dev/video0"

@@ -22,43 +22,65 @@ fn probe_of_the_emulated_arm_lists_seven_modules_with_the_urdf_limits() {
 #[test]
 fn bench_counts_the_frames_and_bits_actually_sent() {
     let model = lwa3_model().unwrap();
-    // On the simulated clock: the figures that depend on wire time are exact.
-    let bus = EmulatedBus::new(
-        EmulatorConfig::lwa3(&model.limits, &JointVec::zeros()),
-        SimClock::new(),
-        EmulatedPacing::FreeRunning,
-    );
-    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
-    cfg.control_rate_hz = 500.0;
-    let mut arm = Lwa3::new(MeteredBus::new(bus), cfg).unwrap();
-    arm.configure().unwrap();
-    arm.activate().unwrap();
-    let r = bench_arm(&mut arm, 200, "emulated").unwrap();
-    // Per cycle: 7 MoveVelExt (6 bytes) + 7 acks (8 bytes) + STARTMOVE (2 bytes), plus a
-    // WATCHDOG broadcast every 40 ms of the bus clock.
-    assert!(
-        r.frames_per_cycle > 15.0 && r.frames_per_cycle < 15.2,
-        "{r:?}"
-    );
-    let (min_bits, max_bits) = (
-        7.0 * (47.0 + 48.0) + 7.0 * (47.0 + 64.0) + 47.0 + 16.0,
-        7.0 * (47.0 + 48.0 + 20.0) + 7.0 * (47.0 + 64.0 + 24.0) + 2.0 * (47.0 + 16.0 + 12.0),
-    );
-    assert!(
-        r.bits_per_cycle >= min_bits && r.bits_per_cycle <= max_bits,
-        "{} bits per cycle",
-        r.bits_per_cycle
-    );
-    assert!((r.bus_limit_hz - 1e6 / r.bits_per_cycle).abs() < 1e-6);
-    // The ack latency on the bus clock: command wire time + 100 us + ack wire time, and for the
-    // first module of a cycle also the queue behind the previous cycle's broadcasts (sends do
-    // not wait for the wire).
-    assert!(r.ack_latency_us_p50 > 100.0 + 95.0 + 111.0 - 1.0, "{r:?}");
-    assert!(
-        r.ack_latency_us_p99 < 100.0 + 115.0 + 135.0 + 2.0 * 75.0 + 1.0,
-        "{r:?}"
-    );
-    assert_eq!(arm.cycles(), 200);
+    let mut bus_clock_us = Vec::new();
+    for reads in [0u8, 1, 7] {
+        // On the simulated clock: the figures that depend on wire time are exact.
+        let bus = EmulatedBus::new(
+            EmulatorConfig::lwa3(&model.limits, &JointVec::zeros()),
+            SimClock::new(),
+            EmulatedPacing::FreeRunning,
+        );
+        let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+        cfg.control_rate_hz = 500.0;
+        cfg.current_reads_per_cycle = reads;
+        let mut arm = Lwa3::new(MeteredBus::new(bus), cfg).unwrap();
+        arm.configure().unwrap();
+        arm.activate().unwrap();
+        let r = bench_arm(&mut arm, 200, "emulated").unwrap();
+        assert_eq!(r.current_reads_per_cycle, reads);
+        // Per cycle: 7 MoveVelExt (6 bytes) + 7 acks (8 bytes) + STARTMOVE (2 bytes), a
+        // GETPARAM ACT_FCUR (2 bytes) and its reply (6 bytes) per current read, plus a
+        // WATCHDOG broadcast every 40 ms of the bus clock.
+        let n = f64::from(reads);
+        assert!(
+            r.frames_per_cycle > 15.0 + 2.0 * n && r.frames_per_cycle < 15.2 + 2.0 * n,
+            "{r:?}"
+        );
+        let (min_bits, max_bits) = (
+            7.0 * (47.0 + 48.0) + 7.0 * (47.0 + 64.0) + 47.0 + 16.0 + n * (63.0 + 95.0),
+            7.0 * (47.0 + 48.0 + 20.0)
+                + 7.0 * (47.0 + 64.0 + 24.0)
+                + 2.0 * (47.0 + 16.0 + 12.0)
+                + n * (63.0 + 12.0 + 95.0 + 20.0),
+        );
+        assert!(
+            r.bits_per_cycle >= min_bits && r.bits_per_cycle <= max_bits,
+            "{reads} reads: {} bits per cycle",
+            r.bits_per_cycle
+        );
+        assert!((r.bus_limit_hz - 1e6 / r.bits_per_cycle).abs() < 1e-6);
+        assert!((r.wire_us_per_cycle - r.bits_per_cycle).abs() < 1e-6);
+        // The ack latency on the bus clock: command wire time + 100 us + ack wire time, and for
+        // the first module of a cycle also the queue behind the previous cycle's broadcasts
+        // (sends do not wait for the wire).
+        assert!(r.ack_latency_us_p50 > 100.0 + 95.0 + 111.0 - 1.0, "{r:?}");
+        assert!(
+            r.ack_latency_us_p99 < 100.0 + 115.0 + 135.0 + 2.0 * 75.0 + 1.0,
+            "{r:?}"
+        );
+        // Sequential: each read costs its two frames' wire time and a 100 us reply latency on
+        // the bus clock, on top of the cycle without reads.
+        assert!(r.bus_clock_us_per_cycle >= r.wire_us_per_cycle, "{r:?}");
+        assert_eq!(arm.cycles(), 200);
+        bus_clock_us.push(r.bus_clock_us_per_cycle);
+    }
+    for (k, reads) in [(1, 1.0), (2, 7.0)] {
+        let extra = bus_clock_us[k] - bus_clock_us[0];
+        assert!(
+            extra >= reads * (158.0 + 100.0) - 1.0 && extra <= reads * (190.0 + 100.0) + 20.0,
+            "{reads} reads add {extra} us per cycle"
+        );
+    }
 }
 
 #[test]

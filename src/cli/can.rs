@@ -2,11 +2,13 @@
 //!
 //! - `slp can emulate --can IF`: serve the emulated LWA3 (seven M5 modules) on a CAN interface;
 //! - `slp can probe --can IF|emulated`: list the modules and their state;
-//! - `slp can bench [--emulated | --can IF]`: stream cycles as fast as the bus allows and report
-//!   the achieved cycle rate next to the bus-time limit computed from the frames actually sent
-//!   and received (bit stuffing included), the driver's own CPU time per cycle (the cycle's wall
-//!   time minus the time spent inside bus calls, which on the emulated bus also holds the
-//!   emulator's work), the ack latency distribution and the bus load, as one JSON object.
+//! - `slp can bench [--emulated | --can IF] [--currents 0,1,7] [--motors FILE]`: stream cycles
+//!   as fast as the bus allows, once per number of motor-current reads per cycle, and report for
+//!   each the achieved cycle rate next to the bus-time limit computed from the frames actually
+//!   sent and received (bit stuffing included), the wire time and the bus-clock time per cycle,
+//!   the driver's own CPU time per cycle (the cycle's wall time minus the time spent inside bus
+//!   calls, which on the emulated bus also holds the emulator's work), the ack latency
+//!   distribution and the bus load, as one JSON object per line.
 //!
 //! Exit status: 0 success, 2 bad input, 3 hardware or runtime fault.
 
@@ -21,7 +23,7 @@ use slp_hal::lwa3::bus::{Bus, BusError};
 use slp_hal::lwa3::codec::Frame;
 use slp_hal::lwa3::consts::BITRATE_BIT_S;
 use slp_hal::lwa3::{
-    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Lwa3, Lwa3Config, Lwa3Error,
+    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Lwa3, Lwa3Config, Lwa3Error, MotorTable,
 };
 use slp_hal::{Arm, ArmCommand, JointVec, MonotonicClock, N_JOINTS, TimestampNs};
 
@@ -73,6 +75,13 @@ pub enum CanCommand {
         /// here: 50 ms gaps in a pure spin loop).
         #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
         watchdog_ms: u64,
+        /// Motor-current reads per cycle to bench, one run each (comma-separated, each 0..=7).
+        #[arg(long, value_delimiter = ',', default_value = "0,1,7", value_parser = clap::value_parser!(u8).range(0..=7))]
+        currents: Vec<u8>,
+        /// The modules' motor constants (default: the bundled, unverified
+        /// `config/lwa3-motors.toml`).
+        #[arg(long)]
+        motors: Option<std::path::PathBuf>,
     },
 }
 
@@ -92,13 +101,28 @@ pub fn run(cmd: CanCommand) -> ExitCode {
             ack_timeout_us,
             pipelined,
             watchdog_ms,
-        } => bench(
-            can.as_deref(),
-            cycles,
-            ack_timeout_us * 1000,
-            pipelined,
-            watchdog_ms * 1_000_000,
-        ),
+            currents,
+            motors,
+        } => {
+            let motors = match motors
+                .map(|p| MotorTable::load(&p, &slp_hal::lwa3::consts::LWA3_MODULE_IDS))
+                .transpose()
+            {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("slp can bench: {e}");
+                    return ExitCode::from(EXIT_BAD_INPUT);
+                }
+            };
+            let plan = BenchPlan {
+                cycles,
+                ack_timeout_ns: ack_timeout_us * 1000,
+                pipelined,
+                currents,
+                motors,
+            };
+            bench(can.as_deref(), &plan, watchdog_ms * 1_000_000)
+        }
     }
 }
 
@@ -321,6 +345,8 @@ pub struct BenchReport {
     pub bus: String,
     /// Whether the cycles were pipelined.
     pub pipelined: bool,
+    /// Motor-current reads per cycle.
+    pub current_reads_per_cycle: u8,
     /// Streaming cycles run.
     pub cycles: u64,
     /// Cycles per second of wall time.
@@ -331,6 +357,11 @@ pub struct BenchReport {
     pub frames_per_cycle: f64,
     /// Mean bits per cycle on the wire, stuffing included.
     pub bits_per_cycle: f64,
+    /// Their wire time per cycle, us.
+    pub wire_us_per_cycle: f64,
+    /// Mean time per cycle on the bus's clock, us (on a simulated clock: the emulated bus's
+    /// exact timing, wire times and reply latencies included).
+    pub bus_clock_us_per_cycle: f64,
     /// Median per-cycle time of the driver outside bus calls, us.
     pub driver_cpu_us_p50: f64,
     /// 99th percentile of the same, us.
@@ -378,6 +409,7 @@ pub fn bench_arm<B: Bus>(
     let mut ack_ns = Vec::with_capacity(cycles as usize * N_JOINTS);
     let bits0 = arm.bus().bits;
     let frames0 = arm.bus().frames;
+    let bus_t0 = arm.bus().now_ns();
     let t_start = MonotonicClock::read_ns();
     for _ in 0..cycles {
         let t_s = (MonotonicClock::read_ns() - t_start) as f64 * 1e-9;
@@ -392,6 +424,7 @@ pub fn bench_arm<B: Bus>(
         ack_ns.extend_from_slice(arm.ack_latencies_ns());
     }
     let elapsed_s = (MonotonicClock::read_ns() - t_start) as f64 * 1e-9;
+    let bus_elapsed_ns = arm.bus().now_ns().saturating_sub(bus_t0) as f64;
     let bits = (arm.bus().bits - bits0) as f64;
     let frames = (arm.bus().frames - frames0) as f64;
     cpu_ns.sort_unstable();
@@ -401,11 +434,14 @@ pub fn bench_arm<B: Bus>(
     Ok(BenchReport {
         bus: bus_name.to_string(),
         pipelined: arm.config().pipelined,
+        current_reads_per_cycle: arm.config().current_reads_per_cycle,
         cycles,
         cycle_rate_hz: cycles as f64 / elapsed_s,
         bus_limit_hz: 1.0 / bus_s_per_cycle,
         frames_per_cycle: frames / cycles as f64,
         bits_per_cycle,
+        wire_us_per_cycle: bus_s_per_cycle * 1e6,
+        bus_clock_us_per_cycle: bus_elapsed_ns / cycles as f64 / 1e3,
         driver_cpu_us_p50: percentile_us(&cpu_ns, 0.5),
         driver_cpu_us_p99: percentile_us(&cpu_ns, 0.99),
         ack_latency_us_p50: percentile_us(&ack_ns, 0.5),
@@ -414,67 +450,92 @@ pub fn bench_arm<B: Bus>(
     })
 }
 
-fn bench_on<B: Bus>(
-    bus: B,
-    model: &RobotModel,
+/// What `slp can bench` runs: one run of `cycles` per entry of `currents`.
+#[derive(Debug, Clone)]
+struct BenchPlan {
     cycles: u64,
     ack_timeout_ns: u64,
     pipelined: bool,
+    currents: Vec<u8>,
+    motors: Option<MotorTable>,
+}
+
+/// One bench run with `reads` current reads per cycle on `bus`.
+fn bench_once<B: Bus>(
+    bus: B,
+    model: &RobotModel,
+    plan: &BenchPlan,
+    reads: u8,
     name: &str,
-) -> ExitCode {
+) -> Result<BenchReport, Lwa3Error> {
     let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
     // As fast as the bus goes: the nominal rate only seeds the first step time.
     cfg.control_rate_hz = 500.0;
-    cfg.ack_timeout_ns = ack_timeout_ns;
-    cfg.pipelined = pipelined;
-    let mut arm = match Lwa3::new(MeteredBus::new(bus), cfg) {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("slp can bench: {e}");
-            return ExitCode::from(EXIT_FAULT);
-        }
-    };
+    cfg.ack_timeout_ns = plan.ack_timeout_ns;
+    cfg.pipelined = plan.pipelined;
+    cfg.current_reads_per_cycle = reads;
+    cfg.motors = plan.motors;
+    let mut arm = Lwa3::new(MeteredBus::new(bus), cfg)?;
     let r = arm
         .configure()
         .and_then(|()| arm.activate())
-        .and_then(|()| bench_arm(&mut arm, cycles, name));
+        .and_then(|()| bench_arm(&mut arm, plan.cycles, name));
     let _ = arm.deactivate();
-    match r {
-        Ok(rep) => {
-            {
-                use std::io::Write;
-                let _ = writeln!(
-                    std::io::stdout().lock(),
-                    "{}",
-                    serde_json::to_string(&rep).unwrap_or_default()
-                );
-            }
-            eprintln!(
-                "slp can bench ({name}): {:.0} Hz achieved, bus limit {:.0} Hz ({:.1} frames, {:.0} bits per cycle), driver CPU p50 {:.1} us, ack latency p99 {:.1} us, bus load {:.0} %",
-                rep.cycle_rate_hz,
-                rep.bus_limit_hz,
-                rep.frames_per_cycle,
-                rep.bits_per_cycle,
-                rep.driver_cpu_us_p50,
-                rep.ack_latency_us_p99,
-                rep.bus_load * 100.0
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("slp can bench: {e}");
-            ExitCode::from(EXIT_FAULT)
-        }
-    }
+    r
 }
 
-fn bench(
-    ifname: Option<&str>,
-    cycles: u64,
-    ack_timeout_ns: u64,
-    pipelined: bool,
-    watchdog_ns: u64,
+fn print_bench(rep: &BenchReport) {
+    {
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stdout().lock(),
+            "{}",
+            serde_json::to_string(rep).unwrap_or_default()
+        );
+    }
+    eprintln!(
+        "slp can bench ({}, {} current reads/cycle): {:.0} Hz achieved, bus limit {:.0} Hz ({:.1} frames, {:.0} bits, {:.0} us wire, {:.0} us bus clock per cycle), driver CPU p50 {:.1} us, ack latency p99 {:.1} us, bus load {:.0} %",
+        rep.bus,
+        rep.current_reads_per_cycle,
+        rep.cycle_rate_hz,
+        rep.bus_limit_hz,
+        rep.frames_per_cycle,
+        rep.bits_per_cycle,
+        rep.wire_us_per_cycle,
+        rep.bus_clock_us_per_cycle,
+        rep.driver_cpu_us_p50,
+        rep.ack_latency_us_p99,
+        rep.bus_load * 100.0
+    );
+}
+
+/// Runs the plan, a new bus from `open` for each run; stops at the first failure.
+fn bench_runs<B: Bus>(
+    mut open: impl FnMut() -> Result<B, String>,
+    model: &RobotModel,
+    plan: &BenchPlan,
+    name: &str,
 ) -> ExitCode {
+    for &reads in &plan.currents {
+        let bus = match open() {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("slp can bench: {e}");
+                return ExitCode::from(EXIT_BAD_INPUT);
+            }
+        };
+        match bench_once(bus, model, plan, reads, name) {
+            Ok(rep) => print_bench(&rep),
+            Err(e) => {
+                eprintln!("slp can bench ({reads} current reads/cycle): {e}");
+                return ExitCode::from(EXIT_FAULT);
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+fn bench(ifname: Option<&str>, plan: &BenchPlan, watchdog_ns: u64) -> ExitCode {
     let model = match lwa3_model() {
         Ok(m) => m,
         Err(e) => {
@@ -486,24 +547,29 @@ fn bench(
         None | Some("emulated") => {
             // The emulator on the wall clock: wire times and the 100 us reply latency are
             // waited for in real time.
-            let mut emu = EmulatorConfig::lwa3(&model.limits, &JointVec::zeros());
-            emu.watchdog_timeout_ns = watchdog_ns;
-            let bus = EmulatedBus::new(emu, MonotonicClock, EmulatedPacing::FreeRunning);
-            bench_on(bus, &model, cycles, ack_timeout_ns, pipelined, "emulated")
+            let open = || {
+                let mut emu = EmulatorConfig::lwa3(&model.limits, &JointVec::zeros());
+                emu.watchdog_timeout_ns = watchdog_ns;
+                Ok(EmulatedBus::new(
+                    emu,
+                    MonotonicClock,
+                    EmulatedPacing::FreeRunning,
+                ))
+            };
+            bench_runs(open, &model, plan, "emulated")
         }
         Some(name) => {
             #[cfg(target_os = "linux")]
             {
-                match slp_hal::lwa3::socketcan::SocketCanBus::open(name) {
-                    Ok(bus) => bench_on(bus, &model, cycles, ack_timeout_ns, pipelined, name),
-                    Err(e) => {
-                        eprintln!("slp can bench: CAN interface {name}: {e}");
-                        ExitCode::from(EXIT_BAD_INPUT)
-                    }
-                }
+                let open = || {
+                    slp_hal::lwa3::socketcan::SocketCanBus::open(name)
+                        .map_err(|e| format!("CAN interface {name}: {e}"))
+                };
+                bench_runs(open, &model, plan, name)
             }
             #[cfg(not(target_os = "linux"))]
             {
+                let _ = plan;
                 eprintln!("slp can bench: SocketCAN needs Linux ({name})");
                 ExitCode::from(EXIT_BAD_INPUT)
             }
