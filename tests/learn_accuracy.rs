@@ -1,6 +1,7 @@
 //! The issue's acceptance for learning (issue 5): in the simulator, with camera noise, for boxes
-//! from 4 to 12 cm and box-table friction from 0.2 to 0.8, the RLS estimator's prediction of a
-//! 5 cm push is within 3 mm and 2 degrees from the third push on.
+//! from 4 to 12 cm and box-table friction from 0.2 to 0.8, the learned load-shifted Coulomb
+//! model's prediction of a 5 cm push is within 3 mm and 2 degrees from the third push on (the
+//! viscous RLS and the paper's law are compared with it by `scripts/learn-survey.py`).
 //!
 //! The pushes are driven in the rapier simulator (the arm itself, resolved-rate control of the
 //! pusher along the model's predicted pusher path, at 2 cm/s and push height, as the mission
@@ -19,9 +20,8 @@
 //! Measured from a scratch test (release; the grid's three footprints at (0.45, 0) and 2-5 cm
 //! from it, three headings, 20 noise seeds each): per image the pose scatters by 0.002-0.008 mm
 //! per coordinate and 0.005-0.04 degree (std). Its mean is off by under 0.005 mm and 0.08 degree
-//! at (0.45, 0), and by up to 0.38 mm and 0.12 degree 5 cm from it (the 3-D fit's bias). In the
-//! acceptance run (seed 1, four estimators) the images are off the truth by at most 0.48 mm and
-//! 0.46 degree. Run with `-- --nocapture` for the per-push table.
+//! at (0.45, 0), and by up to 0.38 mm and 0.12 degree 5 cm from it (the 3-D fit's bias). Each
+//! acceptance test prints how far its images are off the truth. Run with `-- --nocapture` for the per-push table.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
@@ -466,9 +466,10 @@ const GRID: [([f64; 2], f64); 5] = [
 /// (the frictionless primitive ignores the pusher's slip on the face), from the start's image,
 /// against the simulator's true end. Beside it the table prints the error against the end's
 /// image and the floor no model can beat from those images: the simulator itself, run from the
-/// observed start along the same pusher path. MEASURED
-#[test]
-fn third_push_and_later_within_3_mm_and_2_degrees() {
+/// observed start along the same pusher path.
+///
+/// One test per box of [`GRID`] (below), so that libtest runs them side by side.
+fn third_push_and_later_within_3_mm_and_2_degrees((size, mu): ([f64; 2], f64)) {
     let cfg = SimConfig {
         support_grid: 6,
         ..SimConfig::default()
@@ -479,43 +480,43 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
     // The other estimators (the viscous RLS and its variants, the paper's law) are compared on a
     // wider distribution by `scripts/learn-survey.py`; here only the one held to the criterion.
     let kind = Estimator::LoadShift;
-    for (size, mu) in GRID {
-        for (k, f) in session(&cfg, kind, size, 0.4, mu, 5, 1, true)
-            .iter()
-            .enumerate()
-        {
-            let (om, or) = f.oracle_error.unwrap_or((f64::NAN, f64::NAN));
-            for (m, r) in [f.start_image_error, f.end_image_error] {
-                image = (image.0.max(m), image.1.max(r));
-            }
-            println!(
-                "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm; images off by {:.3} mm {:.3} deg and {:.3} mm {:.3} deg)",
-                size[0] * 1e3,
-                size[1] * 1e3,
-                k + 1,
-                f.edge,
-                f.offset_m * 1e3,
-                f.error_m * 1e3,
-                f.error_rad.to_degrees(),
-                f.seen_error_m * 1e3,
-                f.seen_error_rad.to_degrees(),
-                om * 1e3,
-                or.to_degrees(),
-                f.miss_along_left_m[0] * 1e3,
-                f.miss_along_left_m[1] * 1e3,
-                f.start_image_error.0 * 1e3,
-                f.start_image_error.1.to_degrees(),
-                f.end_image_error.0 * 1e3,
-                f.end_image_error.1.to_degrees()
-            );
-            if k >= 2 {
-                worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
-                floor = (floor.0.max(om), floor.1.max(or));
-            }
+    for (k, f) in session(&cfg, kind, size, 0.4, mu, 5, 1, true)
+        .iter()
+        .enumerate()
+    {
+        let (om, or) = f.oracle_error.unwrap_or((f64::NAN, f64::NAN));
+        for (m, r) in [f.start_image_error, f.end_image_error] {
+            image = (image.0.max(m), image.1.max(r));
+        }
+        println!(
+            "{kind:?} box {:.0} x {:.0} mm mu {mu}: push {} {:?} u {:+5.1} mm: {:4.1} mm {:4.1} deg (against the image {:4.1} mm {:4.1} deg; the simulator from the image {:4.1} mm {:4.1} deg; miss along {:+5.1} left {:+5.1} mm; images off by {:.3} mm {:.3} deg and {:.3} mm {:.3} deg)",
+            size[0] * 1e3,
+            size[1] * 1e3,
+            k + 1,
+            f.edge,
+            f.offset_m * 1e3,
+            f.error_m * 1e3,
+            f.error_rad.to_degrees(),
+            f.seen_error_m * 1e3,
+            f.seen_error_rad.to_degrees(),
+            om * 1e3,
+            or.to_degrees(),
+            f.miss_along_left_m[0] * 1e3,
+            f.miss_along_left_m[1] * 1e3,
+            f.start_image_error.0 * 1e3,
+            f.start_image_error.1.to_degrees(),
+            f.end_image_error.0 * 1e3,
+            f.end_image_error.1.to_degrees()
+        );
+        if k >= 2 {
+            worst = (worst.0.max(f.error_m), worst.1.max(f.error_rad));
+            floor = (floor.0.max(om), floor.1.max(or));
         }
     }
     println!(
-        "load-shifted Coulomb, friction learned: worst from the third push on {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg; the images' worst error against the truth: {:.3} mm {:.3} deg",
+        "load-shifted Coulomb, friction learned, box {:.0} x {:.0} mm mu {mu}: worst from the third push on {:.1} mm {:.1} deg; the simulator predicting itself from the same images: {:.1} mm {:.1} deg; the images' worst error against the truth: {:.3} mm {:.3} deg",
+        size[0] * 1e3,
+        size[1] * 1e3,
         worst.0 * 1e3,
         worst.1.to_degrees(),
         floor.0 * 1e3,
@@ -525,10 +526,37 @@ fn third_push_and_later_within_3_mm_and_2_degrees() {
     );
     assert!(
         worst.0 <= 3e-3 && worst.1 <= 2f64.to_radians(),
-        "load-shifted Coulomb: {:.1} mm {:.1} deg",
+        "load-shifted Coulomb, box {:.0} x {:.0} mm mu {mu}: {:.1} mm {:.1} deg",
+        size[0] * 1e3,
+        size[1] * 1e3,
         worst.0 * 1e3,
         worst.1.to_degrees()
     );
+}
+
+#[test]
+fn from_the_third_push_a_4_cm_box_at_friction_0_2_is_predicted_within_3_mm_and_2_degrees() {
+    third_push_and_later_within_3_mm_and_2_degrees(GRID[0]);
+}
+
+#[test]
+fn from_the_third_push_a_4_cm_box_at_friction_0_8_is_predicted_within_3_mm_and_2_degrees() {
+    third_push_and_later_within_3_mm_and_2_degrees(GRID[1]);
+}
+
+#[test]
+fn from_the_third_push_a_12_cm_box_at_friction_0_2_is_predicted_within_3_mm_and_2_degrees() {
+    third_push_and_later_within_3_mm_and_2_degrees(GRID[2]);
+}
+
+#[test]
+fn from_the_third_push_a_12_cm_box_at_friction_0_8_is_predicted_within_3_mm_and_2_degrees() {
+    third_push_and_later_within_3_mm_and_2_degrees(GRID[3]);
+}
+
+#[test]
+fn from_the_third_push_an_8_cm_box_at_friction_0_5_is_predicted_within_3_mm_and_2_degrees() {
+    third_push_and_later_within_3_mm_and_2_degrees(GRID[4]);
 }
 
 /// What does hold in the simulator: a centred push (no rotation to learn), seen through the
