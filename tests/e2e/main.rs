@@ -16,6 +16,11 @@ fn slp(args: &[&str]) -> Output {
         .unwrap()
 }
 
+/// A finished process's standard error as text.
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 mod faults;
 mod learn;
 // `slp run`'s own tests, the longest: early in libtest's order, which is by name.
@@ -23,3 +28,4 @@ mod mission;
 mod node_restart;
 mod perceive;
 mod record_replay;
+mod soak;

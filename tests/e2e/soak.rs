@@ -3,9 +3,7 @@
 //! refused with a clear message.
 #![allow(clippy::unwrap_used)]
 
-#[path = "common/bin.rs"]
-mod bin;
-use bin::{slp, stderr};
+use super::{slp, stderr};
 
 #[test]
 fn a_one_run_soak_injects_its_fault_and_the_stack_reacts_as_specified() {
