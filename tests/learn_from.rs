@@ -63,6 +63,7 @@ fn corner_box_log() -> Vec<LoggedPush> {
             .unwrap();
         let end = plan.track.simulate(&law, &plan.push, 0.3).unwrap().pose;
         out.push(LoggedPush {
+            format_version: slp_planner::push_log::PUSH_LOG_FORMAT_VERSION,
             box_id: 3,
             size: LogSize {
                 length_m: LENGTH_M,

@@ -64,10 +64,22 @@ pub struct LogPusher {
     pub path: Vec<[f64; 3]>,
 }
 
+/// The push log format this crate reads and writes: each line's `format_version` (optional on
+/// reading, 1 when absent, so logs written to `push-log.md` without it are version 1).
+pub const PUSH_LOG_FORMAT_VERSION: u32 = 1;
+
+const fn format_version_default() -> u32 {
+    PUSH_LOG_FORMAT_VERSION
+}
+
 /// One push: one line of a push log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoggedPush {
+    /// The format of the line: [`PUSH_LOG_FORMAT_VERSION`] (a line of another version is
+    /// refused).
+    #[serde(default = "format_version_default")]
+    pub format_version: u32,
     /// The box's id: pushes of one id are one box, learned together, in file order.
     #[serde(rename = "box")]
     pub box_id: u64,
@@ -224,6 +236,15 @@ fn series(field: &str, samples: &[[f64; 3]], min_len: usize) -> Result<(), Field
 }
 
 fn check(p: &LoggedPush) -> Result<(), FieldError> {
+    if p.format_version != PUSH_LOG_FORMAT_VERSION {
+        return Err((
+            "format_version".into(),
+            format!(
+                "{}: this slp reads push logs of version {PUSH_LOG_FORMAT_VERSION}",
+                p.format_version
+            ),
+        ));
+    }
     positive("size.length_m", p.size.length_m)?;
     positive("size.breadth_m", p.size.breadth_m)?;
     positive("size.height_m", p.size.height_m)?;
@@ -276,6 +297,28 @@ mod tests {
         assert_eq!((p[0].force.clone(), p[0].source.clone()), (None, None));
         // Written back without them.
         assert!(!to_jsonl(&p).unwrap().contains("force"));
+    }
+
+    /// A line without `format_version` (as `push-log.md` writes them) is version 1, and every
+    /// line written says so; another version is refused with its line.
+    #[test]
+    fn a_line_is_format_version_1_and_another_version_is_refused() {
+        let p = parse(GOOD).unwrap();
+        assert_eq!(p[0].format_version, 1);
+        assert!(
+            to_jsonl(&p)
+                .unwrap()
+                .starts_with(r#"{"format_version":1,"box":0,"#)
+        );
+        let v1 = with(r#"{"box": 0"#, r#"{"format_version": 1, "box": 0"#);
+        assert_eq!(parse(&v1).unwrap(), p);
+        let v2 = with(r#"{"box": 0"#, r#"{"format_version": 2, "box": 0"#);
+        assert_eq!(
+            err(&format!("{GOOD}\n{v2}")),
+            "line 2: format_version: 2: this slp reads push logs of version 1"
+        );
+        let bad = with(r#"{"box": 0"#, r#"{"format_version": "one", "box": 0"#);
+        assert!(err(&bad).contains("line 1"), "{}", err(&bad));
     }
 
     #[test]

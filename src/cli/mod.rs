@@ -30,6 +30,21 @@ pub const EXIT_NOT_REACHED: u8 = 1;
 pub const EXIT_BAD_INPUT: u8 = 2;
 /// Exit status: a hardware or runtime fault.
 pub const EXIT_FAULT: u8 = 3;
+/// Exit status of a command stopped by SIGINT (130) or SIGTERM (143): this plus the signal's
+/// number, as a shell reports a process that a signal ended, but given after the command's
+/// orderly stop (the arm halted, the nodes stopped, the report printed).
+pub const EXIT_SIGNAL_BASE: u8 = 128;
+
+/// `code`, unless a SIGINT or SIGTERM asked the process to stop: then [`EXIT_SIGNAL_BASE`] plus
+/// that signal's number, whatever the command made of the stop (a stopped mission's report says
+/// `stopped`).
+#[must_use]
+pub fn exit_after_signal(code: ExitCode, signal: Option<i32>) -> ExitCode {
+    signal
+        .and_then(|s| u8::try_from(s).ok())
+        .and_then(|s| s.checked_add(EXIT_SIGNAL_BASE))
+        .map_or(code, ExitCode::from)
+}
 
 /// The exit status of a mission that ended with `stop` (`slp run` and `slp node planner
 /// --mission` alike): 0 when it succeeded, [`EXIT_FAULT`] when a fault or a stop request ended
@@ -140,7 +155,7 @@ pub fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    match cli.command {
+    let code = match cli.command {
         Command::Run(args) if args.scripted => run::run_track(&args.track, true, &args.faults),
         Command::Run(args) => run::run_mission(&args),
         Command::Track(args) => run::run_track(&args, false, &[]),
@@ -181,13 +196,32 @@ pub fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
-    }
+    };
+    exit_after_signal(code, crate::runtime::ipc::shutdown::signal_received())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use slp_planner::executor::StopReason;
+
+    /// SIGINT and SIGTERM give 130 and 143 whatever the command made of the stop; without a
+    /// signal the command's own status stands, and so it does for a number that cannot be one.
+    #[test]
+    fn a_command_stopped_by_sigint_or_sigterm_exits_130_or_143() {
+        let fault = ExitCode::from(EXIT_FAULT);
+        assert_eq!(
+            exit_after_signal(fault, Some(libc::SIGINT)),
+            ExitCode::from(130)
+        );
+        assert_eq!(
+            exit_after_signal(ExitCode::SUCCESS, Some(libc::SIGTERM)),
+            ExitCode::from(143)
+        );
+        assert_eq!(exit_after_signal(fault, None), fault);
+        assert_eq!(exit_after_signal(fault, Some(200)), fault);
+        assert_eq!(exit_after_signal(fault, Some(-1)), fault);
+    }
 
     /// `slp run` and `slp node planner --mission` give a mission the same status: a fault or a
     /// stop is 3 whichever process reports it, a goal not reached 1.

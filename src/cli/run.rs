@@ -440,7 +440,11 @@ pub fn write_report_dir(
     use anyhow::Context as _;
     use slp_hal::Camera as _;
 
-    let json = serde_json::json!({ "run": report, "mission": outcome });
+    let json = serde_json::json!({
+        "format_version": crate::runtime::run::REPORT_FORMAT_VERSION,
+        "run": report,
+        "mission": outcome,
+    });
     let path = dir.join("report.json");
     std::fs::write(&path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("writing {}", path.display()))?;

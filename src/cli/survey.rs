@@ -277,7 +277,7 @@ fn figures(report: &serde_json::Value) -> Option<ReportFigures> {
 /// In order: a run stopped at its timeout is `timeout`. A report decides by `success` and
 /// `stop.reason` (a fault whose message says a box is not seen is `box not seen`; a reason
 /// this survey does not know is `crash`). Without a report: a signal is `crash`, exit status 2
-/// `bad input`, an error line saying a box is not seen `box not seen`, exit status 3 with an
+/// `bad input`, 130 or 143 (`slp` stopped by SIGINT or SIGTERM) `stopped`, an error line saying a box is not seen `box not seen`, exit status 3 with an
 /// error line `fault`, anything else (a panic's 101, an exit 0 without a report) `crash`.
 #[must_use]
 pub fn classify(stdout: &str, stderr: &str, exit: Exit, timed_out: bool) -> Verdict {
@@ -331,6 +331,12 @@ pub fn classify(stdout: &str, stderr: &str, exit: Exit, timed_out: bool) -> Verd
     match exit {
         Exit::Signal(s) => verdict(Class::Crash, Some(format!("ended by signal {s}"))),
         Exit::Code(2) => verdict(Class::BadInput, line),
+        Exit::Code(c) if is_signal_status(c) => verdict(
+            Class::Stopped,
+            Some(format!(
+                "stopped by a signal (exit status {c}) before its report"
+            )),
+        ),
         _ if line.as_deref().is_some_and(mentions_not_seen) => verdict(Class::BoxNotSeen, line),
         Exit::Code(3) if line.is_some() => verdict(Class::Fault, line),
         Exit::Code(c) => verdict(
@@ -338,6 +344,13 @@ pub fn classify(stdout: &str, stderr: &str, exit: Exit, timed_out: bool) -> Verd
             Some(line.unwrap_or_else(|| format!("exit status {c} without a report"))),
         ),
     }
+}
+
+/// The exit status of an `slp` stopped by SIGINT or SIGTERM ([`crate::cli::exit_after_signal`]).
+fn is_signal_status(code: i32) -> bool {
+    [libc::SIGINT, libc::SIGTERM]
+        .iter()
+        .any(|s| code == i32::from(crate::cli::EXIT_SIGNAL_BASE) + s)
 }
 
 /// One scenario of the survey.
@@ -1067,6 +1080,9 @@ mod tests {
             Class::BadInput
         );
         assert_eq!(class_of("", "", Exit::Signal(9)), Class::Crash);
+        // Stopped in order by SIGINT or SIGTERM before a report was printed.
+        assert_eq!(class_of("", "", Exit::Code(130)), Class::Stopped);
+        assert_eq!(class_of("", "", Exit::Code(143)), Class::Stopped);
         assert_eq!(
             class_of(
                 "{\"success\": tr",

@@ -91,9 +91,15 @@ pub struct Truth {
     pub success: bool,
 }
 
+/// The version of the run report's format ([`RunReport::format_version`], and `report.json`'s
+/// top level): raised when a key changes meaning or goes away, not when one is added.
+pub const REPORT_FORMAT_VERSION: u32 = 1;
+
 /// The JSON object `slp run --json` prints.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
+    /// [`REPORT_FORMAT_VERSION`].
+    pub format_version: u32,
     /// Scenario name.
     pub scenario: String,
     /// The motion model the boxes were planned and learned with (`--estimator`).
@@ -543,6 +549,7 @@ pub fn build_report(
         }
     });
     RunReport {
+        format_version: REPORT_FORMAT_VERSION,
         scenario: scenario.name.clone(),
         estimator: outcome.estimator,
         success: exec.success,

@@ -79,6 +79,13 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     assert_eq!(saved["run"]["pushes"], a["pushes"]);
+    assert_eq!(
+        (
+            saved["format_version"].as_u64(),
+            a["format_version"].as_u64()
+        ),
+        (Some(1), Some(1))
+    );
     // The pushes as a push log: one line per push, each refitted by `slp learn --from`.
     let log = dir.join("pushes.jsonl");
     let lines = slp_planner::push_log::parse(&std::fs::read_to_string(&log).unwrap()).unwrap();
@@ -185,9 +192,10 @@ fn two_sigterms_stop_the_run_and_its_report_is_printed() {
     err.read_to_string(&mut rest).unwrap();
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
+    // Stopped by SIGTERM after the arm was halted: 128 + 15.
     assert_eq!(
         out.status.code(),
-        Some(3),
+        Some(143),
         "{:?}\n{rest}\n{stdout}",
         out.status
     );

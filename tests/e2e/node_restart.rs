@@ -176,9 +176,11 @@ fn control_held_and_stops_cleanly(control: &mut Node) {
         "{clog}"
     );
     assert!(clog.contains("the arm is deactivated"), "{clog}");
-    assert!(
-        status.code().is_some(),
-        "control killed by a signal: {status}\n{clog}"
+    // Stopped in order by the SIGTERM, not killed by it: 128 + 15.
+    assert_eq!(
+        status.code(),
+        Some(143),
+        "control not stopped in order: {status}\n{clog}"
     );
 }
 

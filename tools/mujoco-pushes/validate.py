@@ -8,7 +8,8 @@ import json
 import math
 import sys
 
-TOP = {"box", "size", "start", "end", "pusher", "force", "source"}
+# `format_version` is slp's extension (README, "push log"): optional, 1 when absent.
+TOP = {"format_version", "box", "size", "start", "end", "pusher", "force", "source"}
 REQUIRED = {"box", "size", "start", "end", "pusher"}
 SIZE = {"length_m", "breadth_m", "height_m"}
 POSE = {"x_m", "y_m", "theta_rad"}
@@ -37,6 +38,8 @@ def problems(path, chain_tol_m=1e-6, chain_tol_rad=1e-6):
                 bad(k, "missing")
             if REQUIRED - set(r):
                 continue
+            if r.get("format_version", 1) != 1:
+                bad("format_version", f"{r['format_version']!r}, want 1")
             if not isinstance(r["box"], int) or isinstance(r["box"], bool) or r["box"] < 0:
                 bad("box", "not a non-negative integer")
             for name, keys in (("size", SIZE), ("start", POSE), ("end", POSE), ("pusher", PUSHER)):

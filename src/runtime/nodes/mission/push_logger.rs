@@ -123,6 +123,7 @@ impl PendingPush {
         let size = slp_planner::BoxSize::new(self.size_m[0], self.size_m[1]);
         let end = slp_planner::executor::disambiguate_axes(vec![end], &[self.start], &[size])[0];
         Some(LoggedPush {
+            format_version: slp_planner::push_log::PUSH_LOG_FORMAT_VERSION,
             box_id: self.box_id as u64,
             size: LogSize {
                 length_m: self.size_m[0],
