@@ -15,17 +15,28 @@
   m r^2 / 2 along it. They only shape the simulator's dynamics; the velocity-servoed joints track
   regardless.
 
+  Visuals: the same cylinders (and the pusher's sphere and stem), so that a URDF viewer shows the
+  arm; the base is drawn as a pedestal of radius 80 mm up to joint 1. Only the pusher collides.
+
   Pusher: a 0.12 m stem (radius 6 mm) ending in a sphere whose centre is the tool point. The sphere's
   radius here is the default (15 mm); a scenario may override it. The stem is long enough that the
   flange stays above a 5 cm box while the sphere pushes its side 20 mm above the table.
 -->
 <robot name="lwa3">
+  <material name="housing"><color rgba="0.62 0.64 0.68 1"/></material>
+  <material name="pusher"><color rgba="0.85 0.45 0.1 1"/></material>
+
   <link name="base_link">
     <inertial>
       <origin xyz="0 0 0.15" rpy="0 0 0"/>
       <mass value="8.0"/>
       <inertia ixx="0.068" ixy="0" ixz="0" iyy="0.068" iyz="0" izz="0.016"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0.15" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.08" length="0.3"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_1_joint" type="revolute">
@@ -41,6 +52,11 @@
       <mass value="5.99"/>
       <inertia ixx="0.01351" ixy="0" ixz="0" iyy="0.01351" iyz="0" izz="0.01265"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.065" length="0.12"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_2_joint" type="revolute">
@@ -56,6 +72,11 @@
       <mass value="5.73"/>
       <inertia ixx="0.05653" ixy="0" ixz="0" iyy="0.01031" iyz="0" izz="0.05653"/>
     </inertial>
+    <visual>
+      <origin xyz="0 -0.164 0" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.328"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_3_joint" type="revolute">
@@ -71,6 +92,11 @@
       <mass value="4.21"/>
       <inertia ixx="0.00884" ixy="0" ixz="0" iyy="0.00884" iyz="0" izz="0.00758"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.12"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_4_joint" type="revolute">
@@ -86,6 +112,11 @@
       <mass value="3.67"/>
       <inertia ixx="0.02616" ixy="0" ixz="0" iyy="0.00555" iyz="0" izz="0.02616"/>
     </inertial>
+    <visual>
+      <origin xyz="0 -0.13825 0" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.055" length="0.2765"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_5_joint" type="revolute">
@@ -101,6 +132,11 @@
       <mass value="2.31"/>
       <inertia ixx="0.00422" ixy="0" ixz="0" iyy="0.00422" iyz="0" izz="0.00289"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.05" length="0.12"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_6_joint" type="revolute">
@@ -116,6 +152,11 @@
       <mass value="2.06"/>
       <inertia ixx="0.01072" ixy="0" ixz="0" iyy="0.00209" iyz="0" izz="0.01072"/>
     </inertial>
+    <visual>
+      <origin xyz="0 -0.118724 0" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.045" length="0.237448"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <joint name="arm_7_joint" type="revolute">
@@ -131,6 +172,11 @@
       <mass value="1.12"/>
       <inertia ixx="0.00078" ixy="0" ixz="0" iyy="0.00078" iyz="0" izz="0.00090"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 -0.03" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.04" length="0.06"/></geometry>
+      <material name="housing"/>
+    </visual>
   </link>
 
   <!-- The pusher: stem and sphere, rigidly on the flange. -->
@@ -153,5 +199,15 @@
       <origin xyz="0 0 -0.06" rpy="0 0 0"/>
       <geometry><cylinder radius="0.006" length="0.09"/></geometry>
     </collision>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><sphere radius="0.015"/></geometry>
+      <material name="pusher"/>
+    </visual>
+    <visual>
+      <origin xyz="0 0 -0.06" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.006" length="0.09"/></geometry>
+      <material name="pusher"/>
+    </visual>
   </link>
 </robot>
