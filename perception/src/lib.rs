@@ -6,8 +6,9 @@
 //! frames ([`track`]: optimal assignment); hinges between boxes from their relative motion
 //! ([`hinge`]: paper section III-C, and a rigid/revolute/free model comparison); the robot's
 //! perception state across frames ([`pipeline`]: calibration pairs, boxes with the user's stable
-//! ids); and the lab's cameras ([`cameras`]: the pixel formats webcams deliver, a folder of PNG or
-//! JPEG files replayed, and a V4L2 device behind the `v4l2` feature).
+//! ids); a lab file's boxes matched to the boxes first seen, by size and rough start
+//! ([`lab_match`]); and the lab's cameras ([`cameras`]: the pixel formats webcams deliver, a
+//! folder of PNG or JPEG files replayed, and a V4L2 device behind the `v4l2` feature).
 //!
 //! Its inputs are images and calibration point pairs only. It never sees the simulator's truth
 //! and depends on no simulator crate (only `slp-hal` for the frame and footprint types); tests
@@ -19,6 +20,7 @@ mod canny;
 mod error;
 pub mod hinge;
 pub mod identify;
+pub mod lab_match;
 pub mod model3d;
 pub mod pipeline;
 mod runs;
@@ -39,6 +41,7 @@ pub use hinge::{
 pub use identify::{
     Detection, Identification, Identifier, IdentifyConfig, ImageRect, identify, identify_image,
 };
+pub use lab_match::{FileBox, MatchConfig, MatchError, SeenBox, match_boxes};
 pub use model3d::{Box3, FitConfig, fit_box};
 pub use pipeline::{
     LabelConfig, Labeller, Observed, PerceivedBox, Pipeline, PipelineConfig, Placement,
