@@ -281,7 +281,7 @@ pub fn refusals(seen: &SeenBox, file: &FileBox, cfg: &MatchConfig) -> Vec<Refusa
         .zip(file.sides_m())
     {
         let tolerance_m = cfg.side_tolerance_m(f, seen.split);
-        if !((s - f).abs() <= tolerance_m) {
+        if !within((s - f).abs(), tolerance_m) {
             out.push(Refusal::Side {
                 side,
                 seen_m: s,
@@ -292,7 +292,7 @@ pub fn refusals(seen: &SeenBox, file: &FileBox, cfg: &MatchConfig) -> Vec<Refusa
     }
     if cfg.compare_heights
         && let Some(h) = seen.height_m
-        && !((h - file.size_m[2]).abs() <= cfg.height_tolerance_m)
+        && !within((h - file.size_m[2]).abs(), cfg.height_tolerance_m)
     {
         out.push(Refusal::Height {
             seen_m: h,
@@ -302,7 +302,7 @@ pub fn refusals(seen: &SeenBox, file: &FileBox, cfg: &MatchConfig) -> Vec<Refusa
     }
     if let Some([x, y]) = file.start_m {
         let distance_m = (seen.centre_m[0] - x).hypot(seen.centre_m[1] - y);
-        if !(distance_m <= cfg.start_tolerance_m) {
+        if !within(distance_m, cfg.start_tolerance_m) {
             out.push(Refusal::Start {
                 distance_m,
                 tolerance_m: cfg.start_tolerance_m,
@@ -310,6 +310,11 @@ pub fn refusals(seen: &SeenBox, file: &FileBox, cfg: &MatchConfig) -> Vec<Refusa
         }
     }
     out
+}
+
+/// `difference <= tolerance`, false for NaN: an unknown difference is no fit.
+fn within(difference: f64, tolerance: f64) -> bool {
+    difference <= tolerance
 }
 
 /// Why the file's boxes cannot be matched to a frame's detections. Box indices are the file's
@@ -344,8 +349,8 @@ pub enum MatchError {
     },
     /// The camera sees fewer boxes than the file lists.
     #[error(
-        "the camera sees {seen} boxes but the file has {expected}; {}",
-        describe_unseen(.unseen)
+        "the camera sees {} but the file has {}; {}",
+        boxes(*.seen), boxes(*.expected), describe_unseen(.unseen)
     )]
     TooFewDetections {
         /// Detections.
@@ -357,8 +362,8 @@ pub enum MatchError {
     },
     /// The camera sees more boxes than the file lists.
     #[error(
-        "the camera sees {seen} boxes but the file has {expected}; {}",
-        describe_extra(.extra)
+        "the camera sees {} but the file has {}; {}",
+        boxes(*.seen), boxes(*.expected), describe_extra(.extra)
     )]
     TooManyDetections {
         /// Detections.
@@ -381,7 +386,7 @@ pub enum MatchError {
         /// The detection nearest to fitting it.
         nearest: usize,
         /// That detection.
-        nearest_box: SeenBox,
+        nearest_box: Box<SeenBox>,
         /// Why it does not fit (not empty).
         refusals: Vec<Refusal>,
     },
@@ -399,7 +404,7 @@ pub enum MatchError {
         /// A detection none of them takes.
         left: usize,
         /// That detection.
-        left_box: SeenBox,
+        left_box: Box<SeenBox>,
         /// The box of `boxes` nearest to fitting it.
         nearest: usize,
         /// Why it does not fit that box (not empty).
@@ -464,7 +469,7 @@ pub fn match_boxes(
             index,
             file: file[index],
             nearest,
-            nearest_box: seen[nearest],
+            nearest_box: Box::new(seen[nearest]),
             refusals,
         });
     }
@@ -638,7 +643,7 @@ fn crowded(
         boxes,
         detections,
         left,
-        left_box: seen[left],
+        left_box: Box::new(seen[left]),
         refusals,
     }
 }
@@ -699,9 +704,18 @@ fn ambiguous(
     let sizes: Vec<String> = boxes.iter().map(|&i| file_size(&file[i])).collect();
     let any_split = detections.iter().any(|&j| seen[j].split);
     let tol = cfg.side_tolerance_m(file[boxes[0]].sides_m()[0], any_split);
-    let pronoun = if boxes.len() == 2 { "both" } else { "all" };
+    let (pronoun, either) = if boxes.len() == 2 {
+        ("both", "either")
+    } else {
+        ("all", "any")
+    };
     if sizes.iter().all(|s| *s == sizes[0]) {
-        let _ = write!(why, "they are {pronoun} {}", sizes[0]);
+        let _ = write!(
+            why,
+            "they are {pronoun} {}, within the size tolerance ({} mm) of {either} detection",
+            sizes[0],
+            mm(tol)
+        );
     } else {
         let listed: Vec<String> = boxes
             .iter()
@@ -808,6 +822,11 @@ fn seen_size(s: &SeenBox) -> String {
         mm(s.centre_m[0]),
         mm(s.centre_m[1])
     )
+}
+
+/// `1 box`, `2 boxes`.
+fn boxes(n: usize) -> String {
+    format!("{n} {}", if n == 1 { "box" } else { "boxes" })
 }
 
 /// `a`, `a and b`, `a, b and c`.
@@ -942,6 +961,13 @@ mod tests {
         let mut c = cycle.unwrap_or_default();
         c.sort_unstable();
         assert_eq!(c, [1, 2]);
+        // Only a rotation of all three.
+        let fits = vec![
+            vec![true, true, false],
+            vec![false, true, true],
+            vec![true, false, true],
+        ];
+        assert_eq!(shortest_swap(&fits, &[0, 1, 2]), Some(vec![0, 1, 2]));
         // A triangular pattern has a single assignment.
         let fits = vec![
             vec![true, false, false],
