@@ -154,7 +154,7 @@ impl MatchConfig {
 
     fn validate(&self) -> Result<(), MatchError> {
         let positive = "a finite number above 0";
-        for (field, value, why, ok) in [
+        for (field, value, why, zero_ok) in [
             ("size_tolerance_m", self.size_tolerance_m, positive, false),
             (
                 "size_tolerance_rel",
@@ -176,7 +176,7 @@ impl MatchConfig {
             ),
             ("start_tolerance_m", self.start_tolerance_m, positive, false),
         ] {
-            if !(value.is_finite() && (value > 0.0 || (ok && value == 0.0))) {
+            if !(value.is_finite() && (value > 0.0 || (zero_ok && value == 0.0))) {
                 return Err(MatchError::BadConfig { field, value, why });
             }
         }
@@ -411,7 +411,10 @@ pub enum MatchError {
         refusals: Vec<Refusal>,
     },
     /// More than one assignment is feasible: these boxes can trade detections.
-    #[error("{} could trade {}: {why}", list("box", "boxes", .boxes), list("detection", "detections", .detections))]
+    #[error(
+        "{} could trade {}: {why}",
+        list("box", "boxes", .boxes), list("detection", "detections", .detections)
+    )]
     Ambiguous {
         /// The boxes that swap between two feasible assignments, in file order.
         boxes: Vec<usize>,
@@ -464,13 +467,13 @@ pub fn match_boxes(
         return Err(count_mismatch(seen, file, &fits));
     }
     if let Some(index) = fits.iter().position(|row| !row.contains(&true)) {
-        let (nearest, refusals) = nearest_of(seen.len(), |j| refusals(&seen[j], &file[index], cfg));
+        let (nearest, why) = nearest_of(seen.len(), |j| refusals(&seen[j], &file[index], cfg));
         return Err(MatchError::Unplaceable {
             index,
             file: file[index],
             nearest,
             nearest_box: Box::new(seen[nearest]),
-            refusals,
+            refusals: why,
         });
     }
     let owner = max_matching(&fits);
@@ -637,14 +640,14 @@ fn crowded(
     detections.sort_unstable();
     // The counts are equal and `u` is unmatched, so some detection is too.
     let left = owner.iter().position(Option::is_none).unwrap_or(0);
-    let (n, refusals) = nearest_of(boxes.len(), |k| refusals(&seen[left], &file[boxes[k]], cfg));
+    let (n, why) = nearest_of(boxes.len(), |k| refusals(&seen[left], &file[boxes[k]], cfg));
     MatchError::Crowded {
         nearest: boxes[n],
         boxes,
         detections,
         left,
         left_box: Box::new(seen[left]),
-        refusals,
+        refusals: why,
     }
 }
 
@@ -736,11 +739,20 @@ fn ambiguous(
             (l.min(v), h.max(v))
         });
     if hi - lo > cfg.height_tolerance_m {
-        why.push_str(if cfg.compare_heights {
-            "; their heights differ, but the camera did not measure them"
+        if !cfg.compare_heights {
+            why.push_str(
+                "; their heights differ, but heights are not compared (`compare_heights` is off)",
+            );
+        } else if detections.iter().any(|&j| seen[j].height_m.is_none()) {
+            why.push_str("; their heights differ, but the camera did not measure them all");
         } else {
-            "; their heights differ, but heights are not compared (`compare_heights` is off)"
-        });
+            let _ = write!(
+                why,
+                "; their heights differ, but by less than the height tolerance ({} mm) from \
+                 the heights measured",
+                mm(cfg.height_tolerance_m)
+            );
+        }
     }
     let with_start: Vec<usize> = boxes
         .iter()
@@ -772,7 +784,8 @@ fn ambiguous(
         };
         let _ = write!(
             why,
-            ", and {whose} {is} within the start tolerance ({start_tol} mm) of the detections they trade; "
+            ", and {whose} {is} within the start tolerance ({start_tol} mm) of the detections \
+             they trade; "
         );
         if without.is_empty() {
             why.push_str("give starts nearer the boxes, or place the boxes farther apart");

@@ -141,13 +141,13 @@ fn a_start_near_both_detections_does_not_tell_them_apart_and_the_error_says_whos
 
 #[test]
 fn boxes_of_close_sizes_and_heights_not_compared_are_ambiguous_and_say_so() {
-    // 80 x 60 x 50 and 84 x 60 x 80 mm: a detection of 82 x 60 fits both footprints.
-    let boxes = [file([0.08, 0.06, 0.05]), file([0.084, 0.06, 0.08])];
+    // 80 x 60 x 50 and 84 x 60 x 75 mm: a detection of 82 x 60 fits both footprints.
+    let boxes = [file([0.08, 0.06, 0.05]), file([0.084, 0.06, 0.075])];
     let dets = [seen(0.4, 0.0, 0.082, 0.06), seen(0.6, 0.0, 0.082, 0.06)];
     assert_eq!(
         message(match_boxes(&dets, &boxes, &CFG)),
         "boxes 0 and 1 could trade detections 0 and 1: boxes 0 (80 x 60 x 50 mm) and 1 \
-         (84 x 60 x 80 mm) fit each other's detections within the size tolerance (6.4 mm); \
+         (84 x 60 x 75 mm) fit each other's detections within the size tolerance (6.4 mm); \
          their heights differ, but heights are not compared (`compare_heights` is off), and the \
          file gives neither a start; give a start for one of them"
     );
@@ -160,6 +160,25 @@ fn boxes_of_close_sizes_and_heights_not_compared_are_ambiguous_and_say_so() {
     dets[0].height_m = Some(0.078);
     dets[1].height_m = Some(0.052);
     assert_eq!(match_boxes(&dets, &boxes, &cfg), Ok(vec![1, 0]));
+    // Unless a height is not measured, or both are halfway between.
+    let clause = |dets: &[SeenBox]| {
+        let m = message(match_boxes(dets, &boxes, &cfg));
+        m.split("; ").nth(1).unwrap_or_default().to_owned()
+    };
+    dets[0].height_m = None;
+    dets[1].height_m = Some(0.0625);
+    assert_eq!(
+        clause(&dets),
+        "their heights differ, but the camera did not measure them all, and the file gives \
+         neither a start"
+    );
+    dets[0].height_m = Some(0.0625);
+    dets[1].height_m = Some(0.0625);
+    assert_eq!(
+        clause(&dets),
+        "their heights differ, but by less than the height tolerance (15 mm) from the heights \
+         measured, and the file gives neither a start"
+    );
 }
 
 #[test]
@@ -510,7 +529,10 @@ proptest! {
             (0usize..3, 0usize..3, proptest::option::of((0usize..3, 0usize..2))),
             0..=6,
         ),
-        dets in proptest::collection::vec((0usize..3, 0usize..3, 0usize..3, 0usize..2, any::<bool>()), 6),
+        dets in proptest::collection::vec(
+            (0usize..3, 0usize..3, 0usize..3, 0usize..2, any::<bool>()),
+            6,
+        ),
     ) {
         // Lengths 5 mm apart (within tolerance of their neighbours), positions 8 cm apart.
         let len = |k: usize| 0.08 + 0.005 * k as f64;
