@@ -448,6 +448,30 @@ impl slp_hal::Error for MatchError {
 ///
 /// # Real-time
 /// Allocates; meant for the first observation, not a control loop.
+///
+/// # Examples
+/// ```
+/// use slp_perception::lab_match::{FileBox, MatchConfig, SeenBox, match_boxes};
+///
+/// let file = [
+///     FileBox { size_m: [0.10, 0.06, 0.05], start_m: None },
+///     FileBox { size_m: [0.08, 0.08, 0.05], start_m: None },
+/// ];
+/// let seen = |x: f64, l: f64, w: f64| SeenBox {
+///     centre_m: [x, 0.0],
+///     length_m: l,
+///     width_m: w,
+///     height_m: None,
+///     split: false,
+/// };
+/// let dets = [seen(0.55, 0.081, 0.079), seen(0.38, 0.101, 0.060)];
+/// let det_of = match_boxes(&dets, &file, &MatchConfig::default())?;
+/// assert_eq!(det_of, [1, 0]);
+/// // The labeller's rough positions: the matched detections' centres, in file order.
+/// let labels: Vec<[f64; 2]> = det_of.iter().map(|&j| dets[j].centre_m).collect();
+/// assert_eq!(labels, [[0.38, 0.0], [0.55, 0.0]]);
+/// # Ok::<(), slp_perception::MatchError>(())
+/// ```
 pub fn match_boxes(
     seen: &[SeenBox],
     file: &[FileBox],
