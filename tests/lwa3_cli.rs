@@ -11,7 +11,7 @@ use slp_hal::{Arm, JointVec, SimClock};
 #[test]
 fn probe_of_the_emulated_arm_lists_seven_modules_with_the_urdf_limits() {
     let model = lwa3_model().unwrap();
-    let (mut arm, _clock) = emulated_arm(&model, &JointVec::zeros(), 250.0).unwrap();
+    let (mut arm, _clock) = emulated_arm(&model, &JointVec::zeros(), 250.0, None).unwrap();
     arm.configure().unwrap();
     for (i, p) in arm.probes().iter().enumerate() {
         assert_eq!(usize::from(p.id), i + 1);
@@ -97,7 +97,7 @@ fn the_realtime_emulated_arm_runs_under_the_realtime_runner() {
         .unwrap()
         .q;
     // A generous watchdog: this shared machine stalls threads for tens of ms at times.
-    let (arm, clock) = emulated_arm_realtime(&model, &q0, 250.0, 2_000).unwrap();
+    let (arm, clock) = emulated_arm_realtime(&model, &q0, 250.0, 2_000, None).unwrap();
     let mut arm = slp_hal::Limited::new(arm);
     arm.configure().unwrap();
     arm.activate().unwrap();
@@ -120,4 +120,110 @@ fn the_realtime_emulated_arm_runs_under_the_realtime_runner() {
     assert_eq!(s.fault, None, "{s:?}");
     assert_eq!(s.ticks, 50);
     assert!(arm.inner().cycles() >= 50);
+}
+
+/// `slp ARGS` with its exit status and standard error.
+fn slp(args: &[&str]) -> (Option<i32>, String) {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_slp"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// The bundled motor constants with module 1's torque constant doubled, written to a file of
+/// this test's own.
+fn doubled_motors_file(tag: &str) -> (std::path::PathBuf, slp_hal::lwa3::MotorTable) {
+    let text = include_str!("../config/lwa3-motors.toml").replacen(
+        "torque_constant_nm_a = 0.23125",
+        "torque_constant_nm_a = 0.4625",
+        1,
+    );
+    let path = std::env::temp_dir().join(format!("slp-motors-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&path, &text).unwrap();
+    let table =
+        slp_hal::lwa3::MotorTable::load(&path, &slp_hal::lwa3::consts::LWA3_MODULE_IDS).unwrap();
+    (path, table)
+}
+
+/// A lab's motor constants reach the driver the rig builds (here: the emulated arm's).
+#[test]
+fn a_motors_table_reaches_the_driver() {
+    let model = lwa3_model().unwrap();
+    let (path, table) = doubled_motors_file("rig");
+    let (arm, _clock) = emulated_arm(&model, &JointVec::zeros(), 250.0, Some(table)).unwrap();
+    assert_eq!(arm.motors(), table.modules());
+    let (bundled, _clock) = emulated_arm(&model, &JointVec::zeros(), 250.0, None).unwrap();
+    assert_eq!(
+        arm.motors()[0].torque_constant_nm_a,
+        2.0 * bundled.motors()[0].torque_constant_nm_a
+    );
+    let _ = std::fs::remove_file(path);
+}
+
+/// `--motors FILE` on the commands that drive an LWA3: a good file runs the scripted push on the
+/// emulated arm; a missing or broken file, or the flag beside the simulator, is bad input
+/// (exit 2) with the reason.
+#[test]
+fn motors_files_are_taken_by_the_lwa3_commands_and_bad_ones_refused() {
+    let (good, _) = doubled_motors_file("cli");
+    let good = good.to_str().unwrap();
+    let (code, err) = slp(&[
+        "track",
+        "--scenario",
+        "one-box",
+        "--json",
+        "--backend",
+        "lwa3",
+        "--motors",
+        good,
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let broken =
+        std::env::temp_dir().join(format!("slp-motors-broken-{}.toml", std::process::id()));
+    std::fs::write(
+        &broken,
+        include_str!("../config/lwa3-motors.toml").replacen(
+            "gear_ratio = 160.0",
+            "gear_ratio = -1.0",
+            1,
+        ),
+    )
+    .unwrap();
+    let broken = broken.to_str().unwrap();
+    let lwa3 = ["--backend", "lwa3", "--motors"];
+    for (args, says) in [
+        (
+            vec!["track", lwa3[0], lwa3[1], lwa3[2], "/no/such/motors.toml"],
+            "/no/such/motors.toml",
+        ),
+        (
+            vec!["track", lwa3[0], lwa3[1], lwa3[2], broken],
+            "gear_ratio",
+        ),
+        (
+            vec!["run", "--scripted", lwa3[0], lwa3[1], lwa3[2], broken],
+            "gear_ratio",
+        ),
+        (
+            vec!["node", "control", lwa3[0], lwa3[1], lwa3[2], broken],
+            "gear_ratio",
+        ),
+        (
+            vec!["can", "bench", "--emulated", "--motors", broken],
+            "gear_ratio",
+        ),
+        (vec!["track", "--motors", good], "--backend lwa3"),
+        (vec!["run", "--motors", good], "--backend lwa3"),
+        (vec!["node", "control", "--motors", good], "--backend lwa3"),
+    ] {
+        let (code, err) = slp(&args);
+        assert_eq!(code, Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_file(good);
+    let _ = std::fs::remove_file(broken);
 }

@@ -9,7 +9,7 @@ use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_control::runner::{Pacing, Runner, RunnerCommand, RunnerConfig};
 use slp_control::{Controller, RobotModel, Trajectory};
-use slp_hal::lwa3::{EmulatedBus, Lwa3, emulated_lwa3};
+use slp_hal::lwa3::{EmulatedBus, Lwa3, Lwa3Config, emulated_lwa3};
 use slp_hal::{Arm, CartesianWaypoint, JointVec, Limited, SimClock};
 
 mod common;
@@ -25,7 +25,9 @@ fn q_start(model: &RobotModel, p: Vector3<f64>) -> JointVec {
 fn make_lwa3_at(clock: SimClock, p: Vector3<f64>) -> Lwa3<EmulatedBus<SimClock>> {
     let model = RobotModel::lwa3().unwrap();
     let q0 = q_start(&model, p);
-    emulated_lwa3(model.joint_names(), model.limits, &q0, clock, RATE_HZ).unwrap()
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = RATE_HZ;
+    emulated_lwa3(cfg, &q0, clock).unwrap()
 }
 
 fn make_lwa3() -> Lwa3<EmulatedBus<SimClock>> {
@@ -142,7 +144,7 @@ fn the_scripted_push_of_slp_track_tracks_within_the_simulators_bound_on_the_emul
     )
     .unwrap();
     // What `slp track --backend lwa3 --can emulated` runs.
-    let (arm, clock) = slp::runtime::rig::emulated_arm(&model, &q_home, RATE_HZ).unwrap();
+    let (arm, clock) = slp::runtime::rig::emulated_arm(&model, &q_home, RATE_HZ, None).unwrap();
     let mut arm = Limited::new(arm);
     arm.configure().unwrap();
     arm.activate().unwrap();

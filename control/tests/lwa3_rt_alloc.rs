@@ -16,7 +16,7 @@ use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, WallClock};
 use slp_control::{Controller, RobotModel, Trajectory};
 use slp_hal::alloc_count::{CountingAlloc, arm, count};
-use slp_hal::lwa3::{EmulatedBus, Lwa3, emulated_lwa3};
+use slp_hal::lwa3::{EmulatedBus, Lwa3, Lwa3Config, emulated_lwa3};
 use slp_hal::{
     Arm, ArmCommand, ArmInfo, ArmState, CartesianWaypoint, Clock, JointVec, Lifecycle, Limited,
     SimClock,
@@ -113,14 +113,9 @@ fn lwa3_runner(
     let cfg = ControllerConfig::default();
     let checked = check_trajectory(&ik, &cfg, trajectory(&ik, &q0), &q0).unwrap();
     let clock = SimClock::new();
-    let lwa3 = emulated_lwa3(
-        model.joint_names(),
-        model.limits,
-        &q0,
-        clock.clone(),
-        RATE_HZ,
-    )
-    .unwrap();
+    let mut lwa3_cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    lwa3_cfg.control_rate_hz = RATE_HZ;
+    let lwa3 = emulated_lwa3(lwa3_cfg, &q0, clock.clone()).unwrap();
     let mut arm_ = Marking {
         inner: Limited::new(lwa3),
         marks: Vec::with_capacity(20_000),

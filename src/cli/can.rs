@@ -80,10 +80,26 @@ pub enum CanCommand {
         currents: Vec<u8>,
         /// The modules' motor constants (default: the bundled, unverified
         /// `config/lwa3-motors.toml`).
-        #[arg(long)]
-        motors: Option<std::path::PathBuf>,
+        #[arg(long, value_name = "FILE", value_parser = parse_motors)]
+        motors: Option<MotorTable>,
     },
 }
+
+/// `--motors FILE`: the LWA3 modules' motor constants, in the form of `config/lwa3-motors.toml`,
+/// for module ids 1..=7 (a file that does not read or parse is bad input, with its line).
+///
+/// # Errors
+/// The reason the file cannot be used.
+pub(crate) fn parse_motors(path: &str) -> Result<MotorTable, String> {
+    MotorTable::load(
+        std::path::Path::new(path),
+        &slp_hal::lwa3::consts::LWA3_MODULE_IDS,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// Why `--motors FILE` is refused beside the simulator's arm.
+pub(crate) const MOTORS_NEED_LWA3: &str = "--motors FILE is for --backend lwa3 (the modules' motor constants); the simulator's arm has none";
 
 /// Runs one `slp can` subcommand.
 pub fn run(cmd: CanCommand) -> ExitCode {
@@ -104,16 +120,6 @@ pub fn run(cmd: CanCommand) -> ExitCode {
             currents,
             motors,
         } => {
-            let motors = match motors
-                .map(|p| MotorTable::load(&p, &slp_hal::lwa3::consts::LWA3_MODULE_IDS))
-                .transpose()
-            {
-                Ok(m) => m,
-                Err(e) => {
-                    eprintln!("slp can bench: {e}");
-                    return ExitCode::from(EXIT_BAD_INPUT);
-                }
-            };
             let plan = BenchPlan {
                 cycles,
                 ack_timeout_ns: ack_timeout_us * 1000,
@@ -251,7 +257,7 @@ fn probe(ifname: &str, json: bool) -> ExitCode {
         }
     };
     let rows = if ifname == "emulated" {
-        let (mut arm, _clock) = match emulated_arm(&model, &JointVec::zeros(), 250.0) {
+        let (mut arm, _clock) = match emulated_arm(&model, &JointVec::zeros(), 250.0, None) {
             Ok(a) => a,
             Err(e) => {
                 eprintln!("slp can probe: {e}");
@@ -262,7 +268,7 @@ fn probe(ifname: &str, json: bool) -> ExitCode {
     } else {
         #[cfg(target_os = "linux")]
         {
-            let mut arm = match socketcan_arm(&model, ifname, 250.0) {
+            let mut arm = match socketcan_arm(&model, ifname, 250.0, None) {
                 Ok(a) => a,
                 Err(e) => {
                     eprintln!("slp can probe: {e}");

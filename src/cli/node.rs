@@ -69,6 +69,10 @@ pub enum NodeCommand {
         /// With --backend lwa3: the CAN interface, or `emulated`.
         #[arg(long, default_value = "emulated")]
         can: String,
+        /// With --backend lwa3: the modules' motor constants (default: the bundled, unverified
+        /// `config/lwa3-motors.toml`).
+        #[arg(long, value_name = "FILE", value_parser = crate::cli::can::parse_motors)]
+        motors: Option<slp_hal::lwa3::MotorTable>,
         /// Common arguments.
         #[command(flatten)]
         common: CommonArgs,
@@ -162,6 +166,7 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
         NodeCommand::Control {
             backend,
             can,
+            motors,
             realtime,
             no_rt,
             spin_us,
@@ -173,9 +178,13 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             opts.rig.request_rt = !no_rt;
             opts.rig.spin_us = *spin_us;
             opts.rig.backend = match backend {
+                Backend::Sim if motors.is_some() => {
+                    return Err(Ok(crate::cli::can::MOTORS_NEED_LWA3.into()));
+                }
                 Backend::Sim => BackendSpec::Sim,
                 Backend::Lwa3 => BackendSpec::Lwa3 { can: can.clone() },
             };
+            opts.rig.motors = *motors;
             let s = scenario()?;
             run_backend_control(&s, &opts)
                 .map(|(r, _)| NodeReport::Control(r))

@@ -41,6 +41,10 @@ pub(crate) struct TrackArgs {
     /// module emulator.
     #[arg(long, default_value = "emulated")]
     can: String,
+    /// With --backend lwa3: the modules' motor constants (default: the bundled, unverified
+    /// `config/lwa3-motors.toml`), which turn their currents into joint torques.
+    #[arg(long, value_name = "FILE", value_parser = crate::cli::can::parse_motors)]
+    motors: Option<slp_hal::lwa3::MotorTable>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -114,7 +118,7 @@ pub(crate) fn run_track(
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
-    if !check_faults(faults, args, scenario.boxes.len()) {
+    if !check_faults(faults, args, scenario.boxes.len()) || !check_motors(args) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     if is_run && !args.json {
@@ -197,8 +201,18 @@ pub(crate) fn run_track(
     }
 }
 
+/// `--motors` belongs to the LWA3: refused, with a message, beside the simulator's arm.
+fn check_motors(args: &TrackArgs) -> bool {
+    let ok = args.motors.is_none() || args.backend == BackendArg::Lwa3;
+    if !ok {
+        eprintln!("slp: {}", crate::cli::can::MOTORS_NEED_LWA3);
+    }
+    ok
+}
+
 fn track_options(args: &TrackArgs) -> RigOptions {
     RigOptions {
+        motors: args.motors,
         realtime: args.realtime,
         seed: args.seed,
         request_rt: !args.no_rt,
@@ -218,6 +232,9 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
         eprintln!(
             "slp: the mission needs the overhead camera, which only the simulator has here; on an LWA3 use `slp run --scripted --backend lwa3` (one push through the nodes) or `slp track --backend lwa3`"
         );
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
+    if !check_motors(t) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     let scenario = match Scenario::resolve(&t.scenario) {

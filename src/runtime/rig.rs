@@ -9,7 +9,7 @@ use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_hal::lwa3::{
     BusClock, EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, Lwa3, Lwa3Config, Lwa3Error,
-    consts::state, emulated_lwa3,
+    MotorTable, consts::state, emulated_lwa3,
 };
 use slp_hal::{
     Arm, ArmFault, Clock, ErrorKind, Faulty, JointVec, Limited, MonotonicClock, PlanarPose,
@@ -68,6 +68,9 @@ pub struct RigOptions {
     pub spin_us: u64,
     /// Which arm.
     pub backend: BackendSpec,
+    /// The LWA3 modules' motor constants; `None`: the bundled `config/lwa3-motors.toml`
+    /// (unverified placeholders). The simulator ignores them.
+    pub motors: Option<MotorTable>,
 }
 
 impl Default for RigOptions {
@@ -78,6 +81,7 @@ impl Default for RigOptions {
             request_rt: true,
             spin_us: 200,
             backend: BackendSpec::Sim,
+            motors: None,
         }
     }
 }
@@ -224,16 +228,20 @@ pub fn emulated_arm(
     model: &RobotModel,
     q0: &JointVec,
     rate_hz: f64,
+    motors: Option<MotorTable>,
 ) -> Result<(Lwa3<EmulatedBus<SimClock>>, SimClock), Lwa3Error> {
     let clock = SimClock::new();
-    let arm = emulated_lwa3(
-        model.joint_names(),
-        model.limits,
-        q0,
-        clock.clone(),
-        rate_hz,
-    )?;
+    let arm = emulated_lwa3(lwa3_config(model, rate_hz, motors), q0, clock.clone())?;
     Ok((arm, clock))
+}
+
+/// The driver's settings for `model`'s arm streaming at `rate_hz`, with `motors` (`None`: the
+/// bundled constants).
+fn lwa3_config(model: &RobotModel, rate_hz: f64, motors: Option<MotorTable>) -> Lwa3Config {
+    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    cfg.control_rate_hz = rate_hz;
+    cfg.motors = motors;
+    cfg
 }
 
 /// The LWA3 on the in-process emulator at `q0`, on the wall clock: wire times and reply latencies
@@ -248,12 +256,12 @@ pub fn emulated_arm_realtime(
     q0: &JointVec,
     rate_hz: f64,
     watchdog_ms: u64,
+    motors: Option<MotorTable>,
 ) -> Result<(Lwa3<EmulatedBus<MonotonicClock>>, MonotonicClock), Lwa3Error> {
     let mut emu = EmulatorConfig::lwa3(&model.limits, q0);
     emu.watchdog_timeout_ns = watchdog_ms * 1_000_000;
     let bus = EmulatedBus::new(emu, MonotonicClock, EmulatedPacing::FreeRunning);
-    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
-    cfg.control_rate_hz = rate_hz;
+    let cfg = lwa3_config(model, rate_hz, motors);
     Ok((Lwa3::new(bus, cfg)?, MonotonicClock))
 }
 
@@ -267,11 +275,11 @@ pub fn socketcan_arm(
     model: &RobotModel,
     ifname: &str,
     rate_hz: f64,
+    motors: Option<MotorTable>,
 ) -> Result<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>, String> {
     let bus = slp_hal::lwa3::socketcan::SocketCanBus::open(ifname)
         .map_err(|e| format!("CAN interface {ifname}: {e}"))?;
-    let mut cfg = Lwa3Config::new(model.joint_names(), model.limits);
-    cfg.control_rate_hz = rate_hz;
+    let cfg = lwa3_config(model, rate_hz, motors);
     Lwa3::new(bus, cfg).map_err(|e| e.to_string())
 }
 
@@ -399,7 +407,7 @@ impl Rig {
                 Built::Sim(Box::new(arm), clock)
             }
             BackendSpec::Lwa3 { can } if can == "emulated" => emulated(&robot, opts, faults)?,
-            BackendSpec::Lwa3 { can } => socketcan(&robot, can, faults)?,
+            BackendSpec::Lwa3 { can } => socketcan(&robot, can, opts.motors, faults)?,
         };
         Ok((
             Self {
@@ -477,14 +485,15 @@ fn emulated(robot: &Robot, opts: &RigOptions, faults: &[FaultSpec]) -> Result<Bu
             &robot.q_home,
             LWA3_RATE_HZ,
             EMULATED_WATCHDOG_MS,
+            opts.motors,
         )
         .map_err(lwa3_err)?;
         let t0 = schedule_can_faults(&mut arm, faults)?;
         let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
         Ok(Built::EmulatedRealtime(Box::new(arm), clock))
     } else {
-        let (mut arm, clock) =
-            emulated_arm(&robot.model, &robot.q_home, LWA3_RATE_HZ).map_err(lwa3_err)?;
+        let (mut arm, clock) = emulated_arm(&robot.model, &robot.q_home, LWA3_RATE_HZ, opts.motors)
+            .map_err(lwa3_err)?;
         let t0 = schedule_can_faults(&mut arm, faults)?;
         let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
         Ok(Built::EmulatedLockstep(Box::new(arm), clock))
@@ -492,7 +501,12 @@ fn emulated(robot: &Robot, opts: &RigOptions, faults: &[FaultSpec]) -> Result<Bu
 }
 
 /// The LWA3 on CAN interface `can`, behind the limits; no fault is ever injected into it.
-fn socketcan(robot: &Robot, can: &str, faults: &[FaultSpec]) -> Result<Built, RigError> {
+fn socketcan(
+    robot: &Robot,
+    can: &str,
+    motors: Option<MotorTable>,
+    faults: &[FaultSpec],
+) -> Result<Built, RigError> {
     if let Some(f) = faults.first() {
         return Err(RigError::Fault {
             message: format!(
@@ -503,13 +517,13 @@ fn socketcan(robot: &Robot, can: &str, faults: &[FaultSpec]) -> Result<Built, Ri
     }
     #[cfg(target_os = "linux")]
     {
-        let arm = socketcan_arm(&robot.model, can, LWA3_RATE_HZ)
+        let arm = socketcan_arm(&robot.model, can, LWA3_RATE_HZ, motors)
             .map_err(|message| RigError::Lwa3 { message })?;
         Ok(Built::SocketCan(Box::new(Limited::new(arm))))
     }
     #[cfg(not(target_os = "linux"))]
     {
-        let _ = robot;
+        let _ = (robot, motors);
         Err(RigError::Lwa3 {
             message: format!("CAN interface {can}: SocketCAN needs Linux"),
         })

@@ -28,29 +28,25 @@ pub use emulator::{
 };
 pub use motors::{MotorConstants, MotorTable, MotorTableError};
 
-use crate::{JointLimits, JointVec, N_JOINTS};
+use crate::JointVec;
 
-/// The LWA3 driver on an in-process emulated chain at `q0`, on `clock`, in lockstep at
-/// `rate_hz` (each cycle takes one period of the clock, as if the host slept to its deadline).
-/// What `slp track --backend lwa3 --can emulated` and the tests use. The arm is returned
-/// unconfigured.
+/// The LWA3 driver with `cfg` on an in-process emulated chain at `q0` (modules with
+/// `cfg.expected_limits`), on `clock`, in lockstep at `cfg.control_rate_hz` (each cycle takes
+/// one period of the clock, as if the host slept to its deadline). What `slp track --backend
+/// lwa3 --can emulated` and the tests use. The arm is returned unconfigured.
 ///
 /// # Errors
-/// Never with the default module ids; the `Result` is the driver constructor's.
+/// As the driver's constructor (never with [`Lwa3Config::new`]'s settings).
 pub fn emulated_lwa3<C: BusClock + Send>(
-    joint_names: [String; N_JOINTS],
-    limits: JointLimits,
+    cfg: Lwa3Config,
     q0: &JointVec,
     clock: C,
-    rate_hz: f64,
 ) -> Result<Lwa3<EmulatedBus<C>>, Lwa3Error> {
-    let period_ns = (1e9 / rate_hz).round() as u64;
+    let period_ns = (1e9 / cfg.control_rate_hz).round() as u64;
     let bus = EmulatedBus::new(
-        EmulatorConfig::lwa3(&limits, q0),
+        EmulatorConfig::lwa3(&cfg.expected_limits, q0),
         clock,
         EmulatedPacing::Lockstep { period_ns },
     );
-    let mut cfg = Lwa3Config::new(joint_names, limits);
-    cfg.control_rate_hz = rate_hz;
     Lwa3::new(bus, cfg)
 }
