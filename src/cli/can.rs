@@ -81,7 +81,7 @@ pub enum CanCommand {
         /// The modules' motor constants (default: the bundled, unverified
         /// `config/lwa3-motors.toml`).
         #[arg(long, value_name = "FILE", value_parser = parse_motors)]
-        motors: Option<MotorTable>,
+        motors: Option<Box<MotorTable>>,
     },
 }
 
@@ -90,11 +90,12 @@ pub enum CanCommand {
 ///
 /// # Errors
 /// The reason the file cannot be used.
-pub(crate) fn parse_motors(path: &str) -> Result<MotorTable, String> {
+pub(crate) fn parse_motors(path: &str) -> Result<Box<MotorTable>, String> {
     MotorTable::load(
         std::path::Path::new(path),
         &slp_hal::lwa3::consts::LWA3_MODULE_IDS,
     )
+    .map(Box::new)
     .map_err(|e| e.to_string())
 }
 
@@ -125,7 +126,7 @@ pub fn run(cmd: CanCommand) -> ExitCode {
                 ack_timeout_ns: ack_timeout_us * 1000,
                 pipelined,
                 currents,
-                motors,
+                motors: motors.as_deref().copied(),
             };
             bench(can.as_deref(), &plan, watchdog_ms * 1_000_000)
         }

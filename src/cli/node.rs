@@ -72,7 +72,7 @@ pub enum NodeCommand {
         /// With --backend lwa3: the modules' motor constants (default: the bundled, unverified
         /// `config/lwa3-motors.toml`).
         #[arg(long, value_name = "FILE", value_parser = crate::cli::can::parse_motors)]
-        motors: Option<slp_hal::lwa3::MotorTable>,
+        motors: Option<Box<slp_hal::lwa3::MotorTable>>,
         /// Common arguments.
         #[command(flatten)]
         common: CommonArgs,
@@ -184,7 +184,7 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 Backend::Sim => BackendSpec::Sim,
                 Backend::Lwa3 => BackendSpec::Lwa3 { can: can.clone() },
             };
-            opts.rig.motors = *motors;
+            opts.rig.motors = motors.as_deref().copied();
             let s = scenario()?;
             run_backend_control(&s, &opts)
                 .map(|(r, _)| NodeReport::Control(r))

@@ -44,7 +44,7 @@ pub(crate) struct TrackArgs {
     /// With --backend lwa3: the modules' motor constants (default: the bundled, unverified
     /// `config/lwa3-motors.toml`), which turn their currents into joint torques.
     #[arg(long, value_name = "FILE", value_parser = crate::cli::can::parse_motors)]
-    motors: Option<slp_hal::lwa3::MotorTable>,
+    motors: Option<Box<slp_hal::lwa3::MotorTable>>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -212,7 +212,7 @@ fn check_motors(args: &TrackArgs) -> bool {
 
 fn track_options(args: &TrackArgs) -> RigOptions {
     RigOptions {
-        motors: args.motors,
+        motors: args.motors.as_deref().copied(),
         realtime: args.realtime,
         seed: args.seed,
         request_rt: !args.no_rt,
