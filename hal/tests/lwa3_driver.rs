@@ -720,3 +720,30 @@ fn pipelined_faults_halt_and_name_the_module() {
         }
     }
 }
+
+/// Driven into a soft limit through the limits wrapper, a joint stops short of it: the module
+/// raises BEYOND_SOFT and stops the arm when it passes its soft limit by any amount, and its
+/// servo decelerates at its own rate, so the arm's limits lie inside the modules'.
+#[test]
+fn a_joint_driven_to_its_soft_limit_stops_short_without_faulting_the_module() {
+    let mut a = slp_hal::Limited::new(active());
+    let hi = limits().pos_max_rad[3];
+    let margin = a.inner().config().soft_limit_margin_rad;
+    assert!((a.info().limits.pos_max_rad[3] - (hi - margin)).abs() < 1e-12);
+    let mut toward = JointVec::zeros();
+    toward[3] = 0.5;
+    let mut st = ArmState::default();
+    // 0.97 rad at 0.5 rad/s: 2 s to the limit, 3 s of pressing against it.
+    for _ in 0..1250 {
+        a.read(&mut st).unwrap();
+        a.write(&ArmCommand::velocity(toward)).unwrap();
+    }
+    let view = a.inner().bus().emulator().module(4).unwrap();
+    assert!(!view.state.has(state::ERROR), "{:?}", view.state);
+    assert!(
+        view.q_rad < hi && view.q_rad > hi - 2.0 * margin,
+        "{}",
+        view.q_rad
+    );
+    assert!(st.qd_rad_s[3].abs() < 1e-3, "{}", st.qd_rad_s[3]);
+}

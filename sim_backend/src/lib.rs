@@ -2,7 +2,8 @@
 //! from the same URDF model the controller uses ([`slp_control::RobotModel`]), the table, the
 //! scenario's boxes with Coulomb friction and the hinges between them ([`Sim`]); the arm behind
 //! the hal [`slp_hal::Arm`] trait ([`SimArm`], stepped in lockstep: one `write` is one physics
-//! step); and scenario files ([`scenario`]).
+//! step); the simulated lab ([`LabPlant`]: the world as the joints of the emulated LWA3 chain,
+//! behind the M5 protocol); and scenario files ([`scenario`]).
 //!
 //! It is not a controller, a planner or a perception stack: nothing here decides motion. The
 //! truth accessors ([`Sim::box_pose`], [`Sim::pusher_position_world`], ...) exist for tests,
@@ -21,6 +22,8 @@ pub mod camera;
 mod error;
 #[cfg(feature = "physics")]
 mod friction;
+#[cfg(feature = "physics")]
+pub mod lab;
 pub mod scenario;
 pub mod support;
 #[cfg(feature = "physics")]
@@ -34,6 +37,8 @@ pub use arm::SimArm;
 pub use camera::{Scene, SimCamera};
 #[cfg(feature = "physics")]
 pub use error::SimError;
+#[cfg(feature = "physics")]
+pub use lab::LabPlant;
 #[cfg(feature = "physics")]
 pub use tap::{SceneReader, SceneTap, TapScene, scene_tap};
 #[cfg(feature = "physics")]

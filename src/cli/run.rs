@@ -10,7 +10,7 @@ use slp_sim::scenario::Scenario;
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::nodes::mission::MissionOutcome;
-use crate::runtime::rig::{BackendSpec, RigOptions};
+use crate::runtime::rig::{BackendSpec, CAN_EMULATED, CAN_SIM_LAB, RigOptions};
 use crate::runtime::run::RunReport;
 use crate::runtime::track::track;
 
@@ -37,8 +37,9 @@ pub(crate) struct TrackArgs {
     /// Which arm: the rapier simulator, or the Schunk LWA3 over CAN (see --can).
     #[arg(long, value_enum, default_value_t = BackendArg::Sim)]
     backend: BackendArg,
-    /// With --backend lwa3: the CAN interface (e.g. can0), or `emulated` for the in-process
-    /// module emulator.
+    /// With --backend lwa3: the CAN interface (e.g. can0); `emulated` for the in-process
+    /// module emulator (no boxes); `sim-lab` for the simulated lab (the emulated modules' joints
+    /// are the simulator's arm, among the scenario's boxes, seen by its camera).
     #[arg(long, default_value = "emulated")]
     can: String,
     /// With --backend lwa3: the modules' motor constants (default: the bundled, unverified
@@ -82,7 +83,8 @@ fn check_faults(faults: &[crate::runtime::faults::FaultSpec], t: &TrackArgs, box
     use crate::runtime::faults::Target;
     let target = match t.backend {
         BackendArg::Sim => Target::Sim { boxes },
-        BackendArg::Lwa3 if t.can == "emulated" => Target::EmulatedLwa3,
+        BackendArg::Lwa3 if t.can == CAN_EMULATED => Target::EmulatedLwa3,
+        BackendArg::Lwa3 if t.can == CAN_SIM_LAB => Target::SimLab { boxes },
         BackendArg::Lwa3 => Target::RealArm,
     };
     match crate::runtime::faults::check_target(faults, target) {
@@ -228,9 +230,9 @@ fn track_options(args: &TrackArgs) -> RigOptions {
 
 pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
     let t = &args.track;
-    if t.backend != BackendArg::Sim {
+    if !track_options(t).backend.has_scene() {
         eprintln!(
-            "slp: the mission needs the overhead camera, which only the simulator has here; on an LWA3 use `slp run --scripted --backend lwa3` (one push through the nodes) or `slp track --backend lwa3`"
+            "slp: the mission needs the overhead camera; on the LWA3 driver only the simulated lab (`--backend lwa3 --can {CAN_SIM_LAB}`) has one here (a lab camera is not wired into the mission yet); on an arm use `slp run --scripted --backend lwa3` (one push through the nodes) or `slp track --backend lwa3`"
         );
         return ExitCode::from(EXIT_BAD_INPUT);
     }

@@ -389,6 +389,11 @@ pub enum Target {
     },
     /// The in-process emulated LWA3 (no boxes, no camera).
     EmulatedLwa3,
+    /// The LWA3 driver on the simulated lab, with `boxes` boxes: every fault can be injected.
+    SimLab {
+        /// Boxes of the scenario.
+        boxes: usize,
+    },
     /// A real arm on a CAN interface: nothing may be injected.
     RealArm,
 }
@@ -408,11 +413,12 @@ pub fn check_target(faults: &[FaultSpec], target: Target) -> Result<(), FaultPar
             (Target::Sim { .. }, f) if f.needs_emulated_can() => {
                 Some("needs the emulated LWA3: --backend lwa3 --can emulated".to_string())
             }
-            (Target::Sim { boxes }, FaultSpec::Knock { box_index, .. }) if *box_index >= boxes => {
-                Some(format!(
-                    "there is no box {box_index}: the scenario has {boxes} (ids from 0)"
-                ))
-            }
+            (
+                Target::Sim { boxes } | Target::SimLab { boxes },
+                FaultSpec::Knock { box_index, .. },
+            ) if *box_index >= boxes => Some(format!(
+                "there is no box {box_index}: the scenario has {boxes} (ids from 0)"
+            )),
             (Target::EmulatedLwa3, FaultSpec::Knock { .. }) => {
                 Some("needs the simulator: the emulated LWA3 has no boxes".to_string())
             }

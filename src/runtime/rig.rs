@@ -8,15 +8,15 @@ use slp_control::RobotModel;
 use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_hal::lwa3::{
-    BusClock, EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, Lwa3, Lwa3Config, Lwa3Error,
-    MotorTable, consts::state, emulated_lwa3,
+    BusClock, EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, JointPlant, Lwa3, Lwa3Config,
+    Lwa3Error, MotorTable, consts::state, emulated_lwa3, emulated_lwa3_on,
 };
 use slp_hal::{
     Arm, ArmFault, Clock, ErrorKind, Faulty, JointVec, Limited, MonotonicClock, PlanarPose,
     ScheduledFault, SimClock,
 };
 use slp_sim::scenario::Scenario;
-use slp_sim::{SceneReader, Sim, SimArm, SimConfig};
+use slp_sim::{LabPlant, SceneReader, Sim, SimArm, SimConfig};
 
 use crate::runtime::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
 
@@ -30,16 +30,24 @@ const HOME_CLEARANCE_M: f64 = 0.08;
 /// The emulated modules' watchdog timeout with real-time pacing, ms (the emulator's default).
 const EMULATED_WATCHDOG_MS: u64 = 100;
 
+/// The CAN "interface" of the in-process module emulator alone (no boxes).
+pub const CAN_EMULATED: &str = "emulated";
+
+/// The CAN "interface" of the simulated lab: the in-process module emulator whose joints are the
+/// simulator's arm, with the scenario's table, boxes and camera.
+pub const CAN_SIM_LAB: &str = "sim-lab";
+
 /// Which arm the stack drives.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub enum BackendSpec {
     /// The rapier simulator (arm, table and boxes).
     #[default]
     Sim,
-    /// The Schunk LWA3 driver on a CAN interface, or `emulated` for the in-process module
-    /// emulator (no boxes: a push moves through empty space).
+    /// The Schunk LWA3 driver on a CAN interface; [`CAN_EMULATED`] for the in-process module
+    /// emulator (no boxes: a push moves through empty space); [`CAN_SIM_LAB`] for the simulated
+    /// lab (the emulator's joints are the simulator's arm, among the scenario's boxes).
     Lwa3 {
-        /// Interface name, or `emulated`.
+        /// Interface name, [`CAN_EMULATED`] or [`CAN_SIM_LAB`].
         can: String,
     },
 }
@@ -51,6 +59,16 @@ impl BackendSpec {
         match self {
             Self::Sim => "sim",
             Self::Lwa3 { .. } => "lwa3",
+        }
+    }
+
+    /// Whether the arm moves among boxes a camera can see: the simulator, or the LWA3 driver on
+    /// the simulated lab.
+    #[must_use]
+    pub fn has_scene(&self) -> bool {
+        match self {
+            Self::Sim => true,
+            Self::Lwa3 { can } => can == CAN_SIM_LAB,
         }
     }
 }
@@ -296,6 +314,8 @@ pub trait RigArm: Arm + Send + 'static {
 pub type SimRigArm = Faulty<Limited<SimArm>>;
 /// The emulated LWA3 as the rig builds it, on clock `C`.
 pub type EmulatedRigArm<C> = Faulty<Limited<Lwa3<EmulatedBus<C>>>>;
+/// The LWA3 driver on the simulated lab as the rig builds it (lockstep, simulated clock).
+pub type LabRigArm = Faulty<Limited<Lwa3<EmulatedBus<SimClock, LabPlant>>>>;
 
 impl RigArm for SimRigArm {
     fn hal_fault_active(&self) -> bool {
@@ -317,6 +337,17 @@ where
 
     fn into_sim(self) -> Option<Sim> {
         None
+    }
+}
+
+impl RigArm for LabRigArm {
+    fn hal_fault_active(&self) -> bool {
+        self.fault_active()
+    }
+
+    fn into_sim(self) -> Option<Sim> {
+        let lwa3 = self.into_inner().into_inner();
+        Some(lwa3.into_bus().into_emulator().into_plant().into_sim())
     }
 }
 
@@ -350,6 +381,7 @@ enum Built {
     Sim(Box<SimRigArm>, SimClock),
     EmulatedLockstep(Box<EmulatedRigArm<SimClock>>, SimClock),
     EmulatedRealtime(Box<EmulatedRigArm<MonotonicClock>>, MonotonicClock),
+    Lab(Box<LabRigArm>, SimClock),
     #[cfg(target_os = "linux")]
     SocketCan(Box<Limited<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>>>),
 }
@@ -360,7 +392,7 @@ pub struct Rig {
     pub robot: Robot,
     /// The backend's name for reports (`sim`, `lwa3`).
     pub backend: &'static str,
-    /// The simulator's box 0 at the start (simulator only).
+    /// The simulator's box 0 at the start (simulator and simulated lab only).
     pub start_pose: Option<PlanarPose>,
     built: Built,
 }
@@ -406,7 +438,14 @@ impl Rig {
                 extras.scene = scene;
                 Built::Sim(Box::new(arm), clock)
             }
-            BackendSpec::Lwa3 { can } if can == "emulated" => emulated(&robot, opts, faults)?,
+            BackendSpec::Lwa3 { can } if can == CAN_EMULATED => emulated(&robot, opts, faults)?,
+            BackendSpec::Lwa3 { can } if can == CAN_SIM_LAB => {
+                let (arm, clock, start, scene) =
+                    sim_lab(scenario, &robot, opts, faults, scene_tap)?;
+                start_pose = Some(start);
+                extras.scene = scene;
+                Built::Lab(Box::new(arm), clock)
+            }
             BackendSpec::Lwa3 { can } => socketcan(&robot, can, opts.motors, faults)?,
         };
         Ok((
@@ -426,6 +465,7 @@ impl Rig {
             Built::Sim(arm, clock) => user.use_arm(*arm, clock, false),
             Built::EmulatedLockstep(arm, clock) => user.use_arm(*arm, clock, false),
             Built::EmulatedRealtime(arm, clock) => user.use_arm(*arm, clock, false),
+            Built::Lab(arm, clock) => user.use_arm(*arm, clock, false),
             #[cfg(target_os = "linux")]
             Built::SocketCan(arm) => user.use_arm(*arm, MonotonicClock, true),
         }
@@ -445,6 +485,22 @@ fn sim_arm(
             message: format!("--fault {f} needs the emulated LWA3: --backend lwa3 --can emulated"),
         });
     }
+    let sim = world(scenario, robot, faults)?;
+    let clock = sim.clock();
+    let start_pose = sim.box_pose(0);
+    let (arm, scene) = if scene_tap {
+        let (tap, reader) = slp_sim::scene_tap();
+        (SimArm::new(sim).with_tap(tap, scenario), Some(reader))
+    } else {
+        (SimArm::new(sim), None)
+    };
+    let arm = Faulty::new(Limited::new(arm), hal_fault(faults, 0, true));
+    Ok((arm, clock, start_pose, scene))
+}
+
+/// The simulated world of `scenario` with the arm at home and the knocks among `faults`
+/// scheduled.
+fn world(scenario: &Scenario, robot: &Robot, faults: &[FaultSpec]) -> Result<Sim, RigError> {
     let sim_err = |e: &dyn std::fmt::Display| RigError::Sim {
         message: e.to_string(),
     };
@@ -461,15 +517,42 @@ fn sim_arm(
             .map_err(|e| sim_err(&format!("--fault {f}: {e}")))?;
         }
     }
-    let clock = sim.clock();
+    Ok(sim)
+}
+
+/// The LWA3 driver on the simulated lab: the world of `scenario` (knocks scheduled) as the
+/// joints of the emulated chain at home, in lockstep on a new simulated clock, its modules'
+/// currents those of the world's servo torques through the motor constants (the ones the driver
+/// converts back with), the CAN faults on the bus and the HAL fault in front. Its clock, box
+/// 0's start and the scene reader when asked for.
+fn sim_lab(
+    scenario: &Scenario,
+    robot: &Robot,
+    opts: &RigOptions,
+    faults: &[FaultSpec],
+    scene_tap: bool,
+) -> Result<(LabRigArm, SimClock, PlanarPose, Option<SceneReader>), RigError> {
+    let lwa3_err = |message: String| RigError::Lwa3 { message };
+    if opts.realtime {
+        return Err(lwa3_err(format!(
+            "--can {CAN_SIM_LAB} runs in lockstep only (no --realtime)"
+        )));
+    }
+    let sim = world(scenario, robot, faults)?;
     let start_pose = sim.box_pose(0);
-    let (arm, scene) = if scene_tap {
+    let clock = SimClock::new();
+    let (plant, scene) = if scene_tap {
         let (tap, reader) = slp_sim::scene_tap();
-        (SimArm::new(sim).with_tap(tap, scenario), Some(reader))
+        let plant = LabPlant::new(sim).with_tap(tap, scenario, clock.now_ns());
+        (plant, Some(reader))
     } else {
-        (SimArm::new(sim), None)
+        (LabPlant::new(sim), None)
     };
-    let arm = Faulty::new(Limited::new(arm), hal_fault(faults, 0, true));
+    let cfg = lwa3_config(&robot.model, LWA3_RATE_HZ, opts.motors);
+    let mut arm = emulated_lwa3_on(cfg, &robot.q_home, clock.clone(), plant)
+        .map_err(|e| lwa3_err(e.to_string()))?;
+    let t0 = schedule_can_faults(&mut arm, faults, true)?;
+    let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
     Ok((arm, clock, start_pose, scene))
 }
 
@@ -488,13 +571,13 @@ fn emulated(robot: &Robot, opts: &RigOptions, faults: &[FaultSpec]) -> Result<Bu
             opts.motors,
         )
         .map_err(lwa3_err)?;
-        let t0 = schedule_can_faults(&mut arm, faults)?;
+        let t0 = schedule_can_faults(&mut arm, faults, false)?;
         let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
         Ok(Built::EmulatedRealtime(Box::new(arm), clock))
     } else {
         let (mut arm, clock) = emulated_arm(&robot.model, &robot.q_home, LWA3_RATE_HZ, opts.motors)
             .map_err(lwa3_err)?;
-        let t0 = schedule_can_faults(&mut arm, faults)?;
+        let t0 = schedule_can_faults(&mut arm, faults, false)?;
         let arm = Faulty::new(Limited::new(arm), hal_fault(faults, t0, false));
         Ok(Built::EmulatedLockstep(Box::new(arm), clock))
     }
@@ -547,10 +630,12 @@ fn hal_fault(faults: &[FaultSpec], t0_ns: u64, module_error_too: bool) -> Option
 }
 
 /// Schedules the CAN-side faults among `faults` on the emulated bus; returns the bus clock's
-/// time zero they are counted from.
-fn schedule_can_faults<C: BusClock>(
-    arm: &mut Lwa3<EmulatedBus<C>>,
+/// time zero they are counted from. `knocks_ok`: the plant is the simulator, which has taken
+/// the knocks already.
+fn schedule_can_faults<C: BusClock, P: JointPlant>(
+    arm: &mut Lwa3<EmulatedBus<C, P>>,
     faults: &[FaultSpec],
+    knocks_ok: bool,
 ) -> Result<u64, RigError> {
     let t0 = arm.bus().clock().now_ns();
     for f in faults {
@@ -578,6 +663,7 @@ fn schedule_can_faults<C: BusClock>(
             FaultSpec::CanCorrupt { module, at_s } => {
                 (module, at_s, Fault::CorruptReplies { module, count: 3 })
             }
+            FaultSpec::Knock { .. } if knocks_ok => continue,
             FaultSpec::Knock { .. } => {
                 return Err(RigError::Fault {
                     message: format!("--fault {f} needs the simulator (there are no boxes)"),

@@ -59,6 +59,12 @@ pub struct Lwa3Config {
     /// How far a module's limit may differ from the expected one (rad, rad/s): the modules
     /// report f32.
     pub limit_tolerance: f64,
+    /// How far inside the modules' soft position limits the arm's limits ([`Arm::info`]) lie,
+    /// rad. A module that passes its soft limit by any amount raises BEYOND_SOFT and stops, so a
+    /// velocity that would end exactly on the limit must end short of it: the servo lags its
+    /// set-point and decelerates at its own rate. 0.01 rad is a choice, not a measured
+    /// overshoot.
+    pub soft_limit_margin_rad: f64,
     /// The streaming rate, Hz (the bus rate; e.g. 250).
     pub control_rate_hz: f64,
     /// How long to wait for each reply, ns (unverified: module reply latency).
@@ -112,6 +118,7 @@ impl Lwa3Config {
             joint_names,
             expected_limits,
             limit_tolerance: 1e-3,
+            soft_limit_margin_rad: 0.01,
             control_rate_hz: 250.0,
             ack_timeout_ns: 5_000_000,
             step_modules: [false; N_JOINTS],
@@ -490,9 +497,17 @@ impl<B: Bus> Lwa3<B> {
             *slot = ModuleId::new(raw).ok_or(Lwa3Error::BadModuleId { module: raw })?;
         }
         let currents = Currents::new(&cfg, &ids, (1e9 / cfg.control_rate_hz).round() as u64)?;
+        let mut limits = cfg.expected_limits;
+        let margin = cfg.soft_limit_margin_rad.max(0.0);
+        for i in 0..N_JOINTS {
+            let half = 0.5 * (limits.pos_max_rad[i] - limits.pos_min_rad[i]);
+            let m = margin.min(half.max(0.0));
+            limits.pos_min_rad[i] += m;
+            limits.pos_max_rad[i] -= m;
+        }
         let info = ArmInfo {
             joint_names: cfg.joint_names.clone(),
-            limits: cfg.expected_limits,
+            limits,
             command_modes: CommandModes {
                 velocity: true,
                 position: false,
@@ -527,6 +542,13 @@ impl<B: Bus> Lwa3<B> {
     /// The bus, e.g. to inject emulator faults in tests.
     pub fn bus_mut(&mut self) -> &mut B {
         &mut self.bus
+    }
+
+    /// Gives the bus back (a simulated lab's world is behind it). Nothing is sent: halt first
+    /// if the modules may be moving.
+    #[must_use]
+    pub fn into_bus(self) -> B {
+        self.bus
     }
 
     /// The driver settings.
@@ -1170,11 +1192,19 @@ impl<B: Bus> Lwa3<B> {
             .last_cycle_ns
             .map_or(period_ns, |t| now.saturating_sub(t))
             .min(u64::from(STEP_TIME_CAP_MS) * 1_000_000);
-        let lim = self.cfg.expected_limits;
+        let lim = self.info.limits;
+        let dt_s = period_ns as f64 * 1e-9;
         let mut motions = [Motion::FVel { vel_rad_s: 0.0 }; N_JOINTS];
         let mut t_send = [0; N_JOINTS];
         for i in 0..N_JOINTS {
             let v = qd[i].clamp(-lim.vel_max_rad_s[i], lim.vel_max_rad_s[i]);
+            let v = stoppable_velocity(
+                v,
+                self.q[i],
+                (lim.pos_min_rad[i], lim.pos_max_rad[i]),
+                f64::from(self.probes[i].max_acc_rad_s2),
+                dt_s,
+            );
             motions[i] = self.motion_for(i, v, dt_ns, now);
             t_send[i] = self.bus.now_ns();
             if self.cfg.pipelined {
@@ -1339,4 +1369,20 @@ impl<B: Bus> Arm for Lwa3<B> {
             Err(e) => Err(self.fail(e)),
         }
     }
+}
+
+/// `v` limited so that a module at `q` moving with it stops inside `(lo, hi)`: decelerating at
+/// `acc_rad_s2` (its ACT_FMAXACC; not positive: unknown, no braking bound) it must stop before
+/// the limit, and within one cycle of `dt_s` it must not pass it.
+fn stoppable_velocity(v: f64, q: f64, (lo, hi): (f64, f64), acc_rad_s2: f64, dt_s: f64) -> f64 {
+    let bound = |room: f64| {
+        let room = room.max(0.0);
+        let braking = if acc_rad_s2 > 0.0 {
+            (2.0 * acc_rad_s2 * room).sqrt()
+        } else {
+            f64::INFINITY
+        };
+        braking.min(room / dt_s.max(1e-6))
+    };
+    v.clamp(-bound(q - lo), bound(hi - q))
 }

@@ -15,7 +15,9 @@
 //!   a moving module stops with COMM_ERROR | ERROR;
 //! - dynamics: velocity, step, ramp modes follow their target within the module's max velocity
 //!   and acceleration (fixed substeps); crossing a soft limit stops the joint at the limit with
-//!   BEYOND_SOFT | ERROR. Current mode is accepted and holds the joint (no torque model);
+//!   BEYOND_SOFT | ERROR. Current mode is accepted and holds the joint (no torque model). With a
+//!   [`JointPlant`] the modules' velocities are servo set-points and the plant's joints are
+//!   what they report (positions, velocities, and the motor currents of its torques);
 //! - motor current (ACT_FCUR): what a caller set through [`Emulator::set_current_a`], or the
 //!   current that delivers the joint torque set through [`Emulator::set_joint_torque`] at the
 //!   module's velocity, friction included, by the same [`MotorConstants`] the driver converts
@@ -227,6 +229,9 @@ struct Module {
     silent: bool,
     latency_ns: u64,
     load: Load,
+    /// The plant's measured joint velocity, when a plant moves the joint (the servo's set-point
+    /// is `v`).
+    qd_measured: Option<f64>,
 }
 
 /// A read-only view of one emulated module.
@@ -242,18 +247,81 @@ pub struct ModuleView {
     pub current_a: f64,
 }
 
-/// The emulated chain of modules.
-pub struct Emulator {
+/// The joints a [`JointPlant`] measured after its step, base to tip.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlantJoints {
+    /// Positions, rad.
+    pub q_rad: JointVec,
+    /// Velocities, rad/s.
+    pub qd_rad_s: JointVec,
+    /// The torques the joints' motors delivered, N m (what the motor currents measure).
+    pub torque_nm: JointVec,
+}
+
+/// What moves an emulated chain's joints. By default ([`IdealServos`]) nothing outside the
+/// emulator: each module integrates its own servo set-point, an ideal servo. A simulated lab
+/// puts a physics engine's arm here: the modules keep M5's semantics (modes, limits, halt, brake,
+/// watchdog) and compute each joint's servo velocity, the plant moves its joints by it, and the
+/// modules then report the plant's positions, velocities and motor currents.
+pub trait JointPlant: Send {
+    /// The plant's step, ns: the emulator steps the plant each time its clock passes the next
+    /// multiple of it. 0: no plant (the modules are their own joints).
+    fn period_ns(&self) -> u64;
+
+    /// One step of the plant, ending at `t_ns` on the emulator's clock, with each joint's servo
+    /// velocity (rad/s; zero for a braked, halted or stopped module); fills `joints` with what
+    /// the joints did.
+    fn step(&mut self, t_ns: TimestampNs, qd_servo_rad_s: &JointVec, joints: &mut PlantJoints);
+}
+
+/// No plant: each module's joint follows its servo set-point exactly (the emulator's own
+/// dynamics, acceleration-limited).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct IdealServos;
+
+impl JointPlant for IdealServos {
+    fn period_ns(&self) -> u64 {
+        0
+    }
+
+    fn step(&mut self, _t_ns: TimestampNs, _qd: &JointVec, _joints: &mut PlantJoints) {}
+}
+
+/// The emulated chain of modules, its joints moved by plant `P`.
+pub struct Emulator<P: JointPlant = IdealServos> {
     cfg: EmulatorConfig,
     modules: [Module; N_JOINTS],
     t_ns: TimestampNs,
     frames_handled: u64,
+    plant: P,
+    /// When the plant steps next, ns (emulator clock).
+    plant_next_ns: TimestampNs,
+    /// What turns the plant's torques into the modules' currents.
+    plant_motors: Option<MotorTable>,
+    plant_joints: PlantJoints,
 }
 
 impl Emulator {
-    /// Powers the chain up at time `t0_ns`: brakes on, not halted, homed as configured.
+    /// Powers the chain up at time `t0_ns`: brakes on, not halted, homed as configured; each
+    /// joint is its module's ideal servo.
     #[must_use]
     pub fn new(cfg: EmulatorConfig, t0_ns: TimestampNs) -> Self {
+        Emulator::with_plant(cfg, t0_ns, IdealServos, None)
+    }
+}
+
+impl<P: JointPlant> Emulator<P> {
+    /// Powers the chain up at time `t0_ns` (as [`Emulator::new`]) with its joints moved by
+    /// `plant`, whose first step ends one plant period after `t0_ns`. The modules report the
+    /// plant's joint torques as the currents `motors` says deliver them (none: the currents set
+    /// through [`Self::set_current_a`] and the like).
+    #[must_use]
+    pub fn with_plant(
+        cfg: EmulatorConfig,
+        t0_ns: TimestampNs,
+        plant: P,
+        motors: Option<MotorTable>,
+    ) -> Self {
         let modules = cfg.modules.map(|spec| {
             let mut st = 0;
             if spec.homed {
@@ -283,14 +351,41 @@ impl Emulator {
                 silent: false,
                 latency_ns: spec.reply_latency_ns,
                 load: Load::Current(0.0),
+                qd_measured: None,
             }
         });
+        let mut plant_joints = PlantJoints::default();
+        for (i, m) in modules.iter().enumerate() {
+            plant_joints.q_rad[i] = m.q;
+        }
+        let plant_next_ns = t0_ns + plant.period_ns();
         Self {
             cfg,
             modules,
             t_ns: t0_ns,
             frames_handled: 0,
+            plant,
+            plant_next_ns,
+            plant_motors: motors,
+            plant_joints,
         }
+    }
+
+    /// The plant that moves the joints.
+    #[must_use]
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// The plant, mutably (a simulated lab's world, e.g. to schedule a knock).
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    /// Gives the plant back.
+    #[must_use]
+    pub fn into_plant(self) -> P {
+        self.plant
     }
 
     /// The configuration.
@@ -319,7 +414,7 @@ impl Emulator {
             .find(|m| m.spec.id == id)
             .map(|m| ModuleView {
                 q_rad: m.q,
-                qd_rad_s: m.v,
+                qd_rad_s: m.velocity(),
                 state: StateWord(m.state),
                 current_a: m.current_a(),
             })
@@ -413,16 +508,46 @@ impl Emulator {
         true
     }
 
-    /// Advances the joints to `t_ns` (no-op for earlier times).
+    /// Advances the joints to `t_ns` (no-op for earlier times). With a plant, the substeps end
+    /// on the plant's steps too, and after each plant step the modules take its joints.
     pub fn advance_to(&mut self, t_ns: TimestampNs) {
         let sub = self.cfg.substep_ns.max(1);
+        let plant_period = self.plant.period_ns();
         while self.t_ns < t_ns {
-            let dt_ns = sub.min(t_ns - self.t_ns);
+            let mut dt_ns = sub.min(t_ns - self.t_ns);
+            if plant_period > 0 {
+                dt_ns = dt_ns.min(self.plant_next_ns.saturating_sub(self.t_ns).max(1));
+            }
             let t_end = self.t_ns + dt_ns;
             for m in &mut self.modules {
                 m.step(t_end, dt_ns as f64 * 1e-9, self.cfg.watchdog_timeout_ns);
             }
             self.t_ns = t_end;
+            if plant_period > 0 && t_end >= self.plant_next_ns {
+                self.step_plant(t_end);
+                self.plant_next_ns += plant_period;
+            }
+        }
+    }
+
+    /// One plant step at the modules' servo velocities; the modules then take its joints.
+    fn step_plant(&mut self, t_ns: TimestampNs) {
+        let qd_servo = JointVec::from_fn(|i, _| self.modules[i].v);
+        self.plant.step(t_ns, &qd_servo, &mut self.plant_joints);
+        let j = &self.plant_joints;
+        for (i, m) in self.modules.iter_mut().enumerate() {
+            m.q = j.q_rad[i];
+            m.qd_measured = Some(j.qd_rad_s[i]);
+            if let Some(motor) = self
+                .plant_motors
+                .as_ref()
+                .and_then(|t| t.for_module(m.spec.id))
+            {
+                m.load = Load::Torque {
+                    torque_nm: j.torque_nm[i],
+                    motor: *motor,
+                };
+            }
         }
     }
 
@@ -510,8 +635,13 @@ impl Module {
         }
         match self.load {
             Load::Current(a) => a,
-            Load::Torque { torque_nm, motor } => motor.current_for_a(torque_nm, self.v),
+            Load::Torque { torque_nm, motor } => motor.current_for_a(torque_nm, self.velocity()),
         }
+    }
+
+    /// The joint's velocity: the plant's when one moves it, else the servo's.
+    fn velocity(&self) -> f64 {
+        self.qd_measured.unwrap_or(self.v)
     }
 
     fn refuses_motion(&self) -> bool {
@@ -662,7 +792,7 @@ impl Module {
         let s = &self.spec;
         match p {
             ParamId::ActFPos => ParamValue::F32(self.q as f32),
-            ParamId::ActFVel => ParamValue::F32(self.v as f32),
+            ParamId::ActFVel => ParamValue::F32(self.velocity() as f32),
             ParamId::ActFCur => ParamValue::F32(self.current_a() as f32),
             ParamId::ActState => ParamValue::U32(self.state_word()),
             ParamId::ActConfig => ParamValue::U32(self.config),
@@ -819,10 +949,10 @@ pub enum EmulatedPacing {
 /// The in-process emulated bus: the host's [`Endpoint`], the emulated chain on the other
 /// endpoint, stepped by the host's bus calls on the same thread (no threads, deterministic with a
 /// [`crate::SimClock`]).
-pub struct EmulatedBus<C: BusClock> {
+pub struct EmulatedBus<C: BusClock, P: JointPlant = IdealServos> {
     host: Endpoint<C>,
     device: Endpoint<C>,
-    emulator: Emulator,
+    emulator: Emulator<P>,
     clock: C,
     pacing: EmulatedPacing,
     cycle_start_ns: Option<TimestampNs>,
@@ -845,11 +975,20 @@ const PENDING_CAPACITY: usize = 64;
 pub const SCHEDULE_CAPACITY: usize = 16;
 
 impl<C: BusClock> EmulatedBus<C> {
-    /// An emulated chain powered up now on `clock`.
+    /// An emulated chain powered up now on `clock`, its joints ideal servos.
     #[must_use]
     pub fn new(cfg: EmulatorConfig, clock: C, pacing: EmulatedPacing) -> Self {
-        let (host, device) = pair(&clock);
         let emulator = Emulator::new(cfg, clock.now_ns());
+        EmulatedBus::with_emulator(emulator, clock, pacing)
+    }
+}
+
+impl<C: BusClock, P: JointPlant> EmulatedBus<C, P> {
+    /// The chain `emulator` (e.g. [`Emulator::with_plant`], powered up at `clock`'s now) on an
+    /// in-process bus on `clock`.
+    #[must_use]
+    pub fn with_emulator(emulator: Emulator<P>, clock: C, pacing: EmulatedPacing) -> Self {
+        let (host, device) = pair(&clock);
         Self {
             host,
             device,
@@ -901,12 +1040,12 @@ impl<C: BusClock> EmulatedBus<C> {
 
     /// The emulated chain.
     #[must_use]
-    pub fn emulator(&self) -> &Emulator {
+    pub fn emulator(&self) -> &Emulator<P> {
         &self.emulator
     }
 
     /// The emulated chain, to inject faults.
-    pub fn emulator_mut(&mut self) -> &mut Emulator {
+    pub fn emulator_mut(&mut self) -> &mut Emulator<P> {
         &mut self.emulator
     }
 
@@ -947,7 +1086,13 @@ impl<C: BusClock> EmulatedBus<C> {
     }
 }
 
-impl<C: BusClock> EmulatedBus<C> {
+impl<C: BusClock, P: JointPlant> EmulatedBus<C, P> {
+    /// Gives the emulated chain back (its plant: [`Emulator::into_plant`]).
+    #[must_use]
+    pub fn into_emulator(self) -> Emulator<P> {
+        self.emulator
+    }
+
     /// Puts pending replies on the wire in ready order: all of them (`all`: the host is
     /// listening), or those ready by the time the wire would take a host frame offered now.
     fn flush(&mut self, all: bool) -> Result<(), BusError> {
@@ -982,7 +1127,7 @@ impl<C: BusClock> EmulatedBus<C> {
     }
 }
 
-impl<C: BusClock + Send> Bus for EmulatedBus<C> {
+impl<C: BusClock + Send, P: JointPlant> Bus for EmulatedBus<C, P> {
     fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
         self.apply_scheduled();
         if self.bus_off {

@@ -3,7 +3,8 @@
 //! - [`consts`]: every id, bit and constant of the protocol, in one place;
 //! - [`codec`]: every frame as a typed value, encode and decode;
 //! - [`bus`]: the transport trait ([`Bus`]) and the in-process bus;
-//! - [`emulator`]: seven emulated modules with dynamics and injectable faults;
+//! - [`emulator`]: seven emulated modules with dynamics and injectable faults, their joints ideal
+//!   servos or a [`JointPlant`] (a simulated lab's physics);
 //! - [`motors`]: the modules' motor constants (from `config/lwa3-motors.toml`): current to
 //!   joint torque;
 //! - [`driver`]: [`Lwa3`], the [`crate::Arm`] implementation;
@@ -24,7 +25,8 @@ pub mod socketcan;
 pub use bus::{Bus, BusClock, BusError};
 pub use driver::{Lwa3, Lwa3Config, Lwa3Error, ModuleProbe};
 pub use emulator::{
-    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, SCHEDULE_CAPACITY,
+    EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, IdealServos, JointPlant,
+    PlantJoints, SCHEDULE_CAPACITY,
 };
 pub use motors::{MotorConstants, MotorTable, MotorTableError};
 
@@ -48,5 +50,32 @@ pub fn emulated_lwa3<C: BusClock + Send>(
         clock,
         EmulatedPacing::Lockstep { period_ns },
     );
+    Lwa3::new(bus, cfg)
+}
+
+/// [`emulated_lwa3`] with the chain's joints moved by `plant` (its arm at `q0`, e.g. a
+/// simulated lab's world), the modules reporting the plant's torques as the currents that the
+/// driver's motor constants (`cfg.motors`, or the bundled ones) say deliver them.
+///
+/// # Errors
+/// As the driver's constructor, and [`Lwa3Error::BundledMotorTable`].
+pub fn emulated_lwa3_on<C: BusClock + Send, P: JointPlant>(
+    cfg: Lwa3Config,
+    q0: &JointVec,
+    clock: C,
+    plant: P,
+) -> Result<Lwa3<EmulatedBus<C, P>>, Lwa3Error> {
+    let period_ns = (1e9 / cfg.control_rate_hz).round() as u64;
+    let motors = match cfg.motors {
+        Some(m) => m,
+        None => MotorTable::bundled().map_err(|_| Lwa3Error::BundledMotorTable)?,
+    };
+    let emulator = Emulator::with_plant(
+        EmulatorConfig::lwa3(&cfg.expected_limits, q0),
+        clock.now_ns(),
+        plant,
+        Some(motors),
+    );
+    let bus = EmulatedBus::with_emulator(emulator, clock, EmulatedPacing::Lockstep { period_ns });
     Lwa3::new(bus, cfg)
 }
