@@ -88,3 +88,48 @@ fn bad_flags_are_bad_input() {
         assert!(!stderr(&o).is_empty(), "{args:?}: no message");
     }
 }
+
+/// The mission needs a camera: on the LWA3 driver only the simulated lab has one, and the
+/// simulated lab steps its physics by the bus clock, so it refuses real-time pacing. Both are
+/// refused before any node starts.
+#[test]
+fn a_mission_on_an_arm_without_a_camera_or_a_realtime_simulated_lab_is_bad_input() {
+    for (args, says) in [
+        (
+            &["run", "--backend", "lwa3", "--no-report"][..],
+            "--can sim-lab",
+        ),
+        (
+            &[
+                "run",
+                "--backend",
+                "lwa3",
+                "--can",
+                "sim-lab",
+                "--realtime",
+                "--no-report",
+            ][..],
+            "lockstep only",
+        ),
+        (
+            &[
+                "track",
+                "--backend",
+                "lwa3",
+                "--can",
+                "sim-lab",
+                "--realtime",
+            ][..],
+            "lockstep only",
+        ),
+    ] {
+        let o = slp(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let e = stderr(&o);
+        assert!(e.contains(says), "{args:?}: {e}");
+        assert!(
+            !e.contains("slp perception: up"),
+            "{args:?} started nodes: {e}"
+        );
+    }
+}

@@ -11,9 +11,11 @@ use slp_control::{
     Dynamics, ForceEstimator, ForceEstimatorConfig, IkConfig, IkSolver, IkTarget, Kinematics,
     PushForceAverager, RobotModel,
 };
+use slp_hal::lwa3::{EmulatedBus, Lwa3, Lwa3Config, emulated_lwa3_on};
+use slp_hal::{Arm, ArmCommand, SimClock};
 use slp_hal::{ArmState, JointVec, N_JOINTS};
 use slp_sim::scenario::Scenario;
-use slp_sim::{Sim, SimConfig};
+use slp_sim::{LabPlant, Sim, SimConfig};
 
 /// One box far out of the arm's way (the at-rest test must touch nothing).
 const FAR_BOX: &str = r#"
@@ -129,10 +131,81 @@ struct Sample {
     pusher_x_m: f64,
 }
 
-/// Drives the pusher of the simulated arm straight along +x into the middle of the box's -x edge
-/// at `speed_m_s` (resolved-rate control on the position Jacobian, posture held in the null
-/// space), and records every step.
-fn push(scenario: &Scenario, speed_m_s: f64) -> (Vec<Sample>, f64) {
+/// What a push is driven through: the simulator's arm directly (a step of 1 ms, the efforts
+/// its motor torques), or the LWA3 driver on the simulated lab (a cycle of 4 ms over the
+/// emulated bus, the efforts from the modules' motor currents).
+trait PushRig {
+    /// The joints as the stack would read them.
+    fn state(&mut self) -> ArmState;
+    /// One control period at joint velocities `qd`.
+    fn step(&mut self, qd: &JointVec);
+    /// The period, s.
+    fn dt_s(&self) -> f64;
+    /// The simulator's truth after the period: the contact force on the pusher, and the
+    /// motor torques.
+    fn truth(&self) -> (Vector3<f64>, JointVec);
+}
+
+impl PushRig for Sim {
+    fn state(&mut self) -> ArmState {
+        state(self)
+    }
+    fn step(&mut self, qd: &JointVec) {
+        Sim::step(self, qd);
+    }
+    fn dt_s(&self) -> f64 {
+        1e-3
+    }
+    fn truth(&self) -> (Vector3<f64>, JointVec) {
+        let f = self.pusher_contact_force_world();
+        (Vector3::new(f[0], f[1], f[2]), self.motor_effort_nm())
+    }
+}
+
+/// The LWA3 driver on the simulated lab.
+type LabArm = Lwa3<EmulatedBus<SimClock, LabPlant>>;
+
+impl PushRig for LabArm {
+    fn state(&mut self) -> ArmState {
+        let mut s = ArmState::default();
+        self.read(&mut s).unwrap();
+        s
+    }
+    fn step(&mut self, qd: &JointVec) {
+        self.write(&ArmCommand::velocity(*qd)).unwrap();
+    }
+    fn dt_s(&self) -> f64 {
+        1.0 / self.info().control_rate_hz
+    }
+    fn truth(&self) -> (Vector3<f64>, JointVec) {
+        self.bus().emulator().plant().sim().truth()
+    }
+}
+
+/// The simulator of `scenario` with the arm at `q0`.
+fn sim_at(scenario: &Scenario, q0: &JointVec) -> Sim {
+    Sim::new(&model(scenario), scenario, &SimConfig::default(), q0).unwrap()
+}
+
+/// The LWA3 driver, active, on the simulated lab of `scenario` with the arm at `q0`.
+fn lab_at(scenario: &Scenario, q0: &JointVec) -> LabArm {
+    let model = model(scenario);
+    let cfg = Lwa3Config::new(model.joint_names(), model.limits);
+    let plant = LabPlant::new(sim_at(scenario, q0));
+    let mut arm = emulated_lwa3_on(cfg, q0, SimClock::new(), plant).unwrap();
+    arm.configure().unwrap();
+    arm.activate().unwrap();
+    arm
+}
+
+/// Drives the pusher of the arm `rig` builds straight along +x into the middle of the box's -x
+/// edge at `speed_m_s` (resolved-rate control on the position Jacobian, posture held in the
+/// null space), and records every period.
+fn push<R: PushRig>(
+    scenario: &Scenario,
+    speed_m_s: f64,
+    rig: impl FnOnce(&Scenario, &JointVec) -> R,
+) -> (Vec<Sample>, f64) {
     let model = model(scenario);
     let kin = Kinematics::new(&model);
     let b = &scenario.boxes[0];
@@ -141,8 +214,8 @@ fn push(scenario: &Scenario, speed_m_s: f64) -> (Vec<Sample>, f64) {
     let z = r + 0.005;
     let start = Vector3::new(contact_x - 0.02, b.start.y_m, z);
     let q0 = ik_at(&kin, start);
-    let mut sim = Sim::new(&model, scenario, &SimConfig::default(), &q0).unwrap();
-    let dt = 1e-3;
+    let mut sim = rig(scenario, &q0);
+    let dt = sim.dt_s();
     let settle_s = 0.2;
     let travel_m = 0.02 + 0.05;
     let ramp_s = 0.1;
@@ -150,8 +223,8 @@ fn push(scenario: &Scenario, speed_m_s: f64) -> (Vec<Sample>, f64) {
     let mut samples = Vec::new();
     let mut x_des = start.x;
     let mut t = 0.0;
+    let mut s = sim.state();
     while t < total_s {
-        let s = state(&sim);
         // Trapezoid-ish speed profile: ramp up over ramp_s, stop after travel_m.
         let v = if t < settle_s || x_des >= start.x + travel_m {
             0.0
@@ -169,12 +242,13 @@ fn push(scenario: &Scenario, speed_m_s: f64) -> (Vec<Sample>, f64) {
         let qd = pinv * v_cmd + null * (q0 - s.q_rad) * 2.0;
         sim.step(&qd);
         t += dt;
-        let f = sim.pusher_contact_force_world();
+        let (truth_on_pusher_n, motor_nm) = sim.truth();
+        s = sim.state();
         samples.push(Sample {
-            state: state(&sim),
-            motor_nm: sim.motor_effort_nm(),
-            truth_on_pusher_n: Vector3::new(f[0], f[1], f[2]),
-            pusher_x_m: kin.pusher_position(&state(&sim).q_rad).x,
+            state: s,
+            motor_nm,
+            truth_on_pusher_n,
+            pusher_x_m: kin.pusher_position(&s.q_rad).x,
         });
     }
     (samples, contact_x)
@@ -211,7 +285,7 @@ fn evaluate(samples: &[Sample], contact_x: f64, model: &RobotModel) -> PushRepor
         .filter(|s| s.pusher_x_m < contact_x - 0.003 && s.pusher_x_m > contact_x - 0.006)
         .map(with_motor)
         .collect();
-    assert!(free.len() > 50, "{} free samples", free.len());
+    assert!(free.len() >= 20, "{} free samples", free.len());
     est.calibrate_baseline(free.iter());
     let free_noise = {
         let f: Vec<f64> = free.iter().map(|s| est.estimate(s).force_n.x).collect();
@@ -270,7 +344,7 @@ fn push_force_from_motor_torques_matches_the_contact_force_and_mu_m_g() {
     let model = model(&scenario);
     let b = &scenario.boxes[0];
     let mu_m_g = b.friction * b.mass_kg * 9.81;
-    let (samples, contact_x) = push(&scenario, 0.03);
+    let (samples, contact_x) = push(&scenario, 0.03, sim_at);
     let r = evaluate(&samples, contact_x, &model);
     // The pusher-box friction (0.2) also lifts the box a little: the table carries m g - F_up.
     let mu_n = b.friction * (b.mass_kg * 9.81 - r.truth_up_n);
@@ -355,5 +429,49 @@ fn push_force_from_motor_torques_matches_the_contact_force_and_mu_m_g() {
     println!(
         "one estimate: {ns:.0} ns ({} samples, checksum {acc:.3})",
         probe.len()
+    );
+}
+
+/// The push force through the LWA3 driver on the simulated lab: the emulated modules report the
+/// simulated arm's servo torques as motor currents (through the bundled motor constants, friction
+/// included), the driver reads one module's current per 4 ms cycle and converts it back, and the
+/// estimate from those efforts must match the simulator's contact force.
+#[test]
+fn push_force_from_the_emulated_motor_currents_matches_the_contact_force() {
+    let scenario = Scenario::from_toml_str(PUSHED_BOX, "pushed-box").unwrap();
+    let model = model(&scenario);
+    let (mut samples, contact_x) = push(&scenario, 0.03, lab_at);
+    let truth_motor: Vec<JointVec> = samples.iter().map(|s| s.motor_nm).collect();
+    // The estimate the stack makes: from the driver's efforts, the baseline taken before contact.
+    for s in &mut samples {
+        s.motor_nm = s.state.effort_nm;
+    }
+    let r = evaluate(&samples, contact_x, &model);
+    let torque_err = samples
+        .iter()
+        .zip(&truth_motor)
+        .map(|(s, t)| (s.motor_nm - t).amax())
+        .fold(0.0, f64::max);
+    println!("largest joint torque error from the currents: {torque_err:.3} N m");
+    println!(
+        "LWA3 driver on the simulated lab, push 3 cm/s: truth mean {:.3} N over {} cycles; \
+         estimate from the currents {:.3} N over {} cycles (std {:.3} N); per cycle estimate - \
+         truth: bias {:+.4} N, rms {:.4} N (steady {:.4} N); free-motion noise {:.4} N",
+        r.truth_mean_n,
+        r.truth_count,
+        r.est_mean_n,
+        r.est_count,
+        r.est_std_n,
+        r.bias_n,
+        r.rms_n,
+        r.steady_rms_n,
+        r.free_noise_n,
+    );
+    assert!(r.truth_count > 100, "contact for {} cycles", r.truth_count);
+    assert!(
+        (r.est_mean_n - r.truth_mean_n).abs() < 0.10 * r.truth_mean_n,
+        "estimate from the currents {} vs truth {}",
+        r.est_mean_n,
+        r.truth_mean_n
     );
 }

@@ -10,7 +10,7 @@ use slp_sim::scenario::Scenario;
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::nodes::mission::MissionOutcome;
-use crate::runtime::rig::{BackendSpec, CAN_EMULATED, CAN_SIM_LAB, RigOptions};
+use crate::runtime::rig::{BackendSpec, CAN_EMULATED, CAN_SIM_LAB, RigOptions, SIM_LAB_LOCKSTEP};
 use crate::runtime::run::RunReport;
 use crate::runtime::track::track;
 
@@ -203,13 +203,18 @@ pub(crate) fn run_track(
     }
 }
 
-/// `--motors` belongs to the LWA3: refused, with a message, beside the simulator's arm.
+/// `--motors` belongs to the LWA3: refused, with a message, beside the simulator's arm; the
+/// simulated lab runs in lockstep only.
 fn check_motors(args: &TrackArgs) -> bool {
     let ok = args.motors.is_none() || args.backend == BackendArg::Lwa3;
     if !ok {
         eprintln!("slp: {}", crate::cli::can::MOTORS_NEED_LWA3);
     }
-    ok
+    let lab_ok = !(args.realtime && args.backend == BackendArg::Lwa3 && args.can == CAN_SIM_LAB);
+    if !lab_ok {
+        eprintln!("slp: {SIM_LAB_LOCKSTEP}");
+    }
+    ok && lab_ok
 }
 
 fn track_options(args: &TrackArgs) -> RigOptions {

@@ -33,6 +33,7 @@ use crate::cli::generate::{
 };
 use crate::cli::learn::EstimatorArg;
 use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT};
+use crate::runtime::rig::CAN_SIM_LAB;
 
 /// A box tilted more than this at the end of a run (the report's `truth`) counts as tipped, rad
 /// (30 degrees).
@@ -86,6 +87,10 @@ pub struct SurveyArgs {
     /// default).
     #[arg(long, value_enum)]
     pub estimator: Option<EstimatorArg>,
+    /// Run every mission through the LWA3 driver on the simulated lab (`slp run --backend lwa3
+    /// --can sim-lab`) instead of on the simulator's arm.
+    #[arg(long)]
+    pub sim_lab: bool,
     /// Runs at once.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub jobs: u64,
@@ -535,6 +540,8 @@ pub fn summarize(rows: &[Row]) -> Summary {
 pub struct SurveyReport {
     /// The estimator passed to every run (`None`: `slp run`'s default).
     pub estimator: Option<String>,
+    /// The arm every run drove: `sim`, or `lwa3 sim-lab` (the driver on the simulated lab).
+    pub arm: &'static str,
     /// The per-run timeout, s.
     pub timeout_s: f64,
     /// One per scenario, in the scenarios' order.
@@ -584,6 +591,7 @@ pub fn format_text(report: &SurveyReport) -> String {
     }
     let s = &report.summary;
     let _ = writeln!(t);
+    let _ = writeln!(t, "arm           {}", report.arm);
     let _ = writeln!(
         t,
         "solved        {}/{} ({:.0} %)",
@@ -741,8 +749,17 @@ struct Running {
     terminated: Option<Instant>,
 }
 
+/// What every `slp run` of a survey is given besides its scenario.
+#[derive(Debug, Clone, Copy)]
+struct RunFlags<'a> {
+    /// `--estimator`.
+    estimator: Option<&'a str>,
+    /// `--backend lwa3 --can sim-lab`.
+    sim_lab: bool,
+}
+
 /// Starts `slp run` on `job`, its stdout and stderr into `runs`.
-fn spawn(exe: &Path, job: &Job, runs: &Path, estimator: Option<&str>) -> Result<Child, String> {
+fn spawn(exe: &Path, job: &Job, runs: &Path, flags: &RunFlags<'_>) -> Result<Child, String> {
     let open = |ext: &str| {
         let p = runs.join(format!("{}.{ext}", job.name));
         File::create(&p).map_err(|e| format!("cannot create {}: {e}", p.display()))
@@ -753,8 +770,11 @@ fn spawn(exe: &Path, job: &Job, runs: &Path, estimator: Option<&str>) -> Result<
         .arg("--scenario")
         .arg(&job.file)
         .args(["--json", "--no-report"]);
-    if let Some(e) = estimator {
+    if let Some(e) = flags.estimator {
         cmd.args(["--estimator", e]);
+    }
+    if flags.sim_lab {
+        cmd.args(["--backend", "lwa3", "--can", CAN_SIM_LAB]);
     }
     cmd.stdin(Stdio::null())
         .stdout(out)
@@ -789,7 +809,7 @@ fn run_all(
     jobs: &[Job],
     runs: &Path,
     args: &SurveyArgs,
-    estimator: Option<&str>,
+    flags: &RunFlags<'_>,
 ) -> Result<Vec<Row>, String> {
     let timeout = Duration::from_secs_f64(args.timeout_s);
     let at_once = usize::try_from(args.jobs).unwrap_or(1).max(1);
@@ -799,7 +819,7 @@ fn run_all(
     let mut done = 0;
     while done < jobs.len() {
         while running.len() < at_once && next < jobs.len() {
-            match spawn(exe, &jobs[next], runs, estimator) {
+            match spawn(exe, &jobs[next], runs, flags) {
                 Ok(child) => running.push(Running {
                     index: next,
                     child,
@@ -916,12 +936,17 @@ fn survey_in(args: &SurveyArgs, dir: &Path) -> ExitCode {
         .and_then(|e| clap::ValueEnum::to_possible_value(&e))
         .map(|v| v.get_name().to_owned());
     let runs = dir.join("runs");
-    let rows = match run_all(&exe, &jobs, &runs, args, estimator.as_deref()) {
+    let flags = RunFlags {
+        estimator: estimator.as_deref(),
+        sim_lab: args.sim_lab,
+    };
+    let rows = match run_all(&exe, &jobs, &runs, args, &flags) {
         Ok(r) => r,
         Err(e) => return bad(e),
     };
     let report = SurveyReport {
         estimator,
+        arm: if args.sim_lab { "lwa3 sim-lab" } else { "sim" },
         timeout_s: args.timeout_s,
         summary: summarize(&rows),
         rows,
@@ -1136,12 +1161,16 @@ mod tests {
             boxes: 1,
         };
         let exe = dir.join("no-such-slp");
-        let e = spawn(&exe, &job, &dir, None).unwrap_err();
+        let flags = RunFlags {
+            estimator: None,
+            sim_lab: false,
+        };
+        let e = spawn(&exe, &job, &dir, &flags).unwrap_err();
         assert!(
             e.contains(&format!("cannot start `{} run`", exe.display())),
             "{e}"
         );
-        let e = spawn(&exe, &job, &dir.join("missing"), None).unwrap_err();
+        let e = spawn(&exe, &job, &dir.join("missing"), &flags).unwrap_err();
         assert!(e.contains("cannot create"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
@@ -1199,6 +1228,7 @@ mod tests {
         );
         let text = format_text(&SurveyReport {
             estimator: None,
+            arm: "sim",
             timeout_s: 1.0,
             summary: s,
             rows,

@@ -37,6 +37,9 @@ pub const CAN_EMULATED: &str = "emulated";
 /// simulator's arm, with the scenario's table, boxes and camera.
 pub const CAN_SIM_LAB: &str = "sim-lab";
 
+/// Why the simulated lab refuses real-time pacing.
+pub const SIM_LAB_LOCKSTEP: &str = "--can sim-lab runs in lockstep only (its physics is stepped by the bus clock): drop --realtime";
+
 /// Which arm the stack drives.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub enum BackendSpec {
@@ -534,9 +537,7 @@ fn sim_lab(
 ) -> Result<(LabRigArm, SimClock, PlanarPose, Option<SceneReader>), RigError> {
     let lwa3_err = |message: String| RigError::Lwa3 { message };
     if opts.realtime {
-        return Err(lwa3_err(format!(
-            "--can {CAN_SIM_LAB} runs in lockstep only (no --realtime)"
-        )));
+        return Err(lwa3_err(SIM_LAB_LOCKSTEP.to_owned()));
     }
     let sim = world(scenario, robot, faults)?;
     let start_pose = sim.box_pose(0);
@@ -764,6 +765,20 @@ mod tests {
         assert!(rig.start_pose.is_none() && extras.scene.is_none());
         let (realtime, sim, rate) = rig.drive(Probe);
         assert!(!realtime && !sim);
+        assert!((rate - LWA3_RATE_HZ).abs() < 1.0, "{rate}");
+        // The simulated lab: the driver's rate, with the simulator's truth and scene behind it.
+        let lab = RigOptions {
+            backend: BackendSpec::Lwa3 {
+                can: CAN_SIM_LAB.into(),
+            },
+            ..RigOptions::default()
+        };
+        assert!(lab.backend.has_scene() && !emulated.backend.has_scene());
+        let (rig, extras) = Rig::build(&s, &lab, &[], true).unwrap();
+        assert_eq!(rig.backend, "lwa3");
+        assert!(rig.start_pose.is_some() && extras.scene.is_some());
+        let (realtime, sim, rate) = rig.drive(Probe);
+        assert!(!realtime && sim);
         assert!((rate - LWA3_RATE_HZ).abs() < 1.0, "{rate}");
     }
 }

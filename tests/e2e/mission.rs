@@ -116,6 +116,37 @@ fn three_boxes_reach_their_goals_and_the_run_repeats_bit_for_bit() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The mission through the LWA3 driver on the simulated lab (`--backend lwa3 --can sim-lab`):
+/// 250 Hz over the emulated bus, the emulated modules' joints the simulator's arm, the push force
+/// from their motor currents. One box reaches its goal in the simulator's truth, and the run
+/// repeats bit for bit with one seed.
+#[test]
+fn one_box_reaches_its_goal_through_the_lwa3_driver_on_the_simulated_lab() {
+    let args = [
+        "--scenario",
+        "one-box",
+        "--backend",
+        "lwa3",
+        "--can",
+        "sim-lab",
+        "--no-report",
+    ];
+    let (a, b) = std::thread::scope(|s| {
+        let second = s.spawn(|| run_json(&args).0);
+        (run_json(&args).0, second.join().unwrap())
+    });
+    assert_eq!(a["success"], true, "{a:#}");
+    let t = &a["truth"]["boxes"][0];
+    assert!(t["final_error_m"].as_f64().unwrap() <= 0.013, "{t}");
+    assert!(t["final_error_rad"].as_f64().unwrap() <= 0.11, "{t}");
+    assert!(a["control"]["fault"].is_null(), "{a:#}");
+    let (mut a, mut b) = (a, b);
+    for v in [&mut a, &mut b] {
+        v.as_object_mut().unwrap().remove("wall_time_s");
+    }
+    assert_eq!(a, b, "two runs on the simulated lab with one seed differ");
+}
+
 /// The built-in `hinged-pair` (two boxes 5 mm apart, hinged; the planner is not told): the
 /// exploratory pushes reveal the hinge, the executor plans with it, and both boxes reach their
 /// goals. The anchor the camera found is within 1 cm of the simulator's true one, found within
