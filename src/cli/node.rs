@@ -24,7 +24,8 @@ use crate::runtime::rig::{BackendSpec, RigOptions};
 pub enum Backend {
     /// The rapier simulator of the scenario.
     Sim,
-    /// The Schunk LWA3 over CAN (`--can IF`, or `--can emulated` for the in-process emulator).
+    /// The Schunk LWA3 over CAN (`--can IF`; `--can emulated` for the in-process emulator,
+    /// `--can sim-lab` for the simulated lab).
     Lwa3,
 }
 
@@ -66,7 +67,9 @@ pub enum NodeCommand {
         /// The arm.
         #[arg(long, value_enum, default_value = "sim")]
         backend: Backend,
-        /// With --backend lwa3: the CAN interface, or `emulated`.
+        /// With --backend lwa3: the CAN interface, `emulated` (the module emulator alone) or
+        /// `sim-lab` (the emulator's joints the simulator's arm, its scene published for
+        /// `slp node perception`).
         #[arg(long, default_value = "emulated")]
         can: String,
         /// With --backend lwa3: the modules' motor constants (default: the bundled, unverified
