@@ -5,6 +5,9 @@
 //!   naming the module;
 //! - `activate` resets every module, homes those that need it, releases the brakes (a zero
 //!   velocity motion) and checks that no module is halted, in error or braked;
+//! - the arm's position limits ([`crate::Arm::info`]) lie [`Lwa3Config::soft_limit_margin_rad`]
+//!   inside the modules' soft limits, and each commanded velocity is one a module decelerating
+//!   at its ACT_FMAXACC can stop from before them (a module past its soft limit faults);
 //! - each `write` is one streaming cycle: MoveStepExt for modules configured to use it, else
 //!   MoveVelExt, each ack awaited within its timeout; then the motor current (GETPARAM
 //!   ACT_FCUR) of [`Lwa3Config::current_reads_per_cycle`] modules, round robin, each reply
