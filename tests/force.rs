@@ -273,6 +273,26 @@ struct PushReport {
     truth_up_n: f64,
 }
 
+impl PushReport {
+    /// The figures both pushes print: truth, estimate and their per-period difference.
+    fn describe(&self) -> String {
+        format!(
+            "truth mean {:.3} N over {} periods; estimate mean {:.3} N over {} periods (std \
+             {:.3} N); per period estimate - truth: bias {:+.4} N, rms {:.4} N (steady {:.4} N); \
+             free-motion noise {:.4} N",
+            self.truth_mean_n,
+            self.truth_count,
+            self.est_mean_n,
+            self.est_count,
+            self.est_std_n,
+            self.bias_n,
+            self.rms_n,
+            self.steady_rms_n,
+            self.free_noise_n,
+        )
+    }
+}
+
 fn evaluate(samples: &[Sample], contact_x: f64, model: &RobotModel) -> PushReport {
     let mut est = ForceEstimator::new(Dynamics::new(model), ForceEstimatorConfig::default());
     let with_motor = |s: &Sample| ArmState {
@@ -349,19 +369,9 @@ fn push_force_from_motor_torques_matches_the_contact_force_and_mu_m_g() {
     // The pusher-box friction (0.2) also lifts the box a little: the table carries m g - F_up.
     let mu_n = b.friction * (b.mass_kg * 9.81 - r.truth_up_n);
     println!(
-        "push 3 cm/s: truth mean {:.3} N over {} steps; estimate mean {:.3} N over {} steps \
-         (std {:.3} N); per step estimate - truth: bias {:+.4} N, rms {:.4} N (steady {:.4} N); free-motion \
-         noise {:.4} N; mu m g = {:.3} N, mu (m g - F_up) = {:.3} N (F_up {:.3} N); the raw \
-         joint_state effort gives {:.3} N",
-        r.truth_mean_n,
-        r.truth_count,
-        r.est_mean_n,
-        r.est_count,
-        r.est_std_n,
-        r.bias_n,
-        r.rms_n,
-        r.steady_rms_n,
-        r.free_noise_n,
+        "push 3 cm/s (1 kHz steps): {}; mu m g = {:.3} N, mu (m g - F_up) = {:.3} N (F_up {:.3} \
+         N); the raw joint_state effort gives {:.3} N",
+        r.describe(),
         mu_m_g,
         mu_n,
         r.truth_up_n,
@@ -454,18 +464,9 @@ fn push_force_from_the_emulated_motor_currents_matches_the_contact_force() {
         .fold(0.0, f64::max);
     println!("largest joint torque error from the currents: {torque_err:.3} N m");
     println!(
-        "LWA3 driver on the simulated lab, push 3 cm/s: truth mean {:.3} N over {} cycles; \
-         estimate from the currents {:.3} N over {} cycles (std {:.3} N); per cycle estimate - \
-         truth: bias {:+.4} N, rms {:.4} N (steady {:.4} N); free-motion noise {:.4} N",
-        r.truth_mean_n,
-        r.truth_count,
-        r.est_mean_n,
-        r.est_count,
-        r.est_std_n,
-        r.bias_n,
-        r.rms_n,
-        r.steady_rms_n,
-        r.free_noise_n,
+        "LWA3 driver on the simulated lab, push 3 cm/s (4 ms cycles), the estimate from the \
+         currents: {}",
+        r.describe()
     );
     assert!(r.truth_count > 100, "contact for {} cycles", r.truth_count);
     assert!(

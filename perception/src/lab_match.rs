@@ -64,6 +64,19 @@ impl From<&PerceivedBox> for SeenBox {
 }
 
 impl SeenBox {
+    /// A detection of footprint `length_m` x `width_m` centred at `centre_m`, its height not
+    /// measured and not from a split.
+    #[must_use]
+    pub fn footprint(centre_m: [f64; 2], length_m: f64, width_m: f64) -> Self {
+        Self {
+            centre_m,
+            length_m,
+            width_m,
+            height_m: None,
+            split: false,
+        }
+    }
+
     /// The footprint's sides, longer first.
     fn sides_m(&self) -> [f64; 2] {
         sorted(self.length_m, self.width_m)
@@ -457,13 +470,7 @@ impl slp_hal::Error for MatchError {
 ///     FileBox { size_m: [0.10, 0.06, 0.05], start_m: None },
 ///     FileBox { size_m: [0.08, 0.08, 0.05], start_m: None },
 /// ];
-/// let seen = |x: f64, l: f64, w: f64| SeenBox {
-///     centre_m: [x, 0.0],
-///     length_m: l,
-///     width_m: w,
-///     height_m: None,
-///     split: false,
-/// };
+/// let seen = |x: f64, l: f64, w: f64| SeenBox::footprint([x, 0.0], l, w);
 /// let dets = [seen(0.55, 0.081, 0.079), seen(0.38, 0.101, 0.060)];
 /// let det_of = match_boxes(&dets, &file, &MatchConfig::default())?;
 /// assert_eq!(det_of, [1, 0]);
@@ -924,13 +931,7 @@ mod tests {
     use super::*;
 
     fn seen(x: f64, y: f64, l: f64, w: f64) -> SeenBox {
-        SeenBox {
-            centre_m: [x, y],
-            length_m: l,
-            width_m: w,
-            height_m: None,
-            split: false,
-        }
+        SeenBox::footprint([x, y], l, w)
     }
 
     fn file(size_m: [f64; 3], start_m: Option<[f64; 2]>) -> FileBox {

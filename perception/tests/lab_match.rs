@@ -11,13 +11,7 @@ use slp_perception::lab_match::{
 use slp_perception::{PerceivedBox, Placement};
 
 fn seen(x: f64, y: f64, l: f64, w: f64) -> SeenBox {
-    SeenBox {
-        centre_m: [x, y],
-        length_m: l,
-        width_m: w,
-        height_m: None,
-        split: false,
-    }
+    SeenBox::footprint([x, y], l, w)
 }
 
 fn file(size_m: [f64; 3]) -> FileBox {

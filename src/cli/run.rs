@@ -120,7 +120,7 @@ pub(crate) fn run_track(
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
-    if !check_faults(faults, args, scenario.boxes.len()) || !check_motors(args) {
+    if !check_faults(faults, args, scenario.boxes.len()) || !check_arm_options(args) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     if is_run && !args.json {
@@ -203,9 +203,9 @@ pub(crate) fn run_track(
     }
 }
 
-/// `--motors` belongs to the LWA3: refused, with a message, beside the simulator's arm; the
-/// simulated lab runs in lockstep only.
-fn check_motors(args: &TrackArgs) -> bool {
+/// The arm's options that cannot go together, refused with a message: `--motors` beside the
+/// simulator's arm (it belongs to the LWA3), `--realtime` on the simulated lab (lockstep only).
+fn check_arm_options(args: &TrackArgs) -> bool {
     let ok = args.motors.is_none() || args.backend == BackendArg::Lwa3;
     if !ok {
         eprintln!("slp: {}", crate::cli::can::MOTORS_NEED_LWA3);
@@ -241,7 +241,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
         );
         return ExitCode::from(EXIT_BAD_INPUT);
     }
-    if !check_motors(t) {
+    if !check_arm_options(t) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     let scenario = match Scenario::resolve(&t.scenario) {

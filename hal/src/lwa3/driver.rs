@@ -140,6 +140,20 @@ impl Lwa3Config {
     }
 }
 
+impl Lwa3Config {
+    /// The motor constants the driver converts currents with: [`Self::motors`], or the bundled
+    /// ones.
+    ///
+    /// # Errors
+    /// [`Lwa3Error::BundledMotorTable`] when the bundled file does not parse.
+    pub fn motor_table(&self) -> Result<MotorTable, Lwa3Error> {
+        match self.motors {
+            Some(t) => Ok(t),
+            None => MotorTable::bundled().map_err(|_| Lwa3Error::BundledMotorTable),
+        }
+    }
+}
+
 /// Which limit disagreed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LimitName {
@@ -413,10 +427,7 @@ impl Currents {
         if usize::from(per_cycle) > N_JOINTS {
             return Err(Lwa3Error::BadCurrentReads { per_cycle });
         }
-        let table = match cfg.motors {
-            Some(t) => t,
-            None => MotorTable::bundled().map_err(|_| Lwa3Error::BundledMotorTable)?,
-        };
+        let table = cfg.motor_table()?;
         let mut motors = *table.modules();
         for (m, id) in motors.iter_mut().zip(ids) {
             *m = *table

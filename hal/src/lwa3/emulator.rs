@@ -298,6 +298,7 @@ pub struct Emulator<P: JointPlant = IdealServos> {
     plant_next_ns: TimestampNs,
     /// What turns the plant's torques into the modules' currents.
     plant_motors: Option<MotorTable>,
+    /// What the plant's last step filled in (scratch: the modules take it at once).
     plant_joints: PlantJoints,
 }
 
@@ -354,10 +355,6 @@ impl<P: JointPlant> Emulator<P> {
                 qd_measured: None,
             }
         });
-        let mut plant_joints = PlantJoints::default();
-        for (i, m) in modules.iter().enumerate() {
-            plant_joints.q_rad[i] = m.q;
-        }
         let plant_next_ns = t0_ns + plant.period_ns();
         Self {
             cfg,
@@ -367,7 +364,7 @@ impl<P: JointPlant> Emulator<P> {
             plant,
             plant_next_ns,
             plant_motors: motors,
-            plant_joints,
+            plant_joints: PlantJoints::default(),
         }
     }
 

@@ -58,7 +58,7 @@ pub fn emulated_lwa3<C: BusClock + Send>(
 /// driver's motor constants (`cfg.motors`, or the bundled ones) say deliver them.
 ///
 /// # Errors
-/// As the driver's constructor, and [`Lwa3Error::BundledMotorTable`].
+/// As the driver's constructor ([`Lwa3Config::motor_table`]'s error among them).
 pub fn emulated_lwa3_on<C: BusClock + Send, P: JointPlant>(
     cfg: Lwa3Config,
     q0: &JointVec,
@@ -66,15 +66,11 @@ pub fn emulated_lwa3_on<C: BusClock + Send, P: JointPlant>(
     plant: P,
 ) -> Result<Lwa3<EmulatedBus<C, P>>, Lwa3Error> {
     let period_ns = (1e9 / cfg.control_rate_hz).round() as u64;
-    let motors = match cfg.motors {
-        Some(m) => m,
-        None => MotorTable::bundled().map_err(|_| Lwa3Error::BundledMotorTable)?,
-    };
     let emulator = Emulator::with_plant(
         EmulatorConfig::lwa3(&cfg.expected_limits, q0),
         clock.now_ns(),
         plant,
-        Some(motors),
+        Some(cfg.motor_table()?),
     );
     let bus = EmulatedBus::with_emulator(emulator, clock, EmulatedPacing::Lockstep { period_ns });
     Lwa3::new(bus, cfg)
