@@ -6,7 +6,9 @@
 //! 1-based line of the offending value.
 //!
 //! The robot's side of the stack must not read the "truth" fields (mass, friction, hinges, the
-//! boxes' `support`): only the simulator and the reports do.
+//! boxes' `support`): only the simulator and the reports do. It reads a [`LabScenario`], which
+//! has none of them: a lab file (a scenario file whose boxes may leave out `start`, `mass` and
+//! `friction`), or the lab view of a scenario ([`Scenario::lab`]).
 //!
 //! # Extensions
 //! Beyond the format, a `[[box]]` may have the key `support` (optional, default `"uniform"`):
@@ -229,19 +231,28 @@ impl BoxSpec {
     /// starting at body `(+l/2, +b/2)`.
     #[must_use]
     pub fn footprint_corners(&self, pose: &PlanarPose) -> [[f64; 2]; 4] {
-        let hl = 0.5 * self.size_m[0];
-        let hb = 0.5 * self.size_m[1];
-        [[hl, hb], [-hl, hb], [-hl, -hb], [hl, -hb]].map(|p| pose.transform_point(p))
+        corners(self.size_m, pose)
     }
 
     /// True when the world point lies inside the footprint at `pose` (edges included, within
     /// 1e-9 m).
     #[must_use]
     pub fn footprint_contains(&self, pose: &PlanarPose, p_world: [f64; 2]) -> bool {
-        let p = pose.inverse_transform_point(p_world);
-        p[0].abs() <= 0.5 * self.size_m[0] + GEOMETRY_EPS_M
-            && p[1].abs() <= 0.5 * self.size_m[1] + GEOMETRY_EPS_M
+        contains(self.size_m, pose, p_world)
     }
+}
+
+/// The corners of a footprint of `size_m` at `pose`; see [`BoxSpec::footprint_corners`].
+fn corners(size_m: [f64; 3], pose: &PlanarPose) -> [[f64; 2]; 4] {
+    let hl = 0.5 * size_m[0];
+    let hb = 0.5 * size_m[1];
+    [[hl, hb], [-hl, hb], [-hl, -hb], [hl, -hb]].map(|p| pose.transform_point(p))
+}
+
+/// See [`BoxSpec::footprint_contains`].
+fn contains(size_m: [f64; 3], pose: &PlanarPose, p_world: [f64; 2]) -> bool {
+    let p = pose.inverse_transform_point(p_world);
+    p[0].abs() <= 0.5 * size_m[0] + GEOMETRY_EPS_M && p[1].abs() <= 0.5 * size_m[1] + GEOMETRY_EPS_M
 }
 
 /// `[[hinge]]`: a revolute joint about the vertical axis between two boxes (truth). Both keys are
@@ -288,6 +299,83 @@ impl Default for RunLimits {
     fn default() -> Self {
         Self { max_pushes: 60 }
     }
+}
+
+/// What a lab knows of a table: a scenario without the simulator's truth. Built from a lab file
+/// ([`LabScenario::load`], [`LabScenario::from_toml_str`], [`LabScenario::resolve`]) or from a
+/// scenario ([`Scenario::lab`]).
+///
+/// A lab file is a scenario file in which each box's `start`, `mass` and `friction` may be left
+/// out (only a simulator needs them); every other key, default and rule is the scenario
+/// format's, and a `[[hinge]]` needs the starts of its boxes. Every scenario file is a lab
+/// file. The mission's side of the stack reads only this: masses, frictions, supports and
+/// hinges are not in it (hinges are learned), and a box's `start` is only the rough position
+/// and body axes a user may give.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LabScenario {
+    /// As [`Scenario::name`].
+    pub name: String,
+    /// As [`Scenario::seed`] (the planner's seed).
+    pub seed: u64,
+    /// As [`Scenario::table`].
+    pub table: TableSpec,
+    /// As [`Scenario::camera`]: on a lab, the guess the calibration starts from.
+    pub camera: CameraSpec,
+    /// As [`Scenario::pusher`].
+    pub pusher: PusherSpec,
+    /// The boxes, in file order (box `i` is the `i`-th `[[box]]`).
+    #[serde(rename = "box")]
+    pub boxes: Vec<LabBox>,
+    /// As [`Scenario::goal_tolerance`].
+    pub goal_tolerance: GoalTolerance,
+    /// As [`Scenario::limits`].
+    pub limits: RunLimits,
+}
+
+/// A box of a [`LabScenario`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LabBox {
+    /// Key `size`: length (body x), breadth (body y), height, metres.
+    #[serde(rename = "size")]
+    pub size_m: [f64; 3],
+    /// Key `start` where the file gives one: a rough start position, and the body axes the
+    /// goal's angle is given in. Without it the body x axis is the length (`size[0]`) side as
+    /// the camera sees it, up to the footprint's symmetry.
+    #[serde(
+        serialize_with = "serialize_opt_pose",
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub start: Option<PlanarPose>,
+    /// Key `goal`: `[x, y, theta]`, world frame.
+    #[serde(serialize_with = "serialize_pose")]
+    pub goal: PlanarPose,
+}
+
+impl From<Parsed> for LabScenario {
+    fn from(p: Parsed) -> Self {
+        Self {
+            name: p.name,
+            seed: p.seed,
+            table: p.table,
+            camera: p.camera,
+            pusher: p.pusher,
+            boxes: p
+                .boxes
+                .iter()
+                .map(|b| LabBox {
+                    size_m: b.size_m,
+                    start: b.start,
+                    goal: b.goal,
+                })
+                .collect(),
+            goal_tolerance: p.goal_tolerance,
+            limits: p.limits,
+        }
+    }
+}
+
+fn serialize_opt_pose<S: Serializer>(pose: &Option<PlanarPose>, s: S) -> Result<S::Ok, S::Error> {
+    pose.map(|p| [p.x_m, p.y_m, p.theta_rad]).serialize(s)
 }
 
 fn serialize_pose<S: Serializer>(pose: &PlanarPose, s: S) -> Result<S::Ok, S::Error> {
@@ -630,6 +718,62 @@ impl ScenarioError {
 // Loading
 // ---------------------------------------------------------------------------------------------
 
+impl LabScenario {
+    /// Parses and validates a lab file from TOML text, as [`Scenario::from_toml_str`] does a
+    /// scenario file.
+    ///
+    /// # Errors
+    /// As [`Scenario::from_toml_str`], but for a box's missing `start`, `mass` or `friction`.
+    pub fn from_toml_str(text: &str, default_name: &str) -> Result<Self, ScenarioError> {
+        parse_lab(text, default_name, default_name)
+    }
+
+    /// Reads, parses and validates a lab file, as [`Scenario::load`] does a scenario file.
+    ///
+    /// # Errors
+    /// As [`Scenario::load`], but for a box's missing `start`, `mass` or `friction`.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let (text, stem) = read(path)?;
+        parse_lab(&text, &stem, &path.display().to_string())
+    }
+
+    /// The lab file at `file_or_name` if that path is a file, else the lab view
+    /// ([`Scenario::lab`]) of the built-in scenario of that name; as [`Scenario::resolve`].
+    ///
+    /// # Errors
+    /// As [`Scenario::resolve`].
+    pub fn resolve(file_or_name: &str) -> Result<Self, ScenarioError> {
+        match resolve_path(file_or_name) {
+            Some(path) => Self::load(path),
+            None => Scenario::builtin(file_or_name).map(|s| s.lab()),
+        }
+    }
+
+    /// The same table with every box's start forgotten: boxes are then told apart by their
+    /// sizes alone.
+    #[must_use]
+    pub fn without_starts(mut self) -> Self {
+        for b in &mut self.boxes {
+            b.start = None;
+        }
+        self
+    }
+
+    /// The boxes' heights, metres, in file order.
+    pub fn heights_m(&self) -> impl Iterator<Item = f64> + '_ {
+        self.boxes.iter().map(|b| b.size_m[2])
+    }
+}
+
+impl Scenario {
+    /// What a lab would know of this table: everything but the boxes' masses, frictions and
+    /// supports and the hinges; the starts kept.
+    #[must_use]
+    pub fn lab(&self) -> LabScenario {
+        LabScenario::from(Parsed::from(self))
+    }
+}
+
 impl Scenario {
     /// Parses and validates a scenario from TOML text. `default_name` is the name when the text
     /// has no `name` key, and names the scenario in errors.
@@ -648,14 +792,7 @@ impl Scenario {
     /// [`ScenarioError::Read`] when the file cannot be read, otherwise as
     /// [`Scenario::from_toml_str`].
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let stem = path.file_stem().map_or_else(
-            || "scenario".to_owned(),
-            |s| s.to_string_lossy().into_owned(),
-        );
+        let (text, stem) = read(path)?;
         parse(&text, &stem, &path.display().to_string())
     }
 
@@ -687,17 +824,10 @@ impl Scenario {
     /// unless it looks like a path (has a directory separator or ends in `.toml`), in which case
     /// [`ScenarioError::Read`] for the missing file.
     pub fn resolve(file_or_name: &str) -> Result<Self, ScenarioError> {
-        let path = Path::new(file_or_name);
-        if path.is_file() {
-            return Self::load(path);
+        match resolve_path(file_or_name) {
+            Some(path) => Self::load(path),
+            None => Self::builtin(file_or_name),
         }
-        let looks_like_path = file_or_name.contains(std::path::MAIN_SEPARATOR)
-            || file_or_name.contains('/')
-            || path.extension().is_some_and(|e| e == "toml");
-        if looks_like_path && !BUILTIN_NAMES.contains(&file_or_name) {
-            return Self::load(path);
-        }
-        Self::builtin(file_or_name)
     }
 
     /// Checks every validation rule of the format on a scenario built or modified in code.
@@ -707,7 +837,7 @@ impl Scenario {
     /// The first rule broken, as a [`ScenarioError`].
     pub fn validate(&self) -> Result<(), ScenarioError> {
         validate(
-            self,
+            &Parsed::from(self),
             &Ctx {
                 origin: self.name.clone(),
                 lines: HashMap::new(),
@@ -723,6 +853,32 @@ impl Scenario {
     pub fn box_footprint_corners(&self, i: usize, pose: &PlanarPose) -> [[f64; 2]; 4] {
         self.boxes[i].footprint_corners(pose)
     }
+}
+
+/// A file's text and stem (the default name).
+fn read(path: &Path) -> Result<(String, String), ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let stem = path.file_stem().map_or_else(
+        || "scenario".to_owned(),
+        |s| s.to_string_lossy().into_owned(),
+    );
+    Ok((text, stem))
+}
+
+/// `file_or_name` as a path to load: an existing file, or a name that looks like a path (a
+/// directory separator, or `.toml` at the end) and is no built-in's; `None` for a built-in name.
+fn resolve_path(file_or_name: &str) -> Option<&Path> {
+    let path = Path::new(file_or_name);
+    if path.is_file() {
+        return Some(path);
+    }
+    let looks_like_path = file_or_name.contains(std::path::MAIN_SEPARATOR)
+        || file_or_name.contains('/')
+        || path.extension().is_some_and(|e| e == "toml");
+    (looks_like_path && !BUILTIN_NAMES.contains(&file_or_name)).then_some(path)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -774,9 +930,9 @@ struct RawPusher {
 #[serde(deny_unknown_fields)]
 struct RawBox {
     size: Spanned<[f64; 3]>,
-    mass: Spanned<f64>,
-    friction: Spanned<f64>,
-    start: Spanned<[f64; 3]>,
+    mass: Option<Spanned<f64>>,
+    friction: Option<Spanned<f64>>,
+    start: Option<Spanned<[f64; 3]>>,
     goal: Spanned<[f64; 3]>,
     support: Option<Spanned<String>>,
 }
@@ -844,7 +1000,104 @@ fn pose(v: [f64; 3]) -> PlanarPose {
     PlanarPose::new(v[0], v[1], v[2])
 }
 
+/// A scenario or lab file as read and validated: a box's truth and start may be absent.
+#[derive(Debug, Clone)]
+struct Parsed {
+    name: String,
+    seed: u64,
+    table: TableSpec,
+    camera: CameraSpec,
+    pusher: PusherSpec,
+    boxes: Vec<ParsedBox>,
+    hinges: Vec<HingeSpec>,
+    goal_tolerance: GoalTolerance,
+    limits: RunLimits,
+}
+
+/// A `[[box]]` as read: only the size and the goal are required of every file.
+#[derive(Debug, Clone, Copy)]
+struct ParsedBox {
+    size_m: [f64; 3],
+    mass_kg: Option<f64>,
+    friction: Option<f64>,
+    start: Option<PlanarPose>,
+    goal: PlanarPose,
+    support: SupportKind,
+}
+
+impl From<&Scenario> for Parsed {
+    fn from(s: &Scenario) -> Self {
+        Self {
+            name: s.name.clone(),
+            seed: s.seed,
+            table: s.table,
+            camera: s.camera,
+            pusher: s.pusher,
+            boxes: s
+                .boxes
+                .iter()
+                .map(|b| ParsedBox {
+                    size_m: b.size_m,
+                    mass_kg: Some(b.mass_kg),
+                    friction: Some(b.friction),
+                    start: Some(b.start),
+                    goal: b.goal,
+                    support: b.support,
+                })
+                .collect(),
+            hinges: s.hinges.clone(),
+            goal_tolerance: s.goal_tolerance,
+            limits: s.limits,
+        }
+    }
+}
+
+/// A scenario file: every box's mass, friction and start required, checked before the rest.
 fn parse(text: &str, default_name: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+    let (p, ctx) = parse_text(text, default_name, origin)?;
+    let mut boxes = Vec::with_capacity(p.boxes.len());
+    for (i, b) in p.boxes.iter().enumerate() {
+        let missing = |key: &str| ScenarioError::MissingKey {
+            origin: origin.to_owned(),
+            field: format!("box[{i}].{key}"),
+            line: ctx.line(&format!("box[{i}]")),
+        };
+        boxes.push(BoxSpec {
+            size_m: b.size_m,
+            mass_kg: b.mass_kg.ok_or_else(|| missing("mass"))?,
+            friction: b.friction.ok_or_else(|| missing("friction"))?,
+            start: b.start.ok_or_else(|| missing("start"))?,
+            goal: b.goal,
+            support: b.support,
+        });
+    }
+    validate(&p, &ctx)?;
+    Ok(Scenario {
+        name: p.name,
+        seed: p.seed,
+        table: p.table,
+        camera: p.camera,
+        pusher: p.pusher,
+        boxes,
+        hinges: p.hinges,
+        goal_tolerance: p.goal_tolerance,
+        limits: p.limits,
+    })
+}
+
+/// A lab file: what [`parse`] reads, each box's mass, friction and start optional.
+fn parse_lab(text: &str, default_name: &str, origin: &str) -> Result<LabScenario, ScenarioError> {
+    let (p, ctx) = parse_text(text, default_name, origin)?;
+    validate(&p, &ctx)?;
+    Ok(LabScenario::from(p))
+}
+
+/// Reads the text (syntax, keys, types); not validated.
+fn parse_text(
+    text: &str,
+    default_name: &str,
+    origin: &str,
+) -> Result<(Parsed, Ctx), ScenarioError> {
     let de = toml::de::Deserializer::parse(text).map_err(|e| ScenarioError::Syntax {
         origin: origin.to_owned(),
         line: e.span().map_or(1, |s| line_of(text, s.start)),
@@ -931,11 +1184,15 @@ fn parse(text: &str, default_name: &str, origin: &str) -> Result<Scenario, Scena
                 })?
             }
         };
-        boxes.push(BoxSpec {
+        boxes.push(ParsedBox {
             size_m: rec.take(format!("box[{i}].size"), b.size),
-            mass_kg: rec.take(format!("box[{i}].mass"), b.mass),
-            friction: rec.take(format!("box[{i}].friction"), b.friction),
-            start: pose(rec.take(format!("box[{i}].start"), b.start)),
+            mass_kg: b.mass.map(|v| rec.take(format!("box[{i}].mass"), v)),
+            friction: b
+                .friction
+                .map(|v| rec.take(format!("box[{i}].friction"), v)),
+            start: b
+                .start
+                .map(|v| pose(rec.take(format!("box[{i}].start"), v))),
             goal: pose(rec.take(format!("box[{i}].goal"), b.goal)),
             support,
         });
@@ -969,7 +1226,7 @@ fn parse(text: &str, default_name: &str, origin: &str) -> Result<Scenario, Scena
         ),
     };
 
-    let scenario = Scenario {
+    let parsed = Parsed {
         name,
         seed,
         table,
@@ -980,14 +1237,11 @@ fn parse(text: &str, default_name: &str, origin: &str) -> Result<Scenario, Scena
         goal_tolerance,
         limits,
     };
-    validate(
-        &scenario,
-        &Ctx {
-            origin: origin.to_owned(),
-            lines: rec.lines,
-        },
-    )?;
-    Ok(scenario)
+    let ctx = Ctx {
+        origin: origin.to_owned(),
+        lines: rec.lines,
+    };
+    Ok((parsed, ctx))
 }
 
 /// Turns a deserialization error (the text is valid TOML) into the matching variant.
@@ -1095,7 +1349,7 @@ fn locate(text: &str, span: &Range<usize>) -> Located {
 // Validation
 // ---------------------------------------------------------------------------------------------
 
-fn validate(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+fn validate(s: &Parsed, ctx: &Ctx) -> Result<(), ScenarioError> {
     validate_table_camera_pusher(s, ctx)?;
     let bounds = s.table.bounds();
     for (i, b) in s.boxes.iter().enumerate() {
@@ -1109,7 +1363,7 @@ fn validate(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
 }
 
 /// The table, the camera and the pusher.
-fn validate_table_camera_pusher(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+fn validate_table_camera_pusher(s: &Parsed, ctx: &Ctx) -> Result<(), ScenarioError> {
     let origin = || ctx.origin.clone();
 
     let t = &s.table;
@@ -1157,30 +1411,38 @@ fn validate_table_camera_pusher(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioE
     Ok(())
 }
 
-/// Box `i` on a table whose rectangle is `bounds` (x min, y min, x max, y max): its size, mass,
-/// friction and poses, and that it fits on the table at its start and goal.
+/// Box `i` on a table whose rectangle is `bounds` (x min, y min, x max, y max): its size, its
+/// mass, friction and start where given, its goal, and that it fits on the table at its start and
+/// goal.
 fn validate_box(
     ctx: &Ctx,
     t: &TableSpec,
     bounds: [f64; 4],
     i: usize,
-    b: &BoxSpec,
+    b: &ParsedBox,
 ) -> Result<(), ScenarioError> {
     let origin = || ctx.origin.clone();
     let size_field = format!("box[{i}].size");
     positive(ctx, &size_field, &b.size_m)?;
-    positive(ctx, &format!("box[{i}].mass"), &[b.mass_kg])?;
-    let f_field = format!("box[{i}].friction");
-    finite(ctx, &f_field, &[b.friction])?;
-    if !(b.friction > 0.0 && b.friction <= 2.0) {
-        return Err(out_of_range(ctx, &f_field, b.friction, "(0, 2]"));
+    if let Some(m) = b.mass_kg {
+        positive(ctx, &format!("box[{i}].mass"), &[m])?;
     }
-    for (kind, p) in [("start", &b.start), ("goal", &b.goal)] {
-        finite(
-            ctx,
-            &format!("box[{i}].{kind}"),
-            &[p.x_m, p.y_m, p.theta_rad],
-        )?;
+    if let Some(f) = b.friction {
+        let f_field = format!("box[{i}].friction");
+        finite(ctx, &f_field, &[f])?;
+        if !(f > 0.0 && f <= 2.0) {
+            return Err(out_of_range(ctx, &f_field, f, "(0, 2]"));
+        }
+    }
+    let poses = [("start", b.start), ("goal", Some(b.goal))];
+    for (kind, p) in poses {
+        if let Some(p) = p {
+            finite(
+                ctx,
+                &format!("box[{i}].{kind}"),
+                &[p.x_m, p.y_m, p.theta_rad],
+            )?;
+        }
     }
     if !rect_fits(b.size_m[0], b.size_m[1], t.size[0], t.size[1]) {
         return Err(ScenarioError::BoxLargerThanTable {
@@ -1193,10 +1455,10 @@ fn validate_box(
             table_size_m: t.size,
         });
     }
-    for (kind, p) in [("start", &b.start), ("goal", &b.goal)] {
+    for (kind, p) in poses {
+        let Some(p) = p else { continue };
         // Distance of each corner outside the table rectangle (0 inside).
-        let (corner, outside_m) = b
-            .footprint_corners(p)
+        let (corner, outside_m) = corners(b.size_m, &p)
             .into_iter()
             .map(|q| {
                 let dx = (bounds[0] - q[0]).max(q[0] - bounds[2]).max(0.0);
@@ -1224,14 +1486,22 @@ fn validate_box(
 }
 
 /// No two boxes overlap, at their starts or at their goals.
-fn validate_no_overlap(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+fn validate_no_overlap(s: &Parsed, ctx: &Ctx) -> Result<(), ScenarioError> {
     let origin = || ctx.origin.clone();
     for kind in ["start", "goal"] {
-        let pose_of = |b: &BoxSpec| if kind == "start" { b.start } else { b.goal };
+        let pose_of = |b: &ParsedBox| {
+            if kind == "start" {
+                b.start
+            } else {
+                Some(b.goal)
+            }
+        };
         for (j, bj) in s.boxes.iter().enumerate() {
-            let cj = bj.footprint_corners(&pose_of(bj));
+            let Some(pj) = pose_of(bj) else { continue };
+            let cj = corners(bj.size_m, &pj);
             for (i, bi) in s.boxes.iter().enumerate().take(j) {
-                if footprints_overlap(&bi.footprint_corners(&pose_of(bi)), &cj) {
+                let Some(pi) = pose_of(bi) else { continue };
+                if footprints_overlap(&corners(bi.size_m, &pi), &cj) {
                     let field = format!("box[{j}].{kind}");
                     return Err(ScenarioError::Overlap {
                         origin: origin(),
@@ -1250,7 +1520,7 @@ fn validate_no_overlap(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
 
 /// Hinge `k`: two distinct existing boxes, an anchor inside one of them at the start, and goals
 /// that keep the anchor together.
-fn validate_hinge(s: &Scenario, ctx: &Ctx, k: usize, h: &HingeSpec) -> Result<(), ScenarioError> {
+fn validate_hinge(s: &Parsed, ctx: &Ctx, k: usize, h: &HingeSpec) -> Result<(), ScenarioError> {
     let origin = || ctx.origin.clone();
     let field = format!("hinge[{k}].boxes");
     let n = s.boxes.len();
@@ -1277,9 +1547,18 @@ fn validate_hinge(s: &Scenario, ctx: &Ctx, k: usize, h: &HingeSpec) -> Result<()
     let anchor_field = format!("hinge[{k}].anchor");
     finite(ctx, &anchor_field, &h.anchor_m)?;
     let (ba, bb) = (&s.boxes[a], &s.boxes[b]);
-    if !ba.footprint_contains(&ba.start, h.anchor_m)
-        && !bb.footprint_contains(&bb.start, h.anchor_m)
-    {
+    let (Some(start_a), Some(start_b)) = (ba.start, bb.start) else {
+        let missing = if ba.start.is_none() { a } else { b };
+        return Err(ScenarioError::InvalidValue {
+            origin: origin(),
+            line: ctx.line(&anchor_field),
+            field: Some(anchor_field),
+            message: format!(
+                "box {missing} has no `start`, and a hinge's anchor is given at the start poses"
+            ),
+        });
+    };
+    if !contains(ba.size_m, &start_a, h.anchor_m) && !contains(bb.size_m, &start_b, h.anchor_m) {
         return Err(ScenarioError::AnchorOutside {
             origin: origin(),
             line: ctx.line(&anchor_field),
@@ -1291,10 +1570,10 @@ fn validate_hinge(s: &Scenario, ctx: &Ctx, k: usize, h: &HingeSpec) -> Result<()
     }
     let at_goal_a = ba
         .goal
-        .transform_point(ba.start.inverse_transform_point(h.anchor_m));
+        .transform_point(start_a.inverse_transform_point(h.anchor_m));
     let at_goal_b = bb
         .goal
-        .transform_point(bb.start.inverse_transform_point(h.anchor_m));
+        .transform_point(start_b.inverse_transform_point(h.anchor_m));
     let gap_m = (at_goal_a[0] - at_goal_b[0]).hypot(at_goal_a[1] - at_goal_b[1]);
     if gap_m > HINGE_GOAL_TOLERANCE_M {
         let field = format!("box[{b}].goal");
@@ -1311,7 +1590,7 @@ fn validate_hinge(s: &Scenario, ctx: &Ctx, k: usize, h: &HingeSpec) -> Result<()
 }
 
 /// The goal tolerance and the run's limits.
-fn validate_goal_tolerance_and_limits(s: &Scenario, ctx: &Ctx) -> Result<(), ScenarioError> {
+fn validate_goal_tolerance_and_limits(s: &Parsed, ctx: &Ctx) -> Result<(), ScenarioError> {
     let origin = || ctx.origin.clone();
     positive(
         ctx,
