@@ -88,6 +88,10 @@ pub enum PerceptionError {
         /// What is wrong.
         message: String,
     },
+    /// The boxes of the first look do not match the lab file's boxes
+    /// ([`crate::Pipeline::match_at_first_look`]).
+    #[error("matching the boxes seen to the lab file's: {0}")]
+    NoMatch(#[from] crate::MatchError),
 }
 
 impl slp_hal::Error for PerceptionError {
@@ -99,6 +103,7 @@ impl slp_hal::Error for PerceptionError {
             }
             Self::BadConfig { .. } | Self::BadCalibration { .. } => ErrorKind::Configuration,
             Self::NotFinite { .. } => ErrorKind::NotANumber,
+            Self::NoMatch(e) => e.kind(),
             _ => ErrorKind::Other,
         }
     }

@@ -20,6 +20,12 @@
 //! placed at their known height (the projective camera's back-projection of the top face,
 //! [`Placement::SplitTop`]) and reported with [`PerceivedBox::split`].
 //!
+//! On a lab table the start positions are not known: [`Pipeline::match_at_first_look`] takes
+//! the lab file's boxes instead, and the first frame that shows boxes labels them by
+//! [`crate::lab_match::match_boxes`] (by size, and by start where the file gives one); the
+//! labels' rough positions are then the matched boxes' centres. A frame that does not match is
+//! an error ([`PerceptionError::NoMatch`]) and the match is tried again on the next one.
+//!
 //! The logic that needs no image is in [`Labeller`], testable on world observations alone.
 
 use image::GrayImage;
@@ -29,6 +35,7 @@ use slp_hal::BoxFootprint;
 
 use crate::calib::{Calibration, Correspondence, MarkerConfig, find_marker};
 use crate::identify::{Detection, Identification, Identifier, IdentifyConfig, ImageRect};
+use crate::lab_match::{FileBox, MatchConfig, SeenBox, match_boxes};
 use crate::model3d::{FitConfig, fit_box};
 use crate::split::{ExpectedBox, SplitConfig, separate};
 use crate::track::{Tracker, TrackerConfig, continue_angle, hungarian};
@@ -299,6 +306,8 @@ pub struct Pipeline {
     sizes: Vec<Option<[f64; 3]>>,
     /// Identification's buffers, kept between frames.
     identifier: Identifier,
+    /// The lab file's boxes, until the first look has matched them.
+    to_match: Option<(Vec<FileBox>, MatchConfig)>,
 }
 
 impl Pipeline {
@@ -314,7 +323,29 @@ impl Pipeline {
             labeller: Labeller::new(labels, cfg.labels, cfg.tracker),
             sizes: Vec::new(),
             identifier: Identifier::new(),
+            to_match: None,
         }
+    }
+
+    /// A pipeline for the boxes of a lab file, not calibrated yet: the first [`Self::observe`]
+    /// that sees boxes matches them to `file` ([`match_boxes`] with `matching`) and labels them
+    /// in file order; the sizes are the file's ([`Self::set_sizes`]).
+    #[must_use]
+    pub fn match_at_first_look(
+        file: Vec<FileBox>,
+        matching: MatchConfig,
+        cfg: PipelineConfig,
+    ) -> Self {
+        let mut p = Self::new(Vec::new(), cfg);
+        p.set_sizes(file.iter().map(|b| Some(b.size_m)).collect());
+        p.to_match = Some((file, matching));
+        p
+    }
+
+    /// Whether the lab file's boxes still wait for their first look.
+    #[must_use]
+    pub fn awaits_match(&self) -> bool {
+        self.to_match.is_some()
     }
 
     /// Gives the boxes' sizes, `[length, width, height]` in metres per label (`None` or a
@@ -452,7 +483,9 @@ impl Pipeline {
     /// # Errors
     /// [`PerceptionError::BadCalibration`] before a calibration was solved or set (with
     /// `source_name` `"pipeline"`), [`PerceptionError::WrongSize`] when `image` is not of the
-    /// calibration's size, and as [`crate::identify_image`].
+    /// calibration's size, [`PerceptionError::NoMatch`] at a first look of a lab file's boxes
+    /// that does not match them ([`Self::match_at_first_look`]), and as
+    /// [`crate::identify_image`].
     pub fn observe(
         &mut self,
         image: &GrayImage,
@@ -508,6 +541,7 @@ impl Pipeline {
             };
             placed.push(b);
         }
+        self.match_file_boxes(&placed)?;
         let obs: Vec<BoxFootprint> = placed.iter().map(|b| b.footprint).collect();
         let labels = self.labeller.update(&obs);
         let mut boxes = Vec::with_capacity(placed.len());
@@ -533,6 +567,20 @@ impl Pipeline {
 }
 
 impl Pipeline {
+    /// At the first look of a lab file's boxes: labels at the centres of the boxes `placed`
+    /// matched to the file's. Nothing to do otherwise.
+    fn match_file_boxes(&mut self, placed: &[PerceivedBox]) -> Result<(), PerceptionError> {
+        let Some((file, matching)) = &self.to_match else {
+            return Ok(());
+        };
+        let seen: Vec<SeenBox> = placed.iter().map(SeenBox::from).collect();
+        let det_of = match_boxes(&seen, file, matching)?;
+        let labels = det_of.iter().map(|&j| seen[j].centre_m).collect();
+        self.labeller = Labeller::new(labels, self.cfg.labels, self.cfg.tracker);
+        self.to_match = None;
+        Ok(())
+    }
+
     /// Label `l`'s `[length, width, height]`: the size given, else its last footprint's with
     /// the fit's prior height.
     fn size_of(&self, l: usize) -> Option<[f64; 3]> {

@@ -7,8 +7,10 @@ use nalgebra::Vector3;
 use slp_hal::{GrayFrame, PlanarPose};
 use slp_perception::calib::{MarkerConfig, find_marker};
 use slp_perception::identify::frame_to_image;
+use slp_perception::lab_match::{FileBox, MatchConfig, MatchError};
 use slp_perception::{
-    Calibration, Correspondence, FitConfig, IdentifyConfig, fit_box, identify, rect_to_plane,
+    Calibration, Correspondence, FitConfig, IdentifyConfig, PerceptionError, Pipeline,
+    PipelineConfig, fit_box, identify, rect_to_plane,
 };
 use slp_sim::camera::{Renderer, Scene, SceneBox, ScenePusher};
 use slp_sim::scenario::Scenario;
@@ -787,4 +789,102 @@ fn a_box_pushed_along_its_neighbour_past_its_end_is_found_again() {
         assert!(sz <= 0.003, "{name}: size {sz}");
     }
     assert!(seen[1].iter().all(|b| b.split), "{:?}", seen[1]);
+}
+
+/// `s`'s boxes at their starts, rendered by its camera, and the frame as an image.
+fn render_starts(s: &Scenario) -> image::GrayImage {
+    let scene = Scene {
+        boxes: s
+            .boxes
+            .iter()
+            .map(|b| SceneBox {
+                pose: b.start,
+                size_m: b.size_m,
+                base_z_m: 0.0,
+            })
+            .collect(),
+        pusher: None,
+        stamp_ns: 0,
+    };
+    let mut frame = GrayFrame::default();
+    Renderer::new(&s.camera, &s.table, s.seed)
+        .unwrap()
+        .render(&scene, &mut frame);
+    frame_to_image(&frame).unwrap()
+}
+
+/// A pipeline for the lab file `file`, calibrated on `s`'s camera.
+fn lab_pipeline(s: &Scenario, file: Vec<FileBox>) -> Pipeline {
+    let mut p =
+        Pipeline::match_at_first_look(file, MatchConfig::default(), PipelineConfig::default());
+    p.set_calibration(calibrate(s));
+    p
+}
+
+#[test]
+fn the_first_look_labels_a_lab_files_boxes_by_size_in_the_files_order() {
+    let s = Scenario::builtin("three-boxes").unwrap();
+    // The file lists the boxes in the other order and knows no start.
+    let order = [2, 0, 1];
+    let file = order
+        .iter()
+        .map(|&i| FileBox {
+            size_m: s.boxes[i].size_m,
+            start_m: None,
+        })
+        .collect();
+    let mut p = lab_pipeline(&s, file);
+    assert!(p.awaits_match());
+    let seen = p.observe(&render_starts(&s), 1).unwrap();
+    assert!(!p.awaits_match());
+    assert_eq!(seen.boxes.len(), 3, "{seen:?}");
+    for (b, &i) in seen.boxes.iter().zip(&order) {
+        let truth = s.boxes[i].start;
+        let err = (b.footprint.pose.x_m - truth.x_m).hypot(b.footprint.pose.y_m - truth.y_m);
+        println!(
+            "file box {} = scenario box {i}: {:.2} mm off its start",
+            b.id,
+            err * 1e3
+        );
+        assert!(
+            err < 0.005,
+            "file box {} is scenario box {i}: {err} m",
+            b.id
+        );
+    }
+    // Later frames follow the labels as with known starts.
+    let again = p.observe(&render_starts(&s), 2).unwrap();
+    let ids: Vec<usize> = again.boxes.iter().map(|b| b.id).collect();
+    assert_eq!(ids, [0, 1, 2]);
+}
+
+#[test]
+fn two_boxes_of_one_size_are_no_match_until_the_file_gives_a_start() {
+    let mut s = Scenario::builtin("three-boxes").unwrap();
+    s.boxes[2].size_m = s.boxes[0].size_m;
+    let file = |start_of_0: Option<[f64; 2]>| {
+        s.boxes
+            .iter()
+            .enumerate()
+            .map(|(i, b)| FileBox {
+                size_m: b.size_m,
+                start_m: if i == 0 { start_of_0 } else { None },
+            })
+            .collect()
+    };
+    let mut p = lab_pipeline(&s, file(None));
+    let err = p.observe(&render_starts(&s), 1).unwrap_err();
+    println!("{err}");
+    assert!(
+        matches!(err, PerceptionError::NoMatch(MatchError::Ambiguous { ref boxes, .. }) if *boxes == [0, 2]),
+        "{err}"
+    );
+    assert!(err.to_string().contains("boxes 0 and 2"), "{err}");
+    assert!(p.awaits_match(), "tried again on the next frame");
+    let start = [s.boxes[0].start.x_m, s.boxes[0].start.y_m];
+    let mut p = lab_pipeline(&s, file(Some([start[0] + 0.02, start[1] - 0.01])));
+    let seen = p.observe(&render_starts(&s), 1).unwrap();
+    let b2 = seen.boxes.iter().find(|b| b.id == 2).unwrap();
+    let t2 = s.boxes[2].start;
+    assert!((b2.footprint.pose.x_m - t2.x_m).hypot(b2.footprint.pose.y_m - t2.y_m) < 0.005);
 }
