@@ -133,3 +133,58 @@ fn a_mission_on_an_arm_without_a_camera_or_a_realtime_simulated_lab_is_bad_input
         );
     }
 }
+
+/// A lab file (`slp check --lab`, `slp run --lab`, `slp node planner|perception --lab`): a
+/// scenario file whose boxes may leave out start, mass and friction, held to every other rule.
+#[test]
+fn a_lab_file_is_checked_and_bad_ones_are_bad_input_naming_the_line() {
+    let lab = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/lab/three-boxes.toml");
+    let o = slp(&["check", "--lab", lab]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("lab file, 3 box(es), 0 with a start"), "{out}");
+    // Not a scenario file: the simulator would need each box's mass.
+    let o = slp(&["check", lab]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("missing required key `box[0].mass`"),
+        "{}",
+        stderr(&o)
+    );
+
+    let off_table = temp_file(
+        "lab-off-table.toml",
+        "[table]\ncenter = [0.45, 0.0]\nsize = [0.5, 0.7]\n[[box]]\nsize = [0.1, 0.06, 0.05]\n\
+         goal = [0.95, 0.05, 0.3]\n",
+    );
+    let garbage = temp_file("lab-garbage.toml", "[[box]]\nsize = \"big\"\n");
+    let missing = "/nonexistent/slp/lab.toml";
+    for (args, says) in [
+        (
+            vec!["check", "--lab", off_table.to_str().unwrap()],
+            "line 6",
+        ),
+        (vec!["check", "--lab", garbage.to_str().unwrap()], "line 2"),
+        (
+            vec!["run", "--lab", off_table.to_str().unwrap(), "--no-report"],
+            "--lab: ",
+        ),
+        (vec!["run", "--lab", missing, "--no-report"], missing),
+        (
+            vec!["node", "perception", "--lab", garbage.to_str().unwrap()],
+            "box[0].size",
+        ),
+        (
+            vec!["node", "planner", "--mission", "--lab", missing],
+            missing,
+        ),
+        (vec!["node", "planner", "--lab", lab], "--mission"),
+        (vec!["run", "--scripted", "--lab", lab], "--scripted"),
+    ] {
+        let o = slp(&args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(says), "{args:?}: {e}");
+        assert!(o.stdout.is_empty(), "{args:?}: nothing on stdout");
+    }
+}

@@ -324,7 +324,7 @@ fn learn_loop(
         mut world,
         residual,
         ..
-    } = prepare(&node, scenario, names, shutdown, timeout)?;
+    } = prepare(&node, &scenario.lab(), names, shutdown, timeout)?;
     let plan_err = |e: &dyn std::fmt::Display| NodeError::Plan {
         message: e.to_string(),
     };

@@ -22,7 +22,7 @@ pub mod survey;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::{LabScenario, Scenario};
 
 /// Exit status: the goal was not reached.
 pub const EXIT_NOT_REACHED: u8 = 1;
@@ -85,10 +85,15 @@ enum Command {
     Track(run::TrackArgs),
     /// List the built-in scenarios.
     Scenarios,
-    /// Validate a scenario file: exit 0, or 2 with the error (field and line) on stderr.
+    /// Validate a scenario file (or with --lab a lab file): exit 0, or 2 with the error (field
+    /// and line) on stderr.
     Check {
         /// The scenario file.
         file: std::path::PathBuf,
+        /// Check it as a lab file: each box's start, mass and friction may be left out (what
+        /// `slp run --lab` reads).
+        #[arg(long)]
+        lab: bool,
     },
     /// Run one node of the stack (control, planner or perception) in this process; the others
     /// run in their own, linked by iceoryx2 under slp/<instance>/.
@@ -144,6 +149,29 @@ pub fn print_json(report: &impl serde::Serialize) -> Result<(), ExitCode> {
     }
 }
 
+/// `slp check [--lab] FILE`.
+fn check(file: &std::path::Path, lab: bool) -> ExitCode {
+    let summary = if lab {
+        LabScenario::load(file).map(|s| {
+            let starts = s.boxes.iter().filter(|b| b.start.is_some()).count();
+            format!("lab file, {} box(es), {starts} with a start", s.boxes.len())
+        })
+    } else {
+        Scenario::load(file)
+            .map(|s| format!("{} box(es), {} hinge(s)", s.boxes.len(), s.hinges.len()))
+    };
+    match summary {
+        Ok(summary) => {
+            println!("{}: ok ({summary})", file.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("slp: {e}");
+            ExitCode::from(EXIT_BAD_INPUT)
+        }
+    }
+}
+
 /// Parses the command line and runs the command: what the `slp` binary does.
 #[must_use]
 pub fn main() -> ExitCode {
@@ -181,21 +209,7 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay::run(&args),
         Command::Can(c) => can::run(c),
         Command::Perceive(args) => perceive::run(&args),
-        Command::Check { file } => match Scenario::load(&file) {
-            Ok(s) => {
-                println!(
-                    "{}: ok ({} box(es), {} hinge(s))",
-                    file.display(),
-                    s.boxes.len(),
-                    s.hinges.len()
-                );
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("slp: {e}");
-                ExitCode::from(EXIT_BAD_INPUT)
-            }
-        },
+        Command::Check { file, lab } => check(&file, lab),
     };
     exit_after_signal(code, crate::runtime::ipc::shutdown::signal_received())
 }

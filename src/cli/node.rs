@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use serde::Serialize;
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::{LabScenario, Scenario};
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::ipc::Names;
@@ -109,6 +109,10 @@ pub enum NodeCommand {
         /// With --mission: the motion model each box is planned and learned with.
         #[arg(long, value_enum, default_value_t = crate::cli::learn::EstimatorArg::Rls)]
         estimator: crate::cli::learn::EstimatorArg,
+        /// With --mission: what the mission knows of the table, a lab file (as `slp run --lab`;
+        /// give the perception node the same).
+        #[arg(long, value_name = "FILE", requires = "mission")]
+        lab: Option<std::path::PathBuf>,
     },
     /// The perception node: calibration, identification and tracking of the boxes in the
     /// camera's frames.
@@ -116,6 +120,10 @@ pub enum NodeCommand {
         /// Common arguments.
         #[command(flatten)]
         common: CommonArgs,
+        /// What perception knows of the table, a lab file (as `slp run --lab`): the boxes are
+        /// told apart by matching them to the file's at the first look.
+        #[arg(long, value_name = "FILE")]
+        lab: Option<std::path::PathBuf>,
     },
 }
 
@@ -161,9 +169,15 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
     let common = match cmd {
         NodeCommand::Control { common, .. }
         | NodeCommand::Planner { common, .. }
-        | NodeCommand::Perception { common } => common,
+        | NodeCommand::Perception { common, .. } => common,
     };
     let mut opts = options(common).map_err(Ok)?;
+    if let NodeCommand::Planner { lab: Some(f), .. }
+    | NodeCommand::Perception { lab: Some(f), .. } = cmd
+    {
+        let lab = LabScenario::load(f).map_err(|e| Ok(format!("--lab: {e}")))?;
+        opts.lab = Some(lab);
+    }
     let scenario = || Scenario::resolve(&common.scenario).map_err(|e| Ok(e.to_string()));
     match cmd {
         NodeCommand::Control {
@@ -211,7 +225,8 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 progress: true,
                 faults: opts.faults.clone(),
             };
-            mission::run_mission(&s, &names, &opts.shutdown, &mopts)
+            let lab = opts.lab.clone().unwrap_or_else(|| s.lab());
+            mission::run_mission(&lab, &names, &opts.shutdown, &mopts)
                 .map(|m| NodeReport::Mission(Box::new(m)))
                 .map_err(Err)
         }
@@ -242,7 +257,7 @@ pub fn node_main(cmd: &NodeCommand) -> ExitCode {
     let json = match cmd {
         NodeCommand::Control { common, .. }
         | NodeCommand::Planner { common, .. }
-        | NodeCommand::Perception { common } => common.json,
+        | NodeCommand::Perception { common, .. } => common.json,
     };
     if json {
         // The report on stdout is the output; the log lines would be noise beside it.

@@ -389,7 +389,11 @@ impl Rig {
         let kin = Kinematics::new(&model);
         let ik = seeded_ik(&model, scenario.seed);
         let start = IkTarget {
-            position_m: nalgebra::Vector3::new(0.30, 0.0, calibration_plane_z_m(scenario) + 0.15),
+            position_m: nalgebra::Vector3::new(
+                0.30,
+                0.0,
+                calibration_plane_z_m(&scenario.lab()) + 0.15,
+            ),
             yaw_rad: None,
         };
         let q = ik
@@ -531,7 +535,7 @@ impl Rig {
 /// marker is not found or a file cannot be written.
 pub fn in_simulator(args: &PerceiveArgs, scenario: &Scenario) -> Result<PerceiveReport> {
     let mut rig = Rig::new(scenario)?;
-    let plane_z_m = calibration_plane_z_m(scenario);
+    let plane_z_m = calibration_plane_z_m(&scenario.lab());
     let (fit_t, held_t) = calibration_targets(plane_z_m);
     let (fit, mut refused) = rig.measure(&fit_t)?;
     let (held, refused_held) = rig.measure(&held_t)?;

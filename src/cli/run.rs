@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use slp_hal::PlanarPose;
 use slp_planner::executor::StopReason;
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::{LabScenario, Scenario};
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::nodes::mission::MissionOutcome;
@@ -76,6 +76,13 @@ pub(crate) struct RunArgs {
     /// the report names it).
     #[arg(long, value_enum, default_value_t = crate::cli::learn::EstimatorArg::Rls)]
     pub(crate) estimator: crate::cli::learn::EstimatorArg,
+    /// What the stack knows of the table: a lab file (a scenario file whose boxes may leave out
+    /// start, mass and friction). The mission and perception read only it, and perception
+    /// tells the boxes apart by matching them to its boxes (by size, and start where given) at
+    /// the first look; the scenario is then only the simulator's world. Default: the
+    /// scenario's own sizes, goals and starts.
+    #[arg(long, value_name = "FILE", conflicts_with = "scripted")]
+    pub(crate) lab: Option<std::path::PathBuf>,
 }
 
 /// Refuses faults the run's backend cannot take (exit status 2), before anything starts.
@@ -254,6 +261,13 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
     if !check_faults(&args.faults, t, scenario.boxes.len()) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
+    let lab = match args.lab.as_deref().map(LabScenario::load).transpose() {
+        Ok(lab) => lab,
+        Err(e) => {
+            eprintln!("slp: --lab: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
     let estimator = match args.estimator.for_mission() {
         Ok(e) => e,
         Err(why) => {
@@ -296,6 +310,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
             .map(|p| crate::runtime::record::RecordSpec::for_cli(p, &t.scenario)),
         faults: args.faults.clone(),
         estimator,
+        lab,
         ..crate::runtime::run::RunOptions::default()
     };
     match crate::runtime::run::run(&scenario, &opts) {
@@ -340,6 +355,9 @@ pub fn format_text(r: &RunReport) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();
     let _ = writeln!(out, "scenario            {}", r.scenario);
+    if let Some(lab) = &r.lab {
+        let _ = writeln!(out, "lab file            {lab}");
+    }
     let _ = writeln!(
         out,
         "result              {}",

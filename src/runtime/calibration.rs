@@ -1,7 +1,7 @@
 //! Where the arm holds the pusher's marker while the camera is calibrated: the same points for
 //! `slp perceive`, the mission and the tests that render the marker.
 
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::LabScenario;
 
 /// Lowest height of the calibration plane (the pusher centre), m: above every built-in box plus
 /// the pusher's radius, so straight moves between points clear them.
@@ -13,12 +13,8 @@ pub const CAL_CLEARANCE_M: f64 = 0.015;
 /// box and the pusher's radius need it (with [`CAL_CLEARANCE_M`]), so that the sweep between the
 /// points passes over every box instead of through it.
 #[must_use]
-pub fn calibration_plane_z_m(scenario: &Scenario) -> f64 {
-    let tallest = scenario
-        .boxes
-        .iter()
-        .map(|b| b.size_m[2])
-        .fold(0.0_f64, f64::max);
+pub fn calibration_plane_z_m(scenario: &LabScenario) -> f64 {
+    let tallest = scenario.heights_m().fold(0.0_f64, f64::max);
     let needed = tallest + scenario.pusher.radius_m + CAL_CLEARANCE_M;
     // Within a micrometre of the lowest plane is the lowest plane (5 + 1.5 + 1.5 cm is not
     // exactly 8 cm in binary).

@@ -10,7 +10,7 @@ use serde::Serialize;
 use slp_hal::PlanarPose;
 use slp_planner::executor::{ExecConfig, StopReason};
 use slp_planner::{BoxSize, pose_error};
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::{LabScenario, Scenario};
 
 use crate::runtime::ipc::{Names, Shutdown};
 use crate::runtime::nodes::mission::{MissionOptions, MissionOutcome, run_mission};
@@ -102,6 +102,10 @@ pub struct RunReport {
     pub format_version: u32,
     /// Scenario name.
     pub scenario: String,
+    /// The lab file's name when the stack knew the table from one (`slp run --lab`), not from
+    /// the scenario.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lab: Option<String>,
     /// The motion model the boxes were planned and learned with (`--estimator`).
     pub estimator: &'static str,
     /// Every box within the goal tolerance (as observed).
@@ -191,6 +195,10 @@ pub struct RunOptions {
     pub faults: Vec<crate::runtime::faults::FaultSpec>,
     /// The motion model the mission plans and learns with.
     pub estimator: slp_planner::EstimatorKind,
+    /// What the mission and perception know of the table (`slp run --lab FILE`); `None`: the
+    /// scenario's lab view ([`Scenario::lab`]), the starts known. With a lab file, perception
+    /// labels the boxes by matching them to the file's at its first look.
+    pub lab: Option<LabScenario>,
 }
 
 impl Default for RunOptions {
@@ -204,6 +212,7 @@ impl Default for RunOptions {
             record: None,
             faults: Vec::new(),
             estimator: slp_planner::EstimatorKind::Rls,
+            lab: None,
         }
     }
 }
@@ -229,16 +238,18 @@ pub fn run(
         progress: opts.progress,
         faults: opts.faults.clone(),
     };
-    let (control, outcome, wall_time_s) = run_stack(scenario, opts, move |s, names, stop| {
-        run_mission(s, names, stop, &mopts)
+    let lab = opts.lab.clone().unwrap_or_else(|| scenario.lab());
+    let (control, outcome, wall_time_s) = run_stack(scenario, opts, move |_, names, stop| {
+        run_mission(&lab, names, stop, &mopts)
     })?;
-    let report = build_report(
+    let mut report = build_report(
         scenario,
         &control,
         &outcome,
         wall_time_s,
         opts.report_dir.as_deref(),
     );
+    report.lab = opts.lab.as_ref().map(|l| l.name.clone());
     Ok((report, outcome))
 }
 
@@ -305,10 +316,17 @@ pub fn run_stack<T: Send + 'static>(
         let timeout = opts.peer_timeout;
         let faults = opts.faults.clone();
         let seed = opts.rig.seed.unwrap_or(scenario.seed);
+        let lab = opts.lab.clone();
         spawn("slp-perception")
             .spawn(move || {
                 crate::runtime::nodes::perception::run_sim_perception_with_faults(
-                    &names, &stop, &s, timeout, &faults, seed,
+                    &names,
+                    &stop,
+                    &s,
+                    lab.as_ref(),
+                    timeout,
+                    &faults,
+                    seed,
                 )
             })
             .map_err(thread_err)?
@@ -551,6 +569,7 @@ pub fn build_report(
     RunReport {
         format_version: REPORT_FORMAT_VERSION,
         scenario: scenario.name.clone(),
+        lab: None,
         estimator: outcome.estimator,
         success: exec.success,
         stop: exec.reason.clone(),

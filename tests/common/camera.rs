@@ -24,7 +24,7 @@ pub fn calibrate(s: &Scenario) -> Calibration {
     let mut renderer = Renderer::new(&s.camera, &s.table, s.seed).unwrap();
     let mut frame = GrayFrame::default();
     let mut pipeline = Pipeline::new(Vec::new(), PipelineConfig::default());
-    let (fit, held) = calibration_targets(calibration_plane_z_m(s));
+    let (fit, held) = calibration_targets(calibration_plane_z_m(&s.lab()));
     for &w in fit.iter().chain(&held) {
         let scene = Scene {
             boxes: vec![],

@@ -285,13 +285,13 @@ fn a_camera_gone_dark_stops_the_mission_with_a_fault_after_three_asks_of_three_l
     let perception = {
         let (s, n, st) = (scenario.clone(), names.clone(), stop.clone());
         std::thread::spawn(move || {
-            run_sim_perception_with_faults(&n, &st, &s, Duration::from_secs(2), &dark, s.seed)
+            run_sim_perception_with_faults(&n, &st, &s, None, Duration::from_secs(2), &dark, s.seed)
         })
     };
     let mut exec = slp_planner::ExecConfig::default();
     exec.rrt.seed = scenario.seed;
     let mission = run_mission(
-        &scenario,
+        &scenario.lab(),
         &names,
         &stop,
         &MissionOptions {

@@ -147,6 +147,88 @@ fn one_box_reaches_its_goal_through_the_lwa3_driver_on_the_simulated_lab() {
     assert_eq!(a, b, "two runs on the simulated lab with one seed differ");
 }
 
+/// The lab path's first promise: three-boxes through the LWA3 driver on the simulated lab, the
+/// stack knowing only a lab file (sizes and goals, no start, mass or friction: perception tells
+/// the boxes apart by size), against the simulator's arm knowing the same file. Both reach every
+/// goal in the simulator's truth, and the lab needs at most 1.5 times the simulator's pushes.
+#[test]
+fn three_boxes_from_a_lab_file_without_starts_solve_on_the_simulated_lab_and_the_simulator() {
+    let lab_file = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/lab/three-boxes.toml");
+    let common = [
+        "--scenario",
+        "three-boxes",
+        "--lab",
+        lab_file,
+        "--no-report",
+    ];
+    let lab_args: Vec<&str> = common
+        .iter()
+        .copied()
+        .chain(["--backend", "lwa3", "--can", "sim-lab"])
+        .collect();
+    let ((lab, lab_err), sim) = std::thread::scope(|s| {
+        let sim = s.spawn(|| run_json(&common).0);
+        (run_json(&lab_args), sim.join().unwrap())
+    });
+    assert!(lab_err.is_empty(), "quiet with --json: {lab_err}");
+    for (what, r) in [("simulated lab", &lab), ("simulator", &sim)] {
+        assert_eq!(r["success"], true, "{what}: {r:#}");
+        assert_eq!(r["lab"], "three-boxes-lab", "{what}");
+        for t in r["truth"]["boxes"].as_array().unwrap() {
+            assert!(t["final_error_m"].as_f64().unwrap() <= 0.013, "{what}: {t}");
+            assert!(
+                t["final_error_rad"].as_f64().unwrap() <= 0.11,
+                "{what}: {t}"
+            );
+        }
+    }
+    let (p_lab, p_sim) = (
+        lab["pushes"].as_u64().unwrap(),
+        sim["pushes"].as_u64().unwrap(),
+    );
+    println!("pushes: simulated lab {p_lab}, simulator {p_sim}");
+    assert!(
+        2 * p_lab <= 3 * p_sim,
+        "lab {p_lab} pushes, simulator {p_sim}"
+    );
+    assert!(lab["control"]["fault"].is_null(), "{lab:#}");
+}
+
+/// A lab file whose box is not on the table: the first look does not match it, the mission
+/// stops before any push with the fault status, and the log says which box and why.
+#[test]
+fn a_lab_file_the_camera_does_not_match_stops_the_mission_saying_why() {
+    let dir = std::env::temp_dir().join(format!("slp-lab-mismatch-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let lab = dir.join("wrong-size.toml");
+    // one-box's box is 10 x 6 cm; the file says 20 x 15.
+    std::fs::write(
+        &lab,
+        "[table]\ncenter = [0.45, 0.0]\nsize = [0.50, 0.70]\n\
+         [[box]]\nsize = [0.20, 0.15, 0.05]\ngoal = [0.50, 0.10, 0.0]\n",
+    )
+    .unwrap();
+    let o = slp(&[
+        "run",
+        "--scenario",
+        "one-box",
+        "--lab",
+        lab.to_str().unwrap(),
+        "--no-report",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("box 0 (200 x 150 x 50 mm) fits no detection"),
+        "{err}"
+    );
+    assert!(err.contains("do not match the lab file"), "{err}");
+    assert!(
+        !err.contains("slp run: push"),
+        "no push before the match: {err}"
+    );
+}
+
 /// The built-in `hinged-pair` (two boxes 5 mm apart, hinged; the planner is not told): the
 /// exploratory pushes reveal the hinge, the executor plans with it, and both boxes reach their
 /// goals. The anchor the camera found is within 1 cm of the simulator's true one, found within

@@ -747,6 +747,8 @@ pub mod perception_code {
     pub const BAD_FRAME: u32 = 6;
     /// Fewer boxes seen than expected.
     pub const BOX_MISSING: u32 = 7;
+    /// The boxes of the first look do not match the lab file's.
+    pub const NO_MATCH: u32 = 8;
 
     /// A sentence for a code.
     #[must_use]
@@ -759,6 +761,7 @@ pub mod perception_code {
             NOT_CALIBRATED => "observing before the camera was calibrated",
             BAD_FRAME => "the frame could not be processed",
             BOX_MISSING => "fewer boxes were seen than expected",
+            NO_MATCH => "the boxes seen do not match the lab file's (the perception log says why)",
             _ => "unknown failure",
         }
     }

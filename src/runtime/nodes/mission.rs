@@ -9,9 +9,9 @@
 //! node reports the arm settled (in lockstep the simulated world then stands still, so what the
 //! camera sees is the world after the motion, bit for bit the same on every run).
 //!
-//! It knows what a robot would: joint states, control statuses, perception's answers, and from
-//! the scenario only what a user gives (goals, the table, the tolerance, the push budget, and
-//! rough start positions as the boxes' labels).
+//! It knows what a robot would: joint states, control statuses, perception's answers, and a
+//! [`LabScenario`]: what a user gives (the boxes' sizes and goals, the table, the tolerance, the
+//! push budget, and rough start positions where the user knows them).
 
 use std::time::{Duration, Instant};
 
@@ -31,7 +31,7 @@ use crate::runtime::pushes::{
     self, PUSH_ABOVE_RADIUS_M, TRANSIT_SPEED_M_S, VERTICAL_SPEED_M_S, push_height_m,
 };
 use crate::runtime::reach::IkReach;
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::LabScenario;
 
 use super::{NodeError, log};
 use push_logger::{PathSampler, PendingPush};
@@ -273,7 +273,7 @@ impl<'a> IpcWorld<'a> {
         node: &iceoryx2::node::Node<Svc>,
         names: &'a Names,
         shutdown: &'a Shutdown,
-        scenario: &Scenario,
+        scenario: &LabScenario,
         timeout: Duration,
     ) -> Result<Self, NodeError> {
         let joints = open_topic::<JointStateMsg>(node, names, topics::JOINT_STATE)?
@@ -338,11 +338,7 @@ impl<'a> IpcWorld<'a> {
             })?;
         let kin = Kinematics::new(&model);
         let yaw_rad = kin.tool_yaw_rad(&joint.to_state().q_rad);
-        let tallest = scenario
-            .boxes
-            .iter()
-            .map(|b| b.size_m[2])
-            .fold(0.0_f64, f64::max);
+        let tallest = scenario.heights_m().fold(0.0_f64, f64::max);
         Ok(Self {
             names,
             shutdown,
@@ -955,13 +951,17 @@ impl World for IpcWorld<'_> {
     }
 }
 
-/// The problem the executor solves: the scenario's goals, table and tolerance, with the
-/// footprints perception measured (the start is replaced by the executor's first observation).
-/// The user's rough start poses are the boxes' labels: their positions tell perception which
-/// box is which, their orientations which way the user's body axes point (the goals are given
-/// in those axes).
+/// The problem the executor solves: the lab file's goals, table and tolerance, with the
+/// footprints perception measured (the start is the executor's first observation).
+///
+/// A goal's angle is given in the box's body axes, x along the file's `size[0]`. The camera
+/// names the axes its own way (x along the longer side seen), so the goal is turned into the
+/// camera's axes: by the quarter turns between the seen heading and the file's rough start
+/// where the file gives one; else by a quarter turn where the file's `size[0]` is the shorter
+/// side (a footprint's half turn is a symmetry, which the goal check allows).
 #[must_use]
-pub fn task_of(scenario: &Scenario, surveyed: &[(PlanarPose, [f64; 3])]) -> Problem {
+pub fn task_of(scenario: &LabScenario, surveyed: &[(PlanarPose, [f64; 3])]) -> Problem {
+    let quarter = std::f64::consts::FRAC_PI_2;
     Problem {
         sizes: surveyed
             .iter()
@@ -973,11 +973,11 @@ pub fn task_of(scenario: &Scenario, surveyed: &[(PlanarPose, [f64; 3])]) -> Prob
             .iter()
             .zip(surveyed)
             .map(|(b, (seen, _))| {
-                // The camera names a box's axes its own way (length along the longer side);
-                // the user's start and goal share one body frame. The quarter turns between the
-                // two, read off the start, carry the goal's orientation into the camera's frame.
-                let quarter = std::f64::consts::FRAC_PI_2;
-                let k = ((seen.theta_rad - b.start.theta_rad) / quarter).round();
+                let k = match b.start {
+                    Some(start) => ((seen.theta_rad - start.theta_rad) / quarter).round(),
+                    None if b.size_m[0] < b.size_m[1] => 1.0,
+                    None => 0.0,
+                };
                 PlanarPose::new(b.goal.x_m, b.goal.y_m, b.goal.theta_rad + k * quarter)
             })
             .collect(),
@@ -1041,7 +1041,7 @@ pub struct Prepared<'a> {
 /// When a peer does not appear or the calibration fails.
 pub fn prepare<'a>(
     node: &iceoryx2::node::Node<Svc>,
-    scenario: &Scenario,
+    scenario: &LabScenario,
     names: &'a Names,
     shutdown: &'a Shutdown,
     timeout: Duration,
@@ -1100,7 +1100,7 @@ pub fn hinge_config() -> slp_perception::hinge::HingeConfig {
 /// not reached, a box lost, a fault during the pushes) is an `Ok` with its reason in the
 /// executor's report.
 pub fn run_mission(
-    scenario: &Scenario,
+    scenario: &LabScenario,
     names: &Names,
     shutdown: &Shutdown,
     opts: &MissionOptions,

@@ -24,7 +24,7 @@ use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
 use slp_control::runner::{Pacing, RunSummary, RunnerConfig};
 use slp_hal::{Arm, PlanarPose};
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::{LabScenario, Scenario};
 
 use crate::runtime::faults::FaultSpec;
 use crate::runtime::ipc::messages::AfterTrajectory;
@@ -128,6 +128,9 @@ pub struct NodeOptions {
     /// Faults to inject (`--fault`): the control node takes the HAL's, the simulator's and the
     /// emulated CAN bus's; the perception node the camera's.
     pub faults: Vec<FaultSpec>,
+    /// What the perception node and the mission know of the table (`--lab FILE`); `None`: the
+    /// scenario's lab view, the starts known.
+    pub lab: Option<LabScenario>,
 }
 
 impl Default for NodeOptions {
@@ -140,6 +143,7 @@ impl Default for NodeOptions {
             shutdown: Shutdown::new(),
             freeze_when_settled: false,
             faults: Vec::new(),
+            lab: None,
         }
     }
 }
@@ -413,6 +417,7 @@ pub fn run_perception_node(
         &Names::new(&opts.instance)?,
         &opts.shutdown,
         scenario,
+        opts.lab.as_ref(),
         opts.peer_timeout,
         &opts.faults,
         opts.rig.seed.unwrap_or(scenario.seed),

@@ -40,8 +40,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::AllocationStrategy;
 use slp_hal::{Camera, CameraInfo, Error as _, ErrorKind, GrayFrame, TimestampNs};
 use slp_perception::identify::frame_to_image;
-use slp_perception::{Calibration, PerceivedBox, PerceptionError, Pipeline, PipelineConfig};
-use slp_sim::scenario::Scenario;
+use slp_perception::{
+    Calibration, FileBox, MatchConfig, PerceivedBox, PerceptionError, Pipeline, PipelineConfig,
+};
+use slp_sim::scenario::{LabScenario, Scenario};
 use slp_sim::{Scene, SimCamera};
 
 use super::{NodeError, log};
@@ -305,6 +307,9 @@ pub struct PerceptionSetup<C> {
     pub publish_frames: bool,
     /// Height reported for a box placed by a plane map (which measures none), metres.
     pub unmeasured_height_m: f64,
+    /// The lab file's boxes, to be matched at the first look ([`Pipeline::match_at_first_look`])
+    /// instead of labelled by `labels` (then empty); see [`Self::knowing`].
+    pub file_boxes: Option<Vec<FileBox>>,
 }
 
 impl<C> PerceptionSetup<C> {
@@ -321,7 +326,27 @@ impl<C> PerceptionSetup<C> {
             frame_timeout,
             publish_frames: true,
             unmeasured_height_m: pipeline.fit.height_prior_m,
+            file_boxes: None,
         }
+    }
+
+    /// The same setup for a table known as `lab` tells it: the boxes labelled by matching them
+    /// to the file's at the first look (by size, and by start where the file gives one), the
+    /// sizes the file's.
+    #[must_use]
+    pub fn knowing(mut self, lab: &LabScenario) -> Self {
+        self.labels = Vec::new();
+        self.sizes = lab.boxes.iter().map(|b| Some(b.size_m)).collect();
+        self.file_boxes = Some(
+            lab.boxes
+                .iter()
+                .map(|b| FileBox {
+                    size_m: b.size_m,
+                    start_m: b.start.map(|p| [p.x_m, p.y_m]),
+                })
+                .collect(),
+        );
+        self
     }
 }
 
@@ -393,7 +418,8 @@ pub fn run_sim_perception(
 }
 
 /// [`run_sim_perception`] with the camera faults among `faults` applied to every frame
-/// ([`FaultyCamera`], noise seeded by `seed`); without camera faults the same.
+/// ([`FaultyCamera`], noise seeded by `seed`; without camera faults the same), knowing the table
+/// as `lab` tells it where one is given ([`PerceptionSetup::knowing`]).
 ///
 /// # Errors
 /// As [`run_sim_perception`].
@@ -401,11 +427,15 @@ pub fn run_sim_perception_with_faults(
     names: &Names,
     shutdown: &Shutdown,
     scenario: &Scenario,
+    lab: Option<&LabScenario>,
     frame_timeout: Duration,
     faults: &[FaultSpec],
     seed: u64,
 ) -> Result<PerceptionOutcome, NodeError> {
-    let setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
+    let mut setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
+    if let Some(lab) = lab {
+        setup = setup.knowing(lab);
+    }
     if !faults.iter().any(FaultSpec::is_camera) {
         return run_perception_with(names, shutdown, setup);
     }
@@ -426,6 +456,7 @@ impl<C> PerceptionSetup<C> {
             frame_timeout,
             publish_frames,
             unmeasured_height_m,
+            file_boxes,
         } = self;
         PerceptionSetup {
             camera: wrap(camera),
@@ -436,6 +467,7 @@ impl<C> PerceptionSetup<C> {
             frame_timeout,
             publish_frames,
             unmeasured_height_m,
+            file_boxes,
         }
     }
 }
@@ -519,7 +551,12 @@ pub fn run_perception_with<C: Camera>(
     } else {
         None
     };
-    let mut pipeline = Pipeline::new(setup.labels.clone(), setup.pipeline);
+    let mut pipeline = match &setup.file_boxes {
+        Some(file) => {
+            Pipeline::match_at_first_look(file.clone(), MatchConfig::default(), setup.pipeline)
+        }
+        None => Pipeline::new(setup.labels.clone(), setup.pipeline),
+    };
     pipeline.set_sizes(setup.sizes.clone());
     let calibrated = setup.calibration.is_some();
     if let Some(c) = setup.calibration {
@@ -528,9 +565,12 @@ pub fn run_perception_with<C: Camera>(
     log(
         "perception",
         &format!(
-            "up on slp/{}: {} labelled boxes, {}",
+            "up on slp/{}: {}, {}",
             names.instance(),
-            setup.labels.len(),
+            match &setup.file_boxes {
+                Some(file) => format!("{} boxes to match at the first look", file.len()),
+                None => format!("{} labelled boxes", setup.labels.len()),
+            },
             if calibrated {
                 "calibrated from a saved calibration"
             } else {
@@ -842,5 +882,9 @@ impl<C: Camera> Server<C> {
 }
 
 fn bad_frame(e: PerceptionError) -> Failure {
-    (perception_code::BAD_FRAME, e.to_string())
+    let code = match e {
+        PerceptionError::NoMatch(_) => perception_code::NO_MATCH,
+        _ => perception_code::BAD_FRAME,
+    };
+    (code, e.to_string())
 }

@@ -115,7 +115,7 @@ pub fn replay_perception(rec: &Recording, scenario: &Scenario) -> Result<PartRep
             .name("slp-replay-perception".into())
             .spawn(move || {
                 crate::runtime::nodes::perception::run_sim_perception_with_faults(
-                    &names, &stop, &s, timeout, &faults, seed,
+                    &names, &stop, &s, None, timeout, &faults, seed,
                 )
             })
             .map_err(|e| ReplayError::Failed {

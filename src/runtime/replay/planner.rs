@@ -137,7 +137,7 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
         std::thread::Builder::new()
             .name("slp-replay-planner".into())
             .spawn(move || {
-                let r = run_mission(&s, &names, &stop, &opts);
+                let r = run_mission(&s.lab(), &names, &stop, &opts);
                 done.store(true, Ordering::Release);
                 r
             })
