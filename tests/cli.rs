@@ -180,11 +180,69 @@ fn a_lab_file_is_checked_and_bad_ones_are_bad_input_naming_the_line() {
         ),
         (vec!["node", "planner", "--lab", lab], "--mission"),
         (vec!["run", "--scripted", "--lab", lab], "--scripted"),
+        // On the arm the lab file is the table and the camera a device; in a simulated world
+        // the camera is the simulator's.
+        (
+            vec![
+                "run",
+                "--backend",
+                "lwa3",
+                "--can",
+                "can7",
+                "--camera",
+                "/dev/video9",
+            ],
+            "needs a lab file",
+        ),
+        (
+            vec!["run", "--backend", "lwa3", "--can", "can7", "--lab", lab],
+            "--camera /dev/videoN",
+        ),
+        (
+            vec!["run", "--camera", "/dev/video9", "--no-report"],
+            "the simulator and the simulated lab render their own",
+        ),
+        (
+            vec!["run", "--scripted", "--camera", "/dev/video9"],
+            "--scripted",
+        ),
     ] {
         let o = slp(&args);
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
         assert!(e.contains(says), "{args:?}: {e}");
         assert!(o.stdout.is_empty(), "{args:?}: nothing on stdout");
+    }
+}
+
+/// The mission on the arm: without the `v4l2` feature `--camera` is refused before anything
+/// starts, saying how to build it; with it, a CAN interface that does not exist fails the run
+/// (exit 3) naming the interface, before the camera is opened.
+#[test]
+fn the_mission_on_an_arm_needs_a_v4l2_build_and_an_interface_that_exists() {
+    let lab = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/lab/three-boxes.toml");
+    let args = [
+        "run",
+        "--backend",
+        "lwa3",
+        "--can",
+        "slpnocan0",
+        "--camera",
+        "/dev/video9",
+        "--lab",
+        lab,
+        "--no-report",
+    ];
+    let o = slp(&args);
+    let e = stderr(&o);
+    if cfg!(feature = "v4l2") {
+        assert_eq!(o.status.code(), Some(3), "{e}");
+        assert!(e.contains("CAN interface slpnocan0"), "{e}");
+    } else {
+        assert_eq!(o.status.code(), Some(2), "{e}");
+        assert!(
+            e.contains("built without V4L2 support") && e.contains("--features v4l2"),
+            "{e}"
+        );
     }
 }

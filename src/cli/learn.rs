@@ -27,7 +27,7 @@ use crate::runtime::nodes::NodeError;
 use crate::runtime::nodes::mission::{Prepared, prepare};
 use crate::runtime::pushes;
 use crate::runtime::reach::IkReach;
-use crate::runtime::run::{RunOptions, run_stack};
+use crate::runtime::run::{RunOptions, Site, run_stack};
 use slp_planner::push_log::LoggedPush;
 
 /// Pusher speed of a learning push, m/s.
@@ -556,10 +556,12 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
     };
     let a = args.clone();
     let timeout = opts.peer_timeout;
-    let (control, learned, wall_time_s) = run_stack(&scenario, &opts, move |s, names, stop| {
-        learn_loop(s, names, stop, &a, timeout)
-    })
-    .map_err(Err)?;
+    let s = scenario.clone();
+    let (control, learned, wall_time_s) =
+        run_stack(Site::World(&scenario), &opts, move |names, stop| {
+            learn_loop(&s, names, stop, &a, timeout)
+        })
+        .map_err(Err)?;
     let b = &scenario.boxes[args.box_id];
     // The true box in the true body axes: the executed pushes are in the camera's axes, which
     // may be a quarter turn off; the mean over the pushes' (edge, offset) of the Coulomb c is

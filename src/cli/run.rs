@@ -80,9 +80,14 @@ pub(crate) struct RunArgs {
     /// start, mass and friction). The mission and perception read only it, and perception
     /// tells the boxes apart by matching them to its boxes (by size, and start where given) at
     /// the first look; the scenario is then only the simulator's world. Default: the
-    /// scenario's own sizes, goals and starts.
+    /// scenario's own sizes, goals and starts. On the arm (`--backend lwa3 --can IF`) the lab
+    /// file is the table, and required.
     #[arg(long, value_name = "FILE", conflicts_with = "scripted")]
     pub(crate) lab: Option<std::path::PathBuf>,
+    /// On the arm (`--backend lwa3 --can IF`): the overhead camera, a V4L2 capture device
+    /// (e.g. /dev/video0; needs a build with `--features v4l2`).
+    #[arg(long, value_name = "DEV", conflicts_with = "scripted")]
+    pub(crate) camera: Option<std::path::PathBuf>,
 }
 
 /// Refuses faults the run's backend cannot take (exit status 2), before anything starts.
@@ -240,34 +245,102 @@ fn track_options(args: &TrackArgs) -> RigOptions {
     }
 }
 
+/// What `slp run` runs on, from its arguments.
+enum RunSite {
+    /// A simulated world (the simulator, the simulated lab): its scenario, and the lab file the
+    /// stack knows it from when `--lab` gives one.
+    World(Scenario, Option<LabScenario>),
+    /// The arm on a CAN interface with a V4L2 camera: the lab file.
+    Lab(LabScenario, std::path::PathBuf),
+}
+
+impl RunSite {
+    /// The site's scenario or lab file (for the stack), its box count and its name.
+    fn of(args: &RunArgs) -> Result<Self, String> {
+        let t = &args.track;
+        let lab = args
+            .lab
+            .as_deref()
+            .map(LabScenario::load)
+            .transpose()
+            .map_err(|e| format!("--lab: {e}"))?;
+        let real_arm =
+            t.backend == BackendArg::Lwa3 && t.can != CAN_EMULATED && t.can != CAN_SIM_LAB;
+        if real_arm {
+            let Some(lab) = lab else {
+                return Err(format!(
+                    "the mission on the arm on {} needs a lab file (--lab FILE: the table, the \
+                     boxes' sizes and goals; `slp check --lab FILE` validates one)",
+                    t.can
+                ));
+            };
+            let Some(camera) = args.camera.clone() else {
+                return Err(format!(
+                    "the mission on the arm on {} needs the overhead camera: --camera /dev/videoN",
+                    t.can
+                ));
+            };
+            if cfg!(not(feature = "v4l2")) {
+                return Err(crate::runtime::nodes::perception::no_v4l2_build(&camera));
+            }
+            if args.record.is_some() {
+                return Err(
+                    "--record: a run on the arm is not recorded (a recording is replayed \
+                            against its scenario in the simulator)"
+                        .to_owned(),
+                );
+            }
+            return Ok(Self::Lab(lab, camera));
+        }
+        if let Some(camera) = &args.camera {
+            return Err(format!(
+                "--camera {}: a camera device is for the arm on a CAN interface (--backend lwa3 \
+                 --can IF); the simulator and the simulated lab render their own frames",
+                camera.display()
+            ));
+        }
+        if !track_options(t).backend.has_scene() {
+            return Err(format!(
+                "the mission needs the overhead camera; the emulated modules have no table to \
+                 see: use the simulated lab (`--backend lwa3 --can {CAN_SIM_LAB}`), or on an arm \
+                 `--can IF --camera DEV --lab FILE`; for a bring-up push `slp run --scripted \
+                 --backend lwa3` or `slp track --backend lwa3`"
+            ));
+        }
+        let scenario = Scenario::resolve(&t.scenario).map_err(|e| e.to_string())?;
+        Ok(Self::World(scenario, lab))
+    }
+
+    fn name(&self) -> &str {
+        match self {
+            Self::World(s, _) => &s.name,
+            Self::Lab(l, _) => &l.name,
+        }
+    }
+
+    fn boxes(&self) -> usize {
+        match self {
+            Self::World(s, _) => s.boxes.len(),
+            Self::Lab(l, _) => l.boxes.len(),
+        }
+    }
+}
+
 pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
     let t = &args.track;
-    if !track_options(t).backend.has_scene() {
-        eprintln!(
-            "slp: the mission needs the overhead camera; on the LWA3 driver only the simulated lab (`--backend lwa3 --can {CAN_SIM_LAB}`) has one here (a lab camera is not wired into the mission yet); on an arm use `slp run --scripted --backend lwa3` (one push through the nodes) or `slp track --backend lwa3`"
-        );
-        return ExitCode::from(EXIT_BAD_INPUT);
-    }
     if !check_arm_options(t) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
-    let scenario = match Scenario::resolve(&t.scenario) {
-        Ok(s) => s,
+    let site = match RunSite::of(args) {
+        Ok(site) => site,
         Err(e) => {
             eprintln!("slp: {e}");
             return ExitCode::from(EXIT_BAD_INPUT);
         }
     };
-    if !check_faults(&args.faults, t, scenario.boxes.len()) {
+    if !check_faults(&args.faults, t, site.boxes()) {
         return ExitCode::from(EXIT_BAD_INPUT);
     }
-    let lab = match args.lab.as_deref().map(LabScenario::load).transpose() {
-        Ok(lab) => lab,
-        Err(e) => {
-            eprintln!("slp: --lab: {e}");
-            return ExitCode::from(EXIT_BAD_INPUT);
-        }
-    };
     let estimator = match args.estimator.for_mission() {
         Ok(e) => e,
         Err(why) => {
@@ -279,7 +352,7 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
         None
     } else {
         Some(args.report.clone().unwrap_or_else(|| {
-            std::path::Path::new("slp-report").join(scenario.name.replace(['/', '\\'], "_"))
+            std::path::Path::new("slp-report").join(site.name().replace(['/', '\\'], "_"))
         }))
     };
     if let Some(dir) = &report_dir
@@ -295,9 +368,14 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
     crate::runtime::nodes::set_quiet(t.json);
     if !t.json {
         eprintln!(
-            "slp run: {} ({} boxes) in the simulator: calibrate, observe, plan, push, learn",
-            scenario.name,
-            scenario.boxes.len()
+            "slp run: {} ({} boxes) {}: calibrate, observe, plan, push, learn",
+            site.name(),
+            site.boxes(),
+            match (&site, t.backend) {
+                (RunSite::Lab(..), _) => "on the arm",
+                (RunSite::World(..), BackendArg::Lwa3) => "on the simulated lab",
+                (RunSite::World(..), BackendArg::Sim) => "in the simulator",
+            }
         );
     }
     let opts = crate::runtime::run::RunOptions {
@@ -310,14 +388,36 @@ pub(crate) fn run_mission(args: &RunArgs) -> ExitCode {
             .map(|p| crate::runtime::record::RecordSpec::for_cli(p, &t.scenario)),
         faults: args.faults.clone(),
         estimator,
-        lab,
+        lab: match &site {
+            RunSite::World(_, lab) => lab.clone(),
+            RunSite::Lab(..) => None,
+        },
+        camera: match &site {
+            RunSite::Lab(_, camera) => Some(camera.clone()),
+            RunSite::World(..) => None,
+        },
         ..crate::runtime::run::RunOptions::default()
     };
-    match crate::runtime::run::run(&scenario, &opts) {
+    let ran = match &site {
+        RunSite::World(s, _) => {
+            crate::runtime::run::run(crate::runtime::run::Site::World(s), &opts)
+        }
+        RunSite::Lab(l, _) => crate::runtime::run::run(crate::runtime::run::Site::Lab(l), &opts),
+    };
+    match ran {
         Ok((report, outcome)) => {
             let mut report_failed = false;
             if let Some(dir) = &report_dir
-                && let Err(e) = write_report_dir(dir, &scenario, &report, &outcome)
+                && let Err(e) = match &site {
+                    RunSite::World(s, lab) => write_report_dir(
+                        dir,
+                        Some(s),
+                        &lab.clone().unwrap_or_else(|| s.lab()),
+                        &report,
+                        &outcome,
+                    ),
+                    RunSite::Lab(l, _) => write_report_dir(dir, None, l, &report, &outcome),
+                }
             {
                 // The run's result is still printed below: a report that could not be drawn
                 // must not lose it.
@@ -464,50 +564,21 @@ pub fn write_pushes_picture(dir: &Path, outcome: &MissionOutcome) -> anyhow::Res
     Ok(())
 }
 
-/// Writes `report.json` and the pictures into `dir`: `start.png` and `final.png` (the camera's
-/// view with the goals outlined and the boxes as the robot saw them, like the paper's Fig. 8),
-/// `paths.png` (each box's observed path beside the planned ones over the table),
-/// `learning.png` (the learned `c` and the prediction error per push), `pushes.jsonl` (the
-/// pushes as a push log, for `slp learn --from`) and `pushes.png` (that log refitted by the run's
-/// estimator, push by push: [`write_pushes_picture`]).
-///
-/// # Errors
-/// When a file cannot be written or a picture cannot be drawn.
-pub fn write_report_dir(
+/// `start.png` and `final.png`: the simulator's world at the start and at the end, rendered by
+/// the simulated camera, with what the mission observed and the goal outlines projected by the
+/// same camera.
+fn write_camera_views(
     dir: &Path,
     scenario: &Scenario,
     report: &RunReport,
     outcome: &MissionOutcome,
+    goals: &[(PlanarPose, [f64; 3])],
+    size_of: &dyn Fn(usize) -> [f64; 3],
 ) -> anyhow::Result<()> {
     use anyhow::Context as _;
     use slp_hal::Camera as _;
 
-    let json = serde_json::json!({
-        "format_version": crate::runtime::run::REPORT_FORMAT_VERSION,
-        "run": report,
-        "mission": outcome,
-    });
-    let path = dir.join("report.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&json)?)
-        .with_context(|| format!("writing {}", path.display()))?;
-    let path = dir.join("pushes.jsonl");
-    std::fs::write(&path, slp_planner::push_log::to_jsonl(&outcome.push_log)?)
-        .with_context(|| format!("writing {}", path.display()))?;
-    write_pushes_picture(dir, outcome)?;
-
     let exec = &outcome.exec;
-    let size_of = |i: usize| -> [f64; 3] {
-        outcome
-            .measured_sizes_m
-            .get(i)
-            .copied()
-            .unwrap_or(scenario.boxes[i].size_m)
-    };
-    let goals: Vec<(PlanarPose, [f64; 3])> =
-        scenario.boxes.iter().map(|b| (b.goal, b.size_m)).collect();
-
-    // The camera's views: the simulator's world at the start and at the end, rendered by the
-    // simulated camera; the goal outlines projected by the same camera.
     let mut camera = slp_sim::SimCamera::for_scenario(scenario)?;
     let scene_of = |poses: &[PlanarPose]| slp_sim::Scene {
         boxes: scenario
@@ -545,12 +616,58 @@ pub fn write_report_dir(
             .map(|(i, p)| (*p, size_of(i)))
             .collect();
         let path = dir.join(name);
-        crate::cli::report_png::write_camera_png(&path, &img, &project, &observed, &goals)
+        crate::cli::report_png::write_camera_png(&path, &img, &project, &observed, goals)
             .with_context(|| format!("drawing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// Writes `report.json` and the pictures into `dir`: `start.png` and `final.png` (the camera's
+/// view with the goals outlined and the boxes as the robot saw them, like the paper's Fig. 8),
+/// `paths.png` (each box's observed path beside the planned ones over the table),
+/// `learning.png` (the learned `c` and the prediction error per push), `pushes.jsonl` (the
+/// pushes as a push log, for `slp learn --from`) and `pushes.png` (that log refitted by the run's
+/// estimator, push by push: [`write_pushes_picture`]).
+///
+/// # Errors
+/// When a file cannot be written or a picture cannot be drawn.
+pub fn write_report_dir(
+    dir: &Path,
+    world: Option<&Scenario>,
+    lab: &LabScenario,
+    report: &RunReport,
+    outcome: &MissionOutcome,
+) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+
+    let json = serde_json::json!({
+        "format_version": crate::runtime::run::REPORT_FORMAT_VERSION,
+        "run": report,
+        "mission": outcome,
+    });
+    let path = dir.join("report.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    let path = dir.join("pushes.jsonl");
+    std::fs::write(&path, slp_planner::push_log::to_jsonl(&outcome.push_log)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    write_pushes_picture(dir, outcome)?;
+
+    let exec = &outcome.exec;
+    let size_of = |i: usize| -> [f64; 3] {
+        outcome
+            .measured_sizes_m
+            .get(i)
+            .copied()
+            .unwrap_or(lab.boxes[i].size_m)
+    };
+    let goals: Vec<(PlanarPose, [f64; 3])> = lab.boxes.iter().map(|b| (b.goal, b.size_m)).collect();
+    if let Some(scenario) = world {
+        write_camera_views(dir, scenario, report, outcome, &goals, &size_of)?;
     }
 
     // Top view: observed paths and plans.
-    let n = scenario.boxes.len();
+    let n = lab.boxes.len();
     let boxes = (0..n)
         .map(|i| {
             let mut observed: Vec<PlanarPose> =
@@ -573,14 +690,15 @@ pub fn write_report_dir(
                     .first_observation
                     .get(i)
                     .copied()
-                    .unwrap_or(scenario.boxes[i].start),
-                goal: scenario.boxes[i].goal,
+                    .or(lab.boxes[i].start)
+                    .unwrap_or(lab.boxes[i].goal),
+                goal: lab.boxes[i].goal,
                 observed,
                 planned,
             }
         })
         .collect();
-    let [x0, y0, x1, y1] = scenario.table.bounds();
+    let [x0, y0, x1, y1] = lab.table.bounds();
     let path = dir.join("paths.png");
     crate::cli::report_png::write_paths_png(
         &path,

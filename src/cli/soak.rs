@@ -565,7 +565,9 @@ fn soak_one(
     let worker = std::thread::Builder::new()
         .name(format!("slp-soak-{k}"))
         .spawn(move || {
-            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&s, &opts)));
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                run(crate::runtime::run::Site::World(&s), &opts)
+            }));
             let _ = tx.send(());
             r
         });

@@ -15,7 +15,7 @@ use slp_hal::{
     Arm, ArmFault, Clock, ErrorKind, Faulty, JointVec, Limited, MonotonicClock, PlanarPose,
     ScheduledFault, SimClock,
 };
-use slp_sim::scenario::Scenario;
+use slp_sim::scenario::{LabScenario, Scenario};
 use slp_sim::{LabPlant, SceneReader, Sim, SimArm, SimConfig};
 
 use crate::runtime::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
@@ -111,6 +111,14 @@ impl Default for RigOptions {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum RigError {
+    /// A backend that simulates the world was asked for with a lab file alone.
+    #[error(
+        "the backend `{backend}` simulates the table: it needs a scenario (its world), not only a lab file"
+    )]
+    NeedsWorld {
+        /// The backend as given.
+        backend: String,
+    },
     /// The scenario has no box to start from.
     #[error("scenario {scenario} has no box")]
     NoBox {
@@ -164,17 +172,27 @@ impl Robot {
     /// # Errors
     /// [`RigError::NoBox`], [`RigError::Model`], [`RigError::NoHome`].
     pub fn for_scenario(scenario: &Scenario, seed: Option<u64>) -> Result<Self, RigError> {
-        let Some(box0) = scenario.boxes.first() else {
+        Self::for_lab(&scenario.lab(), seed)
+    }
+
+    /// The robot of a table known as `lab` tells it, IK seeded with `seed` (the file's when
+    /// `None`); the home configuration towards box 0's start, or its goal where the file gives
+    /// no start.
+    ///
+    /// # Errors
+    /// As [`Self::for_scenario`].
+    pub fn for_lab(lab: &LabScenario, seed: Option<u64>) -> Result<Self, RigError> {
+        let Some(box0) = lab.boxes.first() else {
             return Err(RigError::NoBox {
-                scenario: scenario.name.clone(),
+                scenario: lab.name.clone(),
             });
         };
-        let model = model_with_pusher(scenario.pusher.radius_m)?;
-        let ik = seeded_ik(&model, seed.unwrap_or(scenario.seed));
+        let model = model_with_pusher(lab.pusher.radius_m)?;
+        let ik = seeded_ik(&model, seed.unwrap_or(lab.seed));
         let q_home = home_configuration(
             &ik,
-            &box0.start,
-            safe_height_m(box0.size_m, scenario.pusher.radius_m),
+            &box0.start.unwrap_or(box0.goal),
+            safe_height_m(box0.size_m, lab.pusher.radius_m),
         )?;
         Ok(Self { model, ik, q_home })
     }
@@ -460,6 +478,40 @@ impl Rig {
             },
             extras,
         ))
+    }
+
+    /// The rig of a real arm (the LWA3 on a CAN interface) for a table known as `lab` tells it:
+    /// no simulator, so no scenario.
+    ///
+    /// # Errors
+    /// [`RigError::NeedsWorld`] for a backend that simulates the world (the simulator, the
+    /// emulated modules, the simulated lab); else as [`Self::build`].
+    pub fn for_arm(
+        lab: &LabScenario,
+        opts: &RigOptions,
+        faults: &[FaultSpec],
+    ) -> Result<Self, RigError> {
+        let can = match &opts.backend {
+            BackendSpec::Lwa3 { can } if can != CAN_EMULATED && can != CAN_SIM_LAB => can,
+            BackendSpec::Lwa3 { can } => {
+                return Err(RigError::NeedsWorld {
+                    backend: format!("lwa3 --can {can}"),
+                });
+            }
+            BackendSpec::Sim => {
+                return Err(RigError::NeedsWorld {
+                    backend: "sim".to_owned(),
+                });
+            }
+        };
+        let robot = Robot::for_lab(lab, opts.seed)?;
+        let built = socketcan(&robot, can, opts.motors, faults)?;
+        Ok(Self {
+            robot,
+            backend: opts.backend.name(),
+            start_pose: None,
+            built,
+        })
     }
 
     /// Hands the arm and its clock to `user`: the one place the backends are told apart.

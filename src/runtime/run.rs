@@ -199,6 +199,9 @@ pub struct RunOptions {
     /// scenario's lab view ([`Scenario::lab`]), the starts known. With a lab file, perception
     /// labels the boxes by matching them to the file's at its first look.
     pub lab: Option<LabScenario>,
+    /// The V4L2 capture device the perception node reads (`slp run --camera DEV`); `None`: the
+    /// simulated camera.
+    pub camera: Option<PathBuf>,
 }
 
 impl Default for RunOptions {
@@ -213,6 +216,7 @@ impl Default for RunOptions {
             faults: Vec::new(),
             estimator: slp_planner::EstimatorKind::Rls,
             lab: None,
+            camera: None,
         }
     }
 }
@@ -222,11 +226,8 @@ impl Default for RunOptions {
 ///
 /// # Errors
 /// [`NodeError`] when a node cannot start, a peer never appears or the calibration fails.
-pub fn run(
-    scenario: &Scenario,
-    opts: &RunOptions,
-) -> Result<(RunReport, MissionOutcome), NodeError> {
-    let seed = opts.rig.seed.unwrap_or(scenario.seed);
+pub fn run(site: Site<'_>, opts: &RunOptions) -> Result<(RunReport, MissionOutcome), NodeError> {
+    let seed = opts.rig.seed.unwrap_or(site.seed());
     let mopts = MissionOptions {
         peer_timeout: opts.peer_timeout,
         exec: {
@@ -238,32 +239,77 @@ pub fn run(
         progress: opts.progress,
         faults: opts.faults.clone(),
     };
-    let lab = opts.lab.clone().unwrap_or_else(|| scenario.lab());
-    let (control, outcome, wall_time_s) = run_stack(scenario, opts, move |_, names, stop| {
+    let lab = match (&opts.lab, site) {
+        (Some(lab), _) => lab.clone(),
+        (None, Site::World(s)) => s.lab(),
+        (None, Site::Lab(l)) => l.clone(),
+    };
+    let (control, outcome, wall_time_s) = run_stack(site, opts, move |names, stop| {
         run_mission(&lab, names, stop, &mopts)
     })?;
     let mut report = build_report(
-        scenario,
+        site,
         &control,
         &outcome,
         wall_time_s,
         opts.report_dir.as_deref(),
     );
-    report.lab = opts.lab.as_ref().map(|l| l.name.clone());
+    report.lab = match site {
+        Site::World(_) => opts.lab.as_ref().map(|l| l.name.clone()),
+        Site::Lab(l) => Some(l.name.clone()),
+    };
     Ok((report, outcome))
 }
 
-/// Runs the control node over the simulator (lockstep, frozen while the arm rests) and the
-/// perception node over the simulated camera as threads, under a private instance
-/// `run-<pid>-<k>`, and `planner` on a third thread against them; stops the stack when the
-/// planner returns.
+/// Where the perception node's frames come from.
+enum Frames {
+    /// The simulated camera over the scenes of the world (labels from the scenario, or from
+    /// the lab file where one is given).
+    Scene(Scenario, Option<LabScenario>),
+    /// A V4L2 capture device, the table known from the lab file.
+    Device(PathBuf, LabScenario),
+}
+
+/// Where a stack runs: a simulated world, or a lab's table.
+#[derive(Debug, Clone, Copy)]
+pub enum Site<'a> {
+    /// A simulated world (the simulator, or the LWA3 driver on the simulated lab): its scenario.
+    World(&'a Scenario),
+    /// A real arm and camera (the LWA3 on a CAN interface, a V4L2 camera): the lab file, and
+    /// no truth.
+    Lab(&'a LabScenario),
+}
+
+impl Site<'_> {
+    /// The scenario's or the lab file's name.
+    #[must_use]
+    pub fn name(&self) -> &str {
+        match self {
+            Self::World(s) => &s.name,
+            Self::Lab(l) => &l.name,
+        }
+    }
+
+    fn seed(&self) -> u64 {
+        match self {
+            Self::World(s) => s.seed,
+            Self::Lab(l) => l.seed,
+        }
+    }
+}
+
+/// Runs the control node (over a simulated world: lockstep, frozen while the arm rests; over a
+/// real arm: real time) and the perception node (over the simulated camera, or the V4L2 camera
+/// of [`RunOptions::camera`]) as threads, under a private instance `run-<pid>-<k>`, and
+/// `planner` on a third thread against them; stops the stack when the planner returns.
 ///
 /// # Errors
-/// [`NodeError`] from the control node, or the planner's.
+/// [`NodeError`] from the control node, or the planner's; a lab without a camera, or a recording
+/// of one, is a setup error.
 pub fn run_stack<T: Send + 'static>(
-    scenario: &Scenario,
+    site: Site<'_>,
     opts: &RunOptions,
-    planner: impl FnOnce(&Scenario, &Names, &Shutdown) -> Result<T, NodeError> + Send + 'static,
+    planner: impl FnOnce(&Names, &Shutdown) -> Result<T, NodeError> + Send + 'static,
 ) -> Result<(ControlReport, T, f64), NodeError> {
     static RUNS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let _ = crate::runtime::ipc::shutdown::install_signal_handlers();
@@ -280,12 +326,12 @@ pub fn run_stack<T: Send + 'static>(
         faults: opts.faults.clone(),
         ..NodeOptions::default()
     };
+    let seed = opts.rig.seed.unwrap_or(site.seed());
     // A CPU hog, when asked for, loads the machine for the whole run.
     let _hog = crate::runtime::faults::CpuHog::for_faults(&opts.faults);
     // The recorder subscribes to every service before a node starts, so it misses nothing.
-    let recorder = match &opts.record {
-        Some(spec) => {
-            let seed = opts.rig.seed.unwrap_or(scenario.seed);
+    let recorder = match (&opts.record, site) {
+        (Some(spec), Site::World(scenario)) => {
             let meta = crate::runtime::record::run_meta(
                 &names,
                 scenario,
@@ -302,7 +348,13 @@ pub fn run_stack<T: Send + 'static>(
                 })?,
             )
         }
-        None => None,
+        (Some(_), Site::Lab(_)) => {
+            return Err(NodeError::Setup {
+                message: "a run on a real arm is not recorded (a recording replays a scenario)"
+                    .into(),
+            });
+        }
+        (None, _) => None,
     };
     let wall = Instant::now();
     let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
@@ -312,22 +364,50 @@ pub fn run_stack<T: Send + 'static>(
     let perception = {
         let names = names.clone();
         let stop = stack.clone();
-        let s = scenario.clone();
         let timeout = opts.peer_timeout;
         let faults = opts.faults.clone();
-        let seed = opts.rig.seed.unwrap_or(scenario.seed);
         let lab = opts.lab.clone();
+        let source = match (site, &opts.camera) {
+            (_, Some(device)) => Frames::Device(
+                device.clone(),
+                match site {
+                    Site::World(s) => lab.unwrap_or_else(|| s.lab()),
+                    Site::Lab(l) => l.clone(),
+                },
+            ),
+            (Site::World(s), None) => Frames::Scene(s.clone(), lab),
+            (Site::Lab(_), None) => {
+                return Err(NodeError::Setup {
+                    message: "a real arm's mission needs a camera (--camera DEV)".into(),
+                });
+            }
+        };
         spawn("slp-perception")
             .spawn(move || {
-                crate::runtime::nodes::perception::run_sim_perception_with_faults(
-                    &names,
-                    &stop,
-                    &s,
-                    lab.as_ref(),
-                    timeout,
-                    &faults,
-                    seed,
-                )
+                let r = match source {
+                    Frames::Scene(s, lab) => {
+                        crate::runtime::nodes::perception::run_sim_perception_with_faults(
+                            &names,
+                            &stop,
+                            &s,
+                            lab.as_ref(),
+                            timeout,
+                            &faults,
+                            seed,
+                        )
+                    }
+                    Frames::Device(device, lab) => {
+                        crate::runtime::nodes::perception::run_device_perception(
+                            &names, &stop, &device, &lab, timeout,
+                        )
+                    }
+                };
+                // A perception node that cannot run (a camera that does not open) leaves the
+                // planner waiting for it: stop the stack now.
+                if r.is_err() {
+                    stop.request();
+                }
+                r
             })
             .map_err(thread_err)?
     };
@@ -335,11 +415,10 @@ pub fn run_stack<T: Send + 'static>(
     let planned = {
         let names = names.clone();
         let stop = stack.clone();
-        let s = scenario.clone();
         let done = planner_done.clone();
         spawn("slp-planner")
             .spawn(move || {
-                let r = planner(&s, &names, &stop);
+                let r = planner(&names, &stop);
                 // A failed planner leaves the control loop holding: stop the stack now.
                 if r.is_err() {
                     stop.request();
@@ -374,13 +453,16 @@ pub fn run_stack<T: Send + 'static>(
             })
             .map_err(thread_err)?
     };
-    let control = run_backend_control(scenario, &node_opts);
+    let control = match site {
+        Site::World(scenario) => run_backend_control(scenario, &node_opts),
+        Site::Lab(lab) => crate::runtime::nodes::run_arm_control(lab, &node_opts),
+    };
     if control.is_err() {
         stack.request();
     }
     let planned = planned.join();
     stack.request();
-    let _ = perception.join();
+    let perceived = perception.join();
     let _ = forward.join();
     if let Some(r) = recorder {
         let summary = r.finish().map_err(|e| NodeError::Setup {
@@ -392,6 +474,10 @@ pub fn run_stack<T: Send + 'static>(
         );
     }
     let (control, _summary) = control?;
+    // The perception node's failure is the cause of the planner's, which only saw it stop.
+    if let Ok(Err(e)) = perceived {
+        return Err(e);
+    }
     let outcome = planned.map_err(|_| NodeError::Thread {
         message: "the planner thread panicked".into(),
     })??;
@@ -505,7 +591,7 @@ fn truth_hinge(
 /// The report of a finished mission.
 #[must_use]
 pub fn build_report(
-    scenario: &Scenario,
+    site: Site<'_>,
     control: &ControlReport,
     outcome: &MissionOutcome,
     wall_time_s: f64,
@@ -528,47 +614,53 @@ pub fn build_report(
         })
         .collect();
     let detected = detect_hinges(outcome);
-    let truth = control.truth_final_poses.as_ref().map(|poses| {
-        let boxes: Vec<TruthBox> = scenario
-            .boxes
-            .iter()
-            .zip(poses)
-            .enumerate()
-            .map(|(id, (b, p))| {
-                let (e, a) = pose_error(p, &b.goal, BoxSize::new(b.size_m[0], b.size_m[1]));
-                TruthBox {
-                    id,
-                    friction: b.friction,
-                    mass_kg: b.mass_kg,
-                    final_pose: *p,
-                    final_error_m: e,
-                    final_error_rad: a,
-                    final_tilt_rad: control
-                        .truth_final_tilts_rad
-                        .as_ref()
-                        .and_then(|t| t.get(id).copied())
-                        .unwrap_or(0.0),
-                }
-            })
-            .collect();
-        let success = boxes.iter().all(|b| {
-            b.final_error_m <= scenario.goal_tolerance.position_m
-                && b.final_error_rad <= scenario.goal_tolerance.angle_rad
+    let world = match site {
+        Site::World(s) => Some(s),
+        Site::Lab(_) => None,
+    };
+    let truth = world
+        .zip(control.truth_final_poses.as_ref())
+        .map(|(scenario, poses)| {
+            let boxes: Vec<TruthBox> = scenario
+                .boxes
+                .iter()
+                .zip(poses)
+                .enumerate()
+                .map(|(id, (b, p))| {
+                    let (e, a) = pose_error(p, &b.goal, BoxSize::new(b.size_m[0], b.size_m[1]));
+                    TruthBox {
+                        id,
+                        friction: b.friction,
+                        mass_kg: b.mass_kg,
+                        final_pose: *p,
+                        final_error_m: e,
+                        final_error_rad: a,
+                        final_tilt_rad: control
+                            .truth_final_tilts_rad
+                            .as_ref()
+                            .and_then(|t| t.get(id).copied())
+                            .unwrap_or(0.0),
+                    }
+                })
+                .collect();
+            let success = boxes.iter().all(|b| {
+                b.final_error_m <= scenario.goal_tolerance.position_m
+                    && b.final_error_rad <= scenario.goal_tolerance.angle_rad
+            });
+            let hinges = scenario
+                .hinges
+                .iter()
+                .map(|h| truth_hinge(scenario, h, poses, &detected, outcome))
+                .collect();
+            Truth {
+                boxes,
+                hinges,
+                success,
+            }
         });
-        let hinges = scenario
-            .hinges
-            .iter()
-            .map(|h| truth_hinge(scenario, h, poses, &detected, outcome))
-            .collect();
-        Truth {
-            boxes,
-            hinges,
-            success,
-        }
-    });
     RunReport {
         format_version: REPORT_FORMAT_VERSION,
-        scenario: scenario.name.clone(),
+        scenario: site.name().to_owned(),
         lab: None,
         estimator: outcome.estimator,
         success: exec.success,

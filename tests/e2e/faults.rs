@@ -324,7 +324,13 @@ fn a_camera_gone_dark_stops_the_mission_with_a_fault_after_three_asks_of_three_l
     assert_eq!(perceived.failures, 9, "{perceived:?}");
     assert!(perceived.observe > 9, "{perceived:?}");
     assert!(control.fault.is_none(), "{:?}", control.fault);
-    let report = slp::runtime::run::build_report(&scenario, &control, &outcome, 0.0, None);
+    let report = slp::runtime::run::build_report(
+        slp::runtime::run::Site::World(&scenario),
+        &control,
+        &outcome,
+        0.0,
+        None,
+    );
     assert_eq!(slp::cli::run::exit_code(&report), 3);
 }
 

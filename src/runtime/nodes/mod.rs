@@ -233,10 +233,39 @@ pub fn run_backend_control(
 ) -> Result<(ControlReport, RunSummary), NodeError> {
     let (rig, extras) =
         Rig::build(scenario, &opts.rig, &opts.faults, true).map_err(|e| setup_err(&e))?;
+    run_rig_control(rig, extras, &scenario.name, opts)
+}
+
+/// Runs the control node over the real arm `opts.rig.backend` names (the LWA3 on a CAN
+/// interface, real-time pacing) for a table known as `lab` tells it: no simulator, no truth.
+///
+/// # Errors
+/// [`NodeError`]; a backend that simulates the world is a setup error
+/// ([`crate::runtime::rig::RigError::NeedsWorld`]).
+pub fn run_arm_control(
+    lab: &LabScenario,
+    opts: &NodeOptions,
+) -> Result<(ControlReport, RunSummary), NodeError> {
+    let rig = Rig::for_arm(lab, &opts.rig, &opts.faults).map_err(|e| setup_err(&e))?;
+    run_rig_control(
+        rig,
+        crate::runtime::rig::SimExtras::default(),
+        &lab.name,
+        opts,
+    )
+}
+
+/// The control node over a built rig; the simulator's truth in the report where there is one.
+fn run_rig_control(
+    rig: Rig,
+    extras: crate::runtime::rig::SimExtras,
+    name: &str,
+    opts: &NodeOptions,
+) -> Result<(ControlReport, RunSummary), NodeError> {
     let start_pose = rig.start_pose;
     let user = ControlUser {
         ik: rig.robot.ik.clone(),
-        scenario,
+        name,
         opts,
         backend: rig.backend,
         scene: extras.scene,
@@ -270,7 +299,8 @@ fn setup_err(e: &dyn std::fmt::Display) -> NodeError {
 /// The control node over a rig's arm.
 struct ControlUser<'a> {
     ik: IkSolver,
-    scenario: &'a Scenario,
+    /// The scenario's or lab file's name, for the report.
+    name: &'a str,
     opts: &'a NodeOptions,
     backend: &'static str,
     scene: Option<slp_sim::SceneReader>,
@@ -291,7 +321,7 @@ impl ArmUser for ControlUser<'_> {
             arm,
             clock,
             self.ik,
-            self.scenario,
+            self.name,
             self.opts,
             Backing {
                 name: self.backend,
@@ -310,7 +340,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     mut arm: A,
     clock: K,
     ik: IkSolver,
-    scenario: &Scenario,
+    name: &str,
     opts: &NodeOptions,
     backing: Backing,
 ) -> Result<(A, ControlReport, RunSummary), NodeError> {
@@ -364,7 +394,7 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     } = run_control(arm, setup, &names, &opts.shutdown)?;
     let report = ControlReport {
         track: TrackReport::from_summary(
-            &scenario.name,
+            name,
             backend,
             if realtime { "realtime" } else { "lockstep" },
             "",

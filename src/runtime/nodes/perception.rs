@@ -443,6 +443,54 @@ pub fn run_sim_perception_with_faults(
     run_perception_with(names, shutdown, faulty)
 }
 
+/// The lab's perception node: frames from the V4L2 capture device `device` (at the lab file's
+/// camera resolution, or the nearest the driver has), the boxes matched to `lab`'s at the first
+/// look ([`PerceptionSetup::knowing`]). The frames' stamps are `CLOCK_MONOTONIC`, the clock of
+/// the real arm's control node.
+///
+/// # Errors
+/// [`NodeError::Setup`] when the device does not open, or when this binary was built without
+/// the `v4l2` feature; else as [`run_perception_with`].
+pub fn run_device_perception(
+    names: &Names,
+    shutdown: &Shutdown,
+    device: &std::path::Path,
+    lab: &LabScenario,
+    frame_timeout: Duration,
+) -> Result<PerceptionOutcome, NodeError> {
+    #[cfg(feature = "v4l2")]
+    {
+        use slp_perception::cameras::{V4l2Camera, V4l2Config};
+        let cfg = V4l2Config {
+            width_px: lab.camera.resolution[0],
+            height_px: lab.camera.resolution[1],
+            ..V4l2Config::default()
+        };
+        let camera = V4l2Camera::open(device, &cfg).map_err(|e| NodeError::Setup {
+            message: format!("camera {}: {e}", device.display()),
+        })?;
+        let setup = PerceptionSetup::new(camera, Vec::new(), frame_timeout).knowing(lab);
+        run_perception_with(names, shutdown, setup)
+    }
+    #[cfg(not(feature = "v4l2"))]
+    {
+        let _ = (names, shutdown, lab, frame_timeout);
+        Err(NodeError::Setup {
+            message: no_v4l2_build(device),
+        })
+    }
+}
+
+/// Why `--camera DEV` cannot be used by a binary built without the `v4l2` feature.
+#[must_use]
+pub fn no_v4l2_build(device: &std::path::Path) -> String {
+    format!(
+        "`--camera {}`: this slp was built without V4L2 support; rebuild it with \
+         `cargo build --release --features v4l2` (which needs libclang, Debian: libclang-dev)",
+        device.display()
+    )
+}
+
 impl<C> PerceptionSetup<C> {
     /// The same setup with its camera replaced by `wrap(camera)` (a fault injector, say).
     #[must_use]
