@@ -5,7 +5,8 @@
 #   SLP_VCAN=vcan0), then `slp can emulate` + `slp can bench --can vcan0`;
 # - load vivid (the kernel's virtual video test driver) and run the V4L2 camera's conformance
 #   suite on its capture node (tests/camera_conformance.rs built with --features v4l2,
-#   SLP_V4L2_DEVICE=/dev/video0).
+#   SLP_V4L2_DEVICE=/dev/video0), and the perception node over it as `slp run --camera` runs it
+#   (tests/camera_node.rs, v4l2::; over iceoryx2, so the VM mounts /dev/shm).
 #
 # Installs only Debian packages (qemu-system-x86, busybox-static, cpio, and the kernel package
 # that linux-image-amd64 depends on, downloaded by that exact name; the v4l2 build needs
@@ -84,12 +85,17 @@ TEST_BIN="$(cargo test --workspace --test lwa3_transport --no-run --message-form
 V4L2_BIN="$(cargo test --workspace --features slp/v4l2 --test camera_conformance --no-run --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
 [ -x "$V4L2_BIN" ] || { echo "could not build the camera conformance tests with --features v4l2"; exit 1; }
+NODE_BIN="$(cargo test --workspace --features slp/v4l2 --test camera_node --no-run --message-format=json 2>/dev/null \
+    | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
+[ -x "$NODE_BIN" ] || { echo "could not build the camera node tests with --features v4l2"; exit 1; }
 # The tests the VM must pass: every test the binaries list under socketcan:: and v4l2::.
 WANT_CAN="$("$TEST_BIN" --list --include-ignored socketcan:: 2>/dev/null | grep -c ': test$' || true)"
 WANT_V4L2="$("$V4L2_BIN" --list --include-ignored v4l2:: 2>/dev/null | grep -c ': test$' || true)"
+WANT_NODE="$("$NODE_BIN" --list --include-ignored v4l2:: 2>/dev/null | grep -c ': test$' || true)"
 [ "$WANT_CAN" -gt 0 ] || { echo "the transport test binary lists no socketcan:: tests"; exit 1; }
 [ "$WANT_V4L2" -gt 0 ] || { echo "the camera conformance binary lists no v4l2:: tests"; exit 1; }
-WANT=$((WANT_CAN + WANT_V4L2))
+[ "$WANT_NODE" -gt 0 ] || { echo "the camera node binary lists no v4l2:: tests"; exit 1; }
+WANT=$((WANT_CAN + WANT_V4L2 + WANT_NODE))
 # The slp binary serves the emulated modules and benchmarks the driver over vcan0.
 cargo build -q --bin slp || { echo "could not build slp"; exit 1; }
 SLP_BIN="$(pwd)/target/debug/slp"
@@ -105,8 +111,9 @@ for a in sh mount insmod echo cat poweroff sleep mkdir kill; do ln -sf busybox "
 cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
 cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
 cp "$V4L2_BIN" "$ROOT/bin/camera_conformance"
+cp "$NODE_BIN" "$ROOT/bin/camera_node"
 cp "$SLP_BIN" "$ROOT/bin/slp"
-BINS=("$ROOT/bin/lwa3_transport" "$ROOT/bin/camera_conformance" "$ROOT/bin/slp")
+BINS=("$ROOT/bin/lwa3_transport" "$ROOT/bin/camera_conformance" "$ROOT/bin/camera_node" "$ROOT/bin/slp")
 # Debug binaries carry hundreds of MB of debug info: the initramfs must fit the VM's memory.
 for b in "${BINS[@]}"; do
     strip --strip-debug "$b" 2>/dev/null || true
@@ -124,6 +131,8 @@ cat >"$ROOT/init" <<'INIT'
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev 2>/dev/null
+# iceoryx2's shared memory (the perception node's test talks to it over iceoryx2).
+mkdir -p /dev/shm && mount -t tmpfs shm /dev/shm
 for m in MODULES; do insmod /mod/$m.ko || echo "insmod $m failed"; done
 ip link add dev vcan0 type vcan && ip link set up vcan0 || echo "could not create vcan0"
 echo "== in the VM: transport tests over vcan0"
@@ -144,6 +153,10 @@ if [ $rc -eq 0 ]; then
 fi
 echo "== in the VM: the V4L2 camera's conformance on vivid's /dev/video0"
 SLP_V4L2_DEVICE=/dev/video0 /bin/camera_conformance --test-threads=1 --include-ignored --nocapture v4l2::
+v=$?
+[ $rc -eq 0 ] && rc=$v
+echo "== in the VM: the perception node over vivid's /dev/video0, as slp run --camera runs it"
+SLP_V4L2_DEVICE=/dev/video0 /bin/camera_node --test-threads=1 --include-ignored --nocapture v4l2::
 v=$?
 [ $rc -eq 0 ] && rc=$v
 echo "SLP_VM_RESULT=$rc"
@@ -169,5 +182,5 @@ if [ -z "$res" ]; then
 fi
 [ "$res" = 0 ] || { echo "== VM tests FAILED inside the VM (exit $res)"; exit 1; }
 got="$(awk '/^test result:/ {p += $4} END {print p + 0}' "$LOG")"
-[ "$got" -ge "$WANT" ] || { echo "== VM tests FAILED: $got tests passed in the VM, $WANT listed ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2)"; exit 1; }
-echo "== VM tests passed inside the VM: $got ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2)"
+[ "$got" -ge "$WANT" ] || { echo "== VM tests FAILED: $got tests passed in the VM, $WANT listed ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node)"; exit 1; }
+echo "== VM tests passed inside the VM: $got ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node)"

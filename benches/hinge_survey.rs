@@ -131,7 +131,7 @@ fn survey(jobs: Vec<Scenario>) -> Vec<Row> {
                     let Some((k, s)) = queue.lock().unwrap().pop() else {
                         break;
                     };
-                    let r = run(&s, &RunOptions::default());
+                    let r = run(slp::runtime::run::Site::World(&s), &RunOptions::default());
                     let row = match r {
                         Ok((report, m)) => row(&s, &report, &m),
                         Err(e) => Row {

@@ -288,6 +288,33 @@ mod v4l2 {
     fn the_buffer_is_reused() {
         common::camera_conformance::the_buffer_is_reused(rig());
     }
+
+    /// The perception node asks in 50 ms slices; a device that delivers a frame less often than
+    /// that must still deliver every frame to a caller that keeps asking (a timed-out wait once
+    /// left the stream needing two frames within one wait, and none ever came).
+    #[test]
+    #[ignore = "skipped: needs a V4L2 capture device (none here; vivid is not loaded)"]
+    fn waits_shorter_than_the_frame_interval_still_get_frames() {
+        let mut r = rig();
+        let mut f = GrayFrame::default();
+        let start = std::time::Instant::now();
+        let (mut got, mut timeouts) = (0, 0);
+        while start.elapsed() < Duration::from_secs(3) {
+            let now = MonotonicClock.now_ns();
+            match r.0.capture_after(now, Duration::from_millis(5), &mut f) {
+                Ok(()) => {
+                    assert!(f.stamp_ns >= now);
+                    got += 1;
+                }
+                Err(e) => {
+                    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+                    timeouts += 1;
+                }
+            }
+        }
+        println!("5 ms waits for 3 s: {got} frames, {timeouts} timeouts");
+        assert!(got >= 3, "{got} frames, {timeouts} timeouts");
+    }
 }
 
 /// Without the `v4l2` feature the V4L2 camera is not built: reported as skipped, not passed.

@@ -2,7 +2,8 @@
 //! simulator's `SimCamera` handed a scene, and a `FolderCamera` playing the same rendered frame
 //! from a PNG file, give the same boxes at the scenario's start poses; camera errors become the
 //! acks the node documents (a timeout or no camera: `NO_FRAME`; a folder played out:
-//! `BAD_FRAME`). The V4L2 camera is shown to fit the node by type (it cannot run here).
+//! `BAD_FRAME`). The node over a V4L2 device, as `slp run --camera DEV` runs it, answers from
+//! the device's frames (`v4l2::`, run on vivid in the VM of `.ci/vm-tests.sh`).
 #![allow(missing_docs, clippy::unwrap_used)]
 
 use std::thread::JoinHandle;
@@ -25,14 +26,6 @@ use slp_sim::scenario::Scenario;
 
 mod common;
 
-/// The V4L2 camera fits the node: this compiles only if `run_perception_with` takes it.
-#[cfg(feature = "v4l2")]
-const _: fn(
-    &Names,
-    &Shutdown,
-    PerceptionSetup<slp_perception::cameras::V4l2Camera>,
-) -> Result<PerceptionOutcome, NodeError> = run_perception_with;
-
 const POSITION_M: f64 = 0.002;
 
 /// The perception node on its own thread over `camera`, calibrated, and the requester's ports.
@@ -53,24 +46,34 @@ impl Node {
         camera: C,
         frame_timeout: Duration,
     ) -> Self {
-        let names = Names::new(&format!("t{}-camnode-{test}", std::process::id())).unwrap();
-        let node = create_node(&names, "test").unwrap();
-        let common::perception::Requester {
-            requests,
-            acks,
-            objects,
-        } = common::perception::Requester::open(&node, &names);
         let labels = s.boxes.iter().map(|b| [b.start.x_m, b.start.y_m]).collect();
         let mut setup = PerceptionSetup::new(camera, labels, frame_timeout);
         setup.calibration = Some(common::camera::calibrate(s));
         setup.publish_frames = false;
+        Self::run(test, move |names, sd| {
+            run_perception_with(&names, &sd, setup)
+        })
+    }
+
+    /// `node` on its own thread under the test's own instance, once it answers.
+    fn run(
+        test: &str,
+        node: impl FnOnce(Names, Shutdown) -> Result<PerceptionOutcome, NodeError> + Send + 'static,
+    ) -> Self {
+        let names = Names::new(&format!("t{}-camnode-{test}", std::process::id())).unwrap();
+        let me = create_node(&names, "test").unwrap();
+        let common::perception::Requester {
+            requests,
+            acks,
+            objects,
+        } = common::perception::Requester::open(&me, &names);
         let shutdown = Shutdown::new();
         let handle = {
-            let sd = shutdown.clone();
-            std::thread::spawn(move || run_perception_with(&names, &sd, setup))
+            let (names, sd) = (names.clone(), shutdown.clone());
+            std::thread::spawn(move || node(names, sd))
         };
         let mut n = Self {
-            _node: node,
+            _node: me,
             requests,
             acks,
             objects,
@@ -108,24 +111,29 @@ impl Node {
         self.requests.send_copy(r).unwrap();
     }
 
-    /// Observes with frames at or after `not_before_ns`: the ack and the object list.
-    fn observe(&mut self, not_before_ns: u64) -> (PerceptionAckMsg, Vec<TrackedBox>) {
+    /// Sends `r` and waits for its ack.
+    fn request(&mut self, r: PerceptionRequestMsg) -> PerceptionAckMsg {
         self.seq += 1;
-        self.send(PerceptionRequestMsg {
-            kind: PerceptionRequestKind::Observe as u32,
-            not_before_ns,
-            expected: 3,
-            ..PerceptionRequestMsg::default()
-        });
+        self.send(r);
         let start = Instant::now();
-        let ack = loop {
+        loop {
             assert!(start.elapsed() < Duration::from_secs(30), "no ack");
             match self.acks.receive().unwrap() {
                 Some(a) if a.payload().seq == self.seq => break *a.payload(),
                 Some(_) => {}
                 None => std::thread::sleep(Duration::from_millis(1)),
             }
-        };
+        }
+    }
+
+    /// Observes with frames at or after `not_before_ns`: the ack and the object list.
+    fn observe(&mut self, not_before_ns: u64) -> (PerceptionAckMsg, Vec<TrackedBox>) {
+        let ack = self.request(PerceptionRequestMsg {
+            kind: PerceptionRequestKind::Observe as u32,
+            not_before_ns,
+            expected: 3,
+            ..PerceptionRequestMsg::default()
+        });
         let mut list = Vec::new();
         while let Some(o) = self.objects.receive().unwrap() {
             if o.payload().request_seq == self.seq {
@@ -318,3 +326,75 @@ fn a_camera_that_times_out_at_once_is_not_asked_in_a_spin() {
     let n = calls.load(std::sync::atomic::Ordering::Relaxed);
     assert!((1..=102).contains(&n), "{n} requests in {timeout:?}");
 }
+
+/// The perception node as `slp run --camera DEV` runs it (`run_device_perception`, the lab file
+/// `docs/lab/three-boxes.toml`) on the V4L2 device `SLP_V4L2_DEVICE` (default `/dev/video0`;
+/// in CI the kernel's vivid in the VM of `.ci/vm-tests.sh`). Ignored so that it is reported as
+/// skipped where there is no device.
+#[cfg(feature = "v4l2")]
+mod v4l2 {
+    use super::*;
+    use slp::runtime::nodes::perception::run_device_perception;
+    use slp_hal::{Clock, MonotonicClock};
+    use slp_sim::scenario::LabScenario;
+
+    /// Each marker request is answered from a frame the device exposed at or after the
+    /// request's `not_before_ns` (`CLOCK_MONOTONIC`, the real arm's clock), a marker found in
+    /// it or not (vivid shows a test pattern, no marker); observing before a calibration is
+    /// `NOT_CALIBRATED`; the node counts the frames it captured.
+    #[test]
+    #[ignore = "skipped: needs a V4L2 capture device (none here; vivid is not loaded)"]
+    fn the_perception_node_of_slp_run_camera_answers_from_the_device() {
+        let dev = std::env::var_os("SLP_V4L2_DEVICE")
+            .map_or_else(|| std::path::PathBuf::from("/dev/video0"), Into::into);
+        assert!(
+            dev.exists(),
+            "skipped: no V4L2 capture device at {} (load vivid or set SLP_V4L2_DEVICE)",
+            dev.display()
+        );
+        let lab = LabScenario::from_toml_str(
+            include_str!("../docs/lab/three-boxes.toml"),
+            "three-boxes-lab",
+        )
+        .unwrap();
+        let mut n = Node::run("v4l2", move |names, sd| {
+            run_device_perception(&names, &sd, &dev, &lab, Duration::from_secs(5))
+        });
+        let mut last_ns = 0;
+        for k in 0..3 {
+            let not_before_ns = MonotonicClock.now_ns();
+            let ack = n.request(PerceptionRequestMsg {
+                kind: PerceptionRequestKind::Marker as u32,
+                not_before_ns,
+                point_m: [0.40, 0.05 * f64::from(k), 0.08],
+                ..PerceptionRequestMsg::default()
+            });
+            println!("marker request {k}: {ack:?}");
+            assert!(
+                ack.ok == 1 || ack.code == perception_code::NO_MARKER,
+                "a frame must come: {ack:?} ({})",
+                perception_code::describe(ack.code)
+            );
+            assert!(
+                ack.frame_stamp_ns >= not_before_ns,
+                "{ack:?} before {not_before_ns}"
+            );
+            assert!(ack.frame_stamp_ns > last_ns, "frames go forward: {ack:?}");
+            last_ns = ack.frame_stamp_ns;
+        }
+        let (ack, list) = n.observe(MonotonicClock.now_ns());
+        assert_eq!(ack.code, perception_code::NOT_CALIBRATED, "{ack:?}");
+        assert!(list.is_empty());
+        let out = n.stop();
+        assert_eq!(out.marker, 3);
+        assert!(out.frames >= 3, "{out:?}");
+        assert!(out.frames_published >= 3, "{out:?}");
+    }
+}
+
+/// Without the `v4l2` feature the node over a V4L2 device is not built: reported as skipped,
+/// not passed.
+#[cfg(not(feature = "v4l2"))]
+#[test]
+#[ignore = "skipped: the perception node over a V4L2 device is built with --features v4l2 only"]
+fn v4l2_perception_node() {}

@@ -82,7 +82,14 @@ pub struct V4l2Camera {
     stamps_ahead: u64,
     /// The last dequeue timed out: every buffer is queued, none is held.
     requeued_unread: bool,
+    /// Streaming has started (the first capture starts it).
+    streaming: bool,
+    /// How long the next dequeue may wait for a frame.
+    wait: Duration,
 }
+
+/// `poll(2)`'s "there is data to read": a capture buffer is done.
+const POLLIN: i16 = 0x001;
 
 /// A frame's stamp from the driver's buffer timestamp (`sec`, `usec` on `CLOCK_MONOTONIC`) and
 /// the monotonic clock when it was dequeued, and whether the driver's stamp was ahead of that
@@ -196,6 +203,8 @@ impl V4l2Camera {
             timeout_ms: cfg.timeout_ms,
             stamps_ahead: 0,
             requeued_unread: false,
+            streaming: false,
+            wait: Duration::from_millis(u64::from(cfg.timeout_ms.max(1))),
         })
     }
 
@@ -229,26 +238,42 @@ impl V4l2Camera {
             });
         };
         // `next` queues the buffer it handed out last, then dequeues one. After a dequeue that
-        // timed out that buffer is queued already, and queueing it again fails (EINVAL): take
-        // one buffer back first (the oldest frame, dropped), which `next` then queues.
-        let got = if self.requeued_unread {
-            CaptureStream::dequeue(stream).and_then(|_| CaptureStream::next(stream))
-        } else {
-            CaptureStream::next(stream)
+        // timed out inside it, that buffer is queued already and queueing it again fails
+        // (EINVAL): take one buffer back first (the oldest frame, dropped unread), which `next`
+        // then queues. Once streaming, the wait for a frame is a `poll` of our own before
+        // `next`, so that a wait that times out leaves the stream as it was: each capture then
+        // needs one new frame within its wait, whatever the frame interval.
+        let wait_ms = i32::try_from(self.wait.as_millis())
+            .unwrap_or(i32::MAX)
+            .max(1);
+        let timeout = || CameraError::Timeout {
+            device: device.clone(),
+            timeout_ms: u32::try_from(wait_ms).unwrap_or(u32::MAX),
         };
+        let dequeue_err = |e: std::io::Error| CameraError::Device {
+            device: device.clone(),
+            op: "dequeue a buffer",
+            message: e.to_string(),
+        };
+        stream.set_timeout(self.wait);
+        if self.requeued_unread {
+            match CaptureStream::dequeue(stream) {
+                Ok(_) => self.requeued_unread = false,
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => return Err(timeout()),
+                Err(e) => return Err(dequeue_err(e)),
+            }
+        }
+        if self.streaming && stream.handle().poll(POLLIN, wait_ms).map_err(dequeue_err)? == 0 {
+            return Err(timeout());
+        }
+        self.streaming = true;
+        let got = CaptureStream::next(stream);
         self.requeued_unread = matches!(&got, Err(e) if e.kind() == std::io::ErrorKind::TimedOut);
         let (buf, meta) = got.map_err(|e| {
             if e.kind() == std::io::ErrorKind::TimedOut {
-                CameraError::Timeout {
-                    device: device.clone(),
-                    timeout_ms: self.timeout_ms,
-                }
+                timeout()
             } else {
-                CameraError::Device {
-                    device: device.clone(),
-                    op: "dequeue a buffer",
-                    message: e.to_string(),
-                }
+                dequeue_err(e)
             }
         })?;
         if meta.flags.contains(v4l::buffer::Flags::ERROR) {
@@ -324,13 +349,9 @@ impl Camera for V4l2Camera {
         let device_wait = Duration::from_millis(u64::from(self.timeout_ms.max(1)));
         loop {
             let left = timeout.saturating_sub(start.elapsed());
-            if let Some(stream) = self.stream.as_mut() {
-                stream.set_timeout(left.clamp(Duration::from_millis(1), device_wait));
-            }
+            self.wait = left.clamp(Duration::from_millis(1), device_wait);
             let got = self.capture(frame);
-            if let Some(stream) = self.stream.as_mut() {
-                stream.set_timeout(device_wait);
-            }
+            self.wait = device_wait;
             got?;
             if frame.stamp_ns >= not_before_ns {
                 return Ok(());
