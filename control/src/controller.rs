@@ -48,6 +48,12 @@ pub struct ControllerConfig {
     /// The check slows a trajectory down until no joint needs more than this fraction of its
     /// velocity limit from the feed-forward alone, leaving the rest to the PD correction.
     pub velocity_margin: f64,
+    /// The arm's joint acceleration limits, rad/s^2, where it has them
+    /// ([`slp_hal::ArmInfo::acceleration_max_rad_s2`]; `None`: not limited).
+    pub acceleration_max_rad_s2: Option<JointVec>,
+    /// ... and the fraction of them the check lets a trajectory's joint path need, leaving the
+    /// rest to the PD correction.
+    pub acceleration_margin: f64,
 }
 
 impl Default for ControllerConfig {
@@ -58,6 +64,8 @@ impl Default for ControllerConfig {
             safety: SafetyConfig::default(),
             check_step_s: 0.005,
             velocity_margin: 0.8,
+            acceleration_max_rad_s2: None,
+            acceleration_margin: 0.8,
         }
     }
 }
@@ -118,6 +126,11 @@ pub struct CheckReport {
     pub duration_s: f64,
     /// Largest |qd_i| / vel_max_i the nominal timeline needed.
     pub peak_velocity_ratio: f64,
+    /// Largest joint acceleration of the nominal timeline's joint path, rad/s^2 (second
+    /// differences of the IK chain over the check's grid, from rest).
+    pub peak_acceleration_rad_s2: f64,
+    /// Largest |qdd_i| / acc_max_i of the nominal timeline (0 without acceleration limits).
+    pub peak_acceleration_ratio: f64,
     /// Largest tool tilt along the path, rad.
     pub max_tilt_rad: f64,
     /// Lowest point of the arm's links along the path, m.
@@ -164,7 +177,9 @@ fn min_pusher_z(ik: &IkSolver, safety: &SafetyConfig) -> f64 {
 /// the path (every `check_step_s`) must be above the table plus margin, reachable by a continuous
 /// chain of IK solutions warm-started from `q_start` with the tool inside its tilt cone and every
 /// link above the table; the timeline is slowed down uniformly where the joint velocity limits
-/// need it.
+/// need it, and where the arm's acceleration limits do ([`ControllerConfig::acceleration_max_rad_s2`]:
+/// a timeline stretched by `s` needs `1/s^2` of the accelerations, so by the square root of their
+/// ratio).
 ///
 /// Runs outside the real-time loop (it allocates nothing, but costs one IK solve per sample).
 ///
@@ -204,6 +219,10 @@ pub fn check_trajectory(
     let waypoints = trajectory.waypoints();
     let mut q = *q_start;
     let mut peak_ratio = 0.0f64;
+    // The feed-forward joint velocity at the previous sample (from rest).
+    let mut qd_prev = JointVec::zeros();
+    let mut peak_acc = 0.0f64;
+    let mut peak_acc_ratio = 0.0f64;
     let mut max_tilt = 0.0f64;
     let mut min_link_z = f64::INFINITY;
     let mut t_prev = 0.0;
@@ -254,6 +273,20 @@ pub fn check_trajectory(
             };
             peak_ratio = peak_ratio.max(qd_ff[i].abs().max(path) / limits.vel_max_rad_s[i]);
         }
+        if dt > 0.0 {
+            // The feed-forward's change, not the IK chain's second difference: the chain's
+            // solutions jitter by about 1e-4 rad, which a second difference over 5 ms turns into
+            // tens of rad/s^2.
+            let qd = qd_ff;
+            let qdd = (qd - qd_prev) / dt;
+            for i in 0..N_JOINTS {
+                peak_acc = peak_acc.max(qdd[i].abs());
+                if let Some(a) = &cfg.acceleration_max_rad_s2 {
+                    peak_acc_ratio = peak_acc_ratio.max(qdd[i].abs() / a[i]);
+                }
+            }
+            qd_prev = qd;
+        }
         q = sol.q;
         t_prev = t_s;
         max_tilt = max_tilt.max(sol.tilt_rad);
@@ -262,7 +295,9 @@ pub fn check_trajectory(
             break;
         }
     }
-    let time_scale = (peak_ratio / cfg.velocity_margin).max(1.0);
+    let time_scale = (peak_ratio / cfg.velocity_margin)
+        .max((peak_acc_ratio / cfg.acceleration_margin).sqrt())
+        .max(1.0);
     let interpolator = interp.with_time_scale(time_scale);
     Ok(CheckedTrajectory {
         report: CheckReport {
@@ -270,6 +305,8 @@ pub fn check_trajectory(
             time_scale,
             duration_s: interpolator.duration_s(),
             peak_velocity_ratio: peak_ratio,
+            peak_acceleration_rad_s2: peak_acc,
+            peak_acceleration_ratio: peak_acc_ratio,
             max_tilt_rad: max_tilt,
             min_link_z_m: min_link_z,
             q_end: q,

@@ -174,6 +174,7 @@ fn ideal_runner(
                 position: false,
             },
             control_rate_hz: 1000.0,
+            acceleration_max_rad_s2: None,
         },
         clock: clock.clone(),
         state: ArmState {

@@ -67,6 +67,11 @@ pub struct ArmInfo {
     /// The rate the arm expects `read`/`write` cycles at, Hz (1000 for the simulator, the bus rate
     /// for the LWA3).
     pub control_rate_hz: f64,
+    /// Each joint's acceleration limit, rad/s^2, where the arm has one (the LWA3's modules ramp
+    /// every velocity change at their ACT_FMAXACC, known once configured); `None`: a joint
+    /// follows its commands without one (the simulator's servos). A trajectory that needs more
+    /// is slowed down by the check ([`crate`]'s users: `slp_control::check_trajectory`).
+    pub acceleration_max_rad_s2: Option<JointVec>,
 }
 
 impl ArmInfo {

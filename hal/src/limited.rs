@@ -227,6 +227,7 @@ mod tests {
                     position: false,
                 },
                 control_rate_hz: 100.0,
+                acceleration_max_rad_s2: None,
             },
             q: JointVec::zeros(),
             last: None,

@@ -747,3 +747,24 @@ fn a_joint_driven_to_its_soft_limit_stops_short_without_faulting_the_module() {
     );
     assert!(st.qd_rad_s[3].abs() < 1e-3, "{}", st.qd_rad_s[3]);
 }
+
+/// The arm's acceleration limits are the modules' ACT_FMAXACC, read when configured (before,
+/// unknown); a module that reports none leaves them unknown.
+#[test]
+fn the_arms_acceleration_limits_are_the_modules_probed_ones() {
+    let mut emu = emu_cfg();
+    for (i, m) in emu.modules.iter_mut().enumerate() {
+        m.max_acc_rad_s2 = 2.0 + i as f32;
+    }
+    let mut a = arm_with(emu.clone(), |_| {});
+    assert_eq!(a.info().acceleration_max_rad_s2, None, "not probed yet");
+    a.configure().unwrap();
+    let acc = a.info().acceleration_max_rad_s2.unwrap();
+    for i in 0..slp_hal::N_JOINTS {
+        assert!((acc[i] - (2.0 + i as f64)).abs() < 1e-6, "{acc:?}");
+    }
+    emu.modules[5].max_acc_rad_s2 = 0.0;
+    let mut a = arm_with(emu, |_| {});
+    a.configure().unwrap();
+    assert_eq!(a.info().acceleration_max_rad_s2, None);
+}

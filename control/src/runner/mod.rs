@@ -805,6 +805,7 @@ mod tests {
                     position: false,
                 },
                 control_rate_hz: 1000.0,
+                acceleration_max_rad_s2: None,
             },
             wall: wall.clone(),
             sim: sim.clone(),

@@ -527,6 +527,8 @@ impl<B: Bus> Lwa3<B> {
                 position: false,
             },
             control_rate_hz: cfg.control_rate_hz,
+            // Known from the modules' ACT_FMAXACC once configured.
+            acceleration_max_rad_s2: None,
         };
         Ok(Self {
             bus,
@@ -1305,6 +1307,10 @@ impl<B: Bus> Arm for Lwa3<B> {
         for i in 0..N_JOINTS {
             self.probes[i] = self.probe(i)?;
         }
+        // A module that reports no positive acceleration limit leaves the arm's unknown.
+        let acc = JointVec::from_fn(|i, _| f64::from(self.probes[i].max_acc_rad_s2));
+        self.info.acceleration_max_rad_s2 =
+            acc.iter().all(|a| *a > 0.0 && a.is_finite()).then_some(acc);
         self.fresh = false;
         self.last_cycle_ns = None;
         self.t_ns = [0; N_JOINTS];

@@ -273,6 +273,7 @@ impl Sim {
                 position: false,
             },
             control_rate_hz: cfg.rate_hz,
+            acceleration_max_rad_s2: None,
         };
         let period_ns = info.period_ns();
         let mut q_ref = [0.0; N_JOINTS];

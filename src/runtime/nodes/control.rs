@@ -210,10 +210,12 @@ impl Io {
                 log(
                     "control",
                     &format!(
-                        "trajectory {} accepted: {:.2} s (time scale {:.3}){}",
+                        "trajectory {} accepted: {:.2} s (time scale {:.3}, peak joint \
+                         acceleration {:.2} rad/s^2 nominal){}",
                         msg.seq,
                         report.duration_s,
                         report.time_scale,
+                        report.peak_acceleration_rad_s2,
                         if after == AfterTrajectory::StopWhenIdle {
                             ", then stop"
                         } else {

@@ -370,7 +370,10 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     let setup = ControlSetup {
         clock,
         ik,
-        cfg: ControllerConfig::default(),
+        cfg: ControllerConfig {
+            acceleration_max_rad_s2: arm.info().acceleration_max_rad_s2,
+            ..ControllerConfig::default()
+        },
         runner: RunnerConfig {
             pacing,
             period_ns,
