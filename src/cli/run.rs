@@ -518,8 +518,11 @@ pub fn format_text(r: &RunReport) -> String {
     }
     let _ = writeln!(
         out,
-        "control             max tracking error {:.2} mm, min pusher height {:.1} mm, {} trajectories",
+        "control             max tracking error {:.2} mm{}, min pusher height {:.1} mm, {} trajectories",
         r.control.max_tracking_error_m * 1e3,
+        r.control
+            .max_tracking_error_seq
+            .map_or_else(String::new, |k| format!(" (trajectory {k})")),
         r.control.min_pusher_height_m * 1e3,
         r.control.trajectories_done
     );

@@ -159,6 +159,8 @@ pub struct FailedPlanning {
 pub struct ControlFigures {
     /// Largest tracking error while a trajectory ran, m.
     pub max_tracking_error_m: f64,
+    /// The trajectory that had it (its sequence number, as in the control node's log).
+    pub max_tracking_error_seq: Option<u64>,
     /// Lowest pusher centre, m.
     pub min_pusher_height_m: f64,
     /// Trajectories accepted, refused, done.
@@ -675,6 +677,7 @@ pub fn build_report(
         calibration_error_m: outcome.calibration_error_m,
         control: ControlFigures {
             max_tracking_error_m: control.track.max_tracking_error_m,
+            max_tracking_error_seq: control.track.max_tracking_error_seq,
             min_pusher_height_m: control.track.min_pusher_height_m,
             trajectories_accepted: control.trajectories_accepted,
             trajectories_refused: control.trajectories_refused,

@@ -34,6 +34,8 @@ pub struct TrackReport {
     /// Largest distance between the interpolated pusher position and the one from the measured
     /// joints over the whole trajectory, m.
     pub max_tracking_error_m: f64,
+    /// The trajectory that had it (its sequence number); none before any ran.
+    pub max_tracking_error_seq: Option<u64>,
     /// Lowest pusher centre height from the measured joints, m.
     pub min_pusher_height_m: f64,
     /// How far box 0 moved (simulator truth), m; null where nothing can know it (the LWA3).
@@ -79,6 +81,7 @@ impl TrackReport {
             backend,
             pushed_edge,
             max_tracking_error_m: summary.max_tracking_error_m,
+            max_tracking_error_seq: summary.max_tracking_error_seq,
             min_pusher_height_m: summary.min_pusher_height_m,
             box_displacement_m: None,
             box_rotation_rad: None,

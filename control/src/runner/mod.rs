@@ -194,6 +194,8 @@ pub struct RunSummary {
     /// Largest distance between the Cartesian reference and the pusher from the measured joints
     /// while a trajectory was active, m.
     pub max_tracking_error_m: f64,
+    /// The trajectory that had it (its sequence number).
+    pub max_tracking_error_seq: Option<u64>,
     /// Lowest pusher centre height from the measured joints over the run, m.
     pub min_pusher_height_m: f64,
     /// Trajectories started.
@@ -229,6 +231,7 @@ impl RunSummary {
             compute_max_tick: 0,
             rt,
             max_tracking_error_m: 0.0,
+            max_tracking_error_seq: None,
             min_pusher_height_m: f64::INFINITY,
             trajectories_started: 0,
             trajectories_done: 0,
@@ -605,8 +608,9 @@ impl<A: Arm + 'static, K: Clock + 'static, W: WallClock + 'static> Runner<A, K, 
             }
             None => None,
         };
-        if out.active_seq.is_some() {
-            summary.max_tracking_error_m = summary.max_tracking_error_m.max(out.tracking_error_m);
+        if out.active_seq.is_some() && out.tracking_error_m > summary.max_tracking_error_m {
+            summary.max_tracking_error_m = out.tracking_error_m;
+            summary.max_tracking_error_seq = out.active_seq;
         }
         summary.min_pusher_height_m = summary.min_pusher_height_m.min(out.measured_pusher_m.z);
         summary.clamped_ticks += u64::from(out.clamped);
