@@ -759,6 +759,14 @@ impl LabScenario {
         self
     }
 
+    /// The lab file's text: [`LabScenario::from_toml_str`] reads it back as the same table.
+    ///
+    /// # Errors
+    /// The TOML writer's message (it refuses nothing a validated lab file holds).
+    pub fn to_toml(&self) -> Result<String, String> {
+        toml::to_string(self).map_err(|e| e.to_string())
+    }
+
     /// The boxes' heights, metres, in file order.
     pub fn heights_m(&self) -> impl Iterator<Item = f64> + '_ {
         self.boxes.iter().map(|b| b.size_m[2])

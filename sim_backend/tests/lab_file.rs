@@ -80,6 +80,9 @@ fn every_scenario_file_is_a_lab_file_of_the_same_table() {
         let text = toml::to_string(&s).unwrap();
         let lab = LabScenario::from_toml_str(&text, name).unwrap();
         assert_eq!(lab, s.lab(), "{name}");
+        let without = lab.clone().without_starts();
+        let back = LabScenario::from_toml_str(&without.to_toml().unwrap(), name).unwrap();
+        assert_eq!(back, without, "{name}: a lab file written reads back");
         assert_eq!(LabScenario::resolve(name).unwrap(), s.lab(), "{name}");
         for (b, l) in s.boxes.iter().zip(&lab.boxes) {
             assert_eq!(l.start, Some(b.start));

@@ -91,6 +91,11 @@ pub struct SurveyArgs {
     /// --can sim-lab`) instead of on the simulator's arm.
     #[arg(long)]
     pub sim_lab: bool,
+    /// Every mission knows its table only from a lab file, its scenario without the boxes'
+    /// starts (written to `lab/`, given as `slp run --lab`): perception tells the boxes apart
+    /// by their sizes at the first look.
+    #[arg(long)]
+    pub unknown_starts: bool,
     /// Runs at once.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub jobs: u64,
@@ -364,6 +369,8 @@ struct Job {
     name: String,
     file: PathBuf,
     boxes: usize,
+    /// The lab file the run knows the table from (`--unknown-starts`).
+    lab: Option<PathBuf>,
 }
 
 /// One row of the survey's table.
@@ -542,6 +549,8 @@ pub struct SurveyReport {
     pub estimator: Option<String>,
     /// The arm every run drove: `sim`, or `lwa3 sim-lab` (the driver on the simulated lab).
     pub arm: &'static str,
+    /// Whether the runs knew the boxes' starts (`false`: `--unknown-starts`, a lab file each).
+    pub starts_known: bool,
     /// The per-run timeout, s.
     pub timeout_s: f64,
     /// One per scenario, in the scenarios' order.
@@ -592,6 +601,12 @@ pub fn format_text(report: &SurveyReport) -> String {
     let s = &report.summary;
     let _ = writeln!(t);
     let _ = writeln!(t, "arm           {}", report.arm);
+    if !report.starts_known {
+        let _ = writeln!(
+            t,
+            "starts        unknown (lab files: boxes told apart by size)"
+        );
+    }
     let _ = writeln!(
         t,
         "solved        {}/{} ({:.0} %)",
@@ -699,6 +714,23 @@ fn scenarios_in(dir: &Path) -> Result<Vec<Job>, String> {
     files.into_iter().map(|f| job_of(&f)).collect()
 }
 
+/// `--unknown-starts`: each job's scenario without its starts, as a lab file in `dir`.
+fn write_lab_files(jobs: &mut [Job], dir: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    for job in jobs {
+        let s = Scenario::load(&job.file).map_err(|e| format!("{}: {e}", job.file.display()))?;
+        let text = s
+            .lab()
+            .without_starts()
+            .to_toml()
+            .map_err(|e| format!("{}: writing its lab file: {e}", job.file.display()))?;
+        let path = dir.join(format!("{}.toml", job.name));
+        std::fs::write(&path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        job.lab = Some(path);
+    }
+    Ok(())
+}
+
 /// A scenario file as a job: it must parse.
 fn job_of(file: &Path) -> Result<Job, String> {
     let s = Scenario::load(file).map_err(|e| format!("{}: {e}", file.display()))?;
@@ -709,6 +741,7 @@ fn job_of(file: &Path) -> Result<Job, String> {
         name,
         file: file.to_owned(),
         boxes: s.boxes.len(),
+        lab: None,
     })
 }
 
@@ -775,6 +808,9 @@ fn spawn(exe: &Path, job: &Job, runs: &Path, flags: &RunFlags<'_>) -> Result<Chi
     }
     if flags.sim_lab {
         cmd.args(["--backend", "lwa3", "--can", CAN_SIM_LAB]);
+    }
+    if let Some(lab) = &job.lab {
+        cmd.arg("--lab").arg(lab);
     }
     cmd.stdin(Stdio::null())
         .stdout(out)
@@ -927,6 +963,12 @@ fn survey_in(args: &SurveyArgs, dir: &Path) -> ExitCode {
         },
         (None, false) => return bad("give a directory of scenarios or --gen"),
     };
+    let mut jobs = jobs;
+    if args.unknown_starts
+        && let Err(e) = write_lab_files(&mut jobs, &dir.join("lab"))
+    {
+        return bad(e);
+    }
     let exe = match std::env::current_exe() {
         Ok(e) => e,
         Err(e) => return bad(format!("cannot find this program's own binary: {e}")),
@@ -947,6 +989,7 @@ fn survey_in(args: &SurveyArgs, dir: &Path) -> ExitCode {
     let report = SurveyReport {
         estimator,
         arm: if args.sim_lab { "lwa3 sim-lab" } else { "sim" },
+        starts_known: !args.unknown_starts,
         timeout_s: args.timeout_s,
         summary: summarize(&rows),
         rows,
@@ -1159,6 +1202,7 @@ mod tests {
             name: "x".into(),
             file: PathBuf::from("x.toml"),
             boxes: 1,
+            lab: None,
         };
         let exe = dir.join("no-such-slp");
         let flags = RunFlags {
@@ -1180,6 +1224,7 @@ mod tests {
             name: format!("s{boxes}"),
             file: PathBuf::from("s.toml"),
             boxes,
+            lab: None,
         };
         let v = Verdict {
             class,
