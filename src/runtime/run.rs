@@ -272,6 +272,76 @@ enum Frames {
     Device(PathBuf, LabScenario),
 }
 
+impl Frames {
+    /// The frames of `site` with `opts` (its camera device, its lab file).
+    fn of(site: Site<'_>, opts: &RunOptions) -> Result<Self, NodeError> {
+        let lab = opts.lab.clone();
+        match (site, &opts.camera) {
+            (Site::World(s), Some(device)) => {
+                Ok(Self::Device(device.clone(), lab.unwrap_or_else(|| s.lab())))
+            }
+            (Site::Lab(l), Some(device)) => Ok(Self::Device(device.clone(), l.clone())),
+            (Site::World(s), None) => Ok(Self::Scene(s.clone(), lab)),
+            (Site::Lab(_), None) => Err(NodeError::Setup {
+                message: "a real arm's mission needs a camera (--camera DEV)".into(),
+            }),
+        }
+    }
+
+    /// The perception node over these frames until `stop` (the camera faults among `faults`,
+    /// seeded by `seed`, on the simulated camera).
+    fn run(
+        self,
+        names: &Names,
+        stop: &Shutdown,
+        timeout: Duration,
+        faults: &[crate::runtime::faults::FaultSpec],
+        seed: u64,
+    ) -> Result<crate::runtime::nodes::perception::PerceptionOutcome, NodeError> {
+        use crate::runtime::nodes::perception::{
+            run_device_perception, run_sim_perception_with_faults,
+        };
+        match self {
+            Self::Scene(s, lab) => {
+                run_sim_perception_with_faults(names, stop, &s, lab.as_ref(), timeout, faults, seed)
+            }
+            Self::Device(device, lab) => run_device_perception(names, stop, &device, &lab, timeout),
+        }
+    }
+}
+
+/// The recorder of `opts.record`, subscribed to every service of `names`; `None` without one.
+fn start_recorder(
+    site: Site<'_>,
+    opts: &RunOptions,
+    names: &Names,
+    seed: u64,
+) -> Result<Option<crate::runtime::record::Recorder>, NodeError> {
+    let (spec, scenario) = match (&opts.record, site) {
+        (None, _) => return Ok(None),
+        (Some(spec), Site::World(scenario)) => (spec, scenario),
+        (Some(_), Site::Lab(_)) => {
+            return Err(NodeError::Setup {
+                message: "a run on a real arm is not recorded (a recording replays a scenario)"
+                    .into(),
+            });
+        }
+    };
+    let meta = crate::runtime::record::run_meta(
+        names,
+        scenario,
+        spec,
+        seed,
+        opts.peer_timeout,
+        &opts.faults,
+    );
+    crate::runtime::record::start(names, spec, meta)
+        .map(Some)
+        .map_err(|e| NodeError::Setup {
+            message: e.to_string(),
+        })
+}
+
 /// Where a stack runs: a simulated world, or a lab's table.
 #[derive(Debug, Clone, Copy)]
 pub enum Site<'a> {
@@ -331,33 +401,9 @@ pub fn run_stack<T: Send + 'static>(
     let seed = opts.rig.seed.unwrap_or(site.seed());
     // A CPU hog, when asked for, loads the machine for the whole run.
     let _hog = crate::runtime::faults::CpuHog::for_faults(&opts.faults);
+    let frames = Frames::of(site, opts)?;
     // The recorder subscribes to every service before a node starts, so it misses nothing.
-    let recorder = match (&opts.record, site) {
-        (Some(spec), Site::World(scenario)) => {
-            let meta = crate::runtime::record::run_meta(
-                &names,
-                scenario,
-                spec,
-                seed,
-                opts.peer_timeout,
-                &opts.faults,
-            );
-            Some(
-                crate::runtime::record::start(&names, spec, meta).map_err(|e| {
-                    NodeError::Setup {
-                        message: e.to_string(),
-                    }
-                })?,
-            )
-        }
-        (Some(_), Site::Lab(_)) => {
-            return Err(NodeError::Setup {
-                message: "a run on a real arm is not recorded (a recording replays a scenario)"
-                    .into(),
-            });
-        }
-        (None, _) => None,
-    };
+    let recorder = start_recorder(site, opts, &names, seed)?;
     let wall = Instant::now();
     let spawn = |name: &str| std::thread::Builder::new().name(name.to_owned());
     let thread_err = |e: std::io::Error| NodeError::Thread {
@@ -366,44 +412,10 @@ pub fn run_stack<T: Send + 'static>(
     let perception = {
         let names = names.clone();
         let stop = stack.clone();
-        let timeout = opts.peer_timeout;
-        let faults = opts.faults.clone();
-        let lab = opts.lab.clone();
-        let source = match (site, &opts.camera) {
-            (_, Some(device)) => Frames::Device(
-                device.clone(),
-                match site {
-                    Site::World(s) => lab.unwrap_or_else(|| s.lab()),
-                    Site::Lab(l) => l.clone(),
-                },
-            ),
-            (Site::World(s), None) => Frames::Scene(s.clone(), lab),
-            (Site::Lab(_), None) => {
-                return Err(NodeError::Setup {
-                    message: "a real arm's mission needs a camera (--camera DEV)".into(),
-                });
-            }
-        };
+        let (timeout, faults) = (opts.peer_timeout, opts.faults.clone());
         spawn("slp-perception")
             .spawn(move || {
-                let r = match source {
-                    Frames::Scene(s, lab) => {
-                        crate::runtime::nodes::perception::run_sim_perception_with_faults(
-                            &names,
-                            &stop,
-                            &s,
-                            lab.as_ref(),
-                            timeout,
-                            &faults,
-                            seed,
-                        )
-                    }
-                    Frames::Device(device, lab) => {
-                        crate::runtime::nodes::perception::run_device_perception(
-                            &names, &stop, &device, &lab, timeout,
-                        )
-                    }
-                };
+                let r = frames.run(&names, &stop, timeout, &faults, seed);
                 // A perception node that cannot run (a camera that does not open) leaves the
                 // planner waiting for it: stop the stack now.
                 if r.is_err() {
