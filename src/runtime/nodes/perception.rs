@@ -4,11 +4,13 @@
 //!
 //! - `Observe`: a frame exposed no earlier than `not_before_ns`, identified, placed in the world
 //!   and tracked (boxes that touch split with the sizes of [`PerceptionSetup::sizes`], see
-//!   [`slp_perception::split`]); the boxes (ids: the scenario's order, see
+//!   [`slp_perception::split`]); the boxes (ids: the scenario's or the lab file's order, see
 //!   [`slp_perception::pipeline`]) go out
 //!   as an [`ObjectListMsg`] with `request_seq` = the request's `seq` on `objects`, then an ack
 //!   with `value` = the number of boxes seen. Fewer than a non-zero `expected`: the list still
-//!   goes out, the ack says `BOX_MISSING`.
+//!   goes out, the ack says `BOX_MISSING`. Knowing a lab file ([`PerceptionSetup::knowing`]),
+//!   the first frame with boxes matches them to the file's; a mismatch is `NO_MATCH`, the log
+//!   line saying which boxes and why.
 //! - `Marker`: a frame, the pusher's marker found in it and kept with `point_m` for the
 //!   calibration; the ack carries the marker's image point.
 //! - `Calibrate`: the calibration solved from the pairs kept so far, the last `held_out` held
@@ -20,7 +22,7 @@
 //! within [`PerceptionSetup::frame_timeout`]: camera errors of kind `Timeout`, or of kind
 //! `Configuration`, no usable camera), `BAD_FRAME` (any other camera error, or the image
 //! pipeline failed), `NO_MARKER`, `CALIBRATION_FAILED` (also a non-finite `point_m`),
-//! `BOX_MISSING`.
+//! `BOX_MISSING`, `NO_MATCH`.
 //!
 //! Every frame captured is also published on `camera/frame` ([`FrameHeaderMsg`] header, `[u8]`
 //! pixels; `seq` counts the frames, `stamp_ns` is the one of the object list made from it) so
@@ -30,7 +32,7 @@
 //! [`SimSceneMsg`] the control node publishes (the simulator's box poses and pusher; box sizes
 //! from the scenario) with the scenario's simulated camera. Perception itself never sees more
 //! than the rendered image. Camera faults (`--fault camera-*`) wrap it in a
-//! [`FaultyCamera`].
+//! [`FaultyCamera`]. On an arm they come from a V4L2 device ([`run_device_perception`]).
 
 use std::time::{Duration, Instant};
 
