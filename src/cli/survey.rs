@@ -1271,14 +1271,20 @@ mod tests {
             by,
             vec![(1, 2, 2, Some(4.0)), (2, 2, 1, Some(5.0)), (3, 1, 0, None)]
         );
-        let text = format_text(&SurveyReport {
+        let mut report = SurveyReport {
             estimator: None,
             arm: "sim",
+            starts_known: true,
             timeout_s: 1.0,
             summary: s,
             rows,
-        });
+        };
+        let text = format_text(&report);
         assert!(text.contains("solved        3/5 (60 %)"), "{text}");
         assert!(text.contains("push budget 1, timeout 1"), "{text}");
+        assert!(!text.contains("starts "), "{text}");
+        report.starts_known = false;
+        let text = format_text(&report);
+        assert!(text.contains("starts        unknown"), "{text}");
     }
 }
