@@ -23,8 +23,6 @@
 
 use std::fmt::Write as _;
 
-use crate::pipeline::{LabelConfig, PerceivedBox, Placement};
-
 /// A box the camera saw, as the matcher needs it.
 ///
 /// # Frames
@@ -43,24 +41,6 @@ pub struct SeenBox {
     /// It came from a split of touching boxes: a side of it was not seen, so its footprint gets
     /// the looser [`MatchConfig::split_size_tolerance_m`].
     pub split: bool,
-}
-
-impl From<&PerceivedBox> for SeenBox {
-    /// The height only from a 3D fit ([`Placement::Projective3d`]): a split box is placed at the
-    /// height it was assumed to have, which is no measurement. A 3D fit's height is the fit's
-    /// prior where no side face showed, which [`PerceivedBox`] does not say; hence heights are
-    /// not compared by default ([`MatchConfig::compare_heights`]).
-    fn from(b: &PerceivedBox) -> Self {
-        Self {
-            centre_m: [b.footprint.pose.x_m, b.footprint.pose.y_m],
-            length_m: b.footprint.length_m,
-            width_m: b.footprint.width_m,
-            height_m: b
-                .height_m
-                .filter(|_| b.placement == Placement::Projective3d),
-            split: b.split,
-        }
-    }
 }
 
 impl SeenBox {
@@ -128,13 +108,13 @@ pub struct MatchConfig {
     pub split_size_tolerance_m: f64,
     /// Whether a measured height is compared with the file's. Default `false`: the 3D fit's
     /// height was up to 10 mm off even where a side face constrained it, and where none showed
-    /// it is the fit's prior (5 cm), which a [`PerceivedBox`] does not tell apart; turn it on
+    /// it is the fit's prior (5 cm), which a [`crate::PerceivedBox`] does not tell apart; turn it on
     /// when the detections carry only observed heights.
     pub compare_heights: bool,
     /// Tolerance of a compared height, metres. Default 0.015 (the 10 mm above and a margin).
     pub height_tolerance_m: f64,
     /// A detection fits a box whose file gives a start only within this distance of it,
-    /// metres. Default: the labeller's first gate ([`LabelConfig::first_gate_m`], 0.10), the
+    /// metres. Default 0.10: the labeller's first gate ([`crate::pipeline::LabelConfig::first_gate_m`]), the
     /// distance within which a box takes a label by its rough position.
     pub start_tolerance_m: f64,
 }
@@ -147,7 +127,7 @@ impl Default for MatchConfig {
             split_size_tolerance_m: 0.008,
             compare_heights: false,
             height_tolerance_m: 0.015,
-            start_tolerance_m: LabelConfig::default().first_gate_m,
+            start_tolerance_m: 0.10,
         }
     }
 }

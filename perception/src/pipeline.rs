@@ -280,6 +280,24 @@ impl Serialize for PerceivedBox {
     }
 }
 
+impl From<&PerceivedBox> for SeenBox {
+    /// The height only from a 3D fit ([`Placement::Projective3d`]): a split box is placed at the
+    /// height it was assumed to have, which is no measurement. A 3D fit's height is the fit's
+    /// prior where no side face showed, which [`PerceivedBox`] does not say; hence heights are
+    /// not compared by default ([`MatchConfig::compare_heights`]).
+    fn from(b: &PerceivedBox) -> Self {
+        Self {
+            centre_m: [b.footprint.pose.x_m, b.footprint.pose.y_m],
+            length_m: b.footprint.length_m,
+            width_m: b.footprint.width_m,
+            height_m: b
+                .height_m
+                .filter(|_| b.placement == Placement::Projective3d),
+            split: b.split,
+        }
+    }
+}
+
 /// What one [`Pipeline::observe`] saw.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Observed {

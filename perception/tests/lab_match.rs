@@ -49,6 +49,16 @@ fn the_constant_config_of_these_tests_is_the_default() {
     assert_eq!(CFG, MatchConfig::default());
 }
 
+/// A box takes a label by its rough position within the labeller's first gate; the match
+/// takes a file's start as rough within the same distance.
+#[test]
+fn the_matchs_start_tolerance_is_the_labellers_first_gate() {
+    assert_eq!(
+        MatchConfig::default().start_tolerance_m,
+        slp_perception::pipeline::LabelConfig::default().first_gate_m
+    );
+}
+
 #[test]
 fn unique_sizes_in_shuffled_order_are_matched() {
     let boxes = [
