@@ -124,6 +124,10 @@ pub enum NodeCommand {
         /// told apart by matching them to the file's at the first look.
         #[arg(long, value_name = "FILE")]
         lab: Option<std::path::PathBuf>,
+        /// On an arm: the overhead camera, a V4L2 capture device (needs --lab and a build with
+        /// `--features v4l2`), instead of the simulated camera.
+        #[arg(long, value_name = "DEV", requires = "lab")]
+        camera: Option<std::path::PathBuf>,
     },
 }
 
@@ -239,6 +243,28 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             run_planner_node(&s, &opts)
                 .map(NodeReport::Planner)
                 .map_err(Err)
+        }
+        NodeCommand::Perception {
+            camera: Some(device),
+            ..
+        } => {
+            if cfg!(not(feature = "v4l2")) {
+                return Err(Ok(crate::runtime::nodes::perception::no_v4l2_build(device)));
+            }
+            let lab = opts
+                .lab
+                .clone()
+                .ok_or_else(|| Ok("--camera needs --lab FILE".to_owned()))?;
+            let names = Names::new(&opts.instance).map_err(|e| Err(e.into()))?;
+            crate::runtime::nodes::perception::run_device_perception(
+                &names,
+                &opts.shutdown,
+                device,
+                &lab,
+                opts.peer_timeout,
+            )
+            .map(NodeReport::Perception)
+            .map_err(Err)
         }
         NodeCommand::Perception { .. } => {
             let s = scenario()?;
