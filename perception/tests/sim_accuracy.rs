@@ -95,26 +95,13 @@ fn check_accuracy_within(s: &Scenario, pos_max_m: f64, size_max_m: f64) {
             cal.projective_residual_px,
             cal.affine_corner_error_m
         );
-        let scene = Scene {
-            boxes: s
-                .boxes
-                .iter()
-                .map(|b| SceneBox {
-                    pose: b.start,
-                    size_m: b.size_m,
-                    base_z_m: 0.0,
-                })
-                .collect(),
-            pusher: Some(ScenePusher {
+        let frame = frame_at_starts(
+            s,
+            Some(ScenePusher {
                 center_m: Vector3::new(0.15, 0.30, 0.10),
                 radius_m: 0.015,
             }),
-            stamp_ns: 0,
-        };
-        let mut frame = GrayFrame::default();
-        Renderer::new(&s.camera, &s.table, s.seed)
-            .unwrap()
-            .render(&scene, &mut frame);
+        );
         let id = identify(&frame, &IdentifyConfig::default()).unwrap();
         assert_eq!(
             id.detections.len(),
@@ -791,8 +778,8 @@ fn a_box_pushed_along_its_neighbour_past_its_end_is_found_again() {
     assert!(seen[1].iter().all(|b| b.split), "{:?}", seen[1]);
 }
 
-/// `s`'s boxes at their starts, rendered by its camera, and the frame as an image.
-fn render_starts(s: &Scenario) -> image::GrayImage {
+/// `s`'s boxes at their starts (and `pusher`), rendered by its camera.
+fn frame_at_starts(s: &Scenario, pusher: Option<ScenePusher>) -> GrayFrame {
     let scene = Scene {
         boxes: s
             .boxes
@@ -803,14 +790,19 @@ fn render_starts(s: &Scenario) -> image::GrayImage {
                 base_z_m: 0.0,
             })
             .collect(),
-        pusher: None,
+        pusher,
         stamp_ns: 0,
     };
     let mut frame = GrayFrame::default();
     Renderer::new(&s.camera, &s.table, s.seed)
         .unwrap()
         .render(&scene, &mut frame);
-    frame_to_image(&frame).unwrap()
+    frame
+}
+
+/// `s`'s boxes at their starts, rendered by its camera, as an image.
+fn render_starts(s: &Scenario) -> image::GrayImage {
+    frame_to_image(&frame_at_starts(s, None)).unwrap()
 }
 
 /// A pipeline for the lab file `file`, calibrated on `s`'s camera.
