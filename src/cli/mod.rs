@@ -16,6 +16,7 @@ pub mod pushes_png;
 pub mod replay;
 pub mod report_png;
 pub mod run;
+pub mod sim;
 pub mod soak;
 pub mod survey;
 
@@ -107,6 +108,10 @@ enum Command {
     /// The Schunk LWA3 over CAN: emulate the modules, probe a bus, benchmark the driver.
     #[command(subcommand)]
     Can(can::CanCommand),
+    /// The simulated lab as its own process: a scenario's world as LWA3 modules on a CAN
+    /// interface and its camera's frames, for a mission run as on a lab machine.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
     /// Push one box K times with the full stack and learn its motion model: per push the
     /// estimates, their uncertainty and the prediction error of the model learned so far.
     Learn(learn::LearnArgs),
@@ -208,6 +213,7 @@ pub fn main() -> ExitCode {
         Command::Learn(args) => learn::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Can(c) => can::run(c),
+        Command::Sim(c) => sim::run(&c),
         Command::Perceive(args) => perceive::run(&args),
         Command::Check { file, lab } => check(&file, lab),
     };

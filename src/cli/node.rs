@@ -124,10 +124,11 @@ pub enum NodeCommand {
         /// told apart by matching them to the file's at the first look.
         #[arg(long, value_name = "FILE")]
         lab: Option<std::path::PathBuf>,
-        /// On an arm: the overhead camera, a V4L2 capture device (needs --lab and a build with
-        /// `--features v4l2`), instead of the simulated camera.
-        #[arg(long, value_name = "DEV", requires = "lab")]
-        camera: Option<std::path::PathBuf>,
+        /// On an arm: the overhead camera, a V4L2 capture device (needs a build with
+        /// `--features v4l2`) or `sim-lab[:INSTANCE]` (the frames of `slp sim serve`), instead
+        /// of the simulated camera; needs --lab.
+        #[arg(long, value_name = "DEV|sim-lab", requires = "lab", value_parser = crate::runtime::lab_camera::CameraSpec::parse)]
+        camera: Option<crate::runtime::lab_camera::CameraSpec>,
     },
 }
 
@@ -245,10 +246,16 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 .map_err(Err)
         }
         NodeCommand::Perception {
-            camera: Some(device),
+            camera: Some(camera),
             ..
         } => {
-            if cfg!(not(feature = "v4l2")) {
+            use crate::runtime::lab_camera::CameraSpec;
+            use crate::runtime::nodes::perception::{
+                run_device_perception, run_lab_camera_perception,
+            };
+            if let CameraSpec::Device(device) = camera
+                && cfg!(not(feature = "v4l2"))
+            {
                 return Err(Ok(crate::runtime::nodes::perception::no_v4l2_build(device)));
             }
             let lab = opts
@@ -256,13 +263,15 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 .clone()
                 .ok_or_else(|| Ok("--camera needs --lab FILE".to_owned()))?;
             let names = Names::new(&opts.instance).map_err(|e| Err(e.into()))?;
-            crate::runtime::nodes::perception::run_device_perception(
-                &names,
-                &opts.shutdown,
-                device,
-                &lab,
-                opts.peer_timeout,
-            )
+            let (stop, timeout) = (&opts.shutdown, opts.peer_timeout);
+            match camera {
+                CameraSpec::Device(device) => {
+                    run_device_perception(&names, stop, device, &lab, timeout)
+                }
+                CameraSpec::SimLab { instance } => {
+                    run_lab_camera_perception(&names, stop, instance, &lab, timeout)
+                }
+            }
             .map(NodeReport::Perception)
             .map_err(Err)
         }

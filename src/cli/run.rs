@@ -9,6 +9,7 @@ use slp_planner::executor::StopReason;
 use slp_sim::scenario::{LabScenario, Scenario};
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
+use crate::runtime::lab_camera::CameraSpec;
 use crate::runtime::nodes::mission::MissionOutcome;
 use crate::runtime::rig::{BackendSpec, CAN_EMULATED, CAN_SIM_LAB, RigOptions, SIM_LAB_LOCKSTEP};
 use crate::runtime::run::RunReport;
@@ -85,9 +86,10 @@ pub(crate) struct RunArgs {
     #[arg(long, value_name = "FILE", conflicts_with = "scripted")]
     pub(crate) lab: Option<std::path::PathBuf>,
     /// On the arm (`--backend lwa3 --can IF`): the overhead camera, a V4L2 capture device
-    /// (e.g. /dev/video0; needs a build with `--features v4l2`).
-    #[arg(long, value_name = "DEV", conflicts_with = "scripted")]
-    pub(crate) camera: Option<std::path::PathBuf>,
+    /// (e.g. /dev/video0; needs a build with `--features v4l2`), or `sim-lab[:INSTANCE]`, the
+    /// frames of `slp sim serve` (the simulated lab in another process).
+    #[arg(long, value_name = "DEV|sim-lab", conflicts_with = "scripted", value_parser = CameraSpec::parse)]
+    pub(crate) camera: Option<CameraSpec>,
 }
 
 /// Refuses faults the run's backend cannot take (exit status 2), before anything starts.
@@ -250,8 +252,8 @@ enum RunSite {
     /// A simulated world (the simulator, the simulated lab): its scenario, and the lab file the
     /// stack knows it from when `--lab` gives one.
     World(Scenario, Option<LabScenario>),
-    /// The arm on a CAN interface with a V4L2 camera: the lab file.
-    Lab(LabScenario, std::path::PathBuf),
+    /// The arm on a CAN interface with a lab's camera: the lab file.
+    Lab(LabScenario, CameraSpec),
 }
 
 impl RunSite {
@@ -276,12 +278,15 @@ impl RunSite {
             };
             let Some(camera) = args.camera.clone() else {
                 return Err(format!(
-                    "the mission on the arm on {} needs the overhead camera: --camera /dev/videoN",
-                    t.can
+                    "the mission on the arm on {} needs the overhead camera: --camera /dev/videoN \
+                     (a V4L2 device), or --camera sim-lab beside `slp sim serve --can {}`",
+                    t.can, t.can
                 ));
             };
-            if cfg!(not(feature = "v4l2")) {
-                return Err(crate::runtime::nodes::perception::no_v4l2_build(&camera));
+            if let CameraSpec::Device(device) = &camera
+                && cfg!(not(feature = "v4l2"))
+            {
+                return Err(crate::runtime::nodes::perception::no_v4l2_build(device));
             }
             if args.record.is_some() {
                 return Err(
@@ -294,9 +299,9 @@ impl RunSite {
         }
         if let Some(camera) = &args.camera {
             return Err(format!(
-                "--camera {}: a camera device is for the arm on a CAN interface (--backend lwa3 \
-                 --can IF); the simulator and the simulated lab render their own frames",
-                camera.display()
+                "--camera {camera}: a lab's camera is for the arm on a CAN interface (--backend \
+                 lwa3 --can IF); the simulator and the in-process simulated lab render their own \
+                 frames"
             ));
         }
         if !track_options(t).backend.has_scene() {

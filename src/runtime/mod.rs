@@ -15,6 +15,7 @@
 pub mod calibration;
 pub mod faults;
 pub mod ipc;
+pub mod lab_camera;
 pub mod nodes;
 pub mod pushes;
 pub mod reach;
@@ -22,4 +23,5 @@ pub mod record;
 pub mod replay;
 pub mod rig;
 pub mod run;
+pub mod sim_lab;
 pub mod track;

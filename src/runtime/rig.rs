@@ -555,7 +555,11 @@ fn sim_arm(
 
 /// The simulated world of `scenario` with the arm at home and the knocks among `faults`
 /// scheduled.
-fn world(scenario: &Scenario, robot: &Robot, faults: &[FaultSpec]) -> Result<Sim, RigError> {
+pub(crate) fn world(
+    scenario: &Scenario,
+    robot: &Robot,
+    faults: &[FaultSpec],
+) -> Result<Sim, RigError> {
     let sim_err = |e: &dyn std::fmt::Display| RigError::Sim {
         message: e.to_string(),
     };

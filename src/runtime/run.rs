@@ -13,6 +13,7 @@ use slp_planner::{BoxSize, pose_error};
 use slp_sim::scenario::{LabScenario, Scenario};
 
 use crate::runtime::ipc::{Names, Shutdown};
+use crate::runtime::lab_camera::CameraSpec;
 use crate::runtime::nodes::mission::{MissionOptions, MissionOutcome, run_mission};
 use crate::runtime::nodes::{ControlReport, NodeError, NodeOptions, run_backend_control};
 use crate::runtime::rig::RigOptions;
@@ -59,6 +60,40 @@ pub struct TruthBox {
     /// `pi / 2` fallen on a side; a box tilted more than a few degrees is one the camera's
     /// top-face fit may no longer find).
     pub final_tilt_rad: f64,
+}
+
+/// The scenario's boxes at their true final `poses` (tilts `tilts_rad`, 0 where not given):
+/// each with its goal errors, and whether every box is within the goal tolerance.
+#[must_use]
+pub fn truth_boxes(
+    scenario: &Scenario,
+    poses: &[PlanarPose],
+    tilts_rad: Option<&[f64]>,
+) -> (Vec<TruthBox>, bool) {
+    let boxes: Vec<TruthBox> = scenario
+        .boxes
+        .iter()
+        .zip(poses)
+        .enumerate()
+        .map(|(id, (b, p))| {
+            let (e, a) = pose_error(p, &b.goal, BoxSize::new(b.size_m[0], b.size_m[1]));
+            TruthBox {
+                id,
+                friction: b.friction,
+                mass_kg: b.mass_kg,
+                final_pose: *p,
+                final_error_m: e,
+                final_error_rad: a,
+                final_tilt_rad: tilts_rad.and_then(|t| t.get(id).copied()).unwrap_or(0.0),
+            }
+        })
+        .collect();
+    let success = boxes.len() == scenario.boxes.len()
+        && boxes.iter().all(|b| {
+            b.final_error_m <= scenario.goal_tolerance.position_m
+                && b.final_error_rad <= scenario.goal_tolerance.angle_rad
+        });
+    (boxes, success)
 }
 
 /// A hinge of the scenario, with what the camera made of it.
@@ -201,9 +236,9 @@ pub struct RunOptions {
     /// scenario's lab view ([`Scenario::lab`]), the starts known. With a lab file, perception
     /// labels the boxes by matching them to the file's at its first look.
     pub lab: Option<LabScenario>,
-    /// The V4L2 capture device the perception node reads (`slp run --camera DEV`); `None`: the
-    /// simulated camera.
-    pub camera: Option<PathBuf>,
+    /// The camera the perception node reads on an arm (`slp run --camera DEV|sim-lab`): a V4L2
+    /// capture device or the frames of `slp sim serve`; `None`: the simulated camera.
+    pub camera: Option<CameraSpec>,
 }
 
 impl Default for RunOptions {
@@ -268,8 +303,9 @@ enum Frames {
     /// The simulated camera over the scenes of the world (labels from the scenario, or from
     /// the lab file where one is given).
     Scene(Scenario, Option<LabScenario>),
-    /// A V4L2 capture device, the table known from the lab file.
-    Device(PathBuf, LabScenario),
+    /// A lab's camera (a V4L2 capture device, or the frames of `slp sim serve`), the table
+    /// known from the lab file.
+    Lab(CameraSpec, LabScenario),
 }
 
 impl Frames {
@@ -277,13 +313,13 @@ impl Frames {
     fn of(site: Site<'_>, opts: &RunOptions) -> Result<Self, NodeError> {
         let lab = opts.lab.clone();
         match (site, &opts.camera) {
-            (Site::World(s), Some(device)) => {
-                Ok(Self::Device(device.clone(), lab.unwrap_or_else(|| s.lab())))
+            (Site::World(s), Some(camera)) => {
+                Ok(Self::Lab(camera.clone(), lab.unwrap_or_else(|| s.lab())))
             }
-            (Site::Lab(l), Some(device)) => Ok(Self::Device(device.clone(), l.clone())),
+            (Site::Lab(l), Some(camera)) => Ok(Self::Lab(camera.clone(), l.clone())),
             (Site::World(s), None) => Ok(Self::Scene(s.clone(), lab)),
             (Site::Lab(_), None) => Err(NodeError::Setup {
-                message: "a real arm's mission needs a camera (--camera DEV)".into(),
+                message: "a real arm's mission needs a camera (--camera DEV|sim-lab)".into(),
             }),
         }
     }
@@ -299,13 +335,18 @@ impl Frames {
         seed: u64,
     ) -> Result<crate::runtime::nodes::perception::PerceptionOutcome, NodeError> {
         use crate::runtime::nodes::perception::{
-            run_device_perception, run_sim_perception_with_faults,
+            run_device_perception, run_lab_camera_perception, run_sim_perception_with_faults,
         };
         match self {
             Self::Scene(s, lab) => {
                 run_sim_perception_with_faults(names, stop, &s, lab.as_ref(), timeout, faults, seed)
             }
-            Self::Device(device, lab) => run_device_perception(names, stop, &device, &lab, timeout),
+            Self::Lab(CameraSpec::Device(device), lab) => {
+                run_device_perception(names, stop, &device, &lab, timeout)
+            }
+            Self::Lab(CameraSpec::SimLab { instance }, lab) => {
+                run_lab_camera_perception(names, stop, &instance, &lab, timeout)
+            }
         }
     }
 }
@@ -635,32 +676,8 @@ pub fn build_report(
     let truth = world
         .zip(control.truth_final_poses.as_ref())
         .map(|(scenario, poses)| {
-            let boxes: Vec<TruthBox> = scenario
-                .boxes
-                .iter()
-                .zip(poses)
-                .enumerate()
-                .map(|(id, (b, p))| {
-                    let (e, a) = pose_error(p, &b.goal, BoxSize::new(b.size_m[0], b.size_m[1]));
-                    TruthBox {
-                        id,
-                        friction: b.friction,
-                        mass_kg: b.mass_kg,
-                        final_pose: *p,
-                        final_error_m: e,
-                        final_error_rad: a,
-                        final_tilt_rad: control
-                            .truth_final_tilts_rad
-                            .as_ref()
-                            .and_then(|t| t.get(id).copied())
-                            .unwrap_or(0.0),
-                    }
-                })
-                .collect();
-            let success = boxes.iter().all(|b| {
-                b.final_error_m <= scenario.goal_tolerance.position_m
-                    && b.final_error_rad <= scenario.goal_tolerance.angle_rad
-            });
+            let (boxes, success) =
+                truth_boxes(scenario, poses, control.truth_final_tilts_rad.as_deref());
             let hinges = scenario
                 .hinges
                 .iter()

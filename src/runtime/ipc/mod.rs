@@ -15,6 +15,7 @@
 //! [`StatusSink`]: slp_control::runner::StatusSink
 
 pub mod events;
+pub mod frames;
 pub mod messages;
 pub mod ports;
 pub mod shutdown;

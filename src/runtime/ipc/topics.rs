@@ -97,3 +97,13 @@ pub const PERCEPTION_ACK: Topic<PerceptionAckMsg> = Topic::of(TopicKind::Percept
 pub const SIM_SCENE: Topic<SimSceneMsg> = Topic::of(TopicKind::SimScene);
 /// Camera frames: a [`super::messages::FrameHeaderMsg`] user header and the pixels.
 pub const CAMERA_FRAME: Topic<[u8]> = Topic::of(TopicKind::CameraFrame);
+/// The simulated lab's camera: frames rendered by `slp sim serve` for the mission's perception
+/// node in another process (header and pixels as on [`CAMERA_FRAME`]; stamps on
+/// `CLOCK_MONOTONIC`, as a lab camera's). History 1: a late subscriber gets the newest frame.
+pub const LAB_CAMERA: Topic<[u8]> = Topic::new(
+    "lab/camera",
+    Qos {
+        history: 1,
+        buffer: 2,
+    },
+);

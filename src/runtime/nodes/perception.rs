@@ -37,9 +37,6 @@
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::Node;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::prelude::AllocationStrategy;
 use slp_hal::{Camera, CameraInfo, Error as _, ErrorKind, GrayFrame, TimestampNs};
 use slp_perception::identify::frame_to_image;
 use slp_perception::{
@@ -50,13 +47,15 @@ use slp_sim::{Scene, SimCamera};
 
 use super::{NodeError, log};
 use crate::runtime::faults::{FaultSpec, FaultyCamera};
-use crate::runtime::ipc::events::{Inlet, Outlet, notifier};
+use crate::runtime::ipc::events::{Inlet, Outlet};
+use crate::runtime::ipc::frames::FrameOutlet;
 use crate::runtime::ipc::messages::{
-    FrameHeaderMsg, MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind,
-    PerceptionRequestMsg, SimSceneMsg, TrackedBox, perception_code,
+    MAX_OBJECTS, ObjectListMsg, PerceptionAckMsg, PerceptionRequestKind, PerceptionRequestMsg,
+    SimSceneMsg, TrackedBox, perception_code,
 };
 use crate::runtime::ipc::topics;
 use crate::runtime::ipc::{Names, Shutdown, Svc, create_node};
+use crate::runtime::lab_camera::LabCamera;
 
 /// The node's longest sleep on a listener when nothing is published (it wakes on the
 /// requester's and the scene publisher's notifications; the timeout is for shutdowns and
@@ -483,6 +482,34 @@ pub fn run_device_perception(
     }
 }
 
+/// The perception node of a mission beside `slp sim serve`: frames from the simulated lab's
+/// camera on iceoryx2 instance `lab_instance` ([`LabCamera`], stamps on `CLOCK_MONOTONIC` like
+/// a V4L2 camera's), at the lab file's camera resolution, the boxes matched to `lab`'s at the
+/// first look.
+///
+/// # Errors
+/// [`NodeError::Setup`] for a bad instance name or a camera service that cannot be had; else as
+/// [`run_perception_with`].
+pub fn run_lab_camera_perception(
+    names: &Names,
+    shutdown: &Shutdown,
+    lab_instance: &str,
+    lab: &LabScenario,
+    frame_timeout: Duration,
+) -> Result<PerceptionOutcome, NodeError> {
+    let setup_err = |e: &dyn std::fmt::Display| NodeError::Setup {
+        message: format!("the simulated lab's camera (slp/{lab_instance}/lab/camera): {e}"),
+    };
+    let lab_names = Names::new(lab_instance).map_err(|e| setup_err(&e))?;
+    let info = CameraInfo {
+        width_px: lab.camera.resolution[0],
+        height_px: lab.camera.resolution[1],
+    };
+    let camera = LabCamera::connect(&lab_names, info).map_err(|e| setup_err(&e))?;
+    let setup = PerceptionSetup::new(camera, Vec::new(), frame_timeout).knowing(lab);
+    run_perception_with(names, shutdown, setup)
+}
+
 /// Why `--camera DEV` cannot be used by a binary built without the `v4l2` feature.
 #[must_use]
 pub fn no_v4l2_build(device: &std::path::Path) -> String {
@@ -538,33 +565,8 @@ struct Server<C> {
     observe_answered: u64,
 }
 
-/// The `camera/frame` publisher and the notifier beside it.
-type FrameOutlet = (Publisher<Svc, [u8], FrameHeaderMsg>, Notifier<Svc>);
-
 /// A failed request: its code and the log line.
 type Failure = (u32, String);
-
-fn frame_publisher(
-    node: &Node<Svc>,
-    names: &Names,
-) -> Result<Publisher<Svc, [u8], FrameHeaderMsg>, String> {
-    let topic = topics::CAMERA_FRAME;
-    let qos = topic.qos();
-    let service = names.service(topic).map_err(|e| e.to_string())?;
-    node.service_builder(&service)
-        .publish_subscribe::<[u8]>()
-        .user_header::<FrameHeaderMsg>()
-        .history_size(qos.history)
-        .subscriber_max_buffer_size(qos.buffer)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| format!("{e:?}"))?
-        .publisher_builder()
-        .initial_max_slice_len(640 * 480)
-        .allocation_strategy(AllocationStrategy::PowerOfTwo)
-        .create()
-        .map_err(|e| format!("{e:?}"))
-}
 
 /// Runs the perception node over `setup.camera` until `shutdown`.
 ///
@@ -581,11 +583,7 @@ pub fn run_perception_with<C: Camera>(
     let objects = Outlet::<ObjectListMsg>::create(&node, names, topics::OBJECTS)?;
     let acks = Outlet::<PerceptionAckMsg>::create(&node, names, topics::PERCEPTION_ACK)?;
     let frames = if setup.publish_frames {
-        match frame_publisher(&node, names).and_then(|p| {
-            notifier(&node, names, topics::CAMERA_FRAME.path())
-                .map(|n| (p, n))
-                .map_err(|e| e.to_string())
-        }) {
+        match FrameOutlet::create(&node, names, topics::CAMERA_FRAME) {
             Ok(p) => Some(p),
             Err(e) => {
                 log(
@@ -771,28 +769,13 @@ impl<C: Camera> Server<C> {
         }
         self.outcome.frames += 1;
         let frame = &self.frame;
-        if let Some((p, wake)) = &self.frames {
-            let header = FrameHeaderMsg::of(frame, self.outcome.frames);
-            let sent = p
-                .loan_slice_uninit(frame.pixels.len())
-                .map_err(|e| format!("{e:?}"))
-                .and_then(|mut s| {
-                    *s.user_header_mut() = header;
-                    s.write_from_slice(&frame.pixels)
-                        .send()
-                        .map_err(|e| format!("{e:?}"))
-                });
-            match sent {
-                Ok(_) => {
-                    self.outcome.frames_published += 1;
-                    let _ = wake.notify();
-                }
+        if let Some(outlet) = &self.frames {
+            let seq = self.outcome.frames;
+            match outlet.send(frame, seq) {
+                Ok(()) => self.outcome.frames_published += 1,
                 Err(e) => {
                     self.outcome.send_failures += 1;
-                    log(
-                        "perception",
-                        &format!("cannot publish frame {}: {e}", header.seq),
-                    );
+                    log("perception", &format!("cannot publish frame {seq}: {e}"));
                 }
             }
         }
