@@ -1,7 +1,10 @@
 //! Cameras for the lab: the pixel formats webcams deliver converted to grey ([`convert`]), a
 //! camera that plays a folder of image files in name order ([`FolderCamera`], for replaying the lab's
 //! saved frames at a desk) and, behind the cargo feature `v4l2`, a Video4Linux2 capture device
-//! (`V4l2Camera`, e.g. the lab's overhead camera on `/dev/video0`).
+//! (`V4l2Camera`, e.g. the lab's overhead camera on `/dev/video0`), a Video4Linux2 output device
+//! written grey frames (`V4l2Output`) and the setup that loops the kernel's vivid test driver's
+//! output back to its capture node (`loop_output_to_capture`), so that rendered frames reach
+//! perception through the same capture code a lab camera's do.
 //!
 //! Every camera here implements [`slp_hal::Camera`] like the simulated one, so the perception
 //! node runs unchanged on any of them.
@@ -17,6 +20,12 @@ pub mod convert;
 mod folder;
 #[cfg(feature = "v4l2")]
 mod v4l2;
+#[cfg(feature = "v4l2")]
+mod v4l2_output;
+#[cfg(feature = "v4l2")]
+mod v4l2_raw;
+#[cfg(feature = "v4l2")]
+mod vivid;
 
 use std::path::PathBuf;
 
@@ -26,6 +35,10 @@ pub use convert::{PixelFormat, RawLayout, to_grey};
 pub use folder::{AtEnd, FolderCamera, FolderConfig};
 #[cfg(feature = "v4l2")]
 pub use v4l2::{V4l2Camera, V4l2Config, frame_stamp_ns};
+#[cfg(feature = "v4l2")]
+pub use v4l2_output::V4l2Output;
+#[cfg(feature = "v4l2")]
+pub use vivid::{VividLoop, loop_output_to_capture};
 
 /// What can go wrong converting a camera buffer, playing a folder or talking to a V4L2 device.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
