@@ -6,7 +6,9 @@
 # - load vivid (the kernel's virtual video test driver) and run the V4L2 camera's conformance
 #   suite on its capture node (tests/camera_conformance.rs built with --features v4l2,
 #   SLP_V4L2_DEVICE=/dev/video0), and the perception node over it as `slp run --camera` runs it
-#   (tests/camera_node.rs, v4l2::; over iceoryx2, so the VM mounts /dev/shm).
+#   (tests/camera_node.rs, v4l2::; over iceoryx2, so the VM mounts /dev/shm), then loop vivid's
+#   HDMI output (/dev/video1) to its capture node and identify the boxes of a rendered frame
+#   written to it (tests/vivid_loopback.rs, v4l2::).
 #
 # Installs only Debian packages (qemu-system-x86, busybox-static, cpio, and the kernel package
 # that linux-image-amd64 depends on, downloaded by that exact name; the v4l2 build needs
@@ -88,14 +90,19 @@ V4L2_BIN="$(cargo test --workspace --features slp/v4l2 --test camera_conformance
 NODE_BIN="$(cargo test --workspace --features slp/v4l2 --test camera_node --no-run --message-format=json 2>/dev/null \
     | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
 [ -x "$NODE_BIN" ] || { echo "could not build the camera node tests with --features v4l2"; exit 1; }
+LOOP_BIN="$(cargo test --workspace --features slp/v4l2 --test vivid_loopback --no-run --message-format=json 2>/dev/null \
+    | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n1)"
+[ -x "$LOOP_BIN" ] || { echo "could not build the vivid loopback tests with --features v4l2"; exit 1; }
 # The tests the VM must pass: every test the binaries list under socketcan:: and v4l2::.
 WANT_CAN="$("$TEST_BIN" --list --include-ignored socketcan:: 2>/dev/null | grep -c ': test$' || true)"
 WANT_V4L2="$("$V4L2_BIN" --list --include-ignored v4l2:: 2>/dev/null | grep -c ': test$' || true)"
 WANT_NODE="$("$NODE_BIN" --list --include-ignored v4l2:: 2>/dev/null | grep -c ': test$' || true)"
+WANT_LOOP="$("$LOOP_BIN" --list --include-ignored v4l2:: 2>/dev/null | grep -c ': test$' || true)"
 [ "$WANT_CAN" -gt 0 ] || { echo "the transport test binary lists no socketcan:: tests"; exit 1; }
 [ "$WANT_V4L2" -gt 0 ] || { echo "the camera conformance binary lists no v4l2:: tests"; exit 1; }
 [ "$WANT_NODE" -gt 0 ] || { echo "the camera node binary lists no v4l2:: tests"; exit 1; }
-WANT=$((WANT_CAN + WANT_V4L2 + WANT_NODE))
+[ "$WANT_LOOP" -gt 0 ] || { echo "the vivid loopback binary lists no v4l2:: tests"; exit 1; }
+WANT=$((WANT_CAN + WANT_V4L2 + WANT_NODE + WANT_LOOP))
 # The slp binary serves the emulated modules and benchmarks the driver over vcan0.
 cargo build -q --bin slp || { echo "could not build slp"; exit 1; }
 SLP_BIN="$(pwd)/target/debug/slp"
@@ -112,8 +119,9 @@ cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
 cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
 cp "$V4L2_BIN" "$ROOT/bin/camera_conformance"
 cp "$NODE_BIN" "$ROOT/bin/camera_node"
+cp "$LOOP_BIN" "$ROOT/bin/vivid_loopback"
 cp "$SLP_BIN" "$ROOT/bin/slp"
-BINS=("$ROOT/bin/lwa3_transport" "$ROOT/bin/camera_conformance" "$ROOT/bin/camera_node" "$ROOT/bin/slp")
+BINS=("$ROOT/bin/lwa3_transport" "$ROOT/bin/camera_conformance" "$ROOT/bin/camera_node" "$ROOT/bin/vivid_loopback" "$ROOT/bin/slp")
 # Debug binaries carry hundreds of MB of debug info: the initramfs must fit the VM's memory.
 for b in "${BINS[@]}"; do
     strip --strip-debug "$b" 2>/dev/null || true
@@ -159,6 +167,11 @@ echo "== in the VM: the perception node over vivid's /dev/video0, as slp run --c
 SLP_V4L2_DEVICE=/dev/video0 /bin/camera_node --test-threads=1 --include-ignored --nocapture v4l2::
 v=$?
 [ $rc -eq 0 ] && rc=$v
+echo "== in the VM: a rendered frame through vivid's output, looped to /dev/video0, identified"
+for d in /sys/class/video4linux/*; do echo "$d: $(cat "$d/name")"; done
+SLP_V4L2_DEVICE=/dev/video0 SLP_V4L2_OUTPUT=/dev/video1 /bin/vivid_loopback --test-threads=1 --include-ignored --nocapture v4l2::
+v=$?
+[ $rc -eq 0 ] && rc=$v
 echo "SLP_VM_RESULT=$rc"
 poweroff -f
 INIT
@@ -182,5 +195,5 @@ if [ -z "$res" ]; then
 fi
 [ "$res" = 0 ] || { echo "== VM tests FAILED inside the VM (exit $res)"; exit 1; }
 got="$(awk '/^test result:/ {p += $4} END {print p + 0}' "$LOG")"
-[ "$got" -ge "$WANT" ] || { echo "== VM tests FAILED: $got tests passed in the VM, $WANT listed ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node)"; exit 1; }
-echo "== VM tests passed inside the VM: $got ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node)"
+[ "$got" -ge "$WANT" ] || { echo "== VM tests FAILED: $got tests passed in the VM, $WANT listed ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node, $WANT_LOOP vivid loopback)"; exit 1; }
+echo "== VM tests passed inside the VM: $got ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node, $WANT_LOOP vivid loopback)"
