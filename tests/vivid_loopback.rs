@@ -125,11 +125,6 @@ mod v4l2 {
 
         let setup = loop_output_to_capture(&capture, &output, w, h).unwrap();
         println!("vivid loop: {setup:?}");
-        let mut out = V4l2Output::open(&output, w, h).unwrap();
-        println!("{}: {:?}", output.display(), out.layout());
-        // vivid starts its output once two buffers are queued, and keeps showing the last.
-        out.write(&rendered).unwrap();
-        out.write(&rendered).unwrap();
         let cfg = V4l2Config {
             width_px: w,
             height_px: h,
@@ -138,10 +133,24 @@ mod v4l2 {
         };
         let mut cam = V4l2Camera::open(&capture, &cfg).unwrap();
         println!("{}: {:?}", capture.display(), cam.layout());
+        // Nothing written yet: vivid shows its own test pattern, not the rendered frame.
+        let mut got = GrayFrame::default();
+        cam.capture(&mut got).unwrap();
+        let (before, _) = difference(&got, &rendered);
+        println!("before the output streams the capture differs in {before} pixels");
+        assert!(
+            before > rendered.pixels.len() / 2,
+            "the capture shows the rendered frame before it was written ({before} pixels differ)"
+        );
+
+        let mut out = V4l2Output::open(&output, w, h).unwrap();
+        println!("{}: {:?}", output.display(), out.layout());
+        // vivid starts its output once two buffers are queued, and keeps showing the last.
+        out.write(&rendered).unwrap();
+        out.write(&rendered).unwrap();
 
         // Until the loop is live vivid shows its test pattern: wait for the written frame.
         let start = Instant::now();
-        let mut got = GrayFrame::default();
         let mut frames = 0;
         loop {
             cam.capture(&mut got).unwrap();
