@@ -154,9 +154,9 @@ mod tests {
     /// The request codes as `<linux/videodev2.h>` defines them on x86-64 and arm64.
     #[test]
     fn the_dv_timings_requests_are_the_kernels() {
-        assert_eq!(VIDIOC_S_DV_TIMINGS as u64, 0xc084_5657);
-        assert_eq!(VIDIOC_G_DV_TIMINGS as u64, 0xc084_5658);
-        assert_eq!(VIDIOC_ENUM_DV_TIMINGS as u64, 0xc094_5662);
+        assert_eq!(VIDIOC_S_DV_TIMINGS, 0xc084_5657);
+        assert_eq!(VIDIOC_G_DV_TIMINGS, 0xc084_5658);
+        assert_eq!(VIDIOC_ENUM_DV_TIMINGS, 0xc094_5662);
     }
 
     #[test]
