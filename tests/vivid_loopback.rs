@@ -162,7 +162,7 @@ mod v4l2 {
             assert!(
                 start.elapsed() < Duration::from_secs(20),
                 "after {frames} frames in {:?} the capture still differs from the written frame \
-                 in {n} pixels (within {bb:?}): vivid is not looping",
+                 in {n} pixels (within {bb:?}): vivid does not loop, or draws over the looped frame",
                 start.elapsed()
             );
             out.write(&rendered).unwrap();
