@@ -15,6 +15,8 @@
 //! write and through the camera conformance suite and the perception node (root `tests/`).
 //! **The V4L2 path has not been tried on a camera**: it is written against the `v4l` crate's API,
 //! compiles and is linted; nothing more is claimed.
+//! The output writer and the vivid loop run on vivid in the VM of `.ci/vm-tests.sh`
+//! (`tests/vivid_loopback.rs`, with GREY on both sides); its YUYV path is tested on buffers only.
 
 pub mod convert;
 mod folder;
