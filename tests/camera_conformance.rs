@@ -1,7 +1,8 @@
 //! The `hal::Camera` conformance suite (`tests/common/camera_conformance.rs`) stamped out for
 //! every camera: the simulator's `SimCamera`, the perception node's `SimSceneCamera` over real
-//! iceoryx2, the `FolderCamera` over a folder of rendered frames, the `FaultyCamera` wrapper,
-//! and the `V4l2Camera`, which reports itself skipped (ignored) where it cannot run.
+//! iceoryx2, the `LabCamera` over the frames `slp sim serve` publishes (real iceoryx2), the
+//! `FolderCamera` over a folder of rendered frames, the `FaultyCamera` wrapper, and the
+//! `V4l2Camera`, which reports itself skipped (ignored) where it cannot run.
 //! Also: a dropped frame of the fault wrapper is a `Timeout` the next request gets past.
 #![allow(missing_docs, clippy::unwrap_used)]
 
@@ -11,6 +12,8 @@ use std::time::Duration;
 
 use iceoryx2::port::publisher::Publisher;
 use slp::runtime::faults::{FaultSpec, FaultyCamera, FaultyCameraError};
+use slp::runtime::ipc::frames::FrameOutlet;
+use slp::runtime::lab_camera::LabCamera;
 use slp::runtime::ipc::messages::SimSceneMsg;
 use slp::runtime::ipc::topics;
 use slp::runtime::ipc::{Names, Svc, create_node, open_topic};
@@ -184,6 +187,85 @@ camera_conformance!(sim_camera, sim_rig());
 camera_conformance!(faulty_sim_camera, faulty_rig());
 camera_conformance!(sim_scene_camera, scene_rig());
 camera_conformance!(folder_camera, folder_rig());
+camera_conformance!(lab_camera, lab_rig());
+
+/// The mission's camera beside `slp sim serve`: frames rendered here and published on
+/// `lab/camera` as the server does.
+struct LabRig {
+    camera: LabCamera,
+    renderer: SimCamera,
+    s: Scenario,
+    frames: FrameOutlet,
+    sent: u64,
+    _node: iceoryx2::node::Node<Svc>,
+}
+
+impl CameraRig for LabRig {
+    type Camera = LabCamera;
+    const CLOCK: CameraClock = CameraClock::External;
+    fn camera(&mut self) -> &mut LabCamera {
+        &mut self.camera
+    }
+    fn expose(&mut self, stamp_ns: u64) {
+        self.renderer
+            .set_scene(common::camera::start_scene(&self.s, stamp_ns));
+        let mut f = GrayFrame::default();
+        self.renderer.capture(&mut f).unwrap();
+        self.frames.send(&f, self.sent).unwrap();
+        self.sent += 1;
+    }
+}
+
+fn lab_rig() -> LabRig {
+    let s = scenario();
+    let names = Names::new(&unique("labcam")).unwrap();
+    let node = create_node(&names, "test").unwrap();
+    let renderer = SimCamera::for_scenario(&s).unwrap();
+    let camera = LabCamera::connect(&names, renderer.info()).unwrap();
+    let frames = FrameOutlet::create(&node, &names, topics::LAB_CAMERA).unwrap();
+    LabRig {
+        camera,
+        renderer,
+        s,
+        frames,
+        sent: 0,
+        _node: node,
+    }
+}
+
+/// Frames of another size than the lab file's camera are refused, named with both sizes, as
+/// bad configuration (asking again will not help).
+#[test]
+fn a_lab_camera_refuses_frames_of_another_resolution() {
+    let mut rig = lab_rig();
+    let want = rig.camera.info();
+    let names = Names::new(&unique("labcam-size")).unwrap();
+    let node = create_node(&names, "test").unwrap();
+    let frames = FrameOutlet::create(&node, &names, topics::LAB_CAMERA).unwrap();
+    let mut camera = LabCamera::connect(
+        &names,
+        slp_hal::CameraInfo {
+            width_px: want.width_px / 2,
+            height_px: want.height_px,
+        },
+    )
+    .unwrap();
+    rig.renderer
+        .set_scene(common::camera::start_scene(&rig.s, 5));
+    let mut f = GrayFrame::default();
+    rig.renderer.capture(&mut f).unwrap();
+    frames.send(&f, 0).unwrap();
+    let e = camera
+        .capture_after(0, Duration::from_secs(5), &mut f)
+        .unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Configuration, "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&format!("{} x {}", want.width_px, want.height_px))
+            && msg.contains(&format!("{} x {}", want.width_px / 2, want.height_px)),
+        "{msg}"
+    );
+}
 
 /// `camera-drop`: the dropped frame is an error of kind `Timeout` (so the perception node waits
 /// on), and the next request gets a frame.

@@ -246,3 +246,64 @@ fn the_mission_on_an_arm_needs_a_v4l2_build_and_an_interface_that_exists() {
         );
     }
 }
+
+/// `--camera sim-lab` needs no V4L2 build: beside a CAN interface that does not exist, the
+/// mission fails on the interface (a fault: exit 3), having refused nothing about the camera.
+#[test]
+fn the_mission_beside_a_served_lab_reads_its_camera_without_a_v4l2_build() {
+    let lab = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/lab/one-box.toml");
+    let o = slp(&[
+        "run",
+        "--backend",
+        "lwa3",
+        "--can",
+        "slpnocan0",
+        "--camera",
+        "sim-lab",
+        "--lab",
+        lab,
+        "--no-report",
+    ]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(3), "{e}");
+    assert!(e.contains("CAN interface slpnocan0"), "{e}");
+    assert!(!e.contains("V4L2"), "{e}");
+}
+
+/// `slp sim serve`'s bad flags and interfaces are bad input, each with its reason.
+#[test]
+fn slp_sim_serve_refuses_bad_flags_with_their_reason() {
+    for (args, says) in [
+        (&["sim", "serve"][..], "--can"),
+        (&["sim", "serve", "--can", "sim-lab"][..], "in-process bus"),
+        (&["sim", "serve", "--can", "emulated"][..], "in-process bus"),
+        (&["sim", "serve", "--can", "vcan0", "--fps", "0"][..], "--fps 0"),
+        (&["sim", "serve", "--can", "vcan0", "--fps", "nan"][..], "--fps NaN"),
+        (
+            &["sim", "serve", "--can", "vcan0", "--seconds=-1"][..],
+            "--seconds -1",
+        ),
+        (
+            &["sim", "serve", "--can", "vcan0", "--watchdog-ms", "0"][..],
+            "--watchdog-ms 0",
+        ),
+        (
+            &["sim", "serve", "--can", "vcan0", "--scenario", "no-such-table"][..],
+            "no-such-table",
+        ),
+        (
+            &["sim", "serve", "--can", "vcan0", "--motors", "/nonexistent.toml"][..],
+            "/nonexistent.toml",
+        ),
+        (&["sim", "serve", "--can", "slpnocan0"][..], "CAN interface slpnocan0"),
+        (
+            &["run", "--backend", "lwa3", "--can", "slpnocan0", "--camera", "sim-lab:"][..],
+            "--instance",
+        ),
+    ] {
+        let o = slp(args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(says), "{args:?}: {e}");
+    }
+}

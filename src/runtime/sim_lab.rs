@@ -160,7 +160,11 @@ pub fn serve<B: Bus>(
         };
         (frames, failures, served)
     });
-    served?;
+    match served {
+        // An in-process wire whose other end was dropped: the driver is done.
+        Ok(()) | Err(BusError::Disconnected) => {}
+        Err(e) => return Err(e.into()),
+    }
     let frames_handled = emulator.frames_handled();
     let emulator_lag_ns = emulator.max_serve_lag_ns();
     let sim = emulator.into_plant().into_sim();

@@ -262,7 +262,7 @@ impl ArmUser for ScriptedRun {
 
     fn use_arm<A: RigArm, K: Clock + 'static>(
         self,
-        mut arm: A,
+        arm: A,
         clock: K,
         realtime: bool,
     ) -> Self::Output {
@@ -278,21 +278,6 @@ impl ArmUser for ScriptedRun {
             ));
         }
         // A real arm is where it is: the push is planned from its measured joints.
-        arm.configure()
-            .map_err(|e| anyhow::anyhow!("configuring the arm: {e}"))?;
-        let mut state = slp_hal::ArmState::default();
-        arm.read(&mut state)
-            .map_err(|e| anyhow::anyhow!("reading the arm: {e}"))?;
-        let push = plan_scripted_push(
-            &self.ik,
-            &self.cfg,
-            &state.q_rad,
-            &self.box_pose,
-            self.size_m,
-            self.radius_m,
-            1,
-        )?;
-        let controller = Controller::new(self.ik, self.cfg, &state.q_rad);
         let pacing = match self.pacing {
             Pacing::Lockstep => Pacing::Realtime {
                 spin_ns: self.spin_us * 1_000,
@@ -300,9 +285,59 @@ impl ArmUser for ScriptedRun {
             },
             p => p,
         };
-        let summary = drive(arm, clock, controller, push.checked, pacing)?.1;
+        let target = PushTarget {
+            box_pose: self.box_pose,
+            size_m: self.size_m,
+            radius_m: self.radius_m,
+        };
+        let (summary, push) =
+            push_from_where_it_is(arm, clock, self.ik, self.cfg, &target, pacing)?;
         Ok((summary, push.edge, push.checked.report.time_scale, None))
     }
+}
+
+/// The box a scripted push is for, as the pusher sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct PushTarget {
+    /// The box's pose.
+    pub box_pose: PlanarPose,
+    /// Its size (length, breadth, height), m.
+    pub size_m: [f64; 3],
+    /// The pusher's radius, m.
+    pub radius_m: f64,
+}
+
+/// One scripted push of `target` by an arm that is where it is (a real arm, or a lab's): the
+/// push planned from its measured joints, then run with `pacing` until it is done and the arm
+/// has settled. The run's summary and the push.
+///
+/// # Errors
+/// When the arm cannot be configured or read, no edge can be pushed, or the loop fails.
+pub fn push_from_where_it_is<A: Arm + 'static, K: Clock + 'static>(
+    mut arm: A,
+    clock: K,
+    ik: IkSolver,
+    cfg: ControllerConfig,
+    target: &PushTarget,
+    pacing: Pacing,
+) -> Result<(RunSummary, ScriptedPush)> {
+    arm.configure()
+        .map_err(|e| anyhow::anyhow!("configuring the arm: {e}"))?;
+    let mut state = slp_hal::ArmState::default();
+    arm.read(&mut state)
+        .map_err(|e| anyhow::anyhow!("reading the arm: {e}"))?;
+    let push = plan_scripted_push(
+        &ik,
+        &cfg,
+        &state.q_rad,
+        &target.box_pose,
+        target.size_m,
+        target.radius_m,
+        1,
+    )?;
+    let controller = Controller::new(ik, cfg, &state.q_rad);
+    let summary = drive(arm, clock, controller, push.checked, pacing)?.1;
+    Ok((summary, push))
 }
 
 /// Activates `arm` and runs the control loop on its own thread until `checked` is done and the
