@@ -277,8 +277,14 @@ fn slp_sim_serve_refuses_bad_flags_with_their_reason() {
         (&["sim", "serve"][..], "--can"),
         (&["sim", "serve", "--can", "sim-lab"][..], "in-process bus"),
         (&["sim", "serve", "--can", "emulated"][..], "in-process bus"),
-        (&["sim", "serve", "--can", "vcan0", "--fps", "0"][..], "--fps 0"),
-        (&["sim", "serve", "--can", "vcan0", "--fps", "nan"][..], "--fps NaN"),
+        (
+            &["sim", "serve", "--can", "vcan0", "--fps", "0"][..],
+            "--fps 0",
+        ),
+        (
+            &["sim", "serve", "--can", "vcan0", "--fps", "nan"][..],
+            "--fps NaN",
+        ),
         (
             &["sim", "serve", "--can", "vcan0", "--seconds=-1"][..],
             "--seconds -1",
@@ -288,16 +294,41 @@ fn slp_sim_serve_refuses_bad_flags_with_their_reason() {
             "--watchdog-ms 0",
         ),
         (
-            &["sim", "serve", "--can", "vcan0", "--scenario", "no-such-table"][..],
+            &[
+                "sim",
+                "serve",
+                "--can",
+                "vcan0",
+                "--scenario",
+                "no-such-table",
+            ][..],
             "no-such-table",
         ),
         (
-            &["sim", "serve", "--can", "vcan0", "--motors", "/nonexistent.toml"][..],
+            &[
+                "sim",
+                "serve",
+                "--can",
+                "vcan0",
+                "--motors",
+                "/nonexistent.toml",
+            ][..],
             "/nonexistent.toml",
         ),
-        (&["sim", "serve", "--can", "slpnocan0"][..], "CAN interface slpnocan0"),
         (
-            &["run", "--backend", "lwa3", "--can", "slpnocan0", "--camera", "sim-lab:"][..],
+            &["sim", "serve", "--can", "slpnocan0"][..],
+            "CAN interface slpnocan0",
+        ),
+        (
+            &[
+                "run",
+                "--backend",
+                "lwa3",
+                "--can",
+                "slpnocan0",
+                "--camera",
+                "sim-lab:",
+            ][..],
             "--instance",
         ),
     ] {

@@ -101,6 +101,9 @@ fn a_push_through_the_driver_moves_the_served_labs_box_and_its_camera_shows_it_m
         "{changed} pixels changed between the frames"
     );
     assert!(after.stamp_ns > before.stamp_ns);
-    assert!(summary.camera_frames > 0 && summary.frames_handled > 0, "{summary:?}");
+    assert!(
+        summary.camera_frames > 0 && summary.frames_handled > 0,
+        "{summary:?}"
+    );
     assert!(camera.frames_received() > 0);
 }
