@@ -113,7 +113,7 @@ ROOT="$WORK/root"
 rm -rf "$ROOT"
 mkdir -p "$ROOT"/{bin,sbin,proc,sys,dev,tmp,mod,lib,lib64}
 cp "$BUSYBOX" "$ROOT/bin/busybox"
-for a in sh mount insmod echo cat poweroff sleep mkdir kill; do ln -sf busybox "$ROOT/bin/$a"; done
+for a in sh mount insmod echo cat poweroff sleep mkdir kill tr sed grep awk; do ln -sf busybox "$ROOT/bin/$a"; done
 # iproute2's ip (busybox's cannot create vcan) with its shared libraries, and the binaries'.
 cp /usr/sbin/ip "$ROOT/sbin/ip" 2>/dev/null || cp /sbin/ip "$ROOT/sbin/ip"
 cp "$TEST_BIN" "$ROOT/bin/lwa3_transport"
@@ -121,6 +121,7 @@ cp "$V4L2_BIN" "$ROOT/bin/camera_conformance"
 cp "$NODE_BIN" "$ROOT/bin/camera_node"
 cp "$LOOP_BIN" "$ROOT/bin/vivid_loopback"
 cp "$SLP_BIN" "$ROOT/bin/slp"
+cp docs/lab/one-box.toml "$ROOT/one-box-lab.toml"
 BINS=("$ROOT/bin/lwa3_transport" "$ROOT/bin/camera_conformance" "$ROOT/bin/camera_node" "$ROOT/bin/vivid_loopback" "$ROOT/bin/slp")
 # Debug binaries carry hundreds of MB of debug info: the initramfs must fit the VM's memory.
 for b in "${BINS[@]}"; do
@@ -172,6 +173,49 @@ for d in /sys/class/video4linux/*; do echo "$d: $(cat "$d/name")"; done
 SLP_V4L2_DEVICE=/dev/video0 SLP_V4L2_OUTPUT=/dev/video1 /bin/vivid_loopback --test-threads=1 --include-ignored --nocapture v4l2::
 v=$?
 [ $rc -eq 0 ] && rc=$v
+echo "== in the VM: the simulated lab and the arm's stack as two processes over vcan0"
+# `slp sim serve` serves one-box's world behind the modules on vcan0; beside it the LWA3 driver
+# pushes box 0 once through the control node (`slp run --scripted`, a lab's bring-up push).
+# Software emulation steps the world far slower than real time, so both run on one slowed
+# clock (LAB_SCALE times real time); the lab's summary is the world's truth at the end.
+# SLP_VM_MISSION=1 (set by hand, not in CI: about 20 minutes here) runs the whole mission on
+# one-box's lab file instead (`--camera sim-lab`).
+LAB_SCALE=0.1
+/bin/slp sim serve --can vcan0 --scenario one-box --time-scale $LAB_SCALE --fps 2 --json >/tmp/lab.json 2>/tmp/lab.log &
+lab=$!
+sleep 3
+if [ "$SLP_VM_MISSION" = 1 ]; then
+    /bin/slp run --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --camera sim-lab --lab /one-box-lab.toml --no-report --json >/tmp/arm.json 2>/tmp/arm.log
+else
+    /bin/slp run --scripted --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --scenario one-box --json >/tmp/arm.json 2>/tmp/arm.log
+fi
+m=$?
+kill -TERM $lab
+wait $lab
+echo "the arm's stack exited $m; its log:"
+cat /tmp/arm.log
+echo "its report:"
+cat /tmp/arm.json
+echo "the lab's log and truth:"
+cat /tmp/lab.log /tmp/lab.json
+moved="$(tr -d ' \n' </tmp/lab.json | sed -n 's/.*"moved_m":\[\([0-9.e-]*\).*/\1/p')"
+solved="$(grep -c '"success": true' /tmp/lab.json)"
+echo "box 0 moved ${moved:-?} m in the lab's truth"
+ok=0
+if [ $m -eq 0 ]; then
+    if [ "$SLP_VM_MISSION" = 1 ]; then
+        [ "$solved" -ge 1 ] && ok=1
+    else
+        # The scripted push runs 5 cm past contact.
+        awk -v d="${moved:-0}" 'BEGIN { exit !(d > 0.03) }' && ok=1
+    fi
+fi
+if [ $ok -eq 1 ]; then
+    echo "SLP_VM_LAB=ok"
+else
+    echo "SLP_VM_LAB=failed"
+    [ $rc -eq 0 ] && rc=1
+fi
 echo "SLP_VM_RESULT=$rc"
 poweroff -f
 INIT
@@ -182,9 +226,11 @@ chmod +x "$ROOT/init"
 echo "== VM: booting $KPKG under qemu (tcg)"
 LOG="$WORK/vm.log"
 set +e
-timeout 900 qemu-system-x86_64 -accel tcg -cpu max -m 2048 -smp 2 -nographic -no-reboot \
+VM_TIMEOUT=900
+[ "${SLP_VM_MISSION:-0}" = 1 ] && VM_TIMEOUT=3600
+timeout $VM_TIMEOUT qemu-system-x86_64 -accel tcg -cpu max -m 2048 -smp 2 -nographic -no-reboot \
     -kernel "$VMLINUZ" -initrd "$WORK/initrd.gz" \
-    -append "console=ttyS0 quiet panic=-1 rdinit=/init" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
+    -append "console=ttyS0 quiet panic=-1 rdinit=/init SLP_VM_MISSION=${SLP_VM_MISSION:-0}" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
 qrc=${PIPESTATUS[0]}
 set -e
 res="$(sed -n 's/.*SLP_VM_RESULT=\([0-9]*\).*/\1/p' "$LOG" | tail -n1)"
@@ -194,6 +240,7 @@ if [ -z "$res" ]; then
     exit 1
 fi
 [ "$res" = 0 ] || { echo "== VM tests FAILED inside the VM (exit $res)"; exit 1; }
+grep -q 'SLP_VM_LAB=ok' "$LOG" || { echo "== VM tests FAILED: the simulated lab and the arm's stack as two processes over vcan0 (see $LOG)"; exit 1; }
 got="$(awk '/^test result:/ {p += $4} END {print p + 0}' "$LOG")"
 [ "$got" -ge "$WANT" ] || { echo "== VM tests FAILED: $got tests passed in the VM, $WANT listed ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node, $WANT_LOOP vivid loopback)"; exit 1; }
 echo "== VM tests passed inside the VM: $got ($WANT_CAN SocketCAN, $WANT_V4L2 V4L2, $WANT_NODE perception node, $WANT_LOOP vivid loopback)"

@@ -331,6 +331,40 @@ fn slp_sim_serve_refuses_bad_flags_with_their_reason() {
             ][..],
             "--instance",
         ),
+        (
+            &["sim", "serve", "--can", "vcan0", "--time-scale", "2"][..],
+            "--time-scale 2",
+        ),
+        (
+            &["run", "--time-scale", "0.5", "--no-report"][..],
+            "only for the LWA3",
+        ),
+        (
+            &[
+                "run",
+                "--backend",
+                "lwa3",
+                "--can",
+                "sim-lab",
+                "--time-scale",
+                "0.5",
+                "--no-report",
+            ][..],
+            "only for the LWA3",
+        ),
+        (
+            &[
+                "run",
+                "--backend",
+                "lwa3",
+                "--can",
+                "vcan0",
+                "--time-scale",
+                "0",
+                "--no-report",
+            ][..],
+            "--time-scale 0",
+        ),
     ] {
         let o = slp(args);
         let e = stderr(&o);

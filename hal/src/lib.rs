@@ -29,7 +29,7 @@ pub use arm::{
     Arm, ArmCommand, ArmInfo, ArmState, CommandMode, CommandModes, JointLimits, Lifecycle,
 };
 pub use camera::{Camera, CameraInfo, GrayFrame, NoCamera, NoCameraError};
-pub use clock::{Clock, MonotonicClock, SimClock};
+pub use clock::{Clock, MonotonicClock, ScaledClock, SimClock};
 pub use error::{Error, ErrorKind};
 pub use faulty::{ArmFault, Faulty, FaultyError, ScheduledFault};
 pub use footprint::BoxFootprint;

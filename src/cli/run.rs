@@ -47,6 +47,11 @@ pub(crate) struct TrackArgs {
     /// `config/lwa3-motors.toml`), which turn their currents into joint torques.
     #[arg(long, value_name = "FILE", value_parser = crate::cli::can::parse_motors)]
     motors: Option<Box<slp_hal::lwa3::MotorTable>>,
+    /// With --backend lwa3 --can IF beside `slp sim serve --time-scale K`: run on the same
+    /// slowed time, K times real time (0 < K <= 1), for a machine too slow to step the served
+    /// world in real time. Never for a real arm: its modules keep real time.
+    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    time_scale: f64,
 }
 
 #[derive(clap::Args, Debug)]
@@ -228,7 +233,25 @@ fn check_arm_options(args: &TrackArgs) -> bool {
     if !lab_ok {
         eprintln!("slp: {SIM_LAB_LOCKSTEP}");
     }
-    ok && lab_ok
+    let on_can =
+        args.backend == BackendArg::Lwa3 && args.can != CAN_EMULATED && args.can != CAN_SIM_LAB;
+    let scale_ok = if !(args.time_scale > 0.0 && args.time_scale <= 1.0) {
+        eprintln!(
+            "slp: --time-scale {}: must be above 0 and at most 1",
+            args.time_scale
+        );
+        false
+    } else if args.time_scale != 1.0 && !on_can {
+        eprintln!(
+            "slp: --time-scale {}: only for the LWA3 on a CAN interface beside `slp sim serve \
+             --time-scale` (the simulator and the in-process lab run in lockstep)",
+            args.time_scale
+        );
+        false
+    } else {
+        true
+    };
+    ok && lab_ok && scale_ok
 }
 
 fn track_options(args: &TrackArgs) -> RigOptions {
@@ -238,6 +261,7 @@ fn track_options(args: &TrackArgs) -> RigOptions {
         seed: args.seed,
         request_rt: !args.no_rt,
         spin_us: args.spin_us,
+        time_scale: args.time_scale,
         backend: match args.backend {
             BackendArg::Sim => BackendSpec::Sim,
             BackendArg::Lwa3 => BackendSpec::Lwa3 {

@@ -51,6 +51,10 @@ pub(crate) struct ServeArgs {
     /// driver must convert with the same file to read the right torques.
     #[arg(long, value_name = "FILE", value_parser = crate::cli::can::parse_motors)]
     motors: Option<Box<slp_hal::lwa3::MotorTable>>,
+    /// Run the lab at K times real time (0 < K <= 1) on a machine too slow to step its world in
+    /// real time (software emulation); the mission beside it takes the same `--time-scale K`.
+    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    time_scale: f64,
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -80,6 +84,12 @@ fn options(args: &ServeArgs) -> Result<ServeOptions, String> {
     if args.watchdog_ms == 0 {
         return Err("--watchdog-ms 0: the watchdog timeout must be at least 1 ms".to_owned());
     }
+    if slp_hal::ScaledClock::new(args.time_scale).is_none() {
+        return Err(format!(
+            "--time-scale {}: must be above 0 and at most 1",
+            args.time_scale
+        ));
+    }
     let duration = match args.seconds {
         None => None,
         Some(s) if s.is_finite() && s > 0.0 => Some(std::time::Duration::from_secs_f64(s)),
@@ -91,6 +101,7 @@ fn options(args: &ServeArgs) -> Result<ServeOptions, String> {
         fps: args.fps,
         motors: args.motors.as_deref().copied(),
         duration,
+        time_scale: args.time_scale,
     })
 }
 
@@ -110,7 +121,7 @@ fn serve_main(args: &ServeArgs) -> ExitCode {
     let _ = crate::runtime::ipc::shutdown::install_signal_handlers();
     #[cfg(target_os = "linux")]
     {
-        let mut bus = match slp_hal::lwa3::socketcan::SocketCanBus::open(&args.can) {
+        let bus = match slp_hal::lwa3::socketcan::SocketCanBus::open(&args.can) {
             Ok(b) => b,
             Err(e) => {
                 eprintln!("slp sim serve: CAN interface {}: {e}", args.can);
@@ -119,19 +130,39 @@ fn serve_main(args: &ServeArgs) -> ExitCode {
         };
         eprintln!(
             "slp sim serve: {} on {}: LWA3 modules 1..7, the camera on slp/{}/lab/camera at {} \
-             frames/s; the mission: slp run --backend lwa3 --can {} --camera sim-lab{} --lab FILE",
+             frames/s{}; the mission: slp run --backend lwa3 --can {} --camera sim-lab{} --lab FILE{}",
             scenario.name,
             args.can,
             args.instance,
             args.fps,
+            if args.time_scale < 1.0 {
+                format!(" of the lab's time, at {} times real time", args.time_scale)
+            } else {
+                String::new()
+            },
             args.can,
             if args.instance == DEFAULT_LAB_INSTANCE {
                 String::new()
             } else {
                 format!(":{}", args.instance)
+            },
+            if args.time_scale < 1.0 {
+                format!(" --time-scale {}", args.time_scale)
+            } else {
+                String::new()
             }
         );
-        match serve(&scenario, &mut bus, &names, &opts, &Shutdown::new()) {
+        let served = match slp_hal::ScaledClock::new(opts.time_scale) {
+            Some(clock) if clock.rate() < 1.0 => {
+                let mut bus = slp_hal::lwa3::ScaledBus::new(bus, clock);
+                serve(&scenario, &mut bus, &names, &opts, &Shutdown::new())
+            }
+            _ => {
+                let mut bus = bus;
+                serve(&scenario, &mut bus, &names, &opts, &Shutdown::new())
+            }
+        };
+        match served {
             Ok(summary) => report(&summary, args.json),
             Err(e) => {
                 eprintln!("slp sim serve: {e}");
@@ -163,10 +194,11 @@ fn report(summary: &ServeSummary, json: bool) -> ExitCode {
             summary.camera_failures,
             summary.max_lag_ms
         );
-        for b in &summary.boxes {
+        for (b, moved) in summary.boxes.iter().zip(&summary.moved_m) {
             eprintln!(
-                "  box {}: {:.1} mm, {:.1} deg from its goal (tilt {:.1} deg)",
+                "  box {}: moved {:.1} mm; {:.1} mm, {:.1} deg from its goal (tilt {:.1} deg)",
                 b.id,
+                moved * 1e3,
                 b.final_error_m * 1e3,
                 b.final_error_rad.to_degrees(),
                 b.final_tilt_rad.to_degrees()

@@ -9,11 +9,11 @@ use slp_control::ik::{IkConfig, IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_hal::lwa3::{
     BusClock, EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, JointPlant, Lwa3, Lwa3Config,
-    Lwa3Error, MotorTable, consts::state, emulated_lwa3, emulated_lwa3_on,
+    Lwa3Error, MotorTable, ScaledBus, consts::state, emulated_lwa3, emulated_lwa3_on,
 };
 use slp_hal::{
     Arm, ArmFault, Clock, ErrorKind, Faulty, JointVec, Limited, MonotonicClock, PlanarPose,
-    ScheduledFault, SimClock,
+    ScaledClock, ScheduledFault, SimClock,
 };
 use slp_sim::scenario::{LabScenario, Scenario};
 use slp_sim::{LabPlant, SceneReader, Sim, SimArm, SimConfig};
@@ -92,6 +92,10 @@ pub struct RigOptions {
     /// The LWA3 modules' motor constants; `None`: the bundled `config/lwa3-motors.toml`
     /// (unverified placeholders). The simulator ignores them.
     pub motors: Option<MotorTable>,
+    /// The LWA3 on a CAN interface beside a slowed simulated lab (`slp sim serve
+    /// --time-scale K`): the driver's bus and the loop on the wall clock times this (see
+    /// [`slp_hal::ScaledClock`]); 1 for real time, and always 1 for a real arm.
+    pub time_scale: f64,
 }
 
 impl Default for RigOptions {
@@ -103,6 +107,7 @@ impl Default for RigOptions {
             spin_us: 200,
             backend: BackendSpec::Sim,
             motors: None,
+            time_scale: 1.0,
         }
     }
 }
@@ -383,6 +388,17 @@ impl RigArm for Limited<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>> {
     }
 }
 
+#[cfg(target_os = "linux")]
+impl RigArm for Limited<Lwa3<SlowedCan>> {
+    fn hal_fault_active(&self) -> bool {
+        false
+    }
+
+    fn into_sim(self) -> Option<Sim> {
+        None
+    }
+}
+
 /// What uses a rig's arm: one generic body for every backend.
 pub trait ArmUser {
     /// What the use gives back.
@@ -405,7 +421,13 @@ enum Built {
     Lab(Box<LabRigArm>, SimClock),
     #[cfg(target_os = "linux")]
     SocketCan(Box<Limited<Lwa3<slp_hal::lwa3::socketcan::SocketCanBus>>>),
+    #[cfg(target_os = "linux")]
+    SocketCanSlowed(Box<Limited<Lwa3<SlowedCan>>>, ScaledClock),
 }
+
+/// SocketCAN on a slowed lab's clock.
+#[cfg(target_os = "linux")]
+type SlowedCan = ScaledBus<slp_hal::lwa3::socketcan::SocketCanBus>;
 
 /// A robot and the arm it runs on, built from a scenario, the rig options and the faults.
 pub struct Rig {
@@ -467,7 +489,7 @@ impl Rig {
                 extras.scene = scene;
                 Built::Lab(Box::new(arm), clock)
             }
-            BackendSpec::Lwa3 { can } => socketcan(&robot, can, opts.motors, faults)?,
+            BackendSpec::Lwa3 { can } => socketcan(&robot, can, opts, faults)?,
         };
         Ok((
             Self {
@@ -505,7 +527,7 @@ impl Rig {
             }
         };
         let robot = Robot::for_lab(lab, opts.seed)?;
-        let built = socketcan(&robot, can, opts.motors, faults)?;
+        let built = socketcan(&robot, can, opts, faults)?;
         Ok(Self {
             robot,
             backend: opts.backend.name(),
@@ -523,6 +545,8 @@ impl Rig {
             Built::Lab(arm, clock) => user.use_arm(*arm, clock, false),
             #[cfg(target_os = "linux")]
             Built::SocketCan(arm) => user.use_arm(*arm, MonotonicClock, true),
+            #[cfg(target_os = "linux")]
+            Built::SocketCanSlowed(arm, clock) => user.use_arm(*arm, clock, true),
         }
     }
 }
@@ -640,11 +664,12 @@ fn emulated(robot: &Robot, opts: &RigOptions, faults: &[FaultSpec]) -> Result<Bu
     }
 }
 
-/// The LWA3 on CAN interface `can`, behind the limits; no fault is ever injected into it.
+/// The LWA3 on CAN interface `can`, behind the limits, on the wall clock or a slowed lab's
+/// (`opts.time_scale`); no fault is ever injected into it.
 fn socketcan(
     robot: &Robot,
     can: &str,
-    motors: Option<MotorTable>,
+    opts: &RigOptions,
     faults: &[FaultSpec],
 ) -> Result<Built, RigError> {
     if let Some(f) = faults.first() {
@@ -655,15 +680,32 @@ fn socketcan(
             ),
         });
     }
+    let Some(clock) = ScaledClock::new(opts.time_scale) else {
+        return Err(RigError::Lwa3 {
+            message: format!(
+                "--time-scale {}: must be above 0 and at most 1",
+                opts.time_scale
+            ),
+        });
+    };
     #[cfg(target_os = "linux")]
     {
-        let arm = socketcan_arm(&robot.model, can, LWA3_RATE_HZ, motors)
-            .map_err(|message| RigError::Lwa3 { message })?;
-        Ok(Built::SocketCan(Box::new(Limited::new(arm))))
+        let lwa3_err = |message: String| RigError::Lwa3 { message };
+        if clock.rate() == 1.0 {
+            let arm =
+                socketcan_arm(&robot.model, can, LWA3_RATE_HZ, opts.motors).map_err(lwa3_err)?;
+            return Ok(Built::SocketCan(Box::new(Limited::new(arm))));
+        }
+        let bus = slp_hal::lwa3::socketcan::SocketCanBus::open(can)
+            .map_err(|e| lwa3_err(format!("CAN interface {can}: {e}")))?;
+        let cfg = lwa3_config(&robot.model, LWA3_RATE_HZ, opts.motors);
+        let arm =
+            Lwa3::new(ScaledBus::new(bus, clock), cfg).map_err(|e| lwa3_err(e.to_string()))?;
+        Ok(Built::SocketCanSlowed(Box::new(Limited::new(arm)), clock))
     }
     #[cfg(not(target_os = "linux"))]
     {
-        let _ = (robot, motors);
+        let _ = (robot, clock);
         Err(RigError::Lwa3 {
             message: format!("CAN interface {can}: SocketCAN needs Linux"),
         })

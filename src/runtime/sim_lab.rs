@@ -44,8 +44,11 @@ pub struct ServeOptions {
     /// The modules' motor constants (the currents they report); `None`: the bundled ones, as
     /// the driver assumes.
     pub motors: Option<MotorTable>,
-    /// Stop after this long (`None`: until SIGINT or SIGTERM).
+    /// Stop after this long (`None`: until SIGINT or SIGTERM), real time.
     pub duration: Option<Duration>,
+    /// The lab's time against real time (1; less for a slowed lab, whose bus the caller puts on
+    /// the same [`slp_hal::ScaledClock`]): the camera renders `fps` frames a second of it.
+    pub time_scale: f64,
 }
 
 impl Default for ServeOptions {
@@ -58,6 +61,7 @@ impl Default for ServeOptions {
             fps: 15.0,
             motors: None,
             duration: None,
+            time_scale: 1.0,
         }
     }
 }
@@ -79,6 +83,8 @@ pub struct ServeSummary {
     pub max_lag_ms: f64,
     /// Each box at the end, against its goal.
     pub boxes: Vec<TruthBox>,
+    /// How far each box's centre moved from its start, m.
+    pub moved_m: Vec<f64>,
     /// Every box within the scenario's goal tolerance at the end.
     pub success: bool,
 }
@@ -140,7 +146,8 @@ pub fn serve<B: Bus>(
         let cam = std::thread::Builder::new()
             .name("slp-lab-camera".into())
             .spawn_scoped(s, || {
-                publish_frames(scenario, camera, &reader, &outlet, opts.fps, &stop)
+                let fps = opts.fps * opts.time_scale;
+                publish_frames(scenario, camera, &reader, &outlet, fps, &stop)
             });
         let watch = s.spawn(|| {
             while !stop.load(Ordering::Relaxed) {
@@ -171,6 +178,12 @@ pub fn serve<B: Bus>(
     let poses = sim.box_poses();
     let tilts: Vec<f64> = (0..sim.num_boxes()).map(|i| sim.box_tilt_rad(i)).collect();
     let (boxes, success) = truth_boxes(scenario, &poses, Some(&tilts));
+    let moved_m = scenario
+        .boxes
+        .iter()
+        .zip(&poses)
+        .map(|(b, p)| (p.x_m - b.start.x_m).hypot(p.y_m - b.start.y_m))
+        .collect();
     Ok(ServeSummary {
         scenario: scenario.name.clone(),
         frames_handled,
@@ -179,12 +192,13 @@ pub fn serve<B: Bus>(
         served_s: started.elapsed().as_secs_f64(),
         max_lag_ms: emulator_lag_ns as f64 * 1e-6,
         boxes,
+        moved_m,
         success,
     })
 }
 
-/// Renders the newest view of the world at `fps` and publishes it until `stop`; the frames
-/// published and the ones that failed.
+/// Renders the newest view of the world `fps` times a second (real time) and publishes it until
+/// `stop`; the frames published and the ones that failed.
 fn publish_frames(
     scenario: &Scenario,
     mut camera: SimCamera,
@@ -193,7 +207,7 @@ fn publish_frames(
     fps: f64,
     stop: &AtomicBool,
 ) -> (u64, u64) {
-    let period = Duration::from_secs_f64(1.0 / fps.clamp(0.1, 1000.0));
+    let period = Duration::from_secs_f64(1.0 / fps.clamp(0.01, 1000.0));
     let mut frame = GrayFrame::default();
     let (mut sent, mut failed, mut last_stamp) = (0u64, 0u64, None);
     let mut next = Instant::now();

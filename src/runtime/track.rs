@@ -10,7 +10,7 @@ use serde::Serialize;
 use slp_control::controller::{CheckedTrajectory, ControllerConfig, check_trajectory};
 use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
-use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig};
+use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, Watchdog};
 use slp_control::{Controller, Trajectory};
 use slp_hal::{Arm, Clock, JointVec, PlanarPose};
 use slp_sim::scenario::Scenario;
@@ -269,7 +269,8 @@ impl ArmUser for ScriptedRun {
         if !realtime {
             // The simulator and the emulated modules start at the home pose.
             let controller = Controller::new(self.ik, self.cfg, &self.q_home);
-            let (arm, summary) = drive(arm, clock, controller, self.checked, self.pacing)?;
+            let pacing = (self.pacing, Watchdog::default());
+            let (arm, summary) = drive(arm, clock, controller, self.checked, pacing)?;
             return Ok((
                 summary,
                 self.edge,
@@ -290,6 +291,7 @@ impl ArmUser for ScriptedRun {
             size_m: self.size_m,
             radius_m: self.radius_m,
         };
+        let pacing = (pacing, Watchdog::default());
         let (summary, push) =
             push_from_where_it_is(arm, clock, self.ik, self.cfg, &target, pacing)?;
         Ok((summary, push.edge, push.checked.report.time_scale, None))
@@ -308,8 +310,8 @@ pub struct PushTarget {
 }
 
 /// One scripted push of `target` by an arm that is where it is (a real arm, or a lab's): the
-/// push planned from its measured joints, then run with `pacing` until it is done and the arm
-/// has settled. The run's summary and the push.
+/// push planned from its measured joints, then run with `pacing` and its watchdog until it is
+/// done and the arm has settled. The run's summary and the push.
 ///
 /// # Errors
 /// When the arm cannot be configured or read, no edge can be pushed, or the loop fails.
@@ -319,7 +321,7 @@ pub fn push_from_where_it_is<A: Arm + 'static, K: Clock + 'static>(
     ik: IkSolver,
     cfg: ControllerConfig,
     target: &PushTarget,
-    pacing: Pacing,
+    pacing: (Pacing, Watchdog),
 ) -> Result<(RunSummary, ScriptedPush)> {
     arm.configure()
         .map_err(|e| anyhow::anyhow!("configuring the arm: {e}"))?;
@@ -347,8 +349,12 @@ fn drive<A: Arm + 'static, K: Clock + 'static>(
     clock: K,
     controller: Controller,
     checked: CheckedTrajectory,
-    pacing: Pacing,
+    pacing: (Pacing, Watchdog),
 ) -> Result<(A, RunSummary)> {
+    let (pacing, watchdog) = pacing;
+    // Paced at the clock's rate against the wall: real time, or a slowed lab's.
+    let pace = slp_hal::ScaledClock::new(clock.wall_rate())
+        .context("a clock that cannot pace the control loop")?;
     if arm.lifecycle() == slp_hal::Lifecycle::Unconfigured {
         arm.configure()
             .map_err(|e| anyhow::anyhow!("configuring the arm: {e}"))?;
@@ -373,7 +379,10 @@ fn drive<A: Arm + 'static, K: Clock + 'static>(
     cmd_tx
         .try_send(RunnerCommand::StopWhenIdle)
         .context("queueing the stop")?;
-    let handle = Runner::new(arm, clock, controller, runner_cfg).spawn(cmd_rx, status_tx)?;
+    let handle = Runner::new(arm, clock, controller, runner_cfg)
+        .with_wall_clock(pace)
+        .watchdog(watchdog)
+        .spawn(cmd_rx, status_tx)?;
     while !handle.is_finished() {
         // Drain statuses so the control thread never finds the queue full.
         while status_rx.try_recv().is_ok() {}

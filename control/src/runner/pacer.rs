@@ -21,6 +21,14 @@ impl WallClock for MonotonicClock {
     }
 }
 
+/// A slowed lab's clock: the deadline in its time is slept for on `CLOCK_MONOTONIC` (the spin
+/// stays real time: it is the wake-up's jitter that it absorbs).
+impl WallClock for slp_hal::ScaledClock {
+    fn sleep_until_ns(&self, deadline_ns: TimestampNs, spin_ns: u64) {
+        crate::rt::sleep_until_ns(self.to_wall_ns(deadline_ns), spin_ns);
+    }
+}
+
 /// Absolute deadlines, one period apart from the loop's start: a late tick shortens the next
 /// wait instead of shifting every later deadline, so the rate does not drift.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

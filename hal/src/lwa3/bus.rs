@@ -84,6 +84,52 @@ impl BusClock for MonotonicClock {
     }
 }
 
+impl BusClock for crate::ScaledClock {
+    fn wait_until_ns(&self, t_ns: TimestampNs) {
+        while self.now_ns() < t_ns {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// A bus on a slowed lab's clock ([`crate::ScaledClock`]): frames pass unchanged, the bus clock
+/// and every receive timeout are on the slowed time, so a driver or a module emulator on it
+/// keeps its timing in that time.
+#[derive(Debug)]
+pub struct ScaledBus<B: Bus> {
+    inner: B,
+    clock: crate::ScaledClock,
+}
+
+impl<B: Bus> ScaledBus<B> {
+    /// `inner` on `clock`.
+    #[must_use]
+    pub fn new(inner: B, clock: crate::ScaledClock) -> Self {
+        Self { inner, clock }
+    }
+
+    /// The clock.
+    #[must_use]
+    pub fn clock(&self) -> crate::ScaledClock {
+        self.clock
+    }
+}
+
+impl<B: Bus> Bus for ScaledBus<B> {
+    fn send(&mut self, frame: &Frame) -> Result<(), BusError> {
+        self.inner.send(frame)
+    }
+
+    fn receive(&mut self, timeout_ns: u64) -> Result<Option<Frame>, BusError> {
+        self.inner
+            .receive(self.clock.to_wall_duration_ns(timeout_ns))
+    }
+
+    fn now_ns(&self) -> TimestampNs {
+        self.clock.now_ns()
+    }
+}
+
 /// Wire time of `frame` at the LWA3's bit rate, ns (bit stuffing included).
 #[must_use]
 pub fn wire_time_ns(frame: &Frame) -> u64 {

@@ -22,7 +22,7 @@ pub mod motors;
 #[cfg(all(feature = "socketcan", target_os = "linux"))]
 pub mod socketcan;
 
-pub use bus::{Bus, BusClock, BusError};
+pub use bus::{Bus, BusClock, BusError, ScaledBus};
 pub use driver::{Lwa3, Lwa3Config, Lwa3Error, ModuleProbe};
 pub use emulator::{
     EmulatedBus, EmulatedPacing, Emulator, EmulatorConfig, Fault, IdealServos, JointPlant,

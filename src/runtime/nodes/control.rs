@@ -25,7 +25,7 @@ use slp_control::Controller;
 use slp_control::controller::{ControllerConfig, StepOutput, check_trajectory};
 use slp_control::ik::IkSolver;
 use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, RunnerStatus};
-use slp_hal::{Arm, ArmState, Clock};
+use slp_hal::{Arm, ArmState, Clock, ScaledClock};
 use slp_sim::SceneReader;
 
 use super::{NodeError, log};
@@ -359,6 +359,11 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     names: &Names,
     shutdown: &Shutdown,
 ) -> Result<ControlOutcome<A>, NodeError> {
+    // The loop paces itself at its clock's rate against the wall: real time, or a slowed lab's.
+    let rate = setup.clock.wall_rate();
+    let pace = ScaledClock::new(rate).ok_or_else(|| NodeError::Setup {
+        message: format!("a clock at {rate} times real time cannot pace the control loop"),
+    })?;
     let node = create_node(names, "control")?;
     let (to_loop, from_io) = crossbeam_channel::bounded(16);
     let pending = from_io.clone();
@@ -418,6 +423,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let controller = Controller::new(setup.ik, setup.cfg, &initial.q_rad);
     let wall = Instant::now();
     let handle = Runner::new(arm, setup.clock, controller, setup.runner)
+        .with_wall_clock(pace)
         .freeze_when_settled(setup.freeze_when_settled)
         .spawn(commands, sink)
         .map_err(|e| NodeError::Thread {
