@@ -159,6 +159,10 @@ if [ $rc -eq 0 ]; then
     # watchdog timeouts are generous here (a functional check; the figures are not the hardware's).
     /bin/slp can bench --can vcan0 --cycles 500 --ack-timeout-us 200000 --currents 0,1,7
     rc=$?
+    # The emulated modules leave the bus to the simulated lab below (two chains on one bus
+    # answer every request twice).
+    kill -TERM $! 2>/dev/null
+    wait $! 2>/dev/null
 fi
 echo "== in the VM: the V4L2 camera's conformance on vivid's /dev/video0"
 SLP_V4L2_DEVICE=/dev/video0 /bin/camera_conformance --test-threads=1 --include-ignored --nocapture v4l2::
@@ -177,17 +181,19 @@ echo "== in the VM: the simulated lab and the arm's stack as two processes over 
 # `slp sim serve` serves one-box's world behind the modules on vcan0; beside it the LWA3 driver
 # pushes box 0 once through the control node (`slp run --scripted`, a lab's bring-up push).
 # Software emulation steps the world far slower than real time, so both run on one slowed
-# clock (LAB_SCALE times real time); the lab's summary is the world's truth at the end.
+# clock (LAB_SCALE times real time), and a reply may wait for a physics step that the emulated
+# CPU makes slow (so the driver waits 20 ms of that clock, 200 ms here, as `slp can bench`
+# above); the lab's summary is the world's truth at the end.
 # SLP_VM_MISSION=1 (set by hand, not in CI: about 20 minutes here) runs the whole mission on
 # one-box's lab file instead (`--camera sim-lab`).
 LAB_SCALE=0.1
-/bin/slp sim serve --can vcan0 --scenario one-box --time-scale $LAB_SCALE --fps 2 --json >/tmp/lab.json 2>/tmp/lab.log &
+/bin/slp sim serve --can vcan0 --scenario one-box --time-scale $LAB_SCALE --fps 2 --watchdog-ms 1000 --json >/tmp/lab.json 2>/tmp/lab.log &
 lab=$!
 sleep 3
 if [ "$SLP_VM_MISSION" = 1 ]; then
-    /bin/slp run --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --camera sim-lab --lab /one-box-lab.toml --no-report --json >/tmp/arm.json 2>/tmp/arm.log
+    /bin/slp run --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --ack-timeout-us 20000 --no-rt --camera sim-lab --lab /one-box-lab.toml --no-report --json >/tmp/arm.json 2>/tmp/arm.log
 else
-    /bin/slp run --scripted --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --scenario one-box --json >/tmp/arm.json 2>/tmp/arm.log
+    /bin/slp run --scripted --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --ack-timeout-us 20000 --no-rt --scenario one-box --json >/tmp/arm.json 2>/tmp/arm.log
 fi
 m=$?
 kill -TERM $lab

@@ -94,6 +94,7 @@ fn a_push_through_the_driver_moves_the_served_labs_box_and_its_camera_shows_it_m
 
     let end = summary.boxes[0].final_pose;
     let moved = (end.x_m - b.start.x_m).hypot(end.y_m - b.start.y_m);
+    println!("the loop: {run:?}\nthe lab: {summary:?}");
     assert!((summary.moved_m[0] - moved).abs() < 1e-12);
     // The scripted push runs 5 cm past contact.
     assert!(

@@ -52,6 +52,10 @@ pub(crate) struct TrackArgs {
     /// world in real time. Never for a real arm: its modules keep real time.
     #[arg(long, default_value_t = 1.0, value_name = "K")]
     time_scale: f64,
+    /// With --backend lwa3 --can IF: how long the driver waits for each module's reply before it
+    /// halts the arm, microseconds of the arm's clock (default 5000).
+    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    ack_timeout_us: Option<u64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -241,11 +245,11 @@ fn check_arm_options(args: &TrackArgs) -> bool {
             args.time_scale
         );
         false
-    } else if args.time_scale != 1.0 && !on_can {
+    } else if (args.time_scale != 1.0 || args.ack_timeout_us.is_some()) && !on_can {
         eprintln!(
-            "slp: --time-scale {}: only for the LWA3 on a CAN interface beside `slp sim serve \
-             --time-scale` (the simulator and the in-process lab run in lockstep)",
-            args.time_scale
+            "slp: --time-scale and --ack-timeout-us are only for the LWA3 on a CAN interface \
+             (--time-scale beside `slp sim serve --time-scale`; the simulator and the in-process \
+             lab run in lockstep)"
         );
         false
     } else {
@@ -262,6 +266,7 @@ fn track_options(args: &TrackArgs) -> RigOptions {
         request_rt: !args.no_rt,
         spin_us: args.spin_us,
         time_scale: args.time_scale,
+        ack_timeout_ns: args.ack_timeout_us.map(|us| us * 1_000),
         backend: match args.backend {
             BackendArg::Sim => BackendSpec::Sim,
             BackendArg::Lwa3 => BackendSpec::Lwa3 {

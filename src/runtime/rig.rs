@@ -96,6 +96,8 @@ pub struct RigOptions {
     /// --time-scale K`): the driver's bus and the loop on the wall clock times this (see
     /// [`slp_hal::ScaledClock`]); 1 for real time, and always 1 for a real arm.
     pub time_scale: f64,
+    /// The LWA3 driver's ack timeout, ns of the arm's clock; `None`: the driver's default (5 ms).
+    pub ack_timeout_ns: Option<u64>,
 }
 
 impl Default for RigOptions {
@@ -108,6 +110,7 @@ impl Default for RigOptions {
             backend: BackendSpec::Sim,
             motors: None,
             time_scale: 1.0,
+            ack_timeout_ns: None,
         }
     }
 }
@@ -691,14 +694,16 @@ fn socketcan(
     #[cfg(target_os = "linux")]
     {
         let lwa3_err = |message: String| RigError::Lwa3 { message };
-        if clock.rate() == 1.0 {
-            let arm =
-                socketcan_arm(&robot.model, can, LWA3_RATE_HZ, opts.motors).map_err(lwa3_err)?;
-            return Ok(Built::SocketCan(Box::new(Limited::new(arm))));
-        }
         let bus = slp_hal::lwa3::socketcan::SocketCanBus::open(can)
             .map_err(|e| lwa3_err(format!("CAN interface {can}: {e}")))?;
-        let cfg = lwa3_config(&robot.model, LWA3_RATE_HZ, opts.motors);
+        let mut cfg = lwa3_config(&robot.model, LWA3_RATE_HZ, opts.motors);
+        if let Some(t) = opts.ack_timeout_ns {
+            cfg.ack_timeout_ns = t;
+        }
+        if clock.rate() == 1.0 {
+            let arm = Lwa3::new(bus, cfg).map_err(|e| lwa3_err(e.to_string()))?;
+            return Ok(Built::SocketCan(Box::new(Limited::new(arm))));
+        }
         let arm =
             Lwa3::new(ScaledBus::new(bus, clock), cfg).map_err(|e| lwa3_err(e.to_string()))?;
         Ok(Built::SocketCanSlowed(Box::new(Limited::new(arm)), clock))

@@ -5,24 +5,28 @@
 //! the frames through [`crate::runtime::lab_camera::LabCamera`], and nothing of the world but
 //! what the lab file says.
 //!
-//! Two threads:
-//! - the caller's: the module emulator ([`Emulator::serve`]) receives each frame, advances the
-//!   world to the bus clock (`CLOCK_MONOTONIC`; the physics in steps of the simulator's period)
-//!   and answers at once;
+//! Three threads:
+//! - `slp-lab-world`: steps the world one physics step at a time (the simulator's period) to the
+//!   lab's clock and sleeps when it is there, as a real arm moves whether or not it is asked;
+//! - the caller's: receives each CAN frame and answers at once from the modules as the world
+//!   last left them (a frame meets the modules at most one physics step after it arrived: the
+//!   lab's answers wait for a step, never for the world to catch up);
 //! - `slp-lab-camera`: at the camera's rate, renders the newest view of the world (published by
 //!   the plant after every physics step) with the scenario's simulated camera and publishes it
 //!   on `slp/<instance>/lab/camera`, stamped with the view's time.
 //!
-//! The world runs in real time only if the machine can step it faster than real time; when it
-//! falls behind, the modules answer late (the driver sees ack timeouts) and the summary's
-//! `max_lag_ms` says by how much.
+//! The lab's clock is [`ScaledClock`] at [`ServeOptions::time_scale`] (`CLOCK_MONOTONIC` at 1);
+//! the bus must be on the same clock ([`slp_hal::lwa3::ScaledBus`] below 1). The world keeps up
+//! only if the machine steps it faster than that clock runs; the summary's `max_lag_ms` says
+//! how far it fell behind.
 
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use slp_hal::lwa3::{Bus, BusError, Emulator, EmulatorConfig, MotorTable};
-use slp_hal::{Camera, GrayFrame};
+use slp_hal::lwa3::{Bus, BusError, Emulator, EmulatorConfig, JointPlant, MotorTable};
+use slp_hal::{Camera, Clock, GrayFrame, ScaledClock};
 use slp_sim::scenario::Scenario;
 use slp_sim::{LabPlant, SceneReader, SimCamera};
 
@@ -108,10 +112,88 @@ pub enum ServeError {
     /// The bus failed.
     #[error("CAN bus: {0}")]
     Bus(#[from] BusError),
+    /// A time scale outside (0, 1].
+    #[error("time scale {0}: must be above 0 and at most 1")]
+    TimeScale(f64),
+    /// A thread of the lab panicked while it held the world.
+    #[error("a thread of the lab panicked while it held the world")]
+    Poisoned,
 }
 
-/// Serves `scenario`'s world on `bus` (e.g. a SocketCAN interface) and its camera on iceoryx2
-/// instance `names` until `shutdown` or `opts.duration`; then the world's truth.
+/// The world the lab's threads share: the module emulator over the rapier world, and whether a
+/// frame is waiting for an answer.
+struct World {
+    emulator: Mutex<Emulator<LabPlant>>,
+    answering: AtomicBool,
+}
+
+/// Steps the world one physics step at a time to `clock`'s time until `stop`, sleeping when it
+/// is there; the longest it fell behind, ns of `clock`.
+fn step_world(world: &World, clock: ScaledClock, stop: &AtomicBool) -> u64 {
+    let mut max_lag = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        // A frame waiting for an answer goes first (a mutex is not fair: a world catching up
+        // would take it back step after step).
+        while world.answering.load(Ordering::Acquire) {
+            std::thread::yield_now();
+        }
+        let emulator = &world.emulator;
+        let now = clock.now_ns();
+        let Ok(mut e) = emulator.lock() else {
+            return max_lag;
+        };
+        let t = e.now_ns();
+        let period = e.plant().period_ns().max(1);
+        if t < now {
+            e.advance_to((t + period).min(now));
+            max_lag = max_lag.max(now.saturating_sub(t + period));
+            continue;
+        }
+        drop(e);
+        // There: sleep to the next step's time.
+        let wake = clock.to_wall_ns(t + period);
+        let wall = slp_hal::MonotonicClock::read_ns();
+        if wake > wall {
+            std::thread::sleep(Duration::from_nanos(wake - wall));
+        }
+    }
+    max_lag
+}
+
+/// Answers each frame `bus` receives from the modules as the world last left them, until
+/// `stop`.
+fn answer_frames<B: Bus>(world: &World, bus: &mut B, stop: &AtomicBool) -> Result<(), ServeError> {
+    let mut pending = [slp_hal::lwa3::codec::Frame::default(); 2];
+    while !stop.load(Ordering::Relaxed) {
+        let Some(f) = bus.receive(1_000_000)? else {
+            continue;
+        };
+        let mut n = 0usize;
+        world.answering.store(true, Ordering::Release);
+        let locked = world.emulator.lock();
+        if let Ok(mut e) = locked {
+            let at = e.now_ns();
+            e.handle(at, &f, &mut |_, r| {
+                if n < pending.len() {
+                    pending[n] = *r;
+                    n += 1;
+                }
+            });
+        }
+        world.answering.store(false, Ordering::Release);
+        if n == 0 && world.emulator.is_poisoned() {
+            return Err(ServeError::Poisoned);
+        }
+        for r in &pending[..n] {
+            bus.send(r)?;
+        }
+    }
+    Ok(())
+}
+
+/// Serves `scenario`'s world on `bus` (e.g. a SocketCAN interface; on the clock of
+/// `opts.time_scale`, see the module docs) and its camera on iceoryx2 instance `names` until
+/// `shutdown` or `opts.duration`; then the world's truth.
 ///
 /// # Errors
 /// [`ServeError`]: a scenario the simulator refuses, a camera service that cannot be had, a bus
@@ -129,26 +211,34 @@ pub fn serve<B: Bus>(
         Some(m) => m,
         None => MotorTable::bundled().map_err(|e| ServeError::Motors(e.to_string()))?,
     };
-    let t0 = bus.now_ns();
+    let clock = ScaledClock::new(opts.time_scale).ok_or(ServeError::TimeScale(opts.time_scale))?;
+    let t0 = clock.now_ns();
     let (tap, reader) = slp_sim::scene_tap();
     let plant = LabPlant::new(sim).with_tap(tap, scenario, t0);
     let mut cfg = EmulatorConfig::lwa3(&robot.model.limits, &robot.q_home);
     cfg.watchdog_timeout_ns = opts.watchdog_ms.saturating_mul(1_000_000);
-    let mut emulator = Emulator::with_plant(cfg, t0, plant, Some(motors));
+    let emulator = Emulator::with_plant(cfg, t0, plant, Some(motors));
     let camera =
         SimCamera::for_scenario(scenario).map_err(|e| ServeError::Camera(e.to_string()))?;
     let node = create_node(names, "lab")?;
     let outlet = FrameOutlet::create(&node, names, topics::LAB_CAMERA)?;
 
+    let world = World {
+        emulator: Mutex::new(emulator),
+        answering: AtomicBool::new(false),
+    };
     let stop = AtomicBool::new(false);
     let started = Instant::now();
-    let (camera_frames, camera_failures, served) = std::thread::scope(|s| {
+    let (camera_frames, camera_failures, served, max_lag_ns) = std::thread::scope(|s| {
         let cam = std::thread::Builder::new()
             .name("slp-lab-camera".into())
             .spawn_scoped(s, || {
                 let fps = opts.fps * opts.time_scale;
                 publish_frames(scenario, camera, &reader, &outlet, fps, &stop)
             });
+        let stepper = std::thread::Builder::new()
+            .name("slp-lab-world".into())
+            .spawn_scoped(s, || step_world(&world, clock, &stop));
         let watch = s.spawn(|| {
             while !stop.load(Ordering::Relaxed) {
                 if shutdown.is_requested() || opts.duration.is_some_and(|d| started.elapsed() >= d)
@@ -158,22 +248,29 @@ pub fn serve<B: Bus>(
                 std::thread::sleep(Duration::from_millis(20));
             }
         });
-        let served = emulator.serve(bus, &stop);
+        let served = answer_frames(&world, bus, &stop);
         stop.store(true, Ordering::Relaxed);
         let _ = watch.join();
+        let lag = match stepper {
+            Ok(h) => h.join().unwrap_or(0),
+            Err(_) => 0,
+        };
         let (frames, failures) = match cam {
             Ok(h) => h.join().unwrap_or((0, 0)),
             Err(_) => (0, 0),
         };
-        (frames, failures, served)
+        (frames, failures, served, lag)
     });
     match served {
         // An in-process wire whose other end was dropped: the driver is done.
-        Ok(()) | Err(BusError::Disconnected) => {}
-        Err(e) => return Err(e.into()),
+        Ok(()) | Err(ServeError::Bus(BusError::Disconnected)) => {}
+        Err(e) => return Err(e),
     }
+    let emulator = world
+        .emulator
+        .into_inner()
+        .map_err(|_| ServeError::Poisoned)?;
     let frames_handled = emulator.frames_handled();
-    let emulator_lag_ns = emulator.max_serve_lag_ns();
     let sim = emulator.into_plant().into_sim();
     let poses = sim.box_poses();
     let tilts: Vec<f64> = (0..sim.num_boxes()).map(|i| sim.box_tilt_rad(i)).collect();
@@ -190,7 +287,7 @@ pub fn serve<B: Bus>(
         camera_frames,
         camera_failures,
         served_s: started.elapsed().as_secs_f64(),
-        max_lag_ms: emulator_lag_ns as f64 * 1e-6,
+        max_lag_ms: clock.to_wall_duration_ns(max_lag_ns) as f64 * 1e-6,
         boxes,
         moved_m,
         success,

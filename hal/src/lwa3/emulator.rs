@@ -300,8 +300,6 @@ pub struct Emulator<P: JointPlant = IdealServos> {
     plant_motors: Option<MotorTable>,
     /// What the plant's last step filled in (scratch: the modules take it at once).
     plant_joints: PlantJoints,
-    /// The longest time [`Self::serve`] spent advancing the dynamics to a frame's arrival, ns.
-    max_serve_lag_ns: u64,
 }
 
 impl Emulator {
@@ -367,7 +365,6 @@ impl<P: JointPlant> Emulator<P> {
             plant_next_ns,
             plant_motors: motors,
             plant_joints: PlantJoints::default(),
-            max_serve_lag_ns: 0,
         }
     }
 
@@ -392,13 +389,6 @@ impl<P: JointPlant> Emulator<P> {
     #[must_use]
     pub fn config(&self) -> &EmulatorConfig {
         &self.cfg
-    }
-
-    /// The longest time [`Self::serve`] spent advancing the dynamics before answering a frame
-    /// (on the bus clock), ns: how far a plant slower than real time made the answers late.
-    #[must_use]
-    pub fn max_serve_lag_ns(&self) -> u64 {
-        self.max_serve_lag_ns
     }
 
     /// Emulated time, ns.
@@ -605,8 +595,7 @@ impl<P: JointPlant> Emulator<P> {
 
     /// Serves the emulated chain on a real bus (e.g. SocketCAN) until `stop` is set: receives,
     /// advances the dynamics to the bus clock, replies at once (configured latencies are not
-    /// waited for here: the real bus has its own). How long advancing took at most is
-    /// [`Self::max_serve_lag_ns`].
+    /// waited for here: the real bus has its own).
     ///
     /// # Errors
     /// The first bus error.
@@ -620,8 +609,6 @@ impl<P: JointPlant> Emulator<P> {
             let got = bus.receive(1_000_000)?;
             let now = bus.now_ns();
             self.advance_to(now);
-            // A plant that steps slower than real time makes every answer late by this much.
-            self.max_serve_lag_ns = self.max_serve_lag_ns.max(bus.now_ns().saturating_sub(now));
             let Some(f) = got else { continue };
             let mut n = 0usize;
             self.handle(now, &f, &mut |_, r| {

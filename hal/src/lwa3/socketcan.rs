@@ -63,7 +63,14 @@ impl Bus for SocketCanBus {
         let f = CanFrame::new(id, frame.payload()).ok_or(BusError::Io {
             errno: libc::EINVAL,
         })?;
-        self.socket.write_frame(&f).map_err(|e| io(&e))
+        loop {
+            match self.socket.write_frame(&f) {
+                Ok(()) => return Ok(()),
+                // Interrupted by a signal before anything was queued: send again.
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(io(&e)),
+            }
+        }
     }
 
     fn receive(&mut self, timeout_ns: u64) -> Result<Option<Frame>, BusError> {
@@ -91,10 +98,13 @@ impl Bus for SocketCanBus {
                         BusError::ErrorFrame { class }
                     });
                 }
+                // A signal (SIGINT, SIGTERM) interrupting the wait is no bus error: wait on.
                 Err(e)
                     if matches!(
                         e.kind(),
-                        std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock
+                        std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::Interrupted
                     ) => {}
                 Err(e) => return Err(io(&e)),
             }
