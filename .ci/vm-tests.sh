@@ -184,14 +184,15 @@ echo "== in the VM: the simulated lab and the arm's stack as two processes over 
 # clock (LAB_SCALE times real time), and a reply may wait for a physics step that the emulated
 # CPU makes slow (so the driver waits 20 ms of that clock, 200 ms here, as `slp can bench`
 # above); the lab's summary is the world's truth at the end.
-# SLP_VM_MISSION=1 (set by hand, not in CI: about 20 minutes here) runs the whole mission on
-# one-box's lab file instead (`--camera sim-lab`).
+# SLP_VM_MISSION=1 (set by hand, not in CI: the better part of an hour) runs the whole mission
+# on one-box's lab file instead (`--camera sim-lab`), at half that time scale.
 LAB_SCALE=0.1
+[ "$SLP_VM_MISSION" = 1 ] && LAB_SCALE=0.05
 /bin/slp sim serve --can vcan0 --scenario one-box --time-scale $LAB_SCALE --fps 2 --watchdog-ms 1000 --json >/tmp/lab.json 2>/tmp/lab.log &
 lab=$!
 sleep 3
 if [ "$SLP_VM_MISSION" = 1 ]; then
-    /bin/slp run --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --ack-timeout-us 20000 --no-rt --camera sim-lab --lab /one-box-lab.toml --no-report --json >/tmp/arm.json 2>/tmp/arm.log
+    /bin/slp run --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --ack-timeout-us 20000 --no-rt --camera sim-lab --lab /one-box-lab.toml --no-report >/tmp/arm.json 2>/tmp/arm.log
 else
     /bin/slp run --scripted --backend lwa3 --can vcan0 --time-scale $LAB_SCALE --ack-timeout-us 20000 --no-rt --scenario one-box --json >/tmp/arm.json 2>/tmp/arm.log
 fi
