@@ -200,7 +200,7 @@ fn a_lab_file_is_checked_and_bad_ones_are_bad_input_naming_the_line() {
         ),
         (
             vec!["run", "--camera", "/dev/video9", "--no-report"],
-            "the simulator and the simulated lab render their own",
+            "in-process simulated lab render their own",
         ),
         (
             vec!["run", "--scripted", "--camera", "/dev/video9"],
