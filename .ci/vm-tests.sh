@@ -181,13 +181,12 @@ echo "== in the VM: the simulated lab and the arm's stack as two processes over 
 # `slp sim serve` serves one-box's world behind the modules on vcan0; beside it the LWA3 driver
 # pushes box 0 once through the control node (`slp run --scripted`, a lab's bring-up push).
 # Software emulation steps the world far slower than real time, so both run on one slowed
-# clock (LAB_SCALE times real time), and a reply may wait for a physics step that the emulated
-# CPU makes slow (so the driver waits 20 ms of that clock, 200 ms here, as `slp can bench`
-# above); the lab's summary is the world's truth at the end.
+# clock (LAB_SCALE times real time: the loop's 4 ms period is 80 ms here, room for a cycle's
+# replies that each may wait for a physics step the emulated CPU makes slow; the driver waits
+# 20 ms of that clock for each, 400 ms here); the lab's summary is the world's truth at the end.
 # SLP_VM_MISSION=1 (set by hand, not in CI: the better part of an hour) runs the whole mission
-# on one-box's lab file instead (`--camera sim-lab`), at half that time scale.
-LAB_SCALE=0.1
-[ "$SLP_VM_MISSION" = 1 ] && LAB_SCALE=0.05
+# on one-box's lab file instead (`--camera sim-lab`).
+LAB_SCALE=0.05
 /bin/slp sim serve --can vcan0 --scenario one-box --time-scale $LAB_SCALE --fps 2 --watchdog-ms 1000 --json >/tmp/lab.json 2>/tmp/lab.log &
 lab=$!
 sleep 3

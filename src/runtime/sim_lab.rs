@@ -10,7 +10,8 @@
 //!   lab's clock and sleeps when it is there, as a real arm moves whether or not it is asked;
 //! - the caller's: receives each CAN frame and answers at once from the modules as the world
 //!   last left them (a frame meets the modules at most one physics step after it arrived: the
-//!   lab's answers wait for a step, never for the world to catch up);
+//!   lab's answers wait for a step, never for the world to catch up; the world holds its next
+//!   step for a moment after an answer, so a driver's cycle of requests is answered through);
 //! - `slp-lab-camera`: at the camera's rate, renders the newest view of the world (published by
 //!   the plant after every physics step) with the scenario's simulated camera and publishes it
 //!   on `slp/<instance>/lab/camera`, stamped with the view's time.
@@ -21,7 +22,7 @@
 //! how far it fell behind.
 
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -125,7 +126,14 @@ pub enum ServeError {
 struct World {
     emulator: Mutex<Emulator<LabPlant>>,
     answering: AtomicBool,
+    /// When the last frame was answered, `CLOCK_MONOTONIC` ns.
+    answered_ns: AtomicU64,
 }
+
+/// How long after an answer the world waits before its next step, of the lab's time: the next
+/// request of the driver's cycle comes at once, and a step between two of them would make each
+/// wait for it (the world catches up once the cycle is through).
+const ANSWER_HOLD_NS: u64 = 300_000;
 
 /// Steps the world one physics step at a time to `clock`'s time until `stop`, sleeping when it
 /// is there; the longest it fell behind, ns of `clock`.
@@ -136,6 +144,15 @@ fn step_world(world: &World, clock: ScaledClock, stop: &AtomicBool) -> u64 {
         // would take it back step after step).
         while world.answering.load(Ordering::Acquire) {
             std::thread::yield_now();
+        }
+        let hold_until = world
+            .answered_ns
+            .load(Ordering::Acquire)
+            .saturating_add(clock.to_wall_duration_ns(ANSWER_HOLD_NS));
+        let wall = slp_hal::MonotonicClock::read_ns();
+        if wall < hold_until {
+            std::thread::sleep(Duration::from_nanos(hold_until - wall));
+            continue;
         }
         let emulator = &world.emulator;
         let now = clock.now_ns();
@@ -180,6 +197,9 @@ fn answer_frames<B: Bus>(world: &World, bus: &mut B, stop: &AtomicBool) -> Resul
                 }
             });
         }
+        world
+            .answered_ns
+            .store(slp_hal::MonotonicClock::read_ns(), Ordering::Release);
         world.answering.store(false, Ordering::Release);
         if n == 0 && world.emulator.is_poisoned() {
             return Err(ServeError::Poisoned);
@@ -226,6 +246,7 @@ pub fn serve<B: Bus>(
     let world = World {
         emulator: Mutex::new(emulator),
         answering: AtomicBool::new(false),
+        answered_ns: AtomicU64::new(0),
     };
     let stop = AtomicBool::new(false);
     let started = Instant::now();
