@@ -13,10 +13,12 @@
 //! The conversions are tested on sample buffers built in the tests (hand-encoded YUYV, JPEGs
 //! encoded in the test, truncated and random buffers); the folder camera on folders the tests
 //! write and through the camera conformance suite and the perception node (root `tests/`).
-//! **The V4L2 path has not been tried on a camera**: it is written against the `v4l` crate's API,
-//! compiles and is linted; nothing more is claimed.
-//! The output writer and the vivid loop run on vivid in the VM of `.ci/vm-tests.sh`
-//! (`tests/vivid_loopback.rs`, with GREY on both sides); its YUYV path is tested on buffers only.
+//! **The V4L2 path has not been tried on a physical camera.** On the kernel's vivid test driver,
+//! in the VM of `.ci/vm-tests.sh`, the capture side passes the camera conformance suite and feeds
+//! the perception node (root `tests/camera_conformance.rs`, `tests/camera_node.rs`), and the
+//! output writer and the vivid loop carry a rendered frame back to it unchanged
+//! (`tests/vivid_loopback.rs`, GREY on both sides); the output's YUYV path is tested on buffers
+//! only, and only the format vivid negotiates has been captured from a device.
 
 pub mod convert;
 mod folder;
