@@ -6,6 +6,9 @@
 //! the VM of `.ci/vm-tests.sh`; elsewhere (no device, or no `v4l2` feature) reported as skipped.
 #![allow(missing_docs, clippy::unwrap_used)]
 
+#[cfg(feature = "v4l2")]
+mod common;
+
 /// The loop on vivid's capture node `SLP_V4L2_DEVICE` (default `/dev/video0`) and its output
 /// node `SLP_V4L2_OUTPUT` (default `/dev/video1`, vivid's output when its capture is node 0).
 #[cfg(feature = "v4l2")]
@@ -16,7 +19,7 @@ mod v4l2 {
     use slp_hal::{Camera, GrayFrame};
     use slp_perception::cameras::{V4l2Camera, V4l2Config, V4l2Output, loop_output_to_capture};
     use slp_perception::{IdentifyConfig, identify};
-    use slp_sim::camera::{CameraModel, Renderer, Scene, SceneBox};
+    use slp_sim::camera::{CameraModel, Renderer, SceneBox};
     use slp_sim::scenario::Scenario;
 
     /// Centre, side and angle bounds: those of the sub-pixel sides on rendered frames
@@ -102,19 +105,7 @@ mod v4l2 {
         let s = Scenario::builtin("three-boxes").unwrap();
         let [w, h] = s.camera.resolution;
         let mut renderer = Renderer::new(&s.camera, &s.table, s.seed).unwrap();
-        let scene = Scene {
-            boxes: s
-                .boxes
-                .iter()
-                .map(|b| SceneBox {
-                    pose: b.start,
-                    size_m: b.size_m,
-                    base_z_m: 0.0,
-                })
-                .collect(),
-            pusher: None,
-            stamp_ns: 0,
-        };
+        let scene = crate::common::camera::start_scene(&s, 0);
         let mut rendered = GrayFrame::default();
         renderer.render(&scene, &mut rendered);
         let truth: Vec<Truth> = scene
