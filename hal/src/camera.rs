@@ -33,6 +33,18 @@ pub struct GrayFrame {
     pub pixels: Vec<u8>,
 }
 
+impl GrayFrame {
+    /// Makes this frame a copy of `other`, reusing its pixel buffer (a derived `clone_from`
+    /// would allocate a new one).
+    pub fn copy_from(&mut self, other: &GrayFrame) {
+        self.width_px = other.width_px;
+        self.height_px = other.height_px;
+        self.stamp_ns = other.stamp_ns;
+        self.pixels.clear();
+        self.pixels.extend_from_slice(&other.pixels);
+    }
+}
+
 /// A camera that delivers grey images.
 ///
 /// Errors say what went wrong through [`Error::kind`], which generic code (the perception node)

@@ -180,12 +180,7 @@ impl Camera for LabCamera {
         loop {
             self.drain()?;
             if self.have && self.newest.stamp_ns >= not_before_ns {
-                // Field by field: a derived `clone_from` would reallocate the pixels.
-                frame.width_px = self.newest.width_px;
-                frame.height_px = self.newest.height_px;
-                frame.stamp_ns = self.newest.stamp_ns;
-                frame.pixels.clear();
-                frame.pixels.extend_from_slice(&self.newest.pixels);
+                frame.copy_from(&self.newest);
                 return Ok(());
             }
             let elapsed = start.elapsed();
