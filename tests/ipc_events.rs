@@ -99,6 +99,7 @@ fn the_control_node_stamps_every_trajectory_along_its_path() {
             max_ticks: 60_000_000_000 / period_ns,
             settle_ticks: 100_000_000 / period_ns,
         },
+        watchdog: slp_control::runner::Watchdog::default(),
         first_trajectory_timeout: Duration::from_secs(30),
         freeze_when_settled: false,
         scene: None,

@@ -34,7 +34,12 @@ fn a_push_through_the_driver_moves_the_served_labs_box_and_its_camera_shows_it_m
     let mut device = ScaledBus::new(device, clock);
     let shutdown = Shutdown::new();
 
-    let robot = Robot::for_scenario(&scenario, None).unwrap();
+    let robot = Robot::for_scenario(
+        &scenario,
+        &slp::runtime::config::StackConfig::default(),
+        None,
+    )
+    .unwrap();
     let mut cfg = Lwa3Config::new(robot.model.joint_names(), robot.model.limits);
     // Two threads of a loaded test machine stand in for two processes: a reply may wait for
     // the scheduler longer than on a CAN bus.

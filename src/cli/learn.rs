@@ -131,6 +131,10 @@ pub struct LearnArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The stack's configuration file (as `slp run --config`): the controller, IK, loop,
+    /// force estimate, and the mass guess of `[executor]`.
+    #[arg(long, value_name = "FILE", value_parser = crate::cli::parse_config, conflicts_with = "from")]
+    pub config: Option<Box<crate::runtime::config::StackConfig>>,
     /// Fit the estimator to this push log (JSON Lines, `../shared/docs/push-log.md`) instead
     /// of pushing in the simulator: per push the prediction, its error and what was learned.
     #[arg(long, value_name = "FILE.jsonl", conflicts_with_all = ["scenario", "box_id", "pushes", "seed"])]
@@ -319,12 +323,14 @@ fn learn_loop(
     args: &LearnArgs,
     timeout: std::time::Duration,
 ) -> Result<Learned, NodeError> {
+    let config = args.config.as_deref().cloned().unwrap_or_default();
+    let mass_guess_kg = config.executor.mass_guess_kg;
     let node = crate::runtime::ipc::create_node(names, "planner")?;
     let Prepared {
         mut world,
         residual,
         ..
-    } = prepare(&node, &scenario.lab(), names, shutdown, timeout)?;
+    } = prepare(&node, &scenario.lab(), names, shutdown, timeout, &config)?;
     let plan_err = |e: &dyn std::fmt::Display| NodeError::Plan {
         message: e.to_string(),
     };
@@ -339,15 +345,16 @@ fn learn_loop(
     // Mass unknown to the robot: a nominal guess (the kinematics do not depend on it).
     let mut model = match EstimatorKind::from(args.estimator) {
         EstimatorKind::Friction => Learner::Friction(Box::new(
-            LearnedFriction::for_box(size, 0.4, Noise::default()).map_err(|e| plan_err(&e))?,
+            LearnedFriction::for_box(size, mass_guess_kg, Noise::default())
+                .map_err(|e| plan_err(&e))?,
         )),
         kind => Learner::Viscous(
-            LearnedViscous::for_box(kind, size.length_m, size.width_m, 0.4)
+            LearnedViscous::for_box(kind, size.length_m, size.width_m, mass_guess_kg)
                 .map_err(|e| plan_err(&e))?,
             kind,
         ),
     };
-    let reach = IkReach::new(world.model(), args.seed.unwrap_or(scenario.seed))
+    let reach = IkReach::configured(world.model(), &config, args.seed.unwrap_or(scenario.seed))
         .with_heights(push_z, safe_z);
     let table = Table {
         center_m: scenario.table.center,
@@ -550,6 +557,7 @@ pub fn learn(args: &LearnArgs) -> Result<LearnReport, Result<String, NodeError>>
     let opts = RunOptions {
         rig: crate::runtime::rig::RigOptions {
             seed: args.seed,
+            config: args.config.as_deref().cloned().unwrap_or_default(),
             ..crate::runtime::rig::RigOptions::default()
         },
         ..RunOptions::default()

@@ -25,6 +25,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use slp_sim::scenario::{LabScenario, Scenario};
 
+use crate::runtime::config::StackConfig;
+
 /// Exit status: the goal was not reached.
 pub const EXIT_NOT_REACHED: u8 = 1;
 /// Exit status: bad input (arguments, files).
@@ -95,6 +97,16 @@ enum Command {
         /// `slp run --lab` reads).
         #[arg(long)]
         lab: bool,
+    },
+    /// The stack's configuration file (`--config FILE` of `slp run`, `track`, `node` and
+    /// `learn`): print every key at its default with its documentation, or check a file.
+    Config {
+        /// Write a complete configuration file of the defaults, every key documented, on stdout.
+        #[arg(long, conflicts_with = "check", required_unless_present = "check")]
+        print_defaults: bool,
+        /// Check a configuration file: exit 0, or 2 with the error (key and line) on stderr.
+        #[arg(long, value_name = "FILE")]
+        check: Option<std::path::PathBuf>,
     },
     /// Run one node of the stack (control, planner or perception) in this process; the others
     /// run in their own, linked by iceoryx2 under slp/<instance>/.
@@ -177,6 +189,60 @@ fn check(file: &std::path::Path, lab: bool) -> ExitCode {
     }
 }
 
+/// `slp config --check FILE`.
+fn check_config(file: &std::path::Path) -> ExitCode {
+    match StackConfig::load(file) {
+        Ok(cfg) => {
+            let changed = changed_keys(&cfg);
+            println!(
+                "{}: ok ({} key(s) off their defaults{}{})",
+                file.display(),
+                changed.len(),
+                if changed.is_empty() { "" } else { ": " },
+                changed.join(", ")
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("slp: {e}");
+            ExitCode::from(EXIT_BAD_INPUT)
+        }
+    }
+}
+
+/// The `section.key`s of `cfg` that differ from the defaults.
+fn changed_keys(cfg: &StackConfig) -> Vec<String> {
+    let (Ok(serde_json::Value::Object(now)), Ok(serde_json::Value::Object(default))) = (
+        serde_json::to_value(cfg),
+        serde_json::to_value(StackConfig::default()),
+    ) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (section, values) in &now {
+        let (Some(values), Some(defaults)) = (values.as_object(), default[section].as_object())
+        else {
+            continue;
+        };
+        for (key, v) in values {
+            if defaults.get(key) != Some(v) {
+                out.push(format!("{section}.{key}"));
+            }
+        }
+    }
+    out
+}
+
+/// `--config FILE` of the commands that run the stack.
+///
+/// # Errors
+/// The file's error (its line and key), as clap prints it.
+pub(crate) fn parse_config(s: &str) -> Result<Box<StackConfig>, String> {
+    StackConfig::load(std::path::Path::new(s))
+        .map(Box::new)
+        .map_err(|e| e.to_string())
+}
+
 /// Parses the command line and runs the command: what the `slp` binary does.
 #[must_use]
 pub fn main() -> ExitCode {
@@ -216,6 +282,14 @@ pub fn main() -> ExitCode {
         Command::Sim(c) => sim::run(&c),
         Command::Perceive(args) => perceive::run(&args),
         Command::Check { file, lab } => check(&file, lab),
+        Command::Config {
+            print_defaults: _,
+            check: Some(file),
+        } => check_config(&file),
+        Command::Config { .. } => {
+            print!("{}", StackConfig::defaults_toml());
+            ExitCode::SUCCESS
+        }
     };
     exit_after_signal(code, crate::runtime::ipc::shutdown::signal_received())
 }

@@ -48,6 +48,9 @@ pub struct CommonArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The stack's configuration file (as `slp run --config`; give every node the same).
+    #[arg(long, value_name = "FILE", value_parser = crate::cli::parse_config)]
+    pub config: Option<Box<crate::runtime::config::StackConfig>>,
 }
 
 /// What the control node does after the planner's push.
@@ -157,6 +160,7 @@ fn options(common: &CommonArgs) -> Result<NodeOptions, String> {
     Ok(NodeOptions {
         rig: RigOptions {
             seed: common.seed,
+            config: common.config.as_deref().cloned().unwrap_or_default(),
             ..RigOptions::default()
         },
         instance: common.instance.clone(),
@@ -221,12 +225,11 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
             let names = Names::new(&opts.instance).map_err(|e| Err(e.into()))?;
             let mopts = mission::MissionOptions {
                 peer_timeout: opts.peer_timeout,
-                exec: {
-                    let mut e = slp_planner::executor::ExecConfig::default();
-                    e.rrt.seed = opts.rig.seed.unwrap_or(s.seed);
-                    e.estimator = estimator.for_mission().map_err(Ok)?;
-                    e
-                },
+                exec: opts.rig.config.exec_config(
+                    opts.rig.seed.unwrap_or(s.seed),
+                    estimator.for_mission().map_err(Ok)?,
+                ),
+                config: opts.rig.config.clone(),
                 progress: true,
                 faults: opts.faults.clone(),
             };

@@ -38,6 +38,7 @@ use slp_sim::{Scene, Sim, SimArm, SimCamera, SimConfig};
 
 use crate::cli::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
 use crate::runtime::calibration::{calibration_plane_z_m, calibration_targets};
+use crate::runtime::config::StackConfig;
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
 
 /// The perception accuracy targets: centre 2 mm, heading 1 degree, sides 3 mm.
@@ -387,7 +388,7 @@ impl Rig {
     fn new(scenario: &Scenario) -> Result<Self> {
         let model = model_with_pusher(scenario.pusher.radius_m)?;
         let kin = Kinematics::new(&model);
-        let ik = seeded_ik(&model, scenario.seed);
+        let ik = seeded_ik(&model, &StackConfig::default(), scenario.seed);
         let start = IkTarget {
             position_m: nalgebra::Vector3::new(
                 0.30,

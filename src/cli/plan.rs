@@ -297,7 +297,16 @@ fn case_report(path: &std::path::Path, seeds: u64) -> Result<BenchPlanReport, St
     };
     let failed: crate::runtime::run::FailedPlanning = serde_json::from_value(failed.clone())
         .map_err(|e| format!("{shown}: `failed_planning` is not a planning case: {e}"))?;
-    let reach = failed.reach.build().map_err(|e| format!("{shown}: {e}"))?;
+    // The run's IK (its configuration, the defaults in a report without one).
+    let config: crate::runtime::config::StackConfig = match run.get("config") {
+        Some(c) => serde_json::from_value(c.clone())
+            .map_err(|e| format!("{shown}: `config` is not a stack configuration: {e}"))?,
+        None => crate::runtime::config::StackConfig::default(),
+    };
+    let reach = failed
+        .reach
+        .build(&config)
+        .map_err(|e| format!("{shown}: {e}"))?;
     let case = &failed.case;
     let first = case.rrt.seed;
     let m = measure(0..seeds, |k| {

@@ -9,6 +9,7 @@ use slp_planner::executor::StopReason;
 use slp_sim::scenario::{LabScenario, Scenario};
 
 use super::{EXIT_BAD_INPUT, EXIT_FAULT, EXIT_NOT_REACHED};
+use crate::runtime::config::StackConfig;
 use crate::runtime::lab_camera::CameraSpec;
 use crate::runtime::nodes::mission::MissionOutcome;
 use crate::runtime::rig::{BackendSpec, CAN_EMULATED, CAN_SIM_LAB, RigOptions, SIM_LAB_LOCKSTEP};
@@ -56,6 +57,10 @@ pub(crate) struct TrackArgs {
     /// halts the arm, microseconds of the arm's clock (default 5000).
     #[arg(long, value_name = "US", value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     ack_timeout_us: Option<u64>,
+    /// The stack's configuration file: gains, IK, loop, watchdog, force, hinge detector,
+    /// executor and planner (`slp config --print-defaults` writes every key with its default).
+    #[arg(long, value_name = "FILE", value_parser = crate::cli::parse_config)]
+    pub(crate) config: Option<Box<StackConfig>>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -267,6 +272,7 @@ fn track_options(args: &TrackArgs) -> RigOptions {
         spin_us: args.spin_us,
         time_scale: args.time_scale,
         ack_timeout_ns: args.ack_timeout_us.map(|us| us * 1_000),
+        config: args.config.as_deref().cloned().unwrap_or_default(),
         backend: match args.backend {
             BackendArg::Sim => BackendSpec::Sim,
             BackendArg::Lwa3 => BackendSpec::Lwa3 {

@@ -13,6 +13,7 @@
 //! The command-line layer (`crate::cli`) depends on this layer, never the reverse.
 
 pub mod calibration;
+pub mod config;
 pub mod faults;
 pub mod ipc;
 pub mod lab_camera;

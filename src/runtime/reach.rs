@@ -26,12 +26,13 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 
 use nalgebra::Vector3;
-use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+use slp_control::RobotModel;
+use slp_control::ik::{IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
-use slp_control::{ControllerConfig, RobotModel};
 use slp_hal::JointVec;
 use slp_planner::{Annulus, Reach};
 
+use crate::runtime::config::StackConfig;
 use crate::runtime::pushes::push_height_m;
 use crate::runtime::rig::safe_height_m;
 
@@ -80,16 +81,17 @@ impl IkReach {
     /// [`RING_HEADINGS_RAD`]): some tens of milliseconds.
     #[must_use]
     pub fn new(model: &RobotModel, seed: u64) -> Self {
+        Self::configured(model, &StackConfig::default(), seed)
+    }
+
+    /// The same with the IK and the controller's safety margin of `config` (`[ik]`,
+    /// `[controller]`), as the mission's controller has them.
+    #[must_use]
+    pub fn configured(model: &RobotModel, config: &StackConfig, seed: u64) -> Self {
         let kin = Kinematics::new(model);
         let radius_m = kin.pusher_radius_m();
-        let ik = IkSolver::new(
-            kin,
-            IkConfig {
-                seed,
-                ..IkConfig::default()
-            },
-        );
-        let safety = ControllerConfig::default().safety;
+        let ik = IkSolver::new(kin, config.ik_config(seed));
+        let safety = config.controller_config(None).safety;
         let mut reach = Self {
             push_z_m: push_height_m(radius_m),
             safe_z_m: safe_height_m([0.0, 0.0, DEFAULT_BOX_HEIGHT_M], radius_m),

@@ -5,7 +5,7 @@
 //! in [`Rig::drive`]: the caller writes one [`ArmUser`], generic over the arm and its clock.
 
 use slp_control::RobotModel;
-use slp_control::ik::{IkConfig, IkSolver, IkTarget};
+use slp_control::ik::{IkSolver, IkTarget};
 use slp_control::kinematics::Kinematics;
 use slp_hal::lwa3::{
     BusClock, EmulatedBus, EmulatedPacing, EmulatorConfig, Fault, JointPlant, Lwa3, Lwa3Config,
@@ -18,6 +18,7 @@ use slp_hal::{
 use slp_sim::scenario::{LabScenario, Scenario};
 use slp_sim::{LabPlant, SceneReader, Sim, SimArm, SimConfig};
 
+use crate::runtime::config::StackConfig;
 use crate::runtime::faults::{FaultSpec, KNOCK_SPEED_M_S, KNOCK_TURN_RAD_S, at_ns};
 
 /// The rate the LWA3 driver streams at: under the bus limit of about 500-600 Hz for seven
@@ -98,6 +99,8 @@ pub struct RigOptions {
     pub time_scale: f64,
     /// The LWA3 driver's ack timeout, ns of the arm's clock; `None`: the driver's default (5 ms).
     pub ack_timeout_ns: Option<u64>,
+    /// The stack's tunables (`--config FILE`).
+    pub config: StackConfig,
 }
 
 impl Default for RigOptions {
@@ -111,6 +114,7 @@ impl Default for RigOptions {
             motors: None,
             time_scale: 1.0,
             ack_timeout_ns: None,
+            config: StackConfig::default(),
         }
     }
 }
@@ -175,28 +179,37 @@ pub struct Robot {
 }
 
 impl Robot {
-    /// The robot of `scenario`, IK seeded with `seed` (the scenario's when `None`).
+    /// The robot of `scenario`, IK configured by `config` and seeded with `seed` (the
+    /// scenario's when `None`).
     ///
     /// # Errors
     /// [`RigError::NoBox`], [`RigError::Model`], [`RigError::NoHome`].
-    pub fn for_scenario(scenario: &Scenario, seed: Option<u64>) -> Result<Self, RigError> {
-        Self::for_lab(&scenario.lab(), seed)
+    pub fn for_scenario(
+        scenario: &Scenario,
+        config: &StackConfig,
+        seed: Option<u64>,
+    ) -> Result<Self, RigError> {
+        Self::for_lab(&scenario.lab(), config, seed)
     }
 
-    /// The robot of a table known as `lab` tells it, IK seeded with `seed` (the file's when
-    /// `None`); the home configuration towards box 0's start, or its goal where the file gives
-    /// no start.
+    /// The robot of a table known as `lab` tells it, IK configured by `config` and seeded with
+    /// `seed` (the file's when `None`); the home configuration towards box 0's start, or its
+    /// goal where the file gives no start.
     ///
     /// # Errors
     /// As [`Self::for_scenario`].
-    pub fn for_lab(lab: &LabScenario, seed: Option<u64>) -> Result<Self, RigError> {
+    pub fn for_lab(
+        lab: &LabScenario,
+        config: &StackConfig,
+        seed: Option<u64>,
+    ) -> Result<Self, RigError> {
         let Some(box0) = lab.boxes.first() else {
             return Err(RigError::NoBox {
                 scenario: lab.name.clone(),
             });
         };
         let model = model_with_pusher(lab.pusher.radius_m)?;
-        let ik = seeded_ik(&model, seed.unwrap_or(lab.seed));
+        let ik = seeded_ik(&model, config, seed.unwrap_or(lab.seed));
         let q_home = home_configuration(
             &ik,
             &box0.start.unwrap_or(box0.goal),
@@ -218,16 +231,11 @@ pub fn model_with_pusher(radius_m: f64) -> Result<RobotModel, RigError> {
         })
 }
 
-/// The controller's IK solver for `model`, its restarts seeded with `seed`.
+/// The controller's IK solver for `model`, configured by `config`'s `[ik]`, its restarts seeded
+/// with `seed`.
 #[must_use]
-pub fn seeded_ik(model: &RobotModel, seed: u64) -> IkSolver {
-    IkSolver::new(
-        Kinematics::new(model),
-        IkConfig {
-            seed,
-            ..IkConfig::default()
-        },
-    )
+pub fn seeded_ik(model: &RobotModel, config: &StackConfig, seed: u64) -> IkSolver {
+    IkSolver::new(Kinematics::new(model), config.ik_config(seed))
 }
 
 /// A start configuration: the pusher at a safe height over the segment from the base to the box,
@@ -474,7 +482,7 @@ impl Rig {
         faults: &[FaultSpec],
         scene_tap: bool,
     ) -> Result<(Self, SimExtras), RigError> {
-        let robot = Robot::for_scenario(scenario, opts.seed)?;
+        let robot = Robot::for_scenario(scenario, &opts.config, opts.seed)?;
         let mut extras = SimExtras::default();
         let mut start_pose = None;
         let built = match &opts.backend {
@@ -529,7 +537,7 @@ impl Rig {
                 });
             }
         };
-        let robot = Robot::for_lab(lab, opts.seed)?;
+        let robot = Robot::for_lab(lab, &opts.config, opts.seed)?;
         let built = socketcan(&robot, can, opts, faults)?;
         Ok(Self {
             robot,
@@ -832,7 +840,7 @@ mod tests {
     fn a_scenario_without_boxes_has_no_home_to_start_from() {
         let mut s = Scenario::builtin("one-box").unwrap();
         s.boxes.clear();
-        let e = Robot::for_scenario(&s, None).unwrap_err();
+        let e = Robot::for_scenario(&s, &StackConfig::default(), None).unwrap_err();
         assert_eq!(e, RigError::NoBox { scenario: s.name });
     }
 

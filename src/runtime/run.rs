@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use slp_hal::PlanarPose;
-use slp_planner::executor::{ExecConfig, StopReason};
+use slp_planner::executor::StopReason;
 use slp_planner::{BoxSize, pose_error};
 use slp_sim::scenario::{LabScenario, Scenario};
 
@@ -178,6 +178,8 @@ pub struct RunReport {
     /// plan --case` plans it again).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub failed_planning: Option<FailedPlanning>,
+    /// The stack's configuration the run had (the defaults, or as `--config FILE` set it).
+    pub config: crate::runtime::config::StackConfig,
 }
 
 /// A planning problem a run ended on, and the reach it was planned with.
@@ -267,12 +269,8 @@ pub fn run(site: Site<'_>, opts: &RunOptions) -> Result<(RunReport, MissionOutco
     let seed = opts.rig.seed.unwrap_or(site.seed());
     let mopts = MissionOptions {
         peer_timeout: opts.peer_timeout,
-        exec: {
-            let mut e = ExecConfig::default();
-            e.rrt.seed = seed;
-            e.estimator = opts.estimator;
-            e
-        },
+        exec: opts.rig.config.exec_config(seed, opts.estimator),
+        config: opts.rig.config.clone(),
         progress: opts.progress,
         faults: opts.faults.clone(),
     };
@@ -375,6 +373,7 @@ fn start_recorder(
         seed,
         opts.peer_timeout,
         &opts.faults,
+        &opts.rig.config,
     );
     crate::runtime::record::start(names, spec, meta)
         .map(Some)
@@ -543,10 +542,7 @@ pub fn run_stack<T: Send + 'static>(
 /// fed nothing yet.
 fn mission_detector(outcome: &MissionOutcome) -> slp_perception::hinge::HingeDetector {
     let n = outcome.exec.first_observation.len();
-    let mut det = slp_perception::hinge::HingeDetector::new(
-        n,
-        crate::runtime::nodes::mission::hinge_config(),
-    );
+    let mut det = slp_perception::hinge::HingeDetector::new(n, outcome.config.hinge_config());
     for (i, s) in outcome.measured_sizes_m.iter().enumerate().take(n) {
         det.set_box_size(i, [s[0], s[1]]);
     }
@@ -721,5 +717,6 @@ pub fn build_report(
             reach: outcome.reach,
             case: (**c).clone(),
         }),
+        config: outcome.config.clone(),
     }
 }

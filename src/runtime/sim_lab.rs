@@ -225,7 +225,13 @@ pub fn serve<B: Bus>(
     opts: &ServeOptions,
     shutdown: &Shutdown,
 ) -> Result<ServeSummary, ServeError> {
-    let robot = Robot::for_scenario(scenario, opts.seed)?;
+    // The world's arm starts where a default stack would put it: the plant knows nothing of the
+    // stack's configuration.
+    let robot = Robot::for_scenario(
+        scenario,
+        &crate::runtime::config::StackConfig::default(),
+        opts.seed,
+    )?;
     let sim = world(scenario, &robot, &[])?;
     let motors = match opts.motors {
         Some(m) => m,

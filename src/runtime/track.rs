@@ -182,7 +182,7 @@ pub fn track(scenario: &Scenario, opts: &RigOptions) -> Result<(TrackReport, Run
         bail!("scenario {} has no box to push", scenario.name);
     };
     let (rig, _) = Rig::build(scenario, opts, &[], false)?;
-    let cfg = ControllerConfig::default();
+    let cfg = opts.config.controller_config(None);
     let radius_m = scenario.pusher.radius_m;
     let robot = &rig.robot;
     let ScriptedPush { edge, checked, .. } = plan_scripted_push(
@@ -223,6 +223,7 @@ pub fn track(scenario: &Scenario, opts: &RigOptions) -> Result<(TrackReport, Run
         edge,
         checked,
         pacing,
+        watchdog: opts.config.watchdog(),
         spin_us: opts.spin_us,
     };
     let wall = Instant::now();
@@ -253,6 +254,7 @@ struct ScriptedRun {
     edge: &'static str,
     checked: CheckedTrajectory,
     pacing: Pacing,
+    watchdog: Watchdog,
     spin_us: u64,
 }
 
@@ -269,7 +271,7 @@ impl ArmUser for ScriptedRun {
         if !realtime {
             // The simulator and the emulated modules start at the home pose.
             let controller = Controller::new(self.ik, self.cfg, &self.q_home);
-            let pacing = (self.pacing, Watchdog::default());
+            let pacing = (self.pacing, self.watchdog);
             let (arm, summary) = drive(arm, clock, controller, self.checked, pacing)?;
             return Ok((
                 summary,
@@ -291,7 +293,7 @@ impl ArmUser for ScriptedRun {
             size_m: self.size_m,
             radius_m: self.radius_m,
         };
-        let pacing = (pacing, Watchdog::default());
+        let pacing = (pacing, self.watchdog);
         let (summary, push) =
             push_from_where_it_is(arm, clock, self.ik, self.cfg, &target, pacing)?;
         Ok((summary, push.edge, push.checked.report.time_scale, None))

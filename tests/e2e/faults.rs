@@ -288,15 +288,15 @@ fn a_camera_gone_dark_stops_the_mission_with_a_fault_after_three_asks_of_three_l
             run_sim_perception_with_faults(&n, &st, &s, None, Duration::from_secs(2), &dark, s.seed)
         })
     };
-    let mut exec = slp_planner::ExecConfig::default();
-    exec.rrt.seed = scenario.seed;
+    let config = slp::runtime::config::StackConfig::default();
     let mission = run_mission(
         &scenario.lab(),
         &names,
         &stop,
         &MissionOptions {
             peer_timeout: Duration::from_secs(60),
-            exec,
+            exec: config.exec_config(scenario.seed, slp_planner::EstimatorKind::Rls),
+            config,
             progress: false,
             faults: Vec::new(),
         },

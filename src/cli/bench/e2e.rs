@@ -45,10 +45,9 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{CallbackProgression, PortFactory, SignalHandlingMode, WaitSetBuilder};
 use serde::{Deserialize, Serialize};
 use slp_control::Trajectory;
-use slp_control::controller::ControllerConfig;
 use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
-use slp_control::runner::{Pacing, RunnerConfig};
+use slp_control::runner::Pacing;
 use slp_hal::{Arm, CartesianWaypoint, JointVec, MonotonicClock};
 
 use super::error::{BenchError, peer_err, setup_err};
@@ -269,21 +268,20 @@ pub fn run_e2e(a: &E2eArgs, launcher: &E2eLauncher) -> Result<E2eRun, BenchError
     let stamps = Stamps::new(1 << 16);
     let (arm, clock, ik, q_home) = stamped_sim_arm(&scenario, stamps.clone())?;
     let period_ns = arm.info().period_ns();
+    let defaults = crate::runtime::config::StackConfig::default();
     let setup = ControlSetup {
         clock,
         ik: ik.clone(),
-        cfg: ControllerConfig::default(),
-        runner: RunnerConfig {
-            pacing: Pacing::Realtime {
+        // The stack as it runs without a configuration file.
+        cfg: defaults.controller_config(None),
+        runner: defaults.runner_config(
+            Pacing::Realtime {
                 spin_ns: a.spin_us * 1_000,
                 rt: RtRequest::none(),
             },
             period_ns,
-            status_every: 1,
-            // A safety net: an hour.
-            max_ticks: 3_600_000_000_000 / period_ns.max(1),
-            settle_ticks: 500_000_000 / period_ns.max(1),
-        },
+        ),
+        watchdog: defaults.watchdog(),
         first_trajectory_timeout: Duration::from_secs(30),
         freeze_when_settled: false,
         scene: None,

@@ -9,6 +9,7 @@ use slp_control::ik::IkSolver;
 use slp_hal::{Arm, ArmCommand, ArmInfo, ArmState, JointVec, Lifecycle, Limited, MonotonicClock};
 
 use super::error::{BenchError, setup_err};
+use crate::runtime::config::StackConfig;
 
 /// Wall-clock stamps of the control thread's HAL calls, one slot per tick (a ring).
 ///
@@ -178,8 +179,8 @@ impl<A: Arm> Arm for StampedArm<A> {
 pub(super) fn arm_setup(
     scenario: &slp_sim::scenario::Scenario,
 ) -> Result<(RobotModel, IkSolver, JointVec), BenchError> {
-    let robot =
-        crate::runtime::rig::Robot::for_scenario(scenario, None).map_err(|e| setup_err(&e))?;
+    let robot = crate::runtime::rig::Robot::for_scenario(scenario, &StackConfig::default(), None)
+        .map_err(|e| setup_err(&e))?;
     Ok((robot.model, robot.ik, robot.q_home))
 }
 

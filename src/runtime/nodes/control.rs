@@ -24,7 +24,9 @@ use iceoryx2::prelude::{CallbackProgression, PortFactory, SignalHandlingMode, Wa
 use slp_control::Controller;
 use slp_control::controller::{ControllerConfig, StepOutput, check_trajectory};
 use slp_control::ik::IkSolver;
-use slp_control::runner::{Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, RunnerStatus};
+use slp_control::runner::{
+    Pacing, RunSummary, Runner, RunnerCommand, RunnerConfig, RunnerStatus, Watchdog,
+};
 use slp_hal::{Arm, ArmState, Clock, ScaledClock};
 use slp_sim::SceneReader;
 
@@ -67,6 +69,8 @@ pub struct ControlSetup<K: Clock> {
     pub cfg: ControllerConfig,
     /// Runner settings.
     pub runner: RunnerConfig,
+    /// The loop's watchdog on the arm.
+    pub watchdog: Watchdog,
     /// Lockstep only: how long to wait for the first trajectory before the loop starts (a
     /// lockstep loop waiting would only burn simulated time).
     pub first_trajectory_timeout: Duration,
@@ -424,6 +428,7 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     let wall = Instant::now();
     let handle = Runner::new(arm, setup.clock, controller, setup.runner)
         .with_wall_clock(pace)
+        .watchdog(setup.watchdog)
         .freeze_when_settled(setup.freeze_when_settled)
         .spawn(commands, sink)
         .map_err(|e| NodeError::Thread {

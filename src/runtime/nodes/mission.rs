@@ -26,6 +26,7 @@ use slp_planner::executor::{
 };
 use slp_planner::{BoxSize, PlanStep, Problem, Table, Tolerance};
 
+use crate::runtime::config::{StackConfig, force};
 use crate::runtime::faults::BadTrajectoryKind;
 use crate::runtime::pushes::{
     self, PUSH_ABOVE_RADIUS_M, TRANSIT_SPEED_M_S, VERTICAL_SPEED_M_S, push_height_m,
@@ -58,8 +59,11 @@ pub const PARK_M: [f64; 3] = [0.22, 0.0, 0.28];
 pub struct MissionOptions {
     /// How long to wait for a peer, and for a status while the arm moves.
     pub peer_timeout: Duration,
-    /// The executor's settings (push budget, replanning, RRT seed).
+    /// The executor's settings: `config`'s executor and planner with the run's seed and
+    /// estimator (the push budget is the scenario's).
     pub exec: ExecConfig,
+    /// The stack's tunables: the force estimate, the hinge detector, the reach's IK.
+    pub config: StackConfig,
     /// Print progress lines on stderr.
     pub progress: bool,
     /// Faults to inject (`--fault`): the planner takes `bad-trajectory`.
@@ -99,6 +103,9 @@ pub struct MissionOutcome {
     /// The pushes, as a push log records them (`pushes.jsonl` of the report directory).
     #[serde(skip)]
     pub push_log: Vec<LoggedPush>,
+    /// The stack's tunables the mission ran with (the report records them).
+    #[serde(skip)]
+    pub config: StackConfig,
 }
 
 /// How a mission's [`IkReach`] was made (the LWA3 model's IK at these heights, with this
@@ -114,12 +121,12 @@ pub struct ReachSpec {
 }
 
 impl ReachSpec {
-    /// The reach.
+    /// The reach, with the IK of `config` (the run's).
     ///
     /// # Errors
     /// The LWA3 model does not load (a build defect), or the heights are not a push height
     /// above the table with a travel height no lower.
-    pub fn build(&self) -> Result<IkReach, String> {
+    pub fn build(&self, config: &StackConfig) -> Result<IkReach, String> {
         let (p, t) = (self.push_z_m, self.safe_z_m);
         if !(p.is_finite() && t.is_finite() && p > 0.0 && t >= p) {
             return Err(format!(
@@ -127,7 +134,8 @@ impl ReachSpec {
             ));
         }
         let model = slp_control::RobotModel::lwa3().map_err(|e| e.to_string())?;
-        Ok(IkReach::new(&model, self.seed).with_heights(self.push_z_m, self.safe_z_m))
+        Ok(IkReach::configured(&model, config, self.seed)
+            .with_heights(self.push_z_m, self.safe_z_m))
     }
 }
 
@@ -140,21 +148,29 @@ struct ForceSampler {
     contact_s: (f64, f64),
     baseline: Vec<slp_hal::ArmState>,
     averager: slp_control::dynamics::PushForceAverager,
+    /// Joint states in contact a mean force needs.
+    min_samples: usize,
     calibrated: bool,
     /// The push's path and force for the push log.
     log: PathSampler,
 }
 
 impl ForceSampler {
-    fn new(dir: [f64; 2], baseline_s: (f64, f64), contact_s: (f64, f64), log: PathSampler) -> Self {
+    fn new(
+        dir: [f64; 2],
+        (baseline_s, contact_s): ((f64, f64), (f64, f64)),
+        cfg: &force::Section,
+        log: PathSampler,
+    ) -> Self {
         Self {
             baseline_s,
             contact_s,
             baseline: Vec::new(),
             averager: slp_control::dynamics::PushForceAverager::new(
                 nalgebra::Vector2::new(dir[0], dir[1]),
-                CONTACT_THRESHOLD_N,
+                cfg.contact_threshold_n,
             ),
+            min_samples: cfg.min_contact_samples,
             calibrated: false,
             log,
         }
@@ -193,18 +209,14 @@ impl ForceSampler {
 
     /// The mean force while in contact, N; `None` with too few samples.
     fn mean_force_n(&self) -> Option<f64> {
-        (self.averager.count() >= 5)
+        (self.averager.count() >= self.min_samples)
             .then(|| self.averager.mean_force_n())
             .flatten()
     }
 }
 
-/// Force below which the pusher counts as not touching, N.
-const CONTACT_THRESHOLD_N: f64 = 0.1;
 /// The push log's path goes on this long after the push's end, s (the pusher holds there).
 const LOG_AFTER_S: f64 = pushes::HOLD_AT_END_S;
-/// Skip this long after contact (the impact goes into the arm's inertia first), s.
-const IMPACT_S: f64 = 0.1;
 
 /// A box as perception saw it: its pose and its measured size, m.
 type Seen = (PlanarPose, [f64; 3]);
@@ -254,6 +266,8 @@ pub struct IpcWorld<'a> {
     source: String,
     /// The calibration plane's height, m (above the scenario's tallest box).
     cal_plane_z_m: f64,
+    /// The push force's settings (`[force]`).
+    force_cfg: force::Section,
 }
 
 /// Calibrations a mission runs again for a restarted perception node before it gives up.
@@ -275,6 +289,7 @@ impl<'a> IpcWorld<'a> {
         shutdown: &'a Shutdown,
         scenario: &LabScenario,
         timeout: Duration,
+        config: &StackConfig,
     ) -> Result<Self, NodeError> {
         let joints = open_topic::<JointStateMsg>(node, names, topics::JOINT_STATE)?
             .subscriber_builder()
@@ -345,7 +360,7 @@ impl<'a> IpcWorld<'a> {
             timeout,
             force: slp_control::dynamics::ForceEstimator::new(
                 slp_control::dynamics::Dynamics::new(&model),
-                slp_control::dynamics::ForceEstimatorConfig::default(),
+                config.force_estimator_config(),
             ),
             model,
             kin,
@@ -376,6 +391,7 @@ impl<'a> IpcWorld<'a> {
             logged: Vec::new(),
             source: format!("slp run, scenario {}", scenario.name),
             cal_plane_z_m: crate::runtime::calibration::calibration_plane_z_m(scenario),
+            force_cfg: config.force.clone(),
         })
     }
 
@@ -916,8 +932,14 @@ impl World for IpcWorld<'_> {
         // the push's speed, not touching), the mean along the push over the contact.
         let mut sampler = ForceSampler::new(
             push.dir,
-            (t_pre + 0.5 * (t_contact - t_pre), t_contact - 0.02),
-            (t_contact + IMPACT_S, t_contact + planned.duration_s),
+            (
+                (t_pre + 0.5 * (t_contact - t_pre), t_contact - 0.02),
+                (
+                    t_contact + self.force_cfg.impact_s,
+                    t_contact + planned.duration_s,
+                ),
+            ),
+            &self.force_cfg,
             PathSampler::new(t_pre, t_contact + planned.duration_s + LOG_AFTER_S),
         );
         let wps = push.waypoints;
@@ -1045,8 +1067,9 @@ pub fn prepare<'a>(
     names: &'a Names,
     shutdown: &'a Shutdown,
     timeout: Duration,
+    config: &StackConfig,
 ) -> Result<Prepared<'a>, NodeError> {
-    let mut world = IpcWorld::connect(node, names, shutdown, scenario, timeout)?;
+    let mut world = IpcWorld::connect(node, names, shutdown, scenario, timeout, config)?;
     let (fit, held) = crate::runtime::calibration::calibration_targets(world.cal_plane_z_m);
     let mut markers = Vec::new();
     let (residual, markers_refused) =
@@ -1073,28 +1096,6 @@ pub fn prepare<'a>(
 
 /// Runs the mission against the control and perception nodes of `names`.
 ///
-/// The hinge detector's settings for the camera the mission observes with. The noise is that of
-/// one box's pose *relative to another* in one image, which is what the detector fits: common
-/// errors of both boxes (calibration, the table's height) cancel in it. Measured on the
-/// simulated camera, the revolute fits of hinged pairs leave chi^2 about 0.2 of its degrees of
-/// freedom at the defaults (1 mm, 0.5 degree): a relative noise near 0.2-0.3 mm. The values
-/// below keep a factor of about 2 over that.
-#[must_use]
-pub fn hinge_config() -> slp_perception::hinge::HingeConfig {
-    slp_perception::hinge::HingeConfig {
-        position_sigma_m: 0.0005,
-        angle_sigma_rad: 0.25_f64.to_radians(),
-        // With the noise above about twice the measured one, 6 mm is about 3 of the real
-        // sigmas: an anchor declared is within the 1 cm the planner needs.
-        max_anchor_sigma_m: 0.006,
-        // Exploratory turns of 0.25 rad beside a static neighbour can line up three centres of
-        // rotation by chance (a generated unhinged scenario reported one at 0.51); true hinges
-        // of the generated set scored 0.92-0.9997 when reported (`docs/planner-notes.md`).
-        min_confidence: 0.9,
-        ..slp_perception::hinge::HingeConfig::default()
-    }
-}
-
 /// # Errors
 /// [`NodeError`] when a peer does not appear or the calibration fails; a failed mission (goal
 /// not reached, a box lost, a fault during the pushes) is an `Ok` with its reason in the
@@ -1118,7 +1119,14 @@ pub fn run_mission(
         residual,
         markers,
         markers_refused,
-    } = prepare(&node, scenario, names, shutdown, opts.peer_timeout)?;
+    } = prepare(
+        &node,
+        scenario,
+        names,
+        shutdown,
+        opts.peer_timeout,
+        &opts.config,
+    )?;
     let world_err = |e: WorldError| NodeError::Plan {
         message: e.to_string(),
     };
@@ -1135,14 +1143,15 @@ pub fn run_mission(
         safe_z_m: world.safe_z_m,
         seed: opts.exec.rrt.seed,
     };
-    let reach =
-        IkReach::new(&world.model, opts.exec.rrt.seed).with_heights(world.push_z_m, world.safe_z_m);
+    let reach = IkReach::configured(&world.model, &opts.config, opts.exec.rrt.seed)
+        .with_heights(world.push_z_m, world.safe_z_m);
     let mut exec_cfg = opts.exec;
     exec_cfg.max_pushes = scenario.limits.max_pushes;
     let show = opts.progress;
     // Hinges from the detector, fed every observation the executor makes (the first, and one
     // after each push): a reported hinge is planned with from the next push on.
-    let mut detector = slp_perception::hinge::HingeDetector::new(task.sizes.len(), hinge_config());
+    let mut detector =
+        slp_perception::hinge::HingeDetector::new(task.sizes.len(), opts.config.hinge_config());
     for (i, s) in task.sizes.iter().enumerate() {
         detector.set_box_size(i, [s.length_m, s.width_m]);
     }
@@ -1198,5 +1207,6 @@ pub fn run_mission(
         measured_sizes_m: world.last_sizes.clone(),
         reach: reach_spec,
         push_log,
+        config: opts.config.clone(),
     })
 }

@@ -19,10 +19,9 @@ pub mod planner;
 use std::time::Duration;
 
 use serde::Serialize;
-use slp_control::controller::ControllerConfig;
 use slp_control::ik::IkSolver;
 use slp_control::rt::RtRequest;
-use slp_control::runner::{Pacing, RunSummary, RunnerConfig};
+use slp_control::runner::{Pacing, RunSummary};
 use slp_hal::{Arm, PlanarPose};
 use slp_sim::scenario::{LabScenario, Scenario};
 
@@ -370,19 +369,11 @@ fn control_over<A: Arm + 'static, K: slp_hal::Clock + 'static>(
     let setup = ControlSetup {
         clock,
         ik,
-        cfg: ControllerConfig {
-            acceleration_max_rad_s2: arm.info().acceleration_max_rad_s2,
-            ..ControllerConfig::default()
-        },
-        runner: RunnerConfig {
-            pacing,
-            period_ns,
-            status_every: 1,
-            // A safety net: an hour of loop time.
-            max_ticks: 3_600_000_000_000 / period_ns.max(1),
-            // Half a second to settle.
-            settle_ticks: 500_000_000 / period_ns.max(1),
-        },
+        cfg: t
+            .config
+            .controller_config(arm.info().acceleration_max_rad_s2),
+        runner: t.config.runner_config(pacing, period_ns),
+        watchdog: t.config.watchdog(),
         first_trajectory_timeout: opts.peer_timeout,
         freeze_when_settled: opts.freeze_when_settled,
         scene,
@@ -434,6 +425,7 @@ pub fn run_planner_node(
             peer_timeout: opts.peer_timeout,
             seq: 1,
             seed: opts.rig.seed,
+            config: opts.rig.config.clone(),
         },
     )
 }

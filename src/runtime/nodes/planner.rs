@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::PortFactory;
-use slp_control::controller::ControllerConfig;
 use slp_sim::scenario::Scenario;
 
 use super::{NodeError, log};
+use crate::runtime::config::StackConfig;
 use crate::runtime::ipc::events::{Inlet, Outlet};
 use crate::runtime::ipc::messages::TrajectoryAckMsg;
 use crate::runtime::ipc::messages::{
@@ -27,7 +27,7 @@ use crate::runtime::track::{ScriptedPush, plan_scripted_push};
 const WAIT_SLICE: Duration = Duration::from_millis(20);
 
 /// Planner settings.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct PlannerOptions {
     /// What the control node does after the push: stop (the mission is one push) or hold.
     pub after: AfterTrajectory,
@@ -37,6 +37,8 @@ pub struct PlannerOptions {
     pub seq: u64,
     /// Overrides the scenario's seed (IK restarts).
     pub seed: Option<u64>,
+    /// The stack's tunables (the IK and the trajectory check).
+    pub config: StackConfig,
 }
 
 impl Default for PlannerOptions {
@@ -46,6 +48,7 @@ impl Default for PlannerOptions {
             peer_timeout: Duration::from_secs(30),
             seq: 1,
             seed: None,
+            config: StackConfig::default(),
         }
     }
 }
@@ -96,12 +99,12 @@ pub fn run_planner(
     let model = model_with_pusher(scenario.pusher.radius_m).map_err(|e| NodeError::Plan {
         message: e.to_string(),
     })?;
-    let ik = seeded_ik(&model, opts.seed.unwrap_or(scenario.seed));
+    let ik = seeded_ik(&model, &opts.config, opts.seed.unwrap_or(scenario.seed));
     let ScriptedPush {
         edge, trajectory, ..
     } = plan_scripted_push(
         &ik,
-        &ControllerConfig::default(),
+        &opts.config.controller_config(None),
         &state.q_rad,
         &box0.start,
         box0.size_m,

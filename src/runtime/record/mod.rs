@@ -160,6 +160,10 @@ pub struct RunMeta {
     /// The faults injected (`--fault` specs), replayed with the run.
     #[serde(default)]
     pub faults: Vec<String>,
+    /// The stack's configuration of the run (`--config`), replayed with it; `None` in a
+    /// recording made before runs had one: the defaults.
+    #[serde(default)]
+    pub config: Option<crate::runtime::config::StackConfig>,
 }
 
 /// One topic of the summary.
@@ -204,7 +208,7 @@ fn now_ns() -> u64 {
         .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
 
-/// The run's description for `scenario` under `names`.
+/// The run's description for `scenario` under `names`, with the stack's `config`.
 #[must_use]
 pub fn run_meta(
     names: &Names,
@@ -213,6 +217,7 @@ pub fn run_meta(
     seed: u64,
     peer_timeout: Duration,
     faults: &[crate::runtime::faults::FaultSpec],
+    config: &crate::runtime::config::StackConfig,
 ) -> RunMeta {
     RunMeta {
         format: FORMAT,
@@ -225,6 +230,7 @@ pub fn run_meta(
         peer_timeout_s: peer_timeout.as_secs_f64(),
         started_unix_ns: now_ns(),
         faults: faults.iter().map(ToString::to_string).collect(),
+        config: Some(config.clone()),
     }
 }
 

@@ -126,11 +126,11 @@ pub fn replay_planner(rec: &Recording, scenario: &Scenario) -> Result<PartReport
         let stop = stop.clone();
         let s = scenario.clone();
         let done = done.clone();
-        let mut exec = slp_planner::executor::ExecConfig::default();
-        exec.rrt.seed = rec.meta.seed;
+        let config = rec.meta.config.clone().unwrap_or_default();
         let opts = MissionOptions {
             peer_timeout: timeout,
-            exec,
+            exec: config.exec_config(rec.meta.seed, slp_planner::EstimatorKind::Rls),
+            config,
             progress: false,
             faults: recorded_faults(&rec.meta)?,
         };

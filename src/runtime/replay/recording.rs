@@ -74,6 +74,7 @@ impl Recording {
                 peer_timeout_s: 0.0,
                 started_unix_ns: 0,
                 faults: Vec::new(),
+                config: None,
             },
             summary: None,
             counts: BTreeMap::new(),
