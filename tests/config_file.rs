@@ -76,8 +76,9 @@ fn a_bad_file_is_refused_with_its_line_by_every_command_that_takes_one() {
     ];
     for (file, want) in cases {
         let f = file.to_str().unwrap();
-        let commands: [&[&str]; 7] = [
+        let commands: [&[&str]; 8] = [
             &["config", "--check", f],
+            &["survey", "--gen", "--count", "1", "--config", f],
             &["run", "--scenario", "one-box", "--config", f],
             &["track", "--scenario", "one-box", "--config", f],
             &["node", "control", "--config", f],

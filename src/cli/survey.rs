@@ -87,6 +87,10 @@ pub struct SurveyArgs {
     /// default).
     #[arg(long, value_enum)]
     pub estimator: Option<EstimatorArg>,
+    /// The stack's configuration file every run is given (`slp run --config`), checked before
+    /// the first run starts.
+    #[arg(long, value_name = "FILE", value_parser = checked_config_path)]
+    pub config: Option<PathBuf>,
     /// Run every mission through the LWA3 driver on the simulated lab (`slp run --backend lwa3
     /// --can sim-lab`) instead of on the simulator's arm.
     #[arg(long)]
@@ -547,6 +551,9 @@ pub fn summarize(rows: &[Row]) -> Summary {
 pub struct SurveyReport {
     /// The estimator passed to every run (`None`: `slp run`'s default).
     pub estimator: Option<String>,
+    /// The configuration file passed to every run (`None`: the defaults).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub config: Option<PathBuf>,
     /// The arm every run drove: `sim`, or `lwa3 sim-lab` (the driver on the simulated lab).
     pub arm: &'static str,
     /// Whether the runs knew the boxes' starts (`false`: `--unknown-starts`, a lab file each).
@@ -787,8 +794,18 @@ struct Running {
 struct RunFlags<'a> {
     /// `--estimator`.
     estimator: Option<&'a str>,
+    /// `--config`.
+    config: Option<&'a Path>,
     /// `--backend lwa3 --can sim-lab`.
     sim_lab: bool,
+}
+
+/// `--config FILE`: the file checked as `slp run` would check it, its path made absolute for
+/// the runs.
+fn checked_config_path(s: &str) -> Result<PathBuf, String> {
+    let path = Path::new(s);
+    crate::runtime::config::StackConfig::load(path).map_err(|e| e.to_string())?;
+    std::path::absolute(path).map_err(|e| format!("{s}: {e}"))
 }
 
 /// Starts `slp run` on `job`, its stdout and stderr into `runs`.
@@ -805,6 +822,9 @@ fn spawn(exe: &Path, job: &Job, runs: &Path, flags: &RunFlags<'_>) -> Result<Chi
         .args(["--json", "--no-report"]);
     if let Some(e) = flags.estimator {
         cmd.args(["--estimator", e]);
+    }
+    if let Some(c) = flags.config {
+        cmd.arg("--config").arg(c);
     }
     if flags.sim_lab {
         cmd.args(["--backend", "lwa3", "--can", CAN_SIM_LAB]);
@@ -980,6 +1000,7 @@ fn survey_in(args: &SurveyArgs, dir: &Path) -> ExitCode {
     let runs = dir.join("runs");
     let flags = RunFlags {
         estimator: estimator.as_deref(),
+        config: args.config.as_deref(),
         sim_lab: args.sim_lab,
     };
     let rows = match run_all(&exe, &jobs, &runs, args, &flags) {
@@ -988,6 +1009,7 @@ fn survey_in(args: &SurveyArgs, dir: &Path) -> ExitCode {
     };
     let report = SurveyReport {
         estimator,
+        config: args.config.clone(),
         arm: if args.sim_lab { "lwa3 sim-lab" } else { "sim" },
         starts_known: !args.unknown_starts,
         timeout_s: args.timeout_s,
@@ -1207,6 +1229,7 @@ mod tests {
         let exe = dir.join("no-such-slp");
         let flags = RunFlags {
             estimator: None,
+            config: None,
             sim_lab: false,
         };
         let e = spawn(&exe, &job, &dir, &flags).unwrap_err();
@@ -1273,6 +1296,7 @@ mod tests {
         );
         let mut report = SurveyReport {
             estimator: None,
+            config: None,
             arm: "sim",
             starts_known: true,
             timeout_s: 1.0,

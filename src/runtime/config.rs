@@ -633,7 +633,7 @@ impl StackConfig {
         let d = Self::default();
         let mut out = String::from(
             "# slp's stack configuration, every key at its default (`slp config --print-defaults`).\n\
-             # Give it with `--config FILE` to `slp run`, `slp track`, `slp node ...` and `slp learn`.\n\
+             # Give it with `--config FILE` to `slp run`, `track`, `node ...`, `learn` and `survey`.\n\
              # Every key is optional: keep only what you change.\n",
         );
         let sections: [(&str, &str, &[KeyDoc], toml::Table); 8] = [
