@@ -372,3 +372,52 @@ fn slp_sim_serve_refuses_bad_flags_with_their_reason() {
         assert!(e.contains(says), "{args:?}: {e}");
     }
 }
+
+/// Diagnostics go through one filter: the nodes' lines at info by default, none with -q (the
+/// printed result stays), only the targets `RUST_LOG` names when it is set, and iceoryx2's own
+/// log comes through it as target `iceoryx2` (its warning about a missing configuration file
+/// shows with -v, not by default). A `RUST_LOG` that is not a filter is said and replaced.
+#[test]
+fn diagnostics_follow_verbosity_quiet_and_rust_log() {
+    let run = |pre: &[&str], rust_log: Option<&str>| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_slp"));
+        c.args(pre)
+            .args(["run", "--scripted", "--scenario", "one-box"])
+            .env_remove("RUST_LOG")
+            .env_remove("IOX2_LOG_LEVEL");
+        if let Some(spec) = rust_log {
+            c.env("RUST_LOG", spec);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{pre:?} {rust_log:?}: {}", stderr(&o));
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("box displacement"),
+            "{pre:?} {rust_log:?}: the result is printed"
+        );
+        stderr(&o)
+    };
+    let plain = run(&[], None);
+    assert!(
+        plain.contains("\nslp planner: ") && plain.contains("\nslp control: "),
+        "{plain}"
+    );
+    assert!(!plain.contains("iceoryx2"), "{plain}");
+    let quiet = run(&["-q"], None);
+    assert!(
+        !quiet.contains("slp planner") && !quiet.contains("slp control"),
+        "{quiet}"
+    );
+    let verbose = run(&["-v"], None);
+    assert!(verbose.contains("iceoryx2 WARN: "), "{verbose}");
+    let control_only = run(&[], Some("slp::control=info"));
+    assert!(
+        control_only.contains("slp control: ") && !control_only.contains("slp planner"),
+        "{control_only}"
+    );
+    let garbage = run(&[], Some("slp::control=[[["));
+    assert!(
+        garbage.contains("RUST_LOG=slp::control=[[[ is not a filter"),
+        "{garbage}"
+    );
+    assert!(garbage.contains("slp planner: "), "{garbage}");
+}

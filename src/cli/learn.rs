@@ -420,7 +420,7 @@ fn learn_loop(
         }
         let rec = record(k + 1, &report, &model);
         if !args.json {
-            eprintln!("{}", progress_line(k + 1, &push, &rec));
+            crate::runtime::logs::node_log!("learn", "{}", progress_line(k + 1, &push, &rec));
         }
         records.push(rec);
         executed.push(push);
@@ -431,7 +431,7 @@ fn learn_loop(
         }
     }
     if let Err(e) = world.finish() {
-        crate::runtime::nodes::log("planner", &format!("final park: {e}"));
+        crate::runtime::logs::node_log!("planner", "final park: {e}");
     }
     Ok(Learned {
         push_log: world.push_log().to_vec(),

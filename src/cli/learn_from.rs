@@ -439,7 +439,7 @@ pub fn run(
         s.max_rad.to_degrees()
     );
     if s.pushes == 0 {
-        eprintln!("slp: no box has {SCORED_FROM_PUSH} pushes: nothing is scored");
+        tracing::warn!(target: "slp::learn", "no box has {SCORED_FROM_PUSH} pushes: nothing is scored");
     }
     ExitCode::SUCCESS
 }

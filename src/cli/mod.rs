@@ -8,6 +8,7 @@ pub mod can;
 pub mod generate;
 pub mod learn;
 pub mod learn_from;
+pub mod logging;
 pub mod node;
 pub mod perceive;
 pub mod plan;
@@ -76,6 +77,13 @@ pub fn mission_exit_code(
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// More diagnostics on stderr: -v debug, -vv trace (and iceoryx2's warnings, info, debug).
+    /// `RUST_LOG` (e.g. `RUST_LOG=slp::planner=debug`), when set, decides instead.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    /// Fewer diagnostics: -q warnings and errors only, -qq errors only.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    quiet: u8,
 }
 
 #[derive(Subcommand, Debug)]
@@ -254,6 +262,7 @@ pub fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    logging::init(cli.verbose, cli.quiet);
     let code = match cli.command {
         Command::Run(args) if args.scripted => run::run_track(&args.track, true, &args.faults),
         Command::Run(args) => run::run_mission(&args),

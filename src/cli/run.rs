@@ -152,8 +152,9 @@ pub(crate) fn run_track(
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     if is_run && !args.json {
-        eprintln!(
-            "slp run --scripted: one scripted push of box 0 of {} through the control node (no camera, no planner)",
+        crate::runtime::logs::node_log!(
+            "run",
+            "--scripted: one scripted push of box 0 of {} through the control node (no camera, no planner)",
             scenario.name
         );
     }

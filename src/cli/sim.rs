@@ -128,8 +128,9 @@ fn serve_main(args: &ServeArgs) -> ExitCode {
                 return ExitCode::from(EXIT_BAD_INPUT);
             }
         };
-        eprintln!(
-            "slp sim serve: {} on {}: LWA3 modules 1..7, the camera on slp/{}/lab/camera at {} \
+        crate::runtime::logs::node_log!(
+            "sim",
+            "serve: {} on {}: LWA3 modules 1..7, the camera on slp/{}/lab/camera at {} \
              frames/s{}; the mission: slp run --backend lwa3 --can {} --camera sim-lab{} --lab FILE{}",
             scenario.name,
             args.can,

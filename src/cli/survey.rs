@@ -911,8 +911,9 @@ fn run_all(
                     let v = classify(&stdout, &stderr, exit, r.terminated.is_some());
                     let row = Row::new(job, v, exit, r.started.elapsed().as_secs_f64());
                     done += 1;
-                    eprintln!(
-                        "slp survey: [{done}/{}] {}: {} ({:.1} s)",
+                    crate::runtime::logs::node_log!(
+                        "survey",
+                        "[{done}/{}] {}: {} ({:.1} s)",
                         jobs.len(),
                         row.scenario,
                         row.class,

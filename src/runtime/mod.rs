@@ -17,6 +17,7 @@ pub mod config;
 pub mod faults;
 pub mod ipc;
 pub mod lab_camera;
+pub mod logs;
 pub mod nodes;
 pub mod pushes;
 pub mod reach;

@@ -522,8 +522,9 @@ pub fn run_stack<T: Send + 'static>(
         let summary = r.finish().map_err(|e| NodeError::Setup {
             message: e.to_string(),
         })?;
-        eprintln!(
-            "slp run: {}",
+        crate::runtime::logs::node_log!(
+            "run",
+            "{}",
             crate::runtime::record::summary_line(&summary)
         );
     }

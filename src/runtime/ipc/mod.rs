@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::node::Node;
 use iceoryx2::prelude::{
-    LogLevel, NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ZeroCopySend, ipc_threadsafe,
+    NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ZeroCopySend, ipc_threadsafe,
 };
 use iceoryx2::service::port_factory::publish_subscribe;
 
@@ -110,10 +110,11 @@ pub enum IpcError {
     },
 }
 
-/// Lowers iceoryx2's log level to errors only (it warns about its missing config file otherwise);
-/// `IOX2_LOG_LEVEL` in the environment overrides it.
+/// Gives iceoryx2 its log level: errors only unless the binary asked for more
+/// ([`crate::runtime::logs::set_iceoryx2_level`]; it warns about its missing config file
+/// otherwise); `IOX2_LOG_LEVEL` in the environment overrides it.
 pub fn quiet_iceoryx2_logs() {
-    iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+    crate::runtime::logs::apply_iceoryx2_level();
 }
 
 /// The topics of one stack, untyped: what a recording's channels are keyed by. Ports are opened

@@ -30,7 +30,7 @@ use slp_control::runner::{
 use slp_hal::{Arm, ArmState, Clock, ScaledClock};
 use slp_sim::SceneReader;
 
-use super::{NodeError, log};
+use super::NodeError;
 use crate::runtime::ipc::events::{
     CONTROL_RELAY_EVENT, Inlet, Outlet, RelayWake, listener, take_pending,
 };
@@ -43,6 +43,7 @@ use crate::runtime::ipc::ports::{
 };
 use crate::runtime::ipc::topics;
 use crate::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
+use crate::runtime::logs::node_log;
 use slp_hal::MonotonicClock;
 
 /// The io thread's longest sleep when nothing wakes it (and its poll period should the WaitSet
@@ -134,7 +135,7 @@ impl Io {
                 Ok(Some(s)) => *s.payload(),
                 Ok(None) => return,
                 Err(e) => {
-                    log("control", &format!("receiving a trajectory failed: {e:?}"));
+                    node_log!("control", "receiving a trajectory failed: {e:?}");
                     return;
                 }
             };
@@ -145,7 +146,7 @@ impl Io {
 
     fn refuse(&mut self, seq: u64, code: u32, why: &str, received_ns: u64, checked_ns: u64) {
         self.refused += 1;
-        log("control", &format!("trajectory {seq} refused: {why}"));
+        node_log!("control", "trajectory {seq} refused: {why}");
         let _ = self.ack.send(TrajectoryAckMsg {
             seq,
             accepted: 0,
@@ -211,21 +212,19 @@ impl Io {
                 self.send_timing(msg.seq, received_ns, checked_ns, handed_ns);
                 self.accepted += 1;
                 self.time_scale.get_or_insert(report.time_scale);
-                log(
+                node_log!(
                     "control",
-                    &format!(
-                        "trajectory {} accepted: {:.2} s (time scale {:.3}, peak joint \
+                    "trajectory {} accepted: {:.2} s (time scale {:.3}, peak joint \
                          acceleration {:.2} rad/s^2 nominal){}",
-                        msg.seq,
-                        report.duration_s,
-                        report.time_scale,
-                        report.peak_acceleration_rad_s2,
-                        if after == AfterTrajectory::StopWhenIdle {
-                            ", then stop"
-                        } else {
-                            ""
-                        }
-                    ),
+                    msg.seq,
+                    report.duration_s,
+                    report.time_scale,
+                    report.peak_acceleration_rad_s2,
+                    if after == AfterTrajectory::StopWhenIdle {
+                        ", then stop"
+                    } else {
+                        ""
+                    },
                 );
             }
             Err(reason) => self.refuse(
@@ -261,12 +260,10 @@ impl Io {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| {
-                log(
+                node_log!(
                     "control",
-                    &format!(
-                        "no WaitSet ({e:?}): the io thread polls every {} ms",
-                        IO_WAIT.as_millis()
-                    ),
+                    "no WaitSet ({e:?}): the io thread polls every {} ms",
+                    IO_WAIT.as_millis(),
                 );
             })
             .ok();
@@ -275,7 +272,7 @@ impl Io {
             for l in std::iter::once(wake.trajectories.listener()).chain(wake.relay.as_ref()) {
                 match ws.attach_notification(l) {
                     Ok(g) => guards.push(g),
-                    Err(e) => log("control", &format!("cannot attach a listener: {e:?}")),
+                    Err(e) => node_log!("control", "cannot attach a listener: {e:?}"),
                 }
             }
         }
@@ -310,12 +307,10 @@ impl Io {
                 } else if publishers == 0 && planner_seen {
                     planner_seen = false;
                     if !self.mission_over {
-                        log(
+                        node_log!(
                             "control",
-                            &format!(
-                                "the planner left (no publisher on {}); the loop keeps running and holds at the end of the last trajectory",
-                                self.names.path(topics::TRAJECTORY)
-                            ),
+                            "the planner left (no publisher on {}); the loop keeps running and holds at the end of the last trajectory",
+                            self.names.path(topics::TRAJECTORY),
                         );
                     }
                 }
@@ -459,16 +454,14 @@ pub fn run_control<A: Arm + 'static, K: Clock + 'static>(
     } else {
         ControlMode::Stopped
     });
-    log(
+    node_log!(
         "control",
-        &format!(
-            "loop ended after {} ticks{}",
-            summary.ticks,
-            match &summary.fault {
-                Some(f) => format!(": {f}"),
-                None => "; the arm is deactivated".into(),
-            }
-        ),
+        "loop ended after {} ticks{}",
+        summary.ticks,
+        match &summary.fault {
+            Some(f) => format!(": {f}"),
+            None => "; the arm is deactivated".into(),
+        },
     );
     Ok(ControlOutcome {
         arm,
@@ -549,12 +542,10 @@ fn spawn_io<A: Arm>(
         refused: 0,
         mission_over: false,
     };
-    log(
+    node_log!(
         "control",
-        &format!(
-            "up on slp/{}: publishing joint_state, tool_pose, control/status; waiting for trajectories",
-            names.instance()
-        ),
+        "up on slp/{}: publishing joint_state, tool_pose, control/status; waiting for trajectories",
+        names.instance(),
     );
     let io_thread = std::thread::Builder::new()
         .name("slp-control-io".into())

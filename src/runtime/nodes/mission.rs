@@ -34,7 +34,8 @@ use crate::runtime::pushes::{
 use crate::runtime::reach::IkReach;
 use slp_sim::scenario::LabScenario;
 
-use super::{NodeError, log};
+use super::NodeError;
+use crate::runtime::logs::node_log;
 use push_logger::{PathSampler, PendingPush};
 use slp_planner::push_log::LoggedPush;
 
@@ -550,11 +551,9 @@ impl<'a> IpcWorld<'a> {
                         gaps += w[1].tick.saturating_sub(w[0].tick + 1);
                     }
                     if gaps > 0 {
-                        log(
+                        node_log!(
                             "planner",
-                            &format!(
-                                "trajectory {seq}: {gaps} joint states missed (the force estimate uses the rest; this run may not repeat bit for bit)"
-                            ),
+                            "trajectory {seq}: {gaps} joint states missed (the force estimate uses the rest; this run may not repeat bit for bit)",
                         );
                     }
                     for js in &collected {
@@ -612,13 +611,11 @@ impl<'a> IpcWorld<'a> {
                 }
                 // A perception node that died took the request with it (requests are not
                 // replayed to a node that starts later): ask once more, for a restarted one.
-                log(
+                node_log!(
                     "planner",
-                    &format!(
-                        "perception did not answer request {} within {:.0} s: asking once more",
-                        req.seq,
-                        self.timeout.as_secs_f64()
-                    ),
+                    "perception did not answer request {} within {:.0} s: asking once more",
+                    req.seq,
+                    self.timeout.as_secs_f64(),
                 );
                 resent = true;
                 asked = Instant::now();
@@ -650,10 +647,7 @@ impl<'a> IpcWorld<'a> {
             match self.move_to(p, AfterTrajectory::Hold) {
                 Ok(()) => {}
                 Err(WorldError::Refused(why)) => {
-                    log(
-                        "planner",
-                        &format!("calibration point {p:.3?} skipped: {why}"),
-                    );
+                    node_log!("planner", "calibration point {p:.3?} skipped: {why}",);
                     refused += 1;
                     continue;
                 }
@@ -716,9 +710,9 @@ impl<'a> IpcWorld<'a> {
             BadTrajectoryKind::Joint => s.go([1.6, 0.0, from[2]], TRANSIT_SPEED_M_S),
         }
         let wps = s.into_waypoints();
-        log(
+        node_log!(
             "planner",
-            &format!("injected fault: sending a trajectory {kind:?} instead of the next push"),
+            "injected fault: sending a trajectory {kind:?} instead of the next push",
         );
         match self.run_sampled(&wps, AfterTrajectory::Hold, None) {
             Err(WorldError::Refused(why)) => {
@@ -750,13 +744,11 @@ impl<'a> IpcWorld<'a> {
             {
                 return Ok(ack);
             }
-            log(
+            node_log!(
                 "planner",
-                &format!(
-                    "perception: {} (request {}); asking again",
-                    perception_code::describe(ack.code),
-                    ack.seq
-                ),
+                "perception: {} (request {}); asking again",
+                perception_code::describe(ack.code),
+                ack.seq,
             );
             attempt += 1;
         }
@@ -788,20 +780,19 @@ impl<'a> IpcWorld<'a> {
                 )));
             }
             self.recalibrations += 1;
-            log(
+            node_log!(
                 "planner",
+                "{}",
                 "perception answered uncalibrated (a restarted node?): calibrating again",
             );
             let (fit, held) = crate::runtime::calibration::calibration_targets(self.cal_plane_z_m);
             let mut markers = Vec::new();
             let (residual, _) = self.calibrate(&fit, &held, &mut markers)?;
-            log(
+            node_log!(
                 "planner",
-                &format!(
-                    "camera calibrated again from {} points: held-out error {:.2} mm",
-                    markers.len(),
-                    residual * 1e3
-                ),
+                "camera calibrated again from {} points: held-out error {:.2} mm",
+                markers.len(),
+                residual * 1e3,
             );
             return self.look();
         }
@@ -1078,13 +1069,11 @@ pub fn prepare<'a>(
             .map_err(|e| NodeError::Plan {
                 message: e.to_string(),
             })?;
-    log(
+    node_log!(
         "planner",
-        &format!(
-            "camera calibrated from {} points: held-out error {:.2} mm",
-            markers.len(),
-            residual * 1e3
-        ),
+        "camera calibrated from {} points: held-out error {:.2} mm",
+        markers.len(),
+        residual * 1e3,
     );
     Ok(Prepared {
         world,
@@ -1107,12 +1096,10 @@ pub fn run_mission(
     opts: &MissionOptions,
 ) -> Result<MissionOutcome, NodeError> {
     let node = create_node(names, "planner")?;
-    log(
+    node_log!(
         "planner",
-        &format!(
-            "mission on {}: waiting for the control and perception nodes",
-            scenario.name
-        ),
+        "mission on {}: waiting for the control and perception nodes",
+        scenario.name,
     );
     let Prepared {
         mut world,
@@ -1168,7 +1155,7 @@ pub fn run_mission(
     };
     let progress = |p: &Progress| {
         if show {
-            eprintln!("slp run: {}", progress_line(p));
+            node_log!("run", "{}", progress_line(p));
         }
     };
     let builder = slp_planner::executor::Executor::builder(&task, &reach)
@@ -1181,18 +1168,16 @@ pub fn run_mission(
             .run(&mut world, progress),
         _ => builder.build().run(&mut world, progress),
     };
-    log(
+    node_log!(
         "planner",
-        &format!(
-            "mission {}: {} pushes, {} replans ({:?})",
-            if exec.success { "succeeded" } else { "ended" },
-            exec.pushes,
-            exec.replans,
-            exec.reason
-        ),
+        "mission {}: {} pushes, {} replans ({:?})",
+        if exec.success { "succeeded" } else { "ended" },
+        exec.pushes,
+        exec.replans,
+        exec.reason,
     );
     if let Err(e) = world.finish() {
-        log("planner", &format!("final park: {e}"));
+        node_log!("planner", "final park: {e}");
     }
     let push_log =
         push_logger::with_executor_ends(std::mem::take(&mut world.logged), &exec.history);

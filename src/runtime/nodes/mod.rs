@@ -90,20 +90,7 @@ impl NodeError {
     }
 }
 
-/// Whether the nodes' log lines are suppressed (`slp run --json`: the report is the output).
-static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-/// Suppresses (or restores) the nodes' log lines on stderr for this process.
-pub fn set_quiet(quiet: bool) {
-    QUIET.store(quiet, std::sync::atomic::Ordering::Relaxed);
-}
-
-/// One log line on stderr, prefixed with the node's name. Never called on the control thread.
-pub(crate) fn log(node: &str, line: &str) {
-    if !QUIET.load(std::sync::atomic::Ordering::Relaxed) {
-        eprintln!("slp {node}: {line}");
-    }
-}
+pub use crate::runtime::logs::set_quiet;
 
 /// Default wait for peers.
 pub const DEFAULT_PEER_TIMEOUT: Duration = Duration::from_secs(30);

@@ -45,7 +45,7 @@ use slp_perception::{
 use slp_sim::scenario::{LabScenario, Scenario};
 use slp_sim::{Scene, SimCamera};
 
-use super::{NodeError, log};
+use super::NodeError;
 use crate::runtime::faults::{FaultSpec, FaultyCamera};
 use crate::runtime::ipc::events::{Inlet, Outlet};
 use crate::runtime::ipc::frames::FrameOutlet;
@@ -56,6 +56,7 @@ use crate::runtime::ipc::messages::{
 use crate::runtime::ipc::topics;
 use crate::runtime::ipc::{Names, Shutdown, Svc, create_node};
 use crate::runtime::lab_camera::LabCamera;
+use crate::runtime::logs::node_log;
 
 /// The node's longest sleep on a listener when nothing is published (it wakes on the
 /// requester's and the scene publisher's notifications; the timeout is for shutdowns and
@@ -586,12 +587,10 @@ pub fn run_perception_with<C: Camera>(
         match FrameOutlet::create(&node, names, topics::CAMERA_FRAME) {
             Ok(p) => Some(p),
             Err(e) => {
-                log(
+                node_log!(
                     "perception",
-                    &format!(
-                        "frames will not be published on {}: {e}",
-                        names.path(topics::CAMERA_FRAME)
-                    ),
+                    "frames will not be published on {}: {e}",
+                    names.path(topics::CAMERA_FRAME),
                 );
                 None
             }
@@ -610,21 +609,19 @@ pub fn run_perception_with<C: Camera>(
     if let Some(c) = setup.calibration {
         pipeline.set_calibration(c);
     }
-    log(
+    node_log!(
         "perception",
-        &format!(
-            "up on slp/{}: {}, {}",
-            names.instance(),
-            match &setup.file_boxes {
-                Some(file) => format!("{} boxes to match at the first look", file.len()),
-                None => format!("{} labelled boxes", setup.labels.len()),
-            },
-            if calibrated {
-                "calibrated from a saved calibration"
-            } else {
-                "waiting for marker and calibrate requests"
-            }
-        ),
+        "up on slp/{}: {}, {}",
+        names.instance(),
+        match &setup.file_boxes {
+            Some(file) => format!("{} boxes to match at the first look", file.len()),
+            None => format!("{} labelled boxes", setup.labels.len()),
+        },
+        if calibrated {
+            "calibrated from a saved calibration"
+        } else {
+            "waiting for marker and calibrate requests"
+        },
     );
     let mut server = Server {
         camera: setup.camera,
@@ -654,9 +651,9 @@ pub fn run_perception_with<C: Camera>(
             Err(e) => {
                 receive_errors += 1;
                 if receive_errors.is_power_of_two() {
-                    log(
+                    node_log!(
                         "perception",
-                        &format!("receiving a request failed ({receive_errors} so far): {e:?}"),
+                        "receiving a request failed ({receive_errors} so far): {e:?}",
                     );
                 }
                 requests.wait(WAIT_SLICE);
@@ -704,21 +701,16 @@ impl<C: Camera> Server<C> {
             self.outcome.failures += 1;
             ack.ok = 0;
             ack.code = code;
-            log(
+            node_log!(
                 "perception",
-                &format!(
-                    "request {} failed ({}): {why}",
-                    r.seq,
-                    perception_code::describe(code)
-                ),
+                "request {} failed ({}): {why}",
+                r.seq,
+                perception_code::describe(code),
             );
         }
         if !self.acks.send(ack) {
             self.outcome.send_failures += 1;
-            log(
-                "perception",
-                &format!("cannot send the ack of request {}", r.seq),
-            );
+            node_log!("perception", "cannot send the ack of request {}", r.seq,);
         }
         if r.request_kind() == Some(PerceptionRequestKind::Observe) && ack.frame_stamp_ns != 0 {
             self.observe_answered += 1;
@@ -775,7 +767,7 @@ impl<C: Camera> Server<C> {
                 Ok(()) => self.outcome.frames_published += 1,
                 Err(e) => {
                     self.outcome.send_failures += 1;
-                    log("perception", &format!("cannot publish frame {seq}: {e}"));
+                    node_log!("perception", "cannot publish frame {seq}: {e}");
                 }
             }
         }
@@ -813,33 +805,30 @@ impl<C: Camera> Server<C> {
             })
             .collect();
         if boxes.len() > MAX_OBJECTS {
-            log(
+            node_log!(
                 "perception",
-                &format!(
-                    "request {}: {} boxes, the list carries the first {MAX_OBJECTS}",
-                    r.seq,
-                    boxes.len()
-                ),
+                "request {}: {} boxes, the list carries the first {MAX_OBJECTS}",
+                r.seq,
+                boxes.len(),
             );
             boxes.truncate(MAX_OBJECTS);
         }
         if !seen.unlabelled.is_empty() {
-            log(
+            node_log!(
                 "perception",
-                &format!(
-                    "request {}: {} box(es) fit no label and are left out of the list",
-                    r.seq,
-                    seen.unlabelled.len()
-                ),
+                "request {}: {} box(es) fit no label and are left out of the list",
+                r.seq,
+                seen.unlabelled.len(),
             );
         }
         // `boxes` fits by construction; an empty list if it somehow did not.
         let list = ObjectListMsg::new(stamp_ns, r.seq, &boxes).unwrap_or_default();
         if !self.objects.send(list) {
             self.outcome.send_failures += 1;
-            log(
+            node_log!(
                 "perception",
-                &format!("cannot send the object list of request {}", r.seq),
+                "cannot send the object list of request {}",
+                r.seq,
             );
         }
         ack.value = boxes.len() as f64;
@@ -902,13 +891,11 @@ impl<C: Camera> Server<C> {
             .pipeline
             .calibration()
             .and_then(|c| c.projective_residual_px);
-        log(
+        node_log!(
             "perception",
-            &format!(
-                "calibrated from {n} pairs ({held} held out): held-out residual {:.2} mm{}",
-                residual * 1e3,
-                projective.map_or_else(String::new, |p| format!(", projective camera {p:.3} px"))
-            ),
+            "calibrated from {n} pairs ({held} held out): held-out residual {:.2} mm{}",
+            residual * 1e3,
+            projective.map_or_else(String::new, |p| format!(", projective camera {p:.3} px")),
         );
         Ok(())
     }

@@ -10,7 +10,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::PortFactory;
 use slp_sim::scenario::Scenario;
 
-use super::{NodeError, log};
+use super::NodeError;
 use crate::runtime::config::StackConfig;
 use crate::runtime::ipc::events::{Inlet, Outlet};
 use crate::runtime::ipc::messages::TrajectoryAckMsg;
@@ -19,6 +19,7 @@ use crate::runtime::ipc::messages::{
 };
 use crate::runtime::ipc::topics;
 use crate::runtime::ipc::{Names, Shutdown, Svc, create_node, open_topic, wait_until};
+use crate::runtime::logs::node_log;
 use crate::runtime::rig::{model_with_pusher, seeded_ik};
 use crate::runtime::track::{ScriptedPush, plan_scripted_push};
 
@@ -114,12 +115,11 @@ pub fn run_planner(
     .map_err(|e| NodeError::Plan {
         message: format!("{e:#}"),
     })?;
-    log(
+    node_log!(
         "planner",
-        &format!(
-            "scripted push of box 0 of {} (edge {edge}; box pose from the scenario file); publishing trajectory {}",
-            scenario.name, opts.seq
-        ),
+        "scripted push of box 0 of {} (edge {edge}; box pose from the scenario file); publishing trajectory {}",
+        scenario.name,
+        opts.seq,
     );
     let published = Instant::now();
     if !ports
@@ -182,12 +182,10 @@ impl Ports {
         shutdown: &Shutdown,
         opts: &PlannerOptions,
     ) -> Result<slp_hal::ArmState, NodeError> {
-        log(
+        node_log!(
             "planner",
-            &format!(
-                "waiting for the control node on {}",
-                names.path(topics::JOINT_STATE)
-            ),
+            "waiting for the control node on {}",
+            names.path(topics::JOINT_STATE),
         );
         let mut latest: Option<JointStateMsg> = None;
         wait_until(
@@ -286,12 +284,12 @@ impl Ports {
             let mode = newest.control_mode();
             outcome.done = newest.is_done(opts.seq);
             if outcome.done {
-                log(
+                node_log!(
                     "planner",
-                    &format!(
-                        "trajectory {} done (publish to acceptance {:.0} us, to started {:.0} us)",
-                        opts.seq, outcome.publish_to_ack_us, outcome.publish_to_started_us
-                    ),
+                    "trajectory {} done (publish to acceptance {:.0} us, to started {:.0} us)",
+                    opts.seq,
+                    outcome.publish_to_ack_us,
+                    outcome.publish_to_started_us,
                 );
                 return Ok(outcome);
             }
@@ -302,19 +300,18 @@ impl Ports {
                 });
             }
             if matches!(mode, ControlMode::Stopped | ControlMode::Faulted) && heard {
-                log(
+                node_log!(
                     "planner",
-                    &format!(
-                        "the control loop ended ({mode:?}) before trajectory {} was done",
-                        opts.seq
-                    ),
+                    "the control loop ended ({mode:?}) before trajectory {} was done",
+                    opts.seq,
                 );
                 return Ok(outcome);
             }
             if shutdown.is_requested() {
-                log(
+                node_log!(
                     "planner",
-                    &format!("shut down before trajectory {} was done", opts.seq),
+                    "shut down before trajectory {} was done",
+                    opts.seq,
                 );
                 return Ok(outcome);
             }
