@@ -6,19 +6,11 @@
 
 #[path = "common/bin.rs"]
 mod bin;
-use bin::slp;
+use bin::{slp, temp_file};
 
 use slp_hal::PlanarPose;
 use slp_planner::push_log::{self, LogPose, LogPusher, LogSize, LoggedPush};
 use slp_planner::{BoxSize, CoulombPatch, logged_push};
-
-fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("slp-learn-from-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
-}
 
 const LENGTH_M: f64 = 0.09;
 const BREADTH_M: f64 = 0.06;
