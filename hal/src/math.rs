@@ -1,5 +1,5 @@
-//! Small numeric vocabulary every crate shares: the angle wrap, the heading distance and the
-//! seeded generator.
+//! Small numeric vocabulary every crate shares: the angle wrap, the heading distance, the
+//! percentile and the seeded generator.
 
 use std::f64::consts::{PI, TAU};
 
@@ -91,9 +91,40 @@ impl SplitMix64 {
     }
 }
 
+/// The nearest-rank `p` quantile (0 < p <= 1) of samples sorted in ascending order: the
+/// smallest sample with at least a fraction `p` of the samples at or below it; 0 when empty.
+/// The one percentile of every bench, survey and report (the control loop's binned histogram
+/// applies the same rank to its bins).
+#[must_use]
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let n = sorted.len();
+    if n == 0 {
+        return 0.0;
+    }
+    #[allow(
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss,
+        clippy::cast_precision_loss
+    )]
+    let rank = (n as f64 * p).ceil() as usize;
+    sorted[rank.clamp(1, n) - 1]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_percentile_is_the_nearest_rank() {
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(percentile(&v, 0.5), 5.0);
+        assert_eq!(percentile(&v, 0.9), 9.0);
+        assert_eq!(percentile(&v, 0.91), 10.0);
+        assert_eq!(percentile(&v, 1.0), 10.0);
+        assert_eq!(percentile(&v, 1e-9), 1.0);
+        assert_eq!(percentile(&[], 0.5), 0.0);
+        assert_eq!(percentile(&[7.0], 0.99), 7.0);
+    }
 
     #[test]
     fn the_near_remainder_is_rem_euclid_bit_for_bit() {

@@ -406,8 +406,7 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
         return f64::NAN;
     }
     v.sort_by(f64::total_cmp);
-    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-    v[i]
+    slp_hal::math::percentile(v, q)
 }
 
 fn mean(v: &[f64]) -> f64 {

@@ -360,14 +360,14 @@ impl Tally {
     }
 }
 
+/// The nearest-rank quantile of `v` (the stack's one percentile); NaN for no samples.
 fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
-    let k = ((s.len() - 1) as f64 * q).round() as usize;
-    s[k]
+    slp_hal::math::percentile(&s, q)
 }
 
 struct Survey {

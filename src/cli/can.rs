@@ -381,12 +381,9 @@ pub struct BenchReport {
     pub bus_load: f64,
 }
 
-fn percentile_us(sorted_ns: &[u64], p: f64) -> f64 {
-    if sorted_ns.is_empty() {
-        return 0.0;
-    }
-    let i = ((sorted_ns.len() as f64 * p).ceil() as usize).clamp(1, sorted_ns.len()) - 1;
-    sorted_ns[i] as f64 / 1e3
+/// Nanoseconds as microseconds.
+fn to_us(ns: &[u64]) -> Vec<f64> {
+    ns.iter().map(|&n| n as f64 / 1e3).collect()
 }
 
 /// Peak joint velocity of the bench's motion, rad/s.
@@ -434,8 +431,9 @@ pub fn bench_arm<B: Bus>(
     let bus_elapsed_ns = arm.bus().now_ns().saturating_sub(bus_t0) as f64;
     let bits = (arm.bus().bits - bits0) as f64;
     let frames = (arm.bus().frames - frames0) as f64;
-    cpu_ns.sort_unstable();
-    ack_ns.sort_unstable();
+    // The benches' one percentile (nearest rank), over microseconds.
+    let cpu = crate::cli::bench::hist::Summary::of(&to_us(&cpu_ns));
+    let ack = crate::cli::bench::hist::Summary::of(&to_us(&ack_ns));
     let bits_per_cycle = bits / cycles as f64;
     let bus_s_per_cycle = bits_per_cycle / f64::from(BITRATE_BIT_S);
     Ok(BenchReport {
@@ -449,10 +447,10 @@ pub fn bench_arm<B: Bus>(
         bits_per_cycle,
         wire_us_per_cycle: bus_s_per_cycle * 1e6,
         bus_clock_us_per_cycle: bus_elapsed_ns / cycles as f64 / 1e3,
-        driver_cpu_us_p50: percentile_us(&cpu_ns, 0.5),
-        driver_cpu_us_p99: percentile_us(&cpu_ns, 0.99),
-        ack_latency_us_p50: percentile_us(&ack_ns, 0.5),
-        ack_latency_us_p99: percentile_us(&ack_ns, 0.99),
+        driver_cpu_us_p50: cpu.p50_us,
+        driver_cpu_us_p99: cpu.p99_us,
+        ack_latency_us_p50: ack.p50_us,
+        ack_latency_us_p99: ack.p99_us,
         bus_load: bits / f64::from(BITRATE_BIT_S) / elapsed_s,
     })
 }

@@ -42,18 +42,7 @@ pub struct Summary {
     pub mean_us: f64,
 }
 
-/// The nearest-rank `p` quantile (0 < p <= 1) of samples sorted in ascending order: the
-/// smallest sample with at least a fraction `p` of the samples at or below it; 0 when empty.
-/// Every percentile the benchmarks report is this one.
-#[must_use]
-pub fn percentile(sorted: &[f64], p: f64) -> f64 {
-    let n = sorted.len();
-    if n == 0 {
-        return 0.0;
-    }
-    let i = ((n as f64 * p).ceil() as usize).clamp(1, n) - 1;
-    sorted[i]
-}
+pub use slp_hal::math::percentile;
 
 impl Summary {
     /// The figures of `samples_us` (in any order; non-finite samples are ignored).
