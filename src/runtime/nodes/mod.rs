@@ -41,8 +41,8 @@ pub enum NodeError {
     /// A service, port or peer wait failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
-    /// The backend could not be set up.
-    #[error("setting up the simulator: {message}")]
+    /// The backend (simulator, driver, bus, camera) or the run's recorder could not be set up.
+    #[error("cannot set up the stack: {message}")]
     Setup {
         /// What failed.
         message: String,
@@ -505,4 +505,22 @@ pub fn run_threads(
         message: "the planner thread panicked".into(),
     })??;
     Ok((report.with_edge(planned.pushed_edge), summary))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::NodeError;
+
+    /// A camera, a CAN interface or a recorder that does not open is not the simulator's fault:
+    /// the setup error names what failed and nothing else.
+    #[test]
+    fn regression_a_camera_that_does_not_open_is_not_called_the_simulator() {
+        let e = NodeError::Setup {
+            message: "camera /dev/video9: No such file or directory".into(),
+        };
+        assert_eq!(
+            e.to_string(),
+            "cannot set up the stack: camera /dev/video9: No such file or directory"
+        );
+    }
 }
