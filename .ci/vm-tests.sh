@@ -185,8 +185,9 @@ echo "== in the VM: the simulated lab and the arm's stack as two processes over 
 # replies that each may wait for a physics step the emulated CPU makes slow; the driver waits
 # 20 ms of that clock for each, 400 ms here); the lab's summary is the world's truth at the end.
 # SLP_VM_MISSION=1 (set by hand, not in CI: the better part of an hour) runs the whole mission
-# on one-box's lab file instead (`--camera sim-lab`).
-LAB_SCALE=0.05
+# on one-box's lab file instead (`--camera sim-lab`). SLP_VM_LAB_SCALE=K (by hand) tries another
+# K: at 0.1 the emulated CPU keeps up with the world only just (`docs/sim-lab-notes.md`).
+LAB_SCALE="${SLP_VM_LAB_SCALE:-0.05}"
 /bin/slp sim serve --can vcan0 --scenario one-box --time-scale $LAB_SCALE --fps 2 --watchdog-ms 1000 --json >/tmp/lab.json 2>/tmp/lab.log &
 lab=$!
 sleep 3
@@ -236,7 +237,7 @@ VM_TIMEOUT=900
 [ "${SLP_VM_MISSION:-0}" = 1 ] && VM_TIMEOUT=3600
 timeout $VM_TIMEOUT qemu-system-x86_64 -accel tcg -cpu max -m 2048 -smp 2 -nographic -no-reboot \
     -kernel "$VMLINUZ" -initrd "$WORK/initrd.gz" \
-    -append "console=ttyS0 quiet panic=-1 rdinit=/init SLP_VM_MISSION=${SLP_VM_MISSION:-0}" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
+    -append "console=ttyS0 quiet panic=-1 rdinit=/init SLP_VM_MISSION=${SLP_VM_MISSION:-0} SLP_VM_LAB_SCALE=${SLP_VM_LAB_SCALE:-}" </dev/null 2>&1 | tee "$LOG" | grep -v '^\s*$'
 qrc=${PIPESTATUS[0]}
 set -e
 res="$(sed -n 's/.*SLP_VM_RESULT=\([0-9]*\).*/\1/p' "$LOG" | tail -n1)"
