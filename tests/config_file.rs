@@ -23,6 +23,7 @@ fn the_printed_defaults_are_a_file_that_checks_with_nothing_changed() {
         "[watchdog]",
         "[force]",
         "[hinge]",
+        "[perception]",
         "[executor]",
         "[planner]",
     ] {
@@ -173,4 +174,24 @@ fn a_planner_budget_set_in_the_file_ends_the_mission_and_the_report_records_it()
         r["config"]["controller"]["velocity_margin"], 0.8,
         "the rest at its defaults"
     );
+}
+
+/// The perception keys reach the perception node: with the threshold above every top face (the
+/// simulated camera's are near grey 215) the camera is calibrated (the marker is brighter) but
+/// the first look sees no box, and the run stops with a fault before any push.
+#[test]
+fn a_threshold_set_in_the_file_reaches_the_perception_node() {
+    let f = temp_file("threshold.toml", "[perception]\nthreshold = 250\n");
+    let o = slp(&[
+        "run",
+        "--scenario",
+        "one-box",
+        "--json",
+        "--no-report",
+        "--config",
+        f.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("box 0 is not seen by the camera"), "{e}");
 }

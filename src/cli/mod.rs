@@ -106,8 +106,8 @@ enum Command {
         #[arg(long)]
         lab: bool,
     },
-    /// The stack's configuration file (`--config FILE` of `slp run`, `track`, `node` and
-    /// `learn`): print every key at its default with its documentation, or check a file.
+    /// The stack's configuration file (`--config FILE` of `slp run`, `track`, `node`, `learn`
+    /// and `survey`): print every key at its default with its documentation, or check a file.
     Config {
         /// Write a complete configuration file of the defaults, every key documented, on stdout.
         #[arg(long, conflicts_with = "check", required_unless_present = "check")]

@@ -266,13 +266,15 @@ pub fn run_node(cmd: &NodeCommand) -> Result<NodeReport, Result<String, NodeErro
                 .clone()
                 .ok_or_else(|| Ok("--camera needs --lab FILE".to_owned()))?;
             let names = Names::new(&opts.instance).map_err(|e| Err(e.into()))?;
-            let (stop, timeout) = (&opts.shutdown, opts.peer_timeout);
+            let stop = &opts.shutdown;
+            let seeing =
+                crate::runtime::nodes::perception::Seeing::of(&opts.rig.config, opts.peer_timeout);
             match camera {
                 CameraSpec::Device(device) => {
-                    run_device_perception(&names, stop, device, &lab, timeout)
+                    run_device_perception(&names, stop, device, &lab, seeing)
                 }
                 CameraSpec::SimLab { instance } => {
-                    run_lab_camera_perception(&names, stop, instance, &lab, timeout)
+                    run_lab_camera_perception(&names, stop, instance, &lab, seeing)
                 }
             }
             .map(NodeReport::Perception)

@@ -1,6 +1,7 @@
 //! The stack's configuration file: every tunable of the controller, the IK, the control loop,
-//! its watchdog, the force estimate, the hinge detector, the executor and the planner in one
-//! TOML file (`--config FILE`), each key documented with its unit and default.
+//! its watchdog, the force estimate, the hinge detector, perception's box identification, the
+//! executor and the planner in one TOML file (`--config FILE`), each key documented with its
+//! unit and default.
 //!
 //! Every key is optional: a file holds only what it changes, and the rest keeps the defaults
 //! here, which are the values the stack runs with when no file is given (the crates' defaults
@@ -20,7 +21,10 @@ use slp_control::ik::IkConfig;
 use slp_control::pd::PdGains;
 use slp_control::runner::{Pacing, RunnerConfig, Watchdog};
 use slp_hal::{JointVec, N_JOINTS};
+use slp_perception::calib::MarkerConfig;
 use slp_perception::hinge::HingeConfig;
+use slp_perception::identify::{IdentifyConfig, Polarity, ThresholdMode};
+use slp_perception::pipeline::PipelineConfig;
 use slp_planner::executor::{ExecConfig, ExecTuning, PlanTuning};
 use slp_planner::{EstimatorKind, RrtConfig};
 
@@ -47,6 +51,16 @@ pub enum ConfigError {
         /// That line (trimmed): the parser's message does not always name the key.
         text: String,
         /// The parser's message.
+        message: String,
+    },
+    /// Values that break a rule across keys.
+    #[error("{origin}, line {line}: {message}")]
+    Invalid {
+        /// The file.
+        origin: String,
+        /// 1-based line of the first key the rule names.
+        line: usize,
+        /// What is wrong.
         message: String,
     },
     /// A value out of its range.
@@ -98,7 +112,7 @@ macro_rules! integer_numbers {
         })*
     };
 }
-integer_numbers!(u32, u64, usize);
+integer_numbers!(u8, u32, u64, usize);
 
 /// A range rule: `Err(what the value must be)` when a number breaks it.
 type Rule = fn(&[f64]) -> Result<(), &'static str>;
@@ -163,6 +177,45 @@ impl Source<'_> {
             .filter(|&&b| b == b'\n')
             .count()
             + 1
+    }
+
+    /// The line of `key = ...` in `[section]` (the section's line when the key is not written
+    /// there; 1 without the section).
+    fn line_of_key(&self, section: &str, key: &str) -> usize {
+        let header = format!("[{section}]");
+        let mut in_section = false;
+        let mut section_line = 1;
+        for (i, line) in self.text.lines().enumerate() {
+            let t = line.trim();
+            if t.starts_with('[') {
+                in_section = t == header;
+                if in_section {
+                    section_line = i + 1;
+                }
+            } else if in_section
+                && t.strip_prefix(key)
+                    .is_some_and(|rest| rest.trim_start().starts_with('='))
+            {
+                return i + 1;
+            }
+        }
+        section_line
+    }
+
+    /// A rule across keys of `section` that the section's consumer checks.
+    fn invalid(&self, section: &'static str, e: &slp_perception::PerceptionError) -> ConfigError {
+        let (line, message) = match e {
+            slp_perception::PerceptionError::BadConfig { field, value, why } => (
+                self.line_of_key(section, field),
+                format!("{section}.{field} is {value}; it must be {why}"),
+            ),
+            other => (self.line_of_key(section, ""), format!("{section}: {other}")),
+        };
+        ConfigError::Invalid {
+            origin: self.origin.to_owned(),
+            line,
+            message,
+        }
     }
 
     fn check<T: Numbers + std::fmt::Debug>(
@@ -249,6 +302,12 @@ fn ik() -> IkConfig {
 }
 fn tuning() -> ExecTuning {
     ExecTuning::default()
+}
+fn identify() -> IdentifyConfig {
+    IdentifyConfig::default()
+}
+fn marker() -> MarkerConfig {
+    MarkerConfig::default()
 }
 fn rrt() -> RrtConfig {
     RrtConfig::default()
@@ -438,6 +497,54 @@ section! {
 }
 
 section! {
+    /// What the perception node sees in a frame: the box identification of the paper (threshold,
+    /// edges, contours, rectangles and their filters) and the calibration marker. The defaults
+    /// suit the simulated camera (top faces near grey 215, side faces 125-165, the table 70): a
+    /// lab camera's exposure sets its own threshold. The 3-D fit, the tracking and the split of
+    /// touching boxes keep their defaults.
+    perception {
+        /// Grey level above which a pixel belongs to a box's top face (below it, with
+        /// dark_boxes).
+        threshold: u8 = match identify().threshold {
+            ThresholdMode::Fixed(t) => t,
+            ThresholdMode::Otsu => 180,
+        }, "grey level", any;
+        /// Choose the threshold of each frame by Otsu's method instead.
+        otsu: bool = matches!(identify().threshold, ThresholdMode::Otsu), "", any;
+        /// The boxes are darker than the table.
+        dark_boxes: bool = matches!(identify().polarity, Polarity::DarkOnBright), "", any;
+        /// Canny's low threshold (gradient magnitude); at most canny_high.
+        canny_low: f64 = f64::from(identify().canny_low), "", positive;
+        /// Canny's high threshold.
+        canny_high: f64 = f64::from(identify().canny_high), "", positive;
+        /// A box's contour needs more than this many points.
+        min_points: usize = identify().min_points, "", any;
+        /// Shortest length of a box's rectangle in the image.
+        min_length_px: f64 = identify().min_length_px, "px", non_negative;
+        /// Shortest breadth.
+        min_breadth_px: f64 = identify().min_breadth_px, "px", non_negative;
+        /// Least ratio of a contour's area to its rectangle's.
+        min_area_ratio: f64 = identify().min_area_ratio, "", unit_interval;
+        /// A rectangle with a corner closer than this to the image's border is rejected.
+        border_margin_px: f64 = identify().border_margin_px, "px", non_negative;
+        /// A rectangle this close to the pusher's marker is rejected (the arm hides it).
+        arm_margin_px: f64 = identify().arm_margin_px, "px", non_negative;
+        /// Locate each side to a fraction of a pixel and measure the side faces.
+        refine: bool = identify().refine, "", any;
+        /// How far beyond a top edge the side face's outer edge is looked for (at most 500).
+        side_search_px: f64 = identify().side_search_px, "px", non_negative;
+        /// Least grey difference between a side face and the table for the side to count.
+        side_min_contrast: f64 = identify().side_min_contrast, "grey levels", non_negative;
+        /// Pixels at or above this grey level seed the pusher's marker.
+        marker_min_grey: u8 = marker().min_grey, "grey level", any;
+        /// The marker's blob has at least this many seed pixels ...
+        marker_min_pixels: usize = marker().min_pixels, "px", at_least_one;
+        /// ... and at most this many.
+        marker_max_pixels: usize = marker().max_pixels, "px", at_least_one;
+    }
+}
+
+section! {
     /// The execution loop: budgets, when to replan, what is learned from.
     executor {
         /// Pushes the arm refuses (out of reach, IK) tolerated before the run gives up.
@@ -561,6 +668,8 @@ pub struct StackConfig {
     pub force: force::Section,
     /// `[hinge]`.
     pub hinge: hinge::Section,
+    /// `[perception]`.
+    pub perception: perception::Section,
     /// `[executor]`.
     pub executor: executor::Section,
     /// `[planner]`.
@@ -576,6 +685,7 @@ struct RawStack {
     watchdog: Option<watchdog::Raw>,
     force: Option<force::Raw>,
     hinge: Option<hinge::Raw>,
+    perception: Option<perception::Raw>,
     executor: Option<executor::Raw>,
     planner: Option<planner::Raw>,
 }
@@ -607,8 +717,22 @@ impl StackConfig {
             };
         }
         merge!(
-            controller, ik, runner, watchdog, force, hinge, executor, planner
+            controller, ik, runner, watchdog, force, hinge, perception, executor, planner
         );
+        // The identification's rules across keys (canny_low <= canny_high, the marker's pixel
+        // range), at the line of the first key they name.
+        if let Err(e) = cfg.pipeline_config().identify.validate() {
+            return Err(src.invalid("perception", &e));
+        }
+        if cfg.perception.marker_min_pixels > cfg.perception.marker_max_pixels {
+            return Err(ConfigError::BadValue {
+                origin: origin.to_owned(),
+                line: src.line_of_key("perception", "marker_min_pixels"),
+                key: "perception.marker_min_pixels",
+                value: cfg.perception.marker_min_pixels.to_string(),
+                rule: "at most perception.marker_max_pixels",
+            });
+        }
         Ok(cfg)
     }
 
@@ -636,7 +760,7 @@ impl StackConfig {
              # Give it with `--config FILE` to `slp run`, `track`, `node ...`, `learn` and `survey`.\n\
              # Every key is optional: keep only what you change.\n",
         );
-        let sections: [(&str, &str, &[KeyDoc], toml::Table); 8] = [
+        let sections: [(&str, &str, &[KeyDoc], toml::Table); 9] = [
             (
                 controller::NAME,
                 controller::DOC,
@@ -653,6 +777,12 @@ impl StackConfig {
             ),
             (force::NAME, force::DOC, force::KEYS, table(&d.force)),
             (hinge::NAME, hinge::DOC, hinge::KEYS, table(&d.hinge)),
+            (
+                perception::NAME,
+                perception::DOC,
+                perception::KEYS,
+                table(&d.perception),
+            ),
             (
                 executor::NAME,
                 executor::DOC,
@@ -798,6 +928,50 @@ impl StackConfig {
         }
     }
 
+    /// The perception pipeline's settings: `[perception]` over the pipeline's defaults.
+    #[must_use]
+    pub fn pipeline_config(&self) -> PipelineConfig {
+        let p = &self.perception;
+        let marker = MarkerConfig {
+            min_grey: p.marker_min_grey,
+            min_pixels: p.marker_min_pixels,
+            max_pixels: p.marker_max_pixels,
+        };
+        // The file's Canny thresholds are checked finite and positive; f32 holds them.
+        #[allow(clippy::cast_possible_truncation)]
+        let (canny_low, canny_high) = (p.canny_low as f32, p.canny_high as f32);
+        let identify = IdentifyConfig {
+            polarity: if p.dark_boxes {
+                Polarity::DarkOnBright
+            } else {
+                Polarity::BrightOnDark
+            },
+            threshold: if p.otsu {
+                ThresholdMode::Otsu
+            } else {
+                ThresholdMode::Fixed(p.threshold)
+            },
+            canny_low,
+            canny_high,
+            min_points: p.min_points,
+            min_length_px: p.min_length_px,
+            min_breadth_px: p.min_breadth_px,
+            min_area_ratio: p.min_area_ratio,
+            border_margin_px: p.border_margin_px,
+            arm_margin_px: p.arm_margin_px,
+            marker: identify().marker.map(|_| marker),
+            refine: p.refine,
+            side_search_px: p.side_search_px,
+            side_min_contrast: p.side_min_contrast,
+            blob_windows: identify().blob_windows,
+        };
+        PipelineConfig {
+            identify,
+            marker,
+            ..PipelineConfig::default()
+        }
+    }
+
     /// The executor's settings, its planner seeded with `seed`, each box learned with
     /// `estimator`. The push budget is not a tunable of the stack but the scenario's (`[limits]
     /// max_pushes`, which the mission sets): here the executor's default.
@@ -891,6 +1065,7 @@ mod tests {
             watchdog::KEYS,
             force::KEYS,
             hinge::KEYS,
+            perception::KEYS,
             executor::KEYS,
             planner::KEYS,
         ] {
@@ -923,6 +1098,7 @@ mod tests {
         assert_eq!(d.exec_config(4, EstimatorKind::Paper), exec);
         assert_eq!(d.watchdog(), Watchdog::default());
         assert_eq!(d.force_estimator_config(), ForceEstimatorConfig::default());
+        assert_eq!(d.pipeline_config(), PipelineConfig::default());
         let r = d.runner_config(Pacing::Lockstep, 1_000_000);
         assert_eq!(
             (r.status_every, r.settle_ticks, r.max_ticks),
@@ -978,6 +1154,25 @@ mod tests {
         for (text, want) in cases {
             assert_eq!(refused(text), *want, "for {text:?}");
         }
+        // Rules across keys, at the line of the key they name.
+        let across: &[(&str, &str)] = &[
+            (
+                "[perception]\ncanny_high = 40.0\ncanny_low = 60.0\n",
+                "bad.toml, line 3: perception.canny_low is 60; it must be 0 < canny_low <= canny_high",
+            ),
+            (
+                "[perception]\nmarker_max_pixels = 3\n",
+                "bad.toml, line 1: perception.marker_min_pixels is 4; it must be at most perception.marker_max_pixels",
+            ),
+            (
+                "[perception]\nside_search_px = 900.0\n",
+                "bad.toml, line 2: perception.side_search_px is 900; it must be at most 500",
+            ),
+        ];
+        for (text, want) in across {
+            assert_eq!(refused(text), *want, "for {text:?}");
+        }
+        assert!(refused("[perception]\nthreshold = 300\n").contains("line 2 (`threshold = 300`)"));
         let shaped: &[(&str, &str, &str)] = &[
             (
                 "[controler]\nkd = 1\n",

@@ -322,13 +322,13 @@ impl Frames {
         }
     }
 
-    /// The perception node over these frames until `stop` (the camera faults among `faults`,
-    /// seeded by `seed`, on the simulated camera).
+    /// The perception node over these frames until `stop`, `seeing` them so (the camera faults
+    /// among `faults`, seeded by `seed`, on the simulated camera).
     fn run(
         self,
         names: &Names,
         stop: &Shutdown,
-        timeout: Duration,
+        seeing: crate::runtime::nodes::perception::Seeing,
         faults: &[crate::runtime::faults::FaultSpec],
         seed: u64,
     ) -> Result<crate::runtime::nodes::perception::PerceptionOutcome, NodeError> {
@@ -337,13 +337,13 @@ impl Frames {
         };
         match self {
             Self::Scene(s, lab) => {
-                run_sim_perception_with_faults(names, stop, &s, lab.as_ref(), timeout, faults, seed)
+                run_sim_perception_with_faults(names, stop, &s, lab.as_ref(), seeing, faults, seed)
             }
             Self::Lab(CameraSpec::Device(device), lab) => {
-                run_device_perception(names, stop, &device, &lab, timeout)
+                run_device_perception(names, stop, &device, &lab, seeing)
             }
             Self::Lab(CameraSpec::SimLab { instance }, lab) => {
-                run_lab_camera_perception(names, stop, &instance, &lab, timeout)
+                run_lab_camera_perception(names, stop, &instance, &lab, seeing)
             }
         }
     }
@@ -452,10 +452,12 @@ pub fn run_stack<T: Send + 'static>(
     let perception = {
         let names = names.clone();
         let stop = stack.clone();
-        let (timeout, faults) = (opts.peer_timeout, opts.faults.clone());
+        let seeing =
+            crate::runtime::nodes::perception::Seeing::of(&opts.rig.config, opts.peer_timeout);
+        let faults = opts.faults.clone();
         spawn("slp-perception")
             .spawn(move || {
-                let r = frames.run(&names, &stop, timeout, &faults, seed);
+                let r = frames.run(&names, &stop, seeing, &faults, seed);
                 // A perception node that cannot run (a camera that does not open) leaves the
                 // planner waiting for it: stop the stack now.
                 if r.is_err() {

@@ -285,7 +285,11 @@ fn a_camera_gone_dark_stops_the_mission_with_a_fault_after_three_asks_of_three_l
     let perception = {
         let (s, n, st) = (scenario.clone(), names.clone(), stop.clone());
         std::thread::spawn(move || {
-            run_sim_perception_with_faults(&n, &st, &s, None, Duration::from_secs(2), &dark, s.seed)
+            let seeing = slp::runtime::nodes::perception::Seeing::of(
+                &slp::runtime::config::StackConfig::default(),
+                Duration::from_secs(2),
+            );
+            run_sim_perception_with_faults(&n, &st, &s, None, seeing, &dark, s.seed)
         })
     };
     let config = slp::runtime::config::StackConfig::default();

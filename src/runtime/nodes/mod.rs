@@ -430,7 +430,7 @@ pub fn run_perception_node(
         &opts.shutdown,
         scenario,
         opts.lab.as_ref(),
-        opts.peer_timeout,
+        perception::Seeing::of(&opts.rig.config, opts.peer_timeout),
         &opts.faults,
         opts.rig.seed.unwrap_or(scenario.seed),
     )

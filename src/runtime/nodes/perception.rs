@@ -332,6 +332,15 @@ impl<C> PerceptionSetup<C> {
         }
     }
 
+    /// The same setup with the pipeline's settings `pipeline` (the height of a box a plane map
+    /// places is its fit's prior).
+    #[must_use]
+    pub fn with_pipeline(mut self, pipeline: PipelineConfig) -> Self {
+        self.unmeasured_height_m = pipeline.fit.height_prior_m;
+        self.pipeline = pipeline;
+        self
+    }
+
     /// The same setup for a table known as `lab` tells it: the boxes labelled by matching them
     /// to the file's at the first look (by size, and by start where the file gives one), the
     /// sizes the file's.
@@ -405,6 +414,26 @@ pub struct PerceptionOutcome {
     pub last_boxes: Vec<PerceivedBox>,
 }
 
+/// How a perception node waits for frames and what it looks for in them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seeing {
+    /// How long a request waits for a frame (the node's peer timeout).
+    pub frame_timeout: Duration,
+    /// The pipeline's settings (`[perception]` of the stack's configuration).
+    pub pipeline: PipelineConfig,
+}
+
+impl Seeing {
+    /// The stack's `config` with `frame_timeout`.
+    #[must_use]
+    pub fn of(config: &crate::runtime::config::StackConfig, frame_timeout: Duration) -> Self {
+        Self {
+            frame_timeout,
+            pipeline: config.pipeline_config(),
+        }
+    }
+}
+
 /// The simulator's perception node: [`PerceptionSetup::sim`] then [`run_perception_with`].
 ///
 /// # Errors
@@ -430,11 +459,12 @@ pub fn run_sim_perception_with_faults(
     shutdown: &Shutdown,
     scenario: &Scenario,
     lab: Option<&LabScenario>,
-    frame_timeout: Duration,
+    seeing: Seeing,
     faults: &[FaultSpec],
     seed: u64,
 ) -> Result<PerceptionOutcome, NodeError> {
-    let mut setup = PerceptionSetup::sim(names, scenario, frame_timeout)?;
+    let mut setup =
+        PerceptionSetup::sim(names, scenario, seeing.frame_timeout)?.with_pipeline(seeing.pipeline);
     if let Some(lab) = lab {
         setup = setup.knowing(lab);
     }
@@ -458,7 +488,7 @@ pub fn run_device_perception(
     shutdown: &Shutdown,
     device: &std::path::Path,
     lab: &LabScenario,
-    frame_timeout: Duration,
+    seeing: Seeing,
 ) -> Result<PerceptionOutcome, NodeError> {
     #[cfg(feature = "v4l2")]
     {
@@ -471,12 +501,14 @@ pub fn run_device_perception(
         let camera = V4l2Camera::open(device, &cfg).map_err(|e| NodeError::Setup {
             message: format!("camera {}: {e}", device.display()),
         })?;
-        let setup = PerceptionSetup::new(camera, Vec::new(), frame_timeout).knowing(lab);
+        let setup = PerceptionSetup::new(camera, Vec::new(), seeing.frame_timeout)
+            .with_pipeline(seeing.pipeline)
+            .knowing(lab);
         run_perception_with(names, shutdown, setup)
     }
     #[cfg(not(feature = "v4l2"))]
     {
-        let _ = (names, shutdown, lab, frame_timeout);
+        let _ = (names, shutdown, lab, seeing);
         Err(NodeError::Setup {
             message: no_v4l2_build(device),
         })
@@ -496,7 +528,7 @@ pub fn run_lab_camera_perception(
     shutdown: &Shutdown,
     lab_instance: &str,
     lab: &LabScenario,
-    frame_timeout: Duration,
+    seeing: Seeing,
 ) -> Result<PerceptionOutcome, NodeError> {
     let setup_err = |e: &dyn std::fmt::Display| NodeError::Setup {
         message: format!("the simulated lab's camera (slp/{lab_instance}/lab/camera): {e}"),
@@ -507,7 +539,9 @@ pub fn run_lab_camera_perception(
         height_px: lab.camera.resolution[1],
     };
     let camera = LabCamera::connect(&lab_names, info).map_err(|e| setup_err(&e))?;
-    let setup = PerceptionSetup::new(camera, Vec::new(), frame_timeout).knowing(lab);
+    let setup = PerceptionSetup::new(camera, Vec::new(), seeing.frame_timeout)
+        .with_pipeline(seeing.pipeline)
+        .knowing(lab);
     run_perception_with(names, shutdown, setup)
 }
 

@@ -111,11 +111,15 @@ pub fn replay_perception(rec: &Recording, scenario: &Scenario) -> Result<PartRep
         let s = scenario.clone();
         let faults = recorded_faults(&rec.meta)?;
         let seed = rec.meta.seed;
+        let seeing = crate::runtime::nodes::perception::Seeing::of(
+            &rec.meta.config.clone().unwrap_or_default(),
+            timeout,
+        );
         std::thread::Builder::new()
             .name("slp-replay-perception".into())
             .spawn(move || {
                 crate::runtime::nodes::perception::run_sim_perception_with_faults(
-                    &names, &stop, &s, None, timeout, &faults, seed,
+                    &names, &stop, &s, None, seeing, &faults, seed,
                 )
             })
             .map_err(|e| ReplayError::Failed {
