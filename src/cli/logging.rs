@@ -90,12 +90,10 @@ pub fn init(verbose: u8, quiet: u8) {
             (EnvFilter::new(d), iox)
         }
     };
-    // `set_quiet` (a command whose stdout is its report) silences the stack's information,
+    // `set_quiet` (a command whose stdout is its report) silences the nodes' information,
     // asked again at every event: it changes after the subscriber is installed.
     let not_quieted = DynFilterFn::new(|meta, _| {
-        !(crate::runtime::logs::quiet()
-            && meta.target().starts_with("slp::")
-            && *meta.level() >= Level::INFO)
+        !(*meta.level() >= Level::INFO && crate::runtime::logs::quieted(meta.target()))
     });
     let layer = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)

@@ -22,16 +22,19 @@ pub(crate) use node_log;
 /// Whether the nodes' info lines are suppressed (`slp run --json`: the report is the output).
 static QUIET: AtomicBool = AtomicBool::new(false);
 
-/// Suppresses (or restores) the info lines of the stack's targets in this process; warnings and
-/// errors still show.
+/// The nodes' targets, which [`set_quiet`] silences.
+const NODE_TARGETS: [&str; 3] = ["slp::control", "slp::perception", "slp::planner"];
+
+/// Suppresses (or restores) the nodes' info lines in this process (their warnings and errors
+/// still show, and so do the commands' own lines, such as the recorder's summary).
 pub fn set_quiet(quiet: bool) {
     QUIET.store(quiet, Ordering::Relaxed);
 }
 
-/// Whether [`set_quiet`] suppresses the info lines.
+/// Whether [`set_quiet`] silences an info-or-lower event of `target` now.
 #[must_use]
-pub fn quiet() -> bool {
-    QUIET.load(Ordering::Relaxed)
+pub fn quieted(target: &str) -> bool {
+    QUIET.load(Ordering::Relaxed) && NODE_TARGETS.contains(&target)
 }
 
 /// iceoryx2's log level when `IOX2_LOG_LEVEL` does not say: errors only unless the binary asks
