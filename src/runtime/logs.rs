@@ -85,3 +85,23 @@ pub fn route_iceoryx2_to_tracing() -> bool {
     static LOGGER: ToTracing = ToTracing;
     iceoryx2_log::set_logger(&LOGGER)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `--json` silences the nodes' lines only: the recorder's summary (`slp::run`) and the other
+    /// commands' lines still show, as they did before the stack logged through `tracing`.
+    #[test]
+    fn regression_the_json_quiet_switch_keeps_the_recorders_summary() {
+        set_quiet(true);
+        let quiet = (
+            quieted("slp::planner"),
+            quieted("slp::control"),
+            quieted("slp::run"),
+        );
+        set_quiet(false);
+        assert_eq!(quiet, (true, true, false));
+        assert!(!quieted("slp::planner"));
+    }
+}
