@@ -358,7 +358,11 @@ mod v4l2 {
         )
         .unwrap();
         let mut n = Node::run("v4l2", move |names, sd| {
-            run_device_perception(&names, &sd, &dev, &lab, Duration::from_secs(5))
+            let seeing = slp::runtime::nodes::perception::Seeing::of(
+                &slp::runtime::config::StackConfig::default(),
+                Duration::from_secs(5),
+            );
+            run_device_perception(&names, &sd, &dev, &lab, seeing)
         });
         let mut last_ns = 0;
         for k in 0..3 {
