@@ -137,6 +137,20 @@ fn gains_set_in_the_file_change_how_the_control_loop_tracks() {
     );
 }
 
+/// `slp run --json --no-report` of one-box with the configuration file `f`.
+fn one_box_mission(f: &std::path::Path) -> std::process::Output {
+    let f = f.to_str().unwrap();
+    slp(&[
+        "run",
+        "--scenario",
+        "one-box",
+        "--json",
+        "--no-report",
+        "--config",
+        f,
+    ])
+}
+
 /// The planner's and the executor's keys reach the mission: with one RRT iteration, one attempt
 /// and no pushing toward the goal without a plan, one-box (which the defaults solve in two
 /// pushes) stops on "no plan" before its first push, and the report records the configuration
@@ -147,15 +161,7 @@ fn a_planner_budget_set_in_the_file_ends_the_mission_and_the_report_records_it()
         "no-plan.toml",
         "[planner]\nmax_iterations = 1\nattempts = 1\n\n[executor]\ntoward_goal_without_plan = false\n",
     );
-    let o = slp(&[
-        "run",
-        "--scenario",
-        "one-box",
-        "--json",
-        "--no-report",
-        "--config",
-        f.to_str().unwrap(),
-    ]);
+    let o = one_box_mission(&f);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["stop"]["reason"], "no_plan", "{r}");
@@ -182,15 +188,7 @@ fn a_planner_budget_set_in_the_file_ends_the_mission_and_the_report_records_it()
 #[test]
 fn a_threshold_set_in_the_file_reaches_the_perception_node() {
     let f = temp_file("threshold.toml", "[perception]\nthreshold = 250\n");
-    let o = slp(&[
-        "run",
-        "--scenario",
-        "one-box",
-        "--json",
-        "--no-report",
-        "--config",
-        f.to_str().unwrap(),
-    ]);
+    let o = one_box_mission(&f);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let e = stderr(&o);
     assert!(e.contains("box 0 is not seen by the camera"), "{e}");
