@@ -23,6 +23,7 @@ mod footprint;
 mod limited;
 pub mod lwa3;
 pub mod math;
+pub mod text;
 mod types;
 
 pub use arm::{

@@ -53,6 +53,7 @@
 //! # Ok::<(), slp_sim::scenario::ScenarioError>(())
 //! ```
 
+use slp_hal::text::line_of;
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -992,16 +993,6 @@ impl Recorder<'_> {
     fn take_or<T>(&mut self, field: String, v: Option<Spanned<T>>, default: T) -> T {
         v.map_or(default, |v| self.take(field, v))
     }
-}
-
-/// 1-based line of a byte offset (clamped to the text).
-fn line_of(text: &str, offset: usize) -> usize {
-    let end = offset.min(text.len());
-    text.as_bytes()[..end]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
 }
 
 fn pose(v: [f64; 3]) -> PlanarPose {

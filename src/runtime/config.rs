@@ -171,12 +171,7 @@ struct Source<'a> {
 impl Source<'_> {
     /// 1-based line of a byte offset (clamped to the text).
     fn line_of(&self, offset: usize) -> usize {
-        let end = offset.min(self.text.len());
-        self.text.as_bytes()[..end]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count()
-            + 1
+        slp_hal::text::line_of(self.text, offset)
     }
 
     /// The line of `key = ...` in `[section]` (the section's line when the key is not written

@@ -20,6 +20,7 @@
 //! the static friction stays in the estimate, up to `f_c` per joint; the force estimator's
 //! free-motion baseline absorbs what of it is steady over a push.
 
+use crate::text::line_of;
 use std::path::Path;
 
 use serde::Deserialize;
@@ -173,16 +174,6 @@ struct RawModule {
     gear_ratio: f64,
     coulomb_friction_nm: f64,
     viscous_friction_nm_s_rad: f64,
-}
-
-/// 1-based line of a byte offset (clamped to the text).
-fn line_of(text: &str, offset: usize) -> usize {
-    let end = offset.min(text.len());
-    text.as_bytes()[..end]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
 }
 
 fn check(
